@@ -1,0 +1,144 @@
+//! The graph model: what a validated graph file says. Built only by [`crate::validate`], so
+//! every stage here has a known kind, typed parameters and inputs that exist.
+
+use std::path::{Path, PathBuf};
+
+use crate::diag::Diagnostic;
+use crate::params::{ParamValue, Params};
+use crate::spec::{KindSpec, Registry};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transport {
+    /// One OS process per stage, iceoryx2 shared memory between them.
+    Ipc,
+    /// One thread per stage in one process, crossbeam channels between them.
+    Inproc,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QueuePolicy {
+    /// Keep only the newest message: a slow stage skips frames instead of falling behind.
+    Latest,
+    /// Keep every message: a slow stage holds its producer back (backpressure).
+    All,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Queue {
+    pub policy: QueuePolicy,
+    pub depth: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RestartMode {
+    Never,
+    OnFailure,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Restart {
+    pub mode: RestartMode,
+    pub max_restarts: u32,
+}
+
+#[derive(Debug, Clone)]
+pub struct Input {
+    /// This stage's input port, by index into the kind's inputs.
+    pub port: usize,
+    pub from_stage: usize,
+    pub from_port: usize,
+    pub queue: Queue,
+}
+
+#[derive(Clone)]
+pub struct StageDecl {
+    pub name: String,
+    pub kind: KindSpec,
+    pub params: Params,
+    /// One per input port of the kind, in the kind's order.
+    pub inputs: Vec<Input>,
+    pub restart: Restart,
+}
+
+/// A consumer of an output port.
+#[derive(Debug, Clone, Copy)]
+pub struct Consumer {
+    pub stage: usize,
+    pub port: usize,
+    pub queue: Queue,
+}
+
+#[derive(Clone)]
+pub struct Graph {
+    pub file: PathBuf,
+    pub name: String,
+    pub transport: Transport,
+    pub stages: Vec<StageDecl>,
+}
+
+/// `--set stage.param=value` from the command line, applied before validation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Override {
+    pub stage: String,
+    pub param: String,
+    pub value: ParamValue,
+}
+
+impl Override {
+    pub fn parse(text: &str) -> Result<Override, String> {
+        let bad = || format!("--set {text}: expected stage.param=value");
+        let (key, value) = text.split_once('=').ok_or_else(bad)?;
+        let (stage, param) = key.trim().split_once('.').ok_or_else(bad)?;
+        // A bare word is taken as a string, so `--set capture.source=synthetic` needs no quotes.
+        let value = ParamValue::parse_toml(value.trim())
+            .unwrap_or_else(|| ParamValue::Str(value.trim().to_string()));
+        Ok(Override { stage: stage.to_string(), param: param.to_string(), value })
+    }
+}
+
+impl Graph {
+    pub fn load(path: &Path, registry: &Registry, overrides: &[Override]) -> Result<Graph, Vec<Diagnostic>> {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            vec![Diagnostic { file: path.display().to_string(), line: 1, col: 1, message: format!("cannot read graph file: {e}") }]
+        })?;
+        crate::validate::validate(path, &text, registry, overrides)
+    }
+
+    pub fn stage_index(&self, name: &str) -> Option<usize> {
+        self.stages.iter().position(|s| s.name == name)
+    }
+
+    /// The stages reading output `port` of stage `stage`.
+    pub fn consumers(&self, stage: usize, port: usize) -> Vec<Consumer> {
+        let mut out = Vec::new();
+        for (i, s) in self.stages.iter().enumerate() {
+            for input in &s.inputs {
+                if input.from_stage == stage && input.from_port == port {
+                    out.push(Consumer { stage: i, port: input.port, queue: input.queue });
+                }
+            }
+        }
+        out
+    }
+
+    /// Stage indices so that every stage comes after the stages it reads from.
+    pub fn topological_order(&self) -> Vec<usize> {
+        let mut order = Vec::with_capacity(self.stages.len());
+        let mut placed = vec![false; self.stages.len()];
+        while order.len() < self.stages.len() {
+            let before = order.len();
+            for (i, s) in self.stages.iter().enumerate() {
+                if !placed[i] && s.inputs.iter().all(|inp| placed[inp.from_stage]) {
+                    placed[i] = true;
+                    order.push(i);
+                }
+            }
+            assert!(order.len() > before, "validated graphs have no cycles");
+        }
+        order
+    }
+
+    pub fn is_source(&self, stage: usize) -> bool {
+        self.stages[stage].kind.inputs.is_empty()
+    }
+}

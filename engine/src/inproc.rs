@@ -1,0 +1,110 @@
+//! `--inproc`: the same graph and the same stage code in one process, a thread per stage,
+//! crossbeam channels between them. For tests, and for boards too small for many processes.
+
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{unbounded, Receiver, Sender};
+
+use crate::graph::Graph;
+use crate::runner::{self, Host, Ports};
+use crate::spec::BuildContext;
+use crate::status::{StageReport, StageStatus};
+use crate::supervisor::{capacity_of, Progress, RunOptions, RunSummary};
+use crate::transport::inproc::{self as chan, Link};
+use crate::transport::{Bell, InPort, OutPort};
+
+struct ThreadHost {
+    status: Sender<StageStatus>,
+}
+
+impl Host for ThreadHost {
+    fn status(&mut self, status: &StageStatus) {
+        let _ = self.status.send(*status);
+    }
+
+    // Threads are never restarted, so every end of stream is seen on its channel.
+    fn upstream_finished(&mut self, _port: usize) -> bool {
+        false
+    }
+}
+
+pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
+    crate::signals::install();
+    let started = Instant::now();
+    let n = graph.stages.len();
+    let mut imps = Vec::with_capacity(n);
+    for decl in &graph.stages {
+        let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &opts.out_dir })
+            .map_err(|e| format!("stage `{}`: {e}", decl.name))?;
+        imps.push(imp);
+    }
+    let (bell_tx, mut bells): (Vec<Sender<()>>, Vec<Option<Bell>>) = (0..n)
+        .map(|_| {
+            let (tx, bell) = chan::Bell::pair();
+            (tx, Some(Bell::Inproc(bell)))
+        })
+        .unzip();
+    // One queue per consumer input; its receiving end goes to the consumer, a clone of both
+    // ends to the producer.
+    let mut inputs: Vec<Vec<Option<(InPort, crate::graph::Queue)>>> = graph.stages.iter().map(|s| (0..s.inputs.len()).map(|_| None).collect()).collect();
+    let mut outputs: Vec<Vec<OutPort>> = Vec::with_capacity(n);
+    for (s, decl) in graph.stages.iter().enumerate() {
+        let mut ports = Vec::new();
+        for (p, port) in decl.kind.outputs.iter().enumerate() {
+            let mut links = Vec::new();
+            for c in graph.consumers(s, p) {
+                let (tx, rx) = chan::queue(c.queue.depth);
+                links.push(Link { tx, rx: rx.clone(), policy: c.queue.policy, bell: bell_tx[c.stage].clone() });
+                inputs[c.stage][c.port] = Some((InPort::Inproc(chan::In { rx }), c.queue));
+            }
+            let capacity = port.msg.fixed_size.unwrap_or_else(|| capacity_of(&imps[s], p));
+            ports.push(OutPort::Inproc(chan::Out::new(capacity, links)));
+        }
+        outputs.push(ports);
+    }
+    let (status_tx, status_rx) = unbounded();
+    let mut handles = Vec::with_capacity(n);
+    for (s, (imp, outs)) in imps.into_iter().zip(outputs).enumerate() {
+        let name = graph.stages[s].name.clone();
+        let ins: Vec<_> = inputs[s].drain(..).map(|i| i.expect("validated graphs connect every input")).collect();
+        let ports = Ports { inputs: ins, outputs: outs, bell: bells[s].take().expect("one bell per stage") };
+        let mut host = ThreadHost { status: status_tx.clone() };
+        let handle = std::thread::Builder::new()
+            .name(format!("stage:{name}"))
+            .spawn(move || runner::run(s as u32, &name, imp, ports, &mut host).map_err(|e| format!("stage `{name}`: {e}")))
+            .map_err(|e| format!("cannot start a thread: {e}"))?;
+        handles.push(handle);
+    }
+    drop(status_tx);
+    watch(&status_rx, n, started, progress, &handles);
+    let mut reports = Vec::new();
+    let mut failure = None;
+    for h in handles {
+        match h.join() {
+            Ok(Ok(r)) => reports.push(r),
+            Ok(Err(e)) => failure = failure.or(Some(e)),
+            Err(_) => failure = failure.or(Some("a stage thread panicked".to_string())),
+        }
+    }
+    if let Some(f) = failure {
+        return Err(f);
+    }
+    let interrupted = crate::signals::stop_requested();
+    Ok(RunSummary { reports, restarts: Vec::new(), interrupted, wall_s: started.elapsed().as_secs_f64() })
+}
+
+fn watch(status: &Receiver<StageStatus>, n: usize, started: Instant, progress: Progress, handles: &[std::thread::JoinHandle<Result<StageReport, String>>]) {
+    let mut latest: Vec<StageStatus> = (0..n).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
+    let mut last = Instant::now();
+    while !handles.iter().all(|h| h.is_finished()) {
+        if let Ok(s) = status.recv_timeout(Duration::from_millis(100)) {
+            if let Some(slot) = latest.get_mut(s.stage as usize) {
+                *slot = s;
+            }
+        }
+        if last.elapsed() >= Duration::from_secs(1) {
+            last = Instant::now();
+            progress(started.elapsed().as_secs_f64(), &latest);
+        }
+    }
+}

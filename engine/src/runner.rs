@@ -1,0 +1,187 @@
+//! The loop every stage runs, whatever the transport: take a message, call the stage, stamp
+//! and count, sleep on the doorbell when there is nothing to do, pass end of stream on.
+
+use std::time::Duration;
+
+use crate::clock::monotonic_ns;
+use crate::graph::Queue;
+use crate::latency::Latency;
+use crate::message::Header;
+use crate::signals::stop_requested;
+use crate::stage::{Input, Outputs, Poll, Source, StageError, StageImpl, Worker};
+use crate::status::{StageReport, StageStatus};
+use crate::transport::{Bell, InPort, OutPort};
+
+/// The longest a stage sleeps before it looks at the stop flag and its upstreams again.
+const IDLE_WAIT: Duration = Duration::from_millis(100);
+const STATUS_PERIOD_NS: u64 = 500_000_000;
+
+pub struct Ports {
+    pub inputs: Vec<(InPort, Queue)>,
+    pub outputs: Vec<OutPort>,
+    pub bell: Bell,
+}
+
+/// What the runner needs from its host (a stage process, or a thread of an in-process run).
+pub trait Host {
+    /// Live counters, about twice a second.
+    fn status(&mut self, status: &StageStatus);
+    /// Whether the producer of input `port` has finished and sent its end of stream. Needed
+    /// only after a restart, when that end of stream may have been sent before we subscribed.
+    fn upstream_finished(&mut self, port: usize) -> bool;
+}
+
+struct Counters {
+    stage: u32,
+    status: StageStatus,
+    process: Latency,
+    transport: Latency,
+    end_to_end: Option<Latency>,
+    last_status_ns: u64,
+}
+
+impl Counters {
+    fn new(stage: u32, sink: bool) -> Self {
+        Counters {
+            stage,
+            status: StageStatus { stage, ..Default::default() },
+            process: Latency::new(),
+            transport: Latency::new(),
+            end_to_end: sink.then(Latency::new),
+            last_status_ns: 0,
+        }
+    }
+
+    fn tick(&mut self, host: &mut dyn Host, outputs: &[OutPort]) {
+        let now = monotonic_ns();
+        if now - self.last_status_ns >= STATUS_PERIOD_NS {
+            self.last_status_ns = now;
+            self.status.undelivered = outputs.iter().map(|o| o.undelivered()).sum();
+            host.status(&self.status);
+        }
+    }
+
+    fn report(&mut self, name: &str, host: &mut dyn Host, outputs: &[OutPort]) -> StageReport {
+        self.status.finished = 1;
+        self.status.undelivered = outputs.iter().map(|o| o.undelivered()).sum();
+        host.status(&self.status);
+        StageReport {
+            stage: name.to_string(),
+            processed: self.status.processed,
+            sent: self.status.sent,
+            skipped: self.status.skipped,
+            undelivered: self.status.undelivered,
+            process: self.process.quantiles(),
+            transport: self.transport.quantiles(),
+            end_to_end: self.end_to_end.as_ref().map(|l| l.quantiles()),
+            counters: Default::default(),
+        }
+    }
+}
+
+pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut dyn Host) -> Result<StageReport, StageError> {
+    let sink = ports.outputs.is_empty();
+    let mut counters = Counters::new(stage, sink);
+    let own = match imp {
+        StageImpl::Source(mut s) => {
+            run_source(s.as_mut(), &mut ports, &mut counters, host)?;
+            s.counters()
+        }
+        StageImpl::Worker(mut w) => {
+            run_worker(w.as_mut(), &mut ports, &mut counters, host)?;
+            w.counters()
+        }
+    };
+    for out in &mut ports.outputs {
+        out.send_end()?;
+    }
+    let mut report = counters.report(name, host, &ports.outputs);
+    report.counters = own.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    Ok(report)
+}
+
+fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host) -> Result<(), StageError> {
+    while !stop_requested() {
+        let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns());
+        let poll = source.poll(&mut out)?;
+        let sent = out.sent();
+        if sent > 0 {
+            let now = monotonic_ns();
+            c.process.record_ns(now.saturating_sub(out.t_in_ns));
+            c.status.processed += 1;
+            c.status.sent += sent;
+        }
+        match poll {
+            Poll::Ready => {}
+            Poll::Ended => break,
+            Poll::WaitUntil(t) => sleep_until(t),
+        }
+        c.tick(host, &ports.outputs);
+    }
+    Ok(())
+}
+
+/// Sleeps until a CLOCK_MONOTONIC time, waking early only for a stop request.
+fn sleep_until(t_ns: u64) {
+    loop {
+        let now = monotonic_ns();
+        if now >= t_ns || stop_requested() {
+            return;
+        }
+        std::thread::sleep(Duration::from_nanos((t_ns - now).min(IDLE_WAIT.as_nanos() as u64)));
+    }
+}
+
+fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host) -> Result<(), StageError> {
+    let mut ended = vec![false; ports.inputs.len()];
+    // Producers seen finished before the current pass: an input of theirs that is then empty
+    // has ended, even if its end of stream went out before we subscribed (after a restart).
+    let mut producer_done = vec![false; ports.inputs.len()];
+    while !ended.iter().all(|e| *e) {
+        let mut got = false;
+        for (i, (input, queue)) in ports.inputs.iter_mut().enumerate() {
+            if ended[i] {
+                continue;
+            }
+            let (msg, skipped) = input.recv_policy(queue.policy)?;
+            c.status.skipped += skipped;
+            let Some(msg) = msg else {
+                ended[i] |= producer_done[i];
+                continue;
+            };
+            got = true;
+            if msg.header().is_end() {
+                ended[i] = true;
+                continue;
+            }
+            let t_in = monotonic_ns();
+            let header = msg.header();
+            if let Some(prev) = header.hops().last() {
+                c.transport.record_ns(t_in.saturating_sub(prev.t_out_ns));
+            }
+            let mut out = Outputs::new(&mut ports.outputs, c.stage, *header, t_in);
+            worker.process(&Input { port: i, header, payload: msg.payload() }, &mut out)?;
+            let sent = out.sent();
+            let t_done = monotonic_ns();
+            c.process.record_ns(t_done.saturating_sub(t_in));
+            if let Some(e2e) = &mut c.end_to_end {
+                e2e.record_ns(t_done.saturating_sub(header.t_capture_ns));
+            }
+            c.status.processed += 1;
+            c.status.sent += sent;
+        }
+        c.tick(host, &ports.outputs);
+        if !got && !ended.iter().all(|e| *e) {
+            for (i, done) in producer_done.iter_mut().enumerate() {
+                *done = !ended[i] && host.upstream_finished(i);
+            }
+            if !producer_done.iter().any(|d| *d) {
+                ports.bell.wait(IDLE_WAIT)?;
+            }
+        }
+    }
+    let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns());
+    worker.finish(&mut out)?;
+    c.status.sent += out.sent();
+    Ok(())
+}

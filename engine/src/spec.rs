@@ -1,0 +1,126 @@
+//! What a stage kind declares about itself: its parameters, its ports and the message type of
+//! each port, and how to build it. The engine validates a graph against these declarations
+//! before anything runs, so a mistyped port or parameter never reaches a process.
+
+use crate::params::{ParamValue, Params};
+use crate::stage::StageImpl;
+
+/// The type of a parameter's value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ParamType {
+    Str,
+    Int,
+    Float,
+    Bool,
+    /// A file path, resolved relative to the graph file's folder.
+    Path,
+    /// One of a fixed set of words.
+    OneOf(&'static [&'static str]),
+}
+
+impl ParamType {
+    pub fn describe(&self) -> String {
+        match self {
+            ParamType::Str => "a string".into(),
+            ParamType::Int => "an integer".into(),
+            ParamType::Float => "a number".into(),
+            ParamType::Bool => "true or false".into(),
+            ParamType::Path => "a file path (string)".into(),
+            ParamType::OneOf(words) => format!("one of {}", words.join(", ")),
+        }
+    }
+
+    /// Whether `value` is acceptable for this type (integers are accepted where numbers are).
+    pub fn accepts(&self, value: &ParamValue) -> bool {
+        match (self, value) {
+            (ParamType::Str | ParamType::Path, ParamValue::Str(_)) => true,
+            (ParamType::Int, ParamValue::Int(_)) => true,
+            (ParamType::Float, ParamValue::Float(_) | ParamValue::Int(_)) => true,
+            (ParamType::Bool, ParamValue::Bool(_)) => true,
+            (ParamType::OneOf(words), ParamValue::Str(s)) => words.contains(&s.as_str()),
+            _ => false,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct ParamSpec {
+    pub name: &'static str,
+    pub ty: ParamType,
+    /// `None`: the parameter is required. `Some(v)`: the default, written as a TOML value.
+    pub default: Option<&'static str>,
+    pub doc: &'static str,
+}
+
+/// The type of the messages on a port. Two ports connect only if their types are equal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MsgType {
+    pub name: &'static str,
+    /// `Some(n)`: every message is exactly `n` bytes (a fixed-size `#[repr(C)]` type).
+    /// `None`: variable size up to a capacity the stage states when it is built (frames).
+    pub fixed_size: Option<usize>,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct PortSpec {
+    pub name: &'static str,
+    pub msg: MsgType,
+}
+
+/// Everything a stage gets when it is built.
+pub struct BuildContext<'a> {
+    pub stage: &'a str,
+    pub params: &'a Params,
+    /// The run's output folder (`--out`), created before any stage is built.
+    pub out_dir: &'a std::path::Path,
+}
+
+pub type BuildFn = fn(&BuildContext) -> Result<StageImpl, String>;
+
+#[derive(Clone, Copy)]
+pub struct KindSpec {
+    pub name: &'static str,
+    pub doc: &'static str,
+    pub params: &'static [ParamSpec],
+    pub inputs: &'static [PortSpec],
+    pub outputs: &'static [PortSpec],
+    pub build: BuildFn,
+}
+
+impl KindSpec {
+    pub fn input(&self, name: &str) -> Option<(usize, &PortSpec)> {
+        self.inputs.iter().enumerate().find(|(_, p)| p.name == name)
+    }
+
+    pub fn output(&self, name: &str) -> Option<(usize, &PortSpec)> {
+        self.outputs.iter().enumerate().find(|(_, p)| p.name == name)
+    }
+
+    pub fn param(&self, name: &str) -> Option<&ParamSpec> {
+        self.params.iter().find(|p| p.name == name)
+    }
+}
+
+/// The stage kinds a program knows.
+#[derive(Clone, Default)]
+pub struct Registry {
+    kinds: Vec<KindSpec>,
+}
+
+impl Registry {
+    pub fn new(kinds: Vec<KindSpec>) -> Self {
+        Self { kinds }
+    }
+
+    pub fn get(&self, name: &str) -> Option<&KindSpec> {
+        self.kinds.iter().find(|k| k.name == name)
+    }
+
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.kinds.iter().map(|k| k.name)
+    }
+
+    pub fn kinds(&self) -> &[KindSpec] {
+        &self.kinds
+    }
+}

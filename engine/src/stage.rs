@@ -1,0 +1,176 @@
+//! The contract between the engine and a stage: a stage is a struct built once from its
+//! parameters, then called with one message at a time. The engine owns scheduling, waiting,
+//! timestamps and end of stream; the stage owns only its logic (as in copper-rs).
+
+use std::fmt;
+
+use crate::message::Header;
+use crate::transport::{OutPort, RawLoan};
+
+/// A stage as built from its parameters.
+pub enum StageImpl {
+    /// A stage with no inputs: it is polled for its next message.
+    Source(Box<dyn Source>),
+    /// A stage with inputs: it is called once per message.
+    Worker(Box<dyn Worker>),
+}
+
+/// What a source did when polled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Poll {
+    /// It sent something (or skipped something) and can be polled again at once.
+    Ready,
+    /// Nothing to do before this CLOCK_MONOTONIC time (pacing, or waiting for a device).
+    WaitUntil(u64),
+    /// It has nothing more: the engine sends end of stream downstream.
+    Ended,
+}
+
+pub trait Source: Send {
+    /// The largest payload, in bytes, the source will send on output `port`; asked once,
+    /// before the ports are opened, for ports whose message type has no fixed size.
+    fn capacity(&self, port: usize) -> usize;
+    fn poll(&mut self, out: &mut Outputs) -> Result<Poll, StageError>;
+    /// Counts of the stage's own, for its report (frames read, files skipped, ...).
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        Vec::new()
+    }
+}
+
+pub trait Worker: Send {
+    /// As [`Source::capacity`]; only for variable-size output ports.
+    fn capacity(&self, _port: usize) -> usize {
+        0
+    }
+    fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError>;
+    /// Every input has ended: flush what is held. End of stream is sent after this returns.
+    fn finish(&mut self, _out: &mut Outputs) -> Result<(), StageError> {
+        Ok(())
+    }
+    /// As [`Source::counters`].
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        Vec::new()
+    }
+}
+
+/// One received message, read in place (shared memory or a pooled buffer).
+pub struct Input<'a> {
+    pub port: usize,
+    pub header: &'a Header,
+    pub payload: &'a [u8],
+}
+
+impl Input<'_> {
+    /// The payload as a fixed-size message.
+    pub fn pod<T: bytemuck::Pod>(&self) -> Result<&T, StageError> {
+        crate::message::view(self.payload).ok_or_else(|| {
+            StageError(format!(
+                "input {}: payload of {} bytes is not a {} ({} bytes): producer and consumer are different versions",
+                self.port,
+                self.payload.len(),
+                std::any::type_name::<T>(),
+                std::mem::size_of::<T>()
+            ))
+        })
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageError(pub String);
+
+impl fmt::Display for StageError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for StageError {}
+
+impl From<String> for StageError {
+    fn from(s: String) -> Self {
+        StageError(s)
+    }
+}
+
+impl From<&str> for StageError {
+    fn from(s: &str) -> Self {
+        StageError(s.to_string())
+    }
+}
+
+/// Where a stage writes. Messages inherit the sequence number, capture time and hops of the
+/// message being processed; a source sets them with [`Outputs::set_origin`].
+pub struct Outputs<'a> {
+    pub(crate) ports: &'a mut [OutPort],
+    pub(crate) header: Header,
+    pub(crate) stage: u32,
+    pub(crate) t_in_ns: u64,
+    pub(crate) sent: u64,
+}
+
+impl<'a> Outputs<'a> {
+    pub(crate) fn new(ports: &'a mut [OutPort], stage: u32, origin: Header, t_in_ns: u64) -> Self {
+        Outputs { ports, header: origin, stage, t_in_ns, sent: 0 }
+    }
+
+    /// For sources: the frame (or packet) the next messages describe.
+    pub fn set_origin(&mut self, seq: u64, t_capture_ns: u64) {
+        self.header = Header::data(seq, t_capture_ns);
+        self.t_in_ns = t_capture_ns;
+    }
+
+    /// Loans `len` bytes on output `port`, to be written in place and sent.
+    pub fn loan(&mut self, port: usize, len: usize) -> Result<Loan<'_>, StageError> {
+        let header = self.header;
+        let out = self.ports.get_mut(port).ok_or_else(|| StageError(format!("no output port {port}")))?;
+        let raw = out.loan(len)?;
+        Ok(Loan { raw, header, port: out, stage: self.stage, t_in_ns: self.t_in_ns, sent: &mut self.sent })
+    }
+
+    /// Sends a fixed-size message (a small copy into the loaned memory; never a frame).
+    pub fn send_pod<T: bytemuck::Pod>(&mut self, port: usize, value: &T) -> Result<(), StageError> {
+        let bytes = bytemuck::bytes_of(value);
+        let mut loan = self.loan(port, bytes.len())?;
+        loan.payload_mut().copy_from_slice(bytes);
+        loan.send()
+    }
+
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+}
+
+/// A loaned message: `loan → write → send`. Dropping it unsent gives the memory back.
+pub struct Loan<'o> {
+    raw: RawLoan,
+    header: Header,
+    port: &'o mut OutPort,
+    stage: u32,
+    t_in_ns: u64,
+    sent: &'o mut u64,
+}
+
+impl Loan<'_> {
+    pub fn payload_mut(&mut self) -> &mut [u8] {
+        self.raw.payload_mut()
+    }
+
+    /// For sources: the frame became complete now (after a read or a render), which is when
+    /// its latency starts.
+    pub fn stamp_capture(&mut self, t_capture_ns: u64) {
+        self.header.t_capture_ns = t_capture_ns;
+        self.t_in_ns = t_capture_ns;
+    }
+
+    pub fn send(mut self) -> Result<(), StageError> {
+        self.header.push_hop(crate::message::Hop {
+            stage: self.stage,
+            _pad: 0,
+            t_in_ns: self.t_in_ns,
+            t_out_ns: crate::clock::monotonic_ns(),
+        });
+        self.port.send(self.raw, self.header)?;
+        *self.sent += 1;
+        Ok(())
+    }
+}

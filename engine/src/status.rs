@@ -1,0 +1,54 @@
+//! What stages tell the supervisor: a small live status while they run, and a report when
+//! they end.
+
+use crate::latency::Quantiles;
+
+/// Live counters, published twice a second by every stage.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct StageStatus {
+    pub stage: u32,
+    /// 1 once the stage has sent end of stream.
+    pub finished: u32,
+    /// Messages taken from inputs (sources: messages produced).
+    pub processed: u64,
+    /// Messages sent on outputs.
+    pub sent: u64,
+    /// Messages a `latest` input skipped because a newer one was waiting.
+    pub skipped: u64,
+    /// Messages a producer gave up delivering after the backpressure deadline.
+    pub undelivered: u64,
+}
+
+// SAFETY: repr(C), integers only, no padding (checked by bytemuck::Pod).
+unsafe impl iceoryx2::prelude::ZeroCopySend for StageStatus {}
+
+/// What one stage did over its whole life (since its last restart).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StageReport {
+    pub stage: String,
+    pub processed: u64,
+    pub sent: u64,
+    pub skipped: u64,
+    pub undelivered: u64,
+    /// Time inside the stage per message: from taking the input to sending the last output.
+    pub process: Quantiles,
+    /// Time from the producer's send to this stage taking the message (transport + queue).
+    pub transport: Quantiles,
+    /// For sinks: capture to the end of processing here.
+    pub end_to_end: Option<Quantiles>,
+    /// The stage's own counts (rows written, files skipped, ...).
+    pub counters: std::collections::BTreeMap<String, u64>,
+}
+
+impl StageReport {
+    pub fn write(&self, path: &std::path::Path) -> std::io::Result<()> {
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, serde_json::to_vec_pretty(self).map_err(std::io::Error::other)?)?;
+        std::fs::rename(tmp, path)
+    }
+
+    pub fn read(path: &std::path::Path) -> std::io::Result<StageReport> {
+        serde_json::from_slice(&std::fs::read(path)?).map_err(std::io::Error::other)
+    }
+}

@@ -1,0 +1,419 @@
+//! One OS process per stage: the supervisor starts them (consumers before producers, so no
+//! message is sent before its reader exists), watches them, restarts a crashed one by its
+//! policy, stops them all on Ctrl-C or SIGTERM, and cleans up iceoryx2's shared memory after
+//! every exit, so that nothing of a run is left in /dev/shm or /tmp/iceoryx2.
+
+use std::io::{BufRead, BufReader};
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::clock::monotonic_ns;
+use crate::graph::{Graph, RestartMode};
+use crate::runner::{self, Host, Ports};
+use crate::signals::stop_requested;
+use crate::spec::BuildContext;
+use crate::stage::{StageError, StageImpl};
+use crate::status::{StageReport, StageStatus};
+use crate::transport::ipc::{self, bell_name, channel_name, ChannelSpec};
+use crate::transport::{Bell, InPort, OutPort};
+
+/// What a stage process writes on its stdout once its ports are open.
+const READY: &str = "posewatch-stage-ready";
+const READY_TIMEOUT: Duration = Duration::from_secs(60);
+const STATUS_SERVICE: &str = "posewatch/status";
+
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub out_dir: PathBuf,
+    /// `--set` arguments as given, passed on to every stage process.
+    pub overrides: Vec<String>,
+    /// How long stages get to finish after a stop request before they are killed.
+    pub grace: Duration,
+}
+
+/// What the supervisor passes to a stage process on its command line.
+#[derive(Debug, Clone)]
+pub struct StageArgs {
+    pub graph: PathBuf,
+    pub stage: String,
+    pub prefix: String,
+    pub state_dir: PathBuf,
+    pub out_dir: PathBuf,
+    pub overrides: Vec<String>,
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct RunSummary {
+    pub reports: Vec<StageReport>,
+    pub restarts: Vec<(String, u32)>,
+    /// The run was stopped by a signal rather than by the end of its input.
+    pub interrupted: bool,
+    pub wall_s: f64,
+}
+
+/// Live progress, as the supervisor sees it: the latest status of every stage.
+pub type Progress<'a> = &'a mut dyn FnMut(f64, &[StageStatus]);
+
+struct Running {
+    child: Child,
+    restarts: u32,
+    finished: bool,
+}
+
+pub fn run_processes(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
+    crate::signals::install();
+    sweep_stale_runs();
+    let prefix = format!("pw{}_{:x}_", std::process::id(), monotonic_ns() & 0xffff_ffff);
+    let state_dir = std::env::temp_dir().join(format!("posewatch-{prefix}"));
+    std::fs::create_dir_all(&state_dir).map_err(|e| format!("cannot create {}: {e}", state_dir.display()))?;
+    let result = supervise(graph, opts, &prefix, &state_dir, progress);
+    let _ = std::fs::remove_dir_all(&state_dir);
+    sweep_prefix(&prefix);
+    result
+}
+
+fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, progress: Progress) -> Result<RunSummary, String> {
+    let started = Instant::now();
+    let config = ipc::config(prefix).map_err(|e| e.0)?;
+    let node = ipc::node(&config, "supervisor").map_err(|e| e.0)?;
+    let status = status_channel(&node, graph.stages.len()).map_err(|e| e.0)?;
+    let status_sub = status.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
+    let args = |stage: &str| StageArgs {
+        graph: graph.file.clone(),
+        stage: stage.to_string(),
+        prefix: prefix.to_string(),
+        state_dir: state_dir.to_path_buf(),
+        out_dir: opts.out_dir.clone(),
+        overrides: opts.overrides.clone(),
+    };
+    let mut running: Vec<Option<Running>> = (0..graph.stages.len()).map(|_| None).collect();
+    let mut latest: Vec<StageStatus> = (0..graph.stages.len()).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
+    let mut order = graph.topological_order();
+    order.reverse();
+    for &i in &order {
+        match spawn_stage(&args(&graph.stages[i].name)) {
+            Ok(child) => running[i] = Some(Running { child, restarts: 0, finished: false }),
+            Err(e) => {
+                stop_all(&mut running, opts.grace);
+                ipc::cleanup_dead_nodes(&node);
+                return Err(e);
+            }
+        }
+    }
+    let mut interrupted = false;
+    let mut stop_deadline: Option<Instant> = None;
+    let mut failure: Option<String> = None;
+    let mut last_progress = Instant::now();
+    loop {
+        while let Ok(Some(sample)) = status_sub.receive() {
+            let s = *sample.payload();
+            if let Some(slot) = latest.get_mut(s.stage as usize) {
+                *slot = s;
+            }
+        }
+        if last_progress.elapsed() >= Duration::from_millis(1000) {
+            last_progress = Instant::now();
+            progress(started.elapsed().as_secs_f64(), &latest);
+        }
+        if stop_requested() && stop_deadline.is_none() {
+            interrupted = true;
+            eprintln!("posewatch: stop requested; stopping stages (grace {:?})", opts.grace);
+            signal_all(&running, libc::SIGTERM);
+            stop_deadline = Some(Instant::now() + opts.grace);
+        }
+        if let Some(deadline) = stop_deadline {
+            if Instant::now() > deadline {
+                eprintln!("posewatch: grace period over; killing the stages still running");
+                signal_all(&running, libc::SIGKILL);
+            }
+        }
+        for i in 0..running.len() {
+            let Some(r) = running[i].as_mut() else { continue };
+            if r.finished {
+                continue;
+            }
+            let Ok(Some(status)) = r.child.try_wait() else { continue };
+            let name = &graph.stages[i].name;
+            if status.success() {
+                r.finished = true;
+                continue;
+            }
+            let cleaned = ipc::cleanup_dead_nodes(&node);
+            let how = describe_exit(status);
+            let policy = graph.stages[i].restart;
+            if stop_deadline.is_none() && policy.mode == RestartMode::OnFailure && r.restarts < policy.max_restarts {
+                r.restarts += 1;
+                eprintln!("posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}", r.restarts, policy.max_restarts);
+                match spawn_stage(&args(name)) {
+                    Ok(child) => r.child = child,
+                    Err(e) => {
+                        failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}"));
+                        r.finished = true;
+                    }
+                }
+            } else {
+                r.finished = true;
+                if stop_deadline.is_none() {
+                    let why = if policy.mode == RestartMode::Never { "its restart policy is never".to_string() } else { format!("it was restarted {} times already", r.restarts) };
+                    failure = Some(format!("stage `{name}` {how}; the graph stops, since {why}"));
+                    eprintln!("posewatch: {}", failure.as_deref().unwrap_or_default());
+                    signal_all(&running, libc::SIGTERM);
+                    stop_deadline = Some(Instant::now() + opts.grace);
+                }
+            }
+        }
+        if running.iter().flatten().all(|r| r.finished) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    ipc::cleanup_dead_nodes(&node);
+    let restarts = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.restarts > 0).map(|r| (s.name.clone(), r.restarts))).collect();
+    if let Some(f) = failure {
+        return Err(f);
+    }
+    let mut reports = Vec::new();
+    for s in &graph.stages {
+        match StageReport::read(&report_path(state_dir, &s.name)) {
+            Ok(r) => reports.push(r),
+            Err(_) if interrupted => {}
+            Err(e) => return Err(format!("stage `{}` ended without a report: {e}", s.name)),
+        }
+    }
+    Ok(RunSummary { reports, restarts, interrupted, wall_s: started.elapsed().as_secs_f64() })
+}
+
+fn describe_exit(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(code), _) => format!("exited with status {code}"),
+        (None, Some(sig)) => format!("was killed by signal {sig}"),
+        _ => "ended".to_string(),
+    }
+}
+
+fn signal_all(running: &[Option<Running>], signal: libc::c_int) {
+    for r in running.iter().flatten().filter(|r| !r.finished) {
+        // SAFETY: kill() on a child we spawned and have not reaped.
+        unsafe { libc::kill(r.child.id() as libc::pid_t, signal) };
+    }
+}
+
+fn stop_all(running: &mut [Option<Running>], grace: Duration) {
+    signal_all(running, libc::SIGTERM);
+    let deadline = Instant::now() + grace;
+    for r in running.iter_mut().flatten() {
+        while r.child.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = r.child.kill();
+        let _ = r.child.wait();
+    }
+}
+
+fn spawn_stage(args: &StageArgs) -> Result<Child, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("cannot find the posewatch binary: {e}"))?;
+    let mut cmd = Command::new(exe);
+    cmd.arg("stage").arg(&args.stage);
+    cmd.arg("--graph").arg(&args.graph).arg("--prefix").arg(&args.prefix);
+    cmd.arg("--state").arg(&args.state_dir).arg("--out").arg(&args.out_dir);
+    for o in &args.overrides {
+        cmd.arg("--set").arg(o);
+    }
+    cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            // The stage dies with the supervisor, whatever kills it.
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            // Its own process group: a Ctrl-C reaches the supervisor, which stops stages in order.
+            libc::setpgid(0, 0);
+            Ok(())
+        });
+    }
+    let mut child = cmd.spawn().map_err(|e| format!("cannot start stage `{}`: {e}", args.stage))?;
+    wait_ready(&mut child, &args.stage)?;
+    Ok(child)
+}
+
+fn wait_ready(child: &mut Child, stage: &str) -> Result<(), String> {
+    let stdout = child.stdout.take().expect("stdout is piped");
+    let (tx, rx) = std::sync::mpsc::channel();
+    // A thread, because a pipe read has no timeout; it ends when the child closes stdout.
+    std::thread::spawn(move || {
+        let mut lines = BufReader::new(stdout).lines();
+        let first = lines.next();
+        let _ = tx.send(first.and_then(|l| l.ok()));
+        for line in lines.map_while(Result::ok) {
+            println!("{line}");
+        }
+    });
+    match rx.recv_timeout(READY_TIMEOUT) {
+        Ok(Some(line)) if line == READY => Ok(()),
+        Ok(_) => {
+            let status = child.wait().map(describe_exit).unwrap_or_default();
+            Err(format!("stage `{stage}` failed to start ({status})"))
+        }
+        Err(_) => {
+            let _ = child.kill();
+            let _ = child.wait();
+            Err(format!("stage `{stage}` did not open its ports within {READY_TIMEOUT:?}"))
+        }
+    }
+}
+
+fn report_path(state_dir: &Path, stage: &str) -> PathBuf {
+    state_dir.join(format!("{stage}.report.json"))
+}
+
+fn done_path(state_dir: &Path, stage: &str) -> PathBuf {
+    state_dir.join(format!("{stage}.done"))
+}
+
+fn status_channel(node: &iceoryx2::node::Node<crate::transport::ipc::Svc>, stages: usize) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<crate::transport::ipc::Svc, StageStatus, ()>, StageError> {
+    node.service_builder(&iceoryx2::prelude::ServiceName::new(STATUS_SERVICE).map_err(|e| StageError(format!("{e:?}")))?)
+        .publish_subscribe::<StageStatus>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(4 * stages.max(1))
+        .max_publishers(3 * stages.max(1) + 1)
+        .max_subscribers(2)
+        .open_or_create()
+        .map_err(|e| StageError(format!("cannot open status channel: {e:?}")))
+}
+
+/// The body of `posewatch stage NAME ...`: one stage in this process, wired by iceoryx2.
+pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
+    crate::signals::install();
+    let index = graph.stage_index(&args.stage).ok_or_else(|| format!("no stage `{}` in {}", args.stage, graph.file.display()))?;
+    let decl = &graph.stages[index];
+    let config = ipc::config(&args.prefix).map_err(|e| e.0)?;
+    let node = ipc::node(&config, &args.stage).map_err(|e| e.0)?;
+    let fail = |e: StageError| format!("stage `{}`: {}", args.stage, e.0);
+
+    let mut inputs = Vec::new();
+    for input in &decl.inputs {
+        let spec = channel_spec(graph, input.from_stage, input.from_port);
+        inputs.push((InPort::Ipc(ipc::In::open(&node, &spec, input.queue.depth).map_err(fail)?), input.queue));
+    }
+    let bell = Bell::Ipc(ipc::Bell::open(&node, &bell_name(&decl.name)).map_err(fail)?);
+    let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &args.out_dir }).map_err(|e| format!("stage `{}`: {e}", args.stage))?;
+    let mut outputs = Vec::new();
+    for (p, port) in decl.kind.outputs.iter().enumerate() {
+        let spec = channel_spec(graph, index, p);
+        let bells: Vec<String> = graph.consumers(index, p).iter().map(|c| bell_name(&graph.stages[c.stage].name)).collect();
+        let capacity = port.msg.fixed_size.unwrap_or_else(|| capacity_of(&imp, p));
+        outputs.push(OutPort::Ipc(ipc::Out::open(&node, &spec, capacity, &bells).map_err(fail)?));
+    }
+    let status = status_channel(&node, graph.stages.len()).map_err(fail)?;
+    let publisher = status.publisher_builder().create().map_err(|e| format!("status publisher: {e:?}"))?;
+    println!("{READY}");
+    let mut host = ProcessHost { graph, index, state_dir: &args.state_dir, publisher };
+    let report = runner::run(index as u32, &decl.name, imp, Ports { inputs, outputs, bell }, &mut host).map_err(fail)?;
+    std::fs::write(done_path(&args.state_dir, &decl.name), b"").map_err(|e| format!("cannot write done marker: {e}"))?;
+    report.write(&report_path(&args.state_dir, &decl.name)).map_err(|e| format!("cannot write report: {e}"))?;
+    Ok(())
+}
+
+pub fn capacity_of(imp: &StageImpl, port: usize) -> usize {
+    match imp {
+        StageImpl::Source(s) => s.capacity(port),
+        StageImpl::Worker(w) => w.capacity(port),
+    }
+}
+
+pub fn channel_spec(graph: &Graph, stage: usize, port: usize) -> ChannelSpec {
+    let policies: Vec<_> = graph.consumers(stage, port).iter().map(|c| (c.queue.policy, c.queue.depth)).collect();
+    ChannelSpec::new(channel_name(&graph.stages[stage].name, graph.stages[stage].kind.outputs[port].name), &policies)
+}
+
+struct ProcessHost<'a> {
+    graph: &'a Graph,
+    index: usize,
+    state_dir: &'a Path,
+    publisher: iceoryx2::port::publisher::Publisher<crate::transport::ipc::Svc, StageStatus, ()>,
+}
+
+impl Host for ProcessHost<'_> {
+    fn status(&mut self, status: &StageStatus) {
+        let _ = self.publisher.send_copy(*status);
+    }
+
+    fn upstream_finished(&mut self, port: usize) -> bool {
+        let from = self.graph.stages[self.index].inputs[port].from_stage;
+        done_path(self.state_dir, &self.graph.stages[from].name).exists()
+    }
+}
+
+/// The directories where iceoryx2 keeps files of a run, each named with the run's prefix.
+fn resource_dirs() -> [PathBuf; 3] {
+    [PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2/nodes"), PathBuf::from("/tmp/iceoryx2/services")]
+}
+
+/// Files and folders of iceoryx2 whose name starts with `prefix`.
+pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    for dir in resource_dirs().iter().chain([PathBuf::from("/tmp/iceoryx2")].iter()) {
+        let Ok(entries) = std::fs::read_dir(dir) else { continue };
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(prefix) {
+                found.push(e.path());
+            }
+        }
+    }
+    found
+}
+
+/// Last resort after iceoryx2's own cleanup: whatever still carries this run's prefix goes.
+fn sweep_prefix(prefix: &str) {
+    for path in leftovers(prefix) {
+        let _ = std::fs::remove_dir_all(&path).or_else(|_| std::fs::remove_file(&path));
+    }
+}
+
+/// Removes what earlier runs left behind when their supervisor itself was killed: their
+/// prefix names the supervisor's pid, and a pid that is gone cannot be cleaning up any more.
+fn sweep_stale_runs() {
+    let mut prefixes = std::collections::BTreeSet::new();
+    for dir in resource_dirs() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().to_string();
+            if let Some(prefix) = run_prefix(&name) {
+                prefixes.insert(prefix);
+            }
+        }
+    }
+    for (prefix, pid) in prefixes {
+        // SAFETY: kill with signal 0 only checks whether the process exists.
+        let alive = unsafe { libc::kill(pid, 0) } == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH);
+        if !alive {
+            sweep_prefix(&prefix);
+        }
+    }
+}
+
+/// `pw1234_abcd_...` → (`pw1234_abcd_`, 1234).
+fn run_prefix(name: &str) -> Option<(String, libc::pid_t)> {
+    let rest = name.strip_prefix("pw")?;
+    let (pid, rest) = rest.split_once('_')?;
+    let (tag, _) = rest.split_once('_')?;
+    if tag.is_empty() || !tag.chars().all(|c| c.is_ascii_hexdigit()) {
+        return None;
+    }
+    let pid = pid.parse().ok()?;
+    Some((format!("pw{pid}_{tag}_"), pid))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_prefix_names_the_supervisor() {
+        assert_eq!(run_prefix("pw42_1f_abc.service"), Some(("pw42_1f_".to_string(), 42)));
+        assert_eq!(run_prefix("iox2_abc"), None);
+        assert_eq!(run_prefix("pwx_1f_"), None);
+    }
+}

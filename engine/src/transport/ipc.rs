@@ -1,0 +1,222 @@
+//! iceoryx2 shared memory between stage processes.
+//!
+//! Every output port is one publish-subscribe service of `[u8]` payloads with a [`Header`]
+//! user header; a frame is loaned from shared memory, written once and read in place by every
+//! consumer. Every stage has one event service, its doorbell, that its producers notify after
+//! each send, so an idle stage sleeps in the kernel instead of polling.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+// The thread-safe flavour, so that ports are `Send` and one runner serves processes and threads.
+pub use iceoryx2::service::ipc_threadsafe::Service as Svc;
+
+use crate::graph::QueuePolicy;
+use crate::message::{Header, PAYLOAD_ALIGN};
+use crate::stage::StageError;
+
+pub type Loan = iceoryx2::sample_mut::SampleMut<Svc, [u8], Header>;
+pub type Msg = iceoryx2::sample::Sample<Svc, [u8], Header>;
+
+/// How long a `keep all` producer waits for a full consumer before it gives up on that one
+/// message for that consumer (and counts it): a stage never blocks without a deadline.
+pub const BACKPRESSURE_DEADLINE: Duration = Duration::from_secs(2);
+
+/// The iceoryx2 configuration of one run: a prefix of its own, so that two runs never share a
+/// service, and so that whatever a run leaves behind can be found by name.
+pub fn config(prefix: &str) -> Result<Config, StageError> {
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| StageError(format!("iceoryx2 prefix `{prefix}` is not a valid file name: {e:?}")))?;
+    Ok(config)
+}
+
+pub fn node(config: &Config, name: &str) -> Result<Node<Svc>, StageError> {
+    let node_name = NodeName::new(name).map_err(|e| StageError(format!("node name `{name}`: {e:?}")))?;
+    NodeBuilder::new()
+        .config(config)
+        .name(&node_name)
+        // posewatch handles SIGINT/SIGTERM itself (crate::signals), as a graceful stop.
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| StageError(format!("cannot create iceoryx2 node `{name}`: {e:?}")))
+}
+
+/// The settings of one channel (an output port and all its consumers). Producer and consumers
+/// derive them from the same graph, so `open_or_create` always agrees.
+#[derive(Debug, Clone)]
+pub struct ChannelSpec {
+    pub service: String,
+    pub depth: usize,
+    /// Every consumer keeps only the latest message: old ones are overwritten, never waited for.
+    pub overwrite: bool,
+    pub max_subscribers: usize,
+}
+
+impl ChannelSpec {
+    pub fn new(service: String, policies: &[(QueuePolicy, usize)]) -> Self {
+        ChannelSpec {
+            service,
+            depth: policies.iter().map(|p| p.1).max().unwrap_or(1),
+            overwrite: policies.iter().all(|p| p.0 == QueuePolicy::Latest),
+            // Room for a restarted consumer while the dead one's port is being cleaned up.
+            max_subscribers: policies.len() * 2 + 1,
+        }
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, StageError> {
+    ServiceName::new(name).map_err(|e| StageError(format!("service name `{name}`: {e:?}")))
+}
+
+fn open_channel(node: &Node<Svc>, spec: &ChannelSpec) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], Header>, StageError> {
+    node.service_builder(&service_name(&spec.service)?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<Header>()
+        .payload_alignment(Alignment::new(PAYLOAD_ALIGN).expect("8 is a power of two"))
+        .enable_safe_overflow(spec.overwrite)
+        .subscriber_max_buffer_size(spec.depth)
+        .subscriber_max_borrowed_samples(2)
+        .history_size(0)
+        .max_subscribers(spec.max_subscribers)
+        .max_publishers(2)
+        .open_or_create()
+        .map_err(|e| StageError(format!("cannot open channel `{}`: {e:?}", spec.service)))
+}
+
+fn open_event(node: &Node<Svc>, name: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, StageError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(64)
+        .max_listeners(4)
+        .open_or_create()
+        .map_err(|e| StageError(format!("cannot open doorbell `{name}`: {e:?}")))
+}
+
+pub struct Out {
+    publisher: iceoryx2::port::publisher::Publisher<Svc, [u8], Header>,
+    bells: Vec<iceoryx2::port::notifier::Notifier<Svc>>,
+    undelivered: Arc<AtomicU64>,
+    service: String,
+}
+
+impl Out {
+    /// `capacity`: the largest payload this port will carry; the shared memory is sized for it
+    /// once, here, and never grows.
+    pub fn open(node: &Node<Svc>, spec: &ChannelSpec, capacity: usize, consumer_bells: &[String]) -> Result<Out, StageError> {
+        let service = open_channel(node, spec)?;
+        let undelivered = Arc::new(AtomicU64::new(0));
+        let counter = undelivered.clone();
+        let publisher = service
+            .publisher_builder()
+            .initial_max_slice_len(capacity.max(1))
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(2)
+            .backpressure_strategy(if spec.overwrite { BackpressureStrategy::DiscardData } else { BackpressureStrategy::RetryUntilDelivered })
+            .set_backpressure_handler(move |info: &BackpressureInfo| {
+                if info.elapsed_time > BACKPRESSURE_DEADLINE {
+                    counter.fetch_add(1, Ordering::Relaxed);
+                    BackpressureAction::DiscardData
+                } else {
+                    // A full consumer is busy for milliseconds; sleeping keeps this wait off the CPU.
+                    std::thread::sleep(Duration::from_micros(200));
+                    BackpressureAction::Retry
+                }
+            })
+            .create()
+            .map_err(|e| StageError(format!("cannot create publisher on `{}`: {e:?}", spec.service)))?;
+        let mut bells = Vec::new();
+        for name in consumer_bells {
+            let notifier = open_event(node, name)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
+            bells.push(notifier);
+        }
+        Ok(Out { publisher, bells, undelivered, service: spec.service.clone() })
+    }
+
+    pub fn loan(&mut self, len: usize) -> Result<Loan, StageError> {
+        let sample = self
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| StageError(format!("cannot loan {len} bytes on `{}`: {e:?}", self.service)))?;
+        // SAFETY: the payload is mapped shared memory, so every byte holds some value, and u8
+        // accepts any value. The stage writes what it sends; skipping iceoryx2's zero-fill is
+        // what keeps a frame from being written twice.
+        Ok(unsafe { sample.assume_init() })
+    }
+
+    pub fn send(&mut self, mut loan: Loan, header: Header) -> Result<(), StageError> {
+        *loan.user_header_mut() = header;
+        loan.send().map_err(|e| StageError(format!("cannot send on `{}`: {e:?}", self.service)))?;
+        for bell in &self.bells {
+            // A consumer that is gone (restarting) is no reason to stop the producer.
+            let _ = bell.notify();
+        }
+        Ok(())
+    }
+
+    pub fn undelivered(&self) -> u64 {
+        self.undelivered.load(Ordering::Relaxed)
+    }
+}
+
+pub struct In {
+    subscriber: iceoryx2::port::subscriber::Subscriber<Svc, [u8], Header>,
+    service: String,
+}
+
+impl In {
+    pub fn open(node: &Node<Svc>, spec: &ChannelSpec, depth: usize) -> Result<In, StageError> {
+        let subscriber = open_channel(node, spec)?
+            .subscriber_builder()
+            .buffer_size(depth)
+            .create()
+            .map_err(|e| StageError(format!("cannot create subscriber on `{}`: {e:?}", spec.service)))?;
+        Ok(In { subscriber, service: spec.service.clone() })
+    }
+
+    pub fn recv(&mut self) -> Result<Option<Msg>, StageError> {
+        self.subscriber.receive().map_err(|e| StageError(format!("cannot receive on `{}`: {e:?}", self.service)))
+    }
+}
+
+pub struct Bell {
+    listener: iceoryx2::port::listener::Listener<Svc>,
+}
+
+impl Bell {
+    pub fn open(node: &Node<Svc>, name: &str) -> Result<Bell, StageError> {
+        let listener = open_event(node, name)?
+            .listener_builder()
+            .create()
+            .map_err(|e| StageError(format!("cannot create listener on `{name}`: {e:?}")))?;
+        Ok(Bell { listener })
+    }
+
+    pub fn wait(&self, timeout: Duration) -> Result<(), StageError> {
+        self.listener
+            .timed_wait(|_| {}, timeout)
+            .map(|_| ())
+            .map_err(|e| StageError(format!("waiting on doorbell failed: {e:?}")))
+    }
+}
+
+/// A doorbell name for a stage, and a channel name for an output port.
+pub fn bell_name(stage: &str) -> String {
+    format!("posewatch/{stage}/bell")
+}
+
+pub fn channel_name(stage: &str, port: &str) -> String {
+    format!("posewatch/{stage}/{port}")
+}
+
+/// Removes what dead processes of this run left in shared memory (ports, nodes, services).
+pub fn cleanup_dead_nodes(node: &Node<Svc>) -> u64 {
+    node.try_cleanup_dead_nodes().cleanups
+}

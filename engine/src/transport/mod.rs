@@ -1,0 +1,136 @@
+//! The two ways messages travel between stages. A stage never sees which one carries them:
+//! the runner holds these enums, and each variant has the same four operations
+//! (loan, send, receive, wait).
+
+pub mod inproc;
+pub mod ipc;
+
+use std::time::Duration;
+
+use crate::graph::QueuePolicy;
+use crate::message::Header;
+use crate::stage::StageError;
+
+pub enum OutPort {
+    Ipc(ipc::Out),
+    Inproc(inproc::Out),
+}
+
+pub enum RawLoan {
+    Ipc(ipc::Loan),
+    Inproc(inproc::Loan),
+}
+
+pub enum InPort {
+    Ipc(ipc::In),
+    Inproc(inproc::In),
+}
+
+pub enum Msg {
+    Ipc(ipc::Msg),
+    Inproc(inproc::Msg),
+}
+
+/// What a stage sleeps on between messages: rung by every producer after every send.
+pub enum Bell {
+    Ipc(ipc::Bell),
+    Inproc(inproc::Bell),
+}
+
+impl OutPort {
+    pub fn loan(&mut self, len: usize) -> Result<RawLoan, StageError> {
+        match self {
+            OutPort::Ipc(o) => o.loan(len).map(RawLoan::Ipc),
+            OutPort::Inproc(o) => o.loan(len).map(RawLoan::Inproc),
+        }
+    }
+
+    pub fn send(&mut self, loan: RawLoan, header: Header) -> Result<(), StageError> {
+        match (self, loan) {
+            (OutPort::Ipc(o), RawLoan::Ipc(l)) => o.send(l, header),
+            (OutPort::Inproc(o), RawLoan::Inproc(l)) => o.send(l, header),
+            _ => Err("a loan was sent on a port of the other transport".into()),
+        }
+    }
+
+    /// Sends end of stream: an empty payload with [`crate::message::KIND_END`].
+    pub fn send_end(&mut self) -> Result<(), StageError> {
+        let loan = self.loan(0)?;
+        self.send(loan, Header::end_of_stream())
+    }
+
+    /// Messages that could not be delivered within the backpressure deadline.
+    pub fn undelivered(&self) -> u64 {
+        match self {
+            OutPort::Ipc(o) => o.undelivered(),
+            OutPort::Inproc(o) => o.undelivered(),
+        }
+    }
+}
+
+impl RawLoan {
+    pub fn payload_mut(&mut self) -> &mut [u8] {
+        match self {
+            RawLoan::Ipc(l) => l.payload_mut(),
+            RawLoan::Inproc(l) => l.payload_mut(),
+        }
+    }
+}
+
+impl InPort {
+    /// The next message, or `None` if none is waiting.
+    pub fn recv(&mut self) -> Result<Option<Msg>, StageError> {
+        match self {
+            InPort::Ipc(i) => Ok(i.recv()?.map(Msg::Ipc)),
+            InPort::Inproc(i) => Ok(i.recv().map(Msg::Inproc)),
+        }
+    }
+
+    /// For a `latest` input: the newest waiting message, dropping older data but never an end
+    /// of stream. Returns the message and how many were skipped.
+    pub fn recv_policy(&mut self, policy: QueuePolicy) -> Result<(Option<Msg>, u64), StageError> {
+        let mut newest = self.recv()?;
+        let mut skipped = 0;
+        if policy == QueuePolicy::Latest {
+            while newest.as_ref().is_some_and(|m| !m.header().is_end()) {
+                match self.recv()? {
+                    Some(m) => {
+                        newest = Some(m);
+                        skipped += 1;
+                    }
+                    None => break,
+                }
+            }
+        }
+        Ok((newest, skipped))
+    }
+}
+
+impl Msg {
+    pub fn header(&self) -> &Header {
+        match self {
+            Msg::Ipc(m) => m.user_header(),
+            Msg::Inproc(m) => &m.header,
+        }
+    }
+
+    pub fn payload(&self) -> &[u8] {
+        match self {
+            Msg::Ipc(m) => m.payload(),
+            Msg::Inproc(m) => m.payload(),
+        }
+    }
+}
+
+impl Bell {
+    /// Sleeps until a producer rings or `timeout` passes; spurious wake-ups are harmless.
+    pub fn wait(&self, timeout: Duration) -> Result<(), StageError> {
+        match self {
+            Bell::Ipc(b) => b.wait(timeout),
+            Bell::Inproc(b) => {
+                b.wait(timeout);
+                Ok(())
+            }
+        }
+    }
+}

@@ -1,0 +1,443 @@
+//! Turns a graph file into a [`Graph`], or into every mistake it holds, each as
+//! `FILE:LINE:COL: message`. Nothing is spawned before this has passed.
+//!
+//! The file:
+//! ```toml
+//! [graph]
+//! name = "demo"
+//! transport = "ipc"                 # or "inproc"
+//!
+//! [stages.detect]
+//! kind = "detect"
+//! inputs.frames = "capture.frames"  # or { from = "capture.frames", queue = "latest"|"all", depth = 4 }
+//! restart = "on-failure"            # or "never" (the default)
+//! max_restarts = 3
+//! board = "4x5"                     # everything else is a parameter of the kind
+//! ```
+
+use std::borrow::Cow;
+use std::collections::HashSet;
+use std::path::Path;
+
+use toml::de::{DeTable, DeValue};
+use toml::Spanned;
+
+use crate::diag::{did_you_mean, Diagnostic, SourceMap};
+use crate::graph::{Graph, Input, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, Transport};
+use crate::params::{ParamValue, Params};
+use crate::spec::{KindSpec, ParamType, Registry};
+
+/// Keys of a stage table that belong to the engine, not to the stage kind.
+const ENGINE_KEYS: &[&str] = &["kind", "inputs", "restart", "max_restarts"];
+const DEFAULT_DEPTH: usize = 4;
+const DEFAULT_MAX_RESTARTS: u32 = 3;
+
+type Key<'i> = Spanned<Cow<'i, str>>;
+type Val<'i> = Spanned<DeValue<'i>>;
+
+struct Checker<'a> {
+    map: SourceMap<'a>,
+    base_dir: &'a Path,
+    errors: Vec<Diagnostic>,
+}
+
+/// A stage as read, before its inputs are resolved against the other stages.
+struct RawStage<'i> {
+    name: Key<'i>,
+    kind: KindSpec,
+    params: Params,
+    inputs: Vec<RawInput<'i>>,
+    restart: Restart,
+}
+
+struct RawInput<'i> {
+    port: usize,
+    /// The span of the `stage.port` text, for errors about it.
+    from: Spanned<String>,
+    queue: Queue,
+    _key: Key<'i>,
+}
+
+pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Override]) -> Result<Graph, Vec<Diagnostic>> {
+    let file = path.display().to_string();
+    let base_dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let mut c = Checker { map: SourceMap::new(&file, text), base_dir, errors: Vec::new() };
+    let root = match DeTable::parse(text) {
+        Ok(root) => root.into_inner(),
+        Err(e) => {
+            let offset = e.span().map_or(0, |s| s.start);
+            return Err(vec![c.map.at(offset, format!("TOML syntax: {}", e.message().trim()))]);
+        }
+    };
+    let (name, transport) = c.graph_section(&root);
+    let raw = c.stages(&root, registry, overrides);
+    let stages = c.resolve_inputs(&raw);
+    if let Some(stages) = &stages {
+        c.check_cycles(&raw, stages);
+    }
+    match (c.errors.is_empty(), stages) {
+        (true, Some(stages)) => Ok(Graph { file: path.to_path_buf(), name, transport, stages }),
+        _ => Err(c.errors),
+    }
+}
+
+impl<'a> Checker<'a> {
+    fn err(&mut self, offset: usize, message: impl Into<String>) {
+        let d = self.map.at(offset, message);
+        self.errors.push(d);
+    }
+
+    fn graph_section(&mut self, root: &DeTable) -> (String, Transport) {
+        let mut name = self.base_dir.join("graph").display().to_string();
+        let mut transport = Transport::Ipc;
+        for (key, value) in root {
+            match key.get_ref().as_ref() {
+                "graph" => {}
+                "stages" => continue,
+                other => {
+                    let hint = did_you_mean(other, ["graph", "stages"]).map(|s| format!("; did you mean `{s}`?")).unwrap_or_default();
+                    self.err(key.span().start, format!("unknown top-level key `{other}`: expected [graph] or [stages.NAME]{hint}"));
+                    continue;
+                }
+            }
+            let Some(table) = self.table(value, "[graph]") else { continue };
+            for (k, v) in table {
+                match k.get_ref().as_ref() {
+                    "name" => {
+                        if let Some(s) = self.string(v, "graph.name") {
+                            name = s;
+                        }
+                    }
+                    "transport" => match self.string(v, "graph.transport").as_deref() {
+                        Some("ipc") => transport = Transport::Ipc,
+                        Some("inproc") => transport = Transport::Inproc,
+                        Some(other) => self.err(v.span().start, format!("graph.transport is `{other}`: expected \"ipc\" or \"inproc\"")),
+                        None => {}
+                    },
+                    other => self.err(k.span().start, format!("unknown key `{other}` in [graph]: expected name or transport")),
+                }
+            }
+        }
+        (name, transport)
+    }
+
+    fn stages<'i>(&mut self, root: &DeTable<'i>, registry: &Registry, overrides: &[Override]) -> Vec<RawStage<'i>> {
+        let Some((_, stages)) = root.iter().find(|(k, _)| k.get_ref() == "stages") else {
+            self.err(0, "the graph has no stages: expected at least one [stages.NAME] table");
+            return Vec::new();
+        };
+        let Some(stages) = self.table(stages, "[stages]") else { return Vec::new() };
+        for o in overrides {
+            if !stages.iter().any(|(k, _)| k.get_ref() == o.stage.as_str()) {
+                let names: Vec<&str> = stages.iter().map(|(k, _)| k.get_ref().as_ref()).collect();
+                self.errors.push(override_diag(o, format!("no stage named `{}` (stages: {})", o.stage, names.join(", "))));
+            }
+        }
+        let mut out = Vec::new();
+        for (name, value) in stages {
+            if !valid_stage_name(name.get_ref()) {
+                self.err(name.span().start, format!("stage name `{}`: use letters, digits, `-` and `_` only", name.get_ref()));
+                continue;
+            }
+            let Some(table) = self.table(value, &format!("stage `{}`", name.get_ref())) else { continue };
+            if let Some(stage) = self.stage(name, table, registry, overrides) {
+                out.push(stage);
+            }
+        }
+        out
+    }
+
+    fn stage<'i>(&mut self, name: &Key<'i>, table: &DeTable<'i>, registry: &Registry, overrides: &[Override]) -> Option<RawStage<'i>> {
+        let stage = name.get_ref().as_ref();
+        let Some((_, kind_value)) = table.iter().find(|(k, _)| k.get_ref() == "kind") else {
+            self.err(name.span().start, format!("stage `{stage}` has no `kind`: expected one of {}", registry.names().collect::<Vec<_>>().join(", ")));
+            return None;
+        };
+        let kind_name = self.string(kind_value, &format!("{stage}.kind"))?;
+        let Some(kind) = registry.get(&kind_name).copied() else {
+            let hint = did_you_mean(&kind_name, registry.names()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
+            self.err(kind_value.span().start, format!("unknown stage kind `{kind_name}`: {hint}known kinds are {}", registry.names().collect::<Vec<_>>().join(", ")));
+            return None;
+        };
+        let mut params = Params::default();
+        let mut inputs = Vec::new();
+        let mut restart = Restart { mode: RestartMode::Never, max_restarts: DEFAULT_MAX_RESTARTS };
+        for (key, value) in table {
+            match key.get_ref().as_ref() {
+                "kind" => {}
+                "inputs" => inputs = self.inputs(stage, &kind, value),
+                "restart" => match self.string(value, &format!("{stage}.restart")).as_deref() {
+                    Some("never") => restart.mode = RestartMode::Never,
+                    Some("on-failure") => restart.mode = RestartMode::OnFailure,
+                    Some(other) => self.err(value.span().start, format!("{stage}.restart is `{other}`: expected \"never\" or \"on-failure\"")),
+                    None => {}
+                },
+                "max_restarts" => match value.get_ref() {
+                    DeValue::Integer(i) => match i.as_str().replace('_', "").parse::<u32>() {
+                        Ok(n) => restart.max_restarts = n,
+                        Err(_) => self.err(value.span().start, format!("{stage}.max_restarts: expected a whole number from 0 to {}", u32::MAX)),
+                    },
+                    other => self.err(value.span().start, format!("{stage}.max_restarts is {}: expected an integer", other.type_str())),
+                },
+                _ => self.param(stage, &kind, key, value, &mut params),
+            }
+        }
+        self.apply_overrides(stage, &kind, overrides, &mut params);
+        self.fill_defaults(name, &kind, &mut params);
+        Some(RawStage { name: name.clone(), kind, params, inputs, restart })
+    }
+
+    fn param(&mut self, stage: &str, kind: &KindSpec, key: &Key, value: &Val, params: &mut Params) {
+        let pname = key.get_ref().as_ref();
+        let Some(spec) = kind.param(pname) else {
+            let names = kind.params.iter().map(|p| p.name).chain(ENGINE_KEYS.iter().copied());
+            let hint = did_you_mean(pname, names).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
+            let known: Vec<&str> = kind.params.iter().map(|p| p.name).collect();
+            self.err(key.span().start, format!("unknown parameter `{pname}` for stage `{stage}` (kind {}): {hint}its parameters are {}", kind.name, known.join(", ")));
+            return;
+        };
+        let Some(v) = scalar(value.get_ref()) else {
+            self.err(value.span().start, format!("{stage}.{pname} is {}: expected {}", value.get_ref().type_str(), spec.ty.describe()));
+            return;
+        };
+        if !spec.ty.accepts(&v) {
+            self.err(value.span().start, format!("{stage}.{pname} is {}: expected {}", show(&v), spec.ty.describe()));
+            return;
+        }
+        params.insert(pname, self.resolve(spec.ty, v));
+    }
+
+    fn apply_overrides(&mut self, stage: &str, kind: &KindSpec, overrides: &[Override], params: &mut Params) {
+        for o in overrides.iter().filter(|o| o.stage == stage) {
+            match kind.param(&o.param) {
+                None => {
+                    let known: Vec<&str> = kind.params.iter().map(|p| p.name).collect();
+                    self.errors.push(override_diag(o, format!("stage `{stage}` (kind {}) has no parameter `{}`: its parameters are {}", kind.name, o.param, known.join(", "))));
+                }
+                Some(spec) if !spec.ty.accepts(&o.value) => {
+                    self.errors.push(override_diag(o, format!("{} is {}: expected {}", o.param, show(&o.value), spec.ty.describe())));
+                }
+                // A path given on the command line is relative to where the user stands, not to the graph.
+                Some(_) => params.insert(&o.param, o.value.clone()),
+            }
+        }
+    }
+
+    fn fill_defaults(&mut self, name: &Key, kind: &KindSpec, params: &mut Params) {
+        for spec in kind.params {
+            if params.get(spec.name).is_some() {
+                continue;
+            }
+            match spec.default {
+                Some(text) => {
+                    let v = ParamValue::parse_toml(text).unwrap_or_else(|| panic!("kind {}: default of {} is not TOML: {text}", kind.name, spec.name));
+                    params.insert(spec.name, self.resolve(spec.ty, v));
+                }
+                None => self.err(name.span().start, format!("stage `{}` (kind {}) is missing parameter `{}`: {} ({})", name.get_ref(), kind.name, spec.name, spec.doc, spec.ty.describe())),
+            }
+        }
+    }
+
+    fn resolve(&self, ty: ParamType, v: ParamValue) -> ParamValue {
+        match (ty, v) {
+            // An empty path means "not given" and stays empty.
+            (ParamType::Path, ParamValue::Str(s)) if s.is_empty() => ParamValue::Str(s),
+            (ParamType::Path, ParamValue::Str(s)) => ParamValue::Str(self.base_dir.join(s).display().to_string()),
+            (ParamType::Float, ParamValue::Int(i)) => ParamValue::Float(i as f64),
+            (_, v) => v,
+        }
+    }
+
+    fn inputs<'i>(&mut self, stage: &str, kind: &KindSpec, value: &Val<'i>) -> Vec<RawInput<'i>> {
+        let Some(table) = self.table(value, &format!("{stage}.inputs")) else { return Vec::new() };
+        let mut out = Vec::new();
+        for (key, v) in table {
+            let pname = key.get_ref().as_ref();
+            let Some((port, _)) = kind.input(pname) else {
+                let known: Vec<&str> = kind.inputs.iter().map(|p| p.name).collect();
+                let what = if known.is_empty() { "it is a source and has no inputs".to_string() } else { format!("its inputs are {}", known.join(", ")) };
+                self.err(key.span().start, format!("stage `{stage}` (kind {}) has no input `{pname}`: {what}", kind.name));
+                continue;
+            };
+            let mut queue = Queue { policy: QueuePolicy::All, depth: DEFAULT_DEPTH };
+            let from = match v.get_ref() {
+                DeValue::String(s) => Spanned::new(v.span(), s.to_string()),
+                DeValue::Table(t) => {
+                    let mut from = None;
+                    for (k, fv) in t {
+                        match k.get_ref().as_ref() {
+                            "from" => from = self.string(fv, &format!("{stage}.inputs.{pname}.from")).map(|s| Spanned::new(fv.span(), s)),
+                            "queue" => match self.string(fv, &format!("{stage}.inputs.{pname}.queue")).as_deref() {
+                                Some("latest") => queue.policy = QueuePolicy::Latest,
+                                Some("all") => queue.policy = QueuePolicy::All,
+                                Some(other) => self.err(fv.span().start, format!("queue policy `{other}`: expected \"latest\" or \"all\"")),
+                                None => {}
+                            },
+                            "depth" => match fv.get_ref() {
+                                DeValue::Integer(i) => match i.as_str().parse::<usize>() {
+                                    Ok(d) if (1..=1024).contains(&d) => queue.depth = d,
+                                    _ => self.err(fv.span().start, "queue depth: expected a whole number from 1 to 1024"),
+                                },
+                                other => self.err(fv.span().start, format!("queue depth is {}: expected an integer", other.type_str())),
+                            },
+                            other => self.err(k.span().start, format!("unknown key `{other}` in input `{pname}`: expected from, queue or depth")),
+                        }
+                    }
+                    match from {
+                        Some(f) => f,
+                        None => {
+                            self.err(v.span().start, format!("input `{stage}.{pname}` has no `from = \"stage.port\"`"));
+                            continue;
+                        }
+                    }
+                }
+                other => {
+                    self.err(v.span().start, format!("input `{stage}.{pname}` is {}: expected \"stage.port\" or a table with `from`", other.type_str()));
+                    continue;
+                }
+            };
+            out.push(RawInput { port, from, queue, _key: key.clone() });
+        }
+        out
+    }
+
+    /// Resolves every `stage.port` against the stages read, checks message types, and that every
+    /// input port of every kind is connected exactly once.
+    fn resolve_inputs(&mut self, raw: &[RawStage]) -> Option<Vec<StageDecl>> {
+        let names: Vec<&str> = raw.iter().map(|s| s.name.get_ref().as_ref()).collect();
+        let mut stages = Vec::new();
+        for s in raw {
+            let stage = s.name.get_ref().as_ref();
+            let mut inputs = Vec::new();
+            let mut seen = HashSet::new();
+            for inp in &s.inputs {
+                let at = inp.from.span().start;
+                let text = inp.from.get_ref();
+                let Some((from_stage, from_port)) = text.split_once('.') else {
+                    self.err(at, format!("input `{text}`: expected \"stage.port\""));
+                    continue;
+                };
+                let Some(src) = names.iter().position(|n| *n == from_stage) else {
+                    let hint = did_you_mean(from_stage, names.iter().copied()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
+                    self.err(at, format!("input `{text}`: no stage named `{from_stage}`; {hint}stages are {}", names.join(", ")));
+                    continue;
+                };
+                let src_kind = &raw[src].kind;
+                let Some((port_idx, out_port)) = src_kind.output(from_port) else {
+                    let known: Vec<&str> = src_kind.outputs.iter().map(|p| p.name).collect();
+                    let what = if known.is_empty() { "it has no outputs".to_string() } else { format!("its outputs are {}", known.join(", ")) };
+                    self.err(at, format!("input `{text}`: stage `{from_stage}` (kind {}) has no output `{from_port}`; {what}", src_kind.name));
+                    continue;
+                };
+                let in_port = &s.kind.inputs[inp.port];
+                if out_port.msg != in_port.msg {
+                    self.err(at, format!(
+                        "input `{stage}.{}` takes {} messages, but `{text}` sends {}",
+                        in_port.name, in_port.msg.name, out_port.msg.name
+                    ));
+                    continue;
+                }
+                if !seen.insert(inp.port) {
+                    self.err(at, format!("input `{stage}.{}` is connected twice", in_port.name));
+                    continue;
+                }
+                inputs.push(Input { port: inp.port, from_stage: src, from_port: port_idx, queue: inp.queue });
+            }
+            for (i, p) in s.kind.inputs.iter().enumerate() {
+                if !s.inputs.iter().any(|inp| inp.port == i) {
+                    self.err(s.name.span().start, format!("stage `{stage}` (kind {}) has input `{}` ({} messages) connected to nothing: add inputs.{} = \"stage.port\"", s.kind.name, p.name, p.msg.name, p.name));
+                }
+            }
+            inputs.sort_by_key(|i| i.port);
+            stages.push(StageDecl { name: stage.to_string(), kind: s.kind, params: s.params.clone(), inputs, restart: s.restart });
+        }
+        self.errors.is_empty().then_some(stages)
+    }
+
+    fn check_cycles(&mut self, raw: &[RawStage], stages: &[StageDecl]) {
+        // Depth-first search; a back edge closes a cycle, reported at the input that closes it.
+        #[derive(Clone, Copy, PartialEq)]
+        enum Mark { New, Open, Done }
+        fn visit(i: usize, stages: &[StageDecl], marks: &mut [Mark], path: &mut Vec<usize>) -> Option<(usize, usize, Vec<usize>)> {
+            marks[i] = Mark::Open;
+            path.push(i);
+            for (k, inp) in stages[i].inputs.iter().enumerate() {
+                match marks[inp.from_stage] {
+                    Mark::Open => {
+                        let start = path.iter().position(|&p| p == inp.from_stage).unwrap_or(0);
+                        return Some((i, k, path[start..].to_vec()));
+                    }
+                    Mark::New => {
+                        if let Some(c) = visit(inp.from_stage, stages, marks, path) {
+                            return Some(c);
+                        }
+                    }
+                    Mark::Done => {}
+                }
+            }
+            path.pop();
+            marks[i] = Mark::Done;
+            None
+        }
+        let mut marks = vec![Mark::New; stages.len()];
+        for i in 0..stages.len() {
+            if marks[i] == Mark::New {
+                if let Some((stage, input, cycle)) = visit(i, stages, &mut marks, &mut Vec::new()) {
+                    let port = stages[stage].inputs[input].port;
+                    let at = raw[stage].inputs.iter().find(|r| r.port == port).map_or(0, |r| r.from.span().start);
+                    let mut names: Vec<&str> = cycle.iter().rev().map(|&s| stages[s].name.as_str()).collect();
+                    names.push(names[0]);
+                    self.err(at, format!("the graph has a cycle: {}", names.join(" → ")));
+                    return;
+                }
+            }
+        }
+    }
+
+    fn table<'v, 'i>(&mut self, value: &'v Val<'i>, what: &str) -> Option<&'v DeTable<'i>> {
+        match value.get_ref() {
+            DeValue::Table(t) => Some(t),
+            other => {
+                self.err(value.span().start, format!("{what} is {}: expected a table", other.type_str()));
+                None
+            }
+        }
+    }
+
+    fn string(&mut self, value: &Val, what: &str) -> Option<String> {
+        match value.get_ref() {
+            DeValue::String(s) => Some(s.to_string()),
+            other => {
+                self.err(value.span().start, format!("{what} is {}: expected a string", other.type_str()));
+                None
+            }
+        }
+    }
+}
+
+fn scalar(v: &DeValue) -> Option<ParamValue> {
+    Some(match v {
+        DeValue::String(s) => ParamValue::Str(s.to_string()),
+        DeValue::Boolean(b) => ParamValue::Bool(*b),
+        DeValue::Integer(i) => ParamValue::Int(i64::from_str_radix(&i.as_str().replace('_', ""), i.radix()).ok()?),
+        DeValue::Float(f) => ParamValue::parse_toml(f.as_str())?,
+        _ => return None,
+    })
+}
+
+fn show(v: &ParamValue) -> String {
+    match v {
+        ParamValue::Str(s) => format!("\"{s}\""),
+        ParamValue::Int(i) => i.to_string(),
+        ParamValue::Float(f) => f.to_string(),
+        ParamValue::Bool(b) => b.to_string(),
+    }
+}
+
+fn override_diag(o: &Override, message: String) -> Diagnostic {
+    Diagnostic { file: format!("--set {}.{}", o.stage, o.param), line: 1, col: 1, message }
+}
+
+fn valid_stage_name(name: &str) -> bool {
+    !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}

@@ -1,0 +1,76 @@
+//! Chessboards, named as OpenCV names them: by inner corners (`4x5`), with the square size.
+
+use std::fmt;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Board {
+    /// Inner corners along a row (x).
+    pub cols: u32,
+    /// Inner corners along a column (y).
+    pub rows: u32,
+    pub square_m: f64,
+}
+
+impl fmt::Display for Board {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}x{} inner corners, {} m squares", self.cols, self.rows, self.square_m)
+    }
+}
+
+impl Board {
+    /// Parses `CxR` (inner corners) and checks that the board has one orientation only.
+    pub fn parse(size: &str, square_m: f64) -> Result<Board, String> {
+        let bad = || format!("board `{size}`: expected COLSxROWS inner corners, such as 4x5");
+        let (c, r) = size.split_once(['x', 'X']).ok_or_else(bad)?;
+        let cols: u32 = c.trim().parse().map_err(|_| bad())?;
+        let rows: u32 = r.trim().parse().map_err(|_| bad())?;
+        if cols < 2 || rows < 2 || (cols * rows) as usize > crate::messages::MAX_CORNERS {
+            return Err(format!("board `{size}`: needs at least 2x2 and at most {} inner corners", crate::messages::MAX_CORNERS));
+        }
+        if !(square_m.is_finite() && square_m > 0.0) {
+            return Err(format!("square size {square_m}: expected a positive length in metres"));
+        }
+        // Squares are one more than inner corners on each side. With both counts even or both
+        // odd, the board looks the same turned by 180°, and its origin cannot be told apart.
+        if (cols + 1) % 2 == (rows + 1) % 2 {
+            return Err(format!(
+                "board `{size}` ({} x {} squares) is rotation-symmetric: a pose on it is ambiguous by 180°; use a board with an odd number of squares on one side and an even number on the other (such as 4x5 inner corners)",
+                cols + 1,
+                rows + 1
+            ));
+        }
+        Ok(Board { cols, rows, square_m })
+    }
+
+    pub fn corners(&self) -> usize {
+        (self.cols * self.rows) as usize
+    }
+
+    /// Corner `k` in board coordinates (m), in OpenCV's order: row by row, x along a row.
+    pub fn object_point(&self, k: usize) -> [f64; 3] {
+        let (i, j) = (k % self.cols as usize, k / self.cols as usize);
+        [i as f64 * self.square_m, j as f64 * self.square_m, 0.0]
+    }
+
+    /// The board's centre (m), in board coordinates.
+    pub fn centre(&self) -> [f64; 3] {
+        [(self.cols - 1) as f64 * self.square_m / 2.0, (self.rows - 1) as f64 * self.square_m / 2.0, 0.0]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_inner_corners_and_refuses_symmetric_boards() {
+        let b = Board::parse("4x5", 0.05).unwrap();
+        assert_eq!((b.cols, b.rows, b.corners()), (4, 5, 20));
+        assert_eq!(b.object_point(5), [0.05, 0.05, 0.0]);
+        let err = Board::parse("5x5", 0.05).unwrap_err();
+        assert!(err.contains("rotation-symmetric"), "{err}");
+        assert!(Board::parse("9x6", 0.025).is_err(), "10 x 7 squares is symmetric");
+        assert!(Board::parse("4by5", 0.05).is_err());
+        assert!(Board::parse("4x5", -1.0).is_err());
+    }
+}

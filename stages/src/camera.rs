@@ -1,0 +1,102 @@
+//! Camera intrinsics in the files users already have: OpenCV FileStorage YAML with
+//! `camera_matrix` and `distortion_coefficients`, as OpenCV's own tools write them.
+
+use std::path::Path;
+
+use opencv::core::{FileStorage, FileStorageTrait, FileStorageTraitConst, FileNodeTraitConst, Mat, MatTraitConst};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    pub width: u32,
+    pub height: u32,
+    /// fx, fy, cx, cy in pixels.
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// OpenCV's order: k1, k2, p1, p2, k3 (and more if the file has them).
+    pub dist: Vec<f64>,
+}
+
+impl Camera {
+    pub fn load(path: &Path) -> Result<Camera, String> {
+        let name = path.display();
+        if !path.is_file() {
+            return Err(format!("{name}: camera file not found"));
+        }
+        let fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_READ, "")
+            .map_err(|e| format!("{name}: not an OpenCV FileStorage file: {}", e.message))?;
+        if !fs.is_opened().unwrap_or(false) {
+            return Err(format!("{name}: OpenCV cannot open it as FileStorage YAML"));
+        }
+        let mat = |key: &str| -> Result<Mat, String> {
+            let node = fs.get(key).map_err(|e| format!("{name}: {key}: {}", e.message))?;
+            if node.is_none().unwrap_or(true) {
+                return Err(format!("{name}: missing field `{key}` (expected an OpenCV matrix, as cv2.FileStorage writes it)"));
+            }
+            node.mat().map_err(|e| format!("{name}: field `{key}` is not a matrix: {}", e.message))
+        };
+        let int = |key: &str| -> Result<u32, String> {
+            let node = fs.get(key).map_err(|e| format!("{name}: {key}: {}", e.message))?;
+            if node.is_none().unwrap_or(true) {
+                return Err(format!("{name}: missing field `{key}` (expected the image size in pixels)"));
+            }
+            let v = node.to_i32().map_err(|e| format!("{name}: field `{key}`: {}", e.message))?;
+            u32::try_from(v).ok().filter(|v| *v > 0).ok_or_else(|| format!("{name}: field `{key}` is {v}: expected a positive number of pixels"))
+        };
+        let k = mat("camera_matrix")?;
+        if k.rows() != 3 || k.cols() != 3 {
+            return Err(format!("{name}: camera_matrix is {}x{}: expected 3x3", k.rows(), k.cols()));
+        }
+        let at = |m: &Mat, r: i32, c: i32| -> Result<f64, String> { read_f64(m, r, c).ok_or_else(|| format!("{name}: camera_matrix holds no numbers")) };
+        let d = mat("distortion_coefficients")?;
+        let n = (d.rows() * d.cols()) as usize;
+        if ![4, 5, 8, 12, 14].contains(&n) {
+            return Err(format!("{name}: distortion_coefficients has {n} values: expected 4, 5, 8, 12 or 14"));
+        }
+        // A 1xN or Nx1 matrix: element i is at (i, 0) or (0, i).
+        let dist = (0..n as i32).map(|i| if d.rows() == 1 { read_f64(&d, 0, i) } else { read_f64(&d, i, 0) }.unwrap_or(0.0)).collect();
+        let camera = Camera {
+            width: int("image_width")?,
+            height: int("image_height")?,
+            fx: at(&k, 0, 0)?,
+            fy: at(&k, 1, 1)?,
+            cx: at(&k, 0, 2)?,
+            cy: at(&k, 1, 2)?,
+            dist,
+        };
+        if !(camera.fx > 0.0 && camera.fy > 0.0) {
+            return Err(format!("{name}: camera_matrix has focal lengths {} and {}: expected positive pixels", camera.fx, camera.fy));
+        }
+        Ok(camera)
+    }
+
+    pub fn save(&self, path: &Path) -> Result<(), String> {
+        let name = path.display();
+        let err = |e: opencv::Error| format!("{name}: cannot write camera file: {}", e.message);
+        let mut fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
+        fs.write_i32("image_width", self.width as i32).map_err(err)?;
+        fs.write_i32("image_height", self.height as i32).map_err(err)?;
+        fs.write_mat("camera_matrix", &self.matrix()).map_err(err)?;
+        fs.write_mat("distortion_coefficients", &self.dist_mat()).map_err(err)?;
+        fs.release().map_err(err)
+    }
+
+    /// K as a 3×3 CV_64F matrix.
+    pub fn matrix(&self) -> Mat {
+        Mat::from_slice_2d(&[[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]]).expect("3x3 from constants")
+    }
+
+    /// The distortion coefficients as a 1×N CV_64F matrix.
+    pub fn dist_mat(&self) -> Mat {
+        Mat::from_slice(&self.dist).expect("1xN from a slice").try_clone().expect("clone of a small matrix")
+    }
+}
+
+fn read_f64(m: &Mat, r: i32, c: i32) -> Option<f64> {
+    match m.depth() {
+        opencv::core::CV_64F => m.at_2d::<f64>(r, c).ok().copied(),
+        opencv::core::CV_32F => m.at_2d::<f32>(r, c).ok().map(|v| *v as f64),
+        _ => None,
+    }
+}

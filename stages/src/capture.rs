@@ -1,0 +1,233 @@
+//! `capture`: frames into shared memory. Sources: `synthetic` (the exact renderer on a
+//! scripted path), `images:GLOB`, `video:PATH` and `camera:INDEX` (V4L2), through OpenCV.
+//! Each frame is written once, into the loaned message, and read in place downstream.
+
+use std::path::PathBuf;
+
+use opencv::core::{Mat, CV_8UC3};
+use opencv::prelude::*;
+use opencv::videoio::{self, VideoCapture};
+use posewatch_engine::clock::monotonic_ns;
+use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
+
+use crate::board::Board;
+use crate::camera::Camera;
+use crate::messages::{FrameMeta, SourceTag, FRAME};
+use crate::render::Renderer;
+use crate::trajectory::{Trajectory, TRAJECTORIES};
+
+pub const SPEC: KindSpec = KindSpec {
+    name: "capture",
+    doc: "frames from a camera, a video, image files or the synthetic renderer",
+    params: &[
+        ParamSpec { name: "source", ty: ParamType::Str, default: None, doc: "synthetic, images:GLOB, video:PATH or camera:INDEX" },
+        ParamSpec { name: "pacing", ty: ParamType::OneOf(&["realtime", "fast"]), default: Some("\"realtime\""), doc: "realtime: at the source's frame rate; fast: as fast as downstream takes them" },
+        ParamSpec { name: "fps", ty: ParamType::Float, default: Some("30.0"), doc: "frame rate of images and synthetic frames (a video's own rate wins if it has one)" },
+        ParamSpec { name: "seconds", ty: ParamType::Float, default: Some("20.0"), doc: "length of a synthetic sequence" },
+        ParamSpec { name: "camera", ty: ParamType::Path, default: Some("\"\""), doc: "camera file (OpenCV YAML) the synthetic renderer images through" },
+        ParamSpec { name: "board", ty: ParamType::Str, default: Some("\"4x5\""), doc: "synthetic board, inner corners COLSxROWS" },
+        ParamSpec { name: "square", ty: ParamType::Float, default: Some("0.05"), doc: "synthetic board square size, metres" },
+        ParamSpec { name: "trajectory", ty: ParamType::OneOf(TRAJECTORIES), default: Some("\"hover\""), doc: "synthetic board motion" },
+        ParamSpec { name: "noise", ty: ParamType::Float, default: Some("2.0"), doc: "synthetic sensor noise, σ in grey levels" },
+        ParamSpec { name: "supersample", ty: ParamType::Int, default: Some("2"), doc: "synthetic samples per pixel side" },
+    ],
+    inputs: &[],
+    outputs: &[PortSpec { name: "frames", msg: FRAME }],
+    build,
+};
+
+enum Feed {
+    Synthetic { renderer: Renderer, trajectory: Trajectory, board: Board, noise: f32, frames: u64 },
+    Images { paths: Vec<PathBuf> },
+    Video { cap: VideoCapture, live: bool },
+}
+
+pub struct Capture {
+    feed: Feed,
+    realtime: bool,
+    fps: f64,
+    width: u32,
+    height: u32,
+    next: u64,
+    t0_ns: u64,
+    skipped: u64,
+}
+
+fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
+    Ok(StageImpl::Source(Box::new(Capture::new(ctx)?)))
+}
+
+impl Capture {
+    pub fn new(ctx: &BuildContext) -> Result<Capture, String> {
+        let p = ctx.params;
+        let source = p.str("source");
+        let mut fps = p.float("fps");
+        if !(fps.is_finite() && fps > 0.0) {
+            return Err(format!("fps {fps}: expected a positive frame rate"));
+        }
+        let (feed, width, height) = match source.split_once(':').unwrap_or((source, "")) {
+            ("synthetic", _) => {
+                let cam_path = p.path("camera");
+                if cam_path.as_os_str().is_empty() {
+                    return Err("the synthetic source needs `camera`, a camera file to render through".into());
+                }
+                let camera = Camera::load(&cam_path)?;
+                let board = Board::parse(p.str("board"), p.float("square"))?;
+                let ss = usize::try_from(p.int("supersample")).ok().filter(|s| (1..=8).contains(s)).ok_or("supersample: expected 1 to 8")?;
+                let renderer = Renderer::new(&camera, board, ss)?;
+                let frames = (p.float("seconds") * fps).round().max(0.0) as u64;
+                let trajectory = Trajectory::parse(p.str("trajectory"))?;
+                (Feed::Synthetic { renderer, trajectory, board, noise: p.float("noise") as f32, frames }, camera.width, camera.height)
+            }
+            ("images", pattern) => {
+                let paths = images(pattern)?;
+                let first = read_image(&paths[0])?;
+                (Feed::Images { paths }, first.cols() as u32, first.rows() as u32)
+            }
+            ("video", path) => {
+                if !std::path::Path::new(path).is_file() {
+                    return Err(format!("{path}: video file not found"));
+                }
+                let cap = VideoCapture::from_file(path, videoio::CAP_ANY).map_err(|e| format!("{path}: {}", e.message))?;
+                if !cap.is_opened().unwrap_or(false) {
+                    return Err(format!("{path}: OpenCV cannot open it as a video"));
+                }
+                let own = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
+                if own.is_finite() && own > 0.0 {
+                    fps = own;
+                }
+                let (w, h) = size_of(&cap);
+                (Feed::Video { cap, live: false }, w, h)
+            }
+            ("camera", index) => {
+                let i: i32 = index.parse().map_err(|_| format!("camera:{index}: expected a device index such as camera:0"))?;
+                let cap = VideoCapture::new(i, videoio::CAP_V4L2).map_err(|e| format!("camera {i}: {}", e.message))?;
+                if !cap.is_opened().unwrap_or(false) {
+                    return Err(format!("camera {i} (/dev/video{i}): cannot be opened through V4L2"));
+                }
+                let (w, h) = size_of(&cap);
+                (Feed::Video { cap, live: true }, w, h)
+            }
+            _ => return Err(format!("source `{source}`: expected synthetic, images:GLOB, video:PATH or camera:INDEX")),
+        };
+        if width == 0 || height == 0 {
+            return Err(format!("source `{source}` reports a frame size of {width}x{height}"));
+        }
+        let live = matches!(feed, Feed::Video { live: true, .. });
+        Ok(Capture { feed, realtime: p.str("pacing") == "realtime" && !live, fps, width, height, next: 0, t0_ns: 0, skipped: 0 })
+    }
+
+    fn meta(&self, tag: SourceTag) -> FrameMeta {
+        FrameMeta { tag, width: self.width, height: self.height, channels: 3, stride: self.width * 3 }
+    }
+}
+
+/// Files matching `patterns`, one glob pattern per line: sorted within a pattern, patterns in
+/// the order given (so a list of literal names keeps its order).
+fn images(patterns: &str) -> Result<Vec<PathBuf>, String> {
+    let mut paths = Vec::new();
+    for pattern in patterns.lines().filter(|l| !l.trim().is_empty()) {
+        let mut found: Vec<PathBuf> = glob::glob(pattern).map_err(|e| format!("images:{pattern}: bad pattern: {e}"))?.filter_map(Result::ok).filter(|p| p.is_file()).collect();
+        found.sort();
+        paths.extend(found);
+    }
+    let pattern = patterns;
+    if paths.is_empty() {
+        return Err(format!("images:{pattern}: no file matches"));
+    }
+    Ok(paths)
+}
+
+fn read_image(path: &std::path::Path) -> Result<Mat, String> {
+    let m = opencv::imgcodecs::imread(path.to_string_lossy().as_ref(), opencv::imgcodecs::IMREAD_COLOR).map_err(|e| format!("{}: {}", path.display(), e.message))?;
+    if m.empty() {
+        return Err(format!("{}: not an image OpenCV can read", path.display()));
+    }
+    Ok(m)
+}
+
+fn size_of(cap: &VideoCapture) -> (u32, u32) {
+    let w = cap.get(videoio::CAP_PROP_FRAME_WIDTH).unwrap_or(0.0);
+    let h = cap.get(videoio::CAP_PROP_FRAME_HEIGHT).unwrap_or(0.0);
+    (w.max(0.0) as u32, h.max(0.0) as u32)
+}
+
+impl Source for Capture {
+    fn capacity(&self, _port: usize) -> usize {
+        self.meta(SourceTag::new(0, 0.0, "")).message_bytes()
+    }
+
+    fn poll(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
+        if self.next == 0 {
+            self.t0_ns = monotonic_ns();
+        }
+        if self.realtime {
+            let due = self.t0_ns + (self.next as f64 * 1e9 / self.fps) as u64;
+            if monotonic_ns() < due {
+                return Ok(Poll::WaitUntil(due));
+            }
+        }
+        let index = self.next;
+        let t_s = index as f64 / self.fps;
+        out.set_origin(index, monotonic_ns());
+        let meta = self.meta(SourceTag::new(index, t_s, ""));
+        let mut loan = out.loan(0, meta.message_bytes())?;
+        let (head, pixels) = loan.payload_mut().split_at_mut(std::mem::size_of::<FrameMeta>());
+        let tag = match &mut self.feed {
+            Feed::Synthetic { renderer, trajectory, board, noise, frames } => {
+                if index >= *frames {
+                    return Ok(Poll::Ended);
+                }
+                let (r, t) = trajectory.pose_at(board, t_s);
+                renderer.render(&r, &t, *noise, index, pixels);
+                SourceTag::numbered(index, t_s)
+            }
+            Feed::Images { paths } => {
+                let Some(path) = paths.get(index as usize) else { return Ok(Poll::Ended) };
+                let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+                match read_image(path) {
+                    Ok(m) if m.cols() as u32 == self.width && m.rows() as u32 == self.height && m.is_continuous() => {
+                        pixels.copy_from_slice(m.data_bytes().map_err(|e| StageError(e.message))?);
+                    }
+                    Ok(m) => {
+                        eprintln!("capture: skipping {}: {}x{} where the first image is {}x{}", path.display(), m.cols(), m.rows(), self.width, self.height);
+                        self.skipped += 1;
+                        self.next += 1;
+                        return Ok(Poll::Ready);
+                    }
+                    Err(e) => {
+                        eprintln!("capture: skipping {e}");
+                        self.skipped += 1;
+                        self.next += 1;
+                        return Ok(Poll::Ready);
+                    }
+                }
+                SourceTag::new(index, t_s, &name)
+            }
+            Feed::Video { cap, live } => {
+                // A Mat header over the loaned memory: the decoder writes the frame straight into it.
+                let mut mat = unsafe { Mat::new_rows_cols_with_data_unsafe_def(self.height as i32, self.width as i32, CV_8UC3, pixels.as_mut_ptr().cast()) }.map_err(|e| StageError(e.message))?;
+                let ptr = pixels.as_ptr();
+                if !cap.read(&mut mat).map_err(|e| StageError(e.message))? {
+                    return Ok(Poll::Ended);
+                }
+                if mat.data() != ptr {
+                    return Err(StageError(format!("frame {index}: the video changed size to {}x{}", mat.cols(), mat.rows())));
+                }
+                let t = if *live { (monotonic_ns() - self.t0_ns) as f64 / 1e9 } else { cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(t_s * 1e3) / 1e3 };
+                SourceTag::numbered(index, t)
+            }
+        };
+        head.copy_from_slice(bytemuck::bytes_of(&self.meta(tag)));
+        // Latency counts from the moment the frame is whole in memory, as a camera's would.
+        loan.stamp_capture(monotonic_ns());
+        loan.send()?;
+        self.next += 1;
+        Ok(Poll::Ready)
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        vec![("frames", self.next - self.skipped), ("skipped", self.skipped)]
+    }
+}

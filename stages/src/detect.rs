@@ -1,0 +1,64 @@
+//! `detect`: chessboard corners in each frame (OpenCV, adaptive threshold, sub-pixel).
+
+use opencv::core::{Mat, CV_8UC1, CV_8UC3};
+use posewatch_engine::message::view_prefix;
+use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+
+use crate::board::Board;
+use crate::messages::{Corners, FrameMeta, CORNERS, FRAME};
+use crate::vision::CornerFinder;
+
+pub const SPEC: KindSpec = KindSpec {
+    name: "detect",
+    doc: "chessboard corners in each frame",
+    params: &[
+        ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
+        ParamSpec { name: "subpix_window", ty: ParamType::Int, default: Some("5"), doc: "half-size of the sub-pixel search window, pixels" },
+    ],
+    inputs: &[PortSpec { name: "frames", msg: FRAME }],
+    outputs: &[PortSpec { name: "corners", msg: CORNERS }],
+    build,
+};
+
+pub struct Detect {
+    finder: CornerFinder,
+    found: u64,
+    missed: u64,
+}
+
+fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
+    // The square size does not matter for finding corners.
+    let board = Board::parse(ctx.params.str("board"), 1.0)?;
+    let half = i32::try_from(ctx.params.int("subpix_window")).ok().filter(|h| (1..=30).contains(h)).ok_or("subpix_window: expected 1 to 30 pixels")?;
+    Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::new(board, half), found: 0, missed: 0 })))
+}
+
+impl Worker for Detect {
+    fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
+        let (meta, pixels) = view_prefix::<FrameMeta>(input.payload).ok_or("frame message shorter than its header")?;
+        if pixels.len() < meta.pixel_bytes() || !(meta.channels == 1 || meta.channels == 3) {
+            return Err(format!("frame {}: {} bytes of pixels for {}x{}x{}", meta.tag.index, pixels.len(), meta.width, meta.height, meta.channels).into());
+        }
+        let typ = if meta.channels == 3 { CV_8UC3 } else { CV_8UC1 };
+        // SAFETY: a read-only Mat header over the received bytes, which outlive it; OpenCV
+        // only reads from `image` (findChessboardCorners and cvtColor take it as input).
+        let image = unsafe { Mat::new_rows_cols_with_data_unsafe(meta.height as i32, meta.width as i32, typ, pixels.as_ptr() as *mut _, meta.stride as usize) }.map_err(|e| StageError(e.message))?;
+        let mut corners = Corners::empty(meta.tag);
+        if self.finder.find(&image)? {
+            for (slot, p) in corners.points.iter_mut().zip(self.finder.corners().iter()) {
+                *slot = [p.x, p.y];
+            }
+            corners.count = self.finder.corners().len() as u32;
+            corners.found = 1;
+            self.found += 1;
+        } else {
+            self.missed += 1;
+        }
+        out.send_pod(0, &corners)
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        vec![("found", self.found), ("missed", self.missed)]
+    }
+}

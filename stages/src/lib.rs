@@ -1,0 +1,24 @@
+//! posewatch's stages and the numerics they share.
+//!
+//! One module per stage kind (capture, detect, pose, record); the message types that cross
+//! processes in [`messages`]; plain numerics (board, camera, geometry, rendering, vision) that
+//! know neither the engine nor the command line.
+
+pub mod board;
+pub mod camera;
+pub mod capture;
+pub mod detect;
+pub mod geometry;
+pub mod messages;
+pub mod pose;
+pub mod record;
+pub mod render;
+pub mod trajectory;
+pub mod vision;
+
+use posewatch_engine::Registry;
+
+/// Every stage kind posewatch knows, for graph validation and for building stages.
+pub fn registry() -> Registry {
+    Registry::new(vec![capture::SPEC, detect::SPEC, pose::SPEC, record::SPEC])
+}

@@ -1,0 +1,119 @@
+//! The message types that cross stage boundaries, all in one place. Each is a fixed-size
+//! `#[repr(C)]` plain-old-data type (read in place from shared memory), except the frame,
+//! which is a [`FrameMeta`] followed by the pixels.
+
+use bytemuck::{Pod, Zeroable};
+use posewatch_engine::spec::MsgType;
+
+/// The largest board posewatch handles, in inner corners (a 20 × 20 board).
+pub const MAX_CORNERS: usize = 400;
+const NAME_BYTES: usize = 56;
+
+pub const FRAME: MsgType = MsgType { name: "frame", fixed_size: None };
+pub const CORNERS: MsgType = MsgType { name: "corners", fixed_size: Some(std::mem::size_of::<Corners>()) };
+pub const POSE: MsgType = MsgType { name: "pose", fixed_size: Some(std::mem::size_of::<Pose>()) };
+
+/// Which frame a message is about: its index, its time in the source, and its name.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct SourceTag {
+    /// The frame's index in its source, from 0.
+    pub index: u64,
+    /// The frame's time in its source, in seconds: index / fps for images and synthetic
+    /// frames, the stream position for a video, time since the first frame for a camera.
+    pub t_s: f64,
+    pub name_len: u32,
+    pub _pad: u32,
+    name: [u8; NAME_BYTES],
+}
+
+impl SourceTag {
+    /// `name` is cut at NAME_BYTES on a character boundary; it is for people, not for lookup.
+    pub fn new(index: u64, t_s: f64, name: &str) -> Self {
+        let mut tag = SourceTag { index, t_s, name_len: 0, _pad: 0, name: [0; NAME_BYTES] };
+        let mut n = name.len().min(NAME_BYTES);
+        while !name.is_char_boundary(n) {
+            n -= 1;
+        }
+        tag.name[..n].copy_from_slice(&name.as_bytes()[..n]);
+        tag.name_len = n as u32;
+        tag
+    }
+
+    /// A tag named by its index, as video and synthetic frames are; allocates nothing.
+    pub fn numbered(index: u64, t_s: f64) -> Self {
+        use core::fmt::Write;
+        let mut name = heapless::String::<24>::new();
+        let _ = write!(name, "{index}");
+        SourceTag::new(index, t_s, &name)
+    }
+
+    pub fn name(&self) -> &str {
+        std::str::from_utf8(&self.name[..(self.name_len as usize).min(NAME_BYTES)]).unwrap_or("?")
+    }
+}
+
+/// The head of a frame message; `height * stride` bytes of pixels follow it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct FrameMeta {
+    pub tag: SourceTag,
+    pub width: u32,
+    pub height: u32,
+    /// 1 (grey) or 3 (BGR, OpenCV's order).
+    pub channels: u32,
+    /// Bytes per row.
+    pub stride: u32,
+}
+
+impl FrameMeta {
+    pub fn pixel_bytes(&self) -> usize {
+        self.height as usize * self.stride as usize
+    }
+
+    /// The size of a whole frame message with these pixels.
+    pub fn message_bytes(&self) -> usize {
+        std::mem::size_of::<FrameMeta>() + self.pixel_bytes()
+    }
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct Corners {
+    pub tag: SourceTag,
+    /// 1 if the whole board was found; `points` then holds `cols * rows` corners, row by row.
+    pub found: u32,
+    pub count: u32,
+    pub points: [[f32; 2]; MAX_CORNERS],
+}
+
+impl Corners {
+    pub fn empty(tag: SourceTag) -> Self {
+        Corners { tag, found: 0, count: 0, points: [[0.0; 2]; MAX_CORNERS] }
+    }
+
+    pub fn points(&self) -> &[[f32; 2]] {
+        &self.points[..(self.count as usize).min(MAX_CORNERS)]
+    }
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct Pose {
+    pub tag: SourceTag,
+    /// 1 if the board was found and a pose solved; the other fields are meaningful only then.
+    pub found: u32,
+    pub n_corners: u32,
+    /// T_camera_board: the board's origin in camera coordinates (m), and its rotation.
+    pub tvec: [f64; 3],
+    pub rvec: [f64; 3],
+    /// Roll, pitch, yaw in radians, R = Rz(yaw)·Ry(pitch)·Rx(roll).
+    pub euler: [f64; 3],
+    pub reproj_rms_px: f64,
+}
+
+impl Pose {
+    pub fn not_found(tag: SourceTag) -> Self {
+        Pose { tag, found: 0, n_corners: 0, tvec: [0.0; 3], rvec: [0.0; 3], euler: [0.0; 3], reproj_rms_px: 0.0 }
+    }
+}

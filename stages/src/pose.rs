@@ -1,0 +1,56 @@
+//! `pose`: the board's pose from its corners (OpenCV PnP), T_camera_board in metres.
+
+use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+
+use crate::board::Board;
+use crate::camera::Camera;
+use crate::messages::{Corners, Pose, CORNERS, POSE};
+use crate::vision::{PnpSolver, SOLVERS};
+
+pub const SPEC: KindSpec = KindSpec {
+    name: "pose",
+    doc: "the board's 6-DoF pose from its corners",
+    params: &[
+        ParamSpec { name: "camera", ty: ParamType::Path, default: None, doc: "camera file, OpenCV FileStorage YAML" },
+        ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
+        ParamSpec { name: "square", ty: ParamType::Float, default: None, doc: "square size, metres" },
+        ParamSpec { name: "solver", ty: ParamType::OneOf(SOLVERS), default: Some("\"ippe\""), doc: "OpenCV solvePnP method" },
+    ],
+    inputs: &[PortSpec { name: "corners", msg: CORNERS }],
+    outputs: &[PortSpec { name: "poses", msg: POSE }],
+    build,
+};
+
+pub struct PoseStage {
+    solver: PnpSolver,
+    failed: u64,
+}
+
+fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
+    let p = ctx.params;
+    let camera = Camera::load(&p.path("camera"))?;
+    let board = Board::parse(p.str("board"), p.float("square"))?;
+    Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, p.str("solver"))?, failed: 0 })))
+}
+
+impl Worker for PoseStage {
+    fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
+        let corners: &Corners = input.pod()?;
+        let mut pose = Pose::not_found(corners.tag);
+        if corners.found == 1 {
+            match self.solver.solve(corners.points()) {
+                Ok(s) => {
+                    pose = Pose { tag: corners.tag, found: 1, n_corners: corners.count, tvec: s.tvec, rvec: s.rvec, euler: s.euler, reproj_rms_px: s.reproj_rms_px };
+                }
+                // A degenerate view is a frame without a pose, not a reason to stop the stage.
+                Err(_) => self.failed += 1,
+            }
+        }
+        out.send_pod(0, &pose)
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        vec![("solve_failed", self.failed)]
+    }
+}

@@ -1,0 +1,228 @@
+//! `posewatch bench transport`: cross-process latency of frame-sized messages, iceoryx2 zero
+//! copy with event wake-up against a Unix-domain-socket copy, measured in the same run.
+//!
+//! Both sides stamp CLOCK_MONOTONIC, which all processes share. Messages go one at a time
+//! (the receiver acknowledges each), so queueing never enters the figures: what is measured
+//! is hand-over plus wake-up.
+
+use std::io::{Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::PathBuf;
+use std::process::{Command as Proc, Stdio};
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use posewatch_engine::clock::monotonic_ns;
+use posewatch_engine::latency::{Latency, Quantiles};
+use posewatch_engine::transport::ipc::{self, Svc};
+
+use crate::Failure;
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// Latency of one message between two processes, zero copy against a socket copy.
+    Transport(TransportArgs),
+}
+
+#[derive(clap::Args)]
+pub struct TransportArgs {
+    #[arg(long, default_value_t = 921_600)]
+    pub payload_bytes: usize,
+    #[arg(long, default_value_t = 2000)]
+    pub messages: usize,
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct PeerArgs {
+    #[arg(long)]
+    pub transport: String,
+    #[arg(long)]
+    pub payload_bytes: usize,
+    #[arg(long)]
+    pub messages: usize,
+    #[arg(long)]
+    pub prefix: String,
+    #[arg(long)]
+    pub socket: PathBuf,
+}
+
+const WAIT: Duration = Duration::from_secs(5);
+
+pub fn main(cmd: Command) -> Result<(), Failure> {
+    let Command::Transport(args) = cmd;
+    if args.payload_bytes < 8 || args.messages == 0 {
+        return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));
+    }
+    let prefix = format!("pwbench{}_", std::process::id());
+    let socket = std::env::temp_dir().join(format!("posewatch-bench-{}.sock", std::process::id()));
+    let zero_copy = iceoryx_side(&args, &prefix, &socket).map_err(Failure::Run)?;
+    let copy = socket_side(&args, &prefix, &socket).map_err(Failure::Run)?;
+    let _ = std::fs::remove_file(&socket);
+    let result = |name: &str, q: &Quantiles| serde_json::json!({"transport": name, "p50_us": q.p50_us, "p99_us": q.p99_us, "p999_us": q.p999_us, "max_us": q.max_us});
+    let json = serde_json::json!({
+        "payload_bytes": args.payload_bytes,
+        "messages": args.messages,
+        "results": [result("iceoryx2-zero-copy", &zero_copy), result("unix-socket-copy", &copy)],
+    });
+    println!("payload {} bytes, {} messages", args.payload_bytes, args.messages);
+    println!("  iceoryx2 zero copy + event: p50 {:8.1} µs  p99 {:8.1} µs  max {:8.1} µs", zero_copy.p50_us, zero_copy.p99_us, zero_copy.max_us);
+    println!("  unix socket copy:           p50 {:8.1} µs  p99 {:8.1} µs  max {:8.1} µs", copy.p50_us, copy.p99_us, copy.max_us);
+    println!("  median ratio (socket / zero copy): {:.1}x", copy.p50_us / zero_copy.p50_us);
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_vec_pretty(&json).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
+    }
+    Ok(())
+}
+
+fn spawn_peer(transport: &str, args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> Result<std::process::Child, String> {
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    Proc::new(exe)
+        .args(["bench-peer", "--transport", transport, "--payload-bytes", &args.payload_bytes.to_string(), "--messages", &args.messages.to_string(), "--prefix", prefix])
+        .arg("--socket")
+        .arg(socket)
+        .stdout(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("cannot start the bench peer: {e}"))
+}
+
+fn collect(child: std::process::Child) -> Result<Quantiles, String> {
+    let out = child.wait_with_output().map_err(|e| e.to_string())?;
+    if !out.status.success() {
+        return Err(format!("bench peer failed: {}", out.status));
+    }
+    serde_json::from_slice(&out.stdout).map_err(|e| format!("bench peer output: {e}"))
+}
+
+struct Bench {
+    node: Node<Svc>,
+}
+
+impl Bench {
+    fn new(prefix: &str, name: &str) -> Result<Bench, String> {
+        let config = ipc::config(prefix).map_err(|e| e.0)?;
+        Ok(Bench { node: ipc::node(&config, name).map_err(|e| e.0)? })
+    }
+
+    fn channel(&self) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], u64>, String> {
+        self.node
+            .service_builder(&ServiceName::new("bench/frames").map_err(|e| format!("{e:?}"))?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<u64>()
+            .subscriber_max_buffer_size(2)
+            .open_or_create()
+            .map_err(|e| format!("bench channel: {e:?}"))
+    }
+
+    fn event(&self, name: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, String> {
+        // Only the peers' own notifications may wake a waiter: a port appearing is not an ack.
+        self.node
+            .service_builder(&ServiceName::new(name).map_err(|e| format!("{e:?}"))?)
+            .event()
+            .disable_notifier_created_event()
+            .disable_notifier_dropped_event()
+            .disable_notifier_dead_event()
+            .open_or_create()
+            .map_err(|e| format!("bench event: {e:?}"))
+    }
+}
+
+fn iceoryx_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> Result<Quantiles, String> {
+    let b = Bench::new(prefix, "bench-sender")?;
+    let channel = b.channel()?;
+    let publisher = channel.publisher_builder().initial_max_slice_len(args.payload_bytes).create().map_err(|e| format!("{e:?}"))?;
+    let bell = b.event("bench/bell")?.notifier_builder().create().map_err(|e| format!("{e:?}"))?;
+    let ack = b.event("bench/ack")?.listener_builder().create().map_err(|e| format!("{e:?}"))?;
+    let child = spawn_peer("iceoryx2", args, prefix, socket)?;
+    // The peer says it is subscribed by a first acknowledgement.
+    wait(&ack, "the bench peer did not subscribe")?;
+    for i in 0..args.messages {
+        let sample = publisher.loan_slice_uninit(args.payload_bytes).map_err(|e| format!("{e:?}"))?;
+        // SAFETY: shared memory holds bytes; the receiver reads them in place.
+        let mut sample = unsafe { sample.assume_init() };
+        // Touch the frame as a producer would at its edges; the full write is capture's work,
+        // not the transport's, and the socket side is not charged for it either.
+        sample.payload_mut()[0] = i as u8;
+        *sample.user_header_mut() = monotonic_ns();
+        sample.send().map_err(|e| format!("{e:?}"))?;
+        bell.notify().map_err(|e| format!("{e:?}"))?;
+        wait(&ack, "the bench peer stopped acknowledging")?;
+    }
+    collect(child)
+}
+
+fn wait(listener: &iceoryx2::port::listener::Listener<Svc>, what: &str) -> Result<(), String> {
+    match listener.timed_wait(|_| {}, WAIT).map_err(|e| format!("{e:?}"))? {
+        0 => Err(format!("{what} within {WAIT:?}")),
+        _ => Ok(()),
+    }
+}
+
+fn socket_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> Result<Quantiles, String> {
+    let _ = std::fs::remove_file(socket);
+    let listener = UnixListener::bind(socket).map_err(|e| format!("{}: {e}", socket.display()))?;
+    let child = spawn_peer("unix", args, prefix, socket)?;
+    let (mut stream, _) = listener.accept().map_err(|e| e.to_string())?;
+    stream.set_read_timeout(Some(WAIT)).map_err(|e| e.to_string())?;
+    let mut frame = vec![0u8; args.payload_bytes];
+    let mut byte = [0u8; 1];
+    for i in 0..args.messages {
+        frame[8] = i as u8;
+        frame[..8].copy_from_slice(&monotonic_ns().to_le_bytes());
+        stream.write_all(&frame).map_err(|e| e.to_string())?;
+        stream.read_exact(&mut byte).map_err(|e| format!("the bench peer stopped acknowledging: {e}"))?;
+    }
+    collect(child)
+}
+
+pub fn peer_main(args: PeerArgs) -> Result<(), Failure> {
+    let q = match args.transport.as_str() {
+        "iceoryx2" => iceoryx_peer(&args),
+        "unix" => socket_peer(&args),
+        other => Err(format!("unknown transport {other}")),
+    }
+    .map_err(Failure::Run)?;
+    println!("{}", serde_json::to_string(&q).unwrap_or_default());
+    Ok(())
+}
+
+fn iceoryx_peer(args: &PeerArgs) -> Result<Quantiles, String> {
+    let b = Bench::new(&args.prefix, "bench-receiver")?;
+    let subscriber = b.channel()?.subscriber_builder().create().map_err(|e| format!("{e:?}"))?;
+    let bell = b.event("bench/bell")?.listener_builder().create().map_err(|e| format!("{e:?}"))?;
+    let ack = b.event("bench/ack")?.notifier_builder().create().map_err(|e| format!("{e:?}"))?;
+    ack.notify().map_err(|e| format!("{e:?}"))?;
+    let mut lat = Latency::new();
+    let mut checksum = 0u64;
+    let mut got = 0;
+    while got < args.messages {
+        wait(&bell, "the bench sender stopped sending")?;
+        while let Some(sample) = subscriber.receive().map_err(|e| format!("{e:?}"))? {
+            let t = monotonic_ns();
+            lat.record_ns(t.saturating_sub(*sample.user_header()));
+            // Read in place: first and last byte, where a consumer would start and end.
+            checksum += sample.payload()[0] as u64 + *sample.payload().last().unwrap_or(&0) as u64;
+            got += 1;
+            drop(sample);
+            ack.notify().map_err(|e| format!("{e:?}"))?;
+        }
+    }
+    std::hint::black_box(checksum);
+    Ok(lat.quantiles())
+}
+
+fn socket_peer(args: &PeerArgs) -> Result<Quantiles, String> {
+    let mut stream = UnixStream::connect(&args.socket).map_err(|e| format!("{}: {e}", args.socket.display()))?;
+    stream.set_read_timeout(Some(WAIT)).map_err(|e| e.to_string())?;
+    let mut frame = vec![0u8; args.payload_bytes];
+    let mut lat = Latency::new();
+    for _ in 0..args.messages {
+        stream.read_exact(&mut frame).map_err(|e| e.to_string())?;
+        let t = monotonic_ns();
+        let sent = u64::from_le_bytes(frame[..8].try_into().expect("8 bytes"));
+        lat.record_ns(t.saturating_sub(sent));
+        stream.write_all(&[1]).map_err(|e| e.to_string())?;
+    }
+    Ok(lat.quantiles())
+}

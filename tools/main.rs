@@ -1,0 +1,65 @@
+//! The `posewatch` command line: one module per subcommand.
+
+mod bench;
+mod check;
+mod pose;
+mod run;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "posewatch", version, about = "Measures how well a drone knows its own pose, against a camera watching a board on it")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Validate a graph file without running it.
+    Check(check::Args),
+    /// Run a graph: one process per stage over shared memory (or threads with --inproc).
+    Run(run::Args),
+    /// Poses of a chessboard in images or a video, as poses.csv.
+    Pose(pose::Args),
+    /// Measure the engine.
+    #[command(subcommand)]
+    Bench(bench::Command),
+    /// One stage of a running graph (started by `posewatch run`, not by hand).
+    #[command(hide = true)]
+    Stage(run::StageCmd),
+    /// The receiving side of `posewatch bench transport`.
+    #[command(hide = true)]
+    BenchPeer(bench::PeerArgs),
+}
+
+/// How a subcommand failed: bad input (exit 2) or a failure while running (exit 1).
+pub enum Failure {
+    Input(String),
+    Run(String),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Check(a) => check::main(a),
+        Command::Run(a) => run::main(a),
+        Command::Pose(a) => pose::main(a),
+        Command::Bench(c) => bench::main(c),
+        Command::Stage(a) => run::stage_main(a),
+        Command::BenchPeer(a) => bench::peer_main(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(m)) => {
+            eprintln!("{m}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Run(m)) => {
+            eprintln!("posewatch: {m}");
+            ExitCode::from(1)
+        }
+    }
+}

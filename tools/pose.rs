@@ -1,0 +1,103 @@
+//! `posewatch pose`: the capture → detect → pose → record stages as a one-shot command over
+//! images or one video. It builds the graph in memory and runs it in process, so it runs
+//! exactly the code a live graph runs.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use posewatch_engine::inproc::run_threads;
+use posewatch_engine::supervisor::RunOptions;
+
+use crate::Failure;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Camera file, OpenCV FileStorage YAML (camera_matrix, distortion_coefficients).
+    #[arg(long)]
+    pub camera: PathBuf,
+    /// Board size in inner corners, COLSxROWS (such as 4x5).
+    #[arg(long)]
+    pub board: String,
+    /// Square size in metres.
+    #[arg(long)]
+    pub square: f64,
+    #[arg(long, default_value = "ippe", value_parser = ["iterative", "ippe", "sqpnp"])]
+    pub solver: String,
+    /// Where to write the poses (a .tum file is written beside it).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Image files, or one video file.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+}
+
+const VIDEO_EXTENSIONS: &[&str] = &["avi", "mp4", "mkv", "mov", "webm", "mpg", "mpeg", "m4v"];
+
+fn toml_str(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}
+
+fn absolute(p: &std::path::Path) -> String {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()).display().to_string()
+}
+
+pub fn main(args: Args) -> Result<(), Failure> {
+    for input in &args.inputs {
+        if !input.is_file() {
+            return Err(Failure::Input(format!("{}: no such file", input.display())));
+        }
+    }
+    let is_video = args.inputs.len() == 1 && args.inputs[0].extension().is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str()));
+    let source = if is_video {
+        format!("video:{}", absolute(&args.inputs[0]))
+    } else {
+        // One glob pattern per line, each a literal file name.
+        let patterns: Vec<String> = args.inputs.iter().map(|p| glob::Pattern::escape(&absolute(p))).collect();
+        format!("images:{}", patterns.join("\n"))
+    };
+    let stem = args.out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "poses".into());
+    let out_dir = args.out.parent().filter(|p| !p.as_os_str().is_empty()).map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
+    let text = format!(
+        r#"[graph]
+name = "pose"
+transport = "inproc"
+
+[stages.capture]
+kind = "capture"
+source = {source}
+pacing = "fast"
+
+[stages.detect]
+kind = "detect"
+inputs.frames = {{ from = "capture.frames", queue = "all" }}
+board = {board}
+
+[stages.pose]
+kind = "pose"
+inputs.corners = {{ from = "detect.corners", queue = "all" }}
+camera = {camera}
+board = {board}
+square = {square}
+solver = {solver}
+
+[stages.record]
+kind = "record"
+inputs.poses = {{ from = "pose.poses", queue = "all" }}
+name = {stem}
+"#,
+        source = toml_str(&source),
+        board = toml_str(&args.board),
+        camera = toml_str(&absolute(&args.camera)),
+        square = toml::Value::Float(args.square),
+        solver = toml_str(&args.solver),
+        stem = toml_str(&stem),
+    );
+    let graph = posewatch_engine::validate::validate(std::path::Path::new("posewatch-pose"), &text, &posewatch_stages::registry(), &[])
+        .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
+    let opts = RunOptions { out_dir, overrides: Vec::new(), grace: Duration::from_secs(5) };
+    let summary = run_threads(&graph, &opts, &mut |_, _| {}).map_err(Failure::Input)?;
+    let rows: u64 = summary.reports.iter().filter_map(|r| r.counters.get("rows")).sum();
+    let frames: u64 = summary.reports.iter().filter_map(|r| r.counters.get("frames")).sum();
+    eprintln!("posewatch pose: {rows} poses from {frames} frames → {}", args.out.display());
+    Ok(())
+}

@@ -1,0 +1,110 @@
+//! `posewatch run GRAPH`: start the graph, show progress, print a summary at the end.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use posewatch_engine::graph::{Graph, Transport};
+use posewatch_engine::inproc::run_threads;
+use posewatch_engine::status::StageStatus;
+use posewatch_engine::supervisor::{run_processes, stage_process, RunOptions, RunSummary, StageArgs};
+
+use crate::check::load;
+use crate::Failure;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The graph file (TOML).
+    pub graph: PathBuf,
+    /// Folder for what the graph records (poses.csv, ...) and run.json.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    /// One process, a thread per stage, crossbeam channels (same stages, same results).
+    #[arg(long)]
+    pub inproc: bool,
+    /// Override a parameter: stage.param=value (repeatable).
+    #[arg(long = "set", value_name = "STAGE.PARAM=VALUE")]
+    pub set: Vec<String>,
+    /// Seconds stages get to finish after Ctrl-C before they are killed.
+    #[arg(long, default_value_t = 5.0)]
+    pub grace: f64,
+    /// No progress lines.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+#[derive(clap::Args)]
+pub struct StageCmd {
+    pub stage: String,
+    #[arg(long)]
+    pub graph: PathBuf,
+    #[arg(long)]
+    pub prefix: String,
+    #[arg(long)]
+    pub state: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long = "set")]
+    pub set: Vec<String>,
+}
+
+pub fn main(args: Args) -> Result<(), Failure> {
+    let graph = load(&args.graph, &args.set)?;
+    std::fs::create_dir_all(&args.out).map_err(|e| Failure::Run(format!("{}: cannot create output folder: {e}", args.out.display())))?;
+    let opts = RunOptions { out_dir: args.out.clone(), overrides: args.set.clone(), grace: Duration::from_secs_f64(args.grace.max(0.0)) };
+    let inproc = args.inproc || graph.transport == Transport::Inproc;
+    let names: Vec<String> = graph.stages.iter().map(|s| s.name.clone()).collect();
+    let quiet = args.quiet;
+    let mut progress = |t: f64, status: &[StageStatus]| {
+        if !quiet {
+            let parts: Vec<String> = status.iter().map(|s| format!("{} {}", names[s.stage as usize], s.processed)).collect();
+            eprintln!("[{t:6.1} s] {}", parts.join(" · "));
+        }
+    };
+    let summary = if inproc { run_threads(&graph, &opts, &mut progress) } else { run_processes(&graph, &opts, &mut progress) }.map_err(Failure::Run)?;
+    print_summary(&graph, &summary, inproc);
+    write_run_json(&args.out, &graph, &summary, inproc).map_err(Failure::Run)?;
+    Ok(())
+}
+
+pub fn stage_main(args: StageCmd) -> Result<(), Failure> {
+    let graph = load(&args.graph, &args.set)?;
+    let sa = StageArgs { graph: args.graph, stage: args.stage, prefix: args.prefix, state_dir: args.state, out_dir: args.out, overrides: args.set };
+    stage_process(&graph, &sa).map_err(Failure::Run)
+}
+
+fn counter(summary: &RunSummary, stage_kind: &str, graph: &Graph, name: &str) -> u64 {
+    graph.stages.iter().zip(&summary.reports).filter(|(s, _)| s.kind.name == stage_kind).map(|(_, r)| r.counters.get(name).copied().unwrap_or(0)).sum()
+}
+
+fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
+    let how = if inproc { format!("{} threads, in process", graph.stages.len()) } else { format!("{} processes over iceoryx2", graph.stages.len()) };
+    let end = if summary.interrupted { "stopped" } else { "finished" };
+    println!("posewatch: `{}` {end} in {:.1} s ({how})", graph.name, summary.wall_s);
+    println!("  frames in: {}   poses out: {}", counter(summary, "capture", graph, "frames"), counter(summary, "record", graph, "rows"));
+    for (name, n) in &summary.restarts {
+        println!("  restarts: {name} {n}");
+    }
+    println!("  {:<12} {:>8} {:>8} {:>22} {:>22}", "stage", "in", "skipped", "process p50/p99 ms", "transport p50/p99 ms");
+    for r in &summary.reports {
+        let ms = |q: &posewatch_engine::latency::Quantiles| format!("{:.2} / {:.2}", q.p50_us / 1e3, q.p99_us / 1e3);
+        let transport = if r.transport.count > 0 { ms(&r.transport) } else { "-".into() };
+        println!("  {:<12} {:>8} {:>8} {:>22} {:>22}", r.stage, r.processed, r.skipped, ms(&r.process), transport);
+    }
+    for r in summary.reports.iter().filter(|r| r.end_to_end.is_some()) {
+        let q = r.end_to_end.unwrap_or_default();
+        println!("  end to end (capture → {}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", r.stage, q.p50_us / 1e3, q.p99_us / 1e3, q.max_us / 1e3);
+    }
+}
+
+fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool) -> Result<(), String> {
+    let json = serde_json::json!({
+        "graph": graph.name,
+        "transport": if inproc { "inproc" } else { "ipc" },
+        "interrupted": summary.interrupted,
+        "wall_s": summary.wall_s,
+        "restarts": summary.restarts.iter().map(|(n, k)| serde_json::json!({"stage": n, "restarts": k})).collect::<Vec<_>>(),
+        "stages": summary.reports,
+    });
+    let path = out.join("run.json");
+    std::fs::write(&path, serde_json::to_vec_pretty(&json).unwrap_or_default()).map_err(|e| format!("{}: {e}", path.display()))
+}
