@@ -23,6 +23,9 @@ pub struct Args {
     pub square: f64,
     #[arg(long, default_value = "ippe", value_parser = ["iterative", "ippe", "sqpnp"])]
     pub solver: String,
+    /// Accept a rotation-symmetric board (such as OpenCV's 9x6); its pose may turn by 180°.
+    #[arg(long)]
+    pub allow_symmetric: bool,
     /// Where to write the poses (a .tum file is written beside it).
     #[arg(long)]
     pub out: PathBuf,
@@ -71,6 +74,7 @@ pacing = "fast"
 kind = "detect"
 inputs.frames = {{ from = "capture.frames", queue = "all" }}
 board = {board}
+allow_symmetric = {sym}
 
 [stages.pose]
 kind = "pose"
@@ -79,6 +83,7 @@ camera = {camera}
 board = {board}
 square = {square}
 solver = {solver}
+allow_symmetric = {sym}
 
 [stages.record]
 kind = "record"
@@ -91,6 +96,7 @@ name = {stem}
         square = toml::Value::Float(args.square),
         solver = toml_str(&args.solver),
         stem = toml_str(&stem),
+        sym = args.allow_symmetric,
     );
     let graph = posewatch_engine::validate::validate(std::path::Path::new("posewatch-pose"), &text, &posewatch_stages::registry(), &[])
         .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;

@@ -441,3 +441,136 @@ fn override_diag(o: &Override, message: String) -> Diagnostic {
 fn valid_stage_name(name: &str) -> bool {
     !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::{BuildContext, KindSpec, MsgType, ParamSpec, PortSpec};
+    use crate::stage::StageImpl;
+
+    const A: MsgType = MsgType { name: "a", fixed_size: Some(8) };
+    const B: MsgType = MsgType { name: "b", fixed_size: Some(8) };
+
+    fn never(_: &BuildContext) -> Result<StageImpl, String> {
+        Err("not built in these tests".into())
+    }
+
+    fn registry() -> Registry {
+        Registry::new(vec![
+            KindSpec {
+                name: "src",
+                doc: "",
+                params: &[
+                    ParamSpec { name: "rate", ty: ParamType::Float, default: Some("30.0"), doc: "frames a second" },
+                    ParamSpec { name: "path", ty: ParamType::Path, default: None, doc: "input file" },
+                ],
+                inputs: &[],
+                outputs: &[PortSpec { name: "out", msg: A }],
+                build: never,
+            },
+            KindSpec { name: "relay", doc: "", params: &[], inputs: &[PortSpec { name: "in", msg: A }], outputs: &[PortSpec { name: "out", msg: A }], build: never },
+            KindSpec { name: "takes_b", doc: "", params: &[], inputs: &[PortSpec { name: "in", msg: B }], outputs: &[], build: never },
+        ])
+    }
+
+    fn check(text: &str) -> Result<Graph, Vec<Diagnostic>> {
+        validate(Path::new("dir/g.toml"), text, &registry(), &[])
+    }
+
+    /// The one error a graph has, as `line:col: message`.
+    fn error(text: &str) -> String {
+        let errors = check(text).err().expect("the graph should be refused");
+        assert_eq!(errors.len(), 1, "{errors:?}");
+        let e = &errors[0];
+        assert_eq!(e.file, "dir/g.toml");
+        format!("{}:{}: {}", e.line, e.col, e.message)
+    }
+
+    const GOOD: &str = "[stages.s]\nkind = \"src\"\npath = \"in.bin\"\n\n[stages.r]\nkind = \"relay\"\ninputs.in = \"s.out\"\n";
+
+    #[test]
+    fn a_good_graph_resolves_inputs_defaults_and_paths() {
+        let g = check(GOOD).unwrap();
+        assert_eq!(g.stages.len(), 2);
+        assert_eq!(g.stages[0].params.float("rate"), 30.0);
+        assert_eq!(g.stages[0].params.str("path"), "dir/in.bin");
+        assert_eq!(g.stages[1].inputs[0].from_stage, 0);
+        assert_eq!(g.topological_order(), vec![0, 1]);
+    }
+
+    #[test]
+    fn syntax_errors_point_at_the_line() {
+        let e = error("[stages.s]\nkind = \"src\"\npath = \n");
+        assert!(e.starts_with("3:") && e.contains("TOML syntax"), "{e}");
+    }
+
+    #[test]
+    fn unknown_kind_is_named_with_a_suggestion() {
+        let e = error("[stages.s]\nkind = \"srcc\"\n");
+        assert!(e.starts_with("2:8: unknown stage kind `srcc`: did you mean `src`?"), "{e}");
+    }
+
+    #[test]
+    fn unknown_and_mistyped_parameters() {
+        let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\nrat = 3.0\n");
+        assert!(e.starts_with("4:1: unknown parameter `rat`") && e.contains("did you mean `rate`"), "{e}");
+        let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\nrate = \"fast\"\n");
+        assert!(e.starts_with("4:8: s.rate is \"fast\": expected a number"), "{e}");
+    }
+
+    #[test]
+    fn missing_parameter_names_it() {
+        let e = error("[stages.s]\nkind = \"src\"\n");
+        assert!(e.starts_with("1:9:") && e.contains("missing parameter `path`"), "{e}");
+    }
+
+    #[test]
+    fn inputs_must_name_a_stage_and_a_port() {
+        let bad_stage = GOOD.replace("\"s.out\"", "\"t.out\"");
+        assert!(error(&bad_stage).starts_with("7:13: input `t.out`: no stage named `t`"), "{}", error(&bad_stage));
+        let bad_port = GOOD.replace("\"s.out\"", "\"s.frames\"");
+        assert!(error(&bad_port).contains("has no output `frames`; its outputs are out"), "{}", error(&bad_port));
+        // A misnamed input is two mistakes: the name, and the real input left unconnected.
+        let errors = check(&GOOD.replace("inputs.in", "inputs.frames")).err().unwrap();
+        assert_eq!(errors[0].to_string(), "dir/g.toml:7:8: stage `r` (kind relay) has no input `frames`: its inputs are in");
+        assert!(errors[1].message.contains("input `in` (a messages) connected to nothing"));
+    }
+
+    #[test]
+    fn message_types_must_agree() {
+        let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\n[stages.b]\nkind = \"takes_b\"\ninputs.in = \"s.out\"\n");
+        assert!(e.starts_with("6:13: input `b.in` takes b messages, but `s.out` sends a"), "{e}");
+    }
+
+    #[test]
+    fn unconnected_inputs_are_refused() {
+        let e = error("[stages.r]\nkind = \"relay\"\n");
+        assert!(e.contains("has input `in` (a messages) connected to nothing"), "{e}");
+    }
+
+    #[test]
+    fn cycles_are_refused_where_they_close() {
+        let e = error("[stages.a]\nkind = \"relay\"\ninputs.in = \"b.out\"\n[stages.b]\nkind = \"relay\"\ninputs.in = \"a.out\"\n");
+        assert!(e.contains("the graph has a cycle") && e.contains("a → b → a") || e.contains("b → a → b"), "{e}");
+    }
+
+    #[test]
+    fn queue_policies_and_restart() {
+        let g = check(&GOOD.replace("inputs.in = \"s.out\"", "inputs.in = { from = \"s.out\", queue = \"latest\", depth = 2 }\nrestart = \"on-failure\"\nmax_restarts = 5")).unwrap();
+        assert_eq!(g.stages[1].inputs[0].queue, Queue { policy: QueuePolicy::Latest, depth: 2 });
+        assert_eq!(g.stages[1].restart, Restart { mode: RestartMode::OnFailure, max_restarts: 5 });
+        let e = error(&GOOD.replace("inputs.in = \"s.out\"", "inputs.in = { from = \"s.out\", queue = \"newest\" }"));
+        assert!(e.contains("queue policy `newest`"), "{e}");
+    }
+
+    #[test]
+    fn overrides_replace_parameters_and_are_checked() {
+        let set = |t: &str| Override::parse(t).unwrap();
+        let g = validate(Path::new("g.toml"), GOOD, &registry(), &[set("s.rate=12.5")]).unwrap();
+        assert_eq!(g.stages[0].params.float("rate"), 12.5);
+        let errors = validate(Path::new("g.toml"), GOOD, &registry(), &[set("s.rte=1")]).err().unwrap();
+        assert!(errors[0].to_string().starts_with("--set s.rte:1:1: stage `s` (kind src) has no parameter `rte`"), "{}", errors[0]);
+        let errors = validate(Path::new("g.toml"), GOOD, &registry(), &[set("x.rate=1")]).err().unwrap();
+        assert!(errors[0].message.contains("no stage named `x`"));
+    }
+}

@@ -19,7 +19,9 @@ impl fmt::Display for Board {
 
 impl Board {
     /// Parses `CxR` (inner corners) and checks that the board has one orientation only.
-    pub fn parse(size: &str, square_m: f64) -> Result<Board, String> {
+    /// `allow_symmetric` lets a rotation-symmetric board through (OpenCV's common 9x6 one)
+    /// for users who accept that its pose may turn by 180° from one view to the next.
+    pub fn parse(size: &str, square_m: f64, allow_symmetric: bool) -> Result<Board, String> {
         let bad = || format!("board `{size}`: expected COLSxROWS inner corners, such as 4x5");
         let (c, r) = size.split_once(['x', 'X']).ok_or_else(bad)?;
         let cols: u32 = c.trim().parse().map_err(|_| bad())?;
@@ -32,9 +34,9 @@ impl Board {
         }
         // Squares are one more than inner corners on each side. With both counts even or both
         // odd, the board looks the same turned by 180°, and its origin cannot be told apart.
-        if (cols + 1) % 2 == (rows + 1) % 2 {
+        if !allow_symmetric && (cols + 1) % 2 == (rows + 1) % 2 {
             return Err(format!(
-                "board `{size}` ({} x {} squares) is rotation-symmetric: a pose on it is ambiguous by 180°; use a board with an odd number of squares on one side and an even number on the other (such as 4x5 inner corners)",
+                "board `{size}` ({} x {} squares) is rotation-symmetric: a pose on it is ambiguous by 180°; use a board with an odd number of squares on one side and an even number on the other (such as 4x5 inner corners), or allow it knowingly (allow_symmetric = true, --allow-symmetric)",
                 cols + 1,
                 rows + 1
             ));
@@ -64,13 +66,15 @@ mod tests {
 
     #[test]
     fn parses_inner_corners_and_refuses_symmetric_boards() {
-        let b = Board::parse("4x5", 0.05).unwrap();
+        let b = Board::parse("4x5", 0.05, false).unwrap();
         assert_eq!((b.cols, b.rows, b.corners()), (4, 5, 20));
         assert_eq!(b.object_point(5), [0.05, 0.05, 0.0]);
-        let err = Board::parse("5x5", 0.05).unwrap_err();
+        let err = Board::parse("5x5", 0.05, false).unwrap_err();
         assert!(err.contains("rotation-symmetric"), "{err}");
-        assert!(Board::parse("9x6", 0.025).is_err(), "10 x 7 squares is symmetric");
-        assert!(Board::parse("4by5", 0.05).is_err());
-        assert!(Board::parse("4x5", -1.0).is_err());
+        assert!(Board::parse("9x6", 0.025, false).is_ok(), "10 x 7 squares has one orientation");
+        assert!(Board::parse("4x4", 0.025, false).is_err(), "5 x 5 squares is symmetric");
+        assert!(Board::parse("4x4", 0.025, true).is_ok());
+        assert!(Board::parse("4by5", 0.05, false).is_err());
+        assert!(Board::parse("4x5", -1.0, false).is_err());
     }
 }

@@ -73,7 +73,7 @@ impl Capture {
                     return Err("the synthetic source needs `camera`, a camera file to render through".into());
                 }
                 let camera = Camera::load(&cam_path)?;
-                let board = Board::parse(p.str("board"), p.float("square"))?;
+                let board = Board::parse(p.str("board"), p.float("square"), false)?;
                 let ss = usize::try_from(p.int("supersample")).ok().filter(|s| (1..=8).contains(s)).ok_or("supersample: expected 1 to 8")?;
                 let renderer = Renderer::new(&camera, board, ss)?;
                 let frames = (p.float("seconds") * fps).round().max(0.0) as u64;

@@ -14,6 +14,7 @@ pub const SPEC: KindSpec = KindSpec {
     doc: "chessboard corners in each frame",
     params: &[
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
+        ParamSpec { name: "allow_symmetric", ty: ParamType::Bool, default: Some("false"), doc: "accept a rotation-symmetric board (its pose may turn by 180°)" },
         ParamSpec { name: "subpix_window", ty: ParamType::Int, default: Some("5"), doc: "half-size of the sub-pixel search window, pixels" },
     ],
     inputs: &[PortSpec { name: "frames", msg: FRAME }],
@@ -29,7 +30,7 @@ pub struct Detect {
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     // The square size does not matter for finding corners.
-    let board = Board::parse(ctx.params.str("board"), 1.0)?;
+    let board = Board::parse(ctx.params.str("board"), 1.0, ctx.params.bool("allow_symmetric"))?;
     let half = i32::try_from(ctx.params.int("subpix_window")).ok().filter(|h| (1..=30).contains(h)).ok_or("subpix_window: expected 1 to 30 pixels")?;
     Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::new(board, half), found: 0, missed: 0 })))
 }

@@ -15,6 +15,7 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "camera", ty: ParamType::Path, default: None, doc: "camera file, OpenCV FileStorage YAML" },
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
         ParamSpec { name: "square", ty: ParamType::Float, default: None, doc: "square size, metres" },
+        ParamSpec { name: "allow_symmetric", ty: ParamType::Bool, default: Some("false"), doc: "accept a rotation-symmetric board (its pose may turn by 180°)" },
         ParamSpec { name: "solver", ty: ParamType::OneOf(SOLVERS), default: Some("\"ippe\""), doc: "OpenCV solvePnP method" },
     ],
     inputs: &[PortSpec { name: "corners", msg: CORNERS }],
@@ -30,7 +31,7 @@ pub struct PoseStage {
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let p = ctx.params;
     let camera = Camera::load(&p.path("camera"))?;
-    let board = Board::parse(p.str("board"), p.float("square"))?;
+    let board = Board::parse(p.str("board"), p.float("square"), p.bool("allow_symmetric"))?;
     Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, p.str("solver"))?, failed: 0 })))
 }
 
