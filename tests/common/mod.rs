@@ -1,0 +1,130 @@
+//! Helpers for the integration tests: run the real binary, read what it wrote, and find
+//! what a run may have left behind.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_posewatch"))
+}
+
+pub fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+/// A graph: the synthetic source through detect and pose into record, every queue `all`.
+pub fn synthetic_graph(dir: &Path, seconds: f64, pacing: &str, restart: &str) -> PathBuf {
+    let camera = repo("configs/camera_640x480.yml");
+    let text = format!(
+        r#"[graph]
+name = "test"
+
+[stages.capture]
+kind = "capture"
+source = "synthetic"
+camera = "{camera}"
+seconds = {seconds}
+pacing = "{pacing}"
+restart = "{restart}"
+
+[stages.detect]
+kind = "detect"
+inputs.frames = {{ from = "capture.frames", queue = "all" }}
+board = "4x5"
+restart = "{restart}"
+
+[stages.pose]
+kind = "pose"
+inputs.corners = {{ from = "detect.corners", queue = "all" }}
+camera = "{camera}"
+board = "4x5"
+square = 0.05
+restart = "{restart}"
+
+[stages.record]
+kind = "record"
+inputs.poses = {{ from = "pose.poses", queue = "all" }}
+restart = "{restart}"
+"#,
+        camera = camera.display()
+    );
+    let path = dir.join("graph.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+pub fn run(args: &[&str]) -> Output {
+    bin().args(args).stdin(Stdio::null()).output().expect("posewatch runs")
+}
+
+pub fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).to_string()
+}
+
+/// Rows of a CSV file with a header, as string fields.
+pub fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let body = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = body.lines();
+    let header = lines.next().unwrap_or_default().split(',').map(String::from).collect();
+    (header, lines.map(|l| l.split(',').map(String::from).collect()).collect())
+}
+
+/// iceoryx2 files of the runs supervised by `pid`: their prefix starts with `pw{pid}_`.
+pub fn leftovers(pid: u32) -> Vec<PathBuf> {
+    let prefix = format!("pw{pid}_");
+    let mut found = Vec::new();
+    for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
+        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                found.push(e.path());
+            }
+        }
+    }
+    found
+}
+
+/// Processes whose parent is `pid`.
+pub fn children(pid: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(child) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else { continue };
+        // The command name is in parentheses and may hold spaces; the parent pid follows it.
+        let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r) else { continue };
+        let ppid: u32 = rest.split_whitespace().nth(1).and_then(|p| p.parse().ok()).unwrap_or(0);
+        if ppid == pid {
+            let cmdline = std::fs::read(format!("/proc/{child}/cmdline")).unwrap_or_default();
+            out.push((child, String::from_utf8_lossy(&cmdline).replace('\0', " ")));
+        }
+    }
+    out
+}
+
+/// Waits for a child with a deadline; kills it if the deadline passes.
+pub fn wait_with_deadline(child: &mut Child, deadline: Duration) -> Option<std::process::ExitStatus> {
+    let start = Instant::now();
+    while start.elapsed() < deadline {
+        if let Ok(Some(status)) = child.try_wait() {
+            return Some(status);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    None
+}
+
+/// Waits until a stage process of the supervisor `pid` is running, and returns its pid.
+pub fn stage_pid(pid: u32, stage: &str) -> u32 {
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(20) {
+        if let Some((p, _)) = children(pid).into_iter().find(|(_, cmd)| cmd.contains(&format!(" stage {stage} "))) {
+            return p;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    panic!("stage {stage} of supervisor {pid} never appeared");
+}

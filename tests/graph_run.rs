@@ -1,0 +1,166 @@
+//! Real graphs, real processes, real shared memory: the engine end to end.
+
+mod common;
+
+use std::process::Stdio;
+use std::time::Duration;
+
+use common::*;
+use nalgebra::Vector3;
+use posewatch_stages::board::Board;
+use posewatch_stages::geometry::{angle_between, matrix_from_rvec};
+use posewatch_stages::trajectory::Trajectory;
+
+const POSE_COLUMNS: usize = 14; // everything in poses.csv but latency_ms
+
+#[test]
+fn demo_graph_passes_check() {
+    let out = run(&["check", repo("configs/demo.toml").to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("ok: 4 stages"));
+}
+
+#[test]
+fn check_names_file_line_and_column_and_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = dir.path().join("bad.toml");
+    std::fs::write(&g, "[stages.capture]\nkind = \"capture\"\nsource = \"synthetic\"\n\n[stages.detect]\nkind = \"detekt\"\n").unwrap();
+    let out = run(&["check", g.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = text(&out.stderr);
+    assert!(err.contains(&format!("{}:6:8: unknown stage kind `detekt`: did you mean `detect`?", g.display())), "{err}");
+    // `run` refuses the same graph before starting anything.
+    let out = run(&["run", g.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+/// Poses against the renderer's exact truth. Tolerances: the board is 1.0–1.6 m away, its
+/// 20 corners span ~100 px, and the renderer adds σ = 2 grey levels of noise. Sub-pixel
+/// corners are then good to ~0.05 px, which puts the depth error at a few mm and the
+/// rotation error at a few tenths of a degree; the bounds leave room for the worst frame.
+fn assert_matches_truth(rows: &[Vec<String>]) {
+    let board = Board::parse("4x5", 0.05, false).unwrap();
+    let mut t_err = Vec::new();
+    let mut r_err = Vec::new();
+    for row in rows {
+        let f = |i: usize| row[i].parse::<f64>().unwrap();
+        let (r_true, t_true) = Trajectory::Hover.pose_at(&board, f(2));
+        let t = Vector3::new(f(3), f(4), f(5));
+        t_err.push((t - t_true).norm());
+        r_err.push(angle_between(&matrix_from_rvec([f(6), f(7), f(8)]), &r_true).to_degrees());
+    }
+    t_err.sort_by(f64::total_cmp);
+    r_err.sort_by(f64::total_cmp);
+    let (t_med, t_max) = (t_err[t_err.len() / 2], t_err[t_err.len() - 1]);
+    let (r_med, r_max) = (r_err[r_err.len() / 2], r_err[r_err.len() - 1]);
+    assert!(t_med < 0.005 && t_max < 0.02, "translation error median {t_med} m, max {t_max} m");
+    assert!(r_med < 0.5 && r_max < 2.0, "rotation error median {r_med}°, max {r_max}°");
+}
+
+#[test]
+fn ipc_run_is_accurate_and_inproc_gives_the_same_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = synthetic_graph(dir.path(), 2.0, "fast", "never");
+    let ipc_out = dir.path().join("ipc");
+    let inproc_out = dir.path().join("inproc");
+    let mut child = bin().args(["run", g.to_str().unwrap(), "--out", ipc_out.to_str().unwrap(), "-q"]).stdout(Stdio::piped()).spawn().unwrap();
+    let pid = child.id();
+    let status = wait_with_deadline(&mut child, Duration::from_secs(120)).expect("the run ends by itself");
+    assert!(status.success());
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+    let out = run(&["run", g.to_str().unwrap(), "--out", inproc_out.to_str().unwrap(), "--inproc", "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+
+    let (header, ipc_rows) = csv(&ipc_out.join("poses.csv"));
+    assert_eq!(header.join(","), posewatch_stages::record::POSES_CSV_HEADER);
+    assert!(ipc_rows.len() >= 57, "60 frames, at most 3 without a board: got {}", ipc_rows.len());
+    for row in &ipc_rows {
+        let latency: f64 = row[14].parse().unwrap();
+        assert!(latency > 0.0 && latency < 10_000.0, "latency_ms {latency}");
+    }
+    assert_matches_truth(&ipc_rows);
+    let (_, inproc_rows) = csv(&inproc_out.join("poses.csv"));
+    let strip = |rows: &[Vec<String>]| rows.iter().map(|r| r[..POSE_COLUMNS].to_vec()).collect::<Vec<_>>();
+    assert_eq!(strip(&ipc_rows), strip(&inproc_rows), "the same stages must give the same poses in both transports");
+    let tum = std::fs::read_to_string(ipc_out.join("poses.tum")).unwrap();
+    assert_eq!(tum.lines().count(), ipc_rows.len());
+    let run_json: serde_json::Value = serde_json::from_slice(&std::fs::read(ipc_out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run_json["stages"][0]["counters"]["frames"], 60);
+}
+
+#[test]
+fn a_killed_stage_is_restarted_and_the_run_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = synthetic_graph(dir.path(), 4.0, "realtime", "on-failure");
+    let out_dir = dir.path().join("out");
+    let mut child = bin().args(["run", g.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let pid = child.id();
+    let detect = stage_pid(pid, "detect");
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: signalling a process this test's child started.
+    unsafe { libc::kill(detect as i32, libc::SIGKILL) };
+    let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
+    let output = child.wait_with_output().unwrap();
+    let err = text(&output.stderr);
+    assert!(status.success(), "{err}");
+    assert!(err.contains("stage `detect` was killed by signal 9") && err.contains("restart 1/3"), "{err}");
+    let (_, rows) = csv(&out_dir.join("poses.csv"));
+    assert!(rows.len() > 60, "poses before and after the restart: {}", rows.len());
+    let run_json: serde_json::Value = serde_json::from_slice(&std::fs::read(out_dir.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run_json["restarts"][0]["stage"], "detect");
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+    assert!(children(pid).is_empty());
+}
+
+#[test]
+fn a_killed_stage_without_restart_stops_the_graph() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = synthetic_graph(dir.path(), 20.0, "realtime", "never");
+    let mut child = bin().args(["run", g.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap(), "-q", "--grace", "2"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let pid = child.id();
+    let pose = stage_pid(pid, "pose");
+    std::thread::sleep(Duration::from_millis(1000));
+    unsafe { libc::kill(pose as i32, libc::SIGKILL) };
+    let status = wait_with_deadline(&mut child, Duration::from_secs(30)).expect("the graph stops");
+    let err = text(&child.wait_with_output().unwrap().stderr);
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(err.contains("stage `pose` was killed by signal 9; the graph stops, since its restart policy is never"), "{err}");
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}
+
+#[test]
+fn ctrl_c_stops_every_stage_and_keeps_what_was_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = synthetic_graph(dir.path(), 60.0, "realtime", "never");
+    let out_dir = dir.path().join("out");
+    let mut child = bin().args(["run", g.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let pid = child.id();
+    stage_pid(pid, "capture");
+    std::thread::sleep(Duration::from_millis(2000));
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
+    let status = wait_with_deadline(&mut child, Duration::from_secs(15)).expect("a graceful stop within the grace period");
+    let output = child.wait_with_output().unwrap();
+    assert!(status.success(), "{}", text(&output.stderr));
+    assert!(text(&output.stdout).contains("stopped"), "{}", text(&output.stdout));
+    let (_, rows) = csv(&out_dir.join("poses.csv"));
+    assert!(rows.len() >= 20, "two seconds at 30 fps were recorded: {}", rows.len());
+    assert!(children(pid).is_empty());
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}
+
+#[test]
+fn bench_transport_measures_both_transports() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let out = run(&["bench", "transport", "--payload-bytes", "65536", "--messages", "200", "--json", json.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(v["payload_bytes"], 65536);
+    assert_eq!(v["messages"], 200);
+    let names: Vec<&str> = v["results"].as_array().unwrap().iter().map(|r| r["transport"].as_str().unwrap()).collect();
+    assert_eq!(names, ["iceoryx2-zero-copy", "unix-socket-copy"]);
+    for r in v["results"].as_array().unwrap() {
+        let (p50, p99, max) = (r["p50_us"].as_f64().unwrap(), r["p99_us"].as_f64().unwrap(), r["max_us"].as_f64().unwrap());
+        assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{r}");
+    }
+}
