@@ -87,3 +87,36 @@ fn bad_inputs_get_clear_errors_and_exit_2() {
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("rotation-symmetric"), "{}", text(&out.stderr));
 }
+
+#[test]
+fn a_video_gives_the_poses_of_its_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let images = photographs();
+    let video = dir.path().join("left.avi");
+    // The photographs as an MJPEG video at 5 fps, written by OpenCV's Python bindings.
+    let script = "import cv2, sys\nout = sys.argv[1]\nw = cv2.VideoWriter(out, cv2.VideoWriter_fourcc(*'MJPG'), 5.0, (640, 480))\nfor p in sys.argv[2:]:\n    w.write(cv2.imread(p, cv2.IMREAD_COLOR))\nw.release()\n";
+    let made = std::process::Command::new("python3").arg("-c").arg(script).arg(&video).args(&images).output().unwrap();
+    assert!(made.status.success() && video.is_file(), "{}", text(&made.stderr));
+    let camera = format!("{DATA}/left_intrinsics.yml");
+    let from_video = dir.path().join("video.csv");
+    let out = run(&["pose", "--camera", &camera, "--board", "9x6", "--square", "0.025", "--out", from_video.to_str().unwrap(), video.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let from_images = dir.path().join("images.csv");
+    let mut args = vec!["pose", "--camera", &camera, "--board", "9x6", "--square", "0.025", "--out", from_images.to_str().unwrap()];
+    args.extend(images.iter().map(String::as_str));
+    assert!(run(&args).status.success());
+    let (_, v) = csv(&from_video);
+    let (_, i) = csv(&from_images);
+    assert_eq!(v.len(), 13, "every frame of the video has a board");
+    for (k, (a, b)) in v.iter().zip(&i).enumerate() {
+        assert_eq!(a[1], k.to_string(), "a video frame is named by its index");
+        let t: f64 = a[2].parse().unwrap();
+        assert!((t - k as f64 * 0.2).abs() < 1e-3, "frame {k} at {t} s in a 5 fps video");
+        // MJPEG re-compresses the pixels, so corners move by a fraction of a pixel: at
+        // 0.3–0.5 m from the camera that is well under 5 mm.
+        for c in 3..6 {
+            let d = (a[c].parse::<f64>().unwrap() - b[c].parse::<f64>().unwrap()).abs();
+            assert!(d < 0.005, "frame {k} column {c}: video {} vs image {}", a[c], b[c]);
+        }
+    }
+}
