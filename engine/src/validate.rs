@@ -46,16 +46,15 @@ struct RawStage<'i> {
     name: Key<'i>,
     kind: KindSpec,
     params: Params,
-    inputs: Vec<RawInput<'i>>,
+    inputs: Vec<RawInput>,
     restart: Restart,
 }
 
-struct RawInput<'i> {
+struct RawInput {
     port: usize,
     /// The span of the `stage.port` text, for errors about it.
     from: Spanned<String>,
     queue: Queue,
-    _key: Key<'i>,
 }
 
 pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Override]) -> Result<Graph, Vec<Diagnostic>> {
@@ -248,7 +247,7 @@ impl<'a> Checker<'a> {
         }
     }
 
-    fn inputs<'i>(&mut self, stage: &str, kind: &KindSpec, value: &Val<'i>) -> Vec<RawInput<'i>> {
+    fn inputs(&mut self, stage: &str, kind: &KindSpec, value: &Val) -> Vec<RawInput> {
         let Some(table) = self.table(value, &format!("{stage}.inputs")) else { return Vec::new() };
         let mut out = Vec::new();
         for (key, v) in table {
@@ -296,7 +295,7 @@ impl<'a> Checker<'a> {
                     continue;
                 }
             };
-            out.push(RawInput { port, from, queue, _key: key.clone() });
+            out.push(RawInput { port, from, queue });
         }
         out
     }
