@@ -2,6 +2,16 @@
 
 use std::fmt;
 
+use posewatch_engine::spec::{ParamSpec, ParamType};
+
+/// The parameter of every stage that takes a board, passed to [`Board::parse`].
+pub const ALLOW_SYMMETRIC: ParamSpec = ParamSpec {
+    name: "allow_symmetric",
+    ty: ParamType::Bool,
+    default: Some("false"),
+    doc: "accept a rotation-symmetric board (its pose may turn by 180°)",
+};
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Board {
     /// Inner corners along a row (x).

@@ -14,7 +14,7 @@ pub const SPEC: KindSpec = KindSpec {
     doc: "chessboard corners in each frame",
     params: &[
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
-        ParamSpec { name: "allow_symmetric", ty: ParamType::Bool, default: Some("false"), doc: "accept a rotation-symmetric board (its pose may turn by 180°)" },
+        crate::board::ALLOW_SYMMETRIC,
         ParamSpec { name: "subpix_window", ty: ParamType::Int, default: Some("5"), doc: "half-size of the sub-pixel search window, pixels" },
     ],
     inputs: &[PortSpec { name: "frames", msg: FRAME }],

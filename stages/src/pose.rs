@@ -15,7 +15,7 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "camera", ty: ParamType::Path, default: None, doc: "camera file, OpenCV FileStorage YAML" },
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
         ParamSpec { name: "square", ty: ParamType::Float, default: None, doc: "square size, metres" },
-        ParamSpec { name: "allow_symmetric", ty: ParamType::Bool, default: Some("false"), doc: "accept a rotation-symmetric board (its pose may turn by 180°)" },
+        crate::board::ALLOW_SYMMETRIC,
         ParamSpec { name: "solver", ty: ParamType::OneOf(SOLVERS), default: Some("\"ippe\""), doc: "OpenCV solvePnP method" },
     ],
     inputs: &[PortSpec { name: "corners", msg: CORNERS }],
