@@ -2,7 +2,6 @@
 
 mod common;
 
-use std::process::Stdio;
 use std::time::Duration;
 
 use common::*;
@@ -63,7 +62,7 @@ fn ipc_run_is_accurate_and_inproc_gives_the_same_poses() {
     let g = synthetic_graph(dir.path(), 2.0, "fast", "never");
     let ipc_out = dir.path().join("ipc");
     let inproc_out = dir.path().join("inproc");
-    let mut child = bin().args(["run", g.to_str().unwrap(), "--out", ipc_out.to_str().unwrap(), "-q"]).stdout(Stdio::piped()).spawn().unwrap();
+    let mut child = spawn_run(&g, &ipc_out, &[]);
     let pid = child.id();
     let status = wait_with_deadline(&mut child, Duration::from_secs(120)).expect("the run ends by itself");
     assert!(status.success());
@@ -93,7 +92,7 @@ fn a_killed_stage_is_restarted_and_the_run_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let g = synthetic_graph(dir.path(), 4.0, "realtime", "on-failure");
     let out_dir = dir.path().join("out");
-    let mut child = bin().args(["run", g.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = spawn_run(&g, &out_dir, &[]);
     let pid = child.id();
     let detect = stage_pid(pid, "detect");
     std::thread::sleep(Duration::from_millis(1500));
@@ -116,7 +115,7 @@ fn a_killed_stage_is_restarted_and_the_run_goes_on() {
 fn a_killed_stage_without_restart_stops_the_graph() {
     let dir = tempfile::tempdir().unwrap();
     let g = synthetic_graph(dir.path(), 20.0, "realtime", "never");
-    let mut child = bin().args(["run", g.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap(), "-q", "--grace", "2"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = spawn_run(&g, &dir.path().join("o"), &["--grace", "2"]);
     let pid = child.id();
     let pose = stage_pid(pid, "pose");
     std::thread::sleep(Duration::from_millis(1000));
@@ -133,7 +132,7 @@ fn ctrl_c_stops_every_stage_and_keeps_what_was_recorded() {
     let dir = tempfile::tempdir().unwrap();
     let g = synthetic_graph(dir.path(), 60.0, "realtime", "never");
     let out_dir = dir.path().join("out");
-    let mut child = bin().args(["run", g.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = spawn_run(&g, &out_dir, &[]);
     let pid = child.id();
     stage_pid(pid, "capture");
     std::thread::sleep(Duration::from_millis(2000));

@@ -14,15 +14,14 @@ fn photographs() -> Vec<String> {
     names
 }
 
-/// Translation and rotation per image, from a CSV with `source` first and six numbers at
-/// the given columns.
-fn poses(path: &std::path::Path, t_col: usize, r_col: usize) -> HashMap<String, [f64; 6]> {
+/// Translation and rotation vector per image, from a CSV whose columns hold the image's
+/// name at `name`, then tx, ty, tz, rx, ry, rz from `first`.
+fn poses(path: &std::path::Path, name: usize, first: usize) -> HashMap<String, [f64; 6]> {
     let (_, rows) = csv(path);
     rows.into_iter()
         .map(|r| {
-            let v = |i: usize| r[i].parse::<f64>().unwrap();
-            let key = if t_col == 3 { r[1].clone() } else { r[0].clone() };
-            (key, [v(t_col), v(t_col + 1), v(t_col + 2), v(r_col), v(r_col + 1), v(r_col + 2)])
+            let v = |i: usize| r[first + i].parse::<f64>().unwrap();
+            (r[name].clone(), [v(0), v(1), v(2), v(3), v(4), v(5)])
         })
         .collect()
 }
@@ -47,8 +46,9 @@ fn poses_agree_with_opencv_on_real_photographs() {
         assert!(peer.status.success(), "{}", text(&peer.stderr));
         let peer_csv = dir.path().join("peer.csv");
         std::fs::write(&peer_csv, &peer.stdout).unwrap();
-        let ours = poses(&ours, 3, 6);
-        let theirs = poses(&peer_csv, 1, 4);
+        // poses.csv: frame,source,t_capture_s,tx..tz,rvec_x..z; the peer: source,tx..tz,rx..rz.
+        let ours = poses(&ours, 1, 3);
+        let theirs = poses(&peer_csv, 0, 1);
         assert_eq!(ours.len(), 13, "a board in every photograph");
         assert_eq!(ours.keys().collect::<std::collections::BTreeSet<_>>(), theirs.keys().collect());
         // The same OpenCV (4.6) on the same pixels: differences are only our 6-decimal CSV.

@@ -56,6 +56,19 @@ restart = "{restart}"
     path
 }
 
+/// Starts `posewatch run GRAPH --out OUT -q EXTRA...` with its output captured, for tests
+/// that signal the run or its stages while it goes on.
+pub fn spawn_run(graph: &Path, out: &Path, extra: &[&str]) -> Child {
+    bin()
+        .args(["run", graph.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"])
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("posewatch starts")
+}
+
 pub fn run(args: &[&str]) -> Output {
     bin().args(args).stdin(Stdio::null()).output().expect("posewatch runs")
 }
@@ -73,6 +86,8 @@ pub fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 }
 
 /// iceoryx2 files of the runs supervised by `pid`: their prefix starts with `pw{pid}_`.
+/// Written out here rather than calling the engine's own `supervisor::leftovers`, so that a
+/// directory the engine forgets to look in still fails the test.
 pub fn leftovers(pid: u32) -> Vec<PathBuf> {
     let prefix = format!("pw{pid}_");
     let mut found = Vec::new();
