@@ -8,6 +8,8 @@ use common::*;
 use nalgebra::Vector3;
 use posewatch_stages::board::Board;
 use posewatch_stages::geometry::{angle_between, matrix_from_rvec};
+use posewatch_stages::camera::Camera;
+use posewatch_stages::synthetic::Settings;
 use posewatch_stages::trajectory::Trajectory;
 
 const POSE_COLUMNS: usize = 14; // everything in poses.csv but latency_ms
@@ -39,11 +41,13 @@ fn check_names_file_line_and_column_and_exits_2() {
 /// rotation error at a few tenths of a degree; the bounds leave room for the worst frame.
 fn assert_matches_truth(rows: &[Vec<String>]) {
     let board = Board::parse("4x5", 0.05, false).unwrap();
+    let camera = Camera::load(&repo("configs/camera_640x480.yml")).unwrap();
+    let script = Settings::new(camera, board, Trajectory::Hover, 30.0, 2.0).script();
     let mut t_err = Vec::new();
     let mut r_err = Vec::new();
     for row in rows {
         let f = |i: usize| row[i].parse::<f64>().unwrap();
-        let (r_true, t_true) = Trajectory::Hover.pose_at(&board, f(2));
+        let (r_true, t_true) = script.shot(f(0) as u64).pose.expect("a hover always shows the board");
         let t = Vector3::new(f(3), f(4), f(5));
         t_err.push((t - t_true).norm());
         r_err.push(angle_between(&matrix_from_rvec([f(6), f(7), f(8)]), &r_true).to_degrees());

@@ -32,14 +32,14 @@ fn poses_agree_with_opencv_on_real_photographs() {
     let images = photographs();
     let camera = format!("{DATA}/left_intrinsics.yml");
     let ours = dir.path().join("poses.csv");
-    for solver in ["ippe", "iterative"] {
-        let mut args = vec!["pose", "--camera", &camera, "--board", "9x6", "--square", "0.025", "--solver", solver, "--out", ours.to_str().unwrap()];
+    for (detector, solver) in [("sb", "ippe-lm"), ("classic", "ippe"), ("classic", "iterative")] {
+        let mut args = vec!["pose", "--camera", &camera, "--board", "9x6", "--square", "0.025", "--detector", detector, "--solver", solver, "--out", ours.to_str().unwrap()];
         args.extend(images.iter().map(String::as_str));
         let out = run(&args);
         assert!(out.status.success(), "{}", text(&out.stderr));
         let peer = std::process::Command::new("python3")
             .arg(repo("tests/peers/opencv_pose.py"))
-            .args([&camera, "9x6", "0.025", solver])
+            .args([&camera, "9x6", "0.025", detector, solver])
             .args(&images)
             .output()
             .expect("python3 runs");
@@ -55,7 +55,7 @@ fn poses_agree_with_opencv_on_real_photographs() {
         for (name, a) in &ours {
             let b = theirs[name];
             for k in 0..6 {
-                assert!((a[k] - b[k]).abs() < 2e-6, "{solver} {name}: ours {a:?}, OpenCV's {b:?}");
+                assert!((a[k] - b[k]).abs() < 2e-6, "{detector} {solver} {name}: ours {a:?}, OpenCV's {b:?}");
             }
         }
     }

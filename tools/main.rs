@@ -4,6 +4,7 @@ mod bench;
 mod check;
 mod pose;
 mod run;
+mod synth;
 
 use std::process::ExitCode;
 
@@ -24,6 +25,8 @@ enum Command {
     Run(run::Args),
     /// Poses of a chessboard in images or a video, as poses.csv.
     Pose(pose::Args),
+    /// Render an exact ground-truth sequence: frames (PNG and/or video), truth.csv, truth.tum.
+    Synth(synth::Args),
     /// Measure the engine.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -47,6 +50,7 @@ fn main() -> ExitCode {
         Command::Check(a) => check::main(a),
         Command::Run(a) => run::main(a),
         Command::Pose(a) => pose::main(a),
+        Command::Synth(a) => synth::main(a),
         Command::Bench(c) => bench::main(c),
         Command::Stage(a) => run::stage_main(a),
         Command::BenchPeer(a) => bench::peer_main(a),

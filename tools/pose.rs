@@ -8,6 +8,8 @@ use std::time::Duration;
 use posewatch_engine::inproc::run_threads;
 use posewatch_engine::supervisor::RunOptions;
 
+use posewatch_stages::vision::{DETECTORS, SOLVERS};
+
 use crate::Failure;
 
 #[derive(clap::Args)]
@@ -21,8 +23,10 @@ pub struct Args {
     /// Square size in metres.
     #[arg(long)]
     pub square: f64,
-    #[arg(long, default_value = "ippe", value_parser = ["iterative", "ippe", "sqpnp"])]
+    #[arg(long, default_value = "ippe-lm", value_parser = clap::builder::PossibleValuesParser::new(SOLVERS))]
     pub solver: String,
+    #[arg(long, default_value = "sb", value_parser = clap::builder::PossibleValuesParser::new(DETECTORS))]
+    pub detector: String,
     /// Accept a rotation-symmetric board (such as OpenCV's 9x6); its pose may turn by 180°.
     #[arg(long)]
     pub allow_symmetric: bool,
@@ -74,6 +78,7 @@ pacing = "fast"
 kind = "detect"
 inputs.frames = {{ from = "capture.frames", queue = "all" }}
 board = {board}
+detector = {detector}
 allow_symmetric = {sym}
 
 [stages.pose]
@@ -83,6 +88,7 @@ camera = {camera}
 board = {board}
 square = {square}
 solver = {solver}
+continuity_s = {continuity}
 allow_symmetric = {sym}
 
 [stages.record]
@@ -95,6 +101,9 @@ name = {stem}
         camera = toml_str(&absolute(&args.camera)),
         square = toml::Value::Float(args.square),
         solver = toml_str(&args.solver),
+        detector = toml_str(&args.detector),
+        // Photographs are separate views: one says nothing about the pose in the next.
+        continuity = if is_video { 0.5 } else { 0.0 },
         stem = toml_str(&stem),
         sym = args.allow_symmetric,
     );

@@ -44,14 +44,21 @@ impl Board {
         }
         // Squares are one more than inner corners on each side. With both counts even or both
         // odd, the board looks the same turned by 180°, and its origin cannot be told apart.
-        if !allow_symmetric && (cols + 1) % 2 == (rows + 1) % 2 {
+        let board = Board { cols, rows, square_m };
+        if !allow_symmetric && board.symmetric() {
             return Err(format!(
                 "board `{size}` ({} x {} squares) is rotation-symmetric: a pose on it is ambiguous by 180°; use a board with an odd number of squares on one side and an even number on the other (such as 4x5 inner corners), or allow it knowingly (allow_symmetric = true, --allow-symmetric)",
                 cols + 1,
                 rows + 1
             ));
         }
-        Ok(Board { cols, rows, square_m })
+        Ok(board)
+    }
+
+    /// True if the board looks the same turned by 180°: squares on both sides both even or
+    /// both odd (squares are one more than inner corners).
+    pub fn symmetric(&self) -> bool {
+        (self.cols + 1) % 2 == (self.rows + 1) % 2
     }
 
     pub fn corners(&self) -> usize {

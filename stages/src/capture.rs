@@ -14,7 +14,8 @@ use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 use crate::board::Board;
 use crate::camera::Camera;
 use crate::messages::{FrameMeta, SourceTag, FRAME};
-use crate::render::Renderer;
+use crate::render::{Look, BACKGROUNDS, LIGHTINGS};
+use crate::synthetic::{Sequence, Settings};
 use crate::trajectory::{Trajectory, TRAJECTORIES};
 
 pub const SPEC: KindSpec = KindSpec {
@@ -29,7 +30,15 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "board", ty: ParamType::Str, default: Some("\"4x5\""), doc: "synthetic board, inner corners COLSxROWS" },
         ParamSpec { name: "square", ty: ParamType::Float, default: Some("0.05"), doc: "synthetic board square size, metres" },
         ParamSpec { name: "trajectory", ty: ParamType::OneOf(TRAJECTORIES), default: Some("\"hover\""), doc: "synthetic board motion" },
+        ParamSpec { name: "near", ty: ParamType::Float, default: Some("1.0"), doc: "synthetic: nearest distance, metres (the random trajectory spans near to far)" },
+        ParamSpec { name: "far", ty: ParamType::Float, default: Some("4.0"), doc: "synthetic: farthest distance of the random trajectory, metres" },
+        ParamSpec { name: "absent", ty: ParamType::Float, default: Some("0.0"), doc: "synthetic: share of frames without the board" },
+        ParamSpec { name: "occlusion", ty: ParamType::Float, default: Some("0.0"), doc: "synthetic: share of frames with part of the board hidden" },
+        ParamSpec { name: "background", ty: ParamType::OneOf(BACKGROUNDS), default: Some("\"smooth\""), doc: "synthetic background" },
+        ParamSpec { name: "lighting", ty: ParamType::OneOf(LIGHTINGS), default: Some("\"even\""), doc: "synthetic lighting" },
+        ParamSpec { name: "blur", ty: ParamType::Float, default: Some("0.0"), doc: "synthetic blur, σ in pixels" },
         ParamSpec { name: "noise", ty: ParamType::Float, default: Some("2.0"), doc: "synthetic sensor noise, σ in grey levels" },
+        ParamSpec { name: "seed", ty: ParamType::Int, default: Some("1"), doc: "synthetic: seed of the noise, background and random poses" },
         ParamSpec { name: "supersample", ty: ParamType::Int, default: Some("2"), doc: "synthetic samples per pixel side" },
     ],
     inputs: &[],
@@ -38,7 +47,7 @@ pub const SPEC: KindSpec = KindSpec {
 };
 
 enum Feed {
-    Synthetic { renderer: Renderer, trajectory: Trajectory, board: Board, noise: f32, frames: u64 },
+    Synthetic(Sequence),
     Images { paths: Vec<PathBuf> },
     Video { cap: VideoCapture, live: bool },
 }
@@ -72,13 +81,27 @@ impl Capture {
                 if cam_path.as_os_str().is_empty() {
                     return Err("the synthetic source needs `camera`, a camera file to render through".into());
                 }
-                let camera = Camera::load(&cam_path)?;
-                let board = Board::parse(p.str("board"), p.float("square"), false)?;
-                let ss = usize::try_from(p.int("supersample")).ok().filter(|s| (1..=8).contains(s)).ok_or("supersample: expected 1 to 8")?;
-                let renderer = Renderer::new(&camera, board, ss)?;
-                let frames = (p.float("seconds") * fps).round().max(0.0) as u64;
-                let trajectory = Trajectory::parse(p.str("trajectory"))?;
-                (Feed::Synthetic { renderer, trajectory, board, noise: p.float("noise") as f32, frames }, camera.width, camera.height)
+                let settings = Settings {
+                    camera: Camera::load(&cam_path)?,
+                    board: Board::parse(p.str("board"), p.float("square"), false)?,
+                    trajectory: Trajectory::parse(p.str("trajectory"))?,
+                    fps,
+                    seconds: p.float("seconds"),
+                    near_m: p.float("near"),
+                    far_m: p.float("far"),
+                    absent: p.float("absent"),
+                    occlusion: p.float("occlusion"),
+                    supersample: usize::try_from(p.int("supersample")).map_err(|_| "supersample: expected 1 to 8")?,
+                    look: Look {
+                        background: p.str("background").into(),
+                        lighting: p.str("lighting").into(),
+                        blur_px: p.float("blur"),
+                        noise: p.float("noise") as f32,
+                        seed: p.int("seed") as u64,
+                    },
+                };
+                let sequence = settings.build()?;
+                (Feed::Synthetic(sequence), settings.camera.width, settings.camera.height)
             }
             ("images", pattern) => {
                 let paths = images(pattern)?;
@@ -175,12 +198,11 @@ impl Source for Capture {
         let mut loan = out.loan(0, meta.message_bytes())?;
         let (head, pixels) = loan.payload_mut().split_at_mut(std::mem::size_of::<FrameMeta>());
         let tag = match &mut self.feed {
-            Feed::Synthetic { renderer, trajectory, board, noise, frames } => {
-                if index >= *frames {
+            Feed::Synthetic(seq) => {
+                if index >= seq.frames {
                     return Ok(Poll::Ended);
                 }
-                let (r, t) = trajectory.pose_at(board, t_s);
-                renderer.render(&r, &t, *noise, index, pixels);
+                seq.renderer.render(&seq.script.shot(index), index, 1, pixels)?;
                 SourceTag::numbered(index, t_s)
             }
             Feed::Images { paths } => {

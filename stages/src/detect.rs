@@ -7,7 +7,8 @@ use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::board::Board;
 use crate::messages::{Corners, FrameMeta, CORNERS, FRAME};
-use crate::vision::CornerFinder;
+use crate::vision::detector::{Detector, Miss};
+use crate::vision::{CornerFinder, DETECTORS};
 
 pub const SPEC: KindSpec = KindSpec {
     name: "detect",
@@ -15,7 +16,8 @@ pub const SPEC: KindSpec = KindSpec {
     params: &[
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
         crate::board::ALLOW_SYMMETRIC,
-        ParamSpec { name: "subpix_window", ty: ParamType::Int, default: Some("5"), doc: "half-size of the sub-pixel search window, pixels" },
+        ParamSpec { name: "detector", ty: ParamType::OneOf(DETECTORS), default: Some("\"sb\""), doc: "sb: OpenCV's findChessboardCornersSB; classic: findChessboardCorners + cornerSubPix" },
+        ParamSpec { name: "subpix_window", ty: ParamType::Int, default: Some("5"), doc: "classic detector: half-size of the sub-pixel search window, pixels" },
     ],
     inputs: &[PortSpec { name: "frames", msg: FRAME }],
     outputs: &[PortSpec { name: "corners", msg: CORNERS }],
@@ -26,13 +28,15 @@ pub struct Detect {
     finder: CornerFinder,
     found: u64,
     missed: u64,
+    unoriented: u64,
 }
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     // The square size does not matter for finding corners.
     let board = Board::parse(ctx.params.str("board"), 1.0, ctx.params.bool("allow_symmetric"))?;
     let half = i32::try_from(ctx.params.int("subpix_window")).ok().filter(|h| (1..=30).contains(h)).ok_or("subpix_window: expected 1 to 30 pixels")?;
-    Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::new(board, half), found: 0, missed: 0 })))
+    let detector = Detector::parse(ctx.params.str("detector"))?;
+    Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::new(board, detector, half), found: 0, missed: 0, unoriented: 0 })))
 }
 
 impl Worker for Detect {
@@ -46,20 +50,22 @@ impl Worker for Detect {
         // only reads from `image` (findChessboardCorners and cvtColor take it as input).
         let image = unsafe { Mat::new_rows_cols_with_data_unsafe(meta.height as i32, meta.width as i32, typ, pixels.as_ptr() as *mut _, meta.stride as usize) }.map_err(|e| StageError(e.message))?;
         let mut corners = Corners::empty(meta.tag);
-        if self.finder.find(&image)? {
+        match self.finder.find(&image)? {
+            Ok(()) => {
             for (slot, p) in corners.points.iter_mut().zip(self.finder.corners().iter()) {
                 *slot = [p.x, p.y];
             }
             corners.count = self.finder.corners().len() as u32;
             corners.found = 1;
             self.found += 1;
-        } else {
-            self.missed += 1;
+            }
+            Err(Miss::NotFound) => self.missed += 1,
+            Err(Miss::Unoriented(_)) => self.unoriented += 1,
         }
         out.send_pod(0, &corners)
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("found", self.found), ("missed", self.missed)]
+        vec![("found", self.found), ("missed", self.missed), ("unoriented", self.unoriented)]
     }
 }

@@ -13,6 +13,7 @@ pub mod messages;
 pub mod pose;
 pub mod record;
 pub mod render;
+pub mod synthetic;
 pub mod trajectory;
 pub mod vision;
 

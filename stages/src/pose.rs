@@ -16,7 +16,8 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
         ParamSpec { name: "square", ty: ParamType::Float, default: None, doc: "square size, metres" },
         crate::board::ALLOW_SYMMETRIC,
-        ParamSpec { name: "solver", ty: ParamType::OneOf(SOLVERS), default: Some("\"ippe\""), doc: "OpenCV solvePnP method" },
+        ParamSpec { name: "continuity_s", ty: ParamType::Float, default: Some("0.5"), doc: "ippe-lm: how long a pose guides the choice between the two planar poses, seconds (0: never, for separate photographs)" },
+        ParamSpec { name: "solver", ty: ParamType::OneOf(SOLVERS), default: Some("\"ippe-lm\""), doc: "ippe-lm: both IPPE poses refined by Levenberg–Marquardt, chosen by reprojection error and continuity; or OpenCV's iterative, ippe, sqpnp" },
     ],
     inputs: &[PortSpec { name: "corners", msg: CORNERS }],
     outputs: &[PortSpec { name: "poses", msg: POSE }],
@@ -26,13 +27,14 @@ pub const SPEC: KindSpec = KindSpec {
 pub struct PoseStage {
     solver: PnpSolver,
     failed: u64,
+    by_continuity: u64,
 }
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let p = ctx.params;
     let camera = Camera::load(&p.path("camera"))?;
     let board = Board::parse(p.str("board"), p.float("square"), p.bool("allow_symmetric"))?;
-    Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, p.str("solver"))?, failed: 0 })))
+    Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, p.str("solver"), p.float("continuity_s"))?, failed: 0, by_continuity: 0 })))
 }
 
 impl Worker for PoseStage {
@@ -40,9 +42,10 @@ impl Worker for PoseStage {
         let corners: &Corners = input.pod()?;
         let mut pose = Pose::not_found(corners.tag);
         if corners.found == 1 {
-            match self.solver.solve(corners.points()) {
+            match self.solver.solve(corners.points(), corners.tag.t_s) {
                 Ok(s) => {
-                    pose = Pose { tag: corners.tag, found: 1, n_corners: corners.count, tvec: s.tvec, rvec: s.rvec, euler: s.euler, reproj_rms_px: s.reproj_rms_px };
+                    self.by_continuity += s.by_continuity as u64;
+                    pose = Pose { tag: corners.tag, found: 1, n_corners: corners.count, tvec: s.tvec, rvec: s.rvec, euler: s.euler, reproj_rms_px: s.reproj_rms_px, cov: s.cov };
                 }
                 // A degenerate view is a frame without a pose, not a reason to stop the stage.
                 Err(_) => self.failed += 1,
@@ -52,6 +55,6 @@ impl Worker for PoseStage {
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("solve_failed", self.failed)]
+        vec![("solve_failed", self.failed), ("chosen_by_continuity", self.by_continuity)]
     }
 }

@@ -11,10 +11,25 @@ use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
-use crate::geometry::wrap_deg;
+use crate::geometry::{euler_from_matrix, matrix_from_rvec, wrap_deg};
 use crate::messages::{Pose, POSE};
 
-pub const POSES_CSV_HEADER: &str = "frame,source,t_capture_s,tx_m,ty_m,tz_m,rvec_x,rvec_y,rvec_z,roll_deg,pitch_deg,yaw_deg,reproj_rms_px,n_corners,latency_ms";
+/// The columns every pose file starts with: poses.csv, and a synthetic sequence's truth.csv.
+pub const POSE_COLUMNS: &str = "frame,source,t_capture_s,tx_m,ty_m,tz_m,rvec_x,rvec_y,rvec_z,roll_deg,pitch_deg,yaw_deg";
+
+pub const POSES_CSV_HEADER: &str = "frame,source,t_capture_s,tx_m,ty_m,tz_m,rvec_x,rvec_y,rvec_z,roll_deg,pitch_deg,yaw_deg,reproj_rms_px,n_corners,latency_ms,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg";
+
+/// The [`POSE_COLUMNS`] of one pose, without a line end. Degrees only here, at the edge.
+pub fn write_pose_columns(w: &mut impl Write, index: u64, name: &str, t_s: f64, tvec: &[f64; 3], rvec: &[f64; 3]) -> std::io::Result<()> {
+    let e = euler_from_matrix(&matrix_from_rvec(*rvec)).map(|a| wrap_deg(a.to_degrees()));
+    write!(w, "{index},{name},{t_s:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4}", tvec[0], tvec[1], tvec[2], rvec[0], rvec[1], rvec[2], e[0], e[1], e[2])
+}
+
+/// One line of a TUM trajectory (evo's format): `t tx ty tz qx qy qz qw`.
+pub fn write_tum_line(w: &mut impl Write, t_s: f64, tvec: &[f64; 3], rvec: &[f64; 3]) -> std::io::Result<()> {
+    let q = UnitQuaternion::from_scaled_axis(Vector3::from(*rvec));
+    writeln!(w, "{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}", t_s, tvec[0], tvec[1], tvec[2], q.i, q.j, q.k, q.w)
+}
 
 pub const SPEC: KindSpec = KindSpec {
     name: "record",
@@ -55,19 +70,16 @@ impl Worker for Record {
             return Ok(());
         }
         let latency_ms = monotonic_ns().saturating_sub(input.header.t_capture_ns) as f64 / 1e6;
-        let e = p.euler.map(|a| wrap_deg(a.to_degrees()));
         let fail = |e: std::io::Error| StageError(format!("{}: {e}", self.csv_path.display()));
-        writeln!(
-            self.csv,
-            "{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{:.4},{},{:.3}",
-            p.tag.index, p.tag.name(), p.tag.t_s, p.tvec[0], p.tvec[1], p.tvec[2], p.rvec[0], p.rvec[1], p.rvec[2], e[0], e[1], e[2], p.reproj_rms_px, p.n_corners, latency_ms
-        )
-        .and_then(|_| self.csv.flush())
-        .map_err(fail)?;
-        let q = UnitQuaternion::from_scaled_axis(Vector3::from(p.rvec));
-        writeln!(self.tum, "{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}", p.tag.t_s, p.tvec[0], p.tvec[1], p.tvec[2], q.i, q.j, q.k, q.w)
-            .and_then(|_| self.tum.flush())
+        write_pose_columns(&mut self.csv, p.tag.index, p.tag.name(), p.tag.t_s, &p.tvec, &p.rvec)
+            .and_then(|_| write!(self.csv, ",{:.4},{},{:.3}", p.reproj_rms_px, p.n_corners, latency_ms))
+            .and_then(|_| {
+                let s = p.sigma();
+                writeln!(self.csv, ",{:.6},{:.6},{:.6},{:.4},{:.4},{:.4}", s[0], s[1], s[2], s[3].to_degrees(), s[4].to_degrees(), s[5].to_degrees())
+            })
+            .and_then(|_| self.csv.flush())
             .map_err(fail)?;
+        write_tum_line(&mut self.tum, p.tag.t_s, &p.tvec, &p.rvec).and_then(|_| self.tum.flush()).map_err(fail)?;
         self.rows += 1;
         Ok(())
     }

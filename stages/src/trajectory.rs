@@ -1,5 +1,7 @@
-//! Scripted board motion for the synthetic source: the exact pose at every instant, so that
-//! what the pipeline measures can be checked against the truth.
+//! Scripted board motion for synthetic sequences: the exact pose at every frame, and which
+//! frames have the board absent or partly hidden, so that what the pipeline measures can be
+//! checked against the truth. Every frame is a pure function of (script, index): a frame
+//! renders the same whether it is the first one asked for or the thousandth.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -12,35 +14,164 @@ pub enum Trajectory {
     Hover,
     /// The board turning ±40° in yaw while it drifts across the view.
     Orbit,
+    /// A board held in a hand and waved around: slow wandering with a fast tremor.
+    Handheld,
+    /// Independent random poses, frame by frame, anywhere in view between `near` and `far`,
+    /// tilted up to 50° and turned any way in its own plane.
+    Random,
 }
 
-pub const TRAJECTORIES: &[&str] = &["hover", "orbit"];
+pub const TRAJECTORIES: &[&str] = &["hover", "orbit", "handheld", "random"];
 
 impl Trajectory {
     pub fn parse(s: &str) -> Result<Trajectory, String> {
         match s {
             "hover" => Ok(Trajectory::Hover),
             "orbit" => Ok(Trajectory::Orbit),
+            "handheld" => Ok(Trajectory::Handheld),
+            "random" => Ok(Trajectory::Random),
             other => Err(format!("trajectory `{other}`: expected one of {}", TRAJECTORIES.join(", "))),
         }
     }
+}
 
-    /// T_camera_board at time `t` (s): rotation and the board origin in camera coordinates.
-    /// The board faces the camera (its z axis points away from it) with its centre on a path.
-    pub fn pose_at(&self, board: &Board, t: f64) -> (Matrix3<f64>, Vector3<f64>) {
+/// A rectangle in board coordinates (m), in front of the board: a hand, a leg, a cable.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Occluder {
+    pub x: [f64; 2],
+    pub y: [f64; 2],
+}
+
+impl Occluder {
+    pub fn covers(&self, p: [f64; 2]) -> bool {
+        p[0] >= self.x[0] && p[0] < self.x[1] && p[1] >= self.y[0] && p[1] < self.y[1]
+    }
+}
+
+/// What one frame shows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shot {
+    pub t_s: f64,
+    /// T_camera_board, or None for a frame without the board.
+    pub pose: Option<(Matrix3<f64>, Vector3<f64>)>,
+    pub occluder: Option<Occluder>,
+}
+
+/// A whole synthetic sequence, as a function of the frame index.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Script {
+    pub trajectory: Trajectory,
+    pub board: Board,
+    pub fps: f64,
+    /// Distance range of the random trajectory, metres; the others scale theirs to `near`.
+    pub near_m: f64,
+    pub far_m: f64,
+    /// Half the field of view as tangents (x, y), so random poses stay mostly in view.
+    pub half_fov: [f64; 2],
+    /// Share of frames without the board, and of frames with part of it hidden.
+    pub absent: f64,
+    pub occlusion: f64,
+    pub seed: u64,
+}
+
+impl Script {
+    pub fn shot(&self, index: u64) -> Shot {
+        let t_s = index as f64 / self.fps;
+        let mut rng = Rng::new(self.seed, index);
+        if rng.uniform() < self.absent {
+            return Shot { t_s, pose: None, occluder: None };
+        }
+        let (centre, euler_deg) = self.centre_and_attitude(t_s, &mut rng);
+        let r = matrix_from_euler(euler_deg.map(f64::to_radians));
+        let t = centre - r * Vector3::from(self.board.centre());
+        let occluder = (rng.uniform() < self.occlusion).then(|| self.occluder(&mut rng));
+        Shot { t_s, pose: Some((r, t)), occluder }
+    }
+
+    /// The board centre in camera coordinates and its roll, pitch, yaw in degrees.
+    fn centre_and_attitude(&self, t: f64, rng: &mut Rng) -> (Vector3<f64>, [f64; 3]) {
         let s = |period: f64, phase: f64| (std::f64::consts::TAU * t / period + phase).sin();
-        let (centre, euler_deg) = match self {
+        let d = self.near_m;
+        match self.trajectory {
             Trajectory::Hover => (
-                Vector3::new(0.12 * s(7.0, 0.0), 0.07 * s(5.0, 1.0), 1.3 + 0.25 * s(11.0, 0.5)),
+                Vector3::new(0.12 * s(7.0, 0.0), 0.07 * s(5.0, 1.0), d + 0.3 + 0.25 * s(11.0, 0.5)),
                 [10.0 * s(6.0, 0.3), 10.0 * s(8.0, 1.2), 15.0 * s(9.0, 0.0)],
             ),
             Trajectory::Orbit => (
-                Vector3::new(0.2 * s(10.0, 0.0), 0.05 * s(6.0, 0.0), 1.5 + 0.2 * s(13.0, 0.0)),
+                Vector3::new(0.2 * s(10.0, 0.0), 0.05 * s(6.0, 0.0), d + 0.5 + 0.2 * s(13.0, 0.0)),
                 [5.0 * s(7.0, 0.0), 40.0 * s(10.0, 0.7), 10.0 * s(9.0, 0.0)],
             ),
-        };
-        let r = matrix_from_euler(euler_deg.map(f64::to_radians));
-        let t = centre - r * Vector3::from(board.centre());
-        (r, t)
+            Trajectory::Handheld => {
+                // Slow wandering (periods of seconds) plus a tremor near 8 Hz, 1–2 mm and 0.3°.
+                let tremor = |k: f64| (std::f64::consts::TAU * 8.3 * t + k).sin();
+                (
+                    Vector3::new(
+                        0.25 * s(6.1, 0.2) + 0.08 * s(2.3, 1.0) + 0.002 * tremor(0.0),
+                        0.15 * s(4.7, 2.0) + 0.05 * s(1.9, 0.4) + 0.002 * tremor(1.3),
+                        d + 0.4 + 0.3 * s(8.9, 0.9) + 0.001 * tremor(2.1),
+                    ),
+                    [25.0 * s(5.3, 0.0) + 0.3 * tremor(0.7), 30.0 * s(7.1, 1.4) + 0.3 * tremor(2.9), 40.0 * s(9.7, 0.6)],
+                )
+            }
+            Trajectory::Random => {
+                let z = self.near_m + (self.far_m - self.near_m) * rng.uniform();
+                let x = z * self.half_fov[0] * 0.8 * rng.signed();
+                let y = z * self.half_fov[1] * 0.8 * rng.signed();
+                // A tilt of up to 50° about a random axis in the board plane, any in-plane turn.
+                let tilt = 50.0 * rng.uniform().sqrt();
+                let axis = 360.0 * rng.uniform();
+                let (roll, pitch) = (tilt * axis.to_radians().cos(), tilt * axis.to_radians().sin());
+                (Vector3::new(x, y, z), [roll, pitch, 360.0 * rng.uniform() - 180.0])
+            }
+        }
+    }
+
+    /// A bar across 25–50 % of the board, from one of its four sides.
+    fn occluder(&self, rng: &mut Rng) -> Occluder {
+        let sq = self.board.square_m;
+        // The printed area, margins excluded: squares from -1 to cols (rows) in corner units.
+        let (x0, x1) = (-sq, self.board.cols as f64 * sq);
+        let (y0, y1) = (-sq, self.board.rows as f64 * sq);
+        let share = 0.25 + 0.25 * rng.uniform();
+        let big = 10.0;
+        match (4.0 * rng.uniform()) as u32 {
+            0 => Occluder { x: [x0 - big, x0 + share * (x1 - x0)], y: [y0 - big, y1 + big] },
+            1 => Occluder { x: [x1 - share * (x1 - x0), x1 + big], y: [y0 - big, y1 + big] },
+            2 => Occluder { x: [x0 - big, x1 + big], y: [y0 - big, y0 + share * (y1 - y0)] },
+            _ => Occluder { x: [x0 - big, x1 + big], y: [y1 - share * (y1 - y0), y1 + big] },
+        }
+    }
+}
+
+/// SplitMix64 over (seed, index): a random stream per frame without state between frames.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64, index: u64) -> Rng {
+        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ 0x5DEE_CE66_D1CE_4E5B)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in [-1, 1).
+    pub fn signed(&mut self) -> f64 {
+        2.0 * self.uniform() - 1.0
+    }
+
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u = self.uniform().max(1e-300);
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * self.uniform()).cos()
     }
 }

@@ -1,0 +1,18 @@
+//! The OpenCV numerics the detect and pose stages run, as plain structs over plain data, so a
+//! test or a one-shot command calls exactly what a live stage runs. Buffers are owned and
+//! reused from frame to frame.
+//!
+//! - [`detector`]: chessboard corners (OpenCV's SB or classic detector);
+//! - [`orientation`]: puts any detector's corners in the one order DESIGN.md fixes;
+//! - [`solver`]: the pose from the corners, with its covariance.
+
+pub mod detector;
+pub mod orientation;
+pub mod solver;
+
+pub use detector::{CornerFinder, DETECTORS};
+pub use solver::{PnpSolver, Solved, SOLVERS};
+
+pub fn cv(e: opencv::Error) -> String {
+    format!("OpenCV: {}", e.message)
+}

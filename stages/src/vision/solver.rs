@@ -1,0 +1,235 @@
+//! The board's pose from its corners, T_camera_board, with a covariance per frame.
+//!
+//! The default, `ippe-lm`, answers the planar ambiguity that makes OpenCV's default ITERATIVE
+//! solver flip on a small board at range: a plane seen from afar has two poses that
+//! reproject almost equally well (mirror images about the line of sight). IPPE returns both;
+//! each is refined by Levenberg–Marquardt (solvePnPRefineLM); the lower reprojection error
+//! wins, unless the two are too close to call and one of them continues the previous frames'
+//! rotation while the other does not.
+
+use nalgebra::{Matrix3, Matrix6, SMatrix};
+use opencv::calib3d;
+use opencv::core::{Mat, Point2f, Point3f, TermCriteria, Vector, CV_64F};
+use opencv::prelude::*;
+
+use super::cv;
+use crate::board::Board;
+use crate::camera::Camera;
+use crate::geometry::{angle_between, euler_from_matrix, matrix_from_rvec};
+
+pub const SOLVERS: &[&str] = &["ippe-lm", "iterative", "ippe", "sqpnp"];
+
+/// Two refined IPPE poses whose reprojection errors are within this ratio are too close to
+/// call on reprojection alone.
+const AMBIGUOUS_RATIO: f64 = 1.5;
+/// Continuity decides only if one candidate is within this angle of the last rotation (a
+/// board does not turn faster between frames) and the other is not.
+const MAX_STEP_RAD: f64 = 0.35;
+
+/// A solved pose: T_camera_board.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Solved {
+    pub rvec: [f64; 3],
+    pub tvec: [f64; 3],
+    pub euler: [f64; 3],
+    pub reproj_rms_px: f64,
+    /// Covariance of (tx, ty, tz, roll, pitch, yaw), in m and rad, row-major:
+    /// (JᵀJ)⁻¹σ̂² from the reprojection Jacobian, σ̂² the residual variance per coordinate.
+    pub cov: [f64; 36],
+    /// True if the two IPPE poses were too close to call and continuity chose.
+    pub by_continuity: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Method {
+    IppeLm,
+    Plain(i32),
+}
+
+pub struct PnpSolver {
+    method: Method,
+    object: Vector<Point3f>,
+    k: Mat,
+    dist: Mat,
+    image: Vector<Point2f>,
+    rvecs: Vector<Mat>,
+    tvecs: Vector<Mat>,
+    rvec: Mat,
+    tvec: Mat,
+    projected: Vector<Point2f>,
+    jacobian: Mat,
+    /// The last chosen rotation and its time, for continuity, and how long it guides.
+    last: Option<(Matrix3<f64>, f64)>,
+    memory_s: f64,
+}
+
+impl PnpSolver {
+    pub fn new(camera: &Camera, board: &Board, solver: &str, memory_s: f64) -> Result<PnpSolver, String> {
+        if !(memory_s.is_finite() && memory_s >= 0.0) {
+            return Err(format!("continuity {memory_s} s: expected zero or more seconds"));
+        }
+        let method = match solver {
+            "ippe-lm" => Method::IppeLm,
+            "iterative" => Method::Plain(calib3d::SOLVEPNP_ITERATIVE),
+            "ippe" => Method::Plain(calib3d::SOLVEPNP_IPPE),
+            "sqpnp" => Method::Plain(calib3d::SOLVEPNP_SQPNP),
+            other => return Err(format!("solver `{other}`: expected one of {}", SOLVERS.join(", "))),
+        };
+        let object = (0..board.corners())
+            .map(|k| {
+                let p = board.object_point(k);
+                Point3f::new(p[0] as f32, p[1] as f32, p[2] as f32)
+            })
+            .collect();
+        let zeros = || Mat::zeros(3, 1, CV_64F).and_then(|m| m.to_mat()).map_err(cv);
+        Ok(PnpSolver {
+            method,
+            object,
+            k: camera.matrix(),
+            dist: camera.dist_mat(),
+            image: Vector::with_capacity(board.corners()),
+            rvecs: Vector::new(),
+            tvecs: Vector::new(),
+            rvec: zeros()?,
+            tvec: zeros()?,
+            projected: Vector::with_capacity(board.corners()),
+            jacobian: Mat::default(),
+            last: None,
+            memory_s,
+        })
+    }
+
+    /// Solves the pose of corners seen at `t_s` (seconds in the source, for continuity).
+    pub fn solve(&mut self, corners: &[[f32; 2]], t_s: f64) -> Result<Solved, String> {
+        if corners.len() != self.object.len() {
+            return Err(format!("{} corners for a board of {}", corners.len(), self.object.len()));
+        }
+        self.image.clear();
+        for c in corners {
+            self.image.push(Point2f::new(c[0], c[1]));
+        }
+        let by_continuity = match self.method {
+            Method::IppeLm => self.ippe_lm(t_s)?,
+            Method::Plain(flags) => {
+                let ok = calib3d::solve_pnp(&self.object, &self.image, &self.k, &self.dist, &mut self.rvec, &mut self.tvec, false, flags).map_err(cv)?;
+                if !ok {
+                    return Err("solvePnP found no pose".into());
+                }
+                false
+            }
+        };
+        let (rvec, tvec) = (vec3(&self.rvec)?, vec3(&self.tvec)?);
+        let r = matrix_from_rvec(rvec);
+        self.last = Some((r, t_s));
+        let (sse, cov) = self.covariance(rvec)?;
+        Ok(Solved { rvec, tvec, euler: euler_from_matrix(&r), reproj_rms_px: (sse / self.image.len() as f64).sqrt(), cov, by_continuity })
+    }
+
+    /// IPPE's candidates, each refined; leaves the chosen one in `rvec`, `tvec`.
+    fn ippe_lm(&mut self, t_s: f64) -> Result<bool, String> {
+        let n = calib3d::solve_pnp_generic(
+            &self.object,
+            &self.image,
+            &self.k,
+            &self.dist,
+            &mut self.rvecs,
+            &mut self.tvecs,
+            false,
+            calib3d::SolvePnPMethod::SOLVEPNP_IPPE,
+            &opencv::core::no_array(),
+            &opencv::core::no_array(),
+            &mut opencv::core::no_array(),
+        )
+        .map_err(cv)?;
+        if n < 1 {
+            return Err("IPPE found no pose".into());
+        }
+        let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 1e-10).map_err(cv)?;
+        // (rvec, tvec, sum of squared residuals) of each refined candidate.
+        let mut cands = [([0.0; 3], [0.0; 3], f64::INFINITY); 2];
+        for (i, cand) in cands.iter_mut().enumerate().take(n.min(2) as usize) {
+            self.rvecs.get(i).map_err(cv)?.copy_to(&mut self.rvec).map_err(cv)?;
+            self.tvecs.get(i).map_err(cv)?.copy_to(&mut self.tvec).map_err(cv)?;
+            calib3d::solve_pnp_refine_lm(&self.object, &self.image, &self.k, &self.dist, &mut self.rvec, &mut self.tvec, criteria).map_err(cv)?;
+            *cand = (vec3(&self.rvec)?, vec3(&self.tvec)?, self.sse()?);
+        }
+        cands.sort_by(|a, b| a.2.total_cmp(&b.2));
+        let mut pick = 0;
+        let mut by_continuity = false;
+        let close = cands[1].2.is_finite() && cands[1].2.sqrt() < AMBIGUOUS_RATIO * cands[0].2.sqrt();
+        if let (true, Some((last, t_last))) = (close, self.last) {
+            if (t_s - t_last).abs() <= self.memory_s && self.memory_s > 0.0 {
+                let step = |c: &([f64; 3], [f64; 3], f64)| angle_between(&last, &matrix_from_rvec(c.0));
+                let (s0, s1) = (step(&cands[0]), step(&cands[1]));
+                if s1 < MAX_STEP_RAD && s0 >= MAX_STEP_RAD {
+                    pick = 1;
+                    by_continuity = true;
+                }
+            }
+        }
+        let (rv, tv, _) = cands[pick];
+        for k in 0..3 {
+            *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? = rv[k];
+            *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? = tv[k];
+        }
+        Ok(by_continuity)
+    }
+
+    /// Sum of squared reprojection residuals at the current (rvec, tvec), in px².
+    fn sse(&mut self) -> Result<f64, String> {
+        calib3d::project_points(&self.object, &self.rvec, &self.tvec, &self.k, &self.dist, &mut self.projected, &mut opencv::core::no_array(), 0.0).map_err(cv)?;
+        Ok(self.projected.iter().zip(self.image.iter()).map(|(p, q)| ((p.x - q.x) as f64).powi(2) + ((p.y - q.y) as f64).powi(2)).sum())
+    }
+
+    /// The residuals' sum of squares and the covariance of (t, euler) at the current pose.
+    fn covariance(&mut self, rvec: [f64; 3]) -> Result<(f64, [f64; 36]), String> {
+        calib3d::project_points(&self.object, &self.rvec, &self.tvec, &self.k, &self.dist, &mut self.projected, &mut self.jacobian, 0.0).map_err(cv)?;
+        let mut jtj = Matrix6::<f64>::zeros();
+        let mut sse = 0.0;
+        for row in 0..2 * self.image.len() {
+            // Columns 0–2 are ∂/∂rvec, 3–5 ∂/∂tvec; reorder to (t, r).
+            let mut g = [0.0; 6];
+            for (c, slot) in [3, 4, 5, 0, 1, 2].iter().zip(g.iter_mut()) {
+                *slot = *self.jacobian.at_2d::<f64>(row as i32, *c).map_err(cv)?;
+            }
+            for a in 0..6 {
+                for b in 0..6 {
+                    jtj[(a, b)] += g[a] * g[b];
+                }
+            }
+            let (p, q) = (self.projected.get(row / 2).map_err(cv)?, self.image.get(row / 2).map_err(cv)?);
+            sse += if row % 2 == 0 { ((p.x - q.x) as f64).powi(2) } else { ((p.y - q.y) as f64).powi(2) };
+        }
+        let dof = (2 * self.image.len()).saturating_sub(6).max(1) as f64;
+        let cov_tr = jtj.try_inverse().ok_or("the pose is degenerate: its Jacobian has no inverse")? * (sse / dof);
+        // From (t, rvec) to (t, euler): G = ∂euler/∂rvec, by central differences.
+        let mut g = SMatrix::<f64, 6, 6>::identity();
+        let h = 1e-6;
+        for k in 0..3 {
+            let (mut plus, mut minus) = (rvec, rvec);
+            plus[k] += h;
+            minus[k] -= h;
+            let (ep, em) = (euler_from_matrix(&matrix_from_rvec(plus)), euler_from_matrix(&matrix_from_rvec(minus)));
+            for a in 0..3 {
+                g[(3 + a, 3 + k)] = wrap_rad(ep[a] - em[a]) / (2.0 * h);
+            }
+        }
+        let cov = g * cov_tr * g.transpose();
+        let mut out = [0.0; 36];
+        for a in 0..6 {
+            for b in 0..6 {
+                out[a * 6 + b] = cov[(a, b)];
+            }
+        }
+        Ok((sse, out))
+    }
+}
+
+fn wrap_rad(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+fn vec3(m: &Mat) -> Result<[f64; 3], String> {
+    let v = |i: i32| m.at::<f64>(i).map(|x| *x).map_err(cv);
+    Ok([v(0)?, v(1)?, v(2)?])
+}

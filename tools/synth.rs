@@ -1,0 +1,157 @@
+//! `posewatch synth`: an exact ground-truth sequence on disk. The frames come from the same
+//! script and renderer as the `capture` stage's synthetic source; beside them go the truth as
+//! `truth.csv` (the pose columns of poses.csv, plus what of the board can be seen) and
+//! `truth.tum` for evo.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use opencv::core::{Mat, Vector, CV_8UC3};
+use opencv::prelude::*;
+use opencv::videoio::VideoWriter;
+use posewatch_stages::board::Board;
+use posewatch_stages::camera::Camera;
+use posewatch_stages::record::{write_pose_columns, write_tum_line, POSE_COLUMNS};
+use posewatch_stages::render::{Look, BACKGROUNDS, LIGHTINGS};
+use posewatch_stages::synthetic::{rvec_tvec, visibility, Settings};
+use posewatch_stages::trajectory::{Trajectory, TRAJECTORIES};
+
+use crate::Failure;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Camera file to render through (OpenCV FileStorage YAML), lens distortion included.
+    #[arg(long)]
+    pub camera: PathBuf,
+    /// Board size in inner corners, COLSxROWS (such as 4x5).
+    #[arg(long, default_value = "4x5")]
+    pub board: String,
+    /// Square size in metres.
+    #[arg(long, default_value_t = 0.05)]
+    pub square: f64,
+    #[arg(long, default_value = "hover", value_parser = clap::builder::PossibleValuesParser::new(TRAJECTORIES))]
+    pub trajectory: String,
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+    /// Nearest distance (m); the random trajectory spans --near to --far.
+    #[arg(long, default_value_t = 1.0)]
+    pub near: f64,
+    #[arg(long, default_value_t = 4.0)]
+    pub far: f64,
+    /// Gaussian blur σ in pixels (defocus, motion).
+    #[arg(long, default_value_t = 0.0)]
+    pub blur: f64,
+    /// Sensor noise σ in grey levels.
+    #[arg(long, default_value_t = 2.0)]
+    pub noise: f32,
+    #[arg(long, default_value = "even", value_parser = clap::builder::PossibleValuesParser::new(LIGHTINGS))]
+    pub lighting: String,
+    #[arg(long, default_value = "smooth", value_parser = clap::builder::PossibleValuesParser::new(BACKGROUNDS))]
+    pub background: String,
+    /// Share of frames with part of the board hidden behind a bar (0 to 1).
+    #[arg(long, default_value_t = 0.0)]
+    pub occlusion: f64,
+    /// Share of frames without the board at all (0 to 1).
+    #[arg(long, default_value_t = 0.0)]
+    pub absent: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Samples per pixel side.
+    #[arg(long, default_value_t = 3)]
+    pub supersample: usize,
+    /// `png` (lossless frames in DIR/frames), `video` (DIR/video.avi) or both.
+    #[arg(long, default_value = "png", value_parser = ["png", "video", "both"])]
+    pub format: String,
+    /// Accept a rotation-symmetric board.
+    #[arg(long)]
+    pub allow_symmetric: bool,
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+pub const TRUTH_EXTRA: &str = "board_present,corners_visible,occluded,distance_m";
+
+pub fn main(a: Args) -> Result<(), Failure> {
+    let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
+    let board = Board::parse(&a.board, a.square, a.allow_symmetric).map_err(Failure::Input)?;
+    let settings = Settings {
+        camera: camera.clone(),
+        board,
+        trajectory: Trajectory::parse(&a.trajectory).map_err(Failure::Input)?,
+        fps: a.fps,
+        seconds: a.seconds,
+        near_m: a.near,
+        far_m: a.far,
+        absent: a.absent,
+        occlusion: a.occlusion,
+        supersample: a.supersample,
+        look: Look { background: a.background.clone(), lighting: a.lighting.clone(), blur_px: a.blur, noise: a.noise, seed: a.seed },
+    };
+    let mut seq = settings.build().map_err(Failure::Input)?;
+    let frames_dir = a.out.join("frames");
+    let png = a.format != "video";
+    std::fs::create_dir_all(if png { &frames_dir } else { &a.out }).map_err(|e| Failure::Input(format!("{}: cannot create: {e}", a.out.display())))?;
+    let mut video = if a.format == "png" { None } else { Some(open_video(&a.out.join("video.avi"), &camera, a.fps)?) };
+    let create = |name: &str| File::create(a.out.join(name)).map(BufWriter::new).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join(name).display())));
+    let (mut csv, mut tum) = (create("truth.csv")?, create("truth.tum")?);
+    let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
+    writeln!(csv, "{POSE_COLUMNS},{TRUTH_EXTRA}").map_err(io)?;
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| Failure::Run(e.message))?;
+    let started = Instant::now();
+    let mut last_report = Instant::now();
+    for index in 0..seq.frames {
+        let shot = seq.script.shot(index);
+        seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
+        let name = format!("{index:06}.png");
+        if png {
+            let path = frames_dir.join(&name);
+            let ok = opencv::imgcodecs::imwrite(&path, &frame, &Vector::new()).map_err(|e| Failure::Run(e.message))?;
+            if !ok {
+                return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
+            }
+        }
+        if let Some(v) = video.as_mut() {
+            v.write(&frame).map_err(|e| Failure::Run(format!("video: {}", e.message)))?;
+        }
+        let vis = visibility(&camera, &board, &shot).map_err(Failure::Run)?;
+        let source = if png { name } else { index.to_string() };
+        match shot.pose {
+            Some((r, t)) => {
+                let (rvec, tvec) = rvec_tvec(&r, &t);
+                write_pose_columns(&mut csv, index, &source, shot.t_s, &tvec, &rvec).map_err(io)?;
+                writeln!(csv, ",1,{},{},{:.6}", vis.corners_visible, vis.occluded as u8, vis.distance_m).map_err(io)?;
+                write_tum_line(&mut tum, shot.t_s, &tvec, &rvec).map_err(io)?;
+            }
+            None => writeln!(csv, "{index},{source},{:.6},,,,,,,,,,0,0,0,", shot.t_s).map_err(io)?,
+        }
+        if last_report.elapsed().as_secs_f64() > 1.0 {
+            eprint!("\rsynth: frame {}/{} ({:.0} frames/s)", index + 1, seq.frames, (index + 1) as f64 / started.elapsed().as_secs_f64());
+            last_report = Instant::now();
+        }
+    }
+    csv.flush().and_then(|_| tum.flush()).map_err(io)?;
+    if let Some(mut v) = video {
+        v.release().map_err(|e| Failure::Run(e.message))?;
+    }
+    eprintln!("\rsynth: {} frames of {} in {:.1} s → {}", seq.frames, board, started.elapsed().as_secs_f64(), a.out.display());
+    Ok(())
+}
+
+/// A lossless FFV1 video if this OpenCV can write one, else MJPEG at its best quality.
+fn open_video(path: &Path, camera: &Camera, fps: f64) -> Result<VideoWriter, Failure> {
+    let size = opencv::core::Size::new(camera.width as i32, camera.height as i32);
+    for codec in [['F', 'F', 'V', '1'], ['M', 'J', 'P', 'G']] {
+        let fourcc = VideoWriter::fourcc(codec[0], codec[1], codec[2], codec[3]).map_err(|e| Failure::Run(e.message))?;
+        if let Ok(w) = VideoWriter::new(path, fourcc, fps, size, true) {
+            if w.is_opened().unwrap_or(false) {
+                return Ok(w);
+            }
+        }
+    }
+    Err(Failure::Run(format!("{}: OpenCV can write neither FFV1 nor MJPEG video here", path.display())))
+}
