@@ -22,6 +22,8 @@ use crate::Failure;
 pub enum Command {
     /// Latency of one message between two processes, zero copy against a socket copy.
     Transport(TransportArgs),
+    /// Detection rate, pose accuracy and time per distance band, detector and solver.
+    Vision(crate::bench_vision::Args),
 }
 
 #[derive(clap::Args)]
@@ -51,7 +53,10 @@ pub struct PeerArgs {
 const WAIT: Duration = Duration::from_secs(5);
 
 pub fn main(cmd: Command) -> Result<(), Failure> {
-    let Command::Transport(args) = cmd;
+    let args = match cmd {
+        Command::Transport(args) => args,
+        Command::Vision(args) => return crate::bench_vision::main(args),
+    };
     if args.payload_bytes < 8 || args.messages == 0 {
         return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));
     }

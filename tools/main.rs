@@ -1,6 +1,7 @@
 //! The `posewatch` command line: one module per subcommand.
 
 mod bench;
+mod bench_vision;
 mod check;
 mod pose;
 mod run;

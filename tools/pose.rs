@@ -27,6 +27,10 @@ pub struct Args {
     pub solver: String,
     #[arg(long, default_value = "sb", value_parser = clap::builder::PossibleValuesParser::new(DETECTORS))]
     pub detector: String,
+    /// How long a pose guides the choice between the two planar poses, seconds. Default: 1 for
+    /// a video, 0 for photographs (separate views say nothing about each other).
+    #[arg(long)]
+    pub continuity: Option<f64>,
     /// Accept a rotation-symmetric board (such as OpenCV's 9x6); its pose may turn by 180°.
     #[arg(long)]
     pub allow_symmetric: bool,
@@ -102,8 +106,7 @@ name = {stem}
         square = toml::Value::Float(args.square),
         solver = toml_str(&args.solver),
         detector = toml_str(&args.detector),
-        // Photographs are separate views: one says nothing about the pose in the next.
-        continuity = if is_video { 0.5 } else { 0.0 },
+        continuity = args.continuity.unwrap_or(if is_video { 1.0 } else { 0.0 }),
         stem = toml_str(&stem),
         sym = args.allow_symmetric,
     );

@@ -42,6 +42,9 @@ pub struct Args {
     pub near: f64,
     #[arg(long, default_value_t = 4.0)]
     pub far: f64,
+    /// Largest tilt of the random trajectory's board away from facing the camera, degrees.
+    #[arg(long, default_value_t = 50.0)]
+    pub max_tilt: f64,
     /// Gaussian blur σ in pixels (defocus, motion).
     #[arg(long, default_value_t = 0.0)]
     pub blur: f64,
@@ -86,6 +89,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         seconds: a.seconds,
         near_m: a.near,
         far_m: a.far,
+        max_tilt_deg: a.max_tilt,
         absent: a.absent,
         occlusion: a.occlusion,
         supersample: a.supersample,

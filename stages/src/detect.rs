@@ -17,7 +17,7 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
         crate::board::ALLOW_SYMMETRIC,
         ParamSpec { name: "detector", ty: ParamType::OneOf(DETECTORS), default: Some("\"sb\""), doc: "sb: OpenCV's findChessboardCornersSB; classic: findChessboardCorners + cornerSubPix" },
-        ParamSpec { name: "subpix_window", ty: ParamType::Int, default: Some("5"), doc: "classic detector: half-size of the sub-pixel search window, pixels" },
+        ParamSpec { name: "subpix_window", ty: ParamType::Int, default: Some("6"), doc: "largest half-size of the sub-pixel search window, pixels (it shrinks to 0.4 of the smallest square)" },
     ],
     inputs: &[PortSpec { name: "frames", msg: FRAME }],
     outputs: &[PortSpec { name: "corners", msg: CORNERS }],

@@ -6,7 +6,7 @@ use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use crate::board::Board;
 use crate::camera::Camera;
 use crate::messages::{Corners, Pose, CORNERS, POSE};
-use crate::vision::{PnpSolver, SOLVERS};
+use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
 
 pub const SPEC: KindSpec = KindSpec {
     name: "pose",
@@ -16,7 +16,8 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
         ParamSpec { name: "square", ty: ParamType::Float, default: None, doc: "square size, metres" },
         crate::board::ALLOW_SYMMETRIC,
-        ParamSpec { name: "continuity_s", ty: ParamType::Float, default: Some("0.5"), doc: "ippe-lm: how long a pose guides the choice between the two planar poses, seconds (0: never, for separate photographs)" },
+        ParamSpec { name: "continuity_s", ty: ParamType::Float, default: Some("1.0"), doc: "ippe-lm: how long a pose guides the choice between the two planar poses, seconds (0: never, for separate photographs)" },
+        ParamSpec { name: "max_rms_px", ty: ParamType::Float, default: Some("1.5"), doc: "refuse poses that reproject worse than this, RMS pixels" },
         ParamSpec { name: "solver", ty: ParamType::OneOf(SOLVERS), default: Some("\"ippe-lm\""), doc: "ippe-lm: both IPPE poses refined by Levenberg–Marquardt, chosen by reprojection error and continuity; or OpenCV's iterative, ippe, sqpnp" },
     ],
     inputs: &[PortSpec { name: "corners", msg: CORNERS }],
@@ -34,7 +35,8 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let p = ctx.params;
     let camera = Camera::load(&p.path("camera"))?;
     let board = Board::parse(p.str("board"), p.float("square"), p.bool("allow_symmetric"))?;
-    Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, p.str("solver"), p.float("continuity_s"))?, failed: 0, by_continuity: 0 })))
+    let options = SolverOptions { solver: p.str("solver").into(), continuity_s: p.float("continuity_s"), max_rms_px: p.float("max_rms_px") };
+    Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, failed: 0, by_continuity: 0 })))
 }
 
 impl Worker for PoseStage {

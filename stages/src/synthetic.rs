@@ -20,6 +20,7 @@ pub struct Settings {
     pub seconds: f64,
     pub near_m: f64,
     pub far_m: f64,
+    pub max_tilt_deg: f64,
     pub absent: f64,
     pub occlusion: f64,
     pub supersample: usize,
@@ -43,6 +44,9 @@ impl Settings {
         if !(self.near_m > 0.1 && self.far_m >= self.near_m && self.far_m < 100.0) {
             return Err(format!("distances {}–{} m: expected 0.1 m < near ≤ far < 100 m", self.near_m, self.far_m));
         }
+        if !(0.0..=85.0).contains(&self.max_tilt_deg) {
+            return Err(format!("max tilt {}°: expected 0 to 85 degrees", self.max_tilt_deg));
+        }
         for (name, v) in [("absent", self.absent), ("occlusion", self.occlusion)] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{name} {v}: expected a share of frames from 0 to 1"));
@@ -65,15 +69,16 @@ impl Settings {
             near_m: self.near_m,
             far_m: self.far_m,
             half_fov: [c.width as f64 / (2.0 * c.fx), c.height as f64 / (2.0 * c.fy)],
+            max_tilt_deg: self.max_tilt_deg,
             absent: self.absent,
             occlusion: self.occlusion,
             seed: self.look.seed,
         }
     }
 
-    /// The capture stage's defaults: a hover, 1 m near, 4 m far, even light, σ 2 noise.
+    /// The capture stage's defaults: 1 m near, 4 m far, 50° tilt, even light, σ 2 noise.
     pub fn new(camera: Camera, board: Board, trajectory: Trajectory, fps: f64, seconds: f64) -> Settings {
-        Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default() }
+        Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, max_tilt_deg: 50.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default() }
     }
 }
 

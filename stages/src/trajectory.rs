@@ -17,7 +17,7 @@ pub enum Trajectory {
     /// A board held in a hand and waved around: slow wandering with a fast tremor.
     Handheld,
     /// Independent random poses, frame by frame, anywhere in view between `near` and `far`,
-    /// tilted up to 50° and turned any way in its own plane.
+    /// tilted up to `max_tilt_deg` and turned any way in its own plane.
     Random,
 }
 
@@ -68,6 +68,8 @@ pub struct Script {
     pub far_m: f64,
     /// Half the field of view as tangents (x, y), so random poses stay mostly in view.
     pub half_fov: [f64; 2],
+    /// Largest tilt of the random trajectory's board away from facing the camera, degrees.
+    pub max_tilt_deg: f64,
     /// Share of frames without the board, and of frames with part of it hidden.
     pub absent: f64,
     pub occlusion: f64,
@@ -117,8 +119,9 @@ impl Script {
                 let z = self.near_m + (self.far_m - self.near_m) * rng.uniform();
                 let x = z * self.half_fov[0] * 0.8 * rng.signed();
                 let y = z * self.half_fov[1] * 0.8 * rng.signed();
-                // A tilt of up to 50° about a random axis in the board plane, any in-plane turn.
-                let tilt = 50.0 * rng.uniform().sqrt();
+                // A tilt about a random axis in the board plane, uniform over the cap of
+                // directions within max_tilt_deg; then any in-plane turn.
+                let tilt = self.max_tilt_deg * rng.uniform().sqrt();
                 let axis = 360.0 * rng.uniform();
                 let (roll, pitch) = (tilt * axis.to_radians().cos(), tilt * axis.to_radians().sin());
                 (Vector3::new(x, y, z), [roll, pitch, 360.0 * rng.uniform() - 180.0])

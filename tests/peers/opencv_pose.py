@@ -4,8 +4,8 @@ images, with the settings posewatch documents, written from DESIGN.md rather tha
 posewatch's code.
 
 - detectors: `sb` (findChessboardCornersSB, normalise) or `classic` (findChessboardCorners
-  with adaptive threshold, normalise and fast check, then cornerSubPix 11x11, 30 iterations
-  or 0.001 px);
+  with adaptive threshold, normalise and fast check), both then cornerSubPix with a half
+  window of 0.4 of the smallest corner spacing (2 to 6 px), 30 iterations or 0.001 px;
 - the board orientation of DESIGN.md: the corner grid is mirrored if its x axis does not turn
   clockwise onto its y axis in the image, and turned by 180° if the squares whose indices sum
   to an even number are not the dark ones;
@@ -26,12 +26,16 @@ SOLVERS = {"iterative": cv2.SOLVEPNP_ITERATIVE, "ippe": cv2.SOLVEPNP_IPPE, "sqpn
 
 def find(gray, cols, rows, detector):
     if detector == "sb":
-        return cv2.findChessboardCornersSB(gray, (cols, rows), flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
-    found, corners = cv2.findChessboardCorners(gray, (cols, rows), flags=flags)
+        found, corners = cv2.findChessboardCornersSB(gray, (cols, rows), flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
+    else:
+        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+        found, corners = cv2.findChessboardCorners(gray, (cols, rows), flags=flags)
     if found:
+        g = corners.reshape(rows, cols, 2).astype(np.float64)
+        spacing = min(np.linalg.norm(np.diff(g, axis=1), axis=2).min(), np.linalg.norm(np.diff(g, axis=0), axis=2).min())
+        half = int(min(6, max(2, np.floor(0.4 * np.float32(spacing) + 0.5))))
         criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.001)
-        corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), criteria)
+        corners = cv2.cornerSubPix(gray, corners, (half, half), (-1, -1), criteria)
     return found, corners
 
 

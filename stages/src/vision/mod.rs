@@ -4,14 +4,16 @@
 //!
 //! - [`detector`]: chessboard corners (OpenCV's SB or classic detector);
 //! - [`orientation`]: puts any detector's corners in the one order DESIGN.md fixes;
-//! - [`solver`]: the pose from the corners, with its covariance.
+//! - [`solver`]: the pose from the corners, with its covariance;
+//! - [`branches`]: continuity between the two planar poses over a video.
 
+pub mod branches;
 pub mod detector;
 pub mod orientation;
 pub mod solver;
 
 pub use detector::{CornerFinder, DETECTORS};
-pub use solver::{PnpSolver, Solved, SOLVERS};
+pub use solver::{PnpSolver, Solved, SolverOptions, SOLVERS};
 
 pub fn cv(e: opencv::Error) -> String {
     format!("OpenCV: {}", e.message)

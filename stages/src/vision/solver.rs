@@ -3,11 +3,11 @@
 //! The default, `ippe-lm`, answers the planar ambiguity that makes OpenCV's default ITERATIVE
 //! solver flip on a small board at range: a plane seen from afar has two poses that
 //! reproject almost equally well (mirror images about the line of sight). IPPE returns both;
-//! each is refined by Levenberg–Marquardt (solvePnPRefineLM); the lower reprojection error
-//! wins, unless the two are too close to call and one of them continues the previous frames'
-//! rotation while the other does not.
+//! each is refined by Levenberg–Marquardt (solvePnPRefineLM); in a video the branch that
+//! reprojects better over the last frames wins ([`super::branches`]), in a photograph the
+//! lower reprojection error.
 
-use nalgebra::{Matrix3, Matrix6, SMatrix};
+use nalgebra::{Matrix6, SMatrix};
 use opencv::calib3d;
 use opencv::core::{Mat, Point2f, Point3f, TermCriteria, Vector, CV_64F};
 use opencv::prelude::*;
@@ -15,16 +15,11 @@ use opencv::prelude::*;
 use super::cv;
 use crate::board::Board;
 use crate::camera::Camera;
-use crate::geometry::{angle_between, euler_from_matrix, matrix_from_rvec};
+use super::branches::Branches;
+use crate::geometry::{euler_from_matrix, matrix_from_rvec};
 
 pub const SOLVERS: &[&str] = &["ippe-lm", "iterative", "ippe", "sqpnp"];
 
-/// Two refined IPPE poses whose reprojection errors are within this ratio are too close to
-/// call on reprojection alone.
-const AMBIGUOUS_RATIO: f64 = 1.5;
-/// Continuity decides only if one candidate is within this angle of the last rotation (a
-/// board does not turn faster between frames) and the other is not.
-const MAX_STEP_RAD: f64 = 0.35;
 
 /// A solved pose: T_camera_board.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,7 +31,7 @@ pub struct Solved {
     /// Covariance of (tx, ty, tz, roll, pitch, yaw), in m and rad, row-major:
     /// (JᵀJ)⁻¹σ̂² from the reprojection Jacobian, σ̂² the residual variance per coordinate.
     pub cov: [f64; 36],
-    /// True if the two IPPE poses were too close to call and continuity chose.
+    /// True if continuity chose the IPPE pose with the higher reprojection error in this frame.
     pub by_continuity: bool,
 }
 
@@ -58,17 +53,38 @@ pub struct PnpSolver {
     tvec: Mat,
     projected: Vector<Point2f>,
     jacobian: Mat,
-    /// The last chosen rotation and its time, for continuity, and how long it guides.
-    last: Option<(Matrix3<f64>, f64)>,
-    memory_s: f64,
+    branches: Branches,
+    max_rms_px: f64,
+}
+
+/// How the solver works: its method, its memory, and the worst fit it accepts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolverOptions {
+    /// One of [`SOLVERS`].
+    pub solver: String,
+    /// How long a pose guides the choice between the two planar poses, seconds (0: never).
+    pub continuity_s: f64,
+    /// Poses that reproject worse than this (RMS, pixels) are refused: a grid found one row
+    /// off, along the card's edge, fits at 2 px where a true one fits at 0.1–0.5 px.
+    pub max_rms_px: f64,
+}
+
+impl SolverOptions {
+    pub fn new(solver: &str) -> SolverOptions {
+        SolverOptions { solver: solver.into(), continuity_s: 0.0, max_rms_px: 1.5 }
+    }
 }
 
 impl PnpSolver {
-    pub fn new(camera: &Camera, board: &Board, solver: &str, memory_s: f64) -> Result<PnpSolver, String> {
+    pub fn new(camera: &Camera, board: &Board, options: &SolverOptions) -> Result<PnpSolver, String> {
+        let memory_s = options.continuity_s;
         if !(memory_s.is_finite() && memory_s >= 0.0) {
             return Err(format!("continuity {memory_s} s: expected zero or more seconds"));
         }
-        let method = match solver {
+        if !(options.max_rms_px.is_finite() && options.max_rms_px > 0.0) {
+            return Err(format!("max_rms_px {}: expected a positive number of pixels", options.max_rms_px));
+        }
+        let method = match options.solver.as_str() {
             "ippe-lm" => Method::IppeLm,
             "iterative" => Method::Plain(calib3d::SOLVEPNP_ITERATIVE),
             "ippe" => Method::Plain(calib3d::SOLVEPNP_IPPE),
@@ -94,8 +110,8 @@ impl PnpSolver {
             tvec: zeros()?,
             projected: Vector::with_capacity(board.corners()),
             jacobian: Mat::default(),
-            last: None,
-            memory_s,
+            branches: Branches::new(memory_s),
+            max_rms_px: options.max_rms_px,
         })
     }
 
@@ -120,9 +136,12 @@ impl PnpSolver {
         };
         let (rvec, tvec) = (vec3(&self.rvec)?, vec3(&self.tvec)?);
         let r = matrix_from_rvec(rvec);
-        self.last = Some((r, t_s));
         let (sse, cov) = self.covariance(rvec)?;
-        Ok(Solved { rvec, tvec, euler: euler_from_matrix(&r), reproj_rms_px: (sse / self.image.len() as f64).sqrt(), cov, by_continuity })
+        let rms = (sse / self.image.len() as f64).sqrt();
+        if rms > self.max_rms_px {
+            return Err(format!("reprojection RMS {rms:.2} px is above {} px: the corners do not fit the board", self.max_rms_px));
+        }
+        Ok(Solved { rvec, tvec, euler: euler_from_matrix(&r), reproj_rms_px: rms, cov, by_continuity })
     }
 
     /// IPPE's candidates, each refined; leaves the chosen one in `rvec`, `tvec`.
@@ -153,20 +172,14 @@ impl PnpSolver {
             calib3d::solve_pnp_refine_lm(&self.object, &self.image, &self.k, &self.dist, &mut self.rvec, &mut self.tvec, criteria).map_err(cv)?;
             *cand = (vec3(&self.rvec)?, vec3(&self.tvec)?, self.sse()?);
         }
-        cands.sort_by(|a, b| a.2.total_cmp(&b.2));
-        let mut pick = 0;
-        let mut by_continuity = false;
-        let close = cands[1].2.is_finite() && cands[1].2.sqrt() < AMBIGUOUS_RATIO * cands[0].2.sqrt();
-        if let (true, Some((last, t_last))) = (close, self.last) {
-            if (t_s - t_last).abs() <= self.memory_s && self.memory_s > 0.0 {
-                let step = |c: &([f64; 3], [f64; 3], f64)| angle_between(&last, &matrix_from_rvec(c.0));
-                let (s0, s1) = (step(&cands[0]), step(&cands[1]));
-                if s1 < MAX_STEP_RAD && s0 >= MAX_STEP_RAD {
-                    pick = 1;
-                    by_continuity = true;
-                }
-            }
-        }
+        let pick = if n >= 2 {
+            let sigma2 = cands[0].2.min(cands[1].2) / (2 * self.image.len()).saturating_sub(6).max(1) as f64;
+            self.branches.choose(t_s, [matrix_from_rvec(cands[0].0), matrix_from_rvec(cands[1].0)], [cands[0].2, cands[1].2], sigma2)
+        } else {
+            self.branches.reset();
+            0
+        };
+        let by_continuity = n >= 2 && cands[pick].2 > cands[1 - pick].2;
         let (rv, tv, _) = cands[pick];
         for k in 0..3 {
             *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? = rv[k];

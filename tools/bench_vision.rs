@@ -1,0 +1,191 @@
+//! `posewatch bench vision`: detection rate and pose accuracy per distance band and per
+//! detector × solver, against the renderer's exact truth, and the time a frame without a
+//! board costs each detector. Every detector and solver sees the same rendered pixels, so the
+//! figures compare side by side. The frames are independent random views (no continuity).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use nalgebra::Vector3;
+use opencv::core::{Mat, CV_8UC3};
+use opencv::prelude::*;
+use posewatch_stages::board::Board;
+use posewatch_stages::camera::Camera;
+use posewatch_stages::geometry::{angle_between, matrix_from_rvec};
+use posewatch_stages::render::Look;
+use posewatch_stages::synthetic::{visibility, Settings};
+use posewatch_stages::trajectory::Trajectory;
+use posewatch_stages::vision::detector::{Detector, SUBPIX_HALF_MAX};
+use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions, DETECTORS, SOLVERS};
+use serde_json::json;
+
+use crate::Failure;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long, default_value = "configs/camera_640x480.yml")]
+    pub camera: PathBuf,
+    /// Board in inner corners (the seed's 5 × 6 squares board is 4x5).
+    #[arg(long, default_value = "4x5")]
+    pub board: String,
+    #[arg(long, default_value_t = 0.05)]
+    pub square: f64,
+    /// Frames per distance band.
+    #[arg(long, default_value_t = 200)]
+    pub frames: u64,
+    /// Frames without a board per background (grass, clutter).
+    #[arg(long, default_value_t = 20)]
+    pub empty_frames: u64,
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// A band of the study: a name, a distance range, and how the frames look.
+struct Band {
+    name: &'static str,
+    near: f64,
+    far: f64,
+    lighting: &'static str,
+    noise: f32,
+    blur: f64,
+    max_tilt: f64,
+}
+
+const BANDS: &[Band] = &[
+    Band { name: "1 m", near: 0.8, far: 1.2, lighting: "even", noise: 2.0, blur: 0.0, max_tilt: 50.0 },
+    Band { name: "2 m", near: 1.8, far: 2.2, lighting: "even", noise: 2.0, blur: 0.0, max_tilt: 50.0 },
+    Band { name: "3 m", near: 2.8, far: 3.2, lighting: "even", noise: 2.0, blur: 0.0, max_tilt: 50.0 },
+    Band { name: "4 m", near: 3.8, far: 4.2, lighting: "even", noise: 2.0, blur: 0.0, max_tilt: 50.0 },
+    // The target: the seed's board under a drone, facing the camera within 25°, in
+    // noisy, low-contrast, slightly soft frames at 1.5–3.2 m: where planar poses are ambiguous.
+    Band { name: "1.5–3.2 m noisy low-contrast facing", near: 1.5, far: 3.2, lighting: "low-contrast", noise: 5.0, blur: 0.7, max_tilt: 25.0 },
+];
+
+pub fn main(a: Args) -> Result<(), Failure> {
+    let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
+    let board = Board::parse(&a.board, a.square, false).map_err(Failure::Input)?;
+    let mut rows = Vec::new();
+    println!("| band | max tilt ° | detector | solver | visible | detected | t median mm | t p95 mm | r median ° | r p95 ° |");
+    println!("|---|---:|---|---|---:|---:|---:|---:|---:|---:|");
+    for (b, band) in BANDS.iter().enumerate() {
+        let look = Look { background: "smooth".into(), lighting: band.lighting.into(), blur_px: band.blur, noise: band.noise, seed: 100 + b as u64 };
+        let settings = Settings { near_m: band.near, far_m: band.far, max_tilt_deg: band.max_tilt, supersample: 3, look, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.frames as f64 / 30.0) };
+        for row in accuracy(&settings, a.frames).map_err(Failure::Run)? {
+            println!(
+                "| {} | {} | {} | {} | {} | {:.1} % | {:.1} | {:.1} | {:.2} | {:.2} |",
+                band.name, band.max_tilt, row.detector, row.solver, row.visible, 100.0 * row.detected as f64 / row.visible.max(1) as f64, row.t_mm.0, row.t_mm.1, row.r_deg.0, row.r_deg.1
+            );
+            rows.push(json!({"band": band.name, "near_m": band.near, "far_m": band.far, "lighting": band.lighting, "noise": band.noise, "blur_px": band.blur, "max_tilt_deg": band.max_tilt,
+                "detector": row.detector, "solver": row.solver, "visible": row.visible, "detected": row.detected,
+                "t_median_mm": row.t_mm.0, "t_p95_mm": row.t_mm.1, "r_median_deg": row.r_deg.0, "r_p95_deg": row.r_deg.1}));
+        }
+    }
+    println!();
+    println!("| frames without a board | detector | frames | total s | mean ms | max ms |");
+    println!("|---|---|---:|---:|---:|---:|");
+    let mut empty = Vec::new();
+    for background in ["grass", "clutter"] {
+        let look = Look { background: background.into(), seed: 7, ..Look::default() };
+        let settings = Settings { absent: 1.0, look, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.empty_frames as f64 / 30.0) };
+        for (detector, times) in empty_frames(&settings, a.empty_frames).map_err(Failure::Run)? {
+            let total: f64 = times.iter().sum();
+            let max = times.iter().cloned().fold(0.0, f64::max);
+            println!("| {background} | {detector} | {} | {total:.2} | {:.1} | {:.1} |", times.len(), 1e3 * total / times.len().max(1) as f64, 1e3 * max);
+            empty.push(json!({"background": background, "detector": detector, "frames": times.len(), "total_s": total, "max_ms": 1e3 * max}));
+        }
+    }
+    if let Some(path) = &a.json {
+        let doc = json!({"camera": a.camera, "board": a.board, "square_m": a.square, "accuracy": rows, "no_board": empty});
+        std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
+    }
+    Ok(())
+}
+
+struct Row {
+    detector: &'static str,
+    solver: &'static str,
+    /// Frames with every corner in view, and those of them with a pose.
+    visible: usize,
+    detected: usize,
+    /// (median, p95) of the board centre's position error and of the rotation error.
+    t_mm: (f64, f64),
+    r_deg: (f64, f64),
+}
+
+fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
+    let mut seq = settings.build()?;
+    let (camera, board) = (&settings.camera, &settings.board);
+    let mut finders: Vec<_> = DETECTORS.iter().map(|d| Detector::parse(d).map(|det| CornerFinder::new(*board, det, SUBPIX_HALF_MAX))).collect::<Result<_, _>>()?;
+    let mut solvers: Vec<_> = SOLVERS.iter().map(|s| PnpSolver::new(camera, board, &SolverOptions::new(s))).collect::<Result<_, _>>()?;
+    let mut errors = vec![vec![(Vec::new(), Vec::new()); SOLVERS.len()]; DETECTORS.len()];
+    let mut detected = vec![0usize; DETECTORS.len()];
+    let mut visible = 0;
+    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let centre = Vector3::from(board.centre());
+    for index in 0..frames {
+        let shot = seq.script.shot(index);
+        let Some((r_true, t_true)) = shot.pose else { continue };
+        if visibility(camera, board, &shot)?.corners_visible < board.corners() {
+            continue;
+        }
+        visible += 1;
+        seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+        for (d, finder) in finders.iter_mut().enumerate() {
+            if finder.find(&frame)?.is_err() {
+                continue;
+            }
+            detected[d] += 1;
+            let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+            for (s, solver) in solvers.iter_mut().enumerate() {
+                let Ok(p) = solver.solve(&corners, shot.t_s) else { continue };
+                let r = matrix_from_rvec(p.rvec);
+                let c_est = r * centre + Vector3::from(p.tvec);
+                errors[d][s].0.push(1e3 * (c_est - (r_true * centre + t_true)).norm());
+                errors[d][s].1.push(angle_between(&r, &r_true).to_degrees());
+            }
+        }
+    }
+    let mut rows = Vec::new();
+    for (d, detector) in DETECTORS.iter().enumerate() {
+        for (s, solver) in SOLVERS.iter().enumerate() {
+            let (t, r) = &mut errors[d][s];
+            rows.push(Row { detector, solver, visible, detected: detected[d], t_mm: median_p95(t), r_deg: median_p95(r) });
+        }
+    }
+    Ok(rows)
+}
+
+/// Seconds each frame without a board costs each detector.
+fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64>)>, String> {
+    let mut seq = settings.build()?;
+    let camera = &settings.camera;
+    let mut images = Vec::new();
+    for index in 0..frames {
+        let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
+        seq.renderer.render(&seq.script.shot(index), index, 1, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+        images.push(frame);
+    }
+    let mut out = Vec::new();
+    for name in DETECTORS {
+        let mut finder = CornerFinder::new(settings.board, Detector::parse(name)?, SUBPIX_HALF_MAX);
+        let times = images
+            .iter()
+            .map(|img| {
+                let t = Instant::now();
+                finder.find(img).map(|_| t.elapsed().as_secs_f64())
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        out.push((*name, times));
+    }
+    Ok(out)
+}
+
+fn median_p95(v: &mut [f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.95))
+}
