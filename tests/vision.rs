@@ -96,3 +96,133 @@ fn covariance_is_consistent_by_nees() {
     eprintln!("NEES over {} frames: mean {mean:.2}, median {:.2}", nees.len(), sorted[nees.len() / 2]);
     assert!((4.0..=9.0).contains(&mean), "mean NEES {mean:.2} over {} frames", nees.len());
 }
+
+/// Rotation errors (degrees) of poses.csv against truth.csv, frame by frame.
+fn rotation_errors(poses: &std::path::Path, truth: &std::path::Path) -> Vec<f64> {
+    let truth: std::collections::HashMap<String, Vec<String>> = csv(truth).1.into_iter().map(|r| (r[0].clone(), r)).collect();
+    csv(poses)
+        .1
+        .iter()
+        .map(|row| {
+            let t = &truth[&row[0]];
+            let rv = |r: &[String]| [6, 7, 8].map(|i| r[i].parse::<f64>().unwrap());
+            angle_between(&matrix_from_rvec(rv(row)), &matrix_from_rvec(rv(t))).to_degrees()
+        })
+        .collect()
+}
+
+/// A small board 4 m away, nearly facing the camera, in noisy low-contrast frames: the
+/// planar ambiguity at its worst. Frame by frame, noise picks the mirror pose (~20° off) in
+/// about one frame in seven; over a video, the branch that reprojects better over time is the
+/// true one. The same lossless frames go through `posewatch pose` as photographs (no
+/// continuity) and as a video (continuity): the video must have at most half the flips.
+/// Measured: 42 flips of 300 as photographs, 8 as a video. The sequence is fixed by its seed,
+/// so the figures are too; at 2×2 supersampling instead of 3×3 they are 44 and 23, which says
+/// how much room the bound has: flips after the board passes through facing the camera,
+/// where the branches meet and history cannot say which is which, remain.
+#[test]
+fn continuity_halves_planar_flips_in_a_video() {
+    let dir = tempfile::tempdir().unwrap();
+    let cam = repo("configs/camera_640x480.yml");
+    let seq = dir.path().join("seq");
+    let out = run(&[
+        "synth", "--camera", cam.to_str().unwrap(), "--trajectory", "hover", "--near", "3.7", "--noise", "6", "--lighting", "low-contrast",
+        "--seconds", "20", "--fps", "15", "--seed", "5", "--format", "both", "--out", seq.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let truth = seq.join("truth.csv");
+    let frames: Vec<String> = (0..300).map(|i| seq.join(format!("frames/{i:06}.png")).display().to_string()).collect();
+    let base = ["pose", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.05", "--out"];
+    let photos = dir.path().join("photos.csv");
+    let mut args: Vec<&str> = base.to_vec();
+    args.push(photos.to_str().unwrap());
+    args.extend(frames.iter().map(String::as_str));
+    assert!(run(&args).status.success());
+    let video = dir.path().join("video.csv");
+    let mut args: Vec<&str> = base.to_vec();
+    let v = seq.join("video.avi");
+    args.extend([video.to_str().unwrap(), v.to_str().unwrap()]);
+    assert!(run(&args).status.success());
+    let flips = |p: &std::path::Path| rotation_errors(p, &truth).iter().filter(|e| **e > 10.0).count();
+    let (as_photos, as_video) = (flips(&photos), flips(&video));
+    eprintln!("flips beyond 10°: {as_photos} as photographs, {as_video} as a video");
+    assert!(as_photos >= 15, "the sequence should be ambiguous frame by frame, yet only {as_photos} flips");
+    assert!(2 * as_video <= as_photos, "{as_video} flips in the video against {as_photos} in photographs");
+}
+
+/// `posewatch synth` writes what it says: a truth row per frame with the pose columns of
+/// poses.csv, lossless PNG frames and the same frames as a video, frames without the board
+/// and frames with part of it hidden; and `posewatch pose` on those frames finds the truth.
+/// Tolerances: at 1–2 m a pose is good to a few mm and a few tenths of a degree
+/// (BENCHMARKS.md); 2 cm and 2° leave room for the worst frame, not for a wrong pose.
+#[test]
+fn synth_writes_frames_and_truth_that_pose_recovers() {
+    let dir = tempfile::tempdir().unwrap();
+    let cam = repo("configs/camera_640x480.yml");
+    let seq = dir.path().join("seq");
+    let out = run(&[
+        "synth", "--camera", cam.to_str().unwrap(), "--trajectory", "random", "--near", "1", "--far", "2", "--absent", "0.2", "--occlusion", "0.3",
+        "--seconds", "4", "--fps", "15", "--format", "both", "--out", seq.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let (header, truth) = csv(&seq.join("truth.csv"));
+    assert_eq!(header.join(","), format!("{},board_present,corners_visible,occluded,distance_m", posewatch_stages::record::POSE_COLUMNS));
+    assert_eq!(truth.len(), 60);
+    let absent: Vec<&Vec<String>> = truth.iter().filter(|r| r[12] == "0").collect();
+    let hidden: Vec<&Vec<String>> = truth.iter().filter(|r| r[12] == "1" && r[14] == "1").collect();
+    assert!(!absent.is_empty() && !hidden.is_empty(), "{} absent, {} occluded of 60", absent.len(), hidden.len());
+    assert!(absent.iter().all(|r| r[3].is_empty()), "a frame without the board has no pose");
+    let tum = std::fs::read_to_string(seq.join("truth.tum")).unwrap();
+    assert_eq!(tum.lines().count(), 60 - absent.len());
+
+    // The video holds the same pixels as the PNG frames (FFV1 is lossless).
+    let mut video = opencv::videoio::VideoCapture::from_file(seq.join("video.avi").to_str().unwrap(), opencv::videoio::CAP_ANY).unwrap();
+    let mut from_video = Mat::default();
+    for i in [0, 17] {
+        video.set(opencv::videoio::CAP_PROP_POS_FRAMES, i as f64).unwrap();
+        assert!(video.read(&mut from_video).unwrap());
+        let png = opencv::imgcodecs::imread(seq.join(format!("frames/{i:06}.png")).to_str().unwrap(), opencv::imgcodecs::IMREAD_COLOR).unwrap();
+        assert_eq!(from_video.data_bytes().unwrap(), png.data_bytes().unwrap(), "frame {i}");
+    }
+
+    let poses = dir.path().join("poses.csv");
+    let frames: Vec<String> = (0..60).map(|i| seq.join(format!("frames/{i:06}.png")).display().to_string()).collect();
+    let mut args = vec!["pose", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.05", "--out", poses.to_str().unwrap()];
+    args.extend(frames.iter().map(String::as_str));
+    assert!(run(&args).status.success());
+    let (_, rows) = csv(&poses);
+    let truth_of: std::collections::HashMap<&str, &Vec<String>> = truth.iter().map(|r| (r[1].as_str(), r)).collect();
+    let whole = truth.iter().filter(|r| r[12] == "1" && r[13] == "20").count();
+    assert!(rows.len() * 10 >= whole * 9, "{} poses for {whole} frames with the whole board in view", rows.len());
+    for row in &rows {
+        let t = truth_of[row[1].as_str()];
+        assert_eq!(t[12], "1", "{}: a pose where there is no board", row[1]);
+        let v = |r: &[String], i: usize| Vector3::new(r[i].parse().unwrap(), r[i + 1].parse().unwrap(), r[i + 2].parse::<f64>().unwrap());
+        let t_err = (v(row, 3) - v(t, 3)).norm();
+        let r_err = angle_between(&matrix_from_rvec(v(row, 6).into()), &matrix_from_rvec(v(t, 6).into())).to_degrees();
+        assert!(t_err < 0.02 && r_err < 2.0, "{}: off by {t_err:.3} m and {r_err:.2}°", row[1]);
+    }
+}
+
+/// Bad input to synth: each gets a clear error naming what was wrong, and exit status 2.
+#[test]
+fn synth_refuses_bad_input_with_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let cam = repo("configs/camera_640x480.yml");
+    let out_dir = dir.path().join("o");
+    let partial = dir.path().join("partial.yml");
+    std::fs::write(&partial, "%YAML:1.0\n---\nimage_width: 640\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 320., 0., 500., 240., 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ 0., 0., 0., 0., 0. ]\n").unwrap();
+    let cases: [(Vec<&str>, String); 4] = [
+        (vec!["--camera", partial.to_str().unwrap()], format!("{}: missing field `image_height`", partial.display())),
+        (vec!["--camera", cam.to_str().unwrap(), "--board", "5x5"], "rotation-symmetric".into()),
+        (vec!["--camera", cam.to_str().unwrap(), "--board", "4by5"], "expected COLSxROWS".into()),
+        (vec!["--camera", cam.to_str().unwrap(), "--absent", "1.5"], "absent 1.5: expected a share of frames from 0 to 1".into()),
+    ];
+    for (extra, expected) in cases {
+        let mut args = vec!["synth", "--seconds", "0.1", "--out", out_dir.to_str().unwrap()];
+        args.extend(extra.iter());
+        let out = run(&args);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {}", text(&out.stderr));
+        assert!(text(&out.stderr).contains(&expected), "{extra:?}: {}", text(&out.stderr));
+    }
+}

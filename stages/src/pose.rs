@@ -17,7 +17,7 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "square", ty: ParamType::Float, default: None, doc: "square size, metres" },
         crate::board::ALLOW_SYMMETRIC,
         ParamSpec { name: "continuity_s", ty: ParamType::Float, default: Some("1.0"), doc: "ippe-lm: how long a pose guides the choice between the two planar poses, seconds (0: never, for separate photographs)" },
-        ParamSpec { name: "max_rms_px", ty: ParamType::Float, default: Some("1.5"), doc: "refuse poses that reproject worse than this, RMS pixels" },
+        ParamSpec { name: "max_rms_px", ty: ParamType::Float, default: Some("1.0"), doc: "refuse poses that reproject worse than this, RMS pixels" },
         ParamSpec { name: "solver", ty: ParamType::OneOf(SOLVERS), default: Some("\"ippe-lm\""), doc: "ippe-lm: both IPPE poses refined by Levenberg–Marquardt, chosen by reprojection error and continuity; or OpenCV's iterative, ippe, sqpnp" },
     ],
     inputs: &[PortSpec { name: "corners", msg: CORNERS }],

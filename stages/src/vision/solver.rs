@@ -65,13 +65,14 @@ pub struct SolverOptions {
     /// How long a pose guides the choice between the two planar poses, seconds (0: never).
     pub continuity_s: f64,
     /// Poses that reproject worse than this (RMS, pixels) are refused: a grid found one row
-    /// off, along the card's edge, fits at 2 px where a true one fits at 0.1–0.5 px.
+    /// off, or one that takes an occluder's edge for squares, fits at 1.4–2 px where a true one
+    /// fits at 0.1–0.3 px (OpenCV's sample photographs: 0.18–0.26 px).
     pub max_rms_px: f64,
 }
 
 impl SolverOptions {
     pub fn new(solver: &str) -> SolverOptions {
-        SolverOptions { solver: solver.into(), continuity_s: 0.0, max_rms_px: 1.5 }
+        SolverOptions { solver: solver.into(), continuity_s: 0.0, max_rms_px: 1.0 }
     }
 }
 
