@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_vision;
+mod calibrate;
 mod check;
 mod pose;
 mod run;
@@ -24,6 +25,8 @@ enum Command {
     Check(check::Args),
     /// Run a graph: one process per stage over shared memory (or threads with --inproc).
     Run(run::Args),
+    /// Calibrate a camera from chessboard views: writes an OpenCV FileStorage camera file.
+    Calibrate(calibrate::Args),
     /// Poses of a chessboard in images or a video, as poses.csv.
     Pose(pose::Args),
     /// Render an exact ground-truth sequence: frames (PNG and/or video), truth.csv, truth.tum.
@@ -51,6 +54,7 @@ fn main() -> ExitCode {
         Command::Check(a) => check::main(a),
         Command::Run(a) => run::main(a),
         Command::Pose(a) => pose::main(a),
+        Command::Calibrate(a) => calibrate::main(a),
         Command::Synth(a) => synth::main(a),
         Command::Bench(c) => bench::main(c),
         Command::Stage(a) => run::stage_main(a),

@@ -44,6 +44,11 @@ pub struct Args {
 
 const VIDEO_EXTENSIONS: &[&str] = &["avi", "mp4", "mkv", "mov", "webm", "mpg", "mpeg", "m4v"];
 
+/// A file is taken for a video by its extension.
+pub fn is_video(path: &std::path::Path) -> bool {
+    path.extension().is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str()))
+}
+
 fn toml_str(s: &str) -> String {
     toml::Value::String(s.to_string()).to_string()
 }
@@ -58,7 +63,7 @@ pub fn main(args: Args) -> Result<(), Failure> {
             return Err(Failure::Input(format!("{}: no such file", input.display())));
         }
     }
-    let is_video = args.inputs.len() == 1 && args.inputs[0].extension().is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str()));
+    let is_video = args.inputs.len() == 1 && is_video(&args.inputs[0]);
     let source = if is_video {
         format!("video:{}", absolute(&args.inputs[0]))
     } else {

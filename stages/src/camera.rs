@@ -75,11 +75,16 @@ impl Camera {
         let name = path.display();
         let err = |e: opencv::Error| format!("{name}: cannot write camera file: {}", e.message);
         let mut fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
-        fs.write_i32("image_width", self.width as i32).map_err(err)?;
-        fs.write_i32("image_height", self.height as i32).map_err(err)?;
-        fs.write_mat("camera_matrix", &self.matrix()).map_err(err)?;
-        fs.write_mat("distortion_coefficients", &self.dist_mat()).map_err(err)?;
+        self.write(&mut fs).map_err(err)?;
         fs.release().map_err(err)
+    }
+
+    /// The fields [`Camera::load`] reads, into an open FileStorage (others may follow).
+    pub fn write(&self, fs: &mut FileStorage) -> opencv::Result<()> {
+        fs.write_i32("image_width", self.width as i32)?;
+        fs.write_i32("image_height", self.height as i32)?;
+        fs.write_mat("camera_matrix", &self.matrix())?;
+        fs.write_mat("distortion_coefficients", &self.dist_mat())
     }
 
     /// K as a 3×3 CV_64F matrix.

@@ -5,6 +5,7 @@
 //! know neither the engine nor the command line.
 
 pub mod board;
+pub mod calibration;
 pub mod camera;
 pub mod capture;
 pub mod detect;

@@ -3,12 +3,7 @@
 images, with the settings posewatch documents, written from DESIGN.md rather than from
 posewatch's code.
 
-- detectors: `sb` (findChessboardCornersSB, normalise) or `classic` (findChessboardCorners
-  with adaptive threshold, normalise and fast check), both then cornerSubPix with a half
-  window of 0.4 of the smallest corner spacing (2 to 6 px), 30 iterations or 0.001 px;
-- the board orientation of DESIGN.md: the corner grid is mirrored if its x axis does not turn
-  clockwise onto its y axis in the image, and turned by 180° if the squares whose indices sum
-  to an even number are not the dark ones;
+- corners as opencv_board.py finds and orders them (the detect stage's rules);
 - solvers: OpenCV's iterative, ippe, sqpnp, or `ippe-lm`: both IPPE poses refined by
   solvePnPRefineLM (30 iterations or 1e-10), the one with the lower reprojection error kept.
 
@@ -21,35 +16,9 @@ import sys
 import cv2
 import numpy as np
 
+from opencv_board import corners as board_corners
+
 SOLVERS = {"iterative": cv2.SOLVEPNP_ITERATIVE, "ippe": cv2.SOLVEPNP_IPPE, "sqpnp": cv2.SOLVEPNP_SQPNP}
-
-
-def find(gray, cols, rows, detector):
-    if detector == "sb":
-        found, corners = cv2.findChessboardCornersSB(gray, (cols, rows), flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
-    else:
-        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
-        found, corners = cv2.findChessboardCorners(gray, (cols, rows), flags=flags)
-    if found:
-        g = corners.reshape(rows, cols, 2).astype(np.float64)
-        spacing = min(np.linalg.norm(np.diff(g, axis=1), axis=2).min(), np.linalg.norm(np.diff(g, axis=0), axis=2).min())
-        half = int(min(6, max(2, np.floor(0.4 * np.float32(spacing) + 0.5))))
-        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.001)
-        corners = cv2.cornerSubPix(gray, corners, (half, half), (-1, -1), criteria)
-    return found, corners
-
-
-def orient(gray, corners, cols, rows):
-    g = corners.reshape(rows, cols, 2).copy()
-    ex, ey = g[0, -1] - g[0, 0], g[-1, 0] - g[0, 0]
-    if ex[0] * ey[1] - ex[1] * ey[0] < 0:
-        g = g[:, ::-1]
-    centres = (g[:-1, :-1] + g[1:, :-1] + g[:-1, 1:] + g[1:, 1:]) / 4
-    grey = np.array([[gray[int(round(y)) - 1:int(round(y)) + 2, int(round(x)) - 1:int(round(x)) + 2].mean() for x, y in row] for row in centres])
-    parity = np.add.outer(np.arange(rows - 1), np.arange(cols - 1)) % 2
-    if grey[parity == 0].mean() > grey[parity == 1].mean():
-        g = g[::-1, ::-1]
-    return np.ascontiguousarray(g.reshape(-1, 1, 2))
 
 
 def solve(obj, corners, k, d, solver):
@@ -77,10 +46,9 @@ def main():
     print("source,tx,ty,tz,rx,ry,rz,n")
     for path in images:
         gray = cv2.cvtColor(cv2.imread(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2GRAY)
-        found, corners = find(gray, cols, rows, detector)
-        if not found:
+        corners = board_corners(gray, cols, rows, detector)
+        if corners is None:
             continue
-        corners = orient(gray, corners, cols, rows)
         rvec, tvec = solve(obj, corners, k, d, solver)
         name = path.rsplit("/", 1)[-1]
         t, r = tvec.ravel(), rvec.ravel()

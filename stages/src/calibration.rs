@@ -1,0 +1,108 @@
+//! Camera calibration from chessboard views: OpenCV's calibrateCamera over the corners of the
+//! views, with the uncertainty of each intrinsic and the error of each view, written as the
+//! FileStorage YAML that OpenCV's own tools and `cv2.FileStorage` read.
+
+use std::path::Path;
+
+use opencv::calib3d;
+use opencv::core::{FileStorage, FileStorageTrait, Mat, Point2f, Point3f, Size, TermCriteria, Vector, CV_64F};
+use opencv::prelude::*;
+
+use crate::board::Board;
+use crate::camera::Camera;
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Flags {
+    /// Keep fx / fy at 1 (square pixels).
+    pub fix_aspect_ratio: bool,
+    /// No tangential distortion (p1 = p2 = 0).
+    pub zero_tangent_dist: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct Calibration {
+    pub camera: Camera,
+    /// RMS reprojection error over all corners of all views, pixels (calibrateCamera's return).
+    pub rms_px: f64,
+    /// RMS reprojection error of each view, pixels.
+    pub per_view_px: Vec<f64>,
+    /// Standard deviations of fx, fy, cx, cy, k1, k2, p1, p2, k3.
+    pub intrinsics_std: Vec<f64>,
+}
+
+/// Calibrates from the corners of each view (in the board's order, `board.corners()` each).
+pub fn calibrate(views: &[Vec<[f32; 2]>], board: &Board, width: u32, height: u32, flags: Flags) -> Result<Calibration, String> {
+    if views.len() < 3 {
+        return Err(format!("{} views with a board: calibration needs at least 3, and 10 or more spread over the image give a good one", views.len()));
+    }
+    let object: Vector<Point3f> = (0..board.corners())
+        .map(|k| {
+            let p = board.object_point(k);
+            Point3f::new(p[0] as f32, p[1] as f32, 0.0)
+        })
+        .collect();
+    let objects: Vector<Vector<Point3f>> = views.iter().map(|_| object.clone()).collect();
+    let images: Vector<Vector<Point2f>> = views.iter().map(|v| v.iter().map(|c| Point2f::new(c[0], c[1])).collect()).collect();
+    let cv = |e: opencv::Error| format!("calibrateCamera: {}", e.message);
+    // With CALIB_FIX_ASPECT_RATIO OpenCV keeps the ratio of the matrix it is given: 1.
+    let mut k = Mat::eye(3, 3, CV_64F).and_then(|m| m.to_mat()).map_err(cv)?;
+    let mut dist = Mat::default();
+    let (mut rvecs, mut tvecs) = (Vector::<Mat>::new(), Vector::<Mat>::new());
+    let (mut std_in, mut std_ex, mut per_view) = (Mat::default(), Mat::default(), Mat::default());
+    let mut f = 0;
+    if flags.fix_aspect_ratio {
+        f |= calib3d::CALIB_FIX_ASPECT_RATIO;
+    }
+    if flags.zero_tangent_dist {
+        f |= calib3d::CALIB_ZERO_TANGENT_DIST;
+    }
+    // calibrateCamera's own default criteria, so that its result is OpenCV's result.
+    let criteria = TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 30, f64::EPSILON).map_err(cv)?;
+    let rms = calib3d::calibrate_camera_extended(
+        &objects,
+        &images,
+        Size::new(width as i32, height as i32),
+        &mut k,
+        &mut dist,
+        &mut rvecs,
+        &mut tvecs,
+        &mut std_in,
+        &mut std_ex,
+        &mut per_view,
+        f,
+        criteria,
+    )
+    .map_err(cv)?;
+    let at = |m: &Mat, i: i32| m.at::<f64>(i).map(|v| *v).map_err(cv);
+    let n_dist = (dist.rows() * dist.cols()) as usize;
+    let camera = Camera {
+        width,
+        height,
+        fx: *k.at_2d::<f64>(0, 0).map_err(cv)?,
+        fy: *k.at_2d::<f64>(1, 1).map_err(cv)?,
+        cx: *k.at_2d::<f64>(0, 2).map_err(cv)?,
+        cy: *k.at_2d::<f64>(1, 2).map_err(cv)?,
+        dist: (0..n_dist as i32).map(|i| at(&dist, i)).collect::<Result<_, _>>()?,
+    };
+    let per_view_px = (0..views.len() as i32).map(|i| at(&per_view, i)).collect::<Result<_, _>>()?;
+    let intrinsics_std = (0..9).map(|i| at(&std_in, i)).collect::<Result<_, _>>()?;
+    Ok(Calibration { camera, rms_px: rms, per_view_px, intrinsics_std })
+}
+
+impl Calibration {
+    /// Writes the camera file, with the views it came from and how well each fitted.
+    pub fn save(&self, path: &Path, view_names: &[String]) -> Result<(), String> {
+        let name = path.display();
+        let err = |e: opencv::Error| format!("{name}: cannot write camera file: {}", e.message);
+        let mut fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
+        self.camera.write(&mut fs).map_err(err)?;
+        fs.write_f64("avg_reprojection_error", self.rms_px).map_err(err)?;
+        fs.write_mat("per_view_reprojection_errors", &Mat::from_slice(&self.per_view_px).and_then(|m| m.t()?.to_mat()).map_err(err)?).map_err(err)?;
+        fs.write_comment("standard deviations of fx, fy, cx, cy, k1, k2, p1, p2, k3", false).map_err(err)?;
+        fs.write_mat("intrinsics_std", &Mat::from_slice(&self.intrinsics_std).and_then(|m| m.t()?.to_mat()).map_err(err)?).map_err(err)?;
+        fs.write_i32("views", view_names.len() as i32).map_err(err)?;
+        let names: Vector<String> = view_names.iter().map(String::as_str).collect();
+        fs.write_str_vec("view_names", &names).map_err(err)?;
+        fs.release().map_err(err)
+    }
+}

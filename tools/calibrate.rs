@@ -1,0 +1,162 @@
+//! `posewatch calibrate`: a camera file from chessboard views (photographs, or every Nth frame
+//! of a video). Views are found by the detect stage's own corner finder; the views it cannot
+//! use are named with the reason, and so are views that fit far worse than the rest, which
+//! are left out of a second, final calibration.
+
+use std::path::{Path, PathBuf};
+
+use opencv::core::Mat;
+use opencv::prelude::*;
+use opencv::videoio::{self, VideoCapture};
+use posewatch_stages::board::Board;
+use posewatch_stages::calibration::{calibrate, Calibration, Flags};
+use posewatch_stages::vision::detector::{Detector, Miss, SUBPIX_HALF_MAX};
+use posewatch_stages::vision::{CornerFinder, DETECTORS};
+
+use crate::Failure;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Board size in inner corners, COLSxROWS (such as 9x6).
+    #[arg(long)]
+    pub board: String,
+    /// Square size in metres.
+    #[arg(long)]
+    pub square: f64,
+    /// Keep fx = fy (square pixels).
+    #[arg(long)]
+    pub fix_aspect_ratio: bool,
+    /// Assume no tangential distortion (p1 = p2 = 0).
+    #[arg(long)]
+    pub zero_tangent_dist: bool,
+    #[arg(long, default_value = "sb", value_parser = clap::builder::PossibleValuesParser::new(DETECTORS))]
+    pub detector: String,
+    /// From a video, use every Nth frame.
+    #[arg(long, default_value_t = 10)]
+    pub every: u64,
+    /// Leave out views whose error is above this many times the median (and above 1 px).
+    #[arg(long, default_value_t = 3.0)]
+    pub outlier_factor: f64,
+    /// Accept a rotation-symmetric board.
+    #[arg(long)]
+    pub allow_symmetric: bool,
+    /// The camera file to write (OpenCV FileStorage YAML).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Image files, or one video file.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+}
+
+/// A view with a board in it.
+struct View {
+    name: String,
+    corners: Vec<[f32; 2]>,
+}
+
+pub fn main(a: Args) -> Result<(), Failure> {
+    let board = Board::parse(&a.board, a.square, a.allow_symmetric).map_err(Failure::Input)?;
+    let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX);
+    let mut views = Vec::new();
+    let mut rejected: Vec<(String, String)> = Vec::new();
+    let mut size: Option<(u32, u32)> = None;
+    // The image size is the first view with a board's: a stray picture does not set it.
+    let mut take = |name: String, image: &Mat, rejected: &mut Vec<(String, String)>| -> Result<(), Failure> {
+        match finder.find(image).map_err(Failure::Run)? {
+            Err(Miss::NotFound) => rejected.push((name, format!("no {}x{} board found", board.cols, board.rows))),
+            Err(Miss::Unoriented(why)) => rejected.push((name, why)),
+            Ok(()) => {
+                let here = (image.cols() as u32, image.rows() as u32);
+                match size {
+                    Some(s) if s != here => rejected.push((name, format!("is {}x{} where the first view is {}x{}", here.0, here.1, s.0, s.1))),
+                    _ => {
+                        size = Some(here);
+                        views.push(View { name, corners: finder.corners().iter().map(|p| [p.x, p.y]).collect() });
+                    }
+                }
+            }
+        }
+        Ok(())
+    };
+    if a.inputs.len() == 1 && crate::pose::is_video(&a.inputs[0]) {
+        read_video(&a.inputs[0], a.every, &mut |name, image| take(name, image, &mut rejected))?;
+    } else {
+        for path in &a.inputs {
+            let name = path.display().to_string();
+            match opencv::imgcodecs::imread(&name, opencv::imgcodecs::IMREAD_COLOR) {
+                Ok(m) if !m.empty() => take(name, &m, &mut rejected)?,
+                _ => rejected.push((name, if path.is_file() { "cannot be read as an image".into() } else { "no such file".into() })),
+            }
+        }
+    }
+    let (width, height) = size.unwrap_or((0, 0));
+    let flags = Flags { fix_aspect_ratio: a.fix_aspect_ratio, zero_tangent_dist: a.zero_tangent_dist };
+    let run = |views: &[View]| calibrate(&views.iter().map(|v| v.corners.clone()).collect::<Vec<_>>(), &board, width, height, flags);
+    let first = run(&views).map_err(|e| Failure::Input(with_rejections(&e, &rejected)))?;
+    let (views, result) = drop_outliers(views, first, a.outlier_factor, &mut rejected, &run).map_err(Failure::Input)?;
+    let names: Vec<String> = views.iter().map(|v| v.name.clone()).collect();
+    result.save(&a.out, &names).map_err(Failure::Run)?;
+    report(&result, views.len(), &rejected, &a.out);
+    Ok(())
+}
+
+/// Leaves out the views that fit far worse than the median, then calibrates once more.
+fn drop_outliers(
+    views: Vec<View>,
+    first: Calibration,
+    factor: f64,
+    rejected: &mut Vec<(String, String)>,
+    run: &dyn Fn(&[View]) -> Result<Calibration, String>,
+) -> Result<(Vec<View>, Calibration), String> {
+    let mut sorted = first.per_view_px.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    let limit = (factor * median).max(1.0);
+    let (keep, out): (Vec<(View, f64)>, Vec<(View, f64)>) = views.into_iter().zip(first.per_view_px.iter().copied()).partition(|(_, e)| *e <= limit);
+    if out.is_empty() {
+        return Ok((keep.into_iter().map(|(v, _)| v).collect(), first));
+    }
+    for (v, e) in out {
+        rejected.push((v.name, format!("fits at {e:.2} px RMS, more than {factor} × the median {median:.2} px")));
+    }
+    let keep: Vec<View> = keep.into_iter().map(|(v, _)| v).collect();
+    let result = run(&keep)?;
+    Ok((keep, result))
+}
+
+fn read_video(path: &Path, every: u64, take: &mut dyn FnMut(String, &Mat) -> Result<(), Failure>) -> Result<(), Failure> {
+    let name = path.display();
+    let mut cap = VideoCapture::from_file(&name.to_string(), videoio::CAP_ANY).map_err(|e| Failure::Input(format!("{name}: {}", e.message)))?;
+    if !cap.is_opened().unwrap_or(false) {
+        return Err(Failure::Input(format!("{name}: OpenCV cannot open it as a video")));
+    }
+    let mut frame = Mat::default();
+    let mut index = 0u64;
+    while cap.read(&mut frame).map_err(|e| Failure::Run(format!("{name}: {}", e.message)))? {
+        if index % every.max(1) == 0 {
+            take(format!("{name} frame {index}"), &frame)?;
+        }
+        index += 1;
+    }
+    Ok(())
+}
+
+fn with_rejections(error: &str, rejected: &[(String, String)]) -> String {
+    let mut msg = format!("posewatch calibrate: {error}");
+    for (name, why) in rejected {
+        msg.push_str(&format!("\n  {name}: {why}"));
+    }
+    msg
+}
+
+fn report(c: &Calibration, used: usize, rejected: &[(String, String)], out: &Path) {
+    let s = &c.intrinsics_std;
+    let cam = &c.camera;
+    println!("calibrated from {used} views: RMS reprojection error {:.3} px", c.rms_px);
+    println!("  fx {:.2} ± {:.2}  fy {:.2} ± {:.2}  cx {:.2} ± {:.2}  cy {:.2} ± {:.2} (px)", cam.fx, s[0], cam.fy, s[1], cam.cx, s[2], cam.cy, s[3]);
+    println!("  distortion {:?}", cam.dist.iter().map(|d| format!("{d:.5}")).collect::<Vec<_>>());
+    for (name, why) in rejected {
+        println!("  rejected {name}: {why}");
+    }
+    println!("→ {}", out.display());
+}
