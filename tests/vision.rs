@@ -226,3 +226,31 @@ fn synth_refuses_bad_input_with_exit_2() {
         assert!(text(&out.stderr).contains(&expected), "{extra:?}: {}", text(&out.stderr));
     }
 }
+
+/// The search budget and tracking, by their bookkeeping rather than by the clock: with a
+/// budget far below one search, the first frame is searched and then, as long as the board
+/// stays in view, it is found around its last position without any whole-frame search; once
+/// it is gone, frames are passed over (not searched) until the budget has paid for the search.
+#[test]
+fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
+    let camera = camera();
+    let board = Board::parse("4x5", 0.05, false).unwrap();
+    let settings = Settings { absent: 0.0, ..Settings::new(camera.clone(), board, Trajectory::Hover, 30.0, 1.0) };
+    let mut seq = settings.build().unwrap();
+    let mut img = frame(&camera);
+    let search = posewatch_stages::vision::detector::Search { track: true, budget_ms: 0.001 };
+    let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, search);
+    for index in 0..20 {
+        seq.renderer.render(&seq.script.shot(index), index, 2, img.data_bytes_mut().unwrap()).unwrap();
+        assert_eq!(finder.find(&img).unwrap(), Ok(()), "frame {index}");
+    }
+    let t = finder.tally();
+    assert_eq!((t.searched, t.tracked, t.over_budget), (1, 19, 0), "{t:?}");
+    // The board leaves: a blank frame is tried around the last position, then passed over.
+    let blank = Shot { t_s: 0.0, pose: None, occluder: None };
+    for index in 0..5 {
+        seq.renderer.render(&blank, index, 2, img.data_bytes_mut().unwrap()).unwrap();
+        assert_eq!(finder.find(&img).unwrap(), Err(posewatch_stages::vision::detector::Miss::OverBudget));
+    }
+    assert_eq!(finder.tally().searched, 1);
+}

@@ -15,7 +15,7 @@ use posewatch_stages::geometry::{angle_between, matrix_from_rvec};
 use posewatch_stages::render::Look;
 use posewatch_stages::synthetic::{visibility, Settings};
 use posewatch_stages::trajectory::Trajectory;
-use posewatch_stages::vision::detector::{Detector, SUBPIX_HALF_MAX};
+use posewatch_stages::vision::detector::{Detector, Search, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions, DETECTORS, SOLVERS};
 use serde_json::json;
 
@@ -94,8 +94,20 @@ pub fn main(a: Args) -> Result<(), Failure> {
             empty.push(json!({"background": background, "detector": detector, "frames": times.len(), "total_s": total, "max_ms": 1e3 * max}));
         }
     }
+    println!();
+    println!("| hover video, 1.0–1.6 m | frames | found | mean ms | p99 ms | max ms |");
+    println!("|---|---:|---:|---:|---:|---:|");
+    let mut streams = Vec::new();
+    let settings = Settings::new(camera.clone(), board, Trajectory::Hover, 30.0, a.frames as f64 / 30.0);
+    for (name, mut times, found) in stream(&settings, a.frames).map_err(Failure::Run)? {
+        let mean = 1e3 * times.iter().sum::<f64>() / times.len().max(1) as f64;
+        times.sort_by(f64::total_cmp);
+        let (p99, max) = (1e3 * times[(times.len() - 1) * 99 / 100], 1e3 * times[times.len() - 1]);
+        println!("| {name} | {} | {found} | {mean:.1} | {p99:.1} | {max:.1} |", times.len());
+        streams.push(json!({"search": name, "frames": times.len(), "found": found, "mean_ms": mean, "p99_ms": p99, "max_ms": max}));
+    }
     if let Some(path) = &a.json {
-        let doc = json!({"camera": a.camera, "board": a.board, "square_m": a.square, "accuracy": rows, "no_board": empty});
+        let doc = json!({"camera": a.camera, "board": a.board, "square_m": a.square, "accuracy": rows, "no_board": empty, "stream": streams});
         std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
     }
     Ok(())
@@ -167,8 +179,9 @@ fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, V
         images.push(frame);
     }
     let mut out = Vec::new();
-    for name in DETECTORS {
-        let mut finder = CornerFinder::new(settings.board, Detector::parse(name)?, SUBPIX_HALF_MAX);
+    let budgeted = Search { track: true, budget_ms: STREAM_BUDGET_MS };
+    for (name, detector, search) in [("sb", Detector::Sb, Search::default()), ("classic", Detector::Classic, Search::default()), ("sb, tracking, 25 ms budget", Detector::Sb, budgeted)] {
+        let mut finder = CornerFinder::with_search(settings.board, detector, SUBPIX_HALF_MAX, search);
         let times = images
             .iter()
             .map(|img| {
@@ -176,7 +189,35 @@ fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, V
                 finder.find(img).map(|_| t.elapsed().as_secs_f64())
             })
             .collect::<Result<Vec<_>, _>>()?;
-        out.push((*name, times));
+        out.push((name, times));
+    }
+    Ok(out)
+}
+
+/// The detect stage's default budget.
+const STREAM_BUDGET_MS: f64 = 25.0;
+
+/// Detection time per frame over a video of the board in view: whole-frame search against
+/// tracking around the last detection. Returns (name, seconds per frame, frames found).
+fn stream(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64>, usize)>, String> {
+    let mut seq = settings.build()?;
+    let camera = &settings.camera;
+    let mut images = Vec::new();
+    for index in 0..frames {
+        let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
+        seq.renderer.render(&seq.script.shot(index), index, 2, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+        images.push(frame);
+    }
+    let mut out = Vec::new();
+    for (name, search) in [("sb, whole frame", Search::default()), ("sb, tracking, 25 ms budget", Search { track: true, budget_ms: STREAM_BUDGET_MS })] {
+        let mut finder = CornerFinder::with_search(settings.board, Detector::Sb, SUBPIX_HALF_MAX, search);
+        let (mut times, mut found) = (Vec::new(), 0);
+        for img in &images {
+            let t = Instant::now();
+            found += finder.find(img)?.is_ok() as usize;
+            times.push(t.elapsed().as_secs_f64());
+        }
+        out.push((name, times, found));
     }
     Ok(out)
 }

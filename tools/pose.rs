@@ -88,6 +88,8 @@ kind = "detect"
 inputs.frames = {{ from = "capture.frames", queue = "all" }}
 board = {board}
 detector = {detector}
+track = {is_video}
+budget_ms = 0.0
 allow_symmetric = {sym}
 
 [stages.pose]
@@ -111,6 +113,7 @@ name = {stem}
         square = toml::Value::Float(args.square),
         solver = toml_str(&args.solver),
         detector = toml_str(&args.detector),
+        is_video = is_video,
         continuity = args.continuity.unwrap_or(if is_video { 1.0 } else { 0.0 }),
         stem = toml_str(&stem),
         sym = args.allow_symmetric,

@@ -7,7 +7,7 @@ use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::board::Board;
 use crate::messages::{Corners, FrameMeta, CORNERS, FRAME};
-use crate::vision::detector::{Detector, Miss};
+use crate::vision::detector::{Detector, Miss, Search};
 use crate::vision::{CornerFinder, DETECTORS};
 
 pub const SPEC: KindSpec = KindSpec {
@@ -17,6 +17,8 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
         crate::board::ALLOW_SYMMETRIC,
         ParamSpec { name: "detector", ty: ParamType::OneOf(DETECTORS), default: Some("\"sb\""), doc: "sb: OpenCV's findChessboardCornersSB; classic: findChessboardCorners + cornerSubPix" },
+        ParamSpec { name: "track", ty: ParamType::Bool, default: Some("true"), doc: "look around the last detection before searching the whole frame" },
+        ParamSpec { name: "budget_ms", ty: ParamType::Float, default: Some("25.0"), doc: "whole-frame search time per frame, on average, milliseconds (0: search every frame)" },
         ParamSpec { name: "subpix_window", ty: ParamType::Int, default: Some("6"), doc: "largest half-size of the sub-pixel search window, pixels (it shrinks to 0.4 of the smallest square)" },
     ],
     inputs: &[PortSpec { name: "frames", msg: FRAME }],
@@ -36,7 +38,12 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let board = Board::parse(ctx.params.str("board"), 1.0, ctx.params.bool("allow_symmetric"))?;
     let half = i32::try_from(ctx.params.int("subpix_window")).ok().filter(|h| (1..=30).contains(h)).ok_or("subpix_window: expected 1 to 30 pixels")?;
     let detector = Detector::parse(ctx.params.str("detector"))?;
-    Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::new(board, detector, half), found: 0, missed: 0, unoriented: 0 })))
+    let budget_ms = ctx.params.float("budget_ms");
+    if !(budget_ms.is_finite() && budget_ms >= 0.0) {
+        return Err(format!("budget_ms {budget_ms}: expected zero or more milliseconds"));
+    }
+    let search = Search { track: ctx.params.bool("track"), budget_ms };
+    Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::with_search(board, detector, half, search), found: 0, missed: 0, unoriented: 0 })))
 }
 
 impl Worker for Detect {
@@ -59,13 +66,14 @@ impl Worker for Detect {
             corners.found = 1;
             self.found += 1;
             }
-            Err(Miss::NotFound) => self.missed += 1,
+            Err(Miss::NotFound | Miss::OverBudget) => self.missed += 1,
             Err(Miss::Unoriented(_)) => self.unoriented += 1,
         }
         out.send_pod(0, &corners)
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("found", self.found), ("missed", self.missed), ("unoriented", self.unoriented)]
+        let t = self.finder.tally();
+        vec![("found", self.found), ("missed", self.missed), ("unoriented", self.unoriented), ("tracked", t.tracked), ("searched", t.searched), ("over_budget", t.over_budget)]
     }
 }

@@ -12,6 +12,10 @@ use crate::geometry::angle_between;
 /// Candidates closer than this are at the fold: the same pose, as far as continuity can tell.
 const FOLD_RAD: f64 = 0.07;
 
+/// A frame whose worse candidate has this many times the other's sum of squared residuals
+/// (twice the RMS) decides by itself.
+const CLEAR_RATIO: f64 = 4.0;
+
 /// One branch: its latest rotation and its cost.
 #[derive(Debug, Clone, Copy)]
 struct Branch {
@@ -39,8 +43,10 @@ impl Branches {
             return lower;
         }
         // Near the fold, where the two poses meet, which is which cannot be followed; both
-        // are nearly right there, so the branches start afresh.
-        if angle_between(&r[0], &r[1]) < FOLD_RAD {
+        // are nearly right there, so the branches start afresh. And a frame that tells the
+        // two apart by itself overrules any history (the history may be of another view).
+        let clear = sse[1 - lower] > CLEAR_RATIO * sse[lower];
+        if angle_between(&r[0], &r[1]) < FOLD_RAD || clear {
             self.state = None;
         }
         // map[k]: the candidate that continues branch k.
@@ -57,6 +63,9 @@ impl Branches {
             _ => ([Branch { r: r[0], cost: chi2[0] }, Branch { r: r[1], cost: chi2[1] }], [0, 1]),
         };
         self.state = Some((branches, t_s));
+        if clear {
+            return lower;
+        }
         map[if branches[0].cost <= branches[1].cost { 0 } else { 1 }]
     }
 

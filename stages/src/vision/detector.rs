@@ -3,9 +3,16 @@
 //! noisy, low-contrast frames of the seed's board at 1.5–3.2 m, SB finds 98 % of boards where
 //! the classic one finds 37 %, and on grass it gives up in a tenth of the time (BENCHMARKS.md).
 //! Whichever runs, the corners leave in the order [`super::orientation`] fixes.
+//!
+//! Time. Either detector costs 30–60 ms on a 640×480 frame of grass with no board in it
+//! (the classic one 450 ms), and neither can be stopped part way. So a video is searched in
+//! two ways: while the board is in view, only around where it was (a few ms); when it is
+//! lost, whole-frame searches are paced by a budget of milliseconds per frame, and a frame
+//! that comes when the budget is spent is passed over at once. Detection then costs at most
+//! the budget per frame on average, whatever the scene, and a single frame at most one search.
 
 use opencv::calib3d;
-use opencv::core::{Mat, Point2f, Size, TermCriteria, Vector};
+use opencv::core::{Mat, Point2f, Rect, Size, TermCriteria, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 
@@ -40,39 +47,96 @@ pub enum Miss {
     NotFound,
     /// Found, but its orientation could not be told (too little contrast between the squares).
     Unoriented(String),
+    /// Not searched: the search budget was spent on earlier frames.
+    OverBudget,
+}
+
+/// How a stream of frames is searched. The default (no tracking, no budget) searches every
+/// frame whole, as photographs and calibration views need.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Search {
+    /// Look around the last detection first.
+    pub track: bool,
+    /// Milliseconds of whole-frame search per frame, on average (0: no limit).
+    pub budget_ms: f64,
+}
+
+impl Default for Search {
+    fn default() -> Self {
+        Search { track: false, budget_ms: 0.0 }
+    }
+}
+
+/// How many frames' worth of budget may be saved up: enough for one search after a few
+/// passed-over frames, not so much that a burst of searches holds up the stream.
+const BUDGET_FRAMES: f64 = 3.0;
+
+/// What each way of finding the board has cost, for the stage's counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Tally {
+    pub tracked: u64,
+    pub searched: u64,
+    pub over_budget: u64,
 }
 
 pub struct CornerFinder {
+    /// The grey image of a BGR frame, reused.
+    gray: Mat,
+    core: Core,
+}
+
+/// The finder apart from its grey buffer, so that the buffer can be lent to it.
+struct Core {
     board: Board,
     detector: Detector,
     /// Largest half-size of the cornerSubPix window, in pixels.
     subpix_half: i32,
-    gray: Mat,
+    search: Search,
     corners: Vector<Point2f>,
+    /// Where the board was in the last frame, if it was found there.
+    last: Option<Rect>,
+    /// Milliseconds of search that may be spent now.
+    credit_ms: f64,
+    tally: Tally,
 }
 
 impl CornerFinder {
     pub fn new(board: Board, detector: Detector, subpix_half: i32) -> Self {
-        CornerFinder { board, detector, subpix_half, gray: Mat::default(), corners: Vector::with_capacity(board.corners()) }
+        CornerFinder::with_search(board, detector, subpix_half, Search::default())
+    }
+
+    pub fn with_search(board: Board, detector: Detector, subpix_half: i32, search: Search) -> Self {
+        let credit_ms = search.budget_ms * BUDGET_FRAMES;
+        let core = Core { board, detector, subpix_half, search, corners: Vector::with_capacity(board.corners()), last: None, credit_ms, tally: Tally::default() };
+        CornerFinder { gray: Mat::default(), core }
+    }
+
+    pub fn tally(&self) -> Tally {
+        self.core.tally
     }
 
     /// Finds the board in a grey or BGR image; the corners stay in [`CornerFinder::corners`].
     pub fn find(&mut self, image: &Mat) -> Result<Result<(), Miss>, String> {
         if image.channels() == 3 {
             imgproc::cvt_color(image, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0).map_err(cv)?;
+            self.core.find(&self.gray)
+        } else {
+            self.core.find(image)
         }
-        let gray = if image.channels() == 3 { &self.gray } else { image };
-        let size = Size::new(self.board.cols as i32, self.board.rows as i32);
-        let found = match self.detector {
-            Detector::Sb => calib3d::find_chessboard_corners_sb(gray, size, &mut self.corners, calib3d::CALIB_CB_NORMALIZE_IMAGE).map_err(cv)?,
-            Detector::Classic => {
-                let flags = calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE | calib3d::CALIB_CB_FAST_CHECK;
-                calib3d::find_chessboard_corners(gray, size, &mut self.corners, flags).map_err(cv)?
-            }
-        };
-        if !found || self.corners.len() != self.board.corners() {
+    }
+
+    pub fn corners(&self) -> &Vector<Point2f> {
+        &self.core.corners
+    }
+}
+
+impl Core {
+    fn find(&mut self, gray: &Mat) -> Result<Result<(), Miss>, String> {
+        let located = self.locate(gray)?;
+        self.last = None;
+        if let Err(miss) = located {
             self.corners.clear();
-            return Ok(Err(Miss::NotFound));
+            return Ok(Err(miss));
         }
         // Both detectors' corners gain from cornerSubPix with a window of 0.4 of the smallest
         // square: on rendered frames at 3 m it halves SB's corner error (0.17 → 0.06 px
@@ -84,7 +148,70 @@ impl CornerFinder {
             self.corners.clear();
             return Ok(Err(Miss::Unoriented(why)));
         }
+        self.last = Some(self.bounding_box());
         Ok(Ok(()))
+    }
+
+    /// Runs the detector around the last detection, then (budget allowing) on the whole frame.
+    fn locate(&mut self, gray: &Mat) -> Result<Result<(), Miss>, String> {
+        let whole = Rect::new(0, 0, gray.cols(), gray.rows());
+        if self.search.track {
+            if let Some(last) = self.last {
+                // The board may move by half its size between frames, and turn.
+                let (mx, my) = ((last.width / 2).max(24), (last.height / 2).max(24));
+                let roi = Rect::new(last.x - mx, last.y - my, last.width + 2 * mx, last.height + 2 * my) & whole;
+                if self.detect_in(gray, roi)? {
+                    self.tally.tracked += 1;
+                    return Ok(Ok(()));
+                }
+            }
+        }
+        if self.search.budget_ms > 0.0 {
+            self.credit_ms = (self.credit_ms + self.search.budget_ms).min(self.search.budget_ms * BUDGET_FRAMES);
+            if self.credit_ms < self.search.budget_ms {
+                self.tally.over_budget += 1;
+                return Ok(Err(Miss::OverBudget));
+            }
+        }
+        let started = std::time::Instant::now();
+        let found = self.detect_in(gray, whole)?;
+        self.credit_ms -= started.elapsed().as_secs_f64() * 1e3;
+        self.tally.searched += 1;
+        Ok(if found { Ok(()) } else { Err(Miss::NotFound) })
+    }
+
+    /// The detector on `roi` of the image (a view, not a copy); corners in image pixels.
+    fn detect_in(&mut self, gray: &Mat, roi: Rect) -> Result<bool, String> {
+        let size = Size::new(self.board.cols as i32, self.board.rows as i32);
+        let view = Mat::roi(gray, roi).map_err(cv)?;
+        let found = match self.detector {
+            Detector::Sb => calib3d::find_chessboard_corners_sb(&view, size, &mut self.corners, calib3d::CALIB_CB_NORMALIZE_IMAGE).map_err(cv)?,
+            Detector::Classic => {
+                let flags = calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE | calib3d::CALIB_CB_FAST_CHECK;
+                calib3d::find_chessboard_corners(&view, size, &mut self.corners, flags).map_err(cv)?
+            }
+        };
+        if !found || self.corners.len() != self.board.corners() {
+            return Ok(false);
+        }
+        if roi.x != 0 || roi.y != 0 {
+            let offset = Point2f::new(roi.x as f32, roi.y as f32);
+            for k in 0..self.corners.len() {
+                let p = self.corners.get(k).map_err(cv)?;
+                self.corners.set(k, p + offset).map_err(cv)?;
+            }
+        }
+        Ok(true)
+    }
+
+    /// The pixel box around the corners, with a square's margin for the outer squares.
+    fn bounding_box(&self) -> Rect {
+        let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+        for p in self.corners.iter() {
+            (x0, y0, x1, y1) = (x0.min(p.x), y0.min(p.y), x1.max(p.x), y1.max(p.y));
+        }
+        let m = self.smallest_square().max(4.0) * 1.5;
+        Rect::new((x0 - m) as i32, (y0 - m) as i32, (x1 - x0 + 2.0 * m) as i32, (y1 - y0 + 2.0 * m) as i32)
     }
 
     /// The shortest side between neighbouring corners, pixels.
@@ -104,9 +231,5 @@ impl CornerFinder {
             }
         }
         min
-    }
-
-    pub fn corners(&self) -> &Vector<Point2f> {
-        &self.corners
     }
 }
