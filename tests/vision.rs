@@ -254,3 +254,38 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
     }
     assert_eq!(finder.tally().searched, 1);
 }
+
+/// A grid one column off, which takes the board's edge against its white margin for a column
+/// of corners, is a perfect grid for PnP (it fits to a tenth of a pixel and gives a pose a
+/// square away, or turned by 90° if the detector reads it transposed, as OpenCV's SB detector
+/// once did on a 720p frame). The colours of the squares around it give it away: the
+/// orientation rule must refuse it, and take the true grid.
+#[test]
+fn a_grid_one_column_off_is_refused() {
+    use opencv::core::{Point2f, Point3f, Vector};
+    let camera = camera();
+    let board = Board::parse("4x5", 0.05, false).unwrap();
+    let mut renderer = Renderer::new(&camera, board, 3, &Look::default()).unwrap();
+    let mut img = frame(&camera);
+    let r = matrix_from_euler([0.1, -0.15, 0.2]);
+    let t = Vector3::new(0.0, 0.0, 1.0) - r * Vector3::from(board.centre());
+    renderer.render(&Shot { t_s: 0.0, pose: Some((r, t)), occluder: None }, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
+    let mut grey = Mat::default();
+    opencv::imgproc::cvt_color(&img, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
+    // Lattice points (i0..i0+4, 0..5) of the board, projected exactly.
+    let grid = |i0: i32| -> Vector<Point2f> {
+        let object: Vector<Point3f> = (0..5).flat_map(|j| (0..4).map(move |i| Point3f::new(((i + i0) as f64 * 0.05) as f32, (j as f64 * 0.05) as f32, 0.0))).collect();
+        let mut image = Vector::<Point2f>::new();
+        let rv = posewatch_stages::geometry::rvec_from_matrix(&r);
+        let (rvec, tvec) = (Mat::from_slice(&rv).unwrap(), Mat::from_slice(t.as_slice()).unwrap());
+        opencv::calib3d::project_points(&object, &rvec, &tvec, &camera.matrix(), &camera.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0).unwrap();
+        image
+    };
+    let mut truth = grid(0);
+    assert_eq!(posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey), Ok(()));
+    for i0 in [1, -1] {
+        let mut off = grid(i0);
+        let err = posewatch_stages::vision::orientation::canonicalise(&mut off, &board, &grey).unwrap_err();
+        assert!(err.contains("not the board's grid"), "{i0}: {err}");
+    }
+}

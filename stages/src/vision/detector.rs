@@ -67,6 +67,9 @@ impl Default for Search {
     }
 }
 
+/// A tracked region is shrunk until its smallest square is about this many pixels.
+const TRACK_SQUARE_PX: f32 = 12.0;
+
 /// How many frames' worth of budget may be saved up: enough for one search after a few
 /// passed-over frames, not so much that a burst of searches holds up the stream.
 const BUDGET_FRAMES: f64 = 3.0;
@@ -95,6 +98,10 @@ struct Core {
     corners: Vector<Point2f>,
     /// Where the board was in the last frame, if it was found there.
     last: Option<Rect>,
+    /// The smallest square of the last detection, pixels: how far a tracked view may shrink.
+    last_square_px: f32,
+    /// A shrunk copy of a tracked region, reused.
+    small: Mat,
     /// Milliseconds of search that may be spent now.
     credit_ms: f64,
     tally: Tally,
@@ -107,7 +114,7 @@ impl CornerFinder {
 
     pub fn with_search(board: Board, detector: Detector, subpix_half: i32, search: Search) -> Self {
         let credit_ms = search.budget_ms * BUDGET_FRAMES;
-        let core = Core { board, detector, subpix_half, search, corners: Vector::with_capacity(board.corners()), last: None, credit_ms, tally: Tally::default() };
+        let core = Core { board, detector, subpix_half, search, corners: Vector::with_capacity(board.corners()), last: None, last_square_px: 0.0, small: Mat::default(), credit_ms, tally: Tally::default() };
         CornerFinder { gray: Mat::default(), core }
     }
 
@@ -149,6 +156,7 @@ impl Core {
             return Ok(Err(Miss::Unoriented(why)));
         }
         self.last = Some(self.bounding_box());
+        self.last_square_px = self.smallest_square();
         Ok(Ok(()))
     }
 
@@ -160,7 +168,11 @@ impl Core {
                 // The board may move by half its size between frames, and turn.
                 let (mx, my) = ((last.width / 2).max(24), (last.height / 2).max(24));
                 let roi = Rect::new(last.x - mx, last.y - my, last.width + 2 * mx, last.height + 2 * my) & whole;
-                if self.detect_in(gray, roi)? {
+                // A big board is found as well at a lower resolution, and much sooner: the
+                // region shrinks until its squares are ~12 px; cornerSubPix then works at full
+                // resolution. It is what keeps 1280x720 at 30 frames a second.
+                let shrink = (self.last_square_px / TRACK_SQUARE_PX).floor().clamp(1.0, 4.0) as i32;
+                if self.detect_in(gray, roi, shrink)? {
                     self.tally.tracked += 1;
                     return Ok(Ok(()));
                 }
@@ -174,35 +186,36 @@ impl Core {
             }
         }
         let started = std::time::Instant::now();
-        let found = self.detect_in(gray, whole)?;
+        let found = self.detect_in(gray, whole, 1)?;
         self.credit_ms -= started.elapsed().as_secs_f64() * 1e3;
         self.tally.searched += 1;
         Ok(if found { Ok(()) } else { Err(Miss::NotFound) })
     }
 
-    /// The detector on `roi` of the image (a view, not a copy); corners in image pixels.
-    fn detect_in(&mut self, gray: &Mat, roi: Rect) -> Result<bool, String> {
-        let size = Size::new(self.board.cols as i32, self.board.rows as i32);
+    /// The detector on `roi` of the image (a view, not a copy), shrunk by an integer factor
+    /// first if `shrink` > 1; corners in full-resolution image pixels.
+    fn detect_in(&mut self, gray: &Mat, roi: Rect, shrink: i32) -> Result<bool, String> {
         let view = Mat::roi(gray, roi).map_err(cv)?;
-        let found = match self.detector {
-            Detector::Sb => calib3d::find_chessboard_corners_sb(&view, size, &mut self.corners, calib3d::CALIB_CB_NORMALIZE_IMAGE).map_err(cv)?,
-            Detector::Classic => {
-                let flags = calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE | calib3d::CALIB_CB_FAST_CHECK;
-                calib3d::find_chessboard_corners(&view, size, &mut self.corners, flags).map_err(cv)?
-            }
+        let found = if shrink > 1 {
+            let size = Size::new(roi.width / shrink, roi.height / shrink);
+            imgproc::resize(&view, &mut self.small, size, 0.0, 0.0, imgproc::INTER_AREA).map_err(cv)?;
+            run_detector(self.detector, &self.board, &self.small, &mut self.corners)?
+        } else {
+            run_detector(self.detector, &self.board, &view, &mut self.corners)?
         };
         if !found || self.corners.len() != self.board.corners() {
             return Ok(false);
         }
-        if roi.x != 0 || roi.y != 0 {
-            let offset = Point2f::new(roi.x as f32, roi.y as f32);
-            for k in 0..self.corners.len() {
-                let p = self.corners.get(k).map_err(cv)?;
-                self.corners.set(k, p + offset).map_err(cv)?;
-            }
+        // A shrunk pixel k covers full pixels k·s … k·s + s - 1: its centre is at k·s + (s-1)/2.
+        let s = shrink as f32;
+        let offset = Point2f::new(roi.x as f32 + (s - 1.0) / 2.0, roi.y as f32 + (s - 1.0) / 2.0);
+        for k in 0..self.corners.len() {
+            let p = self.corners.get(k).map_err(cv)?;
+            self.corners.set(k, p * s + offset).map_err(cv)?;
         }
         Ok(true)
     }
+
 
     /// The pixel box around the corners, with a square's margin for the outer squares.
     fn bounding_box(&self) -> Rect {
@@ -231,5 +244,16 @@ impl Core {
             }
         }
         min
+    }
+}
+
+fn run_detector(detector: Detector, board: &Board, image: &impl opencv::core::ToInputArray, corners: &mut Vector<Point2f>) -> Result<bool, String> {
+    let size = Size::new(board.cols as i32, board.rows as i32);
+    match detector {
+        Detector::Sb => calib3d::find_chessboard_corners_sb(image, size, corners, calib3d::CALIB_CB_NORMALIZE_IMAGE).map_err(cv),
+        Detector::Classic => {
+            let flags = calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE | calib3d::CALIB_CB_FAST_CHECK;
+            calib3d::find_chessboard_corners(image, size, corners, flags).map_err(cv)
+        }
     }
 }

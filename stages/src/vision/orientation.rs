@@ -13,6 +13,12 @@ use crate::board::Board;
 /// to be decided; below that the frame cannot tell, and says so.
 const MIN_CONTRAST: f32 = 4.0;
 
+/// How far out the outer ring's lattice points are put, in steps of the grid.
+const RING_STEP: f32 = 0.7;
+
+/// Squares allowed the wrong colour: one, for a corner of the card hidden or in glare.
+const MAX_WRONG_SQUARES: usize = 1;
+
 /// Reorders `corners` (row by row, `board.cols` to a row) in place into the canonical order.
 /// `grey` is the 8-bit image they were found in. Errors if the colours cannot be told apart.
 pub fn canonicalise(corners: &mut Vector<Point2f>, board: &Board, grey: &Mat) -> Result<(), String> {
@@ -32,36 +38,58 @@ pub fn canonicalise(corners: &mut Vector<Point2f>, board: &Board, grey: &Mat) ->
         // Both 180° turns look the same: nothing in the picture can choose between them.
         return Ok(());
     }
-    // Square (i, j) lies between corners (i, j) and (i+1, j+1); with i + j even it must be
-    // black, as the square diagonally outside the origin is. The 180° turn swaps the colours
-    // of all of them, because the board has an odd number of squares on one side.
-    let (mut even, mut odd, mut n_even, mut n_odd) = (0.0f32, 0.0f32, 0u32, 0u32);
-    for j in 0..rows - 1 {
-        for i in 0..cols - 1 {
-            let c = (at(i, j, corners) + at(i + 1, j, corners) + at(i, j + 1, corners) + at(i + 1, j + 1, corners)) * 0.25;
-            let v = patch_mean(grey, c);
-            if (i + j) % 2 == 0 {
-                even += v;
-                n_even += 1;
-            } else {
-                odd += v;
-                n_odd += 1;
+    // Square (i, j) lies between lattice points (i, j) and (i+1, j+1); with i + j even it
+    // must be black, as the square diagonally outside the origin is. The 180° turn swaps the
+    // colours of all of them, because the board has an odd number of squares on one side.
+    // All the board's squares are read, the outer ring too: a grid that took the board's
+    // edge against its white margin for a row of corners fits PnP well, but its outer ring
+    // then runs over the margin and fails to alternate. The ring's outer lattice points are
+    // extrapolated only 0.7 of a step, so a ring square is read 0.35 of a square from its
+    // inner edge: lens distortion bends the lattice, and a full step can land on the paper's
+    // edge (OpenCV's sample photographs, k1 = -0.28, do that).
+    let lattice = |i: i32, j: i32| -> Point2f {
+        let (ci, cj) = (i.clamp(0, cols as i32 - 1), j.clamp(0, rows as i32 - 1));
+        let p = at(ci as usize, cj as usize, corners);
+        let zero = Point2f::new(0.0, 0.0);
+        let step_i = if i < 0 { p - at(1, cj as usize, corners) } else if i >= cols as i32 { p - at(cols - 2, cj as usize, corners) } else { zero };
+        let step_j = if j < 0 { p - at(ci as usize, 1, corners) } else if j >= rows as i32 { p - at(ci as usize, rows - 2, corners) } else { zero };
+        p + (step_i + step_j) * RING_STEP
+    };
+    let mut squares = heapless::Vec::<(bool, f32), { 2 * crate::messages::MAX_CORNERS + 4 }>::new();
+    for j in -1..rows as i32 {
+        for i in -1..cols as i32 {
+            let c = (lattice(i, j) + lattice(i + 1, j) + lattice(i, j + 1) + lattice(i + 1, j + 1)) * 0.25;
+            if let Some(v) = patch_mean(grey, c) {
+                let _ = squares.push(((i + j).rem_euclid(2) == 0, v));
             }
         }
     }
-    let (even, odd) = (even / n_even.max(1) as f32, odd / n_odd.max(1) as f32);
+    let mean = |even: bool| {
+        let (sum, n) = squares.iter().filter(|s| s.0 == even).fold((0.0, 0), |(s, n), q| (s + q.1, n + 1));
+        sum / n.max(1) as f32
+    };
+    let (even, odd) = (mean(true), mean(false));
     if (even - odd).abs() < MIN_CONTRAST {
         return Err(format!("the board's squares differ by {:.1} grey levels: too little to tell its orientation", (even - odd).abs()));
     }
-    if even > odd {
+    let mid = (even + odd) / 2.0;
+    let dark_is_even = even < odd;
+    let wrong = squares.iter().filter(|(is_even, v)| (*is_even == dark_is_even) != (*v < mid)).count();
+    if wrong > MAX_WRONG_SQUARES {
+        return Err(format!("{wrong} of the board's {} squares are not the colour a chessboard has there: the corners found are not the board's grid", squares.len()));
+    }
+    if !dark_is_even {
         reverse(corners);
     }
     Ok(())
 }
 
-/// The mean grey level of the 3×3 pixels around `c`.
-fn patch_mean(grey: &Mat, c: Point2f) -> f32 {
+/// The mean grey level of the 3×3 pixels around `c`, or None if `c` is outside the image.
+fn patch_mean(grey: &Mat, c: Point2f) -> Option<f32> {
     let (x, y) = (c.x.round() as i32, c.y.round() as i32);
+    if x < 1 || y < 1 || x >= grey.cols() - 1 || y >= grey.rows() - 1 {
+        return None;
+    }
     let (mut sum, mut n) = (0.0f32, 0u32);
     for dy in -1..=1 {
         for dx in -1..=1 {
@@ -71,7 +99,7 @@ fn patch_mean(grey: &Mat, c: Point2f) -> f32 {
             }
         }
     }
-    sum / n.max(1) as f32
+    Some(sum / n.max(1) as f32)
 }
 
 fn mirror_rows(c: &mut Vector<Point2f>, cols: usize, rows: usize) {
