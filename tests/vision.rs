@@ -46,10 +46,10 @@ fn every_detector_gives_the_one_board_orientation_at_every_turn() {
             let shot = Shot { t_s: 0.0, pose: Some((r, t)), occluder: None };
             renderer.render(&shot, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
             for detector in [Detector::Sb, Detector::Classic] {
-                let mut finder = CornerFinder::new(board, detector, SUBPIX_HALF_MAX);
+                let mut finder = CornerFinder::new(board, detector, SUBPIX_HALF_MAX).unwrap();
                 assert_eq!(finder.find(&img).unwrap(), Ok(()), "{size} {detector:?} at {turn}°: not found");
                 let mut solver = PnpSolver::new(&camera, &board, &SolverOptions::new("ippe-lm")).unwrap();
-                let p = solver.solve(&corners(&finder), 0.0).unwrap();
+                let p = solver.solve(&corners(&finder), finder.ids(), 0.0).unwrap();
                 let err = angle_between(&matrix_from_rvec(p.rvec), &r).to_degrees();
                 assert!(err < 3.0, "{size} {detector:?} at {turn}°: rotation off by {err:.1}°");
                 let t_err = (Vector3::from(p.tvec) - t).norm();
@@ -72,7 +72,7 @@ fn covariance_is_consistent_by_nees() {
     let settings = Settings { near_m: 1.0, far_m: 2.5, max_tilt_deg: 45.0, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, 200.0 / 30.0) };
     let mut seq = settings.build().unwrap();
     let mut img = frame(&camera);
-    let mut finder = CornerFinder::new(board, Detector::Sb, SUBPIX_HALF_MAX);
+    let mut finder = CornerFinder::new(board, Detector::Sb, SUBPIX_HALF_MAX).unwrap();
     let mut solver = PnpSolver::new(&camera, &board, &SolverOptions::new("ippe-lm")).unwrap();
     let mut nees = Vec::new();
     for index in 0..seq.frames {
@@ -82,7 +82,7 @@ fn covariance_is_consistent_by_nees() {
         if finder.find(&img).unwrap().is_err() {
             continue;
         }
-        let Ok(p) = solver.solve(&corners(&finder), shot.t_s) else { continue };
+        let Ok(p) = solver.solve(&corners(&finder), finder.ids(), shot.t_s) else { continue };
         let truth = euler_from_matrix(&r);
         let wrap = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
         let e = Vector6::new(p.tvec[0] - t.x, p.tvec[1] - t.y, p.tvec[2] - t.z, wrap(p.euler[0] - truth[0]), wrap(p.euler[1] - truth[1]), wrap(p.euler[2] - truth[2]));
@@ -239,7 +239,7 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
     let mut seq = settings.build().unwrap();
     let mut img = frame(&camera);
     let search = posewatch_stages::vision::detector::Search { track: true, budget_ms: 0.001 };
-    let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, search);
+    let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, search).unwrap();
     for index in 0..20 {
         seq.renderer.render(&seq.script.shot(index), index, 2, img.data_bytes_mut().unwrap()).unwrap();
         assert_eq!(finder.find(&img).unwrap(), Ok(()), "frame {index}");
@@ -288,4 +288,50 @@ fn a_grid_one_column_off_is_refused() {
         let err = posewatch_stages::vision::orientation::canonicalise(&mut off, &board, &grey).unwrap_err();
         assert!(err.contains("not the board's grid"), "{i0}: {err}");
     }
+}
+
+/// Partial views: the same scripted views, every one with a bar across 25–50 % of the board,
+/// rendered once with a chessboard and once with a ChArUco board of the same lattice. The
+/// chessboard gives a pose only where every inner corner still shows; the ChArUco board
+/// gives one in most frames, and each is right within its own reported uncertainty: every
+/// coordinate within 4σ (σ from the pose's covariance, which the NEES test shows to be
+/// consistent) plus 1 mm or 0.2°. A partial view of 8–12 corners at the image's edge has σ of
+/// up to a degree, so a fixed tolerance would be either loose for whole views or wrong here.
+#[test]
+fn a_charuco_board_gives_poses_where_part_of_it_is_hidden() {
+    let dir = tempfile::tempdir().unwrap();
+    let cam = repo("configs/camera_640x480.yml");
+    let mut found = Vec::new();
+    for board in ["4x5", "charuco:4x5"] {
+        let seq = dir.path().join(board.replace(':', "_"));
+        let out = run(&[
+            "synth", "--camera", cam.to_str().unwrap(), "--board", board, "--square", "0.05", "--trajectory", "random", "--near", "0.6", "--far", "1.2",
+            "--max-tilt", "40", "--occlusion", "1", "--seconds", "4", "--fps", "15", "--out", seq.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let poses = seq.join("poses.csv");
+        let frames: Vec<String> = (0..60).map(|i| seq.join(format!("frames/{i:06}.png")).display().to_string()).collect();
+        let mut args = vec!["pose", "--camera", cam.to_str().unwrap(), "--board", board, "--square", "0.05", "--out", poses.to_str().unwrap()];
+        args.extend(frames.iter().map(String::as_str));
+        let out = run(&args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let (_, truth) = csv(&seq.join("truth.csv"));
+        let truth_of: std::collections::HashMap<&str, &Vec<String>> = truth.iter().map(|r| (r[1].as_str(), r)).collect();
+        let (_, rows) = csv(&poses);
+        for row in &rows {
+            let t = truth_of[row[1].as_str()];
+            // Columns 3–5 are tx..tz (m) and 9–11 roll..yaw (°); 15–20 their σ.
+            for (k, col) in [3, 4, 5, 9, 10, 11].into_iter().enumerate() {
+                let (est, tru, sigma): (f64, f64, f64) = (row[col].parse().unwrap(), t[col].parse().unwrap(), row[15 + k].parse().unwrap());
+                let (err, floor) = if k < 3 { (est - tru, 0.001) } else { (posewatch_stages::geometry::wrap_deg(est - tru), 0.2) };
+                assert!(err.abs() <= 4.0 * sigma + floor, "{board} {}: {} off by {err:.4} with σ {sigma:.4} ({} corners)", row[1], ["tx", "ty", "tz", "roll", "pitch", "yaw"][k], row[13]);
+            }
+            if board == "4x5" {
+                assert_eq!(t[13], "20", "{}: a chessboard pose with only {} corners in view", row[1], t[13]);
+            }
+        }
+        found.push(rows.len());
+    }
+    eprintln!("poses from 60 partly hidden views: chessboard {}, ChArUco {}", found[0], found[1]);
+    assert!(found[1] >= 30 && found[1] >= 2 * found[0], "chessboard {} poses, ChArUco {}", found[0], found[1]);
 }

@@ -127,7 +127,7 @@ struct Row {
 fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
     let mut seq = settings.build()?;
     let (camera, board) = (&settings.camera, &settings.board);
-    let mut finders: Vec<_> = DETECTORS.iter().map(|d| Detector::parse(d).map(|det| CornerFinder::new(*board, det, SUBPIX_HALF_MAX))).collect::<Result<_, _>>()?;
+    let mut finders: Vec<_> = DETECTORS.iter().map(|d| Detector::parse(d).and_then(|det| CornerFinder::new(*board, det, SUBPIX_HALF_MAX))).collect::<Result<_, _>>()?;
     let mut solvers: Vec<_> = SOLVERS.iter().map(|s| PnpSolver::new(camera, board, &SolverOptions::new(s))).collect::<Result<_, _>>()?;
     let mut errors = vec![vec![(Vec::new(), Vec::new()); SOLVERS.len()]; DETECTORS.len()];
     let mut detected = vec![0usize; DETECTORS.len()];
@@ -149,8 +149,9 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
             }
             detected[d] += 1;
             let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+            let ids = finder.ids().to_vec();
             for (s, solver) in solvers.iter_mut().enumerate() {
-                let Ok(p) = solver.solve(&corners, shot.t_s) else { continue };
+                let Ok(p) = solver.solve(&corners, &ids, shot.t_s) else { continue };
                 let r = matrix_from_rvec(p.rvec);
                 let c_est = r * centre + Vector3::from(p.tvec);
                 errors[d][s].0.push(1e3 * (c_est - (r_true * centre + t_true)).norm());
@@ -181,7 +182,7 @@ fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, V
     let mut out = Vec::new();
     let budgeted = Search { track: true, budget_ms: STREAM_BUDGET_MS };
     for (name, detector, search) in [("sb", Detector::Sb, Search::default()), ("classic", Detector::Classic, Search::default()), ("sb, tracking, 25 ms budget", Detector::Sb, budgeted)] {
-        let mut finder = CornerFinder::with_search(settings.board, detector, SUBPIX_HALF_MAX, search);
+        let mut finder = CornerFinder::with_search(settings.board, detector, SUBPIX_HALF_MAX, search)?;
         let times = images
             .iter()
             .map(|img| {
@@ -210,7 +211,7 @@ fn stream(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64
     }
     let mut out = Vec::new();
     for (name, search) in [("sb, whole frame", Search::default()), ("sb, tracking, 25 ms budget", Search { track: true, budget_ms: STREAM_BUDGET_MS })] {
-        let mut finder = CornerFinder::with_search(settings.board, Detector::Sb, SUBPIX_HALF_MAX, search);
+        let mut finder = CornerFinder::with_search(settings.board, Detector::Sb, SUBPIX_HALF_MAX, search)?;
         let (mut times, mut found) = (Vec::new(), 0);
         for img in &images {
             let t = Instant::now();

@@ -9,7 +9,7 @@ use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 use posewatch_stages::board::Board;
-use posewatch_stages::calibration::{calibrate, Calibration, Flags};
+use posewatch_stages::calibration::{self, calibrate, Calibration, Flags};
 use posewatch_stages::vision::detector::{Detector, Miss, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::{CornerFinder, DETECTORS};
 
@@ -51,12 +51,12 @@ pub struct Args {
 /// A view with a board in it.
 struct View {
     name: String,
-    corners: Vec<[f32; 2]>,
+    seen: calibration::View,
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
     let board = Board::parse(&a.board, a.square, a.allow_symmetric).map_err(Failure::Input)?;
-    let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX);
+    let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX).map_err(Failure::Input)?;
     let mut views = Vec::new();
     let mut rejected: Vec<(String, String)> = Vec::new();
     let mut size: Option<(u32, u32)> = None;
@@ -71,7 +71,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
                     Some(s) if s != here => rejected.push((name, format!("is {}x{} where the first view is {}x{}", here.0, here.1, s.0, s.1))),
                     _ => {
                         size = Some(here);
-                        views.push(View { name, corners: finder.corners().iter().map(|p| [p.x, p.y]).collect() });
+                        views.push(View { name, seen: calibration::View { corners: finder.corners().iter().map(|p| [p.x, p.y]).collect(), ids: finder.ids().to_vec() } });
                     }
                 }
             }
@@ -91,7 +91,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
     }
     let (width, height) = size.unwrap_or((0, 0));
     let flags = Flags { fix_aspect_ratio: a.fix_aspect_ratio, zero_tangent_dist: a.zero_tangent_dist };
-    let run = |views: &[View]| calibrate(&views.iter().map(|v| v.corners.clone()).collect::<Vec<_>>(), &board, width, height, flags);
+    let run = |views: &[View]| calibrate(&views.iter().map(|v| v.seen.clone()).collect::<Vec<_>>(), &board, width, height, flags);
     let first = run(&views).map_err(|e| Failure::Input(with_rejections(&e, &rejected)))?;
     let (views, result) = drop_outliers(views, first, a.outlier_factor, &mut rejected, &run).map_err(Failure::Input)?;
     let names: Vec<String> = views.iter().map(|v| v.name.clone()).collect();

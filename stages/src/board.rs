@@ -1,4 +1,6 @@
-//! Chessboards, named as OpenCV names them: by inner corners (`4x5`), with the square size.
+//! Boards, named as OpenCV names chessboards: by inner corners (`4x5`), with the square size.
+//! `charuco:4x6` is a ChArUco board with the same inner corners (5 × 7 squares), its white
+//! squares holding ArUco markers (see [`crate::charuco`]), so that part of it is enough.
 
 use std::fmt;
 
@@ -19,11 +21,14 @@ pub struct Board {
     /// Inner corners along a column (y).
     pub rows: u32,
     pub square_m: f64,
+    /// A ChArUco board rather than a plain chessboard.
+    pub charuco: bool,
 }
 
 impl fmt::Display for Board {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}x{} inner corners, {} m squares", self.cols, self.rows, self.square_m)
+        let kind = if self.charuco { "ChArUco board, " } else { "" };
+        write!(f, "{kind}{}x{} inner corners, {} m squares", self.cols, self.rows, self.square_m)
     }
 }
 
@@ -32,8 +37,12 @@ impl Board {
     /// `allow_symmetric` lets a rotation-symmetric board through (OpenCV's common 9x6 one)
     /// for users who accept that its pose may turn by 180° from one view to the next.
     pub fn parse(size: &str, square_m: f64, allow_symmetric: bool) -> Result<Board, String> {
-        let bad = || format!("board `{size}`: expected COLSxROWS inner corners, such as 4x5");
-        let (c, r) = size.split_once(['x', 'X']).ok_or_else(bad)?;
+        let bad = || format!("board `{size}`: expected COLSxROWS inner corners, such as 4x5 (or charuco:4x6 for a ChArUco board)");
+        let (charuco, dims) = match size.strip_prefix("charuco:") {
+            Some(rest) => (true, rest),
+            None => (false, size),
+        };
+        let (c, r) = dims.split_once(['x', 'X']).ok_or_else(bad)?;
         let cols: u32 = c.trim().parse().map_err(|_| bad())?;
         let rows: u32 = r.trim().parse().map_err(|_| bad())?;
         if cols < 2 || rows < 2 || (cols * rows) as usize > crate::messages::MAX_CORNERS {
@@ -44,8 +53,12 @@ impl Board {
         }
         // Squares are one more than inner corners on each side. With both counts even or both
         // odd, the board looks the same turned by 180°, and its origin cannot be told apart.
-        let board = Board { cols, rows, square_m };
-        if !allow_symmetric && board.symmetric() {
+        let board = Board { cols, rows, square_m, charuco };
+        if charuco && ((cols + 1) * (rows + 1)).div_ceil(2) > crate::charuco::MARKERS {
+            return Err(format!("board `{size}`: a ChArUco board of {} x {} squares needs more than the dictionary's {} markers", cols + 1, rows + 1, crate::charuco::MARKERS));
+        }
+        // A ChArUco board's markers tell its orientation, whatever its shape.
+        if !allow_symmetric && !charuco && board.symmetric() {
             return Err(format!(
                 "board `{size}` ({} x {} squares) is rotation-symmetric: a pose on it is ambiguous by 180°; use a board with an odd number of squares on one side and an even number on the other (such as 4x5 inner corners), or allow it knowingly (allow_symmetric = true, --allow-symmetric)",
                 cols + 1,

@@ -30,19 +30,24 @@ pub struct Calibration {
     pub intrinsics_std: Vec<f64>,
 }
 
-/// Calibrates from the corners of each view (in the board's order, `board.corners()` each).
-pub fn calibrate(views: &[Vec<[f32; 2]>], board: &Board, width: u32, height: u32, flags: Flags) -> Result<Calibration, String> {
+/// One view of the board: its corners and their lattice indices.
+#[derive(Debug, Clone, PartialEq)]
+pub struct View {
+    pub corners: Vec<[f32; 2]>,
+    pub ids: Vec<u16>,
+}
+
+/// Calibrates from the corners of each view.
+pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: Flags) -> Result<Calibration, String> {
     if views.len() < 3 {
         return Err(format!("{} views with a board: calibration needs at least 3, and 10 or more spread over the image give a good one", views.len()));
     }
-    let object: Vector<Point3f> = (0..board.corners())
-        .map(|k| {
-            let p = board.object_point(k);
-            Point3f::new(p[0] as f32, p[1] as f32, 0.0)
-        })
-        .collect();
-    let objects: Vector<Vector<Point3f>> = views.iter().map(|_| object.clone()).collect();
-    let images: Vector<Vector<Point2f>> = views.iter().map(|v| v.iter().map(|c| Point2f::new(c[0], c[1])).collect()).collect();
+    let point = |k: u16| {
+        let p = board.object_point(k as usize);
+        Point3f::new(p[0] as f32, p[1] as f32, 0.0)
+    };
+    let objects: Vector<Vector<Point3f>> = views.iter().map(|v| v.ids.iter().map(|k| point(*k)).collect()).collect();
+    let images: Vector<Vector<Point2f>> = views.iter().map(|v| v.corners.iter().map(|c| Point2f::new(c[0], c[1])).collect()).collect();
     let cv = |e: opencv::Error| format!("calibrateCamera: {}", e.message);
     // With CALIB_FIX_ASPECT_RATIO OpenCV keeps the ratio of the matrix it is given: 1.
     let mut k = Mat::eye(3, 3, CV_64F).and_then(|m| m.to_mat()).map_err(cv)?;

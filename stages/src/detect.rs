@@ -43,7 +43,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
         return Err(format!("budget_ms {budget_ms}: expected zero or more milliseconds"));
     }
     let search = Search { track: ctx.params.bool("track"), budget_ms };
-    Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::with_search(board, detector, half, search), found: 0, missed: 0, unoriented: 0 })))
+    Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::with_search(board, detector, half, search)?, found: 0, missed: 0, unoriented: 0 })))
 }
 
 impl Worker for Detect {
@@ -61,6 +61,9 @@ impl Worker for Detect {
             Ok(()) => {
             for (slot, p) in corners.points.iter_mut().zip(self.finder.corners().iter()) {
                 *slot = [p.x, p.y];
+            }
+            for (slot, id) in corners.ids.iter_mut().zip(self.finder.ids()) {
+                *slot = *id;
             }
             corners.count = self.finder.corners().len() as u32;
             corners.found = 1;

@@ -8,6 +8,7 @@ pub mod board;
 pub mod calibration;
 pub mod camera;
 pub mod capture;
+pub mod charuco;
 pub mod detect;
 pub mod geometry;
 pub mod messages;

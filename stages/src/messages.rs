@@ -81,19 +81,26 @@ impl FrameMeta {
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub struct Corners {
     pub tag: SourceTag,
-    /// 1 if the whole board was found; `points` then holds `cols * rows` corners, row by row.
+    /// 1 if enough of the board was found for a pose: all of a chessboard, or enough corners
+    /// of a ChArUco board. `points` then holds `count` corners and `ids` their lattice indices
+    /// (row by row from the board's origin; 0, 1, 2, … for a whole chessboard).
     pub found: u32,
     pub count: u32,
     pub points: [[f32; 2]; MAX_CORNERS],
+    pub ids: [u16; MAX_CORNERS],
 }
 
 impl Corners {
     pub fn empty(tag: SourceTag) -> Self {
-        Corners { tag, found: 0, count: 0, points: [[0.0; 2]; MAX_CORNERS] }
+        Corners { tag, found: 0, count: 0, points: [[0.0; 2]; MAX_CORNERS], ids: [0; MAX_CORNERS] }
     }
 
     pub fn points(&self) -> &[[f32; 2]] {
         &self.points[..(self.count as usize).min(MAX_CORNERS)]
+    }
+
+    pub fn ids(&self) -> &[u16] {
+        &self.ids[..(self.count as usize).min(MAX_CORNERS)]
     }
 }
 

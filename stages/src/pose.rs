@@ -44,7 +44,7 @@ impl Worker for PoseStage {
         let corners: &Corners = input.pod()?;
         let mut pose = Pose::not_found(corners.tag);
         if corners.found == 1 {
-            match self.solver.solve(corners.points(), corners.tag.t_s) {
+            match self.solver.solve(corners.points(), corners.ids(), corners.tag.t_s) {
                 Ok(s) => {
                     self.by_continuity += s.by_continuity as u64;
                     pose = Pose { tag: corners.tag, found: 1, n_corners: corners.count, tvec: s.tvec, rvec: s.rvec, euler: s.euler, reproj_rms_px: s.reproj_rms_px, cov: s.cov };

@@ -81,7 +81,13 @@ struct Optics {
     /// The background's grey level per pixel, made once.
     background: Vec<f32>,
     light: Light,
+    /// A ChArUco board's printed face, row-major, TEXTURE_PX texels to a square.
+    texture: Option<(Vec<u8>, usize)>,
 }
+
+/// Texels per square of a ChArUco texture: a 4×4 marker's bit is 14 texels, finer than
+/// any rendered pixel at working range.
+const TEXTURE_PX: i32 = 100;
 
 impl Renderer {
     /// `supersample`: samples per pixel side (2 → 4 samples per pixel).
@@ -117,7 +123,7 @@ impl Renderer {
         Ok(Renderer {
             width: camera.width,
             height: camera.height,
-            optics: Optics { board, width: w, ss, rays, background, light },
+            optics: Optics { board, width: w, ss, rays, background, light, texture: texture(&board)? },
             blur_px: look.blur_px,
             noise: look.noise,
             seed: look.seed,
@@ -240,6 +246,11 @@ impl<'a> Scene<'a> {
         }
         let light = &self.r.light;
         if bx >= -1.0 && bx < x_hi && by >= -1.0 && by < y_hi {
+            if let Some((texels, width)) = &self.r.texture {
+                let (u, v) = (((bx + 1.0) * TEXTURE_PX as f64) as usize, ((by + 1.0) * TEXTURE_PX as f64) as usize);
+                let t = texels.get(v * width + u).copied().unwrap_or(255) as f32 / 255.0;
+                return light.black + (light.white - light.black) * t;
+            }
             // Black where the square indices sum to an even number: the square diagonally
             // outside the origin corner (-1, -1) is black, as DESIGN.md says.
             let even = (bx.floor() as i64 + by.floor() as i64) % 2 == 0;
@@ -248,6 +259,16 @@ impl<'a> Scene<'a> {
             light.white
         }
     }
+}
+
+/// A ChArUco board's texture, or None for a chessboard (whose squares are computed).
+fn texture(board: &Board) -> Result<Option<(Vec<u8>, usize)>, String> {
+    if !board.charuco {
+        return Ok(None);
+    }
+    let img = crate::charuco::Charuco::new(board)?.texture(TEXTURE_PX)?;
+    let bytes = img.data_bytes().map_err(|e| e.message)?.to_vec();
+    Ok(Some((bytes, img.cols() as usize)))
 }
 
 /// The background's grey levels, row-major.

@@ -18,7 +18,9 @@ use opencv::prelude::*;
 
 use super::cv;
 use super::orientation::canonicalise;
+use super::solver::MIN_CORNERS;
 use crate::board::Board;
+use crate::charuco::Charuco;
 
 pub const DETECTORS: &[&str] = &["sb", "classic"];
 
@@ -96,6 +98,10 @@ struct Core {
     subpix_half: i32,
     search: Search,
     corners: Vector<Point2f>,
+    /// The lattice index of each corner (0, 1, 2, … for a whole chessboard).
+    ids: Vec<u16>,
+    /// A ChArUco board's own finder, which takes the place of the chessboard detectors.
+    charuco: Option<Charuco>,
     /// Where the board was in the last frame, if it was found there.
     last: Option<Rect>,
     /// The smallest square of the last detection, pixels: how far a tracked view may shrink.
@@ -108,14 +114,15 @@ struct Core {
 }
 
 impl CornerFinder {
-    pub fn new(board: Board, detector: Detector, subpix_half: i32) -> Self {
+    pub fn new(board: Board, detector: Detector, subpix_half: i32) -> Result<Self, String> {
         CornerFinder::with_search(board, detector, subpix_half, Search::default())
     }
 
-    pub fn with_search(board: Board, detector: Detector, subpix_half: i32, search: Search) -> Self {
+    pub fn with_search(board: Board, detector: Detector, subpix_half: i32, search: Search) -> Result<Self, String> {
         let credit_ms = search.budget_ms * BUDGET_FRAMES;
-        let core = Core { board, detector, subpix_half, search, corners: Vector::with_capacity(board.corners()), last: None, last_square_px: 0.0, small: Mat::default(), credit_ms, tally: Tally::default() };
-        CornerFinder { gray: Mat::default(), core }
+        let charuco = if board.charuco { Some(Charuco::new(&board)?) } else { None };
+        let core = Core { board, detector, subpix_half, search, corners: Vector::with_capacity(board.corners()), ids: Vec::with_capacity(board.corners()), charuco, last: None, last_square_px: 0.0, small: Mat::default(), credit_ms, tally: Tally::default() };
+        Ok(CornerFinder { gray: Mat::default(), core })
     }
 
     pub fn tally(&self) -> Tally {
@@ -135,10 +142,19 @@ impl CornerFinder {
     pub fn corners(&self) -> &Vector<Point2f> {
         &self.core.corners
     }
+
+    /// The lattice index of each of [`CornerFinder::corners`].
+    pub fn ids(&self) -> &[u16] {
+        &self.core.ids
+    }
 }
 
 impl Core {
     fn find(&mut self, gray: &Mat) -> Result<Result<(), Miss>, String> {
+        self.ids.clear();
+        if let Some(charuco) = self.charuco.as_mut() {
+            return find_charuco(charuco, gray, &mut self.corners, &mut self.ids);
+        }
         let located = self.locate(gray)?;
         self.last = None;
         if let Err(miss) = located {
@@ -157,6 +173,7 @@ impl Core {
         }
         self.last = Some(self.bounding_box());
         self.last_square_px = self.smallest_square();
+        self.ids.extend(0..self.corners.len() as u16);
         Ok(Ok(()))
     }
 
@@ -245,6 +262,20 @@ impl Core {
         }
         min
     }
+}
+
+/// A ChArUco board's corners, as many as its markers reveal, with their lattice indices.
+fn find_charuco(charuco: &mut Charuco, gray: &Mat, corners: &mut Vector<Point2f>, ids: &mut Vec<u16>) -> Result<Result<(), Miss>, String> {
+    corners.clear();
+    let n = charuco.find(gray)?;
+    if n < MIN_CORNERS {
+        return Ok(Err(Miss::NotFound));
+    }
+    for k in 0..n {
+        corners.push(charuco.corners().get(k).map_err(cv)?);
+        ids.push(charuco.lattice_index(k) as u16);
+    }
+    Ok(Ok(()))
 }
 
 fn run_detector(detector: Detector, board: &Board, image: &impl opencv::core::ToInputArray, corners: &mut Vector<Point2f>) -> Result<bool, String> {

@@ -20,6 +20,9 @@ use crate::geometry::{euler_from_matrix, matrix_from_rvec};
 
 pub const SOLVERS: &[&str] = &["ippe-lm", "iterative", "ippe", "sqpnp"];
 
+/// Fewest corners for a pose: 4 fix it, 6 leave 6 degrees of freedom to estimate its noise.
+pub const MIN_CORNERS: usize = 6;
+
 
 /// A solved pose: T_camera_board.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,6 +46,8 @@ enum Method {
 
 pub struct PnpSolver {
     method: Method,
+    /// Every corner of the board, by lattice index; and those seen in this frame.
+    board_points: Vec<Point3f>,
     object: Vector<Point3f>,
     k: Mat,
     dist: Mat,
@@ -92,7 +97,7 @@ impl PnpSolver {
             "sqpnp" => Method::Plain(calib3d::SOLVEPNP_SQPNP),
             other => return Err(format!("solver `{other}`: expected one of {}", SOLVERS.join(", "))),
         };
-        let object = (0..board.corners())
+        let board_points = (0..board.corners())
             .map(|k| {
                 let p = board.object_point(k);
                 Point3f::new(p[0] as f32, p[1] as f32, p[2] as f32)
@@ -101,7 +106,8 @@ impl PnpSolver {
         let zeros = || Mat::zeros(3, 1, CV_64F).and_then(|m| m.to_mat()).map_err(cv);
         Ok(PnpSolver {
             method,
-            object,
+            board_points,
+            object: Vector::with_capacity(board.corners()),
             k: camera.matrix(),
             dist: camera.dist_mat(),
             image: Vector::with_capacity(board.corners()),
@@ -116,13 +122,17 @@ impl PnpSolver {
         })
     }
 
-    /// Solves the pose of corners seen at `t_s` (seconds in the source, for continuity).
-    pub fn solve(&mut self, corners: &[[f32; 2]], t_s: f64) -> Result<Solved, String> {
-        if corners.len() != self.object.len() {
-            return Err(format!("{} corners for a board of {}", corners.len(), self.object.len()));
+    /// Solves the pose of corners seen at `t_s` (seconds in the source, for continuity);
+    /// `ids` are their lattice indices on the board.
+    pub fn solve(&mut self, corners: &[[f32; 2]], ids: &[u16], t_s: f64) -> Result<Solved, String> {
+        if corners.len() != ids.len() || corners.len() < MIN_CORNERS {
+            return Err(format!("{} corners with {} ids: a pose needs at least {MIN_CORNERS}, each with its id", corners.len(), ids.len()));
         }
         self.image.clear();
-        for c in corners {
+        self.object.clear();
+        for (c, id) in corners.iter().zip(ids) {
+            let p = self.board_points.get(*id as usize).ok_or_else(|| format!("corner id {id} is not on a board of {} corners", self.board_points.len()))?;
+            self.object.push(*p);
             self.image.push(Point2f::new(c[0], c[1]));
         }
         let by_continuity = match self.method {
