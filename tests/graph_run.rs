@@ -33,6 +33,16 @@ fn check_names_file_line_and_column_and_exits_2() {
     // `run` refuses the same graph before starting anything.
     let out = run(&["run", g.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
+
+    // A rotation-symmetric board is refused where it is written, with the reason.
+    let sym = dir.path().join("sym.toml");
+    std::fs::write(&sym, "[stages.detect]\nkind = \"detect\"\nboard = \"5x5\"\ninputs.frames = \"c.frames\"\n\n[stages.c]\nkind = \"capture\"\nsource = \"images:*.png\"\n").unwrap();
+    let out = run(&["check", sym.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = text(&out.stderr);
+    assert!(err.contains(&format!("{}:3:9: detect.board: board `5x5` (6 x 6 squares) is rotation-symmetric", sym.display())), "{err}");
+    let out = run(&["check", sym.to_str().unwrap(), "--set", "detect.allow_symmetric=true"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
 }
 
 /// Poses against the renderer's exact truth. Tolerances: the board is 1.0–1.6 m away, its

@@ -77,6 +77,9 @@ pub struct BuildContext<'a> {
 
 pub type BuildFn = fn(&BuildContext) -> Result<StageImpl, String>;
 
+/// A kind's own check of its resolved parameters: Err((parameter, reason)).
+pub type CheckFn = fn(&crate::params::Params) -> Result<(), (&'static str, String)>;
+
 #[derive(Clone, Copy)]
 pub struct KindSpec {
     pub name: &'static str,
@@ -84,6 +87,10 @@ pub struct KindSpec {
     pub params: &'static [ParamSpec],
     pub inputs: &'static [PortSpec],
     pub outputs: &'static [PortSpec],
+    /// What the types cannot say about the parameters (a board that is not a board, a value
+    /// out of range), checked by `posewatch check` before anything runs: the parameter at
+    /// fault and why.
+    pub check: Option<CheckFn>,
     pub build: BuildFn,
 }
 

@@ -183,6 +183,7 @@ impl<'a> Checker<'a> {
         }
         self.apply_overrides(stage, &kind, overrides, &mut params);
         self.fill_defaults(name, &kind, &mut params);
+        self.kind_check(name, table, &kind, &params);
         Some(RawStage { name: name.clone(), kind, params, inputs, restart })
     }
 
@@ -219,6 +220,19 @@ impl<'a> Checker<'a> {
                 // A path given on the command line is relative to where the user stands, not to the graph.
                 Some(_) => params.insert(&o.param, o.value.clone()),
             }
+        }
+    }
+
+    /// The kind's own check, once every parameter has a value; the error points at the
+    /// parameter's value in the file, or at the stage if the value is a default.
+    fn kind_check(&mut self, name: &Key, table: &DeTable, kind: &KindSpec, params: &Params) {
+        let Some(check) = kind.check else { return };
+        if kind.params.iter().any(|p| params.get(p.name).is_none()) {
+            return;
+        }
+        if let Err((param, why)) = check(params) {
+            let at = table.iter().find(|(k, _)| k.get_ref() == param).map_or(name.span().start, |(_, v)| v.span().start);
+            self.err(at, format!("{}.{param}: {why}", name.get_ref()));
         }
     }
 
@@ -465,10 +479,11 @@ mod tests {
                 ],
                 inputs: &[],
                 outputs: &[PortSpec { name: "out", msg: A }],
+                check: Some(|p| if p.float("rate") > 0.0 { Ok(()) } else { Err(("rate", "expected a positive rate".into())) }),
                 build: never,
             },
-            KindSpec { name: "relay", doc: "", params: &[], inputs: &[PortSpec { name: "in", msg: A }], outputs: &[PortSpec { name: "out", msg: A }], build: never },
-            KindSpec { name: "takes_b", doc: "", params: &[], inputs: &[PortSpec { name: "in", msg: B }], outputs: &[], build: never },
+            KindSpec { name: "relay", doc: "", params: &[], inputs: &[PortSpec { name: "in", msg: A }], outputs: &[PortSpec { name: "out", msg: A }], check: None, build: never },
+            KindSpec { name: "takes_b", doc: "", params: &[], inputs: &[PortSpec { name: "in", msg: B }], outputs: &[], check: None, build: never },
         ])
     }
 
@@ -521,6 +536,14 @@ mod tests {
     fn missing_parameter_names_it() {
         let e = error("[stages.s]\nkind = \"src\"\n");
         assert!(e.starts_with("1:9:") && e.contains("missing parameter `path`"), "{e}");
+    }
+
+    #[test]
+    fn a_kinds_own_check_points_at_the_value() {
+        let bad = GOOD.replace("path = \"in.bin\"", "path = \"in.bin\"\nrate = -1.0");
+        assert!(error(&bad).starts_with("4:8: s.rate: expected a positive rate"), "{}", error(&bad));
+        let Err(by_override) = validate(Path::new("dir/graph.toml"), GOOD, &registry(), &[Override::parse("s.rate=0.0").unwrap()]) else { panic!("rate 0 passed") };
+        assert!(by_override[0].to_string().contains("s.rate: expected a positive rate"), "{}", by_override[0]);
     }
 
     #[test]

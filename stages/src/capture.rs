@@ -44,8 +44,17 @@ pub const SPEC: KindSpec = KindSpec {
     ],
     inputs: &[],
     outputs: &[PortSpec { name: "frames", msg: FRAME }],
+    check: Some(check),
     build,
 };
+
+/// The synthetic source's board must be one it can render, with one orientation.
+fn check(p: &posewatch_engine::params::Params) -> Result<(), (&'static str, String)> {
+    if p.str("source") != "synthetic" {
+        return Ok(());
+    }
+    Board::parse(p.str("board"), p.float("square"), false).map(|_| ()).map_err(|e| if e.starts_with("square") { ("square", e) } else { ("board", e) })
+}
 
 enum Feed {
     Synthetic(Sequence),

@@ -23,6 +23,7 @@ pub const SPEC: KindSpec = KindSpec {
     ],
     inputs: &[PortSpec { name: "frames", msg: FRAME }],
     outputs: &[PortSpec { name: "corners", msg: CORNERS }],
+    check: Some(|p| crate::board::check_params(p, false)),
     build,
 };
 

@@ -22,6 +22,7 @@ pub const SPEC: KindSpec = KindSpec {
     ],
     inputs: &[PortSpec { name: "corners", msg: CORNERS }],
     outputs: &[PortSpec { name: "poses", msg: POSE }],
+    check: Some(|p| crate::board::check_params(p, true)),
     build,
 };
 

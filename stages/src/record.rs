@@ -37,6 +37,7 @@ pub const SPEC: KindSpec = KindSpec {
     params: &[ParamSpec { name: "name", ty: ParamType::Str, default: Some("\"poses\""), doc: "file name stem, in the --out folder" }],
     inputs: &[PortSpec { name: "poses", msg: POSE }],
     outputs: &[],
+    check: None,
     build,
 };
 
