@@ -65,7 +65,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
     let board = Board::parse(&a.board, a.square, false).map_err(Failure::Input)?;
     let mut rows = Vec::new();
-    println!("| band | max tilt ° | detector | solver | visible | detected | t median mm | t p95 mm | r median ° | r p95 ° |");
+    println!("| band | max tilt ° | detector | solver | whole board in view | with a pose | t median mm | t p95 mm | r median ° | r p95 ° |");
     println!("|---|---:|---|---|---:|---:|---:|---:|---:|---:|");
     for (b, band) in BANDS.iter().enumerate() {
         let look = Look { background: "smooth".into(), lighting: band.lighting.into(), blur_px: band.blur, noise: band.noise, seed: 100 + b as u64 };
@@ -73,10 +73,10 @@ pub fn main(a: Args) -> Result<(), Failure> {
         for row in accuracy(&settings, a.frames).map_err(Failure::Run)? {
             println!(
                 "| {} | {} | {} | {} | {} | {:.1} % | {:.1} | {:.1} | {:.2} | {:.2} |",
-                band.name, band.max_tilt, row.detector, row.solver, row.visible, 100.0 * row.detected as f64 / row.visible.max(1) as f64, row.t_mm.0, row.t_mm.1, row.r_deg.0, row.r_deg.1
+                band.name, band.max_tilt, row.detector, row.solver, row.visible, 100.0 * row.posed as f64 / row.visible.max(1) as f64, row.t_mm.0, row.t_mm.1, row.r_deg.0, row.r_deg.1
             );
             rows.push(json!({"band": band.name, "near_m": band.near, "far_m": band.far, "lighting": band.lighting, "noise": band.noise, "blur_px": band.blur, "max_tilt_deg": band.max_tilt,
-                "detector": row.detector, "solver": row.solver, "visible": row.visible, "detected": row.detected,
+                "detector": row.detector, "solver": row.solver, "visible": row.visible, "posed": row.posed,
                 "t_median_mm": row.t_mm.0, "t_p95_mm": row.t_mm.1, "r_median_deg": row.r_deg.0, "r_p95_deg": row.r_deg.1}));
         }
     }
@@ -95,6 +95,18 @@ pub fn main(a: Args) -> Result<(), Failure> {
         }
     }
     println!();
+    println!("| partly hidden views, 0.6–1.2 m | frames | with a pose | t median mm | t p95 mm | r median ° | r p95 ° |");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
+    let mut partial_rows = Vec::new();
+    for name in ["4x5", "charuco:4x5"] {
+        let b = Board::parse(name, a.square, false).map_err(Failure::Input)?;
+        let settings = Settings { near_m: 0.6, far_m: 1.2, max_tilt_deg: 40.0, occlusion: 1.0, supersample: 3, ..Settings::new(camera.clone(), b, Trajectory::Random, 30.0, a.frames as f64 / 30.0) };
+        let (n, mut t, mut r) = partial(&settings, a.frames).map_err(Failure::Run)?;
+        let (tm, rm) = (median_p95(&mut t), median_p95(&mut r));
+        println!("| {name} | {n} | {} | {:.1} | {:.1} | {:.2} | {:.2} |", t.len(), tm.0, tm.1, rm.0, rm.1);
+        partial_rows.push(json!({"board": name, "frames": n, "posed": t.len(), "t_median_mm": tm.0, "t_p95_mm": tm.1, "r_median_deg": rm.0, "r_p95_deg": rm.1}));
+    }
+    println!();
     println!("| hover video, 1.0–1.6 m | frames | found | mean ms | p99 ms | max ms |");
     println!("|---|---:|---:|---:|---:|---:|");
     let mut streams = Vec::new();
@@ -107,7 +119,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         streams.push(json!({"search": name, "frames": times.len(), "found": found, "mean_ms": mean, "p99_ms": p99, "max_ms": max}));
     }
     if let Some(path) = &a.json {
-        let doc = json!({"camera": a.camera, "board": a.board, "square_m": a.square, "accuracy": rows, "no_board": empty, "stream": streams});
+        let doc = json!({"camera": a.camera, "board": a.board, "square_m": a.square, "accuracy": rows, "no_board": empty, "stream": streams, "partial": partial_rows});
         std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
     }
     Ok(())
@@ -118,7 +130,7 @@ struct Row {
     solver: &'static str,
     /// Frames with every corner in view, and those of them with a pose.
     visible: usize,
-    detected: usize,
+    posed: usize,
     /// (median, p95) of the board centre's position error and of the rotation error.
     t_mm: (f64, f64),
     r_deg: (f64, f64),
@@ -130,8 +142,12 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
     let mut finders: Vec<_> = DETECTORS.iter().map(|d| Detector::parse(d).and_then(|det| CornerFinder::new(*board, det, SUBPIX_HALF_MAX))).collect::<Result<_, _>>()?;
     let mut solvers: Vec<_> = SOLVERS.iter().map(|s| PnpSolver::new(camera, board, &SolverOptions::new(s))).collect::<Result<_, _>>()?;
     let mut errors = vec![vec![(Vec::new(), Vec::new()); SOLVERS.len()]; DETECTORS.len()];
-    let mut detected = vec![0usize; DETECTORS.len()];
     let mut visible = 0;
+    // OpenCV's defaults, as its tutorials use them: classic detector, cornerSubPix 11×11,
+    // ITERATIVE, no orientation rule and no fit gate.
+    let mut default_solver = PnpSolver::new(camera, board, &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new("iterative") })?;
+    let mut default_errors = (Vec::new(), Vec::new());
+    let mut grey = Mat::default();
     let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let centre = Vector3::from(board.centre());
@@ -147,7 +163,6 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
             if finder.find(&frame)?.is_err() {
                 continue;
             }
-            detected[d] += 1;
             let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
             let ids = finder.ids().to_vec();
             for (s, solver) in solvers.iter_mut().enumerate() {
@@ -158,15 +173,68 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
                 errors[d][s].1.push(angle_between(&r, &r_true).to_degrees());
             }
         }
+        if let Some(corners) = opencv_defaults(&frame, board, &mut grey)? {
+            let ids: Vec<u16> = (0..corners.len() as u16).collect();
+            if let Ok(p) = default_solver.solve(&corners, &ids, shot.t_s) {
+                let r = matrix_from_rvec(p.rvec);
+                default_errors.0.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
+                default_errors.1.push(angle_between(&r, &r_true).to_degrees());
+            }
+        }
     }
     let mut rows = Vec::new();
     for (d, detector) in DETECTORS.iter().enumerate() {
         for (s, solver) in SOLVERS.iter().enumerate() {
             let (t, r) = &mut errors[d][s];
-            rows.push(Row { detector, solver, visible, detected: detected[d], t_mm: median_p95(t), r_deg: median_p95(r) });
+            rows.push(Row { detector, solver, visible, posed: t.len(), t_mm: median_p95(t), r_deg: median_p95(r) });
         }
     }
+    let (t, r) = &mut default_errors;
+    rows.push(Row { detector: "OpenCV defaults", solver: "iterative", visible, posed: t.len(), t_mm: median_p95(t), r_deg: median_p95(r) });
     Ok(rows)
+}
+
+/// Corners as OpenCV's calibration tutorial finds them: findChessboardCorners with its
+/// default flags (adaptive threshold, normalise), cornerSubPix with an 11×11 window.
+fn opencv_defaults(frame: &Mat, board: &Board, grey: &mut Mat) -> Result<Option<Vec<[f32; 2]>>, String> {
+    use opencv::core::{Point2f, Size, TermCriteria, Vector};
+    opencv::imgproc::cvt_color(frame, grey, opencv::imgproc::COLOR_BGR2GRAY, 0).map_err(|e| e.message)?;
+    let mut corners = Vector::<Point2f>::new();
+    let flags = opencv::calib3d::CALIB_CB_ADAPTIVE_THRESH | opencv::calib3d::CALIB_CB_NORMALIZE_IMAGE;
+    if !opencv::calib3d::find_chessboard_corners(&*grey, Size::new(board.cols as i32, board.rows as i32), &mut corners, flags).map_err(|e| e.message)? {
+        return Ok(None);
+    }
+    let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 0.001).map_err(|e| e.message)?;
+    opencv::imgproc::corner_sub_pix(&*grey, &mut corners, Size::new(11, 11), Size::new(-1, -1), criteria).map_err(|e| e.message)?;
+    Ok(Some(corners.iter().map(|p| [p.x, p.y]).collect()))
+}
+
+/// Poses of views each with a bar across part of the board: (frames, position errors mm,
+/// rotation errors °), through the detect stage's finder and the default solver.
+fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64>), String> {
+    let mut seq = settings.build()?;
+    let (camera, board) = (&settings.camera, &settings.board);
+    let mut finder = CornerFinder::new(*board, Detector::Sb, SUBPIX_HALF_MAX)?;
+    let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
+    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
+    let centre = Vector3::from(board.centre());
+    let (mut n, mut t_err, mut r_err) = (0, Vec::new(), Vec::new());
+    for index in 0..frames {
+        let shot = seq.script.shot(index);
+        let Some((r_true, t_true)) = shot.pose else { continue };
+        n += 1;
+        seq.renderer.render(&shot, index, 2, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+        if finder.find(&frame)?.is_err() {
+            continue;
+        }
+        let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+        if let Ok(p) = solver.solve(&corners, finder.ids(), shot.t_s) {
+            let r = matrix_from_rvec(p.rvec);
+            t_err.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
+            r_err.push(angle_between(&r, &r_true).to_degrees());
+        }
+    }
+    Ok((n, t_err, r_err))
 }
 
 /// Seconds each frame without a board costs each detector.

@@ -2,7 +2,7 @@
 DESIGN.md rather than from posewatch's code.
 
 - detectors: `sb` (findChessboardCornersSB, normalise) or `classic` (findChessboardCorners
-  with adaptive threshold, normalise and fast check), both then cornerSubPix with a half
+  with adaptive threshold and normalise), both then cornerSubPix with a half
   window of 0.4 of the smallest corner spacing (2 to 6 px), 30 iterations or 0.001 px;
 - the board orientation: the corner grid is mirrored if its x axis does not turn clockwise
   onto its y axis in the image, and turned by 180° if the squares whose indices sum to an
@@ -22,7 +22,7 @@ def find(gray, cols, rows, detector):
     if detector == "sb":
         found, corners = cv2.findChessboardCornersSB(gray, (cols, rows), flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
     else:
-        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         found, corners = cv2.findChessboardCorners(gray, (cols, rows), flags=flags)
     if found:
         g = corners.reshape(rows, cols, 2).astype(np.float64)

@@ -283,7 +283,9 @@ fn run_detector(detector: Detector, board: &Board, image: &impl opencv::core::To
     match detector {
         Detector::Sb => calib3d::find_chessboard_corners_sb(image, size, corners, calib3d::CALIB_CB_NORMALIZE_IMAGE).map_err(cv),
         Detector::Classic => {
-            let flags = calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE | calib3d::CALIB_CB_FAST_CHECK;
+            // No CALIB_CB_FAST_CHECK: on noisy low-contrast frames at 1.5–3.2 m it rejects 94 %
+            // of the boards the full search finds (BENCHMARKS.md).
+            let flags = calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE;
             calib3d::find_chessboard_corners(image, size, corners, flags).map_err(cv)
         }
     }
