@@ -86,6 +86,11 @@ fn bad_inputs_get_clear_errors_and_exit_2() {
     let out = run(&["pose", "--camera", &format!("{DATA}/left_intrinsics.yml"), "--board", "4x4", "--square", "0.025", "--out", out_csv.to_str().unwrap(), image]);
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("rotation-symmetric"), "{}", text(&out.stderr));
+
+    // The wrong board size finds nothing, and says what to look at.
+    let out = run(&["pose", "--camera", &format!("{DATA}/left_intrinsics.yml"), "--board", "7x4", "--square", "0.025", "--out", out_csv.to_str().unwrap(), image]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("no 7x4 board found in any of the 1 frames"), "{}", text(&out.stderr));
 }
 
 #[test]

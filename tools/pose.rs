@@ -124,6 +124,9 @@ name = {stem}
     let summary = run_threads(&graph, &opts, &mut |_, _| {}).map_err(Failure::Input)?;
     let rows: u64 = summary.reports.iter().filter_map(|r| r.counters.get("rows")).sum();
     let frames: u64 = summary.reports.iter().filter_map(|r| r.counters.get("frames")).sum();
+    if rows == 0 && frames > 0 {
+        return Err(Failure::Input(format!("posewatch pose: no {} board found in any of the {frames} frames: is the board size right (inner corners, COLSxROWS)?", args.board)));
+    }
     eprintln!("posewatch pose: {rows} poses from {frames} frames → {}", args.out.display());
     Ok(())
 }

@@ -1,8 +1,9 @@
-//! Chessboard corners. Two OpenCV detectors: `sb` (findChessboardCornersSB, the default) and
-//! `classic` (findChessboardCorners with adaptive threshold, then cornerSubPix). Measured on
-//! noisy, low-contrast frames of the seed's board at 1.5–3.2 m, SB finds 98 % of boards where
-//! the classic one finds 37 %, and on grass it gives up in a tenth of the time (BENCHMARKS.md).
-//! Whichever runs, the corners leave in the order [`super::orientation`] fixes.
+//! Board corners. Two OpenCV chessboard detectors, `sb` (findChessboardCornersSB, the
+//! default) and `classic` (findChessboardCorners with adaptive threshold and normalisation),
+//! both refined by cornerSubPix; and ChArUco boards through [`crate::charuco`]. On the seed's
+//! board SB finds 95 % of boards at 3 m where the classic one finds 73 %, and on a frame of
+//! grass it gives up in a tenth of the time (BENCHMARKS.md). Whichever runs, the corners
+//! leave in the order [`super::orientation`] fixes.
 //!
 //! Time. Either detector costs 30–60 ms on a 640×480 frame of grass with no board in it
 //! (the classic one 450 ms), and neither can be stopped part way. So a video is searched in
