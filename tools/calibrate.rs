@@ -132,9 +132,14 @@ fn read_video(path: &Path, every: u64, take: &mut dyn FnMut(String, &Mat) -> Res
     }
     let mut frame = Mat::default();
     let mut index = 0u64;
+    let mut shown = std::time::Instant::now();
     while cap.read(&mut frame).map_err(|e| Failure::Run(format!("{name}: {}", e.message)))? {
         if index % every.max(1) == 0 {
             take(format!("{name} frame {index}"), &frame)?;
+        }
+        if shown.elapsed().as_secs() >= 1 {
+            eprint!("\rcalibrate: frame {index}");
+            shown = std::time::Instant::now();
         }
         index += 1;
     }

@@ -121,7 +121,7 @@ name = {stem}
     let graph = posewatch_engine::validate::validate(std::path::Path::new("posewatch-pose"), &text, &posewatch_stages::registry(), &[])
         .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
     let opts = RunOptions { out_dir, overrides: Vec::new(), grace: Duration::from_secs(5) };
-    let summary = run_threads(&graph, &opts, &mut |_, _| {}).map_err(Failure::Input)?;
+    let summary = run_threads(&graph, &opts, &mut crate::run::progress_lines(&graph, false)).map_err(Failure::Input)?;
     let rows: u64 = summary.reports.iter().filter_map(|r| r.counters.get("rows")).sum();
     let frames: u64 = summary.reports.iter().filter_map(|r| r.counters.get("frames")).sum();
     if rows == 0 && frames > 0 {

@@ -52,18 +52,23 @@ pub fn main(args: Args) -> Result<(), Failure> {
     std::fs::create_dir_all(&args.out).map_err(|e| Failure::Run(format!("{}: cannot create output folder: {e}", args.out.display())))?;
     let opts = RunOptions { out_dir: args.out.clone(), overrides: args.set.clone(), grace: Duration::from_secs_f64(args.grace.max(0.0)) };
     let inproc = args.inproc || graph.transport == Transport::Inproc;
-    let names: Vec<String> = graph.stages.iter().map(|s| s.name.clone()).collect();
-    let quiet = args.quiet;
-    let mut progress = |t: f64, status: &[StageStatus]| {
-        if !quiet {
-            let parts: Vec<String> = status.iter().map(|s| format!("{} {}", names[s.stage as usize], s.processed)).collect();
-            eprintln!("[{t:6.1} s] {}", parts.join(" · "));
-        }
-    };
+    let mut progress = progress_lines(&graph, args.quiet);
     let summary = if inproc { run_threads(&graph, &opts, &mut progress) } else { run_processes(&graph, &opts, &mut progress) }.map_err(Failure::Run)?;
     print_summary(&graph, &summary, inproc);
     write_run_json(&args.out, &graph, &summary, inproc).map_err(Failure::Run)?;
     Ok(())
+}
+
+/// The progress of a running graph, a line each time the supervisor reports: how many
+/// messages each stage has processed so far.
+pub fn progress_lines(graph: &Graph, quiet: bool) -> impl FnMut(f64, &[StageStatus]) {
+    let names: Vec<String> = graph.stages.iter().map(|s| s.name.clone()).collect();
+    move |t: f64, status: &[StageStatus]| {
+        if !quiet {
+            let parts: Vec<String> = status.iter().map(|s| format!("{} {}", names[s.stage as usize], s.processed)).collect();
+            eprintln!("[{t:6.1} s] {}", parts.join(" · "));
+        }
+    }
 }
 
 pub fn stage_main(args: StageCmd) -> Result<(), Failure> {
