@@ -7,6 +7,7 @@ mod check;
 mod pose;
 mod run;
 mod synth;
+mod telemetry;
 
 use std::process::ExitCode;
 
@@ -31,6 +32,9 @@ enum Command {
     Pose(pose::Args),
     /// Render an exact ground-truth sequence: frames (PNG and/or video), truth.csv, truth.tum.
     Synth(synth::Args),
+    /// MAVLink telemetry logs.
+    #[command(subcommand)]
+    Telemetry(telemetry::Command),
     /// Measure the engine.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -56,6 +60,7 @@ fn main() -> ExitCode {
         Command::Pose(a) => pose::main(a),
         Command::Calibrate(a) => calibrate::main(a),
         Command::Synth(a) => synth::main(a),
+        Command::Telemetry(c) => telemetry::main(c),
         Command::Bench(c) => bench::main(c),
         Command::Stage(a) => run::stage_main(a),
         Command::BenchPeer(a) => bench::peer_main(a),

@@ -11,11 +11,13 @@ pub mod capture;
 pub mod charuco;
 pub mod detect;
 pub mod geometry;
+pub mod mavlink_framing;
 pub mod messages;
 pub mod pose;
 pub mod record;
 pub mod render;
 pub mod synthetic;
+pub mod tlog;
 pub mod trajectory;
 pub mod vision;
 

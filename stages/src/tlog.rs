@@ -1,0 +1,54 @@
+//! Telemetry logs as ground stations write them (`.tlog`: MAVProxy, Mission Planner,
+//! QGroundControl): each packet preceded by the host's time, 8 bytes big-endian, µs since
+//! the Unix epoch. A damaged log loses its rhythm; the reader finds the next valid packet
+//! (see [`crate::mavlink_framing`]) and takes the 8 bytes before it as its time.
+
+use crate::mavlink_framing::{next_packet, scan, Damage, Packet, Scan};
+
+/// Every valid packet of a tlog with its log time (µs since the epoch), in order; and what
+/// was damaged. A packet with no room for a time before it gets the previous packet's time.
+pub fn read(data: &[u8], mut each: impl FnMut(u64, &Packet)) -> Damage {
+    let mut damage = Damage::default();
+    let mut pos = 0;
+    let mut last_t = 0;
+    while pos < data.len() {
+        if data.len() - pos > 8 {
+            if let Scan::Packet(p) = scan(&data[pos + 8..]) {
+                last_t = u64::from_be_bytes(data[pos..pos + 8].try_into().unwrap_or_default());
+                each(last_t, &p);
+                pos += 8 + p.len;
+                continue;
+            }
+        }
+        // Out of step: skip to the next valid packet, counting what lay between.
+        match next_packet(data, pos + 1) {
+            Some(q) if q >= pos + 8 => {
+                damage.bad_bytes += (q - 8 - pos) as u64;
+                damage.crc_errors += crc_failures(&data[pos..q - 8]);
+                pos = q - 8;
+            }
+            Some(q) => {
+                let Scan::Packet(p) = scan(&data[q..]) else { unreachable!("next_packet found a packet at {q}") };
+                damage.bad_bytes += (q - pos) as u64;
+                each(last_t, &p);
+                pos = q + p.len;
+            }
+            None => {
+                // The rest holds no packet: garbage, then perhaps a last record cut off.
+                let rest = &data[pos..];
+                let cut = (0..rest.len()).find(|&i| (rest[i] == mavlink::MAV_STX || rest[i] == mavlink::MAV_STX_V2) && scan(&rest[i..]) == Scan::Incomplete);
+                let start = cut.map_or(rest.len(), |i| i.saturating_sub(8));
+                damage.bad_bytes += start as u64;
+                damage.crc_errors += crc_failures(&rest[..start]);
+                damage.truncated_bytes += (rest.len() - start) as u64;
+                pos = data.len();
+            }
+        }
+    }
+    damage
+}
+
+/// Start bytes in `bytes` whose packets are whole but fail their CRC.
+fn crc_failures(bytes: &[u8]) -> u64 {
+    (0..bytes.len()).filter(|&i| scan(&bytes[i..]) == Scan::BadCrc).count() as u64
+}

@@ -1,0 +1,103 @@
+//! `posewatch telemetry decode` against pymavlink on real Pixhawk logs and on a log that
+//! pymavlink wrote and we damaged, and on input that is no log.
+
+mod common;
+
+use common::*;
+
+const DATA: &str = "/work/shared/data/telemetry";
+
+fn data(name: &str) -> std::path::PathBuf {
+    // The shared recordings sit beside the repository (../shared/data).
+    let beside = repo("../shared/data/telemetry").join(name);
+    if beside.is_file() { beside } else { std::path::Path::new(DATA).join(name) }
+}
+
+fn peer(script: &str, args: &[&str]) -> Vec<u8> {
+    let out = std::process::Command::new("python3").arg(repo(&format!("tests/peers/{script}"))).args(args).output().expect("python3 runs");
+    assert!(out.status.success(), "{script}: {}", text(&out.stderr));
+    out.stdout
+}
+
+fn decode(log: &std::path::Path, out: &std::path::Path) -> std::process::Output {
+    run(&["telemetry", "decode", log.to_str().unwrap(), "--out", out.to_str().unwrap()])
+}
+
+/// Rows are equal if time, message and time_boot_ms are, the f32 fields are the same f32
+/// (pymavlink widens them to doubles), and the degree and metre fields (computed in f64 from
+/// integers, the same way) agree to 1e-12.
+fn assert_same_rows(ours: &[Vec<String>], theirs: &[Vec<String>], what: &str) {
+    assert_eq!(ours.len(), theirs.len(), "{what}: rows");
+    for (k, (a, b)) in ours.iter().zip(theirs).enumerate() {
+        assert_eq!(a[..3], b[..3], "{what} row {k}");
+        for c in 3..12 {
+            let (x, y) = (&a[c], &b[c]);
+            assert_eq!(x.is_empty(), y.is_empty(), "{what} row {k} column {c}");
+            if x.is_empty() {
+                continue;
+            }
+            let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
+            if c < 9 {
+                assert_eq!(x as f32, y as f32, "{what} row {k} column {c}");
+            } else {
+                assert!((x - y).abs() <= 1e-12 * y.abs().max(1.0), "{what} row {k} column {c}: {x} vs {y}");
+            }
+        }
+    }
+}
+
+#[test]
+fn real_pixhawk_logs_decode_as_pymavlink_reads_them() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["ardusub_small.tlog", "ardusub_corrupt_2023-04-18.tlog"] {
+        let log = data(name);
+        let ours = dir.path().join("ours.csv");
+        let out = decode(&log, &ours);
+        assert!(out.status.success(), "{name}: {}", text(&out.stderr));
+        let theirs = dir.path().join("theirs.csv");
+        std::fs::write(&theirs, peer("pymavlink_decode.py", &[log.to_str().unwrap()])).unwrap();
+        let (header, a) = csv(&ours);
+        let (_, b) = csv(&theirs);
+        assert_eq!(header.join(","), "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m");
+        assert!(a.len() > 6000, "{name}: {} rows", a.len());
+        assert_same_rows(&a, &b, name);
+        let summary = text(&out.stdout);
+        assert!(summary.contains("ATTITUDE") && summary.contains("bad bytes") && summary.contains("CRC errors"), "{summary}");
+    }
+}
+
+/// pymavlink writes 400 ATTITUDE packets as a tlog with garbage between records, every 7th
+/// CRC broken and the last packet cut in half, and says which packets are intact: we must
+/// return exactly those. (pymavlink itself, reading the same file back, finds 4 of 342.)
+#[test]
+fn a_damaged_log_decodes_to_exactly_its_valid_packets() {
+    let dir = tempfile::tempdir().unwrap();
+    for seed in ["1", "2"] {
+        let log = dir.path().join(format!("damaged{seed}.tlog"));
+        let expected = dir.path().join("expected.csv");
+        std::fs::write(&expected, peer("pymavlink_write_damaged.py", &[log.to_str().unwrap(), seed])).unwrap();
+        let ours = dir.path().join("ours.csv");
+        let out = decode(&log, &ours);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let (_, a) = csv(&ours);
+        let (_, b) = csv(&expected);
+        assert!(b.len() > 300, "seed {seed}: {} intact packets", b.len());
+        assert_same_rows(&a, &b, &format!("seed {seed}"));
+        let summary = text(&out.stdout);
+        assert!(!summary.contains(" 0 CRC errors") && !summary.contains(" 0 bytes cut off"), "{summary}");
+    }
+}
+
+#[test]
+fn input_that_is_no_log_gets_a_clear_error_and_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let text_file = dir.path().join("notes.tlog");
+    std::fs::write(&text_file, "this is not a telemetry log\n".repeat(50)).unwrap();
+    let out = decode(&text_file, &dir.path().join("o.csv"));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains(&format!("{}: no MAVLink packet in 1400 bytes: not a telemetry log", text_file.display())), "{}", text(&out.stderr));
+    let missing = dir.path().join("missing.tlog");
+    let out = decode(&missing, &dir.path().join("o.csv"));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains(&format!("{}: No such file", missing.display())), "{}", text(&out.stderr));
+}

@@ -1,0 +1,79 @@
+//! `posewatch telemetry decode`: the pose messages of a MAVLink telemetry log as CSV, and a
+//! summary of everything in it, damage included.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use mavlink::ardupilotmega::MavMessage;
+use mavlink::Message;
+use posewatch_stages::tlog;
+
+use crate::Failure;
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// One CSV row per ATTITUDE, LOCAL_POSITION_NED or GLOBAL_POSITION_INT of a tlog.
+    Decode(DecodeArgs),
+}
+
+#[derive(clap::Args)]
+pub struct DecodeArgs {
+    /// A telemetry log (.tlog).
+    pub file: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+pub const DECODE_HEADER: &str = "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m";
+
+pub fn main(cmd: Command) -> Result<(), Failure> {
+    let Command::Decode(a) = cmd;
+    let name = a.file.display();
+    let data = std::fs::read(&a.file).map_err(|e| Failure::Input(format!("{name}: {e}")))?;
+    let out = File::create(&a.out).map_err(|e| Failure::Input(format!("{}: {e}", a.out.display())))?;
+    let mut csv = BufWriter::new(out);
+    let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
+    writeln!(csv, "{DECODE_HEADER}").map_err(io)?;
+    let mut counts: BTreeMap<&'static str, u64> = BTreeMap::new();
+    let mut undecodable = 0u64;
+    let mut failed: Option<std::io::Error> = None;
+    let damage = tlog::read(&data, |t_us, packet| {
+        let Some(msg) = packet.decode() else {
+            undecodable += 1;
+            return;
+        };
+        *counts.entry(msg.message_name()).or_default() += 1;
+        if failed.is_none() {
+            if let Err(e) = row(&mut csv, t_us, &msg) {
+                failed = Some(e);
+            }
+        }
+    });
+    if let Some(e) = failed {
+        return Err(io(e));
+    }
+    csv.flush().map_err(io)?;
+    let packets: u64 = counts.values().sum();
+    if packets == 0 {
+        return Err(Failure::Input(format!("{name}: no MAVLink packet in {} bytes: not a telemetry log (.tlog)", data.len())));
+    }
+    println!("{name}: {packets} packets, {} bad bytes, {} CRC errors, {} bytes cut off at the end, {undecodable} undecodable", damage.bad_bytes, damage.crc_errors, damage.truncated_bytes);
+    for (message, n) in &counts {
+        println!("  {message:<28} {n}");
+    }
+    Ok(())
+}
+
+/// The CSV row of a pose message; other messages write nothing.
+fn row(w: &mut impl Write, t_us: u64, msg: &MavMessage) -> std::io::Result<()> {
+    match msg {
+        MavMessage::ATTITUDE(m) => writeln!(w, "{t_us},ATTITUDE,{},{},{},{},,,,,,", m.time_boot_ms, m.roll, m.pitch, m.yaw),
+        MavMessage::LOCAL_POSITION_NED(m) => writeln!(w, "{t_us},LOCAL_POSITION_NED,{},,,,{},{},{},,,", m.time_boot_ms, m.x, m.y, m.z),
+        MavMessage::GLOBAL_POSITION_INT(m) => {
+            writeln!(w, "{t_us},GLOBAL_POSITION_INT,{},,,,,,,{},{},{}", m.time_boot_ms, m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3)
+        }
+        _ => Ok(()),
+    }
+}
