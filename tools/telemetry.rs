@@ -16,6 +16,8 @@ use crate::Failure;
 pub enum Command {
     /// One CSV row per ATTITUDE, LOCAL_POSITION_NED or GLOBAL_POSITION_INT of a tlog.
     Decode(DecodeArgs),
+    /// Record a live link (or replay a tlog) into a standard tlog.
+    Record(RecordArgs),
 }
 
 #[derive(clap::Args)]
@@ -29,7 +31,10 @@ pub struct DecodeArgs {
 pub const DECODE_HEADER: &str = "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m";
 
 pub fn main(cmd: Command) -> Result<(), Failure> {
-    let Command::Decode(a) = cmd;
+    let a = match cmd {
+        Command::Decode(a) => a,
+        Command::Record(a) => return record(a),
+    };
     let name = a.file.display();
     let data = std::fs::read(&a.file).map_err(|e| Failure::Input(format!("{name}: {e}")))?;
     let out = File::create(&a.out).map_err(|e| Failure::Input(format!("{}: {e}", a.out.display())))?;
@@ -76,4 +81,43 @@ fn row(w: &mut impl Write, t_us: u64, msg: &MavMessage) -> std::io::Result<()> {
         }
         _ => Ok(()),
     }
+}
+
+#[derive(clap::Args)]
+pub struct RecordArgs {
+    /// serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect) or tlog:PATH.
+    #[arg(long)]
+    pub source: String,
+    /// Seconds to record (0: until the source ends or Ctrl-C).
+    #[arg(long, default_value_t = 0.0)]
+    pub duration: f64,
+    /// The telemetry log to write.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `posewatch telemetry record`: the telemetry → tlog stages as a one-shot command, the same
+/// code a graph runs.
+pub fn record(a: RecordArgs) -> Result<(), Failure> {
+    use posewatch_engine::inproc::run_threads;
+    use posewatch_engine::supervisor::RunOptions;
+    let stem = a.out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "telemetry".into());
+    let out_dir = a.out.parent().filter(|p| !p.as_os_str().is_empty()).map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
+    if a.out.extension().is_none_or(|e| e != "tlog") {
+        return Err(Failure::Input(format!("{}: expected a .tlog file name", a.out.display())));
+    }
+    let s = |v: &str| toml::Value::String(v.to_string()).to_string();
+    let text = format!(
+        "[graph]\nname = \"telemetry-record\"\ntransport = \"inproc\"\n\n[stages.telemetry]\nkind = \"telemetry\"\nsource = {}\nduration_s = {}\npacing = \"fast\"\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = {{ from = \"telemetry.packets\", queue = \"all\" }}\nname = {}\n",
+        s(&a.source),
+        toml::Value::Float(a.duration),
+        s(&stem)
+    );
+    let graph = posewatch_engine::validate::validate(std::path::Path::new("posewatch-telemetry-record"), &text, &posewatch_stages::registry(), &[])
+        .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
+    let opts = RunOptions { out_dir, overrides: Vec::new(), grace: std::time::Duration::from_secs(5) };
+    let summary = run_threads(&graph, &opts, &mut crate::run::progress_lines(&graph, true)).map_err(Failure::Input)?;
+    let get = |name: &str| summary.reports.iter().filter_map(|r| r.counters.get(name)).sum::<u64>();
+    println!("{}: {} packets recorded ({} bad bytes, {} CRC errors, {} reopenings of the link)", a.out.display(), get("records"), get("bad_bytes"), get("crc_errors"), get("reopened"));
+    Ok(())
 }

@@ -11,13 +11,17 @@ pub mod capture;
 pub mod charuco;
 pub mod detect;
 pub mod geometry;
+pub mod links;
 pub mod mavlink_framing;
 pub mod messages;
 pub mod pose;
+pub mod quad;
 pub mod record;
 pub mod render;
 pub mod synthetic;
+pub mod telemetry;
 pub mod tlog;
+pub mod tlog_record;
 pub mod trajectory;
 pub mod vision;
 
@@ -25,5 +29,5 @@ use posewatch_engine::Registry;
 
 /// Every stage kind posewatch knows, for graph validation and for building stages.
 pub fn registry() -> Registry {
-    Registry::new(vec![capture::SPEC, detect::SPEC, pose::SPEC, record::SPEC])
+    Registry::new(vec![capture::SPEC, detect::SPEC, pose::SPEC, record::SPEC, telemetry::SPEC, tlog_record::SPEC])
 }

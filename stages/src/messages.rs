@@ -12,6 +12,8 @@ const NAME_BYTES: usize = 56;
 pub const FRAME: MsgType = MsgType { name: "frame", fixed_size: None };
 pub const CORNERS: MsgType = MsgType { name: "corners", fixed_size: Some(std::mem::size_of::<Corners>()) };
 pub const POSE: MsgType = MsgType { name: "pose", fixed_size: Some(std::mem::size_of::<Pose>()) };
+pub const MAV_PACKET: MsgType = MsgType { name: "mavlink", fixed_size: Some(std::mem::size_of::<MavPacket>()) };
+pub const QUAD_POSE: MsgType = MsgType { name: "quad-pose", fixed_size: Some(std::mem::size_of::<QuadPose>()) };
 
 /// Which frame a message is about: its index, its time in the source, and its name.
 #[repr(C)]
@@ -130,4 +132,56 @@ impl Pose {
     pub fn sigma(&self) -> [f64; 6] {
         std::array::from_fn(|k| self.cov[k * 7].max(0.0).sqrt())
     }
+}
+
+/// One MAVLink packet as it came off the link, with its host time.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct MavPacket {
+    /// Host time, µs since the Unix epoch: the tlog's own for a replay, the receive time live.
+    pub t_log_us: u64,
+    pub len: u32,
+    pub _pad: u32,
+    pub bytes: [u8; mavlink::MAX_FRAME_SIZE],
+}
+
+impl MavPacket {
+    pub fn new(t_log_us: u64, packet: &[u8]) -> Self {
+        let mut p = MavPacket { t_log_us, len: packet.len().min(mavlink::MAX_FRAME_SIZE) as u32, _pad: 0, bytes: [0; mavlink::MAX_FRAME_SIZE] };
+        p.bytes[..p.len as usize].copy_from_slice(&packet[..p.len as usize]);
+        p
+    }
+
+    pub fn packet(&self) -> &[u8] {
+        &self.bytes[..(self.len as usize).min(mavlink::MAX_FRAME_SIZE)]
+    }
+}
+
+/// Which parts of a [`QuadPose`] a sample carries.
+pub const FRESH_ATTITUDE: u32 = 1;
+pub const FRESH_POSITION: u32 = 2;
+
+/// The drone's own pose estimate, merged from the messages that carry its parts: attitude
+/// (ATTITUDE or ATTITUDE_QUATERNION) and position (LOCAL_POSITION_NED, or GLOBAL_POSITION_INT
+/// turned into north-east-down around the first fix). A sample is sent for every message
+/// with a part; it says which part is new and how old the other is.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct QuadPose {
+    /// Host time of the message that made this sample, µs since the Unix epoch.
+    pub t_log_us: u64,
+    /// The vehicle's clock at that message.
+    pub time_boot_ms: u32,
+    /// FRESH_ATTITUDE and/or FRESH_POSITION: the parts this message brought.
+    pub fresh: u32,
+    /// Roll, pitch, yaw (rad) of body FRD against NED.
+    pub rpy: [f64; 3],
+    /// Position north, east, down (m) from the EKF origin or the first fix.
+    pub ned: [f64; 3],
+    /// Vehicle milliseconds since each part was last measured (-1: never seen yet).
+    pub attitude_age_ms: f64,
+    pub position_age_ms: f64,
+    /// 1 if `ned` comes from GLOBAL_POSITION_INT (no LOCAL_POSITION_NED seen).
+    pub position_from_gps: u32,
+    pub _pad: u32,
 }

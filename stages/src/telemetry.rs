@@ -1,0 +1,176 @@
+//! `telemetry`: the flight controller's MAVLink, from a live link (`serial:PATH:BAUD`,
+//! `udp:HOST:PORT`, `tcp:HOST:PORT`) or a telemetry log (`tlog:PATH`, at the recorded pace
+//! or as fast as downstream takes it). Sends every valid packet as it came (`packets`, for
+//! recording) and the drone's merged pose estimate (`quad`).
+
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use posewatch_engine::clock::monotonic_ns;
+use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
+
+use crate::links::{Address, Link};
+use crate::mavlink_framing::{scan, Damage, Scan};
+use crate::messages::{MavPacket, MAV_PACKET, QUAD_POSE};
+use crate::quad::Merger;
+
+pub const SPEC: KindSpec = KindSpec {
+    name: "telemetry",
+    doc: "MAVLink from a serial port, UDP, TCP or a tlog: packets and the drone's pose estimate",
+    params: &[
+        ParamSpec { name: "source", ty: ParamType::Str, default: None, doc: "serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect) or tlog:PATH" },
+        ParamSpec { name: "duration_s", ty: ParamType::Float, default: Some("0.0"), doc: "end after this many seconds (0: at the end of a tlog, or never for a live link)" },
+        ParamSpec { name: "pacing", ty: ParamType::OneOf(&["realtime", "fast"]), default: Some("\"realtime\""), doc: "a tlog at its recorded pace, or as fast as downstream takes it" },
+    ],
+    inputs: &[],
+    outputs: &[PortSpec { name: "packets", msg: MAV_PACKET }, PortSpec { name: "quad", msg: QUAD_POSE }],
+    check: Some(|p| {
+        let s = p.str("source");
+        if s.starts_with("tlog:") { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
+    }),
+    build,
+};
+
+/// How long a live link sleeps when nothing is waiting: the added latency, at most.
+const IDLE_POLL_NS: u64 = 2_000_000;
+
+enum Feed {
+    /// A tlog in memory, and where each of its valid packets is: (time µs, offset, length).
+    Replay { data: Vec<u8>, records: Vec<(u64, usize, usize)>, next: usize, started: Option<(u64, u64)> },
+    /// A live link, and the bytes read from it not yet framed (`buf[start..end]`).
+    Live { link: Link, buf: Vec<u8>, start: usize, end: usize },
+}
+
+pub struct Telemetry {
+    feed: Feed,
+    realtime: bool,
+    merger: Merger,
+    damage: Damage,
+    packets: u64,
+    undecodable: u64,
+    /// When to end, CLOCK_MONOTONIC ns, if a duration was given.
+    end_ns: Option<u64>,
+}
+
+fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
+    let duration_s = ctx.params.float("duration_s");
+    if !(duration_s.is_finite() && duration_s >= 0.0) {
+        return Err(format!("duration_s {duration_s}: expected zero or more seconds"));
+    }
+    let mut t = Telemetry::new(ctx.params.str("source"), ctx.params.str("pacing") == "realtime")?;
+    t.end_ns = (duration_s > 0.0).then(|| monotonic_ns() + (duration_s * 1e9) as u64);
+    Ok(StageImpl::Source(Box::new(t)))
+}
+
+impl Telemetry {
+    pub fn new(source: &str, realtime: bool) -> Result<Telemetry, String> {
+        let (feed, damage) = match source.strip_prefix("tlog:") {
+            Some(path) => {
+                let data = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
+                let mut records = Vec::new();
+                let damage = crate::tlog::read(&data, |t, p| {
+                    let offset = p.payload.as_ptr() as usize - data.as_ptr() as usize;
+                    let header = if p.version == mavlink::MavlinkVersion::V1 { 6 } else { 10 };
+                    records.push((t, offset - header, p.len));
+                });
+                if records.is_empty() {
+                    return Err(format!("{path}: no MAVLink packet in {} bytes: not a telemetry log (.tlog)", data.len()));
+                }
+                (Feed::Replay { data, records, next: 0, started: None }, damage)
+            }
+            None => (Feed::Live { link: Link::open(Address::parse(source)?)?, buf: vec![0; 1 << 16], start: 0, end: 0 }, Damage::default()),
+        };
+        Ok(Telemetry { feed, realtime, merger: Merger::default(), damage, packets: 0, undecodable: 0, end_ns: None })
+    }
+
+    fn send(&mut self, out: &mut Outputs, t_log_us: u64, bytes: &[u8]) -> Result<(), StageError> {
+        out.set_origin(self.packets, monotonic_ns());
+        self.packets += 1;
+        out.send_pod(0, &MavPacket::new(t_log_us, bytes))?;
+        let Scan::Packet(p) = scan(bytes) else { return Ok(()) };
+        match p.decode() {
+            Some(msg) => {
+                if let Some(q) = self.merger.update(t_log_us, &msg) {
+                    out.send_pod(1, &q)?;
+                }
+            }
+            None => self.undecodable += 1,
+        }
+        Ok(())
+    }
+}
+
+impl Source for Telemetry {
+    fn capacity(&self, _port: usize) -> usize {
+        std::mem::size_of::<MavPacket>()
+    }
+
+    fn poll(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
+        if self.end_ns.is_some_and(|end| monotonic_ns() >= end) {
+            return Ok(Poll::Ended);
+        }
+        match &mut self.feed {
+            Feed::Replay { data, records, next, started } => {
+                let Some(&(t, offset, len)) = records.get(*next) else { return Ok(Poll::Ended) };
+                let (t0_log, t0_ns) = *started.get_or_insert((t, monotonic_ns()));
+                let due = t0_ns + t.saturating_sub(t0_log) * 1000;
+                if self.realtime && monotonic_ns() < due {
+                    return Ok(Poll::WaitUntil(due));
+                }
+                *next += 1;
+                // The packet is copied out of the file buffer so that `send` may borrow self.
+                let mut bytes = [0u8; mavlink::MAX_FRAME_SIZE];
+                let n = len.min(bytes.len());
+                bytes[..n].copy_from_slice(&data[offset..offset + n]);
+                self.send(out, t, &bytes[..n])?;
+                Ok(Poll::Ready)
+            }
+            Feed::Live { link, buf, start, end } => loop {
+                match scan(&buf[*start..*end]) {
+                    Scan::Packet(p) => {
+                        let len = p.len;
+                        let mut bytes = [0u8; mavlink::MAX_FRAME_SIZE];
+                        bytes[..len].copy_from_slice(&buf[*start..*start + len]);
+                        *start += len;
+                        self.send(out, wall_clock_us(), &bytes[..len])?;
+                        return Ok(Poll::Ready);
+                    }
+                    Scan::Garbage => {
+                        self.damage.bad_bytes += 1;
+                        *start += 1;
+                    }
+                    Scan::BadCrc => {
+                        self.damage.bad_bytes += 1;
+                        self.damage.crc_errors += 1;
+                        *start += 1;
+                    }
+                    Scan::Incomplete => {
+                        buf.copy_within(*start..*end, 0);
+                        *end -= *start;
+                        *start = 0;
+                        let n = link.read(&mut buf[*end..]);
+                        if n == 0 {
+                            return Ok(Poll::WaitUntil(monotonic_ns() + IDLE_POLL_NS));
+                        }
+                        *end += n;
+                    }
+                }
+            },
+        }
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        let reopened = if let Feed::Live { link, .. } = &self.feed { link.reopened } else { 0 };
+        vec![
+            ("packets", self.packets),
+            ("bad_bytes", self.damage.bad_bytes),
+            ("crc_errors", self.damage.crc_errors),
+            ("undecodable", self.undecodable),
+            ("reopened", reopened),
+        ]
+    }
+}
+
+fn wall_clock_us() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64)
+}

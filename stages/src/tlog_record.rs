@@ -1,0 +1,52 @@
+//! `tlog`: MAVLink packets into the run's output folder as a standard telemetry log, each
+//! after its 8-byte big-endian time (µs since the Unix epoch), as pymavlink and MAVProxy read
+//! it. Every record is flushed as it is written, so a crash loses nothing already recorded.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+
+use crate::messages::{MavPacket, MAV_PACKET};
+
+pub const SPEC: KindSpec = KindSpec {
+    name: "tlog",
+    doc: "MAVLink packets to NAME.tlog in the run's output folder",
+    params: &[ParamSpec { name: "name", ty: ParamType::Str, default: Some("\"telemetry\""), doc: "file name stem, in the --out folder" }],
+    inputs: &[PortSpec { name: "packets", msg: MAV_PACKET }],
+    outputs: &[],
+    check: None,
+    build,
+};
+
+pub struct TlogRecord {
+    file: BufWriter<File>,
+    path: PathBuf,
+    records: u64,
+}
+
+fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
+    std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", ctx.out_dir.display()))?;
+    let path = ctx.out_dir.join(format!("{}.tlog", ctx.params.str("name")));
+    let file = File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(StageImpl::Worker(Box::new(TlogRecord { file: BufWriter::new(file), path, records: 0 })))
+}
+
+impl Worker for TlogRecord {
+    fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
+        let p: &MavPacket = input.pod()?;
+        self.file
+            .write_all(&p.t_log_us.to_be_bytes())
+            .and_then(|_| self.file.write_all(p.packet()))
+            .and_then(|_| self.file.flush())
+            .map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
+        self.records += 1;
+        Ok(())
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        vec![("records", self.records)]
+    }
+}

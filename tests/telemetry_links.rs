@@ -1,0 +1,83 @@
+//! Live links: real MAVLink bytes from pymavlink through a pseudo-terminal pair (the serial
+//! path), UDP on loopback and TCP with a dropped connection, recorded by `posewatch telemetry
+//! record` into a tlog and decoded back.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+use common::*;
+
+/// Starts the sender, waits for its `ready LINK`, records the link for `seconds`, and returns
+/// (what the sender sent, what was recorded and decoded, the recorder's summary).
+fn record_from(sender_args: &[&str], source: impl Fn(&str) -> String, seconds: &str) -> (Vec<String>, Vec<String>, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sender = Command::new("python3").arg(repo("tests/peers/pymavlink_send.py")).args(sender_args).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().unwrap();
+    let mut lines = BufReader::new(sender.stdout.take().unwrap()).lines();
+    let ready = lines.next().unwrap().unwrap();
+    let link = ready.strip_prefix("ready ").unwrap_or_else(|| panic!("sender said {ready}")).to_string();
+    let tlog = dir.path().join("rec.tlog");
+    let out = run(&["telemetry", "record", "--source", &source(&link), "--duration", seconds, "--out", tlog.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
+    sender.wait().unwrap();
+    let sent: Vec<String> = rest.iter().skip_while(|l| *l != "sent").skip(1).cloned().collect();
+    let csv_path = dir.path().join("rec.csv");
+    let decoded = run(&["telemetry", "decode", tlog.to_str().unwrap(), "--out", csv_path.to_str().unwrap()]);
+    assert!(decoded.status.success(), "{}", text(&decoded.stderr));
+    let (_, rows) = csv(&csv_path);
+    // message,time_boot_ms,roll,pitch,yaw, with the f32 values as f32.
+    let got = rows.iter().map(|r| format!("{},{},{}", r[1], r[2], [3, 4, 5].map(|i| (r[i].parse::<f64>().unwrap() as f32).to_string()).join(","))).collect();
+    let sent = sent
+        .iter()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            format!("{},{},{}", f[0], f[1], [2, 3, 4].map(|i| (f[i].parse::<f64>().unwrap() as f32).to_string()).join(","))
+        })
+        .collect();
+    (sent, got, text(&out.stdout))
+}
+
+#[test]
+fn a_serial_link_through_a_pseudo_terminal_loses_no_packet() {
+    let (sent, got, summary) = record_from(&["pty"], |path| format!("serial:{path}:57600"), "4");
+    assert_eq!(sent.len(), 200);
+    assert_eq!(got, sent, "{summary}");
+    // 20 bursts of garbage, each with a start byte: counted, not fatal.
+    assert!(summary.contains("200 packets recorded") && !summary.contains("(0 bad bytes"), "{summary}");
+}
+
+#[test]
+fn udp_on_loopback_loses_no_packet() {
+    let port = 20000 + (std::process::id() % 20000) as u16;
+    let at = format!("127.0.0.1:{port}");
+    let (sent, got, summary) = record_from(&["udp", &at], |link| format!("udp:{link}"), "4");
+    assert_eq!(got, sent, "{summary}");
+}
+
+#[test]
+fn a_dropped_tcp_connection_is_reopened_and_nothing_is_lost() {
+    let port = 20000 + (std::process::id() % 20000) as u16 + 1;
+    let (sent, got, summary) = record_from(&["tcp", &port.to_string()], |link| format!("tcp:{link}"), "4");
+    assert_eq!(got, sent, "{summary}");
+    assert!(summary.contains("1 reopenings of the link"), "{summary}");
+}
+
+#[test]
+fn bad_links_get_clear_errors_and_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_tlog = dir.path().join("x.tlog");
+    let out = run(&["telemetry", "record", "--source", "serial:/dev/ttyNOPE9:57600", "--duration", "1", "--out", out_tlog.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("serial port /dev/ttyNOPE9: no such device"), "{}", text(&out.stderr));
+    // A UDP port already taken.
+    let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let at = taken.local_addr().unwrap().to_string();
+    let out = run(&["telemetry", "record", "--source", &format!("udp:{at}"), "--duration", "1", "--out", out_tlog.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains(&format!("udp:{at}: cannot listen")), "{}", text(&out.stderr));
+    let out = run(&["telemetry", "record", "--source", "radio:7", "--duration", "1", "--out", out_tlog.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("unknown kind `radio`"), "{}", text(&out.stderr));
+}
