@@ -27,6 +27,11 @@ fn decode(log: &std::path::Path, out: &std::path::Path) -> std::process::Output 
 /// (pymavlink widens them to doubles), and the degree and metre fields (computed in f64 from
 /// integers, the same way) agree to 1e-12.
 fn assert_same_rows(ours: &[Vec<String>], theirs: &[Vec<String>], what: &str) {
+    compare_rows(ours, theirs, what, 9);
+}
+
+/// As [`assert_same_rows`], with columns from `first_f64` on compared as f64.
+fn compare_rows(ours: &[Vec<String>], theirs: &[Vec<String>], what: &str, first_f64: usize) {
     assert_eq!(ours.len(), theirs.len(), "{what}: rows");
     for (k, (a, b)) in ours.iter().zip(theirs).enumerate() {
         assert_eq!(a[..3], b[..3], "{what} row {k}");
@@ -37,7 +42,7 @@ fn assert_same_rows(ours: &[Vec<String>], theirs: &[Vec<String>], what: &str) {
                 continue;
             }
             let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
-            if c < 9 {
+            if c < first_f64 {
                 assert_eq!(x as f32, y as f32, "{what} row {k} column {c}");
             } else {
                 assert!((x - y).abs() <= 1e-12 * y.abs().max(1.0), "{what} row {k} column {c}: {x} vs {y}");
@@ -86,6 +91,24 @@ fn a_damaged_log_decodes_to_exactly_its_valid_packets() {
         let summary = text(&out.stdout);
         assert!(!summary.contains(" 0 CRC errors") && !summary.contains(" 0 bytes cut off"), "{summary}");
     }
+}
+
+/// The onboard log of a real ArduCopter quad: ATT, AHR2, POS and GPS records as pymavlink's
+/// DFReader reads them, every value (degrees turned into radians the same way) to 1e-12.
+#[test]
+fn a_real_dataflash_log_decodes_as_pymavlink_reads_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = data("arducopter_log171.bin");
+    let ours = dir.path().join("ours.csv");
+    let out = decode(&log, &ours);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let theirs = dir.path().join("theirs.csv");
+    std::fs::write(&theirs, peer("pymavlink_decode.py", &[log.to_str().unwrap()])).unwrap();
+    let (_, a) = csv(&ours);
+    let (_, b) = csv(&theirs);
+    assert!(a.iter().filter(|r| r[1] == "ATT").count() == 2383 && a.iter().any(|r| r[1] == "GPS"), "{} rows", a.len());
+    compare_rows(&a, &b, "arducopter_log171.bin", 3);
+    assert!(text(&out.stdout).contains("DataFlash log, 91458 records, 0 bad bytes"), "{}", text(&out.stdout));
 }
 
 #[test]

@@ -14,7 +14,7 @@ use crate::Failure;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
-    /// One CSV row per ATTITUDE, LOCAL_POSITION_NED or GLOBAL_POSITION_INT of a tlog.
+    /// One CSV row per ATTITUDE, LOCAL_POSITION_NED or GLOBAL_POSITION_INT of a tlog (ATT, AHR2, POS, GPS of a DataFlash log).
     Decode(DecodeArgs),
     /// Record a live link (or replay a tlog) into a standard tlog.
     Record(RecordArgs),
@@ -22,7 +22,7 @@ pub enum Command {
 
 #[derive(clap::Args)]
 pub struct DecodeArgs {
-    /// A telemetry log (.tlog).
+    /// A telemetry log (.tlog) or an ArduPilot DataFlash log (.bin).
     pub file: PathBuf,
     #[arg(long)]
     pub out: PathBuf,
@@ -37,6 +37,9 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
     };
     let name = a.file.display();
     let data = std::fs::read(&a.file).map_err(|e| Failure::Input(format!("{name}: {e}")))?;
+    if posewatch_stages::dataflash::looks_like(&data) {
+        return decode_dataflash(&a, &data);
+    }
     let out = File::create(&a.out).map_err(|e| Failure::Input(format!("{}: {e}", a.out.display())))?;
     let mut csv = BufWriter::new(out);
     let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
@@ -67,6 +70,43 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
     println!("{name}: {packets} packets, {} bad bytes, {} CRC errors, {} bytes cut off at the end, {undecodable} undecodable", damage.bad_bytes, damage.crc_errors, damage.truncated_bytes);
     for (message, n) in &counts {
         println!("  {message:<28} {n}");
+    }
+    Ok(())
+}
+
+/// A DataFlash log: rows for ATT, AHR2 (attitude, degrees in the log, radians here), POS and
+/// GPS (position); `t_log_us` stays empty, for the log has no host time.
+fn decode_dataflash(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
+    let out = File::create(&a.out).map_err(|e| Failure::Input(format!("{}: {e}", a.out.display())))?;
+    let mut csv = BufWriter::new(out);
+    let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
+    writeln!(csv, "{DECODE_HEADER}").map_err(io)?;
+    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut failed = None;
+    let damage = posewatch_stages::dataflash::read(data, |r| {
+        *counts.entry(r.format.name.clone()).or_default() += 1;
+        let name = r.format.name.as_str();
+        if !matches!(name, "ATT" | "AHR2" | "POS" | "GPS") {
+            return;
+        }
+        let num = |c: &str| r.get(c).map(|v| v.to_string()).unwrap_or_default();
+        let rad = |c: &str| r.get(c).map(|v| v.to_radians().to_string()).unwrap_or_default();
+        let boot_ms = r.get("TimeMS").or_else(|| r.get("TimeUS").map(|us| (us / 1000.0).floor())).map(|v| (v as u64).to_string()).unwrap_or_default();
+        let (att, pos) = (matches!(name, "ATT" | "AHR2"), matches!(name, "AHR2" | "POS" | "GPS"));
+        let att = if att { format!("{},{},{}", rad("Roll"), rad("Pitch"), rad("Yaw")) } else { ",,".into() };
+        let pos = if pos { format!("{},{},{}", num("Lat"), num("Lng"), num("Alt")) } else { ",,".into() };
+        if let Err(e) = writeln!(csv, ",{name},{boot_ms},{att},,,,{pos}") {
+            failed.get_or_insert(e);
+        }
+    });
+    if let Some(e) = failed {
+        return Err(io(e));
+    }
+    csv.flush().map_err(io)?;
+    let records: u64 = counts.values().sum();
+    println!("{}: DataFlash log, {records} records, {} bad bytes", a.file.display(), damage.bad_bytes);
+    for (name, n) in &counts {
+        println!("  {name:<28} {n}");
     }
     Ok(())
 }

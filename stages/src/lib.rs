@@ -9,6 +9,7 @@ pub mod calibration;
 pub mod camera;
 pub mod capture;
 pub mod charuco;
+pub mod dataflash;
 pub mod detect;
 pub mod geometry;
 pub mod links;

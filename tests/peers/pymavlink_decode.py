@@ -1,19 +1,43 @@
 #!/usr/bin/env python3
 """Independent peer for `posewatch telemetry decode`: pymavlink (PyPI) reads the same tlog
-and prints the same CSV: one row per ATTITUDE, LOCAL_POSITION_NED or GLOBAL_POSITION_INT,
+(or DataFlash .bin: ATT, AHR2, POS, GPS) and prints the same CSV: one row per ATTITUDE,
+LOCAL_POSITION_NED or GLOBAL_POSITION_INT,
 `t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m`.
 The summary (packets, BAD_DATA) goes to stderr.
 
 usage: pymavlink_decode.py FILE.tlog
 """
+import math
 import sys
 
 from pymavlink import mavutil
 
 
+def dataflash(path):
+    """ATT, AHR2, POS and GPS records of a DataFlash log, attitude in radians."""
+    log = mavutil.mavlink_connection(path)
+    records = 0
+    while True:
+        m = log.recv_msg()
+        if m is None:
+            break
+        records += 1
+        kind = m.get_type()
+        if kind not in ("ATT", "AHR2", "POS", "GPS"):
+            continue
+        d = m.to_dict()
+        boot = d["TimeMS"] if "TimeMS" in d else d["TimeUS"] // 1000
+        att = ",".join(repr(math.radians(d[c])) for c in ("Roll", "Pitch", "Yaw")) if kind in ("ATT", "AHR2") else ",,"
+        pos = ",".join(repr(float(d[c])) for c in ("Lat", "Lng", "Alt")) if kind in ("AHR2", "POS", "GPS") else ",,"
+        print(f",{kind},{boot},{att},,,,{pos}")
+    print(f"{records} records", file=sys.stderr)
+
+
 def main():
-    log = mavutil.mavlink_connection(sys.argv[1], dialect="ardupilotmega", robust_parsing=True)
     print("t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m")
+    if sys.argv[1].endswith(".bin"):
+        return dataflash(sys.argv[1])
+    log = mavutil.mavlink_connection(sys.argv[1], dialect="ardupilotmega", robust_parsing=True)
     packets, bad = 0, 0
     while True:
         m = log.recv_msg()

@@ -1,0 +1,120 @@
+//! ArduPilot DataFlash logs (`.bin`), the onboard logs users actually have. Each record is
+//! 0xA3 0x95, a type byte and a payload whose layout an earlier FMT record (type 128) gave:
+//! its length, name, field formats and column names. Values are scaled as ArduPilot and
+//! pymavlink scale them (`c` centi-units, `L` 1e-7 degrees, …). A damaged record is skipped
+//! byte by byte to the next header of a known type, and counted.
+
+/// A record layout, from an FMT record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Format {
+    pub name: String,
+    /// Bytes of the whole record, header included.
+    pub len: usize,
+    pub format: Vec<u8>,
+    pub columns: Vec<String>,
+}
+
+/// One record, borrowed from the log.
+pub struct Record<'a> {
+    pub format: &'a Format,
+    payload: &'a [u8],
+}
+
+const HEAD: [u8; 2] = [0xA3, 0x95];
+const FMT_TYPE: u8 = 128;
+const FMT_LEN: usize = 89;
+
+impl Record<'_> {
+    /// A numeric column, scaled; None if the column is missing or not a number.
+    pub fn get(&self, column: &str) -> Option<f64> {
+        let index = self.format.columns.iter().position(|c| c == column)?;
+        let mut at = 0;
+        for &f in &self.format.format[..index] {
+            at += size_of(f)?;
+        }
+        let b = self.payload.get(at..at + size_of(self.format.format[index])?)?;
+        let le = |n: usize| -> [u8; 8] {
+            let mut v = [0u8; 8];
+            v[..n].copy_from_slice(&b[..n]);
+            v
+        };
+        Some(match self.format.format[index] {
+            b'b' => b[0] as i8 as f64,
+            b'B' | b'M' => b[0] as f64,
+            b'h' => i16::from_le_bytes([b[0], b[1]]) as f64,
+            b'H' => u16::from_le_bytes([b[0], b[1]]) as f64,
+            b'c' => i16::from_le_bytes([b[0], b[1]]) as f64 / 100.0,
+            b'C' => u16::from_le_bytes([b[0], b[1]]) as f64 / 100.0,
+            b'i' => i32::from_le_bytes(b[..4].try_into().ok()?) as f64,
+            b'I' => u32::from_le_bytes(b[..4].try_into().ok()?) as f64,
+            b'e' => i32::from_le_bytes(b[..4].try_into().ok()?) as f64 / 100.0,
+            b'E' => u32::from_le_bytes(b[..4].try_into().ok()?) as f64 / 100.0,
+            b'L' => i32::from_le_bytes(b[..4].try_into().ok()?) as f64 * 1e-7,
+            b'f' => f32::from_le_bytes(b[..4].try_into().ok()?) as f64,
+            b'd' => f64::from_le_bytes(le(8)),
+            b'q' => i64::from_le_bytes(le(8)) as f64,
+            b'Q' => u64::from_le_bytes(le(8)) as f64,
+            _ => return None,
+        })
+    }
+}
+
+/// Bytes of one field of format character `f`.
+fn size_of(f: u8) -> Option<usize> {
+    Some(match f {
+        b'b' | b'B' | b'M' => 1,
+        b'h' | b'H' | b'c' | b'C' => 2,
+        b'i' | b'I' | b'e' | b'E' | b'L' | b'f' | b'n' => 4,
+        b'd' | b'q' | b'Q' => 8,
+        b'N' => 16,
+        b'Z' | b'a' => 64,
+        _ => return None,
+    })
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes.split(|b| *b == 0).next().unwrap_or_default()).to_string()
+}
+
+/// What a log held besides records.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Damage {
+    pub bad_bytes: u64,
+}
+
+/// True if `data` starts like a DataFlash log (its first record is an FMT).
+pub fn looks_like(data: &[u8]) -> bool {
+    data.len() >= 3 && data[..2] == HEAD && data[2] == FMT_TYPE
+}
+
+/// Every record of a log, in order.
+pub fn read(data: &[u8], mut each: impl FnMut(&Record)) -> Damage {
+    let mut formats: Vec<Option<Format>> = vec![None; 256];
+    let mut damage = Damage::default();
+    let mut pos = 0;
+    while pos + 3 <= data.len() {
+        let kind = data[pos + 2];
+        let known = data[pos..pos + 2] == HEAD && (kind == FMT_TYPE || formats[kind as usize].is_some());
+        let len = if kind == FMT_TYPE { FMT_LEN } else { formats[kind as usize].as_ref().map_or(0, |f| f.len) };
+        if !known || len < 3 || pos + len > data.len() {
+            damage.bad_bytes += 1;
+            pos += 1;
+            continue;
+        }
+        let body = &data[pos + 3..pos + len];
+        if kind == FMT_TYPE {
+            let f = Format {
+                len: body[1] as usize,
+                name: text(&body[2..6]),
+                format: body[6..22].split(|b| *b == 0).next().unwrap_or_default().to_vec(),
+                columns: text(&body[22..86]).split(',').map(String::from).collect(),
+            };
+            formats[body[0] as usize] = Some(f);
+        } else if let Some(format) = &formats[kind as usize] {
+            each(&Record { format, payload: body });
+        }
+        pos += len;
+    }
+    damage.bad_bytes += (data.len() - pos) as u64;
+    damage
+}
