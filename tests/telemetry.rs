@@ -124,3 +124,53 @@ fn input_that_is_no_log_gets_a_clear_error_and_exit_2() {
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains(&format!("{}: No such file", missing.display())), "{}", text(&out.stderr));
 }
+
+/// A real log replayed through a graph of processes: telemetry → tlog and → quad-record.
+/// The tlog written must read in pymavlink exactly as the original does; the merged pose
+/// stream must carry every ATTITUDE's angles and every LOCAL_POSITION_NED's position, in
+/// order, with the right part marked fresh.
+#[test]
+fn a_replayed_log_is_recorded_losslessly_and_merged_into_the_pose_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = data("ardusub_small.tlog");
+    let graph = dir.path().join("replay.toml");
+    std::fs::write(
+        &graph,
+        format!(
+            "[stages.telemetry]\nkind = \"telemetry\"\nsource = \"tlog:{}\"\npacing = \"fast\"\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = {{ from = \"telemetry.packets\", queue = \"all\" }}\n\n[stages.quad]\nkind = \"quad-record\"\ninputs.quad = {{ from = \"telemetry.quad\", queue = \"all\" }}\n",
+            log.display()
+        ),
+    )
+    .unwrap();
+    let out_dir = dir.path().join("out");
+    let out = run(&["run", graph.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+
+    let recorded = out_dir.join("telemetry.tlog");
+    let (a, b) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+    std::fs::write(&a, peer("pymavlink_decode.py", &[recorded.to_str().unwrap()])).unwrap();
+    std::fs::write(&b, peer("pymavlink_decode.py", &[log.to_str().unwrap()])).unwrap();
+    let (_, theirs_recorded) = csv(&a);
+    let (_, theirs_original) = csv(&b);
+    assert_same_rows(&theirs_recorded, &theirs_original, "pymavlink on the recorded tlog");
+
+    let (header, quad) = csv(&out_dir.join("quad.csv"));
+    assert_eq!(header.join(","), posewatch_stages::quad_record::QUAD_CSV_HEADER);
+    let attitude: Vec<&Vec<String>> = theirs_original.iter().filter(|r| r[1] == "ATTITUDE").collect();
+    let fresh_att: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "1").collect();
+    assert_eq!(fresh_att.len(), attitude.len());
+    for (q, m) in fresh_att.iter().zip(&attitude) {
+        assert_eq!((q[0].as_str(), q[1].as_str()), (m[0].as_str(), m[2].as_str()));
+        for k in 0..3 {
+            assert_eq!(q[3 + k].parse::<f64>().unwrap() as f32, m[3 + k].parse::<f64>().unwrap() as f32);
+        }
+    }
+    let local: Vec<&Vec<String>> = theirs_original.iter().filter(|r| r[1] == "LOCAL_POSITION_NED").collect();
+    let fresh_pos: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "2" && r[11] == "0").collect();
+    assert_eq!(fresh_pos.len(), local.len());
+    for (q, m) in fresh_pos.iter().zip(&local) {
+        for k in 0..3 {
+            assert_eq!(q[6 + k].parse::<f64>().unwrap() as f32, m[6 + k].parse::<f64>().unwrap() as f32);
+        }
+    }
+}

@@ -23,6 +23,8 @@ pub struct Hop {
 pub const KIND_DATA: u32 = 0;
 /// `Header::kind` of the last message on a port: the producer has no more.
 pub const KIND_END: u32 = 1;
+/// `Header::kind` of the transport's own handshake, never seen by a stage (see `ipc::Out::open`).
+pub const KIND_HELLO: u32 = 2;
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -47,6 +49,10 @@ impl Header {
 
     pub fn end_of_stream() -> Self {
         Header { kind: KIND_END, ..Default::default() }
+    }
+
+    pub fn hello() -> Self {
+        Header { kind: KIND_HELLO, ..Default::default() }
     }
 
     pub fn is_end(&self) -> bool {

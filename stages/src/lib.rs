@@ -17,6 +17,7 @@ pub mod mavlink_framing;
 pub mod messages;
 pub mod pose;
 pub mod quad;
+pub mod quad_record;
 pub mod record;
 pub mod render;
 pub mod synthetic;
@@ -30,5 +31,5 @@ use posewatch_engine::Registry;
 
 /// Every stage kind posewatch knows, for graph validation and for building stages.
 pub fn registry() -> Registry {
-    Registry::new(vec![capture::SPEC, detect::SPEC, pose::SPEC, record::SPEC, telemetry::SPEC, tlog_record::SPEC])
+    Registry::new(vec![capture::SPEC, detect::SPEC, pose::SPEC, record::SPEC, telemetry::SPEC, tlog_record::SPEC, quad_record::SPEC])
 }

@@ -7,7 +7,7 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
@@ -16,7 +16,7 @@ use iceoryx2::prelude::*;
 pub use iceoryx2::service::ipc_threadsafe::Service as Svc;
 
 use crate::graph::QueuePolicy;
-use crate::message::{Header, PAYLOAD_ALIGN};
+use crate::message::{Header, KIND_HELLO, PAYLOAD_ALIGN};
 use crate::stage::StageError;
 
 pub type Loan = iceoryx2::sample_mut::SampleMut<Svc, [u8], Header>;
@@ -25,6 +25,10 @@ pub type Msg = iceoryx2::sample::Sample<Svc, [u8], Header>;
 /// How long a `keep all` producer waits for a full consumer before it gives up on that one
 /// message for that consumer (and counts it): a stage never blocks without a deadline.
 pub const BACKPRESSURE_DEADLINE: Duration = Duration::from_secs(2);
+
+/// How long a producer waits at start-up for its consumers to connect (they are started
+/// first, so this is only ever a few milliseconds; a consumer missing this long is an error).
+const CONNECT_DEADLINE: Duration = Duration::from_secs(10);
 
 /// The iceoryx2 configuration of one run: a prefix of its own, so that two runs never share a
 /// service, and so that whatever a run leaves behind can be found by name.
@@ -137,7 +141,34 @@ impl Out {
                 .map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
             bells.push(notifier);
         }
-        Ok(Out { publisher, bells, undelivered, service: spec.service.clone() })
+        let mut out = Out { publisher, bells, undelivered, service: spec.service.clone() };
+        out.connect(consumer_bells.len())?;
+        Ok(out)
+    }
+
+    /// Waits until every consumer of the port is connected. An iceoryx2 subscriber attaches
+    /// to a new publisher only when it next receives, and what is sent before that reaches it
+    /// not at all: a fast source (a telemetry log replayed flat out) lost its first ~70
+    /// packets so. So the publisher sends empty hellos, ringing the consumers' doorbells,
+    /// until one reaches them all; consumers drop hellos unseen.
+    fn connect(&mut self, consumers: usize) -> Result<(), StageError> {
+        let deadline = Instant::now() + CONNECT_DEADLINE;
+        while consumers > 0 {
+            let mut hello = self.loan(0)?;
+            *hello.user_header_mut() = Header::hello();
+            let reached = hello.send().map_err(|e| StageError(format!("cannot send on `{}`: {e:?}", self.service)))?;
+            for bell in &self.bells {
+                let _ = bell.notify();
+            }
+            if reached >= consumers {
+                break;
+            }
+            if Instant::now() > deadline {
+                return Err(StageError(format!("`{}`: {reached} of its {consumers} consumers connected within {CONNECT_DEADLINE:?}", self.service)));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(())
     }
 
     pub fn loan(&mut self, len: usize) -> Result<Loan, StageError> {
@@ -182,7 +213,13 @@ impl In {
     }
 
     pub fn recv(&mut self) -> Result<Option<Msg>, StageError> {
-        self.subscriber.receive().map_err(|e| StageError(format!("cannot receive on `{}`: {e:?}", self.service)))
+        loop {
+            let msg = self.subscriber.receive().map_err(|e| StageError(format!("cannot receive on `{}`: {e:?}", self.service)))?;
+            match msg {
+                Some(m) if m.user_header().kind == KIND_HELLO => continue,
+                other => return Ok(other),
+            }
+        }
     }
 }
 

@@ -1,0 +1,70 @@
+//! `quad-record`: the drone's merged pose estimate into the run's output folder, as
+//! `NAME.csv` (a row per sample) and `NAME.tum` (position and attitude, for evo). Each row is
+//! flushed as it is written.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use nalgebra::UnitQuaternion;
+use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+
+use crate::messages::{QuadPose, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
+
+pub const QUAD_CSV_HEADER: &str = "t_log_us,time_boot_ms,fresh,roll_rad,pitch_rad,yaw_rad,north_m,east_m,down_m,attitude_age_ms,position_age_ms,position_from_gps";
+
+pub const SPEC: KindSpec = KindSpec {
+    name: "quad-record",
+    doc: "the drone's pose estimate to NAME.csv and NAME.tum in the run's output folder",
+    params: &[ParamSpec { name: "name", ty: ParamType::Str, default: Some("\"quad\""), doc: "file name stem, in the --out folder" }],
+    inputs: &[PortSpec { name: "quad", msg: QUAD_POSE }],
+    outputs: &[],
+    check: None,
+    build,
+};
+
+pub struct QuadRecord {
+    csv: BufWriter<File>,
+    tum: BufWriter<File>,
+    path: PathBuf,
+    rows: u64,
+}
+
+fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
+    std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", ctx.out_dir.display()))?;
+    let stem = ctx.params.str("name");
+    let open = |ext: &str| {
+        let p = ctx.out_dir.join(format!("{stem}.{ext}"));
+        File::create(&p).map(BufWriter::new).map_err(|e| format!("{}: {e}", p.display()))
+    };
+    let (mut csv, tum) = (open("csv")?, open("tum")?);
+    let path = ctx.out_dir.join(format!("{stem}.csv"));
+    writeln!(csv, "{QUAD_CSV_HEADER}").and_then(|_| csv.flush()).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(StageImpl::Worker(Box::new(QuadRecord { csv, tum, path, rows: 0 })))
+}
+
+impl Worker for QuadRecord {
+    fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
+        let q: &QuadPose = input.pod()?;
+        let fail = |e: std::io::Error| StageError(format!("{}: {e}", self.path.display()));
+        writeln!(
+            self.csv,
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            q.t_log_us, q.time_boot_ms, q.fresh, q.rpy[0], q.rpy[1], q.rpy[2], q.ned[0], q.ned[1], q.ned[2], q.attitude_age_ms, q.position_age_ms, q.position_from_gps
+        )
+        .and_then(|_| self.csv.flush())
+        .map_err(fail)?;
+        // A TUM line needs both parts; the vehicle's clock is its time axis.
+        if q.fresh & (FRESH_ATTITUDE | FRESH_POSITION) != 0 && q.attitude_age_ms >= 0.0 && q.position_age_ms >= 0.0 {
+            let r = UnitQuaternion::from_euler_angles(q.rpy[0], q.rpy[1], q.rpy[2]);
+            writeln!(self.tum, "{:.3} {} {} {} {} {} {} {}", q.time_boot_ms as f64 / 1e3, q.ned[0], q.ned[1], q.ned[2], r.i, r.j, r.k, r.w).and_then(|_| self.tum.flush()).map_err(fail)?;
+        }
+        self.rows += 1;
+        Ok(())
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        vec![("rows", self.rows)]
+    }
+}
