@@ -174,3 +174,60 @@ fn a_replayed_log_is_recorded_losslessly_and_merged_into_the_pose_stream() {
         }
     }
 }
+
+/// Runs the simulated quadcopter through a graph of processes into quad-record, and returns
+/// (truth by time_boot_ms, quad rows).
+fn simulate(extra: &str, seconds: f64) -> (std::collections::HashMap<String, Vec<f64>>, Vec<Vec<String>>) {
+    let dir = tempfile::tempdir().unwrap();
+    let graph = dir.path().join("sim.toml");
+    std::fs::write(&graph, format!("[stages.telemetry]\nkind = \"telemetry\"\nsource = \"sim\"\npacing = \"fast\"\nduration_s = {seconds:?}\n{extra}\n\n[stages.quad]\nkind = \"quad-record\"\ninputs.quad = {{ from = \"telemetry.quad\", queue = \"all\" }}\n")).unwrap();
+    let out_dir = dir.path().join("out");
+    let out = run(&["run", graph.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let (header, truth) = csv(&out_dir.join("sim_truth.csv"));
+    assert_eq!(header.join(","), "t_s,time_boot_ms,north_m,east_m,down_m,roll_deg,pitch_deg,yaw_deg");
+    let truth = truth.into_iter().map(|r| (r[1].clone(), r[2..].iter().map(|v| v.parse().unwrap()).collect())).collect();
+    (truth, csv(&out_dir.join("quad.csv")).1)
+}
+
+/// The simulator's estimate carries the error it was given: over 60 s (12 000 attitude and
+/// 3 000 position samples) the realised mean is the bias within 4 standard errors, and the
+/// realised σ the configured one within 5 % (its standard error is 0.6–1.3 %). It streams
+/// ATTITUDE at 200 Hz and LOCAL_POSITION_NED at 50 Hz.
+#[test]
+fn the_simulated_quadcopter_carries_the_configured_error_at_pixhawk_rates() {
+    let (truth, quad) = simulate("sim_bias_m = \"0.1,-0.05,0.02\"\nsim_noise_m = \"0.15,0.15,0.15\"\nsim_bias_deg = \"1,0,-2\"\nsim_noise_deg = \"3.27,1.9,2.0\"", 60.0);
+    let (att, pos): (Vec<&Vec<String>>, Vec<&Vec<String>>) = quad.iter().partition(|r| r[2] == "1");
+    assert_eq!((att.len(), pos.len()), (12000, 3000));
+    let check = |rows: &[&Vec<String>], cols: [usize; 3], truth_cols: [usize; 3], scale: f64, bias: [f64; 3], sigma: [f64; 3]| {
+        for k in 0..3 {
+            let e: Vec<f64> = rows.iter().map(|r| r[cols[k]].parse::<f64>().unwrap() * scale - truth[&r[1]][truth_cols[k]]).map(|d| if scale != 1.0 { (d + 180.0).rem_euclid(360.0) - 180.0 } else { d }).collect();
+            let n = e.len() as f64;
+            let mean = e.iter().sum::<f64>() / n;
+            let sd = (e.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            assert!((mean - bias[k]).abs() < 4.0 * sigma[k] / n.sqrt(), "axis {k}: mean {mean} for bias {}", bias[k]);
+            assert!((sd / sigma[k] - 1.0).abs() < 0.05, "axis {k}: σ {sd} for {}", sigma[k]);
+        }
+    };
+    check(&att, [3, 4, 5], [3, 4, 5], 180.0 / std::f64::consts::PI, [1.0, 0.0, -2.0], [3.27, 1.9, 2.0]);
+    check(&pos, [6, 7, 8], [0, 1, 2], 1.0, [0.1, -0.05, 0.02], [0.15, 0.15, 0.15]);
+}
+
+/// With no noise and a 0.2 s delay, the position the drone reports at t is the truth at
+/// t − 0.2 s, to f32 precision.
+#[test]
+fn the_simulated_position_lags_by_the_configured_delay() {
+    let (truth, quad) = simulate("sim_noise_m = \"0,0,0\"\nsim_noise_deg = \"0,0,0\"\nsim_delay_s = 0.2", 5.0);
+    let pos: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "2").collect();
+    let mut checked = 0;
+    for r in pos {
+        let t: u64 = r[1].parse().unwrap();
+        let Some(past) = t.checked_sub(200).and_then(|p| truth.get(&p.to_string())) else { continue };
+        for k in 0..3 {
+            let got: f64 = r[6 + k].parse().unwrap();
+            assert!((got - past[k]).abs() < 1e-6, "at {t} ms axis {k}: {got} against the truth {} at {} ms", past[k], t - 200);
+        }
+        checked += 1;
+    }
+    assert!(checked > 200, "{checked} samples");
+}

@@ -18,6 +18,7 @@ pub mod messages;
 pub mod pose;
 pub mod quad;
 pub mod quad_record;
+pub mod quad_sim;
 pub mod record;
 pub mod render;
 pub mod synthetic;

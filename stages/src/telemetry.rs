@@ -1,8 +1,12 @@
 //! `telemetry`: the flight controller's MAVLink, from a live link (`serial:PATH:BAUD`,
-//! `udp:HOST:PORT`, `tcp:HOST:PORT`) or a telemetry log (`tlog:PATH`, at the recorded pace
-//! or as fast as downstream takes it). Sends every valid packet as it came (`packets`, for
+//! `udp:HOST:PORT`, `tcp:HOST:PORT`), a telemetry log (`tlog:PATH`, at the recorded pace
+//! or as fast as downstream takes it) or a simulated quadcopter (`sim`, see
+//! [`crate::quad_sim`]; its truth goes to `sim_truth.csv` in the output folder). Sends every valid packet as it came (`packets`, for
 //! recording) and the drone's merged pose estimate (`quad`).
 
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use posewatch_engine::clock::monotonic_ns;
@@ -13,6 +17,7 @@ use crate::links::{Address, Link};
 use crate::mavlink_framing::{scan, Damage, Scan};
 use crate::messages::{MavPacket, MAV_PACKET, QUAD_POSE};
 use crate::quad::Merger;
+use crate::quad_sim::{ErrorModel, QuadSim};
 
 pub const SPEC: KindSpec = KindSpec {
     name: "telemetry",
@@ -20,12 +25,22 @@ pub const SPEC: KindSpec = KindSpec {
     params: &[
         ParamSpec { name: "source", ty: ParamType::Str, default: None, doc: "serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect) or tlog:PATH" },
         ParamSpec { name: "duration_s", ty: ParamType::Float, default: Some("0.0"), doc: "end after this many seconds (0: at the end of a tlog, or never for a live link)" },
+        ParamSpec { name: "sim_bias_m", ty: ParamType::Str, default: Some("\"0,0,0\""), doc: "sim: position bias north,east,down, metres" },
+        ParamSpec { name: "sim_noise_m", ty: ParamType::Str, default: Some("\"0.15,0.15,0.15\""), doc: "sim: position noise σ north,east,down, metres" },
+        ParamSpec { name: "sim_bias_deg", ty: ParamType::Str, default: Some("\"0,0,0\""), doc: "sim: attitude bias roll,pitch,yaw, degrees" },
+        ParamSpec { name: "sim_noise_deg", ty: ParamType::Str, default: Some("\"3.27,1.9,2.0\""), doc: "sim: attitude noise σ roll,pitch,yaw, degrees (the seed's drone)" },
+        ParamSpec { name: "sim_drift", ty: ParamType::Float, default: Some("0.0"), doc: "sim: random-walk drift of position, m/√s" },
+        ParamSpec { name: "sim_delay_s", ty: ParamType::Float, default: Some("0.0"), doc: "sim: how late the position is, seconds (a GPS-like lag)" },
+        ParamSpec { name: "sim_seed", ty: ParamType::Int, default: Some("1"), doc: "sim: seed of the noise" },
         ParamSpec { name: "pacing", ty: ParamType::OneOf(&["realtime", "fast"]), default: Some("\"realtime\""), doc: "a tlog at its recorded pace, or as fast as downstream takes it" },
     ],
     inputs: &[],
     outputs: &[PortSpec { name: "packets", msg: MAV_PACKET }, PortSpec { name: "quad", msg: QUAD_POSE }],
     check: Some(|p| {
         let s = p.str("source");
+        if s == "sim" {
+            return sim_error(p).map(|_| ());
+        }
         if s.starts_with("tlog:") { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
     }),
     build,
@@ -39,7 +54,24 @@ enum Feed {
     Replay { data: Vec<u8>, records: Vec<(u64, usize, usize)>, next: usize, started: Option<(u64, u64)> },
     /// A live link, and the bytes read from it not yet framed (`buf[start..end]`).
     Live { link: Link, buf: Vec<u8>, start: usize, end: usize },
+    /// The simulated quadcopter: the wire bytes of its current tick not yet sent, and its truth.
+    Sim { sim: QuadSim, bytes: Vec<u8>, start: usize, t_s: f64, started: Option<u64>, truth: BufWriter<File>, truth_path: PathBuf },
 }
+
+/// The sim's error model from the stage's parameters, or the parameter at fault.
+fn sim_error(p: &posewatch_engine::params::Params) -> Result<ErrorModel, (&'static str, String)> {
+    let triple = |name: &'static str| -> Result<[f64; 3], (&'static str, String)> {
+        let v: Vec<f64> = p.str(name).split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| (name, format!("`{}`: expected three numbers, such as 0.1,0.1,0.2", p.str(name))))?;
+        v.try_into().map_err(|_| (name, format!("`{}`: expected three numbers, such as 0.1,0.1,0.2", p.str(name))))
+    };
+    let (drift, delay) = (p.float("sim_drift"), p.float("sim_delay_s"));
+    if !(drift >= 0.0 && delay >= 0.0) {
+        return Err(("sim_drift", format!("drift {drift} and delay {delay}: expected zero or more")));
+    }
+    Ok(ErrorModel { bias_m: triple("sim_bias_m")?, noise_m: triple("sim_noise_m")?, bias_deg: triple("sim_bias_deg")?, noise_deg: triple("sim_noise_deg")?, drift_m_per_sqrt_s: drift, delay_s: delay, seed: p.int("sim_seed") as u64 })
+}
+
+pub const SIM_TRUTH_HEADER: &str = "t_s,time_boot_ms,north_m,east_m,down_m,roll_deg,pitch_deg,yaw_deg";
 
 pub struct Telemetry {
     feed: Feed,
@@ -50,6 +82,8 @@ pub struct Telemetry {
     undecodable: u64,
     /// When to end, CLOCK_MONOTONIC ns, if a duration was given.
     end_ns: Option<u64>,
+    /// A sim ends after this many simulated seconds, whatever the pacing.
+    sim_end_s: Option<f64>,
 }
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
@@ -57,8 +91,23 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     if !(duration_s.is_finite() && duration_s >= 0.0) {
         return Err(format!("duration_s {duration_s}: expected zero or more seconds"));
     }
-    let mut t = Telemetry::new(ctx.params.str("source"), ctx.params.str("pacing") == "realtime")?;
-    t.end_ns = (duration_s > 0.0).then(|| monotonic_ns() + (duration_s * 1e9) as u64);
+    let realtime = ctx.params.str("pacing") == "realtime";
+    let mut t = if ctx.params.str("source") == "sim" {
+        let error = sim_error(ctx.params).map_err(|(name, e)| format!("{name}: {e}"))?;
+        std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", ctx.out_dir.display()))?;
+        let truth_path = ctx.out_dir.join("sim_truth.csv");
+        let mut truth = File::create(&truth_path).map(BufWriter::new).map_err(|e| format!("{}: {e}", truth_path.display()))?;
+        writeln!(truth, "{SIM_TRUTH_HEADER}").map_err(|e| format!("{}: {e}", truth_path.display()))?;
+        let feed = Feed::Sim { sim: QuadSim::new(error), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path };
+        Telemetry { feed, realtime, merger: Merger::default(), damage: Damage::default(), packets: 0, undecodable: 0, end_ns: None, sim_end_s: None }
+    } else {
+        Telemetry::new(ctx.params.str("source"), realtime)?
+    };
+    t.sim_end_s = (duration_s > 0.0).then_some(duration_s);
+    // A sim's duration is simulated time (it may run faster than real time); a link's is real.
+    if !matches!(t.feed, Feed::Sim { .. }) {
+        t.end_ns = (duration_s > 0.0).then(|| monotonic_ns() + (duration_s * 1e9) as u64);
+    }
     Ok(StageImpl::Source(Box::new(t)))
 }
 
@@ -80,7 +129,7 @@ impl Telemetry {
             }
             None => (Feed::Live { link: Link::open(Address::parse(source)?)?, buf: vec![0; 1 << 16], start: 0, end: 0 }, Damage::default()),
         };
-        Ok(Telemetry { feed, realtime, merger: Merger::default(), damage, packets: 0, undecodable: 0, end_ns: None })
+        Ok(Telemetry { feed, realtime, merger: Merger::default(), damage, packets: 0, undecodable: 0, end_ns: None, sim_end_s: None })
     }
 
     fn send(&mut self, out: &mut Outputs, t_log_us: u64, bytes: &[u8]) -> Result<(), StageError> {
@@ -123,6 +172,36 @@ impl Source for Telemetry {
                 let n = len.min(bytes.len());
                 bytes[..n].copy_from_slice(&data[offset..offset + n]);
                 self.send(out, t, &bytes[..n])?;
+                Ok(Poll::Ready)
+            }
+            Feed::Sim { sim, bytes, start, t_s, started, truth, truth_path } => {
+                if *start >= bytes.len() {
+                    // The next tick: its packets, and its truth beside them.
+                    let next_t = sim.next_time();
+                    if self.sim_end_s.is_some_and(|end| next_t >= end) {
+                        truth.flush().map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
+                        return Ok(Poll::Ended);
+                    }
+                    let t0 = *started.get_or_insert(monotonic_ns());
+                    let due = t0 + (next_t * 1e9) as u64;
+                    if self.realtime && monotonic_ns() < due {
+                        return Ok(Poll::WaitUntil(due));
+                    }
+                    bytes.clear();
+                    *start = 0;
+                    *t_s = sim.step(bytes);
+                    let (ned, rpy) = crate::quad_sim::truth(*t_s);
+                    let d = rpy.map(f64::to_degrees);
+                    writeln!(truth, "{:.6},{},{},{},{},{},{},{}", t_s, (*t_s * 1e3).round() as u32, ned[0], ned[1], ned[2], d[0], d[1], d[2])
+                        .and_then(|_| truth.flush())
+                        .map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
+                }
+                let Scan::Packet(p) = scan(&bytes[*start..]) else { return Err(StageError("the simulator wrote a packet that does not frame".into())) };
+                let len = p.len;
+                let mut packet = [0u8; mavlink::MAX_FRAME_SIZE];
+                packet[..len].copy_from_slice(&bytes[*start..*start + len]);
+                *start += len;
+                self.send(out, wall_clock_us(), &packet[..len])?;
                 Ok(Poll::Ready)
             }
             Feed::Live { link, buf, start, end } => loop {
