@@ -231,3 +231,60 @@ fn the_simulated_position_lags_by_the_configured_delay() {
     }
     assert!(checked > 200, "{checked} samples");
 }
+
+/// A DataFlash log as a source of the pose stream: every ATT record becomes an attitude
+/// sample with the angles `telemetry decode` reads (in radians, the same f64), and GPS with a
+/// 3D fix becomes north-east-down around the first fix, in the vehicle's boot milliseconds.
+#[test]
+fn a_dataflash_log_feeds_the_pose_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = data("arducopter_log171.bin");
+    let graph = dir.path().join("bin.toml");
+    std::fs::write(&graph, format!("[stages.telemetry]\nkind = \"telemetry\"\nsource = \"bin:{}\"\npacing = \"fast\"\n\n[stages.quad]\nkind = \"quad-record\"\ninputs.quad = {{ from = \"telemetry.quad\", queue = \"all\" }}\n", log.display())).unwrap();
+    let out_dir = dir.path().join("out");
+    let out = run(&["run", graph.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let (_, quad) = csv(&out_dir.join("quad.csv"));
+    let decoded = dir.path().join("decoded.csv");
+    assert!(decode(&log, &decoded).status.success());
+    let (_, rows) = csv(&decoded);
+    let att: Vec<&Vec<String>> = rows.iter().filter(|r| r[1] == "ATT").collect();
+    let fresh_att: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "1").collect();
+    assert_eq!(fresh_att.len(), att.len());
+    for (q, a) in fresh_att.iter().zip(&att) {
+        assert_eq!((&q[1], &q[3], &q[4], &q[5]), (&a[2], &a[3], &a[4], &a[5]));
+    }
+    let pos: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "2").collect();
+    assert!(pos.len() > 500, "{} positions", pos.len());
+    assert_eq!(&pos[0][6..9], &["0", "0", "-0"], "the first fix is the origin");
+    for p in &pos {
+        let ned: Vec<f64> = p[6..9].iter().map(|v| v.parse().unwrap()).collect();
+        assert!(ned.iter().all(|v| v.abs() < 500.0) && p[11] == "1" && p[10] == "0", "{p:?}");
+    }
+}
+
+/// A recording stopped by Ctrl-C keeps every packet it had: the simulated drone streams in
+/// real time into a tlog for two seconds, then the run is interrupted; the log must decode
+/// whole (nothing cut off, nothing damaged) with two seconds' worth of packets.
+#[test]
+fn an_interrupted_recording_keeps_every_packet_it_had() {
+    let dir = tempfile::tempdir().unwrap();
+    let graph = dir.path().join("rec.toml");
+    std::fs::write(&graph, "[stages.telemetry]\nkind = \"telemetry\"\nsource = \"sim\"\npacing = \"realtime\"\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = { from = \"telemetry.packets\", queue = \"all\" }\n").unwrap();
+    let out_dir = dir.path().join("out");
+    let mut child = spawn_run(&graph, &out_dir, &[]);
+    let pid = child.id();
+    stage_pid(pid, "telemetry");
+    std::thread::sleep(std::time::Duration::from_millis(2000));
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
+    let status = wait_with_deadline(&mut child, std::time::Duration::from_secs(15)).expect("a graceful stop");
+    assert!(status.success());
+    let decoded = dir.path().join("d.csv");
+    let out = decode(&out_dir.join("telemetry.tlog"), &decoded);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let summary = text(&out.stdout);
+    assert!(summary.contains(" 0 bad bytes, 0 CRC errors, 0 bytes cut off"), "{summary}");
+    let (_, rows) = csv(&decoded);
+    // 250 packets a second (200 ATTITUDE + 50 LOCAL_POSITION_NED), less start-up time.
+    assert!(rows.len() > 300, "{} packets in two seconds", rows.len());
+}

@@ -25,32 +25,46 @@ pub struct Merger {
 impl Merger {
     /// The sample a message makes, if it carries a pose part.
     pub fn update(&mut self, t_log_us: u64, msg: &MavMessage) -> Option<QuadPose> {
-        let (t, fresh) = match msg {
-            MavMessage::ATTITUDE(m) => {
-                self.attitude = Some((m.time_boot_ms, [m.roll as f64, m.pitch as f64, m.yaw as f64]));
-                (m.time_boot_ms, FRESH_ATTITUDE)
-            }
+        match msg {
+            MavMessage::ATTITUDE(m) => Some(self.attitude(t_log_us, m.time_boot_ms, [m.roll as f64, m.pitch as f64, m.yaw as f64])),
             MavMessage::ATTITUDE_QUATERNION(m) => {
                 let q = UnitQuaternion::from_quaternion(Quaternion::new(m.q1 as f64, m.q2 as f64, m.q3 as f64, m.q4 as f64));
-                self.attitude = Some((m.time_boot_ms, euler_from_matrix(q.to_rotation_matrix().matrix())));
-                (m.time_boot_ms, FRESH_ATTITUDE)
+                Some(self.attitude(t_log_us, m.time_boot_ms, euler_from_matrix(q.to_rotation_matrix().matrix())))
             }
-            MavMessage::LOCAL_POSITION_NED(m) => {
-                self.local_seen = true;
-                self.position = Some((m.time_boot_ms, [m.x as f64, m.y as f64, m.z as f64]));
-                (m.time_boot_ms, FRESH_POSITION)
-            }
-            MavMessage::GLOBAL_POSITION_INT(m) if !self.local_seen => {
-                let here = [(m.lat as f64 * 1e-7).to_radians(), (m.lon as f64 * 1e-7).to_radians(), m.alt as f64 * 1e-3];
-                let o = *self.origin.get_or_insert(here);
-                let ned = [(here[0] - o[0]) * EARTH_RADIUS_M, (here[1] - o[1]) * EARTH_RADIUS_M * o[0].cos(), -(here[2] - o[2])];
-                self.position = Some((m.time_boot_ms, ned));
-                (m.time_boot_ms, FRESH_POSITION)
-            }
-            _ => return None,
-        };
+            MavMessage::LOCAL_POSITION_NED(m) => Some(self.local(t_log_us, m.time_boot_ms, [m.x as f64, m.y as f64, m.z as f64])),
+            MavMessage::GLOBAL_POSITION_INT(m) => self.global(t_log_us, m.time_boot_ms, m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3),
+            _ => None,
+        }
+    }
+
+    /// An attitude (rad), at the vehicle's `t` ms.
+    pub fn attitude(&mut self, t_log_us: u64, t: u32, rpy: [f64; 3]) -> QuadPose {
+        self.attitude = Some((t, rpy));
+        self.sample(t_log_us, t, FRESH_ATTITUDE)
+    }
+
+    /// A position north-east-down (m) from the EKF origin.
+    pub fn local(&mut self, t_log_us: u64, t: u32, ned: [f64; 3]) -> QuadPose {
+        self.local_seen = true;
+        self.position = Some((t, ned));
+        self.sample(t_log_us, t, FRESH_POSITION)
+    }
+
+    /// A GPS fix (degrees, metres), used only while no local position has been seen.
+    pub fn global(&mut self, t_log_us: u64, t: u32, lat_deg: f64, lon_deg: f64, alt_m: f64) -> Option<QuadPose> {
+        if self.local_seen {
+            return None;
+        }
+        let here = [lat_deg.to_radians(), lon_deg.to_radians(), alt_m];
+        let o = *self.origin.get_or_insert(here);
+        let ned = [(here[0] - o[0]) * EARTH_RADIUS_M, (here[1] - o[1]) * EARTH_RADIUS_M * o[0].cos(), -(here[2] - o[2])];
+        self.position = Some((t, ned));
+        Some(self.sample(t_log_us, t, FRESH_POSITION))
+    }
+
+    fn sample(&self, t_log_us: u64, t: u32, fresh: u32) -> QuadPose {
         let age = |part: Option<(u32, [f64; 3])>| part.map_or(-1.0, |(at, _)| t.wrapping_sub(at) as i32 as f64);
-        Some(QuadPose {
+        QuadPose {
             t_log_us,
             time_boot_ms: t,
             fresh,
@@ -60,7 +74,7 @@ impl Merger {
             position_age_ms: age(self.position),
             position_from_gps: (!self.local_seen && self.position.is_some()) as u32,
             _pad: 0,
-        })
+        }
     }
 }
 

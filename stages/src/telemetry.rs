@@ -1,6 +1,7 @@
 //! `telemetry`: the flight controller's MAVLink, from a live link (`serial:PATH:BAUD`,
 //! `udp:HOST:PORT`, `tcp:HOST:PORT`), a telemetry log (`tlog:PATH`, at the recorded pace
-//! or as fast as downstream takes it) or a simulated quadcopter (`sim`, see
+//! or as fast as downstream takes it), an ArduPilot DataFlash log (`bin:PATH`: ATT for
+//! attitude, POS or else GPS with a 3D fix for position; it has no MAVLink packets to send) or a simulated quadcopter (`sim`, see
 //! [`crate::quad_sim`]; its truth goes to `sim_truth.csv` in the output folder). Sends every valid packet as it came (`packets`, for
 //! recording) and the drone's merged pose estimate (`quad`).
 
@@ -23,7 +24,7 @@ pub const SPEC: KindSpec = KindSpec {
     name: "telemetry",
     doc: "MAVLink from a serial port, UDP, TCP or a tlog: packets and the drone's pose estimate",
     params: &[
-        ParamSpec { name: "source", ty: ParamType::Str, default: None, doc: "serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect) or tlog:PATH" },
+        ParamSpec { name: "source", ty: ParamType::Str, default: None, doc: "serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect), tlog:PATH, bin:PATH (DataFlash) or sim" },
         ParamSpec { name: "duration_s", ty: ParamType::Float, default: Some("0.0"), doc: "end after this many seconds (0: at the end of a tlog, or never for a live link)" },
         ParamSpec { name: "sim_bias_m", ty: ParamType::Str, default: Some("\"0,0,0\""), doc: "sim: position bias north,east,down, metres" },
         ParamSpec { name: "sim_noise_m", ty: ParamType::Str, default: Some("\"0.15,0.15,0.15\""), doc: "sim: position noise σ north,east,down, metres" },
@@ -41,7 +42,7 @@ pub const SPEC: KindSpec = KindSpec {
         if s == "sim" {
             return sim_error(p).map(|_| ());
         }
-        if s.starts_with("tlog:") { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
+        if s.starts_with("tlog:") || s.starts_with("bin:") { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
     }),
     build,
 };
@@ -54,6 +55,8 @@ enum Feed {
     Replay { data: Vec<u8>, records: Vec<(u64, usize, usize)>, next: usize, started: Option<(u64, u64)> },
     /// A live link, and the bytes read from it not yet framed (`buf[start..end]`).
     Live { link: Link, buf: Vec<u8>, start: usize, end: usize },
+    /// A DataFlash log's pose parts, in order: (vehicle ms, attitude or position, values).
+    Flash { parts: Vec<(u32, Part)>, next: usize, started: Option<(u32, u64)> },
     /// The simulated quadcopter: the wire bytes of its current tick not yet sent, and its truth.
     Sim { sim: QuadSim, bytes: Vec<u8>, start: usize, t_s: f64, started: Option<u64>, truth: BufWriter<File>, truth_path: PathBuf },
 }
@@ -69,6 +72,46 @@ fn sim_error(p: &posewatch_engine::params::Params) -> Result<ErrorModel, (&'stat
         return Err(("sim_drift", format!("drift {drift} and delay {delay}: expected zero or more")));
     }
     Ok(ErrorModel { bias_m: triple("sim_bias_m")?, noise_m: triple("sim_noise_m")?, bias_deg: triple("sim_bias_deg")?, noise_deg: triple("sim_noise_deg")?, drift_m_per_sqrt_s: drift, delay_s: delay, seed: p.int("sim_seed") as u64 })
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Part {
+    /// Roll, pitch, yaw in radians.
+    Attitude([f64; 3]),
+    /// Latitude, longitude (degrees), altitude (m).
+    Fix([f64; 3]),
+}
+
+/// The pose parts of a DataFlash log: ATT, and POS if the log has it, else GPS.
+fn flash_parts(path: &str) -> Result<Vec<(u32, Part)>, String> {
+    let data = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
+    if !crate::dataflash::looks_like(&data) {
+        return Err(format!("{path}: not an ArduPilot DataFlash log (it does not start with an FMT record)"));
+    }
+    let mut has_pos = false;
+    crate::dataflash::read(&data, |r| has_pos |= r.format.name == "POS");
+    let fix = if has_pos { "POS" } else { "GPS" };
+    let mut parts = Vec::new();
+    crate::dataflash::read(&data, |r| {
+        // Old logs' GPS TimeMS is GPS time of week; their boot time is `T`.
+        let boot = if r.format.name == "GPS" { r.get("T") } else { None };
+        let t = boot.or_else(|| r.get("TimeMS")).or_else(|| r.get("TimeUS").map(|us| (us / 1000.0).floor()));
+        let three = |a: &str, b: &str, c: &str| Some([r.get(a)?, r.get(b)?, r.get(c)?]);
+        // A GPS record counts only with a 3D fix (Status 3 or more).
+        let fixed = r.format.name != "GPS" || r.get("Status").is_some_and(|s| s >= 3.0);
+        let part = match r.format.name.as_str() {
+            "ATT" => three("Roll", "Pitch", "Yaw").map(|d| Part::Attitude(d.map(f64::to_radians))),
+            name if name == fix && fixed => three("Lat", "Lng", "Alt").map(Part::Fix),
+            _ => None,
+        };
+        if let (Some(t), Some(part)) = (t, part) {
+            parts.push((t as u32, part));
+        }
+    });
+    if parts.is_empty() {
+        return Err(format!("{path}: no ATT, POS or GPS records"));
+    }
+    Ok(parts)
 }
 
 pub const SIM_TRUTH_HEADER: &str = "t_s,time_boot_ms,north_m,east_m,down_m,roll_deg,pitch_deg,yaw_deg";
@@ -113,6 +156,10 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
 
 impl Telemetry {
     pub fn new(source: &str, realtime: bool) -> Result<Telemetry, String> {
+        if let Some(path) = source.strip_prefix("bin:") {
+            let feed = Feed::Flash { parts: flash_parts(path)?, next: 0, started: None };
+            return Ok(Telemetry { feed, realtime, merger: Merger::default(), damage: Damage::default(), packets: 0, undecodable: 0, end_ns: None, sim_end_s: None });
+        }
         let (feed, damage) = match source.strip_prefix("tlog:") {
             Some(path) => {
                 let data = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
@@ -172,6 +219,24 @@ impl Source for Telemetry {
                 let n = len.min(bytes.len());
                 bytes[..n].copy_from_slice(&data[offset..offset + n]);
                 self.send(out, t, &bytes[..n])?;
+                Ok(Poll::Ready)
+            }
+            Feed::Flash { parts, next, started } => {
+                let Some(&(t, part)) = parts.get(*next) else { return Ok(Poll::Ended) };
+                let (t0, t0_ns) = *started.get_or_insert((t, monotonic_ns()));
+                let due = t0_ns + t.saturating_sub(t0) as u64 * 1_000_000;
+                if self.realtime && monotonic_ns() < due {
+                    return Ok(Poll::WaitUntil(due));
+                }
+                *next += 1;
+                out.set_origin(*next as u64, monotonic_ns());
+                let sample = match part {
+                    Part::Attitude(rpy) => Some(self.merger.attitude(0, t, rpy)),
+                    Part::Fix(f) => self.merger.global(0, t, f[0], f[1], f[2]),
+                };
+                if let Some(q) = sample {
+                    out.send_pod(1, &q)?;
+                }
                 Ok(Poll::Ready)
             }
             Feed::Sim { sim, bytes, start, t_s, started, truth, truth_path } => {
