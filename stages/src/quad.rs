@@ -102,4 +102,16 @@ mod tests {
         assert_eq!((s.ned, s.position_from_gps), ([3.0, 4.0, -2.0], 0));
         assert!(m.update(5, &fix(1400, 600_001_000, 100_000_000, 40_000)).is_none());
     }
+
+    #[test]
+    fn attitude_quaternion_gives_the_same_angles_as_attitude() {
+        use mavlink::ardupilotmega::ATTITUDE_QUATERNION_DATA;
+        let (roll, pitch, yaw) = (0.3f64, -0.2f64, 2.5f64);
+        let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+        let msg = MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA { time_boot_ms: 10, q1: q.w as f32, q2: q.i as f32, q3: q.j as f32, q4: q.k as f32, ..Default::default() });
+        let s = Merger::default().update(1, &msg).unwrap();
+        for (got, want) in s.rpy.iter().zip([roll, pitch, yaw]) {
+            assert!((got - want).abs() < 1e-6, "{:?}", s.rpy);
+        }
+    }
 }
