@@ -239,14 +239,7 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
 
 /// Seconds each frame without a board costs each detector.
 fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64>)>, String> {
-    let mut seq = settings.build()?;
-    let camera = &settings.camera;
-    let mut images = Vec::new();
-    for index in 0..frames {
-        let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
-        seq.renderer.render(&seq.script.shot(index), index, 1, frame.data_bytes_mut().map_err(|e| e.message)?)?;
-        images.push(frame);
-    }
+    let images = render_all(settings, frames)?;
     let mut out = Vec::new();
     let budgeted = Search { track: true, budget_ms: STREAM_BUDGET_MS };
     for (name, detector, search) in [("sb", Detector::Sb, Search::default()), ("classic", Detector::Classic, Search::default()), ("sb, tracking, 25 ms budget", Detector::Sb, budgeted)] {
@@ -263,20 +256,27 @@ fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, V
     Ok(out)
 }
 
+/// Every frame of a sequence, rendered up front so that only detection is timed.
+fn render_all(settings: &Settings, frames: u64) -> Result<Vec<Mat>, String> {
+    let mut seq = settings.build()?;
+    let camera = &settings.camera;
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    (0..frames)
+        .map(|index| {
+            let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
+            seq.renderer.render(&seq.script.shot(index), index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+            Ok(frame)
+        })
+        .collect()
+}
+
 /// The detect stage's default budget.
 const STREAM_BUDGET_MS: f64 = 25.0;
 
 /// Detection time per frame over a video of the board in view: whole-frame search against
 /// tracking around the last detection. Returns (name, seconds per frame, frames found).
 fn stream(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64>, usize)>, String> {
-    let mut seq = settings.build()?;
-    let camera = &settings.camera;
-    let mut images = Vec::new();
-    for index in 0..frames {
-        let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
-        seq.renderer.render(&seq.script.shot(index), index, 2, frame.data_bytes_mut().map_err(|e| e.message)?)?;
-        images.push(frame);
-    }
+    let images = render_all(settings, frames)?;
     let mut out = Vec::new();
     for (name, search) in [("sb, whole frame", Search::default()), ("sb, tracking, 25 ms budget", Search { track: true, budget_ms: STREAM_BUDGET_MS })] {
         let mut finder = CornerFinder::with_search(settings.board, Detector::Sb, SUBPIX_HALF_MAX, search)?;
