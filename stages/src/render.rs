@@ -132,11 +132,6 @@ impl Renderer {
         })
     }
 
-    /// Bytes of one BGR frame.
-    pub fn frame_bytes(&self) -> usize {
-        self.width as usize * self.height as usize * 3
-    }
-
     /// Renders frame `index` of a script into `bgr` (rows of `width * 3` bytes), on `threads`
     /// threads. Noise is seeded by the look's seed and `index`: a frame renders the same every time.
     pub fn render(&mut self, shot: &Shot, index: u64, threads: usize, bgr: &mut [u8]) -> Result<(), String> {
