@@ -1,5 +1,6 @@
 //! The `posewatch` command line: one module per subcommand.
 
+mod align;
 mod bench;
 mod bench_vision;
 mod calibrate;
@@ -35,6 +36,8 @@ enum Command {
     /// MAVLink telemetry logs.
     #[command(subcommand)]
     Telemetry(telemetry::Command),
+    /// Absolute trajectory error of an estimate against a reference (TUM), as evo's evo_ape computes it.
+    Align(align::Args),
     /// Measure the engine.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::main(a),
         Command::Synth(a) => synth::main(a),
         Command::Telemetry(c) => telemetry::main(c),
+        Command::Align(a) => align::main(a),
         Command::Bench(c) => bench::main(c),
         Command::Stage(a) => run::stage_main(a),
         Command::BenchPeer(a) => bench::peer_main(a),

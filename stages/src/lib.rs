@@ -4,6 +4,7 @@
 //! processes in [`messages`]; plain numerics (board, camera, geometry, rendering, vision) that
 //! know neither the engine nor the command line.
 
+pub mod align;
 pub mod board;
 pub mod calibration;
 pub mod camera;
