@@ -6,6 +6,7 @@ mod bench_vision;
 mod calibrate;
 mod check;
 mod pose;
+mod rbf;
 mod run;
 mod synth;
 mod telemetry;
@@ -38,6 +39,9 @@ enum Command {
     Telemetry(telemetry::Command),
     /// Absolute trajectory error of an estimate against a reference (TUM), as evo's evo_ape computes it.
     Align(align::Args),
+    /// RBF error models (Matlab's newrb): train and predict.
+    #[command(subcommand)]
+    Rbf(rbf::Command),
     /// Measure the engine.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -65,6 +69,7 @@ fn main() -> ExitCode {
         Command::Synth(a) => synth::main(a),
         Command::Telemetry(c) => telemetry::main(c),
         Command::Align(a) => align::main(a),
+        Command::Rbf(c) => rbf::main(c),
         Command::Bench(c) => bench::main(c),
         Command::Stage(a) => run::stage_main(a),
         Command::BenchPeer(a) => bench::peer_main(a),

@@ -20,6 +20,7 @@ pub mod pose;
 pub mod quad;
 pub mod quad_record;
 pub mod quad_sim;
+pub mod rbf;
 pub mod record;
 pub mod render;
 pub mod synthetic;
