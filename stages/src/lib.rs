@@ -16,6 +16,7 @@ pub mod geometry;
 pub mod links;
 pub mod mavlink_framing;
 pub mod messages;
+pub mod mocap;
 pub mod pose;
 pub mod quad;
 pub mod quad_record;
