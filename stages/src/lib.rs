@@ -23,6 +23,7 @@ pub mod quad_record;
 pub mod quad_sim;
 pub mod rbf;
 pub mod record;
+pub mod resample;
 pub mod render;
 pub mod synthetic;
 pub mod telemetry;
