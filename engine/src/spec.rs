@@ -75,6 +75,17 @@ pub struct BuildContext<'a> {
     pub out_dir: &'a std::path::Path,
 }
 
+impl BuildContext<'_> {
+    /// Creates `file_name` in the run's output folder (making the folder if need be), for a
+    /// stage to write through a buffer; the path comes back for error messages.
+    pub fn create_output(&self, file_name: &str) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), String> {
+        std::fs::create_dir_all(self.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", self.out_dir.display()))?;
+        let path = self.out_dir.join(file_name);
+        let file = std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok((std::io::BufWriter::new(file), path))
+    }
+}
+
 pub type BuildFn = fn(&BuildContext) -> Result<StageImpl, String>;
 
 /// A kind's own check of its resolved parameters: Err((parameter, reason)).

@@ -32,14 +32,9 @@ pub struct QuadRecord {
 }
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", ctx.out_dir.display()))?;
     let stem = ctx.params.str("name");
-    let open = |ext: &str| {
-        let p = ctx.out_dir.join(format!("{stem}.{ext}"));
-        File::create(&p).map(BufWriter::new).map_err(|e| format!("{}: {e}", p.display()))
-    };
-    let (mut csv, tum) = (open("csv")?, open("tum")?);
-    let path = ctx.out_dir.join(format!("{stem}.csv"));
+    let (mut csv, path) = ctx.create_output(&format!("{stem}.csv"))?;
+    let (tum, _) = ctx.create_output(&format!("{stem}.tum"))?;
     writeln!(csv, "{QUAD_CSV_HEADER}").and_then(|_| csv.flush()).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(StageImpl::Worker(Box::new(QuadRecord { csv, tum, path, rows: 0 })))
 }

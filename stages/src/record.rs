@@ -51,14 +51,8 @@ pub struct Record {
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let stem = ctx.params.str("name");
-    std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", ctx.out_dir.display()))?;
-    let open = |ext: &str| -> Result<(BufWriter<File>, PathBuf), String> {
-        let path = ctx.out_dir.join(format!("{stem}.{ext}"));
-        let f = File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok((BufWriter::new(f), path))
-    };
-    let (mut csv, csv_path) = open("csv")?;
-    let (tum, _) = open("tum")?;
+    let (mut csv, csv_path) = ctx.create_output(&format!("{stem}.csv"))?;
+    let (tum, _) = ctx.create_output(&format!("{stem}.tum"))?;
     writeln!(csv, "{POSES_CSV_HEADER}").and_then(|_| csv.flush()).map_err(|e| format!("{}: {e}", csv_path.display()))?;
     Ok(StageImpl::Worker(Box::new(Record { csv, tum, csv_path, rows: 0, without_pose: 0 })))
 }

@@ -137,9 +137,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let realtime = ctx.params.str("pacing") == "realtime";
     let mut t = if ctx.params.str("source") == "sim" {
         let error = sim_error(ctx.params).map_err(|(name, e)| format!("{name}: {e}"))?;
-        std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", ctx.out_dir.display()))?;
-        let truth_path = ctx.out_dir.join("sim_truth.csv");
-        let mut truth = File::create(&truth_path).map(BufWriter::new).map_err(|e| format!("{}: {e}", truth_path.display()))?;
+        let (mut truth, truth_path) = ctx.create_output("sim_truth.csv")?;
         writeln!(truth, "{SIM_TRUTH_HEADER}").map_err(|e| format!("{}: {e}", truth_path.display()))?;
         let feed = Feed::Sim { sim: QuadSim::new(error), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path };
         Telemetry { feed, realtime, merger: Merger::default(), damage: Damage::default(), packets: 0, undecodable: 0, end_ns: None, sim_end_s: None }

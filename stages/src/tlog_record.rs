@@ -28,10 +28,8 @@ pub struct TlogRecord {
 }
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", ctx.out_dir.display()))?;
-    let path = ctx.out_dir.join(format!("{}.tlog", ctx.params.str("name")));
-    let file = File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(StageImpl::Worker(Box::new(TlogRecord { file: BufWriter::new(file), path, records: 0 })))
+    let (file, path) = ctx.create_output(&format!("{}.tlog", ctx.params.str("name")))?;
+    Ok(StageImpl::Worker(Box::new(TlogRecord { file, path, records: 0 })))
 }
 
 impl Worker for TlogRecord {
