@@ -140,7 +140,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
         let (mut truth, truth_path) = ctx.create_output("sim_truth.csv")?;
         writeln!(truth, "{SIM_TRUTH_HEADER}").map_err(|e| format!("{}: {e}", truth_path.display()))?;
         let feed = Feed::Sim { sim: QuadSim::new(error), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path };
-        Telemetry { feed, realtime, merger: Merger::default(), damage: Damage::default(), packets: 0, undecodable: 0, end_ns: None, sim_end_s: None }
+        Telemetry::with_feed(feed, realtime, Damage::default())
     } else {
         Telemetry::new(ctx.params.str("source"), realtime)?
     };
@@ -156,7 +156,7 @@ impl Telemetry {
     pub fn new(source: &str, realtime: bool) -> Result<Telemetry, String> {
         if let Some(path) = source.strip_prefix("bin:") {
             let feed = Feed::Flash { parts: flash_parts(path)?, next: 0, started: None };
-            return Ok(Telemetry { feed, realtime, merger: Merger::default(), damage: Damage::default(), packets: 0, undecodable: 0, end_ns: None, sim_end_s: None });
+            return Ok(Telemetry::with_feed(feed, realtime, Damage::default()));
         }
         let (feed, damage) = match source.strip_prefix("tlog:") {
             Some(path) => {
@@ -174,7 +174,12 @@ impl Telemetry {
             }
             None => (Feed::Live { link: Link::open(Address::parse(source)?)?, buf: vec![0; 1 << 16], start: 0, end: 0 }, Damage::default()),
         };
-        Ok(Telemetry { feed, realtime, merger: Merger::default(), damage, packets: 0, undecodable: 0, end_ns: None, sim_end_s: None })
+        Ok(Telemetry::with_feed(feed, realtime, damage))
+    }
+
+    /// A stage on `feed` that has sent nothing yet; `damage` is what reading a log found.
+    fn with_feed(feed: Feed, realtime: bool, damage: Damage) -> Telemetry {
+        Telemetry { feed, realtime, merger: Merger::default(), damage, packets: 0, undecodable: 0, end_ns: None, sim_end_s: None }
     }
 
     fn send(&mut self, out: &mut Outputs, t_log_us: u64, bytes: &[u8]) -> Result<(), StageError> {
