@@ -3,13 +3,10 @@
 //! exactly the code a live graph runs.
 
 use std::path::PathBuf;
-use std::time::Duration;
-
-use posewatch_engine::inproc::run_threads;
-use posewatch_engine::supervisor::RunOptions;
 
 use posewatch_stages::vision::{DETECTORS, SOLVERS};
 
+use crate::run::{run_inline, toml_str, total};
 use crate::Failure;
 
 #[derive(clap::Args)]
@@ -47,10 +44,6 @@ const VIDEO_EXTENSIONS: &[&str] = &["avi", "mp4", "mkv", "mov", "webm", "mpg", "
 /// A file is taken for a video by its extension.
 pub fn is_video(path: &std::path::Path) -> bool {
     path.extension().is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str()))
-}
-
-fn toml_str(s: &str) -> String {
-    toml::Value::String(s.to_string()).to_string()
 }
 
 fn absolute(p: &std::path::Path) -> String {
@@ -118,12 +111,8 @@ name = {stem}
         stem = toml_str(&stem),
         sym = args.allow_symmetric,
     );
-    let graph = posewatch_engine::validate::validate(std::path::Path::new("posewatch-pose"), &text, &posewatch_stages::registry(), &[])
-        .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
-    let opts = RunOptions { out_dir, overrides: Vec::new(), grace: Duration::from_secs(5) };
-    let summary = run_threads(&graph, &opts, &mut crate::run::progress_lines(&graph, false)).map_err(Failure::Input)?;
-    let rows: u64 = summary.reports.iter().filter_map(|r| r.counters.get("rows")).sum();
-    let frames: u64 = summary.reports.iter().filter_map(|r| r.counters.get("frames")).sum();
+    let summary = run_inline("posewatch-pose", &text, out_dir, false)?;
+    let (rows, frames) = (total(&summary, "rows"), total(&summary, "frames"));
     if rows == 0 && frames > 0 {
         return Err(Failure::Input(format!("posewatch pose: no {} board found in any of the {frames} frames: is the board size right (inner corners, COLSxROWS)?", args.board)));
     }

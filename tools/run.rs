@@ -71,6 +71,25 @@ pub fn progress_lines(graph: &Graph, quiet: bool) -> impl FnMut(f64, &[StageStat
     }
 }
 
+/// Runs a graph a one-shot command wrote in memory (`name` stands for its file in messages),
+/// in process, through the same stages and validation as a graph file.
+pub fn run_inline(name: &str, text: &str, out_dir: PathBuf, quiet: bool) -> Result<RunSummary, Failure> {
+    let graph = posewatch_engine::validate::validate(Path::new(name), text, &posewatch_stages::registry(), &[])
+        .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
+    let opts = RunOptions { out_dir, overrides: Vec::new(), grace: Duration::from_secs(5) };
+    run_threads(&graph, &opts, &mut progress_lines(&graph, quiet)).map_err(Failure::Input)
+}
+
+/// A counter summed over every stage's report.
+pub fn total(summary: &RunSummary, counter: &str) -> u64 {
+    summary.reports.iter().filter_map(|r| r.counters.get(counter)).sum()
+}
+
+/// A string as a TOML literal, for graphs written in memory.
+pub fn toml_str(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}
+
 pub fn stage_main(args: StageCmd) -> Result<(), Failure> {
     let graph = load(&args.graph, &args.set)?;
     let sa = StageArgs { graph: args.graph, stage: args.stage, prefix: args.prefix, state_dir: args.state, out_dir: args.out, overrides: args.set };

@@ -139,25 +139,20 @@ pub struct RecordArgs {
 /// `posewatch telemetry record`: the telemetry → tlog stages as a one-shot command, the same
 /// code a graph runs.
 pub fn record(a: RecordArgs) -> Result<(), Failure> {
-    use posewatch_engine::inproc::run_threads;
-    use posewatch_engine::supervisor::RunOptions;
     let stem = a.out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "telemetry".into());
     let out_dir = a.out.parent().filter(|p| !p.as_os_str().is_empty()).map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
     if a.out.extension().is_none_or(|e| e != "tlog") {
         return Err(Failure::Input(format!("{}: expected a .tlog file name", a.out.display())));
     }
-    let s = |v: &str| toml::Value::String(v.to_string()).to_string();
+    let s = crate::run::toml_str;
     let text = format!(
         "[graph]\nname = \"telemetry-record\"\ntransport = \"inproc\"\n\n[stages.telemetry]\nkind = \"telemetry\"\nsource = {}\nduration_s = {}\npacing = \"fast\"\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = {{ from = \"telemetry.packets\", queue = \"all\" }}\nname = {}\n",
         s(&a.source),
         toml::Value::Float(a.duration),
         s(&stem)
     );
-    let graph = posewatch_engine::validate::validate(std::path::Path::new("posewatch-telemetry-record"), &text, &posewatch_stages::registry(), &[])
-        .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
-    let opts = RunOptions { out_dir, overrides: Vec::new(), grace: std::time::Duration::from_secs(5) };
-    let summary = run_threads(&graph, &opts, &mut crate::run::progress_lines(&graph, true)).map_err(Failure::Input)?;
-    let get = |name: &str| summary.reports.iter().filter_map(|r| r.counters.get(name)).sum::<u64>();
+    let summary = crate::run::run_inline("posewatch-telemetry-record", &text, out_dir, true)?;
+    let get = |name: &str| crate::run::total(&summary, name);
     println!("{}: {} packets recorded ({} bad bytes, {} CRC errors, {} reopenings of the link)", a.out.display(), get("records"), get("bad_bytes"), get("crc_errors"), get("reopened"));
     Ok(())
 }
