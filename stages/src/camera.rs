@@ -87,6 +87,32 @@ impl Camera {
         fs.write_mat("distortion_coefficients", &self.dist_mat())
     }
 
+    /// The pixel at which a point in camera coordinates (m) appears, through OpenCV's lens
+    /// model (radial k1–k6, tangential p1 p2, thin prism s1–s4), for the numerics that run
+    /// millions of projections and cannot afford a Mat per call. Points behind the camera
+    /// give None.
+    pub fn project(&self, p: &nalgebra::Vector3<f64>) -> Option<[f64; 2]> {
+        if p.z <= 0.0 {
+            return None;
+        }
+        let d = |i: usize| self.dist.get(i).copied().unwrap_or(0.0);
+        let (x, y) = (p.x / p.z, p.y / p.z);
+        let r2 = x * x + y * y;
+        let radial = (1.0 + r2 * (d(0) + r2 * (d(1) + r2 * d(4)))) / (1.0 + r2 * (d(5) + r2 * (d(6) + r2 * d(7))));
+        let xd = x * radial + 2.0 * d(2) * x * y + d(3) * (r2 + 2.0 * x * x) + r2 * (d(8) + r2 * d(9));
+        let yd = y * radial + d(2) * (r2 + 2.0 * y * y) + 2.0 * d(3) * x * y + r2 * (d(10) + r2 * d(11));
+        Some([self.fx * xd + self.cx, self.fy * yd + self.cy])
+    }
+
+    /// Whether [`Camera::project`] models this lens: all but the tilted-sensor terms (the
+    /// 13th and 14th coefficients) must be zero for it to be exact.
+    pub fn projectable(&self) -> Result<(), String> {
+        match self.dist.get(12..) {
+            Some(tilt) if tilt.iter().any(|v| *v != 0.0) => Err(format!("distortion has a tilted-sensor model (τx, τy = {:?}), which posewatch's own projection does not support", tilt)),
+            _ => Ok(()),
+        }
+    }
+
     /// K as a 3×3 CV_64F matrix.
     pub fn matrix(&self) -> Mat {
         Mat::from_slice_2d(&[[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]]).expect("3x3 from constants")
@@ -103,5 +129,29 @@ fn read_f64(m: &Mat, r: i32, c: i32) -> Option<f64> {
         opencv::core::CV_64F => m.at_2d::<f64>(r, c).ok().copied(),
         opencv::core::CV_32F => m.at_2d::<f32>(r, c).ok().map(|v| *v as f64),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{Point2d, Point3d, Vector};
+
+    /// Our projection is OpenCV's: against cv::projectPoints on the same points, with 5, 8
+    /// and 12 distortion coefficients, to 1e-9 px (double precision on both sides).
+    #[test]
+    fn projection_matches_opencv() {
+        for dist in [vec![-0.3, 0.12, 0.001, -0.002, -0.02], vec![-0.3, 0.12, 0.001, -0.002, -0.02, 0.05, -0.01, 0.002], vec![-0.3, 0.12, 0.001, -0.002, -0.02, 0.05, -0.01, 0.002, 0.001, -0.0005, 0.0007, 0.0002]] {
+            let c = Camera { width: 640, height: 480, fx: 610.0, fy: 605.0, cx: 321.0, cy: 239.0, dist };
+            let pts: Vec<nalgebra::Vector3<f64>> = (0..50).map(|k| nalgebra::Vector3::new(0.03 * (k as f64 - 25.0), 0.02 * ((k * 7 % 50) as f64 - 25.0), 1.0 + 0.05 * k as f64)).collect();
+            let object: Vector<Point3d> = pts.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
+            let mut image = Vector::<Point2d>::new();
+            let zero = Mat::from_slice(&[0.0f64; 3]).unwrap();
+            opencv::calib3d::project_points(&object, &zero, &zero, &c.matrix(), &c.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0).unwrap();
+            for (p, q) in pts.iter().zip(image.iter()) {
+                let u = c.project(p).unwrap();
+                assert!((u[0] - q.x).abs() < 1e-9 && (u[1] - q.y).abs() < 1e-9, "{u:?} against OpenCV's {q:?}");
+            }
+        }
     }
 }

@@ -25,6 +25,7 @@ pub mod rbf;
 pub mod record;
 pub mod resample;
 pub mod render;
+pub mod study;
 pub mod synthetic;
 pub mod telemetry;
 pub mod tlog;

@@ -3,7 +3,7 @@
 //! mean (Markley et al. 2007: the principal eigenvector of Σ q qᵀ, which is sign-blind), and
 //! interpolation uses SLERP. Averaging yaws of 179° and −179° gives 180°, not 0°.
 
-use nalgebra::{Matrix4, Quaternion, UnitQuaternion, Vector3, Vector4};
+use nalgebra::{Isometry3, Matrix4, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
 
 /// A pose sample: time (s), position (m), rotation.
 pub type Sample = (f64, Vector3<f64>, UnitQuaternion<f64>);
@@ -20,19 +20,65 @@ pub fn quaternion_mean(qs: &[UnitQuaternion<f64>]) -> Option<UnitQuaternion<f64>
     Some(UnitQuaternion::from_quaternion(Quaternion::from(v)))
 }
 
-/// Means of consecutive blocks of `factor` samples (a last, shorter block is dropped): the
-/// mean time, the mean position and the quaternion mean.
+/// The mean of a block of samples: mean time, mean position, quaternion mean.
+fn block_mean(block: &[Sample]) -> Option<Sample> {
+    let n = block.len() as f64;
+    let t = block.iter().map(|s| s.0).sum::<f64>() / n;
+    let p = block.iter().map(|s| s.1).sum::<Vector3<f64>>() / n;
+    let q = quaternion_mean(&block.iter().map(|s| s.2).collect::<Vec<_>>())?;
+    Some((t, p, q))
+}
+
+/// Means of consecutive blocks of `factor` samples (a last, shorter block is dropped).
 pub fn block_average(samples: &[Sample], factor: usize) -> Vec<Sample> {
-    samples
-        .chunks_exact(factor.max(1))
-        .filter_map(|block| {
-            let n = block.len() as f64;
-            let t = block.iter().map(|s| s.0).sum::<f64>() / n;
-            let p = block.iter().map(|s| s.1).sum::<Vector3<f64>>() / n;
-            let q = quaternion_mean(&block.iter().map(|s| s.2).collect::<Vec<_>>())?;
-            Some((t, p, q))
-        })
-        .collect()
+    samples.chunks_exact(factor.max(1)).filter_map(block_mean).collect()
+}
+
+/// Poses sampled at a steady rate, as motion capture delivers them, with holes where the
+/// body was not seen. Sample k is at `t0 + k·dt`.
+#[derive(Debug, Clone)]
+pub struct Regular {
+    pub t0: f64,
+    pub dt: f64,
+    pub poses: Vec<Option<Isometry3<f64>>>,
+}
+
+impl Regular {
+    pub fn time(&self, k: usize) -> f64 {
+        self.t0 + k as f64 * self.dt
+    }
+
+    /// Linear in position and SLERP in rotation between the two samples around `t`; None if
+    /// either is missing or `t` is outside the recording (never across a hole).
+    pub fn at(&self, t: f64) -> Option<Isometry3<f64>> {
+        let x = (t - self.t0) / self.dt;
+        if !(x >= 0.0) {
+            return None;
+        }
+        let k = x.floor() as usize;
+        let a = (*self.poses.get(k)?)?;
+        let f = x - k as f64;
+        if f == 0.0 {
+            return Some(a);
+        }
+        let b = (*self.poses.get(k + 1)?)?;
+        Some(a.lerp_slerp(&b, f))
+    }
+
+    /// The seed's block average, centred on `t`: the mean of the samples within `width / 2`
+    /// of it; None unless every sample in the window is present.
+    pub fn window_mean(&self, t: f64, width: f64) -> Option<Isometry3<f64>> {
+        let first = ((t - width / 2.0 - self.t0) / self.dt).ceil().max(0.0) as usize;
+        let last = ((t + width / 2.0 - self.t0) / self.dt).floor();
+        if last < first as f64 {
+            return None;
+        }
+        let block: Vec<Sample> = (first..=last as usize)
+            .map(|k| self.poses.get(k).copied().flatten().map(|p| (self.time(k), p.translation.vector, p.rotation)))
+            .collect::<Option<_>>()?;
+        let (_, p, q) = block_mean(&block)?;
+        Some(Isometry3::from_parts(Translation3::from(p), q))
+    }
 }
 
 /// The pose at each time of `at`, linear in position and SLERP in rotation between the two
@@ -87,5 +133,23 @@ mod tests {
         assert!(out[0].unwrap().2.angle_to(&samples[5].2) < 1e-12);
         assert!(out[1].unwrap().2.angle_to(&pose(at[1]).2) < 1e-12);
         assert!(out[2].is_none() && out[3].is_none());
+    }
+
+    /// The regular track interpolates like [`interpolate`], refuses to bridge a hole, and its
+    /// centred window mean of a steady turn is the pose at the window's centre.
+    #[test]
+    fn a_regular_track_interpolates_within_and_never_across_holes() {
+        let axis = nalgebra::Unit::new_normalize(Vector3::new(0.3, -0.2, 1.0));
+        let pose = |t: f64| Isometry3::from_parts(Translation3::new(t, 2.0 * t, -t), UnitQuaternion::from_axis_angle(&axis, 0.8 * t));
+        let mut track = Regular { t0: 1.0, dt: 0.01, poses: (0..100).map(|k| Some(pose(1.0 + k as f64 * 0.01))).collect() };
+        let t = 1.234567;
+        let p = track.at(t).unwrap();
+        assert!((p.translation.vector - pose(t).translation.vector).norm() < 1e-12 && p.rotation.angle_to(&pose(t).rotation) < 1e-12);
+        let m = track.window_mean(1.5, 0.1).unwrap();
+        assert!((m.translation.vector - pose(1.5).translation.vector).norm() < 1e-12 && m.rotation.angle_to(&pose(1.5).rotation) < 1e-6);
+        assert!(track.at(0.99).is_none() && track.at(2.0).is_none());
+        track.poses[50] = None;
+        assert!(track.at(1.495).is_none() && track.at(1.505).is_none() && track.at(1.515).is_some());
+        assert!(track.window_mean(1.5, 0.1).is_none());
     }
 }

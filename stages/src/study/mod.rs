@@ -1,0 +1,10 @@
+//! The accuracy study's numerics (the seed's Chapters 3 and 4), done as estimation rather
+//! than brute force: clocks synchronised by correlation, the two unknown marker offsets in
+//! closed form (AX = ZB), then one least-squares problem over intrinsics, offsets and time,
+//! on corners detected once. The command that drives them is `posewatch study accuracy`.
+
+pub mod handeye;
+pub mod refine;
+pub mod selection;
+pub mod stats;
+pub mod sync;
