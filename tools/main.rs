@@ -5,9 +5,12 @@ mod bench;
 mod bench_vision;
 mod calibrate;
 mod check;
+mod plot;
 mod pose;
 mod rbf;
 mod run;
+mod study;
+mod study_output;
 mod synth;
 mod telemetry;
 
@@ -42,6 +45,9 @@ enum Command {
     /// RBF error models (Matlab's newrb): train and predict.
     #[command(subcommand)]
     Rbf(rbf::Command),
+    /// Studies of the camera system itself.
+    #[command(subcommand)]
+    Study(study::Command),
     /// Measure the engine.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -70,6 +76,7 @@ fn main() -> ExitCode {
         Command::Telemetry(c) => telemetry::main(c),
         Command::Align(a) => align::main(a),
         Command::Rbf(c) => rbf::main(c),
+        Command::Study(c) => study::main(c),
         Command::Bench(c) => bench::main(c),
         Command::Stage(a) => run::stage_main(a),
         Command::BenchPeer(a) => bench::peer_main(a),

@@ -18,6 +18,7 @@ use posewatch_stages::render::{Look, BACKGROUNDS, LIGHTINGS};
 use posewatch_stages::synthetic::{rvec_tvec, visibility, Settings};
 use posewatch_stages::trajectory::{Trajectory, TRAJECTORIES};
 
+use crate::run::toml_str;
 use crate::Failure;
 
 #[derive(clap::Args)]
@@ -69,6 +70,28 @@ pub struct Args {
     /// `png` (lossless frames in DIR/frames), `video` (DIR/video.avi) or both.
     #[arg(long, default_value = "png", value_parser = ["png", "video", "both"])]
     pub format: String,
+    /// Also record the session by motion capture: DIR/vicon.csv (Nexus CSV, markers on the
+    /// board and on the camera), DIR/camera_study.yml (the camera with --focal-error),
+    /// DIR/study.toml (ready for `posewatch study accuracy`) and DIR/mocap_truth.json.
+    #[arg(long)]
+    pub mocap: bool,
+    #[arg(long, default_value_t = 300.0)]
+    pub mocap_rate: f64,
+    /// Motion-capture time of the first video frame, seconds: the clock offset to recover.
+    #[arg(long, default_value_t = 1.2345)]
+    pub mocap_lead: f64,
+    /// Marker noise σ per axis, metres.
+    #[arg(long, default_value_t = 3e-4)]
+    pub marker_noise: f64,
+    /// Short gaps (1–10 samples) in the marker tracks.
+    #[arg(long, default_value_t = 20)]
+    pub mocap_gaps: usize,
+    /// Add a 0.2 s gap in one board marker: too long to fill.
+    #[arg(long)]
+    pub mocap_long_gap: bool,
+    /// Relative focal-length error of camera_study.yml (0.02: its fx and fy are 2 % long).
+    #[arg(long, default_value_t = 0.02)]
+    pub focal_error: f64,
     /// Accept a rotation-symmetric board.
     #[arg(long)]
     pub allow_symmetric: bool,
@@ -142,8 +165,47 @@ pub fn main(a: Args) -> Result<(), Failure> {
     if let Some(mut v) = video {
         v.release().map_err(|e| Failure::Run(e.message))?;
     }
+    if a.mocap {
+        write_study_session(&a, &settings, &seq.script)?;
+    }
     eprintln!("\rsynth: {} frames of {} in {:.1} s → {}", seq.frames, board, started.elapsed().as_secs_f64(), a.out.display());
     Ok(())
+}
+
+/// The motion capture of the session and everything an accuracy study of it needs.
+fn write_study_session(a: &Args, settings: &Settings, script: &posewatch_stages::trajectory::Script) -> Result<(), Failure> {
+    use posewatch_stages::synthetic_mocap::{record, Placement, Settings as Mocap};
+    let placement = Placement::standard(&settings.board);
+    let mocap = Mocap { rate_hz: a.mocap_rate, lead_s: a.mocap_lead, marker_noise_m: a.marker_noise, short_gaps: a.mocap_gaps, long_gap: a.mocap_long_gap, seed: a.seed, ..Mocap::default() };
+    let nexus = record(script, settings.seconds, &placement, &mocap).map_err(Failure::Input)?;
+    let path = |n: &str| a.out.join(n);
+    let io = |n: &str| { let p = path(n); move |e: std::io::Error| Failure::Run(format!("{}: {e}", p.display())) };
+    let mut w = BufWriter::new(File::create(path("vicon.csv")).map_err(io("vicon.csv"))?);
+    nexus.write(&mut w).and_then(|_| w.flush()).map_err(io("vicon.csv"))?;
+    let c = &settings.camera;
+    let wrong = Camera { fx: c.fx * (1.0 + a.focal_error), fy: c.fy * (1.0 + a.focal_error), ..c.clone() };
+    wrong.save(&path("camera_study.yml")).map_err(Failure::Run)?;
+    let b = &settings.board;
+    let layout = |m: &[(String, nalgebra::Vector3<f64>)]| m.iter().map(|(n, p)| format!("{} = [{}, {}, {}]\n", toml_str(n), p.x, p.y, p.z)).collect::<String>();
+    let images = if a.format == "video" { "video = \"video.avi\"".to_string() } else { "frames = \"frames/*.png\"".to_string() };
+    let study = format!(
+        "# The accuracy study of this synthetic session (`posewatch synth --mocap`); the answers are in\n# mocap_truth.json. Run: posewatch study accuracy study.toml --out study\nvicon = \"vicon.csv\"\n{images}\nfps = {:?}\ncamera = \"camera_study.yml\"\nboard = {{ cols = {}, rows = {}, square_m = {} }}\n\n[markers.board]\n{}\n[markers.camera]\n{}",
+        a.fps, b.cols, b.rows, b.square_m, layout(&placement.board_markers), layout(&placement.camera_markers)
+    );
+    std::fs::write(path("study.toml"), study).map_err(io("study.toml"))?;
+    let pose = |iso: &nalgebra::Isometry3<f64>| {
+        let (r, p, y) = iso.rotation.euler_angles();
+        serde_json::json!({ "xyz_m": iso.translation.vector.as_slice(), "rpy_deg": [r.to_degrees(), p.to_degrees(), y.to_degrees()] })
+    };
+    let truth = serde_json::json!({
+        "time_offset_s": a.mocap_lead,
+        "fx_px": c.fx, "fy_px": c.fy, "focal_error": a.focal_error,
+        "marker_camera": pose(&placement.marker_camera),
+        "marker_board": pose(&placement.marker_board),
+        "world_camera": pose(&placement.world_camera),
+        "marker_noise_m": a.marker_noise, "short_gaps": a.mocap_gaps, "long_gap": a.mocap_long_gap,
+    });
+    std::fs::write(path("mocap_truth.json"), serde_json::to_string_pretty(&truth).expect("json")).map_err(io("mocap_truth.json"))
 }
 
 /// A lossless FFV1 video if this OpenCV can write one, else MJPEG at its best quality.

@@ -35,6 +35,9 @@ impl Nexus {
             return Err(format!("{name}:1: expected `Trajectories`, the first line of a Nexus trajectory export"));
         }
         let rate_hz: f64 = cells(1).first().and_then(|s| s.trim().parse().ok()).filter(|r: &f64| *r > 0.0).ok_or_else(|| format!("{name}:2: expected the capture rate in Hz"))?;
+        if cells(3).iter().take(2).map(|c| c.trim()).collect::<Vec<_>>() != ["Frame", "Sub Frame"] {
+            return Err(format!("{name}:4: expected `Frame,Sub Frame,X,Y,Z,…`, the axis row of a Nexus trajectory export"));
+        }
         let header = cells(2);
         let names: Vec<String> = header.iter().skip(2).step_by(3).map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
         if names.is_empty() {
@@ -64,6 +67,27 @@ impl Nexus {
             }
         }
         Ok(Nexus { rate_hz, names, tracks })
+    }
+
+    /// The export as Nexus writes it (positions in mm), for `posewatch synth`.
+    pub fn write(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
+        let blank = ",".repeat(3 * self.names.len() + 1);
+        writeln!(w, "Trajectories{blank}")?;
+        writeln!(w, "{}{blank}", self.rate_hz)?;
+        writeln!(w, ",,{},,", self.names.join(",,,"))?;
+        writeln!(w, "Frame,Sub Frame{}", ",X,Y,Z".repeat(self.names.len()))?;
+        writeln!(w, ",{}", ",mm,mm,mm".repeat(self.names.len()))?;
+        for f in 0..self.frames() {
+            write!(w, "{},0", f + 1)?;
+            for track in &self.tracks {
+                match track[f] {
+                    Some(p) => write!(w, ",{:.4},{:.4},{:.4}", p.x * 1e3, p.y * 1e3, p.z * 1e3)?,
+                    None => write!(w, ",,,")?,
+                }
+            }
+            writeln!(w)?;
+        }
+        Ok(())
     }
 
     pub fn marker(&self, name: &str) -> Option<&[Option<Vector3<f64>>]> {

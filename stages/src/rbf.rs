@@ -96,6 +96,12 @@ fn mse(t: &DMatrix<f64>, y: &DMatrix<f64>) -> f64 {
 
 /// Trains on inputs `p` (dimensions × samples) and targets `t` (outputs × samples).
 pub fn train(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings) -> Result<Network, String> {
+    train_validated(p, t, s, None).map(|(n, _)| n)
+}
+
+/// [`train`], scoring the network on a validation set (inputs, targets) after each neuron:
+/// the validation MSE after 0, 1, 2, … neurons, so one training sweeps every neuron count.
+pub fn train_validated(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings, validation: Option<(&DMatrix<f64>, &DMatrix<f64>)>) -> Result<(Network, Vec<f64>), String> {
     let q = p.ncols();
     if q == 0 || t.ncols() != q {
         return Err(format!("{q} input samples and {} target samples: expected the same number, at least 1", t.ncols()));
@@ -112,6 +118,14 @@ pub fn train(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings) -> Result<Network,
     // Zero neurons: the output is the targets' mean.
     let (mut w2, mut b2) = solve_output(&DMatrix::zeros(0, q), &tn)?;
     let mut history = vec![mse(t, &unmap(predict_raw(&DMatrix::zeros(0, p.nrows()), &w2, &b2, &pn, b)))];
+    if let Some((vp, vt)) = validation {
+        if vp.nrows() != p.nrows() || vt.nrows() != t.nrows() || vp.ncols() != vt.ncols() {
+            return Err(format!("validation set of {}×{} inputs and {}×{} targets for a network of {} inputs and {} outputs", vp.nrows(), vp.ncols(), vt.nrows(), vt.ncols(), p.nrows(), t.nrows()));
+        }
+    }
+    let validation = validation.map(|(vp, vt)| (input_map.as_ref().map_or_else(|| vp.clone(), |m| m.apply(vp)), vt));
+    let score = |centres: &DMatrix<f64>, w2: &DMatrix<f64>, b2: &DVector<f64>| validation.as_ref().map(|(vpn, vt)| mse(vt, &unmap(predict_raw(centres, w2, b2, vpn, b))));
+    let mut validation_history: Vec<f64> = score(&DMatrix::zeros(0, p.nrows()), &w2, &b2).into_iter().collect();
     // Column j of `cand` is the activation over all samples of a neuron centred at sample j,
     // orthogonalised against the neurons chosen so far (`chosen_w`).
     let mut cand = activations(&pn.transpose(), &pn, b).transpose();
@@ -154,9 +168,10 @@ pub fn train(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings) -> Result<Network,
         let a1 = activations(&centres, &pn, b);
         (w2, b2) = solve_output(&a1, &tn)?;
         history.push(mse(t, &unmap(predict_raw(&centres, &w2, &b2, &pn, b))));
+        validation_history.extend(score(&centres, &w2, &b2));
     }
     let centres: Vec<Vec<f64>> = centres_idx.iter().map(|&j| pn.column(j).iter().copied().collect()).collect();
-    Ok(Network {
+    let network = Network {
         spread: s.spread,
         centres,
         weights: (0..w2.nrows()).map(|o| w2.row(o).iter().copied().collect()).collect(),
@@ -164,7 +179,8 @@ pub fn train(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings) -> Result<Network,
         input_map,
         target_map,
         mse_history: history,
-    })
+    };
+    Ok((network, validation_history))
 }
 
 fn predict_raw(centres: &DMatrix<f64>, w2: &DMatrix<f64>, b2: &DVector<f64>, x: &DMatrix<f64>, b: f64) -> DMatrix<f64> {

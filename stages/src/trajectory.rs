@@ -19,9 +19,13 @@ pub enum Trajectory {
     /// Independent random poses, frame by frame, anywhere in view between `near` and `far`,
     /// tilted up to `max_tilt_deg` and turned any way in its own plane.
     Random,
+    /// An accuracy-study session as the seed recorded one: the board held still, tilted
+    /// forward once at 1.2 s (the synchronisation signal), then from 2.5 s waved by hand
+    /// across the view, between `near` and `far`, turned up to about 30° each way.
+    Study,
 }
 
-pub const TRAJECTORIES: &[&str] = &["hover", "orbit", "handheld", "random"];
+pub const TRAJECTORIES: &[&str] = &["hover", "orbit", "handheld", "random", "study"];
 
 impl Trajectory {
     pub fn parse(s: &str) -> Result<Trajectory, String> {
@@ -30,6 +34,7 @@ impl Trajectory {
             "orbit" => Ok(Trajectory::Orbit),
             "handheld" => Ok(Trajectory::Handheld),
             "random" => Ok(Trajectory::Random),
+            "study" => Ok(Trajectory::Study),
             other => Err(format!("trajectory `{other}`: expected one of {}", TRAJECTORIES.join(", "))),
         }
     }
@@ -90,6 +95,17 @@ impl Script {
         Shot { t_s, pose: Some((r, t)), occluder }
     }
 
+    /// T_camera_board at any time, before the first frame too, for the trajectories that are
+    /// smooth functions of time (all but `random`): what motion capture records.
+    pub fn pose_at(&self, t_s: f64) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+        if self.trajectory == Trajectory::Random {
+            return None;
+        }
+        let (centre, euler_deg) = self.centre_and_attitude(t_s, &mut Rng::new(0, 0));
+        let r = matrix_from_euler(euler_deg.map(f64::to_radians));
+        Some((r, centre - r * Vector3::from(self.board.centre())))
+    }
+
     /// The board centre in camera coordinates and its roll, pitch, yaw in degrees.
     fn centre_and_attitude(&self, t: f64, rng: &mut Rng) -> (Vector3<f64>, [f64; 3]) {
         let s = |period: f64, phase: f64| (std::f64::consts::TAU * t / period + phase).sin();
@@ -125,6 +141,25 @@ impl Script {
                 let axis = 360.0 * rng.uniform();
                 let (roll, pitch) = (tilt * axis.to_radians().cos(), tilt * axis.to_radians().sin());
                 (Vector3::new(x, y, z), [roll, pitch, 360.0 * rng.uniform() - 180.0])
+            }
+            Trajectory::Study => {
+                // Still, the tilt at 1.2 s, then the waving fades in over 2.5–4 s (smoothly:
+                // a jump would be a false synchronisation signal). The waving sweeps like a
+                // triangle wave with rounded turns, so that every part of each range is
+                // visited about equally (a sine dwells at its ends), as the error model's
+                // uniform training set needs.
+                let wave = ((t - 2.5) / 1.5).clamp(0.0, 1.0);
+                let wave = (wave * std::f64::consts::FRAC_PI_2).sin().powi(2);
+                let tri = |period: f64, phase: f64| (0.97 * s(period, phase)).asin() / 0.97f64.asin();
+                let tilt = 35.0 * (-((t - 1.2) / 0.25).powi(2)).exp();
+                let tremor = |k: f64| (std::f64::consts::TAU * 8.3 * t + k).sin();
+                let z = (self.near_m + self.far_m) / 2.0 + wave * (self.far_m - self.near_m) / 2.0 * tri(8.9, 0.9);
+                let x = wave * z * self.half_fov[0] * 0.4 * tri(6.1, 0.2);
+                let y = wave * z * self.half_fov[1] * 0.35 * tri(4.7, 2.0);
+                (
+                    Vector3::new(x + 0.001 * tremor(0.0), y + 0.001 * tremor(1.3), z),
+                    [tilt + wave * 25.0 * tri(5.3, 0.0) + 0.2 * tremor(0.7), wave * 28.0 * tri(7.1, 1.4) + 0.2 * tremor(2.9), wave * 30.0 * tri(9.7, 0.6)],
+                )
             }
         }
     }

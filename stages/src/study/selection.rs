@@ -19,64 +19,114 @@ pub struct Selection {
     pub bins: usize,
 }
 
-/// Bin of each sample in each dimension: `bins` equal bins over that dimension's range.
-fn bin_table<const N: usize>(x: &[[f64; N]], bins: usize) -> Vec<[usize; N]> {
-    let lo: [f64; N] = std::array::from_fn(|d| x.iter().map(|r| r[d]).fold(f64::INFINITY, f64::min));
-    let hi: [f64; N] = std::array::from_fn(|d| x.iter().map(|r| r[d]).fold(f64::NEG_INFINITY, f64::max));
-    x.iter().map(|r| std::array::from_fn(|d| if hi[d] > lo[d] { (((r[d] - lo[d]) / (hi[d] - lo[d]) * bins as f64) as usize).min(bins - 1) } else { 0 })).collect()
+/// Share of samples left out at each end of every dimension: the sparse tails, where no
+/// bin could be filled, are not part of the range the model is trained to cover.
+const TAIL: f64 = 0.02;
+
+/// Bin of each sample in each dimension: `bins` equal bins over the range between the
+/// dimension's TAIL and 1 − TAIL quantiles; None for a sample outside it in any dimension.
+fn bin_table<const N: usize>(x: &[[f64; N]], bins: usize, tail: f64) -> Vec<Option<[usize; N]>> {
+    let quantile = |d: usize, q: f64| {
+        let mut v: Vec<f64> = x.iter().map(|r| r[d]).collect();
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * q).round() as usize]
+    };
+    let lo: [f64; N] = std::array::from_fn(|d| quantile(d, tail));
+    let hi: [f64; N] = std::array::from_fn(|d| quantile(d, 1.0 - tail));
+    x.iter()
+        .map(|r| {
+            let bin = |d: usize| if hi[d] > lo[d] { ((r[d] - lo[d]) / (hi[d] - lo[d]) * bins as f64).floor() } else { 0.0 };
+            (0..N).all(|d| (0.0..bins as f64).contains(&bin(d)) || (r[d] == hi[d])).then(|| std::array::from_fn(|d| (bin(d) as usize).min(bins - 1)))
+        })
+        .collect()
 }
 
-pub fn select<const N: usize>(x: &[[f64; N]], train_n: usize, validation_n: usize, bins: usize, seed: u64) -> Result<Selection, String> {
-    if bins < 2 || train_n < bins {
-        return Err(format!("{train_n} training samples in {bins} bins: expected at least 2 bins and a sample per bin"));
+/// Up to `most_train` training samples (at most half of those inside the central range) and
+/// up to `most_validation` validation samples from the rest of that range.
+/// Bin counts of a training set and each dimension's χ² statistic against `e` per bin. The
+/// selection minimises Σ χ²_d², which presses hardest on the least uniform dimension (a plain
+/// sum would trade it away against the easy ones).
+#[derive(Clone)]
+struct Counts<const N: usize> {
+    c: Vec<[usize; N]>,
+    e: f64,
+    chi: [f64; N],
+}
+
+impl<const N: usize> Counts<N> {
+    /// The change in Σ χ²_d² from adding (+1) or removing (−1) a sample in these bins.
+    fn change(&self, bins: &[usize; N], sign: i32) -> f64 {
+        (0..N)
+            .map(|d| {
+                let c = self.c[bins[d]][d] as f64;
+                let dchi = (2.0 * sign as f64 * (c - self.e) + 1.0) / self.e;
+                (self.chi[d] + dchi).powi(2) - self.chi[d].powi(2)
+            })
+            .sum()
     }
-    if x.len() < train_n + validation_n {
-        return Err(format!("{} samples: too few for {train_n} training and {validation_n} validation samples", x.len()));
+
+    fn apply(&mut self, bins: &[usize; N], sign: i32) {
+        for d in 0..N {
+            let c = self.c[bins[d]][d] as f64;
+            self.chi[d] += (2.0 * sign as f64 * (c - self.e) + 1.0) / self.e;
+            self.c[bins[d]][d] = (self.c[bins[d]][d] as i64 + sign as i64) as usize;
+        }
     }
-    let table = bin_table(x, bins);
+}
+
+pub fn select<const N: usize>(x: &[[f64; N]], most_train: usize, most_validation: usize, bins: usize, seed: u64) -> Result<Selection, String> {
+    if bins < 2 {
+        return Err(format!("{bins} bins: the χ² check needs at least 2"));
+    }
+    let table = bin_table(x, bins, TAIL);
+    let eligible: Vec<usize> = (0..x.len()).filter(|&i| table[i].is_some()).collect();
+    let train_n = most_train.min(eligible.len() / 2);
+    let validation_n = most_validation.min(eligible.len() - train_n);
+    if train_n < 2 * bins {
+        return Err(format!("{} of {} samples inside the central range of every dimension: too few for a training set of two per bin in {bins} bins", eligible.len(), x.len()));
+    }
+    let table: Vec<[usize; N]> = table.iter().map(|t| t.unwrap_or([0; N])).collect();
     let e = train_n as f64 / bins as f64;
-    let mut counts = vec![[0usize; N]; bins];
     let mut rng = Rng::new(seed, 0);
-    let mut order: Vec<usize> = (0..x.len()).collect();
+    let mut order: Vec<usize> = eligible;
     for i in (1..order.len()).rev() {
         order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
     }
-    // Change in Σ (count − e)² from adding (+1) or removing (−1) sample i.
-    let delta = |counts: &Vec<[usize; N]>, i: usize, sign: f64| -> f64 { (0..N).map(|d| 2.0 * sign * (counts[table[i][d]][d] as f64 - e) + 1.0).sum() };
+    let mut counts = Counts { c: vec![[0usize; N]; bins], e, chi: [bins as f64 * e; N] };
     let mut chosen = vec![false; x.len()];
     let mut train = Vec::with_capacity(train_n);
     while train.len() < train_n {
-        let best = order.iter().copied().filter(|&i| !chosen[i]).min_by(|&a, &b| delta(&counts, a, 1.0).total_cmp(&delta(&counts, b, 1.0))).expect("enough samples, checked above");
+        let best = order.iter().copied().filter(|&i| !chosen[i]).min_by(|&a, &b| counts.change(&table[a], 1).total_cmp(&counts.change(&table[b], 1))).expect("enough samples, checked above");
         chosen[best] = true;
         train.push(best);
-        for d in 0..N {
-            counts[table[best][d]][d] += 1;
-        }
+        counts.apply(&table[best], 1);
     }
-    let rest: Vec<usize> = order.iter().copied().filter(|&i| !chosen[i]).collect();
-    for _ in 0..40 * train_n {
-        let (s, u) = ((rng.next_u64() % train_n as u64) as usize, rest[(rng.next_u64() % rest.len() as u64) as usize]);
-        let (out, into) = (train[s], u);
-        if chosen[into] {
-            continue;
-        }
-        // Σ change of removing `out` then adding `into`.
-        let mut after = counts.clone();
-        for d in 0..N {
-            after[table[out][d]][d] -= 1;
-        }
-        if delta(&counts, out, -1.0) + delta(&after, into, 1.0) < 0.0 {
-            for d in 0..N {
-                after[table[into][d]][d] += 1;
+    // Swaps: for a random training sample, the outside sample that evens the counts most
+    // in its place, if any does; until a round of trials changes nothing.
+    for _round in 0..20 {
+        let mut changed = false;
+        for _ in 0..train_n {
+            let s = (rng.next_u64() % train_n as u64) as usize;
+            let out = train[s];
+            let removal = counts.change(&table[out], -1);
+            let mut after = counts.clone();
+            after.apply(&table[out], -1);
+            let best = order.iter().copied().filter(|&u| !chosen[u]).map(|u| (u, removal + after.change(&table[u], 1))).min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((into, _)) = best.filter(|b| b.1 < -1e-12) {
+                after.apply(&table[into], 1);
+                counts = after;
+                chosen[out] = false;
+                chosen[into] = true;
+                train[s] = into;
+                changed = true;
             }
-            counts = after;
-            chosen[out] = false;
-            chosen[into] = true;
-            train[s] = into;
+        }
+        if !changed {
+            break;
         }
     }
     let validation: Vec<usize> = order.iter().copied().filter(|&i| !chosen[i]).take(validation_n).collect();
-    let p_values = (0..N).map(|d| uniformity_p(&counts.iter().map(|c| c[d]).collect::<Vec<_>>())).collect();
+    let p_values = (0..N).map(|d| uniformity_p(&counts.c.iter().map(|c| c[d]).collect::<Vec<_>>())).collect();
     train.sort_unstable();
     Ok(Selection { train, validation, p_values, bins })
 }
@@ -95,8 +145,8 @@ mod tests {
         let s = select(&x, 300, 300, 10, 1).unwrap();
         assert!(s.p_values.iter().all(|p| *p >= 0.45), "{:?}", s.p_values);
         let random: Vec<[f64; 3]> = x[..300].to_vec();
-        let table = bin_table(&random, 10);
-        let counts: Vec<usize> = (0..10).map(|b| table.iter().filter(|t| t[0] == b).count()).collect();
+        let table = bin_table(&random, 10, 0.0);
+        let counts: Vec<usize> = (0..10).map(|b| table.iter().filter(|t| t.unwrap()[0] == b).count()).collect();
         assert!(uniformity_p(&counts) < 0.01, "a random subset is not uniform: {counts:?}");
         assert_eq!(s.validation.len(), 300);
         assert!(s.validation.iter().all(|v| !s.train.contains(v)));

@@ -1,0 +1,190 @@
+//! What `posewatch study accuracy` writes: study.json (the figures), errors.csv (one row per
+//! frame), error_model.json (for the error-model stage), camera_refined.yml, and the plots
+//! in the style of the seed's Figures 3.9–3.16 and 4.3.
+
+use std::io::Write;
+use std::path::Path;
+
+use nalgebra::Isometry3;
+use posewatch_stages::error_model::{self, ErrorModel, Model, Range};
+use serde_json::{json, Value};
+
+use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
+use crate::study::{six, Outcome, Trained};
+
+const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+
+/// NaN and infinities are not JSON: null.
+fn num(v: f64) -> Value {
+    if v.is_finite() { json!(v) } else { Value::Null }
+}
+
+fn pose_json(p: &Isometry3<f64>) -> Value {
+    let s = six(p);
+    json!({ "xyz_m": &s[..3], "rpy_deg": &s[3..] })
+}
+
+fn network_json(t: &Trained) -> Value {
+    let best = t.sweep.iter().min_by(|a, b| a.3.total_cmp(&b.3));
+    json!({
+        "spread": t.config.spread, "neurons": t.network.centres.len(),
+        "train_mse": num(t.train_mse), "validation_mse": num(t.validation_mse),
+        "sweep": t.sweep.iter().map(|s| json!({ "spread": s.0, "neurons": s.1, "train_mse": num(s.2), "validation_mse": num(s.3) })).collect::<Vec<_>>(),
+        "best": best.map(|s| json!({ "spread": s.0, "neurons": s.1, "validation_mse": num(s.3) })),
+    })
+}
+
+pub fn study_json(o: &Outcome) -> Value {
+    let e = &o.refined.estimate;
+    let sg = &o.refined.sigma;
+    let s = &o.summary;
+    json!({
+        "time_offset_s": e.offset_s,
+        "fx_px": e.fx, "fy_px": e.fy, "cx_px": e.cx, "cy_px": e.cy,
+        "sigma": { "time_offset_s": sg.offset_s, "fx_px": sg.fx, "fy_px": sg.fy, "cx_px": sg.cx, "cy_px": sg.cy },
+        "error_mean": s.mean, "error_std": s.std, "error_covariance": s.covariance,
+        "error_normality_p": s.normality_p.map(num),
+        "error_units": ["m", "m", "m", "deg", "deg", "deg"],
+        "frames_used": o.rows.len(), "frames_total": o.frames_total, "frames_with_board": o.found.len(),
+        "networks": { "position": network_json(&o.position), "orientation": network_json(&o.orientation) },
+        "transforms": {
+            "camera_markers_camera": pose_json(&o.marker_camera),
+            "board_markers_board": { "sigma_m": sg.marker_board_m, "sigma_deg": sg.marker_board_deg, "pose": pose_json(&e.marker_board) },
+            "world_camera": { "sigma_m": sg.world_camera_m, "sigma_deg": sg.world_camera_deg, "pose": pose_json(&e.world_camera) },
+            "world_camera_markers": pose_json(&o.mocap.world_camera_markers),
+        },
+        "sync": { "method": o.sync_method, "offset_s": o.sync.offset_s, "score": num(o.sync.score), "samples": o.sync.samples },
+        "refinement": {
+            "iterations": o.refined.iterations, "rms_before_px": o.refined.rms_before_px, "rms_after_px": o.refined.rms_after_px,
+            "frames_used": o.refined.frames_used, "frames_dropped": o.refined.frames_dropped,
+            "initial": { "fx_px": o.initial.fx, "fy_px": o.initial.fy, "time_offset_s": o.initial.offset_s },
+        },
+        "pose_error_rms": {
+            "before": { "position_m": o.rms_before.0, "orientation_deg": o.rms_before.1 },
+            "after": { "position_m": crate::study::rms_error(&o.rows).0, "orientation_deg": crate::study::rms_error(&o.rows).1 },
+        },
+        "training_set": { "samples": o.selection.train.len(), "validation": o.selection.validation.len(), "bins": o.selection.bins, "chi2_p": o.selection.p_values.iter().map(|p| num(*p)).collect::<Vec<_>>() },
+        "mocap": { "samples": o.mocap.samples, "filled": o.mocap.filled, "open_gaps": o.mocap.open_gaps, "bad_fits": o.mocap.bad_fits, "camera_motion_m": o.mocap.camera_motion_m },
+        "seconds": o.seconds,
+    })
+}
+
+fn errors_csv(o: &Outcome, path: &Path) -> std::io::Result<()> {
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let cols = |p: &str| ["tx_m", "ty_m", "tz_m", "roll_deg", "pitch_deg", "yaw_deg"].map(|c| format!("{p}_{c}")).join(",");
+    writeln!(w, "source,t_video_s,{},{},err_x_m,err_y_m,err_z_m,err_roll_deg,err_pitch_deg,err_yaw_deg,distance_m", cols("cam"), cols("ref"))?;
+    for r in &o.rows {
+        let f = |v: &[f64; 6]| v.iter().map(|x| format!("{x:.7}")).collect::<Vec<_>>().join(",");
+        writeln!(w, "{},{:.6},{},{},{},{:.5}", r.source, r.t_s, f(&r.cam), f(&r.reference), f(&r.err), r.distance_m)?;
+    }
+    w.flush()
+}
+
+fn error_model(o: &Outcome) -> ErrorModel {
+    let train: Vec<[f64; 6]> = o.selection.train.iter().map(|&i| o.rows[i].cam).collect();
+    let lo = std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::INFINITY, f64::min));
+    let hi = std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::NEG_INFINITY, f64::max));
+    let outputs = |names: [&str; 3]| names.map(String::from);
+    ErrorModel {
+        format: error_model::FORMAT.into(),
+        version: error_model::VERSION,
+        inputs: error_model::INPUTS.map(String::from),
+        targets: o.study.config.training.targets.clone(),
+        training_range: Range { min: lo, max: hi },
+        position: Model { outputs: outputs(["err_x_m", "err_y_m", "err_z_m"]), network: o.position.network.clone() },
+        orientation: Model { outputs: outputs(["err_roll_deg", "err_pitch_deg", "err_yaw_deg"]), network: o.orientation.network.clone() },
+    }
+}
+
+/// Position errors in mm, angles in degrees, for the plots.
+fn shown(d: usize, v: f64) -> f64 {
+    if d < 3 { v * 1e3 } else { v }
+}
+
+fn unit(d: usize) -> &'static str {
+    if d < 3 { "mm" } else { "deg" }
+}
+
+fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
+    let rows = &o.rows;
+    // Figures 3.9–3.14: error histograms with the fitted normal.
+    let mut fig = Figure::new(2, 3, 420, 300)?;
+    for d in 0..6 {
+        let v: Vec<f64> = rows.iter().map(|r| shown(d, r.err[d])).collect();
+        histogram_with_normal(&mut fig, (d / 3) as i32, (d % 3) as i32, &format!("{} error ({})", DIMS[d], unit(d)), unit(d), &v)?;
+    }
+    fig.save(&dir.join("histograms.png"))?;
+    // Reference against camera over time.
+    let mut fig = Figure::new(6, 1, 1100, 190)?;
+    let t: Vec<f64> = rows.iter().map(|r| r.t_s).collect();
+    for d in 0..6 {
+        let (cam, reference): (Vec<f64>, Vec<f64>) = rows.iter().map(|r| (r.cam[d], r.reference[d])).unzip();
+        let label = format!("{} ({})", DIMS[d], if d < 3 { "m" } else { "deg" });
+        let mut p = fig.panel(d as i32, 0, &label, "video time (s)", range(t.iter().copied()), range(cam.iter().chain(&reference).copied()))?;
+        p.line(&t, &reference, GREY)?;
+        p.line(&t, &cam, BLUE)?;
+        p.legend(&[("motion capture", GREY), ("camera", BLUE)])?;
+    }
+    fig.save(&dir.join("timeseries.png"))?;
+    // Figures 3.15–3.16: error against distance.
+    let mut fig = Figure::new(2, 3, 420, 300)?;
+    let dist: Vec<f64> = rows.iter().map(|r| r.distance_m).collect();
+    for d in 0..6 {
+        let v: Vec<f64> = rows.iter().map(|r| shown(d, r.err[d])).collect();
+        let mut p = fig.panel((d / 3) as i32, (d % 3) as i32, &format!("{} error ({}) against distance", DIMS[d], unit(d)), "distance (m)", range(dist.iter().copied()), range(v.iter().copied()))?;
+        p.points(&dist, &v, BLUE)?;
+    }
+    fig.save(&dir.join("error_vs_distance.png"))?;
+    // Figure 4.3: training and validation inputs, normalised to the training range.
+    let model = error_model(o);
+    let norm = |i: usize, d: usize| {
+        let (lo, hi) = (model.training_range.min[d], model.training_range.max[d]);
+        if hi > lo { 2.0 * (rows[i].cam[d] - lo) / (hi - lo) - 1.0 } else { 0.0 }
+    };
+    let mut fig = Figure::new(1, 2, 480, 440)?;
+    for (c, (a, b, title)) in [(0usize, 2usize, "position inputs: x against z (normalised)"), (3, 4, "orientation inputs: roll against pitch (normalised)")].into_iter().enumerate() {
+        let mut p = fig.panel(0, c as i32, title, &format!("{} (normalised)", DIMS[a]), (-1.3, 1.3), (-1.3, 1.3))?;
+        for (set, colour) in [(&o.selection.validation, ORANGE), (&o.selection.train, BLUE)] {
+            let (xs, ys): (Vec<f64>, Vec<f64>) = set.iter().map(|&i| (norm(i, a), norm(i, b))).unzip();
+            p.points(&xs, &ys, colour)?;
+        }
+        p.legend(&[("training", BLUE), ("validation", ORANGE)])?;
+    }
+    fig.save(&dir.join("training.png"))?;
+    // The sweep: validation MSE against neurons, a line per spread.
+    let mut fig = Figure::new(1, 2, 560, 380)?;
+    for (c, (t, name)) in [(&o.position, "position"), (&o.orientation, "orientation")].into_iter().enumerate() {
+        let ys: Vec<f64> = t.sweep.iter().map(|s| s.3).collect();
+        let xs: Vec<f64> = t.sweep.iter().map(|s| s.1 as f64).collect();
+        let mut p = fig.panel(0, c as i32, &format!("{name} network: validation MSE by neurons, per spread"), "neurons", range(xs.iter().copied()), range(ys.iter().copied()))?;
+        let spreads: Vec<f64> = t.sweep.iter().map(|s| s.0).fold(Vec::new(), |mut v, s| {
+            if !v.contains(&s) {
+                v.push(s);
+            }
+            v
+        });
+        for (k, spread) in spreads.iter().enumerate() {
+            let (x, y): (Vec<f64>, Vec<f64>) = t.sweep.iter().filter(|s| s.0 == *spread).map(|s| (s.1 as f64, s.3)).unzip();
+            let colour = [BLUE, ORANGE, RED, GREY][k % 4];
+            p.line(&x, &y, colour)?;
+            p.points(&x, &y, colour)?;
+        }
+        p.note(&format!("spreads {}", spreads.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(" ")))?;
+    }
+    fig.save(&dir.join("sweep.png"))
+}
+
+pub fn write(o: &Outcome, dir: &Path) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+    let io = |name: &str| {
+        let p = dir.join(name);
+        move |e: std::io::Error| format!("{}: {e}", p.display())
+    };
+    let pretty = |v: &Value| serde_json::to_string_pretty(v).expect("JSON of plain values");
+    std::fs::write(dir.join("study.json"), pretty(&study_json(o))).map_err(io("study.json"))?;
+    errors_csv(o, &dir.join("errors.csv")).map_err(io("errors.csv"))?;
+    let model = serde_json::to_value(error_model(o)).map_err(|e| e.to_string())?;
+    std::fs::write(dir.join("error_model.json"), pretty(&model)).map_err(io("error_model.json"))?;
+    o.refined_camera.save(&dir.join("camera_refined.yml"))?;
+    plots(o, dir)
+}
