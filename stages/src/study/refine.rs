@@ -9,7 +9,8 @@
 //! maximum-likelihood problem for pixel noise, where the seed's pose-difference score mixed
 //! metres and degrees. Lens distortion stays as the camera file has it.
 
-use nalgebra::{DMatrix, DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::{DMatrix, DVector, Dyn, Isometry3, Translation3, UnitQuaternion, VecStorage, Vector3, U1};
 
 use crate::camera::Camera;
 use crate::resample::Regular;
@@ -76,6 +77,7 @@ const STEP: [f64; P] = [1e-3, 1e-3, 1e-3, 1e-3, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
     pub principal_point: bool,
+    /// The solver's budget, in evaluations per parameter (MINPACK's "patience").
     pub max_iterations: usize,
     /// Frames whose RMS reprojection error exceeds this many times the median (and 0.5 px)
     /// after a first solution are dropped and the problem solved again.
@@ -110,6 +112,7 @@ pub struct Refined {
     pub rms_after_px: f64,
     pub frames_used: usize,
     pub frames_dropped: usize,
+    /// Residual evaluations the solver used.
     pub iterations: usize,
 }
 
@@ -144,16 +147,17 @@ impl Problem<'_> {
         scratch.iter().map(|r| r * r).sum()
     }
 
-    /// Jacobian columns of the free parameters, by central differences.
-    fn jacobian(&self, e: &Estimate, rows: usize) -> DMatrix<f64> {
+    /// Jacobian columns of the free parameters at `base` moved by `delta`, by central
+    /// differences in `delta`.
+    fn jacobian(&self, base: &Estimate, delta: &[f64; P], rows: usize) -> DMatrix<f64> {
         let mut j = DMatrix::zeros(rows, self.free.len());
         let (mut plus, mut minus) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
         for (c, &p) in self.free.iter().enumerate() {
-            let mut d = [0.0; P];
-            d[p] = STEP[p];
-            self.residuals(&e.moved(&d), &mut plus);
-            d[p] = -STEP[p];
-            self.residuals(&e.moved(&d), &mut minus);
+            let mut d = *delta;
+            d[p] = delta[p] + STEP[p];
+            self.residuals(&base.moved(&d), &mut plus);
+            d[p] = delta[p] - STEP[p];
+            self.residuals(&base.moved(&d), &mut minus);
             for r in 0..rows {
                 j[(r, c)] = (plus[r] - minus[r]) / (2.0 * STEP[p]);
             }
@@ -161,50 +165,61 @@ impl Problem<'_> {
         j
     }
 
-    fn solve(&self, start: &Estimate, max_iterations: usize) -> Result<(Estimate, DMatrix<f64>, f64, usize), String> {
-        let mut r = Vec::new();
-        let mut e = start.clone();
-        let mut cost = self.cost(&e, &mut r);
-        let rows = r.len();
-        let mut lambda = 1e-3;
-        let mut iterations = 0;
-        for _ in 0..max_iterations {
-            iterations += 1;
-            self.residuals(&e, &mut r);
-            let j = self.jacobian(&e, rows);
-            let jtj = j.transpose() * &j;
-            let g = j.transpose() * DVector::from_column_slice(&r);
-            let mut improved = false;
-            while lambda < 1e12 {
-                let mut a = jtj.clone();
-                for k in 0..a.nrows() {
-                    a[(k, k)] += lambda * jtj[(k, k)].max(1e-12);
-                }
-                let Some(step) = a.cholesky().map(|c| c.solve(&(-&g))) else {
-                    lambda *= 10.0;
-                    continue;
-                };
-                let mut d = [0.0; P];
-                for (c, &p) in self.free.iter().enumerate() {
-                    d[p] = step[c];
-                }
-                let candidate = e.moved(&d);
-                let c = self.cost(&candidate, &mut r);
-                if c < cost {
-                    let gain = (cost - c) / cost;
-                    (e, cost) = (candidate, c);
-                    lambda = (lambda / 10.0).max(1e-9);
-                    improved = gain > 1e-12;
-                    break;
-                }
-                lambda *= 10.0;
-            }
-            if !improved {
-                break;
-            }
+    fn full(&self, free: &DVector<f64>) -> [f64; P] {
+        let mut d = [0.0; P];
+        for (c, &p) in self.free.iter().enumerate() {
+            d[p] = free[c];
         }
-        let j = self.jacobian(&e, rows);
-        Ok((e, j, cost, iterations))
+        d
+    }
+
+    /// MINPACK's Levenberg–Marquardt (the `levenberg-marquardt` crate) from `start`, over
+    /// the free parameters' displacement from it. Returns the estimate, the Jacobian at it
+    /// (in its own tangent space, for the covariance), its cost and the evaluations used.
+    fn solve(&self, start: &Estimate, max_iterations: usize) -> Result<(Estimate, DMatrix<f64>, f64, usize), String> {
+        let lm = Lm { problem: self, base: start.clone(), delta: DVector::zeros(self.free.len()) };
+        let (lm, report) = LevenbergMarquardt::new().with_patience(max_iterations.max(1)).minimize(lm);
+        if report.termination.was_usage_issue() || !report.objective_function.is_finite() {
+            return Err(format!("the refinement failed: {:?}", report.termination));
+        }
+        let e = lm.base.moved(&self.full(&lm.delta));
+        let mut r = Vec::new();
+        let cost = self.cost(&e, &mut r);
+        let j = self.jacobian(&e, &[0.0; P], r.len());
+        Ok((e, j, cost, report.number_of_evaluations))
+    }
+}
+
+/// The problem as the LM solver sees it: a displacement of the free parameters from `base`.
+struct Lm<'a> {
+    problem: &'a Problem<'a>,
+    base: Estimate,
+    delta: DVector<f64>,
+}
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for Lm<'_> {
+    type ResidualStorage = VecStorage<f64, Dyn, U1>;
+    type JacobianStorage = VecStorage<f64, Dyn, Dyn>;
+    type ParameterStorage = VecStorage<f64, Dyn, U1>;
+
+    fn set_params(&mut self, x: &DVector<f64>) {
+        self.delta.copy_from(x);
+    }
+
+    fn params(&self) -> DVector<f64> {
+        self.delta.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        let mut r = Vec::new();
+        self.problem.residuals(&self.base.moved(&self.problem.full(&self.delta)), &mut r);
+        Some(DVector::from_vec(r))
+    }
+
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        let d = self.problem.full(&self.delta);
+        let rows = self.problem.frames.iter().map(|f| 2 * f.image.len()).sum();
+        Some(self.problem.jacobian(&self.base, &d, rows))
     }
 }
 

@@ -1,5 +1,7 @@
 //! Error statistics: per-dimension mean and σ, the covariance, a normality check, and the
-//! χ² distribution the normality and uniformity checks need.
+//! χ² distribution the normality and uniformity checks need (from statrs).
+
+use statrs::distribution::{ChiSquared, Continuous, ContinuousCDF, Normal};
 
 /// What a set of N-dimensional error samples looks like.
 #[derive(Debug, Clone, PartialEq)]
@@ -52,59 +54,12 @@ pub fn jarque_bera_p(x: &[f64]) -> f64 {
     chi2_sf(n / 6.0 * (s * s + (k - 3.0).powi(2) / 4.0), 2.0)
 }
 
-/// P(χ²_k > x): the upper regularised incomplete gamma function Q(k/2, x/2).
+/// P(χ²_k > x).
 pub fn chi2_sf(x: f64, k: f64) -> f64 {
-    if x <= 0.0 {
-        return 1.0;
-    }
-    gamma_q(k / 2.0, x / 2.0)
-}
-
-fn ln_gamma(x: f64) -> f64 {
-    // Lanczos (g = 7, n = 9), good to ~1e-15 for x > 0.
-    const C: [f64; 9] = [0.999_999_999_999_809_9, 676.520_368_121_885_1, -1_259.139_216_722_402_8, 771.323_428_777_653_1, -176.615_029_162_140_6, 12.507_343_278_686_905, -0.138_571_095_265_720_12, 9.984_369_578_019_572e-6, 1.505_632_735_149_311_6e-7];
-    if x < 0.5 {
-        return (std::f64::consts::PI / (std::f64::consts::PI * x).sin()).ln() - ln_gamma(1.0 - x);
-    }
-    let x = x - 1.0;
-    let t = x + 7.5;
-    let s: f64 = C[0] + (1..9).map(|i| C[i] / (x + i as f64)).sum::<f64>();
-    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + s.ln()
-}
-
-/// Q(a, x) by its series below a + 1 and its continued fraction above (Numerical Recipes).
-fn gamma_q(a: f64, x: f64) -> f64 {
-    let front = (-x + a * x.ln() - ln_gamma(a)).exp();
-    if x < a + 1.0 {
-        let (mut sum, mut term, mut ap) = (1.0 / a, 1.0 / a, a);
-        for _ in 0..500 {
-            ap += 1.0;
-            term *= x / ap;
-            sum += term;
-            if term.abs() < sum.abs() * 1e-15 {
-                break;
-            }
-        }
-        (1.0 - sum * front).max(0.0)
-    } else {
-        let tiny = 1e-300;
-        let (mut b, mut c, mut d) = (x + 1.0 - a, 1.0 / tiny, 1.0 / (x + 1.0 - a));
-        let mut h = d;
-        for i in 1..500 {
-            let an = -(i as f64) * (i as f64 - a);
-            b += 2.0;
-            d = an * d + b;
-            d = if d.abs() < tiny { tiny } else { d };
-            c = b + an / c;
-            c = if c.abs() < tiny { tiny } else { c };
-            d = 1.0 / d;
-            let delta = d * c;
-            h *= delta;
-            if (delta - 1.0).abs() < 1e-15 {
-                break;
-            }
-        }
-        front * h
+    match ChiSquared::new(k) {
+        Ok(d) if x > 0.0 => d.sf(x),
+        Ok(_) => 1.0,
+        Err(_) => f64::NAN,
     }
 }
 
@@ -121,7 +76,7 @@ pub fn uniformity_p(counts: &[usize]) -> f64 {
 }
 
 pub fn normal_pdf(x: f64, mean: f64, std: f64) -> f64 {
-    (-(x - mean).powi(2) / (2.0 * std * std)).exp() / (std * (2.0 * std::f64::consts::PI).sqrt())
+    Normal::new(mean, std).map_or(f64::NAN, |n| n.pdf(x))
 }
 
 #[cfg(test)]
