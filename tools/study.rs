@@ -574,7 +574,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     let frames: Vec<Frame> = found.iter().map(|d| Frame { t_s: d.t_s, image: d.corners.iter().map(|p| [p[0] as f64, p[1] as f64]).collect(), object: d.ids.iter().map(|&i| Vector3::from(study.board.object_point(i as usize))).collect() }).collect();
     let refined = refine::refine(c, &frames, &mocap.board, &initial, refine::Options { principal_point: study.config.refine.principal_point, max_iterations: study.config.refine.max_iterations, ..Default::default() }).map_err(|e| Failure::Input(format!("{}: refinement: {e}", study.name)))?;
     let e = refined.estimate.clone();
-    progress.step(&format!("refined ({} evaluations): fx {:.2} fy {:.2} px, offset {:.4} s, reprojection {:.2} → {:.3} px", refined.iterations, e.fx, e.fy, e.offset_s, refined.rms_before_px, refined.rms_after_px));
+    progress.step(&format!("refined ({} evaluations): fx {:.2} fy {:.2} px, offset {:.4} s, reprojection {:.2} → {:.3} px", refined.evaluations, e.fx, e.fy, e.offset_s, refined.rms_before_px, refined.rms_after_px));
 
     let refined_camera = e.camera(c);
     let average = study.config.resample == "average";

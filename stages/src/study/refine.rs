@@ -113,7 +113,7 @@ pub struct Refined {
     pub frames_used: usize,
     pub frames_dropped: usize,
     /// Residual evaluations the solver used.
-    pub iterations: usize,
+    pub evaluations: usize,
 }
 
 struct Problem<'a> {
@@ -246,7 +246,7 @@ pub fn refine(camera: &Camera, frames: &[Frame], mocap: &Regular, start: &Estima
         scratch.len()
     };
     let rms_before_px = rms(problem.cost(start, &mut scratch), rows_before);
-    let (mut e, mut j, mut cost, mut iterations) = problem.solve(start, options.max_iterations)?;
+    let (mut e, mut j, mut cost, mut evaluations) = problem.solve(start, options.max_iterations)?;
     // Drop frames the solution cannot explain (a wrong detection, a marker swap), once.
     problem.residuals(&e, &mut scratch);
     let mut offset = 0;
@@ -268,7 +268,7 @@ pub fn refine(camera: &Camera, frames: &[Frame], mocap: &Regular, start: &Estima
     if keep.len() < before && keep.len() >= 10 {
         problem.frames = keep;
         let again = problem.solve(&e, options.max_iterations)?;
-        (e, j, cost, iterations) = (again.0, again.1, again.2, iterations + again.3);
+        (e, j, cost, evaluations) = (again.0, again.1, again.2, evaluations + again.3);
     }
     let rows = j.nrows();
     let dof = rows.saturating_sub(problem.free.len()).max(1) as f64;
@@ -295,7 +295,7 @@ pub fn refine(camera: &Camera, frames: &[Frame], mocap: &Regular, start: &Estima
         rms_after_px: rms(cost, rows),
         frames_used: problem.frames.len(),
         frames_dropped: before - problem.frames.len(),
-        iterations,
+        evaluations,
     })
 }
 
