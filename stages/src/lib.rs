@@ -13,6 +13,7 @@ pub mod charuco;
 pub mod dataflash;
 pub mod error_model;
 pub mod detect;
+pub mod flight;
 pub mod geometry;
 pub mod links;
 pub mod mavlink_framing;

@@ -23,9 +23,12 @@ pub enum Trajectory {
     /// forward once at 1.2 s (the synchronisation signal), then from 2.5 s waved by hand
     /// across the view, between `near` and `far`, turned up to about 30° each way.
     Study,
+    /// The board under the simulated drone of [`crate::quad_sim`] (its true pose), seen from
+    /// the camera below it in the standard [`crate::flight::Scene`].
+    Flight,
 }
 
-pub const TRAJECTORIES: &[&str] = &["hover", "orbit", "handheld", "random", "study"];
+pub const TRAJECTORIES: &[&str] = &["hover", "orbit", "handheld", "random", "study", "flight"];
 
 impl Trajectory {
     pub fn parse(s: &str) -> Result<Trajectory, String> {
@@ -35,6 +38,7 @@ impl Trajectory {
             "handheld" => Ok(Trajectory::Handheld),
             "random" => Ok(Trajectory::Random),
             "study" => Ok(Trajectory::Study),
+            "flight" => Ok(Trajectory::Flight),
             other => Err(format!("trajectory `{other}`: expected one of {}", TRAJECTORIES.join(", "))),
         }
     }
@@ -141,6 +145,13 @@ impl Script {
                 let axis = 360.0 * rng.uniform();
                 let (roll, pitch) = (tilt * axis.to_radians().cos(), tilt * axis.to_radians().sin());
                 (Vector3::new(x, y, z), [roll, pitch, 360.0 * rng.uniform() - 180.0])
+            }
+            Trajectory::Flight => {
+                let (ned, rpy) = crate::quad_sim::truth(t.max(0.0));
+                let cb = crate::flight::Scene::standard(&self.board).camera_board(&crate::flight::body_pose(ned, rpy));
+                let centre = cb * nalgebra::Point3::from(Vector3::from(self.board.centre()));
+                let e = crate::flight::six(&cb);
+                (centre.coords, [e[3], e[4], e[5]])
             }
             Trajectory::Study => {
                 // Still, the tilt at 1.2 s, then the waving fades in over 2.5–4 s (smoothly:
