@@ -10,6 +10,7 @@ pub mod calibration;
 pub mod camera;
 pub mod capture;
 pub mod charuco;
+pub mod comparison;
 pub mod dataflash;
 pub mod error_model;
 pub mod detect;

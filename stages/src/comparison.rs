@@ -1,0 +1,354 @@
+//! The drone's pose estimate against the camera's (seed Chapter 5), as plain numerics the
+//! `compare` stage runs live and `posewatch compare` runs offline.
+//!
+//! - [`QuadTrack`]: the drone's attitude and position as they arrived (separately, at their
+//!   own rates), read at any time by zero-order hold (the seed) or interpolation.
+//! - [`estimate`]: the constant unknowns, the camera's pose in the launch frame and the
+//!   camera clock's offset, by closed form at several starting offsets, each refined by
+//!   Levenberg–Marquardt; the lowest cost wins (the seed used BFGS from one start).
+//! - [`deviation`]: per sample, the drone's estimate minus the camera-derived body pose, in
+//!   the launch frame, and whether it lies inside the camera's error band.
+//! - [`Running`]: mean and σ per dimension as samples arrive (Welford), without storage.
+
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::{DMatrix, DVector, Dyn, Isometry3, Matrix3, Translation3, UnitQuaternion, VecStorage, Vector3, U1};
+
+use crate::flight::six;
+use crate::geometry::wrap_deg;
+use crate::resample::quaternion_mean;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hold {
+    /// The latest sample at or before the time (the seed's zero-order hold).
+    Zoh,
+    /// Linear in position, SLERP in attitude, between the samples around the time.
+    Interpolate,
+}
+
+impl Hold {
+    pub fn parse(s: &str) -> Result<Hold, String> {
+        match s {
+            "zoh" => Ok(Hold::Zoh),
+            "interpolate" => Ok(Hold::Interpolate),
+            other => Err(format!("hold `{other}`: expected zoh or interpolate")),
+        }
+    }
+}
+
+/// Samples further apart than this are a hole in the telemetry, not something to bridge.
+pub const MAX_GAP_S: f64 = 0.5;
+
+/// The drone's estimate: attitude and position series, each sorted by time (seconds).
+#[derive(Debug, Clone, Default)]
+pub struct QuadTrack {
+    pub attitude: Vec<(f64, UnitQuaternion<f64>)>,
+    pub position: Vec<(f64, Vector3<f64>)>,
+}
+
+/// A value of a sorted series at `t`: held or interpolated; None outside it or across a hole.
+fn read<T: Copy>(series: &[(f64, T)], t: f64, hold: Hold, mix: impl Fn(&T, &T, f64) -> T) -> Option<T> {
+    let j = series.partition_point(|s| s.0 <= t);
+    if j == 0 {
+        return None;
+    }
+    let a = &series[j - 1];
+    match (hold, series.get(j)) {
+        (_, None) => (t - a.0 <= 1e-9).then_some(a.1),
+        (Hold::Zoh, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then_some(a.1),
+        (Hold::Interpolate, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then(|| mix(&a.1, &b.1, (t - a.0) / (b.0 - a.0))),
+    }
+}
+
+impl QuadTrack {
+    /// Adds an attitude (roll, pitch, yaw in rad) at `t`; out-of-order samples are dropped.
+    pub fn push_attitude(&mut self, t: f64, rpy: [f64; 3]) {
+        if self.attitude.last().is_none_or(|l| t > l.0) {
+            self.attitude.push((t, UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2])));
+        }
+    }
+
+    pub fn push_position(&mut self, t: f64, ned: [f64; 3]) {
+        if self.position.last().is_none_or(|l| t > l.0) {
+            self.position.push((t, Vector3::from(ned)));
+        }
+    }
+
+    /// T_launch_body at `t`.
+    pub fn at(&self, t: f64, hold: Hold) -> Option<Isometry3<f64>> {
+        let q = read(&self.attitude, t, hold, |a, b, f| a.slerp(b, f))?;
+        let p = read(&self.position, t, hold, |a, b, f| a + (b - a) * f)?;
+        Some(Isometry3::from_parts(Translation3::from(p), q))
+    }
+
+    pub fn span(&self) -> Option<(f64, f64)> {
+        let lo = self.attitude.first()?.0.max(self.position.first()?.0);
+        let hi = self.attitude.last()?.0.min(self.position.last()?.0);
+        (hi > lo).then_some((lo, hi))
+    }
+}
+
+/// A camera pose: its time on the camera's clock and T_camera_board.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    pub t_s: f64,
+    pub camera_board: Isometry3<f64>,
+}
+
+/// The constant unknowns of a flight.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Offset {
+    /// T_launch_camera.
+    pub launch_camera: Isometry3<f64>,
+    /// Drone clock = camera clock + this.
+    pub time_offset_s: f64,
+    /// RMS of the board's position (m) and attitude (deg) disagreement at the solution.
+    pub rms_m: f64,
+    pub rms_deg: f64,
+    pub pairs: usize,
+}
+
+/// Residual scales: a board position disagreement of 5 cm weighs as much as one of 2°,
+/// about the drone's own σ ratio (seed: 150 mm against 2–3°).
+const SCALE_M: f64 = 0.05;
+const SCALE_RAD: f64 = 0.035;
+
+struct Fit<'a> {
+    obs: &'a [Observation],
+    quad: &'a QuadTrack,
+    mount: &'a Isometry3<f64>,
+    base: Isometry3<f64>,
+    base_dt: f64,
+    /// Rotation vector (right), translation, time.
+    delta: DVector<f64>,
+}
+
+impl Fit<'_> {
+    fn current(&self, d: &[f64]) -> (Isometry3<f64>, f64) {
+        let r = self.base.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
+        (Isometry3::from_parts(Translation3::from(self.base.translation.vector + Vector3::new(d[3], d[4], d[5])), r), self.base_dt + d[6])
+    }
+
+    /// Six residuals per observation; observations without telemetry at their time give
+    /// zeros (the set is fixed when the fit starts, so they are rare and at the ends).
+    fn residuals_at(&self, d: &[f64]) -> Vec<f64> {
+        let (lc, dt) = self.current(d);
+        let mut r = Vec::with_capacity(6 * self.obs.len());
+        for o in self.obs {
+            let Some(lb) = self.quad.at(o.t_s + dt, Hold::Interpolate) else {
+                r.extend_from_slice(&[0.0; 6]);
+                continue;
+            };
+            let cam = lc * o.camera_board;
+            let drone = lb * self.mount;
+            let dp = (cam.translation.vector - drone.translation.vector) / SCALE_M;
+            let dr = (drone.rotation.inverse() * cam.rotation).scaled_axis() / SCALE_RAD;
+            r.extend_from_slice(&[dp.x, dp.y, dp.z, dr.x, dr.y, dr.z]);
+        }
+        r
+    }
+}
+
+/// Central-difference steps: 1e-6 rad, 1e-6 m, 1e-4 s (telemetry at 50–200 Hz is linear
+/// between samples; a step far below their spacing sees the local slope).
+const STEP: [f64; 7] = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-4];
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for Fit<'_> {
+    type ResidualStorage = VecStorage<f64, Dyn, U1>;
+    type JacobianStorage = VecStorage<f64, Dyn, Dyn>;
+    type ParameterStorage = VecStorage<f64, Dyn, U1>;
+
+    fn set_params(&mut self, x: &DVector<f64>) {
+        self.delta.copy_from(x);
+    }
+
+    fn params(&self) -> DVector<f64> {
+        self.delta.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        Some(DVector::from_vec(self.residuals_at(self.delta.as_slice())))
+    }
+
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        let rows = 6 * self.obs.len();
+        let mut j = DMatrix::zeros(rows, 7);
+        for c in 0..7 {
+            let mut d: Vec<f64> = self.delta.iter().copied().collect();
+            d[c] += STEP[c];
+            let plus = self.residuals_at(&d);
+            d[c] -= 2.0 * STEP[c];
+            let minus = self.residuals_at(&d);
+            for r in 0..rows {
+                j[(r, c)] = (plus[r] - minus[r]) / (2.0 * STEP[c]);
+            }
+        }
+        Some(j)
+    }
+}
+
+/// T_launch_camera in closed form at a given clock offset: the rotation is the quaternion
+/// mean of T_launch_body·mount·T_camera_board⁻¹ over the pairs, the translation the mean that
+/// rotation leaves. None if no observation has telemetry at its time.
+pub fn closed_form(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, dt: f64) -> Option<Isometry3<f64>> {
+    let cands: Vec<(Isometry3<f64>, &Observation)> = obs.iter().filter_map(|o| Some((quad.at(o.t_s + dt, Hold::Interpolate)? * mount, o))).collect();
+    if cands.is_empty() {
+        return None;
+    }
+    let q = quaternion_mean(&cands.iter().map(|(lb, o)| lb.rotation * o.camera_board.rotation.inverse()).collect::<Vec<_>>())?;
+    let t = cands.iter().map(|(lb, o)| lb.translation.vector - q * o.camera_board.translation.vector).sum::<Vector3<f64>>() / cands.len() as f64;
+    Some(Isometry3::from_parts(Translation3::from(t), q))
+}
+
+/// The offset that best explains the pairs, from each of `starts` (clock offsets, s).
+pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, starts: &[f64]) -> Result<Offset, String> {
+    if obs.len() < 10 {
+        return Err(format!("{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)", obs.len()));
+    }
+    let mut best: Option<(f64, Isometry3<f64>, f64)> = None;
+    for &start in starts {
+        let Some(base) = closed_form(obs, quad, mount, start) else { continue };
+        let used: Vec<Observation> = obs.iter().filter(|o| quad.at(o.t_s + start, Hold::Interpolate).is_some()).copied().collect();
+        if used.len() < 10 {
+            continue;
+        }
+        let fit = Fit { obs: &used, quad, mount, base, base_dt: start, delta: DVector::zeros(7) };
+        let (fit, report) = LevenbergMarquardt::new().minimize(fit);
+        if report.termination.was_usage_issue() {
+            continue;
+        }
+        let (lc, dt) = fit.current(fit.delta.as_slice());
+        let cost = report.objective_function / used.len() as f64;
+        if best.is_none_or(|b| cost < b.0) {
+            best = Some((cost, lc, dt));
+        }
+    }
+    let (_, launch_camera, time_offset_s) = best.ok_or("no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?")?;
+    let (mut se_m, mut se_r, mut n) = (0.0, 0.0, 0usize);
+    for o in obs {
+        if let Some(lb) = quad.at(o.t_s + time_offset_s, Hold::Interpolate) {
+            let (cam, drone) = (launch_camera * o.camera_board, lb * mount);
+            se_m += (cam.translation.vector - drone.translation.vector).norm_squared();
+            se_r += (drone.rotation.inverse() * cam.rotation).angle().powi(2);
+            n += 1;
+        }
+    }
+    let n_f = n.max(1) as f64;
+    Ok(Offset { launch_camera, time_offset_s, rms_m: (se_m / n_f).sqrt(), rms_deg: (se_r / n_f).sqrt().to_degrees(), pairs: n })
+}
+
+/// One synchronised sample: the drone's estimate, the camera-derived body pose, their
+/// difference (x, y, z in m; roll, pitch, yaw in deg; launch frame) and the band.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Deviation {
+    pub drone: [f64; 6],
+    pub camera: [f64; 6],
+    pub deviation: [f64; 6],
+    /// Half-widths of the camera's error band, carried into the launch frame.
+    pub band: [f64; 6],
+    pub inside: [bool; 6],
+}
+
+/// |R|·v: a box of half-widths v in one frame, bounded in another.
+fn carry(r: &Matrix3<f64>, v: [f64; 3]) -> [f64; 3] {
+    let w = r.abs() * Vector3::from(v);
+    [w.x, w.y, w.z]
+}
+
+/// The deviation of one camera pose (with its band in the camera's terms: x, y, z in m in
+/// the camera frame, roll, pitch, yaw in deg), or None without telemetry at its time.
+pub fn deviation(o: &Observation, band: &[f64; 6], offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<Deviation> {
+    let drone = quad.at(o.t_s + offset.time_offset_s, hold)?;
+    let camera = offset.launch_camera * o.camera_board * mount.inverse();
+    let (d, c) = (six(&drone), six(&camera));
+    let deviation: [f64; 6] = std::array::from_fn(|k| if k < 3 { d[k] - c[k] } else { wrap_deg(d[k] - c[k]) });
+    let r = offset.launch_camera.rotation.to_rotation_matrix().into_inner();
+    let (p, a) = (carry(&r, [band[0], band[1], band[2]]), carry(&r, [band[3], band[4], band[5]]));
+    let band = [p[0], p[1], p[2], a[0], a[1], a[2]];
+    Some(Deviation { drone: d, camera: c, deviation, band, inside: std::array::from_fn(|k| deviation[k].abs() <= band[k]) })
+}
+
+/// Mean, σ and the share inside the band per dimension, updated sample by sample.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Running {
+    pub n: u64,
+    pub mean: [f64; 6],
+    m2: [f64; 6],
+    inside: [u64; 6],
+}
+
+impl Running {
+    pub fn add(&mut self, d: &Deviation) {
+        self.n += 1;
+        for k in 0..6 {
+            let delta = d.deviation[k] - self.mean[k];
+            self.mean[k] += delta / self.n as f64;
+            self.m2[k] += delta * (d.deviation[k] - self.mean[k]);
+            self.inside[k] += d.inside[k] as u64;
+        }
+    }
+
+    pub fn std(&self) -> [f64; 6] {
+        std::array::from_fn(|k| if self.n > 1 { (self.m2[k] / (self.n - 1) as f64).sqrt() } else { 0.0 })
+    }
+
+    pub fn inside_fraction(&self) -> [f64; 6] {
+        std::array::from_fn(|k| if self.n > 0 { self.inside[k] as f64 / self.n as f64 } else { 0.0 })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flight::{body_pose, pose};
+
+    /// A drone swaying as [`crate::quad_sim::truth`], seen exactly by a camera whose clock runs
+    /// 0.08 s behind: from starts 0.3 s either side the estimate finds the camera to 1e-6 m
+    /// and the clock to 1e-5 s, and every deviation is zero.
+    #[test]
+    fn recovers_the_offset_of_exact_data() {
+        let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
+        let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
+        let lag = 0.08;
+        let mut quad = QuadTrack::default();
+        for k in 0..200 * 40 {
+            let t = k as f64 / 200.0;
+            let (ned, rpy) = crate::quad_sim::truth(t);
+            quad.push_attitude(t, rpy);
+            if k % 4 == 0 {
+                quad.push_position(t, ned);
+            }
+        }
+        let obs: Vec<Observation> = (0..900)
+            .map(|i| {
+                let t_cam = i as f64 / 30.0 + 1.0;
+                let (ned, rpy) = crate::quad_sim::truth(t_cam + lag);
+                Observation { t_s: t_cam, camera_board: launch_camera.inverse() * body_pose(ned, rpy) * mount }
+            })
+            .collect();
+        let o = estimate(&obs, &quad, &mount, &[-0.3, 0.0, 0.3]).unwrap();
+        let d = o.launch_camera.inverse() * launch_camera;
+        assert!(d.translation.vector.norm() < 1e-6 && d.rotation.angle() < 1e-6, "{d:?}");
+        assert!((o.time_offset_s - lag).abs() < 1e-5, "{}", o.time_offset_s);
+        let mut run = Running::default();
+        for ob in &obs {
+            let dev = deviation(ob, &[0.001, 0.001, 0.001, 0.1, 0.1, 0.1], &o, &quad, &mount, Hold::Interpolate).unwrap();
+            run.add(&dev);
+        }
+        assert!(run.std().iter().all(|s| *s < 1e-4), "{:?}", run.std());
+        assert_eq!(run.inside_fraction(), [1.0; 6]);
+    }
+
+    /// Zero-order hold returns the last sample; interpolation the line between; neither
+    /// bridges a hole longer than MAX_GAP_S.
+    #[test]
+    fn hold_and_interpolation() {
+        let mut q = QuadTrack::default();
+        for (t, x) in [(0.0, 0.0), (0.1, 1.0), (1.0, 2.0)] {
+            q.push_attitude(t, [0.0; 3]);
+            q.push_position(t, [x, 0.0, 0.0]);
+        }
+        assert_eq!(q.at(0.05, Hold::Zoh).unwrap().translation.x, 0.0);
+        assert!((q.at(0.05, Hold::Interpolate).unwrap().translation.x - 0.5).abs() < 1e-12);
+        assert!(q.at(0.5, Hold::Zoh).is_none() && q.at(-0.1, Hold::Zoh).is_none());
+    }
+}
