@@ -5,9 +5,11 @@ mod bench;
 mod bench_vision;
 mod calibrate;
 mod check;
+mod compare;
 mod plot;
 mod pose;
 mod rbf;
+mod report;
 mod run;
 mod study;
 mod study_output;
@@ -45,6 +47,10 @@ enum Command {
     /// RBF error models (Matlab's newrb): train and predict.
     #[command(subcommand)]
     Rbf(rbf::Command),
+    /// A recorded flight against the camera: the drone's pose error, with the report.
+    Compare(compare::Args),
+    /// The flight report (HTML, Markdown, PNG, JSON, TUM) from a comparison's folder.
+    Report(report::Args),
     /// Studies of the camera system itself.
     #[command(subcommand)]
     Study(study::Command),
@@ -77,6 +83,8 @@ fn main() -> ExitCode {
         Command::Align(a) => align::main(a),
         Command::Rbf(c) => rbf::main(c),
         Command::Study(c) => study::main(c),
+        Command::Compare(a) => compare::main(a),
+        Command::Report(a) => report::main(a),
         Command::Bench(c) => bench::main(c),
         Command::Stage(a) => run::stage_main(a),
         Command::BenchPeer(a) => bench::peer_main(a),

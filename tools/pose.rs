@@ -111,7 +111,7 @@ name = {stem}
         stem = toml_str(&stem),
         sym = args.allow_symmetric,
     );
-    let summary = run_inline("posewatch-pose", &text, out_dir, false)?;
+    let summary = run_inline("posewatch-pose", &text, &[], out_dir, false)?;
     let (rows, frames) = (total(&summary, "rows"), total(&summary, "frames"));
     if rows == 0 && frames > 0 {
         return Err(Failure::Input(format!("posewatch pose: no {} board found in any of the {frames} frames: is the board size right (inner corners, COLSxROWS)?", args.board)));

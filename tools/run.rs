@@ -73,8 +73,8 @@ pub fn progress_lines(graph: &Graph, quiet: bool) -> impl FnMut(f64, &[StageStat
 
 /// Runs a graph a one-shot command wrote in memory (`name` stands for its file in messages),
 /// in process, through the same stages and validation as a graph file.
-pub fn run_inline(name: &str, text: &str, out_dir: PathBuf, quiet: bool) -> Result<RunSummary, Failure> {
-    let graph = posewatch_engine::validate::validate(Path::new(name), text, &posewatch_stages::registry(), &[])
+pub fn run_inline(name: &str, text: &str, overrides: &[posewatch_engine::graph::Override], out_dir: PathBuf, quiet: bool) -> Result<RunSummary, Failure> {
+    let graph = posewatch_engine::validate::validate(Path::new(name), text, &posewatch_stages::registry(), overrides)
         .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
     let opts = RunOptions { out_dir, overrides: Vec::new(), grace: Duration::from_secs(5) };
     run_threads(&graph, &opts, &mut progress_lines(&graph, quiet)).map_err(Failure::Input)

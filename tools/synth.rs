@@ -68,7 +68,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3)]
     pub supersample: usize,
     /// `png` (lossless frames in DIR/frames), `video` (DIR/video.avi) or both.
-    #[arg(long, default_value = "png", value_parser = ["png", "video", "both"])]
+    #[arg(long, default_value = "png", value_parser = ["png", "video", "both", "none"])]
     pub format: String,
     /// Also record the session by motion capture: DIR/vicon.csv (Nexus CSV, markers on the
     /// board and on the camera), DIR/camera_study.yml (the camera with --focal-error),
@@ -92,6 +92,21 @@ pub struct Args {
     /// Relative focal-length error of camera_study.yml (0.02: its fx and fy are 2 % long).
     #[arg(long, default_value_t = 0.02)]
     pub focal_error: f64,
+    /// With --trajectory flight: the drone's own estimate (the truth plus this error, as the
+    /// telemetry stage's `sim`) goes to DIR/flight.tlog, the frames' capture times to
+    /// DIR/FRAMES.csv, the answers to DIR/flight.json and the truth to DIR/flight_truth.csv.
+    /// Position noise σ north,east,down (m).
+    #[arg(long, default_value = "0.15,0.15,0.15")]
+    pub drone_noise_m: String,
+    /// Attitude noise σ roll,pitch,yaw (deg): the seed's drone.
+    #[arg(long, default_value = "3.27,1.9,2.0")]
+    pub drone_noise_deg: String,
+    /// How far the camera's clock is behind the drone's (s): the time offset to recover.
+    #[arg(long, default_value_t = 0.12)]
+    pub camera_lag: f64,
+    /// Unix time of take-off, as the tlog stamps it.
+    #[arg(long, default_value_t = 1_750_000_000.0)]
+    pub t0_unix: f64,
     /// Accept a rotation-symmetric board.
     #[arg(long)]
     pub allow_symmetric: bool,
@@ -120,9 +135,9 @@ pub fn main(a: Args) -> Result<(), Failure> {
     };
     let mut seq = settings.build().map_err(Failure::Input)?;
     let frames_dir = a.out.join("frames");
-    let png = a.format != "video";
+    let png = a.format == "png" || a.format == "both";
     std::fs::create_dir_all(if png { &frames_dir } else { &a.out }).map_err(|e| Failure::Input(format!("{}: cannot create: {e}", a.out.display())))?;
-    let mut video = if a.format == "png" { None } else { Some(open_video(&a.out.join("video.avi"), &camera, a.fps)?) };
+    let mut video = if a.format == "png" || a.format == "none" { None } else { Some(open_video(&a.out.join("video.avi"), &camera, a.fps)?) };
     let create = |name: &str| File::create(a.out.join(name)).map(BufWriter::new).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join(name).display())));
     let (mut csv, mut tum) = (create("truth.csv")?, create("truth.tum")?);
     let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
@@ -131,9 +146,12 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| Failure::Run(e.message))?;
     let started = Instant::now();
     let mut last_report = Instant::now();
+    let render = a.format != "none";
     for index in 0..seq.frames {
         let shot = seq.script.shot(index);
-        seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
+        if render {
+            seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
+        }
         let name = format!("{index:06}.png");
         if png {
             let path = frames_dir.join(&name);
@@ -168,8 +186,63 @@ pub fn main(a: Args) -> Result<(), Failure> {
     if a.mocap {
         write_study_session(&a, &settings, &seq.script)?;
     }
+    if settings.trajectory == Trajectory::Flight {
+        write_flight(&a, &settings, seq.frames, png)?;
+    }
     eprintln!("\rsynth: {} frames of {} in {:.1} s → {}", seq.frames, board, started.elapsed().as_secs_f64(), a.out.display());
     Ok(())
+}
+
+/// The drone's side of a generated flight: its estimate as a tlog, the frames' times, the answers.
+fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result<(), Failure> {
+    use posewatch_stages::flight::{format_pose, six, Scene};
+    use posewatch_stages::quad_sim::{truth, ErrorModel, QuadSim};
+    let triple = |s: &str, what: &str| -> Result<[f64; 3], Failure> {
+        let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| Failure::Input(format!("{what} `{s}`: expected three numbers")))?;
+        v.try_into().map_err(|_| Failure::Input(format!("{what} `{s}`: expected three numbers")))
+    };
+    let error = ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: triple(&a.drone_noise_m, "--drone-noise-m")?, noise_deg: triple(&a.drone_noise_deg, "--drone-noise-deg")?, delay_s: 0.0, seed: a.seed };
+    let path = |n: &str| a.out.join(n);
+    let io = |n: &str| {
+        let p = path(n);
+        move |e: std::io::Error| Failure::Run(format!("{}: {e}", p.display()))
+    };
+    // The estimate from take-off to a second past the last frame (and its clock offset).
+    let mut tlog = BufWriter::new(File::create(path("flight.tlog")).map_err(io("flight.tlog"))?);
+    let mut truth_csv = BufWriter::new(File::create(path("flight_truth.csv")).map_err(io("flight_truth.csv"))?);
+    writeln!(truth_csv, "t_s,north_m,east_m,down_m,roll_deg,pitch_deg,yaw_deg").map_err(io("flight_truth.csv"))?;
+    let mut sim = QuadSim::new(error);
+    let mut bytes = Vec::new();
+    let end = settings.seconds + a.camera_lag.abs() + 1.0;
+    while sim.next_time() < end {
+        bytes.clear();
+        let t = sim.step(&mut bytes);
+        let stamp = ((a.t0_unix + t) * 1e6).round() as u64;
+        let mut rest = &bytes[..];
+        while let posewatch_stages::mavlink_framing::Scan::Packet(p) = posewatch_stages::mavlink_framing::scan(rest) {
+            tlog.write_all(&stamp.to_be_bytes()).and_then(|_| tlog.write_all(&rest[..p.len])).map_err(io("flight.tlog"))?;
+            rest = &rest[p.len..];
+        }
+        let (ned, rpy) = truth(t);
+        writeln!(truth_csv, "{t:.4},{},{},{},{},{},{}", ned[0], ned[1], ned[2], rpy[0].to_degrees(), rpy[1].to_degrees(), rpy[2].to_degrees()).map_err(io("flight_truth.csv"))?;
+    }
+    tlog.flush().and_then(|_| truth_csv.flush()).map_err(io("flight.tlog"))?;
+    let mut times = BufWriter::new(File::create(path("FRAMES.csv")).map_err(io("FRAMES.csv"))?);
+    writeln!(times, "source,t_unix_s").map_err(io("FRAMES.csv"))?;
+    for i in 0..frames {
+        let source = if png { format!("{i:06}.png") } else { i.to_string() };
+        writeln!(times, "{source},{:.6}", a.t0_unix + i as f64 / a.fps - a.camera_lag).map_err(io("FRAMES.csv"))?;
+    }
+    times.flush().map_err(io("FRAMES.csv"))?;
+    let scene = Scene::standard(&settings.board);
+    let flight = serde_json::json!({
+        "board_mount": format_pose(&scene.body_board),
+        "offset": six(&scene.launch_camera),
+        "time_offset_s": a.camera_lag,
+        "drone_noise_m": error.noise_m, "drone_noise_deg": error.noise_deg,
+        "t0_unix_s": a.t0_unix,
+    });
+    std::fs::write(path("flight.json"), serde_json::to_string_pretty(&flight).expect("json")).map_err(io("flight.json"))
 }
 
 /// The motion capture of the session and everything an accuracy study of it needs.

@@ -151,7 +151,7 @@ pub fn record(a: RecordArgs) -> Result<(), Failure> {
         toml::Value::Float(a.duration),
         s(&stem)
     );
-    let summary = crate::run::run_inline("posewatch-telemetry-record", &text, out_dir, true)?;
+    let summary = crate::run::run_inline("posewatch-telemetry-record", &text, &[], out_dir, true)?;
     let get = |name: &str| crate::run::total(&summary, name);
     println!("{}: {} packets recorded ({} bad bytes, {} CRC errors, {} reopenings of the link)", a.out.display(), get("records"), get("bad_bytes"), get("crc_errors"), get("reopened"));
     Ok(())

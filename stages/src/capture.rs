@@ -24,6 +24,7 @@ pub const SPEC: KindSpec = KindSpec {
     params: &[
         ParamSpec { name: "source", ty: ParamType::Str, default: None, doc: "synthetic, images:GLOB, video:PATH or camera:INDEX" },
         ParamSpec { name: "pacing", ty: ParamType::OneOf(&["realtime", "fast"]), default: Some("\"realtime\""), doc: "realtime: at the source's frame rate; fast: as fast as downstream takes them" },
+        ParamSpec { name: "frame_times", ty: ParamType::Path, default: Some("\"\""), doc: "CSV `source,t_unix_s`: each frame's capture time on the host clock, row by row (a recorded video's frames, for comparison with a tlog)" },
         ParamSpec { name: "fps", ty: ParamType::Float, default: Some("30.0"), doc: "frame rate of images and synthetic frames (a video's own rate wins if it has one)" },
         ParamSpec { name: "seconds", ty: ParamType::Float, default: Some("20.0"), doc: "length of a synthetic sequence" },
         ParamSpec { name: "camera", ty: ParamType::Path, default: Some("\"\""), doc: "camera file (OpenCV YAML) the synthetic renderer images through" },
@@ -64,6 +65,8 @@ enum Feed {
 
 pub struct Capture {
     feed: Feed,
+    /// Frame times from `frame_times`: (source, seconds), and the file for messages.
+    times: Option<(Vec<(String, f64)>, PathBuf)>,
     realtime: bool,
     fps: f64,
     width: u32,
@@ -149,12 +152,48 @@ impl Capture {
             return Err(format!("source `{source}` reports a frame size of {width}x{height}"));
         }
         let live = matches!(feed, Feed::Video { live: true, .. });
-        Ok(Capture { feed, realtime: p.str("pacing") == "realtime" && !live, fps, width, height, next: 0, t0_ns: 0, skipped: 0 })
+        let times = match p.path("frame_times") {
+            t if t.as_os_str().is_empty() => None,
+            t => Some((read_frame_times(&t)?, t)),
+        };
+        Ok(Capture { feed, times, realtime: p.str("pacing") == "realtime" && !live, fps, width, height, next: 0, t0_ns: 0, skipped: 0 })
+    }
+
+    /// The frame's time from `frame_times`, if given: its row by index, checked by name for
+    /// image files.
+    fn retime(&self, tag: SourceTag) -> Result<SourceTag, StageError> {
+        let Some((times, path)) = &self.times else { return Ok(tag) };
+        let Some((src, t)) = times.get(tag.index as usize) else {
+            return Err(StageError(format!("{}: {} rows, but the source has more frames", path.display(), times.len())));
+        };
+        if matches!(self.feed, Feed::Images { .. }) && src != tag.name() {
+            return Err(StageError(format!("{}:{}: source `{src}`, but frame {} is `{}`", path.display(), tag.index + 2, tag.index, tag.name())));
+        }
+        Ok(SourceTag::new(tag.index, *t, tag.name()))
     }
 
     fn meta(&self, tag: SourceTag) -> FrameMeta {
         FrameMeta { tag, width: self.width, height: self.height, channels: 3, stride: self.width * 3 }
     }
+}
+
+/// `source,t_unix_s` rows, in order.
+pub fn read_frame_times(path: &std::path::Path) -> Result<Vec<(String, f64)>, String> {
+    let name = path.display();
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{name}: {e}"))?;
+    let mut lines = text.lines();
+    if lines.next().map(str::trim) != Some("source,t_unix_s") {
+        return Err(format!("{name}:1: expected the header `source,t_unix_s`"));
+    }
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let (src, t) = l.rsplit_once(',').ok_or_else(|| format!("{name}:{}: expected `source,t_unix_s`", i + 2))?;
+            let t: f64 = t.trim().parse().ok().filter(|t: &f64| t.is_finite()).ok_or_else(|| format!("{name}:{}: `{}` is not a time in seconds", i + 2, t.trim()))?;
+            Ok((src.trim().to_string(), t))
+        })
+        .collect()
 }
 
 /// Files matching `patterns`, one glob pattern per line: sorted within a pattern, patterns in
@@ -248,10 +287,13 @@ impl Source for Capture {
                 if mat.data() != ptr {
                     return Err(StageError(format!("frame {index}: the video changed size to {}x{}", mat.cols(), mat.rows())));
                 }
-                let t = if *live { (monotonic_ns() - self.t0_ns) as f64 / 1e9 } else { cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(t_s * 1e3) / 1e3 };
+                // A live camera's frames carry the host's wall clock, which also stamps live
+                // telemetry: the comparison then needs only a small clock offset.
+                let t = if *live { std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64()) } else { cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(t_s * 1e3) / 1e3 };
                 SourceTag::numbered(index, t)
             }
         };
+        let tag = self.retime(tag)?;
         head.copy_from_slice(bytemuck::bytes_of(&self.meta(tag)));
         // Latency counts from the moment the frame is whole in memory, as a camera's would.
         loan.stamp_capture(monotonic_ns());

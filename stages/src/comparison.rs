@@ -243,8 +243,9 @@ pub struct Deviation {
     pub drone: [f64; 6],
     pub camera: [f64; 6],
     pub deviation: [f64; 6],
-    /// Half-widths of the camera's error band, carried into the launch frame.
+    /// Half-widths of the camera's error band and its σ, carried into the launch frame.
     pub band: [f64; 6],
+    pub sigma: [f64; 6],
     pub inside: [bool; 6],
 }
 
@@ -256,7 +257,7 @@ fn carry(r: &Matrix3<f64>, v: [f64; 3]) -> [f64; 3] {
 
 /// The deviation of one camera pose (with its band in the camera's terms: x, y, z in m in
 /// the camera frame, roll, pitch, yaw in deg), or None without telemetry at its time.
-pub fn deviation(o: &Observation, band: &[f64; 6], offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<Deviation> {
+pub fn deviation(o: &Observation, band: &[f64; 6], sigma: &[f64; 6], offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<Deviation> {
     let drone = quad.at(o.t_s + offset.time_offset_s, hold)?;
     let camera = offset.launch_camera * o.camera_board * mount.inverse();
     let (d, c) = (six(&drone), six(&camera));
@@ -264,7 +265,9 @@ pub fn deviation(o: &Observation, band: &[f64; 6], offset: &Offset, quad: &QuadT
     let r = offset.launch_camera.rotation.to_rotation_matrix().into_inner();
     let (p, a) = (carry(&r, [band[0], band[1], band[2]]), carry(&r, [band[3], band[4], band[5]]));
     let band = [p[0], p[1], p[2], a[0], a[1], a[2]];
-    Some(Deviation { drone: d, camera: c, deviation, band, inside: std::array::from_fn(|k| deviation[k].abs() <= band[k]) })
+    let (p, a) = (carry(&r, [sigma[0], sigma[1], sigma[2]]), carry(&r, [sigma[3], sigma[4], sigma[5]]));
+    let sigma = [p[0], p[1], p[2], a[0], a[1], a[2]];
+    Some(Deviation { drone: d, camera: c, deviation, band, sigma, inside: std::array::from_fn(|k| deviation[k].abs() <= band[k]) })
 }
 
 /// Mean, σ and the share inside the band per dimension, updated sample by sample.
@@ -274,6 +277,7 @@ pub struct Running {
     pub mean: [f64; 6],
     m2: [f64; 6],
     inside: [u64; 6],
+    sigma_sum: [f64; 6],
 }
 
 impl Running {
@@ -284,11 +288,17 @@ impl Running {
             self.mean[k] += delta / self.n as f64;
             self.m2[k] += delta * (d.deviation[k] - self.mean[k]);
             self.inside[k] += d.inside[k] as u64;
+            self.sigma_sum[k] += d.sigma[k];
         }
     }
 
     pub fn std(&self) -> [f64; 6] {
         std::array::from_fn(|k| if self.n > 1 { (self.m2[k] / (self.n - 1) as f64).sqrt() } else { 0.0 })
+    }
+
+    /// The mean predicted σ of the camera's error, per dimension.
+    pub fn camera_sigma(&self) -> [f64; 6] {
+        std::array::from_fn(|k| if self.n > 0 { self.sigma_sum[k] / self.n as f64 } else { 0.0 })
     }
 
     pub fn inside_fraction(&self) -> [f64; 6] {
@@ -331,7 +341,7 @@ mod tests {
         assert!((o.time_offset_s - lag).abs() < 1e-5, "{}", o.time_offset_s);
         let mut run = Running::default();
         for ob in &obs {
-            let dev = deviation(ob, &[0.001, 0.001, 0.001, 0.1, 0.1, 0.1], &o, &quad, &mount, Hold::Interpolate).unwrap();
+            let dev = deviation(ob, &[0.001, 0.001, 0.001, 0.1, 0.1, 0.1], &[0.0005, 0.0005, 0.0005, 0.05, 0.05, 0.05], &o, &quad, &mount, Hold::Interpolate).unwrap();
             run.add(&dev);
         }
         assert!(run.std().iter().all(|s| *s < 1e-4), "{:?}", run.std());

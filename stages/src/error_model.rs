@@ -60,3 +60,57 @@ impl ErrorModel {
         serde_json::from_value(value).map_err(|e| format!("{name}: {e}"))
     }
 }
+
+/// A network laid out for evaluation without allocation: what the `error-model` stage runs
+/// per pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Compiled {
+    /// Neuron centres, `dims` per neuron, in the network's (normalised) input space.
+    centres: Vec<f64>,
+    /// Output weights, one row of `neurons` per output.
+    weights: Vec<f64>,
+    bias: [f64; 3],
+    b: f64,
+    neurons: usize,
+    input_map: Option<crate::rbf::MinMax>,
+    target_map: Option<crate::rbf::MinMax>,
+}
+
+impl Compiled {
+    pub fn new(n: &Network) -> Result<Compiled, String> {
+        if n.bias.len() != 3 || n.centres.iter().any(|c| c.len() != 6) || n.weights.iter().any(|w| w.len() != n.centres.len()) {
+            return Err(format!("a network of {} outputs and {}-dimensional centres: expected 3 outputs over the 6 pose inputs", n.bias.len(), n.centres.first().map_or(0, Vec::len)));
+        }
+        Ok(Compiled {
+            centres: n.centres.iter().flatten().copied().collect(),
+            weights: n.weights.iter().flatten().copied().collect(),
+            bias: [n.bias[0], n.bias[1], n.bias[2]],
+            b: crate::rbf::SPREAD_CONSTANT / n.spread,
+            neurons: n.centres.len(),
+            input_map: n.input_map.clone(),
+            target_map: n.target_map.clone(),
+        })
+    }
+
+    /// The network's outputs for one pose, as [`Network::predict`] computes them.
+    pub fn predict(&self, x: &[f64; 6]) -> [f64; 3] {
+        let map = |m: &Option<crate::rbf::MinMax>, r: usize, v: f64, forward: bool| match m {
+            Some(m) if m.max[r] > m.min[r] => {
+                let span = m.max[r] - m.min[r];
+                if forward { 2.0 * (v - m.min[r]) / span - 1.0 } else { (v + 1.0) * span / 2.0 + m.min[r] }
+            }
+            _ => v,
+        };
+        let xn: [f64; 6] = std::array::from_fn(|r| map(&self.input_map, r, x[r], true));
+        let mut y = self.bias;
+        for i in 0..self.neurons {
+            let c = &self.centres[6 * i..6 * i + 6];
+            let d2: f64 = (0..6).map(|r| (c[r] - xn[r]).powi(2)).sum();
+            let a = (-(d2.sqrt() * self.b).powi(2)).exp();
+            for (o, out) in y.iter_mut().enumerate() {
+                *out += self.weights[o * self.neurons + i] * a;
+            }
+        }
+        std::array::from_fn(|o| map(&self.target_map, o, y[o], false))
+    }
+}

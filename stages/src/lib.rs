@@ -5,11 +5,13 @@
 //! know neither the engine nor the command line.
 
 pub mod align;
+pub mod bands;
 pub mod board;
 pub mod calibration;
 pub mod camera;
 pub mod capture;
 pub mod charuco;
+pub mod compare;
 pub mod comparison;
 pub mod dataflash;
 pub mod error_model;
@@ -41,5 +43,5 @@ use posewatch_engine::Registry;
 
 /// Every stage kind posewatch knows, for graph validation and for building stages.
 pub fn registry() -> Registry {
-    Registry::new(vec![capture::SPEC, detect::SPEC, pose::SPEC, record::SPEC, telemetry::SPEC, tlog_record::SPEC, quad_record::SPEC])
+    Registry::new(vec![capture::SPEC, detect::SPEC, pose::SPEC, bands::SPEC, compare::SPEC, record::SPEC, telemetry::SPEC, tlog_record::SPEC, quad_record::SPEC])
 }

@@ -185,3 +185,37 @@ pub struct QuadPose {
     pub position_from_gps: u32,
     pub _pad: u32,
 }
+
+pub const BANDED: MsgType = MsgType { name: "banded-pose", fixed_size: Some(std::mem::size_of::<Banded>()) };
+pub const DEVIATION_STATS: MsgType = MsgType { name: "deviation-stats", fixed_size: Some(std::mem::size_of::<DeviationStats>()) };
+
+/// A camera pose with the error model's band: the expected error size per dimension (x, y,
+/// z in m in the camera frame; roll, pitch, yaw in deg of T_camera_board), as half-widths.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct Banded {
+    pub pose: Pose,
+    /// The band's half-widths, `band_sigma` × `sigma`.
+    pub band: [f64; 6],
+    /// The predicted σ of the camera's error.
+    pub sigma: [f64; 6],
+    /// 1 if the pose lies inside the model's training range (else the band is extrapolated).
+    pub in_range: u32,
+    pub _pad: u32,
+}
+
+/// The drone's deviation from the camera so far, per dimension (x, y, z in m; roll, pitch,
+/// yaw in deg; launch frame), and the offsets it rests on.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct DeviationStats {
+    /// Camera time of the latest sample, s.
+    pub t_s: f64,
+    pub samples: u64,
+    pub mean: [f64; 6],
+    pub std: [f64; 6],
+    pub inside_band: [f64; 6],
+    /// T_launch_camera as x, y, z (m), roll, pitch, yaw (deg), and the clock offset (s).
+    pub offset: [f64; 6],
+    pub time_offset_s: f64,
+}

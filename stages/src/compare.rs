@@ -1,0 +1,265 @@
+//! `compare`: the drone's pose estimate against the camera's, live. Camera poses (with their
+//! bands) and the drone's poses arrive on two inputs; after `warmup_s` of camera time the
+//! stage estimates the camera's pose in the launch frame and the clock offset
+//! ([`crate::comparison::estimate`], from several starting offsets), then gives every camera
+//! pose its deviation and publishes the running statistics on `stats`. It re-estimates every
+//! `reestimate_s` with all it has seen, and once more at the end, when it rewrites
+//! NAME.csv with the final offsets and writes NAME.json (what `posewatch report` reads).
+//! Rows are written (and flushed) as they are computed, so a run that is cut short keeps
+//! them.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use nalgebra::Isometry3;
+use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use serde_json::json;
+
+use crate::comparison::{deviation, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running};
+use crate::flight::{format_pose, parse_pose, six};
+use crate::messages::{Banded, DeviationStats, QuadPose, SourceTag, BANDED, DEVIATION_STATS, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
+
+pub const SPEC: KindSpec = KindSpec {
+    name: "compare",
+    doc: "the drone's pose estimate against the camera's: offsets, deviations, bands, running statistics",
+    params: &[
+        ParamSpec { name: "board_mount", ty: ParamType::Str, default: None, doc: "the board's pose in the drone's body frame (FRD): X,Y,Z,ROLL,PITCH,YAW in m and deg" },
+        ParamSpec { name: "hold", ty: ParamType::OneOf(&["zoh", "interpolate"]), default: Some("\"zoh\""), doc: "the drone's pose at a camera time: zero-order hold (the seed) or interpolation" },
+        ParamSpec { name: "quad_clock", ty: ParamType::OneOf(&["log", "boot"]), default: Some("\"log\""), doc: "the drone's time axis: log (the host's receive time, as a tlog stamps it) or boot (the vehicle's time_boot_ms)" },
+        ParamSpec { name: "time_offset_s", ty: ParamType::Float, default: Some("0.0"), doc: "first guess of drone clock − camera clock, seconds" },
+        ParamSpec { name: "time_search_s", ty: ParamType::Float, default: Some("0.5"), doc: "starting offsets are tried this far either side of the guess" },
+        ParamSpec { name: "time_step_s", ty: ParamType::Float, default: Some("0.1"), doc: "spacing of the starting offsets" },
+        ParamSpec { name: "warmup_s", ty: ParamType::Float, default: Some("10.0"), doc: "camera seconds gathered before the first estimate" },
+        ParamSpec { name: "reestimate_s", ty: ParamType::Float, default: Some("5.0"), doc: "camera seconds between estimates" },
+        ParamSpec { name: "name", ty: ParamType::Str, default: Some("\"compare\""), doc: "file name stem of NAME.csv and NAME.json, in the --out folder" },
+    ],
+    inputs: &[PortSpec { name: "bands", msg: BANDED }, PortSpec { name: "quad", msg: QUAD_POSE }],
+    outputs: &[PortSpec { name: "stats", msg: DEVIATION_STATS }],
+    check: Some(|p| parse_pose(p.str("board_mount")).map(|_| ()).map_err(|e| ("board_mount", e))),
+    build,
+};
+
+/// A camera pose kept for the final pass.
+#[derive(Clone, Copy)]
+struct Kept {
+    tag: SourceTag,
+    obs: Observation,
+    band: [f64; 6],
+    sigma: [f64; 6],
+    in_range: bool,
+}
+
+pub struct Settings {
+    pub mount: Isometry3<f64>,
+    pub hold: Hold,
+    pub boot_clock: bool,
+    pub guess_s: f64,
+    pub search_s: f64,
+    pub step_s: f64,
+    pub warmup_s: f64,
+    pub reestimate_s: f64,
+}
+
+impl Settings {
+    fn starts(&self, around: f64, wide: bool) -> Vec<f64> {
+        let n = if wide { (self.search_s / self.step_s.max(1e-3)).round() as i64 } else { 1 };
+        (-n..=n).map(|k| around + k as f64 * self.step_s).collect()
+    }
+}
+
+pub struct Compare {
+    s: Settings,
+    quad: QuadTrack,
+    kept: Vec<Kept>,
+    /// Index into `kept` of the first pose not yet compared.
+    next: usize,
+    offset: Option<Offset>,
+    estimated_at: f64,
+    running: Running,
+    csv: BufWriter<File>,
+    csv_path: PathBuf,
+    json_path: PathBuf,
+    rows: u64,
+}
+
+pub const CSV_HEADER: &str = "source,t_camera_s,in_range,drone_x_m,drone_y_m,drone_z_m,drone_roll_deg,drone_pitch_deg,drone_yaw_deg,camera_x_m,camera_y_m,camera_z_m,camera_roll_deg,camera_pitch_deg,camera_yaw_deg,dev_x_m,dev_y_m,dev_z_m,dev_roll_deg,dev_pitch_deg,dev_yaw_deg,band_x_m,band_y_m,band_z_m,band_roll_deg,band_pitch_deg,band_yaw_deg,inside_x,inside_y,inside_z,inside_roll,inside_pitch,inside_yaw";
+
+fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
+    let p = ctx.params;
+    let s = Settings {
+        mount: parse_pose(p.str("board_mount"))?,
+        hold: Hold::parse(p.str("hold"))?,
+        boot_clock: p.str("quad_clock") == "boot",
+        guess_s: p.float("time_offset_s"),
+        search_s: p.float("time_search_s").max(0.0),
+        step_s: p.float("time_step_s"),
+        warmup_s: p.float("warmup_s").max(1.0),
+        reestimate_s: p.float("reestimate_s").max(0.5),
+    };
+    let stem = p.str("name");
+    let (mut csv, csv_path) = ctx.create_output(&format!("{stem}.csv"))?;
+    writeln!(csv, "{CSV_HEADER}").map_err(|e| format!("{}: {e}", csv_path.display()))?;
+    let json_path = csv_path.with_file_name(format!("{stem}.json"));
+    // Ten minutes of camera poses and telemetry before the buffers grow.
+    let quad = QuadTrack { attitude: Vec::with_capacity(200 * 600), position: Vec::with_capacity(50 * 600) };
+    Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), csv, csv_path, json_path, rows: 0 })))
+}
+
+fn row(w: &mut impl Write, k: &Kept, d: &Deviation) -> std::io::Result<()> {
+    write!(w, "{},{:.6},{}", k.tag.name(), k.obs.t_s, k.in_range as u8)?;
+    for v in d.drone.iter().chain(&d.camera).chain(&d.deviation).chain(&d.band) {
+        write!(w, ",{v:.6}")?;
+    }
+    for i in d.inside {
+        write!(w, ",{}", i as u8)?;
+    }
+    writeln!(w)
+}
+
+impl Compare {
+    /// The drone's data reach this camera time (plus the clock offset) in both parts.
+    fn covered(&self, t: f64) -> bool {
+        let end = |v: Option<f64>| v.is_some_and(|e| e >= t);
+        end(self.quad.attitude.last().map(|a| a.0)) && end(self.quad.position.last().map(|p| p.0))
+    }
+
+    fn estimate(&mut self, wide: bool) -> Result<(), StageError> {
+        let around = self.offset.map_or(self.s.guess_s, |o| o.time_offset_s);
+        let obs: Vec<Observation> = self.kept.iter().map(|k| k.obs).collect();
+        match estimate(&obs, &self.quad, &self.s.mount, &self.s.starts(around, wide || self.offset.is_none())) {
+            Ok(o) => {
+                self.offset = Some(o);
+                // Everything so far again, with the new offsets.
+                self.running = Running::default();
+                for k in &self.kept[..self.next] {
+                    if let Some(d) = deviation(&k.obs, &k.band, &k.sigma, &o, &self.quad, &self.s.mount, self.s.hold) {
+                        self.running.add(&d);
+                    }
+                }
+                Ok(())
+            }
+            // Too early (no overlap yet): try again later.
+            Err(_) if self.offset.is_none() && !wide => Ok(()),
+            Err(e) => Err(StageError(e)),
+        }
+    }
+
+    /// Compares every kept pose the telemetry now covers, and publishes the statistics.
+    fn advance(&mut self, out: &mut Outputs) -> Result<(), StageError> {
+        let Some(latest) = self.kept.last().map(|k| k.obs.t_s) else { return Ok(()) };
+        let first = self.kept[0].obs.t_s;
+        if self.offset.is_none() && latest - first >= self.s.warmup_s || self.offset.is_some() && latest - self.estimated_at >= self.s.reestimate_s {
+            self.estimate(false)?;
+            self.estimated_at = latest;
+        }
+        let Some(o) = self.offset else { return Ok(()) };
+        let fail = |p: &PathBuf, e: std::io::Error| StageError(format!("{}: {e}", p.display()));
+        while self.next < self.kept.len() && self.covered(self.kept[self.next].obs.t_s + o.time_offset_s) {
+            let k = self.kept[self.next];
+            self.next += 1;
+            let Some(d) = deviation(&k.obs, &k.band, &k.sigma, &o, &self.quad, &self.s.mount, self.s.hold) else { continue };
+            self.running.add(&d);
+            row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
+            self.rows += 1;
+            out.send_pod(0, &self.stats(k.obs.t_s, &o))?;
+        }
+        Ok(())
+    }
+
+    fn stats(&self, t_s: f64, o: &Offset) -> DeviationStats {
+        let r = &self.running;
+        DeviationStats { t_s, samples: r.n, mean: r.mean, std: r.std(), inside_band: r.inside_fraction(), offset: six(&o.launch_camera), time_offset_s: o.time_offset_s }
+    }
+
+    /// The final estimate over the whole flight: NAME.csv again, and NAME.json.
+    fn conclude(&mut self) -> Result<(), StageError> {
+        if self.quad.attitude.is_empty() || self.quad.position.is_empty() {
+            return Err(StageError(format!("no drone poses arrived on `quad` ({} attitudes, {} positions): the telemetry has no ATTITUDE with LOCAL_POSITION_NED (or GLOBAL_POSITION_INT)", self.quad.attitude.len(), self.quad.position.len())));
+        }
+        self.estimate(true)?;
+        let o = self.offset.ok_or_else(|| StageError("no offset could be estimated".into()))?;
+        let tmp = self.csv_path.with_extension("csv.tmp");
+        let fail = |p: &PathBuf, e: std::io::Error| StageError(format!("{}: {e}", p.display()));
+        let mut w = BufWriter::new(File::create(&tmp).map_err(|e| fail(&tmp, e))?);
+        writeln!(w, "{CSV_HEADER}").map_err(|e| fail(&tmp, e))?;
+        let mut running = Running::default();
+        let mut in_range = 0u64;
+        for k in &self.kept {
+            if let Some(d) = deviation(&k.obs, &k.band, &k.sigma, &o, &self.quad, &self.s.mount, self.s.hold) {
+                running.add(&d);
+                in_range += k.in_range as u64;
+                row(&mut w, k, &d).map_err(|e| fail(&tmp, e))?;
+            }
+        }
+        w.flush().map_err(|e| fail(&tmp, e))?;
+        drop(w);
+        std::fs::rename(&tmp, &self.csv_path).map_err(|e| fail(&self.csv_path, e))?;
+        self.running = running;
+        let summary = json!({
+            "deviation_mean": running.mean, "deviation_std": running.std(),
+            "offset": six(&o.launch_camera), "time_offset_s": o.time_offset_s,
+            "inside_band_fraction": running.inside_fraction(), "samples": running.n,
+            "camera_sigma": running.camera_sigma(),
+            "in_range_fraction": in_range as f64 / running.n.max(1) as f64,
+            "offset_fit": { "rms_m": o.rms_m, "rms_deg": o.rms_deg, "pairs": o.pairs },
+            "hold": if self.s.hold == Hold::Zoh { "zoh" } else { "interpolate" },
+            "board_mount": format_pose(&self.s.mount),
+            "units": ["m", "m", "m", "deg", "deg", "deg"],
+        });
+        std::fs::write(&self.json_path, serde_json::to_string_pretty(&summary).expect("JSON of numbers")).map_err(|e| fail(&self.json_path, e))?;
+        print_summary(&running, &o);
+        Ok(())
+    }
+}
+
+/// The drone's pose error per dimension, as the run ends.
+fn print_summary(r: &Running, o: &Offset) {
+    let (mean, std, cam, inside) = (r.mean, r.std(), r.camera_sigma(), r.inside_fraction());
+    let mut t = format!("compare: the drone's pose error over {} samples (its estimate minus the camera's, launch frame; clock offset {:+.3} s)\n", r.n, o.time_offset_s);
+    t += "  dimension    mean       σ     camera σ  inside band  more accurate\n";
+    for (k, name) in ["x (m)", "y (m)", "z (m)", "roll (°)", "pitch (°)", "yaw (°)"].iter().enumerate() {
+        let better = if cam[k] < std[k] { "camera" } else { "drone" };
+        t += &format!("  {name:<9} {:>+8.3} {:>8.3} {:>10.4} {:>10.0} %   {better}\n", mean[k], std[k], cam[k], 100.0 * inside[k]);
+    }
+    eprint!("{t}");
+}
+
+impl Worker for Compare {
+    fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
+        match input.port {
+            0 => {
+                let b: &Banded = input.pod()?;
+                if b.pose.found != 0 {
+                    let p = &b.pose;
+                    let camera_board = Isometry3::new(p.tvec.into(), p.rvec.into());
+                    self.kept.push(Kept { tag: p.tag, obs: Observation { t_s: p.tag.t_s, camera_board }, band: b.band, sigma: b.sigma, in_range: b.in_range != 0 });
+                }
+            }
+            _ => {
+                let q: &QuadPose = input.pod()?;
+                let t = if self.s.boot_clock { q.time_boot_ms as f64 / 1e3 } else { q.t_log_us as f64 / 1e6 };
+                if q.fresh & FRESH_ATTITUDE != 0 {
+                    self.quad.push_attitude(t, q.rpy);
+                }
+                if q.fresh & FRESH_POSITION != 0 {
+                    self.quad.push_position(t, q.ned);
+                }
+            }
+        }
+        self.advance(out)
+    }
+
+    fn finish(&mut self, out: &mut Outputs) -> Result<(), StageError> {
+        self.conclude()?;
+        if let Some(o) = self.offset {
+            out.send_pod(0, &self.stats(self.kept.last().map_or(0.0, |k| k.obs.t_s), &o))?;
+        }
+        Ok(())
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        vec![("compared", self.rows), ("poses", self.kept.len() as u64), ("attitudes", self.quad.attitude.len() as u64), ("positions", self.quad.position.len() as u64)]
+    }
+}

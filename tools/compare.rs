@@ -1,0 +1,147 @@
+//! `posewatch compare`: a recorded flight, offline. It runs `configs/flight-replay.toml` (built
+//! into the binary) in process with its inputs set from the command line, so the offline
+//! command and the replay graph are one thing, and a live graph runs the same stages; then
+//! it writes the report (`posewatch report`).
+
+use std::path::{Path, PathBuf};
+
+use posewatch_engine::graph::Override;
+use posewatch_stages::comparison::Hold;
+
+use crate::run::{run_inline, toml_str};
+use crate::Failure;
+
+/// The replay graph, as the repository ships it.
+pub const REPLAY_GRAPH: &str = include_str!("../configs/flight-replay.toml");
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The frames, a glob (sorted by name), or --video.
+    #[arg(long, conflicts_with = "video")]
+    pub frames: Option<String>,
+    #[arg(long)]
+    pub video: Option<PathBuf>,
+    /// CSV `source,t_unix_s`: each frame's capture time on the clock that stamped the tlog.
+    #[arg(long)]
+    pub frame_times: PathBuf,
+    #[arg(long)]
+    pub camera: PathBuf,
+    /// Inner corners COLSxROWS.
+    #[arg(long)]
+    pub board: String,
+    /// Square size, metres.
+    #[arg(long)]
+    pub square: f64,
+    /// The board's pose in the drone's body frame (FRD): X,Y,Z,ROLL,PITCH,YAW in m and deg.
+    #[arg(long, allow_hyphen_values = true)]
+    pub board_mount: String,
+    /// The drone's log: a tlog, or an ArduPilot DataFlash .bin.
+    #[arg(long)]
+    pub telemetry: PathBuf,
+    /// error_model.json from `posewatch study accuracy`.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The drone's pose at a camera time: zoh (the seed) or interpolate.
+    #[arg(long, default_value = "zoh", value_parser = ["zoh", "interpolate"])]
+    pub hold: String,
+    /// Refuse a flight with fewer camera poses than this share inside the model's training range.
+    #[arg(long, default_value_t = 0.5)]
+    pub min_in_range: f64,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+fn absolute(p: &Path) -> String {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()).display().to_string()
+}
+
+fn exists(p: &Path, what: &str) -> Result<(), Failure> {
+    if p.is_file() { Ok(()) } else { Err(Failure::Input(format!("{}: no such file ({what})", p.display()))) }
+}
+
+/// The log's pose messages, counted: a log with none is refused before anything runs.
+fn check_telemetry(path: &Path) -> Result<String, Failure> {
+    let data = std::fs::read(path).map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+    let (mut attitude, mut position) = (0u64, 0u64);
+    let kind = if posewatch_stages::dataflash::looks_like(&data) {
+        posewatch_stages::dataflash::read(&data, |r| match r.format.name.as_str() {
+            "ATT" => attitude += 1,
+            "POS" | "GPS" => position += 1,
+            _ => {}
+        });
+        "bin"
+    } else {
+        posewatch_stages::tlog::read(&data, |_, p| {
+            use mavlink::ardupilotmega::MavMessage::*;
+            match p.decode() {
+                Some(ATTITUDE(_) | ATTITUDE_QUATERNION(_)) => attitude += 1,
+                Some(LOCAL_POSITION_NED(_) | GLOBAL_POSITION_INT(_)) => position += 1,
+                _ => {}
+            }
+        });
+        "tlog"
+    };
+    if attitude == 0 || position == 0 {
+        return Err(Failure::Input(format!(
+            "{}: {attitude} attitude and {position} position messages: the drone's pose needs both (ATTITUDE and LOCAL_POSITION_NED or GLOBAL_POSITION_INT in a tlog; ATT and POS or GPS in a DataFlash log)",
+            path.display()
+        )));
+    }
+    Ok(format!("{kind}:{}", absolute(path)))
+}
+
+pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
+    let source = match (&a.frames, &a.video) {
+        (Some(glob), None) => format!("images:{}", absolute(Path::new(glob))),
+        (None, Some(v)) => {
+            exists(v, "--video")?;
+            format!("video:{}", absolute(v))
+        }
+        _ => return Err(Failure::Input("expected one of --frames GLOB and --video FILE".into())),
+    };
+    exists(&a.frame_times, "--frame-times")?;
+    exists(&a.camera, "--camera")?;
+    exists(&a.telemetry, "--telemetry")?;
+    posewatch_stages::flight::parse_pose(&a.board_mount).map_err(|e| Failure::Input(format!("--board-mount {e}")))?;
+    Hold::parse(&a.hold).map_err(Failure::Input)?;
+    // The model is read here for a clear error naming it (another version, not a model).
+    posewatch_stages::bands::Bander::load(&a.model, 2.0).map_err(Failure::Input)?;
+    let telemetry = check_telemetry(&a.telemetry)?;
+    let set = |stage: &str, param: &str, value: String| Override::parse(&format!("{stage}.{param}={value}")).map_err(Failure::Input);
+    let s = |v: &str| toml_str(v);
+    Ok(vec![
+        set("capture", "source", s(&source))?,
+        set("capture", "frame_times", s(&absolute(&a.frame_times)))?,
+        set("detect", "board", s(&a.board))?,
+        set("pose", "board", s(&a.board))?,
+        set("pose", "square", format!("{:?}", a.square))?,
+        set("pose", "camera", s(&absolute(&a.camera)))?,
+        set("error-model", "model", s(&absolute(&a.model)))?,
+        set("telemetry", "source", s(&telemetry))?,
+        set("compare", "board_mount", s(&a.board_mount))?,
+        set("compare", "hold", s(&a.hold))?,
+    ])
+}
+
+pub fn main(a: Args) -> Result<(), Failure> {
+    let overrides = overrides(&a)?;
+    std::fs::create_dir_all(&a.out).map_err(|e| Failure::Run(format!("{}: cannot create: {e}", a.out.display())))?;
+    run_inline("configs/flight-replay.toml", REPLAY_GRAPH, &overrides, a.out.clone(), a.quiet)?;
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.out.join("compare.json")).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("compare.json").display())))?).map_err(|e| Failure::Run(e.to_string()))?;
+    let in_range = json["in_range_fraction"].as_f64().unwrap_or(0.0);
+    if in_range < a.min_in_range {
+        return Err(Failure::Input(format!(
+            "only {:.0} % of the camera poses lie inside the training range of {} (--min-in-range {:.0} %): its bands would be extrapolations; study the camera over the distances and angles of this flight",
+            100.0 * in_range,
+            a.model.display(),
+            100.0 * a.min_in_range
+        )));
+    }
+    crate::report::write(&a.out).map_err(Failure::Run)?;
+    if !a.quiet {
+        eprintln!("posewatch compare: report in {}", a.out.join("report.html").display());
+    }
+    Ok(())
+}

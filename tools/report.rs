@@ -1,0 +1,183 @@
+//! `posewatch report DIR`: the flight report from what the `compare` stage wrote into DIR
+//! (compare.json, compare.csv, and poses.csv if the graph recorded the camera's poses):
+//! report.json, report.md, report.html, PNG plots in the style of the seed's Figures 5.2–5.9,
+//! and both trajectories as TUM files for evo (drone.tum, camera.tum: launch frame, drone
+//! clock).
+
+use std::io::Write;
+use std::path::Path;
+
+use nalgebra::UnitQuaternion;
+use serde_json::{json, Value};
+
+use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
+use crate::Failure;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The folder a comparison wrote (posewatch compare --out, or posewatch run --out).
+    pub dir: std::path::PathBuf,
+}
+
+const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+const UNITS: [&str; 6] = ["m", "m", "m", "deg", "deg", "deg"];
+
+struct Table {
+    head: Vec<String>,
+    rows: Vec<Vec<String>>,
+    name: String,
+}
+
+impl Table {
+    fn read(path: &Path) -> Result<Table, String> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{name}: {e}"))?;
+        let mut lines = text.lines();
+        let head: Vec<String> = lines.next().ok_or_else(|| format!("{name}: empty, expected a header row"))?.split(',').map(String::from).collect();
+        let rows = lines.filter(|l| !l.is_empty()).map(|l| l.split(',').map(String::from).collect()).collect();
+        Ok(Table { head, rows, name })
+    }
+
+    fn column(&self, c: &str) -> Result<Vec<f64>, String> {
+        let i = self.head.iter().position(|h| h == c).ok_or_else(|| format!("{}:1: no column `{c}`", self.name))?;
+        self.rows.iter().enumerate().map(|(k, r)| r.get(i).and_then(|v| v.parse().ok()).ok_or_else(|| format!("{}:{}: column `{c}` is not a number", self.name, k + 2))).collect()
+    }
+}
+
+fn six(v: &Value, key: &str) -> Result<[f64; 6], String> {
+    let a = v[key].as_array().filter(|a| a.len() == 6).ok_or_else(|| format!("compare.json: `{key}` is not six numbers"))?;
+    let out: Vec<f64> = a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect();
+    Ok([out[0], out[1], out[2], out[3], out[4], out[5]])
+}
+
+fn tum(path: &Path, t: &[f64], pose: &[[f64; 6]]) -> std::io::Result<()> {
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+    for (t, p) in t.iter().zip(pose) {
+        let q = UnitQuaternion::from_euler_angles(p[3].to_radians(), p[4].to_radians(), p[5].to_radians());
+        writeln!(w, "{t:.6} {} {} {} {} {} {} {}", p[0], p[1], p[2], q.i, q.j, q.k, q.w)?;
+    }
+    w.flush()
+}
+
+pub fn write(dir: &Path) -> Result<(), String> {
+    let summary: Value = {
+        let p = dir.join("compare.json");
+        serde_json::from_str(&std::fs::read_to_string(&p).map_err(|e| format!("{}: {e} (run posewatch compare, or a graph with a compare stage, into this folder first)", p.display()))?).map_err(|e| format!("{}: {e}", p.display()))?
+    };
+    let (mean, std, inside, cam) = (six(&summary, "deviation_mean")?, six(&summary, "deviation_std")?, six(&summary, "inside_band_fraction")?, six(&summary, "camera_sigma")?);
+    let more: Vec<&str> = (0..6).map(|k| if cam[k] < std[k] { "camera" } else { "drone" }).collect();
+    let report = json!({
+        "deviation_mean": mean, "deviation_std": std,
+        "offset": summary["offset"], "time_offset_s": summary["time_offset_s"],
+        "inside_band_fraction": inside, "samples": summary["samples"],
+        "camera_sigma": cam, "more_accurate": more,
+        "in_range_fraction": summary["in_range_fraction"], "hold": summary["hold"],
+        "units": UNITS,
+    });
+    std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report).expect("JSON")).map_err(|e| format!("{}: {e}", dir.join("report.json").display()))?;
+
+    let table = Table::read(&dir.join("compare.csv"))?;
+    let t = table.column("t_camera_s")?;
+    let col = |prefix: &str| -> Result<Vec<[f64; 6]>, String> {
+        let cols: Vec<Vec<f64>> = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"].iter().map(|c| table.column(&format!("{prefix}_{c}"))).collect::<Result<_, _>>()?;
+        Ok((0..t.len()).map(|i| std::array::from_fn(|d| cols[d][i])).collect())
+    };
+    let (drone, camera, dev, band) = (col("drone")?, col("camera")?, col("dev")?, col("band")?);
+    let dt = summary["time_offset_s"].as_f64().unwrap_or(0.0);
+    let t_drone: Vec<f64> = t.iter().map(|t| t + dt).collect();
+    tum(&dir.join("drone.tum"), &t_drone, &drone).and_then(|_| tum(&dir.join("camera.tum"), &t_drone, &camera)).map_err(|e| format!("{}: {e}", dir.display()))?;
+
+    // Figures 5.3–5.8: the drone's estimate against the camera's pose and its band.
+    let t0 = t.first().copied().unwrap_or(0.0);
+    let tr: Vec<f64> = t.iter().map(|v| v - t0).collect();
+    let mut fig = Figure::new(6, 1, 1100, 190)?;
+    for d in 0..6 {
+        let (c, e): (Vec<f64>, Vec<f64>) = camera.iter().zip(&drone).map(|(c, e)| (c[d], e[d])).unzip();
+        let lo: Vec<f64> = camera.iter().zip(&band).map(|(c, b)| c[d] - b[d]).collect();
+        let hi: Vec<f64> = camera.iter().zip(&band).map(|(c, b)| c[d] + b[d]).collect();
+        let mut p = fig.panel(d as i32, 0, &format!("{} ({})", DIMS[d], UNITS[d]), "flight time (s)", range(tr.iter().copied()), range(e.iter().chain(&c).copied()))?;
+        p.line(&tr, &e, ORANGE)?;
+        p.line(&tr, &lo, GREY)?;
+        p.line(&tr, &hi, GREY)?;
+        p.line(&tr, &c, BLUE)?;
+        p.legend(&[("drone's estimate", ORANGE), ("camera", BLUE), ("camera's error band", GREY)])?;
+    }
+    fig.save(&dir.join("estimate_vs_camera.png"))?;
+    // Figure 5.9: deviation histograms with the fitted normal.
+    let mut fig = Figure::new(2, 3, 420, 300)?;
+    for d in 0..6 {
+        let v: Vec<f64> = dev.iter().map(|x| x[d]).collect();
+        histogram_with_normal(&mut fig, (d / 3) as i32, (d % 3) as i32, &format!("{} deviation ({})", DIMS[d], UNITS[d]), UNITS[d], &v)?;
+    }
+    fig.save(&dir.join("deviation_histograms.png"))?;
+    // Figure 5.2: the camera's poses, inside the model's training range or not.
+    let in_range = table.column("in_range")?;
+    let mut fig = Figure::new(1, 2, 480, 420)?;
+    for (c, (a, b)) in [(0usize, 1usize), (3, 4)].into_iter().enumerate() {
+        let (xs, ys): (Vec<f64>, Vec<f64>) = camera.iter().map(|p| (p[a], p[b])).unzip();
+        let mut p = fig.panel(0, c as i32, &format!("camera-derived {} against {}", DIMS[b], DIMS[a]), &format!("{} ({})", DIMS[a], UNITS[a]), range(xs.iter().copied()), range(ys.iter().copied()))?;
+        let split = |want: bool| -> (Vec<f64>, Vec<f64>) { xs.iter().zip(&ys).zip(&in_range).filter(|(_, r)| (**r > 0.5) == want).map(|((x, y), _)| (*x, *y)).unzip() };
+        let (ix, iy) = split(true);
+        let (ox, oy) = split(false);
+        p.points(&ix, &iy, BLUE)?;
+        p.points(&ox, &oy, RED)?;
+        p.legend(&[("inside the training range", BLUE), ("outside", RED)])?;
+    }
+    fig.save(&dir.join("training_range.png"))?;
+
+    let mut md = String::from("# Flight report\n\n");
+    md += &format!(
+        "{} synchronised samples; the drone's clock is {:+.3} s from the camera's; the camera sits at {} in the launch frame (x, y, z m; roll, pitch, yaw deg). {:.0} % of the camera's poses lie inside the error model's training range.\n\n",
+        summary["samples"],
+        dt,
+        summary["offset"],
+        100.0 * summary["in_range_fraction"].as_f64().unwrap_or(0.0)
+    );
+    md += "| dimension | drone error σ | drone error mean | camera σ | inside band | more accurate |\n| --- | --- | --- | --- | --- | --- |\n";
+    for d in 0..6 {
+        md += &format!("| {} ({}) | {:.4} | {:+.4} | {:.4} | {:.0} % | {} |\n", DIMS[d], UNITS[d], std[d], mean[d], cam[d], 100.0 * inside[d], more[d]);
+    }
+    md += "\nThe drone's error is its estimate minus the camera-derived body pose, in the launch frame.\n\n![estimate against camera](estimate_vs_camera.png)\n\n![deviation histograms](deviation_histograms.png)\n\n![training range](training_range.png)\n";
+    std::fs::write(dir.join("report.md"), &md).map_err(|e| format!("{}: {e}", dir.join("report.md").display()))?;
+    let html = markdown_to_html(&md);
+    std::fs::write(dir.join("report.html"), html).map_err(|e| format!("{}: {e}", dir.join("report.html").display()))
+}
+
+/// The report's own Markdown (a heading, paragraphs, one table, images) as HTML.
+fn markdown_to_html(md: &str) -> String {
+    let mut out = String::from("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>Flight report</title><style>body{font-family:sans-serif;max-width:1150px;margin:2em auto}table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:4px 10px;text-align:right}img{max-width:100%}</style></head><body>\n");
+    let mut in_table = false;
+    for line in md.lines() {
+        if let Some(h) = line.strip_prefix("# ") {
+            out += &format!("<h1>{h}</h1>\n");
+        } else if line.starts_with("| ---") {
+            continue;
+        } else if let Some(row) = line.strip_prefix('|') {
+            let cells: Vec<&str> = row.trim_end_matches('|').split('|').map(str::trim).collect();
+            let tag = if in_table { "td" } else { "th" };
+            if !in_table {
+                out += "<table>\n";
+                in_table = true;
+            }
+            out += &format!("<tr>{}</tr>\n", cells.iter().map(|c| format!("<{tag}>{c}</{tag}>")).collect::<String>());
+        } else {
+            if in_table {
+                out += "</table>\n";
+                in_table = false;
+            }
+            if let Some(rest) = line.strip_prefix("![") {
+                let (alt, src) = rest.split_once("](").unwrap_or((rest, ""));
+                out += &format!("<p><img alt=\"{alt}\" src=\"{}\"></p>\n", src.trim_end_matches(')'));
+            } else if !line.is_empty() {
+                out += &format!("<p>{line}</p>\n");
+            }
+        }
+    }
+    out + "</body></html>\n"
+}
+
+pub fn main(a: Args) -> Result<(), Failure> {
+    write(&a.dir).map_err(Failure::Input)?;
+    eprintln!("posewatch report: {}", a.dir.join("report.html").display());
+    Ok(())
+}
