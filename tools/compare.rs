@@ -128,7 +128,7 @@ pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
 pub fn main(a: Args) -> Result<(), Failure> {
     let overrides = overrides(&a)?;
     std::fs::create_dir_all(&a.out).map_err(|e| Failure::Run(format!("{}: cannot create: {e}", a.out.display())))?;
-    run_inline("configs/flight-replay.toml", REPLAY_GRAPH, &overrides, a.out.clone(), a.quiet)?;
+    let run = run_inline("configs/flight-replay.toml", REPLAY_GRAPH, &overrides, a.out.clone(), a.quiet)?;
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.out.join("compare.json")).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("compare.json").display())))?).map_err(|e| Failure::Run(e.to_string()))?;
     let in_range = json["in_range_fraction"].as_f64().unwrap_or(0.0);
     if in_range < a.min_in_range {
@@ -141,6 +141,9 @@ pub fn main(a: Args) -> Result<(), Failure> {
     }
     crate::report::write(&a.out).map_err(Failure::Run)?;
     if !a.quiet {
+        for text in run.reports.iter().filter_map(|r| r.summary.as_deref()) {
+            println!("{text}");
+        }
         eprintln!("posewatch compare: report in {}", a.out.join("report.html").display());
     }
     Ok(())

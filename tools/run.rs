@@ -114,10 +114,26 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
         let transport = if r.transport.count > 0 { ms(&r.transport) } else { "-".into() };
         println!("  {:<12} {:>8} {:>8} {:>22} {:>22}", r.stage, r.processed, r.skipped, ms(&r.process), transport);
     }
-    for r in summary.reports.iter().filter(|r| r.end_to_end.is_some()) {
-        let q = r.end_to_end.unwrap_or_default();
-        println!("  end to end (capture → {}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", r.stage, q.p50_us / 1e3, q.p99_us / 1e3, q.max_us / 1e3);
+    for (k, r) in summary.reports.iter().enumerate().filter(|(k, _)| graph_end(graph, *k)) {
+        let Some(q) = r.end_to_end else { continue };
+        println!("  end to end ({} → {}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", path_source(graph, k), r.stage, q.p50_us / 1e3, q.p99_us / 1e3, q.max_us / 1e3);
     }
+    for text in summary.reports.iter().filter_map(|r| r.summary.as_deref()) {
+        println!("\n{text}");
+    }
+}
+
+/// A stage none of whose outputs another stage takes: where a path through the graph ends.
+fn graph_end(graph: &Graph, stage: usize) -> bool {
+    !graph.stages.iter().any(|s| s.inputs.iter().any(|i| i.from_stage == stage))
+}
+
+/// The source at the start of a stage's first-input path (what its end-to-end latency counts from).
+fn path_source(graph: &Graph, mut stage: usize) -> &str {
+    while let Some(first) = graph.stages[stage].inputs.iter().find(|i| i.port == 0) {
+        stage = first.from_stage;
+    }
+    &graph.stages[stage].name
 }
 
 fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool) -> Result<(), String> {

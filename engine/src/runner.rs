@@ -36,18 +36,20 @@ struct Counters {
     status: StageStatus,
     process: Latency,
     transport: Latency,
-    end_to_end: Option<Latency>,
+    /// From capture to the end of processing, of messages on the first input port: where a
+    /// camera path arrives. Every worker measures it; the front end reports the graph's ends.
+    end_to_end: Latency,
     last_status_ns: u64,
 }
 
 impl Counters {
-    fn new(stage: u32, sink: bool) -> Self {
+    fn new(stage: u32) -> Self {
         Counters {
             stage,
             status: StageStatus { stage, ..Default::default() },
             process: Latency::new(),
             transport: Latency::new(),
-            end_to_end: sink.then(Latency::new),
+            end_to_end: Latency::new(),
             last_status_ns: 0,
         }
     }
@@ -73,23 +75,23 @@ impl Counters {
             undelivered: self.status.undelivered,
             process: self.process.quantiles(),
             transport: self.transport.quantiles(),
-            end_to_end: self.end_to_end.as_ref().map(|l| l.quantiles()),
+            end_to_end: Some(self.end_to_end.quantiles()).filter(|q| q.count > 0),
             counters: Default::default(),
+            summary: None,
         }
     }
 }
 
 pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut dyn Host) -> Result<StageReport, StageError> {
-    let sink = ports.outputs.is_empty();
-    let mut counters = Counters::new(stage, sink);
-    let own = match imp {
+    let mut counters = Counters::new(stage);
+    let (own, summary) = match imp {
         StageImpl::Source(mut s) => {
             run_source(s.as_mut(), &mut ports, &mut counters, host)?;
-            s.counters()
+            (s.counters(), None)
         }
         StageImpl::Worker(mut w) => {
             run_worker(w.as_mut(), &mut ports, &mut counters, host)?;
-            w.counters()
+            (w.counters(), w.summary())
         }
     };
     for out in &mut ports.outputs {
@@ -97,6 +99,7 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
     }
     let mut report = counters.report(name, host, &ports.outputs);
     report.counters = own.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    report.summary = summary;
     Ok(report)
 }
 
@@ -164,8 +167,8 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             let sent = out.sent();
             let t_done = monotonic_ns();
             c.process.record_ns(t_done.saturating_sub(t_in));
-            if let Some(e2e) = &mut c.end_to_end {
-                e2e.record_ns(t_done.saturating_sub(header.t_capture_ns));
+            if i == 0 {
+                c.end_to_end.record_ns(t_done.saturating_sub(header.t_capture_ns));
             }
             c.status.processed += 1;
             c.status.sent += sent;

@@ -51,6 +51,10 @@ pub trait Worker: Send {
     fn counters(&self) -> Vec<(&'static str, u64)> {
         Vec::new()
     }
+    /// What the stage found over the run, in words, printed last (after `finish`).
+    fn summary(&self) -> Option<String> {
+        None
+    }
 }
 
 /// One received message, read in place (shared memory or a pooled buffer).

@@ -35,10 +35,13 @@ pub struct StageReport {
     pub process: Quantiles,
     /// Time from the producer's send to this stage taking the message (transport + queue).
     pub transport: Quantiles,
-    /// For sinks: capture to the end of processing here.
+    /// Capture to the end of processing here, of the first input's messages.
     pub end_to_end: Option<Quantiles>,
     /// The stage's own counts (rows written, files skipped, ...).
     pub counters: std::collections::BTreeMap<String, u64>,
+    /// What the stage found, in words, for the end of the run's output.
+    #[serde(default)]
+    pub summary: Option<String>,
 }
 
 impl StageReport {

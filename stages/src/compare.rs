@@ -208,14 +208,12 @@ impl Compare {
             "board_mount": format_pose(&self.s.mount),
             "units": ["m", "m", "m", "deg", "deg", "deg"],
         });
-        std::fs::write(&self.json_path, serde_json::to_string_pretty(&summary).expect("JSON of numbers")).map_err(|e| fail(&self.json_path, e))?;
-        print_summary(&running, &o);
-        Ok(())
+        std::fs::write(&self.json_path, serde_json::to_string_pretty(&summary).expect("JSON of numbers")).map_err(|e| fail(&self.json_path, e))
     }
 }
 
 /// The drone's pose error per dimension, as the run ends.
-fn print_summary(r: &Running, o: &Offset) {
+pub fn summary_table(r: &Running, o: &Offset) -> String {
     let (mean, std, cam, inside) = (r.mean, r.std(), r.camera_sigma(), r.inside_fraction());
     let mut t = format!("compare: the drone's pose error over {} samples (its estimate minus the camera's, launch frame; clock offset {:+.3} s)\n", r.n, o.time_offset_s);
     t += "  dimension    mean       σ     camera σ  inside band  more accurate\n";
@@ -223,7 +221,7 @@ fn print_summary(r: &Running, o: &Offset) {
         let better = if cam[k] < std[k] { "camera" } else { "drone" };
         t += &format!("  {name:<9} {:>+8.3} {:>8.3} {:>10.4} {:>10.0} %   {better}\n", mean[k], std[k], cam[k], 100.0 * inside[k]);
     }
-    eprint!("{t}");
+    t
 }
 
 impl Worker for Compare {
@@ -257,6 +255,10 @@ impl Worker for Compare {
             out.send_pod(0, &self.stats(self.kept.last().map_or(0.0, |k| k.obs.t_s), &o))?;
         }
         Ok(())
+    }
+
+    fn summary(&self) -> Option<String> {
+        self.offset.map(|o| summary_table(&self.running, &o))
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {

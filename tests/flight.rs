@@ -1,0 +1,209 @@
+//! `posewatch compare` and the replay graph on generated flights with known answers:
+//! `posewatch synth --trajectory flight` renders 40 s of the board under the simulated drone
+//! (its yaw holding 0, 22.5 and 45°, as in the seed) from the camera below it, and writes
+//! the drone's own estimate as a tlog: the truth plus white noise of chosen σ, on a clock
+//! 0.12 s ahead of the camera's, in a launch frame 1.5 m from the camera.
+//!
+//! The targets: every σ of the drone's error as realised over the flight (its
+//! estimate against the simulator's truth) recovered within ±10 %, and the camera's pose in
+//! the launch frame within 5 cm and 1°. The camera's own error (~1 mm, ~0.1°) is far below
+//! the drone's, so the deviation's σ is the drone's to well within that.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use common::*;
+use nalgebra::UnitQuaternion;
+use serde_json::Value;
+
+/// The flight's video, rendered once; the tlog of the seed's error levels beside it.
+fn flight() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap().keep();
+        synth(&dir, &["--format", "video"], "0.15,0.15,0.15", "3.27,1.9,2.0");
+        dir
+    })
+}
+
+fn synth(dir: &Path, extra: &[&str], noise_m: &str, noise_deg: &str) {
+    let camera = repo("configs/camera_640x480.yml");
+    let mut args = vec!["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", "40", "--drone-noise-m", noise_m, "--drone-noise-deg", noise_deg, "--out", dir.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let out = run(&args);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+}
+
+/// A tlog of another error level for the same flight (no frames rendered).
+fn tlog(name: &str, noise_m: &str, noise_deg: &str) -> PathBuf {
+    let dir = flight().join(name);
+    synth(&dir, &["--format", "none", "--seed", "7"], noise_m, noise_deg);
+    dir.join("flight.tlog")
+}
+
+fn compare(telemetry: &Path, model: &Path, out: &str) -> std::process::Output {
+    let dir = flight();
+    let out = dir.join(out);
+    run(&[
+        "compare", "--video", dir.join("video.avi").to_str().unwrap(), "--frame-times", dir.join("FRAMES.csv").to_str().unwrap(),
+        "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1",
+        "--board-mount", "-0.15,0.2,0.08,180,0,0", "--telemetry", telemetry.to_str().unwrap(), "--model", model.to_str().unwrap(),
+        "--out", out.to_str().unwrap(), "-q",
+    ])
+}
+
+fn report(out: &str) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(flight().join(out).join("report.json")).unwrap()).unwrap()
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
+}
+
+/// The drone's error as realised: each ATTITUDE and LOCAL_POSITION_NED in the tlog against
+/// the simulator's truth at its tick, within the video's 40 s; σ per dimension (m, deg).
+fn realised_sigma(tlog: &Path) -> [f64; 6] {
+    let csv = tlog.with_extension("decoded.csv");
+    let out = run(&["telemetry", "decode", tlog.to_str().unwrap(), "--out", csv.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let (th, truth) = common::csv(&tlog.parent().unwrap().join("flight_truth.csv"));
+    let (h, rows) = common::csv(&csv);
+    let col = |h: &[String], n: &str| h.iter().position(|c| c == n).unwrap();
+    let mut err: [Vec<f64>; 6] = Default::default();
+    for r in &rows {
+        let t = (r[col(&h, "t_log_us")].parse::<f64>().unwrap() - 1.75e15) / 1e6;
+        if t > 40.0 {
+            continue;
+        }
+        let tick = &truth[(t * 200.0).round() as usize];
+        let truth_at = |n: &str| tick[col(&th, n)].parse::<f64>().unwrap();
+        let get = |n: &str| r[col(&h, n)].parse::<f64>().unwrap();
+        match r[col(&h, "message")].as_str() {
+            "ATTITUDE" => {
+                // The attitude error as the deviation measures it: Euler angles' differences.
+                let e = UnitQuaternion::from_euler_angles(get("roll_rad"), get("pitch_rad"), get("yaw_rad")).euler_angles();
+                for (k, (got, want)) in [(e.0, "roll_deg"), (e.1, "pitch_deg"), (e.2, "yaw_deg")].into_iter().enumerate() {
+                    err[3 + k].push(posewatch_stages::geometry::wrap_deg(got.to_degrees() - truth_at(want)));
+                }
+            }
+            "LOCAL_POSITION_NED" => {
+                for (k, (got, want)) in [("x_m", "north_m"), ("y_m", "east_m"), ("z_m", "down_m")].into_iter().enumerate() {
+                    err[k].push(get(got) - truth_at(want));
+                }
+            }
+            _ => {}
+        }
+    }
+    std::array::from_fn(|d| {
+        let v = &err[d];
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+    })
+}
+
+fn check_flight(r: &Value, tlog: &Path) {
+    let truth: Value = serde_json::from_str(&std::fs::read_to_string(flight().join("flight.json")).unwrap()).unwrap();
+    let realised = realised_sigma(tlog);
+    for d in 0..6 {
+        let got = f(&r["deviation_std"][d]);
+        assert!((got / realised[d] - 1.0).abs() < 0.1, "dimension {d}: deviation σ {got} against the realised σ {}", realised[d]);
+    }
+    let off = |k: usize| f(&r["offset"][k]) - f(&truth["offset"][k]);
+    let dist = (off(0).powi(2) + off(1).powi(2) + off(2).powi(2)).sqrt();
+    assert!(dist < 0.05, "offset {} against {}: {:.1} mm", r["offset"], truth["offset"], dist * 1e3);
+    for k in 3..6 {
+        assert!(posewatch_stages::geometry::wrap_deg(off(k)).abs() < 1.0, "offset {} against {}", r["offset"], truth["offset"]);
+    }
+    assert!((f(&r["time_offset_s"]) - 0.12).abs() < 0.05, "clock offset {}", r["time_offset_s"]);
+    // The camera (σ ~1 mm, ~0.1°) is the more accurate system in every dimension.
+    assert!(r["more_accurate"].as_array().unwrap().iter().all(|m| m == "camera"), "{}", r["more_accurate"]);
+}
+
+#[test]
+fn the_seeds_error_levels_are_recovered() {
+    let out = compare(&flight().join("flight.tlog"), &repo("configs/error_model.json"), "seed");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let r = report("seed");
+    // Every frame but one or two at the start (before the log's first sample, on its clock).
+    assert!(f(&r["samples"]) >= 1195.0, "{} samples of 1200 frames", r["samples"]);
+    check_flight(&r, &flight().join("flight.tlog"));
+    // The drone's error per yaw hold (0, 22.5, 45°) is the same noise: σ of roll within 15 %
+    // of the whole flight's in each (≈400 samples each: ±4 % sampling error).
+    let (h, rows) = common::csv(&flight().join("seed").join("compare.csv"));
+    let col = |n: &str| h.iter().position(|c| c == n).unwrap();
+    for yaw in [0.0, 22.5, 45.0] {
+        let dev: Vec<f64> = rows.iter().filter(|r| (r[col("camera_yaw_deg")].parse::<f64>().unwrap() - yaw).abs() < 1.0).map(|r| r[col("dev_roll_deg")].parse().unwrap()).collect();
+        assert!(dev.len() > 200, "yaw {yaw}: {} samples", dev.len());
+        let m = dev.iter().sum::<f64>() / dev.len() as f64;
+        let sd = (dev.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (dev.len() - 1) as f64).sqrt();
+        assert!((sd / f(&r["deviation_std"][3]) - 1.0).abs() < 0.15, "yaw {yaw}: roll σ {sd}");
+    }
+    for name in ["report.html", "report.md", "estimate_vs_camera.png", "deviation_histograms.png", "training_range.png", "drone.tum", "camera.tum"] {
+        assert!(flight().join("seed").join(name).is_file(), "no {name}");
+    }
+}
+
+#[test]
+fn a_quieter_and_a_noisier_drone() {
+    for (name, m, deg) in [("quiet", "0.05,0.05,0.08", "1.0,1.0,0.5"), ("noisy", "0.4,0.3,0.5", "6,4,5")] {
+        let t = tlog(name, m, deg);
+        let out = compare(&t, &repo("configs/error_model.json"), &format!("{name}_out"));
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        check_flight(&report(&format!("{name}_out")), &t);
+    }
+}
+
+/// The replay graph, run with `posewatch run` on the same files, writes what the offline
+/// command writes: the same compare.csv and compare.json, byte for byte.
+#[test]
+fn the_replay_graph_equals_the_offline_command() {
+    let dir = flight();
+    let out = compare(&dir.join("flight.tlog"), &repo("configs/error_model.json"), "offline");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let replay = dir.join("replay");
+    let set = |k: &str, v: String| format!("{k}={v}");
+    let r = run(&[
+        "run", repo("configs/flight-replay.toml").to_str().unwrap(), "--out", replay.to_str().unwrap(), "-q",
+        "--set", &set("capture.source", format!("video:{}", dir.join("video.avi").display())),
+        "--set", &set("capture.frame_times", dir.join("FRAMES.csv").display().to_string()),
+        "--set", &set("telemetry.source", format!("tlog:{}", dir.join("flight.tlog").display())),
+    ]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    assert!(text(&r.stdout).contains("the drone's pose error"), "{}", text(&r.stdout));
+    for name in ["compare.csv", "compare.json"] {
+        let (a, b) = (std::fs::read(dir.join("offline").join(name)).unwrap(), std::fs::read(replay.join(name)).unwrap());
+        assert!(a == b, "{name} differs between posewatch compare and the replay graph");
+    }
+}
+
+fn refused(telemetry: &Path, model: &Path) -> String {
+    let out = compare(telemetry, model, "refused");
+    assert_eq!(out.status.code(), Some(2), "expected a refusal: {}", text(&out.stderr));
+    text(&out.stderr)
+}
+
+#[test]
+fn bad_input_is_named() {
+    let dir = flight();
+    let model = repo("configs/error_model.json");
+    // A tlog without a single pose message: records of garbage.
+    let junk = dir.join("junk.tlog");
+    std::fs::write(&junk, (0..4000u32).map(|i| (i * 7919 % 251) as u8).collect::<Vec<_>>()).unwrap();
+    let e = refused(&junk, &model);
+    assert!(e.contains("junk.tlog") && e.contains("0 attitude and 0 position"), "{e}");
+    // A model from another version.
+    let text_model = std::fs::read_to_string(&model).unwrap();
+    let v2 = dir.join("model_v2.json");
+    std::fs::write(&v2, text_model.replacen("\"version\": 1", "\"version\": 2", 1)).unwrap();
+    let e = refused(&dir.join("flight.tlog"), &v2);
+    assert!(e.contains("model_v2.json") && e.contains("version"), "{e}");
+    // A model trained farther away than this flight: its poses are outside the range.
+    let mut m: Value = serde_json::from_str(&text_model).unwrap();
+    m["training_range"]["min"][2] = serde_json::json!(1.6);
+    let far = dir.join("model_far.json");
+    std::fs::write(&far, serde_json::to_string(&m).unwrap()).unwrap();
+    let e = refused(&dir.join("flight.tlog"), &far);
+    assert!(e.contains("training range") && e.contains("model_far.json"), "{e}");
+}
