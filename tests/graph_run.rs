@@ -14,11 +14,14 @@ use posewatch_stages::trajectory::Trajectory;
 
 const POSE_COLUMNS: usize = 14; // everything in poses.csv but latency_ms
 
+/// Every graph the repository ships validates as it is.
 #[test]
-fn demo_graph_passes_check() {
-    let out = run(&["check", repo("configs/demo.toml").to_str().unwrap()]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!(text(&out.stdout).contains("ok: 4 stages"));
+fn shipped_graphs_pass_check() {
+    for (graph, stages) in [("configs/demo.toml", 7), ("configs/flight-replay.toml", 8), ("configs/live.toml", 8), ("configs/hd.toml", 4)] {
+        let out = run(&["check", repo(graph).to_str().unwrap()]);
+        assert!(out.status.success(), "{graph}: {}", text(&out.stderr));
+        assert!(text(&out.stdout).contains(&format!("ok: {stages} stages")), "{graph}: {}", text(&out.stdout));
+    }
 }
 
 #[test]
