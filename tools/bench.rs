@@ -24,6 +24,51 @@ pub enum Command {
     Transport(TransportArgs),
     /// Detection rate, pose accuracy and time per distance band, detector and solver.
     Vision(crate::bench_vision::Args),
+    /// Time per pose of the error-model stage's band, against the general RBF prediction.
+    ErrorModel(ErrorModelArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ErrorModelArgs {
+    #[arg(long, default_value = "configs/error_model.json")]
+    pub model: std::path::PathBuf,
+    #[arg(long, default_value_t = 100_000)]
+    pub poses: usize,
+}
+
+/// The band of `poses` poses spread over the model's training range, timed; beside it, the
+/// same networks through `Network::predict` (a matrix per call), in the same run.
+fn bench_error_model(a: &ErrorModelArgs) -> Result<(), Failure> {
+    use posewatch_stages::bands::Bander;
+    use posewatch_stages::error_model::ErrorModel;
+    use posewatch_stages::messages::{Pose, SourceTag};
+    let bander = Bander::load(&a.model, 2.0).map_err(Failure::Input)?;
+    let model = ErrorModel::load(&a.model).map_err(Failure::Input)?;
+    let r = &model.training_range;
+    let pose = |k: usize| {
+        let f = |d: usize| r.min[d] + (r.max[d] - r.min[d]) * (((k * (d + 3) * 7919) % 1000) as f64 / 1000.0);
+        let mut p = Pose::not_found(SourceTag::numbered(k as u64, 0.0));
+        p.found = 1;
+        p.tvec = [f(0), f(1), f(2)];
+        p.euler = [f(3).to_radians(), f(4).to_radians(), f(5).to_radians()];
+        p
+    };
+    let poses: Vec<Pose> = (0..a.poses.max(1)).map(pose).collect();
+    let started = std::time::Instant::now();
+    let mut sum = 0.0;
+    for p in &poses {
+        sum += bander.band(p).band[0];
+    }
+    let stage_ns = started.elapsed().as_nanos() as f64 / poses.len() as f64;
+    let n = (poses.len() / 10).max(1);
+    let started = std::time::Instant::now();
+    for p in &poses[..n] {
+        let x = nalgebra::DMatrix::from_column_slice(6, 1, &[p.tvec[0], p.tvec[1], p.tvec[2], p.euler[0].to_degrees(), p.euler[1].to_degrees(), p.euler[2].to_degrees()]);
+        sum += model.position.network.predict(&x).map_err(Failure::Run)?[(0, 0)] + model.orientation.network.predict(&x).map_err(Failure::Run)?[(0, 0)];
+    }
+    let general_ns = started.elapsed().as_nanos() as f64 / n as f64;
+    println!("error-model band: {:.2} µs per pose ({} poses); Network::predict of both networks: {:.2} µs per pose ({n} poses); ratio {:.1}× (checksum {sum:.3})", stage_ns / 1e3, poses.len(), general_ns / 1e3, general_ns / stage_ns);
+    Ok(())
 }
 
 #[derive(clap::Args)]
@@ -56,6 +101,7 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
     let args = match cmd {
         Command::Transport(args) => args,
         Command::Vision(args) => return crate::bench_vision::main(args),
+        Command::ErrorModel(args) => return bench_error_model(&args),
     };
     if args.payload_bytes < 8 || args.messages == 0 {
         return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));
