@@ -34,7 +34,7 @@ fn poses(model: &ErrorModel) -> Vec<Pose> {
     let r = &model.training_range;
     (0..=50)
         .map(|k| {
-            let f = |d: usize| r.min[d] + (r.max[d] - r.min[d]) * (((k * (d + 3) * 37) % 51) as f64 / 50.0);
+            let f = |d: usize| r.min[d] + (r.max[d] - r.min[d]) * ((((k * (d + 3) * 37) % 51) as f64 + 0.5) / 51.0);
             let mut p = Pose::not_found(SourceTag::numbered(k as u64, 0.0));
             p.found = 1;
             p.tvec = [f(0), f(1), if k == 50 { r.max[2] + 0.5 } else { f(2) }];
