@@ -10,11 +10,11 @@
 //!   the launch frame, and whether it lies inside the camera's error band.
 //! - [`Running`]: mean and σ per dimension as samples arrive (Welford), without storage.
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra::{DMatrix, DVector, Dyn, Isometry3, Matrix3, Translation3, UnitQuaternion, VecStorage, Vector3, U1};
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
 use crate::flight::six;
 use crate::geometry::wrap_deg;
+use crate::least_squares::{minimize, Problem};
 use crate::resample::quaternion_mean;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -118,8 +118,6 @@ struct Fit<'a> {
     mount: &'a Isometry3<f64>,
     base: Isometry3<f64>,
     base_dt: f64,
-    /// Rotation vector (right), translation, time.
-    delta: DVector<f64>,
 }
 
 impl Fit<'_> {
@@ -128,11 +126,23 @@ impl Fit<'_> {
         (Isometry3::from_parts(Translation3::from(self.base.translation.vector + Vector3::new(d[3], d[4], d[5])), r), self.base_dt + d[6])
     }
 
+}
+
+/// Central-difference steps: 1e-6 rad, 1e-6 m, 1e-4 s (telemetry at 50–200 Hz is linear
+/// between samples; a step far below their spacing sees the local slope).
+const STEP: [f64; 7] = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-4];
+
+/// The displacement: rotation vector (turned on the right), translation, clock offset.
+impl Problem for Fit<'_> {
+    fn steps(&self) -> &[f64] {
+        &STEP
+    }
+
     /// Six residuals per observation; observations without telemetry at their time give
     /// zeros (the set is fixed when the fit starts, so they are rare and at the ends).
-    fn residuals_at(&self, d: &[f64]) -> Vec<f64> {
+    fn residuals(&self, d: &[f64], r: &mut Vec<f64>) {
         let (lc, dt) = self.current(d);
-        let mut r = Vec::with_capacity(6 * self.obs.len());
+        r.clear();
         for o in self.obs {
             let Some(lb) = self.quad.at(o.t_s + dt, Hold::Interpolate) else {
                 r.extend_from_slice(&[0.0; 6]);
@@ -144,45 +154,6 @@ impl Fit<'_> {
             let dr = (drone.rotation.inverse() * cam.rotation).scaled_axis() / SCALE_RAD;
             r.extend_from_slice(&[dp.x, dp.y, dp.z, dr.x, dr.y, dr.z]);
         }
-        r
-    }
-}
-
-/// Central-difference steps: 1e-6 rad, 1e-6 m, 1e-4 s (telemetry at 50–200 Hz is linear
-/// between samples; a step far below their spacing sees the local slope).
-const STEP: [f64; 7] = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-4];
-
-impl LeastSquaresProblem<f64, Dyn, Dyn> for Fit<'_> {
-    type ResidualStorage = VecStorage<f64, Dyn, U1>;
-    type JacobianStorage = VecStorage<f64, Dyn, Dyn>;
-    type ParameterStorage = VecStorage<f64, Dyn, U1>;
-
-    fn set_params(&mut self, x: &DVector<f64>) {
-        self.delta.copy_from(x);
-    }
-
-    fn params(&self) -> DVector<f64> {
-        self.delta.clone()
-    }
-
-    fn residuals(&self) -> Option<DVector<f64>> {
-        Some(DVector::from_vec(self.residuals_at(self.delta.as_slice())))
-    }
-
-    fn jacobian(&self) -> Option<DMatrix<f64>> {
-        let rows = 6 * self.obs.len();
-        let mut j = DMatrix::zeros(rows, 7);
-        for c in 0..7 {
-            let mut d: Vec<f64> = self.delta.iter().copied().collect();
-            d[c] += STEP[c];
-            let plus = self.residuals_at(&d);
-            d[c] -= 2.0 * STEP[c];
-            let minus = self.residuals_at(&d);
-            for r in 0..rows {
-                j[(r, c)] = (plus[r] - minus[r]) / (2.0 * STEP[c]);
-            }
-        }
-        Some(j)
     }
 }
 
@@ -211,13 +182,10 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, s
         if used.len() < 10 {
             continue;
         }
-        let fit = Fit { obs: &used, quad, mount, base, base_dt: start, delta: DVector::zeros(7) };
-        let (fit, report) = LevenbergMarquardt::new().minimize(fit);
-        if report.termination.was_usage_issue() {
-            continue;
-        }
-        let (lc, dt) = fit.current(fit.delta.as_slice());
-        let cost = report.objective_function / used.len() as f64;
+        let fit = Fit { obs: &used, quad, mount, base, base_dt: start };
+        let Ok((d, objective, _)) = minimize(&fit, 100) else { continue };
+        let (lc, dt) = fit.current(&d);
+        let cost = objective / used.len() as f64;
         if best.is_none_or(|b| cost < b.0) {
             best = Some((cost, lc, dt));
         }

@@ -18,6 +18,7 @@ pub mod error_model;
 pub mod detect;
 pub mod flight;
 pub mod geometry;
+pub mod least_squares;
 pub mod links;
 pub mod mavlink_framing;
 pub mod messages;

@@ -9,10 +9,10 @@
 //! maximum-likelihood problem for pixel noise, where the seed's pose-difference score mixed
 //! metres and degrees. Lens distortion stays as the camera file has it.
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra::{DMatrix, DVector, Dyn, Isometry3, Translation3, UnitQuaternion, VecStorage, Vector3, U1};
+use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::camera::Camera;
+use crate::least_squares::{self, jacobian, minimize};
 use crate::resample::Regular;
 
 /// One video frame's detected corners and the board points they are.
@@ -147,25 +147,7 @@ impl Problem<'_> {
         scratch.iter().map(|r| r * r).sum()
     }
 
-    /// Jacobian columns of the free parameters at `base` moved by `delta`, by central
-    /// differences in `delta`.
-    fn jacobian(&self, base: &Estimate, delta: &[f64; P], rows: usize) -> DMatrix<f64> {
-        let mut j = DMatrix::zeros(rows, self.free.len());
-        let (mut plus, mut minus) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
-        for (c, &p) in self.free.iter().enumerate() {
-            let mut d = *delta;
-            d[p] = delta[p] + STEP[p];
-            self.residuals(&base.moved(&d), &mut plus);
-            d[p] = delta[p] - STEP[p];
-            self.residuals(&base.moved(&d), &mut minus);
-            for r in 0..rows {
-                j[(r, c)] = (plus[r] - minus[r]) / (2.0 * STEP[p]);
-            }
-        }
-        j
-    }
-
-    fn full(&self, free: &DVector<f64>) -> [f64; P] {
+    fn full(&self, free: &[f64]) -> [f64; P] {
         let mut d = [0.0; P];
         for (c, &p) in self.free.iter().enumerate() {
             d[p] = free[c];
@@ -173,53 +155,36 @@ impl Problem<'_> {
         d
     }
 
-    /// MINPACK's Levenberg–Marquardt (the `levenberg-marquardt` crate) from `start`, over
-    /// the free parameters' displacement from it. Returns the estimate, the Jacobian at it
-    /// (in its own tangent space, for the covariance), its cost and the evaluations used.
+    /// The free parameters' displacement from `base`, as the solver sees the problem.
+    fn displaced(&self, base: &Estimate) -> Displaced<'_> {
+        Displaced { problem: self, base: base.clone(), steps: self.free.iter().map(|&p| STEP[p]).collect() }
+    }
+
+    /// Levenberg–Marquardt from `start`. Returns the estimate, the Jacobian at it (in its
+    /// own tangent space, for the covariance), its cost and the evaluations used.
     fn solve(&self, start: &Estimate, max_iterations: usize) -> Result<(Estimate, DMatrix<f64>, f64, usize), String> {
-        let lm = Lm { problem: self, base: start.clone(), delta: DVector::zeros(self.free.len()) };
-        let (lm, report) = LevenbergMarquardt::new().with_patience(max_iterations.max(1)).minimize(lm);
-        if report.termination.was_usage_issue() || !report.objective_function.is_finite() {
-            return Err(format!("the refinement failed: {:?}", report.termination));
-        }
-        let e = lm.base.moved(&self.full(&lm.delta));
+        let (d, _, evaluations) = minimize(&self.displaced(start), max_iterations).map_err(|e| format!("the refinement failed: {e}"))?;
+        let e = start.moved(&self.full(&d));
         let mut r = Vec::new();
         let cost = self.cost(&e, &mut r);
-        let j = self.jacobian(&e, &[0.0; P], r.len());
-        Ok((e, j, cost, report.number_of_evaluations))
+        let j = jacobian(&self.displaced(&e), &vec![0.0; self.free.len()]);
+        Ok((e, j, cost, evaluations))
     }
 }
 
-/// The problem as the LM solver sees it: a displacement of the free parameters from `base`.
-struct Lm<'a> {
+struct Displaced<'a> {
     problem: &'a Problem<'a>,
     base: Estimate,
-    delta: DVector<f64>,
+    steps: Vec<f64>,
 }
 
-impl LeastSquaresProblem<f64, Dyn, Dyn> for Lm<'_> {
-    type ResidualStorage = VecStorage<f64, Dyn, U1>;
-    type JacobianStorage = VecStorage<f64, Dyn, Dyn>;
-    type ParameterStorage = VecStorage<f64, Dyn, U1>;
-
-    fn set_params(&mut self, x: &DVector<f64>) {
-        self.delta.copy_from(x);
+impl least_squares::Problem for Displaced<'_> {
+    fn steps(&self) -> &[f64] {
+        &self.steps
     }
 
-    fn params(&self) -> DVector<f64> {
-        self.delta.clone()
-    }
-
-    fn residuals(&self) -> Option<DVector<f64>> {
-        let mut r = Vec::new();
-        self.problem.residuals(&self.base.moved(&self.problem.full(&self.delta)), &mut r);
-        Some(DVector::from_vec(r))
-    }
-
-    fn jacobian(&self) -> Option<DMatrix<f64>> {
-        let d = self.problem.full(&self.delta);
-        let rows = self.problem.frames.iter().map(|f| 2 * f.image.len()).sum();
-        Some(self.problem.jacobian(&self.base, &d, rows))
+    fn residuals(&self, d: &[f64], out: &mut Vec<f64>) {
+        self.problem.residuals(&self.base.moved(&self.problem.full(d)), out);
     }
 }
 
