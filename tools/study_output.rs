@@ -55,7 +55,7 @@ pub fn study_json(o: &Outcome) -> Value {
         },
         "sync": { "method": o.sync_method, "offset_s": o.sync.offset_s, "score": num(o.sync.score), "samples": o.sync.samples },
         "refinement": {
-            "iterations": o.refined.evaluations, "rms_before_px": o.refined.rms_before_px, "rms_after_px": o.refined.rms_after_px,
+            "evaluations": o.refined.evaluations, "rms_before_px": o.refined.rms_before_px, "rms_after_px": o.refined.rms_after_px,
             "frames_used": o.refined.frames_used, "frames_dropped": o.refined.frames_dropped,
             "initial": { "fx_px": o.initial.fx, "fy_px": o.initial.fy, "time_offset_s": o.initial.offset_s },
         },
