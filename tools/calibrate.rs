@@ -17,12 +17,8 @@ use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Board size in inner corners, COLSxROWS (such as 9x6).
-    #[arg(long)]
-    pub board: String,
-    /// Square size in metres.
-    #[arg(long)]
-    pub square: f64,
+    #[command(flatten)]
+    pub board: crate::pose::BoardArgs,
     /// Keep fx = fy (square pixels).
     #[arg(long)]
     pub fix_aspect_ratio: bool,
@@ -55,7 +51,7 @@ struct View {
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    let board = Board::parse(&a.board, a.square, a.allow_symmetric).map_err(Failure::Input)?;
+    let board = Board::parse(&a.board.board, a.board.square, a.allow_symmetric).map_err(Failure::Input)?;
     let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX).map_err(Failure::Input)?;
     let mut views = Vec::new();
     let mut rejected: Vec<(String, String)> = Vec::new();

@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 use posewatch_engine::graph::Override;
 use posewatch_stages::comparison::Hold;
 
-use crate::run::{run_inline, toml_str};
+use crate::pose::BoardArgs;
+use crate::run::{absolute, run_inline, toml_str};
 use crate::Failure;
 
 /// The replay graph, as the repository ships it.
@@ -26,12 +27,8 @@ pub struct Args {
     pub frame_times: PathBuf,
     #[arg(long)]
     pub camera: PathBuf,
-    /// Inner corners COLSxROWS.
-    #[arg(long)]
-    pub board: String,
-    /// Square size, metres.
-    #[arg(long)]
-    pub square: f64,
+    #[command(flatten)]
+    pub board: BoardArgs,
     /// The board's pose in the drone's body frame (FRD): X,Y,Z,ROLL,PITCH,YAW in m and deg.
     #[arg(long, allow_hyphen_values = true)]
     pub board_mount: String,
@@ -51,10 +48,6 @@ pub struct Args {
     pub out: PathBuf,
     #[arg(long, short)]
     pub quiet: bool,
-}
-
-fn absolute(p: &Path) -> String {
-    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()).display().to_string()
 }
 
 fn exists(p: &Path, what: &str) -> Result<(), Failure> {
@@ -114,9 +107,9 @@ pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
     Ok(vec![
         set("capture", "source", s(&source))?,
         set("capture", "frame_times", s(&absolute(&a.frame_times)))?,
-        set("detect", "board", s(&a.board))?,
-        set("pose", "board", s(&a.board))?,
-        set("pose", "square", format!("{:?}", a.square))?,
+        set("detect", "board", s(&a.board.board))?,
+        set("pose", "board", s(&a.board.board))?,
+        set("pose", "square", format!("{:?}", a.board.square))?,
         set("pose", "camera", s(&absolute(&a.camera)))?,
         set("error-model", "model", s(&absolute(&a.model)))?,
         set("telemetry", "source", s(&telemetry))?,

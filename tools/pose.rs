@@ -6,20 +6,27 @@ use std::path::PathBuf;
 
 use posewatch_stages::vision::{DETECTORS, SOLVERS};
 
-use crate::run::{run_inline, toml_str, total};
+use crate::run::{absolute, run_inline, toml_str, total};
 use crate::Failure;
+
+/// The chessboard, as every command that looks for one takes it.
+#[derive(clap::Args)]
+pub struct BoardArgs {
+    /// Board size in inner corners, COLSxROWS (such as 4x5; charuco:CxR for a ChArUco board).
+    #[arg(long)]
+    pub board: String,
+    /// Square size in metres.
+    #[arg(long)]
+    pub square: f64,
+}
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Camera file, OpenCV FileStorage YAML (camera_matrix, distortion_coefficients).
     #[arg(long)]
     pub camera: PathBuf,
-    /// Board size in inner corners, COLSxROWS (such as 4x5).
-    #[arg(long)]
-    pub board: String,
-    /// Square size in metres.
-    #[arg(long)]
-    pub square: f64,
+    #[command(flatten)]
+    pub board: BoardArgs,
     #[arg(long, default_value = "ippe-lm", value_parser = clap::builder::PossibleValuesParser::new(SOLVERS))]
     pub solver: String,
     #[arg(long, default_value = "sb", value_parser = clap::builder::PossibleValuesParser::new(DETECTORS))]
@@ -44,10 +51,6 @@ const VIDEO_EXTENSIONS: &[&str] = &["avi", "mp4", "mkv", "mov", "webm", "mpg", "
 /// A file is taken for a video by its extension.
 pub fn is_video(path: &std::path::Path) -> bool {
     path.extension().is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str()))
-}
-
-fn absolute(p: &std::path::Path) -> String {
-    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()).display().to_string()
 }
 
 pub fn main(args: Args) -> Result<(), Failure> {
@@ -101,9 +104,9 @@ inputs.poses = {{ from = "pose.poses", queue = "all" }}
 name = {stem}
 "#,
         source = toml_str(&source),
-        board = toml_str(&args.board),
+        board = toml_str(&args.board.board),
         camera = toml_str(&absolute(&args.camera)),
-        square = toml::Value::Float(args.square),
+        square = toml::Value::Float(args.board.square),
         solver = toml_str(&args.solver),
         detector = toml_str(&args.detector),
         is_video = is_video,
@@ -114,7 +117,7 @@ name = {stem}
     let summary = run_inline("posewatch-pose", &text, &[], out_dir, false)?;
     let (rows, frames) = (total(&summary, "rows"), total(&summary, "frames"));
     if rows == 0 && frames > 0 {
-        return Err(Failure::Input(format!("posewatch pose: no {} board found in any of the {frames} frames: is the board size right (inner corners, COLSxROWS)?", args.board)));
+        return Err(Failure::Input(format!("posewatch pose: no {} board found in any of the {frames} frames: is the board size right (inner corners, COLSxROWS)?", args.board.board)));
     }
     eprintln!("posewatch pose: {rows} poses from {frames} frames → {}", args.out.display());
     Ok(())

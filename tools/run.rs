@@ -85,6 +85,11 @@ pub fn total(summary: &RunSummary, counter: &str) -> u64 {
     summary.reports.iter().filter_map(|r| r.counters.get(counter)).sum()
 }
 
+/// A path as an absolute one, for graphs written in memory (their own folder is not the user's).
+pub fn absolute(p: &Path) -> String {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()).display().to_string()
+}
+
 /// A string as a TOML literal, for graphs written in memory.
 pub fn toml_str(s: &str) -> String {
     toml::Value::String(s.to_string()).to_string()
