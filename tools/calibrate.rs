@@ -33,9 +33,6 @@ pub struct Args {
     /// Leave out views whose error is above this many times the median (and above 1 px).
     #[arg(long, default_value_t = 3.0)]
     pub outlier_factor: f64,
-    /// Accept a rotation-symmetric board.
-    #[arg(long)]
-    pub allow_symmetric: bool,
     /// The camera file to write (OpenCV FileStorage YAML).
     #[arg(long)]
     pub out: PathBuf,
@@ -51,7 +48,7 @@ struct View {
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    let board = Board::parse(&a.board.board, a.board.square, a.allow_symmetric).map_err(Failure::Input)?;
+    let board = Board::parse(&a.board.board, a.board.square, a.board.allow_symmetric).map_err(Failure::Input)?;
     let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX).map_err(Failure::Input)?;
     let mut views = Vec::new();
     let mut rejected: Vec<(String, String)> = Vec::new();

@@ -110,6 +110,8 @@ pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
         set("detect", "board", s(&a.board.board))?,
         set("pose", "board", s(&a.board.board))?,
         set("pose", "square", format!("{:?}", a.board.square))?,
+        set("detect", "allow_symmetric", a.board.allow_symmetric.to_string())?,
+        set("pose", "allow_symmetric", a.board.allow_symmetric.to_string())?,
         set("pose", "camera", s(&absolute(&a.camera)))?,
         set("error-model", "model", s(&absolute(&a.model)))?,
         set("telemetry", "source", s(&telemetry))?,

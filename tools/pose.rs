@@ -18,6 +18,9 @@ pub struct BoardArgs {
     /// Square size in metres.
     #[arg(long)]
     pub square: f64,
+    /// Accept a rotation-symmetric board (such as OpenCV's 9x6); its pose may turn by 180°.
+    #[arg(long)]
+    pub allow_symmetric: bool,
 }
 
 #[derive(clap::Args)]
@@ -35,9 +38,6 @@ pub struct Args {
     /// a video, 0 for photographs (separate views say nothing about each other).
     #[arg(long)]
     pub continuity: Option<f64>,
-    /// Accept a rotation-symmetric board (such as OpenCV's 9x6); its pose may turn by 180°.
-    #[arg(long)]
-    pub allow_symmetric: bool,
     /// Where to write the poses (a .tum file is written beside it).
     #[arg(long)]
     pub out: PathBuf,
@@ -112,7 +112,7 @@ name = {stem}
         is_video = is_video,
         continuity = args.continuity.unwrap_or(if is_video { 1.0 } else { 0.0 }),
         stem = toml_str(&stem),
-        sym = args.allow_symmetric,
+        sym = args.board.allow_symmetric,
     );
     let summary = run_inline("posewatch-pose", &text, &[], out_dir, false)?;
     let (rows, frames) = (total(&summary, "rows"), total(&summary, "frames"));
