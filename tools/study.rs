@@ -473,7 +473,7 @@ fn error_rows(found: &[Detection], cam: &[Option<Isometry3<f64>>], reference: &d
 }
 
 /// RMS position error (m) and RMS rotation error (deg) over rows.
-pub fn rms_error(rows: &[Row]) -> (f64, f64) {
+fn rms_error(rows: &[Row]) -> (f64, f64) {
     let n = rows.len().max(1) as f64;
     let p = rows.iter().map(|r| r.err[..3].iter().map(|v| v * v).sum::<f64>()).sum::<f64>() / n;
     let a = rows.iter().map(|r| r.err[3..].iter().map(|v| v * v).sum::<f64>()).sum::<f64>() / n;
@@ -531,7 +531,9 @@ pub struct Outcome {
     /// T_cameramarkers_camera, the first unknown offset.
     pub marker_camera: Isometry3<f64>,
     pub rows: Vec<Row>,
+    /// RMS pose error (m, deg) with the initial intrinsics and offsets, and with the refined.
     pub rms_before: (f64, f64),
+    pub rms_after: (f64, f64),
     pub summary: Summary<6>,
     pub selection: Selection,
     pub position: Trained,
@@ -628,7 +630,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
         orientation.validation_mse
     ));
     let marker_camera = mocap.world_camera_markers.inverse() * e.world_camera;
-    Ok(Outcome { seconds: progress.started.elapsed().as_secs_f64(), study, mocap, frames_total, found, sync_method, sync, initial, refined, refined_camera, marker_camera, rows, rms_before, summary, selection, position, orientation })
+    Ok(Outcome { seconds: progress.started.elapsed().as_secs_f64(), study, mocap, frames_total, found, sync_method, sync, initial, refined, refined_camera, marker_camera, rows, rms_before, rms_after, summary, selection, position, orientation })
 }
 
 pub fn main(c: Command) -> Result<(), Failure> {

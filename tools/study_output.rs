@@ -61,7 +61,7 @@ pub fn study_json(o: &Outcome) -> Value {
         },
         "pose_error_rms": {
             "before": { "position_m": o.rms_before.0, "orientation_deg": o.rms_before.1 },
-            "after": { "position_m": crate::study::rms_error(&o.rows).0, "orientation_deg": crate::study::rms_error(&o.rows).1 },
+            "after": { "position_m": o.rms_after.0, "orientation_deg": o.rms_after.1 },
         },
         "training_set": { "samples": o.selection.train.len(), "validation": o.selection.validation.len(), "bins": o.selection.bins, "chi2_p": o.selection.p_values.iter().map(|p| num(*p)).collect::<Vec<_>>() },
         "mocap": { "samples": o.mocap.samples, "filled": o.mocap.filled, "open_gaps": o.mocap.open_gaps, "bad_fits": o.mocap.bad_fits, "camera_motion_m": o.mocap.camera_motion_m },
