@@ -18,12 +18,12 @@ use common::*;
 use nalgebra::UnitQuaternion;
 use serde_json::Value;
 
-/// The flight's video, rendered once; the tlog of the seed's error levels beside it.
+/// The flight's video and frames, rendered once; the tlog of the seed's error levels beside them.
 fn flight() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap().keep();
-        synth(&dir, &["--format", "video"], "0.15,0.15,0.15", "3.27,1.9,2.0");
+        synth(&dir, &["--format", "both"], "0.15,0.15,0.15", "3.27,1.9,2.0");
         dir
     })
 }
@@ -44,14 +44,22 @@ fn tlog(name: &str, noise_m: &str, noise_deg: &str) -> PathBuf {
 }
 
 fn compare(telemetry: &Path, model: &Path, out: &str) -> std::process::Output {
+    compare_from(&["--video", flight().join("video.avi").to_str().unwrap()], telemetry, model, out)
+}
+
+fn compare_from(images: &[&str], telemetry: &Path, model: &Path, out: &str) -> std::process::Output {
     let dir = flight();
     let out = dir.join(out);
+    let mut args = vec!["compare"];
+    args.extend_from_slice(images);
     run(&[
-        "compare", "--video", dir.join("video.avi").to_str().unwrap(), "--frame-times", dir.join("FRAMES.csv").to_str().unwrap(),
+        &args[..],
+        &["--frame-times", dir.join("FRAMES.csv").to_str().unwrap(),
         "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1",
         "--board-mount", "-0.15,0.2,0.08,180,0,0", "--telemetry", telemetry.to_str().unwrap(), "--model", model.to_str().unwrap(),
-        "--out", out.to_str().unwrap(), "-q",
-    ])
+        "--out", out.to_str().unwrap(), "-q"],
+    ]
+    .concat())
 }
 
 fn report(out: &str) -> Value {
@@ -176,6 +184,21 @@ fn the_replay_graph_equals_the_offline_command() {
         let (a, b) = (std::fs::read(dir.join("offline").join(name)).unwrap(), std::fs::read(replay.join(name)).unwrap());
         assert!(a == b, "{name} differs between posewatch compare and the replay graph");
     }
+}
+
+/// The frames as PNG files give the comparison the video gives (FFV1 is lossless): the same
+/// compare.json, and compare.csv rows that differ only in naming their frame.
+#[test]
+fn frames_give_what_the_video_gives() {
+    let dir = flight();
+    let glob = dir.join("frames").join("*.png");
+    let (a, b) = (compare(&dir.join("flight.tlog"), &repo("configs/error_model.json"), "from_video"), compare_from(&["--frames", glob.to_str().unwrap()], &dir.join("flight.tlog"), &repo("configs/error_model.json"), "from_frames"));
+    assert!(a.status.success() && b.status.success(), "{}{}", text(&a.stderr), text(&b.stderr));
+    let read = |d: &str, f: &str| std::fs::read_to_string(dir.join(d).join(f)).unwrap();
+    assert_eq!(read("from_video", "compare.json"), read("from_frames", "compare.json"));
+    let rows = |d: &str| read(d, "compare.csv").lines().map(|l| l.split_once(',').map(|(_, rest)| rest.to_string()).unwrap_or_default()).collect::<Vec<_>>();
+    assert_eq!(rows("from_video"), rows("from_frames"));
+    assert!(read("from_frames", "compare.csv").lines().nth(1).unwrap().starts_with("0000"), "rows name their PNG");
 }
 
 fn refused(telemetry: &Path, model: &Path) -> String {
