@@ -14,7 +14,7 @@ use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 use posewatch_stages::board::Board;
 use posewatch_stages::camera::Camera;
-use posewatch_stages::geometry::euler_from_matrix;
+use posewatch_stages::geometry::{euler_from_matrix, six};
 use posewatch_stages::mocap::{rigid_body, Nexus};
 use posewatch_stages::rbf::{self, Network};
 use posewatch_stages::resample::Regular;
@@ -358,12 +358,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
     let source = match (&study.config.frames, &study.config.video) {
         (Some(glob), _) => {
             let pattern = study.path(glob).display().to_string();
-            let mut files: Vec<PathBuf> = glob::glob(&pattern).map_err(|e| format!("{}: frames = \"{glob}\": {e}", study.name))?.filter_map(Result::ok).collect();
-            files.sort();
-            if files.is_empty() {
-                return Err(format!("{}: frames = \"{glob}\" matches no file", study.name));
-            }
-            Source::Files(files)
+            Source::Files(posewatch_stages::capture::images(&pattern).map_err(|e| format!("{}: frames = \"{glob}\": {e}", study.name))?)
         }
         (_, Some(video)) => Source::Video(study.path(video)),
         _ => unreachable!("checked by Study::load"),
@@ -401,11 +396,13 @@ impl Source {
         match self {
             Source::Files(files) => {
                 for f in files {
-                    let image = opencv::imgcodecs::imread(&f, opencv::imgcodecs::IMREAD_COLOR).map_err(|e| format!("{}: {}", f.display(), e.message))?;
-                    if image.empty() {
-                        let _ = tx.send(Err(format!("{}: cannot be read as an image", f.display())));
-                        return Ok(());
-                    }
+                    let image = match posewatch_stages::capture::read_image(&f) {
+                        Ok(image) => image,
+                        Err(e) => {
+                            let _ = tx.send(Err(e));
+                            return Ok(());
+                        }
+                    };
                     let name = f.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
                     if tx.send(Ok((name, image))).is_err() {
                         return Ok(());
@@ -451,12 +448,6 @@ pub struct Row {
     pub reference: [f64; 6],
     pub err: [f64; 6],
     pub distance_m: f64,
-}
-
-pub fn six(p: &Isometry3<f64>) -> [f64; 6] {
-    let e = euler_from_matrix(p.rotation.to_rotation_matrix().matrix());
-    let t = p.translation.vector;
-    [t.x, t.y, t.z, e[0].to_degrees(), e[1].to_degrees(), e[2].to_degrees()]
 }
 
 fn error_rows(found: &[Detection], cam: &[Option<Isometry3<f64>>], reference: &dyn Fn(f64) -> Option<Isometry3<f64>>) -> Vec<Row> {

@@ -10,7 +10,8 @@ use posewatch_stages::error_model::{self, ErrorModel, Model, Range};
 use serde_json::{json, Value};
 
 use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
-use crate::study::{six, Outcome, Trained};
+use crate::study::{Outcome, Trained};
+use posewatch_stages::geometry::six;
 
 const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
@@ -19,7 +20,8 @@ fn num(v: f64) -> Value {
     if v.is_finite() { json!(v) } else { Value::Null }
 }
 
-fn pose_json(p: &Isometry3<f64>) -> Value {
+/// A pose as `{"xyz_m": [..], "rpy_deg": [..]}`, as study.json and the synthetic answers hold it.
+pub fn pose_json(p: &Isometry3<f64>) -> Value {
     let s = six(p);
     json!({ "xyz_m": &s[..3], "rpy_deg": &s[3..] })
 }

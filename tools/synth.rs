@@ -195,12 +195,10 @@ pub fn main(a: Args) -> Result<(), Failure> {
 
 /// The drone's side of a generated flight: its estimate as a tlog, the frames' times, the answers.
 fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result<(), Failure> {
-    use posewatch_stages::flight::{format_pose, six, Scene};
+    use posewatch_stages::flight::{format_pose, Scene};
+    use posewatch_stages::geometry::six;
     use posewatch_stages::quad_sim::{truth, ErrorModel, QuadSim};
-    let triple = |s: &str, what: &str| -> Result<[f64; 3], Failure> {
-        let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| Failure::Input(format!("{what} `{s}`: expected three numbers")))?;
-        v.try_into().map_err(|_| Failure::Input(format!("{what} `{s}`: expected three numbers")))
-    };
+    let triple = |s: &str, what: &str| posewatch_stages::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")));
     let error = ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: triple(&a.drone_noise_m, "--drone-noise-m")?, noise_deg: triple(&a.drone_noise_deg, "--drone-noise-deg")?, delay_s: 0.0, seed: a.seed };
     let path = |n: &str| a.out.join(n);
     let io = |n: &str| {
@@ -220,7 +218,7 @@ fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result
         let stamp = ((a.t0_unix + t) * 1e6).round() as u64;
         let mut rest = &bytes[..];
         while let posewatch_stages::mavlink_framing::Scan::Packet(p) = posewatch_stages::mavlink_framing::scan(rest) {
-            tlog.write_all(&stamp.to_be_bytes()).and_then(|_| tlog.write_all(&rest[..p.len])).map_err(io("flight.tlog"))?;
+            posewatch_stages::tlog::write_record(&mut tlog, stamp, &rest[..p.len]).map_err(io("flight.tlog"))?;
             rest = &rest[p.len..];
         }
         let (ned, rpy) = truth(t);
@@ -266,10 +264,7 @@ fn write_study_session(a: &Args, settings: &Settings, script: &posewatch_stages:
         a.fps, b.cols, b.rows, b.square_m, layout(&placement.board_markers), layout(&placement.camera_markers)
     );
     std::fs::write(path("study.toml"), study).map_err(io("study.toml"))?;
-    let pose = |iso: &nalgebra::Isometry3<f64>| {
-        let (r, p, y) = iso.rotation.euler_angles();
-        serde_json::json!({ "xyz_m": iso.translation.vector.as_slice(), "rpy_deg": [r.to_degrees(), p.to_degrees(), y.to_degrees()] })
-    };
+    let pose = crate::study_output::pose_json;
     let truth = serde_json::json!({
         "time_offset_s": a.mocap_lead,
         "fx_px": c.fx, "fy_px": c.fy, "focal_error": a.focal_error,

@@ -198,7 +198,7 @@ pub fn read_frame_times(path: &std::path::Path) -> Result<Vec<(String, f64)>, St
 
 /// Files matching `patterns`, one glob pattern per line: sorted within a pattern, patterns in
 /// the order given (so a list of literal names keeps its order).
-fn images(patterns: &str) -> Result<Vec<PathBuf>, String> {
+pub fn images(patterns: &str) -> Result<Vec<PathBuf>, String> {
     let mut paths = Vec::new();
     for pattern in patterns.lines().filter(|l| !l.trim().is_empty()) {
         let mut found: Vec<PathBuf> = glob::glob(pattern).map_err(|e| format!("images:{pattern}: bad pattern: {e}"))?.filter_map(Result::ok).filter(|p| p.is_file()).collect();
@@ -212,7 +212,7 @@ fn images(patterns: &str) -> Result<Vec<PathBuf>, String> {
     Ok(paths)
 }
 
-fn read_image(path: &std::path::Path) -> Result<Mat, String> {
+pub fn read_image(path: &std::path::Path) -> Result<Mat, String> {
     let m = opencv::imgcodecs::imread(path.to_string_lossy().as_ref(), opencv::imgcodecs::IMREAD_COLOR).map_err(|e| format!("{}: {}", path.display(), e.message))?;
     if m.empty() {
         return Err(format!("{}: not an image OpenCV can read", path.display()));

@@ -18,7 +18,8 @@ use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use serde_json::json;
 
 use crate::comparison::{deviation, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running};
-use crate::flight::{format_pose, parse_pose, six};
+use crate::flight::{format_pose, parse_pose};
+use crate::geometry::six;
 use crate::messages::{Banded, DeviationStats, QuadPose, SourceTag, BANDED, DEVIATION_STATS, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
 
 pub const SPEC: KindSpec = KindSpec {

@@ -12,8 +12,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
-use crate::flight::six;
-use crate::geometry::wrap_deg;
+use crate::geometry::{six, wrap_deg};
 use crate::least_squares::{minimize, Problem};
 use crate::resample::quaternion_mean;
 
@@ -177,11 +176,11 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, s
     }
     let mut best: Option<(f64, Isometry3<f64>, f64)> = None;
     for &start in starts {
-        let Some(base) = closed_form(obs, quad, mount, start) else { continue };
         let used: Vec<Observation> = obs.iter().filter(|o| quad.at(o.t_s + start, Hold::Interpolate).is_some()).copied().collect();
         if used.len() < 10 {
             continue;
         }
+        let Some(base) = closed_form(&used, quad, mount, start) else { continue };
         let fit = Fit { obs: &used, quad, mount, base, base_dt: start };
         let Ok((d, objective, _)) = minimize(&fit, 100) else { continue };
         let (lc, dt) = fit.current(&d);
@@ -277,7 +276,8 @@ impl Running {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::flight::{body_pose, pose};
+    use crate::flight::body_pose;
+    use crate::geometry::pose;
 
     /// A drone swaying as [`crate::quad_sim::truth`], seen exactly by a camera whose clock runs
     /// 0.08 s behind: from starts 0.3 s either side the estimate finds the camera to 1e-6 m

@@ -9,19 +9,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::board::Board;
-
-/// A pose from x, y, z (m) and roll, pitch, yaw (deg), R = Rz(yaw)·Ry(pitch)·Rx(roll).
-pub fn pose(xyz: [f64; 3], rpy_deg: [f64; 3]) -> Isometry3<f64> {
-    let r = rpy_deg.map(f64::to_radians);
-    Isometry3::from_parts(Translation3::from(Vector3::from(xyz)), UnitQuaternion::from_euler_angles(r[0], r[1], r[2]))
-}
-
-/// x, y, z (m) and roll, pitch, yaw (deg) of a pose.
-pub fn six(p: &Isometry3<f64>) -> [f64; 6] {
-    let (r, pi, y) = p.rotation.euler_angles();
-    let t = p.translation.vector;
-    [t.x, t.y, t.z, r.to_degrees(), pi.to_degrees(), y.to_degrees()]
-}
+use crate::geometry::{pose, six};
 
 /// Parses `X,Y,Z,ROLL,PITCH,YAW` (m, deg): the `--board-mount` form.
 pub fn parse_pose(s: &str) -> Result<Isometry3<f64>, String> {

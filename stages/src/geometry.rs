@@ -1,6 +1,6 @@
 //! Rotations and frames, as DESIGN.md fixes them: SI units, R = Rz(yaw)·Ry(pitch)·Rx(roll).
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 /// Roll, pitch, yaw (rad) of a rotation, R = Rz(yaw)·Ry(pitch)·Rx(roll).
 pub fn euler_from_matrix(r: &Matrix3<f64>) -> [f64; 3] {
@@ -12,6 +12,20 @@ pub fn euler_from_matrix(r: &Matrix3<f64>) -> [f64; 3] {
 
 pub fn matrix_from_euler(e: [f64; 3]) -> Matrix3<f64> {
     Rotation3::from_euler_angles(e[0], e[1], e[2]).into_inner()
+}
+
+/// A pose from x, y, z (m) and roll, pitch, yaw (deg).
+pub fn pose(xyz: [f64; 3], rpy_deg: [f64; 3]) -> Isometry3<f64> {
+    let r = Rotation3::from_matrix_unchecked(matrix_from_euler(rpy_deg.map(f64::to_radians)));
+    Isometry3::from_parts(Translation3::from(Vector3::from(xyz)), UnitQuaternion::from_rotation_matrix(&r))
+}
+
+/// x, y, z (m) and roll, pitch, yaw (deg) of a pose: the six numbers every CSV and JSON
+/// file of posewatch writes for one.
+pub fn six(p: &Isometry3<f64>) -> [f64; 6] {
+    let e = euler_from_matrix(p.rotation.to_rotation_matrix().matrix());
+    let t = p.translation.vector;
+    [t.x, t.y, t.z, e[0].to_degrees(), e[1].to_degrees(), e[2].to_degrees()]
 }
 
 /// A Rodrigues rotation vector (axis × angle) as a matrix, and back.

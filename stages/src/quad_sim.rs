@@ -24,6 +24,13 @@ pub struct ErrorModel {
     pub seed: u64,
 }
 
+/// Three numbers `a,b,c` (an error per axis, as the sim's parameters and `synth` take them).
+pub fn parse_triple(s: &str) -> Result<[f64; 3], String> {
+    let bad = || format!("`{s}`: expected three numbers, such as 0.1,0.1,0.2");
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad())?;
+    v.try_into().map_err(|_| bad())
+}
+
 /// The truth at `t` seconds after take-off: NED position (m) and roll, pitch, yaw (rad).
 pub fn truth(t: f64) -> ([f64; 3], [f64; 3]) {
     let s = |period: f64, phase: f64| (std::f64::consts::TAU * t / period + phase).sin();

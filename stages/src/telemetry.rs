@@ -63,10 +63,7 @@ enum Feed {
 
 /// The sim's error model from the stage's parameters, or the parameter at fault.
 fn sim_error(p: &posewatch_engine::params::Params) -> Result<ErrorModel, (&'static str, String)> {
-    let triple = |name: &'static str| -> Result<[f64; 3], (&'static str, String)> {
-        let v: Vec<f64> = p.str(name).split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| (name, format!("`{}`: expected three numbers, such as 0.1,0.1,0.2", p.str(name))))?;
-        v.try_into().map_err(|_| (name, format!("`{}`: expected three numbers, such as 0.1,0.1,0.2", p.str(name))))
-    };
+    let triple = |name: &'static str| crate::quad_sim::parse_triple(p.str(name)).map_err(|e| (name, e));
     let (drift, delay) = (p.float("sim_drift"), p.float("sim_delay_s"));
     if !(drift >= 0.0 && delay >= 0.0) {
         return Err(("sim_drift", format!("drift {drift} and delay {delay}: expected zero or more")));

@@ -52,3 +52,9 @@ pub fn read(data: &[u8], mut each: impl FnMut(u64, &Packet)) -> Damage {
 fn crc_failures(bytes: &[u8]) -> u64 {
     (0..bytes.len()).filter(|&i| scan(&bytes[i..]) == Scan::BadCrc).count() as u64
 }
+
+/// One tlog record: the time (µs since the Unix epoch, big-endian) and the packet.
+pub fn write_record(w: &mut impl std::io::Write, t_log_us: u64, packet: &[u8]) -> std::io::Result<()> {
+    w.write_all(&t_log_us.to_be_bytes())?;
+    w.write_all(packet)
+}

@@ -35,9 +35,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
 impl Worker for TlogRecord {
     fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
         let p: &MavPacket = input.pod()?;
-        self.file
-            .write_all(&p.t_log_us.to_be_bytes())
-            .and_then(|_| self.file.write_all(p.packet()))
+        crate::tlog::write_record(&mut self.file, p.t_log_us, p.packet())
             .and_then(|_| self.file.flush())
             .map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
         self.records += 1;

@@ -150,7 +150,7 @@ impl Script {
                 let (ned, rpy) = crate::quad_sim::truth(t.max(0.0));
                 let cb = crate::flight::Scene::standard(&self.board).camera_board(&crate::flight::body_pose(ned, rpy));
                 let centre = cb * nalgebra::Point3::from(Vector3::from(self.board.centre()));
-                let e = crate::flight::six(&cb);
+                let e = crate::geometry::six(&cb);
                 (centre.coords, [e[3], e[4], e[5]])
             }
             Trajectory::Study => {
