@@ -1,11 +1,11 @@
-//! The error-model stage's band: the same numbers as the general RBF prediction, and not one
-//! allocation per pose (counted by a global allocator around the calls).
+//! The error-model stage's band: the model's formula (scale · σ_pose · exp(f(x)), f the RBF
+//! networks through the general `Network::predict`), not one allocation per pose (counted by
+//! a global allocator around the calls), and a model of another board or camera refused.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use posewatch_stages::bands::Bander;
-use posewatch_stages::error_model::ErrorModel;
+use posewatch_stages::error_model::{Bander, ErrorModel};
 use posewatch_stages::messages::{Pose, SourceTag};
 
 struct Counting;
@@ -39,18 +39,23 @@ fn poses(model: &ErrorModel) -> Vec<Pose> {
             p.found = 1;
             p.tvec = [f(0), f(1), if k == 50 { r.max[2] + 0.5 } else { f(2) }];
             p.euler = [f(3).to_radians(), f(4).to_radians(), f(5).to_radians()];
+            // A pose's own σ: 0.5–2 mm and 0.05–0.2°.
+            for d in 0..6 {
+                let s = (0.5 + 1.5 * ((k * 13 + d * 7) % 11) as f64 / 10.0) * if d < 3 { 1e-3 } else { 0.1f64.to_radians() };
+                p.cov[d * 7] = s * s;
+            }
             p
         })
         .collect()
 }
 
-/// The band is band_sigma · √(π/2) · |prediction| of the study's networks, to 1e-9 of its
-/// size (the same sums in another order); the pose beyond the range is marked; and banding
-/// allocates nothing.
+/// The band is band_sigma · scale · σ_pose · exp(f(x)) of the study's networks, to 1e-9 of
+/// its size (the same sums in another order); the pose beyond the range is marked; and
+/// banding allocates nothing.
 #[test]
-fn the_band_is_the_networks_prediction_without_allocating() {
-    let bander = Bander::load(&model_path(), 2.0).unwrap();
+fn the_band_is_the_models_formula_without_allocating() {
     let model = ErrorModel::load(&model_path()).unwrap();
+    let bander = Bander::load(&model_path(), 2.0, &model.measured_with, false).unwrap();
     let poses = poses(&model);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     let bands: Vec<_> = {
@@ -66,9 +71,27 @@ fn the_band_is_the_networks_prediction_without_allocating() {
         let x = nalgebra::DMatrix::from_column_slice(6, 1, &[p.tvec[0], p.tvec[1], p.tvec[2], p.euler[0].to_degrees(), p.euler[1].to_degrees(), p.euler[2].to_degrees()]);
         let (pos, ori) = (model.position.network.predict(&x).unwrap(), model.orientation.network.predict(&x).unwrap());
         for k in 0..6 {
-            let want = 2.0 * std::f64::consts::FRAC_PI_2.sqrt() * if k < 3 { pos[(k, 0)] } else { ori[(k - 3, 0)] }.abs();
+            let sigma_pose = if k < 3 { p.cov[k * 7].sqrt() } else { p.cov[k * 7].sqrt().to_degrees() };
+            let want = 2.0 * model.scale[k] * sigma_pose * if k < 3 { pos[(k, 0)] } else { ori[(k - 3, 0)] }.exp();
+            assert!(want > 0.0);
             assert!((b.band[k] - want).abs() <= 1e-9 * want.abs().max(1e-9), "dimension {k}: {} against {want}", b.band[k]);
         }
     }
     assert!(bands[..50].iter().all(|b| b.in_range == 1) && bands[50].in_range == 0);
+}
+
+/// A model measured with a 4x5 board of 0.1 m squares refuses a board of 0.05 m squares, and
+/// a camera 10 % longer in focal length, naming what differs; `allow_other_board` lets it
+/// through and says what differs.
+#[test]
+fn another_board_or_camera_is_refused() {
+    let model = ErrorModel::load(&model_path()).unwrap();
+    let half = posewatch_stages::error_model::MeasuredWith { square_m: model.measured_with.square_m / 2.0, ..model.measured_with.clone() };
+    let e = Bander::load(&model_path(), 2.0, &half, false).err().unwrap();
+    assert!(e.contains("error_model.json") && e.contains("board 4x5 of 0.1 m squares") && e.contains("--allow-other-board"), "{e}");
+    let long = posewatch_stages::error_model::MeasuredWith { fx: model.measured_with.fx * 1.1, fy: model.measured_with.fy * 1.1, ..model.measured_with.clone() };
+    let e = Bander::load(&model_path(), 2.0, &long, false).err().unwrap();
+    assert!(e.contains("focal length"), "{e}");
+    let allowed = Bander::load(&model_path(), 2.0, &half, true).unwrap();
+    assert!(allowed.other_board.unwrap().contains("0.05"));
 }

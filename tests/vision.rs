@@ -9,7 +9,7 @@ use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
 use posewatch_stages::board::Board;
 use posewatch_stages::camera::Camera;
-use posewatch_stages::geometry::{angle_between, euler_from_matrix, matrix_from_euler, matrix_from_rvec};
+use posewatch_stages::geometry::{angle_between, matrix_from_euler, matrix_from_rvec};
 use posewatch_stages::render::{Look, Renderer};
 use posewatch_stages::synthetic::Settings;
 use posewatch_stages::trajectory::{Shot, Trajectory};
@@ -83,9 +83,10 @@ fn covariance_is_consistent_by_nees() {
             continue;
         }
         let Ok(p) = solver.solve(&corners(&finder), finder.ids(), shot.t_s) else { continue };
-        let truth = euler_from_matrix(&r);
-        let wrap = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-        let e = Vector6::new(p.tvec[0] - t.x, p.tvec[1] - t.y, p.tvec[2] - t.z, wrap(p.euler[0] - truth[0]), wrap(p.euler[1] - truth[1]), wrap(p.euler[2] - truth[2]));
+        // The error in the study's terms: the rotation error is R_true⁻¹·R_est, a perturbation
+        // in the board frame, as nalgebra's own Euler angles (not posewatch's) read it.
+        let (er, ep, ey) = nalgebra::Rotation3::from_matrix_unchecked(r.transpose() * matrix_from_rvec(p.rvec)).euler_angles();
+        let e = Vector6::new(p.tvec[0] - t.x, p.tvec[1] - t.y, p.tvec[2] - t.z, er, ep, ey);
         let c = Matrix6::from_row_slice(&p.cov);
         nees.push((e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)]);
     }
@@ -323,9 +324,14 @@ fn a_charuco_board_gives_poses_where_part_of_it_is_hidden() {
         for row in &rows {
             let t = truth_of[row[1].as_str()];
             // Columns 3–5 are tx..tz (m) and 9–11 roll..yaw (°); 15–20 their σ.
+            // The rotation error as the study defines it: R_true⁻¹·R_est (board frame), read
+            // by nalgebra's Euler angles, from the rvec columns 6–8.
+            let rv = |r: &[String]| matrix_from_rvec([6, 7, 8].map(|i| r[i].parse::<f64>().unwrap()));
+            let (er, ep, ey) = nalgebra::Rotation3::from_matrix_unchecked(rv(t).transpose() * rv(row)).euler_angles();
+            let rot_err = [er, ep, ey].map(f64::to_degrees);
             for (k, col) in [3, 4, 5, 9, 10, 11].into_iter().enumerate() {
                 let (est, tru, sigma): (f64, f64, f64) = (row[col].parse().unwrap(), t[col].parse().unwrap(), row[15 + k].parse().unwrap());
-                let (err, floor) = if k < 3 { (est - tru, 0.001) } else { (posewatch_stages::geometry::wrap_deg(est - tru), 0.2) };
+                let (err, floor) = if k < 3 { (est - tru, 0.001) } else { (rot_err[k - 3], 0.2) };
                 assert!(err.abs() <= 4.0 * sigma + floor, "{board} {}: {} off by {err:.4} with σ {sigma:.4} ({} corners)", row[1], ["tx", "ty", "tz", "roll", "pitch", "yaw"][k], row[13]);
             }
             if board == "4x5" {

@@ -39,11 +39,10 @@ pub struct ErrorModelArgs {
 /// The band of `poses` poses spread over the model's training range, timed; beside it, the
 /// same networks through `Network::predict` (a matrix per call), in the same run.
 fn bench_error_model(a: &ErrorModelArgs) -> Result<(), Failure> {
-    use posewatch_stages::bands::Bander;
-    use posewatch_stages::error_model::ErrorModel;
+    use posewatch_stages::error_model::{Bander, ErrorModel};
     use posewatch_stages::messages::{Pose, SourceTag};
-    let bander = Bander::load(&a.model, 2.0).map_err(Failure::Input)?;
     let model = ErrorModel::load(&a.model).map_err(Failure::Input)?;
+    let bander = Bander::load(&a.model, 2.0, &model.measured_with, false).map_err(Failure::Input)?;
     let r = &model.training_range;
     let pose = |k: usize| {
         let f = |d: usize| r.min[d] + (r.max[d] - r.min[d]) * (((k * (d + 3) * 7919) % 1000) as f64 / 1000.0);
@@ -51,6 +50,9 @@ fn bench_error_model(a: &ErrorModelArgs) -> Result<(), Failure> {
         p.found = 1;
         p.tvec = [f(0), f(1), f(2)];
         p.euler = [f(3).to_radians(), f(4).to_radians(), f(5).to_radians()];
+        for k in 0..6 {
+            p.cov[k * 7] = if k < 3 { 1e-6 } else { 1e-5 };
+        }
         p
     };
     let poses: Vec<Pose> = (0..a.poses.max(1)).map(pose).collect();

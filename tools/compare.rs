@@ -41,6 +41,17 @@ pub struct Args {
     /// The drone's pose at a camera time: zoh (the seed) or interpolate.
     #[arg(long, default_value = "zoh", value_parser = ["zoh", "interpolate"])]
     pub hold: String,
+    /// Use a model measured with another board or camera anyway (the report says so).
+    #[arg(long)]
+    pub allow_other_board: bool,
+    /// fit: the clock offset between camera and telemetry is estimated; shared: one host
+    /// clock stamped both (as in the seed), the offset is --time-offset and the drone
+    /// estimator's latency is estimated instead.
+    #[arg(long, default_value = "fit", value_parser = ["fit", "shared"])]
+    pub clock: String,
+    /// Drone clock − camera clock (s): the first guess with --clock fit, the known value with --clock shared.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub time_offset: f64,
     /// Refuse a flight with fewer camera poses than this share inside the model's training range.
     #[arg(long, default_value_t = 0.5)]
     pub min_in_range: f64,
@@ -99,8 +110,14 @@ pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
     exists(&a.telemetry, "--telemetry")?;
     posewatch_stages::flight::parse_pose(&a.board_mount).map_err(|e| Failure::Input(format!("--board-mount {e}")))?;
     Hold::parse(&a.hold).map_err(Failure::Input)?;
-    // The model is read here for a clear error naming it (another version, not a model).
-    posewatch_stages::bands::Bander::load(&a.model, 2.0).map_err(Failure::Input)?;
+    // The model is read here for a clear error naming it (another version, not a model,
+    // another board or camera).
+    let board = posewatch_stages::board::Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
+    let camera = posewatch_stages::camera::Camera::load(&a.camera).map_err(Failure::Input)?;
+    let bander = posewatch_stages::error_model::Bander::load(&a.model, 2.0, &posewatch_stages::bands::measured_with(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
+    if let Some(d) = &bander.other_board {
+        eprintln!("posewatch compare: warning: {} was measured with {d}; used anyway (--allow-other-board), and the report says so", a.model.display());
+    }
     let telemetry = check_telemetry(&a.telemetry)?;
     let set = |stage: &str, param: &str, value: String| Override::parse(&format!("{stage}.{param}={value}")).map_err(Failure::Input);
     let s = |v: &str| toml_str(v);
@@ -114,6 +131,12 @@ pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
         set("pose", "allow_symmetric", a.board.allow_symmetric.to_string())?,
         set("pose", "camera", s(&absolute(&a.camera)))?,
         set("error-model", "model", s(&absolute(&a.model)))?,
+        set("error-model", "camera", s(&absolute(&a.camera)))?,
+        set("error-model", "board", s(&a.board.board))?,
+        set("error-model", "square", format!("{:?}", a.board.square))?,
+        set("error-model", "allow_other_board", a.allow_other_board.to_string())?,
+        set("compare", "clock", s(&a.clock))?,
+        set("compare", "time_offset_s", format!("{:?}", a.time_offset))?,
         set("telemetry", "source", s(&telemetry))?,
         set("compare", "board_mount", s(&a.board_mount))?,
         set("compare", "hold", s(&a.hold))?,
@@ -134,6 +157,12 @@ pub fn main(a: Args) -> Result<(), Failure> {
             100.0 * a.min_in_range
         )));
     }
+    // What the model was applied to, for the report: a model of another board says so there.
+    let board = posewatch_stages::board::Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
+    let camera = posewatch_stages::camera::Camera::load(&a.camera).map_err(Failure::Input)?;
+    let other = posewatch_stages::error_model::ErrorModel::load(&a.model).map_err(Failure::Input)?.measured_with.differs(&posewatch_stages::bands::measured_with(&board, &camera));
+    let note = serde_json::json!({ "model": absolute(&a.model), "other_board": other });
+    std::fs::write(a.out.join("model.json"), serde_json::to_string_pretty(&note).expect("JSON")).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("model.json").display())))?;
     crate::report::write(&a.out).map_err(Failure::Run)?;
     if !a.quiet {
         for text in run.reports.iter().filter_map(|r| r.summary.as_deref()) {

@@ -1,6 +1,7 @@
 //! The `posewatch` command line: one module per subcommand.
 
 mod align;
+mod bands;
 mod bench;
 mod bench_vision;
 mod calibrate;
@@ -47,6 +48,8 @@ enum Command {
     /// RBF error models (Matlab's newrb): train and predict.
     #[command(subcommand)]
     Rbf(rbf::Command),
+    /// σ of each camera pose's error from an error model (as the error-model stage gives it).
+    Bands(bands::Args),
     /// A recorded flight against the camera: the drone's pose error, with the report.
     Compare(compare::Args),
     /// The flight report (HTML, Markdown, PNG, JSON, TUM) from a comparison's folder.
@@ -83,6 +86,7 @@ fn main() -> ExitCode {
         Command::Align(a) => align::main(a),
         Command::Rbf(c) => rbf::main(c),
         Command::Study(c) => study::main(c),
+        Command::Bands(a) => bands::main(a),
         Command::Compare(a) => compare::main(a),
         Command::Report(a) => report::main(a),
         Command::Bench(c) => bench::main(c),

@@ -64,14 +64,21 @@ pub fn write(dir: &Path) -> Result<(), String> {
         let p = dir.join("compare.json");
         serde_json::from_str(&std::fs::read_to_string(&p).map_err(|e| format!("{}: {e} (run posewatch compare, or a graph with a compare stage, into this folder first)", p.display()))?).map_err(|e| format!("{}: {e}", p.display()))?
     };
-    let (mean, std, inside, cam) = (six(&summary, "deviation_mean")?, six(&summary, "deviation_std")?, six(&summary, "inside_band_fraction")?, six(&summary, "camera_sigma")?);
-    let more: Vec<&str> = (0..6).map(|k| if cam[k] < std[k] { "camera" } else { "drone" }).collect();
+    let (mean, std, inside, cam, drone) = (six(&summary, "deviation_mean")?, six(&summary, "deviation_std")?, six(&summary, "inside_band_fraction")?, six(&summary, "camera_sigma")?, six(&summary, "drone_sigma")?);
+    let drone_sigma = drone;
+    let ci = summary["drone_sigma_ci95"].as_array().filter(|a| a.len() == 6).ok_or("compare.json: `drone_sigma_ci95` is not six intervals")?.clone();
+    let more: Vec<String> = summary["more_accurate"].as_array().filter(|a| a.len() == 6).ok_or("compare.json: `more_accurate` is not six verdicts")?.iter().map(|v| v.as_str().unwrap_or("undecided").to_string()).collect();
+    // Written by `posewatch compare`: whether the model was measured with another board.
+    let other_board = std::fs::read_to_string(dir.join("model.json")).ok().and_then(|t| serde_json::from_str::<Value>(&t).ok()).map(|v| v["other_board"].clone()).unwrap_or(Value::Null);
     let report = json!({
         "deviation_mean": mean, "deviation_std": std,
         "offset": summary["offset"], "time_offset_s": summary["time_offset_s"],
         "inside_band_fraction": inside, "samples": summary["samples"],
-        "camera_sigma": cam, "more_accurate": more,
+        "camera_sigma": cam, "drone_sigma": drone_sigma, "drone_sigma_ci95": ci, "effective_samples": summary["effective_samples"],
+        "more_accurate": more, "out_of_range": summary["out_of_range"],
         "in_range_fraction": summary["in_range_fraction"], "hold": summary["hold"],
+        "clock": summary["clock"], "estimate_latency_s": summary["estimate_latency_s"],
+        "other_board": other_board,
         "units": UNITS,
     });
     std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report).expect("JSON")).map_err(|e| format!("{}: {e}", dir.join("report.json").display()))?;
@@ -133,11 +140,19 @@ pub fn write(dir: &Path) -> Result<(), String> {
         summary["offset"],
         100.0 * summary["in_range_fraction"].as_f64().unwrap_or(0.0)
     );
-    md += "| dimension | drone error σ | drone error mean | camera σ | inside band | more accurate |\n| --- | --- | --- | --- | --- | --- |\n";
-    for d in 0..6 {
-        md += &format!("| {} ({}) | {:.4} | {:+.4} | {:.4} | {:.0} % | {} |\n", DIMS[d], UNITS[d], std[d], mean[d], cam[d], 100.0 * inside[d], more[d]);
+    if let Some(d) = other_board.as_str() {
+        md += &format!("**The error model was measured with another board or camera** ({d}): its bands are not calibrated for this one.\n\n");
     }
-    md += "\nThe drone's error is its estimate minus the camera-derived body pose, in the launch frame.\n\n![estimate against camera](estimate_vs_camera.png)\n\n![deviation histograms](deviation_histograms.png)\n\n![training range](training_range.png)\n";
+    md += &format!("{} poses outside the model's training range are left out of every figure below.", summary["out_of_range"]);
+    if let Some(l) = summary["estimate_latency_s"].as_f64() {
+        md += &format!(" One clock stamped camera and telemetry; the drone's estimate lags the camera by {:.3} s.", l);
+    }
+    md += "\n\n| dimension | deviation σ | deviation mean | drone σ | drone σ, 95 % interval | camera σ | inside band | more accurate |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    for d in 0..6 {
+        let lo_hi = |i: usize| ci[d][i].as_f64().unwrap_or(f64::NAN);
+        md += &format!("| {} ({}) | {:.4} | {:+.4} | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.0} % | {} |\n", DIMS[d], UNITS[d], std[d], mean[d], drone_sigma[d], lo_hi(0), lo_hi(1), cam[d], 100.0 * inside[d], more[d]);
+    }
+    md += "\nThe deviation is the drone's estimate minus the camera-derived body pose, in the launch frame; it holds both systems' errors. The drone's σ is √(deviation σ² − camera σ²), its interval allowing for the autocorrelation of the drone's error; a verdict needs the interval clear of the camera's σ.\n\n![estimate against camera](estimate_vs_camera.png)\n\n![deviation histograms](deviation_histograms.png)\n\n![training range](training_range.png)\n";
     std::fs::write(dir.join("report.md"), &md).map_err(|e| format!("{}: {e}", dir.join("report.md").display()))?;
     let html = markdown_to_html(&md);
     std::fs::write(dir.join("report.html"), html).map_err(|e| format!("{}: {e}", dir.join("report.html").display()))

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
@@ -16,10 +16,10 @@ use posewatch_stages::board::Board;
 use posewatch_stages::camera::Camera;
 use posewatch_stages::geometry::{euler_from_matrix, six};
 use posewatch_stages::mocap::{rigid_body, Nexus};
-use posewatch_stages::rbf::{self, Network};
 use posewatch_stages::resample::Regular;
+use posewatch_stages::study::model::{self, Fitted, NetworkSize, Sample};
+use posewatch_stages::study::reference::{body_noise, marker_sigma, reference_cov};
 use posewatch_stages::study::refine::{self, Estimate, Frame, Refined};
-use posewatch_stages::study::selection::{self, Selection};
 use posewatch_stages::study::stats::{summarise, Summary};
 use posewatch_stages::study::{handeye, sync};
 use posewatch_stages::vision::detector::{Detector, Search, SUBPIX_HALF_MAX};
@@ -53,6 +53,9 @@ pub struct Config {
     /// A glob of frames (sorted by name) or one video.
     pub frames: Option<String>,
     pub video: Option<String>,
+    /// CSV `source,t_unix_s`: each frame's capture time, row by row. Without it, a video's
+    /// own timestamps are used, and index / fps only for frames without either.
+    pub frame_times: Option<String>,
     pub fps: f64,
     /// Initial intrinsics, OpenCV FileStorage YAML.
     pub camera: String,
@@ -153,20 +156,22 @@ impl Default for RefineConfig {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainingConfig {
-    /// Training and validation samples (the seed: 300 each); fewer if the study has fewer.
+    /// Training samples (the seed: 300); fewer, down to `min_samples`, if a set that many
+    /// cannot be uniform.
     pub samples: usize,
-    pub validation: usize,
+    pub min_samples: usize,
     /// Bins per dimension of the χ² uniformity check, and the p it must reach.
     pub bins: usize,
     pub min_p: f64,
     pub seed: u64,
-    /// `absolute`: the networks learn |error| (the size of the band); `signed`: the error.
-    pub targets: String,
+    /// The frames are split into blocks of this many seconds, cycling train, train,
+    /// validation, train, test.
+    pub block_s: f64,
 }
 
 impl Default for TrainingConfig {
     fn default() -> Self {
-        TrainingConfig { samples: 300, validation: 300, bins: 10, min_p: 0.45, seed: 1, targets: "absolute".into() }
+        TrainingConfig { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0 }
     }
 }
 
@@ -180,6 +185,10 @@ pub struct NetworkConfig {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetworksConfig {
+    /// `validation`: spread and size chosen by validation MSE over the sweep; `seed`: the
+    /// seed's 0.8 / 85 (position) and 0.9 / 60 (orientation); `given`: `position` and
+    /// `orientation` below.
+    pub preset: String,
     pub position: NetworkConfig,
     pub orientation: NetworkConfig,
     pub goal: f64,
@@ -191,6 +200,7 @@ pub struct NetworksConfig {
 impl Default for NetworksConfig {
     fn default() -> Self {
         NetworksConfig {
+            preset: "validation".into(),
             position: NetworkConfig { spread: 0.8, neurons: 85 },
             orientation: NetworkConfig { spread: 0.9, neurons: 60 },
             goal: 0.0,
@@ -238,8 +248,11 @@ impl Study {
             ("fixed", None) => return bad("sync.method = \"fixed\" needs sync.offset_s".into()),
             (m, _) => return bad(format!("sync.method = \"{m}\": expected \"auto\", \"tilt\" or \"fixed\"")),
         }
-        if !["absolute", "signed"].contains(&config.training.targets.as_str()) {
-            return bad(format!("training.targets = \"{}\": expected \"absolute\" or \"signed\"", config.training.targets));
+        if !["validation", "seed", "given"].contains(&config.networks.preset.as_str()) {
+            return bad(format!("networks.preset = \"{}\": expected \"validation\", \"seed\" or \"given\"", config.networks.preset));
+        }
+        if !(config.training.block_s.is_finite() && config.training.block_s > 0.0) {
+            return bad(format!("training.block_s = {}: expected a positive number of seconds", config.training.block_s));
         }
         let b = &config.board;
         let size = format!("{}{}x{}", if b.charuco { "charuco:" } else { "" }, b.cols, b.rows);
@@ -281,6 +294,9 @@ pub struct Mocap {
     pub open_gaps: usize,
     pub bad_fits: usize,
     pub camera_motion_m: f64,
+    /// σ of one marker coordinate, pooled over the board's fits, and what it gives the board's pose.
+    pub marker_sigma_m: f64,
+    pub board_noise: posewatch_stages::study::reference::BodyNoise,
 }
 
 fn layout(m: &BTreeMap<String, [f64; 3]>) -> (Vec<&str>, Vec<Vector3<f64>>) {
@@ -330,12 +346,14 @@ fn read_mocap(study: &Study) -> Result<Mocap, String> {
         }
         means.push(seen.iter().sum::<Vector3<f64>>() / seen.len() as f64);
     }
+    let marker_sigma_m = marker_sigma(poses.iter().flatten().filter(|p| p.rms_m <= max_rms).map(|p| (p.rms_m, p.markers))).ok_or_else(|| format!("{name}: no frame shows three markers of the board"))?;
+    let board_noise = body_noise(&board_layout, marker_sigma_m).ok_or_else(|| format!("{}: [markers.board] lie on a line: their rotation is not determined", study.name))?;
     let camera_motion_m = tracks.iter().zip(&means).flat_map(|(t, m)| t.iter().flatten().map(move |p| (p - m).norm())).fold(0.0, f64::max);
     if camera_motion_m > study.config.mocap.max_camera_motion_m {
         return Err(format!("{name}: a camera marker moves {:.1} mm from its mean position: the camera must stay still during a study (mocap.max_camera_motion_m = {} m)", camera_motion_m * 1e3, study.config.mocap.max_camera_motion_m));
     }
     let (r, t, _) = posewatch_stages::align::umeyama(&cam_layout, &means, false);
-    Ok(Mocap { board, world_camera_markers: iso(&r, &t), samples: frames, filled: filled.samples, open_gaps: inner.len(), bad_fits, camera_motion_m })
+    Ok(Mocap { board, world_camera_markers: iso(&r, &t), samples: frames, filled: filled.samples, open_gaps: inner.len(), bad_fits, camera_motion_m, marker_sigma_m, board_noise })
 }
 
 pub fn iso(r: &nalgebra::Matrix3<f64>, t: &Vector3<f64>) -> Isometry3<f64> {
@@ -351,10 +369,19 @@ pub struct Detection {
     pub ids: Vec<u16>,
 }
 
+/// Where the frames' times came from, as study.json says.
+pub const TIMES_FROM: [&str; 3] = ["frame_times", "video timestamps", "index / fps"];
+
 /// Frames in order from the glob or the video, decoded on a thread of their own while this
-/// one detects (on two cores, decoding and detection then overlap).
-fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usize), String> {
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(String, Mat), String>>(8);
+/// one detects (on two cores, decoding and detection then overlap). Each frame's time is its
+/// row of `frame_times`, else the video's own timestamp, else index / fps; relative to the
+/// first frame. Returns the detections, the frames read, and which of TIMES_FROM was used.
+fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usize, &'static str), String> {
+    let times = match &study.config.frame_times {
+        Some(f) => Some(posewatch_stages::capture::read_frame_times(&study.path(f))?),
+        None => None,
+    };
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(String, Mat, Option<f64>), String>>(8);
     let source = match (&study.config.frames, &study.config.video) {
         (Some(glob), _) => {
             let pattern = study.path(glob).display().to_string();
@@ -369,9 +396,24 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
     let mut found = Vec::new();
     let mut total = 0;
     let mut shown = Instant::now();
+    let mut from = if times.is_some() { TIMES_FROM[0] } else if study.config.video.is_some() { TIMES_FROM[1] } else { TIMES_FROM[2] };
+    let (mut first, mut last) = (None::<f64>, f64::NEG_INFINITY);
     for item in rx {
-        let (source, image) = item?;
-        let t_s = total as f64 / study.config.fps;
+        let (source, image, stamp) = item?;
+        let t = match (&times, stamp) {
+            (Some(rows), _) => rows.get(total).map(|r| r.1).ok_or_else(|| format!("{}: {} rows, but the study has more frames", study.config.frame_times.as_deref().unwrap_or_default(), rows.len()))?,
+            (None, Some(ms)) if from == TIMES_FROM[1] => ms / 1e3,
+            _ => {
+                from = TIMES_FROM[2];
+                total as f64 / study.config.fps
+            }
+        };
+        if t <= last && from == TIMES_FROM[1] {
+            // A container without usable timestamps: fall back for the whole video.
+            return Err(format!("{}: frame {total} has a timestamp ({t} s) not after the one before; give its times as frame_times", study.config.video.as_deref().unwrap_or_default()));
+        }
+        last = t;
+        let t_s = t - *first.get_or_insert(t);
         total += 1;
         if finder.find(&image)?.is_ok() {
             let corners = finder.corners().iter().map(|p| [p.x, p.y]).collect();
@@ -383,7 +425,10 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
         }
     }
     reader.join().map_err(|_| "the frame reader panicked".to_string())??;
-    Ok((found, total))
+    if let Some(rows) = times.as_ref().filter(|r| r.len() != total) {
+        return Err(format!("{}: {} rows for {total} frames: expected one row per frame", study.config.frame_times.as_deref().unwrap_or_default(), rows.len()));
+    }
+    Ok((found, total, from))
 }
 
 enum Source {
@@ -392,7 +437,7 @@ enum Source {
 }
 
 impl Source {
-    fn read(self, tx: &std::sync::mpsc::SyncSender<Result<(String, Mat), String>>) -> Result<(), String> {
+    fn read(self, tx: &std::sync::mpsc::SyncSender<Result<(String, Mat, Option<f64>), String>>) -> Result<(), String> {
         match self {
             Source::Files(files) => {
                 for f in files {
@@ -404,7 +449,7 @@ impl Source {
                         }
                     };
                     let name = f.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
-                    if tx.send(Ok((name, image))).is_err() {
+                    if tx.send(Ok((name, image, None))).is_err() {
                         return Ok(());
                     }
                 }
@@ -421,7 +466,9 @@ impl Source {
                     if !cap.read(&mut frame).map_err(|e| format!("{name}: {}", e.message))? {
                         break;
                     }
-                    if tx.send(Ok((index.to_string(), frame))).is_err() {
+                    // The container's own time of this frame (ms); not every backend has one.
+                    let stamp = cap.get(videoio::CAP_PROP_POS_MSEC).ok().filter(|ms| ms.is_finite() && (*ms > 0.0 || index == 0));
+                    if tx.send(Ok((index.to_string(), frame, stamp))).is_err() {
                         break;
                     }
                 }
@@ -431,16 +478,37 @@ impl Source {
     }
 }
 
-/// T_camera_board of every detection through `camera`, in order (the ambiguity of a planar
-/// pose resolved by continuity over one second, as in a video).
-fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<Option<Isometry3<f64>>>, String> {
+/// A camera pose, T_camera_board, and the σ of its error from its own covariance (m, deg).
+#[derive(Clone, Copy)]
+pub struct Solved {
+    pub pose: Isometry3<f64>,
+    pub sigma: [f64; 6],
+}
+
+/// The pose of every detection through `camera`, in order (the ambiguity of a planar pose
+/// resolved by continuity over one second, as in a video).
+fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<Option<Solved>>, String> {
     let mut solver = PnpSolver::new(camera, board, &SolverOptions { continuity_s: 1.0, ..SolverOptions::new("ippe-lm") })?;
-    Ok(found.iter().map(|d| solver.solve(&d.corners, &d.ids, d.t_s).ok().map(|s| Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)))).collect())
+    Ok(found
+        .iter()
+        .map(|d| {
+            let s = solver.solve(&d.corners, &d.ids, d.t_s).ok()?;
+            // The σ exactly as the error-model stage reads it from a Pose message.
+            let mut msg = posewatch_stages::messages::Pose::not_found(posewatch_stages::messages::SourceTag::numbered(0, d.t_s));
+            msg.cov = s.cov;
+            Some(Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::error_model::pose_sigma(&msg) })
+        })
+        .collect())
+}
+
+fn poses_only(solved: &[Option<Solved>]) -> Vec<Option<Isometry3<f64>>> {
+    solved.iter().map(|s| s.map(|s| s.pose)).collect()
 }
 
 // ---- Errors ----
 
-/// One frame's camera pose, reference pose and error, each as x, y, z (m), roll, pitch, yaw (deg).
+/// One frame's camera pose, reference pose and error, each as x, y, z (m), roll, pitch, yaw
+/// (deg); the σ of the pose's own covariance and of the reference's noise, likewise.
 pub struct Row {
     pub source: String,
     pub t_s: f64,
@@ -448,17 +516,27 @@ pub struct Row {
     pub reference: [f64; 6],
     pub err: [f64; 6],
     pub distance_m: f64,
+    pub pose_sigma: [f64; 6],
+    pub ref_sigma: [f64; 6],
 }
 
-fn error_rows(found: &[Detection], cam: &[Option<Isometry3<f64>>], reference: &dyn Fn(f64) -> Option<Isometry3<f64>>) -> Vec<Row> {
+/// The error of a camera pose against its reference, in the one definition (DESIGN.md):
+/// t_cam − t_ref in the camera frame; the Euler angles of R_ref⁻¹·R_cam (deg).
+pub fn pose_error(cam: &Isometry3<f64>, reference: &Isometry3<f64>) -> [f64; 6] {
+    let dp = cam.translation.vector - reference.translation.vector;
+    let dr = euler_from_matrix((reference.rotation.inverse() * cam.rotation).to_rotation_matrix().matrix());
+    [dp.x, dp.y, dp.z, dr[0].to_degrees(), dr[1].to_degrees(), dr[2].to_degrees()]
+}
+
+type Reference<'a> = &'a dyn Fn(f64) -> Option<(Isometry3<f64>, [f64; 6])>;
+
+fn error_rows(found: &[Detection], cam: &[Option<Solved>], reference: Reference) -> Vec<Row> {
     found
         .iter()
         .zip(cam)
         .filter_map(|(d, c)| {
-            let (c, r) = ((*c)?, reference(d.t_s)?);
-            let dp = c.translation.vector - r.translation.vector;
-            let dr = euler_from_matrix((r.rotation.inverse() * c.rotation).to_rotation_matrix().matrix());
-            Some(Row { source: d.source.clone(), t_s: d.t_s, cam: six(&c), reference: six(&r), err: [dp.x, dp.y, dp.z, dr[0].to_degrees(), dr[1].to_degrees(), dr[2].to_degrees()], distance_m: c.translation.vector.norm() })
+            let (c, (r, ref_sigma)) = ((*c)?, reference(d.t_s)?);
+            Some(Row { source: d.source.clone(), t_s: d.t_s, cam: six(&c.pose), reference: six(&r), err: pose_error(&c.pose, &r), distance_m: c.pose.translation.vector.norm(), pose_sigma: c.sigma, ref_sigma })
         })
         .collect()
 }
@@ -473,38 +551,25 @@ fn rms_error(rows: &[Row]) -> (f64, f64) {
 
 // ---- The error model ----
 
-pub struct Trained {
-    pub network: Network,
-    pub config: NetworkConfig,
-    pub train_mse: f64,
-    pub validation_mse: f64,
-    /// (spread, neurons, train MSE, validation MSE) over the sweep.
-    pub sweep: Vec<(f64, usize, f64, f64)>,
-}
-
-fn matrix(rows: &[usize], f: impl Fn(usize) -> Vec<f64>, dims: usize) -> DMatrix<f64> {
-    let mut m = DMatrix::zeros(dims, rows.len());
-    for (c, &i) in rows.iter().enumerate() {
-        for (r, v) in f(i).into_iter().enumerate() {
-            m[(r, c)] = v;
-        }
+fn model_settings(study: &Study) -> model::Settings {
+    let (t, n) = (&study.config.training, &study.config.networks);
+    let size = |c: NetworkConfig| NetworkSize { spread: c.spread, neurons: c.neurons };
+    model::Settings {
+        samples: t.samples,
+        min_samples: t.min_samples,
+        bins: t.bins,
+        min_p: t.min_p,
+        seed: t.seed,
+        block_s: t.block_s,
+        fixed: match n.preset.as_str() {
+            "seed" => Some(model::SEED_SIZES),
+            "given" => Some([size(n.position), size(n.orientation)]),
+            _ => None,
+        },
+        goal: n.goal,
+        sweep_spreads: n.sweep_spreads.clone(),
+        sweep_neurons: n.sweep_neurons.clone(),
     }
-    m
-}
-
-fn train_network(x: &DMatrix<f64>, y: &DMatrix<f64>, vx: &DMatrix<f64>, vy: &DMatrix<f64>, cfg: NetworkConfig, nets: &NetworksConfig) -> Result<Trained, String> {
-    let settings = |spread: f64, neurons: usize| rbf::Settings { goal: nets.goal, spread, max_neurons: neurons, minmax: true };
-    let most = nets.sweep_neurons.iter().copied().max().unwrap_or(0);
-    let mut sweep = Vec::new();
-    for &spread in &nets.sweep_spreads {
-        let (net, validation) = rbf::train_validated(x, y, settings(spread, most), Some((vx, vy)))?;
-        for &n in &nets.sweep_neurons {
-            let k = n.min(net.mse_history.len() - 1);
-            sweep.push((spread, n, net.mse_history[k], validation[k]));
-        }
-    }
-    let (network, validation) = rbf::train_validated(x, y, settings(cfg.spread, cfg.neurons), Some((vx, vy)))?;
-    Ok(Trained { train_mse: *network.mse_history.last().expect("at least the zero-neuron MSE"), validation_mse: *validation.last().expect("validation history"), network, config: cfg, sweep })
 }
 
 // ---- The whole study ----
@@ -526,9 +591,14 @@ pub struct Outcome {
     pub rms_before: (f64, f64),
     pub rms_after: (f64, f64),
     pub summary: Summary<6>,
-    pub selection: Selection,
-    pub position: Trained,
-    pub orientation: Trained,
+    /// Where the frames' times came from (one of TIMES_FROM).
+    pub times_from: &'static str,
+    /// σ of the error per dimension as measured, and with the reference's noise taken out;
+    /// and the reference's own (RMS of its per-frame σ).
+    pub error_sigma: [f64; 6],
+    pub camera_sigma: [f64; 6],
+    pub reference_sigma: [f64; 6],
+    pub fitted: Fitted,
     pub seconds: f64,
 }
 
@@ -537,9 +607,9 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     let study = Study::load(config).map_err(Failure::Input)?;
     let mocap = read_mocap(&study).map_err(Failure::Input)?;
     progress.step(&format!("motion capture: {} samples, {} filled, {} gaps left open, {} fits over {} mm, camera still within {:.2} mm", mocap.samples, mocap.filled, mocap.open_gaps, mocap.bad_fits, study.config.mocap.max_marker_rms_m * 1e3, mocap.camera_motion_m * 1e3));
-    let (found, frames_total) = detect_all(&study, &progress).map_err(Failure::Input)?;
-    progress.step(&format!("corners: board in {} of {frames_total} frames", found.len()));
-    let initial_poses = solve_all(&study.camera, &study.board, &found).map_err(Failure::Run)?;
+    let (found, frames_total, times_from) = detect_all(&study, &progress).map_err(Failure::Input)?;
+    progress.step(&format!("corners: board in {} of {frames_total} frames (times from {times_from})", found.len()));
+    let initial_poses = poses_only(&solve_all(&study.camera, &study.board, &found).map_err(Failure::Run)?);
     let cam_rotations: Vec<sync::Rotation> = found.iter().zip(&initial_poses).filter_map(|(d, p)| p.map(|p| (d.t_s, p.rotation))).collect();
     let frame_s = 1.0 / study.config.fps;
     let video_s = frames_total as f64 * frame_s;
@@ -576,9 +646,30 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
         let at = if average { mocap.board.window_mean(t + est.offset_s, frame_s)? } else { mocap.board.at(t + est.offset_s)? };
         Some(est.world_camera.inverse() * at * est.marker_board)
     };
-    let before = error_rows(&found, &initial_poses, &|t| reference(&initial, t));
+    // ... and the σ of its noise: the marker fits' (averaged by the resampling) and what the
+    // clock's uncertainty leaves, the reference's speed times σ of the time offset.
+    let sigma_t = refined.sigma.offset_s.max(0.0);
+    let with_noise = |est: &Estimate, t: f64| -> Option<(Isometry3<f64>, [f64; 6])> {
+        let r = reference(est, t)?;
+        let x = (t + est.offset_s - mocap.board.t0) / mocap.board.dt;
+        let f = x - x.floor();
+        let factor = if average { (mocap.board.dt / frame_s).min(1.0) } else { (1.0 - f).powi(2) + f * f };
+        let cov = reference_cov(&est.world_camera, &mocap.board.at(t + est.offset_s)?, &est.marker_board, &mocap.board_noise, factor);
+        let h = frame_s / 2.0;
+        let speed = match (reference(est, t - h), reference(est, t + h)) {
+            (Some(a), Some(b)) => pose_error(&b, &a).map(|v| v / (2.0 * h)),
+            _ => [0.0; 6],
+        };
+        let sigma = std::array::from_fn(|k| {
+            let unit = if k < 3 { 1.0 } else { 1f64.to_degrees() };
+            (cov[(k, k)] * unit * unit + (speed[k] * sigma_t).powi(2)).sqrt()
+        });
+        Some((r, sigma))
+    };
+    let before_poses: Vec<Option<Solved>> = initial_poses.iter().map(|p| p.map(|pose| Solved { pose, sigma: [0.0; 6] })).collect();
+    let before = error_rows(&found, &before_poses, &|t| reference(&initial, t).map(|r| (r, [0.0; 6])));
     let poses = solve_all(&refined_camera, &study.board, &found).map_err(Failure::Run)?;
-    let rows = error_rows(&found, &poses, &|t| reference(&e, t));
+    let rows = error_rows(&found, &poses, &|t| with_noise(&e, t));
     if rows.len() < 20 {
         return Err(Failure::Input(format!("{}: only {} frames have both a camera pose and a reference: too few for a study", study.name, rows.len())));
     }
@@ -586,42 +677,33 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     let (rms_before, rms_after) = (rms_error(&before), rms_error(&rows));
     progress.step(&format!("errors over {} frames: RMS {:.2} mm / {:.3}° (before refinement {:.2} mm / {:.3}°)", rows.len(), rms_after.0 * 1e3, rms_after.1, rms_before.0 * 1e3, rms_before.1));
 
-    let t = &study.config.training;
-    let inputs: Vec<[f64; 6]> = rows.iter().map(|r| r.cam).collect();
-    let selection = selection::select(&inputs, t.samples, t.validation, t.bins, t.seed).map_err(|e| Failure::Input(format!("{}: training set: {e}", study.name)))?;
-    let target = |i: usize, range: std::ops::Range<usize>| rows[i].err[range].iter().map(|v| if t.targets == "absolute" { v.abs() } else { *v }).collect::<Vec<_>>();
-    let x = matrix(&selection.train, |i| rows[i].cam.to_vec(), 6);
-    let vx = matrix(&selection.validation, |i| rows[i].cam.to_vec(), 6);
-    let nets = &study.config.networks;
-    let (pos, ori) = std::thread::scope(|scope| {
-        let job = |range: std::ops::Range<usize>, cfg: NetworkConfig| {
-            let (x, vx) = (&x, &vx);
-            let selection = &selection;
-            let target = &target;
-            scope.spawn(move || {
-                let y = matrix(&selection.train, |i| target(i, range.clone()), 3);
-                let vy = matrix(&selection.validation, |i| target(i, range.clone()), 3);
-                train_network(x, &y, vx, &vy, cfg, nets)
-            })
-        };
-        let p = job(0..3, nets.position);
-        let o = job(3..6, nets.orientation);
-        (p.join(), o.join())
-    });
-    let position = pos.map_err(|_| Failure::Run("position network training panicked".into()))?.map_err(Failure::Run)?;
-    let orientation = ori.map_err(|_| Failure::Run("orientation network training panicked".into()))?.map_err(Failure::Run)?;
+    // σ of the error, and of the camera alone: the reference's noise variance taken out.
+    let ms = |f: &dyn Fn(&Row) -> f64| rows.iter().map(f).sum::<f64>() / rows.len() as f64;
+    let error_sigma = summary.std;
+    let reference_sigma: [f64; 6] = std::array::from_fn(|d| ms(&|r| r.ref_sigma[d].powi(2)).sqrt());
+    let camera_sigma: [f64; 6] = std::array::from_fn(|d| (error_sigma[d].powi(2) - reference_sigma[d].powi(2)).max(0.0).sqrt());
+    progress.step(&format!("reference noise: markers σ {:.3} mm; σ of the reference {} (m, deg)", mocap.marker_sigma_m * 1e3, fmt6(&reference_sigma)));
+
+    let samples: Vec<Sample> = rows.iter().map(|r| Sample { t_s: r.t_s, x: r.cam, err: r.err, pose_sigma: r.pose_sigma, ref_sigma: r.ref_sigma }).collect();
+    let fitted = model::fit(&samples, &model_settings(&study)).map_err(|e| Failure::Input(format!("{}: error model: {e}", study.name)))?;
+    let t = &fitted.test[0];
     progress.step(&format!(
-        "error model: {} training samples (χ² p ≥ {:.2}), {} validation; position MSE {:.3e}/{:.3e}, orientation {:.3e}/{:.3e} (train/validation)",
-        selection.train.len(),
-        selection.p_values.iter().cloned().fold(f64::INFINITY, f64::min),
-        selection.validation.len(),
-        position.train_mse,
-        position.validation_mse,
-        orientation.train_mse,
-        orientation.validation_mse
+        "error model: {} training samples (χ² p ≥ {:.2}), networks {}/{} and {}/{}; on the test blocks ({} samples) ±2σ holds {} of the errors",
+        fitted.selection.train.len(),
+        fitted.selection.p_values.iter().cloned().fold(f64::INFINITY, f64::min),
+        fitted.position.size.spread,
+        fitted.position.size.neurons,
+        fitted.orientation.size.spread,
+        fitted.orientation.size.neurons,
+        t.samples,
+        fmt6(&t.coverage)
     ));
     let marker_camera = mocap.world_camera_markers.inverse() * e.world_camera;
-    Ok(Outcome { seconds: progress.started.elapsed().as_secs_f64(), study, mocap, frames_total, found, sync_method, sync, initial, refined, refined_camera, marker_camera, rows, rms_before, rms_after, summary, selection, position, orientation })
+    Ok(Outcome { seconds: progress.started.elapsed().as_secs_f64(), study, mocap, frames_total, found, sync_method, sync, initial, refined, refined_camera, marker_camera, rows, rms_before, rms_after, summary, times_from, error_sigma, camera_sigma, reference_sigma, fitted })
+}
+
+fn fmt6(v: &[f64; 6]) -> String {
+    v.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(" ")
 }
 
 pub fn main(c: Command) -> Result<(), Failure> {

@@ -6,11 +6,13 @@ use std::io::Write;
 use std::path::Path;
 
 use nalgebra::Isometry3;
-use posewatch_stages::error_model::{self, ErrorModel, Model, Range};
+use posewatch_stages::error_model::{self, ErrorModel, Model};
+use posewatch_stages::study::coverage::Judged;
+use posewatch_stages::study::model::Trained;
 use serde_json::{json, Value};
 
 use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
-use crate::study::{Outcome, Trained};
+use crate::study::Outcome;
 use posewatch_stages::geometry::six;
 
 const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
@@ -26,17 +28,34 @@ pub fn pose_json(p: &Isometry3<f64>) -> Value {
     json!({ "xyz_m": &s[..3], "rpy_deg": &s[3..] })
 }
 
-fn network_json(t: &Trained) -> Value {
+/// The seed's MSE of its networks (§4.3), normalised (targets mapped to [−1, 1]): the
+/// position network's, then the orientation network's, (training, validation).
+const SEED_MSE: [(f64, f64); 2] = [(9.44e-2, 7.14e-2), (5.13e-3, 6.1e-3)];
+
+fn network_json(t: &Trained, seed: (f64, f64)) -> Value {
     let best = t.sweep.iter().min_by(|a, b| a.3.total_cmp(&b.3));
     json!({
-        "spread": t.config.spread, "neurons": t.network.centres.len(),
+        "spread": t.size.spread, "neurons": t.network.centres.len(),
+        "target": "ln(|error| / pose sigma)",
         "train_mse": num(t.train_mse), "validation_mse": num(t.validation_mse),
+        "train_mse_normalised": num(t.train_mse_normalised), "validation_mse_normalised": num(t.validation_mse_normalised),
+        "seed_mse_normalised": { "train": seed.0, "validation": seed.1, "note": "the seed's networks learned |error|, not its ratio to the pose's σ" },
         "sweep": t.sweep.iter().map(|s| json!({ "spread": s.0, "neurons": s.1, "train_mse": num(s.2), "validation_mse": num(s.3) })).collect::<Vec<_>>(),
         "best": best.map(|s| json!({ "spread": s.0, "neurons": s.1, "validation_mse": num(s.3) })),
     })
 }
 
+fn judged_json(j: &Judged) -> Value {
+    json!({ "samples": j.samples, "coverage_2sigma": j.coverage, "mean_sigma": j.mean_sigma, "rms_error": j.rms_error,
+            "sigma_to_rms": std::array::from_fn::<f64, 6, _>(|d| j.mean_sigma[d] / j.rms_error[d]).map(num), "nll": j.nll })
+}
+
+fn held_out_json(j: &[Judged; 3]) -> Value {
+    json!({ "model": judged_json(&j[0]), "pose_covariance": judged_json(&j[1]), "constant": judged_json(&j[2]) })
+}
+
 pub fn study_json(o: &Outcome) -> Value {
+    let f = &o.fitted;
     let e = &o.refined.estimate;
     let sg = &o.refined.sigma;
     let s = &o.summary;
@@ -48,7 +67,17 @@ pub fn study_json(o: &Outcome) -> Value {
         "error_normality_p": s.normality_p.map(num),
         "error_units": ["m", "m", "m", "deg", "deg", "deg"],
         "frames_used": o.rows.len(), "frames_total": o.frames_total, "frames_with_board": o.found.len(),
-        "networks": { "position": network_json(&o.position), "orientation": network_json(&o.orientation) },
+        "frame_times": o.times_from,
+        "camera_sigma": { "with_reference_noise": o.error_sigma, "without": o.camera_sigma, "reference": o.reference_sigma, "marker_sigma_m": o.mocap.marker_sigma_m,
+                          "note": "σ of the error against motion capture, and of the camera alone: the reference's variance (marker fits, resampling, clock) taken out" },
+        "networks": { "preset": o.study.config.networks.preset, "position": network_json(&f.position, SEED_MSE[0]), "orientation": network_json(&f.orientation, SEED_MSE[1]) },
+        "model": {
+            "scale": f.scale,
+            "blocks": { "block_s": o.study.config.training.block_s, "train": f.blocks[0], "validation": f.blocks[1], "test": f.blocks[2] },
+            "validation": held_out_json(&f.validation),
+            "test": held_out_json(&f.test),
+            "note": "coverage: the share of errors within ±2·√(σ² + σ_ref²); sigma_to_rms: the mean σ over the camera's RMS error; nll: mean negative log-likelihood (lower is better). The model's and the constant's scales are calibrated on the validation blocks; test blocks are judged only.",
+        },
         "transforms": {
             "camera_markers_camera": pose_json(&o.marker_camera),
             "board_markers_board": { "sigma_m": sg.marker_board_m, "sigma_deg": sg.marker_board_deg, "pose": pose_json(&e.marker_board) },
@@ -65,7 +94,9 @@ pub fn study_json(o: &Outcome) -> Value {
             "before": { "position_m": o.rms_before.0, "orientation_deg": o.rms_before.1 },
             "after": { "position_m": o.rms_after.0, "orientation_deg": o.rms_after.1 },
         },
-        "training_set": { "samples": o.selection.train.len(), "validation": o.selection.validation.len(), "bins": o.selection.bins, "chi2_p": o.selection.p_values.iter().map(|p| num(*p)).collect::<Vec<_>>() },
+        "training_set": { "samples": f.selection.train.len(), "asked": o.study.config.training.samples, "min_p": o.study.config.training.min_p, "bins": f.selection.bins,
+                          "chi2_p": f.selection.p_values.iter().map(|p| num(*p)).collect::<Vec<_>>(),
+                          "tried": f.tried.iter().map(|(n, p)| json!({ "samples": n, "lowest_p": num(*p) })).collect::<Vec<_>>() },
         "mocap": { "samples": o.mocap.samples, "filled": o.mocap.filled, "open_gaps": o.mocap.open_gaps, "bad_fits": o.mocap.bad_fits, "camera_motion_m": o.mocap.camera_motion_m },
         "seconds": o.seconds,
     })
@@ -74,27 +105,32 @@ pub fn study_json(o: &Outcome) -> Value {
 fn errors_csv(o: &Outcome, path: &Path) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
     let cols = |p: &str| ["tx_m", "ty_m", "tz_m", "roll_deg", "pitch_deg", "yaw_deg"].map(|c| format!("{p}_{c}")).join(",");
-    writeln!(w, "source,t_video_s,{},{},err_x_m,err_y_m,err_z_m,err_roll_deg,err_pitch_deg,err_yaw_deg,distance_m", cols("cam"), cols("ref"))?;
+    writeln!(w, "source,t_video_s,{},{},err_x_m,err_y_m,err_z_m,err_roll_deg,err_pitch_deg,err_yaw_deg,distance_m,{},{},role", cols("cam"), cols("ref"), cols("pose_sigma"), cols("ref_sigma"))?;
+    let t0 = o.rows.iter().map(|r| r.t_s).fold(f64::INFINITY, f64::min);
     for r in &o.rows {
         let f = |v: &[f64; 6]| v.iter().map(|x| format!("{x:.7}")).collect::<Vec<_>>().join(",");
-        writeln!(w, "{},{:.6},{},{},{},{:.5}", r.source, r.t_s, f(&r.cam), f(&r.reference), f(&r.err), r.distance_m)?;
+        let role = match posewatch_stages::study::model::role(r.t_s, t0, o.study.config.training.block_s) {
+            posewatch_stages::study::model::Role::Train => "train",
+            posewatch_stages::study::model::Role::Validation => "validation",
+            posewatch_stages::study::model::Role::Test => "test",
+        };
+        writeln!(w, "{},{:.6},{},{},{},{:.5},{},{},{role}", r.source, r.t_s, f(&r.cam), f(&r.reference), f(&r.err), r.distance_m, f(&r.pose_sigma), f(&r.ref_sigma))?;
     }
     w.flush()
 }
 
 fn error_model(o: &Outcome) -> ErrorModel {
-    let train: Vec<[f64; 6]> = o.selection.train.iter().map(|&i| o.rows[i].cam).collect();
-    let lo = std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::INFINITY, f64::min));
-    let hi = std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::NEG_INFINITY, f64::max));
+    let f = &o.fitted;
     let outputs = |names: [&str; 3]| names.map(String::from);
     ErrorModel {
         format: error_model::FORMAT.into(),
         version: error_model::VERSION,
         inputs: error_model::INPUTS.map(String::from),
-        targets: o.study.config.training.targets.clone(),
-        training_range: Range { min: lo, max: hi },
-        position: Model { outputs: outputs(["err_x_m", "err_y_m", "err_z_m"]), network: o.position.network.clone() },
-        orientation: Model { outputs: outputs(["err_roll_deg", "err_pitch_deg", "err_yaw_deg"]), network: o.orientation.network.clone() },
+        measured_with: posewatch_stages::bands::measured_with(&o.study.board, &o.refined_camera),
+        training_range: f.range.clone(),
+        position: Model { outputs: outputs(["ln_ratio_x", "ln_ratio_y", "ln_ratio_z"]), network: f.position.network.clone() },
+        orientation: Model { outputs: outputs(["ln_ratio_roll", "ln_ratio_pitch", "ln_ratio_yaw"]), network: f.orientation.network.clone() },
+        scale: f.scale,
     }
 }
 
@@ -128,7 +164,7 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
         p.legend(&[("motion capture", GREY), ("camera", BLUE)])?;
     }
     fig.save(&dir.join("timeseries.png"))?;
-    // Figures 3.15–3.16: error against distance.
+    // Figures 3.15–3.16: error against distance, and each error against each pose dimension.
     let mut fig = Figure::new(2, 3, 420, 300)?;
     let dist: Vec<f64> = rows.iter().map(|r| r.distance_m).collect();
     for d in 0..6 {
@@ -137,8 +173,42 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
         p.points(&dist, &v, BLUE)?;
     }
     fig.save(&dir.join("error_vs_distance.png"))?;
-    // Figure 4.3: training and validation inputs, normalised to the training range.
+    let mut fig = Figure::new(6, 6, 230, 170)?;
+    for d in 0..6 {
+        let v: Vec<f64> = rows.iter().map(|r| shown(d, r.err[d])).collect();
+        for x in 0..6 {
+            let xs: Vec<f64> = rows.iter().map(|r| r.cam[x]).collect();
+            let mut p = fig.panel(d as i32, x as i32, &format!("{} err ({})", DIMS[d], unit(d)), &format!("camera {} ({})", DIMS[x], if x < 3 { "m" } else { "deg" }), range(xs.iter().copied()), range(v.iter().copied()))?;
+            p.points(&xs, &v, BLUE)?;
+        }
+    }
+    fig.save(&dir.join("error_vs_pose.png"))?;
+    // The band on the test blocks: each error over its σ (reference noise included), with
+    // the ±2 lines; and the share inside ±kσ against the normal's, k from 0 to 3.
+    let f = &o.fitted;
     let model = error_model(o);
+    let bander_sigma = |i: usize| -> [f64; 6] {
+        let r = &rows[i];
+        let m = nalgebra::DMatrix::from_column_slice(6, 1, &r.cam);
+        let (p, q) = (model.position.network.predict(&m).unwrap_or_else(|_| nalgebra::DMatrix::zeros(3, 1)), model.orientation.network.predict(&m).unwrap_or_else(|_| nalgebra::DMatrix::zeros(3, 1)));
+        error_model::sigma_of(&model.scale, &r.pose_sigma, &[p[0], p[1], p[2], q[0], q[1], q[2]])
+    };
+    let z: Vec<[f64; 6]> = f.test_used.iter().map(|&i| {
+        let s = bander_sigma(i);
+        std::array::from_fn(|d| rows[i].err[d] / (s[d].powi(2) + rows[i].ref_sigma[d].powi(2)).sqrt())
+    }).collect();
+    let mut fig = Figure::new(2, 3, 420, 300)?;
+    let ks: Vec<f64> = (0..=30).map(|k| k as f64 / 10.0).collect();
+    let normal: Vec<f64> = ks.iter().map(|k| 1.0 - 2.0 * posewatch_stages::study::stats::normal_sf(*k)).collect();
+    for d in 0..6 {
+        let share: Vec<f64> = ks.iter().map(|k| z.iter().filter(|v| v[d].abs() <= *k).count() as f64 / z.len().max(1) as f64).collect();
+        let mut p = fig.panel((d / 3) as i32, (d % 3) as i32, &format!("{}: share within ±kσ (test blocks)", DIMS[d]), "k", (0.0, 3.0), (0.0, 1.0))?;
+        p.line(&ks, &normal, GREY)?;
+        p.line(&ks, &share, BLUE)?;
+        p.legend(&[("normal", GREY), ("model", BLUE)])?;
+    }
+    fig.save(&dir.join("coverage.png"))?;
+    // Figure 4.3: training and validation inputs, normalised to the training range.
     let norm = |i: usize, d: usize| {
         let (lo, hi) = (model.training_range.min[d], model.training_range.max[d]);
         if hi > lo { 2.0 * (rows[i].cam[d] - lo) / (hi - lo) - 1.0 } else { 0.0 }
@@ -146,7 +216,7 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     let mut fig = Figure::new(1, 2, 480, 440)?;
     for (c, (a, b, title)) in [(0usize, 2usize, "position inputs: x against z (normalised)"), (3, 4, "orientation inputs: roll against pitch (normalised)")].into_iter().enumerate() {
         let mut p = fig.panel(0, c as i32, title, &format!("{} (normalised)", DIMS[a]), (-1.3, 1.3), (-1.3, 1.3))?;
-        for (set, colour) in [(&o.selection.validation, ORANGE), (&o.selection.train, BLUE)] {
+        for (set, colour) in [(&f.validation_used, ORANGE), (&f.selection.train, BLUE)] {
             let (xs, ys): (Vec<f64>, Vec<f64>) = set.iter().map(|&i| (norm(i, a), norm(i, b))).unzip();
             p.points(&xs, &ys, colour)?;
         }
@@ -155,7 +225,7 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     fig.save(&dir.join("training.png"))?;
     // The sweep: validation MSE against neurons, a line per spread.
     let mut fig = Figure::new(1, 2, 560, 380)?;
-    for (c, (t, name)) in [(&o.position, "position"), (&o.orientation, "orientation")].into_iter().enumerate() {
+    for (c, (t, name)) in [(&f.position, "position"), (&f.orientation, "orientation")].into_iter().enumerate() {
         let ys: Vec<f64> = t.sweep.iter().map(|s| s.3).collect();
         let xs: Vec<f64> = t.sweep.iter().map(|s| s.1 as f64).collect();
         let mut p = fig.panel(0, c as i32, &format!("{name} network: validation MSE by neurons, per spread"), "neurons", range(xs.iter().copied()), range(ys.iter().copied()))?;

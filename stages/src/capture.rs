@@ -185,15 +185,18 @@ pub fn read_frame_times(path: &std::path::Path) -> Result<Vec<(String, f64)>, St
     if lines.next().map(str::trim) != Some("source,t_unix_s") {
         return Err(format!("{name}:1: expected the header `source,t_unix_s`"));
     }
-    lines
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            let (src, t) = l.rsplit_once(',').ok_or_else(|| format!("{name}:{}: expected `source,t_unix_s`", i + 2))?;
-            let t: f64 = t.trim().parse().ok().filter(|t: &f64| t.is_finite()).ok_or_else(|| format!("{name}:{}: `{}` is not a time in seconds", i + 2, t.trim()))?;
-            Ok((src.trim().to_string(), t))
-        })
-        .collect()
+    let mut rows: Vec<(String, f64)> = Vec::new();
+    for (i, l) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let (src, t) = l.rsplit_once(',').ok_or_else(|| format!("{name}:{}: expected `source,t_unix_s`", i + 2))?;
+        let t: f64 = t.trim().parse().ok().filter(|t: &f64| t.is_finite()).ok_or_else(|| format!("{name}:{}: `{}` is not a time in seconds", i + 2, t.trim()))?;
+        // A frame stamped before the one before it is a broken clock or a file out of order:
+        // neither gives times to compare by.
+        if let Some((_, last)) = rows.last().filter(|(_, last)| t <= *last) {
+            return Err(format!("{name}:{}: time {t} s is not after the row before it ({last} s): frame times must increase", i + 2));
+        }
+        rows.push((src.trim().to_string(), t));
+    }
+    Ok(rows)
 }
 
 /// Files matching `patterns`, one glob pattern per line: sorted within a pattern, patterns in

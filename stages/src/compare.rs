@@ -6,7 +6,13 @@
 //! `reestimate_s` with all it has seen, and once more at the end, when it rewrites
 //! NAME.csv with the final offsets and writes NAME.json (what `posewatch report` reads).
 //! Rows are written (and flushed) as they are computed, so a run that is cut short keeps
-//! them.
+//! them. Poses outside the error model's training range are written with `in_range = 0` and
+//! left out of every statistic and fraction.
+//!
+//! Clocks: with `clock = "fit"` the clock offset is one of the unknowns. With `clock =
+//! "shared"` (camera and telemetry stamped by one host clock, as in the seed) it is held at
+//! `time_offset_s`; the shift that would best align the two is then the latency of the
+//! drone's estimator, and is reported as `estimate_latency_s`.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -17,7 +23,7 @@ use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortS
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use serde_json::json;
 
-use crate::comparison::{deviation, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running};
+use crate::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running};
 use crate::flight::{format_pose, parse_pose};
 use crate::geometry::six;
 use crate::messages::{Banded, DeviationStats, QuadPose, SourceTag, BANDED, DEVIATION_STATS, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
@@ -29,7 +35,8 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "board_mount", ty: ParamType::Str, default: None, doc: "the board's pose in the drone's body frame (FRD): X,Y,Z,ROLL,PITCH,YAW in m and deg" },
         ParamSpec { name: "hold", ty: ParamType::OneOf(&["zoh", "interpolate"]), default: Some("\"zoh\""), doc: "the drone's pose at a camera time: zero-order hold (the seed) or interpolation" },
         ParamSpec { name: "quad_clock", ty: ParamType::OneOf(&["log", "boot"]), default: Some("\"log\""), doc: "the drone's time axis: log (the host's receive time, as a tlog stamps it) or boot (the vehicle's time_boot_ms)" },
-        ParamSpec { name: "time_offset_s", ty: ParamType::Float, default: Some("0.0"), doc: "first guess of drone clock − camera clock, seconds" },
+        ParamSpec { name: "clock", ty: ParamType::OneOf(&["fit", "shared"]), default: Some("\"fit\""), doc: "fit: the clock offset is estimated; shared: one clock stamped camera and telemetry, the offset is time_offset_s and the drone's latency is estimated" },
+        ParamSpec { name: "time_offset_s", ty: ParamType::Float, default: Some("0.0"), doc: "drone clock − camera clock, seconds: the first guess (clock = fit) or the known value (clock = shared)" },
         ParamSpec { name: "time_search_s", ty: ParamType::Float, default: Some("0.5"), doc: "starting offsets are tried this far either side of the guess" },
         ParamSpec { name: "time_step_s", ty: ParamType::Float, default: Some("0.1"), doc: "spacing of the starting offsets" },
         ParamSpec { name: "warmup_s", ty: ParamType::Float, default: Some("10.0"), doc: "camera seconds gathered before the first estimate" },
@@ -42,20 +49,21 @@ pub const SPEC: KindSpec = KindSpec {
     build,
 };
 
-/// A camera pose kept for the final pass.
+/// A camera pose kept for the final pass, with the half-width of its band in σ.
 #[derive(Clone, Copy)]
 struct Kept {
     tag: SourceTag,
     obs: Observation,
-    band: [f64; 6],
-    sigma: [f64; 6],
+    k: f64,
     in_range: bool,
 }
 
+#[derive(Clone)]
 pub struct Settings {
     pub mount: Isometry3<f64>,
     pub hold: Hold,
     pub boot_clock: bool,
+    pub shared_clock: bool,
     pub guess_s: f64,
     pub search_s: f64,
     pub step_s: f64,
@@ -65,6 +73,9 @@ pub struct Settings {
 
 impl Settings {
     fn starts(&self, around: f64, wide: bool) -> Vec<f64> {
+        if self.shared_clock {
+            return vec![self.guess_s];
+        }
         let n = if wide { (self.search_s / self.step_s.max(1e-3)).round() as i64 } else { 1 };
         (-n..=n).map(|k| around + k as f64 * self.step_s).collect()
     }
@@ -79,6 +90,7 @@ pub struct Compare {
     offset: Option<Offset>,
     estimated_at: f64,
     running: Running,
+    verdict: Option<crate::verdict::Verdict>,
     csv: BufWriter<File>,
     csv_path: PathBuf,
     json_path: PathBuf,
@@ -93,6 +105,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
         mount: parse_pose(p.str("board_mount"))?,
         hold: Hold::parse(p.str("hold"))?,
         boot_clock: p.str("quad_clock") == "boot",
+        shared_clock: p.str("clock") == "shared",
         guess_s: p.float("time_offset_s"),
         search_s: p.float("time_search_s").max(0.0),
         step_s: p.float("time_step_s"),
@@ -105,7 +118,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let json_path = csv_path.with_file_name(format!("{stem}.json"));
     // Ten minutes of camera poses and telemetry before the buffers grow.
     let quad = QuadTrack { attitude: Vec::with_capacity(200 * 600), position: Vec::with_capacity(50 * 600) };
-    Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), csv, csv_path, json_path, rows: 0 })))
+    Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), verdict: None, csv, csv_path, json_path, rows: 0 })))
 }
 
 fn row(w: &mut impl Write, k: &Kept, d: &Deviation) -> std::io::Result<()> {
@@ -129,13 +142,13 @@ impl Compare {
     fn estimate(&mut self, wide: bool) -> Result<(), StageError> {
         let around = self.offset.map_or(self.s.guess_s, |o| o.time_offset_s);
         let obs: Vec<Observation> = self.kept.iter().map(|k| k.obs).collect();
-        match estimate(&obs, &self.quad, &self.s.mount, &self.s.starts(around, wide || self.offset.is_none())) {
+        match estimate(&obs, &self.quad, &self.s.mount, &self.s.starts(around, wide || self.offset.is_none()), self.s.shared_clock) {
             Ok(o) => {
                 self.offset = Some(o);
                 // Everything so far again, with the new offsets.
                 self.running = Running::default();
-                for k in &self.kept[..self.next] {
-                    if let Some(d) = deviation(&k.obs, &k.band, &k.sigma, &o, &self.quad, &self.s.mount, self.s.hold) {
+                for k in self.kept[..self.next].iter().filter(|k| k.in_range) {
+                    if let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) {
                         self.running.add(&d);
                     }
                 }
@@ -160,8 +173,10 @@ impl Compare {
         while self.next < self.kept.len() && self.covered(self.kept[self.next].obs.t_s + o.time_offset_s) {
             let k = self.kept[self.next];
             self.next += 1;
-            let Some(d) = deviation(&k.obs, &k.band, &k.sigma, &o, &self.quad, &self.s.mount, self.s.hold) else { continue };
-            self.running.add(&d);
+            let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) else { continue };
+            if k.in_range {
+                self.running.add(&d);
+            }
             row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
             self.rows += 1;
             out.send_pod(0, &self.stats(k.obs.t_s, &o))?;
@@ -186,14 +201,32 @@ impl Compare {
         let mut w = BufWriter::new(File::create(&tmp).map_err(|e| fail(&tmp, e))?);
         writeln!(w, "{CSV_HEADER}").map_err(|e| fail(&tmp, e))?;
         let mut running = Running::default();
-        let mut in_range = 0u64;
+        let (mut compared, mut out_of_range) = (0u64, 0u64);
+        let (mut devs, mut sigmas) = (Vec::with_capacity(self.kept.len()), Vec::with_capacity(self.kept.len()));
         for k in &self.kept {
-            if let Some(d) = deviation(&k.obs, &k.band, &k.sigma, &o, &self.quad, &self.s.mount, self.s.hold) {
-                running.add(&d);
-                in_range += k.in_range as u64;
+            if let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) {
+                compared += 1;
+                if k.in_range {
+                    running.add(&d);
+                    devs.push(d.deviation);
+                    sigmas.push(d.sigma);
+                } else {
+                    out_of_range += 1;
+                }
                 row(&mut w, k, &d).map_err(|e| fail(&tmp, e))?;
             }
         }
+        let verdict = crate::verdict::verdict(&devs, &sigmas);
+        self.verdict = Some(verdict);
+        // With one clock, the shift that best aligns the drone's estimate with the camera is
+        // the estimator's latency.
+        let latency = if self.s.shared_clock {
+            let obs: Vec<Observation> = self.kept.iter().filter(|k| k.in_range).map(|k| k.obs).collect();
+            let s = Settings { shared_clock: false, ..self.s.clone() };
+            estimate(&obs, &self.quad, &self.s.mount, &s.starts(self.s.guess_s, true), false).ok().map(|f| f.time_offset_s - self.s.guess_s)
+        } else {
+            None
+        };
         w.flush().map_err(|e| fail(&tmp, e))?;
         drop(w);
         std::fs::rename(&tmp, &self.csv_path).map_err(|e| fail(&self.csv_path, e))?;
@@ -203,7 +236,12 @@ impl Compare {
             "offset": six(&o.launch_camera), "time_offset_s": o.time_offset_s,
             "inside_band_fraction": running.inside_fraction(), "samples": running.n,
             "camera_sigma": running.camera_sigma(),
-            "in_range_fraction": in_range as f64 / running.n.max(1) as f64,
+            "drone_sigma": verdict.drone_sigma, "drone_sigma_ci95": verdict.drone_sigma_ci95,
+            "effective_samples": verdict.effective_samples, "more_accurate": verdict.more_accurate,
+            "out_of_range": out_of_range,
+            "in_range_fraction": (compared - out_of_range) as f64 / compared.max(1) as f64,
+            "clock": if self.s.shared_clock { "shared" } else { "fit" },
+            "estimate_latency_s": latency,
             "offset_fit": { "rms_m": o.rms_m, "rms_deg": o.rms_deg, "pairs": o.pairs },
             "hold": if self.s.hold == Hold::Zoh { "zoh" } else { "interpolate" },
             "board_mount": format_pose(&self.s.mount),
@@ -214,13 +252,13 @@ impl Compare {
 }
 
 /// The drone's pose error per dimension, as the run ends.
-pub fn summary_table(r: &Running, o: &Offset) -> String {
+pub fn summary_table(r: &Running, o: &Offset, v: &crate::verdict::Verdict) -> String {
     let (mean, std, cam, inside) = (r.mean, r.std(), r.camera_sigma(), r.inside_fraction());
-    let mut t = format!("compare: the drone's pose error over {} samples (its estimate minus the camera's, launch frame; clock offset {:+.3} s)\n", r.n, o.time_offset_s);
-    t += "  dimension    mean       σ     camera σ  inside band  more accurate\n";
+    let mut t = format!("compare: the drone's pose error over {} samples in the error model's range (its estimate minus the camera's, launch frame; clock offset {:+.3} s)\n", r.n, o.time_offset_s);
+    t += "  dimension    mean   deviation σ  drone σ [95 % interval]   camera σ  inside band  more accurate\n";
     for (k, name) in ["x (m)", "y (m)", "z (m)", "roll (°)", "pitch (°)", "yaw (°)"].iter().enumerate() {
-        let better = if cam[k] < std[k] { "camera" } else { "drone" };
-        t += &format!("  {name:<9} {:>+8.3} {:>8.3} {:>10.4} {:>10.0} %   {better}\n", mean[k], std[k], cam[k], 100.0 * inside[k]);
+        let ci = v.drone_sigma_ci95[k];
+        t += &format!("  {name:<9} {:>+8.3} {:>9.3} {:>9.3} [{:.3}, {:.3}] {:>10.4} {:>10.0} %   {}\n", mean[k], std[k], v.drone_sigma[k], ci[0], ci[1], cam[k], 100.0 * inside[k], v.more_accurate[k]);
     }
     t
 }
@@ -233,7 +271,8 @@ impl Worker for Compare {
                 if b.pose.found != 0 {
                     let p = &b.pose;
                     let camera_board = Isometry3::new(p.tvec.into(), p.rvec.into());
-                    self.kept.push(Kept { tag: p.tag, obs: Observation { t_s: p.tag.t_s, camera_board }, band: b.band, sigma: b.sigma, in_range: b.in_range != 0 });
+                    let k = if b.sigma[0] > 0.0 { b.band[0] / b.sigma[0] } else { 2.0 };
+                    self.kept.push(Kept { tag: p.tag, obs: Observation { t_s: p.tag.t_s, camera_board, cov: error_cov(&b.sigma, &p.cov) }, k, in_range: b.in_range != 0 });
                 }
             }
             _ => {
@@ -259,7 +298,7 @@ impl Worker for Compare {
     }
 
     fn summary(&self) -> Option<String> {
-        self.offset.map(|o| summary_table(&self.running, &o))
+        Some(summary_table(&self.running, &self.offset?, self.verdict.as_ref()?))
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {

@@ -7,10 +7,14 @@
 //!   camera clock's offset, by closed form at several starting offsets, each refined by
 //!   Levenberg–Marquardt; the lowest cost wins (the seed used BFGS from one start).
 //! - [`deviation`]: per sample, the drone's estimate minus the camera-derived body pose, in
-//!   the launch frame, and whether it lies inside the camera's error band.
+//!   the launch frame, and whether it lies inside the camera's error band; the band's
+//!   covariance carried from the board frame by first-order propagation ([`propagate`]).
 //! - [`Running`]: mean and σ per dimension as samples arrive (Welford), without storage.
+//! - [`verdict`]: the drone's own σ with the camera's share removed, its 95 % interval
+//!   allowing for the autocorrelation of the drone's error, and which system is the more
+//!   accurate.
 
-use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3};
 
 use crate::geometry::{six, wrap_deg};
 use crate::least_squares::{minimize, Problem};
@@ -86,11 +90,26 @@ impl QuadTrack {
     }
 }
 
-/// A camera pose: its time on the camera's clock and T_camera_board.
+/// A camera pose: its time on the camera's clock, T_camera_board, and the covariance of its
+/// error in the study's terms (translation in the camera frame, m; board-frame rotation, rad).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Observation {
     pub t_s: f64,
     pub camera_board: Isometry3<f64>,
+    pub cov: Matrix6<f64>,
+}
+
+/// The camera's error covariance from the model's σ (m, deg) and the correlations of the
+/// pose's own covariance (`pose_cov`, row-major, m and rad): D·C·D. Without usable
+/// correlations (a zero diagonal), the dimensions are taken as independent.
+pub fn error_cov(sigma: &[f64; 6], pose_cov: &[f64; 36]) -> Matrix6<f64> {
+    let c = Matrix6::from_row_slice(pose_cov);
+    let s: [f64; 6] = std::array::from_fn(|k| if k < 3 { sigma[k] } else { sigma[k].to_radians() });
+    Matrix6::from_fn(|a, b| {
+        let (va, vb) = (c[(a, a)], c[(b, b)]);
+        let corr = if a == b { 1.0 } else if va > 0.0 && vb > 0.0 { (c[(a, b)] / (va * vb).sqrt()).clamp(-1.0, 1.0) } else { 0.0 };
+        s[a] * s[b] * corr
+    })
 }
 
 /// The constant unknowns of a flight.
@@ -117,12 +136,14 @@ struct Fit<'a> {
     mount: &'a Isometry3<f64>,
     base: Isometry3<f64>,
     base_dt: f64,
+    /// The clock offset is known (one clock stamped both): six unknowns, not seven.
+    hold_clock: bool,
 }
 
 impl Fit<'_> {
     fn current(&self, d: &[f64]) -> (Isometry3<f64>, f64) {
         let r = self.base.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
-        (Isometry3::from_parts(Translation3::from(self.base.translation.vector + Vector3::new(d[3], d[4], d[5])), r), self.base_dt + d[6])
+        (Isometry3::from_parts(Translation3::from(self.base.translation.vector + Vector3::new(d[3], d[4], d[5])), r), self.base_dt + d.get(6).copied().unwrap_or(0.0))
     }
 
 }
@@ -134,7 +155,7 @@ const STEP: [f64; 7] = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-4];
 /// The displacement: rotation vector (turned on the right), translation, clock offset.
 impl Problem for Fit<'_> {
     fn steps(&self) -> &[f64] {
-        &STEP
+        if self.hold_clock { &STEP[..6] } else { &STEP }
     }
 
     /// Six residuals per observation; observations without telemetry at their time give
@@ -169,8 +190,9 @@ pub fn closed_form(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>
     Some(Isometry3::from_parts(Translation3::from(t), q))
 }
 
-/// The offset that best explains the pairs, from each of `starts` (clock offsets, s).
-pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, starts: &[f64]) -> Result<Offset, String> {
+/// The offset that best explains the pairs, from each of `starts` (clock offsets, s). With
+/// `hold_clock` the clock offset stays at each start and only the camera's pose is fitted.
+pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, starts: &[f64], hold_clock: bool) -> Result<Offset, String> {
     if obs.len() < 10 {
         return Err(format!("{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)", obs.len()));
     }
@@ -181,7 +203,7 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, s
             continue;
         }
         let Some(base) = closed_form(&used, quad, mount, start) else { continue };
-        let fit = Fit { obs: &used, quad, mount, base, base_dt: start };
+        let fit = Fit { obs: &used, quad, mount, base, base_dt: start, hold_clock };
         let Ok((d, objective, _)) = minimize(&fit, 100) else { continue };
         let (lc, dt) = fit.current(&d);
         let cost = objective / used.len() as f64;
@@ -216,25 +238,45 @@ pub struct Deviation {
     pub inside: [bool; 6],
 }
 
-/// |R|·v: a box of half-widths v in one frame, bounded in another.
-fn carry(r: &Matrix3<f64>, v: [f64; 3]) -> [f64; 3] {
-    let w = r.abs() * Vector3::from(v);
-    [w.x, w.y, w.z]
+/// The Jacobian of the Euler angles (roll, pitch, yaw; R = Rz·Ry·Rx) with respect to a
+/// rotation φ on the right, R' = R·exp(φ): the body rates to Euler rates.
+fn euler_jacobian(rpy: [f64; 3]) -> Matrix3<f64> {
+    let (sr, cr) = rpy[0].sin_cos();
+    let (cp, tp) = (rpy[1].cos(), rpy[1].tan());
+    Matrix3::new(1.0, sr * tp, cr * tp, 0.0, cr, -sr, 0.0, sr / cp, cr / cp)
 }
 
-/// The deviation of one camera pose (with its band in the camera's terms: x, y, z in m in
-/// the camera frame, roll, pitch, yaw in deg), or None without telemetry at its time.
-pub fn deviation(o: &Observation, band: &[f64; 6], sigma: &[f64; 6], offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<Deviation> {
+/// The covariance of the camera-derived body pose T_launch_camera · T_camera_board ·
+/// mount⁻¹, as six numbers (x, y, z in m; Euler angles in rad), from the covariance `cov` of
+/// the camera's error (translation in the camera frame; rotation on the right, in the board
+/// frame), to first order: the board's rotation error moves the body's origin through the
+/// mount's lever arm, and turns the body by the mount's rotation of it.
+pub fn propagate(cov: &Matrix6<f64>, camera_board: &Isometry3<f64>, launch_camera: &Isometry3<f64>, mount: &Isometry3<f64>) -> Matrix6<f64> {
+    let r_lc = launch_camera.rotation.to_rotation_matrix().into_inner();
+    let r_cb = camera_board.rotation.to_rotation_matrix().into_inner();
+    let r_m = mount.rotation.to_rotation_matrix().into_inner();
+    // The body's origin in board coordinates: the lever arm.
+    let u = -(r_m.transpose() * mount.translation.vector);
+    let body = launch_camera * camera_board * mount.inverse();
+    let rpy = crate::geometry::euler_from_matrix(body.rotation.to_rotation_matrix().matrix());
+    let mut j = Matrix6::zeros();
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&r_lc);
+    j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-r_lc * r_cb * u.cross_matrix()));
+    j.fixed_view_mut::<3, 3>(3, 3).copy_from(&(euler_jacobian(rpy) * r_m));
+    j * cov * j.transpose()
+}
+
+/// The deviation of one camera pose, with its band of ±`k`σ, or None without telemetry at
+/// its time.
+pub fn deviation(o: &Observation, k: f64, offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<Deviation> {
     let drone = quad.at(o.t_s + offset.time_offset_s, hold)?;
     let camera = offset.launch_camera * o.camera_board * mount.inverse();
     let (d, c) = (six(&drone), six(&camera));
-    let deviation: [f64; 6] = std::array::from_fn(|k| if k < 3 { d[k] - c[k] } else { wrap_deg(d[k] - c[k]) });
-    let r = offset.launch_camera.rotation.to_rotation_matrix().into_inner();
-    let (p, a) = (carry(&r, [band[0], band[1], band[2]]), carry(&r, [band[3], band[4], band[5]]));
-    let band = [p[0], p[1], p[2], a[0], a[1], a[2]];
-    let (p, a) = (carry(&r, [sigma[0], sigma[1], sigma[2]]), carry(&r, [sigma[3], sigma[4], sigma[5]]));
-    let sigma = [p[0], p[1], p[2], a[0], a[1], a[2]];
-    Some(Deviation { drone: d, camera: c, deviation, band, sigma, inside: std::array::from_fn(|k| deviation[k].abs() <= band[k]) })
+    let deviation: [f64; 6] = std::array::from_fn(|i| if i < 3 { d[i] - c[i] } else { wrap_deg(d[i] - c[i]) });
+    let cov = propagate(&o.cov, &o.camera_board, &offset.launch_camera, mount);
+    let sigma: [f64; 6] = std::array::from_fn(|i| cov[(i, i)].max(0.0).sqrt() * if i < 3 { 1.0 } else { 1f64.to_degrees() });
+    let band = sigma.map(|s| s * k);
+    Some(Deviation { drone: d, camera: c, deviation, band, sigma, inside: std::array::from_fn(|i| deviation[i].abs() <= band[i]) })
 }
 
 /// Mean, σ and the share inside the band per dimension, updated sample by sample.
@@ -244,7 +286,7 @@ pub struct Running {
     pub mean: [f64; 6],
     m2: [f64; 6],
     inside: [u64; 6],
-    sigma_sum: [f64; 6],
+    var_sum: [f64; 6],
 }
 
 impl Running {
@@ -255,7 +297,7 @@ impl Running {
             self.mean[k] += delta / self.n as f64;
             self.m2[k] += delta * (d.deviation[k] - self.mean[k]);
             self.inside[k] += d.inside[k] as u64;
-            self.sigma_sum[k] += d.sigma[k];
+            self.var_sum[k] += d.sigma[k] * d.sigma[k];
         }
     }
 
@@ -263,9 +305,10 @@ impl Running {
         std::array::from_fn(|k| if self.n > 1 { (self.m2[k] / (self.n - 1) as f64).sqrt() } else { 0.0 })
     }
 
-    /// The mean predicted σ of the camera's error, per dimension.
+    /// The RMS of the camera's per-sample σ, per dimension: the σ whose square the camera
+    /// adds, on average, to the deviation's variance.
     pub fn camera_sigma(&self) -> [f64; 6] {
-        std::array::from_fn(|k| if self.n > 0 { self.sigma_sum[k] / self.n as f64 } else { 0.0 })
+        std::array::from_fn(|k| if self.n > 0 { (self.var_sum[k] / self.n as f64).sqrt() } else { 0.0 })
     }
 
     pub fn inside_fraction(&self) -> [f64; 6] {
@@ -300,20 +343,67 @@ mod tests {
             .map(|i| {
                 let t_cam = i as f64 / 30.0 + 1.0;
                 let (ned, rpy) = crate::quad_sim::truth(t_cam + lag);
-                Observation { t_s: t_cam, camera_board: launch_camera.inverse() * body_pose(ned, rpy) * mount }
+                Observation { t_s: t_cam, camera_board: launch_camera.inverse() * body_pose(ned, rpy) * mount, cov: Matrix6::from_diagonal_element(1e-8) }
             })
             .collect();
-        let o = estimate(&obs, &quad, &mount, &[-0.3, 0.0, 0.3]).unwrap();
+        let o = estimate(&obs, &quad, &mount, &[-0.3, 0.0, 0.3], false).unwrap();
         let d = o.launch_camera.inverse() * launch_camera;
         assert!(d.translation.vector.norm() < 1e-6 && d.rotation.angle() < 1e-6, "{d:?}");
         assert!((o.time_offset_s - lag).abs() < 1e-5, "{}", o.time_offset_s);
         let mut run = Running::default();
         for ob in &obs {
-            let dev = deviation(ob, &[0.001, 0.001, 0.001, 0.1, 0.1, 0.1], &[0.0005, 0.0005, 0.0005, 0.05, 0.05, 0.05], &o, &quad, &mount, Hold::Interpolate).unwrap();
+            let dev = deviation(ob, 2.0, &o, &quad, &mount, Hold::Interpolate).unwrap();
             run.add(&dev);
         }
         assert!(run.std().iter().all(|s| *s < 1e-4), "{:?}", run.std());
         assert_eq!(run.inside_fraction(), [1.0; 6]);
+        // With the clock held at the truth, the camera's pose alone is fitted, as well.
+        let held = estimate(&obs, &quad, &mount, &[lag], true).unwrap();
+        assert_eq!(held.time_offset_s, lag);
+        assert!((held.launch_camera.inverse() * launch_camera).translation.vector.norm() < 1e-6);
+    }
+
+    /// The band's covariance, carried to the body pose in the launch frame to first order,
+    /// against Monte Carlo by another road: board poses drawn from the camera's error
+    /// covariance (correlated, as a real pose's is), composed with nalgebra and read as Euler
+    /// angles by nalgebra's own `euler_angles`. 40 000 draws know a variance to ±1.4 % (2σ);
+    /// the first-order terms are 1e-4 of the second at these sizes; the issue asks for 5 %.
+    /// The camera is 22.5° and 45° off the launch frame's axes, and the mount has a lever arm.
+    #[test]
+    fn propagation_matches_monte_carlo() {
+        let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
+        let mut rng = crate::trajectory::Rng::new(21, 0);
+        for (yaw, board_yaw) in [(22.5, 0.0), (45.0, 30.0)] {
+            let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, yaw]);
+            let camera_board = pose([0.05, -0.1, 1.6], [178.0, 4.0, board_yaw]);
+            // σ 1, 1, 4 mm and 0.2, 0.3, 0.05°, with the tx–pitch and ty–roll correlations of a planar target.
+            let s = [0.001, 0.001, 0.004, 0.2f64.to_radians(), 0.3f64.to_radians(), 0.05f64.to_radians()];
+            let mut corr = Matrix6::identity();
+            for (a, b, c) in [(0, 4, 0.7), (1, 3, -0.6), (2, 5, 0.2)] {
+                corr[(a, b)] = c;
+                corr[(b, a)] = c;
+            }
+            let cov = Matrix6::from_fn(|a, b| s[a] * s[b] * corr[(a, b)]);
+            let want = propagate(&cov, &camera_board, &launch_camera, &mount);
+            let l = cov.cholesky().unwrap().l();
+            let nominal = launch_camera * camera_board * mount.inverse();
+            let (nr, np, ny) = nominal.rotation.euler_angles();
+            let n = 40_000;
+            let mut draws = Vec::with_capacity(n);
+            for _ in 0..n {
+                let z = l * nalgebra::Vector6::from_fn(|_, _| rng.normal());
+                let perturbed = Isometry3::from_parts(Translation3::from(camera_board.translation.vector + Vector3::new(z[0], z[1], z[2])), camera_board.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(z[3], z[4], z[5])));
+                let body = launch_camera * perturbed * mount.inverse();
+                let (r, p, y) = body.rotation.euler_angles();
+                let w = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+                let dt = body.translation.vector - nominal.translation.vector;
+                draws.push([dt.x, dt.y, dt.z, w(r - nr), w(p - np), w(y - ny)]);
+            }
+            for a in 0..6 {
+                let var = draws.iter().map(|d| d[a] * d[a]).sum::<f64>() / n as f64;
+                assert!((var / want[(a, a)] - 1.0).abs() < 0.05, "yaw {yaw}: dimension {a}: Monte Carlo {var:.4e}, propagated {:.4e}", want[(a, a)]);
+            }
+        }
     }
 
     /// Zero-order hold returns the last sample; interpolation the line between; neither

@@ -1,18 +1,33 @@
-//! The camera system's error model as `posewatch study accuracy` writes it and the
-//! `error-model` stage reads it: two RBF networks (seed §4.2, Figure 4.2) from the camera's
-//! pose (x, y, z in m; roll, pitch, yaw in deg of T_camera_board) to the expected size of its
-//! error, in position (m) and in orientation (deg), with the range of poses they were
-//! trained on (outside it the networks extrapolate, and their bands mean nothing).
+//! The camera system's error model as `posewatch study accuracy` writes it, and the σ it
+//! gives one pose: what the `error-model` stage and `posewatch bands` both run.
+//!
+//! The error is the study's (DESIGN.md): translation t_cam − t_ref in the camera frame (m);
+//! rotation the Euler angles of R_ref⁻¹·R_cam, a perturbation in the board frame (deg).
+//!
+//! Each pose already knows the error its corners' pixel noise gives it: the σ of its own
+//! covariance, σ_pose. What that cannot see is the systematic part the study measures against
+//! motion capture (calibration, board flatness, lighting). So the model multiplies:
+//!
+//!   σ_d(x) = scale_d · σ_pose,d · exp(f_d(x))
+//!
+//! where f = (f_x, f_y, f_z) and (f_roll, f_pitch, f_yaw) are the seed's two RBF networks
+//! (§4.2, Figure 4.2) over the six pose inputs x, trained on ln(|e_d| / σ_pose,d), and
+//! `scale_d` is calibrated on held-out blocks of time so that ±2σ holds 95.4 % of the
+//! camera's errors there. σ is positive by construction.
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::messages::{Banded, Pose};
 use crate::rbf::Network;
 
 pub const FORMAT: &str = "posewatch-error-model";
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 pub const INPUTS: [&str; 6] = ["cam_tx_m", "cam_ty_m", "cam_tz_m", "cam_roll_deg", "cam_pitch_deg", "cam_yaw_deg"];
+/// The largest relative difference in focal length between the study's camera and the one a
+/// model is applied with before the model refuses.
+pub const FOCAL_TOLERANCE: f64 = 0.05;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Range {
@@ -32,17 +47,48 @@ pub struct Model {
     pub network: Network,
 }
 
+/// What the model was measured with: a model of one board and camera says nothing of another
+/// (a board half the size at the same distance has about twice the error).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MeasuredWith {
+    pub board_cols: u32,
+    pub board_rows: u32,
+    pub square_m: f64,
+    pub image_width: u32,
+    pub image_height: u32,
+    pub fx: f64,
+    pub fy: f64,
+}
+
+impl MeasuredWith {
+    /// None if `other` is what the model was measured with; otherwise what differs.
+    pub fn differs(&self, other: &MeasuredWith) -> Option<String> {
+        let mut d = Vec::new();
+        if (self.board_cols, self.board_rows) != (other.board_cols, other.board_rows) || (self.square_m - other.square_m).abs() > 1e-6 * self.square_m {
+            d.push(format!("board {}x{} of {} m squares, not {}x{} of {} m", self.board_cols, self.board_rows, self.square_m, other.board_cols, other.board_rows, other.square_m));
+        }
+        if (self.image_width, self.image_height) != (other.image_width, other.image_height) {
+            d.push(format!("images {}×{}, not {}×{}", self.image_width, self.image_height, other.image_width, other.image_height));
+        }
+        if (other.fx / self.fx - 1.0).abs() > FOCAL_TOLERANCE || (other.fy / self.fy - 1.0).abs() > FOCAL_TOLERANCE {
+            d.push(format!("focal length {:.1}/{:.1} px, not {:.1}/{:.1} (more than {:.0} % apart)", self.fx, self.fy, other.fx, other.fy, FOCAL_TOLERANCE * 100.0));
+        }
+        (!d.is_empty()).then(|| d.join("; "))
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ErrorModel {
     pub format: String,
     pub version: u32,
     pub inputs: [String; 6],
-    /// `absolute`: the networks predict |error| (its expected size, what a band needs);
-    /// `signed`: the error itself (its bias).
-    pub targets: String,
+    pub measured_with: MeasuredWith,
     pub training_range: Range,
+    /// f_x, f_y, f_z and f_roll, f_pitch, f_yaw: ln(|e| / σ_pose) per dimension.
     pub position: Model,
     pub orientation: Model,
+    /// scale_d, calibrated on held-out data.
+    pub scale: [f64; 6],
 }
 
 impl ErrorModel {
@@ -57,7 +103,11 @@ impl ErrorModel {
         if version != Some(VERSION as u64) {
             return Err(format!("{name}: model version {version:?}: this posewatch reads version {VERSION}; train it again with this version's `posewatch study accuracy`"));
         }
-        serde_json::from_value(value).map_err(|e| format!("{name}: {e}"))
+        let model: ErrorModel = serde_json::from_value(value).map_err(|e| format!("{name}: {e}"))?;
+        if model.scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(format!("{name}: scale {:?}: expected six positive numbers", model.scale));
+        }
+        Ok(model)
     }
 }
 
@@ -112,5 +162,70 @@ impl Compiled {
             }
         }
         std::array::from_fn(|o| map(&self.target_map, o, y[o], false))
+    }
+}
+
+/// The network inputs of a pose: x, y, z (m) and roll, pitch, yaw (deg) of T_camera_board.
+pub fn inputs(pose: &Pose) -> [f64; 6] {
+    [pose.tvec[0], pose.tvec[1], pose.tvec[2], pose.euler[0].to_degrees(), pose.euler[1].to_degrees(), pose.euler[2].to_degrees()]
+}
+
+/// The pose's own σ in the model's units (m, deg): the square roots of its covariance's
+/// diagonal, floored so that a degenerate covariance cannot give a zero band.
+pub fn pose_sigma(pose: &Pose) -> [f64; 6] {
+    let s = pose.sigma();
+    std::array::from_fn(|k| if k < 3 { s[k].max(1e-7) } else { s[k].to_degrees().max(1e-5) })
+}
+
+/// σ of one pose's error from a model's parts: what both the stage and the study's
+/// held-out checks call, so that they cannot disagree.
+pub fn sigma_of(scale: &[f64; 6], pose_sigma: &[f64; 6], f: &[f64; 6]) -> [f64; 6] {
+    std::array::from_fn(|k| scale[k] * pose_sigma[k] * f[k].exp())
+}
+
+/// The band of one pose: what the `error-model` stage computes, and `posewatch bands`.
+pub struct Bander {
+    position: Compiled,
+    orientation: Compiled,
+    range: Range,
+    scale: [f64; 6],
+    band_sigma: f64,
+    /// What differs between the model's board and camera and the ones it is applied with,
+    /// if the user allowed it.
+    pub other_board: Option<String>,
+}
+
+impl Bander {
+    /// The model at `path`, for poses of `used` (the board and camera they came from). A
+    /// model of another board or camera is refused unless `allow_other` is set.
+    pub fn load(path: &Path, band_sigma: f64, used: &MeasuredWith, allow_other: bool) -> Result<Bander, String> {
+        let model = ErrorModel::load(path)?;
+        if !(band_sigma.is_finite() && band_sigma > 0.0) {
+            return Err(format!("band_sigma {band_sigma}: expected a positive number of standard deviations"));
+        }
+        let other_board = model.measured_with.differs(used);
+        if let (Some(d), false) = (&other_board, allow_other) {
+            return Err(format!("{}: the model was measured with {d}: its bands do not hold for another board or camera; run a study with this one, or pass --allow-other-board (allow_other_board = true) to use it anyway", path.display()));
+        }
+        let compile = |n| Compiled::new(n).map_err(|e| format!("{}: {e}", path.display()));
+        Ok(Bander { position: compile(&model.position.network)?, orientation: compile(&model.orientation.network)?, range: model.training_range, scale: model.scale, band_sigma, other_board })
+    }
+
+    pub fn range(&self) -> &Range {
+        &self.range
+    }
+
+    /// σ of the camera's error for a found pose (m, deg), and whether the pose is inside the
+    /// training range.
+    pub fn sigma(&self, pose: &Pose) -> ([f64; 6], bool) {
+        let x = inputs(pose);
+        let (p, o) = (self.position.predict(&x), self.orientation.predict(&x));
+        let f = [p[0], p[1], p[2], o[0], o[1], o[2]];
+        (sigma_of(&self.scale, &pose_sigma(pose), &f), self.range.contains(&x))
+    }
+
+    pub fn band(&self, pose: &Pose) -> Banded {
+        let (sigma, in_range) = self.sigma(pose);
+        Banded { pose: *pose, band: sigma.map(|s| s * self.band_sigma), sigma, in_range: in_range as u32, _pad: 0 }
     }
 }

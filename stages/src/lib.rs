@@ -38,6 +38,7 @@ pub mod telemetry;
 pub mod tlog;
 pub mod tlog_record;
 pub mod trajectory;
+pub mod verdict;
 pub mod vision;
 
 use posewatch_engine::Registry;

@@ -119,7 +119,8 @@ pub struct Pose {
     /// Roll, pitch, yaw in radians, R = Rz(yaw)·Ry(pitch)·Rx(roll).
     pub euler: [f64; 3],
     pub reproj_rms_px: f64,
-    /// Covariance of (tx, ty, tz, roll, pitch, yaw) in m and rad, row-major (see vision::solver).
+    /// Covariance of the pose's error, translation (m, camera frame) then the board-frame
+    /// perturbation (rad), row-major (see vision::solver::Solved::cov).
     pub cov: [f64; 36],
 }
 
@@ -128,7 +129,7 @@ impl Pose {
         Pose { tag, found: 0, n_corners: 0, tvec: [0.0; 3], rvec: [0.0; 3], euler: [0.0; 3], reproj_rms_px: 0.0, cov: [0.0; 36] }
     }
 
-    /// Standard deviations of (tx, ty, tz, roll, pitch, yaw), m and rad.
+    /// Standard deviations of the pose's error, m and rad (see `cov`).
     pub fn sigma(&self) -> [f64; 6] {
         std::array::from_fn(|k| self.cov[k * 7].max(0.0).sqrt())
     }

@@ -135,6 +135,8 @@ pub struct BodyPose {
     pub r: Matrix3<f64>,
     pub t: Vector3<f64>,
     pub rms_m: f64,
+    /// How many of the body's markers the fit used.
+    pub markers: usize,
 }
 
 /// The pose of the body whose markers `names` sit at `layout` (body frame, m), in every frame
@@ -152,7 +154,7 @@ pub fn rigid_body(nexus: &Nexus, names: &[&str], layout: &[Vector3<f64>]) -> Res
             }
             let (r, t, _) = umeyama(&body, &seen, false);
             let sse: f64 = body.iter().zip(&seen).map(|(b, s)| (r * b + t - s).norm_squared()).sum();
-            Some(BodyPose { r, t, rms_m: (sse / seen.len() as f64).sqrt() })
+            Some(BodyPose { r, t, rms_m: (sse / seen.len() as f64).sqrt(), markers: seen.len() })
         })
         .collect())
 }

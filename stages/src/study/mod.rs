@@ -3,7 +3,10 @@
 //! closed form (AX = ZB), then one least-squares problem over intrinsics, offsets and time,
 //! on corners detected once. The command that drives them is `posewatch study accuracy`.
 
+pub mod coverage;
 pub mod handeye;
+pub mod model;
+pub mod reference;
 pub mod refine;
 pub mod selection;
 pub mod stats;

@@ -17,6 +17,20 @@ pub struct Selection {
     /// χ² uniformity p-value of the training set, per dimension.
     pub p_values: Vec<f64>,
     pub bins: usize,
+    /// Per dimension: the range binned (lo, hi) and the training set's count in each bin.
+    pub edges: Vec<(f64, f64)>,
+    pub counts: Vec<Vec<usize>>,
+}
+
+impl Selection {
+    /// Where dimension `d` falls short: its emptiest bin and what it holds.
+    pub fn describe_bins(&self, d: usize) -> String {
+        let (lo, hi) = self.edges[d];
+        let w = (hi - lo) / self.bins as f64;
+        let (b, c) = self.counts[d].iter().enumerate().min_by_key(|(_, c)| **c).map(|(b, c)| (b, *c)).unwrap_or((0, 0));
+        let expected = self.train.len() as f64 / self.bins as f64;
+        format!("its bin {:.3} to {:.3} holds {c} samples where a uniform set has {expected:.0}", lo + w * b as f64, lo + w * (b + 1) as f64)
+    }
 }
 
 /// Share of samples left out at each end of every dimension: the sparse tails, where no
@@ -25,7 +39,7 @@ const TAIL: f64 = 0.02;
 
 /// Bin of each sample in each dimension: `bins` equal bins over the range between the
 /// dimension's TAIL and 1 − TAIL quantiles; None for a sample outside it in any dimension.
-fn bin_table<const N: usize>(x: &[[f64; N]], bins: usize, tail: f64) -> Vec<Option<[usize; N]>> {
+fn bin_table<const N: usize>(x: &[[f64; N]], bins: usize, tail: f64) -> (Vec<Option<[usize; N]>>, Vec<(f64, f64)>) {
     let quantile = |d: usize, q: f64| {
         let mut v: Vec<f64> = x.iter().map(|r| r[d]).collect();
         v.sort_by(f64::total_cmp);
@@ -33,12 +47,14 @@ fn bin_table<const N: usize>(x: &[[f64; N]], bins: usize, tail: f64) -> Vec<Opti
     };
     let lo: [f64; N] = std::array::from_fn(|d| quantile(d, tail));
     let hi: [f64; N] = std::array::from_fn(|d| quantile(d, 1.0 - tail));
-    x.iter()
+    let table = x
+        .iter()
         .map(|r| {
             let bin = |d: usize| if hi[d] > lo[d] { ((r[d] - lo[d]) / (hi[d] - lo[d]) * bins as f64).floor() } else { 0.0 };
             (0..N).all(|d| (0.0..bins as f64).contains(&bin(d)) || (r[d] == hi[d])).then(|| std::array::from_fn(|d| (bin(d) as usize).min(bins - 1)))
         })
-        .collect()
+        .collect();
+    (table, (0..N).map(|d| (lo[d], hi[d])).collect())
 }
 
 /// Up to `most_train` training samples (at most half of those inside the central range) and
@@ -78,7 +94,7 @@ pub fn select<const N: usize>(x: &[[f64; N]], most_train: usize, most_validation
     if bins < 2 {
         return Err(format!("{bins} bins: the χ² check needs at least 2"));
     }
-    let table = bin_table(x, bins, TAIL);
+    let (table, edges) = bin_table(x, bins, TAIL);
     let eligible: Vec<usize> = (0..x.len()).filter(|&i| table[i].is_some()).collect();
     let train_n = most_train.min(eligible.len() / 2);
     let validation_n = most_validation.min(eligible.len() - train_n);
@@ -126,9 +142,10 @@ pub fn select<const N: usize>(x: &[[f64; N]], most_train: usize, most_validation
         }
     }
     let validation: Vec<usize> = order.iter().copied().filter(|&i| !chosen[i]).take(validation_n).collect();
-    let p_values = (0..N).map(|d| uniformity_p(&counts.c.iter().map(|c| c[d]).collect::<Vec<_>>())).collect();
+    let per_dim: Vec<Vec<usize>> = (0..N).map(|d| counts.c.iter().map(|c| c[d]).collect()).collect();
+    let p_values = per_dim.iter().map(|c| uniformity_p(c)).collect();
     train.sort_unstable();
-    Ok(Selection { train, validation, p_values, bins })
+    Ok(Selection { train, validation, p_values, bins, edges, counts: per_dim })
 }
 
 #[cfg(test)]
@@ -145,7 +162,7 @@ mod tests {
         let s = select(&x, 300, 300, 10, 1).unwrap();
         assert!(s.p_values.iter().all(|p| *p >= 0.45), "{:?}", s.p_values);
         let random: Vec<[f64; 3]> = x[..300].to_vec();
-        let table = bin_table(&random, 10, 0.0);
+        let (table, _) = bin_table(&random, 10, 0.0);
         let counts: Vec<usize> = (0..10).map(|b| table.iter().filter(|t| t.unwrap()[0] == b).count()).collect();
         assert!(uniformity_p(&counts) < 0.01, "a random subset is not uniform: {counts:?}");
         assert_eq!(s.validation.len(), 300);

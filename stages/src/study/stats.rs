@@ -79,6 +79,11 @@ pub fn normal_pdf(x: f64, mean: f64, std: f64) -> f64 {
     Normal::new(mean, std).map_or(f64::NAN, |n| n.pdf(x))
 }
 
+/// P(Z > z) of a standard normal Z.
+pub fn normal_sf(z: f64) -> f64 {
+    Normal::new(0.0, 1.0).map_or(f64::NAN, |n| n.sf(z))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -31,8 +31,10 @@ pub struct Solved {
     pub tvec: [f64; 3],
     pub euler: [f64; 3],
     pub reproj_rms_px: f64,
-    /// Covariance of (tx, ty, tz, roll, pitch, yaw), in m and rad, row-major:
-    /// (JᵀJ)⁻¹σ̂² from the reprojection Jacobian, σ̂² the residual variance per coordinate.
+    /// Covariance of the pose's error in the study's terms (tx, ty, tz in m in the camera
+    /// frame; roll, pitch, yaw in rad of R⁻¹·R', a perturbation in the board frame),
+    /// row-major: (JᵀJ)⁻¹σ̂² from the reprojection Jacobian, σ̂² the residual variance per
+    /// coordinate.
     pub cov: [f64; 36],
     /// True if continuity chose the IPPE pose with the higher reprojection error in this frame.
     pub by_continuity: bool,
@@ -205,7 +207,8 @@ impl PnpSolver {
         Ok(self.projected.iter().zip(self.image.iter()).map(|(p, q)| ((p.x - q.x) as f64).powi(2) + ((p.y - q.y) as f64).powi(2)).sum())
     }
 
-    /// The residuals' sum of squares and the covariance of (t, euler) at the current pose.
+    /// The residuals' sum of squares and the covariance of the pose's error at the current
+    /// pose: translation (m, camera frame), then the board-frame perturbation (rad).
     fn covariance(&mut self, rvec: [f64; 3]) -> Result<(f64, [f64; 36]), String> {
         calib3d::project_points(&self.object, &self.rvec, &self.tvec, &self.k, &self.dist, &mut self.projected, &mut self.jacobian, 0.0).map_err(cv)?;
         let mut jtj = Matrix6::<f64>::zeros();
@@ -226,14 +229,17 @@ impl PnpSolver {
         }
         let dof = (2 * self.image.len()).saturating_sub(6).max(1) as f64;
         let cov_tr = jtj.try_inverse().ok_or("the pose is degenerate: its Jacobian has no inverse")? * (sse / dof);
-        // From (t, rvec) to (t, euler): G = ∂euler/∂rvec, by central differences.
+        // From (t, rvec) to the error's own terms (DESIGN.md, "Errors, bands and verdicts"):
+        // the translation in the camera frame and the Euler angles of R⁻¹·R', a perturbation
+        // in the board frame. G = ∂(euler of R⁻¹·R(rvec'))/∂rvec', by central differences.
         let mut g = SMatrix::<f64, 6, 6>::identity();
         let h = 1e-6;
+        let r0t = matrix_from_rvec(rvec).transpose();
         for k in 0..3 {
             let (mut plus, mut minus) = (rvec, rvec);
             plus[k] += h;
             minus[k] -= h;
-            let (ep, em) = (euler_from_matrix(&matrix_from_rvec(plus)), euler_from_matrix(&matrix_from_rvec(minus)));
+            let (ep, em) = (euler_from_matrix(&(r0t * matrix_from_rvec(plus))), euler_from_matrix(&(r0t * matrix_from_rvec(minus))));
             for a in 0..3 {
                 g[(3 + a, 3 + k)] = wrap_rad(ep[a] - em[a]) / (2.0 * h);
             }

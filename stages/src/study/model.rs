@@ -1,0 +1,271 @@
+//! The error model, fitted and judged on data it was not fitted to (the seed's Chapter 4,
+//! with its validation made honest).
+//!
+//! - Frames are split by **blocks of time** into training, validation and test: neighbouring
+//!   frames are nearly the same pose, so a random split would judge the model on its own
+//!   training data. Blocks cycle train, train, validation, train, test.
+//! - The **training set** is picked from the training blocks to be uniform in all six pose
+//!   dimensions (χ² p ≥ `min_p`, the seed's 0.45), with fewer samples if need be, down to
+//!   `min_samples`; below that the session is refused with the dimension named.
+//! - The two networks learn ln(|e| / σ_pose) (see [`crate::error_model`]); their spread and
+//!   size are chosen by validation MSE, or are the seed's (0.8 / 85, 0.9 / 60) as a preset.
+//! - The **scale** per dimension is calibrated on the validation blocks so that ±2σ holds
+//!   95.4 % of the camera's errors, with the reference's own noise allowed for: a validation
+//!   error is camera error plus reference noise, e ~ N(0, σ_cam² + σ_ref²).
+//! - On the **test** blocks the model is reported against the pose's own covariance and a
+//!   constant σ: coverage, sharpness, and the mean negative log-likelihood.
+
+use nalgebra::DMatrix;
+
+use super::coverage::{calibrate_scale, Judged};
+use super::selection::{self, Selection};
+use crate::error_model::sigma_of;
+use crate::rbf::{self, Network};
+
+/// One frame of the study: the camera's pose (the networks' inputs), its error against the
+/// reference, the pose's own σ and the reference's σ, each x, y, z (m), roll, pitch, yaw (deg).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub t_s: f64,
+    pub x: [f64; 6],
+    pub err: [f64; 6],
+    pub pose_sigma: [f64; 6],
+    pub ref_sigma: [f64; 6],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Train,
+    Validation,
+    Test,
+}
+
+/// The role of the block of time `t_s` falls in, blocks of `block_s` from `t0`.
+pub fn role(t_s: f64, t0: f64, block_s: f64) -> Role {
+    const CYCLE: [Role; 5] = [Role::Train, Role::Train, Role::Validation, Role::Train, Role::Test];
+    CYCLE[(((t_s - t0) / block_s).floor().max(0.0) as usize) % CYCLE.len()]
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NetworkSize {
+    pub spread: f64,
+    pub neurons: usize,
+}
+
+/// The seed's sizes (§4.3): position 0.8 / 85, orientation 0.9 / 60.
+pub const SEED_SIZES: [NetworkSize; 2] = [NetworkSize { spread: 0.8, neurons: 85 }, NetworkSize { spread: 0.9, neurons: 60 }];
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    pub samples: usize,
+    pub min_samples: usize,
+    pub bins: usize,
+    pub min_p: f64,
+    pub seed: u64,
+    pub block_s: f64,
+    /// None: chosen by validation MSE over the sweep; Some: these (position, orientation).
+    pub fixed: Option<[NetworkSize; 2]>,
+    pub goal: f64,
+    pub sweep_spreads: Vec<f64>,
+    pub sweep_neurons: Vec<usize>,
+}
+
+/// A trained network with how it did: MSE on its training set and the validation blocks, in
+/// the targets' units (ln ratio) and normalised as the seed did (targets mapped to [−1, 1]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trained {
+    pub network: Network,
+    pub size: NetworkSize,
+    pub train_mse: f64,
+    pub validation_mse: f64,
+    pub train_mse_normalised: f64,
+    pub validation_mse_normalised: f64,
+    /// (spread, neurons, train MSE, validation MSE) over the sweep.
+    pub sweep: Vec<(f64, usize, f64, f64)>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fitted {
+    pub selection: Selection,
+    /// (samples asked for, the lowest χ² p reached) for each training-set size tried.
+    pub tried: Vec<(usize, f64)>,
+    pub position: Trained,
+    pub orientation: Trained,
+    pub scale: [f64; 6],
+    pub range: crate::error_model::Range,
+    /// Samples per role, and the in-range samples of the validation and test blocks used.
+    pub blocks: [usize; 3],
+    pub validation_used: Vec<usize>,
+    pub test_used: Vec<usize>,
+    /// On the test blocks: the model, the pose's own covariance, a constant σ.
+    pub test: [Judged; 3],
+    /// The same three on the validation blocks (where the model and the constant were scaled).
+    pub validation: [Judged; 3],
+}
+
+/// The network's target: ln(|e| / σ_pose), the ratio floored at 1e-3 (an error of exactly
+/// zero would have no logarithm; a thousandth of σ is as good as zero).
+fn target(s: &Sample, d: usize) -> f64 {
+    (s.err[d].abs() / s.pose_sigma[d]).max(1e-3).ln()
+}
+
+fn matrix(samples: &[Sample], rows: &[usize], f: impl Fn(&Sample) -> Vec<f64>) -> DMatrix<f64> {
+    let dims = rows.first().map_or(0, |&i| f(&samples[i]).len());
+    let mut m = DMatrix::zeros(dims, rows.len());
+    for (c, &i) in rows.iter().enumerate() {
+        for (r, v) in f(&samples[i]).into_iter().enumerate() {
+            m[(r, c)] = v;
+        }
+    }
+    m
+}
+
+/// A uniform training set from `pool`: `samples` if it reaches χ² p ≥ min_p in every
+/// dimension, else fewer, down to `min_samples`.
+fn uniform_set(samples: &[Sample], pool: &[usize], s: &Settings) -> Result<(Selection, Vec<(usize, f64)>), String> {
+    let inputs: Vec<[f64; 6]> = pool.iter().map(|&i| samples[i].x).collect();
+    let mut tried = Vec::new();
+    let mut n = s.samples.max(s.min_samples);
+    let mut last: Option<Selection>;
+    loop {
+        let sel = selection::select(&inputs, n, 0, s.bins, s.seed)?;
+        let worst = sel.p_values.iter().copied().fold(f64::INFINITY, f64::min);
+        tried.push((sel.train.len(), worst));
+        if worst >= s.min_p {
+            let train = sel.train.iter().map(|&k| pool[k]).collect();
+            return Ok((Selection { train, ..sel }, tried));
+        }
+        let next = (n * 4 / 5).max(s.min_samples);
+        last = Some(sel);
+        if n == s.min_samples || next == n {
+            break;
+        }
+        n = next;
+    }
+    let sel = last.expect("one selection was tried");
+    let (d, p) = sel.p_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map(|(d, p)| (d, *p)).expect("six dimensions");
+    Err(format!(
+        "no uniform training set: with {} samples the χ² p of {} is {p:.3}, below min_p = {} ({}); the session lacks poses there: move the board through that range more evenly, record longer, or lower training.min_p",
+        sel.train.len(),
+        crate::error_model::INPUTS[d],
+        s.min_p,
+        sel.describe_bins(d)
+    ))
+}
+
+fn train_one(samples: &[Sample], train: &[usize], validation: &[usize], dims: std::ops::Range<usize>, size: Option<NetworkSize>, s: &Settings) -> Result<Trained, String> {
+    let x = matrix(samples, train, |r| r.x.to_vec());
+    let vx = matrix(samples, validation, |r| r.x.to_vec());
+    let y = matrix(samples, train, |r| dims.clone().map(|d| target(r, d)).collect());
+    let vy = matrix(samples, validation, |r| dims.clone().map(|d| target(r, d)).collect());
+    let settings = |spread: f64, neurons: usize| rbf::Settings { goal: s.goal, spread, max_neurons: neurons, minmax: true };
+    let most = s.sweep_neurons.iter().copied().max().unwrap_or(0).min(train.len());
+    let mut sweep = Vec::new();
+    for &spread in &s.sweep_spreads {
+        let (net, val) = rbf::train_validated(&x, &y, settings(spread, most), Some((&vx, &vy)))?;
+        for &n in &s.sweep_neurons {
+            let k = n.min(net.mse_history.len() - 1);
+            sweep.push((spread, n, net.mse_history[k], val[k]));
+        }
+    }
+    let size = size.or_else(|| sweep.iter().min_by(|a, b| a.3.total_cmp(&b.3)).map(|b| NetworkSize { spread: b.0, neurons: b.1 })).ok_or("an empty sweep: training.sweep_spreads and sweep_neurons need one value each at least")?;
+    let (network, val) = rbf::train_validated(&x, &y, settings(size.spread, size.neurons), Some((&vx, &vy)))?;
+    // The seed's normalised MSE: the targets mapped to [−1, 1] by the training set's range.
+    let span = network.target_map.as_ref().map_or(2.0, |m| (0..m.min.len()).map(|r| (m.max[r] - m.min[r]).max(1e-12)).sum::<f64>() / m.min.len() as f64);
+    let normalise = |mse: f64| mse * (2.0 / span).powi(2);
+    let (train_mse, validation_mse) = (*network.mse_history.last().expect("the zero-neuron MSE"), *val.last().expect("validation history"));
+    Ok(Trained { train_mse, validation_mse, train_mse_normalised: normalise(train_mse), validation_mse_normalised: normalise(validation_mse), network, size, sweep })
+}
+
+/// The networks' log ratios f(x) for a sample.
+fn log_ratio(position: &Network, orientation: &Network, x: &[f64; 6]) -> Result<[f64; 6], String> {
+    let m = DMatrix::from_column_slice(6, 1, x);
+    let (p, o) = (position.predict(&m)?, orientation.predict(&m)?);
+    Ok([p[(0, 0)], p[(1, 0)], p[(2, 0)], o[(0, 0)], o[(1, 0)], o[(2, 0)]])
+}
+
+/// Each sample's σ by three methods before scaling: the model's shape σ_pose·exp(f), the
+/// pose's own σ, and 1 (a constant).
+fn shapes(samples: &[Sample], rows: &[usize], position: &Network, orientation: &Network) -> Result<[Vec<[f64; 6]>; 3], String> {
+    let mut model = Vec::with_capacity(rows.len());
+    for &i in rows {
+        model.push(sigma_of(&[1.0; 6], &samples[i].pose_sigma, &log_ratio(position, orientation, &samples[i].x)?));
+    }
+    Ok([model, rows.iter().map(|&i| samples[i].pose_sigma).collect(), vec![[1.0; 6]; rows.len()]])
+}
+
+/// The scale that makes ±2σ (with the reference noise) hold 95.4 % of `rows`, per dimension.
+fn scales(samples: &[Sample], rows: &[usize], shape: &[[f64; 6]]) -> [f64; 6] {
+    std::array::from_fn(|d| {
+        let e: Vec<f64> = rows.iter().map(|&i| samples[i].err[d]).collect();
+        let r: Vec<f64> = rows.iter().map(|&i| samples[i].ref_sigma[d]).collect();
+        let s: Vec<f64> = shape.iter().map(|v| v[d]).collect();
+        let floor: Vec<f64> = rows.iter().map(|&i| samples[i].pose_sigma[d]).collect();
+        calibrate_scale(&e, &s, &r, &floor)
+    })
+}
+
+pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
+    let t0 = samples.iter().map(|r| r.t_s).fold(f64::INFINITY, f64::min);
+    let by_role = |want: Role| -> Vec<usize> { (0..samples.len()).filter(|&i| role(samples[i].t_s, t0, s.block_s) == want).collect() };
+    let (train_pool, validation_all, test_all) = (by_role(Role::Train), by_role(Role::Validation), by_role(Role::Test));
+    let (selection, tried) = uniform_set(samples, &train_pool, s)?;
+    let train: Vec<[f64; 6]> = selection.train.iter().map(|&i| samples[i].x).collect();
+    let range = crate::error_model::Range {
+        min: std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::INFINITY, f64::min)),
+        max: std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::NEG_INFINITY, f64::max)),
+    };
+    let inside = |rows: Vec<usize>| -> Vec<usize> { rows.into_iter().filter(|&i| range.contains(&samples[i].x)).collect() };
+    let (validation, test) = (inside(validation_all.clone()), inside(test_all.clone()));
+    if validation.len() < 30 || test.len() < 30 {
+        return Err(format!(
+            "{} validation and {} test samples inside the training range (blocks of {} s): too few to calibrate and judge the model (30 each); record a longer session or shorten training.block_s",
+            validation.len(),
+            test.len(),
+            s.block_s
+        ));
+    }
+    let [pos_size, ori_size] = s.fixed.map_or([None, None], |f| [Some(f[0]), Some(f[1])]);
+    let (position, orientation) = std::thread::scope(|scope| {
+        let p = scope.spawn(|| train_one(samples, &selection.train, &validation, 0..3, pos_size, s));
+        let o = train_one(samples, &selection.train, &validation, 3..6, ori_size, s);
+        (p.join().map_err(|_| "position network training panicked".to_string()).and_then(|r| r), o)
+    });
+    let (position, orientation) = (position?, orientation?);
+    let val_shapes = shapes(samples, &validation, &position.network, &orientation.network)?;
+    let test_shapes = shapes(samples, &test, &position.network, &orientation.network)?;
+    // The model and the constant are scaled on the validation blocks; the pose's own
+    // covariance is taken as it is.
+    let scale_of = [scales(samples, &validation, &val_shapes[0]), [1.0; 6], scales(samples, &validation, &val_shapes[2])];
+    let judge = |rows: &[usize], shape: &[Vec<[f64; 6]>; 3]| -> [Judged; 3] {
+        std::array::from_fn(|m| {
+            let sigma: Vec<[f64; 6]> = shape[m].iter().map(|v| std::array::from_fn(|d| v[d] * scale_of[m][d])).collect();
+            Judged::of(&rows.iter().map(|&i| samples[i]).collect::<Vec<_>>(), &sigma)
+        })
+    };
+    Ok(Fitted {
+        validation: judge(&validation, &val_shapes),
+        test: judge(&test, &test_shapes),
+        scale: scale_of[0],
+        selection,
+        tried,
+        position,
+        orientation,
+        range,
+        blocks: [train_pool.len(), validation_all.len(), test_all.len()],
+        validation_used: validation,
+        test_used: test,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blocks_cycle_through_the_roles() {
+        let roles: Vec<Role> = (0..10).map(|k| role(k as f64 * 2.0 + 0.5, 0.0, 2.0)).collect();
+        use Role::*;
+        assert_eq!(roles, [Train, Train, Validation, Train, Test, Train, Train, Validation, Train, Test]);
+    }
+}

@@ -1,0 +1,132 @@
+//! Which system knows the pose better, and how sure that is. The deviation between the
+//! drone's estimate and the camera holds both systems' errors, σ_dev² = σ_drone² + σ_cam²,
+//! so the drone's own σ is √max(0, σ_dev² − σ_cam²), with σ_cam² the mean of the camera's
+//! per-sample variances. Its 95 % interval comes from the χ² interval of σ_dev² with an
+//! effective number of samples: a slowly wandering estimator error (an EKF's bias drifting
+//! over seconds) makes neighbouring deviations nearly the same sample. For a Gaussian
+//! series the sample variance has Var(s²) ≈ 2σ⁴/n · (1 + 2 Σ ρ_k²), so
+//! n_eff = n / (1 + 2 Σ ρ_k²), the sum over lags until the autocorrelation ρ_k first falls
+//! to zero.
+
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verdict {
+    pub drone_sigma: [f64; 6],
+    pub drone_sigma_ci95: [[f64; 2]; 6],
+    pub camera_sigma: [f64; 6],
+    pub effective_samples: [f64; 6],
+    pub more_accurate: [&'static str; 6],
+}
+
+/// The autocorrelation-corrected number of samples for a variance estimate of `x` (in time order).
+pub fn effective_samples(x: &[f64]) -> f64 {
+    let n = x.len();
+    if n < 3 {
+        return n as f64;
+    }
+    let m = x.iter().sum::<f64>() / n as f64;
+    let c0 = x.iter().map(|v| (v - m).powi(2)).sum::<f64>();
+    if c0 <= 0.0 {
+        return n as f64;
+    }
+    let mut sum = 0.0;
+    for k in 1..n / 2 {
+        let rho = x[..n - k].iter().zip(&x[k..]).map(|(a, b)| (a - m) * (b - m)).sum::<f64>() / c0;
+        if rho <= 0.0 {
+            break;
+        }
+        sum += rho * rho;
+    }
+    (n as f64 / (1.0 + 2.0 * sum)).clamp(2.0, n as f64)
+}
+
+/// The verdict from the deviations (time order, per sample x, y, z, roll, pitch, yaw) and the
+/// camera's per-sample σ in the same units.
+pub fn verdict(deviations: &[[f64; 6]], camera_sigma: &[[f64; 6]]) -> Verdict {
+    let n = deviations.len();
+    let mut v = Verdict { drone_sigma: [0.0; 6], drone_sigma_ci95: [[0.0; 2]; 6], camera_sigma: [0.0; 6], effective_samples: [0.0; 6], more_accurate: ["undecided"; 6] };
+    if n < 3 {
+        return v;
+    }
+    for d in 0..6 {
+        let x: Vec<f64> = deviations.iter().map(|r| r[d]).collect();
+        let m = x.iter().sum::<f64>() / n as f64;
+        let s2 = x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64;
+        let c2 = camera_sigma.iter().map(|s| s[d] * s[d]).sum::<f64>() / camera_sigma.len().max(1) as f64;
+        let n_eff = effective_samples(&x);
+        let nu = (n_eff - 1.0).max(1.0);
+        let chi = ChiSquared::new(nu).expect("positive degrees of freedom");
+        let (lo, hi) = (nu * s2 / chi.inverse_cdf(0.975), nu * s2 / chi.inverse_cdf(0.025));
+        let drone = |var: f64| (var - c2).max(0.0).sqrt();
+        v.drone_sigma[d] = drone(s2);
+        v.drone_sigma_ci95[d] = [drone(lo), drone(hi)];
+        v.camera_sigma[d] = c2.sqrt();
+        v.effective_samples[d] = n_eff;
+        v.more_accurate[d] = if v.drone_sigma_ci95[d][0] > v.camera_sigma[d] {
+            "camera"
+        } else if v.drone_sigma_ci95[d][1] < v.camera_sigma[d] {
+            "drone"
+        } else {
+            "undecided"
+        };
+    }
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trajectory::Rng;
+
+    /// An AR(1) error with ρ = 0.95 has Σρ_k² = ρ²/(1 − ρ²) ≈ 9.26, so n_eff ≈ n / 19.5; white
+    /// noise keeps n_eff ≈ n. Over 200 AR(1) series of 2000 samples, the 95 % interval of the
+    /// drone's σ holds the true σ in 90–99 % of them (a naive interval, n = 2000, would hold
+    /// it in about a third).
+    #[test]
+    fn the_interval_allows_for_autocorrelation() {
+        let mut rng = Rng::new(7, 0);
+        let white: Vec<f64> = (0..2000).map(|_| rng.normal()).collect();
+        let ne = effective_samples(&white);
+        assert!(ne > 1700.0, "white noise: n_eff {ne}");
+        let rho: f64 = 0.95;
+        let sd = 0.2; // the AR(1)'s stationary σ
+        let (mut held, trials) = (0, 200);
+        let mut n_effs = Vec::new();
+        for _ in 0..trials {
+            let mut x = sd * rng.normal();
+            let dev: Vec<[f64; 6]> = (0..2000)
+                .map(|_| {
+                    x = rho * x + sd * (1.0 - rho * rho).sqrt() * rng.normal();
+                    // The camera's own error, σ 0.05, independent per sample.
+                    let c = x + 0.05 * rng.normal();
+                    [c; 6]
+                })
+                .collect();
+            let v = verdict(&dev, &vec![[0.05; 6]; dev.len()]);
+            n_effs.push(v.effective_samples[0]);
+            held += (v.drone_sigma_ci95[0][0] <= sd && sd <= v.drone_sigma_ci95[0][1]) as usize;
+        }
+        let mean_neff = n_effs.iter().sum::<f64>() / n_effs.len() as f64;
+        assert!((mean_neff / (2000.0 / (1.0 + 2.0 * rho * rho / (1.0 - rho * rho))) - 1.0).abs() < 0.35, "mean n_eff {mean_neff}");
+        let share = held as f64 / trials as f64;
+        assert!((0.90..=0.99).contains(&share), "the interval held the true σ in {share} of the trials");
+    }
+
+    /// A drone 10× worse than the camera is "camera"; one 10× better is "drone"; equal ones
+    /// over few samples are "undecided".
+    #[test]
+    fn the_verdict_follows_the_intervals() {
+        let mut rng = Rng::new(9, 0);
+        let dev: Vec<[f64; 6]> = (0..1000).map(|_| {
+            let cam = 0.1 * rng.normal();
+            [1.0 * rng.normal() + cam, 0.01 * rng.normal() + cam, 0.1 * rng.normal() + cam, cam, cam, cam]
+        }).collect();
+        let v = verdict(&dev[..], &vec![[0.1; 6]; 1000]);
+        assert_eq!(v.more_accurate[0], "camera");
+        assert_eq!(v.more_accurate[1], "drone");
+        let few = verdict(&dev[..30], &vec![[0.1; 6]; 30]);
+        assert_eq!(few.more_accurate[2], "undecided");
+        assert!((v.drone_sigma[0] - 1.0).abs() < 0.1);
+    }
+}
