@@ -12,9 +12,16 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    // Only the thread under test counts: the harness runs other tests beside it.
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        if COUNTING.with(|c| c.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        }
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -58,11 +65,13 @@ fn the_band_is_the_models_formula_without_allocating() {
     let bander = Bander::load(&model_path(), 2.0, &model.measured_with, false).unwrap();
     let poses = poses(&model);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
     let bands: Vec<_> = {
         let mut out = [posewatch_stages::messages::Banded { pose: poses[0], band: [0.0; 6], sigma: [0.0; 6], in_range: 0, _pad: 0 }; 51];
         for (o, p) in out.iter_mut().zip(&poses) {
             *o = bander.band(p);
         }
+        COUNTING.with(|c| c.set(false));
         let after = ALLOCATIONS.load(Ordering::SeqCst);
         assert_eq!(after - before, 0, "banding 51 poses allocated {} times", after - before);
         out.to_vec()

@@ -230,3 +230,55 @@ fn bad_input_is_named() {
     let e = refused(&dir.join("flight.tlog"), &far);
     assert!(e.contains("training range") && e.contains("model_far.json"), "{e}");
 }
+
+/// The verdict on a seed-like drone (150 mm per axis, 3.27° roll, 1.9° pitch, 1° yaw): its own
+/// σ (the camera's share removed) within ±10 % of the σ realised in the flight, the 95 %
+/// interval holding that σ in at least 5 of 6 dimensions, and "camera" everywhere.
+#[test]
+fn a_seed_like_drone_gets_its_sigma_with_an_interval() {
+    let t = tlog("seedlike", "0.15,0.15,0.15", "3.27,1.9,1.0");
+    let out = compare(&t, &repo("configs/error_model.json"), "seedlike_out");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let r = report("seedlike_out");
+    let realised = realised_sigma(&t);
+    let mut held = 0;
+    for d in 0..6 {
+        let (got, ci) = (f(&r["drone_sigma"][d]), [f(&r["drone_sigma_ci95"][d][0]), f(&r["drone_sigma_ci95"][d][1])]);
+        assert!((got / realised[d] - 1.0).abs() < 0.1, "dimension {d}: drone σ {got} against the realised {}", realised[d]);
+        assert!(ci[0] < got && got < ci[1], "dimension {d}: {got} outside its own interval {ci:?}");
+        held += (ci[0] <= realised[d] && realised[d] <= ci[1]) as usize;
+    }
+    assert!(held >= 5, "the interval held the realised σ in {held} of 6 dimensions: {} against {realised:?}", r["drone_sigma_ci95"]);
+    assert!(r["more_accurate"].as_array().unwrap().iter().all(|m| m == "camera"), "{}", r["more_accurate"]);
+    assert_eq!(f(&r["out_of_range"]) as usize + f(&r["samples"]) as usize, std::fs::read_to_string(flight().join("seedlike_out/compare.csv")).unwrap().lines().count() - 1);
+}
+
+/// A perfect drone (its estimate the simulator's truth, interpolated at the camera's times):
+/// what deviates is the camera's own error, so the camera's band, carried into the launch
+/// frame, holds 85–100 % of the samples in every dimension, and no verdict says "camera".
+/// A drone perfect in yaw alone, seed-like elsewhere, is the more accurate system in yaw.
+#[test]
+fn a_perfect_drone_lies_inside_the_band() {
+    let t = tlog("perfect", "0,0,0", "0,0,0");
+    let out = run(&[
+        "compare", "--video", flight().join("video.avi").to_str().unwrap(), "--frame-times", flight().join("FRAMES.csv").to_str().unwrap(),
+        "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--board-mount", "-0.15,0.2,0.08,180,0,0",
+        "--telemetry", t.to_str().unwrap(), "--model", repo("configs/error_model.json").to_str().unwrap(), "--hold", "interpolate",
+        "--out", flight().join("perfect_out").to_str().unwrap(), "-q",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let r = report("perfect_out");
+    for d in 0..6 {
+        let inside = f(&r["inside_band_fraction"][d]);
+        assert!((0.85..=1.0).contains(&inside), "dimension {d}: {inside} inside the band (camera σ {})", r["camera_sigma"][d]);
+        assert_ne!(r["more_accurate"][d], "camera", "dimension {d}: {}", r["drone_sigma_ci95"][d]);
+    }
+    let t = tlog("yawperfect", "0.15,0.15,0.15", "3.27,1.9,0");
+    let out = compare(&t, &repo("configs/error_model.json"), "yawperfect_out");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let r = report("yawperfect_out");
+    assert_eq!(r["more_accurate"][5], "drone", "yaw: drone σ {} against the camera's {}", r["drone_sigma_ci95"][5], r["camera_sigma"][5]);
+    for d in 0..5 {
+        assert_eq!(r["more_accurate"][d], "camera", "dimension {d}");
+    }
+}

@@ -39,10 +39,10 @@ fn study_file(name: &str, replace: &[(&str, &str)], extra: &str) -> PathBuf {
         assert!(text.contains(a), "study.toml has no `{a}`");
         text = text.replace(a, b);
     }
-    // 20 s give ~470 frames inside the central range of all six dimensions: a uniform
-    // training set of 100 (10 per bin) is within reach, the seed's 300 is not.
+    // 20 s give ~12 s of training blocks: a uniform training set of 100 (10 per bin) is
+    // within reach, the seed's 300 is not.
     let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, format!("{text}\n[training]\nsamples = 100\nvalidation = 200\n{extra}")).unwrap();
+    std::fs::write(&path, format!("{text}\n[training]\nsamples = 100\n{extra}")).unwrap();
     path
 }
 
@@ -161,11 +161,13 @@ fn errors_are_the_cameras_errors_against_the_truth() {
     assert_eq!(s["error_covariance"].as_array().unwrap().len(), 6);
 }
 
-/// The error model file loads as the error-model stage will load it, predicts finite error
-/// sizes across its training range, and its MSEs are those study.json reports.
+/// The error model file loads as the error-model stage will load it, with the seed's network
+/// sizes when asked for them (`preset = "seed"`), predicts finite values across its training
+/// range, records the board and camera it was measured with, and study.json reports the
+/// networks' MSE raw and normalised beside the seed's.
 #[test]
 fn the_error_model_is_written_for_the_error_model_stage() {
-    let (s, out) = study(&study_file("model", &[], ""), "model");
+    let (s, out) = study(&study_file("model", &[], "[networks]\npreset = \"seed\"\n"), "model");
     let model = posewatch_stages::error_model::ErrorModel::load(&out.join("error_model.json")).unwrap();
     assert_eq!(model.position.network.centres.len(), 85);
     assert_eq!(model.orientation.network.centres.len(), 60);
@@ -176,10 +178,18 @@ fn the_error_model_is_written_for_the_error_model_stage() {
     for net in ["position", "orientation"] {
         let n = &s["networks"][net];
         assert!(f(&n["train_mse"]) > 0.0 && f(&n["validation_mse"]) > 0.0, "{n}");
+        assert!(f(&n["train_mse_normalised"]) > 0.0 && f(&n["seed_mse_normalised"]["validation"]) > 0.0, "{n}");
         assert_eq!(n["sweep"].as_array().unwrap().len(), 8 * 7);
     }
+    let m = &model.measured_with;
+    assert_eq!((m.board_cols, m.board_rows, m.square_m, m.image_width, m.image_height), (4, 5, 0.1, 640, 480));
+    assert!((m.fx / f(&truth()["fx_px"]) - 1.0).abs() < 0.005, "the refined camera's fx {}", m.fx);
+    assert!(model.scale.iter().all(|s| *s > 0.0));
+    for key in ["model", "pose_covariance", "constant"] {
+        assert_eq!(s["model"]["test"][key]["coverage_2sigma"].as_array().unwrap().len(), 6, "{key}");
+    }
     // Another version's file is refused by name.
-    let text = std::fs::read_to_string(out.join("error_model.json")).unwrap().replacen("\"version\": 1", "\"version\": 99", 1);
+    let text = std::fs::read_to_string(out.join("error_model.json")).unwrap().replacen("\"version\": 2", "\"version\": 99", 1);
     std::fs::write(out.join("v99.json"), text).unwrap();
     let e = posewatch_stages::error_model::ErrorModel::load(&out.join("v99.json")).unwrap_err();
     assert!(e.contains("v99.json") && e.contains("version"), "{e}");
@@ -233,6 +243,21 @@ fn bad_input_is_named() {
     // Allowed to stay open, the board's other three markers carry those frames.
     let (s, _) = study(&study_file("longgap_skip", &[("vicon = \"vicon.csv\"", "vicon = \"long_gap.csv\"")], "[mocap]\nlong_gaps = \"skip\"\n"), "longgap_skip");
     assert_eq!(s["mocap"]["open_gaps"], 1);
+    // A session that cannot give a uniform training set at the p asked for: refused, the
+    // dimension named, with the sizes tried down to min_samples.
+    let e = failing(&study_file("notuniform", &[], "min_p = 0.99999\n"));
+    assert!(e.contains("no uniform training set") && e.contains("with 100 samples") && e.contains("cam_") && e.contains("below min_p"), "{e}");
+    assert!(!session().join("failing").join("error_model.json").exists(), "a refused study wrote a model");
+    // Frame times that go backwards, named with their line.
+    let (_, rows) = common::csv(&dir.join("truth.csv"));
+    let mut times = String::from("source,t_unix_s\n");
+    for (i, r) in rows.iter().enumerate() {
+        let t = if i == 10 { 0.2 } else { i as f64 / 30.0 };
+        times += &format!("{:06}.png,{t}\n", r[0].parse::<usize>().unwrap());
+    }
+    std::fs::write(dir.join("backwards.csv"), times).unwrap();
+    let e = failing(&study_file("backwards", &[("fps = ", "frame_times = \"backwards.csv\"\nfps = ")], ""));
+    assert!(e.contains("backwards.csv:12") && e.contains("must increase"), "{e}");
     // A mistyped key in the study file, with its line.
     let e = failing(&study_file("typo", &[("fps = ", "fsp = ")], ""));
     assert!(e.contains("typo.toml") && e.contains("fsp") && e.contains("line"), "{e}");

@@ -161,7 +161,10 @@ impl Script {
                 // uniform training set needs.
                 let wave = ((t - 2.5) / 1.5).clamp(0.0, 1.0);
                 let wave = (wave * std::f64::consts::FRAC_PI_2).sin().powi(2);
-                let tri = |period: f64, phase: f64| (0.97 * s(period, phase)).asin() / 0.97f64.asin();
+                // Another seed is another path through the same ranges: the waves' phases move
+                // (by nothing for the default seed, 1).
+                let shift = (self.seed.wrapping_sub(1) % 1000) as f64 * 0.77;
+                let tri = |period: f64, phase: f64| (0.97 * s(period, phase + shift * period)).asin() / 0.97f64.asin();
                 let tilt = 35.0 * (-((t - 1.2) / 0.25).powi(2)).exp();
                 let tremor = |k: f64| (std::f64::consts::TAU * 8.3 * t + k).sin();
                 let z = (self.near_m + self.far_m) / 2.0 + wave * (self.far_m - self.near_m) / 2.0 * tri(8.9, 0.9);
