@@ -111,13 +111,18 @@ fn realised_sigma(tlog: &Path) -> [f64; 6] {
     })
 }
 
-fn check_flight(r: &Value, tlog: &Path) {
-    let truth: Value = serde_json::from_str(&std::fs::read_to_string(flight().join("flight.json")).unwrap()).unwrap();
+/// The deviation's σ is the drone's as realised, within ±10 %.
+fn check_flight_sigma(r: &Value, tlog: &Path) {
     let realised = realised_sigma(tlog);
     for d in 0..6 {
         let got = f(&r["deviation_std"][d]);
         assert!((got / realised[d] - 1.0).abs() < 0.1, "dimension {d}: deviation σ {got} against the realised σ {}", realised[d]);
     }
+}
+
+fn check_flight(r: &Value, tlog: &Path) {
+    let truth: Value = serde_json::from_str(&std::fs::read_to_string(flight().join("flight.json")).unwrap()).unwrap();
+    check_flight_sigma(r, tlog);
     let off = |k: usize| f(&r["offset"][k]) - f(&truth["offset"][k]);
     let dist = (off(0).powi(2) + off(1).powi(2) + off(2).powi(2)).sqrt();
     assert!(dist < 0.05, "offset {} against {}: {:.1} mm", r["offset"], truth["offset"], dist * 1e3);
@@ -219,7 +224,7 @@ fn bad_input_is_named() {
     // A model from another version.
     let text_model = std::fs::read_to_string(&model).unwrap();
     let v2 = dir.join("model_v2.json");
-    std::fs::write(&v2, text_model.replacen("\"version\": 1", "\"version\": 2", 1)).unwrap();
+    std::fs::write(&v2, text_model.replacen("\"version\": 2", "\"version\": 3", 1)).unwrap();
     let e = refused(&dir.join("flight.tlog"), &v2);
     assert!(e.contains("model_v2.json") && e.contains("version"), "{e}");
     // A model trained farther away than this flight: its poses are outside the range.
@@ -256,7 +261,10 @@ fn a_seed_like_drone_gets_its_sigma_with_an_interval() {
 /// A perfect drone (its estimate the simulator's truth, interpolated at the camera's times):
 /// what deviates is the camera's own error, so the camera's band, carried into the launch
 /// frame, holds 85–100 % of the samples in every dimension, and no verdict says "camera".
-/// A drone perfect in yaw alone, seed-like elsewhere, is the more accurate system in yaw.
+/// A drone whose attitude is perfect and whose north is 150 mm off is the more accurate
+/// system in roll and pitch, the camera in north. (Yaw is not clear-cut even then: the clock
+/// offset is found to ~10 ms on a hover, which at the yaw ramps' 11°/s is ~0.1° of yaw, far
+/// above the camera's 0.014°.)
 #[test]
 fn a_perfect_drone_lies_inside_the_band() {
     let t = tlog("perfect", "0,0,0", "0,0,0");
@@ -273,12 +281,40 @@ fn a_perfect_drone_lies_inside_the_band() {
         assert!((0.85..=1.0).contains(&inside), "dimension {d}: {inside} inside the band (camera σ {})", r["camera_sigma"][d]);
         assert_ne!(r["more_accurate"][d], "camera", "dimension {d}: {}", r["drone_sigma_ci95"][d]);
     }
-    let t = tlog("yawperfect", "0.15,0.15,0.15", "3.27,1.9,0");
-    let out = compare(&t, &repo("configs/error_model.json"), "yawperfect_out");
+    let t = tlog("attitude_perfect", "0.15,0,0", "0,0,0");
+    let out = compare(&t, &repo("configs/error_model.json"), "attitude_perfect_out");
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let r = report("yawperfect_out");
-    assert_eq!(r["more_accurate"][5], "drone", "yaw: drone σ {} against the camera's {}", r["drone_sigma_ci95"][5], r["camera_sigma"][5]);
-    for d in 0..5 {
-        assert_eq!(r["more_accurate"][d], "camera", "dimension {d}");
-    }
+    let r = report("attitude_perfect_out");
+    let verdict: Vec<&str> = r["more_accurate"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert_eq!((verdict[0], verdict[3], verdict[4]), ("camera", "drone", "drone"), "{verdict:?}: drone σ {} against the camera's {}", r["drone_sigma_ci95"], r["camera_sigma"]);
+}
+
+/// One clock (`--clock shared`): the time offset is held where it is given, not fitted, and
+/// the shift that would align the drone's estimate with the camera is reported as the
+/// estimator's latency. This flight's frames are stamped 0.12 s behind the tlog: held at 0,
+/// that shift is found as a latency of 0.12 s (within 50 ms, the clock fit's own bound on a
+/// hover); held at 0.12, the latency is near zero and the deviations are the fitted run's.
+#[test]
+fn a_shared_clock_holds_the_offset_and_finds_the_latency() {
+    let dir = flight();
+    let shared = |offset: &str, out: &str| {
+        let o = run(&[
+            "compare", "--video", dir.join("video.avi").to_str().unwrap(), "--frame-times", dir.join("FRAMES.csv").to_str().unwrap(),
+            "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--board-mount", "-0.15,0.2,0.08,180,0,0",
+            "--telemetry", dir.join("flight.tlog").to_str().unwrap(), "--model", repo("configs/error_model.json").to_str().unwrap(),
+            "--clock", "shared", "--time-offset", offset, "--out", dir.join(out).to_str().unwrap(), "-q",
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        report(out)
+    };
+    let r = shared("0", "shared0");
+    assert_eq!(f(&r["time_offset_s"]), 0.0);
+    assert_eq!(r["clock"], "shared");
+    assert!((f(&r["estimate_latency_s"]) - 0.12).abs() < 0.05, "latency {}", r["estimate_latency_s"]);
+    let md = std::fs::read_to_string(dir.join("shared0/report.md")).unwrap();
+    assert!(md.contains("lags the camera by"), "{md}");
+    let r = shared("0.12", "shared12");
+    assert_eq!(f(&r["time_offset_s"]), 0.12);
+    assert!(f(&r["estimate_latency_s"]).abs() < 0.05, "latency {}", r["estimate_latency_s"]);
+    check_flight_sigma(&r, &dir.join("flight.tlog"));
 }

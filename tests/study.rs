@@ -179,7 +179,7 @@ fn the_error_model_is_written_for_the_error_model_stage() {
         let n = &s["networks"][net];
         assert!(f(&n["train_mse"]) > 0.0 && f(&n["validation_mse"]) > 0.0, "{n}");
         assert!(f(&n["train_mse_normalised"]) > 0.0 && f(&n["seed_mse_normalised"]["validation"]) > 0.0, "{n}");
-        assert_eq!(n["sweep"].as_array().unwrap().len(), 8 * 7);
+        assert_eq!(n["sweep"].as_array().unwrap().len(), 8 * (7 + 1)); // seven sizes and zero neurons, per spread
     }
     let m = &model.measured_with;
     assert_eq!((m.board_cols, m.board_rows, m.square_m, m.image_width, m.image_height), (4, 5, 0.1, 640, 480));

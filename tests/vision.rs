@@ -246,7 +246,10 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
         assert_eq!(finder.find(&img).unwrap(), Ok(()), "frame {index}");
     }
     let t = finder.tally();
-    assert_eq!((t.searched, t.tracked, t.over_budget), (1, 19, 0), "{t:?}");
+    assert_eq!((t.searched, t.followed + t.tracked, t.over_budget), (1, 19, 0), "{t:?}");
+    // A hovering board moves far less than a quarter of a square per frame: after the first
+    // two frames it is followed, not detected again.
+    assert!(t.followed >= 17, "{t:?}");
     // The board leaves: a blank frame is tried around the last position, then passed over.
     let blank = Shot { t_s: 0.0, pose: None, occluder: None };
     for index in 0..5 {

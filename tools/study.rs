@@ -22,7 +22,7 @@ use posewatch_stages::study::reference::{body_noise, marker_sigma, reference_cov
 use posewatch_stages::study::refine::{self, Estimate, Frame, Refined};
 use posewatch_stages::study::stats::{summarise, Summary};
 use posewatch_stages::study::{handeye, sync};
-use posewatch_stages::vision::detector::{Detector, Search, SUBPIX_HALF_MAX};
+use posewatch_stages::vision::detector::{Detector, Search, Tally, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions};
 use serde::Deserialize;
 
@@ -372,16 +372,40 @@ pub struct Detection {
 /// Where the frames' times came from, as study.json says.
 pub const TIMES_FROM: [&str; 3] = ["frame_times", "video timestamps", "index / fps"];
 
-/// Frames in order from the glob or the video, decoded on a thread of their own while this
-/// one detects (on two cores, decoding and detection then overlap). Each frame's time is its
-/// row of `frame_times`, else the video's own timestamp, else index / fps; relative to the
-/// first frame. Returns the detections, the frames read, and which of TIMES_FROM was used.
+/// Frames go to the detectors in chunks of this many: each chunk starts its own tracking
+/// (one whole-frame search), so chunks are long against that, and short enough that a few in
+/// flight hold little memory (a chunk of 640×480 frames is 28 MB).
+const CHUNK: usize = 30;
+
+/// One frame to detect in: decoded already (a video, which can only be read in order) or a
+/// file for the detector's thread to decode (so that decoding, too, uses both cores).
+struct Work {
+    index: usize,
+    name: String,
+    image: Result<Mat, PathBuf>,
+    /// The container's own time of the frame, ms.
+    stamp: Option<f64>,
+}
+
+/// What detection found in one frame.
+struct Seen {
+    index: usize,
+    name: String,
+    stamp: Option<f64>,
+    corners: Option<(Vec<[f32; 2]>, Vec<u16>)>,
+}
+
+/// Every frame's corners, detected once, on every core: a reader thread hands out chunks of
+/// frames in order, a detector per core takes them as it is free, following the board
+/// through its chunk (cornerSubPix from the last frames, the detector around the last box,
+/// the whole frame only to start). Each frame's time is its row of `frame_times`, else the
+/// video's own timestamp, else index / fps, relative to the first frame. Returns the
+/// detections in order, the frames read, and which of TIMES_FROM was used.
 fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usize, &'static str), String> {
     let times = match &study.config.frame_times {
         Some(f) => Some(posewatch_stages::capture::read_frame_times(&study.path(f))?),
         None => None,
     };
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(String, Mat, Option<f64>), String>>(8);
     let source = match (&study.config.frames, &study.config.video) {
         (Some(glob), _) => {
             let pattern = study.path(glob).display().to_string();
@@ -390,43 +414,79 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
         (_, Some(video)) => Source::Video(study.path(video)),
         _ => unreachable!("checked by Study::load"),
     };
-    let reader = std::thread::spawn(move || source.read(&tx));
-    let search = Search { track: true, budget_ms: 0.0 };
-    let mut finder = CornerFinder::with_search(study.board, Detector::Sb, SUBPIX_HALF_MAX, search)?;
-    let mut found = Vec::new();
-    let mut total = 0;
-    let mut shown = Instant::now();
-    let mut from = if times.is_some() { TIMES_FROM[0] } else if study.config.video.is_some() { TIMES_FROM[1] } else { TIMES_FROM[2] };
-    let (mut first, mut last) = (None::<f64>, f64::NEG_INFINITY);
-    for item in rx {
-        let (source, image, stamp) = item?;
-        let t = match (&times, stamp) {
-            (Some(rows), _) => rows.get(total).map(|r| r.1).ok_or_else(|| format!("{}: {} rows, but the study has more frames", study.config.frame_times.as_deref().unwrap_or_default(), rows.len()))?,
-            (None, Some(ms)) if from == TIMES_FROM[1] => ms / 1e3,
-            _ => {
-                from = TIMES_FROM[2];
-                total as f64 / study.config.fps
-            }
-        };
-        if t <= last && from == TIMES_FROM[1] {
-            // A container without usable timestamps: fall back for the whole video.
-            return Err(format!("{}: frame {total} has a timestamp ({t} s) not after the one before; give its times as frame_times", study.config.video.as_deref().unwrap_or_default()));
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 8);
+    let (tx, rx) = crossbeam_channel::bounded::<Result<Vec<Work>, String>>(cores);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let mut seen: Vec<Seen> = std::thread::scope(|scope| -> Result<Vec<Seen>, String> {
+        let reader = scope.spawn(move || source.read(&tx));
+        let workers: Vec<_> = (0..cores)
+            .map(|w| {
+                let (rx, done) = (rx.clone(), &done);
+                scope.spawn(move || -> Result<(Vec<Seen>, Tally), String> {
+                    let mut out = Vec::new();
+                    let mut tally = Tally::default();
+                    let mut shown = Instant::now();
+                    for chunk in rx {
+                        let mut finder = CornerFinder::with_search(study.board, Detector::Sb, SUBPIX_HALF_MAX, Search { track: true, budget_ms: 0.0 })?;
+                        for work in chunk? {
+                            let image = match work.image {
+                                Ok(m) => m,
+                                Err(path) => posewatch_stages::capture::read_image(&path)?,
+                            };
+                            let corners = finder.find(&image)?.is_ok().then(|| (finder.corners().iter().map(|p| [p.x, p.y]).collect(), finder.ids().to_vec()));
+                            out.push(Seen { index: work.index, name: work.name, stamp: work.stamp, corners });
+                        }
+                        let t = finder.tally();
+                        (tally.followed, tally.tracked, tally.searched) = (tally.followed + t.followed, tally.tracked + t.tracked, tally.searched + t.searched);
+                        let n = done.fetch_add(CHUNK, std::sync::atomic::Ordering::Relaxed) + CHUNK;
+                        if w == 0 && shown.elapsed().as_secs_f64() > 2.0 {
+                            progress.step(&format!("  corners: about {n} frames read"));
+                            shown = Instant::now();
+                        }
+                    }
+                    Ok((out, tally))
+                })
+            })
+            .collect();
+        drop(rx);
+        let mut all = Vec::new();
+        let mut tally = Tally::default();
+        for w in workers {
+            let (seen, t) = w.join().map_err(|_| "a corner detector panicked".to_string())??;
+            all.extend(seen);
+            (tally.followed, tally.tracked, tally.searched) = (tally.followed + t.followed, tally.tracked + t.tracked, tally.searched + t.searched);
         }
-        last = t;
-        let t_s = t - *first.get_or_insert(t);
-        total += 1;
-        if finder.find(&image)?.is_ok() {
-            let corners = finder.corners().iter().map(|p| [p.x, p.y]).collect();
-            found.push(Detection { source, t_s, corners, ids: finder.ids().to_vec() });
-        }
-        if shown.elapsed().as_secs_f64() > 2.0 {
-            progress.step(&format!("  corners: frame {total}, board in {}", found.len()));
-            shown = Instant::now();
-        }
-    }
-    reader.join().map_err(|_| "the frame reader panicked".to_string())??;
+        progress.step(&format!("  corners on {cores} cores: {} followed from the frames before, {} found around the last box, {} by a whole-frame search", tally.followed, tally.tracked, tally.searched));
+        reader.join().map_err(|_| "the frame reader panicked".to_string())??;
+        Ok(all)
+    })?;
+    seen.sort_by_key(|s| s.index);
+    let total = seen.len();
     if let Some(rows) = times.as_ref().filter(|r| r.len() != total) {
         return Err(format!("{}: {} rows for {total} frames: expected one row per frame", study.config.frame_times.as_deref().unwrap_or_default(), rows.len()));
+    }
+    let from = match (&times, study.config.video.is_some() && seen.iter().all(|s| s.stamp.is_some())) {
+        (Some(_), _) => TIMES_FROM[0],
+        (None, true) => TIMES_FROM[1],
+        (None, false) => TIMES_FROM[2],
+    };
+    let time = |s: &Seen| match (&times, s.stamp) {
+        (Some(rows), _) => rows[s.index].1,
+        (None, Some(ms)) if from == TIMES_FROM[1] => ms / 1e3,
+        _ => s.index as f64 / study.config.fps,
+    };
+    let t0 = seen.first().map_or(0.0, time);
+    let mut last = f64::NEG_INFINITY;
+    let mut found = Vec::new();
+    for s in &seen {
+        let t = time(s);
+        if t <= last {
+            return Err(format!("{}: frame {} has a timestamp ({t} s) not after the one before; give the frames' times as frame_times", study.config.video.as_deref().unwrap_or_default(), s.index));
+        }
+        last = t;
+        if let Some((corners, ids)) = &s.corners {
+            found.push(Detection { source: s.name.clone(), t_s: t - t0, corners: corners.clone(), ids: ids.clone() });
+        }
     }
     Ok((found, total, from))
 }
@@ -437,19 +497,21 @@ enum Source {
 }
 
 impl Source {
-    fn read(self, tx: &std::sync::mpsc::SyncSender<Result<(String, Mat, Option<f64>), String>>) -> Result<(), String> {
+    /// Sends the frames in chunks of CHUNK, in order; an error ends the stream.
+    fn read(self, tx: &crossbeam_channel::Sender<Result<Vec<Work>, String>>) -> Result<(), String> {
+        let mut chunk = Vec::with_capacity(CHUNK);
+        let send = |chunk: &mut Vec<Work>, last: bool| -> bool {
+            if chunk.len() < CHUNK && !(last && !chunk.is_empty()) {
+                return true;
+            }
+            tx.send(Ok(std::mem::replace(chunk, Vec::with_capacity(CHUNK)))).is_ok()
+        };
         match self {
             Source::Files(files) => {
-                for f in files {
-                    let image = match posewatch_stages::capture::read_image(&f) {
-                        Ok(image) => image,
-                        Err(e) => {
-                            let _ = tx.send(Err(e));
-                            return Ok(());
-                        }
-                    };
+                for (index, f) in files.into_iter().enumerate() {
                     let name = f.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
-                    if tx.send(Ok((name, image, None))).is_err() {
+                    chunk.push(Work { index, name, image: Err(f), stamp: None });
+                    if !send(&mut chunk, false) {
                         return Ok(());
                     }
                 }
@@ -468,12 +530,14 @@ impl Source {
                     }
                     // The container's own time of this frame (ms); not every backend has one.
                     let stamp = cap.get(videoio::CAP_PROP_POS_MSEC).ok().filter(|ms| ms.is_finite() && (*ms > 0.0 || index == 0));
-                    if tx.send(Ok((index.to_string(), frame, stamp))).is_err() {
-                        break;
+                    chunk.push(Work { index, name: index.to_string(), image: Ok(frame), stamp });
+                    if !send(&mut chunk, false) {
+                        return Ok(());
                     }
                 }
             }
         }
+        send(&mut chunk, true);
         Ok(())
     }
 }

@@ -78,6 +78,6 @@ impl Worker for Detect {
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
         let t = self.finder.tally();
-        vec![("found", self.found), ("missed", self.missed), ("unoriented", self.unoriented), ("tracked", t.tracked), ("searched", t.searched), ("over_budget", t.over_budget)]
+        vec![("found", self.found), ("missed", self.missed), ("unoriented", self.unoriented), ("followed", t.followed), ("tracked", t.tracked), ("searched", t.searched), ("over_budget", t.over_budget)]
     }
 }

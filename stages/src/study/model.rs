@@ -163,18 +163,29 @@ fn train_one(samples: &[Sample], train: &[usize], validation: &[usize], dims: st
     let mut sweep = Vec::new();
     for &spread in &s.sweep_spreads {
         let (net, val) = rbf::train_validated(&x, &y, settings(spread, most), Some((&vx, &vy)))?;
-        for &n in &s.sweep_neurons {
+        // Zero neurons is a candidate too: a constant ratio, the pose's own covariance scaled.
+        for &n in std::iter::once(&0).chain(&s.sweep_neurons) {
             let k = n.min(net.mse_history.len() - 1);
             sweep.push((spread, n, net.mse_history[k], val[k]));
         }
     }
-    let size = size.or_else(|| sweep.iter().min_by(|a, b| a.3.total_cmp(&b.3)).map(|b| NetworkSize { spread: b.0, neurons: b.1 })).ok_or("an empty sweep: training.sweep_spreads and sweep_neurons need one value each at least")?;
+    let size = size.or_else(|| simplest_within_noise(&sweep, validation.len()).map(|b| NetworkSize { spread: b.0, neurons: b.1 })).ok_or("an empty sweep: training.sweep_spreads and sweep_neurons need one value each at least")?;
     let (network, val) = rbf::train_validated(&x, &y, settings(size.spread, size.neurons), Some((&vx, &vy)))?;
     // The seed's normalised MSE: the targets mapped to [−1, 1] by the training set's range.
     let span = network.target_map.as_ref().map_or(2.0, |m| (0..m.min.len()).map(|r| (m.max[r] - m.min[r]).max(1e-12)).sum::<f64>() / m.min.len() as f64);
     let normalise = |mse: f64| mse * (2.0 / span).powi(2);
     let (train_mse, validation_mse) = (*network.mse_history.last().expect("the zero-neuron MSE"), *val.last().expect("validation history"));
     Ok(Trained { train_mse, validation_mse, train_mse_normalised: normalise(train_mse), validation_mse_normalised: normalise(validation_mse), network, size, sweep })
+}
+
+/// The simplest network the validation blocks cannot tell from the best: the fewest neurons
+/// (then the widest spread) whose validation MSE is within the best's sampling error,
+/// √(2/n) of it. The MSE of the best of 64 candidates is biased low by chance, and a bigger
+/// network chosen on that noise extrapolates badly into the next block of time.
+fn simplest_within_noise(sweep: &[(f64, usize, f64, f64)], n: usize) -> Option<(f64, usize, f64, f64)> {
+    let best = sweep.iter().map(|c| c.3).filter(|v| v.is_finite()).fold(f64::INFINITY, f64::min);
+    let within = best * (1.0 + (2.0 / n.max(1) as f64).sqrt());
+    sweep.iter().copied().filter(|c| c.3 <= within).min_by(|a, b| a.1.cmp(&b.1).then(b.0.total_cmp(&a.0)))
 }
 
 /// The networks' log ratios f(x) for a sample.

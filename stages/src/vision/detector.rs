@@ -7,8 +7,11 @@
 //!
 //! Time. Either detector costs 30–60 ms on a 640×480 frame of grass with no board in it
 //! (the classic one 450 ms), and neither can be stopped part way. So a video is searched in
-//! two ways: while the board is in view, only around where it was (a few ms); when it is
-//! lost, whole-frame searches are paced by a budget of milliseconds per frame, and a frame
+//! three ways. While the board moves smoothly, its corners are followed: each is predicted
+//! from the last two frames and refined by cornerSubPix alone (well under a millisecond),
+//! and kept only if every corner lands near its prediction and the grid keeps its
+//! orientation. Otherwise the detector runs around where the board was (a few ms). When it
+//! is lost, whole-frame searches are paced by a budget of milliseconds per frame, and a frame
 //! that comes when the budget is spent is passed over at once. Detection then costs at most
 //! the budget per frame on average, whatever the scene, and a single frame at most one search.
 
@@ -73,6 +76,9 @@ impl Default for Search {
 /// A tracked region is shrunk until its smallest square is about this many pixels.
 const TRACK_SQUARE_PX: f32 = 12.0;
 
+/// Followed corners must all have moved from their predictions alike, within this (px).
+const FOLLOW_SPREAD_PX: f64 = 0.75;
+
 /// How many frames' worth of budget may be saved up: enough for one search after a few
 /// passed-over frames, not so much that a burst of searches holds up the stream.
 const BUDGET_FRAMES: f64 = 3.0;
@@ -80,6 +86,8 @@ const BUDGET_FRAMES: f64 = 3.0;
 /// What each way of finding the board has cost, for the stage's counters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Tally {
+    /// Corners followed from the last frames by cornerSubPix alone.
+    pub followed: u64,
     pub tracked: u64,
     pub searched: u64,
     pub over_budget: u64,
@@ -112,6 +120,10 @@ struct Core {
     /// Milliseconds of search that may be spent now.
     credit_ms: f64,
     tally: Tally,
+    /// The corners of the last two frames, if the board was found in both (oldest first),
+    /// for following; and the prediction from them.
+    history: [Vector<Point2f>; 2],
+    predicted: Vector<Point2f>,
 }
 
 impl CornerFinder {
@@ -122,7 +134,9 @@ impl CornerFinder {
     pub fn with_search(board: Board, detector: Detector, subpix_half: i32, search: Search) -> Result<Self, String> {
         let credit_ms = search.budget_ms * BUDGET_FRAMES;
         let charuco = if board.charuco { Some(Charuco::new(&board)?) } else { None };
-        let core = Core { board, detector, subpix_half, search, corners: Vector::with_capacity(board.corners()), ids: Vec::with_capacity(board.corners()), charuco, last: None, last_square_px: 0.0, small: Mat::default(), credit_ms, tally: Tally::default() };
+        let n = board.corners();
+        let history = [Vector::with_capacity(n), Vector::with_capacity(n)];
+        let core = Core { board, detector, subpix_half, search, corners: Vector::with_capacity(n), ids: Vec::with_capacity(n), charuco, last: None, last_square_px: 0.0, small: Mat::default(), credit_ms, tally: Tally::default(), history, predicted: Vector::with_capacity(n) };
         Ok(CornerFinder { gray: Mat::default(), core })
     }
 
@@ -156,26 +170,97 @@ impl Core {
         if let Some(charuco) = self.charuco.as_mut() {
             return find_charuco(charuco, gray, &mut self.corners, &mut self.ids);
         }
+        if self.search.track && self.follow(gray)? {
+            self.tally.followed += 1;
+            return self.found();
+        }
         let located = self.locate(gray)?;
         self.last = None;
         if let Err(miss) = located {
             self.corners.clear();
+            self.history[1].clear();
             return Ok(Err(miss));
         }
-        // Both detectors' corners gain from cornerSubPix with a window of 0.4 of the smallest
-        // square: on rendered frames at 3 m it halves SB's corner error (0.17 → 0.06 px
-        // median); a window wider than half a square reaches the next corner and goes astray.
-        let half = ((0.4 * self.smallest_square()).round() as i32).clamp(2, self.subpix_half);
-        let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 0.001).map_err(cv)?;
-        imgproc::corner_sub_pix(gray, &mut self.corners, Size::new(half, half), Size::new(-1, -1), criteria).map_err(cv)?;
+        self.refine(gray)?;
         if let Err(why) = canonicalise(&mut self.corners, &self.board, gray) {
             self.corners.clear();
+            self.history[1].clear();
             return Ok(Err(Miss::Unoriented(why)));
         }
+        self.found()
+    }
+
+    /// Both detectors' corners gain from cornerSubPix with a window of 0.4 of the smallest
+    /// square: on rendered frames at 3 m it halves SB's corner error (0.17 → 0.06 px
+    /// median); a window wider than half a square reaches the next corner and goes astray.
+    fn refine(&mut self, gray: &Mat) -> Result<(), String> {
+        let half = ((0.4 * self.smallest_square()).round() as i32).clamp(2, self.subpix_half);
+        let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 0.001).map_err(cv)?;
+        imgproc::corner_sub_pix(gray, &mut self.corners, Size::new(half, half), Size::new(-1, -1), criteria).map_err(cv)
+    }
+
+    /// The board is found: remember where, for the next frame.
+    fn found(&mut self) -> Result<Result<(), Miss>, String> {
         self.last = Some(self.bounding_box());
         self.last_square_px = self.smallest_square();
+        self.ids.clear();
         self.ids.extend(0..self.corners.len() as u16);
+        self.history.swap(0, 1);
+        self.history[1].clear();
+        for p in self.corners.iter() {
+            self.history[1].push(p);
+        }
         Ok(Ok(()))
+    }
+
+    /// Follows the corners of the last two frames into this one: each predicted at constant
+    /// velocity and refined by cornerSubPix. Kept only if the board moved less than a quarter
+    /// of a square per frame (a prediction cannot then be a square off), every refined corner
+    /// lies within 0.15 of a square (at least 1.5 px) of its prediction, and the grid keeps
+    /// its orientation; else the detector decides.
+    fn follow(&mut self, gray: &Mat) -> Result<bool, String> {
+        let n = self.board.corners();
+        let (old, last) = (&self.history[0], &self.history[1]);
+        if last.len() != n || self.last_square_px <= 0.0 {
+            return Ok(false);
+        }
+        let square = self.last_square_px;
+        self.predicted.clear();
+        let mut fastest = 0.0f32;
+        for k in 0..n {
+            let p = last.get(k).map_err(cv)?;
+            let v = if old.len() == n { p - old.get(k).map_err(cv)? } else { Point2f::new(0.0, 0.0) };
+            fastest = fastest.max(v.norm() as f32);
+            self.predicted.push(p + v);
+        }
+        let (w, h) = (gray.cols() as f32, gray.rows() as f32);
+        if fastest > 0.25 * square || self.predicted.iter().any(|p| p.x < 2.0 || p.y < 2.0 || p.x > w - 3.0 || p.y > h - 3.0) {
+            return Ok(false);
+        }
+        self.corners.clear();
+        for p in self.predicted.iter() {
+            self.corners.push(p);
+        }
+        self.refine(gray)?;
+        // How far each corner moved from its prediction: all a little, and all alike (a
+        // corner that slid onto an occluder's edge or a neighbour moves unlike the rest).
+        let tolerance = (0.15 * square).max(1.5) as f64;
+        let mut mean = Point2f::new(0.0, 0.0);
+        for k in 0..n {
+            let d = self.corners.get(k).map_err(cv)? - self.predicted.get(k).map_err(cv)?;
+            if !(d.norm() <= tolerance) {
+                return Ok(false);
+            }
+            mean += d / n as f32;
+        }
+        for k in 0..n {
+            let d = self.corners.get(k).map_err(cv)? - self.predicted.get(k).map_err(cv)?;
+            if (d - mean).norm() > FOLLOW_SPREAD_PX {
+                return Ok(false);
+            }
+        }
+        let first = self.corners.get(0).map_err(cv)?;
+        Ok(canonicalise(&mut self.corners, &self.board, gray).is_ok() && self.corners.get(0).map_err(cv)? == first)
     }
 
     /// Runs the detector around the last detection, then (budget allowing) on the whole frame.
