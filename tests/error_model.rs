@@ -121,3 +121,36 @@ fn the_bands_hold_on_an_independent_session() {
     }
     assert!((0.92..=0.985).contains(&mean), "mean coverage {mean}");
 }
+
+/// The model applied to poses of another board (0.05 m squares where it was measured with
+/// 0.1 m) is refused by `posewatch bands` with exit 2, naming the model and what differs, and
+/// no bands.csv is written; `--allow-other-board` writes it and says so.
+#[test]
+fn another_board_is_refused_and_nothing_is_written() {
+    let (study, other) = sessions();
+    let (_, rows) = csv(&study.join("truth.csv"));
+    assert!(!rows.is_empty());
+    // A poses.csv of two rows in the recorder's own format, from the study session's truth.
+    let poses = other.join("two_poses.csv");
+    let mut body = String::from("frame,source,t_capture_s,tx_m,ty_m,tz_m,rvec_x,rvec_y,rvec_z,roll_deg,pitch_deg,yaw_deg,reproj_rms_px,n_corners,latency_ms,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg\n");
+    for r in &rows[100..102] {
+        body += &format!("{},0.1,0.0002,0.0002,0.002,0.05,0.05,0.02\n", r[..12].join(",") + ",0.1,20");
+    }
+    std::fs::write(&poses, body).unwrap();
+    let model = study.join("study/error_model.json");
+    let camera = study.join("study/camera_refined.yml");
+    let out = other.join("other_board.csv");
+    let args = |extra: &[&'static str]| {
+        let mut a = vec!["bands", "--model", model.to_str().unwrap(), "--poses", poses.to_str().unwrap(), "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.05", "--out", out.to_str().unwrap()];
+        a.extend_from_slice(extra);
+        a.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let refused = run(&args(&[]).iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(refused.status.code(), Some(2), "{}", text(&refused.stderr));
+    let e = text(&refused.stderr);
+    assert!(e.contains("error_model.json") && e.contains("0.1 m squares, not 4x5 of 0.05 m") && e.contains("--allow-other-board"), "{e}");
+    assert!(!out.exists() && !out.with_extension("csv.tmp").exists(), "a refused run wrote {}", out.display());
+    let allowed = run(&args(&["--allow-other-board"]).iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(allowed.status.success(), "{}", text(&allowed.stderr));
+    assert!(text(&allowed.stderr).contains("warning") && csv(&out).1.len() == 2);
+}

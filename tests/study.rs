@@ -1,5 +1,5 @@
 //! `posewatch study accuracy` end to end on a generated session with known answers:
-//! `posewatch synth --trajectory study --mocap` renders 20 s of a board waved in front of a
+//! `posewatch synth --trajectory study --mocap` renders 30 s of a board waved in front of a
 //! 640×480 camera, records it by motion capture at 300 Hz (0.3 mm marker noise, 20 short
 //! gaps, a clock started 1.2345 s before the video, markers placed a few mm and about 1° off
 //! their nominal frames) and writes a camera file whose focal lengths are 2 % long.
@@ -24,7 +24,7 @@ fn session() -> &'static Path {
     DIR.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap().keep();
         let camera = repo("configs/camera_640x480.yml");
-        let out = run(&["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "study", "--near", "1.3", "--far", "2.3", "--seconds", "20", "--format", "both", "--mocap", "--out", dir.to_str().unwrap()]);
+        let out = run(&["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "study", "--near", "1.3", "--far", "2.3", "--seconds", "30", "--format", "both", "--mocap", "--out", dir.to_str().unwrap()]);
         assert!(out.status.success(), "{}", text(&out.stderr));
         dir
     })
@@ -39,10 +39,12 @@ fn study_file(name: &str, replace: &[(&str, &str)], extra: &str) -> PathBuf {
         assert!(text.contains(a), "study.toml has no `{a}`");
         text = text.replace(a, b);
     }
-    // 20 s give ~12 s of training blocks: a uniform training set of 100 (10 per bin) is
-    // within reach, the seed's 300 is not.
+    // 30 s give 18 s of training blocks: enough for a training set of 100 (10 per bin), not
+    // for one uniform at the seed's p ≥ 0.45 (tests/error_model.rs holds a 45 s session to
+    // that); these tests are of the rest of the study, so they ask for less.
     let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, format!("{text}\n[training]\nsamples = 100\n{extra}")).unwrap();
+    let min_p = if extra.contains("min_p") { "" } else { "min_p = 0.01\n" };
+    std::fs::write(&path, format!("{text}\n[training]\nsamples = 100\n{min_p}{extra}")).unwrap();
     path
 }
 
@@ -93,7 +95,7 @@ fn the_study_recovers_focal_length_time_offset_and_both_transforms() {
     // The refinement explains the pixels far better than the 2 %-wrong start did.
     let r = &s["refinement"];
     assert!(f(&r["rms_after_px"]) < 0.3 && f(&r["rms_before_px"]) > 2.0 * f(&r["rms_after_px"]), "{r}");
-    assert_eq!(s["frames_used"], 600);
+    assert_eq!(s["frames_used"], 900);
     // The uniform training set passes the seed's χ² check in every dimension.
     for p in s["training_set"]["chi2_p"].as_array().unwrap() {
         assert!(f(p) >= 0.45, "χ² p-values {}", s["training_set"]["chi2_p"]);
@@ -120,6 +122,9 @@ fn errors_are_the_cameras_errors_against_the_truth() {
     want.extend(cols("cam"));
     want.extend(cols("ref"));
     want.extend(["err_x_m", "err_y_m", "err_z_m", "err_roll_deg", "err_pitch_deg", "err_yaw_deg", "distance_m"].map(String::from));
+    want.extend(cols("pose_sigma"));
+    want.extend(cols("ref_sigma"));
+    want.push("role".into());
     assert_eq!(head, want);
     let (thead, truth_rows) = csv(&session().join("truth.csv"));
     let col = |h: &[String], n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("no column {n}"));
@@ -150,6 +155,15 @@ fn errors_are_the_cameras_errors_against_the_truth() {
         let m = v.iter().map(|e| e[d]).sum::<f64>() / n;
         (v.iter().map(|e| (e[d] - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
     };
+    // The reference's own σ as the study estimates it from the marker fits (RMS of the
+    // per-frame ref_sigma columns) against its σ measured against the truth: within 25 %
+    // (the fits see the markers' noise; the truth also sees the interpolation to frame times).
+    for (d, c) in cols("ref_sigma").iter().enumerate() {
+        let i = col(&head, c);
+        let rms = (rows.iter().map(|r| num(r, i).powi(2)).sum::<f64>() / rows.len() as f64).sqrt();
+        let measured = sd(&ref_err, d);
+        assert!((rms / measured - 1.0).abs() < 0.25, "dimension {d}: the study's reference σ {rms} against {measured} measured against the truth");
+    }
     for d in 0..6 {
         let (cam, reference, got) = (sd(&true_err, d), sd(&ref_err, d), f(&s["error_std"][d]));
         let both = cam.hypot(reference);

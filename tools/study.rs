@@ -72,7 +72,7 @@ pub struct Config {
     #[serde(default = "default_resample")]
     pub resample: String,
     #[serde(default)]
-    pub training: TrainingConfig,
+    pub training: model::Training,
     #[serde(default)]
     pub networks: NetworksConfig,
 }
@@ -150,28 +150,6 @@ pub struct RefineConfig {
 impl Default for RefineConfig {
     fn default() -> Self {
         RefineConfig { principal_point: false, max_iterations: 50 }
-    }
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainingConfig {
-    /// Training samples (the seed: 300); fewer, down to `min_samples`, if a set that many
-    /// cannot be uniform.
-    pub samples: usize,
-    pub min_samples: usize,
-    /// Bins per dimension of the χ² uniformity check, and the p it must reach.
-    pub bins: usize,
-    pub min_p: f64,
-    pub seed: u64,
-    /// The frames are split into blocks of this many seconds, cycling train, train,
-    /// validation, train, test.
-    pub block_s: f64,
-}
-
-impl Default for TrainingConfig {
-    fn default() -> Self {
-        TrainingConfig { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0 }
     }
 }
 
@@ -616,15 +594,10 @@ fn rms_error(rows: &[Row]) -> (f64, f64) {
 // ---- The error model ----
 
 fn model_settings(study: &Study) -> model::Settings {
-    let (t, n) = (&study.config.training, &study.config.networks);
+    let n = &study.config.networks;
     let size = |c: NetworkConfig| NetworkSize { spread: c.spread, neurons: c.neurons };
     model::Settings {
-        samples: t.samples,
-        min_samples: t.min_samples,
-        bins: t.bins,
-        min_p: t.min_p,
-        seed: t.seed,
-        block_s: t.block_s,
+        training: study.config.training.clone(),
         fixed: match n.preset.as_str() {
             "seed" => Some(model::SEED_SIZES),
             "given" => Some([size(n.position), size(n.orientation)]),

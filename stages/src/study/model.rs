@@ -55,14 +55,32 @@ pub struct NetworkSize {
 /// The seed's sizes (§4.3): position 0.8 / 85, orientation 0.9 / 60.
 pub const SEED_SIZES: [NetworkSize; 2] = [NetworkSize { spread: 0.8, neurons: 85 }, NetworkSize { spread: 0.9, neurons: 60 }];
 
-#[derive(Debug, Clone, PartialEq)]
-pub struct Settings {
+/// The training set and the split, as a study file's `[training]` table gives them.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Training {
+    /// Training samples (the seed: 300); fewer, down to `min_samples`, if a set that many
+    /// cannot be uniform.
     pub samples: usize,
     pub min_samples: usize,
+    /// Bins per dimension of the χ² uniformity check, and the p it must reach.
     pub bins: usize,
     pub min_p: f64,
     pub seed: u64,
+    /// The frames are split into blocks of this many seconds, cycling train, train,
+    /// validation, train, test.
     pub block_s: f64,
+}
+
+impl Default for Training {
+    fn default() -> Self {
+        Training { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    pub training: Training,
     /// None: chosen by validation MSE over the sweep; Some: these (position, orientation).
     pub fixed: Option<[NetworkSize; 2]>,
     pub goal: f64,
@@ -122,7 +140,7 @@ fn matrix(samples: &[Sample], rows: &[usize], f: impl Fn(&Sample) -> Vec<f64>) -
 
 /// A uniform training set from `pool`: `samples` if it reaches χ² p ≥ min_p in every
 /// dimension, else fewer, down to `min_samples`.
-fn uniform_set(samples: &[Sample], pool: &[usize], s: &Settings) -> Result<(Selection, Vec<(usize, f64)>), String> {
+fn uniform_set(samples: &[Sample], pool: &[usize], s: &Training) -> Result<(Selection, Vec<(usize, f64)>), String> {
     let inputs: Vec<[f64; 6]> = pool.iter().map(|&i| samples[i].x).collect();
     let mut tried = Vec::new();
     let mut n = s.samples.max(s.min_samples);
@@ -218,9 +236,9 @@ fn scales(samples: &[Sample], rows: &[usize], shape: &[[f64; 6]]) -> [f64; 6] {
 
 pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
     let t0 = samples.iter().map(|r| r.t_s).fold(f64::INFINITY, f64::min);
-    let by_role = |want: Role| -> Vec<usize> { (0..samples.len()).filter(|&i| role(samples[i].t_s, t0, s.block_s) == want).collect() };
+    let by_role = |want: Role| -> Vec<usize> { (0..samples.len()).filter(|&i| role(samples[i].t_s, t0, s.training.block_s) == want).collect() };
     let (train_pool, validation_all, test_all) = (by_role(Role::Train), by_role(Role::Validation), by_role(Role::Test));
-    let (selection, tried) = uniform_set(samples, &train_pool, s)?;
+    let (selection, tried) = uniform_set(samples, &train_pool, &s.training)?;
     let train: Vec<[f64; 6]> = selection.train.iter().map(|&i| samples[i].x).collect();
     let range = crate::error_model::Range {
         min: std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::INFINITY, f64::min)),
@@ -233,7 +251,7 @@ pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
             "{} validation and {} test samples inside the training range (blocks of {} s): too few to calibrate and judge the model (30 each); record a longer session or shorten training.block_s",
             validation.len(),
             test.len(),
-            s.block_s
+            s.training.block_s
         ));
     }
     let [pos_size, ori_size] = s.fixed.map_or([None, None], |f| [Some(f[0]), Some(f[1])]);

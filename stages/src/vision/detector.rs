@@ -15,6 +15,7 @@
 //! that comes when the budget is spent is passed over at once. Detection then costs at most
 //! the budget per frame on average, whatever the scene, and a single frame at most one search.
 
+use nalgebra::{Matrix3, Vector3};
 use opencv::calib3d;
 use opencv::core::{Mat, Point2f, Rect, Size, TermCriteria, Vector};
 use opencv::imgproc;
@@ -76,8 +77,9 @@ impl Default for Search {
 /// A tracked region is shrunk until its smallest square is about this many pixels.
 const TRACK_SQUARE_PX: f32 = 12.0;
 
-/// Followed corners must all have moved from their predictions alike, within this (px).
-const FOLLOW_SPREAD_PX: f64 = 0.75;
+/// Followed corners must all have moved since the last frame alike (by one affine map),
+/// within a tenth of a square, and never less than this (px): the corners' own noise.
+const FOLLOW_SPREAD_PX: f64 = 1.0;
 
 /// How many frames' worth of budget may be saved up: enough for one search after a few
 /// passed-over frames, not so much that a burst of searches holds up the stream.
@@ -242,20 +244,31 @@ impl Core {
             self.corners.push(p);
         }
         self.refine(gray)?;
-        // How far each corner moved from its prediction: all a little, and all alike (a
-        // corner that slid onto an occluder's edge or a neighbour moves unlike the rest).
+        // Each corner must land near its prediction, and all must have moved alike since the
+        // last frame, as a board's image moves between frames (to first order, one affine
+        // map); a corner that slid onto an occluder's edge or a neighbour moves unlike the rest.
         let tolerance = (0.15 * square).max(1.5) as f64;
-        let mut mean = Point2f::new(0.0, 0.0);
+        let spread = (0.1 * square as f64).max(FOLLOW_SPREAD_PX);
+        let (mut ata, mut atx, mut aty) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros(), Vector3::<f64>::zeros());
         for k in 0..n {
-            let d = self.corners.get(k).map_err(cv)? - self.predicted.get(k).map_err(cv)?;
-            if !(d.norm() <= tolerance) {
+            let c = self.corners.get(k).map_err(cv)?;
+            if !((c - self.predicted.get(k).map_err(cv)?).norm() <= tolerance) {
                 return Ok(false);
             }
-            mean += d / n as f32;
+            let p = self.history[1].get(k).map_err(cv)?;
+            let d = c - p;
+            let a = Vector3::new(p.x as f64, p.y as f64, 1.0);
+            ata += a * a.transpose();
+            atx += a * d.x as f64;
+            aty += a * d.y as f64;
         }
+        let Some(inv) = ata.try_inverse() else { return Ok(false) };
+        let (fx, fy) = (inv * atx, inv * aty);
         for k in 0..n {
-            let d = self.corners.get(k).map_err(cv)? - self.predicted.get(k).map_err(cv)?;
-            if (d - mean).norm() > FOLLOW_SPREAD_PX {
+            let (c, p) = (self.corners.get(k).map_err(cv)?, self.history[1].get(k).map_err(cv)?);
+            let a = Vector3::new(p.x as f64, p.y as f64, 1.0);
+            let (rx, ry) = ((c.x - p.x) as f64 - fx.dot(&a), (c.y - p.y) as f64 - fy.dot(&a));
+            if rx.hypot(ry) > spread {
                 return Ok(false);
             }
         }
