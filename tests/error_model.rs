@@ -35,7 +35,7 @@ fn synth(dir: &Path, seconds: &str, seed: &str, mocap: bool) {
 fn sessions() -> &'static (PathBuf, PathBuf) {
     static DIRS: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
     DIRS.get_or_init(|| {
-        let root = tempfile::tempdir().unwrap().keep();
+        let root = shared_dir();
         let (study, other) = (root.join("study45"), root.join("independent"));
         std::thread::scope(|s| {
             s.spawn(|| synth(&study, "45", "1", true));

@@ -22,7 +22,7 @@ use serde_json::Value;
 fn flight() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap().keep();
+        let dir = shared_dir();
         synth(&dir, &["--format", "both"], "0.15,0.15,0.15", "3.27,1.9,2.0");
         dir
     })

@@ -22,7 +22,7 @@ use serde_json::Value;
 fn session() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap().keep();
+        let dir = shared_dir();
         let camera = repo("configs/camera_640x480.yml");
         let out = run(&["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "study", "--near", "1.3", "--far", "2.3", "--seconds", "30", "--format", "both", "--mocap", "--out", dir.to_str().unwrap()]);
         assert!(out.status.success(), "{}", text(&out.stderr));

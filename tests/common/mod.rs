@@ -143,3 +143,25 @@ pub fn stage_pid(pid: u32, stage: &str) -> u32 {
     }
     panic!("stage {stage} of supervisor {pid} never appeared");
 }
+
+/// A temporary folder shared by every test of one test binary (a session rendered once), and
+/// removed when the binary exits: the harness has no hook after the last test, so the removal
+/// is registered with atexit, which the harness's exit runs.
+pub fn shared_dir() -> PathBuf {
+    static DIRS: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+    extern "C" fn remove_all() {
+        if let Ok(dirs) = DIRS.lock() {
+            for d in dirs.iter() {
+                let _ = std::fs::remove_dir_all(d);
+            }
+        }
+    }
+    let dir = tempfile::tempdir().unwrap().keep();
+    let mut dirs = DIRS.lock().unwrap();
+    if dirs.is_empty() {
+        // SAFETY: registering a plain function with no arguments; it only removes folders.
+        unsafe { libc::atexit(remove_all) };
+    }
+    dirs.push(dir.clone());
+    dir
+}
