@@ -96,7 +96,9 @@ fn check_telemetry(path: &Path) -> Result<String, Failure> {
     Ok(format!("{kind}:{}", absolute(path)))
 }
 
-pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
+/// The replay graph's settings from the command line, checked; and what differs between the
+/// model's board and camera and these, if the user allowed a model of another.
+pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
     let source = match (&a.frames, &a.video) {
         (Some(glob), None) => format!("images:{}", absolute(Path::new(glob))),
         (None, Some(v)) => {
@@ -121,7 +123,7 @@ pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
     let telemetry = check_telemetry(&a.telemetry)?;
     let set = |stage: &str, param: &str, value: String| Override::parse(&format!("{stage}.{param}={value}")).map_err(Failure::Input);
     let s = |v: &str| toml_str(v);
-    Ok(vec![
+    let list = vec![
         set("capture", "source", s(&source))?,
         set("capture", "frame_times", s(&absolute(&a.frame_times)))?,
         set("detect", "board", s(&a.board.board))?,
@@ -140,11 +142,12 @@ pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
         set("telemetry", "source", s(&telemetry))?,
         set("compare", "board_mount", s(&a.board_mount))?,
         set("compare", "hold", s(&a.hold))?,
-    ])
+    ];
+    Ok((list, bander.other_board))
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    let overrides = overrides(&a)?;
+    let (overrides, other) = overrides(&a)?;
     std::fs::create_dir_all(&a.out).map_err(|e| Failure::Run(format!("{}: cannot create: {e}", a.out.display())))?;
     let run = run_inline("configs/flight-replay.toml", REPLAY_GRAPH, &overrides, a.out.clone(), a.quiet)?;
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.out.join("compare.json")).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("compare.json").display())))?).map_err(|e| Failure::Run(e.to_string()))?;
@@ -158,9 +161,6 @@ pub fn main(a: Args) -> Result<(), Failure> {
         )));
     }
     // What the model was applied to, for the report: a model of another board says so there.
-    let board = posewatch_stages::board::Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
-    let camera = posewatch_stages::camera::Camera::load(&a.camera).map_err(Failure::Input)?;
-    let other = posewatch_stages::error_model::ErrorModel::load(&a.model).map_err(Failure::Input)?.measured_with.differs(&posewatch_stages::bands::measured_with(&board, &camera));
     let note = serde_json::json!({ "model": absolute(&a.model), "other_board": other });
     std::fs::write(a.out.join("model.json"), serde_json::to_string_pretty(&note).expect("JSON")).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("model.json").display())))?;
     crate::report::write(&a.out).map_err(Failure::Run)?;

@@ -414,8 +414,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
                             let corners = finder.find(&image)?.is_ok().then(|| (finder.corners().iter().map(|p| [p.x, p.y]).collect(), finder.ids().to_vec()));
                             out.push(Seen { index: work.index, name: work.name, stamp: work.stamp, corners });
                         }
-                        let t = finder.tally();
-                        (tally.followed, tally.tracked, tally.searched) = (tally.followed + t.followed, tally.tracked + t.tracked, tally.searched + t.searched);
+                        tally += finder.tally();
                         let n = done.fetch_add(CHUNK, std::sync::atomic::Ordering::Relaxed) + CHUNK;
                         if w == 0 && shown.elapsed().as_secs_f64() > 2.0 {
                             progress.step(&format!("  corners: about {n} frames read"));
@@ -432,7 +431,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
         for w in workers {
             let (seen, t) = w.join().map_err(|_| "a corner detector panicked".to_string())??;
             all.extend(seen);
-            (tally.followed, tally.tracked, tally.searched) = (tally.followed + t.followed, tally.tracked + t.tracked, tally.searched + t.searched);
+            tally += t;
         }
         progress.step(&format!("  corners on {cores} cores: {} followed from the frames before, {} found around the last box, {} by a whole-frame search", tally.followed, tally.tracked, tally.searched));
         reader.join().map_err(|_| "the frame reader panicked".to_string())??;
@@ -535,10 +534,8 @@ fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<
         .iter()
         .map(|d| {
             let s = solver.solve(&d.corners, &d.ids, d.t_s).ok()?;
-            // The σ exactly as the error-model stage reads it from a Pose message.
-            let mut msg = posewatch_stages::messages::Pose::not_found(posewatch_stages::messages::SourceTag::numbered(0, d.t_s));
-            msg.cov = s.cov;
-            Some(Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::error_model::pose_sigma(&msg) })
+            // The σ exactly as the error-model stage reads it from a pose's covariance.
+            Some(Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::error_model::pose_sigma(&s.cov) })
         })
         .collect())
 }
@@ -646,7 +643,8 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     progress.step(&format!("motion capture: {} samples, {} filled, {} gaps left open, {} fits over {} mm, camera still within {:.2} mm", mocap.samples, mocap.filled, mocap.open_gaps, mocap.bad_fits, study.config.mocap.max_marker_rms_m * 1e3, mocap.camera_motion_m * 1e3));
     let (found, frames_total, times_from) = detect_all(&study, &progress).map_err(Failure::Input)?;
     progress.step(&format!("corners: board in {} of {frames_total} frames (times from {times_from})", found.len()));
-    let initial_poses = poses_only(&solve_all(&study.camera, &study.board, &found).map_err(Failure::Run)?);
+    let initial_solved = solve_all(&study.camera, &study.board, &found).map_err(Failure::Run)?;
+    let initial_poses = poses_only(&initial_solved);
     let cam_rotations: Vec<sync::Rotation> = found.iter().zip(&initial_poses).filter_map(|(d, p)| p.map(|p| (d.t_s, p.rotation))).collect();
     let frame_s = 1.0 / study.config.fps;
     let video_s = frames_total as f64 * frame_s;
@@ -703,8 +701,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
         });
         Some((r, sigma))
     };
-    let before_poses: Vec<Option<Solved>> = initial_poses.iter().map(|p| p.map(|pose| Solved { pose, sigma: [0.0; 6] })).collect();
-    let before = error_rows(&found, &before_poses, &|t| reference(&initial, t).map(|r| (r, [0.0; 6])));
+    let before = error_rows(&found, &initial_solved, &|t| reference(&initial, t).map(|r| (r, [0.0; 6])));
     let poses = solve_all(&refined_camera, &study.board, &found).map_err(Failure::Run)?;
     let rows = error_rows(&found, &poses, &|t| with_noise(&e, t));
     if rows.len() < 20 {

@@ -187,16 +187,7 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     // the ±2 lines; and the share inside ±kσ against the normal's, k from 0 to 3.
     let f = &o.fitted;
     let model = error_model(o);
-    let bander_sigma = |i: usize| -> [f64; 6] {
-        let r = &rows[i];
-        let m = nalgebra::DMatrix::from_column_slice(6, 1, &r.cam);
-        let (p, q) = (model.position.network.predict(&m).unwrap_or_else(|_| nalgebra::DMatrix::zeros(3, 1)), model.orientation.network.predict(&m).unwrap_or_else(|_| nalgebra::DMatrix::zeros(3, 1)));
-        error_model::sigma_of(&model.scale, &r.pose_sigma, &[p[0], p[1], p[2], q[0], q[1], q[2]])
-    };
-    let z: Vec<[f64; 6]> = f.test_used.iter().map(|&i| {
-        let s = bander_sigma(i);
-        std::array::from_fn(|d| rows[i].err[d] / (s[d].powi(2) + rows[i].ref_sigma[d].powi(2)).sqrt())
-    }).collect();
+    let z: Vec<[f64; 6]> = f.test_used.iter().zip(&f.test_sigma).map(|(&i, s)| std::array::from_fn(|d| rows[i].err[d] / (s[d].powi(2) + rows[i].ref_sigma[d].powi(2)).sqrt())).collect();
     let mut fig = Figure::new(2, 3, 420, 300)?;
     let ks: Vec<f64> = (0..=30).map(|k| k as f64 / 10.0).collect();
     let normal: Vec<f64> = ks.iter().map(|k| 1.0 - 2.0 * posewatch_stages::study::stats::normal_sf(*k)).collect();

@@ -170,11 +170,14 @@ pub fn inputs(pose: &Pose) -> [f64; 6] {
     [pose.tvec[0], pose.tvec[1], pose.tvec[2], pose.euler[0].to_degrees(), pose.euler[1].to_degrees(), pose.euler[2].to_degrees()]
 }
 
-/// The pose's own σ in the model's units (m, deg): the square roots of its covariance's
-/// diagonal, floored so that a degenerate covariance cannot give a zero band.
-pub fn pose_sigma(pose: &Pose) -> [f64; 6] {
-    let s = pose.sigma();
-    std::array::from_fn(|k| if k < 3 { s[k].max(1e-7) } else { s[k].to_degrees().max(1e-5) })
+/// A pose's own σ in the model's units (m, deg) from its covariance (row-major, m and rad):
+/// the square roots of the diagonal, floored so that a degenerate covariance cannot give a
+/// zero band.
+pub fn pose_sigma(cov: &[f64; 36]) -> [f64; 6] {
+    std::array::from_fn(|k| {
+        let s = cov[k * 7].max(0.0).sqrt();
+        if k < 3 { s.max(1e-7) } else { s.to_degrees().max(1e-5) }
+    })
 }
 
 /// σ of one pose's error from a model's parts: what both the stage and the study's
@@ -221,7 +224,7 @@ impl Bander {
         let x = inputs(pose);
         let (p, o) = (self.position.predict(&x), self.orientation.predict(&x));
         let f = [p[0], p[1], p[2], o[0], o[1], o[2]];
-        (sigma_of(&self.scale, &pose_sigma(pose), &f), self.range.contains(&x))
+        (sigma_of(&self.scale, &pose_sigma(&pose.cov), &f), self.range.contains(&x))
     }
 
     pub fn band(&self, pose: &Pose) -> Banded {

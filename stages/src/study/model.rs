@@ -115,6 +115,8 @@ pub struct Fitted {
     pub blocks: [usize; 3],
     pub validation_used: Vec<usize>,
     pub test_used: Vec<usize>,
+    /// The model's σ of each of `test_used`.
+    pub test_sigma: Vec<[f64; 6]>,
     /// On the test blocks: the model, the pose's own covariance, a constant σ.
     pub test: [Judged; 3],
     /// The same three on the validation blocks (where the model and the constant were scaled).
@@ -266,13 +268,10 @@ pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
     // The model and the constant are scaled on the validation blocks; the pose's own
     // covariance is taken as it is.
     let scale_of = [scales(samples, &validation, &val_shapes[0]), [1.0; 6], scales(samples, &validation, &val_shapes[2])];
-    let judge = |rows: &[usize], shape: &[Vec<[f64; 6]>; 3]| -> [Judged; 3] {
-        std::array::from_fn(|m| {
-            let sigma: Vec<[f64; 6]> = shape[m].iter().map(|v| std::array::from_fn(|d| v[d] * scale_of[m][d])).collect();
-            Judged::of(&rows.iter().map(|&i| samples[i]).collect::<Vec<_>>(), &sigma)
-        })
-    };
+    let scaled = |shape: &[[f64; 6]], m: usize| -> Vec<[f64; 6]> { shape.iter().map(|v| std::array::from_fn(|d| v[d] * scale_of[m][d])).collect() };
+    let judge = |rows: &[usize], shape: &[Vec<[f64; 6]>; 3]| -> [Judged; 3] { std::array::from_fn(|m| Judged::of(&rows.iter().map(|&i| samples[i]).collect::<Vec<_>>(), &scaled(&shape[m], m))) };
     Ok(Fitted {
+        test_sigma: scaled(&test_shapes[0], 0),
         validation: judge(&validation, &val_shapes),
         test: judge(&test, &test_shapes),
         scale: scale_of[0],

@@ -95,6 +95,15 @@ pub struct Tally {
     pub over_budget: u64,
 }
 
+impl std::ops::AddAssign for Tally {
+    fn add_assign(&mut self, t: Tally) {
+        self.followed += t.followed;
+        self.tracked += t.tracked;
+        self.searched += t.searched;
+        self.over_budget += t.over_budget;
+    }
+}
+
 pub struct CornerFinder {
     /// The grey image of a BGR frame, reused.
     gray: Mat,
