@@ -78,18 +78,25 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let poses = read_poses(&a.poses).map_err(Failure::Input)?;
     // Written whole to a temporary file, then renamed: a failure leaves no half a bands.csv.
     let tmp = a.out.with_extension("csv.tmp");
-    let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
-    let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(io)?);
-    writeln!(w, "{HEADER}").map_err(io)?;
-    let mut outside = 0;
-    for (frame, source, p) in &poses {
-        let (s, in_range) = bander.sigma(p);
-        outside += !in_range as usize;
-        writeln!(w, "{frame},{source},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{}", s[0], s[1], s[2], s[3], s[4], s[5], in_range as u8).map_err(io)?;
-    }
-    w.flush().map_err(io)?;
-    drop(w);
-    std::fs::rename(&tmp, &a.out).map_err(io)?;
+    let write = || -> std::io::Result<usize> {
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        writeln!(w, "{HEADER}")?;
+        let mut outside = 0;
+        for (frame, source, p) in &poses {
+            let (s, in_range) = bander.sigma(p);
+            outside += !in_range as usize;
+            writeln!(w, "{frame},{source},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{}", s[0], s[1], s[2], s[3], s[4], s[5], in_range as u8)?;
+        }
+        w.flush()?;
+        drop(w);
+        std::fs::rename(&tmp, &a.out)?;
+        Ok(outside)
+    };
+    // A full disk or a folder that cannot be written: the partial file goes, the error says where.
+    let outside = write().map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Failure::Run(format!("{}: {e}", a.out.display()))
+    })?;
     eprintln!("posewatch bands: {} poses, {outside} outside the training range → {}", poses.len(), a.out.display());
     Ok(())
 }
