@@ -350,10 +350,13 @@ pub struct Detection {
 /// Where the frames' times came from, as study.json says.
 pub const TIMES_FROM: [&str; 3] = ["frame_times", "video timestamps", "index / fps"];
 
-/// Frames go to the detectors in chunks of this many: each chunk starts its own tracking
-/// (one whole-frame search), so chunks are long against that, and short enough that a few in
-/// flight hold little memory (a chunk of 640×480 frames is 28 MB).
+/// Frames of a video go to the detectors in chunks of this many: each chunk starts its own
+/// tracking (one whole-frame search), so chunks are long against that, and short enough
+/// that a few in flight hold little memory (a chunk of 640×480 frames is 28 MB). A chunk of
+/// files is only their names, so files go in a few chunks per core: on 2700 frames, 8
+/// whole-frame searches instead of 90.
 const CHUNK: usize = 30;
+const CHUNKS_PER_CORE: usize = 4;
 
 /// One frame to detect in: decoded already (a video, which can only be read in order) or a
 /// file for the detector's thread to decode (so that decoding, too, uses both cores).
@@ -396,7 +399,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
     let (tx, rx) = crossbeam_channel::bounded::<Result<Vec<Work>, String>>(cores);
     let done = std::sync::atomic::AtomicUsize::new(0);
     let mut seen: Vec<Seen> = std::thread::scope(|scope| -> Result<Vec<Seen>, String> {
-        let reader = scope.spawn(move || source.read(&tx));
+        let reader = scope.spawn(move || source.read(&tx, cores));
         let workers: Vec<_> = (0..cores)
             .map(|w| {
                 let (rx, done) = (rx.clone(), &done);
@@ -406,16 +409,18 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
                     let mut shown = Instant::now();
                     for chunk in rx {
                         let mut finder = CornerFinder::with_search(study.board, Detector::Sb, SUBPIX_HALF_MAX, Search { track: true, budget_ms: 0.0 })?;
-                        for work in chunk? {
+                        let chunk = chunk?;
+                        let len = chunk.len();
+                        for work in chunk {
                             let image = match work.image {
                                 Ok(m) => m,
-                                Err(path) => posewatch_stages::capture::read_image(&path)?,
+                                Err(path) => posewatch_stages::capture::read_image(&path, true)?,
                             };
                             let corners = finder.find(&image)?.is_ok().then(|| (finder.corners().iter().map(|p| [p.x, p.y]).collect(), finder.ids().to_vec()));
                             out.push(Seen { index: work.index, name: work.name, stamp: work.stamp, corners });
                         }
                         tally += finder.tally();
-                        let n = done.fetch_add(CHUNK, std::sync::atomic::Ordering::Relaxed) + CHUNK;
+                        let n = done.fetch_add(len, std::sync::atomic::Ordering::Relaxed) + len;
                         if w == 0 && shown.elapsed().as_secs_f64() > 2.0 {
                             progress.step(&format!("  corners: about {n} frames read"));
                             shown = Instant::now();
@@ -474,14 +479,18 @@ enum Source {
 }
 
 impl Source {
-    /// Sends the frames in chunks of CHUNK, in order; an error ends the stream.
-    fn read(self, tx: &crossbeam_channel::Sender<Result<Vec<Work>, String>>) -> Result<(), String> {
-        let mut chunk = Vec::with_capacity(CHUNK);
+    /// Sends the frames in chunks (see CHUNK), in order; an error ends the stream.
+    fn read(self, tx: &crossbeam_channel::Sender<Result<Vec<Work>, String>>, cores: usize) -> Result<(), String> {
+        let size = match &self {
+            Source::Files(files) => files.len().div_ceil(cores * CHUNKS_PER_CORE).max(CHUNK),
+            Source::Video(_) => CHUNK,
+        };
+        let mut chunk = Vec::with_capacity(size);
         let send = |chunk: &mut Vec<Work>, last: bool| -> bool {
-            if chunk.len() < CHUNK && !(last && !chunk.is_empty()) {
+            if chunk.len() < size && !(last && !chunk.is_empty()) {
                 return true;
             }
-            tx.send(Ok(std::mem::replace(chunk, Vec::with_capacity(CHUNK)))).is_ok()
+            tx.send(Ok(std::mem::replace(chunk, Vec::with_capacity(size)))).is_ok()
         };
         match self {
             Source::Files(files) => {
@@ -527,17 +536,36 @@ pub struct Solved {
 }
 
 /// The pose of every detection through `camera`, in order (the ambiguity of a planar pose
-/// resolved by continuity over one second, as in a video).
+/// resolved by continuity over one second, as in a video), on every core: the detections
+/// in one run of frames per core, each solver first run through the LEAD_IN memories before
+/// its run, so that it chooses between the two planar poses with the memory a single solver
+/// would have there (the past decays as exp(−t/1 s): after 5 s it weighs 0.7 %).
 fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<Option<Solved>>, String> {
-    let mut solver = PnpSolver::new(camera, board, &SolverOptions { continuity_s: 1.0, ..SolverOptions::new("ippe-lm") })?;
-    Ok(found
-        .iter()
-        .map(|d| {
-            let s = solver.solve(&d.corners, &d.ids, d.t_s).ok()?;
-            // The σ exactly as the error-model stage reads it from a pose's covariance.
-            Some(Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::error_model::pose_sigma(&s.cov) })
-        })
-        .collect())
+    const CONTINUITY_S: f64 = 1.0;
+    const LEAD_IN: f64 = 5.0;
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 8);
+    let run = found.len().div_ceil(cores).max(1);
+    let solve = |start: usize| -> Result<Vec<Option<Solved>>, String> {
+        let mut solver = PnpSolver::new(camera, board, &SolverOptions { continuity_s: CONTINUITY_S, ..SolverOptions::new("ippe-lm") })?;
+        let from = found.get(start).map_or(0.0, |d| d.t_s - LEAD_IN * CONTINUITY_S);
+        let lead = found[..start].iter().rposition(|d| d.t_s < from).map_or(0, |k| k + 1);
+        let end = (start + run).min(found.len());
+        let mut out = Vec::with_capacity(end - start);
+        for (k, d) in found[lead..end].iter().enumerate() {
+            let s = solver.solve(&d.corners, &d.ids, d.t_s).ok();
+            if lead + k >= start {
+                // The σ exactly as the error-model stage reads it from a pose's covariance.
+                out.push(s.map(|s| Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::error_model::pose_sigma(&s.cov) }));
+            }
+        }
+        Ok(out)
+    };
+    let parts = std::thread::scope(|scope| {
+        let solve = &solve;
+        let handles: Vec<_> = (0..found.len()).step_by(run).map(|start| scope.spawn(move || solve(start))).collect();
+        handles.into_iter().map(|h| h.join().map_err(|_| "a pose solver panicked".to_string())?).collect::<Result<Vec<_>, String>>()
+    })?;
+    Ok(parts.into_iter().flatten().collect())
 }
 
 fn poses_only(solved: &[Option<Solved>]) -> Vec<Option<Isometry3<f64>>> {
@@ -645,6 +673,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     progress.step(&format!("corners: board in {} of {frames_total} frames (times from {times_from})", found.len()));
     let initial_solved = solve_all(&study.camera, &study.board, &found).map_err(Failure::Run)?;
     let initial_poses = poses_only(&initial_solved);
+    progress.step(&format!("poses: {} of {} frames solved", initial_poses.iter().flatten().count(), found.len()));
     let cam_rotations: Vec<sync::Rotation> = found.iter().zip(&initial_poses).filter_map(|(d, p)| p.map(|p| (d.t_s, p.rotation))).collect();
     let frame_s = 1.0 / study.config.fps;
     let video_s = frames_total as f64 * frame_s;

@@ -144,6 +144,9 @@ pub fn main(a: Args) -> Result<(), Failure> {
     writeln!(csv, "{POSE_COLUMNS},{TRUTH_EXTRA}").map_err(io)?;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| Failure::Run(e.message))?;
+    // The renderer draws in grey (its three channels are equal), so a PNG keeps one: a third
+    // of the disk, and of the decoding, for the same pixels.
+    let mut grey = Mat::default();
     let started = Instant::now();
     let mut last_report = Instant::now();
     let render = a.format != "none";
@@ -155,7 +158,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
         let name = format!("{index:06}.png");
         if png {
             let path = frames_dir.join(&name);
-            let ok = opencv::imgcodecs::imwrite(&path, &frame, &Vector::new()).map_err(|e| Failure::Run(e.message))?;
+            opencv::imgproc::cvt_color(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).map_err(|e| Failure::Run(e.message))?;
+            let ok = opencv::imgcodecs::imwrite(&path, &grey, &Vector::new()).map_err(|e| Failure::Run(e.message))?;
             if !ok {
                 return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
             }

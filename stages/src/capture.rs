@@ -119,7 +119,7 @@ impl Capture {
             }
             ("images", pattern) => {
                 let paths = images(pattern)?;
-                let first = read_image(&paths[0])?;
+                let first = read_image(&paths[0], false)?;
                 (Feed::Images { paths }, first.cols() as u32, first.rows() as u32)
             }
             ("video", path) => {
@@ -215,8 +215,10 @@ pub fn images(patterns: &str) -> Result<Vec<PathBuf>, String> {
     Ok(paths)
 }
 
-pub fn read_image(path: &std::path::Path) -> Result<Mat, String> {
-    let m = opencv::imgcodecs::imread(path.to_string_lossy().as_ref(), opencv::imgcodecs::IMREAD_COLOR).map_err(|e| format!("{}: {}", path.display(), e.message))?;
+/// An image file, as grey (for a reader that only detects: no colour conversion after) or BGR.
+pub fn read_image(path: &std::path::Path, grey: bool) -> Result<Mat, String> {
+    let flag = if grey { opencv::imgcodecs::IMREAD_GRAYSCALE } else { opencv::imgcodecs::IMREAD_COLOR };
+    let m = opencv::imgcodecs::imread(path.to_string_lossy().as_ref(), flag).map_err(|e| format!("{}: {}", path.display(), e.message))?;
     if m.empty() {
         return Err(format!("{}: not an image OpenCV can read", path.display()));
     }
@@ -261,7 +263,7 @@ impl Source for Capture {
             Feed::Images { paths } => {
                 let Some(path) = paths.get(index as usize) else { return Ok(Poll::Ended) };
                 let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
-                match read_image(path) {
+                match read_image(path, false) {
                     Ok(m) if m.cols() as u32 == self.width && m.rows() as u32 == self.height && m.is_continuous() => {
                         pixels.copy_from_slice(m.data_bytes().map_err(|e| StageError(e.message))?);
                     }

@@ -6,27 +6,40 @@
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra::{DMatrix, DVector, Dyn, VecStorage, U1};
 
-pub trait Problem {
+pub trait Problem: Sync {
     /// The residuals at displacement `d` from the start, into `out` (always as many).
     fn residuals(&self, d: &[f64], out: &mut Vec<f64>);
     /// Central-difference step per parameter: far below its uncertainty, far above rounding.
     fn steps(&self) -> &[f64];
 }
 
-/// ∂residuals/∂d at `d`.
+/// ∂residuals/∂d at `d`, its columns shared out over the cores (each is two evaluations of
+/// every residual: most of a refinement's time).
 pub fn jacobian(p: &dyn Problem, d: &[f64]) -> DMatrix<f64> {
-    let (mut plus, mut minus) = (Vec::new(), Vec::new());
-    let mut x = d.to_vec();
-    let mut columns = Vec::with_capacity(d.len());
-    for (c, h) in p.steps().iter().enumerate() {
+    let steps = p.steps();
+    let column = |c: usize, plus: &mut Vec<f64>, minus: &mut Vec<f64>| {
+        let (h, mut x) = (steps[c], d.to_vec());
         x[c] = d[c] + h;
-        p.residuals(&x, &mut plus);
+        p.residuals(&x, plus);
         x[c] = d[c] - h;
-        p.residuals(&x, &mut minus);
-        x[c] = d[c];
-        columns.push(DVector::from_iterator(plus.len(), plus.iter().zip(&minus).map(|(a, b)| (a - b) / (2.0 * h))));
-    }
-    DMatrix::from_columns(&columns)
+        p.residuals(&x, minus);
+        DVector::from_iterator(plus.len(), plus.iter().zip(minus.iter()).map(|(a, b)| (a - b) / (2.0 * h)))
+    };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, steps.len().max(1));
+    let mut columns: Vec<(usize, DVector<f64>)> = std::thread::scope(|scope| {
+        let column = &column;
+        let workers: Vec<_> = (0..cores)
+            .map(|w| {
+                scope.spawn(move || {
+                    let (mut plus, mut minus) = (Vec::new(), Vec::new());
+                    (w..steps.len()).step_by(cores).map(|c| (c, column(c, &mut plus, &mut minus))).collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        workers.into_iter().flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
+    });
+    columns.sort_by_key(|(c, _)| *c);
+    DMatrix::from_columns(&columns.into_iter().map(|(_, v)| v).collect::<Vec<_>>())
 }
 
 /// The solution's displacement, its cost (½ Σ r², as MINPACK reports it) and the residual

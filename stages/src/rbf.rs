@@ -72,22 +72,76 @@ fn activations(centres: &DMatrix<f64>, x: &DMatrix<f64>, b: f64) -> DMatrix<f64>
     })
 }
 
-/// Least squares of targets `t` (outputs × samples) on activations `a` plus a bias row:
-/// (weights, bias).
-fn solve_output(a: &DMatrix<f64>, t: &DMatrix<f64>) -> Result<(DMatrix<f64>, DVector<f64>), String> {
-    let q = t.ncols();
-    let mut design = DMatrix::<f64>::from_element(q, a.nrows() + 1, 1.0);
-    for i in 0..a.nrows() {
-        for j in 0..q {
-            design[(j, i)] = a[(i, j)];
-        }
+/// The linear output layer's least squares (weights and bias on the activations), grown
+/// one neuron at a time as newrb refits it after every neuron. The design's columns (the
+/// bias's ones, then each neuron's activation over the samples) are orthonormalised as they
+/// come (Gram–Schmidt, done twice for accuracy), so a neuron costs O(samples × neurons)
+/// where a fresh solve costs O(samples × neurons²). A column within 1e-10 of the span of
+/// the ones before adds nothing to the fit and gets weight 0.
+struct OutputLayer {
+    /// Orthonormal basis of the independent columns, each over the samples.
+    basis: Vec<DVector<f64>>,
+    /// Per design column: its coefficients on the basis so far (R's column), None if dependent.
+    r: Vec<Option<Vec<f64>>>,
+    /// The targets' coefficients on each basis vector, per output.
+    coef: Vec<Vec<f64>>,
+    /// The fit at the training samples: samples × outputs (normalised units).
+    fitted: DMatrix<f64>,
+}
+
+impl OutputLayer {
+    /// The bias alone, for targets `d` (samples × outputs): the fit is their mean.
+    fn new(d: &DMatrix<f64>) -> OutputLayer {
+        let mut layer = OutputLayer { basis: Vec::new(), r: Vec::new(), coef: Vec::new(), fitted: DMatrix::zeros(d.nrows(), d.ncols()) };
+        layer.add(DVector::from_element(d.nrows(), 1.0), d);
+        layer
     }
-    let svd = design.svd(true, true);
-    let solution = svd.solve(&t.transpose(), 1e-12).map_err(|e| format!("output layer least squares: {e}"))?;
-    let k = a.nrows();
-    let weights = solution.rows(0, k).transpose();
-    let bias = solution.row(k).transpose();
-    Ok((weights, bias))
+
+    /// Adds a design column: a neuron's activation over the samples.
+    fn add(&mut self, column: DVector<f64>, d: &DMatrix<f64>) {
+        let norm0 = column.norm();
+        let mut v = column;
+        let mut r = vec![0.0; self.basis.len()];
+        for _ in 0..2 {
+            for (k, q) in self.basis.iter().enumerate() {
+                let c = q.dot(&v);
+                r[k] += c;
+                v.axpy(-c, q, 1.0);
+            }
+        }
+        let norm = v.norm();
+        if !(norm > 1e-10 * norm0) {
+            self.r.push(None);
+            return;
+        }
+        v /= norm;
+        r.push(norm);
+        let coef: Vec<f64> = d.column_iter().map(|t| v.dot(&t)).collect();
+        for (o, c) in coef.iter().enumerate() {
+            self.fitted.column_mut(o).axpy(*c, &v, 1.0);
+        }
+        self.basis.push(v);
+        self.coef.push(coef);
+        self.r.push(Some(r));
+    }
+
+    /// (weights: outputs × neurons, bias: outputs), by back substitution through R.
+    fn weights(&self) -> (DMatrix<f64>, DVector<f64>) {
+        let outputs = self.fitted.ncols();
+        let independent: Vec<(usize, &Vec<f64>)> = self.r.iter().enumerate().filter_map(|(c, r)| r.as_ref().map(|r| (c, r))).collect();
+        let mut beta = DMatrix::<f64>::zeros(outputs, self.r.len());
+        for o in 0..outputs {
+            for j in (0..independent.len()).rev() {
+                let mut v = self.coef[j][o];
+                for (col, r) in independent.iter().skip(j + 1) {
+                    v -= r[j] * beta[(o, *col)];
+                }
+                let (col, r) = independent[j];
+                beta[(o, col)] = v / r[j];
+            }
+        }
+        (beta.columns(1, self.r.len() - 1).into_owned(), beta.column(0).into_owned())
+    }
 }
 
 fn mse(t: &DMatrix<f64>, y: &DMatrix<f64>) -> f64 {
@@ -115,44 +169,52 @@ pub fn train_validated(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings, validati
     let b = SPREAD_CONSTANT / s.spread;
     let unmap = |y: DMatrix<f64>| target_map.as_ref().map_or_else(|| y.clone(), |m| m.reverse(&y));
 
-    // Zero neurons: the output is the targets' mean.
-    let (mut w2, mut b2) = solve_output(&DMatrix::zeros(0, q), &tn)?;
-    let mut history = vec![mse(t, &unmap(predict_raw(&DMatrix::zeros(0, p.nrows()), &w2, &b2, &pn, b)))];
+    let d = tn.transpose(); // samples × outputs
+    // Zero neurons: the output is the targets' mean (the bias column alone).
+    let mut output = OutputLayer::new(&d);
+    let fitted = |output: &OutputLayer| unmap(output.fitted.transpose());
+    let mut history = vec![mse(t, &fitted(&output))];
     if let Some((vp, vt)) = validation {
         if vp.nrows() != p.nrows() || vt.nrows() != t.nrows() || vp.ncols() != vt.ncols() {
             return Err(format!("validation set of {}×{} inputs and {}×{} targets for a network of {} inputs and {} outputs", vp.nrows(), vp.ncols(), vt.nrows(), vt.ncols(), p.nrows(), t.nrows()));
         }
     }
+    // The validation inputs, and each chosen neuron's activation over them (one row each).
     let validation = validation.map(|(vp, vt)| (input_map.as_ref().map_or_else(|| vp.clone(), |m| m.apply(vp)), vt));
-    let score = |centres: &DMatrix<f64>, w2: &DMatrix<f64>, b2: &DVector<f64>| validation.as_ref().map(|(vpn, vt)| mse(vt, &unmap(predict_raw(centres, w2, b2, vpn, b))));
-    let mut validation_history: Vec<f64> = score(&DMatrix::zeros(0, p.nrows()), &w2, &b2).into_iter().collect();
+    let mut validation_act: Vec<DVector<f64>> = Vec::new();
+    let score = |output: &OutputLayer, act: &[DVector<f64>]| {
+        validation.as_ref().map(|(_, vt)| {
+            let (w2, b2) = output.weights();
+            let y = DMatrix::from_fn(w2.nrows(), vt.ncols(), |o, j| b2[o] + act.iter().enumerate().map(|(k, a)| w2[(o, k)] * a[j]).sum::<f64>());
+            mse(vt, &unmap(y))
+        })
+    };
+    let mut validation_history: Vec<f64> = score(&output, &validation_act).into_iter().collect();
     // Column j of `cand` is the activation over all samples of a neuron centred at sample j,
     // orthogonalised against the neurons chosen so far (`chosen_w`).
     let mut cand = activations(&pn.transpose(), &pn, b).transpose();
-    let d = tn.transpose(); // samples × outputs
     let dd: Vec<f64> = (0..d.ncols()).map(|o| d.column(o).norm_squared()).collect();
     let mut left: Vec<usize> = (0..q).collect();
     let mut centres_idx: Vec<usize> = Vec::new();
-    let mut chosen_w: Vec<DVector<f64>> = Vec::new();
+    let mut chosen_w: Option<DVector<f64>> = None;
     let max = s.max_neurons.min(q);
     while centres_idx.len() < max && history.last().is_some_and(|m| *m >= s.goal) {
-        if let Some(w) = chosen_w.last() {
+        if let Some(w) = &chosen_w {
             let ww = w.norm_squared();
             if ww > 0.0 {
-                for c in 0..cand.ncols() {
-                    let a = w.dot(&cand.column(c)) / ww;
-                    let col = cand.column(c) - w * a;
-                    cand.set_column(c, &col);
+                for mut col in cand.column_iter_mut() {
+                    let a = w.dot(&col) / ww;
+                    col.axpy(-a, w, 1.0);
                 }
             }
         }
         // The error reduction of each candidate: Σ over outputs of ((cᵀd)² / (dd·cᵀc))².
         let mut best = (0usize, f64::NEG_INFINITY);
-        for c in 0..cand.ncols() {
-            let pp = cand.column(c).norm_squared();
+        for (c, col) in cand.column_iter().enumerate() {
+            let pp = col.norm_squared();
             let score: f64 = (0..d.ncols())
                 .map(|o| {
-                    let e = cand.column(c).dot(&d.column(o)).powi(2) / (dd[o] * pp);
+                    let e = col.dot(&d.column(o)).powi(2) / (dd[o] * pp);
                     if e.is_finite() { e * e } else { 0.0 }
                 })
                 .sum();
@@ -161,15 +223,19 @@ pub fn train_validated(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings, validati
             }
         }
         let pick = best.0;
-        chosen_w.push(cand.column(pick).into_owned());
+        chosen_w = Some(cand.column(pick).into_owned());
         cand = cand.remove_column(pick);
-        centres_idx.push(left.remove(pick));
-        let centres = DMatrix::from_fn(centres_idx.len(), p.nrows(), |i, r| pn[(r, centres_idx[i])]);
-        let a1 = activations(&centres, &pn, b);
-        (w2, b2) = solve_output(&a1, &tn)?;
-        history.push(mse(t, &unmap(predict_raw(&centres, &w2, &b2, &pn, b))));
-        validation_history.extend(score(&centres, &w2, &b2));
+        let centre = left.remove(pick);
+        centres_idx.push(centre);
+        let at = |x: &DMatrix<f64>| activations(&DMatrix::from_fn(1, p.nrows(), |_, r| pn[(r, centre)]), x, b);
+        output.add(at(&pn).row(0).transpose(), &d);
+        history.push(mse(t, &fitted(&output)));
+        if let Some((vpn, _)) = &validation {
+            validation_act.push(at(vpn).row(0).transpose());
+        }
+        validation_history.extend(score(&output, &validation_act));
     }
+    let (w2, b2) = output.weights();
     let centres: Vec<Vec<f64>> = centres_idx.iter().map(|&j| pn.column(j).iter().copied().collect()).collect();
     let network = Network {
         spread: s.spread,

@@ -9,8 +9,8 @@
 //!   that tilt are matched.
 //! - [`by_correlation`] needs no gesture: it maximises the correlation of the angle turned
 //!   between consecutive video frames with the angle motion capture turned over the same
-//!   interval, shifted by the offset. Motion capture is interpolated at the shifted frame
-//!   times, so the two series measure exactly the same quantity and there is no half-frame
+//!   interval, shifted by the offset (first scanned roughly on the summed arc, then exactly
+//!   around the best). Motion capture is interpolated at the shifted frame times, so the two series measure exactly the same quantity and there is no half-frame
 //!   bias from differencing at two different rates.
 
 use nalgebra::UnitQuaternion;
@@ -35,13 +35,10 @@ fn steps(cam: &[Rotation], frame_s: f64) -> Vec<(f64, f64, f64)> {
     cam.windows(2).filter(|w| w[1].0 - w[0].0 < 1.5 * frame_s).map(|w| (w[0].0, w[1].0, w[0].1.angle_to(&w[1].1))).collect()
 }
 
-/// Pearson correlation of the camera's step angles with motion capture's over the same
-/// intervals shifted by `offset`; None if fewer than `min_pairs` intervals are covered.
-fn correlation(steps: &[(f64, f64, f64)], mocap: &Regular, offset: f64, min_pairs: usize) -> Option<(f64, usize)> {
+/// Pearson correlation of pairs (x, y); None if fewer than `min_pairs` (at least 3).
+fn pearson(pairs: impl Iterator<Item = (f64, f64)>, min_pairs: usize) -> Option<(f64, usize)> {
     let (mut n, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0usize, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for &(a, b, x) in steps {
-        let (Some(pa), Some(pb)) = (mocap.at(a + offset), mocap.at(b + offset)) else { continue };
-        let y = pa.rotation.angle_to(&pb.rotation);
+    for (x, y) in pairs {
         n += 1;
         (sx, sy, sxx, syy, sxy) = (sx + x, sy + y, sxx + x * x, syy + y * y, sxy + x * y);
     }
@@ -52,6 +49,58 @@ fn correlation(steps: &[(f64, f64, f64)], mocap: &Regular, offset: f64, min_pair
     let cov = sxy - sx * sy / nf;
     let var = (sxx - sx * sx / nf) * (syy - sy * sy / nf);
     (var > 0.0).then(|| (cov / var.sqrt(), n))
+}
+
+/// Correlation of the camera's step angles with motion capture's over the same intervals
+/// shifted by `offset`, motion capture interpolated exactly.
+fn correlation(steps: &[(f64, f64, f64)], mocap: &Regular, offset: f64, min_pairs: usize) -> Option<(f64, usize)> {
+    let pairs = steps.iter().filter_map(|&(a, b, x)| Some((x, mocap.at(a + offset)?.rotation.angle_to(&mocap.at(b + offset)?.rotation))));
+    pearson(pairs, min_pairs)
+}
+
+/// Motion capture's angle turned since its first sample, summed sample to sample, for a
+/// cheap first scan: the angle over an interval is then a difference of two interpolations,
+/// with no rotation computed. It is the arc, a little more than the angle between the ends
+/// the exact scan uses, so it only places the peak to within the coarse step.
+struct Turned {
+    t0: f64,
+    dt: f64,
+    /// Cumulative angle at each sample (rad), and the holes before it.
+    angle: Vec<f64>,
+    holes: Vec<u32>,
+}
+
+impl Turned {
+    fn of(mocap: &Regular) -> Turned {
+        let (mut angle, mut holes) = (Vec::with_capacity(mocap.poses.len()), Vec::with_capacity(mocap.poses.len()));
+        let (mut sum, mut missing) = (0.0, 0u32);
+        for (k, p) in mocap.poses.iter().enumerate() {
+            match (k.checked_sub(1).and_then(|j| mocap.poses[j]), p) {
+                (Some(a), Some(b)) => sum += a.rotation.angle_to(&b.rotation),
+                (_, None) => missing += 1,
+                (None, Some(_)) => {}
+            }
+            angle.push(sum);
+            holes.push(missing);
+        }
+        Turned { t0: mocap.t0, dt: mocap.dt, angle, holes }
+    }
+
+    /// The angle turned from `a` to `b` (s), None across a hole or outside the recording.
+    fn between(&self, a: f64, b: f64) -> Option<f64> {
+        let (xa, xb) = ((a - self.t0) / self.dt, (b - self.t0) / self.dt);
+        let (ka, kb) = (xa.floor(), xb.floor() + 1.0);
+        if !(ka >= 0.0) || kb >= self.angle.len() as f64 {
+            return None;
+        }
+        let (ka, kb) = (ka as usize, kb as usize);
+        let present = self.holes[ka] == ka.checked_sub(1).map_or(0, |j| self.holes[j]);
+        if !present || self.holes[kb] != self.holes[ka] {
+            return None;
+        }
+        let at = |x: f64, k: usize| self.angle[k] + (x - k as f64) * (self.angle[k + 1] - self.angle[k]);
+        Some(at(xb, kb - 1) - at(xa, ka))
+    }
 }
 
 /// The offset in `range` (s) that best correlates the camera's angular speed with motion
@@ -68,16 +117,18 @@ pub fn by_correlation(cam: &[Rotation], frame_s: f64, mocap: &Regular, range: (f
     }
     let min_pairs = steps.len() / 2;
     let score = |o: f64| correlation(&steps, mocap, o, min_pairs).map_or(f64::NEG_INFINITY, |c| c.0);
-    let scan = |lo: f64, hi: f64, step: f64| {
+    let turned = Turned::of(mocap);
+    let rough = |o: f64| pearson(steps.iter().filter_map(|&(a, b, x)| Some((x, turned.between(a + o, b + o)?))), min_pairs).map_or(f64::NEG_INFINITY, |c| c.0);
+    let scan = |lo: f64, hi: f64, step: f64, score: &dyn Fn(f64) -> f64| {
         let n = ((hi - lo) / step).ceil().max(0.0) as usize;
         (0..=n).map(|k| lo + k as f64 * step).map(|o| (o, score(o))).max_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((lo, f64::NEG_INFINITY))
     };
     let coarse = (frame_s / 2.0).max(mocap.dt);
-    let (best, s) = scan(range.0, range.1, coarse);
+    let (best, s) = scan(range.0, range.1, coarse, &rough);
     if !s.is_finite() {
         return Err(format!("no offset from {:.2} s to {:.2} s overlaps half of the video with motion capture", range.0, range.1));
     }
-    let (best, _) = scan(best - coarse, best + coarse, mocap.dt);
+    let (best, _) = scan(best - 2.0 * coarse, best + 2.0 * coarse, mocap.dt, &score);
     let offset = best + mocap.dt * parabola_vertex(&(-4..=4).map(|k| score(best + k as f64 * mocap.dt)).collect::<Vec<_>>()).unwrap_or(0.0);
     let (score, samples) = correlation(&steps, mocap, offset, min_pairs).unwrap_or((f64::NAN, 0));
     Ok(Sync { offset_s: offset, score, samples })
@@ -164,5 +215,25 @@ mod tests {
             let t = by_tilt(&cam, &mocap, 15.0).unwrap();
             assert!((t.offset_s - truth).abs() < 0.011, "tilt: {} against {truth}", t.offset_s);
         }
+    }
+
+    /// The summed arc of a steady turn (0.5 rad/s about one axis) over an interval is the
+    /// rate times its length, between samples too; an interval over a missing sample, or
+    /// past the end, has none.
+    #[test]
+    fn the_summed_arc_is_the_angle_turned_and_stops_at_holes() {
+        let (dt, rate) = (0.01, 0.5);
+        let mut poses: Vec<Option<Isometry3<f64>>> = (0..200).map(|k| Some(Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(0.0, 0.0, rate * k as f64 * dt)))).collect();
+        poses[150] = None;
+        let turned = Turned::of(&Regular { t0: 1.0, dt, poses });
+        for (a, b) in [(1.0, 1.5), (1.123, 1.4567), (1.0034, 1.0071)] {
+            let got = turned.between(a, b).unwrap();
+            assert!((got - rate * (b - a)).abs() < 1e-9, "{a}..{b}: {got} against {}", rate * (b - a));
+        }
+        assert_eq!(turned.between(2.45, 2.52), None, "across the hole at 2.50 s");
+        assert_eq!(turned.between(2.50, 2.52), None, "from the hole");
+        assert!(turned.between(2.515, 2.6).is_some(), "after the hole");
+        assert_eq!(turned.between(2.9, 3.1), None, "past the end");
+        assert_eq!(turned.between(0.9, 1.1), None, "before the start");
     }
 }
