@@ -45,6 +45,9 @@ pub struct StageCmd {
     pub out: PathBuf,
     #[arg(long = "set")]
     pub set: Vec<String>,
+    /// 0 for the first start, n for the n-th restart.
+    #[arg(long, default_value_t = 0)]
+    pub attempt: u32,
 }
 
 pub fn main(args: Args) -> Result<(), Failure> {
@@ -56,7 +59,10 @@ pub fn main(args: Args) -> Result<(), Failure> {
     let summary = if inproc { run_threads(&graph, &opts, &mut progress) } else { run_processes(&graph, &opts, &mut progress) }.map_err(Failure::Run)?;
     print_summary(&graph, &summary, inproc);
     write_run_json(&args.out, &graph, &summary, inproc).map_err(Failure::Run)?;
-    Ok(())
+    match summary.failure {
+        Some(f) => Err(Failure::Run(f)),
+        None => Ok(()),
+    }
 }
 
 /// The progress of a running graph, a line each time the supervisor reports: how many
@@ -77,7 +83,11 @@ pub fn run_inline(name: &str, text: &str, overrides: &[posewatch_engine::graph::
     let graph = posewatch_engine::validate::validate(Path::new(name), text, &posewatch_stages::registry(), overrides)
         .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
     let opts = RunOptions { out_dir, overrides: Vec::new(), grace: Duration::from_secs(5) };
-    run_threads(&graph, &opts, &mut progress_lines(&graph, quiet)).map_err(Failure::Input)
+    let summary = run_threads(&graph, &opts, &mut progress_lines(&graph, quiet)).map_err(Failure::Input)?;
+    match summary.failure {
+        Some(f) => Err(Failure::Input(f)),
+        None => Ok(summary),
+    }
 }
 
 /// A counter summed over every stage's report.
@@ -97,17 +107,20 @@ pub fn toml_str(s: &str) -> String {
 
 pub fn stage_main(args: StageCmd) -> Result<(), Failure> {
     let graph = load(&args.graph, &args.set)?;
-    let sa = StageArgs { graph: args.graph, stage: args.stage, prefix: args.prefix, state_dir: args.state, out_dir: args.out, overrides: args.set };
+    let sa = StageArgs { graph: args.graph, stage: args.stage, prefix: args.prefix, state_dir: args.state, out_dir: args.out, overrides: args.set, attempt: args.attempt };
     stage_process(&graph, &sa).map_err(Failure::Run)
 }
 
+/// A counter summed over the stages of one kind (reports are matched by name: a stage that
+/// left none counts nothing).
 fn counter(summary: &RunSummary, stage_kind: &str, graph: &Graph, name: &str) -> u64 {
-    graph.stages.iter().zip(&summary.reports).filter(|(s, _)| s.kind.name == stage_kind).map(|(_, r)| r.counters.get(name).copied().unwrap_or(0)).sum()
+    let of_kind = |r: &&posewatch_engine::status::StageReport| graph.stages.iter().any(|s| s.name == r.stage && s.kind.name == stage_kind);
+    summary.reports.iter().filter(of_kind).map(|r| r.counters.get(name).copied().unwrap_or(0)).sum()
 }
 
 fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
     let how = if inproc { format!("{} threads, in process", graph.stages.len()) } else { format!("{} processes over iceoryx2", graph.stages.len()) };
-    let end = if summary.interrupted { "stopped" } else { "finished" };
+    let end = if summary.failure.is_some() { "stopped by a failure" } else if summary.interrupted { "stopped" } else { "finished" };
     println!("posewatch: `{}` {end} in {:.1} s ({how})", graph.name, summary.wall_s);
     println!("  frames in: {}   poses out: {}", counter(summary, "capture", graph, "frames"), counter(summary, "record", graph, "rows"));
     for (name, n) in &summary.restarts {
@@ -117,9 +130,13 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
     for r in &summary.reports {
         let ms = |q: &posewatch_engine::latency::Quantiles| format!("{:.2} / {:.2}", q.p50_us / 1e3, q.p99_us / 1e3);
         let transport = if r.transport.count > 0 { ms(&r.transport) } else { "-".into() };
-        println!("  {:<12} {:>8} {:>8} {:>22} {:>22}", r.stage, r.processed, r.skipped, ms(&r.process), transport);
+        match &r.ended {
+            Some(how) => println!("  {:<12} {how}", r.stage),
+            None => println!("  {:<12} {:>8} {:>8} {:>22} {:>22}", r.stage, r.processed, r.skipped, ms(&r.process), transport),
+        }
     }
     for (k, r) in summary.reports.iter().enumerate().filter(|(k, _)| graph_end(graph, *k)) {
+        // Reports are one per stage, in the graph's order.
         let Some(q) = r.end_to_end else { continue };
         println!("  end to end ({} → {}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", path_source(graph, k), r.stage, q.p50_us / 1e3, q.p99_us / 1e3, q.max_us / 1e3);
     }
@@ -146,6 +163,7 @@ fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool)
         "graph": graph.name,
         "transport": if inproc { "inproc" } else { "ipc" },
         "interrupted": summary.interrupted,
+        "failure": summary.failure,
         "wall_s": summary.wall_s,
         "restarts": summary.restarts.iter().map(|(n, k)| serde_json::json!({"stage": n, "restarts": k})).collect::<Vec<_>>(),
         "stages": summary.reports,

@@ -13,6 +13,15 @@ use crate::supervisor::{capacity_of, Progress, RunOptions, RunSummary};
 use crate::transport::inproc::{self as chan, Link};
 use crate::transport::{Bell, InPort, OutPort};
 
+/// Asks the graph to stop when dropped: on a stage thread's every way out but success.
+struct StopOnFailure;
+
+impl Drop for StopOnFailure {
+    fn drop(&mut self) {
+        crate::signals::request_stop();
+    }
+}
+
 struct ThreadHost {
     status: Sender<StageStatus>,
 }
@@ -34,7 +43,7 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
     let n = graph.stages.len();
     let mut imps = Vec::with_capacity(n);
     for decl in &graph.stages {
-        let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &opts.out_dir })
+        let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &opts.out_dir, attempt: 0, resume: 0 })
             .map_err(|e| format!("stage `{}`: {e}", decl.name))?;
         imps.push(imp);
     }
@@ -55,7 +64,7 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
             for c in graph.consumers(s, p) {
                 let (tx, rx) = chan::queue(c.queue.depth);
                 links.push(Link { tx, rx: rx.clone(), policy: c.queue.policy, bell: bell_tx[c.stage].clone() });
-                inputs[c.stage][c.port] = Some((InPort::Inproc(chan::In { rx }), c.queue));
+                inputs[c.stage][c.port] = Some((InPort::Inproc(chan::In::new(rx)), c.queue));
             }
             let capacity = port.msg.fixed_size.unwrap_or_else(|| capacity_of(&imps[s], p));
             ports.push(OutPort::Inproc(chan::Out::new(capacity, links)));
@@ -63,15 +72,32 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
         outputs.push(ports);
     }
     let (status_tx, status_rx) = unbounded();
+    // The first stage to fail is the run's failure; those after it are mostly its echo.
+    let first_failure = std::sync::Arc::new(std::sync::Mutex::new(None::<String>));
     let mut handles = Vec::with_capacity(n);
     for (s, (imp, outs)) in imps.into_iter().zip(outputs).enumerate() {
         let name = graph.stages[s].name.clone();
         let ins: Vec<_> = inputs[s].drain(..).map(|i| i.expect("validated graphs connect every input")).collect();
-        let ports = Ports { inputs: ins, outputs: outs, bell: bells[s].take().expect("one bell per stage") };
+        // Threads are never restarted: a failed one ends its streams.
+        let ports = Ports::new(ins, outs, bells[s].take().expect("one bell per stage"), true);
         let mut host = ThreadHost { status: status_tx.clone() };
+        let first_failure = first_failure.clone();
         let handle = std::thread::Builder::new()
             .name(format!("stage:{name}"))
-            .spawn(move || runner::run(s as u32, &name, imp, ports, &mut host).map_err(|e| format!("stage `{name}`: {e}")))
+            .spawn(move || {
+                // A stage that fails stops the graph, as the supervisor does with processes:
+                // the sources end, and the rest drain and finish on what they have.
+                let failed = StopOnFailure;
+                let result = runner::run(s as u32, &name, imp, ports, &mut host).map_err(|e| format!("stage `{name}`: {e}"));
+                match &result {
+                    Ok(_) => std::mem::forget(failed),
+                    Err(e) => {
+                        eprintln!("posewatch: {e}");
+                        first_failure.lock().map(|mut f| f.get_or_insert_with(|| e.clone()).clone()).ok();
+                    }
+                }
+                result
+            })
             .map_err(|e| format!("cannot start a thread: {e}"))?;
         handles.push(handle);
     }
@@ -79,18 +105,21 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
     watch(&status_rx, n, started, progress, &handles);
     let mut reports = Vec::new();
     let mut failure = None;
-    for h in handles {
-        match h.join() {
-            Ok(Ok(r)) => reports.push(r),
-            Ok(Err(e)) => failure = failure.or(Some(e)),
-            Err(_) => failure = failure.or(Some("a stage thread panicked".to_string())),
-        }
+    for (h, decl) in handles.into_iter().zip(&graph.stages) {
+        let why = match h.join() {
+            Ok(Ok(r)) => {
+                reports.push(r);
+                continue;
+            }
+            Ok(Err(e)) => e,
+            Err(_) => format!("stage `{}` panicked", decl.name),
+        };
+        reports.push(StageReport { stage: decl.name.clone(), ended: Some(why.clone()), ..Default::default() });
+        failure = failure.or(Some(why));
     }
-    if let Some(f) = failure {
-        return Err(f);
-    }
-    let interrupted = crate::signals::stop_requested();
-    Ok(RunSummary { reports, restarts: Vec::new(), interrupted, wall_s: started.elapsed().as_secs_f64() })
+    let failure = first_failure.lock().ok().and_then(|f| f.clone()).or(failure);
+    let interrupted = failure.is_none() && crate::signals::stop_requested();
+    Ok(RunSummary { reports, restarts: Vec::new(), interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
 }
 
 fn watch(status: &Receiver<StageStatus>, n: usize, started: Instant, progress: Progress, handles: &[std::thread::JoinHandle<Result<StageReport, String>>]) {

@@ -15,6 +15,7 @@ pub mod inproc;
 pub mod latency;
 pub mod message;
 pub mod params;
+pub mod resume;
 pub mod runner;
 pub mod signals;
 pub mod spec;

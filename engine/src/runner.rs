@@ -20,6 +20,37 @@ pub struct Ports {
     pub inputs: Vec<(InPort, Queue)>,
     pub outputs: Vec<OutPort>,
     pub bell: Bell,
+    /// Whether a stage that fails (an error, a panic) still ends its outputs' streams, so
+    /// that its consumers finish on what they have. Not when a restart will follow: the
+    /// restarted stage carries the streams on.
+    pub end_on_failure: bool,
+    /// A source's mark of the last message it sent, for a restart to resume after.
+    pub mark: Option<crate::resume::Mark>,
+    ended: bool,
+}
+
+impl Ports {
+    pub fn new(inputs: Vec<(InPort, Queue)>, outputs: Vec<OutPort>, bell: Bell, end_on_failure: bool) -> Ports {
+        Ports { inputs, outputs, bell, end_on_failure, mark: None, ended: false }
+    }
+
+    fn end(&mut self) -> Result<(), StageError> {
+        self.ended = true;
+        for out in &mut self.outputs {
+            out.send_end()?;
+        }
+        Ok(())
+    }
+}
+
+/// The guard on every way out of a stage: whatever ends it, error and panic included, its
+/// consumers are told that its streams have ended (unless a restart carries them on).
+impl Drop for Ports {
+    fn drop(&mut self) {
+        if !self.ended && self.end_on_failure {
+            let _ = self.end();
+        }
+    }
 }
 
 /// What the runner needs from its host (a stage process, or a thread of an in-process run).
@@ -78,6 +109,7 @@ impl Counters {
             end_to_end: Some(self.end_to_end.quantiles()).filter(|q| q.count > 0),
             counters: Default::default(),
             summary: None,
+            ended: None,
         }
     }
 }
@@ -94,9 +126,7 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
             (w.counters(), w.summary())
         }
     };
-    for out in &mut ports.outputs {
-        out.send_end()?;
-    }
+    ports.end()?;
     let mut report = counters.report(name, host, &ports.outputs);
     report.counters = own.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
     report.summary = summary;
@@ -109,6 +139,9 @@ fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host
         let poll = source.poll(&mut out)?;
         let sent = out.sent();
         if sent > 0 {
+            if let Some(mark) = &ports.mark {
+                mark.sent(out.header.seq);
+            }
             let now = monotonic_ns();
             c.process.record_ns(now.saturating_sub(out.t_in_ns));
             c.status.processed += 1;
@@ -149,7 +182,8 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             let (msg, skipped) = input.recv_policy(queue.policy)?;
             c.status.skipped += skipped;
             let Some(msg) = msg else {
-                ended[i] |= producer_done[i];
+                // Empty, and its producer gone (a thread that failed) or finished: ended.
+                ended[i] |= producer_done[i] || input.closed();
                 continue;
             };
             got = true;

@@ -73,16 +73,58 @@ pub struct BuildContext<'a> {
     pub params: &'a Params,
     /// The run's output folder (`--out`), created before any stage is built.
     pub out_dir: &'a std::path::Path,
+    /// 0 for the stage's first start, n for its n-th restart (which carries on the run).
+    pub attempt: u32,
+    /// For a source: the sequence number to carry on from (after the last one an earlier
+    /// life sent; 0 on a first start).
+    pub resume: u64,
 }
 
 impl BuildContext<'_> {
-    /// Creates `file_name` in the run's output folder (making the folder if need be), for a
-    /// stage to write through a buffer; the path comes back for error messages.
-    pub fn create_output(&self, file_name: &str) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), String> {
+    /// Opens `file_name` in the run's output folder for a sink to write through a buffer
+    /// (the path comes back for error messages). A first start creates it, with its header;
+    /// a restart carries on the file its earlier life wrote: cut back to the last whole line
+    /// or record (what a crash cut off mid-row), then appended to. A sink flushes whole
+    /// rows, so what is on disk is always whole rows but for that one.
+    pub fn open_output(&self, file_name: &str, layout: Layout) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), String> {
+        use std::io::Write;
         std::fs::create_dir_all(self.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", self.out_dir.display()))?;
         let path = self.out_dir.join(file_name);
-        let file = std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok((std::io::BufWriter::new(file), path))
+        let fail = |e: std::io::Error| format!("{}: {e}", path.display());
+        // Only a regular file is read back or cut: a device (a pipe, /dev/null) is written as is.
+        let existing = std::fs::metadata(&path).ok();
+        let regular = existing.as_ref().is_none_or(|m| m.is_file());
+        let whole = match existing {
+            Some(m) if self.attempt > 0 && m.is_file() => layout.whole(&std::fs::read(&path).map_err(fail)?),
+            _ => 0,
+        };
+        let file = std::fs::OpenOptions::new().create(true).write(true).truncate(regular && whole == 0).open(&path).map_err(fail)?;
+        let mut w = std::io::BufWriter::new(file);
+        if regular && whole > 0 {
+            w.get_ref().set_len(whole as u64).map_err(fail)?;
+            std::io::Seek::seek(&mut w, std::io::SeekFrom::End(0)).map_err(fail)?;
+        }
+        if let (0, Layout::Lines { header: Some(h) }) = (whole, &layout) {
+            writeln!(w, "{h}").and_then(|_| w.flush()).map_err(fail)?;
+        }
+        Ok((w, path))
+    }
+}
+
+/// How a sink's file is laid out, for a restart to find where its whole rows end.
+pub enum Layout<'a> {
+    /// Lines of text, the first a header if given.
+    Lines { header: Option<&'a str> },
+    /// Binary records: the length of the longest run of whole records at the start.
+    Records(fn(&[u8]) -> usize),
+}
+
+impl Layout<'_> {
+    fn whole(&self, bytes: &[u8]) -> usize {
+        match self {
+            Layout::Lines { .. } => bytes.iter().rposition(|b| *b == b'\n').map_or(0, |i| i + 1),
+            Layout::Records(whole) => whole(bytes).min(bytes.len()),
+        }
     }
 }
 

@@ -42,6 +42,9 @@ pub struct StageReport {
     /// What the stage found, in words, for the end of the run's output.
     #[serde(default)]
     pub summary: Option<String>,
+    /// How the stage ended if it did not finish by itself (killed, failed), from the supervisor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ended: Option<String>,
 }
 
 impl StageReport {

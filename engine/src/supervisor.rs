@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use crate::clock::monotonic_ns;
 use crate::graph::{Graph, RestartMode};
 use crate::runner::{self, Host, Ports};
-use crate::signals::stop_requested;
+use crate::signals::{stop_now, stop_requested};
 use crate::spec::BuildContext;
 use crate::stage::{StageError, StageImpl};
 use crate::status::{StageReport, StageStatus};
@@ -42,14 +42,19 @@ pub struct StageArgs {
     pub state_dir: PathBuf,
     pub out_dir: PathBuf,
     pub overrides: Vec<String>,
+    /// 0 for the first start, n for the n-th restart.
+    pub attempt: u32,
 }
 
 #[derive(Debug, Clone, Default)]
 pub struct RunSummary {
+    /// One per stage, in the graph's order; a stage that left no report has one that says why.
     pub reports: Vec<StageReport>,
     pub restarts: Vec<(String, u32)>,
     /// The run was stopped by a signal rather than by the end of its input.
     pub interrupted: bool,
+    /// Why the graph stopped early, if a stage failed for good.
+    pub failure: Option<String>,
     pub wall_s: f64,
 }
 
@@ -60,6 +65,8 @@ struct Running {
     child: Child,
     restarts: u32,
     finished: bool,
+    /// How the stage ended, if not by itself with success.
+    ended: Option<String>,
 }
 
 pub fn run_processes(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
@@ -80,21 +87,22 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     let node = ipc::node(&config, "supervisor").map_err(|e| e.0)?;
     let status = status_channel(&node, graph.stages.len()).map_err(|e| e.0)?;
     let status_sub = status.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
-    let args = |stage: &str| StageArgs {
+    let args = |stage: &str, attempt: u32| StageArgs {
         graph: graph.file.clone(),
         stage: stage.to_string(),
         prefix: prefix.to_string(),
         state_dir: state_dir.to_path_buf(),
         out_dir: opts.out_dir.clone(),
         overrides: opts.overrides.clone(),
+        attempt,
     };
     let mut running: Vec<Option<Running>> = (0..graph.stages.len()).map(|_| None).collect();
     let mut latest: Vec<StageStatus> = (0..graph.stages.len()).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
     let mut order = graph.topological_order();
     order.reverse();
     for &i in &order {
-        match spawn_stage(&args(&graph.stages[i].name)) {
-            Ok(child) => running[i] = Some(Running { child, restarts: 0, finished: false }),
+        match spawn_stage(&args(&graph.stages[i].name, 0)) {
+            Ok(child) => running[i] = Some(Running { child, restarts: 0, finished: false, ended: None }),
             Err(e) => {
                 stop_all(&mut running, opts.grace);
                 ipc::cleanup_dead_nodes(&node);
@@ -104,6 +112,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     }
     let mut interrupted = false;
     let mut stop_deadline: Option<Instant> = None;
+    let mut killed = false;
     let mut failure: Option<String> = None;
     let mut last_progress = Instant::now();
     loop {
@@ -123,8 +132,14 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             signal_all(&running, libc::SIGTERM);
             stop_deadline = Some(Instant::now() + opts.grace);
         }
+        if stop_now() && !killed {
+            killed = true;
+            eprintln!("posewatch: asked twice to stop; killing the stages now (what they wrote stays)");
+            signal_all(&running, libc::SIGKILL);
+        }
         if let Some(deadline) = stop_deadline {
-            if Instant::now() > deadline {
+            if Instant::now() > deadline && !killed {
+                killed = true;
                 eprintln!("posewatch: grace period over; killing the stages still running");
                 signal_all(&running, libc::SIGKILL);
             }
@@ -146,22 +161,26 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             if stop_deadline.is_none() && policy.mode == RestartMode::OnFailure && r.restarts < policy.max_restarts {
                 r.restarts += 1;
                 eprintln!("posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}", r.restarts, policy.max_restarts);
-                match spawn_stage(&args(name)) {
-                    Ok(child) => r.child = child,
-                    Err(e) => {
-                        failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}"));
-                        r.finished = true;
+                match spawn_stage(&args(name, r.restarts)) {
+                    Ok(child) => {
+                        r.child = child;
+                        continue;
                     }
+                    Err(e) => failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}")),
                 }
-            } else {
-                r.finished = true;
-                if stop_deadline.is_none() {
-                    let why = if policy.mode == RestartMode::Never { "its restart policy is never".to_string() } else { format!("it was restarted {} times already", r.restarts) };
-                    failure = Some(format!("stage `{name}` {how}; the graph stops, since {why}"));
-                    eprintln!("posewatch: {}", failure.as_deref().unwrap_or_default());
-                    signal_all(&running, libc::SIGTERM);
-                    stop_deadline = Some(Instant::now() + opts.grace);
-                }
+            } else if stop_deadline.is_none() {
+                let why = if policy.mode == RestartMode::Never { "its restart policy is never".to_string() } else { format!("it was restarted {} times already", r.restarts) };
+                failure = Some(format!("stage `{name}` {how}; the graph stops, since {why}"));
+            }
+            // Gone for good: its consumers finish on what they have (a stage killed outright
+            // could not say so itself), and a failure stops the rest of the graph.
+            r.finished = true;
+            r.ended = Some(how);
+            let _ = std::fs::write(done_path(state_dir, name), b"");
+            if stop_deadline.is_none() {
+                eprintln!("posewatch: {}", failure.as_deref().unwrap_or_default());
+                signal_all(&running, libc::SIGTERM);
+                stop_deadline = Some(Instant::now() + opts.grace);
             }
         }
         if running.iter().flatten().all(|r| r.finished) {
@@ -171,18 +190,18 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     }
     ipc::cleanup_dead_nodes(&node);
     let restarts = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.restarts > 0).map(|r| (s.name.clone(), r.restarts))).collect();
-    if let Some(f) = failure {
-        return Err(f);
-    }
-    let mut reports = Vec::new();
-    for s in &graph.stages {
-        match StageReport::read(&report_path(state_dir, &s.name)) {
-            Ok(r) => reports.push(r),
-            Err(_) if interrupted => {}
-            Err(e) => return Err(format!("stage `{}` ended without a report: {e}", s.name)),
-        }
-    }
-    Ok(RunSummary { reports, restarts, interrupted, wall_s: started.elapsed().as_secs_f64() })
+    let reports = graph
+        .stages
+        .iter()
+        .zip(&running)
+        .map(|(s, r)| {
+            StageReport::read(&report_path(state_dir, &s.name)).unwrap_or_else(|e| {
+                let how = r.as_ref().and_then(|r| r.ended.clone()).unwrap_or_else(|| format!("left no report ({e})"));
+                StageReport { stage: s.name.clone(), ended: Some(how), ..Default::default() }
+            })
+        })
+        .collect();
+    Ok(RunSummary { reports, restarts, interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
 }
 
 fn describe_exit(status: ExitStatus) -> String {
@@ -218,7 +237,7 @@ fn spawn_stage(args: &StageArgs) -> Result<Child, String> {
     let mut cmd = Command::new(exe);
     cmd.arg("stage").arg(&args.stage);
     cmd.arg("--graph").arg(&args.graph).arg("--prefix").arg(&args.prefix);
-    cmd.arg("--state").arg(&args.state_dir).arg("--out").arg(&args.out_dir);
+    cmd.arg("--state").arg(&args.state_dir).arg("--out").arg(&args.out_dir).arg("--attempt").arg(args.attempt.to_string());
     for o in &args.overrides {
         cmd.arg("--set").arg(o);
     }
@@ -298,7 +317,9 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
         inputs.push((InPort::Ipc(ipc::In::open(&node, &spec, input.queue.depth).map_err(fail)?), input.queue));
     }
     let bell = Bell::Ipc(ipc::Bell::open(&node, &bell_name(&decl.name)).map_err(fail)?);
-    let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &args.out_dir }).map_err(|e| format!("stage `{}`: {e}", args.stage))?;
+    let mark = if decl.inputs.is_empty() { Some(crate::resume::Mark::open(&args.state_dir.join(format!("{}.mark", decl.name)))?) } else { None };
+    let resume = mark.as_ref().filter(|_| args.attempt > 0).map_or(0, |m| m.next());
+    let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &args.out_dir, attempt: args.attempt, resume }).map_err(|e| format!("stage `{}`: {e}", args.stage))?;
     let mut outputs = Vec::new();
     for (p, port) in decl.kind.outputs.iter().enumerate() {
         let spec = channel_spec(graph, index, p);
@@ -310,7 +331,11 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     let publisher = status.publisher_builder().create().map_err(|e| format!("status publisher: {e:?}"))?;
     println!("{READY}");
     let mut host = ProcessHost { graph, index, state_dir: &args.state_dir, publisher };
-    let report = runner::run(index as u32, &decl.name, imp, Ports { inputs, outputs, bell }, &mut host).map_err(fail)?;
+    // A failure that a restart will follow leaves the streams open for the restarted stage.
+    let restart_follows = decl.restart.mode == RestartMode::OnFailure && args.attempt < decl.restart.max_restarts;
+    let mut ports = Ports::new(inputs, outputs, bell, !restart_follows);
+    ports.mark = mark;
+    let report = runner::run(index as u32, &decl.name, imp, ports, &mut host).map_err(fail)?;
     std::fs::write(done_path(&args.state_dir, &decl.name), b"").map_err(|e| format!("cannot write done marker: {e}"))?;
     report.write(&report_path(&args.state_dir, &decl.name)).map_err(|e| format!("cannot write report: {e}"))?;
     Ok(())

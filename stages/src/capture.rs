@@ -72,7 +72,10 @@ pub struct Capture {
     width: u32,
     height: u32,
     next: u64,
-    t0_ns: u64,
+    /// The first frame of this life: 0, or after the last one an earlier life sent.
+    first: u64,
+    /// CLOCK_MONOTONIC of frame 0 for pacing, set at the first poll (None before it).
+    t0_ns: Option<u64>,
     skipped: u64,
 }
 
@@ -88,7 +91,7 @@ impl Capture {
         if !(fps.is_finite() && fps > 0.0) {
             return Err(format!("fps {fps}: expected a positive frame rate"));
         }
-        let (feed, width, height) = match source.split_once(':').unwrap_or((source, "")) {
+        let (mut feed, width, height) = match source.split_once(':').unwrap_or((source, "")) {
             ("synthetic", _) => {
                 let cam_path = p.path("camera");
                 if cam_path.as_os_str().is_empty() {
@@ -156,7 +159,17 @@ impl Capture {
             t if t.as_os_str().is_empty() => None,
             t => Some((read_frame_times(&t)?, t)),
         };
-        Ok(Capture { feed, times, realtime: p.str("pacing") == "realtime" && !live, fps, width, height, next: 0, t0_ns: 0, skipped: 0 })
+        // A restart carries on after the last frame sent: a file's next frame, a live
+        // camera's next (its frames are stamped by the wall clock anyway).
+        let first = ctx.resume;
+        if let Feed::Video { cap, live: false } = &mut feed {
+            if first > 0 && !cap.set(videoio::CAP_PROP_POS_FRAMES, first as f64).unwrap_or(false) {
+                for _ in 0..first {
+                    cap.grab().map_err(|e| format!("{source}: {}", e.message))?;
+                }
+            }
+        }
+        Ok(Capture { feed, times, realtime: p.str("pacing") == "realtime" && !live, fps, width, height, next: first, first, t0_ns: None, skipped: 0 })
     }
 
     /// The frame's time from `frame_times`, if given: its row by index, checked by name for
@@ -237,11 +250,10 @@ impl Source for Capture {
     }
 
     fn poll(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
-        if self.next == 0 {
-            self.t0_ns = monotonic_ns();
-        }
+        let fps = self.fps;
+        let t0 = *self.t0_ns.get_or_insert_with(|| monotonic_ns().saturating_sub((self.next as f64 * 1e9 / fps) as u64));
         if self.realtime {
-            let due = self.t0_ns + (self.next as f64 * 1e9 / self.fps) as u64;
+            let due = t0 + (self.next as f64 * 1e9 / self.fps) as u64;
             if monotonic_ns() < due {
                 return Ok(Poll::WaitUntil(due));
             }
@@ -308,6 +320,6 @@ impl Source for Capture {
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("frames", self.next - self.skipped), ("skipped", self.skipped)]
+        vec![("frames", self.next - self.first - self.skipped), ("skipped", self.skipped), ("resumed_at", self.first)]
     }
 }

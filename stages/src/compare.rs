@@ -113,8 +113,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
         reestimate_s: p.float("reestimate_s").max(0.5),
     };
     let stem = p.str("name");
-    let (mut csv, csv_path) = ctx.create_output(&format!("{stem}.csv"))?;
-    writeln!(csv, "{CSV_HEADER}").map_err(|e| format!("{}: {e}", csv_path.display()))?;
+    let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
     let json_path = csv_path.with_file_name(format!("{stem}.json"));
     // Ten minutes of camera poses and telemetry before the buffers grow.
     let quad = QuadTrack { attitude: Vec::with_capacity(200 * 600), position: Vec::with_capacity(50 * 600) };

@@ -33,9 +33,8 @@ pub struct QuadRecord {
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let stem = ctx.params.str("name");
-    let (mut csv, path) = ctx.create_output(&format!("{stem}.csv"))?;
-    let (tum, _) = ctx.create_output(&format!("{stem}.tum"))?;
-    writeln!(csv, "{QUAD_CSV_HEADER}").and_then(|_| csv.flush()).map_err(|e| format!("{}: {e}", path.display()))?;
+    let (csv, path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(QUAD_CSV_HEADER) })?;
+    let (tum, _) = ctx.open_output(&format!("{stem}.tum"), posewatch_engine::spec::Layout::Lines { header: None })?;
     Ok(StageImpl::Worker(Box::new(QuadRecord { csv, tum, path, rows: 0 })))
 }
 

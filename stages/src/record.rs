@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::spec::{BuildContext, KindSpec, Layout, ParamSpec, ParamType, PortSpec};
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::geometry::{euler_from_matrix, matrix_from_rvec, wrap_deg};
@@ -45,16 +45,21 @@ pub struct Record {
     csv: BufWriter<File>,
     tum: BufWriter<File>,
     csv_path: PathBuf,
+    tum_path: PathBuf,
     rows: u64,
     without_pose: u64,
 }
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let stem = ctx.params.str("name");
-    let (mut csv, csv_path) = ctx.create_output(&format!("{stem}.csv"))?;
-    let (tum, _) = ctx.create_output(&format!("{stem}.tum"))?;
-    writeln!(csv, "{POSES_CSV_HEADER}").and_then(|_| csv.flush()).map_err(|e| format!("{}: {e}", csv_path.display()))?;
-    Ok(StageImpl::Worker(Box::new(Record { csv, tum, csv_path, rows: 0, without_pose: 0 })))
+    let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), Layout::Lines { header: Some(POSES_CSV_HEADER) })?;
+    let (tum, tum_path) = ctx.open_output(&format!("{stem}.tum"), Layout::Lines { header: None })?;
+    Ok(StageImpl::Worker(Box::new(Record { csv, tum, csv_path, tum_path, rows: 0, without_pose: 0 })))
+}
+
+/// A write that failed (a full disk), named by its file.
+fn failed(path: &std::path::Path, e: std::io::Error) -> StageError {
+    StageError(format!("{}: {e}", path.display()))
 }
 
 impl Worker for Record {
@@ -65,7 +70,6 @@ impl Worker for Record {
             return Ok(());
         }
         let latency_ms = monotonic_ns().saturating_sub(input.header.t_capture_ns) as f64 / 1e6;
-        let fail = |e: std::io::Error| StageError(format!("{}: {e}", self.csv_path.display()));
         write_pose_columns(&mut self.csv, p.tag.index, p.tag.name(), p.tag.t_s, &p.tvec, &p.rvec)
             .and_then(|_| write!(self.csv, ",{:.4},{},{:.3}", p.reproj_rms_px, p.n_corners, latency_ms))
             .and_then(|_| {
@@ -73,8 +77,8 @@ impl Worker for Record {
                 writeln!(self.csv, ",{:.6},{:.6},{:.6},{:.4},{:.4},{:.4}", s[0], s[1], s[2], s[3].to_degrees(), s[4].to_degrees(), s[5].to_degrees())
             })
             .and_then(|_| self.csv.flush())
-            .map_err(fail)?;
-        write_tum_line(&mut self.tum, p.tag.t_s, &p.tvec, &p.rvec).and_then(|_| self.tum.flush()).map_err(fail)?;
+            .map_err(|e| failed(&self.csv_path, e))?;
+        write_tum_line(&mut self.tum, p.tag.t_s, &p.tvec, &p.rvec).and_then(|_| self.tum.flush()).map_err(|e| failed(&self.tum_path, e))?;
         self.rows += 1;
         Ok(())
     }

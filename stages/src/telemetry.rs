@@ -134,8 +134,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let realtime = ctx.params.str("pacing") == "realtime";
     let mut t = if ctx.params.str("source") == "sim" {
         let error = sim_error(ctx.params).map_err(|(name, e)| format!("{name}: {e}"))?;
-        let (mut truth, truth_path) = ctx.create_output("sim_truth.csv")?;
-        writeln!(truth, "{SIM_TRUTH_HEADER}").map_err(|e| format!("{}: {e}", truth_path.display()))?;
+        let (truth, truth_path) = ctx.open_output("sim_truth.csv", posewatch_engine::spec::Layout::Lines { header: Some(SIM_TRUTH_HEADER) })?;
         let feed = Feed::Sim { sim: QuadSim::new(error), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path };
         Telemetry::with_feed(feed, realtime, Damage::default())
     } else {

@@ -53,8 +53,48 @@ fn crc_failures(bytes: &[u8]) -> u64 {
     (0..bytes.len()).filter(|&i| scan(&bytes[i..]) == Scan::BadCrc).count() as u64
 }
 
+/// The length of the whole records at the start of a tlog this program wrote (every packet
+/// valid): where a restarted recording carries on, after a record a crash cut off.
+pub fn whole_records(data: &[u8]) -> usize {
+    let mut pos = 0;
+    while data.len() > pos + 8 {
+        let Scan::Packet(p) = scan(&data[pos + 8..]) else { break };
+        pos += 8 + p.len;
+    }
+    pos
+}
+
 /// One tlog record: the time (µs since the Unix epoch, big-endian) and the packet.
 pub fn write_record(w: &mut impl std::io::Write, t_log_us: u64, packet: &[u8]) -> std::io::Result<()> {
     w.write_all(&t_log_us.to_be_bytes())?;
     w.write_all(packet)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three records of a simulated drone's packets, the last cut off by a crash: a restart
+    /// carries on after the two whole ones.
+    #[test]
+    fn whole_records_stop_before_a_record_cut_off() {
+        let perfect = crate::quad_sim::ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: [0.0; 3], noise_deg: [0.0; 3], delay_s: 0.0, seed: 1 };
+        let mut sim = crate::quad_sim::QuadSim::new(perfect);
+        let mut log = Vec::new();
+        let mut ends = Vec::new();
+        for k in 0..3u64 {
+            let mut packet = Vec::new();
+            sim.step(&mut packet);
+            let one = match scan(&packet) {
+                Scan::Packet(p) => p.len,
+                other => panic!("the simulator's packet does not frame: {other:?}"),
+            };
+            write_record(&mut log, 1_750_000_000_000_000 + k, &packet[..one]).unwrap();
+            ends.push(log.len());
+        }
+        assert_eq!(whole_records(&log), ends[2]);
+        assert_eq!(whole_records(&log[..ends[2] - 3]), ends[1]);
+        assert_eq!(whole_records(&log[..ends[0] + 5]), ends[0], "a time stamp alone");
+        assert_eq!(whole_records(&log[..4]), 0);
+    }
 }

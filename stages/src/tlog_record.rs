@@ -28,7 +28,7 @@ pub struct TlogRecord {
 }
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let (file, path) = ctx.create_output(&format!("{}.tlog", ctx.params.str("name")))?;
+    let (file, path) = ctx.open_output(&format!("{}.tlog", ctx.params.str("name")), posewatch_engine::spec::Layout::Records(crate::tlog::whole_records))?;
     Ok(StageImpl::Worker(Box::new(TlogRecord { file, path, records: 0 })))
 }
 

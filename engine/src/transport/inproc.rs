@@ -137,12 +137,28 @@ impl Out {
 }
 
 pub struct In {
-    pub rx: Receiver<Msg>,
+    rx: Receiver<Msg>,
+    closed: bool,
 }
 
 impl In {
+    pub fn new(rx: Receiver<Msg>) -> In {
+        In { rx, closed: false }
+    }
+
     pub fn recv(&mut self) -> Option<Msg> {
-        self.rx.try_recv().ok()
+        match self.rx.try_recv() {
+            Ok(m) => Some(m),
+            Err(e) => {
+                self.closed |= e.is_disconnected();
+                None
+            }
+        }
+    }
+
+    /// The last receive found the queue empty and the producer's thread gone.
+    pub fn closed(&self) -> bool {
+        self.closed
     }
 }
 

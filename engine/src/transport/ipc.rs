@@ -236,11 +236,13 @@ impl Bell {
         Ok(Bell { listener })
     }
 
+    /// A signal (the stop request itself, SIGTERM from the supervisor) ends the wait early,
+    /// as a doorbell would: the runner then looks at its inputs and the stop flag.
     pub fn wait(&self, timeout: Duration) -> Result<(), StageError> {
-        self.listener
-            .timed_wait(|_| {}, timeout)
-            .map(|_| ())
-            .map_err(|e| StageError(format!("waiting on doorbell failed: {e:?}")))
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(StageError(format!("waiting on doorbell failed: {e:?}"))),
+        }
     }
 }
 

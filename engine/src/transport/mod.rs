@@ -86,6 +86,15 @@ impl InPort {
         }
     }
 
+    /// Whether no message can come any more: every producer's end is gone. (Only threads can
+    /// tell; a process's producer is watched by the supervisor, see `Host::upstream_finished`.)
+    pub fn closed(&self) -> bool {
+        match self {
+            InPort::Ipc(_) => false,
+            InPort::Inproc(i) => i.closed(),
+        }
+    }
+
     /// For a `latest` input: the newest waiting message, dropping older data but never an end
     /// of stream. Returns the message and how many were skipped.
     pub fn recv_policy(&mut self, policy: QueuePolicy) -> Result<(Option<Msg>, u64), StageError> {

@@ -1,0 +1,189 @@
+//! Faults lose nothing (issue 12), on the demo graph as a user runs it: real stage processes,
+//! real signals. Ctrl-C finishes every stage; a killed source resumes after its last frame;
+//! a killed sink carries on its file; a sink that cannot write stops the graph by name.
+
+mod common;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::*;
+
+/// The demo graph, 16 s long, with `restart = "on-failure"` on every stage if asked, its
+/// files made absolute so that it runs from a temporary folder.
+fn demo(dir: &Path, restart: bool) -> PathBuf {
+    let mut text = String::new();
+    for line in std::fs::read_to_string(repo("configs/demo.toml")).unwrap().lines() {
+        if line.starts_with("restart =") {
+            continue;
+        }
+        let line = line
+            .replace("\"camera_640x480.yml\"", &format!("{:?}", repo("configs/camera_640x480.yml")))
+            .replace("\"error_model.json\"", &format!("{:?}", repo("configs/error_model.json")))
+            .replace("seconds = 30.0", "seconds = 16.0")
+            .replace("duration_s = 31.0", "duration_s = 17.0");
+        text.push_str(&line);
+        text.push('\n');
+        if restart && line.starts_with("kind =") {
+            text.push_str("restart = \"on-failure\"\n");
+        }
+    }
+    let path = dir.join("demo.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn run_json(out: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap()
+}
+
+/// A stage's report in run.json, by name.
+fn report<'a>(run: &'a serde_json::Value, stage: &str) -> &'a serde_json::Value {
+    run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == stage).unwrap_or_else(|| panic!("no report of {stage}: {run}"))
+}
+
+/// poses.csv's rows, checked whole (every row has the header's fields), and how many frames
+/// appear more than once.
+fn poses(out: &Path) -> (usize, usize) {
+    let (header, rows) = csv(&out.join("poses.csv"));
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!(r.len(), header.len(), "poses.csv row {}: {} fields, not {}: {r:?}", k + 2, r.len(), header.len());
+    }
+    let mut seen: HashMap<&str, usize> = HashMap::new();
+    for r in &rows {
+        *seen.entry(r[0].as_str()).or_default() += 1;
+    }
+    (rows.len(), seen.values().filter(|n| **n > 1).count())
+}
+
+/// Ctrl-C `after` into the run: it ends with status 0; every stage finished and reported;
+/// compare.json covers every compared sample; poses.csv holds every pose produced; nothing
+/// of the run is left.
+fn ctrl_c_at(after: Duration) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_run(&demo(dir.path(), false), &out, &[]);
+    let pid = child.id();
+    stage_pid(pid, "capture");
+    std::thread::sleep(after);
+    // SAFETY: signalling the process this test started.
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
+    let status = wait_with_deadline(&mut child, Duration::from_secs(30)).expect("the run ends within the grace period");
+    let output = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (text(&output.stdout), text(&output.stderr));
+    assert!(status.success(), "{stderr}");
+    assert!(stdout.contains("` stopped in"), "{stdout}");
+    let run = run_json(&out);
+    for stage in ["capture", "detect", "pose", "error-model", "telemetry", "compare", "record"] {
+        let r = report(&run, stage);
+        assert!(r.get("ended").is_none(), "{stage} did not finish by itself: {r}");
+        assert!(stdout.lines().any(|l| l.trim_start().starts_with(stage) && l.split_whitespace().nth(1).is_some_and(|n| n.parse::<u64>().is_ok())), "{stage} missing from the summary:\n{stdout}");
+    }
+    let compare: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("compare.json")).expect("compare.json written")).unwrap();
+    let (_, compared) = csv(&out.join("compare.csv"));
+    assert!(compared.len() > 30, "{} samples compared", compared.len());
+    assert_eq!(compare["samples"].as_u64(), Some(compared.len() as u64), "compare.json against compare.csv");
+    let (rows, twice) = poses(&out);
+    assert_eq!(twice, 0);
+    assert_eq!(rows as u64, report(&run, "pose")["sent"].as_u64().unwrap(), "every pose produced is in poses.csv");
+    assert!(stdout.contains(&format!("poses out: {rows}")), "{stdout}");
+    assert!(children(pid).is_empty());
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}
+
+#[test]
+fn ctrl_c_early_finishes_every_stage() {
+    ctrl_c_at(Duration::from_secs(4));
+}
+
+#[test]
+fn ctrl_c_late_finishes_every_stage() {
+    ctrl_c_at(Duration::from_secs(11));
+}
+
+/// A second Ctrl-C does not wait for the stages: what is on disk is whole rows.
+#[test]
+fn a_second_ctrl_c_stops_at_once_and_keeps_whole_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_run(&demo(dir.path(), false), &out, &["--grace", "30"]);
+    let pid = child.id();
+    stage_pid(pid, "capture");
+    std::thread::sleep(Duration::from_secs(4));
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
+    wait_with_deadline(&mut child, Duration::from_secs(20)).expect("the run ends");
+    let (rows, twice) = poses(&out);
+    assert!(rows > 10, "{rows} poses");
+    assert_eq!(twice, 0);
+    assert!(children(pid).is_empty());
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}
+
+/// `kill -9` of `stage` 7 s into the run, every stage restarted on failure: the run ends by
+/// itself with status 0, no frame is recorded twice, and at least 95 % of the poses the pose
+/// stage sent are recorded. Returns the output folder's run.json.
+fn kill_and_carry_on(stage: &str) -> (serde_json::Value, tempfile::TempDir) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_run(&demo(dir.path(), true), &out, &[]);
+    let pid = child.id();
+    let victim = stage_pid(pid, stage);
+    std::thread::sleep(Duration::from_secs(7));
+    unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
+    let stderr = text(&child.wait_with_output().unwrap().stderr);
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains(&format!("stage `{stage}` was killed by signal 9")) && stderr.contains("restart 1/3"), "{stderr}");
+    let run = run_json(&out);
+    let (rows, twice) = poses(&out);
+    assert_eq!(twice, 0, "frames recorded twice after the restart of {stage}");
+    let sent = report(&run, "pose")["sent"].as_u64().unwrap();
+    assert!(rows as f64 >= 0.95 * sent as f64, "{rows} poses recorded of {sent} sent");
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+    (run, dir)
+}
+
+/// A restarted capture resumes after the last frame it sent: 16 s at 30 frames a second are
+/// 480 frames, each sent once.
+#[test]
+fn a_killed_capture_resumes_after_its_last_frame() {
+    let (run, dir) = kill_and_carry_on("capture");
+    let capture = report(&run, "capture");
+    let resumed = capture["counters"]["resumed_at"].as_u64().unwrap();
+    assert!(resumed > 30 && resumed < 480, "resumed at frame {resumed}");
+    assert_eq!(resumed + capture["counters"]["frames"].as_u64().unwrap(), 480, "{capture}");
+    let (rows, _) = poses(&dir.path().join("out"));
+    assert!(rows >= 456, "{rows} poses of 480 frames");
+}
+
+/// A restarted record carries on poses.csv: the rows before the kill stay, the header once.
+#[test]
+fn a_killed_record_carries_on_its_file() {
+    let (_, dir) = kill_and_carry_on("record");
+    let body = std::fs::read_to_string(dir.path().join("out/poses.csv")).unwrap();
+    assert_eq!(body.lines().filter(|l| l.starts_with("frame,")).count(), 1, "one header");
+    let first: u64 = body.lines().nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!(first < 30, "the rows from before the kill are kept: the first is frame {first}");
+}
+
+/// A sink that cannot write (poses.tum is /dev/full: a disk that fills at the first pose)
+/// names its file and the OS's error, the graph stops with status 1 instead of hanging, in
+/// both transports, and what was written stays whole.
+#[test]
+fn a_full_disk_stops_the_graph_by_name() {
+    for inproc in [false, true] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        std::fs::create_dir_all(&out).unwrap();
+        std::os::unix::fs::symlink("/dev/full", out.join("poses.tum")).unwrap();
+        let extra: &[&str] = if inproc { &["--inproc", "--grace", "3"] } else { &["--grace", "3"] };
+        let mut child = spawn_run(&demo(dir.path(), false), &out, extra);
+        let status = wait_with_deadline(&mut child, Duration::from_secs(40)).expect("the graph stops");
+        let stderr = text(&child.wait_with_output().unwrap().stderr);
+        assert_eq!(status.code(), Some(1), "inproc {inproc}: {stderr}");
+        assert!(stderr.contains("poses.tum: No space left on device"), "inproc {inproc}: {stderr}");
+        poses(&out);
+    }
+}
