@@ -187,3 +187,17 @@ fn a_full_disk_stops_the_graph_by_name() {
         poses(&out);
     }
 }
+
+/// A restarted compare rebuilds its state from the journal of its inputs: its statistics
+/// cover the whole flight, not only what came after the restart.
+#[test]
+fn a_killed_compare_covers_the_whole_flight() {
+    let (run, dir) = kill_and_carry_on("compare");
+    let out = dir.path().join("out");
+    let compare: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("compare.json")).unwrap()).unwrap();
+    let samples = compare["samples"].as_u64().unwrap();
+    let (poses, _) = poses(&out);
+    assert!(samples as f64 >= 0.9 * poses as f64, "{samples} samples compared of {poses} poses");
+    let restored = report(&run, "compare")["counters"]["restored"].as_u64().unwrap_or(0);
+    assert!(restored > 100, "inputs restored from the journal: {restored}");
+}

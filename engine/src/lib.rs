@@ -12,6 +12,7 @@ pub mod clock;
 pub mod diag;
 pub mod graph;
 pub mod inproc;
+pub mod journal;
 pub mod latency;
 pub mod message;
 pub mod params;

@@ -26,12 +26,14 @@ pub struct Ports {
     pub end_on_failure: bool,
     /// A source's mark of the last message it sent, for a restart to resume after.
     pub mark: Option<crate::resume::Mark>,
+    /// A journaled worker's record of its inputs (see [`crate::journal`]).
+    pub journal: Option<crate::journal::Journal>,
     ended: bool,
 }
 
 impl Ports {
     pub fn new(inputs: Vec<(InPort, Queue)>, outputs: Vec<OutPort>, bell: Bell, end_on_failure: bool) -> Ports {
-        Ports { inputs, outputs, bell, end_on_failure, mark: None, ended: false }
+        Ports { inputs, outputs, bell, end_on_failure, mark: None, journal: None, ended: false }
     }
 
     fn end(&mut self) -> Result<(), StageError> {
@@ -71,6 +73,8 @@ struct Counters {
     /// camera path arrives. Every worker measures it; the front end reports the graph's ends.
     end_to_end: Latency,
     last_status_ns: u64,
+    /// Inputs of an earlier life given back to the stage after a restart.
+    restored: u64,
 }
 
 impl Counters {
@@ -82,6 +86,7 @@ impl Counters {
             transport: Latency::new(),
             end_to_end: Latency::new(),
             last_status_ns: 0,
+            restored: 0,
         }
     }
 
@@ -129,6 +134,9 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
     ports.end()?;
     let mut report = counters.report(name, host, &ports.outputs);
     report.counters = own.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    if counters.restored > 0 {
+        report.counters.insert("restored".into(), counters.restored);
+    }
     report.summary = summary;
     Ok(report)
 }
@@ -169,6 +177,13 @@ fn sleep_until(t_ns: u64) {
 }
 
 fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host) -> Result<(), StageError> {
+    if let Some(journal) = ports.journal.as_mut() {
+        let earlier = journal.take_earlier();
+        for (port, payload) in crate::journal::records(&earlier) {
+            worker.restore(port, payload)?;
+            c.restored += 1;
+        }
+    }
     let mut ended = vec![false; ports.inputs.len()];
     // Producers seen finished before the current pass: an input of theirs that is then empty
     // has ended, even if its end of stream went out before we subscribed (after a restart).
@@ -190,6 +205,9 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             if msg.header().is_end() {
                 ended[i] = true;
                 continue;
+            }
+            if let Some(journal) = ports.journal.as_mut() {
+                journal.record(i, msg.payload())?;
             }
             let t_in = monotonic_ns();
             let header = msg.header();

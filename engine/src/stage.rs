@@ -55,6 +55,16 @@ pub trait Worker: Send {
     fn summary(&self) -> Option<String> {
         None
     }
+    /// A stage whose state is built from all it has seen (the comparison) asks for its
+    /// inputs to be journaled, so that a restart can rebuild that state.
+    fn journaled(&self) -> bool {
+        false
+    }
+    /// After a restart, before live input: one input an earlier life took, to rebuild the
+    /// state from. Nothing is sent; the live inputs that follow carry on.
+    fn restore(&mut self, _port: usize, _payload: &[u8]) -> Result<(), StageError> {
+        Ok(())
+    }
 }
 
 /// One received message, read in place (shared memory or a pooled buffer).

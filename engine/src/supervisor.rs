@@ -335,6 +335,9 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     let restart_follows = decl.restart.mode == RestartMode::OnFailure && args.attempt < decl.restart.max_restarts;
     let mut ports = Ports::new(inputs, outputs, bell, !restart_follows);
     ports.mark = mark;
+    if matches!(&imp, StageImpl::Worker(w) if w.journaled()) {
+        ports.journal = Some(crate::journal::Journal::open(&args.state_dir.join(format!("{}.journal", decl.name)), args.attempt > 0)?);
+    }
     let report = runner::run(index as u32, &decl.name, imp, ports, &mut host).map_err(fail)?;
     std::fs::write(done_path(&args.state_dir, &decl.name), b"").map_err(|e| format!("cannot write done marker: {e}"))?;
     report.write(&report_path(&args.state_dir, &decl.name)).map_err(|e| format!("cannot write report: {e}"))?;

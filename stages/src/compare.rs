@@ -262,8 +262,10 @@ pub fn summary_table(r: &Running, o: &Offset, v: &crate::verdict::Verdict) -> St
     t
 }
 
-impl Worker for Compare {
-    fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
+impl Compare {
+    /// Takes one input into the state: a camera pose kept, or the drone's pose tracked.
+    fn take(&mut self, port: usize, payload: &[u8]) -> Result<(), StageError> {
+        let input = Input { port, header: &Default::default(), payload };
         match input.port {
             0 => {
                 let b: &Banded = input.pod()?;
@@ -285,7 +287,28 @@ impl Worker for Compare {
                 }
             }
         }
+        Ok(())
+    }
+}
+
+impl Worker for Compare {
+    fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
+        self.take(input.port, input.payload)?;
         self.advance(out)
+    }
+
+    /// The offsets and statistics rest on every pose of the flight, so a restart rebuilds
+    /// them from the journal of its inputs: the camera poses and the drone's track come back,
+    /// the poses already compared are not written again, and the next estimate covers them
+    /// all (the final one rewrites NAME.csv from every pose anyway).
+    fn journaled(&self) -> bool {
+        true
+    }
+
+    fn restore(&mut self, port: usize, payload: &[u8]) -> Result<(), StageError> {
+        self.take(port, payload)?;
+        self.next = self.kept.len();
+        Ok(())
     }
 
     fn finish(&mut self, out: &mut Outputs) -> Result<(), StageError> {
