@@ -201,3 +201,29 @@ fn a_killed_compare_covers_the_whole_flight() {
     let restored = report(&run, "compare")["counters"]["restored"].as_u64().unwrap_or(0);
     assert!(restored > 100, "inputs restored from the journal: {restored}");
 }
+
+/// detect frozen by SIGSTOP and never resumed: the watchdog kills it after the graph's
+/// `watchdog_s` (3 s by default) and its restart carries on; the run ends by itself with at
+/// least 80 % of the poses of its 480 frames, and the summary names the watchdog's kill.
+#[test]
+fn the_watchdog_replaces_a_frozen_stage() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_run(&demo(dir.path(), true), &out, &[]);
+    let pid = child.id();
+    let detect = stage_pid(pid, "detect");
+    std::thread::sleep(Duration::from_secs(4));
+    unsafe { libc::kill(detect as i32, libc::SIGSTOP) };
+    let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
+    let output = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (text(&output.stdout), text(&output.stderr));
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("stage `detect` has made no progress for 3.0 s with input waiting; the watchdog kills it"), "{stderr}");
+    assert!(stdout.contains("killed by the watchdog (no progress for 3 s): detect 1"), "{stdout}");
+    assert_eq!(run_json(&out)["watchdog"][0]["stage"], "detect");
+    let (rows, twice) = poses(&out);
+    assert_eq!(twice, 0);
+    assert!(rows >= 384, "{rows} poses of 480 frames");
+    assert!(children(pid).is_empty());
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}

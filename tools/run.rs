@@ -126,6 +126,9 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
     for (name, n) in &summary.restarts {
         println!("  restarts: {name} {n}");
     }
+    for (name, n) in &summary.watchdog {
+        println!("  killed by the watchdog (no progress for {} s): {name} {n}", graph.watchdog_s);
+    }
     println!("  {:<12} {:>8} {:>8} {:>22} {:>22}", "stage", "in", "skipped", "process p50/p99 ms", "transport p50/p99 ms");
     for r in &summary.reports {
         let ms = |q: &posewatch_engine::latency::Quantiles| format!("{:.2} / {:.2}", q.p50_us / 1e3, q.p99_us / 1e3);
@@ -166,6 +169,7 @@ fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool)
         "failure": summary.failure,
         "wall_s": summary.wall_s,
         "restarts": summary.restarts.iter().map(|(n, k)| serde_json::json!({"stage": n, "restarts": k})).collect::<Vec<_>>(),
+        "watchdog": summary.watchdog.iter().map(|(n, k)| serde_json::json!({"stage": n, "kills": k})).collect::<Vec<_>>(),
         "stages": summary.reports,
     });
     let path = out.join("run.json");

@@ -73,8 +73,14 @@ pub struct Graph {
     pub file: PathBuf,
     pub name: String,
     pub transport: Transport,
+    /// A stage that holds input but makes no progress for this long is killed (and restarted
+    /// by its policy); 0 turns the watchdog off.
+    pub watchdog_s: f64,
     pub stages: Vec<StageDecl>,
 }
+
+/// The watchdog's default, seconds: far above any stage's time per message.
+pub const DEFAULT_WATCHDOG_S: f64 = 3.0;
 
 /// `--set stage.param=value` from the command line, applied before validation.
 #[derive(Debug, Clone, PartialEq)]

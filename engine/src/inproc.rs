@@ -119,7 +119,7 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
     }
     let failure = first_failure.lock().ok().and_then(|f| f.clone()).or(failure);
     let interrupted = failure.is_none() && crate::signals::stop_requested();
-    Ok(RunSummary { reports, restarts: Vec::new(), interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
+    Ok(RunSummary { reports, restarts: Vec::new(), watchdog: Vec::new(), interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
 }
 
 fn watch(status: &Receiver<StageStatus>, n: usize, started: Instant, progress: Progress, handles: &[std::thread::JoinHandle<Result<StageReport, String>>]) {

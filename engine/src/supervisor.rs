@@ -51,6 +51,8 @@ pub struct RunSummary {
     /// One per stage, in the graph's order; a stage that left no report has one that says why.
     pub reports: Vec<StageReport>,
     pub restarts: Vec<(String, u32)>,
+    /// Stages the watchdog killed, and how often.
+    pub watchdog: Vec<(String, u32)>,
     /// The run was stopped by a signal rather than by the end of its input.
     pub interrupted: bool,
     /// Why the graph stopped early, if a stage failed for good.
@@ -67,6 +69,35 @@ struct Running {
     finished: bool,
     /// How the stage ended, if not by itself with success.
     ended: Option<String>,
+    /// Its messages processed and its producers' messages sent when it last made progress.
+    progress: (u64, u64, Instant),
+    watchdog: u32,
+}
+
+impl Running {
+    fn new(child: Child, restarts: u32) -> Running {
+        Running { child, restarts, finished: false, ended: None, progress: (0, 0, Instant::now()), watchdog: 0 }
+    }
+}
+
+/// The watchdog: a worker whose producers have sent since its last progress, but which has
+/// processed nothing for `watchdog_s`, is hung (stopped, or stuck in a call that never
+/// returns); it is killed, and its restart policy takes over. Producers' messages are
+/// counted over all their ports, so a producer sending only elsewhere delays the verdict.
+fn hung(graph: &Graph, i: usize, r: &mut Running, latest: &[StageStatus]) -> bool {
+    let decl = &graph.stages[i];
+    if graph.watchdog_s <= 0.0 || decl.inputs.is_empty() || r.finished {
+        return false;
+    }
+    let mut from: Vec<usize> = decl.inputs.iter().map(|x| x.from_stage).collect();
+    from.dedup();
+    let upstream: u64 = from.iter().map(|&f| latest[f].sent).sum();
+    let processed = latest[i].processed;
+    if processed != r.progress.0 || upstream <= r.progress.1 {
+        r.progress = (processed, upstream, Instant::now());
+        return false;
+    }
+    r.progress.2.elapsed().as_secs_f64() > graph.watchdog_s
 }
 
 pub fn run_processes(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
@@ -102,7 +133,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     order.reverse();
     for &i in &order {
         match spawn_stage(&args(&graph.stages[i].name, 0)) {
-            Ok(child) => running[i] = Some(Running { child, restarts: 0, finished: false, ended: None }),
+            Ok(child) => running[i] = Some(Running::new(child, 0)),
             Err(e) => {
                 stop_all(&mut running, opts.grace);
                 ipc::cleanup_dead_nodes(&node);
@@ -149,6 +180,13 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             if r.finished {
                 continue;
             }
+            if stop_deadline.is_none() && hung(graph, i, r, &latest) {
+                r.watchdog += 1;
+                eprintln!("posewatch: stage `{}` has made no progress for {:.1} s with input waiting; the watchdog kills it", graph.stages[i].name, graph.watchdog_s);
+                // SAFETY: kill() on a child we spawned and have not reaped; SIGKILL ends a stopped one too.
+                unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGKILL) };
+                r.progress.2 = Instant::now();
+            }
             let Ok(Some(status)) = r.child.try_wait() else { continue };
             let name = &graph.stages[i].name;
             if status.success() {
@@ -164,6 +202,8 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
                 match spawn_stage(&args(name, r.restarts)) {
                     Ok(child) => {
                         r.child = child;
+                        // The new life starts from its own count; its producers' from now.
+                        r.progress = (u64::MAX, 0, Instant::now());
                         continue;
                     }
                     Err(e) => failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}")),
@@ -201,7 +241,8 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             })
         })
         .collect();
-    Ok(RunSummary { reports, restarts, interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
+    let watchdog = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.watchdog > 0).map(|r| (s.name.clone(), r.watchdog))).collect();
+    Ok(RunSummary { reports, restarts, watchdog, interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
 }
 
 fn describe_exit(status: ExitStatus) -> String {

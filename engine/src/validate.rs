@@ -68,14 +68,14 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
             return Err(vec![c.map.at(offset, format!("TOML syntax: {}", e.message().trim()))]);
         }
     };
-    let (name, transport) = c.graph_section(&root);
+    let (name, transport, watchdog_s) = c.graph_section(&root);
     let raw = c.stages(&root, registry, overrides);
     let stages = c.resolve_inputs(&raw);
     if let Some(stages) = &stages {
         c.check_cycles(&raw, stages);
     }
     match (c.errors.is_empty(), stages) {
-        (true, Some(stages)) => Ok(Graph { file: path.to_path_buf(), name, transport, stages }),
+        (true, Some(stages)) => Ok(Graph { file: path.to_path_buf(), name, transport, watchdog_s, stages }),
         _ => Err(c.errors),
     }
 }
@@ -86,9 +86,10 @@ impl<'a> Checker<'a> {
         self.errors.push(d);
     }
 
-    fn graph_section(&mut self, root: &DeTable) -> (String, Transport) {
+    fn graph_section(&mut self, root: &DeTable) -> (String, Transport, f64) {
         let mut name = self.base_dir.join("graph").display().to_string();
         let mut transport = Transport::Ipc;
+        let mut watchdog_s = crate::graph::DEFAULT_WATCHDOG_S;
         for (key, value) in root {
             match key.get_ref().as_ref() {
                 "graph" => {}
@@ -113,11 +114,16 @@ impl<'a> Checker<'a> {
                         Some(other) => self.err(v.span().start, format!("graph.transport is `{other}`: expected \"ipc\" or \"inproc\"")),
                         None => {}
                     },
-                    other => self.err(k.span().start, format!("unknown key `{other}` in [graph]: expected name or transport")),
+                    "watchdog_s" => match scalar(v.get_ref()) {
+                        Some(ParamValue::Float(s)) if s >= 0.0 => watchdog_s = s,
+                        Some(ParamValue::Int(s)) if s >= 0 => watchdog_s = s as f64,
+                        _ => self.err(v.span().start, "graph.watchdog_s: expected a number of seconds, 0 or more (0 turns the watchdog off)"),
+                    },
+                    other => self.err(k.span().start, format!("unknown key `{other}` in [graph]: expected name, transport or watchdog_s")),
                 }
             }
         }
-        (name, transport)
+        (name, transport, watchdog_s)
     }
 
     fn stages<'i>(&mut self, root: &DeTable<'i>, registry: &Registry, overrides: &[Override]) -> Vec<RawStage<'i>> {
@@ -510,6 +516,16 @@ mod tests {
         assert_eq!(g.stages[0].params.str("path"), "dir/in.bin");
         assert_eq!(g.stages[1].inputs[0].from_stage, 0);
         assert_eq!(g.topological_order(), vec![0, 1]);
+    }
+
+    /// The watchdog is on at 3 s unless the graph says otherwise; a negative time is named.
+    #[test]
+    fn the_watchdog_is_a_graph_setting() {
+        assert_eq!(check(GOOD).unwrap().watchdog_s, crate::graph::DEFAULT_WATCHDOG_S);
+        let off = format!("[graph]\nwatchdog_s = 0\n{GOOD}");
+        assert_eq!(check(&off).unwrap().watchdog_s, 0.0);
+        let e = error(&format!("[graph]\nwatchdog_s = -1.5\n{GOOD}"));
+        assert!(e.starts_with("2:14: graph.watchdog_s: expected a number of seconds"), "{e}");
     }
 
     #[test]
