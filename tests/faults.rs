@@ -13,6 +13,10 @@ use common::*;
 /// The demo graph, 16 s long, with `restart = "on-failure"` on every stage if asked, its
 /// files made absolute so that it runs from a temporary folder.
 fn demo(dir: &Path, restart: bool) -> PathBuf {
+    demo_of(dir, restart, 16.0)
+}
+
+fn demo_of(dir: &Path, restart: bool, seconds: f64) -> PathBuf {
     let mut text = String::new();
     for line in std::fs::read_to_string(repo("configs/demo.toml")).unwrap().lines() {
         if line.starts_with("restart =") {
@@ -21,8 +25,8 @@ fn demo(dir: &Path, restart: bool) -> PathBuf {
         let line = line
             .replace("\"camera_640x480.yml\"", &format!("{:?}", repo("configs/camera_640x480.yml")))
             .replace("\"error_model.json\"", &format!("{:?}", repo("configs/error_model.json")))
-            .replace("seconds = 30.0", "seconds = 16.0")
-            .replace("duration_s = 31.0", "duration_s = 17.0");
+            .replace("seconds = 30.0", &format!("seconds = {seconds:.1}"))
+            .replace("duration_s = 31.0", &format!("duration_s = {:.1}", seconds + 1.0));
         text.push_str(&line);
         text.push('\n');
         if restart && line.starts_with("kind =") {
@@ -86,7 +90,10 @@ fn ctrl_c_at(after: Duration) {
     assert_eq!(compare["samples"].as_u64(), Some(compared.len() as u64), "compare.json against compare.csv");
     let (rows, twice) = poses(&out);
     assert_eq!(twice, 0);
-    assert_eq!(rows as u64, report(&run, "pose")["sent"].as_u64().unwrap(), "every pose produced is in poses.csv");
+    let record = report(&run, "record");
+    let without = record["counters"]["frames_without_pose"].as_u64().unwrap();
+    assert_eq!(record["skipped"].as_u64(), Some(0));
+    assert_eq!(rows as u64 + without, report(&run, "pose")["sent"].as_u64().unwrap(), "every pose produced is in poses.csv");
     assert!(stdout.contains(&format!("poses out: {rows}")), "{stdout}");
     assert!(children(pid).is_empty());
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
@@ -202,17 +209,18 @@ fn a_killed_compare_covers_the_whole_flight() {
     assert!(restored > 100, "inputs restored from the journal: {restored}");
 }
 
-/// detect frozen by SIGSTOP and never resumed: the watchdog kills it after the graph's
-/// `watchdog_s` (3 s by default) and its restart carries on; the run ends by itself with at
-/// least 80 % of the poses of its 480 frames, and the summary names the watchdog's kill.
+/// detect frozen by SIGSTOP 8 s into the 30 s demo and never resumed: the watchdog kills it
+/// after the graph's `watchdog_s` (3 s by default) and its restart carries on; the run ends
+/// by itself with at least 80 % of the poses of its 900 frames, and the summary names the
+/// watchdog's kill.
 #[test]
 fn the_watchdog_replaces_a_frozen_stage() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let mut child = spawn_run(&demo(dir.path(), true), &out, &[]);
+    let mut child = spawn_run(&demo_of(dir.path(), true, 30.0), &out, &[]);
     let pid = child.id();
     let detect = stage_pid(pid, "detect");
-    std::thread::sleep(Duration::from_secs(4));
+    std::thread::sleep(Duration::from_secs(8));
     unsafe { libc::kill(detect as i32, libc::SIGSTOP) };
     let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
     let output = child.wait_with_output().unwrap();
@@ -223,7 +231,59 @@ fn the_watchdog_replaces_a_frozen_stage() {
     assert_eq!(run_json(&out)["watchdog"][0]["stage"], "detect");
     let (rows, twice) = poses(&out);
     assert_eq!(twice, 0);
-    assert!(rows >= 384, "{rows} poses of 480 frames");
+    assert!(rows >= 720, "{rows} poses of 900 frames");
     assert!(children(pid).is_empty());
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}
+
+/// `kill -9` of the supervisor: its stages die with it (no stage process is alive 3 s
+/// later), and the next run sweeps everything it left in shared memory, iceoryx2's node
+/// folders and its state folder.
+#[test]
+fn a_killed_supervisor_leaves_nothing_after_the_next_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = spawn_run(&demo(dir.path(), false), &dir.path().join("out"), &[]);
+    let pid = child.id();
+    stage_pid(pid, "capture");
+    std::thread::sleep(Duration::from_secs(3));
+    let stages: Vec<u32> = children(pid).into_iter().map(|(p, _)| p).collect();
+    assert_eq!(stages.len(), 7, "{stages:?}");
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    let _ = child.wait();
+    std::thread::sleep(Duration::from_secs(3));
+    let alive: Vec<u32> = stages.iter().copied().filter(|p| std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| !s.rsplit_once(')').is_some_and(|(_, r)| r.trim_start().starts_with('Z')))).collect();
+    assert!(alive.is_empty(), "stages alive 3 s after their supervisor was killed: {alive:?}");
+    assert!(!leftovers(pid).is_empty(), "a killed supervisor leaves its run's files");
+    let g = synthetic_graph(dir.path(), 1.0, "fast", "never");
+    let next = run(&["run", g.to_str().unwrap(), "--out", dir.path().join("next").to_str().unwrap(), "-q"]);
+    assert!(next.status.success(), "{}", text(&next.stderr));
+    assert!(leftovers(pid).is_empty(), "the next run left: {:?}", leftovers(pid));
+}
+
+/// A graph of 23 stages (the simulated drone's telemetry into 22 recorders) starts and
+/// delivers everything: every service is sized for the graph, where iceoryx2's default of 20
+/// nodes a service refused it, and the watchdog does not take a recorder that waited for its
+/// producer to start as hung.
+#[test]
+fn a_graph_of_23_stages_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut toml = "[graph]\nname = \"wide\"\n\n[stages.telemetry]\nkind = \"telemetry\"\nsource = \"sim\"\npacing = \"fast\"\nduration_s = 2.0\n".to_string();
+    for i in 0..22 {
+        toml += &format!("\n[stages.rec{i}]\nkind = \"quad-record\"\ninputs.quad = \"telemetry.quad\"\nname = \"quad{i}\"\n");
+    }
+    let graph = dir.path().join("wide.toml");
+    std::fs::write(&graph, toml).unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_run(&graph, &out, &[]);
+    let pid = child.id();
+    let status = wait_with_deadline(&mut child, Duration::from_secs(120)).expect("the run ends");
+    let stderr = text(&child.wait_with_output().unwrap().stderr);
+    assert!(status.success(), "{stderr}");
+    assert!(!stderr.contains("watchdog"), "{stderr}");
+    let sent = report(&run_json(&out), "telemetry")["sent"].as_u64().unwrap();
+    for i in 0..22 {
+        let (_, rows) = csv(&out.join(format!("quad{i}.csv")));
+        assert!(rows.len() as u64 * 22 >= sent / 2, "quad{i}.csv: {} rows of {sent} messages sent to 22 recorders", rows.len());
+    }
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }

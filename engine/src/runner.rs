@@ -99,6 +99,12 @@ impl Counters {
         }
     }
 
+    fn count_ports(&mut self, out: &Outputs) {
+        for (total, n) in self.status.port_sent.iter_mut().zip(out.port_sent) {
+            *total += n;
+        }
+    }
+
     fn report(&mut self, name: &str, host: &mut dyn Host, outputs: &[OutPort]) -> StageReport {
         self.status.finished = 1;
         self.status.undelivered = outputs.iter().map(|o| o.undelivered()).sum();
@@ -154,6 +160,7 @@ fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host
             c.process.record_ns(now.saturating_sub(out.t_in_ns));
             c.status.processed += 1;
             c.status.sent += sent;
+            c.count_ports(&out);
         }
         match poll {
             Poll::Ready => {}
@@ -224,6 +231,7 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             }
             c.status.processed += 1;
             c.status.sent += sent;
+            c.count_ports(&out);
         }
         c.tick(host, &ports.outputs);
         if !got && !ended.iter().all(|e| *e) {
@@ -238,5 +246,6 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
     let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns());
     worker.finish(&mut out)?;
     c.status.sent += out.sent();
+    c.count_ports(&out);
     Ok(())
 }

@@ -120,11 +120,13 @@ pub struct Outputs<'a> {
     pub(crate) stage: u32,
     pub(crate) t_in_ns: u64,
     pub(crate) sent: u64,
+    /// Of `sent`, per port (see [`crate::status::StageStatus::port_sent`]).
+    pub(crate) port_sent: [u64; crate::status::STATUS_PORTS],
 }
 
 impl<'a> Outputs<'a> {
     pub(crate) fn new(ports: &'a mut [OutPort], stage: u32, origin: Header, t_in_ns: u64) -> Self {
-        Outputs { ports, header: origin, stage, t_in_ns, sent: 0 }
+        Outputs { ports, header: origin, stage, t_in_ns, sent: 0, port_sent: [0; crate::status::STATUS_PORTS] }
     }
 
     /// For sources: the frame (or packet) the next messages describe.
@@ -138,7 +140,8 @@ impl<'a> Outputs<'a> {
         let header = self.header;
         let out = self.ports.get_mut(port).ok_or_else(|| StageError(format!("no output port {port}")))?;
         let raw = out.loan(len)?;
-        Ok(Loan { raw, header, port: out, stage: self.stage, t_in_ns: self.t_in_ns, sent: &mut self.sent })
+        let counted = &mut self.port_sent[port.min(crate::status::STATUS_PORTS - 1)];
+        Ok(Loan { raw, header, port: out, stage: self.stage, t_in_ns: self.t_in_ns, sent: &mut self.sent, port_sent: counted })
     }
 
     /// Sends a fixed-size message (a small copy into the loaned memory; never a frame).
@@ -162,6 +165,7 @@ pub struct Loan<'o> {
     stage: u32,
     t_in_ns: u64,
     sent: &'o mut u64,
+    port_sent: &'o mut u64,
 }
 
 impl Loan<'_> {
@@ -185,6 +189,7 @@ impl Loan<'_> {
         });
         self.port.send(self.raw, self.header)?;
         *self.sent += 1;
+        *self.port_sent += 1;
         Ok(())
     }
 }

@@ -18,7 +18,13 @@ pub struct StageStatus {
     pub skipped: u64,
     /// Messages a producer gave up delivering after the backpressure deadline.
     pub undelivered: u64,
+    /// Messages sent per output port (the last counts every port from it on): what the
+    /// watchdog compares a consumer's progress with.
+    pub port_sent: [u64; STATUS_PORTS],
 }
+
+/// Output ports counted one by one in [`StageStatus::port_sent`].
+pub const STATUS_PORTS: usize = 4;
 
 // SAFETY: repr(C), integers only, no padding (checked by bytemuck::Pod).
 unsafe impl iceoryx2::prelude::ZeroCopySend for StageStatus {}

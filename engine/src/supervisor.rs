@@ -4,6 +4,7 @@
 //! every exit, so that nothing of a run is left in /dev/shm or /tmp/iceoryx2.
 
 use std::io::{BufRead, BufReader};
+use std::os::unix::fs::DirBuilderExt;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -69,43 +70,48 @@ struct Running {
     finished: bool,
     /// How the stage ended, if not by itself with success.
     ended: Option<String>,
-    /// Its messages processed and its producers' messages sent when it last made progress.
-    progress: (u64, u64, Instant),
+    /// Its messages processed and its producers' messages sent when it last made progress,
+    /// and since when its producers have sent more with none of it processed.
+    progress: (u64, u64, Option<Instant>),
     watchdog: u32,
 }
 
 impl Running {
     fn new(child: Child, restarts: u32) -> Running {
-        Running { child, restarts, finished: false, ended: None, progress: (0, 0, Instant::now()), watchdog: 0 }
+        Running { child, restarts, finished: false, ended: None, progress: (0, 0, None), watchdog: 0 }
     }
 }
 
 /// The watchdog: a worker whose producers have sent since its last progress, but which has
 /// processed nothing for `watchdog_s`, is hung (stopped, or stuck in a call that never
 /// returns); it is killed, and its restart policy takes over. Producers' messages are
-/// counted over all their ports, so a producer sending only elsewhere delays the verdict.
+/// counted on the very ports it reads.
 fn hung(graph: &Graph, i: usize, r: &mut Running, latest: &[StageStatus]) -> bool {
     let decl = &graph.stages[i];
     if graph.watchdog_s <= 0.0 || decl.inputs.is_empty() || r.finished {
         return false;
     }
-    let mut from: Vec<usize> = decl.inputs.iter().map(|x| x.from_stage).collect();
-    from.dedup();
-    let upstream: u64 = from.iter().map(|&f| latest[f].sent).sum();
+    let upstream: u64 = decl.inputs.iter().map(|x| latest[x.from_stage].port_sent[x.from_port.min(crate::status::STATUS_PORTS - 1)]).sum();
     let processed = latest[i].processed;
-    if processed != r.progress.0 || upstream <= r.progress.1 {
-        r.progress = (processed, upstream, Instant::now());
+    if processed != r.progress.0 {
+        r.progress = (processed, upstream, None);
         return false;
     }
-    r.progress.2.elapsed().as_secs_f64() > graph.watchdog_s
+    if upstream <= r.progress.1 {
+        return false;
+    }
+    // The clock starts when input is first seen waiting, not at the last progress: a stage
+    // that waited idle for its producer to start is not late.
+    r.progress.2.get_or_insert_with(Instant::now).elapsed().as_secs_f64() > graph.watchdog_s
 }
 
 pub fn run_processes(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
     crate::signals::install();
     sweep_stale_runs();
     let prefix = format!("pw{}_{:x}_", std::process::id(), monotonic_ns() & 0xffff_ffff);
-    let state_dir = std::env::temp_dir().join(format!("posewatch-{prefix}"));
-    std::fs::create_dir_all(&state_dir).map_err(|e| format!("cannot create {}: {e}", state_dir.display()))?;
+    let state_dir = state_base().join(format!("{STATE_PREFIX}{prefix}"));
+    // Private to this user, and new: a folder someone made in advance is refused.
+    std::fs::DirBuilder::new().mode(0o700).create(&state_dir).map_err(|e| format!("cannot create the run's state folder {}: {e}", state_dir.display()))?;
     let result = supervise(graph, opts, &prefix, &state_dir, progress);
     let _ = std::fs::remove_dir_all(&state_dir);
     sweep_prefix(&prefix);
@@ -185,7 +191,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
                 eprintln!("posewatch: stage `{}` has made no progress for {:.1} s with input waiting; the watchdog kills it", graph.stages[i].name, graph.watchdog_s);
                 // SAFETY: kill() on a child we spawned and have not reaped; SIGKILL ends a stopped one too.
                 unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGKILL) };
-                r.progress.2 = Instant::now();
+                r.progress.2 = None;
             }
             let Ok(Some(status)) = r.child.try_wait() else { continue };
             let name = &graph.stages[i].name;
@@ -203,7 +209,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
                     Ok(child) => {
                         r.child = child;
                         // The new life starts from its own count; its producers' from now.
-                        r.progress = (u64::MAX, 0, Instant::now());
+                        r.progress = (u64::MAX, 0, None);
                         continue;
                     }
                     Err(e) => failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}")),
@@ -283,11 +289,16 @@ fn spawn_stage(args: &StageArgs) -> Result<Child, String> {
         cmd.arg("--set").arg(o);
     }
     cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+    let supervisor = std::process::id() as libc::pid_t;
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
-        cmd.pre_exec(|| {
-            // The stage dies with the supervisor, whatever kills it.
+        cmd.pre_exec(move || {
+            // The stage dies with the supervisor, whatever kills it; and if the supervisor
+            // died before that was set, at once.
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            if libc::getppid() != supervisor {
+                return Err(std::io::Error::other("the supervisor is gone"));
+            }
             // Its own process group: a Ctrl-C reaches the supervisor, which stops stages in order.
             libc::setpgid(0, 0);
             Ok(())
@@ -339,6 +350,8 @@ fn status_channel(node: &iceoryx2::node::Node<crate::transport::ipc::Svc>, stage
         .subscriber_max_buffer_size(4 * stages.max(1))
         .max_publishers(3 * stages.max(1) + 1)
         .max_subscribers(2)
+        // iceoryx2's default of 20 would refuse a graph of 20 stages.
+        .max_nodes(3 * stages.max(1) + 2)
         .open_or_create()
         .map_err(|e| StageError(format!("cannot open status channel: {e:?}")))
 }
@@ -420,17 +433,34 @@ fn resource_dirs() -> [PathBuf; 3] {
     [PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2/nodes"), PathBuf::from("/tmp/iceoryx2/services")]
 }
 
-/// Files and folders of iceoryx2 whose name starts with `prefix`.
+/// iceoryx2 keeps a folder per node, named by its id, of files named with the run's prefix.
+const NODE_DIRS: &str = "/tmp/iceoryx2/nodes";
+const STATE_PREFIX: &str = "posewatch-";
+
+/// Where runs keep their state folders: the user's runtime folder (private, in memory) if
+/// there is one, else the temporary folder.
+fn state_base() -> PathBuf {
+    std::env::var_os("XDG_RUNTIME_DIR").map(PathBuf::from).filter(|d| d.is_dir()).unwrap_or_else(std::env::temp_dir)
+}
+
+/// The names in one folder (empty if it cannot be read).
+fn names(dir: &Path) -> Vec<(String, PathBuf)> {
+    std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| (e.file_name().to_string_lossy().to_string(), e.path())).collect()
+}
+
+/// Files and folders of iceoryx2 whose name starts with `prefix`, node folders holding such
+/// files, and the run's state folder.
 pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
     let mut found = Vec::new();
     for dir in resource_dirs().iter().chain([PathBuf::from("/tmp/iceoryx2")].iter()) {
-        let Ok(entries) = std::fs::read_dir(dir) else { continue };
-        for e in entries.flatten() {
-            if e.file_name().to_string_lossy().starts_with(prefix) {
-                found.push(e.path());
-            }
+        found.extend(names(dir).into_iter().filter(|(n, _)| n.starts_with(prefix)).map(|(_, p)| p));
+    }
+    for (_, node) in names(Path::new(NODE_DIRS)) {
+        if names(&node).iter().any(|(n, _)| n.starts_with(prefix)) {
+            found.push(node);
         }
     }
+    found.extend(names(&state_base()).into_iter().filter(|(n, _)| n.strip_prefix(STATE_PREFIX).is_some_and(|r| r.starts_with(prefix))).map(|(_, p)| p));
     found
 }
 
@@ -445,13 +475,20 @@ fn sweep_prefix(prefix: &str) {
 /// prefix names the supervisor's pid, and a pid that is gone cannot be cleaning up any more.
 fn sweep_stale_runs() {
     let mut prefixes = std::collections::BTreeSet::new();
+    let mut seen = |name: &str| {
+        if let Some(prefix) = run_prefix(name) {
+            prefixes.insert(prefix);
+        }
+    };
     for dir in resource_dirs() {
-        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
-        for e in entries.flatten() {
-            let name = e.file_name().to_string_lossy().to_string();
-            if let Some(prefix) = run_prefix(&name) {
-                prefixes.insert(prefix);
-            }
+        names(&dir).iter().for_each(|(n, _)| seen(n));
+    }
+    for (_, node) in names(Path::new(NODE_DIRS)) {
+        names(&node).iter().for_each(|(n, _)| seen(n));
+    }
+    for (n, _) in names(&state_base()) {
+        if let Some(rest) = n.strip_prefix(STATE_PREFIX) {
+            seen(rest);
         }
     }
     for (prefix, pid) in prefixes {

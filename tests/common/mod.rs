@@ -88,16 +88,22 @@ pub fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 /// iceoryx2 files of the runs supervised by `pid`: their prefix starts with `pw{pid}_`.
 /// Written out here rather than calling the engine's own `supervisor::leftovers`, so that a
 /// directory the engine forgets to look in still fails the test.
+/// Node folders (named by id) count if a file in them carries the prefix, and so does the
+/// run's state folder (`posewatch-PREFIX`, in $XDG_RUNTIME_DIR or the temporary folder).
 pub fn leftovers(pid: u32) -> Vec<PathBuf> {
     let prefix = format!("pw{pid}_");
+    let entries = |dir: &Path| std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| (e.file_name().to_string_lossy().to_string(), e.path())).collect::<Vec<_>>();
     let mut found = Vec::new();
     for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
-        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-            if e.file_name().to_string_lossy().starts_with(&prefix) {
-                found.push(e.path());
-            }
+        found.extend(entries(Path::new(dir)).into_iter().filter(|(n, _)| n.starts_with(&prefix)).map(|(_, p)| p));
+    }
+    for (_, node) in entries(Path::new("/tmp/iceoryx2/nodes")) {
+        if entries(&node).iter().any(|(n, _)| n.starts_with(&prefix)) {
+            found.push(node);
         }
     }
+    let state = std::env::var_os("XDG_RUNTIME_DIR").map(PathBuf::from).filter(|d| d.is_dir()).unwrap_or_else(std::env::temp_dir);
+    found.extend(entries(&state).into_iter().filter(|(n, _)| n.starts_with(&format!("posewatch-{prefix}"))).map(|(_, p)| p));
     found
 }
 

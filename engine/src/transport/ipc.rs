@@ -88,6 +88,8 @@ fn open_channel(node: &Node<Svc>, spec: &ChannelSpec) -> Result<iceoryx2::servic
         .history_size(0)
         .max_subscribers(spec.max_subscribers)
         .max_publishers(2)
+        // Every subscriber and publisher in a node of its own, dead ones not yet cleaned up.
+        .max_nodes(spec.max_subscribers + 2)
         .open_or_create()
         .map_err(|e| StageError(format!("cannot open channel `{}`: {e:?}", spec.service)))
 }
@@ -97,6 +99,7 @@ fn open_event(node: &Node<Svc>, name: &str) -> Result<iceoryx2::service::port_fa
         .event()
         .max_notifiers(64)
         .max_listeners(4)
+        .max_nodes(64 + 4)
         .open_or_create()
         .map_err(|e| StageError(format!("cannot open doorbell `{name}`: {e:?}")))
 }
