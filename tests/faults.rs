@@ -287,3 +287,18 @@ fn a_graph_of_23_stages_runs() {
     }
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
+
+/// A restarted telemetry source (the simulated drone) carries on after its last packet: the
+/// comparison covers the flight, and the simulator's truth has no time twice.
+#[test]
+fn a_killed_telemetry_source_carries_on() {
+    let (_, dir) = kill_and_carry_on("telemetry");
+    let out = dir.path().join("out");
+    let compare: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("compare.json")).unwrap()).unwrap();
+    let (poses, _) = poses(&out);
+    let samples = compare["samples"].as_u64().unwrap();
+    assert!(samples as f64 >= 0.9 * poses as f64, "{samples} samples compared of {poses} poses");
+    let (_, truth) = csv(&out.join("sim_truth.csv"));
+    let times: std::collections::HashSet<&str> = truth.iter().map(|r| r[0].as_str()).collect();
+    assert_eq!(times.len(), truth.len(), "sim_truth.csv repeats a time");
+}

@@ -140,6 +140,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     } else {
         Telemetry::new(ctx.params.str("source"), realtime)?
     };
+    t.resume(ctx.resume);
     t.sim_end_s = (duration_s > 0.0).then_some(duration_s);
     // A sim's duration is simulated time (it may run faster than real time); a link's is real.
     if !matches!(t.feed, Feed::Sim { .. }) {
@@ -171,6 +172,34 @@ impl Telemetry {
             None => (Feed::Live { link: Link::open(Address::parse(source)?)?, buf: vec![0; 1 << 16], start: 0, end: 0 }, Damage::default()),
         };
         Ok(Telemetry::with_feed(feed, realtime, damage))
+    }
+
+    /// After a restart: carries on after the last packet an earlier life sent (`next` is its
+    /// sequence number plus one). A log goes on from its next record; the simulator, which is
+    /// deterministic, is stepped unsent up to it, its pacing going on from there; a live
+    /// link goes on with what arrives now.
+    fn resume(&mut self, next: u64) {
+        if next == 0 {
+            return;
+        }
+        self.packets = next;
+        match &mut self.feed {
+            Feed::Replay { next: n, .. } | Feed::Flash { next: n, .. } => *n = next as usize,
+            Feed::Sim { sim, bytes, start, t_s, started, .. } => {
+                let mut skipped = 0;
+                while skipped < next {
+                    bytes.clear();
+                    *start = 0;
+                    *t_s = sim.step(bytes);
+                    while let (true, Scan::Packet(p)) = (skipped < next, scan(&bytes[*start..])) {
+                        *start += p.len;
+                        skipped += 1;
+                    }
+                }
+                *started = Some(monotonic_ns().saturating_sub((*t_s * 1e9) as u64));
+            }
+            Feed::Live { .. } => {}
+        }
     }
 
     /// A stage on `feed` that has sent nothing yet; `damage` is what reading a log found.
@@ -227,8 +256,8 @@ impl Source for Telemetry {
                 if self.realtime && monotonic_ns() < due {
                     return Ok(Poll::WaitUntil(due));
                 }
-                *next += 1;
                 out.set_origin(*next as u64, monotonic_ns());
+                *next += 1;
                 let sample = match part {
                     Part::Attitude(rpy) => Some(self.merger.attitude(0, t, rpy)),
                     Part::Fix(f) => self.merger.global(0, t, f[0], f[1], f[2]),
