@@ -168,8 +168,12 @@ fn ctrl_c_stops_every_stage_and_keeps_what_was_recorded() {
 fn bench_transport_measures_both_transports() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("bench.json");
-    let out = run(&["bench", "transport", "--payload-bytes", "65536", "--messages", "200", "--json", json.to_str().unwrap()]);
+    let child = bin().args(["bench", "transport", "--payload-bytes", "65536", "--messages", "200", "--json", json.to_str().unwrap()]).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let pid = child.id();
+    let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", text(&out.stderr));
+    let left = leftovers_of(&format!("pwbench{pid}_"));
+    assert!(left.is_empty(), "the benchmark left: {left:?}");
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(v["payload_bytes"], 65536);
     assert_eq!(v["messages"], 200);

@@ -110,9 +110,11 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
     }
     let prefix = format!("pwbench{}_", std::process::id());
     let socket = std::env::temp_dir().join(format!("posewatch-bench-{}.sock", std::process::id()));
-    let zero_copy = iceoryx_side(&args, &prefix, &socket).map_err(Failure::Run)?;
-    let copy = socket_side(&args, &prefix, &socket).map_err(Failure::Run)?;
+    let zero_copy = iceoryx_side(&args, &prefix, &socket);
+    let copy = socket_side(&args, &prefix, &socket);
     let _ = std::fs::remove_file(&socket);
+    posewatch_engine::supervisor::sweep_prefix(&prefix);
+    let (zero_copy, copy) = (zero_copy.map_err(Failure::Run)?, copy.map_err(Failure::Run)?);
     let result = |name: &str, q: &Quantiles| serde_json::json!({"transport": name, "p50_us": q.p50_us, "p99_us": q.p99_us, "p999_us": q.p999_us, "max_us": q.max_us});
     let json = serde_json::json!({
         "payload_bytes": args.payload_bytes,

@@ -464,8 +464,9 @@ pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
     found
 }
 
-/// Last resort after iceoryx2's own cleanup: whatever still carries this run's prefix goes.
-fn sweep_prefix(prefix: &str) {
+/// Last resort after iceoryx2's own cleanup: whatever still carries this run's prefix goes
+/// (iceoryx2 leaves some files behind even after a clean exit, its global management one).
+pub fn sweep_prefix(prefix: &str) {
     for path in leftovers(prefix) {
         let _ = std::fs::remove_dir_all(&path).or_else(|_| std::fs::remove_file(&path));
     }

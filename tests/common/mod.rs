@@ -91,7 +91,12 @@ pub fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 /// Node folders (named by id) count if a file in them carries the prefix, and so does the
 /// run's state folder (`posewatch-PREFIX`, in $XDG_RUNTIME_DIR or the temporary folder).
 pub fn leftovers(pid: u32) -> Vec<PathBuf> {
-    let prefix = format!("pw{pid}_");
+    leftovers_of(&format!("pw{pid}_"))
+}
+
+/// As [`leftovers`], of any prefix (the transport benchmark's is `pwbench{pid}_`).
+pub fn leftovers_of(prefix: &str) -> Vec<PathBuf> {
+    let prefix = prefix.to_string();
     let entries = |dir: &Path| std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| (e.file_name().to_string_lossy().to_string(), e.path())).collect::<Vec<_>>();
     let mut found = Vec::new();
     for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
