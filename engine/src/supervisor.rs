@@ -77,8 +77,8 @@ struct Running {
 }
 
 impl Running {
-    fn new(child: Child, restarts: u32) -> Running {
-        Running { child, restarts, finished: false, ended: None, progress: (0, 0, None), watchdog: 0 }
+    fn new(child: Child) -> Running {
+        Running { child, restarts: 0, finished: false, ended: None, progress: (0, 0, None), watchdog: 0 }
     }
 }
 
@@ -139,7 +139,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     order.reverse();
     for &i in &order {
         match spawn_stage(&args(&graph.stages[i].name, 0)) {
-            Ok(child) => running[i] = Some(Running::new(child, 0)),
+            Ok(child) => running[i] = Some(Running::new(child)),
             Err(e) => {
                 stop_all(&mut running, opts.grace);
                 ipc::cleanup_dead_nodes(&node);
