@@ -38,6 +38,22 @@ fn demo_of(dir: &Path, restart: bool, seconds: f64) -> PathBuf {
     path
 }
 
+/// The demo of `demo_of`, with the watchdog off and more stages appended.
+fn demo_with(dir: &Path, seconds: f64, more: &str) -> PathBuf {
+    let path = demo_of(dir, false, seconds);
+    let text = std::fs::read_to_string(&path).unwrap().replace("name = \"demo\"\n", "name = \"demo\"\nwatchdog_s = 0\n");
+    std::fs::write(&path, text + more).unwrap();
+    path
+}
+
+/// Stops a stage process for a while (SIGSTOP, then SIGCONT).
+fn freeze(stage: u32, from: Duration, for_: Duration) {
+    std::thread::sleep(from);
+    unsafe { libc::kill(stage as i32, libc::SIGSTOP) };
+    std::thread::sleep(for_);
+    unsafe { libc::kill(stage as i32, libc::SIGCONT) };
+}
+
 fn run_json(out: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap()
 }
@@ -143,11 +159,30 @@ fn kill_and_carry_on(stage: &str) -> (serde_json::Value, tempfile::TempDir) {
     let stderr = text(&child.wait_with_output().unwrap().stderr);
     assert!(status.success(), "{stderr}");
     assert!(stderr.contains(&format!("stage `{stage}` was killed by signal 9")) && stderr.contains("restart 1/3"), "{stderr}");
+    // posewatch gives iceoryx2 its configuration, even where iceoryx2 looks for the global one.
+    assert!(!stderr.contains("config"), "{stderr}");
     let run = run_json(&out);
     let (rows, twice) = poses(&out);
     assert_eq!(twice, 0, "frames recorded twice after the restart of {stage}");
     let sent = report(&run, "pose")["sent"].as_u64().unwrap();
     assert!(rows as f64 >= 0.95 * sent as f64, "{rows} poses recorded of {sent} sent");
+    // What the restart cost is counted, and every pose sent is accounted for: recorded, a
+    // frame without a pose, or lost to record's own restart.
+    let restarts = &run["restarts"][0];
+    assert_eq!(restarts["stage"], stage, "{run}");
+    let cost = restarts["messages_not_processed"].as_array().unwrap();
+    assert_eq!(cost.len(), 1, "{restarts}");
+    let record = report(&run, "record");
+    let without = record["counters"]["frames_without_pose"].as_u64().unwrap();
+    if stage == "record" {
+        // Its count of frames without a pose is its last life's; the first life's few are
+        // the difference.
+        let counted = rows as u64 + without + cost[0].as_u64().unwrap();
+        assert!(counted <= sent && counted as f64 >= 0.95 * sent as f64, "{counted} poses accounted for of pose's {sent}");
+    } else {
+        assert_eq!(rows as u64 + without, sent, "poses recorded and without a pose, against pose's {sent}");
+    }
+    assert_eq!(record["inputs"][0]["lost"], 0);
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
     (run, dir)
 }
@@ -301,4 +336,56 @@ fn a_killed_telemetry_source_carries_on() {
     let (_, truth) = csv(&out.join("sim_truth.csv"));
     let times: std::collections::HashSet<&str> = truth.iter().map(|r| r[0].as_str()).collect();
     assert_eq!(times.len(), truth.len(), "sim_truth.csv repeats a time");
+}
+
+/// record, which keeps every pose (`queue = "all"`), frozen for 7 s with the watchdog off:
+/// pose gives up on each pose after its 2 s deadline, record counts each one it never got by
+/// the gap in the port's numbering, and the run, though it went to its end, exits with
+/// status 3 and says where the poses were lost.
+#[test]
+fn poses_lost_on_a_keep_all_input_exit_3_and_say_where() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_run(&demo_with(dir.path(), 16.0, ""), &out, &[]);
+    let pid = child.id();
+    freeze(stage_pid(pid, "record"), Duration::from_secs(4), Duration::from_secs(7));
+    let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
+    let output = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (text(&output.stdout), text(&output.stderr));
+    assert_eq!(status.code(), Some(3), "{stderr}");
+    let run = run_json(&out);
+    let lost = report(&run, "record")["inputs"][0]["lost"].as_u64().unwrap();
+    // 7 s frozen, 2 s a pose: 3 given up, give or take the one in hand at each end.
+    assert!((2..=5).contains(&lost), "{lost} poses lost\n{stdout}");
+    assert!(stderr.contains(&format!("{lost} of ")) && stderr.contains("lost on record.poses (from pose.poses)"), "{stderr}");
+    let (rows, _) = poses(&out);
+    let without = report(&run, "record")["counters"]["frames_without_pose"].as_u64().unwrap();
+    assert_eq!(rows as u64 + without + lost, report(&run, "pose")["sent"].as_u64().unwrap(), "every pose recorded or counted lost");
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}
+
+/// One port read both ways: record keeps every pose, a second recorder only the latest.
+/// Freezing the second for 6 s holds nobody back (each policy has its own channel), so the
+/// first records a pose of nearly every frame, and the second counts what it passed over.
+#[test]
+fn a_frozen_latest_reader_holds_back_no_keep_all_reader() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let more = "\n[stages.glance]\nkind = \"record\"\ninputs.poses = { from = \"pose.poses\", queue = \"latest\", depth = 1 }\nname = \"glance\"\n";
+    let mut child = spawn_run(&demo_with(dir.path(), 16.0, more), &out, &[]);
+    let pid = child.id();
+    freeze(stage_pid(pid, "glance"), Duration::from_secs(4), Duration::from_secs(6));
+    let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
+    let stderr = text(&child.wait_with_output().unwrap().stderr);
+    assert!(status.success(), "{stderr}");
+    let run = run_json(&out);
+    let (rows, _) = poses(&out);
+    let frames = report(&run, "capture")["counters"]["frames"].as_u64().unwrap();
+    assert!(rows as f64 >= 0.95 * frames as f64, "{rows} poses recorded of {frames} frames");
+    assert_eq!(report(&run, "record")["inputs"][0]["lost"], 0);
+    let glance = &report(&run, "glance")["inputs"][0];
+    let (processed, skipped) = (glance["processed"].as_u64().unwrap(), glance["skipped"].as_u64().unwrap());
+    assert!(skipped > 100, "glance passed over {skipped} poses in 6 s frozen");
+    assert_eq!(processed + skipped, report(&run, "pose")["sent"].as_u64().unwrap(), "glance: every pose processed or passed over");
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }

@@ -135,6 +135,9 @@ fn a_killed_stage_without_restart_stops_the_graph() {
     let mut child = spawn_run(&g, &dir.path().join("o"), &["--grace", "2"]);
     let pid = child.id();
     let pose = stage_pid(pid, "pose");
+    // The source starts last, once every stage is connected: a kill before that is a
+    // failure to start, not the one under test.
+    stage_pid(pid, "capture");
     std::thread::sleep(Duration::from_millis(1000));
     unsafe { libc::kill(pose as i32, libc::SIGKILL) };
     let status = wait_with_deadline(&mut child, Duration::from_secs(30)).expect("the graph stops");

@@ -48,6 +48,19 @@ fn a_serial_link_through_a_pseudo_terminal_loses_no_packet() {
     assert!(summary.contains("200 packets recorded") && !summary.contains("(0 bad bytes"), "{summary}");
 }
 
+/// A USB serial adapter pulled out mid-flight and plugged back in (its by-id name gone for
+/// 1 s, then naming a new device): the link is reopened and every packet sent after the
+/// replug is recorded, as is every one before.
+#[test]
+fn a_serial_device_unplugged_and_plugged_back_is_reopened() {
+    let dir = tempfile::tempdir().unwrap();
+    let by_id = dir.path().join("usb-ArduPilot_fmuv3-if00");
+    let (sent, got, summary) = record_from(&["replug", by_id.to_str().unwrap()], |path| format!("serial:{path}:57600"), "10");
+    assert_eq!(sent.len(), 200);
+    assert_eq!(got, sent, "{summary}");
+    assert!(summary.contains("1 reopenings of the link"), "{summary}");
+}
+
 #[test]
 fn udp_on_loopback_loses_no_packet() {
     let port = 20000 + (std::process::id() % 20000) as u16;

@@ -26,6 +26,12 @@ pub enum Command {
     Vision(crate::bench_vision::Args),
     /// Time per pose of the error-model stage's band, against the general RBF prediction.
     ErrorModel(ErrorModelArgs),
+    /// Every parser of outside input fed mutated and arbitrary bytes: no panic, no hang,
+    /// bounded memory.
+    Fuzz(crate::fuzz::Args),
+    /// The demo graph for N minutes, each stage's memory, files and time per message sampled
+    /// every minute, with their slopes.
+    Soak(crate::soak::Args),
 }
 
 #[derive(clap::Args)]
@@ -104,11 +110,14 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
         Command::Transport(args) => args,
         Command::Vision(args) => return crate::bench_vision::main(args),
         Command::ErrorModel(args) => return bench_error_model(&args),
+        Command::Fuzz(args) => return crate::fuzz::main(args),
+        Command::Soak(args) => return crate::soak::main(args),
     };
     if args.payload_bytes < 8 || args.messages == 0 {
         return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));
     }
     let prefix = format!("pwbench{}_", std::process::id());
+    posewatch_engine::supervisor::make_state_dir(&prefix).map_err(Failure::Run)?;
     let socket = std::env::temp_dir().join(format!("posewatch-bench-{}.sock", std::process::id()));
     let zero_copy = iceoryx_side(&args, &prefix, &socket);
     let copy = socket_side(&args, &prefix, &socket);
@@ -156,7 +165,8 @@ struct Bench {
 
 impl Bench {
     fn new(prefix: &str, name: &str) -> Result<Bench, String> {
-        let config = ipc::config(prefix).map_err(|e| e.0)?;
+        let root = posewatch_engine::supervisor::iceoryx_root(&posewatch_engine::supervisor::state_dir_of(prefix));
+        let config = ipc::config(prefix, &root).map_err(|e| e.0)?;
         Ok(Bench { node: ipc::node(&config, name).map_err(|e| e.0)? })
     }
 

@@ -7,11 +7,13 @@ mod bench_vision;
 mod calibrate;
 mod check;
 mod compare;
+mod fuzz;
 mod plot;
 mod pose;
 mod rbf;
 mod report;
 mod run;
+mod soak;
 mod study;
 mod study_output;
 mod synth;
@@ -68,10 +70,12 @@ enum Command {
     BenchPeer(bench::PeerArgs),
 }
 
-/// How a subcommand failed: bad input (exit 2) or a failure while running (exit 1).
+/// How a subcommand failed: bad input (exit 2), a failure while running (exit 1), or a run
+/// that went to its end but lost messages it was told to keep (exit 3).
 pub enum Failure {
     Input(String),
     Run(String),
+    DataLost(String),
 }
 
 fn main() -> ExitCode {
@@ -102,6 +106,10 @@ fn main() -> ExitCode {
         Err(Failure::Run(m)) => {
             eprintln!("posewatch: {m}");
             ExitCode::from(1)
+        }
+        Err(Failure::DataLost(m)) => {
+            eprintln!("posewatch: {m}");
+            ExitCode::from(3)
         }
     }
 }

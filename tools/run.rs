@@ -59,10 +59,33 @@ pub fn main(args: Args) -> Result<(), Failure> {
     let summary = if inproc { run_threads(&graph, &opts, &mut progress) } else { run_processes(&graph, &opts, &mut progress) }.map_err(Failure::Run)?;
     print_summary(&graph, &summary, inproc);
     write_run_json(&args.out, &graph, &summary, inproc).map_err(Failure::Run)?;
-    match summary.failure {
-        Some(f) => Err(Failure::Run(f)),
-        None => Ok(()),
+    if let Some(f) = summary.failure {
+        return Err(Failure::Run(f));
     }
+    match losses(&graph, &summary) {
+        lost if lost.is_empty() => Ok(()),
+        lost => Err(Failure::DataLost(format!("messages lost on inputs that keep every one (queue \"all\"): {}", lost.join("; ")))),
+    }
+}
+
+/// The inputs of `queue = "all"` that did not receive every message sent to them, outside
+/// restarts (whose cost is reported with them), in words.
+fn losses(graph: &Graph, summary: &RunSummary) -> Vec<String> {
+    let mut found = Vec::new();
+    for (decl, report) in graph.stages.iter().zip(&summary.reports) {
+        for (input, counts) in decl.inputs.iter().zip(&report.inputs) {
+            if counts.lost > 0 {
+                found.push(format!("{} of {} lost on {}", counts.lost, counts.lost + counts.processed, input_label(graph, decl, input)));
+            }
+        }
+    }
+    found
+}
+
+/// `compare.bands (from error-model.bands)`.
+fn input_label(graph: &Graph, decl: &posewatch_engine::graph::StageDecl, input: &posewatch_engine::graph::Input) -> String {
+    let from = &graph.stages[input.from_stage];
+    format!("{}.{} (from {}.{})", decl.name, decl.kind.inputs[input.port].name, from.name, from.kind.outputs[input.from_port].name)
 }
 
 /// The progress of a running graph, a line each time the supervisor reports: how many
@@ -123,19 +146,20 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
     let end = if summary.failure.is_some() { "stopped by a failure" } else if summary.interrupted { "stopped" } else { "finished" };
     println!("posewatch: `{}` {end} in {:.1} s ({how})", graph.name, summary.wall_s);
     println!("  frames in: {}   poses out: {}", counter(summary, "capture", graph, "frames"), counter(summary, "record", graph, "rows"));
-    for (name, n) in &summary.restarts {
-        println!("  restarts: {name} {n}");
+    for r in &summary.restarts {
+        let cost: Vec<String> = r.cost.iter().map(|c| c.to_string()).collect();
+        println!("  restarts: {} {} (messages not processed: {})", r.stage, r.cost.len(), cost.join(", "));
     }
     for (name, n) in &summary.watchdog {
         println!("  killed by the watchdog (no progress for {} s): {name} {n}", graph.watchdog_s);
     }
-    println!("  {:<12} {:>8} {:>8} {:>22} {:>22}", "stage", "in", "skipped", "process p50/p99 ms", "transport p50/p99 ms");
+    println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22}", "stage", "in", "skipped", "lost", "process p50/p99 ms", "transport p50/p99 ms");
     for r in &summary.reports {
         let ms = |q: &posewatch_engine::latency::Quantiles| format!("{:.2} / {:.2}", q.p50_us / 1e3, q.p99_us / 1e3);
         let transport = if r.transport.count > 0 { ms(&r.transport) } else { "-".into() };
         match &r.ended {
             Some(how) => println!("  {:<12} {how}", r.stage),
-            None => println!("  {:<12} {:>8} {:>8} {:>22} {:>22}", r.stage, r.processed, r.skipped, ms(&r.process), transport),
+            None => println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22}", r.stage, r.processed, r.skipped, r.lost, ms(&r.process), transport),
         }
     }
     for (k, r) in summary.reports.iter().enumerate().filter(|(k, _)| graph_end(graph, *k)) {
@@ -168,7 +192,7 @@ fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool)
         "interrupted": summary.interrupted,
         "failure": summary.failure,
         "wall_s": summary.wall_s,
-        "restarts": summary.restarts.iter().map(|(n, k)| serde_json::json!({"stage": n, "restarts": k})).collect::<Vec<_>>(),
+        "restarts": summary.restarts.iter().map(|r| serde_json::json!({"stage": r.stage, "restarts": r.cost.len(), "messages_not_processed": r.cost})).collect::<Vec<_>>(),
         "watchdog": summary.watchdog.iter().map(|(n, k)| serde_json::json!({"stage": n, "kills": k})).collect::<Vec<_>>(),
         "stages": summary.reports,
     });

@@ -23,6 +23,16 @@ pub enum QueuePolicy {
     All,
 }
 
+impl QueuePolicy {
+    /// As written in a graph file.
+    pub fn name(self) -> &'static str {
+        match self {
+            QueuePolicy::Latest => "latest",
+            QueuePolicy::All => "all",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Queue {
     pub policy: QueuePolicy,

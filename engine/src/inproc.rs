@@ -11,7 +11,7 @@ use crate::spec::BuildContext;
 use crate::status::{StageReport, StageStatus};
 use crate::supervisor::{capacity_of, Progress, RunOptions, RunSummary};
 use crate::transport::inproc::{self as chan, Link};
-use crate::transport::{Bell, InPort, OutPort};
+use crate::transport::{Bell, InPort, OutLink, OutPort};
 
 /// Asks the graph to stop when dropped: on a stage thread's every way out but success.
 struct StopOnFailure;
@@ -67,7 +67,7 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
                 inputs[c.stage][c.port] = Some((InPort::Inproc(chan::In::new(rx)), c.queue));
             }
             let capacity = port.msg.fixed_size.unwrap_or_else(|| capacity_of(&imps[s], p));
-            ports.push(OutPort::Inproc(chan::Out::new(capacity, links)));
+            ports.push(OutPort::new(OutLink::Inproc(chan::Out::new(capacity, links))));
         }
         outputs.push(ports);
     }

@@ -14,6 +14,7 @@ pub mod graph;
 pub mod inproc;
 pub mod journal;
 pub mod latency;
+pub mod ledger;
 pub mod message;
 pub mod params;
 pub mod resume;

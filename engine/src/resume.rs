@@ -1,58 +1,96 @@
-//! Where a restarted stage carries on from. A source's runner marks, after every message it
-//! sends, that message's sequence number in a small file of the run's state folder, mapped
-//! into memory: a store, no system call, and the kernel keeps the page whatever kills the
-//! process. A restarted source reads it and resumes after that frame or record, so nothing
-//! is sent twice and nothing is skipped. (Sinks carry on their files instead, see
-//! [`crate::spec::BuildContext::open_output`].)
+//! Where a restarted stage carries on from. A stage's runner keeps a few counters in a small
+//! file of the run's state folder, mapped into memory: a store per message, no system call,
+//! and the kernel keeps the page whatever kills the process. A restarted stage reads them:
+//! - a source resumes after the last frame or record it sent, so nothing is sent twice and
+//!   nothing is skipped;
+//! - every output carries on its count of messages, so that consumers see one unbroken
+//!   sequence across the producer's lives (a gap means a message lost, never a restart);
+//! - every input knows the last message it processed, so the messages a restart cost are
+//!   counted, not guessed.
+//!
+//! (Sinks carry on their files instead, see [`crate::spec::BuildContext::open_output`].)
 
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// The last sequence number sent, plus one (0: nothing sent yet).
-pub struct Mark {
+/// The counters of one stage, shared by all its lives.
+pub struct Progress {
     map: *mut libc::c_void,
+    len: usize,
+    outputs: usize,
+    inputs: usize,
 }
 
-// SAFETY: the mapping is only reached through the AtomicU64 it holds.
-unsafe impl Send for Mark {}
+// SAFETY: the mapping is only reached through the AtomicU64s it holds.
+unsafe impl Send for Progress {}
 
-const SIZE: usize = 8;
+/// Cell 0: a source's next sequence number. Then one cell per output, then one per input.
+const FIRST_OUTPUT: usize = 1;
 
-impl Mark {
-    /// Maps `path` (made if need be): the mark of one stage, shared by all its lives.
-    pub fn open(path: &Path) -> Result<Mark, String> {
+impl Progress {
+    /// Maps `path` (made if need be) for a stage with this many outputs and inputs.
+    pub fn open(path: &Path, outputs: usize, inputs: usize) -> Result<Progress, String> {
         use std::os::fd::AsRawFd;
-        let file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        if file.metadata().map_err(|e| format!("{}: {e}", path.display()))?.len() < SIZE as u64 {
-            file.set_len(SIZE as u64).map_err(|e| format!("{}: {e}", path.display()))?;
+        let len = (FIRST_OUTPUT + outputs + inputs) * 8;
+        let err = |e: std::io::Error| format!("{}: {e}", path.display());
+        let file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(err)?;
+        if file.metadata().map_err(err)?.len() < len as u64 {
+            file.set_len(len as u64).map_err(err)?;
         }
-        // SAFETY: a shared mapping of 8 bytes of a file we hold open; checked below.
-        let map = unsafe { libc::mmap(std::ptr::null_mut(), SIZE, libc::PROT_READ | libc::PROT_WRITE, libc::MAP_SHARED, file.as_raw_fd(), 0) };
+        // SAFETY: a shared mapping of `len` bytes of a file we hold open, at least that long; checked below.
+        let map = unsafe { libc::mmap(std::ptr::null_mut(), len, libc::PROT_READ | libc::PROT_WRITE, libc::MAP_SHARED, file.as_raw_fd(), 0) };
         if map == libc::MAP_FAILED {
             return Err(format!("{}: cannot map: {}", path.display(), std::io::Error::last_os_error()));
         }
-        Ok(Mark { map })
+        Ok(Progress { map, len, outputs, inputs })
     }
 
-    fn cell(&self) -> &AtomicU64 {
-        // SAFETY: the mapping is page-aligned, 8 bytes long and lives as long as self.
-        unsafe { &*(self.map as *const AtomicU64) }
+    fn cell(&self, i: usize) -> &AtomicU64 {
+        assert!(i * 8 < self.len, "progress cell {i} of {}", self.len / 8);
+        // SAFETY: the mapping is page-aligned, `len` bytes long and lives as long as self.
+        unsafe { &*(self.map as *const AtomicU64).add(i) }
     }
 
-    /// The sequence number after the last one sent, by this life or an earlier one.
-    pub fn next(&self) -> u64 {
-        self.cell().load(Ordering::Acquire)
+    /// A source's sequence number after the last one sent, by this life or an earlier one.
+    pub fn next_seq(&self) -> u64 {
+        self.cell(0).load(Ordering::Acquire)
     }
 
-    pub fn sent(&self, seq: u64) {
-        self.cell().store(seq + 1, Ordering::Release);
+    pub fn sent_seq(&self, seq: u64) {
+        self.cell(0).store(seq + 1, Ordering::Release);
+    }
+
+    /// Messages sent on output `port` so far, over every life.
+    pub fn port_sent(&self, port: usize) -> u64 {
+        self.cell(FIRST_OUTPUT + port.min(self.outputs.saturating_sub(1))).load(Ordering::Acquire)
+    }
+
+    pub fn set_port_sent(&self, port: usize, n: u64) {
+        if port < self.outputs {
+            self.cell(FIRST_OUTPUT + port).store(n, Ordering::Release);
+        }
+    }
+
+    /// The port sequence number of the last message processed from input `port`.
+    pub fn seen(&self, port: usize) -> u64 {
+        if port < self.inputs {
+            self.cell(FIRST_OUTPUT + self.outputs + port).load(Ordering::Acquire)
+        } else {
+            0
+        }
+    }
+
+    pub fn set_seen(&self, port: usize, port_seq: u64) {
+        if port < self.inputs {
+            self.cell(FIRST_OUTPUT + self.outputs + port).store(port_seq, Ordering::Release);
+        }
     }
 }
 
-impl Drop for Mark {
+impl Drop for Progress {
     fn drop(&mut self) {
         // SAFETY: unmapping what open() mapped, once.
-        unsafe { libc::munmap(self.map, SIZE) };
+        unsafe { libc::munmap(self.map, self.len) };
     }
 }
 
@@ -60,18 +98,24 @@ impl Drop for Mark {
 mod tests {
     use super::*;
 
-    /// A second life reads what the first one marked, through the file alone.
+    /// A second life reads what the first one stored, through the file alone.
     #[test]
-    fn a_mark_outlives_its_mapping() {
-        let path = std::env::temp_dir().join(format!("posewatch-mark-test-{}", std::process::id()));
+    fn progress_outlives_its_mapping() {
+        let path = std::env::temp_dir().join(format!("posewatch-progress-test-{}", std::process::id()));
         let _ = std::fs::remove_file(&path);
         {
-            let m = Mark::open(&path).unwrap();
-            assert_eq!(m.next(), 0);
-            m.sent(41);
+            let p = Progress::open(&path, 2, 1).unwrap();
+            assert_eq!((p.next_seq(), p.port_sent(1), p.seen(0)), (0, 0, 0));
+            p.sent_seq(41);
+            p.set_port_sent(1, 7);
+            p.set_seen(0, 9);
         }
-        assert_eq!(std::fs::read(&path).unwrap(), 42u64.to_ne_bytes());
-        assert_eq!(Mark::open(&path).unwrap().next(), 42);
+        let bytes = std::fs::read(&path).unwrap();
+        let cells: Vec<u64> = bytes.chunks(8).map(|c| u64::from_ne_bytes(c.try_into().unwrap())).collect();
+        assert_eq!(cells, vec![42, 0, 7, 9]);
+        let p = Progress::open(&path, 2, 1).unwrap();
+        assert_eq!((p.next_seq(), p.port_sent(0), p.port_sent(1), p.seen(0)), (42, 0, 7, 9));
+        drop(p);
         std::fs::remove_file(&path).unwrap();
     }
 }

@@ -6,6 +6,7 @@ use std::time::Duration;
 use crate::clock::monotonic_ns;
 use crate::graph::Queue;
 use crate::latency::Latency;
+use crate::ledger::Ledger;
 use crate::message::Header;
 use crate::signals::stop_requested;
 use crate::stage::{Input, Outputs, Poll, Source, StageError, StageImpl, Worker};
@@ -24,8 +25,11 @@ pub struct Ports {
     /// that its consumers finish on what they have. Not when a restart will follow: the
     /// restarted stage carries the streams on.
     pub end_on_failure: bool,
-    /// A source's mark of the last message it sent, for a restart to resume after.
-    pub mark: Option<crate::resume::Mark>,
+    /// The stage's counts that outlive it, for a restart to carry on from (process runs).
+    pub progress: Option<crate::resume::Progress>,
+    /// Which life of the stage this is: 0 the first, n after its n-th restart (when
+    /// `progress` holds what the earlier lives did).
+    pub attempt: u32,
     /// A journaled worker's record of its inputs (see [`crate::journal`]).
     pub journal: Option<crate::journal::Journal>,
     ended: bool,
@@ -33,7 +37,7 @@ pub struct Ports {
 
 impl Ports {
     pub fn new(inputs: Vec<(InPort, Queue)>, outputs: Vec<OutPort>, bell: Bell, end_on_failure: bool) -> Ports {
-        Ports { inputs, outputs, bell, end_on_failure, mark: None, journal: None, ended: false }
+        Ports { inputs, outputs, bell, end_on_failure, progress: None, attempt: 0, journal: None, ended: false }
     }
 
     fn end(&mut self) -> Result<(), StageError> {
@@ -75,26 +79,58 @@ struct Counters {
     last_status_ns: u64,
     /// Inputs of an earlier life given back to the stage after a restart.
     restored: u64,
+    /// One per input.
+    ledgers: Vec<Ledger>,
 }
 
 impl Counters {
-    fn new(stage: u32) -> Self {
+    fn new(stage: u32, ports: &mut Ports) -> Self {
+        let ledgers = match (&ports.progress, ports.attempt > 0) {
+            (Some(p), true) => ports.inputs.iter().enumerate().map(|(i, (_, q))| Ledger::after_restart(q.policy, p.seen(i))).collect(),
+            _ => ports.inputs.iter().map(|(_, q)| Ledger::new(q.policy)).collect(),
+        };
+        if let (Some(p), true) = (&ports.progress, ports.attempt > 0) {
+            for (k, out) in ports.outputs.iter_mut().enumerate() {
+                out.carry_on_from(p.port_sent(k));
+            }
+        }
         Counters {
             stage,
-            status: StageStatus { stage, ..Default::default() },
+            status: StageStatus { stage, attempt: ports.attempt, ..Default::default() },
             process: Latency::new(),
             transport: Latency::new(),
             end_to_end: Latency::new(),
             last_status_ns: 0,
             restored: 0,
+            ledgers,
         }
     }
 
-    fn tick(&mut self, host: &mut dyn Host, outputs: &[OutPort]) {
+    fn processed_in(&mut self, ns: u64) {
+        self.process.record_ns(ns);
+        self.status.process_ns += ns;
+    }
+
+    fn end_to_end_in(&mut self, ns: u64) {
+        self.end_to_end.record_ns(ns);
+        self.status.end_to_end_ns += ns;
+        self.status.end_to_end_count += 1;
+    }
+
+    /// Input `port`'s message `port_seq` is about to be processed.
+    fn arrived(&mut self, port: usize, port_seq: u64, passed_over: u64) {
+        let ledger = &mut self.ledgers[port];
+        let before = ledger.counts.clone();
+        ledger.arrived(port_seq, passed_over);
+        self.status.skipped += ledger.counts.skipped - before.skipped;
+        self.status.lost += ledger.counts.lost - before.lost;
+        self.status.restart_cost += ledger.counts.restart_cost - before.restart_cost;
+    }
+
+    fn tick(&mut self, host: &mut dyn Host) {
         let now = monotonic_ns();
         if now - self.last_status_ns >= STATUS_PERIOD_NS {
             self.last_status_ns = now;
-            self.status.undelivered = outputs.iter().map(|o| o.undelivered()).sum();
             host.status(&self.status);
         }
     }
@@ -105,16 +141,17 @@ impl Counters {
         }
     }
 
-    fn report(&mut self, name: &str, host: &mut dyn Host, outputs: &[OutPort]) -> StageReport {
+    fn report(&mut self, name: &str, host: &mut dyn Host) -> StageReport {
         self.status.finished = 1;
-        self.status.undelivered = outputs.iter().map(|o| o.undelivered()).sum();
         host.status(&self.status);
         StageReport {
             stage: name.to_string(),
             processed: self.status.processed,
             sent: self.status.sent,
             skipped: self.status.skipped,
-            undelivered: self.status.undelivered,
+            lost: self.status.lost,
+            restart_cost: self.status.restart_cost,
+            inputs: self.ledgers.iter().map(|l| l.counts.clone()).collect(),
             process: self.process.quantiles(),
             transport: self.transport.quantiles(),
             end_to_end: Some(self.end_to_end.quantiles()).filter(|q| q.count > 0),
@@ -126,7 +163,7 @@ impl Counters {
 }
 
 pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut dyn Host) -> Result<StageReport, StageError> {
-    let mut counters = Counters::new(stage);
+    let mut counters = Counters::new(stage, &mut ports);
     let (own, summary) = match imp {
         StageImpl::Source(mut s) => {
             run_source(s.as_mut(), &mut ports, &mut counters, host)?;
@@ -138,7 +175,7 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
         }
     };
     ports.end()?;
-    let mut report = counters.report(name, host, &ports.outputs);
+    let mut report = counters.report(name, host);
     report.counters = own.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
     if counters.restored > 0 {
         report.counters.insert("restored".into(), counters.restored);
@@ -148,28 +185,43 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
 }
 
 fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host) -> Result<(), StageError> {
+    // After a restart, the frames or records between the last one sent and the first one
+    // this life sends are what the restart cost (none, for a file read on from its mark).
+    let mut resumed_from = ports.progress.as_ref().filter(|_| ports.attempt > 0).map(|p| p.next_seq());
     while !stop_requested() {
         let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns());
         let poll = source.poll(&mut out)?;
         let sent = out.sent();
         if sent > 0 {
-            if let Some(mark) = &ports.mark {
-                mark.sent(out.header.seq);
+            let seq = out.header.seq;
+            if let Some(next) = resumed_from.take() {
+                c.status.restart_cost += seq.saturating_sub(next);
             }
             let now = monotonic_ns();
-            c.process.record_ns(now.saturating_sub(out.t_in_ns));
+            c.processed_in(now.saturating_sub(out.t_in_ns));
             c.status.processed += 1;
             c.status.sent += sent;
             c.count_ports(&out);
+            if let Some(p) = &ports.progress {
+                p.sent_seq(seq);
+                store_sent(p, &ports.outputs);
+            }
         }
         match poll {
             Poll::Ready => {}
             Poll::Ended => break,
             Poll::WaitUntil(t) => sleep_until(t),
         }
-        c.tick(host, &ports.outputs);
+        c.tick(host);
     }
     Ok(())
+}
+
+/// Each output's count of messages so far, for a restarted life to number on from.
+fn store_sent(progress: &crate::resume::Progress, outputs: &[OutPort]) {
+    for (k, out) in outputs.iter().enumerate() {
+        progress.set_port_sent(k, out.sent());
+    }
 }
 
 /// Sleeps until a CLOCK_MONOTONIC time, waking early only for a stop request.
@@ -201,8 +253,7 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             if ended[i] {
                 continue;
             }
-            let (msg, skipped) = input.recv_policy(queue.policy)?;
-            c.status.skipped += skipped;
+            let (msg, passed_over) = input.recv_policy(queue.policy)?;
             let Some(msg) = msg else {
                 // Empty, and its producer gone (a thread that failed) or finished: ended.
                 ended[i] |= producer_done[i] || input.closed();
@@ -218,6 +269,7 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             }
             let t_in = monotonic_ns();
             let header = msg.header();
+            c.arrived(i, header.port_seq, passed_over);
             if let Some(prev) = header.hops().last() {
                 c.transport.record_ns(t_in.saturating_sub(prev.t_out_ns));
             }
@@ -225,15 +277,21 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             worker.process(&Input { port: i, header, payload: msg.payload() }, &mut out)?;
             let sent = out.sent();
             let t_done = monotonic_ns();
-            c.process.record_ns(t_done.saturating_sub(t_in));
+            c.processed_in(t_done.saturating_sub(t_in));
             if i == 0 {
-                c.end_to_end.record_ns(t_done.saturating_sub(header.t_capture_ns));
+                c.end_to_end_in(t_done.saturating_sub(header.t_capture_ns));
             }
             c.status.processed += 1;
             c.status.sent += sent;
             c.count_ports(&out);
+            if let Some(p) = &ports.progress {
+                p.set_seen(i, header.port_seq);
+                if sent > 0 {
+                    store_sent(p, &ports.outputs);
+                }
+            }
         }
-        c.tick(host, &ports.outputs);
+        c.tick(host);
         if !got && !ended.iter().all(|e| *e) {
             for (i, done) in producer_done.iter_mut().enumerate() {
                 *done = !ended[i] && host.upstream_finished(i);
@@ -247,5 +305,8 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
     worker.finish(&mut out)?;
     c.status.sent += out.sent();
     c.count_ports(&out);
+    if let Some(p) = &ports.progress {
+        store_sent(p, &ports.outputs);
+    }
     Ok(())
 }

@@ -10,14 +10,26 @@ pub struct StageStatus {
     pub stage: u32,
     /// 1 once the stage has sent end of stream.
     pub finished: u32,
+    /// Which life of the stage this is: 0 the first, n after its n-th restart.
+    pub attempt: u32,
+    pub _reserved: u32,
     /// Messages taken from inputs (sources: messages produced).
     pub processed: u64,
     /// Messages sent on outputs.
     pub sent: u64,
-    /// Messages a `latest` input skipped because a newer one was waiting.
+    /// Messages `latest` inputs passed over for a newer one (see [`InputReport::skipped`]).
     pub skipped: u64,
-    /// Messages a producer gave up delivering after the backpressure deadline.
-    pub undelivered: u64,
+    /// Messages `all` inputs never received (see [`InputReport::lost`]).
+    pub lost: u64,
+    /// What this life's restart cost (see [`InputReport::restart_cost`]; a source: frames
+    /// or records it could not send).
+    pub restart_cost: u64,
+    /// Time spent processing, summed over `processed` messages (ns): with two statuses a
+    /// minute apart, the mean time per message in that minute (`posewatch bench soak`).
+    pub process_ns: u64,
+    /// Capture to the end of processing here, summed over `end_to_end_count` messages (ns).
+    pub end_to_end_ns: u64,
+    pub end_to_end_count: u64,
     /// Messages sent per output port (the last counts every port from it on): what the
     /// watchdog compares a consumer's progress with.
     pub port_sent: [u64; STATUS_PORTS],
@@ -36,7 +48,11 @@ pub struct StageReport {
     pub processed: u64,
     pub sent: u64,
     pub skipped: u64,
-    pub undelivered: u64,
+    pub lost: u64,
+    pub restart_cost: u64,
+    /// Per input port, in the stage's order.
+    #[serde(default)]
+    pub inputs: Vec<InputReport>,
     /// Time inside the stage per message: from taking the input to sending the last output.
     pub process: Quantiles,
     /// Time from the producer's send to this stage taking the message (transport + queue).
@@ -51,6 +67,23 @@ pub struct StageReport {
     /// How the stage ended if it did not finish by itself (killed, failed), from the supervisor.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ended: Option<String>,
+}
+
+/// What one input received, and what it did not, over the stage's life. Every message a
+/// producer sends is numbered on its port ([`crate::message::Header::port_seq`]), so every
+/// message is counted exactly once: processed, skipped, lost or lost to a restart.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InputReport {
+    /// Messages processed.
+    pub processed: u64,
+    /// A `latest` input: messages passed over because a newer one was waiting, whether in
+    /// the queue or overwritten there. That is the policy doing its job.
+    pub skipped: u64,
+    /// An `all` input: messages that never arrived, given up by the producer after its
+    /// backpressure deadline. That is data lost, and the run says so (exit status 3).
+    pub lost: u64,
+    /// Messages sent to this stage while it was restarting, or held unprocessed when it died.
+    pub restart_cost: u64,
 }
 
 impl StageReport {

@@ -1,7 +1,7 @@
 //! One OS process per stage: the supervisor starts them (consumers before producers, so no
 //! message is sent before its reader exists), watches them, restarts a crashed one by its
 //! policy, stops them all on Ctrl-C or SIGTERM, and cleans up iceoryx2's shared memory after
-//! every exit, so that nothing of a run is left in /dev/shm or /tmp/iceoryx2.
+//! every exit, so that nothing of a run is left in /dev/shm or its state folder.
 
 use std::io::{BufRead, BufReader};
 use std::os::unix::fs::DirBuilderExt;
@@ -11,14 +11,14 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::clock::monotonic_ns;
-use crate::graph::{Graph, RestartMode};
+use crate::graph::{Graph, QueuePolicy, RestartMode};
 use crate::runner::{self, Host, Ports};
 use crate::signals::{stop_now, stop_requested};
 use crate::spec::BuildContext;
 use crate::stage::{StageError, StageImpl};
 use crate::status::{StageReport, StageStatus};
 use crate::transport::ipc::{self, bell_name, channel_name, ChannelSpec};
-use crate::transport::{Bell, InPort, OutPort};
+use crate::transport::{Bell, InPort, OutLink, OutPort};
 
 /// What a stage process writes on its stdout once its ports are open.
 const READY: &str = "posewatch-stage-ready";
@@ -47,11 +47,20 @@ pub struct StageArgs {
     pub attempt: u32,
 }
 
+/// The restarts of one stage.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct Restarts {
+    pub stage: String,
+    /// What each restart cost, in order: the messages the stage never processed because of
+    /// it (held when it died, or sent while it was down; a source's frames not sent).
+    pub cost: Vec<u64>,
+}
+
 #[derive(Debug, Clone, Default)]
 pub struct RunSummary {
     /// One per stage, in the graph's order; a stage that left no report has one that says why.
     pub reports: Vec<StageReport>,
-    pub restarts: Vec<(String, u32)>,
+    pub restarts: Vec<Restarts>,
     /// Stages the watchdog killed, and how often.
     pub watchdog: Vec<(String, u32)>,
     /// The run was stopped by a signal rather than by the end of its input.
@@ -74,11 +83,20 @@ struct Running {
     /// and since when its producers have sent more with none of it processed.
     progress: (u64, u64, Option<Instant>),
     watchdog: u32,
+    /// What each restart cost, as its next life counted it (see [`Restarts::cost`]).
+    cost: Vec<u64>,
 }
 
 impl Running {
     fn new(child: Child) -> Running {
-        Running { child, restarts: 0, finished: false, ended: None, progress: (0, 0, None), watchdog: 0 }
+        Running { child, restarts: 0, finished: false, ended: None, progress: (0, 0, None), watchdog: 0, cost: Vec::new() }
+    }
+
+    /// A status from the life after restart n carries what restart n cost.
+    fn heard(&mut self, status: &StageStatus) {
+        if let Some(cost) = (status.attempt as usize).checked_sub(1).and_then(|n| self.cost.get_mut(n)) {
+            *cost = status.restart_cost;
+        }
     }
 }
 
@@ -109,9 +127,7 @@ pub fn run_processes(graph: &Graph, opts: &RunOptions, progress: Progress) -> Re
     crate::signals::install();
     sweep_stale_runs();
     let prefix = format!("pw{}_{:x}_", std::process::id(), monotonic_ns() & 0xffff_ffff);
-    let state_dir = state_base().join(format!("{STATE_PREFIX}{prefix}"));
-    // Private to this user, and new: a folder someone made in advance is refused.
-    std::fs::DirBuilder::new().mode(0o700).create(&state_dir).map_err(|e| format!("cannot create the run's state folder {}: {e}", state_dir.display()))?;
+    let state_dir = make_state_dir(&prefix)?;
     let result = supervise(graph, opts, &prefix, &state_dir, progress);
     let _ = std::fs::remove_dir_all(&state_dir);
     sweep_prefix(&prefix);
@@ -120,7 +136,7 @@ pub fn run_processes(graph: &Graph, opts: &RunOptions, progress: Progress) -> Re
 
 fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, progress: Progress) -> Result<RunSummary, String> {
     let started = Instant::now();
-    let config = ipc::config(prefix).map_err(|e| e.0)?;
+    let config = ipc::config(prefix, &iceoryx_root(state_dir)).map_err(|e| e.0)?;
     let node = ipc::node(&config, "supervisor").map_err(|e| e.0)?;
     let status = status_channel(&node, graph.stages.len()).map_err(|e| e.0)?;
     let status_sub = status.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
@@ -157,6 +173,9 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             let s = *sample.payload();
             if let Some(slot) = latest.get_mut(s.stage as usize) {
                 *slot = s;
+            }
+            if let Some(r) = running.get_mut(s.stage as usize).and_then(|r| r.as_mut()) {
+                r.heard(&s);
             }
         }
         if last_progress.elapsed() >= Duration::from_millis(1000) {
@@ -204,6 +223,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             let policy = graph.stages[i].restart;
             if stop_deadline.is_none() && policy.mode == RestartMode::OnFailure && r.restarts < policy.max_restarts {
                 r.restarts += 1;
+                r.cost.push(0);
                 eprintln!("posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}", r.restarts, policy.max_restarts);
                 match spawn_stage(&args(name, r.restarts)) {
                     Ok(child) => {
@@ -235,7 +255,14 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         std::thread::sleep(Duration::from_millis(50));
     }
     ipc::cleanup_dead_nodes(&node);
-    let restarts = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.restarts > 0).map(|r| (s.name.clone(), r.restarts))).collect();
+    // The last statuses, sent as the stages finished.
+    while let Ok(Some(sample)) = status_sub.receive() {
+        let s = *sample.payload();
+        if let Some(r) = running.get_mut(s.stage as usize).and_then(|r| r.as_mut()) {
+            r.heard(&s);
+        }
+    }
+    let restarts = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.restarts > 0).map(|r| Restarts { stage: s.name.clone(), cost: r.cost.clone() })).collect();
     let reports = graph
         .stages
         .iter()
@@ -361,25 +388,23 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     crate::signals::install();
     let index = graph.stage_index(&args.stage).ok_or_else(|| format!("no stage `{}` in {}", args.stage, graph.file.display()))?;
     let decl = &graph.stages[index];
-    let config = ipc::config(&args.prefix).map_err(|e| e.0)?;
+    let config = ipc::config(&args.prefix, &iceoryx_root(&args.state_dir)).map_err(|e| e.0)?;
     let node = ipc::node(&config, &args.stage).map_err(|e| e.0)?;
     let fail = |e: StageError| format!("stage `{}`: {}", args.stage, e.0);
 
     let mut inputs = Vec::new();
-    for input in &decl.inputs {
-        let spec = channel_spec(graph, input.from_stage, input.from_port);
+    for (k, input) in decl.inputs.iter().enumerate() {
+        let spec = input_spec(graph, index, k);
         inputs.push((InPort::Ipc(ipc::In::open(&node, &spec, input.queue.depth).map_err(fail)?), input.queue));
     }
     let bell = Bell::Ipc(ipc::Bell::open(&node, &bell_name(&decl.name)).map_err(fail)?);
-    let mark = if decl.inputs.is_empty() { Some(crate::resume::Mark::open(&args.state_dir.join(format!("{}.mark", decl.name)))?) } else { None };
-    let resume = mark.as_ref().filter(|_| args.attempt > 0).map_or(0, |m| m.next());
+    let progress = crate::resume::Progress::open(&args.state_dir.join(format!("{}.progress", decl.name)), decl.kind.outputs.len(), decl.inputs.len())?;
+    let resume = if args.attempt > 0 && decl.inputs.is_empty() { progress.next_seq() } else { 0 };
     let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &args.out_dir, attempt: args.attempt, resume }).map_err(|e| format!("stage `{}`: {e}", args.stage))?;
     let mut outputs = Vec::new();
     for (p, port) in decl.kind.outputs.iter().enumerate() {
-        let spec = channel_spec(graph, index, p);
-        let bells: Vec<String> = graph.consumers(index, p).iter().map(|c| bell_name(&graph.stages[c.stage].name)).collect();
         let capacity = port.msg.fixed_size.unwrap_or_else(|| capacity_of(&imp, p));
-        outputs.push(OutPort::Ipc(ipc::Out::open(&node, &spec, capacity, &bells).map_err(fail)?));
+        outputs.push(OutPort::new(OutLink::Ipc(ipc::Out::open(&node, &channel_specs(graph, index, p), capacity).map_err(fail)?)));
     }
     let status = status_channel(&node, graph.stages.len()).map_err(fail)?;
     let publisher = status.publisher_builder().create().map_err(|e| format!("status publisher: {e:?}"))?;
@@ -388,7 +413,8 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     // A failure that a restart will follow leaves the streams open for the restarted stage.
     let restart_follows = decl.restart.mode == RestartMode::OnFailure && args.attempt < decl.restart.max_restarts;
     let mut ports = Ports::new(inputs, outputs, bell, !restart_follows);
-    ports.mark = mark;
+    ports.progress = Some(progress);
+    ports.attempt = args.attempt;
     if matches!(&imp, StageImpl::Worker(w) if w.journaled()) {
         ports.journal = Some(crate::journal::Journal::open(&args.state_dir.join(format!("{}.journal", decl.name)), args.attempt > 0)?);
     }
@@ -405,9 +431,38 @@ pub fn capacity_of(imp: &StageImpl, port: usize) -> usize {
     }
 }
 
-pub fn channel_spec(graph: &Graph, stage: usize, port: usize) -> ChannelSpec {
-    let policies: Vec<_> = graph.consumers(stage, port).iter().map(|c| (c.queue.policy, c.queue.depth)).collect();
-    ChannelSpec::new(channel_name(&graph.stages[stage].name, graph.stages[stage].kind.outputs[port].name), &policies)
+/// The channels of an output port: one per queue policy among its consumers (see
+/// [`ipc::Out`]), the first for the policy its first consumer reads with; a port nobody
+/// reads has one all the same, with nobody on it.
+pub fn channel_specs(graph: &Graph, stage: usize, port: usize) -> Vec<ChannelSpec> {
+    let base = channel_name(&graph.stages[stage].name, graph.stages[stage].kind.outputs[port].name);
+    let consumers = graph.consumers(stage, port);
+    let mut policies: Vec<QueuePolicy> = Vec::new();
+    for c in &consumers {
+        if !policies.contains(&c.queue.policy) {
+            policies.push(c.queue.policy);
+        }
+    }
+    if policies.is_empty() {
+        return vec![ChannelSpec::new(base, QueuePolicy::Latest, &[])];
+    }
+    let mixed = policies.len() > 1;
+    policies
+        .into_iter()
+        .map(|policy| {
+            let readers: Vec<(usize, String)> = consumers.iter().filter(|c| c.queue.policy == policy).map(|c| (c.queue.depth, bell_name(&graph.stages[c.stage].name))).collect();
+            let service = if mixed { format!("{base}/{}", policy.name()) } else { base.clone() };
+            ChannelSpec::new(service, policy, &readers)
+        })
+        .collect()
+}
+
+/// The channel an input reads: its producer's channel for the input's queue policy.
+fn input_spec(graph: &Graph, stage: usize, input: usize) -> ChannelSpec {
+    let decl = &graph.stages[stage].inputs[input];
+    let specs = channel_specs(graph, decl.from_stage, decl.from_port);
+    let overwrite = decl.queue.policy == QueuePolicy::Latest;
+    specs.into_iter().find(|s| s.overwrite == overwrite).expect("every consumer's policy has its channel")
 }
 
 struct ProcessHost<'a> {
@@ -428,14 +483,28 @@ impl Host for ProcessHost<'_> {
     }
 }
 
-/// The directories where iceoryx2 keeps files of a run, each named with the run's prefix.
-fn resource_dirs() -> [PathBuf; 3] {
-    [PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2/nodes"), PathBuf::from("/tmp/iceoryx2/services")]
+/// Where iceoryx2 keeps the shared memory of a run, each file named with the run's prefix.
+/// (Its node and service files are in the run's state folder, see [`iceoryx_root`].)
+const SHM: &str = "/dev/shm";
+const STATE_PREFIX: &str = "posewatch-";
+
+/// The run's state folder, private to this user, and new: a folder someone made in advance
+/// is refused.
+pub fn make_state_dir(prefix: &str) -> Result<PathBuf, String> {
+    let dir = state_dir_of(prefix);
+    std::fs::DirBuilder::new().mode(0o700).create(&dir).map_err(|e| format!("cannot create the run's state folder {}: {e}", dir.display()))?;
+    Ok(dir)
 }
 
-/// iceoryx2 keeps a folder per node, named by its id, of files named with the run's prefix.
-const NODE_DIRS: &str = "/tmp/iceoryx2/nodes";
-const STATE_PREFIX: &str = "posewatch-";
+/// Where the state folder of the run with this prefix is.
+pub fn state_dir_of(prefix: &str) -> PathBuf {
+    state_base().join(format!("{STATE_PREFIX}{prefix}"))
+}
+
+/// iceoryx2's root (its node and service files) inside a run's state folder.
+pub fn iceoryx_root(state_dir: &Path) -> PathBuf {
+    state_dir.join("iceoryx2")
+}
 
 /// Where runs keep their state folders: the user's runtime folder (private, in memory) if
 /// there is one, else the temporary folder.
@@ -448,18 +517,9 @@ fn names(dir: &Path) -> Vec<(String, PathBuf)> {
     std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| (e.file_name().to_string_lossy().to_string(), e.path())).collect()
 }
 
-/// Files and folders of iceoryx2 whose name starts with `prefix`, node folders holding such
-/// files, and the run's state folder.
+/// Shared memory files whose name starts with `prefix`, and the run's state folder.
 pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
-    let mut found = Vec::new();
-    for dir in resource_dirs().iter().chain([PathBuf::from("/tmp/iceoryx2")].iter()) {
-        found.extend(names(dir).into_iter().filter(|(n, _)| n.starts_with(prefix)).map(|(_, p)| p));
-    }
-    for (_, node) in names(Path::new(NODE_DIRS)) {
-        if names(&node).iter().any(|(n, _)| n.starts_with(prefix)) {
-            found.push(node);
-        }
-    }
+    let mut found: Vec<PathBuf> = names(Path::new(SHM)).into_iter().filter(|(n, _)| n.starts_with(prefix)).map(|(_, p)| p).collect();
     found.extend(names(&state_base()).into_iter().filter(|(n, _)| n.strip_prefix(STATE_PREFIX).is_some_and(|r| r.starts_with(prefix))).map(|(_, p)| p));
     found
 }
@@ -481,12 +541,7 @@ fn sweep_stale_runs() {
             prefixes.insert(prefix);
         }
     };
-    for dir in resource_dirs() {
-        names(&dir).iter().for_each(|(n, _)| seen(n));
-    }
-    for (_, node) in names(Path::new(NODE_DIRS)) {
-        names(&node).iter().for_each(|(n, _)| seen(n));
-    }
+    names(Path::new(SHM)).iter().for_each(|(n, _)| seen(n));
     for (n, _) in names(&state_base()) {
         if let Some(rest) = n.strip_prefix(STATE_PREFIX) {
             seen(rest);

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use opencv::core::{FileStorage, FileStorageTrait, FileStorageTraitConst, FileNodeTraitConst, Mat, MatTraitConst};
+use opencv::core::{FileStorage, FileStorageTrait, Mat, MatTraitConst};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Camera {
@@ -20,53 +20,44 @@ pub struct Camera {
 
 impl Camera {
     pub fn load(path: &Path) -> Result<Camera, String> {
-        let name = path.display();
         if !path.is_file() {
-            return Err(format!("{name}: camera file not found"));
+            return Err(format!("{}: camera file not found", path.display()));
         }
-        let fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_READ, "")
-            .map_err(|e| format!("{name}: not an OpenCV FileStorage file: {}", e.message))?;
-        if !fs.is_opened().unwrap_or(false) {
-            return Err(format!("{name}: OpenCV cannot open it as FileStorage YAML"));
-        }
-        let mat = |key: &str| -> Result<Mat, String> {
-            let node = fs.get(key).map_err(|e| format!("{name}: {key}: {}", e.message))?;
-            if node.is_none().unwrap_or(true) {
-                return Err(format!("{name}: missing field `{key}` (expected an OpenCV matrix, as cv2.FileStorage writes it)"));
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Camera::parse(&path.display().to_string(), &text)
+    }
+
+    /// A camera from the text of an OpenCV FileStorage YAML file (or a ROS camera_info
+    /// one); `name` names it in errors. See [`crate::opencv_yaml`] for why posewatch reads
+    /// these itself.
+    pub fn parse(name: &str, text: &str) -> Result<Camera, String> {
+        use crate::opencv_yaml::Value;
+        let doc = crate::opencv_yaml::parse(name, text)?;
+        let mat = |key: &str| -> Result<(usize, usize, &[f64], usize), String> {
+            match doc.get(key) {
+                None => Err(format!("{name}: missing field `{key}` (expected an OpenCV matrix, as cv2.FileStorage writes it)")),
+                Some((Value::Matrix { rows, cols, data }, line)) => Ok((*rows, *cols, data, *line)),
+                Some((_, line)) => Err(format!("{name}:{line}: field `{key}` is not a matrix (expected rows, cols and data)")),
             }
-            node.mat().map_err(|e| format!("{name}: field `{key}` is not a matrix: {}", e.message))
         };
         let int = |key: &str| -> Result<u32, String> {
-            let node = fs.get(key).map_err(|e| format!("{name}: {key}: {}", e.message))?;
-            if node.is_none().unwrap_or(true) {
-                return Err(format!("{name}: missing field `{key}` (expected the image size in pixels)"));
+            match doc.get(key) {
+                None => Err(format!("{name}: missing field `{key}` (expected the image size in pixels)")),
+                Some((Value::Scalar(v), line)) => v.parse::<u32>().ok().filter(|v| *v > 0).ok_or_else(|| format!("{name}:{line}: field `{key}` is `{v}`: expected a positive number of pixels")),
+                Some((_, line)) => Err(format!("{name}:{line}: field `{key}` is not a number")),
             }
-            let v = node.to_i32().map_err(|e| format!("{name}: field `{key}`: {}", e.message))?;
-            u32::try_from(v).ok().filter(|v| *v > 0).ok_or_else(|| format!("{name}: field `{key}` is {v}: expected a positive number of pixels"))
         };
-        let k = mat("camera_matrix")?;
-        if k.rows() != 3 || k.cols() != 3 {
-            return Err(format!("{name}: camera_matrix is {}x{}: expected 3x3", k.rows(), k.cols()));
+        let (rows, cols, k, line) = mat("camera_matrix")?;
+        if rows != 3 || cols != 3 {
+            return Err(format!("{name}:{line}: camera_matrix is {rows}x{cols}: expected 3x3"));
         }
-        let at = |m: &Mat, r: i32, c: i32| -> Result<f64, String> { read_f64(m, r, c).ok_or_else(|| format!("{name}: camera_matrix holds no numbers")) };
-        let d = mat("distortion_coefficients")?;
-        let n = (d.rows() * d.cols()) as usize;
-        if ![4, 5, 8, 12, 14].contains(&n) {
-            return Err(format!("{name}: distortion_coefficients has {n} values: expected 4, 5, 8, 12 or 14"));
+        let (rows, cols, dist, line) = mat("distortion_coefficients")?;
+        if ![4, 5, 8, 12, 14].contains(&dist.len()) || rows != 1 && cols != 1 {
+            return Err(format!("{name}:{line}: distortion_coefficients is {rows}x{cols}: expected 1xN or Nx1 with N 4, 5, 8, 12 or 14"));
         }
-        // A 1xN or Nx1 matrix: element i is at (i, 0) or (0, i).
-        let dist = (0..n as i32).map(|i| if d.rows() == 1 { read_f64(&d, 0, i) } else { read_f64(&d, i, 0) }.unwrap_or(0.0)).collect();
-        let camera = Camera {
-            width: int("image_width")?,
-            height: int("image_height")?,
-            fx: at(&k, 0, 0)?,
-            fy: at(&k, 1, 1)?,
-            cx: at(&k, 0, 2)?,
-            cy: at(&k, 1, 2)?,
-            dist,
-        };
-        if !(camera.fx > 0.0 && camera.fy > 0.0) {
-            return Err(format!("{name}: camera_matrix has focal lengths {} and {}: expected positive pixels", camera.fx, camera.fy));
+        let camera = Camera { width: int("image_width")?, height: int("image_height")?, fx: k[0], fy: k[4], cx: k[2], cy: k[5], dist: dist.to_vec() };
+        if !(camera.fx > 0.0 && camera.fy > 0.0) || !k.iter().chain(dist).all(|v| v.is_finite()) {
+            return Err(format!("{name}: camera_matrix has focal lengths {} and {}: expected positive pixels, and finite numbers throughout", camera.fx, camera.fy));
         }
         Ok(camera)
     }
@@ -121,14 +112,6 @@ impl Camera {
     /// The distortion coefficients as a 1×N CV_64F matrix.
     pub fn dist_mat(&self) -> Mat {
         Mat::from_slice(&self.dist).expect("1xN from a slice").try_clone().expect("clone of a small matrix")
-    }
-}
-
-fn read_f64(m: &Mat, r: i32, c: i32) -> Option<f64> {
-    match m.depth() {
-        opencv::core::CV_64F => m.at_2d::<f64>(r, c).ok().copied(),
-        opencv::core::CV_32F => m.at_2d::<f32>(r, c).ok().map(|v| *v as f64),
-        _ => None,
     }
 }
 

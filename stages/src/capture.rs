@@ -192,8 +192,12 @@ impl Capture {
 
 /// `source,t_unix_s` rows, in order.
 pub fn read_frame_times(path: &std::path::Path) -> Result<Vec<(String, f64)>, String> {
-    let name = path.display();
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{name}: {e}"))?;
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    parse_frame_times(&path.display().to_string(), &text)
+}
+
+/// `source,t_unix_s` rows from the text of a frame-times CSV; `name` names it in errors.
+pub fn parse_frame_times(name: &str, text: &str) -> Result<Vec<(String, f64)>, String> {
     let mut lines = text.lines();
     if lines.next().map(str::trim) != Some("source,t_unix_s") {
         return Err(format!("{name}:1: expected the header `source,t_unix_s`"));

@@ -28,17 +28,19 @@ impl Record<'_> {
     /// A numeric column, scaled; None if the column is missing or not a number.
     pub fn get(&self, column: &str) -> Option<f64> {
         let index = self.format.columns.iter().position(|c| c == column)?;
+        // A damaged FMT can name more columns than it gives formats for.
+        let kind = *self.format.format.get(index)?;
         let mut at = 0;
         for &f in &self.format.format[..index] {
             at += size_of(f)?;
         }
-        let b = self.payload.get(at..at + size_of(self.format.format[index])?)?;
+        let b = self.payload.get(at..at + size_of(kind)?)?;
         let le = |n: usize| -> [u8; 8] {
             let mut v = [0u8; 8];
             v[..n].copy_from_slice(&b[..n]);
             v
         };
-        Some(match self.format.format[index] {
+        Some(match kind {
             b'b' => b[0] as i8 as f64,
             b'B' | b'M' => b[0] as f64,
             b'h' => i16::from_le_bytes([b[0], b[1]]) as f64,
@@ -117,4 +119,32 @@ pub fn read(data: &[u8], mut each: impl FnMut(&Record)) -> Damage {
     }
     damage.bad_bytes += (data.len() - pos) as u64;
     damage
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An FMT record as ArduPilot writes it: type, length, name, formats, columns.
+    fn fmt(kind: u8, len: u8, name: &str, format: &str, columns: &str) -> Vec<u8> {
+        let mut r = vec![HEAD[0], HEAD[1], FMT_TYPE, kind, len];
+        let pad = |s: &str, n: usize| s.bytes().chain(std::iter::repeat(0)).take(n).collect::<Vec<u8>>();
+        r.extend(pad(name, 4));
+        r.extend(pad(format, 16));
+        r.extend(pad(columns, 64));
+        assert_eq!(r.len(), FMT_LEN);
+        r
+    }
+
+    /// Found by `posewatch bench fuzz` (seed 7): an FMT that names more columns than it gives
+    /// formats for panicked on the column past the last format. Now that column is missing.
+    #[test]
+    fn a_column_without_a_format_is_missing_not_a_panic() {
+        let mut log = fmt(200, 4, "TST", "B", "A,B,C");
+        log.extend([HEAD[0], HEAD[1], 200, 42]);
+        let mut got = Vec::new();
+        let damage = read(&log, |r| got.push((r.get("A"), r.get("C"))));
+        assert_eq!(got, vec![(Some(42.0), None)]);
+        assert_eq!(damage.bad_bytes, 0);
+    }
 }

@@ -23,6 +23,7 @@ pub mod links;
 pub mod mavlink_framing;
 pub mod messages;
 pub mod mocap;
+pub mod opencv_yaml;
 pub mod pose;
 pub mod quad;
 pub mod quad_record;

@@ -8,13 +8,18 @@ receiver must decode (message,time_boot_ms,roll,pitch,yaw) after a line `sent`.
   udp HOST:PORT    datagrams to a listener
   tcp PORT         a server on 127.0.0.1:PORT that sends half, drops the connection,
                    accepts the reconnection and sends the rest
+  replug PATH      a USB serial adapter unplugged and plugged back in: PATH is a symlink
+                   to a pseudo-terminal (as udev's /dev/serial/by-id/ names are); half the
+                   packets go through it, then that terminal is closed and PATH removed,
+                   and 1 s later PATH names a new terminal, which gets the rest
 
-usage: pymavlink_send.py pty | udp HOST:PORT | tcp PORT
+usage: pymavlink_send.py pty | udp HOST:PORT | tcp PORT | replug PATH
 """
 import os
 import socket
 import sys
 import time
+import tty
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
@@ -42,6 +47,35 @@ def main():
             sent.append(m)
             time.sleep(0.005)
         time.sleep(1.0)
+    elif mode == "replug":
+        path = sys.argv[2]
+
+        def plug():
+            master, slave = os.openpty()
+            # Raw from the start: bytes written before the receiver opens the terminal (and
+            # sets it raw) would otherwise be cooked by the line discipline.
+            tty.setraw(slave)
+            os.symlink(os.ttyname(slave), path)
+            return master, slave
+
+        master, slave = plug()
+        print("ready", path, flush=True)
+        time.sleep(1.5)
+        for k, (raw, m) in enumerate(packets()):
+            if k == N // 2:
+                time.sleep(0.5)
+                os.remove(path)
+                os.close(master)
+                os.close(slave)
+                time.sleep(1.0)
+                master, slave = plug()
+                # The receiver retries with a backoff of at most 2 s.
+                time.sleep(2.5)
+            os.write(master, raw)
+            sent.append(m)
+            time.sleep(0.005)
+        time.sleep(1.0)
+        os.remove(path)
     elif mode == "udp":
         host, port = sys.argv[2].rsplit(":", 1)
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

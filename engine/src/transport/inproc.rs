@@ -5,7 +5,6 @@
 //! allocate nothing. A buffer is free again when every consumer has dropped its handle.
 
 use std::cell::UnsafeCell;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -70,7 +69,6 @@ pub struct Out {
     pool: Vec<Arc<Slot>>,
     capacity: usize,
     links: Vec<Link>,
-    undelivered: Arc<AtomicU64>,
 }
 
 /// A consumer's queue: the two ends of one bounded channel.
@@ -84,7 +82,7 @@ impl Out {
         let slots: usize = links.iter().map(|l| l.tx.capacity().unwrap_or(1) + 2).sum::<usize>() + 2;
         let words = capacity.div_ceil(8).max(1);
         let pool = (0..slots).map(|_| Arc::new(Slot { words: UnsafeCell::new(vec![0u64; words].into_boxed_slice()) })).collect();
-        Out { pool, capacity, links, undelivered: Arc::new(AtomicU64::new(0)) }
+        Out { pool, capacity, links }
     }
 
     pub fn loan(&mut self, len: usize) -> Result<Loan, StageError> {
@@ -121,18 +119,14 @@ impl Out {
                     }
                 }
                 QueuePolicy::All => {
-                    if link.tx.send_timeout(msg, BACKPRESSURE_DEADLINE).is_err() {
-                        self.undelivered.fetch_add(1, Ordering::Relaxed);
-                    }
+                    // Given up after the deadline: the consumer sees the gap in the port's
+                    // numbering and counts the message as lost.
+                    let _ = link.tx.send_timeout(msg, BACKPRESSURE_DEADLINE);
                 }
             }
             let _ = link.bell.try_send(());
         }
         Ok(())
-    }
-
-    pub fn undelivered(&self) -> u64 {
-        self.undelivered.load(Ordering::Relaxed)
     }
 }
 

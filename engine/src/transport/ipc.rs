@@ -5,8 +5,6 @@
 //! consumer. Every stage has one event service, its doorbell, that its producers notify after
 //! each send, so an idle stage sleeps in the kernel instead of polling.
 
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
@@ -23,20 +21,43 @@ pub type Loan = iceoryx2::sample_mut::SampleMut<Svc, [u8], Header>;
 pub type Msg = iceoryx2::sample::Sample<Svc, [u8], Header>;
 
 /// How long a `keep all` producer waits for a full consumer before it gives up on that one
-/// message for that consumer (and counts it): a stage never blocks without a deadline.
+/// message for that consumer (who counts it): a stage never blocks without a deadline.
 pub const BACKPRESSURE_DEADLINE: Duration = Duration::from_secs(2);
 
 /// How long a producer waits at start-up for its consumers to connect (they are started
 /// first, so this is only ever a few milliseconds; a consumer missing this long is an error).
 const CONNECT_DEADLINE: Duration = Duration::from_secs(10);
 
-/// The iceoryx2 configuration of one run: a prefix of its own, so that two runs never share a
-/// service, and so that whatever a run leaves behind can be found by name.
-pub fn config(prefix: &str) -> Result<Config, StageError> {
+/// The iceoryx2 configuration of one run, given to iceoryx2 rather than looked up: a prefix
+/// of its own, so that two runs never share a service and whatever a run leaves behind can
+/// be found by name; and a root inside the run's private state folder (`root`), so that its
+/// node and service files go when that folder goes. It is also made this process's global
+/// configuration, which iceoryx2 consults where no node is at hand (cleaning up a dead
+/// node): otherwise it searches for a config file and, finding none, says so on stderr.
+pub fn config(prefix: &str, root: &std::path::Path) -> Result<Config, StageError> {
     let mut config = Config::default();
     config.global.prefix = FileName::new(prefix.as_bytes())
         .map_err(|e| StageError(format!("iceoryx2 prefix `{prefix}` is not a valid file name: {e:?}")))?;
+    // iceoryx2 joins names onto the root as they are, so it ends in a separator.
+    let root_text = format!("{}/", root.display());
+    let root_path = iceoryx2::prelude::Path::new(root_text.as_bytes())
+        .map_err(|e| StageError(format!("iceoryx2 root `{root_text}` is not a valid path: {e:?}")))?;
+    config.global.set_root_path(&root_path);
+    install_global(&config, root)?;
     Ok(config)
+}
+
+/// Makes `config` iceoryx2's global configuration, through the one door iceoryx2 opens for
+/// that: a file. A second call in the same process keeps the first (one run per process).
+fn install_global(config: &Config, root: &std::path::Path) -> Result<(), StageError> {
+    let file = root.with_extension("toml");
+    let text = toml::to_string(config).map_err(|e| StageError(format!("cannot write the iceoryx2 configuration: {e}")))?;
+    std::fs::write(&file, text).map_err(|e| StageError(format!("{}: {e}", file.display())))?;
+    let path = iceoryx2::prelude::FilePath::new(file.to_string_lossy().as_bytes())
+        .map_err(|e| StageError(format!("iceoryx2 config path `{}`: {e:?}", file.display())))?;
+    iceoryx2::prelude::Config::setup_global_config_from_file(&path)
+        .map_err(|e| StageError(format!("iceoryx2 refused its configuration {}: {e:?}", file.display())))?;
+    Ok(())
 }
 
 pub fn node(config: &Config, name: &str) -> Result<Node<Svc>, StageError> {
@@ -50,8 +71,9 @@ pub fn node(config: &Config, name: &str) -> Result<Node<Svc>, StageError> {
         .map_err(|e| StageError(format!("cannot create iceoryx2 node `{name}`: {e:?}")))
 }
 
-/// The settings of one channel (an output port and all its consumers). Producer and consumers
-/// derive them from the same graph, so `open_or_create` always agrees.
+/// The settings of one channel: an output port and those of its consumers that share one
+/// queue policy. Producer and consumers derive them from the same graph, so
+/// `open_or_create` always agrees.
 #[derive(Debug, Clone)]
 pub struct ChannelSpec {
     pub service: String,
@@ -59,16 +81,20 @@ pub struct ChannelSpec {
     /// Every consumer keeps only the latest message: old ones are overwritten, never waited for.
     pub overwrite: bool,
     pub max_subscribers: usize,
+    /// The doorbells of its consumers.
+    pub bells: Vec<String>,
 }
 
 impl ChannelSpec {
-    pub fn new(service: String, policies: &[(QueuePolicy, usize)]) -> Self {
+    /// `consumers`: the depth and doorbell of each consumer that reads the port with `policy`.
+    pub fn new(service: String, policy: QueuePolicy, consumers: &[(usize, String)]) -> Self {
         ChannelSpec {
             service,
-            depth: policies.iter().map(|p| p.1).max().unwrap_or(1),
-            overwrite: policies.iter().all(|p| p.0 == QueuePolicy::Latest),
+            depth: consumers.iter().map(|c| c.0).max().unwrap_or(1),
+            overwrite: policy == QueuePolicy::Latest,
             // Room for a restarted consumer while the dead one's port is being cleaned up.
-            max_subscribers: policies.len() * 2 + 1,
+            max_subscribers: consumers.len() * 2 + 1,
+            bells: consumers.iter().map(|c| c.1.clone()).collect(),
         }
     }
 }
@@ -87,8 +113,10 @@ fn open_channel(node: &Node<Svc>, spec: &ChannelSpec) -> Result<iceoryx2::servic
         .subscriber_max_borrowed_samples(2)
         .history_size(0)
         .max_subscribers(spec.max_subscribers)
-        .max_publishers(2)
-        // Every subscriber and publisher in a node of its own, dead ones not yet cleaned up.
+        // Exactly the stage that owns the port: a restarted one comes after the supervisor
+        // has cleaned up the dead one's publisher.
+        .max_publishers(1)
+        // Every subscriber and the publisher in a node of its own, dead ones not yet cleaned up.
         .max_nodes(spec.max_subscribers + 2)
         .open_or_create()
         .map_err(|e| StageError(format!("cannot open channel `{}`: {e:?}", spec.service)))
@@ -104,20 +132,53 @@ fn open_event(node: &Node<Svc>, name: &str) -> Result<iceoryx2::service::port_fa
         .map_err(|e| StageError(format!("cannot open doorbell `{name}`: {e:?}")))
 }
 
-pub struct Out {
+/// One channel of a port, as its producer holds it.
+struct Channel {
     publisher: iceoryx2::port::publisher::Publisher<Svc, [u8], Header>,
     bells: Vec<iceoryx2::port::notifier::Notifier<Svc>>,
-    undelivered: Arc<AtomicU64>,
     service: String,
+}
+
+/// An output port: one channel per queue policy among its consumers, since iceoryx2 sets
+/// overwriting per service, not per subscriber. The stage writes into the first channel's
+/// loan, in place; a port read both ways copies each message once more, into the second.
+pub struct Out {
+    channels: Vec<Channel>,
 }
 
 impl Out {
     /// `capacity`: the largest payload this port will carry; the shared memory is sized for it
-    /// once, here, and never grows.
-    pub fn open(node: &Node<Svc>, spec: &ChannelSpec, capacity: usize, consumer_bells: &[String]) -> Result<Out, StageError> {
+    /// once, here, and never grows. `specs`: one per queue policy among its consumers.
+    pub fn open(node: &Node<Svc>, specs: &[ChannelSpec], capacity: usize) -> Result<Out, StageError> {
+        let mut channels = Vec::new();
+        for spec in specs {
+            let mut channel = Channel::open(node, spec, capacity)?;
+            channel.connect(spec.bells.len())?;
+            channels.push(channel);
+        }
+        if channels.is_empty() {
+            return Err(StageError("an output port needs a channel, even if nobody reads it".into()));
+        }
+        Ok(Out { channels })
+    }
+
+    pub fn loan(&mut self, len: usize) -> Result<Loan, StageError> {
+        self.channels[0].loan(len)
+    }
+
+    pub fn send(&mut self, loan: Loan, header: Header) -> Result<(), StageError> {
+        for other in &self.channels[1..] {
+            let mut copy = other.loan(loan.payload().len())?;
+            copy.payload_mut().copy_from_slice(loan.payload());
+            other.send(copy, header)?;
+        }
+        self.channels[0].send(loan, header)
+    }
+}
+
+impl Channel {
+    fn open(node: &Node<Svc>, spec: &ChannelSpec, capacity: usize) -> Result<Channel, StageError> {
         let service = open_channel(node, spec)?;
-        let undelivered = Arc::new(AtomicU64::new(0));
-        let counter = undelivered.clone();
         let publisher = service
             .publisher_builder()
             .initial_max_slice_len(capacity.max(1))
@@ -126,7 +187,7 @@ impl Out {
             .backpressure_strategy(if spec.overwrite { BackpressureStrategy::DiscardData } else { BackpressureStrategy::RetryUntilDelivered })
             .set_backpressure_handler(move |info: &BackpressureInfo| {
                 if info.elapsed_time > BACKPRESSURE_DEADLINE {
-                    counter.fetch_add(1, Ordering::Relaxed);
+                    // The consumer sees the gap in the port's numbering and counts it as lost.
                     BackpressureAction::DiscardData
                 } else {
                     // A full consumer is busy for milliseconds; sleeping keeps this wait off the CPU.
@@ -137,23 +198,21 @@ impl Out {
             .create()
             .map_err(|e| StageError(format!("cannot create publisher on `{}`: {e:?}", spec.service)))?;
         let mut bells = Vec::new();
-        for name in consumer_bells {
+        for name in &spec.bells {
             let notifier = open_event(node, name)?
                 .notifier_builder()
                 .create()
                 .map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
             bells.push(notifier);
         }
-        let mut out = Out { publisher, bells, undelivered, service: spec.service.clone() };
-        out.connect(consumer_bells.len())?;
-        Ok(out)
+        Ok(Channel { publisher, bells, service: spec.service.clone() })
     }
 
-    /// Waits until every consumer of the port is connected. An iceoryx2 subscriber attaches
-    /// to a new publisher only when it next receives, and what is sent before that reaches it
-    /// not at all: a fast source (a telemetry log replayed flat out) lost its first ~70
-    /// packets so. So the publisher sends empty hellos, ringing the consumers' doorbells,
-    /// until one reaches them all; consumers drop hellos unseen.
+    /// Waits until every consumer of the channel is connected. An iceoryx2 subscriber
+    /// attaches to a new publisher only when it next receives, and what is sent before that
+    /// reaches it not at all: a fast source (a telemetry log replayed flat out) lost its
+    /// first ~70 packets so. So the publisher sends empty hellos, ringing the consumers'
+    /// doorbells, until one reaches them all; consumers drop hellos unseen.
     fn connect(&mut self, consumers: usize) -> Result<(), StageError> {
         let deadline = Instant::now() + CONNECT_DEADLINE;
         while consumers > 0 {
@@ -174,7 +233,7 @@ impl Out {
         Ok(())
     }
 
-    pub fn loan(&mut self, len: usize) -> Result<Loan, StageError> {
+    fn loan(&self, len: usize) -> Result<Loan, StageError> {
         let sample = self
             .publisher
             .loan_slice_uninit(len)
@@ -185,7 +244,7 @@ impl Out {
         Ok(unsafe { sample.assume_init() })
     }
 
-    pub fn send(&mut self, mut loan: Loan, header: Header) -> Result<(), StageError> {
+    fn send(&self, mut loan: Loan, header: Header) -> Result<(), StageError> {
         *loan.user_header_mut() = header;
         loan.send().map_err(|e| StageError(format!("cannot send on `{}`: {e:?}", self.service)))?;
         for bell in &self.bells {
@@ -193,10 +252,6 @@ impl Out {
             let _ = bell.notify();
         }
         Ok(())
-    }
-
-    pub fn undelivered(&self) -> u64 {
-        self.undelivered.load(Ordering::Relaxed)
     }
 }
 
@@ -261,4 +316,26 @@ pub fn channel_name(stage: &str, port: &str) -> String {
 /// Removes what dead processes of this run left in shared memory (ports, nodes, services).
 pub fn cleanup_dead_nodes(node: &Node<Svc>) -> u64 {
     node.try_cleanup_dead_nodes().cleanups
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A channel takes the one publisher that owns it; a second is refused by name.
+    #[test]
+    fn a_channel_accepts_one_publisher() {
+        let prefix = format!("pwtest{}_", std::process::id());
+        let state = crate::supervisor::make_state_dir(&prefix).unwrap();
+        let config = config(&prefix, &crate::supervisor::iceoryx_root(&state)).unwrap();
+        let node = node(&config, "owner").unwrap();
+        let spec = ChannelSpec::new(channel_name("s", "out"), QueuePolicy::All, &[]);
+        let first = Out::open(&node, std::slice::from_ref(&spec), 64);
+        assert!(first.is_ok());
+        let second = Out::open(&node, &[spec], 64).err().expect("a second publisher is refused");
+        assert!(second.0.contains("cannot create publisher on `posewatch/s/out`"), "{}", second.0);
+        drop((first, node));
+        crate::supervisor::sweep_prefix(&prefix);
+        assert!(crate::supervisor::leftovers(&prefix).is_empty());
+    }
 }

@@ -11,7 +11,13 @@ use crate::graph::QueuePolicy;
 use crate::message::Header;
 use crate::stage::StageError;
 
-pub enum OutPort {
+/// An output port: its transport, and its count of messages sent (see [`Header::port_seq`]).
+pub struct OutPort {
+    link: OutLink,
+    sent: u64,
+}
+
+pub enum OutLink {
     Ipc(ipc::Out),
     Inproc(inproc::Out),
 }
@@ -38,19 +44,31 @@ pub enum Bell {
 }
 
 impl OutPort {
+    pub fn new(link: OutLink) -> OutPort {
+        OutPort { link, sent: 0 }
+    }
+
     pub fn loan(&mut self, len: usize) -> Result<RawLoan, StageError> {
-        match self {
-            OutPort::Ipc(o) => o.loan(len).map(RawLoan::Ipc),
-            OutPort::Inproc(o) => o.loan(len).map(RawLoan::Inproc),
+        match &mut self.link {
+            OutLink::Ipc(o) => o.loan(len).map(RawLoan::Ipc),
+            OutLink::Inproc(o) => o.loan(len).map(RawLoan::Inproc),
         }
     }
 
-    pub fn send(&mut self, loan: RawLoan, header: Header) -> Result<(), StageError> {
-        match (self, loan) {
-            (OutPort::Ipc(o), RawLoan::Ipc(l)) => o.send(l, header),
-            (OutPort::Inproc(o), RawLoan::Inproc(l)) => o.send(l, header),
-            _ => Err("a loan was sent on a port of the other transport".into()),
+    /// Sends a loan, numbering it on this port if it carries data.
+    pub fn send(&mut self, loan: RawLoan, mut header: Header) -> Result<(), StageError> {
+        if !header.is_end() {
+            header.port_seq = self.sent + 1;
         }
+        match (&mut self.link, loan) {
+            (OutLink::Ipc(o), RawLoan::Ipc(l)) => o.send(l, header)?,
+            (OutLink::Inproc(o), RawLoan::Inproc(l)) => o.send(l, header)?,
+            _ => return Err("a loan was sent on a port of the other transport".into()),
+        }
+        if !header.is_end() {
+            self.sent += 1;
+        }
+        Ok(())
     }
 
     /// Sends end of stream: an empty payload with [`crate::message::KIND_END`].
@@ -59,12 +77,14 @@ impl OutPort {
         self.send(loan, Header::end_of_stream())
     }
 
-    /// Messages that could not be delivered within the backpressure deadline.
-    pub fn undelivered(&self) -> u64 {
-        match self {
-            OutPort::Ipc(o) => o.undelivered(),
-            OutPort::Inproc(o) => o.undelivered(),
-        }
+    /// Data messages sent on this port, by this life and the ones before it.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// A restarted producer carries on the numbering of its earlier lives.
+    pub fn carry_on_from(&mut self, sent: u64) {
+        self.sent = sent;
     }
 }
 

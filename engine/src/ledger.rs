@@ -1,0 +1,106 @@
+//! Every message an input was sent, counted once. Producers number their messages on each
+//! port, over all their lives ([`crate::message::Header::port_seq`]); a consumer that sees
+//! number n after number m knows that n − m − 1 messages between them never reached it, and
+//! by its queue policy and its own restarts it knows why.
+
+use crate::graph::QueuePolicy;
+use crate::status::InputReport;
+
+#[derive(Debug, Clone)]
+pub struct Ledger {
+    policy: QueuePolicy,
+    /// The number of the last message taken from the queue (processed or passed over).
+    last: u64,
+    /// The next message is the first since this stage restarted: a gap before it is what the
+    /// restart cost, not a loss of the transport.
+    restarting: bool,
+    pub counts: InputReport,
+}
+
+impl Ledger {
+    pub fn new(policy: QueuePolicy) -> Ledger {
+        Ledger { policy, last: 0, restarting: false, counts: InputReport::default() }
+    }
+
+    /// A restarted stage: `last` is the number of the last message its earlier lives processed.
+    pub fn after_restart(policy: QueuePolicy, last: u64) -> Ledger {
+        Ledger { policy, last, restarting: true, counts: InputReport::default() }
+    }
+
+    /// Message `port_seq` is about to be processed; `passed_over` older ones were taken from
+    /// the queue and dropped for it (a `latest` input).
+    pub fn arrived(&mut self, port_seq: u64, passed_over: u64) {
+        self.counts.processed += 1;
+        self.counts.skipped += passed_over;
+        if port_seq == 0 {
+            return;
+        }
+        // A producer restarted from counts stored a little before it died numbers a few
+        // messages again; that is no gap, and counting carries on from there.
+        let missing = port_seq.saturating_sub(self.last + 1).saturating_sub(passed_over);
+        if self.restarting {
+            self.counts.restart_cost += missing;
+        } else if self.policy == QueuePolicy::Latest {
+            self.counts.skipped += missing;
+        } else {
+            self.counts.lost += missing;
+        }
+        self.restarting = false;
+        self.last = port_seq;
+    }
+
+    pub fn last(&self) -> u64 {
+        self.last
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_unbroken_sequence_loses_nothing() {
+        let mut l = Ledger::new(QueuePolicy::All);
+        (1..=5).for_each(|n| l.arrived(n, 0));
+        assert_eq!(l.counts, InputReport { processed: 5, ..Default::default() });
+    }
+
+    #[test]
+    fn a_gap_is_lost_on_all_and_skipped_on_latest() {
+        let mut all = Ledger::new(QueuePolicy::All);
+        let mut latest = Ledger::new(QueuePolicy::Latest);
+        for n in [1, 2, 6, 7] {
+            all.arrived(n, 0);
+            latest.arrived(n, 0);
+        }
+        assert_eq!((all.counts.lost, all.counts.skipped), (3, 0));
+        assert_eq!((latest.counts.lost, latest.counts.skipped), (0, 3));
+    }
+
+    /// 3 then 9, with 2 of 4..=8 passed over in the queue: 3 more were overwritten there.
+    #[test]
+    fn passed_over_messages_are_not_counted_twice() {
+        let mut l = Ledger::new(QueuePolicy::Latest);
+        (1..=3).for_each(|n| l.arrived(n, 0));
+        l.arrived(9, 2);
+        assert_eq!(l.counts.skipped, 2 + 3);
+    }
+
+    #[test]
+    fn the_first_gap_after_a_restart_is_its_cost() {
+        let mut l = Ledger::after_restart(QueuePolicy::All, 100);
+        l.arrived(111, 0);
+        l.arrived(113, 0);
+        assert_eq!((l.counts.restart_cost, l.counts.lost), (10, 1));
+    }
+
+    #[test]
+    fn a_number_seen_again_is_no_gap() {
+        let mut l = Ledger::new(QueuePolicy::All);
+        (1..=10).for_each(|n| l.arrived(n, 0));
+        l.arrived(8, 0);
+        l.arrived(9, 0);
+        assert_eq!((l.counts.lost, l.counts.processed), (0, 12));
+        assert_eq!(l.last(), 9);
+    }
+}
