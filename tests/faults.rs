@@ -200,6 +200,19 @@ fn a_killed_capture_resumes_after_its_last_frame() {
     assert!(rows >= 456, "{rows} poses of 480 frames");
 }
 
+/// The workers between capture and record, killed in turn: each restart carries the run on,
+/// and what it cost is counted (the frames or poses sent to it while it was down).
+#[test]
+fn killed_workers_carry_on_and_count_what_it_cost() {
+    for stage in ["detect", "pose", "error-model"] {
+        let (run, _dir) = kill_and_carry_on(stage);
+        let r = report(&run, stage);
+        let cost = run["restarts"][0]["messages_not_processed"][0].as_u64().unwrap();
+        assert_eq!(r["restart_cost"].as_u64(), Some(cost), "{stage}: {r}");
+        assert!(cost < 90, "{stage}: {cost} messages lost to a restart of well under 3 s");
+    }
+}
+
 /// A restarted record carries on poses.csv: the rows before the kill stay, the header once.
 #[test]
 fn a_killed_record_carries_on_its_file() {

@@ -3,8 +3,10 @@
 //! stage estimates the camera's pose in the launch frame and the clock offset
 //! ([`crate::comparison::estimate`], from several starting offsets), then gives every camera
 //! pose its deviation and publishes the running statistics on `stats`. It re-estimates every
-//! `reestimate_s` with all it has seen, and once more at the end, when it rewrites
-//! NAME.csv with the final offsets and writes NAME.json (what `posewatch report` reads).
+//! `reestimate_s` from what it has seen (at most 2000 poses of it, spread over the flight, so
+//! that its time per message stays flat), and once more at the end from everything, when it
+//! rewrites NAME.csv with the final offsets and writes NAME.json (what `posewatch report`
+//! reads).
 //! Rows are written (and flushed) as they are computed, so a run that is cut short keeps
 //! them. Poses outside the error model's training range are written with `in_range = 0` and
 //! left out of every statistic and fraction.
@@ -48,6 +50,10 @@ pub const SPEC: KindSpec = KindSpec {
     check: Some(|p| parse_pose(p.str("board_mount")).map(|_| ()).map_err(|e| ("board_mount", e))),
     build,
 };
+
+/// The most camera poses a live re-estimate uses (see [`Compare::estimate`]): 2000 spread
+/// over the flight fix six pose offsets and a time offset as well as all of them would.
+const LIVE_ESTIMATE_POSES: usize = 2000;
 
 /// A camera pose kept for the final pass, with the half-width of its band in σ.
 #[derive(Clone, Copy)]
@@ -138,23 +144,23 @@ impl Compare {
         end(self.quad.attitude.last().map(|a| a.0)) && end(self.quad.position.last().map(|p| p.0))
     }
 
-    fn estimate(&mut self, wide: bool) -> Result<(), StageError> {
+    /// The offsets from the camera poses so far: from every one at the end (`whole`), and
+    /// while live from at most [`LIVE_ESTIMATE_POSES`] of them spread evenly over the flight,
+    /// so that a re-estimate takes the same time an hour into a flight as a minute in.
+    fn estimate(&mut self, whole: bool) -> Result<(), StageError> {
         let around = self.offset.map_or(self.s.guess_s, |o| o.time_offset_s);
-        let obs: Vec<Observation> = self.kept.iter().map(|k| k.obs).collect();
-        match estimate(&obs, &self.quad, &self.s.mount, &self.s.starts(around, wide || self.offset.is_none()), self.s.shared_clock) {
+        let every = if whole { 1 } else { self.kept.len().div_ceil(LIVE_ESTIMATE_POSES).max(1) };
+        let obs: Vec<Observation> = self.kept.iter().step_by(every).map(|k| k.obs).collect();
+        match estimate(&obs, &self.quad, &self.s.mount, &self.s.starts(around, whole || self.offset.is_none()), self.s.shared_clock) {
             Ok(o) => {
+                // The running statistics carry on: each pose keeps the deviation it got under
+                // the offsets of its time (recomputing them all would grow with the flight);
+                // the final pass gives every one the final offsets.
                 self.offset = Some(o);
-                // Everything so far again, with the new offsets.
-                self.running = Running::default();
-                for k in self.kept[..self.next].iter().filter(|k| k.in_range) {
-                    if let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) {
-                        self.running.add(&d);
-                    }
-                }
                 Ok(())
             }
             // Too early (no overlap yet): try again later.
-            Err(_) if self.offset.is_none() && !wide => Ok(()),
+            Err(_) if self.offset.is_none() && !whole => Ok(()),
             Err(e) => Err(StageError(e)),
         }
     }
