@@ -25,7 +25,7 @@ use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortS
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use serde_json::json;
 
-use crate::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running};
+use crate::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running, Series};
 use crate::flight::{format_pose, parse_pose};
 use crate::geometry::six;
 use crate::messages::{Banded, DeviationStats, QuadPose, SourceTag, BANDED, DEVIATION_STATS, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
@@ -122,7 +122,7 @@ fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
     let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
     let json_path = csv_path.with_file_name(format!("{stem}.json"));
     // Ten minutes of camera poses and telemetry before the buffers grow.
-    let quad = QuadTrack { attitude: Vec::with_capacity(200 * 600), position: Vec::with_capacity(50 * 600) };
+    let quad = QuadTrack { attitude: Series::with_capacity(200 * 600), position: Series::with_capacity(50 * 600) };
     Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), verdict: None, csv, csv_path, json_path, rows: 0 })))
 }
 

@@ -44,42 +44,96 @@ pub const MAX_GAP_S: f64 = 0.5;
 /// The drone's estimate: attitude and position series, each sorted by time (seconds).
 #[derive(Debug, Clone, Default)]
 pub struct QuadTrack {
-    pub attitude: Vec<(f64, UnitQuaternion<f64>)>,
-    pub position: Vec<(f64, Vector3<f64>)>,
+    pub attitude: Series<UnitQuaternion<f64>>,
+    pub position: Series<Vector3<f64>>,
 }
 
-/// A value of a sorted series at `t`: held or interpolated; None outside it or across a hole.
-fn read<T: Copy>(series: &[(f64, T)], t: f64, hold: Hold, mix: impl Fn(&T, &T, f64) -> T) -> Option<T> {
-    let j = series.partition_point(|s| s.0 <= t);
-    if j == 0 {
-        return None;
+/// A series of samples in increasing time, and the time of every [`BLOCK`]-th of them.
+/// A lookup searches those few kilobytes first, then one block: an hour's track at 200 Hz
+/// is 720 000 samples, far more than a cache holds, and a plain binary search over it cost
+/// compare most of its time (`posewatch bench soak`, BENCHMARKS.md).
+#[derive(Debug, Clone)]
+pub struct Series<T> {
+    samples: Vec<(f64, T)>,
+    block_starts: Vec<f64>,
+}
+
+const BLOCK: usize = 64;
+
+impl<T> Default for Series<T> {
+    fn default() -> Self {
+        Series { samples: Vec::new(), block_starts: Vec::new() }
     }
-    let a = &series[j - 1];
-    match (hold, series.get(j)) {
-        (_, None) => (t - a.0 <= 1e-9).then_some(a.1),
-        (Hold::Zoh, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then_some(a.1),
-        (Hold::Interpolate, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then(|| mix(&a.1, &b.1, (t - a.0) / (b.0 - a.0))),
+}
+
+impl<T: Copy> Series<T> {
+    pub fn with_capacity(n: usize) -> Self {
+        Series { samples: Vec::with_capacity(n), block_starts: Vec::with_capacity(n / BLOCK + 1) }
+    }
+
+    /// Adds a sample; one not after the last is dropped.
+    pub fn push(&mut self, t: f64, value: T) {
+        if self.samples.last().is_none_or(|l| t > l.0) {
+            if self.samples.len() % BLOCK == 0 {
+                self.block_starts.push(t);
+            }
+            self.samples.push((t, value));
+        }
+    }
+
+    pub fn first(&self) -> Option<&(f64, T)> {
+        self.samples.first()
+    }
+
+    pub fn last(&self) -> Option<&(f64, T)> {
+        self.samples.last()
+    }
+
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// How many samples are at or before `t` (`partition_point` of the whole series).
+    fn count_until(&self, t: f64) -> usize {
+        let blocks = self.block_starts.partition_point(|s| *s <= t);
+        let lo = blocks.saturating_sub(1) * BLOCK;
+        let hi = (blocks * BLOCK).min(self.samples.len());
+        lo + self.samples[lo..hi].partition_point(|s| s.0 <= t)
+    }
+
+    /// The value at `t`: held or interpolated; None outside the series or across a hole.
+    fn read(&self, t: f64, hold: Hold, mix: impl Fn(&T, &T, f64) -> T) -> Option<T> {
+        let j = self.count_until(t);
+        if j == 0 {
+            return None;
+        }
+        let a = &self.samples[j - 1];
+        match (hold, self.samples.get(j)) {
+            (_, None) => (t - a.0 <= 1e-9).then_some(a.1),
+            (Hold::Zoh, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then_some(a.1),
+            (Hold::Interpolate, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then(|| mix(&a.1, &b.1, (t - a.0) / (b.0 - a.0))),
+        }
     }
 }
 
 impl QuadTrack {
     /// Adds an attitude (roll, pitch, yaw in rad) at `t`; out-of-order samples are dropped.
     pub fn push_attitude(&mut self, t: f64, rpy: [f64; 3]) {
-        if self.attitude.last().is_none_or(|l| t > l.0) {
-            self.attitude.push((t, UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2])));
-        }
+        self.attitude.push(t, UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]));
     }
 
     pub fn push_position(&mut self, t: f64, ned: [f64; 3]) {
-        if self.position.last().is_none_or(|l| t > l.0) {
-            self.position.push((t, Vector3::from(ned)));
-        }
+        self.position.push(t, Vector3::from(ned));
     }
 
     /// T_launch_body at `t`.
     pub fn at(&self, t: f64, hold: Hold) -> Option<Isometry3<f64>> {
-        let q = read(&self.attitude, t, hold, |a, b, f| a.slerp(b, f))?;
-        let p = read(&self.position, t, hold, |a, b, f| a + (b - a) * f)?;
+        let q = self.attitude.read(t, hold, |a, b, f| a.slerp(b, f))?;
+        let p = self.position.read(t, hold, |a, b, f| a + (b - a) * f)?;
         Some(Isometry3::from_parts(Translation3::from(p), q))
     }
 
@@ -319,6 +373,24 @@ impl Running {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The blocked search finds what a binary search over the whole series finds, at the
+    /// samples, between them, before and after, and at block edges.
+    #[test]
+    fn a_series_is_searched_as_a_whole_one_would_be() {
+        let mut series = Series::default();
+        let times: Vec<f64> = (0..1000).map(|k| k as f64 * 0.005 + if k % 7 == 0 { 0.001 } else { 0.0 }).collect();
+        for &t in &times {
+            series.push(t, t);
+            series.push(t - 1.0, 0.0);
+        }
+        assert_eq!(series.len(), 1000);
+        for k in -20..5200 {
+            let t = k as f64 * 0.001;
+            assert_eq!(series.count_until(t), times.partition_point(|s| *s <= t), "t {t}");
+        }
+        assert_eq!(series.read(0.3201, Hold::Zoh, |a, _, _| *a), Some(0.32));
+    }
     use crate::flight::body_pose;
     use crate::geometry::pose;
 

@@ -49,7 +49,7 @@ pub fn parse(name: &str, text: &str) -> Result<Doc, String> {
         let block = &lines[start..i];
         let value = if rest.is_empty() || rest.starts_with("!!") {
             if rest.is_empty() || rest == "!!opencv-matrix" {
-                matrix(name, block)?.unwrap_or(Value::Other)
+                matrix(name, block, rest == "!!opencv-matrix")?.unwrap_or(Value::Other)
             } else {
                 Value::Other
             }
@@ -63,15 +63,16 @@ pub fn parse(name: &str, text: &str) -> Result<Doc, String> {
     Ok(doc)
 }
 
-/// A matrix block, or None if the block is not one (no rows, cols and data).
-fn matrix(name: &str, block: &[(usize, &str)]) -> Result<Option<Value>, String> {
+/// A matrix block, or None if the block is not one (an untagged block that is no mapping of
+/// rows, cols and data: a list of names, another tool's settings).
+fn matrix(name: &str, block: &[(usize, &str)], tagged: bool) -> Result<Option<Value>, String> {
     let mut fields: BTreeMap<&str, (usize, String)> = BTreeMap::new();
     let mut k = 0;
     while k < block.len() {
         let (n, line) = block[k];
         k += 1;
         let Some((key, rest)) = split_key(line.trim()) else {
-            return Err(format!("{name}:{n}: expected `key: value` in a matrix"));
+            return if tagged { Err(format!("{name}:{n}: expected `key: value` in a matrix")) } else { Ok(None) };
         };
         let mut value = rest.trim().to_string();
         if value.starts_with('[') {
@@ -147,7 +148,7 @@ mod tests {
     use super::*;
 
     /// As cv2.FileStorage writes a calibration (its long numbers wrap over lines).
-    const CV2: &str = "%YAML:1.0\n---\ncalibration_time: \"Wed 16 Dec\"\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 5.5425600000000000e+02, 0., 320., 0.,\n       554.256, 240., 0., 0., 1. ]\nflags: 0\n";
+    const CV2: &str = "%YAML:1.0\n---\ncalibration_time: \"Wed 16 Dec\"\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 5.5425600000000000e+02, 0., 320., 0.,\n       554.256, 240., 0., 0., 1. ]\nflags: 0\nview_names:\n   - \"left01.jpg\"\n   - \"left02.jpg\"\n";
 
     #[test]
     fn reads_what_cv2_writes() {
@@ -157,6 +158,7 @@ mod tests {
         let Value::Matrix { rows, cols, data } = &doc["camera_matrix"].0 else { panic!("{doc:?}") };
         assert_eq!((*rows, *cols, data.len(), data[0], data[4]), (3, 3, 9, 554.256, 554.256));
         assert_eq!(doc["camera_matrix"].1, 6);
+        assert_eq!(doc["view_names"].0, Value::Other);
     }
 
     /// ROS camera_info files give the same matrices untagged.
