@@ -50,8 +50,9 @@ pub struct QuadTrack {
 
 /// A series of samples in increasing time, and the time of every [`BLOCK`]-th of them.
 /// A lookup searches those few kilobytes first, then one block: an hour's track at 200 Hz
-/// is 720 000 samples, far more than a cache holds, and a plain binary search over it cost
-/// compare most of its time (`posewatch bench soak`, BENCHMARKS.md).
+/// is 720 000 samples, far more than a cache holds. `perf` put most of compare's time in
+/// lookups during a soak; this made no measurable difference to how that time grows with
+/// the flight (BENCHMARKS.md, "Soak"), so the cause lies elsewhere, still to be found.
 #[derive(Debug, Clone)]
 pub struct Series<T> {
     samples: Vec<(f64, T)>,
