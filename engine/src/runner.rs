@@ -40,6 +40,11 @@ impl Ports {
         Ports { inputs, outputs, bell, end_on_failure, progress: None, attempt: 0, journal: None, ended: false }
     }
 
+    /// What the earlier lives of this stage left, if this life follows a restart.
+    fn earlier(&self) -> Option<&crate::resume::Progress> {
+        self.progress.as_ref().filter(|_| self.attempt > 0)
+    }
+
     fn end(&mut self) -> Result<(), StageError> {
         self.ended = true;
         for out in &mut self.outputs {
@@ -81,18 +86,19 @@ struct Counters {
     restored: u64,
     /// One per input.
     ledgers: Vec<Ledger>,
+    /// A restarted source's frames or records not sent (see `run_source`).
+    source_restart_cost: u64,
 }
 
 impl Counters {
     fn new(stage: u32, ports: &mut Ports) -> Self {
-        let ledgers = match (&ports.progress, ports.attempt > 0) {
-            (Some(p), true) => ports.inputs.iter().enumerate().map(|(i, (_, q))| Ledger::after_restart(q.policy, p.seen(i))).collect(),
-            _ => ports.inputs.iter().map(|(_, q)| Ledger::new(q.policy)).collect(),
+        let ledgers = match ports.earlier() {
+            Some(p) => ports.inputs.iter().enumerate().map(|(i, (_, q))| Ledger::after_restart(q.policy, p.seen(i))).collect(),
+            None => ports.inputs.iter().map(|(_, q)| Ledger::new(q.policy)).collect(),
         };
-        if let (Some(p), true) = (&ports.progress, ports.attempt > 0) {
-            for (k, out) in ports.outputs.iter_mut().enumerate() {
-                out.carry_on_from(p.port_sent(k));
-            }
+        let sent: Vec<u64> = ports.earlier().map(|p| (0..ports.outputs.len()).map(|k| p.port_sent(k)).collect()).unwrap_or_default();
+        for (out, n) in ports.outputs.iter_mut().zip(sent) {
+            out.carry_on_from(n);
         }
         Counters {
             stage,
@@ -103,6 +109,7 @@ impl Counters {
             last_status_ns: 0,
             restored: 0,
             ledgers,
+            source_restart_cost: 0,
         }
     }
 
@@ -117,20 +124,18 @@ impl Counters {
         self.status.end_to_end_count += 1;
     }
 
-    /// Input `port`'s message `port_seq` is about to be processed.
-    fn arrived(&mut self, port: usize, port_seq: u64, passed_over: u64) {
-        let ledger = &mut self.ledgers[port];
-        let before = ledger.counts.clone();
-        ledger.arrived(port_seq, passed_over);
-        self.status.skipped += ledger.counts.skipped - before.skipped;
-        self.status.lost += ledger.counts.lost - before.lost;
-        self.status.restart_cost += ledger.counts.restart_cost - before.restart_cost;
+    /// The status's loss counts: the inputs' ledgers summed, and a source's own cost.
+    fn sum_losses(&mut self) {
+        let sum = |f: fn(&crate::status::InputReport) -> u64| self.ledgers.iter().map(|l| f(&l.counts)).sum::<u64>();
+        (self.status.skipped, self.status.lost) = (sum(|c| c.skipped), sum(|c| c.lost));
+        self.status.restart_cost = self.source_restart_cost + sum(|c| c.restart_cost);
     }
 
     fn tick(&mut self, host: &mut dyn Host) {
         let now = monotonic_ns();
         if now - self.last_status_ns >= STATUS_PERIOD_NS {
             self.last_status_ns = now;
+            self.sum_losses();
             host.status(&self.status);
         }
     }
@@ -143,6 +148,7 @@ impl Counters {
 
     fn report(&mut self, name: &str, host: &mut dyn Host) -> StageReport {
         self.status.finished = 1;
+        self.sum_losses();
         host.status(&self.status);
         StageReport {
             stage: name.to_string(),
@@ -187,7 +193,7 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
 fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host) -> Result<(), StageError> {
     // After a restart, the frames or records between the last one sent and the first one
     // this life sends are what the restart cost (none, for a file read on from its mark).
-    let mut resumed_from = ports.progress.as_ref().filter(|_| ports.attempt > 0).map(|p| p.next_seq());
+    let mut resumed_from = ports.earlier().map(|p| p.next_seq());
     while !stop_requested() {
         let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns());
         let poll = source.poll(&mut out)?;
@@ -195,7 +201,7 @@ fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host
         if sent > 0 {
             let seq = out.header.seq;
             if let Some(next) = resumed_from.take() {
-                c.status.restart_cost += seq.saturating_sub(next);
+                c.source_restart_cost = seq.saturating_sub(next);
             }
             let now = monotonic_ns();
             c.processed_in(now.saturating_sub(out.t_in_ns));
@@ -269,7 +275,7 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             }
             let t_in = monotonic_ns();
             let header = msg.header();
-            c.arrived(i, header.port_seq, passed_over);
+            c.ledgers[i].arrived(header.port_seq, passed_over);
             if let Some(prev) = header.hops().last() {
                 c.transport.record_ns(t_in.saturating_sub(prev.t_out_ns));
             }

@@ -169,15 +169,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     let mut failure: Option<String> = None;
     let mut last_progress = Instant::now();
     loop {
-        while let Ok(Some(sample)) = status_sub.receive() {
-            let s = *sample.payload();
-            if let Some(slot) = latest.get_mut(s.stage as usize) {
-                *slot = s;
-            }
-            if let Some(r) = running.get_mut(s.stage as usize).and_then(|r| r.as_mut()) {
-                r.heard(&s);
-            }
-        }
+        take_statuses(&status_sub, &mut latest, &mut running);
         if last_progress.elapsed() >= Duration::from_millis(1000) {
             last_progress = Instant::now();
             progress(started.elapsed().as_secs_f64(), &latest);
@@ -256,12 +248,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     }
     ipc::cleanup_dead_nodes(&node);
     // The last statuses, sent as the stages finished.
-    while let Ok(Some(sample)) = status_sub.receive() {
-        let s = *sample.payload();
-        if let Some(r) = running.get_mut(s.stage as usize).and_then(|r| r.as_mut()) {
-            r.heard(&s);
-        }
-    }
+    take_statuses(&status_sub, &mut latest, &mut running);
     let restarts = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.restarts > 0).map(|r| Restarts { stage: s.name.clone(), cost: r.cost.clone() })).collect();
     let reports = graph
         .stages
@@ -276,6 +263,19 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         .collect();
     let watchdog = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.watchdog > 0).map(|r| (s.name.clone(), r.watchdog))).collect();
     Ok(RunSummary { reports, restarts, watchdog, interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
+}
+
+/// Every status waiting: the latest of each stage kept, and each restart's cost noted.
+fn take_statuses(sub: &iceoryx2::port::subscriber::Subscriber<crate::transport::ipc::Svc, StageStatus, ()>, latest: &mut [StageStatus], running: &mut [Option<Running>]) {
+    while let Ok(Some(sample)) = sub.receive() {
+        let s = *sample.payload();
+        if let Some(slot) = latest.get_mut(s.stage as usize) {
+            *slot = s;
+        }
+        if let Some(r) = running.get_mut(s.stage as usize).and_then(|r| r.as_mut()) {
+            r.heard(&s);
+        }
+    }
 }
 
 fn describe_exit(status: ExitStatus) -> String {
