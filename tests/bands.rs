@@ -5,7 +5,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use posewatch_stages::error_model::{Bander, ErrorModel};
+use posewatch_stages::study::error_model::{Bander, ErrorModel};
 use posewatch_stages::messages::{Pose, SourceTag};
 
 struct Counting;
@@ -95,10 +95,10 @@ fn the_band_is_the_models_formula_without_allocating() {
 #[test]
 fn another_board_or_camera_is_refused() {
     let model = ErrorModel::load(&model_path()).unwrap();
-    let half = posewatch_stages::error_model::MeasuredWith { square_m: model.measured_with.square_m / 2.0, ..model.measured_with.clone() };
+    let half = posewatch_stages::study::error_model::MeasuredWith { square_m: model.measured_with.square_m / 2.0, ..model.measured_with.clone() };
     let e = Bander::load(&model_path(), 2.0, &half, false).err().unwrap();
     assert!(e.contains("error_model.json") && e.contains("board 4x5 of 0.1 m squares") && e.contains("--allow-other-board"), "{e}");
-    let long = posewatch_stages::error_model::MeasuredWith { fx: model.measured_with.fx * 1.1, fy: model.measured_with.fy * 1.1, ..model.measured_with.clone() };
+    let long = posewatch_stages::study::error_model::MeasuredWith { fx: model.measured_with.fx * 1.1, fy: model.measured_with.fy * 1.1, ..model.measured_with.clone() };
     let e = Bander::load(&model_path(), 2.0, &long, false).err().unwrap();
     assert!(e.contains("focal length"), "{e}");
     let allowed = Bander::load(&model_path(), 2.0, &half, true).unwrap();

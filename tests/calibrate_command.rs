@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use posewatch_stages::camera::Camera;
+use posewatch_stages::vision::camera::Camera;
 
 const DATA: &str = "/usr/share/doc/opencv-doc/examples/data";
 

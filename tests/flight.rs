@@ -93,7 +93,7 @@ fn realised_sigma(tlog: &Path) -> [f64; 6] {
                 // The attitude error as the deviation measures it: Euler angles' differences.
                 let e = UnitQuaternion::from_euler_angles(get("roll_rad"), get("pitch_rad"), get("yaw_rad")).euler_angles();
                 for (k, (got, want)) in [(e.0, "roll_deg"), (e.1, "pitch_deg"), (e.2, "yaw_deg")].into_iter().enumerate() {
-                    err[3 + k].push(posewatch_stages::geometry::wrap_deg(got.to_degrees() - truth_at(want)));
+                    err[3 + k].push(posewatch_stages::maths::geometry::wrap_deg(got.to_degrees() - truth_at(want)));
                 }
             }
             "LOCAL_POSITION_NED" => {
@@ -127,7 +127,7 @@ fn check_flight(r: &Value, tlog: &Path) {
     let dist = (off(0).powi(2) + off(1).powi(2) + off(2).powi(2)).sqrt();
     assert!(dist < 0.05, "offset {} against {}: {:.1} mm", r["offset"], truth["offset"], dist * 1e3);
     for k in 3..6 {
-        assert!(posewatch_stages::geometry::wrap_deg(off(k)).abs() < 1.0, "offset {} against {}", r["offset"], truth["offset"]);
+        assert!(posewatch_stages::maths::geometry::wrap_deg(off(k)).abs() < 1.0, "offset {} against {}", r["offset"], truth["offset"]);
     }
     assert!((f(&r["time_offset_s"]) - 0.12).abs() < 0.05, "clock offset {}", r["time_offset_s"]);
     // The camera (σ ~1 mm, ~0.1°) is the more accurate system in every dimension.

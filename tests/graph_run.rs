@@ -6,11 +6,11 @@ use std::time::Duration;
 
 use common::*;
 use nalgebra::Vector3;
-use posewatch_stages::board::Board;
-use posewatch_stages::geometry::{angle_between, matrix_from_rvec};
-use posewatch_stages::camera::Camera;
-use posewatch_stages::synthetic::Settings;
-use posewatch_stages::trajectory::Trajectory;
+use posewatch_stages::vision::board::Board;
+use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
+use posewatch_stages::vision::camera::Camera;
+use posewatch_stages::synthetic::sequence::Settings;
+use posewatch_stages::synthetic::trajectory::Trajectory;
 
 const POSE_COLUMNS: usize = 14; // everything in poses.csv but latency_ms
 
@@ -88,7 +88,7 @@ fn ipc_run_is_accurate_and_inproc_gives_the_same_poses() {
     assert!(out.status.success(), "{}", text(&out.stderr));
 
     let (header, ipc_rows) = csv(&ipc_out.join("poses.csv"));
-    assert_eq!(header.join(","), posewatch_stages::record::POSES_CSV_HEADER);
+    assert_eq!(header.join(","), posewatch_stages::kinds::record::POSES_CSV_HEADER);
     assert!(ipc_rows.len() >= 57, "60 frames, at most 3 without a board: got {}", ipc_rows.len());
     for row in &ipc_rows {
         let latency: f64 = row[14].parse().unwrap();

@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use posewatch_stages::trajectory::Rng;
+use posewatch_stages::maths::rng::Rng;
 
 fn write(path: &std::path::Path, header: &str, rows: &[Vec<f64>]) {
     let mut s = format!("{header}\n");

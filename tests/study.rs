@@ -182,7 +182,7 @@ fn errors_are_the_cameras_errors_against_the_truth() {
 #[test]
 fn the_error_model_is_written_for_the_error_model_stage() {
     let (s, out) = study(&study_file("model", &[], "[networks]\npreset = \"seed\"\n"), "model");
-    let model = posewatch_stages::error_model::ErrorModel::load(&out.join("error_model.json")).unwrap();
+    let model = posewatch_stages::study::error_model::ErrorModel::load(&out.join("error_model.json")).unwrap();
     assert_eq!(model.position.network.centres.len(), 85);
     assert_eq!(model.orientation.network.centres.len(), 60);
     let r = &model.training_range;
@@ -205,7 +205,7 @@ fn the_error_model_is_written_for_the_error_model_stage() {
     // Another version's file is refused by name.
     let text = std::fs::read_to_string(out.join("error_model.json")).unwrap().replacen("\"version\": 2", "\"version\": 99", 1);
     std::fs::write(out.join("v99.json"), text).unwrap();
-    let e = posewatch_stages::error_model::ErrorModel::load(&out.join("v99.json")).unwrap_err();
+    let e = posewatch_stages::study::error_model::ErrorModel::load(&out.join("v99.json")).unwrap_err();
     assert!(e.contains("v99.json") && e.contains("version"), "{e}");
 }
 

@@ -155,7 +155,7 @@ fn a_replayed_log_is_recorded_losslessly_and_merged_into_the_pose_stream() {
     assert_same_rows(&theirs_recorded, &theirs_original, "pymavlink on the recorded tlog");
 
     let (header, quad) = csv(&out_dir.join("quad.csv"));
-    assert_eq!(header.join(","), posewatch_stages::quad_record::QUAD_CSV_HEADER);
+    assert_eq!(header.join(","), posewatch_stages::kinds::quad_record::QUAD_CSV_HEADER);
     let attitude: Vec<&Vec<String>> = theirs_original.iter().filter(|r| r[1] == "ATTITUDE").collect();
     let fresh_att: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "1").collect();
     assert_eq!(fresh_att.len(), attitude.len());

@@ -7,12 +7,12 @@ use common::*;
 use nalgebra::{Matrix6, Vector3, Vector6};
 use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
-use posewatch_stages::board::Board;
-use posewatch_stages::camera::Camera;
-use posewatch_stages::geometry::{angle_between, matrix_from_euler, matrix_from_rvec};
-use posewatch_stages::render::{Look, Renderer};
-use posewatch_stages::synthetic::Settings;
-use posewatch_stages::trajectory::{Shot, Trajectory};
+use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::camera::Camera;
+use posewatch_stages::maths::geometry::{angle_between, matrix_from_euler, matrix_from_rvec};
+use posewatch_stages::synthetic::render::{Look, Renderer};
+use posewatch_stages::synthetic::sequence::Settings;
+use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
 use posewatch_stages::vision::detector::{Detector, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions};
 
@@ -167,7 +167,7 @@ fn synth_writes_frames_and_truth_that_pose_recovers() {
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let (header, truth) = csv(&seq.join("truth.csv"));
-    assert_eq!(header.join(","), format!("{},board_present,corners_visible,occluded,distance_m", posewatch_stages::record::POSE_COLUMNS));
+    assert_eq!(header.join(","), format!("{},board_present,corners_visible,occluded,distance_m", posewatch_stages::kinds::record::POSE_COLUMNS));
     assert_eq!(truth.len(), 60);
     let absent: Vec<&Vec<String>> = truth.iter().filter(|r| r[12] == "0").collect();
     let hidden: Vec<&Vec<String>> = truth.iter().filter(|r| r[12] == "1" && r[14] == "1").collect();
@@ -280,7 +280,7 @@ fn a_grid_one_column_off_is_refused() {
     let grid = |i0: i32| -> Vector<Point2f> {
         let object: Vector<Point3f> = (0..5).flat_map(|j| (0..4).map(move |i| Point3f::new(((i + i0) as f64 * 0.05) as f32, (j as f64 * 0.05) as f32, 0.0))).collect();
         let mut image = Vector::<Point2f>::new();
-        let rv = posewatch_stages::geometry::rvec_from_matrix(&r);
+        let rv = posewatch_stages::maths::geometry::rvec_from_matrix(&r);
         let (rvec, tvec) = (Mat::from_slice(&rv).unwrap(), Mat::from_slice(t.as_slice()).unwrap());
         opencv::calib3d::project_points(&object, &rvec, &tvec, &camera.matrix(), &camera.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0).unwrap();
         image

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use posewatch_stages::align::{associate, read_tum, stats, umeyama};
+use posewatch_stages::study::align::{associate, read_tum, stats, umeyama};
 use serde_json::json;
 
 use crate::Failure;

@@ -6,9 +6,9 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use posewatch_stages::board::Board;
-use posewatch_stages::camera::Camera;
-use posewatch_stages::error_model::Bander;
+use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::camera::Camera;
+use posewatch_stages::study::error_model::Bander;
 use posewatch_stages::messages::{Pose, SourceTag};
 
 use crate::pose::BoardArgs;
@@ -71,7 +71,7 @@ fn read_poses(path: &std::path::Path) -> Result<Vec<(String, String, Pose)>, Str
 pub fn main(a: Args) -> Result<(), Failure> {
     let board = Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
-    let bander = Bander::load(&a.model, 2.0, &posewatch_stages::bands::measured_with(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
+    let bander = Bander::load(&a.model, 2.0, &posewatch_stages::kinds::error_model::measured_with(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
     if let Some(d) = &bander.other_board {
         eprintln!("posewatch bands: warning: {} was measured with {d}; used anyway (--allow-other-board)", a.model.display());
     }

@@ -45,7 +45,7 @@ pub struct ErrorModelArgs {
 /// The band of `poses` poses spread over the model's training range, timed; beside it, the
 /// same networks through `Network::predict` (a matrix per call), in the same run.
 fn bench_error_model(a: &ErrorModelArgs) -> Result<(), Failure> {
-    use posewatch_stages::error_model::{Bander, ErrorModel};
+    use posewatch_stages::study::error_model::{Bander, ErrorModel};
     use posewatch_stages::messages::{Pose, SourceTag};
     let model = ErrorModel::load(&a.model).map_err(Failure::Input)?;
     let bander = Bander::load(&a.model, 2.0, &model.measured_with, false).map_err(Failure::Input)?;

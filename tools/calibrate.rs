@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
-use posewatch_stages::board::Board;
-use posewatch_stages::calibration::{self, calibrate, Calibration, Flags};
+use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::calibration::{self, calibrate, Calibration, Flags};
 use posewatch_stages::vision::detector::{Detector, Miss, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::{CornerFinder, DETECTORS};
 

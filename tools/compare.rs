@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use posewatch_engine::graph::Override;
-use posewatch_stages::comparison::Hold;
+use posewatch_stages::flight::comparison::Hold;
 
 use crate::pose::BoardArgs;
 use crate::run::{absolute, run_inline, toml_str};
@@ -69,15 +69,15 @@ fn exists(p: &Path, what: &str) -> Result<(), Failure> {
 fn check_telemetry(path: &Path) -> Result<String, Failure> {
     let data = std::fs::read(path).map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
     let (mut attitude, mut position) = (0u64, 0u64);
-    let kind = if posewatch_stages::dataflash::looks_like(&data) {
-        posewatch_stages::dataflash::read(&data, |r| match r.format.name.as_str() {
+    let kind = if posewatch_stages::telemetry::dataflash::looks_like(&data) {
+        posewatch_stages::telemetry::dataflash::read(&data, |r| match r.format.name.as_str() {
             "ATT" => attitude += 1,
             "POS" | "GPS" => position += 1,
             _ => {}
         });
         "bin"
     } else {
-        posewatch_stages::tlog::read(&data, |_, p| {
+        posewatch_stages::telemetry::tlog::read(&data, |_, p| {
             use mavlink::ardupilotmega::MavMessage::*;
             match p.decode() {
                 Some(ATTITUDE(_) | ATTITUDE_QUATERNION(_)) => attitude += 1,
@@ -110,13 +110,13 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
     exists(&a.frame_times, "--frame-times")?;
     exists(&a.camera, "--camera")?;
     exists(&a.telemetry, "--telemetry")?;
-    posewatch_stages::flight::parse_pose(&a.board_mount).map_err(|e| Failure::Input(format!("--board-mount {e}")))?;
+    posewatch_stages::flight::frames::parse_pose(&a.board_mount).map_err(|e| Failure::Input(format!("--board-mount {e}")))?;
     Hold::parse(&a.hold).map_err(Failure::Input)?;
     // The model is read here for a clear error naming it (another version, not a model,
     // another board or camera).
-    let board = posewatch_stages::board::Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
-    let camera = posewatch_stages::camera::Camera::load(&a.camera).map_err(Failure::Input)?;
-    let bander = posewatch_stages::error_model::Bander::load(&a.model, 2.0, &posewatch_stages::bands::measured_with(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
+    let board = posewatch_stages::vision::board::Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
+    let camera = posewatch_stages::vision::camera::Camera::load(&a.camera).map_err(Failure::Input)?;
+    let bander = posewatch_stages::study::error_model::Bander::load(&a.model, 2.0, &posewatch_stages::kinds::error_model::measured_with(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
     if let Some(d) = &bander.other_board {
         eprintln!("posewatch compare: warning: {} was measured with {d}; used anyway (--allow-other-board), and the report says so", a.model.display());
     }

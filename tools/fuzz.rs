@@ -107,20 +107,20 @@ fn error_kind(e: &str) -> String {
 
 fn mavlink(data: &[u8]) -> Outcome {
     let mut decoded = 0u64;
-    let damage = posewatch_stages::mavlink_framing::packets(data, |_, p| decoded += p.decode().is_some() as u64);
+    let damage = posewatch_stages::telemetry::framing::packets(data, |_, p| decoded += p.decode().is_some() as u64);
     found(decoded, damage.crc_errors > 0 || damage.bad_bytes > 0)
 }
 
 fn tlog(data: &[u8]) -> Outcome {
     let mut decoded = 0u64;
-    let damage = posewatch_stages::tlog::read(data, |_, p| decoded += p.decode().is_some() as u64);
-    let _ = posewatch_stages::tlog::whole_records(data);
+    let damage = posewatch_stages::telemetry::tlog::read(data, |_, p| decoded += p.decode().is_some() as u64);
+    let _ = posewatch_stages::telemetry::tlog::whole_records(data);
     found(decoded, damage.bad_bytes > 0)
 }
 
 fn dataflash(data: &[u8]) -> Outcome {
     let mut records = 0u64;
-    let damage = posewatch_stages::dataflash::read(data, |r| {
+    let damage = posewatch_stages::telemetry::dataflash::read(data, |r| {
         records += 1;
         let _ = (r.get("TimeUS"), r.get("Roll"), r.get("Lat"));
     });
@@ -128,11 +128,11 @@ fn dataflash(data: &[u8]) -> Outcome {
 }
 
 fn nexus(data: &[u8]) -> Outcome {
-    outcome(posewatch_stages::mocap::Nexus::parse("fuzz.csv", &String::from_utf8_lossy(data)).map(|mut n| n.fill_gaps(10)))
+    outcome(posewatch_stages::study::mocap::Nexus::parse("fuzz.csv", &String::from_utf8_lossy(data)).map(|mut n| n.fill_gaps(10)))
 }
 
 fn camera(data: &[u8]) -> Outcome {
-    outcome(posewatch_stages::camera::Camera::parse("fuzz.yml", &String::from_utf8_lossy(data)))
+    outcome(posewatch_stages::vision::camera::Camera::parse("fuzz.yml", &String::from_utf8_lossy(data)))
 }
 
 fn graph(data: &[u8]) -> Outcome {
@@ -142,7 +142,7 @@ fn graph(data: &[u8]) -> Outcome {
 }
 
 fn frame_times(data: &[u8]) -> Outcome {
-    outcome(posewatch_stages::capture::parse_frame_times("FRAMES.csv", &String::from_utf8_lossy(data)))
+    outcome(posewatch_stages::kinds::capture::parse_frame_times("FRAMES.csv", &String::from_utf8_lossy(data)))
 }
 
 /// The repository the binary was built from: the seeds are its files.

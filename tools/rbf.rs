@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::DMatrix;
-use posewatch_stages::rbf::{train, Network, Settings};
+use posewatch_stages::study::rbf::{train, Network, Settings};
 
 use crate::Failure;
 

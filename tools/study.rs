@@ -12,11 +12,11 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
-use posewatch_stages::board::Board;
-use posewatch_stages::camera::Camera;
-use posewatch_stages::geometry::{euler_from_matrix, six};
-use posewatch_stages::mocap::{rigid_body, Nexus};
-use posewatch_stages::resample::Regular;
+use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::camera::Camera;
+use posewatch_stages::maths::geometry::{euler_from_matrix, six};
+use posewatch_stages::study::mocap::{rigid_body, Nexus};
+use posewatch_stages::maths::resample::Regular;
 use posewatch_stages::study::model::{self, Fitted, NetworkSize, Sample};
 use posewatch_stages::study::reference::{body_noise, marker_sigma, reference_cov};
 use posewatch_stages::study::refine::{self, Estimate, Frame, Refined};
@@ -330,7 +330,7 @@ fn read_mocap(study: &Study) -> Result<Mocap, String> {
     if camera_motion_m > study.config.mocap.max_camera_motion_m {
         return Err(format!("{name}: a camera marker moves {:.1} mm from its mean position: the camera must stay still during a study (mocap.max_camera_motion_m = {} m)", camera_motion_m * 1e3, study.config.mocap.max_camera_motion_m));
     }
-    let (r, t, _) = posewatch_stages::align::umeyama(&cam_layout, &means, false);
+    let (r, t, _) = posewatch_stages::study::align::umeyama(&cam_layout, &means, false);
     Ok(Mocap { board, world_camera_markers: iso(&r, &t), samples: frames, filled: filled.samples, open_gaps: inner.len(), bad_fits, camera_motion_m, marker_sigma_m, board_noise })
 }
 
@@ -384,13 +384,13 @@ struct Seen {
 /// detections in order, the frames read, and which of TIMES_FROM was used.
 fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usize, &'static str), String> {
     let times = match &study.config.frame_times {
-        Some(f) => Some(posewatch_stages::capture::read_frame_times(&study.path(f))?),
+        Some(f) => Some(posewatch_stages::kinds::capture::read_frame_times(&study.path(f))?),
         None => None,
     };
     let source = match (&study.config.frames, &study.config.video) {
         (Some(glob), _) => {
             let pattern = study.path(glob).display().to_string();
-            Source::Files(posewatch_stages::capture::images(&pattern).map_err(|e| format!("{}: frames = \"{glob}\": {e}", study.name))?)
+            Source::Files(posewatch_stages::kinds::capture::images(&pattern).map_err(|e| format!("{}: frames = \"{glob}\": {e}", study.name))?)
         }
         (_, Some(video)) => Source::Video(study.path(video)),
         _ => unreachable!("checked by Study::load"),
@@ -414,7 +414,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
                         for work in chunk {
                             let image = match work.image {
                                 Ok(m) => m,
-                                Err(path) => posewatch_stages::capture::read_image(&path, true)?,
+                                Err(path) => posewatch_stages::kinds::capture::read_image(&path, true)?,
                             };
                             let corners = finder.find(&image)?.is_ok().then(|| (finder.corners().iter().map(|p| [p.x, p.y]).collect(), finder.ids().to_vec()));
                             out.push(Seen { index: work.index, name: work.name, stamp: work.stamp, corners });
@@ -555,7 +555,7 @@ fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<
             let s = solver.solve(&d.corners, &d.ids, d.t_s).ok();
             if lead + k >= start {
                 // The σ exactly as the error-model stage reads it from a pose's covariance.
-                out.push(s.map(|s| Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::error_model::pose_sigma(&s.cov) }));
+                out.push(s.map(|s| Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::study::error_model::pose_sigma(&s.cov) }));
             }
         }
         Ok(out)

@@ -6,14 +6,14 @@ use std::io::Write;
 use std::path::Path;
 
 use nalgebra::Isometry3;
-use posewatch_stages::error_model::{self, ErrorModel, Model};
+use posewatch_stages::study::error_model::{self, ErrorModel, Model};
 use posewatch_stages::study::coverage::Judged;
 use posewatch_stages::study::model::Trained;
 use serde_json::{json, Value};
 
 use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
 use crate::study::Outcome;
-use posewatch_stages::geometry::six;
+use posewatch_stages::maths::geometry::six;
 
 const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
@@ -126,7 +126,7 @@ fn error_model(o: &Outcome) -> ErrorModel {
         format: error_model::FORMAT.into(),
         version: error_model::VERSION,
         inputs: error_model::INPUTS.map(String::from),
-        measured_with: posewatch_stages::bands::measured_with(&o.study.board, &o.refined_camera),
+        measured_with: posewatch_stages::kinds::error_model::measured_with(&o.study.board, &o.refined_camera),
         training_range: f.range.clone(),
         position: Model { outputs: outputs(["ln_ratio_x", "ln_ratio_y", "ln_ratio_z"]), network: f.position.network.clone() },
         orientation: Model { outputs: outputs(["ln_ratio_roll", "ln_ratio_pitch", "ln_ratio_yaw"]), network: f.orientation.network.clone() },

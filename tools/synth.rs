@@ -11,12 +11,12 @@ use std::time::Instant;
 use opencv::core::{Mat, Vector, CV_8UC3};
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
-use posewatch_stages::board::Board;
-use posewatch_stages::camera::Camera;
-use posewatch_stages::record::{write_pose_columns, write_tum_line, POSE_COLUMNS};
-use posewatch_stages::render::{Look, BACKGROUNDS, LIGHTINGS};
-use posewatch_stages::synthetic::{rvec_tvec, visibility, Settings};
-use posewatch_stages::trajectory::{Trajectory, TRAJECTORIES};
+use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::camera::Camera;
+use posewatch_stages::kinds::record::{write_pose_columns, write_tum_line, POSE_COLUMNS};
+use posewatch_stages::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
+use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings};
+use posewatch_stages::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 
 use crate::run::toml_str;
 use crate::Failure;
@@ -199,10 +199,10 @@ pub fn main(a: Args) -> Result<(), Failure> {
 
 /// The drone's side of a generated flight: its estimate as a tlog, the frames' times, the answers.
 fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result<(), Failure> {
-    use posewatch_stages::flight::{format_pose, Scene};
-    use posewatch_stages::geometry::six;
-    use posewatch_stages::quad_sim::{truth, ErrorModel, QuadSim};
-    let triple = |s: &str, what: &str| posewatch_stages::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")));
+    use posewatch_stages::flight::frames::{format_pose, Scene};
+    use posewatch_stages::maths::geometry::six;
+    use posewatch_stages::synthetic::quad_sim::{truth, ErrorModel, QuadSim};
+    let triple = |s: &str, what: &str| posewatch_stages::synthetic::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")));
     let error = ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: triple(&a.drone_noise_m, "--drone-noise-m")?, noise_deg: triple(&a.drone_noise_deg, "--drone-noise-deg")?, delay_s: 0.0, seed: a.seed };
     let path = |n: &str| a.out.join(n);
     let io = |n: &str| {
@@ -221,8 +221,8 @@ fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result
         let t = sim.step(&mut bytes);
         let stamp = ((a.t0_unix + t) * 1e6).round() as u64;
         let mut rest = &bytes[..];
-        while let posewatch_stages::mavlink_framing::Scan::Packet(p) = posewatch_stages::mavlink_framing::scan(rest) {
-            posewatch_stages::tlog::write_record(&mut tlog, stamp, &rest[..p.len]).map_err(io("flight.tlog"))?;
+        while let posewatch_stages::telemetry::framing::Scan::Packet(p) = posewatch_stages::telemetry::framing::scan(rest) {
+            posewatch_stages::telemetry::tlog::write_record(&mut tlog, stamp, &rest[..p.len]).map_err(io("flight.tlog"))?;
             rest = &rest[p.len..];
         }
         let (ned, rpy) = truth(t);
@@ -248,8 +248,8 @@ fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result
 }
 
 /// The motion capture of the session and everything an accuracy study of it needs.
-fn write_study_session(a: &Args, settings: &Settings, script: &posewatch_stages::trajectory::Script) -> Result<(), Failure> {
-    use posewatch_stages::synthetic_mocap::{record, Placement, Settings as Mocap};
+fn write_study_session(a: &Args, settings: &Settings, script: &posewatch_stages::synthetic::trajectory::Script) -> Result<(), Failure> {
+    use posewatch_stages::synthetic::mocap::{record, Placement, Settings as Mocap};
     let placement = Placement::standard(&settings.board);
     let mocap = Mocap { rate_hz: a.mocap_rate, lead_s: a.mocap_lead, marker_noise_m: a.marker_noise, short_gaps: a.mocap_gaps, long_gap: a.mocap_long_gap, seed: a.seed, ..Mocap::default() };
     let nexus = record(script, settings.seconds, &placement, &mocap).map_err(Failure::Input)?;

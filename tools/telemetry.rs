@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use mavlink::ardupilotmega::MavMessage;
 use mavlink::Message;
-use posewatch_stages::tlog;
+use posewatch_stages::telemetry::tlog;
 
 use crate::Failure;
 
@@ -37,7 +37,7 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
     };
     let name = a.file.display();
     let data = std::fs::read(&a.file).map_err(|e| Failure::Input(format!("{name}: {e}")))?;
-    if posewatch_stages::dataflash::looks_like(&data) {
+    if posewatch_stages::telemetry::dataflash::looks_like(&data) {
         return decode_dataflash(&a, &data);
     }
     let out = File::create(&a.out).map_err(|e| Failure::Input(format!("{}: {e}", a.out.display())))?;
@@ -83,7 +83,7 @@ fn decode_dataflash(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
     writeln!(csv, "{DECODE_HEADER}").map_err(io)?;
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
     let mut failed = None;
-    let damage = posewatch_stages::dataflash::read(data, |r| {
+    let damage = posewatch_stages::telemetry::dataflash::read(data, |r| {
         *counts.entry(r.format.name.clone()).or_default() += 1;
         let name = r.format.name.as_str();
         if !matches!(name, "ATT" | "AHR2" | "POS" | "GPS") {

@@ -63,7 +63,7 @@ impl Judged {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trajectory::Rng;
+    use crate::maths::rng::Rng;
 
     /// Errors N(0, (2·s)² + r²) with r the reference's noise: the calibrated scale is 2
     /// within sampling error (5000 samples: the 95.4 % quantile is known to about ±3 %), and

@@ -82,7 +82,7 @@ mod tests {
     fn recovers_known_transforms() {
         let x = Isometry3::new(Vector3::new(0.01, -0.02, 0.005), Vector3::new(0.02, -0.03, 0.05));
         let z = Isometry3::new(Vector3::new(0.5, -2.0, 1.0), Vector3::new(-1.4, 0.1, 0.2));
-        let mut rng = crate::trajectory::Rng::new(3, 0);
+        let mut rng = crate::maths::rng::Rng::new(3, 0);
         for (noise_m, noise_rad, tol_m, tol_rad) in [(0.0, 0.0, 1e-9, 1e-9), (5e-4, 0.05f64.to_radians(), 2e-3, 0.1f64.to_radians())] {
             let (mut a, mut b) = (Vec::new(), Vec::new());
             for _ in 0..200 {

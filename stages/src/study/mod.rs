@@ -3,9 +3,13 @@
 //! closed form (AX = ZB), then one least-squares problem over intrinsics, offsets and time,
 //! on corners detected once. The command that drives them is `posewatch study accuracy`.
 
+pub mod align;
 pub mod coverage;
+pub mod error_model;
 pub mod handeye;
+pub mod mocap;
 pub mod model;
+pub mod rbf;
 pub mod reference;
 pub mod refine;
 pub mod selection;

@@ -7,7 +7,7 @@
 //! - The **training set** is picked from the training blocks to be uniform in all six pose
 //!   dimensions (χ² p ≥ `min_p`, the seed's 0.45), with fewer samples if need be, down to
 //!   `min_samples`; below that the session is refused with the dimension named.
-//! - The two networks learn ln(|e| / σ_pose) (see [`crate::error_model`]); their spread and
+//! - The two networks learn ln(|e| / σ_pose) (see [`crate::study::error_model`]); their spread and
 //!   size are chosen by validation MSE, or are the seed's (0.8 / 85, 0.9 / 60) as a preset.
 //! - The **scale** per dimension is calibrated on the validation blocks so that ±2σ holds
 //!   95.4 % of the camera's errors, with the reference's own noise allowed for: a validation
@@ -19,8 +19,8 @@ use nalgebra::DMatrix;
 
 use super::coverage::{calibrate_scale, Judged};
 use super::selection::{self, Selection};
-use crate::error_model::sigma_of;
-use crate::rbf::{self, Network};
+use crate::study::error_model::sigma_of;
+use crate::study::rbf::{self, Network};
 
 /// One frame of the study: the camera's pose (the networks' inputs), its error against the
 /// reference, the pose's own σ and the reference's σ, each x, y, z (m), roll, pitch, yaw (deg).
@@ -110,7 +110,7 @@ pub struct Fitted {
     pub position: Trained,
     pub orientation: Trained,
     pub scale: [f64; 6],
-    pub range: crate::error_model::Range,
+    pub range: crate::study::error_model::Range,
     /// Samples per role, and the in-range samples of the validation and test blocks used.
     pub blocks: [usize; 3],
     pub validation_used: Vec<usize>,
@@ -167,7 +167,7 @@ fn uniform_set(samples: &[Sample], pool: &[usize], s: &Training) -> Result<(Sele
     Err(format!(
         "no uniform training set: with {} samples the χ² p of {} is {p:.3}, below min_p = {} ({}); the session lacks poses there: move the board through that range more evenly, record longer, or lower training.min_p",
         sel.train.len(),
-        crate::error_model::INPUTS[d],
+        crate::study::error_model::INPUTS[d],
         s.min_p,
         sel.describe_bins(d)
     ))
@@ -242,7 +242,7 @@ pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
     let (train_pool, validation_all, test_all) = (by_role(Role::Train), by_role(Role::Validation), by_role(Role::Test));
     let (selection, tried) = uniform_set(samples, &train_pool, &s.training)?;
     let train: Vec<[f64; 6]> = selection.train.iter().map(|&i| samples[i].x).collect();
-    let range = crate::error_model::Range {
+    let range = crate::study::error_model::Range {
         min: std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::INFINITY, f64::min)),
         max: std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::NEG_INFINITY, f64::max)),
     };

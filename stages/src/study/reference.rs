@@ -65,9 +65,9 @@ pub fn reference_cov(world_camera: &Isometry3<f64>, world_markers: &Isometry3<f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::align::umeyama;
-    use crate::geometry::pose;
-    use crate::trajectory::Rng;
+    use crate::study::align::umeyama;
+    use crate::maths::geometry::pose;
+    use crate::maths::rng::Rng;
 
     /// Monte Carlo by another road: noisy markers, each set fitted by Umeyama, the reference
     /// pose composed with nalgebra and its error read by nalgebra's Euler angles. The

@@ -11,9 +11,9 @@
 
 use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::camera::Camera;
-use crate::least_squares::{self, jacobian, minimize};
-use crate::resample::Regular;
+use crate::vision::camera::Camera;
+use crate::maths::least_squares::{self, jacobian, minimize};
+use crate::maths::resample::Regular;
 
 /// One video frame's detected corners and the board points they are.
 #[derive(Debug, Clone)]
@@ -291,7 +291,7 @@ mod tests {
         let cam_board = |t: f64| Isometry3::new(Vector3::new(-0.15 + 0.2 * (0.7 * t).sin(), -0.2 + 0.15 * (0.9 * t).sin(), 1.4 + 0.4 * (0.3 * t).sin()), Vector3::new(0.4 * (1.1 * t).sin(), 0.4 * (0.8 * t + 1.0).sin(), 0.5 * (0.5 * t).sin()));
         let mocap = Regular { t0: 0.0, dt: 1.0 / 300.0, poses: (0..300 * 25).map(|k| Some(truth.world_camera * cam_board(k as f64 / 300.0 - truth.offset_s) * truth.marker_board.inverse())).collect() };
         let true_cam = truth.camera(&file);
-        let mut rng = crate::trajectory::Rng::new(9, 0);
+        let mut rng = crate::maths::rng::Rng::new(9, 0);
         let frames: Vec<Frame> = (0..600)
             .map(|i| {
                 let t = i as f64 / 30.0;

@@ -8,7 +8,7 @@
 //! every bin (a board never seen at some distance) end with a low p, which is reported.
 
 use super::stats::uniformity_p;
-use crate::trajectory::Rng;
+use crate::maths::rng::Rng;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Selection {

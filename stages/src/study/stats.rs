@@ -101,7 +101,7 @@ mod tests {
     /// (p < 1e-6 at n = 2000); the mean and σ of N(1, 2²) come back within 4 standard errors.
     #[test]
     fn normality_and_moments() {
-        let mut rng = crate::trajectory::Rng::new(11, 0);
+        let mut rng = crate::maths::rng::Rng::new(11, 0);
         let normal: Vec<[f64; 2]> = (0..2000).map(|_| [1.0 + 2.0 * rng.normal(), rng.uniform()]).collect();
         let s = summarise(&normal);
         assert!(s.normality_p[0] > 0.05 && s.normality_p[1] < 1e-6, "{:?}", s.normality_p);

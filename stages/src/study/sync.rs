@@ -15,7 +15,7 @@
 
 use nalgebra::UnitQuaternion;
 
-use crate::resample::Regular;
+use crate::maths::resample::Regular;
 
 /// A camera-measured board rotation at a video time (s from the first frame).
 pub type Rotation = (f64, UnitQuaternion<f64>);
@@ -200,7 +200,7 @@ mod tests {
         let mocap = Regular { t0: 0.0, dt: 1.0 / 300.0, poses: (0..300 * 40).map(|k| Some(Isometry3::from_parts(Translation3::identity(), rot(k as f64 / 300.0 - truth)))).collect() };
         let a = UnitQuaternion::from_euler_angles(0.3, -1.2, 2.0);
         let b = UnitQuaternion::from_euler_angles(-0.1, 0.05, 0.2);
-        let mut rng = crate::trajectory::Rng::new(7, 0);
+        let mut rng = crate::maths::rng::Rng::new(7, 0);
         for (noise_deg, tol) in [(0.0f64, 2e-4), (0.3, 2e-3)] {
             let cam: Vec<Rotation> = (0..900)
                 .map(|i| {

@@ -7,7 +7,7 @@
 
 use nalgebra::Matrix3;
 
-use crate::geometry::angle_between;
+use crate::maths::geometry::angle_between;
 
 /// Candidates closer than this are at the fold: the same pose, as far as continuity can tell.
 const FOLD_RAD: f64 = 0.07;

@@ -1,6 +1,6 @@
 //! Board corners. Two OpenCV chessboard detectors, `sb` (findChessboardCornersSB, the
 //! default) and `classic` (findChessboardCorners with adaptive threshold and normalisation),
-//! both refined by cornerSubPix; and ChArUco boards through [`crate::charuco`]. On the seed's
+//! both refined by cornerSubPix; and ChArUco boards through [`crate::vision::charuco`]. On the seed's
 //! board SB finds 95 % of boards at 3 m where the classic one finds 73 %, and on a frame of
 //! grass it gives up in a tenth of the time (BENCHMARKS.md). Whichever runs, the corners
 //! leave in the order [`super::orientation`] fixes.
@@ -24,8 +24,8 @@ use opencv::prelude::*;
 use super::cv;
 use super::orientation::canonicalise;
 use super::solver::MIN_CORNERS;
-use crate::board::Board;
-use crate::charuco::Charuco;
+use crate::vision::board::Board;
+use crate::vision::charuco::Charuco;
 
 pub const DETECTORS: &[&str] = &["sb", "classic"];
 

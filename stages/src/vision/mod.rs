@@ -2,13 +2,21 @@
 //! test or a one-shot command calls exactly what a live stage runs. Buffers are owned and
 //! reused from frame to frame.
 //!
+//! - [`board`], [`charuco`]: the boards, by inner corners and square size;
+//! - [`camera`], [`opencv_yaml`]: intrinsics, from the OpenCV YAML files users have;
+//! - [`calibration`]: OpenCV's calibrateCamera over chessboard views, with uncertainties;
 //! - [`detector`]: chessboard corners (OpenCV's SB or classic detector);
 //! - [`orientation`]: puts any detector's corners in the one order DESIGN.md fixes;
 //! - [`solver`]: the pose from the corners, with its covariance;
 //! - [`branches`]: continuity between the two planar poses over a video.
 
+pub mod board;
 pub mod branches;
+pub mod calibration;
+pub mod camera;
+pub mod charuco;
 pub mod detector;
+pub mod opencv_yaml;
 pub mod orientation;
 pub mod solver;
 

@@ -7,7 +7,7 @@
 use opencv::core::{Mat, Point2f, Vector};
 use opencv::prelude::*;
 
-use crate::board::Board;
+use crate::vision::board::Board;
 
 /// Grey levels by which the black squares must be darker than the white ones for the turn
 /// to be decided; below that the frame cannot tell, and says so.

@@ -13,10 +13,10 @@ use opencv::core::{Mat, Point2f, Point3f, TermCriteria, Vector, CV_64F};
 use opencv::prelude::*;
 
 use super::cv;
-use crate::board::Board;
-use crate::camera::Camera;
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
 use super::branches::Branches;
-use crate::geometry::{euler_from_matrix, matrix_from_rvec};
+use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec};
 
 pub const SOLVERS: &[&str] = &["ippe-lm", "iterative", "ippe", "sqpnp"];
 

@@ -11,7 +11,7 @@ use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::spec::{BuildContext, KindSpec, Layout, ParamSpec, ParamType, PortSpec};
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
-use crate::geometry::{euler_from_matrix, matrix_from_rvec, wrap_deg};
+use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, wrap_deg};
 use crate::messages::{Pose, POSE};
 
 /// The columns every pose file starts with: poses.csv, and a synthetic sequence's truth.csv.

@@ -28,11 +28,11 @@ impl Camera {
     }
 
     /// A camera from the text of an OpenCV FileStorage YAML file (or a ROS camera_info
-    /// one); `name` names it in errors. See [`crate::opencv_yaml`] for why posewatch reads
+    /// one); `name` names it in errors. See [`crate::vision::opencv_yaml`] for why posewatch reads
     /// these itself.
     pub fn parse(name: &str, text: &str) -> Result<Camera, String> {
-        use crate::opencv_yaml::Value;
-        let doc = crate::opencv_yaml::parse(name, text)?;
+        use crate::vision::opencv_yaml::Value;
+        let doc = crate::vision::opencv_yaml::parse(name, text)?;
         let mat = |key: &str| -> Result<(usize, usize, &[f64], usize), String> {
             match doc.get(key) {
                 None => Err(format!("{name}: missing field `{key}` (expected an OpenCV matrix, as cv2.FileStorage writes it)")),

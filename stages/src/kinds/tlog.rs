@@ -28,14 +28,14 @@ pub struct TlogRecord {
 }
 
 fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let (file, path) = ctx.open_output(&format!("{}.tlog", ctx.params.str("name")), posewatch_engine::spec::Layout::Records(crate::tlog::whole_records))?;
+    let (file, path) = ctx.open_output(&format!("{}.tlog", ctx.params.str("name")), posewatch_engine::spec::Layout::Records(crate::telemetry::tlog::whole_records))?;
     Ok(StageImpl::Worker(Box::new(TlogRecord { file, path, records: 0 })))
 }
 
 impl Worker for TlogRecord {
     fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
         let p: &MavPacket = input.pod()?;
-        crate::tlog::write_record(&mut self.file, p.t_log_us, p.packet())
+        crate::telemetry::tlog::write_record(&mut self.file, p.t_log_us, p.packet())
             .and_then(|_| self.file.flush())
             .map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
         self.records += 1;

@@ -5,7 +5,7 @@ use posewatch_engine::message::view_prefix;
 use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
-use crate::board::Board;
+use crate::vision::board::Board;
 use crate::messages::{Corners, FrameMeta, CORNERS, FRAME};
 use crate::vision::detector::{Detector, Miss, Search};
 use crate::vision::{CornerFinder, DETECTORS};
@@ -15,7 +15,7 @@ pub const SPEC: KindSpec = KindSpec {
     doc: "chessboard corners in each frame",
     params: &[
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
-        crate::board::ALLOW_SYMMETRIC,
+        crate::vision::board::ALLOW_SYMMETRIC,
         ParamSpec { name: "detector", ty: ParamType::OneOf(DETECTORS), default: Some("\"sb\""), doc: "sb: OpenCV's findChessboardCornersSB; classic: findChessboardCorners + cornerSubPix" },
         ParamSpec { name: "track", ty: ParamType::Bool, default: Some("true"), doc: "look around the last detection before searching the whole frame" },
         ParamSpec { name: "budget_ms", ty: ParamType::Float, default: Some("25.0"), doc: "whole-frame search time per frame, on average, milliseconds (0: search every frame)" },
@@ -23,7 +23,7 @@ pub const SPEC: KindSpec = KindSpec {
     ],
     inputs: &[PortSpec { name: "frames", msg: FRAME }],
     outputs: &[PortSpec { name: "corners", msg: CORNERS }],
-    check: Some(|p| crate::board::check_params(p, false)),
+    check: Some(|p| crate::vision::board::check_params(p, false)),
     build,
 };
 

@@ -11,7 +11,7 @@ use opencv::aruco::{self, CharucoBoard, DetectorParameters, Dictionary, PREDEFIN
 use opencv::core::{Mat, Point2f, Ptr, Size, Vector};
 use opencv::prelude::*;
 
-use crate::board::Board;
+use crate::vision::board::Board;
 
 /// Markers in the dictionary: the board may have at most this many white squares.
 pub const MARKERS: u32 = 50;

@@ -3,12 +3,12 @@
 //! per frame; a marker the cameras lost is an empty cell). Markers are read by name, short
 //! gaps are filled by interpolation (as the seed did) and long ones refused, and a rigid
 //! body's pose is fitted to a named marker set's nominal layout (Kabsch, through
-//! [`crate::align::umeyama`]), with a residual per frame that exposes a misplaced or swapped
+//! [`crate::study::align::umeyama`]), with a residual per frame that exposes a misplaced or swapped
 //! marker.
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::align::umeyama;
+use crate::study::align::umeyama;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Nexus {

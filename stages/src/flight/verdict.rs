@@ -77,7 +77,7 @@ pub fn verdict(deviations: &[[f64; 6]], camera_sigma: &[[f64; 6]]) -> Verdict {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trajectory::Rng;
+    use crate::maths::rng::Rng;
 
     /// An AR(1) error with ρ = 0.95 has Σρ_k² = ρ²/(1 − ρ²) ≈ 9.26, so n_eff ≈ n / 19.5; white
     /// noise keeps n_eff ≈ n. Over 200 AR(1) series of 2000 samples, the 95 % interval of the

@@ -2,7 +2,7 @@
 //! `udp:HOST:PORT`, `tcp:HOST:PORT`), a telemetry log (`tlog:PATH`, at the recorded pace
 //! or as fast as downstream takes it), an ArduPilot DataFlash log (`bin:PATH`: ATT for
 //! attitude, POS or else GPS with a 3D fix for position; it has no MAVLink packets to send) or a simulated quadcopter (`sim`, see
-//! [`crate::quad_sim`]; its truth goes to `sim_truth.csv` in the output folder). Sends every valid packet as it came (`packets`, for
+//! [`crate::synthetic::quad_sim`]; its truth goes to `sim_truth.csv` in the output folder). Sends every valid packet as it came (`packets`, for
 //! recording) and the drone's merged pose estimate (`quad`).
 
 use std::fs::File;
@@ -14,11 +14,11 @@ use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
 use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 
-use crate::links::{Address, Link};
-use crate::mavlink_framing::{scan, Damage, Scan};
+use crate::telemetry::links::{Address, Link};
+use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::messages::{MavPacket, MAV_PACKET, QUAD_POSE};
-use crate::quad::Merger;
-use crate::quad_sim::{ErrorModel, QuadSim};
+use crate::telemetry::quad_pose::Merger;
+use crate::synthetic::quad_sim::{ErrorModel, QuadSim};
 
 pub const SPEC: KindSpec = KindSpec {
     name: "telemetry",
@@ -63,7 +63,7 @@ enum Feed {
 
 /// The sim's error model from the stage's parameters, or the parameter at fault.
 fn sim_error(p: &posewatch_engine::params::Params) -> Result<ErrorModel, (&'static str, String)> {
-    let triple = |name: &'static str| crate::quad_sim::parse_triple(p.str(name)).map_err(|e| (name, e));
+    let triple = |name: &'static str| crate::synthetic::quad_sim::parse_triple(p.str(name)).map_err(|e| (name, e));
     let (drift, delay) = (p.float("sim_drift"), p.float("sim_delay_s"));
     if !(drift >= 0.0 && delay >= 0.0) {
         return Err(("sim_drift", format!("drift {drift} and delay {delay}: expected zero or more")));
@@ -82,14 +82,14 @@ enum Part {
 /// The pose parts of a DataFlash log: ATT, and POS if the log has it, else GPS.
 fn flash_parts(path: &str) -> Result<Vec<(u32, Part)>, String> {
     let data = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
-    if !crate::dataflash::looks_like(&data) {
+    if !crate::telemetry::dataflash::looks_like(&data) {
         return Err(format!("{path}: not an ArduPilot DataFlash log (it does not start with an FMT record)"));
     }
     let mut has_pos = false;
-    crate::dataflash::read(&data, |r| has_pos |= r.format.name == "POS");
+    crate::telemetry::dataflash::read(&data, |r| has_pos |= r.format.name == "POS");
     let fix = if has_pos { "POS" } else { "GPS" };
     let mut parts = Vec::new();
-    crate::dataflash::read(&data, |r| {
+    crate::telemetry::dataflash::read(&data, |r| {
         // Old logs' GPS TimeMS is GPS time of week; their boot time is `T`.
         let boot = if r.format.name == "GPS" { r.get("T") } else { None };
         let t = boot.or_else(|| r.get("TimeMS")).or_else(|| r.get("TimeUS").map(|us| (us / 1000.0).floor()));
@@ -159,7 +159,7 @@ impl Telemetry {
             Some(path) => {
                 let data = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
                 let mut records = Vec::new();
-                let damage = crate::tlog::read(&data, |t, p| {
+                let damage = crate::telemetry::tlog::read(&data, |t, p| {
                     let offset = p.payload.as_ptr() as usize - data.as_ptr() as usize;
                     let header = if p.version == mavlink::MavlinkVersion::V1 { 6 } else { 10 };
                     records.push((t, offset - header, p.len));
@@ -283,7 +283,7 @@ impl Source for Telemetry {
                     bytes.clear();
                     *start = 0;
                     *t_s = sim.step(bytes);
-                    let (ned, rpy) = crate::quad_sim::truth(*t_s);
+                    let (ned, rpy) = crate::synthetic::quad_sim::truth(*t_s);
                     let d = rpy.map(f64::to_degrees);
                     writeln!(truth, "{:.6},{},{},{},{},{},{},{}", t_s, (*t_s * 1e3).round() as u32, ned[0], ned[1], ned[2], d[0], d[1], d[2])
                         .and_then(|_| truth.flush())

@@ -1,7 +1,7 @@
 //! `compare`: the drone's pose estimate against the camera's, live. Camera poses (with their
 //! bands) and the drone's poses arrive on two inputs; after `warmup_s` of camera time the
 //! stage estimates the camera's pose in the launch frame and the clock offset
-//! ([`crate::comparison::estimate`], from several starting offsets), then gives every camera
+//! ([`crate::flight::comparison::estimate`], from several starting offsets), then gives every camera
 //! pose its deviation and publishes the running statistics on `stats`. It re-estimates every
 //! `reestimate_s` from what it has seen (at most 2000 poses of it, spread over the flight, so
 //! that its time per message stays flat), and once more at the end from everything, when it
@@ -25,9 +25,9 @@ use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortS
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use serde_json::json;
 
-use crate::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running, Series};
-use crate::flight::{format_pose, parse_pose};
-use crate::geometry::six;
+use crate::flight::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running, Series};
+use crate::flight::frames::{format_pose, parse_pose};
+use crate::maths::geometry::six;
 use crate::messages::{Banded, DeviationStats, QuadPose, SourceTag, BANDED, DEVIATION_STATS, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
 
 pub const SPEC: KindSpec = KindSpec {
@@ -96,7 +96,7 @@ pub struct Compare {
     offset: Option<Offset>,
     estimated_at: f64,
     running: Running,
-    verdict: Option<crate::verdict::Verdict>,
+    verdict: Option<crate::flight::verdict::Verdict>,
     csv: BufWriter<File>,
     csv_path: PathBuf,
     json_path: PathBuf,
@@ -221,7 +221,7 @@ impl Compare {
                 row(&mut w, k, &d).map_err(|e| fail(&tmp, e))?;
             }
         }
-        let verdict = crate::verdict::verdict(&devs, &sigmas);
+        let verdict = crate::flight::verdict::verdict(&devs, &sigmas);
         self.verdict = Some(verdict);
         // With one clock, the shift that best aligns the drone's estimate with the camera is
         // the estimator's latency.
@@ -257,7 +257,7 @@ impl Compare {
 }
 
 /// The drone's pose error per dimension, as the run ends.
-pub fn summary_table(r: &Running, o: &Offset, v: &crate::verdict::Verdict) -> String {
+pub fn summary_table(r: &Running, o: &Offset, v: &crate::flight::verdict::Verdict) -> String {
     let (mean, std, cam, inside) = (r.mean, r.std(), r.camera_sigma(), r.inside_fraction());
     let mut t = format!("compare: the drone's pose error over {} samples in the error model's range (its estimate minus the camera's, launch frame; clock offset {:+.3} s)\n", r.n, o.time_offset_s);
     t += "  dimension    mean   deviation σ  drone σ [95 % interval]   camera σ  inside band  more accurate\n";

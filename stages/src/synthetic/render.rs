@@ -9,9 +9,10 @@ use opencv::core::{Mat, Point2f, Size, Vector, CV_32FC1};
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use crate::board::Board;
-use crate::camera::Camera;
-use crate::trajectory::{Rng, Shot};
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
+use crate::maths::rng::Rng;
+use crate::synthetic::trajectory::Shot;
 
 /// The white border around the squares, in squares: detectors need one.
 const MARGIN_SQUARES: f64 = 0.8;
@@ -261,7 +262,7 @@ fn texture(board: &Board) -> Result<Option<(Vec<u8>, usize)>, String> {
     if !board.charuco {
         return Ok(None);
     }
-    let img = crate::charuco::Charuco::new(board)?.texture(TEXTURE_PX)?;
+    let img = crate::vision::charuco::Charuco::new(board)?.texture(TEXTURE_PX)?;
     let bytes = img.data_bytes().map_err(|e| e.message)?.to_vec();
     Ok(Some((bytes, img.cols() as usize)))
 }

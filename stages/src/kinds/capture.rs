@@ -11,12 +11,12 @@ use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
 use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 
-use crate::board::Board;
-use crate::camera::Camera;
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
 use crate::messages::{FrameMeta, SourceTag, FRAME};
-use crate::render::{Look, BACKGROUNDS, LIGHTINGS};
-use crate::synthetic::{Sequence, Settings};
-use crate::trajectory::{Trajectory, TRAJECTORIES};
+use crate::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
+use crate::synthetic::sequence::{Sequence, Settings};
+use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 
 pub const SPEC: KindSpec = KindSpec {
     name: "capture",

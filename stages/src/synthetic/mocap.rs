@@ -5,9 +5,10 @@
 
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-use crate::board::Board;
-use crate::mocap::Nexus;
-use crate::trajectory::{Rng, Script};
+use crate::vision::board::Board;
+use crate::study::mocap::Nexus;
+use crate::maths::rng::Rng;
+use crate::synthetic::trajectory::Script;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {

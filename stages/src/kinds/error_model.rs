@@ -1,5 +1,5 @@
 //! `error-model`: every camera pose gets σ of its error from the study's model, and a band
-//! of ±`band_sigma`·σ (seed §4, Figure 5.2); see [`crate::error_model`] for what σ is. Poses
+//! of ±`band_sigma`·σ (seed §4, Figure 5.2); see [`crate::study::error_model`] for what σ is. Poses
 //! outside the range the model was trained on are marked (`in_range = 0`), or dropped with
 //! `outside = "drop"`. A model of another board or camera is refused when the stage is built,
 //! unless `allow_other_board`. No allocation per pose.
@@ -7,9 +7,9 @@
 use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
-use crate::board::Board;
-use crate::camera::Camera;
-use crate::error_model::{Bander, MeasuredWith};
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
+use crate::study::error_model::{Bander, MeasuredWith};
 use crate::messages::{Banded, Pose, BANDED, POSE};
 
 pub const SPEC: KindSpec = KindSpec {

@@ -3,8 +3,8 @@
 use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
-use crate::board::Board;
-use crate::camera::Camera;
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
 use crate::messages::{Corners, Pose, CORNERS, POSE};
 use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
 
@@ -15,14 +15,14 @@ pub const SPEC: KindSpec = KindSpec {
         ParamSpec { name: "camera", ty: ParamType::Path, default: None, doc: "camera file, OpenCV FileStorage YAML" },
         ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
         ParamSpec { name: "square", ty: ParamType::Float, default: None, doc: "square size, metres" },
-        crate::board::ALLOW_SYMMETRIC,
+        crate::vision::board::ALLOW_SYMMETRIC,
         ParamSpec { name: "continuity_s", ty: ParamType::Float, default: Some("1.0"), doc: "ippe-lm: how long a pose guides the choice between the two planar poses, seconds (0: never, for separate photographs)" },
         ParamSpec { name: "max_rms_px", ty: ParamType::Float, default: Some("1.0"), doc: "refuse poses that reproject worse than this, RMS pixels" },
         ParamSpec { name: "solver", ty: ParamType::OneOf(SOLVERS), default: Some("\"ippe-lm\""), doc: "ippe-lm: both IPPE poses refined by Levenberg–Marquardt, chosen by reprojection error and continuity; or OpenCV's iterative, ippe, sqpnp" },
     ],
     inputs: &[PortSpec { name: "corners", msg: CORNERS }],
     outputs: &[PortSpec { name: "poses", msg: POSE }],
-    check: Some(|p| crate::board::check_params(p, true)),
+    check: Some(|p| crate::vision::board::check_params(p, true)),
     build,
 };
 

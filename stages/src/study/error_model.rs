@@ -20,7 +20,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::messages::{Banded, Pose};
-use crate::rbf::Network;
+use crate::study::rbf::Network;
 
 pub const FORMAT: &str = "posewatch-error-model";
 pub const VERSION: u32 = 2;
@@ -122,8 +122,8 @@ pub struct Compiled {
     bias: [f64; 3],
     b: f64,
     neurons: usize,
-    input_map: Option<crate::rbf::MinMax>,
-    target_map: Option<crate::rbf::MinMax>,
+    input_map: Option<crate::study::rbf::MinMax>,
+    target_map: Option<crate::study::rbf::MinMax>,
 }
 
 impl Compiled {
@@ -135,7 +135,7 @@ impl Compiled {
             centres: n.centres.iter().flatten().copied().collect(),
             weights: n.weights.iter().flatten().copied().collect(),
             bias: [n.bias[0], n.bias[1], n.bias[2]],
-            b: crate::rbf::SPREAD_CONSTANT / n.spread,
+            b: crate::study::rbf::SPREAD_CONSTANT / n.spread,
             neurons: n.centres.len(),
             input_map: n.input_map.clone(),
             target_map: n.target_map.clone(),
@@ -144,7 +144,7 @@ impl Compiled {
 
     /// The network's outputs for one pose, as [`Network::predict`] computes them.
     pub fn predict(&self, x: &[f64; 6]) -> [f64; 3] {
-        let map = |m: &Option<crate::rbf::MinMax>, r: usize, v: f64, forward: bool| match m {
+        let map = |m: &Option<crate::study::rbf::MinMax>, r: usize, v: f64, forward: bool| match m {
             Some(m) if m.max[r] > m.min[r] => {
                 let span = m.max[r] - m.min[r];
                 if forward { 2.0 * (v - m.min[r]) / span - 1.0 } else { (v + 1.0) * span / 2.0 + m.min[r] }

@@ -8,8 +8,8 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::board::Board;
-use crate::geometry::{pose, six};
+use crate::vision::board::Board;
+use crate::maths::geometry::{pose, six};
 
 /// Parses `X,Y,Z,ROLL,PITCH,YAW` (m, deg): the `--board-mount` form.
 pub fn parse_pose(s: &str) -> Result<Isometry3<f64>, String> {
@@ -31,7 +31,7 @@ pub struct Scene {
 }
 
 impl Scene {
-    /// The camera 0.15 m above the ground under the hover point of [`crate::quad_sim::truth`]
+    /// The camera 0.15 m above the ground under the hover point of [`crate::synthetic::quad_sim::truth`]
     /// (1.5 m north, 0.3 m east, 1.5 m up), 1.5 m from the launch point, looking up, tilted
     /// about 1°, its image turned so that the drone's yaws of 0–45° are ±22.5° in the image; the
     /// board centred 8 cm under the body, its face down.
@@ -66,7 +66,7 @@ mod tests {
         let board = Board::parse("4x5", 0.1, false).unwrap();
         let scene = Scene::standard(&board);
         for t in (0..360).map(|k| k as f64 * 0.1) {
-            let (ned, rpy) = crate::quad_sim::truth(t);
+            let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
             let cb = scene.camera_board(&body_pose(ned, rpy));
             let normal = cb.rotation * Vector3::z();
             assert!(normal.z > 10f64.to_radians().cos(), "t {t}: board normal {normal:?}");
@@ -75,11 +75,11 @@ mod tests {
             assert!(six(&cb)[5].abs() < 25.0, "t {t}: yaw {}", six(&cb)[5]);
         }
         // The whole printed board stays in a 640×480 view (fx 554) with 10 px to spare.
-        let cam = crate::camera::Camera { width: 640, height: 480, fx: 554.256, fy: 554.256, cx: 320.0, cy: 240.0, dist: vec![0.0; 5] };
+        let cam = crate::vision::camera::Camera { width: 640, height: 480, fx: 554.256, fy: 554.256, cx: 320.0, cy: 240.0, dist: vec![0.0; 5] };
         let (s, w, h) = (board.square_m, board.cols as f64, board.rows as f64);
         let mut worst = f64::INFINITY;
         for t in (0..720).map(|k| k as f64 * 0.05) {
-            let (ned, rpy) = crate::quad_sim::truth(t);
+            let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
             let cb = scene.camera_board(&body_pose(ned, rpy));
             for corner in [[-s, -s], [w * s, -s], [-s, h * s], [w * s, h * s]] {
                 let p = cam.project(&(cb * nalgebra::Point3::new(corner[0], corner[1], 0.0)).coords).unwrap();

@@ -1,6 +1,6 @@
 //! Boards, named as OpenCV names chessboards: by inner corners (`4x5`), with the square size.
 //! `charuco:4x6` is a ChArUco board with the same inner corners (5 × 7 squares), its white
-//! squares holding ArUco markers (see [`crate::charuco`]), so that part of it is enough.
+//! squares holding ArUco markers (see [`crate::vision::charuco`]), so that part of it is enough.
 
 use std::fmt;
 
@@ -61,8 +61,8 @@ impl Board {
         // Squares are one more than inner corners on each side. With both counts even or both
         // odd, the board looks the same turned by 180°, and its origin cannot be told apart.
         let board = Board { cols, rows, square_m, charuco };
-        if charuco && ((cols + 1) * (rows + 1)).div_ceil(2) > crate::charuco::MARKERS {
-            return Err(format!("board `{size}`: a ChArUco board of {} x {} squares needs more than the dictionary's {} markers", cols + 1, rows + 1, crate::charuco::MARKERS));
+        if charuco && ((cols + 1) * (rows + 1)).div_ceil(2) > crate::vision::charuco::MARKERS {
+            return Err(format!("board `{size}`: a ChArUco board of {} x {} squares needs more than the dictionary's {} markers", cols + 1, rows + 1, crate::vision::charuco::MARKERS));
         }
         // A ChArUco board's markers tell its orientation, whatever its shape.
         if !allow_symmetric && !charuco && board.symmetric() {

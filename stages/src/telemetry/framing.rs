@@ -130,7 +130,7 @@ pub fn next_packet(buf: &[u8], from: usize) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trajectory::Rng;
+    use crate::maths::rng::Rng;
     use mavlink::ardupilotmega::ATTITUDE_DATA;
     use mavlink::MavHeader;
 

@@ -8,8 +8,8 @@ use opencv::calib3d;
 use opencv::core::{FileStorage, FileStorageTrait, Mat, Point2f, Point3f, Size, TermCriteria, Vector, CV_64F};
 use opencv::prelude::*;
 
-use crate::board::Board;
-use crate::camera::Camera;
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Flags {

@@ -16,9 +16,9 @@
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3};
 
-use crate::geometry::{six, wrap_deg};
-use crate::least_squares::{minimize, Problem};
-use crate::resample::quaternion_mean;
+use crate::maths::geometry::{six, wrap_deg};
+use crate::maths::least_squares::{minimize, Problem};
+use crate::maths::resample::quaternion_mean;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Hold {
@@ -313,7 +313,7 @@ pub fn propagate(cov: &Matrix6<f64>, camera_board: &Isometry3<f64>, launch_camer
     // The body's origin in board coordinates: the lever arm.
     let u = -(r_m.transpose() * mount.translation.vector);
     let body = launch_camera * camera_board * mount.inverse();
-    let rpy = crate::geometry::euler_from_matrix(body.rotation.to_rotation_matrix().matrix());
+    let rpy = crate::maths::geometry::euler_from_matrix(body.rotation.to_rotation_matrix().matrix());
     let mut j = Matrix6::zeros();
     j.fixed_view_mut::<3, 3>(0, 0).copy_from(&r_lc);
     j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-r_lc * r_cb * u.cross_matrix()));
@@ -392,10 +392,10 @@ mod tests {
         }
         assert_eq!(series.read(0.3201, Hold::Zoh, |a, _, _| *a), Some(0.32));
     }
-    use crate::flight::body_pose;
-    use crate::geometry::pose;
+    use crate::flight::frames::body_pose;
+    use crate::maths::geometry::pose;
 
-    /// A drone swaying as [`crate::quad_sim::truth`], seen exactly by a camera whose clock runs
+    /// A drone swaying as [`crate::synthetic::quad_sim::truth`], seen exactly by a camera whose clock runs
     /// 0.08 s behind: from starts 0.3 s either side the estimate finds the camera to 1e-6 m
     /// and the clock to 1e-5 s, and every deviation is zero.
     #[test]
@@ -406,7 +406,7 @@ mod tests {
         let mut quad = QuadTrack::default();
         for k in 0..200 * 40 {
             let t = k as f64 / 200.0;
-            let (ned, rpy) = crate::quad_sim::truth(t);
+            let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
             quad.push_attitude(t, rpy);
             if k % 4 == 0 {
                 quad.push_position(t, ned);
@@ -415,7 +415,7 @@ mod tests {
         let obs: Vec<Observation> = (0..900)
             .map(|i| {
                 let t_cam = i as f64 / 30.0 + 1.0;
-                let (ned, rpy) = crate::quad_sim::truth(t_cam + lag);
+                let (ned, rpy) = crate::synthetic::quad_sim::truth(t_cam + lag);
                 Observation { t_s: t_cam, camera_board: launch_camera.inverse() * body_pose(ned, rpy) * mount, cov: Matrix6::from_diagonal_element(1e-8) }
             })
             .collect();
@@ -445,7 +445,7 @@ mod tests {
     #[test]
     fn propagation_matches_monte_carlo() {
         let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
-        let mut rng = crate::trajectory::Rng::new(21, 0);
+        let mut rng = crate::maths::rng::Rng::new(21, 0);
         for (yaw, board_yaw) in [(22.5, 0.0), (45.0, 30.0)] {
             let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, yaw]);
             let camera_board = pose([0.05, -0.1, 1.6], [178.0, 4.0, board_yaw]);

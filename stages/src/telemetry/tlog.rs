@@ -1,9 +1,9 @@
 //! Telemetry logs as ground stations write them (`.tlog`: MAVProxy, Mission Planner,
 //! QGroundControl): each packet preceded by the host's time, 8 bytes big-endian, µs since
 //! the Unix epoch. A damaged log loses its rhythm; the reader finds the next valid packet
-//! (see [`crate::mavlink_framing`]) and takes the 8 bytes before it as its time.
+//! (see [`crate::telemetry::framing`]) and takes the 8 bytes before it as its time.
 
-use crate::mavlink_framing::{next_packet, scan, Damage, Packet, Scan};
+use crate::telemetry::framing::{next_packet, scan, Damage, Packet, Scan};
 
 /// Every valid packet of a tlog with its log time (µs since the epoch), in order; and what
 /// was damaged. A packet with no room for a time before it gets the previous packet's time.
@@ -78,8 +78,8 @@ mod tests {
     /// carries on after the two whole ones.
     #[test]
     fn whole_records_stop_before_a_record_cut_off() {
-        let perfect = crate::quad_sim::ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: [0.0; 3], noise_deg: [0.0; 3], delay_s: 0.0, seed: 1 };
-        let mut sim = crate::quad_sim::QuadSim::new(perfect);
+        let perfect = crate::synthetic::quad_sim::ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: [0.0; 3], noise_deg: [0.0; 3], delay_s: 0.0, seed: 1 };
+        let mut sim = crate::synthetic::quad_sim::QuadSim::new(perfect);
         let mut log = Vec::new();
         let mut ends = Vec::new();
         for k in 0..3u64 {

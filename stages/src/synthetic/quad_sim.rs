@@ -8,7 +8,7 @@
 use mavlink::ardupilotmega::{MavMessage, ATTITUDE_DATA, LOCAL_POSITION_NED_DATA};
 use mavlink::MavHeader;
 
-use crate::trajectory::Rng;
+use crate::maths::rng::Rng;
 
 /// The estimate's error model, per axis (north, east, down; roll, pitch, yaw).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -5,8 +5,9 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::board::Board;
-use crate::geometry::matrix_from_euler;
+use crate::vision::board::Board;
+use crate::maths::geometry::matrix_from_euler;
+use crate::maths::rng::Rng;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Trajectory {
@@ -23,8 +24,8 @@ pub enum Trajectory {
     /// forward once at 1.2 s (the synchronisation signal), then from 2.5 s waved by hand
     /// across the view, between `near` and `far`, turned up to about 30° each way.
     Study,
-    /// The board under the simulated drone of [`crate::quad_sim`] (its true pose), seen from
-    /// the camera below it in the standard [`crate::flight::Scene`].
+    /// The board under the simulated drone of [`crate::synthetic::quad_sim`] (its true pose), seen from
+    /// the camera below it in the standard [`crate::flight::frames::Scene`].
     Flight,
 }
 
@@ -147,10 +148,10 @@ impl Script {
                 (Vector3::new(x, y, z), [roll, pitch, 360.0 * rng.uniform() - 180.0])
             }
             Trajectory::Flight => {
-                let (ned, rpy) = crate::quad_sim::truth(t.max(0.0));
-                let cb = crate::flight::Scene::standard(&self.board).camera_board(&crate::flight::body_pose(ned, rpy));
+                let (ned, rpy) = crate::synthetic::quad_sim::truth(t.max(0.0));
+                let cb = crate::flight::frames::Scene::standard(&self.board).camera_board(&crate::flight::frames::body_pose(ned, rpy));
                 let centre = cb * nalgebra::Point3::from(Vector3::from(self.board.centre()));
-                let e = crate::geometry::six(&cb);
+                let e = crate::maths::geometry::six(&cb);
                 (centre.coords, [e[3], e[4], e[5]])
             }
             Trajectory::Study => {
@@ -195,35 +196,3 @@ impl Script {
     }
 }
 
-/// SplitMix64 over (seed, index): a random stream per frame without state between frames.
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64, index: u64) -> Rng {
-        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ 0x5DEE_CE66_D1CE_4E5B)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in [-1, 1).
-    pub fn signed(&mut self) -> f64 {
-        2.0 * self.uniform() - 1.0
-    }
-
-    /// Standard normal (Box–Muller).
-    pub fn normal(&mut self) -> f64 {
-        let u = self.uniform().max(1e-300);
-        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * self.uniform()).cos()
-    }
-}

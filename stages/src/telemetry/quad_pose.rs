@@ -5,7 +5,7 @@
 use mavlink::ardupilotmega::MavMessage;
 use nalgebra::{Quaternion, UnitQuaternion};
 
-use crate::geometry::euler_from_matrix;
+use crate::maths::geometry::euler_from_matrix;
 use crate::messages::{QuadPose, FRESH_ATTITUDE, FRESH_POSITION};
 
 /// Mean Earth radius (m), for north-east offsets around the first fix: over the few hundred

@@ -1,0 +1,10 @@
+//! The flight test (seed Chapter 5): its frames, the comparison of the drone's estimate with
+//! the camera's, and the verdict on which knows the pose better.
+//!
+//! - [`frames`]: the board mount, the drone's body pose from MAVLink, the pose text form;
+//! - [`comparison`]: the clock offset and the camera's pose in the launch frame, then the errors;
+//! - [`verdict`]: the drone's own σ once the camera's share is taken out, with its interval.
+
+pub mod comparison;
+pub mod frames;
+pub mod verdict;

@@ -1,0 +1,15 @@
+//! The synthetic world, where every answer is known: scripted board motion, an exact renderer,
+//! a simulated quadcopter and synthetic motion capture. Only synthetic sources, tests and
+//! `posewatch synth` use it; nothing the pipeline measures with depends on it.
+//!
+//! - [`trajectory`]: what each frame shows (the board's exact pose, absences, occlusions);
+//! - [`render`]: how it looks through a camera model, lens distortion included;
+//! - [`sequence`]: the two together, as `capture`'s synthetic source and `posewatch synth` use them;
+//! - [`quad_sim`]: a loitering drone and its imperfect MAVLink pose estimate;
+//! - [`mocap`]: a Vicon's view of a synthetic study session.
+
+pub mod mocap;
+pub mod quad_sim;
+pub mod render;
+pub mod sequence;
+pub mod trajectory;
