@@ -199,7 +199,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
 
 /// The drone's side of a generated flight: its estimate as a tlog, the frames' times, the answers.
 fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result<(), Failure> {
-    use posewatch_stages::flight::frames::{format_pose, Scene};
+    use posewatch_stages::flight::frames::format_pose;
+    use posewatch_stages::synthetic::scene::Scene;
     use posewatch_stages::maths::geometry::six;
     use posewatch_stages::synthetic::quad_sim::{truth, ErrorModel, QuadSim};
     let triple = |s: &str, what: &str| posewatch_stages::synthetic::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")));

@@ -5,11 +5,13 @@
 //! - [`trajectory`]: what each frame shows (the board's exact pose, absences, occlusions);
 //! - [`render`]: how it looks through a camera model, lens distortion included;
 //! - [`sequence`]: the two together, as `capture`'s synthetic source and `posewatch synth` use them;
+//! - [`scene`]: the standard flight-test scene (camera below the drone, board under it);
 //! - [`quad_sim`]: a loitering drone and its imperfect MAVLink pose estimate;
 //! - [`mocap`]: a Vicon's view of a synthetic study session.
 
 pub mod mocap;
 pub mod quad_sim;
 pub mod render;
+pub mod scene;
 pub mod sequence;
 pub mod trajectory;

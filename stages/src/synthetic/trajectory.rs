@@ -25,7 +25,7 @@ pub enum Trajectory {
     /// across the view, between `near` and `far`, turned up to about 30° each way.
     Study,
     /// The board under the simulated drone of [`crate::synthetic::quad_sim`] (its true pose), seen from
-    /// the camera below it in the standard [`crate::flight::frames::Scene`].
+    /// the camera below it in the standard [`crate::synthetic::scene::Scene`].
     Flight,
 }
 
@@ -149,7 +149,7 @@ impl Script {
             }
             Trajectory::Flight => {
                 let (ned, rpy) = crate::synthetic::quad_sim::truth(t.max(0.0));
-                let cb = crate::flight::frames::Scene::standard(&self.board).camera_board(&crate::flight::frames::body_pose(ned, rpy));
+                let cb = crate::synthetic::scene::Scene::standard(&self.board).camera_board(&crate::synthetic::scene::launch_body(ned, rpy));
                 let centre = cb * nalgebra::Point3::from(Vector3::from(self.board.centre()));
                 let e = crate::maths::geometry::six(&cb);
                 (centre.coords, [e[3], e[4], e[5]])
