@@ -13,6 +13,7 @@ mod pose;
 mod rbf;
 mod report;
 mod run;
+mod schema;
 mod soak;
 mod study;
 mod study_output;
@@ -34,6 +35,8 @@ struct Cli {
 enum Command {
     /// Validate a graph file without running it.
     Check(check::Args),
+    /// The JSON Schema of graph files, for editors that check TOML as it is typed.
+    Schema,
     /// Run a graph: one process per stage over shared memory (or threads with --inproc).
     Run(run::Args),
     /// Calibrate a camera from chessboard views: writes an OpenCV FileStorage camera file.
@@ -82,6 +85,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Check(a) => check::main(a),
+        Command::Schema => schema::main(),
         Command::Run(a) => run::main(a),
         Command::Pose(a) => pose::main(a),
         Command::Calibrate(a) => calibrate::main(a),

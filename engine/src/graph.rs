@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::diag::Diagnostic;
-use crate::params::{ParamValue, Params};
+use crate::params::Params;
 use crate::spec::{KindSpec, Registry};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -97,7 +97,7 @@ pub const DEFAULT_WATCHDOG_S: f64 = 3.0;
 pub struct Override {
     pub stage: String,
     pub param: String,
-    pub value: ParamValue,
+    pub value: toml::Value,
 }
 
 impl Override {
@@ -106,8 +106,10 @@ impl Override {
         let (key, value) = text.split_once('=').ok_or_else(bad)?;
         let (stage, param) = key.trim().split_once('.').ok_or_else(bad)?;
         // A bare word is taken as a string, so `--set capture.source=synthetic` needs no quotes.
-        let value = ParamValue::parse_toml(value.trim())
-            .unwrap_or_else(|| ParamValue::Str(value.trim().to_string()));
+        let value = toml::from_str::<toml::Table>(&format!("v = {}", value.trim()))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.trim().to_string()));
         Ok(Override { stage: stage.to_string(), param: param.to_string(), value })
     }
 }

@@ -19,6 +19,7 @@ pub mod message;
 pub mod params;
 pub mod resume;
 pub mod runner;
+pub mod schema;
 pub mod signals;
 pub mod spec;
 pub mod stage;

@@ -2,54 +2,33 @@
 //! each port, and how to build it. The engine validates a graph against these declarations
 //! before anything runs, so a mistyped port or parameter never reaches a process.
 
-use crate::params::{ParamValue, Params};
+use serde::de::DeserializeOwned;
+
+use crate::params::{Fault, ParamFault, Params};
 use crate::stage::StageImpl;
 
-/// The type of a parameter's value.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ParamType {
-    Str,
-    Int,
-    Float,
-    Bool,
-    /// A file path, resolved relative to the graph file's folder.
-    Path,
-    /// One of a fixed set of words.
-    OneOf(&'static [&'static str]),
-}
+/// A stage kind: its name, its parameters (one `serde` struct), its ports, and how to build
+/// it. A graph names kinds; the engine validates each stage's table against `Params` before
+/// anything runs, and `build` gets the decoded struct.
+pub trait StageKind: 'static {
+    /// The name a graph file's `kind = "…"` uses.
+    const NAME: &'static str;
+    /// One line: what the kind does.
+    const DOC: &'static str;
+    const INPUTS: &'static [PortSpec];
+    const OUTPUTS: &'static [PortSpec];
+    /// The kind's parameters. `#[serde(deny_unknown_fields)]`, a doc comment per field (the
+    /// schema's description), defaults through serde; a file path is a
+    /// [`crate::params::FilePath`], a choice of words a [`crate::params::OneOf`].
+    type Params: DeserializeOwned + schemars::JsonSchema;
 
-impl ParamType {
-    pub fn describe(&self) -> String {
-        match self {
-            ParamType::Str => "a string".into(),
-            ParamType::Int => "an integer".into(),
-            ParamType::Float => "a number".into(),
-            ParamType::Bool => "true or false".into(),
-            ParamType::Path => "a file path (string)".into(),
-            ParamType::OneOf(words) => format!("one of {}", words.join(", ")),
-        }
+    /// What the types cannot say (a board that is not a board, a value out of range), checked
+    /// by `posewatch check` before anything runs: Err((the parameter at fault, why)).
+    fn check(_params: &Self::Params) -> Result<(), (&'static str, String)> {
+        Ok(())
     }
 
-    /// Whether `value` is acceptable for this type (integers are accepted where numbers are).
-    pub fn accepts(&self, value: &ParamValue) -> bool {
-        match (self, value) {
-            (ParamType::Str | ParamType::Path, ParamValue::Str(_)) => true,
-            (ParamType::Int, ParamValue::Int(_)) => true,
-            (ParamType::Float, ParamValue::Float(_) | ParamValue::Int(_)) => true,
-            (ParamType::Bool, ParamValue::Bool(_)) => true,
-            (ParamType::OneOf(words), ParamValue::Str(s)) => words.contains(&s.as_str()),
-            _ => false,
-        }
-    }
-}
-
-#[derive(Debug, Clone, Copy)]
-pub struct ParamSpec {
-    pub name: &'static str,
-    pub ty: ParamType,
-    /// `None`: the parameter is required. `Some(v)`: the default, written as a TOML value.
-    pub default: Option<&'static str>,
-    pub doc: &'static str,
+    fn build(ctx: &BuildContext, params: Self::Params) -> Result<StageImpl, String>;
 }
 
 /// The type of the messages on a port. Two ports connect only if their types are equal.
@@ -128,26 +107,26 @@ impl Layout<'_> {
     }
 }
 
-pub type BuildFn = fn(&BuildContext) -> Result<StageImpl, String>;
-
-/// A kind's own check of its resolved parameters: Err((parameter, reason)).
-pub type CheckFn = fn(&crate::params::Params) -> Result<(), (&'static str, String)>;
-
+/// A [`StageKind`] as the engine holds it: its declarations, and its functions with the
+/// parameter struct's type erased, so kinds of every parameter type sit in one registry.
 #[derive(Clone, Copy)]
 pub struct KindSpec {
     pub name: &'static str,
     pub doc: &'static str,
-    pub params: &'static [ParamSpec],
     pub inputs: &'static [PortSpec],
     pub outputs: &'static [PortSpec],
-    /// What the types cannot say about the parameters (a board that is not a board, a value
-    /// out of range), checked by `posewatch check` before anything runs: the parameter at
-    /// fault and why.
-    pub check: Option<CheckFn>,
-    pub build: BuildFn,
+    /// The JSON Schema of the kind's parameters.
+    pub schema: fn() -> serde_json::Value,
+    /// Decodes a stage's parameters and runs the kind's own check: every fault found.
+    pub check: fn(&Params) -> Result<(), Vec<ParamFault>>,
+    pub build: fn(&BuildContext) -> Result<StageImpl, String>,
 }
 
 impl KindSpec {
+    pub fn of<K: StageKind>() -> KindSpec {
+        KindSpec { name: K::NAME, doc: K::DOC, inputs: K::INPUTS, outputs: K::OUTPUTS, schema: schema_of::<K>, check: check_of::<K>, build: build_of::<K> }
+    }
+
     pub fn input(&self, name: &str) -> Option<(usize, &PortSpec)> {
         self.inputs.iter().enumerate().find(|(_, p)| p.name == name)
     }
@@ -156,9 +135,23 @@ impl KindSpec {
         self.outputs.iter().enumerate().find(|(_, p)| p.name == name)
     }
 
-    pub fn param(&self, name: &str) -> Option<&ParamSpec> {
-        self.params.iter().find(|p| p.name == name)
-    }
+}
+
+fn schema_of<K: StageKind>() -> serde_json::Value {
+    let mut schema = schemars::SchemaGenerator::default().into_root_schema_for::<K::Params>();
+    schema.insert("title".into(), K::NAME.into());
+    schema.insert("description".into(), K::DOC.into());
+    schema.to_value()
+}
+
+fn check_of<K: StageKind>(params: &Params) -> Result<(), Vec<ParamFault>> {
+    let decoded = params.decode_all::<K::Params>()?;
+    K::check(&decoded).map_err(|(param, message)| vec![ParamFault { param: param.to_string(), fault: Fault::Check, message }])
+}
+
+fn build_of<K: StageKind>(ctx: &BuildContext) -> Result<StageImpl, String> {
+    let params = ctx.params.decode::<K::Params>().map_err(|f| f.to_string())?;
+    K::build(ctx, params)
 }
 
 /// The stage kinds a program knows.

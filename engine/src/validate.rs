@@ -24,13 +24,13 @@ use toml::Spanned;
 
 use crate::diag::{did_you_mean, Diagnostic, SourceMap};
 use crate::graph::{Graph, Input, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, Transport};
-use crate::params::{ParamValue, Params};
-use crate::spec::{KindSpec, ParamType, Registry};
+use crate::params::{path_params, Fault, ParamFault, Params};
+use crate::spec::{KindSpec, Registry};
 
 /// Keys of a stage table that belong to the engine, not to the stage kind.
 const ENGINE_KEYS: &[&str] = &["kind", "inputs", "restart", "max_restarts"];
-const DEFAULT_DEPTH: usize = 4;
-const DEFAULT_MAX_RESTARTS: u32 = 3;
+pub(crate) const DEFAULT_DEPTH: usize = 4;
+pub(crate) const DEFAULT_MAX_RESTARTS: u32 = 3;
 
 type Key<'i> = Spanned<Cow<'i, str>>;
 type Val<'i> = Spanned<DeValue<'i>>;
@@ -69,7 +69,10 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
         }
     };
     let (name, transport, watchdog_s) = c.graph_section(&root);
-    let raw = c.stages(&root, registry, overrides);
+    // The same text as plain TOML values, which the kinds' parameter structs are decoded from;
+    // `root` keeps the spans that errors point at.
+    let values: toml::Table = toml::from_str(text).unwrap_or_default();
+    let raw = c.stages(&root, &values, registry, overrides);
     let stages = c.resolve_inputs(&raw);
     if let Some(stages) = &stages {
         c.check_cycles(&raw, stages);
@@ -114,9 +117,8 @@ impl<'a> Checker<'a> {
                         Some(other) => self.err(v.span().start, format!("graph.transport is `{other}`: expected \"ipc\" or \"inproc\"")),
                         None => {}
                     },
-                    "watchdog_s" => match scalar(v.get_ref()) {
-                        Some(ParamValue::Float(s)) if s >= 0.0 => watchdog_s = s,
-                        Some(ParamValue::Int(s)) if s >= 0 => watchdog_s = s as f64,
+                    "watchdog_s" => match number(v.get_ref()) {
+                        Some(s) if s >= 0.0 => watchdog_s = s,
                         _ => self.err(v.span().start, "graph.watchdog_s: expected a number of seconds, 0 or more (0 turns the watchdog off)"),
                     },
                     other => self.err(k.span().start, format!("unknown key `{other}` in [graph]: expected name, transport or watchdog_s")),
@@ -126,7 +128,7 @@ impl<'a> Checker<'a> {
         (name, transport, watchdog_s)
     }
 
-    fn stages<'i>(&mut self, root: &DeTable<'i>, registry: &Registry, overrides: &[Override]) -> Vec<RawStage<'i>> {
+    fn stages<'i>(&mut self, root: &DeTable<'i>, values: &toml::Table, registry: &Registry, overrides: &[Override]) -> Vec<RawStage<'i>> {
         let Some((_, stages)) = root.iter().find(|(k, _)| k.get_ref() == "stages") else {
             self.err(0, "the graph has no stages: expected at least one [stages.NAME] table");
             return Vec::new();
@@ -145,14 +147,15 @@ impl<'a> Checker<'a> {
                 continue;
             }
             let Some(table) = self.table(value, &format!("stage `{}`", name.get_ref())) else { continue };
-            if let Some(stage) = self.stage(name, table, registry, overrides) {
+            let given = values.get("stages").and_then(|s| s.get(name.get_ref().as_ref())).and_then(|s| s.as_table()).cloned().unwrap_or_default();
+            if let Some(stage) = self.stage(name, table, given, registry, overrides) {
                 out.push(stage);
             }
         }
         out
     }
 
-    fn stage<'i>(&mut self, name: &Key<'i>, table: &DeTable<'i>, registry: &Registry, overrides: &[Override]) -> Option<RawStage<'i>> {
+    fn stage<'i>(&mut self, name: &Key<'i>, table: &DeTable<'i>, given: toml::Table, registry: &Registry, overrides: &[Override]) -> Option<RawStage<'i>> {
         let stage = name.get_ref().as_ref();
         let Some((_, kind_value)) = table.iter().find(|(k, _)| k.get_ref() == "kind") else {
             self.err(name.span().start, format!("stage `{stage}` has no `kind`: expected one of {}", registry.names().collect::<Vec<_>>().join(", ")));
@@ -164,7 +167,6 @@ impl<'a> Checker<'a> {
             self.err(kind_value.span().start, format!("unknown stage kind `{kind_name}`: {hint}known kinds are {}", registry.names().collect::<Vec<_>>().join(", ")));
             return None;
         };
-        let mut params = Params::default();
         let mut inputs = Vec::new();
         let mut restart = Restart { mode: RestartMode::Never, max_restarts: DEFAULT_MAX_RESTARTS };
         for (key, value) in table {
@@ -184,86 +186,71 @@ impl<'a> Checker<'a> {
                     },
                     other => self.err(value.span().start, format!("{stage}.max_restarts is {}: expected an integer", other.type_str())),
                 },
-                _ => self.param(stage, &kind, key, value, &mut params),
+                _ => {}
             }
         }
-        self.apply_overrides(stage, &kind, overrides, &mut params);
-        self.fill_defaults(name, &kind, &mut params);
-        self.kind_check(name, table, &kind, &params);
+        let params = self.params(name, table, &kind, given, overrides);
         Some(RawStage { name: name.clone(), kind, params, inputs, restart })
     }
 
-    fn param(&mut self, stage: &str, kind: &KindSpec, key: &Key, value: &Val, params: &mut Params) {
-        let pname = key.get_ref().as_ref();
-        let Some(spec) = kind.param(pname) else {
-            let names = kind.params.iter().map(|p| p.name).chain(ENGINE_KEYS.iter().copied());
-            let hint = did_you_mean(pname, names).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
-            let known: Vec<&str> = kind.params.iter().map(|p| p.name).collect();
-            self.err(key.span().start, format!("unknown parameter `{pname}` for stage `{stage}` (kind {}): {hint}its parameters are {}", kind.name, known.join(", ")));
-            return;
+    /// The stage's parameters: its table less the engine's keys, paths resolved against the
+    /// graph's folder, `--set` applied; then decoded into the kind's struct and put through
+    /// its check, each fault reported where it was written.
+    fn params(&mut self, name: &Key, table: &DeTable, kind: &KindSpec, mut given: toml::Table, overrides: &[Override]) -> Params {
+        let stage = name.get_ref().as_ref();
+        given.retain(|k, _| !ENGINE_KEYS.contains(&k));
+        let schema = (kind.schema)();
+        let paths = path_params(&schema);
+        let resolve = |v: &mut toml::Value, base: Option<&Path>| match v {
+            toml::Value::String(s) if !s.is_empty() => {
+                if let Some(base) = base {
+                    *s = base.join(&*s).display().to_string();
+                }
+                true
+            }
+            // An empty path is no path.
+            toml::Value::String(_) => false,
+            _ => true,
         };
-        let Some(v) = scalar(value.get_ref()) else {
-            self.err(value.span().start, format!("{stage}.{pname} is {}: expected {}", value.get_ref().type_str(), spec.ty.describe()));
-            return;
-        };
-        if !spec.ty.accepts(&v) {
-            self.err(value.span().start, format!("{stage}.{pname} is {}: expected {}", show(&v), spec.ty.describe()));
-            return;
+        given.retain(|k, v| !paths.iter().any(|p| p == k) || resolve(v, Some(self.base_dir)));
+        let mine: Vec<&Override> = overrides.iter().filter(|o| o.stage == stage).collect();
+        for o in &mine {
+            let mut v = o.value.clone();
+            // A path given on the command line is relative to where the user stands, not to the graph.
+            match !paths.contains(&o.param) || resolve(&mut v, None) {
+                true => given.insert(o.param.clone(), v),
+                false => given.remove(&o.param),
+            };
         }
-        params.insert(pname, self.resolve(spec.ty, v));
-    }
-
-    fn apply_overrides(&mut self, stage: &str, kind: &KindSpec, overrides: &[Override], params: &mut Params) {
-        for o in overrides.iter().filter(|o| o.stage == stage) {
-            match kind.param(&o.param) {
+        let params = Params::new(given);
+        for fault in (kind.check)(&params).err().unwrap_or_default() {
+            let why = self.explain(stage, kind, &schema, &fault);
+            match mine.iter().find(|o| o.param == fault.param) {
+                Some(o) => self.errors.push(override_diag(o, why)),
                 None => {
-                    let known: Vec<&str> = kind.params.iter().map(|p| p.name).collect();
-                    self.errors.push(override_diag(o, format!("stage `{stage}` (kind {}) has no parameter `{}`: its parameters are {}", kind.name, o.param, known.join(", "))));
+                    let written = table.iter().find(|(k, _)| k.get_ref() == fault.param.as_str());
+                    let at = written.map_or(name.span().start, |(k, v)| if fault.fault == Fault::Unknown { k.span().start } else { v.span().start });
+                    self.err(at, why);
                 }
-                Some(spec) if !spec.ty.accepts(&o.value) => {
-                    self.errors.push(override_diag(o, format!("{} is {}: expected {}", o.param, show(&o.value), spec.ty.describe())));
-                }
-                // A path given on the command line is relative to where the user stands, not to the graph.
-                Some(_) => params.insert(&o.param, o.value.clone()),
             }
         }
+        params
     }
 
-    /// The kind's own check, once every parameter has a value; the error points at the
-    /// parameter's value in the file, or at the stage if the value is a default.
-    fn kind_check(&mut self, name: &Key, table: &DeTable, kind: &KindSpec, params: &Params) {
-        let Some(check) = kind.check else { return };
-        if kind.params.iter().any(|p| params.get(p.name).is_none()) {
-            return;
-        }
-        if let Err((param, why)) = check(params) {
-            let at = table.iter().find(|(k, _)| k.get_ref() == param).map_or(name.span().start, |(_, v)| v.span().start);
-            self.err(at, format!("{}.{param}: {why}", name.get_ref()));
-        }
-    }
-
-    fn fill_defaults(&mut self, name: &Key, kind: &KindSpec, params: &mut Params) {
-        for spec in kind.params {
-            if params.get(spec.name).is_some() {
-                continue;
+    /// A parameter fault in the words of the graph file, with the parameter's description
+    /// from the schema, or a suggestion for a misspelt one.
+    fn explain(&self, stage: &str, kind: &KindSpec, schema: &serde_json::Value, fault: &ParamFault) -> String {
+        let props = schema.get("properties").and_then(|p| p.as_object());
+        let names: Vec<&str> = props.map(|p| p.keys().map(|k| k.as_str()).collect()).unwrap_or_default();
+        let doc = |param: &str| props.and_then(|p| p.get(param)?.get("description")?.as_str()).map(|d| format!(" ({d})")).unwrap_or_default();
+        match fault.fault {
+            Fault::Unknown => {
+                let hint = did_you_mean(&fault.param, names.iter().copied().chain(ENGINE_KEYS.iter().copied())).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
+                format!("unknown parameter `{}` for stage `{stage}` (kind {}): {hint}its parameters are {}", fault.param, kind.name, names.join(", "))
             }
-            match spec.default {
-                Some(text) => {
-                    let v = ParamValue::parse_toml(text).unwrap_or_else(|| panic!("kind {}: default of {} is not TOML: {text}", kind.name, spec.name));
-                    params.insert(spec.name, self.resolve(spec.ty, v));
-                }
-                None => self.err(name.span().start, format!("stage `{}` (kind {}) is missing parameter `{}`: {} ({})", name.get_ref(), kind.name, spec.name, spec.doc, spec.ty.describe())),
-            }
-        }
-    }
-
-    fn resolve(&self, ty: ParamType, v: ParamValue) -> ParamValue {
-        match (ty, v) {
-            // An empty path means "not given" and stays empty.
-            (ParamType::Path, ParamValue::Str(s)) if s.is_empty() => ParamValue::Str(s),
-            (ParamType::Path, ParamValue::Str(s)) => ParamValue::Str(self.base_dir.join(s).display().to_string()),
-            (ParamType::Float, ParamValue::Int(i)) => ParamValue::Float(i as f64),
-            (_, v) => v,
+            Fault::Missing => format!("stage `{stage}` (kind {}) is missing parameter `{}`{}", kind.name, fault.param, doc(&fault.param)),
+            Fault::Invalid => format!("{stage}.{}: {}{}", fault.param, fault.message, doc(&fault.param)),
+            Fault::Check => format!("{stage}.{}: {}", fault.param, fault.message),
         }
     }
 
@@ -434,22 +421,12 @@ impl<'a> Checker<'a> {
     }
 }
 
-fn scalar(v: &DeValue) -> Option<ParamValue> {
-    Some(match v {
-        DeValue::String(s) => ParamValue::Str(s.to_string()),
-        DeValue::Boolean(b) => ParamValue::Bool(*b),
-        DeValue::Integer(i) => ParamValue::Int(i64::from_str_radix(&i.as_str().replace('_', ""), i.radix()).ok()?),
-        DeValue::Float(f) => ParamValue::parse_toml(f.as_str())?,
-        _ => return None,
-    })
-}
-
-fn show(v: &ParamValue) -> String {
+/// A TOML number as f64, integers included.
+fn number(v: &DeValue) -> Option<f64> {
     match v {
-        ParamValue::Str(s) => format!("\"{s}\""),
-        ParamValue::Int(i) => i.to_string(),
-        ParamValue::Float(f) => f.to_string(),
-        ParamValue::Bool(b) => b.to_string(),
+        DeValue::Integer(i) => i64::from_str_radix(&i.as_str().replace('_', ""), i.radix()).ok().map(|i| i as f64),
+        DeValue::Float(f) => f.as_str().replace('_', "").parse().ok(),
+        _ => None,
     }
 }
 
@@ -464,33 +441,76 @@ fn valid_stage_name(name: &str) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::spec::{BuildContext, KindSpec, MsgType, ParamSpec, PortSpec};
+    use crate::params::FilePath;
+    use crate::spec::{BuildContext, KindSpec, MsgType, PortSpec, StageKind};
     use crate::stage::StageImpl;
 
     const A: MsgType = MsgType { name: "a", fixed_size: Some(8) };
     const B: MsgType = MsgType { name: "b", fixed_size: Some(8) };
 
-    fn never(_: &BuildContext) -> Result<StageImpl, String> {
-        Err("not built in these tests".into())
+    #[derive(serde::Deserialize, schemars::JsonSchema)]
+    #[serde(deny_unknown_fields)]
+    struct SrcParams {
+        /// frames a second
+        #[serde(default = "thirty")]
+        rate: f64,
+        /// input file
+        path: FilePath,
+    }
+
+    fn thirty() -> f64 {
+        30.0
+    }
+
+    #[derive(serde::Deserialize, schemars::JsonSchema)]
+    #[serde(deny_unknown_fields)]
+    struct NoParams {}
+
+    struct Src;
+    impl StageKind for Src {
+        const NAME: &'static str = "src";
+        const DOC: &'static str = "";
+        const INPUTS: &'static [PortSpec] = &[];
+        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A }];
+        type Params = SrcParams;
+        fn check(p: &SrcParams) -> Result<(), (&'static str, String)> {
+            if p.rate > 0.0 { Ok(()) } else { Err(("rate", "expected a positive rate".into())) }
+        }
+        fn build(_: &BuildContext, _: SrcParams) -> Result<StageImpl, String> {
+            Err("not built in these tests".into())
+        }
+    }
+
+    struct Relay;
+    impl StageKind for Relay {
+        const NAME: &'static str = "relay";
+        const DOC: &'static str = "";
+        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: A }];
+        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A }];
+        type Params = NoParams;
+        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
+            Err("not built in these tests".into())
+        }
+    }
+
+    struct TakesB;
+    impl StageKind for TakesB {
+        const NAME: &'static str = "takes_b";
+        const DOC: &'static str = "";
+        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: B }];
+        const OUTPUTS: &'static [PortSpec] = &[];
+        type Params = NoParams;
+        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
+            Err("not built in these tests".into())
+        }
     }
 
     fn registry() -> Registry {
-        Registry::new(vec![
-            KindSpec {
-                name: "src",
-                doc: "",
-                params: &[
-                    ParamSpec { name: "rate", ty: ParamType::Float, default: Some("30.0"), doc: "frames a second" },
-                    ParamSpec { name: "path", ty: ParamType::Path, default: None, doc: "input file" },
-                ],
-                inputs: &[],
-                outputs: &[PortSpec { name: "out", msg: A }],
-                check: Some(|p| if p.float("rate") > 0.0 { Ok(()) } else { Err(("rate", "expected a positive rate".into())) }),
-                build: never,
-            },
-            KindSpec { name: "relay", doc: "", params: &[], inputs: &[PortSpec { name: "in", msg: A }], outputs: &[PortSpec { name: "out", msg: A }], check: None, build: never },
-            KindSpec { name: "takes_b", doc: "", params: &[], inputs: &[PortSpec { name: "in", msg: B }], outputs: &[], check: None, build: never },
-        ])
+        Registry::new(vec![KindSpec::of::<Src>(), KindSpec::of::<Relay>(), KindSpec::of::<TakesB>()])
+    }
+
+    fn src(g: &Graph) -> SrcParams {
+        g.stages[0].params.decode().unwrap()
     }
 
     fn check(text: &str) -> Result<Graph, Vec<Diagnostic>> {
@@ -512,8 +532,8 @@ mod tests {
     fn a_good_graph_resolves_inputs_defaults_and_paths() {
         let g = check(GOOD).unwrap();
         assert_eq!(g.stages.len(), 2);
-        assert_eq!(g.stages[0].params.float("rate"), 30.0);
-        assert_eq!(g.stages[0].params.str("path"), "dir/in.bin");
+        assert_eq!(src(&g).rate, 30.0);
+        assert_eq!(src(&g).path.as_path(), Path::new("dir/in.bin"));
         assert_eq!(g.stages[1].inputs[0].from_stage, 0);
         assert_eq!(g.topological_order(), vec![0, 1]);
     }
@@ -545,7 +565,29 @@ mod tests {
         let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\nrat = 3.0\n");
         assert!(e.starts_with("4:1: unknown parameter `rat`") && e.contains("did you mean `rate`"), "{e}");
         let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\nrate = \"fast\"\n");
-        assert!(e.starts_with("4:8: s.rate is \"fast\": expected a number"), "{e}");
+        assert!(e.starts_with("4:8: s.rate: invalid type: string \"fast\", expected a number (frames a second)"), "{e}");
+    }
+
+    /// serde stops at the first fault; check reports every one, each where it is written,
+    /// and a required parameter with a wrong value is not reported missing as well.
+    #[test]
+    fn every_parameter_fault_is_reported_once() {
+        let errors = check("[stages.s]\nkind = \"src\"\nrat = 1\npath = 3\n").err().unwrap();
+        let lines: Vec<String> = errors.iter().map(|e| format!("{}:{}: {}", e.line, e.col, e.message)).collect();
+        assert_eq!(lines.len(), 2, "{lines:?}");
+        assert!(lines[0].starts_with("3:1: unknown parameter `rat`"), "{lines:?}");
+        assert!(lines[1].starts_with("4:8: s.path: invalid type: integer `3`, expected"), "{lines:?}");
+    }
+
+    /// A path in the file is relative to the file's folder; one given with --set is relative to
+    /// where the user stands; an empty one is no path, so a required one is then missing.
+    #[test]
+    fn paths_resolve_where_they_were_written() {
+        let set = |t: &str| Override::parse(t).unwrap();
+        let g = validate(Path::new("dir/g.toml"), GOOD, &registry(), &[set("s.path=here/in.bin")]).unwrap();
+        assert_eq!(src(&g).path.as_path(), Path::new("here/in.bin"));
+        let e = error("[stages.s]\nkind = \"src\"\npath = \"\"\n");
+        assert!(e.contains("missing parameter `path`"), "{e}");
     }
 
     #[test]
@@ -605,9 +647,9 @@ mod tests {
     fn overrides_replace_parameters_and_are_checked() {
         let set = |t: &str| Override::parse(t).unwrap();
         let g = validate(Path::new("g.toml"), GOOD, &registry(), &[set("s.rate=12.5")]).unwrap();
-        assert_eq!(g.stages[0].params.float("rate"), 12.5);
+        assert_eq!(src(&g).rate, 12.5);
         let errors = validate(Path::new("g.toml"), GOOD, &registry(), &[set("s.rte=1")]).err().unwrap();
-        assert!(errors[0].to_string().starts_with("--set s.rte:1:1: stage `s` (kind src) has no parameter `rte`"), "{}", errors[0]);
+        assert!(errors[0].to_string().starts_with("--set s.rte:1:1: unknown parameter `rte` for stage `s` (kind src): did you mean `rate`?"), "{}", errors[0]);
         let errors = validate(Path::new("g.toml"), GOOD, &registry(), &[set("x.rate=1")]).err().unwrap();
         assert!(errors[0].message.contains("no stage named `x`"));
     }

@@ -8,7 +8,11 @@ use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::params::{Choices, FilePath, OneOf};
+use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 
 use crate::vision::board::Board;
@@ -18,43 +22,85 @@ use crate::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
 use crate::synthetic::sequence::{Sequence, Settings};
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 
-pub const SPEC: KindSpec = KindSpec {
-    name: "capture",
-    doc: "frames from a camera, a video, image files or the synthetic renderer",
-    params: &[
-        ParamSpec { name: "source", ty: ParamType::Str, default: None, doc: "synthetic, images:GLOB, video:PATH or camera:INDEX" },
-        ParamSpec { name: "pacing", ty: ParamType::OneOf(&["realtime", "fast"]), default: Some("\"realtime\""), doc: "realtime: at the source's frame rate; fast: as fast as downstream takes them" },
-        ParamSpec { name: "frame_times", ty: ParamType::Path, default: Some("\"\""), doc: "CSV `source,t_unix_s`: each frame's capture time on the host clock, row by row (a recorded video's frames, for comparison with a tlog)" },
-        ParamSpec { name: "fps", ty: ParamType::Float, default: Some("30.0"), doc: "frame rate of images and synthetic frames (a video's own rate wins if it has one)" },
-        ParamSpec { name: "seconds", ty: ParamType::Float, default: Some("20.0"), doc: "length of a synthetic sequence" },
-        ParamSpec { name: "camera", ty: ParamType::Path, default: Some("\"\""), doc: "camera file (OpenCV YAML) the synthetic renderer images through" },
-        ParamSpec { name: "board", ty: ParamType::Str, default: Some("\"4x5\""), doc: "synthetic board, inner corners COLSxROWS" },
-        ParamSpec { name: "square", ty: ParamType::Float, default: Some("0.05"), doc: "synthetic board square size, metres" },
-        ParamSpec { name: "trajectory", ty: ParamType::OneOf(TRAJECTORIES), default: Some("\"hover\""), doc: "synthetic board motion" },
-        ParamSpec { name: "near", ty: ParamType::Float, default: Some("1.0"), doc: "synthetic: nearest distance, metres (the random trajectory spans near to far)" },
-        ParamSpec { name: "far", ty: ParamType::Float, default: Some("4.0"), doc: "synthetic: farthest distance of the random trajectory, metres" },
-        ParamSpec { name: "max_tilt", ty: ParamType::Float, default: Some("50.0"), doc: "synthetic: largest tilt of the random trajectory's board, degrees" },
-        ParamSpec { name: "absent", ty: ParamType::Float, default: Some("0.0"), doc: "synthetic: share of frames without the board" },
-        ParamSpec { name: "occlusion", ty: ParamType::Float, default: Some("0.0"), doc: "synthetic: share of frames with part of the board hidden" },
-        ParamSpec { name: "background", ty: ParamType::OneOf(BACKGROUNDS), default: Some("\"smooth\""), doc: "synthetic background" },
-        ParamSpec { name: "lighting", ty: ParamType::OneOf(LIGHTINGS), default: Some("\"even\""), doc: "synthetic lighting" },
-        ParamSpec { name: "blur", ty: ParamType::Float, default: Some("0.0"), doc: "synthetic blur, σ in pixels" },
-        ParamSpec { name: "noise", ty: ParamType::Float, default: Some("2.0"), doc: "synthetic sensor noise, σ in grey levels" },
-        ParamSpec { name: "seed", ty: ParamType::Int, default: Some("1"), doc: "synthetic: seed of the noise, background and random poses" },
-        ParamSpec { name: "supersample", ty: ParamType::Int, default: Some("2"), doc: "synthetic samples per pixel side" },
-    ],
-    inputs: &[],
-    outputs: &[PortSpec { name: "frames", msg: FRAME }],
-    check: Some(check),
-    build,
-};
+/// The parameters of `capture`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CaptureParams {
+    /// synthetic, images:GLOB, video:PATH or camera:INDEX
+    pub source: String,
+    /// realtime: at the source's frame rate; fast: as fast as downstream takes them
+    #[serde(default)]
+    pub pacing: OneOf<super::Pacings>,
+    /// CSV `source,t_unix_s`: each frame's capture time on the host clock, row by row (a recorded video's frames, for comparison with a tlog)
+    #[serde(default)]
+    pub frame_times: Option<FilePath>,
+    /// frame rate of images and synthetic frames (a video's own rate wins if it has one)
+    #[serde_inline_default(30.0)]
+    pub fps: f64,
+    /// length of a synthetic sequence
+    #[serde_inline_default(20.0)]
+    pub seconds: f64,
+    /// camera file (OpenCV YAML) the synthetic renderer images through
+    #[serde(default)]
+    pub camera: Option<FilePath>,
+    /// synthetic board, inner corners COLSxROWS
+    #[serde_inline_default("4x5".into())]
+    pub board: String,
+    /// synthetic board square size, metres
+    #[serde_inline_default(0.05)]
+    pub square: f64,
+    /// synthetic board motion
+    #[serde(default)]
+    pub trajectory: OneOf<Trajectories>,
+    /// synthetic: nearest distance, metres (the random trajectory spans near to far)
+    #[serde_inline_default(1.0)]
+    pub near: f64,
+    /// synthetic: farthest distance of the random trajectory, metres
+    #[serde_inline_default(4.0)]
+    pub far: f64,
+    /// synthetic: largest tilt of the random trajectory's board, degrees
+    #[serde_inline_default(50.0)]
+    pub max_tilt: f64,
+    /// synthetic: share of frames without the board
+    #[serde(default)]
+    pub absent: f64,
+    /// synthetic: share of frames with part of the board hidden
+    #[serde(default)]
+    pub occlusion: f64,
+    /// synthetic background
+    #[serde(default)]
+    pub background: OneOf<Backgrounds>,
+    /// synthetic lighting
+    #[serde(default)]
+    pub lighting: OneOf<Lightings>,
+    /// synthetic blur, σ in pixels
+    #[serde(default)]
+    pub blur: f64,
+    /// synthetic sensor noise, σ in grey levels
+    #[serde_inline_default(2.0)]
+    pub noise: f64,
+    /// synthetic: seed of the noise, background and random poses
+    #[serde_inline_default(1)]
+    pub seed: u64,
+    /// synthetic samples per pixel side
+    #[serde_inline_default(2)]
+    pub supersample: usize,
+}
 
-/// The synthetic source's board must be one it can render, with one orientation.
-fn check(p: &posewatch_engine::params::Params) -> Result<(), (&'static str, String)> {
-    if p.str("source") != "synthetic" {
-        return Ok(());
-    }
-    Board::parse(p.str("board"), p.float("square"), false).map(|_| ()).map_err(|e| if e.starts_with("square") { ("square", e) } else { ("board", e) })
+pub struct Trajectories;
+impl Choices for Trajectories {
+    const NAMES: &'static [&'static str] = TRAJECTORIES;
+}
+
+pub struct Backgrounds;
+impl Choices for Backgrounds {
+    const NAMES: &'static [&'static str] = BACKGROUNDS;
+}
+
+pub struct Lightings;
+impl Choices for Lightings {
+    const NAMES: &'static [&'static str] = LIGHTINGS;
 }
 
 enum Feed {
@@ -79,42 +125,57 @@ pub struct Capture {
     skipped: u64,
 }
 
-fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    Ok(StageImpl::Source(Box::new(Capture::new(ctx)?)))
+impl StageKind for Capture {
+    const NAME: &'static str = "capture";
+    const DOC: &'static str = "frames from a camera, a video, image files or the synthetic renderer";
+    const INPUTS: &'static [PortSpec] = &[];
+    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "frames", msg: FRAME }];
+    type Params = CaptureParams;
+
+    /// The synthetic source's board must be one it can render, with one orientation.
+    fn check(p: &CaptureParams) -> Result<(), (&'static str, String)> {
+        match p.source.as_str() {
+            "synthetic" => super::check_board(&p.board, p.square, false),
+            _ => Ok(()),
+        }
+    }
+
+    fn build(ctx: &BuildContext, p: CaptureParams) -> Result<StageImpl, String> {
+        Ok(StageImpl::Source(Box::new(Capture::new(&p, ctx.resume)?)))
+    }
 }
 
 impl Capture {
-    pub fn new(ctx: &BuildContext) -> Result<Capture, String> {
-        let p = ctx.params;
-        let source = p.str("source");
-        let mut fps = p.float("fps");
+    /// A capture from `p`, carrying on after frame `resume` − 1 (0: from the start).
+    pub fn new(p: &CaptureParams, resume: u64) -> Result<Capture, String> {
+        let source = p.source.as_str();
+        let mut fps = p.fps;
         if !(fps.is_finite() && fps > 0.0) {
             return Err(format!("fps {fps}: expected a positive frame rate"));
         }
         let (mut feed, width, height) = match source.split_once(':').unwrap_or((source, "")) {
             ("synthetic", _) => {
-                let cam_path = p.path("camera");
-                if cam_path.as_os_str().is_empty() {
+                let Some(cam_path) = &p.camera else {
                     return Err("the synthetic source needs `camera`, a camera file to render through".into());
-                }
+                };
                 let settings = Settings {
-                    camera: Camera::load(&cam_path)?,
-                    board: Board::parse(p.str("board"), p.float("square"), false)?,
-                    trajectory: Trajectory::parse(p.str("trajectory"))?,
+                    camera: Camera::load(cam_path.as_path())?,
+                    board: Board::parse(&p.board, p.square, false)?,
+                    trajectory: Trajectory::parse(p.trajectory.as_str())?,
                     fps,
-                    seconds: p.float("seconds"),
-                    near_m: p.float("near"),
-                    far_m: p.float("far"),
-                    max_tilt_deg: p.float("max_tilt"),
-                    absent: p.float("absent"),
-                    occlusion: p.float("occlusion"),
-                    supersample: usize::try_from(p.int("supersample")).map_err(|_| "supersample: expected 1 to 8")?,
+                    seconds: p.seconds,
+                    near_m: p.near,
+                    far_m: p.far,
+                    max_tilt_deg: p.max_tilt,
+                    absent: p.absent,
+                    occlusion: p.occlusion,
+                    supersample: p.supersample,
                     look: Look {
-                        background: p.str("background").into(),
-                        lighting: p.str("lighting").into(),
-                        blur_px: p.float("blur"),
-                        noise: p.float("noise") as f32,
-                        seed: p.int("seed") as u64,
+                        background: p.background.as_str().into(),
+                        lighting: p.lighting.as_str().into(),
+                        blur_px: p.blur,
+                        noise: p.noise as f32,
+                        seed: p.seed,
                     },
                 };
                 let sequence = settings.build()?;
@@ -155,13 +216,13 @@ impl Capture {
             return Err(format!("source `{source}` reports a frame size of {width}x{height}"));
         }
         let live = matches!(feed, Feed::Video { live: true, .. });
-        let times = match p.path("frame_times") {
-            t if t.as_os_str().is_empty() => None,
-            t => Some((read_frame_times(&t)?, t)),
+        let times = match &p.frame_times {
+            None => None,
+            Some(t) => Some((read_frame_times(t.as_path())?, t.as_path().to_path_buf())),
         };
         // A restart carries on after the last frame sent: a file's next frame, a live
         // camera's next (its frames are stamped by the wall clock anyway).
-        let first = ctx.resume;
+        let first = resume;
         if let Feed::Video { cap, live: false } = &mut feed {
             if first > 0 && !cap.set(videoio::CAP_PROP_POS_FRAMES, first as f64).unwrap_or(false) {
                 for _ in 0..first {
@@ -169,7 +230,7 @@ impl Capture {
                 }
             }
         }
-        Ok(Capture { feed, times, realtime: p.str("pacing") == "realtime" && !live, fps, width, height, next: first, first, t0_ns: None, skipped: 0 })
+        Ok(Capture { feed, times, realtime: p.pacing == "realtime" && !live, fps, width, height, next: first, first, t0_ns: None, skipped: 0 })
     }
 
     /// The frame's time from `frame_times`, if given: its row by index, checked by name for

@@ -21,7 +21,11 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use nalgebra::Isometry3;
-use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::params::{Choices, OneOf};
+use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use serde_json::json;
 
@@ -30,26 +34,56 @@ use crate::flight::frames::{format_pose, parse_pose};
 use crate::maths::geometry::six;
 use crate::messages::{Banded, DeviationStats, QuadPose, SourceTag, BANDED, DEVIATION_STATS, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
 
-pub const SPEC: KindSpec = KindSpec {
-    name: "compare",
-    doc: "the drone's pose estimate against the camera's: offsets, deviations, bands, running statistics",
-    params: &[
-        ParamSpec { name: "board_mount", ty: ParamType::Str, default: None, doc: "the board's pose in the drone's body frame (FRD): X,Y,Z,ROLL,PITCH,YAW in m and deg" },
-        ParamSpec { name: "hold", ty: ParamType::OneOf(&["zoh", "interpolate"]), default: Some("\"zoh\""), doc: "the drone's pose at a camera time: zero-order hold (the seed) or interpolation" },
-        ParamSpec { name: "quad_clock", ty: ParamType::OneOf(&["log", "boot"]), default: Some("\"log\""), doc: "the drone's time axis: log (the host's receive time, as a tlog stamps it) or boot (the vehicle's time_boot_ms)" },
-        ParamSpec { name: "clock", ty: ParamType::OneOf(&["fit", "shared"]), default: Some("\"fit\""), doc: "fit: the clock offset is estimated; shared: one clock stamped camera and telemetry, the offset is time_offset_s and the drone's latency is estimated" },
-        ParamSpec { name: "time_offset_s", ty: ParamType::Float, default: Some("0.0"), doc: "drone clock − camera clock, seconds: the first guess (clock = fit) or the known value (clock = shared)" },
-        ParamSpec { name: "time_search_s", ty: ParamType::Float, default: Some("0.5"), doc: "starting offsets are tried this far either side of the guess" },
-        ParamSpec { name: "time_step_s", ty: ParamType::Float, default: Some("0.1"), doc: "spacing of the starting offsets" },
-        ParamSpec { name: "warmup_s", ty: ParamType::Float, default: Some("10.0"), doc: "camera seconds gathered before the first estimate" },
-        ParamSpec { name: "reestimate_s", ty: ParamType::Float, default: Some("5.0"), doc: "camera seconds between estimates" },
-        ParamSpec { name: "name", ty: ParamType::Str, default: Some("\"compare\""), doc: "file name stem of NAME.csv and NAME.json, in the --out folder" },
-    ],
-    inputs: &[PortSpec { name: "bands", msg: BANDED }, PortSpec { name: "quad", msg: QUAD_POSE }],
-    outputs: &[PortSpec { name: "stats", msg: DEVIATION_STATS }],
-    check: Some(|p| parse_pose(p.str("board_mount")).map(|_| ()).map_err(|e| ("board_mount", e))),
-    build,
-};
+/// The parameters of `compare`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CompareParams {
+    /// the board's pose in the drone's body frame (FRD): X,Y,Z,ROLL,PITCH,YAW in m and deg
+    pub board_mount: String,
+    /// the drone's pose at a camera time: zero-order hold (the seed) or interpolation
+    #[serde(default)]
+    pub hold: OneOf<Holds>,
+    /// the drone's time axis: log (the host's receive time, as a tlog stamps it) or boot (the vehicle's time_boot_ms)
+    #[serde(default)]
+    pub quad_clock: OneOf<QuadClocks>,
+    /// fit: the clock offset is estimated; shared: one clock stamped camera and telemetry, the offset is time_offset_s and the drone's latency is estimated
+    #[serde(default)]
+    pub clock: OneOf<Clocks>,
+    /// drone clock − camera clock, seconds: the first guess (clock = fit) or the known value (clock = shared)
+    #[serde(default)]
+    pub time_offset_s: f64,
+    /// starting offsets are tried this far either side of the guess
+    #[serde_inline_default(0.5)]
+    pub time_search_s: f64,
+    /// spacing of the starting offsets
+    #[serde_inline_default(0.1)]
+    pub time_step_s: f64,
+    /// camera seconds gathered before the first estimate
+    #[serde_inline_default(10.0)]
+    pub warmup_s: f64,
+    /// camera seconds between estimates
+    #[serde_inline_default(5.0)]
+    pub reestimate_s: f64,
+    /// file name stem of NAME.csv and NAME.json, in the --out folder
+    #[serde_inline_default("compare".into())]
+    pub name: String,
+}
+
+pub struct Holds;
+impl Choices for Holds {
+    const NAMES: &'static [&'static str] = &["zoh", "interpolate"];
+}
+
+pub struct QuadClocks;
+impl Choices for QuadClocks {
+    const NAMES: &'static [&'static str] = &["log", "boot"];
+}
+
+pub struct Clocks;
+impl Choices for Clocks {
+    const NAMES: &'static [&'static str] = &["fit", "shared"];
+}
 
 /// The most camera poses a live re-estimate uses (see [`Compare::estimate`]): 2000 spread
 /// over the flight fix six pose offsets and a time offset as well as all of them would.
@@ -105,25 +139,36 @@ pub struct Compare {
 
 pub const CSV_HEADER: &str = "source,t_camera_s,in_range,drone_x_m,drone_y_m,drone_z_m,drone_roll_deg,drone_pitch_deg,drone_yaw_deg,camera_x_m,camera_y_m,camera_z_m,camera_roll_deg,camera_pitch_deg,camera_yaw_deg,dev_x_m,dev_y_m,dev_z_m,dev_roll_deg,dev_pitch_deg,dev_yaw_deg,band_x_m,band_y_m,band_z_m,band_roll_deg,band_pitch_deg,band_yaw_deg,inside_x,inside_y,inside_z,inside_roll,inside_pitch,inside_yaw";
 
-fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let p = ctx.params;
-    let s = Settings {
-        mount: parse_pose(p.str("board_mount"))?,
-        hold: Hold::parse(p.str("hold"))?,
-        boot_clock: p.str("quad_clock") == "boot",
-        shared_clock: p.str("clock") == "shared",
-        guess_s: p.float("time_offset_s"),
-        search_s: p.float("time_search_s").max(0.0),
-        step_s: p.float("time_step_s"),
-        warmup_s: p.float("warmup_s").max(1.0),
-        reestimate_s: p.float("reestimate_s").max(0.5),
-    };
-    let stem = p.str("name");
-    let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
-    let json_path = csv_path.with_file_name(format!("{stem}.json"));
-    // Ten minutes of camera poses and telemetry before the buffers grow.
-    let quad = QuadTrack { attitude: Series::with_capacity(200 * 600), position: Series::with_capacity(50 * 600) };
-    Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), verdict: None, csv, csv_path, json_path, rows: 0 })))
+impl StageKind for Compare {
+    const NAME: &'static str = "compare";
+    const DOC: &'static str = "the drone's pose estimate against the camera's: offsets, deviations, bands, running statistics";
+    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "bands", msg: BANDED }, PortSpec { name: "quad", msg: QUAD_POSE }];
+    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "stats", msg: DEVIATION_STATS }];
+    type Params = CompareParams;
+
+    fn check(p: &CompareParams) -> Result<(), (&'static str, String)> {
+        parse_pose(&p.board_mount).map(|_| ()).map_err(|e| ("board_mount", e))
+    }
+
+    fn build(ctx: &BuildContext, p: CompareParams) -> Result<StageImpl, String> {
+        let s = Settings {
+            mount: parse_pose(&p.board_mount)?,
+            hold: Hold::parse(p.hold.as_str())?,
+            boot_clock: p.quad_clock == "boot",
+            shared_clock: p.clock == "shared",
+            guess_s: p.time_offset_s,
+            search_s: p.time_search_s.max(0.0),
+            step_s: p.time_step_s,
+            warmup_s: p.warmup_s.max(1.0),
+            reestimate_s: p.reestimate_s.max(0.5),
+        };
+        let stem = &p.name;
+        let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
+        let json_path = csv_path.with_file_name(format!("{stem}.json"));
+        // Ten minutes of camera poses and telemetry before the buffers grow.
+        let quad = QuadTrack { attitude: Series::with_capacity(200 * 600), position: Series::with_capacity(50 * 600) };
+        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), verdict: None, csv, csv_path, json_path, rows: 0 })))
+    }
 }
 
 fn row(w: &mut impl Write, k: &Kept, d: &Deviation) -> std::io::Result<()> {

@@ -2,7 +2,11 @@
 
 use opencv::core::{Mat, CV_8UC1, CV_8UC3};
 use posewatch_engine::message::view_prefix;
-use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::params::{Choices, OneOf};
+use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::vision::board::Board;
@@ -10,22 +14,34 @@ use crate::messages::{Corners, FrameMeta, CORNERS, FRAME};
 use crate::vision::detector::{Detector, Miss, Search};
 use crate::vision::{CornerFinder, DETECTORS};
 
-pub const SPEC: KindSpec = KindSpec {
-    name: "detect",
-    doc: "chessboard corners in each frame",
-    params: &[
-        ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
-        crate::vision::board::ALLOW_SYMMETRIC,
-        ParamSpec { name: "detector", ty: ParamType::OneOf(DETECTORS), default: Some("\"sb\""), doc: "sb: OpenCV's findChessboardCornersSB; classic: findChessboardCorners + cornerSubPix" },
-        ParamSpec { name: "track", ty: ParamType::Bool, default: Some("true"), doc: "look around the last detection before searching the whole frame" },
-        ParamSpec { name: "budget_ms", ty: ParamType::Float, default: Some("25.0"), doc: "whole-frame search time per frame, on average, milliseconds (0: search every frame)" },
-        ParamSpec { name: "subpix_window", ty: ParamType::Int, default: Some("6"), doc: "largest half-size of the sub-pixel search window, pixels (it shrinks to 0.4 of the smallest square)" },
-    ],
-    inputs: &[PortSpec { name: "frames", msg: FRAME }],
-    outputs: &[PortSpec { name: "corners", msg: CORNERS }],
-    check: Some(|p| crate::vision::board::check_params(p, false)),
-    build,
-};
+/// The parameters of `detect`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DetectParams {
+    /// inner corners, COLSxROWS
+    pub board: String,
+    /// accept a rotation-symmetric board (its pose may turn by 180°)
+    #[serde(default)]
+    pub allow_symmetric: bool,
+    /// sb: OpenCV's findChessboardCornersSB; classic: findChessboardCorners + cornerSubPix
+    #[serde(default)]
+    pub detector: OneOf<Detectors>,
+    /// look around the last detection before searching the whole frame
+    #[serde_inline_default(true)]
+    pub track: bool,
+    /// whole-frame search time per frame, on average, milliseconds (0: search every frame)
+    #[serde_inline_default(25.0)]
+    pub budget_ms: f64,
+    /// largest half-size of the sub-pixel search window, pixels (it shrinks to 0.4 of the smallest square)
+    #[serde_inline_default(6)]
+    pub subpix_window: i64,
+}
+
+pub struct Detectors;
+impl Choices for Detectors {
+    const NAMES: &'static [&'static str] = DETECTORS;
+}
 
 pub struct Detect {
     finder: CornerFinder,
@@ -34,17 +50,28 @@ pub struct Detect {
     unoriented: u64,
 }
 
-fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    // The square size does not matter for finding corners.
-    let board = Board::parse(ctx.params.str("board"), 1.0, ctx.params.bool("allow_symmetric"))?;
-    let half = i32::try_from(ctx.params.int("subpix_window")).ok().filter(|h| (1..=30).contains(h)).ok_or("subpix_window: expected 1 to 30 pixels")?;
-    let detector = Detector::parse(ctx.params.str("detector"))?;
-    let budget_ms = ctx.params.float("budget_ms");
-    if !(budget_ms.is_finite() && budget_ms >= 0.0) {
-        return Err(format!("budget_ms {budget_ms}: expected zero or more milliseconds"));
+impl StageKind for Detect {
+    const NAME: &'static str = "detect";
+    const DOC: &'static str = "chessboard corners in each frame";
+    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "frames", msg: FRAME }];
+    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "corners", msg: CORNERS }];
+    type Params = DetectParams;
+
+    fn check(p: &DetectParams) -> Result<(), (&'static str, String)> {
+        // The square size does not matter for finding corners.
+        super::check_board(&p.board, 1.0, p.allow_symmetric)
     }
-    let search = Search { track: ctx.params.bool("track"), budget_ms };
-    Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::with_search(board, detector, half, search)?, found: 0, missed: 0, unoriented: 0 })))
+
+    fn build(_: &BuildContext, p: DetectParams) -> Result<StageImpl, String> {
+        let board = Board::parse(&p.board, 1.0, p.allow_symmetric)?;
+        let half = i32::try_from(p.subpix_window).ok().filter(|h| (1..=30).contains(h)).ok_or("subpix_window: expected 1 to 30 pixels")?;
+        let detector = Detector::parse(p.detector.as_str())?;
+        if !(p.budget_ms.is_finite() && p.budget_ms >= 0.0) {
+            return Err(format!("budget_ms {}: expected zero or more milliseconds", p.budget_ms));
+        }
+        let search = Search { track: p.track, budget_ms: p.budget_ms };
+        Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::with_search(board, detector, half, search)?, found: 0, missed: 0, unoriented: 0 })))
+    }
 }
 
 impl Worker for Detect {

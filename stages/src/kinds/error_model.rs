@@ -4,7 +4,11 @@
 //! `outside = "drop"`. A model of another board or camera is refused when the stage is built,
 //! unless `allow_other_board`. No allocation per pose.
 
-use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::params::{Choices, FilePath, OneOf};
+use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::vision::board::Board;
@@ -12,23 +16,34 @@ use crate::vision::camera::Camera;
 use crate::study::error_model::{Bander, MeasuredWith};
 use crate::messages::{Banded, Pose, BANDED, POSE};
 
-pub const SPEC: KindSpec = KindSpec {
-    name: "error-model",
-    doc: "each camera pose with σ of its error and its band (x, y, z in m; roll, pitch, yaw in deg)",
-    params: &[
-        ParamSpec { name: "model", ty: ParamType::Path, default: None, doc: "error_model.json from `posewatch study accuracy`" },
-        ParamSpec { name: "camera", ty: ParamType::Path, default: None, doc: "the camera file the poses were solved with (checked against the model's)" },
-        ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "the board's inner corners, COLSxROWS (checked against the model's)" },
-        ParamSpec { name: "square", ty: ParamType::Float, default: None, doc: "square size, metres" },
-        ParamSpec { name: "allow_other_board", ty: ParamType::Bool, default: Some("false"), doc: "use a model measured with another board or camera anyway" },
-        ParamSpec { name: "band_sigma", ty: ParamType::Float, default: Some("2.0"), doc: "half-width of the band in standard deviations of the camera's error" },
-        ParamSpec { name: "outside", ty: ParamType::OneOf(&["mark", "drop"]), default: Some("\"mark\""), doc: "poses outside the model's training range: mark them (in_range = 0) or drop them" },
-    ],
-    inputs: &[PortSpec { name: "poses", msg: POSE }],
-    outputs: &[PortSpec { name: "bands", msg: BANDED }],
-    check: None,
-    build,
-};
+/// The parameters of `error-model`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ErrorModelParams {
+    /// error_model.json from `posewatch study accuracy`
+    pub model: FilePath,
+    /// the camera file the poses were solved with (checked against the model's)
+    pub camera: FilePath,
+    /// the board's inner corners, COLSxROWS (checked against the model's)
+    pub board: String,
+    /// square size, metres
+    pub square: f64,
+    /// use a model measured with another board or camera anyway
+    #[serde(default)]
+    pub allow_other_board: bool,
+    /// half-width of the band in standard deviations of the camera's error
+    #[serde_inline_default(2.0)]
+    pub band_sigma: f64,
+    /// poses outside the model's training range: mark them (in_range = 0) or drop them
+    #[serde(default)]
+    pub outside: OneOf<Outside>,
+}
+
+pub struct Outside;
+impl Choices for Outside {
+    const NAMES: &'static [&'static str] = &["mark", "drop"];
+}
 
 /// The board and camera of a pipeline, as an error model records its own.
 pub fn measured_with(board: &Board, camera: &Camera) -> MeasuredWith {
@@ -42,15 +57,22 @@ pub struct ErrorModelStage {
     banded: u64,
 }
 
-fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let p = ctx.params;
-    let board = Board::parse(p.str("board"), p.float("square"), true)?;
-    let camera = Camera::load(&p.path("camera"))?;
-    let bander = Bander::load(&p.path("model"), p.float("band_sigma"), &measured_with(&board, &camera), p.bool("allow_other_board"))?;
-    if let Some(d) = &bander.other_board {
-        eprintln!("error-model: warning: the model was measured with {d}; allowed by allow_other_board");
+impl StageKind for ErrorModelStage {
+    const NAME: &'static str = "error-model";
+    const DOC: &'static str = "each camera pose with σ of its error and its band (x, y, z in m; roll, pitch, yaw in deg)";
+    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "poses", msg: POSE }];
+    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "bands", msg: BANDED }];
+    type Params = ErrorModelParams;
+
+    fn build(_: &BuildContext, p: ErrorModelParams) -> Result<StageImpl, String> {
+        let board = Board::parse(&p.board, p.square, true)?;
+        let camera = Camera::load(p.camera.as_path())?;
+        let bander = Bander::load(p.model.as_path(), p.band_sigma, &measured_with(&board, &camera), p.allow_other_board)?;
+        if let Some(d) = &bander.other_board {
+            eprintln!("error-model: warning: the model was measured with {d}; allowed by allow_other_board");
+        }
+        Ok(StageImpl::Worker(Box::new(ErrorModelStage { bander, drop_outside: p.outside == "drop", outside: 0, banded: 0 })))
     }
-    Ok(StageImpl::Worker(Box::new(ErrorModelStage { bander, drop_outside: p.str("outside") == "drop", outside: 0, banded: 0 })))
 }
 
 impl Worker for ErrorModelStage {

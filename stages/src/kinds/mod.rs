@@ -18,9 +18,36 @@ pub mod record;
 pub mod telemetry;
 pub mod tlog;
 
+use posewatch_engine::params::Choices;
+use posewatch_engine::spec::KindSpec;
 use posewatch_engine::Registry;
+
+use crate::vision::board::Board;
 
 /// Every stage kind posewatch knows, for graph validation and for building stages.
 pub fn registry() -> Registry {
-    Registry::new(vec![capture::SPEC, detect::SPEC, pose::SPEC, error_model::SPEC, compare::SPEC, record::SPEC, telemetry::SPEC, tlog::SPEC, quad_record::SPEC])
+    Registry::new(vec![
+        KindSpec::of::<capture::Capture>(),
+        KindSpec::of::<detect::Detect>(),
+        KindSpec::of::<pose::PoseStage>(),
+        KindSpec::of::<error_model::ErrorModelStage>(),
+        KindSpec::of::<compare::Compare>(),
+        KindSpec::of::<record::Record>(),
+        KindSpec::of::<telemetry::Telemetry>(),
+        KindSpec::of::<tlog::TlogRecord>(),
+        KindSpec::of::<quad_record::QuadRecord>(),
+    ])
+}
+
+/// The check of a kind that takes a board: it must parse, so `posewatch check` refuses a
+/// symmetric one; the fault is the square's if the square is what is wrong.
+fn check_board(board: &str, square: f64, allow_symmetric: bool) -> Result<(), (&'static str, String)> {
+    Board::parse(board, square, allow_symmetric).map(|_| ()).map_err(|e| if e.starts_with("square") { ("square", e) } else { ("board", e) })
+}
+
+/// How a recorded source (a video, image files, a tlog) is paced: at its own rate, or as fast
+/// as downstream takes it.
+pub struct Pacings;
+impl Choices for Pacings {
+    const NAMES: &'static [&'static str] = &["realtime", "fast"];
 }

@@ -1,6 +1,10 @@
 //! `pose`: the board's pose from its corners (OpenCV PnP), T_camera_board in metres.
 
-use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::params::{Choices, FilePath, OneOf};
+use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::vision::board::Board;
@@ -8,23 +12,35 @@ use crate::vision::camera::Camera;
 use crate::messages::{Corners, Pose, CORNERS, POSE};
 use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
 
-pub const SPEC: KindSpec = KindSpec {
-    name: "pose",
-    doc: "the board's 6-DoF pose from its corners",
-    params: &[
-        ParamSpec { name: "camera", ty: ParamType::Path, default: None, doc: "camera file, OpenCV FileStorage YAML" },
-        ParamSpec { name: "board", ty: ParamType::Str, default: None, doc: "inner corners, COLSxROWS" },
-        ParamSpec { name: "square", ty: ParamType::Float, default: None, doc: "square size, metres" },
-        crate::vision::board::ALLOW_SYMMETRIC,
-        ParamSpec { name: "continuity_s", ty: ParamType::Float, default: Some("1.0"), doc: "ippe-lm: how long a pose guides the choice between the two planar poses, seconds (0: never, for separate photographs)" },
-        ParamSpec { name: "max_rms_px", ty: ParamType::Float, default: Some("1.0"), doc: "refuse poses that reproject worse than this, RMS pixels" },
-        ParamSpec { name: "solver", ty: ParamType::OneOf(SOLVERS), default: Some("\"ippe-lm\""), doc: "ippe-lm: both IPPE poses refined by Levenberg–Marquardt, chosen by reprojection error and continuity; or OpenCV's iterative, ippe, sqpnp" },
-    ],
-    inputs: &[PortSpec { name: "corners", msg: CORNERS }],
-    outputs: &[PortSpec { name: "poses", msg: POSE }],
-    check: Some(|p| crate::vision::board::check_params(p, true)),
-    build,
-};
+/// The parameters of `pose`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PoseParams {
+    /// camera file, OpenCV FileStorage YAML
+    pub camera: FilePath,
+    /// inner corners, COLSxROWS
+    pub board: String,
+    /// square size, metres
+    pub square: f64,
+    /// accept a rotation-symmetric board (its pose may turn by 180°)
+    #[serde(default)]
+    pub allow_symmetric: bool,
+    /// ippe-lm: how long a pose guides the choice between the two planar poses, seconds (0: never, for separate photographs)
+    #[serde_inline_default(1.0)]
+    pub continuity_s: f64,
+    /// refuse poses that reproject worse than this, RMS pixels
+    #[serde_inline_default(1.0)]
+    pub max_rms_px: f64,
+    /// ippe-lm: both IPPE poses refined by Levenberg–Marquardt, chosen by reprojection error and continuity; or OpenCV's iterative, ippe, sqpnp
+    #[serde(default)]
+    pub solver: OneOf<Solvers>,
+}
+
+pub struct Solvers;
+impl Choices for Solvers {
+    const NAMES: &'static [&'static str] = SOLVERS;
+}
 
 pub struct PoseStage {
     solver: PnpSolver,
@@ -32,12 +48,23 @@ pub struct PoseStage {
     by_continuity: u64,
 }
 
-fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let p = ctx.params;
-    let camera = Camera::load(&p.path("camera"))?;
-    let board = Board::parse(p.str("board"), p.float("square"), p.bool("allow_symmetric"))?;
-    let options = SolverOptions { solver: p.str("solver").into(), continuity_s: p.float("continuity_s"), max_rms_px: p.float("max_rms_px") };
-    Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, failed: 0, by_continuity: 0 })))
+impl StageKind for PoseStage {
+    const NAME: &'static str = "pose";
+    const DOC: &'static str = "the board's 6-DoF pose from its corners";
+    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "corners", msg: CORNERS }];
+    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "poses", msg: POSE }];
+    type Params = PoseParams;
+
+    fn check(p: &PoseParams) -> Result<(), (&'static str, String)> {
+        super::check_board(&p.board, p.square, p.allow_symmetric)
+    }
+
+    fn build(_: &BuildContext, p: PoseParams) -> Result<StageImpl, String> {
+        let camera = Camera::load(p.camera.as_path())?;
+        let board = Board::parse(&p.board, p.square, p.allow_symmetric)?;
+        let options = SolverOptions { solver: p.solver.as_str().into(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
+        Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, failed: 0, by_continuity: 0 })))
+    }
 }
 
 impl Worker for PoseStage {

@@ -7,22 +7,26 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use nalgebra::UnitQuaternion;
-use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::messages::{QuadPose, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
 
 pub const QUAD_CSV_HEADER: &str = "t_log_us,time_boot_ms,fresh,roll_rad,pitch_rad,yaw_rad,north_m,east_m,down_m,attitude_age_ms,position_age_ms,position_from_gps";
 
-pub const SPEC: KindSpec = KindSpec {
-    name: "quad-record",
-    doc: "the drone's pose estimate to NAME.csv and NAME.tum in the run's output folder",
-    params: &[ParamSpec { name: "name", ty: ParamType::Str, default: Some("\"quad\""), doc: "file name stem, in the --out folder" }],
-    inputs: &[PortSpec { name: "quad", msg: QUAD_POSE }],
-    outputs: &[],
-    check: None,
-    build,
-};
+/// The parameters of `quad-record`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct QuadRecordParams {
+    /// file name stem, in the --out folder
+    #[serde_inline_default("quad".into())]
+    pub name: String,
+}
+
 
 pub struct QuadRecord {
     csv: BufWriter<File>,
@@ -31,11 +35,19 @@ pub struct QuadRecord {
     rows: u64,
 }
 
-fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let stem = ctx.params.str("name");
-    let (csv, path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(QUAD_CSV_HEADER) })?;
-    let (tum, _) = ctx.open_output(&format!("{stem}.tum"), posewatch_engine::spec::Layout::Lines { header: None })?;
-    Ok(StageImpl::Worker(Box::new(QuadRecord { csv, tum, path, rows: 0 })))
+impl StageKind for QuadRecord {
+    const NAME: &'static str = "quad-record";
+    const DOC: &'static str = "the drone's pose estimate to NAME.csv and NAME.tum in the run's output folder";
+    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "quad", msg: QUAD_POSE }];
+    const OUTPUTS: &'static [PortSpec] = &[];
+    type Params = QuadRecordParams;
+
+    fn build(ctx: &BuildContext, p: QuadRecordParams) -> Result<StageImpl, String> {
+        let stem = &p.name;
+        let (csv, path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(QUAD_CSV_HEADER) })?;
+        let (tum, _) = ctx.open_output(&format!("{stem}.tum"), posewatch_engine::spec::Layout::Lines { header: None })?;
+        Ok(StageImpl::Worker(Box::new(QuadRecord { csv, tum, path, rows: 0 })))
+    }
 }
 
 impl Worker for QuadRecord {

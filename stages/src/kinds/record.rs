@@ -8,7 +8,10 @@ use std::path::PathBuf;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::spec::{BuildContext, KindSpec, Layout, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::spec::{BuildContext, Layout, PortSpec, StageKind};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, wrap_deg};
@@ -31,15 +34,16 @@ pub fn write_tum_line(w: &mut impl Write, t_s: f64, tvec: &[f64; 3], rvec: &[f64
     writeln!(w, "{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}", t_s, tvec[0], tvec[1], tvec[2], q.i, q.j, q.k, q.w)
 }
 
-pub const SPEC: KindSpec = KindSpec {
-    name: "record",
-    doc: "poses to poses.csv and poses.tum in the run's output folder",
-    params: &[ParamSpec { name: "name", ty: ParamType::Str, default: Some("\"poses\""), doc: "file name stem, in the --out folder" }],
-    inputs: &[PortSpec { name: "poses", msg: POSE }],
-    outputs: &[],
-    check: None,
-    build,
-};
+/// The parameters of `record`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RecordParams {
+    /// file name stem, in the --out folder
+    #[serde_inline_default("poses".into())]
+    pub name: String,
+}
+
 
 pub struct Record {
     csv: BufWriter<File>,
@@ -50,11 +54,19 @@ pub struct Record {
     without_pose: u64,
 }
 
-fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let stem = ctx.params.str("name");
-    let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), Layout::Lines { header: Some(POSES_CSV_HEADER) })?;
-    let (tum, tum_path) = ctx.open_output(&format!("{stem}.tum"), Layout::Lines { header: None })?;
-    Ok(StageImpl::Worker(Box::new(Record { csv, tum, csv_path, tum_path, rows: 0, without_pose: 0 })))
+impl StageKind for Record {
+    const NAME: &'static str = "record";
+    const DOC: &'static str = "poses to poses.csv and poses.tum in the run's output folder";
+    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "poses", msg: POSE }];
+    const OUTPUTS: &'static [PortSpec] = &[];
+    type Params = RecordParams;
+
+    fn build(ctx: &BuildContext, p: RecordParams) -> Result<StageImpl, String> {
+        let stem = &p.name;
+        let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), Layout::Lines { header: Some(POSES_CSV_HEADER) })?;
+        let (tum, tum_path) = ctx.open_output(&format!("{stem}.tum"), Layout::Lines { header: None })?;
+        Ok(StageImpl::Worker(Box::new(Record { csv, tum, csv_path, tum_path, rows: 0, without_pose: 0 })))
+    }
 }
 
 /// A write that failed (a full disk), named by its file.

@@ -11,7 +11,11 @@ use std::path::PathBuf;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::params::OneOf;
+use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 
 use crate::telemetry::links::{Address, Link};
@@ -20,32 +24,41 @@ use crate::messages::{MavPacket, MAV_PACKET, QUAD_POSE};
 use crate::telemetry::quad_pose::Merger;
 use crate::synthetic::quad_sim::{ErrorModel, QuadSim};
 
-pub const SPEC: KindSpec = KindSpec {
-    name: "telemetry",
-    doc: "MAVLink from a serial port, UDP, TCP or a tlog: packets and the drone's pose estimate",
-    params: &[
-        ParamSpec { name: "source", ty: ParamType::Str, default: None, doc: "serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect), tlog:PATH, bin:PATH (DataFlash) or sim" },
-        ParamSpec { name: "duration_s", ty: ParamType::Float, default: Some("0.0"), doc: "end after this many seconds (0: at the end of a tlog, or never for a live link)" },
-        ParamSpec { name: "sim_bias_m", ty: ParamType::Str, default: Some("\"0,0,0\""), doc: "sim: position bias north,east,down, metres" },
-        ParamSpec { name: "sim_noise_m", ty: ParamType::Str, default: Some("\"0.15,0.15,0.15\""), doc: "sim: position noise σ north,east,down, metres" },
-        ParamSpec { name: "sim_bias_deg", ty: ParamType::Str, default: Some("\"0,0,0\""), doc: "sim: attitude bias roll,pitch,yaw, degrees" },
-        ParamSpec { name: "sim_noise_deg", ty: ParamType::Str, default: Some("\"3.27,1.9,2.0\""), doc: "sim: attitude noise σ roll,pitch,yaw, degrees (the seed's drone)" },
-        ParamSpec { name: "sim_drift", ty: ParamType::Float, default: Some("0.0"), doc: "sim: random-walk drift of position, m/√s" },
-        ParamSpec { name: "sim_delay_s", ty: ParamType::Float, default: Some("0.0"), doc: "sim: how late the position is, seconds (a GPS-like lag)" },
-        ParamSpec { name: "sim_seed", ty: ParamType::Int, default: Some("1"), doc: "sim: seed of the noise" },
-        ParamSpec { name: "pacing", ty: ParamType::OneOf(&["realtime", "fast"]), default: Some("\"realtime\""), doc: "a tlog at its recorded pace, or as fast as downstream takes it" },
-    ],
-    inputs: &[],
-    outputs: &[PortSpec { name: "packets", msg: MAV_PACKET }, PortSpec { name: "quad", msg: QUAD_POSE }],
-    check: Some(|p| {
-        let s = p.str("source");
-        if s == "sim" {
-            return sim_error(p).map(|_| ());
-        }
-        if s.starts_with("tlog:") || s.starts_with("bin:") { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
-    }),
-    build,
-};
+/// The parameters of `telemetry`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TelemetryParams {
+    /// serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect), tlog:PATH, bin:PATH (DataFlash) or sim
+    pub source: String,
+    /// end after this many seconds (0: at the end of a tlog, or never for a live link)
+    #[serde(default)]
+    pub duration_s: f64,
+    /// sim: position bias north,east,down, metres
+    #[serde_inline_default("0,0,0".into())]
+    pub sim_bias_m: String,
+    /// sim: position noise σ north,east,down, metres
+    #[serde_inline_default("0.15,0.15,0.15".into())]
+    pub sim_noise_m: String,
+    /// sim: attitude bias roll,pitch,yaw, degrees
+    #[serde_inline_default("0,0,0".into())]
+    pub sim_bias_deg: String,
+    /// sim: attitude noise σ roll,pitch,yaw, degrees (the seed's drone)
+    #[serde_inline_default("3.27,1.9,2.0".into())]
+    pub sim_noise_deg: String,
+    /// sim: random-walk drift of position, m/√s
+    #[serde(default)]
+    pub sim_drift: f64,
+    /// sim: how late the position is, seconds (a GPS-like lag)
+    #[serde(default)]
+    pub sim_delay_s: f64,
+    /// sim: seed of the noise
+    #[serde_inline_default(1)]
+    pub sim_seed: u64,
+    /// a tlog at its recorded pace, or as fast as downstream takes it
+    #[serde(default)]
+    pub pacing: OneOf<super::Pacings>,
+}
 
 /// How long a live link sleeps when nothing is waiting: the added latency, at most.
 const IDLE_POLL_NS: u64 = 2_000_000;
@@ -62,13 +75,21 @@ enum Feed {
 }
 
 /// The sim's error model from the stage's parameters, or the parameter at fault.
-fn sim_error(p: &posewatch_engine::params::Params) -> Result<ErrorModel, (&'static str, String)> {
-    let triple = |name: &'static str| crate::synthetic::quad_sim::parse_triple(p.str(name)).map_err(|e| (name, e));
-    let (drift, delay) = (p.float("sim_drift"), p.float("sim_delay_s"));
+fn sim_error(p: &TelemetryParams) -> Result<ErrorModel, (&'static str, String)> {
+    let triple = |name: &'static str, text: &str| crate::synthetic::quad_sim::parse_triple(text).map_err(|e| (name, e));
+    let (drift, delay) = (p.sim_drift, p.sim_delay_s);
     if !(drift >= 0.0 && delay >= 0.0) {
         return Err(("sim_drift", format!("drift {drift} and delay {delay}: expected zero or more")));
     }
-    Ok(ErrorModel { bias_m: triple("sim_bias_m")?, noise_m: triple("sim_noise_m")?, bias_deg: triple("sim_bias_deg")?, noise_deg: triple("sim_noise_deg")?, drift_m_per_sqrt_s: drift, delay_s: delay, seed: p.int("sim_seed") as u64 })
+    Ok(ErrorModel {
+        bias_m: triple("sim_bias_m", &p.sim_bias_m)?,
+        noise_m: triple("sim_noise_m", &p.sim_noise_m)?,
+        bias_deg: triple("sim_bias_deg", &p.sim_bias_deg)?,
+        noise_deg: triple("sim_noise_deg", &p.sim_noise_deg)?,
+        drift_m_per_sqrt_s: drift,
+        delay_s: delay,
+        seed: p.sim_seed,
+    })
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -126,27 +147,43 @@ pub struct Telemetry {
     sim_end_s: Option<f64>,
 }
 
-fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let duration_s = ctx.params.float("duration_s");
-    if !(duration_s.is_finite() && duration_s >= 0.0) {
-        return Err(format!("duration_s {duration_s}: expected zero or more seconds"));
+impl StageKind for Telemetry {
+    const NAME: &'static str = "telemetry";
+    const DOC: &'static str = "MAVLink from a serial port, UDP, TCP or a tlog: packets and the drone's pose estimate";
+    const INPUTS: &'static [PortSpec] = &[];
+    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "packets", msg: MAV_PACKET }, PortSpec { name: "quad", msg: QUAD_POSE }];
+    type Params = TelemetryParams;
+
+    fn check(p: &TelemetryParams) -> Result<(), (&'static str, String)> {
+        let s = p.source.as_str();
+        if s == "sim" {
+            return sim_error(p).map(|_| ());
+        }
+        if s.starts_with("tlog:") || s.starts_with("bin:") { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
     }
-    let realtime = ctx.params.str("pacing") == "realtime";
-    let mut t = if ctx.params.str("source") == "sim" {
-        let error = sim_error(ctx.params).map_err(|(name, e)| format!("{name}: {e}"))?;
-        let (truth, truth_path) = ctx.open_output("sim_truth.csv", posewatch_engine::spec::Layout::Lines { header: Some(SIM_TRUTH_HEADER) })?;
-        let feed = Feed::Sim { sim: QuadSim::new(error), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path };
-        Telemetry::with_feed(feed, realtime, Damage::default())
-    } else {
-        Telemetry::new(ctx.params.str("source"), realtime)?
-    };
-    t.resume(ctx.resume);
-    t.sim_end_s = (duration_s > 0.0).then_some(duration_s);
-    // A sim's duration is simulated time (it may run faster than real time); a link's is real.
-    if !matches!(t.feed, Feed::Sim { .. }) {
-        t.end_ns = (duration_s > 0.0).then(|| monotonic_ns() + (duration_s * 1e9) as u64);
+
+    fn build(ctx: &BuildContext, p: TelemetryParams) -> Result<StageImpl, String> {
+        let duration_s = p.duration_s;
+        if !(duration_s.is_finite() && duration_s >= 0.0) {
+            return Err(format!("duration_s {duration_s}: expected zero or more seconds"));
+        }
+        let realtime = p.pacing == "realtime";
+        let mut t = if p.source == "sim" {
+            let error = sim_error(&p).map_err(|(name, e)| format!("{name}: {e}"))?;
+            let (truth, truth_path) = ctx.open_output("sim_truth.csv", posewatch_engine::spec::Layout::Lines { header: Some(SIM_TRUTH_HEADER) })?;
+            let feed = Feed::Sim { sim: QuadSim::new(error), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path };
+            Telemetry::with_feed(feed, realtime, Damage::default())
+        } else {
+            Telemetry::new(&p.source, realtime)?
+        };
+        t.resume(ctx.resume);
+        t.sim_end_s = (duration_s > 0.0).then_some(duration_s);
+        // A sim's duration is simulated time (it may run faster than real time); a link's is real.
+        if !matches!(t.feed, Feed::Sim { .. }) {
+            t.end_ns = (duration_s > 0.0).then(|| monotonic_ns() + (duration_s * 1e9) as u64);
+        }
+        Ok(StageImpl::Source(Box::new(t)))
     }
-    Ok(StageImpl::Source(Box::new(t)))
 }
 
 impl Telemetry {

@@ -6,20 +6,24 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use posewatch_engine::spec::{BuildContext, KindSpec, ParamSpec, ParamType, PortSpec};
+use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::messages::{MavPacket, MAV_PACKET};
 
-pub const SPEC: KindSpec = KindSpec {
-    name: "tlog",
-    doc: "MAVLink packets to NAME.tlog in the run's output folder",
-    params: &[ParamSpec { name: "name", ty: ParamType::Str, default: Some("\"telemetry\""), doc: "file name stem, in the --out folder" }],
-    inputs: &[PortSpec { name: "packets", msg: MAV_PACKET }],
-    outputs: &[],
-    check: None,
-    build,
-};
+/// The parameters of `tlog`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TlogRecordParams {
+    /// file name stem, in the --out folder
+    #[serde_inline_default("telemetry".into())]
+    pub name: String,
+}
+
 
 pub struct TlogRecord {
     file: BufWriter<File>,
@@ -27,9 +31,17 @@ pub struct TlogRecord {
     records: u64,
 }
 
-fn build(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let (file, path) = ctx.open_output(&format!("{}.tlog", ctx.params.str("name")), posewatch_engine::spec::Layout::Records(crate::telemetry::tlog::whole_records))?;
-    Ok(StageImpl::Worker(Box::new(TlogRecord { file, path, records: 0 })))
+impl StageKind for TlogRecord {
+    const NAME: &'static str = "tlog";
+    const DOC: &'static str = "MAVLink packets to NAME.tlog in the run's output folder";
+    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "packets", msg: MAV_PACKET }];
+    const OUTPUTS: &'static [PortSpec] = &[];
+    type Params = TlogRecordParams;
+
+    fn build(ctx: &BuildContext, p: TlogRecordParams) -> Result<StageImpl, String> {
+        let (file, path) = ctx.open_output(&format!("{}.tlog", p.name), posewatch_engine::spec::Layout::Records(crate::telemetry::tlog::whole_records))?;
+        Ok(StageImpl::Worker(Box::new(TlogRecord { file, path, records: 0 })))
+    }
 }
 
 impl Worker for TlogRecord {

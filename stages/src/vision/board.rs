@@ -4,23 +4,6 @@
 
 use std::fmt;
 
-use posewatch_engine::spec::{ParamSpec, ParamType};
-
-/// The check of a stage with `board`, `allow_symmetric` and (if `with_square`) `square`
-/// parameters: the board must parse, so `posewatch check` refuses a symmetric one.
-pub fn check_params(p: &posewatch_engine::params::Params, with_square: bool) -> Result<(), (&'static str, String)> {
-    let square = if with_square { p.float("square") } else { 1.0 };
-    Board::parse(p.str("board"), square, p.bool("allow_symmetric")).map(|_| ()).map_err(|e| if e.starts_with("square") { ("square", e) } else { ("board", e) })
-}
-
-/// The parameter of every stage that takes a board, passed to [`Board::parse`].
-pub const ALLOW_SYMMETRIC: ParamSpec = ParamSpec {
-    name: "allow_symmetric",
-    ty: ParamType::Bool,
-    default: Some("false"),
-    doc: "accept a rotation-symmetric board (its pose may turn by 180°)",
-};
-
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Board {
     /// Inner corners along a row (x).

@@ -1,0 +1,83 @@
+//! The JSON Schema of a graph file, built from the registered kinds' parameter structs, so
+//! that an editor that checks TOML against a schema (taplo, Even Better TOML) flags a
+//! mistyped parameter as it is typed. `posewatch check` stays the authority: a schema cannot
+//! say that an input names a stage that exists, or that a board is not symmetric.
+
+use serde_json::{json, Map, Value};
+
+use crate::spec::{KindSpec, Registry};
+
+/// The schema of a whole graph file: `[graph]`, and `[stages.NAME]` tables each of one kind.
+pub fn graph_schema(registry: &Registry) -> Value {
+    let mut defs = Map::new();
+    let kinds: Vec<Value> = registry.kinds().iter().map(|k| stage_schema(k, &mut defs)).collect();
+    json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "posewatch graph",
+        "description": "A posewatch graph file: `posewatch check FILE` validates it, `posewatch run FILE` runs it.",
+        "type": "object",
+        "properties": {
+            "graph": {
+                "type": "object",
+                "properties": {
+                    "name": { "type": "string", "description": "the graph's name, for reports" },
+                    "transport": { "enum": ["ipc", "inproc"], "default": "ipc", "description": "ipc: a process per stage over iceoryx2 shared memory; inproc: a thread per stage" },
+                    "watchdog_s": { "type": "number", "minimum": 0, "default": crate::graph::DEFAULT_WATCHDOG_S, "description": "a stage that holds input but makes no progress for this long is killed (0: never)" }
+                },
+                "additionalProperties": false
+            },
+            "stages": {
+                "type": "object",
+                "description": "The stages, by name; each names its kind.",
+                "propertyNames": { "pattern": "^[A-Za-z0-9_-]+$" },
+                "additionalProperties": { "oneOf": kinds }
+            }
+        },
+        "required": ["stages"],
+        "additionalProperties": false,
+        "$defs": defs
+    })
+}
+
+/// One kind's stage table: the engine's keys, then the kind's parameters; its definitions go
+/// into `defs`, shared by every kind.
+fn stage_schema(kind: &KindSpec, defs: &mut Map<String, Value>) -> Value {
+    let params = (kind.schema)();
+    if let Some(d) = params.get("$defs").and_then(|d| d.as_object()) {
+        defs.extend(d.clone());
+    }
+    let mut properties = Map::new();
+    properties.insert("kind".into(), json!({ "const": kind.name, "description": kind.doc }));
+    if !kind.inputs.is_empty() {
+        let ports: Map<String, Value> = kind.inputs.iter().map(|p| (p.name.to_string(), input_schema(p.msg.name))).collect();
+        let names: Vec<&str> = kind.inputs.iter().map(|p| p.name).collect();
+        properties.insert("inputs".into(), json!({ "type": "object", "description": "where each input port reads from: PORT = \"stage.port\"", "properties": ports, "required": names, "additionalProperties": false }));
+    }
+    properties.insert("restart".into(), json!({ "enum": ["never", "on-failure"], "default": "never", "description": "restart the stage if it fails; a restart carries on the run" }));
+    properties.insert("max_restarts".into(), json!({ "type": "integer", "minimum": 0, "default": crate::validate::DEFAULT_MAX_RESTARTS, "description": "restarts before the run gives up on the stage" }));
+    if let Some(p) = params.get("properties").and_then(|p| p.as_object()) {
+        properties.extend(p.clone());
+    }
+    let mut required = vec![Value::from("kind")];
+    required.extend(params.get("required").and_then(|r| r.as_array()).cloned().unwrap_or_default());
+    json!({ "type": "object", "title": kind.name, "description": kind.doc, "properties": properties, "required": required, "additionalProperties": false })
+}
+
+fn input_schema(message: &str) -> Value {
+    let from = json!({ "type": "string", "pattern": "^[A-Za-z0-9_-]+\\.[A-Za-z0-9_-]+$", "description": format!("stage.port sending {message} messages") });
+    json!({
+        "oneOf": [
+            from,
+            {
+                "type": "object",
+                "properties": {
+                    "from": from,
+                    "queue": { "enum": ["all", "latest"], "default": "all", "description": "all: every message, the producer waits when the queue is full; latest: only the newest" },
+                    "depth": { "type": "integer", "minimum": 1, "maximum": 1024, "default": crate::validate::DEFAULT_DEPTH }
+                },
+                "required": ["from"],
+                "additionalProperties": false
+            }
+        ]
+    })
+}
