@@ -2,6 +2,8 @@
 //! each port, and how to build it. The engine validates a graph against these declarations
 //! before anything runs, so a mistyped port or parameter never reaches a process.
 
+use std::marker::PhantomData;
+
 use serde::de::DeserializeOwned;
 
 use crate::params::{Fault, ParamFault, Params};
@@ -15,7 +17,9 @@ pub trait StageKind: 'static {
     const NAME: &'static str;
     /// One line: what the kind does.
     const DOC: &'static str;
+    /// The input ports, each an [`In`] constant's [`In::spec`], in the order of their indices.
     const INPUTS: &'static [PortSpec];
+    /// The output ports, likewise from [`Out`] constants.
     const OUTPUTS: &'static [PortSpec];
     /// The kind's parameters. `#[serde(deny_unknown_fields)]`, a doc comment per field (the
     /// schema's description), defaults through serde; a file path is a
@@ -31,20 +35,111 @@ pub trait StageKind: 'static {
     fn build(ctx: &BuildContext, params: Self::Params) -> Result<StageImpl, String>;
 }
 
-/// The type of the messages on a port. Two ports connect only if their types are equal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// A message type that crosses between stages: a `#[repr(C)]` plain-data type, read in place
+/// by the receiver. Its Rust type is its identity: two ports connect only if they carry the
+/// same type, whatever its name or size.
+pub trait Message: bytemuck::Pod {
+    /// The name graph errors and the schema use.
+    const NAME: &'static str;
+    /// A variable-size message is this type followed by bytes of a size the stage states when
+    /// it is built (a frame: its header, then its pixels); a fixed-size one is the type alone.
+    const VARIABLE: bool = false;
+}
+
+/// The type of the messages on a port, as validation and the transports see it.
+#[derive(Debug, Clone, Copy)]
 pub struct MsgType {
     pub name: &'static str,
     /// `Some(n)`: every message is exactly `n` bytes (a fixed-size `#[repr(C)]` type).
     /// `None`: variable size up to a capacity the stage states when it is built (frames).
     pub fixed_size: Option<usize>,
+    id: fn() -> std::any::TypeId,
 }
+
+impl MsgType {
+    pub const fn of<M: Message>() -> MsgType {
+        MsgType { name: M::NAME, fixed_size: if M::VARIABLE { None } else { Some(std::mem::size_of::<M>()) }, id: std::any::TypeId::of::<M> }
+    }
+}
+
+impl PartialEq for MsgType {
+    fn eq(&self, other: &Self) -> bool {
+        (self.id)() == (other.id)()
+    }
+}
+
+impl Eq for MsgType {}
 
 #[derive(Debug, Clone, Copy)]
 pub struct PortSpec {
     pub name: &'static str,
     pub msg: MsgType,
 }
+
+/// An input port of a kind, typed by its message: [`crate::stage::Input::read`] on it gives
+/// an `&M`, so a stage cannot read another type from it. Declared as a constant of the kind,
+/// its index the port's place in [`StageKind::INPUTS`].
+pub struct In<M: Message> {
+    pub index: usize,
+    pub name: &'static str,
+    _message: PhantomData<fn() -> M>,
+}
+
+/// An output port of a kind, typed by its message: sending another type on it does not compile.
+///
+/// ```
+/// # use posewatch_engine::spec::{Message, Out};
+/// # use posewatch_engine::stage::{Outputs, StageError};
+/// # #[repr(C)] #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)] struct Pose(f64);
+/// # impl Message for Pose { const NAME: &'static str = "pose"; }
+/// const POSES: Out<Pose> = Out::new(0, "poses");
+/// fn send(out: &mut Outputs, pose: &Pose) -> Result<(), StageError> {
+///     out.send(POSES, pose)
+/// }
+/// ```
+/// ```compile_fail
+/// # use posewatch_engine::spec::{Message, Out};
+/// # use posewatch_engine::stage::{Outputs, StageError};
+/// # #[repr(C)] #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)] struct Pose(f64);
+/// # impl Message for Pose { const NAME: &'static str = "pose"; }
+/// # #[repr(C)] #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)] struct Corners(f64);
+/// # impl Message for Corners { const NAME: &'static str = "corners"; }
+/// const CORNERS: Out<Corners> = Out::new(0, "corners");
+/// fn send(out: &mut Outputs, pose: &Pose) -> Result<(), StageError> {
+///     out.send(CORNERS, pose) // a Pose on a Corners port
+/// }
+/// ```
+pub struct Out<M: Message> {
+    pub index: usize,
+    pub name: &'static str,
+    _message: PhantomData<fn() -> M>,
+}
+
+macro_rules! port {
+    ($port:ident) => {
+        impl<M: Message> $port<M> {
+            pub const fn new(index: usize, name: &'static str) -> Self {
+                $port { index, name, _message: PhantomData }
+            }
+
+            /// The port as the kind's declaration lists it.
+            pub const fn spec(&self) -> PortSpec {
+                PortSpec { name: self.name, msg: MsgType::of::<M>() }
+            }
+        }
+
+        impl<M: Message> Clone for $port<M> {
+            fn clone(&self) -> Self {
+                *self
+            }
+        }
+
+        impl<M: Message> Copy for $port<M> {}
+    };
+}
+
+port!(In);
+port!(Out);
 
 /// Everything a stage gets when it is built.
 pub struct BuildContext<'a> {

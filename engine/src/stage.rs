@@ -5,6 +5,7 @@
 use std::fmt;
 
 use crate::message::Header;
+use crate::spec::{In, Message, Out};
 use crate::transport::{OutPort, RawLoan};
 
 /// A stage as built from its parameters.
@@ -75,17 +76,38 @@ pub struct Input<'a> {
 }
 
 impl Input<'_> {
-    /// The payload as a fixed-size message.
-    pub fn pod<T: bytemuck::Pod>(&self) -> Result<&T, StageError> {
-        crate::message::view(self.payload).ok_or_else(|| {
-            StageError(format!(
-                "input {}: payload of {} bytes is not a {} ({} bytes): producer and consumer are different versions",
-                self.port,
-                self.payload.len(),
-                std::any::type_name::<T>(),
-                std::mem::size_of::<T>()
-            ))
-        })
+    /// The message, if it came on `port`; None if it came on another input.
+    pub fn on<M: Message>(&self, port: In<M>) -> Result<Option<&M>, StageError> {
+        match self.port == port.index {
+            true => self.view(port.name).map(Some),
+            false => Ok(None),
+        }
+    }
+
+    /// The message on `port`, for a stage with that one input.
+    pub fn read<M: Message>(&self, port: In<M>) -> Result<&M, StageError> {
+        self.on(port)?.ok_or_else(|| StageError(format!("a message on input {} where only `{}` was expected", self.port, port.name)))
+    }
+
+    /// A variable-size message on `port`: its header and the bytes after it (a frame's pixels).
+    pub fn read_prefix<M: Message>(&self, port: In<M>) -> Result<(&M, &[u8]), StageError> {
+        if self.port != port.index {
+            return Err(StageError(format!("a message on input {} where only `{}` was expected", self.port, port.name)));
+        }
+        crate::message::view_prefix(self.payload).ok_or_else(|| self.mismatch::<M>(port.name))
+    }
+
+    fn view<M: Message>(&self, name: &str) -> Result<&M, StageError> {
+        crate::message::view(self.payload).ok_or_else(|| self.mismatch::<M>(name))
+    }
+
+    fn mismatch<M: Message>(&self, name: &str) -> StageError {
+        StageError(format!(
+            "input `{name}`: payload of {} bytes is not a {} message ({} bytes): producer and consumer are different versions",
+            self.payload.len(),
+            M::NAME,
+            std::mem::size_of::<M>()
+        ))
     }
 }
 
@@ -135,8 +157,13 @@ impl<'a> Outputs<'a> {
         self.t_in_ns = t_capture_ns;
     }
 
-    /// Loans `len` bytes on output `port`, to be written in place and sent.
-    pub fn loan(&mut self, port: usize, len: usize) -> Result<Loan<'_>, StageError> {
+    /// Loans `len` bytes on `port`, to be written in place (the message's header, then what
+    /// follows it) and sent.
+    pub fn loan<M: Message>(&mut self, port: Out<M>, len: usize) -> Result<Loan<'_>, StageError> {
+        self.loan_at(port.index, len)
+    }
+
+    fn loan_at(&mut self, port: usize, len: usize) -> Result<Loan<'_>, StageError> {
         let header = self.header;
         let out = self.ports.get_mut(port).ok_or_else(|| StageError(format!("no output port {port}")))?;
         let raw = out.loan(len)?;
@@ -145,9 +172,9 @@ impl<'a> Outputs<'a> {
     }
 
     /// Sends a fixed-size message (a small copy into the loaned memory; never a frame).
-    pub fn send_pod<T: bytemuck::Pod>(&mut self, port: usize, value: &T) -> Result<(), StageError> {
+    pub fn send<M: Message>(&mut self, port: Out<M>, value: &M) -> Result<(), StageError> {
         let bytes = bytemuck::bytes_of(value);
-        let mut loan = self.loan(port, bytes.len())?;
+        let mut loan = self.loan_at(port.index, bytes.len())?;
         loan.payload_mut().copy_from_slice(bytes);
         loan.send()
     }

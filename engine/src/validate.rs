@@ -442,11 +442,26 @@ fn valid_stage_name(name: &str) -> bool {
 mod tests {
     use super::*;
     use crate::params::FilePath;
-    use crate::spec::{BuildContext, KindSpec, MsgType, PortSpec, StageKind};
+    use crate::spec::{BuildContext, KindSpec, Message, MsgType, PortSpec, StageKind};
     use crate::stage::StageImpl;
 
-    const A: MsgType = MsgType { name: "a", fixed_size: Some(8) };
-    const B: MsgType = MsgType { name: "b", fixed_size: Some(8) };
+    /// Two message types of the same size: validation tells them apart by type, not size.
+    #[repr(C)]
+    #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+    struct MsgA(u64);
+    impl Message for MsgA {
+        const NAME: &'static str = "a";
+    }
+
+    #[repr(C)]
+    #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+    struct MsgB(u64);
+    impl Message for MsgB {
+        const NAME: &'static str = "b";
+    }
+
+    const A: MsgType = MsgType::of::<MsgA>();
+    const B: MsgType = MsgType::of::<MsgB>();
 
     #[derive(serde::Deserialize, schemars::JsonSchema)]
     #[serde(deny_unknown_fields)]
@@ -620,6 +635,19 @@ mod tests {
     fn message_types_must_agree() {
         let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\n[stages.b]\nkind = \"takes_b\"\ninputs.in = \"s.out\"\n");
         assert!(e.starts_with("6:13: input `b.in` takes b messages, but `s.out` sends a"), "{e}");
+    }
+
+    /// A message type is its Rust type: one of the same name and size is another type.
+    #[test]
+    fn message_types_are_told_apart_by_type() {
+        #[repr(C)]
+        #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+        struct LooksLikeA(u64);
+        impl Message for LooksLikeA {
+            const NAME: &'static str = "a";
+        }
+        assert_eq!(A, MsgType::of::<MsgA>());
+        assert!(MsgType::of::<LooksLikeA>() != A);
     }
 
     #[test]

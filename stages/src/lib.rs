@@ -20,3 +20,9 @@ pub mod telemetry;
 pub mod vision;
 
 pub use kinds::registry;
+
+/// ARCHITECTURE.md's example stage kind, compiled and type-checked as a doctest so the page
+/// cannot drift from the API it teaches.
+#[cfg(doctest)]
+#[doc = include_str!("../../ARCHITECTURE.md")]
+pub struct Architecture;

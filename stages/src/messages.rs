@@ -3,17 +3,12 @@
 //! which is a [`FrameMeta`] followed by the pixels.
 
 use bytemuck::{Pod, Zeroable};
-use posewatch_engine::spec::MsgType;
+use posewatch_engine::spec::Message;
 
 /// The largest board posewatch handles, in inner corners (a 20 × 20 board).
 pub const MAX_CORNERS: usize = 400;
 const NAME_BYTES: usize = 56;
 
-pub const FRAME: MsgType = MsgType { name: "frame", fixed_size: None };
-pub const CORNERS: MsgType = MsgType { name: "corners", fixed_size: Some(std::mem::size_of::<Corners>()) };
-pub const POSE: MsgType = MsgType { name: "pose", fixed_size: Some(std::mem::size_of::<Pose>()) };
-pub const MAV_PACKET: MsgType = MsgType { name: "mavlink", fixed_size: Some(std::mem::size_of::<MavPacket>()) };
-pub const QUAD_POSE: MsgType = MsgType { name: "quad-pose", fixed_size: Some(std::mem::size_of::<QuadPose>()) };
 
 /// Which frame a message is about: its index, its time in the source, and its name.
 #[repr(C)]
@@ -187,8 +182,6 @@ pub struct QuadPose {
     pub _pad: u32,
 }
 
-pub const BANDED: MsgType = MsgType { name: "banded-pose", fixed_size: Some(std::mem::size_of::<Banded>()) };
-pub const DEVIATION_STATS: MsgType = MsgType { name: "deviation-stats", fixed_size: Some(std::mem::size_of::<DeviationStats>()) };
 
 /// A camera pose with the error model's band: the expected error size per dimension (x, y,
 /// z in m in the camera frame; roll, pitch, yaw in deg of T_camera_board), as half-widths.
@@ -219,4 +212,36 @@ pub struct DeviationStats {
     /// T_launch_camera as x, y, z (m), roll, pitch, yaw (deg), and the clock offset (s).
     pub offset: [f64; 6],
     pub time_offset_s: f64,
+}
+
+// Each type's name, as graph errors and the schema say it; the Rust type is the identity.
+
+impl Message for FrameMeta {
+    const NAME: &'static str = "frame";
+    /// A frame is its FrameMeta, then its pixels.
+    const VARIABLE: bool = true;
+}
+
+impl Message for Corners {
+    const NAME: &'static str = "corners";
+}
+
+impl Message for Pose {
+    const NAME: &'static str = "pose";
+}
+
+impl Message for MavPacket {
+    const NAME: &'static str = "mavlink";
+}
+
+impl Message for QuadPose {
+    const NAME: &'static str = "quad-pose";
+}
+
+impl Message for Banded {
+    const NAME: &'static str = "banded-pose";
+}
+
+impl Message for DeviationStats {
+    const NAME: &'static str = "deviation-stats";
 }

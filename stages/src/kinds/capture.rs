@@ -9,7 +9,7 @@ use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::params::{Choices, FilePath, OneOf};
-use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use posewatch_engine::spec::{BuildContext, Out, PortSpec, StageKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -17,7 +17,10 @@ use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
-use crate::messages::{FrameMeta, SourceTag, FRAME};
+use crate::messages::{FrameMeta, SourceTag};
+
+/// Frames: a FrameMeta, then the pixels, written once into the loaned message.
+pub const FRAMES: Out<FrameMeta> = Out::new(0, "frames");
 use crate::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
 use crate::synthetic::sequence::{Sequence, Settings};
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
@@ -129,7 +132,7 @@ impl StageKind for Capture {
     const NAME: &'static str = "capture";
     const DOC: &'static str = "frames from a camera, a video, image files or the synthetic renderer";
     const INPUTS: &'static [PortSpec] = &[];
-    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "frames", msg: FRAME }];
+    const OUTPUTS: &'static [PortSpec] = &[FRAMES.spec()];
     type Params = CaptureParams;
 
     /// The synthetic source's board must be one it can render, with one orientation.
@@ -327,7 +330,7 @@ impl Source for Capture {
         let t_s = index as f64 / self.fps;
         out.set_origin(index, monotonic_ns());
         let meta = self.meta(SourceTag::new(index, t_s, ""));
-        let mut loan = out.loan(0, meta.message_bytes())?;
+        let mut loan = out.loan(FRAMES, meta.message_bytes())?;
         let (head, pixels) = loan.payload_mut().split_at_mut(std::mem::size_of::<FrameMeta>());
         let tag = match &mut self.feed {
             Feed::Synthetic(seq) => {

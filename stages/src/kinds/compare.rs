@@ -22,7 +22,7 @@ use std::path::PathBuf;
 
 use nalgebra::Isometry3;
 use posewatch_engine::params::{Choices, OneOf};
-use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -32,7 +32,14 @@ use serde_json::json;
 use crate::flight::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running, Series};
 use crate::flight::frames::{format_pose, parse_pose};
 use crate::maths::geometry::six;
-use crate::messages::{Banded, DeviationStats, QuadPose, SourceTag, BANDED, DEVIATION_STATS, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
+use crate::messages::{Banded, DeviationStats, QuadPose, SourceTag, FRESH_ATTITUDE, FRESH_POSITION};
+
+/// The camera's poses, each with its band.
+pub const BANDS: In<Banded> = In::new(0, "bands");
+/// The drone's own pose estimate.
+pub const QUAD: In<QuadPose> = In::new(1, "quad");
+/// The running statistics, with every camera pose compared.
+pub const STATS: Out<DeviationStats> = Out::new(0, "stats");
 
 /// The parameters of `compare`.
 #[serde_inline_default]
@@ -142,8 +149,8 @@ pub const CSV_HEADER: &str = "source,t_camera_s,in_range,drone_x_m,drone_y_m,dro
 impl StageKind for Compare {
     const NAME: &'static str = "compare";
     const DOC: &'static str = "the drone's pose estimate against the camera's: offsets, deviations, bands, running statistics";
-    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "bands", msg: BANDED }, PortSpec { name: "quad", msg: QUAD_POSE }];
-    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "stats", msg: DEVIATION_STATS }];
+    const INPUTS: &'static [PortSpec] = &[BANDS.spec(), QUAD.spec()];
+    const OUTPUTS: &'static [PortSpec] = &[STATS.spec()];
     type Params = CompareParams;
 
     fn check(p: &CompareParams) -> Result<(), (&'static str, String)> {
@@ -229,7 +236,7 @@ impl Compare {
             }
             row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
             self.rows += 1;
-            out.send_pod(0, &self.stats(k.obs.t_s, &o))?;
+            out.send(STATS, &self.stats(k.obs.t_s, &o))?;
         }
         Ok(())
     }
@@ -317,25 +324,21 @@ impl Compare {
     /// Takes one input into the state: a camera pose kept, or the drone's pose tracked.
     fn take(&mut self, port: usize, payload: &[u8]) -> Result<(), StageError> {
         let input = Input { port, header: &Default::default(), payload };
-        match input.port {
-            0 => {
-                let b: &Banded = input.pod()?;
-                if b.pose.found != 0 {
-                    let p = &b.pose;
-                    let camera_board = Isometry3::new(p.tvec.into(), p.rvec.into());
-                    let k = if b.sigma[0] > 0.0 { b.band[0] / b.sigma[0] } else { 2.0 };
-                    self.kept.push(Kept { tag: p.tag, obs: Observation { t_s: p.tag.t_s, camera_board, cov: error_cov(&b.sigma, &p.cov) }, k, in_range: b.in_range != 0 });
-                }
+        if let Some(b) = input.on(BANDS)? {
+            if b.pose.found != 0 {
+                let p = &b.pose;
+                let camera_board = Isometry3::new(p.tvec.into(), p.rvec.into());
+                let k = if b.sigma[0] > 0.0 { b.band[0] / b.sigma[0] } else { 2.0 };
+                self.kept.push(Kept { tag: p.tag, obs: Observation { t_s: p.tag.t_s, camera_board, cov: error_cov(&b.sigma, &p.cov) }, k, in_range: b.in_range != 0 });
             }
-            _ => {
-                let q: &QuadPose = input.pod()?;
-                let t = if self.s.boot_clock { q.time_boot_ms as f64 / 1e3 } else { q.t_log_us as f64 / 1e6 };
-                if q.fresh & FRESH_ATTITUDE != 0 {
-                    self.quad.push_attitude(t, q.rpy);
-                }
-                if q.fresh & FRESH_POSITION != 0 {
-                    self.quad.push_position(t, q.ned);
-                }
+        }
+        if let Some(q) = input.on(QUAD)? {
+            let t = if self.s.boot_clock { q.time_boot_ms as f64 / 1e3 } else { q.t_log_us as f64 / 1e6 };
+            if q.fresh & FRESH_ATTITUDE != 0 {
+                self.quad.push_attitude(t, q.rpy);
+            }
+            if q.fresh & FRESH_POSITION != 0 {
+                self.quad.push_position(t, q.ned);
             }
         }
         Ok(())
@@ -365,7 +368,7 @@ impl Worker for Compare {
     fn finish(&mut self, out: &mut Outputs) -> Result<(), StageError> {
         self.conclude()?;
         if let Some(o) = self.offset {
-            out.send_pod(0, &self.stats(self.kept.last().map_or(0.0, |k| k.obs.t_s), &o))?;
+            out.send(STATS, &self.stats(self.kept.last().map_or(0.0, |k| k.obs.t_s), &o))?;
         }
         Ok(())
     }

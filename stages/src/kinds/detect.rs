@@ -1,16 +1,18 @@
 //! `detect`: chessboard corners in each frame (OpenCV, adaptive threshold, sub-pixel).
 
 use opencv::core::{Mat, CV_8UC1, CV_8UC3};
-use posewatch_engine::message::view_prefix;
 use posewatch_engine::params::{Choices, OneOf};
-use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::vision::board::Board;
-use crate::messages::{Corners, FrameMeta, CORNERS, FRAME};
+use crate::messages::{Corners, FrameMeta};
+
+pub const FRAMES: In<FrameMeta> = In::new(0, "frames");
+pub const CORNERS: Out<Corners> = Out::new(0, "corners");
 use crate::vision::detector::{Detector, Miss, Search};
 use crate::vision::{CornerFinder, DETECTORS};
 
@@ -53,8 +55,8 @@ pub struct Detect {
 impl StageKind for Detect {
     const NAME: &'static str = "detect";
     const DOC: &'static str = "chessboard corners in each frame";
-    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "frames", msg: FRAME }];
-    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "corners", msg: CORNERS }];
+    const INPUTS: &'static [PortSpec] = &[FRAMES.spec()];
+    const OUTPUTS: &'static [PortSpec] = &[CORNERS.spec()];
     type Params = DetectParams;
 
     fn check(p: &DetectParams) -> Result<(), (&'static str, String)> {
@@ -76,7 +78,7 @@ impl StageKind for Detect {
 
 impl Worker for Detect {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
-        let (meta, pixels) = view_prefix::<FrameMeta>(input.payload).ok_or("frame message shorter than its header")?;
+        let (meta, pixels) = input.read_prefix(FRAMES)?;
         if pixels.len() < meta.pixel_bytes() || !(meta.channels == 1 || meta.channels == 3) {
             return Err(format!("frame {}: {} bytes of pixels for {}x{}x{}", meta.tag.index, pixels.len(), meta.width, meta.height, meta.channels).into());
         }
@@ -100,7 +102,7 @@ impl Worker for Detect {
             Err(Miss::NotFound | Miss::OverBudget) => self.missed += 1,
             Err(Miss::Unoriented(_)) => self.unoriented += 1,
         }
-        out.send_pod(0, &corners)
+        out.send(CORNERS, &corners)
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {

@@ -5,7 +5,7 @@
 //! unless `allow_other_board`. No allocation per pose.
 
 use posewatch_engine::params::{Choices, FilePath, OneOf};
-use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -14,7 +14,10 @@ use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 use crate::study::error_model::{Bander, MeasuredWith};
-use crate::messages::{Banded, Pose, BANDED, POSE};
+use crate::messages::{Banded, Pose};
+
+pub const POSES: In<Pose> = In::new(0, "poses");
+pub const BANDS: Out<Banded> = Out::new(0, "bands");
 
 /// The parameters of `error-model`.
 #[serde_inline_default]
@@ -60,8 +63,8 @@ pub struct ErrorModelStage {
 impl StageKind for ErrorModelStage {
     const NAME: &'static str = "error-model";
     const DOC: &'static str = "each camera pose with σ of its error and its band (x, y, z in m; roll, pitch, yaw in deg)";
-    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "poses", msg: POSE }];
-    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "bands", msg: BANDED }];
+    const INPUTS: &'static [PortSpec] = &[POSES.spec()];
+    const OUTPUTS: &'static [PortSpec] = &[BANDS.spec()];
     type Params = ErrorModelParams;
 
     fn build(_: &BuildContext, p: ErrorModelParams) -> Result<StageImpl, String> {
@@ -77,9 +80,9 @@ impl StageKind for ErrorModelStage {
 
 impl Worker for ErrorModelStage {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
-        let pose: &Pose = input.pod()?;
+        let pose = input.read(POSES)?;
         if pose.found == 0 {
-            return out.send_pod(0, &Banded { pose: *pose, band: [0.0; 6], sigma: [0.0; 6], in_range: 0, _pad: 0 });
+            return out.send(BANDS, &Banded { pose: *pose, band: [0.0; 6], sigma: [0.0; 6], in_range: 0, _pad: 0 });
         }
         let banded = self.bander.band(pose);
         if banded.in_range == 0 {
@@ -89,7 +92,7 @@ impl Worker for ErrorModelStage {
             }
         }
         self.banded += 1;
-        out.send_pod(0, &banded)
+        out.send(BANDS, &banded)
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {

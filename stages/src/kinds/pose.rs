@@ -1,7 +1,7 @@
 //! `pose`: the board's pose from its corners (OpenCV PnP), T_camera_board in metres.
 
 use posewatch_engine::params::{Choices, FilePath, OneOf};
-use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -9,7 +9,10 @@ use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
-use crate::messages::{Corners, Pose, CORNERS, POSE};
+use crate::messages::{Corners, Pose};
+
+pub const CORNERS: In<Corners> = In::new(0, "corners");
+pub const POSES: Out<Pose> = Out::new(0, "poses");
 use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
 
 /// The parameters of `pose`.
@@ -51,8 +54,8 @@ pub struct PoseStage {
 impl StageKind for PoseStage {
     const NAME: &'static str = "pose";
     const DOC: &'static str = "the board's 6-DoF pose from its corners";
-    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "corners", msg: CORNERS }];
-    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "poses", msg: POSE }];
+    const INPUTS: &'static [PortSpec] = &[CORNERS.spec()];
+    const OUTPUTS: &'static [PortSpec] = &[POSES.spec()];
     type Params = PoseParams;
 
     fn check(p: &PoseParams) -> Result<(), (&'static str, String)> {
@@ -69,7 +72,7 @@ impl StageKind for PoseStage {
 
 impl Worker for PoseStage {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
-        let corners: &Corners = input.pod()?;
+        let corners = input.read(CORNERS)?;
         let mut pose = Pose::not_found(corners.tag);
         if corners.found == 1 {
             match self.solver.solve(corners.points(), corners.ids(), corners.tag.t_s) {
@@ -81,7 +84,7 @@ impl Worker for PoseStage {
                 Err(_) => self.failed += 1,
             }
         }
-        out.send_pod(0, &pose)
+        out.send(POSES, &pose)
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {

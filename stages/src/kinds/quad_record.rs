@@ -7,13 +7,15 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use nalgebra::UnitQuaternion;
-use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
-use crate::messages::{QuadPose, FRESH_ATTITUDE, FRESH_POSITION, QUAD_POSE};
+use crate::messages::{QuadPose, FRESH_ATTITUDE, FRESH_POSITION};
+
+pub const QUAD: In<QuadPose> = In::new(0, "quad");
 
 pub const QUAD_CSV_HEADER: &str = "t_log_us,time_boot_ms,fresh,roll_rad,pitch_rad,yaw_rad,north_m,east_m,down_m,attitude_age_ms,position_age_ms,position_from_gps";
 
@@ -38,7 +40,7 @@ pub struct QuadRecord {
 impl StageKind for QuadRecord {
     const NAME: &'static str = "quad-record";
     const DOC: &'static str = "the drone's pose estimate to NAME.csv and NAME.tum in the run's output folder";
-    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "quad", msg: QUAD_POSE }];
+    const INPUTS: &'static [PortSpec] = &[QUAD.spec()];
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = QuadRecordParams;
 
@@ -52,7 +54,7 @@ impl StageKind for QuadRecord {
 
 impl Worker for QuadRecord {
     fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
-        let q: &QuadPose = input.pod()?;
+        let q = input.read(QUAD)?;
         let fail = |e: std::io::Error| StageError(format!("{}: {e}", self.path.display()));
         writeln!(
             self.csv,

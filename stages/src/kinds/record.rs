@@ -8,14 +8,16 @@ use std::path::PathBuf;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::spec::{BuildContext, Layout, PortSpec, StageKind};
+use posewatch_engine::spec::{BuildContext, In, Layout, PortSpec, StageKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, wrap_deg};
-use crate::messages::{Pose, POSE};
+use crate::messages::Pose;
+
+pub const POSES: In<Pose> = In::new(0, "poses");
 
 /// The columns every pose file starts with: poses.csv, and a synthetic sequence's truth.csv.
 pub const POSE_COLUMNS: &str = "frame,source,t_capture_s,tx_m,ty_m,tz_m,rvec_x,rvec_y,rvec_z,roll_deg,pitch_deg,yaw_deg";
@@ -57,7 +59,7 @@ pub struct Record {
 impl StageKind for Record {
     const NAME: &'static str = "record";
     const DOC: &'static str = "poses to poses.csv and poses.tum in the run's output folder";
-    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "poses", msg: POSE }];
+    const INPUTS: &'static [PortSpec] = &[POSES.spec()];
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = RecordParams;
 
@@ -76,7 +78,7 @@ fn failed(path: &std::path::Path, e: std::io::Error) -> StageError {
 
 impl Worker for Record {
     fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
-        let p: &Pose = input.pod()?;
+        let p = input.read(POSES)?;
         if p.found != 1 {
             self.without_pose += 1;
             return Ok(());

@@ -12,7 +12,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::params::OneOf;
-use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use posewatch_engine::spec::{BuildContext, Out, PortSpec, StageKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -20,7 +20,12 @@ use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 
 use crate::telemetry::links::{Address, Link};
 use crate::telemetry::framing::{scan, Damage, Scan};
-use crate::messages::{MavPacket, MAV_PACKET, QUAD_POSE};
+use crate::messages::{MavPacket, QuadPose};
+
+/// Every valid packet as it came, for recording.
+pub const PACKETS: Out<MavPacket> = Out::new(0, "packets");
+/// The drone's merged pose estimate.
+pub const QUAD: Out<QuadPose> = Out::new(1, "quad");
 use crate::telemetry::quad_pose::Merger;
 use crate::synthetic::quad_sim::{ErrorModel, QuadSim};
 
@@ -151,7 +156,7 @@ impl StageKind for Telemetry {
     const NAME: &'static str = "telemetry";
     const DOC: &'static str = "MAVLink from a serial port, UDP, TCP or a tlog: packets and the drone's pose estimate";
     const INPUTS: &'static [PortSpec] = &[];
-    const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "packets", msg: MAV_PACKET }, PortSpec { name: "quad", msg: QUAD_POSE }];
+    const OUTPUTS: &'static [PortSpec] = &[PACKETS.spec(), QUAD.spec()];
     type Params = TelemetryParams;
 
     fn check(p: &TelemetryParams) -> Result<(), (&'static str, String)> {
@@ -247,12 +252,12 @@ impl Telemetry {
     fn send(&mut self, out: &mut Outputs, t_log_us: u64, bytes: &[u8]) -> Result<(), StageError> {
         out.set_origin(self.packets, monotonic_ns());
         self.packets += 1;
-        out.send_pod(0, &MavPacket::new(t_log_us, bytes))?;
+        out.send(PACKETS, &MavPacket::new(t_log_us, bytes))?;
         let Scan::Packet(p) = scan(bytes) else { return Ok(()) };
         match p.decode() {
             Some(msg) => {
                 if let Some(q) = self.merger.update(t_log_us, &msg) {
-                    out.send_pod(1, &q)?;
+                    out.send(QUAD, &q)?;
                 }
             }
             None => self.undecodable += 1,
@@ -300,7 +305,7 @@ impl Source for Telemetry {
                     Part::Fix(f) => self.merger.global(0, t, f[0], f[1], f[2]),
                 };
                 if let Some(q) = sample {
-                    out.send_pod(1, &q)?;
+                    out.send(QUAD, &q)?;
                 }
                 Ok(Poll::Ready)
             }

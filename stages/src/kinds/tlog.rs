@@ -6,13 +6,15 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use posewatch_engine::spec::{BuildContext, PortSpec, StageKind};
+use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
-use crate::messages::{MavPacket, MAV_PACKET};
+use crate::messages::MavPacket;
+
+pub const PACKETS: In<MavPacket> = In::new(0, "packets");
 
 /// The parameters of `tlog`.
 #[serde_inline_default]
@@ -34,7 +36,7 @@ pub struct TlogRecord {
 impl StageKind for TlogRecord {
     const NAME: &'static str = "tlog";
     const DOC: &'static str = "MAVLink packets to NAME.tlog in the run's output folder";
-    const INPUTS: &'static [PortSpec] = &[PortSpec { name: "packets", msg: MAV_PACKET }];
+    const INPUTS: &'static [PortSpec] = &[PACKETS.spec()];
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = TlogRecordParams;
 
@@ -46,7 +48,7 @@ impl StageKind for TlogRecord {
 
 impl Worker for TlogRecord {
     fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
-        let p: &MavPacket = input.pod()?;
+        let p = input.read(PACKETS)?;
         crate::telemetry::tlog::write_record(&mut self.file, p.t_log_us, p.packet())
             .and_then(|_| self.file.flush())
             .map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
