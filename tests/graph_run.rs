@@ -88,7 +88,7 @@ fn ipc_run_is_accurate_and_inproc_gives_the_same_poses() {
     assert!(out.status.success(), "{}", text(&out.stderr));
 
     let (header, ipc_rows) = csv(&ipc_out.join("poses.csv"));
-    assert_eq!(header.join(","), posewatch_stages::kinds::record::POSES_CSV_HEADER);
+    assert_eq!(header.join(","), posewatch_stages::vision::pose_files::POSES_CSV_HEADER);
     assert!(ipc_rows.len() >= 57, "60 frames, at most 3 without a board: got {}", ipc_rows.len());
     for row in &ipc_rows {
         let latency: f64 = row[14].parse().unwrap();

@@ -12,8 +12,9 @@ fn allowed(domain: &str) -> &'static [&'static str] {
     match domain {
         "maths" => &[],
         "vision" | "telemetry" | "flight" => &["messages", "maths"],
-        // The study refines the camera's intrinsics.
-        "study" => &["messages", "maths", "vision::camera"],
+        // The study measures a camera and a board: it refines the camera's intrinsics, and
+        // its error model records which board and camera it was measured with.
+        "study" => &["messages", "maths", "vision::camera", "vision::board"],
         // The synthetic world makes vision's and the study's inputs, so it knows their types.
         "synthetic" => &["messages", "maths", "vision::board", "vision::camera", "vision::charuco", "study::mocap"],
         _ => unreachable!(),

@@ -167,7 +167,7 @@ fn synth_writes_frames_and_truth_that_pose_recovers() {
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let (header, truth) = csv(&seq.join("truth.csv"));
-    assert_eq!(header.join(","), format!("{},board_present,corners_visible,occluded,distance_m", posewatch_stages::kinds::record::POSE_COLUMNS));
+    assert_eq!(header.join(","), format!("{},board_present,corners_visible,occluded,distance_m", posewatch_stages::vision::pose_files::POSE_COLUMNS));
     assert_eq!(truth.len(), 60);
     let absent: Vec<&Vec<String>> = truth.iter().filter(|r| r[12] == "0").collect();
     let hidden: Vec<&Vec<String>> = truth.iter().filter(|r| r[12] == "1" && r[14] == "1").collect();

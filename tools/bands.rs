@@ -71,7 +71,7 @@ fn read_poses(path: &std::path::Path) -> Result<Vec<(String, String, Pose)>, Str
 pub fn main(a: Args) -> Result<(), Failure> {
     let board = Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
-    let bander = Bander::load(&a.model, 2.0, &posewatch_stages::kinds::error_model::measured_with(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
+    let bander = Bander::load(&a.model, 2.0, &posewatch_stages::study::error_model::MeasuredWith::of(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
     if let Some(d) = &bander.other_board {
         eprintln!("posewatch bands: warning: {} was measured with {d}; used anyway (--allow-other-board)", a.model.display());
     }

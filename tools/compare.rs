@@ -116,7 +116,7 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
     // another board or camera).
     let board = posewatch_stages::vision::board::Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
     let camera = posewatch_stages::vision::camera::Camera::load(&a.camera).map_err(Failure::Input)?;
-    let bander = posewatch_stages::study::error_model::Bander::load(&a.model, 2.0, &posewatch_stages::kinds::error_model::measured_with(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
+    let bander = posewatch_stages::study::error_model::Bander::load(&a.model, 2.0, &posewatch_stages::study::error_model::MeasuredWith::of(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
     if let Some(d) = &bander.other_board {
         eprintln!("posewatch compare: warning: {} was measured with {d}; used anyway (--allow-other-board), and the report says so", a.model.display());
     }

@@ -142,7 +142,7 @@ fn graph(data: &[u8]) -> Outcome {
 }
 
 fn frame_times(data: &[u8]) -> Outcome {
-    outcome(posewatch_stages::kinds::capture::parse_frame_times("FRAMES.csv", &String::from_utf8_lossy(data)))
+    outcome(posewatch_stages::vision::frame_files::parse_frame_times("FRAMES.csv", &String::from_utf8_lossy(data)))
 }
 
 /// The repository the binary was built from: the seeds are its files.

@@ -384,13 +384,13 @@ struct Seen {
 /// detections in order, the frames read, and which of TIMES_FROM was used.
 fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usize, &'static str), String> {
     let times = match &study.config.frame_times {
-        Some(f) => Some(posewatch_stages::kinds::capture::read_frame_times(&study.path(f))?),
+        Some(f) => Some(posewatch_stages::vision::frame_files::read_frame_times(&study.path(f))?),
         None => None,
     };
     let source = match (&study.config.frames, &study.config.video) {
         (Some(glob), _) => {
             let pattern = study.path(glob).display().to_string();
-            Source::Files(posewatch_stages::kinds::capture::images(&pattern).map_err(|e| format!("{}: frames = \"{glob}\": {e}", study.name))?)
+            Source::Files(posewatch_stages::vision::frame_files::images(&pattern).map_err(|e| format!("{}: frames = \"{glob}\": {e}", study.name))?)
         }
         (_, Some(video)) => Source::Video(study.path(video)),
         _ => unreachable!("checked by Study::load"),
@@ -414,7 +414,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
                         for work in chunk {
                             let image = match work.image {
                                 Ok(m) => m,
-                                Err(path) => posewatch_stages::kinds::capture::read_image(&path, true)?,
+                                Err(path) => posewatch_stages::vision::frame_files::read_image(&path, true)?,
                             };
                             let corners = finder.find(&image)?.is_ok().then(|| (finder.corners().iter().map(|p| [p.x, p.y]).collect(), finder.ids().to_vec()));
                             out.push(Seen { index: work.index, name: work.name, stamp: work.stamp, corners });

@@ -126,7 +126,7 @@ fn error_model(o: &Outcome) -> ErrorModel {
         format: error_model::FORMAT.into(),
         version: error_model::VERSION,
         inputs: error_model::INPUTS.map(String::from),
-        measured_with: posewatch_stages::kinds::error_model::measured_with(&o.study.board, &o.refined_camera),
+        measured_with: posewatch_stages::study::error_model::MeasuredWith::of(&o.study.board, &o.refined_camera),
         training_range: f.range.clone(),
         position: Model { outputs: outputs(["ln_ratio_x", "ln_ratio_y", "ln_ratio_z"]), network: f.position.network.clone() },
         orientation: Model { outputs: outputs(["ln_ratio_roll", "ln_ratio_pitch", "ln_ratio_yaw"]), network: f.orientation.network.clone() },

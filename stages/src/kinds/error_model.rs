@@ -48,11 +48,6 @@ impl Choices for Outside {
     const NAMES: &'static [&'static str] = &["mark", "drop"];
 }
 
-/// The board and camera of a pipeline, as an error model records its own.
-pub fn measured_with(board: &Board, camera: &Camera) -> MeasuredWith {
-    MeasuredWith { board_cols: board.cols, board_rows: board.rows, square_m: board.square_m, image_width: camera.width, image_height: camera.height, fx: camera.fx, fy: camera.fy }
-}
-
 pub struct ErrorModelStage {
     bander: Bander,
     drop_outside: bool,
@@ -70,7 +65,7 @@ impl StageKind for ErrorModelStage {
     fn build(_: &BuildContext, p: ErrorModelParams) -> Result<StageImpl, String> {
         let board = Board::parse(&p.board, p.square, true)?;
         let camera = Camera::load(p.camera.as_path())?;
-        let bander = Bander::load(p.model.as_path(), p.band_sigma, &measured_with(&board, &camera), p.allow_other_board)?;
+        let bander = Bander::load(p.model.as_path(), p.band_sigma, &MeasuredWith::of(&board, &camera), p.allow_other_board)?;
         if let Some(d) = &bander.other_board {
             eprintln!("error-model: warning: the model was measured with {d}; allowed by allow_other_board");
         }

@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 
+use crate::telemetry::dataflash::{pose_parts, PosePart};
 use crate::telemetry::links::{Address, Link};
 use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::messages::{MavPacket, QuadPose};
@@ -74,7 +75,7 @@ enum Feed {
     /// A live link, and the bytes read from it not yet framed (`buf[start..end]`).
     Live { link: Link, buf: Vec<u8>, start: usize, end: usize },
     /// A DataFlash log's pose parts, in order: (vehicle ms, attitude or position, values).
-    Flash { parts: Vec<(u32, Part)>, next: usize, started: Option<(u32, u64)> },
+    Flash { parts: Vec<(u32, PosePart)>, next: usize, started: Option<(u32, u64)> },
     /// The simulated quadcopter: the wire bytes of its current tick not yet sent, and its truth.
     Sim { sim: QuadSim, bytes: Vec<u8>, start: usize, t_s: f64, started: Option<u64>, truth: BufWriter<File>, truth_path: PathBuf },
 }
@@ -95,46 +96,6 @@ fn sim_error(p: &TelemetryParams) -> Result<ErrorModel, (&'static str, String)> 
         delay_s: delay,
         seed: p.sim_seed,
     })
-}
-
-#[derive(Debug, Clone, Copy)]
-enum Part {
-    /// Roll, pitch, yaw in radians.
-    Attitude([f64; 3]),
-    /// Latitude, longitude (degrees), altitude (m).
-    Fix([f64; 3]),
-}
-
-/// The pose parts of a DataFlash log: ATT, and POS if the log has it, else GPS.
-fn flash_parts(path: &str) -> Result<Vec<(u32, Part)>, String> {
-    let data = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
-    if !crate::telemetry::dataflash::looks_like(&data) {
-        return Err(format!("{path}: not an ArduPilot DataFlash log (it does not start with an FMT record)"));
-    }
-    let mut has_pos = false;
-    crate::telemetry::dataflash::read(&data, |r| has_pos |= r.format.name == "POS");
-    let fix = if has_pos { "POS" } else { "GPS" };
-    let mut parts = Vec::new();
-    crate::telemetry::dataflash::read(&data, |r| {
-        // Old logs' GPS TimeMS is GPS time of week; their boot time is `T`.
-        let boot = if r.format.name == "GPS" { r.get("T") } else { None };
-        let t = boot.or_else(|| r.get("TimeMS")).or_else(|| r.get("TimeUS").map(|us| (us / 1000.0).floor()));
-        let three = |a: &str, b: &str, c: &str| Some([r.get(a)?, r.get(b)?, r.get(c)?]);
-        // A GPS record counts only with a 3D fix (Status 3 or more).
-        let fixed = r.format.name != "GPS" || r.get("Status").is_some_and(|s| s >= 3.0);
-        let part = match r.format.name.as_str() {
-            "ATT" => three("Roll", "Pitch", "Yaw").map(|d| Part::Attitude(d.map(f64::to_radians))),
-            name if name == fix && fixed => three("Lat", "Lng", "Alt").map(Part::Fix),
-            _ => None,
-        };
-        if let (Some(t), Some(part)) = (t, part) {
-            parts.push((t as u32, part));
-        }
-    });
-    if parts.is_empty() {
-        return Err(format!("{path}: no ATT, POS or GPS records"));
-    }
-    Ok(parts)
 }
 
 pub const SIM_TRUTH_HEADER: &str = "t_s,time_boot_ms,north_m,east_m,down_m,roll_deg,pitch_deg,yaw_deg";
@@ -194,7 +155,7 @@ impl StageKind for Telemetry {
 impl Telemetry {
     pub fn new(source: &str, realtime: bool) -> Result<Telemetry, String> {
         if let Some(path) = source.strip_prefix("bin:") {
-            let feed = Feed::Flash { parts: flash_parts(path)?, next: 0, started: None };
+            let feed = Feed::Flash { parts: pose_parts(path)?, next: 0, started: None };
             return Ok(Telemetry::with_feed(feed, realtime, Damage::default()));
         }
         let (feed, damage) = match source.strip_prefix("tlog:") {
@@ -301,8 +262,8 @@ impl Source for Telemetry {
                 out.set_origin(*next as u64, monotonic_ns());
                 *next += 1;
                 let sample = match part {
-                    Part::Attitude(rpy) => Some(self.merger.attitude(0, t, rpy)),
-                    Part::Fix(f) => self.merger.global(0, t, f[0], f[1], f[2]),
+                    PosePart::Attitude(rpy) => Some(self.merger.attitude(0, t, rpy)),
+                    PosePart::Fix(f) => self.merger.global(0, t, f[0], f[1], f[2]),
                 };
                 if let Some(q) = sample {
                     out.send(QUAD, &q)?;

@@ -21,6 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::messages::{Banded, Pose};
 use crate::study::rbf::Network;
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
 
 pub const FORMAT: &str = "posewatch-error-model";
 pub const VERSION: u32 = 2;
@@ -61,6 +63,11 @@ pub struct MeasuredWith {
 }
 
 impl MeasuredWith {
+    /// The board and camera of a pipeline, as an error model records its own.
+    pub fn of(board: &Board, camera: &Camera) -> MeasuredWith {
+        MeasuredWith { board_cols: board.cols, board_rows: board.rows, square_m: board.square_m, image_width: camera.width, image_height: camera.height, fx: camera.fx, fy: camera.fy }
+    }
+
     /// None if `other` is what the model was measured with; otherwise what differs.
     pub fn differs(&self, other: &MeasuredWith) -> Option<String> {
         let mut d = Vec::new();

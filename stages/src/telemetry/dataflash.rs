@@ -121,6 +121,47 @@ pub fn read(data: &[u8], mut each: impl FnMut(&Record)) -> Damage {
     damage
 }
 
+/// A part of the drone's pose, as a DataFlash log records it.
+#[derive(Debug, Clone, Copy)]
+pub enum PosePart {
+    /// Roll, pitch, yaw in radians.
+    Attitude([f64; 3]),
+    /// Latitude, longitude (degrees), altitude (m).
+    Fix([f64; 3]),
+}
+
+/// The pose parts of a DataFlash log, by vehicle ms: ATT, and POS if the log has it, else GPS.
+pub fn pose_parts(path: &str) -> Result<Vec<(u32, PosePart)>, String> {
+    let data = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
+    if !looks_like(&data) {
+        return Err(format!("{path}: not an ArduPilot DataFlash log (it does not start with an FMT record)"));
+    }
+    let mut has_pos = false;
+    read(&data, |r| has_pos |= r.format.name == "POS");
+    let fix = if has_pos { "POS" } else { "GPS" };
+    let mut parts = Vec::new();
+    read(&data, |r| {
+        // Old logs' GPS TimeMS is GPS time of week; their boot time is `T`.
+        let boot = if r.format.name == "GPS" { r.get("T") } else { None };
+        let t = boot.or_else(|| r.get("TimeMS")).or_else(|| r.get("TimeUS").map(|us| (us / 1000.0).floor()));
+        let three = |a: &str, b: &str, c: &str| Some([r.get(a)?, r.get(b)?, r.get(c)?]);
+        // A GPS record counts only with a 3D fix (Status 3 or more).
+        let fixed = r.format.name != "GPS" || r.get("Status").is_some_and(|s| s >= 3.0);
+        let part = match r.format.name.as_str() {
+            "ATT" => three("Roll", "Pitch", "Yaw").map(|d| PosePart::Attitude(d.map(f64::to_radians))),
+            name if name == fix && fixed => three("Lat", "Lng", "Alt").map(PosePart::Fix),
+            _ => None,
+        };
+        if let (Some(t), Some(part)) = (t, part) {
+            parts.push((t as u32, part));
+        }
+    });
+    if parts.is_empty() {
+        return Err(format!("{path}: no ATT, POS or GPS records"));
+    }
+    Ok(parts)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
