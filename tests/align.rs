@@ -2,8 +2,9 @@
 
 mod common;
 
-use common::*;
 use posewatch_stages::maths::rng::Rng;
+
+use common::*;
 
 /// A reference at 100 Hz along a curve, and an estimate at 30 Hz of the same motion seen in
 /// another frame (turned 30° about z and tilted, moved by metres), with 2 cm of noise and

@@ -5,8 +5,8 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use posewatch_stages::study::error_model::{Bander, ErrorModel};
 use posewatch_stages::messages::{Pose, SourceTag};
+use posewatch_stages::study::error_model::{Bander, ErrorModel};
 
 struct Counting;
 

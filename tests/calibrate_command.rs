@@ -3,8 +3,9 @@
 
 mod common;
 
-use common::*;
 use posewatch_stages::vision::camera::Camera;
+
+use common::*;
 
 const DATA: &str = "/usr/share/doc/opencv-doc/examples/data";
 

@@ -17,9 +17,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use common::*;
 use nalgebra::{Rotation3, Vector3};
 use serde_json::Value;
+
+use common::*;
 
 fn synth(dir: &Path, seconds: &str, seed: &str, mocap: bool) {
     let camera = repo("configs/camera_640x480.yml");

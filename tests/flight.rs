@@ -14,9 +14,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use common::*;
 use nalgebra::UnitQuaternion;
 use serde_json::Value;
+
+use common::*;
 
 /// The flight's video and frames, rendered once; the tlog of the seed's error levels beside them.
 fn flight() -> &'static Path {

@@ -4,13 +4,14 @@ mod common;
 
 use std::time::Duration;
 
-use common::*;
 use nalgebra::Vector3;
-use posewatch_stages::vision::board::Board;
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
-use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::synthetic::sequence::Settings;
 use posewatch_stages::synthetic::trajectory::Trajectory;
+use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::camera::Camera;
+
+use common::*;
 
 const POSE_COLUMNS: usize = 14; // everything in poses.csv but latency_ms
 

@@ -3,9 +3,10 @@
 
 mod common;
 
-use common::*;
 use nalgebra::Vector3;
 use posewatch_stages::study::mocap::{rigid_body, Nexus};
+
+use common::*;
 
 const BOX: [&str; 8] = ["boite:gauche_ext", "boite:gauche_int", "boite:droite_int", "boite:droite_ext", "boite:avant_gauche", "boite:avant_droit", "boite:arriere_droit", "boite:arriere_gauche"];
 

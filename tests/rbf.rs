@@ -3,8 +3,9 @@
 
 mod common;
 
-use common::*;
 use posewatch_stages::maths::rng::Rng;
+
+use common::*;
 
 fn write(path: &std::path::Path, header: &str, rows: &[Vec<f64>]) {
     let mut s = format!("{header}\n");

@@ -14,9 +14,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use common::*;
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use serde_json::Value;
+
+use common::*;
 
 /// The session, rendered once for all tests in this file (frames and video both).
 fn session() -> &'static Path {

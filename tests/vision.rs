@@ -3,18 +3,19 @@
 
 mod common;
 
-use common::*;
 use nalgebra::{Matrix6, Vector3, Vector6};
 use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
-use posewatch_stages::vision::board::Board;
-use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_euler, matrix_from_rvec};
 use posewatch_stages::synthetic::render::{Look, Renderer};
 use posewatch_stages::synthetic::sequence::Settings;
 use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
+use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::detector::{Detector, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions};
+
+use common::*;
 
 fn camera() -> Camera {
     Camera::load(&repo("configs/camera_640x480.yml")).unwrap()

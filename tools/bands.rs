@@ -6,13 +6,13 @@
 use std::io::Write;
 use std::path::PathBuf;
 
+use posewatch_stages::messages::{Pose, SourceTag};
+use posewatch_stages::study::error_model::Bander;
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
-use posewatch_stages::study::error_model::Bander;
-use posewatch_stages::messages::{Pose, SourceTag};
 
-use crate::pose::BoardArgs;
 use crate::Failure;
+use crate::pose::BoardArgs;
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use posewatch_engine::graph::Override;
 use posewatch_stages::flight::comparison::Hold;
 
+use crate::Failure;
 use crate::pose::BoardArgs;
 use crate::run::{absolute, run_inline, toml_str};
-use crate::Failure;
 
 /// The replay graph, as the repository ships it.
 pub const REPLAY_GRAPH: &str = include_str!("../configs/flight-replay.toml");

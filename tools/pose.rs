@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use posewatch_stages::vision::{DETECTORS, SOLVERS};
 
-use crate::run::{absolute, run_inline, toml_str, total};
 use crate::Failure;
+use crate::run::{absolute, run_inline, toml_str, total};
 
 /// The chessboard, as every command that looks for one takes it.
 #[derive(clap::Args)]

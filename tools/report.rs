@@ -10,8 +10,8 @@ use std::path::Path;
 use nalgebra::UnitQuaternion;
 use serde_json::{json, Value};
 
-use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
 use crate::Failure;
+use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -8,8 +8,8 @@ use posewatch_engine::inproc::run_threads;
 use posewatch_engine::status::StageStatus;
 use posewatch_engine::supervisor::{run_processes, stage_process, RunOptions, RunSummary, StageArgs};
 
-use crate::check::load;
 use crate::Failure;
+use crate::check::load;
 
 #[derive(clap::Args)]
 pub struct Args {

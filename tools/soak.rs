@@ -10,8 +10,8 @@ use std::time::Duration;
 use posewatch_engine::status::StageStatus;
 use posewatch_engine::supervisor::{run_processes, RunOptions};
 
-use crate::check::load;
 use crate::Failure;
+use crate::check::load;
 
 #[derive(clap::Args)]
 pub struct Args {

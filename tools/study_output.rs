@@ -6,14 +6,14 @@ use std::io::Write;
 use std::path::Path;
 
 use nalgebra::Isometry3;
-use posewatch_stages::study::error_model::{self, ErrorModel, Model};
+use posewatch_stages::maths::geometry::six;
 use posewatch_stages::study::coverage::Judged;
+use posewatch_stages::study::error_model::{self, ErrorModel, Model};
 use posewatch_stages::study::model::Trained;
 use serde_json::{json, Value};
 
 use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
 use crate::study::Outcome;
-use posewatch_stages::maths::geometry::six;
 
 const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 

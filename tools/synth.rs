@@ -11,15 +11,15 @@ use std::time::Instant;
 use opencv::core::{Mat, Vector, CV_8UC3};
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
-use posewatch_stages::vision::board::Board;
-use posewatch_stages::vision::camera::Camera;
-use posewatch_stages::vision::pose_files::{write_pose_columns, write_tum_line, POSE_COLUMNS};
 use posewatch_stages::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
 use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Trajectory, TRAJECTORIES};
+use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::camera::Camera;
+use posewatch_stages::vision::pose_files::{write_pose_columns, write_tum_line, POSE_COLUMNS};
 
-use crate::run::toml_str;
 use crate::Failure;
+use crate::run::toml_str;
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -6,8 +6,8 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use mavlink::ardupilotmega::MavMessage;
 use mavlink::Message;
+use mavlink::ardupilotmega::MavMessage;
 use posewatch_stages::telemetry::tlog;
 
 use crate::Failure;

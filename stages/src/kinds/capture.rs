@@ -10,21 +10,21 @@ use opencv::videoio::{self, VideoCapture};
 use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::params::{Choices, FilePath, OneOf};
 use posewatch_engine::spec::{BuildContext, Out, PortSpec, StageKind};
+use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
-use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 
-use crate::vision::board::Board;
-use crate::vision::frame_files::{images, read_frame_times, read_image};
-use crate::vision::camera::Camera;
 use crate::messages::{FrameMeta, SourceTag};
-
-/// Frames: a FrameMeta, then the pixels, written once into the loaned message.
-pub const FRAMES: Out<FrameMeta> = Out::new(0, "frames");
 use crate::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
 use crate::synthetic::sequence::{Sequence, Settings};
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
+use crate::vision::frame_files::{images, read_frame_times, read_image};
+
+/// Frames: a FrameMeta, then the pixels, written once into the loaned message.
+pub const FRAMES: Out<FrameMeta> = Out::new(0, "frames");
 
 /// The parameters of `capture`.
 #[serde_inline_default]

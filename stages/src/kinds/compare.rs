@@ -23,10 +23,10 @@ use std::path::PathBuf;
 use nalgebra::Isometry3;
 use posewatch_engine::params::{Choices, OneOf};
 use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use serde_json::json;
 
 use crate::flight::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running, Series};

@@ -3,18 +3,18 @@
 use opencv::core::{Mat, CV_8UC1, CV_8UC3};
 use posewatch_engine::params::{Choices, OneOf};
 use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
-use crate::vision::board::Board;
 use crate::messages::{Corners, FrameMeta};
+use crate::vision::board::Board;
+use crate::vision::detector::{Detector, Miss, Search};
+use crate::vision::{CornerFinder, DETECTORS};
 
 pub const FRAMES: In<FrameMeta> = In::new(0, "frames");
 pub const CORNERS: Out<Corners> = Out::new(0, "corners");
-use crate::vision::detector::{Detector, Miss, Search};
-use crate::vision::{CornerFinder, DETECTORS};
 
 /// The parameters of `detect`.
 #[serde_inline_default]

@@ -6,15 +6,15 @@
 
 use posewatch_engine::params::{Choices, FilePath, OneOf};
 use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
+use crate::messages::{Banded, Pose};
+use crate::study::error_model::{Bander, MeasuredWith};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
-use crate::study::error_model::{Bander, MeasuredWith};
-use crate::messages::{Banded, Pose};
 
 pub const POSES: In<Pose> = In::new(0, "poses");
 pub const BANDS: Out<Banded> = Out::new(0, "bands");

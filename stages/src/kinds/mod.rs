@@ -18,9 +18,9 @@ pub mod record;
 pub mod telemetry;
 pub mod tlog;
 
+use posewatch_engine::Registry;
 use posewatch_engine::params::Choices;
 use posewatch_engine::spec::KindSpec;
-use posewatch_engine::Registry;
 
 use crate::vision::board::Board;
 

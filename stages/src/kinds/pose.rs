@@ -2,18 +2,18 @@
 
 use posewatch_engine::params::{Choices, FilePath, OneOf};
 use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
+use crate::messages::{Corners, Pose};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
-use crate::messages::{Corners, Pose};
+use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
 
 pub const CORNERS: In<Corners> = In::new(0, "corners");
 pub const POSES: Out<Pose> = Out::new(0, "poses");
-use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
 
 /// The parameters of `pose`.
 #[serde_inline_default]

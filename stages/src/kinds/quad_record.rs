@@ -8,10 +8,10 @@ use std::path::PathBuf;
 
 use nalgebra::UnitQuaternion;
 use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::messages::{QuadPose, FRESH_ATTITUDE, FRESH_POSITION};
 

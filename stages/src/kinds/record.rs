@@ -8,13 +8,13 @@ use std::path::PathBuf;
 
 use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::spec::{BuildContext, In, Layout, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
-use crate::vision::pose_files::{write_pose_columns, write_tum_line, POSES_CSV_HEADER};
 use crate::messages::Pose;
+use crate::vision::pose_files::{write_pose_columns, write_tum_line, POSES_CSV_HEADER};
 
 pub const POSES: In<Pose> = In::new(0, "poses");
 

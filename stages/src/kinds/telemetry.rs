@@ -13,22 +13,23 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::params::OneOf;
 use posewatch_engine::spec::{BuildContext, Out, PortSpec, StageKind};
+use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
-use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 
-use crate::telemetry::dataflash::{pose_parts, PosePart};
-use crate::telemetry::links::{Address, Link};
-use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::messages::{MavPacket, QuadPose};
+use crate::synthetic::quad_sim::{ErrorModel, QuadSim};
+use crate::telemetry::dataflash::{pose_parts, PosePart};
+use crate::telemetry::framing::{scan, Damage, Scan};
+use crate::telemetry::links::{Address, Link};
+use crate::telemetry::quad_pose::Merger;
 
 /// Every valid packet as it came, for recording.
 pub const PACKETS: Out<MavPacket> = Out::new(0, "packets");
+
 /// The drone's merged pose estimate.
 pub const QUAD: Out<QuadPose> = Out::new(1, "quad");
-use crate::telemetry::quad_pose::Merger;
-use crate::synthetic::quad_sim::{ErrorModel, QuadSim};
 
 /// The parameters of `telemetry`.
 #[serde_inline_default]

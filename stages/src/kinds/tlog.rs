@@ -7,10 +7,10 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 
 use crate::messages::MavPacket;
 

@@ -17,10 +17,10 @@
 
 use nalgebra::DMatrix;
 
-use super::coverage::{calibrate_scale, Judged};
-use super::selection::{self, Selection};
 use crate::study::error_model::sigma_of;
 use crate::study::rbf::{self, Network};
+use super::coverage::{calibrate_scale, Judged};
+use super::selection::{self, Selection};
 
 /// One frame of the study: the camera's pose (the networks' inputs), its error against the
 /// reference, the pose's own σ and the reference's σ, each x, y, z (m), roll, pitch, yaw (deg).

@@ -11,9 +11,9 @@
 
 use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::vision::camera::Camera;
 use crate::maths::least_squares::{self, jacobian, minimize};
 use crate::maths::resample::Regular;
+use crate::vision::camera::Camera;
 
 /// One video frame's detected corners and the board points they are.
 #[derive(Debug, Clone)]

@@ -7,8 +7,8 @@
 //! swaps keep any exchange that evens them further. Dimensions whose data cannot fill
 //! every bin (a board never seen at some distance) end with a low p, which is reported.
 
-use super::stats::uniformity_p;
 use crate::maths::rng::Rng;
+use super::stats::uniformity_p;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Selection {

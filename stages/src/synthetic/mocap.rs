@@ -5,10 +5,10 @@
 
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-use crate::vision::board::Board;
-use crate::study::mocap::Nexus;
 use crate::maths::rng::Rng;
+use crate::study::mocap::Nexus;
 use crate::synthetic::trajectory::Script;
+use crate::vision::board::Board;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {

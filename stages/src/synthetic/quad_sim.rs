@@ -5,8 +5,8 @@
 //! LOCAL_POSITION_NED at 50 Hz, as a Pixhawk streams them. The truth is a pure function of
 //! time, so later stages can be checked against it.
 
-use mavlink::ardupilotmega::{MavMessage, ATTITUDE_DATA, LOCAL_POSITION_NED_DATA};
 use mavlink::MavHeader;
+use mavlink::ardupilotmega::{MavMessage, ATTITUDE_DATA, LOCAL_POSITION_NED_DATA};
 
 use crate::maths::rng::Rng;
 

@@ -9,10 +9,10 @@ use opencv::core::{Mat, Point2f, Size, Vector, CV_32FC1};
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use crate::vision::board::Board;
-use crate::vision::camera::Camera;
 use crate::maths::rng::Rng;
 use crate::synthetic::trajectory::Shot;
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
 
 /// The white border around the squares, in squares: detectors need one.
 const MARGIN_SQUARES: f64 = 0.8;

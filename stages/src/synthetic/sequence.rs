@@ -5,11 +5,11 @@
 use nalgebra::{Matrix3, Vector3};
 use opencv::core::{Point2f, Point3f, Vector};
 
-use crate::vision::board::Board;
-use crate::vision::camera::Camera;
 use crate::maths::geometry::rvec_from_matrix;
 use crate::synthetic::render::{Look, Renderer};
 use crate::synthetic::trajectory::{Script, Shot, Trajectory};
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
 
 #[derive(Debug, Clone)]
 pub struct Settings {

@@ -5,9 +5,9 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::vision::board::Board;
 use crate::maths::geometry::matrix_from_euler;
 use crate::maths::rng::Rng;
+use crate::vision::board::Board;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Trajectory {

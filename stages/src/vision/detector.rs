@@ -21,11 +21,11 @@ use opencv::core::{Mat, Point2f, Rect, Size, TermCriteria, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 
+use crate::vision::board::Board;
+use crate::vision::charuco::Charuco;
 use super::cv;
 use super::orientation::canonicalise;
 use super::solver::MIN_CORNERS;
-use crate::vision::board::Board;
-use crate::vision::charuco::Charuco;
 
 pub const DETECTORS: &[&str] = &["sb", "classic"];
 

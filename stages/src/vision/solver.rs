@@ -12,11 +12,11 @@ use opencv::calib3d;
 use opencv::core::{Mat, Point2f, Point3f, TermCriteria, Vector, CV_64F};
 use opencv::prelude::*;
 
-use super::cv;
+use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 use super::branches::Branches;
-use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec};
+use super::cv;
 
 pub const SOLVERS: &[&str] = &["ippe-lm", "iterative", "ippe", "sqpnp"];
 
