@@ -48,36 +48,27 @@ pub struct QuadTrack {
     pub position: Series<Vector3<f64>>,
 }
 
-/// A series of samples in increasing time, and the time of every [`BLOCK`]-th of them.
-/// A lookup searches those few kilobytes first, then one block: an hour's track at 200 Hz
-/// is 720 000 samples, far more than a cache holds. `perf` put most of compare's time in
-/// lookups during a soak; this made no measurable difference to how that time grows with
-/// the flight (BENCHMARKS.md, "Soak"), so the cause lies elsewhere, still to be found.
+/// A series of samples in increasing time (the drone's attitudes, or its positions), looked
+/// up by time (see [`Series::count_until`] for how, and why).
 #[derive(Debug, Clone)]
 pub struct Series<T> {
     samples: Vec<(f64, T)>,
-    block_starts: Vec<f64>,
 }
-
-const BLOCK: usize = 64;
 
 impl<T> Default for Series<T> {
     fn default() -> Self {
-        Series { samples: Vec::new(), block_starts: Vec::new() }
+        Series { samples: Vec::new() }
     }
 }
 
 impl<T: Copy> Series<T> {
     pub fn with_capacity(n: usize) -> Self {
-        Series { samples: Vec::with_capacity(n), block_starts: Vec::with_capacity(n / BLOCK + 1) }
+        Series { samples: Vec::with_capacity(n) }
     }
 
     /// Adds a sample; one not after the last is dropped.
     pub fn push(&mut self, t: f64, value: T) {
         if self.samples.last().is_none_or(|l| t > l.0) {
-            if self.samples.len() % BLOCK == 0 {
-                self.block_starts.push(t);
-            }
             self.samples.push((t, value));
         }
     }
@@ -99,11 +90,40 @@ impl<T: Copy> Series<T> {
     }
 
     /// How many samples are at or before `t` (`partition_point` of the whole series).
+    ///
+    /// Telemetry comes at a steady rate, so the sample at `t` is near `t`'s share of the
+    /// series' span: the search starts there and gallops out to the pair around `t`. A binary
+    /// search of an hour's track (tens of MB) misses the cache at nearly every step, and a
+    /// re-estimate's lookups jump across the whole flight, so its time grew with the flight;
+    /// this touches a few cache lines whatever the length, and holes cost log(hole) steps.
     fn count_until(&self, t: f64) -> usize {
-        let blocks = self.block_starts.partition_point(|s| *s <= t);
-        let lo = blocks.saturating_sub(1) * BLOCK;
-        let hi = (blocks * BLOCK).min(self.samples.len());
-        lo + self.samples[lo..hi].partition_point(|s| s.0 <= t)
+        let s = &self.samples;
+        let n = s.len();
+        match (s.first(), s.last()) {
+            (Some(a), _) if t < a.0 => return 0,
+            (_, Some(b)) if t >= b.0 => return n,
+            (None, _) | (_, None) => return 0,
+            _ => {}
+        }
+        // Here s[0].0 <= t < s[n - 1].0; find lo < hi with s[lo].0 <= t < s[hi].0.
+        let share = (t - s[0].0) / (s[n - 1].0 - s[0].0);
+        let guess = ((share * (n - 1) as f64) as usize).min(n - 2);
+        let (mut lo, mut hi, mut step) = (guess, guess + 1, 1);
+        if s[lo].0 > t {
+            hi = lo;
+            while s[lo].0 > t {
+                hi = lo;
+                lo = lo.saturating_sub(step);
+                step *= 2;
+            }
+        } else {
+            while hi < n && s[hi].0 <= t {
+                lo = hi;
+                hi = (hi + step).min(n);
+                step *= 2;
+            }
+        }
+        lo + s[lo..hi].partition_point(|x| x.0 <= t)
     }
 
     /// The value at `t`: held or interpolated; None outside the series or across a hole.
@@ -375,18 +395,25 @@ impl Running {
 mod tests {
     use super::*;
 
-    /// The blocked search finds what a binary search over the whole series finds, at the
-    /// samples, between them, before and after, and at block edges.
+    /// The galloping search finds what a binary search over the whole series finds, at the
+    /// samples, between them, before and after, across holes and where the rate changes.
     #[test]
     fn a_series_is_searched_as_a_whole_one_would_be() {
         let mut series = Series::default();
-        let times: Vec<f64> = (0..1000).map(|k| k as f64 * 0.005 + if k % 7 == 0 { 0.001 } else { 0.0 }).collect();
+        // 200 Hz with jitter, a 1.2 s hole after sample 300, then 50 Hz from sample 700.
+        let times: Vec<f64> = (0..1000)
+            .map(|k| match k {
+                0..300 => k as f64 * 0.005 + if k % 7 == 0 { 0.001 } else { 0.0 },
+                300..700 => 1.2 + k as f64 * 0.005,
+                _ => 4.7 + (k - 700) as f64 * 0.02,
+            })
+            .collect();
         for &t in &times {
             series.push(t, t);
             series.push(t - 1.0, 0.0);
         }
         assert_eq!(series.len(), 1000);
-        for k in -20..5200 {
+        for k in -20..11000 {
             let t = k as f64 * 0.001;
             assert_eq!(series.count_until(t), times.partition_point(|s| *s <= t), "t {t}");
         }
