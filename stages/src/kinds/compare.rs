@@ -3,10 +3,10 @@
 //! stage estimates the camera's pose in the launch frame and the clock offset
 //! ([`crate::flight::comparison::estimate`], from several starting offsets), then gives every camera
 //! pose its deviation and publishes the running statistics on `stats`. It re-estimates every
-//! `reestimate_s` from what it has seen (at most 2000 poses of it, spread over the flight, so
-//! that its time per message stays flat), and once more at the end from everything, when it
-//! rewrites NAME.csv with the final offsets and writes NAME.json (what `posewatch report`
-//! reads).
+//! `reestimate_s` from what it has seen, and once more at the end, each time from at most
+//! 2000 poses spread over the flight (so that its time stays flat however long the flight);
+//! at the end it rewrites NAME.csv with every pose's deviation from the final offsets and
+//! writes NAME.json (what `posewatch report` reads).
 //! Rows are written (and flushed) as they are computed, so a run that is cut short keeps
 //! them. Poses outside the error model's training range are written with `in_range = 0` and
 //! left out of every statistic and fraction.
@@ -92,9 +92,9 @@ impl Choices for Clocks {
     const NAMES: &'static [&'static str] = &["fit", "shared"];
 }
 
-/// The most camera poses a live re-estimate uses (see [`Compare::estimate`]): 2000 spread
-/// over the flight fix six pose offsets and a time offset as well as all of them would.
-const LIVE_ESTIMATE_POSES: usize = 2000;
+/// The most camera poses an estimate uses (see [`Compare::estimate`]): 2000 spread over the
+/// flight fix six pose offsets and a time offset as well as all of them would.
+const ESTIMATE_POSES: usize = 2000;
 
 /// A camera pose kept for the final pass, with the half-width of its band in σ.
 #[derive(Clone, Copy)]
@@ -196,14 +196,17 @@ impl Compare {
         end(self.quad.attitude.last().map(|a| a.0)) && end(self.quad.position.last().map(|p| p.0))
     }
 
-    /// The offsets from the camera poses so far: from every one at the end (`whole`), and
-    /// while live from at most [`LIVE_ESTIMATE_POSES`] of them spread evenly over the flight,
-    /// so that a re-estimate takes the same time an hour into a flight as a minute in.
-    fn estimate(&mut self, whole: bool) -> Result<(), StageError> {
+    /// The offsets from the camera poses so far, from at most [`ESTIMATE_POSES`] of them
+    /// spread evenly over the flight, live and at the end (`last`), so that an estimate takes
+    /// the same time an hour into a flight as a minute in. From every pose, with the wide
+    /// search of clock offsets, the final one took 26 s after a 22-minute flight here, which
+    /// is far past the watchdog. Every pose still gets its deviation from the final offsets.
+    /// The clock offsets are searched wide until there is an offset, then around it.
+    fn estimate(&mut self, last: bool) -> Result<(), StageError> {
         let around = self.offset.map_or(self.s.guess_s, |o| o.time_offset_s);
-        let every = if whole { 1 } else { self.kept.len().div_ceil(LIVE_ESTIMATE_POSES).max(1) };
+        let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
         let obs: Vec<Observation> = self.kept.iter().step_by(every).map(|k| k.obs).collect();
-        match estimate(&obs, &self.quad, &self.s.mount, &self.s.starts(around, whole || self.offset.is_none()), self.s.shared_clock) {
+        match estimate(&obs, &self.quad, &self.s.mount, &self.s.starts(around, self.offset.is_none()), self.s.shared_clock) {
             Ok(o) => {
                 // The running statistics carry on: each pose keeps the deviation it got under
                 // the offsets of its time (recomputing them all would grow with the flight);
@@ -212,7 +215,7 @@ impl Compare {
                 Ok(())
             }
             // Too early (no overlap yet): try again later.
-            Err(_) if self.offset.is_none() && !whole => Ok(()),
+            Err(_) if self.offset.is_none() && !last => Ok(()),
             Err(e) => Err(StageError(e)),
         }
     }
