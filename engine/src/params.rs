@@ -52,10 +52,6 @@ impl Params {
             }
         }
     }
-
-    pub fn table(&self) -> &toml::Table {
-        &self.table
-    }
 }
 
 fn decode<T: DeserializeOwned>(table: &toml::Table) -> Result<T, ParamFault> {

@@ -86,15 +86,20 @@ impl Input<'_> {
 
     /// The message on `port`, for a stage with that one input.
     pub fn read<M: Message>(&self, port: In<M>) -> Result<&M, StageError> {
-        self.on(port)?.ok_or_else(|| StageError(format!("a message on input {} where only `{}` was expected", self.port, port.name)))
+        self.on(port)?.ok_or_else(|| self.elsewhere(port.name))
     }
 
     /// A variable-size message on `port`: its header and the bytes after it (a frame's pixels).
     pub fn read_prefix<M: Message>(&self, port: In<M>) -> Result<(&M, &[u8]), StageError> {
         if self.port != port.index {
-            return Err(StageError(format!("a message on input {} where only `{}` was expected", self.port, port.name)));
+            return Err(self.elsewhere(port.name));
         }
         crate::message::view_prefix(self.payload).ok_or_else(|| self.mismatch::<M>(port.name))
+    }
+
+    /// A message on another input than the one the stage reads.
+    fn elsewhere(&self, name: &str) -> StageError {
+        StageError(format!("a message on input {} where only `{name}` was expected", self.port))
     }
 
     fn view<M: Message>(&self, name: &str) -> Result<&M, StageError> {
