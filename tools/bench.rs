@@ -29,6 +29,10 @@ pub enum Command {
     /// Every parser of outside input fed mutated and arbitrary bytes: no panic, no hang,
     /// bounded memory.
     Fuzz(crate::fuzz::Args),
+    /// The live graph on a generated flight replayed at its real pace, pinned to N cores:
+    /// capture → compare latency, frames done within a frame period, CPU per stage, and the
+    /// graph's CPU when idle.
+    Live(crate::bench_live::Args),
     /// The demo graph for N minutes, each stage's memory, files and time per message sampled
     /// every minute, with their slopes.
     Soak(crate::soak::Args),
@@ -112,6 +116,7 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
         Command::ErrorModel(args) => return bench_error_model(&args),
         Command::Fuzz(args) => return crate::fuzz::main(args),
         Command::Soak(args) => return crate::soak::main(args),
+        Command::Live(args) => return crate::bench_live::main(args),
     };
     if args.payload_bytes < 8 || args.messages == 0 {
         return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));

@@ -153,19 +153,25 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
     for (name, n) in &summary.watchdog {
         println!("  killed by the watchdog (no progress for {} s): {name} {n}", graph.watchdog_s);
     }
-    println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22}", "stage", "in", "skipped", "lost", "process p50/p99 ms", "transport p50/p99 ms");
+    println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7}", "stage", "in", "skipped", "lost", "process p50/p99 ms", "transport p50/p99 ms", "cpu %");
     for r in &summary.reports {
         let ms = |q: &posewatch_engine::latency::Quantiles| format!("{:.2} / {:.2}", q.p50_us / 1e3, q.p99_us / 1e3);
         let transport = if r.transport.count > 0 { ms(&r.transport) } else { "-".into() };
         match &r.ended {
             Some(how) => println!("  {:<12} {how}", r.stage),
-            None => println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22}", r.stage, r.processed, r.skipped, r.lost, ms(&r.process), transport),
+            None => println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7.1}", r.stage, r.processed, r.skipped, r.lost, ms(&r.process), transport, 100.0 * r.cpu_s / summary.wall_s.max(1e-9)),
         }
     }
     for (k, r) in summary.reports.iter().enumerate().filter(|(k, _)| graph_end(graph, *k)) {
         // Reports are one per stage, in the graph's order.
         let Some(q) = r.end_to_end else { continue };
-        println!("  end to end ({} → {}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", path_source(graph, k), r.stage, q.p50_us / 1e3, q.p99_us / 1e3, q.max_us / 1e3);
+        let source = path_source(graph, k);
+        println!("  end to end ({} → {}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", graph.stages[source].name, r.stage, q.p50_us / 1e3, q.p99_us / 1e3, q.max_us / 1e3);
+        if r.period_ms > 0.0 {
+            // Over every frame the source sent: one skipped, lost or never finished counts too.
+            let frames = summary.reports[source].processed;
+            println!("    {:.1} % of {frames} frames done within a frame period ({:.1} ms); {} done at all", 100.0 * r.within_period as f64 / frames.max(1) as f64, r.period_ms, q.count);
+        }
     }
     for text in summary.reports.iter().filter_map(|r| r.summary.as_deref()) {
         println!("\n{text}");
@@ -178,11 +184,11 @@ fn graph_end(graph: &Graph, stage: usize) -> bool {
 }
 
 /// The source at the start of a stage's first-input path (what its end-to-end latency counts from).
-fn path_source(graph: &Graph, mut stage: usize) -> &str {
+fn path_source(graph: &Graph, mut stage: usize) -> usize {
     while let Some(first) = graph.stages[stage].inputs.iter().find(|i| i.port == 0) {
         stage = first.from_stage;
     }
-    &graph.stages[stage].name
+    stage
 }
 
 fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool) -> Result<(), String> {

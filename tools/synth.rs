@@ -67,7 +67,7 @@ pub struct Args {
     /// Samples per pixel side.
     #[arg(long, default_value_t = 3)]
     pub supersample: usize,
-    /// `png` (lossless frames in DIR/frames), `video` (DIR/video.avi) or both.
+    /// `png` (lossless frames in DIR/frames), `video` (DIR/video.avi, raw grey frames) or both.
     #[arg(long, default_value = "png", value_parser = ["png", "video", "both", "none"])]
     pub format: String,
     /// Also record the session by motion capture: DIR/vicon.csv (Nexus CSV, markers on the
@@ -144,8 +144,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
     writeln!(csv, "{POSE_COLUMNS},{TRUTH_EXTRA}").map_err(io)?;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| Failure::Run(e.message))?;
-    // The renderer draws in grey (its three channels are equal), so a PNG keeps one: a third
-    // of the disk, and of the decoding, for the same pixels.
+    // The renderer draws in grey (its three channels are equal), so a PNG or a video frame
+    // keeps one: a third of the disk, and of the decoding, for the same pixels.
     let mut grey = Mat::default();
     let started = Instant::now();
     let mut last_report = Instant::now();
@@ -156,16 +156,18 @@ pub fn main(a: Args) -> Result<(), Failure> {
             seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
         }
         let name = format!("{index:06}.png");
+        if png || video.is_some() {
+            opencv::imgproc::cvt_color(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).map_err(|e| Failure::Run(e.message))?;
+        }
         if png {
             let path = frames_dir.join(&name);
-            opencv::imgproc::cvt_color(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).map_err(|e| Failure::Run(e.message))?;
             let ok = opencv::imgcodecs::imwrite(&path, &grey, &Vector::new()).map_err(|e| Failure::Run(e.message))?;
             if !ok {
                 return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
             }
         }
         if let Some(v) = video.as_mut() {
-            v.write(&frame).map_err(|e| Failure::Run(format!("video: {}", e.message)))?;
+            v.write(&grey).map_err(|e| Failure::Run(format!("video: {}", e.message)))?;
         }
         let vis = visibility(&camera, &board, &shot).map_err(Failure::Run)?;
         let source = if png { name } else { index.to_string() };
@@ -281,16 +283,17 @@ fn write_study_session(a: &Args, settings: &Settings, script: &posewatch_stages:
     std::fs::write(path("mocap_truth.json"), serde_json::to_string_pretty(&truth).expect("json")).map_err(io("mocap_truth.json"))
 }
 
-/// A lossless FFV1 video if this OpenCV can write one, else MJPEG at its best quality.
+/// An AVI of raw grey frames (fourcc Y800): exact, like the PNGs, and the cheapest video to
+/// decode, as a replayed flight must be, since its decoding stands in for a camera's driver
+/// on the same core (2 ms a VGA frame here, where FFV1 took 12-24 ms and MJPEG 3-7 ms). The
+/// price is disk: width × height bytes a frame, 9 MB a second at VGA and 30 fps.
 fn open_video(path: &Path, camera: &Camera, fps: f64) -> Result<VideoWriter, Failure> {
     let size = opencv::core::Size::new(camera.width as i32, camera.height as i32);
-    for codec in [['F', 'F', 'V', '1'], ['M', 'J', 'P', 'G']] {
-        let fourcc = VideoWriter::fourcc(codec[0], codec[1], codec[2], codec[3]).map_err(|e| Failure::Run(e.message))?;
-        if let Ok(w) = VideoWriter::new(path, fourcc, fps, size, true) {
-            if w.is_opened().unwrap_or(false) {
-                return Ok(w);
-            }
+    let fourcc = VideoWriter::fourcc('Y', '8', '0', '0').map_err(|e| Failure::Run(e.message))?;
+    if let Ok(w) = VideoWriter::new_with_backend(path, opencv::videoio::CAP_FFMPEG, fourcc, fps, size, false) {
+        if w.is_opened().unwrap_or(false) {
+            return Ok(w);
         }
     }
-    Err(Failure::Run(format!("{}: OpenCV can write neither FFV1 nor MJPEG video here", path.display())))
+    Err(Failure::Run(format!("{}: this OpenCV cannot write a raw grey AVI (it needs its FFmpeg backend)", path.display())))
 }

@@ -35,6 +35,11 @@ impl Host for ThreadHost {
     fn upstream_finished(&mut self, _port: usize) -> bool {
         false
     }
+
+    // The stage's own thread only: a pool its libraries run (OpenCV's) is not counted.
+    fn cpu_ns(&self) -> u64 {
+        crate::clock::thread_cpu_ns()
+    }
 }
 
 pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
@@ -47,27 +52,24 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
             .map_err(|e| format!("stage `{}`: {e}", decl.name))?;
         imps.push(imp);
     }
-    let (bell_tx, mut bells): (Vec<Sender<()>>, Vec<Option<Bell>>) = (0..n)
-        .map(|_| {
-            let (tx, bell) = chan::Bell::pair();
-            (tx, Some(Bell::Inproc(bell)))
-        })
-        .unzip();
+    let bells: Vec<chan::Bell> = (0..n).map(|_| crate::wait::EventFd::new().map(std::sync::Arc::new)).collect::<Result<_, _>>().map_err(|e| e.0)?;
     // One queue per consumer input; its receiving end goes to the consumer, a clone of both
     // ends to the producer.
-    let mut inputs: Vec<Vec<Option<(InPort, crate::graph::Queue)>>> = graph.stages.iter().map(|s| (0..s.inputs.len()).map(|_| None).collect()).collect();
-    let mut outputs: Vec<Vec<OutPort>> = Vec::with_capacity(n);
+    // Each thread makes its ports from these: the transport's enums hold iceoryx2's ports
+    // too, which are not `Send`.
+    let mut inputs: Vec<Vec<Option<(chan::In, crate::graph::Queue)>>> = graph.stages.iter().map(|s| (0..s.inputs.len()).map(|_| None).collect()).collect();
+    let mut outputs: Vec<Vec<chan::Out>> = Vec::with_capacity(n);
     for (s, decl) in graph.stages.iter().enumerate() {
         let mut ports = Vec::new();
         for (p, port) in decl.kind.outputs.iter().enumerate() {
             let mut links = Vec::new();
             for c in graph.consumers(s, p) {
                 let (tx, rx) = chan::queue(c.queue.depth);
-                links.push(Link { tx, rx: rx.clone(), policy: c.queue.policy, bell: bell_tx[c.stage].clone() });
-                inputs[c.stage][c.port] = Some((InPort::Inproc(chan::In::new(rx)), c.queue));
+                links.push(Link { tx, rx: rx.clone(), policy: c.queue.policy, bell: bells[c.stage].clone() });
+                inputs[c.stage][c.port] = Some((chan::In::new(rx), c.queue));
             }
             let capacity = port.msg.fixed_size.unwrap_or_else(|| capacity_of(&imps[s], p));
-            ports.push(OutPort::new(OutLink::Inproc(chan::Out::new(capacity, links))));
+            ports.push(chan::Out::new(capacity, links));
         }
         outputs.push(ports);
     }
@@ -78,8 +80,7 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
     for (s, (imp, outs)) in imps.into_iter().zip(outputs).enumerate() {
         let name = graph.stages[s].name.clone();
         let ins: Vec<_> = inputs[s].drain(..).map(|i| i.expect("validated graphs connect every input")).collect();
-        // Threads are never restarted: a failed one ends its streams.
-        let ports = Ports::new(ins, outs, bells[s].take().expect("one bell per stage"), true);
+        let bell = bells[s].clone();
         let mut host = ThreadHost { status: status_tx.clone() };
         let first_failure = first_failure.clone();
         let handle = std::thread::Builder::new()
@@ -88,6 +89,10 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
                 // A stage that fails stops the graph, as the supervisor does with processes:
                 // the sources end, and the rest drain and finish on what they have.
                 let failed = StopOnFailure;
+                let ins = ins.into_iter().map(|(i, q)| (InPort::Inproc(i), q)).collect();
+                let outs = outs.into_iter().map(|o| OutPort::new(OutLink::Inproc(o))).collect();
+                // Threads are never restarted: a failed one ends its streams.
+                let ports = Ports::new(ins, outs, Bell::Inproc(bell), true);
                 let result = runner::run(s as u32, &name, imp, ports, &mut host).map_err(|e| format!("stage `{name}`: {e}"));
                 match &result {
                     Ok(_) => std::mem::forget(failed),

@@ -6,6 +6,47 @@ pub struct Latency {
     hist: Histogram<u64>,
 }
 
+/// When frames are done at a stage, from their capture: each frame counted once, and how
+/// many were done within their source's frame period (the share a live camera needs).
+pub struct EndToEnd {
+    pub latency: Latency,
+    pub within_period: u64,
+    /// The frames' period (ns), as the last one carried it; 0 for a source without one.
+    pub period_ns: u64,
+    /// Of every frame recorded, for the live status's mean.
+    pub sum_ns: u64,
+    /// The frame recorded last, so that its other messages are not counted again.
+    last_seq: Option<u64>,
+}
+
+impl Default for EndToEnd {
+    fn default() -> Self {
+        EndToEnd { latency: Latency::new(), within_period: 0, period_ns: 0, sum_ns: 0, last_seq: None }
+    }
+}
+
+impl EndToEnd {
+    /// The frame `origin` describes is done here at `now_ns` (a message derived from it sent,
+    /// or, at a stage without outputs, taken). Its further messages are not counted again.
+    pub fn done(&mut self, origin: &crate::message::Header, now_ns: u64) {
+        if origin.t_capture_ns == 0 || self.last_seq == Some(origin.seq) {
+            return;
+        }
+        self.last_seq = Some(origin.seq);
+        let ns = now_ns.saturating_sub(origin.t_capture_ns);
+        self.latency.record_ns(ns);
+        self.sum_ns += ns;
+        self.period_ns = origin.period_ns;
+        if origin.period_ns > 0 && ns <= origin.period_ns {
+            self.within_period += 1;
+        }
+    }
+
+    pub fn count(&self) -> u64 {
+        self.latency.hist.len()
+    }
+}
+
 /// A histogram's figures, in microseconds, as they go into reports.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Quantiles {

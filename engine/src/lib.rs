@@ -27,6 +27,7 @@ pub mod status;
 pub mod supervisor;
 pub mod transport;
 pub mod validate;
+pub mod wait;
 
 pub use diag::Diagnostic;
 pub use graph::Graph;

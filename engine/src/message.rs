@@ -33,6 +33,9 @@ pub struct Header {
     pub seq: u64,
     /// CLOCK_MONOTONIC ns when that frame was captured.
     pub t_capture_ns: u64,
+    /// The source's frame period (ns): the time a frame has to pass through the graph before
+    /// the next one comes. 0 for a source without one (telemetry).
+    pub period_ns: u64,
     /// This message's number on its port, from 1, counted over every life of the producer:
     /// a consumer that sees a gap knows how many it never received. 0 on an end of stream.
     pub port_seq: u64,

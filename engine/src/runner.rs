@@ -1,20 +1,19 @@
 //! The loop every stage runs, whatever the transport: take a message, call the stage, stamp
 //! and count, sleep on the doorbell when there is nothing to do, pass end of stream on.
-
-use std::time::Duration;
+//! A stage sleeps in one place, its [`Waiter`]: on its doorbell (a worker), on its next
+//! deadline or a link's descriptor (a source), and never with a timeout to look around.
 
 use crate::clock::monotonic_ns;
 use crate::graph::Queue;
-use crate::latency::Latency;
+use crate::latency::{EndToEnd, Latency};
 use crate::ledger::Ledger;
 use crate::message::Header;
 use crate::signals::stop_requested;
 use crate::stage::{Input, Outputs, Poll, Source, StageError, StageImpl, Worker};
 use crate::status::{StageReport, StageStatus};
 use crate::transport::{Bell, InPort, OutPort};
+use crate::wait::Waiter;
 
-/// The longest a stage sleeps before it looks at the stop flag and its upstreams again.
-const IDLE_WAIT: Duration = Duration::from_millis(100);
 const STATUS_PERIOD_NS: u64 = 500_000_000;
 
 pub struct Ports {
@@ -68,9 +67,13 @@ impl Drop for Ports {
 pub trait Host {
     /// Live counters, about twice a second.
     fn status(&mut self, status: &StageStatus);
-    /// Whether the producer of input `port` has finished and sent its end of stream. Needed
-    /// only after a restart, when that end of stream may have been sent before we subscribed.
+    /// Whether the producer of input `port` is gone for good (finished, or failed with no
+    /// restart to come), as the supervisor, who saw it end, has said. Its end of stream may
+    /// never reach us: sent before this life subscribed (after a restart), or never sent (a
+    /// stage killed outright). The supervisor rings our doorbell when it says so.
     fn upstream_finished(&mut self, port: usize) -> bool;
+    /// The CPU time this stage has used: its process's, or its thread's in an in-process run.
+    fn cpu_ns(&self) -> u64;
 }
 
 struct Counters {
@@ -78,10 +81,13 @@ struct Counters {
     status: StageStatus,
     process: Latency,
     transport: Latency,
-    /// From capture to the end of processing, of messages on the first input port: where a
-    /// camera path arrives. Every worker measures it; the front end reports the graph's ends.
-    end_to_end: Latency,
+    /// From capture until each frame is done here: its first message sent, or, at a stage
+    /// without outputs, the frame taken. Every worker measures it; the front end reports the
+    /// graph's ends. A frame held back (deferred) counts when it is sent.
+    end_to_end: EndToEnd,
     last_status_ns: u64,
+    /// `status.processed` as the last status sent had it.
+    sent_processed: u64,
     /// Inputs of an earlier life given back to the stage after a restart.
     restored: u64,
     /// One per input.
@@ -105,8 +111,9 @@ impl Counters {
             status: StageStatus { stage, attempt: ports.attempt, ..Default::default() },
             process: Latency::new(),
             transport: Latency::new(),
-            end_to_end: Latency::new(),
+            end_to_end: EndToEnd::default(),
             last_status_ns: 0,
+            sent_processed: 0,
             restored: 0,
             ledgers,
             source_restart_cost: 0,
@@ -118,11 +125,6 @@ impl Counters {
         self.status.process_ns += ns;
     }
 
-    fn end_to_end_in(&mut self, ns: u64) {
-        self.end_to_end.record_ns(ns);
-        self.status.end_to_end_ns += ns;
-        self.status.end_to_end_count += 1;
-    }
 
     /// The status's loss counts: the inputs' ledgers summed, and a source's own cost.
     fn sum_losses(&mut self) {
@@ -134,14 +136,32 @@ impl Counters {
     fn tick(&mut self, host: &mut dyn Host) {
         let now = monotonic_ns();
         if now - self.last_status_ns >= STATUS_PERIOD_NS {
-            self.last_status_ns = now;
-            self.sum_losses();
-            host.status(&self.status);
+            self.send_status(host, now);
         }
     }
 
+    /// Before sleeping with no deadline: the status as it is, if it changed since the last
+    /// one, so that the supervisor's watchdog never judges a stage by a count it has passed.
+    fn settle(&mut self, host: &mut dyn Host) {
+        if self.status.processed != self.sent_processed {
+            self.send_status(host, monotonic_ns());
+        }
+    }
+
+    fn send_status(&mut self, host: &mut dyn Host, now: u64) {
+        self.last_status_ns = now;
+        self.sent_processed = self.status.processed;
+        self.sum_losses();
+        (self.status.end_to_end_ns, self.status.end_to_end_count) = (self.end_to_end.sum_ns, self.end_to_end.count());
+        host.status(&self.status);
+    }
+
     fn count_ports(&mut self, out: &Outputs) {
-        for (total, n) in self.status.port_sent.iter_mut().zip(out.port_sent) {
+        self.count_sent(out.port_sent);
+    }
+
+    fn count_sent(&mut self, port_sent: [u64; crate::status::STATUS_PORTS]) {
+        for (total, n) in self.status.port_sent.iter_mut().zip(port_sent) {
             *total += n;
         }
     }
@@ -149,6 +169,7 @@ impl Counters {
     fn report(&mut self, name: &str, host: &mut dyn Host) -> StageReport {
         self.status.finished = 1;
         self.sum_losses();
+        (self.status.end_to_end_ns, self.status.end_to_end_count) = (self.end_to_end.sum_ns, self.end_to_end.count());
         host.status(&self.status);
         StageReport {
             stage: name.to_string(),
@@ -160,7 +181,10 @@ impl Counters {
             inputs: self.ledgers.iter().map(|l| l.counts.clone()).collect(),
             process: self.process.quantiles(),
             transport: self.transport.quantiles(),
-            end_to_end: Some(self.end_to_end.quantiles()).filter(|q| q.count > 0),
+            end_to_end: Some(self.end_to_end.latency.quantiles()).filter(|q| q.count > 0),
+            within_period: self.end_to_end.within_period,
+            period_ms: self.end_to_end.period_ns as f64 / 1e6,
+            cpu_s: 0.0,
             counters: Default::default(),
             summary: None,
             ended: None,
@@ -182,6 +206,7 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
     };
     ports.end()?;
     let mut report = counters.report(name, host);
+    report.cpu_s = host.cpu_ns() as f64 * 1e-9;
     report.counters = own.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
     if counters.restored > 0 {
         report.counters.insert("restored".into(), counters.restored);
@@ -191,11 +216,14 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
 }
 
 fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host) -> Result<(), StageError> {
+    let waiter = Waiter::new()?;
+    waiter.watch_stop()?;
     // After a restart, the frames or records between the last one sent and the first one
     // this life sends are what the restart cost (none, for a file read on from its mark).
     let mut resumed_from = ports.earlier().map(|p| p.next_seq());
+    let origin = Header { period_ns: source.period_ns(), ..Header::default() };
     while !stop_requested() {
-        let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns());
+        let mut out = Outputs::new(&mut ports.outputs, c.stage, origin, monotonic_ns());
         let poll = source.poll(&mut out)?;
         let sent = out.sent();
         if sent > 0 {
@@ -213,12 +241,19 @@ fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host
                 store_sent(p, &ports.outputs);
             }
         }
+        c.tick(host);
         match poll {
             Poll::Ready => {}
             Poll::Ended => break,
-            Poll::WaitUntil(t) => sleep_until(t),
+            Poll::WaitUntil(t) => {
+                c.settle(host);
+                waiter.wait(Some(t), None)?;
+            }
+            Poll::WaitReadable { fd, until_ns } => {
+                c.settle(host);
+                waiter.wait(until_ns, Some(fd))?;
+            }
         }
-        c.tick(host);
     }
     Ok(())
 }
@@ -230,17 +265,6 @@ fn store_sent(progress: &crate::resume::Progress, outputs: &[OutPort]) {
     }
 }
 
-/// Sleeps until a CLOCK_MONOTONIC time, waking early only for a stop request.
-fn sleep_until(t_ns: u64) {
-    loop {
-        let now = monotonic_ns();
-        if now >= t_ns || stop_requested() {
-            return;
-        }
-        std::thread::sleep(Duration::from_nanos((t_ns - now).min(IDLE_WAIT.as_nanos() as u64)));
-    }
-}
-
 fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host) -> Result<(), StageError> {
     if let Some(journal) = ports.journal.as_mut() {
         let earlier = journal.take_earlier();
@@ -249,6 +273,8 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             c.restored += 1;
         }
     }
+    let waiter = Waiter::new()?;
+    waiter.watch(ports.bell.fd())?;
     let mut ended = vec![false; ports.inputs.len()];
     // Producers seen finished before the current pass: an input of theirs that is then empty
     // has ended, even if its end of stream went out before we subscribed (after a restart).
@@ -279,17 +305,19 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             if let Some(prev) = header.hops().last() {
                 c.transport.record_ns(t_in.saturating_sub(prev.t_out_ns));
             }
-            let mut out = Outputs::new(&mut ports.outputs, c.stage, *header, t_in);
+            let mut out = Outputs::new(&mut ports.outputs, c.stage, *header, t_in).timed(&mut c.end_to_end);
             worker.process(&Input { port: i, header, payload: msg.payload() }, &mut out)?;
-            let sent = out.sent();
+            let (sent, port_sent) = (out.sent(), out.port_sent);
+            drop(out);
             let t_done = monotonic_ns();
             c.processed_in(t_done.saturating_sub(t_in));
-            if i == 0 {
-                c.end_to_end_in(t_done.saturating_sub(header.t_capture_ns));
+            if i == 0 && ports.outputs.is_empty() {
+                // A sink: the frame's journey ends when it is taken.
+                c.end_to_end.done(header, t_done);
             }
             c.status.processed += 1;
             c.status.sent += sent;
-            c.count_ports(&out);
+            c.count_sent(port_sent);
             if let Some(p) = &ports.progress {
                 p.set_seen(i, header.port_seq);
                 if sent > 0 {
@@ -303,14 +331,18 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
                 *done = !ended[i] && host.upstream_finished(i);
             }
             if !producer_done.iter().any(|d| *d) {
-                ports.bell.wait(IDLE_WAIT)?;
+                c.settle(host);
+                waiter.wait(None, None)?;
+                ports.bell.drain()?;
             }
         }
     }
-    let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns());
+    let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns()).timed(&mut c.end_to_end);
     worker.finish(&mut out)?;
-    c.status.sent += out.sent();
-    c.count_ports(&out);
+    let (sent, port_sent) = (out.sent(), out.port_sent);
+    drop(out);
+    c.status.sent += sent;
+    c.count_sent(port_sent);
     if let Some(p) = &ports.progress {
         store_sent(p, &ports.outputs);
     }

@@ -4,6 +4,7 @@
 
 use std::fmt;
 
+use crate::latency::EndToEnd;
 use crate::message::Header;
 use crate::spec::{In, Message, Out};
 use crate::transport::{OutPort, RawLoan};
@@ -21,8 +22,11 @@ pub enum StageImpl {
 pub enum Poll {
     /// It sent something (or skipped something) and can be polled again at once.
     Ready,
-    /// Nothing to do before this CLOCK_MONOTONIC time (pacing, or waiting for a device).
+    /// Nothing to do before this CLOCK_MONOTONIC time (pacing, or a device to retry).
     WaitUntil(u64),
+    /// Nothing to do until `fd` (a live link's socket or serial port) has bytes to read, or
+    /// until `until_ns` if given.
+    WaitReadable { fd: std::os::fd::RawFd, until_ns: Option<u64> },
     /// It has nothing more: the engine sends end of stream downstream.
     Ended,
 }
@@ -32,6 +36,11 @@ pub trait Source: Send {
     /// before the ports are opened, for ports whose message type has no fixed size.
     fn capacity(&self, port: usize) -> usize;
     fn poll(&mut self, out: &mut Outputs) -> Result<Poll, StageError>;
+    /// The time between its frames, ns, which every message derived from one carries
+    /// ([`Header::period_ns`]): 0 for a source without a frame rate.
+    fn period_ns(&self) -> u64 {
+        0
+    }
     /// Counts of the stage's own, for its report (frames read, files skipped, ...).
     fn counters(&self) -> Vec<(&'static str, u64)> {
         Vec::new()
@@ -149,16 +158,24 @@ pub struct Outputs<'a> {
     pub(crate) sent: u64,
     /// Of `sent`, per port (see [`crate::status::StageStatus::port_sent`]).
     pub(crate) port_sent: [u64; crate::status::STATUS_PORTS],
+    /// A worker's record of when frames are done here: at the first message sent from each.
+    pub(crate) end_to_end: Option<&'a mut EndToEnd>,
 }
 
 impl<'a> Outputs<'a> {
     pub(crate) fn new(ports: &'a mut [OutPort], stage: u32, origin: Header, t_in_ns: u64) -> Self {
-        Outputs { ports, header: origin, stage, t_in_ns, sent: 0, port_sent: [0; crate::status::STATUS_PORTS] }
+        Outputs { ports, header: origin, stage, t_in_ns, sent: 0, port_sent: [0; crate::status::STATUS_PORTS], end_to_end: None }
+    }
+
+    /// A worker's outputs, which count when each frame is done.
+    pub(crate) fn timed(mut self, end_to_end: &'a mut EndToEnd) -> Self {
+        self.end_to_end = Some(end_to_end);
+        self
     }
 
     /// For sources: the frame (or packet) the next messages describe.
     pub fn set_origin(&mut self, seq: u64, t_capture_ns: u64) {
-        self.header = Header::data(seq, t_capture_ns);
+        self.header = Header { period_ns: self.header.period_ns, ..Header::data(seq, t_capture_ns) };
         self.t_in_ns = t_capture_ns;
     }
 
@@ -169,17 +186,40 @@ impl<'a> Outputs<'a> {
     }
 
     fn loan_at(&mut self, port: usize, len: usize) -> Result<Loan<'_>, StageError> {
-        let header = self.header;
+        let (header, t_in_ns) = (self.header, self.t_in_ns);
+        self.loan_from(port, len, header, t_in_ns)
+    }
+
+    fn loan_from(&mut self, port: usize, len: usize, header: Header, t_in_ns: u64) -> Result<Loan<'_>, StageError> {
         let out = self.ports.get_mut(port).ok_or_else(|| StageError(format!("no output port {port}")))?;
         let raw = out.loan(len)?;
         let counted = &mut self.port_sent[port.min(crate::status::STATUS_PORTS - 1)];
-        Ok(Loan { raw, header, port: out, stage: self.stage, t_in_ns: self.t_in_ns, sent: &mut self.sent, port_sent: counted })
+        Ok(Loan { raw, header, port: out, stage: self.stage, t_in_ns, sent: &mut self.sent, port_sent: counted, end_to_end: self.end_to_end.as_deref_mut() })
     }
 
     /// Sends a fixed-size message (a small copy into the loaned memory; never a frame).
     pub fn send<M: Message>(&mut self, port: Out<M>, value: &M) -> Result<(), StageError> {
+        let (header, t_in_ns) = (self.header, self.t_in_ns);
+        self.send_as(header, t_in_ns, port, value)
+    }
+
+    /// The input being processed, for a stage that holds it and sends what it derives later
+    /// ([`Outputs::send_from`]).
+    pub fn origin(&self) -> Origin {
+        Origin { header: self.header, t_in_ns: self.t_in_ns }
+    }
+
+    /// Sends a fixed-size message derived from an earlier input than the one being processed:
+    /// one held until it could be completed. It carries that input's frame, capture time and
+    /// route, and its hop here starts when that input arrived, so its latency counts the
+    /// time it was held.
+    pub fn send_from<M: Message>(&mut self, origin: &Origin, port: Out<M>, value: &M) -> Result<(), StageError> {
+        self.send_as(origin.header, origin.t_in_ns, port, value)
+    }
+
+    fn send_as<M: Message>(&mut self, header: Header, t_in_ns: u64, port: Out<M>, value: &M) -> Result<(), StageError> {
         let bytes = bytemuck::bytes_of(value);
-        let mut loan = self.loan_at(port.index, bytes.len())?;
+        let mut loan = self.loan_from(port.index, bytes.len(), header, t_in_ns)?;
         loan.payload_mut().copy_from_slice(bytes);
         loan.send()
     }
@@ -187,6 +227,13 @@ impl<'a> Outputs<'a> {
     pub fn sent(&self) -> u64 {
         self.sent
     }
+}
+
+/// Where a held message came from: its input's header and when the stage took it.
+#[derive(Debug, Clone, Copy)]
+pub struct Origin {
+    header: Header,
+    t_in_ns: u64,
 }
 
 /// A loaned message: `loan → write → send`. Dropping it unsent gives the memory back.
@@ -198,6 +245,7 @@ pub struct Loan<'o> {
     t_in_ns: u64,
     sent: &'o mut u64,
     port_sent: &'o mut u64,
+    end_to_end: Option<&'o mut EndToEnd>,
 }
 
 impl Loan<'_> {
@@ -213,15 +261,58 @@ impl Loan<'_> {
     }
 
     pub fn send(mut self) -> Result<(), StageError> {
-        self.header.push_hop(crate::message::Hop {
-            stage: self.stage,
-            _pad: 0,
-            t_in_ns: self.t_in_ns,
-            t_out_ns: crate::clock::monotonic_ns(),
-        });
+        let now = crate::clock::monotonic_ns();
+        self.header.push_hop(crate::message::Hop { stage: self.stage, _pad: 0, t_in_ns: self.t_in_ns, t_out_ns: now });
         self.port.send(self.raw, self.header)?;
         *self.sent += 1;
         *self.port_sent += 1;
+        if let Some(e) = self.end_to_end {
+            e.done(&self.header, now);
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::graph::QueuePolicy;
+    use crate::transport::inproc as chan;
+    use crate::transport::OutLink;
+
+    #[repr(C)]
+    #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+    struct Num(u64);
+    impl Message for Num {
+        const NAME: &'static str = "num";
+    }
+    const NUMS: Out<Num> = Out::new(0, "nums");
+
+    /// A message held back and sent while a later input is processed carries the frame,
+    /// capture time and arrival of the input it came from, and its latency is counted then.
+    #[test]
+    fn a_held_message_keeps_its_own_provenance() {
+        let (tx, rx) = chan::queue(4);
+        let bell = std::sync::Arc::new(crate::wait::EventFd::new().unwrap());
+        let link = chan::Link { tx, rx: rx.clone(), policy: QueuePolicy::All, bell };
+        let mut ports = vec![OutPort::new(OutLink::Inproc(chan::Out::new(8, vec![link])))];
+        let mut input = chan::In::new(rx);
+        let mut e2e = EndToEnd::default();
+        let first = Header { seq: 7, t_capture_ns: 1_000, period_ns: u64::MAX / 2, ..Default::default() };
+        let held = Outputs::new(&mut ports, 3, first, 2_000).origin();
+        let later = Header { seq: 8, t_capture_ns: 5_000, ..Default::default() };
+        let mut out = Outputs::new(&mut ports, 3, later, 6_000).timed(&mut e2e);
+        out.send_from(&held, NUMS, &Num(70)).unwrap();
+        out.send(NUMS, &Num(80)).unwrap();
+        drop(out);
+        let a = input.recv().expect("the held message");
+        assert_eq!((a.header.seq, a.header.t_capture_ns), (7, 1_000));
+        assert_eq!(a.header.hops()[0].t_in_ns, 2_000, "its hop starts when its input arrived");
+        let b = input.recv().expect("the current one");
+        assert_eq!((b.header.seq, b.header.t_capture_ns), (8, 5_000));
+        assert_eq!(b.header.hops()[0].t_in_ns, 6_000);
+        // One frame each; the first within its (huge) period, the second has none.
+        assert_eq!(e2e.count(), 2);
+        assert_eq!(e2e.within_period, 1);
     }
 }

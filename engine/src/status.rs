@@ -57,8 +57,18 @@ pub struct StageReport {
     pub process: Quantiles,
     /// Time from the producer's send to this stage taking the message (transport + queue).
     pub transport: Quantiles,
-    /// Capture to the end of processing here, of the first input's messages.
+    /// From capture until each frame was done here (see `runner`'s `Counters::end_to_end`).
     pub end_to_end: Option<Quantiles>,
+    /// Of those frames, how many were done within their source's frame period.
+    #[serde(default)]
+    pub within_period: u64,
+    /// That period, ms (0: the source has none).
+    #[serde(default)]
+    pub period_ms: f64,
+    /// CPU seconds the stage used: its whole process (start-up included), or its own thread
+    /// in an in-process run. Over the run's `wall_s`, its share of a core.
+    #[serde(default)]
+    pub cpu_s: f64,
     /// The stage's own counts (rows written, files skipped, ...).
     pub counters: std::collections::BTreeMap<String, u64>,
     /// What the stage found, in words, for the end of the run's output.

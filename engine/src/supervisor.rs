@@ -19,6 +19,7 @@ use crate::stage::{StageError, StageImpl};
 use crate::status::{StageReport, StageStatus};
 use crate::transport::ipc::{self, bell_name, channel_name, ChannelSpec};
 use crate::transport::{Bell, InPort, OutLink, OutPort};
+use crate::wait::Waiter;
 
 /// What a stage process writes on its stdout once its ports are open.
 const READY: &str = "posewatch-stage-ready";
@@ -75,6 +76,9 @@ pub type Progress<'a> = &'a mut dyn FnMut(f64, &[StageStatus]);
 
 struct Running {
     child: Child,
+    /// Readable once the child has exited: what the supervisor's waiter watches. Dropped
+    /// once the child is reaped for good, since it stays readable.
+    pidfd: Option<std::os::fd::OwnedFd>,
     restarts: u32,
     finished: bool,
     /// How the stage ended, if not by itself with success.
@@ -88,8 +92,15 @@ struct Running {
 }
 
 impl Running {
-    fn new(child: Child) -> Running {
-        Running { child, restarts: 0, finished: false, ended: None, progress: (0, 0, None), watchdog: 0, cost: Vec::new() }
+    fn new(child: Child, waiter: &Waiter) -> Result<Running, String> {
+        let pidfd = watch_child(&child, waiter)?;
+        Ok(Running { child, pidfd: Some(pidfd), restarts: 0, finished: false, ended: None, progress: (0, 0, None), watchdog: 0, cost: Vec::new() })
+    }
+
+    /// The stage is gone for good: its exit is no longer news.
+    fn gone(&mut self) {
+        self.finished = true;
+        self.pidfd = None;
     }
 
     /// A status from the life after restart n carries what restart n cost.
@@ -98,6 +109,29 @@ impl Running {
             *cost = status.restart_cost;
         }
     }
+}
+
+/// A pidfd for the child, watched by the supervisor's waiter.
+fn watch_child(child: &Child, waiter: &Waiter) -> Result<std::os::fd::OwnedFd, String> {
+    use std::os::fd::{AsRawFd, FromRawFd};
+    // SAFETY: pidfd_open on our own child, not yet reaped; the descriptor is owned at once.
+    let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, child.id() as libc::pid_t, 0) };
+    if fd < 0 {
+        return Err(format!("pidfd_open: {}", std::io::Error::last_os_error()));
+    }
+    // SAFETY: a new descriptor, ours alone.
+    let fd = unsafe { std::os::fd::OwnedFd::from_raw_fd(fd as i32) };
+    waiter.watch(fd.as_raw_fd()).map_err(|e| e.0)?;
+    Ok(fd)
+}
+
+/// How often the supervisor looks at the stages' statuses when no child has exited: for
+/// the progress line and the watchdog, whose 3 s it judges to within this.
+const LOOK_PERIOD: Duration = Duration::from_millis(250);
+
+/// The stages that read an output of `stage`.
+fn consumers_of(graph: &Graph, stage: usize) -> Vec<usize> {
+    (0..graph.stages.len()).filter(|&c| graph.stages[c].inputs.iter().any(|i| i.from_stage == stage)).collect()
 }
 
 /// The watchdog: a worker whose producers have sent since its last progress, but which has
@@ -140,6 +174,17 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     let node = ipc::node(&config, "supervisor").map_err(|e| e.0)?;
     let status = status_channel(&node, graph.stages.len()).map_err(|e| e.0)?;
     let status_sub = status.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
+    let gone = ipc::GoneBoard::create(&node, graph.stages.len()).map_err(|e| e.0)?;
+    let bells: Vec<ipc::Ringer> = graph.stages.iter().map(|s| ipc::Ringer::open(&node, &bell_name(&s.name))).collect::<Result<_, _>>().map_err(|e| e.0)?;
+    // Tells the consumers of a stage gone for good, who may never see its end of stream.
+    let say_gone = |i: usize| {
+        gone.set_gone(i);
+        for c in consumers_of(graph, i) {
+            bells[c].ring();
+        }
+    };
+    let waiter = Waiter::new().map_err(|e| e.0)?;
+    waiter.watch_stop().map_err(|e| e.0)?;
     let args = |stage: &str, attempt: u32| StageArgs {
         graph: graph.file.clone(),
         stage: stage.to_string(),
@@ -154,8 +199,8 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     let mut order = graph.topological_order();
     order.reverse();
     for &i in &order {
-        match spawn_stage(&args(&graph.stages[i].name, 0)) {
-            Ok(child) => running[i] = Some(Running::new(child)),
+        match spawn_stage(&args(&graph.stages[i].name, 0)).and_then(|child| Running::new(child, &waiter)) {
+            Ok(r) => running[i] = Some(r),
             Err(e) => {
                 stop_all(&mut running, opts.grace);
                 ipc::cleanup_dead_nodes(&node);
@@ -207,7 +252,8 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             let Ok(Some(status)) = r.child.try_wait() else { continue };
             let name = &graph.stages[i].name;
             if status.success() {
-                r.finished = true;
+                r.gone();
+                say_gone(i);
                 continue;
             }
             let cleaned = ipc::cleanup_dead_nodes(&node);
@@ -217,9 +263,10 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
                 r.restarts += 1;
                 r.cost.push(0);
                 eprintln!("posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}", r.restarts, policy.max_restarts);
-                match spawn_stage(&args(name, r.restarts)) {
-                    Ok(child) => {
+                match spawn_stage(&args(name, r.restarts)).and_then(|child| watch_child(&child, &waiter).map(|fd| (child, fd))) {
+                    Ok((child, pidfd)) => {
                         r.child = child;
+                        r.pidfd = Some(pidfd);
                         // The new life starts from its own count; its producers' from now.
                         r.progress = (u64::MAX, 0, None);
                         continue;
@@ -232,9 +279,9 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             }
             // Gone for good: its consumers finish on what they have (a stage killed outright
             // could not say so itself), and a failure stops the rest of the graph.
-            r.finished = true;
+            r.gone();
             r.ended = Some(how);
-            let _ = std::fs::write(done_path(state_dir, name), b"");
+            say_gone(i);
             if stop_deadline.is_none() {
                 eprintln!("posewatch: {}", failure.as_deref().unwrap_or_default());
                 signal_all(&running, libc::SIGTERM);
@@ -244,7 +291,10 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         if running.iter().flatten().all(|r| r.finished) {
             break;
         }
-        std::thread::sleep(Duration::from_millis(50));
+        // Until a child exits, a stop is asked for, or it is time to look again.
+        let look = monotonic_ns() + LOOK_PERIOD.as_nanos() as u64;
+        let until = stop_deadline.filter(|_| !killed).map_or(look, |d| look.min(monotonic_ns() + d.saturating_duration_since(Instant::now()).as_nanos() as u64));
+        waiter.wait(Some(until), None).map_err(|e| e.0)?;
     }
     ipc::cleanup_dead_nodes(&node);
     // The last statuses, sent as the stages finished.
@@ -366,10 +416,6 @@ fn report_path(state_dir: &Path, stage: &str) -> PathBuf {
     state_dir.join(format!("{stage}.report.json"))
 }
 
-fn done_path(state_dir: &Path, stage: &str) -> PathBuf {
-    state_dir.join(format!("{stage}.done"))
-}
-
 fn status_channel(node: &iceoryx2::node::Node<crate::transport::ipc::Svc>, stages: usize) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<crate::transport::ipc::Svc, StageStatus, ()>, StageError> {
     node.service_builder(&iceoryx2::prelude::ServiceName::new(STATUS_SERVICE).map_err(|e| StageError(format!("{e:?}")))?)
         .publish_subscribe::<StageStatus>()
@@ -409,7 +455,9 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     let status = status_channel(&node, graph.stages.len()).map_err(fail)?;
     let publisher = status.publisher_builder().create().map_err(|e| format!("status publisher: {e:?}"))?;
     println!("{READY}");
-    let mut host = ProcessHost { graph, index, state_dir: &args.state_dir, publisher };
+    let producers: Vec<usize> = decl.inputs.iter().map(|i| i.from_stage).collect();
+    let gone = ipc::GoneView::open(&node, &producers).map_err(fail)?;
+    let mut host = ProcessHost { gone, publisher };
     // A failure that a restart will follow leaves the streams open for the restarted stage.
     let restart_follows = decl.restart.mode == RestartMode::OnFailure && args.attempt < decl.restart.max_restarts;
     let mut ports = Ports::new(inputs, outputs, bell, !restart_follows);
@@ -419,7 +467,6 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
         ports.journal = Some(crate::journal::Journal::open(&args.state_dir.join(format!("{}.journal", decl.name)), args.attempt > 0)?);
     }
     let report = runner::run(index as u32, &decl.name, imp, ports, &mut host).map_err(fail)?;
-    std::fs::write(done_path(&args.state_dir, &decl.name), b"").map_err(|e| format!("cannot write done marker: {e}"))?;
     report.write(&report_path(&args.state_dir, &decl.name)).map_err(|e| format!("cannot write report: {e}"))?;
     Ok(())
 }
@@ -465,21 +512,22 @@ fn input_spec(graph: &Graph, stage: usize, input: usize) -> ChannelSpec {
     specs.into_iter().find(|s| s.overwrite == overwrite).expect("every consumer's policy has its channel")
 }
 
-struct ProcessHost<'a> {
-    graph: &'a Graph,
-    index: usize,
-    state_dir: &'a Path,
+struct ProcessHost {
+    gone: ipc::GoneView,
     publisher: iceoryx2::port::publisher::Publisher<crate::transport::ipc::Svc, StageStatus, ()>,
 }
 
-impl Host for ProcessHost<'_> {
+impl Host for ProcessHost {
     fn status(&mut self, status: &StageStatus) {
         let _ = self.publisher.send_copy(*status);
     }
 
     fn upstream_finished(&mut self, port: usize) -> bool {
-        let from = self.graph.stages[self.index].inputs[port].from_stage;
-        done_path(self.state_dir, &self.graph.stages[from].name).exists()
+        self.gone.gone(port)
+    }
+
+    fn cpu_ns(&self) -> u64 {
+        crate::clock::process_cpu_ns()
     }
 }
 

@@ -24,6 +24,7 @@ use toml::Spanned;
 
 use crate::diag::{did_you_mean, Diagnostic, SourceMap};
 use crate::graph::{Graph, Input, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, Transport};
+use crate::message::MAX_HOPS;
 use crate::params::{path_params, Fault, ParamFault, Params};
 use crate::spec::{KindSpec, Registry};
 
@@ -75,7 +76,9 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
     let raw = c.stages(&root, &values, registry, overrides);
     let stages = c.resolve_inputs(&raw);
     if let Some(stages) = &stages {
-        c.check_cycles(&raw, stages);
+        if c.check_cycles(&raw, stages) {
+            c.check_depth(&raw, stages);
+        }
     }
     match (c.errors.is_empty(), stages) {
         (true, Some(stages)) => Ok(Graph { file: path.to_path_buf(), name, transport, watchdog_s, stages }),
@@ -360,7 +363,8 @@ impl<'a> Checker<'a> {
         self.errors.is_empty().then_some(stages)
     }
 
-    fn check_cycles(&mut self, raw: &[RawStage], stages: &[StageDecl]) {
+    /// Whether the graph is free of cycles (else one is reported).
+    fn check_cycles(&mut self, raw: &[RawStage], stages: &[StageDecl]) -> bool {
         // Depth-first search; a back edge closes a cycle, reported at the input that closes it.
         #[derive(Clone, Copy, PartialEq)]
         enum Mark { New, Open, Done }
@@ -394,9 +398,41 @@ impl<'a> Checker<'a> {
                     let mut names: Vec<&str> = cycle.iter().rev().map(|&s| stages[s].name.as_str()).collect();
                     names.push(names[0]);
                     self.err(at, format!("the graph has a cycle: {}", names.join(" → ")));
-                    return;
+                    return false;
                 }
             }
+        }
+        true
+    }
+
+    /// A message carries the times of at most [`MAX_HOPS`] stages: on a longer path the
+    /// latest stages' times would be dropped, and latency under-reported without a word.
+    /// So the longest path must fit (an acyclic graph's, reported at its deepest input).
+    fn check_depth(&mut self, raw: &[RawStage], stages: &[StageDecl]) {
+        // The longest chain of stages ending at each stage, found through its inputs.
+        fn chain(i: usize, stages: &[StageDecl], memo: &mut [Option<Vec<usize>>]) -> Vec<usize> {
+            if let Some(c) = &memo[i] {
+                return c.clone();
+            }
+            let mut best: Vec<usize> = Vec::new();
+            for inp in &stages[i].inputs {
+                let c = chain(inp.from_stage, stages, memo);
+                if c.len() > best.len() {
+                    best = c;
+                }
+            }
+            best.push(i);
+            memo[i] = Some(best.clone());
+            best
+        }
+        let mut memo = vec![None; stages.len()];
+        let Some(deepest) = (0..stages.len()).map(|i| chain(i, stages, &mut memo)).max_by_key(|c| c.len()) else { return };
+        // Every stage on the chain but the last sends the message on, adding its hop.
+        if deepest.len() - 1 > MAX_HOPS {
+            let (last, before) = (deepest[deepest.len() - 1], deepest[deepest.len() - 2]);
+            let at = stages[last].inputs.iter().find(|inp| inp.from_stage == before).and_then(|inp| raw[last].inputs.iter().find(|r| r.port == inp.port)).map_or(0, |r| r.from.span().start);
+            let names: Vec<&str> = deepest.iter().map(|&s| stages[s].name.as_str()).collect();
+            self.err(at, format!("the graph is {} stages deep ({}): a message carries the times of at most {MAX_HOPS} stages, so latency past them would go uncounted; split the graph or shorten the path", deepest.len(), names.join(" → ")));
         }
     }
 
@@ -660,6 +696,25 @@ mod tests {
     fn cycles_are_refused_where_they_close() {
         let e = error("[stages.a]\nkind = \"relay\"\ninputs.in = \"b.out\"\n[stages.b]\nkind = \"relay\"\ninputs.in = \"a.out\"\n");
         assert!(e.contains("the graph has a cycle") && e.contains("a → b → a") || e.contains("b → a → b"), "{e}");
+    }
+
+    /// A chain one stage longer than a message's hops can time is refused, at its last input;
+    /// the longest that fits passes.
+    #[test]
+    fn paths_longer_than_a_message_can_time_are_refused() {
+        let chain = |relays: usize| {
+            let mut text = String::from("[stages.s]\nkind = \"src\"\npath = \"in.bin\"\n");
+            for k in 0..relays {
+                let from = if k == 0 { "s".to_string() } else { format!("r{}", k - 1) };
+                text += &format!("[stages.r{k}]\nkind = \"relay\"\ninputs.in = \"{from}.out\"\n");
+            }
+            text
+        };
+        // The source and MAX_HOPS - 1 relays send; the last relay's messages carry MAX_HOPS + 1.
+        assert!(check(&chain(MAX_HOPS)).is_ok(), "{:?}", check(&chain(MAX_HOPS)).err());
+        let e = error(&chain(MAX_HOPS + 1));
+        assert!(e.contains(&format!("the graph is {} stages deep (s → r0", MAX_HOPS + 2)) && e.contains(&format!("at most {MAX_HOPS} stages")), "{e}");
+        assert!(e.starts_with(&format!("{}:", 3 * (MAX_HOPS + 1) + 3)), "reported at the last relay's input: {e}");
     }
 
     #[test]

@@ -13,6 +13,7 @@ use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use crate::graph::QueuePolicy;
 use crate::message::Header;
 use crate::stage::StageError;
+use crate::wait::EventFd;
 use crate::transport::ipc::BACKPRESSURE_DEADLINE;
 
 struct Slot {
@@ -62,7 +63,7 @@ pub struct Link {
     /// Kept so that a `latest` producer can drop the oldest message from a full queue.
     pub rx: Receiver<Msg>,
     pub policy: QueuePolicy,
-    pub bell: Sender<()>,
+    pub bell: Arc<EventFd>,
 }
 
 pub struct Out {
@@ -92,6 +93,9 @@ impl Out {
         let deadline = Instant::now() + BACKPRESSURE_DEADLINE;
         loop {
             if let Some(slot) = self.pool.iter().find(|s| Arc::strong_count(s) == 1) {
+                // The count is read relaxed; the fence orders this stage's writes into the
+                // buffer after every read by the consumer whose drop freed it (a Release).
+                std::sync::atomic::fence(std::sync::atomic::Ordering::Acquire);
                 return Ok(Loan { slot: slot.clone(), len });
             }
             // Every buffer is queued or held. Latest-only consumers give up their oldest.
@@ -124,7 +128,7 @@ impl Out {
                     let _ = link.tx.send_timeout(msg, BACKPRESSURE_DEADLINE);
                 }
             }
-            let _ = link.bell.try_send(());
+            link.bell.ring();
         }
         Ok(())
     }
@@ -156,18 +160,5 @@ impl In {
     }
 }
 
-pub struct Bell {
-    pub rx: Receiver<()>,
-}
-
-impl Bell {
-    /// A doorbell holds one ring: rings while nobody waits fold into one wake-up.
-    pub fn pair() -> (Sender<()>, Bell) {
-        let (tx, rx) = bounded(1);
-        (tx, Bell { rx })
-    }
-
-    pub fn wait(&self, timeout: Duration) {
-        let _ = self.rx.recv_timeout(timeout);
-    }
-}
+/// A stage thread's doorbell: an eventfd its producers ring, which its waiter watches.
+pub type Bell = Arc<EventFd>;

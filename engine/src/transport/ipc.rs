@@ -10,8 +10,9 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
-// The thread-safe flavour, so that ports are `Send` and one runner serves processes and threads.
-pub use iceoryx2::service::ipc_threadsafe::Service as Svc;
+// The plain flavour: a stage process uses its ports from one thread, so they need no lock
+// on every loan, send and receive (in-process runs use `transport::inproc` instead).
+pub use iceoryx2::service::ipc::Service as Svc;
 
 use crate::graph::QueuePolicy;
 use crate::message::{Header, KIND_HELLO, PAYLOAD_ALIGN};
@@ -294,13 +295,93 @@ impl Bell {
         Ok(Bell { listener })
     }
 
-    /// A signal (the stop request itself, SIGTERM from the supervisor) ends the wait early,
-    /// as a doorbell would: the runner then looks at its inputs and the stop flag.
-    pub fn wait(&self, timeout: Duration) -> Result<(), StageError> {
-        match self.listener.timed_wait(|_| {}, timeout) {
-            Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
-            Err(e) => Err(StageError(format!("waiting on doorbell failed: {e:?}"))),
+    /// The descriptor that is readable while a ring is waiting, for a [`crate::wait::Waiter`].
+    pub fn fd(&self) -> std::os::fd::RawFd {
+        // SAFETY: the descriptor is only watched, never closed here; it lives as long as the
+        // listener, which the stage holds as long as its waiter.
+        unsafe { self.listener.file_descriptor().native_handle() }
+    }
+
+    /// Takes every waiting ring, so that the descriptor is quiet until the next one.
+    pub fn drain(&self) -> Result<(), StageError> {
+        self.listener.try_wait(|_| {}).map(|_| ()).map_err(|e| StageError(format!("reading the doorbell failed: {e:?}")))
+    }
+}
+
+/// A stage's doorbell as the supervisor rings it: to tell it that a producer is gone.
+pub struct Ringer {
+    notifier: iceoryx2::port::notifier::Notifier<Svc>,
+}
+
+impl Ringer {
+    pub fn open(node: &Node<Svc>, name: &str) -> Result<Ringer, StageError> {
+        let notifier = open_event(node, name)?.notifier_builder().create().map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
+        Ok(Ringer { notifier })
+    }
+
+    pub fn ring(&self) {
+        let _ = self.notifier.notify();
+    }
+}
+
+const GONE_SERVICE: &str = "posewatch/gone";
+
+/// Which stages are gone for good (finished, or failed with no restart to come), as the
+/// supervisor saw them end: a blackboard in shared memory, one flag per stage, that only the
+/// supervisor writes. A consumer reads its producers' flags when its inputs are empty; this
+/// is how it learns of an end of stream that cannot reach it on the channel (sent before a
+/// restarted consumer subscribed, or never sent by a stage killed outright). The supervisor
+/// rings the consumers' doorbells after it sets a flag, so nobody looks more often.
+pub struct GoneBoard {
+    _service: iceoryx2::service::port_factory::blackboard::PortFactory<Svc, u32>,
+    _writer: iceoryx2::port::writer::Writer<Svc, u32>,
+    entries: Vec<iceoryx2::port::writer::EntryHandleMut<Svc, u32, u8>>,
+}
+
+impl GoneBoard {
+    /// The board of a run of `stages` stages, all running: made by the supervisor before
+    /// any stage starts.
+    pub fn create(node: &Node<Svc>, stages: usize) -> Result<GoneBoard, StageError> {
+        let mut builder = node.service_builder(&service_name(GONE_SERVICE)?).blackboard_creator::<u32>()
+            // Every stage reads it, and a restarted one while its dead one is being cleaned up.
+            .max_readers(3 * stages + 1)
+            .max_nodes(3 * stages + 2);
+        for k in 0..stages as u32 {
+            builder = builder.add::<u8>(k, 0);
         }
+        let service = builder.create().map_err(|e| StageError(format!("cannot create `{GONE_SERVICE}`: {e:?}")))?;
+        let writer = service.writer_builder().create().map_err(|e| StageError(format!("cannot write `{GONE_SERVICE}`: {e:?}")))?;
+        let entries = (0..stages as u32).map(|k| writer.entry::<u8>(&k).map_err(|e| StageError(format!("`{GONE_SERVICE}` entry {k}: {e:?}")))).collect::<Result<_, _>>()?;
+        Ok(GoneBoard { _service: service, _writer: writer, entries })
+    }
+
+    pub fn set_gone(&self, stage: usize) {
+        if let Some(e) = self.entries.get(stage) {
+            e.update_with_copy(1);
+        }
+    }
+}
+
+/// A stage's view of the [`GoneBoard`]: the flags of its producers.
+pub struct GoneView {
+    _service: iceoryx2::service::port_factory::blackboard::PortFactory<Svc, u32>,
+    _reader: iceoryx2::port::reader::Reader<Svc, u32>,
+    /// One per input, the flag of its producer.
+    entries: Vec<iceoryx2::port::reader::EntryHandle<Svc, u32, u8>>,
+}
+
+impl GoneView {
+    /// `producers`: the producing stage of each input, in input order.
+    pub fn open(node: &Node<Svc>, producers: &[usize]) -> Result<GoneView, StageError> {
+        let service = node.service_builder(&service_name(GONE_SERVICE)?).blackboard_opener::<u32>().open().map_err(|e| StageError(format!("cannot open `{GONE_SERVICE}`: {e:?}")))?;
+        let reader = service.reader_builder().create().map_err(|e| StageError(format!("cannot read `{GONE_SERVICE}`: {e:?}")))?;
+        let entries = producers.iter().map(|&k| reader.entry::<u8>(&(k as u32)).map_err(|e| StageError(format!("`{GONE_SERVICE}` entry {k}: {e:?}")))).collect::<Result<_, _>>()?;
+        Ok(GoneView { _service: service, _reader: reader, entries })
+    }
+
+    /// Whether the producer of input `input` is gone for good.
+    pub fn gone(&self, input: usize) -> bool {
+        self.entries.get(input).is_some_and(|e| *e.get() != 0)
     }
 }
 

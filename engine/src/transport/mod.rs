@@ -5,8 +5,6 @@
 pub mod inproc;
 pub mod ipc;
 
-use std::time::Duration;
-
 use crate::graph::QueuePolicy;
 use crate::message::Header;
 use crate::stage::StageError;
@@ -152,12 +150,21 @@ impl Msg {
 }
 
 impl Bell {
-    /// Sleeps until a producer rings or `timeout` passes; spurious wake-ups are harmless.
-    pub fn wait(&self, timeout: Duration) -> Result<(), StageError> {
+    /// The descriptor a [`crate::wait::Waiter`] watches: readable while a ring waits.
+    pub fn fd(&self) -> std::os::fd::RawFd {
         match self {
-            Bell::Ipc(b) => b.wait(timeout),
+            Bell::Ipc(b) => b.fd(),
+            Bell::Inproc(b) => b.fd(),
+        }
+    }
+
+    /// Takes the rings waiting, after a wake-up and before looking at the inputs: a ring
+    /// after that is for a message the stage has not seen, and wakes it again.
+    pub fn drain(&self) -> Result<(), StageError> {
+        match self {
+            Bell::Ipc(b) => b.drain(),
             Bell::Inproc(b) => {
-                b.wait(timeout);
+                b.drain();
                 Ok(())
             }
         }

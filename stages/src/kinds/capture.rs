@@ -255,6 +255,18 @@ impl Capture {
     }
 }
 
+/// The capture time of the frame just read from a V4L2 camera: its buffer timestamp, which
+/// OpenCV's V4L2 backend gives as CAP_PROP_POS_MSEC, and which the driver takes on
+/// CLOCK_MONOTONIC (V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC, the default of current drivers) at
+/// the end of exposure or of the frame's transfer. `None` if it is not plausible, a time
+/// in the future or more than a second old (a driver on another clock): then the time it
+/// reached memory stands in.
+fn driver_time_ns(cap: &VideoCapture, now_ns: u64) -> Option<u64> {
+    let ms = cap.get(videoio::CAP_PROP_POS_MSEC).ok().filter(|ms| *ms > 0.0)?;
+    let t = (ms * 1e6) as u64;
+    (t <= now_ns && now_ns - t < 1_000_000_000).then_some(t)
+}
+
 fn size_of(cap: &VideoCapture) -> (u32, u32) {
     let w = cap.get(videoio::CAP_PROP_FRAME_WIDTH).unwrap_or(0.0);
     let h = cap.get(videoio::CAP_PROP_FRAME_HEIGHT).unwrap_or(0.0);
@@ -264,6 +276,10 @@ fn size_of(cap: &VideoCapture) -> (u32, u32) {
 impl Source for Capture {
     fn capacity(&self, _port: usize) -> usize {
         self.meta(SourceTag::new(0, 0.0, "")).message_bytes()
+    }
+
+    fn period_ns(&self) -> u64 {
+        (1e9 / self.fps) as u64
     }
 
     fn poll(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
@@ -329,8 +345,14 @@ impl Source for Capture {
         };
         let tag = self.retime(tag)?;
         head.copy_from_slice(bytemuck::bytes_of(&self.meta(tag)));
-        // Latency counts from the moment the frame is whole in memory, as a camera's would.
-        loan.stamp_capture(monotonic_ns());
+        // Latency counts from the frame's capture: a V4L2 camera's own buffer time if it
+        // gives a plausible one, else the moment the frame is whole in memory.
+        let now = monotonic_ns();
+        let driver = match &self.feed {
+            Feed::Video { cap, live: true } => driver_time_ns(cap, now),
+            _ => None,
+        };
+        loan.stamp_capture(driver.unwrap_or(now));
         loan.send()?;
         self.next += 1;
         Ok(Poll::Ready)

@@ -16,6 +16,7 @@
 //! `time_offset_s`; the shift that would best align the two is then the latency of the
 //! drone's estimator, and is reported as `estimate_latency_s`.
 
+use std::collections::VecDeque;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -23,7 +24,7 @@ use std::path::PathBuf;
 use nalgebra::Isometry3;
 use posewatch_engine::params::{Choices, OneOf};
 use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::stage::{Input, Origin, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -134,6 +135,10 @@ pub struct Compare {
     kept: Vec<Kept>,
     /// Index into `kept` of the first pose not yet compared.
     next: usize,
+    /// Where each pose not yet compared (`kept[next..]`) came from, so that its statistics
+    /// go out with its own frame's provenance and latency, not those of the telemetry that
+    /// released it. Only these few are held; the compared ones need none.
+    waiting: VecDeque<Origin>,
     offset: Option<Offset>,
     estimated_at: f64,
     running: Running,
@@ -174,7 +179,7 @@ impl StageKind for Compare {
         let json_path = csv_path.with_file_name(format!("{stem}.json"));
         // Ten minutes of camera poses and telemetry before the buffers grow.
         let quad = QuadTrack { attitude: Series::with_capacity(200 * 600), position: Series::with_capacity(50 * 600) };
-        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), verdict: None, csv, csv_path, json_path, rows: 0 })))
+        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, waiting: VecDeque::with_capacity(30 * 60), offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), verdict: None, csv, csv_path, json_path, rows: 0 })))
     }
 }
 
@@ -233,13 +238,14 @@ impl Compare {
         while self.next < self.kept.len() && self.covered(self.kept[self.next].obs.t_s + o.time_offset_s) {
             let k = self.kept[self.next];
             self.next += 1;
+            let origin = self.waiting.pop_front().unwrap_or(out.origin());
             let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) else { continue };
             if k.in_range {
                 self.running.add(&d);
             }
             row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
             self.rows += 1;
-            out.send(STATS, &self.stats(k.obs.t_s, &o))?;
+            out.send_from(&origin, STATS, &self.stats(k.obs.t_s, &o))?;
         }
         Ok(())
     }
@@ -324,8 +330,9 @@ pub fn summary_table(r: &Running, o: &Offset, v: &crate::flight::verdict::Verdic
 }
 
 impl Compare {
-    /// Takes one input into the state: a camera pose kept, or the drone's pose tracked.
-    fn take(&mut self, port: usize, payload: &[u8]) -> Result<(), StageError> {
+    /// Takes one input into the state: a camera pose kept (then true), or the drone's pose tracked.
+    fn take(&mut self, port: usize, payload: &[u8]) -> Result<bool, StageError> {
+        let before = self.kept.len();
         let input = Input { port, header: &Default::default(), payload };
         if let Some(b) = input.on(BANDS)? {
             if b.pose.found != 0 {
@@ -344,13 +351,15 @@ impl Compare {
                 self.quad.push_position(t, q.ned);
             }
         }
-        Ok(())
+        Ok(self.kept.len() > before)
     }
 }
 
 impl Worker for Compare {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
-        self.take(input.port, input.payload)?;
+        if self.take(input.port, input.payload)? {
+            self.waiting.push_back(out.origin());
+        }
         self.advance(out)
     }
 
@@ -365,6 +374,7 @@ impl Worker for Compare {
     fn restore(&mut self, port: usize, payload: &[u8]) -> Result<(), StageError> {
         self.take(port, payload)?;
         self.next = self.kept.len();
+        self.waiting.clear();
         Ok(())
     }
 

@@ -22,7 +22,7 @@ use crate::messages::{MavPacket, QuadPose};
 use crate::synthetic::quad_sim::{ErrorModel, QuadSim};
 use crate::telemetry::dataflash::{pose_parts, PosePart};
 use crate::telemetry::framing::{scan, Damage, Scan};
-use crate::telemetry::links::{Address, Link};
+use crate::telemetry::links::{Address, Link, Wake};
 use crate::telemetry::quad_pose::Merger;
 
 /// Every valid packet as it came, for recording.
@@ -66,9 +66,6 @@ pub struct TelemetryParams {
     #[serde(default)]
     pub pacing: OneOf<super::Pacings>,
 }
-
-/// How long a live link sleeps when nothing is waiting: the added latency, at most.
-const IDLE_POLL_NS: u64 = 2_000_000;
 
 enum Feed {
     /// A tlog in memory, and where each of its valid packets is: (time µs, offset, length).
@@ -326,7 +323,13 @@ impl Source for Telemetry {
                         *start = 0;
                         let n = link.read(&mut buf[*end..]);
                         if n == 0 {
-                            return Ok(Poll::WaitUntil(monotonic_ns() + IDLE_POLL_NS));
+                            return Ok(match link.wake() {
+                                Wake::Readable(fd) => Poll::WaitReadable { fd, until_ns: self.end_ns },
+                                Wake::At(t) => {
+                                    let t = monotonic_ns() + t.saturating_duration_since(std::time::Instant::now()).as_nanos() as u64;
+                                    Poll::WaitUntil(self.end_ns.map_or(t, |e| e.min(t)))
+                                }
+                            });
                         }
                         *end += n;
                     }

@@ -1,5 +1,7 @@
 //! Byte links a flight controller talks over: a serial port (serialport crate), UDP (we
-//! listen) and TCP (we connect). Reads never block: a read with nothing waiting returns 0.
+//! listen) and TCP (we connect). Reads never block: a read with nothing waiting returns 0,
+//! and [`Link::wake`] says what to wait for before reading again (the descriptor to be
+//! readable, or the time of the next reconnection attempt).
 //! A link that fails (cable pulled, peer gone) is reopened with a growing backoff, up to 2 s
 //! between tries; the stage above keeps running and counts the reopenings.
 
@@ -8,7 +10,7 @@ use std::net::{TcpStream, UdpSocket};
 use std::time::{Duration, Instant};
 
 enum Open {
-    Serial(Box<dyn serialport::SerialPort>),
+    Serial(serialport::TTYPort),
     Udp(UdpSocket),
     Tcp(TcpStream),
 }
@@ -45,6 +47,12 @@ pub struct Link {
     pub reopened: u64,
 }
 
+/// What a link waits for: its descriptor to be readable, or a time to try it again.
+pub enum Wake {
+    Readable(std::os::fd::RawFd),
+    At(Instant),
+}
+
 const FIRST_BACKOFF: Duration = Duration::from_millis(100);
 const MAX_BACKOFF: Duration = Duration::from_secs(2);
 
@@ -53,6 +61,18 @@ impl Link {
     pub fn open(address: Address) -> Result<Link, String> {
         let open = connect(&address)?;
         Ok(Link { address, open: Some(open), retry_at: Instant::now(), backoff: FIRST_BACKOFF, reopened: 0 })
+    }
+
+    /// What to wait for before the next read: the link's descriptor, or, while it is down,
+    /// the time of the next attempt to reopen it.
+    pub fn wake(&self) -> Wake {
+        use std::os::fd::AsRawFd;
+        match &self.open {
+            Some(Open::Serial(p)) => Wake::Readable(p.as_raw_fd()),
+            Some(Open::Udp(s)) => Wake::Readable(s.as_raw_fd()),
+            Some(Open::Tcp(s)) => Wake::Readable(s.as_raw_fd()),
+            None => Wake::At(self.retry_at),
+        }
     }
 
     /// Reads what is waiting into `buf`; 0 if nothing is (or the link is down for now).
@@ -102,7 +122,8 @@ fn connect(address: &Address) -> Result<Open, String> {
             if !std::path::Path::new(path).exists() {
                 return Err(format!("serial port {path}: no such device"));
             }
-            let port = serialport::new(path, *baud).timeout(Duration::from_millis(1)).open().map_err(|e| format!("serial port {path}: {e}"))?;
+            // No timeout: the stage reads only when its waiter has seen bytes waiting.
+            let port = serialport::new(path, *baud).timeout(Duration::ZERO).open_native().map_err(|e| format!("serial port {path}: {e}"))?;
             Ok(Open::Serial(port))
         }
         Address::Udp(at) => {
