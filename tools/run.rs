@@ -172,6 +172,10 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
             let frames = summary.reports[source].processed;
             println!("    {:.1} % of {frames} frames done within a frame period ({:.1} ms); {} done at all", 100.0 * r.within_period as f64 / frames.max(1) as f64, r.period_ms, q.count);
         }
+        if let Some(w) = &r.settled {
+            let q = &w.end_to_end;
+            println!("    after {}'s warm-up ({:.1} s): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; {:.1} % of its {} frames done within a frame period", r.stage, w.after_s, q.p50_us / 1e3, q.p99_us / 1e3, q.max_us / 1e3, 100.0 * w.within_period as f64 / q.count.max(1) as f64, q.count);
+        }
     }
     for text in summary.reports.iter().filter_map(|r| r.summary.as_deref()) {
         println!("\n{text}");

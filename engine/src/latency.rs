@@ -17,11 +17,23 @@ pub struct EndToEnd {
     pub sum_ns: u64,
     /// The frame recorded last, so that its other messages are not counted again.
     last_seq: Option<u64>,
+    /// Frames captured after the stage said its warm-up was over ([`EndToEnd::settle`]),
+    /// counted again here: a stage that holds its first frames until it can use them (compare,
+    /// before its first estimate) would otherwise show that wait in every percentile.
+    pub settled: Option<Settled>,
+}
+
+/// The frames done after a stage's warm-up (see [`EndToEnd::settled`]).
+pub struct Settled {
+    /// CLOCK_MONOTONIC when the warm-up ended: frames captured from then on count.
+    pub since_ns: u64,
+    pub latency: Latency,
+    pub within_period: u64,
 }
 
 impl Default for EndToEnd {
     fn default() -> Self {
-        EndToEnd { latency: Latency::new(), within_period: 0, period_ns: 0, sum_ns: 0, last_seq: None }
+        EndToEnd { latency: Latency::new(), within_period: 0, period_ns: 0, sum_ns: 0, last_seq: None, settled: None }
     }
 }
 
@@ -37,9 +49,17 @@ impl EndToEnd {
         self.latency.record_ns(ns);
         self.sum_ns += ns;
         self.period_ns = origin.period_ns;
-        if origin.period_ns > 0 && ns <= origin.period_ns {
-            self.within_period += 1;
+        let within = origin.period_ns > 0 && ns <= origin.period_ns;
+        self.within_period += within as u64;
+        if let Some(s) = self.settled.as_mut().filter(|s| origin.t_capture_ns >= s.since_ns) {
+            s.latency.record_ns(ns);
+            s.within_period += within as u64;
         }
+    }
+
+    /// The stage's warm-up is over (the first time it says so counts).
+    pub fn settle(&mut self, now_ns: u64) {
+        self.settled.get_or_insert_with(|| Settled { since_ns: now_ns, latency: Latency::new(), within_period: 0 });
     }
 
     pub fn count(&self) -> u64 {

@@ -88,6 +88,8 @@ struct Counters {
     last_status_ns: u64,
     /// `status.processed` as the last status sent had it.
     sent_processed: u64,
+    /// When the run loop began.
+    started_ns: u64,
     /// Inputs of an earlier life given back to the stage after a restart.
     restored: u64,
     /// One per input.
@@ -103,17 +105,25 @@ impl Counters {
             None => ports.inputs.iter().map(|(_, q)| Ledger::new(q.policy)).collect(),
         };
         let sent: Vec<u64> = ports.earlier().map(|p| (0..ports.outputs.len()).map(|k| p.port_sent(k)).collect()).unwrap_or_default();
-        for (out, n) in ports.outputs.iter_mut().zip(sent) {
+        let mut status = StageStatus { stage, attempt: ports.attempt, ..Default::default() };
+        for (k, (out, n)) in ports.outputs.iter_mut().zip(sent).enumerate() {
             out.carry_on_from(n);
+            status.port_sent[k.min(crate::status::STATUS_PORTS - 1)] += n;
+        }
+        if let Some(p) = ports.earlier() {
+            for k in 0..ports.inputs.len().min(crate::status::STATUS_PORTS) {
+                status.input_seen[k] = p.seen(k);
+            }
         }
         Counters {
             stage,
-            status: StageStatus { stage, attempt: ports.attempt, ..Default::default() },
+            status,
             process: Latency::new(),
             transport: Latency::new(),
             end_to_end: EndToEnd::default(),
             last_status_ns: 0,
             sent_processed: 0,
+            started_ns: monotonic_ns(),
             restored: 0,
             ledgers,
             source_restart_cost: 0,
@@ -184,6 +194,7 @@ impl Counters {
             end_to_end: Some(self.end_to_end.latency.quantiles()).filter(|q| q.count > 0),
             within_period: self.end_to_end.within_period,
             period_ms: self.end_to_end.period_ns as f64 / 1e6,
+            settled: self.end_to_end.settled.as_ref().map(|s| crate::status::SettledReport { after_s: s.since_ns.saturating_sub(self.started_ns) as f64 * 1e-9, end_to_end: s.latency.quantiles(), within_period: s.within_period }),
             cpu_s: 0.0,
             counters: Default::default(),
             summary: None,
@@ -302,6 +313,9 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             let t_in = monotonic_ns();
             let header = msg.header();
             c.ledgers[i].arrived(header.port_seq, passed_over);
+            if let Some(seen) = c.status.input_seen.get_mut(i) {
+                *seen = header.port_seq;
+            }
             if let Some(prev) = header.hops().last() {
                 c.transport.record_ns(t_in.saturating_sub(prev.t_out_ns));
             }

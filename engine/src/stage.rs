@@ -203,6 +203,16 @@ impl<'a> Outputs<'a> {
         self.send_as(header, t_in_ns, port, value)
     }
 
+    /// Says that the stage's warm-up is over: from now on it keeps up with its input. Frames
+    /// captured from now are also reported apart ([`crate::status::StageReport::settled`]),
+    /// so that frames held through the warm-up do not hide the steady latency (nor the
+    /// other way round: the figures over every frame stay).
+    pub fn settled(&mut self) {
+        if let Some(e) = self.end_to_end.as_deref_mut() {
+            e.settle(crate::clock::monotonic_ns());
+        }
+    }
+
     /// The input being processed, for a stage that holds it and sends what it derives later
     /// ([`Outputs::send_from`]).
     pub fn origin(&self) -> Origin {

@@ -30,9 +30,13 @@ pub struct StageStatus {
     /// Capture to the end of processing here, summed over `end_to_end_count` messages (ns).
     pub end_to_end_ns: u64,
     pub end_to_end_count: u64,
-    /// Messages sent per output port (the last counts every port from it on): what the
-    /// watchdog compares a consumer's progress with.
+    /// Messages sent per output port, over every life of the stage (the last counts every
+    /// port from it on): what the watchdog compares a consumer's [`StageStatus::input_seen`] with.
     pub port_sent: [u64; STATUS_PORTS],
+    /// Per input, the number on its port ([`crate::message::Header::port_seq`]) of the last
+    /// message taken, skipped or lost there, over every life: an input whose producer has
+    /// sent more than this has a message waiting.
+    pub input_seen: [u64; STATUS_PORTS],
 }
 
 /// Output ports counted one by one in [`StageStatus::port_sent`].
@@ -65,6 +69,9 @@ pub struct StageReport {
     /// That period, ms (0: the source has none).
     #[serde(default)]
     pub period_ms: f64,
+    /// The same over the frames captured after the stage's warm-up, if it has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settled: Option<SettledReport>,
     /// CPU seconds the stage used: its whole process (start-up included), or its own thread
     /// in an in-process run. Over the run's `wall_s`, its share of a core.
     #[serde(default)]
@@ -77,6 +84,15 @@ pub struct StageReport {
     /// How the stage ended if it did not finish by itself (killed, failed), from the supervisor.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ended: Option<String>,
+}
+
+/// End to end over the frames captured after a stage's warm-up ended.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SettledReport {
+    /// Seconds from the stage's start of processing to the end of its warm-up.
+    pub after_s: f64,
+    pub end_to_end: Quantiles,
+    pub within_period: u64,
 }
 
 /// What one input received, and what it did not, over the stage's life. Every message a

@@ -83,9 +83,9 @@ struct Running {
     finished: bool,
     /// How the stage ended, if not by itself with success.
     ended: Option<String>,
-    /// Its messages processed and its producers' messages sent when it last made progress,
-    /// and since when its producers have sent more with none of it processed.
-    progress: (u64, u64, Option<Instant>),
+    /// Its messages processed when it last made progress, and since when a message has
+    /// been waiting with none of it processed (see [`hung`]).
+    progress: (u64, Option<Instant>),
     watchdog: u32,
     /// What each restart cost, as its next life counted it (see [`Restarts::cost`]).
     cost: Vec<u64>,
@@ -94,7 +94,7 @@ struct Running {
 impl Running {
     fn new(child: Child, waiter: &Waiter) -> Result<Running, String> {
         let pidfd = watch_child(&child, waiter)?;
-        Ok(Running { child, pidfd: Some(pidfd), restarts: 0, finished: false, ended: None, progress: (0, 0, None), watchdog: 0, cost: Vec::new() })
+        Ok(Running { child, pidfd: Some(pidfd), restarts: 0, finished: false, ended: None, progress: (0, None), watchdog: 0, cost: Vec::new() })
     }
 
     /// The stage is gone for good: its exit is no longer news.
@@ -134,27 +134,41 @@ fn consumers_of(graph: &Graph, stage: usize) -> Vec<usize> {
     (0..graph.stages.len()).filter(|&c| graph.stages[c].inputs.iter().any(|i| i.from_stage == stage)).collect()
 }
 
-/// The watchdog: a worker whose producers have sent since its last progress, but which has
-/// processed nothing for `watchdog_s`, is hung (stopped, or stuck in a call that never
-/// returns); it is killed, and its restart policy takes over. Producers' messages are
-/// counted on the very ports it reads.
+/// The watchdog: a worker with a message waiting on an input (its producer has sent past
+/// the last one it took there) that has processed nothing for `watchdog_s` is hung
+/// (stopped, or stuck in a call that never returns); it is killed, and its restart policy
+/// takes over. The clock starts when a message is first seen waiting, not at the last
+/// progress: a stage that waited idle for its producer is not late.
 fn hung(graph: &Graph, i: usize, r: &mut Running, latest: &[StageStatus]) -> bool {
     let decl = &graph.stages[i];
     if graph.watchdog_s <= 0.0 || decl.inputs.is_empty() || r.finished {
         return false;
     }
-    let upstream: u64 = decl.inputs.iter().map(|x| latest[x.from_stage].port_sent[x.from_port.min(crate::status::STATUS_PORTS - 1)]).sum();
     let processed = latest[i].processed;
     if processed != r.progress.0 {
-        r.progress = (processed, upstream, None);
+        r.progress = (processed, None);
         return false;
     }
-    if upstream <= r.progress.1 {
+    let inputs: Vec<(usize, usize, usize)> = decl.inputs.iter().map(|x| (x.from_stage, x.from_port, graph.stages[x.from_stage].kind.outputs.len())).collect();
+    if !input_waiting(&inputs, &latest[i], latest) {
+        r.progress.1 = None;
         return false;
     }
-    // The clock starts when input is first seen waiting, not at the last progress: a stage
-    // that waited idle for its producer to start is not late.
-    r.progress.2.get_or_insert_with(Instant::now).elapsed().as_secs_f64() > graph.watchdog_s
+    r.progress.1.get_or_insert_with(Instant::now).elapsed().as_secs_f64() > graph.watchdog_s
+}
+
+/// Whether a consumer has a message waiting, by the numbers: on some input, its producer
+/// has sent past the last message the consumer saw there. Comparing counts, not changes
+/// since the consumer's last progress, so that a producer's status arriving after the
+/// consumer's (it sent, then said so) is not taken for new input. `inputs`: each input's
+/// producer, port and the producer's number of ports. Only the inputs and ports that
+/// statuses count one by one are judged.
+fn input_waiting(inputs: &[(usize, usize, usize)], consumer: &StageStatus, latest: &[StageStatus]) -> bool {
+    use crate::status::STATUS_PORTS;
+    inputs.iter().take(STATUS_PORTS).enumerate().any(|(k, &(from, port, ports))| {
+        let counted_alone = port < STATUS_PORTS - 1 || ports <= STATUS_PORTS;
+        counted_alone && latest[from].port_sent[port.min(STATUS_PORTS - 1)] > consumer.input_seen[k]
+    })
 }
 
 pub fn run_processes(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
@@ -247,7 +261,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
                 eprintln!("posewatch: stage `{}` has made no progress for {:.1} s with input waiting; the watchdog kills it", graph.stages[i].name, graph.watchdog_s);
                 // SAFETY: kill() on a child we spawned and have not reaped; SIGKILL ends a stopped one too.
                 unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGKILL) };
-                r.progress.2 = None;
+                r.progress.1 = None;
             }
             let Ok(Some(status)) = r.child.try_wait() else { continue };
             let name = &graph.stages[i].name;
@@ -268,7 +282,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
                         r.child = child;
                         r.pidfd = Some(pidfd);
                         // The new life starts from its own count; its producers' from now.
-                        r.progress = (u64::MAX, 0, None);
+                        r.progress = (u64::MAX, None);
                         continue;
                     }
                     Err(e) => failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}")),
@@ -619,6 +633,22 @@ fn run_prefix(name: &str) -> Option<(String, libc::pid_t)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The producer's status came after the consumer's: it says 3 sent, the consumer has
+    /// seen 3. Nothing waits, whatever the order statuses arrived in; a fourth waits.
+    #[test]
+    fn a_message_waits_only_if_it_was_sent_past_what_was_seen() {
+        let producer = StageStatus { stage: 0, port_sent: [3, 0, 0, 0], ..Default::default() };
+        let mut consumer = StageStatus { stage: 1, processed: 3, input_seen: [3, 0, 0, 0], ..Default::default() };
+        let latest = |c: &StageStatus| vec![producer, *c];
+        assert!(!input_waiting(&[(0, 0, 1)], &consumer, &latest(&consumer)));
+        consumer.input_seen[0] = 2;
+        assert!(input_waiting(&[(0, 0, 1)], &consumer, &latest(&consumer)));
+        // A port the statuses sum with others (the 5th of a producer of 5) is not judged.
+        let mut five = producer;
+        five.port_sent[3] = 9;
+        assert!(!input_waiting(&[(0, 4, 5)], &consumer, &[five, consumer]));
+    }
 
     #[test]
     fn run_prefix_names_the_supervisor() {

@@ -234,6 +234,9 @@ impl Compare {
             self.estimated_at = latest;
         }
         let Some(o) = self.offset else { return Ok(()) };
+        // From the first estimate on, poses are compared as the telemetry covers them; the
+        // ones before it waited for it.
+        out.settled();
         let fail = |p: &PathBuf, e: std::io::Error| StageError(format!("{}: {e}", p.display()));
         while self.next < self.kept.len() && self.covered(self.kept[self.next].obs.t_s + o.time_offset_s) {
             let k = self.kept[self.next];
