@@ -192,7 +192,36 @@ fn the_replay_graph_equals_the_offline_command() {
     }
 }
 
-/// The frames as PNG files give the comparison the video gives (FFV1 is lossless): the same
+/// The live graph on the recorded flight at its real pace (configs/live-replay.toml: one
+/// process per stage, detect on queue `latest`, compare re-estimating on its background
+/// thread) finds the flight's answers as the offline command does, and says when compare's
+/// warm-up ended: the frames after it are timed apart in run.json.
+#[test]
+fn the_live_replay_finds_the_flights_answers() {
+    let dir = flight();
+    let out = dir.join("live-replay");
+    let set = |k: &str, v: String| format!("{k}={v}");
+    let r = run(&[
+        "run", repo("configs/live-replay.toml").to_str().unwrap(), "--out", out.to_str().unwrap(), "-q",
+        "--set", &set("capture.source", format!("video:{}", dir.join("video.avi").display())),
+        "--set", &set("capture.frame_times", dir.join("FRAMES.csv").display().to_string()),
+        "--set", &set("telemetry.source", format!("tlog:{}", dir.join("flight.tlog").display())),
+    ]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let result: Value = serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
+    // Detect may pass over a frame it is late for (queue latest): 1 % of 1200 at most.
+    assert!(f(&result["samples"]) >= 1180.0, "{} samples of 1200 frames", result["samples"]);
+    check_flight(&result, &dir.join("flight.tlog"));
+    let run_json: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let compare = run_json["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "compare").unwrap();
+    // Warm-up is 10 s of camera time: the first estimate comes after it, well before the end.
+    let after = f(&compare["settled"]["after_s"]);
+    assert!((10.0..35.0).contains(&after), "compare settled {after} s in");
+    assert!(f(&compare["settled"]["end_to_end"]["count"]) > 500.0, "{}", compare["settled"]);
+    assert!(f(&compare["cpu_s"]) > 0.0);
+}
+
+/// The frames as PNG files give the comparison the video gives (its raw frames are exact): the same
 /// compare.json, and compare.csv rows that differ only in naming their frame.
 #[test]
 fn frames_give_what_the_video_gives() {

@@ -32,6 +32,10 @@ pub struct Args {
     pub idle_s: f64,
     #[arg(long, default_value = "configs/live-replay.toml")]
     pub graph: PathBuf,
+    /// STAGE.PARAM=VALUE for the replay, as `posewatch run --set` (to measure a setting
+    /// against the graph's own, side by side).
+    #[arg(long = "set")]
+    pub set: Vec<String>,
     /// Keep the flight and the runs' output here (else a temporary folder, removed).
     #[arg(long)]
     pub keep: Option<PathBuf>,
@@ -63,11 +67,12 @@ fn measure(a: &Args, dir: &Path) -> Result<serde_json::Value, Failure> {
     let s = |v: f64| v.to_string();
     posewatch(&["synth", "--camera", "configs/camera_640x480.yml", "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", &s(a.seconds), "--fps", &s(a.fps), "--format", "video", "--out"], &[&flight], None)?;
     let out = dir.join("replay");
-    let sets = [
+    let mut sets = vec![
         format!("capture.source=video:{}", flight.join("video.avi").display()),
         format!("capture.frame_times={}", flight.join("FRAMES.csv").display()),
         format!("telemetry.source=tlog:{}", flight.join("flight.tlog").display()),
     ];
+    sets.extend(a.set.iter().cloned());
     eprintln!("bench live: replaying it through {} on {} core(s)", a.graph.display(), a.cores);
     run_graph(a, &out, &sets)?;
     let run = read_json(&out.join("run.json"))?;
@@ -75,7 +80,7 @@ fn measure(a: &Args, dir: &Path) -> Result<serde_json::Value, Failure> {
     eprintln!("bench live: the same graph idle for {:.0} s", a.idle_s);
     let idle = idle_share(a, dir, &flight)?;
     print(a, &replay, idle);
-    Ok(serde_json::json!({ "graph": a.graph, "cores": a.cores, "fps": a.fps, "seconds": a.seconds, "replay": replay, "idle_cpu_share": idle }))
+    Ok(serde_json::json!({ "graph": a.graph, "set": a.set, "cores": a.cores, "fps": a.fps, "seconds": a.seconds, "replay": replay, "idle_cpu_share": idle }))
 }
 
 /// Runs `posewatch ARGS PATHS`, pinned to `cores` if given, and waits for it.
@@ -237,7 +242,7 @@ fn stat_fields(pid: u32) -> Option<Vec<String>> {
 fn print(a: &Args, r: &serde_json::Value, idle: f64) {
     let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
     let n = |k: &str| r[k].as_u64().unwrap_or(0);
-    println!("bench live: {} on {} core(s), {:.0} s of flight at {} fps ({:.1} s wall)", a.graph.display(), a.cores, a.seconds, a.fps, f("wall_s"));
+    println!("bench live: {} on {} core(s), {:.0} s of flight at {} fps ({:.1} s wall){}", a.graph.display(), a.cores, a.seconds, a.fps, f("wall_s"), a.set.iter().map(|s| format!(" --set {s}")).collect::<String>());
     println!("  capture → compare: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, over the {} frames done", f("p50_ms"), f("p99_ms"), f("max_ms"), n("done_at_compare"));
     println!("  after compare's warm-up ({:.1} s in): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, {:.1} % within a frame period, over {} frames", f("settled_after_s"), f("settled_p50_ms"), f("settled_p99_ms"), f("settled_max_ms"), 100.0 * f("settled_within_period_share"), n("settled_frames"));
     println!("  frames: {} captured, {} skipped by detect (queue latest), {} without a board found; {:.1} % done within a frame period ({:.1} ms)", n("frames"), n("skipped_by_detect"), n("board_not_found"), 100.0 * f("within_period_share"), f("period_ms"));

@@ -6,7 +6,10 @@
 //! `reestimate_s` from what it has seen, and once more at the end, each time from at most
 //! 2000 poses spread over the flight (so that its time stays flat however long the flight);
 //! at the end it rewrites NAME.csv with every pose's deviation from the final offsets and
-//! writes NAME.json (what `posewatch report` reads).
+//! writes NAME.json (what `posewatch report` reads). With `reestimate_in = "background"`
+//! the live re-estimates run on a thread of idle priority and frames are compared with the
+//! offsets of the last one meanwhile; the first estimate, and so the end of the warm-up,
+//! comes when that thread has it. The final pass is inline either way.
 //! Rows are written (and flushed) as they are computed, so a run that is cut short keeps
 //! them. Poses outside the error model's training range are written with `in_range = 0` and
 //! left out of every statistic and fraction.
@@ -73,6 +76,9 @@ pub struct CompareParams {
     /// camera seconds between estimates
     #[serde_inline_default(5.0)]
     pub reestimate_s: f64,
+    /// inline: re-estimates run on the per-frame path, so a replay gives the same answer every time; background: on a thread of idle priority, while frames are compared with the offsets of the last estimate (a live graph on few cores)
+    #[serde(default)]
+    pub reestimate_in: OneOf<ReestimateIn>,
     /// file name stem of NAME.csv and NAME.json, in the --out folder
     #[serde_inline_default("compare".into())]
     pub name: String,
@@ -91,6 +97,59 @@ impl Choices for QuadClocks {
 pub struct Clocks;
 impl Choices for Clocks {
     const NAMES: &'static [&'static str] = &["fit", "shared"];
+}
+
+pub struct ReestimateIn;
+impl Choices for ReestimateIn {
+    const NAMES: &'static [&'static str] = &["inline", "background"];
+}
+
+/// One re-estimate for the background thread: the poses and the track as they were.
+struct Job {
+    obs: Vec<Observation>,
+    quad: QuadTrack,
+    mount: Isometry3<f64>,
+    starts: Vec<f64>,
+    shared_clock: bool,
+}
+
+/// Live re-estimates off the per-frame path. An estimate takes about 0.5 s here; inline, on
+/// one core, every frame behind it waited that long (p99 215-285 ms in BENCHMARKS.md, "Live
+/// on one core"). The thread runs at SCHED_IDLE, so it only takes what the frames leave.
+struct Background {
+    jobs: Option<std::sync::mpsc::Sender<Job>>,
+    results: std::sync::mpsc::Receiver<Result<Offset, String>>,
+    busy: bool,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Background {
+    fn start() -> Result<Background, String> {
+        let (jobs, inbox) = std::sync::mpsc::channel::<Job>();
+        let (outbox, results) = std::sync::mpsc::channel();
+        let thread = std::thread::Builder::new()
+            .name("compare-estimate".into())
+            .spawn(move || {
+                // SAFETY: sched_setscheduler on the calling thread (pid 0) with a param we own.
+                unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &libc::sched_param { sched_priority: 0 }) };
+                for job in inbox {
+                    let r = estimate(&job.obs, &job.quad, &job.mount, &job.starts, job.shared_clock);
+                    if outbox.send(r).is_err() {
+                        return;
+                    }
+                }
+            })
+            .map_err(|e| format!("cannot start compare's estimate thread: {e}"))?;
+        Ok(Background { jobs: Some(jobs), results, busy: false, thread: Some(thread) })
+    }
+
+    /// Ends the thread after the estimate it is on, if any.
+    fn stop(&mut self) {
+        self.jobs = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 /// The most camera poses an estimate uses (see [`Compare::estimate`]): 2000 spread over the
@@ -139,6 +198,8 @@ pub struct Compare {
     /// go out with its own frame's provenance and latency, not those of the telemetry that
     /// released it. Only these few are held; the compared ones need none.
     waiting: VecDeque<Origin>,
+    /// With `reestimate_in = "background"`, the thread live re-estimates run on.
+    background: Option<Background>,
     offset: Option<Offset>,
     estimated_at: f64,
     running: Running,
@@ -177,9 +238,10 @@ impl StageKind for Compare {
         let stem = &p.name;
         let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
         let json_path = csv_path.with_file_name(format!("{stem}.json"));
+        let background = if p.reestimate_in == "background" { Some(Background::start()?) } else { None };
         // Ten minutes of camera poses and telemetry before the buffers grow.
         let quad = QuadTrack { attitude: Series::with_capacity(200 * 600), position: Series::with_capacity(50 * 600) };
-        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, waiting: VecDeque::with_capacity(30 * 60), offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), verdict: None, csv, csv_path, json_path, rows: 0 })))
+        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), verdict: None, csv, csv_path, json_path, rows: 0 })))
     }
 }
 
@@ -211,7 +273,30 @@ impl Compare {
         let around = self.offset.map_or(self.s.guess_s, |o| o.time_offset_s);
         let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
         let obs: Vec<Observation> = self.kept.iter().step_by(every).map(|k| k.obs).collect();
-        match estimate(&obs, &self.quad, &self.s.mount, &self.s.starts(around, self.offset.is_none()), self.s.shared_clock) {
+        let starts = self.s.starts(around, self.offset.is_none());
+        if let Some(bg) = self.background.as_mut().filter(|_| !last) {
+            // One at a time; a re-estimate due while one runs waits for the next turn.
+            if !bg.busy {
+                if let Some(jobs) = &bg.jobs {
+                    bg.busy = jobs.send(Job { obs, quad: self.quad.clone(), mount: self.s.mount, starts, shared_clock: self.s.shared_clock }).is_ok();
+                }
+            }
+            return Ok(());
+        }
+        self.took(estimate(&obs, &self.quad, &self.s.mount, &starts, self.s.shared_clock), last)
+    }
+
+    /// A background estimate that has finished, taken as an inline one would be.
+    fn collect(&mut self) -> Result<(), StageError> {
+        let Some(r) = self.background.as_mut().filter(|bg| bg.busy).and_then(|bg| bg.results.try_recv().ok()) else { return Ok(()) };
+        if let Some(bg) = self.background.as_mut() {
+            bg.busy = false;
+        }
+        self.took(r, false)
+    }
+
+    fn took(&mut self, result: Result<Offset, String>, last: bool) -> Result<(), StageError> {
+        match result {
             Ok(o) => {
                 // The running statistics carry on: each pose keeps the deviation it got under
                 // the offsets of its time (recomputing them all would grow with the flight);
@@ -227,6 +312,7 @@ impl Compare {
 
     /// Compares every kept pose the telemetry now covers, and publishes the statistics.
     fn advance(&mut self, out: &mut Outputs) -> Result<(), StageError> {
+        self.collect()?;
         let Some(latest) = self.kept.last().map(|k| k.obs.t_s) else { return Ok(()) };
         let first = self.kept[0].obs.t_s;
         if self.offset.is_none() && latest - first >= self.s.warmup_s || self.offset.is_some() && latest - self.estimated_at >= self.s.reestimate_s {
@@ -382,6 +468,10 @@ impl Worker for Compare {
     }
 
     fn finish(&mut self, out: &mut Outputs) -> Result<(), StageError> {
+        if let Some(bg) = self.background.as_mut() {
+            bg.stop();
+        }
+        self.collect()?;
         self.conclude()?;
         if let Some(o) = self.offset {
             out.send(STATS, &self.stats(self.kept.last().map_or(0.0, |k| k.obs.t_s), &o))?;
