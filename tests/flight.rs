@@ -169,6 +169,18 @@ fn a_quieter_and_a_noisier_drone() {
     }
 }
 
+/// `posewatch run GRAPH` on the recorded flight: its video, frame times and tlog.
+fn run_on_flight(graph: &str, out: &Path) -> std::process::Output {
+    let dir = flight();
+    let set = |k: &str, v: String| format!("{k}={v}");
+    run(&[
+        "run", repo(graph).to_str().unwrap(), "--out", out.to_str().unwrap(), "-q",
+        "--set", &set("capture.source", format!("video:{}", dir.join("video.avi").display())),
+        "--set", &set("capture.frame_times", dir.join("FRAMES.csv").display().to_string()),
+        "--set", &set("telemetry.source", format!("tlog:{}", dir.join("flight.tlog").display())),
+    ])
+}
+
 /// The replay graph, run with `posewatch run` on the same files, writes what the offline
 /// command writes: the same compare.csv and compare.json, byte for byte.
 #[test]
@@ -177,13 +189,7 @@ fn the_replay_graph_equals_the_offline_command() {
     let out = compare(&dir.join("flight.tlog"), &repo("configs/error_model.json"), "offline");
     assert!(out.status.success(), "{}", text(&out.stderr));
     let replay = dir.join("replay");
-    let set = |k: &str, v: String| format!("{k}={v}");
-    let r = run(&[
-        "run", repo("configs/flight-replay.toml").to_str().unwrap(), "--out", replay.to_str().unwrap(), "-q",
-        "--set", &set("capture.source", format!("video:{}", dir.join("video.avi").display())),
-        "--set", &set("capture.frame_times", dir.join("FRAMES.csv").display().to_string()),
-        "--set", &set("telemetry.source", format!("tlog:{}", dir.join("flight.tlog").display())),
-    ]);
+    let r = run_on_flight("configs/flight-replay.toml", &replay);
     assert!(r.status.success(), "{}", text(&r.stderr));
     assert!(text(&r.stdout).contains("the drone's pose error"), "{}", text(&r.stdout));
     for name in ["compare.csv", "compare.json"] {
@@ -200,13 +206,7 @@ fn the_replay_graph_equals_the_offline_command() {
 fn the_live_replay_finds_the_flights_answers() {
     let dir = flight();
     let out = dir.join("live-replay");
-    let set = |k: &str, v: String| format!("{k}={v}");
-    let r = run(&[
-        "run", repo("configs/live-replay.toml").to_str().unwrap(), "--out", out.to_str().unwrap(), "-q",
-        "--set", &set("capture.source", format!("video:{}", dir.join("video.avi").display())),
-        "--set", &set("capture.frame_times", dir.join("FRAMES.csv").display().to_string()),
-        "--set", &set("telemetry.source", format!("tlog:{}", dir.join("flight.tlog").display())),
-    ]);
+    let r = run_on_flight("configs/live-replay.toml", &out);
     assert!(r.status.success(), "{}", text(&r.stderr));
     let result: Value = serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
     // Detect may pass over a frame it is late for (queue latest): 1 % of 1200 at most.
