@@ -135,7 +135,6 @@ impl Counters {
         self.status.process_ns += ns;
     }
 
-
     /// The status's loss counts: the inputs' ledgers summed, and a source's own cost.
     fn sum_losses(&mut self) {
         let sum = |f: fn(&crate::status::InputReport) -> u64| self.ledgers.iter().map(|l| f(&l.counts)).sum::<u64>();
@@ -161,13 +160,14 @@ impl Counters {
     fn send_status(&mut self, host: &mut dyn Host, now: u64) {
         self.last_status_ns = now;
         self.sent_processed = self.status.processed;
+        self.publish(host);
+    }
+
+    /// The status with its sums brought up to date, to the supervisor.
+    fn publish(&mut self, host: &mut dyn Host) {
         self.sum_losses();
         (self.status.end_to_end_ns, self.status.end_to_end_count) = (self.end_to_end.sum_ns, self.end_to_end.count());
         host.status(&self.status);
-    }
-
-    fn count_ports(&mut self, out: &Outputs) {
-        self.count_sent(out.port_sent);
     }
 
     fn count_sent(&mut self, port_sent: [u64; crate::status::STATUS_PORTS]) {
@@ -178,9 +178,7 @@ impl Counters {
 
     fn report(&mut self, name: &str, host: &mut dyn Host) -> StageReport {
         self.status.finished = 1;
-        self.sum_losses();
-        (self.status.end_to_end_ns, self.status.end_to_end_count) = (self.end_to_end.sum_ns, self.end_to_end.count());
-        host.status(&self.status);
+        self.publish(host);
         StageReport {
             stage: name.to_string(),
             processed: self.status.processed,
@@ -195,7 +193,7 @@ impl Counters {
             within_period: self.end_to_end.within_period,
             period_ms: self.end_to_end.period_ns as f64 / 1e6,
             settled: self.end_to_end.settled.as_ref().map(|s| crate::status::SettledReport { after_s: s.since_ns.saturating_sub(self.started_ns) as f64 * 1e-9, end_to_end: s.latency.quantiles(), within_period: s.within_period }),
-            cpu_s: 0.0,
+            cpu_s: host.cpu_ns() as f64 * 1e-9,
             counters: Default::default(),
             summary: None,
             ended: None,
@@ -217,7 +215,6 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
     };
     ports.end()?;
     let mut report = counters.report(name, host);
-    report.cpu_s = host.cpu_ns() as f64 * 1e-9;
     report.counters = own.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
     if counters.restored > 0 {
         report.counters.insert("restored".into(), counters.restored);
@@ -246,7 +243,7 @@ fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host
             c.processed_in(now.saturating_sub(out.t_in_ns));
             c.status.processed += 1;
             c.status.sent += sent;
-            c.count_ports(&out);
+            c.count_sent(out.port_sent);
             if let Some(p) = &ports.progress {
                 p.sent_seq(seq);
                 store_sent(p, &ports.outputs);

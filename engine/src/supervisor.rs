@@ -306,9 +306,9 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             break;
         }
         // Until a child exits, a stop is asked for, or it is time to look again.
-        let look = monotonic_ns() + LOOK_PERIOD.as_nanos() as u64;
-        let until = stop_deadline.filter(|_| !killed).map_or(look, |d| look.min(monotonic_ns() + d.saturating_duration_since(Instant::now()).as_nanos() as u64));
-        waiter.wait(Some(until), None).map_err(|e| e.0)?;
+        let grace_left = stop_deadline.filter(|_| !killed).map(|d| d.saturating_duration_since(Instant::now()));
+        let nap = grace_left.map_or(LOOK_PERIOD, |g| g.min(LOOK_PERIOD));
+        waiter.wait(Some(monotonic_ns() + nap.as_nanos() as u64), None).map_err(|e| e.0)?;
     }
     ipc::cleanup_dead_nodes(&node);
     // The last statuses, sent as the stages finished.

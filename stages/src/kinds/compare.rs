@@ -143,6 +143,27 @@ impl Background {
         Ok(Background { jobs: Some(jobs), results, busy: false, thread: Some(thread) })
     }
 
+    /// Whether a job may be given now: one at a time.
+    fn free(&self) -> bool {
+        !self.busy && self.jobs.is_some()
+    }
+
+    fn submit(&mut self, job: Job) {
+        if let Some(jobs) = &self.jobs {
+            self.busy = jobs.send(job).is_ok();
+        }
+    }
+
+    /// The result of the job given, once it is there.
+    fn finished(&mut self) -> Option<Result<Offset, String>> {
+        if !self.busy {
+            return None;
+        }
+        let r = self.results.try_recv().ok()?;
+        self.busy = false;
+        Some(r)
+    }
+
     /// Ends the thread after the estimate it is on, if any.
     fn stop(&mut self) {
         self.jobs = None;
@@ -270,17 +291,18 @@ impl Compare {
     /// is far past the watchdog. Every pose still gets its deviation from the final offsets.
     /// The clock offsets are searched wide until there is an offset, then around it.
     fn estimate(&mut self, last: bool) -> Result<(), StageError> {
+        let background = self.background.as_ref().filter(|_| !last);
+        // One at a time: a re-estimate due while one runs waits for the next turn, and the
+        // poses and the track are not copied for it.
+        if background.is_some_and(|bg| !bg.free()) {
+            return Ok(());
+        }
         let around = self.offset.map_or(self.s.guess_s, |o| o.time_offset_s);
         let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
         let obs: Vec<Observation> = self.kept.iter().step_by(every).map(|k| k.obs).collect();
         let starts = self.s.starts(around, self.offset.is_none());
         if let Some(bg) = self.background.as_mut().filter(|_| !last) {
-            // One at a time; a re-estimate due while one runs waits for the next turn.
-            if !bg.busy {
-                if let Some(jobs) = &bg.jobs {
-                    bg.busy = jobs.send(Job { obs, quad: self.quad.clone(), mount: self.s.mount, starts, shared_clock: self.s.shared_clock }).is_ok();
-                }
-            }
+            bg.submit(Job { obs, quad: self.quad.clone(), mount: self.s.mount, starts, shared_clock: self.s.shared_clock });
             return Ok(());
         }
         self.took(estimate(&obs, &self.quad, &self.s.mount, &starts, self.s.shared_clock), last)
@@ -288,11 +310,10 @@ impl Compare {
 
     /// A background estimate that has finished, taken as an inline one would be.
     fn collect(&mut self) -> Result<(), StageError> {
-        let Some(r) = self.background.as_mut().filter(|bg| bg.busy).and_then(|bg| bg.results.try_recv().ok()) else { return Ok(()) };
-        if let Some(bg) = self.background.as_mut() {
-            bg.busy = false;
+        match self.background.as_mut().and_then(Background::finished) {
+            Some(r) => self.took(r, false),
+            None => Ok(()),
         }
-        self.took(r, false)
     }
 
     fn took(&mut self, result: Result<Offset, String>, last: bool) -> Result<(), StageError> {
@@ -327,7 +348,7 @@ impl Compare {
         while self.next < self.kept.len() && self.covered(self.kept[self.next].obs.t_s + o.time_offset_s) {
             let k = self.kept[self.next];
             self.next += 1;
-            let origin = self.waiting.pop_front().unwrap_or(out.origin());
+            let origin = self.waiting.pop_front().unwrap_or_else(|| out.origin());
             let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) else { continue };
             if k.in_range {
                 self.running.add(&d);
