@@ -240,7 +240,7 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
     let settings = Settings { absent: 0.0, ..Settings::new(camera.clone(), board, Trajectory::Hover, 30.0, 1.0) };
     let mut seq = settings.build().unwrap();
     let mut img = frame(&camera);
-    let search = posewatch_stages::vision::detector::Search { track: true, budget_ms: 0.001 };
+    let search = posewatch_stages::vision::detector::Search { track: true, follow: true, classic_first: true, budget_ms: 0.001 };
     let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, search).unwrap();
     for index in 0..20 {
         seq.renderer.render(&seq.script.shot(index), index, 2, img.data_bytes_mut().unwrap()).unwrap();
@@ -248,8 +248,8 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
     }
     let t = finder.tally();
     assert_eq!((t.searched, t.followed + t.tracked, t.over_budget), (1, 19, 0), "{t:?}");
-    // A hovering board moves far less than a quarter of a square per frame: after the first
-    // two frames it is followed, not detected again.
+    // A hovering board is predicted well from its last two frames: after the first frame it
+    // is followed, not detected again.
     assert!(t.followed >= 17, "{t:?}");
     // The board leaves: a blank frame is tried around the last position, then passed over.
     let blank = Shot { t_s: 0.0, pose: None, occluder: None };
@@ -292,6 +292,52 @@ fn a_grid_one_column_off_is_refused() {
         let mut off = grid(i0);
         let err = posewatch_stages::vision::orientation::canonicalise(&mut off, &board, &grey).unwrap_err();
         assert!(err.contains("not the board's grid"), "{i0}: {err}");
+    }
+}
+
+/// Following trusts how well the board was predicted, not how slowly it moves, because a
+/// lattice predicted a whole square off converges onto the neighbouring corners and must then
+/// be refused. Here the board jumps by exactly one square (along x, along y, diagonally, and
+/// back) between two frames, where following predicts it still: the grid it would take is the
+/// true grid shifted by one lattice step, a perfect grid of corners. The finder must refuse it
+/// and find the board's own corners, as OpenCV projects them, by detection.
+#[test]
+fn following_refuses_a_lattice_one_square_off() {
+    use opencv::core::{Point2f, Point3f, Vector};
+    let camera = camera();
+    let board = Board::parse("4x5", 0.05, false).unwrap();
+    let mut renderer = Renderer::new(&camera, board, 3, &Look::default()).unwrap();
+    let r = matrix_from_euler([0.15, -0.1, 0.3]);
+    let t0 = Vector3::new(0.0, 0.0, 1.2) - r * Vector3::from(board.centre());
+    let project = |t: &Vector3<f64>| -> Vector<Point2f> {
+        let object: Vector<Point3f> = (0..5).flat_map(|j| (0..4).map(move |i| Point3f::new((i as f64 * 0.05) as f32, (j as f64 * 0.05) as f32, 0.0))).collect();
+        let mut image = Vector::<Point2f>::new();
+        let rv = posewatch_stages::maths::geometry::rvec_from_matrix(&r);
+        let (rvec, tvec) = (Mat::from_slice(&rv).unwrap(), Mat::from_slice(t.as_slice()).unwrap());
+        opencv::calib3d::project_points(&object, &rvec, &tvec, &camera.matrix(), &camera.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0).unwrap();
+        image
+    };
+    for (di, dj) in [(1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (-1.0, 0.0)] {
+        let search = posewatch_stages::vision::detector::Search { track: true, follow: true, classic_first: true, budget_ms: 0.0 };
+        let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, search).unwrap();
+        let mut img = frame(&camera);
+        let mut grey = Mat::default();
+        let jumped = t0 + r * Vector3::new(0.05 * di, 0.05 * dj, 0.0);
+        for (k, t) in [t0, t0, jumped].iter().enumerate() {
+            renderer.render(&Shot { t_s: k as f64 / 30.0, pose: Some((r, *t)), occluder: None }, k as u64, 1, img.data_bytes_mut().unwrap()).unwrap();
+            assert_eq!(finder.find(&img).unwrap(), Ok(()), "jump ({di}, {dj}), frame {k}");
+        }
+        let tally = finder.tally();
+        assert_eq!((tally.searched, tally.followed, tally.tracked), (1, 1, 1), "jump ({di}, {dj}): {tally:?}");
+        let mut truth = project(&jumped);
+        opencv::imgproc::cvt_color(&img, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
+        posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey).unwrap();
+        // The renderer's corners agree with OpenCV's projection to a few hundredths of a pixel
+        // (3x3 supersampling); a lattice one square off is 20-30 px away.
+        for (k, (found, want)) in finder.corners().iter().zip(truth.iter()).enumerate() {
+            let off = (found - want).norm();
+            assert!(off < 0.3, "jump ({di}, {dj}): corner {k} is {off:.2} px from the board's own");
+        }
     }
 }
 

@@ -1,4 +1,4 @@
-//! `posewatch bench live --cores N`: the live graph on a recorded flight at its real pace
+//! `posewatch bench live --cores N [--hd]`: the live graph on a recorded flight at its real pace
 //! (`configs/live-replay.toml`), every process pinned to the first N cores, as on a
 //! single-board computer. A flight is generated first (unpinned: it stands in for the
 //! recording), then replayed; the figures come from the run's own run.json:
@@ -27,6 +27,10 @@ pub struct Args {
     pub seconds: f64,
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
+    /// Replay a 1280×720 flight (camera `configs/camera_1280x720.yml`, error model
+    /// `configs/error_model_1280x720.json`) where the default is 640×480.
+    #[arg(long)]
+    pub hd: bool,
     /// Seconds the idle graph is measured for (after it has settled).
     #[arg(long, default_value_t = 10.0)]
     pub idle_s: f64,
@@ -65,13 +69,15 @@ fn measure(a: &Args, dir: &Path) -> Result<serde_json::Value, Failure> {
     let flight = dir.join("flight");
     eprintln!("bench live: generating {:.0} s of flight at {} fps in {}", a.seconds, a.fps, flight.display());
     let s = |v: f64| v.to_string();
-    posewatch(&["synth", "--camera", "configs/camera_640x480.yml", "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", &s(a.seconds), "--fps", &s(a.fps), "--format", "video", "--out"], &[&flight], None)?;
+    let camera = if a.hd { "configs/camera_1280x720.yml" } else { "configs/camera_640x480.yml" };
+    posewatch(&["synth", "--camera", camera, "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", &s(a.seconds), "--fps", &s(a.fps), "--format", "video", "--out"], &[&flight], None)?;
     let out = dir.join("replay");
     let mut sets = vec![
         format!("capture.source=video:{}", flight.join("video.avi").display()),
         format!("capture.frame_times={}", flight.join("FRAMES.csv").display()),
         format!("telemetry.source=tlog:{}", flight.join("flight.tlog").display()),
     ];
+    sets.extend(hd_sets(a)?);
     sets.extend(a.set.iter().cloned());
     eprintln!("bench live: replaying it through {} on {} core(s)", a.graph.display(), a.cores);
     run_graph(a, &out, &sets)?;
@@ -80,7 +86,17 @@ fn measure(a: &Args, dir: &Path) -> Result<serde_json::Value, Failure> {
     eprintln!("bench live: the same graph idle for {:.0} s", a.idle_s);
     let idle = idle_share(a, dir, &flight)?;
     print(a, &replay, idle);
-    Ok(serde_json::json!({ "graph": a.graph, "set": a.set, "cores": a.cores, "fps": a.fps, "seconds": a.seconds, "replay": replay, "idle_cpu_share": idle }))
+    Ok(serde_json::json!({ "graph": a.graph, "set": a.set, "hd": a.hd, "cores": a.cores, "fps": a.fps, "seconds": a.seconds, "replay": replay, "idle_cpu_share": idle }))
+}
+
+/// With `--hd`, the graph's camera and error model become the HD ones.
+fn hd_sets(a: &Args) -> Result<Vec<String>, Failure> {
+    if !a.hd {
+        return Ok(Vec::new());
+    }
+    let abs = |p: &str| std::fs::canonicalize(p).map(|p| p.display().to_string()).map_err(|e| Failure::Input(format!("{p}: {e} (run bench live from the repository's root)")));
+    let (camera, model) = (abs("configs/camera_1280x720.yml")?, abs("configs/error_model_1280x720.json")?);
+    Ok(vec![format!("pose.camera={camera}"), format!("error-model.camera={camera}"), format!("error-model.model={model}")])
 }
 
 /// Runs `posewatch ARGS PATHS`, pinned to `cores` if given, and waits for it.
@@ -172,7 +188,8 @@ fn idle_share(a: &Args, dir: &Path, flight: &Path) -> Result<f64, Failure> {
     let port = std::net::UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).map_err(|e| Failure::Run(format!("no free UDP port: {e}")))?.port();
     let graph = a.graph.to_string_lossy().to_string();
     let out = dir.join("idle");
-    let sets = [format!("capture.source=images:{}/*.png", still.display()), "capture.fps=0.001".to_string(), "capture.frame_times=".to_string(), format!("telemetry.source=udp:127.0.0.1:{port}")];
+    let mut sets = vec![format!("capture.source=images:{}/*.png", still.display()), "capture.fps=0.001".to_string(), "capture.frame_times=".to_string(), format!("telemetry.source=udp:127.0.0.1:{port}")];
+    sets.extend(hd_sets(a)?);
     let mut cmd = Command::new(std::env::current_exe().map_err(|e| Failure::Run(e.to_string()))?);
     cmd.args(["run", graph.as_str()]);
     for s in &sets {
@@ -242,7 +259,7 @@ fn stat_fields(pid: u32) -> Option<Vec<String>> {
 fn print(a: &Args, r: &serde_json::Value, idle: f64) {
     let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
     let n = |k: &str| r[k].as_u64().unwrap_or(0);
-    println!("bench live: {} on {} core(s), {:.0} s of flight at {} fps ({:.1} s wall){}", a.graph.display(), a.cores, a.seconds, a.fps, f("wall_s"), a.set.iter().map(|s| format!(" --set {s}")).collect::<String>());
+    println!("bench live: {} on {} core(s), {:.0} s of {} flight at {} fps ({:.1} s wall){}", a.graph.display(), a.cores, a.seconds, if a.hd { "1280×720" } else { "640×480" }, a.fps, f("wall_s"), a.set.iter().map(|s| format!(" --set {s}")).collect::<String>());
     println!("  capture → compare: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, over the {} frames done", f("p50_ms"), f("p99_ms"), f("max_ms"), n("done_at_compare"));
     println!("  after compare's warm-up ({:.1} s in): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, {:.1} % within a frame period, over {} frames", f("settled_after_s"), f("settled_p50_ms"), f("settled_p99_ms"), f("settled_max_ms"), 100.0 * f("settled_within_period_share"), n("settled_frames"));
     println!("  frames: {} captured, {} skipped by detect (queue latest), {} without a board found; {:.1} % done within a frame period ({:.1} ms)", n("frames"), n("skipped_by_detect"), n("board_not_found"), 100.0 * f("within_period_share"), f("period_ms"));

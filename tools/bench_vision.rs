@@ -15,7 +15,7 @@ use posewatch_stages::synthetic::sequence::{visibility, Settings};
 use posewatch_stages::synthetic::trajectory::Trajectory;
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
-use posewatch_stages::vision::detector::{Detector, Search, SUBPIX_HALF_MAX};
+use posewatch_stages::vision::detector::{Detector, Search, Tally, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions, DETECTORS, SOLVERS};
 use serde_json::json;
 
@@ -36,8 +36,49 @@ pub struct Args {
     /// Frames without a board per background (grass, clutter).
     #[arg(long, default_value_t = 20)]
     pub empty_frames: u64,
+    /// The HD camera of the stream section's HD videos.
+    #[arg(long, default_value = "configs/camera_1280x720.yml")]
+    pub hd_camera: PathBuf,
+    /// Run only these sections (default: all).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub only: Vec<Section>,
     #[arg(long)]
     pub json: Option<PathBuf>,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, PartialEq, Eq, Debug)]
+pub enum Section {
+    /// Detection rate and pose error per distance band, detector and solver.
+    Accuracy,
+    /// Time a frame without a board costs each detector.
+    Empty,
+    /// Boards with a bar across them.
+    Partial,
+    /// Time and pose error per frame over videos with the board in view, VGA and HD.
+    Stream,
+}
+
+/// A video of the stream section.
+struct Video {
+    name: String,
+    settings: Settings,
+}
+
+/// The stream section's videos: a hovering board, a hand-held one (slow wandering with a fast
+/// tremor) and the board under the demo's simulated flight (the fastest, and it leaves the
+/// view), at VGA and at HD, noisy as a real camera.
+fn stream_videos(a: &Args) -> Result<Vec<Video>, Failure> {
+    let board = Board::parse(&a.board, a.square, false).map_err(Failure::Input)?;
+    let mut out = Vec::new();
+    for path in [&a.camera, &a.hd_camera] {
+        let camera = Camera::load(path).map_err(Failure::Input)?;
+        for (trajectory, name) in [(Trajectory::Hover, "hover"), (Trajectory::Handheld, "hand-held"), (Trajectory::Flight, "flight (the demo's)")] {
+            let look = Look { noise: 2.0, seed: 11, ..Look::default() };
+            let settings = Settings { near_m: 1.0, far_m: 2.5, look, ..Settings::new(camera.clone(), board, trajectory, 30.0, a.frames as f64 / 30.0) };
+            out.push(Video { name: format!("{name} {}x{}", camera.width, camera.height), settings });
+        }
+    }
+    Ok(out)
 }
 
 /// A band of the study: a name, a distance range, and how the frames look.
@@ -64,6 +105,27 @@ const BANDS: &[Band] = &[
 pub fn main(a: Args) -> Result<(), Failure> {
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
     let board = Board::parse(&a.board, a.square, false).map_err(Failure::Input)?;
+    let wants = |s: Section| a.only.is_empty() || a.only.contains(&s);
+    let mut doc = json!({"camera": a.camera, "board": a.board, "square_m": a.square});
+    if wants(Section::Accuracy) {
+        doc["accuracy"] = accuracy_section(&a, &camera, board)?.into();
+    }
+    if wants(Section::Empty) {
+        doc["no_board"] = empty_section(&a, &camera, board)?.into();
+    }
+    if wants(Section::Partial) {
+        doc["partial"] = partial_section(&a, &camera)?.into();
+    }
+    if wants(Section::Stream) {
+        doc["stream"] = stream_section(&a)?.into();
+    }
+    if let Some(path) = &a.json {
+        std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
+    }
+    Ok(())
+}
+
+fn accuracy_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_json::Value>, Failure> {
     let mut rows = Vec::new();
     println!("| band | max tilt ° | detector | solver | whole board in view | with a pose | t median mm | t p95 mm | r median ° | r p95 ° |");
     println!("|---|---:|---|---|---:|---:|---:|---:|---:|---:|");
@@ -81,9 +143,13 @@ pub fn main(a: Args) -> Result<(), Failure> {
         }
     }
     println!();
+    Ok(rows)
+}
+
+fn empty_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_json::Value>, Failure> {
+    let mut rows = Vec::new();
     println!("| frames without a board | detector | frames | total s | mean ms | max ms |");
     println!("|---|---|---:|---:|---:|---:|");
-    let mut empty = Vec::new();
     for background in ["grass", "clutter"] {
         let look = Look { background: background.into(), seed: 7, ..Look::default() };
         let settings = Settings { absent: 1.0, look, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.empty_frames as f64 / 30.0) };
@@ -91,38 +157,51 @@ pub fn main(a: Args) -> Result<(), Failure> {
             let total: f64 = times.iter().sum();
             let max = times.iter().cloned().fold(0.0, f64::max);
             println!("| {background} | {detector} | {} | {total:.2} | {:.1} | {:.1} |", times.len(), 1e3 * total / times.len().max(1) as f64, 1e3 * max);
-            empty.push(json!({"background": background, "detector": detector, "frames": times.len(), "total_s": total, "max_ms": 1e3 * max}));
+            rows.push(json!({"background": background, "detector": detector, "frames": times.len(), "total_s": total, "max_ms": 1e3 * max}));
         }
     }
     println!();
+    Ok(rows)
+}
+
+fn partial_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Failure> {
+    let mut rows = Vec::new();
     println!("| partly hidden views, 0.6–1.2 m | frames | with a pose | t median mm | t p95 mm | r median ° | r p95 ° |");
     println!("|---|---:|---:|---:|---:|---:|---:|");
-    let mut partial_rows = Vec::new();
     for name in ["4x5", "charuco:4x5"] {
         let b = Board::parse(name, a.square, false).map_err(Failure::Input)?;
         let settings = Settings { near_m: 0.6, far_m: 1.2, max_tilt_deg: 40.0, occlusion: 1.0, supersample: 3, ..Settings::new(camera.clone(), b, Trajectory::Random, 30.0, a.frames as f64 / 30.0) };
         let (n, mut t, mut r) = partial(&settings, a.frames).map_err(Failure::Run)?;
         let (tm, rm) = (median_p95(&mut t), median_p95(&mut r));
         println!("| {name} | {n} | {} | {:.1} | {:.1} | {:.2} | {:.2} |", t.len(), tm.0, tm.1, rm.0, rm.1);
-        partial_rows.push(json!({"board": name, "frames": n, "posed": t.len(), "t_median_mm": tm.0, "t_p95_mm": tm.1, "r_median_deg": rm.0, "r_p95_deg": rm.1}));
+        rows.push(json!({"board": name, "frames": n, "posed": t.len(), "t_median_mm": tm.0, "t_p95_mm": tm.1, "r_median_deg": rm.0, "r_p95_deg": rm.1}));
     }
     println!();
-    println!("| hover video, 1.0–1.6 m | frames | found | mean ms | p99 ms | max ms |");
-    println!("|---|---:|---:|---:|---:|---:|");
-    let mut streams = Vec::new();
-    let settings = Settings::new(camera.clone(), board, Trajectory::Hover, 30.0, a.frames as f64 / 30.0);
-    for (name, mut times, found) in stream(&settings, a.frames).map_err(Failure::Run)? {
-        let mean = 1e3 * times.iter().sum::<f64>() / times.len().max(1) as f64;
-        times.sort_by(f64::total_cmp);
-        let (p99, max) = (1e3 * times[(times.len() - 1) * 99 / 100], 1e3 * times[times.len() - 1]);
-        println!("| {name} | {} | {found} | {mean:.1} | {p99:.1} | {max:.1} |", times.len());
-        streams.push(json!({"search": name, "frames": times.len(), "found": found, "mean_ms": mean, "p99_ms": p99, "max_ms": max}));
+    Ok(rows)
+}
+
+fn stream_section(a: &Args) -> Result<Vec<serde_json::Value>, Failure> {
+    let mut rows = Vec::new();
+    println!("| video | search | frames | found | followed / window / whole | mean ms | p99 ms | max ms | t median mm | t p95 mm | r median ° | r p95 ° |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for video in stream_videos(a)? {
+        for mut row in stream(&video.settings, a.frames).map_err(Failure::Run)? {
+            let mean = 1e3 * row.times.iter().sum::<f64>() / row.times.len().max(1) as f64;
+            row.times.sort_by(f64::total_cmp);
+            let (p99, max) = (1e3 * row.times[(row.times.len() - 1) * 99 / 100], 1e3 * row.times[row.times.len() - 1]);
+            let (tm, rm) = (median_p95(&mut row.t_mm), median_p95(&mut row.r_deg));
+            let t = row.tally;
+            println!(
+                "| {} | {} | {} | {} | {} / {} / {} | {mean:.2} | {p99:.2} | {max:.2} | {:.2} | {:.2} | {:.3} | {:.3} |",
+                video.name, row.search, row.times.len(), row.found, t.followed, t.tracked, t.searched, tm.0, tm.1, rm.0, rm.1
+            );
+            rows.push(json!({"video": video.name, "search": row.search, "frames": row.times.len(), "found": row.found,
+                "followed": t.followed, "window": t.tracked, "whole": t.searched, "over_budget": t.over_budget,
+                "mean_ms": mean, "p99_ms": p99, "max_ms": max, "t_median_mm": tm.0, "t_p95_mm": tm.1, "r_median_deg": rm.0, "r_p95_deg": rm.1}));
+        }
     }
-    if let Some(path) = &a.json {
-        let doc = json!({"camera": a.camera, "board": a.board, "square_m": a.square, "accuracy": rows, "no_board": empty, "stream": streams, "partial": partial_rows});
-        std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
-    }
-    Ok(())
+    println!();
+    Ok(rows)
 }
 
 struct Row {
@@ -241,7 +320,7 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
 fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64>)>, String> {
     let images = render_all(settings, frames)?;
     let mut out = Vec::new();
-    let budgeted = Search { track: true, budget_ms: STREAM_BUDGET_MS };
+    let budgeted = Search { track: true, follow: true, classic_first: true, budget_ms: STREAM_BUDGET_MS };
     for (name, detector, search) in [("sb", Detector::Sb, Search::default()), ("classic", Detector::Classic, Search::default()), ("sb, tracking, 25 ms budget", Detector::Sb, budgeted)] {
         let mut finder = CornerFinder::with_search(settings.board, detector, SUBPIX_HALF_MAX, search)?;
         let times = images
@@ -273,20 +352,59 @@ fn render_all(settings: &Settings, frames: u64) -> Result<Vec<Mat>, String> {
 /// The detect stage's default budget.
 const STREAM_BUDGET_MS: f64 = 25.0;
 
-/// Detection time per frame over a video of the board in view: whole-frame search against
-/// tracking around the last detection. Returns (name, seconds per frame, frames found).
-fn stream(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64>, usize)>, String> {
+/// The ways of searching a video that the stream section times, side by side on the same
+/// frames: the whole frame every time; a detector around the last detection (a window),
+/// SB alone or the classic detector first; and the detect stage's default, the last corners
+/// followed by cornerSubPix alone, with the window and then the whole frame behind it.
+const STREAM_SEARCHES: &[(&str, Search)] = &[
+    ("sb, whole frame", Search { track: false, follow: false, classic_first: false, budget_ms: 0.0 }),
+    ("window: sb", Search { track: true, follow: false, classic_first: false, budget_ms: STREAM_BUDGET_MS }),
+    ("window: classic, then sb", Search { track: true, follow: false, classic_first: true, budget_ms: STREAM_BUDGET_MS }),
+    ("follow, then window: classic, then sb (default)", Search { track: true, follow: true, classic_first: true, budget_ms: STREAM_BUDGET_MS }),
+];
+
+/// One way of searching a video: time per frame (the stage's whole work on a BGR frame,
+/// grey conversion included), how each frame was found, and the pose error against truth.
+struct StreamRow {
+    search: &'static str,
+    times: Vec<f64>,
+    found: usize,
+    tally: Tally,
+    t_mm: Vec<f64>,
+    r_deg: Vec<f64>,
+}
+
+/// Detection time per frame over a video with the board in view, for each of
+/// [`STREAM_SEARCHES`]; poses by `ippe-lm` with its continuity, as the pose stage solves them.
+fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
     let images = render_all(settings, frames)?;
+    let seq = settings.build()?;
+    let truth: Vec<_> = (0..frames).map(|i| seq.script.shot(i)).collect();
+    let (camera, board) = (&settings.camera, &settings.board);
+    let centre = Vector3::from(board.centre());
     let mut out = Vec::new();
-    for (name, search) in [("sb, whole frame", Search::default()), ("sb, tracking, 25 ms budget", Search { track: true, budget_ms: STREAM_BUDGET_MS })] {
-        let mut finder = CornerFinder::with_search(settings.board, Detector::Sb, SUBPIX_HALF_MAX, search)?;
-        let (mut times, mut found) = (Vec::new(), 0);
-        for img in &images {
+    for &(name, search) in STREAM_SEARCHES {
+        let mut finder = CornerFinder::with_search(*board, Detector::Sb, SUBPIX_HALF_MAX, search)?;
+        let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
+        let mut row = StreamRow { search: name, times: Vec::with_capacity(images.len()), found: 0, tally: Tally::default(), t_mm: Vec::new(), r_deg: Vec::new() };
+        for (img, shot) in images.iter().zip(&truth) {
             let t = Instant::now();
-            found += finder.find(img)?.is_ok() as usize;
-            times.push(t.elapsed().as_secs_f64());
+            let hit = finder.find(img)?.is_ok();
+            row.times.push(t.elapsed().as_secs_f64());
+            let Some((r_true, t_true)) = shot.pose else { continue };
+            if !hit {
+                continue;
+            }
+            row.found += 1;
+            let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+            if let Ok(p) = solver.solve(&corners, finder.ids(), shot.t_s) {
+                let r = matrix_from_rvec(p.rvec);
+                row.t_mm.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
+                row.r_deg.push(angle_between(&r, &r_true).to_degrees());
+            }
         }
-        out.push((name, times, found));
+        row.tally = finder.tally();
+        out.push(row);
     }
     Ok(out)
 }

@@ -408,7 +408,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
                     let mut tally = Tally::default();
                     let mut shown = Instant::now();
                     for chunk in rx {
-                        let mut finder = CornerFinder::with_search(study.board, Detector::Sb, SUBPIX_HALF_MAX, Search { track: true, budget_ms: 0.0 })?;
+                        let mut finder = CornerFinder::with_search(study.board, Detector::Sb, SUBPIX_HALF_MAX, Search { track: true, follow: true, classic_first: true, budget_ms: 0.0 })?;
                         let chunk = chunk?;
                         let len = chunk.len();
                         for work in chunk {

@@ -29,7 +29,7 @@ pub struct DetectParams {
     /// sb: OpenCV's findChessboardCornersSB; classic: findChessboardCorners + cornerSubPix
     #[serde(default)]
     pub detector: OneOf<Detectors>,
-    /// look around the last detection before searching the whole frame
+    /// follow the last corners, then look around the last detection (classic detector first), before searching the whole frame
     #[serde_inline_default(true)]
     pub track: bool,
     /// whole-frame search time per frame, on average, milliseconds (0: search every frame)
@@ -71,7 +71,7 @@ impl StageKind for Detect {
         if !(p.budget_ms.is_finite() && p.budget_ms >= 0.0) {
             return Err(format!("budget_ms {}: expected zero or more milliseconds", p.budget_ms));
         }
-        let search = Search { track: p.track, budget_ms: p.budget_ms };
+        let search = Search { track: p.track, follow: p.track, classic_first: p.track, budget_ms: p.budget_ms };
         Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::with_search(board, detector, half, search)?, found: 0, missed: 0, unoriented: 0 })))
     }
 }

@@ -10,7 +10,8 @@
 //! three ways. While the board moves smoothly, its corners are followed: each is predicted
 //! from the last two frames and refined by cornerSubPix alone (well under a millisecond),
 //! and kept only if every corner lands near its prediction and the grid keeps its
-//! orientation. Otherwise the detector runs around where the board was (a few ms). When it
+//! orientation. Otherwise the classic detector runs around where the board was (a few ms),
+//! then the chosen one (SB: tens of ms). When it
 //! is lost, whole-frame searches are paced by a budget of milliseconds per frame, and a frame
 //! that comes when the budget is spent is passed over at once. Detection then costs at most
 //! the budget per frame on average, whatever the scene, and a single frame at most one search.
@@ -64,13 +65,17 @@ pub enum Miss {
 pub struct Search {
     /// Look around the last detection first.
     pub track: bool,
+    /// Before that, follow the last corners by cornerSubPix alone (only while tracking).
+    pub follow: bool,
+    /// Around the last detection, try the classic detector before the chosen one.
+    pub classic_first: bool,
     /// Milliseconds of whole-frame search per frame, on average (0: no limit).
     pub budget_ms: f64,
 }
 
 impl Default for Search {
     fn default() -> Self {
-        Search { track: false, budget_ms: 0.0 }
+        Search { track: false, follow: false, classic_first: false, budget_ms: 0.0 }
     }
 }
 
@@ -181,7 +186,7 @@ impl Core {
         if let Some(charuco) = self.charuco.as_mut() {
             return find_charuco(charuco, gray, &mut self.corners, &mut self.ids);
         }
-        if self.search.track && self.follow(gray)? {
+        if self.search.track && self.search.follow && self.follow(gray)? {
             self.tally.followed += 1;
             return self.found();
         }
@@ -204,10 +209,12 @@ impl Core {
     /// Both detectors' corners gain from cornerSubPix with a window of 0.4 of the smallest
     /// square: on rendered frames at 3 m it halves SB's corner error (0.17 → 0.06 px
     /// median); a window wider than half a square reaches the next corner and goes astray.
-    fn refine(&mut self, gray: &Mat) -> Result<(), String> {
+    /// Returns the half-window used, pixels.
+    fn refine(&mut self, gray: &Mat) -> Result<i32, String> {
         let half = ((0.4 * self.smallest_square()).round() as i32).clamp(2, self.subpix_half);
         let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 0.001).map_err(cv)?;
-        imgproc::corner_sub_pix(gray, &mut self.corners, Size::new(half, half), Size::new(-1, -1), criteria).map_err(cv)
+        imgproc::corner_sub_pix(gray, &mut self.corners, Size::new(half, half), Size::new(-1, -1), criteria).map_err(cv)?;
+        Ok(half)
     }
 
     /// The board is found: remember where, for the next frame.
@@ -225,10 +232,13 @@ impl Core {
     }
 
     /// Follows the corners of the last two frames into this one: each predicted at constant
-    /// velocity and refined by cornerSubPix. Kept only if the board moved less than a quarter
-    /// of a square per frame (a prediction cannot then be a square off), every refined corner
-    /// lies within 0.15 of a square (at least 1.5 px) of its prediction, and the grid keeps
-    /// its orientation; else the detector decides.
+    /// velocity and refined by cornerSubPix. Kept only if every refined corner stayed within
+    /// the refinement's window of its prediction (beyond it, cornerSubPix has run off to
+    /// something else), all moved alike, and the grid passes the orientation check with its
+    /// first corner where it was; else the detector decides. How fast the board moves does
+    /// not matter, only how well it was predicted: a lattice predicted a whole square off
+    /// converges onto the neighbouring corners, and then its outer ring of squares runs over
+    /// the board's white margin and fails [`canonicalise`]'s colour check (tested).
     fn follow(&mut self, gray: &Mat) -> Result<bool, String> {
         let n = self.board.corners();
         let (old, last) = (&self.history[0], &self.history[1]);
@@ -237,26 +247,25 @@ impl Core {
         }
         let square = self.last_square_px;
         self.predicted.clear();
-        let mut fastest = 0.0f32;
         for k in 0..n {
             let p = last.get(k).map_err(cv)?;
             let v = if old.len() == n { p - old.get(k).map_err(cv)? } else { Point2f::new(0.0, 0.0) };
-            fastest = fastest.max(v.norm() as f32);
             self.predicted.push(p + v);
         }
         let (w, h) = (gray.cols() as f32, gray.rows() as f32);
-        if fastest > 0.25 * square || self.predicted.iter().any(|p| p.x < 2.0 || p.y < 2.0 || p.x > w - 3.0 || p.y > h - 3.0) {
+        if self.predicted.iter().any(|p| p.x < 2.0 || p.y < 2.0 || p.x > w - 3.0 || p.y > h - 3.0) {
             return Ok(false);
         }
         self.corners.clear();
         for p in self.predicted.iter() {
             self.corners.push(p);
         }
-        self.refine(gray)?;
-        // Each corner must land near its prediction, and all must have moved alike since the
-        // last frame, as a board's image moves between frames (to first order, one affine
-        // map); a corner that slid onto an occluder's edge or a neighbour moves unlike the rest.
-        let tolerance = (0.15 * square).max(1.5) as f64;
+        let half = self.refine(gray)?;
+        // Each corner must land within the window it was refined in, and all must have moved
+        // alike since the last frame, as a board's image moves between frames (to first
+        // order, one affine map); a corner that slid onto an occluder's edge or a neighbour
+        // moves unlike the rest.
+        let tolerance = (half as f64).max(1.5);
         let spread = (0.1 * square as f64).max(FOLLOW_SPREAD_PX);
         let (mut ata, mut atx, mut aty) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros(), Vector3::<f64>::zeros());
         for k in 0..n {
@@ -297,9 +306,18 @@ impl Core {
                 // region shrinks until its squares are ~12 px; cornerSubPix then works at full
                 // resolution. It is what keeps 1280x720 at 30 frames a second.
                 let shrink = (self.last_square_px / TRACK_SQUARE_PX).floor().clamp(1.0, 4.0) as i32;
-                if self.detect_in(gray, roi, shrink)? {
-                    self.tally.tracked += 1;
-                    return Ok(Ok(()));
+                // The classic detector first: on a window the board fills it costs 2-6 ms where
+                // SB costs 35-60 ms (BENCHMARKS.md), and its corners, once refined, are the
+                // same. It is weaker on small, noisy, low-contrast boards, so SB follows.
+                let first = if self.search.classic_first { Detector::Classic } else { self.detector };
+                for detector in [first, self.detector] {
+                    if self.detect_in(detector, gray, roi, shrink)? {
+                        self.tally.tracked += 1;
+                        return Ok(Ok(()));
+                    }
+                    if first == self.detector {
+                        break;
+                    }
                 }
             }
         }
@@ -311,22 +329,22 @@ impl Core {
             }
         }
         let started = std::time::Instant::now();
-        let found = self.detect_in(gray, whole, 1)?;
+        let found = self.detect_in(self.detector, gray, whole, 1)?;
         self.credit_ms -= started.elapsed().as_secs_f64() * 1e3;
         self.tally.searched += 1;
         Ok(if found { Ok(()) } else { Err(Miss::NotFound) })
     }
 
-    /// The detector on `roi` of the image (a view, not a copy), shrunk by an integer factor
+    /// `detector` on `roi` of the image (a view, not a copy), shrunk by an integer factor
     /// first if `shrink` > 1; corners in full-resolution image pixels.
-    fn detect_in(&mut self, gray: &Mat, roi: Rect, shrink: i32) -> Result<bool, String> {
+    fn detect_in(&mut self, detector: Detector, gray: &Mat, roi: Rect, shrink: i32) -> Result<bool, String> {
         let view = Mat::roi(gray, roi).map_err(cv)?;
         let found = if shrink > 1 {
             let size = Size::new(roi.width / shrink, roi.height / shrink);
             imgproc::resize(&view, &mut self.small, size, 0.0, 0.0, imgproc::INTER_AREA).map_err(cv)?;
-            run_detector(self.detector, &self.board, &self.small, &mut self.corners)?
+            run_detector(detector, &self.board, &self.small, &mut self.corners)?
         } else {
-            run_detector(self.detector, &self.board, &view, &mut self.corners)?
+            run_detector(detector, &self.board, &view, &mut self.corners)?
         };
         if !found || self.corners.len() != self.board.corners() {
             return Ok(false);
