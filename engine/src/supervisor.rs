@@ -362,11 +362,27 @@ fn stop_all(running: &mut [Option<Running>], grace: Duration) {
     signal_all(running, libc::SIGTERM);
     let deadline = Instant::now() + grace;
     for r in running.iter_mut().flatten() {
-        while r.child.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(20));
+        // A stage's pidfd turns readable when it exits: wait on it, not on a timer. A stage
+        // without one has been reaped already.
+        if let Some(fd) = &r.pidfd {
+            exited_by(fd, deadline);
         }
         let _ = r.child.kill();
         let _ = r.child.wait();
+    }
+}
+
+/// Waits until the process behind `pidfd` has exited or `deadline` has passed.
+fn exited_by(pidfd: &std::os::fd::OwnedFd, deadline: Instant) {
+    use std::os::fd::AsRawFd;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let mut poll = libc::pollfd { fd: pidfd.as_raw_fd(), events: libc::POLLIN, revents: 0 };
+        // SAFETY: one pollfd of ours, for the call's length. A signal (EINTR) tries again.
+        let n = unsafe { libc::poll(&mut poll, 1, left.as_millis().min(i32::MAX as u128) as i32) };
+        if n >= 0 || std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted || left.is_zero() {
+            return;
+        }
     }
 }
 
