@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{unbounded, Receiver, Sender};
+use crossbeam_channel::{unbounded, Receiver, RecvTimeoutError, Sender};
 
 use crate::graph::Graph;
 use crate::runner::{self, Host, Ports};
@@ -107,7 +107,7 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
         handles.push(handle);
     }
     drop(status_tx);
-    watch(&status_rx, n, started, progress, &handles);
+    watch(&status_rx, n, started, progress);
     let mut reports = Vec::new();
     let mut failure = None;
     for (h, decl) in handles.into_iter().zip(&graph.stages) {
@@ -127,17 +127,25 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
     Ok(RunSummary { reports, restarts: Vec::new(), watchdog: Vec::new(), interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
 }
 
-fn watch(status: &Receiver<StageStatus>, n: usize, started: Instant, progress: Progress, handles: &[std::thread::JoinHandle<Result<StageReport, String>>]) {
+/// Shows progress once a second until every stage thread has ended. Each thread holds a
+/// sender of `status` until it ends (or unwinds), so the channel's disconnection is the end:
+/// the wait has the next progress line as its only deadline.
+fn watch(status: &Receiver<StageStatus>, n: usize, started: Instant, progress: Progress) {
     let mut latest: Vec<StageStatus> = (0..n).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
-    let mut last = Instant::now();
-    while !handles.iter().all(|h| h.is_finished()) {
-        if let Ok(s) = status.recv_timeout(Duration::from_millis(100)) {
-            if let Some(slot) = latest.get_mut(s.stage as usize) {
-                *slot = s;
+    let mut next = Instant::now() + Duration::from_secs(1);
+    loop {
+        match status.recv_deadline(next) {
+            Ok(s) => {
+                if let Some(slot) = latest.get_mut(s.stage as usize) {
+                    *slot = s;
+                }
             }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => return,
         }
-        if last.elapsed() >= Duration::from_secs(1) {
-            last = Instant::now();
+        // Looked at after every status too: a steady stream of them never times out.
+        if Instant::now() >= next {
+            next = Instant::now() + Duration::from_secs(1);
             progress(started.elapsed().as_secs_f64(), &latest);
         }
     }
