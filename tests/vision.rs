@@ -260,6 +260,18 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
     assert_eq!(finder.tally().searched, 1);
 }
 
+/// Lattice points (i0..i0+4, 0..5) of a 4x5 board of 50 mm squares at pose (r, t), projected
+/// by OpenCV's projectPoints: the truth by another road than the renderer's.
+fn lattice_4x5(camera: &Camera, r: &nalgebra::Matrix3<f64>, t: &Vector3<f64>, i0: i32) -> opencv::core::Vector<opencv::core::Point2f> {
+    use opencv::core::{Point2f, Point3f, Vector};
+    let object: Vector<Point3f> = (0..5).flat_map(|j| (0..4).map(move |i| Point3f::new(((i + i0) as f64 * 0.05) as f32, (j as f64 * 0.05) as f32, 0.0))).collect();
+    let mut image = Vector::<Point2f>::new();
+    let rv = posewatch_stages::maths::geometry::rvec_from_matrix(r);
+    let (rvec, tvec) = (Mat::from_slice(&rv).unwrap(), Mat::from_slice(t.as_slice()).unwrap());
+    opencv::calib3d::project_points(&object, &rvec, &tvec, &camera.matrix(), &camera.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0).unwrap();
+    image
+}
+
 /// A grid one column off, which takes the board's edge against its white margin for a column
 /// of corners, is a perfect grid for PnP (it fits to a tenth of a pixel and gives a pose a
 /// square away, or turned by 90° if the detector reads it transposed, as OpenCV's SB detector
@@ -267,7 +279,6 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
 /// orientation rule must refuse it, and take the true grid.
 #[test]
 fn a_grid_one_column_off_is_refused() {
-    use opencv::core::{Point2f, Point3f, Vector};
     let camera = camera();
     let board = Board::parse("4x5", 0.05, false).unwrap();
     let mut renderer = Renderer::new(&camera, board, 3, &Look::default()).unwrap();
@@ -277,15 +288,7 @@ fn a_grid_one_column_off_is_refused() {
     renderer.render(&Shot { t_s: 0.0, pose: Some((r, t)), occluder: None }, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
     let mut grey = Mat::default();
     opencv::imgproc::cvt_color(&img, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
-    // Lattice points (i0..i0+4, 0..5) of the board, projected exactly.
-    let grid = |i0: i32| -> Vector<Point2f> {
-        let object: Vector<Point3f> = (0..5).flat_map(|j| (0..4).map(move |i| Point3f::new(((i + i0) as f64 * 0.05) as f32, (j as f64 * 0.05) as f32, 0.0))).collect();
-        let mut image = Vector::<Point2f>::new();
-        let rv = posewatch_stages::maths::geometry::rvec_from_matrix(&r);
-        let (rvec, tvec) = (Mat::from_slice(&rv).unwrap(), Mat::from_slice(t.as_slice()).unwrap());
-        opencv::calib3d::project_points(&object, &rvec, &tvec, &camera.matrix(), &camera.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0).unwrap();
-        image
-    };
+    let grid = |i0: i32| lattice_4x5(&camera, &r, &t, i0);
     let mut truth = grid(0);
     assert_eq!(posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey), Ok(()));
     for i0 in [1, -1] {
@@ -303,20 +306,11 @@ fn a_grid_one_column_off_is_refused() {
 /// and find the board's own corners, as OpenCV projects them, by detection.
 #[test]
 fn following_refuses_a_lattice_one_square_off() {
-    use opencv::core::{Point2f, Point3f, Vector};
     let camera = camera();
     let board = Board::parse("4x5", 0.05, false).unwrap();
     let mut renderer = Renderer::new(&camera, board, 3, &Look::default()).unwrap();
     let r = matrix_from_euler([0.15, -0.1, 0.3]);
     let t0 = Vector3::new(0.0, 0.0, 1.2) - r * Vector3::from(board.centre());
-    let project = |t: &Vector3<f64>| -> Vector<Point2f> {
-        let object: Vector<Point3f> = (0..5).flat_map(|j| (0..4).map(move |i| Point3f::new((i as f64 * 0.05) as f32, (j as f64 * 0.05) as f32, 0.0))).collect();
-        let mut image = Vector::<Point2f>::new();
-        let rv = posewatch_stages::maths::geometry::rvec_from_matrix(&r);
-        let (rvec, tvec) = (Mat::from_slice(&rv).unwrap(), Mat::from_slice(t.as_slice()).unwrap());
-        opencv::calib3d::project_points(&object, &rvec, &tvec, &camera.matrix(), &camera.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0).unwrap();
-        image
-    };
     for (di, dj) in [(1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (-1.0, 0.0)] {
         let search = posewatch_stages::vision::detector::Search { track: true, follow: true, classic_first: true, budget_ms: 0.0 };
         let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, search).unwrap();
@@ -329,7 +323,7 @@ fn following_refuses_a_lattice_one_square_off() {
         }
         let tally = finder.tally();
         assert_eq!((tally.searched, tally.followed, tally.tracked), (1, 1, 1), "jump ({di}, {dj}): {tally:?}");
-        let mut truth = project(&jumped);
+        let mut truth = lattice_4x5(&camera, &r, &jumped, 0);
         opencv::imgproc::cvt_color(&img, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
         posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey).unwrap();
         // The renderer's corners agree with OpenCV's projection to a few hundredths of a pixel

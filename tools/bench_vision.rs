@@ -12,7 +12,7 @@ use opencv::prelude::*;
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
 use posewatch_stages::synthetic::render::Look;
 use posewatch_stages::synthetic::sequence::{visibility, Settings};
-use posewatch_stages::synthetic::trajectory::Trajectory;
+use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::detector::{Detector, Search, Tally, SUBPIX_HALF_MAX};
@@ -325,7 +325,7 @@ fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, V
         let mut finder = CornerFinder::with_search(settings.board, detector, SUBPIX_HALF_MAX, search)?;
         let times = images
             .iter()
-            .map(|img| {
+            .map(|(img, _)| {
                 let t = Instant::now();
                 finder.find(img).map(|_| t.elapsed().as_secs_f64())
             })
@@ -335,16 +335,18 @@ fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, V
     Ok(out)
 }
 
-/// Every frame of a sequence, rendered up front so that only detection is timed.
-fn render_all(settings: &Settings, frames: u64) -> Result<Vec<Mat>, String> {
+/// Every frame of a sequence with its shot (the truth), rendered up front so that only
+/// detection is timed.
+fn render_all(settings: &Settings, frames: u64) -> Result<Vec<(Mat, Shot)>, String> {
     let mut seq = settings.build()?;
     let camera = &settings.camera;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     (0..frames)
         .map(|index| {
             let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
-            seq.renderer.render(&seq.script.shot(index), index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
-            Ok(frame)
+            let shot = seq.script.shot(index);
+            seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+            Ok((frame, shot))
         })
         .collect()
 }
@@ -378,8 +380,6 @@ struct StreamRow {
 /// [`STREAM_SEARCHES`]; poses by `ippe-lm` with its continuity, as the pose stage solves them.
 fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
     let images = render_all(settings, frames)?;
-    let seq = settings.build()?;
-    let truth: Vec<_> = (0..frames).map(|i| seq.script.shot(i)).collect();
     let (camera, board) = (&settings.camera, &settings.board);
     let centre = Vector3::from(board.centre());
     let mut out = Vec::new();
@@ -387,7 +387,7 @@ fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
         let mut finder = CornerFinder::with_search(*board, Detector::Sb, SUBPIX_HALF_MAX, search)?;
         let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
         let mut row = StreamRow { search: name, times: Vec::with_capacity(images.len()), found: 0, tally: Tally::default(), t_mm: Vec::new(), r_deg: Vec::new() };
-        for (img, shot) in images.iter().zip(&truth) {
+        for (img, shot) in &images {
             let t = Instant::now();
             let hit = finder.find(img)?.is_ok();
             row.times.push(t.elapsed().as_secs_f64());

@@ -309,14 +309,11 @@ impl Core {
                 // The classic detector first: on a window the board fills it costs 2-6 ms where
                 // SB costs 35-60 ms (BENCHMARKS.md), and its corners, once refined, are the
                 // same. It is weaker on small, noisy, low-contrast boards, so SB follows.
-                let first = if self.search.classic_first { Detector::Classic } else { self.detector };
-                for detector in [first, self.detector] {
+                let order: &[Detector] = if self.search.classic_first && self.detector != Detector::Classic { &[Detector::Classic, self.detector] } else { &[self.detector] };
+                for &detector in order {
                     if self.detect_in(detector, gray, roi, shrink)? {
                         self.tally.tracked += 1;
                         return Ok(Ok(()));
-                    }
-                    if first == self.detector {
-                        break;
                     }
                 }
             }
