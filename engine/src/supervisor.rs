@@ -470,8 +470,8 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
 
     let mut inputs = Vec::new();
     for (k, input) in decl.inputs.iter().enumerate() {
-        let spec = input_spec(graph, index, k);
-        inputs.push((InPort::Ipc(ipc::In::open(&node, &spec, input.queue.depth).map_err(fail)?), input.queue));
+        let (spec, reader) = input_spec(graph, index, k);
+        inputs.push((InPort::Ipc(ipc::In::open(&node, &spec, reader, input.queue.depth).map_err(fail)?), input.queue));
     }
     let bell = Bell::Ipc(ipc::Bell::open(&node, &bell_name(&decl.name)).map_err(fail)?);
     let progress = crate::resume::Progress::open(&args.state_dir.join(format!("{}.progress", decl.name)), decl.kind.outputs.len(), decl.inputs.len())?;
@@ -534,12 +534,21 @@ pub fn channel_specs(graph: &Graph, stage: usize, port: usize) -> Vec<ChannelSpe
         .collect()
 }
 
-/// The channel an input reads: its producer's channel for the input's queue policy.
-fn input_spec(graph: &Graph, stage: usize, input: usize) -> ChannelSpec {
+/// The channel an input reads, its producer's channel for the input's queue policy, and the
+/// input's place among that channel's readers.
+fn input_spec(graph: &Graph, stage: usize, input: usize) -> (ChannelSpec, usize) {
     let decl = &graph.stages[stage].inputs[input];
     let specs = channel_specs(graph, decl.from_stage, decl.from_port);
     let overwrite = decl.queue.policy == QueuePolicy::Latest;
-    specs.into_iter().find(|s| s.overwrite == overwrite).expect("every consumer's policy has its channel")
+    let spec = specs.into_iter().find(|s| s.overwrite == overwrite).expect("every consumer's policy has its channel");
+    // The same filter and order as `channel_specs` numbers the readers by.
+    let reader = graph
+        .consumers(decl.from_stage, decl.from_port)
+        .iter()
+        .filter(|c| c.queue.policy == decl.queue.policy)
+        .position(|c| c.stage == stage && c.port == decl.port)
+        .expect("an input is among its producer's consumers");
+    (spec, reader)
 }
 
 struct ProcessHost {

@@ -2,11 +2,15 @@
 //!
 //! Payloads live in a fixed pool of buffers per output port, allocated once; a message is a
 //! reference-counted handle to one of them, so fan-out and hand-over copy no payload and
-//! allocate nothing. A buffer is free again when every consumer has dropped its handle.
+//! allocate nothing. A buffer is free again when every consumer has dropped its handle; a
+//! producer that finds none free sleeps until a consumer's drop wakes it.
 
 use std::cell::UnsafeCell;
-use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::mem::ManuallyDrop;
+use std::sync::atomic::{fence, AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::Thread;
+use std::time::Instant;
 
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 
@@ -47,13 +51,58 @@ impl Loan {
 
 pub struct Msg {
     pub header: Header,
-    slot: Arc<Slot>,
+    // Dropped by hand, before `freed` is told (see `Drop`).
+    slot: ManuallyDrop<Arc<Slot>>,
     len: usize,
+    freed: Arc<Freed>,
 }
 
 impl Msg {
     pub fn payload(&self) -> &[u8] {
         self.slot.bytes(self.len)
+    }
+}
+
+impl Drop for Msg {
+    fn drop(&mut self) {
+        // SAFETY: the field is not touched again; `Drop` runs once.
+        unsafe { ManuallyDrop::drop(&mut self.slot) };
+        self.freed.wake();
+    }
+}
+
+/// Where a producer whose buffers are all held sleeps until a consumer lets one go. The
+/// flag keeps a consumer's drop to one load when nobody waits; the fences on both sides make
+/// sure that either the producer sees the buffer free or the consumer sees it waiting.
+struct Freed {
+    waiting: AtomicBool,
+    producer: Mutex<Option<Thread>>,
+}
+
+impl Freed {
+    fn new() -> Freed {
+        Freed { waiting: AtomicBool::new(false), producer: Mutex::new(None) }
+    }
+
+    /// The calling thread is about to look once more and then park.
+    fn expect(&self) {
+        *self.producer.lock().unwrap_or_else(|e| e.into_inner()) = Some(std::thread::current());
+        self.waiting.store(true, Ordering::Relaxed);
+        fence(Ordering::SeqCst);
+    }
+
+    fn done(&self) {
+        self.waiting.store(false, Ordering::Relaxed);
+    }
+
+    /// Called after a handle was dropped: wakes the producer if it waits.
+    fn wake(&self) {
+        fence(Ordering::SeqCst);
+        if self.waiting.load(Ordering::Relaxed) {
+            if let Some(t) = self.producer.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
+                t.unpark();
+            }
+        }
     }
 }
 
@@ -70,6 +119,7 @@ pub struct Out {
     pool: Vec<Arc<Slot>>,
     capacity: usize,
     links: Vec<Link>,
+    freed: Arc<Freed>,
 }
 
 /// A consumer's queue: the two ends of one bounded channel.
@@ -83,7 +133,15 @@ impl Out {
         let slots: usize = links.iter().map(|l| l.tx.capacity().unwrap_or(1) + 2).sum::<usize>() + 2;
         let words = capacity.div_ceil(8).max(1);
         let pool = (0..slots).map(|_| Arc::new(Slot { words: UnsafeCell::new(vec![0u64; words].into_boxed_slice()) })).collect();
-        Out { pool, capacity, links }
+        Out { pool, capacity, links, freed: Arc::new(Freed::new()) }
+    }
+
+    fn free_slot(&self, len: usize) -> Option<Loan> {
+        let slot = self.pool.iter().find(|s| Arc::strong_count(s) == 1)?;
+        // The count is read relaxed; the fence orders this stage's writes into the buffer
+        // after every read by the consumer whose drop freed it (a Release).
+        fence(Ordering::Acquire);
+        Some(Loan { slot: slot.clone(), len })
     }
 
     pub fn loan(&mut self, len: usize) -> Result<Loan, StageError> {
@@ -92,29 +150,36 @@ impl Out {
         }
         let deadline = Instant::now() + BACKPRESSURE_DEADLINE;
         loop {
-            if let Some(slot) = self.pool.iter().find(|s| Arc::strong_count(s) == 1) {
-                // The count is read relaxed; the fence orders this stage's writes into the
-                // buffer after every read by the consumer whose drop freed it (a Release).
-                std::sync::atomic::fence(std::sync::atomic::Ordering::Acquire);
-                return Ok(Loan { slot: slot.clone(), len });
+            if let Some(loan) = self.free_slot(len) {
+                return Ok(loan);
             }
             // Every buffer is queued or held. Latest-only consumers give up their oldest.
             let mut freed = false;
             for link in self.links.iter().filter(|l| l.policy == QueuePolicy::Latest) {
                 freed |= link.rx.try_recv().is_ok();
             }
-            if !freed {
-                if Instant::now() > deadline {
-                    return Err(StageError(format!("no free buffer for {:?}: consumers hold every one", BACKPRESSURE_DEADLINE)));
-                }
-                std::thread::sleep(Duration::from_micros(200));
+            if freed {
+                continue;
             }
+            // The rest are held by consumers that keep every message: sleep until one lets go.
+            self.freed.expect();
+            if let Some(loan) = self.free_slot(len) {
+                self.freed.done();
+                return Ok(loan);
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                self.freed.done();
+                return Err(StageError(format!("no free buffer for {:?}: consumers hold every one", BACKPRESSURE_DEADLINE)));
+            }
+            std::thread::park_timeout(left);
+            self.freed.done();
         }
     }
 
     pub fn send(&mut self, loan: Loan, header: Header) -> Result<(), StageError> {
         for link in &self.links {
-            let msg = Msg { header, slot: loan.slot.clone(), len: loan.len };
+            let msg = Msg { header, slot: ManuallyDrop::new(loan.slot.clone()), len: loan.len, freed: self.freed.clone() };
             match link.policy {
                 QueuePolicy::Latest => {
                     if let Err(TrySendError::Full(msg)) = link.tx.try_send(msg) {
@@ -162,3 +227,47 @@ impl In {
 
 /// A stage thread's doorbell: an eventfd its producers ring, which its waiter watches.
 pub type Bell = Arc<EventFd>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transport::ipc::tests::voluntary_switches;
+    use std::time::Duration;
+
+    /// A producer whose every buffer is held by a `keep all` consumer sleeps until the
+    /// consumer drops one, and is woken by that drop. (It used to look every 200 µs: some
+    /// 1500 sleeps in the 300 ms below.)
+    #[test]
+    fn a_producer_with_every_buffer_held_sleeps_until_one_is_dropped() {
+        let (tx, rx) = queue(1);
+        let link = Link { tx, rx: rx.clone(), policy: QueuePolicy::All, bell: Arc::new(EventFd::new().unwrap()) };
+        let mut out = Out::new(8, vec![link]);
+        let mut held = Vec::new();
+        // Take each message as it is sent, until the one in the queue is the pool's last.
+        while out.pool.iter().any(|s| Arc::strong_count(s) == 1) {
+            let mut loan = out.loan(1).unwrap();
+            loan.payload_mut()[0] = held.len() as u8;
+            out.send(loan, Header::default()).unwrap();
+            if out.pool.iter().any(|s| Arc::strong_count(s) == 1) {
+                held.push(rx.try_recv().unwrap());
+            }
+        }
+        let dropper = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            let first = held.remove(0);
+            assert_eq!(first.payload()[0], 0);
+            drop(first);
+            held
+        });
+        let (before, t0) = (voluntary_switches(), Instant::now());
+        let loan = out.loan(1).unwrap();
+        let (slept, blocked) = (voluntary_switches() - before, t0.elapsed());
+        let held = dropper.join().unwrap();
+        assert!(blocked >= Duration::from_millis(250), "a buffer was loaned after {blocked:?}, before one was dropped");
+        assert!(blocked < BACKPRESSURE_DEADLINE, "the loan waited out its deadline ({blocked:?}): the drop did not wake it");
+        assert!(slept < 20, "the waiting loan went to sleep {slept} times in {blocked:?}: it polls");
+        // The buffer it got is the one dropped, not one still held or queued.
+        assert!(held.iter().all(|m| !Arc::ptr_eq(&m.slot, &loan.slot)));
+        assert!(!Arc::ptr_eq(&rx.try_recv().unwrap().slot, &loan.slot));
+    }
+}

@@ -3,8 +3,12 @@
 //! Every output port is one publish-subscribe service of `[u8]` payloads with a [`Header`]
 //! user header; a frame is loaned from shared memory, written once and read in place by every
 //! consumer. Every stage has one event service, its doorbell, that its producers notify after
-//! each send, so an idle stage sleeps in the kernel instead of polling.
+//! each send, so an idle stage sleeps in the kernel instead of polling. Every channel has one
+//! more, its return bell ([`Taken`]), that its consumers notify: a producer waits on it, in
+//! the kernel too, for room in a full queue and for its consumers to answer its hello.
 
+use std::cell::Cell;
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
@@ -25,8 +29,8 @@ pub type Msg = iceoryx2::sample::Sample<Svc, [u8], Header>;
 /// message for that consumer (who counts it): a stage never blocks without a deadline.
 pub const BACKPRESSURE_DEADLINE: Duration = Duration::from_secs(2);
 
-/// How long a producer waits at start-up for its consumers to connect (they are started
-/// first, so this is only ever a few milliseconds; a consumer missing this long is an error).
+/// How long a producer waits at start-up for its consumers to answer its hello (they are
+/// started first, so this is only ever a few milliseconds; one silent this long is an error).
 const CONNECT_DEADLINE: Duration = Duration::from_secs(10);
 
 /// The iceoryx2 configuration of one run, given to iceoryx2 rather than looked up: a prefix
@@ -87,7 +91,8 @@ pub struct ChannelSpec {
 }
 
 impl ChannelSpec {
-    /// `consumers`: the depth and doorbell of each consumer that reads the port with `policy`.
+    /// `consumers`: the depth and doorbell of each consumer that reads the port with `policy`;
+    /// a consumer's place in this list is its `reader` number on the channel.
     pub fn new(service: String, policy: QueuePolicy, consumers: &[(usize, String)]) -> Self {
         ChannelSpec {
             service,
@@ -123,7 +128,10 @@ fn open_channel(node: &Node<Svc>, spec: &ChannelSpec) -> Result<iceoryx2::servic
         .map_err(|e| StageError(format!("cannot open channel `{}`: {e:?}", spec.service)))
 }
 
-fn open_event(node: &Node<Svc>, name: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, StageError> {
+type EventService = iceoryx2::service::port_factory::event::PortFactory<Svc>;
+
+/// A stage's doorbell: rung by its producers and by the supervisor.
+fn open_doorbell(node: &Node<Svc>, name: &str) -> Result<EventService, StageError> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_notifiers(64)
@@ -133,10 +141,120 @@ fn open_event(node: &Node<Svc>, name: &str) -> Result<iceoryx2::service::port_fa
         .map_err(|e| StageError(format!("cannot open doorbell `{name}`: {e:?}")))
 }
 
+/// A channel's return bell (see [`Taken`]), with the same room for restarts as its channel.
+fn open_return_bell(node: &Node<Svc>, spec: &ChannelSpec) -> Result<EventService, StageError> {
+    let name = format!("{}/taken", spec.service);
+    node.service_builder(&service_name(&name)?)
+        .event()
+        .event_id_max_value(TakenEvent::max_id(spec.bells.len()))
+        .max_notifiers(spec.max_subscribers)
+        // The producer, and a restarted one while the dead one's port is being cleaned up.
+        .max_listeners(2)
+        .max_nodes(spec.max_subscribers + 2)
+        .open_or_create()
+        .map_err(|e| StageError(format!("cannot open return bell `{name}`: {e:?}")))
+}
+
+/// What a consumer tells its producer on the channel's return bell, each its own event id.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TakenEvent {
+    /// Consumer `reader` received the producer's hello: it is connected, and what is sent
+    /// from now on reaches it. (An iceoryx2 subscriber made before its publisher attaches to
+    /// it only when it next receives; until then the publisher fills its queue and then,
+    /// finding nobody connected, drops what does not fit.)
+    Heard(usize),
+    /// Consumer `reader` opened its port: if the producer is saying hello, it says it again.
+    Opened(usize),
+    /// A consumer took a message off its queue: room for a producer waiting on a full one.
+    Took,
+}
+
+impl TakenEvent {
+    fn id(self, readers: usize) -> EventId {
+        EventId::new(match self {
+            TakenEvent::Heard(r) => r,
+            TakenEvent::Opened(r) => readers + r,
+            TakenEvent::Took => 2 * readers,
+        })
+    }
+
+    fn from_id(id: EventId, readers: usize) -> TakenEvent {
+        match id.as_value() {
+            v if v < readers => TakenEvent::Heard(v),
+            v if v < 2 * readers => TakenEvent::Opened(v - readers),
+            _ => TakenEvent::Took,
+        }
+    }
+
+    fn max_id(readers: usize) -> usize {
+        2 * readers
+    }
+}
+
+/// A channel's return bell as its producer holds it: the listener, and what it has heard.
+/// Shared between the channel (for the hello) and the publisher's backpressure handler
+/// (for room), which both wait on it and must not lose each other's events.
+struct Taken {
+    listener: iceoryx2::port::listener::Listener<Svc>,
+    heard: Vec<Cell<bool>>,
+    opened: Cell<bool>,
+}
+
+impl Taken {
+    fn open(node: &Node<Svc>, spec: &ChannelSpec) -> Result<Taken, StageError> {
+        let listener = open_return_bell(node, spec)?
+            .listener_builder()
+            .create()
+            .map_err(|e| StageError(format!("cannot create listener on `{}/taken`: {e:?}", spec.service)))?;
+        Ok(Taken { listener, heard: vec![Cell::new(false); spec.bells.len()], opened: Cell::new(false) })
+    }
+
+    /// Sleeps until a consumer rings or `timeout` has passed, and notes what they said. An
+    /// interrupted or failed wait returns early: every caller looks again and keeps its deadline.
+    fn wait(&self, timeout: Duration) {
+        let readers = self.heard.len();
+        let _ = self.listener.timed_wait(
+            |a| match TakenEvent::from_id(a.id, readers) {
+                TakenEvent::Heard(r) => self.heard[r].set(true),
+                TakenEvent::Opened(_) => self.opened.set(true),
+                TakenEvent::Took => {}
+            },
+            timeout,
+        );
+    }
+
+    fn heard_from(&self) -> usize {
+        self.heard.iter().filter(|h| h.get()).count()
+    }
+
+    fn forget(&self) {
+        self.heard.iter().for_each(|h| h.set(false));
+        self.opened.set(false);
+    }
+}
+
+/// A value that iceoryx2 requires to be `Send`, kept on the thread that made it.
+struct ThreadBound<T>(T);
+
+impl<T> ThreadBound<T> {
+    // A method, not the field, so that a closure captures the whole wrapper.
+    fn get(&self) -> &T {
+        &self.0
+    }
+}
+
+// SAFETY: iceoryx2 asks a backpressure handler to be `Send` because a publisher of its
+// thread-safe flavour may move between threads. This one's publisher is of the plain flavour,
+// which is not `Send`: the handler it owns, and with it this `Rc<Taken>`, never leaves the
+// thread that made the publisher. The other `Rc` is in the same `Channel`, which is not
+// `Send` either, so every clone is used from that one thread.
+unsafe impl<T> Send for ThreadBound<T> {}
+
 /// One channel of a port, as its producer holds it.
 struct Channel {
     publisher: iceoryx2::port::publisher::Publisher<Svc, [u8], Header>,
     bells: Vec<iceoryx2::port::notifier::Notifier<Svc>>,
+    taken: Rc<Taken>,
     service: String,
 }
 
@@ -180,6 +298,8 @@ impl Out {
 impl Channel {
     fn open(node: &Node<Svc>, spec: &ChannelSpec, capacity: usize) -> Result<Channel, StageError> {
         let service = open_channel(node, spec)?;
+        let taken = Rc::new(Taken::open(node, spec)?);
+        let room = ThreadBound(Rc::clone(&taken));
         let publisher = service
             .publisher_builder()
             .initial_max_slice_len(capacity.max(1))
@@ -187,12 +307,14 @@ impl Channel {
             .max_loaned_samples(2)
             .backpressure_strategy(if spec.overwrite { BackpressureStrategy::DiscardData } else { BackpressureStrategy::RetryUntilDelivered })
             .set_backpressure_handler(move |info: &BackpressureInfo| {
-                if info.elapsed_time > BACKPRESSURE_DEADLINE {
+                let left = BACKPRESSURE_DEADLINE.saturating_sub(info.elapsed_time);
+                if left.is_zero() {
                     // The consumer sees the gap in the port's numbering and counts it as lost.
                     BackpressureAction::DiscardData
                 } else {
-                    // A full consumer is busy for milliseconds; sleeping keeps this wait off the CPU.
-                    std::thread::sleep(Duration::from_micros(200));
+                    // Asleep until a consumer takes a message (iceoryx2 then looks at the
+                    // queue again, and comes back here if it is still full).
+                    room.get().wait(left);
                     BackpressureAction::Retry
                 }
             })
@@ -200,36 +322,46 @@ impl Channel {
             .map_err(|e| StageError(format!("cannot create publisher on `{}`: {e:?}", spec.service)))?;
         let mut bells = Vec::new();
         for name in &spec.bells {
-            let notifier = open_event(node, name)?
+            let notifier = open_doorbell(node, name)?
                 .notifier_builder()
                 .create()
                 .map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
             bells.push(notifier);
         }
-        Ok(Channel { publisher, bells, service: spec.service.clone() })
+        Ok(Channel { publisher, bells, taken, service: spec.service.clone() })
     }
 
-    /// Waits until every consumer of the channel is connected. An iceoryx2 subscriber
-    /// attaches to a new publisher only when it next receives, and what is sent before that
-    /// reaches it not at all: a fast source (a telemetry log replayed flat out) lost its
-    /// first ~70 packets so. So the publisher sends empty hellos, ringing the consumers'
-    /// doorbells, until one reaches them all; consumers drop hellos unseen.
+    /// Waits until every consumer of the channel is connected. Its consumers were started
+    /// first, so their subscribers exist, but each attaches to this new publisher only when
+    /// it next receives; until then what is sent fills its queue, and what does not fit is
+    /// dropped (a telemetry log replayed flat out lost its first ~70 packets so). So the
+    /// publisher sends an empty hello, which rings the consumers' doorbells, and sleeps on
+    /// the return bell until every consumer has answered that it heard it. Consumers drop
+    /// hellos unseen.
     fn connect(&mut self, consumers: usize) -> Result<(), StageError> {
         let deadline = Instant::now() + CONNECT_DEADLINE;
-        while consumers > 0 {
-            let mut hello = self.loan(0)?;
-            *hello.user_header_mut() = Header::hello();
-            let reached = hello.send().map_err(|e| StageError(format!("cannot send on `{}`: {e:?}", self.service)))?;
-            for bell in &self.bells {
-                let _ = bell.notify();
+        self.taken.forget();
+        self.say_hello()?;
+        while self.taken.heard_from() < consumers {
+            if self.taken.opened.replace(false) {
+                // A consumer restarted while this hello was on its way: it missed it.
+                self.say_hello()?;
             }
-            if reached >= consumers {
-                break;
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(StageError(format!("`{}`: {} of its {consumers} consumers answered its hello within {CONNECT_DEADLINE:?}", self.service, self.taken.heard_from())));
             }
-            if Instant::now() > deadline {
-                return Err(StageError(format!("`{}`: {reached} of its {consumers} consumers connected within {CONNECT_DEADLINE:?}", self.service)));
-            }
-            std::thread::sleep(Duration::from_millis(1));
+            self.taken.wait(left);
+        }
+        Ok(())
+    }
+
+    fn say_hello(&self) -> Result<(), StageError> {
+        let mut hello = self.loan(0)?;
+        *hello.user_header_mut() = Header::hello();
+        hello.send().map_err(|e| StageError(format!("cannot send on `{}`: {e:?}", self.service)))?;
+        for bell in &self.bells {
+            let _ = bell.notify();
         }
         Ok(())
     }
@@ -258,25 +390,49 @@ impl Channel {
 
 pub struct In {
     subscriber: iceoryx2::port::subscriber::Subscriber<Svc, [u8], Header>,
+    /// The channel's return bell, and the events this consumer rings on it.
+    taken: iceoryx2::port::notifier::Notifier<Svc>,
+    heard: EventId,
+    /// For a channel whose producer may wait for room; `None` where old messages are overwritten.
+    took: Option<EventId>,
     service: String,
 }
 
 impl In {
-    pub fn open(node: &Node<Svc>, spec: &ChannelSpec, depth: usize) -> Result<In, StageError> {
+    /// `reader`: this consumer's place among the channel's (see [`ChannelSpec::new`]).
+    pub fn open(node: &Node<Svc>, spec: &ChannelSpec, reader: usize, depth: usize) -> Result<In, StageError> {
         let subscriber = open_channel(node, spec)?
             .subscriber_builder()
             .buffer_size(depth)
             .create()
             .map_err(|e| StageError(format!("cannot create subscriber on `{}`: {e:?}", spec.service)))?;
-        Ok(In { subscriber, service: spec.service.clone() })
+        let taken = open_return_bell(node, spec)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| StageError(format!("cannot create notifier on `{}/taken`: {e:?}", spec.service)))?;
+        let readers = spec.bells.len();
+        // Nobody listens yet at a first start; a producer saying hello now says it again.
+        let _ = taken.notify_with_custom_event_id(TakenEvent::Opened(reader).id(readers));
+        let took = (!spec.overwrite).then(|| TakenEvent::Took.id(readers));
+        Ok(In { subscriber, taken, heard: TakenEvent::Heard(reader).id(readers), took, service: spec.service.clone() })
     }
 
     pub fn recv(&mut self) -> Result<Option<Msg>, StageError> {
         loop {
             let msg = self.subscriber.receive().map_err(|e| StageError(format!("cannot receive on `{}`: {e:?}", self.service)))?;
             match msg {
-                Some(m) if m.user_header().kind == KIND_HELLO => continue,
-                other => return Ok(other),
+                Some(m) if m.user_header().kind == KIND_HELLO => {
+                    let _ = self.taken.notify_with_custom_event_id(self.heard);
+                }
+                Some(m) => {
+                    // iceoryx2 sends a ring only if the last one has been heard, so this
+                    // costs a syscall only while the producer is waiting.
+                    if let Some(took) = self.took {
+                        let _ = self.taken.notify_with_custom_event_id(took);
+                    }
+                    return Ok(Some(m));
+                }
+                None => return Ok(None),
             }
         }
     }
@@ -288,7 +444,7 @@ pub struct Bell {
 
 impl Bell {
     pub fn open(node: &Node<Svc>, name: &str) -> Result<Bell, StageError> {
-        let listener = open_event(node, name)?
+        let listener = open_doorbell(node, name)?
             .listener_builder()
             .create()
             .map_err(|e| StageError(format!("cannot create listener on `{name}`: {e:?}")))?;
@@ -315,7 +471,7 @@ pub struct Ringer {
 
 impl Ringer {
     pub fn open(node: &Node<Svc>, name: &str) -> Result<Ringer, StageError> {
-        let notifier = open_event(node, name)?.notifier_builder().create().map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
+        let notifier = open_doorbell(node, name)?.notifier_builder().create().map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
         Ok(Ringer { notifier })
     }
 
@@ -400,7 +556,7 @@ pub fn cleanup_dead_nodes(node: &Node<Svc>) -> u64 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A channel takes the one publisher that owns it; a second is refused by name.
@@ -419,4 +575,140 @@ mod tests {
         crate::supervisor::sweep_prefix(&prefix);
         assert!(crate::supervisor::leftovers(&prefix).is_empty());
     }
+
+    /// Times this thread went to sleep in the kernel (a poll loop sleeps once per turn).
+    pub(crate) fn voluntary_switches() -> u64 {
+        let status = std::fs::read_to_string("/proc/thread-self/status").unwrap();
+        let line = status.lines().find(|l| l.starts_with("voluntary_ctxt_switches:")).unwrap();
+        line.split_whitespace().nth(1).unwrap().parse().unwrap()
+    }
+
+    /// The consumer of one `keep all` channel of depth `depth`, in a thread of its own (ports
+    /// of the plain flavour stay on the thread that made them): it answers the producer's
+    /// hello `answer_after` its doorbell rings, then takes one message for each `()` the test
+    /// sends it and hands back the message's first byte. The channel closing ends the thread.
+    fn consumer(config: Config, spec: ChannelSpec, depth: usize, answer_after: Duration, take: std::sync::mpsc::Receiver<()>, got: std::sync::mpsc::Sender<u8>, ready: std::sync::mpsc::Sender<()>) {
+        let node = node(&config, "consumer").unwrap();
+        let mut input = In::open(&node, &spec, 0, depth).unwrap();
+        let bell = Bell::open(&node, &bell_name("c")).unwrap();
+        ready.send(()).unwrap();
+        let mut pfd = libc::pollfd { fd: bell.fd(), events: libc::POLLIN, revents: 0 };
+        // SAFETY: one valid pollfd, for the call's duration.
+        assert_eq!(unsafe { libc::poll(&mut pfd, 1, 10_000) }, 1, "no hello rang the doorbell");
+        bell.drain().unwrap();
+        std::thread::sleep(answer_after);
+        let first = input.recv().unwrap();
+        ready.send(()).unwrap();
+        if let Some(m) = first {
+            take.recv().unwrap();
+            got.send(m.payload()[0]).unwrap();
+        }
+        while take.recv().is_ok() {
+            let deadline = Instant::now() + Duration::from_secs(10);
+            loop {
+                if let Some(m) = input.recv().unwrap() {
+                    got.send(m.payload()[0]).unwrap();
+                    break;
+                }
+                assert!(Instant::now() < deadline, "nothing to take");
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+    }
+
+    fn send_byte(out: &mut Out, b: u8) {
+        let mut loan = out.loan(1).unwrap();
+        loan.payload_mut()[0] = b;
+        out.send(loan, Header::default()).unwrap();
+    }
+
+    /// A producer facing a full queue sleeps until its consumer takes a message, and a
+    /// producer's first messages reach a consumer made before it, however fast they come.
+    /// Before the return bell, the blocked send woke every 200 µs (~1000 times in the 300 ms
+    /// below).
+    #[test]
+    fn a_producer_sleeps_on_a_full_queue_until_its_consumer_takes_a_message() {
+        let prefix = format!("pwbp{}_", std::process::id());
+        let state = crate::supervisor::make_state_dir(&prefix).unwrap();
+        let config = config(&prefix, &crate::supervisor::iceoryx_root(&state)).unwrap();
+        let depth = 2;
+        let spec = ChannelSpec::new(channel_name("p", "out"), QueuePolicy::All, &[(depth, bell_name("c"))]);
+        let (take_tx, take_rx) = std::sync::mpsc::channel();
+        let (got_tx, got_rx) = std::sync::mpsc::channel();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let consumer = {
+            let (config, spec) = (config.clone(), spec.clone());
+            std::thread::spawn(move || consumer(config, spec, depth, Duration::ZERO, take_rx, got_tx, ready_tx))
+        };
+        ready_rx.recv().unwrap();
+        let node = node(&config, "producer").unwrap();
+        let mut out = Out::open(&node, std::slice::from_ref(&spec), 8).unwrap();
+        // Once the consumer has stopped receiving, so that the queue fills.
+        ready_rx.recv().unwrap();
+        for b in 0..depth as u8 {
+            send_byte(&mut out, b);
+        }
+        let taker = {
+            let take_tx = take_tx.clone();
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(300));
+                take_tx.send(()).unwrap();
+            })
+        };
+        let (before, t0) = (voluntary_switches(), Instant::now());
+        send_byte(&mut out, depth as u8);
+        let (slept, blocked) = (voluntary_switches() - before, t0.elapsed());
+        taker.join().unwrap();
+        assert!(blocked >= Duration::from_millis(250), "the send into a full queue returned after {blocked:?}, before any message was taken");
+        assert!(blocked < BACKPRESSURE_DEADLINE, "the send waited out its deadline ({blocked:?}): the consumer's take did not wake it");
+        assert!(slept < 20, "the blocked send went to sleep {slept} times in {blocked:?}: it polls");
+        for _ in 0..depth {
+            take_tx.send(()).unwrap();
+        }
+        let got: Vec<u8> = (0..=depth).map(|_| got_rx.recv_timeout(Duration::from_secs(10)).unwrap()).collect();
+        assert_eq!(got, (0..=depth as u8).collect::<Vec<_>>());
+        drop(take_tx);
+        consumer.join().unwrap();
+        drop((out, node));
+        crate::supervisor::sweep_prefix(&prefix);
+        assert!(crate::supervisor::leftovers(&prefix).is_empty());
+    }
+
+    /// A producer whose consumer has not yet received from it sends ten messages into a
+    /// queue of two as fast as it can, while the consumer, slow to wake, answers the hello
+    /// 200 ms after its doorbell rang: all ten arrive, because `open` waited for that answer.
+    /// (Without the wait, the first two filled the queue and the other eight were dropped.)
+    #[test]
+    fn a_fast_producer_loses_nothing_to_a_consumer_made_before_it() {
+        let prefix = format!("pwhello{}_", std::process::id());
+        let state = crate::supervisor::make_state_dir(&prefix).unwrap();
+        let config = config(&prefix, &crate::supervisor::iceoryx_root(&state)).unwrap();
+        let depth = 2;
+        let spec = ChannelSpec::new(channel_name("p", "out"), QueuePolicy::All, &[(depth, bell_name("c"))]);
+        let (take_tx, take_rx) = std::sync::mpsc::channel();
+        let (got_tx, got_rx) = std::sync::mpsc::channel();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let consumer = {
+            let (config, spec) = (config.clone(), spec.clone());
+            std::thread::spawn(move || consumer(config, spec, depth, Duration::from_millis(200), take_rx, got_tx, ready_tx))
+        };
+        ready_rx.recv().unwrap();
+        // Ten takes, queued up before the producer exists: the consumer takes as fast as it can.
+        for _ in 0..10 {
+            take_tx.send(()).unwrap();
+        }
+        let node = node(&config, "producer").unwrap();
+        let mut out = Out::open(&node, std::slice::from_ref(&spec), 8).unwrap();
+        for b in 0..10u8 {
+            send_byte(&mut out, b);
+        }
+        let got: Vec<u8> = (0..10).map(|_| got_rx.recv_timeout(Duration::from_secs(10)).unwrap()).collect();
+        assert_eq!(got, (0..10u8).collect::<Vec<_>>());
+        drop(take_tx);
+        consumer.join().unwrap();
+        drop((out, node));
+        crate::supervisor::sweep_prefix(&prefix);
+        assert!(crate::supervisor::leftovers(&prefix).is_empty());
+    }
 }
+

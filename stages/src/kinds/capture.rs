@@ -262,8 +262,16 @@ impl Capture {
 /// in the future or more than a second old (a driver on another clock): then the time it
 /// reached memory stands in.
 fn driver_time_ns(cap: &VideoCapture, now_ns: u64) -> Option<u64> {
-    let ms = cap.get(videoio::CAP_PROP_POS_MSEC).ok().filter(|ms| *ms > 0.0)?;
-    let t = (ms * 1e6) as u64;
+    plausible_capture_ns(cap.get(videoio::CAP_PROP_POS_MSEC).ok()?, now_ns)
+}
+
+/// A driver's buffer time (`ms`, as OpenCV gives it; 0 before the first frame) as
+/// CLOCK_MONOTONIC ns, if it is one: not in the future, and less than a second old.
+fn plausible_capture_ns(ms: f64, now_ns: u64) -> Option<u64> {
+    if !(ms.is_finite() && ms > 0.0) {
+        return None;
+    }
+    let t = (ms * 1e6).round() as u64;
     (t <= now_ns && now_ns - t < 1_000_000_000).then_some(t)
 }
 
@@ -360,5 +368,26 @@ impl Source for Capture {
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
         vec![("frames", self.next - self.first - self.skipped), ("skipped", self.skipped), ("resumed_at", self.first)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::plausible_capture_ns;
+
+    /// The camera's own time is taken when it is on this machine's monotonic clock: a frame
+    /// exposed 12.5 ms ago comes out at that ns; OpenCV's 0 before the first frame, a time
+    /// ahead of now, one from a driver on the wall clock (decades off) or a second stale
+    /// fall back to the time the frame reached memory.
+    #[test]
+    fn a_driver_time_counts_only_if_it_is_on_the_monotonic_clock() {
+        let now_ns = 5_000_000_000_000; // 5000 s since boot
+        let exposed_ms = (now_ns - 12_500_000) as f64 / 1e6;
+        assert_eq!(plausible_capture_ns(exposed_ms, now_ns), Some(now_ns - 12_500_000));
+        assert_eq!(plausible_capture_ns(0.0, now_ns), None);
+        assert_eq!(plausible_capture_ns(f64::NAN, now_ns), None);
+        assert_eq!(plausible_capture_ns((now_ns + 1_000_000) as f64 / 1e6, now_ns), None);
+        assert_eq!(plausible_capture_ns(1.7e12, now_ns), None, "wall-clock ms since 1970");
+        assert_eq!(plausible_capture_ns((now_ns - 1_000_000_000) as f64 / 1e6, now_ns), None);
     }
 }
