@@ -30,7 +30,9 @@ fn assert_same_rows(ours: &[Vec<String>], theirs: &[Vec<String>], what: &str) {
     compare_rows(ours, theirs, what, 9);
 }
 
-/// As [`assert_same_rows`], with columns from `first_f64` on compared as f64.
+/// As [`assert_same_rows`], with columns from `first_f64` on compared as f64. The angles of
+/// an ATTITUDE_QUATERNION, computed in f64 from its f32 quaternion by two roads, agree to
+/// 1e-9 rad.
 fn compare_rows(ours: &[Vec<String>], theirs: &[Vec<String>], what: &str, first_f64: usize) {
     assert_eq!(ours.len(), theirs.len(), "{what}: rows");
     for (k, (a, b)) in ours.iter().zip(theirs).enumerate() {
@@ -42,7 +44,9 @@ fn compare_rows(ours: &[Vec<String>], theirs: &[Vec<String>], what: &str, first_
                 continue;
             }
             let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
-            if c < first_f64 {
+            if a[1] == "ATTITUDE_QUATERNION" && c < 6 {
+                assert!((x - y).abs() <= 1e-9, "{what} row {k} column {c}: {x} vs {y}");
+            } else if c < first_f64 {
                 assert_eq!(x as f32, y as f32, "{what} row {k} column {c}");
             } else {
                 assert!((x - y).abs() <= 1e-12 * y.abs().max(1.0), "{what} row {k} column {c}: {x} vs {y}");
@@ -232,6 +236,16 @@ fn the_simulated_position_lags_by_the_configured_delay() {
     assert!(checked > 200, "{checked} samples");
 }
 
+/// The pose stream a `telemetry` stage with `source` makes, as quad-record writes it.
+fn quad_stream(dir: &std::path::Path, source: &str) -> Vec<Vec<String>> {
+    let graph = dir.join("quad.toml");
+    std::fs::write(&graph, format!("[stages.telemetry]\nkind = \"telemetry\"\nsource = \"{source}\"\npacing = \"fast\"\n\n[stages.quad]\nkind = \"quad-record\"\ninputs.quad = {{ from = \"telemetry.quad\", queue = \"all\" }}\n")).unwrap();
+    let out_dir = dir.join("out");
+    let out = run(&["run", graph.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]);
+    assert!(out.status.success(), "{source}: {}", text(&out.stderr));
+    csv(&out_dir.join("quad.csv")).1
+}
+
 /// A DataFlash log as a source of the pose stream: every ATT record becomes an attitude
 /// sample with the angles `telemetry decode` reads (in radians, the same f64), and GPS with a
 /// 3D fix becomes north-east-down around the first fix, in the vehicle's boot milliseconds.
@@ -239,12 +253,7 @@ fn the_simulated_position_lags_by_the_configured_delay() {
 fn a_dataflash_log_feeds_the_pose_stream() {
     let dir = tempfile::tempdir().unwrap();
     let log = data("arducopter_log171.bin");
-    let graph = dir.path().join("bin.toml");
-    std::fs::write(&graph, format!("[stages.telemetry]\nkind = \"telemetry\"\nsource = \"bin:{}\"\npacing = \"fast\"\n\n[stages.quad]\nkind = \"quad-record\"\ninputs.quad = {{ from = \"telemetry.quad\", queue = \"all\" }}\n", log.display())).unwrap();
-    let out_dir = dir.path().join("out");
-    let out = run(&["run", graph.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let (_, quad) = csv(&out_dir.join("quad.csv"));
+    let quad = quad_stream(dir.path(), &format!("bin:{}", log.display()));
     let decoded = dir.path().join("decoded.csv");
     assert!(decode(&log, &decoded).status.success());
     let (_, rows) = csv(&decoded);
@@ -287,4 +296,146 @@ fn an_interrupted_recording_keeps_every_packet_it_had() {
     let (_, rows) = csv(&decoded);
     // 250 packets a second (200 ATTITUDE + 50 LOCAL_POSITION_NED), less start-up time.
     assert!(rows.len() > 300, "{} packets in two seconds", rows.len());
+}
+
+/// The rows of one `message` of a decode CSV, in order.
+fn rows_of<'a>(rows: &'a [Vec<String>], message: &str) -> Vec<&'a Vec<String>> {
+    rows.iter().filter(|r| r[1] == message).collect()
+}
+
+/// The `n` rows of `topic` in our decode and in pyulog's, in order, agree: the same
+/// timestamps; positions and altitude the same f32, latitude and longitude the same f64 (the
+/// log's types); roll, pitch and yaw (from the quaternion, here through a rotation matrix,
+/// there by the closed-form angles) to 1e-9 rad, which two f64 roads from one f32
+/// quaternion keep well inside.
+fn assert_same_ulog_rows(a: &[Vec<String>], b: &[Vec<String>], name: &str, topic: &str, n: usize) {
+    let (x, y) = (rows_of(a, topic), rows_of(b, topic));
+    assert_eq!((x.len(), y.len()), (n, n), "{name} {topic}");
+    for (k, (p, q)) in x.iter().zip(&y).enumerate() {
+        assert_eq!(p[..3], q[..3], "{name} {topic} sample {k}");
+        for c in 3..12 {
+            assert_eq!(p[c].is_empty(), q[c].is_empty(), "{name} {topic} sample {k} column {c}");
+            if p[c].is_empty() {
+                continue;
+            }
+            let (u, v): (f64, f64) = (p[c].parse().unwrap(), q[c].parse().unwrap());
+            match c {
+                3..=5 => assert!((u - v).abs() <= 1e-9, "{name} {topic} sample {k} column {c}: {u} vs {v}"),
+                9 | 10 => assert_eq!(u, v, "{name} {topic} sample {k} column {c}"),
+                _ => assert_eq!(u as f32, v as f32, "{name} {topic} sample {k} column {c}"),
+            }
+        }
+    }
+}
+
+/// Two real PX4 ULogs (one with data appended at a later offset), decoded as PX4's pyulog
+/// reads them: every sample of vehicle_attitude and vehicle_local_position.
+#[test]
+fn real_px4_ulogs_decode_as_pyulog_reads_them() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, attitudes, locals) in [("sample_log_small.ulg", 1298, 636), ("sample_appended_multiple.ulg", 306, 95)] {
+        let log = data(name);
+        let ours = dir.path().join("ours.csv");
+        let out = decode(&log, &ours);
+        assert!(out.status.success(), "{name}: {}", text(&out.stderr));
+        let theirs = dir.path().join("theirs.csv");
+        std::fs::write(&theirs, peer("pyulog_decode.py", &[log.to_str().unwrap()])).unwrap();
+        let (_, a) = csv(&ours);
+        let (_, b) = csv(&theirs);
+        for (topic, n) in [("vehicle_attitude", attitudes), ("vehicle_local_position", locals), ("vehicle_global_position", 0)] {
+            assert_same_ulog_rows(&a, &b, name, topic, n);
+        }
+        let summary = text(&out.stdout);
+        assert!(summary.contains("PX4 ULog") && summary.contains(" 0 bad bytes, 0 bad samples, 0 bytes cut off"), "{name}: {summary}");
+    }
+}
+
+/// A ULog feeds the pose stream as a DataFlash log does: every vehicle_attitude's angles and
+/// every vehicle_local_position's NED position, in order, each marked fresh, at its µs / 1000.
+#[test]
+fn a_px4_ulog_feeds_the_pose_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = data("sample_log_small.ulg");
+    let quad = quad_stream(dir.path(), &format!("ulog:{}", log.display()));
+    let decoded = dir.path().join("decoded.csv");
+    assert!(decode(&log, &decoded).status.success());
+    let (_, rows) = csv(&decoded);
+    let fresh = |kind: &str| quad.iter().filter(|r| r[2] == kind).collect::<Vec<_>>();
+    let (att, pos) = (rows_of(&rows, "vehicle_attitude"), rows_of(&rows, "vehicle_local_position"));
+    let (fresh_att, fresh_pos) = (fresh("1"), fresh("2"));
+    assert_eq!((fresh_att.len(), fresh_pos.len()), (att.len(), pos.len()));
+    for (q, a) in fresh_att.iter().zip(&att) {
+        assert_eq!((&q[1], &q[3], &q[4], &q[5]), (&a[2], &a[3], &a[4], &a[5]));
+    }
+    for (q, p) in fresh_pos.iter().zip(&pos) {
+        assert_eq!(q[1], p[2]);
+        for c in 0..3 {
+            assert_eq!(q[6 + c].parse::<f64>().unwrap() as f32, p[6 + c].parse::<f32>().unwrap());
+        }
+        assert_eq!(q[11], "0", "a local position is not from GPS");
+    }
+}
+
+/// PX4's live telemetry is MAVLink of the common set: ATTITUDE_QUATERNION and
+/// LOCAL_POSITION_NED, packed by pymavlink with that dialect. Decoded as pymavlink reads
+/// it, and merged into the pose stream with the angles the writer started from (to 1e-6
+/// rad: the quaternion travels as f32).
+#[test]
+fn px4_attitude_quaternion_and_local_position_decode_and_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("px4.tlog");
+    peer("pymavlink_write_px4.py", &[log.to_str().unwrap()]);
+    let ours = dir.path().join("ours.csv");
+    assert!(decode(&log, &ours).status.success());
+    let theirs = dir.path().join("theirs.csv");
+    std::fs::write(&theirs, peer("pymavlink_decode.py", &[log.to_str().unwrap()])).unwrap();
+    let (_, a) = csv(&ours);
+    let (_, b) = csv(&theirs);
+    assert_eq!((rows_of(&a, "ATTITUDE_QUATERNION").len(), rows_of(&a, "LOCAL_POSITION_NED").len()), (100, 100));
+    assert_same_rows(&a, &b, "px4.tlog");
+    let quad = quad_stream(dir.path(), &format!("tlog:{}", log.display()));
+    let att: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "1").collect();
+    assert_eq!(att.len(), 100);
+    for (k, r) in att.iter().enumerate() {
+        let k = k as f64;
+        let yaw = -3.0 + 0.06 * k;
+        let want = [0.05 * (0.1 * k).sin(), -0.03, (yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI];
+        for c in 0..3 {
+            let got: f64 = r[3 + c].parse().unwrap();
+            let d = (got - want[c] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            assert!(d.abs() < 1e-6, "sample {k} angle {c}: {got} vs {}", want[c]);
+        }
+    }
+    let pos: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "2").collect();
+    assert_eq!(pos.len(), 100);
+    assert_eq!(pos[99][6..9].iter().map(|v| v.parse::<f64>().unwrap() as f32).collect::<Vec<_>>(), [9.9f32, -4.95, -2.98]);
+}
+
+/// A ULog with GPS and no local position, written by the ULog spec with Python's struct
+/// (beside a second attitude instance, an info, and a logged string): decoded as pyulog
+/// reads it, and its fixes are the pose stream's positions, north-east-down from the first.
+#[test]
+fn a_px4_ulog_with_only_gps_gives_positions_from_its_fixes() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("gps.ulg");
+    peer("ulog_write_gps.py", &[log.to_str().unwrap()]);
+    let ours = dir.path().join("ours.csv");
+    let out = decode(&log, &ours);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let theirs = dir.path().join("theirs.csv");
+    std::fs::write(&theirs, peer("pyulog_decode.py", &[log.to_str().unwrap()])).unwrap();
+    let (_, a) = csv(&ours);
+    let (_, b) = csv(&theirs);
+    assert_same_ulog_rows(&a, &b, "gps.ulg", "vehicle_attitude", 200);
+    assert_same_ulog_rows(&a, &b, "gps.ulg", "vehicle_global_position", 50);
+    assert!(text(&out.stdout).contains("vehicle_attitude/1"), "the second instance is listed apart: {}", text(&out.stdout));
+    let quad = quad_stream(dir.path(), &format!("ulog:{}", log.display()));
+    let pos: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "2").collect();
+    assert_eq!((quad.iter().filter(|r| r[2] == "1").count(), pos.len()), (200, 50));
+    assert!(pos.iter().all(|r| r[11] == "1"), "positions come from GPS");
+    assert_eq!(pos[0][6..9], ["0", "0", "-0"], "the first fix is the origin");
+    // The last fix, the writer's k = 196: 196e-6 degrees north (21.7942 m on a 6371 km
+    // sphere), 392e-6 degrees west (29.5052 m at 47.397742 degrees), 19.6 m up.
+    let ned: Vec<f64> = pos[49][6..9].iter().map(|v| v.parse().unwrap()).collect();
+    assert!((ned[0] - 21.7942).abs() < 1e-3 && (ned[1] + 29.5052).abs() < 1e-3 && (ned[2] + 19.6).abs() < 1e-4, "{ned:?}");
 }

@@ -19,7 +19,7 @@ use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Only this target (mavlink, tlog, dataflash, nexus, camera, graph, frame-times).
+    /// Only this target (mavlink, tlog, dataflash, ulog, nexus, camera, graph, frame-times).
     #[arg(long)]
     pub target: Option<String>,
     /// Inputs per target.
@@ -68,6 +68,7 @@ fn targets() -> Vec<Target> {
         Target { name: "mavlink", run: mavlink, seeds: || slices(&["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]) },
         Target { name: "tlog", run: tlog, seeds: || slices(&["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]) },
         Target { name: "dataflash", run: dataflash, seeds: || slices(&["telemetry/arducopter_log171.bin"]) },
+        Target { name: "ulog", run: ulog, seeds: ulog_seeds },
         Target { name: "nexus", run: nexus, seeds: || slices(&["mocap/nexus_markers.csv"]) },
         Target { name: "camera", run: camera, seeds: || repo_files(&["configs/camera_640x480.yml", "configs/camera_1280x720.yml"]) },
         Target { name: "graph", run: graph, seeds: || repo_files(&["configs/demo.toml", "configs/live.toml", "configs/hd.toml", "configs/flight-replay.toml"]) },
@@ -127,6 +128,18 @@ fn dataflash(data: &[u8]) -> Outcome {
     found(records, damage.bad_bytes > 0)
 }
 
+fn ulog(data: &[u8]) -> Outcome {
+    use posewatch_stages::telemetry::ulog;
+    let mut samples = 0u64;
+    match ulog::read(data, |s| {
+        samples += 1;
+        let _ = (s.timestamp_us(), ulog::pose_part(s), s.get("x"));
+    }) {
+        Ok(damage) => found(samples, damage != ulog::Damage::default()),
+        Err(e) => outcome::<()>(Err(e)),
+    }
+}
+
 fn nexus(data: &[u8]) -> Outcome {
     outcome(posewatch_stages::study::mocap::Nexus::parse("fuzz.csv", &String::from_utf8_lossy(data)).map(|mut n| n.fill_gaps(10)))
 }
@@ -159,6 +172,25 @@ fn shared_data() -> PathBuf {
 
 /// The start, a middle slice and the end of each recording: headers, steady records and
 /// whatever a cut-off log ends with.
+/// The real ULogs cut to their layouts and first samples, in half an input: their formats
+/// alone take 22–24 KB, and their parameters and info (which this parser passes over) as much.
+fn ulog_seeds() -> Vec<Vec<u8>> {
+    let mut seeds = Vec::new();
+    for f in ["telemetry/sample_log_small.ulg", "telemetry/sample_appended_multiple.ulg"] {
+        let Ok(bytes) = std::fs::read(shared_data().join(f)) else { continue };
+        let (mut seed, mut pos) = (bytes[..16.min(bytes.len())].to_vec(), 16);
+        while pos + 3 <= bytes.len() && seed.len() < MAX_INPUT / 2 {
+            let end = (pos + 3 + u16::from_le_bytes([bytes[pos], bytes[pos + 1]]) as usize).min(bytes.len());
+            if matches!(bytes[pos + 2], b'B' | b'F' | b'A' | b'D') {
+                seed.extend_from_slice(&bytes[pos..end]);
+            }
+            pos = end;
+        }
+        seeds.push(seed);
+    }
+    seeds
+}
+
 fn slices(files: &[&str]) -> Vec<Vec<u8>> {
     let mut seeds = Vec::new();
     for f in files {

@@ -14,7 +14,7 @@ use crate::Failure;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
-    /// One CSV row per ATTITUDE, LOCAL_POSITION_NED or GLOBAL_POSITION_INT of a tlog (ATT, AHR2, POS, GPS of a DataFlash log).
+    /// One CSV row per ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED or GLOBAL_POSITION_INT of a tlog (ATT, AHR2, POS, GPS of a DataFlash log; vehicle_attitude, vehicle_local_position, vehicle_global_position of a PX4 ULog).
     Decode(DecodeArgs),
     /// Record a live link (or replay a tlog) into a standard tlog.
     Record(RecordArgs),
@@ -22,7 +22,7 @@ pub enum Command {
 
 #[derive(clap::Args)]
 pub struct DecodeArgs {
-    /// A telemetry log (.tlog) or an ArduPilot DataFlash log (.bin).
+    /// A telemetry log (.tlog), an ArduPilot DataFlash log (.bin) or a PX4 ULog (.ulg).
     pub file: PathBuf,
     #[arg(long)]
     pub out: PathBuf,
@@ -39,6 +39,9 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
     let data = std::fs::read(&a.file).map_err(|e| Failure::Input(format!("{name}: {e}")))?;
     if posewatch_stages::telemetry::dataflash::looks_like(&data) {
         return decode_dataflash(&a, &data);
+    }
+    if posewatch_stages::telemetry::ulog::looks_like(&data) {
+        return decode_ulog(&a, &data);
     }
     let out = File::create(&a.out).map_err(|e| Failure::Input(format!("{}: {e}", a.out.display())))?;
     let mut csv = BufWriter::new(out);
@@ -111,10 +114,62 @@ fn decode_dataflash(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
     Ok(())
 }
 
+/// A PX4 ULog: a row per sample of instance 0 of vehicle_attitude (roll, pitch, yaw of its
+/// quaternion), vehicle_local_position (x, y, z) and vehicle_global_position (lat, lon, alt);
+/// `t_log_us` is the sample's timestamp, µs since boot, and `time_boot_ms` that / 1000.
+fn decode_ulog(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
+    use posewatch_stages::telemetry::quad_pose::PosePart;
+    use posewatch_stages::telemetry::ulog;
+    let out = File::create(&a.out).map_err(|e| Failure::Input(format!("{}: {e}", a.out.display())))?;
+    let mut csv = BufWriter::new(out);
+    let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
+    writeln!(csv, "{DECODE_HEADER}").map_err(io)?;
+    let mut counts: BTreeMap<(String, u8), u64> = BTreeMap::new();
+    let mut failed = None;
+    let damage = ulog::read(data, |s| {
+        *counts.entry((s.topic.name.clone(), s.multi_id)).or_default() += 1;
+        let Some(part) = ulog::pose_part(s) else { return };
+        let t = s.timestamp_us();
+        let (att, pos, fix) = match part {
+            PosePart::Attitude(r) => (format!("{},{},{}", r[0], r[1], r[2]), ",,".into(), ",,".into()),
+            // Written as the f32 they are (the log's type), so that they read back exactly.
+            PosePart::Local(n) => (",,".into(), format!("{},{},{}", n[0] as f32, n[1] as f32, n[2] as f32), ",,".into()),
+            PosePart::Fix(f) => (",,".into(), ",,".into(), format!("{},{},{}", f[0], f[1], f[2] as f32)),
+        };
+        if let Err(e) = writeln!(csv, "{t},{},{},{att},{pos},{fix}", s.topic.name, t / 1000) {
+            failed.get_or_insert(e);
+        }
+    })
+    .map_err(|e| Failure::Input(format!("{}: {e}", a.file.display())))?;
+    if let Some(e) = failed {
+        return Err(io(e));
+    }
+    csv.flush().map_err(io)?;
+    let samples: u64 = counts.values().sum();
+    println!(
+        "{}: PX4 ULog, {samples} samples, {} bad bytes, {} bad samples, {} bytes cut off at the end",
+        a.file.display(),
+        damage.bad_bytes,
+        damage.bad_samples,
+        damage.truncated_bytes
+    );
+    for ((name, multi), n) in &counts {
+        let name = if *multi == 0 { name.clone() } else { format!("{name}/{multi}") };
+        println!("  {name:<40} {n}");
+    }
+    Ok(())
+}
+
 /// The CSV row of a pose message; other messages write nothing.
 fn row(w: &mut impl Write, t_us: u64, msg: &MavMessage) -> std::io::Result<()> {
     match msg {
         MavMessage::ATTITUDE(m) => writeln!(w, "{t_us},ATTITUDE,{},{},{},{},,,,,,", m.time_boot_ms, m.roll, m.pitch, m.yaw),
+        MavMessage::ATTITUDE_QUATERNION(m) => {
+            // PX4 sends its attitude so: roll, pitch and yaw as the pose stream takes them.
+            let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(m.q1 as f64, m.q2 as f64, m.q3 as f64, m.q4 as f64));
+            let r = posewatch_stages::maths::geometry::euler_from_matrix(q.to_rotation_matrix().matrix());
+            writeln!(w, "{t_us},ATTITUDE_QUATERNION,{},{},{},{},,,,,,", m.time_boot_ms, r[0], r[1], r[2])
+        }
         MavMessage::LOCAL_POSITION_NED(m) => writeln!(w, "{t_us},LOCAL_POSITION_NED,{},,,,{},{},{},,,", m.time_boot_ms, m.x, m.y, m.z),
         MavMessage::GLOBAL_POSITION_INT(m) => {
             writeln!(w, "{t_us},GLOBAL_POSITION_INT,{},,,,,,,{},{},{}", m.time_boot_ms, m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3)

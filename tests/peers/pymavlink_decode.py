@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Independent peer for `posewatch telemetry decode`: pymavlink (PyPI) reads the same tlog
 (or DataFlash .bin: ATT, AHR2, POS, GPS) and prints the same CSV: one row per ATTITUDE,
-LOCAL_POSITION_NED or GLOBAL_POSITION_INT,
+ATTITUDE_QUATERNION (its angles as `zyx.rpy` gives them), LOCAL_POSITION_NED or
+GLOBAL_POSITION_INT,
 `t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m`.
 The summary (packets, BAD_DATA) goes to stderr.
 
@@ -11,6 +12,8 @@ import math
 import sys
 
 from pymavlink import mavutil
+
+from zyx import rpy
 
 
 def dataflash(path):
@@ -51,6 +54,9 @@ def main():
         t = int(round(m._timestamp * 1e6))
         if kind == "ATTITUDE":
             print(f"{t},ATTITUDE,{m.time_boot_ms},{m.roll!r},{m.pitch!r},{m.yaw!r},,,,,,")
+        elif kind == "ATTITUDE_QUATERNION":
+            r = rpy(m.q1, m.q2, m.q3, m.q4)
+            print(f"{t},ATTITUDE_QUATERNION,{m.time_boot_ms},{r[0]!r},{r[1]!r},{r[2]!r},,,,,,")
         elif kind == "LOCAL_POSITION_NED":
             print(f"{t},LOCAL_POSITION_NED,{m.time_boot_ms},,,,{m.x!r},{m.y!r},{m.z!r},,,")
         elif kind == "GLOBAL_POSITION_INT":

@@ -1,7 +1,9 @@
 //! `telemetry`: the flight controller's MAVLink, from a live link (`serial:PATH:BAUD`,
 //! `udp:HOST:PORT`, `tcp:HOST:PORT`), a telemetry log (`tlog:PATH`, at the recorded pace
-//! or as fast as downstream takes it), an ArduPilot DataFlash log (`bin:PATH`: ATT for
-//! attitude, POS or else GPS with a 3D fix for position; it has no MAVLink packets to send) or a simulated quadcopter (`sim`, see
+//! or as fast as downstream takes it), an onboard log with no MAVLink packets to send (an
+//! ArduPilot DataFlash log, `bin:PATH`: ATT for attitude, POS or else GPS with a 3D fix for
+//! position; a PX4 ULog, `ulog:PATH`: vehicle_attitude, vehicle_local_position or else
+//! vehicle_global_position) or a simulated quadcopter (`sim`, see
 //! [`crate::synthetic::quad_sim`]; its truth goes to `sim_truth.csv` in the output folder). Sends every valid packet as it came (`packets`, for
 //! recording) and the drone's merged pose estimate (`quad`).
 
@@ -20,10 +22,9 @@ use serde_inline_default::serde_inline_default;
 
 use crate::messages::{MavPacket, QuadPose};
 use crate::synthetic::quad_sim::{ErrorModel, QuadSim};
-use crate::telemetry::dataflash::{pose_parts, PosePart};
 use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::telemetry::links::{Address, Link, Wake};
-use crate::telemetry::quad_pose::Merger;
+use crate::telemetry::quad_pose::{Merger, PosePart};
 
 /// Every valid packet as it came, for recording.
 pub const PACKETS: Out<MavPacket> = Out::new(0, "packets");
@@ -36,7 +37,7 @@ pub const QUAD: Out<QuadPose> = Out::new(1, "quad");
 #[derive(Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TelemetryParams {
-    /// serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect), tlog:PATH, bin:PATH (DataFlash) or sim
+    /// serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect), tlog:PATH, bin:PATH (DataFlash), ulog:PATH (PX4) or sim
     pub source: String,
     /// end after this many seconds (0: at the end of a tlog, or never for a live link)
     #[serde(default)]
@@ -72,8 +73,8 @@ enum Feed {
     Replay { data: Vec<u8>, records: Vec<(u64, usize, usize)>, next: usize, started: Option<(u64, u64)> },
     /// A live link, and the bytes read from it not yet framed (`buf[start..end]`).
     Live { link: Link, buf: Vec<u8>, start: usize, end: usize },
-    /// A DataFlash log's pose parts, in order: (vehicle ms, attitude or position, values).
-    Flash { parts: Vec<(u32, PosePart)>, next: usize, started: Option<(u32, u64)> },
+    /// An onboard log's pose parts, in order: (vehicle ms, attitude or position).
+    Onboard { parts: Vec<(u32, PosePart)>, next: usize, started: Option<(u32, u64)> },
     /// The simulated quadcopter: the wire bytes of its current tick not yet sent, and its truth.
     Sim { sim: QuadSim, bytes: Vec<u8>, start: usize, t_s: f64, started: Option<u64>, truth: BufWriter<File>, truth_path: PathBuf },
 }
@@ -113,7 +114,7 @@ pub struct Telemetry {
 
 impl StageKind for Telemetry {
     const NAME: &'static str = "telemetry";
-    const DOC: &'static str = "MAVLink from a serial port, UDP, TCP or a tlog: packets and the drone's pose estimate";
+    const DOC: &'static str = "MAVLink from a serial port, UDP, TCP or a tlog, or an onboard log (DataFlash, ULog): packets and the drone's pose estimate";
     const INPUTS: &'static [PortSpec] = &[];
     const OUTPUTS: &'static [PortSpec] = &[PACKETS.spec(), QUAD.spec()];
     type Params = TelemetryParams;
@@ -123,7 +124,7 @@ impl StageKind for Telemetry {
         if s == "sim" {
             return sim_error(p).map(|_| ());
         }
-        if s.starts_with("tlog:") || s.starts_with("bin:") { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
+        if ["tlog:", "bin:", "ulog:"].iter().any(|p| s.starts_with(p)) { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
     }
 
     fn build(ctx: &BuildContext, p: TelemetryParams) -> Result<StageImpl, String> {
@@ -152,9 +153,13 @@ impl StageKind for Telemetry {
 
 impl Telemetry {
     pub fn new(source: &str, realtime: bool) -> Result<Telemetry, String> {
-        if let Some(path) = source.strip_prefix("bin:") {
-            let feed = Feed::Flash { parts: pose_parts(path)?, next: 0, started: None };
-            return Ok(Telemetry::with_feed(feed, realtime, Damage::default()));
+        let onboard = match (source.strip_prefix("bin:"), source.strip_prefix("ulog:")) {
+            (Some(path), _) => Some(crate::telemetry::dataflash::pose_parts(path)?),
+            (_, Some(path)) => Some(crate::telemetry::ulog::pose_parts(path)?),
+            _ => None,
+        };
+        if let Some(parts) = onboard {
+            return Ok(Telemetry::with_feed(Feed::Onboard { parts, next: 0, started: None }, realtime, Damage::default()));
         }
         let (feed, damage) = match source.strip_prefix("tlog:") {
             Some(path) => {
@@ -185,7 +190,7 @@ impl Telemetry {
         }
         self.packets = next;
         match &mut self.feed {
-            Feed::Replay { next: n, .. } | Feed::Flash { next: n, .. } => *n = next as usize,
+            Feed::Replay { next: n, .. } | Feed::Onboard { next: n, .. } => *n = next as usize,
             Feed::Sim { sim, bytes, start, t_s, started, .. } => {
                 let mut skipped = 0;
                 while skipped < next {
@@ -250,7 +255,7 @@ impl Source for Telemetry {
                 self.send(out, t, &bytes[..n])?;
                 Ok(Poll::Ready)
             }
-            Feed::Flash { parts, next, started } => {
+            Feed::Onboard { parts, next, started } => {
                 let Some(&(t, part)) = parts.get(*next) else { return Ok(Poll::Ended) };
                 let (t0, t0_ns) = *started.get_or_insert((t, monotonic_ns()));
                 let due = t0_ns + t.saturating_sub(t0) as u64 * 1_000_000;
@@ -259,11 +264,7 @@ impl Source for Telemetry {
                 }
                 out.set_origin(*next as u64, monotonic_ns());
                 *next += 1;
-                let sample = match part {
-                    PosePart::Attitude(rpy) => Some(self.merger.attitude(0, t, rpy)),
-                    PosePart::Fix(f) => self.merger.global(0, t, f[0], f[1], f[2]),
-                };
-                if let Some(q) = sample {
+                if let Some(q) = self.merger.part(t, part) {
                     out.send(QUAD, &q)?;
                 }
                 Ok(Poll::Ready)

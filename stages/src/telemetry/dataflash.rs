@@ -4,6 +4,8 @@
 //! pymavlink scale them (`c` centi-units, `L` 1e-7 degrees, …). A damaged record is skipped
 //! byte by byte to the next header of a known type, and counted.
 
+use super::quad_pose::PosePart;
+
 /// A record layout, from an FMT record.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Format {
@@ -119,15 +121,6 @@ pub fn read(data: &[u8], mut each: impl FnMut(&Record)) -> Damage {
     }
     damage.bad_bytes += (data.len() - pos) as u64;
     damage
-}
-
-/// A part of the drone's pose, as a DataFlash log records it.
-#[derive(Debug, Clone, Copy)]
-pub enum PosePart {
-    /// Roll, pitch, yaw in radians.
-    Attitude([f64; 3]),
-    /// Latitude, longitude (degrees), altitude (m).
-    Fix([f64; 3]),
 }
 
 /// The pose parts of a DataFlash log, by vehicle ms: ATT, and POS if the log has it, else GPS.

@@ -4,10 +4,13 @@
 //! - [`links`]: serial, UDP and TCP links that reopen after a fault;
 //! - [`tlog`]: ground-station telemetry logs (`.tlog`);
 //! - [`dataflash`]: ArduPilot's onboard logs (`.bin`);
-//! - [`quad_pose`]: ATTITUDE and LOCAL_POSITION_NED merged into one pose stream.
+//! - [`ulog`]: PX4's onboard logs (`.ulg`);
+//! - [`quad_pose`]: attitude and position, from MAVLink or an onboard log, merged into one
+//!   pose stream.
 
 pub mod dataflash;
 pub mod framing;
 pub mod links;
 pub mod quad_pose;
 pub mod tlog;
+pub mod ulog;

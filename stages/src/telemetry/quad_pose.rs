@@ -12,6 +12,17 @@ use crate::messages::{QuadPose, FRESH_ATTITUDE, FRESH_POSITION};
 /// metres of a flight test the flat-Earth error is below a millimetre per metre.
 const EARTH_RADIUS_M: f64 = 6_371_000.0;
 
+/// A part of the drone's pose as an onboard log (DataFlash, ULog) records it, by itself.
+#[derive(Debug, Clone, Copy)]
+pub enum PosePart {
+    /// Roll, pitch, yaw in radians.
+    Attitude([f64; 3]),
+    /// North, east, down (m) from the EKF's origin.
+    Local([f64; 3]),
+    /// Latitude, longitude (degrees), altitude (m).
+    Fix([f64; 3]),
+}
+
 #[derive(Debug, Default)]
 pub struct Merger {
     attitude: Option<(u32, [f64; 3])>,
@@ -34,6 +45,16 @@ impl Merger {
             MavMessage::LOCAL_POSITION_NED(m) => Some(self.local(t_log_us, m.time_boot_ms, [m.x as f64, m.y as f64, m.z as f64])),
             MavMessage::GLOBAL_POSITION_INT(m) => self.global(t_log_us, m.time_boot_ms, m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3),
             _ => None,
+        }
+    }
+
+    /// The sample an onboard log's part makes, at the vehicle's `t` ms (such a log has no
+    /// host time: `t_log_us` is 0).
+    pub fn part(&mut self, t: u32, part: PosePart) -> Option<QuadPose> {
+        match part {
+            PosePart::Attitude(rpy) => Some(self.attitude(0, t, rpy)),
+            PosePart::Local(ned) => Some(self.local(0, t, ned)),
+            PosePart::Fix(f) => self.global(0, t, f[0], f[1], f[2]),
         }
     }
 
