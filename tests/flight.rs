@@ -219,6 +219,28 @@ fn the_live_replay_finds_the_flights_answers() {
     assert!((10.0..35.0).contains(&after), "compare settled {after} s in");
     assert!(f(&compare["settled"]["end_to_end"]["count"]) > 500.0, "{}", compare["settled"]);
     assert!(f(&compare["cpu_s"]) > 0.0);
+    // The mcap stage recorded every pose compare compared, as Foxglove's reader decodes them:
+    // four messages each, the deviations the drone's pose minus the camera's.
+    let lines = mcap_messages(&out.join("flight.mcap"));
+    let compared = f(&compare["counters"]["compared"]);
+    assert!(compared >= 1000.0, "{compared} compared");
+    assert_eq!((lines[0]["profile"].as_str(), f(&lines[0]["messages"])), (Some("ros2"), 4.0 * compared));
+    let nums = |x: &Value, key: &str| -> Vec<f64> { x[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
+    for m in lines[1..].chunks(4) {
+        let (camera, drone, dev) = (nums(&m[0], "position"), nums(&m[1], "position"), nums(&m[2], "vector"));
+        for d in 0..3 {
+            assert!((dev[d] - (drone[d] - camera[d])).abs() < 1e-12, "{m:?}");
+        }
+        assert!(nums(&m[0], "covariance").iter().step_by(7).all(|c| *c > 0.0 && *c < 1e-2), "{:?}", m[0]["covariance"]);
+    }
+}
+
+/// What tests/peers/mcap_ros2_read.py (Foxglove's mcap reader and ROS 2 decoder) finds in
+/// an MCAP file: its summary, then one object per message.
+fn mcap_messages(path: &Path) -> Vec<Value> {
+    let peer = std::process::Command::new("python3").arg(repo("tests/peers/mcap_ros2_read.py")).arg(path).output().unwrap();
+    assert!(peer.status.success(), "{}", text(&peer.stderr));
+    text(&peer.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
 
 /// The frames as PNG files give the comparison the video gives (its raw frames are exact): the same
@@ -347,4 +369,71 @@ fn a_shared_clock_holds_the_offset_and_finds_the_latency() {
     assert_eq!(f(&r["time_offset_s"]), 0.12);
     assert!(f(&r["estimate_latency_s"]).abs() < 0.05, "latency {}", r["estimate_latency_s"]);
     check_flight_sigma(&r, &dir.join("flight.tlog"));
+}
+
+/// Roll, pitch, yaw (degrees) of a unit quaternion x, y, z, w by the closed-form Z-Y-X
+/// angles: the test's own road back from what the MCAP carries.
+fn zyx_deg(q: &[f64]) -> [f64; 3] {
+    let (x, y, z, w) = (q[0], q[1], q[2], q[3]);
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()]
+}
+
+/// `posewatch report --mcap` writes what Foxglove's own Python reader (mcap, with
+/// mcap-ros2-support decoding by the schemas in the file) reads back as ROS 2 messages: per
+/// compared frame, the camera's pose with the band's σ² as covariance, the drone's pose and
+/// both deviations, every one stamped on the drone's clock and equal to compare.csv (poses
+/// back through the quaternion to 1e-9°).
+#[test]
+fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
+    let out = compare(&flight().join("flight.tlog"), &repo("configs/error_model.json"), "mcap");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let dir = flight().join("mcap");
+    let out = run(&["report", dir.to_str().unwrap(), "--mcap"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let lines = mcap_messages(&dir.join("report.mcap"));
+    let (h, rows) = common::csv(&dir.join("compare.csv"));
+    let col = |n: &str| h.iter().position(|c| c == n).unwrap();
+    let num = |r: &Vec<String>, n: &str| r[col(n)].parse::<f64>().unwrap();
+    let summary = &lines[0];
+    assert_eq!(summary["profile"], "ros2");
+    assert_eq!(summary["messages"].as_u64(), Some(4 * rows.len() as u64));
+    assert!(rows.len() >= 1195, "{} rows", rows.len());
+    let dt = f(&serde_json::from_str::<Value>(&std::fs::read_to_string(dir.join("compare.json")).unwrap()).unwrap()["time_offset_s"]);
+    let dims = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"];
+    let wrap = |d: f64| (d + 180.0).rem_euclid(360.0) - 180.0;
+    // serde_json reads Python's shortest decimals to within an ulp, not always to the bit.
+    let same = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-15 * y.abs());
+    for (k, (r, m)) in rows.iter().zip(lines[1..].chunks(4)).enumerate() {
+        let ns = ((num(r, "t_camera_s") + dt) * 1e9).round() as u64;
+        let topics: Vec<&str> = m.iter().map(|x| x["topic"].as_str().unwrap()).collect();
+        assert_eq!(topics, ["/posewatch/camera", "/posewatch/drone", "/posewatch/deviation/position", "/posewatch/deviation/orientation"], "row {k}");
+        for x in m {
+            assert_eq!(x["log_time"].as_u64(), Some(ns), "row {k}");
+            assert_eq!(x["stamp"][0].as_u64().unwrap() * 1_000_000_000 + x["stamp"][1].as_u64().unwrap(), ns, "row {k}");
+            assert_eq!((x["frame_id"].as_str(), x["encoding"].as_str()), (Some("launch"), Some("ros2msg/cdr")));
+        }
+        for (msg, prefix, schema) in [(&m[0], "camera", "geometry_msgs/msg/PoseWithCovarianceStamped"), (&m[1], "drone", "geometry_msgs/msg/PoseStamped")] {
+            assert_eq!(msg["schema"], schema);
+            let p: Vec<f64> = msg["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            assert!(same(&p, &[0, 1, 2].map(|d| num(r, &format!("{prefix}_{}", dims[d])))), "row {k} {prefix}: {p:?}");
+            let q: Vec<f64> = msg["orientation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let rpy = zyx_deg(&q);
+            for d in 0..3 {
+                assert!(wrap(rpy[d] - num(r, &format!("{prefix}_{}", dims[3 + d]))).abs() < 1e-9, "row {k} {prefix} angle {d}: {rpy:?}");
+            }
+        }
+        let cov: Vec<f64> = m[0]["covariance"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        for (i, c) in cov.iter().enumerate() {
+            let (a, b) = (i / 6, i % 6);
+            let sigma = num(r, &format!("sigma_{}", dims[a]));
+            let want = if a != b { 0.0 } else if a < 3 { sigma * sigma } else { sigma.to_radians().powi(2) };
+            assert!(same(&[*c], &[want]), "row {k} covariance {i}: {c} vs {want}");
+        }
+        let v = |x: &Value| -> Vec<f64> { x["vector"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
+        assert!(same(&v(&m[2]), &[0, 1, 2].map(|d| num(r, &format!("dev_{}", dims[d])))), "row {k}: {:?}", v(&m[2]));
+        assert!(same(&v(&m[3]), &[3, 4, 5].map(|d| num(r, &format!("dev_{}", dims[d])).to_radians())), "row {k}: {:?}", v(&m[3]));
+    }
 }

@@ -5,7 +5,7 @@
 //! clock).
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use nalgebra::UnitQuaternion;
 use serde_json::{json, Value};
@@ -17,6 +17,10 @@ use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED}
 pub struct Args {
     /// The folder a comparison wrote (posewatch compare --out, or posewatch run --out).
     pub dir: std::path::PathBuf,
+    /// Also write report.mcap: the camera's poses with their bands as covariance, the drone's
+    /// estimate and the deviations, as ROS 2 messages (Foxglove, ros2 bag play).
+    #[arg(long)]
+    pub mcap: bool,
 }
 
 const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
@@ -36,6 +40,12 @@ impl Table {
         let head: Vec<String> = lines.next().ok_or_else(|| format!("{name}: empty, expected a header row"))?.split(',').map(String::from).collect();
         let rows = lines.filter(|l| !l.is_empty()).map(|l| l.split(',').map(String::from).collect()).collect();
         Ok(Table { head, rows, name })
+    }
+
+    /// The six columns `PREFIX_x_m` … `PREFIX_yaw_deg`, a row each.
+    fn sixes(&self, prefix: &str) -> Result<Vec<[f64; 6]>, String> {
+        let cols: Vec<Vec<f64>> = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"].iter().map(|c| self.column(&format!("{prefix}_{c}"))).collect::<Result<_, _>>()?;
+        Ok((0..self.rows.len()).map(|i| std::array::from_fn(|d| cols[d][i])).collect())
     }
 
     fn column(&self, c: &str) -> Result<Vec<f64>, String> {
@@ -59,11 +69,14 @@ fn tum(path: &Path, t: &[f64], pose: &[[f64; 6]]) -> std::io::Result<()> {
     w.flush()
 }
 
+fn compare_json(dir: &Path) -> Result<Value, String> {
+    let p = dir.join("compare.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e} (run posewatch compare, or a graph with a compare stage, into this folder first)", p.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
+}
+
 pub fn write(dir: &Path) -> Result<(), String> {
-    let summary: Value = {
-        let p = dir.join("compare.json");
-        serde_json::from_str(&std::fs::read_to_string(&p).map_err(|e| format!("{}: {e} (run posewatch compare, or a graph with a compare stage, into this folder first)", p.display()))?).map_err(|e| format!("{}: {e}", p.display()))?
-    };
+    let summary = compare_json(dir)?;
     let (mean, std, inside, cam, drone) = (six(&summary, "deviation_mean")?, six(&summary, "deviation_std")?, six(&summary, "inside_band_fraction")?, six(&summary, "camera_sigma")?, six(&summary, "drone_sigma")?);
     let drone_sigma = drone;
     let ci = summary["drone_sigma_ci95"].as_array().filter(|a| a.len() == 6).ok_or("compare.json: `drone_sigma_ci95` is not six intervals")?.clone();
@@ -85,11 +98,7 @@ pub fn write(dir: &Path) -> Result<(), String> {
 
     let table = Table::read(&dir.join("compare.csv"))?;
     let t = table.column("t_camera_s")?;
-    let col = |prefix: &str| -> Result<Vec<[f64; 6]>, String> {
-        let cols: Vec<Vec<f64>> = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"].iter().map(|c| table.column(&format!("{prefix}_{c}"))).collect::<Result<_, _>>()?;
-        Ok((0..t.len()).map(|i| std::array::from_fn(|d| cols[d][i])).collect())
-    };
-    let (drone, camera, dev, band) = (col("drone")?, col("camera")?, col("dev")?, col("band")?);
+    let (drone, camera, dev, band) = (table.sixes("drone")?, table.sixes("camera")?, table.sixes("dev")?, table.sixes("band")?);
     let dt = summary["time_offset_s"].as_f64().unwrap_or(0.0);
     let t_drone: Vec<f64> = t.iter().map(|t| t + dt).collect();
     tum(&dir.join("drone.tum"), &t_drone, &drone).and_then(|_| tum(&dir.join("camera.tum"), &t_drone, &camera)).map_err(|e| format!("{}: {e}", dir.display()))?;
@@ -191,8 +200,32 @@ fn markdown_to_html(md: &str) -> String {
     out + "</body></html>\n"
 }
 
+/// report.mcap, from compare.csv (its final offsets), on the topics of
+/// [`posewatch_stages::ros2::record_deviation`].
+fn write_mcap(dir: &Path) -> Result<PathBuf, String> {
+    use posewatch_stages::messages::DeviationSample;
+    use posewatch_stages::ros2::{record_deviation, Recording};
+    let dt = compare_json(dir)?["time_offset_s"].as_f64().unwrap_or(0.0);
+    let table = Table::read(&dir.join("compare.csv"))?;
+    let (t, in_range) = (table.column("t_camera_s")?, table.column("in_range")?);
+    let (drone, camera, dev) = (table.sixes("drone")?, table.sixes("camera")?, table.sixes("dev")?);
+    let sigma = table.sixes("sigma").map_err(|e| format!("{e} (a compare.csv from before report --mcap: run the comparison again)"))?;
+    let path = dir.join("report.mcap");
+    let mut rec = Recording::create(&path)?;
+    for k in 0..t.len() {
+        let sample = DeviationSample { t_drone_s: t[k] + dt, drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], in_range: (in_range[k] > 0.5) as u32, _pad: 0 };
+        record_deviation(&mut rec, &sample)?;
+    }
+    rec.finish()?;
+    Ok(path)
+}
+
 pub fn main(a: Args) -> Result<(), Failure> {
     write(&a.dir).map_err(Failure::Input)?;
+    if a.mcap {
+        let path = write_mcap(&a.dir).map_err(Failure::Input)?;
+        eprintln!("posewatch report: {}", path.display());
+    }
     eprintln!("posewatch report: {}", a.dir.join("report.html").display());
     Ok(())
 }

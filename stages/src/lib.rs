@@ -5,7 +5,8 @@
 //! - one folder per domain, plain functions over plain data that know neither the engine nor
 //!   the command line: [`vision`] (board, camera, corners, PnP), [`telemetry`] (MAVLink links
 //!   and logs), [`study`] (the accuracy study and its error model), [`flight`] (the comparison
-//!   and its verdict) and [`synthetic`] (the world where every answer is known);
+//!   and its verdict), [`ros2`] (ROS 2 messages in MCAP recordings) and [`synthetic`] (the
+//!   world where every answer is known);
 //! - [`maths`]: what the domains share.
 //!
 //! ARCHITECTURE.md, at the top of the repository, walks through them.
@@ -14,6 +15,7 @@ pub mod flight;
 pub mod kinds;
 pub mod maths;
 pub mod messages;
+pub mod ros2;
 pub mod study;
 pub mod synthetic;
 pub mod telemetry;

@@ -214,6 +214,23 @@ pub struct DeviationStats {
     pub time_offset_s: f64,
 }
 
+/// One compared camera pose: the drone's estimate and the camera-derived body pose at its
+/// time, their difference, and the camera's σ carried into the launch frame (x, y, z in m;
+/// roll, pitch, yaw in deg), under the offsets of the moment it was compared.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct DeviationSample {
+    /// The camera's time plus the clock offset: the drone's clock, s.
+    pub t_drone_s: f64,
+    pub drone: [f64; 6],
+    pub camera: [f64; 6],
+    pub deviation: [f64; 6],
+    pub sigma: [f64; 6],
+    /// 1 if the camera's pose lies inside the error model's training range.
+    pub in_range: u32,
+    pub _pad: u32,
+}
+
 // Each type's name, as graph errors and the schema say it; the Rust type is the identity.
 
 impl Message for FrameMeta {
@@ -244,4 +261,8 @@ impl Message for Banded {
 
 impl Message for DeviationStats {
     const NAME: &'static str = "deviation-stats";
+}
+
+impl Message for DeviationSample {
+    const NAME: &'static str = "deviation";
 }

@@ -36,7 +36,7 @@ use serde_json::json;
 use crate::flight::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running, Series};
 use crate::flight::frames::{format_pose, parse_pose};
 use crate::maths::geometry::six;
-use crate::messages::{Banded, DeviationStats, QuadPose, SourceTag, FRESH_ATTITUDE, FRESH_POSITION};
+use crate::messages::{Banded, DeviationSample, DeviationStats, QuadPose, SourceTag, FRESH_ATTITUDE, FRESH_POSITION};
 
 /// The camera's poses, each with its band.
 pub const BANDS: In<Banded> = In::new(0, "bands");
@@ -44,6 +44,9 @@ pub const BANDS: In<Banded> = In::new(0, "bands");
 pub const QUAD: In<QuadPose> = In::new(1, "quad");
 /// The running statistics, with every camera pose compared.
 pub const STATS: Out<DeviationStats> = Out::new(0, "stats");
+
+/// Every compared pose, as it is compared.
+pub const DEVIATIONS: Out<DeviationSample> = Out::new(1, "deviations");
 
 /// The parameters of `compare`.
 #[serde_inline_default]
@@ -231,13 +234,13 @@ pub struct Compare {
     rows: u64,
 }
 
-pub const CSV_HEADER: &str = "source,t_camera_s,in_range,drone_x_m,drone_y_m,drone_z_m,drone_roll_deg,drone_pitch_deg,drone_yaw_deg,camera_x_m,camera_y_m,camera_z_m,camera_roll_deg,camera_pitch_deg,camera_yaw_deg,dev_x_m,dev_y_m,dev_z_m,dev_roll_deg,dev_pitch_deg,dev_yaw_deg,band_x_m,band_y_m,band_z_m,band_roll_deg,band_pitch_deg,band_yaw_deg,inside_x,inside_y,inside_z,inside_roll,inside_pitch,inside_yaw";
+pub const CSV_HEADER: &str = "source,t_camera_s,in_range,drone_x_m,drone_y_m,drone_z_m,drone_roll_deg,drone_pitch_deg,drone_yaw_deg,camera_x_m,camera_y_m,camera_z_m,camera_roll_deg,camera_pitch_deg,camera_yaw_deg,dev_x_m,dev_y_m,dev_z_m,dev_roll_deg,dev_pitch_deg,dev_yaw_deg,band_x_m,band_y_m,band_z_m,band_roll_deg,band_pitch_deg,band_yaw_deg,inside_x,inside_y,inside_z,inside_roll,inside_pitch,inside_yaw,sigma_x_m,sigma_y_m,sigma_z_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg";
 
 impl StageKind for Compare {
     const NAME: &'static str = "compare";
     const DOC: &'static str = "the drone's pose estimate against the camera's: offsets, deviations, bands, running statistics";
     const INPUTS: &'static [PortSpec] = &[BANDS.spec(), QUAD.spec()];
-    const OUTPUTS: &'static [PortSpec] = &[STATS.spec()];
+    const OUTPUTS: &'static [PortSpec] = &[STATS.spec(), DEVIATIONS.spec()];
     type Params = CompareParams;
 
     fn check(p: &CompareParams) -> Result<(), (&'static str, String)> {
@@ -273,6 +276,11 @@ fn row(w: &mut impl Write, k: &Kept, d: &Deviation) -> std::io::Result<()> {
     }
     for i in d.inside {
         write!(w, ",{}", i as u8)?;
+    }
+    // Last, so that readers by position of the columns before keep working; seven
+    // significant digits, since a position's σ is a fraction of a millimetre.
+    for v in &d.sigma {
+        write!(w, ",{v:.6e}")?;
     }
     writeln!(w)
 }
@@ -355,6 +363,8 @@ impl Compare {
             }
             row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
             self.rows += 1;
+            let sample = DeviationSample { t_drone_s: k.obs.t_s + o.time_offset_s, drone: d.drone, camera: d.camera, deviation: d.deviation, sigma: d.sigma, in_range: k.in_range as u32, _pad: 0 };
+            out.send_from(&origin, DEVIATIONS, &sample)?;
             out.send_from(&origin, STATS, &self.stats(k.obs.t_s, &o))?;
         }
         Ok(())

@@ -4,7 +4,8 @@
 //!
 //! Sources: [`capture`] (frames), [`telemetry`] (the drone's MAVLink).
 //! Workers: [`detect`] (corners), [`pose`] (PnP), [`error_model`] (σ and bands), [`compare`].
-//! Sinks: [`record`] (camera poses), [`quad_record`] (the drone's poses), [`tlog`] (MAVLink).
+//! Sinks: [`record`] (camera poses), [`quad_record`] (the drone's poses), [`tlog`] (MAVLink),
+//! [`mcap`] (compared poses as ROS 2 messages).
 //!
 //! A new kind is a file here and one line in [`registry`].
 
@@ -12,6 +13,7 @@ pub mod capture;
 pub mod compare;
 pub mod detect;
 pub mod error_model;
+pub mod mcap;
 pub mod pose;
 pub mod quad_record;
 pub mod record;
@@ -36,6 +38,7 @@ pub fn registry() -> Registry {
         KindSpec::of::<telemetry::Telemetry>(),
         KindSpec::of::<tlog::TlogRecord>(),
         KindSpec::of::<quad_record::QuadRecord>(),
+        KindSpec::of::<mcap::McapRecord>(),
     ])
 }
 

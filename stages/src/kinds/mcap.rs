@@ -1,0 +1,87 @@
+//! `mcap`: every compared pose into the run's output folder as NAME.mcap, ROS 2 messages
+//! that Foxglove opens as they are and `ros2 bag play` replays (topics in
+//! [`crate::ros2::record_deviation`]). The poses carry the offsets of the moment they were
+//! compared; `posewatch report DIR --mcap` writes the final ones.
+//!
+//! An MCAP file is whole only once its summary is written, at the end of the run. A
+//! restarted stage is journaled: it gets every pose of its earlier lives again and writes
+//! the file anew, so a fault loses nothing.
+
+use std::fs::File;
+use std::io::BufWriter;
+
+use posewatch_engine::spec::{BuildContext, In, Layout, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
+
+use crate::messages::DeviationSample;
+use crate::ros2::{record_deviation, Recording};
+
+pub const DEVIATIONS: In<DeviationSample> = In::new(0, "deviations");
+
+/// The parameters of `mcap`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct McapParams {
+    /// file name stem, in the --out folder
+    #[serde_inline_default("flight".into())]
+    pub name: String,
+}
+
+pub struct McapRecord {
+    /// Taken at the end, to write the summary.
+    recording: Option<Recording<BufWriter<File>>>,
+    samples: u64,
+}
+
+impl StageKind for McapRecord {
+    const NAME: &'static str = "mcap";
+    const DOC: &'static str = "every compared pose to NAME.mcap (ROS 2 messages, for Foxglove and ros2 bag) in the run's output folder";
+    const INPUTS: &'static [PortSpec] = &[DEVIATIONS.spec()];
+    const OUTPUTS: &'static [PortSpec] = &[];
+    type Params = McapParams;
+
+    fn build(ctx: &BuildContext, p: McapParams) -> Result<StageImpl, String> {
+        // Nothing of an earlier life is kept: the journal gives it all back.
+        let (file, path) = ctx.open_output(&format!("{}.mcap", p.name), Layout::Records(|_| 0))?;
+        Ok(StageImpl::Worker(Box::new(McapRecord { recording: Some(Recording::new(file, &path)?), samples: 0 })))
+    }
+}
+
+impl McapRecord {
+    fn take(&mut self, input: &Input) -> Result<(), StageError> {
+        let s = input.read(DEVIATIONS)?;
+        let rec = self.recording.as_mut().ok_or("the recording was already finished")?;
+        record_deviation(rec, s).map_err(StageError)?;
+        self.samples += 1;
+        Ok(())
+    }
+}
+
+impl Worker for McapRecord {
+    fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
+        self.take(input)
+    }
+
+    fn journaled(&self) -> bool {
+        true
+    }
+
+    fn restore(&mut self, port: usize, payload: &[u8]) -> Result<(), StageError> {
+        self.take(&Input { port, header: &Default::default(), payload })
+    }
+
+    fn finish(&mut self, _out: &mut Outputs) -> Result<(), StageError> {
+        match self.recording.take() {
+            Some(r) => r.finish().map_err(StageError),
+            None => Ok(()),
+        }
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        vec![("samples", self.samples)]
+    }
+}

@@ -1,0 +1,42 @@
+#!/usr/bin/env python3
+"""Independent peer for posewatch's MCAP files: the `mcap` reader and `mcap-ros2-support`
+(PyPI, Foxglove's own) open the file, check its profile, and decode every message with the
+schema the file carries. Prints one JSON object per message, in file order: topic, schema
+name, log time, the header's stamp and frame id, and the message's numbers (pose position
+and orientation x, y, z, w; covariance; vector; image format and size).
+
+usage: mcap_ros2_read.py FILE.mcap
+"""
+import json
+import sys
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+
+def main():
+    with open(sys.argv[1], "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        header = reader.get_header()
+        summary = reader.get_summary()
+        print(json.dumps({"profile": header.profile, "messages": summary.statistics.message_count, "channels": sorted(c.topic for c in summary.channels.values())}))
+        for schema, channel, message, ros in reader.iter_decoded_messages():
+            out = {"topic": channel.topic, "schema": schema.name, "encoding": schema.encoding + "/" + channel.message_encoding, "log_time": message.log_time,
+                   "stamp": [ros.header.stamp.sec, ros.header.stamp.nanosec], "frame_id": ros.header.frame_id}
+            pose = getattr(ros, "pose", None)
+            if pose is not None and hasattr(pose, "covariance"):
+                out["covariance"] = list(pose.covariance)
+                pose = pose.pose
+            if pose is not None:
+                out["position"] = [pose.position.x, pose.position.y, pose.position.z]
+                out["orientation"] = [pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w]
+            if hasattr(ros, "vector"):
+                out["vector"] = [ros.vector.x, ros.vector.y, ros.vector.z]
+            if hasattr(ros, "format"):
+                out["format"] = ros.format
+                out["bytes"] = len(ros.data)
+            print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
