@@ -133,9 +133,14 @@ impl Sample<'_> {
         f.kind.read(&self.payload[f.offset..])
     }
 
-    /// The sample's timestamp, µs since boot (0 if its topic has none).
+    /// The sample's timestamp, µs since boot (0 if its topic has none). PX4's is a
+    /// `uint64_t`, read exactly; a format that types it otherwise is read as a number.
     pub fn timestamp_us(&self) -> u64 {
-        self.topic.field("timestamp").map_or(0, |f| u64::from_le_bytes(self.payload[f.offset..f.offset + 8].try_into().unwrap_or_default()))
+        let Some(f) = self.topic.field("timestamp") else { return 0 };
+        match (f.kind, self.payload.get(f.offset..f.offset + 8)) {
+            (Scalar::U64, Some(b)) => u64::from_le_bytes(b.try_into().unwrap_or_default()),
+            _ => self.at(f).max(0.0) as u64,
+        }
     }
 }
 
@@ -396,6 +401,19 @@ mod tests {
         let mut samples = 0;
         let damage = read(&log, |_| samples += 1).unwrap();
         assert_eq!((samples, damage.bad_samples), (0, 2));
+    }
+
+    /// Found in review: a topic whose timestamp is a `uint32_t` ends 4 bytes after it, and
+    /// reading 8 there would have run past the sample.
+    #[test]
+    fn a_narrow_timestamp_is_read_as_its_own_type() {
+        let mut log = header();
+        log.extend(message(b'F', b"t:uint32_t timestamp;"));
+        log.extend(message(b'A', b"\x00\x01\x00t"));
+        log.extend(message(b'D', &[1, 0, 0x40, 0x42, 0x0f, 0]));
+        let mut got = Vec::new();
+        read(&log, |s| got.push(s.timestamp_us())).unwrap();
+        assert_eq!(got, [1_000_000]);
     }
 
     #[test]
