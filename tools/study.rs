@@ -543,26 +543,51 @@ pub struct Solved {
 fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<Option<Solved>>, String> {
     const CONTINUITY_S: f64 = 1.0;
     const LEAD_IN: f64 = 5.0;
-    let cores = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 8);
-    let run = found.len().div_ceil(cores).max(1);
-    let solve = |start: usize| -> Result<Vec<Option<Solved>>, String> {
+    on_every_core(found.len(), |start, end| {
         let mut solver = PnpSolver::new(camera, board, &SolverOptions { continuity_s: CONTINUITY_S, ..SolverOptions::new("ippe-lm") })?;
         let from = found.get(start).map_or(0.0, |d| d.t_s - LEAD_IN * CONTINUITY_S);
         let lead = found[..start].iter().rposition(|d| d.t_s < from).map_or(0, |k| k + 1);
-        let end = (start + run).min(found.len());
         let mut out = Vec::with_capacity(end - start);
         for (k, d) in found[lead..end].iter().enumerate() {
             let s = solver.solve(&d.corners, &d.ids, d.t_s).ok();
             if lead + k >= start {
-                // The σ exactly as the error-model stage reads it from a pose's covariance.
-                out.push(s.map(|s| Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::study::error_model::pose_sigma(&s.cov) }));
+                out.push(s.map(solved));
             }
         }
         Ok(out)
-    };
+    })
+}
+
+/// The poses of the same detections through another camera (the refined one), each found
+/// by LM from its pose through the first (`first`), on every core. The refinement moves
+/// the camera by a fraction of a pixel, so each pose stays on the branch the first solve's
+/// continuity chose, and no IPPE or second candidate is needed.
+fn refine_all(camera: &Camera, board: &Board, found: &[Detection], first: &[Option<Solved>]) -> Result<Vec<Option<Solved>>, String> {
+    on_every_core(found.len(), |start, end| {
+        let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
+        Ok((start..end)
+            .map(|k| {
+                let p = first[k]?.pose;
+                let (r, t) = (p.rotation.scaled_axis(), p.translation.vector);
+                solver.refine(&found[k].corners, &found[k].ids, [r.x, r.y, r.z], [t.x, t.y, t.z]).ok().map(solved)
+            })
+            .collect())
+    })
+}
+
+/// A pose as the study keeps it, with σ exactly as the error-model stage reads it from a
+/// pose's covariance.
+fn solved(s: posewatch_stages::vision::solver::Solved) -> Solved {
+    Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::study::error_model::pose_sigma(&s.cov) }
+}
+
+/// `work(start, end)` over `n` items in one run per core, the runs' results in order.
+fn on_every_core<T: Send>(n: usize, work: impl Fn(usize, usize) -> Result<Vec<T>, String> + Sync) -> Result<Vec<T>, String> {
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 8);
+    let run = n.div_ceil(cores).max(1);
     let parts = std::thread::scope(|scope| {
-        let solve = &solve;
-        let handles: Vec<_> = (0..found.len()).step_by(run).map(|start| scope.spawn(move || solve(start))).collect();
+        let work = &work;
+        let handles: Vec<_> = (0..n).step_by(run).map(|start| scope.spawn(move || work(start, (start + run).min(n)))).collect();
         handles.into_iter().map(|h| h.join().map_err(|_| "a pose solver panicked".to_string())?).collect::<Result<Vec<_>, String>>()
     })?;
     Ok(parts.into_iter().flatten().collect())
@@ -731,7 +756,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
         Some((r, sigma))
     };
     let before = error_rows(&found, &initial_solved, &|t| reference(&initial, t).map(|r| (r, [0.0; 6])));
-    let poses = solve_all(&refined_camera, &study.board, &found).map_err(Failure::Run)?;
+    let poses = refine_all(&refined_camera, &study.board, &found, &initial_solved).map_err(Failure::Run)?;
     let rows = error_rows(&found, &poses, &|t| with_noise(&e, t));
     if rows.len() < 20 {
         return Err(Failure::Input(format!("{}: only {} frames have both a camera pose and a reference: too few for a study", study.name, rows.len())));

@@ -127,16 +127,7 @@ impl PnpSolver {
     /// Solves the pose of corners seen at `t_s` (seconds in the source, for continuity);
     /// `ids` are their lattice indices on the board.
     pub fn solve(&mut self, corners: &[[f32; 2]], ids: &[u16], t_s: f64) -> Result<Solved, String> {
-        if corners.len() != ids.len() || corners.len() < MIN_CORNERS {
-            return Err(format!("{} corners with {} ids: a pose needs at least {MIN_CORNERS}, each with its id", corners.len(), ids.len()));
-        }
-        self.image.clear();
-        self.object.clear();
-        for (c, id) in corners.iter().zip(ids) {
-            let p = self.board_points.get(*id as usize).ok_or_else(|| format!("corner id {id} is not on a board of {} corners", self.board_points.len()))?;
-            self.object.push(*p);
-            self.image.push(Point2f::new(c[0], c[1]));
-        }
+        self.take(corners, ids)?;
         let by_continuity = match self.method {
             Method::IppeLm => self.ippe_lm(t_s)?,
             Method::Plain(flags) => {
@@ -147,6 +138,26 @@ impl PnpSolver {
                 false
             }
         };
+        self.solved(by_continuity)
+    }
+
+    /// Takes one frame's corners and their board points.
+    fn take(&mut self, corners: &[[f32; 2]], ids: &[u16]) -> Result<(), String> {
+        if corners.len() != ids.len() || corners.len() < MIN_CORNERS {
+            return Err(format!("{} corners with {} ids: a pose needs at least {MIN_CORNERS}, each with its id", corners.len(), ids.len()));
+        }
+        self.image.clear();
+        self.object.clear();
+        for (c, id) in corners.iter().zip(ids) {
+            let p = self.board_points.get(*id as usize).ok_or_else(|| format!("corner id {id} is not on a board of {} corners", self.board_points.len()))?;
+            self.object.push(*p);
+            self.image.push(Point2f::new(c[0], c[1]));
+        }
+        Ok(())
+    }
+
+    /// The pose now in `rvec`, `tvec`, with its covariance, if it fits well enough.
+    fn solved(&mut self, by_continuity: bool) -> Result<Solved, String> {
         let (rvec, tvec) = (vec3(&self.rvec)?, vec3(&self.tvec)?);
         let r = matrix_from_rvec(rvec);
         let (sse, cov) = self.covariance(rvec)?;
@@ -155,6 +166,19 @@ impl PnpSolver {
             return Err(format!("reprojection RMS {rms:.2} px is above {} px: the corners do not fit the board", self.max_rms_px));
         }
         Ok(Solved { rvec, tvec, euler: euler_from_matrix(&r), reproj_rms_px: rms, cov, by_continuity })
+    }
+
+    /// The pose of corners near a known one (`rvec`, `tvec`, T_camera_board): Levenberg–
+    /// Marquardt from it alone, with no search and no choice between planar poses, as when
+    /// the same detections are solved again through a slightly different camera.
+    pub fn refine(&mut self, corners: &[[f32; 2]], ids: &[u16], rvec: [f64; 3], tvec: [f64; 3]) -> Result<Solved, String> {
+        self.take(corners, ids)?;
+        for k in 0..3 {
+            *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? = rvec[k];
+            *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? = tvec[k];
+        }
+        calib3d::solve_pnp_refine_lm(&self.object, &self.image, &self.k, &self.dist, &mut self.rvec, &mut self.tvec, lm_criteria()?).map_err(cv)?;
+        self.solved(false)
     }
 
     /// IPPE's candidates, each refined; leaves the chosen one in `rvec`, `tvec`.
@@ -176,7 +200,7 @@ impl PnpSolver {
         if n < 1 {
             return Err("IPPE found no pose".into());
         }
-        let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 1e-10).map_err(cv)?;
+        let criteria = lm_criteria()?;
         // (rvec, tvec, sum of squared residuals) of each refined candidate.
         let mut cands = [([0.0; 3], [0.0; 3], f64::INFINITY); 2];
         for (i, cand) in cands.iter_mut().enumerate().take(n.min(2) as usize) {
@@ -253,6 +277,11 @@ impl PnpSolver {
         }
         Ok((sse, out))
     }
+}
+
+/// When OpenCV's LM refinement stops: 30 iterations, or a step of 1e-10.
+fn lm_criteria() -> Result<TermCriteria, String> {
+    TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 1e-10).map_err(cv)
 }
 
 fn wrap_rad(a: f64) -> f64 {
