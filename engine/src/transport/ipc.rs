@@ -616,6 +616,38 @@ pub(crate) mod tests {
         }
     }
 
+    /// A consumer thread (see [`consumer`]) on a `keep all` channel of depth `depth`, ready,
+    /// and the producer's node, in a run of its own named `tag`.
+    struct Pair {
+        prefix: String,
+        node: Node<Svc>,
+        take_tx: std::sync::mpsc::Sender<()>,
+        got_rx: std::sync::mpsc::Receiver<u8>,
+        ready_rx: std::sync::mpsc::Receiver<()>,
+        consumer: std::thread::JoinHandle<()>,
+    }
+
+    impl Pair {
+        fn spec(depth: usize) -> ChannelSpec {
+            ChannelSpec::new(channel_name("p", "out"), QueuePolicy::All, &[(depth, bell_name("c"))])
+        }
+
+        fn start(tag: &str, depth: usize, answer_after: Duration) -> Pair {
+            let prefix = format!("{tag}{}_", std::process::id());
+            let state = crate::supervisor::make_state_dir(&prefix).unwrap();
+            let config = config(&prefix, &crate::supervisor::iceoryx_root(&state)).unwrap();
+            let (take_tx, take_rx) = std::sync::mpsc::channel();
+            let (got_tx, got_rx) = std::sync::mpsc::channel();
+            let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+            let consumer = {
+                let config = config.clone();
+                std::thread::spawn(move || consumer(config, Pair::spec(depth), depth, answer_after, take_rx, got_tx, ready_tx))
+            };
+            ready_rx.recv().unwrap();
+            Pair { node: node(&config, "producer").unwrap(), prefix, take_tx, got_rx, ready_rx, consumer }
+        }
+    }
+
     fn send_byte(out: &mut Out, b: u8) {
         let mut loan = out.loan(1).unwrap();
         loan.payload_mut()[0] = b;
@@ -628,21 +660,9 @@ pub(crate) mod tests {
     /// below).
     #[test]
     fn a_producer_sleeps_on_a_full_queue_until_its_consumer_takes_a_message() {
-        let prefix = format!("pwbp{}_", std::process::id());
-        let state = crate::supervisor::make_state_dir(&prefix).unwrap();
-        let config = config(&prefix, &crate::supervisor::iceoryx_root(&state)).unwrap();
         let depth = 2;
-        let spec = ChannelSpec::new(channel_name("p", "out"), QueuePolicy::All, &[(depth, bell_name("c"))]);
-        let (take_tx, take_rx) = std::sync::mpsc::channel();
-        let (got_tx, got_rx) = std::sync::mpsc::channel();
-        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-        let consumer = {
-            let (config, spec) = (config.clone(), spec.clone());
-            std::thread::spawn(move || consumer(config, spec, depth, Duration::ZERO, take_rx, got_tx, ready_tx))
-        };
-        ready_rx.recv().unwrap();
-        let node = node(&config, "producer").unwrap();
-        let mut out = Out::open(&node, std::slice::from_ref(&spec), 8).unwrap();
+        let Pair { prefix, node, take_tx, got_rx, ready_rx, consumer } = Pair::start("pwbp", depth, Duration::ZERO);
+        let mut out = Out::open(&node, std::slice::from_ref(&Pair::spec(depth)), 8).unwrap();
         // Once the consumer has stopped receiving, so that the queue fills.
         ready_rx.recv().unwrap();
         for b in 0..depth as u8 {
@@ -680,25 +700,13 @@ pub(crate) mod tests {
     /// (Without the wait, the first two filled the queue and the other eight were dropped.)
     #[test]
     fn a_fast_producer_loses_nothing_to_a_consumer_made_before_it() {
-        let prefix = format!("pwhello{}_", std::process::id());
-        let state = crate::supervisor::make_state_dir(&prefix).unwrap();
-        let config = config(&prefix, &crate::supervisor::iceoryx_root(&state)).unwrap();
         let depth = 2;
-        let spec = ChannelSpec::new(channel_name("p", "out"), QueuePolicy::All, &[(depth, bell_name("c"))]);
-        let (take_tx, take_rx) = std::sync::mpsc::channel();
-        let (got_tx, got_rx) = std::sync::mpsc::channel();
-        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-        let consumer = {
-            let (config, spec) = (config.clone(), spec.clone());
-            std::thread::spawn(move || consumer(config, spec, depth, Duration::from_millis(200), take_rx, got_tx, ready_tx))
-        };
-        ready_rx.recv().unwrap();
+        let Pair { prefix, node, take_tx, got_rx, consumer, ready_rx: _ready } = Pair::start("pwhello", depth, Duration::from_millis(200));
         // Ten takes, queued up before the producer exists: the consumer takes as fast as it can.
         for _ in 0..10 {
             take_tx.send(()).unwrap();
         }
-        let node = node(&config, "producer").unwrap();
-        let mut out = Out::open(&node, std::slice::from_ref(&spec), 8).unwrap();
+        let mut out = Out::open(&node, std::slice::from_ref(&Pair::spec(depth)), 8).unwrap();
         for b in 0..10u8 {
             send_byte(&mut out, b);
         }
