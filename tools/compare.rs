@@ -163,7 +163,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
     // What the model was applied to, for the report: a model of another board says so there.
     let note = serde_json::json!({ "model": absolute(&a.model), "other_board": other });
     std::fs::write(a.out.join("model.json"), serde_json::to_string_pretty(&note).expect("JSON")).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("model.json").display())))?;
-    crate::report::write(&a.out).map_err(Failure::Run)?;
+    crate::report::write(&a.out, false).map_err(Failure::Run)?;
     if !a.quiet {
         for text in run.reports.iter().filter_map(|r| r.summary.as_deref()) {
             println!("{text}");

@@ -5,7 +5,7 @@
 //! clock).
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::UnitQuaternion;
 use serde_json::{json, Value};
@@ -75,7 +75,8 @@ fn compare_json(dir: &Path) -> Result<Value, String> {
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
 }
 
-pub fn write(dir: &Path) -> Result<(), String> {
+/// The report from `dir`'s comparison; with `mcap`, report.mcap too, written last.
+pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     let summary = compare_json(dir)?;
     let (mean, std, inside, cam, drone) = (six(&summary, "deviation_mean")?, six(&summary, "deviation_std")?, six(&summary, "inside_band_fraction")?, six(&summary, "camera_sigma")?, six(&summary, "drone_sigma")?);
     let drone_sigma = drone;
@@ -164,7 +165,11 @@ pub fn write(dir: &Path) -> Result<(), String> {
     md += "\nThe deviation is the drone's estimate minus the camera-derived body pose, in the launch frame; it holds both systems' errors. The drone's σ is √(deviation σ² − camera σ²), its interval allowing for the autocorrelation of the drone's error; a verdict needs the interval clear of the camera's σ.\n\n![estimate against camera](estimate_vs_camera.png)\n\n![deviation histograms](deviation_histograms.png)\n\n![training range](training_range.png)\n";
     std::fs::write(dir.join("report.md"), &md).map_err(|e| format!("{}: {e}", dir.join("report.md").display()))?;
     let html = markdown_to_html(&md);
-    std::fs::write(dir.join("report.html"), html).map_err(|e| format!("{}: {e}", dir.join("report.html").display()))
+    std::fs::write(dir.join("report.html"), html).map_err(|e| format!("{}: {e}", dir.join("report.html").display()))?;
+    if mcap {
+        write_mcap(&dir.join("report.mcap"), &table, &t_drone, &in_range, [&drone, &camera, &dev])?;
+    }
+    Ok(())
 }
 
 /// The report's own Markdown (a heading, paragraphs, one table, images) as HTML.
@@ -200,31 +205,26 @@ fn markdown_to_html(md: &str) -> String {
     out + "</body></html>\n"
 }
 
-/// report.mcap, from compare.csv (its final offsets), on the topics of
+/// report.mcap, from compare.csv (its final offsets) as `write` read it, on the topics of
 /// [`posewatch_stages::ros2::record_deviation`].
-fn write_mcap(dir: &Path) -> Result<PathBuf, String> {
+/// `poses`: the drone's, the camera's and their deviations.
+fn write_mcap(path: &Path, table: &Table, t_drone: &[f64], in_range: &[f64], poses: [&[[f64; 6]]; 3]) -> Result<(), String> {
     use posewatch_stages::messages::DeviationSample;
     use posewatch_stages::ros2::{record_deviation, Recording};
-    let dt = compare_json(dir)?["time_offset_s"].as_f64().unwrap_or(0.0);
-    let table = Table::read(&dir.join("compare.csv"))?;
-    let (t, in_range) = (table.column("t_camera_s")?, table.column("in_range")?);
-    let (drone, camera, dev) = (table.sixes("drone")?, table.sixes("camera")?, table.sixes("dev")?);
+    let [drone, camera, dev] = poses;
     let sigma = table.sixes("sigma").map_err(|e| format!("{e} (a compare.csv from before report --mcap: run the comparison again)"))?;
-    let path = dir.join("report.mcap");
-    let mut rec = Recording::create(&path)?;
-    for k in 0..t.len() {
-        let sample = DeviationSample { t_drone_s: t[k] + dt, drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], in_range: (in_range[k] > 0.5) as u32, _pad: 0 };
+    let mut rec = Recording::create(path)?;
+    for k in 0..t_drone.len() {
+        let sample = DeviationSample { t_drone_s: t_drone[k], drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], in_range: (in_range[k] > 0.5) as u32, _pad: 0 };
         record_deviation(&mut rec, &sample)?;
     }
-    rec.finish()?;
-    Ok(path)
+    rec.finish()
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    write(&a.dir).map_err(Failure::Input)?;
+    write(&a.dir, a.mcap).map_err(Failure::Input)?;
     if a.mcap {
-        let path = write_mcap(&a.dir).map_err(Failure::Input)?;
-        eprintln!("posewatch report: {}", path.display());
+        eprintln!("posewatch report: {}", a.dir.join("report.mcap").display());
     }
     eprintln!("posewatch report: {}", a.dir.join("report.html").display());
     Ok(())

@@ -11,7 +11,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::clock::monotonic_ns;
-use crate::graph::{Graph, QueuePolicy, RestartMode};
+use crate::graph::{Consumer, Graph, QueuePolicy, RestartMode};
 use crate::runner::{self, Host, Ports};
 use crate::signals::{stop_now, stop_requested};
 use crate::spec::BuildContext;
@@ -527,7 +527,7 @@ pub fn channel_specs(graph: &Graph, stage: usize, port: usize) -> Vec<ChannelSpe
     policies
         .into_iter()
         .map(|policy| {
-            let readers: Vec<(usize, String)> = consumers.iter().filter(|c| c.queue.policy == policy).map(|c| (c.queue.depth, bell_name(&graph.stages[c.stage].name))).collect();
+            let readers: Vec<(usize, String)> = readers(&consumers, policy).map(|c| (c.queue.depth, bell_name(&graph.stages[c.stage].name))).collect();
             let service = if mixed { format!("{base}/{}", policy.name()) } else { base.clone() };
             ChannelSpec::new(service, policy, &readers)
         })
@@ -541,14 +541,16 @@ fn input_spec(graph: &Graph, stage: usize, input: usize) -> (ChannelSpec, usize)
     let specs = channel_specs(graph, decl.from_stage, decl.from_port);
     let overwrite = decl.queue.policy == QueuePolicy::Latest;
     let spec = specs.into_iter().find(|s| s.overwrite == overwrite).expect("every consumer's policy has its channel");
-    // The same filter and order as `channel_specs` numbers the readers by.
-    let reader = graph
-        .consumers(decl.from_stage, decl.from_port)
-        .iter()
-        .filter(|c| c.queue.policy == decl.queue.policy)
+    let reader = readers(&graph.consumers(decl.from_stage, decl.from_port), decl.queue.policy)
         .position(|c| c.stage == stage && c.port == decl.port)
         .expect("an input is among its producer's consumers");
     (spec, reader)
+}
+
+/// The readers of one channel, in the order that numbers them: a port's consumers that read
+/// it with `policy`.
+fn readers(consumers: &[Consumer], policy: QueuePolicy) -> impl Iterator<Item = &Consumer> {
+    consumers.iter().filter(move |c| c.queue.policy == policy)
 }
 
 struct ProcessHost {
