@@ -26,7 +26,9 @@ fn demo_of(dir: &Path, restart: bool, seconds: f64) -> PathBuf {
             .replace("\"camera_640x480.yml\"", &format!("{:?}", repo("configs/camera_640x480.yml")))
             .replace("\"error_model.json\"", &format!("{:?}", repo("configs/error_model.json")))
             .replace("seconds = 30.0", &format!("seconds = {seconds:.1}"))
-            .replace("duration_s = 31.0", &format!("duration_s = {:.1}", seconds + 1.0));
+            .replace("duration_s = 31.0", &format!("duration_s = {:.1}", seconds + 1.0))
+            // Any free port: tests run side by side, and a user's own demo may hold 8080.
+            .replace("listen = \"0.0.0.0:8080\"", "listen = \"127.0.0.1:0\"");
         text.push_str(&line);
         text.push('\n');
         if restart && line.starts_with("kind =") {

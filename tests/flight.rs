@@ -173,12 +173,17 @@ fn a_quieter_and_a_noisier_drone() {
 fn run_on_flight(graph: &str, out: &Path) -> std::process::Output {
     let dir = flight();
     let set = |k: &str, v: String| format!("{k}={v}");
-    run(&[
-        "run", repo(graph).to_str().unwrap(), "--out", out.to_str().unwrap(), "-q",
-        "--set", &set("capture.source", format!("video:{}", dir.join("video.avi").display())),
-        "--set", &set("capture.frame_times", dir.join("FRAMES.csv").display().to_string()),
-        "--set", &set("telemetry.source", format!("tlog:{}", dir.join("flight.tlog").display())),
-    ])
+    let mut args = vec![
+        "run".to_string(), repo(graph).display().to_string(), "--out".into(), out.display().to_string(), "-q".into(),
+        "--set".into(), set("capture.source", format!("video:{}", dir.join("video.avi").display())),
+        "--set".into(), set("capture.frame_times", dir.join("FRAMES.csv").display().to_string()),
+        "--set".into(), set("telemetry.source", format!("tlog:{}", dir.join("flight.tlog").display())),
+    ];
+    // Any free port for a graph with a dashboard: tests run side by side.
+    if std::fs::read_to_string(repo(graph)).unwrap().contains("[stages.dashboard]") {
+        args.extend(["--set".into(), "dashboard.listen=127.0.0.1:0".into()]);
+    }
+    run(&args.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
 /// The replay graph, run with `posewatch run` on the same files, writes what the offline

@@ -18,11 +18,26 @@ const POSE_COLUMNS: usize = 14; // everything in poses.csv but latency_ms
 /// Every graph the repository ships validates as it is.
 #[test]
 fn shipped_graphs_pass_check() {
-    for (graph, stages) in [("configs/demo.toml", 7), ("configs/flight-replay.toml", 8), ("configs/live.toml", 9), ("configs/live-replay.toml", 9), ("configs/hd.toml", 4)] {
+    for (graph, stages) in [("configs/demo.toml", 8), ("configs/flight-replay.toml", 8), ("configs/live.toml", 10), ("configs/live-replay.toml", 10), ("configs/hd.toml", 4)] {
         let out = run(&["check", repo(graph).to_str().unwrap()]);
         assert!(out.status.success(), "{graph}: {}", text(&out.stderr));
         assert!(text(&out.stdout).contains(&format!("ok: {stages} stages")), "{graph}: {}", text(&out.stdout));
     }
+}
+
+/// A viewer's input (the dashboard's) is refused with queue = "all", where it is written:
+/// it must never hold back its producer.
+#[test]
+fn a_viewer_is_refused_a_queue_that_could_hold_back_its_producer() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = dir.path().join("demo.toml");
+    let graph = std::fs::read_to_string(repo("configs/demo.toml")).unwrap().replace("inputs.stats = \"compare.stats\"", "inputs.stats = { from = \"compare.stats\", queue = \"all\" }");
+    std::fs::write(&g, &graph).unwrap();
+    let out = run(&["check", g.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stdout));
+    let line = graph.lines().position(|l| l.contains("queue = \"all\" }") && l.contains("compare.stats")).unwrap() + 1;
+    let err = text(&out.stderr);
+    assert!(err.contains(&format!(":{line}:")) && err.contains("input `dashboard.stats` is a viewer's: its queue must be \"latest\""), "{err}");
 }
 
 #[test]

@@ -167,7 +167,7 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     let html = markdown_to_html(&md);
     std::fs::write(dir.join("report.html"), html).map_err(|e| format!("{}: {e}", dir.join("report.html").display()))?;
     if mcap {
-        write_mcap(&dir.join("report.mcap"), &table, &t_drone, &in_range, [&drone, &camera, &dev])?;
+        write_mcap(&dir.join("report.mcap"), &table, &t_drone, &in_range, [&drone, &camera, &dev, &band])?;
     }
     Ok(())
 }
@@ -207,15 +207,15 @@ fn markdown_to_html(md: &str) -> String {
 
 /// report.mcap, from compare.csv (its final offsets) as `write` read it, on the topics of
 /// [`posewatch_stages::ros2::record_deviation`].
-/// `poses`: the drone's, the camera's and their deviations.
-fn write_mcap(path: &Path, table: &Table, t_drone: &[f64], in_range: &[f64], poses: [&[[f64; 6]]; 3]) -> Result<(), String> {
+/// `poses`: the drone's, the camera's, their deviations and the bands.
+fn write_mcap(path: &Path, table: &Table, t_drone: &[f64], in_range: &[f64], poses: [&[[f64; 6]]; 4]) -> Result<(), String> {
     use posewatch_stages::messages::DeviationSample;
     use posewatch_stages::ros2::{record_deviation, Recording};
-    let [drone, camera, dev] = poses;
+    let [drone, camera, dev, band] = poses;
     let sigma = table.sixes("sigma").map_err(|e| format!("{e} (a compare.csv from before report --mcap: run the comparison again)"))?;
     let mut rec = Recording::create(path)?;
     for k in 0..t_drone.len() {
-        let sample = DeviationSample { t_drone_s: t_drone[k], drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], in_range: (in_range[k] > 0.5) as u32, _pad: 0 };
+        let sample = DeviationSample { t_drone_s: t_drone[k], drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], band: band[k], in_range: (in_range[k] > 0.5) as u32, _pad: 0 };
         record_deviation(&mut rec, &sample)?;
     }
     rec.finish()

@@ -122,6 +122,11 @@ impl Graph {
         crate::validate::validate(path, &text, registry, overrides)
     }
 
+    /// The stages' names, in the graph's order.
+    pub fn stage_names(&self) -> std::sync::Arc<[String]> {
+        self.stages.iter().map(|s| s.name.clone()).collect()
+    }
+
     pub fn stage_index(&self, name: &str) -> Option<usize> {
         self.stages.iter().position(|s| s.name == name)
     }

@@ -47,8 +47,9 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
     let started = Instant::now();
     let n = graph.stages.len();
     let mut imps = Vec::with_capacity(n);
+    let (health, table) = crate::health::HealthFeed::threads(graph.stage_names());
     for decl in &graph.stages {
-        let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &opts.out_dir, attempt: 0, resume: 0 })
+        let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &opts.out_dir, attempt: 0, resume: 0, health: &health })
             .map_err(|e| format!("stage `{}`: {e}", decl.name))?;
         imps.push(imp);
     }
@@ -107,7 +108,7 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
         handles.push(handle);
     }
     drop(status_tx);
-    watch(&status_rx, n, started, progress);
+    watch(&status_rx, &table, started, progress);
     let mut reports = Vec::new();
     let mut failure = None;
     for (h, decl) in handles.into_iter().zip(&graph.stages) {
@@ -127,10 +128,12 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
     Ok(RunSummary { reports, restarts: Vec::new(), watchdog: Vec::new(), interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
 }
 
-/// Shows progress once a second until every stage thread has ended. Each thread holds a
-/// sender of `status` until it ends (or unwinds), so the channel's disconnection is the end:
-/// the wait has the next progress line as its only deadline.
-fn watch(status: &Receiver<StageStatus>, n: usize, started: Instant, progress: Progress) {
+/// Shows progress once a second until every stage thread has ended, and keeps the run's
+/// health (threads are never restarted: a stage's health is its latest status). Each thread
+/// holds a sender of `status` until it ends (or unwinds), so the channel's disconnection is
+/// the end: the wait has the next progress line as its only deadline.
+fn watch(status: &Receiver<StageStatus>, health: &std::sync::Mutex<Vec<crate::health::StageHealth>>, started: Instant, progress: Progress) {
+    let n = health.lock().map_or(0, |h| h.len());
     let mut latest: Vec<StageStatus> = (0..n).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
     let mut next = Instant::now() + Duration::from_secs(1);
     loop {
@@ -138,6 +141,10 @@ fn watch(status: &Receiver<StageStatus>, n: usize, started: Instant, progress: P
             Ok(s) => {
                 if let Some(slot) = latest.get_mut(s.stage as usize) {
                     *slot = s;
+                }
+                if let Some(h) = health.lock().ok().as_mut().and_then(|h| h.get_mut(s.stage as usize)) {
+                    h.status = s;
+                    h.state = if s.finished != 0 { crate::health::FINISHED } else { crate::health::RUNNING };
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}

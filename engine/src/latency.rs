@@ -94,6 +94,10 @@ impl Latency {
         self.hist.saturating_record(ns.max(1));
     }
 
+    pub fn quantile_ns(&self, q: f64) -> u64 {
+        self.hist.value_at_quantile(q)
+    }
+
     pub fn quantiles(&self) -> Quantiles {
         let us = |ns: u64| ns as f64 / 1000.0;
         Quantiles {

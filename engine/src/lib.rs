@@ -11,6 +11,7 @@
 pub mod clock;
 pub mod diag;
 pub mod graph;
+pub mod health;
 pub mod inproc;
 pub mod journal;
 pub mod latency;

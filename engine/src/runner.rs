@@ -86,6 +86,8 @@ struct Counters {
     /// graph's ends. A frame held back (deferred) counts when it is sent.
     end_to_end: EndToEnd,
     last_status_ns: u64,
+    /// When the status's percentiles were last worked out.
+    p99_at_ns: u64,
     /// `status.processed` as the last status sent had it.
     sent_processed: u64,
     /// When the run loop began.
@@ -122,6 +124,7 @@ impl Counters {
             transport: Latency::new(),
             end_to_end: EndToEnd::default(),
             last_status_ns: 0,
+            p99_at_ns: 0,
             sent_processed: 0,
             started_ns: monotonic_ns(),
             restored: 0,
@@ -158,6 +161,12 @@ impl Counters {
     }
 
     fn send_status(&mut self, host: &mut dyn Host, now: u64) {
+        // A histogram's percentile walks its buckets (tens of µs): at the status's period,
+        // not with every status `settle` sends.
+        if now - self.p99_at_ns >= STATUS_PERIOD_NS {
+            self.p99_at_ns = now;
+            (self.status.process_p99_ns, self.status.end_to_end_p99_ns) = (self.process.quantile_ns(0.99), self.end_to_end.latency.quantile_ns(0.99));
+        }
         self.last_status_ns = now;
         self.sent_processed = self.status.processed;
         self.publish(host);
@@ -178,6 +187,7 @@ impl Counters {
 
     fn report(&mut self, name: &str, host: &mut dyn Host) -> StageReport {
         self.status.finished = 1;
+        (self.status.process_p99_ns, self.status.end_to_end_p99_ns) = (self.process.quantile_ns(0.99), self.end_to_end.latency.quantile_ns(0.99));
         self.publish(host);
         StageReport {
             stage: name.to_string(),

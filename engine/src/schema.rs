@@ -49,7 +49,7 @@ fn stage_schema(kind: &KindSpec, defs: &mut Map<String, Value>) -> Value {
     let mut properties = Map::new();
     properties.insert("kind".into(), json!({ "const": kind.name, "description": kind.doc }));
     if !kind.inputs.is_empty() {
-        let ports: Map<String, Value> = kind.inputs.iter().map(|p| (p.name.to_string(), input_schema(p.msg.name))).collect();
+        let ports: Map<String, Value> = kind.inputs.iter().map(|p| (p.name.to_string(), input_schema(p))).collect();
         let names: Vec<&str> = kind.inputs.iter().map(|p| p.name).collect();
         properties.insert("inputs".into(), json!({ "type": "object", "description": "where each input port reads from: PORT = \"stage.port\"", "properties": ports, "required": names, "additionalProperties": false }));
     }
@@ -63,7 +63,12 @@ fn stage_schema(kind: &KindSpec, defs: &mut Map<String, Value>) -> Value {
     json!({ "type": "object", "title": kind.name, "description": kind.doc, "properties": properties, "required": required, "additionalProperties": false })
 }
 
-fn input_schema(message: &str) -> Value {
+fn input_schema(port: &crate::spec::PortSpec) -> Value {
+    let message = port.msg.name;
+    let queue = match port.latest_only {
+        true => json!({ "enum": ["latest"], "default": "latest", "description": "a viewer's input: only the newest, so that it never holds back its producer" }),
+        false => json!({ "enum": ["all", "latest"], "default": "all", "description": "all: every message, the producer waits when the queue is full; latest: only the newest" }),
+    };
     let from = json!({ "type": "string", "pattern": "^[A-Za-z0-9_-]+\\.[A-Za-z0-9_-]+$", "description": format!("stage.port sending {message} messages") });
     json!({
         "oneOf": [
@@ -72,7 +77,7 @@ fn input_schema(message: &str) -> Value {
                 "type": "object",
                 "properties": {
                     "from": from,
-                    "queue": { "enum": ["all", "latest"], "default": "all", "description": "all: every message, the producer waits when the queue is full; latest: only the newest" },
+                    "queue": queue,
                     "depth": { "type": "integer", "minimum": 1, "maximum": 1024, "default": crate::validate::DEFAULT_DEPTH }
                 },
                 "required": ["from"],

@@ -74,6 +74,9 @@ impl Eq for MsgType {}
 pub struct PortSpec {
     pub name: &'static str,
     pub msg: MsgType,
+    /// An input that must never hold back its producer (a viewer's): its queue is `latest`
+    /// unless the graph says otherwise, and a graph that asks for `all` is refused.
+    pub latest_only: bool,
 }
 
 /// An input port of a kind, typed by its message: [`crate::stage::Input::read`] on it gives
@@ -124,7 +127,7 @@ macro_rules! port {
 
             /// The port as the kind's declaration lists it.
             pub const fn spec(&self) -> PortSpec {
-                PortSpec { name: self.name, msg: MsgType::of::<M>() }
+                PortSpec { name: self.name, msg: MsgType::of::<M>(), latest_only: false }
             }
         }
 
@@ -141,6 +144,13 @@ macro_rules! port {
 port!(In);
 port!(Out);
 
+impl<M: Message> In<M> {
+    /// The port as a viewer declares it: see [`PortSpec::latest_only`].
+    pub const fn latest_spec(&self) -> PortSpec {
+        PortSpec { latest_only: true, ..self.spec() }
+    }
+}
+
 /// Everything a stage gets when it is built.
 pub struct BuildContext<'a> {
     pub stage: &'a str,
@@ -152,6 +162,8 @@ pub struct BuildContext<'a> {
     /// For a source: the sequence number to carry on from (after the last one an earlier
     /// life sent; 0 on a first start).
     pub resume: u64,
+    /// The run's health, for a stage that shows it.
+    pub health: &'a crate::health::HealthFeed,
 }
 
 impl BuildContext<'_> {

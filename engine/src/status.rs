@@ -30,6 +30,10 @@ pub struct StageStatus {
     /// Capture to the end of processing here, summed over `end_to_end_count` messages (ns).
     pub end_to_end_ns: u64,
     pub end_to_end_count: u64,
+    /// The 99th percentiles of the time per message and of capture to here over the life so
+    /// far (ns), for a live view (the report has the full figures).
+    pub process_p99_ns: u64,
+    pub end_to_end_p99_ns: u64,
     /// Messages sent per output port, over every life of the stage (the last counts every
     /// port from it on): what the watchdog compares a consumer's [`StageStatus::input_seen`] with.
     pub port_sent: [u64; STATUS_PORTS],

@@ -189,6 +189,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     let status = status_channel(&node, graph.stages.len()).map_err(|e| e.0)?;
     let status_sub = status.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
     let gone = ipc::GoneBoard::create(&node, graph.stages.len()).map_err(|e| e.0)?;
+    let health = ipc::HealthBoard::create(&node, graph.stages.len()).map_err(|e| e.0)?;
     let bells: Vec<ipc::Ringer> = graph.stages.iter().map(|s| ipc::Ringer::open(&node, &bell_name(&s.name))).collect::<Result<_, _>>().map_err(|e| e.0)?;
     // Tells the consumers of a stage gone for good, who may never see its end of stream.
     let say_gone = |i: usize| {
@@ -227,11 +228,16 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     let mut killed = false;
     let mut failure: Option<String> = None;
     let mut last_progress = Instant::now();
+    let mut last_health = Instant::now();
     loop {
         take_statuses(&status_sub, &mut latest, &mut running);
         if last_progress.elapsed() >= Duration::from_millis(1000) {
             last_progress = Instant::now();
             progress(started.elapsed().as_secs_f64(), &latest);
+        }
+        if last_health.elapsed() >= HEALTH_PERIOD {
+            last_health = Instant::now();
+            health.write(&health_of(&latest, &running));
         }
         if stop_requested() && stop_deadline.is_none() {
             interrupted = true;
@@ -313,6 +319,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     ipc::cleanup_dead_nodes(&node);
     // The last statuses, sent as the stages finished.
     take_statuses(&status_sub, &mut latest, &mut running);
+    health.write(&health_of(&latest, &running));
     let restarts = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.restarts > 0).map(|r| Restarts { stage: s.name.clone(), cost: r.cost.clone() })).collect();
     let reports = graph
         .stages
@@ -327,6 +334,27 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         .collect();
     let watchdog = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.watchdog > 0).map(|r| (s.name.clone(), r.watchdog))).collect();
     Ok(RunSummary { reports, restarts, watchdog, interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
+}
+
+/// How often the supervisor writes the run's health: a live view's refresh.
+const HEALTH_PERIOD: Duration = Duration::from_millis(500);
+
+/// Each stage's health from its latest status and what the supervisor saw of it.
+fn health_of(latest: &[StageStatus], running: &[Option<Running>]) -> Vec<crate::health::StageHealth> {
+    use crate::health::{StageHealth, ENDED, FINISHED, RUNNING};
+    latest
+        .iter()
+        .zip(running)
+        .map(|(s, r)| {
+            let state = match r {
+                Some(r) if r.finished => if r.ended.is_some() { ENDED } else { FINISHED },
+                Some(_) => RUNNING,
+                None => ENDED,
+            };
+            let (restarts, watchdog_kills) = r.as_ref().map_or((0, 0), |r| (r.restarts, r.watchdog));
+            StageHealth { status: *s, restarts, watchdog_kills, state, _pad: 0 }
+        })
+        .collect()
 }
 
 /// Every status waiting: the latest of each stage kept, and each restart's cost noted.
@@ -476,7 +504,8 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     let bell = Bell::Ipc(ipc::Bell::open(&node, &bell_name(&decl.name)).map_err(fail)?);
     let progress = crate::resume::Progress::open(&args.state_dir.join(format!("{}.progress", decl.name)), decl.kind.outputs.len(), decl.inputs.len())?;
     let resume = if args.attempt > 0 && decl.inputs.is_empty() { progress.next_seq() } else { 0 };
-    let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &args.out_dir, attempt: args.attempt, resume }).map_err(|e| format!("stage `{}`: {e}", args.stage))?;
+    let health = crate::health::HealthFeed::ipc(graph.stage_names(), &args.prefix, iceoryx_root(&args.state_dir));
+    let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &args.out_dir, attempt: args.attempt, resume, health: &health }).map_err(|e| format!("stage `{}`: {e}", args.stage))?;
     let mut outputs = Vec::new();
     for (p, port) in decl.kind.outputs.iter().enumerate() {
         let capacity = port.msg.fixed_size.unwrap_or_else(|| capacity_of(&imp, p));

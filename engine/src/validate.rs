@@ -262,13 +262,14 @@ impl<'a> Checker<'a> {
         let mut out = Vec::new();
         for (key, v) in table {
             let pname = key.get_ref().as_ref();
-            let Some((port, _)) = kind.input(pname) else {
+            let Some((port, spec)) = kind.input(pname) else {
                 let known: Vec<&str> = kind.inputs.iter().map(|p| p.name).collect();
                 let what = if known.is_empty() { "it is a source and has no inputs".to_string() } else { format!("its inputs are {}", known.join(", ")) };
                 self.err(key.span().start, format!("stage `{stage}` (kind {}) has no input `{pname}`: {what}", kind.name));
                 continue;
             };
-            let mut queue = Queue { policy: QueuePolicy::All, depth: DEFAULT_DEPTH };
+            let policy = if spec.latest_only { QueuePolicy::Latest } else { QueuePolicy::All };
+            let mut queue = Queue { policy, depth: DEFAULT_DEPTH };
             let from = match v.get_ref() {
                 DeValue::String(s) => Spanned::new(v.span(), s.to_string()),
                 DeValue::Table(t) => {
@@ -278,6 +279,7 @@ impl<'a> Checker<'a> {
                             "from" => from = self.string(fv, &format!("{stage}.inputs.{pname}.from")).map(|s| Spanned::new(fv.span(), s)),
                             "queue" => match self.string(fv, &format!("{stage}.inputs.{pname}.queue")).as_deref() {
                                 Some("latest") => queue.policy = QueuePolicy::Latest,
+                                Some("all") if spec.latest_only => self.err(fv.span().start, format!("input `{stage}.{pname}` is a viewer's: its queue must be \"latest\", so that it never holds back its producer")),
                                 Some("all") => queue.policy = QueuePolicy::All,
                                 Some(other) => self.err(fv.span().start, format!("queue policy `{other}`: expected \"latest\" or \"all\"")),
                                 None => {}
@@ -522,7 +524,7 @@ mod tests {
         const NAME: &'static str = "src";
         const DOC: &'static str = "";
         const INPUTS: &'static [PortSpec] = &[];
-        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A }];
+        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A, latest_only: false }];
         type Params = SrcParams;
         fn check(p: &SrcParams) -> Result<(), (&'static str, String)> {
             if p.rate > 0.0 { Ok(()) } else { Err(("rate", "expected a positive rate".into())) }
@@ -536,8 +538,8 @@ mod tests {
     impl StageKind for Relay {
         const NAME: &'static str = "relay";
         const DOC: &'static str = "";
-        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: A }];
-        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A }];
+        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: A, latest_only: false }];
+        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A, latest_only: false }];
         type Params = NoParams;
         fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
             Err("not built in these tests".into())
@@ -548,7 +550,7 @@ mod tests {
     impl StageKind for TakesB {
         const NAME: &'static str = "takes_b";
         const DOC: &'static str = "";
-        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: B }];
+        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: B, latest_only: false }];
         const OUTPUTS: &'static [PortSpec] = &[];
         type Params = NoParams;
         fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {

@@ -7,10 +7,13 @@
 //!   and logs), [`study`] (the accuracy study and its error model), [`flight`] (the comparison
 //!   and its verdict), [`ros2`] (ROS 2 messages in MCAP recordings) and [`synthetic`] (the
 //!   world where every answer is known);
-//! - [`maths`]: what the domains share.
+//! - [`maths`]: what the domains share;
+//! - [`dashboard`]: the live page and its server, which shows the engine's health beside
+//!   the domains' figures (so it is the one folder that knows the engine).
 //!
 //! ARCHITECTURE.md, at the top of the repository, walks through them.
 
+pub mod dashboard;
 pub mod flight;
 pub mod kinds;
 pub mod maths;

@@ -212,6 +212,15 @@ pub struct DeviationStats {
     /// T_launch_camera as x, y, z (m), roll, pitch, yaw (deg), and the clock offset (s).
     pub offset: [f64; 6],
     pub time_offset_s: f64,
+    /// The verdict so far ([`crate::flight::verdict`]): the drone's own σ, its 95 % interval,
+    /// the camera's σ, and which is more accurate (+1 the camera, −1 the drone, 0 undecided).
+    pub drone_sigma: [f64; 6],
+    pub drone_sigma_ci95: [[f64; 2]; 6],
+    pub camera_sigma: [f64; 6],
+    pub more_accurate: [i32; 6],
+    /// 1 in the message sent at the end: every figure from the final offsets, as NAME.json has them.
+    pub concluded: u32,
+    pub _pad: u32,
 }
 
 /// One compared camera pose: the drone's estimate and the camera-derived body pose at its
@@ -226,6 +235,8 @@ pub struct DeviationSample {
     pub camera: [f64; 6],
     pub deviation: [f64; 6],
     pub sigma: [f64; 6],
+    /// The band's half-widths, in the same frame and units.
+    pub band: [f64; 6],
     /// 1 if the camera's pose lies inside the error model's training range.
     pub in_range: u32,
     pub _pad: u32,

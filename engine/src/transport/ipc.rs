@@ -481,6 +481,7 @@ impl Ringer {
 }
 
 const GONE_SERVICE: &str = "posewatch/gone";
+const HEALTH_SERVICE: &str = "posewatch/health";
 
 /// Which stages are gone for good (finished, or failed with no restart to come), as the
 /// supervisor saw them end: a blackboard in shared memory, one flag per stage, that only the
@@ -538,6 +539,60 @@ impl GoneView {
     /// Whether the producer of input `input` is gone for good.
     pub fn gone(&self, input: usize) -> bool {
         self.entries.get(input).is_some_and(|e| *e.get() != 0)
+    }
+}
+
+/// The run's health ([`crate::health::StageHealth`], one entry a stage), which the
+/// supervisor writes twice a second and a stage that shows it (a dashboard) reads when it
+/// likes: a blackboard, so a reader always sees the latest and nobody queues for it.
+pub struct HealthBoard {
+    _service: iceoryx2::service::port_factory::blackboard::PortFactory<Svc, u32>,
+    _writer: iceoryx2::port::writer::Writer<Svc, u32>,
+    entries: Vec<iceoryx2::port::writer::EntryHandleMut<Svc, u32, crate::health::StageHealth>>,
+}
+
+impl HealthBoard {
+    /// Made by the supervisor before any stage starts, each entry its stage's index.
+    pub fn create(node: &Node<Svc>, stages: usize) -> Result<HealthBoard, StageError> {
+        let mut builder = node.service_builder(&service_name(HEALTH_SERVICE)?).blackboard_creator::<u32>().max_readers(2 * stages + 1).max_nodes(3 * stages + 2);
+        for k in 0..stages as u32 {
+            builder = builder.add::<crate::health::StageHealth>(k, crate::health::StageHealth::starting(k));
+        }
+        let service = builder.create().map_err(|e| StageError(format!("cannot create `{HEALTH_SERVICE}`: {e:?}")))?;
+        let writer = service.writer_builder().create().map_err(|e| StageError(format!("cannot write `{HEALTH_SERVICE}`: {e:?}")))?;
+        let entries = (0..stages as u32).map(|k| writer.entry::<crate::health::StageHealth>(&k).map_err(|e| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}")))).collect::<Result<_, _>>()?;
+        Ok(HealthBoard { _service: service, _writer: writer, entries })
+    }
+
+    pub fn write(&self, health: &[crate::health::StageHealth]) {
+        for (e, h) in self.entries.iter().zip(health) {
+            e.update_with_copy(*h);
+        }
+    }
+}
+
+/// A reader of the [`HealthBoard`], in the thread that made it.
+pub struct HealthView {
+    _node: Node<Svc>,
+    _service: iceoryx2::service::port_factory::blackboard::PortFactory<Svc, u32>,
+    _reader: iceoryx2::port::reader::Reader<Svc, u32>,
+    entries: Vec<iceoryx2::port::reader::EntryHandle<Svc, u32, crate::health::StageHealth>>,
+}
+
+impl HealthView {
+    /// A node of its own, so that the view can live in any thread of a stage process.
+    pub fn open(prefix: &str, root: &std::path::Path, node_name: &str, stages: usize) -> Result<HealthView, StageError> {
+        let node = self::node(&config(prefix, root)?, node_name)?;
+        let service = node.service_builder(&service_name(HEALTH_SERVICE)?).blackboard_opener::<u32>().open().map_err(|e| StageError(format!("cannot open `{HEALTH_SERVICE}`: {e:?}")))?;
+        let reader = service.reader_builder().create().map_err(|e| StageError(format!("cannot read `{HEALTH_SERVICE}`: {e:?}")))?;
+        let entries = (0..stages as u32).map(|k| reader.entry::<crate::health::StageHealth>(&k).map_err(|e| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}")))).collect::<Result<_, _>>()?;
+        Ok(HealthView { _node: node, _service: service, _reader: reader, entries })
+    }
+
+    pub fn read(&self, into: &mut [crate::health::StageHealth]) {
+        for (h, e) in into.iter_mut().zip(&self.entries) {
+            *h = *e.get();
+        }
     }
 }
 

@@ -45,7 +45,7 @@ pub fn effective_samples(x: &[f64]) -> f64 {
 /// camera's per-sample σ in the same units.
 pub fn verdict(deviations: &[[f64; 6]], camera_sigma: &[[f64; 6]]) -> Verdict {
     let n = deviations.len();
-    let mut v = Verdict { drone_sigma: [0.0; 6], drone_sigma_ci95: [[0.0; 2]; 6], camera_sigma: [0.0; 6], effective_samples: [0.0; 6], more_accurate: ["undecided"; 6] };
+    let mut v = Verdict::undecided();
     if n < 3 {
         return v;
     }
@@ -54,24 +54,60 @@ pub fn verdict(deviations: &[[f64; 6]], camera_sigma: &[[f64; 6]]) -> Verdict {
         let m = x.iter().sum::<f64>() / n as f64;
         let s2 = x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64;
         let c2 = camera_sigma.iter().map(|s| s[d] * s[d]).sum::<f64>() / camera_sigma.len().max(1) as f64;
-        let n_eff = effective_samples(&x);
-        let nu = (n_eff - 1.0).max(1.0);
-        let chi = ChiSquared::new(nu).expect("positive degrees of freedom");
-        let (lo, hi) = (nu * s2 / chi.inverse_cdf(0.975), nu * s2 / chi.inverse_cdf(0.025));
-        let drone = |var: f64| (var - c2).max(0.0).sqrt();
-        v.drone_sigma[d] = drone(s2);
-        v.drone_sigma_ci95[d] = [drone(lo), drone(hi)];
-        v.camera_sigma[d] = c2.sqrt();
-        v.effective_samples[d] = n_eff;
-        v.more_accurate[d] = if v.drone_sigma_ci95[d][0] > v.camera_sigma[d] {
-            "camera"
-        } else if v.drone_sigma_ci95[d][1] < v.camera_sigma[d] {
-            "drone"
-        } else {
-            "undecided"
-        };
+        judge(&mut v, d, s2, c2, effective_samples(&x));
     }
     v
+}
+
+/// Dimension `d` of the verdict from the deviation's variance `s2` over `n_eff` effective
+/// samples and the camera's mean variance `c2`.
+pub fn judge(v: &mut Verdict, d: usize, s2: f64, c2: f64, n_eff: f64) {
+    let nu = (n_eff - 1.0).max(1.0);
+    let chi = ChiSquared::new(nu).expect("positive degrees of freedom");
+    let (lo, hi) = (nu * s2 / chi.inverse_cdf(0.975), nu * s2 / chi.inverse_cdf(0.025));
+    let drone = |var: f64| (var - c2).max(0.0).sqrt();
+    v.drone_sigma[d] = drone(s2);
+    v.drone_sigma_ci95[d] = [drone(lo), drone(hi)];
+    v.camera_sigma[d] = c2.sqrt();
+    v.effective_samples[d] = n_eff;
+    v.more_accurate[d] = if v.drone_sigma_ci95[d][0] > v.camera_sigma[d] {
+        "camera"
+    } else if v.drone_sigma_ci95[d][1] < v.camera_sigma[d] {
+        "drone"
+    } else {
+        "undecided"
+    };
+}
+
+impl Verdict {
+    pub fn undecided() -> Verdict {
+        Verdict { drone_sigma: [0.0; 6], drone_sigma_ci95: [[0.0; 2]; 6], camera_sigma: [0.0; 6], effective_samples: [0.0; 6], more_accurate: ["undecided"; 6] }
+    }
+
+    /// The verdict while a flight goes on, from the running statistics and the share of
+    /// effective samples in a recent stretch of the deviations (`share`, per dimension):
+    /// that share is a property of the estimator's error, not of the stretch's length, as
+    /// long as the stretch is much longer than its correlation time. Costs no pass over the flight.
+    pub fn live(n: u64, std: &[f64; 6], camera_sigma: &[f64; 6], share: &[f64; 6]) -> Verdict {
+        let mut v = Verdict::undecided();
+        if n < 3 {
+            return v;
+        }
+        for d in 0..6 {
+            let n_eff = (n as f64 * share[d]).clamp(2.0, n as f64);
+            judge(&mut v, d, std[d] * std[d], camera_sigma[d] * camera_sigma[d], n_eff);
+        }
+        v
+    }
+
+    /// +1 the camera, −1 the drone, 0 undecided, per dimension, as messages carry it.
+    pub fn codes(&self) -> [i32; 6] {
+        self.more_accurate.map(|m| match m {
+            "camera" => 1,
+            "drone" => -1,
+            _ => 0,
+        })
+    }
 }
 
 #[cfg(test)]

@@ -35,6 +35,7 @@ use serde_json::json;
 
 use crate::flight::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running, Series};
 use crate::flight::frames::{format_pose, parse_pose};
+use crate::flight::verdict::{effective_samples, Verdict};
 use crate::maths::geometry::six;
 use crate::messages::{Banded, DeviationSample, DeviationStats, QuadPose, SourceTag, FRESH_ATTITUDE, FRESH_POSITION};
 
@@ -180,6 +181,12 @@ impl Background {
 /// flight fix six pose offsets and a time offset as well as all of them would.
 const ESTIMATE_POSES: usize = 2000;
 
+/// The in-range deviations the live verdict's share of effective samples is measured on:
+/// at 30 poses a second, 66 s, far longer than an estimator's error stays correlated.
+const RECENT: usize = 2000;
+/// In-range deviations between two measurements of that share (5 s at 30 poses a second).
+const SHARE_EVERY: u64 = 150;
+
 /// A camera pose kept for the final pass, with the half-width of its band in σ.
 #[derive(Clone, Copy)]
 struct Kept {
@@ -227,7 +234,13 @@ pub struct Compare {
     offset: Option<Offset>,
     estimated_at: f64,
     running: Running,
-    verdict: Option<crate::flight::verdict::Verdict>,
+    /// The latest in-range deviations, in time order, and the share of effective samples
+    /// among them per dimension: what the live verdict's interval rests on.
+    recent: VecDeque<[f64; 6]>,
+    share: [f64; 6],
+    /// `running.n` when `share` was last worked out.
+    share_n: u64,
+    verdict: Option<Verdict>,
     csv: BufWriter<File>,
     csv_path: PathBuf,
     json_path: PathBuf,
@@ -265,7 +278,7 @@ impl StageKind for Compare {
         let background = if p.reestimate_in == "background" { Some(Background::start()?) } else { None };
         // Ten minutes of camera poses and telemetry before the buffers grow.
         let quad = QuadTrack { attitude: Series::with_capacity(200 * 600), position: Series::with_capacity(50 * 600) };
-        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), verdict: None, csv, csv_path, json_path, rows: 0 })))
+        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
     }
 }
 
@@ -360,19 +373,59 @@ impl Compare {
             let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) else { continue };
             if k.in_range {
                 self.running.add(&d);
+                self.remember(d.deviation);
             }
             row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
             self.rows += 1;
-            let sample = DeviationSample { t_drone_s: k.obs.t_s + o.time_offset_s, drone: d.drone, camera: d.camera, deviation: d.deviation, sigma: d.sigma, in_range: k.in_range as u32, _pad: 0 };
+            let sample = DeviationSample { t_drone_s: k.obs.t_s + o.time_offset_s, drone: d.drone, camera: d.camera, deviation: d.deviation, sigma: d.sigma, band: d.band, in_range: k.in_range as u32, _pad: 0 };
             out.send_from(&origin, DEVIATIONS, &sample)?;
-            out.send_from(&origin, STATS, &self.stats(k.obs.t_s, &o))?;
+            out.send_from(&origin, STATS, &self.stats(k.obs.t_s, &o, false))?;
         }
         Ok(())
     }
 
-    fn stats(&self, t_s: f64, o: &Offset) -> DeviationStats {
+    /// One in-range deviation into `recent`; the share of effective samples is worked out
+    /// again when the count has doubled or grown by [`SHARE_EVERY`] (one pass over at most
+    /// [`RECENT`] samples, a few milliseconds at most).
+    fn remember(&mut self, deviation: [f64; 6]) {
+        if self.recent.len() == RECENT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(deviation);
+        let n = self.running.n;
+        if n >= 3 && (n >= 2 * self.share_n || n >= self.share_n + SHARE_EVERY) {
+            self.share_n = n;
+            let recent = self.recent.make_contiguous();
+            self.share = std::array::from_fn(|d| {
+                let x: Vec<f64> = recent.iter().map(|r| r[d]).collect();
+                effective_samples(&x) / x.len() as f64
+            });
+        }
+    }
+
+    /// The statistics as they stand; `concluded`: the final ones, with the final verdict.
+    fn stats(&self, t_s: f64, o: &Offset, concluded: bool) -> DeviationStats {
         let r = &self.running;
-        DeviationStats { t_s, samples: r.n, mean: r.mean, std: r.std(), inside_band: r.inside_fraction(), offset: six(&o.launch_camera), time_offset_s: o.time_offset_s }
+        let (std, camera_sigma) = (r.std(), r.camera_sigma());
+        let v = match (concluded, &self.verdict) {
+            (true, Some(v)) => *v,
+            _ => Verdict::live(r.n, &std, &camera_sigma, &self.share),
+        };
+        DeviationStats {
+            t_s,
+            samples: r.n,
+            mean: r.mean,
+            std,
+            inside_band: r.inside_fraction(),
+            offset: six(&o.launch_camera),
+            time_offset_s: o.time_offset_s,
+            drone_sigma: v.drone_sigma,
+            drone_sigma_ci95: v.drone_sigma_ci95,
+            camera_sigma: v.camera_sigma,
+            more_accurate: v.codes(),
+            concluded: concluded as u32,
+            _pad: 0,
+        }
     }
 
     /// The final estimate over the whole flight: NAME.csv again, and NAME.json.
@@ -438,7 +491,7 @@ impl Compare {
 }
 
 /// The drone's pose error per dimension, as the run ends.
-pub fn summary_table(r: &Running, o: &Offset, v: &crate::flight::verdict::Verdict) -> String {
+pub fn summary_table(r: &Running, o: &Offset, v: &Verdict) -> String {
     let (mean, std, cam, inside) = (r.mean, r.std(), r.camera_sigma(), r.inside_fraction());
     let mut t = format!("compare: the drone's pose error over {} samples in the error model's range (its estimate minus the camera's, launch frame; clock offset {:+.3} s)\n", r.n, o.time_offset_s);
     t += "  dimension    mean   deviation σ  drone σ [95 % interval]   camera σ  inside band  more accurate\n";
@@ -505,7 +558,7 @@ impl Worker for Compare {
         self.collect()?;
         self.conclude()?;
         if let Some(o) = self.offset {
-            out.send(STATS, &self.stats(self.kept.last().map_or(0.0, |k| k.obs.t_s), &o))?;
+            out.send(STATS, &self.stats(self.kept.last().map_or(0.0, |k| k.obs.t_s), &o, true))?;
         }
         Ok(())
     }

@@ -5,12 +5,13 @@
 //! Sources: [`capture`] (frames), [`telemetry`] (the drone's MAVLink).
 //! Workers: [`detect`] (corners), [`pose`] (PnP), [`error_model`] (σ and bands), [`compare`].
 //! Sinks: [`record`] (camera poses), [`quad_record`] (the drone's poses), [`tlog`] (MAVLink),
-//! [`mcap`] (compared poses as ROS 2 messages).
+//! [`mcap`] (compared poses as ROS 2 messages). Viewers: [`dashboard`] (the run in a browser).
 //!
 //! A new kind is a file here and one line in [`registry`].
 
 pub mod capture;
 pub mod compare;
+pub mod dashboard;
 pub mod detect;
 pub mod error_model;
 pub mod mcap;
@@ -39,6 +40,7 @@ pub fn registry() -> Registry {
         KindSpec::of::<tlog::TlogRecord>(),
         KindSpec::of::<quad_record::QuadRecord>(),
         KindSpec::of::<mcap::McapRecord>(),
+        KindSpec::of::<dashboard::Dashboard>(),
     ])
 }
 

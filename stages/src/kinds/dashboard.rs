@@ -1,0 +1,190 @@
+//! `dashboard`: the run, live, in a browser: the camera's pose and the drone's estimate with
+//! the band per dimension (as the report plots them), the running statistics with the
+//! verdict's intervals, each stage's counts and latencies, and the latest frame with its
+//! corners. It serves the page itself on `listen` (see [`crate::dashboard`]); a phone or
+//! laptop on the same network needs nothing but a browser.
+//!
+//! Every input is a viewer's (`latest`): the dashboard never holds back the graph, and what
+//! it cannot keep up with it skips. The preview is downscaled here at `preview_hz` only;
+//! every other frame is passed over without a look.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Size, CV_8UC1, CV_8UC3};
+use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
+
+use crate::dashboard::server::{now_ms, Server};
+use crate::dashboard::Board;
+use crate::messages::{Corners, DeviationSample, DeviationStats, FrameMeta, SourceTag, MAX_CORNERS};
+
+pub const DEVIATIONS: In<DeviationSample> = In::new(0, "deviations");
+pub const STATS: In<DeviationStats> = In::new(1, "stats");
+pub const FRAMES: In<FrameMeta> = In::new(2, "frames");
+pub const CORNERS: In<Corners> = In::new(3, "corners");
+
+/// The parameters of `dashboard`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DashboardParams {
+    /// IP:PORT the page is served on: 0.0.0.0 for every network this machine is on, 127.0.0.1 for this machine only; port 0 takes a free one (written to dashboard.url in the --out folder)
+    #[serde_inline_default("0.0.0.0:8080".into())]
+    pub listen: String,
+    /// preview frames a second (0: none); each is downscaled once, whatever the camera's rate
+    #[serde_inline_default(2.0)]
+    pub preview_hz: f64,
+    /// the preview's width in pixels (never wider than the frame)
+    #[serde_inline_default(320)]
+    pub preview_width: u32,
+}
+
+pub struct Dashboard {
+    board: Arc<Board>,
+    server: Server,
+    preview: Previewer,
+    /// Wall clock minus CLOCK_MONOTONIC, ms: a message's send time as a browser's clock has it.
+    wall_minus_mono_ms: f64,
+    samples: u64,
+}
+
+impl StageKind for Dashboard {
+    const NAME: &'static str = "dashboard";
+    const DOC: &'static str = "the run live in a browser: poses and bands, statistics, stages' health, the latest frame (served by the graph on `listen`)";
+    const INPUTS: &'static [PortSpec] = &[DEVIATIONS.latest_spec(), STATS.latest_spec(), FRAMES.latest_spec(), CORNERS.latest_spec()];
+    const OUTPUTS: &'static [PortSpec] = &[];
+    type Params = DashboardParams;
+
+    fn check(p: &DashboardParams) -> Result<(), (&'static str, String)> {
+        p.listen.parse::<SocketAddr>().map_err(|e| ("listen", format!("`{}`: {e}; expected IP:PORT, such as 0.0.0.0:8080", p.listen)))?;
+        if !(p.preview_hz.is_finite() && (0.0..=30.0).contains(&p.preview_hz)) {
+            return Err(("preview_hz", format!("{}: expected 0 to 30 frames a second", p.preview_hz)));
+        }
+        if !(16..=1920).contains(&p.preview_width) {
+            return Err(("preview_width", format!("{}: expected 16 to 1920 pixels", p.preview_width)));
+        }
+        Ok(())
+    }
+
+    fn build(ctx: &BuildContext, p: DashboardParams) -> Result<StageImpl, String> {
+        let board = Arc::new(Board::new());
+        let server = Server::start(&p.listen, board.clone(), ctx.health.clone(), ctx.out_dir.display().to_string())?;
+        let addr = server.addr();
+        let url = if addr.ip().is_unspecified() { format!("http://127.0.0.1:{}/", addr.port()) } else { format!("http://{addr}/") };
+        let everywhere = if addr.ip().is_unspecified() { format!(" (and port {} of this machine's other addresses)", addr.port()) } else { String::new() };
+        eprintln!("dashboard: open {url}{everywhere} in a browser");
+        std::fs::write(ctx.out_dir.join("dashboard.url"), format!("{url}\n")).map_err(|e| format!("{}: {e}", ctx.out_dir.join("dashboard.url").display()))?;
+        let wall_minus_mono_ms = now_ms() - posewatch_engine::clock::monotonic_ns() as f64 / 1e6;
+        let preview = Previewer::new(p.preview_hz, p.preview_width);
+        Ok(StageImpl::Worker(Box::new(Dashboard { board, server, preview, wall_minus_mono_ms, samples: 0 })))
+    }
+}
+
+impl Worker for Dashboard {
+    fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
+        // When the producer sent it: its last hop.
+        let made_ms = input.header.hops().last().map_or(0.0, |h| h.t_out_ns as f64 / 1e6 + self.wall_minus_mono_ms);
+        if let Some(s) = input.on(DEVIATIONS)? {
+            self.board.push_sample(s, made_ms);
+            self.samples += 1;
+        } else if let Some(s) = input.on(STATS)? {
+            self.board.set_stats(s, made_ms);
+        } else if input.port == FRAMES.index {
+            let (meta, pixels) = input.read_prefix(FRAMES)?;
+            self.preview.frame(meta, pixels, &self.board)?;
+        } else if let Some(c) = input.on(CORNERS)? {
+            self.preview.corners(c, &self.board);
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, _out: &mut Outputs) -> Result<(), StageError> {
+        self.board.end();
+        self.server.stop();
+        Ok(())
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        vec![("samples", self.samples), ("previews", self.preview.made)]
+    }
+}
+
+/// The preview: a frame downscaled when one is due, shown once its corners arrive (or once
+/// a later frame's do: the detector skipped this one).
+struct Previewer {
+    every_ns: u64,
+    next_ns: u64,
+    width: u32,
+    small: Mat,
+    /// The frame downscaled and waiting for its corners, and its scale.
+    pending: Option<(SourceTag, f32)>,
+    made: u64,
+}
+
+impl Previewer {
+    fn new(hz: f64, width: u32) -> Previewer {
+        let every_ns = if hz > 0.0 { (1e9 / hz) as u64 } else { 0 };
+        Previewer { every_ns, next_ns: 0, width, small: Mat::default(), pending: None, made: 0 }
+    }
+
+    fn frame(&mut self, meta: &FrameMeta, pixels: &[u8], board: &Board) -> Result<(), StageError> {
+        let now = posewatch_engine::clock::monotonic_ns();
+        if self.every_ns == 0 || now < self.next_ns {
+            return Ok(());
+        }
+        if let Some((tag, _)) = self.pending.take() {
+            // Its corners never came (the detector is behind or down): shown without.
+            self.show(tag, None, board);
+        }
+        if pixels.len() < meta.pixel_bytes() || !(meta.channels == 1 || meta.channels == 3) || meta.width == 0 {
+            return Err(format!("frame {}: {} bytes of pixels for {}x{}x{}", meta.tag.index, pixels.len(), meta.width, meta.height, meta.channels).into());
+        }
+        self.next_ns = now + self.every_ns;
+        let typ = if meta.channels == 3 { CV_8UC3 } else { CV_8UC1 };
+        // SAFETY: a read-only Mat header over the received bytes, which outlive it; resize
+        // only reads it.
+        let image = unsafe { Mat::new_rows_cols_with_data_unsafe(meta.height as i32, meta.width as i32, typ, pixels.as_ptr() as *mut _, meta.stride as usize) }.map_err(|e| StageError(e.message))?;
+        let scale = (self.width as f32 / meta.width as f32).min(1.0);
+        let size = Size::new(((meta.width as f32 * scale).round() as i32).max(1), ((meta.height as f32 * scale).round() as i32).max(1));
+        // Into the same Mat every time: OpenCV reallocates only if the size changes.
+        opencv::imgproc::resize(&image, &mut self.small, size, 0.0, 0.0, opencv::imgproc::INTER_AREA).map_err(|e| StageError(e.message))?;
+        self.pending = Some((meta.tag, scale));
+        Ok(())
+    }
+
+    fn corners(&mut self, c: &Corners, board: &Board) {
+        let Some((tag, scale)) = self.pending else { return };
+        if c.tag.index == tag.index {
+            self.pending = None;
+            self.show(tag, Some((c, scale)), board);
+        } else if c.tag.index > tag.index {
+            self.pending = None;
+            self.show(tag, None, board);
+        }
+    }
+
+    fn show(&mut self, tag: SourceTag, corners: Option<(&Corners, f32)>, board: &Board) {
+        let Ok(bytes) = self.small.data_bytes() else { return };
+        let mut s = board.lock();
+        let p = &mut s.preview;
+        p.pixels.clear();
+        p.pixels.extend_from_slice(bytes);
+        (p.width, p.height, p.channels) = (self.small.cols() as u32, self.small.rows() as u32, self.small.channels() as u32);
+        (p.index, p.t_s) = (tag.index, tag.t_s);
+        p.corners.clear();
+        p.corners.reserve(MAX_CORNERS);
+        p.found = false;
+        if let Some((c, scale)) = corners.filter(|(c, _)| c.found != 0) {
+            p.found = true;
+            p.corners.extend(c.points().iter().map(|q| [q[0] * scale, q[1] * scale]));
+        }
+        p.version += 1;
+        drop(s);
+        board.tell();
+        self.made += 1;
+    }
+}

@@ -1,0 +1,142 @@
+//! The dashboard in a real browser: Debian's chromium, headless, driven over the DevTools
+//! protocol by tests/peers/dashboard_browser.py, watching the README's demo as it runs.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use common::*;
+
+/// Ends the run if the test fails before it has.
+struct Kill(std::process::Child);
+
+impl Drop for Kill {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            unsafe { libc::kill(self.0.id() as i32, libc::SIGINT) };
+            wait_with_deadline(&mut self.0, Duration::from_secs(20));
+        }
+    }
+}
+
+fn wait_for_file(path: &Path, deadline: Duration) -> String {
+    let start = Instant::now();
+    while start.elapsed() < deadline {
+        if let Ok(s) = std::fs::read_to_string(path) {
+            if s.ends_with('\n') {
+                return s.trim().to_string();
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    panic!("{} did not appear within {deadline:?}", path.display());
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
+}
+
+/// The demo, watched from start to end through a link that is cut for 4 s mid-run:
+/// - the page loads and its values move while the demo runs (poses, statistics, the
+///   frame with its corners, every stage's row);
+/// - the cut shows as "reconnecting", nothing arrives during it, and afterwards the page
+///   has every pose the dashboard received, each once: none lost to the cut, none twice;
+/// - at the end every number on the page equals compare.json's, the number the page
+///   holds exactly (both are the shortest decimal of one f64) and the one it shows to its
+///   digits.
+#[test]
+fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--set", "dashboard.listen=127.0.0.1:0"]));
+    let url = wait_for_file(&out.join("dashboard.url"), Duration::from_secs(60));
+    let browser = Command::new("python3")
+        .arg(repo("tests/peers/dashboard_browser.py"))
+        .args([&url, "--cut-after", "8", "--cut-for", "4"])
+        .stdin(Stdio::null())
+        .output()
+        .expect("python3 runs");
+    assert!(browser.status.success(), "{}", text(&browser.stderr));
+    let status = wait_with_deadline(&mut run.0, Duration::from_secs(60)).expect("the demo ends");
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(run.0.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+    assert!(status.success(), "{stderr}");
+    let seen: Value = serde_json::from_slice(&browser.stdout).unwrap();
+    let timeline = seen["timeline"].as_array().unwrap();
+    let fin = &seen["final"];
+
+    // It loaded, and it moved while the demo ran.
+    assert_eq!(timeline[0]["title"], "posewatch — live");
+    let running: Vec<&Value> = timeline.iter().filter(|l| l["ended"] == false).collect();
+    let distinct = |key: &str| {
+        let mut v: Vec<f64> = running.iter().filter_map(|l| l[key].as_f64()).collect();
+        v.dedup();
+        v.len()
+    };
+    assert!(distinct("lastId") >= 20, "poses moved through {} values while the demo ran", distinct("lastId"));
+    assert!(distinct("stats_samples") >= 10, "statistics moved through {} values", distinct("stats_samples"));
+    assert!(distinct("frame") >= 10, "the frame changed {} times", distinct("frame"));
+    assert_eq!(timeline.last().unwrap()["state"], "ended");
+    assert!(f(&fin["frame_loaded"]) == 320.0, "the preview is 320 pixels wide: {}", fin["frame_loaded"]);
+    if fin["frame"]["found"] == true {
+        assert_eq!(fin["frame"]["corners"].as_array().unwrap().len(), 20, "a 4x5 board's corners");
+    }
+    let stages: Vec<&str> = fin["health"].as_array().unwrap().iter().map(|r| r[0].as_str().unwrap()).collect();
+    assert_eq!(stages, ["capture", "detect", "pose", "error-model", "telemetry", "compare", "record", "dashboard"]);
+
+    // The cut: seen by the page, nothing through it, everything after it.
+    let cut = &seen["cut"];
+    assert_eq!(cut["state_during"], "reconnecting", "{cut}");
+    assert_eq!(cut["id_during"], cut["at_id"], "nothing arrives through a cut link: {cut}");
+    assert!(timeline.iter().any(|l| f(&l["connects"]) >= 2.0), "the page connected again");
+    let ids: Vec<u64> = fin["ids"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    assert_eq!(fin["gaps"], 0);
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let dashboard = report["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "dashboard").unwrap();
+    let received = dashboard["counters"]["samples"].as_u64().unwrap();
+    assert!(received > f(&cut["at_id"]) as u64 + 30, "{received} received, {} before the cut", cut["at_id"]);
+    assert_eq!(ids, (1..=received).collect::<Vec<_>>(), "the page holds every pose the dashboard received, once each, in order");
+
+    // The end: the page's figures are the run's.
+    let result: Value = serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
+    let shown = fin["shown"].as_array().unwrap();
+    let mut checked = 0;
+    for s in shown {
+        let (key, dim, value, text) = (s[0].as_str().unwrap(), s[1].as_u64(), s[2].as_str().unwrap(), s[3].as_str().unwrap());
+        let Some(truth) = (match dim {
+            Some(d) if result.get(key).is_some() => Some(&result[key][d as usize]),
+            None => result.get(key),
+            _ => None,
+        }) else {
+            continue;
+        };
+        match key {
+            "more_accurate" => assert_eq!(value, truth.as_str().unwrap(), "{key}[{dim:?}]"),
+            "drone_sigma_ci95" => assert_eq!(&serde_json::from_str::<Value>(value).unwrap(), truth, "{key}[{dim:?}]"),
+            _ => {
+                let v: f64 = value.parse().unwrap();
+                assert_eq!(v, f(truth), "{key}[{dim:?}]: the page holds {value}, compare.json {truth}");
+                // What the person reads: the same number, to the digits shown.
+                let digits = text.trim_end_matches(" %").split('.').nth(1).map_or(0, str::len) as i32;
+                let scale = if text.ends_with(" %") { 100.0 } else { 1.0 };
+                let read: f64 = text.trim_end_matches(" %").parse().unwrap();
+                assert!((read - scale * v).abs() <= 0.5 * 10f64.powi(-digits) + 1e-9, "{key}[{dim:?}] shows {text} for {v}");
+            }
+        }
+        checked += 1;
+    }
+    assert_eq!(checked, 6 * 7 + 2, "six dimensions of seven figures, the samples and the clock offset");
+    assert_eq!(fin["stats"]["concluded"], true);
+    let l: Vec<f64> = fin["latencies"].as_array().unwrap().iter().map(f).collect();
+    eprintln!("delays from compare's send to the page, over {} updates: median {:.0} ms, max {:.0} ms (bench figures: BENCHMARKS.md)", l.len(), median(&l), l.iter().copied().fold(0.0, f64::max));
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+}
