@@ -36,6 +36,12 @@ fn wait_for_file(path: &Path, deadline: Duration) -> String {
     panic!("{} did not appear within {deadline:?}", path.display());
 }
 
+/// Each test runs the demo in real time, most of a core: one at a time.
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
 }
@@ -50,6 +56,7 @@ fn f(v: &Value) -> f64 {
 ///   digits.
 #[test]
 fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
+    let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let mut run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--set", "dashboard.listen=127.0.0.1:0"]));
@@ -100,6 +107,10 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
     let received = dashboard["counters"]["samples"].as_u64().unwrap();
     assert!(received > f(&cut["at_id"]) as u64 + 30, "{received} received, {} before the cut", cut["at_id"]);
     assert_eq!(ids, (1..=received).collect::<Vec<_>>(), "the page holds every pose the dashboard received, once each, in order");
+    // Its ring queue took the poses compare releases at once after its warm-up (a `latest`
+    // queue kept about 70 % of them): all but a few, if the machine let the viewer keep up.
+    let compared = report["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "compare").unwrap()["counters"]["compared"].as_u64().unwrap();
+    assert!(received as f64 >= 0.95 * compared as f64, "the dashboard received {received} of the {compared} poses compared");
 
     // The end: the page's figures are the run's.
     let result: Value = serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
@@ -132,11 +143,32 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
     assert_eq!(checked, 6 * 7 + 2, "six dimensions of seven figures, the samples and the clock offset");
     assert_eq!(fin["stats"]["concluded"], true);
     let l: Vec<f64> = fin["latencies"].as_array().unwrap().iter().map(f).collect();
-    eprintln!("delays from compare's send to the page, over {} updates: median {:.0} ms, max {:.0} ms (bench figures: BENCHMARKS.md)", l.len(), median(&l), l.iter().copied().fold(0.0, f64::max));
+    let q = |p: f64| {
+        let mut s = l.clone();
+        s.sort_by(f64::total_cmp);
+        s.get(((s.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(f64::NAN)
+    };
+    eprintln!("delays from compare's send to the page, over {} updates: p50 {:.0} ms, p99 {:.0} ms, max {:.0} ms (figures: BENCHMARKS.md, \"The dashboard\")", l.len(), q(0.5), q(0.99), q(1.0));
 }
 
-fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+/// In a run of threads (`--inproc`) the dashboard shows every stage's health too: the
+/// in-process watcher keeps the table the supervisor keeps on its blackboard.
+#[test]
+fn an_inproc_run_shows_its_stages_health() {
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--inproc", "--set", "dashboard.listen=127.0.0.1:0"]));
+    let url = wait_for_file(&out.join("dashboard.url"), Duration::from_secs(60));
+    let health = poll(Duration::from_secs(20), || {
+        let state: Value = serde_json::from_str(&http_get(&url, "/state.json")?).ok()?;
+        let rows = state["health"]["stages"].as_array()?.clone();
+        rows.iter().all(|r| r["stage"] == "compare" || r["stage"] == "dashboard" || f(&r["processed"]) > 30.0).then_some(rows)
+    });
+    let rows = health.expect("every stage's counts on the dashboard");
+    assert_eq!(rows.len(), 8);
+    assert!(rows.iter().all(|r| r["state"] == "running" && r["restarts"] == 0), "{rows:?}");
+    assert!(f(&rows[2]["process_p99_ms"]) > 0.0, "pose's p99: {}", rows[2]);
+    unsafe { libc::kill(run.0.id() as i32, libc::SIGINT) };
+    wait_with_deadline(&mut run.0, Duration::from_secs(30)).expect("the run stops");
 }

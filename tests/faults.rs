@@ -64,6 +64,17 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
+/// A stage's row of the stages' health, as the run's dashboard serves it, once `until` says
+/// yes (within 15 s).
+fn dashboard_row(out: &Path, stage: &str, until: impl Fn(&serde_json::Value) -> bool) -> Option<serde_json::Value> {
+    let url = std::fs::read_to_string(out.join("dashboard.url")).unwrap();
+    poll(Duration::from_secs(15), || {
+        let state: serde_json::Value = serde_json::from_str(&http_get(&url, "/state.json")?).ok()?;
+        let row = state["health"]["stages"].as_array()?.iter().find(|s| s["stage"] == stage)?.clone();
+        until(&row).then_some(row)
+    })
+}
+
 fn run_json(out: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap()
 }
@@ -168,6 +179,9 @@ fn kill_and_carry_on(stage: &str) -> (serde_json::Value, tempfile::TempDir) {
     let victim = stage_pid(pid, stage);
     std::thread::sleep(Duration::from_secs(7));
     unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    // The dashboard shows the restart, from the supervisor's health board.
+    let row = dashboard_row(&out, stage, |row| row["restarts"] == 1);
+    assert!(row.is_some_and(|h| h["watchdog_kills"] == 0), "the dashboard never showed {stage}'s restart");
     let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
     let stderr = text(&child.wait_with_output().unwrap().stderr);
     assert!(status.success(), "{stderr}");
@@ -292,6 +306,8 @@ fn the_watchdog_replaces_a_frozen_stage() {
     let detect = stage_pid(pid, "detect");
     std::thread::sleep(Duration::from_secs(8));
     unsafe { libc::kill(detect as i32, libc::SIGSTOP) };
+    let row = dashboard_row(&out, "detect", |row| row["watchdog_kills"] == 1);
+    assert!(row.is_some_and(|h| h["restarts"] == 1), "the dashboard never showed the watchdog's kill of detect");
     let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
     let output = child.wait_with_output().unwrap();
     let (stdout, stderr) = (text(&output.stdout), text(&output.stderr));

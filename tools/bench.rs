@@ -33,6 +33,9 @@ pub enum Command {
     /// capture → compare latency, frames done within a frame period, CPU per stage, and the
     /// graph's CPU when idle.
     Live(crate::bench_live::Args),
+    /// What the dashboard costs the live graph: the replay without it and with it (and a
+    /// client reading it), alternately, pinned to N cores.
+    Dashboard(crate::bench_dashboard::Args),
     /// The demo graph for N minutes, each stage's memory, files and time per message sampled
     /// every minute, with their slopes.
     Soak(crate::soak::Args),
@@ -117,6 +120,7 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
         Command::Fuzz(args) => return crate::fuzz::main(args),
         Command::Soak(args) => return crate::soak::main(args),
         Command::Live(args) => return crate::bench_live::main(args),
+        Command::Dashboard(args) => return crate::bench_dashboard::main(args),
     };
     if args.payload_bytes < 8 || args.messages == 0 {
         return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));

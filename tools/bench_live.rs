@@ -17,8 +17,9 @@ use std::time::{Duration, Instant};
 
 use crate::Failure;
 
+/// The replay both live benches run: a generated flight, on the first N cores.
 #[derive(clap::Args)]
-pub struct Args {
+pub struct Replay {
     /// Cores the graph may use: the first N (CPU 0 to N-1).
     #[arg(long, default_value_t = 1)]
     pub cores: usize,
@@ -27,6 +28,22 @@ pub struct Args {
     pub seconds: f64,
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
+}
+
+impl Replay {
+    pub fn check(&self) -> Result<(), Failure> {
+        let online = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        if self.cores == 0 || self.cores > online {
+            return Err(Failure::Input(format!("--cores {}: this machine has {online}", self.cores)));
+        }
+        Ok(())
+    }
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    pub replay: Replay,
     /// Replay a 1280×720 flight (camera `configs/camera_1280x720.yml`, error model
     /// `configs/error_model_1280x720.json`) where the default is 640×480.
     #[arg(long)]
@@ -48,10 +65,7 @@ pub struct Args {
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    let online = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    if a.cores == 0 || a.cores > online {
-        return Err(Failure::Input(format!("--cores {}: this machine has {online}", a.cores)));
-    }
+    a.replay.check()?;
     let dir = a.keep.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("posewatch-bench-live-{}", std::process::id())));
     std::fs::create_dir_all(&dir).map_err(|e| Failure::Run(format!("{}: {e}", dir.display())))?;
     let result = measure(&a, &dir);
@@ -67,40 +81,49 @@ pub fn main(a: Args) -> Result<(), Failure> {
 
 fn measure(a: &Args, dir: &Path) -> Result<serde_json::Value, Failure> {
     let flight = dir.join("flight");
-    eprintln!("bench live: generating {:.0} s of flight at {} fps in {}", a.seconds, a.fps, flight.display());
-    let s = |v: f64| v.to_string();
-    let camera = if a.hd { "configs/camera_1280x720.yml" } else { "configs/camera_640x480.yml" };
-    posewatch(&["synth", "--camera", camera, "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", &s(a.seconds), "--fps", &s(a.fps), "--format", "video", "--out"], &[&flight], None)?;
+    let mut sets = generate_flight(&flight, a.replay.seconds, a.replay.fps, a.hd)?;
+    if a.hd {
+        sets.extend(file_sets(true)?);
+    }
     let out = dir.join("replay");
-    let mut sets = vec![
-        format!("capture.source=video:{}", flight.join("video.avi").display()),
-        format!("capture.frame_times={}", flight.join("FRAMES.csv").display()),
-        format!("telemetry.source=tlog:{}", flight.join("flight.tlog").display()),
-    ];
-    sets.extend(hd_sets(a)?);
     sets.extend(a.set.iter().cloned());
-    eprintln!("bench live: replaying it through {} on {} core(s)", a.graph.display(), a.cores);
+    eprintln!("bench live: replaying it through {} on {} core(s)", a.graph.display(), a.replay.cores);
     run_graph(a, &out, &sets)?;
     let run = read_json(&out.join("run.json"))?;
     let replay = replay_figures(&run)?;
     eprintln!("bench live: the same graph idle for {:.0} s", a.idle_s);
     let idle = idle_share(a, dir, &flight)?;
     print(a, &replay, idle);
-    Ok(serde_json::json!({ "graph": a.graph, "set": a.set, "hd": a.hd, "cores": a.cores, "fps": a.fps, "seconds": a.seconds, "replay": replay, "idle_cpu_share": idle }))
+    Ok(serde_json::json!({ "graph": a.graph, "set": a.set, "hd": a.hd, "cores": a.replay.cores, "fps": a.replay.fps, "seconds": a.replay.seconds, "replay": replay, "idle_cpu_share": idle }))
 }
 
-/// With `--hd`, the graph's camera and error model become the HD ones.
-fn hd_sets(a: &Args) -> Result<Vec<String>, Failure> {
-    if !a.hd {
-        return Ok(Vec::new());
-    }
-    let abs = |p: &str| std::fs::canonicalize(p).map(|p| p.display().to_string()).map_err(|e| Failure::Input(format!("{p}: {e} (run bench live from the repository's root)")));
-    let (camera, model) = (abs("configs/camera_1280x720.yml")?, abs("configs/error_model_1280x720.json")?);
+/// A flight generated into `flight` (a video with FRAMES.csv, and a tlog), at 640×480 or
+/// (`hd`) 1280×720, and the `--set`s that replay it through the live graph.
+pub(crate) fn generate_flight(flight: &Path, seconds: f64, fps: f64, hd: bool) -> Result<Vec<String>, Failure> {
+    eprintln!("bench: generating {seconds:.0} s of flight at {fps} fps in {}", flight.display());
+    let s = |v: f64| v.to_string();
+    let camera = if hd { "configs/camera_1280x720.yml" } else { "configs/camera_640x480.yml" };
+    posewatch(&["synth", "--camera", camera, "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", &s(seconds), "--fps", &s(fps), "--format", "video", "--out"], &[flight], None)?;
+    Ok(vec![
+        format!("capture.source=video:{}", flight.join("video.avi").display()),
+        format!("capture.frame_times={}", flight.join("FRAMES.csv").display()),
+        format!("telemetry.source=tlog:{}", flight.join("flight.tlog").display()),
+    ])
+}
+
+/// The live graph's camera and error model, as absolute `--set`s: the HD ones, or (for a
+/// graph read from another folder than its own) the 640×480 ones it names.
+pub(crate) fn file_sets(hd: bool) -> Result<Vec<String>, Failure> {
+    let abs = |p: &str| std::fs::canonicalize(p).map(|p| p.display().to_string()).map_err(|e| Failure::Input(format!("{p}: {e} (run the bench from the repository's root)")));
+    let (camera, model) = match hd {
+        true => (abs("configs/camera_1280x720.yml")?, abs("configs/error_model_1280x720.json")?),
+        false => (abs("configs/camera_640x480.yml")?, abs("configs/error_model.json")?),
+    };
     Ok(vec![format!("pose.camera={camera}"), format!("error-model.camera={camera}"), format!("error-model.model={model}")])
 }
 
 /// Runs `posewatch ARGS PATHS`, pinned to `cores` if given, and waits for it.
-fn posewatch(args: &[&str], paths: &[&Path], cores: Option<usize>) -> Result<(), Failure> {
+pub(crate) fn posewatch(args: &[&str], paths: &[&Path], cores: Option<usize>) -> Result<(), Failure> {
     let mut cmd = Command::new(std::env::current_exe().map_err(|e| Failure::Run(e.to_string()))?);
     cmd.args(args).args(paths).stdout(Stdio::null()).stderr(Stdio::piped());
     if let Some(n) = cores {
@@ -120,11 +143,11 @@ fn run_graph(a: &Args, out: &Path, sets: &[String]) -> Result<(), Failure> {
         args.extend(["--set", s.as_str()]);
     }
     args.push("--out");
-    posewatch(&args, &[out], Some(a.cores))
+    posewatch(&args, &[out], Some(a.replay.cores))
 }
 
 /// The stage processes inherit the supervisor's affinity, so pinning it pins the graph.
-fn pin(cmd: &mut Command, cores: usize) {
+pub(crate) fn pin(cmd: &mut Command, cores: usize) {
     use std::os::unix::process::CommandExt;
     // SAFETY: only sched_setaffinity, async-signal-safe, between fork and exec.
     unsafe {
@@ -141,7 +164,7 @@ fn pin(cmd: &mut Command, cores: usize) {
     };
 }
 
-fn read_json(path: &Path) -> Result<serde_json::Value, Failure> {
+pub(crate) fn read_json(path: &Path) -> Result<serde_json::Value, Failure> {
     let text = std::fs::read(path).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
     serde_json::from_slice(&text).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))
 }
@@ -189,14 +212,16 @@ fn idle_share(a: &Args, dir: &Path, flight: &Path) -> Result<f64, Failure> {
     let graph = a.graph.to_string_lossy().to_string();
     let out = dir.join("idle");
     let mut sets = vec![format!("capture.source=images:{}/*.png", still.display()), "capture.fps=0.001".to_string(), "capture.frame_times=".to_string(), format!("telemetry.source=udp:127.0.0.1:{port}")];
-    sets.extend(hd_sets(a)?);
+    if a.hd {
+        sets.extend(file_sets(true)?);
+    }
     let mut cmd = Command::new(std::env::current_exe().map_err(|e| Failure::Run(e.to_string()))?);
     cmd.args(["run", graph.as_str()]);
     for s in &sets {
         cmd.args(["--set", s.as_str()]);
     }
     cmd.arg("--out").arg(&out).stdout(Stdio::null()).stderr(Stdio::null());
-    pin(&mut cmd, a.cores);
+    pin(&mut cmd, a.replay.cores);
     let mut child = cmd.spawn().map_err(|e| Failure::Run(format!("posewatch run: {e}")))?;
     let settle = Instant::now() + Duration::from_secs(5);
     while Instant::now() < settle {
@@ -259,7 +284,7 @@ fn stat_fields(pid: u32) -> Option<Vec<String>> {
 fn print(a: &Args, r: &serde_json::Value, idle: f64) {
     let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
     let n = |k: &str| r[k].as_u64().unwrap_or(0);
-    println!("bench live: {} on {} core(s), {:.0} s of {} flight at {} fps ({:.1} s wall){}", a.graph.display(), a.cores, a.seconds, if a.hd { "1280×720" } else { "640×480" }, a.fps, f("wall_s"), a.set.iter().map(|s| format!(" --set {s}")).collect::<String>());
+    println!("bench live: {} on {} core(s), {:.0} s of {} flight at {} fps ({:.1} s wall){}", a.graph.display(), a.replay.cores, a.replay.seconds, if a.hd { "1280×720" } else { "640×480" }, a.replay.fps, f("wall_s"), a.set.iter().map(|s| format!(" --set {s}")).collect::<String>());
     println!("  capture → compare: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, over the {} frames done", f("p50_ms"), f("p99_ms"), f("max_ms"), n("done_at_compare"));
     println!("  after compare's warm-up ({:.1} s in): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, {:.1} % within a frame period, over {} frames", f("settled_after_s"), f("settled_p50_ms"), f("settled_p99_ms"), f("settled_max_ms"), 100.0 * f("settled_within_period_share"), n("settled_frames"));
     println!("  frames: {} captured, {} skipped by detect (queue latest), {} without a board found; {:.1} % done within a frame period ({:.1} ms)", n("frames"), n("skipped_by_detect"), n("board_not_found"), 100.0 * f("within_period_share"), f("period_ms"));

@@ -3,6 +3,7 @@
 mod align;
 mod bands;
 mod bench;
+mod bench_dashboard;
 mod bench_live;
 mod bench_vision;
 mod calibrate;

@@ -21,6 +21,10 @@ pub enum QueuePolicy {
     Latest,
     /// Keep every message: a slow stage holds its producer back (backpressure).
     All,
+    /// Keep the newest `depth` messages, each taken in turn; when the queue is full the
+    /// oldest is dropped. A burst reaches a slow stage whole if it fits, and the producer
+    /// never waits (a viewer's input).
+    Ring,
 }
 
 impl QueuePolicy {
@@ -29,7 +33,13 @@ impl QueuePolicy {
         match self {
             QueuePolicy::Latest => "latest",
             QueuePolicy::All => "all",
+            QueuePolicy::Ring => "ring",
         }
+    }
+
+    /// Whether a full queue drops its oldest message rather than hold back the producer.
+    pub fn overwrites(self) -> bool {
+        self != QueuePolicy::All
     }
 }
 

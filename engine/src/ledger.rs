@@ -40,7 +40,7 @@ impl Ledger {
         let missing = port_seq.saturating_sub(self.last + 1).saturating_sub(passed_over);
         if self.restarting {
             self.counts.restart_cost += missing;
-        } else if self.policy == QueuePolicy::Latest {
+        } else if self.policy.overwrites() {
             self.counts.skipped += missing;
         } else {
             self.counts.lost += missing;

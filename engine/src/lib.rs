@@ -17,6 +17,7 @@ pub mod journal;
 pub mod latency;
 pub mod ledger;
 pub mod message;
+pub mod priority;
 pub mod params;
 pub mod resume;
 pub mod runner;

@@ -75,8 +75,8 @@ pub struct PortSpec {
     pub name: &'static str,
     pub msg: MsgType,
     /// An input that must never hold back its producer (a viewer's): its queue is `latest`
-    /// unless the graph says otherwise, and a graph that asks for `all` is refused.
-    pub latest_only: bool,
+    /// unless the graph asks for `ring`, and a graph that asks for `all` is refused.
+    pub viewer: bool,
 }
 
 /// An input port of a kind, typed by its message: [`crate::stage::Input::read`] on it gives
@@ -127,7 +127,7 @@ macro_rules! port {
 
             /// The port as the kind's declaration lists it.
             pub const fn spec(&self) -> PortSpec {
-                PortSpec { name: self.name, msg: MsgType::of::<M>(), latest_only: false }
+                PortSpec { name: self.name, msg: MsgType::of::<M>(), viewer: false }
             }
         }
 
@@ -145,9 +145,9 @@ port!(In);
 port!(Out);
 
 impl<M: Message> In<M> {
-    /// The port as a viewer declares it: see [`PortSpec::latest_only`].
-    pub const fn latest_spec(&self) -> PortSpec {
-        PortSpec { latest_only: true, ..self.spec() }
+    /// The port as a viewer declares it: see [`PortSpec::viewer`].
+    pub const fn viewer_spec(&self) -> PortSpec {
+        PortSpec { viewer: true, ..self.spec() }
     }
 }
 

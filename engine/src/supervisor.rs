@@ -568,8 +568,7 @@ pub fn channel_specs(graph: &Graph, stage: usize, port: usize) -> Vec<ChannelSpe
 fn input_spec(graph: &Graph, stage: usize, input: usize) -> (ChannelSpec, usize) {
     let decl = &graph.stages[stage].inputs[input];
     let specs = channel_specs(graph, decl.from_stage, decl.from_port);
-    let overwrite = decl.queue.policy == QueuePolicy::Latest;
-    let spec = specs.into_iter().find(|s| s.overwrite == overwrite).expect("every consumer's policy has its channel");
+    let spec = specs.into_iter().find(|s| s.policy == decl.queue.policy).expect("every consumer's policy has its channel");
     let reader = readers(&graph.consumers(decl.from_stage, decl.from_port), decl.queue.policy)
         .position(|c| c.stage == stage && c.port == decl.port)
         .expect("an input is among its producer's consumers");

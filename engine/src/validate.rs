@@ -268,7 +268,7 @@ impl<'a> Checker<'a> {
                 self.err(key.span().start, format!("stage `{stage}` (kind {}) has no input `{pname}`: {what}", kind.name));
                 continue;
             };
-            let policy = if spec.latest_only { QueuePolicy::Latest } else { QueuePolicy::All };
+            let policy = if spec.viewer { QueuePolicy::Latest } else { QueuePolicy::All };
             let mut queue = Queue { policy, depth: DEFAULT_DEPTH };
             let from = match v.get_ref() {
                 DeValue::String(s) => Spanned::new(v.span(), s.to_string()),
@@ -279,9 +279,10 @@ impl<'a> Checker<'a> {
                             "from" => from = self.string(fv, &format!("{stage}.inputs.{pname}.from")).map(|s| Spanned::new(fv.span(), s)),
                             "queue" => match self.string(fv, &format!("{stage}.inputs.{pname}.queue")).as_deref() {
                                 Some("latest") => queue.policy = QueuePolicy::Latest,
-                                Some("all") if spec.latest_only => self.err(fv.span().start, format!("input `{stage}.{pname}` is a viewer's: its queue must be \"latest\", so that it never holds back its producer")),
+                                Some("ring") => queue.policy = QueuePolicy::Ring,
+                                Some("all") if spec.viewer => self.err(fv.span().start, format!("input `{stage}.{pname}` is a viewer's: its queue must be \"latest\" or \"ring\", so that it never holds back its producer")),
                                 Some("all") => queue.policy = QueuePolicy::All,
-                                Some(other) => self.err(fv.span().start, format!("queue policy `{other}`: expected \"latest\" or \"all\"")),
+                                Some(other) => self.err(fv.span().start, format!("queue policy `{other}`: expected \"latest\", \"ring\" or \"all\"")),
                                 None => {}
                             },
                             "depth" => match fv.get_ref() {
@@ -524,7 +525,7 @@ mod tests {
         const NAME: &'static str = "src";
         const DOC: &'static str = "";
         const INPUTS: &'static [PortSpec] = &[];
-        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A, latest_only: false }];
+        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A, viewer: false }];
         type Params = SrcParams;
         fn check(p: &SrcParams) -> Result<(), (&'static str, String)> {
             if p.rate > 0.0 { Ok(()) } else { Err(("rate", "expected a positive rate".into())) }
@@ -538,8 +539,8 @@ mod tests {
     impl StageKind for Relay {
         const NAME: &'static str = "relay";
         const DOC: &'static str = "";
-        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: A, latest_only: false }];
-        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A, latest_only: false }];
+        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: A, viewer: false }];
+        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A, viewer: false }];
         type Params = NoParams;
         fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
             Err("not built in these tests".into())
@@ -550,7 +551,7 @@ mod tests {
     impl StageKind for TakesB {
         const NAME: &'static str = "takes_b";
         const DOC: &'static str = "";
-        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: B, latest_only: false }];
+        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: B, viewer: false }];
         const OUTPUTS: &'static [PortSpec] = &[];
         type Params = NoParams;
         fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {

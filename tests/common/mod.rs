@@ -176,3 +176,30 @@ pub fn shared_dir() -> PathBuf {
     dirs.push(dir.clone());
     dir
 }
+
+/// GET `path` from the server at `url` (`http://HOST:PORT/`), the body if it answered 200.
+pub fn http_get(url: &str, path: &str) -> Option<String> {
+    use std::io::{Read, Write};
+    let host = url.trim().trim_start_matches("http://").trim_end_matches('/');
+    let mut s = std::net::TcpStream::connect(host).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {host}\r\n\r\n").ok()?;
+    let mut reply = String::new();
+    s.read_to_string(&mut reply).ok()?;
+    let (head, body) = reply.split_once("\r\n\r\n")?;
+    head.starts_with("HTTP/1.1 200").then(|| body.to_string())
+}
+
+/// Asks `look` every 100 ms until it says yes or `deadline` passes; the last answer.
+pub fn poll<T>(deadline: Duration, mut look: impl FnMut() -> Option<T>) -> Option<T> {
+    let start = Instant::now();
+    loop {
+        if let Some(t) = look() {
+            return Some(t);
+        }
+        if start.elapsed() > deadline {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}

@@ -153,9 +153,9 @@ impl Out {
             if let Some(loan) = self.free_slot(len) {
                 return Ok(loan);
             }
-            // Every buffer is queued or held. Latest-only consumers give up their oldest.
+            // Every buffer is queued or held. Consumers that drop their oldest give it up.
             let mut freed = false;
-            for link in self.links.iter().filter(|l| l.policy == QueuePolicy::Latest) {
+            for link in self.links.iter().filter(|l| l.policy.overwrites()) {
                 freed |= link.rx.try_recv().is_ok();
             }
             if freed {
@@ -181,7 +181,7 @@ impl Out {
         for link in &self.links {
             let msg = Msg { header, slot: ManuallyDrop::new(loan.slot.clone()), len: loan.len, freed: self.freed.clone() };
             match link.policy {
-                QueuePolicy::Latest => {
+                QueuePolicy::Latest | QueuePolicy::Ring => {
                     if let Err(TrySendError::Full(msg)) = link.tx.try_send(msg) {
                         let _ = link.rx.try_recv();
                         let _ = link.tx.try_send(msg);
@@ -233,6 +233,34 @@ mod tests {
     use super::*;
     use crate::transport::ipc::tests::voluntary_switches;
     use std::time::Duration;
+
+    /// A `ring` consumer of depth 4 that takes nothing while 10 messages are sent then has
+    /// the newest four, in order, each taken in turn (none passed over for a newer one, as
+    /// `latest` would), and its ledger counts the six dropped as skipped, not lost. The
+    /// producer never waited for it.
+    #[test]
+    fn a_ring_keeps_the_newest_in_order_and_counts_what_it_dropped() {
+        use crate::transport::{InPort, OutLink, OutPort};
+        let (tx, rx) = queue(4);
+        let link = Link { tx, rx: rx.clone(), policy: QueuePolicy::Ring, bell: Arc::new(EventFd::new().unwrap()) };
+        let mut out = OutPort::new(OutLink::Inproc(Out::new(8, vec![link])));
+        let before = voluntary_switches();
+        for b in 0..10u8 {
+            let mut loan = out.loan(1).unwrap();
+            loan.payload_mut()[0] = b;
+            out.send(loan, Header::default()).unwrap();
+        }
+        assert!(voluntary_switches() - before < 3, "the producer slept while sending");
+        let mut input = InPort::Inproc(In::new(rx));
+        let mut ledger = crate::ledger::Ledger::new(QueuePolicy::Ring);
+        let mut got = Vec::new();
+        while let (Some(m), passed_over) = input.recv_policy(QueuePolicy::Ring).unwrap() {
+            ledger.arrived(m.header().port_seq, passed_over);
+            got.push(m.payload()[0]);
+        }
+        assert_eq!(got, [6, 7, 8, 9]);
+        assert_eq!((ledger.counts.processed, ledger.counts.skipped, ledger.counts.lost), (4, 6, 0));
+    }
 
     /// A producer whose every buffer is held by a `keep all` consumer sleeps until the
     /// consumer drops one, and is woken by that drop. (It used to look every 200 µs: some

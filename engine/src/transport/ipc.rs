@@ -83,7 +83,9 @@ pub fn node(config: &Config, name: &str) -> Result<Node<Svc>, StageError> {
 pub struct ChannelSpec {
     pub service: String,
     pub depth: usize,
-    /// Every consumer keeps only the latest message: old ones are overwritten, never waited for.
+    /// The consumers' policy, and whether a full queue drops its oldest message (`latest`,
+    /// `ring`) rather than hold back the producer.
+    pub policy: QueuePolicy,
     pub overwrite: bool,
     pub max_subscribers: usize,
     /// The doorbells of its consumers.
@@ -97,7 +99,8 @@ impl ChannelSpec {
         ChannelSpec {
             service,
             depth: consumers.iter().map(|c| c.0).max().unwrap_or(1),
-            overwrite: policy == QueuePolicy::Latest,
+            overwrite: policy.overwrites(),
+            policy,
             // Room for a restarted consumer while the dead one's port is being cleaned up.
             max_subscribers: consumers.len() * 2 + 1,
             bells: consumers.iter().map(|c| c.1.clone()).collect(),

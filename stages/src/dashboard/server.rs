@@ -92,7 +92,12 @@ impl Drop for Server {
     }
 }
 
+/// The server's threads run at idle priority: on a core the graph shares, a browser's JSON
+/// and JPEG wait for the stages, never the other way round. (The threads it starts inherit it.)
 fn accept_loop(listener: TcpListener, shared: Arc<Shared>, feed: HealthFeed, stop: Arc<AtomicBool>) {
+    if let Err(e) = posewatch_engine::priority::give_way() {
+        eprintln!("dashboard: {e}; it runs at normal priority");
+    }
     let mut health = match feed.reader("dashboard-health") {
         Ok(r) => Some(r),
         Err(e) => {

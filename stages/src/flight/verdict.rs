@@ -149,6 +149,44 @@ mod tests {
         assert!((0.90..=0.99).contains(&share), "the interval held the true σ in {share} of the trials");
     }
 
+    /// The live verdict rests on the running σ and the share of effective samples in the
+    /// latest [`RECENT`](crate::kinds::compare) deviations. Over a flight no longer than that
+    /// stretch it is the final verdict; over a longer one (an AR(1) error, ρ = 0.95, 6000
+    /// samples, the share from the last 2000) its interval still holds the true σ in 90–99 %
+    /// of 200 flights.
+    #[test]
+    fn the_live_verdict_is_the_final_one_and_as_honest() {
+        let mut rng = Rng::new(11, 0);
+        let (rho, sd): (f64, f64) = (0.95, 0.2);
+        let flight = |rng: &mut Rng, n: usize| -> Vec<[f64; 6]> {
+            let mut x = sd * rng.normal();
+            (0..n).map(|_| {
+                x = rho * x + sd * (1.0 - rho * rho).sqrt() * rng.normal();
+                [x + 0.05 * rng.normal(); 6]
+            }).collect()
+        };
+        let live_of = |dev: &[[f64; 6]], recent: usize| {
+            let n = dev.len();
+            let x: Vec<f64> = dev.iter().map(|r| r[0]).collect();
+            let m = x.iter().sum::<f64>() / n as f64;
+            let std = (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+            let tail = &x[n - recent.min(n)..];
+            let share = effective_samples(tail) / tail.len() as f64;
+            Verdict::live(n as u64, &[std; 6], &[0.05; 6], &[share; 6])
+        };
+        let short = flight(&mut rng, 1500);
+        let (live, fin) = (live_of(&short, 2000), verdict(&short, &vec![[0.05; 6]; short.len()]));
+        for k in 0..2 {
+            assert!((live.drone_sigma_ci95[0][k] - fin.drone_sigma_ci95[0][k]).abs() < 1e-9, "{live:?} against {fin:?}");
+        }
+        assert_eq!(live.more_accurate, fin.more_accurate);
+        let held = (0..200).filter(|_| {
+            let v = live_of(&flight(&mut rng, 6000), 2000);
+            v.drone_sigma_ci95[0][0] <= sd && sd <= v.drone_sigma_ci95[0][1]
+        }).count();
+        assert!((180..=198).contains(&held), "the live interval held the true σ in {held} of 200 flights");
+    }
+
     /// A drone 10× worse than the camera is "camera"; one 10× better is "drone"; equal ones
     /// over few samples are "undecided".
     #[test]

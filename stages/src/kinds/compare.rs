@@ -134,8 +134,8 @@ impl Background {
         let thread = std::thread::Builder::new()
             .name("compare-estimate".into())
             .spawn(move || {
-                // SAFETY: sched_setscheduler on the calling thread (pid 0) with a param we own.
-                unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &libc::sched_param { sched_priority: 0 }) };
+                // At worst (refused) it runs at normal priority: slower frames, same answers.
+                let _ = posewatch_engine::priority::give_way();
                 for job in inbox {
                     let r = estimate(&job.obs, &job.quad, &job.mount, &job.starts, job.shared_clock);
                     if outbox.send(r).is_err() {

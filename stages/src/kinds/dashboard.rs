@@ -4,9 +4,10 @@
 //! corners. It serves the page itself on `listen` (see [`crate::dashboard`]); a phone or
 //! laptop on the same network needs nothing but a browser.
 //!
-//! Every input is a viewer's (`latest`): the dashboard never holds back the graph, and what
-//! it cannot keep up with it skips. The preview is downscaled here at `preview_hz` only;
-//! every other frame is passed over without a look.
+//! Every input is a viewer's (`latest`), and every thread of the dashboard runs at idle
+//! priority: it never holds back the graph, and what it cannot keep up with it skips. The
+//! preview is downscaled here at `preview_hz` only; every other frame is passed over
+//! without a look.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -50,12 +51,15 @@ pub struct Dashboard {
     /// Wall clock minus CLOCK_MONOTONIC, ms: a message's send time as a browser's clock has it.
     wall_minus_mono_ms: f64,
     samples: u64,
+    /// Whether this stage's thread has been put at idle priority (on its first message: the
+    /// thread that builds a stage is not always the one that runs it).
+    gave_way: bool,
 }
 
 impl StageKind for Dashboard {
     const NAME: &'static str = "dashboard";
     const DOC: &'static str = "the run live in a browser: poses and bands, statistics, stages' health, the latest frame (served by the graph on `listen`)";
-    const INPUTS: &'static [PortSpec] = &[DEVIATIONS.latest_spec(), STATS.latest_spec(), FRAMES.latest_spec(), CORNERS.latest_spec()];
+    const INPUTS: &'static [PortSpec] = &[DEVIATIONS.viewer_spec(), STATS.viewer_spec(), FRAMES.viewer_spec(), CORNERS.viewer_spec()];
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = DashboardParams;
 
@@ -80,12 +84,20 @@ impl StageKind for Dashboard {
         std::fs::write(ctx.out_dir.join("dashboard.url"), format!("{url}\n")).map_err(|e| format!("{}: {e}", ctx.out_dir.join("dashboard.url").display()))?;
         let wall_minus_mono_ms = now_ms() - posewatch_engine::clock::monotonic_ns() as f64 / 1e6;
         let preview = Previewer::new(p.preview_hz, p.preview_width);
-        Ok(StageImpl::Worker(Box::new(Dashboard { board, server, preview, wall_minus_mono_ms, samples: 0 })))
+        Ok(StageImpl::Worker(Box::new(Dashboard { board, server, preview, wall_minus_mono_ms, samples: 0, gave_way: false })))
     }
 }
 
 impl Worker for Dashboard {
     fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
+        // A viewer takes only what the stages leave: on a shared core its preview and its
+        // copies wait for them (what it misses meanwhile, its latest queues skip).
+        if !self.gave_way {
+            self.gave_way = true;
+            if let Err(e) = posewatch_engine::priority::give_way() {
+                eprintln!("dashboard: {e}; it runs at normal priority");
+            }
+        }
         // When the producer sent it: its last hop.
         let made_ms = input.header.hops().last().map_or(0.0, |h| h.t_out_ns as f64 / 1e6 + self.wall_minus_mono_ms);
         if let Some(s) = input.on(DEVIATIONS)? {
