@@ -26,6 +26,9 @@ pub struct Args {
     pub rounds: usize,
     #[arg(long, default_value = "configs/live-replay.toml")]
     pub graph: PathBuf,
+    /// STAGE.PARAM=VALUE for both replays (a `dashboard.` one for the runs with it only).
+    #[arg(long = "set")]
+    pub set: Vec<String>,
     #[arg(long)]
     pub json: Option<PathBuf>,
 }
@@ -47,6 +50,7 @@ fn measure(a: &Args, dir: &Path) -> Result<Value, Failure> {
     let mut sets = generate_flight(&dir.join("flight"), a.replay.seconds, a.replay.fps, false)?;
     sets.extend(file_sets(false)?);
     sets.push("dashboard.listen=127.0.0.1:0".into());
+    sets.extend(a.set.iter().cloned());
     let without = without_dashboard(&a.graph, dir)?;
     let mut runs: Vec<(bool, Value, Option<Client>)> = Vec::new();
     for round in 0..a.rounds {
@@ -158,7 +162,7 @@ fn summarise(a: &Args, runs: &[(bool, Value, Option<Client>)]) -> Value {
     let names: Vec<String> = runs.iter().find(|r| !r.0).and_then(|r| r.1["stages"].as_array()).map(|s| s.iter().filter_map(|s| s["stage"].as_str().map(String::from)).collect()).unwrap_or_default();
     // The median over the rounds of each kind.
     let med = |with: bool, f: &dyn Fn(&Value) -> Option<f64>| quantile(&runs.iter().filter(|r| r.0 == with).filter_map(|r| f(&r.1)).collect::<Vec<_>>(), 0.5);
-    println!("bench dashboard: {} on {} core(s), {:.0} s of flight at {} fps, {} rounds of each, alternating", a.graph.display(), a.replay.cores, a.replay.seconds, a.replay.fps, a.rounds);
+    println!("bench dashboard: {} on {} core(s), {:.0} s of flight at {} fps, {} rounds of each, alternating{}", a.graph.display(), a.replay.cores, a.replay.seconds, a.replay.fps, a.rounds, a.set.iter().map(|s| format!(" --set {s}")).collect::<String>());
     // Each round's figure too: how far apart two runs of the same graph are says what a
     // difference between the medians is worth.
     let rounds = |with: bool, n: &str| -> Vec<f64> { runs.iter().filter(|r| r.0 == with).filter_map(|r| stage_p99(&r.1, n)).collect() };
