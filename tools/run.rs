@@ -183,8 +183,10 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
 }
 
 /// A stage none of whose outputs another stage takes: where a path through the graph ends.
+/// A viewer (every input a viewer's, the dashboard) watches the paths and ends none.
 fn graph_end(graph: &Graph, stage: usize) -> bool {
-    !graph.stages.iter().any(|s| s.inputs.iter().any(|i| i.from_stage == stage))
+    let viewer = graph.stages[stage].kind.inputs.iter().all(|p| p.viewer) && !graph.stages[stage].kind.inputs.is_empty();
+    !viewer && !graph.stages.iter().any(|s| s.inputs.iter().any(|i| i.from_stage == stage))
 }
 
 /// The source at the start of a stage's first-input path (what its end-to-end latency counts from).
