@@ -49,6 +49,23 @@ impl Ledger {
         self.last = port_seq;
     }
 
+    /// The input's end of stream came, after `passed_over` data messages taken and dropped
+    /// for it (a `latest` input), from a producer that had sent `sent` in all: those after the
+    /// last one taken never reached this stage, and are counted as a gap before a message
+    /// would be. (Without this, the last messages before an end were counted nowhere.)
+    pub fn ended(&mut self, sent: u64, passed_over: u64) {
+        self.counts.skipped += passed_over;
+        let missing = sent.saturating_sub(self.last).saturating_sub(passed_over);
+        if self.restarting {
+            self.counts.restart_cost += missing;
+        } else if self.policy.overwrites() {
+            self.counts.skipped += missing;
+        } else {
+            self.counts.lost += missing;
+        }
+        self.last = self.last.max(sent);
+    }
+
     pub fn last(&self) -> u64 {
         self.last
     }
@@ -92,6 +109,24 @@ mod tests {
         l.arrived(111, 0);
         l.arrived(113, 0);
         assert_eq!((l.counts.restart_cost, l.counts.lost), (10, 1));
+    }
+
+    /// The last messages before an end of stream are counted: passed over for it, or never
+    /// taken (overwritten on a `latest` queue, given up on an `all` one).
+    #[test]
+    fn what_an_end_of_stream_passed_over_is_counted() {
+        let mut latest = Ledger::new(QueuePolicy::Latest);
+        (1..=4).for_each(|n| latest.arrived(n, 0));
+        latest.ended(7, 1);
+        assert_eq!((latest.counts.processed, latest.counts.skipped, latest.counts.lost), (4, 3, 0));
+        let mut all = Ledger::new(QueuePolicy::All);
+        (1..=4).for_each(|n| all.arrived(n, 0));
+        all.ended(5, 0);
+        assert_eq!((all.counts.skipped, all.counts.lost), (0, 1));
+        let mut whole = Ledger::new(QueuePolicy::All);
+        (1..=4).for_each(|n| whole.arrived(n, 0));
+        whole.ended(4, 0);
+        assert_eq!(whole.counts, InputReport { processed: 4, ..Default::default() });
     }
 
     #[test]

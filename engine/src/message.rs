@@ -37,7 +37,8 @@ pub struct Header {
     /// the next one comes. 0 for a source without one (telemetry).
     pub period_ns: u64,
     /// This message's number on its port, from 1, counted over every life of the producer:
-    /// a consumer that sees a gap knows how many it never received. 0 on an end of stream.
+    /// a consumer that sees a gap knows how many it never received. On an end of stream, the
+    /// number of the last data message the port sent (0 if none).
     pub port_seq: u64,
     /// [`KIND_DATA`] or [`KIND_END`]; a plain integer, since shared memory can hold any bits.
     pub kind: u32,

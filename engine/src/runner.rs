@@ -311,6 +311,7 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             };
             got = true;
             if msg.header().is_end() {
+                c.ledgers[i].ended(msg.header().port_seq, passed_over);
                 ended[i] = true;
                 continue;
             }

@@ -53,11 +53,10 @@ impl OutPort {
         }
     }
 
-    /// Sends a loan, numbering it on this port if it carries data.
+    /// Sends a loan, numbering it on this port if it carries data; an end of stream carries
+    /// the number of the last one, so that a consumer can count what it never got.
     pub fn send(&mut self, loan: RawLoan, mut header: Header) -> Result<(), StageError> {
-        if !header.is_end() {
-            header.port_seq = self.sent + 1;
-        }
+        header.port_seq = if header.is_end() { self.sent } else { self.sent + 1 };
         match (&mut self.link, loan) {
             (OutLink::Ipc(o), RawLoan::Ipc(l)) => o.send(l, header)?,
             (OutLink::Inproc(o), RawLoan::Inproc(l)) => o.send(l, header)?,
