@@ -38,13 +38,7 @@ impl Ledger {
         // A producer restarted from counts stored a little before it died numbers a few
         // messages again; that is no gap, and counting carries on from there.
         let missing = port_seq.saturating_sub(self.last + 1).saturating_sub(passed_over);
-        if self.restarting {
-            self.counts.restart_cost += missing;
-        } else if self.policy.overwrites() {
-            self.counts.skipped += missing;
-        } else {
-            self.counts.lost += missing;
-        }
+        self.gap(missing);
         self.restarting = false;
         self.last = port_seq;
     }
@@ -56,6 +50,13 @@ impl Ledger {
     pub fn ended(&mut self, sent: u64, passed_over: u64) {
         self.counts.skipped += passed_over;
         let missing = sent.saturating_sub(self.last).saturating_sub(passed_over);
+        self.gap(missing);
+        self.last = self.last.max(sent);
+    }
+
+    /// Messages that never reached this stage, counted by why: its own restart, its queue's
+    /// policy (overwritten), or the transport (given up on).
+    fn gap(&mut self, missing: u64) {
         if self.restarting {
             self.counts.restart_cost += missing;
         } else if self.policy.overwrites() {
@@ -63,7 +64,6 @@ impl Ledger {
         } else {
             self.counts.lost += missing;
         }
-        self.last = self.last.max(sent);
     }
 
     pub fn last(&self) -> u64 {
