@@ -238,6 +238,54 @@ fn the_live_replay_finds_the_flights_answers() {
         }
         assert!(nums(&m[0], "covariance").iter().step_by(7).all(|c| *c > 0.0 && *c < 1e-2), "{:?}", m[0]["covariance"]);
     }
+    check_frames(&out, &dir.join("FRAMES.csv"), compared as usize);
+}
+
+/// The mcap-frames stage of the live replay recorded the camera's frames at 2 a second by
+/// camera time (the flight is 40 s; its input is a viewer's, so one a little later when the
+/// one due went by while it was busy), each a JPEG that OpenCV decodes to the camera's 640×480,
+/// published at its own frame's time in FRAMES.csv (to 1 µs: the times are near 1.75e9 s)
+/// and logged on the drone's clock at that time plus the live offset of its moment. compare's
+/// live offsets on this flight stray from the final one by up to about 0.13 s (its live
+/// re-estimates settle late; issue 16's note), so the logged offset is held to 0.25 s only.
+/// `posewatch report --mcap` then puts the same frames in report.mcap, stamped again at their
+/// camera time plus the final offset, to the nanosecond.
+fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
+    let frames = mcap_messages(&out.join("frames.mcap"));
+    let images = &frames[1..];
+    assert!((60..=81).contains(&images.len()), "{} frames in 40 s at 2 a second", images.len());
+    assert_eq!(f(&frames[0]["messages"]) as usize, images.len());
+    let dt = f(&serde_json::from_str::<Value>(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap()["time_offset_s"]);
+    let ns = |x: &Value, k: &str| x[k].as_u64().unwrap() as i64;
+    let (h, rows) = common::csv(frame_times);
+    let t_col = h.iter().position(|c| c == "t_unix_s").unwrap();
+    let times: Vec<f64> = rows.iter().map(|r| r[t_col].parse().unwrap()).collect();
+    for (k, x) in images.iter().enumerate() {
+        assert_eq!((x["topic"].as_str(), x["schema"].as_str(), x["format"].as_str(), x["frame_id"].as_str()), (Some("/posewatch/camera/image/compressed"), Some("sensor_msgs/msg/CompressedImage"), Some("jpeg"), Some("camera")), "frame {k}");
+        assert_eq!(x["image"].as_array().map(|a| (a[0].as_u64(), a[1].as_u64())), Some((Some(640), Some(480))), "frame {k}: {x}");
+        assert_eq!(x["stamp"][0].as_i64().unwrap() * 1_000_000_000 + x["stamp"][1].as_i64().unwrap(), ns(x, "log_time"), "frame {k}");
+        let offset = (ns(x, "log_time") - ns(x, "publish_time")) as f64 * 1e-9;
+        assert!((offset - dt).abs() < 0.25, "frame {k}: offset {offset} s, final {dt} s");
+        let t = ns(x, "publish_time") as f64 * 1e-9;
+        assert!(times.iter().any(|f| (f - t).abs() < 1e-6), "frame {k}: published at {t} s, no frame's time");
+        if k > 0 {
+            let gap = (ns(x, "publish_time") - ns(&images[k - 1], "publish_time")) as f64 * 1e-9;
+            // A viewer may be passed over the frame that was due, when it was busy: then the next.
+            assert!((0.5 - 1e-6..1.0).contains(&gap), "frames {} and {k}: {gap} s apart", k - 1);
+        }
+    }
+    let r = run(&["report", out.to_str().unwrap(), "--mcap"]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let report = mcap_messages(&out.join("report.mcap"));
+    let again: Vec<&Value> = report[1..].iter().filter(|x| x["topic"] == "/posewatch/camera/image/compressed").collect();
+    let (_, compared_rows) = common::csv(&out.join("compare.csv"));
+    assert_eq!((again.len(), report.len() - 1 - again.len()), (images.len(), 4 * compared_rows.len()));
+    assert!(compared_rows.len() >= compared.min(1000));
+    for (k, (x, y)) in again.iter().zip(images).enumerate() {
+        assert_eq!((ns(x, "publish_time"), x["bytes"].as_u64()), (ns(y, "publish_time"), y["bytes"].as_u64()), "frame {k}");
+        let want = ns(x, "publish_time") + (dt * 1e9).round() as i64;
+        assert_eq!(ns(x, "log_time"), want, "frame {k}");
+    }
 }
 
 /// What tests/peers/mcap_ros2_read.py (Foxglove's mcap reader and ROS 2 decoder) finds in

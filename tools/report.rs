@@ -167,7 +167,7 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     let html = markdown_to_html(&md);
     std::fs::write(dir.join("report.html"), html).map_err(|e| format!("{}: {e}", dir.join("report.html").display()))?;
     if mcap {
-        write_mcap(&dir.join("report.mcap"), &table, &t_drone, &in_range, [&drone, &camera, &dev, &band])?;
+        write_mcap(&dir.join("report.mcap"), &table, &t_drone, dt, &in_range, [&drone, &camera, &dev, &band])?;
     }
     Ok(())
 }
@@ -208,17 +208,55 @@ fn markdown_to_html(md: &str) -> String {
 /// report.mcap, from compare.csv (its final offsets) as `write` read it, on the topics of
 /// [`posewatch_stages::ros2::record_deviation`].
 /// `poses`: the drone's, the camera's, their deviations and the bands.
-fn write_mcap(path: &Path, table: &Table, t_drone: &[f64], in_range: &[f64], poses: [&[[f64; 6]]; 4]) -> Result<(), String> {
+/// Then the frames an `mcap-frames` stage recorded in the run (every other .mcap file in
+/// `dir` with [`posewatch_stages::ros2::IMAGE`]), stamped again at their camera time plus the
+/// final offset `dt`.
+fn write_mcap(path: &Path, table: &Table, t_drone: &[f64], dt: f64, in_range: &[f64], poses: [&[[f64; 6]]; 4]) -> Result<(), String> {
     use posewatch_stages::messages::DeviationSample;
     use posewatch_stages::ros2::{record_deviation, Recording};
     let [drone, camera, dev, band] = poses;
     let sigma = table.sixes("sigma").map_err(|e| format!("{e} (a compare.csv from before report --mcap: run the comparison again)"))?;
     let mut rec = Recording::create(path)?;
     for k in 0..t_drone.len() {
-        let sample = DeviationSample { t_drone_s: t_drone[k], drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], band: band[k], in_range: (in_range[k] > 0.5) as u32, _pad: 0 };
+        let sample = DeviationSample { t_drone_s: t_drone[k], t_camera_s: t_drone[k] - dt, drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], band: band[k], in_range: (in_range[k] > 0.5) as u32, _pad: 0 };
         record_deviation(&mut rec, &sample)?;
     }
+    for file in frame_recordings(path)? {
+        copy_frames(&file, dt, &mut rec)?;
+    }
     rec.finish()
+}
+
+/// The run's other MCAP files, by name, which may hold frames.
+fn frame_recordings(report: &Path) -> Result<Vec<std::path::PathBuf>, String> {
+    let dir = report.parent().unwrap_or(Path::new("."));
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap") && p.as_path() != report)
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// Every frame of `file` into `rec`, at its camera time (its publish time) plus `dt`.
+fn copy_frames(file: &Path, dt: f64, rec: &mut posewatch_stages::ros2::Recording<std::io::BufWriter<std::fs::File>>) -> Result<(), String> {
+    use posewatch_stages::ros2::{read_frame, record_frame, IMAGE};
+    let bytes = std::fs::read(file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| format!("{}: not an MCAP file: {e}", file.display()))?;
+    for message in stream {
+        let message = message.map_err(|e| format!("{}: {e}", file.display()))?;
+        if message.channel.topic != IMAGE {
+            continue;
+        }
+        let (_, format, data) = read_frame(&message.data).map_err(|e| format!("{}: message {}: {e}", file.display(), message.sequence))?;
+        if format != "jpeg" {
+            return Err(format!("{}: message {}: a frame in {format}, where posewatch writes jpeg", file.display(), message.sequence));
+        }
+        let t_drone = message.publish_time.checked_add_signed((dt * 1e9).round() as i64).ok_or_else(|| format!("{}: message {}: its time plus the offset {dt} s is out of range", file.display(), message.sequence))?;
+        record_frame(rec, t_drone, message.publish_time, data)?;
+    }
+    Ok(())
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {

@@ -11,7 +11,7 @@ use crate::spec::BuildContext;
 use crate::status::{StageReport, StageStatus};
 use crate::supervisor::{capacity_of, Progress, RunOptions, RunSummary};
 use crate::transport::inproc::{self as chan, Link};
-use crate::transport::{Bell, InPort, OutLink, OutPort};
+use crate::transport::{Bell, InLink, InPort, OutLink, OutPort};
 
 /// Asks the graph to stop when dropped: on a stage thread's every way out but success.
 struct StopOnFailure;
@@ -90,7 +90,7 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
                 // A stage that fails stops the graph, as the supervisor does with processes:
                 // the sources end, and the rest drain and finish on what they have.
                 let failed = StopOnFailure;
-                let ins = ins.into_iter().map(|(i, q)| (InPort::Inproc(i), q)).collect();
+                let ins = ins.into_iter().map(|(i, q)| (InPort::new(InLink::Inproc(i)), q)).collect();
                 let outs = outs.into_iter().map(|o| OutPort::new(OutLink::Inproc(o))).collect();
                 // Threads are never restarted: a failed one ends its streams.
                 let ports = Ports::new(ins, outs, Bell::Inproc(bell), true);

@@ -18,7 +18,7 @@ use crate::spec::BuildContext;
 use crate::stage::{StageError, StageImpl};
 use crate::status::{StageReport, StageStatus};
 use crate::transport::ipc::{self, bell_name, channel_name, ChannelSpec};
-use crate::transport::{Bell, InPort, OutLink, OutPort};
+use crate::transport::{Bell, InLink, InPort, OutLink, OutPort};
 use crate::wait::Waiter;
 
 /// What a stage process writes on its stdout once its ports are open.
@@ -499,7 +499,7 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     let mut inputs = Vec::new();
     for (k, input) in decl.inputs.iter().enumerate() {
         let (spec, reader) = input_spec(graph, index, k);
-        inputs.push((InPort::Ipc(ipc::In::open(&node, &spec, reader, input.queue.depth).map_err(fail)?), input.queue));
+        inputs.push((InPort::new(InLink::Ipc(ipc::In::open(&node, &spec, reader, input.queue.depth).map_err(fail)?)), input.queue));
     }
     let bell = Bell::Ipc(ipc::Bell::open(&node, &bell_name(&decl.name)).map_err(fail)?);
     let progress = crate::resume::Progress::open(&args.state_dir.join(format!("{}.progress", decl.name)), decl.kind.outputs.len(), decl.inputs.len())?;

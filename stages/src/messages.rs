@@ -231,6 +231,8 @@ pub struct DeviationStats {
 pub struct DeviationSample {
     /// The camera's time plus the clock offset: the drone's clock, s.
     pub t_drone_s: f64,
+    /// The frame's time on the camera's clock, s: `t_drone_s` less the offset of the moment.
+    pub t_camera_s: f64,
     pub drone: [f64; 6],
     pub camera: [f64; 6],
     pub deviation: [f64; 6],

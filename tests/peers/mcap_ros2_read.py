@@ -3,12 +3,16 @@
 (PyPI, Foxglove's own) open the file, check its profile, and decode every message with the
 schema the file carries. Prints one JSON object per message, in file order: topic, schema
 name, log time, the header's stamp and frame id, and the message's numbers (pose position
-and orientation x, y, z, w; covariance; vector; image format and size).
+and orientation x, y, z, w; covariance; vector; image format, size in bytes, and the width,
+height and channels OpenCV decodes it to) and its publish time.
 
 usage: mcap_ros2_read.py FILE.mcap
 """
 import json
 import sys
+
+import cv2
+import numpy as np
 
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -21,7 +25,7 @@ def main():
         summary = reader.get_summary()
         print(json.dumps({"profile": header.profile, "messages": summary.statistics.message_count, "channels": sorted(c.topic for c in summary.channels.values())}))
         for schema, channel, message, ros in reader.iter_decoded_messages():
-            out = {"topic": channel.topic, "schema": schema.name, "encoding": schema.encoding + "/" + channel.message_encoding, "log_time": message.log_time,
+            out = {"topic": channel.topic, "schema": schema.name, "encoding": schema.encoding + "/" + channel.message_encoding, "log_time": message.log_time, "publish_time": message.publish_time,
                    "stamp": [ros.header.stamp.sec, ros.header.stamp.nanosec], "frame_id": ros.header.frame_id}
             pose = getattr(ros, "pose", None)
             if pose is not None and hasattr(pose, "covariance"):
@@ -35,6 +39,9 @@ def main():
             if hasattr(ros, "format"):
                 out["format"] = ros.format
                 out["bytes"] = len(ros.data)
+                image = cv2.imdecode(np.frombuffer(bytes(ros.data), np.uint8), cv2.IMREAD_UNCHANGED)
+                if image is not None:
+                    out["image"] = [image.shape[1], image.shape[0], 1 if image.ndim == 2 else image.shape[2]]
             print(json.dumps(out))
 
 

@@ -232,6 +232,7 @@ pub type Bell = Arc<EventFd>;
 mod tests {
     use super::*;
     use crate::transport::ipc::tests::voluntary_switches;
+    use crate::transport::{InLink, InPort, OutLink, OutPort};
     use std::time::Duration;
 
     /// A `ring` consumer of depth 4 that takes nothing while 10 messages are sent then has
@@ -240,7 +241,6 @@ mod tests {
     /// producer never waited for it.
     #[test]
     fn a_ring_keeps_the_newest_in_order_and_counts_what_it_dropped() {
-        use crate::transport::{InPort, OutLink, OutPort};
         let (tx, rx) = queue(4);
         let link = Link { tx, rx: rx.clone(), policy: QueuePolicy::Ring, bell: Arc::new(EventFd::new().unwrap()) };
         let mut out = OutPort::new(OutLink::Inproc(Out::new(8, vec![link])));
@@ -251,7 +251,7 @@ mod tests {
             out.send(loan, Header::default()).unwrap();
         }
         assert!(voluntary_switches() - before < 3, "the producer slept while sending");
-        let mut input = InPort::Inproc(In::new(rx));
+        let mut input = InPort::new(InLink::Inproc(In::new(rx)));
         let mut ledger = crate::ledger::Ledger::new(QueuePolicy::Ring);
         let mut got = Vec::new();
         while let (Some(m), passed_over) = input.recv_policy(QueuePolicy::Ring).unwrap() {
@@ -260,6 +260,30 @@ mod tests {
         }
         assert_eq!(got, [6, 7, 8, 9]);
         assert_eq!((ledger.counts.processed, ledger.counts.skipped, ledger.counts.lost), (4, 6, 0));
+    }
+
+    /// A `latest` input passes over older data for the newest, but never the last data
+    /// message for the end of stream behind it: a viewer gets compare's final statistics.
+    #[test]
+    fn latest_gives_the_last_message_before_its_end() {
+        let (tx, rx) = queue(8);
+        let link = Link { tx, rx: rx.clone(), policy: QueuePolicy::Latest, bell: Arc::new(EventFd::new().unwrap()) };
+        let mut out = OutPort::new(OutLink::Inproc(Out::new(8, vec![link])));
+        for b in 1..=3u8 {
+            let mut loan = out.loan(1).unwrap();
+            loan.payload_mut()[0] = b;
+            out.send(loan, Header::default()).unwrap();
+        }
+        out.send_end().unwrap();
+        let mut input = InPort::new(InLink::Inproc(In::new(rx)));
+        let (m, skipped) = input.recv_policy(QueuePolicy::Latest).unwrap();
+        let m = m.expect("the newest data");
+        assert_eq!((m.payload()[0], m.header().is_end(), skipped), (3, false, 2));
+        assert!(!input.closed(), "its end is still to come");
+        let (end, skipped) = input.recv_policy(QueuePolicy::Latest).unwrap();
+        assert!(end.expect("the end").header().is_end());
+        assert_eq!(skipped, 0);
+        assert!(input.recv_policy(QueuePolicy::Latest).unwrap().0.is_none());
     }
 
     /// A producer whose every buffer is held by a `keep all` consumer sleeps until the

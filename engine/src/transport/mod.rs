@@ -25,7 +25,14 @@ pub enum RawLoan {
     Inproc(inproc::Loan),
 }
 
-pub enum InPort {
+/// An input port: its transport, and an end of stream taken off the queue early (see
+/// [`InPort::recv_policy`]).
+pub struct InPort {
+    link: InLink,
+    held_end: Option<Msg>,
+}
+
+pub enum InLink {
     Ipc(ipc::In),
     Inproc(inproc::In),
 }
@@ -95,31 +102,45 @@ impl RawLoan {
 }
 
 impl InPort {
+    pub fn new(link: InLink) -> InPort {
+        InPort { link, held_end: None }
+    }
+
     /// The next message, or `None` if none is waiting.
     pub fn recv(&mut self) -> Result<Option<Msg>, StageError> {
-        match self {
-            InPort::Ipc(i) => Ok(i.recv()?.map(Msg::Ipc)),
-            InPort::Inproc(i) => Ok(i.recv().map(Msg::Inproc)),
+        if let Some(end) = self.held_end.take() {
+            return Ok(Some(end));
+        }
+        match &mut self.link {
+            InLink::Ipc(i) => Ok(i.recv()?.map(Msg::Ipc)),
+            InLink::Inproc(i) => Ok(i.recv().map(Msg::Inproc)),
         }
     }
 
     /// Whether no message can come any more: every producer's end is gone. (Only threads can
     /// tell; a process's producer is watched by the supervisor, see `Host::upstream_finished`.)
     pub fn closed(&self) -> bool {
-        match self {
-            InPort::Ipc(_) => false,
-            InPort::Inproc(i) => i.closed(),
+        match &self.link {
+            _ if self.held_end.is_some() => false,
+            InLink::Ipc(_) => false,
+            InLink::Inproc(i) => i.closed(),
         }
     }
 
-    /// For a `latest` input: the newest waiting message, dropping older data but never an end
-    /// of stream. Returns the message and how many were skipped.
+    /// For a `latest` input: the newest waiting data message, dropping older data, then on
+    /// the next call an end of stream that came after it. The last message before an end is
+    /// never passed over for it: a viewer would lose the final statistics so. Returns the
+    /// message and how many were skipped.
     pub fn recv_policy(&mut self, policy: QueuePolicy) -> Result<(Option<Msg>, u64), StageError> {
         let mut newest = self.recv()?;
         let mut skipped = 0;
         if policy == QueuePolicy::Latest {
             while newest.as_ref().is_some_and(|m| !m.header().is_end()) {
                 match self.recv()? {
+                    Some(m) if m.header().is_end() => {
+                        self.held_end = Some(m);
+                        break;
+                    }
                     Some(m) => {
                         newest = Some(m);
                         skipped += 1;

@@ -300,16 +300,9 @@ fn jpeg(board: &Board) -> Option<Vec<u8>> {
 }
 
 fn encode_jpeg(w: u32, h: u32, channels: u32, pixels: &[u8]) -> Result<Vec<u8>, String> {
-    use opencv::core::{Mat, Vector, VectorToVec, CV_8UC1, CV_8UC3};
-    let typ = if channels == 3 { CV_8UC3 } else { CV_8UC1 };
-    if pixels.len() < (w * h * channels) as usize {
-        return Err(format!("{} bytes for {w}x{h}x{channels}", pixels.len()));
-    }
-    // SAFETY: a read-only header over `pixels`, which outlive it; imencode only reads it.
-    let image = unsafe { Mat::new_rows_cols_with_data_unsafe(h as i32, w as i32, typ, pixels.as_ptr() as *mut _, (w * channels) as usize) }.map_err(|e| e.message)?;
-    let mut out = Vector::<u8>::new();
-    let params = Vector::<i32>::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 80]);
-    opencv::imgcodecs::imencode(".jpg", &image, &mut out, &params).map_err(|e| e.message)?;
+    use opencv::core::VectorToVec;
+    let mut out = opencv::core::Vector::<u8>::new();
+    crate::vision::jpeg::encode(w, h, channels, w * channels, pixels, 80, &mut out)?;
     Ok(out.to_vec())
 }
 

@@ -321,7 +321,11 @@ impl Compare {
         let around = self.offset.map_or(self.s.guess_s, |o| o.time_offset_s);
         let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
         let obs: Vec<Observation> = self.kept.iter().step_by(every).map(|k| k.obs).collect();
-        let starts = self.s.starts(around, self.offset.is_none());
+        // The final estimate searches wide from the guess, as the first one did, and not around
+        // the last live one: which neighbouring minimum the live re-estimates ended in depends
+        // on how the inputs interleaved, so starting there made the final answer differ from
+        // run to run of the same flight (`frames_give_what_the_video_gives` saw it).
+        let starts = if last { self.s.starts(self.s.guess_s, true) } else { self.s.starts(around, self.offset.is_none()) };
         if let Some(bg) = self.background.as_mut().filter(|_| !last) {
             bg.submit(Job { obs, quad: self.quad.clone(), mount: self.s.mount, starts, shared_clock: self.s.shared_clock });
             return Ok(());
@@ -377,7 +381,7 @@ impl Compare {
             }
             row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
             self.rows += 1;
-            let sample = DeviationSample { t_drone_s: k.obs.t_s + o.time_offset_s, drone: d.drone, camera: d.camera, deviation: d.deviation, sigma: d.sigma, band: d.band, in_range: k.in_range as u32, _pad: 0 };
+            let sample = DeviationSample { t_drone_s: k.obs.t_s + o.time_offset_s, t_camera_s: k.obs.t_s, drone: d.drone, camera: d.camera, deviation: d.deviation, sigma: d.sigma, band: d.band, in_range: k.in_range as u32, _pad: 0 };
             out.send_from(&origin, DEVIATIONS, &sample)?;
             out.send_from(&origin, STATS, &self.stats(k.obs.t_s, &o, false))?;
         }

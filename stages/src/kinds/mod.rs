@@ -15,6 +15,7 @@ pub mod dashboard;
 pub mod detect;
 pub mod error_model;
 pub mod mcap;
+pub mod mcap_frames;
 pub mod pose;
 pub mod quad_record;
 pub mod record;
@@ -40,6 +41,7 @@ pub fn registry() -> Registry {
         KindSpec::of::<tlog::TlogRecord>(),
         KindSpec::of::<quad_record::QuadRecord>(),
         KindSpec::of::<mcap::McapRecord>(),
+        KindSpec::of::<mcap_frames::McapFrames>(),
         KindSpec::of::<dashboard::Dashboard>(),
     ])
 }

@@ -72,9 +72,74 @@ impl Cdr {
     }
 }
 
+/// Reads what [`Cdr`] writes, field by field, at the same offsets; a field cut short is an
+/// error that says at which byte.
+pub struct Reader<'a> {
+    buf: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Reader<'a> {
+    pub fn new(buf: &'a [u8]) -> Result<Self, String> {
+        match buf.get(..HEADER.len()) {
+            Some(h) if h == HEADER => Ok(Reader { buf, at: HEADER.len() }),
+            Some(h) => Err(format!("CDR encapsulation {h:02x?}: expected little-endian CDR {HEADER:02x?}")),
+            None => Err(format!("a CDR message of {} bytes, shorter than its header", buf.len())),
+        }
+    }
+
+    fn take(&mut self, align: usize, n: usize) -> Result<&'a [u8], String> {
+        let start = HEADER.len() + (self.at - HEADER.len()).div_ceil(align) * align;
+        let end = start.checked_add(n).filter(|&e| e <= self.buf.len()).ok_or_else(|| format!("CDR: {n} bytes wanted at byte {start} of {}", self.buf.len()))?;
+        self.at = end;
+        Ok(&self.buf[start..end])
+    }
+
+    pub fn i32(&mut self) -> Result<i32, String> {
+        Ok(i32::from_le_bytes(self.take(4, 4)?.try_into().expect("4 bytes")))
+    }
+
+    pub fn u32(&mut self) -> Result<u32, String> {
+        Ok(u32::from_le_bytes(self.take(4, 4)?.try_into().expect("4 bytes")))
+    }
+
+    pub fn string(&mut self) -> Result<&'a str, String> {
+        let at = self.at;
+        let n = self.u32()? as usize;
+        let bytes = self.take(1, n)?;
+        match bytes.split_last() {
+            Some((0, text)) => std::str::from_utf8(text).map_err(|e| format!("CDR: the string at byte {at}: {e}")),
+            _ => Err(format!("CDR: the string at byte {at} does not end in NUL")),
+        }
+    }
+
+    pub fn bytes(&mut self) -> Result<&'a [u8], String> {
+        let n = self.u32()? as usize;
+        self.take(1, n)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// What the writer writes, the reader reads back, alignment and all; cut anywhere, it errs.
+    #[test]
+    fn the_reader_reads_what_the_writer_wrote() {
+        let mut c = Cdr::default();
+        c.i32(-7).u32(9).string("camera").string("jpeg").bytes(&[1, 2, 3]);
+        let mut r = Reader::new(c.as_bytes()).unwrap();
+        assert_eq!((r.i32().unwrap(), r.u32().unwrap()), (-7, 9));
+        assert_eq!((r.string().unwrap(), r.string().unwrap(), r.bytes().unwrap()), ("camera", "jpeg", &[1u8, 2, 3][..]));
+        for cut in 0..c.as_bytes().len() {
+            let mut r = match Reader::new(&c.as_bytes()[..cut]) {
+                Ok(r) => r,
+                Err(_) => continue,
+            };
+            let whole = r.i32().and_then(|_| r.u32()).and_then(|_| r.string()).and_then(|_| r.string()).and_then(|_| r.bytes());
+            assert!(whole.is_err(), "cut at {cut}");
+        }
+    }
 
     /// A header (time, frame id "map") then a float64: the string's 4 bytes of text and NUL
     /// leave the offset at 16, already a multiple of 8; with "mp" it is 15 and takes a pad

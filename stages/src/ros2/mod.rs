@@ -151,7 +151,13 @@ impl<W: Write + Seek> Recording<W> {
         Ok(Recording { writer, channels: HashMap::new(), sequence: 0, cdr: Cdr::default(), name: name.to_path_buf() })
     }
 
+    /// Writes `msg`, logged and published at its stamp.
     pub fn write(&mut self, topic: &str, msg: &Message) -> Result<(), String> {
+        self.write_published(topic, msg, msg.stamp().ns())
+    }
+
+    /// Writes `msg`, logged at its stamp and published at `publish_ns` (on another clock).
+    pub fn write_published(&mut self, topic: &str, msg: &Message, publish_ns: u64) -> Result<(), String> {
         let fail = |e: mcap::McapError| format!("{}: topic {topic}: {e}", self.name.display());
         let channel = match self.channels.get(topic) {
             Some(&c) => c,
@@ -166,7 +172,7 @@ impl<W: Write + Seek> Recording<W> {
         msg.encode(&mut self.cdr);
         self.sequence += 1;
         let t = msg.stamp().ns();
-        let header = mcap::records::MessageHeader { channel_id: channel, sequence: self.sequence, log_time: t, publish_time: t };
+        let header = mcap::records::MessageHeader { channel_id: channel, sequence: self.sequence, log_time: t, publish_time: publish_ns };
         self.writer.write_to_known_channel(&header, self.cdr.as_bytes()).map_err(|e| format!("{}: topic {topic}: {e}", self.name.display()))
     }
 
@@ -190,6 +196,9 @@ pub const CAMERA: &str = "/posewatch/camera";
 pub const DRONE: &str = "/posewatch/drone";
 pub const DEVIATION_POSITION: &str = "/posewatch/deviation/position";
 pub const DEVIATION_ORIENTATION: &str = "/posewatch/deviation/orientation";
+/// The camera's frames, `sensor_msgs/CompressedImage` (JPEG) in frame `camera`, on the
+/// drone's clock like the poses; each message's publish time is the frame's camera time.
+pub const IMAGE: &str = "/posewatch/camera/image/compressed";
 
 /// A pose of x, y, z (m) and roll, pitch, yaw (deg; R = Rz·Ry·Rx) as ROS carries it.
 fn ros_pose(p: &[f64; 6]) -> Pose {
@@ -210,4 +219,21 @@ pub fn record_deviation<W: Write + Seek>(rec: &mut Recording<W>, s: &DeviationSa
     rec.write(DRONE, &Message::Pose { stamp, frame_id, pose: ros_pose(&s.drone) })?;
     rec.write(DEVIATION_POSITION, &Message::Vector3 { stamp, frame_id, vector: [dev[0], dev[1], dev[2]] })?;
     rec.write(DEVIATION_ORIENTATION, &Message::Vector3 { stamp, frame_id, vector: [dev[3].to_radians(), dev[4].to_radians(), dev[5].to_radians()] })
+}
+
+/// Writes one frame, a JPEG, logged at `t_drone_ns` on [`IMAGE`] and published at its
+/// camera time `t_camera_ns`. Nanoseconds as integers: times near 1.75e9 s (a camera's Unix
+/// time) are 256 ns apart as f64 nanoseconds, and the report must stamp a frame again exactly.
+pub fn record_frame<W: Write + Seek>(rec: &mut Recording<W>, t_drone_ns: u64, t_camera_ns: u64, jpeg: &[u8]) -> Result<(), String> {
+    let stamp = Stamp { sec: (t_drone_ns / 1_000_000_000) as i32, nanosec: (t_drone_ns % 1_000_000_000) as u32 };
+    let msg = Message::CompressedImage { stamp, frame_id: "camera", format: "jpeg", data: jpeg };
+    rec.write_published(IMAGE, &msg, t_camera_ns)
+}
+
+/// A frame as [`record_frame`] wrote it: its stamp, its format and the encoded image.
+pub fn read_frame(cdr: &[u8]) -> Result<(Stamp, &str, &[u8]), String> {
+    let mut r = cdr::Reader::new(cdr)?;
+    let stamp = Stamp { sec: r.i32()?, nanosec: r.u32()? };
+    let _frame_id = r.string()?;
+    Ok((stamp, r.string()?, r.bytes()?))
 }

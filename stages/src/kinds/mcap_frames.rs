@@ -1,0 +1,175 @@
+//! `mcap-frames`: the camera's frames, as JPEG at a few a second, into NAME.mcap in the run's
+//! output folder, on the topic [`crate::ros2::IMAGE`] (`sensor_msgs/CompressedImage`), for
+//! Foxglove to show beside the `mcap` stage's poses. A frame is stamped on the drone's clock
+//! as they are: its camera time plus the clock offset of the latest compared pose. Frames
+//! before compare's first estimate wait for it, a bounded few; the camera's own time is each
+//! message's publish time, from which `posewatch report --mcap` stamps them again with the
+//! final offset.
+//!
+//! Both inputs are a viewer's (`latest`) and the stage runs at idle priority: recording the
+//! frames never holds back the graph. Frames are chosen by their camera time, so a replay
+//! at any pace records the same ones. A restarted stage starts a new file
+//! (NAME-restartN.mcap): an MCAP file is whole only once its summary is written.
+
+use opencv::core::{Vector, VectorToVec};
+use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_inline_default::serde_inline_default;
+
+use crate::messages::{DeviationSample, FrameMeta};
+use crate::ros2::{record_frame, Recording, Stamp};
+
+pub const FRAMES: In<FrameMeta> = In::new(0, "frames");
+pub const DEVIATIONS: In<DeviationSample> = In::new(1, "deviations");
+
+/// Frames held while no clock offset is known: 30 s at 2 a second, a few MB.
+const MAX_WAITING: usize = 60;
+
+/// The parameters of `mcap-frames`.
+#[serde_inline_default]
+#[derive(Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct McapFramesParams {
+    /// file name stem, in the --out folder
+    #[serde_inline_default("frames".into())]
+    pub name: String,
+    /// frames a second to record, by the camera's clock
+    #[serde_inline_default(2.0)]
+    pub hz: f64,
+    /// JPEG quality, 1 to 100
+    #[serde_inline_default(80)]
+    pub quality: i32,
+}
+
+pub struct McapFrames {
+    recording: Option<Recording<std::io::BufWriter<std::fs::File>>>,
+    every_s: f64,
+    quality: i32,
+    /// The camera time of the last frame taken.
+    last_t: Option<f64>,
+    /// The drone's clock minus the camera's, from the latest compared pose.
+    offset_s: Option<f64>,
+    /// Frames taken before any offset was known: camera time and JPEG.
+    waiting: Vec<(f64, Vec<u8>)>,
+    jpeg: Vector<u8>,
+    written: u64,
+    /// Frames taken but never written: more than [`MAX_WAITING`] waited, or none had an offset.
+    unstamped: u64,
+    gave_way: bool,
+}
+
+impl StageKind for McapFrames {
+    const NAME: &'static str = "mcap-frames";
+    const DOC: &'static str = "the camera's frames, JPEG at `hz` a second, to NAME.mcap (sensor_msgs/CompressedImage on the drone's clock, for Foxglove beside the mcap stage's poses)";
+    const INPUTS: &'static [PortSpec] = &[FRAMES.viewer_spec(), DEVIATIONS.viewer_spec()];
+    const OUTPUTS: &'static [PortSpec] = &[];
+    type Params = McapFramesParams;
+
+    fn check(p: &McapFramesParams) -> Result<(), (&'static str, String)> {
+        if !(p.hz > 0.0 && p.hz.is_finite()) {
+            return Err(("hz", format!("{}: expected frames a second above 0", p.hz)));
+        }
+        if !(1..=100).contains(&p.quality) {
+            return Err(("quality", format!("{}: expected a JPEG quality from 1 to 100", p.quality)));
+        }
+        Ok(())
+    }
+
+    fn build(ctx: &BuildContext, p: McapFramesParams) -> Result<StageImpl, String> {
+        let name = if ctx.attempt == 0 { format!("{}.mcap", p.name) } else { format!("{}-restart{}.mcap", p.name, ctx.attempt) };
+        std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: {e}", ctx.out_dir.display()))?;
+        let recording = Recording::create(&ctx.out_dir.join(name))?;
+        Ok(StageImpl::Worker(Box::new(McapFrames {
+            recording: Some(recording),
+            every_s: 1.0 / p.hz,
+            quality: p.quality,
+            last_t: None,
+            offset_s: None,
+            waiting: Vec::new(),
+            jpeg: Vector::new(),
+            written: 0,
+            unstamped: 0,
+            gave_way: false,
+        })))
+    }
+}
+
+impl McapFrames {
+    fn frame(&mut self, meta: &FrameMeta, pixels: &[u8]) -> Result<(), StageError> {
+        let t = meta.tag.t_s;
+        // Due by the camera's clock; a source that starts again (a new video) starts again here.
+        if self.last_t.is_some_and(|last| t >= last && t < last + self.every_s - 1e-6) {
+            return Ok(());
+        }
+        self.last_t = Some(t);
+        crate::vision::jpeg::encode(meta.width, meta.height, meta.channels, meta.stride, pixels, self.quality, &mut self.jpeg).map_err(StageError)?;
+        match self.offset_s {
+            Some(offset) => self.write(t, offset, None),
+            None if self.waiting.len() < MAX_WAITING => {
+                self.waiting.push((t, self.jpeg.to_vec()));
+                Ok(())
+            }
+            None => {
+                self.unstamped += 1;
+                Ok(())
+            }
+        }
+    }
+
+    /// Writes the frame at camera time `t`: `held`, or the one just encoded.
+    fn write(&mut self, t: f64, offset: f64, held: Option<&[u8]>) -> Result<(), StageError> {
+        let rec = self.recording.as_mut().ok_or("the recording was already finished")?;
+        let jpeg = held.unwrap_or(self.jpeg.as_slice());
+        let ns = |t: f64| Stamp::from_secs(t).ns();
+        record_frame(rec, ns(t + offset), ns(t), jpeg).map_err(StageError)?;
+        self.written += 1;
+        Ok(())
+    }
+
+    fn offset(&mut self, s: &DeviationSample) -> Result<(), StageError> {
+        let first = self.offset_s.is_none();
+        let offset = s.t_drone_s - s.t_camera_s;
+        self.offset_s = Some(offset);
+        if first {
+            for (t, jpeg) in std::mem::take(&mut self.waiting) {
+                self.write(t, offset, Some(&jpeg))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Worker for McapFrames {
+    fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
+        if !self.gave_way {
+            self.gave_way = true;
+            if let Err(e) = posewatch_engine::priority::give_way() {
+                eprintln!("mcap-frames: {e}; it runs at normal priority");
+            }
+        }
+        if let Some(s) = input.on(DEVIATIONS)? {
+            return self.offset(s);
+        }
+        let (meta, pixels) = input.read_prefix(FRAMES)?;
+        self.frame(meta, pixels)
+    }
+
+    fn finish(&mut self, _out: &mut Outputs) -> Result<(), StageError> {
+        self.unstamped += self.waiting.len() as u64;
+        self.waiting.clear();
+        match self.recording.take() {
+            Some(r) => r.finish().map_err(StageError),
+            None => Ok(()),
+        }
+    }
+
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        vec![("frames", self.written), ("unstamped", self.unstamped)]
+    }
+
+    fn summary(&self) -> Option<String> {
+        (self.unstamped > 0).then(|| format!("{} frames taken were not recorded: no compared pose gave their clock offset", self.unstamped))
+    }
+}
