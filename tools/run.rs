@@ -30,6 +30,9 @@ pub struct Args {
     /// No progress lines.
     #[arg(long, short)]
     pub quiet: bool,
+    /// In a graph of several hosts ([hosts.NAME]): the one whose stages this machine runs.
+    #[arg(long)]
+    pub host: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -48,13 +51,18 @@ pub struct StageCmd {
     /// 0 for the first start, n for the n-th restart.
     #[arg(long, default_value_t = 0)]
     pub attempt: u32,
+    #[arg(long)]
+    pub host: Option<String>,
 }
 
 pub fn main(args: Args) -> Result<(), Failure> {
-    let graph = load(&args.graph, &args.set)?;
+    let graph = host_part(load(&args.graph, &args.set)?, args.host.as_deref())?;
     std::fs::create_dir_all(&args.out).map_err(|e| Failure::Run(format!("{}: cannot create output folder: {e}", args.out.display())))?;
     let opts = RunOptions { out_dir: args.out.clone(), overrides: args.set.clone(), grace: Duration::from_secs_f64(args.grace.max(0.0)) };
     let inproc = args.inproc || graph.transport == Transport::Inproc;
+    if inproc && graph.part_of.is_some() {
+        return Err(Failure::Input(format!("{}: a graph of several hosts runs as processes, whose links to the other hosts the supervisor keeps; leave out --inproc and transport = \"inproc\"", args.graph.display())));
+    }
     let mut progress = progress_lines(&graph, args.quiet);
     let summary = if inproc { run_threads(&graph, &opts, &mut progress) } else { run_processes(&graph, &opts, &mut progress) }.map_err(Failure::Run)?;
     print_summary(&graph, &summary, inproc);
@@ -65,6 +73,17 @@ pub fn main(args: Args) -> Result<(), Failure> {
     match losses(&graph, &summary) {
         lost if lost.is_empty() => Ok(()),
         lost => Err(Failure::DataLost(format!("messages lost on inputs that keep every one (queue \"all\"): {}", lost.join("; ")))),
+    }
+}
+
+/// The part of a graph of several hosts that `host` runs; a graph of one host as it is.
+fn host_part(graph: Graph, host: Option<&str>) -> Result<Graph, Failure> {
+    let names = || graph.hosts.iter().map(|h| h.name.as_str()).collect::<Vec<_>>().join(", ");
+    match host {
+        Some(h) if graph.has_hosts() => graph.part(h).map_err(Failure::Input),
+        Some(h) => Err(Failure::Input(format!("{}: --host {h}, but the graph declares no [hosts.NAME]: it runs on one machine, without --host", graph.file.display()))),
+        None if graph.has_hosts() => Err(Failure::Input(format!("{}: the graph spans hosts {}: run each machine's part with --host NAME", graph.file.display(), names()))),
+        None => Ok(graph),
     }
 }
 
@@ -129,8 +148,8 @@ pub fn toml_str(s: &str) -> String {
 }
 
 pub fn stage_main(args: StageCmd) -> Result<(), Failure> {
-    let graph = load(&args.graph, &args.set)?;
-    let sa = StageArgs { graph: args.graph, stage: args.stage, prefix: args.prefix, state_dir: args.state, out_dir: args.out, overrides: args.set, attempt: args.attempt };
+    let graph = host_part(load(&args.graph, &args.set)?, args.host.as_deref())?;
+    let sa = StageArgs { graph: args.graph, stage: args.stage, prefix: args.prefix, state_dir: args.state, out_dir: args.out, overrides: args.set, attempt: args.attempt, host: args.host };
     stage_process(&graph, &sa).map_err(Failure::Run)
 }
 
@@ -142,10 +161,19 @@ fn counter(summary: &RunSummary, stage_kind: &str, graph: &Graph, name: &str) ->
 }
 
 fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
-    let how = if inproc { format!("{} threads, in process", graph.stages.len()) } else { format!("{} processes over iceoryx2", graph.stages.len()) };
+    let here = (0..graph.stages.len()).filter(|&k| graph.runs(k)).count();
+    let how = if inproc { format!("{here} threads, in process") } else { format!("{here} processes over iceoryx2") };
+    let how = match graph.part_of {
+        Some(h) => format!("{how}, host {} of {}", graph.hosts[h].name, graph.hosts.len()),
+        None => how,
+    };
     let end = if summary.failure.is_some() { "stopped by a failure" } else if summary.interrupted { "stopped" } else { "finished" };
     println!("posewatch: `{}` {end} in {:.1} s ({how})", graph.name, summary.wall_s);
-    println!("  frames in: {}   poses out: {}", counter(summary, "capture", graph, "frames"), counter(summary, "record", graph, "rows"));
+    let runs_kind = |kind: &str| (0..graph.stages.len()).any(|k| graph.runs(k) && graph.stages[k].kind.name == kind);
+    let counts: Vec<String> = [("capture", "frames", "frames in"), ("record", "rows", "poses out")].iter().filter(|(kind, _, _)| runs_kind(kind)).map(|(kind, n, label)| format!("{label}: {}", counter(summary, kind, graph, n))).collect();
+    if !counts.is_empty() {
+        println!("  {}", counts.join("   "));
+    }
     for r in &summary.restarts {
         let cost: Vec<String> = r.cost.iter().map(|c| c.to_string()).collect();
         println!("  restarts: {} {} (messages not processed: {})", r.stage, r.cost.len(), cost.join(", "));
@@ -154,7 +182,7 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
         println!("  killed by the watchdog (no progress for {} s): {name} {n}", graph.watchdog_s);
     }
     println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7}", "stage", "in", "skipped", "lost", "process p50/p99 ms", "transport p50/p99 ms", "cpu %");
-    for r in &summary.reports {
+    for r in summary.reports.iter().enumerate().filter(|(k, _)| graph.runs(*k)).map(|(_, r)| r) {
         let ms = |q: &posewatch_engine::latency::Quantiles| format!("{:.2} / {:.2}", q.p50_us / 1e3, q.p99_us / 1e3);
         let transport = if r.transport.count > 0 { ms(&r.transport) } else { "-".into() };
         match &r.ended {
@@ -162,13 +190,18 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
             None => println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7.1}", r.stage, r.processed, r.skipped, r.lost, ms(&r.process), transport, 100.0 * r.cpu_s / summary.wall_s.max(1e-9)),
         }
     }
-    for (k, r) in summary.reports.iter().enumerate().filter(|(k, _)| graph_end(graph, *k)) {
+    for l in &summary.links {
+        let (arrow, lat) = if l.direction == "in" { ("from", format!(", producer → here p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", l.latency_p50_ms, l.latency_p99_ms, l.latency_max_ms)) } else { ("to", String::new()) };
+        println!("  link: {} {arrow} host {}: {}, {} messages, {} kB, {} lost, {} outage(s) ({:.1} s down){lat}", l.port, l.hosts.join(", "), l.state, l.messages, l.bytes / 1000, l.lost, l.outages, l.down_s);
+    }
+    for (k, r) in summary.reports.iter().enumerate().filter(|(k, _)| graph.runs(*k) && graph_end(graph, *k)) {
         // Reports are one per stage, in the graph's order.
         let Some(q) = r.end_to_end else { continue };
         let source = path_source(graph, k);
         println!("  end to end ({} → {}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", graph.stages[source].name, r.stage, q.p50_us / 1e3, q.p99_us / 1e3, q.max_us / 1e3);
-        if r.period_ms > 0.0 {
-            // Over every frame the source sent: one skipped, lost or never finished counts too.
+        // Over every frame the source sent, if it ran here: one skipped, lost or never
+        // finished counts too.
+        if r.period_ms > 0.0 && graph.runs(source) {
             let frames = summary.reports[source].processed;
             println!("    {:.1} % of {frames} frames done within a frame period ({:.1} ms); {} done at all", 100.0 * r.within_period as f64 / frames.max(1) as f64, r.period_ms, q.count);
         }
@@ -206,7 +239,9 @@ fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool)
         "wall_s": summary.wall_s,
         "restarts": summary.restarts.iter().map(|r| serde_json::json!({"stage": r.stage, "restarts": r.cost.len(), "messages_not_processed": r.cost})).collect::<Vec<_>>(),
         "watchdog": summary.watchdog.iter().map(|(n, k)| serde_json::json!({"stage": n, "kills": k})).collect::<Vec<_>>(),
-        "stages": summary.reports,
+        "host": graph.part_of.map(|h| graph.hosts[h].name.clone()),
+        "stages": summary.reports.iter().enumerate().filter(|(k, _)| graph.runs(*k)).map(|(_, r)| r).collect::<Vec<_>>(),
+        "links": summary.links,
     });
     let path = out.join("run.json");
     std::fs::write(&path, serde_json::to_vec_pretty(&json).unwrap_or_default()).map_err(|e| format!("{}: {e}", path.display()))

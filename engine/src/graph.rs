@@ -68,6 +68,9 @@ pub struct Input {
     pub from_stage: usize,
     pub from_port: usize,
     pub queue: Queue,
+    /// Messages a second at most over a link from another host (`link_hz`): a port of frames
+    /// crosses hosts only when its consumer asks for it so (see [`crate::link`]).
+    pub link_hz: Option<f64>,
 }
 
 #[derive(Clone)]
@@ -78,6 +81,10 @@ pub struct StageDecl {
     /// One per input port of the kind, in the kind's order.
     pub inputs: Vec<Input>,
     pub restart: Restart,
+    /// The host it runs on, by index into [`Graph::hosts`] (0 in a graph of one host).
+    pub host: usize,
+    /// Whether this process's part of the graph runs it (see [`Graph::part`]).
+    pub here: bool,
 }
 
 /// A consumer of an output port.
@@ -97,7 +104,26 @@ pub struct Graph {
     /// by its policy); 0 turns the watchdog off.
     pub watchdog_s: f64,
     pub stages: Vec<StageDecl>,
+    /// The machines the graph spans, from `[hosts.NAME]`; one unnamed host if it declares none.
+    pub hosts: Vec<HostDecl>,
+    /// The host whose part this is, once [`Graph::part`] has taken it.
+    pub part_of: Option<usize>,
 }
+
+/// A machine of the graph, as `[hosts.NAME]` declares it: how its link reaches the others.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HostDecl {
+    pub name: String,
+    /// Zenoh endpoints to listen on (`tcp/0.0.0.0:7447`) and to connect to; with neither,
+    /// the hosts find each other by multicast scouting.
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    /// Messages its link keeps per port for hosts that have not taken them yet (`log_records`).
+    pub log_records: usize,
+}
+
+/// The name of the one host of a graph that declares none.
+pub const LOCAL_HOST: &str = "local";
 
 /// The watchdog's default, seconds: far above any stage's time per message.
 pub const DEFAULT_WATCHDOG_S: f64 = 3.0;
@@ -141,8 +167,14 @@ impl Graph {
         self.stages.iter().position(|s| s.name == name)
     }
 
-    /// The stages reading output `port` of stage `stage`.
+    /// The stages of this host reading output `port` of stage `stage`: the consumers its
+    /// channel has here (in a graph of one host, every stage that reads it).
     pub fn consumers(&self, stage: usize, port: usize) -> Vec<Consumer> {
+        self.readers(stage, port).into_iter().filter(|c| self.stages[c.stage].here).collect()
+    }
+
+    /// The stages reading output `port` of stage `stage`, on whatever host.
+    pub fn readers(&self, stage: usize, port: usize) -> Vec<Consumer> {
         let mut out = Vec::new();
         for (i, s) in self.stages.iter().enumerate() {
             for input in &s.inputs {
@@ -169,6 +201,36 @@ impl Graph {
             assert!(order.len() > before, "validated graphs have no cycles");
         }
         order
+    }
+
+    /// The part of the graph that host `host` runs: its own stages, and the link that carries
+    /// what crosses to and from the others (see [`crate::link::plan`]).
+    pub fn part(&self, host: &str) -> Result<Graph, String> {
+        crate::link::plan::part(self, host)
+    }
+
+    /// The hosts other than its own with a stage reading output `port` of `stage`, each once.
+    pub fn reading_hosts(&self, stage: usize, port: usize) -> Vec<String> {
+        let mut hosts: Vec<usize> = self.readers(stage, port).iter().map(|c| self.stages[c.stage].host).filter(|h| *h != self.stages[stage].host).collect();
+        hosts.sort();
+        hosts.dedup();
+        hosts.into_iter().map(|h| self.hosts[h].name.clone()).collect()
+    }
+
+    /// Whether the graph spans more than one machine.
+    pub fn has_hosts(&self) -> bool {
+        self.hosts.len() > 1
+    }
+
+    /// The host link's place among the stages of a host's part, if anything crosses to or
+    /// from it.
+    pub fn link_index(&self) -> Option<usize> {
+        self.stages.iter().position(|s| s.kind.name == crate::link::plan::LINK_KIND)
+    }
+
+    /// The stages this process's part runs as stages (its own, the link aside).
+    pub fn runs(&self, stage: usize) -> bool {
+        self.stages[stage].here && Some(stage) != self.link_index()
     }
 
     pub fn is_source(&self, stage: usize) -> bool {

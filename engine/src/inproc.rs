@@ -125,7 +125,7 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
     }
     let failure = first_failure.lock().ok().and_then(|f| f.clone()).or(failure);
     let interrupted = failure.is_none() && crate::signals::stop_requested();
-    Ok(RunSummary { reports, restarts: Vec::new(), watchdog: Vec::new(), interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
+    Ok(RunSummary { reports, restarts: Vec::new(), watchdog: Vec::new(), interrupted, failure, wall_s: started.elapsed().as_secs_f64(), links: Vec::new() })
 }
 
 /// Shows progress once a second until every stage thread has ended, and keeps the run's

@@ -15,6 +15,7 @@ pub mod health;
 pub mod inproc;
 pub mod journal;
 pub mod latency;
+pub mod link;
 pub mod ledger;
 pub mod message;
 pub mod priority;

@@ -8,7 +8,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const MAX_HOPS: usize = 8;
 
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Hop {
     /// The stage's index in the graph.
     pub stage: u32,
@@ -26,8 +26,9 @@ pub const KIND_END: u32 = 1;
 /// `Header::kind` of the transport's own handshake, never seen by a stage (see `ipc::Out::open`).
 pub const KIND_HELLO: u32 = 2;
 
+/// Plain data with no padding (bytemuck checks), so that a link can send it as its bytes.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Header {
     /// The source's sequence number of the frame (or packet) this message derives from.
     pub seq: u64,

@@ -26,6 +26,20 @@ pub fn graph_schema(registry: &Registry) -> Value {
                 },
                 "additionalProperties": false
             },
+            "hosts": {
+                "type": "object",
+                "description": "A graph over several machines: each host's zenoh endpoints (with neither, multicast scouting); the first is where a stage without `host` runs. `posewatch run FILE --host NAME` runs one host's part.",
+                "propertyNames": { "pattern": "^[A-Za-z0-9_-]+$" },
+                "additionalProperties": {
+                    "type": "object",
+                    "properties": {
+                        "listen": { "type": "array", "items": { "type": "string", "pattern": "^[a-z]+/.+$" }, "description": "endpoints to listen on, such as \"tcp/0.0.0.0:7447\"" },
+                        "connect": { "type": "array", "items": { "type": "string", "pattern": "^[a-z]+/.+$" }, "description": "endpoints of other hosts to connect to, such as \"tcp/192.168.1.10:7447\"" },
+                        "log_records": { "type": "integer", "minimum": 1, "maximum": 1000000, "default": crate::link::egress::LOG_RECORDS, "description": "messages its link keeps per port for hosts that have not taken them yet; older ones are lost, and counted" }
+                    },
+                    "additionalProperties": false
+                }
+            },
             "stages": {
                 "type": "object",
                 "description": "The stages, by name; each names its kind.",
@@ -54,6 +68,7 @@ fn stage_schema(kind: &KindSpec, defs: &mut Map<String, Value>) -> Value {
         properties.insert("inputs".into(), json!({ "type": "object", "description": "where each input port reads from: PORT = \"stage.port\"", "properties": ports, "required": names, "additionalProperties": false }));
     }
     properties.insert("restart".into(), json!({ "enum": ["never", "on-failure"], "default": "never", "description": "restart the stage if it fails; a restart carries on the run" }));
+    properties.insert("host".into(), json!({ "type": "string", "description": "in a graph of several hosts: the [hosts.NAME] it runs on (default: the first)" }));
     properties.insert("max_restarts".into(), json!({ "type": "integer", "minimum": 0, "default": crate::validate::DEFAULT_MAX_RESTARTS, "description": "restarts before the run gives up on the stage" }));
     if let Some(p) = params.get("properties").and_then(|p| p.as_object()) {
         properties.extend(p.clone());
@@ -78,7 +93,8 @@ fn input_schema(port: &crate::spec::PortSpec) -> Value {
                 "properties": {
                     "from": from,
                     "queue": queue,
-                    "depth": { "type": "integer", "minimum": 1, "maximum": 1024, "default": crate::validate::DEFAULT_DEPTH }
+                    "depth": { "type": "integer", "minimum": 1, "maximum": 1024, "default": crate::validate::DEFAULT_DEPTH },
+                    "link_hz": { "type": "number", "exclusiveMinimum": 0, "description": "from another host: at most this many messages a second over the link (frames cross only so, as JPEG)" }
                 },
                 "required": ["from"],
                 "additionalProperties": false

@@ -44,6 +44,11 @@ pub trait Message: bytemuck::Pod {
     /// A variable-size message is this type followed by bytes of a size the stage states when
     /// it is built (a frame: its header, then its pixels); a fixed-size one is the type alone.
     const VARIABLE: bool = false;
+    /// How the message crosses to another host, if it does not go as its bytes (a frame goes
+    /// JPEG-compressed); a variable-size type without one cannot cross.
+    fn link_codec() -> Option<Box<dyn crate::link::codec::Codec>> {
+        None
+    }
 }
 
 /// The type of the messages on a port, as validation and the transports see it.
@@ -53,12 +58,14 @@ pub struct MsgType {
     /// `Some(n)`: every message is exactly `n` bytes (a fixed-size `#[repr(C)]` type).
     /// `None`: variable size up to a capacity the stage states when it is built (frames).
     pub fixed_size: Option<usize>,
+    /// See [`Message::link_codec`].
+    pub codec: fn() -> Option<Box<dyn crate::link::codec::Codec>>,
     id: fn() -> std::any::TypeId,
 }
 
 impl MsgType {
     pub const fn of<M: Message>() -> MsgType {
-        MsgType { name: M::NAME, fixed_size: if M::VARIABLE { None } else { Some(std::mem::size_of::<M>()) }, id: std::any::TypeId::of::<M> }
+        MsgType { name: M::NAME, fixed_size: if M::VARIABLE { None } else { Some(std::mem::size_of::<M>()) }, codec: M::link_codec, id: std::any::TypeId::of::<M> }
     }
 }
 

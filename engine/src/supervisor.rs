@@ -46,6 +46,8 @@ pub struct StageArgs {
     pub overrides: Vec<String>,
     /// 0 for the first start, n for the n-th restart.
     pub attempt: u32,
+    /// The host whose part of the graph it belongs to, in a graph of several.
+    pub host: Option<String>,
 }
 
 /// The restarts of one stage.
@@ -69,6 +71,8 @@ pub struct RunSummary {
     /// Why the graph stopped early, if a stage failed for good.
     pub failure: Option<String>,
     pub wall_s: f64,
+    /// What the host's link carried to and from the other hosts, port by port.
+    pub links: Vec<crate::link::LinkReport>,
 }
 
 /// Live progress, as the supervisor sees it: the latest status of every stage.
@@ -129,9 +133,9 @@ fn watch_child(child: &Child, waiter: &Waiter) -> Result<std::os::fd::OwnedFd, S
 /// the progress line and the watchdog, whose 3 s it judges to within this.
 const LOOK_PERIOD: Duration = Duration::from_millis(250);
 
-/// The stages that read an output of `stage`.
+/// The stages here that read an output of `stage`.
 fn consumers_of(graph: &Graph, stage: usize) -> Vec<usize> {
-    (0..graph.stages.len()).filter(|&c| graph.stages[c].inputs.iter().any(|i| i.from_stage == stage)).collect()
+    (0..graph.stages.len()).filter(|&c| graph.stages[c].here && graph.stages[c].inputs.iter().any(|i| i.from_stage == stage)).collect()
 }
 
 /// The watchdog: a worker with a message waiting on an input (its producer has sent past
@@ -208,12 +212,15 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         out_dir: opts.out_dir.clone(),
         overrides: opts.overrides.clone(),
         attempt,
+        host: graph.part_of.map(|h| graph.hosts[h].name.clone()),
     };
     let mut running: Vec<Option<Running>> = (0..graph.stages.len()).map(|_| None).collect();
     let mut latest: Vec<StageStatus> = (0..graph.stages.len()).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
+    // The host's link first: its egress is a consumer that producers here wait for.
+    let mut link = crate::link::host::HostLink::start(graph, &config, opts.grace)?;
     let mut order = graph.topological_order();
     order.reverse();
-    for &i in &order {
+    for &i in order.iter().filter(|&&i| graph.runs(i)) {
         match spawn_stage(&args(&graph.stages[i].name, 0)).and_then(|child| Running::new(child, &waiter)) {
             Ok(r) => running[i] = Some(r),
             Err(e) => {
@@ -223,6 +230,17 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             }
         }
     }
+    // Then the ingress, which publishes the other hosts' ports to the consumers now up.
+    if let Some(l) = link.as_mut() {
+        if let Err(e) = l.start_ingress(graph) {
+            stop_all(&mut running, opts.grace);
+            ipc::cleanup_dead_nodes(&node);
+            return Err(e);
+        }
+    }
+    // The stages of other hosts whose ports the link publishes here: gone when it is done.
+    let stand_ins: Vec<usize> = graph.part_of.map(|h| crate::link::plan::ingress(graph, h).iter().map(|w| w.stage).collect()).unwrap_or_default();
+    let mut stand_ins_gone = false;
     let mut interrupted = false;
     let mut stop_deadline: Option<Instant> = None;
     let mut killed = false;
@@ -243,6 +261,9 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             interrupted = true;
             eprintln!("posewatch: stop requested; stopping stages (grace {:?})", opts.grace);
             signal_all(&running, libc::SIGTERM);
+            if let Some(l) = &link {
+                l.stop();
+            }
             stop_deadline = Some(Instant::now() + opts.grace);
         }
         if stop_now() && !killed {
@@ -308,7 +329,11 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
                 stop_deadline = Some(Instant::now() + opts.grace);
             }
         }
-        if running.iter().flatten().all(|r| r.finished) {
+        if !stand_ins_gone && link.as_ref().is_some_and(|l| l.ingress_done()) {
+            stand_ins_gone = true;
+            stand_ins.iter().for_each(|&i| say_gone(i));
+        }
+        if running.iter().flatten().all(|r| r.finished) && link.as_ref().is_none_or(|l| l.finished() || killed) {
             break;
         }
         // Until a child exits, a stop is asked for, or it is time to look again.
@@ -325,7 +350,11 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         .stages
         .iter()
         .zip(&running)
-        .map(|(s, r)| {
+        .enumerate()
+        .map(|(i, (s, r))| {
+            if !graph.runs(i) {
+                return StageReport { stage: s.name.clone(), ended: Some(format!("on host {}", graph.hosts[s.host].name)), ..Default::default() };
+            }
             StageReport::read(&report_path(state_dir, &s.name)).unwrap_or_else(|e| {
                 let how = r.as_ref().and_then(|r| r.ended.clone()).unwrap_or_else(|| format!("left no report ({e})"));
                 StageReport { stage: s.name.clone(), ended: Some(how), ..Default::default() }
@@ -333,7 +362,9 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         })
         .collect();
     let watchdog = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.watchdog > 0).map(|r| (s.name.clone(), r.watchdog))).collect();
-    Ok(RunSummary { reports, restarts, watchdog, interrupted, failure, wall_s: started.elapsed().as_secs_f64() })
+    let (links, link_failure) = link.map(|l| l.end()).unwrap_or_default();
+    let failure = failure.or(link_failure);
+    Ok(RunSummary { reports, restarts, watchdog, interrupted, failure, wall_s: started.elapsed().as_secs_f64(), links })
 }
 
 /// How often the supervisor writes the run's health: a live view's refresh.
@@ -422,6 +453,9 @@ fn spawn_stage(args: &StageArgs) -> Result<Child, String> {
     cmd.arg("--state").arg(&args.state_dir).arg("--out").arg(&args.out_dir).arg("--attempt").arg(args.attempt.to_string());
     for o in &args.overrides {
         cmd.arg("--set").arg(o);
+    }
+    if let Some(h) = &args.host {
+        cmd.arg("--host").arg(h);
     }
     cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit());
     let supervisor = std::process::id() as libc::pid_t;
@@ -565,7 +599,7 @@ pub fn channel_specs(graph: &Graph, stage: usize, port: usize) -> Vec<ChannelSpe
 
 /// The channel an input reads, its producer's channel for the input's queue policy, and the
 /// input's place among that channel's readers.
-fn input_spec(graph: &Graph, stage: usize, input: usize) -> (ChannelSpec, usize) {
+pub(crate) fn input_spec(graph: &Graph, stage: usize, input: usize) -> (ChannelSpec, usize) {
     let decl = &graph.stages[stage].inputs[input];
     let specs = channel_specs(graph, decl.from_stage, decl.from_port);
     let spec = specs.into_iter().find(|s| s.policy == decl.queue.policy).expect("every consumer's policy has its channel");

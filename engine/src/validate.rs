@@ -12,7 +12,13 @@
 //! inputs.frames = "capture.frames"  # or { from = "capture.frames", queue = "latest"|"all", depth = 4 }
 //! restart = "on-failure"            # or "never" (the default)
 //! max_restarts = 3
+//! host = "post"                     # a graph over several machines: see [hosts.NAME]
 //! board = "4x5"                     # everything else is a parameter of the kind
+//!
+//! [hosts.post]                      # the first host is where a stage without `host` runs
+//! listen = ["tcp/0.0.0.0:7447"]     # zenoh endpoints; with neither, multicast scouting
+//! connect = ["tcp/10.0.0.2:7447"]
+//! log_records = 4096                # kept per port for hosts that have not taken them
 //! ```
 
 use std::borrow::Cow;
@@ -23,13 +29,13 @@ use toml::de::{DeTable, DeValue};
 use toml::Spanned;
 
 use crate::diag::{did_you_mean, Diagnostic, SourceMap};
-use crate::graph::{Graph, Input, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, Transport};
+use crate::graph::{Graph, HostDecl, Input, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, Transport};
 use crate::message::MAX_HOPS;
 use crate::params::{path_params, Fault, ParamFault, Params};
 use crate::spec::{KindSpec, Registry};
 
 /// Keys of a stage table that belong to the engine, not to the stage kind.
-const ENGINE_KEYS: &[&str] = &["kind", "inputs", "restart", "max_restarts"];
+const ENGINE_KEYS: &[&str] = &["kind", "inputs", "restart", "max_restarts", "host"];
 pub(crate) const DEFAULT_DEPTH: usize = 4;
 pub(crate) const DEFAULT_MAX_RESTARTS: u32 = 3;
 
@@ -49,6 +55,7 @@ struct RawStage<'i> {
     params: Params,
     inputs: Vec<RawInput>,
     restart: Restart,
+    host: usize,
 }
 
 struct RawInput {
@@ -56,6 +63,7 @@ struct RawInput {
     /// The span of the `stage.port` text, for errors about it.
     from: Spanned<String>,
     queue: Queue,
+    link_hz: Option<f64>,
 }
 
 pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Override]) -> Result<Graph, Vec<Diagnostic>> {
@@ -70,10 +78,11 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
         }
     };
     let (name, transport, watchdog_s) = c.graph_section(&root);
+    let hosts = c.hosts(&root);
     // The same text as plain TOML values, which the kinds' parameter structs are decoded from;
     // `root` keeps the spans that errors point at.
     let values: toml::Table = toml::from_str(text).unwrap_or_default();
-    let raw = c.stages(&root, &values, registry, overrides);
+    let raw = c.stages(&root, &values, registry, overrides, &hosts);
     let stages = c.resolve_inputs(&raw);
     if let Some(stages) = &stages {
         if c.check_cycles(&raw, stages) {
@@ -81,7 +90,12 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
         }
     }
     match (c.errors.is_empty(), stages) {
-        (true, Some(stages)) => Ok(Graph { file: path.to_path_buf(), name, transport, watchdog_s, stages }),
+        (true, Some(stages)) => {
+            let graph = Graph { file: path.to_path_buf(), name, transport, watchdog_s, stages, hosts, part_of: None };
+            // Each host's part must be one that can run: what crosses a host's edge, can.
+            let faults: Vec<Diagnostic> = graph.hosts.iter().filter(|_| graph.hosts.len() > 1).filter_map(|h| graph.part(&h.name).err()).map(|m| c.map.at(0, m)).collect();
+            if faults.is_empty() { Ok(graph) } else { Err(faults) }
+        }
         _ => Err(c.errors),
     }
 }
@@ -99,10 +113,10 @@ impl<'a> Checker<'a> {
         for (key, value) in root {
             match key.get_ref().as_ref() {
                 "graph" => {}
-                "stages" => continue,
+                "stages" | "hosts" => continue,
                 other => {
-                    let hint = did_you_mean(other, ["graph", "stages"]).map(|s| format!("; did you mean `{s}`?")).unwrap_or_default();
-                    self.err(key.span().start, format!("unknown top-level key `{other}`: expected [graph] or [stages.NAME]{hint}"));
+                    let hint = did_you_mean(other, ["graph", "stages", "hosts"]).map(|s| format!("; did you mean `{s}`?")).unwrap_or_default();
+                    self.err(key.span().start, format!("unknown top-level key `{other}`: expected [graph], [stages.NAME] or [hosts.NAME]{hint}"));
                     continue;
                 }
             }
@@ -131,7 +145,61 @@ impl<'a> Checker<'a> {
         (name, transport, watchdog_s)
     }
 
-    fn stages<'i>(&mut self, root: &DeTable<'i>, values: &toml::Table, registry: &Registry, overrides: &[Override]) -> Vec<RawStage<'i>> {
+    /// `[hosts.NAME]` tables, in the file's order; one host named `local` if there are none.
+    fn hosts(&mut self, root: &DeTable) -> Vec<HostDecl> {
+        let Some((_, hosts)) = root.iter().find(|(k, _)| k.get_ref() == "hosts") else {
+            return vec![HostDecl { name: crate::graph::LOCAL_HOST.to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::egress::LOG_RECORDS }];
+        };
+        let Some(hosts) = self.table(hosts, "[hosts]") else { return Vec::new() };
+        let mut out = Vec::new();
+        for (name, value) in hosts {
+            if !valid_stage_name(name.get_ref()) {
+                self.err(name.span().start, format!("host name `{}`: use letters, digits, `-` and `_` only", name.get_ref()));
+                continue;
+            }
+            let Some(table) = self.table(value, &format!("host `{}`", name.get_ref())) else { continue };
+            let mut host = HostDecl { name: name.get_ref().to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::egress::LOG_RECORDS };
+            for (k, v) in table {
+                let what = format!("hosts.{}.{}", host.name, k.get_ref());
+                match k.get_ref().as_ref() {
+                    "listen" => host.listen = self.endpoints(v, &what),
+                    "connect" => host.connect = self.endpoints(v, &what),
+                    "log_records" => match v.get_ref() {
+                        DeValue::Integer(i) => match i.as_str().replace('_', "").parse::<usize>() {
+                            Ok(n) if (1..=1_000_000).contains(&n) => host.log_records = n,
+                            _ => self.err(v.span().start, format!("{what}: expected a whole number of messages from 1 to 1000000")),
+                        },
+                        other => self.err(v.span().start, format!("{what} is {}: expected an integer", other.type_str())),
+                    },
+                    other => self.err(k.span().start, format!("unknown key `{other}` in [hosts.{}]: expected listen, connect or log_records", host.name)),
+                }
+            }
+            out.push(host);
+        }
+        if out.is_empty() {
+            self.err(0, "[hosts] declares no host: expected at least one [hosts.NAME] table, or none at all");
+        }
+        out
+    }
+
+    /// A list of zenoh endpoints, each `PROTOCOL/ADDRESS` (`tcp/192.168.1.10:7447`).
+    fn endpoints(&mut self, value: &Val, what: &str) -> Vec<String> {
+        let DeValue::Array(items) = value.get_ref() else {
+            self.err(value.span().start, format!("{what} is {}: expected a list of endpoints such as [\"tcp/0.0.0.0:7447\"]", value.get_ref().type_str()));
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        for item in items {
+            match self.string(item, what) {
+                Some(e) if e.split_once('/').is_some_and(|(proto, addr)| !proto.is_empty() && !addr.is_empty()) => out.push(e),
+                Some(e) => self.err(item.span().start, format!("{what}: `{e}` is not an endpoint: expected PROTOCOL/ADDRESS, such as \"tcp/192.168.1.10:7447\"")),
+                None => {}
+            }
+        }
+        out
+    }
+
+    fn stages<'i>(&mut self, root: &DeTable<'i>, values: &toml::Table, registry: &Registry, overrides: &[Override], hosts: &[HostDecl]) -> Vec<RawStage<'i>> {
         let Some((_, stages)) = root.iter().find(|(k, _)| k.get_ref() == "stages") else {
             self.err(0, "the graph has no stages: expected at least one [stages.NAME] table");
             return Vec::new();
@@ -151,14 +219,14 @@ impl<'a> Checker<'a> {
             }
             let Some(table) = self.table(value, &format!("stage `{}`", name.get_ref())) else { continue };
             let given = values.get("stages").and_then(|s| s.get(name.get_ref().as_ref())).and_then(|s| s.as_table()).cloned().unwrap_or_default();
-            if let Some(stage) = self.stage(name, table, given, registry, overrides) {
+            if let Some(stage) = self.stage(name, table, given, registry, overrides, hosts) {
                 out.push(stage);
             }
         }
         out
     }
 
-    fn stage<'i>(&mut self, name: &Key<'i>, table: &DeTable<'i>, given: toml::Table, registry: &Registry, overrides: &[Override]) -> Option<RawStage<'i>> {
+    fn stage<'i>(&mut self, name: &Key<'i>, table: &DeTable<'i>, given: toml::Table, registry: &Registry, overrides: &[Override], hosts: &[HostDecl]) -> Option<RawStage<'i>> {
         let stage = name.get_ref().as_ref();
         let Some((_, kind_value)) = table.iter().find(|(k, _)| k.get_ref() == "kind") else {
             self.err(name.span().start, format!("stage `{stage}` has no `kind`: expected one of {}", registry.names().collect::<Vec<_>>().join(", ")));
@@ -172,9 +240,22 @@ impl<'a> Checker<'a> {
         };
         let mut inputs = Vec::new();
         let mut restart = Restart { mode: RestartMode::Never, max_restarts: DEFAULT_MAX_RESTARTS };
+        let mut host = 0;
         for (key, value) in table {
             match key.get_ref().as_ref() {
                 "kind" => {}
+                "host" => match self.string(value, &format!("{stage}.host")) {
+                    Some(h) => match hosts.iter().position(|x| x.name == h) {
+                        Some(i) => host = i,
+                        None => {
+                            let names: Vec<&str> = hosts.iter().map(|x| x.name.as_str()).collect();
+                            let hint = did_you_mean(&h, names.iter().copied()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
+                            let declared = if hosts.iter().all(|x| x.name == crate::graph::LOCAL_HOST) { "the graph declares no [hosts.NAME]".to_string() } else { format!("hosts are {}", names.join(", ")) };
+                            self.err(value.span().start, format!("{stage}.host is `{h}`: {hint}{declared}"));
+                        }
+                    },
+                    None => {}
+                },
                 "inputs" => inputs = self.inputs(stage, &kind, value),
                 "restart" => match self.string(value, &format!("{stage}.restart")).as_deref() {
                     Some("never") => restart.mode = RestartMode::Never,
@@ -193,7 +274,7 @@ impl<'a> Checker<'a> {
             }
         }
         let params = self.params(name, table, &kind, given, overrides);
-        Some(RawStage { name: name.clone(), kind, params, inputs, restart })
+        Some(RawStage { name: name.clone(), kind, params, inputs, restart, host })
     }
 
     /// The stage's parameters: its table less the engine's keys, paths resolved against the
@@ -270,6 +351,7 @@ impl<'a> Checker<'a> {
             };
             let policy = if spec.viewer { QueuePolicy::Latest } else { QueuePolicy::All };
             let mut queue = Queue { policy, depth: DEFAULT_DEPTH };
+            let mut link_hz = None;
             let from = match v.get_ref() {
                 DeValue::String(s) => Spanned::new(v.span(), s.to_string()),
                 DeValue::Table(t) => {
@@ -292,7 +374,11 @@ impl<'a> Checker<'a> {
                                 },
                                 other => self.err(fv.span().start, format!("queue depth is {}: expected an integer", other.type_str())),
                             },
-                            other => self.err(k.span().start, format!("unknown key `{other}` in input `{pname}`: expected from, queue or depth")),
+                            "link_hz" => match number(fv.get_ref()) {
+                                Some(hz) if hz > 0.0 && hz.is_finite() => link_hz = Some(hz),
+                                _ => self.err(fv.span().start, "link_hz: expected a rate above 0, messages a second over the link from another host"),
+                            },
+                            other => self.err(k.span().start, format!("unknown key `{other}` in input `{pname}`: expected from, queue, depth or link_hz")),
                         }
                     }
                     match from {
@@ -308,7 +394,7 @@ impl<'a> Checker<'a> {
                     continue;
                 }
             };
-            out.push(RawInput { port, from, queue });
+            out.push(RawInput { port, from, queue, link_hz });
         }
         out
     }
@@ -353,7 +439,7 @@ impl<'a> Checker<'a> {
                     self.err(at, format!("input `{stage}.{}` is connected twice", in_port.name));
                     continue;
                 }
-                inputs.push(Input { port: inp.port, from_stage: src, from_port: port_idx, queue: inp.queue });
+                inputs.push(Input { port: inp.port, from_stage: src, from_port: port_idx, queue: inp.queue, link_hz: inp.link_hz });
             }
             for (i, p) in s.kind.inputs.iter().enumerate() {
                 if !s.inputs.iter().any(|inp| inp.port == i) {
@@ -361,7 +447,7 @@ impl<'a> Checker<'a> {
                 }
             }
             inputs.sort_by_key(|i| i.port);
-            stages.push(StageDecl { name: stage.to_string(), kind: s.kind, params: s.params.clone(), inputs, restart: s.restart });
+            stages.push(StageDecl { name: stage.to_string(), kind: s.kind, params: s.params.clone(), inputs, restart: s.restart, host: s.host, here: true });
         }
         self.errors.is_empty().then_some(stages)
     }
@@ -559,8 +645,103 @@ mod tests {
         }
     }
 
+    /// A variable-size message (a frame, say) that knows how to cross hosts, and a kind
+    /// sending it.
+    #[repr(C)]
+    #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+    struct MsgV(u64);
+    impl Message for MsgV {
+        const NAME: &'static str = "v";
+        const VARIABLE: bool = true;
+        fn link_codec() -> Option<Box<dyn crate::link::codec::Codec>> {
+            struct Same;
+            impl crate::link::codec::Codec for Same {
+                fn encode(&mut self, payload: &[u8], out: &mut Vec<u8>) -> Result<(), String> {
+                    out.extend_from_slice(payload);
+                    Ok(())
+                }
+                fn decoded_len(&mut self, wire: &[u8]) -> Result<usize, String> {
+                    Ok(wire.len())
+                }
+                fn decode(&mut self, wire: &[u8], payload: &mut [u8]) -> Result<(), String> {
+                    payload.copy_from_slice(wire);
+                    Ok(())
+                }
+            }
+            Some(Box::new(Same))
+        }
+    }
+
+    struct SrcV;
+    impl StageKind for SrcV {
+        const NAME: &'static str = "src_v";
+        const DOC: &'static str = "";
+        const INPUTS: &'static [PortSpec] = &[];
+        const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: MsgType::of::<MsgV>(), viewer: false }];
+        type Params = NoParams;
+        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
+            Err("not built in these tests".into())
+        }
+    }
+
+    struct TakesV;
+    impl StageKind for TakesV {
+        const NAME: &'static str = "takes_v";
+        const DOC: &'static str = "";
+        const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: MsgType::of::<MsgV>(), viewer: false }];
+        const OUTPUTS: &'static [PortSpec] = &[];
+        type Params = NoParams;
+        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
+            Err("not built in these tests".into())
+        }
+    }
+
     fn registry() -> Registry {
-        Registry::new(vec![KindSpec::of::<Src>(), KindSpec::of::<Relay>(), KindSpec::of::<TakesB>()])
+        Registry::new(vec![KindSpec::of::<Src>(), KindSpec::of::<Relay>(), KindSpec::of::<TakesB>(), KindSpec::of::<SrcV>(), KindSpec::of::<TakesV>()])
+    }
+
+    const HOSTS: &str = "[hosts.a]\nlisten = [\"tcp/127.0.0.1:7447\"]\n[hosts.b]\nconnect = [\"tcp/127.0.0.1:7447\"]\n";
+
+    /// A graph over hosts a and b: s on a, r on b, t on a by default. Each host's part keeps
+    /// every stage in its place; a's runs s and t, and its link reads s.out for b (keeping
+    /// every message, as r does); b's runs r, and its link publishes s.out there, where only
+    /// r is its consumer.
+    #[test]
+    fn a_graph_over_hosts_parts_into_what_each_runs() {
+        let g = check(&format!("{HOSTS}[stages.s]\nkind = \"src\"\npath = \"in.bin\"\nhost = \"a\"\n[stages.r]\nkind = \"relay\"\ninputs.in = \"s.out\"\nhost = \"b\"\n[stages.t]\nkind = \"relay\"\ninputs.in = \"s.out\"\n")).unwrap();
+        assert_eq!(g.hosts.iter().map(|h| (h.name.as_str(), h.listen.len(), h.connect.len())).collect::<Vec<_>>(), [("a", 1, 0), ("b", 0, 1)]);
+        assert_eq!(g.stages.iter().map(|s| s.host).collect::<Vec<_>>(), [0, 1, 0]);
+        assert_eq!(g.reading_hosts(0, 0), ["b"]);
+        let a = g.part("a").unwrap();
+        let link = a.link_index().expect("a sends s.out");
+        assert_eq!(a.stages.len(), 4);
+        assert_eq!((0..4).filter(|&k| a.runs(k)).map(|k| a.stages[k].name.as_str()).collect::<Vec<_>>(), ["s", "t"]);
+        assert_eq!(a.stages[link].inputs.iter().map(|i| (i.from_stage, i.queue.policy)).collect::<Vec<_>>(), [(0, QueuePolicy::All)]);
+        assert_eq!(a.consumers(0, 0).iter().map(|c| c.stage).collect::<Vec<_>>(), [2, link]);
+        assert!(crate::link::plan::ingress(&a, 0).is_empty());
+        let b = g.part("b").unwrap();
+        assert_eq!((0..b.stages.len()).filter(|&k| b.runs(k)).map(|k| b.stages[k].name.as_str()).collect::<Vec<_>>(), ["r"]);
+        assert_eq!(b.consumers(0, 0).iter().map(|c| c.stage).collect::<Vec<_>>(), [1]);
+        assert_eq!(crate::link::plan::ingress(&b, 1), [crate::link::plan::Ingress { stage: 0, port: 0 }]);
+        assert!(g.part("c").err().expect("no host c").contains("no host `c`: hosts are a, b"));
+    }
+
+    /// A host that is not declared, an endpoint that is not one, and a variable-size message
+    /// read across hosts without `link_hz` are each refused, saying what to write.
+    #[test]
+    fn what_crosses_hosts_is_checked() {
+        let e = error(&format!("{HOSTS}[stages.s]\nkind = \"src\"\npath = \"x\"\nhost = \"bb\"\n"));
+        assert!(e.starts_with("8:8: s.host is `bb`: did you mean `b`? hosts are a, b"), "{e}");
+        let e = error("[hosts.a]\nlisten = [\"7447\"]\n[stages.s]\nkind = \"src\"\npath = \"x\"\n");
+        assert!(e.contains("`7447` is not an endpoint: expected PROTOCOL/ADDRESS"), "{e}");
+        let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\nhost = \"a\"\n");
+        assert!(e.contains("s.host is `a`: the graph declares no [hosts.NAME]"), "{e}");
+        let frames = format!("{HOSTS}[stages.v]\nkind = \"src_v\"\n[stages.w]\nkind = \"takes_v\"\nhost = \"b\"\ninputs.in = ");
+        let e = error(&format!("{frames}\"v.out\"\n"));
+        assert!(e.contains("input `w.in` reads `v.out` from another host: v messages cross hosts only when asked") && e.contains("add link_hz = 2"), "{e}");
+        let g = check(&format!("{frames}{{ from = \"v.out\", link_hz = 2.0 }}\n")).unwrap();
+        let a = g.part("a").unwrap();
+        assert_eq!(a.stages[a.link_index().unwrap()].inputs[0].link_hz, Some(2.0));
     }
 
     fn src(g: &Graph) -> SrcParams {

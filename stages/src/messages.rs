@@ -250,6 +250,24 @@ impl Message for FrameMeta {
     const NAME: &'static str = "frame";
     /// A frame is its FrameMeta, then its pixels.
     const VARIABLE: bool = true;
+    /// To another host as JPEG, when a graph asks for frames to cross (`link_hz`).
+    fn link_codec() -> Option<Box<dyn posewatch_engine::link::codec::Codec>> {
+        Some(Box::<crate::vision::frame_link::JpegFrames>::default())
+    }
+}
+
+impl posewatch_engine::link::codec::Codec for crate::vision::frame_link::JpegFrames {
+    fn encode(&mut self, payload: &[u8], out: &mut Vec<u8>) -> Result<(), String> {
+        self.to_wire(payload, out)
+    }
+
+    fn decoded_len(&mut self, wire: &[u8]) -> Result<usize, String> {
+        self.wire_len(wire)
+    }
+
+    fn decode(&mut self, wire: &[u8], payload: &mut [u8]) -> Result<(), String> {
+        self.from_wire(wire, payload)
+    }
 }
 
 impl Message for Corners {

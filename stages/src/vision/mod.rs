@@ -5,7 +5,8 @@
 //! - [`board`], [`charuco`]: the boards, by inner corners and square size;
 //! - [`camera`], [`opencv_yaml`]: intrinsics, from the OpenCV YAML files users have;
 //! - [`frame_files`], [`pose_files`]: frames from image files and frame times; poses.csv and TUM;
-//! - [`jpeg`]: a frame as JPEG (the dashboard's preview, frames in MCAP);
+//! - [`jpeg`]: a frame as JPEG (the dashboard's preview, frames in MCAP); [`frame_link`]: a
+//!   frame across a link to another host, as JPEG;
 //! - [`calibration`]: OpenCV's calibrateCamera over chessboard views, with uncertainties;
 //! - [`detector`]: chessboard corners (OpenCV's SB or classic detector);
 //! - [`orientation`]: puts any detector's corners in the one order DESIGN.md fixes;
@@ -19,6 +20,7 @@ pub mod camera;
 pub mod charuco;
 pub mod detector;
 pub mod frame_files;
+pub mod frame_link;
 pub mod jpeg;
 pub mod opencv_yaml;
 pub mod orientation;

@@ -1,0 +1,76 @@
+//! A graph over several machines. Each host runs its part of the graph ([`plan`]). What
+//! crosses between hosts goes through the host's link, which the supervisor runs beside its
+//! stages:
+//! - one zenoh session per host ([`session`]);
+//! - one thread, [`egress`], that reads the host's ports that other hosts read;
+//! - one thread, [`ingress`], that publishes here the ports of other hosts that this host
+//!   reads, in their place, as those stages would.
+//!
+//! Inside a host nothing changes: stages still meet in iceoryx2's shared memory, and frames
+//! are still zero-copy. No shared memory joins two hosts' runs, even on one machine: each
+//! supervisor has its own iceoryx2 prefix and root.
+//!
+//! **Why a bridge of posewatch's own over the zenoh crate, and not iceoryx2's zenoh tunnel.**
+//! The tunnel's newest release (iceoryx2-tunnel-zenoh 0.8.1) is built on iceoryx2 0.8, while
+//! posewatch is on 0.10, and two iceoryx2 versions in one binary do not share services. The
+//! bridge also carries the engine's own [`crate::message::Header`] with each message, so
+//! that sequence numbers, ends of stream and provenance arrive as they left. The engine's
+//! count of every lost message then holds across hosts: a consumer counts a gap in a port's
+//! numbers the same way, whichever host the port is on.
+//!
+//! **The protocol is pull** ([`wire`]):
+//! - The receiving host asks for a port's records from the number it wants next
+//!   (`KEY/log?from=N;host=NAME`). The question also says that it holds everything before N.
+//! - The sending host answers at once with what it has from N on. If it has nothing yet, it
+//!   holds the question up to [`egress::HOLD`].
+//!
+//! One mechanism thus carries the live stream, the catching up after the link was down, and
+//! the acknowledgements that let the sender drop what has arrived. The sender keeps at most
+//! [`egress::LOG_RECORDS`] records a port. What falls off before a host has it is lost,
+//! and it is counted where it is missed: a gap in the port's numbers.
+
+pub mod codec;
+pub mod egress;
+pub mod host;
+pub mod ingress;
+pub mod plan;
+pub mod session;
+pub mod wire;
+
+use std::sync::{Arc, Mutex};
+
+/// What a link did on one port, for the run's summary, run.json and the dashboard.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct LinkReport {
+    /// `stage.port`.
+    pub port: String,
+    /// "out" (this host sends it to others) or "in" (this host gets it from another).
+    pub direction: &'static str,
+    /// The other hosts: those that read it, or the one it comes from.
+    pub hosts: Vec<String>,
+    /// "waiting" (never heard from the other side), "up", "down" or "ended".
+    pub state: &'static str,
+    pub messages: u64,
+    pub bytes: u64,
+    /// Messages another host never got. In: missing between the numbers received, exactly.
+    /// Out: fallen off the log before the reading hosts said they had them, which is at most
+    /// a few more (those on their way then arrived).
+    pub lost: u64,
+    /// Times the other side went silent for more than [`session::SILENT`], and for how long.
+    pub outages: u32,
+    pub down_s: f64,
+    /// From the producer's send to the link's publishing it here (in), in ms.
+    pub latency_p50_ms: f64,
+    pub latency_p99_ms: f64,
+    pub latency_max_ms: f64,
+}
+
+/// The reports of a host's link, written by its threads as they go.
+pub type Reports = Arc<Mutex<Vec<LinkReport>>>;
+
+/// A key of zenoh's for a port of the graph: `posewatch/GRAPH/STAGE/PORT`. The graph's name
+/// keeps two graphs on one network apart; characters zenoh reserves become `_`.
+pub fn key(graph: &str, stage: &str, port: &str) -> String {
+    let clean = |s: &str| s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' }).collect::<String>();
+    format!("posewatch/{}/{}/{}", clean(graph), clean(stage), clean(port))
+}

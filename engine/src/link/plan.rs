@@ -1,0 +1,136 @@
+//! A host's part of a graph that spans several machines: which stages it runs, and what its
+//! link carries across the host's edge. Every host derives its part from the same file, so
+//! the two ends of a link agree on it without a word between them.
+//!
+//! The part keeps every stage of the graph, in the graph's order, so that a stage's index
+//! (which messages carry in their hops) means the same stage on every host:
+//! - a stage of this host runs here, as in a graph of one host;
+//! - a stage of another host keeps its kind and inputs, so that its ports and their channels
+//!   are known, but runs nowhere here, and no channel here counts it among its consumers
+//!   ([`Graph::consumers`] takes the stages `here`). If this host reads one of its ports,
+//!   the link publishes that port here, as the stage itself would;
+//! - one stage more, `link`, reads every port of this host that another host reads.
+
+use crate::graph::{Consumer, Graph, Input, Queue, QueuePolicy, Restart, RestartMode, StageDecl};
+use crate::params::Params;
+use crate::spec::{KindSpec, PortSpec};
+
+/// The kind of the link's stage in a host's part; no graph file can name it.
+pub const LINK_KIND: &str = "link";
+
+/// Depth of the link's queue on a port another host reads with `all`: it takes every message
+/// at once into its own log, so this only rides out a moment's delay.
+const LINK_DEPTH: usize = 64;
+
+/// A port of another host that this host reads: the link publishes it here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ingress {
+    pub stage: usize,
+    pub port: usize,
+}
+
+pub fn part(graph: &Graph, host: &str) -> Result<Graph, String> {
+    let names: Vec<&str> = graph.hosts.iter().map(|h| h.name.as_str()).collect();
+    let here = names.iter().position(|n| *n == host).ok_or_else(|| format!("{}: no host `{host}`: hosts are {}", graph.file.display(), names.join(", ")))?;
+    if graph.stages.iter().any(|s| s.name == LINK_KIND) && graph.has_hosts() {
+        return Err(format!("{}: a stage named `{LINK_KIND}`: in a graph of several hosts that name is the host's link; rename the stage", graph.file.display()));
+    }
+    let mut egress = Vec::new();
+    let mut ports = Vec::new();
+    for (i, s) in graph.stages.iter().enumerate().filter(|(_, s)| s.host == here) {
+        for (p, spec) in s.kind.outputs.iter().enumerate() {
+            let remote: Vec<Consumer> = graph.readers(i, p).into_iter().filter(|c| graph.stages[c.stage].host != here).collect();
+            if remote.is_empty() {
+                continue;
+            }
+            let link_hz = crossing_rate(graph, i, p, spec, &remote)?;
+            egress.push(Input { port: ports.len(), from_stage: i, from_port: p, queue: egress_queue(&remote), link_hz });
+            ports.push(PortSpec { name: leak(format!("{}.{}", s.name, spec.name)), msg: spec.msg, viewer: false });
+        }
+    }
+    let mut part = graph.clone();
+    part.part_of = Some(here);
+    for s in &mut part.stages {
+        s.here = s.host == here;
+    }
+    if !egress.is_empty() || !ingress(graph, here).is_empty() {
+        part.stages.push(StageDecl {
+            name: LINK_KIND.to_string(),
+            kind: link_kind(Box::leak(ports.into_boxed_slice())),
+            params: Params::default(),
+            inputs: egress,
+            restart: Restart { mode: RestartMode::Never, max_restarts: 0 },
+            host: here,
+            here: true,
+        });
+    }
+    Ok(part)
+}
+
+/// The ports of other hosts that a stage of host `here` reads, each once.
+pub fn ingress(graph: &Graph, here: usize) -> Vec<Ingress> {
+    let mut out = Vec::new();
+    for s in graph.stages.iter().filter(|s| s.host == here && s.here) {
+        for input in &s.inputs {
+            let port = Ingress { stage: input.from_stage, port: input.from_port };
+            if graph.stages[port.stage].host != here && !out.contains(&port) {
+                out.push(port);
+            }
+        }
+    }
+    out
+}
+
+/// How the link reads a port for the other hosts: as the most demanding of them would (`all`
+/// if any reads every message), so that each gets at least what it asked for.
+fn egress_queue(remote: &[Consumer]) -> Queue {
+    let policy = [QueuePolicy::All, QueuePolicy::Ring, QueuePolicy::Latest].into_iter().find(|p| remote.iter().any(|c| c.queue.policy == *p)).unwrap_or(QueuePolicy::Latest);
+    let depth = match policy {
+        QueuePolicy::All => LINK_DEPTH,
+        _ => remote.iter().map(|c| c.queue.depth).max().unwrap_or(1),
+    };
+    Queue { policy, depth }
+}
+
+/// The rate a port crosses at: unbounded for fixed-size messages (poses, bands, statistics)
+/// unless a consumer bounds it; a variable-size one (frames) only when every consumer elsewhere
+/// asks for it with `link_hz`, and only if its message type knows how to travel compressed.
+fn crossing_rate(graph: &Graph, stage: usize, port: usize, spec: &PortSpec, remote: &[Consumer]) -> Result<Option<f64>, String> {
+    let rates: Vec<Option<f64>> = remote.iter().map(|c| graph.stages[c.stage].inputs.iter().find(|i| i.port == c.port).and_then(|i| i.link_hz)).collect();
+    let from = format!("{}.{}", graph.stages[stage].name, graph.stages[stage].kind.outputs[port].name);
+    if spec.msg.fixed_size.is_none() {
+        if (spec.msg.codec)().is_none() {
+            return Err(format!("{}: `{from}` ({} messages) is read on another host, but {} messages cannot cross hosts", graph.file.display(), spec.msg.name, spec.msg.name));
+        }
+        if let Some(c) = remote.iter().zip(&rates).find(|(_, r)| r.is_none()).map(|(c, _)| c) {
+            let consumer = &graph.stages[c.stage];
+            return Err(format!(
+                "{}: input `{}.{}` reads `{from}` from another host: {} messages cross hosts only when asked, compressed and at a rate the link can carry; add link_hz = 2 (say) to that input",
+                graph.file.display(),
+                consumer.name,
+                consumer.kind.inputs[c.port].name,
+                spec.msg.name
+            ));
+        }
+    }
+    // The fastest any consumer asked for; none asking means every message.
+    Ok(if rates.iter().any(|r| r.is_none()) { None } else { rates.into_iter().flatten().reduce(f64::max) })
+}
+
+fn link_kind(inputs: &'static [PortSpec]) -> KindSpec {
+    KindSpec {
+        name: LINK_KIND,
+        doc: "the host's link to the other hosts of the graph, over zenoh",
+        inputs,
+        outputs: &[],
+        schema: || serde_json::json!({}),
+        check: |_| Ok(()),
+        build: |_| Err("the host's link is run by the supervisor, not built as a stage".into()),
+    }
+}
+
+/// A name made once per process for the link's ports, which the kind's tables keep by
+/// `&'static str`. A part is taken once per process, so this is a few bytes, once.
+fn leak(s: String) -> &'static str {
+    Box::leak(s.into_boxed_str())
+}

@@ -1,0 +1,244 @@
+//! One graph over two hosts: the demo split into `post` (capture, detect, pose) and `ground`
+//! (the rest), as configs/demo-two-hosts.toml has it. Both hosts run on this machine, each
+//! its own supervisor with its own iceoryx2 prefix and root, so no shared memory can join
+//! them; zenoh over localhost TCP is their only link.
+
+mod common;
+
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use serde_json::Value;
+
+use common::*;
+
+const SECONDS: f64 = 12.0;
+
+/// One test at a time: each runs two or three real-time pipelines, which is all that two
+/// cores carry without the link itself falling behind.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// A shipped graph with the repository's files by absolute path, a shorter flight, any free
+/// port for the dashboard, and the post's port `listen` (the ground connects to `connect`).
+fn graph(dir: &Path, shipped: &str, listen: u16, connect: u16) -> PathBuf {
+    let text = std::fs::read_to_string(repo(shipped))
+        .unwrap()
+        .replace("\"camera_640x480.yml\"", &format!("{:?}", repo("configs/camera_640x480.yml")))
+        .replace("\"error_model.json\"", &format!("{:?}", repo("configs/error_model.json")))
+        .replace("seconds = 30.0", &format!("seconds = {SECONDS:.1}"))
+        .replace("duration_s = 31.0", &format!("duration_s = {:.1}", SECONDS + 1.0))
+        .replace("listen = \"0.0.0.0:8080\"", "listen = \"127.0.0.1:0\"")
+        .replace("listen = [\"tcp/127.0.0.1:7447\"]", &format!("listen = [\"tcp/127.0.0.1:{listen}\"]"))
+        .replace("connect = [\"tcp/127.0.0.1:7447\"]", &format!("connect = [\"tcp/127.0.0.1:{connect}\"]"));
+    let path = dir.join(Path::new(shipped).file_name().unwrap());
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// poses.csv by frame: the position (m) and angles (deg) of each.
+fn poses(path: &Path) -> std::collections::BTreeMap<String, [f64; 6]> {
+    let (h, rows) = csv(path);
+    let col = |n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("{}: no column {n}", path.display()));
+    let cols = ["tx_m", "ty_m", "tz_m", "roll_deg", "pitch_deg", "yaw_deg"].map(col);
+    rows.iter().map(|r| (r[col("frame")].clone(), cols.map(|c| r[c].parse().unwrap()))).collect()
+}
+
+fn run_json(out: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap()
+}
+
+fn link<'a>(run: &'a Value, port: &str) -> &'a Value {
+    run["links"].as_array().unwrap().iter().find(|l| l["port"] == port).unwrap_or_else(|| panic!("no link report for {port}: {}", run["links"]))
+}
+
+/// Runs both hosts, `first` started a second before the other, and waits for both.
+fn both(graph: &Path, dir: &Path, first: &str) -> (std::process::Output, std::process::Output) {
+    let start = |host: &str| spawn_run(graph, &dir.join(host), &["--host", host]);
+    let second = if first == "post" { "ground" } else { "post" };
+    let mut a = start(first);
+    std::thread::sleep(Duration::from_secs(1));
+    let mut b = start(second);
+    let deadline = Duration::from_secs(90);
+    assert!(wait_with_deadline(&mut a, deadline).is_some() && wait_with_deadline(&mut b, deadline).is_some(), "the hosts did not end within {deadline:?}");
+    let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    if first == "post" { (a, b) } else { (b, a) }
+}
+
+/// The two hosts, started ground first, end by themselves and give the ground the poses a
+/// one-host run of the same demo gives, within 0.1 mm and 0.001° (their detect stages read
+/// `latest`, so either may pass over a frame the other solved: 95 % of frames in common).
+/// The post's link sent every pose and the ground's got them all, none lost; frames crossed
+/// as JPEG at about 2 a second. Neither supervisor left anything behind.
+#[test]
+fn two_hosts_give_the_one_host_poses() {
+    let _one = one_at_a_time();
+    let tmp = tempfile::tempdir().unwrap();
+    let one = graph(tmp.path(), "configs/demo.toml", 0, 0);
+    let r = run(&["run", one.to_str().unwrap(), "--out", tmp.path().join("one").to_str().unwrap(), "-q"]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let port = free_port();
+    let two = graph(tmp.path(), "configs/demo-two-hosts.toml", port, port);
+    let (post, ground) = both(&two, tmp.path(), "ground");
+    assert!(post.status.success(), "post: {}", text(&post.stderr));
+    assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
+
+    let (reference, got) = (poses(&tmp.path().join("one/poses.csv")), poses(&tmp.path().join("ground/poses.csv")));
+    let common: Vec<&String> = got.keys().filter(|k| reference.contains_key(*k)).collect();
+    assert!(common.len() as f64 >= 0.95 * reference.len() as f64, "{} frames in common of {} and {}", common.len(), reference.len(), got.len());
+    for k in common {
+        let (a, b) = (reference[k], got[k]);
+        for d in 0..6 {
+            let tol = if d < 3 { 1e-4 } else { 1e-3 };
+            assert!((a[d] - b[d]).abs() < tol, "frame {k}, dimension {d}: {} on one host, {} over two", a[d], b[d]);
+        }
+    }
+    assert!(!tmp.path().join("post/poses.csv").exists(), "the post records nothing: record runs on the ground");
+
+    let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
+    assert_eq!((post_run["host"].as_str(), ground_run["host"].as_str()), (Some("post"), Some("ground")));
+    let (sent, got_poses) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
+    assert_eq!((sent["direction"].as_str(), got_poses["direction"].as_str()), (Some("out"), Some("in")));
+    assert_eq!(sent["messages"], got_poses["messages"], "post sent {}, ground got {}", sent, got_poses);
+    assert_eq!((sent["lost"].as_u64(), got_poses["lost"].as_u64()), (Some(0), Some(0)));
+    let record = ground_run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "record").unwrap();
+    assert_eq!(record["processed"], got_poses["messages"], "record took every pose that crossed: {record}");
+    assert!(got_poses["latency_p99_ms"].as_f64().unwrap() > 0.0);
+    let frames = link(&ground_run, "capture.frames");
+    let n = frames["messages"].as_u64().unwrap() as f64;
+    assert!((1.5 * SECONDS..=2.5 * SECONDS + 2.0).contains(&n), "{n} frames crossed in {SECONDS} s at 2 a second");
+    // A JPEG of a VGA frame is a few tens of kB, where the frame is 300 kB as it is.
+    assert!(frames["bytes"].as_f64().unwrap() / n < 100_000.0, "{}", frames);
+    // compare ran on the ground, on the poses from the post.
+    assert!(tmp.path().join("ground/compare.json").exists());
+    for out in [&post, &ground] {
+        assert!(text(&out.stdout).contains("link: "), "{}", text(&out.stdout));
+    }
+}
+
+/// A TCP proxy between the hosts that can be cut: while cut it refuses connections and
+/// drops the ones it carried.
+struct Proxy {
+    port: u16,
+    up: Arc<AtomicBool>,
+    conns: Arc<Mutex<Vec<TcpStream>>>,
+}
+
+impl Proxy {
+    fn to(target: u16) -> Proxy {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let up = Arc::new(AtomicBool::new(true));
+        let conns: Arc<Mutex<Vec<TcpStream>>> = Default::default();
+        let (up2, conns2) = (up.clone(), conns.clone());
+        std::thread::spawn(move || {
+            for client in listener.incoming().flatten() {
+                if !up2.load(Ordering::SeqCst) {
+                    drop(client);
+                    continue;
+                }
+                let Ok(server) = TcpStream::connect(("127.0.0.1", target)) else { continue };
+                conns2.lock().unwrap().extend([client.try_clone().unwrap(), server.try_clone().unwrap()]);
+                for (mut from, mut to) in [(client.try_clone().unwrap(), server.try_clone().unwrap()), (server, client)] {
+                    std::thread::spawn(move || {
+                        let _ = std::io::copy(&mut from, &mut to);
+                        let _ = to.shutdown(std::net::Shutdown::Both);
+                    });
+                }
+            }
+        });
+        Proxy { port, up, conns }
+    }
+
+    fn cut(&self) {
+        self.up.store(false, Ordering::SeqCst);
+        for c in self.conns.lock().unwrap().drain(..) {
+            let _ = c.shutdown(std::net::Shutdown::Both);
+        }
+    }
+
+    fn restore(&self) {
+        self.up.store(true, Ordering::SeqCst);
+    }
+}
+
+/// Runs both hosts, the post first, with the link between them cut for 5 s from 5 s in;
+/// `post_log`: the post's `log_records`, if not the default.
+fn cut_run(dir: &Path, post_log: Option<usize>) -> (std::process::Output, std::process::Output) {
+    let post_port = free_port();
+    let proxy = Proxy::to(post_port);
+    let two = graph(dir, "configs/demo-two-hosts.toml", post_port, proxy.port);
+    if let Some(n) = post_log {
+        let text = std::fs::read_to_string(&two).unwrap().replace("[hosts.ground]", &format!("log_records = {n}\n\n[hosts.ground]"));
+        std::fs::write(&two, text).unwrap();
+    }
+    let cutter = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_secs(5));
+        proxy.cut();
+        std::thread::sleep(Duration::from_secs(5));
+        proxy.restore();
+        proxy
+    });
+    let outputs = both(&two, dir, "post");
+    let _proxy = cutter.join().unwrap();
+    outputs
+}
+
+/// The link is cut for 5 s mid-run, then restored; the post started first this time. Both
+/// hosts keep running, say so, and end by themselves; every pose the post sent while the
+/// link was down arrives afterwards: the ground records as many poses as the post sent,
+/// with no gap on its inputs that keep every message (the run would exit 3).
+#[test]
+fn a_link_cut_for_5_s_loses_nothing() {
+    let _one = one_at_a_time();
+    let tmp = tempfile::tempdir().unwrap();
+    let (post, ground) = cut_run(tmp.path(), None);
+    assert!(post.status.success(), "post: {}", text(&post.stderr));
+    assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
+    let ground_err = text(&ground.stderr);
+    assert!(ground_err.contains("is down") && ground_err.contains("is back after"), "the ground said nothing of the cut: {ground_err}");
+    let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
+    let (sent, got) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
+    assert_eq!(sent["messages"], got["messages"], "post sent {sent}, ground got {got}");
+    assert_eq!(got["lost"].as_u64(), Some(0));
+    assert!(got["outages"].as_u64().unwrap() >= 1 && got["down_s"].as_f64().unwrap() > 2.0, "{got}");
+    // record took every pose that crossed (it writes a row for those with a solved pose).
+    let record = ground_run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "record").unwrap();
+    assert_eq!((record["processed"].as_u64(), record["lost"].as_u64()), (got["messages"].as_u64(), Some(0)), "{record}");
+}
+
+/// With a log of only 30 poses a port on the post, the same 5 s cut (about 150 poses) is
+/// more than the link can hold: the oldest fall off. The ground's link counts them (missing
+/// between the numbers it got), and record's input, which keeps every message, counts the
+/// same number, so the ground's run exits 3 and says where. The post's link counts what fell
+/// off before the ground had said it had it: as many, or a few more (those on their way
+/// when they fell off, which arrived). The post itself ends well.
+#[test]
+fn a_link_down_longer_than_its_log_counts_the_loss_and_exits_3() {
+    let _one = one_at_a_time();
+    let tmp = tempfile::tempdir().unwrap();
+    let (post, ground) = cut_run(tmp.path(), Some(30));
+    assert!(post.status.success(), "post: {}", text(&post.stderr));
+    assert_eq!(ground.status.code(), Some(3), "ground: {}", text(&ground.stderr));
+    let err = text(&ground.stderr);
+    assert!(err.contains("messages lost on inputs that keep every one") && err.contains("record.poses (from pose.poses)"), "{err}");
+    let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
+    let (sent, got) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
+    let lost = got["lost"].as_u64().unwrap();
+    assert!(lost >= 60, "{lost} poses fell off a log of 30 over a 5 s cut: {got}");
+    assert_eq!(got["messages"].as_u64().unwrap() + lost, sent["messages"].as_u64().unwrap(), "sent {sent}, got {got}");
+    let dropped = sent["lost"].as_u64().unwrap();
+    assert!((lost..=lost + 10).contains(&dropped), "the post counts {dropped} fallen off, the ground {lost} missing");
+    let record = ground_run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "record").unwrap();
+    assert_eq!(record["lost"].as_u64(), Some(lost), "{record}");
+}
