@@ -13,3 +13,20 @@ pub fn give_way() -> Result<(), String> {
         Err(format!("cannot lower the thread to idle priority: {}", std::io::Error::last_os_error()))
     }
 }
+
+/// A viewer stage's thread, put at idle priority on its first message: the thread that
+/// builds a stage is not always the one that runs it. `who` names the stage in the warning.
+#[derive(Debug, Default)]
+pub struct GiveWayOnce {
+    done: bool,
+}
+
+impl GiveWayOnce {
+    pub fn now(&mut self, who: &str) {
+        if !std::mem::replace(&mut self.done, true) {
+            if let Err(e) = give_way() {
+                eprintln!("{who}: {e}; it runs at normal priority");
+            }
+        }
+    }
+}

@@ -53,7 +53,7 @@ pub struct Dashboard {
     samples: u64,
     /// Whether this stage's thread has been put at idle priority (on its first message: the
     /// thread that builds a stage is not always the one that runs it).
-    gave_way: bool,
+    gave_way: posewatch_engine::priority::GiveWayOnce,
 }
 
 impl StageKind for Dashboard {
@@ -84,7 +84,7 @@ impl StageKind for Dashboard {
         std::fs::write(ctx.out_dir.join("dashboard.url"), format!("{url}\n")).map_err(|e| format!("{}: {e}", ctx.out_dir.join("dashboard.url").display()))?;
         let wall_minus_mono_ms = now_ms() - posewatch_engine::clock::monotonic_ns() as f64 / 1e6;
         let preview = Previewer::new(p.preview_hz, p.preview_width);
-        Ok(StageImpl::Worker(Box::new(Dashboard { board, server, preview, wall_minus_mono_ms, samples: 0, gave_way: false })))
+        Ok(StageImpl::Worker(Box::new(Dashboard { board, server, preview, wall_minus_mono_ms, samples: 0, gave_way: Default::default() })))
     }
 }
 
@@ -92,12 +92,7 @@ impl Worker for Dashboard {
     fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
         // A viewer takes only what the stages leave: on a shared core its preview and its
         // copies wait for them (what it misses meanwhile, its latest queues skip).
-        if !self.gave_way {
-            self.gave_way = true;
-            if let Err(e) = posewatch_engine::priority::give_way() {
-                eprintln!("dashboard: {e}; it runs at normal priority");
-            }
-        }
+        self.gave_way.now("dashboard");
         // When the producer sent it: its last hop.
         let made_ms = input.header.hops().last().map_or(0.0, |h| h.t_out_ns as f64 / 1e6 + self.wall_minus_mono_ms);
         if let Some(s) = input.on(DEVIATIONS)? {

@@ -57,7 +57,7 @@ pub struct McapFrames {
     written: u64,
     /// Frames taken but never written: more than [`MAX_WAITING`] waited, or none had an offset.
     unstamped: u64,
-    gave_way: bool,
+    gave_way: posewatch_engine::priority::GiveWayOnce,
 }
 
 impl StageKind for McapFrames {
@@ -91,7 +91,7 @@ impl StageKind for McapFrames {
             jpeg: Vector::new(),
             written: 0,
             unstamped: 0,
-            gave_way: false,
+            gave_way: Default::default(),
         })))
     }
 }
@@ -143,12 +143,7 @@ impl McapFrames {
 
 impl Worker for McapFrames {
     fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
-        if !self.gave_way {
-            self.gave_way = true;
-            if let Err(e) = posewatch_engine::priority::give_way() {
-                eprintln!("mcap-frames: {e}; it runs at normal priority");
-            }
-        }
+        self.gave_way.now("mcap-frames");
         if let Some(s) = input.on(DEVIATIONS)? {
             return self.offset(s);
         }
