@@ -277,7 +277,7 @@ fn a_full_disk_stops_the_graph_by_name() {
     }
 }
 
-/// A restarted compare rebuilds its state from the journal of its inputs: its statistics
+/// A restarted compare carries on the flight its first life kept on disk: its statistics
 /// cover the whole flight, not only what came after the restart.
 #[test]
 fn a_killed_compare_covers_the_whole_flight() {
@@ -288,8 +288,9 @@ fn a_killed_compare_covers_the_whole_flight() {
     let samples = compare["samples"].as_u64().unwrap();
     let (poses, _) = poses(&out);
     assert!(samples as f64 >= 0.9 * poses as f64, "{samples} samples compared of {poses} poses");
-    let restored = report(&run, "compare")["counters"]["restored"].as_u64().unwrap_or(0);
-    assert!(restored > 100, "inputs restored from the journal: {restored}");
+    let carried = report(&run, "compare")["counters"]["carried_on"].as_u64().unwrap_or(0);
+    assert!(carried > 100, "camera poses carried on from the first life: {carried}");
+    assert!(!out.join(".compare.flight").exists(), "the flight's files are gone once compare.json is written");
 }
 
 /// detect frozen by SIGSTOP 8 s into the 30 s demo and never resumed: the watchdog kills it

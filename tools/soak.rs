@@ -34,6 +34,9 @@ pub struct Args {
 struct Sample {
     t_min: f64,
     rss_mb: f64,
+    /// The anonymous part of the RSS: the heap and stacks, which no one else can reclaim. The
+    /// rest is pages of files (the binary, a stage's mapped files) and of shared memory.
+    anon_mb: f64,
     fds: u64,
     processed: u64,
     /// Mean time per message since the sample before (ms).
@@ -61,19 +64,20 @@ pub fn main(a: Args) -> Result<(), Failure> {
         for s in status {
             let k = s.stage as usize;
             let (Some(name), Some(prev)) = (names.get(k), before.get(k)) else { continue };
-            let (rss_mb, fds) = pids.iter().find(|(_, n)| n == name).map(|(pid, _)| (rss_mb(*pid), fds(*pid))).unwrap_or((0.0, 0));
+            let ((rss_mb, anon_mb), fds) = pids.iter().find(|(_, n)| n == name).map(|(pid, _)| (rss_mb(*pid), fds(*pid))).unwrap_or(((0.0, 0.0), 0));
             let per = |ns: u64, n: u64| if n > 0 { ns as f64 / n as f64 / 1e6 } else { 0.0 };
             let dn = s.processed.saturating_sub(prev.processed);
             let de = s.end_to_end_count.saturating_sub(prev.end_to_end_count);
             let sample = Sample {
                 t_min: t / 60.0,
                 rss_mb,
+                anon_mb,
                 fds,
                 processed: s.processed,
                 process_ms: per(s.process_ns.saturating_sub(prev.process_ns), dn),
                 end_to_end_ms: (de > 0).then(|| per(s.end_to_end_ns.saturating_sub(prev.end_to_end_ns), de)),
             };
-            eprintln!("[{:5.1} min] {:<12} rss {:7.1} MB  fds {:3}  {:8} in  {:7.3} ms/msg", sample.t_min, name, sample.rss_mb, sample.fds, sample.processed, sample.process_ms);
+            eprintln!("[{:5.1} min] {:<12} rss {:7.1} MB (anon {:6.1})  fds {:3}  {:8} in  {:7.3} ms/msg", sample.t_min, name, sample.rss_mb, sample.anon_mb, sample.fds, sample.processed, sample.process_ms);
             samples[k].push(sample);
             before[k] = *s;
         }
@@ -84,16 +88,16 @@ pub fn main(a: Args) -> Result<(), Failure> {
         return Err(Failure::Run(f.clone()));
     }
     println!("soak: `{}` for {:.1} min, sampled every {:.0} s; slopes per hour from the second sample on", graph.name, summary.wall_s / 60.0, a.every_s);
-    println!("  {:<12} {:>10} {:>14} {:>8} {:>10} {:>16} {:>18}", "stage", "rss MB", "rss MB/h", "fds", "fds/h", "ms/msg (last)", "ms/msg per h");
+    println!("  {:<12} {:>10} {:>14} {:>14} {:>8} {:>10} {:>16} {:>18}", "stage", "rss MB", "rss MB/h", "anon MB/h", "fds", "fds/h", "ms/msg (last)", "ms/msg per h");
     let mut json = Vec::new();
     for (name, s) in names.iter().zip(&samples) {
         // The first minute holds start-up: caches filling, the first search of the board.
         let steady: &[Sample] = if s.len() > 2 { &s[1..] } else { s };
         let slope_h = |f: &dyn Fn(&Sample) -> f64| slope(steady.iter().map(|x| (x.t_min / 60.0, f(x))));
-        let (rss, fd, ms) = (slope_h(&|x| x.rss_mb), slope_h(&|x| x.fds as f64), slope_h(&|x| x.process_ms));
+        let (rss, anon, fd, ms) = (slope_h(&|x| x.rss_mb), slope_h(&|x| x.anon_mb), slope_h(&|x| x.fds as f64), slope_h(&|x| x.process_ms));
         let last = s.last().cloned().unwrap_or_default();
-        println!("  {:<12} {:>10.1} {:>+14.2} {:>8} {:>+10.2} {:>16.3} {:>+18.4}", name, last.rss_mb, rss, last.fds, fd, last.process_ms, ms);
-        json.push(serde_json::json!({"stage": name, "rss_mb_per_h": rss, "fds_per_h": fd, "process_ms_per_h": ms, "samples": s}));
+        println!("  {:<12} {:>10.1} {:>+14.2} {:>+14.2} {:>8} {:>+10.2} {:>16.3} {:>+18.4}", name, last.rss_mb, rss, anon, last.fds, fd, last.process_ms, ms);
+        json.push(serde_json::json!({"stage": name, "rss_mb_per_h": rss, "anon_mb_per_h": anon, "fds_per_h": fd, "process_ms_per_h": ms, "samples": s}));
     }
     if let Some(path) = &a.json {
         let doc = serde_json::json!({"graph": graph.name, "minutes": summary.wall_s / 60.0, "every_s": a.every_s, "stages": json});
@@ -146,9 +150,11 @@ fn stage_pids() -> Vec<(u32, String)> {
     found
 }
 
-fn rss_mb(pid: u32) -> f64 {
+/// The process's resident memory and its anonymous part, MB.
+fn rss_mb(pid: u32) -> (f64, f64) {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    status.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok()).unwrap_or(0.0) / 1024.0
+    let field = |name: &str| status.lines().find_map(|l| l.strip_prefix(name)).and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok()).unwrap_or(0.0) / 1024.0;
+    (field("VmRSS:"), field("RssAnon:"))
 }
 
 fn fds(pid: u32) -> u64 {

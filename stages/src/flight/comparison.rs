@@ -14,7 +14,12 @@
 //!   allowing for the autocorrelation of the drone's error, and which system is the more
 //!   accurate.
 
+use std::path::Path;
+
+use bytemuck::{Pod, Zeroable};
 use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3};
+
+use crate::flight::store::Store;
 
 use crate::maths::geometry::{six, wrap_deg};
 use crate::maths::least_squares::{minimize, Problem};
@@ -42,51 +47,78 @@ impl Hold {
 pub const MAX_GAP_S: f64 = 0.5;
 
 /// The drone's estimate: attitude and position series, each sorted by time (seconds).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 pub struct QuadTrack {
     pub attitude: Series<UnitQuaternion<f64>>,
     pub position: Series<Vector3<f64>>,
 }
 
 /// A series of samples in increasing time (the drone's attitudes, or its positions), looked
-/// up by time (see [`Series::count_until`] for how, and why).
-#[derive(Debug, Clone)]
-pub struct Series<T> {
-    samples: Vec<(f64, T)>,
+/// up by time (see [`Series::count_until`] for how, and why). The times and the values are
+/// kept apart, so that a search reads only times: 8 bytes a sample.
+#[derive(Debug)]
+pub struct Series<T: Pod> {
+    times: Store<f64>,
+    values: Store<T>,
 }
 
-impl<T> Default for Series<T> {
+impl<T: Pod> Default for Series<T> {
     fn default() -> Self {
-        Series { samples: Vec::new() }
+        Series { times: Store::default(), values: Store::default() }
     }
 }
 
-impl<T: Copy> Series<T> {
-    pub fn with_capacity(n: usize) -> Self {
-        Series { samples: Vec::with_capacity(n) }
+impl<T: Pod> Series<T> {
+    /// The series kept in `dir` as NAME.t and NAME.v (see [`Store::in_file`]); a restart
+    /// (`carry_on`) keeps the samples both files hold whole.
+    pub fn in_files(dir: &Path, name: &str, carry_on: bool) -> Result<Self, String> {
+        let mut times = Store::in_file(&dir.join(format!("{name}.t")), carry_on)?;
+        let mut values = Store::in_file(&dir.join(format!("{name}.v")), carry_on)?;
+        // A kill between the two writes of a sample leaves one more value than times.
+        let n = times.len().min(values.len());
+        times.truncate(n);
+        values.truncate(n);
+        Ok(Series { times, values })
     }
 
     /// Adds a sample; one not after the last is dropped.
-    pub fn push(&mut self, t: f64, value: T) {
-        if self.samples.last().is_none_or(|l| t > l.0) {
-            self.samples.push((t, value));
+    pub fn push(&mut self, t: f64, value: T) -> Result<(), String> {
+        if self.times.as_slice().last().is_none_or(|l| t > *l) {
+            self.values.push(value)?;
+            self.times.push(t)?;
         }
+        Ok(())
     }
 
-    pub fn first(&self) -> Option<&(f64, T)> {
-        self.samples.first()
+    fn at_index(&self, k: usize) -> (f64, T) {
+        (self.times.as_slice()[k], self.values.as_slice()[k])
     }
 
-    pub fn last(&self) -> Option<&(f64, T)> {
-        self.samples.last()
+    pub fn first(&self) -> Option<(f64, T)> {
+        (!self.is_empty()).then(|| self.at_index(0))
+    }
+
+    pub fn last(&self) -> Option<(f64, T)> {
+        self.len().checked_sub(1).map(|k| self.at_index(k))
     }
 
     pub fn len(&self) -> usize {
-        self.samples.len()
+        self.times.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.samples.is_empty()
+        self.times.is_empty()
+    }
+
+    /// The samples as they are now, for another thread (see [`Store::snapshot`]).
+    pub fn snapshot(&self) -> Self {
+        Series { times: self.times.snapshot(), values: self.values.snapshot() }
+    }
+
+    /// Hands back the resident pages of all but the last `keep` samples (see [`Store::release`]).
+    pub fn release(&self, keep: usize) {
+        self.times.release(keep);
+        self.values.release(keep);
     }
 
     /// How many samples are at or before `t` (`partition_point` of the whole series).
@@ -97,33 +129,33 @@ impl<T: Copy> Series<T> {
     /// re-estimate's lookups jump across the whole flight, so its time grew with the flight;
     /// this touches a few cache lines whatever the length, and holes cost log(hole) steps.
     fn count_until(&self, t: f64) -> usize {
-        let s = &self.samples;
+        let s = self.times.as_slice();
         let n = s.len();
         match (s.first(), s.last()) {
-            (Some(a), _) if t < a.0 => return 0,
-            (_, Some(b)) if t >= b.0 => return n,
+            (Some(a), _) if t < *a => return 0,
+            (_, Some(b)) if t >= *b => return n,
             (None, _) | (_, None) => return 0,
             _ => {}
         }
-        // Here s[0].0 <= t < s[n - 1].0; find lo < hi with s[lo].0 <= t < s[hi].0.
-        let share = (t - s[0].0) / (s[n - 1].0 - s[0].0);
+        // Here s[0] <= t < s[n - 1]; find lo < hi with s[lo] <= t < s[hi].
+        let share = (t - s[0]) / (s[n - 1] - s[0]);
         let guess = ((share * (n - 1) as f64) as usize).min(n - 2);
         let (mut lo, mut hi, mut step) = (guess, guess + 1, 1);
-        if s[lo].0 > t {
+        if s[lo] > t {
             hi = lo;
-            while s[lo].0 > t {
+            while s[lo] > t {
                 hi = lo;
                 lo = lo.saturating_sub(step);
                 step *= 2;
             }
         } else {
-            while hi < n && s[hi].0 <= t {
+            while hi < n && s[hi] <= t {
                 lo = hi;
                 hi = (hi + step).min(n);
                 step *= 2;
             }
         }
-        lo + s[lo..hi].partition_point(|x| x.0 <= t)
+        lo + s[lo..hi].partition_point(|x| *x <= t)
     }
 
     /// The value at `t`: held or interpolated; None outside the series or across a hole.
@@ -132,8 +164,8 @@ impl<T: Copy> Series<T> {
         if j == 0 {
             return None;
         }
-        let a = &self.samples[j - 1];
-        match (hold, self.samples.get(j)) {
+        let a = self.at_index(j - 1);
+        match (hold, (j < self.len()).then(|| self.at_index(j))) {
             (_, None) => (t - a.0 <= 1e-9).then_some(a.1),
             (Hold::Zoh, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then_some(a.1),
             (Hold::Interpolate, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then(|| mix(&a.1, &b.1, (t - a.0) / (b.0 - a.0))),
@@ -142,13 +174,34 @@ impl<T: Copy> Series<T> {
 }
 
 impl QuadTrack {
-    /// Adds an attitude (roll, pitch, yaw in rad) at `t`; out-of-order samples are dropped.
-    pub fn push_attitude(&mut self, t: f64, rpy: [f64; 3]) {
-        self.attitude.push(t, UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]));
+    /// The track kept in files in `dir` (see [`Series::in_files`]).
+    pub fn in_files(dir: &Path, carry_on: bool) -> Result<Self, String> {
+        Ok(QuadTrack { attitude: Series::in_files(dir, "attitude", carry_on)?, position: Series::in_files(dir, "position", carry_on)? })
     }
 
-    pub fn push_position(&mut self, t: f64, ned: [f64; 3]) {
-        self.position.push(t, Vector3::from(ned));
+    /// Adds an attitude (roll, pitch, yaw in rad) at `t`; out-of-order samples are dropped.
+    /// An error is a file store that cannot grow (a full disk).
+    pub fn push_attitude(&mut self, t: f64, rpy: [f64; 3]) -> Result<(), String> {
+        self.attitude.push(t, UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]))
+    }
+
+    pub fn push_position(&mut self, t: f64, ned: [f64; 3]) -> Result<(), String> {
+        self.position.push(t, Vector3::from(ned))
+    }
+
+    /// The track as it is now, for another thread.
+    pub fn snapshot(&self) -> Self {
+        QuadTrack { attitude: self.attitude.snapshot(), position: self.position.snapshot() }
+    }
+
+    /// Hands back the resident pages of all but the last `keep_s` seconds of the track.
+    pub fn release(&self, keep_s: f64) {
+        if let Some((t, _)) = self.attitude.last() {
+            self.attitude.release(self.attitude.len() - self.attitude.count_until(t - keep_s));
+        }
+        if let Some((t, _)) = self.position.last() {
+            self.position.release(self.position.len() - self.position.count_until(t - keep_s));
+        }
     }
 
     /// T_launch_body at `t`.
@@ -167,7 +220,8 @@ impl QuadTrack {
 
 /// A camera pose: its time on the camera's clock, T_camera_board, and the covariance of its
 /// error in the study's terms (translation in the camera frame, m; board-frame rotation, rad).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct Observation {
     pub t_s: f64,
     pub camera_board: Isometry3<f64>,
@@ -409,8 +463,8 @@ mod tests {
             })
             .collect();
         for &t in &times {
-            series.push(t, t);
-            series.push(t - 1.0, 0.0);
+            series.push(t, t).unwrap();
+            series.push(t - 1.0, 0.0).unwrap();
         }
         assert_eq!(series.len(), 1000);
         for k in -20..11000 {
@@ -434,9 +488,9 @@ mod tests {
         for k in 0..200 * 40 {
             let t = k as f64 / 200.0;
             let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
-            quad.push_attitude(t, rpy);
+            quad.push_attitude(t, rpy).unwrap();
             if k % 4 == 0 {
-                quad.push_position(t, ned);
+                quad.push_position(t, ned).unwrap();
             }
         }
         let obs: Vec<Observation> = (0..900)
@@ -512,8 +566,8 @@ mod tests {
     fn hold_and_interpolation() {
         let mut q = QuadTrack::default();
         for (t, x) in [(0.0, 0.0), (0.1, 1.0), (1.0, 2.0)] {
-            q.push_attitude(t, [0.0; 3]);
-            q.push_position(t, [x, 0.0, 0.0]);
+            q.push_attitude(t, [0.0; 3]).unwrap();
+            q.push_position(t, [x, 0.0, 0.0]).unwrap();
         }
         assert_eq!(q.at(0.05, Hold::Zoh).unwrap().translation.x, 0.0);
         assert!((q.at(0.05, Hold::Interpolate).unwrap().translation.x - 0.5).abs() < 1e-12);

@@ -14,6 +14,11 @@
 //! them. Poses outside the error model's training range are written with `in_range = 0` and
 //! left out of every statistic and fraction.
 //!
+//! The flight (every camera pose and the drone's whole track) is kept in `.NAME.flight/`
+//! beside the outputs, in files mapped into memory ([`crate::flight::store`]), and handed
+//! back to the kernel after each estimate: the stage's memory stays flat over a long run, and
+//! a restarted life carries on from those files. The folder goes once NAME.json is written.
+//!
 //! Clocks: with `clock = "fit"` the clock offset is one of the unknowns. With `clock =
 //! "shared"` (camera and telemetry stamped by one host clock, as in the seed) it is held at
 //! `time_offset_s`; the shift that would best align the two is then the latency of the
@@ -33,7 +38,10 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 use serde_json::json;
 
-use crate::flight::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running, Series};
+use bytemuck::{Pod, Zeroable};
+
+use crate::flight::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running};
+use crate::flight::store::Store;
 use crate::flight::frames::{format_pose, parse_pose};
 use crate::flight::verdict::{effective_samples, Verdict};
 use crate::maths::geometry::six;
@@ -188,13 +196,20 @@ const RECENT: usize = 2000;
 const SHARE_EVERY: u64 = 150;
 
 /// A camera pose kept for the final pass, with the half-width of its band in σ.
-#[derive(Clone, Copy)]
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
 struct Kept {
     tag: SourceTag,
     obs: Observation,
     k: f64,
-    in_range: bool,
+    /// 1: inside the error model's training range (u32, not bool: any bytes are a `Kept`).
+    in_range: u32,
+    _pad: u32,
 }
+
+/// Seconds of the drone's track kept resident after an estimate: what the poses waiting
+/// for telemetry will read (their camera time plus the clock offset is near the track's end).
+const TRACK_RESIDENT_S: f64 = 10.0;
 
 #[derive(Clone)]
 pub struct Settings {
@@ -221,8 +236,14 @@ impl Settings {
 
 pub struct Compare {
     s: Settings,
+    /// The drone's track and the camera poses, kept for the whole flight in files in
+    /// `flight_dir` (see [`crate::flight::store`]): the memory they take stays flat however
+    /// long the flight, and a restarted life carries on from them.
     quad: QuadTrack,
-    kept: Vec<Kept>,
+    kept: Store<Kept>,
+    flight_dir: PathBuf,
+    /// The camera poses an earlier life had kept, carried on after a restart.
+    carried_on: u64,
     /// Index into `kept` of the first pose not yet compared.
     next: usize,
     /// Where each pose not yet compared (`kept[next..]`) came from, so that its statistics
@@ -276,14 +297,22 @@ impl StageKind for Compare {
         let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
         let json_path = csv_path.with_file_name(format!("{stem}.json"));
         let background = if p.reestimate_in == "background" { Some(Background::start()?) } else { None };
-        // Ten minutes of camera poses and telemetry before the buffers grow.
-        let quad = QuadTrack { attitude: Series::with_capacity(200 * 600), position: Series::with_capacity(50 * 600) };
-        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept: Vec::with_capacity(30 * 600), next: 0, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
+        // Hidden beside the outputs, on the disk they are on (the run's state folder may be
+        // tmpfs, which is memory); removed once NAME.json is written.
+        let flight_dir = csv_path.with_file_name(format!(".{stem}.flight"));
+        std::fs::create_dir_all(&flight_dir).map_err(|e| format!("{}: cannot create: {e}", flight_dir.display()))?;
+        // A restart carries on the flight its earlier lives kept; the poses in it were
+        // compared already (their rows are in NAME.csv), and the next estimate covers them all.
+        let carry_on = ctx.attempt > 0;
+        let quad = QuadTrack::in_files(&flight_dir, carry_on)?;
+        let kept = Store::in_file(&flight_dir.join("poses"), carry_on)?;
+        let next = kept.len();
+        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept, flight_dir, carried_on: next as u64, next, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
     }
 }
 
 fn row(w: &mut impl Write, k: &Kept, d: &Deviation) -> std::io::Result<()> {
-    write!(w, "{},{:.6},{}", k.tag.name(), k.obs.t_s, k.in_range as u8)?;
+    write!(w, "{},{:.6},{}", k.tag.name(), k.obs.t_s, k.in_range)?;
     for v in d.drone.iter().chain(&d.camera).chain(&d.deviation).chain(&d.band) {
         write!(w, ",{v:.6}")?;
     }
@@ -320,14 +349,14 @@ impl Compare {
         }
         let around = self.offset.map_or(self.s.guess_s, |o| o.time_offset_s);
         let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
-        let obs: Vec<Observation> = self.kept.iter().step_by(every).map(|k| k.obs).collect();
+        let obs: Vec<Observation> = self.kept.as_slice().iter().step_by(every).map(|k| k.obs).collect();
         // The final estimate searches wide from the guess, as the first one did, and not around
         // the last live one: which neighbouring minimum the live re-estimates ended in depends
         // on how the inputs interleaved, so starting there made the final answer differ from
         // run to run of the same flight (`frames_give_what_the_video_gives` saw it).
         let starts = if last { self.s.starts(self.s.guess_s, true) } else { self.s.starts(around, self.offset.is_none()) };
         if let Some(bg) = self.background.as_mut().filter(|_| !last) {
-            bg.submit(Job { obs, quad: self.quad.clone(), mount: self.s.mount, starts, shared_clock: self.s.shared_clock });
+            bg.submit(Job { obs, quad: self.quad.snapshot(), mount: self.s.mount, starts, shared_clock: self.s.shared_clock });
             return Ok(());
         }
         self.took(estimate(&obs, &self.quad, &self.s.mount, &starts, self.s.shared_clock), last)
@@ -342,6 +371,7 @@ impl Compare {
     }
 
     fn took(&mut self, result: Result<Offset, String>, last: bool) -> Result<(), StageError> {
+        self.release();
         match result {
             Ok(o) => {
                 // The running statistics carry on: each pose keeps the deviation it got under
@@ -356,11 +386,19 @@ impl Compare {
         }
     }
 
+    /// Hands back the pages of the flight an estimate read across, but for those the poses
+    /// not yet compared will read.
+    fn release(&self) {
+        self.kept.release(self.kept.len() - self.next.min(self.kept.len()) + 1);
+        self.quad.release(TRACK_RESIDENT_S);
+    }
+
     /// Compares every kept pose the telemetry now covers, and publishes the statistics.
     fn advance(&mut self, out: &mut Outputs) -> Result<(), StageError> {
         self.collect()?;
-        let Some(latest) = self.kept.last().map(|k| k.obs.t_s) else { return Ok(()) };
-        let first = self.kept[0].obs.t_s;
+        let kept = self.kept.as_slice();
+        let Some(latest) = kept.last().map(|k| k.obs.t_s) else { return Ok(()) };
+        let first = kept[0].obs.t_s;
         if self.offset.is_none() && latest - first >= self.s.warmup_s || self.offset.is_some() && latest - self.estimated_at >= self.s.reestimate_s {
             self.estimate(false)?;
             self.estimated_at = latest;
@@ -370,18 +408,18 @@ impl Compare {
         // ones before it waited for it.
         out.settled();
         let fail = |p: &PathBuf, e: std::io::Error| StageError(format!("{}: {e}", p.display()));
-        while self.next < self.kept.len() && self.covered(self.kept[self.next].obs.t_s + o.time_offset_s) {
-            let k = self.kept[self.next];
+        while self.next < self.kept.len() && self.covered(self.kept.as_slice()[self.next].obs.t_s + o.time_offset_s) {
+            let k = self.kept.as_slice()[self.next];
             self.next += 1;
             let origin = self.waiting.pop_front().unwrap_or_else(|| out.origin());
             let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) else { continue };
-            if k.in_range {
+            if k.in_range != 0 {
                 self.running.add(&d);
                 self.remember(d.deviation);
             }
             row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
             self.rows += 1;
-            let sample = DeviationSample { t_drone_s: k.obs.t_s + o.time_offset_s, t_camera_s: k.obs.t_s, drone: d.drone, camera: d.camera, deviation: d.deviation, sigma: d.sigma, band: d.band, in_range: k.in_range as u32, _pad: 0 };
+            let sample = DeviationSample { t_drone_s: k.obs.t_s + o.time_offset_s, t_camera_s: k.obs.t_s, drone: d.drone, camera: d.camera, deviation: d.deviation, sigma: d.sigma, band: d.band, in_range: k.in_range, _pad: 0 };
             out.send_from(&origin, DEVIATIONS, &sample)?;
             out.send_from(&origin, STATS, &self.stats(k.obs.t_s, &o, false))?;
         }
@@ -446,10 +484,10 @@ impl Compare {
         let mut running = Running::default();
         let (mut compared, mut out_of_range) = (0u64, 0u64);
         let (mut devs, mut sigmas) = (Vec::with_capacity(self.kept.len()), Vec::with_capacity(self.kept.len()));
-        for k in &self.kept {
+        for k in self.kept.as_slice() {
             if let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) {
                 compared += 1;
-                if k.in_range {
+                if k.in_range != 0 {
                     running.add(&d);
                     devs.push(d.deviation);
                     sigmas.push(d.sigma);
@@ -464,7 +502,7 @@ impl Compare {
         // With one clock, the shift that best aligns the drone's estimate with the camera is
         // the estimator's latency.
         let latency = if self.s.shared_clock {
-            let obs: Vec<Observation> = self.kept.iter().filter(|k| k.in_range).map(|k| k.obs).collect();
+            let obs: Vec<Observation> = self.kept.as_slice().iter().filter(|k| k.in_range != 0).map(|k| k.obs).collect();
             let s = Settings { shared_clock: false, ..self.s.clone() };
             estimate(&obs, &self.quad, &self.s.mount, &s.starts(self.s.guess_s, true), false).ok().map(|f| f.time_offset_s - self.s.guess_s)
         } else {
@@ -516,16 +554,17 @@ impl Compare {
                 let p = &b.pose;
                 let camera_board = Isometry3::new(p.tvec.into(), p.rvec.into());
                 let k = if b.sigma[0] > 0.0 { b.band[0] / b.sigma[0] } else { 2.0 };
-                self.kept.push(Kept { tag: p.tag, obs: Observation { t_s: p.tag.t_s, camera_board, cov: error_cov(&b.sigma, &p.cov) }, k, in_range: b.in_range != 0 });
+                let kept = Kept { tag: p.tag, obs: Observation { t_s: p.tag.t_s, camera_board, cov: error_cov(&b.sigma, &p.cov) }, k, in_range: (b.in_range != 0) as u32, _pad: 0 };
+                self.kept.push(kept).map_err(StageError)?;
             }
         }
         if let Some(q) = input.on(QUAD)? {
             let t = if self.s.boot_clock { q.time_boot_ms as f64 / 1e3 } else { q.t_log_us as f64 / 1e6 };
             if q.fresh & FRESH_ATTITUDE != 0 {
-                self.quad.push_attitude(t, q.rpy);
+                self.quad.push_attitude(t, q.rpy).map_err(StageError)?;
             }
             if q.fresh & FRESH_POSITION != 0 {
-                self.quad.push_position(t, q.ned);
+                self.quad.push_position(t, q.ned).map_err(StageError)?;
             }
         }
         Ok(self.kept.len() > before)
@@ -540,21 +579,6 @@ impl Worker for Compare {
         self.advance(out)
     }
 
-    /// The offsets and statistics rest on every pose of the flight, so a restart rebuilds
-    /// them from the journal of its inputs: the camera poses and the drone's track come back,
-    /// the poses already compared are not written again, and the next estimate covers them
-    /// all (the final one rewrites NAME.csv from every pose anyway).
-    fn journaled(&self) -> bool {
-        true
-    }
-
-    fn restore(&mut self, port: usize, payload: &[u8]) -> Result<(), StageError> {
-        self.take(port, payload)?;
-        self.next = self.kept.len();
-        self.waiting.clear();
-        Ok(())
-    }
-
     fn finish(&mut self, out: &mut Outputs) -> Result<(), StageError> {
         if let Some(bg) = self.background.as_mut() {
             bg.stop();
@@ -562,9 +586,10 @@ impl Worker for Compare {
         self.collect()?;
         self.conclude()?;
         if let Some(o) = self.offset {
-            out.send(STATS, &self.stats(self.kept.last().map_or(0.0, |k| k.obs.t_s), &o, true))?;
+            out.send(STATS, &self.stats(self.kept.as_slice().last().map_or(0.0, |k| k.obs.t_s), &o, true))?;
         }
-        Ok(())
+        // The flight is in NAME.csv and NAME.json now.
+        std::fs::remove_dir_all(&self.flight_dir).map_err(|e| StageError(format!("{}: cannot remove: {e}", self.flight_dir.display())))
     }
 
     fn summary(&self) -> Option<String> {
@@ -572,6 +597,6 @@ impl Worker for Compare {
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("compared", self.rows), ("poses", self.kept.len() as u64), ("attitudes", self.quad.attitude.len() as u64), ("positions", self.quad.position.len() as u64)]
+        vec![("compared", self.rows), ("poses", self.kept.len() as u64), ("carried_on", self.carried_on), ("attitudes", self.quad.attitude.len() as u64), ("positions", self.quad.position.len() as u64)]
     }
 }
