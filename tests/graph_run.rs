@@ -18,7 +18,7 @@ const POSE_COLUMNS: usize = 14; // everything in poses.csv but latency_ms
 /// Every graph the repository ships validates as it is.
 #[test]
 fn shipped_graphs_pass_check() {
-    for (graph, stages) in [("configs/demo.toml", 8), ("configs/flight-replay.toml", 8), ("configs/live.toml", 11), ("configs/live-replay.toml", 11), ("configs/hd.toml", 4), ("configs/demo-two-hosts.toml", 8)] {
+    for (graph, stages) in [("configs/demo.toml", 8), ("configs/flight-replay.toml", 8), ("configs/live.toml", 11), ("configs/live-replay.toml", 11), ("configs/hd.toml", 4), ("configs/demo-two-hosts.toml", 8), ("configs/demo-two-posts.toml", 11)] {
         let out = run(&["check", repo(graph).to_str().unwrap()]);
         assert!(out.status.success(), "{graph}: {}", text(&out.stderr));
         assert!(text(&out.stdout).contains(&format!("ok: {stages} stages")), "{graph}: {}", text(&out.stdout));

@@ -172,9 +172,23 @@ impl Proxy {
     }
 }
 
+/// The ground's link port `pose.poses` as its dashboard shows it, once `until` says yes
+/// (within `wait`).
+fn dashboard_link(ground: &Path, wait: Duration, until: impl Fn(&Value) -> bool) -> Option<Value> {
+    let url = poll(Duration::from_secs(10), || std::fs::read_to_string(ground.join("dashboard.url")).ok())?;
+    poll(wait, || {
+        let state: Value = serde_json::from_str(&http_get(&url, "/state.json")?).ok()?;
+        let port = state["health"]["links"].as_array()?.iter().find(|l| l["port"] == "pose.poses")?.clone();
+        until(&port).then_some(port)
+    })
+}
+
+/// What the ground's dashboard showed of the link: before the cut, during it.
+type Shown = (Option<Value>, Option<Value>);
+
 /// Runs both hosts, the post first, with the link between them cut for 5 s from 5 s in;
 /// `post_log`: the post's `log_records`, if not the default.
-fn cut_run(dir: &Path, post_log: Option<usize>) -> (std::process::Output, std::process::Output) {
+fn cut_run(dir: &Path, post_log: Option<usize>) -> (std::process::Output, std::process::Output, Shown) {
     let post_port = free_port();
     let proxy = Proxy::to(post_port);
     let two = graph(dir, "configs/demo-two-hosts.toml", post_port, proxy.port);
@@ -182,16 +196,21 @@ fn cut_run(dir: &Path, post_log: Option<usize>) -> (std::process::Output, std::p
         let text = std::fs::read_to_string(&two).unwrap().replace("[hosts.ground]", &format!("log_records = {n}\n\n[hosts.ground]"));
         std::fs::write(&two, text).unwrap();
     }
+    let ground = dir.join("ground");
     let cutter = std::thread::spawn(move || {
-        std::thread::sleep(Duration::from_secs(5));
+        let start = std::time::Instant::now();
+        let up = dashboard_link(&ground, Duration::from_secs(5), |l| l["state"] == "up" && l["messages"].as_u64() > Some(0));
+        std::thread::sleep(Duration::from_secs(5).saturating_sub(start.elapsed()));
         proxy.cut();
-        std::thread::sleep(Duration::from_secs(5));
+        // The link says "down" after 1.5 s of silence; the dashboard shows it within a second.
+        let down = dashboard_link(&ground, Duration::from_secs(4), |l| l["state"] == "down");
+        std::thread::sleep(Duration::from_secs(10).saturating_sub(start.elapsed()));
         proxy.restore();
-        proxy
+        (proxy, (up, down))
     });
-    let outputs = both(&two, dir, "post");
-    let _proxy = cutter.join().unwrap();
-    outputs
+    let (post, ground) = both(&two, dir, "post");
+    let (_proxy, shown) = cutter.join().unwrap();
+    (post, ground, shown)
 }
 
 /// The link is cut for 5 s mid-run, then restored; the post started first this time. Both
@@ -202,8 +221,10 @@ fn cut_run(dir: &Path, post_log: Option<usize>) -> (std::process::Output, std::p
 fn a_link_cut_for_5_s_loses_nothing() {
     let _one = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
-    let (post, ground) = cut_run(tmp.path(), None);
+    let (post, ground, (up, down)) = cut_run(tmp.path(), None);
     assert!(post.status.success(), "post: {}", text(&post.stderr));
+    // The ground's dashboard showed the link up with poses crossing, then down while it was cut.
+    assert!(up.is_some() && down.is_some(), "the dashboard's link: before the cut {up:?}, during it {down:?}");
     assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
     let ground_err = text(&ground.stderr);
     assert!(ground_err.contains("is down") && ground_err.contains("is back after"), "the ground said nothing of the cut: {ground_err}");
@@ -227,7 +248,7 @@ fn a_link_cut_for_5_s_loses_nothing() {
 fn a_link_down_longer_than_its_log_counts_the_loss_and_exits_3() {
     let _one = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
-    let (post, ground) = cut_run(tmp.path(), Some(30));
+    let (post, ground, _) = cut_run(tmp.path(), Some(30));
     assert!(post.status.success(), "post: {}", text(&post.stderr));
     assert_eq!(ground.status.code(), Some(3), "ground: {}", text(&ground.stderr));
     let err = text(&ground.stderr);

@@ -58,7 +58,7 @@ fn a_peer_validator_agrees_with_check() {
     let dir = tempfile::tempdir().unwrap();
     let schema = dir.path().join("schema.json");
     std::fs::write(&schema, schema_text()).unwrap();
-    let shipped: Vec<_> = ["demo", "demo-two-hosts", "flight-replay", "live", "live-replay", "hd"].iter().map(|g| repo(&format!("configs/{g}.toml"))).collect();
+    let shipped: Vec<_> = ["demo", "demo-two-hosts", "demo-two-posts", "flight-replay", "live", "live-replay", "hd"].iter().map(|g| repo(&format!("configs/{g}.toml"))).collect();
     for (g, errors) in shipped.iter().zip(peer(&schema, &shipped.iter().map(|p| p.as_path()).collect::<Vec<_>>())) {
         assert!(errors.is_empty(), "{}: {errors:?}", g.display());
     }

@@ -14,6 +14,7 @@ mod plot;
 mod pose;
 mod rbf;
 mod report;
+mod report_posts;
 mod run;
 mod schema;
 mod soak;
@@ -59,7 +60,7 @@ enum Command {
     Bands(bands::Args),
     /// A recorded flight against the camera: the drone's pose error, with the report.
     Compare(compare::Args),
-    /// The flight report (HTML, Markdown, PNG, JSON, TUM) from a comparison's folder.
+    /// The flight report (HTML, Markdown, PNG, JSON, TUM) from a comparison's folder, or combined over a folder of camera posts' folders.
     Report(report::Args),
     /// Studies of the camera system itself.
     #[command(subcommand)]

@@ -1,5 +1,6 @@
 //! `posewatch report DIR`: the flight report from what the `compare` stage wrote into DIR
-//! (compare.json, compare.csv, and poses.csv if the graph recorded the camera's poses):
+//! (compare.json, compare.csv, and poses.csv if the graph recorded the camera's poses); a DIR
+//! of several camera posts' folders is [`crate::report_posts`]':
 //! report.json, report.md, report.html, PNG plots in the style of the seed's Figures 5.2–5.9,
 //! and both trajectories as TUM files for evo (drone.tum, camera.tum: launch frame, drone
 //! clock).
@@ -23,17 +24,17 @@ pub struct Args {
     pub mcap: bool,
 }
 
-const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
-const UNITS: [&str; 6] = ["m", "m", "m", "deg", "deg", "deg"];
+pub(crate) const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+pub(crate) const UNITS: [&str; 6] = ["m", "m", "m", "deg", "deg", "deg"];
 
-struct Table {
+pub(crate) struct Table {
     head: Vec<String>,
     rows: Vec<Vec<String>>,
     name: String,
 }
 
 impl Table {
-    fn read(path: &Path) -> Result<Table, String> {
+    pub(crate) fn read(path: &Path) -> Result<Table, String> {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| format!("{name}: {e}"))?;
         let mut lines = text.lines();
@@ -43,18 +44,18 @@ impl Table {
     }
 
     /// The six columns `PREFIX_x_m` … `PREFIX_yaw_deg`, a row each.
-    fn sixes(&self, prefix: &str) -> Result<Vec<[f64; 6]>, String> {
+    pub(crate) fn sixes(&self, prefix: &str) -> Result<Vec<[f64; 6]>, String> {
         let cols: Vec<Vec<f64>> = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"].iter().map(|c| self.column(&format!("{prefix}_{c}"))).collect::<Result<_, _>>()?;
         Ok((0..self.rows.len()).map(|i| std::array::from_fn(|d| cols[d][i])).collect())
     }
 
-    fn column(&self, c: &str) -> Result<Vec<f64>, String> {
+    pub(crate) fn column(&self, c: &str) -> Result<Vec<f64>, String> {
         let i = self.head.iter().position(|h| h == c).ok_or_else(|| format!("{}:1: no column `{c}`", self.name))?;
         self.rows.iter().enumerate().map(|(k, r)| r.get(i).and_then(|v| v.parse().ok()).ok_or_else(|| format!("{}:{}: column `{c}` is not a number", self.name, k + 2))).collect()
     }
 }
 
-fn six(v: &Value, key: &str) -> Result<[f64; 6], String> {
+pub(crate) fn six(v: &Value, key: &str) -> Result<[f64; 6], String> {
     let a = v[key].as_array().filter(|a| a.len() == 6).ok_or_else(|| format!("compare.json: `{key}` is not six numbers"))?;
     let out: Vec<f64> = a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect();
     Ok([out[0], out[1], out[2], out[3], out[4], out[5]])
@@ -69,9 +70,9 @@ fn tum(path: &Path, t: &[f64], pose: &[[f64; 6]]) -> std::io::Result<()> {
     w.flush()
 }
 
-fn compare_json(dir: &Path) -> Result<Value, String> {
+pub(crate) fn compare_json(dir: &Path) -> Result<Value, String> {
     let p = dir.join("compare.json");
-    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e} (run posewatch compare, or a graph with a compare stage, into this folder first)", p.display()))?;
+    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e} (run posewatch compare, or a graph with a compare stage, into this folder first; or a graph of several camera posts, which writes a folder for each)", p.display()))?;
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
 }
 
@@ -173,7 +174,7 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
 }
 
 /// The report's own Markdown (a heading, paragraphs, one table, images) as HTML.
-fn markdown_to_html(md: &str) -> String {
+pub(crate) fn markdown_to_html(md: &str) -> String {
     let mut out = String::from("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>Flight report</title><style>body{font-family:sans-serif;max-width:1150px;margin:2em auto}table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:4px 10px;text-align:right}img{max-width:100%}</style></head><body>\n");
     let mut in_table = false;
     for line in md.lines() {
@@ -260,7 +261,12 @@ fn copy_frames(file: &Path, dt: f64, rec: &mut posewatch_stages::ros2::Recording
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    write(&a.dir, a.mcap).map_err(Failure::Input)?;
+    let posts = crate::report_posts::posts_in(&a.dir);
+    if a.dir.join("compare.json").is_file() || posts.is_empty() {
+        write(&a.dir, a.mcap).map_err(Failure::Input)?;
+    } else {
+        crate::report_posts::write(&a.dir, &posts, a.mcap).map_err(Failure::Input)?;
+    }
     if a.mcap {
         eprintln!("posewatch report: {}", a.dir.join("report.mcap").display());
     }

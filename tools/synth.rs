@@ -132,6 +132,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         occlusion: a.occlusion,
         supersample: a.supersample,
         look: Look { background: a.background.clone(), lighting: a.lighting.clone(), blur_px: a.blur, noise: a.noise, seed: a.seed },
+        post: None,
     };
     let mut seq = settings.build().map_err(Failure::Input)?;
     let frames_dir = a.out.join("frames");

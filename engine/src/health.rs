@@ -1,6 +1,6 @@
 //! The run's health as the supervisor sees it, for a stage that shows it (the dashboard):
 //! every stage's latest status, how often it was restarted and killed by the watchdog, and
-//! whether it has ended. A run of processes keeps it on a blackboard in shared memory
+//! whether it has ended; in a graph over several hosts, also each port of the host's link. A run of processes keeps it on a blackboard in shared memory
 //! ([`crate::transport::ipc::HealthBoard`]) that the supervisor writes twice a second; an
 //! in-process run's watcher keeps it in memory. A stage finds it in its build context as a
 //! [`HealthFeed`], and opens a [`HealthReader`] in the thread that reads it.
@@ -41,6 +41,67 @@ impl StageHealth {
     }
 }
 
+/// One port of the host's link (a graph over several hosts): [`crate::link::LinkReport`] in
+/// numbers, with its port's name in the entry, since the link finds its ports as it starts.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LinkHealth {
+    /// `stage.port`, UTF-8, zero-padded; empty: an unused entry.
+    pub port: [u8; 56],
+    /// 0: out (this host sends it), 1: in (this host gets it).
+    pub direction: u32,
+    /// [`LINK_STATES`]'s index.
+    pub state: u32,
+    pub outages: u32,
+    pub _pad: u32,
+    pub messages: u64,
+    pub bytes: u64,
+    pub lost: u64,
+    pub down_ms: u64,
+    pub latency_p50_us: u64,
+    pub latency_p99_us: u64,
+}
+
+// SAFETY: repr(C), integers only, no padding (checked by bytemuck::Pod).
+unsafe impl iceoryx2::prelude::ZeroCopySend for LinkHealth {}
+
+/// The entries a host's board keeps for its link's ports: more than a graph here crosses.
+pub const MAX_LINKS: usize = 16;
+/// A link port's states, as [`crate::link::LinkReport`] names them.
+pub const LINK_STATES: [&str; 4] = ["waiting", "up", "down", "ended"];
+
+impl LinkHealth {
+    pub fn of(r: &crate::link::LinkReport) -> LinkHealth {
+        let mut port = [0u8; 56];
+        let name = r.port.as_bytes();
+        let n = name.len().min(port.len());
+        port[..n].copy_from_slice(&name[..n]);
+        let us = |ms: f64| (ms * 1e3).round() as u64;
+        LinkHealth {
+            port,
+            direction: (r.direction == "in") as u32,
+            state: LINK_STATES.iter().position(|s| *s == r.state).unwrap_or(0) as u32,
+            outages: r.outages,
+            _pad: 0,
+            messages: r.messages,
+            bytes: r.bytes,
+            lost: r.lost,
+            down_ms: (r.down_s * 1e3).round() as u64,
+            latency_p50_us: us(r.latency_p50_ms),
+            latency_p99_us: us(r.latency_p99_ms),
+        }
+    }
+
+    pub fn port_name(&self) -> String {
+        let end = self.port.iter().position(|b| *b == 0).unwrap_or(self.port.len());
+        String::from_utf8_lossy(&self.port[..end]).to_string()
+    }
+
+    pub fn used(&self) -> bool {
+        self.port[0] != 0
+    }
+}
+
 /// Where a stage can read the run's health from; cheap to clone and `Send`.
 #[derive(Clone)]
 pub struct HealthFeed {
@@ -76,12 +137,13 @@ impl HealthFeed {
             Source::Ipc { prefix, root } => From::Ipc(crate::transport::ipc::HealthView::open(prefix, root, who, n).map_err(|e| e.0)?),
             Source::Threads(t) => From::Threads(t.clone()),
         };
-        Ok(HealthReader { latest: (0..n as u32).map(StageHealth::starting).collect(), from })
+        Ok(HealthReader { latest: (0..n as u32).map(StageHealth::starting).collect(), links: vec![bytemuck::Zeroable::zeroed(); MAX_LINKS], from })
     }
 }
 
 pub struct HealthReader {
     latest: Vec<StageHealth>,
+    links: Vec<LinkHealth>,
     from: From,
 }
 
@@ -94,7 +156,7 @@ impl HealthReader {
     /// Every stage's health as it is now, in the graph's order.
     pub fn read(&mut self) -> &[StageHealth] {
         match &self.from {
-            From::Ipc(view) => view.read(&mut self.latest),
+            From::Ipc(view) => view.read(&mut self.latest, &mut self.links),
             From::Threads(t) => {
                 if let Ok(t) = t.lock() {
                     self.latest.copy_from_slice(&t);
@@ -102,5 +164,11 @@ impl HealthReader {
             }
         }
         &self.latest
+    }
+
+    /// The ports of the host's link as of the last [`HealthReader::read`]; none in a graph
+    /// of one host (an in-process run is one).
+    pub fn links(&self) -> impl Iterator<Item = &LinkHealth> {
+        self.links.iter().filter(|l| l.used())
     }
 }

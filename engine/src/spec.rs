@@ -174,15 +174,16 @@ pub struct BuildContext<'a> {
 }
 
 impl BuildContext<'_> {
-    /// Opens `file_name` in the run's output folder for a sink to write through a buffer
-    /// (the path comes back for error messages). A first start creates it, with its header;
+    /// Opens `file_name` in the run's output folder (a path inside it: its folders are
+    /// made) for a sink to write through a buffer (the path comes back for error messages). A first start creates it, with its header;
     /// a restart carries on the file its earlier life wrote: cut back to the last whole line
     /// or record (what a crash cut off mid-row), then appended to. A sink flushes whole
     /// rows, so what is on disk is always whole rows but for that one.
     pub fn open_output(&self, file_name: &str, layout: Layout) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), String> {
         use std::io::Write;
-        std::fs::create_dir_all(self.out_dir).map_err(|e| format!("{}: cannot create output folder: {e}", self.out_dir.display()))?;
         let path = self.out_dir.join(file_name);
+        let folder = path.parent().unwrap_or(self.out_dir);
+        std::fs::create_dir_all(folder).map_err(|e| format!("{}: cannot create output folder: {e}", folder.display()))?;
         let fail = |e: std::io::Error| format!("{}: {e}", path.display());
         // Only a regular file is read back or cut: a device (a pipe, /dev/null) is written as is.
         let existing = std::fs::metadata(&path).ok();

@@ -256,6 +256,9 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         if last_health.elapsed() >= HEALTH_PERIOD {
             last_health = Instant::now();
             health.write(&health_of(&latest, &running));
+            if let Some(l) = &link {
+                health.write_links(&l.reports());
+            }
         }
         if stop_requested() && stop_deadline.is_none() {
             interrupted = true;

@@ -59,6 +59,11 @@ impl HostLink {
         self.ingress_done() && self.egress.as_ref().is_none_or(|h| h.is_finished())
     }
 
+    /// What each port has carried so far, for the run's health.
+    pub fn reports(&self) -> Vec<LinkReport> {
+        self.reports.lock().map(|r| r.clone()).unwrap_or_default()
+    }
+
     /// Joins the threads (when [`HostLink::finished`]) and says what each port carried.
     pub fn end(mut self) -> (Vec<LinkReport>, Option<String>) {
         for handle in [self.egress.take(), self.ingress.take()].into_iter().flatten() {

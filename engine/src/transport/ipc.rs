@@ -552,7 +552,11 @@ pub struct HealthBoard {
     _service: iceoryx2::service::port_factory::blackboard::PortFactory<Svc, u32>,
     _writer: iceoryx2::port::writer::Writer<Svc, u32>,
     entries: Vec<iceoryx2::port::writer::EntryHandleMut<Svc, u32, crate::health::StageHealth>>,
+    links: Vec<iceoryx2::port::writer::EntryHandleMut<Svc, u32, crate::health::LinkHealth>>,
 }
+
+/// The keys of the board's link entries follow the stages' at a distance no graph reaches.
+const LINK_KEY: u32 = 1 << 20;
 
 impl HealthBoard {
     /// Made by the supervisor before any stage starts, each entry its stage's index.
@@ -561,15 +565,27 @@ impl HealthBoard {
         for k in 0..stages as u32 {
             builder = builder.add::<crate::health::StageHealth>(k, crate::health::StageHealth::starting(k));
         }
+        for k in 0..crate::health::MAX_LINKS as u32 {
+            builder = builder.add::<crate::health::LinkHealth>(LINK_KEY + k, bytemuck::Zeroable::zeroed());
+        }
         let service = builder.create().map_err(|e| StageError(format!("cannot create `{HEALTH_SERVICE}`: {e:?}")))?;
         let writer = service.writer_builder().create().map_err(|e| StageError(format!("cannot write `{HEALTH_SERVICE}`: {e:?}")))?;
-        let entries = (0..stages as u32).map(|k| writer.entry::<crate::health::StageHealth>(&k).map_err(|e| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}")))).collect::<Result<_, _>>()?;
-        Ok(HealthBoard { _service: service, _writer: writer, entries })
+        let fail = |k: u32, e: &dyn std::fmt::Debug| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
+        let entries = (0..stages as u32).map(|k| writer.entry::<crate::health::StageHealth>(&k).map_err(|e| fail(k, &e))).collect::<Result<_, _>>()?;
+        let links = (LINK_KEY..LINK_KEY + crate::health::MAX_LINKS as u32).map(|k| writer.entry::<crate::health::LinkHealth>(&k).map_err(|e| fail(k, &e))).collect::<Result<_, _>>()?;
+        Ok(HealthBoard { _service: service, _writer: writer, entries, links })
     }
 
     pub fn write(&self, health: &[crate::health::StageHealth]) {
         for (e, h) in self.entries.iter().zip(health) {
             e.update_with_copy(*h);
+        }
+    }
+
+    /// The ports of the host's link (at most [`crate::health::MAX_LINKS`] are shown).
+    pub fn write_links(&self, links: &[crate::link::LinkReport]) {
+        for (e, r) in self.links.iter().zip(links) {
+            e.update_with_copy(crate::health::LinkHealth::of(r));
         }
     }
 }
@@ -580,6 +596,7 @@ pub struct HealthView {
     _service: iceoryx2::service::port_factory::blackboard::PortFactory<Svc, u32>,
     _reader: iceoryx2::port::reader::Reader<Svc, u32>,
     entries: Vec<iceoryx2::port::reader::EntryHandle<Svc, u32, crate::health::StageHealth>>,
+    links: Vec<iceoryx2::port::reader::EntryHandle<Svc, u32, crate::health::LinkHealth>>,
 }
 
 impl HealthView {
@@ -588,13 +605,18 @@ impl HealthView {
         let node = self::node(&config(prefix, root)?, node_name)?;
         let service = node.service_builder(&service_name(HEALTH_SERVICE)?).blackboard_opener::<u32>().open().map_err(|e| StageError(format!("cannot open `{HEALTH_SERVICE}`: {e:?}")))?;
         let reader = service.reader_builder().create().map_err(|e| StageError(format!("cannot read `{HEALTH_SERVICE}`: {e:?}")))?;
-        let entries = (0..stages as u32).map(|k| reader.entry::<crate::health::StageHealth>(&k).map_err(|e| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}")))).collect::<Result<_, _>>()?;
-        Ok(HealthView { _node: node, _service: service, _reader: reader, entries })
+        let fail = |k: u32, e: &dyn std::fmt::Debug| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
+        let entries = (0..stages as u32).map(|k| reader.entry::<crate::health::StageHealth>(&k).map_err(|e| fail(k, &e))).collect::<Result<_, _>>()?;
+        let links = (LINK_KEY..LINK_KEY + crate::health::MAX_LINKS as u32).map(|k| reader.entry::<crate::health::LinkHealth>(&k).map_err(|e| fail(k, &e))).collect::<Result<_, _>>()?;
+        Ok(HealthView { _node: node, _service: service, _reader: reader, entries, links })
     }
 
-    pub fn read(&self, into: &mut [crate::health::StageHealth]) {
+    pub fn read(&self, into: &mut [crate::health::StageHealth], links: &mut [crate::health::LinkHealth]) {
         for (h, e) in into.iter_mut().zip(&self.entries) {
             *h = *e.get();
+        }
+        for (l, e) in links.iter_mut().zip(&self.links) {
+            *l = *e.get();
         }
     }
 }

@@ -2,7 +2,7 @@
 //! compare.json where it has the same figure), so that a page, a script or a test reads them
 //! as it reads the run's output.
 
-use posewatch_engine::health::{StageHealth, ENDED, FINISHED};
+use posewatch_engine::health::{LinkHealth, StageHealth, ENDED, FINISHED, LINK_STATES};
 use serde_json::{json, Value};
 
 use super::Entry;
@@ -42,8 +42,9 @@ pub fn stats(s: &DeviationStats, made_ms: f64) -> Value {
     })
 }
 
-/// Every stage's counts, latencies, restarts and watchdog kills.
-pub fn health(names: &[String], health: &[StageHealth]) -> Value {
+/// Every stage's counts, latencies, restarts and watchdog kills; and each port of the host's
+/// link, in a graph over several hosts.
+pub fn health(names: &[String], health: &[StageHealth], links: &[LinkHealth]) -> Value {
     let ms = |ns: u64| ns as f64 / 1e6;
     let rows: Vec<Value> = names
         .iter()
@@ -65,7 +66,18 @@ pub fn health(names: &[String], health: &[StageHealth]) -> Value {
             })
         })
         .collect();
-    json!({ "stages": rows })
+    let links: Vec<Value> = links
+        .iter()
+        .map(|l| {
+            json!({
+                "port": l.port_name(), "direction": if l.direction == 1 { "in" } else { "out" },
+                "state": LINK_STATES.get(l.state as usize).copied().unwrap_or("waiting"),
+                "messages": l.messages, "bytes": l.bytes, "lost": l.lost, "outages": l.outages, "down_s": l.down_ms as f64 / 1e3,
+                "latency_p50_ms": l.latency_p50_us as f64 / 1e3, "latency_p99_ms": l.latency_p99_us as f64 / 1e3,
+            })
+        })
+        .collect();
+    json!({ "stages": rows, "links": links })
 }
 
 /// The preview frame's description; its pixels are at /frame.jpg?v=VERSION.

@@ -13,7 +13,7 @@ use std::collections::VecDeque;
 use std::sync::{Condvar, Mutex, MutexGuard};
 use std::time::Duration;
 
-use posewatch_engine::health::StageHealth;
+use posewatch_engine::health::{LinkHealth, StageHealth};
 
 use crate::messages::{DeviationSample, DeviationStats};
 
@@ -62,6 +62,8 @@ pub struct State {
     pub stats: Option<(DeviationStats, f64)>,
     pub stats_version: u64,
     pub health: Vec<StageHealth>,
+    /// The ports of the host's link, in a graph over several hosts.
+    pub links: Vec<LinkHealth>,
     pub health_version: u64,
     pub preview: Preview,
     /// Every input has ended: browsers are told, and the server stops.

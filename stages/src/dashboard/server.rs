@@ -112,10 +112,12 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>, feed: HealthFeed, sto
         if Instant::now() >= next_health {
             next_health = Instant::now() + TICK;
             if let Some(h) = health.as_mut() {
-                let now = h.read();
+                let now = h.read().to_vec();
+                let links: Vec<_> = h.links().copied().collect();
                 let mut s = shared.board.lock();
-                if s.health != now {
-                    s.health = now.to_vec();
+                if s.health != now || s.links != links {
+                    s.health = now;
+                    s.links = links;
                     s.health_version += 1;
                     drop(s);
                     shared.board.tell();
@@ -246,7 +248,7 @@ fn stream_events(stream: &mut TcpStream, shared: &Shared, after: u64) -> std::io
                 seen.sample = last.id;
             }
             let stats = (seen.stats != s.stats_version).then(|| s.stats.map(|(st, made)| events::stats(&st, made))).flatten();
-            let health = (seen.health != s.health_version).then(|| events::health(&shared.names, &s.health));
+            let health = (seen.health != s.health_version).then(|| events::health(&shared.names, &s.health, &s.links));
             let frame = (seen.preview != s.preview.version).then(|| events::frame(&s.preview));
             (seen.stats, seen.health, seen.preview) = (s.stats_version, s.health_version, s.preview.version);
             // The end is said once every pose before it has gone out.
@@ -314,7 +316,7 @@ fn state_json(shared: &Shared) -> String {
         "received": s.received,
         "latest": events::samples(&last, now_ms())["samples"],
         "stats": s.stats.map(|(st, made)| events::stats(&st, made)),
-        "health": events::health(&shared.names, &s.health),
+        "health": events::health(&shared.names, &s.health, &s.links),
         "frame": (s.preview.version > 0).then(|| events::frame(&s.preview)),
         "ended": s.ended,
     })

@@ -133,8 +133,16 @@ impl<T: Pod> Store<T> {
             unsafe {
                 std::ptr::copy_nonoverlapping(MAGIC.as_ptr(), map.ptr, 8);
                 (map.ptr.add(8) as *mut u64).write(Self::size() as u64);
-                std::ptr::write_volatile(map.ptr.add(COUNT_AT) as *mut u64, self.len as u64);
             }
+        }
+        self.write_count();
+    }
+
+    /// The count of whole records, written after each record.
+    fn write_count(&self) {
+        if let Back::File { map, .. } = &self.back {
+            // SAFETY: as in `write_head`.
+            unsafe { std::ptr::write_volatile(map.ptr.add(COUNT_AT) as *mut u64, self.len as u64) };
         }
     }
 
@@ -154,7 +162,7 @@ impl<T: Pod> Store<T> {
             }
         }
         self.len += 1;
-        self.write_head();
+        self.write_count();
         Ok(())
     }
 
@@ -167,7 +175,7 @@ impl<T: Pod> Store<T> {
             return;
         }
         self.len = self.len.min(n);
-        self.write_head();
+        self.write_count();
     }
 
     pub fn as_slice(&self) -> &[T] {

@@ -18,6 +18,7 @@ use serde_inline_default::serde_inline_default;
 use crate::messages::{FrameMeta, SourceTag};
 use crate::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
 use crate::synthetic::sequence::{Sequence, Settings};
+use crate::flight::frames::parse_pose;
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
@@ -90,6 +91,8 @@ pub struct CaptureParams {
     /// synthetic samples per pixel side
     #[serde_inline_default(2)]
     pub supersample: usize,
+    /// synthetic flight: the camera's post, its pose in the drone's launch frame (NED) as X,Y,Z,ROLL,PITCH,YAW in m and deg, the camera's axes x right, y down, z out of the lens; default the standard post under the hover point, 1.5,0.3,-0.15,181,1,22.5
+    pub post: Option<String>,
 }
 
 pub struct Trajectories;
@@ -139,7 +142,10 @@ impl StageKind for Capture {
     /// The synthetic source's board must be one it can render, with one orientation.
     fn check(p: &CaptureParams) -> Result<(), (&'static str, String)> {
         match p.source.as_str() {
-            "synthetic" => super::check_board(&p.board, p.square, false),
+            "synthetic" => {
+                super::check_board(&p.board, p.square, false)?;
+                p.post.as_deref().map_or(Ok(()), |s| parse_pose(s).map(|_| ()).map_err(|e| ("post", e)))
+            }
             _ => Ok(()),
         }
     }
@@ -174,6 +180,7 @@ impl Capture {
                     absent: p.absent,
                     occlusion: p.occlusion,
                     supersample: p.supersample,
+                    post: p.post.as_deref().map(parse_pose).transpose().map_err(|e| format!("post {e}"))?,
                     look: Look {
                         background: p.background.as_str().into(),
                         lighting: p.lighting.as_str().into(),

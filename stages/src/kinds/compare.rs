@@ -91,7 +91,7 @@ pub struct CompareParams {
     /// inline: re-estimates run on the per-frame path, so a replay gives the same answer every time; background: on a thread of idle priority, while frames are compared with the offsets of the last estimate (a live graph on few cores)
     #[serde(default)]
     pub reestimate_in: OneOf<ReestimateIn>,
-    /// file name stem of NAME.csv and NAME.json, in the --out folder
+    /// file name stem of NAME.csv and NAME.json, in the --out folder; a path in it names a folder of its own (post-a/compare: one camera post's, for `posewatch report` to combine)
     #[serde_inline_default("compare".into())]
     pub name: String,
 }
@@ -278,6 +278,10 @@ impl StageKind for Compare {
     type Params = CompareParams;
 
     fn check(p: &CompareParams) -> Result<(), (&'static str, String)> {
+        let inside = std::path::Path::new(&p.name).components().all(|c| matches!(c, std::path::Component::Normal(_)));
+        if !inside || p.name.is_empty() {
+            return Err(("name", format!("`{}`: expected a name, or a path inside the --out folder (no `..`, not absolute)", p.name)));
+        }
         parse_pose(&p.board_mount).map(|_| ()).map_err(|e| ("board_mount", e))
     }
 
@@ -295,11 +299,12 @@ impl StageKind for Compare {
         };
         let stem = &p.name;
         let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
-        let json_path = csv_path.with_file_name(format!("{stem}.json"));
+        let json_path = csv_path.with_extension("json");
         let background = if p.reestimate_in == "background" { Some(Background::start()?) } else { None };
         // Hidden beside the outputs, on the disk they are on (the run's state folder may be
         // tmpfs, which is memory); removed once NAME.json is written.
-        let flight_dir = csv_path.with_file_name(format!(".{stem}.flight"));
+        let base = csv_path.file_stem().map_or("compare".into(), |s| s.to_string_lossy().to_string());
+        let flight_dir = csv_path.with_file_name(format!(".{base}.flight"));
         std::fs::create_dir_all(&flight_dir).map_err(|e| format!("{}: cannot create: {e}", flight_dir.display()))?;
         // A restart carries on the flight its earlier lives kept; the poses in it were
         // compared already (their rows are in NAME.csv), and the next estimate covers them all.

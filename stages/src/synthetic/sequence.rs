@@ -2,7 +2,7 @@
 //! both the `capture` stage's `synthetic` source and `posewatch synth` make them, from the
 //! same settings, so the engine's frames and the files a user renders are the same frames.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Vector3};
 use opencv::core::{Point2f, Point3f, Vector};
 
 use crate::maths::geometry::rvec_from_matrix;
@@ -25,6 +25,8 @@ pub struct Settings {
     pub occlusion: f64,
     pub supersample: usize,
     pub look: Look,
+    /// The flight trajectory's camera, T_launch_camera; None: the standard scene's.
+    pub post: Option<Isometry3<f64>>,
 }
 
 pub struct Sequence {
@@ -73,12 +75,13 @@ impl Settings {
             absent: self.absent,
             occlusion: self.occlusion,
             seed: self.look.seed,
+            post: self.post,
         }
     }
 
     /// The capture stage's defaults: 1 m near, 4 m far, 50° tilt, even light, σ 2 noise.
     pub fn new(camera: Camera, board: Board, trajectory: Trajectory, fps: f64, seconds: f64) -> Settings {
-        Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, max_tilt_deg: 50.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default() }
+        Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, max_tilt_deg: 50.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default(), post: None }
     }
 }
 

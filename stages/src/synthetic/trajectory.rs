@@ -3,7 +3,7 @@
 //! checked against the truth. Every frame is a pure function of (script, index): a frame
 //! renders the same whether it is the first one asked for or the thousandth.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Vector3};
 
 use crate::maths::geometry::matrix_from_euler;
 use crate::maths::rng::Rng;
@@ -84,6 +84,8 @@ pub struct Script {
     pub absent: f64,
     pub occlusion: f64,
     pub seed: u64,
+    /// The flight trajectory's camera, T_launch_camera; None: the standard scene's.
+    pub post: Option<Isometry3<f64>>,
 }
 
 impl Script {
@@ -149,7 +151,9 @@ impl Script {
             }
             Trajectory::Flight => {
                 let (ned, rpy) = crate::synthetic::quad_sim::truth(t.max(0.0));
-                let cb = crate::synthetic::scene::Scene::standard(&self.board).camera_board(&crate::synthetic::scene::launch_body(ned, rpy));
+                let scene = crate::synthetic::scene::Scene::standard(&self.board);
+                let scene = crate::synthetic::scene::Scene { launch_camera: self.post.unwrap_or(scene.launch_camera), ..scene };
+                let cb = scene.camera_board(&crate::synthetic::scene::launch_body(ned, rpy));
                 let centre = cb * nalgebra::Point3::from(Vector3::from(self.board.centre()));
                 let e = crate::maths::geometry::six(&cb);
                 (centre.coords, [e[3], e[4], e[5]])
