@@ -263,3 +263,42 @@ fn a_link_down_longer_than_its_log_counts_the_loss_and_exits_3() {
     let record = ground_run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "record").unwrap();
     assert_eq!(record["lost"].as_u64(), Some(lost), "{record}");
 }
+
+/// Ctrl-C on both hosts 6 s into the 12 s run, as a person ends a field session: each
+/// supervisor stops its sources and finishes, exit 0. The ground's compare.json is written
+/// over what it compared, and its record wrote every pose that crossed (none lost on its
+/// `all` input); what the post sent and the ground never took is the post's to name. Neither
+/// supervisor leaves anything behind.
+#[test]
+fn ctrl_c_on_both_hosts_finishes_both() {
+    let _one = one_at_a_time();
+    let tmp = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let two = graph(tmp.path(), "configs/demo-two-hosts.toml", port, port);
+    let ground = spawn_run(&two, &tmp.path().join("ground"), &["--host", "ground"]);
+    std::thread::sleep(Duration::from_secs(1));
+    let post = spawn_run(&two, &tmp.path().join("post"), &["--host", "post"]);
+    std::thread::sleep(Duration::from_secs(6));
+    for child in [&post, &ground] {
+        // SAFETY: a signal to a child this test started and has not yet waited for.
+        unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    }
+    let (post_pid, ground_pid) = (post.id(), ground.id());
+    let (mut post, mut ground) = (post, ground);
+    let deadline = Duration::from_secs(30);
+    assert!(wait_with_deadline(&mut post, deadline).is_some() && wait_with_deadline(&mut ground, deadline).is_some(), "the hosts did not end within {deadline:?} of Ctrl-C");
+    let (post, ground) = (post.wait_with_output().unwrap(), ground.wait_with_output().unwrap());
+    assert!(post.status.success(), "post: {:?} {}", post.status, text(&post.stderr));
+    assert!(ground.status.success(), "ground: {:?} {}", ground.status, text(&ground.stderr));
+    let ground_run = run_json(&tmp.path().join("ground"));
+    let got = link(&ground_run, "pose.poses");
+    let record = ground_run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "record").unwrap();
+    assert!(got["messages"].as_u64().unwrap() > 60, "poses crossed before Ctrl-C: {got}");
+    assert_eq!((record["processed"].as_u64(), record["lost"].as_u64()), (got["messages"].as_u64(), Some(0)), "{record}");
+    let compare: Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ground/compare.json")).unwrap()).unwrap();
+    assert!(compare["samples"].as_u64().unwrap() > 0, "{compare}");
+    assert!(!tmp.path().join("ground/.compare.flight").exists());
+    for pid in [post_pid, ground_pid] {
+        assert!(leftovers(pid).is_empty(), "{:?}", leftovers(pid));
+    }
+}
