@@ -19,8 +19,9 @@ pub fn posts_in(dir: &Path) -> Vec<PathBuf> {
     posts
 }
 
-/// One post's in-range samples on the drone's clock, and its band's half-width in σ.
-fn samples(post: &Path) -> Result<(Vec<PostSample>, f64), String> {
+/// One post's compare.json, its in-range samples on the drone's clock, and its band's
+/// half-width in σ.
+fn samples(post: &Path) -> Result<(Value, Vec<PostSample>, f64), String> {
     let summary = compare_json(post)?;
     let dt = summary["time_offset_s"].as_f64().ok_or_else(|| format!("{}: `time_offset_s` is not a number", post.join("compare.json").display()))?;
     let table = Table::read(&post.join("compare.csv"))?;
@@ -28,7 +29,7 @@ fn samples(post: &Path) -> Result<(Vec<PostSample>, f64), String> {
     let (dev, sigma, band) = (table.sixes("dev")?, table.sixes("sigma")?, table.sixes("band")?);
     let k = band.iter().zip(&sigma).find(|(_, s)| s[0] > 0.0).map_or(2.0, |(b, s)| b[0] / s[0]);
     let s = (0..t.len()).filter(|&i| in_range[i] > 0.5).map(|i| PostSample { t_drone_s: t[i] + dt, deviation: dev[i], sigma: sigma[i] }).collect();
-    Ok((s, k))
+    Ok((summary, s, k))
 }
 
 /// Mean, σ and the share inside ±k σ of the fused samples, per dimension.
@@ -47,9 +48,8 @@ pub fn write(dir: &Path, posts: &[PathBuf], mcap: bool) -> Result<(), String> {
     let mut k = 2.0;
     for p in posts {
         crate::report::write(p, mcap)?;
-        let (s, band_k) = samples(p)?;
+        let (summary, s, band_k) = samples(p)?;
         k = band_k;
-        let summary = compare_json(p)?;
         let name = p.file_name().map_or(String::new(), |n| n.to_string_lossy().to_string());
         per_post.push((name, summary));
         all.push(s);

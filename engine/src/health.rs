@@ -1,6 +1,7 @@
 //! The run's health as the supervisor sees it, for a stage that shows it (the dashboard):
 //! every stage's latest status, how often it was restarted and killed by the watchdog, and
-//! whether it has ended; in a graph over several hosts, also each port of the host's link. A run of processes keeps it on a blackboard in shared memory
+//! whether it has ended; in a graph over several hosts, also each port of the host's link.
+//! A run of processes keeps it on a blackboard in shared memory
 //! ([`crate::transport::ipc::HealthBoard`]) that the supervisor writes twice a second; an
 //! in-process run's watcher keeps it in memory. A stage finds it in its build context as a
 //! [`HealthFeed`], and opens a [`HealthReader`] in the thread that reads it.

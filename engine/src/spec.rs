@@ -175,8 +175,8 @@ pub struct BuildContext<'a> {
 
 impl BuildContext<'_> {
     /// Opens `file_name` in the run's output folder (a path inside it: its folders are
-    /// made) for a sink to write through a buffer (the path comes back for error messages). A first start creates it, with its header;
-    /// a restart carries on the file its earlier life wrote: cut back to the last whole line
+    /// made) for a sink to write through a buffer (the path comes back for error messages).
+    /// A first start creates it, with its header; a restart carries on the file its earlier life wrote: cut back to the last whole line
     /// or record (what a crash cut off mid-row), then appended to. A sink flushes whole
     /// rows, so what is on disk is always whole rows but for that one.
     pub fn open_output(&self, file_name: &str, layout: Layout) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), String> {

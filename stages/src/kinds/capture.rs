@@ -15,10 +15,10 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
+use crate::flight::frames::parse_pose;
 use crate::messages::{FrameMeta, SourceTag};
 use crate::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
 use crate::synthetic::sequence::{Sequence, Settings};
-use crate::flight::frames::parse_pose;
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;

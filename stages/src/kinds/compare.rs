@@ -41,8 +41,8 @@ use serde_json::json;
 use bytemuck::{Pod, Zeroable};
 
 use crate::flight::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running};
-use crate::flight::store::Store;
 use crate::flight::frames::{format_pose, parse_pose};
+use crate::flight::store::Store;
 use crate::flight::verdict::{effective_samples, Verdict};
 use crate::maths::geometry::six;
 use crate::messages::{Banded, DeviationSample, DeviationStats, QuadPose, SourceTag, FRESH_ATTITUDE, FRESH_POSITION};
