@@ -274,6 +274,8 @@ fn a_full_disk_stops_the_graph_by_name() {
         assert_eq!(status.code(), Some(1), "inproc {inproc}: {stderr}");
         assert!(stderr.contains("poses.tum: No space left on device"), "inproc {inproc}: {stderr}");
         poses(&out);
+        // A run that failed leaves no stage's scratch files (compare's flight) behind either.
+        assert!(!out.join(".posewatch").exists(), "inproc {inproc}");
     }
 }
 
@@ -290,7 +292,7 @@ fn a_killed_compare_covers_the_whole_flight() {
     assert!(samples as f64 >= 0.9 * poses as f64, "{samples} samples compared of {poses} poses");
     let carried = report(&run, "compare")["counters"]["carried_on"].as_u64().unwrap_or(0);
     assert!(carried > 100, "camera poses carried on from the first life: {carried}");
-    assert!(!out.join(".compare.flight").exists(), "the flight's files are gone once compare.json is written");
+    assert!(!out.join(".posewatch").exists(), "the flight's files are gone when the run ends");
 }
 
 /// detect frozen by SIGSTOP 8 s into the 30 s demo and never resumed: the watchdog kills it

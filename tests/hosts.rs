@@ -297,7 +297,7 @@ fn ctrl_c_on_both_hosts_finishes_both() {
     assert_eq!((record["processed"].as_u64(), record["lost"].as_u64()), (got["messages"].as_u64(), Some(0)), "{record}");
     let compare: Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ground/compare.json")).unwrap()).unwrap();
     assert!(compare["samples"].as_u64().unwrap() > 0, "{compare}");
-    assert!(!tmp.path().join("ground/.compare.flight").exists());
+    assert!(!tmp.path().join("ground/.posewatch").exists());
     for pid in [post_pid, ground_pid] {
         assert!(leftovers(pid).is_empty(), "{:?}", leftovers(pid));
     }

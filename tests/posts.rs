@@ -44,7 +44,7 @@ fn two_posts_find_their_own_posts_and_combine() {
         assert!(r.rotation.angle().to_degrees() < 1.0, "{post}: offset {o} against {rpy:?}");
         assert!(f(&c["time_offset_s"]).abs() < 0.5, "{post}: clock offset {}", c["time_offset_s"]);
         assert!(f(&c["in_range_fraction"]) > 0.9, "{post}: {} in the error model's range", c["in_range_fraction"]);
-        assert!(!out.join(post).join(".compare.flight").exists());
+        assert!(!out.join(".posewatch").exists());
         drone.push(c);
     }
     let report = bin().args(["report", out.to_str().unwrap()]).output().unwrap();

@@ -43,6 +43,13 @@ impl Host for ThreadHost {
 }
 
 pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
+    crate::spec::remove_scratch(&opts.out_dir);
+    let result = run_stages(graph, opts, progress);
+    crate::spec::remove_scratch(&opts.out_dir);
+    result
+}
+
+fn run_stages(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
     crate::signals::install();
     let started = Instant::now();
     let n = graph.stages.len();

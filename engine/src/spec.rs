@@ -173,7 +173,26 @@ pub struct BuildContext<'a> {
     pub health: &'a crate::health::HealthFeed,
 }
 
+/// The folder in the output folder for what stages keep only for a restart within the run
+/// (see [`BuildContext::scratch_dir`]).
+pub const SCRATCH: &str = ".posewatch";
+
+/// Removes the output folder's [`SCRATCH`]: when a run starts (what a killed run left) and
+/// when it ends, however it ends.
+pub fn remove_scratch(out_dir: &std::path::Path) {
+    let _ = std::fs::remove_dir_all(out_dir.join(SCRATCH));
+}
+
 impl BuildContext<'_> {
+    /// A folder of the stage's own, on the output's disk (the state folder may be tmpfs,
+    /// which is memory), for files only a restart within this run needs: a restarted life
+    /// finds them as the earlier one left them, and the run removes them when it ends.
+    pub fn scratch_dir(&self) -> Result<std::path::PathBuf, String> {
+        let dir = self.out_dir.join(SCRATCH).join(self.stage);
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+        Ok(dir)
+    }
+
     /// Opens `file_name` in the run's output folder (a path inside it: its folders are
     /// made) for a sink to write through a buffer (the path comes back for error messages).
     /// A first start creates it, with its header; a restart carries on the file its earlier life wrote: cut back to the last whole line

@@ -180,7 +180,9 @@ pub fn run_processes(graph: &Graph, opts: &RunOptions, progress: Progress) -> Re
     sweep_stale_runs();
     let prefix = format!("pw{}_{:x}_", std::process::id(), monotonic_ns() & 0xffff_ffff);
     let state_dir = make_state_dir(&prefix)?;
+    crate::spec::remove_scratch(&opts.out_dir);
     let result = supervise(graph, opts, &prefix, &state_dir, progress);
+    crate::spec::remove_scratch(&opts.out_dir);
     let _ = std::fs::remove_dir_all(&state_dir);
     sweep_prefix(&prefix);
     result

@@ -14,10 +14,11 @@
 //! them. Poses outside the error model's training range are written with `in_range = 0` and
 //! left out of every statistic and fraction.
 //!
-//! The flight (every camera pose and the drone's whole track) is kept in `.NAME.flight/`
-//! beside the outputs, in files mapped into memory ([`crate::flight::store`]), and handed
-//! back to the kernel after each estimate: the stage's memory stays flat over a long run, and
-//! a restarted life carries on from those files. The folder goes once NAME.json is written.
+//! The flight (every camera pose and the drone's whole track) is kept in the stage's scratch
+//! folder (`.posewatch/STAGE/` in the output folder, removed when the run ends), in files
+//! mapped into memory ([`crate::flight::store`]), and handed back to the kernel after each
+//! estimate: the stage's memory stays flat over a long run, and a restarted life carries on
+//! from those files.
 //!
 //! Clocks: with `clock = "fit"` the clock offset is one of the unknowns. With `clock =
 //! "shared"` (camera and telemetry stamped by one host clock, as in the seed) it is held at
@@ -236,12 +237,11 @@ impl Settings {
 
 pub struct Compare {
     s: Settings,
-    /// The drone's track and the camera poses, kept for the whole flight in files in
-    /// `flight_dir` (see [`crate::flight::store`]): the memory they take stays flat however
-    /// long the flight, and a restarted life carries on from them.
+    /// The drone's track and the camera poses, kept for the whole flight in files in the
+    /// stage's scratch folder (see [`crate::flight::store`]): the memory they take stays flat
+    /// however long the flight, and a restarted life carries on from them.
     quad: QuadTrack,
     kept: Store<Kept>,
-    flight_dir: PathBuf,
     /// The camera poses an earlier life had kept, carried on after a restart.
     carried_on: u64,
     /// Index into `kept` of the first pose not yet compared.
@@ -301,18 +301,14 @@ impl StageKind for Compare {
         let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
         let json_path = csv_path.with_extension("json");
         let background = if p.reestimate_in == "background" { Some(Background::start()?) } else { None };
-        // Hidden beside the outputs, on the disk they are on (the run's state folder may be
-        // tmpfs, which is memory); removed once NAME.json is written.
-        let base = csv_path.file_stem().map_or("compare".into(), |s| s.to_string_lossy().to_string());
-        let flight_dir = csv_path.with_file_name(format!(".{base}.flight"));
-        std::fs::create_dir_all(&flight_dir).map_err(|e| format!("{}: cannot create: {e}", flight_dir.display()))?;
+        let flight_dir = ctx.scratch_dir()?;
         // A restart carries on the flight its earlier lives kept; the poses in it were
         // compared already (their rows are in NAME.csv), and the next estimate covers them all.
         let carry_on = ctx.attempt > 0;
         let quad = QuadTrack::in_files(&flight_dir, carry_on)?;
         let kept = Store::in_file(&flight_dir.join("poses"), carry_on)?;
         let next = kept.len();
-        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept, flight_dir, carried_on: next as u64, next, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
+        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept, carried_on: next as u64, next, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
     }
 }
 
@@ -593,8 +589,7 @@ impl Worker for Compare {
         if let Some(o) = self.offset {
             out.send(STATS, &self.stats(self.kept.as_slice().last().map_or(0.0, |k| k.obs.t_s), &o, true))?;
         }
-        // The flight is in NAME.csv and NAME.json now.
-        std::fs::remove_dir_all(&self.flight_dir).map_err(|e| StageError(format!("{}: cannot remove: {e}", self.flight_dir.display())))
+        Ok(())
     }
 
     fn summary(&self) -> Option<String> {
