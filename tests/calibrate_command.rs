@@ -30,7 +30,7 @@ fn reproduces_opencv_calibrate_camera_on_real_photographs() {
     let dir = tempfile::tempdir().unwrap();
     for flags in [&[][..], &["--fix-aspect-ratio", "--zero-tangent-dist"][..]] {
         let out_yml = dir.path().join("camera.yml");
-        let mut args = vec!["calibrate", "--board", "9x6", "--square", "0.025", "--out", out_yml.to_str().unwrap()];
+        let mut args = vec!["calibrate", "--board", "9x6", "--square", "0.025", "--refine", "subpix", "--out", out_yml.to_str().unwrap()];
         args.extend(flags);
         let images = photographs();
         args.extend(images.iter().map(String::as_str));

@@ -4,7 +4,8 @@
 //! exact truth the renderer knows.
 //!
 //! The targets, on the independent session's in-range poses: the true error inside
-//! ±2σ for 90–99 % of them in every dimension and 92–98.5 % on average over the six, and the
+//! ±2σ for 90–99 % of them in every dimension (up to 100 % where the camera errs less than its
+//! reference, which then cannot calibrate it) and 92–98.5 % on average over the six, and the
 //! mean σ at most 2× the true RMS error in each dimension (a band that holds because it is
 //! wide would fail this). And on the 45 s session itself: a training set with χ² p ≥ 0.45 in
 //! all six dimensions and at least 150 samples.
@@ -115,12 +116,20 @@ fn the_bands_hold_on_an_independent_session() {
     let share: Vec<f64> = inside.iter().map(|c| *c as f64 / n as f64).collect();
     let mean = share.iter().sum::<f64>() / 6.0;
     eprintln!("independent session: {n} in-range poses; inside ±2σ {share:?}, mean {mean:.3}");
+    // Where the camera errs less than its reference (since the fitted corner model, the
+    // camera's lateral error at 1.3–2.3 m is 0.04 mm against the motion capture's 0.1 mm),
+    // the study cannot see the camera's error, and the band falls back to the pose's own σ:
+    // it may then hold more than 99 %, and only the width check below judges it.
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(study.join("study/study.json")).unwrap()).unwrap();
+    let unseen = |d: usize| json["camera_sigma"]["without"][d].as_f64().unwrap() < json["camera_sigma"]["reference"][d].as_f64().unwrap();
     for d in 0..6 {
-        assert!((0.90..=0.99).contains(&share[d]), "dimension {d}: {} inside ±2σ", share[d]);
+        let most = if unseen(d) { 1.0 } else { 0.99 };
+        assert!((0.90..=most).contains(&share[d]), "dimension {d}: {} inside ±2σ", share[d]);
         let ratio = (sum_sigma[d] / n as f64) / (sum_e2[d] / n as f64).sqrt();
         assert!(ratio <= 2.0, "dimension {d}: mean σ is {ratio:.2}× the true RMS error");
     }
-    assert!((0.92..=0.985).contains(&mean), "mean coverage {mean}");
+    let most = if (0..6).any(unseen) { 0.99 } else { 0.985 };
+    assert!((0.92..=most).contains(&mean), "mean coverage {mean}");
 }
 
 /// The model applied to poses of another board (0.05 m squares where it was measured with

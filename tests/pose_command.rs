@@ -33,7 +33,7 @@ fn poses_agree_with_opencv_on_real_photographs() {
     let camera = format!("{DATA}/left_intrinsics.yml");
     let ours = dir.path().join("poses.csv");
     for (detector, solver) in [("sb", "ippe-lm"), ("classic", "ippe"), ("classic", "iterative")] {
-        let mut args = vec!["pose", "--camera", &camera, "--board", "9x6", "--square", "0.025", "--detector", detector, "--solver", solver, "--out", ours.to_str().unwrap()];
+        let mut args = vec!["pose", "--camera", &camera, "--board", "9x6", "--square", "0.025", "--detector", detector, "--refine", "subpix", "--solver", solver, "--out", ours.to_str().unwrap()];
         args.extend(images.iter().map(String::as_str));
         let out = run(&args);
         assert!(out.status.success(), "{}", text(&out.stderr));
@@ -124,4 +124,35 @@ fn a_video_gives_the_poses_of_its_frames() {
             assert!(d < 0.005, "frame {k} column {c}: video {} vs image {}", a[c], b[c]);
         }
     }
+}
+
+/// `pose --smooth`: the raw poses as always, and beside them the track smoothed at a fixed
+/// lag, one pose for each raw one, nearer the renderer's truth. A hovering board at 2.0–2.5
+/// m in noisy, low-contrast frames: per frame its position errs by about 1 mm; the smoother
+/// (BENCHMARKS.md, "Vision: a smoothed track") takes a fifth to a quarter off that.
+#[test]
+fn a_smoothed_track_is_beside_the_raw_one_and_nearer_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    let camera = repo("configs/camera_640x480.yml").display().to_string();
+    let out = run(&["synth", "--camera", &camera, "--trajectory", "hover", "--near", "1.95", "--noise", "5", "--blur", "0.7", "--lighting", "low-contrast", "--seconds", "10", "--fps", "30", "--format", "video", "--out", seq.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let video = std::fs::read_dir(&seq).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|x| x == "mkv" || x == "avi")).expect("a video");
+    let poses = dir.path().join("poses.csv");
+    let out = run(&["pose", "--camera", &camera, "--board", "4x5", "--square", "0.05", "--smooth", "0.2", "--out", poses.to_str().unwrap(), video.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    // poses.csv and truth.csv: frame,source,t_capture_s,tx,ty,tz,…
+    let by_frame = |path: &std::path::Path| -> std::collections::BTreeMap<String, [f64; 3]> {
+        let (_, rows) = csv(path);
+        rows.into_iter().map(|r| (r[0].clone(), [3, 4, 5].map(|c| r[c].parse::<f64>().unwrap()))).collect()
+    };
+    let (raw, smoothed, truth) = (by_frame(&poses), by_frame(&dir.path().join("poses-smoothed.csv")), by_frame(&seq.join("truth.csv")));
+    assert!(raw.len() >= 290, "{} raw poses of 300 frames", raw.len());
+    assert_eq!(raw.keys().collect::<Vec<_>>(), smoothed.keys().collect::<Vec<_>>(), "a smoothed pose for every raw one");
+    let rms = |track: &std::collections::BTreeMap<String, [f64; 3]>| {
+        let sum: f64 = track.iter().map(|(k, p)| (0..3).map(|i| (p[i] - truth[k][i]).powi(2)).sum::<f64>()).sum();
+        (sum / track.len() as f64).sqrt()
+    };
+    let (r, s) = (rms(&raw), rms(&smoothed));
+    assert!(s < 0.9 * r, "origin RMS error: raw {:.2} mm, smoothed {:.2} mm", 1e3 * r, 1e3 * s);
 }

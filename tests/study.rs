@@ -277,3 +277,24 @@ fn bad_input_is_named() {
     let e = failing(&study_file("typo", &[("fps = ", "fsp = ")], ""));
     assert!(e.contains("typo.toml") && e.contains("fsp") && e.contains("line"), "{e}");
 }
+
+/// `smooth_s` in a study: the error model is built for the smoothed track. Its camera
+/// poses must be nearer the renderer's truth than the per-frame ones (RMS of the origin's
+/// error over the same frames), and there must be as many of them.
+#[test]
+fn a_study_of_the_smoothed_track() {
+    let (_, raw) = study(&study_file("raw-track", &[], ""), "raw-track");
+    let (_, smoothed) = study(&study_file("smoothed-track", &[("fps = ", "smooth_s = 0.2\nfps = ")], ""), "smoothed-track");
+    let (thead, truth_rows) = csv(&session().join("truth.csv"));
+    let col = |h: &[String], n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("no column {n}"));
+    let truth: std::collections::HashMap<String, Vector3<f64>> = truth_rows.iter().map(|t| (t[col(&thead, "source")].clone(), Vector3::new(t[col(&thead, "tx_m")].parse().unwrap(), t[col(&thead, "ty_m")].parse().unwrap(), t[col(&thead, "tz_m")].parse().unwrap()))).collect();
+    let rms = |dir: &Path| {
+        let (head, rows) = csv(&dir.join("errors.csv"));
+        let get = |r: &[String], n: &str| r[col(&head, n)].parse::<f64>().unwrap();
+        let sum: f64 = rows.iter().map(|r| (Vector3::new(get(r, "cam_tx_m"), get(r, "cam_ty_m"), get(r, "cam_tz_m")) - truth[&r[0]]).norm_squared()).sum();
+        ((sum / rows.len() as f64).sqrt(), rows.len())
+    };
+    let ((r, n_raw), (s, n_smoothed)) = (rms(&raw), rms(&smoothed));
+    assert_eq!(n_raw, n_smoothed, "the same frames");
+    assert!(s < r, "camera origin RMS error: per frame {:.3} mm, smoothed {:.3} mm", r * 1e3, s * 1e3);
+}

@@ -50,7 +50,7 @@ fn every_detector_gives_the_one_board_orientation_at_every_turn() {
                 let mut finder = CornerFinder::new(board, detector, SUBPIX_HALF_MAX).unwrap();
                 assert_eq!(finder.find(&img).unwrap(), Ok(()), "{size} {detector:?} at {turn}°: not found");
                 let mut solver = PnpSolver::new(&camera, &board, &SolverOptions::new("ippe-lm")).unwrap();
-                let p = solver.solve(&corners(&finder), finder.ids(), 0.0).unwrap();
+                let p = solver.solve(&corners(&finder), finder.ids(), finder.sigma(), 0.0).unwrap();
                 let err = angle_between(&matrix_from_rvec(p.rvec), &r).to_degrees();
                 assert!(err < 3.0, "{size} {detector:?} at {turn}°: rotation off by {err:.1}°");
                 let t_err = (Vector3::from(p.tvec) - t).norm();
@@ -83,7 +83,7 @@ fn covariance_is_consistent_by_nees() {
         if finder.find(&img).unwrap().is_err() {
             continue;
         }
-        let Ok(p) = solver.solve(&corners(&finder), finder.ids(), shot.t_s) else { continue };
+        let Ok(p) = solver.solve(&corners(&finder), finder.ids(), finder.sigma(), shot.t_s) else { continue };
         // The error in the study's terms: the rotation error is R_true⁻¹·R_est, a perturbation
         // in the board frame, as nalgebra's own Euler angles (not posewatch's) read it.
         let (er, ep, ey) = nalgebra::Rotation3::from_matrix_unchecked(r.transpose() * matrix_from_rvec(p.rvec)).euler_angles();
@@ -113,22 +113,23 @@ fn rotation_errors(poses: &std::path::Path, truth: &std::path::Path) -> Vec<f64>
         .collect()
 }
 
-/// A small board 4 m away, nearly facing the camera, in noisy low-contrast frames: the
-/// planar ambiguity at its worst. Frame by frame, noise picks the mirror pose (~20° off) in
-/// about one frame in seven; over a video, the branch that reprojects better over time is the
-/// true one. The same lossless frames go through `posewatch pose` as photographs (no
-/// continuity) and as a video (continuity): the video must have at most half the flips.
-/// Measured: 42 flips of 300 as photographs, 8 as a video. The sequence is fixed by its seed,
-/// so the figures are too; at 2×2 supersampling instead of 3×3 they are 44 and 23, which says
-/// how much room the bound has: flips after the board passes through facing the camera,
-/// where the branches meet and history cannot say which is which, remain.
+/// A small board 4 m away, nearly facing the camera, in very noisy low-contrast frames (σ 12
+/// grey levels on a contrast of 65): the planar ambiguity at its worst. Frame by frame, noise
+/// picks the mirror pose (~20° off) in about one frame in ten; over a video, the branch that
+/// reprojects better over time is the true one. The same lossless frames go through
+/// `posewatch pose` as photographs (no continuity) and as a video (continuity): the video
+/// must have at most half the flips. Measured: 28 flips of 300 as photographs, 11 as a video.
+/// The sequence is fixed by its seed, so the figures are too. (At σ 6 the fitted corner model
+/// leaves only 9 flips as photographs, where cornerSubPix alone left 42: too few to judge
+/// continuity by.) Flips after the board passes through facing the camera, where the
+/// branches meet and history cannot say which is which, remain.
 #[test]
 fn continuity_halves_planar_flips_in_a_video() {
     let dir = tempfile::tempdir().unwrap();
     let cam = repo("configs/camera_640x480.yml");
     let seq = dir.path().join("seq");
     let out = run(&[
-        "synth", "--camera", cam.to_str().unwrap(), "--trajectory", "hover", "--near", "3.7", "--noise", "6", "--lighting", "low-contrast",
+        "synth", "--camera", cam.to_str().unwrap(), "--trajectory", "hover", "--near", "3.7", "--noise", "12", "--lighting", "low-contrast",
         "--seconds", "20", "--fps", "15", "--seed", "5", "--format", "both", "--out", seq.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -1,6 +1,6 @@
 //! `posewatch bench vision`: detection rate and pose accuracy per distance band and per
-//! detector × solver, against the renderer's exact truth, and the time a frame without a
-//! board costs each detector. Every detector and solver sees the same rendered pixels, so the
+//! detector × solver, corner and pose accuracy per sub-pixel refinement, against the
+//! renderer's exact truth, and the time a frame without a board costs each detector. Every detector and solver sees the same rendered pixels, so the
 //! figures compare side by side. The frames are independent random views (no continuity).
 
 use std::path::PathBuf;
@@ -16,6 +16,7 @@ use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::detector::{Detector, Search, Tally, SUBPIX_HALF_MAX};
+use posewatch_stages::vision::refine::Refiner;
 use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions, DETECTORS, SOLVERS};
 use serde_json::json;
 
@@ -39,6 +40,9 @@ pub struct Args {
     /// The HD camera of the stream section's HD videos.
     #[arg(long, default_value = "configs/camera_1280x720.yml")]
     pub hd_camera: PathBuf,
+    /// The stereo section's photographs: leftNN.jpg and rightNN.jpg pairs.
+    #[arg(long, default_value = "/usr/share/doc/opencv-doc/examples/data")]
+    pub stereo_dir: PathBuf,
     /// Run only these sections (default: all).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub only: Vec<Section>,
@@ -50,12 +54,18 @@ pub struct Args {
 pub enum Section {
     /// Detection rate and pose error per distance band, detector and solver.
     Accuracy,
+    /// Corner and pose error per distance band and sub-pixel refinement.
+    Refine,
     /// Time a frame without a board costs each detector.
     Empty,
     /// Boards with a bar across them.
     Partial,
+    /// The spread of a stereo pair's left-to-right transform over OpenCV's sample photographs.
+    Stereo,
     /// Time and pose error per frame over videos with the board in view, VGA and HD.
     Stream,
+    /// A video's track, raw and smoothed at a fixed lag, against truth, with NEES.
+    Smooth,
 }
 
 /// A video of the stream section.
@@ -110,14 +120,23 @@ pub fn main(a: Args) -> Result<(), Failure> {
     if wants(Section::Accuracy) {
         doc["accuracy"] = accuracy_section(&a, &camera, board)?.into();
     }
+    if wants(Section::Refine) {
+        doc["refine"] = refine_section(&a, &camera, board)?.into();
+    }
     if wants(Section::Empty) {
         doc["no_board"] = empty_section(&a, &camera, board)?.into();
     }
     if wants(Section::Partial) {
         doc["partial"] = partial_section(&a, &camera)?.into();
     }
+    if wants(Section::Stereo) {
+        doc["stereo"] = crate::bench_stereo::section(&a.stereo_dir)?.into();
+    }
     if wants(Section::Stream) {
         doc["stream"] = stream_section(&a)?.into();
+    }
+    if wants(Section::Smooth) {
+        doc["smooth"] = smooth_section(&a, &camera, board)?.into();
     }
     if let Some(path) = &a.json {
         std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
@@ -125,13 +144,19 @@ pub fn main(a: Args) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The settings of band `b`: random independent views, 3×3 supersampled.
+fn band_settings(a: &Args, camera: &Camera, board: Board, b: usize) -> Settings {
+    let band = &BANDS[b];
+    let look = Look { background: "smooth".into(), lighting: band.lighting.into(), blur_px: band.blur, noise: band.noise, seed: 100 + b as u64 };
+    Settings { near_m: band.near, far_m: band.far, max_tilt_deg: band.max_tilt, supersample: 3, look, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.frames as f64 / 30.0) }
+}
+
 fn accuracy_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_json::Value>, Failure> {
     let mut rows = Vec::new();
     println!("| band | max tilt ° | detector | solver | whole board in view | with a pose | t median mm | t p95 mm | r median ° | r p95 ° |");
     println!("|---|---:|---|---|---:|---:|---:|---:|---:|---:|");
     for (b, band) in BANDS.iter().enumerate() {
-        let look = Look { background: "smooth".into(), lighting: band.lighting.into(), blur_px: band.blur, noise: band.noise, seed: 100 + b as u64 };
-        let settings = Settings { near_m: band.near, far_m: band.far, max_tilt_deg: band.max_tilt, supersample: 3, look, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.frames as f64 / 30.0) };
+        let settings = band_settings(a, camera, board, b);
         for row in accuracy(&settings, a.frames).map_err(Failure::Run)? {
             println!(
                 "| {} | {} | {} | {} | {} | {:.1} % | {:.1} | {:.1} | {:.2} | {:.2} |",
@@ -144,6 +169,90 @@ fn accuracy_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde
     }
     println!();
     Ok(rows)
+}
+
+fn refine_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_json::Value>, Failure> {
+    let mut rows = Vec::new();
+    println!("| band | refinement | corner weights | with a pose | corner median px | corner p95 px | t median mm | t p95 mm | r median ° | r p95 ° |");
+    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    for (b, band) in BANDS.iter().enumerate() {
+        for row in refinements(&band_settings(a, camera, board, b), a.frames).map_err(Failure::Run)? {
+            let (mut c, mut t, mut r) = (row.corner_px, row.t_mm, row.r_deg);
+            let (cm, tm, rm) = (median_p95(&mut c), median_p95(&mut t), median_p95(&mut r));
+            println!("| {} | {} | {} | {} / {} | {:.3} | {:.3} | {:.2} | {:.2} | {:.3} | {:.3} |", band.name, row.refiner, row.weights, t.len(), row.visible, cm.0, cm.1, tm.0, tm.1, rm.0, rm.1);
+            rows.push(json!({"band": band.name, "refine": row.refiner, "weights": row.weights, "visible": row.visible, "posed": t.len(),
+                "corner_median_px": cm.0, "corner_p95_px": cm.1, "t_median_mm": tm.0, "t_p95_mm": tm.1, "r_median_deg": rm.0, "r_p95_deg": rm.1}));
+        }
+    }
+    println!();
+    Ok(rows)
+}
+
+/// One refinement's errors over a band.
+struct RefineRow {
+    refiner: &'static str,
+    weights: &'static str,
+    visible: usize,
+    corner_px: Vec<f64>,
+    t_mm: Vec<f64>,
+    r_deg: Vec<f64>,
+}
+
+/// Each refinement on the same frames, SB finding the board and `ippe-lm` solving it; the
+/// fits once with their corner weights and once without, to show what the weights add.
+/// A frame counts for every refinement only if every one found the board in it.
+fn refinements(settings: &Settings, frames: u64) -> Result<Vec<RefineRow>, String> {
+    const WAYS: [(Refiner, bool); 5] = [(Refiner::Subpix, false), (Refiner::Symmetry, false), (Refiner::Symmetry, true), (Refiner::Model, false), (Refiner::Model, true)];
+    let (camera, board) = (&settings.camera, &settings.board);
+    let mut finders: Vec<_> = WAYS.iter().map(|(r, _)| CornerFinder::new(*board, Detector::Sb, SUBPIX_HALF_MAX).map(|f| f.refining(*r))).collect::<Result<_, _>>()?;
+    let mut solvers: Vec<_> = WAYS.iter().map(|_| PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))).collect::<Result<_, _>>()?;
+    let mut rows: Vec<RefineRow> = WAYS.iter().map(|(r, w)| RefineRow { refiner: r.name(), weights: if *w { "1/(σ²+σ̃²)" } else { "equal" }, visible: 0, corner_px: Vec::new(), t_mm: Vec::new(), r_deg: Vec::new() }).collect();
+    let centre = Vector3::from(board.centre());
+    whole_board_views(settings, frames, |frame, shot, r_true, t_true| {
+        rows.iter_mut().for_each(|r| r.visible += 1);
+        let mut all = true;
+        for finder in finders.iter_mut() {
+            all &= finder.find(frame)?.is_ok();
+        }
+        if !all {
+            return Ok(());
+        }
+        for (w, (finder, solver)) in finders.iter().zip(solvers.iter_mut()).enumerate() {
+            let row = &mut rows[w];
+            for (p, id) in finder.corners().iter().zip(finder.ids()) {
+                let q = Vector3::from(board.object_point(*id as usize));
+                let Some(truth) = camera.project(&(r_true * q + t_true)) else { continue };
+                row.corner_px.push((p.x as f64 - truth[0]).hypot(p.y as f64 - truth[1]));
+            }
+            let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+            let sigma = if WAYS[w].1 { finder.sigma() } else { &[] };
+            let Ok(p) = solver.solve(&corners, finder.ids(), sigma, shot.t_s) else { continue };
+            let r = matrix_from_rvec(p.rvec);
+            row.t_mm.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
+            row.r_deg.push(angle_between(&r, &r_true).to_degrees());
+        }
+        Ok(())
+    })?;
+    Ok(rows)
+}
+
+/// Renders every frame of the sequence that has the whole board in view, and hands it to
+/// `each` with its shot and its true pose (R, t of T_camera_board).
+fn whole_board_views(settings: &Settings, frames: u64, mut each: impl FnMut(&Mat, &Shot, &nalgebra::Matrix3<f64>, &Vector3<f64>) -> Result<(), String>) -> Result<(), String> {
+    let mut seq = settings.build()?;
+    let (camera, board) = (&settings.camera, &settings.board);
+    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    for index in 0..frames {
+        let shot = seq.script.shot(index);
+        let Some((r_true, t_true)) = shot.pose else { continue };
+        if visibility(camera, board, &shot)?.corners_visible < board.corners() {
+            continue;
+        }
+        seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+        each(&frame, &shot, &r_true, &t_true)?;
+    }
+    Ok(())
 }
 
 fn empty_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_json::Value>, Failure> {
@@ -216,7 +325,6 @@ struct Row {
 }
 
 fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
-    let mut seq = settings.build()?;
     let (camera, board) = (&settings.camera, &settings.board);
     let mut finders: Vec<_> = DETECTORS.iter().map(|d| Detector::parse(d).and_then(|det| CornerFinder::new(*board, det, SUBPIX_HALF_MAX))).collect::<Result<_, _>>()?;
     let mut solvers: Vec<_> = SOLVERS.iter().map(|s| PnpSolver::new(camera, board, &SolverOptions::new(s))).collect::<Result<_, _>>()?;
@@ -227,40 +335,33 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
     let mut default_solver = PnpSolver::new(camera, board, &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new("iterative") })?;
     let mut default_errors = (Vec::new(), Vec::new());
     let mut grey = Mat::default();
-    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let centre = Vector3::from(board.centre());
-    for index in 0..frames {
-        let shot = seq.script.shot(index);
-        let Some((r_true, t_true)) = shot.pose else { continue };
-        if visibility(camera, board, &shot)?.corners_visible < board.corners() {
-            continue;
-        }
+    whole_board_views(settings, frames, |frame, shot, r_true, t_true| {
         visible += 1;
-        seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
         for (d, finder) in finders.iter_mut().enumerate() {
-            if finder.find(&frame)?.is_err() {
+            if finder.find(frame)?.is_err() {
                 continue;
             }
             let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
-            let ids = finder.ids().to_vec();
+            let (ids, sigma) = (finder.ids().to_vec(), finder.sigma().to_vec());
             for (s, solver) in solvers.iter_mut().enumerate() {
-                let Ok(p) = solver.solve(&corners, &ids, shot.t_s) else { continue };
+                let Ok(p) = solver.solve(&corners, &ids, &sigma, shot.t_s) else { continue };
                 let r = matrix_from_rvec(p.rvec);
                 let c_est = r * centre + Vector3::from(p.tvec);
                 errors[d][s].0.push(1e3 * (c_est - (r_true * centre + t_true)).norm());
                 errors[d][s].1.push(angle_between(&r, &r_true).to_degrees());
             }
         }
-        if let Some(corners) = opencv_defaults(&frame, board, &mut grey)? {
+        if let Some(corners) = opencv_defaults(frame, board, &mut grey)? {
             let ids: Vec<u16> = (0..corners.len() as u16).collect();
-            if let Ok(p) = default_solver.solve(&corners, &ids, shot.t_s) {
+            if let Ok(p) = default_solver.solve(&corners, &ids, &[], shot.t_s) {
                 let r = matrix_from_rvec(p.rvec);
                 default_errors.0.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
                 default_errors.1.push(angle_between(&r, &r_true).to_degrees());
             }
         }
-    }
+        Ok(())
+    })?;
     let mut rows = Vec::new();
     for (d, detector) in DETECTORS.iter().enumerate() {
         for (s, solver) in SOLVERS.iter().enumerate() {
@@ -307,7 +408,7 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
             continue;
         }
         let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
-        if let Ok(p) = solver.solve(&corners, finder.ids(), shot.t_s) {
+        if let Ok(p) = solver.solve(&corners, finder.ids(), finder.sigma(), shot.t_s) {
             let r = matrix_from_rvec(p.rvec);
             t_err.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
             r_err.push(angle_between(&r, &r_true).to_degrees());
@@ -320,8 +421,7 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
 fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64>)>, String> {
     let images = render_all(settings, frames)?;
     let mut out = Vec::new();
-    let budgeted = Search { track: true, follow: true, classic_first: true, budget_ms: STREAM_BUDGET_MS };
-    for (name, detector, search) in [("sb", Detector::Sb, Search::default()), ("classic", Detector::Classic, Search::default()), ("sb, tracking, 25 ms budget", Detector::Sb, budgeted)] {
+    for (name, detector, search) in [("sb", Detector::Sb, Search::default()), ("classic", Detector::Classic, Search::default()), ("sb, tracking, 25 ms budget", Detector::Sb, DEFAULT_SEARCH)] {
         let mut finder = CornerFinder::with_search(settings.board, detector, SUBPIX_HALF_MAX, search)?;
         let times = images
             .iter()
@@ -354,15 +454,20 @@ fn render_all(settings: &Settings, frames: u64) -> Result<Vec<(Mat, Shot)>, Stri
 /// The detect stage's default budget.
 const STREAM_BUDGET_MS: f64 = 25.0;
 
+const DEFAULT_SEARCH: Search = Search { track: true, follow: true, classic_first: true, budget_ms: STREAM_BUDGET_MS };
+
 /// The ways of searching a video that the stream section times, side by side on the same
 /// frames: the whole frame every time; a detector around the last detection (a window),
 /// SB alone or the classic detector first; and the detect stage's default, the last corners
-/// followed by cornerSubPix alone, with the window and then the whole frame behind it.
-const STREAM_SEARCHES: &[(&str, Search)] = &[
-    ("sb, whole frame", Search { track: false, follow: false, classic_first: false, budget_ms: 0.0 }),
-    ("window: sb", Search { track: true, follow: false, classic_first: false, budget_ms: STREAM_BUDGET_MS }),
-    ("window: classic, then sb", Search { track: true, follow: false, classic_first: true, budget_ms: STREAM_BUDGET_MS }),
-    ("follow, then window: classic, then sb (default)", Search { track: true, follow: true, classic_first: true, budget_ms: STREAM_BUDGET_MS }),
+/// followed by refinement alone, with the window and then the whole frame behind it. The
+/// default search is timed with each refinement, so the difference is what a fit costs.
+const STREAM_SEARCHES: &[(&str, Search, Refiner)] = &[
+    ("sb, whole frame", Search { track: false, follow: false, classic_first: false, budget_ms: 0.0 }, Refiner::DEFAULT),
+    ("window: sb", Search { track: true, follow: false, classic_first: false, budget_ms: STREAM_BUDGET_MS }, Refiner::DEFAULT),
+    ("window: classic, then sb", Search { track: true, follow: false, classic_first: true, budget_ms: STREAM_BUDGET_MS }, Refiner::DEFAULT),
+    ("default search, refine subpix", DEFAULT_SEARCH, Refiner::Subpix),
+    ("default search, refine symmetry", DEFAULT_SEARCH, Refiner::Symmetry),
+    ("follow, then window: classic, then sb; refine model (default)", DEFAULT_SEARCH, Refiner::Model),
 ];
 
 /// One way of searching a video: time per frame (the stage's whole work on a BGR frame,
@@ -383,8 +488,8 @@ fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
     let (camera, board) = (&settings.camera, &settings.board);
     let centre = Vector3::from(board.centre());
     let mut out = Vec::new();
-    for &(name, search) in STREAM_SEARCHES {
-        let mut finder = CornerFinder::with_search(*board, Detector::Sb, SUBPIX_HALF_MAX, search)?;
+    for &(name, search, refiner) in STREAM_SEARCHES {
+        let mut finder = CornerFinder::with_search(*board, Detector::Sb, SUBPIX_HALF_MAX, search)?.refining(refiner);
         let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
         let mut row = StreamRow { search: name, times: Vec::with_capacity(images.len()), found: 0, tally: Tally::default(), t_mm: Vec::new(), r_deg: Vec::new() };
         for (img, shot) in &images {
@@ -397,7 +502,7 @@ fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
             }
             row.found += 1;
             let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
-            if let Ok(p) = solver.solve(&corners, finder.ids(), shot.t_s) {
+            if let Ok(p) = solver.solve(&corners, finder.ids(), finder.sigma(), shot.t_s) {
                 let r = matrix_from_rvec(p.rvec);
                 row.t_mm.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
                 row.r_deg.push(angle_between(&r, &r_true).to_degrees());
@@ -407,6 +512,93 @@ fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
         out.push(row);
     }
     Ok(out)
+}
+
+/// The smoothing section's videos, at 2–3 m: hovering and hand-held, in the stream
+/// section's look (noise σ 2) and in the noisy band's (σ 5, low contrast, blur 0.7 px).
+fn smooth_videos(a: &Args, camera: &Camera, board: Board) -> Vec<Video> {
+    let mut out = Vec::new();
+    for (trajectory, near, name) in [(Trajectory::Hover, 1.95, "hover 2.0–2.5 m"), (Trajectory::Handheld, 1.9, "hand-held 2.0–2.6 m")] {
+        for (look, how) in [(Look { noise: 2.0, seed: 21, ..Look::default() }, "σ 2"), (Look { noise: 5.0, blur_px: 0.7, lighting: "low-contrast".into(), seed: 22, ..Look::default() }, "noisy low-contrast")] {
+            let settings = Settings { near_m: near, far_m: near + 1.0, look, supersample: 3, ..Settings::new(camera.clone(), board, trajectory, 30.0, a.frames as f64 / 30.0) };
+            out.push(Video { name: format!("{name}, {how}"), settings });
+        }
+    }
+    out
+}
+
+fn smooth_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_json::Value>, Failure> {
+    let mut rows = Vec::new();
+    println!("| video | track | lag s | poses | t median mm | t p95 mm | r median ° | r p95 ° | mean NEES (6) |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    for video in smooth_videos(a, camera, board) {
+        for row in smoothing(&video.settings, a.frames).map_err(Failure::Run)? {
+            let (mut t, mut r) = (row.t_mm, row.r_deg);
+            let (tm, rm) = (median_p95(&mut t), median_p95(&mut r));
+            let nees = row.nees.iter().sum::<f64>() / row.nees.len().max(1) as f64;
+            println!("| {} | {} | {:.3} | {} | {:.2} | {:.2} | {:.3} | {:.3} | {nees:.2} |", video.name, row.track, row.lag_s, t.len(), tm.0, tm.1, rm.0, rm.1);
+            rows.push(json!({"video": video.name, "track": row.track, "lag_s": row.lag_s, "poses": t.len(), "t_median_mm": tm.0, "t_p95_mm": tm.1, "r_median_deg": rm.0, "r_p95_deg": rm.1, "nees_mean": nees}));
+        }
+    }
+    println!();
+    Ok(rows)
+}
+
+struct SmoothRow {
+    track: String,
+    /// The longest a pose waited between its frame and its output, seconds.
+    lag_s: f64,
+    t_mm: Vec<f64>,
+    r_deg: Vec<f64>,
+    nees: Vec<f64>,
+}
+
+/// The detect and pose stages' defaults over a video, and the smoother at two lags on
+/// their poses: errors against the renderer's truth, and NEES (the error's squared
+/// Mahalanobis length under the pose's own covariance, 6 on average if it is right).
+fn smoothing(settings: &Settings, frames: u64) -> Result<Vec<SmoothRow>, String> {
+    use posewatch_stages::vision::smoother::{Motion, Smoother};
+    const LAGS: [f64; 2] = [0.1, 0.2];
+    let images = render_all(settings, frames)?;
+    let (camera, board) = (&settings.camera, &settings.board);
+    let centre = Vector3::from(board.centre());
+    let mut finder = CornerFinder::with_search(*board, Detector::Sb, SUBPIX_HALF_MAX, DEFAULT_SEARCH)?;
+    let mut solver = PnpSolver::new(camera, board, &SolverOptions { continuity_s: 1.0, ..SolverOptions::new("ippe-lm") })?;
+    let mut smoothers: Vec<Smoother<usize>> = LAGS.iter().map(|l| Smoother::new(*l, Motion::default(), 30.0)).collect::<Result<_, _>>()?;
+    let mut rows: Vec<SmoothRow> = std::iter::once("raw".to_string()).chain(LAGS.iter().map(|l| format!("smoothed, {l} s"))).map(|track| SmoothRow { track, lag_s: 0.0, t_mm: Vec::new(), r_deg: Vec::new(), nees: Vec::new() }).collect();
+    let score = |row: &mut SmoothRow, k: usize, r: &nalgebra::Matrix3<f64>, t: &Vector3<f64>, cov: &nalgebra::Matrix6<f64>| {
+        let Some((r_true, t_true)) = images[k].1.pose else { return };
+        row.t_mm.push(1e3 * (r * centre + t - (r_true * centre + t_true)).norm());
+        row.r_deg.push(angle_between(r, &r_true).to_degrees());
+        let rot = nalgebra::Rotation3::from_matrix_unchecked(r_true.transpose() * r).scaled_axis();
+        let e = nalgebra::Vector6::new(t.x - t_true.x, t.y - t_true.y, t.z - t_true.z, rot.x, rot.y, rot.z);
+        if let Some(inv) = cov.try_inverse() {
+            row.nees.push((e.transpose() * inv * e)[(0, 0)]);
+        }
+    };
+    for (k, (img, shot)) in images.iter().enumerate() {
+        if finder.find(img)?.is_err() {
+            continue;
+        }
+        let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+        let Ok(p) = solver.solve(&corners, finder.ids(), finder.sigma(), shot.t_s) else { continue };
+        let (r, t, cov) = (matrix_from_rvec(p.rvec), Vector3::from(p.tvec), nalgebra::Matrix6::from_row_slice(&p.cov));
+        score(&mut rows[0], k, &r, &t, &cov);
+        for (s, smoother) in smoothers.iter_mut().enumerate() {
+            smoother.push(k, shot.t_s, r, t, &cov)?;
+            while let Some(out) = smoother.pop() {
+                rows[1 + s].lag_s = rows[1 + s].lag_s.max(shot.t_s - out.t_s);
+                score(&mut rows[1 + s], out.tag, &out.rotation, &out.translation, &out.cov);
+            }
+        }
+    }
+    for (s, smoother) in smoothers.iter_mut().enumerate() {
+        smoother.flush();
+        while let Some(out) = smoother.pop() {
+            score(&mut rows[1 + s], out.tag, &out.rotation, &out.translation, &out.cov);
+        }
+    }
+    Ok(rows)
 }
 
 fn median_p95(v: &mut [f64]) -> (f64, f64) {

@@ -11,6 +11,7 @@ use opencv::videoio::{self, VideoCapture};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::calibration::{self, calibrate, Calibration, Flags};
 use posewatch_stages::vision::detector::{Detector, Miss, SUBPIX_HALF_MAX};
+use posewatch_stages::vision::refine::{Refiner, REFINERS};
 use posewatch_stages::vision::{CornerFinder, DETECTORS};
 
 use crate::Failure;
@@ -27,6 +28,9 @@ pub struct Args {
     pub zero_tangent_dist: bool,
     #[arg(long, default_value = "sb", value_parser = clap::builder::PossibleValuesParser::new(DETECTORS))]
     pub detector: String,
+    /// Sub-pixel refinement after cornerSubPix: model, symmetry or subpix (cornerSubPix alone).
+    #[arg(long, default_value = Refiner::DEFAULT.name(), value_parser = clap::builder::PossibleValuesParser::new(REFINERS))]
+    pub refine: String,
     /// From a video, use every Nth frame.
     #[arg(long, default_value_t = 10)]
     pub every: u64,
@@ -49,7 +53,7 @@ struct View {
 
 pub fn main(a: Args) -> Result<(), Failure> {
     let board = Board::parse(&a.board.board, a.board.square, a.board.allow_symmetric).map_err(Failure::Input)?;
-    let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX).map_err(Failure::Input)?;
+    let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX).map_err(Failure::Input)?.refining(Refiner::parse(&a.refine).map_err(Failure::Input)?);
     let mut views = Vec::new();
     let mut rejected: Vec<(String, String)> = Vec::new();
     let mut size: Option<(u32, u32)> = None;

@@ -5,6 +5,7 @@ mod bands;
 mod bench;
 mod bench_dashboard;
 mod bench_live;
+mod bench_stereo;
 mod bench_vision;
 mod calibrate;
 mod check;

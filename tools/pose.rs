@@ -4,6 +4,7 @@
 
 use std::path::PathBuf;
 
+use posewatch_stages::vision::refine::{Refiner, REFINERS};
 use posewatch_stages::vision::{DETECTORS, SOLVERS};
 
 use crate::Failure;
@@ -34,10 +35,17 @@ pub struct Args {
     pub solver: String,
     #[arg(long, default_value = "sb", value_parser = clap::builder::PossibleValuesParser::new(DETECTORS))]
     pub detector: String,
+    /// Sub-pixel refinement after cornerSubPix: model, symmetry or subpix (cornerSubPix alone).
+    #[arg(long, default_value = Refiner::DEFAULT.name(), value_parser = clap::builder::PossibleValuesParser::new(REFINERS))]
+    pub refine: String,
     /// How long a pose guides the choice between the two planar poses, seconds. Default: 1 for
     /// a video, 0 for photographs (separate views say nothing about each other).
     #[arg(long)]
     pub continuity: Option<f64>,
+    /// Also write the track smoothed at this lag, seconds, to STEM-smoothed.csv beside the
+    /// poses (for a video; the raw per-frame poses are written as always).
+    #[arg(long)]
+    pub smooth: Option<f64>,
     /// Where to write the poses (a .tum file is written beside it).
     #[arg(long)]
     pub out: PathBuf,
@@ -84,6 +92,7 @@ kind = "detect"
 inputs.frames = {{ from = "capture.frames", queue = "all" }}
 board = {board}
 detector = {detector}
+refine = {refine}
 track = {is_video}
 budget_ms = 0.0
 allow_symmetric = {sym}
@@ -97,22 +106,29 @@ square = {square}
 solver = {solver}
 continuity_s = {continuity}
 allow_symmetric = {sym}
+smooth_s = {smooth}
 
 [stages.record]
 kind = "record"
 inputs.poses = {{ from = "pose.poses", queue = "all" }}
 name = {stem}
-"#,
+{smoothed}"#,
         source = toml_str(&source),
         board = toml_str(&args.board.board),
         camera = toml_str(&absolute(&args.camera)),
         square = toml::Value::Float(args.board.square),
         solver = toml_str(&args.solver),
         detector = toml_str(&args.detector),
+        refine = toml_str(&args.refine),
         is_video = is_video,
         continuity = args.continuity.unwrap_or(if is_video { 1.0 } else { 0.0 }),
         stem = toml_str(&stem),
         sym = args.board.allow_symmetric,
+        smooth = toml::Value::Float(args.smooth.unwrap_or(0.0)),
+        smoothed = match args.smooth {
+            Some(_) => format!("\n[stages.record-smoothed]\nkind = \"record\"\ninputs.poses = {{ from = \"pose.smoothed\", queue = \"all\" }}\nname = {}\n", toml_str(&format!("{stem}-smoothed"))),
+            None => String::new(),
+        },
     );
     let summary = run_inline("posewatch-pose", &text, &[], out_dir, false)?;
     let (rows, frames) = (total(&summary, "rows"), total(&summary, "frames"));

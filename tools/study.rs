@@ -75,6 +75,10 @@ pub struct Config {
     pub training: model::Training,
     #[serde(default)]
     pub networks: NetworksConfig,
+    /// The camera's poses smoothed at this lag, seconds, before their errors are measured
+    /// and the error model built (`pose --smooth`'s track); 0: per frame, as the seed.
+    #[serde(default)]
+    pub smooth_s: f64,
 }
 
 fn default_resample() -> String {
@@ -345,6 +349,8 @@ pub struct Detection {
     pub t_s: f64,
     pub corners: Vec<[f32; 2]>,
     pub ids: Vec<u16>,
+    /// Each corner's σ from its refinement, pixels.
+    pub sigma: Vec<f32>,
 }
 
 /// Where the frames' times came from, as study.json says.
@@ -373,7 +379,7 @@ struct Seen {
     index: usize,
     name: String,
     stamp: Option<f64>,
-    corners: Option<(Vec<[f32; 2]>, Vec<u16>)>,
+    corners: Option<(Vec<[f32; 2]>, Vec<u16>, Vec<f32>)>,
 }
 
 /// Every frame's corners, detected once, on every core: a reader thread hands out chunks of
@@ -416,7 +422,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
                                 Ok(m) => m,
                                 Err(path) => posewatch_stages::vision::frame_files::read_image(&path, true)?,
                             };
-                            let corners = finder.find(&image)?.is_ok().then(|| (finder.corners().iter().map(|p| [p.x, p.y]).collect(), finder.ids().to_vec()));
+                            let corners = finder.find(&image)?.is_ok().then(|| (finder.corners().iter().map(|p| [p.x, p.y]).collect(), finder.ids().to_vec(), finder.sigma().to_vec()));
                             out.push(Seen { index: work.index, name: work.name, stamp: work.stamp, corners });
                         }
                         tally += finder.tally();
@@ -466,8 +472,8 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
             return Err(format!("{}: frame {} has a timestamp ({t} s) not after the one before; give the frames' times as frame_times", study.config.video.as_deref().unwrap_or_default(), s.index));
         }
         last = t;
-        if let Some((corners, ids)) = &s.corners {
-            found.push(Detection { source: s.name.clone(), t_s: t - t0, corners: corners.clone(), ids: ids.clone() });
+        if let Some((corners, ids, sigma)) = &s.corners {
+            found.push(Detection { source: s.name.clone(), t_s: t - t0, corners: corners.clone(), ids: ids.clone(), sigma: sigma.clone() });
         }
     }
     Ok((found, total, from))
@@ -533,6 +539,8 @@ impl Source {
 pub struct Solved {
     pub pose: Isometry3<f64>,
     pub sigma: [f64; 6],
+    /// The pose's covariance, as [`posewatch_stages::vision::solver::Solved::cov`].
+    pub cov: [f64; 36],
 }
 
 /// The pose of every detection through `camera`, in order (the ambiguity of a planar pose
@@ -549,7 +557,7 @@ fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<
         let lead = found[..start].iter().rposition(|d| d.t_s < from).map_or(0, |k| k + 1);
         let mut out = Vec::with_capacity(end - start);
         for (k, d) in found[lead..end].iter().enumerate() {
-            let s = solver.solve(&d.corners, &d.ids, d.t_s).ok();
+            let s = solver.solve(&d.corners, &d.ids, &d.sigma, d.t_s).ok();
             if lead + k >= start {
                 out.push(s.map(solved));
             }
@@ -569,7 +577,7 @@ fn refine_all(camera: &Camera, board: &Board, found: &[Detection], first: &[Opti
             .map(|k| {
                 let p = first[k]?.pose;
                 let (r, t) = (p.rotation.scaled_axis(), p.translation.vector);
-                solver.refine(&found[k].corners, &found[k].ids, [r.x, r.y, r.z], [t.x, t.y, t.z]).ok().map(solved)
+                solver.refine(&found[k].corners, &found[k].ids, &found[k].sigma, [r.x, r.y, r.z], [t.x, t.y, t.z]).ok().map(solved)
             })
             .collect())
     })
@@ -578,7 +586,32 @@ fn refine_all(camera: &Camera, board: &Board, found: &[Detection], first: &[Opti
 /// A pose as the study keeps it, with σ exactly as the error-model stage reads it from a
 /// pose's covariance.
 fn solved(s: posewatch_stages::vision::solver::Solved) -> Solved {
-    Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::study::error_model::pose_sigma(&s.cov) }
+    Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::study::error_model::pose_sigma(&s.cov), cov: s.cov }
+}
+
+/// The poses smoothed at `lag_s` as the pose stage's `smooth_s` smooths a video, each with
+/// its smoothed covariance; frames without a pose stay without one.
+fn smooth_all(found: &[Detection], poses: &[Option<Solved>], lag_s: f64, fps: f64) -> Result<Vec<Option<Solved>>, String> {
+    use posewatch_stages::vision::smoother::{Motion, Smoother};
+    let mut smoother = Smoother::new(lag_s, Motion::default(), fps).map_err(|e| format!("smooth_s: {e}"))?;
+    let mut out = poses.to_vec();
+    let mut take = |smoother: &mut Smoother<usize>| {
+        while let Some(s) = smoother.pop() {
+            let mut cov = [0.0; 36];
+            cov.copy_from_slice(s.cov.transpose().as_slice());
+            let rotation = nalgebra::UnitQuaternion::from_matrix(&s.rotation);
+            let pose = Isometry3::from_parts(nalgebra::Translation3::from(s.translation), rotation);
+            out[s.tag] = Some(Solved { pose, sigma: posewatch_stages::study::error_model::pose_sigma(&cov), cov });
+        }
+    };
+    for (k, p) in poses.iter().enumerate() {
+        let Some(p) = p else { continue };
+        smoother.push(k, found[k].t_s, p.pose.rotation.to_rotation_matrix().into_inner(), p.pose.translation.vector, &nalgebra::Matrix6::from_row_slice(&p.cov))?;
+        take(&mut smoother);
+    }
+    smoother.flush();
+    take(&mut smoother);
+    Ok(out)
 }
 
 /// `work(start, end)` over `n` items in one run per core, the runs' results in order.
@@ -757,6 +790,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     };
     let before = error_rows(&found, &initial_solved, &|t| reference(&initial, t).map(|r| (r, [0.0; 6])));
     let poses = refine_all(&refined_camera, &study.board, &found, &initial_solved).map_err(Failure::Run)?;
+    let poses = if study.config.smooth_s > 0.0 { smooth_all(&found, &poses, study.config.smooth_s, study.config.fps).map_err(Failure::Input)? } else { poses };
     let rows = error_rows(&found, &poses, &|t| with_noise(&e, t));
     if rows.len() < 20 {
         return Err(Failure::Input(format!("{}: only {} frames have both a camera pose and a reference: too few for a study", study.name, rows.len())));

@@ -84,12 +84,19 @@ pub struct Corners {
     pub found: u32,
     pub count: u32,
     pub points: [[f32; 2]; MAX_CORNERS],
+    /// Each corner's standard deviation, pixels, from its refinement's fit (0: not known);
+    /// the pose weighs the corners by it.
+    pub sigma_px: [f32; MAX_CORNERS],
     pub ids: [u16; MAX_CORNERS],
 }
 
 impl Corners {
     pub fn empty(tag: SourceTag) -> Self {
-        Corners { tag, found: 0, count: 0, points: [[0.0; 2]; MAX_CORNERS], ids: [0; MAX_CORNERS] }
+        Corners { tag, found: 0, count: 0, points: [[0.0; 2]; MAX_CORNERS], sigma_px: [0.0; MAX_CORNERS], ids: [0; MAX_CORNERS] }
+    }
+
+    pub fn sigma_px(&self) -> &[f32] {
+        &self.sigma_px[..(self.count as usize).min(MAX_CORNERS)]
     }
 
     pub fn points(&self) -> &[[f32; 2]] {

@@ -11,6 +11,7 @@ use serde_inline_default::serde_inline_default;
 use crate::messages::{Corners, FrameMeta};
 use crate::vision::board::Board;
 use crate::vision::detector::{Detector, Miss, Search};
+use crate::vision::refine::{Refiner, REFINERS};
 use crate::vision::{CornerFinder, DETECTORS};
 
 pub const FRAMES: In<FrameMeta> = In::new(0, "frames");
@@ -38,6 +39,14 @@ pub struct DetectParams {
     /// largest half-size of the sub-pixel search window, pixels (it shrinks to 0.4 of the smallest square)
     #[serde_inline_default(6)]
     pub subpix_window: i64,
+    /// sub-pixel refinement after cornerSubPix: model (a blurred corner fitted to the pixels), symmetry (point symmetry), subpix (cornerSubPix alone)
+    #[serde(default)]
+    pub refine: OneOf<Refiners>,
+}
+
+pub struct Refiners;
+impl Choices for Refiners {
+    const NAMES: &'static [&'static str] = REFINERS;
 }
 
 pub struct Detectors;
@@ -72,7 +81,7 @@ impl StageKind for Detect {
             return Err(format!("budget_ms {}: expected zero or more milliseconds", p.budget_ms));
         }
         let search = Search { track: p.track, follow: p.track, classic_first: p.track, budget_ms: p.budget_ms };
-        Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::with_search(board, detector, half, search)?, found: 0, missed: 0, unoriented: 0 })))
+        Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::with_search(board, detector, half, search)?.refining(Refiner::parse(p.refine.as_str())?), found: 0, missed: 0, unoriented: 0 })))
     }
 }
 
@@ -94,6 +103,9 @@ impl Worker for Detect {
             }
             for (slot, id) in corners.ids.iter_mut().zip(self.finder.ids()) {
                 *slot = *id;
+            }
+            for (slot, s) in corners.sigma_px.iter_mut().zip(self.finder.sigma()) {
+                *slot = *s;
             }
             corners.count = self.finder.corners().len() as u32;
             corners.found = 1;

@@ -2,18 +2,25 @@
 
 use posewatch_engine::params::{Choices, FilePath, OneOf};
 use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::stage::{Input, Origin, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::messages::{Corners, Pose};
 use crate::vision::board::Board;
+use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, rvec_from_matrix};
 use crate::vision::camera::Camera;
+use crate::vision::smoother::{Motion, Smoother};
 use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
 
 pub const CORNERS: In<Corners> = In::new(0, "corners");
 pub const POSES: Out<Pose> = Out::new(0, "poses");
+/// The same poses smoothed over the video, `smooth_s` late (only with `smooth_s` > 0).
+pub const SMOOTHED: Out<Pose> = Out::new(1, "smoothed");
+
+/// The frame rate the smoother's window is sized for; a faster video grows it once.
+const SMOOTH_FPS: f64 = 60.0;
 
 /// The parameters of `pose`.
 #[serde_inline_default]
@@ -38,6 +45,9 @@ pub struct PoseParams {
     /// ippe-lm: both IPPE poses refined by Levenberg–Marquardt, chosen by reprojection error and continuity; or OpenCV's iterative, ippe, sqpnp
     #[serde(default)]
     pub solver: OneOf<Solvers>,
+    /// a video's track smoothed at this lag, seconds, on the `smoothed` output (0: none); the raw poses stay on `poses`
+    #[serde(default)]
+    pub smooth_s: f64,
 }
 
 pub struct Solvers;
@@ -47,6 +57,8 @@ impl Choices for Solvers {
 
 pub struct PoseStage {
     solver: PnpSolver,
+    /// Each raw pose waits here, with the input it came from, until its lag has passed.
+    smoother: Option<Smoother<(Origin, Pose)>>,
     failed: u64,
     by_continuity: u64,
 }
@@ -55,7 +67,7 @@ impl StageKind for PoseStage {
     const NAME: &'static str = "pose";
     const DOC: &'static str = "the board's 6-DoF pose from its corners";
     const INPUTS: &'static [PortSpec] = &[CORNERS.spec()];
-    const OUTPUTS: &'static [PortSpec] = &[POSES.spec()];
+    const OUTPUTS: &'static [PortSpec] = &[POSES.spec(), SMOOTHED.spec()];
     type Params = PoseParams;
 
     fn check(p: &PoseParams) -> Result<(), (&'static str, String)> {
@@ -66,7 +78,8 @@ impl StageKind for PoseStage {
         let camera = Camera::load(p.camera.as_path())?;
         let board = Board::parse(&p.board, p.square, p.allow_symmetric)?;
         let options = SolverOptions { solver: p.solver.as_str().into(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
-        Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, failed: 0, by_continuity: 0 })))
+        let smoother = if p.smooth_s == 0.0 { None } else { Some(Smoother::new(p.smooth_s, Motion::default(), SMOOTH_FPS).map_err(|e| format!("smooth_s: {e}"))?) };
+        Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, smoother, failed: 0, by_continuity: 0 })))
     }
 }
 
@@ -75,7 +88,7 @@ impl Worker for PoseStage {
         let corners = input.read(CORNERS)?;
         let mut pose = Pose::not_found(corners.tag);
         if corners.found == 1 {
-            match self.solver.solve(corners.points(), corners.ids(), corners.tag.t_s) {
+            match self.solver.solve(corners.points(), corners.ids(), corners.sigma_px(), corners.tag.t_s) {
                 Ok(s) => {
                     self.by_continuity += s.by_continuity as u64;
                     pose = Pose { tag: corners.tag, found: 1, n_corners: corners.count, tvec: s.tvec, rvec: s.rvec, euler: s.euler, reproj_rms_px: s.reproj_rms_px, cov: s.cov };
@@ -84,10 +97,37 @@ impl Worker for PoseStage {
                 Err(_) => self.failed += 1,
             }
         }
-        out.send(POSES, &pose)
+        out.send(POSES, &pose)?;
+        if let (Some(smoother), 1) = (self.smoother.as_mut(), pose.found) {
+            let cov = nalgebra::Matrix6::from_row_slice(&pose.cov);
+            smoother.push((out.origin(), pose), pose.tag.t_s, matrix_from_rvec(pose.rvec), pose.tvec.into(), &cov)?;
+            send_smoothed(smoother, out)?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, out: &mut Outputs) -> Result<(), StageError> {
+        if let Some(smoother) = self.smoother.as_mut() {
+            smoother.flush();
+            send_smoothed(smoother, out)?;
+        }
+        Ok(())
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("solve_failed", self.failed), ("chosen_by_continuity", self.by_continuity)]
+        let (refused, restarts) = self.smoother.as_ref().map_or((0, 0), |s| s.counts());
+        vec![("solve_failed", self.failed), ("chosen_by_continuity", self.by_continuity), ("smoothing_refused", refused), ("smoothing_restarts", restarts)]
     }
+}
+
+/// Sends every smoothed pose whose lag has passed, each as its own frame's message.
+fn send_smoothed(smoother: &mut Smoother<(Origin, Pose)>, out: &mut Outputs) -> Result<(), StageError> {
+    while let Some(s) = smoother.pop() {
+        let (origin, raw) = s.tag;
+        let mut cov = [0.0; 36];
+        cov.copy_from_slice(s.cov.transpose().as_slice());
+        let pose = Pose { tvec: s.translation.into(), rvec: rvec_from_matrix(&s.rotation), euler: euler_from_matrix(&s.rotation), cov, ..raw };
+        out.send_from(&origin, SMOOTHED, &pose)?;
+    }
+    Ok(())
 }

@@ -18,7 +18,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 use opencv::calib3d;
-use opencv::core::{Mat, Point2f, Rect, Size, TermCriteria, Vector};
+use opencv::core::{Mat, Point2f, Rect, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 
@@ -26,6 +26,7 @@ use crate::vision::board::Board;
 use crate::vision::charuco::Charuco;
 use super::cv;
 use super::orientation::canonicalise;
+use super::refine::{refine, Refiner};
 use super::solver::MIN_CORNERS;
 
 pub const DETECTORS: &[&str] = &["sb", "classic"];
@@ -121,6 +122,9 @@ struct Core {
     detector: Detector,
     /// Largest half-size of the cornerSubPix window, in pixels.
     subpix_half: i32,
+    refiner: Refiner,
+    /// Each corner's standard deviation from its refinement, pixels (0: not known).
+    sigma: Vec<f32>,
     search: Search,
     corners: Vector<Point2f>,
     /// The lattice index of each corner (0, 1, 2, … for a whole chessboard).
@@ -152,8 +156,14 @@ impl CornerFinder {
         let charuco = if board.charuco { Some(Charuco::new(&board)?) } else { None };
         let n = board.corners();
         let history = [Vector::with_capacity(n), Vector::with_capacity(n)];
-        let core = Core { board, detector, subpix_half, search, corners: Vector::with_capacity(n), ids: Vec::with_capacity(n), charuco, last: None, last_square_px: 0.0, small: Mat::default(), credit_ms, tally: Tally::default(), history, predicted: Vector::with_capacity(n) };
+        let core = Core { board, detector, subpix_half, refiner: Refiner::DEFAULT, sigma: Vec::with_capacity(n), search, corners: Vector::with_capacity(n), ids: Vec::with_capacity(n), charuco, last: None, last_square_px: 0.0, small: Mat::default(), credit_ms, tally: Tally::default(), history, predicted: Vector::with_capacity(n) };
         Ok(CornerFinder { gray: Mat::default(), core })
+    }
+
+    /// Refines the corners this way instead of [`Refiner::DEFAULT`].
+    pub fn refining(mut self, refiner: Refiner) -> Self {
+        self.core.refiner = refiner;
+        self
     }
 
     pub fn tally(&self) -> Tally {
@@ -178,13 +188,22 @@ impl CornerFinder {
     pub fn ids(&self) -> &[u16] {
         &self.core.ids
     }
+
+    /// The standard deviation of each of [`CornerFinder::corners`], pixels, from its
+    /// refinement (0: not known, as from cornerSubPix or a ChArUco board).
+    pub fn sigma(&self) -> &[f32] {
+        &self.core.sigma
+    }
 }
 
 impl Core {
     fn find(&mut self, gray: &Mat) -> Result<Result<(), Miss>, String> {
         self.ids.clear();
+        self.sigma.clear();
         if let Some(charuco) = self.charuco.as_mut() {
-            return find_charuco(charuco, gray, &mut self.corners, &mut self.ids);
+            let found = find_charuco(charuco, gray, &mut self.corners, &mut self.ids);
+            self.sigma.resize(self.corners.len(), 0.0);
+            return found;
         }
         if self.search.track && self.search.follow && self.follow(gray)? {
             self.tally.followed += 1;
@@ -194,26 +213,31 @@ impl Core {
         self.last = None;
         if let Err(miss) = located {
             self.corners.clear();
+            self.sigma.clear();
             self.history[1].clear();
             return Ok(Err(miss));
         }
-        self.refine(gray)?;
+        // Oriented before it is refined, so that each corner's σ stays with it: the colour
+        // check reads square centres, which a detector's unrefined corners find as well.
         if let Err(why) = canonicalise(&mut self.corners, &self.board, gray) {
             self.corners.clear();
+            self.sigma.clear();
             self.history[1].clear();
             return Ok(Err(Miss::Unoriented(why)));
         }
+        self.refine(gray)?;
         self.found()
     }
 
     /// Both detectors' corners gain from cornerSubPix with a window of 0.4 of the smallest
     /// square: on rendered frames at 3 m it halves SB's corner error (0.17 → 0.06 px
     /// median); a window wider than half a square reaches the next corner and goes astray.
-    /// Returns the half-window used, pixels.
+    /// The refiner's fit, if it has one, starts from there ([`super::refine`]). Returns
+    /// cornerSubPix's half-window, pixels.
     fn refine(&mut self, gray: &Mat) -> Result<i32, String> {
-        let half = ((0.4 * self.smallest_square()).round() as i32).clamp(2, self.subpix_half);
-        let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 0.001).map_err(cv)?;
-        imgproc::corner_sub_pix(gray, &mut self.corners, Size::new(half, half), Size::new(-1, -1), criteria).map_err(cv)?;
+        let square = self.smallest_square();
+        let half = ((0.4 * square).round() as i32).clamp(2, self.subpix_half);
+        refine(self.refiner, gray, &mut self.corners, self.board.cols as usize, square, half, &mut self.sigma)?;
         Ok(half)
     }
 

@@ -9,9 +9,11 @@
 //!   frame across a link to another host, as JPEG;
 //! - [`calibration`]: OpenCV's calibrateCamera over chessboard views, with uncertainties;
 //! - [`detector`]: chessboard corners (OpenCV's SB or classic detector);
+//! - [`refine`]: their sub-pixel refinement, with each corner's σ;
 //! - [`orientation`]: puts any detector's corners in the one order DESIGN.md fixes;
 //! - [`solver`]: the pose from the corners, with its covariance;
-//! - [`branches`]: continuity between the two planar poses over a video.
+//! - [`branches`]: continuity between the two planar poses over a video;
+//! - [`smoother`]: a video's track smoothed on SE(3) at a fixed lag, with its covariance.
 
 pub mod board;
 pub mod branches;
@@ -25,6 +27,8 @@ pub mod jpeg;
 pub mod opencv_yaml;
 pub mod orientation;
 pub mod pose_files;
+pub mod refine;
+pub mod smoother;
 pub mod solver;
 
 pub use detector::{CornerFinder, DETECTORS};

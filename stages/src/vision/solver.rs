@@ -33,8 +33,8 @@ pub struct Solved {
     pub reproj_rms_px: f64,
     /// Covariance of the pose's error in the study's terms (tx, ty, tz in m in the camera
     /// frame; roll, pitch, yaw in rad of R⁻¹·R', a perturbation in the board frame),
-    /// row-major: (JᵀJ)⁻¹σ̂² from the reprojection Jacobian, σ̂² the residual variance per
-    /// coordinate.
+    /// row-major: (JᵀWJ)⁻¹σ̂² from the reprojection Jacobian, W the corners' weights (1/σ²
+    /// of each, relative) and σ̂² the weighted residual variance per coordinate.
     pub cov: [f64; 36],
     /// True if continuity chose the IPPE pose with the higher reprojection error in this frame.
     pub by_continuity: bool,
@@ -51,6 +51,9 @@ pub struct PnpSolver {
     /// Every corner of the board, by lattice index; and those seen in this frame.
     board_points: Vec<Point3f>,
     object: Vector<Point3f>,
+    /// Each corner's weight, 1/σ² relative to the frame's mean (all 1 without σs).
+    weights: Vec<f64>,
+    weighted: bool,
     k: Mat,
     dist: Mat,
     image: Vector<Point2f>,
@@ -110,6 +113,8 @@ impl PnpSolver {
             method,
             board_points,
             object: Vector::with_capacity(board.corners()),
+            weights: Vec::with_capacity(board.corners()),
+            weighted: false,
             k: camera.matrix(),
             dist: camera.dist_mat(),
             image: Vector::with_capacity(board.corners()),
@@ -125,9 +130,10 @@ impl PnpSolver {
     }
 
     /// Solves the pose of corners seen at `t_s` (seconds in the source, for continuity);
-    /// `ids` are their lattice indices on the board.
-    pub fn solve(&mut self, corners: &[[f32; 2]], ids: &[u16], t_s: f64) -> Result<Solved, String> {
-        self.take(corners, ids)?;
+    /// `ids` are their lattice indices on the board, `sigma` their standard deviations in
+    /// pixels (empty, or 0 where not known: equal weights).
+    pub fn solve(&mut self, corners: &[[f32; 2]], ids: &[u16], sigma: &[f32], t_s: f64) -> Result<Solved, String> {
+        self.take(corners, ids, sigma)?;
         let by_continuity = match self.method {
             Method::IppeLm => self.ippe_lm(t_s)?,
             Method::Plain(flags) => {
@@ -138,13 +144,17 @@ impl PnpSolver {
                 false
             }
         };
+        self.reweigh()?;
         self.solved(by_continuity)
     }
 
-    /// Takes one frame's corners and their board points.
-    fn take(&mut self, corners: &[[f32; 2]], ids: &[u16]) -> Result<(), String> {
+    /// Takes one frame's corners, their board points and their weights.
+    fn take(&mut self, corners: &[[f32; 2]], ids: &[u16], sigma: &[f32]) -> Result<(), String> {
         if corners.len() != ids.len() || corners.len() < MIN_CORNERS {
             return Err(format!("{} corners with {} ids: a pose needs at least {MIN_CORNERS}, each with its id", corners.len(), ids.len()));
+        }
+        if !sigma.is_empty() && sigma.len() != corners.len() {
+            return Err(format!("{} corners with {} σs: expected one σ per corner, or none", corners.len(), sigma.len()));
         }
         self.image.clear();
         self.object.clear();
@@ -153,6 +163,7 @@ impl PnpSolver {
             self.object.push(*p);
             self.image.push(Point2f::new(c[0], c[1]));
         }
+        self.weigh(sigma);
         Ok(())
     }
 
@@ -171,14 +182,68 @@ impl PnpSolver {
     /// The pose of corners near a known one (`rvec`, `tvec`, T_camera_board): Levenberg–
     /// Marquardt from it alone, with no search and no choice between planar poses, as when
     /// the same detections are solved again through a slightly different camera.
-    pub fn refine(&mut self, corners: &[[f32; 2]], ids: &[u16], rvec: [f64; 3], tvec: [f64; 3]) -> Result<Solved, String> {
-        self.take(corners, ids)?;
+    pub fn refine(&mut self, corners: &[[f32; 2]], ids: &[u16], sigma: &[f32], rvec: [f64; 3], tvec: [f64; 3]) -> Result<Solved, String> {
+        self.take(corners, ids, sigma)?;
         for k in 0..3 {
             *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? = rvec[k];
             *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? = tvec[k];
         }
         calib3d::solve_pnp_refine_lm(&self.object, &self.image, &self.k, &self.dist, &mut self.rvec, &mut self.tvec, lm_criteria()?).map_err(cv)?;
+        self.reweigh()?;
         self.solved(false)
+    }
+
+    /// Weights from the corners' σs: 1/(σ² + σ̃²), σ̃ the frame's median σ, scaled to a mean
+    /// of 1 (only their ratios matter: the covariance takes its scale from the residuals). A
+    /// corner without a σ weighs as a median one. Tempered toward the median because full
+    /// 1/σ² weights made the pose worse at range (3 m: p95 3.0 → 4.3 mm on the renderer's
+    /// truth, BENCHMARKS.md); tempered, they help a little or not at all. A fit's σ is
+    /// itself an estimate, from a hundred pixels or fewer.
+    fn weigh(&mut self, sigma: &[f32]) {
+        self.weights.clear();
+        let mut known: heapless::Vec<f32, { crate::messages::MAX_CORNERS }> = sigma.iter().copied().filter(|s| s.is_finite() && *s > 0.0).collect();
+        self.weighted = !known.is_empty();
+        if !self.weighted {
+            self.weights.resize(self.image.len(), 1.0);
+            return;
+        }
+        known.sort_unstable_by(f32::total_cmp);
+        let median = known[known.len() / 2] as f64;
+        self.weights.extend(sigma.iter().map(|s| if s.is_finite() && *s > 0.0 { 1.0 / ((*s as f64).powi(2) + median * median) } else { 0.5 / (median * median) }));
+        let mean = self.weights.iter().sum::<f64>() / self.weights.len() as f64;
+        self.weights.iter_mut().for_each(|w| *w /= mean);
+    }
+
+    /// Gauss–Newton from the unweighted solution to the weighted one: OpenCV's solvers
+    /// weigh every corner alike. A few steps: the two minima are close.
+    fn reweigh(&mut self) -> Result<(), String> {
+        if !self.weighted {
+            return Ok(());
+        }
+        for _ in 0..5 {
+            calib3d::project_points(&self.object, &self.rvec, &self.tvec, &self.k, &self.dist, &mut self.projected, &mut self.jacobian, 0.0).map_err(cv)?;
+            let (mut jtj, mut jtr) = (Matrix6::<f64>::zeros(), nalgebra::Vector6::<f64>::zeros());
+            for row in 0..2 * self.image.len() {
+                let w = self.weights[row / 2];
+                let mut g = nalgebra::Vector6::<f64>::zeros();
+                for c in 0..6 {
+                    g[c] = *self.jacobian.at_2d::<f64>(row as i32, c as i32).map_err(cv)?;
+                }
+                let (p, q) = (self.projected.get(row / 2).map_err(cv)?, self.image.get(row / 2).map_err(cv)?);
+                let r = (if row % 2 == 0 { q.x - p.x } else { q.y - p.y }) as f64;
+                jtj += w * g * g.transpose();
+                jtr += w * g * r;
+            }
+            let Some(step) = jtj.cholesky().map(|c| c.solve(&jtr)) else { return Ok(()) };
+            for k in 0..3 {
+                *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? += step[k];
+                *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? += step[3 + k];
+            }
+            if step.norm() < 1e-12 {
+                break;
+            }
+        }
+        Ok(())
     }
 
     /// IPPE's candidates, each refined; leaves the chosen one in `rvec`, `tvec`.
@@ -231,13 +296,13 @@ impl PnpSolver {
         Ok(self.projected.iter().zip(self.image.iter()).map(|(p, q)| ((p.x - q.x) as f64).powi(2) + ((p.y - q.y) as f64).powi(2)).sum())
     }
 
-    /// The residuals' sum of squares and the covariance of the pose's error at the current
+    /// The residuals' (unweighted) sum of squares and the covariance of the pose's error at the current
     /// pose: translation (m, camera frame), then the board-frame perturbation (rad).
     fn covariance(&mut self, rvec: [f64; 3]) -> Result<(f64, [f64; 36]), String> {
         calib3d::project_points(&self.object, &self.rvec, &self.tvec, &self.k, &self.dist, &mut self.projected, &mut self.jacobian, 0.0).map_err(cv)?;
-        let mut jtj = Matrix6::<f64>::zeros();
-        let mut sse = 0.0;
+        let (mut jtj, mut sse, mut weighted_sse) = (Matrix6::<f64>::zeros(), 0.0, 0.0);
         for row in 0..2 * self.image.len() {
+            let w = self.weights[row / 2];
             // Columns 0–2 are ∂/∂rvec, 3–5 ∂/∂tvec; reorder to (t, r).
             let mut g = [0.0; 6];
             for (c, slot) in [3, 4, 5, 0, 1, 2].iter().zip(g.iter_mut()) {
@@ -245,14 +310,17 @@ impl PnpSolver {
             }
             for a in 0..6 {
                 for b in 0..6 {
-                    jtj[(a, b)] += g[a] * g[b];
+                    jtj[(a, b)] += w * g[a] * g[b];
                 }
             }
             let (p, q) = (self.projected.get(row / 2).map_err(cv)?, self.image.get(row / 2).map_err(cv)?);
-            sse += if row % 2 == 0 { ((p.x - q.x) as f64).powi(2) } else { ((p.y - q.y) as f64).powi(2) };
+            let r2 = if row % 2 == 0 { ((p.x - q.x) as f64).powi(2) } else { ((p.y - q.y) as f64).powi(2) };
+            sse += r2;
+            weighted_sse += w * r2;
         }
         let dof = (2 * self.image.len()).saturating_sub(6).max(1) as f64;
-        let cov_tr = jtj.try_inverse().ok_or("the pose is degenerate: its Jacobian has no inverse")? * (sse / dof);
+        // (JᵀWJ)⁻¹ with the weights' scale from the residuals: σ̂² = rᵀWr / dof.
+        let cov_tr = jtj.try_inverse().ok_or("the pose is degenerate: its Jacobian has no inverse")? * (weighted_sse / dof);
         // From (t, rvec) to the error's own terms (DESIGN.md, "Errors, bands and verdicts"):
         // the translation in the camera frame and the Euler angles of R⁻¹·R', a perturbation
         // in the board frame. G = ∂(euler of R⁻¹·R(rvec'))/∂rvec', by central differences.
