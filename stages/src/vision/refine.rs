@@ -60,10 +60,12 @@ impl Refiner {
 
 /// How far from the corner the two fits look, as a share of the smallest square: the next
 /// edges of the lattice are a square away (less under foreshortening), so half a square sees
-/// only the two edges through the corner.
+/// only the two edges through the corner. The disc stops at 7 px: a fit's time goes with its
+/// pixels, and on big squares more of them buy little (1 m band, 0.011 px of corner error at
+/// 10 px, 0.014 at 7, for 317 pixels against 154; BENCHMARKS.md).
 const REACH_OF_SQUARE: f32 = 0.5;
 const REACH_MIN_PX: f64 = 2.0;
-const REACH_MAX_PX: f64 = 10.0;
+const REACH_MAX_PX: f64 = 7.0;
 
 /// The softest a modelled edge may be: a pixel averages the light over its area, so even a
 /// perfectly sharp edge spreads over a unit box (σ 0.29 px), whose tanh is ≈ 0.36 px wide.
