@@ -586,7 +586,13 @@ fn refine_all(camera: &Camera, board: &Board, found: &[Detection], first: &[Opti
 /// A pose as the study keeps it, with σ exactly as the error-model stage reads it from a
 /// pose's covariance.
 fn solved(s: posewatch_stages::vision::solver::Solved) -> Solved {
-    Solved { pose: Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), sigma: posewatch_stages::study::error_model::pose_sigma(&s.cov), cov: s.cov }
+    Solved::of(Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), s.cov)
+}
+
+impl Solved {
+    fn of(pose: Isometry3<f64>, cov: [f64; 36]) -> Solved {
+        Solved { pose, sigma: posewatch_stages::study::error_model::pose_sigma(&cov), cov }
+    }
 }
 
 /// The poses smoothed at `lag_s` as the pose stage's `smooth_s` smooths a video, each with
@@ -597,11 +603,7 @@ fn smooth_all(found: &[Detection], poses: &[Option<Solved>], lag_s: f64, fps: f6
     let mut out = poses.to_vec();
     let mut take = |smoother: &mut Smoother<usize>| {
         while let Some(s) = smoother.pop() {
-            let mut cov = [0.0; 36];
-            cov.copy_from_slice(s.cov.transpose().as_slice());
-            let rotation = nalgebra::UnitQuaternion::from_matrix(&s.rotation);
-            let pose = Isometry3::from_parts(nalgebra::Translation3::from(s.translation), rotation);
-            out[s.tag] = Some(Solved { pose, sigma: posewatch_stages::study::error_model::pose_sigma(&cov), cov });
+            out[s.tag] = Some(Solved::of(iso(&s.rotation, &s.translation), s.cov_rows()));
         }
     };
     for (k, p) in poses.iter().enumerate() {

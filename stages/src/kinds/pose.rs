@@ -7,9 +7,9 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
+use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, rvec_from_matrix};
 use crate::messages::{Corners, Pose};
 use crate::vision::board::Board;
-use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, rvec_from_matrix};
 use crate::vision::camera::Camera;
 use crate::vision::smoother::{Motion, Smoother};
 use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
@@ -124,9 +124,7 @@ impl Worker for PoseStage {
 fn send_smoothed(smoother: &mut Smoother<(Origin, Pose)>, out: &mut Outputs) -> Result<(), StageError> {
     while let Some(s) = smoother.pop() {
         let (origin, raw) = s.tag;
-        let mut cov = [0.0; 36];
-        cov.copy_from_slice(s.cov.transpose().as_slice());
-        let pose = Pose { tvec: s.translation.into(), rvec: rvec_from_matrix(&s.rotation), euler: euler_from_matrix(&s.rotation), cov, ..raw };
+        let pose = Pose { tvec: s.translation.into(), rvec: rvec_from_matrix(&s.rotation), euler: euler_from_matrix(&s.rotation), cov: s.cov_rows(), ..raw };
         out.send_from(&origin, SMOOTHED, &pose)?;
     }
     Ok(())

@@ -116,13 +116,18 @@ pub fn refine(refiner: Refiner, gray: &Mat, corners: &mut Vector<Point2f>, cols:
             sigma[k] = s as f32;
         }
     }
-    let mut fitted: heapless::Vec<f32, { crate::messages::MAX_CORNERS }> = sigma.iter().copied().filter(|s| *s > 0.0).collect();
-    if !fitted.is_empty() {
-        fitted.sort_unstable_by(f32::total_cmp);
-        let refused = REFUSED_SIGMA_RATIO * fitted[fitted.len() / 2];
+    if let Some(median) = median_sigma(sigma) {
+        let refused = REFUSED_SIGMA_RATIO * median;
         sigma.iter_mut().filter(|s| **s == 0.0).for_each(|s| *s = refused);
     }
     Ok(())
+}
+
+/// The median of the known σs (finite and positive), or None if none is known.
+pub fn median_sigma(sigma: &[f32]) -> Option<f32> {
+    let mut known: heapless::Vec<f32, { crate::messages::MAX_CORNERS }> = sigma.iter().copied().filter(|s| s.is_finite() && *s > 0.0).collect();
+    known.sort_unstable_by(f32::total_cmp);
+    known.get(known.len() / 2).copied()
 }
 
 /// An 8-bit grey image, read in place, with bilinear samples.

@@ -61,6 +61,15 @@ pub struct TrackPose<T: Copy> {
     pub measured: bool,
 }
 
+impl<T: Copy> TrackPose<T> {
+    /// The covariance row-major, as a pose message and the solver carry it.
+    pub fn cov_rows(&self) -> [f64; 36] {
+        let mut rows = [0.0; 36];
+        rows.copy_from_slice(self.cov.transpose().as_slice());
+        rows
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct State {
     r: Matrix3<f64>,

@@ -201,14 +201,12 @@ impl PnpSolver {
     /// itself an estimate, from a hundred pixels or fewer.
     fn weigh(&mut self, sigma: &[f32]) {
         self.weights.clear();
-        let mut known: heapless::Vec<f32, { crate::messages::MAX_CORNERS }> = sigma.iter().copied().filter(|s| s.is_finite() && *s > 0.0).collect();
-        self.weighted = !known.is_empty();
-        if !self.weighted {
+        let median = super::refine::median_sigma(sigma);
+        self.weighted = median.is_some();
+        let Some(median) = median.map(f64::from) else {
             self.weights.resize(self.image.len(), 1.0);
             return;
-        }
-        known.sort_unstable_by(f32::total_cmp);
-        let median = known[known.len() / 2] as f64;
+        };
         self.weights.extend(sigma.iter().map(|s| if s.is_finite() && *s > 0.0 { 1.0 / ((*s as f64).powi(2) + median * median) } else { 0.5 / (median * median) }));
         let mean = self.weights.iter().sum::<f64>() / self.weights.len() as f64;
         self.weights.iter_mut().for_each(|w| *w /= mean);
