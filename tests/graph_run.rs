@@ -62,6 +62,11 @@ fn check_names_file_line_and_column_and_exits_2() {
     assert!(err.contains(&format!("{}:3:9: detect.board: board `5x5` (6 x 6 squares) is rotation-symmetric", sym.display())), "{err}");
     let out = run(&["check", sym.to_str().unwrap(), "--set", "detect.allow_symmetric=true"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
+    // A smoothing lag the smoother cannot take is refused by check, not at the run's start.
+    let out = run(&["check", repo("configs/demo.toml").to_str().unwrap(), "--set", "pose.smooth_s=-1"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = text(&out.stderr);
+    assert!(err.contains("pose.smooth_s: smoothing lag -1 s: expected more than 0 and at most 5 seconds"), "{err}");
 }
 
 /// Poses against the renderer's exact truth. Tolerances: the board is 1.0–1.6 m away, its

@@ -11,7 +11,7 @@ use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, rvec_from_matr
 use crate::messages::{Corners, Pose};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
-use crate::vision::smoother::{Motion, Smoother};
+use crate::vision::smoother::{check_lag, Motion, Smoother};
 use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
 
 pub const CORNERS: In<Corners> = In::new(0, "corners");
@@ -71,7 +71,12 @@ impl StageKind for PoseStage {
     type Params = PoseParams;
 
     fn check(p: &PoseParams) -> Result<(), (&'static str, String)> {
-        super::check_board(&p.board, p.square, p.allow_symmetric)
+        super::check_board(&p.board, p.square, p.allow_symmetric)?;
+        // 0 is "off"; anything else must be a lag the smoother takes, found before the run.
+        if p.smooth_s != 0.0 {
+            check_lag(p.smooth_s).map_err(|e| ("smooth_s", e))?;
+        }
+        Ok(())
     }
 
     fn build(_: &BuildContext, p: PoseParams) -> Result<StageImpl, String> {

@@ -122,9 +122,7 @@ impl<T: Copy> Smoother<T> {
     /// A smoother that gives each pose out `lag_s` seconds after it came in. `fps` sizes its
     /// window once, so that it does not allocate frame by frame.
     pub fn new(lag_s: f64, motion: Motion, fps: f64) -> Result<Smoother<T>, String> {
-        if !(lag_s.is_finite() && lag_s > 0.0 && lag_s <= 5.0) {
-            return Err(format!("smoothing lag {lag_s} s: expected more than 0 and at most 5 seconds"));
-        }
+        check_lag(lag_s)?;
         if !(motion.accel > 0.0 && motion.angular_accel > 0.0) {
             return Err("smoothing: the motion's accelerations must be positive".into());
         }
@@ -257,6 +255,15 @@ impl<T: Copy> Smoother<T> {
         out.make_contiguous()[first_new..].reverse();
         self.ready = out;
         self.window.drain(..count);
+    }
+}
+
+/// A lag the smoother takes: more than 0 and at most 5 s (a window of 150 frames at 30 fps).
+pub fn check_lag(lag_s: f64) -> Result<(), String> {
+    if lag_s.is_finite() && lag_s > 0.0 && lag_s <= 5.0 {
+        Ok(())
+    } else {
+        Err(format!("smoothing lag {lag_s} s: expected more than 0 and at most 5 seconds"))
     }
 }
 
