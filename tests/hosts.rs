@@ -62,13 +62,17 @@ fn link<'a>(run: &'a Value, port: &str) -> &'a Value {
     run["links"].as_array().unwrap().iter().find(|l| l["port"] == port).unwrap_or_else(|| panic!("no link report for {port}: {}", run["links"]))
 }
 
-/// Runs both hosts, `first` started a second before the other, and waits for both.
-fn both(graph: &Path, dir: &Path, first: &str) -> (std::process::Output, std::process::Output) {
+/// Runs both hosts, `first` started a second before the other, and waits for both. `mid`
+/// gets the post's and the ground's process ids 3 s after both started.
+fn both(graph: &Path, dir: &Path, first: &str, mid: impl FnOnce(u32, u32)) -> (std::process::Output, std::process::Output) {
     let start = |host: &str| spawn_run(graph, &dir.join(host), &["--host", host]);
     let second = if first == "post" { "ground" } else { "post" };
     let mut a = start(first);
     std::thread::sleep(Duration::from_secs(1));
     let mut b = start(second);
+    std::thread::sleep(Duration::from_secs(3));
+    let (first_pid, second_pid) = (a.id(), b.id());
+    if first == "post" { mid(first_pid, second_pid) } else { mid(second_pid, first_pid) }
     let deadline = Duration::from_secs(90);
     assert!(wait_with_deadline(&mut a, deadline).is_some() && wait_with_deadline(&mut b, deadline).is_some(), "the hosts did not end within {deadline:?}");
     let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
@@ -89,7 +93,8 @@ fn two_hosts_give_the_one_host_poses() {
     assert!(r.status.success(), "{}", text(&r.stderr));
     let port = free_port();
     let two = graph(tmp.path(), "configs/demo-two-hosts.toml", port, port);
-    let (post, ground) = both(&two, tmp.path(), "ground");
+    let mut threads_seen = None;
+    let (post, ground) = both(&two, tmp.path(), "ground", |post, ground| threads_seen = Some((scheduling(post), scheduling(ground))));
     assert!(post.status.success(), "post: {}", text(&post.stderr));
     assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
 
@@ -124,6 +129,49 @@ fn two_hosts_give_the_one_host_poses() {
     for out in [&post, &ground] {
         assert!(text(&out.stdout).contains("link: "), "{}", text(&out.stdout));
     }
+    // The link ran at real-time priority 10 (the default rt_priority): its own threads and
+    // every thread zenoh started for it. The supervisor's main thread and every stage
+    // process stayed at normal priority (or idle, a viewer's). (These tests run as root, which may raise it.)
+    let (post_threads, ground_threads) = threads_seen.unwrap();
+    for (host, threads, own) in [("post", &post_threads, "link-egress"), ("ground", &ground_threads, "link-ingress")] {
+        let (link, rest): (Vec<&Thread>, Vec<&Thread>) = threads.iter().partition(|t| t.name.starts_with(own) || ["rx-", "tx-", "net-", "acc-", "app-"].iter().any(|z| t.name.starts_with(z)));
+        // A lane each: poses and the like on one thread, frames (coded as JPEG) on another
+        // (a thread's name is cut at 15 characters).
+        assert!(link.iter().any(|t| t.name == own) && link.iter().any(|t| t.name.starts_with(&format!("{own}-co"))), "{host}: {threads:?}");
+        assert!(link.iter().any(|t| t.name.starts_with("rx-")), "{host}: {threads:?}");
+        assert!(link.iter().all(|t| (t.policy, t.rt_priority) == (libc::SCHED_FIFO as u32, 10)), "{host}: the link's threads at SCHED_FIFO 10: {link:?}");
+        // Normal, or idle (a viewer stage gives way), never real-time.
+        assert!(rest.iter().all(|t| [libc::SCHED_OTHER, libc::SCHED_IDLE].contains(&(t.policy as i32))), "{host}: the supervisor's others and the stages not at real-time priority: {rest:?}");
+        assert!(rest.iter().any(|t| t.stage), "{host}: no stage process seen: {threads:?}");
+    }
+}
+
+#[derive(Debug)]
+struct Thread {
+    name: String,
+    /// In a stage's process, not the supervisor's.
+    stage: bool,
+    policy: u32,
+    rt_priority: u32,
+}
+
+/// Every thread of the supervisor `pid` and of its children (the stages), with its
+/// scheduling policy and real-time priority, from the kernel (/proc/PID/task/TID/stat).
+fn scheduling(pid: u32) -> Vec<Thread> {
+    // After the command's name, which is in parentheses: field 3 onwards; rt_priority is
+    // field 40 and policy 41, and the parent's pid field 4.
+    let fields = |stat: &str| stat.rsplit_once(')').map(|(_, rest)| rest.split_whitespace().map(String::from).collect::<Vec<_>>()).unwrap_or_default();
+    let children = std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok()).filter(|p| std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| fields(&s).get(1).and_then(|f| f.parse::<u32>().ok()) == Some(pid)));
+    let mut out = Vec::new();
+    for (process, stage) in std::iter::once((pid, false)).chain(children.map(|c| (c, true))) {
+        for task in std::fs::read_dir(format!("/proc/{process}/task")).into_iter().flatten().flatten() {
+            let (Ok(comm), Ok(stat)) = (std::fs::read_to_string(task.path().join("comm")), std::fs::read_to_string(task.path().join("stat"))) else { continue };
+            let f = fields(&stat);
+            let at = |n: usize| f.get(n - 3).and_then(|v| v.parse::<u32>().ok()).unwrap_or(u32::MAX);
+            out.push(Thread { name: comm.trim().to_string(), stage, policy: at(41), rt_priority: at(40) });
+        }
+    }
+    out
 }
 
 /// A TCP proxy between the hosts that can be cut: while cut it refuses connections and
@@ -208,7 +256,7 @@ fn cut_run(dir: &Path, post_log: Option<usize>) -> (std::process::Output, std::p
         proxy.restore();
         (proxy, (up, down))
     });
-    let (post, ground) = both(&two, dir, "post");
+    let (post, ground) = both(&two, dir, "post", |_, _| {});
     let (_proxy, shown) = cutter.join().unwrap();
     (post, ground, shown)
 }

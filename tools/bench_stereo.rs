@@ -3,14 +3,16 @@
 //! by two cameras fixed to each other, so the right camera's pose in the left one's frame,
 //! T_left_right = T_left_board · T_board_right, is the same in every pair: its spread over
 //! the pairs is the error of the two board poses. Each camera is calibrated from its own
-//! views, with the same corners, so the calibration's RMS is measured beside it.
+//! views, with the same corners, so the calibration's RMS is measured beside it. Because a
+//! lens model fitted to the very views it is judged on can flatter itself, each pair is also
+//! measured through a calibration from the other pairs only ("held out").
 
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector3};
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
 use posewatch_stages::vision::board::Board;
-use posewatch_stages::vision::calibration::{calibrate, Flags, View};
+use posewatch_stages::vision::calibration::{calibrate, Calibration, Flags, Lens, View};
 use posewatch_stages::vision::detector::{Detector, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::frame_files::read_image;
 use posewatch_stages::vision::refine::Refiner;
@@ -37,15 +39,32 @@ pub fn section(dir: &Path) -> Result<Vec<serde_json::Value>, Failure> {
     let board = Board::parse(BOARD, SQUARE_M, true).map_err(Failure::Input)?;
     let names = pair_names(dir)?;
     let mut rows = Vec::new();
-    println!("| refinement | corner weights | pairs | left RMS px | right RMS px | spread of T_left_right: t mm | r ° | t max mm | r max ° |");
-    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
-    for (refiner, weighted) in [(Refiner::Subpix, false), (Refiner::Symmetry, true), (Refiner::Model, false), (Refiner::Model, true)] {
-        let pairs = find_pairs(dir, &names, board, refiner).map_err(Failure::Run)?;
-        let m = measure(&pairs, board, weighted).map_err(Failure::Run)?;
+    println!("| refinement | corner weights | lens | pairs | left RMS px | right RMS px | spread of T_left_right: t mm | r ° | t max mm | r max ° | held out: t mm | r ° |");
+    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let rows_wanted = [
+        (Refiner::Subpix, false, Lens::Standard),
+        (Refiner::Symmetry, true, Lens::Standard),
+        (Refiner::Model, false, Lens::Standard),
+        (Refiner::Model, true, Lens::Standard),
+        (Refiner::Model, true, Lens::Rational),
+        (Refiner::Model, true, Lens::Prism),
+    ];
+    let mut found: Vec<(Refiner, Vec<Pair>)> = Vec::new();
+    for (refiner, weighted, lens) in rows_wanted {
+        if !found.iter().any(|(r, _)| *r == refiner) {
+            found.push((refiner, find_pairs(dir, &names, board, refiner).map_err(Failure::Run)?));
+        }
+        let pairs = &found.iter().find(|(r, _)| *r == refiner).expect("found above").1;
+        let m = measure(pairs, board, weighted, lens).map_err(Failure::Run)?;
         let weights = if weighted { "1/(σ²+σ̃²)" } else { "equal" };
-        println!("| {} | {weights} | {} | {:.4} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} |", refiner.name(), m.pairs, m.rms_px.0, m.rms_px.1, m.spread_mm, m.spread_deg, m.max_mm, m.max_deg);
-        rows.push(json!({"refine": refiner.name(), "weights": weights, "pairs": m.pairs, "left_rms_px": m.rms_px.0, "right_rms_px": m.rms_px.1,
-            "spread_t_mm": m.spread_mm, "spread_r_deg": m.spread_deg, "max_t_mm": m.max_mm, "max_r_deg": m.max_deg, "baseline_mm": m.baseline_mm}));
+        let (a, h) = (&m.all, &m.held_out);
+        println!(
+            "| {} | {weights} | {} | {} | {:.4} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} |",
+            refiner.name(), lens.name(), m.pairs, m.rms_px.0, m.rms_px.1, a.rms_mm, a.rms_deg, a.max_mm, a.max_deg, h.rms_mm, h.rms_deg
+        );
+        rows.push(json!({"refine": refiner.name(), "weights": weights, "lens": lens.name(), "pairs": m.pairs, "left_rms_px": m.rms_px.0, "right_rms_px": m.rms_px.1,
+            "spread_t_mm": a.rms_mm, "spread_r_deg": a.rms_deg, "max_t_mm": a.max_mm, "max_r_deg": a.max_deg, "baseline_mm": a.baseline_mm,
+            "held_out_spread_t_mm": h.rms_mm, "held_out_spread_r_deg": h.rms_deg, "held_out_max_t_mm": h.max_mm, "held_out_max_r_deg": h.max_deg}));
     }
     println!();
     Ok(rows)
@@ -94,33 +113,52 @@ fn find_pairs(dir: &Path, names: &[String], board: Board, refiner: Refiner) -> R
 struct Measured {
     pairs: usize,
     rms_px: (f64, f64),
-    /// RMS distance of each pair's T_left_right from their mean: translation, rotation.
-    spread_mm: f64,
-    spread_deg: f64,
+    /// Every pair through the calibration from all pairs.
+    all: Spread,
+    /// Each pair through a calibration from the other pairs only: precision on views the
+    /// lens model was not fitted to.
+    held_out: Spread,
+}
+
+/// How far each pair's T_left_right lies from their mean.
+struct Spread {
+    /// RMS distance: translation, rotation (about the chordal mean).
+    rms_mm: f64,
+    rms_deg: f64,
     max_mm: f64,
     max_deg: f64,
     baseline_mm: f64,
 }
 
-fn measure(pairs: &[Pair], board: Board, weighted: bool) -> Result<Measured, String> {
+type Transform = (Matrix3<f64>, Vector3<f64>);
+
+fn measure(pairs: &[Pair], board: Board, weighted: bool, lens: Lens) -> Result<Measured, String> {
     // The photographs are 640×480.
     let (w, h) = (640, 480);
-    let left_views: Vec<View> = pairs.iter().map(|p| p.left.0.clone()).collect();
-    let right_views: Vec<View> = pairs.iter().map(|p| p.right.0.clone()).collect();
-    let (left, right) = (calibrate(&left_views, &board, w, h, Flags::default())?, calibrate(&right_views, &board, w, h, Flags::default())?);
+    let flags = Flags { lens, ..Flags::default() };
+    let cameras = |skip: Option<usize>| -> Result<(Calibration, Calibration), String> {
+        let views = |side: fn(&Pair) -> &(View, Vec<f32>)| pairs.iter().enumerate().filter(|(i, _)| Some(*i) != skip).map(|(_, p)| side(p).0.clone()).collect::<Vec<View>>();
+        Ok((calibrate(&views(|p| &p.left), &board, w, h, flags)?, calibrate(&views(|p| &p.right), &board, w, h, flags)?))
+    };
+    let (left, right) = cameras(None)?;
+    let all = pairs.iter().map(|p| transform(&left, &right, p, board, weighted)).collect::<Result<Vec<_>, _>>()?;
+    let held_out = (0..pairs.len()).map(|i| cameras(Some(i)).and_then(|(l, r)| transform(&l, &r, &pairs[i], board, weighted))).collect::<Result<Vec<_>, _>>()?;
+    Ok(Measured { pairs: pairs.len(), rms_px: (left.rms_px, right.rms_px), all: spread(&all)?, held_out: spread(&held_out)? })
+}
+
+/// One pair's T_left_right = T_left_board · T_right_board⁻¹, from its two board poses.
+fn transform(left: &Calibration, right: &Calibration, p: &Pair, board: Board, weighted: bool) -> Result<Transform, String> {
     let options = SolverOptions::new("ippe-lm");
-    let (mut sl, mut sr) = (PnpSolver::new(&left.camera, &board, &options)?, PnpSolver::new(&right.camera, &board, &options)?);
-    let mut transforms: Vec<(Matrix3<f64>, Vector3<f64>)> = Vec::new();
-    for p in pairs {
-        let sigma = |s: &[f32]| if weighted { s.to_vec() } else { Vec::new() };
-        let l = sl.solve(&p.left.0.corners, &p.left.0.ids, &sigma(&p.left.1), 0.0).map_err(|e| format!("left{}.jpg: {e}", p.name))?;
-        let r = sr.solve(&p.right.0.corners, &p.right.0.ids, &sigma(&p.right.1), 0.0).map_err(|e| format!("right{}.jpg: {e}", p.name))?;
-        let (rl, tl) = (matrix_from_rvec(l.rvec), Vector3::from(l.tvec));
-        let (rr, tr) = (matrix_from_rvec(r.rvec), Vector3::from(r.tvec));
-        // T_left_right = T_left_board · T_right_board⁻¹.
-        let rot = rl * rr.transpose();
-        transforms.push((rot, tl - rot * tr));
-    }
+    let sigma = |s: &[f32]| if weighted { s.to_vec() } else { Vec::new() };
+    let l = PnpSolver::new(&left.camera, &board, &options)?.solve(&p.left.0.corners, &p.left.0.ids, &sigma(&p.left.1), 0.0).map_err(|e| format!("left{}.jpg: {e}", p.name))?;
+    let r = PnpSolver::new(&right.camera, &board, &options)?.solve(&p.right.0.corners, &p.right.0.ids, &sigma(&p.right.1), 0.0).map_err(|e| format!("right{}.jpg: {e}", p.name))?;
+    let (rl, tl) = (matrix_from_rvec(l.rvec), Vector3::from(l.tvec));
+    let (rr, tr) = (matrix_from_rvec(r.rvec), Vector3::from(r.tvec));
+    let rot = rl * rr.transpose();
+    Ok((rot, tl - rot * tr))
+}
+
+fn spread(transforms: &[Transform]) -> Result<Spread, String> {
     let n = transforms.len() as f64;
     let t_mean = transforms.iter().map(|(_, t)| t).sum::<Vector3<f64>>() / n;
     // The chordal mean of the rotations: the sum projected back onto SO(3).
@@ -134,5 +172,5 @@ fn measure(pairs: &[Pair], board: Board, weighted: bool) -> Result<Measured, Str
     let dr: Vec<f64> = transforms.iter().map(|(r, _)| angle_between(r, &r_mean).to_degrees()).collect();
     let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
     let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
-    Ok(Measured { pairs: pairs.len(), rms_px: (left.rms_px, right.rms_px), spread_mm: rms(&dt), spread_deg: rms(&dr), max_mm: max(&dt), max_deg: max(&dr), baseline_mm: 1e3 * t_mean.norm() })
+    Ok(Spread { rms_mm: rms(&dt), rms_deg: rms(&dr), max_mm: max(&dt), max_deg: max(&dr), baseline_mm: 1e3 * t_mean.norm() })
 }

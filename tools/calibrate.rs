@@ -9,7 +9,7 @@ use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 use posewatch_stages::vision::board::Board;
-use posewatch_stages::vision::calibration::{self, calibrate, Calibration, Flags};
+use posewatch_stages::vision::calibration::{self, calibrate, Calibration, Flags, Lens, LENSES};
 use posewatch_stages::vision::detector::{Detector, Miss, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::refine::{Refiner, REFINERS};
 use posewatch_stages::vision::{CornerFinder, DETECTORS};
@@ -26,6 +26,10 @@ pub struct Args {
     /// Assume no tangential distortion (p1 = p2 = 0).
     #[arg(long)]
     pub zero_tangent_dist: bool,
+    /// OpenCV's lens model: standard (k1 k2 p1 p2 k3), rational (and k4–k6) or prism (and
+    /// s1–s4). A richer model fits the views better and may predict other views worse.
+    #[arg(long, default_value = "standard", value_parser = clap::builder::PossibleValuesParser::new(LENSES))]
+    pub lens: String,
     #[arg(long, default_value = "sb", value_parser = clap::builder::PossibleValuesParser::new(DETECTORS))]
     pub detector: String,
     /// Sub-pixel refinement after cornerSubPix: model, symmetry or subpix (cornerSubPix alone).
@@ -87,7 +91,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         }
     }
     let (width, height) = size.unwrap_or((0, 0));
-    let flags = Flags { fix_aspect_ratio: a.fix_aspect_ratio, zero_tangent_dist: a.zero_tangent_dist };
+    let flags = Flags { fix_aspect_ratio: a.fix_aspect_ratio, zero_tangent_dist: a.zero_tangent_dist, lens: Lens::parse(&a.lens).map_err(Failure::Input)? };
     let run = |views: &[View]| calibrate(&views.iter().map(|v| v.seen.clone()).collect::<Vec<_>>(), &board, width, height, flags);
     let first = run(&views).map_err(|e| Failure::Input(with_rejections(&e, &rejected)))?;
     let (views, result) = drop_outliers(views, first, a.outlier_factor, &mut rejected, &run).map_err(Failure::Input)?;

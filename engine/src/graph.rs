@@ -120,6 +120,20 @@ pub struct HostDecl {
     pub connect: Vec<String>,
     /// Messages its link keeps per port for hosts that have not taken them yet (`log_records`).
     pub log_records: usize,
+    /// The real-time priority (SCHED_FIFO, 1–99) of its link's threads and zenoh's; 0 leaves
+    /// them at normal priority (`rt_priority`).
+    pub rt_priority: i32,
+}
+
+/// The link's threads' real-time priority unless a host says otherwise: low among real-time
+/// priorities, so that anything a system already runs in real time comes first.
+pub const DEFAULT_RT_PRIORITY: i32 = 10;
+
+impl HostDecl {
+    /// A host with the defaults: no endpoints (scouting), the default log and priority.
+    pub fn new(name: &str) -> HostDecl {
+        HostDecl { name: name.to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::egress::LOG_RECORDS, rt_priority: DEFAULT_RT_PRIORITY }
+    }
 }
 
 /// The name of the one host of a graph that declares none.

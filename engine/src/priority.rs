@@ -30,3 +30,18 @@ impl GiveWayOnce {
         }
     }
 }
+
+/// Puts the calling thread at real-time priority, SCHED_FIFO `level` (1–99), for a thread
+/// that must run the moment it wakes (a host's link): under load, a woken thread of normal
+/// priority, even at nice −20, waits milliseconds for a core, where a real-time one takes it
+/// at once (BENCHMARKS.md, "Two hosts over zenoh"). Threads it then starts inherit it. The
+/// kernel keeps 5 % of each second for other threads whatever a real-time one does.
+pub fn real_time(level: i32) -> Result<(), String> {
+    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a param we own.
+    let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &libc::sched_param { sched_priority: level }) };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(format!("cannot raise the thread to real-time priority {level} (SCHED_FIFO): {} (it needs CAP_SYS_NICE or an RLIMIT_RTPRIO of {level})", std::io::Error::last_os_error()))
+    }
+}

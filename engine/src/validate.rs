@@ -19,6 +19,7 @@
 //! listen = ["tcp/0.0.0.0:7447"]     # zenoh endpoints; with neither, multicast scouting
 //! connect = ["tcp/10.0.0.2:7447"]
 //! log_records = 4096                # kept per port for hosts that have not taken them
+//! rt_priority = 10                  # the link's threads' SCHED_FIFO priority (0: normal)
 //! ```
 
 use std::borrow::Cow;
@@ -148,7 +149,7 @@ impl<'a> Checker<'a> {
     /// `[hosts.NAME]` tables, in the file's order; one host named `local` if there are none.
     fn hosts(&mut self, root: &DeTable) -> Vec<HostDecl> {
         let Some((_, hosts)) = root.iter().find(|(k, _)| k.get_ref() == "hosts") else {
-            return vec![HostDecl { name: crate::graph::LOCAL_HOST.to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::egress::LOG_RECORDS }];
+            return vec![HostDecl::new(crate::graph::LOCAL_HOST)];
         };
         let Some(hosts) = self.table(hosts, "[hosts]") else { return Vec::new() };
         let mut out = Vec::new();
@@ -158,7 +159,7 @@ impl<'a> Checker<'a> {
                 continue;
             }
             let Some(table) = self.table(value, &format!("host `{}`", name.get_ref())) else { continue };
-            let mut host = HostDecl { name: name.get_ref().to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::egress::LOG_RECORDS };
+            let mut host = HostDecl::new(name.get_ref());
             for (k, v) in table {
                 let what = format!("hosts.{}.{}", host.name, k.get_ref());
                 match k.get_ref().as_ref() {
@@ -171,7 +172,14 @@ impl<'a> Checker<'a> {
                         },
                         other => self.err(v.span().start, format!("{what} is {}: expected an integer", other.type_str())),
                     },
-                    other => self.err(k.span().start, format!("unknown key `{other}` in [hosts.{}]: expected listen, connect or log_records", host.name)),
+                    "rt_priority" => match v.get_ref() {
+                        DeValue::Integer(i) => match i.as_str().parse::<i32>() {
+                            Ok(n) if (0..=99).contains(&n) => host.rt_priority = n,
+                            _ => self.err(v.span().start, format!("{what}: expected a real-time priority from 1 to 99, or 0 for normal priority")),
+                        },
+                        other => self.err(v.span().start, format!("{what} is {}: expected an integer", other.type_str())),
+                    },
+                    other => self.err(k.span().start, format!("unknown key `{other}` in [hosts.{}]: expected listen, connect, log_records or rt_priority", host.name)),
                 }
             }
             out.push(host);
@@ -709,7 +717,7 @@ mod tests {
     #[test]
     fn a_graph_over_hosts_parts_into_what_each_runs() {
         let g = check(&format!("{HOSTS}[stages.s]\nkind = \"src\"\npath = \"in.bin\"\nhost = \"a\"\n[stages.r]\nkind = \"relay\"\ninputs.in = \"s.out\"\nhost = \"b\"\n[stages.t]\nkind = \"relay\"\ninputs.in = \"s.out\"\n")).unwrap();
-        assert_eq!(g.hosts.iter().map(|h| (h.name.as_str(), h.listen.len(), h.connect.len())).collect::<Vec<_>>(), [("a", 1, 0), ("b", 0, 1)]);
+        assert_eq!(g.hosts.iter().map(|h| (h.name.as_str(), h.listen.len(), h.connect.len(), h.rt_priority)).collect::<Vec<_>>(), [("a", 1, 0, 10), ("b", 0, 1, 10)]);
         assert_eq!(g.stages.iter().map(|s| s.host).collect::<Vec<_>>(), [0, 1, 0]);
         assert_eq!(g.reading_hosts(0, 0), ["b"]);
         let a = g.part("a").unwrap();
@@ -726,10 +734,15 @@ mod tests {
         assert!(g.part("c").err().expect("no host c").contains("no host `c`: hosts are a, b"));
     }
 
-    /// A host that is not declared, an endpoint that is not one, and a variable-size message
-    /// read across hosts without `link_hz` are each refused, saying what to write.
+    /// A host that is not declared, an endpoint that is not one, a priority that is not one,
+    /// and a variable-size message read across hosts without `link_hz` are each refused,
+    /// saying what to write.
     #[test]
     fn what_crosses_hosts_is_checked() {
+        let e = error("[hosts.a]\nrt_priority = 100\n[stages.s]\nkind = \"src\"\npath = \"x\"\n");
+        assert!(e.starts_with("2:15: hosts.a.rt_priority: expected a real-time priority from 1 to 99, or 0 for normal priority"), "{e}");
+        let g = check("[hosts.a]\nrt_priority = 0\n[stages.s]\nkind = \"src\"\npath = \"x\"\n").unwrap();
+        assert_eq!(g.hosts[0].rt_priority, 0);
         let e = error(&format!("{HOSTS}[stages.s]\nkind = \"src\"\npath = \"x\"\nhost = \"bb\"\n"));
         assert!(e.starts_with("8:8: s.host is `bb`: did you mean `b`? hosts are a, b"), "{e}");
         let e = error("[hosts.a]\nlisten = [\"7447\"]\n[stages.s]\nkind = \"src\"\npath = \"x\"\n");

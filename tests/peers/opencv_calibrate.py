@@ -3,7 +3,7 @@
 on the views a posewatch camera file names, with corners found as opencv_board.py finds them
 and the same flags. Prints a JSON object: fx, fy, cx, cy, dist, rms, per_view.
 
-usage: opencv_calibrate.py CAMERA.yml COLSxROWS SQUARE_M DETECTOR [fix-aspect-ratio] [zero-tangent-dist]
+usage: opencv_calibrate.py CAMERA.yml COLSxROWS SQUARE_M DETECTOR [fix-aspect-ratio] [zero-tangent-dist] [lens rational|prism]
 """
 import json
 import sys
@@ -35,6 +35,10 @@ def main():
         flags |= cv2.CALIB_FIX_ASPECT_RATIO
     if "zero-tangent-dist" in options:
         flags |= cv2.CALIB_ZERO_TANGENT_DIST
+    if "rational" in options:
+        flags |= cv2.CALIB_RATIONAL_MODEL
+    if "prism" in options:
+        flags |= cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL
     rms, k, d, _, _, _, _, per_view = cv2.calibrateCameraExtended(objects, images, shape, np.eye(3), None, flags=flags)
     print(json.dumps({"fx": k[0, 0], "fy": k[1, 1], "cx": k[0, 2], "cy": k[1, 2], "dist": d.ravel().tolist(), "rms": rms, "per_view": per_view.ravel().tolist()}))
 

@@ -15,7 +15,7 @@ use zenoh::Wait;
 
 use super::codec::Codec;
 use super::wire::{self, BatchHead};
-use super::{LinkReport, Reports};
+use super::{Lane, LinkReport, Reports};
 use crate::clock::monotonic_ns;
 use crate::graph::Graph;
 use crate::message::Header;
@@ -96,29 +96,31 @@ pub struct Egress {
 }
 
 impl Egress {
-    /// Opens the link's inputs (the part's `link` stage) and a zenoh queryable per port.
-    /// Before any stage starts: the producers wait for every consumer, this one included.
-    pub fn open(part: &Graph, session: &zenoh::Session, config: &iceoryx2::config::Config, reports: &Reports, run: u64) -> Result<Option<Egress>, String> {
+    /// Opens the link's inputs (the part's `link` stage) on `lane` and a zenoh queryable per
+    /// port. Before any stage starts: the producers wait for every consumer, this one
+    /// included. `None` if no port is on the lane.
+    pub fn open(part: &Graph, lane: Lane, session: &zenoh::Session, config: &iceoryx2::config::Config, reports: &Reports, run: u64) -> Result<Option<Egress>, String> {
         let Some(link) = part.link_index() else { return Ok(None) };
         let decl = &part.stages[link];
-        if decl.inputs.is_empty() {
+        let on_lane = |input: &crate::graph::Input| Lane::of(&part.stages[input.from_stage].kind.outputs[input.from_port].msg) == lane;
+        if !decl.inputs.iter().any(on_lane) {
             return Ok(None);
         }
-        let node = ipc::node(config, "link-egress").map_err(|e| e.0)?;
+        let node = ipc::node(config, &lane.thread("egress")).map_err(|e| e.0)?;
         let rung = std::sync::Arc::new(EventFd::new().map_err(|e| e.0)?);
         let (tx, questions): (Sender<Question>, Receiver<Question>) = crossbeam_channel::unbounded();
         let mut ports = Vec::new();
-        for (k, input) in decl.inputs.iter().enumerate() {
+        for (k, input) in decl.inputs.iter().enumerate().filter(|(_, input)| on_lane(input)) {
             let (spec, reader) = crate::supervisor::input_spec(part, link, k);
             let producer = &part.stages[input.from_stage];
             let out = producer.kind.outputs[input.from_port];
             let name = format!("{}.{}", producer.name, out.name);
             let key = super::key(&part.name, &producer.name, out.name);
-            let (tx, rung) = (tx.clone(), rung.clone());
+            let (tx, rung, slot) = (tx.clone(), rung.clone(), ports.len());
             let queryable = session
                 .declare_queryable(format!("{key}/log"))
                 .callback(move |q| {
-                    let _ = tx.send((k, q));
+                    let _ = tx.send((slot, q));
                     rung.ring();
                 })
                 .wait()

@@ -19,7 +19,7 @@ use super::codec::Codec;
 use super::plan::Ingress as Wanted;
 use super::session::{ASK_TIMEOUT, SILENT};
 use super::wire::{self, Record};
-use super::Reports;
+use super::{Lane, Reports};
 use crate::clock::monotonic_ns;
 use crate::graph::Graph;
 use crate::message::Header;
@@ -30,7 +30,8 @@ use crate::transport::ipc::{self, ChannelSpec};
 const RETRY: Duration = Duration::from_millis(200);
 
 enum Event {
-    Answer { port: usize, bytes: Vec<u8>, asked_ns: u64, got_ns: u64 },
+    /// The answer's bytes as zenoh holds them: shared, not copied on the way here.
+    Answer { port: usize, bytes: zenoh::bytes::ZBytes, asked_ns: u64, got_ns: u64 },
     Done { port: usize, answers: u32 },
 }
 
@@ -114,14 +115,15 @@ pub struct Ingress {
 }
 
 impl Ingress {
-    /// After every stage of this host is up: the ports it publishes have their consumers.
-    pub fn open(part: &Graph, session: &zenoh::Session, config: &iceoryx2::config::Config, reports: &Reports, stop: Arc<AtomicBool>) -> Result<Option<Ingress>, String> {
+    /// The ports on `lane`, after every stage of this host is up: the ports it publishes
+    /// have their consumers. `None` if no port is on the lane.
+    pub fn open(part: &Graph, lane: Lane, session: &zenoh::Session, config: &iceoryx2::config::Config, reports: &Reports, stop: Arc<AtomicBool>) -> Result<Option<Ingress>, String> {
         let here = part.part_of.ok_or("a link runs in a host's part of a graph")?;
-        let wanted: Vec<Wanted> = super::plan::ingress(part, here);
+        let wanted: Vec<Wanted> = super::plan::ingress(part, here).into_iter().filter(|w| Lane::of(&part.stages[w.stage].kind.outputs[w.port].msg) == lane).collect();
         if wanted.is_empty() {
             return Ok(None);
         }
-        let node = ipc::node(config, "link-ingress").map_err(|e| e.0)?;
+        let node = ipc::node(config, &lane.thread("ingress")).map_err(|e| e.0)?;
         let (tx, events) = crossbeam_channel::unbounded();
         let mut ports = Vec::new();
         for w in wanted {
@@ -179,7 +181,8 @@ impl Ingress {
                 }
             }
             match self.events.recv_timeout(Duration::from_millis(100)) {
-                Ok(Event::Answer { port, bytes, asked_ns, got_ns }) => self.answered(port, &bytes, asked_ns, got_ns)?,
+                // Read in place when it came in one piece (poses do); joined when fragmented.
+                Ok(Event::Answer { port, bytes, asked_ns, got_ns }) => self.answered(port, &bytes.to_bytes(), asked_ns, got_ns)?,
                 Ok(Event::Done { port, answers }) => {
                     let p = &mut self.ports[port];
                     p.asking = false;
@@ -223,7 +226,7 @@ impl Ingress {
             .callback(move |reply| {
                 done.answers.fetch_add(1, Ordering::Relaxed);
                 if let Ok(sample) = reply.result() {
-                    let _ = tx.send(Event::Answer { port: k, bytes: sample.payload().to_bytes().into_owned(), asked_ns, got_ns: monotonic_ns() });
+                    let _ = tx.send(Event::Answer { port: k, bytes: sample.payload().clone(), asked_ns, got_ns: monotonic_ns() });
                 }
             })
             .wait()

@@ -2,9 +2,13 @@
 //! crosses between hosts goes through the host's link, which the supervisor runs beside its
 //! stages:
 //! - one zenoh session per host ([`session`]);
-//! - one thread, [`egress`], that reads the host's ports that other hosts read;
-//! - one thread, [`ingress`], that publishes here the ports of other hosts that this host
-//!   reads, in their place, as those stages would.
+//! - [`egress`], that reads the host's ports that other hosts read;
+//! - [`ingress`], that publishes here the ports of other hosts that this host reads, in
+//!   their place, as those stages would.
+//!
+//! Each runs as a thread per [`Lane`]: messages of a fixed size (poses, bands, corners) on
+//! one, and messages that are coded for the way (frames, as JPEG) on another. Coding a VGA
+//! frame takes milliseconds, and a pose that came meanwhile would wait for it.
 //!
 //! Inside a host nothing changes: stages still meet in iceoryx2's shared memory, and frames
 //! are still zero-copy. No shared memory joins two hosts' runs, even on one machine: each
@@ -38,6 +42,37 @@ pub mod session;
 pub mod wire;
 
 use std::sync::{Arc, Mutex};
+
+use crate::spec::MsgType;
+
+/// Which of a link's threads carries a port's messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lane {
+    /// Messages of a fixed size, sent as they are.
+    Fixed,
+    /// Messages of a variable size (frames), coded on the way if their type says how.
+    Coded,
+}
+
+impl Lane {
+    pub const ALL: [Lane; 2] = [Lane::Fixed, Lane::Coded];
+
+    pub fn of(msg: &MsgType) -> Lane {
+        if msg.fixed_size.is_some() {
+            Lane::Fixed
+        } else {
+            Lane::Coded
+        }
+    }
+
+    /// The name of the lane's thread on one side (`egress`, `ingress`).
+    pub fn thread(self, side: &str) -> String {
+        match self {
+            Lane::Fixed => format!("link-{side}"),
+            Lane::Coded => format!("link-{side}-coded"),
+        }
+    }
+}
 
 /// What a link did on one port, for the run's summary, run.json and the dashboard.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]

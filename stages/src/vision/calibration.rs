@@ -17,6 +17,54 @@ pub struct Flags {
     pub fix_aspect_ratio: bool,
     /// No tangential distortion (p1 = p2 = 0).
     pub zero_tangent_dist: bool,
+    pub lens: Lens,
+}
+
+/// Which of OpenCV's lens models the calibration fits. The richer ones have more
+/// coefficients than a dozen views of a board pin down: judge them on views they were not
+/// fitted to (`bench vision --only stereo` does, and finds them worse there on OpenCV's own
+/// photographs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Lens {
+    /// k1, k2, p1, p2, k3: 5 coefficients.
+    #[default]
+    Standard,
+    /// And the rational denominator k4, k5, k6: 8.
+    Rational,
+    /// And the thin prism s1–s4: 12. (Not the tilted sensor, which posewatch's own
+    /// projection does not model.)
+    Prism,
+}
+
+/// The names `--lens` takes, in [`Lens`]'s order.
+pub const LENSES: [&str; 3] = ["standard", "rational", "prism"];
+
+impl Lens {
+    pub fn parse(name: &str) -> Result<Lens, String> {
+        match name {
+            "standard" => Ok(Lens::Standard),
+            "rational" => Ok(Lens::Rational),
+            "prism" => Ok(Lens::Prism),
+            _ => Err(format!("lens model `{name}`: expected one of {}", LENSES.join(", "))),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        LENSES[self as usize]
+    }
+
+    fn flags(self) -> i32 {
+        match self {
+            Lens::Standard => 0,
+            Lens::Rational => calib3d::CALIB_RATIONAL_MODEL,
+            Lens::Prism => calib3d::CALIB_RATIONAL_MODEL | calib3d::CALIB_THIN_PRISM_MODEL,
+        }
+    }
+
+    /// How many distortion coefficients it has.
+    fn coefficients(self) -> usize {
+        [5, 8, 12][self as usize]
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -26,7 +74,8 @@ pub struct Calibration {
     pub rms_px: f64,
     /// RMS reprojection error of each view, pixels.
     pub per_view_px: Vec<f64>,
-    /// Standard deviations of fx, fy, cx, cy, k1, k2, p1, p2, k3.
+    /// Standard deviations of fx, fy, cx, cy and each distortion coefficient, in
+    /// OpenCV's order (k1, k2, p1, p2, k3, then k4–k6 and s1–s4 if the lens model has them).
     pub intrinsics_std: Vec<f64>,
 }
 
@@ -54,7 +103,7 @@ pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: 
     let mut dist = Mat::default();
     let (mut rvecs, mut tvecs) = (Vector::<Mat>::new(), Vector::<Mat>::new());
     let (mut std_in, mut std_ex, mut per_view) = (Mat::default(), Mat::default(), Mat::default());
-    let mut f = 0;
+    let mut f = flags.lens.flags();
     if flags.fix_aspect_ratio {
         f |= calib3d::CALIB_FIX_ASPECT_RATIO;
     }
@@ -79,7 +128,8 @@ pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: 
     )
     .map_err(cv)?;
     let at = |m: &Mat, i: i32| m.at::<f64>(i).map(|v| *v).map_err(cv);
-    let n_dist = (dist.rows() * dist.cols()) as usize;
+    // OpenCV returns at least 5 coefficients, and more as the model asks.
+    let n_dist = flags.lens.coefficients().min((dist.rows() * dist.cols()) as usize);
     let camera = Camera {
         width,
         height,
@@ -90,7 +140,7 @@ pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: 
         dist: (0..n_dist as i32).map(|i| at(&dist, i)).collect::<Result<_, _>>()?,
     };
     let per_view_px = (0..views.len() as i32).map(|i| at(&per_view, i)).collect::<Result<_, _>>()?;
-    let intrinsics_std = (0..9).map(|i| at(&std_in, i)).collect::<Result<_, _>>()?;
+    let intrinsics_std = (0..4 + n_dist as i32).map(|i| at(&std_in, i)).collect::<Result<_, _>>()?;
     Ok(Calibration { camera, rms_px: rms, per_view_px, intrinsics_std })
 }
 
@@ -103,7 +153,7 @@ impl Calibration {
         self.camera.write(&mut fs).map_err(err)?;
         fs.write_f64("avg_reprojection_error", self.rms_px).map_err(err)?;
         fs.write_mat("per_view_reprojection_errors", &Mat::from_slice(&self.per_view_px).and_then(|m| m.t()?.to_mat()).map_err(err)?).map_err(err)?;
-        fs.write_comment("standard deviations of fx, fy, cx, cy, k1, k2, p1, p2, k3", false).map_err(err)?;
+        fs.write_comment("standard deviations of fx, fy, cx, cy and the distortion coefficients, in their order", false).map_err(err)?;
         fs.write_mat("intrinsics_std", &Mat::from_slice(&self.intrinsics_std).and_then(|m| m.t()?.to_mat()).map_err(err)?).map_err(err)?;
         fs.write_i32("views", view_names.len() as i32).map_err(err)?;
         let names: Vector<String> = view_names.iter().map(String::as_str).collect();
