@@ -62,10 +62,25 @@ fn link<'a>(run: &'a Value, port: &str) -> &'a Value {
     run["links"].as_array().unwrap().iter().find(|l| l["port"] == port).unwrap_or_else(|| panic!("no link report for {port}: {}", run["links"]))
 }
 
-/// Runs both hosts, `first` started a second before the other, and waits for both. `mid`
-/// gets the post's and the ground's process ids 3 s after both started.
-fn both(graph: &Path, dir: &Path, first: &str, mid: impl FnOnce(u32, u32)) -> (std::process::Output, std::process::Output) {
-    let start = |host: &str| spawn_run(graph, &dir.join(host), &["--host", host]);
+/// Runs both hosts, `first` started a second before the other, and waits for both. The
+/// post's clock is `post_ahead_s` ahead of the ground's: its supervisor and stages run in a
+/// time namespace of their own, whose CLOCK_MONOTONIC is moved on, as two machines' clocks
+/// differ. `mid` gets the post's and the ground's process ids 3 s after both started.
+fn both(graph: &Path, dir: &Path, first: &str, post_ahead_s: u32, mid: impl FnOnce(u32, u32)) -> (std::process::Output, std::process::Output) {
+    let start = |host: &str| {
+        if host != "post" || post_ahead_s == 0 {
+            return spawn_run(graph, &dir.join(host), &["--host", host]);
+        }
+        // unshare execs posewatch, which then runs on the new clock, and so do its children.
+        let ahead = post_ahead_s.to_string();
+        std::process::Command::new("unshare")
+            .args(["--time", "--monotonic", &ahead, "--boottime", &ahead, env!("CARGO_BIN_EXE_posewatch"), "run", graph.to_str().unwrap(), "--out", dir.join(host).to_str().unwrap(), "-q", "--host", host])
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("unshare starts (util-linux, with time namespaces: Linux 5.6 or later)")
+    };
     let second = if first == "post" { "ground" } else { "post" };
     let mut a = start(first);
     std::thread::sleep(Duration::from_secs(1));
@@ -79,9 +94,17 @@ fn both(graph: &Path, dir: &Path, first: &str, mid: impl FnOnce(u32, u32)) -> (s
     if first == "post" { (a, b) } else { (b, a) }
 }
 
-/// The two hosts, started ground first, end by themselves and give the ground the poses a
+/// How far the post's clock runs ahead of the ground's in the first test: far more than any
+/// pose's way across, so that a hop time left on the post's clock could not pass for one on
+/// the ground's.
+const POST_AHEAD_S: u32 = 1000;
+
+/// The two hosts, started ground first, the post's clock 1000 s ahead of the ground's, end
+/// by themselves and give the ground the poses a
 /// one-host run of the same demo gives, within 0.1 mm and 0.001° (their detect stages read
 /// `latest`, so either may pass over a frame the other solved: 95 % of frames in common).
+/// The link moved the poses' hop times onto the ground's clock, and the ground compares them
+/// with the drone as the one-host run does.
 /// The post's link sent every pose and the ground's got them all, none lost; frames crossed
 /// as JPEG at about 2 a second. Neither supervisor left anything behind.
 #[test]
@@ -94,7 +117,7 @@ fn two_hosts_give_the_one_host_poses() {
     let port = free_port();
     let two = graph(tmp.path(), "configs/demo-two-hosts.toml", port, port);
     let mut threads_seen = None;
-    let (post, ground) = both(&two, tmp.path(), "ground", |post, ground| threads_seen = Some((scheduling(post), scheduling(ground))));
+    let (post, ground) = both(&two, tmp.path(), "ground", POST_AHEAD_S, |post, ground| threads_seen = Some((scheduling(post), scheduling(ground))));
     assert!(post.status.success(), "post: {}", text(&post.stderr));
     assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
 
@@ -124,8 +147,19 @@ fn two_hosts_give_the_one_host_poses() {
     assert!((1.5 * SECONDS..=2.5 * SECONDS + 2.0).contains(&n), "{n} frames crossed in {SECONDS} s at 2 a second");
     // A JPEG of a VGA frame is a few tens of kB, where the frame is 300 kB as it is.
     assert!(frames["bytes"].as_f64().unwrap() / n < 100_000.0, "{}", frames);
-    // compare ran on the ground, on the poses from the post.
-    assert!(tmp.path().join("ground/compare.json").exists());
+    // compare ran on the ground, on the poses from the post, and found what one host finds:
+    // a camera's time is its frame's time in its source, on no host's clock, so the clock
+    // offset it fits differs from the one-host run's only by the second between the hosts'
+    // starts. A pose's way across, from the producer's hop on the post to the ground, is as
+    // short as on one clock: a hop time left on the post's clock would read as 1000 s, or as
+    // 0, clamped to 1 µs.
+    let compared: Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ground/compare.json")).unwrap()).unwrap();
+    let one_host: Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("one/compare.json")).unwrap()).unwrap();
+    assert!(compared["in_range_fraction"].as_f64().unwrap() > 0.9, "{compared}");
+    let (t_two, t_one) = (compared["time_offset_s"].as_f64().unwrap(), one_host["time_offset_s"].as_f64().unwrap());
+    assert!((t_two - t_one).abs() < 2.0, "the camera's clock offset: {t_two} s over two hosts, {t_one} s on one");
+    let p50 = got_poses["latency_p50_ms"].as_f64().unwrap();
+    assert!((0.02..20.0).contains(&p50), "a pose's way across: p50 {p50} ms");
     for out in [&post, &ground] {
         assert!(text(&out.stdout).contains("link: "), "{}", text(&out.stdout));
     }
@@ -256,7 +290,7 @@ fn cut_run(dir: &Path, post_log: Option<usize>) -> (std::process::Output, std::p
         proxy.restore();
         (proxy, (up, down))
     });
-    let (post, ground) = both(&two, dir, "post", |_, _| {});
+    let (post, ground) = both(&two, dir, "post", 0, |_, _| {});
     let (_proxy, shown) = cutter.join().unwrap();
     (post, ground, shown)
 }

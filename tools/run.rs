@@ -80,7 +80,7 @@ pub fn main(args: Args) -> Result<(), Failure> {
 fn host_part(graph: Graph, host: Option<&str>) -> Result<Graph, Failure> {
     let names = || graph.hosts.iter().map(|h| h.name.as_str()).collect::<Vec<_>>().join(", ");
     match host {
-        Some(h) if graph.has_hosts() => graph.part(h).map_err(Failure::Input),
+        Some(h) if graph.has_hosts() => graph.part(h).map_err(|e| Failure::Input(format!("{}: {}", graph.file.display(), e.message))),
         Some(h) => Err(Failure::Input(format!("{}: --host {h}, but the graph declares no [hosts.NAME]: it runs on one machine, without --host", graph.file.display()))),
         None if graph.has_hosts() => Err(Failure::Input(format!("{}: the graph spans hosts {}: run each machine's part with --host NAME", graph.file.display(), names()))),
         None => Ok(graph),

@@ -219,7 +219,7 @@ impl Graph {
 
     /// The part of the graph that host `host` runs: its own stages, and the link that carries
     /// what crosses to and from the others (see [`crate::link::plan`]).
-    pub fn part(&self, host: &str) -> Result<Graph, String> {
+    pub fn part(&self, host: &str) -> Result<Graph, crate::link::plan::PartError> {
         crate::link::plan::part(self, host)
     }
 

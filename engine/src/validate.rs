@@ -94,10 +94,20 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
         (true, Some(stages)) => {
             let graph = Graph { file: path.to_path_buf(), name, transport, watchdog_s, stages, hosts, part_of: None };
             // Each host's part must be one that can run: what crosses a host's edge, can.
-            let faults: Vec<Diagnostic> = graph.hosts.iter().filter(|_| graph.hosts.len() > 1).filter_map(|h| graph.part(&h.name).err()).map(|m| c.map.at(0, m)).collect();
+            let faults: Vec<Diagnostic> = graph.hosts.iter().filter(|_| graph.hosts.len() > 1).filter_map(|h| graph.part(&h.name).err()).map(|e| c.map.at(blamed_at(&raw, e.blame), e.message)).collect();
             if faults.is_empty() { Ok(graph) } else { Err(faults) }
         }
         _ => Err(c.errors),
+    }
+}
+
+/// Where in the file a host's part went wrong: the input's `from`, or the stage's name.
+fn blamed_at(raw: &[RawStage], blame: Option<crate::link::plan::Blame>) -> usize {
+    use crate::link::plan::Blame;
+    match blame {
+        Some(Blame::Input { stage, port }) => raw.get(stage).and_then(|s| s.inputs.iter().find(|i| i.port == port)).map_or(0, |i| i.from.span().start),
+        Some(Blame::Stage(stage)) => raw.get(stage).map_or(0, |s| s.name.span().start),
+        None => 0,
     }
 }
 
@@ -731,7 +741,7 @@ mod tests {
         assert_eq!((0..b.stages.len()).filter(|&k| b.runs(k)).map(|k| b.stages[k].name.as_str()).collect::<Vec<_>>(), ["r"]);
         assert_eq!(b.consumers(0, 0).iter().map(|c| c.stage).collect::<Vec<_>>(), [1]);
         assert_eq!(crate::link::plan::ingress(&b, 1), [crate::link::plan::Ingress { stage: 0, port: 0 }]);
-        assert!(g.part("c").err().expect("no host c").contains("no host `c`: hosts are a, b"));
+        assert!(g.part("c").err().expect("no host c").message.contains("no host `c`: hosts are a, b"));
     }
 
     /// A host that is not declared, an endpoint that is not one, a priority that is not one,
@@ -750,8 +760,9 @@ mod tests {
         let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\nhost = \"a\"\n");
         assert!(e.contains("s.host is `a`: the graph declares no [hosts.NAME]"), "{e}");
         let frames = format!("{HOSTS}[stages.v]\nkind = \"src_v\"\n[stages.w]\nkind = \"takes_v\"\nhost = \"b\"\ninputs.in = ");
+        // At the input, line 10, where the `from` is.
         let e = error(&format!("{frames}\"v.out\"\n"));
-        assert!(e.contains("input `w.in` reads `v.out` from another host: v messages cross hosts only when asked") && e.contains("add link_hz = 2"), "{e}");
+        assert!(e.starts_with("10:13: ") && e.contains("input `w.in` reads `v.out` from another host: v messages cross hosts only when asked") && e.contains("add link_hz = 2"), "{e}");
         let g = check(&format!("{frames}{{ from = \"v.out\", link_hz = 2.0 }}\n")).unwrap();
         let a = g.part("a").unwrap();
         assert_eq!(a.stages[a.link_index().unwrap()].inputs[0].link_hz, Some(2.0));

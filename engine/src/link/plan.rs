@@ -29,11 +29,34 @@ pub struct Ingress {
     pub port: usize,
 }
 
-pub fn part(graph: &Graph, host: &str) -> Result<Graph, String> {
+/// Why a host's part cannot be made, and what in the graph is to blame, so that
+/// `posewatch check` can point at its line. The message does not name the file: the caller
+/// says where.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PartError {
+    pub message: String,
+    pub blame: Option<Blame>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Blame {
+    /// A stage, by index.
+    Stage(usize),
+    /// Input `port` of stage `stage`.
+    Input { stage: usize, port: usize },
+}
+
+impl PartError {
+    fn new(message: String, blame: Option<Blame>) -> PartError {
+        PartError { message, blame }
+    }
+}
+
+pub fn part(graph: &Graph, host: &str) -> Result<Graph, PartError> {
     let names: Vec<&str> = graph.hosts.iter().map(|h| h.name.as_str()).collect();
-    let here = names.iter().position(|n| *n == host).ok_or_else(|| format!("{}: no host `{host}`: hosts are {}", graph.file.display(), names.join(", ")))?;
-    if graph.stages.iter().any(|s| s.name == LINK_KIND) && graph.has_hosts() {
-        return Err(format!("{}: a stage named `{LINK_KIND}`: in a graph of several hosts that name is the host's link; rename the stage", graph.file.display()));
+    let here = names.iter().position(|n| *n == host).ok_or_else(|| PartError::new(format!("no host `{host}`: hosts are {}", names.join(", ")), None))?;
+    if let Some(link) = graph.stages.iter().position(|s| s.name == LINK_KIND).filter(|_| graph.has_hosts()) {
+        return Err(PartError::new(format!("a stage named `{LINK_KIND}`: in a graph of several hosts that name is the host's link; rename the stage"), Some(Blame::Stage(link))));
     }
     let mut egress = Vec::new();
     let mut ports = Vec::new();
@@ -95,22 +118,23 @@ fn egress_queue(remote: &[Consumer]) -> Queue {
 /// The rate a port crosses at: unbounded for fixed-size messages (poses, bands, statistics)
 /// unless a consumer bounds it; a variable-size one (frames) only when every consumer elsewhere
 /// asks for it with `link_hz`, and only if its message type knows how to travel compressed.
-fn crossing_rate(graph: &Graph, stage: usize, port: usize, spec: &PortSpec, remote: &[Consumer]) -> Result<Option<f64>, String> {
+fn crossing_rate(graph: &Graph, stage: usize, port: usize, spec: &PortSpec, remote: &[Consumer]) -> Result<Option<f64>, PartError> {
     let rates: Vec<Option<f64>> = remote.iter().map(|c| graph.stages[c.stage].inputs.iter().find(|i| i.port == c.port).and_then(|i| i.link_hz)).collect();
     let from = format!("{}.{}", graph.stages[stage].name, graph.stages[stage].kind.outputs[port].name);
     if spec.msg.fixed_size.is_none() {
+        let blame = |c: &Consumer| Some(Blame::Input { stage: c.stage, port: c.port });
         if (spec.msg.codec)().is_none() {
-            return Err(format!("{}: `{from}` ({} messages) is read on another host, but {} messages cannot cross hosts", graph.file.display(), spec.msg.name, spec.msg.name));
+            return Err(PartError::new(format!("`{from}` ({} messages) is read on another host, but {} messages cannot cross hosts", spec.msg.name, spec.msg.name), blame(&remote[0])));
         }
         if let Some(c) = remote.iter().zip(&rates).find(|(_, r)| r.is_none()).map(|(c, _)| c) {
             let consumer = &graph.stages[c.stage];
-            return Err(format!(
-                "{}: input `{}.{}` reads `{from}` from another host: {} messages cross hosts only when asked, compressed and at a rate the link can carry; add link_hz = 2 (say) to that input",
-                graph.file.display(),
+            let message = format!(
+                "input `{}.{}` reads `{from}` from another host: {} messages cross hosts only when asked, compressed and at a rate the link can carry; add link_hz = 2 (say) to that input",
                 consumer.name,
                 consumer.kind.inputs[c.port].name,
                 spec.msg.name
-            ));
+            );
+            return Err(PartError::new(message, blame(c)));
         }
     }
     // The fastest any consumer asked for; none asking means every message.
