@@ -25,10 +25,6 @@ fn frame(camera: &Camera) -> Mat {
     Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).unwrap()
 }
 
-fn corners(finder: &CornerFinder) -> Vec<[f32; 2]> {
-    finder.corners().iter().map(|p| [p.x, p.y]).collect()
-}
-
 /// The board turned in its own plane by 0, 90, 180 and 270° (and tilted a little, so that
 /// nothing is special about the view): every detector must give the rendered pose, not one
 /// turned by 180° or mirrored. The tolerance, 3°, is several times the rotation error of a
@@ -50,7 +46,7 @@ fn every_detector_gives_the_one_board_orientation_at_every_turn() {
                 let mut finder = CornerFinder::new(board, detector, SUBPIX_HALF_MAX).unwrap();
                 assert_eq!(finder.find(&img).unwrap(), Ok(()), "{size} {detector:?} at {turn}°: not found");
                 let mut solver = PnpSolver::new(&camera, &board, &SolverOptions::new("ippe-lm")).unwrap();
-                let p = solver.solve(&corners(&finder), finder.ids(), finder.sigma(), 0.0).unwrap();
+                let p = solver.solve(&finder.points(), finder.ids(), finder.sigma(), 0.0).unwrap();
                 let err = angle_between(&matrix_from_rvec(p.rvec), &r).to_degrees();
                 assert!(err < 3.0, "{size} {detector:?} at {turn}°: rotation off by {err:.1}°");
                 let t_err = (Vector3::from(p.tvec) - t).norm();
@@ -83,7 +79,7 @@ fn covariance_is_consistent_by_nees() {
         if finder.find(&img).unwrap().is_err() {
             continue;
         }
-        let Ok(p) = solver.solve(&corners(&finder), finder.ids(), finder.sigma(), shot.t_s) else { continue };
+        let Ok(p) = solver.solve(&finder.points(), finder.ids(), finder.sigma(), shot.t_s) else { continue };
         // The error in the study's terms: the rotation error is R_true⁻¹·R_est, a perturbation
         // in the board frame, as nalgebra's own Euler angles (not posewatch's) read it.
         let (er, ep, ey) = nalgebra::Rotation3::from_matrix_unchecked(r.transpose() * matrix_from_rvec(p.rvec)).euler_angles();

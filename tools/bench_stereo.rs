@@ -90,7 +90,7 @@ fn find_pairs(dir: &Path, names: &[String], board: Board, refiner: Refiner) -> R
     let mut finder = CornerFinder::new(board, Detector::Sb, SUBPIX_HALF_MAX)?.refining(refiner);
     let mut find = |path: PathBuf| -> Result<Option<(View, Vec<f32>)>, String> {
         let image = read_image(&path, true)?;
-        Ok(finder.find(&image)?.ok().map(|()| (View { corners: finder.corners().iter().map(|p| [p.x, p.y]).collect(), ids: finder.ids().to_vec() }, finder.sigma().to_vec())))
+        Ok(finder.find(&image)?.ok().map(|()| (View { corners: finder.points(), ids: finder.ids().to_vec() }, finder.sigma().to_vec())))
     };
     let mut pairs = Vec::new();
     for n in names {

@@ -224,7 +224,7 @@ fn refinements(settings: &Settings, frames: u64) -> Result<Vec<RefineRow>, Strin
                 let Some(truth) = camera.project(&(r_true * q + t_true)) else { continue };
                 row.corner_px.push((p.x as f64 - truth[0]).hypot(p.y as f64 - truth[1]));
             }
-            let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+            let corners = finder.points();
             let sigma = if WAYS[w].1 { finder.sigma() } else { &[] };
             let Ok(p) = solver.solve(&corners, finder.ids(), sigma, shot.t_s) else { continue };
             let r = matrix_from_rvec(p.rvec);
@@ -342,7 +342,7 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
             if finder.find(frame)?.is_err() {
                 continue;
             }
-            let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+            let corners = finder.points();
             let (ids, sigma) = (finder.ids().to_vec(), finder.sigma().to_vec());
             for (s, solver) in solvers.iter_mut().enumerate() {
                 let Ok(p) = solver.solve(&corners, &ids, &sigma, shot.t_s) else { continue };
@@ -407,7 +407,7 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
         if finder.find(&frame)?.is_err() {
             continue;
         }
-        let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+        let corners = finder.points();
         if let Ok(p) = solver.solve(&corners, finder.ids(), finder.sigma(), shot.t_s) {
             let r = matrix_from_rvec(p.rvec);
             t_err.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
@@ -501,7 +501,7 @@ fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
                 continue;
             }
             row.found += 1;
-            let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+            let corners = finder.points();
             if let Ok(p) = solver.solve(&corners, finder.ids(), finder.sigma(), shot.t_s) {
                 let r = matrix_from_rvec(p.rvec);
                 row.t_mm.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
@@ -580,7 +580,7 @@ fn smoothing(settings: &Settings, frames: u64) -> Result<Vec<SmoothRow>, String>
         if finder.find(img)?.is_err() {
             continue;
         }
-        let corners: Vec<[f32; 2]> = finder.corners().iter().map(|p| [p.x, p.y]).collect();
+        let corners = finder.points();
         let Ok(p) = solver.solve(&corners, finder.ids(), finder.sigma(), shot.t_s) else { continue };
         let (r, t, cov) = (matrix_from_rvec(p.rvec), Vector3::from(p.tvec), nalgebra::Matrix6::from_row_slice(&p.cov));
         score(&mut rows[0], k, &r, &t, &cov);

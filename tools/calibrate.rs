@@ -72,7 +72,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
                     Some(s) if s != here => rejected.push((name, format!("is {}x{} where the first view is {}x{}", here.0, here.1, s.0, s.1))),
                     _ => {
                         size = Some(here);
-                        views.push(View { name, seen: calibration::View { corners: finder.corners().iter().map(|p| [p.x, p.y]).collect(), ids: finder.ids().to_vec() } });
+                        views.push(View { name, seen: calibration::View { corners: finder.points(), ids: finder.ids().to_vec() } });
                     }
                 }
             }

@@ -422,7 +422,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
                                 Ok(m) => m,
                                 Err(path) => posewatch_stages::vision::frame_files::read_image(&path, true)?,
                             };
-                            let corners = finder.find(&image)?.is_ok().then(|| (finder.corners().iter().map(|p| [p.x, p.y]).collect(), finder.ids().to_vec(), finder.sigma().to_vec()));
+                            let corners = finder.find(&image)?.is_ok().then(|| (finder.points(), finder.ids().to_vec(), finder.sigma().to_vec()));
                             out.push(Seen { index: work.index, name: work.name, stamp: work.stamp, corners });
                         }
                         tally += finder.tally();

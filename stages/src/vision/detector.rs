@@ -184,6 +184,12 @@ impl CornerFinder {
         &self.core.corners
     }
 
+    /// [`CornerFinder::corners`] as plain pairs, for a caller that keeps them past the next
+    /// frame (calibration, the study, the benches); a new Vec, so not for a stage's hot path.
+    pub fn points(&self) -> Vec<[f32; 2]> {
+        self.core.corners.iter().map(|p| [p.x, p.y]).collect()
+    }
+
     /// The lattice index of each of [`CornerFinder::corners`].
     pub fn ids(&self) -> &[u16] {
         &self.core.ids
