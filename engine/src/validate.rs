@@ -175,20 +175,16 @@ impl<'a> Checker<'a> {
                 match k.get_ref().as_ref() {
                     "listen" => host.listen = self.endpoints(v, &what),
                     "connect" => host.connect = self.endpoints(v, &what),
-                    "log_records" => match v.get_ref() {
-                        DeValue::Integer(i) => match i.as_str().replace('_', "").parse::<usize>() {
-                            Ok(n) if (1..=1_000_000).contains(&n) => host.log_records = n,
-                            _ => self.err(v.span().start, format!("{what}: expected a whole number of messages from 1 to 1000000")),
-                        },
-                        other => self.err(v.span().start, format!("{what} is {}: expected an integer", other.type_str())),
-                    },
-                    "rt_priority" => match v.get_ref() {
-                        DeValue::Integer(i) => match i.as_str().parse::<i32>() {
-                            Ok(n) if (0..=99).contains(&n) => host.rt_priority = n,
-                            _ => self.err(v.span().start, format!("{what}: expected a real-time priority from 1 to 99, or 0 for normal priority")),
-                        },
-                        other => self.err(v.span().start, format!("{what} is {}: expected an integer", other.type_str())),
-                    },
+                    "log_records" => {
+                        if let Some(n) = self.whole(v, &what, 1..=1_000_000, "a whole number of messages from 1 to 1000000") {
+                            host.log_records = n as usize;
+                        }
+                    }
+                    "rt_priority" => {
+                        if let Some(n) = self.whole(v, &what, 0..=99, "a real-time priority from 1 to 99, or 0 for normal priority") {
+                            host.rt_priority = n as i32;
+                        }
+                    }
                     other => self.err(k.span().start, format!("unknown key `{other}` in [hosts.{}]: expected listen, connect, log_records or rt_priority", host.name)),
                 }
             }
@@ -281,13 +277,11 @@ impl<'a> Checker<'a> {
                     Some(other) => self.err(value.span().start, format!("{stage}.restart is `{other}`: expected \"never\" or \"on-failure\"")),
                     None => {}
                 },
-                "max_restarts" => match value.get_ref() {
-                    DeValue::Integer(i) => match i.as_str().replace('_', "").parse::<u32>() {
-                        Ok(n) => restart.max_restarts = n,
-                        Err(_) => self.err(value.span().start, format!("{stage}.max_restarts: expected a whole number from 0 to {}", u32::MAX)),
-                    },
-                    other => self.err(value.span().start, format!("{stage}.max_restarts is {}: expected an integer", other.type_str())),
-                },
+                "max_restarts" => {
+                    if let Some(n) = self.whole(value, &format!("{stage}.max_restarts"), 0..=u32::MAX as u64, &format!("a whole number from 0 to {}", u32::MAX)) {
+                        restart.max_restarts = n as u32;
+                    }
+                }
                 _ => {}
             }
         }
@@ -385,13 +379,11 @@ impl<'a> Checker<'a> {
                                 Some(other) => self.err(fv.span().start, format!("queue policy `{other}`: expected \"latest\", \"ring\" or \"all\"")),
                                 None => {}
                             },
-                            "depth" => match fv.get_ref() {
-                                DeValue::Integer(i) => match i.as_str().parse::<usize>() {
-                                    Ok(d) if (1..=1024).contains(&d) => queue.depth = d,
-                                    _ => self.err(fv.span().start, "queue depth: expected a whole number from 1 to 1024"),
-                                },
-                                other => self.err(fv.span().start, format!("queue depth is {}: expected an integer", other.type_str())),
-                            },
+                            "depth" => {
+                                if let Some(d) = self.whole(fv, "queue depth", 1..=1024, "a whole number from 1 to 1024") {
+                                    queue.depth = d as usize;
+                                }
+                            }
                             "link_hz" => match number(fv.get_ref()) {
                                 Some(hz) if hz > 0.0 && hz.is_finite() => link_hz = Some(hz),
                                 _ => self.err(fv.span().start, "link_hz: expected a rate above 0, messages a second over the link from another host"),
@@ -548,6 +540,25 @@ impl<'a> Checker<'a> {
             DeValue::Table(t) => Some(t),
             other => {
                 self.err(value.span().start, format!("{what} is {}: expected a table", other.type_str()));
+                None
+            }
+        }
+    }
+
+    /// An integer in `range`, or None and an error at it: "WHAT: expected EXPECTED" for a
+    /// number outside it, "WHAT is a TYPE: expected an integer" for anything else. TOML's
+    /// `_` between digits is allowed, as TOML allows it.
+    fn whole(&mut self, value: &Val, what: &str, range: std::ops::RangeInclusive<u64>, expected: &str) -> Option<u64> {
+        match value.get_ref() {
+            DeValue::Integer(i) => match i.as_str().replace('_', "").parse::<u64>() {
+                Ok(n) if range.contains(&n) => Some(n),
+                _ => {
+                    self.err(value.span().start, format!("{what}: expected {expected}"));
+                    None
+                }
+            },
+            other => {
+                self.err(value.span().start, format!("{what} is {}: expected an integer", other.type_str()));
                 None
             }
         }

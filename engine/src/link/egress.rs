@@ -102,7 +102,7 @@ impl Egress {
     pub fn open(part: &Graph, lane: Lane, session: &zenoh::Session, config: &iceoryx2::config::Config, reports: &Reports, run: u64) -> Result<Option<Egress>, String> {
         let Some(link) = part.link_index() else { return Ok(None) };
         let decl = &part.stages[link];
-        let on_lane = |input: &crate::graph::Input| Lane::of(&part.stages[input.from_stage].kind.outputs[input.from_port].msg) == lane;
+        let on_lane = |input: &crate::graph::Input| Lane::of(part, input.from_stage, input.from_port) == lane;
         if !decl.inputs.iter().any(on_lane) {
             return Ok(None);
         }

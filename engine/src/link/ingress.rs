@@ -119,7 +119,7 @@ impl Ingress {
     /// have their consumers. `None` if no port is on the lane.
     pub fn open(part: &Graph, lane: Lane, session: &zenoh::Session, config: &iceoryx2::config::Config, reports: &Reports, stop: Arc<AtomicBool>) -> Result<Option<Ingress>, String> {
         let here = part.part_of.ok_or("a link runs in a host's part of a graph")?;
-        let wanted: Vec<Wanted> = super::plan::ingress(part, here).into_iter().filter(|w| Lane::of(&part.stages[w.stage].kind.outputs[w.port].msg) == lane).collect();
+        let wanted: Vec<Wanted> = super::plan::ingress(part, here).into_iter().filter(|w| Lane::of(part, w.stage, w.port) == lane).collect();
         if wanted.is_empty() {
             return Ok(None);
         }

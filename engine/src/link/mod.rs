@@ -43,7 +43,7 @@ pub mod wire;
 
 use std::sync::{Arc, Mutex};
 
-use crate::spec::MsgType;
+use crate::graph::Graph;
 
 /// Which of a link's threads carries a port's messages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,8 +57,9 @@ pub enum Lane {
 impl Lane {
     pub const ALL: [Lane; 2] = [Lane::Fixed, Lane::Coded];
 
-    pub fn of(msg: &MsgType) -> Lane {
-        if msg.fixed_size.is_some() {
+    /// The lane of output `port` of stage `stage`.
+    pub fn of(graph: &Graph, stage: usize, port: usize) -> Lane {
+        if graph.stages[stage].kind.outputs[port].msg.fixed_size.is_some() {
             Lane::Fixed
         } else {
             Lane::Coded
