@@ -23,6 +23,13 @@ fn yaml_numbers(path: &std::path::Path, key: &str) -> Vec<f64> {
     (0..m.rows() * m.cols()).map(|i| *m.at::<f64>(i).unwrap()).collect()
 }
 
+/// A number from a FileStorage scalar field.
+fn yaml_real(path: &std::path::Path, key: &str) -> f64 {
+    use opencv::core::{FileNodeTraitConst, FileStorageTraitConst};
+    let fs = opencv::core::FileStorage::new(path.to_str().unwrap(), opencv::core::FileStorage_READ, "").unwrap();
+    fs.get(key).unwrap().real().unwrap()
+}
+
 /// The same views, corners found by the same rules, the same OpenCV release (4.6): the
 /// result must be OpenCV's to the last digits that survive f32 corners, 1e-6 relative; with
 /// the standard lens model and with the thin prism's 12 coefficients.
@@ -68,6 +75,13 @@ fn reproduces_opencv_calibrate_camera_on_real_photographs() {
             }
         }
         close(yaml_numbers(&out_yml, "per_view_reprojection_errors")[0], theirs["per_view"][0].as_f64().unwrap(), "per-view error");
+        // The error on views held out, by OpenCV's calibrateCamera, solvePnP and
+        // projectPoints on the same blocks: the same least-squares poses, to 1e-6 relative,
+        // and 1e-4 with the thin prism, whose coefficients f32 corners move (measured: 1e-7
+        // and 4e-6).
+        let (held, peer_held) = (yaml_real(&out_yml, "held_out_reprojection_error"), theirs["held_out"].as_f64().unwrap());
+        let held_tol = if prism { 1e-4 } else { 1e-6 };
+        assert!((held / peer_held - 1.0).abs() < held_tol, "{flags:?}: held-out error ours {held}, OpenCV's {peer_held}");
         if flags.contains(&"--fix-aspect-ratio") {
             assert_eq!(ours.fx, ours.fy);
             assert_eq!((ours.dist[2], ours.dist[3]), (0.0, 0.0));
@@ -77,6 +91,29 @@ fn reproduces_opencv_calibrate_camera_on_real_photographs() {
         let names = std::fs::read_to_string(&out_yml).unwrap();
         assert!(names.contains("left14.jpg") && names.contains("views: 13"), "{names}");
     }
+}
+
+/// A lens richer than its views pin down is warned of, by its error on views it was not
+/// fitted to: the thin prism's 12 coefficients from the first 6 photographs predict the
+/// views outside each block 3× worse than they fit their own (the warning is at 1.5×). The
+/// standard model from all 13 predicts them within 1.1× of its fit, and is not warned of.
+#[test]
+fn a_lens_the_views_do_not_pin_down_is_warned_of() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_yml = dir.path().join("camera.yml");
+    let images = photographs();
+    let calibrate = |lens: &str, views: &[String]| {
+        let mut args = vec!["calibrate", "--board", "9x6", "--square", "0.025", "--lens", lens, "--out", out_yml.to_str().unwrap()];
+        args.extend(views.iter().map(String::as_str));
+        let out = run(&args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let ratio = yaml_real(&out_yml, "held_out_reprojection_error") / yaml_real(&out_yml, "avg_reprojection_error");
+        (ratio, text(&out.stderr))
+    };
+    let (ratio, stderr) = calibrate("prism", &images[..6]);
+    assert!(ratio > 2.0 && stderr.contains("warning") && stderr.contains("--lens standard"), "held out {ratio:.2}× the fit: {stderr}");
+    let (ratio, stderr) = calibrate("standard", &images);
+    assert!(ratio > 1.0 && ratio < 1.2 && !stderr.contains("warning"), "held out {ratio:.2}× the fit: {stderr}");
 }
 
 /// Rendered views through configs/camera_640x480.yml (fx = fy = 554.256, centre (320, 240),

@@ -168,17 +168,38 @@ fn a_second_ctrl_c_stops_at_once_and_keeps_whole_rows() {
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
-/// `kill -9` of `stage` 7 s into the run, every stage restarted on failure: the run ends by
-/// itself with status 0, no frame is recorded twice, and at least 95 % of the poses the pose
-/// stage sent are recorded. Returns the output folder's run.json.
+/// How a test kills a stage.
+#[derive(Debug, Clone, Copy)]
+enum Kill {
+    /// `kill -9` from outside, 7 s into the run.
+    At7s,
+    /// SIGKILL from inside a source, right after it sent this frame and before it stored
+    /// that it had (the runner's `POSEWATCH_KILL_AFTER_SEND`).
+    AfterSending(u64),
+}
+
 fn kill_and_carry_on(stage: &str) -> (serde_json::Value, tempfile::TempDir) {
+    kill_and_carry_on_by(stage, Kill::At7s)
+}
+
+/// `stage` killed, every stage restarted on failure: the run ends by itself with status 0,
+/// no frame is recorded twice, and at least 95 % of the poses the pose stage sent are
+/// recorded. Returns the output folder's run.json.
+fn kill_and_carry_on_by(stage: &str, kill: Kill) -> (serde_json::Value, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let mut child = spawn_run(&demo(dir.path(), true), &out, &[]);
+    let failpoint = match kill {
+        Kill::AfterSending(seq) => format!("{stage}:{seq}"),
+        Kill::At7s => String::new(),
+    };
+    let env: &[(&str, &str)] = if failpoint.is_empty() { &[] } else { &[("POSEWATCH_KILL_AFTER_SEND", &failpoint)] };
+    let mut child = spawn_run_with(&demo(dir.path(), true), &out, &[], env);
     let pid = child.id();
     let victim = stage_pid(pid, stage);
-    std::thread::sleep(Duration::from_secs(7));
-    unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    if let Kill::At7s = kill {
+        std::thread::sleep(Duration::from_secs(7));
+        unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    }
     // The dashboard shows the restart, from the supervisor's health board.
     let row = dashboard_row(&out, stage, |row| row["restarts"] == 1);
     assert!(row.is_some_and(|h| h["watchdog_kills"] == 0), "the dashboard never showed {stage}'s restart");
@@ -229,6 +250,20 @@ fn a_killed_capture_resumes_after_its_last_frame() {
     assert_eq!(resumed + capture["counters"]["frames"].as_u64().unwrap(), 480, "{capture}");
     let (rows, _) = poses(&dir.path().join("out"));
     assert!(rows >= 456, "{rows} poses of 480 frames");
+}
+
+/// The one window in which a frame could reach the graph twice: capture killed right after
+/// it sent frame 200 and before it stored that it had. The restarted capture sends frame 200
+/// again; detect drops the repeat and counts it, and every frame is recorded once (checked
+/// by `kill_and_carry_on_by`). Without the drop, this test sees frame 200 twice.
+#[test]
+fn a_frame_sent_again_after_a_restart_is_taken_once() {
+    let _serial = one_at_a_time();
+    let (run, _dir) = kill_and_carry_on_by("capture", Kill::AfterSending(200));
+    let capture = report(&run, "capture");
+    assert_eq!(capture["counters"]["resumed_at"], 200, "{capture}");
+    let detect = report(&run, "detect");
+    assert_eq!(detect["inputs"][0]["repeated"], 1, "{detect}");
 }
 
 /// The workers between capture and record, killed in turn: each restart carries the run on,

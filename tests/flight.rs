@@ -364,11 +364,11 @@ fn a_seed_like_drone_gets_its_sigma_with_an_interval() {
 }
 
 /// A perfect drone (its estimate the simulator's truth, interpolated at the camera's times):
-/// what deviates is the camera's own error, so the camera's band, carried into the launch
-/// frame, holds 85–100 % of the samples in every dimension but yaw, and no verdict says
-/// "camera". In yaw the band holds 80–100 %: the fitted clock offset's own error moves the
-/// yaw deviation on the yaw ramps, and the band is the camera's alone; since the fitted
-/// corner model the camera's yaw σ (0.008°) is no longer far above that (measured: 84 %).
+/// what deviates is the camera's own error and what the fitted offsets' own error adds (the
+/// clock's, 0.1 ms, moves yaw by 0.002° on the 11°/s yaw ramps, as much as the camera's yaw
+/// σ there). The band holds both, carried into the launch frame: it holds 85–100 % of the
+/// samples in every dimension (measured 92–97 %; yaw was 87 % with the camera's error
+/// alone, and 84 % on an earlier error model), and no verdict says "camera".
 /// A drone whose attitude is perfect and whose north is 150 mm off is the more accurate
 /// system in roll and pitch, the camera in north. (Yaw is not clear-cut even then: the clock
 /// offset is found to ~10 ms on a hover, which at the yaw ramps' 11°/s is ~0.1° of yaw, far
@@ -386,8 +386,7 @@ fn a_perfect_drone_lies_inside_the_band() {
     let r = report("perfect_out");
     for d in 0..6 {
         let inside = f(&r["inside_band_fraction"][d]);
-        let least = if d == 5 { 0.80 } else { 0.85 };
-        assert!((least..=1.0).contains(&inside), "dimension {d}: {inside} inside the band (camera σ {})", r["camera_sigma"][d]);
+        assert!((0.85..=1.0).contains(&inside), "dimension {d}: {inside} inside the band (camera σ {})", r["camera_sigma"][d]);
         assert_ne!(r["more_accurate"][d], "camera", "dimension {d}: {}", r["drone_sigma_ci95"][d]);
     }
     let t = tlog("attitude_perfect", "0.15,0,0", "0,0,0");

@@ -94,7 +94,9 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let flags = Flags { fix_aspect_ratio: a.fix_aspect_ratio, zero_tangent_dist: a.zero_tangent_dist, lens: Lens::parse(&a.lens).map_err(Failure::Input)? };
     let run = |views: &[View]| calibrate(&views.iter().map(|v| v.seen.clone()).collect::<Vec<_>>(), &board, width, height, flags);
     let first = run(&views).map_err(|e| Failure::Input(with_rejections(&e, &rejected)))?;
-    let (views, result) = drop_outliers(views, first, a.outlier_factor, &mut rejected, &run).map_err(Failure::Input)?;
+    let (views, mut result) = drop_outliers(views, first, a.outlier_factor, &mut rejected, &run).map_err(Failure::Input)?;
+    let seen: Vec<calibration::View> = views.iter().map(|v| v.seen.clone()).collect();
+    result.held_out_px = calibration::held_out_px(&seen, &board, width, height, flags).map_err(Failure::Run)?;
     let names: Vec<String> = views.iter().map(|v| v.name.clone()).collect();
     result.save(&a.out, &names).map_err(Failure::Run)?;
     report(&result, views.len(), &rejected, &a.out);
@@ -155,10 +157,28 @@ fn with_rejections(error: &str, rejected: &[(String, String)]) -> String {
     msg
 }
 
+/// A lens that predicts views held out this many times worse than it fits its own is warned
+/// of. On OpenCV's left photographs: from all 13, 1.06× with the standard model and 1.11×
+/// with the thin prism; from the first 6, 1.11× and 3.0×; from the first 4, 1.49× and 2.2×.
+/// It does not see every overfit: from 13, the prism's poses are far worse on views it was
+/// not fitted to (`bench vision --only stereo`), while each view's own pose, fitted to it,
+/// hides that in its reprojection.
+const OVERFIT_RATIO: f64 = 1.5;
+
 fn report(c: &Calibration, used: usize, rejected: &[(String, String)], out: &Path) {
     let s = &c.intrinsics_std;
     let cam = &c.camera;
     println!("calibrated from {used} views: RMS reprojection error {:.3} px", c.rms_px);
+    if let Some(held) = c.held_out_px {
+        println!("  on views it was not fitted to: {held:.3} px (the views held out in 5 blocks, in turn)");
+        if held > OVERFIT_RATIO * c.rms_px {
+            eprintln!(
+                "posewatch calibrate: warning: the lens predicts views it was not fitted to {:.1}× worse than it fits its own: \
+                 its coefficients are more than these {used} views pin down. Take more views, spread over the image and tilted, or fit fewer coefficients (--lens standard, --zero-tangent-dist)",
+                held / c.rms_px
+            );
+        }
+    }
     println!("  fx {:.2} ± {:.2}  fy {:.2} ± {:.2}  cx {:.2} ± {:.2}  cy {:.2} ± {:.2} (px)", cam.fx, s[0], cam.fy, s[1], cam.cx, s[2], cam.cy, s[3]);
     println!("  distortion {:?}", cam.dist.iter().map(|d| format!("{d:.5}")).collect::<Vec<_>>());
     for (name, why) in rejected {

@@ -87,7 +87,7 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     let other_board = std::fs::read_to_string(dir.join("model.json")).ok().and_then(|t| serde_json::from_str::<Value>(&t).ok()).map(|v| v["other_board"].clone()).unwrap_or(Value::Null);
     let report = json!({
         "deviation_mean": mean, "deviation_std": std,
-        "offset": summary["offset"], "time_offset_s": summary["time_offset_s"],
+        "offset": summary["offset"], "time_offset_s": summary["time_offset_s"], "time_offset_sigma_s": summary["time_offset_sigma_s"],
         "inside_band_fraction": inside, "samples": summary["samples"],
         "camera_sigma": cam, "drone_sigma": drone_sigma, "drone_sigma_ci95": ci, "effective_samples": summary["effective_samples"],
         "more_accurate": more, "out_of_range": summary["out_of_range"],
@@ -145,9 +145,10 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
 
     let mut md = String::from("# Flight report\n\n");
     md += &format!(
-        "{} synchronised samples; the drone's clock is {:+.3} s from the camera's; the camera sits at {} in the launch frame (x, y, z m; roll, pitch, yaw deg). {:.0} % of the camera's poses lie inside the error model's training range.\n\n",
+        "{} synchronised samples; the drone's clock is {:+.3} s (σ {:.1} ms) from the camera's; the camera sits at {} in the launch frame (x, y, z m; roll, pitch, yaw deg). {:.0} % of the camera's poses lie inside the error model's training range. The camera's error band holds what the uncertainty of these two offsets adds to the camera's own error.\n\n",
         summary["samples"],
         dt,
+        1e3 * summary["time_offset_sigma_s"].as_f64().unwrap_or(f64::NAN),
         summary["offset"],
         100.0 * summary["in_range_fraction"].as_f64().unwrap_or(0.0)
     );

@@ -6,7 +6,7 @@
 use crate::clock::monotonic_ns;
 use crate::graph::Queue;
 use crate::latency::{EndToEnd, Latency};
-use crate::ledger::Ledger;
+use crate::ledger::{Arrival, Ledger};
 use crate::message::Header;
 use crate::signals::stop_requested;
 use crate::stage::{Input, Outputs, Poll, Source, StageError, StageImpl, Worker};
@@ -215,7 +215,8 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
     let mut counters = Counters::new(stage, &mut ports);
     let (own, summary) = match imp {
         StageImpl::Source(mut s) => {
-            run_source(s.as_mut(), &mut ports, &mut counters, host)?;
+            let kill_after = kill_after_send(name, ports.attempt);
+            run_source(s.as_mut(), &mut ports, &mut counters, host, kill_after)?;
             (s.counters(), None)
         }
         StageImpl::Worker(mut w) => {
@@ -233,7 +234,20 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
     Ok(report)
 }
 
-fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host) -> Result<(), StageError> {
+/// The environment variable that opens, for a test, the one window in which a source's
+/// message can be sent twice: `STAGE:SEQ` kills STAGE's first life (SIGKILL) right after it
+/// sends frame or record SEQ and before it stores that it has (`tests/faults.rs`). The
+/// restarted source sends SEQ again, and its consumers' ledgers drop the repeat.
+pub const KILL_AFTER_SEND: &str = "POSEWATCH_KILL_AFTER_SEND";
+
+/// The source sequence number after which to kill this life, if [`KILL_AFTER_SEND`] names it.
+fn kill_after_send(name: &str, attempt: u32) -> Option<u64> {
+    let value = std::env::var(KILL_AFTER_SEND).ok().filter(|_| attempt == 0)?;
+    let (stage, seq) = value.split_once(':')?;
+    (stage == name).then(|| seq.parse().ok()).flatten()
+}
+
+fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host, kill_after: Option<u64>) -> Result<(), StageError> {
     let waiter = Waiter::new()?;
     waiter.watch_stop()?;
     // After a restart, the frames or records between the last one sent and the first one
@@ -254,6 +268,10 @@ fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host
             c.status.processed += 1;
             c.status.sent += sent;
             c.count_sent(out.port_sent);
+            if kill_after == Some(seq) {
+                // SAFETY: raise has no preconditions; SIGKILL does not return.
+                unsafe { libc::raise(libc::SIGKILL) };
+            }
             if let Some(p) = &ports.progress {
                 p.sent_seq(seq);
                 store_sent(p, &ports.outputs);
@@ -315,12 +333,14 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
                 ended[i] = true;
                 continue;
             }
+            let header = msg.header();
+            if c.ledgers[i].arrived(header, passed_over) == Arrival::Repeat {
+                continue;
+            }
             if let Some(journal) = ports.journal.as_mut() {
                 journal.record(i, msg.payload())?;
             }
             let t_in = monotonic_ns();
-            let header = msg.header();
-            c.ledgers[i].arrived(header.port_seq, passed_over);
             if let Some(seen) = c.status.input_seen.get_mut(i) {
                 *seen = header.port_seq;
             }

@@ -114,6 +114,10 @@ pub struct InputReport {
     pub lost: u64,
     /// Messages sent to this stage while it was restarting, or held unprocessed when it died.
     pub restart_cost: u64,
+    /// The last message processed, sent again by its source after a restart (see
+    /// [`crate::ledger`]): dropped, not processed twice.
+    #[serde(default)]
+    pub repeated: u64,
 }
 
 impl StageReport {

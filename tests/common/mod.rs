@@ -59,9 +59,15 @@ restart = "{restart}"
 /// Starts `posewatch run GRAPH --out OUT -q EXTRA...` with its output captured, for tests
 /// that signal the run or its stages while it goes on.
 pub fn spawn_run(graph: &Path, out: &Path, extra: &[&str]) -> Child {
+    spawn_run_with(graph, out, extra, &[])
+}
+
+/// [`spawn_run`] with these environment variables set.
+pub fn spawn_run_with(graph: &Path, out: &Path, extra: &[&str], env: &[(&str, &str)]) -> Child {
     bin()
         .args(["run", graph.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"])
         .args(extra)
+        .envs(env.iter().copied())
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

@@ -255,7 +255,7 @@ mod tests {
         let mut ledger = crate::ledger::Ledger::new(QueuePolicy::Ring);
         let mut got = Vec::new();
         while let (Some(m), passed_over) = input.recv_policy(QueuePolicy::Ring).unwrap() {
-            ledger.arrived(m.header().port_seq, passed_over);
+            let _ = ledger.arrived(m.header(), passed_over);
             got.push(m.payload()[0]);
         }
         assert_eq!(got, [6, 7, 8, 9]);

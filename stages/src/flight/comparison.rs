@@ -17,12 +17,12 @@
 use std::path::Path;
 
 use bytemuck::{Pod, Zeroable};
-use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3};
 
 use crate::flight::store::Store;
 
 use crate::maths::geometry::{six, wrap_deg};
-use crate::maths::least_squares::{minimize, Problem};
+use crate::maths::least_squares::{jacobian, minimize, Problem};
 use crate::maths::resample::quaternion_mean;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -252,7 +252,14 @@ pub struct Offset {
     pub rms_m: f64,
     pub rms_deg: f64,
     pub pairs: usize,
+    /// How well the seven are known: the covariance of T_launch_camera's rotation (rad, on
+    /// the right) and translation (m) and of the clock offset (s), in that order ([`Unknowns`]);
+    /// with a held clock, the offset's row and column are zero.
+    pub cov: Unknowns,
 }
+
+/// The covariance of a flight's constant unknowns ([`Offset::cov`]).
+pub type Unknowns = SMatrix<f64, 7, 7>;
 
 /// Residual scales: a board position disagreement of 5 cm weighs as much as one of 2°,
 /// about the drone's own σ ratio (seed: 150 mm against 2–3°).
@@ -325,7 +332,7 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, s
     if obs.len() < 10 {
         return Err(format!("{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)", obs.len()));
     }
-    let mut best: Option<(f64, Isometry3<f64>, f64)> = None;
+    let mut best: Option<(f64, Isometry3<f64>, f64, Unknowns)> = None;
     for &start in starts {
         let used: Vec<Observation> = obs.iter().filter(|o| quad.at(o.t_s + start, Hold::Interpolate).is_some()).copied().collect();
         if used.len() < 10 {
@@ -337,10 +344,10 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, s
         let (lc, dt) = fit.current(&d);
         let cost = objective / used.len() as f64;
         if best.is_none_or(|b| cost < b.0) {
-            best = Some((cost, lc, dt));
+            best = Some((cost, lc, dt, fit_covariance(&fit, &d)));
         }
     }
-    let (_, launch_camera, time_offset_s) = best.ok_or("no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?")?;
+    let (_, launch_camera, time_offset_s, cov) = best.ok_or("no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?")?;
     let (mut se_m, mut se_r, mut n) = (0.0, 0.0, 0usize);
     for o in obs {
         if let Some(lb) = quad.at(o.t_s + time_offset_s, Hold::Interpolate) {
@@ -351,7 +358,77 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, s
         }
     }
     let n_f = n.max(1) as f64;
-    Ok(Offset { launch_camera, time_offset_s, rms_m: (se_m / n_f).sqrt(), rms_deg: (se_r / n_f).sqrt().to_degrees(), pairs: n })
+    Ok(Offset { launch_camera, time_offset_s, rms_m: (se_m / n_f).sqrt(), rms_deg: (se_r / n_f).sqrt().to_degrees(), pairs: n, cov })
+}
+
+/// The covariance of the fit's unknowns at its solution `d`. What is left between the drone
+/// and the camera is mostly the drone's own error, of unknown size and far from white (an
+/// EKF's bias wanders for seconds), so the usual (JᵀJ)⁻¹·σ² would be wrong twice. This is
+/// the sandwich A⁻¹·B·A⁻¹, A = JᵀJ, with B the spread of Jᵀr summed over blocks of
+/// neighbouring samples, each block as long as the residuals stay correlated: right for
+/// any size and weighting of the residuals, and for their correlation within a block.
+/// Calibrated where the residuals are the camera's white noise; where the drone's error
+/// wanders for seconds, right to a factor 2 or so (`the_offsets_know_their_own_error`).
+fn fit_covariance(fit: &Fit, d: &[f64]) -> Unknowns {
+    let j = jacobian(&AtMotionsRate(fit), d);
+    let mut r = Vec::new();
+    fit.residuals(d, &mut r);
+    let (n, p) = (fit.obs.len(), j.ncols());
+    let Some(a_inv) = (j.transpose() * &j).try_inverse() else { return Unknowns::zeros() };
+    let block = correlated_for(&r, n).clamp(1, (n / MIN_BLOCKS).max(1));
+    let (mut b, mut blocks) = (DMatrix::<f64>::zeros(p, p), 0usize);
+    for first in (0..n).step_by(block) {
+        let rows = 6 * (block.min(n - first));
+        let g = j.rows(6 * first, rows).transpose() * DVector::from_column_slice(&r[6 * first..6 * first + rows]);
+        b += &g * g.transpose();
+        blocks += 1;
+    }
+    if blocks < 2 {
+        return Unknowns::zeros();
+    }
+    // The usual small-sample correction of a sandwich over blocks.
+    let cov = &a_inv * b * &a_inv * (blocks as f64 / (blocks - 1) as f64);
+    Unknowns::from_fn(|a, c| if a < p && c < p { cov[(a, c)] } else { 0.0 })
+}
+
+/// The fit, its clock offset differenced over ±[`RATE_SPAN_S`]: what an error in the offset
+/// does is move the deviation by the motion's rate. The fit's own step sees the slope
+/// between two telemetry samples, mostly the drone's noise, and a covariance from it would
+/// claim the offset known several times better than it is (measured: 3×, in
+/// `the_offsets_know_their_own_error`).
+struct AtMotionsRate<'a>(&'a Fit<'a>);
+
+const COVARIANCE_STEP: [f64; 7] = [STEP[0], STEP[1], STEP[2], STEP[3], STEP[4], STEP[5], RATE_SPAN_S];
+
+impl Problem for AtMotionsRate<'_> {
+    fn steps(&self) -> &[f64] {
+        &COVARIANCE_STEP[..self.0.steps().len()]
+    }
+
+    fn residuals(&self, d: &[f64], r: &mut Vec<f64>) {
+        self.0.residuals(d, r)
+    }
+}
+
+/// At least this many blocks: B is a sum of as many outer products, and with fewer its
+/// own error grows past a third.
+const MIN_BLOCKS: usize = 10;
+
+/// How many samples the residuals (six per sample) stay correlated over: the first lag at
+/// which the autocorrelation of every one of the six has fallen to zero or below.
+fn correlated_for(r: &[f64], n: usize) -> usize {
+    (0..6)
+        .map(|k| {
+            let x: Vec<f64> = (0..n).map(|i| r[6 * i + k]).collect();
+            let m = x.iter().sum::<f64>() / n.max(1) as f64;
+            let c0: f64 = x.iter().map(|v| (v - m).powi(2)).sum();
+            if c0 <= 0.0 {
+                return 1;
+            }
+            (1..n / 2).find(|&lag| x[..n - lag].iter().zip(&x[lag..]).map(|(a, b)| (a - m) * (b - m)).sum::<f64>() <= 0.0).unwrap_or(n / 2)
+        })
+        .max()
+        .unwrap_or(1)
 }
 
 /// One synchronised sample: the drone's estimate, the camera-derived body pose, their
@@ -397,15 +474,65 @@ pub fn propagate(cov: &Matrix6<f64>, camera_board: &Isometry3<f64>, launch_camer
 
 /// The deviation of one camera pose, with its band of ±`k`σ, or None without telemetry at
 /// its time.
+/// The band holds the camera's own error and what the offsets' uncertainty adds to it: an
+/// error δt in the clock offset moves the drone's pose by its rate·δt, and one in
+/// T_launch_camera moves the camera-derived pose. A perfect drone deviates by both.
 pub fn deviation(o: &Observation, k: f64, offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<Deviation> {
-    let drone = quad.at(o.t_s + offset.time_offset_s, hold)?;
-    let camera = offset.launch_camera * o.camera_board * mount.inverse();
-    let (d, c) = (six(&drone), six(&camera));
-    let deviation: [f64; 6] = std::array::from_fn(|i| if i < 3 { d[i] - c[i] } else { wrap_deg(d[i] - c[i]) });
-    let cov = propagate(&o.cov, &o.camera_board, &offset.launch_camera, mount);
+    let (d, c) = poses_at(o, &offset.launch_camera, offset.time_offset_s, quad, mount, hold)?;
+    let deviation = difference(&d, &c);
+    let s = sensitivity(o, offset, quad, mount);
+    let cov = propagate(&o.cov, &o.camera_board, &offset.launch_camera, mount) + s * offset.cov * s.transpose();
     let sigma: [f64; 6] = std::array::from_fn(|i| cov[(i, i)].max(0.0).sqrt() * if i < 3 { 1.0 } else { 1f64.to_degrees() });
     let band = sigma.map(|s| s * k);
     Some(Deviation { drone: d, camera: c, deviation, band, sigma, inside: std::array::from_fn(|i| deviation[i].abs() <= band[i]) })
+}
+
+/// The drone's estimate and the camera-derived body pose of one sample, as six numbers each,
+/// under the offsets `launch_camera` and `dt`.
+fn poses_at(o: &Observation, launch_camera: &Isometry3<f64>, dt: f64, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<([f64; 6], [f64; 6])> {
+    let drone = quad.at(o.t_s + dt, hold)?;
+    Some((six(&drone), six(&(launch_camera * o.camera_board * mount.inverse()))))
+}
+
+/// The drone's minus the camera's, angles wrapped to ±180°.
+fn difference(d: &[f64; 6], c: &[f64; 6]) -> [f64; 6] {
+    std::array::from_fn(|i| if i < 3 { d[i] - c[i] } else { wrap_deg(d[i] - c[i]) })
+}
+
+/// The drone's rate is taken over this much either side (s): the offset's error moves the
+/// deviation by the motion's rate, which neighbouring telemetry samples, a few ms apart,
+/// bury in their own noise.
+const RATE_SPAN_S: f64 = 0.1;
+
+/// ∂deviation/∂(the seven unknowns, as [`Offset::cov`] has them) at this sample, the angles in
+/// rad: numerically, T_launch_camera turned and moved as the fit moves it, the clock by the
+/// drone's rate over ±[`RATE_SPAN_S`].
+fn sensitivity(o: &Observation, offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>) -> SMatrix<f64, 6, 7> {
+    let mut s = SMatrix::<f64, 6, 7>::zeros();
+    let lc = offset.launch_camera;
+    let camera = |lc: &Isometry3<f64>| six(&(lc * o.camera_board * mount.inverse()));
+    for p in 0..6 {
+        let h = STEP[p];
+        let moved = |sign: f64| {
+            let mut v = [0.0; 6];
+            v[p] = sign * h;
+            let r = lc.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(v[0], v[1], v[2]));
+            camera(&Isometry3::from_parts(Translation3::from(lc.translation.vector + Vector3::new(v[3], v[4], v[5])), r))
+        };
+        // The deviation is the drone's minus the camera's.
+        let dc = difference(&moved(-1.0), &moved(1.0));
+        s.column_mut(p).copy_from_slice(&dc.map(|x| x / (2.0 * h)));
+    }
+    let drone = |dt: f64| quad.at(o.t_s + offset.time_offset_s + dt, Hold::Interpolate).map(|p| six(&p));
+    if let (Some(later), Some(earlier)) = (drone(RATE_SPAN_S), drone(-RATE_SPAN_S)) {
+        let dd = difference(&later, &earlier);
+        s.column_mut(6).copy_from_slice(&dd.map(|x| x / (2.0 * RATE_SPAN_S)));
+    }
+    // Angles from degrees to radians, as the camera's covariance has them.
+    for row in 3..6 {
+        s.row_mut(row).iter_mut().for_each(|x| *x = x.to_radians());
+    }
+    s
 }
 
 /// Mean, σ and the share inside the band per dimension, updated sample by sample.
@@ -515,6 +642,67 @@ mod tests {
         let held = estimate(&obs, &quad, &mount, &[lag], true).unwrap();
         assert_eq!(held.time_offset_s, lag);
         assert!((held.launch_camera.inverse() * launch_camera).translation.vector.norm() < 1e-6);
+    }
+
+    /// The offsets' covariance against their errors over 40 flights of the swaying drone, each
+    /// with its own noise: each of the seven unknowns' RMS error against the truth over its RMS
+    /// predicted σ.
+    /// - White noise on the camera (2 mm, 0.1°), a perfect drone: within a factor 1.5
+    ///   (measured 0.89–1.16). 40 flights know an RMS to ±11 % (1σ).
+    /// - The drone's estimate wandering as well (a drift of 1 s correlation time, 20 mm and
+    ///   0.5°): within a factor 2.5. Measured: the camera's pose understated 1.3–1.8×, the
+    ///   clock overstated 2.2×. Thirty seconds hold some fifteen independent stretches of such
+    ///   a drift, and the sums over blocks of residuals that the fit has already centred
+    ///   understate it; here the drone's own error is far above what the offsets add.
+    #[test]
+    fn the_offsets_know_their_own_error() {
+        let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
+        let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
+        let lag = 0.08;
+        for (case, drift_m, drift_deg, within) in [("white", 0.0, 0.0, 1.5), ("wandering", 0.02, 0.5, 2.5)] {
+            let (mut err2, mut var) = ([0.0f64; 7], [0.0f64; 7]);
+            for trial in 0..40 {
+                let mut rng = crate::maths::rng::Rng::new(7, trial);
+                // The drone's error: AR(1) with a 1 s correlation time, at 200 Hz.
+                let a = (-1.0f64 / 200.0).exp();
+                let (mut e_ned, mut e_rpy) = ([0.0f64; 3], [0.0f64; 3]);
+                let mut quad = QuadTrack::default();
+                for k in 0..200 * 32 {
+                    let t = k as f64 / 200.0;
+                    let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
+                    for i in 0..3 {
+                        e_ned[i] = a * e_ned[i] + (1.0 - a * a).sqrt() * drift_m * rng.normal();
+                        e_rpy[i] = a * e_rpy[i] + (1.0 - a * a).sqrt() * drift_deg * rng.normal();
+                    }
+                    quad.push_attitude(t, std::array::from_fn(|i| rpy[i] + e_rpy[i])).unwrap();
+                    if k % 4 == 0 {
+                        quad.push_position(t, std::array::from_fn(|i| ned[i] + e_ned[i])).unwrap();
+                    }
+                }
+                // The camera: 2 mm and 0.1° of white noise, on the right of its pose.
+                let obs: Vec<Observation> = (0..900)
+                    .map(|i| {
+                        let t_cam = i as f64 / 30.0 + 1.0;
+                        let (ned, rpy) = crate::synthetic::quad_sim::truth(t_cam + lag);
+                        let n: [f64; 6] = std::array::from_fn(|k| rng.normal() * if k < 3 { 0.002 } else { 0.1f64.to_radians() });
+                        let exact = launch_camera.inverse() * body_pose(ned, rpy) * mount;
+                        let seen = Isometry3::from_parts(Translation3::from(exact.translation.vector + Vector3::new(n[0], n[1], n[2])), exact.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])));
+                        Observation { t_s: t_cam, camera_board: seen, cov: Matrix6::from_diagonal_element(1e-6) }
+                    })
+                    .collect();
+                let o = estimate(&obs, &quad, &mount, &[lag], false).unwrap();
+                // The error in the fit's own coordinates: the rotation on the right, the translation, the clock.
+                let turn = (launch_camera.rotation.inverse() * o.launch_camera.rotation).scaled_axis();
+                let move_ = o.launch_camera.translation.vector - launch_camera.translation.vector;
+                let e = nalgebra::SVector::<f64, 7>::from([turn.x, turn.y, turn.z, move_.x, move_.y, move_.z, o.time_offset_s - lag]);
+                for k in 0..7 {
+                    err2[k] += e[k] * e[k];
+                    var[k] += o.cov[(k, k)];
+                }
+            }
+            let ratio: [f64; 7] = std::array::from_fn(|k| (err2[k] / var[k]).sqrt());
+            assert!(ratio.iter().all(|r| (1.0 / within..within).contains(r)), "{case}: RMS error over RMS σ per unknown {ratio:.2?}");
+        }
     }
 
     /// The band's covariance, carried to the body pose in the launch frame to first order,

@@ -515,7 +515,7 @@ impl Compare {
         self.running = running;
         let summary = json!({
             "deviation_mean": running.mean, "deviation_std": running.std(),
-            "offset": six(&o.launch_camera), "time_offset_s": o.time_offset_s,
+            "offset": six(&o.launch_camera), "time_offset_s": o.time_offset_s, "time_offset_sigma_s": o.cov[(6, 6)].sqrt(),
             "inside_band_fraction": running.inside_fraction(), "samples": running.n,
             "camera_sigma": running.camera_sigma(),
             "drone_sigma": verdict.drone_sigma, "drone_sigma_ci95": verdict.drone_sigma_ci95,
@@ -536,7 +536,7 @@ impl Compare {
 /// The drone's pose error per dimension, as the run ends.
 pub fn summary_table(r: &Running, o: &Offset, v: &Verdict) -> String {
     let (mean, std, cam, inside) = (r.mean, r.std(), r.camera_sigma(), r.inside_fraction());
-    let mut t = format!("compare: the drone's pose error over {} samples in the error model's range (its estimate minus the camera's, launch frame; clock offset {:+.3} s)\n", r.n, o.time_offset_s);
+    let mut t = format!("compare: the drone's pose error over {} samples in the error model's range (its estimate minus the camera's, launch frame; clock offset {:+.3} s, σ {:.1} ms)\n", r.n, o.time_offset_s, 1e3 * o.cov[(6, 6)].sqrt());
     t += "  dimension    mean   deviation σ  drone σ [95 % interval]   camera σ  inside band  more accurate\n";
     for (k, name) in ["x (m)", "y (m)", "z (m)", "roll (°)", "pitch (°)", "yaw (°)"].iter().enumerate() {
         let ci = v.drone_sigma_ci95[k];

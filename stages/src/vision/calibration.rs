@@ -10,6 +10,7 @@ use opencv::prelude::*;
 
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
+use crate::vision::{PnpSolver, SolverOptions};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Flags {
@@ -77,6 +78,9 @@ pub struct Calibration {
     /// Standard deviations of fx, fy, cx, cy and each distortion coefficient, in
     /// OpenCV's order (k1, k2, p1, p2, k3, then k4–k6 and s1–s4 if the lens model has them).
     pub intrinsics_std: Vec<f64>,
+    /// The RMS reprojection error on views the lens was not fitted to ([`held_out_px`]), if
+    /// it was measured.
+    pub held_out_px: Option<f64>,
 }
 
 /// One view of the board: its corners and their lattice indices.
@@ -141,7 +145,38 @@ pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: 
     };
     let per_view_px = (0..views.len() as i32).map(|i| at(&per_view, i)).collect::<Result<_, _>>()?;
     let intrinsics_std = (0..4 + n_dist as i32).map(|i| at(&std_in, i)).collect::<Result<_, _>>()?;
-    Ok(Calibration { camera, rms_px: rms, per_view_px, intrinsics_std })
+    Ok(Calibration { camera, rms_px: rms, per_view_px, intrinsics_std, held_out_px: None })
+}
+
+/// The views are held out this many blocks at a time.
+const HELD_OUT_FOLDS: usize = 5;
+
+/// How well calibrations from the other views predict each block of views: the RMS
+/// reprojection error (px) over every corner of views the lens was not fitted to, each
+/// view's pose fitted to it and the lens held. The views are held out in [`HELD_OUT_FOLDS`]
+/// blocks, in their order, since neighbouring frames of a video are nearly the same view.
+/// A lens model with more coefficients than the views pin down fits them well and predicts
+/// these badly. None with fewer than 4 views (each calibration needs 3).
+pub fn held_out_px(views: &[View], board: &Board, width: u32, height: u32, flags: Flags) -> Result<Option<f64>, String> {
+    let (n, folds) = (views.len(), HELD_OUT_FOLDS.min(views.len()));
+    if n < 4 {
+        return Ok(None);
+    }
+    // A badly predicted view is the finding, not an error.
+    let options = SolverOptions { max_rms_px: 1e6, ..SolverOptions::new("ippe-lm") };
+    let (mut sse, mut corners) = (0.0, 0usize);
+    for f in 0..folds {
+        let held = f * n / folds..(f + 1) * n / folds;
+        let fitted: Vec<View> = views.iter().enumerate().filter(|(i, _)| !held.contains(i)).map(|(_, v)| v.clone()).collect();
+        let lens = calibrate(&fitted, board, width, height, flags)?;
+        let mut solver = PnpSolver::new(&lens.camera, board, &options)?;
+        for v in &views[held] {
+            let pose = solver.solve(&v.corners, &v.ids, &[], 0.0)?;
+            sse += pose.reproj_rms_px.powi(2) * v.corners.len() as f64;
+            corners += v.corners.len();
+        }
+    }
+    Ok(Some((sse / corners.max(1) as f64).sqrt()))
 }
 
 impl Calibration {
@@ -152,6 +187,10 @@ impl Calibration {
         let mut fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
         self.camera.write(&mut fs).map_err(err)?;
         fs.write_f64("avg_reprojection_error", self.rms_px).map_err(err)?;
+        if let Some(held) = self.held_out_px {
+            fs.write_comment("the RMS reprojection error on views the lens was not fitted to (5 blocks of views held out in turn)", false).map_err(err)?;
+            fs.write_f64("held_out_reprojection_error", held).map_err(err)?;
+        }
         fs.write_mat("per_view_reprojection_errors", &Mat::from_slice(&self.per_view_px).and_then(|m| m.t()?.to_mat()).map_err(err)?).map_err(err)?;
         fs.write_comment("standard deviations of fx, fy, cx, cy and the distortion coefficients, in their order", false).map_err(err)?;
         fs.write_mat("intrinsics_std", &Mat::from_slice(&self.intrinsics_std).and_then(|m| m.t()?.to_mat()).map_err(err)?).map_err(err)?;
