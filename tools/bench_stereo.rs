@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Matrix6, Vector3};
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::calibration::{calibrate, Calibration, Flags, Lens, View};
@@ -39,8 +39,8 @@ pub fn section(dir: &Path) -> Result<Vec<serde_json::Value>, Failure> {
     let board = Board::parse(BOARD, SQUARE_M, true).map_err(Failure::Input)?;
     let names = pair_names(dir)?;
     let mut rows = Vec::new();
-    println!("| refinement | corner weights | lens | pairs | left RMS px | right RMS px | spread of T_left_right: t mm | r ° | t max mm | r max ° | held out: t mm | r ° |");
-    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| refinement | corner weights | lens | pairs | left RMS px | right RMS px | spread of T_left_right: t mm | r ° | t max mm | r max ° | held out: t mm | r ° | the poses' σ predict: t mm | r ° |");
+    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     let rows_wanted = [
         (Refiner::Subpix, false, Lens::Standard),
         (Refiner::Symmetry, true, Lens::Standard),
@@ -59,12 +59,13 @@ pub fn section(dir: &Path) -> Result<Vec<serde_json::Value>, Failure> {
         let weights = if weighted { "1/(σ²+σ̃²)" } else { "equal" };
         let (a, h) = (&m.all, &m.held_out);
         println!(
-            "| {} | {weights} | {} | {} | {:.4} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} |",
-            refiner.name(), lens.name(), m.pairs, m.rms_px.0, m.rms_px.1, a.rms_mm, a.rms_deg, a.max_mm, a.max_deg, h.rms_mm, h.rms_deg
+            "| {} | {weights} | {} | {} | {:.4} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} |",
+            refiner.name(), lens.name(), m.pairs, m.rms_px.0, m.rms_px.1, a.rms_mm, a.rms_deg, a.max_mm, a.max_deg, h.rms_mm, h.rms_deg, a.predicted_mm, a.predicted_deg
         );
         rows.push(json!({"refine": refiner.name(), "weights": weights, "lens": lens.name(), "pairs": m.pairs, "left_rms_px": m.rms_px.0, "right_rms_px": m.rms_px.1,
             "spread_t_mm": a.rms_mm, "spread_r_deg": a.rms_deg, "max_t_mm": a.max_mm, "max_r_deg": a.max_deg, "baseline_mm": a.baseline_mm,
-            "held_out_spread_t_mm": h.rms_mm, "held_out_spread_r_deg": h.rms_deg, "held_out_max_t_mm": h.max_mm, "held_out_max_r_deg": h.max_deg}));
+            "held_out_spread_t_mm": h.rms_mm, "held_out_spread_r_deg": h.rms_deg, "held_out_max_t_mm": h.max_mm, "held_out_max_r_deg": h.max_deg,
+            "predicted_spread_t_mm": a.predicted_mm, "predicted_spread_r_deg": a.predicted_deg}));
     }
     println!();
     Ok(rows)
@@ -128,9 +129,19 @@ struct Spread {
     max_mm: f64,
     max_deg: f64,
     baseline_mm: f64,
+    /// The RMS spread the poses' own covariances predict: the corners' noise as each pose's
+    /// residuals show it, without the lens's own error.
+    predicted_mm: f64,
+    predicted_deg: f64,
 }
 
-type Transform = (Matrix3<f64>, Vector3<f64>);
+/// One pair's T_left_right, and the variances its two poses' own covariances predict for
+/// its translation (m²) and rotation (rad²).
+struct Transform {
+    rotation: Matrix3<f64>,
+    translation: Vector3<f64>,
+    predicted_var: (f64, f64),
+}
 
 fn measure(pairs: &[Pair], board: Board, weighted: bool, lens: Lens) -> Result<Measured, String> {
     // The photographs are 640×480.
@@ -155,22 +166,54 @@ fn transform(left: &Calibration, right: &Calibration, p: &Pair, board: Board, we
     let (rl, tl) = (matrix_from_rvec(l.rvec), Vector3::from(l.tvec));
     let (rr, tr) = (matrix_from_rvec(r.rvec), Vector3::from(r.tvec));
     let rot = rl * rr.transpose();
-    Ok((rot, tl - rot * tr))
+    Ok(Transform { rotation: rot, translation: tl - rot * tr, predicted_var: predicted(&l.cov, &r.cov, &rl, &rr, &tr) })
+}
+
+/// The variances of T_left_right's translation and rotation that the two poses' covariances
+/// give, to first order. A pose's error is δt in the camera frame and φ on the right, in
+/// the board frame (`Solved::cov`). With R = R_l·R_rᵀ and t = t_l − R·t_r, the left pose's
+/// error moves t by δt_l + R_l·[R_rᵀt_r]×·φ_l and turns R on the right by R_r·φ_l; the right
+/// pose's moves t by −R·δt_r − R_l·[R_rᵀt_r]×·φ_r and turns R by −R_r·φ_r.
+fn predicted(cov_l: &[f64; 36], cov_r: &[f64; 36], rl: &Matrix3<f64>, rr: &Matrix3<f64>, tr: &Vector3<f64>) -> (f64, f64) {
+    let lever = (rr.transpose() * tr).cross_matrix();
+    let rot = rl * rr.transpose();
+    // Rows: t (3), then the rotation (3); columns: δt, φ of one pose.
+    let jacobian = |sign: f64, dt: Matrix3<f64>| {
+        let mut j = Matrix6::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&dt);
+        j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(sign * rl * lever));
+        j.fixed_view_mut::<3, 3>(3, 3).copy_from(&(sign * rr));
+        j
+    };
+    let (jl, jr) = (jacobian(1.0, Matrix3::identity()), jacobian(-1.0, -rot));
+    let c = jl * Matrix6::from_row_slice(cov_l) * jl.transpose() + jr * Matrix6::from_row_slice(cov_r) * jr.transpose();
+    (c.fixed_view::<3, 3>(0, 0).trace(), c.fixed_view::<3, 3>(3, 3).trace())
 }
 
 fn spread(transforms: &[Transform]) -> Result<Spread, String> {
     let n = transforms.len() as f64;
-    let t_mean = transforms.iter().map(|(_, t)| t).sum::<Vector3<f64>>() / n;
+    let t_mean = transforms.iter().map(|x| x.translation).sum::<Vector3<f64>>() / n;
     // The chordal mean of the rotations: the sum projected back onto SO(3).
-    let sum = transforms.iter().map(|(r, _)| r).sum::<Matrix3<f64>>();
+    let sum = transforms.iter().map(|x| x.rotation).sum::<Matrix3<f64>>();
     let svd = sum.svd(true, true);
     let (u, vt) = (svd.u.ok_or("no SVD")?, svd.v_t.ok_or("no SVD")?);
     let mut fix = Matrix3::identity();
     fix[(2, 2)] = (u * vt).determinant().signum();
     let r_mean = u * fix * vt;
-    let dt: Vec<f64> = transforms.iter().map(|(_, t)| 1e3 * (t - t_mean).norm()).collect();
-    let dr: Vec<f64> = transforms.iter().map(|(r, _)| angle_between(r, &r_mean).to_degrees()).collect();
+    let dt: Vec<f64> = transforms.iter().map(|x| 1e3 * (x.translation - t_mean).norm()).collect();
+    let dr: Vec<f64> = transforms.iter().map(|x| angle_between(&x.rotation, &r_mean).to_degrees()).collect();
     let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
     let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
-    Ok(Spread { rms_mm: rms(&dt), rms_deg: rms(&dr), max_mm: max(&dt), max_deg: max(&dr), baseline_mm: 1e3 * t_mean.norm() })
+    // About their own mean, n samples spread by (n − 1)/n of their variance.
+    let shrink = (n - 1.0) / n;
+    let predicted = |var: fn(&Transform) -> f64| (shrink * transforms.iter().map(var).sum::<f64>() / n).sqrt();
+    Ok(Spread {
+        rms_mm: rms(&dt),
+        rms_deg: rms(&dr),
+        max_mm: max(&dt),
+        max_deg: max(&dr),
+        baseline_mm: 1e3 * t_mean.norm(),
+        predicted_mm: 1e3 * predicted(|x| x.predicted_var.0),
+        predicted_deg: predicted(|x| x.predicted_var.1).to_degrees(),
+    })
 }

@@ -267,7 +267,7 @@ const SCALE_M: f64 = 0.05;
 const SCALE_RAD: f64 = 0.035;
 
 struct Fit<'a> {
-    obs: &'a [Observation],
+    obs: Vec<Observation>,
     quad: &'a QuadTrack,
     mount: &'a Isometry3<f64>,
     base: Isometry3<f64>,
@@ -299,7 +299,7 @@ impl Problem for Fit<'_> {
     fn residuals(&self, d: &[f64], r: &mut Vec<f64>) {
         let (lc, dt) = self.current(d);
         r.clear();
-        for o in self.obs {
+        for o in &self.obs {
             let Some(lb) = self.quad.at(o.t_s + dt, Hold::Interpolate) else {
                 r.extend_from_slice(&[0.0; 6]);
                 continue;
@@ -332,22 +332,23 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, s
     if obs.len() < 10 {
         return Err(format!("{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)", obs.len()));
     }
-    let mut best: Option<(f64, Isometry3<f64>, f64, Unknowns)> = None;
+    // The lowest cost, and the fit and displacement that gave it.
+    let mut best: Option<(f64, Fit, Vec<f64>)> = None;
     for &start in starts {
         let used: Vec<Observation> = obs.iter().filter(|o| quad.at(o.t_s + start, Hold::Interpolate).is_some()).copied().collect();
         if used.len() < 10 {
             continue;
         }
         let Some(base) = closed_form(&used, quad, mount, start) else { continue };
-        let fit = Fit { obs: &used, quad, mount, base, base_dt: start, hold_clock };
+        let fit = Fit { obs: used, quad, mount, base, base_dt: start, hold_clock };
         let Ok((d, objective, _)) = minimize(&fit, 100) else { continue };
-        let (lc, dt) = fit.current(&d);
-        let cost = objective / used.len() as f64;
-        if best.is_none_or(|b| cost < b.0) {
-            best = Some((cost, lc, dt, fit_covariance(&fit, &d)));
+        let cost = objective / fit.obs.len() as f64;
+        if best.as_ref().is_none_or(|b| cost < b.0) {
+            best = Some((cost, fit, d));
         }
     }
-    let (_, launch_camera, time_offset_s, cov) = best.ok_or("no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?")?;
+    let (_, fit, d) = best.ok_or("no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?")?;
+    let ((launch_camera, time_offset_s), cov) = (fit.current(&d), fit_covariance(&fit, &d));
     let (mut se_m, mut se_r, mut n) = (0.0, 0.0, 0usize);
     for o in obs {
         if let Some(lb) = quad.at(o.t_s + time_offset_s, Hold::Interpolate) {
@@ -473,8 +474,7 @@ pub fn propagate(cov: &Matrix6<f64>, camera_board: &Isometry3<f64>, launch_camer
 }
 
 /// The deviation of one camera pose, with its band of ±`k`σ, or None without telemetry at
-/// its time.
-/// The band holds the camera's own error and what the offsets' uncertainty adds to it: an
+/// its time. The band holds the camera's own error and what the offsets' uncertainty adds to it: an
 /// error δt in the clock offset moves the drone's pose by its rate·δt, and one in
 /// T_launch_camera moves the camera-derived pose. A perfect drone deviates by both.
 pub fn deviation(o: &Observation, k: f64, offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<Deviation> {
