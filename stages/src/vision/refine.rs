@@ -373,8 +373,13 @@ fn model(image: &Grey, start: Vector2<f64>, reach: f64, u: Vector2<f64>, v: Vect
     corner_sigma(inverse.fixed_view::<2, 2>(0, 0).into_owned(), sse, disc.len(), 7).map(|s| (c, s))
 }
 
-/// Steps of Levenberg–Marquardt a corner may take; from cornerSubPix's answer it needs 3–8.
-const MAX_ITERATIONS: usize = 20;
+/// Steps of Levenberg–Marquardt a corner may take; from cornerSubPix's answer most need
+/// 3–8. A few crawl: where the rendered edge is sharper than the tanh can be, the fit leaves
+/// residuals far above the noise and Gauss–Newton goes on at 0.002 px a step, the blur and
+/// an edge's angle taking turns. At 20 steps those few were half the time of the slowest
+/// frames (p99 3.2 ms at VGA, hover); at 12 the poses of the hover video moved by 0 mm at
+/// the median and 0.25 mm at most, and their error against the truth did not change.
+const MAX_ITERATIONS: usize = 12;
 
 #[cfg(test)]
 mod tests {
