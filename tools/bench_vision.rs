@@ -585,7 +585,7 @@ fn smoothing(settings: &Settings, frames: u64) -> Result<Vec<SmoothRow>, String>
         let (r, t, cov) = (matrix_from_rvec(p.rvec), Vector3::from(p.tvec), nalgebra::Matrix6::from_row_slice(&p.cov));
         score(&mut rows[0], k, &r, &t, &cov);
         for (s, smoother) in smoothers.iter_mut().enumerate() {
-            smoother.push(k, shot.t_s, r, t, &cov)?;
+            smoother.push(k, shot.t_s, r, t, &p.cov)?;
             while let Some(out) = smoother.pop() {
                 rows[1 + s].lag_s = rows[1 + s].lag_s.max(shot.t_s - out.t_s);
                 score(&mut rows[1 + s], out.tag, &out.rotation, &out.translation, &out.cov);

@@ -608,7 +608,7 @@ fn smooth_all(found: &[Detection], poses: &[Option<Solved>], lag_s: f64, fps: f6
     };
     for (k, p) in poses.iter().enumerate() {
         let Some(p) = p else { continue };
-        smoother.push(k, found[k].t_s, p.pose.rotation.to_rotation_matrix().into_inner(), p.pose.translation.vector, &nalgebra::Matrix6::from_row_slice(&p.cov))?;
+        smoother.push(k, found[k].t_s, p.pose.rotation.to_rotation_matrix().into_inner(), p.pose.translation.vector, &p.cov)?;
         take(&mut smoother);
     }
     smoother.flush();

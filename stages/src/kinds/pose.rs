@@ -104,8 +104,7 @@ impl Worker for PoseStage {
         }
         out.send(POSES, &pose)?;
         if let (Some(smoother), 1) = (self.smoother.as_mut(), pose.found) {
-            let cov = nalgebra::Matrix6::from_row_slice(&pose.cov);
-            smoother.push((out.origin(), pose), pose.tag.t_s, matrix_from_rvec(pose.rvec), pose.tvec.into(), &cov)?;
+            smoother.push((out.origin(), pose), pose.tag.t_s, matrix_from_rvec(pose.rvec), pose.tvec.into(), &pose.cov)?;
             send_smoothed(smoother, out)?;
         }
         Ok(())

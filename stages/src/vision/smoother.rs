@@ -61,12 +61,15 @@ pub struct TrackPose<T: Copy> {
     pub measured: bool,
 }
 
+/// A covariance row-major, as a pose message and the solver carry it.
+fn rows(m: &M6) -> [f64; 36] {
+    std::array::from_fn(|k| m[(k / 6, k % 6)])
+}
+
 impl<T: Copy> TrackPose<T> {
     /// The covariance row-major, as a pose message and the solver carry it.
     pub fn cov_rows(&self) -> [f64; 36] {
-        let mut rows = [0.0; 36];
-        rows.copy_from_slice(self.cov.transpose().as_slice());
-        rows
+        rows(&self.cov)
     }
 }
 
@@ -135,8 +138,10 @@ impl<T: Copy> Smoother<T> {
         (self.refused, self.restarts)
     }
 
-    /// Takes one frame's pose (T_camera_board, covariance t then r).
-    pub fn push(&mut self, tag: T, t_s: f64, rotation: Matrix3<f64>, translation: Vector3<f64>, cov: &M6) -> Result<(), String> {
+    /// Takes one frame's pose: T_camera_board, and its covariance (t then r) row-major, as a
+    /// pose message and `Solved` carry it.
+    pub fn push(&mut self, tag: T, t_s: f64, rotation: Matrix3<f64>, translation: Vector3<f64>, cov_rows: &[f64; 36]) -> Result<(), String> {
+        let cov = &M6::from_row_slice(cov_rows);
         if !(t_s.is_finite() && cov.iter().all(|c| c.is_finite())) {
             return Err(format!("smoothing: a pose at {t_s} s with a covariance that is not finite"));
         }
@@ -322,7 +327,7 @@ mod tests {
             let p = pt + Vector3::new(noise.gauss(), noise.gauss(), noise.gauss()) * st;
             let r = rt * exp(&(Vector3::new(noise.gauss(), noise.gauss(), noise.gauss()) * sr));
             raw.push(err(&r, &p, t));
-            smoother.push(k, t, r, p, &cov).unwrap();
+            smoother.push(k, t, r, p, &rows(&cov)).unwrap();
             while let Some(out) = smoother.pop() {
                 worst_lag = worst_lag.max(t - out.t_s);
                 assert!(t - out.t_s >= lag_s - 1e-5, "given out {} s after, before its lag", t - out.t_s);
@@ -367,13 +372,13 @@ mod tests {
             let (r, p) = truth(t);
             // Frame 15 is the planar ambiguity's other pose: turned by 40° about x.
             let r = if k == 15 { r * exp(&Vector3::new(0.7, 0.0, 0.0)) } else { r };
-            s.push(k, t, r, p, &cov).unwrap();
+            s.push(k, t, r, p, &rows(&cov)).unwrap();
         }
         assert_eq!(s.counts(), (1, 0));
         let (r, p) = truth(0.5);
-        assert!(s.push(100, 0.5, r, p, &cov).is_err(), "time going backwards is an error");
+        assert!(s.push(100, 0.5, r, p, &rows(&cov)).is_err(), "time going backwards is an error");
         let (r, p) = truth(3.0);
-        s.push(99, 3.0, r, p, &cov).unwrap();
+        s.push(99, 3.0, r, p, &rows(&cov)).unwrap();
         assert_eq!(s.counts(), (1, 1), "a 2 s gap restarts the track");
         s.flush();
         let out: Vec<_> = std::iter::from_fn(|| s.pop()).collect();
