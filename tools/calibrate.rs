@@ -170,7 +170,7 @@ fn report(c: &Calibration, used: usize, rejected: &[(String, String)], out: &Pat
     let cam = &c.camera;
     println!("calibrated from {used} views: RMS reprojection error {:.3} px", c.rms_px);
     if let Some(held) = c.held_out_px {
-        println!("  on views it was not fitted to: {held:.3} px (the views held out in 5 blocks, in turn)");
+        println!("  on views it was not fitted to: {held:.3} px (the views held out in {} blocks, in turn)", calibration::HELD_OUT_FOLDS);
         if held > OVERFIT_RATIO * c.rms_px {
             eprintln!(
                 "posewatch calibrate: warning: the lens predicts views it was not fitted to {:.1}× worse than it fits its own: \

@@ -20,6 +20,7 @@ use bytemuck::{Pod, Zeroable};
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3};
 
 use crate::flight::store::Store;
+use crate::flight::verdict::positive_autocorrelations;
 
 use crate::maths::geometry::{six, wrap_deg};
 use crate::maths::least_squares::{jacobian, minimize, Problem};
@@ -278,10 +279,16 @@ struct Fit<'a> {
 
 impl Fit<'_> {
     fn current(&self, d: &[f64]) -> (Isometry3<f64>, f64) {
-        let r = self.base.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
-        (Isometry3::from_parts(Translation3::from(self.base.translation.vector + Vector3::new(d[3], d[4], d[5])), r), self.base_dt + d.get(6).copied().unwrap_or(0.0))
+        (displaced(&self.base, d), self.base_dt + d.get(6).copied().unwrap_or(0.0))
     }
 
+}
+
+/// T_launch_camera moved as the fit moves it: turned on the right by the rotation vector
+/// d[0..3], shifted by d[3..6].
+fn displaced(base: &Isometry3<f64>, d: &[f64]) -> Isometry3<f64> {
+    let r = base.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
+    Isometry3::from_parts(Translation3::from(base.translation.vector + Vector3::new(d[3], d[4], d[5])), r)
 }
 
 /// Central-difference steps: 1e-6 rad, 1e-6 m, 1e-4 s (telemetry at 50–200 Hz is linear
@@ -421,12 +428,7 @@ fn correlated_for(r: &[f64], n: usize) -> usize {
     (0..6)
         .map(|k| {
             let x: Vec<f64> = (0..n).map(|i| r[6 * i + k]).collect();
-            let m = x.iter().sum::<f64>() / n.max(1) as f64;
-            let c0: f64 = x.iter().map(|v| (v - m).powi(2)).sum();
-            if c0 <= 0.0 {
-                return 1;
-            }
-            (1..n / 2).find(|&lag| x[..n - lag].iter().zip(&x[lag..]).map(|(a, b)| (a - m) * (b - m)).sum::<f64>() <= 0.0).unwrap_or(n / 2)
+            1 + positive_autocorrelations(&x).count()
         })
         .max()
         .unwrap_or(1)
@@ -516,8 +518,7 @@ fn sensitivity(o: &Observation, offset: &Offset, quad: &QuadTrack, mount: &Isome
         let moved = |sign: f64| {
             let mut v = [0.0; 6];
             v[p] = sign * h;
-            let r = lc.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(v[0], v[1], v[2]));
-            camera(&Isometry3::from_parts(Translation3::from(lc.translation.vector + Vector3::new(v[3], v[4], v[5])), r))
+            camera(&displaced(&lc, &v))
         };
         // The deviation is the drone's minus the camera's.
         let dc = difference(&moved(-1.0), &moved(1.0));

@@ -25,20 +25,20 @@ pub fn effective_samples(x: &[f64]) -> f64 {
     if n < 3 {
         return n as f64;
     }
-    let m = x.iter().sum::<f64>() / n as f64;
-    let c0 = x.iter().map(|v| (v - m).powi(2)).sum::<f64>();
-    if c0 <= 0.0 {
-        return n as f64;
-    }
-    let mut sum = 0.0;
-    for k in 1..n / 2 {
-        let rho = x[..n - k].iter().zip(&x[k..]).map(|(a, b)| (a - m) * (b - m)).sum::<f64>() / c0;
-        if rho <= 0.0 {
-            break;
-        }
-        sum += rho * rho;
-    }
+    let sum: f64 = positive_autocorrelations(x).map(|rho| rho * rho).sum();
     (n as f64 / (1.0 + 2.0 * sum)).clamp(2.0, n as f64)
+}
+
+/// The autocorrelation ρ_k of `x` (in time order) at lags k = 1, 2, … until it first falls
+/// to zero or below, and at most to half the series; nothing if `x` does not vary.
+pub fn positive_autocorrelations(x: &[f64]) -> impl Iterator<Item = f64> + '_ {
+    let n = x.len();
+    let m = x.iter().sum::<f64>() / n.max(1) as f64;
+    let c0 = x.iter().map(|v| (v - m).powi(2)).sum::<f64>();
+    (1..n / 2)
+        .take_while(move |_| c0 > 0.0)
+        .map(move |k| x[..n - k].iter().zip(&x[k..]).map(|(a, b)| (a - m) * (b - m)).sum::<f64>() / c0)
+        .take_while(|rho| *rho > 0.0)
 }
 
 /// The verdict from the deviations (time order, per sample x, y, z, roll, pitch, yaw) and the

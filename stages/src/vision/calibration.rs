@@ -149,7 +149,7 @@ pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: 
 }
 
 /// The views are held out this many blocks at a time.
-const HELD_OUT_FOLDS: usize = 5;
+pub const HELD_OUT_FOLDS: usize = 5;
 
 /// How well calibrations from the other views predict each block of views: the RMS
 /// reprojection error (px) over every corner of views the lens was not fitted to, each
@@ -188,7 +188,7 @@ impl Calibration {
         self.camera.write(&mut fs).map_err(err)?;
         fs.write_f64("avg_reprojection_error", self.rms_px).map_err(err)?;
         if let Some(held) = self.held_out_px {
-            fs.write_comment("the RMS reprojection error on views the lens was not fitted to (5 blocks of views held out in turn)", false).map_err(err)?;
+            fs.write_comment(&format!("the RMS reprojection error on views the lens was not fitted to ({HELD_OUT_FOLDS} blocks of views held out in turn)"), false).map_err(err)?;
             fs.write_f64("held_out_reprojection_error", held).map_err(err)?;
         }
         fs.write_mat("per_view_reprojection_errors", &Mat::from_slice(&self.per_view_px).and_then(|m| m.t()?.to_mat()).map_err(err)?).map_err(err)?;
