@@ -6,6 +6,13 @@
 //! views, with the same corners, so the calibration's RMS is measured beside it. Because a
 //! lens model fitted to the very views it is judged on can flatter itself, each pair is also
 //! measured through a calibration from the other pairs only ("held out").
+//!
+//! The photographs' spread has causes no corner finder can see: a hand-held board that bends
+//! or moves is seen so by both cameras. So the same table is measured again on a twin of the
+//! photographs (`tests/peers/opencv_stereo_twin.py`, OpenCV alone): their lenses and board
+//! poses, one rigid T_left_right and a flat print, at their JPEG quality. Its spread is the
+//! corners' and the calibration's part alone. Beside both, how alike each pair's two residual
+//! fields are tells the two causes apart: each photograph's own noise is not shared.
 
 use std::path::{Path, PathBuf};
 
@@ -13,6 +20,7 @@ use nalgebra::{Matrix3, Matrix6, Vector3};
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::calibration::{calibrate, Calibration, Flags, Lens, View};
+use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::detector::{Detector, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::frame_files::read_image;
 use posewatch_stages::vision::refine::Refiner;
@@ -33,14 +41,66 @@ struct Pair {
     right: (View, Vec<f32>),
 }
 
+/// Where the twin's generator lives, from the repository's root (where the benches run).
+const TWIN_PEER: &str = "tests/peers/opencv_stereo_twin.py";
+
+/// The photographs' table, then their twin's: the same lenses and board poses, rendered by
+/// OpenCV alone with one rigid T_left_right, so that what is left of the spread there is what
+/// the corners and the calibration add, and nothing the cameras or the board did.
 pub fn section(dir: &Path) -> Result<Vec<serde_json::Value>, Failure> {
+    let mut rows = table(dir, "photographs", None)?;
+    let twin = tempfile::Builder::new().prefix("posewatch-stereo-twin-").tempdir().map_err(|e| Failure::Run(format!("a folder for the stereo twin: {e}")))?;
+    render_twin(dir, twin.path())?;
+    println!("Their twin ({TWIN_PEER}: the same lenses and board poses, one rigid T_left_right, a flat print, JPEG quality 50):");
+    println!();
+    let truth = twin_truth(&twin.path().join("truth.json")).map_err(Failure::Run)?;
+    rows.extend(table(twin.path(), "twin", Some(truth))?);
+    Ok(rows)
+}
+
+fn render_twin(photos: &Path, out: &Path) -> Result<(), Failure> {
+    let run = std::process::Command::new("python3")
+        .arg(TWIN_PEER)
+        .arg(photos)
+        .arg(out)
+        .args(["--supersample", "3"])
+        .output()
+        .map_err(|e| Failure::Run(format!("python3 {TWIN_PEER}: {e} (tools/setup installs python3 and OpenCV's Python module)")))?;
+    if !run.status.success() {
+        return Err(Failure::Run(format!("python3 {TWIN_PEER} {} {}: {}{}", photos.display(), out.display(), String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr))));
+    }
+    Ok(())
+}
+
+/// What the twin's generator writes to truth.json that the bench reads: its one T_left_right.
+#[derive(serde::Deserialize)]
+struct TwinTruth {
+    left_right: RigidTransform,
+}
+
+#[derive(serde::Deserialize)]
+struct RigidTransform {
+    rotation: [[f64; 3]; 3],
+    translation_m: [f64; 3],
+}
+
+fn twin_truth(path: &Path) -> Result<(Matrix3<f64>, Vector3<f64>), String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let truth: TwinTruth = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let r = truth.left_right.rotation;
+    Ok((Matrix3::from_fn(|i, j| r[i][j]), Vector3::from(truth.left_right.translation_m)))
+}
+
+/// One table of `bench vision --only stereo`. With `truth` (the twin's), each row also says
+/// how far the pairs' mean lies from it: their bias, beside their spread.
+fn table(dir: &Path, source: &str, truth: Option<(Matrix3<f64>, Vector3<f64>)>) -> Result<Vec<serde_json::Value>, Failure> {
     // The board is rotation-symmetric (10 × 7 squares): both photographs of a pair see it
     // the same way up, and the orientation rule turns both alike.
     let board = Board::parse(BOARD, SQUARE_M, true).map_err(Failure::Input)?;
     let names = pair_names(dir)?;
     let mut rows = Vec::new();
-    println!("| refinement | corner weights | lens | pairs | left RMS px | right RMS px | spread of T_left_right: t mm | r ° | t max mm | r max ° | held out: t mm | r ° | the poses' σ predict: t mm | r ° |");
-    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| refinement | corner weights | lens | pairs | left RMS px | right RMS px | spread of T_left_right: t mm | r ° | t max mm | r max ° | held out: t mm | r ° | the poses' σ predict: t mm | r ° | residuals shared by a pair | mean off the truth: t mm | r ° |");
+    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     let rows_wanted = [
         (Refiner::Subpix, false, Lens::Standard),
         (Refiner::Symmetry, true, Lens::Standard),
@@ -58,14 +118,17 @@ pub fn section(dir: &Path) -> Result<Vec<serde_json::Value>, Failure> {
         let m = measure(pairs, board, weighted, lens).map_err(Failure::Run)?;
         let weights = if weighted { "1/(σ²+σ̃²)" } else { "equal" };
         let (a, h) = (&m.all, &m.held_out);
+        let bias = truth.map(|(r, t)| (1e3 * (a.mean.1 - t).norm(), angle_between(&a.mean.0, &r).to_degrees()));
+        let shown = bias.map_or("— | —".to_string(), |(t, r)| format!("{t:.3} | {r:.4}"));
         println!(
-            "| {} | {weights} | {} | {} | {:.4} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} |",
-            refiner.name(), lens.name(), m.pairs, m.rms_px.0, m.rms_px.1, a.rms_mm, a.rms_deg, a.max_mm, a.max_deg, h.rms_mm, h.rms_deg, a.predicted_mm, a.predicted_deg
+            "| {} | {weights} | {} | {} | {:.4} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} | {:.3} | {:.4} | {:.2} | {shown} |",
+            refiner.name(), lens.name(), m.pairs, m.rms_px.0, m.rms_px.1, a.rms_mm, a.rms_deg, a.max_mm, a.max_deg, h.rms_mm, h.rms_deg, a.predicted_mm, a.predicted_deg, a.shared
         );
-        rows.push(json!({"refine": refiner.name(), "weights": weights, "lens": lens.name(), "pairs": m.pairs, "left_rms_px": m.rms_px.0, "right_rms_px": m.rms_px.1,
+        rows.push(json!({"source": source, "refine": refiner.name(), "weights": weights, "lens": lens.name(), "pairs": m.pairs, "left_rms_px": m.rms_px.0, "right_rms_px": m.rms_px.1,
             "spread_t_mm": a.rms_mm, "spread_r_deg": a.rms_deg, "max_t_mm": a.max_mm, "max_r_deg": a.max_deg, "baseline_mm": a.baseline_mm,
             "held_out_spread_t_mm": h.rms_mm, "held_out_spread_r_deg": h.rms_deg, "held_out_max_t_mm": h.max_mm, "held_out_max_r_deg": h.max_deg,
-            "predicted_spread_t_mm": a.predicted_mm, "predicted_spread_r_deg": a.predicted_deg}));
+            "predicted_spread_t_mm": a.predicted_mm, "predicted_spread_r_deg": a.predicted_deg, "shared_residuals": a.shared,
+            "mean_off_truth_t_mm": bias.map(|b| b.0), "mean_off_truth_r_deg": bias.map(|b| b.1)}));
     }
     println!();
     Ok(rows)
@@ -133,6 +196,11 @@ struct Spread {
     /// residuals show it, without the lens's own error.
     predicted_mm: f64,
     predicted_deg: f64,
+    /// The pairs' mean [`shared`]: near 0 where the residuals are each photograph's own
+    /// noise, as in the twin; towards 1 where something both cameras saw put them there.
+    shared: f64,
+    /// The pairs' mean T_left_right: its rotation (chordal mean) and translation (m).
+    mean: (Matrix3<f64>, Vector3<f64>),
 }
 
 /// One pair's T_left_right, and the variances its two poses' own covariances predict for
@@ -141,6 +209,8 @@ struct Transform {
     rotation: Matrix3<f64>,
     translation: Vector3<f64>,
     predicted_var: (f64, f64),
+    /// How alike the two photographs' residuals are, corner by corner (see [`shared`]).
+    shared: f64,
 }
 
 fn measure(pairs: &[Pair], board: Board, weighted: bool, lens: Lens) -> Result<Measured, String> {
@@ -166,7 +236,31 @@ fn transform(left: &Calibration, right: &Calibration, p: &Pair, board: Board, we
     let (rl, tl) = (matrix_from_rvec(l.rvec), Vector3::from(l.tvec));
     let (rr, tr) = (matrix_from_rvec(r.rvec), Vector3::from(r.tvec));
     let rot = rl * rr.transpose();
-    Ok(Transform { rotation: rot, translation: tl - rot * tr, predicted_var: predicted(&l.cov, &r.cov, &rl, &rr, &tr) })
+    let residuals_l = residuals(&left.camera, board, &p.left.0, &rl, &tl);
+    let residuals_r = residuals(&right.camera, board, &p.right.0, &rr, &tr);
+    Ok(Transform { rotation: rot, translation: tl - rot * tr, predicted_var: predicted(&l.cov, &r.cov, &rl, &rr, &tr), shared: shared(&residuals_l, &residuals_r) })
+}
+
+/// Each corner's reprojection residual (observed − projected, px) under the view's pose.
+fn residuals(camera: &Camera, board: Board, view: &View, r: &Matrix3<f64>, t: &Vector3<f64>) -> Vec<[f64; 2]> {
+    view.corners
+        .iter()
+        .zip(&view.ids)
+        .map(|(c, &id)| {
+            let p = camera.project(&(r * Vector3::from(board.object_point(id as usize)) + t)).unwrap_or([f64::NAN; 2]);
+            [c[0] as f64 - p[0], c[1] as f64 - p[1]]
+        })
+        .collect()
+}
+
+/// The correlation of a pair's two residual fields, corner by corner: Σ e_l·e_r /
+/// √(Σ|e_l|² Σ|e_r|²). The two cameras look the same way, so a residual points the same way
+/// in both images. Each photograph's own noise gives 0 (independent); a board that was not
+/// the rigid flat print the pose assumes, at the moment both photographs were taken, gives the
+/// same residuals in both, and nothing a corner finder can do removes them.
+fn shared(left: &[[f64; 2]], right: &[[f64; 2]]) -> f64 {
+    let dot = |a: &[[f64; 2]], b: &[[f64; 2]]| a.iter().zip(b).map(|(x, y)| x[0] * y[0] + x[1] * y[1]).sum::<f64>();
+    dot(left, right) / (dot(left, left) * dot(right, right)).sqrt()
 }
 
 /// The variances of T_left_right's translation and rotation that the two poses' covariances
@@ -215,5 +309,7 @@ fn spread(transforms: &[Transform]) -> Result<Spread, String> {
         baseline_mm: 1e3 * t_mean.norm(),
         predicted_mm: 1e3 * predicted(|x| x.predicted_var.0),
         predicted_deg: predicted(|x| x.predicted_var.1).to_degrees(),
+        shared: transforms.iter().map(|x| x.shared).sum::<f64>() / n,
+        mean: (r_mean, t_mean),
     })
 }
