@@ -97,6 +97,7 @@ fn reproduces_opencv_calibrate_camera_on_real_photographs() {
 /// fitted to: the thin prism's 12 coefficients from the first 6 photographs predict the
 /// views outside each block 3× worse than they fit their own (the warning is at 1.5×). The
 /// standard model from all 13 predicts them within 1.1× of its fit, and is not warned of.
+/// From 3 views nothing can be held out, and that is warned of.
 #[test]
 fn a_lens_the_views_do_not_pin_down_is_warned_of() {
     let dir = tempfile::tempdir().unwrap();
@@ -114,6 +115,15 @@ fn a_lens_the_views_do_not_pin_down_is_warned_of() {
     assert!(ratio > 2.0 && stderr.contains("warning") && stderr.contains("--lens standard"), "held out {ratio:.2}× the fit: {stderr}");
     let (ratio, stderr) = calibrate("standard", &images);
     assert!(ratio > 1.0 && ratio < 1.2 && !stderr.contains("warning"), "held out {ratio:.2}× the fit: {stderr}");
+    // Three views leave none to hold out: the prism's wild coefficients (k2 near 100 here)
+    // cannot be caught, and the user is told so rather than left to trust them.
+    let mut args = vec!["calibrate", "--board", "9x6", "--square", "0.025", "--lens", "prism", "--out", out_yml.to_str().unwrap()];
+    args.extend(images[..3].iter().map(String::as_str));
+    let out = run(&args);
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("warning") && stderr.contains("cannot be checked") && stderr.contains("needs 4"), "{stderr}");
+    assert!(!std::fs::read_to_string(&out_yml).unwrap().contains("held_out_reprojection_error"));
 }
 
 /// Rendered views through configs/camera_640x480.yml (fx = fy = 554.256, centre (320, 240),

@@ -169,15 +169,22 @@ fn report(c: &Calibration, used: usize, rejected: &[(String, String)], out: &Pat
     let s = &c.intrinsics_std;
     let cam = &c.camera;
     println!("calibrated from {used} views: RMS reprojection error {:.3} px", c.rms_px);
-    if let Some(held) = c.held_out_px {
-        println!("  on views it was not fitted to: {held:.3} px (the views held out in {} blocks, in turn)", calibration::HELD_OUT_FOLDS);
-        if held > OVERFIT_RATIO * c.rms_px {
-            eprintln!(
-                "posewatch calibrate: warning: the lens predicts views it was not fitted to {:.1}× worse than it fits its own: \
-                 its coefficients are more than these {used} views pin down. Take more views, spread over the image and tilted, or fit fewer coefficients (--lens standard, --zero-tangent-dist)",
-                held / c.rms_px
-            );
+    match c.held_out_px {
+        Some(held) => {
+            println!("  on views it was not fitted to: {held:.3} px (the views held out in {} blocks, in turn)", calibration::HELD_OUT_FOLDS);
+            if held > OVERFIT_RATIO * c.rms_px {
+                eprintln!(
+                    "posewatch calibrate: warning: the lens predicts views it was not fitted to {:.1}× worse than it fits its own: \
+                     its coefficients are more than these {used} views pin down. Take more views, spread over the image and tilted, or fit fewer coefficients (--lens standard, --zero-tangent-dist)",
+                    held / c.rms_px
+                );
+            }
         }
+        // Three views fit any lens the flags allow: a wild one would pass unseen.
+        None => eprintln!(
+            "posewatch calibrate: warning: from {used} views the lens cannot be checked on views it was not fitted to; that needs {}. Take more views, spread over the image and tilted",
+            calibration::MIN_HELD_OUT_VIEWS
+        ),
     }
     println!("  fx {:.2} ± {:.2}  fy {:.2} ± {:.2}  cx {:.2} ± {:.2}  cy {:.2} ± {:.2} (px)", cam.fx, s[0], cam.fy, s[1], cam.cx, s[2], cam.cy, s[3]);
     println!("  distortion {:?}", cam.dist.iter().map(|d| format!("{d:.5}")).collect::<Vec<_>>());

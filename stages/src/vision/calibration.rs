@@ -151,15 +151,19 @@ pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: 
 /// The views are held out this many blocks at a time.
 pub const HELD_OUT_FOLDS: usize = 5;
 
+/// Each calibration needs 3 views, so a lens can be checked on a view it was not fitted to
+/// only from 4.
+pub const MIN_HELD_OUT_VIEWS: usize = 4;
+
 /// How well calibrations from the other views predict each block of views: the RMS
 /// reprojection error (px) over every corner of views the lens was not fitted to, each
 /// view's pose fitted to it and the lens held. The views are held out in [`HELD_OUT_FOLDS`]
 /// blocks, in their order, since neighbouring frames of a video are nearly the same view.
 /// A lens model with more coefficients than the views pin down fits them well and predicts
-/// these badly. None with fewer than 4 views (each calibration needs 3).
+/// these badly. None with fewer than [`MIN_HELD_OUT_VIEWS`].
 pub fn held_out_px(views: &[View], board: &Board, width: u32, height: u32, flags: Flags) -> Result<Option<f64>, String> {
     let (n, folds) = (views.len(), HELD_OUT_FOLDS.min(views.len()));
-    if n < 4 {
+    if n < MIN_HELD_OUT_VIEWS {
         return Ok(None);
     }
     // A badly predicted view is the finding, not an error.
