@@ -266,6 +266,39 @@ fn a_frame_sent_again_after_a_restart_is_taken_once() {
     assert_eq!(detect["inputs"][0]["repeated"], 1, "{detect}");
 }
 
+/// Capture and detect killed together: capture right after it sent frame 200 and before it
+/// stored that it had, detect right after it processed frame 200 and stored that. Two
+/// things must hold, and each failed before:
+/// - the graph carries on. Capture's next life waits for its consumers' answer to its hello,
+///   and the supervisor waited for capture's before it looked at detect: capture gave up
+///   after 10 s and the run failed. Now a restart is not waited for, and detect is restarted
+///   beside it.
+/// - frame 200, sent again by capture's next life, is dropped by detect's, which knows the
+///   last frame's number and origin from its state folder. Without the origin kept, it took
+///   the repeat as new, and frame 200 was recorded twice.
+#[test]
+fn a_source_and_its_consumer_killed_together_take_each_frame_once() {
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_run_with(&demo(dir.path(), true), &out, &[], &[("POSEWATCH_KILL_AFTER_SEND", "capture:200,detect:200")]);
+    let pid = child.id();
+    let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
+    let stderr = text(&child.wait_with_output().unwrap().stderr);
+    assert!(status.success(), "{stderr}");
+    for stage in ["capture", "detect"] {
+        assert!(stderr.contains(&format!("stage `{stage}` was killed by signal 9")), "{stderr}");
+    }
+    let run = run_json(&out);
+    assert_eq!(report(&run, "capture")["counters"]["resumed_at"], 200, "{run}");
+    let detect = report(&run, "detect");
+    assert_eq!(detect["inputs"][0]["repeated"], 1, "{detect}");
+    let (rows, twice) = poses(&out);
+    assert_eq!(twice, 0, "frames recorded twice");
+    assert!(rows > 300, "{rows} poses of 480 frames");
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}
+
 /// The workers between capture and record, killed in turn: each restart carries the run on,
 /// and what it cost is counted (the frames or poses sent to it while it was down).
 #[test]

@@ -22,7 +22,12 @@ pub enum Arrival {
 /// The frame or record a message derives from: its source's sequence number and the
 /// source stage (the first hop). Not its capture time, which a source sending a file's
 /// frame again stamps anew.
-fn origin(h: &Header) -> (u64, u32) {
+pub type Origin = (u64, u32);
+
+/// No message yet.
+pub const NO_ORIGIN: Origin = (0, u32::MAX);
+
+pub fn origin(h: &Header) -> Origin {
     (h.seq, h.hops().first().map_or(u32::MAX, |hop| hop.stage))
 }
 
@@ -32,7 +37,7 @@ pub struct Ledger {
     /// The number of the last message taken from the queue (processed or passed over).
     last: u64,
     /// Where the last message processed came from ([`origin`]).
-    last_origin: (u64, u32),
+    last_origin: Origin,
     /// The next message is the first since this stage restarted: a gap before it is what the
     /// restart cost, not a loss of the transport.
     restarting: bool,
@@ -41,12 +46,14 @@ pub struct Ledger {
 
 impl Ledger {
     pub fn new(policy: QueuePolicy) -> Ledger {
-        Ledger { policy, last: 0, last_origin: (0, u32::MAX), restarting: false, counts: InputReport::default() }
+        Ledger { policy, last: 0, last_origin: NO_ORIGIN, restarting: false, counts: InputReport::default() }
     }
 
-    /// A restarted stage: `last` is the number of the last message its earlier lives processed.
-    pub fn after_restart(policy: QueuePolicy, last: u64) -> Ledger {
-        Ledger { policy, last, last_origin: (0, u32::MAX), restarting: true, counts: InputReport::default() }
+    /// A restarted stage: `last` is the number of the last message its earlier lives
+    /// processed, `last_origin` where it came from. With both, a repeat is dropped even when
+    /// this stage and its source were restarted together.
+    pub fn after_restart(policy: QueuePolicy, last: u64, last_origin: Origin) -> Ledger {
+        Ledger { policy, last, last_origin, restarting: true, counts: InputReport::default() }
     }
 
     /// A message was taken from the queue, `passed_over` older ones dropped for it (a
@@ -100,6 +107,10 @@ impl Ledger {
     pub fn last(&self) -> u64 {
         self.last
     }
+
+    pub fn last_origin(&self) -> Origin {
+        self.last_origin
+    }
 }
 
 #[cfg(test)]
@@ -145,7 +156,7 @@ mod tests {
 
     #[test]
     fn the_first_gap_after_a_restart_is_its_cost() {
-        let mut l = Ledger::after_restart(QueuePolicy::All, 100);
+        let mut l = Ledger::after_restart(QueuePolicy::All, 100, NO_ORIGIN);
         l.arrived(&msg(111), 0);
         l.arrived(&msg(113), 0);
         assert_eq!((l.counts.restart_cost, l.counts.lost), (10, 1));

@@ -103,7 +103,7 @@ struct Counters {
 impl Counters {
     fn new(stage: u32, ports: &mut Ports) -> Self {
         let ledgers = match ports.earlier() {
-            Some(p) => ports.inputs.iter().enumerate().map(|(i, (_, q))| Ledger::after_restart(q.policy, p.seen(i))).collect(),
+            Some(p) => ports.inputs.iter().enumerate().map(|(i, (_, q))| Ledger::after_restart(q.policy, p.seen(i), p.seen_origin(i))).collect(),
             None => ports.inputs.iter().map(|(_, q)| Ledger::new(q.policy)).collect(),
         };
         let sent: Vec<u64> = ports.earlier().map(|p| (0..ports.outputs.len()).map(|k| p.port_sent(k)).collect()).unwrap_or_default();
@@ -213,14 +213,14 @@ impl Counters {
 
 pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut dyn Host) -> Result<StageReport, StageError> {
     let mut counters = Counters::new(stage, &mut ports);
+    let kill_after = kill_after_send(name, ports.attempt);
     let (own, summary) = match imp {
         StageImpl::Source(mut s) => {
-            let kill_after = kill_after_send(name, ports.attempt);
             run_source(s.as_mut(), &mut ports, &mut counters, host, kill_after)?;
             (s.counters(), None)
         }
         StageImpl::Worker(mut w) => {
-            run_worker(w.as_mut(), &mut ports, &mut counters, host)?;
+            run_worker(w.as_mut(), &mut ports, &mut counters, host, kill_after)?;
             (w.counters(), w.summary())
         }
     };
@@ -237,14 +237,15 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
 /// The environment variable that opens, for a test, the one window in which a source's
 /// message can be sent twice: `STAGE:SEQ` kills STAGE's first life (SIGKILL) right after it
 /// sends frame or record SEQ and before it stores that it has (`tests/faults.rs`). The
-/// restarted source sends SEQ again, and its consumers' ledgers drop the repeat.
+/// restarted source sends SEQ again, and its consumers' ledgers drop the repeat. A worker
+/// named too (`capture:200,detect:200`) is killed once it has sent what frame SEQ gave and
+/// stored that it has: the two restarted together.
 pub const KILL_AFTER_SEND: &str = "POSEWATCH_KILL_AFTER_SEND";
 
 /// The source sequence number after which to kill this life, if [`KILL_AFTER_SEND`] names it.
 fn kill_after_send(name: &str, attempt: u32) -> Option<u64> {
     let value = std::env::var(KILL_AFTER_SEND).ok().filter(|_| attempt == 0)?;
-    let (stage, seq) = value.split_once(':')?;
-    (stage == name).then(|| seq.parse().ok()).flatten()
+    value.split(',').filter_map(|one| one.split_once(':')).find(|(stage, _)| *stage == name).and_then(|(_, seq)| seq.parse().ok())
 }
 
 fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host, kill_after: Option<u64>) -> Result<(), StageError> {
@@ -301,7 +302,7 @@ fn store_sent(progress: &crate::resume::Progress, outputs: &[OutPort]) {
     }
 }
 
-fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host) -> Result<(), StageError> {
+fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host, kill_after: Option<u64>) -> Result<(), StageError> {
     if let Some(journal) = ports.journal.as_mut() {
         let earlier = journal.take_earlier();
         for (port, payload) in crate::journal::records(&earlier) {
@@ -361,10 +362,14 @@ fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host
             c.status.sent += sent;
             c.count_sent(port_sent);
             if let Some(p) = &ports.progress {
-                p.set_seen(i, header.port_seq);
+                p.set_seen(i, header.port_seq, c.ledgers[i].last_origin());
                 if sent > 0 {
                     store_sent(p, &ports.outputs);
                 }
+            }
+            if kill_after == Some(header.seq) {
+                // SAFETY: raise has no preconditions; SIGKILL does not return.
+                unsafe { libc::raise(libc::SIGKILL) };
             }
         }
         c.tick(host);

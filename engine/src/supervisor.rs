@@ -93,12 +93,28 @@ struct Running {
     watchdog: u32,
     /// What each restart cost, as its next life counted it (see [`Restarts::cost`]).
     cost: Vec<u64>,
+    /// A restarted life not yet ready: its first stdout line to come, and since when.
+    starting: Option<(Ready, Instant)>,
 }
 
 impl Running {
     fn new(child: Child, waiter: &Waiter) -> Result<Running, String> {
         let pidfd = watch_child(&child, waiter)?;
-        Ok(Running { child, pidfd: Some(pidfd), restarts: 0, finished: false, ended: None, progress: (0, None), watchdog: 0, cost: Vec::new() })
+        Ok(Running { child, pidfd: Some(pidfd), restarts: 0, finished: false, ended: None, progress: (0, None), watchdog: 0, cost: Vec::new(), starting: None })
+    }
+
+    /// Why a restarted life will not start, once that is known: it wrote something other
+    /// than [`READY`] (it failed), or it has not been ready for [`READY_TIMEOUT`].
+    fn failed_to_start(&mut self) -> Option<String> {
+        let (ready, since) = self.starting.as_ref()?;
+        let why = match ready.try_recv() {
+            Ok(Some(line)) if line == READY => None,
+            Err(std::sync::mpsc::TryRecvError::Empty) if since.elapsed() < READY_TIMEOUT => return None,
+            Err(std::sync::mpsc::TryRecvError::Empty) => Some(format!("did not open its ports within {READY_TIMEOUT:?}")),
+            _ => Some("failed to start".to_string()),
+        };
+        self.starting = None;
+        why
     }
 
     /// The stage is gone for good: its exit is no longer news.
@@ -145,7 +161,8 @@ fn consumers_of(graph: &Graph, stage: usize) -> Vec<usize> {
 /// progress: a stage that waited idle for its producer is not late.
 fn hung(graph: &Graph, i: usize, r: &mut Running, latest: &[StageStatus]) -> bool {
     let decl = &graph.stages[i];
-    if graph.watchdog_s <= 0.0 || decl.inputs.is_empty() || r.finished {
+    // A life still starting is judged by READY_TIMEOUT instead.
+    if graph.watchdog_s <= 0.0 || decl.inputs.is_empty() || r.finished || r.starting.is_some() {
         return false;
     }
     let processed = latest[i].processed;
@@ -223,7 +240,7 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     let mut order = graph.topological_order();
     order.reverse();
     for &i in order.iter().filter(|&&i| graph.runs(i)) {
-        match spawn_stage(&args(&graph.stages[i].name, 0)).and_then(|child| Running::new(child, &waiter)) {
+        match start_stage(&args(&graph.stages[i].name, 0)).and_then(|child| Running::new(child, &waiter)) {
             Ok(r) => running[i] = Some(r),
             Err(e) => {
                 stop_all(&mut running, opts.grace);
@@ -288,6 +305,11 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             if r.finished {
                 continue;
             }
+            if let Some(why) = r.failed_to_start() {
+                eprintln!("posewatch: stage `{}`, restarted, {why}", graph.stages[i].name);
+                // SAFETY: kill() on a child we spawned and have not reaped; its exit is seen below.
+                unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGKILL) };
+            }
             if stop_deadline.is_none() && hung(graph, i, r, &latest) {
                 r.watchdog += 1;
                 eprintln!("posewatch: stage `{}` has made no progress for {:.1} s with input waiting; the watchdog kills it", graph.stages[i].name, graph.watchdog_s);
@@ -309,10 +331,14 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
                 r.restarts += 1;
                 r.cost.push(0);
                 eprintln!("posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}", r.restarts, policy.max_restarts);
-                match spawn_stage(&args(name, r.restarts)).and_then(|child| watch_child(&child, &waiter).map(|fd| (child, fd))) {
-                    Ok((child, pidfd)) => {
+                // Not waited for until it is ready, as at the start: a restarted producer
+                // waits for its consumers, and one of them may have died with it, for this
+                // loop to restart.
+                match spawn_stage(&args(name, r.restarts)).and_then(|(child, ready)| watch_child(&child, &waiter).map(|fd| (child, ready, fd))) {
+                    Ok((child, ready, pidfd)) => {
                         r.child = child;
                         r.pidfd = Some(pidfd);
+                        r.starting = Some((ready, Instant::now()));
                         // The new life starts from its own count; its producers' from now.
                         r.progress = (u64::MAX, None);
                         continue;
@@ -450,7 +476,18 @@ fn exited_by(pidfd: &std::os::fd::OwnedFd, deadline: Instant) {
     }
 }
 
-fn spawn_stage(args: &StageArgs) -> Result<Child, String> {
+/// A stage's first line on stdout, once it has written one (None: it closed stdout first).
+type Ready = std::sync::mpsc::Receiver<Option<String>>;
+
+/// Starts a stage and waits until it has opened its ports.
+fn start_stage(args: &StageArgs) -> Result<Child, String> {
+    let (mut child, ready) = spawn_stage(args)?;
+    wait_ready(&mut child, &ready, &args.stage)?;
+    Ok(child)
+}
+
+/// Starts a stage's process; `Ready` gives its first line, and its later ones are passed on.
+fn spawn_stage(args: &StageArgs) -> Result<(Child, Ready), String> {
     let exe = std::env::current_exe().map_err(|e| format!("cannot find the posewatch binary: {e}"))?;
     let mut cmd = Command::new(exe);
     cmd.arg("stage").arg(&args.stage);
@@ -479,11 +516,6 @@ fn spawn_stage(args: &StageArgs) -> Result<Child, String> {
         });
     }
     let mut child = cmd.spawn().map_err(|e| format!("cannot start stage `{}`: {e}", args.stage))?;
-    wait_ready(&mut child, &args.stage)?;
-    Ok(child)
-}
-
-fn wait_ready(child: &mut Child, stage: &str) -> Result<(), String> {
     let stdout = child.stdout.take().expect("stdout is piped");
     let (tx, rx) = std::sync::mpsc::channel();
     // A thread, because a pipe read has no timeout; it ends when the child closes stdout.
@@ -495,7 +527,11 @@ fn wait_ready(child: &mut Child, stage: &str) -> Result<(), String> {
             println!("{line}");
         }
     });
-    match rx.recv_timeout(READY_TIMEOUT) {
+    Ok((child, rx))
+}
+
+fn wait_ready(child: &mut Child, ready: &Ready, stage: &str) -> Result<(), String> {
+    match ready.recv_timeout(READY_TIMEOUT) {
         Ok(Some(line)) if line == READY => Ok(()),
         Ok(_) => {
             let status = child.wait().map(describe_exit).unwrap_or_default();
