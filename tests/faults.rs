@@ -299,6 +299,36 @@ fn a_source_and_its_consumer_killed_together_take_each_frame_once() {
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
+/// A restart that cannot start (error-model's model file gone when it was killed) is tried
+/// again by the stage's policy, each time named with why, and then the graph stops with
+/// status 1, naming the stage; what was recorded stays, and nothing is left behind.
+#[test]
+fn a_restart_that_cannot_start_stops_the_graph_by_name() {
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model.json");
+    std::fs::copy(repo("configs/error_model.json"), &model).unwrap();
+    let graph = demo(dir.path(), true);
+    let toml = std::fs::read_to_string(&graph).unwrap().replace(&format!("{:?}", repo("configs/error_model.json")), &format!("{model:?}"));
+    std::fs::write(&graph, toml).unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_run(&graph, &out, &[]);
+    let pid = child.id();
+    let victim = stage_pid(pid, "error-model");
+    std::thread::sleep(Duration::from_secs(3));
+    std::fs::remove_file(&model).unwrap();
+    unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends");
+    let stderr = text(&child.wait_with_output().unwrap().stderr);
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("stage `error-model`, restarted, failed to start") && stderr.contains("model.json"), "{stderr}");
+    assert!(stderr.contains("restart 3/3") && stderr.contains("it was restarted 3 times already"), "{stderr}");
+    let (rows, _) = poses(&out);
+    assert!(rows > 30, "{rows} poses kept from before the kill");
+    assert!(children(pid).is_empty());
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}
+
 /// The workers between capture and record, killed in turn: each restart carries the run on,
 /// and what it cost is counted (the frames or poses sent to it while it was down).
 #[test]
