@@ -478,19 +478,32 @@ fn a_graph_of_23_stages_runs() {
 }
 
 /// A restarted telemetry source (the simulated drone) carries on after its last packet: the
-/// comparison covers the flight, and the simulator's truth has no time twice.
+/// comparison covers the flight, and the simulator's truth has no time twice. Killed 7 s in,
+/// and killed right after packet 1000, the first of tick 800 (ticks 4m send 2 packets, the
+/// rest 1), after its truth row and before it stored the packet as sent: its next life
+/// resumes into tick 800, whose row is on disk. Before the truth file was read back, that
+/// row was written twice (and the 7 s kill once fell in that window in the suite).
 #[test]
 fn a_killed_telemetry_source_carries_on() {
     let _serial = one_at_a_time();
-    let (_, dir) = kill_and_carry_on("telemetry");
-    let out = dir.path().join("out");
-    let compare: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("compare.json")).unwrap()).unwrap();
-    let (poses, _) = poses(&out);
-    let samples = compare["samples"].as_u64().unwrap();
-    assert!(samples as f64 >= 0.9 * poses as f64, "{samples} samples compared of {poses} poses");
-    let (_, truth) = csv(&out.join("sim_truth.csv"));
-    let times: std::collections::HashSet<&str> = truth.iter().map(|r| r[0].as_str()).collect();
-    assert_eq!(times.len(), truth.len(), "sim_truth.csv repeats a time");
+    for kill in [Kill::At7s, Kill::AfterSending(1000)] {
+        let (run, dir) = kill_and_carry_on_by("telemetry", kill);
+        let out = dir.path().join("out");
+        let compare: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("compare.json")).unwrap()).unwrap();
+        let (poses, _) = poses(&out);
+        let samples = compare["samples"].as_u64().unwrap();
+        assert!(samples as f64 >= 0.9 * poses as f64, "{kill:?}: {samples} samples compared of {poses} poses");
+        let (_, truth) = csv(&out.join("sim_truth.csv"));
+        let times: std::collections::HashSet<&str> = truth.iter().map(|r| r[0].as_str()).collect();
+        assert_eq!(times.len(), truth.len(), "{kill:?}: sim_truth.csv repeats a time");
+        // No tick is missing either: the rows are every 5 ms from 0.
+        let last: f64 = truth.last().unwrap()[0].parse().unwrap();
+        assert_eq!(truth.len(), (last * 200.0).round() as usize + 1, "{kill:?}: sim_truth.csv skips a tick");
+        if let Kill::AfterSending(_) = kill {
+            // The pose that packet 1000 completed, sent again, and dropped by compare.
+            assert_eq!(report(&run, "compare")["inputs"][1]["repeated"], 1, "{run}");
+        }
+    }
 }
 
 /// record, which keeps every pose (`queue = "all"`), frozen for 7 s with the watchdog off:

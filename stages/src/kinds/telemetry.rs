@@ -76,7 +76,10 @@ enum Feed {
     /// An onboard log's pose parts, in order: (vehicle ms, attitude or position).
     Onboard { parts: Vec<(u32, PosePart)>, next: usize, started: Option<(u32, u64)> },
     /// The simulated quadcopter: the wire bytes of its current tick not yet sent, and its truth.
-    Sim { sim: QuadSim, bytes: Vec<u8>, start: usize, t_s: f64, started: Option<u64>, truth: BufWriter<File>, truth_path: PathBuf },
+    /// `truth_until`: the time of the last truth row on disk, from an earlier life (one
+    /// killed after a tick's row and before it stored the tick's first packet as sent
+    /// resumes into that tick, which has its row already).
+    Sim { sim: QuadSim, bytes: Vec<u8>, start: usize, t_s: f64, started: Option<u64>, truth: BufWriter<File>, truth_path: PathBuf, truth_until: f64 },
 }
 
 /// The sim's error model from the stage's parameters, or the parameter at fault.
@@ -136,7 +139,8 @@ impl StageKind for Telemetry {
         let mut t = if p.source == "sim" {
             let error = sim_error(&p).map_err(|(name, e)| format!("{name}: {e}"))?;
             let (truth, truth_path) = ctx.open_output("sim_truth.csv", posewatch_engine::spec::Layout::Lines { header: Some(SIM_TRUTH_HEADER) })?;
-            let feed = Feed::Sim { sim: QuadSim::new(error), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path };
+            let truth_until = if ctx.attempt > 0 { last_truth_time(&truth_path)? } else { f64::NEG_INFINITY };
+            let feed = Feed::Sim { sim: QuadSim::new(error), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path, truth_until };
             Telemetry::with_feed(feed, realtime, Damage::default())
         } else {
             Telemetry::new(&p.source, realtime)?
@@ -149,6 +153,15 @@ impl StageKind for Telemetry {
         }
         Ok(StageImpl::Source(Box::new(t)))
     }
+}
+
+/// The time of the last row of a truth file an earlier life wrote (cut back to whole rows
+/// by `open_output`); minus infinity if it has only its header.
+fn last_truth_time(path: &std::path::Path) -> Result<f64, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let Some((n, last)) = text.lines().enumerate().last().filter(|(n, _)| *n > 0) else { return Ok(f64::NEG_INFINITY) };
+    let field = last.split(',').next().unwrap_or_default();
+    field.parse().map_err(|_| format!("{}:{}: `{field}`: expected the row's time in seconds", path.display(), n + 1))
 }
 
 impl Telemetry {
@@ -269,7 +282,7 @@ impl Source for Telemetry {
                 }
                 Ok(Poll::Ready)
             }
-            Feed::Sim { sim, bytes, start, t_s, started, truth, truth_path } => {
+            Feed::Sim { sim, bytes, start, t_s, started, truth, truth_path, truth_until } => {
                 if *start >= bytes.len() {
                     // The next tick: its packets, and its truth beside them.
                     let next_t = sim.next_time();
@@ -285,11 +298,14 @@ impl Source for Telemetry {
                     bytes.clear();
                     *start = 0;
                     *t_s = sim.step(bytes);
-                    let (ned, rpy) = crate::synthetic::quad_sim::truth(*t_s);
-                    let d = rpy.map(f64::to_degrees);
-                    writeln!(truth, "{:.6},{},{},{},{},{},{},{}", t_s, (*t_s * 1e3).round() as u32, ned[0], ned[1], ned[2], d[0], d[1], d[2])
-                        .and_then(|_| truth.flush())
-                        .map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
+                    // Rows are written to the microsecond, ticks 5 ms apart.
+                    if *t_s - *truth_until > 1e-6 {
+                        let (ned, rpy) = crate::synthetic::quad_sim::truth(*t_s);
+                        let d = rpy.map(f64::to_degrees);
+                        writeln!(truth, "{:.6},{},{},{},{},{},{},{}", t_s, (*t_s * 1e3).round() as u32, ned[0], ned[1], ned[2], d[0], d[1], d[2])
+                            .and_then(|_| truth.flush())
+                            .map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
+                    }
                 }
                 let Scan::Packet(p) = scan(&bytes[*start..]) else { return Err(StageError("the simulator wrote a packet that does not frame".into())) };
                 let len = p.len;
