@@ -27,7 +27,7 @@ pub type Origin = (u64, u32);
 /// No message yet.
 pub const NO_ORIGIN: Origin = (0, u32::MAX);
 
-pub fn origin(h: &Header) -> Origin {
+fn origin(h: &Header) -> Origin {
     (h.seq, h.hops().first().map_or(u32::MAX, |hop| hop.stage))
 }
 

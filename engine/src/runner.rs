@@ -242,7 +242,8 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
 /// stored that it has: the two restarted together.
 pub const KILL_AFTER_SEND: &str = "POSEWATCH_KILL_AFTER_SEND";
 
-/// The source sequence number after which to kill this life, if [`KILL_AFTER_SEND`] names it.
+/// The source sequence number (a frame or record) after which to kill this life, source or
+/// worker, if [`KILL_AFTER_SEND`] names it.
 fn kill_after_send(name: &str, attempt: u32) -> Option<u64> {
     let value = std::env::var(KILL_AFTER_SEND).ok().filter(|_| attempt == 0)?;
     value.split(',').filter_map(|one| one.split_once(':')).find(|(stage, _)| *stage == name).and_then(|(_, seq)| seq.parse().ok())
