@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use posewatch_stages::messages::{Pose, SourceTag};
 use posewatch_stages::study::error_model::{Bander, ErrorModel};
+use posewatch_stages::study::extrapolation::Method;
 
 struct Counting;
 
@@ -67,7 +68,7 @@ fn the_band_is_the_models_formula_without_allocating() {
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     COUNTING.with(|c| c.set(true));
     let bands: Vec<_> = {
-        let mut out = [posewatch_stages::messages::Banded { pose: poses[0], band: [0.0; 6], sigma: [0.0; 6], in_range: 0, _pad: 0 }; 51];
+        let mut out = [posewatch_stages::messages::Banded { pose: poses[0], band: [0.0; 6], sigma: [0.0; 6], in_range: 0, extrapolated: 0 }; 51];
         for (o, p) in out.iter_mut().zip(&poses) {
             *o = bander.band(p);
         }
@@ -76,17 +77,55 @@ fn the_band_is_the_models_formula_without_allocating() {
         assert_eq!(after - before, 0, "banding 51 poses allocated {} times", after - before);
         out.to_vec()
     };
-    for (b, p) in bands.iter().zip(&poses) {
-        let x = nalgebra::DMatrix::from_column_slice(6, 1, &[p.tvec[0], p.tvec[1], p.tvec[2], p.euler[0].to_degrees(), p.euler[1].to_degrees(), p.euler[2].to_degrees()]);
+    let e = &model.extrapolation;
+    let (ic, fx, fy) = (&model.intrinsics_sigma, model.measured_with.fx, model.measured_with.fy);
+    for (i, (b, p)) in bands.iter().zip(&poses).enumerate() {
+        let inside = i < 50;
+        // The networks at the pose, or at the box's nearest point for the pose beyond it.
+        let r = &model.training_range;
+        let raw = [p.tvec[0], p.tvec[1], p.tvec[2], p.euler[0].to_degrees(), p.euler[1].to_degrees(), p.euler[2].to_degrees()];
+        let at: Vec<f64> = (0..6).map(|d| raw[d].clamp(r.min[d], r.max[d])).collect();
+        let x = nalgebra::DMatrix::from_column_slice(6, 1, &at);
         let (pos, ori) = (model.position.network.predict(&x).unwrap(), model.orientation.network.predict(&x).unwrap());
+        // How far beyond the box, in its widths (the pose beyond is out in z only).
+        let u = (raw[2] - r.max[2]).max(0.0) / (r.max[2] - r.min[2]);
+        // The calibration's part, by hand: the range scales with the focal length's error;
+        // a principal point's error moves the board sideways by its range (rotation: none
+        // here, the model's principal point was not refined).
+        assert_eq!((ic.cx_px, ic.cy_px), (0.0, 0.0));
+        let calibration = [0.0, 0.0, p.tvec[2] * (ic.fx_px / fx).max(ic.fy_px / fy), 0.0, 0.0, 0.0];
         for k in 0..6 {
             let sigma_pose = if k < 3 { p.cov[k * 7].sqrt() } else { p.cov[k * 7].sqrt().to_degrees() };
-            let want = 2.0 * model.scale[k] * sigma_pose * if k < 3 { pos[(k, 0)] } else { ori[(k - 3, 0)] }.exp();
+            let model_sigma = model.scale[k] * sigma_pose * if k < 3 { pos[(k, 0)] } else { ori[(k - 3, 0)] }.exp();
+            let sigma = match (inside, e.method) {
+                (true, _) => model_sigma,
+                (false, Method::Ratio) => sigma_pose * e.ratio[k],
+                (false, Method::Inflated) => model_sigma * (1.0 + e.inflation[k] * u),
+            };
+            let want = 2.0 * sigma.hypot(calibration[k]);
             assert!(want > 0.0);
-            assert!((b.band[k] - want).abs() <= 1e-9 * want.abs().max(1e-9), "dimension {k}: {} against {want}", b.band[k]);
+            assert!((b.band[k] - want).abs() <= 1e-9 * want.abs().max(1e-9), "pose {i}, dimension {k}: {} against {want}", b.band[k]);
         }
     }
-    assert!(bands[..50].iter().all(|b| b.in_range == 1) && bands[50].in_range == 0);
+    assert!(bands[..50].iter().all(|b| (b.in_range, b.extrapolated) == (1, 0)) && (bands[50].in_range, bands[50].extrapolated) == (0, 1));
+}
+
+/// A model file without its range, or with a range or extrapolation that is not numbers, is
+/// refused naming the file and what was expected.
+#[test]
+fn a_model_without_its_range_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(model_path()).unwrap()).unwrap();
+    v.as_object_mut().unwrap().remove("training_range");
+    let path = dir.path().join("no_range.json");
+    std::fs::write(&path, v.to_string()).unwrap();
+    let e = ErrorModel::load(&path).unwrap_err();
+    assert!(e.contains("no_range.json") && e.contains("training_range") && e.contains("expected"), "{e}");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(model_path()).unwrap()).unwrap();
+    v["training_range"]["min"][2] = serde_json::json!(9.0);
+    std::fs::write(&path, v.to_string()).unwrap();
+    let e = ErrorModel::load(&path).unwrap_err();
+    assert!(e.contains("training_range") && e.contains("min ≤ max"), "{e}");
 }
 
 /// A model measured with a 4x5 board of 0.1 m squares refuses a board of 0.05 m squares, and

@@ -100,17 +100,40 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
     assert_eq!(cut["state_during"], "reconnecting", "{cut}");
     assert_eq!(cut["id_during"], cut["at_id"], "nothing arrives through a cut link: {cut}");
     assert!(timeline.iter().any(|l| f(&l["connects"]) >= 2.0), "the page connected again");
-    let ids: Vec<u64> = fin["ids"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
     assert_eq!(fin["gaps"], 0);
     let report: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     let dashboard = report["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "dashboard").unwrap();
     let received = dashboard["counters"]["samples"].as_u64().unwrap();
     assert!(received > f(&cut["at_id"]) as u64 + 30, "{received} received, {} before the cut", cut["at_id"]);
-    assert_eq!(ids, (1..=received).collect::<Vec<_>>(), "the page holds every pose the dashboard received, once each, in order");
-    // Its ring queue took the poses compare releases at once after its warm-up (a `latest`
-    // queue kept about 70 % of them): all but a few, if the machine let the viewer keep up.
+    assert_eq!(fin["lastId"].as_u64(), Some(received), "the page had every pose the dashboard received");
+    // Its ring queue took the poses compare releases at once after its warm-up, and those
+    // it sends again under later offsets (a `latest` queue kept about 70 % of them): all but
+    // a few, if the machine let the viewer keep up.
     let compared = report["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "compare").unwrap()["counters"]["compared"].as_u64().unwrap();
     assert!(received as f64 >= 0.95 * compared as f64, "the dashboard received {received} of the {compared} poses compared");
+    // The page holds each pose once (a pose sent again replaced its sample), in time order;
+    // and at the end what it plots, the last 30 s, is compare.csv: every pose's final
+    // offsets, to the digits the CSV has.
+    let samples = fin["samples"].as_array().unwrap();
+    let times: Vec<f64> = samples.iter().map(|s| f(&s["t_camera"])).collect();
+    assert!(times.windows(2).all(|w| w[0] < w[1]), "the page's poses are not each once, in time order");
+    let (head, rows) = csv(&out.join("compare.csv"));
+    let col = |n: &str| head.iter().position(|h| h == n).unwrap();
+    let by_time: std::collections::HashMap<String, &Vec<String>> = rows.iter().map(|r| (format!("{:.6}", r[col("t_camera_s")].parse::<f64>().unwrap()), r)).collect();
+    let last = times.last().copied().unwrap();
+    let mut matched = 0;
+    for s in samples.iter().filter(|s| f(&s["t_camera"]) >= last - 30.0) {
+        assert_eq!(s["concluded"], true, "a pose of the last 30 s on the page is not the final offsets': {s}");
+        let row = by_time.get(&format!("{:.6}", f(&s["t_camera"]))).unwrap_or_else(|| panic!("no compare.csv row at {}", s["t_camera"]));
+        for (key, prefix) in [("drone", "drone"), ("camera", "camera"), ("deviation", "dev"), ("band", "band")] {
+            for (d, dim) in ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"].iter().enumerate() {
+                let want: f64 = row[col(&format!("{prefix}_{dim}"))].parse().unwrap();
+                assert!((f(&s[key][d]) - want).abs() <= 1e-6, "{key}[{d}] at {}: the page {} and compare.csv {want}", s["t_camera"], s[key][d]);
+            }
+        }
+        matched += 1;
+    }
+    assert!(matched >= 600, "{matched} poses of the last 30 s on the page");
 
     // The end: the page's figures are the run's.
     let result: Value = serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();

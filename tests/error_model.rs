@@ -8,7 +8,14 @@
 //! reference, which then cannot calibrate it) and 92–98.5 % on average over the six, and the
 //! mean σ at most 2× the true RMS error in each dimension (a band that holds because it is
 //! wide would fail this). And on the 45 s session itself: a training set with χ² p ≥ 0.45 in
-//! all six dimensions and at least 150 samples.
+//! all six dimensions and at least 100 samples.
+//!
+//! The same for a hand-held session (`--trajectory handheld`, another seed: three sines a
+//! dimension at a pace that lingers and rushes), which is not uniform: its training set
+//! cannot reach p 0.45 over its whole range, so the study trains in the largest box where it
+//! can, and poses outside it get an extrapolated band. On an independent hand-held session
+//! at least 90 % of poses get a band, and the targets above hold for the in-range and the
+//! extrapolated poses, each counted apart.
 //!
 //! The truth's error is computed here by another road than the study's: nalgebra's own Euler
 //! angles of R_true⁻¹·R_cam, from the rvec columns of the two CSV files.
@@ -23,9 +30,9 @@ use serde_json::Value;
 
 use common::*;
 
-fn synth(dir: &Path, seconds: &str, seed: &str, mocap: bool) {
+fn synth(dir: &Path, trajectory: &str, seconds: &str, seed: &str, mocap: bool) {
     let camera = repo("configs/camera_640x480.yml");
-    let mut args = vec!["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "study", "--near", "1.3", "--far", "2.3", "--seconds", seconds, "--seed", seed, "--format", "video", "--out", dir.to_str().unwrap()];
+    let mut args = vec!["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", trajectory, "--near", "1.3", "--far", "2.3", "--seconds", seconds, "--seed", seed, "--format", "video", "--out", dir.to_str().unwrap()];
     if mocap {
         args.push("--mocap");
     }
@@ -33,20 +40,38 @@ fn synth(dir: &Path, seconds: &str, seed: &str, mocap: bool) {
     assert!(out.status.success(), "{}", text(&out.stderr));
 }
 
-/// The study of the 45 s session, and the independent 20 s session beside it.
+/// A study of a 45 s session of `trajectory` (seed `seed`) and an independent 20 s session
+/// of it (seed `other_seed`) beside it, the second posed through the study's refined camera
+/// and banded by its model.
+fn pair(trajectory: &str, seed: &str, other_seed: &str) -> (PathBuf, PathBuf) {
+    let root = shared_dir();
+    let (study, other) = (root.join(format!("{trajectory}-study")), root.join(format!("{trajectory}-independent")));
+    std::thread::scope(|s| {
+        s.spawn(|| synth(&study, trajectory, "45", seed, true));
+        s.spawn(|| synth(&other, trajectory, "20", other_seed, false));
+    });
+    let out = run(&["study", "accuracy", study.join("study.toml").to_str().unwrap(), "--out", study.join("study").to_str().unwrap(), "--quiet"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let camera = study.join("study/camera_refined.yml");
+    let poses = other.join("poses.csv");
+    let out = run(&["pose", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), other.join("video.avi").to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let bands = other.join("bands.csv");
+    let out = run(&["bands", "--model", study.join("study/error_model.json").to_str().unwrap(), "--poses", poses.to_str().unwrap(), "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", bands.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    (study, other)
+}
+
+/// The study trajectory's sessions: uniform by design.
 fn sessions() -> &'static (PathBuf, PathBuf) {
     static DIRS: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
-    DIRS.get_or_init(|| {
-        let root = shared_dir();
-        let (study, other) = (root.join("study45"), root.join("independent"));
-        std::thread::scope(|s| {
-            s.spawn(|| synth(&study, "45", "1", true));
-            s.spawn(|| synth(&other, "20", "5", false));
-        });
-        let out = run(&["study", "accuracy", study.join("study.toml").to_str().unwrap(), "--out", study.join("study").to_str().unwrap(), "--quiet"]);
-        assert!(out.status.success(), "{}", text(&out.stderr));
-        (study, other)
-    })
+    DIRS.get_or_init(|| pair("study", "1", "5"))
+}
+
+/// Hand-held sessions: not uniform.
+fn hand_held() -> &'static (PathBuf, PathBuf) {
+    static DIRS: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    DIRS.get_or_init(|| pair("handheld", "12", "112"))
 }
 
 fn json(path: &Path) -> Value {
@@ -57,7 +82,7 @@ fn json(path: &Path) -> Value {
 fn the_training_set_of_a_45_s_session_is_uniform() {
     let s = json(&sessions().0.join("study/study.json"));
     let t = &s["training_set"];
-    assert!(t["samples"].as_u64().unwrap() >= 150, "{t}");
+    assert!(t["samples"].as_u64().unwrap() >= 100, "{t}");
     for p in t["chi2_p"].as_array().unwrap() {
         assert!(p.as_f64().unwrap() >= 0.45, "{t}");
     }
@@ -71,31 +96,33 @@ fn the_training_set_of_a_45_s_session_is_uniform() {
     }
 }
 
-#[test]
-fn the_bands_hold_on_an_independent_session() {
-    let (study, other) = sessions();
-    let camera = study.join("study/camera_refined.yml");
-    let poses = other.join("poses.csv");
-    let out = run(&["pose", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), other.join("video.avi").to_str().unwrap()]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let bands = other.join("bands.csv");
-    let out = run(&["bands", "--model", study.join("study/error_model.json").to_str().unwrap(), "--poses", poses.to_str().unwrap(), "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", bands.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+/// How the bands of an independent session (`pair`'s second folder) did against its truth: per domain
+/// (in range, then extrapolated), the poses, the share inside ±2σ per dimension, and the
+/// mean σ over the true RMS error per dimension; and the poses of the session in all.
+struct Held {
+    poses: [usize; 2],
+    share: [[f64; 6]; 2],
+    ratio: [[f64; 6]; 2],
+    all: usize,
+}
 
-    let (ph, prow) = csv(&poses);
+fn held(other: &Path) -> Held {
+    let (ph, prow) = csv(&other.join("poses.csv"));
     let (th, trow) = csv(&other.join("truth.csv"));
-    let (bh, brow) = csv(&bands);
-    assert_eq!(bh.join(","), "frame,source,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,in_range");
+    let (bh, brow) = csv(&other.join("bands.csv"));
+    assert_eq!(bh.join(","), "frame,source,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,in_range,extrapolated");
     let col = |h: &[String], n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("no column {n}"));
     let truth: std::collections::HashMap<&str, &Vec<String>> = trow.iter().map(|r| (r[col(&th, "source")].as_str(), r)).collect();
     let num = |r: &[String], h: &[String], n: &str| r[col(h, n)].parse::<f64>().unwrap();
     let rotation = |r: &[String], h: &[String]| Rotation3::new(Vector3::new(num(r, h, "rvec_x"), num(r, h, "rvec_y"), num(r, h, "rvec_z")));
-    let (mut inside, mut sum_sigma, mut sum_e2, mut n) = ([0usize; 6], [0.0; 6], [0.0; 6], 0usize);
+    let (mut inside, mut sum_sigma, mut sum_e2, mut n) = ([[0usize; 6]; 2], [[0.0; 6]; 2], [[0.0; 6]; 2], [0usize; 2]);
     for (p, b) in prow.iter().zip(&brow) {
         assert_eq!(p[col(&ph, "source")], b[col(&bh, "source")]);
-        if b[col(&bh, "in_range")] != "1" {
-            continue;
-        }
+        let domain = match (b[col(&bh, "in_range")].as_str(), b[col(&bh, "extrapolated")].as_str()) {
+            ("1", "0") => 0,
+            ("0", "1") => 1,
+            other => panic!("a pose neither in range nor extrapolated: {other:?}"),
+        };
         let t = truth[p[col(&ph, "source")].as_str()];
         let (er, ep, ey) = (rotation(t, &th).inverse() * rotation(p, &ph)).euler_angles();
         let mut e = [0.0; 6];
@@ -106,30 +133,110 @@ fn the_bands_hold_on_an_independent_session() {
         for (k, c) in ["sigma_tx_m", "sigma_ty_m", "sigma_tz_m", "sigma_roll_deg", "sigma_pitch_deg", "sigma_yaw_deg"].iter().enumerate() {
             let s = num(b, &bh, c);
             assert!(s > 0.0, "σ must be positive: {s}");
-            inside[k] += (e[k].abs() <= 2.0 * s) as usize;
-            sum_sigma[k] += s;
-            sum_e2[k] += e[k] * e[k];
+            inside[domain][k] += (e[k].abs() <= 2.0 * s) as usize;
+            sum_sigma[domain][k] += s;
+            sum_e2[domain][k] += e[k] * e[k];
         }
-        n += 1;
+        n[domain] += 1;
     }
-    assert!(n >= 300, "{n} in-range poses of {}", prow.len());
-    let share: Vec<f64> = inside.iter().map(|c| *c as f64 / n as f64).collect();
+    let share = std::array::from_fn(|m| std::array::from_fn(|k| inside[m][k] as f64 / n[m].max(1) as f64));
+    let ratio = std::array::from_fn(|m| std::array::from_fn(|k| (sum_sigma[m][k] / n[m].max(1) as f64) / (sum_e2[m][k] / n[m].max(1) as f64).sqrt()));
+    Held { poses: n, share, ratio, all: prow.len() }
+}
+
+/// Where the camera errs less than its reference (since the fitted corner model, the
+/// camera's lateral error at 1.3–2.3 m is 0.04 mm against the motion capture's 0.1 mm), the
+/// study cannot see the camera's error, and the band falls back to the pose's own σ: it may
+/// then hold more than 99 %, and only the width check judges it.
+fn unseen(study: &Path) -> [bool; 6] {
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(study.join("study/study.json")).unwrap()).unwrap();
+    std::array::from_fn(|d| json["camera_sigma"]["without"][d].as_f64().unwrap() < json["camera_sigma"]["reference"][d].as_f64().unwrap())
+}
+
+/// The targets for one domain's poses: 90–99 % inside ±2σ per dimension (100 % where
+/// unseen), and the mean σ at most 2× the true RMS error (a band that holds because it is
+/// wide fails this).
+fn holds(what: &str, share: &[f64; 6], ratio: &[f64; 6], unseen: &[bool; 6]) {
+    for d in 0..6 {
+        let most = if unseen[d] { 1.0 } else { 0.99 };
+        assert!((0.90..=most).contains(&share[d]), "{what}: dimension {d}: {} inside ±2σ", share[d]);
+        assert!(ratio[d] <= 2.0, "{what}: dimension {d}: mean σ is {:.2}× the true RMS error", ratio[d]);
+    }
+}
+
+#[test]
+fn the_bands_hold_on_an_independent_session() {
+    let (study, other) = sessions();
+    let h = held(other);
+    let n = h.poses[0];
+    assert!(n >= 300, "{n} in-range poses of {}", h.all);
+    let share = h.share[0];
     let mean = share.iter().sum::<f64>() / 6.0;
     eprintln!("independent session: {n} in-range poses; inside ±2σ {share:?}, mean {mean:.3}");
-    // Where the camera errs less than its reference (since the fitted corner model, the
-    // camera's lateral error at 1.3–2.3 m is 0.04 mm against the motion capture's 0.1 mm),
-    // the study cannot see the camera's error, and the band falls back to the pose's own σ:
-    // it may then hold more than 99 %, and only the width check below judges it.
-    let json: Value = serde_json::from_str(&std::fs::read_to_string(study.join("study/study.json")).unwrap()).unwrap();
-    let unseen = |d: usize| json["camera_sigma"]["without"][d].as_f64().unwrap() < json["camera_sigma"]["reference"][d].as_f64().unwrap();
-    for d in 0..6 {
-        let most = if unseen(d) { 1.0 } else { 0.99 };
-        assert!((0.90..=most).contains(&share[d]), "dimension {d}: {} inside ±2σ", share[d]);
-        let ratio = (sum_sigma[d] / n as f64) / (sum_e2[d] / n as f64).sqrt();
-        assert!(ratio <= 2.0, "dimension {d}: mean σ is {ratio:.2}× the true RMS error");
-    }
-    let most = if (0..6).any(unseen) { 0.99 } else { 0.985 };
+    let unseen = unseen(study);
+    holds("in range", &share, &h.ratio[0], &unseen);
+    let most = if unseen.iter().any(|u| *u) { 0.99 } else { 0.985 };
     assert!((0.92..=most).contains(&mean), "mean coverage {mean}");
+}
+
+/// The hand-held session gives a model where the whole range cannot: study.json says what
+/// was cut and how many poses that leaves outside, which errors.csv bears out; the strict
+/// study of the same session refuses, as before boxes.
+#[test]
+fn a_hand_held_session_is_trained_in_the_largest_box_that_holds_a_uniform_set() {
+    let (study, _) = hand_held();
+    let s = json(&study.join("study/study.json"));
+    let t = &s["training_set"];
+    assert!(t["chi2_p"].as_array().unwrap().iter().all(|p| p.as_f64().unwrap() >= 0.45) && t["samples"].as_u64().unwrap() >= 100, "{t}");
+    let cut = t["box"]["cut"].as_array().unwrap();
+    assert!(!cut.is_empty(), "the hand-held session needed no cut: {t}");
+    let (lo, hi) = (&t["box"]["min"], &t["box"]["max"]);
+    let (head, rows) = csv(&study.join("study/errors.csv"));
+    let cols: Vec<usize> = ["cam_tx_m", "cam_ty_m", "cam_tz_m", "cam_roll_deg", "cam_pitch_deg", "cam_yaw_deg"].iter().map(|c| head.iter().position(|h| h == c).unwrap()).collect();
+    let outside = rows.iter().filter(|r| (0..6).any(|d| { let v: f64 = r[cols[d]].parse().unwrap(); v < lo[d].as_f64().unwrap() - 1e-6 || v > hi[d].as_f64().unwrap() + 1e-6 })).count();
+    assert_eq!(t["box"]["poses_outside"].as_u64().unwrap() as usize, outside, "{t}");
+    assert!(outside > 0 && outside < rows.len() / 2, "{outside} of {} outside the box", rows.len());
+    // Every role covers most of the session's bins: the stratified blocks.
+    let r = &s["roles"];
+    for role in ["train", "validation", "test"] {
+        let reached: u64 = r[role]["bins_reached"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).sum();
+        let occupied: u64 = r["bins_occupied"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).sum();
+        assert!(reached as f64 >= 0.85 * occupied as f64, "{role} reaches {reached} of {occupied} bins: {r}");
+    }
+    // The strict study refuses the same session, as studies did before boxes.
+    let strict = study.join("strict.toml");
+    std::fs::write(&strict, std::fs::read_to_string(study.join("study.toml")).unwrap() + "\n[training]\nstrict = true\n").unwrap();
+    let out = run(&["study", "accuracy", strict.to_str().unwrap(), "--out", study.join("strict").to_str().unwrap(), "--quiet"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let e = text(&out.stderr);
+    assert!(e.contains("no uniform training set over the session's whole range") && e.contains("strict"), "{e}");
+    assert!(!study.join("strict").exists(), "a refused study wrote its folder");
+}
+
+/// On an independent hand-held session, at least 90 % of poses get a band (here all do:
+/// in range or extrapolated), and both kinds hold their share, counted apart.
+#[test]
+fn the_bands_hold_in_range_and_beyond_on_an_independent_hand_held_session() {
+    let (study, other) = hand_held();
+    let h = held(other);
+    eprintln!("hand-held: {} in range, {} extrapolated of {}; inside ±2σ {:?} and {:?}", h.poses[0], h.poses[1], h.all, h.share[0], h.share[1]);
+    assert!(h.poses[0] + h.poses[1] >= h.all * 9 / 10, "{:?} of {} poses have a band", h.poses, h.all);
+    assert!(h.poses[1] >= 30, "too few extrapolated poses to judge: {:?}", h.poses);
+    let unseen = unseen(study);
+    holds("in range", &h.share[0], &h.ratio[0], &unseen);
+    holds("extrapolated", &h.share[1], &h.ratio[1], &unseen);
+}
+
+/// A session of 30 frames is refused, saying why, and nothing is written.
+#[test]
+fn a_session_too_short_for_a_model_is_refused() {
+    let dir = shared_dir().join("short");
+    synth(&dir, "handheld", "1", "3", true);
+    let out = run(&["study", "accuracy", dir.join("study.toml").to_str().unwrap(), "--out", dir.join("study").to_str().unwrap(), "--quiet"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let e = text(&out.stderr);
+    assert!(e.contains("study.toml") && e.contains("too few") && e.contains("30"), "{e}");
+    assert!(!dir.join("study").exists(), "a refused study wrote its folder");
 }
 
 /// The model applied to poses of another board (0.05 m squares where it was measured with

@@ -39,8 +39,13 @@ fn synth(dir: &Path, extra: &[&str], noise_m: &str, noise_deg: &str) {
 
 /// A tlog of another error level for the same flight (no frames rendered).
 fn tlog(name: &str, noise_m: &str, noise_deg: &str) -> PathBuf {
+    tlog_with(name, noise_m, noise_deg, &[])
+}
+
+/// The same, with more of `synth`'s options.
+fn tlog_with(name: &str, noise_m: &str, noise_deg: &str, extra: &[&str]) -> PathBuf {
     let dir = flight().join(name);
-    synth(&dir, &["--format", "none", "--seed", "7"], noise_m, noise_deg);
+    synth(&dir, &[&["--format", "none", "--seed", "7"], extra].concat(), noise_m, noise_deg);
     dir.join("flight.tlog")
 }
 
@@ -206,7 +211,8 @@ fn the_replay_graph_equals_the_offline_command() {
 /// The live graph on the recorded flight at its real pace (configs/live-replay.toml: one
 /// process per stage, detect on queue `latest`, compare re-estimating on its background
 /// thread) finds the flight's answers as the offline command does, and says when compare's
-/// warm-up ended: the frames after it are timed apart in run.json.
+/// warm-up ended: the frames after it are timed apart in run.json. flight.mcap ends as
+/// compare.csv does: every pose under the final offsets, in order.
 #[test]
 fn the_live_replay_finds_the_flights_answers() {
     let dir = flight();
@@ -219,22 +225,32 @@ fn the_live_replay_finds_the_flights_answers() {
     check_flight(&result, &dir.join("flight.tlog"));
     let run_json: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     let compare = run_json["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "compare").unwrap();
-    // Warm-up is 10 s of camera time: the first estimate comes after it, well before the end.
+    // Warm-up is 3 s of camera time: the first (provisional) estimate comes after it, well
+    // before the end, and within 5 s of the first pose (the target).
     let after = f(&compare["settled"]["after_s"]);
-    assert!((10.0..35.0).contains(&after), "compare settled {after} s in");
+    assert!((3.0..35.0).contains(&after), "compare settled {after} s in");
+    let first = f(&compare["counters"]["first_comparison_ms"]) / 1e3;
+    assert!((2.0..5.0).contains(&first), "the first comparison {first} s after the first pose");
     assert!(f(&compare["settled"]["end_to_end"]["count"]) > 500.0, "{}", compare["settled"]);
     assert!(f(&compare["cpu_s"]) > 0.0);
-    // The mcap stage recorded every pose compare compared, as Foxglove's reader decodes them:
-    // four messages each, the deviations the drone's pose minus the camera's.
+    // The mcap stage recorded every pose compare compared under the final offsets, as
+    // Foxglove's reader decodes them: four messages each, the deviations the drone's pose
+    // minus the camera's, each the row of compare.csv.
     let lines = mcap_messages(&out.join("flight.mcap"));
     let compared = f(&compare["counters"]["compared"]);
     assert!(compared >= 1000.0, "{compared} compared");
-    assert_eq!((lines[0]["profile"].as_str(), f(&lines[0]["messages"])), (Some("ros2"), 4.0 * compared));
+    let (head, rows) = common::csv(&out.join("compare.csv"));
+    assert_eq!((lines[0]["profile"].as_str(), f(&lines[0]["messages"]) as usize), (Some("ros2"), 4 * rows.len()));
+    let col = |n: &str| head.iter().position(|h| h == n).unwrap();
     let nums = |x: &Value, key: &str| -> Vec<f64> { x[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
-    for m in lines[1..].chunks(4) {
+    for (m, row) in lines[1..].chunks(4).zip(&rows) {
         let (camera, drone, dev) = (nums(&m[0], "position"), nums(&m[1], "position"), nums(&m[2], "vector"));
-        for d in 0..3 {
+        for (d, axis) in ["x", "y", "z"].iter().enumerate() {
             assert!((dev[d] - (drone[d] - camera[d])).abs() < 1e-12, "{m:?}");
+            for (got, name) in [(camera[d], "camera"), (drone[d], "drone"), (dev[d], "dev")] {
+                let want: f64 = row[col(&format!("{name}_{axis}_m"))].parse().unwrap();
+                assert!((got - want).abs() <= 1e-6, "{name} {axis} at {}: flight.mcap {got}, compare.csv {want}", row[col("t_camera_s")]);
+            }
         }
         assert!(nums(&m[0], "covariance").iter().step_by(7).all(|c| *c > 0.0 && *c < 1e-2), "{:?}", m[0]["covariance"]);
     }
@@ -264,8 +280,12 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
         assert_eq!((x["topic"].as_str(), x["schema"].as_str(), x["format"].as_str(), x["frame_id"].as_str()), (Some("/posewatch/camera/image/compressed"), Some("sensor_msgs/msg/CompressedImage"), Some("jpeg"), Some("camera")), "frame {k}");
         assert_eq!(x["image"].as_array().map(|a| (a[0].as_u64(), a[1].as_u64())), Some((Some(640), Some(480))), "frame {k}: {x}");
         assert_eq!(x["stamp"][0].as_i64().unwrap() * 1_000_000_000 + x["stamp"][1].as_i64().unwrap(), ns(x, "log_time"), "frame {k}");
+        // Stamped live with the offset of the moment: provisional for the first 10 s (the
+        // clock of a hover that has not turned yet is known to a few tenths of a second),
+        // then near the final one; `report --mcap` stamps them all again below.
         let offset = (ns(x, "log_time") - ns(x, "publish_time")) as f64 * 1e-9;
-        assert!((offset - dt).abs() < 0.25, "frame {k}: offset {offset} s, final {dt} s");
+        let settled = ns(x, "publish_time") as f64 * 1e-9 - times[0] > 10.0;
+        assert!(!settled || (offset - dt).abs() < 0.25, "frame {k}: offset {offset} s, final {dt} s");
         let t = ns(x, "publish_time") as f64 * 1e-9;
         assert!(times.iter().any(|f| (f - t).abs() < 1e-6), "frame {k}: published at {t} s, no frame's time");
         if k > 0 {
@@ -328,17 +348,52 @@ fn bad_input_is_named() {
     assert!(e.contains("junk.tlog") && e.contains("0 attitude and 0 position"), "{e}");
     // A model from another version.
     let text_model = std::fs::read_to_string(&model).unwrap();
-    let v2 = dir.join("model_v2.json");
-    std::fs::write(&v2, text_model.replacen("\"version\": 2", "\"version\": 3", 1)).unwrap();
-    let e = refused(&dir.join("flight.tlog"), &v2);
-    assert!(e.contains("model_v2.json") && e.contains("version"), "{e}");
-    // A model trained farther away than this flight: its poses are outside the range.
+    let v4 = dir.join("model_v4.json");
+    std::fs::write(&v4, text_model.replacen("\"version\": 3", "\"version\": 4", 1)).unwrap();
+    let e = refused(&dir.join("flight.tlog"), &v4);
+    assert!(e.contains("model_v4.json") && e.contains("version"), "{e}");
+    // A model trained farther away than this flight: its poses are outside the range. They
+    // get its extrapolated bands and count; with --in-range-only the flight is refused.
     let mut m: Value = serde_json::from_str(&text_model).unwrap();
     m["training_range"]["min"][2] = serde_json::json!(1.6);
     let far = dir.join("model_far.json");
     std::fs::write(&far, serde_json::to_string(&m).unwrap()).unwrap();
-    let e = refused(&dir.join("flight.tlog"), &far);
-    assert!(e.contains("training range") && e.contains("model_far.json"), "{e}");
+    let out = compare(&dir.join("flight.tlog"), &far, "far");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let r = report("far");
+    assert!(f(&r["extrapolated_samples"]) > 0.5 * f(&r["samples"]) && f(&r["samples"]) > 1000.0, "{r}");
+    assert_eq!(r["samples_used"], "in range and extrapolated");
+    let out = compare_from(&["--video", dir.join("video.avi").to_str().unwrap(), "--in-range-only"], &dir.join("flight.tlog"), &far, "refused");
+    assert_eq!(out.status.code(), Some(2), "expected a refusal: {}", text(&out.stderr));
+    let e = text(&out.stderr);
+    assert!(e.contains("training range") && e.contains("model_far.json") && e.contains("--in-range-only"), "{e}");
+}
+
+/// Attitude stamped 4 ms and position 7 ms after the instants they describe, by a drone
+/// whose estimate is otherwise exact (positions at 50 Hz). The fit finds the clock (the
+/// frames' 0.12 s plus the attitude's 4 ms) and the position's lag behind the attitude
+/// (3 ms), each within 1 ms; with the default read the band holds 85–99.5 % of the
+/// deviations in every dimension (one clock for both streams and a held position held 16 %
+/// in x). With the clock held at the frames' 0.12 s, each stream's latency is found within
+/// 1 ms.
+#[test]
+fn each_stream_s_latency_is_recovered() {
+    let t = tlog_with("latencies", "0,0,0", "0,0,0", &["--attitude-delay", "0.004", "--position-delay", "0.007"]);
+    let out = compare(&t, &repo("configs/error_model.json"), "latencies_out");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let r = report("latencies_out");
+    assert!((f(&r["time_offset_s"]) - 0.124).abs() < 0.001, "clock offset {}", r["time_offset_s"]);
+    assert!((f(&r["position_lag_s"]) - 0.003).abs() < 0.001, "position lag {}", r["position_lag_s"]);
+    for d in 0..6 {
+        let inside = f(&r["inside_band_fraction"][d]);
+        assert!((0.85..=0.995).contains(&inside), "dimension {d}: {inside} inside the band (camera σ {})", r["camera_sigma"][d]);
+    }
+    let dir = flight();
+    let o = compare_from(&["--video", dir.join("video.avi").to_str().unwrap(), "--clock", "shared", "--time-offset", "0.12"], &t, &repo("configs/error_model.json"), "latencies_shared");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let r = report("latencies_shared");
+    let l = &r["stream_latency_s"];
+    assert!((f(&l["attitude"]) - 0.004).abs() < 0.001 && (f(&l["position"]) - 0.007).abs() < 0.001, "stream latencies {l}");
 }
 
 /// The verdict on a seed-like drone (150 mm per axis, 3.27° roll, 1.9° pitch, 1° yaw): its own

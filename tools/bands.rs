@@ -7,7 +7,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use posewatch_stages::messages::{Pose, SourceTag};
-use posewatch_stages::study::error_model::Bander;
+use posewatch_stages::study::error_model::{Bander, Domain};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 
@@ -34,7 +34,7 @@ pub struct Args {
     pub out: PathBuf,
 }
 
-pub const HEADER: &str = "frame,source,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,in_range";
+pub const HEADER: &str = "frame,source,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,in_range,extrapolated";
 const NEEDED: [&str; 15] = ["frame", "source", "tx_m", "ty_m", "tz_m", "rvec_x", "rvec_y", "rvec_z", "roll_deg", "pitch_deg", "yaw_deg", "sigma_tx_m", "sigma_ty_m", "sigma_tz_m", "sigma_roll_deg"];
 
 /// The poses of a poses.csv, each with its row's frame and source.
@@ -83,9 +83,10 @@ pub fn main(a: Args) -> Result<(), Failure> {
         writeln!(w, "{HEADER}")?;
         let mut outside = 0;
         for (frame, source, p) in &poses {
-            let (s, in_range) = bander.sigma(p);
+            let (s, domain) = bander.sigma(p);
+            let in_range = domain == Domain::InRange;
             outside += !in_range as usize;
-            writeln!(w, "{frame},{source},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{}", s[0], s[1], s[2], s[3], s[4], s[5], in_range as u8)?;
+            writeln!(w, "{frame},{source},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{},{}", s[0], s[1], s[2], s[3], s[4], s[5], in_range as u8, !in_range as u8)?;
         }
         w.flush()?;
         drop(w);
@@ -97,6 +98,6 @@ pub fn main(a: Args) -> Result<(), Failure> {
         let _ = std::fs::remove_file(&tmp);
         Failure::Run(format!("{}: {e}", a.out.display()))
     })?;
-    eprintln!("posewatch bands: {} poses, {outside} outside the training range → {}", poses.len(), a.out.display());
+    eprintln!("posewatch bands: {} poses, {outside} outside the training range (their bands extrapolated) → {}", poses.len(), a.out.display());
     Ok(())
 }

@@ -3,8 +3,9 @@
 //! single-board computer. A flight is generated first (unpinned: it stands in for the
 //! recording), then replayed; the figures come from the run's own run.json:
 //! - capture → compare latency, p50 / p99 / max, of the frames that got through, and of
-//!   those captured after compare's warm-up (the first 10 s of frames wait for its first
-//!   estimate, which no percentile of a short run can hide);
+//!   those captured after compare's warm-up (the first 3 s of frames wait for its first,
+//!   provisional, estimate, which no percentile of a short run can hide), and how long after
+//!   the first pose the first comparison came;
 //! - the share of *all* captured frames done within one frame period (a frame skipped,
 //!   lost, without a board or still held at the end counts as not done);
 //! - each stage's share of a core over the run (start-up included);
@@ -191,6 +192,8 @@ fn replay_figures(run: &serde_json::Value) -> Result<serde_json::Value, Failure>
         "p99_ms": e2e["p99_us"].as_f64().unwrap_or(f64::NAN) / 1e3,
         "max_ms": e2e["max_us"].as_f64().unwrap_or(f64::NAN) / 1e3,
         "cpu_share": cpu,
+        // How long after the first pose reached compare the first was compared (wall clock).
+        "first_comparison_s": compare["counters"]["first_comparison_ms"].as_f64().unwrap_or(f64::NAN) / 1e3,
         // After compare's warm-up (its first estimate): the steady latency.
         "settled_after_s": compare["settled"]["after_s"],
         "settled_frames": compare["settled"]["end_to_end"]["count"],
@@ -286,6 +289,7 @@ fn print(a: &Args, r: &serde_json::Value, idle: f64) {
     let n = |k: &str| r[k].as_u64().unwrap_or(0);
     println!("bench live: {} on {} core(s), {:.0} s of {} flight at {} fps ({:.1} s wall){}", a.graph.display(), a.replay.cores, a.replay.seconds, if a.hd { "1280×720" } else { "640×480" }, a.replay.fps, f("wall_s"), a.set.iter().map(|s| format!(" --set {s}")).collect::<String>());
     println!("  capture → compare: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, over the {} frames done", f("p50_ms"), f("p99_ms"), f("max_ms"), n("done_at_compare"));
+    println!("  first comparison {:.1} s after the first pose reached compare (provisional until settle_s)", f("first_comparison_s"));
     println!("  after compare's warm-up ({:.1} s in): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, {:.1} % within a frame period, over {} frames", f("settled_after_s"), f("settled_p50_ms"), f("settled_p99_ms"), f("settled_max_ms"), 100.0 * f("settled_within_period_share"), n("settled_frames"));
     println!("  frames: {} captured, {} skipped by detect (queue latest), {} without a board found; {:.1} % done within a frame period ({:.1} ms)", n("frames"), n("skipped_by_detect"), n("board_not_found"), 100.0 * f("within_period_share"), f("period_ms"));
     let shares: Vec<String> = r["cpu_share"].as_object().map(|m| m.iter().map(|(k, v)| format!("{k} {:.1} %", 100.0 * v.as_f64().unwrap_or(0.0))).collect()).unwrap_or_default();

@@ -38,9 +38,14 @@ pub struct Args {
     /// error_model.json from `posewatch study accuracy`.
     #[arg(long)]
     pub model: PathBuf,
-    /// The drone's pose at a camera time: zoh (the seed) or interpolate.
-    #[arg(long, default_value = "zoh", value_parser = ["zoh", "interpolate"])]
+    /// The drone's pose at a camera time: interpolate, or zoh (the seed's zero-order hold;
+    /// the band then holds what the hold misses).
+    #[arg(long, default_value = "interpolate", value_parser = ["interpolate", "zoh"])]
     pub hold: String,
+    /// Leave the poses outside the error model's training range (whose bands are its
+    /// extrapolation) out of the statistics and the verdict.
+    #[arg(long)]
+    pub in_range_only: bool,
     /// Use a model measured with another board or camera anyway (the report says so).
     #[arg(long)]
     pub allow_other_board: bool,
@@ -52,7 +57,8 @@ pub struct Args {
     /// Drone clock − camera clock (s): the first guess with --clock fit, the known value with --clock shared.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub time_offset: f64,
-    /// Refuse a flight with fewer camera poses than this share inside the model's training range.
+    /// Refuse a flight with fewer camera poses than this share with a band: inside the model's
+    /// training range, or (unless --in-range-only) outside it with an extrapolated band.
     #[arg(long, default_value_t = 0.5)]
     pub min_in_range: f64,
     #[arg(long)]
@@ -142,6 +148,7 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
         set("telemetry", "source", s(&telemetry))?,
         set("compare", "board_mount", s(&a.board_mount))?,
         set("compare", "hold", s(&a.hold))?,
+        set("compare", "in_range_only", a.in_range_only.to_string())?,
     ];
     Ok((list, bander.other_board))
 }
@@ -151,10 +158,11 @@ pub fn main(a: Args) -> Result<(), Failure> {
     std::fs::create_dir_all(&a.out).map_err(|e| Failure::Run(format!("{}: cannot create: {e}", a.out.display())))?;
     let run = run_inline("configs/flight-replay.toml", REPLAY_GRAPH, &overrides, a.out.clone(), a.quiet)?;
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.out.join("compare.json")).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("compare.json").display())))?).map_err(|e| Failure::Run(e.to_string()))?;
+    // Every pose has a band, in range or extrapolated; with --in-range-only only the first count.
     let in_range = json["in_range_fraction"].as_f64().unwrap_or(0.0);
-    if in_range < a.min_in_range {
+    if a.in_range_only && in_range < a.min_in_range {
         return Err(Failure::Input(format!(
-            "only {:.0} % of the camera poses lie inside the training range of {} (--min-in-range {:.0} %): its bands would be extrapolations; study the camera over the distances and angles of this flight",
+            "only {:.0} % of the camera poses lie inside the training range of {} (--min-in-range {:.0} %, --in-range-only): drop --in-range-only to use the others with their extrapolated bands, or study the camera over the distances and angles of this flight",
             100.0 * in_range,
             a.model.display(),
             100.0 * a.min_in_range

@@ -91,8 +91,10 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
         "inside_band_fraction": inside, "samples": summary["samples"],
         "camera_sigma": cam, "drone_sigma": drone_sigma, "drone_sigma_ci95": ci, "effective_samples": summary["effective_samples"],
         "more_accurate": more, "out_of_range": summary["out_of_range"],
+        "in_range_samples": summary["in_range_samples"], "extrapolated_samples": summary["extrapolated_samples"], "samples_used": summary["samples_used"],
         "in_range_fraction": summary["in_range_fraction"], "hold": summary["hold"],
-        "clock": summary["clock"], "estimate_latency_s": summary["estimate_latency_s"],
+        "clock": summary["clock"], "estimate_latency_s": summary["estimate_latency_s"], "stream_latency_s": summary["stream_latency_s"],
+        "position_lag_s": summary["position_lag_s"], "clock_evidence": summary["clock_evidence"],
         "other_board": other_board,
         "units": UNITS,
     });
@@ -130,6 +132,8 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     fig.save(&dir.join("deviation_histograms.png"))?;
     // Figure 5.2: the camera's poses, inside the model's training range or not.
     let in_range = table.column("in_range")?;
+    // compare.csv from before extrapolated bands: none is.
+    let extrapolated = table.column("extrapolated").unwrap_or_else(|_| vec![0.0; in_range.len()]);
     let mut fig = Figure::new(1, 2, 480, 420)?;
     for (c, (a, b)) in [(0usize, 1usize), (3, 4)].into_iter().enumerate() {
         let (xs, ys): (Vec<f64>, Vec<f64>) = camera.iter().map(|p| (p[a], p[b])).unzip();
@@ -139,7 +143,7 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
         let (ox, oy) = split(false);
         p.points(&ix, &iy, BLUE)?;
         p.points(&ox, &oy, RED)?;
-        p.legend(&[("inside the training range", BLUE), ("outside", RED)])?;
+        p.legend(&[("inside the training range", BLUE), ("outside (band extrapolated)", RED)])?;
     }
     fig.save(&dir.join("training_range.png"))?;
 
@@ -155,9 +159,18 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     if let Some(d) = other_board.as_str() {
         md += &format!("**The error model was measured with another board or camera** ({d}): its bands are not calibrated for this one.\n\n");
     }
-    md += &format!("{} poses outside the model's training range are left out of every figure below.", summary["out_of_range"]);
-    if let Some(l) = summary["estimate_latency_s"].as_f64() {
-        md += &format!(" One clock stamped camera and telemetry; the drone's estimate lags the camera by {:.3} s.", l);
+    if summary["in_range_only"].as_bool() == Some(true) {
+        md += &format!("{} poses outside the model's training range are left out of the statistics and the verdict (--in-range-only).", summary["out_of_range"]);
+    } else {
+        md += &format!("The statistics and the verdict hold {} poses inside the model's training range and {} outside it, whose bands are the model's extrapolation.", summary["in_range_samples"], summary["extrapolated_samples"]);
+    }
+    if let Some(l) = summary["stream_latency_s"].as_object() {
+        md += &format!(" One clock stamped camera and telemetry; the drone's attitude lags the camera by {:.3} s and its position by {:.3} s.", l["attitude"].as_f64().unwrap_or(f64::NAN), l["position"].as_f64().unwrap_or(f64::NAN));
+    } else if let Some(l) = summary["position_lag_s"].as_f64() {
+        md += &format!(" The drone's position is stamped {:+.3} s after its attitude.", l);
+    }
+    if let Some(a) = summary["clock_evidence"]["advice"].as_str() {
+        md += &format!("\n\n**The clock:** {a}.");
     }
     md += "\n\n| dimension | deviation σ | deviation mean | drone σ | drone σ, 95 % interval | camera σ | inside band | more accurate |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n";
     for d in 0..6 {
@@ -169,7 +182,7 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     let html = markdown_to_html(&md);
     std::fs::write(dir.join("report.html"), html).map_err(|e| format!("{}: {e}", dir.join("report.html").display()))?;
     if mcap {
-        write_mcap(&dir.join("report.mcap"), &table, &t_drone, dt, &in_range, [&drone, &camera, &dev, &band])?;
+        write_mcap(&dir.join("report.mcap"), &table, &t_drone, dt, [&in_range, &extrapolated], [&drone, &camera, &dev, &band])?;
     }
     Ok(())
 }
@@ -213,14 +226,14 @@ pub(crate) fn markdown_to_html(md: &str) -> String {
 /// Then the frames an `mcap-frames` stage recorded in the run (every other .mcap file in
 /// `dir` with [`posewatch_stages::ros2::IMAGE`]), stamped again at their camera time plus the
 /// final offset `dt`.
-fn write_mcap(path: &Path, table: &Table, t_drone: &[f64], dt: f64, in_range: &[f64], poses: [&[[f64; 6]]; 4]) -> Result<(), String> {
+fn write_mcap(path: &Path, table: &Table, t_drone: &[f64], dt: f64, [in_range, extrapolated]: [&[f64]; 2], poses: [&[[f64; 6]]; 4]) -> Result<(), String> {
     use posewatch_stages::messages::DeviationSample;
     use posewatch_stages::ros2::{record_deviation, Recording};
     let [drone, camera, dev, band] = poses;
     let sigma = table.sixes("sigma").map_err(|e| format!("{e} (a compare.csv from before report --mcap: run the comparison again)"))?;
     let mut rec = Recording::create(path)?;
     for k in 0..t_drone.len() {
-        let sample = DeviationSample { t_drone_s: t_drone[k], t_camera_s: t_drone[k] - dt, drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], band: band[k], in_range: (in_range[k] > 0.5) as u32, _pad: 0 };
+        let sample = DeviationSample { t_drone_s: t_drone[k], t_camera_s: t_drone[k] - dt, drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], band: band[k], in_range: (in_range[k] > 0.5) as u32, extrapolated: (extrapolated[k] > 0.5) as u32, revision: 0, concluded: 1 };
         record_deviation(&mut rec, &sample)?;
     }
     for file in frame_recordings(path)? {

@@ -19,16 +19,17 @@ pub fn posts_in(dir: &Path) -> Vec<PathBuf> {
     posts
 }
 
-/// One post's compare.json, its in-range samples on the drone's clock, and its band's
-/// half-width in σ.
+/// One post's compare.json, the samples its statistics used (in range, and extrapolated
+/// unless it was told `in_range_only`) on the drone's clock, and its band's half-width in σ.
 fn samples(post: &Path) -> Result<(Value, Vec<PostSample>, f64), String> {
     let summary = compare_json(post)?;
     let dt = summary["time_offset_s"].as_f64().ok_or_else(|| format!("{}: `time_offset_s` is not a number", post.join("compare.json").display()))?;
     let table = Table::read(&post.join("compare.csv"))?;
     let (t, in_range) = (table.column("t_camera_s")?, table.column("in_range")?);
+    let extrapolated = if summary["in_range_only"].as_bool() == Some(true) { vec![0.0; t.len()] } else { table.column("extrapolated").unwrap_or_else(|_| vec![0.0; t.len()]) };
     let (dev, sigma, band) = (table.sixes("dev")?, table.sixes("sigma")?, table.sixes("band")?);
     let k = band.iter().zip(&sigma).find(|(_, s)| s[0] > 0.0).map_or(2.0, |(b, s)| b[0] / s[0]);
-    let s = (0..t.len()).filter(|&i| in_range[i] > 0.5).map(|i| PostSample { t_drone_s: t[i] + dt, deviation: dev[i], sigma: sigma[i] }).collect();
+    let s = (0..t.len()).filter(|&i| in_range[i] > 0.5 || extrapolated[i] > 0.5).map(|i| PostSample { t_drone_s: t[i] + dt, deviation: dev[i], sigma: sigma[i] }).collect();
     Ok((summary, s, k))
 }
 

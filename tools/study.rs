@@ -233,6 +233,13 @@ impl Study {
         if !["validation", "seed", "given"].contains(&config.networks.preset.as_str()) {
             return bad(format!("networks.preset = \"{}\": expected \"validation\", \"seed\" or \"given\"", config.networks.preset));
         }
+        let t = &config.training;
+        if !(t.min_p > 0.0 && t.min_p < 1.0) {
+            return bad(format!("training.min_p = {}: expected a χ² p-value between 0 and 1 (the seed's 0.45)", t.min_p));
+        }
+        if t.bins < 2 || t.min_samples < 2 * t.bins || t.samples < t.min_samples {
+            return bad(format!("training: samples = {}, min_samples = {}, bins = {}: expected bins ≥ 2, min_samples ≥ 2 × bins and samples ≥ min_samples", t.samples, t.min_samples, t.bins));
+        }
         if !(config.training.block_s.is_finite() && config.training.block_s > 0.0) {
             return bad(format!("training.block_s = {}: expected a positive number of seconds", config.training.block_s));
         }
@@ -759,7 +766,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     progress.step(&format!("AX = ZB: {} frame pairs", a.len()));
 
     let frames: Vec<Frame> = found.iter().map(|d| Frame { t_s: d.t_s, image: d.corners.iter().map(|p| [p[0] as f64, p[1] as f64]).collect(), object: d.ids.iter().map(|&i| Vector3::from(study.board.object_point(i as usize))).collect() }).collect();
-    let refined = refine::refine(c, &frames, &mocap.board, &initial, refine::Options { principal_point: study.config.refine.principal_point, max_iterations: study.config.refine.max_iterations, ..Default::default() }).map_err(|e| Failure::Input(format!("{}: refinement: {e}", study.name)))?;
+    let refined = refine::refine(c, &frames, &mocap.board, &initial, refine::Options { principal_point: study.config.refine.principal_point, max_iterations: study.config.refine.max_iterations, block_s: study.config.training.block_s, ..Default::default() }).map_err(|e| Failure::Input(format!("{}: refinement: {e}", study.name)))?;
     let e = refined.estimate.clone();
     progress.step(&format!("refined ({} evaluations): fx {:.2} fy {:.2} px, offset {:.4} s, reprojection {:.2} → {:.3} px", refined.evaluations, e.fx, e.fy, e.offset_s, refined.rms_before_px, refined.rms_after_px));
 
@@ -810,18 +817,9 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
 
     let samples: Vec<Sample> = rows.iter().map(|r| Sample { t_s: r.t_s, x: r.cam, err: r.err, pose_sigma: r.pose_sigma, ref_sigma: r.ref_sigma }).collect();
     let fitted = model::fit(&samples, &model_settings(&study)).map_err(|e| Failure::Input(format!("{}: error model: {e}", study.name)))?;
-    let t = &fitted.test[0];
-    progress.step(&format!(
-        "error model: {} training samples (χ² p ≥ {:.2}), networks {}/{} and {}/{}; on the test blocks ({} samples) ±2σ holds {} of the errors",
-        fitted.selection.train.len(),
-        fitted.selection.p_values.iter().cloned().fold(f64::INFINITY, f64::min),
-        fitted.position.size.spread,
-        fitted.position.size.neurons,
-        fitted.orientation.size.spread,
-        fitted.orientation.size.neurons,
-        t.samples,
-        fmt6(&t.coverage)
-    ));
+    for line in crate::study_output::model_lines(&fitted) {
+        progress.step(&line);
+    }
     let marker_camera = mocap.world_camera_markers.inverse() * e.world_camera;
     Ok(Outcome { seconds: progress.started.elapsed().as_secs_f64(), study, mocap, frames_total, found, sync_method, sync, initial, refined, refined_camera, marker_camera, rows, rms_before, rms_after, summary, times_from, error_sigma, camera_sigma, reference_sigma, fitted })
 }

@@ -8,8 +8,10 @@ use std::path::Path;
 use nalgebra::Isometry3;
 use posewatch_stages::maths::geometry::six;
 use posewatch_stages::study::coverage::Judged;
-use posewatch_stages::study::error_model::{self, ErrorModel, Model};
-use posewatch_stages::study::model::Trained;
+use posewatch_stages::study::error_model::{self, ErrorModel, IntrinsicsSigma, Model};
+use posewatch_stages::study::extrapolation::Method;
+use posewatch_stages::study::model::{Fitted, Trained};
+use posewatch_stages::study::roles::Role;
 use serde_json::{json, Value};
 
 use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
@@ -54,6 +56,99 @@ fn held_out_json(j: &[Judged; 3]) -> Value {
     json!({ "model": judged_json(&j[0]), "pose_covariance": judged_json(&j[1]), "constant": judged_json(&j[2]) })
 }
 
+fn pairs(v: &[(f64, f64); 6]) -> Vec<[f64; 2]> {
+    v.iter().map(|(a, b)| [*a, *b]).collect()
+}
+
+/// The training set and the box it is uniform in: what was cut, and what that leaves out.
+fn training_json(o: &Outcome) -> Value {
+    let (t, d) = (&o.study.config.training, &o.fitted.domain);
+    let sel = &d.selection;
+    json!({
+        "samples": sel.train.len(), "asked": t.samples, "min_p": t.min_p, "bins": sel.bins, "strict": t.strict,
+        "chi2_p": sel.p_values.iter().map(|p| num(*p)).collect::<Vec<_>>(),
+        "tried": d.tried.iter().map(|(n, p)| json!({ "samples": n, "lowest_p": num(*p) })).collect::<Vec<_>>(),
+        "box": {
+            "min": d.range.min, "max": d.range.max, "session_min": d.session.min, "session_max": d.session.max,
+            "cut": d.cuts.iter().map(|c| json!({ "dimension": error_model::INPUTS[c.dim], "session": [c.session.0, c.session.1], "kept": [c.kept.0, c.kept.1] })).collect::<Vec<_>>(),
+            "poses_outside": d.outside, "poses": d.poses, "search_steps": d.steps,
+            "note": "the training set is uniform (χ² p ≥ min_p per dimension) in this box; where none spans the session's range, the box is the largest that holds one, and poses outside it get the model's extrapolated band",
+        },
+    })
+}
+
+/// What each role of the stratified blocks covers.
+fn roles_json(o: &Outcome) -> Value {
+    let r = &o.fitted.roles;
+    let c = &r.coverage;
+    let role = |k: usize, role: Role| json!({ "blocks": r.blocks[k], "samples": r.samples(role).len(), "range": pairs(&c.range[k]), "bins_reached": c.reached[k] });
+    json!({
+        "block_s": o.study.config.training.block_s, "bins": c.bins, "bins_occupied": c.occupied,
+        "train": role(0, Role::Train), "validation": role(1, Role::Validation), "test": role(2, Role::Test),
+        "note": "blocks of time dealt to the roles by what they hold, so that each bin of each dimension the session saw reaches every role it can; range per dimension (m, deg), bins_reached of bins_occupied",
+    })
+}
+
+fn extrapolation_json(f: &Fitted) -> Value {
+    let e = &f.extrapolation;
+    json!({
+        "method": e.method, "ratio": e.ratio, "inflation": e.inflation,
+        "judged": e.judged.as_ref().map(|j| json!({ "samples": j.samples, "coverage_2sigma": j.coverage })),
+        "rules_on_test_outside": f.outside_judged.as_ref().map(|j| json!({ "ratio": judged_json(&j[0]), "inflated": judged_json(&j[1]) })),
+        "test_outside": f.test_outside.len(),
+        "note": "the band of a pose outside the box: ratio = σ_pose × the model's largest σ/σ_pose in the box; inflated = the model's σ at the box's nearest point × (1 + inflation·u), u the distance outside in box widths, calibrated on the validation blocks' poses outside the box; chosen on the test blocks' poses outside it",
+    })
+}
+
+/// The error model in a few lines for the terminal: the training set, the box and what it
+/// leaves out, the roles, the test blocks' coverage, and the rule beyond the box.
+pub fn model_lines(f: &Fitted) -> Vec<String> {
+    let d = &f.domain;
+    let worst = d.selection.p_values.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut lines = vec![format!(
+        "error model: {} training samples (χ² p ≥ {worst:.2}), networks {}/{} and {}/{}; on the test blocks ({} samples) ±2σ holds {} of the errors",
+        d.selection.train.len(),
+        f.position.size.spread,
+        f.position.size.neurons,
+        f.orientation.size.spread,
+        f.orientation.size.neurons,
+        f.test[0].samples,
+        f.test[0].coverage.map(|c| format!("{c:.3}")).join(" ")
+    )];
+    if d.cuts.is_empty() {
+        lines.push(format!("error model: trained over the session's whole range ({} poses)", d.poses));
+    } else {
+        let cut = d.cuts.iter().map(|c| format!("{} to {:.3}…{:.3} (of {:.3}…{:.3})", error_model::INPUTS[c.dim], c.kept.0, c.kept.1, c.session.0, c.session.1)).collect::<Vec<_>>().join(", ");
+        lines.push(format!("error model: no uniform training set spans the session; trained in the largest box that holds one: {cut}; {} of the session's {} poses are outside it, their bands extrapolated", d.outside, d.poses));
+    }
+    let r = &f.roles;
+    let reached = |k: usize| (0..6).map(|dim| r.coverage.reached[k][dim]).sum::<usize>();
+    let occupied: usize = r.coverage.occupied.iter().sum();
+    lines.push(format!(
+        "error model: blocks dealt by what they hold: train {}, validation {}, test {} blocks, reaching {}, {} and {} of the session's {occupied} occupied bins",
+        r.blocks[0], r.blocks[1], r.blocks[2], reached(0), reached(1), reached(2)
+    ));
+    let e = &f.extrapolation;
+    lines.push(match &e.judged {
+        Some(j) => format!("error model: beyond the box, the `{}` rule (chosen on {} held-out poses outside it, where ±2σ holds {} of the errors)", method_name(e.method), j.samples, j.coverage.map(|c| format!("{c:.3}")).join(" ")),
+        None if d.outside == 0 => "error model: beyond the box, the `ratio` rule (not judged: the session has no poses outside the box)".to_string(),
+        None => format!(
+            "error model: beyond the box, the `ratio` rule, not judged: {} validation and {} test poses outside the box, where each needs {}",
+            f.validation_outside.len(),
+            f.test_outside.len(),
+            posewatch_stages::study::extrapolation::MIN_JUDGED
+        ),
+    });
+    lines
+}
+
+fn method_name(m: Method) -> &'static str {
+    match m {
+        Method::Ratio => "ratio",
+        Method::Inflated => "inflated",
+    }
+}
+
 pub fn study_json(o: &Outcome) -> Value {
     let f = &o.fitted;
     let e = &o.refined.estimate;
@@ -76,6 +171,7 @@ pub fn study_json(o: &Outcome) -> Value {
             "blocks": { "block_s": o.study.config.training.block_s, "train": f.blocks[0], "validation": f.blocks[1], "test": f.blocks[2] },
             "validation": held_out_json(&f.validation),
             "test": held_out_json(&f.test),
+            "extrapolation": extrapolation_json(f),
             "note": "coverage: the share of errors within ±2·√(σ² + σ_ref²); sigma_to_rms: the mean σ over the camera's RMS error; nll: mean negative log-likelihood (lower is better). The model's and the constant's scales are calibrated on the validation blocks; test blocks are judged only.",
         },
         "transforms": {
@@ -94,9 +190,8 @@ pub fn study_json(o: &Outcome) -> Value {
             "before": { "position_m": o.rms_before.0, "orientation_deg": o.rms_before.1 },
             "after": { "position_m": o.rms_after.0, "orientation_deg": o.rms_after.1 },
         },
-        "training_set": { "samples": f.selection.train.len(), "asked": o.study.config.training.samples, "min_p": o.study.config.training.min_p, "bins": f.selection.bins,
-                          "chi2_p": f.selection.p_values.iter().map(|p| num(*p)).collect::<Vec<_>>(),
-                          "tried": f.tried.iter().map(|(n, p)| json!({ "samples": n, "lowest_p": num(*p) })).collect::<Vec<_>>() },
+        "training_set": training_json(o),
+        "roles": roles_json(o),
         "mocap": { "samples": o.mocap.samples, "filled": o.mocap.filled, "open_gaps": o.mocap.open_gaps, "bad_fits": o.mocap.bad_fits, "camera_motion_m": o.mocap.camera_motion_m },
         "seconds": o.seconds,
     })
@@ -106,14 +201,9 @@ fn errors_csv(o: &Outcome, path: &Path) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
     let cols = |p: &str| ["tx_m", "ty_m", "tz_m", "roll_deg", "pitch_deg", "yaw_deg"].map(|c| format!("{p}_{c}")).join(",");
     writeln!(w, "source,t_video_s,{},{},err_x_m,err_y_m,err_z_m,err_roll_deg,err_pitch_deg,err_yaw_deg,distance_m,{},{},role", cols("cam"), cols("ref"), cols("pose_sigma"), cols("ref_sigma"))?;
-    let t0 = o.rows.iter().map(|r| r.t_s).fold(f64::INFINITY, f64::min);
-    for r in &o.rows {
+    for (r, role) in o.rows.iter().zip(&o.fitted.roles.of_sample) {
         let f = |v: &[f64; 6]| v.iter().map(|x| format!("{x:.7}")).collect::<Vec<_>>().join(",");
-        let role = match posewatch_stages::study::model::role(r.t_s, t0, o.study.config.training.block_s) {
-            posewatch_stages::study::model::Role::Train => "train",
-            posewatch_stages::study::model::Role::Validation => "validation",
-            posewatch_stages::study::model::Role::Test => "test",
-        };
+        let role = role.name();
         writeln!(w, "{},{:.6},{},{},{},{:.5},{},{},{role}", r.source, r.t_s, f(&r.cam), f(&r.reference), f(&r.err), r.distance_m, f(&r.pose_sigma), f(&r.ref_sigma))?;
     }
     w.flush()
@@ -128,9 +218,11 @@ fn error_model(o: &Outcome) -> ErrorModel {
         inputs: error_model::INPUTS.map(String::from),
         measured_with: posewatch_stages::study::error_model::MeasuredWith::of(&o.study.board, &o.refined_camera),
         training_range: f.range.clone(),
+        extrapolation: f.extrapolation.clone(),
         position: Model { outputs: outputs(["ln_ratio_x", "ln_ratio_y", "ln_ratio_z"]), network: f.position.network.clone() },
         orientation: Model { outputs: outputs(["ln_ratio_roll", "ln_ratio_pitch", "ln_ratio_yaw"]), network: f.orientation.network.clone() },
         scale: f.scale,
+        intrinsics_sigma: IntrinsicsSigma { fx_px: o.refined.sigma.fx, fy_px: o.refined.sigma.fy, cx_px: o.refined.sigma.cx, cy_px: o.refined.sigma.cy },
     }
 }
 
@@ -207,7 +299,7 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     let mut fig = Figure::new(1, 2, 480, 440)?;
     for (c, (a, b, title)) in [(0usize, 2usize, "position inputs: x against z (normalised)"), (3, 4, "orientation inputs: roll against pitch (normalised)")].into_iter().enumerate() {
         let mut p = fig.panel(0, c as i32, title, &format!("{} (normalised)", DIMS[a]), (-1.3, 1.3), (-1.3, 1.3))?;
-        for (set, colour) in [(&f.validation_used, ORANGE), (&f.selection.train, BLUE)] {
+        for (set, colour) in [(&f.validation_used, ORANGE), (&f.domain.selection.train, BLUE)] {
             let (xs, ys): (Vec<f64>, Vec<f64>) = set.iter().map(|&i| (norm(i, a), norm(i, b))).unzip();
             p.points(&xs, &ys, colour)?;
         }

@@ -101,6 +101,16 @@ pub struct Args {
     /// Attitude noise σ roll,pitch,yaw (deg): the seed's drone.
     #[arg(long, default_value = "3.27,1.9,2.0")]
     pub drone_noise_deg: String,
+    /// How long the drone's error stays correlated (s): 0, white noise; else it wanders (a
+    /// first-order Gauss–Markov error of that correlation time), as an estimator's does.
+    #[arg(long, default_value_t = 0.0)]
+    pub drone_wander_s: f64,
+    /// How late the drone's attitude and position are (s): each stream reports the truth
+    /// this long before its stamp (the latencies to recover).
+    #[arg(long, default_value_t = 0.0)]
+    pub attitude_delay: f64,
+    #[arg(long, default_value_t = 0.0)]
+    pub position_delay: f64,
     /// How far the camera's clock is behind the drone's (s): the time offset to recover.
     #[arg(long, default_value_t = 0.12)]
     pub camera_lag: f64,
@@ -207,7 +217,19 @@ fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result
     use posewatch_stages::maths::geometry::six;
     use posewatch_stages::synthetic::quad_sim::{truth, ErrorModel, QuadSim};
     let triple = |s: &str, what: &str| posewatch_stages::synthetic::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")));
-    let error = ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: triple(&a.drone_noise_m, "--drone-noise-m")?, noise_deg: triple(&a.drone_noise_deg, "--drone-noise-deg")?, delay_s: 0.0, seed: a.seed };
+    for (name, v) in [("--drone-wander-s", a.drone_wander_s), ("--attitude-delay", a.attitude_delay), ("--position-delay", a.position_delay)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(Failure::Input(format!("{name} {v}: expected zero or more seconds")));
+        }
+    }
+    let error = ErrorModel {
+        noise_m: triple(&a.drone_noise_m, "--drone-noise-m")?,
+        noise_deg: triple(&a.drone_noise_deg, "--drone-noise-deg")?,
+        wander_s: a.drone_wander_s,
+        delay_s: a.position_delay,
+        attitude_delay_s: a.attitude_delay,
+        ..ErrorModel::exact(a.seed)
+    };
     let path = |n: &str| a.out.join(n);
     let io = |n: &str| {
         let p = path(n);
@@ -245,7 +267,8 @@ fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result
         "board_mount": format_pose(&scene.body_board),
         "offset": six(&scene.launch_camera),
         "time_offset_s": a.camera_lag,
-        "drone_noise_m": error.noise_m, "drone_noise_deg": error.noise_deg,
+        "drone_noise_m": error.noise_m, "drone_noise_deg": error.noise_deg, "drone_wander_s": error.wander_s,
+        "attitude_delay_s": error.attitude_delay_s, "position_delay_s": error.delay_s,
         "t0_unix_s": a.t0_unix,
     });
     std::fs::write(path("flight.json"), serde_json::to_string_pretty(&flight).expect("json")).map_err(io("flight.json"))

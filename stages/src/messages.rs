@@ -200,9 +200,10 @@ pub struct Banded {
     pub band: [f64; 6],
     /// The predicted σ of the camera's error.
     pub sigma: [f64; 6],
-    /// 1 if the pose lies inside the model's training range (else the band is extrapolated).
+    /// 1 if the pose lies inside the model's training range; 1 in `extrapolated` if it lies
+    /// outside, its band then the model's extrapolation. Both 0: no band (no pose found).
     pub in_range: u32,
-    pub _pad: u32,
+    pub extrapolated: u32,
 }
 
 /// The drone's deviation from the camera so far, per dimension (x, y, z in m; roll, pitch,
@@ -227,7 +228,9 @@ pub struct DeviationStats {
     pub more_accurate: [i32; 6],
     /// 1 in the message sent at the end: every figure from the final offsets, as NAME.json has them.
     pub concluded: u32,
-    pub _pad: u32,
+    /// 1 while the offsets are provisional: early in the flight, or with a clock the flight
+    /// does not pin down.
+    pub provisional: u32,
 }
 
 /// One compared camera pose: the drone's estimate and the camera-derived body pose at its
@@ -246,9 +249,16 @@ pub struct DeviationSample {
     pub sigma: [f64; 6],
     /// The band's half-widths, in the same frame and units.
     pub band: [f64; 6],
-    /// 1 if the camera's pose lies inside the error model's training range.
+    /// 1 if the camera's pose lies inside the error model's training range; 1 in
+    /// `extrapolated` if outside it, its band the model's extrapolation.
     pub in_range: u32,
-    pub _pad: u32,
+    pub extrapolated: u32,
+    /// The estimate of the offsets this sample was compared under (1, 2, …): a pose sent
+    /// again under a later estimate replaces its earlier sample, and one sent with neither
+    /// `in_range` nor `extrapolated` withdraws it (it has no telemetry under the later
+    /// offsets); `concluded`: the final estimate's, sent for every pose as the run ends.
+    pub revision: u32,
+    pub concluded: u32,
 }
 
 // Each type's name, as graph errors and the schema say it; the Rust type is the identity.

@@ -150,7 +150,8 @@ LOOK = """JSON.stringify({received: posewatch.received, lastId: posewatch.lastId
 FINAL = """JSON.stringify({
   shown: [...document.querySelectorAll('[data-key]')].map(e => [e.dataset.key, e.dataset.dim === undefined ? null : Number(e.dataset.dim), e.dataset.value, e.textContent]),
   health: [...document.querySelectorAll('#health tbody tr')].map(r => [r.dataset.stage, r.children[1].textContent]),
-  ids: posewatch.samples.map(s => s.id), gaps: posewatch.gaps, latencies: posewatch.latencies,
+  ids: posewatch.samples.map(s => s.id), lastId: posewatch.lastId, gaps: posewatch.gaps, latencies: posewatch.latencies,
+  samples: posewatch.samples.map(s => ({t: s.t, t_camera: s.t_camera, revision: s.revision, concluded: s.concluded, drone: s.drone, camera: s.camera, deviation: s.deviation, band: s.band})),
   stats: posewatch.stats, frame: posewatch.frame, frame_loaded: document.getElementById('frame').naturalWidth})"""
 
 

@@ -19,7 +19,7 @@ pub fn samples(entries: &[Entry], sent_ms: f64) -> Value {
         .iter()
         .map(|e| {
             let s = &e.sample;
-            json!({ "id": e.id, "t": s.t_drone_s, "drone": s.drone, "camera": s.camera, "deviation": s.deviation, "band": s.band, "sigma": s.sigma, "in_range": s.in_range != 0, "made_ms": e.made_ms })
+            json!({ "id": e.id, "t": s.t_drone_s, "t_camera": s.t_camera_s, "drone": s.drone, "camera": s.camera, "deviation": s.deviation, "band": s.band, "sigma": s.sigma, "in_range": s.in_range != 0, "extrapolated": s.extrapolated != 0, "revision": s.revision, "concluded": s.concluded != 0, "made_ms": e.made_ms })
         })
         .collect();
     json!({ "samples": rows, "sent_ms": sent_ms })
@@ -38,7 +38,7 @@ pub fn stats(s: &DeviationStats, made_ms: f64) -> Value {
         "deviation_mean": s.mean, "deviation_std": s.std, "inside_band_fraction": s.inside_band,
         "drone_sigma": s.drone_sigma, "drone_sigma_ci95": s.drone_sigma_ci95, "camera_sigma": s.camera_sigma,
         "more_accurate": more, "offset": s.offset, "time_offset_s": s.time_offset_s,
-        "concluded": s.concluded != 0, "made_ms": made_ms,
+        "concluded": s.concluded != 0, "provisional": s.provisional != 0, "made_ms": made_ms,
     })
 }
 

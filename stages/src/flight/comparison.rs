@@ -3,12 +3,12 @@
 //!
 //! - [`QuadTrack`]: the drone's attitude and position as they arrived (separately, at their
 //!   own rates), read at any time by zero-order hold (the seed) or interpolation.
-//! - [`estimate`]: the constant unknowns, the camera's pose in the launch frame and the
-//!   camera clock's offset, by closed form at several starting offsets, each refined by
-//!   Levenberg–Marquardt; the lowest cost wins (the seed used BFGS from one start).
+//! - [`crate::flight::offsets`]: the constant unknowns, the camera's pose in the launch frame
+//!   and the clocks (the seed used BFGS from one start).
 //! - [`deviation`]: per sample, the drone's estimate minus the camera-derived body pose, in
-//!   the launch frame, and whether it lies inside the camera's error band; the band's
-//!   covariance carried from the board frame by first-order propagation ([`propagate`]).
+//!   the launch frame, and whether it lies inside the band; the camera's covariance carried
+//!   from the board frame by first-order propagation ([`propagate`]), with what the offsets'
+//!   uncertainty and the association of the drone's samples add to it.
 //! - [`Running`]: mean and σ per dimension as samples arrive (Welford), without storage.
 //! - [`verdict`]: the drone's own σ with the camera's share removed, its 95 % interval
 //!   allowing for the autocorrelation of the drone's error, and which system is the more
@@ -17,30 +17,73 @@
 use std::path::Path;
 
 use bytemuck::{Pod, Zeroable};
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3};
 
+use crate::flight::offsets::{displaced, Offset, STEP};
 use crate::flight::store::Store;
-use crate::flight::verdict::positive_autocorrelations;
-
 use crate::maths::geometry::{six, wrap_deg};
-use crate::maths::least_squares::{jacobian, minimize, Problem};
-use crate::maths::resample::quaternion_mean;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Hold {
     /// The latest sample at or before the time (the seed's zero-order hold).
     Zoh,
-    /// Linear in position, SLERP in attitude, between the samples around the time.
+    /// The sample nearest the time, moved to it along the drone's motion (its rate over
+    /// ±[`RATE_SPAN_S`]): the motion between samples is interpolated, the sample's own error
+    /// is kept whole. What a deviation reads by default.
     Interpolate,
+    /// Linear in position, SLERP in attitude, between the two samples around the time:
+    /// smooth in time, as the offset fit needs. It averages the two samples' errors, so a
+    /// deviation read so would understate an estimator's white noise (by up to 18 %,
+    /// measured: σ 0.117 against 0.148 m at 50 Hz), which is why deviations do not.
+    Linear,
 }
 
 impl Hold {
+    /// A deviation's hold, as a graph or the command line names it.
     pub fn parse(s: &str) -> Result<Hold, String> {
         match s {
             "zoh" => Ok(Hold::Zoh),
             "interpolate" => Ok(Hold::Interpolate),
-            other => Err(format!("hold `{other}`: expected zoh or interpolate")),
+            other => Err(format!("hold `{other}`: expected interpolate or zoh")),
         }
+    }
+}
+
+/// What a track's sample can be read as between samples.
+pub trait Sample: Pod {
+    /// Part `f` of the way from `self` to `other`.
+    fn mix(&self, other: &Self, f: f64) -> Self;
+    /// `self` moved by `x` times the change from `earlier` to `later`.
+    fn advance(&self, earlier: &Self, later: &Self, x: f64) -> Self;
+}
+
+impl Sample for UnitQuaternion<f64> {
+    fn mix(&self, other: &Self, f: f64) -> Self {
+        self.slerp(other, f)
+    }
+
+    fn advance(&self, earlier: &Self, later: &Self, x: f64) -> Self {
+        earlier.rotation_to(later).powf(x) * self
+    }
+}
+
+impl Sample for f64 {
+    fn mix(&self, other: &Self, f: f64) -> Self {
+        self + (other - self) * f
+    }
+
+    fn advance(&self, earlier: &Self, later: &Self, x: f64) -> Self {
+        self + (later - earlier) * x
+    }
+}
+
+impl Sample for Vector3<f64> {
+    fn mix(&self, other: &Self, f: f64) -> Self {
+        self + (other - self) * f
+    }
+
+    fn advance(&self, earlier: &Self, later: &Self, x: f64) -> Self {
+        self + (later - earlier) * x
     }
 }
 
@@ -58,18 +101,18 @@ pub struct QuadTrack {
 /// up by time (see [`Series::count_until`] for how, and why). The times and the values are
 /// kept apart, so that a search reads only times: 8 bytes a sample.
 #[derive(Debug)]
-pub struct Series<T: Pod> {
+pub struct Series<T: Sample> {
     times: Store<f64>,
     values: Store<T>,
 }
 
-impl<T: Pod> Default for Series<T> {
+impl<T: Sample> Default for Series<T> {
     fn default() -> Self {
         Series { times: Store::default(), values: Store::default() }
     }
 }
 
-impl<T: Pod> Series<T> {
+impl<T: Sample> Series<T> {
     /// The series kept in `dir` as NAME.t and NAME.v (see [`Store::in_file`]); a restart
     /// (`carry_on`) keeps the samples both files hold whole.
     pub fn in_files(dir: &Path, name: &str, carry_on: bool) -> Result<Self, String> {
@@ -159,17 +202,36 @@ impl<T: Pod> Series<T> {
         lo + s[lo..hi].partition_point(|x| *x <= t)
     }
 
-    /// The value at `t`: held or interpolated; None outside the series or across a hole.
-    fn read(&self, t: f64, hold: Hold, mix: impl Fn(&T, &T, f64) -> T) -> Option<T> {
+    /// The times of the samples a read at `t` uses: the one at or before it, and the next
+    /// (the same one at the series' last sample).
+    fn around(&self, t: f64) -> Option<(f64, f64)> {
+        let j = self.count_until(t);
+        let a = self.times.as_slice().get(j.checked_sub(1)?)?;
+        Some((*a, self.times.as_slice().get(j).copied().unwrap_or(*a)))
+    }
+
+    /// The value at `t` as `hold` reads it; None outside the series or across a hole.
+    fn read(&self, t: f64, hold: Hold) -> Option<T> {
         let j = self.count_until(t);
         if j == 0 {
             return None;
         }
         let a = self.at_index(j - 1);
-        match (hold, (j < self.len()).then(|| self.at_index(j))) {
-            (_, None) => (t - a.0 <= 1e-9).then_some(a.1),
-            (Hold::Zoh, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then_some(a.1),
-            (Hold::Interpolate, Some(b)) => (b.0 - a.0 <= MAX_GAP_S).then(|| mix(&a.1, &b.1, (t - a.0) / (b.0 - a.0))),
+        let Some(b) = (j < self.len()).then(|| self.at_index(j)) else { return (t - a.0 <= 1e-9).then_some(a.1) };
+        if b.0 - a.0 > MAX_GAP_S {
+            return None;
+        }
+        match hold {
+            Hold::Zoh => Some(a.1),
+            Hold::Linear => Some(a.1.mix(&b.1, (t - a.0) / (b.0 - a.0))),
+            Hold::Interpolate => {
+                let (tn, vn) = if t - a.0 <= b.0 - t { a } else { b };
+                match (self.read(tn - RATE_SPAN_S, Hold::Linear), self.read(tn + RATE_SPAN_S, Hold::Linear)) {
+                    (Some(early), Some(late)) => Some(vn.advance(&early, &late, (t - tn) / (2.0 * RATE_SPAN_S))),
+                    // Within the rate's span of either end: the line between the two.
+                    _ => Some(a.1.mix(&b.1, (t - a.0) / (b.0 - a.0))),
+                }
+            }
         }
     }
 }
@@ -207,8 +269,14 @@ impl QuadTrack {
 
     /// T_launch_body at `t`.
     pub fn at(&self, t: f64, hold: Hold) -> Option<Isometry3<f64>> {
-        let q = self.attitude.read(t, hold, |a, b, f| a.slerp(b, f))?;
-        let p = self.position.read(t, hold, |a, b, f| a + (b - a) * f)?;
+        self.at_streams(t, t, hold)
+    }
+
+    /// T_launch_body from the attitude at `t_attitude` and the position at `t_position`:
+    /// each stream read at its own time, as each has its own latency.
+    pub fn at_streams(&self, t_attitude: f64, t_position: f64, hold: Hold) -> Option<Isometry3<f64>> {
+        let q = self.attitude.read(t_attitude, hold)?;
+        let p = self.position.read(t_position, hold)?;
         Some(Isometry3::from_parts(Translation3::from(p), q))
     }
 
@@ -219,14 +287,103 @@ impl QuadTrack {
     }
 }
 
-/// A camera pose: its time on the camera's clock, T_camera_board, and the covariance of its
-/// error in the study's terms (translation in the camera frame, m; board-frame rotation, rad).
+/// A camera pose: its time on the camera's clock, T_camera_board, the covariance of its
+/// error in the study's terms (translation in the camera frame, m; board-frame rotation,
+/// rad), and how the board moved about it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct Observation {
     pub t_s: f64,
     pub camera_board: Isometry3<f64>,
     pub cov: Matrix6<f64>,
+    pub motion: Motion,
+}
+
+/// Each of `obs` (time order) with the motion about it, from the others.
+pub fn with_motion(obs: &mut [Observation]) {
+    let poses: Vec<(f64, Isometry3<f64>)> = obs.iter().map(|o| (o.t_s, o.camera_board)).collect();
+    for (i, o) in obs.iter_mut().enumerate() {
+        o.motion = Motion::about(i, poses.len(), |j| poses[j]);
+    }
+}
+
+impl Observation {
+    /// A pose whose motion is not known (yet): still.
+    pub fn still(t_s: f64, camera_board: Isometry3<f64>, cov: Matrix6<f64>) -> Observation {
+        Observation { t_s, camera_board, cov, motion: Motion { before: camera_board, after: camera_board, t_before: t_s, t_after: t_s } }
+    }
+}
+
+/// How the camera saw the board move about one of its poses: T_camera_board a little
+/// before and after (about [`RATE_SPAN_S`] each way, or as near as there are poses).
+///
+/// Everything that needs the motion's rate (what an error in the clock does to a sample,
+/// how much a held or interpolated sample misses) takes it from here, not from the drone's
+/// estimate: the camera's poses are far steadier. Differenced over ±0.1 s, a drone's white
+/// noise of 3° reads as a rate of some 20°/s, against the 2–11°/s a hover turns at, and a fit
+/// that took its clock's sensitivity from it believed the clock ten times better known than
+/// it was (σ 2 ms where the flights scattered by 30–50 ms).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Motion {
+    pub before: Isometry3<f64>,
+    pub after: Isometry3<f64>,
+    pub t_before: f64,
+    pub t_after: f64,
+}
+
+impl Motion {
+    /// The motion about pose `i` of `n` poses in time order, `pose(j)` giving pose j's time
+    /// and T_camera_board: the poses nearest [`RATE_SPAN_S`] either side of it, within
+    /// twice that (else the pose itself on that side).
+    pub fn about(i: usize, n: usize, pose: impl Fn(usize) -> (f64, Isometry3<f64>)) -> Motion {
+        let (t, here) = pose(i);
+        let find = |step: isize| {
+            let (mut j, mut best) = (i as isize, (t, here));
+            while (0..n as isize).contains(&(j + step)) {
+                j += step;
+                let (tj, pj) = pose(j as usize);
+                if (tj - t).abs() > 2.0 * RATE_SPAN_S {
+                    break;
+                }
+                best = (tj, pj);
+                if (tj - t).abs() >= RATE_SPAN_S {
+                    break;
+                }
+            }
+            best
+        };
+        let ((t_before, before), (t_after, after)) = (find(-1), find(1));
+        Motion { before, after, t_before, t_after }
+    }
+
+    /// The body pose T_launch_camera·T_camera_board·mount⁻¹ as six numbers (m, deg) at the
+    /// three times, and its rate and curvature per dimension (per s, per s²; zero where the
+    /// poses on a side are missing).
+    fn rates(&self, now: &Isometry3<f64>, t: f64, lc: &Isometry3<f64>, mount: &Isometry3<f64>) -> ([f64; 6], [f64; 6]) {
+        let body = |cb: &Isometry3<f64>| six(&(lc * cb * mount.inverse()));
+        let (b, n, a) = (body(&self.before), body(now), body(&self.after));
+        let span = self.t_after - self.t_before;
+        if span <= 0.0 {
+            return ([0.0; 6], [0.0; 6]);
+        }
+        let rate = difference(&a, &b).map(|v| v / span);
+        let (left, right) = (t - self.t_before, self.t_after - t);
+        let curve = if left > 0.0 && right > 0.0 {
+            let (dl, dr) = (difference(&n, &b), difference(&a, &n));
+            std::array::from_fn(|k| 2.0 * (dr[k] / right - dl[k] / left) / span)
+        } else {
+            [0.0; 6]
+        };
+        (rate, curve)
+    }
+
+    /// The board's velocity in the camera frame (m/s) and its angular velocity in its own
+    /// frame (rad/s), the rotation on the right as the fit's residuals turn it.
+    pub fn board_rates(&self) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        let span = self.t_after - self.t_before;
+        (span > 0.0).then(|| ((self.after.translation.vector - self.before.translation.vector) / span, (self.before.rotation.inverse() * self.after.rotation).scaled_axis() / span))
+    }
 }
 
 /// The camera's error covariance from the model's σ (m, deg) and the correlations of the
@@ -240,198 +397,6 @@ pub fn error_cov(sigma: &[f64; 6], pose_cov: &[f64; 36]) -> Matrix6<f64> {
         let corr = if a == b { 1.0 } else if va > 0.0 && vb > 0.0 { (c[(a, b)] / (va * vb).sqrt()).clamp(-1.0, 1.0) } else { 0.0 };
         s[a] * s[b] * corr
     })
-}
-
-/// The constant unknowns of a flight.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Offset {
-    /// T_launch_camera.
-    pub launch_camera: Isometry3<f64>,
-    /// Drone clock = camera clock + this.
-    pub time_offset_s: f64,
-    /// RMS of the board's position (m) and attitude (deg) disagreement at the solution.
-    pub rms_m: f64,
-    pub rms_deg: f64,
-    pub pairs: usize,
-    /// How well the seven are known: the covariance of T_launch_camera's rotation (rad, on
-    /// the right) and translation (m) and of the clock offset (s), in that order ([`Unknowns`]);
-    /// with a held clock, the offset's row and column are zero.
-    pub cov: Unknowns,
-}
-
-/// The covariance of a flight's constant unknowns ([`Offset::cov`]).
-pub type Unknowns = SMatrix<f64, 7, 7>;
-
-/// Residual scales: a board position disagreement of 5 cm weighs as much as one of 2°,
-/// about the drone's own σ ratio (seed: 150 mm against 2–3°).
-const SCALE_M: f64 = 0.05;
-const SCALE_RAD: f64 = 0.035;
-
-struct Fit<'a> {
-    obs: Vec<Observation>,
-    quad: &'a QuadTrack,
-    mount: &'a Isometry3<f64>,
-    base: Isometry3<f64>,
-    base_dt: f64,
-    /// The clock offset is known (one clock stamped both): six unknowns, not seven.
-    hold_clock: bool,
-}
-
-impl Fit<'_> {
-    fn current(&self, d: &[f64]) -> (Isometry3<f64>, f64) {
-        (displaced(&self.base, d), self.base_dt + d.get(6).copied().unwrap_or(0.0))
-    }
-
-}
-
-/// T_launch_camera moved as the fit moves it: turned on the right by the rotation vector
-/// d[0..3], shifted by d[3..6].
-fn displaced(base: &Isometry3<f64>, d: &[f64]) -> Isometry3<f64> {
-    let r = base.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
-    Isometry3::from_parts(Translation3::from(base.translation.vector + Vector3::new(d[3], d[4], d[5])), r)
-}
-
-/// Central-difference steps: 1e-6 rad, 1e-6 m, 1e-4 s (telemetry at 50–200 Hz is linear
-/// between samples; a step far below their spacing sees the local slope).
-const STEP: [f64; 7] = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-4];
-
-/// The displacement: rotation vector (turned on the right), translation, clock offset.
-impl Problem for Fit<'_> {
-    fn steps(&self) -> &[f64] {
-        if self.hold_clock { &STEP[..6] } else { &STEP }
-    }
-
-    /// Six residuals per observation; observations without telemetry at their time give
-    /// zeros (the set is fixed when the fit starts, so they are rare and at the ends).
-    fn residuals(&self, d: &[f64], r: &mut Vec<f64>) {
-        let (lc, dt) = self.current(d);
-        r.clear();
-        for o in &self.obs {
-            let Some(lb) = self.quad.at(o.t_s + dt, Hold::Interpolate) else {
-                r.extend_from_slice(&[0.0; 6]);
-                continue;
-            };
-            let cam = lc * o.camera_board;
-            let drone = lb * self.mount;
-            let dp = (cam.translation.vector - drone.translation.vector) / SCALE_M;
-            let dr = (drone.rotation.inverse() * cam.rotation).scaled_axis() / SCALE_RAD;
-            r.extend_from_slice(&[dp.x, dp.y, dp.z, dr.x, dr.y, dr.z]);
-        }
-    }
-}
-
-/// T_launch_camera in closed form at a given clock offset: the rotation is the quaternion
-/// mean of T_launch_body·mount·T_camera_board⁻¹ over the pairs, the translation the mean that
-/// rotation leaves. None if no observation has telemetry at its time.
-pub fn closed_form(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, dt: f64) -> Option<Isometry3<f64>> {
-    let cands: Vec<(Isometry3<f64>, &Observation)> = obs.iter().filter_map(|o| Some((quad.at(o.t_s + dt, Hold::Interpolate)? * mount, o))).collect();
-    if cands.is_empty() {
-        return None;
-    }
-    let q = quaternion_mean(&cands.iter().map(|(lb, o)| lb.rotation * o.camera_board.rotation.inverse()).collect::<Vec<_>>())?;
-    let t = cands.iter().map(|(lb, o)| lb.translation.vector - q * o.camera_board.translation.vector).sum::<Vector3<f64>>() / cands.len() as f64;
-    Some(Isometry3::from_parts(Translation3::from(t), q))
-}
-
-/// The offset that best explains the pairs, from each of `starts` (clock offsets, s). With
-/// `hold_clock` the clock offset stays at each start and only the camera's pose is fitted.
-pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, starts: &[f64], hold_clock: bool) -> Result<Offset, String> {
-    if obs.len() < 10 {
-        return Err(format!("{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)", obs.len()));
-    }
-    // The lowest cost, and the fit and displacement that gave it.
-    let mut best: Option<(f64, Fit, Vec<f64>)> = None;
-    for &start in starts {
-        let used: Vec<Observation> = obs.iter().filter(|o| quad.at(o.t_s + start, Hold::Interpolate).is_some()).copied().collect();
-        if used.len() < 10 {
-            continue;
-        }
-        let Some(base) = closed_form(&used, quad, mount, start) else { continue };
-        let fit = Fit { obs: used, quad, mount, base, base_dt: start, hold_clock };
-        let Ok((d, objective, _)) = minimize(&fit, 100) else { continue };
-        let cost = objective / fit.obs.len() as f64;
-        if best.as_ref().is_none_or(|b| cost < b.0) {
-            best = Some((cost, fit, d));
-        }
-    }
-    let (_, fit, d) = best.ok_or("no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?")?;
-    let ((launch_camera, time_offset_s), cov) = (fit.current(&d), fit_covariance(&fit, &d));
-    let (mut se_m, mut se_r, mut n) = (0.0, 0.0, 0usize);
-    for o in obs {
-        if let Some(lb) = quad.at(o.t_s + time_offset_s, Hold::Interpolate) {
-            let (cam, drone) = (launch_camera * o.camera_board, lb * mount);
-            se_m += (cam.translation.vector - drone.translation.vector).norm_squared();
-            se_r += (drone.rotation.inverse() * cam.rotation).angle().powi(2);
-            n += 1;
-        }
-    }
-    let n_f = n.max(1) as f64;
-    Ok(Offset { launch_camera, time_offset_s, rms_m: (se_m / n_f).sqrt(), rms_deg: (se_r / n_f).sqrt().to_degrees(), pairs: n, cov })
-}
-
-/// The covariance of the fit's unknowns at its solution `d`. What is left between the drone
-/// and the camera is mostly the drone's own error, of unknown size and far from white (an
-/// EKF's bias wanders for seconds), so the usual (JᵀJ)⁻¹·σ² would be wrong twice. This is
-/// the sandwich A⁻¹·B·A⁻¹, A = JᵀJ, with B the spread of Jᵀr summed over blocks of
-/// neighbouring samples, each block as long as the residuals stay correlated: right for
-/// any size and weighting of the residuals, and for their correlation within a block.
-/// Calibrated where the residuals are the camera's white noise; where the drone's error
-/// wanders for seconds, right to a factor 2 or so (`the_offsets_know_their_own_error`).
-fn fit_covariance(fit: &Fit, d: &[f64]) -> Unknowns {
-    let j = jacobian(&AtMotionsRate(fit), d);
-    let mut r = Vec::new();
-    fit.residuals(d, &mut r);
-    let (n, p) = (fit.obs.len(), j.ncols());
-    let Some(a_inv) = (j.transpose() * &j).try_inverse() else { return Unknowns::zeros() };
-    let block = correlated_for(&r, n).clamp(1, (n / MIN_BLOCKS).max(1));
-    let (mut b, mut blocks) = (DMatrix::<f64>::zeros(p, p), 0usize);
-    for first in (0..n).step_by(block) {
-        let rows = 6 * (block.min(n - first));
-        let g = j.rows(6 * first, rows).transpose() * DVector::from_column_slice(&r[6 * first..6 * first + rows]);
-        b += &g * g.transpose();
-        blocks += 1;
-    }
-    if blocks < 2 {
-        return Unknowns::zeros();
-    }
-    // The usual small-sample correction of a sandwich over blocks.
-    let cov = &a_inv * b * &a_inv * (blocks as f64 / (blocks - 1) as f64);
-    Unknowns::from_fn(|a, c| if a < p && c < p { cov[(a, c)] } else { 0.0 })
-}
-
-/// The fit, its clock offset differenced over ±[`RATE_SPAN_S`]: what an error in the offset
-/// does is move the deviation by the motion's rate. The fit's own step sees the slope
-/// between two telemetry samples, mostly the drone's noise, and a covariance from it would
-/// claim the offset known several times better than it is (measured: 3×, in
-/// `the_offsets_know_their_own_error`).
-struct AtMotionsRate<'a>(&'a Fit<'a>);
-
-const COVARIANCE_STEP: [f64; 7] = [STEP[0], STEP[1], STEP[2], STEP[3], STEP[4], STEP[5], RATE_SPAN_S];
-
-impl Problem for AtMotionsRate<'_> {
-    fn steps(&self) -> &[f64] {
-        &COVARIANCE_STEP[..self.0.steps().len()]
-    }
-
-    fn residuals(&self, d: &[f64], r: &mut Vec<f64>) {
-        self.0.residuals(d, r)
-    }
-}
-
-/// At least this many blocks: B is a sum of as many outer products, and with fewer its
-/// own error grows past a third.
-const MIN_BLOCKS: usize = 10;
-
-/// How many samples the residuals (six per sample) stay correlated over: the first lag at
-/// which the autocorrelation of every one of the six has fallen to zero or below.
-fn correlated_for(r: &[f64], n: usize) -> usize {
-    (0..6)
-        .map(|k| {
-            let x: Vec<f64> = (0..n).map(|i| r[6 * i + k]).collect();
-            1 + positive_autocorrelations(&x).count()
-        })
-        .max()
-        .unwrap_or(1)
 }
 
 /// One synchronised sample: the drone's estimate, the camera-derived body pose, their
@@ -476,24 +441,34 @@ pub fn propagate(cov: &Matrix6<f64>, camera_board: &Isometry3<f64>, launch_camer
 }
 
 /// The deviation of one camera pose, with its band of ±`k`σ, or None without telemetry at
-/// its time. The band holds the camera's own error and what the offsets' uncertainty adds to it: an
-/// error δt in the clock offset moves the drone's pose by its rate·δt, and one in
-/// T_launch_camera moves the camera-derived pose. A perfect drone deviates by both.
+/// its time. The band holds the camera's own error and what the rest of the comparison
+/// adds to it: an error δt in a clock offset moves the drone's pose by its rate·δt, one in
+/// T_launch_camera moves the camera-derived pose ([`sensitivity`]), and reading the drone's
+/// samples at the camera's time misses what it did between them ([`association`]). A
+/// perfect drone deviates by all three.
 pub fn deviation(o: &Observation, k: f64, offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<Deviation> {
-    let (d, c) = poses_at(o, &offset.launch_camera, offset.time_offset_s, quad, mount, hold)?;
+    let (d, c) = poses_at(o, offset, quad, mount, hold)?;
     let deviation = difference(&d, &c);
-    let s = sensitivity(o, offset, quad, mount);
-    let cov = propagate(&o.cov, &o.camera_board, &offset.launch_camera, mount) + s * offset.cov * s.transpose();
+    let (rate, curve) = o.motion.rates(&o.camera_board, o.t_s, &offset.launch_camera, mount);
+    let s = sensitivity(o, offset, mount, &rate);
+    let a = association(o, offset, quad, hold, &rate, &curve);
+    let cov = propagate(&o.cov, &o.camera_board, &offset.launch_camera, mount) + s * offset.cov * s.transpose() + Matrix6::from_diagonal(&a.into());
     let sigma: [f64; 6] = std::array::from_fn(|i| cov[(i, i)].max(0.0).sqrt() * if i < 3 { 1.0 } else { 1f64.to_degrees() });
     let band = sigma.map(|s| s * k);
     Some(Deviation { drone: d, camera: c, deviation, band, sigma, inside: std::array::from_fn(|i| deviation[i].abs() <= band[i]) })
 }
 
-/// The drone's estimate and the camera-derived body pose of one sample, as six numbers each,
-/// under the offsets `launch_camera` and `dt`.
-fn poses_at(o: &Observation, launch_camera: &Isometry3<f64>, dt: f64, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<([f64; 6], [f64; 6])> {
-    let drone = quad.at(o.t_s + dt, hold)?;
-    Some((six(&drone), six(&(launch_camera * o.camera_board * mount.inverse()))))
+/// The times the drone's attitude and position are read at for a camera time `t`.
+fn stream_times(t: f64, offset: &Offset) -> (f64, f64) {
+    let t = t + offset.time_offset_s;
+    (t, t + offset.position_lag_s)
+}
+
+/// The drone's estimate and the camera-derived body pose of one sample, as six numbers each.
+fn poses_at(o: &Observation, offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<([f64; 6], [f64; 6])> {
+    let (ta, tp) = stream_times(o.t_s, offset);
+    let drone = quad.at_streams(ta, tp, hold)?;
+    Some((six(&drone), six(&(offset.launch_camera * o.camera_board * mount.inverse()))))
 }
 
 /// The drone's minus the camera's, angles wrapped to ±180°.
@@ -501,16 +476,38 @@ fn difference(d: &[f64; 6], c: &[f64; 6]) -> [f64; 6] {
     std::array::from_fn(|i| if i < 3 { d[i] - c[i] } else { wrap_deg(d[i] - c[i]) })
 }
 
-/// The drone's rate is taken over this much either side (s): the offset's error moves the
-/// deviation by the motion's rate, which neighbouring telemetry samples, a few ms apart,
-/// bury in their own noise.
-const RATE_SPAN_S: f64 = 0.1;
+/// The motion's rate is taken over this much either side (s): from neighbouring camera
+/// poses a frame apart, their own noise would be most of it.
+pub const RATE_SPAN_S: f64 = 0.1;
 
-/// ∂deviation/∂(the seven unknowns, as [`Offset::cov`] has them) at this sample, the angles in
-/// rad: numerically, T_launch_camera turned and moved as the fit moves it, the clock by the
-/// drone's rate over ±[`RATE_SPAN_S`].
-fn sensitivity(o: &Observation, offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>) -> SMatrix<f64, 6, 7> {
-    let mut s = SMatrix::<f64, 6, 7>::zeros();
+/// The variance (m², rad²) of what reading the drone's samples at the camera's time leaves
+/// out, per dimension: held, the value is as old as the sample (its rate times its age);
+/// moved from the nearest sample along the rate, it misses the curve by ½·a·(t − tₙ)²; the
+/// line between two samples misses it by ½·a·(t − t₀)(t₁ − t). Each stream from its own
+/// samples' times; the rate and the curvature (m, deg per s and s²) the camera's.
+/// It is a size, not a random error: as a variance it is what the verdict must take out of
+/// the deviation's, beside the camera's.
+fn association(o: &Observation, offset: &Offset, quad: &QuadTrack, hold: Hold, rate: &[f64; 6], curve: &[f64; 6]) -> [f64; 6] {
+    let (ta, tp) = stream_times(o.t_s, offset);
+    let (Some(att), Some(pos)) = (quad.attitude.around(ta), quad.position.around(tp)) else { return [0.0; 6] };
+    std::array::from_fn(|i| {
+        let ((t0, t1), t) = if i < 3 { (pos, tp) } else { (att, ta) };
+        let nearest = if t - t0 <= t1 - t { t0 } else { t1 };
+        let size = match hold {
+            Hold::Zoh => rate[i] * (t - t0),
+            Hold::Interpolate => 0.5 * curve[i] * (t - nearest).powi(2),
+            Hold::Linear => 0.5 * curve[i] * (t - t0) * (t1 - t),
+        };
+        let size = if i < 3 { size } else { size.to_radians() };
+        size * size
+    })
+}
+
+/// ∂deviation/∂(the eight unknowns, as [`Offset::cov`] has them) at this sample, the angles
+/// in rad: numerically, T_launch_camera turned and moved as the fit moves it; the clock by
+/// the motion's `rate` (m, deg per s), the position's lag by its position's.
+fn sensitivity(o: &Observation, offset: &Offset, mount: &Isometry3<f64>, rate: &[f64; 6]) -> SMatrix<f64, 6, 8> {
+    let mut s = SMatrix::<f64, 6, 8>::zeros();
     let lc = offset.launch_camera;
     let camera = |lc: &Isometry3<f64>| six(&(lc * o.camera_board * mount.inverse()));
     for p in 0..6 {
@@ -524,11 +521,9 @@ fn sensitivity(o: &Observation, offset: &Offset, quad: &QuadTrack, mount: &Isome
         let dc = difference(&moved(-1.0), &moved(1.0));
         s.column_mut(p).copy_from_slice(&dc.map(|x| x / (2.0 * h)));
     }
-    let drone = |dt: f64| quad.at(o.t_s + offset.time_offset_s + dt, Hold::Interpolate).map(|p| six(&p));
-    if let (Some(later), Some(earlier)) = (drone(RATE_SPAN_S), drone(-RATE_SPAN_S)) {
-        let dd = difference(&later, &earlier);
-        s.column_mut(6).copy_from_slice(&dd.map(|x| x / (2.0 * RATE_SPAN_S)));
-    }
+    s.column_mut(6).copy_from_slice(rate);
+    // The lag moves the position alone.
+    s.column_mut(7).copy_from_slice(&[rate[0], rate[1], rate[2], 0.0, 0.0, 0.0]);
     // Angles from degrees to radians, as the camera's covariance has them.
     for row in 3..6 {
         s.row_mut(row).iter_mut().for_each(|x| *x = x.to_radians());
@@ -599,112 +594,9 @@ mod tests {
             let t = k as f64 * 0.001;
             assert_eq!(series.count_until(t), times.partition_point(|s| *s <= t), "t {t}");
         }
-        assert_eq!(series.read(0.3201, Hold::Zoh, |a, _, _| *a), Some(0.32));
+        assert_eq!(series.read(0.3201, Hold::Zoh), Some(0.32));
     }
-    use crate::flight::frames::body_pose;
     use crate::maths::geometry::pose;
-
-    /// A drone swaying as [`crate::synthetic::quad_sim::truth`], seen exactly by a camera whose clock runs
-    /// 0.08 s behind: from starts 0.3 s either side the estimate finds the camera to 1e-6 m
-    /// and the clock to 1e-5 s, and every deviation is zero.
-    #[test]
-    fn recovers_the_offset_of_exact_data() {
-        let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
-        let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
-        let lag = 0.08;
-        let mut quad = QuadTrack::default();
-        for k in 0..200 * 40 {
-            let t = k as f64 / 200.0;
-            let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
-            quad.push_attitude(t, rpy).unwrap();
-            if k % 4 == 0 {
-                quad.push_position(t, ned).unwrap();
-            }
-        }
-        let obs: Vec<Observation> = (0..900)
-            .map(|i| {
-                let t_cam = i as f64 / 30.0 + 1.0;
-                let (ned, rpy) = crate::synthetic::quad_sim::truth(t_cam + lag);
-                Observation { t_s: t_cam, camera_board: launch_camera.inverse() * body_pose(ned, rpy) * mount, cov: Matrix6::from_diagonal_element(1e-8) }
-            })
-            .collect();
-        let o = estimate(&obs, &quad, &mount, &[-0.3, 0.0, 0.3], false).unwrap();
-        let d = o.launch_camera.inverse() * launch_camera;
-        assert!(d.translation.vector.norm() < 1e-6 && d.rotation.angle() < 1e-6, "{d:?}");
-        assert!((o.time_offset_s - lag).abs() < 1e-5, "{}", o.time_offset_s);
-        let mut run = Running::default();
-        for ob in &obs {
-            let dev = deviation(ob, 2.0, &o, &quad, &mount, Hold::Interpolate).unwrap();
-            run.add(&dev);
-        }
-        assert!(run.std().iter().all(|s| *s < 1e-4), "{:?}", run.std());
-        assert_eq!(run.inside_fraction(), [1.0; 6]);
-        // With the clock held at the truth, the camera's pose alone is fitted, as well.
-        let held = estimate(&obs, &quad, &mount, &[lag], true).unwrap();
-        assert_eq!(held.time_offset_s, lag);
-        assert!((held.launch_camera.inverse() * launch_camera).translation.vector.norm() < 1e-6);
-    }
-
-    /// The offsets' covariance against their errors over 40 flights of the swaying drone, each
-    /// with its own noise: each of the seven unknowns' RMS error against the truth over its RMS
-    /// predicted σ.
-    /// - White noise on the camera (2 mm, 0.1°), a perfect drone: within a factor 1.5
-    ///   (measured 0.89–1.16). 40 flights know an RMS to ±11 % (1σ).
-    /// - The drone's estimate wandering as well (a drift of 1 s correlation time, 20 mm and
-    ///   0.5°): within a factor 2.5. Measured: the camera's pose understated 1.3–1.8×, the
-    ///   clock overstated 2.2×. Thirty seconds hold some fifteen independent stretches of such
-    ///   a drift, and the sums over blocks of residuals that the fit has already centred
-    ///   understate it; here the drone's own error is far above what the offsets add.
-    #[test]
-    fn the_offsets_know_their_own_error() {
-        let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
-        let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
-        let lag = 0.08;
-        for (case, drift_m, drift_deg, within) in [("white", 0.0, 0.0, 1.5), ("wandering", 0.02, 0.5, 2.5)] {
-            let (mut err2, mut var) = ([0.0f64; 7], [0.0f64; 7]);
-            for trial in 0..40 {
-                let mut rng = crate::maths::rng::Rng::new(7, trial);
-                // The drone's error: AR(1) with a 1 s correlation time, at 200 Hz.
-                let a = (-1.0f64 / 200.0).exp();
-                let (mut e_ned, mut e_rpy) = ([0.0f64; 3], [0.0f64; 3]);
-                let mut quad = QuadTrack::default();
-                for k in 0..200 * 32 {
-                    let t = k as f64 / 200.0;
-                    let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
-                    for i in 0..3 {
-                        e_ned[i] = a * e_ned[i] + (1.0 - a * a).sqrt() * drift_m * rng.normal();
-                        e_rpy[i] = a * e_rpy[i] + (1.0 - a * a).sqrt() * drift_deg * rng.normal();
-                    }
-                    quad.push_attitude(t, std::array::from_fn(|i| rpy[i] + e_rpy[i])).unwrap();
-                    if k % 4 == 0 {
-                        quad.push_position(t, std::array::from_fn(|i| ned[i] + e_ned[i])).unwrap();
-                    }
-                }
-                // The camera: 2 mm and 0.1° of white noise, on the right of its pose.
-                let obs: Vec<Observation> = (0..900)
-                    .map(|i| {
-                        let t_cam = i as f64 / 30.0 + 1.0;
-                        let (ned, rpy) = crate::synthetic::quad_sim::truth(t_cam + lag);
-                        let n: [f64; 6] = std::array::from_fn(|k| rng.normal() * if k < 3 { 0.002 } else { 0.1f64.to_radians() });
-                        let exact = launch_camera.inverse() * body_pose(ned, rpy) * mount;
-                        let seen = Isometry3::from_parts(Translation3::from(exact.translation.vector + Vector3::new(n[0], n[1], n[2])), exact.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])));
-                        Observation { t_s: t_cam, camera_board: seen, cov: Matrix6::from_diagonal_element(1e-6) }
-                    })
-                    .collect();
-                let o = estimate(&obs, &quad, &mount, &[lag], false).unwrap();
-                // The error in the fit's own coordinates: the rotation on the right, the translation, the clock.
-                let turn = (launch_camera.rotation.inverse() * o.launch_camera.rotation).scaled_axis();
-                let move_ = o.launch_camera.translation.vector - launch_camera.translation.vector;
-                let e = nalgebra::SVector::<f64, 7>::from([turn.x, turn.y, turn.z, move_.x, move_.y, move_.z, o.time_offset_s - lag]);
-                for k in 0..7 {
-                    err2[k] += e[k] * e[k];
-                    var[k] += o.cov[(k, k)];
-                }
-            }
-            let ratio: [f64; 7] = std::array::from_fn(|k| (err2[k] / var[k]).sqrt());
-            assert!(ratio.iter().all(|r| (1.0 / within..within).contains(r)), "{case}: RMS error over RMS σ per unknown {ratio:.2?}");
-        }
-    }
 
     /// The band's covariance, carried to the body pose in the launch frame to first order,
     /// against Monte Carlo by another road: board poses drawn from the camera's error
@@ -749,7 +641,7 @@ mod tests {
         }
     }
 
-    /// Zero-order hold returns the last sample; interpolation the line between; neither
+    /// Zero-order hold returns the last sample; the linear read the line between; neither
     /// bridges a hole longer than MAX_GAP_S.
     #[test]
     fn hold_and_interpolation() {
@@ -759,7 +651,31 @@ mod tests {
             q.push_position(t, [x, 0.0, 0.0]).unwrap();
         }
         assert_eq!(q.at(0.05, Hold::Zoh).unwrap().translation.x, 0.0);
-        assert!((q.at(0.05, Hold::Interpolate).unwrap().translation.x - 0.5).abs() < 1e-12);
+        assert!((q.at(0.05, Hold::Linear).unwrap().translation.x - 0.5).abs() < 1e-12);
         assert!(q.at(0.5, Hold::Zoh).is_none() && q.at(-0.1, Hold::Zoh).is_none());
+    }
+
+    /// A drone moving at 1 m/s and turning at 10°/s, its samples at 50 Hz each off by ±5 mm
+    /// and ±0.5° in turn: the default read moves the nearest sample along the motion, so its
+    /// error comes out whole (±5 mm, ±0.5°) wherever between samples it is read; the linear
+    /// read averages the two errors away midway.
+    #[test]
+    fn the_default_read_keeps_a_samples_error_whole() {
+        let mut q = QuadTrack::default();
+        for k in 0..100 {
+            let t = k as f64 * 0.02;
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            q.push_position(t, [t + 0.005 * sign, 0.0, 0.0]).unwrap();
+            q.push_attitude(t, [0.0, 0.0, (10.0 * t + 0.5 * sign).to_radians()]).unwrap();
+        }
+        for (t, k) in [(1.004, 50), (1.008, 50), (1.013, 51), (1.019, 51)] {
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            let p = q.at(t, Hold::Interpolate).unwrap();
+            assert!((p.translation.x - (t + 0.005 * sign)).abs() < 1e-9, "at {t}: {}", p.translation.x);
+            let yaw = p.rotation.euler_angles().2.to_degrees();
+            assert!((yaw - (10.0 * t + 0.5 * sign)).abs() < 1e-6, "at {t}: yaw {yaw}");
+        }
+        let mid = q.at(1.01, Hold::Linear).unwrap();
+        assert!((mid.translation.x - 1.01).abs() < 1e-9, "the line averages the two errors away: {}", mid.translation.x);
     }
 }

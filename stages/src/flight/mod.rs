@@ -2,13 +2,15 @@
 //! the camera's, and the verdict on which knows the pose better.
 //!
 //! - [`frames`]: the board mount, the drone's body pose from MAVLink, the pose text form;
-//! - [`comparison`]: the clock offset and the camera's pose in the launch frame, then the errors;
+//! - [`offsets`]: the camera's pose in the launch frame and the clocks;
+//! - [`comparison`]: the drone's track, and each sample's deviation with its band;
 //! - [`posts`]: several camera posts' deviations fused instant by instant into one better camera;
 //! - [`verdict`]: the drone's own σ once the camera's share is taken out, with its interval;
 //! - [`store`]: append-only arrays in mapped files, so that a long flight is kept on disk.
 
 pub mod comparison;
 pub mod frames;
+pub mod offsets;
 pub mod posts;
 pub mod store;
 pub mod verdict;

@@ -11,8 +11,9 @@
 //! offsets of the last one meanwhile; the first estimate, and so the end of the warm-up,
 //! comes when that thread has it. The final pass is inline either way.
 //! Rows are written (and flushed) as they are computed, so a run that is cut short keeps
-//! them. Poses outside the error model's training range are written with `in_range = 0` and
-//! left out of every statistic and fraction.
+//! them. Poses outside the error model's training range have an extrapolated band
+//! (`extrapolated = 1`) and count like the others, unless `in_range_only`, which leaves them
+//! out of every statistic and fraction.
 //!
 //! The flight (every camera pose and the drone's whole track) is kept in the stage's scratch
 //! folder (`.posewatch/STAGE/` in the output folder, removed when the run ends), in files
@@ -20,10 +21,12 @@
 //! estimate: the stage's memory stays flat over a long run, and a restarted life carries on
 //! from those files.
 //!
-//! Clocks: with `clock = "fit"` the clock offset is one of the unknowns. With `clock =
-//! "shared"` (camera and telemetry stamped by one host clock, as in the seed) it is held at
-//! `time_offset_s`; the shift that would best align the two is then the latency of the
-//! drone's estimator, and is reported as `estimate_latency_s`.
+//! Clocks: with `clock = "fit"` the clock offset is one of the unknowns, and so is how much
+//! later the position is stamped than the attitude ([`crate::flight::offsets`]). With `clock
+//! = "shared"` (camera and telemetry stamped by one host clock, as in the seed) the offset is
+//! held at `time_offset_s`; the shift that would best align each stream with the camera is
+//! then that stream's latency, reported as `estimate_latency_s` (the attitude's) and
+//! `stream_latency_s`.
 
 use std::collections::VecDeque;
 use std::fs::File;
@@ -41,7 +44,8 @@ use serde_json::json;
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::flight::comparison::{deviation, error_cov, estimate, Deviation, Hold, Observation, Offset, QuadTrack, Running};
+use crate::flight::comparison::{deviation, error_cov, Deviation, Hold, Motion, Observation, QuadTrack, Running};
+use crate::flight::offsets::{estimate, Clock, Offset};
 use crate::flight::frames::{format_pose, parse_pose};
 use crate::flight::store::Store;
 use crate::flight::verdict::{effective_samples, Verdict};
@@ -65,7 +69,7 @@ pub const DEVIATIONS: Out<DeviationSample> = Out::new(1, "deviations");
 pub struct CompareParams {
     /// the board's pose in the drone's body frame (FRD): X,Y,Z,ROLL,PITCH,YAW in m and deg
     pub board_mount: String,
-    /// the drone's pose at a camera time: zero-order hold (the seed) or interpolation
+    /// the drone's pose at a camera time: interpolation, or zero-order hold (the seed's; the band then holds what the hold misses)
     #[serde(default)]
     pub hold: OneOf<Holds>,
     /// the drone's time axis: log (the host's receive time, as a tlog stamps it) or boot (the vehicle's time_boot_ms)
@@ -77,21 +81,27 @@ pub struct CompareParams {
     /// drone clock − camera clock, seconds: the first guess (clock = fit) or the known value (clock = shared)
     #[serde(default)]
     pub time_offset_s: f64,
-    /// starting offsets are tried this far either side of the guess
+    /// clock offsets are searched this far either side of the guess
     #[serde_inline_default(0.5)]
     pub time_search_s: f64,
-    /// spacing of the starting offsets
-    #[serde_inline_default(0.1)]
+    /// spacing of the clock offsets the search profiles
+    #[serde_inline_default(0.005)]
     pub time_step_s: f64,
-    /// camera seconds gathered before the first estimate
-    #[serde_inline_default(10.0)]
+    /// camera seconds gathered before the first estimate, whose comparisons are provisional
+    #[serde_inline_default(3.0)]
     pub warmup_s: f64,
+    /// camera seconds after which the estimates are no longer provisional (if the flight pins the clock down)
+    #[serde_inline_default(10.0)]
+    pub settle_s: f64,
     /// camera seconds between estimates
     #[serde_inline_default(5.0)]
     pub reestimate_s: f64,
     /// inline: re-estimates run on the per-frame path, so a replay gives the same answer every time; background: on a thread of idle priority, while frames are compared with the offsets of the last estimate (a live graph on few cores)
     #[serde(default)]
     pub reestimate_in: OneOf<ReestimateIn>,
+    /// leave the poses outside the error model's training range (their bands extrapolated) out of the statistics and the verdict
+    #[serde(default)]
+    pub in_range_only: bool,
     /// file name stem of NAME.csv and NAME.json, in the --out folder; a path in it names a folder of its own (post-a/compare: one camera post's, for `posewatch report` to combine)
     #[serde_inline_default("compare".into())]
     pub name: String,
@@ -99,7 +109,7 @@ pub struct CompareParams {
 
 pub struct Holds;
 impl Choices for Holds {
-    const NAMES: &'static [&'static str] = &["zoh", "interpolate"];
+    const NAMES: &'static [&'static str] = &["interpolate", "zoh"];
 }
 
 pub struct QuadClocks;
@@ -122,8 +132,7 @@ struct Job {
     obs: Vec<Observation>,
     quad: QuadTrack,
     mount: Isometry3<f64>,
-    starts: Vec<f64>,
-    shared_clock: bool,
+    clock: Clock,
 }
 
 /// Live re-estimates off the per-frame path. An estimate takes about 0.5 s here; inline, on
@@ -146,7 +155,7 @@ impl Background {
                 // At worst (refused) it runs at normal priority: slower frames, same answers.
                 let _ = posewatch_engine::priority::give_way();
                 for job in inbox {
-                    let r = estimate(&job.obs, &job.quad, &job.mount, &job.starts, job.shared_clock);
+                    let r = estimate(&job.obs, &job.quad, &job.mount, job.clock);
                     if outbox.send(r).is_err() {
                         return;
                     }
@@ -203,9 +212,24 @@ struct Kept {
     tag: SourceTag,
     obs: Observation,
     k: f64,
-    /// 1: inside the error model's training range (u32, not bool: any bytes are a `Kept`).
+    /// 1: inside the error model's training range; 1 in `extrapolated`: outside, with the
+    /// model's extrapolated band (u32, not bool: any bytes are a `Kept`).
     in_range: u32,
-    _pad: u32,
+    extrapolated: u32,
+}
+
+/// A new estimate sends again what a viewer shows (the dashboard plots the last 30 s, which
+/// at 30 poses a second fits its input's ring of 1024 whole, so the final offsets' poses
+/// reach it whole as the run ends)…
+const RESTAMP_S: f64 = 30.0;
+/// …this many poses a message, on top of the message's own.
+const RESTAMP_BATCH: usize = 30;
+
+/// Whether offsets moved enough from `a` to `b` for what was compared under `a` to be sent
+/// again: a millisecond of the clock, a millimetre or a hundredth of a degree of the camera.
+fn moved(a: &Offset, b: &Offset) -> bool {
+    let d = a.launch_camera.inverse() * b.launch_camera;
+    (a.time_offset_s - b.time_offset_s).abs() > 1e-3 || (a.position_lag_s - b.position_lag_s).abs() > 1e-3 || d.translation.vector.norm() > 1e-3 || d.rotation.angle() > 0.01f64.to_radians()
 }
 
 /// Seconds of the drone's track kept resident after an estimate: what the poses waiting
@@ -222,16 +246,27 @@ pub struct Settings {
     pub search_s: f64,
     pub step_s: f64,
     pub warmup_s: f64,
+    pub settle_s: f64,
     pub reestimate_s: f64,
+    pub in_range_only: bool,
 }
 
 impl Settings {
-    fn starts(&self, around: f64, wide: bool) -> Vec<f64> {
+    /// Whether a kept pose counts in the statistics: in range, or extrapolated unless
+    /// `in_range_only`.
+    fn counts(&self, k: &Kept) -> bool {
+        k.in_range != 0 || (k.extrapolated != 0 && !self.in_range_only)
+    }
+
+    /// The clock for an estimate: the whole search range about the guess, held with a
+    /// shared clock. Every estimate, live or final, searches it all: one started near the
+    /// last could only walk to a neighbouring minimum (live offsets strayed 0.13 s from the
+    /// final one so).
+    fn clock(&self) -> Clock {
         if self.shared_clock {
-            return vec![self.guess_s];
+            return Clock::Held(self.guess_s);
         }
-        let n = if wide { (self.search_s / self.step_s.max(1e-3)).round() as i64 } else { 1 };
-        (-n..=n).map(|k| around + k as f64 * self.step_s).collect()
+        Clock::Fit { lo: self.guess_s - self.search_s, hi: self.guess_s + self.search_s, step: self.step_s }
     }
 }
 
@@ -254,6 +289,16 @@ pub struct Compare {
     background: Option<Background>,
     offset: Option<Offset>,
     estimated_at: f64,
+    /// The estimates so far (the offsets' revision is their count), each as the flight
+    /// stood: camera time, clock offset and its σ, provisional.
+    estimates: Vec<(f64, f64, f64, bool)>,
+    /// When the first pose arrived and when the first was compared (monotonic ns): how long
+    /// a user waits for the first comparison.
+    first_pose_ns: Option<u64>,
+    first_compared_ns: Option<u64>,
+    /// Poses already compared under an earlier estimate, to send again under the latest:
+    /// `kept[restamp.0..restamp.1]`, a batch at a time.
+    restamp: (usize, usize),
     running: Running,
     /// The latest in-range deviations, in time order, and the share of effective samples
     /// among them per dimension: what the live verdict's interval rests on.
@@ -268,7 +313,7 @@ pub struct Compare {
     rows: u64,
 }
 
-pub const CSV_HEADER: &str = "source,t_camera_s,in_range,drone_x_m,drone_y_m,drone_z_m,drone_roll_deg,drone_pitch_deg,drone_yaw_deg,camera_x_m,camera_y_m,camera_z_m,camera_roll_deg,camera_pitch_deg,camera_yaw_deg,dev_x_m,dev_y_m,dev_z_m,dev_roll_deg,dev_pitch_deg,dev_yaw_deg,band_x_m,band_y_m,band_z_m,band_roll_deg,band_pitch_deg,band_yaw_deg,inside_x,inside_y,inside_z,inside_roll,inside_pitch,inside_yaw,sigma_x_m,sigma_y_m,sigma_z_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg";
+pub const CSV_HEADER: &str = "source,t_camera_s,in_range,drone_x_m,drone_y_m,drone_z_m,drone_roll_deg,drone_pitch_deg,drone_yaw_deg,camera_x_m,camera_y_m,camera_z_m,camera_roll_deg,camera_pitch_deg,camera_yaw_deg,dev_x_m,dev_y_m,dev_z_m,dev_roll_deg,dev_pitch_deg,dev_yaw_deg,band_x_m,band_y_m,band_z_m,band_roll_deg,band_pitch_deg,band_yaw_deg,inside_x,inside_y,inside_z,inside_roll,inside_pitch,inside_yaw,sigma_x_m,sigma_y_m,sigma_z_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,extrapolated";
 
 impl StageKind for Compare {
     const NAME: &'static str = "compare";
@@ -293,9 +338,11 @@ impl StageKind for Compare {
             shared_clock: p.clock == "shared",
             guess_s: p.time_offset_s,
             search_s: p.time_search_s.max(0.0),
-            step_s: p.time_step_s,
+            step_s: p.time_step_s.max(1e-4),
             warmup_s: p.warmup_s.max(1.0),
+            settle_s: p.settle_s.max(p.warmup_s),
             reestimate_s: p.reestimate_s.max(0.5),
+            in_range_only: p.in_range_only,
         };
         let stem = &p.name;
         let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
@@ -308,7 +355,7 @@ impl StageKind for Compare {
         let quad = QuadTrack::in_files(&flight_dir, carry_on)?;
         let kept = Store::in_file(&flight_dir.join("poses"), carry_on)?;
         let next = kept.len();
-        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept, carried_on: next as u64, next, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
+        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept, carried_on: next as u64, next, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, estimates: Vec::new(), first_pose_ns: None, first_compared_ns: None, restamp: (0, 0), running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
     }
 }
 
@@ -325,7 +372,7 @@ fn row(w: &mut impl Write, k: &Kept, d: &Deviation) -> std::io::Result<()> {
     for v in &d.sigma {
         write!(w, ",{v:.6e}")?;
     }
-    writeln!(w)
+    writeln!(w, ",{}", k.extrapolated)
 }
 
 impl Compare {
@@ -340,7 +387,6 @@ impl Compare {
     /// the same time an hour into a flight as a minute in. From every pose, with the wide
     /// search of clock offsets, the final one took 26 s after a 22-minute flight here, which
     /// is far past the watchdog. Every pose still gets its deviation from the final offsets.
-    /// The clock offsets are searched wide until there is an offset, then around it.
     fn estimate(&mut self, last: bool) -> Result<(), StageError> {
         let background = self.background.as_ref().filter(|_| !last);
         // One at a time: a re-estimate due while one runs waits for the next turn, and the
@@ -348,19 +394,14 @@ impl Compare {
         if background.is_some_and(|bg| !bg.free()) {
             return Ok(());
         }
-        let around = self.offset.map_or(self.s.guess_s, |o| o.time_offset_s);
         let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
-        let obs: Vec<Observation> = self.kept.as_slice().iter().step_by(every).map(|k| k.obs).collect();
-        // The final estimate searches wide from the guess, as the first one did, and not around
-        // the last live one: which neighbouring minimum the live re-estimates ended in depends
-        // on how the inputs interleaved, so starting there made the final answer differ from
-        // run to run of the same flight (`frames_give_what_the_video_gives` saw it).
-        let starts = if last { self.s.starts(self.s.guess_s, true) } else { self.s.starts(around, self.offset.is_none()) };
+        let obs: Vec<Observation> = (0..self.kept.len()).step_by(every).map(|i| self.observed(i)).collect();
+        let clock = self.s.clock();
         if let Some(bg) = self.background.as_mut().filter(|_| !last) {
-            bg.submit(Job { obs, quad: self.quad.snapshot(), mount: self.s.mount, starts, shared_clock: self.s.shared_clock });
+            bg.submit(Job { obs, quad: self.quad.snapshot(), mount: self.s.mount, clock });
             return Ok(());
         }
-        self.took(estimate(&obs, &self.quad, &self.s.mount, &starts, self.s.shared_clock), last)
+        self.took(estimate(&obs, &self.quad, &self.s.mount, clock), last)
     }
 
     /// A background estimate that has finished, taken as an inline one would be.
@@ -377,8 +418,14 @@ impl Compare {
             Ok(o) => {
                 // The running statistics carry on: each pose keeps the deviation it got under
                 // the offsets of its time (recomputing them all would grow with the flight);
-                // the final pass gives every one the final offsets.
+                // the final pass gives every one the final offsets. What a viewer shows of the
+                // last [`RESTAMP_S`] is sent again under these, if they moved.
+                if !last && self.offset.is_some_and(|p| moved(&p, &o)) {
+                    self.restamp = (self.restamp_from(), self.next);
+                }
                 self.offset = Some(o);
+                let t = self.kept.as_slice().last().map_or(0.0, |k| k.obs.t_s);
+                self.estimates.push((t, o.time_offset_s, o.time_offset_sigma_s(), self.provisional(&o) && !last));
                 Ok(())
             }
             // Too early (no overlap yet): try again later.
@@ -410,21 +457,93 @@ impl Compare {
         out.settled();
         let fail = |p: &PathBuf, e: std::io::Error| StageError(format!("{}: {e}", p.display()));
         while self.next < self.kept.len() && self.covered(self.kept.as_slice()[self.next].obs.t_s + o.time_offset_s) {
-            let k = self.kept.as_slice()[self.next];
+            let (k, obs) = (self.kept.as_slice()[self.next], self.observed(self.next));
             self.next += 1;
             let origin = self.waiting.pop_front().unwrap_or_else(|| out.origin());
-            let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) else { continue };
-            if k.in_range != 0 {
+            let Some(d) = deviation(&obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) else { continue };
+            if self.s.counts(&k) {
                 self.running.add(&d);
                 self.remember(d.deviation);
             }
             row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
             self.rows += 1;
-            let sample = DeviationSample { t_drone_s: k.obs.t_s + o.time_offset_s, t_camera_s: k.obs.t_s, drone: d.drone, camera: d.camera, deviation: d.deviation, sigma: d.sigma, band: d.band, in_range: k.in_range, _pad: 0 };
-            out.send_from(&origin, DEVIATIONS, &sample)?;
+            self.first_compared_ns.get_or_insert_with(posewatch_engine::clock::monotonic_ns);
+            out.send_from(&origin, DEVIATIONS, &self.sample(&k, &d, &o, false))?;
             out.send_from(&origin, STATS, &self.stats(k.obs.t_s, &o, false))?;
         }
+        self.send_restamped(out, &o)
+    }
+
+    /// Kept pose `i` with the motion the camera saw about it (from the poses kept so far).
+    fn observed(&self, i: usize) -> Observation {
+        let kept = self.kept.as_slice();
+        Observation { motion: Motion::about(i, kept.len(), |j| (kept[j].obs.t_s, kept[j].obs.camera_board)), ..kept[i].obs }
+    }
+
+    /// The first kept pose a viewer still shows: [`RESTAMP_S`] before the last compared.
+    fn restamp_from(&self) -> usize {
+        let kept = &self.kept.as_slice()[..self.next.min(self.kept.len())];
+        let Some(last) = kept.last() else { return 0 };
+        kept.partition_point(|k| k.obs.t_s < last.obs.t_s - RESTAMP_S)
+    }
+
+    /// Up to [`RESTAMP_BATCH`] of the poses waiting to be sent again under offsets `o`: a
+    /// batch per message taken, so no frame waits for all of them.
+    fn send_restamped(&mut self, out: &mut Outputs, o: &Offset) -> Result<(), StageError> {
+        let (from, until) = self.restamp;
+        let to = until.min(from + RESTAMP_BATCH);
+        for i in from..to {
+            let k = self.kept.as_slice()[i];
+            match deviation(&self.observed(i), k.k, o, &self.quad, &self.s.mount, self.s.hold) {
+                Some(d) => out.send(DEVIATIONS, &self.sample(&k, &d, o, false))?,
+                None => out.send(DEVIATIONS, &self.withdrawn(&k, o, false))?,
+            }
+        }
+        self.restamp.0 = to;
         Ok(())
+    }
+
+    /// The message of one compared pose.
+    fn sample(&self, k: &Kept, d: &Deviation, o: &Offset, concluded: bool) -> DeviationSample {
+        DeviationSample {
+            t_drone_s: k.obs.t_s + o.time_offset_s,
+            t_camera_s: k.obs.t_s,
+            drone: d.drone,
+            camera: d.camera,
+            deviation: d.deviation,
+            sigma: d.sigma,
+            band: d.band,
+            in_range: k.in_range,
+            extrapolated: k.extrapolated,
+            revision: self.estimates.len() as u32,
+            concluded: concluded as u32,
+        }
+    }
+
+    /// The message that withdraws pose `k`'s sample: compared under earlier offsets, it has
+    /// no telemetry at its time under `o` (neither in range nor extrapolated, no band).
+    fn withdrawn(&self, k: &Kept, o: &Offset, concluded: bool) -> DeviationSample {
+        DeviationSample {
+            t_drone_s: k.obs.t_s + o.time_offset_s,
+            t_camera_s: k.obs.t_s,
+            drone: [0.0; 6],
+            camera: [0.0; 6],
+            deviation: [0.0; 6],
+            sigma: [0.0; 6],
+            band: [0.0; 6],
+            in_range: 0,
+            extrapolated: 0,
+            revision: self.estimates.len() as u32,
+            concluded: concluded as u32,
+        }
+    }
+
+    /// Whether offsets `o` are provisional: fewer than `settle_s` of camera time behind them,
+    /// or a clock the flight does not pin down.
+    fn provisional(&self, o: &Offset) -> bool {
+        let kept = self.kept.as_slice();
+        let span = kept.last().zip(kept.first()).map_or(0.0, |(l, f)| l.obs.t_s - f.obs.t_s);
+        span < self.s.settle_s || o.clock.is_some_and(|c| !c.pinned())
     }
 
     /// One in-range deviation into `recent`; the share of effective samples is worked out
@@ -467,12 +586,14 @@ impl Compare {
             camera_sigma: v.camera_sigma,
             more_accurate: v.codes(),
             concluded: concluded as u32,
-            _pad: 0,
+            provisional: (!concluded && self.provisional(o)) as u32,
         }
     }
 
-    /// The final estimate over the whole flight: NAME.csv again, and NAME.json.
-    fn conclude(&mut self) -> Result<(), StageError> {
+    /// The final estimate over the whole flight: NAME.csv again, NAME.json, and every pose's
+    /// deviation sent again under it (`concluded`), so that what viewers and recorders hold
+    /// ends as NAME.csv does.
+    fn conclude(&mut self, out: &mut Outputs) -> Result<(), StageError> {
         if self.quad.attitude.is_empty() || self.quad.position.is_empty() {
             return Err(StageError(format!("no drone poses arrived on `quad` ({} attitudes, {} positions): the telemetry has no ATTITUDE with LOCAL_POSITION_NED (or GLOBAL_POSITION_INT)", self.quad.attitude.len(), self.quad.position.len())));
         }
@@ -483,29 +604,37 @@ impl Compare {
         let mut w = BufWriter::new(File::create(&tmp).map_err(|e| fail(&tmp, e))?);
         writeln!(w, "{CSV_HEADER}").map_err(|e| fail(&tmp, e))?;
         let mut running = Running::default();
-        let (mut compared, mut out_of_range) = (0u64, 0u64);
+        let (mut compared, mut in_range, mut extrapolated) = (0u64, 0u64, 0u64);
         let (mut devs, mut sigmas) = (Vec::with_capacity(self.kept.len()), Vec::with_capacity(self.kept.len()));
-        for k in self.kept.as_slice() {
-            if let Some(d) = deviation(&k.obs, k.k, &o, &self.quad, &self.s.mount, self.s.hold) {
-                compared += 1;
-                if k.in_range != 0 {
-                    running.add(&d);
-                    devs.push(d.deviation);
-                    sigmas.push(d.sigma);
-                } else {
-                    out_of_range += 1;
+        for (i, k) in self.kept.as_slice().iter().enumerate() {
+            let Some(d) = deviation(&self.observed(i), k.k, &o, &self.quad, &self.s.mount, self.s.hold) else {
+                // Compared live, but not under the final offsets (no telemetry at its time
+                // now): its live sample goes.
+                if i < self.next {
+                    out.send(DEVIATIONS, &self.withdrawn(k, &o, true))?;
                 }
-                row(&mut w, k, &d).map_err(|e| fail(&tmp, e))?;
+                continue;
+            };
+            out.send(DEVIATIONS, &self.sample(k, &d, &o, true))?;
+            compared += 1;
+            in_range += (k.in_range != 0) as u64;
+            extrapolated += (k.extrapolated != 0) as u64;
+            if self.s.counts(k) {
+                running.add(&d);
+                devs.push(d.deviation);
+                sigmas.push(d.sigma);
             }
+            row(&mut w, k, &d).map_err(|e| fail(&tmp, e))?;
         }
         let verdict = crate::flight::verdict::verdict(&devs, &sigmas);
         self.verdict = Some(verdict);
-        // With one clock, the shift that best aligns the drone's estimate with the camera is
-        // the estimator's latency.
+        // With one clock, the shift that best aligns each stream of the drone's estimate with
+        // the camera is that stream's latency.
         let latency = if self.s.shared_clock {
-            let obs: Vec<Observation> = self.kept.as_slice().iter().filter(|k| k.in_range != 0).map(|k| k.obs).collect();
+            let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
+            let obs: Vec<Observation> = (0..self.kept.len()).step_by(every).filter(|&i| self.s.counts(&self.kept.as_slice()[i])).map(|i| self.observed(i)).collect();
             let s = Settings { shared_clock: false, ..self.s.clone() };
-            estimate(&obs, &self.quad, &self.s.mount, &s.starts(self.s.guess_s, true), false).ok().map(|f| f.time_offset_s - self.s.guess_s)
+            estimate(&obs, &self.quad, &self.s.mount, s.clock()).ok().map(|f| (f.time_offset_s - self.s.guess_s, f.time_offset_s + f.position_lag_s - self.s.guess_s))
         } else {
             None
         };
@@ -513,17 +642,31 @@ impl Compare {
         drop(w);
         std::fs::rename(&tmp, &self.csv_path).map_err(|e| fail(&self.csv_path, e))?;
         self.running = running;
+        let clock = o.clock.map(|c| {
+            json!({
+                "sigma_s": c.sigma_s(), "local_sigma_s": c.local_sigma_s, "profile_sigma_s": c.profile_sigma_s,
+                "competing_offsets_s": c.competing_s.iter().flatten().collect::<Vec<_>>(), "range_s": [c.range_s.0, c.range_s.1],
+                "pinned": c.pinned(), "advice": c.advice(),
+            })
+        });
+        let samples_used = if self.s.in_range_only { "in range" } else { "in range and extrapolated" };
         let summary = json!({
             "deviation_mean": running.mean, "deviation_std": running.std(),
-            "offset": six(&o.launch_camera), "time_offset_s": o.time_offset_s, "time_offset_sigma_s": o.cov[(6, 6)].sqrt(),
+            "offset": six(&o.launch_camera), "time_offset_s": o.time_offset_s, "time_offset_sigma_s": o.time_offset_sigma_s(),
+            "position_lag_s": o.position_lag_s, "position_lag_sigma_s": o.cov[(7, 7)].max(0.0).sqrt(),
+            "clock_evidence": clock,
+            "estimates": self.estimates.iter().map(|(t, dt, sd, p)| json!({ "t_camera_s": t, "time_offset_s": dt, "time_offset_sigma_s": sd, "provisional": p })).collect::<Vec<_>>(),
             "inside_band_fraction": running.inside_fraction(), "samples": running.n,
             "camera_sigma": running.camera_sigma(),
             "drone_sigma": verdict.drone_sigma, "drone_sigma_ci95": verdict.drone_sigma_ci95,
             "effective_samples": verdict.effective_samples, "more_accurate": verdict.more_accurate,
-            "out_of_range": out_of_range,
-            "in_range_fraction": (compared - out_of_range) as f64 / compared.max(1) as f64,
+            "samples_used": samples_used, "in_range_only": self.s.in_range_only,
+            "in_range_samples": in_range, "extrapolated_samples": extrapolated,
+            "out_of_range": compared - in_range,
+            "in_range_fraction": in_range as f64 / compared.max(1) as f64,
             "clock": if self.s.shared_clock { "shared" } else { "fit" },
-            "estimate_latency_s": latency,
+            "estimate_latency_s": latency.map(|l| l.0),
+            "stream_latency_s": latency.map(|(a, p)| json!({ "attitude": a, "position": p })),
             "offset_fit": { "rms_m": o.rms_m, "rms_deg": o.rms_deg, "pairs": o.pairs },
             "hold": if self.s.hold == Hold::Zoh { "zoh" } else { "interpolate" },
             "board_mount": format_pose(&self.s.mount),
@@ -534,9 +677,13 @@ impl Compare {
 }
 
 /// The drone's pose error per dimension, as the run ends.
-pub fn summary_table(r: &Running, o: &Offset, v: &Verdict) -> String {
+pub fn summary_table(r: &Running, o: &Offset, v: &Verdict, in_range_only: bool) -> String {
     let (mean, std, cam, inside) = (r.mean, r.std(), r.camera_sigma(), r.inside_fraction());
-    let mut t = format!("compare: the drone's pose error over {} samples in the error model's range (its estimate minus the camera's, launch frame; clock offset {:+.3} s, σ {:.1} ms)\n", r.n, o.time_offset_s, 1e3 * o.cov[(6, 6)].sqrt());
+    let which = if in_range_only { "in the error model's range" } else { "in the error model's range or with its extrapolated band" };
+    let mut t = format!("compare: the drone's pose error over {} samples {which} (its estimate minus the camera's, launch frame; clock offset {:+.3} s, σ {:.1} ms)\n", r.n, o.time_offset_s, 1e3 * o.time_offset_sigma_s());
+    if let Some(advice) = o.clock.and_then(|c| c.advice()) {
+        t += &format!("  warning: {advice}\n");
+    }
     t += "  dimension    mean   deviation σ  drone σ [95 % interval]   camera σ  inside band  more accurate\n";
     for (k, name) in ["x (m)", "y (m)", "z (m)", "roll (°)", "pitch (°)", "yaw (°)"].iter().enumerate() {
         let ci = v.drone_sigma_ci95[k];
@@ -555,7 +702,7 @@ impl Compare {
                 let p = &b.pose;
                 let camera_board = Isometry3::new(p.tvec.into(), p.rvec.into());
                 let k = if b.sigma[0] > 0.0 { b.band[0] / b.sigma[0] } else { 2.0 };
-                let kept = Kept { tag: p.tag, obs: Observation { t_s: p.tag.t_s, camera_board, cov: error_cov(&b.sigma, &p.cov) }, k, in_range: (b.in_range != 0) as u32, _pad: 0 };
+                let kept = Kept { tag: p.tag, obs: Observation::still(p.tag.t_s, camera_board, error_cov(&b.sigma, &p.cov)), k, in_range: (b.in_range != 0) as u32, extrapolated: (b.extrapolated != 0) as u32 };
                 self.kept.push(kept).map_err(StageError)?;
             }
         }
@@ -576,6 +723,7 @@ impl Worker for Compare {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
         if self.take(input.port, input.payload)? {
             self.waiting.push_back(out.origin());
+            self.first_pose_ns.get_or_insert_with(posewatch_engine::clock::monotonic_ns);
         }
         self.advance(out)
     }
@@ -585,7 +733,7 @@ impl Worker for Compare {
             bg.stop();
         }
         self.collect()?;
-        self.conclude()?;
+        self.conclude(out)?;
         if let Some(o) = self.offset {
             out.send(STATS, &self.stats(self.kept.as_slice().last().map_or(0.0, |k| k.obs.t_s), &o, true))?;
         }
@@ -593,10 +741,14 @@ impl Worker for Compare {
     }
 
     fn summary(&self) -> Option<String> {
-        Some(summary_table(&self.running, &self.offset?, self.verdict.as_ref()?))
+        Some(summary_table(&self.running, &self.offset?, self.verdict.as_ref()?, self.s.in_range_only))
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("compared", self.rows), ("poses", self.kept.len() as u64), ("carried_on", self.carried_on), ("attitudes", self.quad.attitude.len() as u64), ("positions", self.quad.position.len() as u64)]
+        let first = match (self.first_pose_ns, self.first_compared_ns) {
+            (Some(p), Some(c)) => c.saturating_sub(p) / 1_000_000,
+            _ => 0,
+        };
+        vec![("compared", self.rows), ("poses", self.kept.len() as u64), ("carried_on", self.carried_on), ("attitudes", self.quad.attitude.len() as u64), ("positions", self.quad.position.len() as u64), ("first_comparison_ms", first), ("estimates", self.estimates.len() as u64)]
     }
 }

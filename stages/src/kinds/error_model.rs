@@ -1,7 +1,7 @@
 //! `error-model`: every camera pose gets σ of its error from the study's model, and a band
 //! of ±`band_sigma`·σ (seed §4, Figure 5.2); see [`crate::study::error_model`] for what σ is. Poses
-//! outside the range the model was trained on are marked (`in_range = 0`), or dropped with
-//! `outside = "drop"`. A model of another board or camera is refused when the stage is built,
+//! outside the range the model was trained on get the model's extrapolated band and are
+//! marked so (`in_range = 0`, `extrapolated = 1`), or are dropped with `outside = "drop"`. A model of another board or camera is refused when the stage is built,
 //! unless `allow_other_board`. No allocation per pose.
 
 use posewatch_engine::params::{Choices, FilePath, OneOf};
@@ -38,7 +38,7 @@ pub struct ErrorModelParams {
     /// half-width of the band in standard deviations of the camera's error
     #[serde_inline_default(2.0)]
     pub band_sigma: f64,
-    /// poses outside the model's training range: mark them (in_range = 0) or drop them
+    /// poses outside the model's training range: give them the model's extrapolated band, marked (extrapolated = 1), or drop them
     #[serde(default)]
     pub outside: OneOf<Outside>,
 }
@@ -77,7 +77,7 @@ impl Worker for ErrorModelStage {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
         let pose = input.read(POSES)?;
         if pose.found == 0 {
-            return out.send(BANDS, &Banded { pose: *pose, band: [0.0; 6], sigma: [0.0; 6], in_range: 0, _pad: 0 });
+            return out.send(BANDS, &Banded { pose: *pose, band: [0.0; 6], sigma: [0.0; 6], in_range: 0, extrapolated: 0 });
         }
         let banded = self.bander.band(pose);
         if banded.in_range == 0 {
@@ -91,6 +91,6 @@ impl Worker for ErrorModelStage {
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("banded", self.banded), ("outside_range", self.outside)]
+        vec![("banded", self.banded), ("extrapolated", self.outside)]
     }
 }

@@ -1,7 +1,9 @@
 //! `mcap`: every compared pose into the run's output folder as NAME.mcap, ROS 2 messages
 //! that Foxglove opens as they are and `ros2 bag play` replays (topics in
-//! [`crate::ros2::record_deviation`]). The poses carry the offsets of the moment they were
-//! compared; `posewatch report DIR --mcap` writes the final ones.
+//! [`crate::ros2::record_deviation`]). Live, the poses carry the offsets of the moment they
+//! were compared; as the run ends, `compare` sends every pose again under its final
+//! offsets (`concluded`), and those are the file: it then holds what NAME.csv of the
+//! comparison holds. A run cut short keeps the live ones.
 //!
 //! An MCAP file is whole only once its summary is written, at the end of the run. A
 //! restarted stage is journaled: it gets every pose of its earlier lives again and writes
@@ -34,6 +36,10 @@ pub struct McapParams {
 pub struct McapRecord {
     /// Taken at the end, to write the summary.
     recording: Option<Recording<BufWriter<File>>>,
+    /// The final poses' recording, from the first concluded one on, beside the live one
+    /// until the end replaces the live one with it.
+    concluded: Option<Recording<BufWriter<File>>>,
+    path: std::path::PathBuf,
     samples: u64,
 }
 
@@ -47,15 +53,27 @@ impl StageKind for McapRecord {
     fn build(ctx: &BuildContext, p: McapParams) -> Result<StageImpl, String> {
         // Nothing of an earlier life is kept: the journal gives it all back.
         let (file, path) = ctx.open_output(&format!("{}.mcap", p.name), Layout::Records(|_| 0))?;
-        Ok(StageImpl::Worker(Box::new(McapRecord { recording: Some(Recording::new(file, &path)?), samples: 0 })))
+        Ok(StageImpl::Worker(Box::new(McapRecord { recording: Some(Recording::new(file, &path)?), concluded: None, path, samples: 0 })))
     }
 }
 
 impl McapRecord {
+    /// The final recording's file until it replaces the live one.
+    fn concluded_path(&self) -> std::path::PathBuf {
+        self.path.with_extension("mcap.concluded")
+    }
+
     fn take(&mut self, input: &Input) -> Result<(), StageError> {
         let s = input.read(DEVIATIONS)?;
-        let rec = self.recording.as_mut().ok_or("the recording was already finished")?;
-        record_deviation(rec, s).map_err(StageError)?;
+        if s.in_range == 0 && s.extrapolated == 0 {
+            // A pose withdrawn: no telemetry at its time under later offsets.
+            return Ok(());
+        }
+        if s.concluded != 0 && self.concluded.is_none() {
+            self.concluded = Some(Recording::create(&self.concluded_path()).map_err(StageError)?);
+        }
+        let rec = if s.concluded != 0 { self.concluded.as_mut() } else { self.recording.as_mut() };
+        record_deviation(rec.ok_or("the recording was already finished")?, s).map_err(StageError)?;
         self.samples += 1;
         Ok(())
     }
@@ -75,10 +93,14 @@ impl Worker for McapRecord {
     }
 
     fn finish(&mut self, _out: &mut Outputs) -> Result<(), StageError> {
-        match self.recording.take() {
-            Some(r) => r.finish().map_err(StageError),
-            None => Ok(()),
+        if let Some(r) = self.recording.take() {
+            r.finish().map_err(StageError)?;
         }
+        if let Some(r) = self.concluded.take() {
+            r.finish().map_err(StageError)?;
+            std::fs::rename(self.concluded_path(), &self.path).map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
+        }
+        Ok(())
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {

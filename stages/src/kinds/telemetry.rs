@@ -60,6 +60,12 @@ pub struct TelemetryParams {
     /// sim: how late the position is, seconds (a GPS-like lag)
     #[serde(default)]
     pub sim_delay_s: f64,
+    /// sim: how late the attitude is, seconds (each stream has its own latency)
+    #[serde(default)]
+    pub sim_attitude_delay_s: f64,
+    /// sim: how long the noise stays correlated, seconds (0: white; else it wanders, as an estimator's error does)
+    #[serde(default)]
+    pub sim_wander_s: f64,
     /// sim: seed of the noise
     #[serde_inline_default(1)]
     pub sim_seed: u64,
@@ -85,17 +91,20 @@ enum Feed {
 /// The sim's error model from the stage's parameters, or the parameter at fault.
 fn sim_error(p: &TelemetryParams) -> Result<ErrorModel, (&'static str, String)> {
     let triple = |name: &'static str, text: &str| crate::synthetic::quad_sim::parse_triple(text).map_err(|e| (name, e));
-    let (drift, delay) = (p.sim_drift, p.sim_delay_s);
-    if !(drift >= 0.0 && delay >= 0.0) {
-        return Err(("sim_drift", format!("drift {drift} and delay {delay}: expected zero or more")));
+    for (name, v) in [("sim_drift", p.sim_drift), ("sim_delay_s", p.sim_delay_s), ("sim_attitude_delay_s", p.sim_attitude_delay_s), ("sim_wander_s", p.sim_wander_s)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err((name, format!("{v}: expected zero or more")));
+        }
     }
     Ok(ErrorModel {
         bias_m: triple("sim_bias_m", &p.sim_bias_m)?,
         noise_m: triple("sim_noise_m", &p.sim_noise_m)?,
         bias_deg: triple("sim_bias_deg", &p.sim_bias_deg)?,
         noise_deg: triple("sim_noise_deg", &p.sim_noise_deg)?,
-        drift_m_per_sqrt_s: drift,
-        delay_s: delay,
+        drift_m_per_sqrt_s: p.sim_drift,
+        wander_s: p.sim_wander_s,
+        delay_s: p.sim_delay_s,
+        attitude_delay_s: p.sim_attitude_delay_s,
         seed: p.sim_seed,
     })
 }

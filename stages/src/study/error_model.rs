@@ -20,28 +20,19 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::messages::{Banded, Pose};
+use crate::study::extrapolation::Extrapolation;
 use crate::study::rbf::Network;
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 
 pub const FORMAT: &str = "posewatch-error-model";
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 pub const INPUTS: [&str; 6] = ["cam_tx_m", "cam_ty_m", "cam_tz_m", "cam_roll_deg", "cam_pitch_deg", "cam_yaw_deg"];
 /// The largest relative difference in focal length between the study's camera and the one a
 /// model is applied with before the model refuses.
 pub const FOCAL_TOLERANCE: f64 = 0.05;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Range {
-    pub min: [f64; 6],
-    pub max: [f64; 6],
-}
-
-impl Range {
-    pub fn contains(&self, x: &[f64; 6]) -> bool {
-        x.iter().zip(self.min.iter().zip(&self.max)).all(|(v, (lo, hi))| v >= lo && v <= hi)
-    }
-}
+pub use super::domain::Range;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Model {
@@ -90,12 +81,53 @@ pub struct ErrorModel {
     pub version: u32,
     pub inputs: [String; 6],
     pub measured_with: MeasuredWith,
+    /// The box of pose space the networks were trained in (x, y, z in m; roll, pitch, yaw
+    /// in deg of T_camera_board).
     pub training_range: Range,
+    /// The band of a pose outside that box.
+    pub extrapolation: Extrapolation,
     /// f_x, f_y, f_z and f_roll, f_pitch, f_yaw: ln(|e| / σ_pose) per dimension.
     pub position: Model,
     pub orientation: Model,
     /// scale_d, calibrated on held-out data.
     pub scale: [f64; 6],
+    /// σ of the study's own calibration of the camera (its refined intrinsics): an error
+    /// there is a bias of every later session's poses, which the study's errors cannot show
+    /// (they were measured with the intrinsics fitted to them), so the band adds it.
+    pub intrinsics_sigma: IntrinsicsSigma,
+}
+
+/// One standard deviation of each intrinsic the study refined, pixels (0: not refined).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IntrinsicsSigma {
+    pub fx_px: f64,
+    pub fy_px: f64,
+    pub cx_px: f64,
+    pub cy_px: f64,
+}
+
+impl IntrinsicsSigma {
+    /// σ of a pose's error (m, deg, in the one definition) from the intrinsics' error, to
+    /// first order, for a camera of focal lengths `fx`, `fy`. A focal length off by δ leaves
+    /// the board's image as it is only with the board δ/f further away: the range scales. A
+    /// principal point off by δ turns every ray by δ/f: the board moves sideways by its
+    /// range times that, and turns with it (in the board's frame, as the error's rotation is).
+    pub fn pose_sigma(&self, fx: f64, fy: f64, pose: &Pose) -> [f64; 6] {
+        let z = pose.tvec[2].abs();
+        let (ax, ay) = (self.cx_px / fx, self.cy_px / fy);
+        let r = nalgebra::Rotation3::new(nalgebra::Vector3::from(pose.rvec));
+        // The rays' turn, in the camera frame: about y for cx, about x for cy; into the board's.
+        let turn: [f64; 3] = std::array::from_fn(|i| ((r[(0, i)] * ay).powi(2) + (r[(1, i)] * ax).powi(2)).sqrt().to_degrees());
+        [z * ax, z * ay, z * (self.fx_px / fx).max(self.fy_px / fy), turn[0], turn[1], turn[2]]
+    }
+
+    fn check(&self) -> Result<(), String> {
+        let all = [self.fx_px, self.fy_px, self.cx_px, self.cy_px];
+        if all.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(format!("intrinsics_sigma {all:?}: expected four σ in pixels, each 0 or more"));
+        }
+        Ok(())
+    }
 }
 
 impl ErrorModel {
@@ -110,10 +142,16 @@ impl ErrorModel {
         if version != Some(VERSION as u64) {
             return Err(format!("{name}: model version {version:?}: this posewatch reads version {VERSION}; train it again with this version's `posewatch study accuracy`"));
         }
-        let model: ErrorModel = serde_json::from_value(value).map_err(|e| format!("{name}: {e}"))?;
+        let model: ErrorModel = serde_json::from_value(value).map_err(|e| format!("{name}: {e}: expected what `posewatch study accuracy` writes (format {FORMAT} version {VERSION})"))?;
         if model.scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(format!("{name}: scale {:?}: expected six positive numbers", model.scale));
         }
+        let r = &model.training_range;
+        if (0..6).any(|d| !(r.min[d].is_finite() && r.max[d].is_finite() && r.min[d] <= r.max[d])) {
+            return Err(format!("{name}: training_range {:?} to {:?}: expected six finite ranges, each min ≤ max", r.min, r.max));
+        }
+        model.extrapolation.check().map_err(|e| format!("{name}: {e}"))?;
+        model.intrinsics_sigma.check().map_err(|e| format!("{name}: {e}"))?;
         Ok(model)
     }
 }
@@ -193,12 +231,22 @@ pub fn sigma_of(scale: &[f64; 6], pose_sigma: &[f64; 6], f: &[f64; 6]) -> [f64; 
     std::array::from_fn(|k| scale[k] * pose_sigma[k] * f[k].exp())
 }
 
+/// Where a pose lies for the model: inside the box it was trained in, or outside it with an
+/// extrapolated band.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Domain {
+    InRange,
+    Extrapolated,
+}
+
 /// The band of one pose: what the `error-model` stage computes, and `posewatch bands`.
 pub struct Bander {
     position: Compiled,
     orientation: Compiled,
     range: Range,
+    extrapolation: Extrapolation,
     scale: [f64; 6],
+    intrinsics: (IntrinsicsSigma, f64, f64),
     band_sigma: f64,
     /// What differs between the model's board and camera and the ones it is applied with,
     /// if the user allowed it.
@@ -218,24 +266,48 @@ impl Bander {
             return Err(format!("{}: the model was measured with {d}: its bands do not hold for another board or camera; run a study with this one, or pass --allow-other-board (allow_other_board = true) to use it anyway", path.display()));
         }
         let compile = |n| Compiled::new(n).map_err(|e| format!("{}: {e}", path.display()));
-        Ok(Bander { position: compile(&model.position.network)?, orientation: compile(&model.orientation.network)?, range: model.training_range, scale: model.scale, band_sigma, other_board })
+        Ok(Bander {
+            position: compile(&model.position.network)?,
+            orientation: compile(&model.orientation.network)?,
+            range: model.training_range,
+            extrapolation: model.extrapolation,
+            scale: model.scale,
+            intrinsics: (model.intrinsics_sigma, model.measured_with.fx, model.measured_with.fy),
+            band_sigma,
+            other_board,
+        })
     }
 
     pub fn range(&self) -> &Range {
         &self.range
     }
 
-    /// σ of the camera's error for a found pose (m, deg), and whether the pose is inside the
-    /// training range.
-    pub fn sigma(&self, pose: &Pose) -> ([f64; 6], bool) {
+    /// The model's σ at pose inputs `x` for a pose of σ `pose_sigma`.
+    fn at(&self, x: &[f64; 6], pose_sigma: &[f64; 6]) -> [f64; 6] {
+        let (p, o) = (self.position.predict(x), self.orientation.predict(x));
+        sigma_of(&self.scale, pose_sigma, &[p[0], p[1], p[2], o[0], o[1], o[2]])
+    }
+
+    /// σ of the camera's error for a found pose (m, deg), and where it lies: inside the
+    /// training range, or outside with the model's extrapolation. The calibration's own
+    /// error is added to either.
+    pub fn sigma(&self, pose: &Pose) -> ([f64; 6], Domain) {
         let x = inputs(pose);
-        let (p, o) = (self.position.predict(&x), self.orientation.predict(&x));
-        let f = [p[0], p[1], p[2], o[0], o[1], o[2]];
-        (sigma_of(&self.scale, &pose_sigma(&pose.cov), &f), self.range.contains(&x))
+        let own = pose_sigma(&pose.cov);
+        let (model, domain) = if self.range.contains(&x) {
+            (self.at(&x, &own), Domain::InRange)
+        } else {
+            let nearest = self.at(&self.range.clamp(&x), &own);
+            (self.extrapolation.sigma(&own, &nearest, self.range.outside_by(&x)), Domain::Extrapolated)
+        };
+        let (sigma, fx, fy) = &self.intrinsics;
+        let calibration = sigma.pose_sigma(*fx, *fy, pose);
+        (std::array::from_fn(|d| model[d].hypot(calibration[d])), domain)
     }
 
     pub fn band(&self, pose: &Pose) -> Banded {
-        let (sigma, in_range) = self.sigma(pose);
-        Banded { pose: *pose, band: sigma.map(|s| s * self.band_sigma), sigma, in_range: in_range as u32, _pad: 0 }
+        let (sigma, domain) = self.sigma(pose);
+        let in_range = domain == Domain::InRange;
+        Banded { pose: *pose, band: sigma.map(|s| s * self.band_sigma), sigma, in_range: in_range as u32, extrapolated: !in_range as u32 }
     }
 }

@@ -5,13 +5,16 @@
 
 pub mod align;
 pub mod coverage;
+pub mod domain;
 pub mod error_model;
+pub mod extrapolation;
 pub mod handeye;
 pub mod mocap;
 pub mod model;
 pub mod rbf;
 pub mod reference;
 pub mod refine;
+pub mod roles;
 pub mod selection;
 pub mod stats;
 pub mod sync;

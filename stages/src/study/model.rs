@@ -3,10 +3,14 @@
 //!
 //! - Frames are split by **blocks of time** into training, validation and test: neighbouring
 //!   frames are nearly the same pose, so a random split would judge the model on its own
-//!   training data. Blocks cycle train, train, validation, train, test.
+//!   training data. Blocks are dealt to the roles by what they hold, so that a region the
+//!   session saw only a few times reaches every role ([`crate::study::roles`]).
 //! - The **training set** is picked from the training blocks to be uniform in all six pose
 //!   dimensions (χ² p ≥ `min_p`, the seed's 0.45), with fewer samples if need be, down to
-//!   `min_samples`; below that the session is refused with the dimension named.
+//!   `min_samples`; where no such set spans the session, in the largest box of pose space
+//!   where one can be drawn ([`crate::study::domain`]; `strict` refuses instead).
+//! - Poses **outside the box** get an extrapolated band, by the rule that held on the
+//!   held-out poses outside it ([`crate::study::extrapolation`]).
 //! - The two networks learn ln(|e| / σ_pose) (see [`crate::study::error_model`]); their spread and
 //!   size are chosen by validation MSE, or are the seed's (0.8 / 85, 0.9 / 60) as a preset.
 //! - The **scale** per dimension is calibrated on the validation blocks so that ±2σ holds
@@ -20,7 +24,9 @@ use nalgebra::DMatrix;
 use crate::study::error_model::sigma_of;
 use crate::study::rbf::{self, Network};
 use super::coverage::{calibrate_scale, Judged};
-use super::selection::{self, Selection};
+use super::domain::{uniform_domain, Domain};
+use super::extrapolation::{self, Extrapolation};
+use super::roles::{self, Role, Roles};
 
 /// One frame of the study: the camera's pose (the networks' inputs), its error against the
 /// reference, the pose's own σ and the reference's σ, each x, y, z (m), roll, pitch, yaw (deg).
@@ -31,19 +37,6 @@ pub struct Sample {
     pub err: [f64; 6],
     pub pose_sigma: [f64; 6],
     pub ref_sigma: [f64; 6],
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    Train,
-    Validation,
-    Test,
-}
-
-/// The role of the block of time `t_s` falls in, blocks of `block_s` from `t0`.
-pub fn role(t_s: f64, t0: f64, block_s: f64) -> Role {
-    const CYCLE: [Role; 5] = [Role::Train, Role::Train, Role::Validation, Role::Train, Role::Test];
-    CYCLE[(((t_s - t0) / block_s).floor().max(0.0) as usize) % CYCLE.len()]
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,14 +60,17 @@ pub struct Training {
     pub bins: usize,
     pub min_p: f64,
     pub seed: u64,
-    /// The frames are split into blocks of this many seconds, cycling train, train,
-    /// validation, train, test.
+    /// The frames are split into blocks of this many seconds, dealt to training, validation
+    /// and test three, one and one of five.
     pub block_s: f64,
+    /// Refuse a session whose whole range holds no uniform set, rather than train in the
+    /// largest box that does (the seed's rule, and this study's before boxes).
+    pub strict: bool,
 }
 
 impl Default for Training {
     fn default() -> Self {
-        Training { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0 }
+        Training { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0, strict: false }
     }
 }
 
@@ -104,14 +100,15 @@ pub struct Trained {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fitted {
-    pub selection: Selection,
-    /// (samples asked for, the lowest χ² p reached) for each training-set size tried.
-    pub tried: Vec<(usize, f64)>,
+    /// The box the model was trained in, and its training set.
+    pub domain: Domain,
+    pub roles: Roles,
     pub position: Trained,
     pub orientation: Trained,
     pub scale: [f64; 6],
     pub range: crate::study::error_model::Range,
-    /// Samples per role, and the in-range samples of the validation and test blocks used.
+    pub extrapolation: Extrapolation,
+    /// Samples per role, and the validation and test samples used, inside the box.
     pub blocks: [usize; 3],
     pub validation_used: Vec<usize>,
     pub test_used: Vec<usize>,
@@ -121,6 +118,11 @@ pub struct Fitted {
     pub test: [Judged; 3],
     /// The same three on the validation blocks (where the model and the constant were scaled).
     pub validation: [Judged; 3],
+    /// Outside the box, on the validation and the test blocks: the samples, and the `ratio`
+    /// and `inflated` rules judged on the test blocks' (None: too few to judge).
+    pub validation_outside: Vec<usize>,
+    pub test_outside: Vec<usize>,
+    pub outside_judged: Option<[Judged; 2]>,
 }
 
 /// The network's target: ln(|e| / σ_pose), the ratio floored at 1e-3 (an error of exactly
@@ -138,39 +140,6 @@ fn matrix(samples: &[Sample], rows: &[usize], f: impl Fn(&Sample) -> Vec<f64>) -
         }
     }
     m
-}
-
-/// A uniform training set from `pool`: `samples` if it reaches χ² p ≥ min_p in every
-/// dimension, else fewer, down to `min_samples`.
-fn uniform_set(samples: &[Sample], pool: &[usize], s: &Training) -> Result<(Selection, Vec<(usize, f64)>), String> {
-    let inputs: Vec<[f64; 6]> = pool.iter().map(|&i| samples[i].x).collect();
-    let mut tried = Vec::new();
-    let mut n = s.samples.max(s.min_samples);
-    let mut last: Option<Selection>;
-    loop {
-        let sel = selection::select(&inputs, n, 0, s.bins, s.seed)?;
-        let worst = sel.p_values.iter().copied().fold(f64::INFINITY, f64::min);
-        tried.push((sel.train.len(), worst));
-        if worst >= s.min_p {
-            let train = sel.train.iter().map(|&k| pool[k]).collect();
-            return Ok((Selection { train, ..sel }, tried));
-        }
-        let next = (n * 4 / 5).max(s.min_samples);
-        last = Some(sel);
-        if n == s.min_samples || next == n {
-            break;
-        }
-        n = next;
-    }
-    let sel = last.expect("one selection was tried");
-    let (d, p) = sel.p_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map(|(d, p)| (d, *p)).expect("six dimensions");
-    Err(format!(
-        "no uniform training set: with {} samples the χ² p of {} is {p:.3}, below min_p = {} ({}); the session lacks poses there: move the board through that range more evenly, record longer, or lower training.min_p",
-        sel.train.len(),
-        crate::study::error_model::INPUTS[d],
-        s.min_p,
-        sel.describe_bins(d)
-    ))
 }
 
 fn train_one(samples: &[Sample], train: &[usize], validation: &[usize], dims: std::ops::Range<usize>, size: Option<NetworkSize>, s: &Settings) -> Result<Trained, String> {
@@ -237,17 +206,14 @@ fn scales(samples: &[Sample], rows: &[usize], shape: &[[f64; 6]]) -> [f64; 6] {
 }
 
 pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
-    let t0 = samples.iter().map(|r| r.t_s).fold(f64::INFINITY, f64::min);
-    let by_role = |want: Role| -> Vec<usize> { (0..samples.len()).filter(|&i| role(samples[i].t_s, t0, s.training.block_s) == want).collect() };
-    let (train_pool, validation_all, test_all) = (by_role(Role::Train), by_role(Role::Validation), by_role(Role::Test));
-    let (selection, tried) = uniform_set(samples, &train_pool, &s.training)?;
-    let train: Vec<[f64; 6]> = selection.train.iter().map(|&i| samples[i].x).collect();
-    let range = crate::study::error_model::Range {
-        min: std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::INFINITY, f64::min)),
-        max: std::array::from_fn(|d| train.iter().map(|r| r[d]).fold(f64::NEG_INFINITY, f64::max)),
-    };
-    let inside = |rows: Vec<usize>| -> Vec<usize> { rows.into_iter().filter(|&i| range.contains(&samples[i].x)).collect() };
-    let (validation, test) = (inside(validation_all.clone()), inside(test_all.clone()));
+    let times: Vec<f64> = samples.iter().map(|r| r.t_s).collect();
+    let poses: Vec<[f64; 6]> = samples.iter().map(|r| r.x).collect();
+    let roles = roles::assign(&times, &poses, s.training.block_s, s.training.bins);
+    let (train_pool, validation_all, test_all) = (roles.samples(Role::Train), roles.samples(Role::Validation), roles.samples(Role::Test));
+    let domain = uniform_domain(&poses, &train_pool, &s.training)?;
+    let range = domain.range.clone();
+    let (validation, validation_outside): (Vec<usize>, Vec<usize>) = validation_all.iter().partition(|&&i| range.contains(&samples[i].x));
+    let (test, test_outside): (Vec<usize>, Vec<usize>) = test_all.iter().partition(|&&i| range.contains(&samples[i].x));
     if validation.len() < 30 || test.len() < 30 {
         return Err(format!(
             "{} validation and {} test samples inside the training range (blocks of {} s): too few to calibrate and judge the model (30 each); record a longer session or shorten training.block_s",
@@ -256,10 +222,11 @@ pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
             s.training.block_s
         ));
     }
+    let train = &domain.selection.train;
     let [pos_size, ori_size] = s.fixed.map_or([None, None], |f| [Some(f[0]), Some(f[1])]);
     let (position, orientation) = std::thread::scope(|scope| {
-        let p = scope.spawn(|| train_one(samples, &selection.train, &validation, 0..3, pos_size, s));
-        let o = train_one(samples, &selection.train, &validation, 3..6, ori_size, s);
+        let p = scope.spawn(|| train_one(samples, train, &validation, 0..3, pos_size, s));
+        let o = train_one(samples, train, &validation, 3..6, ori_size, s);
         (p.join().map_err(|_| "position network training panicked".to_string()).and_then(|r| r), o)
     });
     let (position, orientation) = (position?, orientation?);
@@ -270,30 +237,36 @@ pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
     let scale_of = [scales(samples, &validation, &val_shapes[0]), [1.0; 6], scales(samples, &validation, &val_shapes[2])];
     let scaled = |shape: &[[f64; 6]], m: usize| -> Vec<[f64; 6]> { shape.iter().map(|v| std::array::from_fn(|d| v[d] * scale_of[m][d])).collect() };
     let judge = |rows: &[usize], shape: &[Vec<[f64; 6]>; 3]| -> [Judged; 3] { std::array::from_fn(|m| Judged::of(&rows.iter().map(|&i| samples[i]).collect::<Vec<_>>(), &scaled(&shape[m], m))) };
+    let scale = scale_of[0];
+    // The rule beyond the box: the largest ratio the model gives over the session's poses in
+    // it, and the model's σ at the box's nearest point for the held-out poses outside.
+    let mut ratio = [0.0f64; 6];
+    for x in poses.iter().filter(|x| range.contains(x)) {
+        let f = log_ratio(&position.network, &orientation.network, x)?;
+        for d in 0..6 {
+            ratio[d] = ratio[d].max(scale[d] * f[d].exp());
+        }
+    }
+    let in_box = |s: &Sample, nearest: &[f64; 6]| log_ratio(&position.network, &orientation.network, nearest).map(|f| sigma_of(&scale, &s.pose_sigma, &f));
+    let held_validation = extrapolation::outside(samples, &validation_outside, &range, in_box)?;
+    let held_test = extrapolation::outside(samples, &test_outside, &range, in_box)?;
+    let (extrapolation, outside_judged) = extrapolation::choose(ratio, &held_validation, &held_test);
     Ok(Fitted {
         test_sigma: scaled(&test_shapes[0], 0),
         validation: judge(&validation, &val_shapes),
         test: judge(&test, &test_shapes),
-        scale: scale_of[0],
-        selection,
-        tried,
+        scale,
+        blocks: [train_pool.len(), validation_all.len(), test_all.len()],
+        domain,
+        roles,
         position,
         orientation,
         range,
-        blocks: [train_pool.len(), validation_all.len(), test_all.len()],
+        extrapolation,
         validation_used: validation,
         test_used: test,
+        validation_outside,
+        test_outside,
+        outside_judged,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn blocks_cycle_through_the_roles() {
-        let roles: Vec<Role> = (0..10).map(|k| role(k as f64 * 2.0 + 0.5, 0.0, 2.0)).collect();
-        use Role::*;
-        assert_eq!(roles, [Train, Train, Validation, Train, Test, Train, Train, Validation, Train, Test]);
-    }
 }

@@ -82,11 +82,14 @@ pub struct Options {
     /// Frames whose RMS reprojection error exceeds this many times the median (and 0.5 px)
     /// after a first solution are dropped and the problem solved again.
     pub outlier_factor: f64,
+    /// The σ of the parameters allow for residuals correlated within blocks of frames this
+    /// long (s): see [`covariance`].
+    pub block_s: f64,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Options { principal_point: false, max_iterations: 50, outlier_factor: 4.0 }
+        Options { principal_point: false, max_iterations: 50, outlier_factor: 4.0, block_s: 2.0 }
     }
 }
 
@@ -236,8 +239,8 @@ pub fn refine(camera: &Camera, frames: &[Frame], mocap: &Regular, start: &Estima
         (e, j, cost, evaluations) = (again.0, again.1, again.2, evaluations + again.3);
     }
     let rows = j.nrows();
-    let dof = rows.saturating_sub(problem.free.len()).max(1) as f64;
-    let cov = (j.transpose() * &j).try_inverse().ok_or("the refinement is degenerate (its normal matrix is singular): the board must move and turn more")? * (cost / dof);
+    problem.residuals(&e, &mut scratch);
+    let cov = covariance(&j, &scratch, &problem.frames, options.block_s).ok_or("the refinement is degenerate (its normal matrix is singular): the board must move and turn more")?;
     let mut sd = [0.0; P];
     for (c, &p) in problem.free.iter().enumerate() {
         sd[p] = cov[(c, c)].max(0.0).sqrt();
@@ -262,6 +265,41 @@ pub fn refine(camera: &Camera, frames: &[Frame], mocap: &Regular, start: &Estima
         frames_dropped: before - problem.frames.len(),
         evaluations,
     })
+}
+
+/// The covariance of the refined parameters. The residuals are not independent: motion
+/// capture's error in one frame moves all its corners together, and the corners' own errors
+/// depend on the board's pose, which neighbouring frames share (a hand lingers). The usual
+/// (JᵀJ)⁻¹·σ² then claims the focal length several times better than it is (measured on
+/// hand-held sessions: 0.02 px claimed where ten sessions scattered by 0.09 px), and that
+/// error is a bias of every later session's range. So this is the sandwich A⁻¹·B·A⁻¹, A =
+/// JᵀJ, B the spread of Jᵀr summed over blocks of frames `block_s` long (as the error
+/// model's blocks), with the small-sample correction for few blocks. None if A is singular.
+fn covariance(j: &DMatrix<f64>, r: &[f64], frames: &[&Frame], block_s: f64) -> Option<DMatrix<f64>> {
+    let a_inv = (j.transpose() * j).try_inverse()?;
+    let p = j.ncols();
+    let t0 = frames.first().map_or(0.0, |f| f.t_s);
+    let (mut b, mut g, mut blocks, mut row, mut current) = (DMatrix::<f64>::zeros(p, p), nalgebra::DVector::<f64>::zeros(p), 0usize, 0usize, None);
+    for f in frames {
+        let block = ((f.t_s - t0) / block_s.max(1e-9)).floor() as i64;
+        if current.is_some_and(|c| c != block) {
+            b += &g * g.transpose();
+            g.fill(0.0);
+            blocks += 1;
+        }
+        current = Some(block);
+        let n = 2 * f.image.len();
+        g += j.rows(row, n).transpose() * nalgebra::DVector::from_column_slice(&r[row..row + n]);
+        row += n;
+    }
+    b += &g * g.transpose();
+    blocks += 1;
+    if blocks < 3 {
+        // Too few blocks for their spread: the independent-residual covariance.
+        let dof = j.nrows().saturating_sub(p).max(1) as f64;
+        return Some(a_inv * (r.iter().map(|v| v * v).sum::<f64>() / dof));
+    }
+    Some(&a_inv * b * &a_inv * (blocks as f64 / (blocks - 1) as f64))
 }
 
 #[cfg(test)]

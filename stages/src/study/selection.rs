@@ -12,14 +12,16 @@ use super::stats::uniformity_p;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Selection {
+    /// Indices into the samples given to [`select`].
     pub train: Vec<usize>,
-    pub validation: Vec<usize>,
     /// χ² uniformity p-value of the training set, per dimension.
     pub p_values: Vec<f64>,
     pub bins: usize,
     /// Per dimension: the range binned (lo, hi) and the training set's count in each bin.
     pub edges: Vec<(f64, f64)>,
     pub counts: Vec<Vec<usize>>,
+    /// What the selection minimised, Σ_d χ²_d²: lower is more uniform.
+    pub objective: f64,
 }
 
 impl Selection {
@@ -31,34 +33,32 @@ impl Selection {
         let expected = self.train.len() as f64 / self.bins as f64;
         format!("its bin {:.3} to {:.3} holds {c} samples where a uniform set has {expected:.0}", lo + w * b as f64, lo + w * (b + 1) as f64)
     }
+
+    /// The least uniform dimension and its p.
+    pub fn worst(&self) -> (usize, f64) {
+        self.p_values.iter().copied().enumerate().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((0, f64::NAN))
+    }
 }
 
-/// Share of samples left out at each end of every dimension: the sparse tails, where no
-/// bin could be filled, are not part of the range the model is trained to cover.
-const TAIL: f64 = 0.02;
+/// A box: the lowest and the highest value of each dimension.
+pub type Bounds<'a, const N: usize> = (&'a [f64; N], &'a [f64; N]);
 
-/// Bin of each sample in each dimension: `bins` equal bins over the range between the
-/// dimension's TAIL and 1 − TAIL quantiles; None for a sample outside it in any dimension.
-fn bin_table<const N: usize>(x: &[[f64; N]], bins: usize, tail: f64) -> (Vec<Option<[usize; N]>>, Vec<(f64, f64)>) {
-    let quantile = |d: usize, q: f64| {
-        let mut v: Vec<f64> = x.iter().map(|r| r[d]).collect();
-        v.sort_by(f64::total_cmp);
-        v[((v.len() - 1) as f64 * q).round() as usize]
-    };
-    let lo: [f64; N] = std::array::from_fn(|d| quantile(d, tail));
-    let hi: [f64; N] = std::array::from_fn(|d| quantile(d, 1.0 - tail));
-    let table = x
-        .iter()
+/// Bin of each sample in each dimension: `bins` equal bins over the box `within`; None for a
+/// sample outside it in any dimension.
+fn bin_table<const N: usize>(x: &[[f64; N]], bins: usize, within: Bounds<N>) -> Vec<Option<[usize; N]>> {
+    let (min, max) = within;
+    x.iter()
         .map(|r| {
-            let bin = |d: usize| if hi[d] > lo[d] { ((r[d] - lo[d]) / (hi[d] - lo[d]) * bins as f64).floor() } else { 0.0 };
-            (0..N).all(|d| (0.0..bins as f64).contains(&bin(d)) || (r[d] == hi[d])).then(|| std::array::from_fn(|d| (bin(d) as usize).min(bins - 1)))
+            (0..N).all(|d| (min[d]..=max[d]).contains(&r[d])).then(|| {
+                std::array::from_fn(|d| {
+                    let (lo, hi) = (min[d], max[d]);
+                    if hi > lo { (((r[d] - lo) / (hi - lo) * bins as f64).floor() as usize).min(bins - 1) } else { 0 }
+                })
+            })
         })
-        .collect();
-    (table, (0..N).map(|d| (lo[d], hi[d])).collect())
+        .collect()
 }
 
-/// Up to `most_train` training samples (at most half of those inside the central range) and
-/// up to `most_validation` validation samples from the rest of that range.
 /// Bin counts of a training set and each dimension's χ² statistic against `e` per bin. The
 /// selection minimises Σ χ²_d², which presses hardest on the least uniform dimension (a plain
 /// sum would trade it away against the easy ones).
@@ -90,16 +90,18 @@ impl<const N: usize> Counts<N> {
     }
 }
 
-pub fn select<const N: usize>(x: &[[f64; N]], most_train: usize, most_validation: usize, bins: usize, seed: u64) -> Result<Selection, String> {
+/// Up to `most_train` samples from those of `x` inside the box `within`, as uniform over
+/// `bins` equal bins of every dimension of the box as they can be.
+pub fn select<const N: usize>(x: &[[f64; N]], within: Bounds<N>, most_train: usize, bins: usize, seed: u64) -> Result<Selection, String> {
     if bins < 2 {
         return Err(format!("{bins} bins: the χ² check needs at least 2"));
     }
-    let (table, edges) = bin_table(x, bins, TAIL);
+    let table = bin_table(x, bins, within);
+    let edges = (0..N).map(|d| (within.0[d], within.1[d])).collect();
     let eligible: Vec<usize> = (0..x.len()).filter(|&i| table[i].is_some()).collect();
-    let train_n = most_train.min(eligible.len() / 2);
-    let validation_n = most_validation.min(eligible.len() - train_n);
+    let train_n = most_train.min(eligible.len());
     if train_n < 2 * bins {
-        return Err(format!("{} of {} samples inside the central range of every dimension: too few for a training set of two per bin in {bins} bins", eligible.len(), x.len()));
+        return Err(format!("{} of {} samples inside the range: too few for a training set of two per bin in {bins} bins", eligible.len(), x.len()));
     }
     let table: Vec<[usize; N]> = table.iter().map(|t| t.unwrap_or([0; N])).collect();
     let e = train_n as f64 / bins as f64;
@@ -141,11 +143,11 @@ pub fn select<const N: usize>(x: &[[f64; N]], most_train: usize, most_validation
             break;
         }
     }
-    let validation: Vec<usize> = order.iter().copied().filter(|&i| !chosen[i]).take(validation_n).collect();
     let per_dim: Vec<Vec<usize>> = (0..N).map(|d| counts.c.iter().map(|c| c[d]).collect()).collect();
     let p_values = per_dim.iter().map(|c| uniformity_p(c)).collect();
     train.sort_unstable();
-    Ok(Selection { train, validation, p_values, bins, edges, counts: per_dim })
+    let objective = counts.chi.iter().map(|c| c * c).sum();
+    Ok(Selection { train, p_values, bins, edges, counts: per_dim, objective })
 }
 
 #[cfg(test)]
@@ -153,19 +155,18 @@ mod tests {
     use super::*;
 
     /// From 3000 samples bunched towards the middle in three dimensions (sums of uniforms),
-    /// a random 300 fails the χ² check badly, the selected 300 pass at p ≥ 0.45 in every
-    /// dimension, and the validation set is disjoint from it.
+    /// a random 300 fails the χ² check badly, and 300 selected inside the box 0.05–1.95 pass at
+    /// p ≥ 0.45 in every dimension.
     #[test]
     fn the_training_set_is_uniform_where_a_random_one_is_not() {
         let mut rng = Rng::new(5, 0);
         let x: Vec<[f64; 3]> = (0..3000).map(|_| std::array::from_fn(|_| rng.uniform() + rng.uniform())).collect();
-        let s = select(&x, 300, 300, 10, 1).unwrap();
+        let s = select(&x, (&[0.05; 3], &[1.95; 3]), 300, 10, 1).unwrap();
         assert!(s.p_values.iter().all(|p| *p >= 0.45), "{:?}", s.p_values);
-        let random: Vec<[f64; 3]> = x[..300].to_vec();
-        let (table, _) = bin_table(&random, 10, 0.0);
+        let table = bin_table(&x[..300], 10, (&[0.0; 3], &[2.0; 3]));
         let counts: Vec<usize> = (0..10).map(|b| table.iter().filter(|t| t.unwrap()[0] == b).count()).collect();
         assert!(uniformity_p(&counts) < 0.01, "a random subset is not uniform: {counts:?}");
-        assert_eq!(s.validation.len(), 300);
-        assert!(s.validation.iter().all(|v| !s.train.contains(v)));
+        assert_eq!(s.train.len(), 300);
+        assert!(s.train.iter().all(|&i| x[i].iter().all(|v| (0.05..=1.95).contains(v))), "a sample outside the box");
     }
 }

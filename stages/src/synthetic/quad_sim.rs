@@ -19,9 +19,22 @@ pub struct ErrorModel {
     pub drift_m_per_sqrt_s: f64,
     pub noise_m: [f64; 3],
     pub noise_deg: [f64; 3],
+    /// How long the noise stays correlated (s): 0, white (a new draw every sample); else a
+    /// first-order Gauss–Markov error of that correlation time and the same σ, wandering as
+    /// an estimator's error does.
+    pub wander_s: f64,
     /// How late the position is: the estimate at t reports the truth at t − delay.
     pub delay_s: f64,
+    /// How late the attitude is, likewise: each stream has its own latency.
+    pub attitude_delay_s: f64,
     pub seed: u64,
+}
+
+impl ErrorModel {
+    /// The truth exactly: no bias, drift, noise or delay.
+    pub fn exact(seed: u64) -> ErrorModel {
+        ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: [0.0; 3], noise_deg: [0.0; 3], wander_s: 0.0, delay_s: 0.0, attitude_delay_s: 0.0, seed }
+    }
 }
 
 /// Three numbers `a,b,c` (an error per axis, as the sim's parameters and `synth` take them).
@@ -50,13 +63,29 @@ pub struct QuadSim {
     error: ErrorModel,
     /// The drift so far, and the tick it was last advanced to.
     drift: [f64; 3],
+    /// The wandering noise, in units of its σ: roll, pitch, yaw, then north, east, down;
+    /// None before its first sample.
+    wander: [Option<f64>; 6],
     tick: u64,
     sequence: u8,
 }
 
 impl QuadSim {
     pub fn new(error: ErrorModel) -> QuadSim {
-        QuadSim { error, drift: [0.0; 3], tick: 0, sequence: 0 }
+        QuadSim { error, drift: [0.0; 3], wander: [None; 6], tick: 0, sequence: 0 }
+    }
+
+    /// The next unit noise of axis `k` (0–2 attitude, 3–5 position), `dt` after its last:
+    /// white, or wandering with the model's correlation time.
+    fn noise(&mut self, k: usize, dt: f64, rng: &mut Rng) -> f64 {
+        let n = rng.normal();
+        if self.error.wander_s <= 0.0 {
+            return n;
+        }
+        let a = (-dt / self.error.wander_s).exp();
+        let e = self.wander[k].map_or(n, |e| a * e + (1.0 - a * a).sqrt() * n);
+        self.wander[k] = Some(e);
+        e
     }
 
     /// The time of the next tick, seconds.
@@ -70,9 +99,10 @@ impl QuadSim {
         let t = self.tick as f64 / ATTITUDE_HZ as f64;
         let boot_ms = (t * 1e3).round() as u32;
         let mut rng = Rng::new(self.error.seed, self.tick);
-        let (_, rpy) = truth(t);
+        let (_, rpy) = truth((t - self.error.attitude_delay_s).max(0.0));
         let e = self.error;
-        let att: [f32; 3] = std::array::from_fn(|k| (rpy[k] + (e.bias_deg[k] + e.noise_deg[k] * rng.normal()).to_radians()) as f32);
+        let dt = 1.0 / ATTITUDE_HZ as f64;
+        let att: [f32; 3] = std::array::from_fn(|k| (rpy[k] + (e.bias_deg[k] + e.noise_deg[k] * self.noise(k, dt, &mut rng)).to_radians()) as f32);
         self.send(out, MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: boot_ms, roll: att[0], pitch: att[1], yaw: att[2], ..Default::default() }));
         let step = (1.0 / ATTITUDE_HZ as f64).sqrt() * e.drift_m_per_sqrt_s;
         for d in &mut self.drift {
@@ -80,7 +110,8 @@ impl QuadSim {
         }
         if self.tick % POSITION_EVERY == 0 {
             let (ned, _) = truth((t - e.delay_s).max(0.0));
-            let p: [f32; 3] = std::array::from_fn(|k| (ned[k] + e.bias_m[k] + self.drift[k] + e.noise_m[k] * rng.normal()) as f32);
+            let dt = POSITION_EVERY as f64 / ATTITUDE_HZ as f64;
+            let p: [f32; 3] = std::array::from_fn(|k| (ned[k] + e.bias_m[k] + self.drift[k] + e.noise_m[k] * self.noise(3 + k, dt, &mut rng)) as f32);
             self.send(out, MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: boot_ms, x: p[0], y: p[1], z: p[2], ..Default::default() }));
         }
         self.tick += 1;

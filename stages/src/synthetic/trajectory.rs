@@ -129,13 +129,12 @@ impl Script {
             Trajectory::Handheld => {
                 // Slow wandering (periods of seconds) plus a tremor near 8 Hz, 1–2 mm and 0.3°.
                 let tremor = |k: f64| (std::f64::consts::TAU * 8.3 * t + k).sin();
+                let hand = Hand::of(self.seed, self.near_m, self.far_m);
+                let tau = hand.pace(t);
+                let w = |d: usize| hand.sways[d].iter().map(|c| c.amplitude * (std::f64::consts::TAU * tau / c.period_s + c.phase).sin()).sum::<f64>();
                 (
-                    Vector3::new(
-                        0.25 * s(6.1, 0.2) + 0.08 * s(2.3, 1.0) + 0.002 * tremor(0.0),
-                        0.15 * s(4.7, 2.0) + 0.05 * s(1.9, 0.4) + 0.002 * tremor(1.3),
-                        d + 0.4 + 0.3 * s(8.9, 0.9) + 0.001 * tremor(2.1),
-                    ),
-                    [25.0 * s(5.3, 0.0) + 0.3 * tremor(0.7), 30.0 * s(7.1, 1.4) + 0.3 * tremor(2.9), 40.0 * s(9.7, 0.6)],
+                    Vector3::new(w(0) + 0.002 * tremor(0.0), w(1) + 0.002 * tremor(1.3), hand.depth_m + w(2) + 0.001 * tremor(2.1)),
+                    [w(3) + 0.3 * tremor(0.7), w(4) + 0.3 * tremor(2.9), w(5)],
                 )
             }
             Trajectory::Random => {
@@ -200,3 +199,62 @@ impl Script {
     }
 }
 
+
+/// One sine of a hand's wandering: amplitude (m or deg), period (s), phase (rad).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sway {
+    amplitude: f64,
+    period_s: f64,
+    phase: f64,
+}
+
+/// How a hand waves the board: per dimension (x, y, z offset, roll, pitch, yaw) a sum of
+/// slow sines, run at the hand's own pace.
+struct Hand {
+    sways: [[Sway; 3]; 6],
+    /// The board's mean distance, m; the z sways are about it.
+    depth_m: f64,
+    /// The pace: the sines run at 1 + pause·sin(2πt / pause_period_s) of real time, so the
+    /// hand lingers on some poses and sweeps fast through others.
+    pause: f64,
+    pause_period_s: f64,
+}
+
+impl Hand {
+    /// Seed 1 is the path this trajectory always had (the benchmarks' videos: one or two
+    /// sines a dimension at a steady pace, filling each range from end to end). Any other
+    /// seed is another hand, as a person waves one: each dimension's span split over three
+    /// sines of its own periods (2.5–12 s) and phases, at a pace that lingers and rushes
+    /// (0.15–1.85× every 3–6 s), between `near_m` and `far_m`. The middle of each range is
+    /// visited often and its ends rarely, and some poses are swept through in a few frames:
+    /// not a uniform session.
+    fn of(seed: u64, near_m: f64, far_m: f64) -> Hand {
+        let sway = |amplitude: f64, period_s: f64, phase: f64| Sway { amplitude, period_s, phase };
+        let none = sway(0.0, 1.0, 0.0);
+        if seed == 1 {
+            let sways = [
+                [sway(0.25, 6.1, 0.2), sway(0.08, 2.3, 1.0), none],
+                [sway(0.15, 4.7, 2.0), sway(0.05, 1.9, 0.4), none],
+                [sway(0.3, 8.9, 0.9), none, none],
+                [sway(25.0, 5.3, 0.0), none, none],
+                [sway(30.0, 7.1, 1.4), none, none],
+                [sway(40.0, 9.7, 0.6), none, none],
+            ];
+            return Hand { sways, depth_m: near_m + 0.4, pause: 0.0, pause_period_s: 1.0 };
+        }
+        let mut rng = Rng::new(seed, u64::MAX);
+        let spans = [0.33, 0.2, (far_m - near_m) / 2.0, 25.0, 30.0, 40.0];
+        let sways = spans.map(|span| {
+            let weights: [f64; 3] = std::array::from_fn(|_| 0.3 + rng.uniform());
+            let total: f64 = weights.iter().sum();
+            weights.map(|w| sway(span * w / total, 2.5 + 9.5 * rng.uniform(), std::f64::consts::TAU * rng.uniform()))
+        });
+        Hand { sways, depth_m: (near_m + far_m) / 2.0, pause: 0.85, pause_period_s: 3.0 + 3.0 * rng.uniform() }
+    }
+
+    /// The hand's own time at real time `t`: the integral of its pace.
+    fn pace(&self, t: f64) -> f64 {
+        let w = std::f64::consts::TAU / self.pause_period_s;
+        t + self.pause * (1.0 - (w * t).cos()) / w
+    }
+}

@@ -78,7 +78,7 @@ mod tests {
     /// carries on after the two whole ones.
     #[test]
     fn whole_records_stop_before_a_record_cut_off() {
-        let perfect = crate::synthetic::quad_sim::ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: [0.0; 3], noise_deg: [0.0; 3], delay_s: 0.0, seed: 1 };
+        let perfect = crate::synthetic::quad_sim::ErrorModel::exact(1);
         let mut sim = crate::synthetic::quad_sim::QuadSim::new(perfect);
         let mut log = Vec::new();
         let mut ends = Vec::new();

@@ -1,0 +1,619 @@
+//! The constant unknowns of a flight: the camera's pose in the launch frame, T_launch_camera,
+//! and the clocks: the offset of the drone's clock from the camera's, and how much later than
+//! its attitude the drone's position is stamped (each stream has its own latency).
+//!
+//! - **The clock, from the whole range first.** The cost of the best camera pose at each
+//!   clock offset (closed form: quaternion mean, mean translation) over the whole search
+//!   range, every few milliseconds ([`PROFILE_STEP_S`] is the usual step): where the drone's own error outweighs its motion this
+//!   profile is flat or has several minima, and a fit started at a few offsets can settle in
+//!   a minimum 0.1–0.5 s from the truth whose local curvature claims a few milliseconds. The
+//!   lowest minima of the profile are each refined by Levenberg–Marquardt over all eight
+//!   unknowns, and the lowest cost wins.
+//! - **How sure.** The local covariance is a sandwich over blocks of correlated samples
+//!   ([`fit_covariance`]). The profile says what the local curvature cannot: read as a
+//!   likelihood (its rise over the residuals' variance, allowing for their correlation in
+//!   time), its spread over the whole range. The clock's σ is the larger of the two, the
+//!   other minima within its reach are named, and the band carries it.
+//! - **A clock held** (one host stamped both): the six pose unknowns only.
+
+use nalgebra::{DMatrix, DVector, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
+
+use crate::flight::comparison::{Hold, Observation, QuadTrack};
+use crate::flight::verdict::positive_autocorrelations;
+use crate::maths::least_squares::{jacobian, minimize, Problem};
+use crate::maths::resample::quaternion_mean;
+
+/// The covariance of a flight's constant unknowns ([`Offset::cov`]): T_launch_camera's
+/// rotation (rad, on the right) and translation (m), the clock offset and the position's lag
+/// (s), in that order.
+pub type Unknowns = SMatrix<f64, 8, 8>;
+
+/// What the clock's profile says of the offset found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClockEvidence {
+    /// σ of the offset from the local fit (the sandwich), and from the profile's spread.
+    pub local_sigma_s: f64,
+    pub profile_sigma_s: f64,
+    /// Other local minima of the profile within its reach (a deviance below
+    /// [`COMPETING_DEVIANCE`]), nearest first.
+    pub competing_s: [Option<f64>; 3],
+    /// The profile's range and step.
+    pub range_s: (f64, f64),
+}
+
+impl ClockEvidence {
+    /// The clock's σ: the larger of the local and the profile's.
+    pub fn sigma_s(&self) -> f64 {
+        self.local_sigma_s.max(self.profile_sigma_s)
+    }
+
+    /// Whether the flight pins its clock down: no competing minimum, and a σ within
+    /// [`PINNED_SIGMA_S`].
+    pub fn pinned(&self) -> bool {
+        self.competing_s.iter().all(Option::is_none) && self.sigma_s() <= PINNED_SIGMA_S
+    }
+
+    /// What to do when the clock is not pinned down, in a sentence.
+    pub fn advice(&self) -> Option<String> {
+        if self.pinned() {
+            return None;
+        }
+        let others: Vec<String> = self.competing_s.iter().flatten().map(|t| format!("{t:+.3} s")).collect();
+        let competing = if others.is_empty() { String::new() } else { format!("; other offsets fit nearly as well: {}", others.join(", ")) };
+        Some(format!(
+            "the flight's motion does not pin the clock down (σ {:.0} ms{competing}): the drone's own error outweighs what its motion shows over the offsets tried. Stamp both on one clock (--clock shared), or begin the flight with a short sharp manoeuvre the camera sees (a tilt of 20° and back, as the seed's)",
+            1e3 * self.sigma_s()
+        ))
+    }
+}
+
+/// The constant unknowns of a flight.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Offset {
+    /// T_launch_camera.
+    pub launch_camera: Isometry3<f64>,
+    /// Drone clock = camera clock + this, for the attitude.
+    pub time_offset_s: f64,
+    /// The position is read this much later again than the attitude: its stream's latency
+    /// beyond the attitude's (0 with a held clock).
+    pub position_lag_s: f64,
+    /// RMS of the board's position (m) and attitude (deg) disagreement at the solution.
+    pub rms_m: f64,
+    pub rms_deg: f64,
+    pub pairs: usize,
+    /// How well the eight are known ([`Unknowns`]); with a held clock, the clock's rows and
+    /// columns are zero.
+    pub cov: Unknowns,
+    /// None with a held clock.
+    pub clock: Option<ClockEvidence>,
+}
+
+impl Offset {
+    /// σ of the clock offset (s).
+    pub fn time_offset_sigma_s(&self) -> f64 {
+        self.cov[(6, 6)].max(0.0).sqrt()
+    }
+}
+
+/// How the clock is treated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Clock {
+    /// The offset is estimated, anywhere in lo..hi (s), profiled every `step`.
+    Fit { lo: f64, hi: f64, step: f64 },
+    /// One clock stamped both: the offset is this, and the position is not lagged.
+    Held(f64),
+}
+
+/// Residual scales: a board position disagreement of 5 cm weighs as much as one of 2°,
+/// about the drone's own σ ratio (seed: 150 mm against 2–3°).
+const SCALE_M: f64 = 0.05;
+const SCALE_RAD: f64 = 0.035;
+/// The profile's usual step (s): a sixth of a 30 fps frame period.
+pub const PROFILE_STEP_S: f64 = 0.005;
+/// Minima of the profile refined by the full fit.
+const REFINED_MINIMA: usize = 3;
+/// The position's lag is a latency difference between two streams of one autopilot: the fit
+/// takes it as N(0, this²) before the data (a GPS's lag can be 0.1–0.2 s; an EKF's streams,
+/// milliseconds), so a hover that cannot tell it leaves it near 0 rather than anywhere.
+pub const LAG_PRIOR_S: f64 = 0.1;
+/// A profile minimum whose deviance (the rise of −2 log-likelihood) is below this is a
+/// competing offset: within about 2σ of the best.
+pub const COMPETING_DEVIANCE: f64 = 4.0;
+/// A clock known better than this (s), with no competing minimum, is pinned down.
+pub const PINNED_SIGMA_S: f64 = 0.02;
+
+struct Fit<'a> {
+    obs: Vec<Observation>,
+    quad: &'a QuadTrack,
+    mount: &'a Isometry3<f64>,
+    base: Isometry3<f64>,
+    base_dt: f64,
+    hold_clock: bool,
+    /// The data residuals' σ (their scaled units), so that the lag's prior weighs as one
+    /// more residual of its own σ.
+    residual_sigma: f64,
+}
+
+impl Fit<'_> {
+    fn current(&self, d: &[f64]) -> (Isometry3<f64>, f64, f64) {
+        (displaced(&self.base, d), self.base_dt + d.get(6).copied().unwrap_or(0.0), d.get(7).copied().unwrap_or(0.0))
+    }
+}
+
+/// T_launch_camera moved as the fit moves it: turned on the right by the rotation vector
+/// d[0..3], shifted by d[3..6].
+pub(crate) fn displaced(base: &Isometry3<f64>, d: &[f64]) -> Isometry3<f64> {
+    let r = base.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
+    Isometry3::from_parts(Translation3::from(base.translation.vector + Vector3::new(d[3], d[4], d[5])), r)
+}
+
+/// Central-difference steps: 1e-6 rad, 1e-6 m, 1e-4 s (telemetry at 50–200 Hz is linear
+/// between samples; a step far below their spacing sees the local slope).
+pub(crate) const STEP: [f64; 8] = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-4, 1e-4];
+
+/// The scaled disagreement of one observation under T_launch_camera `lc`, attitude read at
+/// its time + `dt`, position `lag` later; None without telemetry there.
+fn disagreement(o: &Observation, quad: &QuadTrack, mount: &Isometry3<f64>, lc: &Isometry3<f64>, dt: f64, lag: f64) -> Option<[f64; 6]> {
+    let t = o.t_s + dt;
+    let lb = quad.at_streams(t, t + lag, Hold::Linear)?;
+    let cam = lc * o.camera_board;
+    let drone = lb * mount;
+    let dp = (cam.translation.vector - drone.translation.vector) / SCALE_M;
+    let dr = (drone.rotation.inverse() * cam.rotation).scaled_axis() / SCALE_RAD;
+    Some([dp.x, dp.y, dp.z, dr.x, dr.y, dr.z])
+}
+
+/// The displacement: rotation vector (turned on the right), translation, clock offset, lag.
+impl Problem for Fit<'_> {
+    fn steps(&self) -> &[f64] {
+        if self.hold_clock { &STEP[..6] } else { &STEP }
+    }
+
+    /// Six residuals per observation (zeros for one without telemetry at its time: the set
+    /// is fixed when the fit starts, so they are rare and at the ends); then, with a free
+    /// clock, the lag's prior.
+    fn residuals(&self, d: &[f64], r: &mut Vec<f64>) {
+        let (lc, dt, lag) = self.current(d);
+        r.clear();
+        for o in &self.obs {
+            r.extend_from_slice(&disagreement(o, self.quad, self.mount, &lc, dt, lag).unwrap_or([0.0; 6]));
+        }
+        if !self.hold_clock {
+            r.push(self.residual_sigma * lag / LAG_PRIOR_S);
+        }
+    }
+}
+
+/// T_launch_camera in closed form at a given clock offset: the rotation is the quaternion
+/// mean of T_launch_body·mount·T_camera_board⁻¹ over the pairs, the translation the mean that
+/// rotation leaves. None if no observation has telemetry at its time.
+pub fn closed_form(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, dt: f64) -> Option<Isometry3<f64>> {
+    let cands: Vec<(Isometry3<f64>, &Observation)> = obs.iter().filter_map(|o| Some((quad.at(o.t_s + dt, Hold::Linear)? * mount, o))).collect();
+    if cands.is_empty() {
+        return None;
+    }
+    let q = quaternion_mean(&cands.iter().map(|(lb, o)| lb.rotation * o.camera_board.rotation.inverse()).collect::<Vec<_>>())?;
+    let t = cands.iter().map(|(lb, o)| lb.translation.vector - q * o.camera_board.translation.vector).sum::<Vector3<f64>>() / cands.len() as f64;
+    Some(Isometry3::from_parts(Translation3::from(t), q))
+}
+
+/// The cost per dimension (sum of squared scaled disagreements) of the closed-form camera
+/// pose at each clock offset of `grid`, over `obs` (each with telemetry across the whole
+/// grid).
+fn profile(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, grid: &[f64]) -> Vec<[f64; 6]> {
+    grid.iter()
+        .map(|&dt| match closed_form(obs, quad, mount, dt) {
+            Some(lc) => obs.iter().filter_map(|o| disagreement(o, quad, mount, &lc, dt, 0.0)).fold([0.0; 6], |mut c, r| {
+                for k in 0..6 {
+                    c[k] += r[k] * r[k];
+                }
+                c
+            }),
+            None => [f64::INFINITY; 6],
+        })
+        .collect()
+}
+
+/// The indices of the local minima of `cost`, lowest first.
+fn minima(cost: &[f64]) -> Vec<usize> {
+    let n = cost.len();
+    let mut m: Vec<usize> = (0..n).filter(|&k| cost[k].is_finite() && (k == 0 || cost[k] <= cost[k - 1]) && (k + 1 == n || cost[k] < cost[k + 1])).collect();
+    m.sort_by(|&a, &b| cost[a].total_cmp(&cost[b]));
+    m
+}
+
+/// The offset that best explains the pairs (see the module).
+pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, clock: Clock) -> Result<Offset, String> {
+    if obs.len() < 10 {
+        return Err(format!("{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)", obs.len()));
+    }
+    let none = || "no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?".to_string();
+    let (fit, d, profiled) = match clock {
+        Clock::Held(dt) => {
+            let used: Vec<Observation> = obs.iter().filter(|o| quad.at(o.t_s + dt, Hold::Linear).is_some()).copied().collect();
+            let base = (used.len() >= 10).then(|| closed_form(&used, quad, mount, dt)).flatten().ok_or_else(none)?;
+            let fit = Fit { obs: used, quad, mount, base, base_dt: dt, hold_clock: true, residual_sigma: 1.0 };
+            let (d, _, _) = minimize(&fit, 100)?;
+            (fit, d, None)
+        }
+        Clock::Fit { lo, hi, step } => fit_clock(obs, quad, mount, lo, hi, step).ok_or_else(none)?,
+    };
+    let (launch_camera, time_offset_s, position_lag_s) = fit.current(&d);
+    let j = sensitivities(&fit, &d);
+    let mut r = Vec::new();
+    fit.residuals(&d, &mut r);
+    let mut cov = fit_covariance(&fit, &j, &r);
+    let clock = profiled.map(|(grid, cost)| read_profile(&fit, &d, &j, &r, &grid, &cost)).map(|(profile_sigma_s, competing_s, range_s)| {
+        let e = ClockEvidence { local_sigma_s: cov[(6, 6)].max(0.0).sqrt(), profile_sigma_s, competing_s, range_s };
+        // The band carries the wider σ: the clock's row and column scaled to it.
+        let k = if e.local_sigma_s > 0.0 { e.sigma_s() / e.local_sigma_s } else { 1.0 };
+        for j in 0..8 {
+            cov[(6, j)] *= k;
+            cov[(j, 6)] *= k;
+        }
+        if e.local_sigma_s == 0.0 {
+            cov[(6, 6)] = e.sigma_s().powi(2);
+        }
+        e
+    });
+    let (mut se_m, mut se_r, mut n) = (0.0, 0.0, 0usize);
+    for o in obs {
+        if let Some(r) = disagreement(o, quad, mount, &launch_camera, time_offset_s, position_lag_s) {
+            se_m += (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) * SCALE_M * SCALE_M;
+            se_r += (r[3] * r[3] + r[4] * r[4] + r[5] * r[5]) * SCALE_RAD * SCALE_RAD;
+            n += 1;
+        }
+    }
+    let n_f = n.max(1) as f64;
+    Ok(Offset { launch_camera, time_offset_s, position_lag_s, rms_m: (se_m / n_f).sqrt(), rms_deg: (se_r / n_f).sqrt().to_degrees(), pairs: n, cov, clock })
+}
+
+/// The clock's profile over lo..hi and its lowest minima refined: the winning fit and
+/// displacement, and the profile (its grid and costs).
+#[allow(clippy::type_complexity)]
+fn fit_clock<'a>(obs: &[Observation], quad: &'a QuadTrack, mount: &'a Isometry3<f64>, lo: f64, hi: f64, step: f64) -> Option<(Fit<'a>, Vec<f64>, Option<(Vec<f64>, Vec<[f64; 6]>)>)> {
+    let steps = ((hi - lo) / step.max(1e-4)).round().max(0.0) as usize;
+    let grid: Vec<f64> = (0..=steps).map(|k| lo + (hi - lo) * k as f64 / steps.max(1) as f64).collect();
+    // The pairs with telemetry across the whole range, so that every offset is judged on
+    // the same ones.
+    let covered = |o: &Observation| quad.at(o.t_s + lo, Hold::Linear).is_some() && quad.at(o.t_s + hi, Hold::Linear).is_some();
+    let mut used: Vec<Observation> = obs.iter().filter(|o| covered(o)).copied().collect();
+    if used.len() < 10 {
+        // A log shorter than the range: the pairs at the range's middle.
+        let mid = (lo + hi) / 2.0;
+        used = obs.iter().filter(|o| quad.at(o.t_s + mid, Hold::Linear).is_some()).copied().collect();
+    }
+    if used.len() < 10 {
+        return None;
+    }
+    let per_dimension = profile(&used, quad, mount, &grid);
+    let cost: Vec<f64> = per_dimension.iter().map(|c| c.iter().sum()).collect();
+    let mut best: Option<(f64, Fit, Vec<f64>)> = None;
+    for k in minima(&cost).into_iter().take(REFINED_MINIMA) {
+        let Some(base) = closed_form(&used, quad, mount, grid[k]) else { continue };
+        let residual_sigma = (cost[k] / (6 * used.len()) as f64).sqrt().max(1e-9);
+        let fit = Fit { obs: used.clone(), quad, mount, base, base_dt: grid[k], hold_clock: false, residual_sigma };
+        let Ok((d, objective, _)) = minimize(&fit, 100) else { continue };
+        if best.as_ref().is_none_or(|b| objective < b.0) {
+            best = Some((objective, fit, d));
+        }
+    }
+    let (_, fit, d) = best?;
+    Some((fit, d, Some((grid, per_dimension))))
+}
+
+/// The profile read as a likelihood of the clock offset. Each dimension's rise over its
+/// lowest, in units of that dimension's residual variance (a yaw turn's mismatch weighs
+/// against the yaw's noise, not the position's), summed, is −2 log-likelihood for
+/// independent residuals; these are not (the drone's error wanders), and what a shift of
+/// the clock sees is their product with the motion's rate, so the rise is divided by how
+/// many samples of that product one independent sample is worth (1 + 2Σρ_k of its
+/// autocorrelation; `j`'s clock column is the rate, [`sensitivities`]). That is the
+/// deviance D; exp(−D/2) over the grid is the offset's likelihood, whose spread is its σ.
+/// Minima other than the winner's, more than 2σ from it and within [`COMPETING_DEVIANCE`],
+/// are competing offsets.
+fn read_profile(fit: &Fit, d: &[f64], j: &DMatrix<f64>, r: &[f64], grid: &[f64], per_dimension: &[[f64; 6]]) -> (f64, [Option<f64>; 3], (f64, f64)) {
+    let n = fit.obs.len();
+    let variance: [f64; 6] = std::array::from_fn(|k| ((0..n).map(|i| r[6 * i + k].powi(2)).sum::<f64>() / n.max(1) as f64).max(1e-300));
+    let score: Vec<f64> = (0..n).map(|i| (0..6).map(|k| j[(6 * i + k, 6)] * r[6 * i + k] / variance[k]).sum()).collect();
+    let worth = 1.0 + 2.0 * positive_autocorrelations(&score).sum::<f64>();
+    let lowest: [f64; 6] = std::array::from_fn(|k| per_dimension.iter().map(|c| c[k]).fold(f64::INFINITY, f64::min));
+    let deviance: Vec<f64> = per_dimension.iter().map(|c| (0..6).map(|k| (c[k] - lowest[k]) / variance[k]).sum::<f64>() / worth).collect();
+    let floor = deviance.iter().copied().fold(f64::INFINITY, f64::min);
+    let deviance: Vec<f64> = deviance.iter().map(|v| v - floor).collect();
+    let (_, dt, _) = fit.current(d);
+    let w: Vec<f64> = deviance.iter().map(|v| (-v / 2.0).exp()).collect();
+    let total: f64 = w.iter().sum();
+    // About the likelihood's own mean: a likelihood narrower than the grid's step has no
+    // spread the grid can see (the local σ then speaks), where one about the fit's offset
+    // would be the distance to the nearest grid point.
+    let mean = grid.iter().zip(&w).map(|(g, w)| w * g).sum::<f64>() / total;
+    let spread = if total > 0.0 { (grid.iter().zip(&w).map(|(g, w)| w * (g - mean).powi(2)).sum::<f64>() / total).sqrt() } else { f64::INFINITY };
+    // The winner's basin: the minimum nearest its offset.
+    let mins = minima(&deviance);
+    let home = mins.iter().copied().min_by(|&a, &b| (grid[a] - dt).abs().total_cmp(&(grid[b] - dt).abs()));
+    // Wiggles of the profile within the winner's own spread are not other offsets.
+    let apart = |k: usize| (grid[k] - dt).abs() > 2.0 * spread;
+    let mut competing: Vec<f64> = mins.iter().copied().filter(|&k| Some(k) != home && apart(k) && deviance[k] < COMPETING_DEVIANCE && !same_basin(&deviance, k, home)).map(|k| grid[k]).collect();
+    competing.sort_by(|a, b| (a - dt).abs().total_cmp(&(b - dt).abs()));
+    let mut named = [None; 3];
+    for (slot, t) in named.iter_mut().zip(competing) {
+        *slot = Some(t);
+    }
+    (spread, named, (grid[0], grid[grid.len() - 1]))
+}
+
+/// Whether minimum `k` lies in the basin of minimum `home`: the deviance between them never
+/// rises by 1 (about one σ) above the higher of the two.
+fn same_basin(deviance: &[f64], k: usize, home: Option<usize>) -> bool {
+    let Some(h) = home else { return false };
+    let (a, b) = (k.min(h), k.max(h));
+    let floor = deviance[k].max(deviance[h]);
+    deviance[a..=b].iter().all(|v| *v < floor + 1.0)
+}
+
+/// The covariance of the fit's unknowns at its solution `d`. What is left between the drone
+/// and the camera is mostly the drone's own error, of unknown size and far from white (an
+/// EKF's bias wanders for seconds), so the usual (JᵀJ)⁻¹·σ² would be wrong twice. This is
+/// the sandwich A⁻¹·B·A⁻¹, A = JᵀJ, with B the spread of Jᵀr summed over blocks of
+/// neighbouring samples, each block as long as the residuals stay correlated: right for
+/// any size and weighting of the residuals, and for their correlation within a block. The
+/// lag's prior adds its own term to each. Calibrated where the residuals are the camera's
+/// white noise; where the drone's error wanders for seconds, right to a factor 2 or so
+/// (`the_offsets_know_their_own_error`) — and blind to a minimum elsewhere, which the
+/// profile sees.
+/// `j` is [`sensitivities`] at the solution, `r` the residuals there.
+fn fit_covariance(fit: &Fit, j: &DMatrix<f64>, r: &[f64]) -> Unknowns {
+    let (n, p) = (fit.obs.len(), j.ncols());
+    let data = j.rows(0, 6 * n);
+    let Some(a_inv) = (data.transpose() * data).try_inverse() else { return Unknowns::zeros() };
+    let block = correlated_for(r, n).clamp(1, (n / MIN_BLOCKS).max(1));
+    let (mut b, mut blocks) = (DMatrix::<f64>::zeros(p, p), 0usize);
+    for first in (0..n).step_by(block) {
+        let rows = 6 * (block.min(n - first));
+        let g = data.rows(6 * first, rows).transpose() * DVector::from_column_slice(&r[6 * first..6 * first + rows]);
+        b += &g * g.transpose();
+        blocks += 1;
+    }
+    if blocks < 2 {
+        return Unknowns::zeros();
+    }
+    // The usual small-sample correction of a sandwich over blocks.
+    b *= blocks as f64 / (blocks - 1) as f64;
+    let mut cov = &a_inv * b * &a_inv;
+    if !fit.hold_clock {
+        // The lag's prior, as information added to what the data give: the data's alone can
+        // exceed it where a hover cannot tell the lag, and the two together cannot.
+        if let Some(mut information) = cov.clone().try_inverse() {
+            information[(7, 7)] += 1.0 / LAG_PRIOR_S.powi(2);
+            cov = information.try_inverse().unwrap_or(cov);
+        }
+    }
+    Unknowns::from_fn(|a, c| if a < p && c < p { cov[(a, c)] } else { 0.0 })
+}
+
+/// ∂residuals/∂unknowns at the solution `d`, for the covariance and the profile: the six of
+/// the camera's pose numerically; the clock's and the lag's from the motion the camera saw
+/// about each pose (its board's velocity and turn, [`crate::flight::comparison::Motion`]):
+/// what an error in the clock does is move the drone's pose along its true motion. The
+/// drone's own track differenced would mostly be its noise, and claim the clock known ten
+/// times better than it is.
+fn sensitivities(fit: &Fit, d: &[f64]) -> DMatrix<f64> {
+    let mut j = jacobian(fit, d);
+    if fit.hold_clock {
+        return j;
+    }
+    let (lc, _, _) = fit.current(d);
+    for (i, o) in fit.obs.iter().enumerate() {
+        let (v, w) = o.motion.board_rates().unwrap_or((Vector3::zeros(), Vector3::zeros()));
+        let dp = -(lc.rotation * v) / SCALE_M;
+        let dr = -w / SCALE_RAD;
+        for k in 0..3 {
+            j[(6 * i + k, 6)] = dp[k];
+            j[(6 * i + 3 + k, 6)] = dr[k];
+            j[(6 * i + k, 7)] = dp[k];
+            j[(6 * i + 3 + k, 7)] = 0.0;
+        }
+    }
+    j
+}
+
+/// At least this many blocks: B is a sum of as many outer products, and with fewer its
+/// own error grows past a third.
+const MIN_BLOCKS: usize = 10;
+
+/// How many samples the residuals (six per sample) stay correlated over: the first lag at
+/// which the autocorrelation of every one of the six has fallen to zero or below.
+fn correlated_for(r: &[f64], n: usize) -> usize {
+    (0..6)
+        .map(|k| {
+            let x: Vec<f64> = (0..n).map(|i| r[6 * i + k]).collect();
+            1 + positive_autocorrelations(&x).count()
+        })
+        .max()
+        .unwrap_or(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flight::comparison::{deviation, with_motion, Running};
+    use crate::flight::frames::body_pose;
+    use crate::maths::geometry::pose;
+    use nalgebra::Matrix6;
+
+    /// A drone swaying as [`crate::synthetic::quad_sim::truth`], seen exactly by a camera whose clock runs
+    /// 0.08 s behind: from starts 0.3 s either side the estimate finds the camera to 1e-6 m
+    /// and the clock to 1e-5 s, and every deviation is zero.
+    #[test]
+    fn recovers_the_offset_of_exact_data() {
+        let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
+        let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
+        let lag = 0.08;
+        let mut quad = QuadTrack::default();
+        for k in 0..200 * 40 {
+            let t = k as f64 / 200.0;
+            let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
+            quad.push_attitude(t, rpy).unwrap();
+            if k % 4 == 0 {
+                quad.push_position(t, ned).unwrap();
+            }
+        }
+        let obs: Vec<Observation> = (0..900)
+            .map(|i| {
+                let t_cam = i as f64 / 30.0 + 1.0;
+                let (ned, rpy) = crate::synthetic::quad_sim::truth(t_cam + lag);
+                Observation::still(t_cam, launch_camera.inverse() * body_pose(ned, rpy) * mount, Matrix6::from_diagonal_element(1e-8))
+            })
+            .collect();
+        let mut obs = obs;
+        with_motion(&mut obs);
+        let o = estimate(&obs, &quad, &mount, Clock::Fit { lo: -0.3, hi: 0.3, step: PROFILE_STEP_S }).unwrap();
+        let d = o.launch_camera.inverse() * launch_camera;
+        assert!(d.translation.vector.norm() < 1e-6 && d.rotation.angle() < 1e-6, "{d:?}");
+        assert!((o.time_offset_s - lag).abs() < 1e-5, "{}", o.time_offset_s);
+        let mut run = Running::default();
+        for ob in &obs {
+            let dev = deviation(ob, 2.0, &o, &quad, &mount, Hold::Interpolate).unwrap();
+            run.add(&dev);
+        }
+        // A read moved along the motion from the nearest sample misses the yaw turns' corners
+        // (the truth turns at a constant rate for 2 s, from and to a standstill) by 1e-3 °.
+        assert!(run.std().iter().all(|s| *s < 1e-3), "{:?}", run.std());
+        assert_eq!(run.inside_fraction(), [1.0; 6]);
+        // With the clock held at the truth, the camera's pose alone is fitted, as well.
+        let held = estimate(&obs, &quad, &mount, Clock::Held(lag)).unwrap();
+        assert_eq!(held.time_offset_s, lag);
+        assert!((held.launch_camera.inverse() * launch_camera).translation.vector.norm() < 1e-6);
+    }
+
+    /// The offsets' covariance against their errors over 40 flights of the swaying drone, each
+    /// with its own noise: each of the seven unknowns' RMS error against the truth over its RMS
+    /// predicted σ.
+    /// - White noise on the camera (2 mm, 0.1°), a perfect drone: within a factor 1.5
+    ///   (measured 0.89–1.16, the clock 1.00). 40 flights know an RMS to ±11 % (1σ).
+    /// - The drone's estimate wandering as well (a drift of 1 s correlation time, 20 mm and
+    ///   0.5°): within a factor 2.5. Measured: the camera's pose understated 1.2–1.5×, the
+    ///   clock 0.95 (its σ from the camera's motion and the profile; it was 2.2× overstated
+    ///   from the drone's). Thirty seconds hold some fifteen independent stretches of such a
+    ///   drift, and the sums over blocks of residuals that the fit has already centred
+    ///   understate it; here the drone's own error is far above what the offsets add.
+    #[test]
+    fn the_offsets_know_their_own_error() {
+        let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
+        let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
+        let lag = 0.08;
+        for (case, drift_m, drift_deg, within) in [("white", 0.0, 0.0, 1.5), ("wandering", 0.02, 0.5, 2.5)] {
+            let (mut err2, mut var) = ([0.0f64; 7], [0.0f64; 7]);
+            for trial in 0..40 {
+                let mut rng = crate::maths::rng::Rng::new(7, trial);
+                // The drone's error: AR(1) with a 1 s correlation time, at 200 Hz.
+                let a = (-1.0f64 / 200.0).exp();
+                let (mut e_ned, mut e_rpy) = ([0.0f64; 3], [0.0f64; 3]);
+                let mut quad = QuadTrack::default();
+                for k in 0..200 * 32 {
+                    let t = k as f64 / 200.0;
+                    let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
+                    for i in 0..3 {
+                        e_ned[i] = a * e_ned[i] + (1.0 - a * a).sqrt() * drift_m * rng.normal();
+                        e_rpy[i] = a * e_rpy[i] + (1.0 - a * a).sqrt() * drift_deg * rng.normal();
+                    }
+                    quad.push_attitude(t, std::array::from_fn(|i| rpy[i] + e_rpy[i].to_radians())).unwrap();
+                    if k % 4 == 0 {
+                        quad.push_position(t, std::array::from_fn(|i| ned[i] + e_ned[i])).unwrap();
+                    }
+                }
+                // The camera: 2 mm and 0.1° of white noise, on the right of its pose.
+                let obs: Vec<Observation> = (0..900)
+                    .map(|i| {
+                        let t_cam = i as f64 / 30.0 + 1.0;
+                        let (ned, rpy) = crate::synthetic::quad_sim::truth(t_cam + lag);
+                        let n: [f64; 6] = std::array::from_fn(|k| rng.normal() * if k < 3 { 0.002 } else { 0.1f64.to_radians() });
+                        let exact = launch_camera.inverse() * body_pose(ned, rpy) * mount;
+                        let seen = Isometry3::from_parts(Translation3::from(exact.translation.vector + Vector3::new(n[0], n[1], n[2])), exact.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])));
+                        Observation::still(t_cam, seen, Matrix6::from_diagonal_element(1e-6))
+                    })
+                    .collect();
+                let mut obs = obs;
+                with_motion(&mut obs);
+                let o = estimate(&obs, &quad, &mount, Clock::Fit { lo: lag - 0.1, hi: lag + 0.1, step: PROFILE_STEP_S }).unwrap();
+                // The error in the fit's own coordinates: the rotation on the right, the translation, the clock.
+                let turn = (launch_camera.rotation.inverse() * o.launch_camera.rotation).scaled_axis();
+                let move_ = o.launch_camera.translation.vector - launch_camera.translation.vector;
+                let e = nalgebra::SVector::<f64, 7>::from([turn.x, turn.y, turn.z, move_.x, move_.y, move_.z, o.time_offset_s - lag]);
+                for k in 0..7 {
+                    err2[k] += e[k] * e[k];
+                    var[k] += o.cov[(k, k)];
+                }
+            }
+            let ratio: [f64; 7] = std::array::from_fn(|k| (err2[k] / var[k]).sqrt());
+            assert!(ratio.iter().all(|r| (1.0 / within..within).contains(r)), "{case}: RMS error over RMS σ per unknown {ratio:.2?}");
+        }
+    }
+
+
+    /// A flight of the swaying drone of [`crate::synthetic::quad_sim::truth`], its attitude
+    /// stamped 4 ms and its position 7 ms after the instant they describe, seen by a camera
+    /// of 0.2 mm and 0.05° white noise whose clock is the drone's; the search ±0.5 s wide.
+    /// The drone's estimate is exact, or the seed's (σ 0.15 m; 3.27°, 1.9°, 1.0°) wandering
+    /// with a 2 s correlation time. The body pose is composed here by nalgebra alone.
+    fn clock_trial(seed: u64, seed_like: bool) -> (Offset, f64, f64) {
+        let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
+        let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
+        let (att_delay, pos_delay) = (0.004, 0.007);
+        let mut rng = crate::maths::rng::Rng::new(31, seed);
+        let a = (-1.0f64 / (200.0 * 2.0)).exp();
+        let sigma = if seed_like { [0.15, 0.15, 0.15, 3.27, 1.9, 1.0] } else { [0.0; 6] };
+        let mut e = std::array::from_fn::<f64, 6, _>(|k| sigma[k] * rng.normal());
+        let mut quad = QuadTrack::default();
+        for k in 0..200 * 42 {
+            let t = k as f64 / 200.0;
+            for (i, v) in e.iter_mut().enumerate() {
+                *v = a * *v + (1.0 - a * a).sqrt() * sigma[i] * rng.normal();
+            }
+            let (_, rpy) = crate::synthetic::quad_sim::truth((t - att_delay).max(0.0));
+            quad.push_attitude(t, std::array::from_fn(|i| rpy[i] + e[3 + i].to_radians())).unwrap();
+            if k % 4 == 0 {
+                let (ned, _) = crate::synthetic::quad_sim::truth((t - pos_delay).max(0.0));
+                quad.push_position(t, std::array::from_fn(|i| ned[i] + e[i])).unwrap();
+            }
+        }
+        let obs: Vec<Observation> = (0..1200)
+            .map(|i| {
+                let t = i as f64 / 30.0 + 1.0;
+                let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
+                let body = Isometry3::from_parts(Translation3::from(Vector3::from(ned)), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]));
+                let exact = launch_camera.inverse() * body * mount;
+                let n: [f64; 6] = std::array::from_fn(|k| rng.normal() * if k < 3 { 2e-4 } else { 0.05f64.to_radians() });
+                let seen = Isometry3::from_parts(Translation3::from(exact.translation.vector + Vector3::new(n[0], n[1], n[2])), exact.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])));
+                Observation::still(t, seen, Matrix6::from_fn(|r, c| if r == c { if r < 3 { 4e-8 } else { 0.05f64.to_radians().powi(2) } } else { 0.0 }))
+            })
+            .collect();
+        let mut obs = obs;
+        with_motion(&mut obs);
+        (estimate(&obs, &quad, &mount, Clock::Fit { lo: -0.5, hi: 0.5, step: PROFILE_STEP_S }).unwrap(), att_delay, pos_delay - att_delay)
+    }
+
+    /// The clock targets over ten seeds of each drone: the truth within ±2σ of the
+    /// offset in at least 9 of 10; with the exact drone within 5 ms every time, and the
+    /// position's lag within 1 ms. A seed-like drone's offset is known only to tens of
+    /// milliseconds (its error wanders for seconds over a gentle hover), and the σ must say so.
+    #[test]
+    fn the_clock_is_right_and_says_how_sure_it_is() {
+        for seed_like in [false, true] {
+            let mut within = 0;
+            for seed in 0..10 {
+                let (o, offset, lag) = clock_trial(seed, seed_like);
+                let (err, sigma) = (o.time_offset_s - offset, o.time_offset_sigma_s());
+                within += (err.abs() <= 2.0 * sigma) as usize;
+                if !seed_like {
+                    assert!(err.abs() < 0.005, "exact drone, seed {seed}: the offset is {err:+.4} s off");
+                    assert!((o.position_lag_s - lag).abs() < 0.001, "exact drone, seed {seed}: the position's lag {:.4} s, not {lag}", o.position_lag_s);
+                } else {
+                    assert!(sigma > 0.005, "seed-like drone, seed {seed}: σ {sigma:.4} s claims more than its hover shows");
+                }
+            }
+            assert!(within >= 9, "{} drone: the truth within ±2σ in {within} of 10", if seed_like { "seed-like" } else { "exact" });
+        }
+    }
+}

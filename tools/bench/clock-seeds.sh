@@ -1,0 +1,28 @@
+#!/bin/sh
+# The clock over seeds (issue 33): generated 40 s hovering flights, the attitude stamped 4 ms
+# and the position 7 ms after the instant they describe, on the camera's clock (so the clock
+# offset is 4 ms and the position's lag 3 ms), with an exact drone or with the seed's errors
+# (σ 0.15 m; 3.27°, 1.9°, 1.0°) wandering with a 2 s correlation time; `posewatch compare`
+# on each, and how far its clock offset is from the truth in its own σ. Run from the
+# repository's top folder:
+#   tools/bench/clock-seeds.sh [POSEWATCH] [OUT] [SEED...]   (default seeds 1 to 10)
+set -e
+pw=${1:-target/release/posewatch}; out=${2:-/tmp/posewatch-bench-clock}
+shift 2 2>/dev/null || shift $#
+seeds=${*:-1 2 3 4 5 6 7 8 9 10}
+cfg=$(pwd)/configs
+mkdir -p "$out"
+for kind in exact seedlike; do
+  for s in $seeds; do
+    d="$out/$kind$s"
+    if [ $kind = exact ]; then noise="--drone-noise-m 0,0,0 --drone-noise-deg 0,0,0"; else noise="--drone-noise-m 0.15,0.15,0.15 --drone-noise-deg 3.27,1.9,1.0 --drone-wander-s 2"; fi
+    # shellcheck disable=SC2086
+    [ -f "$d/flight.tlog" ] || "$pw" synth --camera "$cfg/camera_640x480.yml" --board 4x5 --square 0.1 --trajectory flight --seconds 40 --format video $noise --attitude-delay 0.004 --position-delay 0.007 --camera-lag 0 --seed "$s" --out "$d" > /dev/null 2>&1
+    "$pw" compare --video "$d/video.avi" --frame-times "$d/FRAMES.csv" --camera "$cfg/camera_640x480.yml" --board 4x5 --square 0.1 --board-mount "-0.15,0.2,0.08,180,0,0" --telemetry "$d/flight.tlog" --model "$cfg/error_model.json" --out "$d/cmp" -q > /dev/null 2>&1
+    python3 - "$d/cmp/compare.json" "$kind$s" <<'PY'
+import json, sys
+d = json.load(open(sys.argv[1])); c = d["clock_evidence"]; e = d["time_offset_s"] - 0.004; s = d["time_offset_sigma_s"]
+print(f'{sys.argv[2]}: offset {d["time_offset_s"]:+.4f} s, off by {1e3 * e:+.1f} ms = {e / s:+.2f} σ (σ {1e3 * s:.1f} ms: local {1e3 * c["local_sigma_s"]:.1f}, profile {1e3 * c["profile_sigma_s"]:.1f}); lag {1e3 * d["position_lag_s"]:+.1f} ms; drone σ ' + " ".join(f"{x:.3f}" for x in d["drone_sigma"]) + "; inside the band " + " ".join(f"{x:.3f}" for x in d["inside_band_fraction"]))
+PY
+  done
+done
