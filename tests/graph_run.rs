@@ -67,6 +67,13 @@ fn check_names_file_line_and_column_and_exits_2() {
     assert_eq!(out.status.code(), Some(2));
     let err = text(&out.stderr);
     assert!(err.contains("pose.smooth_s: smoothing lag -1 s: expected more than 0 and at most 5 seconds"), "{err}");
+    // A rolling shutter slower than the frame period, or a negative exposure, at its line.
+    let shutter = dir.path().join("shutter.toml");
+    std::fs::write(&shutter, "[stages.c]\nkind = \"capture\"\nsource = \"synthetic\"\ncamera = \"cam.yml\"\nfps = 30\nexposure_ms = 8\nreadout_ms = 40\n").unwrap();
+    let err = text(&run(&["check", shutter.to_str().unwrap()]).stderr);
+    assert!(err.contains(&format!("{}:7:14: c.readout_ms: readout 40 ms: expected 0 to less than the frame period, 33.3 ms at 30 frames/s", shutter.display())), "{err}");
+    let err = text(&run(&["check", shutter.to_str().unwrap(), "--set", "c.readout_ms=20", "--set", "c.exposure_ms=-1"]).stderr);
+    assert!(err.contains("c.exposure_ms: exposure -1 ms: expected 0 to the frame period"), "{err}");
 }
 
 /// Poses against the renderer's exact truth. Tolerances: the board is 1.0–1.6 m away, its

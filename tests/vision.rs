@@ -41,7 +41,7 @@ fn every_detector_gives_the_one_board_orientation_at_every_turn() {
             let r = matrix_from_euler([12f64.to_radians(), -8f64.to_radians(), f64::to_radians(turn)]);
             let t = Vector3::new(0.02, -0.01, 1.2) - r * Vector3::from(board.centre());
             let shot = Shot { t_s: 0.0, pose: Some((r, t)), occluder: None };
-            renderer.render(&shot, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
+            renderer.render(&shot, None, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
             for detector in [Detector::Sb, Detector::Classic] {
                 let mut finder = CornerFinder::new(board, detector, SUBPIX_HALF_MAX).unwrap();
                 assert_eq!(finder.find(&img).unwrap(), Ok(()), "{size} {detector:?} at {turn}°: not found");
@@ -75,7 +75,7 @@ fn covariance_is_consistent_by_nees() {
     for index in 0..seq.frames {
         let shot = seq.script.shot(index);
         let (r, t) = shot.pose.unwrap();
-        seq.renderer.render(&shot, index, 2, img.data_bytes_mut().unwrap()).unwrap();
+        seq.renderer.render(&shot, Some(&seq.script), index, 2, img.data_bytes_mut().unwrap()).unwrap();
         if finder.find(&img).unwrap().is_err() {
             continue;
         }
@@ -165,7 +165,7 @@ fn synth_writes_frames_and_truth_that_pose_recovers() {
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let (header, truth) = csv(&seq.join("truth.csv"));
-    assert_eq!(header.join(","), format!("{},board_present,corners_visible,occluded,distance_m", posewatch_stages::vision::pose_files::POSE_COLUMNS));
+    assert_eq!(header.join(","), format!("{},board_present,corners_visible,occluded,distance_m,omega_x_dps,omega_y_dps,omega_z_dps,v_x_mps,v_y_mps,v_z_mps", posewatch_stages::vision::pose_files::POSE_COLUMNS));
     assert_eq!(truth.len(), 60);
     let absent: Vec<&Vec<String>> = truth.iter().filter(|r| r[12] == "0").collect();
     let hidden: Vec<&Vec<String>> = truth.iter().filter(|r| r[12] == "1" && r[14] == "1").collect();
@@ -240,7 +240,7 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
     let search = posewatch_stages::vision::detector::Search { track: true, follow: true, classic_first: true, budget_ms: 0.001 };
     let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, search).unwrap();
     for index in 0..20 {
-        seq.renderer.render(&seq.script.shot(index), index, 2, img.data_bytes_mut().unwrap()).unwrap();
+        seq.renderer.render(&seq.script.shot(index), Some(&seq.script), index, 2, img.data_bytes_mut().unwrap()).unwrap();
         assert_eq!(finder.find(&img).unwrap(), Ok(()), "frame {index}");
     }
     let t = finder.tally();
@@ -251,7 +251,7 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
     // The board leaves: a blank frame is tried around the last position, then passed over.
     let blank = Shot { t_s: 0.0, pose: None, occluder: None };
     for index in 0..5 {
-        seq.renderer.render(&blank, index, 2, img.data_bytes_mut().unwrap()).unwrap();
+        seq.renderer.render(&blank, None, index, 2, img.data_bytes_mut().unwrap()).unwrap();
         assert_eq!(finder.find(&img).unwrap(), Err(posewatch_stages::vision::detector::Miss::OverBudget));
     }
     assert_eq!(finder.tally().searched, 1);
@@ -282,7 +282,7 @@ fn a_grid_one_column_off_is_refused() {
     let mut img = frame(&camera);
     let r = matrix_from_euler([0.1, -0.15, 0.2]);
     let t = Vector3::new(0.0, 0.0, 1.0) - r * Vector3::from(board.centre());
-    renderer.render(&Shot { t_s: 0.0, pose: Some((r, t)), occluder: None }, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
+    renderer.render(&Shot { t_s: 0.0, pose: Some((r, t)), occluder: None }, None, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
     let mut grey = Mat::default();
     opencv::imgproc::cvt_color(&img, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
     let grid = |i0: i32| lattice_4x5(&camera, &r, &t, i0);
@@ -315,7 +315,7 @@ fn following_refuses_a_lattice_one_square_off() {
         let mut grey = Mat::default();
         let jumped = t0 + r * Vector3::new(0.05 * di, 0.05 * dj, 0.0);
         for (k, t) in [t0, t0, jumped].iter().enumerate() {
-            renderer.render(&Shot { t_s: k as f64 / 30.0, pose: Some((r, *t)), occluder: None }, k as u64, 1, img.data_bytes_mut().unwrap()).unwrap();
+            renderer.render(&Shot { t_s: k as f64 / 30.0, pose: Some((r, *t)), occluder: None }, None, k as u64, 1, img.data_bytes_mut().unwrap()).unwrap();
             assert_eq!(finder.find(&img).unwrap(), Ok(()), "jump ({di}, {dj}), frame {k}");
         }
         let tally = finder.tally();

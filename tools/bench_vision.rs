@@ -147,7 +147,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
 /// The settings of band `b`: random independent views, 3×3 supersampled.
 fn band_settings(a: &Args, camera: &Camera, board: Board, b: usize) -> Settings {
     let band = &BANDS[b];
-    let look = Look { background: "smooth".into(), lighting: band.lighting.into(), blur_px: band.blur, noise: band.noise, seed: 100 + b as u64 };
+    let look = Look { background: "smooth".into(), lighting: band.lighting.into(), blur_px: band.blur, noise: band.noise, seed: 100 + b as u64, ..Look::default() };
     Settings { near_m: band.near, far_m: band.far, max_tilt_deg: band.max_tilt, supersample: 3, look, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.frames as f64 / 30.0) }
 }
 
@@ -249,7 +249,7 @@ fn whole_board_views(settings: &Settings, frames: u64, mut each: impl FnMut(&Mat
         if visibility(camera, board, &shot)?.corners_visible < board.corners() {
             continue;
         }
-        seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+        seq.renderer.render(&shot, Some(&seq.script), index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
         each(&frame, &shot, &r_true, &t_true)?;
     }
     Ok(())
@@ -403,7 +403,7 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
         let shot = seq.script.shot(index);
         let Some((r_true, t_true)) = shot.pose else { continue };
         n += 1;
-        seq.renderer.render(&shot, index, 2, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+        seq.renderer.render(&shot, Some(&seq.script), index, 2, frame.data_bytes_mut().map_err(|e| e.message)?)?;
         if finder.find(&frame)?.is_err() {
             continue;
         }
@@ -445,7 +445,7 @@ fn render_all(settings: &Settings, frames: u64) -> Result<Vec<(Mat, Shot)>, Stri
         .map(|index| {
             let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
             let shot = seq.script.shot(index);
-            seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+            seq.renderer.render(&shot, Some(&seq.script), index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
             Ok((frame, shot))
         })
         .collect()

@@ -1,7 +1,8 @@
 //! `posewatch synth`: an exact ground-truth sequence on disk. The frames come from the same
 //! script and renderer as the `capture` stage's synthetic source; beside them go the truth as
-//! `truth.csv` (the pose columns of poses.csv, plus what of the board can be seen) and
-//! `truth.tum` for evo.
+//! `truth.csv` (the pose columns of poses.csv, plus what of the board can be seen and how it
+//! moves) and `truth.tum` for evo. With an exposure or a rolling shutter, a frame's time and
+//! truth pose are the middle of its middle row's exposure, as the renderer defines.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -52,6 +53,14 @@ pub struct Args {
     /// Sensor noise σ in grey levels.
     #[arg(long, default_value_t = 2.0)]
     pub noise: f32,
+    /// How long each row integrates light (ms; 0, an instant): the board moves during it, and
+    /// the frame is the mean of the scene over it.
+    #[arg(long, default_value_t = 0.0)]
+    pub exposure_ms: f64,
+    /// How long the rows take to be read out, first to last (ms; 0, a global shutter). A
+    /// frame's time, and its truth pose, are the middle of its middle row's exposure.
+    #[arg(long, default_value_t = 0.0)]
+    pub readout_ms: f64,
     #[arg(long, default_value = "even", value_parser = clap::builder::PossibleValuesParser::new(LIGHTINGS))]
     pub lighting: String,
     #[arg(long, default_value = "smooth", value_parser = clap::builder::PossibleValuesParser::new(BACKGROUNDS))]
@@ -124,7 +133,7 @@ pub struct Args {
     pub out: PathBuf,
 }
 
-pub const TRUTH_EXTRA: &str = "board_present,corners_visible,occluded,distance_m";
+pub const TRUTH_EXTRA: &str = "board_present,corners_visible,occluded,distance_m,omega_x_dps,omega_y_dps,omega_z_dps,v_x_mps,v_y_mps,v_z_mps";
 
 pub fn main(a: Args) -> Result<(), Failure> {
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
@@ -141,7 +150,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         absent: a.absent,
         occlusion: a.occlusion,
         supersample: a.supersample,
-        look: Look { background: a.background.clone(), lighting: a.lighting.clone(), blur_px: a.blur, noise: a.noise, seed: a.seed },
+        look: Look { background: a.background.clone(), lighting: a.lighting.clone(), blur_px: a.blur, noise: a.noise, seed: a.seed, exposure_ms: a.exposure_ms, readout_ms: a.readout_ms },
         post: None,
     };
     let mut seq = settings.build().map_err(Failure::Input)?;
@@ -164,7 +173,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
     for index in 0..seq.frames {
         let shot = seq.script.shot(index);
         if render {
-            seq.renderer.render(&shot, index, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
+            seq.renderer.render(&shot, Some(&seq.script), index, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
         }
         let name = format!("{index:06}.png");
         if png || video.is_some() {
@@ -186,10 +195,15 @@ pub fn main(a: Args) -> Result<(), Failure> {
             Some((r, t)) => {
                 let (rvec, tvec) = rvec_tvec(&r, &t);
                 write_pose_columns(&mut csv, index, &source, shot.t_s, &tvec, &rvec).map_err(io)?;
-                writeln!(csv, ",1,{},{},{:.6}", vis.corners_visible, vis.occluded as u8, vis.distance_m).map_err(io)?;
+                write!(csv, ",1,{},{},{:.6}", vis.corners_visible, vis.occluded as u8, vis.distance_m).map_err(io)?;
+                match seq.script.velocity_at(shot.t_s) {
+                    Some((w, v)) => writeln!(csv, ",{:.4},{:.4},{:.4},{:.6},{:.6},{:.6}", w.x.to_degrees(), w.y.to_degrees(), w.z.to_degrees(), v.x, v.y, v.z),
+                    None => writeln!(csv, ",,,,,,"),
+                }
+                .map_err(io)?;
                 write_tum_line(&mut tum, shot.t_s, &tvec, &rvec).map_err(io)?;
             }
-            None => writeln!(csv, "{index},{source},{:.6},,,,,,,,,,0,0,0,", shot.t_s).map_err(io)?,
+            None => writeln!(csv, "{index},{source},{:.6},,,,,,,,,,0,0,0,,,,,,,", shot.t_s).map_err(io)?,
         }
         if last_report.elapsed().as_secs_f64() > 1.0 {
             eprint!("\rsynth: frame {}/{} ({:.0} frames/s)", index + 1, seq.frames, (index + 1) as f64 / started.elapsed().as_secs_f64());

@@ -8,14 +8,15 @@
 #   tools/bench/bands-seeds.sh [POSEWATCH] [OUT] [SEED...]   (default seeds 2 3 4 7 8 9 10 11 12 13)
 set -e
 pw=${1:-target/release/posewatch}; out=${2:-/tmp/posewatch-bench-bands}
-shift 2 2>/dev/null || shift $#
+if [ $# -ge 2 ]; then shift 2; else shift $#; fi
 seeds=${*:-2 3 4 7 8 9 10 11 12 13}
 cam=$(pwd)/configs/camera_640x480.yml; here=$(pwd)/tools/bench
 mkdir -p "$out"
 for s in $seeds; do
   h="$out/h$s"; i="$out/i$s"
-  [ -f "$h/vicon.csv" ] || "$pw" synth --camera "$cam" --board 4x5 --square 0.1 --trajectory handheld --near 1.3 --far 2.3 --seconds 45 --seed "$s" --format video --mocap --out "$h" > /dev/null 2>&1 &
-  [ -f "$i/truth.csv" ] || "$pw" synth --camera "$cam" --board 4x5 --square 0.1 --trajectory handheld --near 1.3 --far 2.3 --seconds 20 --seed $((s + 100)) --format video --out "$i" > /dev/null 2>&1 &
+  # A session is made once (marked done when whole), so a rerun studies it again quickly.
+  [ -f "$h/done" ] || { "$pw" synth --camera "$cam" --board 4x5 --square 0.1 --trajectory handheld --near 1.3 --far 2.3 --seconds 45 --seed "$s" --format video --mocap --out "$h" > /dev/null 2>&1 && touch "$h/done"; } &
+  [ -f "$i/done" ] || { "$pw" synth --camera "$cam" --board 4x5 --square 0.1 --trajectory handheld --near 1.3 --far 2.3 --seconds 20 --seed $((s + 100)) --format video --out "$i" > /dev/null 2>&1 && touch "$i/done"; } &
   wait
   if ! "$pw" study accuracy "$h/study.toml" --out "$h/study" > "$h/study.log" 2>&1; then
     echo "seed $s: the study refused: $(tail -1 "$h/study.log")"; continue

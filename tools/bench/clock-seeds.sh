@@ -8,7 +8,7 @@
 #   tools/bench/clock-seeds.sh [POSEWATCH] [OUT] [SEED...]   (default seeds 1 to 10)
 set -e
 pw=${1:-target/release/posewatch}; out=${2:-/tmp/posewatch-bench-clock}
-shift 2 2>/dev/null || shift $#
+if [ $# -ge 2 ]; then shift 2; else shift $#; fi
 seeds=${*:-1 2 3 4 5 6 7 8 9 10}
 cfg=$(pwd)/configs
 mkdir -p "$out"
@@ -17,7 +17,7 @@ for kind in exact seedlike; do
     d="$out/$kind$s"
     if [ $kind = exact ]; then noise="--drone-noise-m 0,0,0 --drone-noise-deg 0,0,0"; else noise="--drone-noise-m 0.15,0.15,0.15 --drone-noise-deg 3.27,1.9,1.0 --drone-wander-s 2"; fi
     # shellcheck disable=SC2086
-    [ -f "$d/flight.tlog" ] || "$pw" synth --camera "$cfg/camera_640x480.yml" --board 4x5 --square 0.1 --trajectory flight --seconds 40 --format video $noise --attitude-delay 0.004 --position-delay 0.007 --camera-lag 0 --seed "$s" --out "$d" > /dev/null 2>&1
+    [ -f "$d/done" ] || "$pw" synth --camera "$cfg/camera_640x480.yml" --board 4x5 --square 0.1 --trajectory flight --seconds 40 --format video $noise --attitude-delay 0.004 --position-delay 0.007 --camera-lag 0 --seed "$s" --out "$d" > /dev/null 2>&1 && touch "$d/done"
     "$pw" compare --video "$d/video.avi" --frame-times "$d/FRAMES.csv" --camera "$cfg/camera_640x480.yml" --board 4x5 --square 0.1 --board-mount "-0.15,0.2,0.08,180,0,0" --telemetry "$d/flight.tlog" --model "$cfg/error_model.json" --out "$d/cmp" -q > /dev/null 2>&1
     python3 - "$d/cmp/compare.json" "$kind$s" <<'PY'
 import json, sys

@@ -18,7 +18,7 @@ use serde_inline_default::serde_inline_default;
 use crate::flight::frames::parse_pose;
 use crate::messages::{FrameMeta, SourceTag};
 use crate::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
-use crate::synthetic::sequence::{Sequence, Settings};
+use crate::synthetic::sequence::{check_shutter, Sequence, Settings};
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
@@ -85,6 +85,12 @@ pub struct CaptureParams {
     /// synthetic sensor noise, σ in grey levels
     #[serde_inline_default(2.0)]
     pub noise: f64,
+    /// synthetic: how long each row integrates light, ms (0: an instant); the board moves during it
+    #[serde(default)]
+    pub exposure_ms: f64,
+    /// synthetic: how long the rows take to be read out, first to last, ms (0: a global shutter)
+    #[serde(default)]
+    pub readout_ms: f64,
     /// synthetic: seed of the noise, background and random poses
     #[serde_inline_default(1)]
     pub seed: u64,
@@ -144,6 +150,7 @@ impl StageKind for Capture {
         match p.source.as_str() {
             "synthetic" => {
                 super::check_board(&p.board, p.square, false)?;
+                check_shutter(p.exposure_ms, p.readout_ms, p.fps)?;
                 p.post.as_deref().map_or(Ok(()), |s| parse_pose(s).map(|_| ()).map_err(|e| ("post", e)))
             }
             _ => Ok(()),
@@ -187,6 +194,8 @@ impl Capture {
                         blur_px: p.blur,
                         noise: p.noise as f32,
                         seed: p.seed,
+                        exposure_ms: p.exposure_ms,
+                        readout_ms: p.readout_ms,
                     },
                 };
                 let sequence = settings.build()?;
@@ -317,7 +326,7 @@ impl Source for Capture {
                 if index >= seq.frames {
                     return Ok(Poll::Ended);
                 }
-                seq.renderer.render(&seq.script.shot(index), index, 1, pixels)?;
+                seq.renderer.render(&seq.script.shot(index), Some(&seq.script), index, 1, pixels)?;
                 SourceTag::numbered(index, t_s)
             }
             Feed::Images { paths } => {

@@ -3,6 +3,13 @@
 //! the distortion (OpenCV's `undistortPoints`, once, at start-up) to the board plane. The
 //! poses it renders are exact, so what the pipeline measures can be checked against them.
 //! The rest of the picture (background, lighting, occluders, blur, noise) is the [`Look`].
+//!
+//! A camera sees a moving board over its exposure, and a rolling shutter reads its rows out one
+//! after another: row r (of H) is exposed over [t + (r + ½ − H/2)·ρ − E/2, … + E/2], with ρ the
+//! readout per row and E the exposure, so that the frame's time t is the middle of the middle
+//! row's exposure, the instant its truth pose describes. Over that interval the board's pose
+//! comes from a [`Motion`] (the script's smooth trajectory) at sub-instants close enough that
+//! no corner moves more than [`SMEAR_STEP_PX`] between two of them.
 
 use nalgebra::{Matrix3, Vector3};
 use opencv::core::{Mat, Point2f, Size, Vector, CV_32FC1};
@@ -33,11 +40,15 @@ pub struct Look {
     /// σ of additive sensor noise, grey levels.
     pub noise: f32,
     pub seed: u64,
+    /// How long each row integrates light, milliseconds (0: an instant).
+    pub exposure_ms: f64,
+    /// How long the rows take to be read out, first to last, milliseconds (0: a global shutter).
+    pub readout_ms: f64,
 }
 
 impl Default for Look {
     fn default() -> Self {
-        Look { background: "smooth".into(), lighting: "even".into(), blur_px: 0.0, noise: 2.0, seed: 1 }
+        Look { background: "smooth".into(), lighting: "even".into(), blur_px: 0.0, noise: 2.0, seed: 1, exposure_ms: 0.0, readout_ms: 0.0 }
     }
 }
 
@@ -60,6 +71,25 @@ impl Light {
     }
 }
 
+/// The board's pose at any instant near a frame's, for exposure and readout.
+pub trait Motion {
+    /// T_camera_board at `t_s`, or None where the motion is not a function of time (then the
+    /// frame is rendered still, at its shot's pose).
+    fn pose_at(&self, t_s: f64) -> Option<(Matrix3<f64>, Vector3<f64>)>;
+}
+
+impl Motion for crate::synthetic::trajectory::Script {
+    fn pose_at(&self, t_s: f64) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+        crate::synthetic::trajectory::Script::pose_at(self, t_s)
+    }
+}
+
+/// The largest move of a board corner between two sub-instants of an exposure, pixels: fine
+/// enough that a smear is a smooth ramp rather than a staircase of ghosts.
+pub const SMEAR_STEP_PX: f64 = 0.25;
+/// At most this many sub-instants per exposure (a 16 px smear at [`SMEAR_STEP_PX`]).
+const MAX_SUB_INSTANTS: usize = 64;
+
 pub struct Renderer {
     pub width: u32,
     pub height: u32,
@@ -67,9 +97,14 @@ pub struct Renderer {
     blur_px: f64,
     noise: f32,
     seed: u64,
+    exposure_s: f64,
+    readout_s: f64,
     /// Grey levels of the frame being made, and the blurred copy: reused frame to frame.
     grey: Mat,
     blurred: Mat,
+    /// The board's geometry at each sub-instant of the frame being made, row by row: reused,
+    /// so it grows to the largest frame's need and then allocates no more.
+    instants: Vec<Geometry>,
 }
 
 /// What the ray loop reads: fixed for the whole sequence.
@@ -84,6 +119,8 @@ struct Optics {
     light: Light,
     /// A ChArUco board's printed face, row-major, TEXTURE_PX texels to a square.
     texture: Option<(Vec<u8>, usize)>,
+    /// The larger focal length, pixels: how far a move in normalised coordinates goes.
+    focal_px: f64,
 }
 
 /// Texels per square of a ChArUco texture: a 4×4 marker's bit is 14 texels, finer than
@@ -121,25 +158,81 @@ impl Renderer {
         if !(look.noise.is_finite() && (0.0..=100.0).contains(&look.noise)) {
             return Err(format!("noise {}: expected a σ of 0 to 100 grey levels", look.noise));
         }
+        for (name, v) in [("exposure", look.exposure_ms), ("readout", look.readout_ms)] {
+            if !(v.is_finite() && (0.0..=1000.0).contains(&v)) {
+                return Err(format!("{name} {v} ms: expected 0 to 1000 milliseconds"));
+            }
+        }
         Ok(Renderer {
             width: camera.width,
             height: camera.height,
-            optics: Optics { board, width: w, ss, rays, background, light, texture: texture(&board)? },
+            optics: Optics { board, width: w, ss, rays, background, light, texture: texture(&board)?, focal_px: camera.fx.max(camera.fy) },
             blur_px: look.blur_px,
             noise: look.noise,
             seed: look.seed,
+            exposure_s: look.exposure_ms / 1e3,
+            readout_s: look.readout_ms / 1e3,
             grey: zeros()?,
             blurred: zeros()?,
+            instants: Vec::new(),
         })
     }
 
+    /// The board's geometry at every sub-instant of the frame, row by row, into `instants`;
+    /// returns how many sub-instants each row has and whether the rows differ. A still frame
+    /// (no motion, or a camera that sees an instant all at once) has one geometry for all.
+    fn plan(&mut self, shot: &Shot, motion: Option<&dyn Motion>) -> (usize, bool) {
+        self.instants.clear();
+        let still = Geometry::of(shot.pose, &self.optics.board);
+        let moving = motion.filter(|_| shot.pose.is_some() && (self.exposure_s > 0.0 || self.readout_s > 0.0));
+        let Some(motion) = moving.filter(|m| m.pose_at(shot.t_s).is_some()) else {
+            self.instants.push(still);
+            return (1, false);
+        };
+        let half = self.exposure_s / 2.0;
+        let moved = self.smear_px(motion, shot.t_s - half, shot.t_s + half);
+        let k = ((moved / SMEAR_STEP_PX).ceil() as usize).clamp(1, MAX_SUB_INSTANTS);
+        let rows = if self.readout_s > 0.0 { self.height as usize } else { 1 };
+        let per_row = self.readout_s / self.height as f64;
+        for r in 0..rows {
+            let centre = if rows == 1 { shot.t_s } else { shot.t_s + (r as f64 + 0.5 - self.height as f64 / 2.0) * per_row };
+            for j in 0..k {
+                let t = centre + self.exposure_s * ((j as f64 + 0.5) / k as f64 - 0.5);
+                self.instants.push(Geometry::of(motion.pose_at(t).or(shot.pose), &self.optics.board));
+            }
+        }
+        (k, rows > 1)
+    }
+
+    /// How far the printed board's outer corners move in the image from `t0` to `t1`, pixels
+    /// (in the pinhole image; the lens's distortion changes it by a few per cent at most).
+    fn smear_px(&self, motion: &dyn Motion, t0: f64, t1: f64) -> f64 {
+        let (Some(a), Some(b)) = (motion.pose_at(t0), motion.pose_at(t1)) else { return 0.0 };
+        let b_ = &self.optics.board;
+        let (s, w, h) = (b_.square_m, b_.cols as f64, b_.rows as f64);
+        let image = |(r, t): &(Matrix3<f64>, Vector3<f64>), c: [f64; 2]| {
+            let p = r * Vector3::new(c[0], c[1], 0.0) + t;
+            [p.x / p.z, p.y / p.z]
+        };
+        [[-s, -s], [w * s, -s], [-s, h * s], [w * s, h * s]]
+            .iter()
+            .map(|&c| {
+                let (p, q) = (image(&a, c), image(&b, c));
+                self.optics.focal_px * ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
+            })
+            .fold(0.0, f64::max)
+    }
+
     /// Renders frame `index` of a script into `bgr` (rows of `width * 3` bytes), on `threads`
-    /// threads. Noise is seeded by the look's seed and `index`: a frame renders the same every time.
-    pub fn render(&mut self, shot: &Shot, index: u64, threads: usize, bgr: &mut [u8]) -> Result<(), String> {
+    /// threads: the shot, over the look's exposure and readout along `motion` (None: still, at
+    /// the shot's pose). Noise is seeded by the look's seed and `index`: a frame renders the
+    /// same every time.
+    pub fn render(&mut self, shot: &Shot, motion: Option<&dyn Motion>, index: u64, threads: usize, bgr: &mut [u8]) -> Result<(), String> {
         let w = self.width as usize;
+        let (per_row, rows_differ) = self.plan(shot, motion);
         let grey: &mut [f32] = self.grey.data_typed_mut().map_err(|e| e.message)?;
         let rows_per = (self.height as usize).div_ceil(threads.max(1));
-        let scene = Scene::new(&self.optics, shot);
+        let scene = Scene { r: &self.optics, shot, instants: &self.instants, per_row, rows_differ };
         if threads <= 1 {
             scene.trace(0, grey);
         } else {
@@ -171,10 +264,10 @@ impl Renderer {
     }
 }
 
-/// One frame's geometry, precomputed for the ray loop.
-struct Scene<'a> {
-    r: &'a Optics,
-    shot: &'a Shot,
+/// The board's geometry at one instant, precomputed for the ray loop.
+#[derive(Debug, Clone, Copy)]
+struct Geometry {
+    present: bool,
     /// Board plane normal, and the board axes scaled to squares.
     n: Vector3<f64>,
     ex: Vector3<f64>,
@@ -184,49 +277,67 @@ struct Scene<'a> {
     ey_t: f64,
 }
 
-impl<'a> Scene<'a> {
-    fn new(r: &'a Optics, shot: &'a Shot) -> Scene<'a> {
-        let (rot, t) = shot.pose.unwrap_or((Matrix3::identity(), Vector3::new(0.0, 0.0, -1.0)));
-        let sq = r.board.square_m;
+impl Geometry {
+    fn of(pose: Option<(Matrix3<f64>, Vector3<f64>)>, board: &Board) -> Geometry {
+        let (rot, t) = pose.unwrap_or((Matrix3::identity(), Vector3::new(0.0, 0.0, -1.0)));
+        let sq = board.square_m;
         let n = rot.column(2).into_owned();
         let ex = rot.column(0).into_owned() / sq;
         let ey = rot.column(1).into_owned() / sq;
-        Scene { r, shot, n_dot_t: n.dot(&t), ex_t: ex.dot(&t), ey_t: ey.dot(&t), n, ex, ey }
+        Geometry { present: pose.is_some(), n_dot_t: n.dot(&t), ex_t: ex.dot(&t), ey_t: ey.dot(&t), n, ex, ey }
     }
+}
 
-    /// Grey levels of the pixels from `first` on, as many as `out` holds.
+/// One frame, for the ray loop: the optics, the shot's occluder, and the board's geometry at
+/// `per_row` sub-instants for each row (or for all rows, when they do not differ).
+struct Scene<'a> {
+    r: &'a Optics,
+    shot: &'a Shot,
+    instants: &'a [Geometry],
+    per_row: usize,
+    rows_differ: bool,
+}
+
+impl Scene<'_> {
+    /// Grey levels of the pixels from `first` on, as many as `out` holds: each the mean over
+    /// its supersampled rays and its row's sub-instants.
     fn trace(&self, first: usize, out: &mut [f32]) {
         let r = self.r;
         let per_pixel = r.ss * r.ss;
         let w = r.width;
+        let samples = (per_pixel * self.per_row) as f32;
         for (k, v) in out.iter_mut().enumerate() {
             let p = first + k;
+            let row = if self.rows_differ { p / w } else { 0 };
             let bg = r.background[p];
             let mut acc = 0.0f32;
-            for ray in &r.rays[p * per_pixel..(p + 1) * per_pixel] {
-                acc += self.sample(ray, bg);
+            for g in &self.instants[row * self.per_row..(row + 1) * self.per_row] {
+                for ray in &r.rays[p * per_pixel..(p + 1) * per_pixel] {
+                    acc += self.sample(g, ray, bg);
+                }
             }
             let gain = 1.0 + r.light.gradient * ((p % w) as f32 / w as f32 - 0.5);
-            *v = gain * acc / per_pixel as f32;
+            *v = gain * acc / samples;
         }
     }
 
-    /// What one ray sees. The ray d = (x, y, 1) meets the board plane n·(s d - t) = 0 at
-    /// s = n·t / n·d; the hit in board coordinates is (ex·(s d - t), ey·(s d - t)), in squares,
-    /// so the square index is a floor. f64 throughout: the renderer is the truth.
-    fn sample(&self, ray: &[f32; 2], bg: f32) -> f32 {
-        if self.shot.pose.is_none() {
+    /// What one ray sees of the board at geometry `g`. The ray d = (x, y, 1) meets the board
+    /// plane n·(s d - t) = 0 at s = n·t / n·d; the hit in board coordinates is
+    /// (ex·(s d - t), ey·(s d - t)), in squares, so the square index is a floor. f64
+    /// throughout: the renderer is the truth.
+    fn sample(&self, g: &Geometry, ray: &[f32; 2], bg: f32) -> f32 {
+        if !g.present {
             return bg;
         }
         let (dx, dy) = (ray[0] as f64, ray[1] as f64);
-        let n = &self.n;
+        let n = &g.n;
         let denom = n.x * dx + n.y * dy + n.z;
-        let s = if denom.abs() > 1e-12 { self.n_dot_t / denom } else { -1.0 };
+        let s = if denom.abs() > 1e-12 { g.n_dot_t / denom } else { -1.0 };
         if s <= 0.0 {
             return bg;
         }
-        let bx = s * (self.ex.x * dx + self.ex.y * dy + self.ex.z) - self.ex_t;
-        let by = s * (self.ey.x * dx + self.ey.y * dy + self.ey.z) - self.ey_t;
+        let bx = s * (g.ex.x * dx + g.ex.y * dy + g.ex.z) - g.ex_t;
+        let by = s * (g.ey.x * dx + g.ey.y * dy + g.ey.z) - g.ey_t;
         let (x_hi, y_hi) = (self.r.board.cols as f64, self.r.board.rows as f64);
         let m = MARGIN_SQUARES;
         let on_card = bx >= -1.0 - m && bx < x_hi + m && by >= -1.0 - m && by < y_hi + m;
@@ -335,4 +446,170 @@ fn gaussian(seed: u64, index: u64) -> f32 {
         sum += (h >> 40) as f32 / (1u64 << 24) as f32;
     }
     (sum - 2.0) * (3.0f32).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    //! The exposure and the rolling shutter against the pinhole camera worked by hand: a board
+    //! facing the camera squarely, sliding sideways at a constant speed, has its vertical edges
+    //! at u = fx·(X + tx + v·t)/Z + cx, so a smear is fx·v·E/Z pixels long and a rolling
+    //! shutter shifts row r by fx·v·(r + ½ − H/2)·ρ/Z. No helper of the renderer's is used to
+    //! find where the edges should be.
+    use super::*;
+
+    const FX: f64 = 300.0;
+    const Z: f64 = 1.47; // squares of 20.4 px: the edges fall at different sub-pixel phases
+    const SPEED: f64 = 1.0; // m/s sideways: 204 px/s in the image
+
+    struct Sliding {
+        t0: Vector3<f64>,
+    }
+
+    impl Motion for Sliding {
+        fn pose_at(&self, t_s: f64) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+            Some((Matrix3::identity(), self.t0 + Vector3::new(SPEED * t_s, 0.0, 0.0)))
+        }
+    }
+
+    fn camera() -> Camera {
+        Camera { width: 320, height: 240, fx: FX, fy: FX, cx: 159.5, cy: 119.5, dist: vec![0.0; 5] }
+    }
+
+    fn board() -> Board {
+        Board::parse("4x5", 0.1, false).unwrap()
+    }
+
+    /// The board's centre on the optical axis at t = 0.
+    fn sliding() -> Sliding {
+        let c = board().centre();
+        Sliding { t0: Vector3::new(-c[0], -c[1], Z) }
+    }
+
+    /// Frame 0 (t = 0) through a camera of `exposure_ms` and `readout_ms`, noiseless, 8×8 rays
+    /// a pixel (so a still edge is placed to 1/16 px), as grey levels row by row.
+    fn frame(exposure_ms: f64, readout_ms: f64) -> Vec<f32> {
+        let look = Look { noise: 0.0, exposure_ms, readout_ms, ..Look::default() };
+        let mut r = Renderer::new(&camera(), board(), 8, &look).unwrap();
+        let m = sliding();
+        let shot = Shot { t_s: 0.0, pose: m.pose_at(0.0), occluder: None };
+        let mut bgr = vec![0u8; 320 * 240 * 3];
+        r.render(&shot, Some(&m), 0, 2, &mut bgr).unwrap();
+        bgr.chunks_exact(3).map(|p| p[0] as f32).collect()
+    }
+
+    /// The board's inner vertical edges at t = 0 by hand, pixels: X = k·square, k = 0…cols−1.
+    fn edges_at_rest() -> Vec<f64> {
+        let (b, m) = (board(), sliding());
+        (0..b.cols).map(|k| FX * (k as f64 * b.square_m + m.t0.x) / Z + 159.5).collect()
+    }
+
+    /// Image rows inside a row of squares (their board y at least 0.2 of a square from an edge).
+    fn rows_inside_squares() -> Vec<usize> {
+        let (b, m) = (board(), sliding());
+        (0..240)
+            .filter(|&r| {
+                let y = ((r as f64 - 119.5) * Z / FX - m.t0.y) / b.square_m;
+                y > -1.0 && y < b.rows as f64 && (0.2..0.8).contains(&(y - y.floor()))
+            })
+            .collect()
+    }
+
+    /// The centroid and variance (pixels, px²) of |∂I/∂x| along `row` within ±10 px of `near`:
+    /// an edge's position and its spread.
+    fn edge(grey: &[f32], row: usize, near: f64) -> (f64, f64) {
+        let (mut w, mut m1, mut m2) = (0.0, 0.0, 0.0);
+        for x in (near - 10.0).round() as usize..(near + 10.0).round() as usize {
+            let g = (grey[row * 320 + x + 1] - grey[row * 320 + x]).abs() as f64;
+            let at = x as f64 + 0.5;
+            (w, m1, m2) = (w + g, m1 + g * at, m2 + g * at * at);
+        }
+        let mean = m1 / w;
+        (mean, m2 / w - mean * mean)
+    }
+
+    /// An exposure of 40 ms smears each edge into a ramp fx·v·E/Z = 8.16 px long: the
+    /// gradient's variance grows by L²/12 over a still frame's (a uniform smear convolved with
+    /// the pixel). Within 2 %: the sub-instants (33 for 8.2 px) make the smear a comb whose
+    /// variance is L²(1 − 1/K²)/12, 0.1 % short, and the u8 grey levels round by ½ in 200.
+    #[test]
+    fn the_smear_is_the_image_velocity_times_the_exposure() {
+        let (still, smeared) = (frame(0.0, 0.0), frame(40.0, 0.0));
+        let want = FX * SPEED * 0.040 / Z;
+        let rows = rows_inside_squares();
+        assert!(rows.len() > 50, "{} rows inside squares", rows.len());
+        for u in edges_at_rest() {
+            let var = |g: &[f32]| rows.iter().map(|&r| edge(g, r, u).1).sum::<f64>() / rows.len() as f64;
+            let length = (12.0 * (var(&smeared) - var(&still))).sqrt();
+            assert!((length / want - 1.0).abs() < 0.02, "edge at {u:.2} px: smear {length:.3} px, want {want:.3}");
+        }
+    }
+
+    /// A 25 ms readout of 240 rows shears the sliding board: row r is seen (r + ½ − 120)·ρ
+    /// later than the middle, so its edges sit fx·v·ρ/Z = 0.0868 px further per row, 20.8 px
+    /// over the frame. The slope of the edges' place against the row, fitted over ~90 rows,
+    /// within 1 %; each row's place within 0.07 px of the hand's (8×8 rays place a still
+    /// edge to 1/16 px).
+    #[test]
+    fn a_rolling_shutter_shears_a_sideways_moving_board() {
+        let grey = frame(0.0, 25.0);
+        let per_row = FX * SPEED * (0.025 / 240.0) / Z;
+        let rows = rows_inside_squares();
+        for u in edges_at_rest() {
+            let points: Vec<(f64, f64)> = rows.iter().map(|&r| (r as f64, edge(&grey, r, u + per_row * (r as f64 + 0.5 - 120.0)).0)).collect();
+            for &(r, x) in &points {
+                let want = u + per_row * (r + 0.5 - 120.0);
+                assert!((x - want).abs() < 0.07, "edge {u:.2} px, row {r}: at {x:.3} px, want {want:.3}");
+            }
+            let n = points.len() as f64;
+            let (mr, mx) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
+            let slope = points.iter().map(|p| (p.0 - mr) * (p.1 - mx)).sum::<f64>() / points.iter().map(|p| (p.0 - mr).powi(2)).sum::<f64>();
+            assert!((slope / per_row - 1.0).abs() < 0.01, "edge {u:.2} px: shear {slope:.5} px/row, want {per_row:.5}");
+        }
+    }
+
+    /// With both, the frame's time is the middle of its middle row's exposure: the smeared,
+    /// sheared edges, extrapolated to the image's middle (between rows 119 and 120), are where
+    /// the board is at t = 0, within 0.03 px, where the start of the exposure would be 4 px
+    /// off and the first row's instant 10 px.
+    #[test]
+    fn a_frame_shows_its_truth_pose_at_the_middle_of_the_middle_row() {
+        let grey = frame(40.0, 25.0);
+        let per_row = FX * SPEED * (0.025 / 240.0) / Z;
+        let rows = rows_inside_squares();
+        for u in edges_at_rest() {
+            // Each row's edge moved back to the middle row's instant, then averaged.
+            let at_middle = rows.iter().map(|&r| edge(&grey, r, u).0 - per_row * (r as f64 + 0.5 - 120.0)).sum::<f64>() / rows.len() as f64;
+            assert!((at_middle - u).abs() < 0.03, "edge at {u:.3} px at t = 0; the frame shows it at {at_middle:.3}");
+        }
+    }
+
+    /// A still frame (no motion given, or a camera without exposure or readout) is the same
+    /// image as before either existed, byte for byte.
+    #[test]
+    fn a_camera_without_exposure_renders_as_before() {
+        let look = Look { noise: 0.0, ..Look::default() };
+        let m = sliding();
+        let shot = Shot { t_s: 0.0, pose: m.pose_at(0.0), occluder: None };
+        let render = |motion: Option<&dyn Motion>| {
+            let mut r = Renderer::new(&camera(), board(), 2, &look).unwrap();
+            let mut bgr = vec![0u8; 320 * 240 * 3];
+            r.render(&shot, motion, 0, 1, &mut bgr).unwrap();
+            bgr
+        };
+        assert!(render(None) == render(Some(&m)));
+        assert!(frame(0.0, 0.0) != frame(40.0, 0.0), "an exposure changes nothing");
+    }
+
+    #[test]
+    fn a_shutter_that_does_not_fit_its_frame_is_refused() {
+        use crate::synthetic::sequence::check_shutter;
+        assert!(check_shutter(8.0, 25.0, 30.0).is_ok());
+        let (name, why) = check_shutter(8.0, 40.0, 30.0).unwrap_err();
+        assert_eq!(name, "readout_ms");
+        assert!(why.contains("33.3 ms"), "{why}");
+        assert_eq!(check_shutter(-1.0, 0.0, 30.0).unwrap_err().0, "exposure_ms");
+        assert_eq!(check_shutter(f64::NAN, 0.0, 30.0).unwrap_err().0, "exposure_ms");
+        let look = Look { exposure_ms: -2.0, ..Look::default() };
+        assert!(Renderer::new(&camera(), board(), 1, &look).err().unwrap().contains("exposure -2 ms"));
+    }
 }

@@ -57,6 +57,7 @@ impl Settings {
         if !(1..=8).contains(&self.supersample) {
             return Err(format!("supersample {}: expected 1 to 8", self.supersample));
         }
+        check_shutter(self.look.exposure_ms, self.look.readout_ms, self.fps).map_err(|(_, e)| e)?;
         let renderer = Renderer::new(&self.camera, self.board, self.supersample, &self.look)?;
         Ok(Sequence { script: self.script(), renderer, frames: (self.seconds * self.fps).round() as u64 })
     }
@@ -83,6 +84,20 @@ impl Settings {
     pub fn new(camera: Camera, board: Board, trajectory: Trajectory, fps: f64, seconds: f64) -> Settings {
         Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, max_tilt_deg: 50.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default(), post: None }
     }
+}
+
+/// A camera's exposure and readout must fit in its frame period: a row is read once a frame,
+/// and it cannot integrate light for longer than the time between two frames. Names the
+/// setting at fault for `check`.
+pub fn check_shutter(exposure_ms: f64, readout_ms: f64, fps: f64) -> Result<(), (&'static str, String)> {
+    let period_ms = 1000.0 / fps;
+    if !(exposure_ms.is_finite() && (0.0..=period_ms).contains(&exposure_ms)) {
+        return Err(("exposure_ms", format!("exposure {exposure_ms} ms: expected 0 to the frame period, {period_ms:.1} ms at {fps} frames/s")));
+    }
+    if !(readout_ms.is_finite() && readout_ms >= 0.0 && readout_ms < period_ms) {
+        return Err(("readout_ms", format!("readout {readout_ms} ms: expected 0 to less than the frame period, {period_ms:.1} ms at {fps} frames/s")));
+    }
+    Ok(())
 }
 
 /// What is true of one rendered frame beyond its pose: how much of the board shows.

@@ -113,6 +113,17 @@ impl Script {
         Some((r, centre - r * Vector3::from(self.board.centre())))
     }
 
+    /// How the board moves at `t_s`, in the camera's frame: its angular velocity (rad/s) and
+    /// its centre's velocity (m/s), by central differences over ±1 ms (the trajectories'
+    /// fastest parts, the hand's 8 Hz tremor, change over 120 ms). None for `random`.
+    pub fn velocity_at(&self, t_s: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        const H: f64 = 1e-3;
+        let ((r0, t0), (r1, t1)) = (self.pose_at(t_s - H)?, self.pose_at(t_s + H)?);
+        let turn = nalgebra::Rotation3::from_matrix_unchecked(r1 * r0.transpose()).scaled_axis();
+        let c = Vector3::from(self.board.centre());
+        Some((turn / (2.0 * H), ((r1 * c + t1) - (r0 * c + t0)) / (2.0 * H)))
+    }
+
     /// The board centre in camera coordinates and its roll, pitch, yaw in degrees.
     fn centre_and_attitude(&self, t: f64, rng: &mut Rng) -> (Vector3<f64>, [f64; 3]) {
         let s = |period: f64, phase: f64| (std::f64::consts::TAU * t / period + phase).sin();
