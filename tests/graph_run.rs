@@ -74,6 +74,16 @@ fn check_names_file_line_and_column_and_exits_2() {
     assert!(err.contains(&format!("{}:7:14: c.readout_ms: readout 40 ms: expected 0 to less than the frame period, 33.3 ms at 30 frames/s", shutter.display())), "{err}");
     let err = text(&run(&["check", shutter.to_str().unwrap(), "--set", "c.readout_ms=20", "--set", "c.exposure_ms=-1"]).stderr);
     assert!(err.contains("c.exposure_ms: exposure -1 ms: expected 0 to the frame period"), "{err}");
+    // A JPEG quality outside 1–100 at its line; a preset's readout too slow for the frame
+    // rate at the look's.
+    let field = dir.path().join("field.toml");
+    std::fs::write(&field, "[stages.c]\nkind = \"capture\"\nsource = \"synthetic\"\ncamera = \"cam.yml\"\nfps = 60\nlook = \"field\"\njpeg_quality = 101\n").unwrap();
+    let err = text(&run(&["check", field.to_str().unwrap()]).stderr);
+    assert!(err.contains(&format!("{}:7:16: c.jpeg_quality: jpeg_quality 101: expected 1 to 100", field.display())), "{err}");
+    let err = text(&run(&["check", field.to_str().unwrap(), "--set", "c.jpeg_quality=60"]).stderr);
+    assert!(err.contains(&format!("{}:6:8: c.look: readout 25 ms: expected 0 to less than the frame period, 16.7 ms at 60 frames/s (the `field` look's; set readout_ms to override it)", field.display())), "{err}");
+    let out = run(&["check", field.to_str().unwrap(), "--set", "c.jpeg_quality=60", "--set", "c.readout_ms=12"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
 }
 
 /// Poses against the renderer's exact truth. Tolerances: the board is 1.0–1.6 m away, its

@@ -203,6 +203,66 @@ fn synth_writes_frames_and_truth_that_pose_recovers() {
     }
 }
 
+/// The field look as a USB camera streams it: the MJPEG video holds the very JPEG frames that
+/// `--format jpeg` writes (FFmpeg's decoder within 1 grey level of libjpeg's), and its poses
+/// are near the truth. Tolerances: with a 25 ms rolling shutter the board at 30–85 °/s is
+/// sheared by up to 20 px, which no global-shutter solve removes: on a hand-held session at
+/// 1.3–2.3 m the median translation error is 1.5 mm and the 90th percentile 6 mm
+/// (BENCHMARKS.md), so every pose within 4 cm and 2.5°. This session's median is 1.07 mm;
+/// under 2 mm it must be, for a truth stamped at the first row's instant (12.5 ms early)
+/// gives 3.05 mm: tried.
+#[test]
+fn a_field_camera_streams_mjpeg_that_pose_recovers() {
+    let dir = tempfile::tempdir().unwrap();
+    let cam = repo("configs/camera_640x480.yml");
+    let synth = |format: &str| {
+        let out = dir.path().join(format);
+        let r = run(&[
+            "synth", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "handheld", "--near", "1.3", "--far", "2.3",
+            "--seconds", "3", "--seed", "3", "--look", "field", "--format", format, "--out", out.to_str().unwrap(),
+        ]);
+        assert!(r.status.success(), "{}", text(&r.stderr));
+        out
+    };
+    let (mjpeg, jpeg) = (synth("mjpeg"), synth("jpeg"));
+    let truth_text = std::fs::read_to_string(mjpeg.join("truth.csv")).unwrap();
+    let (_, truth) = csv(&mjpeg.join("truth.csv"));
+    assert_eq!(truth.len(), 90);
+    let mut video = opencv::videoio::VideoCapture::from_file(mjpeg.join("video.avi").to_str().unwrap(), opencv::videoio::CAP_FFMPEG).unwrap();
+    let (mut from_video, mut grey) = (Mat::default(), Mat::default());
+    for i in 0..90 {
+        assert!(video.read(&mut from_video).unwrap(), "frame {i} missing from the video");
+        opencv::imgproc::cvt_color(&from_video, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
+        let file = opencv::imgcodecs::imread(jpeg.join(format!("frames/{i:06}.jpg")).to_str().unwrap(), opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
+        let apart = grey.data_bytes().unwrap().iter().zip(file.data_bytes().unwrap()).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+        assert!(apart <= 1, "frame {i}: the video is {apart} grey levels from the camera's JPEG");
+    }
+    // The truth names frames by index in a video and by file otherwise; the poses are the same.
+    let jpeg_truth = std::fs::read_to_string(jpeg.join("truth.csv")).unwrap();
+    let strip = |t: &str| t.lines().map(|l| l.splitn(3, ',').nth(2).unwrap_or("").to_string()).collect::<Vec<_>>();
+    assert_eq!(strip(&truth_text), strip(&jpeg_truth));
+
+    let poses = dir.path().join("poses.csv");
+    let r = run(&["pose", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), mjpeg.join("video.avi").to_str().unwrap()]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let (_, rows) = csv(&poses);
+    let truth_of: std::collections::HashMap<&str, &Vec<String>> = truth.iter().map(|r| (r[1].as_str(), r)).collect();
+    let whole = truth.iter().filter(|r| r[12] == "1" && r[13] == "20").count();
+    assert!(rows.len() * 100 >= whole * 99, "{} poses for {whole} frames with the whole board in view", rows.len());
+    let mut t_errs = Vec::new();
+    for row in &rows {
+        let t = truth_of[row[1].as_str()];
+        let v = |r: &[String], i: usize| Vector3::new(r[i].parse().unwrap(), r[i + 1].parse().unwrap(), r[i + 2].parse::<f64>().unwrap());
+        let t_err = (v(row, 3) - v(t, 3)).norm();
+        let r_err = angle_between(&matrix_from_rvec(v(row, 6).into()), &matrix_from_rvec(v(t, 6).into())).to_degrees();
+        assert!(t_err < 0.04 && r_err < 2.5, "frame {}: off by {:.1} mm and {r_err:.2}°", row[1], 1e3 * t_err);
+        t_errs.push(t_err);
+    }
+    t_errs.sort_by(f64::total_cmp);
+    let median = t_errs[t_errs.len() / 2];
+    assert!(median < 0.002, "median translation error {:.2} mm", 1e3 * median);
+}
+
 /// Bad input to synth: each gets a clear error naming what was wrong, and exit status 2.
 #[test]
 fn synth_refuses_bad_input_with_exit_2() {
@@ -211,11 +271,14 @@ fn synth_refuses_bad_input_with_exit_2() {
     let out_dir = dir.path().join("o");
     let partial = dir.path().join("partial.yml");
     std::fs::write(&partial, "%YAML:1.0\n---\nimage_width: 640\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 320., 0., 500., 240., 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ 0., 0., 0., 0., 0. ]\n").unwrap();
-    let cases: [(Vec<&str>, String); 4] = [
+    let cases: [(Vec<&str>, String); 7] = [
         (vec!["--camera", partial.to_str().unwrap()], format!("{}: missing field `image_height`", partial.display())),
         (vec!["--camera", cam.to_str().unwrap(), "--board", "5x5"], "rotation-symmetric".into()),
         (vec!["--camera", cam.to_str().unwrap(), "--board", "4by5"], "expected COLSxROWS".into()),
         (vec!["--camera", cam.to_str().unwrap(), "--absent", "1.5"], "absent 1.5: expected a share of frames from 0 to 1".into()),
+        (vec!["--camera", cam.to_str().unwrap(), "--jpeg-quality", "101"], "--jpeg-quality: jpeg_quality 101: expected 1 to 100".into()),
+        (vec!["--camera", cam.to_str().unwrap(), "--format", "mjpeg"], "--format mjpeg: needs a --jpeg-quality".into()),
+        (vec!["--camera", cam.to_str().unwrap(), "--look", "field", "--fps", "60"], "readout 25 ms: expected 0 to less than the frame period, 16.7 ms at 60 frames/s".into()),
     ];
     for (extra, expected) in cases {
         let mut args = vec!["synth", "--seconds", "0.1", "--out", out_dir.to_str().unwrap()];

@@ -12,7 +12,8 @@ use std::time::Instant;
 use opencv::core::{Mat, Vector, CV_8UC3};
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
-use posewatch_stages::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
+use posewatch_stages::synthetic::avi::MjpegAvi;
+use posewatch_stages::synthetic::render::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use posewatch_stages::vision::board::Board;
@@ -47,20 +48,40 @@ pub struct Args {
     /// Largest tilt of the random trajectory's board away from facing the camera, degrees.
     #[arg(long, default_value_t = 50.0)]
     pub max_tilt: f64,
-    /// Gaussian blur σ in pixels (defocus, motion).
-    #[arg(long, default_value_t = 0.0)]
-    pub blur: f64,
-    /// Sensor noise σ in grey levels.
-    #[arg(long, default_value_t = 2.0)]
-    pub noise: f32,
-    /// How long each row integrates light (ms; 0, an instant): the board moves during it, and
-    /// the frame is the mean of the scene over it.
-    #[arg(long, default_value_t = 0.0)]
-    pub exposure_ms: f64,
-    /// How long the rows take to be read out, first to last (ms; 0, a global shutter). A
-    /// frame's time, and its truth pose, are the middle of its middle row's exposure.
-    #[arg(long, default_value_t = 0.0)]
-    pub readout_ms: f64,
+    /// The camera's look: `clean` (lossless and still, every earlier figure) or `field` (a
+    /// 640×480 USB webcam on a post: 8 ms exposure, 25 ms rolling-shutter readout, gain 4, a
+    /// soft lens darker at its corners, JPEG quality 75). The options below override it.
+    #[arg(long, default_value = "clean", value_parser = clap::builder::PossibleValuesParser::new(LOOKS))]
+    pub look: String,
+    /// Gaussian blur σ in pixels [clean: 0].
+    #[arg(long)]
+    pub blur: Option<f64>,
+    /// Read noise σ in grey levels [clean: 2].
+    #[arg(long)]
+    pub noise: Option<f64>,
+    /// How long each row integrates light, ms [clean: 0, an instant]: the board moves during
+    /// it, and the frame is the mean of the scene over it.
+    #[arg(long)]
+    pub exposure_ms: Option<f64>,
+    /// How long the rows take to be read out, first to last, ms [clean: 0, a global shutter].
+    /// A frame's time, and its truth pose, are the middle of its middle row's exposure.
+    #[arg(long)]
+    pub readout_ms: Option<f64>,
+    /// The sensor's analogue gain: its shot noise is √(level·gain/24) grey levels [clean: 0,
+    /// none].
+    #[arg(long)]
+    pub gain: Option<f64>,
+    /// The lens's fall-off of light at the image's corners, 0 to 0.9 [clean: 0].
+    #[arg(long)]
+    pub vignetting: Option<f64>,
+    /// Radius of the lens's circle of confusion, pixels [clean: 0, in focus].
+    #[arg(long)]
+    pub defocus: Option<f64>,
+    /// JPEG quality of the frames as the camera sends them, 1 to 100 [clean: 0, lossless].
+    /// Every format then holds the compressed frames: `jpeg` and `mjpeg` the camera's own
+    /// bytes, `png` and `video` their pixels, losslessly.
+    #[arg(long)]
+    pub jpeg_quality: Option<i64>,
     #[arg(long, default_value = "even", value_parser = clap::builder::PossibleValuesParser::new(LIGHTINGS))]
     pub lighting: String,
     #[arg(long, default_value = "smooth", value_parser = clap::builder::PossibleValuesParser::new(BACKGROUNDS))]
@@ -76,8 +97,10 @@ pub struct Args {
     /// Samples per pixel side.
     #[arg(long, default_value_t = 3)]
     pub supersample: usize,
-    /// `png` (lossless frames in DIR/frames), `video` (DIR/video.avi, raw grey frames) or both.
-    #[arg(long, default_value = "png", value_parser = ["png", "video", "both", "none"])]
+    /// `png` (lossless frames in DIR/frames), `video` (DIR/video.avi, raw grey frames), both,
+    /// `jpeg` (DIR/frames/*.jpg) or `mjpeg` (DIR/video.avi of JPEG frames, as a USB camera
+    /// streams them); the last two need a --jpeg-quality (the field look has one).
+    #[arg(long, default_value = "png", value_parser = ["png", "video", "both", "jpeg", "mjpeg", "none"])]
     pub format: String,
     /// Also record the session by motion capture: DIR/vicon.csv (Nexus CSV, markers on the
     /// board and on the camera), DIR/camera_study.yml (the camera with --focal-error),
@@ -150,14 +173,23 @@ pub fn main(a: Args) -> Result<(), Failure> {
         absent: a.absent,
         occlusion: a.occlusion,
         supersample: a.supersample,
-        look: Look { background: a.background.clone(), lighting: a.lighting.clone(), blur_px: a.blur, noise: a.noise, seed: a.seed, exposure_ms: a.exposure_ms, readout_ms: a.readout_ms },
+        look: look(&a)?,
         post: None,
     };
     let mut seq = settings.build().map_err(Failure::Input)?;
     let frames_dir = a.out.join("frames");
-    let png = a.format == "png" || a.format == "both";
-    std::fs::create_dir_all(if png { &frames_dir } else { &a.out }).map_err(|e| Failure::Input(format!("{}: cannot create: {e}", a.out.display())))?;
-    let mut video = if a.format == "png" || a.format == "none" { None } else { Some(open_video(&a.out.join("video.avi"), &camera, a.fps)?) };
+    // Frames as files (with this extension), as a video, or both.
+    let files = match a.format.as_str() {
+        "png" | "both" => Some("png"),
+        "jpeg" => Some("jpg"),
+        _ => None,
+    };
+    std::fs::create_dir_all(if files.is_some() { &frames_dir } else { &a.out }).map_err(|e| Failure::Input(format!("{}: cannot create: {e}", a.out.display())))?;
+    let mut video = match a.format.as_str() {
+        "video" | "both" => Some(Video::Raw(open_video(&a.out.join("video.avi"), &camera, a.fps)?)),
+        "mjpeg" => Some(Video::Mjpeg(MjpegAvi::create(&a.out.join("video.avi"), camera.width, camera.height, a.fps).map_err(Failure::Run)?)),
+        _ => None,
+    };
     let create = |name: &str| File::create(a.out.join(name)).map(BufWriter::new).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join(name).display())));
     let (mut csv, mut tum) = (create("truth.csv")?, create("truth.tum")?);
     let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
@@ -175,22 +207,27 @@ pub fn main(a: Args) -> Result<(), Failure> {
         if render {
             seq.renderer.render(&shot, Some(&seq.script), index, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
         }
-        let name = format!("{index:06}.png");
-        if png || video.is_some() {
+        let name = frame_name(index, files);
+        if files == Some("png") || matches!(video, Some(Video::Raw(_))) {
             opencv::imgproc::cvt_color(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).map_err(|e| Failure::Run(e.message))?;
         }
-        if png {
-            let path = frames_dir.join(&name);
-            let ok = opencv::imgcodecs::imwrite(&path, &grey, &Vector::new()).map_err(|e| Failure::Run(e.message))?;
-            if !ok {
-                return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
+        let path = frames_dir.join(&name);
+        match files {
+            Some("png") => {
+                if !opencv::imgcodecs::imwrite(&path, &grey, &Vector::new()).map_err(|e| Failure::Run(e.message))? {
+                    return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
+                }
             }
+            Some(_) => std::fs::write(&path, seq.renderer.jpeg().unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?,
+            None => {}
         }
-        if let Some(v) = video.as_mut() {
-            v.write(&grey).map_err(|e| Failure::Run(format!("video: {}", e.message)))?;
+        match video.as_mut() {
+            Some(Video::Raw(v)) => v.write(&grey).map_err(|e| Failure::Run(format!("video: {}", e.message)))?,
+            Some(Video::Mjpeg(v)) => v.write(seq.renderer.jpeg().unwrap_or_default()).map_err(Failure::Run)?,
+            None => {}
         }
         let vis = visibility(&camera, &board, &shot).map_err(Failure::Run)?;
-        let source = if png { name } else { index.to_string() };
+        let source = name;
         match shot.pose {
             Some((r, t)) => {
                 let (rvec, tvec) = rvec_tvec(&r, &t);
@@ -211,21 +248,42 @@ pub fn main(a: Args) -> Result<(), Failure> {
         }
     }
     csv.flush().and_then(|_| tum.flush()).map_err(io)?;
-    if let Some(mut v) = video {
-        v.release().map_err(|e| Failure::Run(e.message))?;
+    match video {
+        Some(Video::Raw(mut v)) => v.release().map_err(|e| Failure::Run(e.message))?,
+        Some(Video::Mjpeg(v)) => v.finish().map_err(Failure::Run)?,
+        None => {}
     }
     if a.mocap {
         write_study_session(&a, &settings, &seq.script)?;
     }
     if settings.trajectory == Trajectory::Flight {
-        write_flight(&a, &settings, seq.frames, png)?;
+        write_flight(&a, &settings, seq.frames, files)?;
     }
     eprintln!("\rsynth: {} frames of {} in {:.1} s → {}", seq.frames, board, started.elapsed().as_secs_f64(), a.out.display());
     Ok(())
 }
 
+/// The camera's look: the preset, with the options set over it.
+fn look(a: &Args) -> Result<Look, Failure> {
+    let tweaks = Tweaks {
+        blur_px: a.blur,
+        noise: a.noise,
+        exposure_ms: a.exposure_ms,
+        readout_ms: a.readout_ms,
+        gain: a.gain,
+        vignetting: a.vignetting,
+        defocus_px: a.defocus,
+        jpeg_quality: a.jpeg_quality,
+    };
+    let look = Look::tuned(&a.look, &tweaks).map_err(|(name, e)| Failure::Input(format!("--{}: {e}", name.replace('_', "-"))))?;
+    if (a.format == "jpeg" || a.format == "mjpeg") && look.jpeg_quality == 0 {
+        return Err(Failure::Input(format!("--format {}: needs a --jpeg-quality (1 to 100), or --look field", a.format)));
+    }
+    Ok(Look { background: a.background.clone(), lighting: a.lighting.clone(), seed: a.seed, ..look })
+}
+
 /// The drone's side of a generated flight: its estimate as a tlog, the frames' times, the answers.
-fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result<(), Failure> {
+fn write_flight(a: &Args, settings: &Settings, frames: u64, files: Option<&str>) -> Result<(), Failure> {
     use posewatch_stages::flight::frames::format_pose;
     use posewatch_stages::synthetic::scene::Scene;
     use posewatch_stages::maths::geometry::six;
@@ -272,7 +330,7 @@ fn write_flight(a: &Args, settings: &Settings, frames: u64, png: bool) -> Result
     let mut times = BufWriter::new(File::create(path("FRAMES.csv")).map_err(io("FRAMES.csv"))?);
     writeln!(times, "source,t_unix_s").map_err(io("FRAMES.csv"))?;
     for i in 0..frames {
-        let source = if png { format!("{i:06}.png") } else { i.to_string() };
+        let source = frame_name(i, files);
         writeln!(times, "{source},{:.6}", a.t0_unix + i as f64 / a.fps - a.camera_lag).map_err(io("FRAMES.csv"))?;
     }
     times.flush().map_err(io("FRAMES.csv"))?;
@@ -303,7 +361,11 @@ fn write_study_session(a: &Args, settings: &Settings, script: &posewatch_stages:
     wrong.save(&path("camera_study.yml")).map_err(Failure::Run)?;
     let b = &settings.board;
     let layout = |m: &[(String, nalgebra::Vector3<f64>)]| m.iter().map(|(n, p)| format!("{} = [{}, {}, {}]\n", toml_str(n), p.x, p.y, p.z)).collect::<String>();
-    let images = if a.format == "video" { "video = \"video.avi\"".to_string() } else { "frames = \"frames/*.png\"".to_string() };
+    let images = match a.format.as_str() {
+        "video" | "mjpeg" => "video = \"video.avi\"".to_string(),
+        "jpeg" => "frames = \"frames/*.jpg\"".to_string(),
+        _ => "frames = \"frames/*.png\"".to_string(),
+    };
     let study = format!(
         "# The accuracy study of this synthetic session (`posewatch synth --mocap`); the answers are in\n# mocap_truth.json. Run: posewatch study accuracy study.toml --out study\nvicon = \"vicon.csv\"\n{images}\nfps = {:?}\ncamera = \"camera_study.yml\"\nboard = {{ cols = {}, rows = {}, square_m = {} }}\n\n[markers.board]\n{}\n[markers.camera]\n{}",
         a.fps, b.cols, b.rows, b.square_m, layout(&placement.board_markers), layout(&placement.camera_markers)
@@ -319,6 +381,21 @@ fn write_study_session(a: &Args, settings: &Settings, script: &posewatch_stages:
         "marker_noise_m": a.marker_noise, "short_gaps": a.mocap_gaps, "long_gap": a.mocap_long_gap,
     });
     std::fs::write(path("mocap_truth.json"), serde_json::to_string_pretty(&truth).expect("json")).map_err(io("mocap_truth.json"))
+}
+
+/// A frame's source name in the truth and FRAMES.csv: its file, or its index in the video.
+fn frame_name(index: u64, files: Option<&str>) -> String {
+    match files {
+        Some(ext) => format!("{index:06}.{ext}"),
+        None => index.to_string(),
+    }
+}
+
+enum Video {
+    /// Raw grey frames, exact and cheap to decode.
+    Raw(VideoWriter),
+    /// The camera's own JPEG frames.
+    Mjpeg(MjpegAvi),
 }
 
 /// An AVI of raw grey frames (fourcc Y800): exact, like the PNGs, and the cheapest video to

@@ -17,7 +17,7 @@ use serde_inline_default::serde_inline_default;
 
 use crate::flight::frames::parse_pose;
 use crate::messages::{FrameMeta, SourceTag};
-use crate::synthetic::render::{Look, BACKGROUNDS, LIGHTINGS};
+use crate::synthetic::render::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use crate::synthetic::sequence::{check_shutter, Sequence, Settings};
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use crate::vision::board::Board;
@@ -79,18 +79,25 @@ pub struct CaptureParams {
     /// synthetic lighting
     #[serde(default)]
     pub lighting: OneOf<Lightings>,
-    /// synthetic blur, σ in pixels
+    /// synthetic: the camera's look, `clean` (lossless, still: every earlier figure) or `field` (a 640×480 USB webcam on a post: 8 ms exposure, 25 ms rolling-shutter readout, gain 4, a soft lens darker at its corners, JPEG quality 75); the parameters below, where set, override it
     #[serde(default)]
-    pub blur: f64,
-    /// synthetic sensor noise, σ in grey levels
-    #[serde_inline_default(2.0)]
-    pub noise: f64,
-    /// synthetic: how long each row integrates light, ms (0: an instant); the board moves during it
-    #[serde(default)]
-    pub exposure_ms: f64,
-    /// synthetic: how long the rows take to be read out, first to last, ms (0: a global shutter)
-    #[serde(default)]
-    pub readout_ms: f64,
+    pub look: OneOf<Looks>,
+    /// synthetic: Gaussian blur, σ in pixels (clean: 0)
+    pub blur: Option<f64>,
+    /// synthetic: read noise, σ in grey levels (clean: 2)
+    pub noise: Option<f64>,
+    /// synthetic: how long each row integrates light, ms (clean: 0, an instant); the board moves during it
+    pub exposure_ms: Option<f64>,
+    /// synthetic: how long the rows take to be read out, first to last, ms (clean: 0, a global shutter)
+    pub readout_ms: Option<f64>,
+    /// synthetic: the sensor's analogue gain, how noisy its photon count is (clean: 0, no shot noise)
+    pub gain: Option<f64>,
+    /// synthetic: the lens's fall-off of light at the image's corners, 0 to 0.9 (clean: 0)
+    pub vignetting: Option<f64>,
+    /// synthetic: radius of the lens's circle of confusion, pixels (clean: 0, in focus)
+    pub defocus: Option<f64>,
+    /// synthetic: JPEG quality of the frames as the camera sends them, 1 to 100 (clean: 0, lossless)
+    pub jpeg_quality: Option<i64>,
     /// synthetic: seed of the noise, background and random poses
     #[serde_inline_default(1)]
     pub seed: u64,
@@ -101,6 +108,24 @@ pub struct CaptureParams {
     pub post: Option<String>,
 }
 
+impl CaptureParams {
+    /// The synthetic camera's look: the preset, with what is set here over it.
+    fn look(&self) -> Result<Look, (&'static str, String)> {
+        let tweaks = Tweaks {
+            blur_px: self.blur,
+            noise: self.noise,
+            exposure_ms: self.exposure_ms,
+            readout_ms: self.readout_ms,
+            gain: self.gain,
+            vignetting: self.vignetting,
+            defocus_px: self.defocus,
+            jpeg_quality: self.jpeg_quality,
+        };
+        let look = Look::tuned(self.look.as_str(), &tweaks)?;
+        Ok(Look { background: self.background.as_str().into(), lighting: self.lighting.as_str().into(), seed: self.seed, ..look })
+    }
+}
+
 pub struct Trajectories;
 impl Choices for Trajectories {
     const NAMES: &'static [&'static str] = TRAJECTORIES;
@@ -109,6 +134,11 @@ impl Choices for Trajectories {
 pub struct Backgrounds;
 impl Choices for Backgrounds {
     const NAMES: &'static [&'static str] = BACKGROUNDS;
+}
+
+pub struct Looks;
+impl Choices for Looks {
+    const NAMES: &'static [&'static str] = LOOKS;
 }
 
 pub struct Lightings;
@@ -150,7 +180,13 @@ impl StageKind for Capture {
         match p.source.as_str() {
             "synthetic" => {
                 super::check_board(&p.board, p.square, false)?;
-                check_shutter(p.exposure_ms, p.readout_ms, p.fps)?;
+                let look = p.look()?;
+                check_shutter(look.exposure_ms, look.readout_ms, p.fps).map_err(|(name, e)| {
+                    // A preset's shutter that does not fit this frame rate is the look's fault.
+                    let set = if name == "exposure_ms" { p.exposure_ms.is_some() } else { p.readout_ms.is_some() };
+                    if set { (name, e) } else { ("look", format!("{e} (the `{}` look's; set {name} to override it)", p.look.as_str())) }
+                })?;
+                crate::synthetic::sensor::check(&look)?;
                 p.post.as_deref().map_or(Ok(()), |s| parse_pose(s).map(|_| ()).map_err(|e| ("post", e)))
             }
             _ => Ok(()),
@@ -188,15 +224,7 @@ impl Capture {
                     occlusion: p.occlusion,
                     supersample: p.supersample,
                     post: p.post.as_deref().map(parse_pose).transpose().map_err(|e| format!("post {e}"))?,
-                    look: Look {
-                        background: p.background.as_str().into(),
-                        lighting: p.lighting.as_str().into(),
-                        blur_px: p.blur,
-                        noise: p.noise as f32,
-                        seed: p.seed,
-                        exposure_ms: p.exposure_ms,
-                        readout_ms: p.readout_ms,
-                    },
+                    look: p.look().map_err(|(_, e)| e)?,
                 };
                 let sequence = settings.build()?;
                 (Feed::Synthetic(sequence), settings.camera.width, settings.camera.height)

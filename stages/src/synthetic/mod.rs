@@ -4,14 +4,18 @@
 //!
 //! - [`trajectory`]: what each frame shows (the board's exact pose, absences, occlusions);
 //! - [`render`]: how it looks through a camera model, lens distortion included;
+//! - [`sensor`]: what its lens, sensor and encoder make of the light (noise, defocus, JPEG);
 //! - [`sequence`]: the two together, as `capture`'s synthetic source and `posewatch synth` use them;
 //! - [`scene`]: the standard flight-test scene (camera below the drone, board under it);
 //! - [`quad_sim`]: a loitering drone and its imperfect MAVLink pose estimate;
-//! - [`mocap`]: a Vicon's view of a synthetic study session.
+//! - [`mocap`]: a Vicon's view of a synthetic study session;
+//! - [`avi`]: an MJPEG video of the camera's own JPEG frames.
 
+pub mod avi;
 pub mod mocap;
 pub mod quad_sim;
 pub mod render;
 pub mod scene;
+pub mod sensor;
 pub mod sequence;
 pub mod trajectory;

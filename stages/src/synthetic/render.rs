@@ -2,7 +2,8 @@
 //! every pixel is the average of supersampled rays, each traced back through the inverse of
 //! the distortion (OpenCV's `undistortPoints`, once, at start-up) to the board plane. The
 //! poses it renders are exact, so what the pipeline measures can be checked against them.
-//! The rest of the picture (background, lighting, occluders, blur, noise) is the [`Look`].
+//! The rest of the picture (background, lighting, occluders) is the [`Look`]; what the
+//! camera's lens, sensor and encoder make of the light is [`crate::synthetic::sensor`].
 //!
 //! A camera sees a moving board over its exposure, and a rolling shutter reads its rows out one
 //! after another: row r (of H) is exposed over [t + (r + ½ − H/2)·ρ − E/2, … + E/2], with ρ the
@@ -17,6 +18,7 @@ use opencv::imgproc;
 use opencv::prelude::*;
 
 use crate::maths::rng::Rng;
+use crate::synthetic::sensor::Sensor;
 use crate::synthetic::trajectory::Shot;
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
@@ -44,11 +46,85 @@ pub struct Look {
     pub exposure_ms: f64,
     /// How long the rows take to be read out, first to last, milliseconds (0: a global shutter).
     pub readout_ms: f64,
+    /// The sensor's analogue gain: how noisy its photon count is (0: no shot noise). See
+    /// [`crate::synthetic::sensor`].
+    pub gain: f64,
+    /// The lens's fall-off of light at the image's corners (0: none; 0.3: 30 % darker).
+    pub vignetting: f64,
+    /// Radius of the lens's circle of confusion, pixels (0: in focus).
+    pub defocus_px: f64,
+    /// JPEG quality of the frames as the camera sends them, 1 to 100 (0: lossless).
+    pub jpeg_quality: u8,
+}
+
+/// The looks a user picks by name (`--look`): `clean`, the lossless world of every earlier
+/// figure, and `field`, a 640×480 USB webcam on a post in daylight: 8 ms exposure, a 25 ms
+/// rolling-shutter readout, gain 4, a lens a little soft and darker at its corners, MJPEG at
+/// quality 75.
+pub const LOOKS: &[&str] = &["clean", "field"];
+
+impl Look {
+    pub fn preset(name: &str) -> Result<Look, String> {
+        match name {
+            "clean" => Ok(Look::default()),
+            "field" => Ok(Look { noise: 1.5, exposure_ms: 8.0, readout_ms: 25.0, gain: 4.0, vignetting: 0.35, defocus_px: 0.8, jpeg_quality: 75, ..Look::default() }),
+            other => Err(format!("look `{other}`: expected one of {}", LOOKS.join(", "))),
+        }
+    }
+
+    /// The preset `name` with what the user set in `t` in place of its values.
+    /// Refused with the name of what is wrong (`look`, or a setting as a config names it).
+    pub fn tuned(name: &str, t: &Tweaks) -> Result<Look, (&'static str, String)> {
+        let p = Look::preset(name).map_err(|e| ("look", e))?;
+        let quality = match t.jpeg_quality {
+            Some(q) => {
+                crate::synthetic::sensor::check_quality(q)?;
+                q as u8
+            }
+            None => p.jpeg_quality,
+        };
+        Ok(Look {
+            blur_px: t.blur_px.unwrap_or(p.blur_px),
+            noise: t.noise.map_or(p.noise, |v| v as f32),
+            exposure_ms: t.exposure_ms.unwrap_or(p.exposure_ms),
+            readout_ms: t.readout_ms.unwrap_or(p.readout_ms),
+            gain: t.gain.unwrap_or(p.gain),
+            vignetting: t.vignetting.unwrap_or(p.vignetting),
+            defocus_px: t.defocus_px.unwrap_or(p.defocus_px),
+            jpeg_quality: quality,
+            ..p
+        })
+    }
+}
+
+/// What a user sets of a look's camera by hand, over its preset's values (None: the preset's).
+#[derive(Debug, Clone, Default)]
+pub struct Tweaks {
+    pub blur_px: Option<f64>,
+    pub noise: Option<f64>,
+    pub exposure_ms: Option<f64>,
+    pub readout_ms: Option<f64>,
+    pub gain: Option<f64>,
+    pub vignetting: Option<f64>,
+    pub defocus_px: Option<f64>,
+    pub jpeg_quality: Option<i64>,
 }
 
 impl Default for Look {
     fn default() -> Self {
-        Look { background: "smooth".into(), lighting: "even".into(), blur_px: 0.0, noise: 2.0, seed: 1, exposure_ms: 0.0, readout_ms: 0.0 }
+        Look {
+            background: "smooth".into(),
+            lighting: "even".into(),
+            blur_px: 0.0,
+            noise: 2.0,
+            seed: 1,
+            exposure_ms: 0.0,
+            readout_ms: 0.0,
+            gain: 0.0,
+            vignetting: 0.0,
+            defocus_px: 0.0,
+            jpeg_quality: 0,
+        }
     }
 }
 
@@ -94,14 +170,11 @@ pub struct Renderer {
     pub width: u32,
     pub height: u32,
     optics: Optics,
-    blur_px: f64,
-    noise: f32,
-    seed: u64,
+    sensor: Sensor,
     exposure_s: f64,
     readout_s: f64,
-    /// Grey levels of the frame being made, and the blurred copy: reused frame to frame.
+    /// The light of the frame being made, in grey levels: reused frame to frame.
     grey: Mat,
-    blurred: Mat,
     /// The board's geometry at each sub-instant of the frame being made, row by row: reused,
     /// so it grows to the largest frame's need and then allocates no more.
     instants: Vec<Geometry>,
@@ -152,12 +225,6 @@ impl Renderer {
         let light = Light::parse(&look.lighting)?;
         let background = background(&look.background, w, h, look.seed)?;
         let zeros = || Mat::zeros(h as i32, w as i32, CV_32FC1).and_then(|m| m.to_mat()).map_err(|e| e.message);
-        if !(look.blur_px.is_finite() && (0.0..=20.0).contains(&look.blur_px)) {
-            return Err(format!("blur {}: expected a σ of 0 to 20 pixels", look.blur_px));
-        }
-        if !(look.noise.is_finite() && (0.0..=100.0).contains(&look.noise)) {
-            return Err(format!("noise {}: expected a σ of 0 to 100 grey levels", look.noise));
-        }
         for (name, v) in [("exposure", look.exposure_ms), ("readout", look.readout_ms)] {
             if !(v.is_finite() && (0.0..=1000.0).contains(&v)) {
                 return Err(format!("{name} {v} ms: expected 0 to 1000 milliseconds"));
@@ -167,13 +234,10 @@ impl Renderer {
             width: camera.width,
             height: camera.height,
             optics: Optics { board, width: w, ss, rays, background, light, texture: texture(&board)?, focal_px: camera.fx.max(camera.fy) },
-            blur_px: look.blur_px,
-            noise: look.noise,
-            seed: look.seed,
+            sensor: Sensor::new(look, camera.width, camera.height)?,
             exposure_s: look.exposure_ms / 1e3,
             readout_s: look.readout_ms / 1e3,
             grey: zeros()?,
-            blurred: zeros()?,
             instants: Vec::new(),
         })
     }
@@ -243,24 +307,12 @@ impl Renderer {
                 }
             });
         }
-        let src = if self.blur_px > 0.0 {
-            imgproc::gaussian_blur(&self.grey, &mut self.blurred, Size::new(0, 0), self.blur_px, self.blur_px, opencv::core::BORDER_REFLECT)
-                .map_err(|e| format!("blur: {}", e.message))?;
-            &self.blurred
-        } else {
-            &self.grey
-        };
-        let grey: &[f32] = src.data_typed().map_err(|e| e.message)?;
-        let seed = self.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index;
-        for (p, (px, v)) in bgr.chunks_exact_mut(3).zip(grey).enumerate() {
-            let mut v = *v;
-            if self.noise > 0.0 {
-                v += self.noise * gaussian(seed, p as u64);
-            }
-            let b = v.round().clamp(0.0, 255.0) as u8;
-            px.copy_from_slice(&[b, b, b]);
-        }
-        Ok(())
+        self.sensor.expose(&mut self.grey, index, bgr)
+    }
+
+    /// The last frame as the camera sent it, a JPEG, when the look compresses.
+    pub fn jpeg(&self) -> Option<&[u8]> {
+        self.sensor.jpeg()
     }
 }
 
@@ -432,20 +484,6 @@ fn clutter(w: usize, h: usize, seed: u64) -> opencv::Result<Vec<f32>> {
     let mut soft = Mat::default();
     imgproc::gaussian_blur(&img, &mut soft, Size::new(0, 0), 2.0, 2.0, opencv::core::BORDER_REFLECT)?;
     Ok(soft.data_typed::<f32>()?.to_vec())
-}
-
-/// A deterministic, roughly standard-normal number for (seed, index): the sum of four uniform
-/// hashes, centred and scaled (Irwin–Hall), cheap enough for every pixel.
-fn gaussian(seed: u64, index: u64) -> f32 {
-    let mut h = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index.wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
-    let mut sum = 0.0f32;
-    for _ in 0..4 {
-        h ^= h >> 33;
-        h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-        h ^= h >> 29;
-        sum += (h >> 40) as f32 / (1u64 << 24) as f32;
-    }
-    (sum - 2.0) * (3.0f32).sqrt()
 }
 
 #[cfg(test)]
