@@ -207,10 +207,10 @@ fn synth_writes_frames_and_truth_that_pose_recovers() {
 /// `--format jpeg` writes (FFmpeg's decoder within 1 grey level of libjpeg's), and its poses
 /// are near the truth. Tolerances: with a 25 ms rolling shutter the board at 30–85 °/s is
 /// sheared by up to 20 px, which no global-shutter solve removes: on a hand-held session at
-/// 1.3–2.3 m the median translation error is 1.5 mm and the 90th percentile 6 mm
-/// (BENCHMARKS.md), so every pose within 4 cm and 2.5°. This session's median is 1.07 mm;
-/// under 2 mm it must be, for a truth stamped at the first row's instant (12.5 ms early)
-/// gives 3.05 mm: tried.
+/// 1.3–2.3 m the median translation error of a global-shutter solve is 1.5 mm and the 90th
+/// percentile 6 mm (BENCHMARKS.md), so every pose within 4 cm and 2.5°. This session's
+/// median is 1.07 mm; under 2 mm it must be, for a truth stamped at the first row's instant
+/// (12.5 ms early) gives 3.05 mm: tried. Then the rolling-shutter solve, ≥ 3× better.
 #[test]
 fn a_field_camera_streams_mjpeg_that_pose_recovers() {
     let dir = tempfile::tempdir().unwrap();
@@ -242,25 +242,48 @@ fn a_field_camera_streams_mjpeg_that_pose_recovers() {
     let strip = |t: &str| t.lines().map(|l| l.splitn(3, ',').nth(2).unwrap_or("").to_string()).collect::<Vec<_>>();
     assert_eq!(strip(&truth_text), strip(&jpeg_truth));
 
-    let poses = dir.path().join("poses.csv");
-    let r = run(&["pose", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), mjpeg.join("video.avi").to_str().unwrap()]);
-    assert!(r.status.success(), "{}", text(&r.stderr));
-    let (_, rows) = csv(&poses);
     let truth_of: std::collections::HashMap<&str, &Vec<String>> = truth.iter().map(|r| (r[1].as_str(), r)).collect();
     let whole = truth.iter().filter(|r| r[12] == "1" && r[13] == "20").count();
-    assert!(rows.len() * 100 >= whole * 99, "{} poses for {whole} frames with the whole board in view", rows.len());
-    let mut t_errs = Vec::new();
-    for row in &rows {
-        let t = truth_of[row[1].as_str()];
+    // (translation error m, rotation error °, angular rate °/s) of every pose through `camera`.
+    let errors = |camera: &std::path::Path, name: &str| {
+        let poses = dir.path().join(name);
+        let r = run(&["pose", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), mjpeg.join("video.avi").to_str().unwrap()]);
+        assert!(r.status.success(), "{}", text(&r.stderr));
+        let (_, rows) = csv(&poses);
+        assert!(rows.len() * 100 >= whole * 99, "{name}: {} poses for {whole} frames with the whole board in view", rows.len());
         let v = |r: &[String], i: usize| Vector3::new(r[i].parse().unwrap(), r[i + 1].parse().unwrap(), r[i + 2].parse::<f64>().unwrap());
-        let t_err = (v(row, 3) - v(t, 3)).norm();
-        let r_err = angle_between(&matrix_from_rvec(v(row, 6).into()), &matrix_from_rvec(v(t, 6).into())).to_degrees();
-        assert!(t_err < 0.04 && r_err < 2.5, "frame {}: off by {:.1} mm and {r_err:.2}°", row[1], 1e3 * t_err);
-        t_errs.push(t_err);
+        rows.iter()
+            .map(|row| {
+                let t = truth_of[row[1].as_str()];
+                let r_err = angle_between(&matrix_from_rvec(v(row, 6).into()), &matrix_from_rvec(v(t, 6).into())).to_degrees();
+                ((v(row, 3) - v(t, 3)).norm(), r_err, v(t, 16).norm())
+            })
+            .collect::<Vec<(f64, f64, f64)>>()
+    };
+    let median = |mut x: Vec<f64>| {
+        x.sort_by(f64::total_cmp);
+        x[x.len() / 2]
+    };
+    let global = errors(&cam, "global.csv");
+    for (i, &(t_err, r_err, _)) in global.iter().enumerate() {
+        assert!(t_err < 0.04 && r_err < 2.5, "pose {i}: off by {:.1} mm and {r_err:.2}°", 1e3 * t_err);
     }
-    t_errs.sort_by(f64::total_cmp);
-    let median = t_errs[t_errs.len() / 2];
-    assert!(median < 0.002, "median translation error {:.2} mm", 1e3 * median);
+    let global_median = median(global.iter().map(|e| e.0).collect());
+    assert!(global_median < 0.002, "median translation error {:.2} mm", 1e3 * global_median);
+
+    // The same frames through a camera file that knows its readout: solved at the rows'
+    // instants, the errors fall. Measured here: translation 1.07 → 0.19 mm, rotation 0.58 →
+    // 0.08°, and at 45 °/s and more 1.24 → 0.20 mm; the issue asks ≥ 3× at 60 °/s.
+    let rolling_cam = dir.path().join("camera_rolling.yml");
+    std::fs::write(&rolling_cam, std::fs::read_to_string(&cam).unwrap() + "readout_ms: 25.\n").unwrap();
+    let rolling = errors(&rolling_cam, "rolling.csv");
+    for (what, k) in [("translation", 0), ("rotation", 1)] {
+        let pick = |e: &[(f64, f64, f64)], fast: bool| median(e.iter().filter(|x| !fast || x.2 >= 45.0).map(|x| [x.0, x.1][k]).collect());
+        for fast in [false, true] {
+            let (g, r) = (pick(&global, fast), pick(&rolling, fast));
+            assert!(g >= 3.0 * r, "{what}{}: median {g:.5} with a global-shutter solve, {r:.5} with the rolling one", if fast { " at 45 °/s and more" } else { "" });
+        }
+    }
 }
 
 /// Bad input to synth: each gets a clear error naming what was wrong, and exit status 2.

@@ -314,7 +314,7 @@ mod tests {
     /// study), and its σ are consistent with the actual errors (within 5σ).
     #[test]
     fn recovers_intrinsics_offsets_and_time() {
-        let file = Camera { width: 640, height: 480, fx: 600.0, fy: 600.0, cx: 320.0, cy: 240.0, dist: vec![-0.1, 0.05, 0.0, 0.0, 0.0] };
+        let file = Camera { width: 640, height: 480, fx: 600.0, fy: 600.0, cx: 320.0, cy: 240.0, dist: vec![-0.1, 0.05, 0.0, 0.0, 0.0], readout_ms: 0.0 };
         let truth = Estimate {
             fx: 612.0,
             fy: 611.0,

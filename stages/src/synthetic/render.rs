@@ -510,7 +510,7 @@ mod tests {
     }
 
     fn camera() -> Camera {
-        Camera { width: 320, height: 240, fx: FX, fy: FX, cx: 159.5, cy: 119.5, dist: vec![0.0; 5] }
+        Camera { width: 320, height: 240, fx: FX, fy: FX, cx: 159.5, cy: 119.5, dist: vec![0.0; 5], readout_ms: 0.0 }
     }
 
     fn board() -> Board {

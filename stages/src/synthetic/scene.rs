@@ -73,7 +73,7 @@ mod tests {
             assert!(six(&cb)[5].abs() < 25.0, "t {t}: yaw {}", six(&cb)[5]);
         }
         // The whole printed board stays in a 640×480 view (fx 554) with 10 px to spare.
-        let cam = crate::vision::camera::Camera { width: 640, height: 480, fx: 554.256, fy: 554.256, cx: 320.0, cy: 240.0, dist: vec![0.0; 5] };
+        let cam = crate::vision::camera::Camera { width: 640, height: 480, fx: 554.256, fy: 554.256, cx: 320.0, cy: 240.0, dist: vec![0.0; 5], readout_ms: 0.0 };
         let (s, w, h) = (board.square_m, board.cols as f64, board.rows as f64);
         let mut worst = f64::INFINITY;
         for t in (0..720).map(|k| k as f64 * 0.05) {

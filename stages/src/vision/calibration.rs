@@ -142,6 +142,8 @@ pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: 
         cx: *k.at_2d::<f64>(0, 2).map_err(cv)?,
         cy: *k.at_2d::<f64>(1, 2).map_err(cv)?,
         dist: (0..n_dist as i32).map(|i| at(&dist, i)).collect::<Result<_, _>>()?,
+        // A still board's views cannot tell a rolling shutter's readout; it is given.
+        readout_ms: 0.0,
     };
     let per_view_px = (0..views.len() as i32).map(|i| at(&per_view, i)).collect::<Result<_, _>>()?;
     let intrinsics_std = (0..4 + n_dist as i32).map(|i| at(&std_in, i)).collect::<Result<_, _>>()?;

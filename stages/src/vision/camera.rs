@@ -16,6 +16,10 @@ pub struct Camera {
     pub cy: f64,
     /// OpenCV's order: k1, k2, p1, p2, k3 (and more if the file has them).
     pub dist: Vec<f64>,
+    /// How long a rolling shutter takes to read its rows out, first to last, milliseconds
+    /// (the file's optional `readout_ms`; 0, a global shutter). The pose stage then solves
+    /// each frame's corners at their rows' instants ([`crate::vision::rolling`]).
+    pub readout_ms: f64,
 }
 
 impl Camera {
@@ -55,7 +59,16 @@ impl Camera {
         if ![4, 5, 8, 12, 14].contains(&dist.len()) || rows != 1 && cols != 1 {
             return Err(format!("{name}:{line}: distortion_coefficients is {rows}x{cols}: expected 1xN or Nx1 with N 4, 5, 8, 12 or 14"));
         }
-        let camera = Camera { width: int("image_width")?, height: int("image_height")?, fx: k[0], fy: k[4], cx: k[2], cy: k[5], dist: dist.to_vec() };
+        let readout_ms = match doc.get("readout_ms") {
+            None => 0.0,
+            Some((Value::Scalar(v), line)) => v
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite() && (0.0..1000.0).contains(v))
+                .ok_or_else(|| format!("{name}:{line}: field `readout_ms` is `{v}`: expected a rolling shutter's readout of 0 to 1000 milliseconds"))?,
+            Some((_, line)) => return Err(format!("{name}:{line}: field `readout_ms` is not a number")),
+        };
+        let camera = Camera { width: int("image_width")?, height: int("image_height")?, fx: k[0], fy: k[4], cx: k[2], cy: k[5], dist: dist.to_vec(), readout_ms };
         if !(camera.fx > 0.0 && camera.fy > 0.0) || !k.iter().chain(dist).all(|v| v.is_finite()) {
             return Err(format!("{name}: camera_matrix has focal lengths {} and {}: expected positive pixels, and finite numbers throughout", camera.fx, camera.fy));
         }
@@ -75,7 +88,11 @@ impl Camera {
         fs.write_i32("image_width", self.width as i32)?;
         fs.write_i32("image_height", self.height as i32)?;
         fs.write_mat("camera_matrix", &self.matrix())?;
-        fs.write_mat("distortion_coefficients", &self.dist_mat())
+        fs.write_mat("distortion_coefficients", &self.dist_mat())?;
+        if self.readout_ms > 0.0 {
+            fs.write_f64("readout_ms", self.readout_ms)?;
+        }
+        Ok(())
     }
 
     /// The pixel at which a point in camera coordinates (m) appears, through OpenCV's lens
@@ -125,7 +142,7 @@ mod tests {
     #[test]
     fn projection_matches_opencv() {
         for dist in [vec![-0.3, 0.12, 0.001, -0.002, -0.02], vec![-0.3, 0.12, 0.001, -0.002, -0.02, 0.05, -0.01, 0.002], vec![-0.3, 0.12, 0.001, -0.002, -0.02, 0.05, -0.01, 0.002, 0.001, -0.0005, 0.0007, 0.0002]] {
-            let c = Camera { width: 640, height: 480, fx: 610.0, fy: 605.0, cx: 321.0, cy: 239.0, dist };
+            let c = Camera { width: 640, height: 480, fx: 610.0, fy: 605.0, cx: 321.0, cy: 239.0, dist, readout_ms: 0.0 };
             let pts: Vec<nalgebra::Vector3<f64>> = (0..50).map(|k| nalgebra::Vector3::new(0.03 * (k as f64 - 25.0), 0.02 * ((k * 7 % 50) as f64 - 25.0), 1.0 + 0.05 * k as f64)).collect();
             let object: Vector<Point3d> = pts.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
             let mut image = Vector::<Point2d>::new();
@@ -136,5 +153,22 @@ mod tests {
                 assert!((u[0] - q.x).abs() < 1e-9 && (u[1] - q.y).abs() < 1e-9, "{u:?} against OpenCV's {q:?}");
             }
         }
+    }
+
+    /// A rolling shutter's readout is read from the file, kept through a save, and refused
+    /// at its line when it is no readout.
+    #[test]
+    fn a_camera_file_carries_its_readout() {
+        let base = "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 320., 0., 500., 240., 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ 0., 0., 0., 0., 0. ]\n";
+        assert_eq!(Camera::parse("c.yml", base).unwrap().readout_ms, 0.0);
+        let c = Camera::parse("c.yml", &format!("{base}readout_ms: 25.\n")).unwrap();
+        assert_eq!(c.readout_ms, 25.0);
+        let path = std::env::temp_dir().join(format!("posewatch-camera-readout-{}.yml", std::process::id()));
+        c.save(&path).unwrap();
+        let back = Camera::load(&path);
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(back.unwrap(), c);
+        let err = Camera::parse("c.yml", &format!("{base}readout_ms: -3\n")).unwrap_err();
+        assert_eq!(err, "c.yml:15: field `readout_ms` is `-3`: expected a rolling shutter's readout of 0 to 1000 milliseconds");
     }
 }

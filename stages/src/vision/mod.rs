@@ -12,6 +12,7 @@
 //! - [`refine`]: their sub-pixel refinement, with each corner's σ;
 //! - [`orientation`]: puts any detector's corners in the one order DESIGN.md fixes;
 //! - [`solver`]: the pose from the corners, with its covariance;
+//! - [`rolling`]: the pose of a moving board through a rolling shutter;
 //! - [`branches`]: continuity between the two planar poses over a video;
 //! - [`smoother`]: a video's track smoothed on SE(3) at a fixed lag, with its covariance.
 
@@ -28,6 +29,7 @@ pub mod opencv_yaml;
 pub mod orientation;
 pub mod pose_files;
 pub mod refine;
+pub mod rolling;
 pub mod smoother;
 pub mod solver;
 

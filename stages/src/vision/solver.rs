@@ -16,6 +16,7 @@ use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 use super::branches::Branches;
+use super::rolling::RollingShutter;
 use super::cv;
 
 pub const SOLVERS: &[&str] = &["ippe-lm", "iterative", "ippe", "sqpnp"];
@@ -65,6 +66,8 @@ pub struct PnpSolver {
     jacobian: Mat,
     branches: Branches,
     max_rms_px: f64,
+    /// For a rolling-shutter camera: the pose at the middle row's instant, after the global one.
+    rolling: Option<RollingShutter>,
 }
 
 /// How the solver works: its method, its memory, and the worst fit it accepts.
@@ -126,6 +129,7 @@ impl PnpSolver {
             jacobian: Mat::default(),
             branches: Branches::new(memory_s),
             max_rms_px: options.max_rms_px,
+            rolling: RollingShutter::new(camera, board.corners()),
         })
     }
 
@@ -145,7 +149,8 @@ impl PnpSolver {
             }
         };
         self.reweigh()?;
-        self.solved(by_continuity)
+        let residuals = self.unshear(Some(t_s))?;
+        self.solved(by_continuity, residuals)
     }
 
     /// Takes one frame's corners, their board points and their weights.
@@ -167,11 +172,12 @@ impl PnpSolver {
         Ok(())
     }
 
-    /// The pose now in `rvec`, `tvec`, with its covariance, if it fits well enough.
-    fn solved(&mut self, by_continuity: bool) -> Result<Solved, String> {
+    /// The pose now in `rvec`, `tvec`, with its covariance, if it fits well enough;
+    /// `residuals`, the sums of squares of a model other than the global pose's.
+    fn solved(&mut self, by_continuity: bool, residuals: Option<(f64, f64)>) -> Result<Solved, String> {
         let (rvec, tvec) = (vec3(&self.rvec)?, vec3(&self.tvec)?);
         let r = matrix_from_rvec(rvec);
-        let (sse, cov) = self.covariance(rvec)?;
+        let (sse, cov) = self.covariance(rvec, residuals)?;
         let rms = (sse / self.image.len() as f64).sqrt();
         if rms > self.max_rms_px {
             return Err(format!("reprojection RMS {rms:.2} px is above {} px: the corners do not fit the board", self.max_rms_px));
@@ -190,7 +196,24 @@ impl PnpSolver {
         }
         calib3d::solve_pnp_refine_lm(&self.object, &self.image, &self.k, &self.dist, &mut self.rvec, &mut self.tvec, lm_criteria()?).map_err(cv)?;
         self.reweigh()?;
-        self.solved(false)
+        let residuals = self.unshear(None)?;
+        self.solved(false, residuals)
+    }
+
+    /// Through a rolling shutter, the global pose becomes the pose at the middle row's
+    /// instant, solved with the board's motion over the frame; returns that model's residual
+    /// sums (unweighted, weighted), which replace the global pose's. None with a global shutter.
+    /// `t_s`: the frame's time in a track (None: a frame alone, as `refine` solves them).
+    fn unshear(&mut self, t_s: Option<f64>) -> Result<Option<(f64, f64)>, String> {
+        let Some(rolling) = self.rolling.as_mut() else { return Ok(None) };
+        let (mut rvec, mut tvec) = (vec3(&self.rvec)?, vec3(&self.tvec)?);
+        let corners = self.object.iter().zip(self.image.iter()).zip(&self.weights).map(|((p, q), w)| ([p.x as f64, p.y as f64, p.z as f64], [q.x as f64, q.y as f64], *w));
+        let sums = rolling.solve(corners, t_s, &mut rvec, &mut tvec);
+        for k in 0..3 {
+            *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? = rvec[k];
+            *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? = tvec[k];
+        }
+        Ok(Some(sums))
     }
 
     /// Weights from the corners' σs: 1/(σ² + σ̃²), σ̃ the frame's median σ, scaled to a mean
@@ -296,7 +319,10 @@ impl PnpSolver {
 
     /// The residuals' (unweighted) sum of squares and the covariance of the pose's error at the current
     /// pose: translation (m, camera frame), then the board-frame perturbation (rad).
-    fn covariance(&mut self, rvec: [f64; 3]) -> Result<(f64, [f64; 36]), String> {
+    /// `residuals` (unweighted, weighted) stand for the global pose's where another model
+    /// (the rolling shutter's) fits the corners: its Jacobian in the pose is the global
+    /// one's to within the shear, a few pixels in hundreds.
+    fn covariance(&mut self, rvec: [f64; 3], residuals: Option<(f64, f64)>) -> Result<(f64, [f64; 36]), String> {
         calib3d::project_points(&self.object, &self.rvec, &self.tvec, &self.k, &self.dist, &mut self.projected, &mut self.jacobian, 0.0).map_err(cv)?;
         let (mut jtj, mut sse, mut weighted_sse) = (Matrix6::<f64>::zeros(), 0.0, 0.0);
         for row in 0..2 * self.image.len() {
@@ -316,7 +342,11 @@ impl PnpSolver {
             sse += r2;
             weighted_sse += w * r2;
         }
-        let dof = (2 * self.image.len()).saturating_sub(6).max(1) as f64;
+        let (sse, weighted_sse, free) = match residuals {
+            Some((s, w)) => (s, w, 12),
+            None => (sse, weighted_sse, 6),
+        };
+        let dof = (2 * self.image.len()).saturating_sub(free).max(1) as f64;
         // (JᵀWJ)⁻¹ with the weights' scale from the residuals: σ̂² = rᵀWr / dof.
         let cov_tr = jtj.try_inverse().ok_or("the pose is degenerate: its Jacobian has no inverse")? * (weighted_sse / dof);
         // From (t, rvec) to the error's own terms (DESIGN.md, "Errors, bands and verdicts"):
