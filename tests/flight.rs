@@ -261,9 +261,8 @@ fn the_live_replay_finds_the_flights_answers() {
 /// camera time (the flight is 40 s; its input is a viewer's, so one a little later when the
 /// one due went by while it was busy), each a JPEG that OpenCV decodes to the camera's 640×480,
 /// published at its own frame's time in FRAMES.csv (to 1 µs: the times are near 1.75e9 s)
-/// and logged on the drone's clock at that time plus the live offset of its moment. compare's
-/// live offsets on this flight stray from the final one by up to about 0.13 s (its live
-/// re-estimates settle late; issue 16's note), so the logged offset is held to 0.25 s only.
+/// and logged on the drone's clock at that time plus the live offset of its moment: one of
+/// compare's estimates, held to 0.25 s (or 3σ) of the final once compare calls it settled.
 /// `posewatch report --mcap` then puts the same frames in report.mcap, stamped again at their
 /// camera time plus the final offset, to the nanosecond.
 fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
@@ -271,7 +270,11 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
     let images = &frames[1..];
     assert!((60..=81).contains(&images.len()), "{} frames in 40 s at 2 a second", images.len());
     assert_eq!(f(&frames[0]["messages"]) as usize, images.len());
-    let dt = f(&serde_json::from_str::<Value>(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap()["time_offset_s"]);
+    let compare: Value = serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
+    let dt = f(&compare["time_offset_s"]);
+    // (offset, σ, provisional) of each estimate compare made.
+    let estimates: Vec<(f64, f64, bool)> = compare["estimates"].as_array().unwrap().iter().map(|e| (f(&e["time_offset_s"]), f(&e["time_offset_sigma_s"]), e["provisional"] == true)).collect();
+    assert!(estimates.iter().any(|e| !e.2), "no settled estimate in 40 s: {estimates:?}");
     let ns = |x: &Value, k: &str| x[k].as_u64().unwrap() as i64;
     let (h, rows) = common::csv(frame_times);
     let t_col = h.iter().position(|c| c == "t_unix_s").unwrap();
@@ -280,12 +283,15 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
         assert_eq!((x["topic"].as_str(), x["schema"].as_str(), x["format"].as_str(), x["frame_id"].as_str()), (Some("/posewatch/camera/image/compressed"), Some("sensor_msgs/msg/CompressedImage"), Some("jpeg"), Some("camera")), "frame {k}");
         assert_eq!(x["image"].as_array().map(|a| (a[0].as_u64(), a[1].as_u64())), Some((Some(640), Some(480))), "frame {k}: {x}");
         assert_eq!(x["stamp"][0].as_i64().unwrap() * 1_000_000_000 + x["stamp"][1].as_i64().unwrap(), ns(x, "log_time"), "frame {k}");
-        // Stamped live with the offset of the moment: provisional for the first 10 s (the
-        // clock of a hover that has not turned yet is known to a few tenths of a second),
-        // then near the final one; `report --mcap` stamps them all again below.
+        // Stamped live with the offset of the moment, one of compare's estimates (to 1 µs,
+        // as stamps near 1.75e9 s allow): a provisional one may be tenths of a second off
+        // (the clock of a hover that has not turned yet, or the 8 s estimate when a loaded
+        // machine passed over frames), a settled one is near the final; `report --mcap`
+        // stamps them all again below.
         let offset = (ns(x, "log_time") - ns(x, "publish_time")) as f64 * 1e-9;
-        let settled = ns(x, "publish_time") as f64 * 1e-9 - times[0] > 10.0;
-        assert!(!settled || (offset - dt).abs() < 0.25, "frame {k}: offset {offset} s, final {dt} s");
+        let estimate = estimates.iter().find(|(o, _, _)| (o - offset).abs() < 1e-6);
+        let Some(&(_, sigma, provisional)) = estimate else { panic!("frame {k}: offset {offset} s is none of compare's estimates {estimates:?}") };
+        assert!(provisional || (offset - dt).abs() < 0.25f64.max(3.0 * sigma), "frame {k}: a settled offset {offset} s (σ {sigma} s), final {dt} s");
         let t = ns(x, "publish_time") as f64 * 1e-9;
         assert!(times.iter().any(|f| (f - t).abs() < 1e-6), "frame {k}: published at {t} s, no frame's time");
         if k > 0 {

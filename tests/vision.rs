@@ -286,6 +286,51 @@ fn a_field_camera_streams_mjpeg_that_pose_recovers() {
     }
 }
 
+/// Frames as a USB camera delivers them: some never come, some come again under a later
+/// stamp, and every stamp is late by the transfer. The video, the truth and FRAMES.csv agree
+/// row for row: a repeat is the frame before it, pixel for pixel, with its truth instant and
+/// a stamp a period or more later; every stamp is at or after its instant and within 5σ of
+/// jitter; the shares are what was asked (±4σ of a binomial over 240 slots).
+#[test]
+fn synth_delivers_frames_as_a_usb_camera_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let cam = repo("configs/camera_640x480.yml");
+    let out = dir.path().join("usb");
+    let r = run(&[
+        "synth", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", "8", "--format", "video", "--drop", "0.1",
+        "--repeat", "0.1", "--frame-jitter-ms", "3", "--camera-lag", "0.05", "--t0-unix", "1000", "--supersample", "1", "--out", out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let (_, truth) = csv(&out.join("truth.csv"));
+    let (_, stamps) = csv(&out.join("FRAMES.csv"));
+    assert_eq!(truth.len(), stamps.len());
+    let slots = 240.0;
+    let dropped = slots - truth.len() as f64;
+    assert!((dropped / slots - 0.1).abs() < 4.0 * (0.09f64 / slots).sqrt(), "{dropped} of 240 dropped");
+    let mut video = opencv::videoio::VideoCapture::from_file(out.join("video.avi").to_str().unwrap(), opencv::videoio::CAP_ANY).unwrap();
+    let (mut frame, mut before) = (Mat::default(), Mat::default());
+    let mut repeats = 0;
+    for (k, (t, s)) in truth.iter().zip(&stamps).enumerate() {
+        assert_eq!(t[1], s[0], "row {k}: truth and FRAMES.csv name different frames");
+        assert!(video.read(&mut frame).unwrap(), "frame {k} missing from the video");
+        let instant: f64 = t[2].parse().unwrap();
+        let late = s[1].parse::<f64>().unwrap() - 1000.0 + 0.05 - instant;
+        let repeat = k > 0 && t[2] == truth[k - 1][2];
+        if repeat {
+            repeats += 1;
+            assert_eq!(frame.data_bytes().unwrap(), before.data_bytes().unwrap(), "row {k}: a repeat that is not the frame before");
+            assert!(late >= 1.0 / 30.0 - 1e-6, "row {k}: a repeat stamped {:.1} ms after its instant", late * 1e3);
+        } else {
+            assert!((-1e-6..0.015).contains(&late), "row {k}: stamped {:.2} ms after its instant (σ 3 ms)", late * 1e3);
+            if k > 0 {
+                assert_ne!(frame.data_bytes().unwrap(), before.data_bytes().unwrap(), "row {k}: a new instant with the old image");
+            }
+        }
+        frame.copy_to(&mut before).unwrap();
+    }
+    assert!((repeats as f64 / slots - 0.1).abs() < 4.0 * (0.09f64 / slots).sqrt(), "{repeats} of 240 repeated");
+}
+
 /// Bad input to synth: each gets a clear error naming what was wrong, and exit status 2.
 #[test]
 fn synth_refuses_bad_input_with_exit_2() {
@@ -294,7 +339,7 @@ fn synth_refuses_bad_input_with_exit_2() {
     let out_dir = dir.path().join("o");
     let partial = dir.path().join("partial.yml");
     std::fs::write(&partial, "%YAML:1.0\n---\nimage_width: 640\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 320., 0., 500., 240., 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ 0., 0., 0., 0., 0. ]\n").unwrap();
-    let cases: [(Vec<&str>, String); 7] = [
+    let cases: [(Vec<&str>, String); 9] = [
         (vec!["--camera", partial.to_str().unwrap()], format!("{}: missing field `image_height`", partial.display())),
         (vec!["--camera", cam.to_str().unwrap(), "--board", "5x5"], "rotation-symmetric".into()),
         (vec!["--camera", cam.to_str().unwrap(), "--board", "4by5"], "expected COLSxROWS".into()),
@@ -302,6 +347,8 @@ fn synth_refuses_bad_input_with_exit_2() {
         (vec!["--camera", cam.to_str().unwrap(), "--jpeg-quality", "101"], "--jpeg-quality: jpeg_quality 101: expected 1 to 100".into()),
         (vec!["--camera", cam.to_str().unwrap(), "--format", "mjpeg"], "--format mjpeg: needs a --jpeg-quality".into()),
         (vec!["--camera", cam.to_str().unwrap(), "--look", "field", "--fps", "60"], "readout 25 ms: expected 0 to less than the frame period, 16.7 ms at 60 frames/s".into()),
+        (vec!["--camera", cam.to_str().unwrap(), "--drop", "0.7"], "--drop: drop 0.7: expected a share of frames from 0 to less than 0.5".into()),
+        (vec!["--camera", cam.to_str().unwrap(), "--vibration-deg", "9"], "vibration 9°: expected an RMS of 0 to 5 degrees".into()),
     ];
     for (extra, expected) in cases {
         let mut args = vec!["synth", "--seconds", "0.1", "--out", out_dir.to_str().unwrap()];

@@ -16,6 +16,7 @@ use posewatch_stages::synthetic::avi::MjpegAvi;
 use posewatch_stages::synthetic::render::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Trajectory, TRAJECTORIES};
+use posewatch_stages::synthetic::usb::{Delivery, Fate};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::pose_files::{write_pose_columns, write_tum_line, POSE_COLUMNS};
@@ -82,6 +83,25 @@ pub struct Args {
     /// bytes, `png` and `video` their pixels, losslessly.
     #[arg(long)]
     pub jpeg_quality: Option<i64>,
+    /// The host's stamps are late by |N(0, σ)|, this σ in ms: USB transfer and scheduling.
+    #[arg(long, default_value_t = 0.0)]
+    pub frame_jitter_ms: f64,
+    /// Share of the camera's frames that never arrive (gone from the video, the truth and
+    /// FRAMES.csv).
+    #[arg(long, default_value_t = 0.0)]
+    pub drop: f64,
+    /// Share of frames that arrive as the one before again: the same image (and truth
+    /// instant) under the next slot's stamp, in place of the frame of that slot.
+    #[arg(long, default_value_t = 0.0)]
+    pub repeat: f64,
+    /// The camera's clock runs this many parts per million fast against the host's: its
+    /// frames come at --fps × (1 + ppm/10⁶) of host time, while the video claims --fps.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub clock_drift_ppm: f64,
+    /// How much the camera's post shakes: the RMS of its rotation, degrees (sines at 6–40 Hz;
+    /// 0: still). The truth is the shaken camera's view.
+    #[arg(long, default_value_t = 0.0)]
+    pub vibration_deg: f64,
     #[arg(long, default_value = "even", value_parser = clap::builder::PossibleValuesParser::new(LIGHTINGS))]
     pub lighting: String,
     #[arg(long, default_value = "smooth", value_parser = clap::builder::PossibleValuesParser::new(BACKGROUNDS))]
@@ -165,7 +185,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         camera: camera.clone(),
         board,
         trajectory: Trajectory::parse(&a.trajectory).map_err(Failure::Input)?,
-        fps: a.fps,
+        fps: camera_rate(&a)?,
         seconds: a.seconds,
         near_m: a.near,
         far_m: a.far,
@@ -174,6 +194,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         occlusion: a.occlusion,
         supersample: a.supersample,
         look: look(&a)?,
+        vibration_deg: a.vibration_deg,
         post: None,
     };
     let mut seq = settings.build().map_err(Failure::Input)?;
@@ -202,11 +223,26 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let started = Instant::now();
     let mut last_report = Instant::now();
     let render = a.format != "none";
-    for index in 0..seq.frames {
-        let shot = seq.script.shot(index);
-        if render {
-            seq.renderer.render(&shot, Some(&seq.script), index, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
+    let usb = Delivery { jitter_s: a.frame_jitter_ms / 1e3, drop: a.drop, repeat: a.repeat, seed: a.seed };
+    usb.check().map_err(|(name, e)| Failure::Input(format!("--{}: {e}", name.replace('_', "-"))))?;
+    // Each delivered frame's source and the host's stamp of it (seconds from the first slot).
+    let mut stamps = Vec::with_capacity(seq.frames as usize);
+    let mut shot = seq.script.shot(0);
+    for slot in 0..seq.frames {
+        match usb.fate(slot) {
+            Fate::Drop => continue,
+            // The frame buffer (and the renderer's JPEG) still hold the last frame.
+            Fate::Repeat => {}
+            Fate::Deliver => {
+                shot = seq.script.shot(slot);
+                if render {
+                    seq.renderer.render(&shot, Some(&seq.script), slot, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
+                }
+            }
         }
+        let index = stamps.len() as u64;
+        stamps.push((frame_name(index, files), slot as f64 / settings.fps + usb.lateness_s(slot)));
+        let repeat = usb.fate(slot) == Fate::Repeat;
         let name = frame_name(index, files);
         if files == Some("png") || matches!(video, Some(Video::Raw(_))) {
             opencv::imgproc::cvt_color(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).map_err(|e| Failure::Run(e.message))?;
@@ -238,12 +274,15 @@ pub fn main(a: Args) -> Result<(), Failure> {
                     None => writeln!(csv, ",,,,,,"),
                 }
                 .map_err(io)?;
-                write_tum_line(&mut tum, shot.t_s, &tvec, &rvec).map_err(io)?;
+                // A repeat shows an instant the trajectory already has.
+                if !repeat {
+                    write_tum_line(&mut tum, shot.t_s, &tvec, &rvec).map_err(io)?;
+                }
             }
             None => writeln!(csv, "{index},{source},{:.6},,,,,,,,,,0,0,0,,,,,,,", shot.t_s).map_err(io)?,
         }
         if last_report.elapsed().as_secs_f64() > 1.0 {
-            eprint!("\rsynth: frame {}/{} ({:.0} frames/s)", index + 1, seq.frames, (index + 1) as f64 / started.elapsed().as_secs_f64());
+            eprint!("\rsynth: frame {}/{} ({:.0} frames/s)", slot + 1, seq.frames, (slot + 1) as f64 / started.elapsed().as_secs_f64());
             last_report = Instant::now();
         }
     }
@@ -257,10 +296,18 @@ pub fn main(a: Args) -> Result<(), Failure> {
         write_study_session(&a, &settings, &seq.script)?;
     }
     if settings.trajectory == Trajectory::Flight {
-        write_flight(&a, &settings, seq.frames, files)?;
+        write_flight(&a, &settings, &stamps)?;
     }
-    eprintln!("\rsynth: {} frames of {} in {:.1} s → {}", seq.frames, board, started.elapsed().as_secs_f64(), a.out.display());
+    eprintln!("\rsynth: {} frames of {} ({} slots) in {:.1} s → {}", stamps.len(), board, seq.frames, started.elapsed().as_secs_f64(), a.out.display());
     Ok(())
+}
+
+/// The camera's true frame rate in host time: the nominal one, off by its clock's drift.
+fn camera_rate(a: &Args) -> Result<f64, Failure> {
+    if !(a.clock_drift_ppm.is_finite() && a.clock_drift_ppm.abs() <= 10_000.0) {
+        return Err(Failure::Input(format!("--clock-drift-ppm {}: expected −10000 to 10000 parts per million", a.clock_drift_ppm)));
+    }
+    Ok(a.fps * (1.0 + a.clock_drift_ppm * 1e-6))
 }
 
 /// The camera's look: the preset, with the options set over it.
@@ -283,7 +330,8 @@ fn look(a: &Args) -> Result<Look, Failure> {
 }
 
 /// The drone's side of a generated flight: its estimate as a tlog, the frames' times, the answers.
-fn write_flight(a: &Args, settings: &Settings, frames: u64, files: Option<&str>) -> Result<(), Failure> {
+/// `stamps`: each delivered frame's source and its host stamp, seconds from the first slot.
+fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Result<(), Failure> {
     use posewatch_stages::flight::frames::format_pose;
     use posewatch_stages::synthetic::scene::Scene;
     use posewatch_stages::maths::geometry::six;
@@ -329,9 +377,8 @@ fn write_flight(a: &Args, settings: &Settings, frames: u64, files: Option<&str>)
     tlog.flush().and_then(|_| truth_csv.flush()).map_err(io("flight.tlog"))?;
     let mut times = BufWriter::new(File::create(path("FRAMES.csv")).map_err(io("FRAMES.csv"))?);
     writeln!(times, "source,t_unix_s").map_err(io("FRAMES.csv"))?;
-    for i in 0..frames {
-        let source = frame_name(i, files);
-        writeln!(times, "{source},{:.6}", a.t0_unix + i as f64 / a.fps - a.camera_lag).map_err(io("FRAMES.csv"))?;
+    for (source, t) in stamps {
+        writeln!(times, "{source},{:.6}", a.t0_unix + t - a.camera_lag).map_err(io("FRAMES.csv"))?;
     }
     times.flush().map_err(io("FRAMES.csv"))?;
     let scene = Scene::standard(&settings.board);

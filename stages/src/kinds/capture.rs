@@ -98,6 +98,9 @@ pub struct CaptureParams {
     pub defocus: Option<f64>,
     /// synthetic: JPEG quality of the frames as the camera sends them, 1 to 100 (clean: 0, lossless)
     pub jpeg_quality: Option<i64>,
+    /// synthetic: how much the camera's post shakes, the RMS of its rotation in degrees (0: still; sines at 6–40 Hz)
+    #[serde(default)]
+    pub vibration_deg: f64,
     /// synthetic: seed of the noise, background and random poses
     #[serde_inline_default(1)]
     pub seed: u64,
@@ -223,6 +226,7 @@ impl Capture {
                     absent: p.absent,
                     occlusion: p.occlusion,
                     supersample: p.supersample,
+                    vibration_deg: p.vibration_deg,
                     post: p.post.as_deref().map(parse_pose).transpose().map_err(|e| format!("post {e}"))?,
                     look: p.look().map_err(|(_, e)| e)?,
                 };

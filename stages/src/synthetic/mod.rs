@@ -9,7 +9,8 @@
 //! - [`scene`]: the standard flight-test scene (camera below the drone, board under it);
 //! - [`quad_sim`]: a loitering drone and its imperfect MAVLink pose estimate;
 //! - [`mocap`]: a Vicon's view of a synthetic study session;
-//! - [`avi`]: an MJPEG video of the camera's own JPEG frames.
+//! - [`avi`]: an MJPEG video of the camera's own JPEG frames;
+//! - [`usb`]: which frames a USB camera delivers, and when the host stamps them.
 
 pub mod avi;
 pub mod mocap;
@@ -19,3 +20,4 @@ pub mod scene;
 pub mod sensor;
 pub mod sequence;
 pub mod trajectory;
+pub mod usb;

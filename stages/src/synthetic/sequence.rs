@@ -27,6 +27,8 @@ pub struct Settings {
     pub look: Look,
     /// The flight trajectory's camera, T_launch_camera; None: the standard scene's.
     pub post: Option<Isometry3<f64>>,
+    /// How much the camera's post shakes, RMS of its rotation in degrees (0: still).
+    pub vibration_deg: f64,
 }
 
 pub struct Sequence {
@@ -54,6 +56,9 @@ impl Settings {
                 return Err(format!("{name} {v}: expected a share of frames from 0 to 1"));
             }
         }
+        if !(self.vibration_deg.is_finite() && (0.0..=5.0).contains(&self.vibration_deg)) {
+            return Err(format!("vibration {}°: expected an RMS of 0 to 5 degrees", self.vibration_deg));
+        }
         if !(1..=8).contains(&self.supersample) {
             return Err(format!("supersample {}: expected 1 to 8", self.supersample));
         }
@@ -77,12 +82,13 @@ impl Settings {
             occlusion: self.occlusion,
             seed: self.look.seed,
             post: self.post,
+            vibration_deg: self.vibration_deg,
         }
     }
 
     /// The capture stage's defaults: 1 m near, 4 m far, 50° tilt, even light, σ 2 noise.
     pub fn new(camera: Camera, board: Board, trajectory: Trajectory, fps: f64, seconds: f64) -> Settings {
-        Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, max_tilt_deg: 50.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default(), post: None }
+        Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, max_tilt_deg: 50.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default(), post: None, vibration_deg: 0.0 }
     }
 }
 

@@ -86,7 +86,14 @@ pub struct Script {
     pub seed: u64,
     /// The flight trajectory's camera, T_launch_camera; None: the standard scene's.
     pub post: Option<Isometry3<f64>>,
+    /// How much the camera's post shakes: the RMS of its rotation, degrees (0: still).
+    pub vibration_deg: f64,
 }
+
+/// Sines per axis of the post's shake, and the band they are drawn from, Hz: a mast's or a
+/// tripod's first modes, excited by wind and rotor wash.
+const SHAKE_SINES: usize = 4;
+const SHAKE_HZ: [f64; 2] = [6.0, 40.0];
 
 impl Script {
     pub fn shot(&self, index: u64) -> Shot {
@@ -99,7 +106,36 @@ impl Script {
         let r = matrix_from_euler(euler_deg.map(f64::to_radians));
         let t = centre - r * Vector3::from(self.board.centre());
         let occluder = (rng.uniform() < self.occlusion).then(|| self.occluder(&mut rng));
-        Shot { t_s, pose: Some((r, t)), occluder }
+        Shot { t_s, pose: Some(self.shaken(t_s, (r, t))), occluder }
+    }
+
+    /// T_camera_board as the camera on its shaking post sees it at `t_s`: the camera turned
+    /// by the shake's inverse, so the board by the shake.
+    fn shaken(&self, t_s: f64, (r, t): (Matrix3<f64>, Vector3<f64>)) -> (Matrix3<f64>, Vector3<f64>) {
+        match self.shake(t_s) {
+            Some(q) => (q * r, q * t),
+            None => (r, t),
+        }
+    }
+
+    /// The post's rotation at `t_s`: per axis a sum of [`SHAKE_SINES`] sines of frequencies
+    /// and phases drawn once for the session (from the seed), RMS `vibration_deg` in all
+    /// (each sine's amplitude v/√(3·SHAKE_SINES/2)). None for a still post.
+    pub fn shake(&self, t_s: f64) -> Option<Matrix3<f64>> {
+        if self.vibration_deg <= 0.0 {
+            return None;
+        }
+        let mut rng = Rng::new(self.seed, 0x5045_5354);
+        let amplitude = self.vibration_deg.to_radians() / (3.0 * SHAKE_SINES as f64 / 2.0).sqrt();
+        let mut w = Vector3::zeros();
+        for axis in 0..3 {
+            for _ in 0..SHAKE_SINES {
+                let hz = SHAKE_HZ[0] + (SHAKE_HZ[1] - SHAKE_HZ[0]) * rng.uniform();
+                let phase = std::f64::consts::TAU * rng.uniform();
+                w[axis] += amplitude * (std::f64::consts::TAU * hz * t_s + phase).sin();
+            }
+        }
+        Some(nalgebra::Rotation3::new(w).into_inner())
     }
 
     /// T_camera_board at any time, before the first frame too, for the trajectories that are
@@ -110,12 +146,12 @@ impl Script {
         }
         let (centre, euler_deg) = self.centre_and_attitude(t_s, &mut Rng::new(0, 0));
         let r = matrix_from_euler(euler_deg.map(f64::to_radians));
-        Some((r, centre - r * Vector3::from(self.board.centre())))
+        Some(self.shaken(t_s, (r, centre - r * Vector3::from(self.board.centre()))))
     }
 
     /// How the board moves at `t_s`, in the camera's frame: its angular velocity (rad/s) and
     /// its centre's velocity (m/s), by central differences over ±1 ms (the trajectories'
-    /// fastest parts, the hand's 8 Hz tremor, change over 120 ms). None for `random`.
+    /// fastest parts, the post's shake at up to 40 Hz, change over 25 ms). None for `random`.
     pub fn velocity_at(&self, t_s: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
         const H: f64 = 1e-3;
         let ((r0, t0), (r1, t1)) = (self.pose_at(t_s - H)?, self.pose_at(t_s + H)?);
@@ -267,5 +303,56 @@ impl Hand {
     fn pace(&self, t: f64) -> f64 {
         let w = std::f64::consts::TAU / self.pause_period_s;
         t + self.pause * (1.0 - (w * t).cos()) / w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The post's shake against its definition: a rotation of RMS `vibration_deg`, in the
+    //! 6–40 Hz band, and the same in a frame's shot as in the motion between frames.
+    use super::*;
+
+    fn script(vibration_deg: f64) -> Script {
+        let board = Board::parse("4x5", 0.1, false).unwrap();
+        Script {
+            trajectory: Trajectory::Handheld,
+            board,
+            fps: 30.0,
+            near_m: 1.3,
+            far_m: 2.3,
+            half_fov: [0.58, 0.43],
+            max_tilt_deg: 50.0,
+            absent: 0.0,
+            occlusion: 0.0,
+            seed: 3,
+            post: None,
+            vibration_deg,
+        }
+    }
+
+    /// Over 20 s the shake's angle has an RMS within 5 % of the 0.2° asked (the sines' cross
+    /// terms average out over > 100 periods of the slowest beat), its rate an RMS between what
+    /// all-6 Hz and all-40 Hz sines would give, and a frame shows the motion's pose.
+    #[test]
+    fn the_post_shakes_by_its_rms_in_its_band() {
+        let (still, shaking) = (script(0.0), script(0.2));
+        assert!(still.shake(1.0).is_none());
+        let (mut angle2, mut rate2, n) = (0.0, 0.0, 20_000);
+        for k in 0..n {
+            let t = k as f64 * 1e-3;
+            let (a, b) = (still.pose_at(t).unwrap(), shaking.pose_at(t).unwrap());
+            angle2 += crate::maths::geometry::angle_between(&a.0, &b.0).powi(2);
+            let q = |t: f64| nalgebra::Rotation3::from_matrix_unchecked(shaking.shake(t).unwrap());
+            rate2 += ((q(t + 1e-4) * q(t - 1e-4).inverse()).angle() / 2e-4).powi(2);
+        }
+        let (rms, rate) = ((angle2 / n as f64).sqrt().to_degrees(), (rate2 / n as f64).sqrt().to_degrees());
+        assert!((rms / 0.2 - 1.0).abs() < 0.05, "RMS {rms:.4}°, asked 0.2°");
+        let tau = std::f64::consts::TAU;
+        assert!(rate > tau * 6.0 * 0.2 && rate < tau * 40.0 * 0.2, "rate RMS {rate:.1}°/s: not within a 6–40 Hz shake of 0.2°");
+        for i in [0, 17, 299] {
+            let shot = shaking.shot(i).pose.unwrap();
+            let at = shaking.pose_at(i as f64 / 30.0).unwrap();
+            assert!((shot.0 - at.0).norm() < 1e-12 && (shot.1 - at.1).norm() < 1e-12, "frame {i}'s shot is not the motion's pose");
+        }
     }
 }
