@@ -290,7 +290,8 @@ fn a_field_camera_streams_mjpeg_that_pose_recovers() {
 /// stamp, and every stamp is late by the transfer. The video, the truth and FRAMES.csv agree
 /// row for row: a repeat is the frame before it, pixel for pixel, with its truth instant and
 /// a stamp a period or more later; every stamp is at or after its instant and within 5σ of
-/// jitter; the shares are what was asked (±4σ of a binomial over 240 slots).
+/// jitter; the shares are what was asked (±4σ of a binomial over 240 slots); `pose` gives a
+/// pose to every new frame and none to a repeat.
 #[test]
 fn synth_delivers_frames_as_a_usb_camera_does() {
     let dir = tempfile::tempdir().unwrap();
@@ -329,6 +330,21 @@ fn synth_delivers_frames_as_a_usb_camera_does() {
         frame.copy_to(&mut before).unwrap();
     }
     assert!((repeats as f64 / slots - 0.1).abs() < 4.0 * (0.09f64 / slots).sqrt(), "{repeats} of 240 repeated");
+    // The pose stage knows a repeat by its corners and gives it no pose: a stale pose under a
+    // later stamp is worse than none. Every new frame with the whole board keeps its pose.
+    let poses = dir.path().join("poses.csv");
+    let r = run(&["pose", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), out.join("video.avi").to_str().unwrap()]);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let (_, rows) = csv(&poses);
+    let posed: std::collections::HashSet<&str> = rows.iter().map(|r| r[1].as_str()).collect();
+    for (k, t) in truth.iter().enumerate() {
+        let repeat = k > 0 && t[2] == truth[k - 1][2];
+        if repeat {
+            assert!(!posed.contains(t[1].as_str()), "frame {}: a repeat was posed", t[1]);
+        } else if t[12] == "1" && t[13] == "20" {
+            assert!(posed.contains(t[1].as_str()), "frame {}: a new frame with the whole board has no pose", t[1]);
+        }
+    }
 }
 
 /// Bad input to synth: each gets a clear error naming what was wrong, and exit status 2.

@@ -66,6 +66,9 @@ pub enum Section {
     Stream,
     /// A video's track, raw and smoothed at a fixed lag, against truth, with NEES.
     Smooth,
+    /// A hand-held board through a field camera (exposure, rolling shutter, JPEG, the field
+    /// look), posewatch's pipeline beside OpenCV's defaults, and the rolling-shutter solve.
+    Field,
 }
 
 /// A video of the stream section.
@@ -137,6 +140,9 @@ pub fn main(a: Args) -> Result<(), Failure> {
     }
     if wants(Section::Smooth) {
         doc["smooth"] = smooth_section(&a, &camera, board)?.into();
+    }
+    if wants(Section::Field) {
+        doc["field"] = field_section(&a, &camera)?.into();
     }
     if let Some(path) = &a.json {
         std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
@@ -371,6 +377,84 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
     }
     let (t, r) = &mut default_errors;
     rows.push(Row { detector: "OpenCV defaults", solver: "iterative", visible, posed: t.len(), t_mm: median_p95(t), r_deg: median_p95(r) });
+    Ok(rows)
+}
+
+/// The field section's cameras: what the look adds, one part at a time, then all of it, and
+/// all of it solved as a rolling shutter (the camera file's `readout_ms`).
+const FIELD_CAMERAS: &[(&str, &str, f64, f64, u8, bool)] = &[
+    // (name, preset, exposure ms, readout ms, JPEG quality, rolling solve); NaN: the preset's.
+    ("clean", "clean", f64::NAN, f64::NAN, 0, false),
+    ("exposure 8 ms", "clean", 8.0, f64::NAN, 0, false),
+    ("readout 25 ms", "clean", f64::NAN, 25.0, 0, false),
+    ("JPEG 75", "clean", f64::NAN, f64::NAN, 75, false),
+    ("field look", "field", f64::NAN, f64::NAN, 75, false),
+    ("field look, rolling solve", "field", f64::NAN, f64::NAN, 75, true),
+];
+
+/// A hand-held board (seed 5: rates of 6–85 °/s, median 29) of 0.1 m squares at 1.3–2.3 m,
+/// `--frames` of it through each field camera: posewatch's pipeline as the detect and pose
+/// stages run it (SB with tracking, ippe-lm) and OpenCV's defaults, on the frames with the
+/// whole board in view; the errors against the renderer's truth, all frames and those at
+/// 45 °/s or more; posewatch's time a frame (detection and pose, one thread).
+fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Failure> {
+    let board = Board::parse("4x5", 0.1, false).map_err(Failure::Input)?;
+    let mut rows = Vec::new();
+    println!("| camera | pipeline | whole board in view | with a pose | t median mm | t p95 mm | r median ° | t median mm ≥ 45 °/s | mean ms | p99 ms |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for &(name, preset, exposure, readout, quality, rolling) in FIELD_CAMERAS {
+        let mut look = Look::preset(preset).map_err(Failure::Input)?;
+        look = Look { exposure_ms: if exposure.is_nan() { look.exposure_ms } else { exposure }, readout_ms: if readout.is_nan() { look.readout_ms } else { readout }, jpeg_quality: quality, seed: 5, ..look };
+        let settings = Settings { near_m: 1.3, far_m: 2.3, look, supersample: 3, ..Settings::new(camera.clone(), board, Trajectory::Handheld, 30.0, a.frames as f64 / 30.0) };
+        let solve_camera = Camera { readout_ms: if rolling { settings.look.readout_ms } else { 0.0 }, ..camera.clone() };
+        let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, DEFAULT_SEARCH).map_err(Failure::Run)?;
+        let mut solver = PnpSolver::new(&solve_camera, &board, &SolverOptions::new("ippe-lm")).map_err(Failure::Run)?;
+        let mut default_solver = PnpSolver::new(camera, &board, &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new("iterative") }).map_err(Failure::Run)?;
+        let script = settings.script();
+        let centre = Vector3::from(board.centre());
+        let (mut ours, mut theirs, mut times, mut visible) = (Vec::new(), Vec::new(), Vec::new(), 0);
+        let mut grey = Mat::default();
+        // (translation mm, rotation °, rate °/s) of a pose against the truth.
+        let error = |rvec: [f64; 3], tvec: [f64; 3], shot: &Shot, r_true: &nalgebra::Matrix3<f64>, t_true: &Vector3<f64>| {
+            let r = matrix_from_rvec(rvec);
+            let rate = script.velocity_at(shot.t_s).map_or(0.0, |(w, _)| w.norm().to_degrees());
+            (1e3 * (r * centre + Vector3::from(tvec) - (r_true * centre + t_true)).norm(), angle_between(&r, r_true).to_degrees(), rate)
+        };
+        whole_board_views(&settings, a.frames, |frame, shot, r_true, t_true| {
+            visible += 1;
+            let started = Instant::now();
+            let pose = match finder.find(frame)? {
+                Ok(_) => solver.solve(&finder.points(), finder.ids(), finder.sigma(), shot.t_s).ok(),
+                Err(_) => None,
+            };
+            times.push(started.elapsed().as_secs_f64());
+            if let Some(p) = pose {
+                ours.push(error(p.rvec, p.tvec, shot, r_true, t_true));
+            }
+            if let Some(corners) = opencv_defaults(frame, &board, &mut grey)? {
+                let ids: Vec<u16> = (0..corners.len() as u16).collect();
+                if let Ok(p) = default_solver.solve(&corners, &ids, &[], shot.t_s) {
+                    theirs.push(error(p.rvec, p.tvec, shot, r_true, t_true));
+                }
+            }
+            Ok(())
+        })
+        .map_err(Failure::Run)?;
+        times.sort_by(f64::total_cmp);
+        for (pipeline, e) in [("posewatch", &ours), ("OpenCV defaults", &theirs)] {
+            let pick = |k: usize, fast: bool| e.iter().filter(|x| !fast || x.2 >= 45.0).map(|x| [x.0, x.1][k]).collect::<Vec<f64>>();
+            let (t, r, t_fast) = (median_p95(&mut pick(0, false)), median_p95(&mut pick(1, false)), median_p95(&mut pick(0, true)));
+            let timing = if pipeline == "posewatch" && !times.is_empty() {
+                let mean = 1e3 * times.iter().sum::<f64>() / times.len() as f64;
+                (format!("{mean:.2}"), format!("{:.2}", 1e3 * times[(times.len() - 1) * 99 / 100]))
+            } else {
+                ("".into(), "".into())
+            };
+            println!("| {name} | {pipeline} | {visible} | {:.1} % | {:.2} | {:.2} | {:.3} | {:.2} | {} | {} |", 100.0 * e.len() as f64 / visible.max(1) as f64, t.0, t.1, r.0, t_fast.0, timing.0, timing.1);
+            rows.push(json!({"camera": name, "pipeline": pipeline, "visible": visible, "posed": e.len(), "t_median_mm": t.0, "t_p95_mm": t.1, "r_median_deg": r.0, "t_median_fast_mm": t_fast.0}));
+        }
+    }
+    println!();
     Ok(rows)
 }
 

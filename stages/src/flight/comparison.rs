@@ -484,7 +484,9 @@ pub const RATE_SPAN_S: f64 = 0.1;
 /// out, per dimension: held, the value is as old as the sample (its rate times its age);
 /// moved from the nearest sample along the rate, it misses the curve by ½·a·(t − tₙ)²; the
 /// line between two samples misses it by ½·a·(t − t₀)(t₁ − t). Each stream from its own
-/// samples' times; the rate and the curvature (m, deg per s and s²) the camera's.
+/// samples' times; the rate and the curvature (m, deg per s and s²) the camera's. And the
+/// frame's stamp is off its instant by the stamps' jitter, which moves the reading by the
+/// rate times it ([`crate::flight::offsets::stamp_jitter_s`]).
 /// It is a size, not a random error: as a variance it is what the verdict must take out of
 /// the deviation's, beside the camera's.
 fn association(o: &Observation, offset: &Offset, quad: &QuadTrack, hold: Hold, rate: &[f64; 6], curve: &[f64; 6]) -> [f64; 6] {
@@ -498,8 +500,11 @@ fn association(o: &Observation, offset: &Offset, quad: &QuadTrack, hold: Hold, r
             Hold::Interpolate => 0.5 * curve[i] * (t - nearest).powi(2),
             Hold::Linear => 0.5 * curve[i] * (t - t0) * (t1 - t),
         };
-        let size = if i < 3 { size } else { size.to_radians() };
-        size * size
+        // The frame's own stamp is off its instant by the stamps' jitter: the drone's
+        // sample is read that far from where it should be, at the motion's rate.
+        let stamp = rate[i] * offset.stamp_jitter_s;
+        let (size, stamp) = if i < 3 { (size, stamp) } else { (size.to_radians(), stamp.to_radians()) };
+        size * size + stamp * stamp
     })
 }
 

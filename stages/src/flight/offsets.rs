@@ -86,6 +86,8 @@ pub struct Offset {
     pub cov: Unknowns,
     /// None with a held clock.
     pub clock: Option<ClockEvidence>,
+    /// How much the frames' own stamps scatter about a steady rate, seconds ([`stamp_jitter_s`]).
+    pub stamp_jitter_s: f64,
 }
 
 impl Offset {
@@ -223,6 +225,25 @@ fn minima(cost: &[f64]) -> Vec<usize> {
 }
 
 /// The offset that best explains the pairs (see the module).
+/// How much the camera poses' stamps scatter about a steady frame rate, seconds: a USB
+/// camera's frames are stamped when they arrive, late by the transfer and the scheduler, so
+/// each stamp is off the instant its frame shows by a jitter no clock offset takes out. From
+/// the intervals between consecutive poses near the median interval (a missing frame makes a
+/// double one), Δ = P + j₁ − j₀: the MAD of Δ, as a σ, over √2. 0 with fewer than 20.
+pub fn stamp_jitter_s(obs: &[Observation]) -> f64 {
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let gaps: Vec<f64> = obs.windows(2).map(|w| w[1].t_s - w[0].t_s).filter(|d| *d > 0.0).collect();
+    if gaps.len() < 20 {
+        return 0.0;
+    }
+    let period = median(gaps.clone());
+    let spread: Vec<f64> = gaps.iter().filter(|d| (**d - period).abs() < 0.5 * period).map(|d| (d - period).abs()).collect();
+    1.4826 * median(spread) / std::f64::consts::SQRT_2
+}
+
 pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, clock: Clock) -> Result<Offset, String> {
     if obs.len() < 10 {
         return Err(format!("{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)", obs.len()));
@@ -265,7 +286,7 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, c
         }
     }
     let n_f = n.max(1) as f64;
-    Ok(Offset { launch_camera, time_offset_s, position_lag_s, rms_m: (se_m / n_f).sqrt(), rms_deg: (se_r / n_f).sqrt().to_degrees(), pairs: n, cov, clock })
+    Ok(Offset { launch_camera, time_offset_s, position_lag_s, rms_m: (se_m / n_f).sqrt(), rms_deg: (se_r / n_f).sqrt().to_degrees(), pairs: n, cov, clock, stamp_jitter_s: stamp_jitter_s(obs) })
 }
 
 /// The clock's profile over lo..hi and its lowest minima refined: the winning fit and
@@ -615,5 +636,21 @@ mod tests {
             }
             assert!(within >= 9, "{} drone: the truth within ±2σ in {within} of 10", if seed_like { "seed-like" } else { "exact" });
         }
+    }
+
+    /// The stamps' jitter from the poses' times: exact stamps give none; stamps late by
+    /// |N(0, 3 ms)| (a half-normal: σ 3·√(1 − 2/π) = 1.81 ms about its mean) give that,
+    /// within 10 % over 1,200 frames, whatever frames are missing.
+    #[test]
+    fn the_stamps_jitter_is_read_from_the_poses_times() {
+        let at = |t_s: f64| Observation { t_s, camera_board: Isometry3::identity(), cov: nalgebra::Matrix6::identity(), motion: bytemuck::Zeroable::zeroed() };
+        let exact: Vec<Observation> = (0..1200).map(|k| at(k as f64 / 30.0)).collect();
+        assert!(stamp_jitter_s(&exact) < 1e-9);
+        let mut rng = crate::maths::rng::Rng::new(9, 0);
+        let late: Vec<Observation> = (0..1200).filter(|k| k % 17 != 5).map(|k| at(k as f64 / 30.0 + 0.003 * rng.normal().abs())).collect();
+        let want = 0.003 * (1.0 - 2.0 / std::f64::consts::PI).sqrt();
+        let got = stamp_jitter_s(&late);
+        assert!((got / want - 1.0).abs() < 0.1, "jitter {:.3} ms, want {:.3}", got * 1e3, want * 1e3);
+        assert_eq!(stamp_jitter_s(&exact[..15]), 0.0);
     }
 }

@@ -654,7 +654,7 @@ impl Compare {
             "deviation_mean": running.mean, "deviation_std": running.std(),
             "offset": six(&o.launch_camera), "time_offset_s": o.time_offset_s, "time_offset_sigma_s": o.time_offset_sigma_s(),
             "position_lag_s": o.position_lag_s, "position_lag_sigma_s": o.cov[(7, 7)].max(0.0).sqrt(),
-            "clock_evidence": clock,
+            "clock_evidence": clock, "stamp_jitter_s": o.stamp_jitter_s,
             "estimates": self.estimates.iter().map(|(t, dt, sd, p)| json!({ "t_camera_s": t, "time_offset_s": dt, "time_offset_sigma_s": sd, "provisional": p })).collect::<Vec<_>>(),
             "inside_band_fraction": running.inside_fraction(), "samples": running.n,
             "camera_sigma": running.camera_sigma(),

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, rvec_from_matrix};
-use crate::messages::{Corners, Pose};
+use crate::messages::{Corners, Pose, MAX_CORNERS};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 use crate::vision::smoother::{check_lag, Motion, Smoother};
@@ -61,7 +61,17 @@ pub struct PoseStage {
     smoother: Option<Smoother<(Origin, Pose)>>,
     failed: u64,
     by_continuity: u64,
+    /// The last frame's corners, to know the same frame handed over again.
+    last: Box<[[f32; 2]; MAX_CORNERS]>,
+    last_count: usize,
+    repeated: u64,
 }
+
+/// Corners that moved no more than this (pixels) since the last frame are the last frame's:
+/// a USB camera's driver handing over its last buffer again, stamped a period later. A new
+/// frame of a still board moves its corners by their noise, 0.01–0.05 px at 2 grey levels of
+/// sensor noise; a repeat by what tracking's refinement moves a converged corner, ~1e-5 px.
+const REPEAT_PX: f32 = 1e-3;
 
 impl StageKind for PoseStage {
     const NAME: &'static str = "pose";
@@ -84,7 +94,7 @@ impl StageKind for PoseStage {
         let board = Board::parse(&p.board, p.square, p.allow_symmetric)?;
         let options = SolverOptions { solver: p.solver.as_str().into(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
         let smoother = if p.smooth_s == 0.0 { None } else { Some(Smoother::new(p.smooth_s, Motion::default(), SMOOTH_FPS).map_err(|e| format!("smooth_s: {e}"))?) };
-        Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, smoother, failed: 0, by_continuity: 0 })))
+        Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, smoother, failed: 0, by_continuity: 0, last: Box::new([[0.0; 2]; MAX_CORNERS]), last_count: 0, repeated: 0 })))
     }
 }
 
@@ -92,6 +102,13 @@ impl Worker for PoseStage {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
         let corners = input.read(CORNERS)?;
         let mut pose = Pose::not_found(corners.tag);
+        // A repeated frame shows an instant already posed, under a later stamp: posing it
+        // again would put a stale pose at the wrong time. It goes on as a frame without one.
+        if corners.found == 1 && self.repeats(corners.points()) {
+            self.repeated += 1;
+            out.send(POSES, &pose)?;
+            return Ok(());
+        }
         if corners.found == 1 {
             match self.solver.solve(corners.points(), corners.ids(), corners.sigma_px(), corners.tag.t_s) {
                 Ok(s) => {
@@ -120,7 +137,18 @@ impl Worker for PoseStage {
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
         let (refused, restarts) = self.smoother.as_ref().map_or((0, 0), |s| s.counts());
-        vec![("solve_failed", self.failed), ("chosen_by_continuity", self.by_continuity), ("smoothing_refused", refused), ("smoothing_restarts", restarts)]
+        vec![("solve_failed", self.failed), ("chosen_by_continuity", self.by_continuity), ("repeated_frames", self.repeated), ("smoothing_refused", refused), ("smoothing_restarts", restarts)]
+    }
+}
+
+impl PoseStage {
+    /// Whether `points` are the last frame's corners again; keeps them for the next frame.
+    fn repeats(&mut self, points: &[[f32; 2]]) -> bool {
+        let last = &self.last[..self.last_count];
+        let same = last.len() == points.len() && last.iter().zip(points).all(|(a, b)| (a[0] - b[0]).abs() <= REPEAT_PX && (a[1] - b[1]).abs() <= REPEAT_PX);
+        self.last[..points.len()].copy_from_slice(points);
+        self.last_count = points.len();
+        same
     }
 }
 
