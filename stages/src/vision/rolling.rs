@@ -150,19 +150,23 @@ impl RollingShutter {
         x
     }
 
-    /// JᵀWJ and JᵀWr of the weighted residuals and the prior, J by central differences.
+    /// JᵀWJ and JᵀWr of the weighted residuals and the prior, J by central differences
+    /// (each displaced parameter vector's pose made once, for all the corners).
     fn normal_equations(&self, x: &Params, r0: &Matrix3<f64>, t0: &Vector3<f64>) -> (SMatrix<f64, 12, 12>, Params) {
         let (mut jtj, mut jtr) = (SMatrix::<f64, 12, 12>::zeros(), Params::zeros());
+        let step = |k: usize| if k < 6 { 1e-7 } else { 1e-4 };
+        let displaced: [(At, At); 12] = std::array::from_fn(|k| {
+            let (mut plus, mut minus) = (*x, *x);
+            plus[k] += step(k);
+            minus[k] -= step(k);
+            (At::of(&plus, r0, t0), At::of(&minus, r0, t0))
+        });
+        let here = At::of(x, r0, t0);
         for i in 0..self.object.len() {
-            let r = self.residual(i, x, r0, t0);
+            let r = self.residual(i, &here);
             let mut j = SMatrix::<f64, 2, 12>::zeros();
-            for k in 0..12 {
-                let h = if k < 6 { 1e-7 } else { 1e-4 };
-                let (mut plus, mut minus) = (*x, *x);
-                plus[k] += h;
-                minus[k] -= h;
-                let d = (self.residual(i, &plus, r0, t0) - self.residual(i, &minus, r0, t0)) / (2.0 * h);
-                j.set_column(k, &d);
+            for (k, (plus, minus)) in displaced.iter().enumerate() {
+                j.set_column(k, &((self.residual(i, plus) - self.residual(i, minus)) / (2.0 * step(k))));
             }
             let w = self.weights[i] / (PIXEL_SIGMA * PIXEL_SIGMA);
             jtj += w * j.transpose() * j;
@@ -185,22 +189,35 @@ impl RollingShutter {
     }
 
     fn sums(&self, x: &Params, r0: &Matrix3<f64>, t0: &Vector3<f64>) -> (f64, f64) {
+        let at = At::of(x, r0, t0);
         (0..self.object.len()).fold((0.0, 0.0), |(s, ws), i| {
-            let r2 = self.residual(i, x, r0, t0).norm_squared();
+            let r2 = self.residual(i, &at).norm_squared();
             (s + r2, ws + self.weights[i] * r2)
         })
     }
 
     /// Corner i's projection at its row's instant, less where it was seen, pixels.
-    fn residual(&self, i: usize, x: &Params, r0: &Matrix3<f64>, t0: &Vector3<f64>) -> SVector<f64, 2> {
-        let (r, t) = at_middle(x, r0, t0);
+    fn residual(&self, i: usize, at: &At) -> SVector<f64, 2> {
         let dt = self.dt[i];
-        let omega = Vector3::new(x[6], x[7], x[8]);
-        let v = Vector3::new(x[9], x[10], x[11]);
-        let p = Rotation3::new(omega * dt) * (r * self.object[i]) + t + v * dt;
+        let p = Rotation3::new(at.omega * dt) * (at.r * self.object[i]) + at.t + at.v * dt;
         // A corner behind the camera is as wrong as can be: a large residual, not a panic.
         let q = self.camera.project(&p).unwrap_or([1e4, 1e4]);
         SVector::<f64, 2>::new(q[0] - self.image[i][0], q[1] - self.image[i][1])
+    }
+}
+
+/// The board's pose at the middle instant and its velocity, for one parameter vector.
+struct At {
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+    omega: Vector3<f64>,
+    v: Vector3<f64>,
+}
+
+impl At {
+    fn of(x: &Params, r0: &Matrix3<f64>, t0: &Vector3<f64>) -> At {
+        let (r, t) = at_middle(x, r0, t0);
+        At { r, t, omega: Vector3::new(x[6], x[7], x[8]), v: Vector3::new(x[9], x[10], x[11]) }
     }
 }
 
