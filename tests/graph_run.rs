@@ -142,6 +142,31 @@ fn ipc_run_is_accurate_and_inproc_gives_the_same_poses() {
     assert_eq!(run_json["stages"][0]["counters"]["frames"], 60);
 }
 
+/// The synthetic camera as a USB one delivers: 120 slots, a tenth dropped and a tenth
+/// repeated (the last frame delivered, again, under its own slot's stamp). The counters say
+/// how many; no frame is posed twice: each repeat is a frame without a pose (the pose stage
+/// knows it by its corners), so the poses are the delivered new frames with a board.
+#[test]
+fn a_synthetic_usb_camera_drops_and_repeats_and_no_repeat_is_posed() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = synthetic_graph(dir.path(), 4.0, "fast", "never");
+    let out_dir = dir.path().join("out");
+    let out = run(&["run", g.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--inproc", "-q", "--set", "capture.drop=0.1", "--set", "capture.repeat=0.1", "--set", "capture.frame_jitter_ms=2"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let run_json: serde_json::Value = serde_json::from_slice(&std::fs::read(out_dir.join("run.json")).unwrap()).unwrap();
+    let counter = |stage: &str, name: &str| run_json["stages"].as_array().unwrap().iter().find(|s| s["stage"] == stage).unwrap()["counters"][name].as_u64().unwrap();
+    let (dropped, repeated, frames) = (counter("capture", "dropped"), counter("capture", "repeated"), counter("capture", "frames"));
+    assert_eq!(frames + dropped, 120);
+    // ±4σ of a binomial of 120 at 0.1: 5 to 19.
+    assert!((5..=19).contains(&dropped) && (5..=19).contains(&repeated), "{dropped} dropped, {repeated} repeated of 120");
+    assert_eq!(counter("pose", "repeated_frames"), repeated, "the pose stage must know every repeat, and nothing else");
+    let (_, rows) = csv(&out_dir.join("poses.csv"));
+    assert!(rows.len() as u64 + repeated <= frames && rows.len() as u64 + repeated + 6 >= frames, "{} poses of {frames} frames, {repeated} of them repeats", rows.len());
+    let mut times: Vec<f64> = rows.iter().map(|r| r[2].parse().unwrap()).collect();
+    times.dedup();
+    assert_eq!(times.len(), rows.len(), "a stamp posed twice");
+}
+
 #[test]
 fn a_killed_stage_is_restarted_and_the_run_goes_on() {
     let dir = tempfile::tempdir().unwrap();

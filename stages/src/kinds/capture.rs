@@ -20,6 +20,7 @@ use crate::messages::{FrameMeta, SourceTag};
 use crate::synthetic::render::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use crate::synthetic::sequence::{check_shutter, Sequence, Settings};
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
+use crate::synthetic::usb::{Delivery, Fate};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 use crate::vision::frame_files::{images, read_frame_times, read_image};
@@ -101,6 +102,15 @@ pub struct CaptureParams {
     /// synthetic: how much the camera's post shakes, the RMS of its rotation in degrees (0: still; sines at 6–40 Hz)
     #[serde(default)]
     pub vibration_deg: f64,
+    /// synthetic: share of frames the camera never delivers (0 to < 0.5)
+    #[serde(default)]
+    pub drop: f64,
+    /// synthetic: share of frames delivered as the frame before again, under their own stamp (0 to < 0.5)
+    #[serde(default)]
+    pub repeat: f64,
+    /// synthetic: the frames' stamps are late by |N(0, σ)|, this σ in ms (USB transfer and scheduling)
+    #[serde(default)]
+    pub frame_jitter_ms: f64,
     /// synthetic: seed of the noise, background and random poses
     #[serde_inline_default(1)]
     pub seed: u64,
@@ -112,6 +122,11 @@ pub struct CaptureParams {
 }
 
 impl CaptureParams {
+    /// How the synthetic camera delivers its frames.
+    fn delivery(&self) -> Delivery {
+        Delivery { jitter_s: self.frame_jitter_ms / 1e3, drop: self.drop, repeat: self.repeat, seed: self.seed }
+    }
+
     /// The synthetic camera's look: the preset, with what is set here over it.
     fn look(&self) -> Result<Look, (&'static str, String)> {
         let tweaks = Tweaks {
@@ -169,6 +184,11 @@ pub struct Capture {
     /// CLOCK_MONOTONIC of frame 0 for pacing, set at the first poll (None before it).
     t0_ns: Option<u64>,
     skipped: u64,
+    /// The synthetic camera's delivery ([`Delivery::perfect`] for the other sources), and the
+    /// frames it dropped and repeated.
+    delivery: Delivery,
+    dropped: u64,
+    repeated: u64,
 }
 
 impl StageKind for Capture {
@@ -190,6 +210,7 @@ impl StageKind for Capture {
                     if set { (name, e) } else { ("look", format!("{e} (the `{}` look's; set {name} to override it)", p.look.as_str())) }
                 })?;
                 crate::synthetic::sensor::check(&look)?;
+                p.delivery().check()?;
                 p.post.as_deref().map_or(Ok(()), |s| parse_pose(s).map(|_| ()).map_err(|e| ("post", e)))
             }
             _ => Ok(()),
@@ -282,7 +303,9 @@ impl Capture {
                 }
             }
         }
-        Ok(Capture { feed, times, realtime: p.pacing == "realtime" && !live, fps, width, height, next: first, first, t0_ns: None, skipped: 0 })
+        let delivery = if matches!(feed, Feed::Synthetic(_)) { p.delivery() } else { Delivery::perfect() };
+        delivery.check().map_err(|(_, e)| e)?;
+        Ok(Capture { feed, times, realtime: p.pacing == "realtime" && !live, fps, width, height, next: first, first, t0_ns: None, skipped: 0, delivery, dropped: 0, repeated: 0 })
     }
 
     /// The frame's time from `frame_times`, if given: its row by index, checked by name for
@@ -348,7 +371,14 @@ impl Source for Capture {
             }
         }
         let index = self.next;
-        let t_s = index as f64 / self.fps;
+        let fate = self.delivery.fate(index);
+        if fate == Fate::Drop {
+            self.dropped += 1;
+            self.next += 1;
+            return Ok(Poll::Ready);
+        }
+        // Stamped when it arrives: late by the transfer (0 but for the synthetic camera's jitter).
+        let t_s = index as f64 / self.fps + self.delivery.lateness_s(index);
         out.set_origin(index, monotonic_ns());
         let meta = self.meta(SourceTag::new(index, t_s, ""));
         let mut loan = out.loan(FRAMES, meta.message_bytes())?;
@@ -358,7 +388,10 @@ impl Source for Capture {
                 if index >= seq.frames {
                     return Ok(Poll::Ended);
                 }
-                seq.renderer.render(&seq.script.shot(index), Some(&seq.script), index, 1, pixels)?;
+                // A repeat is the last frame delivered, rendered again to the same pixels.
+                let shown = if fate == Fate::Repeat { self.delivery.last_delivered(index) } else { index };
+                self.repeated += (shown != index) as u64;
+                seq.renderer.render(&seq.script.shot(shown), Some(&seq.script), shown, 1, pixels)?;
                 SourceTag::numbered(index, t_s)
             }
             Feed::Images { paths } => {
@@ -415,7 +448,7 @@ impl Source for Capture {
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("frames", self.next - self.first - self.skipped), ("skipped", self.skipped), ("resumed_at", self.first)]
+        vec![("frames", self.next - self.first - self.skipped - self.dropped), ("skipped", self.skipped), ("dropped", self.dropped), ("repeated", self.repeated), ("resumed_at", self.first)]
     }
 }
 

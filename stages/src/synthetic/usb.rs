@@ -57,6 +57,15 @@ impl Delivery {
         }
     }
 
+    /// The slot whose frame a repeat at `slot` shows: the last one delivered before it.
+    pub fn last_delivered(&self, slot: u64) -> u64 {
+        let mut j = slot.saturating_sub(1);
+        while j > 0 && self.fate(j) != Fate::Deliver {
+            j -= 1;
+        }
+        j
+    }
+
     /// How late the host stamps slot `slot`'s delivery, seconds: |N(0, σ)|, since a frame
     /// cannot arrive before it was read out.
     pub fn lateness_s(&self, slot: u64) -> f64 {
@@ -88,6 +97,12 @@ mod tests {
         let want = 0.004 * (2.0 / std::f64::consts::PI).sqrt();
         assert!((mean / want - 1.0).abs() < 0.03, "mean lateness {:.3} ms, want {:.3}", mean * 1e3, want * 1e3);
         assert!((0..n).all(|k| d.lateness_s(k) >= 0.0));
+        for k in 1..n {
+            if fates[k as usize] == Fate::Repeat {
+                let j = d.last_delivered(k);
+                assert!(j < k && fates[j as usize] == Fate::Deliver && (j + 1..k).all(|i| fates[i as usize] != Fate::Deliver), "slot {k} shows {j}");
+            }
+        }
         assert!(Delivery::perfect().check().is_ok() && (1..100).all(|k| Delivery::perfect().fate(k) == Fate::Deliver));
         assert_eq!(Delivery { drop: 0.6, ..d }.check().unwrap_err().0, "drop");
         assert_eq!(Delivery { jitter_s: -0.001, ..d }.check().unwrap_err().0, "frame_jitter_ms");
