@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
-use posewatch_stages::synthetic::render::Look;
+use posewatch_stages::synthetic::render::{Look, Tweaks};
 use posewatch_stages::synthetic::sequence::{visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
 use posewatch_stages::vision::board::Board;
@@ -381,16 +381,19 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
 }
 
 /// The field section's cameras: what the look adds, one part at a time, then all of it, and
-/// all of it solved as a rolling shutter (the camera file's `readout_ms`).
-const FIELD_CAMERAS: &[(&str, &str, f64, f64, u8, bool)] = &[
-    // (name, preset, exposure ms, readout ms, JPEG quality, rolling solve); NaN: the preset's.
-    ("clean", "clean", f64::NAN, f64::NAN, 0, false),
-    ("exposure 8 ms", "clean", 8.0, f64::NAN, 0, false),
-    ("readout 25 ms", "clean", f64::NAN, 25.0, 0, false),
-    ("JPEG 75", "clean", f64::NAN, f64::NAN, 75, false),
-    ("field look", "field", f64::NAN, f64::NAN, 75, false),
-    ("field look, rolling solve", "field", f64::NAN, f64::NAN, 75, true),
-];
+/// all of it solved as a rolling shutter (the camera file's `readout_ms`): (name, preset,
+/// what is set over it, rolling solve).
+fn field_cameras() -> [(&'static str, &'static str, Tweaks, bool); 6] {
+    let none = Tweaks::default;
+    [
+        ("clean", "clean", none(), false),
+        ("exposure 8 ms", "clean", Tweaks { exposure_ms: Some(8.0), ..none() }, false),
+        ("readout 25 ms", "clean", Tweaks { readout_ms: Some(25.0), ..none() }, false),
+        ("JPEG 75", "clean", Tweaks { jpeg_quality: Some(75), ..none() }, false),
+        ("field look", "field", none(), false),
+        ("field look, rolling solve", "field", none(), true),
+    ]
+}
 
 /// A hand-held board (seed 5: rates of 6–85 °/s, median 29) of 0.1 m squares at 1.3–2.3 m,
 /// `--frames` of it through each field camera: posewatch's pipeline as the detect and pose
@@ -402,9 +405,8 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
     let mut rows = Vec::new();
     println!("| camera | pipeline | whole board in view | with a pose | t median mm | t p95 mm | r median ° | t median mm ≥ 45 °/s | mean ms | p99 ms |");
     println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for &(name, preset, exposure, readout, quality, rolling) in FIELD_CAMERAS {
-        let mut look = Look::preset(preset).map_err(Failure::Input)?;
-        look = Look { exposure_ms: if exposure.is_nan() { look.exposure_ms } else { exposure }, readout_ms: if readout.is_nan() { look.readout_ms } else { readout }, jpeg_quality: quality, seed: 5, ..look };
+    for (name, preset, tweaks, rolling) in field_cameras() {
+        let look = Look { seed: 5, ..Look::tuned(preset, &tweaks).map_err(|(_, e)| Failure::Input(e))? };
         let settings = Settings { near_m: 1.3, far_m: 2.3, look, supersample: 3, ..Settings::new(camera.clone(), board, Trajectory::Handheld, 30.0, a.frames as f64 / 30.0) };
         let solve_camera = Camera { readout_ms: if rolling { settings.look.readout_ms } else { 0.0 }, ..camera.clone() };
         let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, DEFAULT_SEARCH).map_err(Failure::Run)?;

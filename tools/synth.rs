@@ -229,7 +229,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let mut stamps = Vec::with_capacity(seq.frames as usize);
     let mut shot = seq.script.shot(0);
     for slot in 0..seq.frames {
-        match usb.fate(slot) {
+        let fate = usb.fate(slot);
+        match fate {
             Fate::Drop => continue,
             // The frame buffer (and the renderer's JPEG) still hold the last frame.
             Fate::Repeat => {}
@@ -241,9 +242,9 @@ pub fn main(a: Args) -> Result<(), Failure> {
             }
         }
         let index = stamps.len() as u64;
-        stamps.push((frame_name(index, files), slot as f64 / settings.fps + usb.lateness_s(slot)));
-        let repeat = usb.fate(slot) == Fate::Repeat;
         let name = frame_name(index, files);
+        stamps.push((name.clone(), slot as f64 / settings.fps + usb.lateness_s(slot)));
+        let repeat = fate == Fate::Repeat;
         if files == Some("png") || matches!(video, Some(Video::Raw(_))) {
             opencv::imgproc::cvt_color(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).map_err(|e| Failure::Run(e.message))?;
         }
