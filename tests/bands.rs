@@ -70,7 +70,7 @@ fn the_band_is_the_models_formula_without_allocating() {
     let bands: Vec<_> = {
         let mut out = [posewatch_stages::messages::Banded { pose: poses[0], band: [0.0; 6], sigma: [0.0; 6], in_range: 0, extrapolated: 0 }; 51];
         for (o, p) in out.iter_mut().zip(&poses) {
-            *o = bander.band(p);
+            *o = bander.band(p, None);
         }
         COUNTING.with(|c| c.set(false));
         let after = ALLOCATIONS.load(Ordering::SeqCst);
@@ -142,4 +142,32 @@ fn another_board_or_camera_is_refused() {
     assert!(e.contains("focal length"), "{e}");
     let allowed = Bander::load(&model_path(), 2.0, &half, true).unwrap();
     assert!(allowed.other_board.unwrap().contains("0.05"));
+}
+
+/// A model with a motion factor widens the band of a moving board by √(1 + (v/knee)²) in a
+/// dimension with a knee and not at all in one without (x here, whose calibration part is 0,
+/// so the factor shows whole; yaw has no knee), takes a pose of unknown speed at the model's
+/// `unknown_px_s`, and a knee that is not a positive speed is refused by name.
+#[test]
+fn a_moving_board_gets_the_motion_factor_of_its_speed() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(model_path()).unwrap()).unwrap();
+    v["version"] = serde_json::json!(4);
+    v["motion"] = serde_json::json!({ "knee_px_s": [400.0, 400.0, 400.0, 400.0, 400.0, null], "unknown_px_s": 300.0 });
+    let path = dir.path().join("moving.json");
+    std::fs::write(&path, v.to_string()).unwrap();
+    let model = ErrorModel::load(&path).unwrap();
+    let bander = Bander::load(&path, 2.0, &model.measured_with, false).unwrap();
+    let p = poses(&model)[3];
+    let (still, _) = bander.sigma(&p, Some(0.0));
+    let (fast, _) = bander.sigma(&p, Some(300.0));
+    let (unknown, _) = bander.sigma(&p, None);
+    // By hand: √(1 + (300/400)²) = 1.25.
+    assert!((fast[0] / still[0] - 1.25).abs() < 1e-12, "{} against {}", fast[0], still[0]);
+    assert_eq!(fast[5], still[5]);
+    assert_eq!(unknown, fast);
+    v["motion"]["knee_px_s"][2] = serde_json::json!(-1.0);
+    std::fs::write(&path, v.to_string()).unwrap();
+    let e = ErrorModel::load(&path).unwrap_err();
+    assert!(e.contains("moving.json") && e.contains("knee_px_s") && e.contains("expected positive speeds"), "{e}");
 }

@@ -30,9 +30,12 @@ use serde_json::Value;
 
 use common::*;
 
-fn synth(dir: &Path, trajectory: &str, seconds: &str, seed: &str, mocap: bool) {
+/// A session of the README's camera and board; `look` "clean" writes lossless video, any
+/// other look (`field`) MJPEG, as its camera would send it.
+fn synth(dir: &Path, trajectory: &str, look: &str, seconds: &str, seed: &str, mocap: bool) {
     let camera = repo("configs/camera_640x480.yml");
-    let mut args = vec!["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", trajectory, "--near", "1.3", "--far", "2.3", "--seconds", seconds, "--seed", seed, "--format", "video", "--out", dir.to_str().unwrap()];
+    let format = if look == "clean" { "video" } else { "mjpeg" };
+    let mut args = vec!["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", trajectory, "--look", look, "--near", "1.3", "--far", "2.3", "--seconds", seconds, "--seed", seed, "--format", format, "--out", dir.to_str().unwrap()];
     if mocap {
         args.push("--mocap");
     }
@@ -43,12 +46,12 @@ fn synth(dir: &Path, trajectory: &str, seconds: &str, seed: &str, mocap: bool) {
 /// A study of a 45 s session of `trajectory` (seed `seed`) and an independent 20 s session
 /// of it (seed `other_seed`) beside it, the second posed through the study's refined camera
 /// and banded by its model.
-fn pair(trajectory: &str, seed: &str, other_seed: &str) -> (PathBuf, PathBuf) {
+fn pair(trajectory: &str, look: &str, seed: &str, other_seed: &str) -> (PathBuf, PathBuf) {
     let root = shared_dir();
-    let (study, other) = (root.join(format!("{trajectory}-study")), root.join(format!("{trajectory}-independent")));
+    let (study, other) = (root.join(format!("{trajectory}-{look}-study")), root.join(format!("{trajectory}-{look}-independent")));
     std::thread::scope(|s| {
-        s.spawn(|| synth(&study, trajectory, "45", seed, true));
-        s.spawn(|| synth(&other, trajectory, "20", other_seed, false));
+        s.spawn(|| synth(&study, trajectory, look, "45", seed, true));
+        s.spawn(|| synth(&other, trajectory, look, "20", other_seed, false));
     });
     let out = run(&["study", "accuracy", study.join("study.toml").to_str().unwrap(), "--out", study.join("study").to_str().unwrap(), "--quiet"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -65,13 +68,20 @@ fn pair(trajectory: &str, seed: &str, other_seed: &str) -> (PathBuf, PathBuf) {
 /// The study trajectory's sessions: uniform by design.
 fn sessions() -> &'static (PathBuf, PathBuf) {
     static DIRS: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
-    DIRS.get_or_init(|| pair("study", "1", "5"))
+    DIRS.get_or_init(|| pair("study", "clean", "1", "5"))
 }
 
 /// Hand-held sessions: not uniform.
 fn hand_held() -> &'static (PathBuf, PathBuf) {
     static DIRS: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
-    DIRS.get_or_init(|| pair("handheld", "12", "112"))
+    DIRS.get_or_init(|| pair("handheld", "clean", "12", "112"))
+}
+
+/// Hand-held sessions through the field look: an 8 ms exposure, a 25 ms rolling-shutter
+/// readout, gain, a soft lens and MJPEG at quality 75.
+fn field() -> &'static (PathBuf, PathBuf) {
+    static DIRS: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    DIRS.get_or_init(|| pair("handheld", "field", "2", "102"))
 }
 
 fn json(path: &Path) -> Value {
@@ -98,50 +108,73 @@ fn the_training_set_of_a_45_s_session_is_uniform() {
 
 /// How the bands of an independent session (`pair`'s second folder) did against its truth: per domain
 /// (in range, then extrapolated), the poses, the share inside ±2σ per dimension, and the
-/// mean σ over the true RMS error per dimension; and the poses of the session in all.
+/// mean σ over the true RMS error per dimension; the poses of the session in all; and the
+/// share inside ±2σ per third of the board's image speed (bands.csv's speed_px_s), in range
+/// and extrapolated together, with the speeds between the thirds.
 struct Held {
     poses: [usize; 2],
     share: [[f64; 6]; 2],
     ratio: [[f64; 6]; 2],
     all: usize,
+    thirds: [[f64; 6]; 3],
+    edges_px_s: [f64; 2],
 }
 
-fn held(other: &Path) -> Held {
-    let (ph, prow) = csv(&other.join("poses.csv"));
-    let (th, trow) = csv(&other.join("truth.csv"));
-    let (bh, brow) = csv(&other.join("bands.csv"));
-    assert_eq!(bh.join(","), "frame,source,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,in_range,extrapolated");
+/// Each pose's error against the renderer's truth, by the poses.csv's row: translation
+/// t_cam − t_true (m), rotation nalgebra's Euler angles of R_true⁻¹·R_cam (deg).
+fn true_errors(poses: &Path, truth: &Path) -> Vec<[f64; 6]> {
+    let (ph, prow) = csv(poses);
+    let (th, trow) = csv(truth);
     let col = |h: &[String], n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("no column {n}"));
     let truth: std::collections::HashMap<&str, &Vec<String>> = trow.iter().map(|r| (r[col(&th, "source")].as_str(), r)).collect();
     let num = |r: &[String], h: &[String], n: &str| r[col(h, n)].parse::<f64>().unwrap();
     let rotation = |r: &[String], h: &[String]| Rotation3::new(Vector3::new(num(r, h, "rvec_x"), num(r, h, "rvec_y"), num(r, h, "rvec_z")));
+    prow.iter()
+        .map(|p| {
+            let t = truth[p[col(&ph, "source")].as_str()];
+            let (er, ep, ey) = (rotation(t, &th).inverse() * rotation(p, &ph)).euler_angles();
+            let d = |c: &str| num(p, &ph, c) - num(t, &th, c);
+            [d("tx_m"), d("ty_m"), d("tz_m"), er.to_degrees(), ep.to_degrees(), ey.to_degrees()]
+        })
+        .collect()
+}
+
+fn held(other: &Path) -> Held {
+    let (ph, prow) = csv(&other.join("poses.csv"));
+    let (bh, brow) = csv(&other.join("bands.csv"));
+    assert_eq!(bh.join(","), "frame,source,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,in_range,extrapolated,speed_px_s");
+    let col = |h: &[String], n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("no column {n}"));
+    let errors = true_errors(&other.join("poses.csv"), &other.join("truth.csv"));
     let (mut inside, mut sum_sigma, mut sum_e2, mut n) = ([[0usize; 6]; 2], [[0.0; 6]; 2], [[0.0; 6]; 2], [0usize; 2]);
-    for (p, b) in prow.iter().zip(&brow) {
+    let mut moving: Vec<(f64, [bool; 6])> = Vec::new();
+    for ((p, b), e) in prow.iter().zip(&brow).zip(&errors) {
         assert_eq!(p[col(&ph, "source")], b[col(&bh, "source")]);
         let domain = match (b[col(&bh, "in_range")].as_str(), b[col(&bh, "extrapolated")].as_str()) {
             ("1", "0") => 0,
             ("0", "1") => 1,
             other => panic!("a pose neither in range nor extrapolated: {other:?}"),
         };
-        let t = truth[p[col(&ph, "source")].as_str()];
-        let (er, ep, ey) = (rotation(t, &th).inverse() * rotation(p, &ph)).euler_angles();
-        let mut e = [0.0; 6];
-        for (k, c) in ["tx_m", "ty_m", "tz_m"].iter().enumerate() {
-            e[k] = num(p, &ph, c) - num(t, &th, c);
-        }
-        e[3..].copy_from_slice(&[er.to_degrees(), ep.to_degrees(), ey.to_degrees()]);
+        let mut within = [false; 6];
         for (k, c) in ["sigma_tx_m", "sigma_ty_m", "sigma_tz_m", "sigma_roll_deg", "sigma_pitch_deg", "sigma_yaw_deg"].iter().enumerate() {
-            let s = num(b, &bh, c);
+            let s: f64 = b[col(&bh, c)].parse().unwrap();
             assert!(s > 0.0, "σ must be positive: {s}");
-            inside[domain][k] += (e[k].abs() <= 2.0 * s) as usize;
+            within[k] = e[k].abs() <= 2.0 * s;
+            inside[domain][k] += within[k] as usize;
             sum_sigma[domain][k] += s;
             sum_e2[domain][k] += e[k] * e[k];
         }
         n[domain] += 1;
+        if let Ok(v) = b[col(&bh, "speed_px_s")].parse::<f64>() {
+            moving.push((v, within));
+        }
     }
     let share = std::array::from_fn(|m| std::array::from_fn(|k| inside[m][k] as f64 / n[m].max(1) as f64));
     let ratio = std::array::from_fn(|m| std::array::from_fn(|k| (sum_sigma[m][k] / n[m].max(1) as f64) / (sum_e2[m][k] / n[m].max(1) as f64).sqrt()));
-    Held { poses: n, share, ratio, all: prow.len() }
+    moving.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let third = |k: usize| &moving[k * moving.len() / 3..(k + 1) * moving.len() / 3];
+    let thirds = std::array::from_fn(|k| std::array::from_fn(|d| third(k).iter().filter(|m| m.1[d]).count() as f64 / third(k).len().max(1) as f64));
+    let edges_px_s = [1, 2].map(|k| moving.get(k * moving.len() / 3).map_or(0.0, |m| m.0));
+    Held { poses: n, share, ratio, all: prow.len(), thirds, edges_px_s }
 }
 
 /// Where the camera errs less than its reference (since the fitted corner model, the
@@ -227,11 +260,48 @@ fn the_bands_hold_in_range_and_beyond_on_an_independent_hand_held_session() {
     holds("extrapolated", &h.share[1], &h.ratio[1], &unseen);
 }
 
+/// The whole study on the field look, against the renderer's truth: the focal length within
+/// 0.5 %; the camera's σ the study reports within 0.75–1.33× of its true error (the study's
+/// poses then are the pose command's: a corner lattice followed from one frame, predicted
+/// still, gave the last frame's corners on a smeared board and made it 1.7× in x); a motion
+/// factor found; and on an independent field session ±2σ holds at least 90 % of the true
+/// errors in every dimension and every third of the board's image speed. The pose-only
+/// model of the same study, judged by the study on its own test blocks, is reported beside it.
+#[test]
+fn the_field_look_study_knows_its_camera_and_its_bands_hold_at_every_speed() {
+    let (study, other) = field();
+    let s = json(&study.join("study/study.json"));
+    let truth = json(&study.join("mocap_truth.json"));
+    let fx = s["fx_px"].as_f64().unwrap() / truth["fx_px"].as_f64().unwrap();
+    assert!((fx - 1.0).abs() < 0.005, "fx {:.3} % off", 100.0 * (fx - 1.0));
+    let poses = study.join("poses.csv");
+    let camera = study.join("study/camera_refined.yml");
+    let out = run(&["pose", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), study.join("video.avi").to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let errors = true_errors(&poses, &study.join("truth.csv"));
+    for d in 0..6 {
+        let n = errors.len() as f64;
+        let mean = errors.iter().map(|e| e[d]).sum::<f64>() / n;
+        let truth = (errors.iter().map(|e| (e[d] - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let said = s["camera_sigma"]["without"][d].as_f64().unwrap();
+        assert!((0.75..=1.33).contains(&(said / truth)), "dimension {d}: the study's camera σ {said} against the true {truth}");
+    }
+    let motion = &s["model"]["motion"];
+    assert!(motion["knee_px_s"].as_array().unwrap().iter().any(|k| k.is_f64()), "no motion factor on a field session: {motion}");
+    let h = held(other);
+    eprintln!("field: thirds split at {:?} px/s; inside ±2σ {:?}; the study's test blocks per third, pose only: {}", h.edges_px_s, h.thirds, motion["test_terciles"]["pose_only"]);
+    for (k, third) in h.thirds.iter().enumerate() {
+        for (d, share) in third.iter().enumerate() {
+            assert!(*share >= 0.9, "third {k} of the speed, dimension {d}: {share} inside ±2σ");
+        }
+    }
+}
+
 /// A session of 30 frames is refused, saying why, and nothing is written.
 #[test]
 fn a_session_too_short_for_a_model_is_refused() {
     let dir = shared_dir().join("short");
-    synth(&dir, "handheld", "1", "3", true);
+    synth(&dir, "handheld", "clean", "1", "3", true);
     let out = run(&["study", "accuracy", dir.join("study.toml").to_str().unwrap(), "--out", dir.join("study").to_str().unwrap(), "--quiet"]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
     let e = text(&out.stderr);

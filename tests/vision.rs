@@ -463,12 +463,13 @@ fn following_refuses_a_lattice_one_square_off() {
         let mut img = frame(&camera);
         let mut grey = Mat::default();
         let jumped = t0 + r * Vector3::new(0.05 * di, 0.05 * dj, 0.0);
-        for (k, t) in [t0, t0, jumped].iter().enumerate() {
+        // Following needs the board's velocity, so two frames: the third frame is followed.
+        for (k, t) in [t0, t0, t0, jumped].iter().enumerate() {
             renderer.render(&Shot { t_s: k as f64 / 30.0, pose: Some((r, *t)), occluder: None }, None, k as u64, 1, img.data_bytes_mut().unwrap()).unwrap();
             assert_eq!(finder.find(&img).unwrap(), Ok(()), "jump ({di}, {dj}), frame {k}");
         }
         let tally = finder.tally();
-        assert_eq!((tally.searched, tally.followed, tally.tracked), (1, 1, 1), "jump ({di}, {dj}): {tally:?}");
+        assert_eq!((tally.searched, tally.followed, tally.tracked), (1, 1, 2), "jump ({di}, {dj}): {tally:?}");
         let mut truth = lattice_4x5(&camera, &r, &jumped, 0);
         opencv::imgproc::cvt_color(&img, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
         posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey).unwrap();

@@ -7,7 +7,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use posewatch_stages::messages::{Pose, SourceTag};
-use posewatch_stages::study::error_model::{Bander, Domain};
+use posewatch_stages::study::error_model::{inputs, Bander, Domain};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 
@@ -34,7 +34,7 @@ pub struct Args {
     pub out: PathBuf,
 }
 
-pub const HEADER: &str = "frame,source,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,in_range,extrapolated";
+pub const HEADER: &str = "frame,source,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,in_range,extrapolated,speed_px_s";
 const NEEDED: [&str; 15] = ["frame", "source", "tx_m", "ty_m", "tz_m", "rvec_x", "rvec_y", "rvec_z", "roll_deg", "pitch_deg", "yaw_deg", "sigma_tx_m", "sigma_ty_m", "sigma_tz_m", "sigma_roll_deg"];
 
 /// The poses of a poses.csv, each with its row's frame and source.
@@ -54,7 +54,9 @@ fn read_poses(path: &std::path::Path) -> Result<Vec<(String, String, Pose)>, Str
             let k = col(c)?;
             cells.get(k).and_then(|v| v.trim().parse().ok()).filter(|v: &f64| v.is_finite()).ok_or_else(|| format!("{name}:{}: column `{c}`: expected a number, found `{}`", i + 2, cells.get(k).unwrap_or(&"")))
         };
-        let mut p = Pose::not_found(SourceTag::numbered(i as u64, 0.0));
+        // The capture time gives the board's speed; a poses.csv without it gives none.
+        let t_s = if col("t_capture_s").is_ok() { num("t_capture_s")? } else { f64::NAN };
+        let mut p = Pose::not_found(SourceTag::numbered(i as u64, t_s));
         p.found = 1;
         p.tvec = [num("tx_m")?, num("ty_m")?, num("tz_m")?];
         p.rvec = [num("rvec_x")?, num("rvec_y")?, num("rvec_z")?];
@@ -82,11 +84,14 @@ pub fn main(a: Args) -> Result<(), Failure> {
         let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
         writeln!(w, "{HEADER}")?;
         let mut outside = 0;
+        let mut track = bander.track();
         for (frame, source, p) in &poses {
-            let (s, domain) = bander.sigma(p);
+            let speed = track.next(p.tag.t_s, &inputs(p));
+            let (s, domain) = bander.sigma(p, speed);
             let in_range = domain == Domain::InRange;
             outside += !in_range as usize;
-            writeln!(w, "{frame},{source},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{},{}", s[0], s[1], s[2], s[3], s[4], s[5], in_range as u8, !in_range as u8)?;
+            let speed = speed.map_or(String::new(), |v| format!("{v:.1}"));
+            writeln!(w, "{frame},{source},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{},{},{speed}", s[0], s[1], s[2], s[3], s[4], s[5], in_range as u8, !in_range as u8)?;
         }
         w.flush()?;
         drop(w);

@@ -71,8 +71,11 @@ fn bench_error_model(a: &ErrorModelArgs) -> Result<(), Failure> {
     let poses: Vec<Pose> = (0..a.poses.max(1)).map(pose).collect();
     let started = std::time::Instant::now();
     let mut sum = 0.0;
-    for p in &poses {
-        sum += bander.band(p).band[0];
+    // The stage's work per pose: the board's speed from the pose before, then the band.
+    let mut track = bander.track();
+    for (k, p) in poses.iter().enumerate() {
+        let speed = track.next(k as f64 / 30.0, &posewatch_stages::study::error_model::inputs(p));
+        sum += bander.band(p, speed).band[0];
     }
     let stage_ns = started.elapsed().as_nanos() as f64 / poses.len() as f64;
     let n = (poses.len() / 10).max(1);

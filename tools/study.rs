@@ -15,7 +15,9 @@ use opencv::videoio::{self, VideoCapture};
 use posewatch_stages::maths::geometry::{euler_from_matrix, six};
 use posewatch_stages::maths::resample::Regular;
 use posewatch_stages::study::mocap::{rigid_body, Nexus};
+use posewatch_stages::study::error_model::MeasuredWith;
 use posewatch_stages::study::model::{self, Fitted, NetworkSize, Sample};
+use posewatch_stages::study::motion;
 use posewatch_stages::study::reference::{body_noise, marker_sigma, reference_cov};
 use posewatch_stages::study::refine::{self, Estimate, Frame, Refined};
 use posewatch_stages::study::stats::{summarise, Summary};
@@ -815,7 +817,8 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     let camera_sigma: [f64; 6] = std::array::from_fn(|d| (error_sigma[d].powi(2) - reference_sigma[d].powi(2)).max(0.0).sqrt());
     progress.step(&format!("reference noise: markers σ {:.3} mm; σ of the reference {} (m, deg)", mocap.marker_sigma_m * 1e3, fmt6(&reference_sigma)));
 
-    let samples: Vec<Sample> = rows.iter().map(|r| Sample { t_s: r.t_s, x: r.cam, err: r.err, pose_sigma: r.pose_sigma, ref_sigma: r.ref_sigma }).collect();
+    let speeds = motion::speeds(&MeasuredWith::of(&study.board, &refined_camera), rows.iter().map(|r| (r.t_s, r.cam)));
+    let samples: Vec<Sample> = rows.iter().zip(speeds).map(|(r, speed_px_s)| Sample { t_s: r.t_s, x: r.cam, err: r.err, pose_sigma: r.pose_sigma, ref_sigma: r.ref_sigma, speed_px_s }).collect();
     let fitted = model::fit(&samples, &model_settings(&study)).map_err(|e| Failure::Input(format!("{}: error model: {e}", study.name)))?;
     for line in crate::study_output::model_lines(&fitted) {
         progress.step(&line);

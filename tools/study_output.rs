@@ -89,6 +89,16 @@ fn roles_json(o: &Outcome) -> Value {
     })
 }
 
+fn motion_json(f: &Fitted) -> Value {
+    let t = &f.terciles;
+    let thirds = |j: &[Judged; 3]| j.iter().map(judged_json).collect::<Vec<_>>();
+    json!({
+        "knee_px_s": f.motion.knee_px_s, "unknown_px_s": f.motion.unknown_px_s,
+        "test_terciles": { "edges_px_s": t.edges_px_s, "model": thirds(&t.model), "pose_only": t.pose_only.as_ref().map(thirds) },
+        "note": "σ_pose widened by √(1 + (v/knee)²) for the board's image speed v (px/s), knee per dimension fitted on the training blocks (null: no growth with speed shown); the test blocks in range judged per third of the speed, for this model and for a model of the pose alone fitted on the same blocks (null: the model has no motion factor, so the two are one)",
+    })
+}
+
 fn extrapolation_json(f: &Fitted) -> Value {
     let e = &f.extrapolation;
     json!({
@@ -128,6 +138,7 @@ pub fn model_lines(f: &Fitted) -> Vec<String> {
         "error model: blocks dealt by what they hold: train {}, validation {}, test {} blocks, reaching {}, {} and {} of the session's {occupied} occupied bins",
         r.blocks[0], r.blocks[1], r.blocks[2], reached(0), reached(1), reached(2)
     ));
+    lines.push(motion_line(f));
     let e = &f.extrapolation;
     lines.push(match &e.judged {
         Some(j) => format!("error model: beyond the box, the `{}` rule (chosen on {} held-out poses outside it, where ±2σ holds {} of the errors)", method_name(e.method), j.samples, j.coverage.map(|c| format!("{c:.3}")).join(" ")),
@@ -140,6 +151,19 @@ pub fn model_lines(f: &Fitted) -> Vec<String> {
         ),
     });
     lines
+}
+
+/// The motion factor and the test blocks' coverage per speed tercile, beside the pose-only model's.
+fn motion_line(f: &Fitted) -> String {
+    let t = &f.terciles;
+    let worst = |j: &Judged| j.coverage.iter().copied().fold(f64::INFINITY, f64::min);
+    let thirds = |j: &[Judged; 3]| j.iter().map(|j| format!("{:.3}", worst(j))).collect::<Vec<_>>().join(" / ");
+    let knees = f.motion.knee_px_s.map(|k| k.map_or("-".to_string(), |k| format!("{k:.0}"))).join(" ");
+    let speeds = format!("thirds of image speed split at {:.0} and {:.0} px/s", t.edges_px_s[0], t.edges_px_s[1]);
+    match &t.pose_only {
+        Some(p) => format!("error model: motion widens σ_pose (knees {knees} px/s); on the test blocks, {speeds}, the worst dimension's ±2σ holds {} (a model of the pose alone: {})", thirds(&t.model), thirds(p)),
+        None => format!("error model: no growth of the error with the board's speed on the training blocks; on the test blocks, {speeds}, the worst dimension's ±2σ holds {}", thirds(&t.model)),
+    }
 }
 
 fn method_name(m: Method) -> &'static str {
@@ -172,6 +196,7 @@ pub fn study_json(o: &Outcome) -> Value {
             "validation": held_out_json(&f.validation),
             "test": held_out_json(&f.test),
             "extrapolation": extrapolation_json(f),
+            "motion": motion_json(f),
             "note": "coverage: the share of errors within ±2·√(σ² + σ_ref²); sigma_to_rms: the mean σ over the camera's RMS error; nll: mean negative log-likelihood (lower is better). The model's and the constant's scales are calibrated on the validation blocks; test blocks are judged only.",
         },
         "transforms": {
@@ -223,6 +248,7 @@ fn error_model(o: &Outcome) -> ErrorModel {
         orientation: Model { outputs: outputs(["ln_ratio_roll", "ln_ratio_pitch", "ln_ratio_yaw"]), network: f.orientation.network.clone() },
         scale: f.scale,
         intrinsics_sigma: IntrinsicsSigma { fx_px: o.refined.sigma.fx, fy_px: o.refined.sigma.fy, cx_px: o.refined.sigma.cx, cy_px: o.refined.sigma.cy },
+        motion: f.motion,
     }
 }
 

@@ -12,7 +12,8 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::messages::{Banded, Pose};
-use crate::study::error_model::{Bander, MeasuredWith};
+use crate::study::error_model::{inputs, Bander, MeasuredWith};
+use crate::study::motion::Track;
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 
@@ -50,6 +51,8 @@ impl Choices for Outside {
 
 pub struct ErrorModelStage {
     bander: Bander,
+    /// The board's image speed, from each found pose and the one before it.
+    track: Track,
     drop_outside: bool,
     outside: u64,
     banded: u64,
@@ -69,7 +72,7 @@ impl StageKind for ErrorModelStage {
         if let Some(d) = &bander.other_board {
             eprintln!("error-model: warning: the model was measured with {d}; allowed by allow_other_board");
         }
-        Ok(StageImpl::Worker(Box::new(ErrorModelStage { bander, drop_outside: p.outside == "drop", outside: 0, banded: 0 })))
+        Ok(StageImpl::Worker(Box::new(ErrorModelStage { track: bander.track(), bander, drop_outside: p.outside == "drop", outside: 0, banded: 0 })))
     }
 }
 
@@ -79,7 +82,8 @@ impl Worker for ErrorModelStage {
         if pose.found == 0 {
             return out.send(BANDS, &Banded { pose: *pose, band: [0.0; 6], sigma: [0.0; 6], in_range: 0, extrapolated: 0 });
         }
-        let banded = self.bander.band(pose);
+        let speed = self.track.next(pose.tag.t_s, &inputs(pose));
+        let banded = self.bander.band(pose, speed);
         if banded.in_range == 0 {
             self.outside += 1;
             if self.drop_outside {

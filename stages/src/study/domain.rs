@@ -270,7 +270,7 @@ mod tests {
     use crate::maths::rng::Rng;
 
     fn training() -> Training {
-        Training { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0, strict: false }
+        Training { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0, strict: false, motion: true }
     }
 
     /// Poses uniform over a box, but for what each case changes in dimension 0.

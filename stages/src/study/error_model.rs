@@ -8,12 +8,14 @@
 //! covariance, σ_pose. What that cannot see is the systematic part the study measures against
 //! motion capture (calibration, board flatness, lighting). So the model multiplies:
 //!
-//!   σ_d(x) = scale_d · σ_pose,d · exp(f_d(x))
+//!   σ_d(x) = scale_d · σ_pose,d · m_d(v) · exp(f_d(x))
 //!
 //! where f = (f_x, f_y, f_z) and (f_roll, f_pitch, f_yaw) are the seed's two RBF networks
 //! (§4.2, Figure 4.2) over the six pose inputs x, trained on ln(|e_d| / σ_pose,d), and
 //! `scale_d` is calibrated on held-out blocks of time so that ±2σ holds 95.4 % of the
-//! camera's errors there. σ is positive by construction.
+//! camera's errors there. m_d(v) ≥ 1 widens the pose's σ for the board's image speed v
+//! ([`crate::study::motion`]; 1 in a model whose training showed no growth with speed). σ is
+//! positive by construction.
 
 use std::path::Path;
 
@@ -21,12 +23,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::messages::{Banded, Pose};
 use crate::study::extrapolation::Extrapolation;
+use crate::study::motion::{Motion, Track};
 use crate::study::rbf::Network;
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 
 pub const FORMAT: &str = "posewatch-error-model";
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
+/// The oldest version this posewatch reads: version 3 is version 4 without `motion`, a model
+/// of the pose alone.
+pub const OLDEST_VERSION: u32 = 3;
 pub const INPUTS: [&str; 6] = ["cam_tx_m", "cam_ty_m", "cam_tz_m", "cam_roll_deg", "cam_pitch_deg", "cam_yaw_deg"];
 /// The largest relative difference in focal length between the study's camera and the one a
 /// model is applied with before the model refuses.
@@ -95,6 +101,9 @@ pub struct ErrorModel {
     /// there is a bias of every later session's poses, which the study's errors cannot show
     /// (they were measured with the intrinsics fitted to them), so the band adds it.
     pub intrinsics_sigma: IntrinsicsSigma,
+    /// The factor on σ_pose for the board's image speed (absent in version 3: none).
+    #[serde(default)]
+    pub motion: Motion,
 }
 
 /// One standard deviation of each intrinsic the study refined, pixels (0: not refined).
@@ -139,8 +148,8 @@ impl ErrorModel {
         if format != Some(FORMAT) {
             return Err(format!("{name}: format {format:?}: expected \"{FORMAT}\" (a model from `posewatch study accuracy`)"));
         }
-        if version != Some(VERSION as u64) {
-            return Err(format!("{name}: model version {version:?}: this posewatch reads version {VERSION}; train it again with this version's `posewatch study accuracy`"));
+        if !version.is_some_and(|v| (OLDEST_VERSION as u64..=VERSION as u64).contains(&v)) {
+            return Err(format!("{name}: model version {version:?}: this posewatch reads versions {OLDEST_VERSION} to {VERSION}; train it again with this version's `posewatch study accuracy`"));
         }
         let model: ErrorModel = serde_json::from_value(value).map_err(|e| format!("{name}: {e}: expected what `posewatch study accuracy` writes (format {FORMAT} version {VERSION})"))?;
         if model.scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
@@ -152,6 +161,7 @@ impl ErrorModel {
         }
         model.extrapolation.check().map_err(|e| format!("{name}: {e}"))?;
         model.intrinsics_sigma.check().map_err(|e| format!("{name}: {e}"))?;
+        model.motion.check().map_err(|e| format!("{name}: {e}"))?;
         Ok(model)
     }
 }
@@ -246,7 +256,9 @@ pub struct Bander {
     range: Range,
     extrapolation: Extrapolation,
     scale: [f64; 6],
+    motion: Motion,
     intrinsics: (IntrinsicsSigma, f64, f64),
+    measured_with: MeasuredWith,
     band_sigma: f64,
     /// What differs between the model's board and camera and the ones it is applied with,
     /// if the user allowed it.
@@ -272,7 +284,9 @@ impl Bander {
             range: model.training_range,
             extrapolation: model.extrapolation,
             scale: model.scale,
+            motion: model.motion,
             intrinsics: (model.intrinsics_sigma, model.measured_with.fx, model.measured_with.fy),
+            measured_with: used.clone(),
             band_sigma,
             other_board,
         })
@@ -288,12 +302,19 @@ impl Bander {
         sigma_of(&self.scale, pose_sigma, &[p[0], p[1], p[2], o[0], o[1], o[2]])
     }
 
-    /// σ of the camera's error for a found pose (m, deg), and where it lies: inside the
+    /// The board's image speed from consecutive poses, in the pixels of the camera the poses
+    /// come from (the model's knees are speeds of the smear and shear in the image).
+    pub fn track(&self) -> Track {
+        Track::new(&self.measured_with)
+    }
+
+    /// σ of the camera's error for a found pose (m, deg) whose board moved across the image at
+    /// `speed` (px/s, from [`Bander::track`]; None: not known), and where it lies: inside the
     /// training range, or outside with the model's extrapolation. The calibration's own
     /// error is added to either.
-    pub fn sigma(&self, pose: &Pose) -> ([f64; 6], Domain) {
+    pub fn sigma(&self, pose: &Pose, speed: Option<f64>) -> ([f64; 6], Domain) {
         let x = inputs(pose);
-        let own = pose_sigma(&pose.cov);
+        let own = self.motion.widen(&pose_sigma(&pose.cov), speed);
         let (model, domain) = if self.range.contains(&x) {
             (self.at(&x, &own), Domain::InRange)
         } else {
@@ -305,8 +326,8 @@ impl Bander {
         (std::array::from_fn(|d| model[d].hypot(calibration[d])), domain)
     }
 
-    pub fn band(&self, pose: &Pose) -> Banded {
-        let (sigma, domain) = self.sigma(pose);
+    pub fn band(&self, pose: &Pose, speed: Option<f64>) -> Banded {
+        let (sigma, domain) = self.sigma(pose, speed);
         let in_range = domain == Domain::InRange;
         Banded { pose: *pose, band: sigma.map(|s| s * self.band_sigma), sigma, in_range: in_range as u32, extrapolated: !in_range as u32 }
     }

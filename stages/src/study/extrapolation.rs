@@ -157,7 +157,7 @@ mod tests {
             let sigma = 1.0 + 3.0 * u;
             let mut x = [0.5; 6];
             x[0] = 1.0 + u;
-            samples.push(Sample { t_s: 0.0, x, err: std::array::from_fn(|_| sigma * rng.normal()), pose_sigma: [1.0; 6], ref_sigma: [0.0; 6] });
+            samples.push(Sample { t_s: 0.0, x, err: std::array::from_fn(|_| sigma * rng.normal()), pose_sigma: [1.0; 6], ref_sigma: [0.0; 6], speed_px_s: None });
         }
         let range = Range { min: [0.0; 6], max: [1.0; 6] };
         let rows: Vec<usize> = (0..samples.len()).collect();

@@ -11,6 +11,7 @@ pub mod extrapolation;
 pub mod handeye;
 pub mod mocap;
 pub mod model;
+pub mod motion;
 pub mod rbf;
 pub mod reference;
 pub mod refine;

@@ -26,6 +26,7 @@ use crate::study::rbf::{self, Network};
 use super::coverage::{calibrate_scale, Judged};
 use super::domain::{uniform_domain, Domain};
 use super::extrapolation::{self, Extrapolation};
+use super::motion::Motion;
 use super::roles::{self, Role, Roles};
 
 /// One frame of the study: the camera's pose (the networks' inputs), its error against the
@@ -37,6 +38,9 @@ pub struct Sample {
     pub err: [f64; 6],
     pub pose_sigma: [f64; 6],
     pub ref_sigma: [f64; 6],
+    /// The board's image speed (px/s) from the pose before ([`crate::study::motion`]); None
+    /// for the first pose after a gap.
+    pub speed_px_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -66,11 +70,14 @@ pub struct Training {
     /// Refuse a session whose whole range holds no uniform set, rather than train in the
     /// largest box that does (the seed's rule, and this study's before boxes).
     pub strict: bool,
+    /// Widen each pose's σ with the board's image speed where the training blocks show the
+    /// error growing with it ([`crate::study::motion`]); false: a model of the pose alone.
+    pub motion: bool,
 }
 
 impl Default for Training {
     fn default() -> Self {
-        Training { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0, strict: false }
+        Training { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0, strict: false, motion: true }
     }
 }
 
@@ -123,6 +130,21 @@ pub struct Fitted {
     pub validation_outside: Vec<usize>,
     pub test_outside: Vec<usize>,
     pub outside_judged: Option<[Judged; 2]>,
+    /// The motion factor on σ_pose (none if the training blocks showed no growth with speed).
+    pub motion: Motion,
+    /// The test blocks judged per tercile of the board's image speed.
+    pub terciles: Terciles,
+}
+
+/// The test blocks' samples in range split in thirds by the board's image speed, each judged
+/// for the model, and for the same study's model of the pose alone where the model has a
+/// motion factor (None: it has none, so the two are one).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Terciles {
+    /// The speeds (px/s) between the thirds.
+    pub edges_px_s: [f64; 2],
+    pub model: [Judged; 3],
+    pub pose_only: Option<[Judged; 3]>,
 }
 
 /// The network's target: ln(|e| / σ_pose), the ratio floored at 1e-3 (an error of exactly
@@ -205,10 +227,47 @@ fn scales(samples: &[Sample], rows: &[usize], shape: &[[f64; 6]]) -> [f64; 6] {
     })
 }
 
+/// The error model of a study's samples: the motion factor fitted on the training blocks
+/// (unless `training.motion` is off), then the networks, the scale and the rule beyond the box
+/// over each pose's σ so widened; where the factor is not one, the model of the pose alone is
+/// fitted beside it, to be judged per speed tercile on the same test blocks.
 pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
     let times: Vec<f64> = samples.iter().map(|r| r.t_s).collect();
     let poses: Vec<[f64; 6]> = samples.iter().map(|r| r.x).collect();
     let roles = roles::assign(&times, &poses, s.training.block_s, s.training.bins);
+    let found = Motion::fit(samples, &roles.samples(Role::Train));
+    let still = Motion { unknown_px_s: found.unknown_px_s, ..Motion::default() };
+    let motion = if s.training.motion { found } else { still };
+    let moving = motion != still;
+    let mut fitted = fit_with(samples, s, roles.clone(), motion)?;
+    let pose_only = if moving { Some(fit_with(samples, s, roles, still)?) } else { None };
+    fitted.terciles = terciles(samples, &fitted, pose_only.as_ref());
+    Ok(fitted)
+}
+
+/// The test blocks in range judged per third of the image speed, for `fitted` and for a model
+/// of the pose alone fitted on the same roles (so on the same test samples).
+fn terciles(samples: &[Sample], fitted: &Fitted, pose_only: Option<&Fitted>) -> Terciles {
+    let speed = |i: usize| samples[i].speed_px_s.unwrap_or(fitted.motion.unknown_px_s);
+    let mut sorted: Vec<f64> = fitted.test_used.iter().map(|&i| speed(i)).collect();
+    sorted.sort_by(f64::total_cmp);
+    let at = |q: f64| sorted.get(((sorted.len() as f64 * q) as usize).min(sorted.len().saturating_sub(1))).copied().unwrap_or(0.0);
+    let edges_px_s = [at(1.0 / 3.0), at(2.0 / 3.0)];
+    let third = |v: f64| usize::from(v >= edges_px_s[0]) + usize::from(v >= edges_px_s[1]);
+    let judge = |f: &Fitted| -> [Judged; 3] {
+        std::array::from_fn(|k| {
+            let (rows, sigma): (Vec<Sample>, Vec<[f64; 6]>) = f.test_used.iter().zip(&f.test_sigma).filter(|(&i, _)| third(speed(i)) == k).map(|(&i, s)| (samples[i], *s)).unzip();
+            Judged::of(&rows, &sigma)
+        })
+    };
+    Terciles { edges_px_s, model: judge(fitted), pose_only: pose_only.map(judge) }
+}
+
+fn fit_with(samples: &[Sample], s: &Settings, roles: Roles, motion: Motion) -> Result<Fitted, String> {
+    // Every later step works on each pose's σ widened for its motion, as the stage does.
+    let widened: Vec<Sample> = samples.iter().map(|x| Sample { pose_sigma: motion.widen(&x.pose_sigma, x.speed_px_s), ..*x }).collect();
+    let samples = &widened[..];
+    let poses: Vec<[f64; 6]> = samples.iter().map(|r| r.x).collect();
     let (train_pool, validation_all, test_all) = (roles.samples(Role::Train), roles.samples(Role::Validation), roles.samples(Role::Test));
     let domain = uniform_domain(&poses, &train_pool, &s.training)?;
     let range = domain.range.clone();
@@ -268,5 +327,7 @@ pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
         validation_outside,
         test_outside,
         outside_judged,
+        motion,
+        terciles: Terciles { edges_px_s: [0.0; 2], model: Default::default(), pose_only: None },
     })
 }

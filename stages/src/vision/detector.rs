@@ -272,14 +272,19 @@ impl Core {
     fn follow(&mut self, gray: &Mat) -> Result<bool, String> {
         let n = self.board.corners();
         let (old, last) = (&self.history[0], &self.history[1]);
-        if last.len() != n || self.last_square_px <= 0.0 {
+        // A prediction needs the board's velocity, so two frames before this one. From one
+        // frame alone the board is predicted still; on a smeared, moving board cornerSubPix can
+        // then stay where it started and pass every check below, giving the last frame's
+        // corners at this frame's time (measured: 3 cm off at 2 m on a field-look hand-held
+        // session, in the frame after each chunk's first of `study accuracy`).
+        if last.len() != n || old.len() != n || self.last_square_px <= 0.0 {
             return Ok(false);
         }
         let square = self.last_square_px;
         self.predicted.clear();
         for k in 0..n {
             let p = last.get(k).map_err(cv)?;
-            let v = if old.len() == n { p - old.get(k).map_err(cv)? } else { Point2f::new(0.0, 0.0) };
+            let v = p - old.get(k).map_err(cv)?;
             self.predicted.push(p + v);
         }
         let (w, h) = (gray.cols() as f32, gray.rows() as f32);
