@@ -380,18 +380,21 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
     Ok(rows)
 }
 
-/// The field section's cameras: what the look adds, one part at a time, then all of it, and
-/// all of it solved as a rolling shutter (the camera file's `readout_ms`): (name, preset,
-/// what is set over it, rolling solve).
-fn field_cameras() -> [(&'static str, &'static str, Tweaks, bool); 6] {
+/// The field section's cameras: what the look adds, one part at a time, then all of it, all
+/// of it solved as a rolling shutter (the camera file's `readout_ms`), and all of it outdoors
+/// in the sun (a shadow edge and a glare across the board, an auto exposure lagging the sky):
+/// (name, preset, what is set over it, lighting, rolling solve).
+fn field_cameras() -> [(&'static str, &'static str, Tweaks, &'static str, bool); 8] {
     let none = Tweaks::default;
     [
-        ("clean", "clean", none(), false),
-        ("exposure 8 ms", "clean", Tweaks { exposure_ms: Some(8.0), ..none() }, false),
-        ("readout 25 ms", "clean", Tweaks { readout_ms: Some(25.0), ..none() }, false),
-        ("JPEG 75", "clean", Tweaks { jpeg_quality: Some(75), ..none() }, false),
-        ("field look", "field", none(), false),
-        ("field look, rolling solve", "field", none(), true),
+        ("clean", "clean", none(), "even", false),
+        ("exposure 8 ms", "clean", Tweaks { exposure_ms: Some(8.0), ..none() }, "even", false),
+        ("readout 25 ms", "clean", Tweaks { readout_ms: Some(25.0), ..none() }, "even", false),
+        ("JPEG 75", "clean", Tweaks { jpeg_quality: Some(75), ..none() }, "even", false),
+        ("field look", "field", none(), "even", false),
+        ("field look, rolling solve", "field", none(), "even", true),
+        ("field look in the sun", "field", none(), "sun", false),
+        ("field look in the sun, rolling solve", "field", none(), "sun", true),
     ]
 }
 
@@ -405,8 +408,8 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
     let mut rows = Vec::new();
     println!("| camera | pipeline | whole board in view | with a pose | t median mm | t p95 mm | r median ° | t median mm ≥ 45 °/s | mean ms | p99 ms |");
     println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for (name, preset, tweaks, rolling) in field_cameras() {
-        let look = Look { seed: 5, ..Look::tuned(preset, &tweaks).map_err(|(_, e)| Failure::Input(e))? };
+    for (name, preset, tweaks, lighting, rolling) in field_cameras() {
+        let look = Look { seed: 5, lighting: lighting.into(), ..Look::tuned(preset, &tweaks).map_err(|(_, e)| Failure::Input(e))? };
         let settings = Settings { near_m: 1.3, far_m: 2.3, look, supersample: 3, ..Settings::new(camera.clone(), board, Trajectory::Handheld, 30.0, a.frames as f64 / 30.0) };
         let solve_camera = Camera { readout_ms: if rolling { settings.look.readout_ms } else { 0.0 }, ..camera.clone() };
         let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, DEFAULT_SEARCH).map_err(Failure::Run)?;

@@ -12,6 +12,7 @@ use std::time::Instant;
 use opencv::core::{Mat, Vector, CV_8UC3};
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
+use posewatch_stages::synthetic::quad_sim::Hover;
 use posewatch_stages::synthetic::avi::MjpegAvi;
 use posewatch_stages::synthetic::render::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings};
@@ -102,6 +103,11 @@ pub struct Args {
     /// 0: still). The truth is the shaken camera's view.
     #[arg(long, default_value_t = 0.0)]
     pub vibration_deg: f64,
+    /// `--trajectory flight`: how much the drone's attitude loop rocks it, degrees (sines at
+    /// 1.1–6.1 Hz; 4: rates up to 60–70 °/s; 0: the slow sway alone). The telemetry, the truth
+    /// and the frames all fly the same rocking.
+    #[arg(long, default_value_t = 0.0)]
+    pub rocking_deg: f64,
     #[arg(long, default_value = "even", value_parser = clap::builder::PossibleValuesParser::new(LIGHTINGS))]
     pub lighting: String,
     #[arg(long, default_value = "smooth", value_parser = clap::builder::PossibleValuesParser::new(BACKGROUNDS))]
@@ -195,6 +201,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         supersample: a.supersample,
         look: look(&a)?,
         vibration_deg: a.vibration_deg,
+        hover: Hover { rocking_deg: a.rocking_deg },
         post: None,
     };
     let mut seq = settings.build().map_err(Failure::Input)?;
@@ -336,7 +343,7 @@ fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Resu
     use posewatch_stages::flight::frames::format_pose;
     use posewatch_stages::synthetic::scene::Scene;
     use posewatch_stages::maths::geometry::six;
-    use posewatch_stages::synthetic::quad_sim::{truth, ErrorModel, QuadSim};
+    use posewatch_stages::synthetic::quad_sim::{ErrorModel, QuadSim};
     let triple = |s: &str, what: &str| posewatch_stages::synthetic::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")));
     for (name, v) in [("--drone-wander-s", a.drone_wander_s), ("--attitude-delay", a.attitude_delay), ("--position-delay", a.position_delay)] {
         if !(v.is_finite() && v >= 0.0) {
@@ -360,7 +367,7 @@ fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Resu
     let mut tlog = BufWriter::new(File::create(path("flight.tlog")).map_err(io("flight.tlog"))?);
     let mut truth_csv = BufWriter::new(File::create(path("flight_truth.csv")).map_err(io("flight_truth.csv"))?);
     writeln!(truth_csv, "t_s,north_m,east_m,down_m,roll_deg,pitch_deg,yaw_deg").map_err(io("flight_truth.csv"))?;
-    let mut sim = QuadSim::new(error);
+    let mut sim = QuadSim::new(error, settings.hover);
     let mut bytes = Vec::new();
     let end = settings.seconds + a.camera_lag.abs() + 1.0;
     while sim.next_time() < end {
@@ -372,7 +379,7 @@ fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Resu
             posewatch_stages::telemetry::tlog::write_record(&mut tlog, stamp, &rest[..p.len]).map_err(io("flight.tlog"))?;
             rest = &rest[p.len..];
         }
-        let (ned, rpy) = truth(t);
+        let (ned, rpy) = sim.truth(t);
         writeln!(truth_csv, "{t:.4},{},{},{},{},{},{}", ned[0], ned[1], ned[2], rpy[0].to_degrees(), rpy[1].to_degrees(), rpy[2].to_degrees()).map_err(io("flight_truth.csv"))?;
     }
     tlog.flush().and_then(|_| truth_csv.flush()).map_err(io("flight.tlog"))?;

@@ -474,7 +474,7 @@ mod tests {
         let mut quad = QuadTrack::default();
         for k in 0..200 * 40 {
             let t = k as f64 / 200.0;
-            let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
+            let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t);
             quad.push_attitude(t, rpy).unwrap();
             if k % 4 == 0 {
                 quad.push_position(t, ned).unwrap();
@@ -483,7 +483,7 @@ mod tests {
         let obs: Vec<Observation> = (0..900)
             .map(|i| {
                 let t_cam = i as f64 / 30.0 + 1.0;
-                let (ned, rpy) = crate::synthetic::quad_sim::truth(t_cam + lag);
+                let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t_cam + lag);
                 Observation::still(t_cam, launch_camera.inverse() * body_pose(ned, rpy) * mount, Matrix6::from_diagonal_element(1e-8))
             })
             .collect();
@@ -534,7 +534,7 @@ mod tests {
                 let mut quad = QuadTrack::default();
                 for k in 0..200 * 32 {
                     let t = k as f64 / 200.0;
-                    let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
+                    let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t);
                     for i in 0..3 {
                         e_ned[i] = a * e_ned[i] + (1.0 - a * a).sqrt() * drift_m * rng.normal();
                         e_rpy[i] = a * e_rpy[i] + (1.0 - a * a).sqrt() * drift_deg * rng.normal();
@@ -548,7 +548,7 @@ mod tests {
                 let obs: Vec<Observation> = (0..900)
                     .map(|i| {
                         let t_cam = i as f64 / 30.0 + 1.0;
-                        let (ned, rpy) = crate::synthetic::quad_sim::truth(t_cam + lag);
+                        let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t_cam + lag);
                         let n: [f64; 6] = std::array::from_fn(|k| rng.normal() * if k < 3 { 0.002 } else { 0.1f64.to_radians() });
                         let exact = launch_camera.inverse() * body_pose(ned, rpy) * mount;
                         let seen = Isometry3::from_parts(Translation3::from(exact.translation.vector + Vector3::new(n[0], n[1], n[2])), exact.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])));
@@ -592,17 +592,17 @@ mod tests {
             for (i, v) in e.iter_mut().enumerate() {
                 *v = a * *v + (1.0 - a * a).sqrt() * sigma[i] * rng.normal();
             }
-            let (_, rpy) = crate::synthetic::quad_sim::truth((t - att_delay).max(0.0));
+            let (_, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth((t - att_delay).max(0.0));
             quad.push_attitude(t, std::array::from_fn(|i| rpy[i] + e[3 + i].to_radians())).unwrap();
             if k % 4 == 0 {
-                let (ned, _) = crate::synthetic::quad_sim::truth((t - pos_delay).max(0.0));
+                let (ned, _) = crate::synthetic::quad_sim::Hover::SWAYING.truth((t - pos_delay).max(0.0));
                 quad.push_position(t, std::array::from_fn(|i| ned[i] + e[i])).unwrap();
             }
         }
         let obs: Vec<Observation> = (0..1200)
             .map(|i| {
                 let t = i as f64 / 30.0 + 1.0;
-                let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
+                let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t);
                 let body = Isometry3::from_parts(Translation3::from(Vector3::from(ned)), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]));
                 let exact = launch_camera.inverse() * body * mount;
                 let n: [f64; 6] = std::array::from_fn(|k| rng.normal() * if k < 3 { 2e-4 } else { 0.05f64.to_radians() });

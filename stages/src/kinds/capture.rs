@@ -2,6 +2,7 @@
 //! scripted path), `images:GLOB`, `video:PATH` and `camera:INDEX` (V4L2), through OpenCV.
 //! Each frame is written once, into the loaned message, and read in place downstream.
 
+use crate::synthetic::quad_sim::Hover;
 use std::path::PathBuf;
 
 use opencv::core::{Mat, CV_8UC3};
@@ -102,6 +103,9 @@ pub struct CaptureParams {
     /// synthetic: how much the camera's post shakes, the RMS of its rotation in degrees (0: still; sines at 6–40 Hz)
     #[serde(default)]
     pub vibration_deg: f64,
+    /// synthetic flight: how much the drone's attitude loop rocks it, degrees (0: the slow sway alone; 4: rates up to 60–70 °/s); the sim telemetry of the same flight needs the same `sim_rocking_deg`
+    #[serde(default)]
+    pub rocking_deg: f64,
     /// synthetic: share of frames the camera never delivers (0 to < 0.5)
     #[serde(default)]
     pub drop: f64,
@@ -211,6 +215,7 @@ impl StageKind for Capture {
                 })?;
                 crate::synthetic::sensor::check(&look)?;
                 p.delivery().check()?;
+                Hover { rocking_deg: p.rocking_deg }.check().map_err(|e| ("rocking_deg", e))?;
                 p.post.as_deref().map_or(Ok(()), |s| parse_pose(s).map(|_| ()).map_err(|e| ("post", e)))
             }
             _ => Ok(()),
@@ -248,6 +253,7 @@ impl Capture {
                     occlusion: p.occlusion,
                     supersample: p.supersample,
                     vibration_deg: p.vibration_deg,
+                    hover: Hover { rocking_deg: p.rocking_deg },
                     post: p.post.as_deref().map(parse_pose).transpose().map_err(|e| format!("post {e}"))?,
                     look: p.look().map_err(|(_, e)| e)?,
                 };

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::messages::{MavPacket, QuadPose};
-use crate::synthetic::quad_sim::{ErrorModel, QuadSim};
+use crate::synthetic::quad_sim::{ErrorModel, Hover, QuadSim};
 use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::telemetry::links::{Address, Link, Wake};
 use crate::telemetry::quad_pose::{Merger, PosePart};
@@ -69,6 +69,9 @@ pub struct TelemetryParams {
     /// sim: seed of the noise
     #[serde_inline_default(1)]
     pub sim_seed: u64,
+    /// sim: how much the drone's attitude loop rocks it, degrees (0: the slow sway alone; 4: rates up to 60–70 °/s); a synthetic capture of the same flight needs the same `rocking_deg`
+    #[serde(default)]
+    pub sim_rocking_deg: f64,
     /// a tlog at its recorded pace, or as fast as downstream takes it
     #[serde(default)]
     pub pacing: OneOf<super::Pacings>,
@@ -134,6 +137,7 @@ impl StageKind for Telemetry {
     fn check(p: &TelemetryParams) -> Result<(), (&'static str, String)> {
         let s = p.source.as_str();
         if s == "sim" {
+            Hover { rocking_deg: p.sim_rocking_deg }.check().map_err(|e| ("sim_rocking_deg", e))?;
             return sim_error(p).map(|_| ());
         }
         if ["tlog:", "bin:", "ulog:"].iter().any(|p| s.starts_with(p)) { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
@@ -149,7 +153,7 @@ impl StageKind for Telemetry {
             let error = sim_error(&p).map_err(|(name, e)| format!("{name}: {e}"))?;
             let (truth, truth_path) = ctx.open_output("sim_truth.csv", posewatch_engine::spec::Layout::Lines { header: Some(SIM_TRUTH_HEADER) })?;
             let truth_until = if ctx.attempt > 0 { last_truth_time(&truth_path)? } else { f64::NEG_INFINITY };
-            let feed = Feed::Sim { sim: QuadSim::new(error), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path, truth_until };
+            let feed = Feed::Sim { sim: QuadSim::new(error, Hover { rocking_deg: p.sim_rocking_deg }), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path, truth_until };
             Telemetry::with_feed(feed, realtime, Damage::default())
         } else {
             Telemetry::new(&p.source, realtime)?
@@ -309,7 +313,7 @@ impl Source for Telemetry {
                     *t_s = sim.step(bytes);
                     // Rows are written to the microsecond, ticks 5 ms apart.
                     if *t_s - *truth_until > 1e-6 {
-                        let (ned, rpy) = crate::synthetic::quad_sim::truth(*t_s);
+                        let (ned, rpy) = sim.truth(*t_s);
                         let d = rpy.map(f64::to_degrees);
                         writeln!(truth, "{:.6},{},{},{},{},{},{},{}", t_s, (*t_s * 1e3).round() as u32, ned[0], ned[1], ned[2], d[0], d[1], d[2])
                             .and_then(|_| truth.flush())

@@ -28,8 +28,6 @@ use super::model::Sample;
 /// turned and back, and the mean rate would say it was still.
 pub const MAX_GAP_S: f64 = 0.1;
 
-/// χ² with one degree of freedom at 95 %: the likelihood-ratio test a knee must pass.
-const CHI2_1_95: f64 = 3.841;
 
 /// The image speed of a board from consecutive poses (the model's inputs: x, y, z in m, roll,
 /// pitch, yaw in deg of T_camera_board).
@@ -121,39 +119,53 @@ impl Motion {
         Ok(())
     }
 
-    /// The motion factor under which the errors of `rows` are most likely: e ~ N(0, (c · σ_pose
-    /// · √(1 + (v/knee)²))² + σ_ref²) per dimension, over a grid of knees from 10 to 10⁵ px/s
-    /// and none, the scale c profiled out on its own grid (it is the later calibration's; only
-    /// the knee is kept). Rows without a speed do not take part.
-    pub fn fit(samples: &[Sample], rows: &[usize]) -> Motion {
-        let known: Vec<(&Sample, f64)> = rows.iter().filter_map(|&i| samples[i].speed_px_s.map(|v| (&samples[i], v))).collect();
-        let mut all: Vec<f64> = known.iter().map(|k| k.1).collect();
+    /// The motion factor of a study: per dimension the knee under which the training blocks'
+    /// errors are most likely, e ~ N(0, (c · σ_pose · √(1 + (v/knee)²))² + σ_ref²) over a grid
+    /// of knees from 10 to 10⁵ px/s, c profiled out on its own grid (it is the later
+    /// calibration's; only the knee is kept); kept only if the validation blocks' errors are
+    /// more likely under it than under no factor (each with its own c), by one nat at least. Held-out blocks decide,
+    /// not a likelihood-ratio test on the training blocks: neighbouring frames there are nearly
+    /// the same sample, so such a test counts each block's evidence many times over (measured:
+    /// knees kept on a rolling-shutter solve that made the test blocks' middle third 0.84).
+    /// Rows without a speed take no part.
+    pub fn fit(samples: &[Sample], train: &[usize], validation: &[usize]) -> Motion {
+        let known = |rows: &[usize]| -> Vec<(Sample, f64)> { rows.iter().filter_map(|&i| samples[i].speed_px_s.map(|v| (samples[i], v))).collect() };
+        let (train, validation) = (known(train), known(validation));
+        let mut all: Vec<f64> = train.iter().map(|k| k.1).collect();
         all.sort_by(f64::total_cmp);
         let unknown_px_s = all.get((all.len() * 9 / 10).min(all.len().saturating_sub(1))).copied().unwrap_or(0.0);
-        if known.len() < 30 {
+        if train.len() < 30 || validation.len() < 30 {
             return Motion { unknown_px_s, ..Motion::default() };
         }
         let knees: Vec<Option<f64>> = std::iter::once(None).chain((0..=48).map(|k| Some(10f64.powf(1.0 + 4.0 * k as f64 / 48.0)))).collect();
         let knee_px_s = std::array::from_fn(|d| {
-            let nll = |knee: Option<f64>| -> f64 {
-                let base: Vec<f64> = known.iter().map(|(s, v)| s.pose_sigma[d] * knee.map_or(1.0, |k| (1.0 + (v / k).powi(2)).sqrt())).collect();
-                // c's grid around the value with no reference noise, where most of the mass is.
-                let c0 = (known.iter().zip(&base).map(|((s, _), b)| (s.err[d] / b).powi(2)).sum::<f64>() / known.len() as f64).sqrt().max(1e-9);
-                (0..=40)
-                    .map(|j| c0 * 10f64.powf(-1.0 + j as f64 / 20.0))
-                    .map(|c| known.iter().zip(&base).map(|((s, _), b)| {
-                        let var = (c * b).powi(2) + s.ref_sigma[d].powi(2);
-                        var.ln() + s.err[d].powi(2) / var
-                    }).sum::<f64>())
-                    .fold(f64::INFINITY, f64::min)
-            };
-            let (best, at_best) = knees.iter().copied().map(|k| (k, nll(k))).min_by(|a, b| a.1.total_cmp(&b.1)).expect("a grid of knees");
-            // A knee only where the data show one: the likelihood ratio against none must pass
-            // χ²(1) at 95 % (`nll` is twice the negative log-likelihood).
-            best.filter(|_| nll(None) - at_best > CHI2_1_95)
+            let (best, _) = knees.iter().copied().map(|k| (k, nll(&train, d, k))).min_by(|a, b| a.1.total_cmp(&b.1)).expect("a grid of knees");
+            // One nat better at least (AIC's price of the knee), so that a knee far above every
+            // speed, a factor of one to within noise, is not kept for a hair of likelihood.
+            best.filter(|_| nll(&validation, d, best) + 2.0 < nll(&validation, d, None))
         });
         Motion { knee_px_s, unknown_px_s }
     }
+}
+
+/// Twice the negative log-likelihood (up to a constant) of dimension `d`'s errors of `rows`
+/// under the knee, the scale c at its most likely on a grid around the value without the
+/// reference's noise.
+fn nll(rows: &[(Sample, f64)], d: usize, knee: Option<f64>) -> f64 {
+    let base: Vec<f64> = rows.iter().map(|(s, v)| s.pose_sigma[d] * knee.map_or(1.0, |k| (1.0 + (v / k).powi(2)).sqrt())).collect();
+    let c0 = (rows.iter().zip(&base).map(|((s, _), b)| (s.err[d] / b).powi(2)).sum::<f64>() / rows.len() as f64).sqrt().max(1e-9);
+    (0..=40)
+        .map(|j| c0 * 10f64.powf(-1.0 + j as f64 / 20.0))
+        .map(|c| {
+            rows.iter()
+                .zip(&base)
+                .map(|((s, _), b)| {
+                    let var = (c * b).powi(2) + s.ref_sigma[d].powi(2);
+                    var.ln() + s.err[d].powi(2) / var
+                })
+                .sum::<f64>()
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 #[cfg(test)]
@@ -187,7 +199,8 @@ mod tests {
     }
 
     /// Errors whose σ is σ_pose · √(1 + (v/300)²) in x and σ_pose in y: the knee fitted in x
-    /// is 300 px/s to the grid's step and sampling error (4000 samples), and y has none.
+    /// is 300 px/s to the grid's step and sampling error (4000 samples, half of them the
+    /// validation's), and y, where no knee does better on the validation half, has none.
     #[test]
     fn the_knee_is_found_where_the_error_grows() {
         let mut rng = Rng::new(9, 0);
@@ -199,8 +212,8 @@ mod tests {
                 Sample { t_s: i as f64, x: [0.0; 6], err, pose_sigma: [0.001; 6], ref_sigma: [0.0; 6], speed_px_s: Some(v) }
             })
             .collect();
-        let rows: Vec<usize> = (0..samples.len()).collect();
-        let m = Motion::fit(&samples, &rows);
+        let (train, validation): (Vec<usize>, Vec<usize>) = (0..samples.len()).partition(|i| i % 2 == 0);
+        let m = Motion::fit(&samples, &train, &validation);
         let k = m.knee_px_s[0].expect("a knee in x");
         assert!((k / 300.0 - 1.0).abs() < 0.25, "{k}");
         assert_eq!(m.knee_px_s[1], None, "{:?}", m.knee_px_s);

@@ -44,8 +44,50 @@ pub fn parse_triple(s: &str) -> Result<[f64; 3], String> {
     v.try_into().map_err(|_| bad())
 }
 
-/// The truth at `t` seconds after take-off: NED position (m) and roll, pitch, yaw (rad).
-pub fn truth(t: f64) -> ([f64; 3], [f64; 3]) {
+/// How the drone hovers: the seed's slow sway (always), and the rocking of its attitude loop
+/// against gusts and the propellers' unevenness (`rocking_deg`, 0 for none): per axis three
+/// sines at 1.3–6.1 Hz, where a quadcopter's attitude loop leaves its errors, with amplitudes
+/// `rocking_deg` × (0.55, 0.3, 0.15) in roll and pitch and a third of that in yaw. At 4° the
+/// roll and pitch rates peak at about 60 and 73 °/s (RMS 25 and 30 °/s), as a small quadcopter's gyros show
+/// in a breeze. The position's answer to the rocking (g·tilt/ω², about 1 mm at 2 Hz and 1°)
+/// is left out.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Hover {
+    pub rocking_deg: f64,
+}
+
+/// The rocking's sines per axis (roll, pitch, yaw): (share of `rocking_deg`, Hz, phase rad).
+const ROCKING: [[(f64, f64, f64); 3]; 3] = [
+    [(0.55, 1.3, 0.4), (0.3, 2.9, 2.1), (0.15, 5.3, 4.0)],
+    [(0.55, 1.7, 1.3), (0.3, 3.4, 5.2), (0.15, 6.1, 0.7)],
+    [(0.18, 1.1, 2.6), (0.1, 2.3, 0.2), (0.05, 4.7, 3.3)],
+];
+
+impl Hover {
+    /// The seed's hover: the slow sway alone.
+    pub const SWAYING: Hover = Hover { rocking_deg: 0.0 };
+
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.rocking_deg.is_finite() && (0.0..=15.0).contains(&self.rocking_deg)) {
+            return Err(format!("rocking {}°: expected 0 to 15 degrees", self.rocking_deg));
+        }
+        Ok(())
+    }
+
+    /// The truth at `t` seconds after take-off: NED position (m) and roll, pitch, yaw (rad).
+    pub fn truth(&self, t: f64) -> ([f64; 3], [f64; 3]) {
+        let (ned, mut rpy) = sway(t);
+        if self.rocking_deg > 0.0 {
+            for (angle, sines) in rpy.iter_mut().zip(&ROCKING) {
+                *angle += sines.iter().map(|&(share, hz, phase)| share * self.rocking_deg.to_radians() * (std::f64::consts::TAU * hz * t + phase).sin()).sum::<f64>();
+            }
+        }
+        (ned, rpy)
+    }
+}
+
+/// The seed's slow sway: NED position (m) and roll, pitch, yaw (rad) at `t`.
+fn sway(t: f64) -> ([f64; 3], [f64; 3]) {
     let s = |period: f64, phase: f64| (std::f64::consts::TAU * t / period + phase).sin();
     let ned = [1.5 + 0.10 * s(9.0, 0.0), 0.3 + 0.08 * s(7.0, 1.0), -1.5 + 0.05 * s(11.0, 0.5)];
     // Yaw holds 0, 22.5 and 45° for 10 s each, with 2 s turns between, and repeats.
@@ -61,6 +103,7 @@ pub const POSITION_EVERY: u64 = 4;
 
 pub struct QuadSim {
     error: ErrorModel,
+    hover: Hover,
     /// The drift so far, and the tick it was last advanced to.
     drift: [f64; 3],
     /// The wandering noise, in units of its σ: roll, pitch, yaw, then north, east, down;
@@ -71,8 +114,8 @@ pub struct QuadSim {
 }
 
 impl QuadSim {
-    pub fn new(error: ErrorModel) -> QuadSim {
-        QuadSim { error, drift: [0.0; 3], wander: [None; 6], tick: 0, sequence: 0 }
+    pub fn new(error: ErrorModel, hover: Hover) -> QuadSim {
+        QuadSim { error, hover, drift: [0.0; 3], wander: [None; 6], tick: 0, sequence: 0 }
     }
 
     /// The next unit noise of axis `k` (0–2 attitude, 3–5 position), `dt` after its last:
@@ -88,6 +131,11 @@ impl QuadSim {
         e
     }
 
+    /// The truth the simulator flies at `t` seconds.
+    pub fn truth(&self, t: f64) -> ([f64; 3], [f64; 3]) {
+        self.hover.truth(t)
+    }
+
     /// The time of the next tick, seconds.
     pub fn next_time(&self) -> f64 {
         self.tick as f64 / ATTITUDE_HZ as f64
@@ -99,7 +147,7 @@ impl QuadSim {
         let t = self.tick as f64 / ATTITUDE_HZ as f64;
         let boot_ms = (t * 1e3).round() as u32;
         let mut rng = Rng::new(self.error.seed, self.tick);
-        let (_, rpy) = truth((t - self.error.attitude_delay_s).max(0.0));
+        let (_, rpy) = self.hover.truth((t - self.error.attitude_delay_s).max(0.0));
         let e = self.error;
         let dt = 1.0 / ATTITUDE_HZ as f64;
         let att: [f32; 3] = std::array::from_fn(|k| (rpy[k] + (e.bias_deg[k] + e.noise_deg[k] * self.noise(k, dt, &mut rng)).to_radians()) as f32);
@@ -109,7 +157,7 @@ impl QuadSim {
             *d += step * rng.normal();
         }
         if self.tick % POSITION_EVERY == 0 {
-            let (ned, _) = truth((t - e.delay_s).max(0.0));
+            let (ned, _) = self.hover.truth((t - e.delay_s).max(0.0));
             let dt = POSITION_EVERY as f64 / ATTITUDE_HZ as f64;
             let p: [f32; 3] = std::array::from_fn(|k| (ned[k] + e.bias_m[k] + self.drift[k] + e.noise_m[k] * self.noise(3 + k, dt, &mut rng)) as f32);
             self.send(out, MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: boot_ms, x: p[0], y: p[1], z: p[2], ..Default::default() }));
@@ -123,5 +171,44 @@ impl QuadSim {
         self.sequence = self.sequence.wrapping_add(1);
         // Writing into a Vec cannot fail.
         let _ = mavlink::write_v2_msg(out, header, &msg);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rocking against its description, by central differences of the truth at 1 kHz
+    /// over a minute: at 4° the roll and pitch rates peak at 55–75 °/s (about 60 and 73) with an RMS of 24–30
+    /// °/s, and yaw rocks a third as far; the hover without rocking turns at under 3 °/s; and the
+    /// position is the sway's whatever the rocking.
+    #[test]
+    fn a_rocking_drone_turns_as_fast_as_its_attitude_loop_lets_it() {
+        let rates = |hover: Hover| {
+            let dt = 1e-3;
+            let (mut peak, mut sum2, n) = ([0.0f64; 3], [0.0f64; 3], 60_000);
+            for k in 0..n {
+                let t = 5.0 + k as f64 * dt;
+                let (a, b) = (hover.truth(t - dt / 2.0).1, hover.truth(t + dt / 2.0).1);
+                for d in 0..3 {
+                    let w = ((b[d] - a[d]) / dt).to_degrees();
+                    peak[d] = peak[d].max(w.abs());
+                    sum2[d] += w * w;
+                }
+            }
+            (peak, sum2.map(|s| (s / n as f64).sqrt()))
+        };
+        let (peak, rms) = rates(Hover { rocking_deg: 4.0 });
+        for d in 0..2 {
+            assert!((55.0..75.0).contains(&peak[d]) && (24.0..30.0).contains(&rms[d]), "axis {d}: peak {:.1} °/s, RMS {:.1}", peak[d], rms[d]);
+        }
+        // Yaw rocks a third as far: its excursion from the sway at most a third of 4°.
+        let yaw = (0..60_000).map(|k| k as f64 * 1e-3).map(|t| (Hover { rocking_deg: 4.0 }.truth(t).1[2] - Hover::SWAYING.truth(t).1[2]).to_degrees().abs()).fold(0.0, f64::max);
+        assert!((0.8..=4.0 / 3.0).contains(&yaw), "yaw rocks by {yaw:.2}°");
+        // Yaw's 2 s turns of 22.5° are the sway's fastest motion (11 °/s); roll and pitch sway slowly.
+        let (still, _) = rates(Hover::SWAYING);
+        assert!(still[0] < 3.0 && still[1] < 3.0, "{still:?}");
+        assert_eq!(Hover { rocking_deg: 4.0 }.truth(7.3).0, Hover::SWAYING.truth(7.3).0);
+        assert!(Hover { rocking_deg: -1.0 }.check().is_err() && Hover { rocking_deg: f64::NAN }.check().is_err());
     }
 }

@@ -27,7 +27,7 @@ use crate::vision::camera::Camera;
 const MARGIN_SQUARES: f64 = 0.8;
 
 pub const BACKGROUNDS: &[&str] = &["smooth", "grass", "clutter"];
-pub const LIGHTINGS: &[&str] = &["even", "dim", "low-contrast", "uneven"];
+pub const LIGHTINGS: &[&str] = &["even", "dim", "low-contrast", "uneven", "sun"];
 
 /// How the picture looks, apart from the board's geometry.
 #[derive(Debug, Clone, PartialEq)]
@@ -35,7 +35,9 @@ pub struct Look {
     /// `smooth` (gentle shading), `grass` (fine high-contrast texture, the classic detector's
     /// worst case) or `clutter` (blurred boxes, like a lab or a street).
     pub background: String,
-    /// `even`, `dim`, `low-contrast` or `uneven` (a strong brightness gradient across the view).
+    /// `even`, `dim`, `low-contrast`, `uneven` (a strong brightness gradient across the view)
+    /// or `sun` (outdoors: a hard shadow edge and a glare across the board, and an auto
+    /// exposure lagging behind a sky that clouds over and clears; see [`Sun`]).
     pub lighting: String,
     /// σ of a Gaussian blur, pixels (0: none): defocus or motion.
     pub blur_px: f64,
@@ -133,15 +135,76 @@ struct Light {
     black: f32,
     white: f32,
     gradient: f32,
+    sun: Option<Sun>,
+}
+
+/// Sunlight on a board outdoors, fixed in the board's frame (the sun is far and turns slowly):
+///
+/// - a **hard shadow** (of a drone's arm, a mast) over the part of the board beyond a straight
+///   edge, where the light falls to `shade` of the lit part's;
+/// - a **glare**, the sun's reflection off the print, added to black and white alike (a
+///   specular sheen does not care what ink is under it), Gaussian around a point of the board;
+/// - an **auto exposure** that follows the sky's brightness with a first-order lag: a sky
+///   whose log brightness is Σ aᵢ·sin(ωᵢ t) (clouds passing) reaches the picture as the part the
+///   exposure has not yet caught up with, Σ aᵢ·(sin(ωᵢ t) − gᵢ·sin(ωᵢ t − φᵢ)), gᵢ = 1/√(1 +
+///   (ωᵢτ)²), φᵢ = atan(ωᵢτ): the lag's exact answer to a sine, so no state is carried frame
+///   to frame and any frame can be rendered alone.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sun {
+    /// The shadow's edge, in board squares: points with nx·x + ny·y > c are in shadow.
+    pub edge: [f64; 3],
+    pub shade: f32,
+    /// The glare's centre (squares), its σ (squares) and its peak (grey levels).
+    pub glare: [f64; 3],
+    pub glare_peak: f32,
+    /// The sky's log-brightness sines: (amplitude, period s) each; and the exposure's lag, s.
+    pub sky: [(f64, f64); 2],
+    pub lag_s: f64,
+}
+
+impl Sun {
+    /// A board of `cols` × `rows` squares in an afternoon's sun: the shadow over about a third
+    /// of it along a slanted edge, the glare on the lit part, clouds that brighten and darken
+    /// the sky by up to ±40 % over 7 and 23 s, an exposure that catches up in 0.7 s.
+    pub fn afternoon(cols: f64, rows: f64) -> Sun {
+        let (nx, ny) = (0.8f64, 0.6f64);
+        let c = 0.65 * (nx * cols + ny * rows) - 0.5;
+        Sun { edge: [nx, ny, c], shade: 0.35, glare: [0.3 * cols, 0.35 * rows, 0.7], glare_peak: 140.0, sky: [(0.25, 23.0), (0.12, 7.3)], lag_s: 0.7 }
+    }
+
+    /// How much brighter the picture is at `t_s` than the exposure meant: the sky's change the
+    /// auto exposure has not yet followed.
+    pub fn exposure_error(&self, t_s: f64) -> f32 {
+        let log: f64 = self
+            .sky
+            .iter()
+            .map(|&(a, period)| {
+                let w = std::f64::consts::TAU / period;
+                let (g, phi) = (1.0 / (1.0 + (w * self.lag_s).powi(2)).sqrt(), (w * self.lag_s).atan());
+                a * ((w * t_s).sin() - g * (w * t_s - phi).sin())
+            })
+            .sum();
+        log.exp() as f32
+    }
+
+    /// The light at board point (x, y) squares of a print whose unlit level there is `level`.
+    fn light(&self, level: f32, x: f64, y: f64) -> f32 {
+        let [nx, ny, c] = self.edge;
+        let lit = if nx * x + ny * y > c { level * self.shade } else { level };
+        let [gx, gy, gs] = self.glare;
+        lit + self.glare_peak * (-((x - gx).powi(2) + (y - gy).powi(2)) / (2.0 * gs * gs)).exp() as f32
+    }
 }
 
 impl Light {
-    fn parse(s: &str) -> Result<Light, String> {
+    fn parse(s: &str, board: &Board) -> Result<Light, String> {
         Ok(match s {
-            "even" => Light { black: 25.0, white: 225.0, gradient: 0.0 },
-            "dim" => Light { black: 12.0, white: 70.0, gradient: 0.0 },
-            "low-contrast" => Light { black: 95.0, white: 160.0, gradient: 0.0 },
-            "uneven" => Light { black: 25.0, white: 225.0, gradient: 0.7 },
+            "even" => Light { black: 25.0, white: 225.0, gradient: 0.0, sun: None },
+            "dim" => Light { black: 12.0, white: 70.0, gradient: 0.0, sun: None },
+            "low-contrast" => Light { black: 95.0, white: 160.0, gradient: 0.0, sun: None },
+            "uneven" => Light { black: 25.0, white: 225.0, gradient: 0.7, sun: None },
+            // Lit white at 200, not 225: a sunlit print metered for the sky leaves headroom.
+            "sun" => Light { black: 22.0, white: 200.0, gradient: 0.0, sun: Some(Sun::afternoon(board.cols as f64, board.rows as f64)) },
             other => return Err(format!("lighting `{other}`: expected one of {}", LIGHTINGS.join(", "))),
         })
     }
@@ -222,7 +285,7 @@ impl Renderer {
         opencv::calib3d::undistort_points(&pts, &mut out, &camera.matrix(), &camera.dist_mat(), &Mat::default(), &Mat::default())
             .map_err(|e| format!("undistortPoints: {}", e.message))?;
         let rays = out.iter().map(|p| [p.x, p.y]).collect();
-        let light = Light::parse(&look.lighting)?;
+        let light = Light::parse(&look.lighting, &board)?;
         let background = background(&look.background, w, h, look.seed)?;
         let zeros = || Mat::zeros(h as i32, w as i32, CV_32FC1).and_then(|m| m.to_mat()).map_err(|e| e.message);
         for (name, v) in [("exposure", look.exposure_ms), ("readout", look.readout_ms)] {
@@ -358,6 +421,7 @@ impl Scene<'_> {
         let per_pixel = r.ss * r.ss;
         let w = r.width;
         let samples = (per_pixel * self.per_row) as f32;
+        let exposure = r.light.sun.map_or(1.0, |s| s.exposure_error(self.shot.t_s));
         for (k, v) in out.iter_mut().enumerate() {
             let p = first + k;
             let row = if self.rows_differ { p / w } else { 0 };
@@ -368,7 +432,7 @@ impl Scene<'_> {
                     acc += self.sample(g, ray, bg);
                 }
             }
-            let gain = 1.0 + r.light.gradient * ((p % w) as f32 / w as f32 - 0.5);
+            let gain = exposure * (1.0 + r.light.gradient * ((p % w) as f32 / w as f32 - 0.5));
             *v = gain * acc / samples;
         }
     }
@@ -403,6 +467,16 @@ impl Scene<'_> {
                 return 60.0 + 15.0 * ((bx * 3.1).sin() * (by * 2.3).cos()) as f32;
             }
         }
+        let light = &self.r.light;
+        let level = self.print(bx, by, x_hi, y_hi);
+        match &light.sun {
+            Some(sun) => sun.light(level, bx, by),
+            None => level,
+        }
+    }
+
+    /// The print's grey level at board point (bx, by) squares, under the look's even light.
+    fn print(&self, bx: f64, by: f64, x_hi: f64, y_hi: f64) -> f32 {
         let light = &self.r.light;
         if bx >= -1.0 && bx < x_hi && by >= -1.0 && by < y_hi {
             if let Some((texels, width)) = &self.r.texture {
@@ -636,6 +710,64 @@ mod tests {
         };
         assert!(render(None) == render(Some(&m)));
         assert!(frame(0.0, 0.0) != frame(40.0, 0.0), "an exposure changes nothing");
+    }
+
+    /// The sun by hand, on a board facing the camera at rest (frame 0, no noise): a point of
+    /// the print maps to pixel u = fx·(x·sq + t0x)/Z + cx. The middle of a white square in the
+    /// shadow is `shade` × 200 plus the glare's tail there; a lit white one far from the glare
+    /// is 200; the black square under the glare's centre is 22 plus its peak; each times the
+    /// exposure's error at t = 0.
+    #[test]
+    fn the_sun_shades_and_glares_where_the_hand_says() {
+        let look = Look { noise: 0.0, lighting: "sun".into(), ..Look::default() };
+        let (b, m) = (board(), sliding());
+        let sun = Sun::afternoon(b.cols as f64, b.rows as f64);
+        let mut r = Renderer::new(&camera(), b, 4, &look).unwrap();
+        let shot = Shot { t_s: 0.0, pose: m.pose_at(0.0), occluder: None };
+        let mut bgr = vec![0u8; 320 * 240 * 3];
+        r.render(&shot, None, 0, 1, &mut bgr).unwrap();
+        let at = |x: f64, y: f64| {
+            let (u, v) = (FX * (x * b.square_m + m.t0.x) / Z + 159.5, FX * (y * b.square_m + m.t0.y) / Z + 119.5);
+            bgr[(v.round() as usize * 320 + u.round() as usize) * 3] as f32
+        };
+        let k = sun.exposure_error(0.0);
+        // Square (3, 4) is white ((3 + 4) odd), beyond the edge 0.8x + 0.6y > c.
+        let (x, y) = (3.5, 4.5);
+        assert!(0.8 * x + 0.6 * y > sun.edge[2]);
+        let [gx, gy, gs] = sun.glare;
+        let tail = sun.glare_peak * (-((x - gx).powi(2) + (y - gy).powi(2)) / (2.0 * gs * gs)).exp() as f32;
+        let want = k * (200.0 * sun.shade + tail);
+        assert!((at(x, y) - want).abs() <= 1.0, "shadowed white {} against {want}", at(x, y));
+        // The lit white square (−1, 4), far from the glare, is 200 · k; the glare's centre
+        // saturates.
+        let lit_tail = sun.glare_peak * (-((-0.5 - gx).powi(2) + (4.5 - gy).powi(2)) / (2.0 * gs * gs)).exp() as f32;
+        assert!(0.8 * -0.5 + 0.6 * 4.5 < sun.edge[2] && lit_tail < 0.5);
+        assert!((at(-0.5, 4.5) - k * (200.0 + lit_tail)).abs() <= 1.0, "lit white {}", at(-0.5, 4.5));
+        // At the glare's centre the ink is black ((1 + 1) even) and the sheen adds to it.
+        assert!((at(gx, gy) - k * (22.0 + sun.glare_peak)).abs() <= 1.0, "glare on black {}", at(gx, gy));
+    }
+
+    /// The exposure's error against the lag integrated step by step: dL_e/dt = (L − L_e)/τ
+    /// from a minute before, by Euler steps of 0.1 ms; the closed form agrees to 1e-4 in log
+    /// brightness at every second of a minute, and the picture does brighten and darken
+    /// (by more than 10 % somewhere).
+    #[test]
+    fn the_auto_exposure_lags_the_sky_as_a_first_order_loop() {
+        let sun = Sun::afternoon(4.0, 5.0);
+        let sky = |t: f64| sun.sky.iter().map(|&(a, p)| a * (std::f64::consts::TAU * t / p).sin()).sum::<f64>();
+        let (dt, mut t, mut exposure) = (1e-4, -60.0, sky(-60.0));
+        let mut widest = 0.0f64;
+        for second in 0..=60 {
+            while t < second as f64 - 1e-9 {
+                exposure += dt * (sky(t) - exposure) / sun.lag_s;
+                t += dt;
+            }
+            let want = sky(t) - exposure;
+            let got = (sun.exposure_error(t) as f64).ln();
+            assert!((got - want).abs() < 1e-4, "t {t:.1} s: log error {got:.5}, integrated {want:.5}");
+            widest = widest.max(want.abs());
+        }
+        assert!(widest > 0.1f64.ln_1p(), "the sky never moved the picture: {widest}");
     }
 
     #[test]

@@ -64,7 +64,7 @@ mod tests {
         let board = Board::parse("4x5", 0.1, false).unwrap();
         let scene = Scene::standard(&board);
         for t in (0..360).map(|k| k as f64 * 0.1) {
-            let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
+            let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t);
             let cb = scene.camera_board(&launch_body(ned, rpy));
             let normal = cb.rotation * Vector3::z();
             assert!(normal.z > 10f64.to_radians().cos(), "t {t}: board normal {normal:?}");
@@ -77,7 +77,7 @@ mod tests {
         let (s, w, h) = (board.square_m, board.cols as f64, board.rows as f64);
         let mut worst = f64::INFINITY;
         for t in (0..720).map(|k| k as f64 * 0.05) {
-            let (ned, rpy) = crate::synthetic::quad_sim::truth(t);
+            let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t);
             let cb = scene.camera_board(&launch_body(ned, rpy));
             for corner in [[-s, -s], [w * s, -s], [-s, h * s], [w * s, h * s]] {
                 let p = cam.project(&(cb * nalgebra::Point3::new(corner[0], corner[1], 0.0)).coords).unwrap();

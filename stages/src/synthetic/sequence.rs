@@ -2,6 +2,7 @@
 //! both the `capture` stage's `synthetic` source and `posewatch synth` make them, from the
 //! same settings, so the engine's frames and the files a user renders are the same frames.
 
+use crate::synthetic::quad_sim::Hover;
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use opencv::core::{Point2f, Point3f, Vector};
 
@@ -29,6 +30,8 @@ pub struct Settings {
     pub post: Option<Isometry3<f64>>,
     /// How much the camera's post shakes, RMS of its rotation in degrees (0: still).
     pub vibration_deg: f64,
+    /// How the flight trajectory's drone hovers (its attitude loop's rocking).
+    pub hover: Hover,
 }
 
 pub struct Sequence {
@@ -59,6 +62,7 @@ impl Settings {
         if !(self.vibration_deg.is_finite() && (0.0..=5.0).contains(&self.vibration_deg)) {
             return Err(format!("vibration {}°: expected an RMS of 0 to 5 degrees", self.vibration_deg));
         }
+        self.hover.check()?;
         if !(1..=8).contains(&self.supersample) {
             return Err(format!("supersample {}: expected 1 to 8", self.supersample));
         }
@@ -83,12 +87,13 @@ impl Settings {
             seed: self.look.seed,
             post: self.post,
             vibration_deg: self.vibration_deg,
+            hover: self.hover,
         }
     }
 
     /// The capture stage's defaults: 1 m near, 4 m far, 50° tilt, even light, σ 2 noise.
     pub fn new(camera: Camera, board: Board, trajectory: Trajectory, fps: f64, seconds: f64) -> Settings {
-        Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, max_tilt_deg: 50.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default(), post: None, vibration_deg: 0.0 }
+        Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, max_tilt_deg: 50.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default(), post: None, vibration_deg: 0.0, hover: Hover::SWAYING }
     }
 }
 

@@ -88,6 +88,8 @@ pub struct Script {
     pub post: Option<Isometry3<f64>>,
     /// How much the camera's post shakes: the RMS of its rotation, degrees (0: still).
     pub vibration_deg: f64,
+    /// How the flight trajectory's drone hovers (its attitude loop's rocking).
+    pub hover: crate::synthetic::quad_sim::Hover,
 }
 
 /// Sines per axis of the post's shake, and the band they are drawn from, Hz: a mast's or a
@@ -196,7 +198,7 @@ impl Script {
                 (Vector3::new(x, y, z), [roll, pitch, 360.0 * rng.uniform() - 180.0])
             }
             Trajectory::Flight => {
-                let (ned, rpy) = crate::synthetic::quad_sim::truth(t.max(0.0));
+                let (ned, rpy) = self.hover.truth(t.max(0.0));
                 let scene = crate::synthetic::scene::Scene::standard(&self.board);
                 let scene = crate::synthetic::scene::Scene { launch_camera: self.post.unwrap_or(scene.launch_camera), ..scene };
                 let cb = scene.camera_board(&crate::synthetic::scene::launch_body(ned, rpy));
@@ -327,6 +329,7 @@ mod tests {
             seed: 3,
             post: None,
             vibration_deg,
+            hover: crate::synthetic::quad_sim::Hover::SWAYING,
         }
     }
 

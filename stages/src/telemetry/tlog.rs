@@ -79,7 +79,7 @@ mod tests {
     #[test]
     fn whole_records_stop_before_a_record_cut_off() {
         let perfect = crate::synthetic::quad_sim::ErrorModel::exact(1);
-        let mut sim = crate::synthetic::quad_sim::QuadSim::new(perfect);
+        let mut sim = crate::synthetic::quad_sim::QuadSim::new(perfect, crate::synthetic::quad_sim::Hover::SWAYING);
         let mut log = Vec::new();
         let mut ends = Vec::new();
         for k in 0..3u64 {
