@@ -309,6 +309,20 @@ fn a_session_too_short_for_a_model_is_refused() {
     assert!(!dir.join("study").exists(), "a refused study wrote its folder");
 }
 
+/// A study whose camera file is of another image size than its video is refused before any
+/// pose is solved, naming the camera file and both sizes, and nothing is written.
+#[test]
+fn a_study_through_a_camera_file_of_another_size_is_refused() {
+    let dir = shared_dir().join("other-size");
+    synth(&dir, "handheld", "clean", "1", "3", true);
+    std::fs::copy(repo("configs/camera_1280x720.yml"), dir.join("camera_study.yml")).unwrap();
+    let out = run(&["study", "accuracy", dir.join("study.toml").to_str().unwrap(), "--out", dir.join("study").to_str().unwrap(), "--quiet"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let e = text(&out.stderr);
+    assert!(e.contains("is 640×480 pixels") && e.contains("camera_study.yml is calibrated at 1280×720"), "{e}");
+    assert!(!dir.join("study").exists(), "a refused study wrote its folder");
+}
+
 /// The model applied to poses of another board (0.05 m squares where it was measured with
 /// 0.1 m) is refused by `posewatch bands` with exit 2, naming the model and what differs, and
 /// no bands.csv is written; `--allow-other-board` writes it and says so.

@@ -126,6 +126,26 @@ fn a_video_gives_the_poses_of_its_frames() {
     }
 }
 
+/// A video whose frames are not the size the camera file was calibrated at (the 640×480
+/// photographs' video through `camera_1280x720.yml`) stops with exit 2, naming the frame, both
+/// sizes and the camera file, rather than posing through the wrong calibration.
+#[test]
+fn a_camera_file_of_another_size_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let video = dir.path().join("left.avi");
+    let script = "import cv2, sys\nout = sys.argv[1]\nw = cv2.VideoWriter(out, cv2.VideoWriter_fourcc(*'MJPG'), 5.0, (640, 480))\nfor p in sys.argv[2:]:\n    w.write(cv2.imread(p, cv2.IMREAD_COLOR))\nw.release()\n";
+    let made = std::process::Command::new("python3").arg("-c").arg(script).arg(&video).args(&photographs()[..3]).output().unwrap();
+    assert!(made.status.success() && video.is_file(), "{}", text(&made.stderr));
+    let camera = repo("configs/camera_1280x720.yml");
+    let poses = dir.path().join("poses.csv");
+    let out = run(&["pose", "--camera", camera.to_str().unwrap(), "--board", "9x6", "--square", "0.025", "--out", poses.to_str().unwrap(), video.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let e = text(&out.stderr);
+    assert!(e.contains("frame 0 is 640×480 pixels") && e.contains("camera_1280x720.yml is calibrated at 1280×720"), "{e}");
+    let (_, rows) = csv(&poses);
+    assert!(rows.is_empty(), "poses were written through the wrong calibration: {rows:?}");
+}
+
 /// `pose --smooth`: the raw poses as always, and beside them the track smoothed at a fixed
 /// lag, one pose for each raw one, nearer the renderer's truth. A hovering board at 2.0–2.5
 /// m in noisy, low-contrast frames: per frame its position errs by about 1 mm; the smoother

@@ -431,6 +431,10 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
                                 Ok(m) => m,
                                 Err(path) => posewatch_stages::vision::frame_files::read_image(&path, true)?,
                             };
+                            let c = &study.camera;
+                            if (image.cols() as u32, image.rows() as u32) != (c.width, c.height) {
+                                return Err(format!("{}: frame {} is {}×{} pixels, but the camera file {} is calibrated at {}×{}: give the camera file of this camera at this size", study.name, work.name, image.cols(), image.rows(), study.config.camera, c.width, c.height));
+                            }
                             let corners = finder.find(&image)?.is_ok().then(|| (finder.points(), finder.ids().to_vec(), finder.sigma().to_vec()));
                             out.push(Seen { index: work.index, name: work.name, stamp: work.stamp, corners });
                         }

@@ -83,6 +83,10 @@ pub struct Corners {
     /// (row by row from the board's origin; 0, 1, 2, … for a whole chessboard).
     pub found: u32,
     pub count: u32,
+    /// The size of the frame the corners were found in, pixels (0: not known): a camera file
+    /// calibrated at another size does not describe them.
+    pub image_width: u32,
+    pub image_height: u32,
     pub points: [[f32; 2]; MAX_CORNERS],
     /// Each corner's standard deviation, pixels, from its refinement's fit (0: not known);
     /// the pose weighs the corners by it.
@@ -92,7 +96,7 @@ pub struct Corners {
 
 impl Corners {
     pub fn empty(tag: SourceTag) -> Self {
-        Corners { tag, found: 0, count: 0, points: [[0.0; 2]; MAX_CORNERS], sigma_px: [0.0; MAX_CORNERS], ids: [0; MAX_CORNERS] }
+        Corners { tag, found: 0, count: 0, image_width: 0, image_height: 0, points: [[0.0; 2]; MAX_CORNERS], sigma_px: [0.0; MAX_CORNERS], ids: [0; MAX_CORNERS] }
     }
 
     pub fn sigma_px(&self) -> &[f32] {

@@ -95,7 +95,7 @@ impl Worker for Detect {
         // SAFETY: a read-only Mat header over the received bytes, which outlive it; OpenCV
         // only reads from `image` (findChessboardCorners and cvtColor take it as input).
         let image = unsafe { Mat::new_rows_cols_with_data_unsafe(meta.height as i32, meta.width as i32, typ, pixels.as_ptr() as *mut _, meta.stride as usize) }.map_err(|e| StageError(e.message))?;
-        let mut corners = Corners::empty(meta.tag);
+        let mut corners = Corners { image_width: meta.width, image_height: meta.height, ..Corners::empty(meta.tag) };
         match self.finder.find(&image)? {
             Ok(()) => {
             for (slot, p) in corners.points.iter_mut().zip(self.finder.corners().iter()) {

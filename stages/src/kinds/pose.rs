@@ -65,6 +65,9 @@ pub struct PoseStage {
     last: Box<[[f32; 2]; MAX_CORNERS]>,
     last_count: usize,
     repeated: u64,
+    /// The camera file, and the image size it was calibrated at.
+    camera_file: String,
+    camera_size: (u32, u32),
 }
 
 /// Corners that moved no more than this (pixels) since the last frame are the last frame's:
@@ -94,13 +97,24 @@ impl StageKind for PoseStage {
         let board = Board::parse(&p.board, p.square, p.allow_symmetric)?;
         let options = SolverOptions { solver: p.solver.as_str().into(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
         let smoother = if p.smooth_s == 0.0 { None } else { Some(Smoother::new(p.smooth_s, Motion::default(), SMOOTH_FPS).map_err(|e| format!("smooth_s: {e}"))?) };
-        Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, smoother, failed: 0, by_continuity: 0, last: Box::new([[0.0; 2]; MAX_CORNERS]), last_count: 0, repeated: 0 })))
+        let (camera_file, camera_size) = (p.camera.as_path().display().to_string(), (camera.width, camera.height));
+        Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, smoother, failed: 0, by_continuity: 0, last: Box::new([[0.0; 2]; MAX_CORNERS]), last_count: 0, repeated: 0, camera_file, camera_size })))
     }
 }
 
 impl Worker for PoseStage {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
         let corners = input.read(CORNERS)?;
+        let size = (corners.image_width, corners.image_height);
+        // Poses through a calibration of another image size would be wrong by the scale
+        // between the two, silently: the run stops instead.
+        if size != (0, 0) && size != self.camera_size {
+            let (w, h) = self.camera_size;
+            return Err(StageError(format!(
+                "frame {} is {}×{} pixels, but the camera file {} is calibrated at {w}×{h}: give the camera file of this camera at this size (posewatch calibrate)",
+                corners.tag.index, size.0, size.1, self.camera_file
+            )));
+        }
         let mut pose = Pose::not_found(corners.tag);
         // A repeated frame shows an instant already posed, under a later stamp: posing it
         // again would put a stale pose at the wrong time. It goes on as a frame without one.
