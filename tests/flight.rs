@@ -554,3 +554,39 @@ fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
         assert!(same(&v(&m[3]), &[3, 4, 5].map(|d| num(r, &format!("dev_{}", dims[d])).to_radians())), "row {k}: {:?}", v(&m[3]));
     }
 }
+
+/// The whole method on the field camera over a rocking drone: 40 s through the field look (8
+/// ms exposure, 25 ms rolling-shutter readout, gain 4, a soft lens, MJPEG at quality 75) of a
+/// drone whose attitude loop rocks it 4° (rates up to 60–73 °/s), with the seed's drone errors.
+/// `compare` (the README's camera file, so a global-shutter solve, and the clean look's error
+/// model) still gives the drone's σ within ±10 % of the σ realised, the camera's pose in the
+/// launch frame within 5 cm and 1°, the clock within 50 ms of the 120 ms put in, and "camera"
+/// in every dimension: the drone's error (150 mm, 1–3°) dwarfs the field camera's (~2 mm,
+/// ~0.3°). Judged against its own generator's answers (flight.json), not compare's helpers.
+#[test]
+fn a_field_camera_over_a_rocking_drone_gives_the_seeds_answers() {
+    let dir = shared_dir();
+    synth(&dir, &["--look", "field", "--format", "mjpeg", "--rocking-deg", "4", "--seed", "11"], "0.15,0.15,0.15", "3.27,1.9,1.0");
+    let out = dir.join("out");
+    let cmd = run(&[
+        "compare", "--video", dir.join("video.avi").to_str().unwrap(), "--frame-times", dir.join("FRAMES.csv").to_str().unwrap(),
+        "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1",
+        "--board-mount", "-0.15,0.2,0.08,180,0,0", "--telemetry", dir.join("flight.tlog").to_str().unwrap(), "--model", repo("configs/error_model.json").to_str().unwrap(),
+        "--out", out.to_str().unwrap(), "-q",
+    ]);
+    assert!(cmd.status.success(), "{}", text(&cmd.stderr));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let truth: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("flight.json")).unwrap()).unwrap();
+    let realised = realised_sigma(&dir.join("flight.tlog"));
+    for d in 0..6 {
+        let got = f(&r["drone_sigma"][d]);
+        assert!((got / realised[d] - 1.0).abs() < 0.1, "dimension {d}: drone σ {got} against the realised {}", realised[d]);
+    }
+    let off = |k: usize| f(&r["offset"][k]) - f(&truth["offset"][k]);
+    assert!((off(0).powi(2) + off(1).powi(2) + off(2).powi(2)).sqrt() < 0.05, "offset {} against {}", r["offset"], truth["offset"]);
+    for k in 3..6 {
+        assert!(posewatch_stages::maths::geometry::wrap_deg(off(k)).abs() < 1.0, "offset {} against {}", r["offset"], truth["offset"]);
+    }
+    assert!((f(&r["time_offset_s"]) - 0.12).abs() < 0.05, "clock offset {}", r["time_offset_s"]);
+    assert!(r["more_accurate"].as_array().unwrap().iter().all(|m| m == "camera"), "{}", r["more_accurate"]);
+}

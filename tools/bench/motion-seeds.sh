@@ -6,8 +6,9 @@
 # 20 s field session (seed + 100) posed through the study's refined camera and banded by each
 # model; the share of the true errors within ±2σ per dimension and per third of the board's
 # image speed, judged against the renderer's truth by bands_truth.py (SciPy's rotations).
-# Run from the repository's top folder:
-#   tools/bench/motion-seeds.sh [POSEWATCH] [OUT] [SEED...]   (default seeds 1 to 10)
+# With SOLVE=rolling the camera file says `readout_ms: 25.`, so the study and the independent
+# poses are rolling-shutter solves. Run from the repository's top folder:
+#   [SOLVE=rolling] tools/bench/motion-seeds.sh [POSEWATCH] [OUT] [SEED...]   (default seeds 1 to 10)
 set -e
 pw=${1:-target/release/posewatch}; out=${2:-/tmp/posewatch-bench-motion}
 if [ $# -ge 2 ]; then shift 2; else shift $#; fi
@@ -20,9 +21,16 @@ for s in $seeds; do
   [ -f "$h/done" ] || { "$pw" synth --camera "$cam" --board 4x5 --square 0.1 --trajectory handheld --near 1.3 --far 2.3 --seconds 45 --seed "$s" --look field --format mjpeg --mocap --out "$h" > /dev/null 2>&1 && touch "$h/done"; } &
   [ -f "$i/done" ] || { "$pw" synth --camera "$cam" --board 4x5 --square 0.1 --trajectory handheld --near 1.3 --far 2.3 --seconds 20 --seed $((s + 100)) --look field --format mjpeg --out "$i" > /dev/null 2>&1 && touch "$i/done"; } &
   wait
-  { cat "$h/study.toml"; printf '\n[training]\nmotion = false\n'; } > "$h/study_pose_only.toml"
+  if [ "${SOLVE:-global}" = rolling ]; then
+    { grep -v readout_ms "$h/camera_study.yml"; echo "readout_ms: 25."; } > "$h/camera_rolling.yml"
+    sed 's/^camera = .*/camera = "camera_rolling.yml"/' "$h/study.toml" > "$h/study_rolling.toml"
+    study="$h/study_rolling.toml"
+  else
+    study="$h/study.toml"
+  fi
+  { cat "$study"; printf '\n[training]\nmotion = false\n'; } > "$h/study_pose_only.toml"
   for model in motion pose_only; do
-    toml="$h/study.toml"; [ $model = pose_only ] && toml="$h/study_pose_only.toml"
+    toml="$study"; [ $model = pose_only ] && toml="$h/study_pose_only.toml"
     if ! "$pw" study accuracy "$toml" --out "$h/$model" > "$h/$model.log" 2>&1; then
       echo "seed $s $model: the study refused: $(tail -1 "$h/$model.log")"; continue
     fi
