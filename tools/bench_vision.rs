@@ -384,13 +384,18 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
 /// of it solved as a rolling shutter (the camera file's `readout_ms`), and all of it outdoors
 /// in the sun (a shadow edge and a glare across the board, an auto exposure lagging the sky):
 /// (name, preset, what is set over it, lighting, rolling solve).
-fn field_cameras() -> [(&'static str, &'static str, Tweaks, &'static str, bool); 8] {
+fn field_cameras() -> [(&'static str, &'static str, Tweaks, &'static str, bool); 13] {
     let none = Tweaks::default;
     [
         ("clean", "clean", none(), "even", false),
         ("exposure 8 ms", "clean", Tweaks { exposure_ms: Some(8.0), ..none() }, "even", false),
+        ("exposure 16 ms", "clean", Tweaks { exposure_ms: Some(16.0), ..none() }, "even", false),
+        ("exposure 30 ms", "clean", Tweaks { exposure_ms: Some(30.0), ..none() }, "even", false),
+        ("readout 10 ms", "clean", Tweaks { readout_ms: Some(10.0), ..none() }, "even", false),
         ("readout 25 ms", "clean", Tweaks { readout_ms: Some(25.0), ..none() }, "even", false),
+        ("JPEG 60", "clean", Tweaks { jpeg_quality: Some(60), ..none() }, "even", false),
         ("JPEG 75", "clean", Tweaks { jpeg_quality: Some(75), ..none() }, "even", false),
+        ("JPEG 90", "clean", Tweaks { jpeg_quality: Some(90), ..none() }, "even", false),
         ("field look", "field", none(), "even", false),
         ("field look, rolling solve", "field", none(), "even", true),
         ("field look in the sun", "field", none(), "sun", false),
@@ -406,8 +411,8 @@ fn field_cameras() -> [(&'static str, &'static str, Tweaks, &'static str, bool);
 fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Failure> {
     let board = Board::parse("4x5", 0.1, false).map_err(Failure::Input)?;
     let mut rows = Vec::new();
-    println!("| camera | pipeline | whole board in view | with a pose | t median mm | t p95 mm | r median ° | t median mm ≥ 45 °/s | mean ms | p99 ms |");
-    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| camera | pipeline | whole board in view | with a pose | with a pose, smear ≤ {SMEAR_PX} px | t median mm | t p95 mm | r median ° | t median mm ≥ 45 °/s | mean ms | p99 ms |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for (name, preset, tweaks, lighting, rolling) in field_cameras() {
         let look = Look { seed: 5, lighting: lighting.into(), ..Look::tuned(preset, &tweaks).map_err(|(_, e)| Failure::Input(e))? };
         let settings = Settings { near_m: 1.3, far_m: 2.3, look, supersample: 3, ..Settings::new(camera.clone(), board, Trajectory::Handheld, 30.0, a.frames as f64 / 30.0) };
@@ -418,6 +423,9 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
         let script = settings.script();
         let centre = Vector3::from(board.centre());
         let (mut ours, mut theirs, mut times, mut visible) = (Vec::new(), Vec::new(), Vec::new(), 0);
+        // Frames whose smear is at most SMEAR_PX, and of those the ones posewatch posed.
+        let (mut sharp, mut sharp_posed) = (0usize, 0usize);
+        let exposure_s = settings.look.exposure_ms / 1e3;
         let mut grey = Mat::default();
         // (translation mm, rotation °, rate °/s) of a pose against the truth.
         let error = |rvec: [f64; 3], tvec: [f64; 3], shot: &Shot, r_true: &nalgebra::Matrix3<f64>, t_true: &Vector3<f64>| {
@@ -433,6 +441,10 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
                 Err(_) => None,
             };
             times.push(started.elapsed().as_secs_f64());
+            if smear_px(camera, &board, &script, shot.t_s, exposure_s) <= SMEAR_PX {
+                sharp += 1;
+                sharp_posed += pose.is_some() as usize;
+            }
             if let Some(p) = pose {
                 ours.push(error(p.rvec, p.tvec, shot, r_true, t_true));
             }
@@ -455,12 +467,31 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
             } else {
                 ("".into(), "".into())
             };
-            println!("| {name} | {pipeline} | {visible} | {:.1} % | {:.2} | {:.2} | {:.3} | {:.2} | {} | {} |", 100.0 * e.len() as f64 / visible.max(1) as f64, t.0, t.1, r.0, t_fast.0, timing.0, timing.1);
-            rows.push(json!({"camera": name, "pipeline": pipeline, "visible": visible, "posed": e.len(), "t_median_mm": t.0, "t_p95_mm": t.1, "r_median_deg": r.0, "t_median_fast_mm": t_fast.0}));
+            let sharp_share = if pipeline == "posewatch" { format!("{:.1} % of {sharp}", 100.0 * sharp_posed as f64 / sharp.max(1) as f64) } else { String::new() };
+            println!("| {name} | {pipeline} | {visible} | {:.1} % | {sharp_share} | {:.2} | {:.2} | {:.3} | {:.2} | {} | {} |", 100.0 * e.len() as f64 / visible.max(1) as f64, t.0, t.1, r.0, t_fast.0, timing.0, timing.1);
+            rows.push(json!({"camera": name, "pipeline": pipeline, "visible": visible, "posed": e.len(), "sharp": sharp, "sharp_posed": sharp_posed, "t_median_mm": t.0, "t_p95_mm": t.1, "r_median_deg": r.0, "t_median_fast_mm": t_fast.0}));
         }
     }
     println!();
     Ok(rows)
+}
+
+/// The smear the detection target allows, pixels.
+const SMEAR_PX: f64 = 3.0;
+
+/// How far the board's outer corners move in the image over an exposure of `exposure_s`
+/// around `t_s`, pixels (the largest of the four), from the script's own motion.
+fn smear_px(camera: &Camera, board: &Board, script: &posewatch_stages::synthetic::trajectory::Script, t_s: f64, exposure_s: f64) -> f64 {
+    let (Some(a), Some(b)) = (script.pose_at(t_s - exposure_s / 2.0), script.pose_at(t_s + exposure_s / 2.0)) else { return 0.0 };
+    let (w, h) = (board.cols as f64 * board.square_m, board.rows as f64 * board.square_m);
+    [[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]]
+        .iter()
+        .filter_map(|c| {
+            let p = Vector3::new(c[0], c[1], 0.0);
+            let (pa, pb) = (camera.project(&(a.0 * p + a.1))?, camera.project(&(b.0 * p + b.1))?);
+            Some((pa[0] - pb[0]).hypot(pa[1] - pb[1]))
+        })
+        .fold(0.0, f64::max)
 }
 
 /// Corners as OpenCV's calibration tutorial finds them: findChessboardCorners with its
