@@ -352,12 +352,12 @@ fn bad_input_is_named() {
     std::fs::write(&junk, (0..4000u32).map(|i| (i * 7919 % 251) as u8).collect::<Vec<_>>()).unwrap();
     let e = refused(&junk, &model);
     assert!(e.contains("junk.tlog") && e.contains("0 attitude and 0 position"), "{e}");
-    // A model from another version.
+    // A model from a later version than this posewatch reads (the shipped one is version 3).
     let text_model = std::fs::read_to_string(&model).unwrap();
-    let v4 = dir.join("model_v4.json");
-    std::fs::write(&v4, text_model.replacen("\"version\": 3", "\"version\": 4", 1)).unwrap();
-    let e = refused(&dir.join("flight.tlog"), &v4);
-    assert!(e.contains("model_v4.json") && e.contains("version"), "{e}");
+    let v5 = dir.join("model_v5.json");
+    std::fs::write(&v5, text_model.replacen("\"version\": 3", "\"version\": 5", 1)).unwrap();
+    let e = refused(&dir.join("flight.tlog"), &v5);
+    assert!(e.contains("model_v5.json") && e.contains("version"), "{e}");
     // A model trained farther away than this flight: its poses are outside the range. They
     // get its extrapolated bands and count; with --in-range-only the flight is refused.
     let mut m: Value = serde_json::from_str(&text_model).unwrap();

@@ -205,7 +205,7 @@ fn the_error_model_is_written_for_the_error_model_stage() {
         assert_eq!(s["model"]["test"][key]["coverage_2sigma"].as_array().unwrap().len(), 6, "{key}");
     }
     // Another version's file is refused by name.
-    let text = std::fs::read_to_string(out.join("error_model.json")).unwrap().replacen("\"version\": 3", "\"version\": 99", 1);
+    let text = std::fs::read_to_string(out.join("error_model.json")).unwrap().replacen("\"version\": 4", "\"version\": 99", 1);
     std::fs::write(out.join("v99.json"), text).unwrap();
     let e = posewatch_stages::study::error_model::ErrorModel::load(&out.join("v99.json")).unwrap_err();
     assert!(e.contains("v99.json") && e.contains("version"), "{e}");

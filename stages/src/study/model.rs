@@ -235,7 +235,7 @@ pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
     let times: Vec<f64> = samples.iter().map(|r| r.t_s).collect();
     let poses: Vec<[f64; 6]> = samples.iter().map(|r| r.x).collect();
     let roles = roles::assign(&times, &poses, s.training.block_s, s.training.bins);
-    let found = Motion::fit(samples, &roles.samples(Role::Train), &roles.samples(Role::Validation));
+    let found = Motion::fit(samples, &roles.samples(Role::Train));
     let still = Motion { unknown_px_s: found.unknown_px_s, ..Motion::default() };
     let motion = if s.training.motion { found } else { still };
     let moving = motion != still;

@@ -122,31 +122,34 @@ impl Motion {
     /// The motion factor of a study: per dimension the knee under which the training blocks'
     /// errors are most likely, e ~ N(0, (c · σ_pose · √(1 + (v/knee)²))² + σ_ref²) over a grid
     /// of knees from 10 to 10⁵ px/s, c profiled out on its own grid (it is the later
-    /// calibration's; only the knee is kept); kept only if the validation blocks' errors are
-    /// more likely under it than under no factor (each with its own c), by one nat at least. Held-out blocks decide,
-    /// not a likelihood-ratio test on the training blocks: neighbouring frames there are nearly
-    /// the same sample, so such a test counts each block's evidence many times over (measured:
-    /// knees kept on a rolling-shutter solve that made the test blocks' middle third 0.84).
-    /// Rows without a speed take no part.
-    pub fn fit(samples: &[Sample], train: &[usize], validation: &[usize]) -> Motion {
-        let known = |rows: &[usize]| -> Vec<(Sample, f64)> { rows.iter().filter_map(|&i| samples[i].speed_px_s.map(|v| (samples[i], v))).collect() };
-        let (train, validation) = (known(train), known(validation));
+    /// calibration's; only the knee is kept); kept only where the likelihood ratio against no
+    /// factor passes χ²(1) at 95 %. That test takes the frames as independent, which
+    /// neighbouring frames are not, so it keeps knees more readily than the evidence allows;
+    /// it was chosen by measurement all the same: over ten field-look sessions judged on
+    /// independent ones, it left the worst speed tercile as good or better on nine than
+    /// keeping a knee only where the validation blocks' likelihood agrees (BENCHMARKS.md, "The
+    /// error model on the field look"), whose four or five blocks rarely show one. Rows without
+    /// a speed take no part.
+    pub fn fit(samples: &[Sample], train: &[usize]) -> Motion {
+        let train: Vec<(Sample, f64)> = train.iter().filter_map(|&i| samples[i].speed_px_s.map(|v| (samples[i], v))).collect();
         let mut all: Vec<f64> = train.iter().map(|k| k.1).collect();
         all.sort_by(f64::total_cmp);
         let unknown_px_s = all.get((all.len() * 9 / 10).min(all.len().saturating_sub(1))).copied().unwrap_or(0.0);
-        if train.len() < 30 || validation.len() < 30 {
+        if train.len() < 30 {
             return Motion { unknown_px_s, ..Motion::default() };
         }
         let knees: Vec<Option<f64>> = std::iter::once(None).chain((0..=48).map(|k| Some(10f64.powf(1.0 + 4.0 * k as f64 / 48.0)))).collect();
         let knee_px_s = std::array::from_fn(|d| {
-            let (best, _) = knees.iter().copied().map(|k| (k, nll(&train, d, k))).min_by(|a, b| a.1.total_cmp(&b.1)).expect("a grid of knees");
-            // One nat better at least (AIC's price of the knee), so that a knee far above every
-            // speed, a factor of one to within noise, is not kept for a hair of likelihood.
-            best.filter(|_| nll(&validation, d, best) + 2.0 < nll(&validation, d, None))
+            let (best, at_best) = knees.iter().copied().map(|k| (k, nll(&train, d, k))).min_by(|a, b| a.1.total_cmp(&b.1)).expect("a grid of knees");
+            // `nll` is twice the negative log-likelihood: its drop is the ratio statistic.
+            best.filter(|_| nll(&train, d, None) - at_best > CHI2_1_95)
         });
         Motion { knee_px_s, unknown_px_s }
     }
 }
+
+/// χ² with one degree of freedom at 95 %: the likelihood-ratio test a knee must pass.
+const CHI2_1_95: f64 = 3.841;
 
 /// Twice the negative log-likelihood (up to a constant) of dimension `d`'s errors of `rows`
 /// under the knee, the scale c at its most likely on a grid around the value without the
@@ -199,8 +202,8 @@ mod tests {
     }
 
     /// Errors whose σ is σ_pose · √(1 + (v/300)²) in x and σ_pose in y: the knee fitted in x
-    /// is 300 px/s to the grid's step and sampling error (4000 samples, half of them the
-    /// validation's), and y, where no knee does better on the validation half, has none.
+    /// is 300 px/s to the grid's step and sampling error (4000 independent samples), and y,
+    /// where no knee passes the likelihood-ratio test, has none.
     #[test]
     fn the_knee_is_found_where_the_error_grows() {
         let mut rng = Rng::new(9, 0);
@@ -212,8 +215,8 @@ mod tests {
                 Sample { t_s: i as f64, x: [0.0; 6], err, pose_sigma: [0.001; 6], ref_sigma: [0.0; 6], speed_px_s: Some(v) }
             })
             .collect();
-        let (train, validation): (Vec<usize>, Vec<usize>) = (0..samples.len()).partition(|i| i % 2 == 0);
-        let m = Motion::fit(&samples, &train, &validation);
+        let rows: Vec<usize> = (0..samples.len()).collect();
+        let m = Motion::fit(&samples, &rows);
         let k = m.knee_px_s[0].expect("a knee in x");
         assert!((k / 300.0 - 1.0).abs() < 0.25, "{k}");
         assert_eq!(m.knee_px_s[1], None, "{:?}", m.knee_px_s);
