@@ -297,6 +297,23 @@ fn the_field_look_study_knows_its_camera_and_its_bands_hold_at_every_speed() {
     }
 }
 
+/// A field session solved as a rolling shutter (its camera file with `readout_ms`), whose
+/// training blocks leave one dimension too lumpy for any stretch once the others are cut in
+/// the order x, y, z, roll, pitch, yaw (seed 9: refused "in any box" before the box search
+/// tried every order): the study trains, in a box that cuts something, and says so.
+#[test]
+fn a_lumpy_rolling_shutter_session_still_gets_a_box() {
+    let dir = shared_dir().join("rolling-lumpy");
+    synth(&dir, "handheld", "field", "45", "9", true);
+    let camera = std::fs::read_to_string(dir.join("camera_study.yml")).unwrap();
+    std::fs::write(dir.join("camera_study.yml"), camera + "readout_ms: 25.\n").unwrap();
+    let out = run(&["study", "accuracy", dir.join("study.toml").to_str().unwrap(), "--out", dir.join("study").to_str().unwrap(), "--quiet"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let s = json(&dir.join("study/study.json"));
+    let b = &s["training_set"]["box"];
+    assert!(!b["cut"].as_array().unwrap().is_empty() && b["poses_outside"].as_u64().unwrap() > 0, "{b}");
+}
+
 /// A session of 30 frames is refused, saying why, and nothing is written.
 #[test]
 fn a_session_too_short_for_a_model_is_refused() {

@@ -162,12 +162,13 @@ fn stretch(v: &[f64], (lo, hi): (f64, f64), bins: usize, least: usize) -> Option
 }
 
 /// The largest box whose every dimension's bins each hold at least `least` of the pool's
-/// poses inside it: each dimension cut in turn to its widest such stretch, until none moves.
-fn marginal_box(x: &[[f64; 6]], pool: &[usize], start: &Range, bins: usize, least: usize) -> Option<Range> {
+/// poses inside it: each dimension cut in turn, from dimension `first` on, to its widest such
+/// stretch, until none moves. None if a dimension has no such stretch left.
+fn marginal_box(x: &[[f64; 6]], pool: &[usize], start: &Range, bins: usize, least: usize, first: usize) -> Option<Range> {
     let mut range = start.clone();
     for _ in 0..20 {
         let before = range.clone();
-        for d in 0..6 {
+        for d in (first..first + 6).map(|d| d % 6) {
             let mut v: Vec<f64> = pool.iter().map(|&i| x[i]).filter(|p| range.contains(p)).map(|p| p[d]).collect();
             v.sort_by(f64::total_cmp);
             let (a, b, _) = stretch(&v, (range.min[d], range.max[d]), bins, least)?;
@@ -250,13 +251,21 @@ pub fn uniform_domain(x: &[[f64; 6]], pool: &[usize], s: &Training) -> Result<Do
     // round by round, until the set drawn in the box is uniform enough.
     let mut least = s.min_samples.div_ceil(s.bins);
     for step in 1..=ROUNDS {
-        let Some(range) = marginal_box(x, pool, &session, s.bins, least) else { break };
-        if feasible(x, pool, &range, s) {
+        // The order the dimensions are cut in matters: cutting one first can leave another
+        // too lumpy for any stretch (measured: a rolling-shutter session's x, after the other
+        // five were cut). Each order is tried; of the boxes where a uniform set can be drawn,
+        // the one that keeps most of the session.
+        let boxes: Vec<Range> = (0..6).filter_map(|first| marginal_box(x, pool, &session, s.bins, least, first)).collect();
+        if boxes.is_empty() {
+            break;
+        }
+        let kept = |r: &Range| x.iter().filter(|p| r.contains(p)).count();
+        if let Some(range) = boxes.iter().filter(|r| feasible(x, pool, r, s)).max_by_key(|r| kept(r)).cloned() {
             let range = regrown(x, pool, range, &session, s);
             let (selection, tried) = largest_set(x, pool, &range, s).map_err(|(_, e)| e)?;
             return Ok(done(range, selection, tried, step));
         }
-        if let Ok((candidate, _)) = try_box(x, pool, &range, s.min_samples, s) {
+        if let Ok((candidate, _)) = try_box(x, pool, &boxes[0], s.min_samples, s) {
             sel = candidate;
         }
         least = (least * 5).div_ceil(4);
