@@ -6,10 +6,12 @@
 //! ends rarely, and a set uniform from end to end may not exist. Then, rather than refuse the
 //! session, the box is shrunk: each dimension in turn is cut to its widest stretch whose
 //! bins all hold enough of the training pool for a uniform set of `min_samples` (sparse ends
-//! go; a hole keeps the side with more poses), across dimensions until none moves; then the
-//! set is drawn, and if it is not uniform enough the bins are asked for more (the box keeps
-//! as much of the session as it can, and the training set is as large as that box allows). What was cut, and how many of the session's
-//! poses it leaves outside, is reported; poses outside get an extrapolated band
+//! go; a hole keeps the side with more poses), across dimensions until none moves, starting
+//! from each dimension in turn (one order can leave a dimension too lumpy for any stretch);
+//! then the set is drawn, and if it is not uniform enough the bins are asked for more (the
+//! box keeps as much of the session as it can, and the training set is as large as that box
+//! allows). What was cut, and how many of the session's poses it leaves outside, is
+//! reported; poses outside get an extrapolated band
 //! ([`crate::study::extrapolation`]).
 
 use serde::{Deserialize, Serialize};
