@@ -439,7 +439,17 @@ fn find_charuco(charuco: &mut Charuco, gray: &Mat, corners: &mut Vector<Point2f>
 fn run_detector(detector: Detector, board: &Board, image: &impl opencv::core::ToInputArray, corners: &mut Vector<Point2f>) -> Result<bool, String> {
     let size = Size::new(board.cols as i32, board.rows as i32);
     match detector {
-        Detector::Sb => calib3d::find_chessboard_corners_sb(image, size, corners, calib3d::CALIB_CB_NORMALIZE_IMAGE).map_err(cv),
+        Detector::Sb => {
+            if calib3d::find_chessboard_corners_sb(image, size, corners, calib3d::CALIB_CB_NORMALIZE_IMAGE).map_err(cv)? {
+                return Ok(true);
+            }
+            // Outdoors the equalisation is what loses the board: a glare equalised over the
+            // whole view leaves its squares no contrast, and a hard shadow needs the exhaustive
+            // search. Measured on field-look frames in the sun (BENCHMARKS.md): glared 0 of 60
+            // with the equalisation, 60 without; shadowed 0 either way, 35 exhaustively. Only
+            // a frame the first search missed pays for this one.
+            calib3d::find_chessboard_corners_sb(image, size, corners, calib3d::CALIB_CB_EXHAUSTIVE).map_err(cv)
+        }
         Detector::Classic => {
             // No CALIB_CB_FAST_CHECK: on noisy low-contrast frames at 1.5–3.2 m it rejects 94 %
             // of the boards the full search finds (BENCHMARKS.md).
