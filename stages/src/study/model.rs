@@ -27,6 +27,7 @@ use super::coverage::{calibrate_scale, Judged};
 use super::domain::{uniform_domain, Domain};
 use super::extrapolation::{self, Extrapolation};
 use super::motion::Motion;
+use super::stats::quantile_of_sorted;
 use super::roles::{self, Role, Roles};
 
 /// One frame of the study: the camera's pose (the networks' inputs), its error against the
@@ -235,9 +236,9 @@ pub fn fit(samples: &[Sample], s: &Settings) -> Result<Fitted, String> {
     let times: Vec<f64> = samples.iter().map(|r| r.t_s).collect();
     let poses: Vec<[f64; 6]> = samples.iter().map(|r| r.x).collect();
     let roles = roles::assign(&times, &poses, s.training.block_s, s.training.bins);
-    let found = Motion::fit(samples, &roles.samples(Role::Train));
-    let still = Motion { unknown_px_s: found.unknown_px_s, ..Motion::default() };
-    let motion = if s.training.motion { found } else { still };
+    let train = roles.samples(Role::Train);
+    let still = Motion::still(samples, &train);
+    let motion = if s.training.motion { still.fit(samples, &train) } else { still };
     let moving = motion != still;
     let mut fitted = fit_with(samples, s, roles.clone(), motion)?;
     let pose_only = if moving { Some(fit_with(samples, s, roles, still)?) } else { None };
@@ -251,8 +252,7 @@ fn terciles(samples: &[Sample], fitted: &Fitted, pose_only: Option<&Fitted>) -> 
     let speed = |i: usize| samples[i].speed_px_s.unwrap_or(fitted.motion.unknown_px_s);
     let mut sorted: Vec<f64> = fitted.test_used.iter().map(|&i| speed(i)).collect();
     sorted.sort_by(f64::total_cmp);
-    let at = |q: f64| sorted.get(((sorted.len() as f64 * q) as usize).min(sorted.len().saturating_sub(1))).copied().unwrap_or(0.0);
-    let edges_px_s = [at(1.0 / 3.0), at(2.0 / 3.0)];
+    let edges_px_s = [quantile_of_sorted(&sorted, 1.0 / 3.0), quantile_of_sorted(&sorted, 2.0 / 3.0)];
     let third = |v: f64| usize::from(v >= edges_px_s[0]) + usize::from(v >= edges_px_s[1]);
     let judge = |f: &Fitted| -> [Judged; 3] {
         std::array::from_fn(|k| {

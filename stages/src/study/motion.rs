@@ -21,13 +21,13 @@ use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
 use super::error_model::MeasuredWith;
-use crate::maths::geometry::pose;
 use super::model::Sample;
+use super::stats::quantile_of_sorted;
+use crate::maths::geometry::pose;
 
 /// Poses further apart than this give no speed: over a dropped stretch the board may have
 /// turned and back, and the mean rate would say it was still.
 pub const MAX_GAP_S: f64 = 0.1;
-
 
 /// The image speed of a board from consecutive poses (the model's inputs: x, y, z in m, roll,
 /// pitch, yaw in deg of T_camera_board).
@@ -56,11 +56,6 @@ impl Track {
         };
         self.last = Some((t_s, now));
         speed.filter(|v| v.is_finite())
-    }
-
-    /// Forget the last pose (a source that starts again).
-    pub fn reset(&mut self) {
-        self.last = None;
     }
 
     /// The corners' image positions, without the principal point (only differences are used).
@@ -102,7 +97,7 @@ impl Motion {
     /// The factor on σ_pose per dimension for a pose of image speed `speed`.
     pub fn factor(&self, speed: Option<f64>) -> [f64; 6] {
         let v = speed.unwrap_or(self.unknown_px_s).max(0.0);
-        self.knee_px_s.map(|k| k.map_or(1.0, |k| (1.0 + (v / k).powi(2)).sqrt()))
+        self.knee_px_s.map(|k| widening(v, k))
     }
 
     /// A pose's σ with motion: σ_pose times the factor.
@@ -119,7 +114,15 @@ impl Motion {
         Ok(())
     }
 
-    /// The motion factor of a study: per dimension the knee under which the training blocks'
+    /// No factor, with the speed of a pose whose speed is not known taken from `rows`: the
+    /// training blocks' 90th percentile.
+    pub fn still(samples: &[Sample], rows: &[usize]) -> Motion {
+        let mut known: Vec<f64> = rows.iter().filter_map(|&i| samples[i].speed_px_s).collect();
+        known.sort_by(f64::total_cmp);
+        Motion { unknown_px_s: quantile_of_sorted(&known, 0.9), ..Motion::default() }
+    }
+
+    /// This (still) factor with knees: per dimension the knee under which the training blocks'
     /// errors are most likely, e ~ N(0, (c · σ_pose · √(1 + (v/knee)²))² + σ_ref²) over a grid
     /// of knees from 10 to 10⁵ px/s, c profiled out on its own grid (it is the later
     /// calibration's; only the knee is kept); kept only where the likelihood ratio against no
@@ -130,32 +133,35 @@ impl Motion {
     /// keeping a knee only where the validation blocks' likelihood agrees (BENCHMARKS.md, "The
     /// error model on the field look"), whose four or five blocks rarely show one. Rows without
     /// a speed take no part.
-    pub fn fit(samples: &[Sample], train: &[usize]) -> Motion {
+    pub fn fit(self, samples: &[Sample], train: &[usize]) -> Motion {
         let train: Vec<(Sample, f64)> = train.iter().filter_map(|&i| samples[i].speed_px_s.map(|v| (samples[i], v))).collect();
-        let mut all: Vec<f64> = train.iter().map(|k| k.1).collect();
-        all.sort_by(f64::total_cmp);
-        let unknown_px_s = all.get((all.len() * 9 / 10).min(all.len().saturating_sub(1))).copied().unwrap_or(0.0);
         if train.len() < 30 {
-            return Motion { unknown_px_s, ..Motion::default() };
+            return self;
         }
-        let knees: Vec<Option<f64>> = std::iter::once(None).chain((0..=48).map(|k| Some(10f64.powf(1.0 + 4.0 * k as f64 / 48.0)))).collect();
+        let knees = (0..=48).map(|k| 10f64.powf(1.0 + 4.0 * k as f64 / 48.0));
         let knee_px_s = std::array::from_fn(|d| {
-            let (best, at_best) = knees.iter().copied().map(|k| (k, nll(&train, d, k))).min_by(|a, b| a.1.total_cmp(&b.1)).expect("a grid of knees");
+            let none = nll(&train, d, None);
+            let (best, at_best) = knees.clone().map(|k| (k, nll(&train, d, Some(k)))).min_by(|a, b| a.1.total_cmp(&b.1)).expect("a grid of knees");
             // `nll` is twice the negative log-likelihood: its drop is the ratio statistic.
-            best.filter(|_| nll(&train, d, None) - at_best > CHI2_1_95)
+            (none - at_best > CHI2_1_95).then_some(best)
         });
-        Motion { knee_px_s, unknown_px_s }
+        Motion { knee_px_s, ..self }
     }
 }
 
 /// χ² with one degree of freedom at 95 %: the likelihood-ratio test a knee must pass.
 const CHI2_1_95: f64 = 3.841;
 
+/// The factor on σ_pose of a board moving at `v` px/s for a dimension of knee `knee`.
+fn widening(v: f64, knee: Option<f64>) -> f64 {
+    knee.map_or(1.0, |k| (1.0 + (v / k).powi(2)).sqrt())
+}
+
 /// Twice the negative log-likelihood (up to a constant) of dimension `d`'s errors of `rows`
 /// under the knee, the scale c at its most likely on a grid around the value without the
 /// reference's noise.
 fn nll(rows: &[(Sample, f64)], d: usize, knee: Option<f64>) -> f64 {
-    let base: Vec<f64> = rows.iter().map(|(s, v)| s.pose_sigma[d] * knee.map_or(1.0, |k| (1.0 + (v / k).powi(2)).sqrt())).collect();
+    let base: Vec<f64> = rows.iter().map(|(s, v)| s.pose_sigma[d] * widening(*v, knee)).collect();
     let c0 = (rows.iter().zip(&base).map(|((s, _), b)| (s.err[d] / b).powi(2)).sum::<f64>() / rows.len() as f64).sqrt().max(1e-9);
     (0..=40)
         .map(|j| c0 * 10f64.powf(-1.0 + j as f64 / 20.0))
@@ -216,7 +222,7 @@ mod tests {
             })
             .collect();
         let rows: Vec<usize> = (0..samples.len()).collect();
-        let m = Motion::fit(&samples, &rows);
+        let m = Motion::still(&samples, &rows).fit(&samples, &rows);
         let k = m.knee_px_s[0].expect("a knee in x");
         assert!((k / 300.0 - 1.0).abs() < 0.25, "{k}");
         assert_eq!(m.knee_px_s[1], None, "{:?}", m.knee_px_s);

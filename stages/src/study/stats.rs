@@ -15,6 +15,13 @@ pub struct Summary<const N: usize> {
     pub normality_p: [f64; N],
 }
 
+/// The value at quantile `q` of ascending `sorted`: the element floor(n·q), the last for q
+/// near 1; 0 for no values.
+pub fn quantile_of_sorted(sorted: &[f64], q: f64) -> f64 {
+    let k = ((sorted.len() as f64 * q) as usize).min(sorted.len().saturating_sub(1));
+    sorted.get(k).copied().unwrap_or(0.0)
+}
+
 pub fn summarise<const N: usize>(rows: &[[f64; N]]) -> Summary<N> {
     let n = rows.len() as f64;
     let mut mean = [0.0; N];
