@@ -422,25 +422,30 @@ fn lattice_4x5(camera: &Camera, r: &nalgebra::Matrix3<f64>, t: &Vector3<f64>, i0
 /// of corners, is a perfect grid for PnP (it fits to a tenth of a pixel and gives a pose a
 /// square away, or turned by 90° if the detector reads it transposed, as OpenCV's SB detector
 /// once did on a 720p frame). The colours of the squares around it give it away: the
-/// orientation rule must refuse it, and take the true grid.
+/// orientation rule must refuse it, and take the true grid. In the sun too, where a hard
+/// shadow edge leaves the lit black squares darker than the shaded white ones and a glare
+/// lifts its black squares above them, so no one threshold tells black from white.
 #[test]
 fn a_grid_one_column_off_is_refused() {
     let camera = camera();
     let board = Board::parse("4x5", 0.05, false).unwrap();
-    let mut renderer = Renderer::new(&camera, board, 3, &Look::default()).unwrap();
-    let mut img = frame(&camera);
-    let r = matrix_from_euler([0.1, -0.15, 0.2]);
-    let t = Vector3::new(0.0, 0.0, 1.0) - r * Vector3::from(board.centre());
-    renderer.render(&Shot { t_s: 0.0, pose: Some((r, t)), occluder: None }, None, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
-    let mut grey = Mat::default();
-    opencv::imgproc::cvt_color(&img, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
-    let grid = |i0: i32| lattice_4x5(&camera, &r, &t, i0);
-    let mut truth = grid(0);
-    assert_eq!(posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey), Ok(()));
-    for i0 in [1, -1] {
-        let mut off = grid(i0);
-        let err = posewatch_stages::vision::orientation::canonicalise(&mut off, &board, &grey).unwrap_err();
-        assert!(err.contains("not the board's grid"), "{i0}: {err}");
+    for lighting in ["even", "sun"] {
+        let look = Look { lighting: lighting.into(), ..Look::default() };
+        let mut renderer = Renderer::new(&camera, board, 3, &look).unwrap();
+        let mut img = frame(&camera);
+        let r = matrix_from_euler([0.1, -0.15, 0.2]);
+        let t = Vector3::new(0.0, 0.0, 1.0) - r * Vector3::from(board.centre());
+        renderer.render(&Shot { t_s: 0.0, pose: Some((r, t)), occluder: None }, None, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
+        let mut grey = Mat::default();
+        opencv::imgproc::cvt_color(&img, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
+        let grid = |i0: i32| lattice_4x5(&camera, &r, &t, i0);
+        let mut truth = grid(0);
+        assert_eq!(posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey), Ok(()), "{lighting}");
+        for i0 in [1, -1] {
+            let mut off = grid(i0);
+            let err = posewatch_stages::vision::orientation::canonicalise(&mut off, &board, &grey).unwrap_err();
+            assert!(err.contains("not the board's grid"), "{lighting}, {i0}: {err}");
+        }
     }
 }
 

@@ -25,6 +25,7 @@ use opencv::prelude::*;
 use crate::vision::board::Board;
 use crate::vision::charuco::Charuco;
 use super::cv;
+use super::local_contrast::LocalContrast;
 use super::orientation::canonicalise;
 use super::refine::{refine, Refiner};
 use super::solver::MIN_CORNERS;
@@ -137,6 +138,8 @@ struct Core {
     last_square_px: f32,
     /// A shrunk copy of a tracked region, reused.
     small: Mat,
+    /// The image stretched to its local range, for SB's second search.
+    contrast: LocalContrast,
     /// Milliseconds of search that may be spent now.
     credit_ms: f64,
     tally: Tally,
@@ -156,7 +159,7 @@ impl CornerFinder {
         let charuco = if board.charuco { Some(Charuco::new(&board)?) } else { None };
         let n = board.corners();
         let history = [Vector::with_capacity(n), Vector::with_capacity(n)];
-        let core = Core { board, detector, subpix_half, refiner: Refiner::DEFAULT, sigma: Vec::with_capacity(n), search, corners: Vector::with_capacity(n), ids: Vec::with_capacity(n), charuco, last: None, last_square_px: 0.0, small: Mat::default(), credit_ms, tally: Tally::default(), history, predicted: Vector::with_capacity(n) };
+        let core = Core { board, detector, subpix_half, refiner: Refiner::DEFAULT, sigma: Vec::with_capacity(n), search, corners: Vector::with_capacity(n), ids: Vec::with_capacity(n), charuco, last: None, last_square_px: 0.0, small: Mat::default(), contrast: LocalContrast::new()?, credit_ms, tally: Tally::default(), history, predicted: Vector::with_capacity(n) };
         Ok(CornerFinder { gray: Mat::default(), core })
     }
 
@@ -374,9 +377,9 @@ impl Core {
         let found = if shrink > 1 {
             let size = Size::new(roi.width / shrink, roi.height / shrink);
             imgproc::resize(&view, &mut self.small, size, 0.0, 0.0, imgproc::INTER_AREA).map_err(cv)?;
-            run_detector(detector, &self.board, &self.small, &mut self.corners)?
+            run_detector(detector, &self.board, &self.small, &mut self.contrast, &mut self.corners)?
         } else {
-            run_detector(detector, &self.board, &view, &mut self.corners)?
+            run_detector(detector, &self.board, &view, &mut self.contrast, &mut self.corners)?
         };
         if !found || self.corners.len() != self.board.corners() {
             return Ok(false);
@@ -436,7 +439,7 @@ fn find_charuco(charuco: &mut Charuco, gray: &Mat, corners: &mut Vector<Point2f>
     Ok(Ok(()))
 }
 
-fn run_detector(detector: Detector, board: &Board, image: &impl opencv::core::ToInputArray, corners: &mut Vector<Point2f>) -> Result<bool, String> {
+fn run_detector(detector: Detector, board: &Board, image: &impl opencv::core::ToInputArray, contrast: &mut LocalContrast, corners: &mut Vector<Point2f>) -> Result<bool, String> {
     let size = Size::new(board.cols as i32, board.rows as i32);
     match detector {
         Detector::Sb => {
@@ -444,11 +447,13 @@ fn run_detector(detector: Detector, board: &Board, image: &impl opencv::core::To
                 return Ok(true);
             }
             // Outdoors the equalisation is what loses the board: a glare equalised over the
-            // whole view leaves its squares no contrast, and a hard shadow needs the exhaustive
-            // search. Measured on field-look frames in the sun (BENCHMARKS.md): glared 0 of 60
-            // with the equalisation, 60 without; shadowed 0 either way, 35 exhaustively. Only
-            // a frame the first search missed pays for this one.
-            calib3d::find_chessboard_corners_sb(image, size, corners, calib3d::CALIB_CB_EXHAUSTIVE).map_err(cv)
+            // whole view leaves its squares no contrast, and past a hard shadow edge the lit
+            // black squares are darker than the shaded white ones. Stretched to its local
+            // range the board is found again (BENCHMARKS.md): on field-look sessions in the
+            // sun, 57 and 60 of 60 frames, where CALIB_CB_EXHAUSTIVE finds 26 and 39 at the
+            // same cost (OpenCV 4.6). Only a frame the first search missed pays for this one.
+            let stretched = contrast.apply(image)?;
+            calib3d::find_chessboard_corners_sb(stretched, size, corners, 0).map_err(cv)
         }
         Detector::Classic => {
             // No CALIB_CB_FAST_CHECK: on noisy low-contrast frames at 1.5–3.2 m it rejects 94 %

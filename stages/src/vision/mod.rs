@@ -9,6 +9,7 @@
 //!   frame across a link to another host, as JPEG;
 //! - [`calibration`]: OpenCV's calibrateCamera over chessboard views, with uncertainties;
 //! - [`detector`]: chessboard corners (OpenCV's SB or classic detector);
+//! - [`local_contrast`]: a frame stretched to its local range, for boards in the sun;
 //! - [`refine`]: their sub-pixel refinement, with each corner's σ;
 //! - [`orientation`]: puts any detector's corners in the one order DESIGN.md fixes;
 //! - [`solver`]: the pose from the corners, with its covariance;
@@ -25,6 +26,7 @@ pub mod detector;
 pub mod frame_files;
 pub mod frame_link;
 pub mod jpeg;
+pub mod local_contrast;
 pub mod opencv_yaml;
 pub mod orientation;
 pub mod pose_files;

@@ -16,6 +16,11 @@ const MIN_CONTRAST: f32 = 4.0;
 /// How far out the outer ring's lattice points are put, in steps of the grid.
 const RING_STEP: f32 = 0.7;
 
+/// The least step in grey between two squares that share an edge, as a share of the board's
+/// median step. Past a hard shadow edge at 0.35 of the light (the synthetic sun), a lit black
+/// square and a shaded white one differ by about 0.3 of the lit board's step.
+const STEP_SHARE: f32 = 0.2;
+
 /// Squares allowed the wrong colour: one, for a corner of the card hidden or in glare.
 const MAX_WRONG_SQUARES: usize = 1;
 
@@ -55,28 +60,70 @@ pub fn canonicalise(corners: &mut Vector<Point2f>, board: &Board, grey: &Mat) ->
         let step_j = if j < 0 { p - at(ci as usize, 1, corners) } else if j >= rows as i32 { p - at(ci as usize, rows - 2, corners) } else { zero };
         p + (step_i + step_j) * RING_STEP
     };
-    let mut squares = heapless::Vec::<(bool, f32), { 2 * crate::messages::MAX_CORNERS + 4 }>::new();
+    // Each square is judged against the squares beside it, not against one threshold for the
+    // whole board: in the sun a shadowed white square is darker than a lit black one, and a
+    // black square under the glare brighter than a white one in the shade, but across a
+    // square's edge the print's contrast still shows.
+    let (w, h) = (cols + 1, rows + 1);
+    let mut grey_of = heapless::Vec::<Option<f32>, { 2 * crate::messages::MAX_CORNERS + 4 }>::new();
     for j in -1..rows as i32 {
         for i in -1..cols as i32 {
             let c = (lattice(i, j) + lattice(i + 1, j) + lattice(i, j + 1) + lattice(i + 1, j + 1)) * 0.25;
-            if let Some(v) = patch_mean(grey, c) {
-                let _ = squares.push(((i + j).rem_euclid(2) == 0, v));
-            }
+            let _ = grey_of.push(patch_mean(grey, c));
         }
     }
-    let mean = |even: bool| {
-        let (sum, n) = squares.iter().filter(|s| s.0 == even).fold((0.0, 0), |(s, n), q| (s + q.1, n + 1));
-        sum / n.max(1) as f32
-    };
-    let (even, odd) = (mean(true), mean(false));
-    if (even - odd).abs() < MIN_CONTRAST {
-        return Err(format!("the board's squares differ by {:.1} grey levels: too little to tell its orientation", (even - odd).abs()));
+    let square = |i: usize, j: usize| if i < w && j < h { grey_of[j * w + i] } else { None };
+    // Which way the board lies: an even square is black if, on the whole, the even squares
+    // are darker than the squares beside them.
+    let (mut lift_even, mut lift_odd, mut n_even, mut n_odd) = (0.0f32, 0.0f32, 0u32, 0u32);
+    for (j, i) in (0..h).flat_map(|j| (0..w).map(move |i| (j, i))) {
+        let Some(v) = square(i, j) else { continue };
+        let beside = [square(i.wrapping_sub(1), j), square(i + 1, j), square(i, j.wrapping_sub(1)), square(i, j + 1)];
+        let (sum, n) = beside.iter().flatten().fold((0.0, 0), |(s, n), g| (s + g, n + 1));
+        if n > 0 {
+            let lift = v - sum / n as f32;
+            if (i + j) % 2 == 0 { (lift_even, n_even) = (lift_even + lift, n_even + 1) } else { (lift_odd, n_odd) = (lift_odd + lift, n_odd + 1) }
+        }
     }
-    let mid = (even + odd) / 2.0;
-    let dark_is_even = even < odd;
-    let wrong = squares.iter().filter(|(is_even, v)| (*is_even == dark_is_even) != (*v < mid)).count();
+    // On an evenly lit board each square stands out from its neighbours by the whole
+    // black-white step, so half the difference of the two mean lifts is that step.
+    let contrast = (lift_odd / n_odd.max(1) as f32 - lift_even / n_even.max(1) as f32) / 2.0;
+    if contrast.abs() < MIN_CONTRAST {
+        return Err(format!("the board's squares differ by {:.1} grey levels: too little to tell its orientation", contrast.abs()));
+    }
+    let dark_is_even = contrast > 0.0;
+    // Every two squares that share an edge must step from dark to light the way the board
+    // lies, by a good part of the board's usual step. A square is the wrong colour where most
+    // of its steps are not: a grid one square off reads a row of its squares off the white
+    // margin or the background beyond, whose neighbours along it do not step at all.
+    let step = |a: (usize, usize), b: (usize, usize)| -> Option<f32> {
+        let (va, vb) = (square(a.0, a.1)?, square(b.0, b.1)?);
+        let a_is_dark = ((a.0 + a.1) % 2 == 0) == dark_is_even;
+        Some(if a_is_dark { vb - va } else { va - vb })
+    };
+    let mut steps = heapless::Vec::<f32, { 4 * crate::messages::MAX_CORNERS + 8 }>::new();
+    for (j, i) in (0..h).flat_map(|j| (0..w).map(move |i| (j, i))) {
+        for s in [step((i, j), (i + 1, j)), step((i, j), (i, j + 1))].into_iter().flatten() {
+            let _ = steps.push(s);
+        }
+    }
+    steps.sort_unstable_by(f32::total_cmp);
+    let least = (STEP_SHARE * steps.get(steps.len() / 2).copied().unwrap_or(0.0)).max(MIN_CONTRAST);
+    let mut squares = 0;
+    let mut wrong = 0;
+    for (j, i) in (0..h).flat_map(|j| (0..w).map(move |i| (j, i))) {
+        if square(i, j).is_none() {
+            continue;
+        }
+        squares += 1;
+        let beside = [(i.wrapping_sub(1), j), (i + 1, j), (i, j.wrapping_sub(1)), (i, j + 1)];
+        let (bad, all) = beside.iter().filter_map(|&b| step((i, j), b)).fold((0, 0), |(bad, all), s| (bad + (s < least) as u32, all + 1));
+        if 2 * bad > all {
+            wrong += 1;
+        }
+    }
     if wrong > MAX_WRONG_SQUARES {
-        return Err(format!("{wrong} of the board's {} squares are not the colour a chessboard has there: the corners found are not the board's grid", squares.len()));
+        return Err(format!("{wrong} of the board's {squares} squares are not the colour a chessboard has there: the corners found are not the board's grid"));
     }
     if !dark_is_even {
         reverse(corners);
