@@ -47,6 +47,7 @@ fn f(v: &Value) -> f64 {
 }
 
 /// The demo, watched from start to end through a link that is cut for 4 s mid-run:
+/// - the page loads with the token in its URL, and keeps it for its stream and frames;
 /// - the page loads and its values move while the demo runs (poses, statistics, the
 ///   frame with its corners, every stage's row);
 /// - the cut shows as "reconnecting", nothing arrives during it, and afterwards the page
@@ -59,8 +60,10 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
     let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let mut run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--set", "dashboard.listen=127.0.0.1:0"]));
+    // On every address, so the page needs its token: the browser is given it once, in the URL.
+    let mut run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--set", "dashboard.listen=0.0.0.0:0"]));
     let url = wait_for_file(&out.join("dashboard.url"), Duration::from_secs(60));
+    assert!(url.contains("/?token="), "{url}");
     let browser = Command::new("python3")
         .arg(repo("tests/peers/dashboard_browser.py"))
         .args([&url, "--cut-after", "8", "--cut-for", "4"])
@@ -194,4 +197,94 @@ fn an_inproc_run_shows_its_stages_health() {
     assert!(f(&rows[2]["process_p99_ms"]) > 0.0, "pose's p99: {}", rows[2]);
     unsafe { libc::kill(run.0.id() as i32, libc::SIGINT) };
     wait_with_deadline(&mut run.0, Duration::from_secs(30)).expect("the run stops");
+}
+
+/// One request as raw bytes; the status line and the headers of the answer.
+fn ask(addr: &str, request: &str) -> (String, String) {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    s.write_all(request.as_bytes()).unwrap();
+    let mut reply = Vec::new();
+    let mut buf = [0u8; 4096];
+    // Enough for the head: a stream does not end.
+    while !reply.windows(4).any(|w| w == b"\r\n\r\n") {
+        match s.read(&mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => reply.extend_from_slice(&buf[..n]),
+        }
+    }
+    let text = String::from_utf8_lossy(&reply).into_owned();
+    let (head, _) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    let (status, headers) = head.split_once("\r\n").unwrap_or((head, ""));
+    (status.to_string(), headers.to_string())
+}
+
+/// The dashboard on every address, as the live graph has it: a stranger without the token
+/// gets 401 on every route, a page through a name that is not this machine's (DNS rebinding)
+/// 403, the token's holder everything (by query once, then by cookie); and while 64 clients
+/// send their requests a byte at a time and 64 hold the live stream, the page still loads,
+/// before the slow ones' deadline has passed. The hello says the run's name, not its path.
+#[test]
+fn strangers_get_nothing_and_slow_clients_do_not_lock_the_page_out() {
+    use std::io::{Read, Write};
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let _run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--set", "dashboard.listen=0.0.0.0:0"]));
+    let url = wait_for_file(&out.join("dashboard.url"), Duration::from_secs(60));
+    use std::os::unix::fs::PermissionsExt;
+    assert_eq!(std::fs::metadata(out.join("dashboard.url")).unwrap().permissions().mode() & 0o077, 0, "dashboard.url holds the token: this user's only");
+    let (addr, token) = url.trim_start_matches("http://").split_once("/?token=").expect("a URL with a token");
+    assert_eq!(token.len(), 32);
+    for path in ["/", "/index.html", "/events", "/frame.jpg", "/state.json", "/nothing", &format!("/?token={}", &token[1..])] {
+        let (status, _) = ask(addr, &format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\n\r\n"));
+        assert!(status.starts_with("HTTP/1.1 401"), "{path}: {status}");
+    }
+    let (status, _) = ask(addr, &format!("GET /?token={token} HTTP/1.1\r\nHost: evil.example:{}\r\n\r\n", addr.rsplit(':').next().unwrap()));
+    assert!(status.starts_with("HTTP/1.1 403"), "a foreign Host: {status}");
+    let (status, headers) = ask(addr, &format!("GET /?token={token} HTTP/1.1\r\nHost: {addr}\r\n\r\n"));
+    assert!(status.starts_with("HTTP/1.1 200"), "{status}");
+    let cookie = headers.lines().find_map(|l| l.strip_prefix("Set-Cookie: ")).expect("the token kept as a cookie");
+    assert!(cookie.starts_with(&format!("posewatch_token={token};")) && cookie.contains("HttpOnly"), "{cookie}");
+    let by_cookie = |path: &str| ask(addr, &format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nCookie: posewatch_token={token}\r\n\r\n")).0;
+    assert!(by_cookie("/state.json").starts_with("HTTP/1.1 200"));
+    let state: Value = serde_json::from_str(&http_get(&url, "/state.json").expect("state by bearer token")).unwrap();
+    assert_eq!(state["hello"]["graph"], "out", "the run's folder by name only");
+
+    // 64 that never finish their request, 64 that hold the stream.
+    let slow: Vec<std::net::TcpStream> = (0..64)
+        .map(|_| {
+            let mut s = std::net::TcpStream::connect(addr).unwrap();
+            s.write_all(b"GET / HTTP/1.1\r\nHo").unwrap();
+            s
+        })
+        .collect();
+    let opened = Instant::now();
+    let mut streams = Vec::new();
+    let mut refused = 0;
+    for _ in 0..64 {
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        write!(s, "GET /events HTTP/1.1\r\nHost: {addr}\r\nCookie: posewatch_token={token}\r\n\r\n").unwrap();
+        let mut head = [0u8; 12];
+        s.read_exact(&mut head).unwrap();
+        match &head[9..12] {
+            b"200" => streams.push(s),
+            b"503" => refused += 1,
+            other => panic!("a stream answered {}", String::from_utf8_lossy(other)),
+        }
+    }
+    assert!(!streams.is_empty() && refused > 0, "{} streams and {refused} refused: the streams have a limit of their own", streams.len());
+    let (status, _) = ask(addr, &format!("GET /?token={token} HTTP/1.1\r\nHost: {addr}\r\n\r\n"));
+    assert!(status.starts_with("HTTP/1.1 200"), "the page while every stream is taken: {status}");
+    let loaded = opened.elapsed();
+    // The page came while the slow clients were still held (each is cut 2 s after it
+    // connected): it did not wait for them to go.
+    for mut s in slow {
+        s.set_nonblocking(true).unwrap();
+        let mut b = [0u8; 1];
+        let still_open = matches!(s.read(&mut b), Err(ref e) if e.kind() == std::io::ErrorKind::WouldBlock);
+        assert!(still_open, "a slow client was let go before the page loaded ({loaded:?} after they connected): the page waited for the deadline");
+    }
 }

@@ -186,10 +186,14 @@ pub fn shared_dir() -> PathBuf {
 /// GET `path` from the server at `url` (`http://HOST:PORT/`), the body if it answered 200.
 pub fn http_get(url: &str, path: &str) -> Option<String> {
     use std::io::{Read, Write};
-    let host = url.trim().trim_start_matches("http://").trim_end_matches('/');
+    // The URL a run writes to dashboard.url: `http://HOST:PORT/`, with `?token=…` where the
+    // dashboard needs one (it goes as a bearer token).
+    let (address, token) = url.trim().trim_start_matches("http://").split_once("/?token=").map_or((url.trim().trim_start_matches("http://"), None), |(a, t)| (a, Some(t)));
+    let host = address.trim_end_matches('/');
     let mut s = std::net::TcpStream::connect(host).ok()?;
     s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {host}\r\n\r\n").ok()?;
+    let bearer = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {host}\r\n{bearer}\r\n").ok()?;
     let mut reply = String::new();
     s.read_to_string(&mut reply).ok()?;
     let (head, body) = reply.split_once("\r\n\r\n")?;

@@ -170,7 +170,9 @@ def main():
     timeline, cut = [], {}
     try:
         browser.call("Page.enable")
-        browser.call("Page.navigate", url=f"http://127.0.0.1:{proxy.port}/")
+        # The token, where the dashboard needs one, goes in the first request only: the page
+        # keeps it as a cookie for its stream and frames.
+        browser.call("Page.navigate", url=f"http://127.0.0.1:{proxy.port}/" + (f"?{u.query}" if u.query else ""))
         start, first = time.time(), None
         while time.time() - start < a.timeout:
             try:

@@ -6,6 +6,7 @@
 //! The stage only ever takes the board's lock to copy a message in (no allocation, no
 //! formatting, no I/O); everything a browser costs is paid on the server's threads.
 
+pub mod access;
 pub mod events;
 pub mod server;
 

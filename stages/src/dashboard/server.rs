@@ -8,8 +8,11 @@
 //! - `/frame.jpg`: the latest preview frame;
 //! - `/state.json`: the latest of everything, for a script.
 //!
-//! A browser that stops reading is dropped after [`WRITE_TIMEOUT`]; nothing a browser does
-//! reaches the stage, which only ever waits for the board's lock.
+//! Every request passes [`super::access`] first (its Host, and the token beyond loopback).
+//! A browser that stops reading is dropped after [`WRITE_TIMEOUT`], one that does not finish
+//! its request after [`REQUEST_DEADLINE`]; live streams are counted apart from the rest, so
+//! the page still loads while they are all taken. Nothing a browser does reaches the stage,
+//! which only ever waits for the board's lock.
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
@@ -22,12 +25,17 @@ use std::time::{Duration, Instant};
 use posewatch_engine::health::HealthFeed;
 use serde_json::json;
 
+use super::access::{Access, Credentials};
 use super::{events, Board, Entry, Seen, PAGE};
 
-/// Browsers served at once; one more is answered 503.
-const MAX_CLIENTS: usize = 16;
-/// How long a browser may take to send its request, or to take what is written to it.
-const READ_TIMEOUT: Duration = Duration::from_secs(5);
+/// Connections served at once, whatever they do; one more is closed unanswered. Each holds a
+/// thread for at most [`REQUEST_DEADLINE`] unless it is a stream.
+const MAX_CONNECTIONS: usize = 160;
+/// Live streams at once, among those; one more is answered 503, and pages still load.
+const MAX_STREAMS: usize = 32;
+/// How long a browser may take to send its whole request (a browser sends it at once), and
+/// to take each write.
+const REQUEST_DEADLINE: Duration = Duration::from_secs(2);
 const WRITE_TIMEOUT: Duration = Duration::from_secs(2);
 /// The health's refresh, and the longest a stream stays silent (a comment keeps it open
 /// and finds a browser that has gone).
@@ -49,18 +57,21 @@ struct Shared {
     board: Arc<Board>,
     names: Arc<[String]>,
     graph: String,
+    access: Access,
     clients: Arc<AtomicUsize>,
+    streams: AtomicUsize,
 }
 
 impl Server {
-    /// Listens on `listen` (`HOST:PORT`; port 0 takes a free one) and serves `board`.
-    pub fn start(listen: &str, board: Arc<Board>, feed: HealthFeed, graph: String) -> Result<Server, String> {
+    /// Listens on `listen` (`HOST:PORT`; port 0 takes a free one) and serves `board` to whom
+    /// `access` admits.
+    pub fn start(listen: &str, access: Access, board: Arc<Board>, feed: HealthFeed, graph: String) -> Result<Server, String> {
         let listener = TcpListener::bind(listen).map_err(|e| format!("listen = \"{listen}\": cannot listen there: {e} (another run's dashboard? give another port, or port 0 for any free one)"))?;
         listener.set_nonblocking(true).map_err(|e| format!("listen = \"{listen}\": {e}"))?;
         let addr = listener.local_addr().map_err(|e| format!("listen = \"{listen}\": {e}"))?;
         let stop = Arc::new(AtomicBool::new(false));
         let clients = Arc::new(AtomicUsize::new(0));
-        let shared = Arc::new(Shared { board, names: feed.names.clone(), graph, clients: clients.clone() });
+        let shared = Arc::new(Shared { board, names: feed.names.clone(), graph, access, clients: clients.clone(), streams: AtomicUsize::new(0) });
         let flag = stop.clone();
         let accept = std::thread::Builder::new().name("dashboard".into()).spawn(move || accept_loop(listener, shared, feed, flag)).map_err(|e| format!("cannot start the dashboard's thread: {e}"))?;
         Ok(Server { addr, stop, clients, accept: Some(accept) })
@@ -129,9 +140,9 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>, feed: HealthFeed, sto
         }
         while let Ok((stream, _)) = listener.accept() {
             let shared = shared.clone();
-            if shared.clients.fetch_add(1, Ordering::SeqCst) >= MAX_CLIENTS {
+            // Closed unanswered: an answer could block on a peer that does not read.
+            if shared.clients.fetch_add(1, Ordering::SeqCst) >= MAX_CONNECTIONS {
                 shared.clients.fetch_sub(1, Ordering::SeqCst);
-                let _ = reply(&stream, "503 Service Unavailable", "text/plain", b"too many browsers on this dashboard\n");
                 continue;
             }
             let spawned = std::thread::Builder::new().name("dashboard-client".into()).spawn(move || {
@@ -152,18 +163,27 @@ fn readable(listener: &TcpListener, timeout: Duration) -> bool {
     unsafe { libc::poll(&mut fd, 1, timeout.as_millis().min(i32::MAX as u128) as i32) > 0 }
 }
 
-/// What a browser asked for: the path, its query, and the id it last had, if any.
+/// What a browser asked for: the path, its query, the id it last had, and what
+/// [`Access`] reads.
 struct Request {
     path: String,
     query: String,
     last_event_id: Option<u64>,
+    host: Option<String>,
+    cookie: Option<String>,
+    authorization: Option<String>,
 }
 
 fn read_request(stream: &mut TcpStream) -> Result<Request, String> {
-    stream.set_read_timeout(Some(READ_TIMEOUT)).map_err(|e| e.to_string())?;
+    let deadline = Instant::now() + REQUEST_DEADLINE;
     let mut buf = [0u8; 8192];
     let mut n = 0;
     loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(format!("the request took over {} s", REQUEST_DEADLINE.as_secs_f64()));
+        }
+        stream.set_read_timeout(Some(left)).map_err(|e| e.to_string())?;
         let got = stream.read(&mut buf[n..]).map_err(|e| e.to_string())?;
         if got == 0 {
             return Err("closed before a whole request".into());
@@ -178,8 +198,9 @@ fn read_request(stream: &mut TcpStream) -> Result<Request, String> {
                 }
                 let target = req.path.unwrap_or("/");
                 let (path, query) = target.split_once('?').unwrap_or((target, ""));
-                let last_event_id = req.headers.iter().find(|h| h.name.eq_ignore_ascii_case("last-event-id")).and_then(|h| std::str::from_utf8(h.value).ok()).and_then(|v| v.trim().parse().ok());
-                return Ok(Request { path: path.to_string(), query: query.to_string(), last_event_id });
+                let header = |name: &str| req.headers.iter().find(|h| h.name.eq_ignore_ascii_case(name)).and_then(|h| std::str::from_utf8(h.value).ok()).map(|v| v.trim().to_string());
+                let last_event_id = header("last-event-id").and_then(|v| v.parse().ok());
+                return Ok(Request { path: path.to_string(), query: query.to_string(), last_event_id, host: header("host"), cookie: header("cookie"), authorization: header("authorization") });
             }
             Ok(httparse::Status::Partial) if n < buf.len() => continue,
             Ok(httparse::Status::Partial) => return Err(format!("request head over {} bytes", buf.len())),
@@ -198,9 +219,29 @@ fn serve(mut stream: TcpStream, shared: &Shared) {
             return;
         }
     };
+    let credentials = Credentials { host: req.host.as_deref(), query: &req.query, cookie: req.cookie.as_deref(), authorization: req.authorization.as_deref() };
+    let token_in_query = match shared.access.admit(&credentials) {
+        Ok(q) => q,
+        Err(r) => {
+            let _ = reply(&stream, r.status, "text/plain", format!("{}\n", r.message).as_bytes());
+            return;
+        }
+    };
     let _ = match req.path.as_str() {
-        "/" | "/index.html" => reply(&stream, "200 OK", "text/html; charset=utf-8", PAGE.as_bytes()),
-        "/events" => stream_events(&mut stream, shared, after(&req)),
+        "/" | "/index.html" => {
+            let keep = if token_in_query { shared.access.cookie_header() } else { String::new() };
+            reply_with(&stream, "200 OK", "text/html; charset=utf-8", &keep, PAGE.as_bytes())
+        }
+        "/events" => {
+            if shared.streams.fetch_add(1, Ordering::SeqCst) >= MAX_STREAMS {
+                shared.streams.fetch_sub(1, Ordering::SeqCst);
+                let _ = reply(&stream, "503 Service Unavailable", "text/plain", format!("{MAX_STREAMS} live streams are open on this dashboard already\n").as_bytes());
+                return;
+            }
+            let streamed = stream_events(&mut stream, shared, after(&req));
+            shared.streams.fetch_sub(1, Ordering::SeqCst);
+            streamed
+        }
         "/frame.jpg" => match jpeg(&shared.board) {
             Some(bytes) => reply(&stream, "200 OK", "image/jpeg", &bytes),
             None => reply(&stream, "404 Not Found", "text/plain", b"no frame yet\n"),
@@ -215,8 +256,13 @@ fn after(req: &Request) -> u64 {
     req.last_event_id.or_else(|| req.query.split('&').find_map(|kv| kv.strip_prefix("after=")).and_then(|v| v.parse().ok())).unwrap_or(0)
 }
 
-fn reply(mut stream: &TcpStream, status: &str, kind: &str, body: &[u8]) -> std::io::Result<()> {
-    write!(stream, "HTTP/1.1 {status}\r\nContent-Type: {kind}\r\nContent-Length: {}\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n", body.len())?;
+fn reply(stream: &TcpStream, status: &str, kind: &str, body: &[u8]) -> std::io::Result<()> {
+    reply_with(stream, status, kind, "", body)
+}
+
+/// `headers`: more header lines, each ending in CRLF.
+fn reply_with(mut stream: &TcpStream, status: &str, kind: &str, headers: &str, body: &[u8]) -> std::io::Result<()> {
+    write!(stream, "HTTP/1.1 {status}\r\nContent-Type: {kind}\r\nContent-Length: {}\r\nCache-Control: no-store\r\nConnection: close\r\n{headers}\r\n", body.len())?;
     stream.write_all(body)?;
     stream.flush()
 }

@@ -13,12 +13,14 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 
 use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Size, CV_8UC1, CV_8UC3};
+use posewatch_engine::params::FilePath;
 use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
 use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
+use crate::dashboard::access::Access;
 use crate::dashboard::server::{now_ms, Server};
 use crate::dashboard::Board;
 use crate::messages::{Corners, DeviationSample, DeviationStats, FrameMeta, SourceTag, MAX_CORNERS};
@@ -33,9 +35,15 @@ pub const CORNERS: In<Corners> = In::new(3, "corners");
 #[derive(Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DashboardParams {
-    /// IP:PORT the page is served on: 0.0.0.0 for every network this machine is on, 127.0.0.1 for this machine only; port 0 takes a free one (written to dashboard.url in the --out folder)
-    #[serde_inline_default("0.0.0.0:8080".into())]
+    /// IP:PORT the page is served on: 127.0.0.1 for this machine only, 0.0.0.0 for every network this machine is on (a phone's browser then needs the token: see token_file); port 0 takes a free one (the URL is written to dashboard.url in the --out folder)
+    #[serde_inline_default("127.0.0.1:8080".into())]
     pub listen: String,
+    /// a file holding the token a browser must give (16 or more letters and digits); without it a dashboard beyond loopback makes one for the run and prints the URL that carries it
+    #[serde(default)]
+    pub token_file: Option<FilePath>,
+    /// names this machine is reached by, besides its IP addresses and localhost (such as field-laptop.local): a request naming any other host is refused, so a web page cannot reach the dashboard through a name of its own
+    #[serde(default)]
+    pub hosts: Vec<String>,
     /// preview frames a second (0: none); each is downscaled once, whatever the camera's rate
     #[serde_inline_default(2.0)]
     pub preview_hz: f64,
@@ -64,7 +72,10 @@ impl StageKind for Dashboard {
     type Params = DashboardParams;
 
     fn check(p: &DashboardParams) -> Result<(), (&'static str, String)> {
-        p.listen.parse::<SocketAddr>().map_err(|e| ("listen", format!("`{}`: {e}; expected IP:PORT, such as 0.0.0.0:8080", p.listen)))?;
+        p.listen.parse::<SocketAddr>().map_err(|e| ("listen", format!("`{}`: {e}; expected IP:PORT, such as 127.0.0.1:8080", p.listen)))?;
+        if let Some(bad) = p.hosts.iter().find(|h| h.is_empty() || !h.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'.')) {
+            return Err(("hosts", format!("`{bad}`: expected a host name of letters, digits, `-` and `.` (such as field-laptop.local), without a port")));
+        }
         if !(p.preview_hz.is_finite() && (0.0..=30.0).contains(&p.preview_hz)) {
             return Err(("preview_hz", format!("{}: expected 0 to 30 frames a second", p.preview_hz)));
         }
@@ -76,12 +87,18 @@ impl StageKind for Dashboard {
 
     fn build(ctx: &BuildContext, p: DashboardParams) -> Result<StageImpl, String> {
         let board = Arc::new(Board::new());
-        let server = Server::start(&p.listen, board.clone(), ctx.health.clone(), ctx.out_dir.display().to_string())?;
+        let listen: SocketAddr = p.listen.parse().map_err(|e| format!("listen `{}`: {e}", p.listen))?;
+        let access = Access::new(listen, p.token_file.as_ref().map(|f| f.as_path()), &p.hosts)?;
+        let token = access.token().map(|t| format!("?token={t}")).unwrap_or_default();
+        // The run's name, not its path: the page is for whoever holds the token, the
+        // machine's folders are not.
+        let run = ctx.out_dir.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
+        let server = Server::start(&p.listen, access, board.clone(), ctx.health.clone(), run)?;
         let addr = server.addr();
-        let url = if addr.ip().is_unspecified() { format!("http://127.0.0.1:{}/", addr.port()) } else { format!("http://{addr}/") };
-        let everywhere = if addr.ip().is_unspecified() { format!(" (and port {} of this machine's other addresses)", addr.port()) } else { String::new() };
+        let url = if addr.ip().is_unspecified() { format!("http://127.0.0.1:{}/{token}", addr.port()) } else { format!("http://{addr}/{token}") };
+        let everywhere = if addr.ip().is_unspecified() { format!(" (and port {} of this machine's other addresses, with the same ?token=)", addr.port()) } else { String::new() };
         eprintln!("dashboard: open {url}{everywhere} in a browser");
-        std::fs::write(ctx.out_dir.join("dashboard.url"), format!("{url}\n")).map_err(|e| format!("{}: {e}", ctx.out_dir.join("dashboard.url").display()))?;
+        write_private(&ctx.out_dir.join("dashboard.url"), &format!("{url}\n"))?;
         let wall_minus_mono_ms = now_ms() - posewatch_engine::clock::monotonic_ns() as f64 / 1e6;
         let preview = Previewer::new(p.preview_hz, p.preview_width);
         Ok(StageImpl::Worker(Box::new(Dashboard { board, server, preview, wall_minus_mono_ms, samples: 0, gave_way: Default::default() })))
@@ -194,4 +211,13 @@ impl Previewer {
         board.tell();
         self.made += 1;
     }
+}
+
+/// Writes `text` readable by this user only: the URL may carry the token.
+fn write_private(path: &std::path::Path, text: &str) -> Result<(), String> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let _ = std::fs::remove_file(path);
+    let mut f = std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    f.write_all(text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
 }
