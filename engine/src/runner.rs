@@ -217,7 +217,7 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
     let (own, summary) = match imp {
         StageImpl::Source(mut s) => {
             run_source(s.as_mut(), &mut ports, &mut counters, host, kill_after)?;
-            (s.counters(), None)
+            (s.counters(), s.summary())
         }
         StageImpl::Worker(mut w) => {
             run_worker(w.as_mut(), &mut ports, &mut counters, host, kill_after)?;
@@ -244,9 +244,18 @@ pub const KILL_AFTER_SEND: &str = "POSEWATCH_KILL_AFTER_SEND";
 
 /// The source sequence number (a frame or record) after which to kill this life, source or
 /// worker, if [`KILL_AFTER_SEND`] names it.
+/// Only in a build with the `test-hooks` feature (which `cargo test` turns on through the
+/// root package's dev-dependencies): a release build ignores the variable, so nothing in a
+/// flight's environment can kill its stages.
+#[cfg(feature = "test-hooks")]
 fn kill_after_send(name: &str, attempt: u32) -> Option<u64> {
     let value = std::env::var(KILL_AFTER_SEND).ok().filter(|_| attempt == 0)?;
     value.split(',').filter_map(|one| one.split_once(':')).find(|(stage, _)| *stage == name).and_then(|(_, seq)| seq.parse().ok())
+}
+
+#[cfg(not(feature = "test-hooks"))]
+fn kill_after_send(_name: &str, _attempt: u32) -> Option<u64> {
+    None
 }
 
 fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host, kill_after: Option<u64>) -> Result<(), StageError> {

@@ -45,6 +45,10 @@ pub trait Source: Send {
     fn counters(&self) -> Vec<(&'static str, u64)> {
         Vec::new()
     }
+    /// As [`Worker::summary`].
+    fn summary(&self) -> Option<String> {
+        None
+    }
 }
 
 pub trait Worker: Send {
