@@ -54,6 +54,11 @@ fn compare(telemetry: &Path, model: &Path, out: &str) -> std::process::Output {
 }
 
 fn compare_from(images: &[&str], telemetry: &Path, model: &Path, out: &str) -> std::process::Output {
+    compare_saying(images, telemetry, model, out, &["-q"])
+}
+
+/// `compare`, with `more` options (without `-q` it prints every stage's summary).
+fn compare_saying(images: &[&str], telemetry: &Path, model: &Path, out: &str, more: &[&str]) -> std::process::Output {
     let dir = flight();
     let out = dir.join(out);
     let mut args = vec!["compare"];
@@ -63,7 +68,8 @@ fn compare_from(images: &[&str], telemetry: &Path, model: &Path, out: &str) -> s
         &["--frame-times", dir.join("FRAMES.csv").to_str().unwrap(),
         "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1",
         "--board-mount", "-0.15,0.2,0.08,180,0,0", "--telemetry", telemetry.to_str().unwrap(), "--model", model.to_str().unwrap(),
-        "--out", out.to_str().unwrap(), "-q"],
+        "--out", out.to_str().unwrap()],
+        more,
     ]
     .concat())
 }
@@ -373,6 +379,40 @@ fn bad_input_is_named() {
     assert_eq!(out.status.code(), Some(2), "expected a refusal: {}", text(&out.stderr));
     let e = text(&out.stderr);
     assert!(e.contains("training range") && e.contains("model_far.json") && e.contains("--in-range-only"), "{e}");
+}
+
+/// The flight's tlog as a MAVLink router or a bad link would deliver it, with packets
+/// inserted by pymavlink (tests/peers/pymavlink_insert_hostile.py): quaternions of zeros,
+/// NaN rolls, a time_boot_ms of 4e9, and a second vehicle 50 m away. Every one is left out
+/// and counted by kind, and compare's figures and rows are those of the clean log to the
+/// last digit.
+#[test]
+fn hostile_packets_change_no_figure_and_are_counted() {
+    let dir = flight();
+    let hostile = dir.join("hostile.tlog");
+    let peer = std::process::Command::new("python3").arg(repo("tests/peers/pymavlink_insert_hostile.py")).arg(dir.join("flight.tlog")).arg(&hostile).output().expect("python3 runs");
+    assert!(peer.status.success(), "{}", text(&peer.stderr));
+    let inserted: Value = serde_json::from_slice(&peer.stdout).unwrap();
+    let model = repo("configs/error_model.json");
+    let video_file = dir.join("video.avi");
+    let video = ["--video", video_file.to_str().unwrap()];
+    let clean = compare(&dir.join("flight.tlog"), &model, "clean-for-hostile");
+    assert!(clean.status.success(), "{}", text(&clean.stderr));
+    let out = compare_saying(&video, &hostile, &model, "hostile", &[]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    for file in ["compare.json", "compare.csv", "quad.csv"] {
+        let (a, b) = (std::fs::read(dir.join("clean-for-hostile").join(file)).unwrap(), std::fs::read(dir.join("hostile").join(file)).unwrap());
+        assert!(a == b, "{file} differs between the clean and the hostile log");
+    }
+    let said = text(&out.stdout);
+    let n = |k: &str| inserted[k].as_u64().unwrap();
+    let not_finite = format!("{} not finite", n("zero_quaternion") + n("nan_roll"));
+    let jumped = format!("{} with a time_boot_ms that jumped", n("time_jump"));
+    let others = format!("{} from vehicles other than system 1, component 1", n("other_vehicle"));
+    for want in [&not_finite, &jumped, &others] {
+        assert!(said.contains(want.as_str()), "`{want}` not in the summary:\n{said}");
+    }
+    assert!(text(&out.stderr).contains("system 2, component 1 sends pose messages too"), "{}", text(&out.stderr));
 }
 
 /// Attitude stamped 4 ms and position 7 ms after the instants they describe, by a drone

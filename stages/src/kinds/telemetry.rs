@@ -24,7 +24,8 @@ use crate::messages::{MavPacket, QuadPose};
 use crate::synthetic::quad_sim::{ErrorModel, Hover, QuadSim};
 use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::telemetry::links::{Address, Link, Wake};
-use crate::telemetry::quad_pose::{Merger, PosePart};
+use crate::telemetry::quad_pose::{Merger, PosePart, Rejected};
+use crate::telemetry::vehicle::VehicleFilter;
 
 /// Every valid packet as it came, for recording.
 pub const PACKETS: Out<MavPacket> = Out::new(0, "packets");
@@ -75,6 +76,12 @@ pub struct TelemetryParams {
     /// a tlog at its recorded pace, or as fast as downstream takes it
     #[serde(default)]
     pub pacing: OneOf<super::Pacings>,
+    /// the MAVLink system id whose pose messages are the drone's (0: the first heard sending one); others are counted and left out
+    #[serde(default)]
+    pub sysid: u8,
+    /// the component id within it (0: the first heard sending a pose)
+    #[serde(default)]
+    pub compid: u8,
 }
 
 enum Feed {
@@ -118,6 +125,9 @@ pub struct Telemetry {
     feed: Feed,
     realtime: bool,
     merger: Merger,
+    vehicle: VehicleFilter,
+    /// Pose parts left out for values no vehicle can have, by [`Rejected::ALL`]'s order.
+    rejected: [u64; Rejected::ALL.len()],
     damage: Damage,
     packets: u64,
     undecodable: u64,
@@ -158,6 +168,7 @@ impl StageKind for Telemetry {
         } else {
             Telemetry::new(&p.source, realtime)?
         };
+        t.vehicle = VehicleFilter::new(p.sysid, p.compid);
         t.resume(ctx.resume);
         t.sim_end_s = (duration_s > 0.0).then_some(duration_s);
         // A sim's duration is simulated time (it may run faster than real time); a link's is real.
@@ -236,7 +247,7 @@ impl Telemetry {
 
     /// A stage on `feed` that has sent nothing yet; `damage` is what reading a log found.
     fn with_feed(feed: Feed, realtime: bool, damage: Damage) -> Telemetry {
-        Telemetry { feed, realtime, merger: Merger::default(), damage, packets: 0, undecodable: 0, end_ns: None, sim_end_s: None }
+        Telemetry { feed, realtime, merger: Merger::default(), vehicle: VehicleFilter::default(), rejected: [0; Rejected::ALL.len()], damage, packets: 0, undecodable: 0, end_ns: None, sim_end_s: None }
     }
 
     fn send(&mut self, out: &mut Outputs, t_log_us: u64, bytes: &[u8]) -> Result<(), StageError> {
@@ -245,12 +256,22 @@ impl Telemetry {
         out.send(PACKETS, &MavPacket::new(t_log_us, bytes))?;
         let Scan::Packet(p) = scan(bytes) else { return Ok(()) };
         match p.decode() {
+            Some(msg) if Merger::carries_pose(&msg) && !self.vehicle.admits(p.sysid, p.compid) => {}
             Some(msg) => {
-                if let Some(q) = self.merger.update(t_log_us, &msg) {
-                    out.send(QUAD, &q)?;
-                }
+                let merged = self.merger.update(t_log_us, &msg);
+                self.merged(out, merged)?;
             }
             None => self.undecodable += 1,
+        }
+        Ok(())
+    }
+
+    /// Sends a merged pose, or counts why a part was left out.
+    fn merged(&mut self, out: &mut Outputs, merged: Result<Option<QuadPose>, Rejected>) -> Result<(), StageError> {
+        match merged {
+            Ok(Some(q)) => out.send(QUAD, &q)?,
+            Ok(None) => {}
+            Err(why) => self.rejected[Rejected::ALL.iter().position(|r| *r == why).unwrap_or(0)] += 1,
         }
         Ok(())
     }
@@ -290,9 +311,8 @@ impl Source for Telemetry {
                 }
                 out.set_origin(*next as u64, monotonic_ns());
                 *next += 1;
-                if let Some(q) = self.merger.part(t, part) {
-                    out.send(QUAD, &q)?;
-                }
+                let merged = self.merger.part(t, part);
+                self.merged(out, merged)?;
                 Ok(Poll::Ready)
             }
             Feed::Sim { sim, bytes, start, t_s, started, truth, truth_path, truth_until } => {
@@ -376,7 +396,22 @@ impl Source for Telemetry {
             ("crc_errors", self.damage.crc_errors),
             ("undecodable", self.undecodable),
             ("reopened", reopened),
+            ("other_vehicles", self.vehicle.left_out()),
         ]
+        .into_iter()
+        .chain(Rejected::ALL.iter().zip(self.rejected).map(|(r, n)| (r.counter(), n)))
+        .collect()
+    }
+
+    /// What was left out of the drone's pose, if anything: other vehicles' messages and
+    /// values no vehicle can have.
+    fn summary(&self) -> Option<String> {
+        let mut parts: Vec<String> = Rejected::ALL.iter().zip(self.rejected).filter(|(_, n)| *n > 0).map(|(r, n)| format!("{n} {}", r.words())).collect();
+        if self.vehicle.left_out() > 0 {
+            let (s, c) = self.vehicle.chosen().unwrap_or_default();
+            parts.push(format!("{} from vehicles other than system {s}, component {c}", self.vehicle.left_out()));
+        }
+        (!parts.is_empty()).then(|| format!("telemetry: pose messages left out: {}", parts.join(", ")))
     }
 }
 

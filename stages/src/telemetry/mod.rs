@@ -6,7 +6,8 @@
 //! - [`dataflash`]: ArduPilot's onboard logs (`.bin`);
 //! - [`ulog`]: PX4's onboard logs (`.ulg`);
 //! - [`quad_pose`]: attitude and position, from MAVLink or an onboard log, merged into one
-//!   pose stream.
+//!   pose stream, every value checked;
+//! - [`vehicle`]: which system's pose messages are the drone's.
 
 pub mod dataflash;
 pub mod framing;
@@ -14,3 +15,4 @@ pub mod links;
 pub mod quad_pose;
 pub mod tlog;
 pub mod ulog;
+pub mod vehicle;

@@ -23,6 +23,55 @@ pub enum PosePart {
     Fix([f64; 3]),
 }
 
+/// Why a pose part was left out. Each is counted by the telemetry stage; none reaches compare.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejected {
+    /// A NaN or an infinity, or a quaternion far from unit length (one of zeros normalises to
+    /// NaN).
+    NotFinite,
+    /// Finite but impossible: an angle beyond a whole turn, a position over 100 km from the
+    /// EKF's origin, a latitude beyond ±90°.
+    OutOfRange,
+    /// A GPS position of exactly 0°, 0°: what an autopilot sends before its first fix.
+    NoFix,
+    /// A `time_boot_ms` that jumps from the vehicle's clock so far and is not confirmed by the
+    /// next message (one corrupted packet, not a reboot).
+    TimeJump,
+}
+
+impl Rejected {
+    pub const ALL: [Rejected; 4] = [Rejected::NotFinite, Rejected::OutOfRange, Rejected::NoFix, Rejected::TimeJump];
+
+    /// What it is, in a summary's words.
+    pub fn words(self) -> &'static str {
+        match self {
+            Rejected::NotFinite => "not finite (NaN, or a quaternion far from unit length)",
+            Rejected::OutOfRange => "out of range",
+            Rejected::NoFix => "GPS positions before a fix (0°, 0°)",
+            Rejected::TimeJump => "with a time_boot_ms that jumped",
+        }
+    }
+
+    /// Its name among the stage's counters.
+    pub fn counter(self) -> &'static str {
+        match self {
+            Rejected::NotFinite => "rejected_not_finite",
+            Rejected::OutOfRange => "rejected_out_of_range",
+            Rejected::NoFix => "rejected_no_fix",
+            Rejected::TimeJump => "rejected_time_jump",
+        }
+    }
+}
+
+/// How far a part's time may step from the last one taken, ms, before the next must confirm
+/// it: forward over a link's dropout of up to 10 s, back over parts that arrive out of order.
+const MAX_STEP_FORWARD_MS: i32 = 10_000;
+const MAX_STEP_BACK_MS: i32 = 2_000;
+/// The farthest from the EKF's origin a local position may be, metres.
+const MAX_LOCAL_M: f64 = 100_000.0;
+/// How far from unit length a quaternion may be: a float's rounding, with room to spare.
+const MAX_QUATERNION_NORM_ERROR: f64 = 0.05;
+
 #[derive(Debug, Default)]
 pub struct Merger {
     attitude: Option<(u32, [f64; 3])>,
@@ -31,48 +80,91 @@ pub struct Merger {
     local_seen: bool,
     /// The first GPS fix: latitude, longitude (rad), altitude (m).
     origin: Option<[f64; 3]>,
+    /// The vehicle's time of the last part taken, and a jump from it that waits for the next
+    /// part to confirm it.
+    last_t: Option<u32>,
+    jumped_to: Option<u32>,
 }
 
 impl Merger {
-    /// The sample a message makes, if it carries a pose part.
-    pub fn update(&mut self, t_log_us: u64, msg: &MavMessage) -> Option<QuadPose> {
-        match msg {
-            MavMessage::ATTITUDE(m) => Some(self.attitude(t_log_us, m.time_boot_ms, [m.roll as f64, m.pitch as f64, m.yaw as f64])),
+    /// Whether `msg` is one of the messages that carry a part of the pose.
+    pub fn carries_pose(msg: &MavMessage) -> bool {
+        matches!(msg, MavMessage::ATTITUDE(_) | MavMessage::ATTITUDE_QUATERNION(_) | MavMessage::LOCAL_POSITION_NED(_) | MavMessage::GLOBAL_POSITION_INT(_))
+    }
+
+    /// The sample a message makes, if it carries a pose part; a part whose values cannot be
+    /// true is left out and says why.
+    pub fn update(&mut self, t_log_us: u64, msg: &MavMessage) -> Result<Option<QuadPose>, Rejected> {
+        let (t, part) = match msg {
+            MavMessage::ATTITUDE(m) => (m.time_boot_ms, PosePart::Attitude([m.roll as f64, m.pitch as f64, m.yaw as f64])),
             MavMessage::ATTITUDE_QUATERNION(m) => {
-                let q = UnitQuaternion::from_quaternion(Quaternion::new(m.q1 as f64, m.q2 as f64, m.q3 as f64, m.q4 as f64));
-                Some(self.attitude(t_log_us, m.time_boot_ms, euler_from_matrix(q.to_rotation_matrix().matrix())))
+                let q = Quaternion::new(m.q1 as f64, m.q2 as f64, m.q3 as f64, m.q4 as f64);
+                if !((q.norm() - 1.0).abs() <= MAX_QUATERNION_NORM_ERROR) {
+                    return Err(Rejected::NotFinite);
+                }
+                (m.time_boot_ms, PosePart::Attitude(euler_from_matrix(UnitQuaternion::from_quaternion(q).to_rotation_matrix().matrix())))
             }
-            MavMessage::LOCAL_POSITION_NED(m) => Some(self.local(t_log_us, m.time_boot_ms, [m.x as f64, m.y as f64, m.z as f64])),
-            MavMessage::GLOBAL_POSITION_INT(m) => self.global(t_log_us, m.time_boot_ms, m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3),
-            _ => None,
-        }
+            MavMessage::LOCAL_POSITION_NED(m) => (m.time_boot_ms, PosePart::Local([m.x as f64, m.y as f64, m.z as f64])),
+            MavMessage::GLOBAL_POSITION_INT(m) => (m.time_boot_ms, PosePart::Fix([m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3])),
+            _ => return Ok(None),
+        };
+        self.take(t_log_us, t, part)
     }
 
     /// The sample an onboard log's part makes, at the vehicle's `t` ms (such a log has no
     /// host time: `t_log_us` is 0).
-    pub fn part(&mut self, t: u32, part: PosePart) -> Option<QuadPose> {
-        match part {
-            PosePart::Attitude(rpy) => Some(self.attitude(0, t, rpy)),
-            PosePart::Local(ned) => Some(self.local(0, t, ned)),
-            PosePart::Fix(f) => self.global(0, t, f[0], f[1], f[2]),
+    pub fn part(&mut self, t: u32, part: PosePart) -> Result<Option<QuadPose>, Rejected> {
+        self.take(0, t, part)
+    }
+
+    fn take(&mut self, t_log_us: u64, t: u32, part: PosePart) -> Result<Option<QuadPose>, Rejected> {
+        check(&part)?;
+        self.check_time(t)?;
+        Ok(match part {
+            PosePart::Attitude(rpy) => Some(self.attitude(t_log_us, t, rpy)),
+            PosePart::Local(ned) => Some(self.local(t_log_us, t, ned)),
+            PosePart::Fix(f) => self.global(t_log_us, t, f[0], f[1], f[2]),
+        })
+    }
+
+    /// A part's time must follow the vehicle's clock so far. A jump is taken only when the
+    /// next part agrees with it: an autopilot that rebooted, or a link back after a long
+    /// dropout, costs one part; one packet with a wild time costs only itself.
+    fn check_time(&mut self, t: u32) -> Result<(), Rejected> {
+        let near = |from: u32| (-MAX_STEP_BACK_MS..=MAX_STEP_FORWARD_MS).contains(&(t.wrapping_sub(from) as i32));
+        match self.last_t {
+            Some(last) if !near(last) => {
+                if self.jumped_to.is_some_and(near) {
+                    self.jumped_to = None;
+                    self.last_t = Some(t);
+                    return Ok(());
+                }
+                self.jumped_to = Some(t);
+                Err(Rejected::TimeJump)
+            }
+            _ => {
+                self.jumped_to = None;
+                self.last_t = Some(self.last_t.map_or(t, |last| if (t.wrapping_sub(last) as i32) > 0 { t } else { last }));
+                Ok(())
+            }
         }
     }
 
     /// An attitude (rad), at the vehicle's `t` ms.
-    pub fn attitude(&mut self, t_log_us: u64, t: u32, rpy: [f64; 3]) -> QuadPose {
+    fn attitude(&mut self, t_log_us: u64, t: u32, rpy: [f64; 3]) -> QuadPose {
         self.attitude = Some((t, rpy));
         self.sample(t_log_us, t, FRESH_ATTITUDE)
     }
 
     /// A position north-east-down (m) from the EKF origin.
-    pub fn local(&mut self, t_log_us: u64, t: u32, ned: [f64; 3]) -> QuadPose {
+    fn local(&mut self, t_log_us: u64, t: u32, ned: [f64; 3]) -> QuadPose {
         self.local_seen = true;
         self.position = Some((t, ned));
         self.sample(t_log_us, t, FRESH_POSITION)
     }
 
     /// A GPS fix (degrees, metres), used only while no local position has been seen.
-    pub fn global(&mut self, t_log_us: u64, t: u32, lat_deg: f64, lon_deg: f64, alt_m: f64) -> Option<QuadPose> {
+    fn global(&mut self, t_log_us: u64, t: u32, lat_deg: f64, lon_deg: f64, alt_m: f64) -> Option<QuadPose> {
         if self.local_seen {
             return None;
         }
@@ -99,6 +191,32 @@ impl Merger {
     }
 }
 
+/// Whether a part's values can be true (a little beyond each range, for rounding).
+fn check(part: &PosePart) -> Result<(), Rejected> {
+    use std::f64::consts::TAU;
+    let values = match part {
+        PosePart::Attitude(v) | PosePart::Local(v) | PosePart::Fix(v) => v,
+    };
+    if !values.iter().all(|v| v.is_finite()) {
+        return Err(Rejected::NotFinite);
+    }
+    let slack = 1e-3;
+    let fine = match part {
+        // Angles come wrapped in more than one way: yaw as −π…π or 0…2π, and a real
+        // ArduCopter log that flipped has rolls of −181° (tests/telemetry.rs). So an angle is
+        // only impossible beyond a whole turn either way: garbage, not a representation.
+        PosePart::Attitude(rpy) => rpy.iter().all(|a| a.abs() <= TAU + slack),
+        PosePart::Local(ned) => ned.iter().all(|v| v.abs() <= MAX_LOCAL_M),
+        PosePart::Fix([lat, lon, alt]) => {
+            if *lat == 0.0 && *lon == 0.0 {
+                return Err(Rejected::NoFix);
+            }
+            lat.abs() <= 90.0 && lon.abs() <= 180.0 && (-1_000.0..=50_000.0).contains(alt)
+        }
+    };
+    if fine { Ok(()) } else { Err(Rejected::OutOfRange) }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -108,20 +226,20 @@ mod tests {
     fn parts_merge_with_their_ages_and_gps_becomes_local_ned() {
         let mut m = Merger::default();
         let att = MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: 1000, roll: 0.1, pitch: -0.2, yaw: 1.5, ..Default::default() });
-        let s = m.update(1, &att).unwrap();
+        let s = m.update(1, &att).unwrap().unwrap();
         assert_eq!((s.fresh, s.attitude_age_ms, s.position_age_ms), (FRESH_ATTITUDE, 0.0, -1.0));
         // 1e-5° of latitude north is 1.112 m; of longitude at 60° N, half that east.
         let fix = |t, lat: i32, lon: i32, alt| MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { time_boot_ms: t, lat, lon, alt, ..Default::default() });
-        m.update(2, &fix(1100, 600_000_000, 100_000_000, 50_000));
-        let s = m.update(3, &fix(1200, 600_000_100, 100_000_100, 49_000)).unwrap();
+        m.update(2, &fix(1100, 600_000_000, 100_000_000, 50_000)).unwrap();
+        let s = m.update(3, &fix(1200, 600_000_100, 100_000_100, 49_000)).unwrap().unwrap();
         assert_eq!((s.fresh, s.attitude_age_ms, s.position_from_gps), (FRESH_POSITION, 200.0, 1));
         assert!((s.ned[0] - 1.11195).abs() < 1e-4 && (s.ned[1] - 0.55597).abs() < 1e-4 && (s.ned[2] - 1.0).abs() < 1e-9, "{:?}", s.ned);
         assert!((s.rpy[2] - 1.5).abs() < 1e-7);
         // Once the EKF's local position arrives, it is the position.
         let local = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: 1300, x: 3.0, y: 4.0, z: -2.0, ..Default::default() });
-        let s = m.update(4, &local).unwrap();
+        let s = m.update(4, &local).unwrap().unwrap();
         assert_eq!((s.ned, s.position_from_gps), ([3.0, 4.0, -2.0], 0));
-        assert!(m.update(5, &fix(1400, 600_001_000, 100_000_000, 40_000)).is_none());
+        assert_eq!(m.update(5, &fix(1400, 600_001_000, 100_000_000, 40_000)), Ok(None));
     }
 
     #[test]
@@ -130,9 +248,52 @@ mod tests {
         let (roll, pitch, yaw) = (0.3f64, -0.2f64, 2.5f64);
         let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
         let msg = MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA { time_boot_ms: 10, q1: q.w as f32, q2: q.i as f32, q3: q.j as f32, q4: q.k as f32, ..Default::default() });
-        let s = Merger::default().update(1, &msg).unwrap();
+        let s = Merger::default().update(1, &msg).unwrap().unwrap();
         for (got, want) in s.rpy.iter().zip([roll, pitch, yaw]) {
             assert!((got - want).abs() < 1e-6, "{:?}", s.rpy);
         }
+    }
+
+    /// Values no vehicle can have, each told by hand: a NaN roll, a quaternion of zeros
+    /// (which would normalise to NaN), a pitch of 400°, a position 1000 km out, a fix at
+    /// 0°, 0°, a latitude of 91°. Each is refused by kind, and the merged pose is untouched.
+    #[test]
+    fn impossible_values_are_refused_by_kind() {
+        use mavlink::ardupilotmega::ATTITUDE_QUATERNION_DATA;
+        let mut m = Merger::default();
+        let att = |t, roll: f32, pitch: f32| MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: t, roll, pitch, yaw: 0.5, ..Default::default() });
+        let good = m.update(1, &att(1000, 0.1, 0.2)).unwrap().unwrap();
+        assert_eq!(m.update(2, &att(1010, f32::NAN, 0.2)), Err(Rejected::NotFinite));
+        assert_eq!(m.update(2, &att(1010, 0.1, f32::INFINITY)), Err(Rejected::NotFinite));
+        let zeros = MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA { time_boot_ms: 1020, ..Default::default() });
+        assert_eq!(m.update(3, &zeros), Err(Rejected::NotFinite));
+        assert_eq!(m.update(4, &att(1030, 0.1, 7.0)), Err(Rejected::OutOfRange));
+        let local = |x| MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: 1040, x, ..Default::default() });
+        assert_eq!(m.update(5, &local(1.0e6)), Err(Rejected::OutOfRange));
+        let fix = |lat, lon| MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { time_boot_ms: 1050, lat, lon, alt: 10_000, ..Default::default() });
+        assert_eq!(m.update(6, &fix(0, 0)), Err(Rejected::NoFix));
+        assert_eq!(m.update(7, &fix(910_000_000, 0)), Err(Rejected::OutOfRange));
+        let next = m.update(8, &att(1060, 0.1, 0.2)).unwrap().unwrap();
+        assert_eq!((next.rpy, next.position_age_ms), (good.rpy, -1.0), "nothing refused entered the pose");
+        assert!(m.update(9, &att(1070, -3.16, 0.2)).is_ok(), "a roll of −181°, as a flipped ArduCopter logs it");
+    }
+
+    /// One packet with a wild time is left out and the clock goes on; a jump that the next
+    /// message confirms (the autopilot rebooted) is taken, at the cost of one message.
+    #[test]
+    fn a_time_jump_counts_only_when_the_next_message_agrees() {
+        let mut m = Merger::default();
+        let att = |t| MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: t, roll: 0.1, ..Default::default() });
+        for t in [5_000, 5_020, 5_010, 5_040] {
+            assert!(m.update(0, &att(t)).is_ok(), "{t}: out of order by a little is fine");
+        }
+        assert_eq!(m.update(0, &att(4_000_000_000)), Err(Rejected::TimeJump));
+        assert_eq!(m.update(0, &att(5_060)).unwrap().unwrap().time_boot_ms, 5_060);
+        assert_eq!(m.update(0, &att(5_080 + 10_001)), Err(Rejected::TimeJump), "a dropout over 10 s waits for a second message");
+        assert!(m.update(0, &att(5_080 + 10_021)).is_ok());
+        // A reboot: the clock starts again near 0.
+        assert_eq!(m.update(0, &att(30)), Err(Rejected::TimeJump));
+        assert_eq!(m.update(0, &att(50)).unwrap().unwrap().time_boot_ms, 50);
+        assert!(m.update(0, &att(70)).is_ok());
     }
 }
