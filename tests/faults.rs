@@ -561,3 +561,59 @@ fn a_frozen_latest_reader_holds_back_no_keep_all_reader() {
     assert_eq!(processed + skipped, report(&run, "pose")["sent"].as_u64().unwrap(), "glance: every pose processed or passed over");
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
+
+/// A power cut, as near as a test on a running machine can make one: every process of the
+/// run killed at once (SIGKILL to its process group) at a moment drawn at random over its
+/// start, its middle and its end, 20 times. Each time every row of poses.csv is whole but
+/// perhaps the last one being written, and compare.json is either absent or whole: never
+/// torn. What SIGKILL cannot show is the disk: the kernel's page cache outlives the
+/// processes, so whether the rows were synced (every second, `engine::durable`) is not
+/// tested here, only that nothing depends on a process finishing to be whole.
+#[test]
+fn a_run_killed_whole_at_random_keeps_whole_rows_and_no_torn_summary() {
+    use std::os::unix::process::CommandExt;
+    use std::process::Stdio;
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let graph = demo_of(dir.path(), false, 3.0);
+    let mut pids = Vec::new();
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let (mut finished, mut summaries) = (0, 0);
+    for round in 0..20 {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let after = Duration::from_millis(300 + (state >> 33) % 6000);
+        let out = dir.path().join(format!("out{round}"));
+        let mut child = bin().args(["run", graph.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::null()).process_group(0).spawn().expect("posewatch starts");
+        let pid = child.id();
+        pids.push(pid);
+        std::thread::sleep(after);
+        finished += matches!(child.try_wait(), Ok(Some(_))) as u32;
+        // SAFETY: a signal to the process group the child leads.
+        unsafe { libc::kill(-(pid as i32), libc::SIGKILL) };
+        let _ = child.wait();
+        if let Ok(text) = std::fs::read_to_string(out.join("poses.csv")) {
+            let mut lines: Vec<&str> = text.split_inclusive('\n').collect();
+            let fields = lines.first().map_or(0, |h| h.split(',').count());
+            if lines.last().is_some_and(|l| !l.ends_with('\n')) {
+                let torn = lines.pop().unwrap();
+                assert!(torn.split(',').count() <= fields, "round {round}: a last row longer than a row: {torn}");
+            }
+            for (k, l) in lines.iter().enumerate() {
+                assert_eq!(l.trim_end().split(',').count(), fields, "round {round} ({after:?}): poses.csv line {} is not a whole row: {l}", k + 1);
+            }
+        }
+        if let Ok(bytes) = std::fs::read(out.join("compare.json")) {
+            let v: serde_json::Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("round {round} ({after:?}): compare.json is torn: {e}"));
+            assert!(v["samples"].is_u64(), "round {round}: {v}");
+            summaries += 1;
+        }
+    }
+    eprintln!("{finished} of 20 runs had ended by themselves before the kill; {summaries} left a compare.json");
+    // The next run sweeps what the killed ones left.
+    let g = synthetic_graph(dir.path(), 1.0, "fast", "never");
+    let next = run(&["run", g.to_str().unwrap(), "--out", dir.path().join("next").to_str().unwrap(), "-q"]);
+    assert!(next.status.success(), "{}", text(&next.stderr));
+    for pid in pids {
+        assert!(leftovers(pid).is_empty(), "run {pid} left: {:?}", leftovers(pid));
+    }
+}

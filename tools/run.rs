@@ -244,5 +244,5 @@ fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool)
         "links": summary.links,
     });
     let path = out.join("run.json");
-    std::fs::write(&path, serde_json::to_vec_pretty(&json).unwrap_or_default()).map_err(|e| format!("{}: {e}", path.display()))
+    posewatch_engine::durable::write(&path, &serde_json::to_vec_pretty(&json).unwrap_or_default()).map_err(|e| format!("{}: {e}", path.display()))
 }

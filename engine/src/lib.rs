@@ -10,6 +10,7 @@
 
 pub mod clock;
 pub mod diag;
+pub mod durable;
 pub mod graph;
 pub mod health;
 pub mod inproc;

@@ -225,6 +225,7 @@ pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut 
         }
     };
     ports.end()?;
+    crate::durable::sync_now();
     let mut report = counters.report(name, host);
     report.counters = own.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
     if counters.restored > 0 {

@@ -197,7 +197,8 @@ impl BuildContext<'_> {
     /// made) for a sink to write through a buffer (the path comes back for error messages).
     /// A first start creates it, with its header; a restart carries on the file its earlier life wrote: cut back to the last whole line
     /// or record (what a crash cut off mid-row), then appended to. A sink flushes whole
-    /// rows, so what is on disk is always whole rows but for that one.
+    /// rows, so what is on disk is always whole rows but for that one; and the file is synced
+    /// to the disk every second ([`crate::durable`]), so a power cut loses at most that.
     pub fn open_output(&self, file_name: &str, layout: Layout) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), String> {
         use std::io::Write;
         let path = self.out_dir.join(file_name);
@@ -212,6 +213,9 @@ impl BuildContext<'_> {
             _ => 0,
         };
         let file = std::fs::OpenOptions::new().create(true).write(true).truncate(regular && whole == 0).open(&path).map_err(fail)?;
+        if regular {
+            crate::durable::keep_synced(&file).map_err(fail)?;
+        }
         let mut w = std::io::BufWriter::new(file);
         if regular && whole > 0 {
             w.get_ref().set_len(whole as u64).map_err(fail)?;

@@ -640,7 +640,7 @@ impl Compare {
         };
         w.flush().map_err(|e| fail(&tmp, e))?;
         drop(w);
-        std::fs::rename(&tmp, &self.csv_path).map_err(|e| fail(&self.csv_path, e))?;
+        posewatch_engine::durable::rename(&tmp, &self.csv_path).map_err(|e| fail(&self.csv_path, e))?;
         self.running = running;
         let clock = o.clock.map(|c| {
             json!({
@@ -672,7 +672,8 @@ impl Compare {
             "board_mount": format_pose(&self.s.mount),
             "units": ["m", "m", "m", "deg", "deg", "deg"],
         });
-        std::fs::write(&self.json_path, serde_json::to_string_pretty(&summary).expect("JSON of numbers")).map_err(|e| fail(&self.json_path, e))
+        // Whole or not at all: a power cut as it is written leaves the last finish's file.
+        posewatch_engine::durable::write(&self.json_path, serde_json::to_string_pretty(&summary).expect("JSON of numbers").as_bytes()).map_err(|e| fail(&self.json_path, e))
     }
 }
 

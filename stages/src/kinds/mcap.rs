@@ -98,7 +98,7 @@ impl Worker for McapRecord {
         }
         if let Some(r) = self.concluded.take() {
             r.finish().map_err(StageError)?;
-            std::fs::rename(self.concluded_path(), &self.path).map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
+            posewatch_engine::durable::rename(&self.concluded_path(), &self.path).map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
         }
         Ok(())
     }
