@@ -384,3 +384,60 @@ fn ctrl_c_on_both_hosts_finishes_both() {
         assert!(leftovers(pid).is_empty(), "{:?}", leftovers(pid));
     }
 }
+
+/// A peer that reaches the ground answers its questions for the post's poses with bytes
+/// that are no batch, beside the post's own answers. The ground's link counts every such
+/// answer as malformed, says so once, shows the count on its dashboard while the run goes
+/// on, and still gets every pose the post sent: nothing a peer sends ends the lane.
+#[test]
+fn a_peer_s_malformed_answers_are_counted_and_the_link_goes_on() {
+    use zenoh::Wait;
+    let _one = one_at_a_time();
+    let tmp = tempfile::tempdir().unwrap();
+    let port = free_port();
+    // The ground listens and the post connects, so that the stranger can reach the ground.
+    let shipped = graph(tmp.path(), "configs/demo-two-hosts.toml", port, port);
+    let endpoint = format!("[\"tcp/127.0.0.1:{port}\"]");
+    let reversed = std::fs::read_to_string(&shipped)
+        .unwrap()
+        .replace(&format!("[hosts.post]\nlisten = {endpoint}"), &format!("[hosts.post]\nconnect = {endpoint}"))
+        .replace(&format!("[hosts.ground]\nconnect = {endpoint}"), &format!("[hosts.ground]\nlisten = {endpoint}"));
+    assert!(reversed.contains(&format!("[hosts.ground]\nlisten = {endpoint}")), "the hosts' sections moved: {reversed}");
+    let g = tmp.path().join("reversed.toml");
+    std::fs::write(&g, reversed).unwrap();
+
+    let mut config = zenoh::Config::default();
+    for (key, value) in [("mode", "\"peer\"".to_string()), ("connect/endpoints", endpoint.clone()), ("scouting/multicast/enabled", "false".into()), ("connect/exit_on_failure", "false".into()), ("connect/retry", "{ period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2 }".into())] {
+        config.insert_json5(key, &value).unwrap();
+    }
+    let stranger = zenoh::open(config).wait().unwrap();
+    let queryable = stranger.declare_queryable("posewatch/demo-two-hosts/pose/poses/log").wait().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let answering = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut answered = 0u64;
+            while !stop.load(Ordering::SeqCst) {
+                if let Ok(Some(q)) = queryable.recv_timeout(Duration::from_millis(100)) {
+                    answered += q.reply(q.key_expr().clone(), b"not a batch of records".to_vec()).wait().is_ok() as u64;
+                }
+            }
+            answered
+        })
+    };
+    let mut shown = None;
+    let (post, ground) = both(&g, tmp.path(), "ground", 0, |_, _| shown = dashboard_link(&tmp.path().join("ground"), Duration::from_secs(8), |l| l["malformed"].as_u64().unwrap_or(0) > 0));
+    stop.store(true, Ordering::SeqCst);
+    let answered = answering.join().unwrap();
+    assert!(post.status.success(), "post: {}", text(&post.stderr));
+    assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
+    assert!(answered > 0, "the stranger was never asked: it did not reach the ground");
+    assert!(shown.is_some(), "the ground's dashboard never showed a malformed answer");
+    assert!(text(&ground.stderr).contains("counted as malformed"), "{}", text(&ground.stderr));
+    let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
+    let (sent, got) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
+    assert!(got["malformed"].as_u64().unwrap() > 0, "{got}");
+    assert_eq!(sent["messages"], got["messages"], "post sent {sent}, ground got {got}");
+    assert_eq!(got["lost"].as_u64(), Some(0), "{got}");
+    let _ = stranger.close().wait();
+}

@@ -73,6 +73,9 @@ fn targets() -> Vec<Target> {
         Target { name: "camera", run: camera, seeds: || repo_files(&["configs/camera_640x480.yml", "configs/camera_1280x720.yml"]) },
         Target { name: "graph", run: graph, seeds: || repo_files(&["configs/demo.toml", "configs/live.toml", "configs/hd.toml", "configs/flight-replay.toml"]) },
         Target { name: "frame-times", run: frame_times, seeds: || vec![b"source,t_unix_s\nframe_0000.png,1700000000.000000\nframe_0001.png,1700000000.033333\nframe_0002.png,1700000000.066667\n".to_vec()] },
+        Target { name: "link-batch", run: link_batch, seeds: link_batch_seeds },
+        Target { name: "link-frame", run: link_frame, seeds: link_frame_seeds },
+        Target { name: "http", run: http, seeds: || vec![b"GET /events?after=12&token=0123456789abcdef HTTP/1.1\r\nHost: 192.168.1.20:8080\r\nCookie: a=b; posewatch_token=0123456789abcdef\r\nLast-Event-ID: 40\r\nAuthorization: Bearer x\r\n\r\n".to_vec(), b"GET / HTTP/1.1\r\nHost: localhost\r\n\r\n".to_vec()] },
     ]
 }
 
@@ -156,6 +159,56 @@ fn graph(data: &[u8]) -> Outcome {
 
 fn frame_times(data: &[u8]) -> Outcome {
     outcome(posewatch_stages::vision::frame_files::parse_frame_times("FRAMES.csv", &String::from_utf8_lossy(data)))
+}
+
+/// A request head to the dashboard, through its parser and its access check (a token and
+/// a name to match).
+fn http(data: &[u8]) -> Outcome {
+    use posewatch_stages::dashboard::access::{Access, Credentials};
+    let access = Access::with_token("0123456789abcdef", &[]);
+    outcome(posewatch_stages::dashboard::server::parse_head(data).and_then(|r| {
+        let r = r.ok_or("not whole")?;
+        let c = Credentials { host: r.host.as_deref(), query: &r.query, cookie: r.cookie.as_deref(), authorization: r.authorization.as_deref() };
+        access.admit(&c).map_err(|refusal| refusal.message)
+    }))
+}
+
+/// A batch of records as another host's link answers a question (what a peer controls).
+fn link_batch(data: &[u8]) -> Outcome {
+    outcome(posewatch_engine::link::wire::read_batch(data).map(|(_, records)| records.len()))
+}
+
+fn link_batch_seeds() -> Vec<Vec<u8>> {
+    use posewatch_engine::link::wire::{write_batch, BatchHead};
+    let header = posewatch_engine::message::Header { seq: 7, ..Default::default() };
+    let payloads: [&[u8]; 3] = [b"", b"a pose's bytes", &[0u8; 300]];
+    let mut out = Vec::new();
+    write_batch(&mut out, BatchHead { run: 1, sent_ns: 2, held_ns: 3, oldest: 1, next: 4 }, payloads.iter().enumerate().map(|(k, p)| (k as u64 + 1, &header, 5, *p)));
+    vec![out]
+}
+
+/// A frame as it crosses to another host: its header, then JPEG.
+fn link_frame(data: &[u8]) -> Outcome {
+    let mut codec = posewatch_stages::vision::frame_link::JpegFrames::default();
+    let decoded = codec.wire_len(data).and_then(|n| {
+        let mut payload = vec![0u8; n];
+        codec.from_wire(data, &mut payload).map(|_| n)
+    });
+    outcome(decoded)
+}
+
+fn link_frame_seeds() -> Vec<Vec<u8>> {
+    use posewatch_stages::messages::FrameMeta;
+    let (w, h) = (32u32, 24u32);
+    let meta = FrameMeta { tag: bytemuck::Zeroable::zeroed(), width: w, height: h, channels: 1, stride: w };
+    let mut frame = bytemuck::bytes_of(&meta).to_vec();
+    frame.extend((0..w * h).map(|i| (i * 7 % 256) as u8));
+    let mut wire = Vec::new();
+    let ok = posewatch_stages::vision::frame_link::JpegFrames::default().to_wire(&frame, &mut wire);
+    if ok.is_err() {
+        return Vec::new();
+    }
+    vec![wire]
 }
 
 /// The repository the binary was built from: the seeds are its files.

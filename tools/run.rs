@@ -192,7 +192,8 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
     }
     for l in &summary.links {
         let (arrow, lat) = if l.direction == "in" { ("from", format!(", producer → here p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", l.latency_p50_ms, l.latency_p99_ms, l.latency_max_ms)) } else { ("to", String::new()) };
-        println!("  link: {} {arrow} host {}: {}, {} messages, {} kB, {} lost, {} outage(s) ({:.1} s down){lat}", l.port, l.hosts.join(", "), l.state, l.messages, l.bytes / 1000, l.lost, l.outages, l.down_s);
+        let malformed = if l.malformed > 0 { format!(", {} malformed and skipped", l.malformed) } else { String::new() };
+        println!("  link: {} {arrow} host {}: {}, {} messages, {} kB, {} lost, {} outage(s) ({:.1} s down){malformed}{lat}", l.port, l.hosts.join(", "), l.state, l.messages, l.bytes / 1000, l.lost, l.outages, l.down_s);
     }
     for (k, r) in summary.reports.iter().enumerate().filter(|(k, _)| graph.runs(*k) && graph_end(graph, *k)) {
         // Reports are one per stage, in the graph's order.

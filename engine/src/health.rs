@@ -54,7 +54,8 @@ pub struct LinkHealth {
     /// [`LINK_STATES`]'s index.
     pub state: u32,
     pub outages: u32,
-    pub _pad: u32,
+    /// [`crate::link::LinkReport::malformed`], saturating.
+    pub malformed: u32,
     pub messages: u64,
     pub bytes: u64,
     pub lost: u64,
@@ -83,7 +84,7 @@ impl LinkHealth {
             direction: (r.direction == "in") as u32,
             state: LINK_STATES.iter().position(|s| *s == r.state).unwrap_or(0) as u32,
             outages: r.outages,
-            _pad: 0,
+            malformed: r.malformed.min(u32::MAX as u64) as u32,
             messages: r.messages,
             bytes: r.bytes,
             lost: r.lost,

@@ -36,6 +36,11 @@ const LOG_BYTES: usize = 64 << 20;
 const BATCH_BYTES: usize = 1 << 20;
 /// After its inputs ended, how long the link waits for the other hosts to take what is left.
 pub const LINGER: Duration = Duration::from_secs(60);
+/// Questions waiting for the lane, all ports together; and held per port for records not
+/// yet here. A reading host has one question out per port at a time, so these are far
+/// beyond what honest hosts ask, and bound what others can make this host hold.
+const MAX_QUESTIONS: usize = 256;
+const MAX_HELD: usize = 64;
 
 struct Record {
     rec: u64,
@@ -108,7 +113,7 @@ impl Egress {
         }
         let node = ipc::node(config, &lane.thread("egress")).map_err(|e| e.0)?;
         let rung = std::sync::Arc::new(EventFd::new().map_err(|e| e.0)?);
-        let (tx, questions): (Sender<Question>, Receiver<Question>) = crossbeam_channel::unbounded();
+        let (tx, questions): (Sender<Question>, Receiver<Question>) = crossbeam_channel::bounded(MAX_QUESTIONS);
         let mut ports = Vec::new();
         for (k, input) in decl.inputs.iter().enumerate().filter(|(_, input)| on_lane(input)) {
             let (spec, reader) = crate::supervisor::input_spec(part, link, k);
@@ -120,8 +125,12 @@ impl Egress {
             let queryable = session
                 .declare_queryable(format!("{key}/log"))
                 .callback(move |q| {
-                    let _ = tx.send((slot, q));
-                    rung.ring();
+                    // Full: the question is dropped unanswered (zenoh tells the asker, which
+                    // asks again); a peer asking faster than this lane answers costs memory
+                    // no more.
+                    if tx.try_send((slot, q)).is_ok() {
+                        rung.ring();
+                    }
                 })
                 .wait()
                 .map_err(|e| format!("link: cannot offer `{name}` on zenoh ({key}/log): {e}"))?;
@@ -232,6 +241,9 @@ impl Egress {
             h.1 = h.1.max(from);
         }
         p.forget_taken();
+        if p.asked.len() >= MAX_HELD {
+            p.asked.remove(0);
+        }
         p.asked.push(Asked { query, from, since: Instant::now() });
     }
 

@@ -98,8 +98,17 @@ struct Port {
     lost: u64,
     outages: u32,
     down_s: f64,
+    /// Batches and records from the other host that could not be read, skipped.
+    malformed: u64,
     latency: hdrhistogram::Histogram<u64>,
     report: usize,
+}
+
+/// Why a record was not published: the other host's bytes (counted and skipped: nothing a
+/// peer sends ends the lane), or this host's shared memory (the lane cannot go on).
+enum Fault {
+    Peer(String),
+    Here(String),
 }
 
 pub struct Ingress {
@@ -154,6 +163,7 @@ impl Ingress {
                 lost: 0,
                 outages: 0,
                 down_s: 0.0,
+                malformed: 0,
                 latency: hdrhistogram::Histogram::new_with_bounds(1_000, 60_000_000_000, 3).expect("valid bounds"),
                 report,
             };
@@ -167,7 +177,21 @@ impl Ingress {
     }
 
     /// Until every port has ended: by its producer's end of stream, or by a stop request here.
+    /// A lane that cannot go on (this host's shared memory failed it) says so at once and
+    /// shows its ports down, rather than "up" until the run ends.
     pub fn run(mut self) -> Result<(), String> {
+        let ran = self.run_ports();
+        if let Err(e) = &ran {
+            eprintln!("posewatch: {e}; the link's lane from host(s) {} stops here", self.ports.iter().map(|p| p.from.as_str()).collect::<Vec<_>>().join(", "));
+            let mut reports = self.reports.lock().unwrap_or_else(|p| p.into_inner());
+            for p in self.ports.iter().filter(|p| !p.ended) {
+                reports[p.report].state = "down";
+            }
+        }
+        ran
+    }
+
+    fn run_ports(&mut self) -> Result<(), String> {
         while !self.ports.iter().all(|p| p.ended) {
             if self.stop.load(Ordering::Relaxed) {
                 for k in 0..self.ports.len() {
@@ -236,7 +260,13 @@ impl Ingress {
     }
 
     fn answered(&mut self, k: usize, bytes: &[u8], asked_ns: u64, got_ns: u64) -> Result<(), String> {
-        let (head, records) = wire::read_batch(bytes).map_err(|e| format!("link: `{}` from host {}: {e}", self.ports[k].name, self.ports[k].from))?;
+        let (head, records) = match wire::read_batch(bytes) {
+            Ok(batch) => batch,
+            Err(e) => {
+                self.malformed(k, &e);
+                return Ok(());
+            }
+        };
         self.clock.sample(asked_ns, got_ns, head.sent_ns, head.held_ns);
         let p = &mut self.ports[k];
         p.heard = Some(Instant::now());
@@ -251,13 +281,26 @@ impl Ingress {
             if r.rec < self.ports[k].next {
                 continue;
             }
-            self.forward(k, &r)?;
+            match self.forward(k, &r) {
+                Ok(()) => {}
+                Err(Fault::Peer(e)) => self.malformed(k, &e),
+                Err(Fault::Here(e)) => return Err(e),
+            }
         }
         Ok(())
     }
 
+    /// Counts what the other host sent that could not be read; says so the first time.
+    fn malformed(&mut self, k: usize, e: &str) {
+        let p = &mut self.ports[k];
+        if p.malformed == 0 {
+            eprintln!("posewatch: link: `{}` from host {}: {e}; skipped, and any more like it counted as malformed", p.name, p.from);
+        }
+        p.malformed += 1;
+    }
+
     /// Publishes a record here, as its producer would have.
-    fn forward(&mut self, k: usize, r: &Record) -> Result<(), String> {
+    fn forward(&mut self, k: usize, r: &Record) -> Result<(), Fault> {
         let mut header = r.header;
         header.t_capture_ns = self.clock.here(header.t_capture_ns);
         for hop in header.hops.iter_mut().take(header.n_hops as usize) {
@@ -269,28 +312,30 @@ impl Ingress {
         p.lost += r.rec - p.next;
         p.next = r.rec + 1;
         if header.is_end() {
-            p.send_end(node, header)?;
-            return Ok(());
+            return p.send_end(node, header).map_err(Fault::Here);
         }
         let len = match (p.fixed, p.codec.as_mut()) {
             (Some(n), _) => n,
-            (None, Some(c)) => c.decoded_len(r.data).map_err(|e| format!("link: `{}`: {e}", p.name))?,
+            (None, Some(c)) => c.decoded_len(r.data).map_err(Fault::Peer)?,
             (None, None) => r.data.len(),
         };
+        if p.fixed.is_some() && r.data.len() != len {
+            return Err(Fault::Peer(format!("a record of {} bytes where its message type has {len}: another version of posewatch on host {}?", r.data.len(), p.from)));
+        }
         if p.out.is_none() {
-            p.open(node, len)?;
+            p.open(node, len).map_err(Fault::Here)?;
         }
         if len > p.capacity {
-            return Err(format!("link: `{}`: a message of {len} bytes after one of {}: the other host's frames changed size", p.name, p.capacity));
+            return Err(Fault::Peer(format!("a message of {len} bytes after one of {}: the other host's frames changed size", p.capacity)));
         }
         let out = p.out.as_mut().expect("opened");
-        let mut loan = out.loan(len).map_err(|e| e.0)?;
+        let mut loan = out.loan(len).map_err(|e| Fault::Here(e.0))?;
         match (p.fixed, p.codec.as_mut()) {
-            (None, Some(c)) => c.decode(r.data, loan.payload_mut()).map_err(|e| format!("link: `{}`: {e}", p.name))?,
-            _ if r.data.len() == len => loan.payload_mut().copy_from_slice(r.data),
-            _ => return Err(format!("link: `{}`: a record of {} bytes where its message type has {len}: another version of posewatch on host {}?", p.name, r.data.len(), p.from)),
+            // The loan goes back unsent: nothing half-decoded is published.
+            (None, Some(c)) => c.decode(r.data, loan.payload_mut()).map_err(Fault::Peer)?,
+            _ => loan.payload_mut().copy_from_slice(r.data),
         }
-        out.send(loan, header).map_err(|e| e.0)?;
+        out.send(loan, header).map_err(|e| Fault::Here(e.0))?;
         p.last_seq = header.port_seq;
         p.messages += 1;
         p.bytes += r.data.len() as u64;
@@ -338,6 +383,7 @@ impl Ingress {
             r.bytes = p.bytes;
             r.lost = p.lost;
             r.outages = p.outages;
+            r.malformed = p.malformed;
             r.down_s = p.down_s + p.down_since.map_or(0.0, |t| t.elapsed().as_secs_f64());
             r.state = if p.ended { "ended" } else if p.heard.is_none() { "waiting" } else if p.down_since.is_some() { "down" } else { "up" };
             if !p.latency.is_empty() {

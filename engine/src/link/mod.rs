@@ -95,6 +95,9 @@ pub struct LinkReport {
     /// Times the other side went silent for more than [`session::SILENT`], and for how long.
     pub outages: u32,
     pub down_s: f64,
+    /// In: batches and records from the other host that could not be read (damaged, or from
+    /// another version), counted and skipped; the port goes on with the next.
+    pub malformed: u64,
     /// From the producer's send to the link's publishing it here (in), in ms.
     pub latency_p50_ms: f64,
     pub latency_p99_ms: f64,

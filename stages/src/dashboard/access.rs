@@ -50,6 +50,11 @@ impl Access {
         Ok(Access { token, hosts })
     }
 
+    /// An access with this token (a script's, or the fuzz target's).
+    pub fn with_token(token: &str, hosts: &[String]) -> Access {
+        Access { token: Some(token.to_string()), hosts: hosts.iter().map(|h| h.to_ascii_lowercase()).collect() }
+    }
+
     pub fn token(&self) -> Option<&str> {
         self.token.as_deref()
     }

@@ -72,7 +72,7 @@ pub fn health(names: &[String], health: &[StageHealth], links: &[LinkHealth]) ->
             json!({
                 "port": l.port_name(), "direction": if l.direction == 1 { "in" } else { "out" },
                 "state": LINK_STATES.get(l.state as usize).copied().unwrap_or("waiting"),
-                "messages": l.messages, "bytes": l.bytes, "lost": l.lost, "outages": l.outages, "down_s": l.down_ms as f64 / 1e3,
+                "messages": l.messages, "bytes": l.bytes, "lost": l.lost, "outages": l.outages, "malformed": l.malformed, "down_s": l.down_ms as f64 / 1e3,
                 "latency_p50_ms": l.latency_p50_us as f64 / 1e3, "latency_p99_ms": l.latency_p99_us as f64 / 1e3,
             })
         })

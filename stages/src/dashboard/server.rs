@@ -165,13 +165,13 @@ fn readable(listener: &TcpListener, timeout: Duration) -> bool {
 
 /// What a browser asked for: the path, its query, the id it last had, and what
 /// [`Access`] reads.
-struct Request {
-    path: String,
-    query: String,
-    last_event_id: Option<u64>,
-    host: Option<String>,
-    cookie: Option<String>,
-    authorization: Option<String>,
+pub struct Request {
+    pub path: String,
+    pub query: String,
+    pub last_event_id: Option<u64>,
+    pub host: Option<String>,
+    pub cookie: Option<String>,
+    pub authorization: Option<String>,
 }
 
 fn read_request(stream: &mut TcpStream) -> Result<Request, String> {
@@ -189,23 +189,33 @@ fn read_request(stream: &mut TcpStream) -> Result<Request, String> {
             return Err("closed before a whole request".into());
         }
         n += got;
-        let mut headers = [httparse::EMPTY_HEADER; 32];
-        let mut req = httparse::Request::new(&mut headers);
-        match req.parse(&buf[..n]) {
-            Ok(httparse::Status::Complete(_)) => {
-                if req.method != Some("GET") {
-                    return Err(format!("method {:?}: only GET is served", req.method));
-                }
-                let target = req.path.unwrap_or("/");
-                let (path, query) = target.split_once('?').unwrap_or((target, ""));
-                let header = |name: &str| req.headers.iter().find(|h| h.name.eq_ignore_ascii_case(name)).and_then(|h| std::str::from_utf8(h.value).ok()).map(|v| v.trim().to_string());
-                let last_event_id = header("last-event-id").and_then(|v| v.parse().ok());
-                return Ok(Request { path: path.to_string(), query: query.to_string(), last_event_id, host: header("host"), cookie: header("cookie"), authorization: header("authorization") });
-            }
-            Ok(httparse::Status::Partial) if n < buf.len() => continue,
-            Ok(httparse::Status::Partial) => return Err(format!("request head over {} bytes", buf.len())),
-            Err(e) => return Err(format!("not an HTTP request: {e}")),
+        match parse_head(&buf[..n])? {
+            Some(req) => return Ok(req),
+            None if n < buf.len() => continue,
+            None => return Err(format!("request head over {} bytes", buf.len())),
         }
+    }
+}
+
+/// A request head as a browser (or anyone) sent it: the request, None while it is not
+/// whole yet, or why it is not one the dashboard serves. Public for the fuzz target: these
+/// are the first bytes a stranger controls.
+pub fn parse_head(bytes: &[u8]) -> Result<Option<Request>, String> {
+    let mut headers = [httparse::EMPTY_HEADER; 32];
+    let mut req = httparse::Request::new(&mut headers);
+    match req.parse(bytes) {
+        Ok(httparse::Status::Complete(_)) => {
+            if req.method != Some("GET") {
+                return Err(format!("method {:?}: only GET is served", req.method));
+            }
+            let target = req.path.unwrap_or("/");
+            let (path, query) = target.split_once('?').unwrap_or((target, ""));
+            let header = |name: &str| req.headers.iter().find(|h| h.name.eq_ignore_ascii_case(name)).and_then(|h| std::str::from_utf8(h.value).ok()).map(|v| v.trim().to_string());
+            let last_event_id = header("last-event-id").and_then(|v| v.parse().ok());
+            Ok(Some(Request { path: path.to_string(), query: query.to_string(), last_event_id, host: header("host"), cookie: header("cookie"), authorization: header("authorization") }))
+        }
+        Ok(httparse::Status::Partial) => Ok(None),
+        Err(e) => Err(format!("not an HTTP request: {e}")),
     }
 }
 

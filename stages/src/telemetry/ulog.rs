@@ -179,7 +179,7 @@ fn parse_definition(text: &str) -> Option<(String, Definition)> {
 
 /// Flattens `name`'s definition onto `out` from byte `offset`; returns the offset after it.
 /// None if a type is undefined or the nesting loops.
-fn flatten(defs: &HashMap<String, Definition>, name: &str, prefix: &str, mut offset: usize, depth: usize, out: &mut Vec<Field>) -> Option<usize> {
+fn flatten(defs: &HashMap<String, Definition>, name: &str, prefix: &str, mut offset: usize, depth: usize, visits: &mut usize, out: &mut Vec<Field>) -> Option<usize> {
     if depth > 16 {
         return None;
     }
@@ -191,12 +191,19 @@ fn flatten(defs: &HashMap<String, Definition>, name: &str, prefix: &str, mut off
         }
         let names: Vec<String> = if *len == 0 { vec![format!("{prefix}{field}")] } else { (0..*len).map(|i| format!("{prefix}{field}[{i}]")).collect() };
         for n in names {
+            // Types of no fields take no bytes, so the layout's size cannot bound them: an
+            // array of 1000 of a type holding 1000 of another, 16 deep, would be walked for
+            // ever. Each name walked counts; a sample has at most a 64 KiB message's fields.
+            *visits += 1;
+            if *visits > MAX_LAYOUT {
+                return None;
+            }
             offset = match Scalar::parse(kind) {
                 Some(s) => {
                     out.push(Field { name: n, kind: s, offset });
                     offset + s.size()
                 }
-                None => flatten(defs, kind, &format!("{n}."), offset, depth + 1, out)?,
+                None => flatten(defs, kind, &format!("{n}."), offset, depth + 1, visits, out)?,
             };
             if offset > MAX_LAYOUT {
                 return None;
@@ -209,7 +216,7 @@ fn flatten(defs: &HashMap<String, Definition>, name: &str, prefix: &str, mut off
 /// The layout of topic `name`, with trailing padding dropped as pyulog drops it.
 fn topic(defs: &HashMap<String, Definition>, name: &str) -> Option<Topic> {
     let mut fields = Vec::new();
-    let max_len = flatten(defs, name, "", 0, 0, &mut fields)?;
+    let max_len = flatten(defs, name, "", 0, 0, &mut 0, &mut fields)?;
     while fields.last().is_some_and(|f| f.name.starts_with("_padding")) {
         fields.pop();
     }
@@ -353,6 +360,19 @@ mod tests {
         h.push(1);
         h.extend_from_slice(&0u64.to_le_bytes());
         h
+    }
+
+    /// Types with no fields, nested in arrays 16 deep, take no bytes: a log of them is refused
+    /// as a damaged format (it was walked for 1000^16 names, so without the bound this test
+    /// does not end).
+    #[test]
+    fn empty_nested_types_are_refused_at_once() {
+        let mut defs: HashMap<String, Definition> = HashMap::new();
+        defs.insert("t0".into(), vec![]);
+        for k in 1..=16 {
+            defs.insert(format!("t{k}"), vec![(format!("t{}", k - 1), 1000, "f".into())]);
+        }
+        assert!(topic(&defs, "t16").is_none());
     }
 
     /// A nested, padded topic flattens to pyulog's names and offsets, and a sample reads back
