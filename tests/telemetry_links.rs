@@ -12,17 +12,25 @@ use common::*;
 /// Starts the sender, waits for its `ready LINK`, records the link for `seconds`, and returns
 /// (what the sender sent, what was recorded and decoded, the recorder's summary).
 fn record_from(sender_args: &[&str], source: impl Fn(&str) -> String, seconds: &str) -> (Vec<String>, Vec<String>, String) {
+    let (sent, got, summary, _) = record_telling(sender_args, source, seconds, &[]);
+    (sent, got, summary)
+}
+
+/// [`record_from`] with more of the recorder's options, and what the sender said before it
+/// sent (its `heard ...` lines).
+fn record_telling(sender_args: &[&str], source: impl Fn(&str) -> String, seconds: &str, options: &[&str]) -> (Vec<String>, Vec<String>, String, Vec<String>) {
     let dir = tempfile::tempdir().unwrap();
     let mut sender = Command::new("python3").arg(repo("tests/peers/pymavlink_send.py")).args(sender_args).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().unwrap();
     let mut lines = BufReader::new(sender.stdout.take().unwrap()).lines();
     let ready = lines.next().unwrap().unwrap();
     let link = ready.strip_prefix("ready ").unwrap_or_else(|| panic!("sender said {ready}")).to_string();
     let tlog = dir.path().join("rec.tlog");
-    let out = run(&["telemetry", "record", "--source", &source(&link), "--duration", seconds, "--out", tlog.to_str().unwrap()]);
+    let out = run(&[&["telemetry", "record", "--source", &source(&link), "--duration", seconds, "--out", tlog.to_str().unwrap()], options].concat());
     assert!(out.status.success(), "{}", text(&out.stderr));
     let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
     sender.wait().unwrap();
     let sent: Vec<String> = rest.iter().skip_while(|l| *l != "sent").skip(1).cloned().collect();
+    let told: Vec<String> = rest.iter().take_while(|l| *l != "sent").cloned().collect();
     let csv_path = dir.path().join("rec.csv");
     let decoded = run(&["telemetry", "decode", tlog.to_str().unwrap(), "--out", csv_path.to_str().unwrap()]);
     assert!(decoded.status.success(), "{}", text(&decoded.stderr));
@@ -36,7 +44,7 @@ fn record_from(sender_args: &[&str], source: impl Fn(&str) -> String, seconds: &
             format!("{},{},{}", f[0], f[1], [2, 3, 4].map(|i| (f[i].parse::<f64>().unwrap() as f32).to_string()).join(","))
         })
         .collect();
-    (sent, got, text(&out.stdout))
+    (sent, got, text(&out.stdout), told)
 }
 
 #[test]
@@ -77,6 +85,31 @@ fn a_dropped_tcp_connection_is_reopened_and_nothing_is_lost() {
     assert!(summary.contains("1 reopenings of the link"), "{summary}");
 }
 
+/// A vehicle that sends only to a ground station it has heard, and streams nothing until
+/// asked (an ArduPilot told to send to a UDP address, with its stream rates at 0), reached
+/// by `udpout:` as MAVProxy spells it: pymavlink hears posewatch's HEARTBEAT as a ground
+/// station's (type 6, system 255, component 190) and its REQUEST_DATA_STREAM for the
+/// attitude at 50 Hz, addressed to the vehicle it heard; then every packet it sends arrives.
+#[test]
+fn udpout_reaches_a_vehicle_that_waits_for_a_ground_station_and_a_request() {
+    let port = 20000 + (std::process::id() % 20000) as u16 + 2;
+    let (sent, got, summary, told) = record_telling(&["vehicle-udp", &port.to_string(), "request"], |link| format!("udpout:{link}"), "6", &["--request-streams"]);
+    assert_eq!(sent.len(), 200, "{told:?}");
+    assert_eq!(got, sent, "{summary}");
+    assert!(told.iter().any(|l| l == "heard HEARTBEAT type=6 sysid=255 compid=190"), "{told:?}");
+    assert!(told.iter().any(|l| l.starts_with("heard REQUEST_DATA_STREAM target=1/1 stream=10 rate=50 start=1")), "{told:?}");
+}
+
+/// `tcpin:` listens, and the vehicle (or a router) connects to it.
+#[test]
+fn tcpin_takes_the_vehicle_s_connection() {
+    let port = 20000 + (std::process::id() % 20000) as u16 + 3;
+    let at = format!("127.0.0.1:{port}");
+    let (sent, got, summary) = record_from(&["tcp-connect", &at], |link| format!("tcpin:{link}"), "4");
+    assert_eq!(sent.len(), 200);
+    assert_eq!(got, sent, "{summary}");
+}
+
 #[test]
 fn bad_links_get_clear_errors_and_exit_2() {
     let dir = tempfile::tempdir().unwrap();
@@ -93,4 +126,7 @@ fn bad_links_get_clear_errors_and_exit_2() {
     let out = run(&["telemetry", "record", "--source", "radio:7", "--duration", "1", "--out", out_tlog.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("unknown kind `radio`"), "{}", text(&out.stderr));
+    let out = run(&["telemetry", "record", "--source", "udpout:nowhere", "--duration", "1", "--out", out_tlog.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("`nowhere`: expected HOST:PORT"), "{}", text(&out.stderr));
 }

@@ -180,7 +180,7 @@ fn row(w: &mut impl Write, t_us: u64, msg: &MavMessage) -> std::io::Result<()> {
 
 #[derive(clap::Args)]
 pub struct RecordArgs {
-    /// serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect) or tlog:PATH.
+    /// serial:PATH:BAUD, udp:HOST:PORT or udpin:HOST:PORT (listen), udpout:HOST:PORT (send to), tcp:HOST:PORT (connect), tcpin:HOST:PORT (listen) or tlog:PATH.
     #[arg(long)]
     pub source: String,
     /// Seconds to record (0: until the source ends or Ctrl-C).
@@ -189,6 +189,10 @@ pub struct RecordArgs {
     /// The telemetry log to write.
     #[arg(long)]
     pub out: PathBuf,
+    /// Ask the vehicle for its attitude and position streams, as a ground station does (for
+    /// an ArduPilot whose stream rates are 0).
+    #[arg(long)]
+    pub request_streams: bool,
 }
 
 /// `posewatch telemetry record`: the telemetry → tlog stages as a one-shot command, the same
@@ -201,9 +205,10 @@ pub fn record(a: RecordArgs) -> Result<(), Failure> {
     }
     let s = crate::run::toml_str;
     let text = format!(
-        "[graph]\nname = \"telemetry-record\"\ntransport = \"inproc\"\n\n[stages.telemetry]\nkind = \"telemetry\"\nsource = {}\nduration_s = {}\npacing = \"fast\"\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = {{ from = \"telemetry.packets\", queue = \"all\" }}\nname = {}\n",
+        "[graph]\nname = \"telemetry-record\"\ntransport = \"inproc\"\n\n[stages.telemetry]\nkind = \"telemetry\"\nsource = {}\nduration_s = {}\npacing = \"fast\"\nrequest_streams = {}\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = {{ from = \"telemetry.packets\", queue = \"all\" }}\nname = {}\n",
         s(&a.source),
         toml::Value::Float(a.duration),
+        a.request_streams,
         s(&stem)
     );
     let summary = crate::run::run_inline("posewatch-telemetry-record", &text, &[], out_dir, true)?;

@@ -8,12 +8,19 @@ receiver must decode (message,time_boot_ms,roll,pitch,yaw) after a line `sent`.
   udp HOST:PORT    datagrams to a listener
   tcp PORT         a server on 127.0.0.1:PORT that sends half, drops the connection,
                    accepts the reconnection and sends the rest
+  vehicle-udp PORT [request]
+                   a vehicle on 127.0.0.1:PORT that sends to the ground station it hears:
+                   nothing until a HEARTBEAT from a GCS arrives, then its own HEARTBEAT
+                   back, then (with `request`) nothing until REQUEST_DATA_STREAM asks for
+                   attitude, then the packets; prints `heard ...` for each of those
+  tcp-connect HOST:PORT
+                   connects to a listener (trying for 5 s) and sends the packets
   replug PATH      a USB serial adapter unplugged and plugged back in: PATH is a symlink
                    to a pseudo-terminal (as udev's /dev/serial/by-id/ names are); half the
                    packets go through it, then that terminal is closed and PATH removed,
                    and 1 s later PATH names a new terminal, which gets the rest
 
-usage: pymavlink_send.py pty | udp HOST:PORT | tcp PORT | replug PATH
+usage: pymavlink_send.py pty | udp HOST:PORT | tcp PORT | vehicle-udp PORT [request] | tcp-connect HOST:PORT | replug PATH
 """
 import os
 import socket
@@ -33,6 +40,43 @@ def packets():
         msg = mav.MAVLink_attitude_message(5000 + 5 * k, 0.001 * k, -0.002 * k, 0.5, 0.0, 0.0, 0.0)
         raw = bytes(msg.pack(link))
         yield (b"\xfd\x07garbage" if k % 10 == 0 else b"") + raw, link.decode(bytearray(raw))
+
+
+def vehicle_udp(port, needs_request):
+    """A vehicle that talks only to a ground station it has heard, as ArduPilot does on a
+    UDP port it was told to send to, and (if `needs_request`) streams nothing until asked."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", port))
+    s.settimeout(10)
+    print("ready", f"127.0.0.1:{port}", flush=True)
+    parser = mav.MAVLink(None)
+    vehicle = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    gcs = None
+    while True:
+        data, gcs = s.recvfrom(4096)
+        msgs = parser.parse_buffer(data) or []
+        beats = [m for m in msgs if m.get_type() == "HEARTBEAT" and m.type == mav.MAV_TYPE_GCS]
+        if beats:
+            h = beats[0]
+            print(f"heard HEARTBEAT type={h.type} sysid={h.get_srcSystem()} compid={h.get_srcComponent()}", flush=True)
+            break
+    beat = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, mav.MAV_STATE_ACTIVE, 3)
+    s.sendto(bytes(beat.pack(vehicle)), gcs)
+    if needs_request:
+        while True:
+            data, gcs = s.recvfrom(4096)
+            asked = [m for m in (parser.parse_buffer(data) or []) if m.get_type() == "REQUEST_DATA_STREAM"]
+            if asked:
+                r = asked[0]
+                print(f"heard REQUEST_DATA_STREAM target={r.target_system}/{r.target_component} stream={r.req_stream_id} rate={r.req_message_rate} start={r.start_stop}", flush=True)
+                break
+            s.sendto(bytes(beat.pack(vehicle)), gcs)
+    sent = []
+    for raw, m in packets():
+        s.sendto(raw, gcs)
+        sent.append(m)
+        time.sleep(0.005)
+    return sent
 
 
 def main():
@@ -93,6 +137,26 @@ def main():
             if k == N // 2:
                 conn.close()
                 conn, _ = server.accept()
+            conn.sendall(raw)
+            sent.append(m)
+            time.sleep(0.005)
+        time.sleep(0.5)
+        conn.close()
+    elif mode == "vehicle-udp":
+        sent = vehicle_udp(int(sys.argv[2]), len(sys.argv) > 3 and sys.argv[3] == "request")
+    elif mode == "tcp-connect":
+        host, port = sys.argv[2].rsplit(":", 1)
+        print("ready", sys.argv[2], flush=True)
+        deadline = time.time() + 5
+        while True:
+            try:
+                conn = socket.create_connection((host, int(port)), timeout=1)
+                break
+            except OSError:
+                if time.time() > deadline:
+                    raise
+                time.sleep(0.1)
+        for raw, m in packets():
             conn.sendall(raw)
             sent.append(m)
             time.sleep(0.005)

@@ -25,6 +25,7 @@ use crate::synthetic::quad_sim::{ErrorModel, Hover, QuadSim};
 use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::telemetry::links::{Address, Link, Wake};
 use crate::telemetry::quad_pose::{Merger, PosePart, Rejected};
+use crate::telemetry::beacon::Beacon;
 use crate::telemetry::vehicle::VehicleFilter;
 
 /// Every valid packet as it came, for recording.
@@ -82,13 +83,24 @@ pub struct TelemetryParams {
     /// the component id within it (0: the first heard sending a pose)
     #[serde(default)]
     pub compid: u8,
+    /// a live link: send a ground station's HEARTBEAT a second (system 255, component 190), which a router or a vehicle on udpout: waits for before it sends
+    #[serde_inline_default(true)]
+    pub heartbeat: bool,
+    /// a live link: ask the vehicle heard for its attitude and position streams (REQUEST_DATA_STREAM, as a ground station does), for an ArduPilot whose stream rates are 0; needs heartbeat
+    #[serde(default)]
+    pub request_streams: bool,
+    /// the rate asked for with request_streams, Hz
+    #[serde_inline_default(50)]
+    pub stream_hz: u16,
 }
 
 enum Feed {
     /// A tlog in memory, and where each of its valid packets is: (time µs, offset, length).
     Replay { data: Vec<u8>, records: Vec<(u64, usize, usize)>, next: usize, started: Option<(u64, u64)> },
     /// A live link, and the bytes read from it not yet framed (`buf[start..end]`).
-    Live { link: Link, buf: Vec<u8>, start: usize, end: usize },
+    /// `beacon`: what the stage says on the link (its HEARTBEAT, stream requests), written
+    /// through `said`.
+    Live { link: Link, buf: Vec<u8>, start: usize, end: usize, beacon: Option<Beacon>, said: Vec<u8> },
     /// An onboard log's pose parts, in order: (vehicle ms, attitude or position).
     Onboard { parts: Vec<(u32, PosePart)>, next: usize, started: Option<(u32, u64)> },
     /// The simulated quadcopter: the wire bytes of its current tick not yet sent, and its truth.
@@ -146,6 +158,12 @@ impl StageKind for Telemetry {
 
     fn check(p: &TelemetryParams) -> Result<(), (&'static str, String)> {
         let s = p.source.as_str();
+        if p.request_streams && !p.heartbeat {
+            return Err(("request_streams", "true with heartbeat = false: a vehicle answers stream requests only from a ground station it hears; turn heartbeat on".into()));
+        }
+        if !(1..=400).contains(&p.stream_hz) {
+            return Err(("stream_hz", format!("{}: expected 1 to 400 Hz", p.stream_hz)));
+        }
         if s == "sim" {
             Hover { rocking_deg: p.sim_rocking_deg }.check().map_err(|e| ("sim_rocking_deg", e))?;
             return sim_error(p).map(|_| ());
@@ -169,6 +187,9 @@ impl StageKind for Telemetry {
             Telemetry::new(&p.source, realtime)?
         };
         t.vehicle = VehicleFilter::new(p.sysid, p.compid);
+        if let Feed::Live { beacon, .. } = &mut t.feed {
+            *beacon = p.heartbeat.then(|| Beacon::new(p.request_streams.then_some(p.stream_hz)));
+        }
         t.resume(ctx.resume);
         t.sim_end_s = (duration_s > 0.0).then_some(duration_s);
         // A sim's duration is simulated time (it may run faster than real time); a link's is real.
@@ -212,7 +233,7 @@ impl Telemetry {
                 }
                 (Feed::Replay { data, records, next: 0, started: None }, damage)
             }
-            None => (Feed::Live { link: Link::open(Address::parse(source)?)?, buf: vec![0; 1 << 16], start: 0, end: 0 }, Damage::default()),
+            None => (Feed::Live { link: Link::open(Address::parse(source)?)?, buf: vec![0; 1 << 16], start: 0, end: 0, beacon: None, said: Vec::with_capacity(128) }, Damage::default()),
         };
         Ok(Telemetry::with_feed(feed, realtime, damage))
     }
@@ -255,7 +276,11 @@ impl Telemetry {
         self.packets += 1;
         out.send(PACKETS, &MavPacket::new(t_log_us, bytes))?;
         let Scan::Packet(p) = scan(bytes) else { return Ok(()) };
-        match p.decode() {
+        let decoded = p.decode();
+        if let (Some(msg), Feed::Live { beacon: Some(b), .. }) = (&decoded, &mut self.feed) {
+            b.heard(p.sysid, p.compid, msg, Merger::carries_pose(msg));
+        }
+        match decoded {
             Some(msg) if Merger::carries_pose(&msg) && !self.vehicle.admits(p.sysid, p.compid) => {}
             Some(msg) => {
                 let merged = self.merger.update(t_log_us, &msg);
@@ -348,7 +373,7 @@ impl Source for Telemetry {
                 self.send(out, wall_clock_us(), &packet[..len])?;
                 Ok(Poll::Ready)
             }
-            Feed::Live { link, buf, start, end } => loop {
+            Feed::Live { link, buf, start, end, beacon, said } => loop {
                 match scan(&buf[*start..*end]) {
                     Scan::Packet(p) => {
                         let len = p.len;
@@ -371,13 +396,23 @@ impl Source for Telemetry {
                         buf.copy_within(*start..*end, 0);
                         *end -= *start;
                         *start = 0;
+                        if let Some(b) = beacon.as_mut() {
+                            let now = std::time::Instant::now();
+                            if now >= b.next_due() {
+                                b.due(now, said);
+                                link.write(said);
+                            }
+                        }
                         let n = link.read(&mut buf[*end..]);
                         if n == 0 {
+                            // Woken for the next HEARTBEAT too, if it comes before anything else.
+                            let said_next = beacon.as_ref().map(|b| monotonic_ns() + b.next_due().saturating_duration_since(std::time::Instant::now()).as_nanos() as u64);
+                            let until_ns = [self.end_ns, said_next].into_iter().flatten().min();
                             return Ok(match link.wake() {
-                                Wake::Readable(fd) => Poll::WaitReadable { fd, until_ns: self.end_ns },
+                                Wake::Readable(fd) => Poll::WaitReadable { fd, until_ns },
                                 Wake::At(t) => {
                                     let t = monotonic_ns() + t.saturating_duration_since(std::time::Instant::now()).as_nanos() as u64;
-                                    Poll::WaitUntil(self.end_ns.map_or(t, |e| e.min(t)))
+                                    Poll::WaitUntil(until_ns.map_or(t, |e| e.min(t)))
                                 }
                             });
                         }
@@ -390,6 +425,7 @@ impl Source for Telemetry {
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
         let reopened = if let Feed::Live { link, .. } = &self.feed { link.reopened } else { 0 };
+        let beacon = if let Feed::Live { beacon: Some(b), .. } = &self.feed { Some(b) } else { None };
         vec![
             ("packets", self.packets),
             ("bad_bytes", self.damage.bad_bytes),
@@ -397,6 +433,8 @@ impl Source for Telemetry {
             ("undecodable", self.undecodable),
             ("reopened", reopened),
             ("other_vehicles", self.vehicle.left_out()),
+            ("heartbeats_sent", beacon.map_or(0, |b| b.heartbeats)),
+            ("stream_requests_sent", beacon.map_or(0, |b| b.requests)),
         ]
         .into_iter()
         .chain(Rejected::ALL.iter().zip(self.rejected).map(|(r, n)| (r.counter(), n)))

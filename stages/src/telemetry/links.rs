@@ -1,40 +1,60 @@
 //! Byte links a flight controller talks over: a serial port (serialport crate), UDP (we
-//! listen) and TCP (we connect). Reads never block: a read with nothing waiting returns 0,
+//! listen, or send to the vehicle's address) and TCP (we connect, or listen). Packets can go
+//! back the same way ([`Link::write`]: the stage's HEARTBEAT and stream requests). Reads never block: a read with nothing waiting returns 0,
 //! and [`Link::wake`] says what to wait for before reading again (the descriptor to be
 //! readable, or the time of the next reconnection attempt).
 //! A link that fails (cable pulled, peer gone) is reopened with a growing backoff, up to 2 s
 //! between tries; the stage above keeps running and counts the reopenings.
 
-use std::io::{ErrorKind, Read};
-use std::net::{TcpStream, UdpSocket};
+use std::io::{ErrorKind, Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs, UdpSocket};
 use std::time::{Duration, Instant};
 
 enum Open {
     Serial(serialport::TTYPort),
-    Udp(UdpSocket),
+    /// Listening; the last peer heard is where a GCS's own messages go back to.
+    Udp { socket: UdpSocket, peer: Option<SocketAddr> },
+    /// Sending to one address (and taking what comes back from it).
+    UdpOut(UdpSocket),
     Tcp(TcpStream),
+    /// Listening for the vehicle (or a router) to connect; one connection at a time.
+    TcpIn { listener: TcpListener, conn: Option<TcpStream>, had: bool },
 }
 
-/// Where a link goes, parsed from `serial:PATH:BAUD`, `udp:HOST:PORT` or `tcp:HOST:PORT`.
+/// Where a link goes, in pymavlink's and MAVProxy's spellings: `serial:PATH:BAUD`,
+/// `udp:HOST:PORT` or `udpin:HOST:PORT` (listen), `udpout:HOST:PORT` (send to it),
+/// `tcp:HOST:PORT` (connect) and `tcpin:HOST:PORT` (listen for one connection).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Address {
     Serial { path: String, baud: u32 },
     Udp(String),
+    UdpOut(String),
     Tcp(String),
+    TcpIn(String),
 }
+
+const SPELLINGS: &str = "serial:PATH:BAUD, udp:HOST:PORT or udpin:HOST:PORT (listen), udpout:HOST:PORT (send to), tcp:HOST:PORT (connect) or tcpin:HOST:PORT (listen)";
 
 impl Address {
     pub fn parse(s: &str) -> Result<Address, String> {
-        let (kind, rest) = s.split_once(':').ok_or_else(|| format!("link `{s}`: expected serial:PATH:BAUD, udp:HOST:PORT or tcp:HOST:PORT"))?;
+        let (kind, rest) = s.split_once(':').ok_or_else(|| format!("link `{s}`: expected {SPELLINGS}"))?;
+        let host_port = |rest: &str| -> Result<String, String> {
+            match rest.rsplit_once(':') {
+                Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => Ok(rest.to_string()),
+                _ => Err(format!("link `{s}`: `{rest}`: expected HOST:PORT, such as 127.0.0.1:14550")),
+            }
+        };
         match kind {
             "serial" => {
                 let (path, baud) = rest.rsplit_once(':').ok_or_else(|| format!("link `{s}`: expected serial:PATH:BAUD, such as serial:/dev/ttyACM0:115200"))?;
                 let baud = baud.parse().map_err(|_| format!("link `{s}`: baud rate `{baud}` is not a number"))?;
                 Ok(Address::Serial { path: path.into(), baud })
             }
-            "udp" => Ok(Address::Udp(rest.into())),
-            "tcp" => Ok(Address::Tcp(rest.into())),
-            other => Err(format!("link `{s}`: unknown kind `{other}`: expected serial, udp or tcp")),
+            "udp" | "udpin" => Ok(Address::Udp(host_port(rest)?)),
+            "udpout" => Ok(Address::UdpOut(host_port(rest)?)),
+            "tcp" => Ok(Address::Tcp(host_port(rest)?)),
+            "tcpin" => Ok(Address::TcpIn(host_port(rest)?)),
+            other => Err(format!("link `{s}`: unknown kind `{other}`: expected {SPELLINGS}")),
         }
     }
 }
@@ -55,6 +75,9 @@ pub enum Wake {
 
 const FIRST_BACKOFF: Duration = Duration::from_millis(100);
 const MAX_BACKOFF: Duration = Duration::from_secs(2);
+/// How long a TCP connection may take to be made: a peer that never answers (a dropped SYN)
+/// would otherwise hold the stage for the system's two minutes.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
 
 impl Link {
     /// Opens the link once, so that a wrong path or a port in use is an error at start-up.
@@ -69,8 +92,11 @@ impl Link {
         use std::os::fd::AsRawFd;
         match &self.open {
             Some(Open::Serial(p)) => Wake::Readable(p.as_raw_fd()),
-            Some(Open::Udp(s)) => Wake::Readable(s.as_raw_fd()),
+            Some(Open::Udp { socket, .. }) => Wake::Readable(socket.as_raw_fd()),
+            Some(Open::UdpOut(s)) => Wake::Readable(s.as_raw_fd()),
             Some(Open::Tcp(s)) => Wake::Readable(s.as_raw_fd()),
+            Some(Open::TcpIn { conn: Some(c), .. }) => Wake::Readable(c.as_raw_fd()),
+            Some(Open::TcpIn { listener, conn: None, .. }) => Wake::Readable(listener.as_raw_fd()),
             None => Wake::At(self.retry_at),
         }
     }
@@ -96,22 +122,70 @@ impl Link {
         }
         let result = match self.open.as_mut() {
             Some(Open::Serial(p)) => p.read(buf),
-            Some(Open::Udp(s)) => s.recv(buf),
+            Some(Open::Udp { socket, peer }) => socket.recv_from(buf).map(|(n, from)| {
+                *peer = Some(from);
+                n
+            }),
+            Some(Open::UdpOut(s)) => s.recv(buf),
             Some(Open::Tcp(s)) => match s.read(buf) {
                 Ok(0) => Err(ErrorKind::UnexpectedEof.into()),
                 r => r,
             },
+            Some(Open::TcpIn { listener, conn, had }) => return read_accepted(listener, conn, had, buf, &mut self.reopened),
             None => Ok(0),
         };
         match result {
             Ok(n) => n,
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => 0,
+            // A UDP socket sent to a port nobody listens on gets the ICMP back as an error on
+            // its next call: the vehicle is not there yet, not a broken link.
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted | ErrorKind::ConnectionRefused) => 0,
             Err(_) => {
                 // Gone: try again after the backoff.
                 self.open = None;
                 self.retry_at = Instant::now() + self.backoff;
                 0
             }
+        }
+    }
+
+    /// Sends `bytes` (a whole packet) to the other end, if it can go now: a link that is
+    /// down, a UDP listener that has heard no one yet, or a full buffer drop it. Never blocks.
+    pub fn write(&mut self, bytes: &[u8]) -> bool {
+        let sent = match self.open.as_mut() {
+            Some(Open::Serial(p)) => p.write(bytes).map(|n| n == bytes.len()),
+            Some(Open::Udp { socket, peer: Some(to) }) => socket.send_to(bytes, *to).map(|n| n == bytes.len()),
+            Some(Open::UdpOut(s)) => s.send(bytes).map(|n| n == bytes.len()),
+            Some(Open::Tcp(s)) | Some(Open::TcpIn { conn: Some(s), .. }) => s.write(bytes).map(|n| n == bytes.len()),
+            _ => Ok(false),
+        };
+        sent.unwrap_or(false)
+    }
+}
+
+/// A listening TCP link: takes a waiting connection, then reads from it; a closed one is
+/// dropped and the next connection taken (each after the first counted as a reopening).
+fn read_accepted(listener: &TcpListener, conn: &mut Option<TcpStream>, had: &mut bool, buf: &mut [u8], reopened: &mut u64) -> usize {
+    if conn.is_none() {
+        match listener.accept() {
+            Ok((c, _)) if c.set_nonblocking(true).is_ok() => {
+                *conn = Some(c);
+                *reopened += *had as u64;
+                *had = true;
+            }
+            _ => return 0,
+        }
+    }
+    let Some(c) = conn.as_mut() else { return 0 };
+    match c.read(buf) {
+        Ok(0) => {
+            *conn = None;
+            0
+        }
+        Ok(n) => n,
+        Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => 0,
+        Err(_) => {
+            *conn = None;
+            0
         }
     }
 }
@@ -129,12 +203,31 @@ fn connect(address: &Address) -> Result<Open, String> {
         Address::Udp(at) => {
             let s = UdpSocket::bind(at).map_err(|e| format!("udp:{at}: cannot listen: {e}"))?;
             s.set_nonblocking(true).map_err(|e| format!("udp:{at}: {e}"))?;
-            Ok(Open::Udp(s))
+            Ok(Open::Udp { socket: s, peer: None })
+        }
+        Address::UdpOut(to) => {
+            let s = UdpSocket::bind("0.0.0.0:0").and_then(|s| s.connect(to.as_str()).map(|_| s)).map_err(|e| format!("udpout:{to}: cannot send there: {e}"))?;
+            s.set_nonblocking(true).map_err(|e| format!("udpout:{to}: {e}"))?;
+            Ok(Open::UdpOut(s))
         }
         Address::Tcp(at) => {
-            let s = TcpStream::connect(at).map_err(|e| format!("tcp:{at}: cannot connect: {e}"))?;
-            s.set_nonblocking(true).map_err(|e| format!("tcp:{at}: {e}"))?;
-            Ok(Open::Tcp(s))
+            let addrs: Vec<SocketAddr> = at.to_socket_addrs().map_err(|e| format!("tcp:{at}: cannot resolve: {e}"))?.collect();
+            let mut last = None;
+            for a in &addrs {
+                match TcpStream::connect_timeout(a, CONNECT_TIMEOUT) {
+                    Ok(s) => {
+                        s.set_nonblocking(true).map_err(|e| format!("tcp:{at}: {e}"))?;
+                        return Ok(Open::Tcp(s));
+                    }
+                    Err(e) => last = Some(e),
+                }
+            }
+            Err(format!("tcp:{at}: cannot connect: {}", last.map_or("no address".to_string(), |e| e.to_string())))
+        }
+        Address::TcpIn(at) => {
+            let l = TcpListener::bind(at).map_err(|e| format!("tcpin:{at}: cannot listen: {e}"))?;
+            l.set_nonblocking(true).map_err(|e| format!("tcpin:{at}: {e}"))?;
+            Ok(Open::TcpIn { listener: l, conn: None, had: false })
         }
     }
 }

@@ -2,6 +2,7 @@
 //!
 //! - [`framing`]: MAVLink v1/v2 packets out of a byte stream, damaged bytes counted and skipped;
 //! - [`links`]: serial, UDP and TCP links that reopen after a fault;
+//! - [`beacon`]: the HEARTBEAT and stream requests posewatch sends on a live link, as a ground station;
 //! - [`tlog`]: ground-station telemetry logs (`.tlog`);
 //! - [`dataflash`]: ArduPilot's onboard logs (`.bin`);
 //! - [`ulog`]: PX4's onboard logs (`.ulg`);
@@ -9,6 +10,7 @@
 //!   pose stream, every value checked;
 //! - [`vehicle`]: which system's pose messages are the drone's.
 
+pub mod beacon;
 pub mod dataflash;
 pub mod framing;
 pub mod links;
