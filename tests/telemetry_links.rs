@@ -100,6 +100,23 @@ fn udpout_reaches_a_vehicle_that_waits_for_a_ground_station_and_a_request() {
     assert!(told.iter().any(|l| l.starts_with("heard REQUEST_DATA_STREAM target=1/1 stream=10 rate=50 start=1")), "{told:?}");
 }
 
+/// MAVLink 2 signing, required: of packets pymavlink signs with the vehicle's key, sends
+/// unsigned, signs with another key, or sends again (a replay), exactly the good ones are
+/// recorded, and the others are counted by kind.
+#[test]
+fn required_signing_takes_only_the_keys_new_packets() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = "5a".repeat(16) + &"c3".repeat(16);
+    let key_file = dir.path().join("vehicle.key");
+    std::fs::write(&key_file, format!("{key}\n")).unwrap();
+    let port = 20000 + (std::process::id() % 20000) as u16 + 4;
+    let at = format!("127.0.0.1:{port}");
+    let (sent, got, summary, _) = record_telling(&["signed", &at, &key], |link| format!("udp:{link}"), "4", &["--signing", "required", "--signing-key", key_file.to_str().unwrap()]);
+    assert_eq!(sent.len(), 80);
+    assert_eq!(got, sent, "{summary}");
+    assert!(summary.contains("signing required: dropped 40 unsigned, 40 with a bad signature, 40 replayed"), "{summary}");
+}
+
 /// `tcpin:` listens, and the vehicle (or a router) connects to it.
 #[test]
 fn tcpin_takes_the_vehicle_s_connection() {

@@ -193,6 +193,12 @@ pub struct RecordArgs {
     /// an ArduPilot whose stream rates are 0).
     #[arg(long)]
     pub request_streams: bool,
+    /// MAVLink 2 signing: off, accepted (unsigned too) or required.
+    #[arg(long, default_value = "off")]
+    pub signing: String,
+    /// The signing key: a file of 64 hex digits.
+    #[arg(long)]
+    pub signing_key: Option<PathBuf>,
 }
 
 /// `posewatch telemetry record`: the telemetry → tlog stages as a one-shot command, the same
@@ -205,14 +211,19 @@ pub fn record(a: RecordArgs) -> Result<(), Failure> {
     }
     let s = crate::run::toml_str;
     let text = format!(
-        "[graph]\nname = \"telemetry-record\"\ntransport = \"inproc\"\n\n[stages.telemetry]\nkind = \"telemetry\"\nsource = {}\nduration_s = {}\npacing = \"fast\"\nrequest_streams = {}\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = {{ from = \"telemetry.packets\", queue = \"all\" }}\nname = {}\n",
+        "[graph]\nname = \"telemetry-record\"\ntransport = \"inproc\"\n\n[stages.telemetry]\nkind = \"telemetry\"\nsource = {}\nduration_s = {}\npacing = \"fast\"\nrequest_streams = {}\nsigning = {}\nsigning_key = {}\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = {{ from = \"telemetry.packets\", queue = \"all\" }}\nname = {}\n",
         s(&a.source),
         toml::Value::Float(a.duration),
         a.request_streams,
+        s(&a.signing),
+        s(&a.signing_key.as_deref().map(crate::run::absolute).unwrap_or_default()),
         s(&stem)
     );
     let summary = crate::run::run_inline("posewatch-telemetry-record", &text, &[], out_dir, true)?;
     let get = |name: &str| crate::run::total(&summary, name);
     println!("{}: {} packets recorded ({} bad bytes, {} CRC errors, {} reopenings of the link)", a.out.display(), get("records"), get("bad_bytes"), get("crc_errors"), get("reopened"));
+    if a.signing != "off" {
+        println!("  signing {}: dropped {} unsigned, {} with a bad signature, {} replayed", a.signing, get("unsigned_dropped"), get("bad_signature_dropped"), get("replayed_dropped"));
+    }
     Ok(())
 }

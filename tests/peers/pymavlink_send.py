@@ -15,6 +15,10 @@ receiver must decode (message,time_boot_ms,roll,pitch,yaw) after a line `sent`.
                    attitude, then the packets; prints `heard ...` for each of those
   tcp-connect HOST:PORT
                    connects to a listener (trying for 5 s) and sends the packets
+  signed HOST:PORT KEYHEX
+                   datagrams to a listener, signed by pymavlink with KEYHEX (32 bytes),
+                   where of every 5 one is unsigned, one signed with another key and one
+                   the last good packet sent again (a replay); `sent` lists the good ones
   replug PATH      a USB serial adapter unplugged and plugged back in: PATH is a symlink
                    to a pseudo-terminal (as udev's /dev/serial/by-id/ names are); half the
                    packets go through it, then that terminal is closed and PATH removed,
@@ -40,6 +44,40 @@ def packets():
         msg = mav.MAVLink_attitude_message(5000 + 5 * k, 0.001 * k, -0.002 * k, 0.5, 0.0, 0.0, 0.0)
         raw = bytes(msg.pack(link))
         yield (b"\xfd\x07garbage" if k % 10 == 0 else b"") + raw, link.decode(bytearray(raw))
+
+
+def signed(at, key):
+    host, port = at.rsplit(":", 1)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    print("ready", at, flush=True)
+    time.sleep(1.5)
+
+    def signer(secret):
+        link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+        link.signing.secret_key = secret
+        link.signing.link_id = 0
+        link.signing.timestamp = 1
+        link.signing.sign_outgoing = True
+        return link
+
+    good, forger, plain = signer(key), signer(bytes(32 - len(b"not the key")) + b"not the key"), mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    sent, last = [], None
+    for k in range(N):
+        msg = mav.MAVLink_attitude_message(5000 + 5 * k, 0.001 * k, -0.002 * k, 0.5, 0.0, 0.0, 0.0)
+        kind = k % 5
+        if kind == 1:
+            raw = bytes(msg.pack(plain))
+        elif kind == 2:
+            raw = bytes(msg.pack(forger))
+        elif kind == 3:
+            raw = last
+        else:
+            raw = bytes(msg.pack(good))
+            last = raw
+            sent.append(mav.MAVLink(None).decode(bytearray(raw)))
+        s.sendto(raw, (host, int(port)))
+        time.sleep(0.005)
+    return sent
 
 
 def vehicle_udp(port, needs_request):
@@ -144,6 +182,8 @@ def main():
         conn.close()
     elif mode == "vehicle-udp":
         sent = vehicle_udp(int(sys.argv[2]), len(sys.argv) > 3 and sys.argv[3] == "request")
+    elif mode == "signed":
+        sent = signed(sys.argv[2], bytes.fromhex(sys.argv[3]))
     elif mode == "tcp-connect":
         host, port = sys.argv[2].rsplit(":", 1)
         print("ready", sys.argv[2], flush=True)

@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::params::OneOf;
+use posewatch_engine::params::{FilePath, OneOf};
 use posewatch_engine::spec::{BuildContext, Out, PortSpec, StageKind};
 use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
 use schemars::JsonSchema;
@@ -26,6 +26,7 @@ use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::telemetry::links::{Address, Link, Wake};
 use crate::telemetry::quad_pose::{Merger, PosePart, Rejected};
 use crate::telemetry::beacon::Beacon;
+use crate::telemetry::signing::{read_key, Dropped, Policy, Signing};
 use crate::telemetry::vehicle::VehicleFilter;
 
 /// Every valid packet as it came, for recording.
@@ -92,6 +93,12 @@ pub struct TelemetryParams {
     /// the rate asked for with request_streams, Hz
     #[serde_inline_default(50)]
     pub stream_hz: u16,
+    /// MAVLink 2 signing: `required` takes only packets signed with signing_key (a good signature, newer than the last from its sender), `accepted` also takes unsigned ones but drops a bad signature, `off` checks nothing; what is dropped is counted by kind and reaches neither the pose nor the recording
+    #[serde_inline_default("off".into())]
+    pub signing: String,
+    /// the signing key: a file of 64 hex digits (32 bytes)
+    #[serde(default)]
+    pub signing_key: Option<FilePath>,
 }
 
 enum Feed {
@@ -138,6 +145,9 @@ pub struct Telemetry {
     realtime: bool,
     merger: Merger,
     vehicle: VehicleFilter,
+    signing: Signing,
+    /// Packets dropped by signing, by [`Dropped::ALL`]'s order.
+    unsigned: [u64; Dropped::ALL.len()],
     /// Pose parts left out for values no vehicle can have, by [`Rejected::ALL`]'s order.
     rejected: [u64; Rejected::ALL.len()],
     damage: Damage,
@@ -158,6 +168,10 @@ impl StageKind for Telemetry {
 
     fn check(p: &TelemetryParams) -> Result<(), (&'static str, String)> {
         let s = p.source.as_str();
+        let policy = Policy::parse(&p.signing).map_err(|e| ("signing", e))?;
+        if policy != Policy::Off && p.signing_key.is_none() {
+            return Err(("signing_key", format!("none given, with signing = \"{}\": give the file holding the vehicle's key (64 hex digits)", p.signing)));
+        }
         if p.request_streams && !p.heartbeat {
             return Err(("request_streams", "true with heartbeat = false: a vehicle answers stream requests only from a ground station it hears; turn heartbeat on".into()));
         }
@@ -187,6 +201,10 @@ impl StageKind for Telemetry {
             Telemetry::new(&p.source, realtime)?
         };
         t.vehicle = VehicleFilter::new(p.sysid, p.compid);
+        t.signing = match (Policy::parse(&p.signing)?, &p.signing_key) {
+            (Policy::Off, _) | (_, None) => Signing::off(),
+            (policy, Some(key)) => Signing::new(policy, read_key(key.as_path())?),
+        };
         if let Feed::Live { beacon, .. } = &mut t.feed {
             *beacon = p.heartbeat.then(|| Beacon::new(p.request_streams.then_some(p.stream_hz)));
         }
@@ -268,12 +286,16 @@ impl Telemetry {
 
     /// A stage on `feed` that has sent nothing yet; `damage` is what reading a log found.
     fn with_feed(feed: Feed, realtime: bool, damage: Damage) -> Telemetry {
-        Telemetry { feed, realtime, merger: Merger::default(), vehicle: VehicleFilter::default(), rejected: [0; Rejected::ALL.len()], damage, packets: 0, undecodable: 0, end_ns: None, sim_end_s: None }
+        Telemetry { feed, realtime, merger: Merger::default(), vehicle: VehicleFilter::default(), signing: Signing::off(), unsigned: [0; Dropped::ALL.len()], rejected: [0; Rejected::ALL.len()], damage, packets: 0, undecodable: 0, end_ns: None, sim_end_s: None }
     }
 
     fn send(&mut self, out: &mut Outputs, t_log_us: u64, bytes: &[u8]) -> Result<(), StageError> {
         out.set_origin(self.packets, monotonic_ns());
         self.packets += 1;
+        if let Err(why) = self.signing.check(bytes) {
+            self.unsigned[Dropped::ALL.iter().position(|d| *d == why).unwrap_or(0)] += 1;
+            return Ok(());
+        }
         out.send(PACKETS, &MavPacket::new(t_log_us, bytes))?;
         let Scan::Packet(p) = scan(bytes) else { return Ok(()) };
         let decoded = p.decode();
@@ -438,6 +460,7 @@ impl Source for Telemetry {
         ]
         .into_iter()
         .chain(Rejected::ALL.iter().zip(self.rejected).map(|(r, n)| (r.counter(), n)))
+        .chain(Dropped::ALL.iter().zip(self.unsigned).map(|(d, n)| (d.counter(), n)))
         .collect()
     }
 

@@ -8,13 +8,15 @@
 //! - [`ulog`]: PX4's onboard logs (`.ulg`);
 //! - [`quad_pose`]: attitude and position, from MAVLink or an onboard log, merged into one
 //!   pose stream, every value checked;
-//! - [`vehicle`]: which system's pose messages are the drone's.
+//! - [`vehicle`]: which system's pose messages are the drone's;
+//! - [`signing`]: MAVLink 2 signatures, checked.
 
 pub mod beacon;
 pub mod dataflash;
 pub mod framing;
 pub mod links;
 pub mod quad_pose;
+pub mod signing;
 pub mod tlog;
 pub mod ulog;
 pub mod vehicle;
