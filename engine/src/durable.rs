@@ -1,7 +1,7 @@
 //! What a run writes survives a power cut (the normal end of a battery on a post).
 //!
 //! - A sink's rows: every file [`crate::spec::BuildContext::open_output`] opens is synced to
-//!   the disk every [`SYNC_INTERVAL`] by one thread of the stage's process, off the stage's
+//!   the disk every `sync_s` (1 s unless the graph's `[graph]` says) by one thread of the stage's process, off the stage's
 //!   hot path (an fsync on an SD card can take a tenth of a second), and once more when the
 //!   stage ends ([`sync_now`]). A sink flushes whole rows to the kernel as it writes them, so
 //!   a cut loses at most the last interval's rows, and a restart cuts a torn last row back.
@@ -12,11 +12,17 @@
 use std::fs::File;
 use std::io::Write;
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Mutex, OnceLock};
 use std::time::Duration;
 
-/// How often a sink's rows are made durable.
-pub const SYNC_INTERVAL: Duration = Duration::from_secs(1);
+/// How often a sink's rows are made durable, ms: the graph's `sync_s` ([`set_interval`]).
+static INTERVAL_MS: AtomicU64 = AtomicU64::new((crate::graph::DEFAULT_SYNC_S * 1e3) as u64);
+
+/// Syncs every `seconds` from now on (a stage's process sets its graph's `sync_s`).
+pub fn set_interval(seconds: f64) {
+    INTERVAL_MS.store((seconds * 1e3).round().max(10.0) as u64, Ordering::Relaxed);
+}
 
 /// Files kept synced at once in one process: a stage has a few.
 const MAX_KEPT: usize = 256;
@@ -26,7 +32,7 @@ fn kept() -> &'static Mutex<Vec<File>> {
     static KEPT: OnceLock<Mutex<Vec<File>>> = OnceLock::new();
     KEPT.get_or_init(|| {
         let started = std::thread::Builder::new().name("durable-sync".into()).spawn(|| loop {
-            std::thread::sleep(SYNC_INTERVAL);
+            std::thread::sleep(Duration::from_millis(INTERVAL_MS.load(Ordering::Relaxed)));
             sync_now();
         });
         if let Err(e) = started {

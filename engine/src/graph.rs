@@ -103,6 +103,8 @@ pub struct Graph {
     /// A stage that holds input but makes no progress for this long is killed (and restarted
     /// by its policy); 0 turns the watchdog off.
     pub watchdog_s: f64,
+    /// How often each stage's output files are synced to the disk ([`crate::durable`]).
+    pub sync_s: f64,
     pub stages: Vec<StageDecl>,
     /// The machines the graph spans, from `[hosts.NAME]`; one unnamed host if it declares none.
     pub hosts: Vec<HostDecl>,
@@ -141,6 +143,9 @@ pub const LOCAL_HOST: &str = "local";
 
 /// The watchdog's default, seconds: far above any stage's time per message.
 pub const DEFAULT_WATCHDOG_S: f64 = 3.0;
+
+/// [`Graph::sync_s`] unless the graph says otherwise: a power cut loses at most this.
+pub const DEFAULT_SYNC_S: f64 = 1.0;
 
 /// `--set stage.param=value` from the command line, applied before validation.
 #[derive(Debug, Clone, PartialEq)]

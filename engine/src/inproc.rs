@@ -43,6 +43,7 @@ impl Host for ThreadHost {
 }
 
 pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
+    crate::durable::set_interval(graph.sync_s);
     crate::spec::remove_scratch(&opts.out_dir);
     let result = run_stages(graph, opts, progress);
     crate::spec::remove_scratch(&opts.out_dir);

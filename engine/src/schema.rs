@@ -22,7 +22,8 @@ pub fn graph_schema(registry: &Registry) -> Value {
                 "properties": {
                     "name": { "type": "string", "description": "the graph's name, for reports" },
                     "transport": { "enum": ["ipc", "inproc"], "default": "ipc", "description": "ipc: a process per stage over iceoryx2 shared memory; inproc: a thread per stage" },
-                    "watchdog_s": { "type": "number", "minimum": 0, "default": crate::graph::DEFAULT_WATCHDOG_S, "description": "a stage that holds input but makes no progress for this long is killed (0: never)" }
+                    "watchdog_s": { "type": "number", "minimum": 0, "default": crate::graph::DEFAULT_WATCHDOG_S, "description": "a stage that holds input but makes no progress for this long is killed (0: never)" },
+                    "sync_s": { "type": "number", "minimum": 0.01, "maximum": 3600, "default": crate::graph::DEFAULT_SYNC_S, "description": "how often each stage's output files are synced to the disk: a power cut loses at most this much of them" }
                 },
                 "additionalProperties": false
             },

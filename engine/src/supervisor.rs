@@ -565,6 +565,7 @@ fn status_channel(node: &iceoryx2::node::Node<crate::transport::ipc::Svc>, stage
 /// The body of `posewatch stage NAME ...`: one stage in this process, wired by iceoryx2.
 pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     crate::signals::install();
+    crate::durable::set_interval(graph.sync_s);
     let index = graph.stage_index(&args.stage).ok_or_else(|| format!("no stage `{}` in {}", args.stage, graph.file.display()))?;
     let decl = &graph.stages[index];
     let config = ipc::config(&args.prefix, &iceoryx_root(&args.state_dir)).map_err(|e| e.0)?;

@@ -78,7 +78,7 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
             return Err(vec![c.map.at(offset, format!("TOML syntax: {}", e.message().trim()))]);
         }
     };
-    let (name, transport, watchdog_s) = c.graph_section(&root);
+    let (name, transport, watchdog_s, sync_s) = c.graph_section(&root);
     let hosts = c.hosts(&root);
     // The same text as plain TOML values, which the kinds' parameter structs are decoded from;
     // `root` keeps the spans that errors point at.
@@ -92,7 +92,7 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
     }
     match (c.errors.is_empty(), stages) {
         (true, Some(stages)) => {
-            let graph = Graph { file: path.to_path_buf(), name, transport, watchdog_s, stages, hosts, part_of: None };
+            let graph = Graph { file: path.to_path_buf(), name, transport, watchdog_s, sync_s, stages, hosts, part_of: None };
             // Each host's part must be one that can run: what crosses a host's edge, can.
             let faults: Vec<Diagnostic> = graph.hosts.iter().filter(|_| graph.hosts.len() > 1).filter_map(|h| graph.part(&h.name).err()).map(|e| c.map.at(blamed_at(&raw, e.blame), e.message)).collect();
             if faults.is_empty() { Ok(graph) } else { Err(faults) }
@@ -117,10 +117,11 @@ impl<'a> Checker<'a> {
         self.errors.push(d);
     }
 
-    fn graph_section(&mut self, root: &DeTable) -> (String, Transport, f64) {
+    fn graph_section(&mut self, root: &DeTable) -> (String, Transport, f64, f64) {
         let mut name = self.base_dir.join("graph").display().to_string();
         let mut transport = Transport::Ipc;
         let mut watchdog_s = crate::graph::DEFAULT_WATCHDOG_S;
+        let mut sync_s = crate::graph::DEFAULT_SYNC_S;
         for (key, value) in root {
             match key.get_ref().as_ref() {
                 "graph" => {}
@@ -149,11 +150,15 @@ impl<'a> Checker<'a> {
                         Some(s) if s >= 0.0 => watchdog_s = s,
                         _ => self.err(v.span().start, "graph.watchdog_s: expected a number of seconds, 0 or more (0 turns the watchdog off)"),
                     },
-                    other => self.err(k.span().start, format!("unknown key `{other}` in [graph]: expected name, transport or watchdog_s")),
+                    "sync_s" => match number(v.get_ref()) {
+                        Some(s) if (0.01..=3600.0).contains(&s) => sync_s = s,
+                        _ => self.err(v.span().start, "graph.sync_s: expected a number of seconds, 0.01 to 3600 (how often output files are synced to the disk)"),
+                    },
+                    other => self.err(k.span().start, format!("unknown key `{other}` in [graph]: expected name, transport, watchdog_s or sync_s")),
                 }
             }
         }
-        (name, transport, watchdog_s)
+        (name, transport, watchdog_s, sync_s)
     }
 
     /// `[hosts.NAME]` tables, in the file's order; one host named `local` if there are none.
@@ -814,6 +819,10 @@ mod tests {
         assert_eq!(check(GOOD).unwrap().watchdog_s, crate::graph::DEFAULT_WATCHDOG_S);
         let off = format!("[graph]\nwatchdog_s = 0\n{GOOD}");
         assert_eq!(check(&off).unwrap().watchdog_s, 0.0);
+        assert_eq!(check(GOOD).unwrap().sync_s, crate::graph::DEFAULT_SYNC_S);
+        assert_eq!(check(&format!("[graph]\nsync_s = 0.25\n{GOOD}")).unwrap().sync_s, 0.25);
+        let e = error(&format!("[graph]\nsync_s = 0\n{GOOD}"));
+        assert!(e.starts_with("2:10: graph.sync_s: expected a number of seconds, 0.01 to 3600"), "{e}");
         let e = error(&format!("[graph]\nwatchdog_s = -1.5\n{GOOD}"));
         assert!(e.starts_with("2:14: graph.watchdog_s: expected a number of seconds"), "{e}");
     }
