@@ -298,6 +298,47 @@ fn an_interrupted_recording_keeps_every_packet_it_had() {
     assert!(rows.len() > 300, "{} packets in two seconds", rows.len());
 }
 
+/// Where Debian's libfaketime is (tools/setup installs it), in its build for programs of
+/// several threads.
+const FAKETIME: &str = "/usr/lib/x86_64-linux-gnu/faketime/libfaketimeMT.so.1";
+
+/// A step of the system clock during a run (NTP arriving on a board computer without a
+/// real-time clock) moves no stamp and loses no packet. The run's processes, and only they,
+/// see a wall clock that libfaketime steps back 10 s two seconds after each started, in a 4 s
+/// recording of the simulated drone (the monotonic clock untouched, as NTP leaves it). The
+/// tlog's stamps must still rise tick by tick (the drone sends every 5 ms) and span the
+/// recording's 4 s. Stamped with the wall clock as read, they fell back 10 s at the step.
+#[test]
+fn a_clock_stepped_back_moves_no_stamp_and_loses_no_packet() {
+    assert!(std::path::Path::new(FAKETIME).is_file(), "{FAKETIME} is missing: tools/setup installs faketime");
+    let dir = tempfile::tempdir().unwrap();
+    let graph = dir.path().join("rec.toml");
+    std::fs::write(&graph, "[stages.telemetry]\nkind = \"telemetry\"\nsource = \"sim\"\npacing = \"realtime\"\nduration_s = 4.0\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = { from = \"telemetry.packets\", queue = \"all\" }\n").unwrap();
+    let env = [("LD_PRELOAD", FAKETIME), ("FAKETIME", "-10"), ("FAKETIME_START_AFTER_SECONDS", "2"), ("FAKETIME_DONT_FAKE_MONOTONIC", "1")];
+    // The step is real under these settings: a program's wall clock falls back 10 s after 2 s.
+    let probe = "import time\nt0 = time.monotonic(); a = time.time()\nwhile time.monotonic() - t0 < 2.5: b = time.time()\nprint(b - a - (time.monotonic() - t0))";
+    let faked = std::process::Command::new("python3").args(["-c", probe]).envs(env).output().unwrap();
+    let moved: f64 = text(&faked.stdout).trim().parse().unwrap_or_else(|_| panic!("the probe: {}", text(&faked.stderr)));
+    assert!((-10.1..=-9.9).contains(&moved), "the faked clock moved {moved} s");
+    let out_dir = dir.path().join("out");
+    let mut child = spawn_run_with(&graph, &out_dir, &[], &env);
+    let status = wait_with_deadline(&mut child, std::time::Duration::from_secs(30)).expect("the recording ends");
+    let err = text(&child.wait_with_output().unwrap().stderr);
+    assert!(status.success(), "{err}");
+    let decoded = dir.path().join("d.csv");
+    let out = decode(&out_dir.join("telemetry.tlog"), &decoded);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let (_, rows) = csv(&decoded);
+    let t: Vec<f64> = rows.iter().map(|r| r[0].parse::<f64>().unwrap() / 1e6).collect();
+    let worst = t.windows(2).map(|w| w[1] - w[0]).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| (lo.min(d), hi.max(d)));
+    // Ticks are 5 ms apart; a loaded machine may hold one back for a while, never by seconds.
+    assert!(worst.0 >= 0.0 && worst.1 < 0.5, "stamps stepped: the gaps run from {} to {} s", worst.0, worst.1);
+    let span = t.last().unwrap() - t[0];
+    assert!((3.5..=4.5).contains(&span), "the stamps span {span} s of a 4 s recording");
+    // 250 packets a second (200 ATTITUDE + 50 LOCAL_POSITION_NED).
+    assert!(rows.len() >= 950, "{} packets in four seconds", rows.len());
+}
+
 /// The rows of one `message` of a decode CSV, in order.
 fn rows_of<'a>(rows: &'a [Vec<String>], message: &str) -> Vec<&'a Vec<String>> {
     rows.iter().filter(|r| r[1] == message).collect()

@@ -491,6 +491,8 @@ fn spawn_stage(args: &StageArgs) -> Result<(Child, Ready), String> {
     let exe = std::env::current_exe().map_err(|e| format!("cannot find the posewatch binary: {e}"))?;
     let mut cmd = Command::new(exe);
     cmd.arg("stage").arg(&args.stage);
+    // Every life of every stage stamps on the supervisor's one anchor (see clock::wall_us).
+    cmd.env(crate::clock::WALL_ANCHOR_ENV, crate::clock::wall_anchor_ns().to_string());
     cmd.arg("--graph").arg(&args.graph).arg("--prefix").arg(&args.prefix);
     cmd.arg("--state").arg(&args.state_dir).arg("--out").arg(&args.out_dir).arg("--attempt").arg(args.attempt.to_string());
     for o in &args.overrides {

@@ -132,8 +132,11 @@ impl Waiter {
             None => libc::timespec { tv_sec: 0, tv_nsec: 0 },
         };
         let spec = libc::itimerspec { it_interval: libc::timespec { tv_sec: 0, tv_nsec: 0 }, it_value: at };
+        // The system call itself, not libc's wrapper: a library preloaded to fake the wall
+        // clock (libfaketime, which tests step it with) wraps timerfd_settime and moves even
+        // a monotonic deadline by its offset, where a real step of the clock moves none.
         // SAFETY: timerfd_settime reads the spec we own.
-        if unsafe { libc::timerfd_settime(self.timer.as_raw_fd(), libc::TFD_TIMER_ABSTIME, &spec, std::ptr::null_mut()) } != 0 {
+        if unsafe { libc::syscall(libc::SYS_timerfd_settime, self.timer.as_raw_fd(), libc::TFD_TIMER_ABSTIME, &spec as *const libc::itimerspec, std::ptr::null_mut::<libc::itimerspec>()) } != 0 {
             return Err(os_error("timerfd_settime"));
         }
         Ok(())

@@ -379,7 +379,8 @@ fn state_json(shared: &Shared) -> String {
     .to_string()
 }
 
-/// The wall clock, ms since the Unix epoch (what a browser's Date.now() reads).
+/// The wall clock, ms since the Unix epoch (what a browser's Date.now() reads), on the run's
+/// anchor like every other stamp of the run.
 pub fn now_ms() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64() * 1e3)
+    posewatch_engine::clock::wall_us() as f64 / 1e3
 }

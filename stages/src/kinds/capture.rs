@@ -432,9 +432,10 @@ impl Source for Capture {
                 if mat.data() != ptr {
                     return Err(StageError(format!("frame {index}: the video changed size to {}x{}", mat.cols(), mat.rows())));
                 }
-                // A live camera's frames carry the host's wall clock, which also stamps live
-                // telemetry: the comparison then needs only a small clock offset.
-                let t = if *live { std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64()) } else { cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(t_s * 1e3) / 1e3 };
+                // A live camera's frames carry the host's wall clock, as the run anchored it
+                // (which also stamps live telemetry): the comparison then needs only a small
+                // clock offset, and a step of the system clock moves neither.
+                let t = if *live { posewatch_engine::clock::wall_us() as f64 / 1e6 } else { cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(t_s * 1e3) / 1e3 };
                 SourceTag::numbered(index, t)
             }
         };

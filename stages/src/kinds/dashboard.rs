@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::dashboard::access::Access;
-use crate::dashboard::server::{now_ms, Server};
+use crate::dashboard::server::Server;
 use crate::dashboard::Board;
 use crate::messages::{Corners, DeviationSample, DeviationStats, FrameMeta, SourceTag, MAX_CORNERS};
 
@@ -99,7 +99,7 @@ impl StageKind for Dashboard {
         let everywhere = if addr.ip().is_unspecified() { format!(" (and port {} of this machine's other addresses, with the same ?token=)", addr.port()) } else { String::new() };
         eprintln!("dashboard: open {url}{everywhere} in a browser");
         write_private(&ctx.out_dir.join("dashboard.url"), &format!("{url}\n"))?;
-        let wall_minus_mono_ms = now_ms() - posewatch_engine::clock::monotonic_ns() as f64 / 1e6;
+        let wall_minus_mono_ms = posewatch_engine::clock::wall_anchor_ns() as f64 / 1e6;
         let preview = Previewer::new(p.preview_hz, p.preview_width);
         Ok(StageImpl::Worker(Box::new(Dashboard { board, server, preview, wall_minus_mono_ms, samples: 0, gave_way: Default::default() })))
     }

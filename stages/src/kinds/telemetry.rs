@@ -10,7 +10,6 @@
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
-use std::time::{SystemTime, UNIX_EPOCH};
 
 use posewatch_engine::clock::monotonic_ns;
 use posewatch_engine::params::{FilePath, OneOf};
@@ -392,7 +391,7 @@ impl Source for Telemetry {
                 let mut packet = [0u8; mavlink::MAX_FRAME_SIZE];
                 packet[..len].copy_from_slice(&bytes[*start..*start + len]);
                 *start += len;
-                self.send(out, wall_clock_us(), &packet[..len])?;
+                self.send(out, posewatch_engine::clock::wall_us(), &packet[..len])?;
                 Ok(Poll::Ready)
             }
             Feed::Live { link, buf, start, end, beacon, said } => loop {
@@ -402,7 +401,7 @@ impl Source for Telemetry {
                         let mut bytes = [0u8; mavlink::MAX_FRAME_SIZE];
                         bytes[..len].copy_from_slice(&buf[*start..*start + len]);
                         *start += len;
-                        self.send(out, wall_clock_us(), &bytes[..len])?;
+                        self.send(out, posewatch_engine::clock::wall_us(), &bytes[..len])?;
                         return Ok(Poll::Ready);
                     }
                     Scan::Garbage => {
@@ -474,8 +473,4 @@ impl Source for Telemetry {
         }
         (!parts.is_empty()).then(|| format!("telemetry: pose messages left out: {}", parts.join(", ")))
     }
-}
-
-fn wall_clock_us() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64)
 }
