@@ -423,6 +423,35 @@ fn the_watchdog_replaces_a_frozen_stage() {
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
+/// A restarted `mcap` writes its file anew from every pose its earlier life took, which the
+/// engine journaled for it on the output's disk (`.posewatch/mcap/`, not the state folder,
+/// which is usually memory): killed mid-run, it still ends with what compare.csv holds, four
+/// messages a row, as Foxglove's reader reads them.
+#[test]
+fn a_killed_mcap_writes_its_file_anew_from_the_journal_on_disk() {
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let g = demo_with(dir.path(), 12.0, "\n[stages.mcap]\nkind = \"mcap\"\ninputs.deviations = { from = \"compare.deviations\", queue = \"all\" }\nrestart = \"on-failure\"\n");
+    let out = dir.path().join("out");
+    let mut child = spawn_run(&g, &out, &[]);
+    let pid = child.id();
+    let victim = stage_pid(pid, "mcap");
+    let journal = out.join(".posewatch").join("mcap").join("inputs.journal");
+    // Compare's first poses come after its 3 s warm-up.
+    let grown = poll(Duration::from_secs(20), || std::fs::metadata(&journal).ok().filter(|m| m.len() > 10_000));
+    assert!(grown.is_some(), "no journal grew in {}", journal.display());
+    unsafe { libc::kill(victim as i32, libc::SIGKILL) };
+    let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
+    let stderr = text(&child.wait_with_output().unwrap().stderr);
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("stage `mcap` was killed by signal 9") && stderr.contains("restart 1/"), "{stderr}");
+    let messages = mcap_messages(&out.join("flight.mcap"));
+    let (_, rows) = csv(&out.join("compare.csv"));
+    assert!(rows.len() > 100, "{} poses compared", rows.len());
+    assert_eq!(messages.len() - 1, 4 * rows.len(), "flight.mcap against compare.csv");
+    assert!(!out.join(".posewatch").exists(), "the run's scratch folder outlived it");
+}
+
 /// `kill -9` of the supervisor: its stages die with it (no stage process is alive 3 s
 /// later), and the next run sweeps everything it left in shared memory, iceoryx2's node
 /// folders and its state folder.

@@ -320,14 +320,6 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
     }
 }
 
-/// What tests/peers/mcap_ros2_read.py (Foxglove's mcap reader and ROS 2 decoder) finds in
-/// an MCAP file: its summary, then one object per message.
-fn mcap_messages(path: &Path) -> Vec<Value> {
-    let peer = std::process::Command::new("python3").arg(repo("tests/peers/mcap_ros2_read.py")).arg(path).output().unwrap();
-    assert!(peer.status.success(), "{}", text(&peer.stderr));
-    text(&peer.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
-}
-
 /// The frames as PNG files give the comparison the video gives (its raw frames are exact): the same
 /// compare.json, and compare.csv rows that differ only in naming their frame.
 #[test]

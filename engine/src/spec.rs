@@ -183,14 +183,19 @@ pub fn remove_scratch(out_dir: &std::path::Path) {
     let _ = std::fs::remove_dir_all(out_dir.join(SCRATCH));
 }
 
+/// `stage`'s scratch folder in the output folder `out_dir`, made if it is not there.
+pub fn scratch_dir_of(out_dir: &std::path::Path, stage: &str) -> Result<std::path::PathBuf, String> {
+    let dir = out_dir.join(SCRATCH).join(stage);
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+    Ok(dir)
+}
+
 impl BuildContext<'_> {
     /// A folder of the stage's own, on the output's disk (the state folder may be tmpfs,
     /// which is memory), for files only a restart within this run needs: a restarted life
     /// finds them as the earlier one left them, and the run removes them when it ends.
     pub fn scratch_dir(&self) -> Result<std::path::PathBuf, String> {
-        let dir = self.out_dir.join(SCRATCH).join(self.stage);
-        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
-        Ok(dir)
+        scratch_dir_of(self.out_dir, self.stage)
     }
 
     /// Opens `file_name` in the run's output folder (a path inside it: its folders are

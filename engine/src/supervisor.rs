@@ -601,7 +601,10 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     ports.progress = Some(progress);
     ports.attempt = args.attempt;
     if matches!(&imp, StageImpl::Worker(w) if w.journaled()) {
-        ports.journal = Some(crate::journal::Journal::open(&args.state_dir.join(format!("{}.journal", decl.name)), args.attempt > 0)?);
+        // On the output's disk: the state folder is usually tmpfs, and a long flight's
+        // journal would grow in memory.
+        let dir = crate::spec::scratch_dir_of(&args.out_dir, &decl.name)?;
+        ports.journal = Some(crate::journal::Journal::open(&dir.join("inputs.journal"), args.attempt > 0)?);
     }
     let report = runner::run(index as u32, &decl.name, imp, ports, &mut host).map_err(fail)?;
     report.write(&report_path(&args.state_dir, &decl.name)).map_err(|e| format!("cannot write report: {e}"))?;

@@ -213,3 +213,11 @@ pub fn poll<T>(deadline: Duration, mut look: impl FnMut() -> Option<T>) -> Optio
         std::thread::sleep(Duration::from_millis(100));
     }
 }
+
+/// What tests/peers/mcap_ros2_read.py (Foxglove's mcap reader and ROS 2 decoder) finds in
+/// an MCAP file: its summary, then one object per message.
+pub fn mcap_messages(path: &Path) -> Vec<serde_json::Value> {
+    let peer = Command::new("python3").arg(repo("tests/peers/mcap_ros2_read.py")).arg(path).output().unwrap();
+    assert!(peer.status.success(), "{}", text(&peer.stderr));
+    text(&peer.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
