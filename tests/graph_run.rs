@@ -230,6 +230,36 @@ fn ctrl_c_stops_every_stage_and_keeps_what_was_recorded() {
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
+/// A second run into a folder that holds a flight would truncate its files: it is refused,
+/// naming a folder that is free and the way to overwrite, and the flight stays as it was.
+/// A flight cut off by a power cut (no run.json, its scratch folder left) is kept the same way.
+#[test]
+fn a_second_run_into_a_flight_s_folder_is_refused_and_the_flight_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = synthetic_graph(dir.path(), 1.0, "fast", "never");
+    let out = dir.path().join("out");
+    let (g, o) = (g.to_str().unwrap(), out.to_str().unwrap());
+    let args = |extra: &[&'static str]| -> Vec<&str> { [&["run", g, "--out", o, "-q"][..], extra].concat() };
+    let first = run(&args(&[]));
+    assert!(first.status.success(), "{}", text(&first.stderr));
+    let poses = std::fs::read(out.join("poses.csv")).unwrap();
+    assert!(poses.len() > 100, "the first run recorded poses");
+    let refused = |why: &str| {
+        let again = run(&args(&[]));
+        let err = text(&again.stderr);
+        assert_eq!(again.status.code(), Some(2), "{why}: {err}");
+        assert!(err.contains(&format!("{}: holds an earlier flight", out.display())) && err.contains(&format!("--out {}-2 is free", out.display())) && err.contains("--force"), "{why}: {err}");
+        assert_eq!(std::fs::read(out.join("poses.csv")).unwrap(), poses, "{why}: the flight was touched");
+    };
+    refused("after a finished run");
+    std::fs::remove_file(out.join("run.json")).unwrap();
+    std::fs::create_dir(out.join(".posewatch")).unwrap();
+    refused("after a run cut off");
+    let forced = run(&args(&["--force"]));
+    assert!(forced.status.success(), "{}", text(&forced.stderr));
+    assert!(out.join("run.json").is_file() && !out.join(".posewatch").exists());
+}
+
 #[test]
 fn bench_transport_measures_both_transports() {
     let dir = tempfile::tempdir().unwrap();

@@ -33,6 +33,9 @@ pub struct Args {
     /// In a graph of several hosts ([hosts.NAME]): the one whose stages this machine runs.
     #[arg(long)]
     pub host: Option<String>,
+    /// Run into an output folder that holds an earlier flight, overwriting its files.
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(clap::Args)]
@@ -57,6 +60,9 @@ pub struct StageCmd {
 
 pub fn main(args: Args) -> Result<(), Failure> {
     let graph = host_part(load(&args.graph, &args.set)?, args.host.as_deref())?;
+    if !args.force {
+        refuse_an_earlier_flight(&args.out)?;
+    }
     std::fs::create_dir_all(&args.out).map_err(|e| Failure::Run(format!("{}: cannot create output folder: {e}", args.out.display())))?;
     let opts = RunOptions { out_dir: args.out.clone(), overrides: args.set.clone(), grace: Duration::from_secs_f64(args.grace.max(0.0)) };
     let inproc = args.inproc || graph.transport == Transport::Inproc;
@@ -74,6 +80,25 @@ pub fn main(args: Args) -> Result<(), Failure> {
         lost if lost.is_empty() => Ok(()),
         lost => Err(Failure::DataLost(format!("messages lost on inputs that keep every one (queue \"all\"): {}", lost.join("; ")))),
     }
+}
+
+/// A run into a folder that holds a flight would truncate its files: a flight that ended
+/// (its run.json) or one cut off (a power cut leaves the stages' scratch folder).
+fn refuse_an_earlier_flight(out: &Path) -> Result<(), Failure> {
+    let marks = [("run.json", "a finished run's run.json"), (posewatch_engine::spec::SCRATCH, "what a run cut off left")];
+    let Some((_, what)) = marks.iter().find(|(name, _)| std::fs::symlink_metadata(out.join(name)).is_ok()) else { return Ok(()) };
+    let free = next_free(out);
+    Err(Failure::Input(format!(
+        "{}: holds an earlier flight ({what}), whose files this run would overwrite; give another folder (--out {} is free), or --force to overwrite it",
+        out.display(),
+        free.display()
+    )))
+}
+
+/// `out-2`, `out-3`, ...: the first that does not exist yet.
+fn next_free(out: &Path) -> PathBuf {
+    let stem = out.as_os_str().to_string_lossy().trim_end_matches('/').to_string();
+    (2..).map(|n| PathBuf::from(format!("{stem}-{n}"))).find(|p| std::fs::symlink_metadata(p).is_err()).expect("some number is free")
 }
 
 /// The part of a graph of several hosts that `host` runs; a graph of one host as it is.
