@@ -441,3 +441,178 @@ fn a_peer_s_malformed_answers_are_counted_and_the_link_goes_on() {
     assert_eq!(got["lost"].as_u64(), Some(0), "{got}");
     let _ = stranger.close().wait();
 }
+
+/// Runs openssl in `dir`, which must succeed.
+fn openssl(dir: &Path, args: &[&str]) {
+    let out = std::process::Command::new("openssl").args(args).current_dir(dir).output().expect("openssl runs");
+    assert!(out.status.success(), "openssl {}: {}", args.join(" "), text(&out.stderr));
+}
+
+/// A certificate authority `ca` in `dir`: ca.pem and ca.key, made with openssl.
+fn authority(dir: &Path, ca: &str) {
+    openssl(dir, &["req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-keyout", &format!("{ca}.key"), "-out", &format!("{ca}.pem"), "-days", "2", "-subj", &format!("/CN={ca}")]);
+}
+
+/// NAME.pem and NAME.key in `dir`: a certificate for common name `cn`, signed by `ca`.
+fn certificate(dir: &Path, ca: &str, name: &str, cn: &str) -> (PathBuf, PathBuf) {
+    // The README's recipe, as a user follows it.
+    std::fs::write(dir.join("ext.cnf"), "basicConstraints=CA:FALSE\nextendedKeyUsage=serverAuth,clientAuth\n").unwrap();
+    openssl(dir, &["req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-keyout", &format!("{name}.key"), "-out", &format!("{name}.csr"), "-subj", &format!("/CN={cn}")]);
+    openssl(dir, &["x509", "-req", "-in", &format!("{name}.csr"), "-CA", &format!("{ca}.pem"), "-CAkey", &format!("{ca}.key"), "-CAcreateserial", "-out", &format!("{name}.pem"), "-days", "2", "-extfile", "ext.cnf"]);
+    (dir.join(format!("{name}.pem")), dir.join(format!("{name}.key")))
+}
+
+/// A peer that tries to pass for the post at the ground's port: it offers the post's poses
+/// (forged answers) and asks for the graph's keys. It counts the questions it was asked,
+/// the answers it got, and the most peers it was ever connected to.
+struct Stranger {
+    stop: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<(u64, u64, usize)>,
+}
+
+impl Stranger {
+    fn start(endpoint: &str, tls: Option<(&Path, &Path, &Path)>) -> Stranger {
+        use zenoh::Wait;
+        let mut config = zenoh::Config::default();
+        let mut set = |k: &str, v: String| config.insert_json5(k, &v).unwrap_or_else(|e| panic!("{k} = {v}: {e}"));
+        set("mode", "\"peer\"".into());
+        set("connect/endpoints", format!("[\"{endpoint}\"]"));
+        set("scouting/multicast/enabled", "false".into());
+        set("connect/exit_on_failure", "false".into());
+        set("connect/retry", "{ period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2 }".into());
+        if let Some((ca, cert, key)) = tls {
+            let q = |p: &Path| format!("{:?}", p.display().to_string());
+            set("transport/link/tls/root_ca_certificate", q(ca));
+            set("transport/link/tls/connect_certificate", q(cert));
+            set("transport/link/tls/connect_private_key", q(key));
+            set("transport/link/tls/enable_mtls", "true".into());
+            set("transport/link/tls/verify_name_on_connect", "false".into());
+        }
+        let session = zenoh::open(config).wait().unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                // Only others' questions and answers count, not its own.
+                let remote = zenoh::sample::Locality::Remote;
+                let queryable = session.declare_queryable("posewatch/demo-two-hosts/pose/poses/log").allowed_origin(remote).wait().unwrap();
+                let (mut asked, mut answers, mut peers) = (0, 0, 0);
+                while !stop.load(Ordering::SeqCst) {
+                    peers = peers.max(session.info().peers_zid().wait().count());
+                    while let Ok(Some(q)) = queryable.try_recv() {
+                        asked += 1;
+                        let _ = q.reply(q.key_expr().clone(), b"forged".to_vec()).wait();
+                    }
+                    if let Ok(replies) = session.get("posewatch/demo-two-hosts/**").allowed_destination(remote).timeout(Duration::from_millis(200)).wait() {
+                        while let Ok(r) = replies.recv() {
+                            answers += r.result().is_ok() as u64;
+                        }
+                    }
+                }
+                let _ = session.close().wait();
+                (asked, answers, peers)
+            })
+        };
+        Stranger { stop, thread }
+    }
+
+    fn end(self) -> (u64, u64, usize) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.thread.join().unwrap()
+    }
+}
+
+/// Over TLS with mutual authentication, the hosts run as over TCP: every pose the post sent
+/// reaches the ground. Three strangers try the ground's port all the while: a plain TCP
+/// peer, one with a certificate that names `ground` from another authority, and one with a
+/// certificate of the graph's own authority that names no host of the graph. The first two
+/// never get a link; the third gets one (TLS lets it in) and then nothing over it: no
+/// question reaches it, no answer comes to it, and no forged answer of its is taken.
+#[test]
+fn over_tls_only_the_graph_s_hosts_are_heard() {
+    let _one = one_at_a_time();
+    let tmp = tempfile::tempdir().unwrap();
+    let pki = tmp.path().join("pki");
+    std::fs::create_dir(&pki).unwrap();
+    authority(&pki, "ca");
+    authority(&pki, "other-ca");
+    let (post_cert, post_key) = certificate(&pki, "ca", "post", "post");
+    let (ground_cert, ground_key) = certificate(&pki, "ca", "ground", "ground");
+    let (mallory_cert, mallory_key) = certificate(&pki, "ca", "mallory", "mallory");
+    let (false_cert, false_key) = certificate(&pki, "other-ca", "false-ground", "ground");
+    let (ca, other_ca) = (pki.join("ca.pem"), pki.join("other-ca.pem"));
+
+    let port = free_port();
+    let shipped = graph(tmp.path(), "configs/demo-two-hosts.toml", port, port);
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let tls = |cert: &Path, key: &Path| format!("tls = {{ ca = {:?}, cert = {:?}, key = {:?} }}", ca.display().to_string(), cert.display().to_string(), key.display().to_string());
+    let over_tls = std::fs::read_to_string(&shipped)
+        .unwrap()
+        .replace(&format!("[hosts.post]\nlisten = [\"tcp/127.0.0.1:{port}\"]"), &format!("[hosts.post]\nconnect = [\"{endpoint}\"]\n{}", tls(&post_cert, &post_key)))
+        .replace(&format!("[hosts.ground]\nconnect = [\"tcp/127.0.0.1:{port}\"]"), &format!("[hosts.ground]\nlisten = [\"{endpoint}\"]\n{}", tls(&ground_cert, &ground_key)));
+    assert!(over_tls.contains(&format!("[hosts.ground]\nlisten = [\"{endpoint}\"]")), "the hosts' sections moved: {over_tls}");
+    let g = tmp.path().join("tls.toml");
+    std::fs::write(&g, over_tls).unwrap();
+
+    let strangers = [
+        ("a plain TCP peer", Stranger::start(&format!("tcp/127.0.0.1:{port}"), None)),
+        ("a `ground` of another authority", Stranger::start(&endpoint, Some((&other_ca, &false_cert, &false_key)))),
+        ("a certificate of no host", Stranger::start(&endpoint, Some((&ca, &mallory_cert, &mallory_key)))),
+    ];
+    let (post, ground) = both(&g, tmp.path(), "ground", 0, |_, _| {});
+    let heard: Vec<(&str, (u64, u64, usize))> = strangers.into_iter().map(|(who, s)| (who, s.end())).collect();
+    assert!(post.status.success(), "post: {}", text(&post.stderr));
+    assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
+    let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
+    let (sent, got) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
+    assert!(sent["messages"].as_u64().unwrap() > 100, "{sent}");
+    assert_eq!(sent["messages"], got["messages"], "post sent {sent}, ground got {got}");
+    assert_eq!((got["lost"].as_u64(), got["malformed"].as_u64()), (Some(0), Some(0)), "{got}");
+    for (who, (asked, answers, _)) in &heard {
+        assert_eq!((*asked, *answers), (0, 0), "{who} was asked {asked} questions and got {answers} answers");
+    }
+    assert_eq!(heard[0].1 .2, 0, "a plain TCP peer got a link");
+    assert_eq!(heard[1].1 .2, 0, "a certificate of another authority got a link");
+    assert!(heard[2].1 .2 > 0, "the certificate of no host got no link: the test shows TLS, not the access control");
+}
+
+/// `posewatch check` refuses a host's TLS that could not work, saying what to do: a
+/// certificate that names another host or comes from another authority, a file that is
+/// not PEM, a tcp/ endpoint beside TLS, and a tls/ endpoint without the files.
+#[test]
+fn check_refuses_tls_that_could_not_work_and_says_what_to_do() {
+    let tmp = tempfile::tempdir().unwrap();
+    let pki = tmp.path();
+    authority(pki, "ca");
+    authority(pki, "other-ca");
+    certificate(pki, "ca", "post", "post");
+    certificate(pki, "ca", "ground", "ground");
+    certificate(pki, "other-ca", "stray", "post");
+    std::fs::write(pki.join("notes.txt"), "not a certificate\n").unwrap();
+    let shipped = std::fs::read_to_string(repo("configs/demo-two-hosts.toml")).unwrap();
+    let check = |post: &str, ground: &str| {
+        let text = shipped.replace("[hosts.post]\nlisten = [\"tcp/127.0.0.1:7447\"]", &format!("[hosts.post]\n{post}")).replace("[hosts.ground]\nconnect = [\"tcp/127.0.0.1:7447\"]", &format!("[hosts.ground]\n{ground}"));
+        let g = pki.join("g.toml");
+        std::fs::write(&g, text).unwrap();
+        let out = run(&["check", g.to_str().unwrap()]);
+        (out.status.code(), text_of(&out))
+    };
+    fn text_of(out: &std::process::Output) -> String {
+        text(&out.stdout) + &text(&out.stderr)
+    }
+    let tls = |name: &str| format!("tls = {{ ca = \"ca.pem\", cert = \"{name}.pem\", key = \"{name}.key\" }}");
+    let ground = format!("connect = [\"tls/127.0.0.1:7447\"]\n{}", tls("ground"));
+    let (code, said) = check(&format!("listen = [\"tls/127.0.0.1:7447\"]\n{}", tls("post")), &ground);
+    assert_eq!(code, Some(0), "{said}");
+    for (post, want) in [
+        (format!("listen = [\"tls/127.0.0.1:7447\"]\n{}", tls("ground")), "the certificate names `ground`, but it is host `post`'s: make it with the common name post"),
+        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"stray.pem\", key = \"stray.key\" }}"), "stray.pem: issued by CN=other-ca, not by the authority CN=ca"),
+        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"notes.txt\", key = \"post.key\" }}"), "notes.txt: not a PEM file"),
+        (format!("listen = [\"tcp/127.0.0.1:7447\"]\n{}", tls("post")), "endpoint `tcp/127.0.0.1:7447` is not TLS, but the host has `tls`: write it tls/ADDRESS"),
+        ("listen = [\"tls/127.0.0.1:7447\"]".to_string(), "endpoint `tls/127.0.0.1:7447` is TLS: give the host its files, tls = { ca = \"ca.pem\", cert = \"post.pem\", key = \"post.key\" }"),
+    ] {
+        let (code, said) = check(&post, &ground);
+        assert_eq!(code, Some(2), "{post}: {said}");
+        assert!(said.contains(want) && said.contains("g.toml:"), "{post}: {said}");
+    }
+}

@@ -125,6 +125,18 @@ pub struct HostDecl {
     /// The real-time priority (SCHED_FIFO, 1–99) of its link's threads and zenoh's; 0 leaves
     /// them at normal priority (`rt_priority`).
     pub rt_priority: i32,
+    /// Its link over TLS with mutual authentication (`tls = { ca, cert, key }`); `None`: plain TCP.
+    pub tls: Option<TlsFiles>,
+}
+
+/// A host's TLS files, PEM, resolved against the graph file's folder. The certificate's
+/// common name is the host's name: that is how the other hosts know it ([`crate::link::session`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TlsFiles {
+    /// The certificate authority that signed every host's certificate.
+    pub ca: PathBuf,
+    pub cert: PathBuf,
+    pub key: PathBuf,
 }
 
 /// The link's threads' real-time priority unless a host says otherwise: low among real-time
@@ -134,7 +146,7 @@ pub const DEFAULT_RT_PRIORITY: i32 = 10;
 impl HostDecl {
     /// A host with the defaults: no endpoints (scouting), the default log and priority.
     pub fn new(name: &str) -> HostDecl {
-        HostDecl { name: name.to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::egress::LOG_RECORDS, rt_priority: DEFAULT_RT_PRIORITY }
+        HostDecl { name: name.to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::egress::LOG_RECORDS, rt_priority: DEFAULT_RT_PRIORITY, tls: None }
     }
 }
 

@@ -20,6 +20,7 @@
 //! connect = ["tcp/10.0.0.2:7447"]
 //! log_records = 4096                # kept per port for hosts that have not taken them
 //! rt_priority = 10                  # the link's threads' SCHED_FIFO priority (0: normal)
+//! tls = { ca = "ca.pem", cert = "post.pem", key = "post.key" }  # mutual TLS (tls/ endpoints)
 //! ```
 
 use std::borrow::Cow;
@@ -30,7 +31,7 @@ use toml::de::{DeTable, DeValue};
 use toml::Spanned;
 
 use crate::diag::{did_you_mean, Diagnostic, SourceMap};
-use crate::graph::{Graph, HostDecl, Input, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, Transport};
+use crate::graph::{Graph, HostDecl, Input, TlsFiles, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, Transport};
 use crate::message::MAX_HOPS;
 use crate::params::{path_params, Fault, ParamFault, Params};
 use crate::spec::{KindSpec, Registry};
@@ -175,6 +176,7 @@ impl<'a> Checker<'a> {
             }
             let Some(table) = self.table(value, &format!("host `{}`", name.get_ref())) else { continue };
             let mut host = HostDecl::new(name.get_ref());
+            let mut tls_at = name.span().start;
             for (k, v) in table {
                 let what = format!("hosts.{}.{}", host.name, k.get_ref());
                 match k.get_ref().as_ref() {
@@ -190,15 +192,74 @@ impl<'a> Checker<'a> {
                             host.rt_priority = n as i32;
                         }
                     }
-                    other => self.err(k.span().start, format!("unknown key `{other}` in [hosts.{}]: expected listen, connect, log_records or rt_priority", host.name)),
+                    "tls" => {
+                        tls_at = k.span().start;
+                        host.tls = self.tls(v, &what, &host.name);
+                    }
+                    other => self.err(k.span().start, format!("unknown key `{other}` in [hosts.{}]: expected listen, connect, log_records, rt_priority or tls", host.name)),
                 }
             }
+            self.check_protocols(&host, tls_at);
             out.push(host);
         }
         if out.is_empty() {
             self.err(0, "[hosts] declares no host: expected at least one [hosts.NAME] table, or none at all");
         }
         out
+    }
+
+    /// `tls = { ca = "ca.pem", cert = "post.pem", key = "post.key" }`: each a PEM file that
+    /// is there, relative to the graph file's folder.
+    fn tls(&mut self, value: &Val, what: &str, host: &str) -> Option<TlsFiles> {
+        let expected = "expected { ca = \"ca.pem\", cert = \"HOST.pem\", key = \"HOST.key\" } (PEM files; README, \"Over several machines\", says how to make them)";
+        let DeValue::Table(table) = value.get_ref() else {
+            self.err(value.span().start, format!("{what} is {}: {expected}", value.get_ref().type_str()));
+            return None;
+        };
+        let (mut files, mut faults) = ([None, None, None], 0);
+        for (k, v) in table {
+            faults += 1;
+            let Some(slot) = ["ca", "cert", "key"].iter().position(|n| *n == k.get_ref()) else {
+                self.err(k.span().start, format!("{what}: unknown key `{}`: {expected}", k.get_ref()));
+                continue;
+            };
+            let Some(file) = self.string(v, &format!("{what}.{}", k.get_ref())) else { continue };
+            let path = self.base_dir.join(&file);
+            match std::fs::read(&path) {
+                Ok(bytes) if bytes.starts_with(b"-----BEGIN ") => {
+                    files[slot] = Some(path);
+                    faults -= 1;
+                }
+                Ok(_) => self.err(v.span().start, format!("{what}.{}: {}: not a PEM file (it does not start with -----BEGIN)", k.get_ref(), path.display())),
+                Err(e) => self.err(v.span().start, format!("{what}.{}: {}: {e}", k.get_ref(), path.display())),
+            }
+        }
+        match files {
+            [Some(ca), Some(cert), Some(key)] => match crate::link::session::check_certificate(&ca, &cert, host) {
+                Ok(()) => Some(TlsFiles { ca, cert, key }),
+                Err(e) => {
+                    self.err(value.span().start, format!("{what}: {e}"));
+                    None
+                }
+            },
+            _ if faults == 0 => {
+                self.err(value.span().start, format!("{what}: ca, cert and key are each needed: {expected}"));
+                None
+            }
+            _ => None,
+        }
+    }
+
+    /// A host with TLS has only `tls/` endpoints, and one without has none: a `tcp/` endpoint
+    /// beside TLS would be a way in without a certificate.
+    fn check_protocols(&mut self, host: &HostDecl, at: usize) {
+        for e in host.listen.iter().chain(&host.connect) {
+            match (&host.tls, e.starts_with("tls/")) {
+                (Some(_), false) => self.err(at, format!("[hosts.{}]: endpoint `{e}` is not TLS, but the host has `tls`: write it tls/ADDRESS, so that no peer joins without a certificate", host.name)),
+                (None, true) => self.err(at, format!("[hosts.{}]: endpoint `{e}` is TLS: give the host its files, tls = {{ ca = \"ca.pem\", cert = \"{}.pem\", key = \"{}.key\" }}", host.name, host.name, host.name)),
+                _ => {}
+            }
+        }
     }
 
     /// A list of zenoh endpoints, each `PROTOCOL/ADDRESS` (`tcp/192.168.1.10:7447`).

@@ -110,6 +110,14 @@ pub type Reports = Arc<Mutex<Vec<LinkReport>>>;
 /// A key of zenoh's for a port of the graph: `posewatch/GRAPH/STAGE/PORT`. The graph's name
 /// keeps two graphs on one network apart; characters zenoh reserves become `_`.
 pub fn key(graph: &str, stage: &str, port: &str) -> String {
-    let clean = |s: &str| s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' }).collect::<String>();
-    format!("posewatch/{}/{}/{}", clean(graph), clean(stage), clean(port))
+    format!("{}/{}/{}", graph_key(graph), clean(stage), clean(port))
+}
+
+/// The key every port of the graph is under: `posewatch/GRAPH`.
+pub fn graph_key(graph: &str) -> String {
+    format!("posewatch/{}", clean(graph))
+}
+
+fn clean(s: &str) -> String {
+    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' }).collect()
 }
