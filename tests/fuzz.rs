@@ -15,7 +15,7 @@ fn every_parser_survives_a_fixed_seed_pass() {
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let targets = doc["targets"].as_array().unwrap();
     let names: Vec<&str> = targets.iter().map(|t| t["target"].as_str().unwrap()).collect();
-    assert_eq!(names, ["mavlink", "tlog", "dataflash", "ulog", "nexus", "camera", "graph", "frame-times", "link-batch", "link-frame", "http"]);
+    assert_eq!(names, ["mavlink", "tlog", "dataflash", "ulog", "nexus", "camera", "graph", "frame-times", "link-batch", "link-frame", "cdr", "http"]);
     for t in targets {
         assert_eq!(t["execs"], 1500, "{t}");
         assert!(t["parsed"].as_u64().unwrap() > 0 && t["refused"].as_u64().unwrap() > 0, "the pass reached both sides of the parser: {t}");

@@ -75,6 +75,7 @@ fn targets() -> Vec<Target> {
         Target { name: "frame-times", run: frame_times, seeds: || vec![b"source,t_unix_s\nframe_0000.png,1700000000.000000\nframe_0001.png,1700000000.033333\nframe_0002.png,1700000000.066667\n".to_vec()] },
         Target { name: "link-batch", run: link_batch, seeds: link_batch_seeds },
         Target { name: "link-frame", run: link_frame, seeds: link_frame_seeds },
+        Target { name: "cdr", run: cdr, seeds: cdr_seeds },
         Target { name: "http", run: http, seeds: || vec![b"GET /events?after=12&token=0123456789abcdef HTTP/1.1\r\nHost: 192.168.1.20:8080\r\nCookie: a=b; posewatch_token=0123456789abcdef\r\nLast-Event-ID: 40\r\nAuthorization: Bearer x\r\n\r\n".to_vec(), b"GET / HTTP/1.1\r\nHost: localhost\r\n\r\n".to_vec()] },
     ]
 }
@@ -171,6 +172,18 @@ fn http(data: &[u8]) -> Outcome {
         let c = Credentials { host: r.host.as_deref(), query: &r.query, cookie: r.cookie.as_deref(), authorization: r.authorization.as_deref() };
         access.admit(&c).map_err(|refusal| refusal.message)
     }))
+}
+
+/// A frame of an MCAP file, as `posewatch report` reads frames.mcap back (a file a user
+/// hands it: its CDR is outside input).
+fn cdr(data: &[u8]) -> Outcome {
+    outcome(posewatch_stages::ros2::read_frame(data).map(|(stamp, format, jpeg)| (stamp.ns(), format.len(), jpeg.len())))
+}
+
+fn cdr_seeds() -> Vec<Vec<u8>> {
+    let mut c = posewatch_stages::ros2::cdr::Cdr::default();
+    c.i32(1_750_000_000).u32(250_000_000).string("camera").string("jpeg").bytes(&[0xff, 0xd8, 0xff, 0xd9]);
+    vec![c.as_bytes().to_vec()]
 }
 
 /// A batch of records as another host's link answers a question (what a peer controls).
