@@ -133,6 +133,8 @@ struct Job {
     quad: QuadTrack,
     mount: Isometry3<f64>,
     clock: Clock,
+    /// The camera time of its last pose, given back with its result.
+    t: f64,
 }
 
 /// Live re-estimates off the per-frame path. An estimate takes about 0.5 s here; inline, on
@@ -140,7 +142,7 @@ struct Job {
 /// on one core"). The thread runs at SCHED_IDLE, so it only takes what the frames leave.
 struct Background {
     jobs: Option<std::sync::mpsc::Sender<Job>>,
-    results: std::sync::mpsc::Receiver<Result<Offset, String>>,
+    results: std::sync::mpsc::Receiver<(Result<Offset, String>, f64)>,
     busy: bool,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -156,7 +158,7 @@ impl Background {
                 let _ = posewatch_engine::priority::give_way();
                 for job in inbox {
                     let r = estimate(&job.obs, &job.quad, &job.mount, job.clock);
-                    if outbox.send(r).is_err() {
+                    if outbox.send((r, job.t)).is_err() {
                         return;
                     }
                 }
@@ -177,7 +179,7 @@ impl Background {
     }
 
     /// The result of the job given, once it is there.
-    fn finished(&mut self) -> Option<Result<Offset, String>> {
+    fn finished(&mut self) -> Option<(Result<Offset, String>, f64)> {
         if !self.busy {
             return None;
         }
@@ -268,6 +270,12 @@ impl Settings {
         }
         Clock::Fit { lo: self.guess_s - self.search_s, hi: self.guess_s + self.search_s, step: self.step_s }
     }
+
+    /// How far past a camera time an estimate reads the drone's track: to the far end of
+    /// the clock offsets it tries.
+    fn reach_s(&self) -> f64 {
+        if self.shared_clock { self.guess_s } else { self.guess_s + self.search_s }
+    }
 }
 
 pub struct Compare {
@@ -289,6 +297,8 @@ pub struct Compare {
     background: Option<Background>,
     offset: Option<Offset>,
     estimated_at: f64,
+    /// Poses before this index have been looked at for whether an estimate is due at them.
+    due_from: usize,
     /// The estimates so far (the offsets' revision is their count), each as the flight
     /// stood: camera time, clock offset and its σ, provisional.
     estimates: Vec<(f64, f64, f64, bool)>,
@@ -355,7 +365,7 @@ impl StageKind for Compare {
         let quad = QuadTrack::in_files(&flight_dir, carry_on)?;
         let kept = Store::in_file(&flight_dir.join("poses"), carry_on)?;
         let next = kept.len();
-        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept, carried_on: next as u64, next, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, estimates: Vec::new(), first_pose_ns: None, first_compared_ns: None, restamp: (0, 0), running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
+        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept, carried_on: next as u64, next, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, due_from: next, estimates: Vec::new(), first_pose_ns: None, first_compared_ns: None, restamp: (0, 0), running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
     }
 }
 
@@ -387,32 +397,59 @@ impl Compare {
     /// the same time an hour into a flight as a minute in. From every pose, with the wide
     /// search of clock offsets, the final one took 26 s after a 22-minute flight here, which
     /// is far past the watchdog. Every pose still gets its deviation from the final offsets.
-    fn estimate(&mut self, last: bool) -> Result<(), StageError> {
+    /// From the first `n` poses.
+    fn estimate(&mut self, n: usize, last: bool) -> Result<(), StageError> {
         let background = self.background.as_ref().filter(|_| !last);
         // One at a time: a re-estimate due while one runs waits for the next turn, and the
         // poses and the track are not copied for it.
         if background.is_some_and(|bg| !bg.free()) {
             return Ok(());
         }
-        let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
-        let obs: Vec<Observation> = (0..self.kept.len()).step_by(every).map(|i| self.observed(i)).collect();
+        let every = n.div_ceil(ESTIMATE_POSES).max(1);
+        let obs: Vec<Observation> = (0..n).step_by(every).map(|i| self.observed(i)).collect();
         let clock = self.s.clock();
+        let t = n.checked_sub(1).map_or(0.0, |i| self.kept.as_slice()[i].obs.t_s);
         if let Some(bg) = self.background.as_mut().filter(|_| !last) {
-            bg.submit(Job { obs, quad: self.quad.snapshot(), mount: self.s.mount, clock });
+            bg.submit(Job { obs, quad: self.quad.snapshot(), mount: self.s.mount, clock, t });
             return Ok(());
         }
-        self.took(estimate(&obs, &self.quad, &self.s.mount, clock), last)
+        self.took(estimate(&obs, &self.quad, &self.s.mount, clock), t, last)
+    }
+
+    /// The live estimates due by now, in turn. One is due at the first pose `warmup_s` after
+    /// the first (and at each next pose until one succeeds), then at the first pose
+    /// `reestimate_s` after the last. It is made from the poses up to its own, once the
+    /// drone's track reaches past it as far as the offsets it tries: so it sees the same
+    /// poses and the same track whichever input's messages came first, and a replay gives the
+    /// same estimates however loaded the machine. (Made at whatever message was last, it
+    /// did not: compare.json's estimates differed between two replays of one flight.)
+    fn estimate_due(&mut self) -> Result<(), StageError> {
+        let Some(first) = self.kept.as_slice().first().map(|k| k.obs.t_s) else { return Ok(()) };
+        while self.due_from < self.kept.len() {
+            let t = self.kept.as_slice()[self.due_from].obs.t_s;
+            let due = if self.offset.is_none() { t - first >= self.s.warmup_s } else { t - self.estimated_at >= self.s.reestimate_s };
+            if due {
+                if !self.covered(t + self.s.reach_s()) {
+                    return Ok(());
+                }
+                self.estimate(self.due_from + 1, false)?;
+                self.estimated_at = t;
+            }
+            self.due_from += 1;
+        }
+        Ok(())
     }
 
     /// A background estimate that has finished, taken as an inline one would be.
     fn collect(&mut self) -> Result<(), StageError> {
         match self.background.as_mut().and_then(Background::finished) {
-            Some(r) => self.took(r, false),
+            Some((r, t)) => self.took(r, t, false),
             None => Ok(()),
         }
     }
 
-    fn took(&mut self, result: Result<Offset, String>, last: bool) -> Result<(), StageError> {
+    /// `t`: the camera time of the last pose the estimate was made from.
+    fn took(&mut self, result: Result<Offset, String>, t: f64, last: bool) -> Result<(), StageError> {
         self.release();
         match result {
             Ok(o) => {
@@ -424,7 +461,6 @@ impl Compare {
                     self.restamp = (self.restamp_from(), self.next);
                 }
                 self.offset = Some(o);
-                let t = self.kept.as_slice().last().map_or(0.0, |k| k.obs.t_s);
                 self.estimates.push((t, o.time_offset_s, o.time_offset_sigma_s(), self.provisional(&o) && !last));
                 Ok(())
             }
@@ -444,13 +480,7 @@ impl Compare {
     /// Compares every kept pose the telemetry now covers, and publishes the statistics.
     fn advance(&mut self, out: &mut Outputs) -> Result<(), StageError> {
         self.collect()?;
-        let kept = self.kept.as_slice();
-        let Some(latest) = kept.last().map(|k| k.obs.t_s) else { return Ok(()) };
-        let first = kept[0].obs.t_s;
-        if self.offset.is_none() && latest - first >= self.s.warmup_s || self.offset.is_some() && latest - self.estimated_at >= self.s.reestimate_s {
-            self.estimate(false)?;
-            self.estimated_at = latest;
-        }
+        self.estimate_due()?;
         let Some(o) = self.offset else { return Ok(()) };
         // From the first estimate on, poses are compared as the telemetry covers them; the
         // ones before it waited for it.
@@ -597,7 +627,7 @@ impl Compare {
         if self.quad.attitude.is_empty() || self.quad.position.is_empty() {
             return Err(StageError(format!("no drone poses arrived on `quad` ({} attitudes, {} positions): the telemetry has no ATTITUDE with LOCAL_POSITION_NED (or GLOBAL_POSITION_INT)", self.quad.attitude.len(), self.quad.position.len())));
         }
-        self.estimate(true)?;
+        self.estimate(self.kept.len(), true)?;
         let o = self.offset.ok_or_else(|| StageError("no offset could be estimated".into()))?;
         let tmp = self.csv_path.with_extension("csv.tmp");
         let fail = |p: &PathBuf, e: std::io::Error| StageError(format!("{}: {e}", p.display()));
