@@ -317,13 +317,23 @@ fn a_clock_stepped_back_moves_no_stamp_and_loses_no_packet() {
     let env = [("LD_PRELOAD", FAKETIME), ("FAKETIME", "-10"), ("FAKETIME_START_AFTER_SECONDS", "2"), ("FAKETIME_DONT_FAKE_MONOTONIC", "1")];
     // The step is real under these settings: a program's wall clock falls back 10 s after 2 s.
     let probe = "import time\nt0 = time.monotonic(); a = time.time()\nwhile time.monotonic() - t0 < 2.5: b = time.time()\nprint(b - a - (time.monotonic() - t0))";
-    let faked = std::process::Command::new("python3").args(["-c", probe]).envs(env).output().unwrap();
+    let probe = std::process::Command::new("python3").args(["-c", probe]).envs(env).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let probe_pid = probe.id();
+    let faked = probe.wait_with_output().unwrap();
     let moved: f64 = text(&faked.stdout).trim().parse().unwrap_or_else(|_| panic!("the probe: {}", text(&faked.stderr)));
     assert!((-10.1..=-9.9).contains(&moved), "the faked clock moved {moved} s");
     let out_dir = dir.path().join("out");
     let mut child = spawn_run_with(&graph, &out_dir, &[], &env);
+    let run_pid = child.id();
     let status = wait_with_deadline(&mut child, std::time::Duration::from_secs(30)).expect("the recording ends");
     let err = text(&child.wait_with_output().unwrap().stderr);
+    // libfaketime leaves a shared memory segment and a semaphore in /dev/shm, named for the
+    // process that loaded it first.
+    for pid in [probe_pid, run_pid] {
+        for name in [format!("faketime_shm_{pid}"), format!("sem.faketime_sem_{pid}")] {
+            let _ = std::fs::remove_file(std::path::Path::new("/dev/shm").join(name));
+        }
+    }
     assert!(status.success(), "{err}");
     let decoded = dir.path().join("d.csv");
     let out = decode(&out_dir.join("telemetry.tlog"), &decoded);
