@@ -41,18 +41,22 @@ impl Access {
     /// The access for a dashboard on `addr`. A token is needed unless `addr` is loopback:
     /// read from `token_file` if one is given, else made now from the system's randomness.
     pub fn new(addr: SocketAddr, token_file: Option<&Path>, hosts: &[String]) -> Result<Access, String> {
-        let hosts = hosts.iter().map(|h| h.to_ascii_lowercase()).collect();
         let token = match token_file {
             Some(path) => Some(read_token(path)?),
             None if addr.ip().is_loopback() => None,
             None => Some(make_token()?),
         };
-        Ok(Access { token, hosts })
+        Ok(Access::of(token, hosts))
     }
 
     /// An access with this token (a script's, or the fuzz target's).
     pub fn with_token(token: &str, hosts: &[String]) -> Access {
-        Access { token: Some(token.to_string()), hosts: hosts.iter().map(|h| h.to_ascii_lowercase()).collect() }
+        Access::of(Some(token.to_string()), hosts)
+    }
+
+    /// Host names are compared without case, as DNS compares them.
+    fn of(token: Option<String>, hosts: &[String]) -> Access {
+        Access { token, hosts: hosts.iter().map(|h| h.to_ascii_lowercase()).collect() }
     }
 
     pub fn token(&self) -> Option<&str> {
