@@ -57,23 +57,20 @@ pub fn open(host: &HostDecl, graph: &str, others: &[&str]) -> Result<zenoh::Sess
 /// A host's certificate must name the host (the other hosts' access control knows it by
 /// that name) and be issued by the graph's authority (or no host would take it).
 pub fn check_certificate(ca: &std::path::Path, cert: &std::path::Path, host: &str) -> Result<(), String> {
-    let read = |p: &std::path::Path| -> Result<Vec<u8>, String> { std::fs::read(p).map_err(|e| format!("{}: {e}", p.display())) };
-    let (ca_pem, cert_pem) = (read(ca)?, read(cert)?);
-    let parse = |bytes: &[u8], p: &std::path::Path| -> Result<x509_parser::pem::Pem, String> {
-        x509_parser::pem::parse_x509_pem(bytes).map(|(_, pem)| pem).map_err(|e| format!("{}: not a PEM certificate: {e}", p.display()))
+    let pem = |p: &std::path::Path| -> Result<x509_parser::pem::Pem, String> {
+        let bytes = std::fs::read(p).map_err(|e| format!("{}: {e}", p.display()))?;
+        x509_parser::pem::parse_x509_pem(&bytes).map(|(_, pem)| pem).map_err(|e| format!("{}: not a PEM certificate: {e}", p.display()))
     };
-    let (ca_pem, cert_pem) = (parse(&ca_pem, ca)?, parse(&cert_pem, cert)?);
-    let x509 = |pem: &x509_parser::pem::Pem, p: &std::path::Path| -> Result<Vec<u8>, String> {
-        pem.parse_x509().map(|c| c.subject().as_raw().to_vec()).map_err(|e| format!("{}: not an X.509 certificate: {e}", p.display()))
-    };
-    let ca_subject = x509(&ca_pem, ca)?;
-    let c = cert_pem.parse_x509().map_err(|e| format!("{}: not an X.509 certificate: {e}", cert.display()))?;
+    let (ca_pem, cert_pem) = (pem(ca)?, pem(cert)?);
+    let not_x509 = |p: &std::path::Path, e: x509_parser::nom::Err<x509_parser::error::X509Error>| format!("{}: not an X.509 certificate: {e}", p.display());
+    let authority = ca_pem.parse_x509().map_err(|e| not_x509(ca, e))?;
+    let c = cert_pem.parse_x509().map_err(|e| not_x509(cert, e))?;
     let name = c.subject().iter_common_name().next().and_then(|cn| cn.as_str().ok()).unwrap_or("");
     if name != host {
         return Err(format!("{}: the certificate names `{name}`, but it is host `{host}`'s: make it with the common name {host} (CN={host})", cert.display()));
     }
-    if c.issuer().as_raw() != ca_subject.as_slice() {
-        return Err(format!("{}: issued by {}, not by the authority {} ({}): sign it with that authority's key", cert.display(), c.issuer(), ca_pem.parse_x509().map(|a| a.subject().to_string()).unwrap_or_default(), ca.display()));
+    if c.issuer().as_raw() != authority.subject().as_raw() {
+        return Err(format!("{}: issued by {}, not by the authority {} ({}): sign it with that authority's key", cert.display(), c.issuer(), authority.subject(), ca.display()));
     }
     Ok(())
 }
