@@ -407,6 +407,127 @@ fn hostile_packets_change_no_figure_and_are_counted() {
     assert!(text(&out.stderr).contains("system 2, component 1 sends pose messages too"), "{}", text(&out.stderr));
 }
 
+/// The live graph in its own processes, its telemetry a signed UDP port on loopback that
+/// pymavlink feeds with the flight's tlog (tests/peers/pymavlink_replay_udp.py), once
+/// clean and once with an attacker's and a second vehicle's packets mixed in: unsigned,
+/// forged, replayed, NaN, a time jump, system 2. Each is counted by kind, none is lost,
+/// and compare.json and compare.csv are those of the clean run to the last digit. The
+/// drone's clock is its time_boot_ms (`quad_clock = "boot"`), so that what is compared does
+/// not depend on when a datagram happened to arrive.
+#[test]
+fn hostile_packets_on_a_running_graph_s_udp_port_change_no_figure() {
+    let dir = flight();
+    let key = "3c".repeat(16) + &"a5".repeat(16);
+    let key_file = dir.join("udp-vehicle.key");
+    std::fs::write(&key_file, format!("{key}\n")).unwrap();
+    let truth: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("flight.json")).unwrap()).unwrap();
+    // time_boot_ms counts from the simulator's 0, which the camera stamps t0 − 0.12 s.
+    let boot_minus_camera = -(f(&truth["t0_unix_s"]) - f(&truth["time_offset_s"]));
+    let speed = 2.0;
+    let live = |name: &str, hostile: bool| -> (Value, Value, String) {
+        let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let graph = dir.join(format!("{name}.toml"));
+        std::fs::write(&graph, udp_graph(name, port, &key_file, boot_minus_camera, 40.0 / speed + 8.0)).unwrap();
+        let out = dir.join(name);
+        let sender = std::process::Command::new("python3")
+            .arg(repo("tests/peers/pymavlink_replay_udp.py"))
+            .args([dir.join("flight.tlog").to_str().unwrap(), &format!("127.0.0.1:{port}"), &key, &speed.to_string()])
+            .args(hostile.then_some("hostile"))
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .expect("python3 runs");
+        let run_out = run(&["run", graph.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]);
+        let sent = sender.wait_with_output().unwrap();
+        assert!(run_out.status.success(), "{name}: {}", text(&run_out.stderr));
+        assert!(sent.status.success(), "{name}: the sender failed");
+        let sent: Value = serde_json::from_slice(&sent.stdout).unwrap();
+        let run_json: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+        let telemetry = run_json["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "telemetry").unwrap()["counters"].clone();
+        (sent, telemetry, text(&run_out.stdout))
+    };
+    let (clean_sent, clean, _) = live("udp-clean", false);
+    let (sent, counted, said) = live("udp-hostile", true);
+    let n = |v: &Value, k: &str| v[k].as_u64().unwrap_or_else(|| panic!("no `{k}` in {v}"));
+    assert_eq!(n(&clean, "packets"), n(&clean_sent, "vehicle"), "the clean run lost datagrams: {clean}");
+    let every: u64 = sent.as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(n(&counted, "packets"), every, "the hostile run lost datagrams: sent {sent}, counted {counted}");
+    for (counter, kind) in [("unsigned_dropped", "unsigned"), ("bad_signature_dropped", "bad_signature"), ("replayed_dropped", "replayed"), ("rejected_not_finite", "not_finite"), ("rejected_time_jump", "time_jump"), ("other_vehicles", "other_vehicle")] {
+        assert!(n(&sent, kind) > 0, "the sender sent no {kind}");
+        assert_eq!(n(&counted, counter), n(&sent, kind), "{counter}: {counted}");
+    }
+    let dropped = format!("packets dropped by signing: {} unsigned, {} with a bad signature, {} replayed", n(&sent, "unsigned"), n(&sent, "bad_signature"), n(&sent, "replayed"));
+    assert!(said.contains(&dropped), "`{dropped}` not in the summary:\n{said}");
+    for file in ["compare.json", "compare.csv"] {
+        let (a, b) = (std::fs::read(dir.join("udp-clean").join(file)).unwrap(), std::fs::read(dir.join("udp-hostile").join(file)).unwrap());
+        assert!(a == b, "{file} differs between the clean and the hostile run");
+    }
+    let r: Value = serde_json::from_slice(&std::fs::read(dir.join("udp-clean/compare.json")).unwrap()).unwrap();
+    assert!(f(&r["samples"]) > 1000.0, "{}", r["samples"]);
+}
+
+/// The replay graph of configs/flight-replay.toml in processes of their own (iceoryx2
+/// between them), its telemetry from a signed UDP port, every queue lossless.
+fn udp_graph(name: &str, port: u16, key: &Path, boot_minus_camera: f64, seconds: f64) -> String {
+    let (dir, camera, model) = (flight(), repo("configs/camera_640x480.yml"), repo("configs/error_model.json"));
+    let (video, frames) = (dir.join("video.avi"), dir.join("FRAMES.csv"));
+    format!(
+        r#"[graph]
+name = "{name}-{pid}"
+
+[stages.capture]
+kind = "capture"
+source = "video:{video}"
+frame_times = "{frames}"
+pacing = "fast"
+
+[stages.detect]
+kind = "detect"
+inputs.frames = {{ from = "capture.frames", queue = "all" }}
+board = "4x5"
+track = true
+budget_ms = 0.0
+
+[stages.pose]
+kind = "pose"
+inputs.corners = {{ from = "detect.corners", queue = "all" }}
+camera = "{camera}"
+board = "4x5"
+square = 0.1
+solver = "ippe-lm"
+continuity_s = 1.0
+
+[stages.error-model]
+kind = "error-model"
+inputs.poses = {{ from = "pose.poses", queue = "all" }}
+model = "{model}"
+camera = "{camera}"
+board = "4x5"
+square = 0.1
+
+[stages.telemetry]
+kind = "telemetry"
+source = "udpin:127.0.0.1:{port}"
+signing = "required"
+signing_key = "{key}"
+duration_s = {seconds:?}
+
+[stages.compare]
+kind = "compare"
+inputs.bands = {{ from = "error-model.bands", queue = "all" }}
+inputs.quad = {{ from = "telemetry.quad", queue = "all" }}
+board_mount = "-0.15,0.2,0.08,180,0,0"
+quad_clock = "boot"
+time_offset_s = {boot_minus_camera:?}
+"#,
+        pid = std::process::id(),
+        video = video.display(),
+        frames = frames.display(),
+        camera = camera.display(),
+        model = model.display(),
+        key = key.display(),
+    )
+}
+
 /// Attitude stamped 4 ms and position 7 ms after the instants they describe, by a drone
 /// whose estimate is otherwise exact (positions at 50 Hz). The fit finds the clock (the
 /// frames' 0.12 s plus the attitude's 4 ms) and the position's lag behind the attitude

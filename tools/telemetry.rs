@@ -223,7 +223,8 @@ pub fn record(a: RecordArgs) -> Result<(), Failure> {
     let get = |name: &str| crate::run::total(&summary, name);
     println!("{}: {} packets recorded ({} bad bytes, {} CRC errors, {} reopenings of the link)", a.out.display(), get("records"), get("bad_bytes"), get("crc_errors"), get("reopened"));
     if a.signing != "off" {
-        println!("  signing {}: dropped {} unsigned, {} with a bad signature, {} replayed", a.signing, get("unsigned_dropped"), get("bad_signature_dropped"), get("replayed_dropped"));
+        let dropped = posewatch_stages::telemetry::signing::Dropped::ALL.map(|d| get(d.counter()));
+        println!("  signing {}: dropped {}", a.signing, posewatch_stages::telemetry::signing::Dropped::tally(dropped));
     }
     Ok(())
 }

@@ -471,6 +471,13 @@ impl Source for Telemetry {
             let (s, c) = self.vehicle.chosen().unwrap_or_default();
             parts.push(format!("{} from vehicles other than system {s}, component {c}", self.vehicle.left_out()));
         }
-        (!parts.is_empty()).then(|| format!("telemetry: pose messages left out: {}", parts.join(", ")))
+        let mut lines: Vec<String> = Vec::new();
+        if self.unsigned.iter().any(|n| *n > 0) {
+            lines.push(format!("telemetry: packets dropped by signing: {}", Dropped::tally(self.unsigned)));
+        }
+        if !parts.is_empty() {
+            lines.push(format!("telemetry: pose messages left out: {}", parts.join(", ")));
+        }
+        (!lines.is_empty()).then(|| lines.join("\n"))
     }
 }

@@ -60,6 +60,20 @@ impl Dropped {
             Dropped::Replayed => "replayed_dropped",
         }
     }
+
+    /// What a count of them is, in a summary: "3 unsigned".
+    pub fn words(self) -> &'static str {
+        match self {
+            Dropped::Unsigned => "unsigned",
+            Dropped::BadSignature => "with a bad signature",
+            Dropped::Replayed => "replayed",
+        }
+    }
+
+    /// "N unsigned, N with a bad signature, N replayed", of counts in [`Dropped::ALL`]'s order.
+    pub fn tally(counts: impl IntoIterator<Item = u64>) -> String {
+        Dropped::ALL.iter().zip(counts).map(|(d, n)| format!("{n} {}", d.words())).collect::<Vec<_>>().join(", ")
+    }
 }
 
 pub struct Signing {
