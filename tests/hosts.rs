@@ -411,7 +411,7 @@ fn a_peer_s_malformed_answers_are_counted_and_the_link_goes_on() {
         config.insert_json5(key, &value).unwrap();
     }
     let stranger = zenoh::open(config).wait().unwrap();
-    let queryable = stranger.declare_queryable("posewatch/demo-two-hosts/pose/poses/log").wait().unwrap();
+    let queryable = stranger.declare_queryable("posewatch/demo-two-hosts/pose/poses/log/*").wait().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let answering = {
         let stop = stop.clone();
@@ -462,8 +462,9 @@ fn certificate(dir: &Path, ca: &str, name: &str, cn: &str) -> (PathBuf, PathBuf)
     (dir.join(format!("{name}.pem")), dir.join(format!("{name}.key")))
 }
 
-/// A peer that tries to pass for the post at the ground's port: it offers the post's poses
-/// (forged answers) and asks for the graph's keys. It counts the questions it was asked,
+/// A peer that tries to pass for a host: it offers to answer for every key of the graph
+/// (forged answers), asks for them all, and acknowledges for the ground every record the post
+/// will ever send, which would have the post forget them before the ground has them. It counts the questions it was asked,
 /// the answers it got, and the most peers it was ever connected to.
 struct Stranger {
     stop: Arc<AtomicBool>,
@@ -495,7 +496,7 @@ impl Stranger {
             std::thread::spawn(move || {
                 // Only others' questions and answers count, not its own.
                 let remote = zenoh::sample::Locality::Remote;
-                let queryable = session.declare_queryable("posewatch/demo-two-hosts/pose/poses/log").allowed_origin(remote).wait().unwrap();
+                let queryable = session.declare_queryable("posewatch/demo-two-hosts/**").allowed_origin(remote).wait().unwrap();
                 let (mut asked, mut answers, mut peers) = (0, 0, 0);
                 while !stop.load(Ordering::SeqCst) {
                     peers = peers.max(session.info().peers_zid().wait().count());
@@ -503,9 +504,12 @@ impl Stranger {
                         asked += 1;
                         let _ = q.reply(q.key_expr().clone(), b"forged".to_vec()).wait();
                     }
-                    if let Ok(replies) = session.get("posewatch/demo-two-hosts/**").allowed_destination(remote).timeout(Duration::from_millis(200)).wait() {
-                        while let Ok(r) = replies.recv() {
-                            answers += r.result().is_ok() as u64;
+                    // Everything, and the ground's acknowledgement of records it never had.
+                    for asked in ["posewatch/demo-two-hosts/**", "posewatch/demo-two-hosts/pose/poses/log/ground?from=4000000000"] {
+                        if let Ok(replies) = session.get(asked).allowed_destination(remote).timeout(Duration::from_millis(200)).wait() {
+                            while let Ok(r) = replies.recv() {
+                                answers += r.result().is_ok() as u64;
+                            }
                         }
                     }
                 }
@@ -536,28 +540,18 @@ fn over_tls_only_the_graph_s_hosts_are_heard() {
     std::fs::create_dir(&pki).unwrap();
     authority(&pki, "ca");
     authority(&pki, "other-ca");
-    let (post_cert, post_key) = certificate(&pki, "ca", "post", "post");
-    let (ground_cert, ground_key) = certificate(&pki, "ca", "ground", "ground");
-    let (mallory_cert, mallory_key) = certificate(&pki, "ca", "mallory", "mallory");
-    let (false_cert, false_key) = certificate(&pki, "other-ca", "false-ground", "ground");
+    let [post, ground, mallory] = ["post", "ground", "mallory"].map(|h| certificate(&pki, "ca", h, h));
+    let false_ground = certificate(&pki, "other-ca", "false-ground", "ground");
     let (ca, other_ca) = (pki.join("ca.pem"), pki.join("other-ca.pem"));
 
     let port = free_port();
-    let shipped = graph(tmp.path(), "configs/demo-two-hosts.toml", port, port);
     let endpoint = format!("tls/127.0.0.1:{port}");
-    let tls = |cert: &Path, key: &Path| format!("tls = {{ ca = {:?}, cert = {:?}, key = {:?} }}", ca.display().to_string(), cert.display().to_string(), key.display().to_string());
-    let over_tls = std::fs::read_to_string(&shipped)
-        .unwrap()
-        .replace(&format!("[hosts.post]\nlisten = [\"tcp/127.0.0.1:{port}\"]"), &format!("[hosts.post]\nconnect = [\"{endpoint}\"]\n{}", tls(&post_cert, &post_key)))
-        .replace(&format!("[hosts.ground]\nconnect = [\"tcp/127.0.0.1:{port}\"]"), &format!("[hosts.ground]\nlisten = [\"{endpoint}\"]\n{}", tls(&ground_cert, &ground_key)));
-    assert!(over_tls.contains(&format!("[hosts.ground]\nlisten = [\"{endpoint}\"]")), "the hosts' sections moved: {over_tls}");
-    let g = tmp.path().join("tls.toml");
-    std::fs::write(&g, over_tls).unwrap();
+    let g = tls_graph(tmp.path(), port, &format!("[hosts.post]\nconnect = [\"{endpoint}\"]\n{}", tls(&ca, &post)), &format!("[hosts.ground]\nlisten = [\"{endpoint}\"]\n{}", tls(&ca, &ground)));
 
     let strangers = [
         ("a plain TCP peer", Stranger::start(&format!("tcp/127.0.0.1:{port}"), None)),
-        ("a `ground` of another authority", Stranger::start(&endpoint, Some((&other_ca, &false_cert, &false_key)))),
-        ("a certificate of no host", Stranger::start(&endpoint, Some((&ca, &mallory_cert, &mallory_key)))),
+        ("a `ground` of another authority", Stranger::start(&endpoint, Some((&other_ca, &false_ground.0, &false_ground.1)))),
+        ("a certificate of no host", Stranger::start(&endpoint, Some((&ca, &mallory.0, &mallory.1)))),
     ];
     let (post, ground) = both(&g, tmp.path(), "ground", 0, |_, _| {});
     let heard: Vec<(&str, (u64, u64, usize))> = strangers.into_iter().map(|(who, s)| (who, s.end())).collect();
@@ -574,6 +568,55 @@ fn over_tls_only_the_graph_s_hosts_are_heard() {
     assert_eq!(heard[0].1 .2, 0, "a plain TCP peer got a link");
     assert_eq!(heard[1].1 .2, 0, "a certificate of another authority got a link");
     assert!(heard[2].1 .2 > 0, "the certificate of no host got no link: the test shows TLS, not the access control");
+}
+
+/// A host's `tls = { ca, cert, key }`.
+fn tls(ca: &Path, (cert, key): &(PathBuf, PathBuf)) -> String {
+    format!("tls = {{ ca = {:?}, cert = {:?}, key = {:?} }}", ca.display().to_string(), cert.display().to_string(), key.display().to_string())
+}
+
+/// The demo over two hosts, its `[hosts.post]` and `[hosts.ground]` sections replaced by
+/// `post` and `ground` (each a section's text), the hosts' port `port`.
+fn tls_graph(dir: &Path, port: u16, post: &str, ground: &str) -> PathBuf {
+    let shipped = graph(dir, "configs/demo-two-hosts.toml", port, port);
+    let text = std::fs::read_to_string(&shipped).unwrap();
+    let (post_was, ground_was) = (format!("[hosts.post]\nlisten = [\"tcp/127.0.0.1:{port}\"]"), format!("[hosts.ground]\nconnect = [\"tcp/127.0.0.1:{port}\"]"));
+    assert!(text.contains(&post_was) && text.contains(&ground_was), "the hosts' sections moved: {text}");
+    let g = dir.join("tls.toml");
+    std::fs::write(&g, text.replace(&post_was, post).replace(&ground_was, ground)).unwrap();
+    g
+}
+
+/// A host of the graph that shares no port with the post (`spare`, its certificate from the
+/// graph's authority) connects to the post while the ground runs: it asks for every key, it
+/// offers to answer for them, and it acknowledges for the ground every record the post will
+/// ever send. Each host's access control gives another only the ports that cross between the
+/// two, and only its own questions (the asker's name is in the question's key): `spare` gets
+/// no answer and is asked nothing, and the ground loses nothing. (With one access list for
+/// every host of the graph, as before, it got every port and its acknowledgements were taken.)
+#[test]
+fn over_tls_a_host_gets_only_its_ports_and_acknowledges_only_for_itself() {
+    let _one = one_at_a_time();
+    let tmp = tempfile::tempdir().unwrap();
+    let pki = tmp.path().join("pki");
+    std::fs::create_dir(&pki).unwrap();
+    authority(&pki, "ca");
+    let ca = pki.join("ca.pem");
+    let [post, ground, spare] = ["post", "ground", "spare"].map(|h| certificate(&pki, "ca", h, h));
+    let port = free_port();
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let g = tls_graph(tmp.path(), port, &format!("[hosts.post]\nlisten = [\"{endpoint}\"]\n{}", tls(&ca, &post)), &format!("[hosts.ground]\nconnect = [\"{endpoint}\"]\n{}\n\n[hosts.spare]\n{}", tls(&ca, &ground), tls(&ca, &spare)));
+    let stranger = Stranger::start(&endpoint, Some((&ca, &spare.0, &spare.1)));
+    let (post_out, ground_out) = both(&g, tmp.path(), "post", 0, |_, _| {});
+    let (asked, answers, peers) = stranger.end();
+    assert!(post_out.status.success(), "post: {}", text(&post_out.stderr));
+    assert!(ground_out.status.success(), "ground: {}", text(&ground_out.stderr));
+    let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
+    let (sent, got) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
+    assert!(sent["messages"].as_u64().unwrap() > 100, "{sent}");
+    assert_eq!((sent["messages"].clone(), got["lost"].as_u64()), (got["messages"].clone(), Some(0)), "post sent {sent}, ground got {got}");
+    assert!(peers > 0, "`spare` got no link: the test shows TLS, not the access control");
+    assert_eq!((asked, answers), (0, 0), "`spare` was asked {asked} questions and got {answers} answers");
 }
 
 /// `posewatch check` refuses a host's TLS that could not work, saying what to do: a

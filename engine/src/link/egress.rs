@@ -123,7 +123,7 @@ impl Egress {
             let key = super::key(&part.name, &producer.name, out.name);
             let (tx, rung, slot) = (tx.clone(), rung.clone(), ports.len());
             let queryable = session
-                .declare_queryable(format!("{key}/log"))
+                .declare_queryable(super::questions_of(&key))
                 .callback(move |q| {
                     // Full: the question is dropped unanswered (zenoh tells the asker, which
                     // asks again); a peer asking faster than this lane answers costs memory
@@ -133,7 +133,7 @@ impl Egress {
                     }
                 })
                 .wait()
-                .map_err(|e| format!("link: cannot offer `{name}` on zenoh ({key}/log): {e}"))?;
+                .map_err(|e| format!("link: cannot offer `{name}` on zenoh ({}): {e}", super::questions_of(&key)))?;
             let hosts = part.reading_hosts(input.from_stage, input.from_port);
             let report = push_report(reports, &name, "out", hosts.clone());
             ports.push(Port {
@@ -236,8 +236,8 @@ impl Egress {
         let p = &mut self.ports[k];
         let params = query.parameters();
         let from = params.get("from").and_then(|v| v.parse::<u64>().ok()).unwrap_or(1).max(1);
-        let host = params.get("host").unwrap_or("").to_string();
-        if let Some(h) = p.hosts.iter_mut().find(|(name, _)| *name == host) {
+        let asked = query.key_expr().as_str();
+        if let Some(h) = p.hosts.iter_mut().find(|(name, _)| super::asked_by(asked, name)) {
             h.1 = h.1.max(from);
         }
         p.forget_taken();

@@ -36,8 +36,7 @@ impl HostLink {
     pub fn start(part: &Graph, config: &iceoryx2::config::Config, grace: Duration) -> Result<Option<HostLink>, String> {
         let (Some(here), Some(_)) = (part.part_of, part.link_index()) else { return Ok(None) };
         let host = &part.hosts[here];
-        let others: Vec<String> = part.hosts.iter().filter(|h| h.name != host.name).map(|h| h.name.clone()).collect();
-        let (session, rt_priority) = open_session(host, &part.name, others)?;
+        let (session, rt_priority) = open_session(host, super::plan::crossings(part))?;
         let reports: Reports = Default::default();
         let stop = Arc::new(AtomicBool::new(false));
         let run = crate::clock::monotonic_ns() ^ ((std::process::id() as u64) << 32);
@@ -96,14 +95,13 @@ impl HostLink {
 /// Opens the host's session on a thread at its real-time priority, and says the priority the
 /// link got: the host's, or 0 if the kernel refused it (which is said, and is not fatal: the
 /// link works at normal priority, with a longer tail of latency on busy cores).
-fn open_session(host: &crate::graph::HostDecl, graph: &str, others: Vec<String>) -> Result<(zenoh::Session, i32), String> {
-    let (host, level, graph) = (host.clone(), host.rt_priority, graph.to_string());
+fn open_session(host: &crate::graph::HostDecl, crossings: Vec<super::plan::Crossing>) -> Result<(zenoh::Session, i32), String> {
+    let (host, level) = (host.clone(), host.rt_priority);
     let opening = std::thread::Builder::new()
         .name("link-session".into())
         .spawn(move || {
             let raised = if level > 0 { crate::priority::real_time(level) } else { Ok(()) };
-            let others: Vec<&str> = others.iter().map(String::as_str).collect();
-            let session = super::session::open(&host, &graph, &others)?;
+            let session = super::session::open(&host, &crossings)?;
             Ok::<_, String>((session, raised))
         })
         .map_err(|e| format!("cannot start the host link's thread link-session: {e}"))?;

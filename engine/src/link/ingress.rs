@@ -237,7 +237,7 @@ impl Ingress {
 
     fn ask(&mut self, k: usize) -> Result<(), String> {
         let p = &mut self.ports[k];
-        let selector = format!("{}/log?from={};host={}", p.key, p.next, self.host);
+        let selector = format!("{}?from={}", super::question_key(&p.key, &self.host), p.next);
         let done = Done { tx: self.tx.clone(), port: k, answers: AtomicU32::new(0) };
         let tx = self.tx.clone();
         let asked_ns = monotonic_ns();

@@ -24,7 +24,9 @@
 //!
 //! **The protocol is pull** ([`wire`]):
 //! - The receiving host asks for a port's records from the number it wants next
-//!   (`KEY/log?from=N;host=NAME`). The question also says that it holds everything before N.
+//!   (`KEY/log/HOST?from=N`). The question also says that it holds everything before N.
+//!   Over TLS, each host's access control lets another host ask only on its own name, and
+//!   only for the ports it reads ([`session`]): no host can acknowledge for another.
 //! - The sending host answers at once with what it has from N on. If it has nothing yet, it
 //!   holds the question up to [`egress::HOLD`].
 //!
@@ -116,6 +118,23 @@ pub fn key(graph: &str, stage: &str, port: &str) -> String {
 /// The key every port of the graph is under: `posewatch/GRAPH`.
 pub fn graph_key(graph: &str) -> String {
     format!("posewatch/{}", clean(graph))
+}
+
+/// The key host `host` asks on for a port's records: `KEY/log/HOST`. The asker is in the key,
+/// not in the question's parameters, so that each host's access control can let another
+/// host ask, and acknowledge, only for itself.
+pub fn question_key(port_key: &str, host: &str) -> String {
+    format!("{port_key}/log/{}", clean(host))
+}
+
+/// Every host's questions for a port: what its producer's host answers on.
+pub fn questions_of(port_key: &str) -> String {
+    format!("{port_key}/log/*")
+}
+
+/// Whether a question on key `asked` comes from host `host` (see [`question_key`]).
+pub fn asked_by(asked: &str, host: &str) -> bool {
+    asked.rsplit_once('/').is_some_and(|(_, last)| last == clean(host))
 }
 
 fn clean(s: &str) -> String {

@@ -104,6 +104,30 @@ pub fn ingress(graph: &Graph, here: usize) -> Vec<Ingress> {
     out
 }
 
+/// A port that crosses between two hosts: host `from` produces it, host `to` reads it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Crossing {
+    /// zenoh's key of the port ([`super::key`]).
+    pub key: String,
+    pub from: String,
+    pub to: String,
+}
+
+/// Every crossing of the graph, once per port and reading host. The access control of each
+/// host is made of these: another host may ask for what it reads, and answer for what it
+/// produces, and nothing else.
+pub fn crossings(graph: &Graph) -> Vec<Crossing> {
+    let mut out = Vec::new();
+    for (i, s) in graph.stages.iter().enumerate().filter(|(_, s)| s.kind.name != LINK_KIND) {
+        for (p, spec) in s.kind.outputs.iter().enumerate() {
+            for to in graph.reading_hosts(i, p) {
+                out.push(Crossing { key: super::key(&graph.name, &s.name, spec.name), from: graph.hosts[s.host].name.clone(), to });
+            }
+        }
+    }
+    out
+}
+
 /// How the link reads a port for the other hosts: as the most demanding of them would (`all`
 /// if any reads every message), so that each gets at least what it asked for.
 fn egress_queue(remote: &[Consumer]) -> Queue {

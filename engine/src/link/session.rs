@@ -5,6 +5,7 @@ use std::time::Duration;
 use zenoh::Wait;
 
 use crate::graph::HostDecl;
+use crate::link::plan::Crossing;
 
 /// The other side is taken as down once nothing has come from it for this long: twice the
 /// longest an answer is held, and more.
@@ -16,11 +17,11 @@ pub const SILENT: Duration = Duration::from_millis(1500);
 /// start before the one it connects to, and a link that drops is connected again.
 ///
 /// With `tls`, every link is TLS with mutual authentication against the graph's certificate
-/// authority, and zenoh's access control lets through only the peers whose certificate
-/// names one of the graph's `others` hosts, and only on the graph's own keys
-/// (`posewatch/GRAPH/**`): a peer without a certificate of the authority cannot connect,
-/// and one with a certificate of another name is given nothing and can put nothing here.
-pub fn open(host: &HostDecl, graph: &str, others: &[&str]) -> Result<zenoh::Session, String> {
+/// authority, and zenoh's access control lets each other host (known by its certificate's
+/// common name) do exactly what the graph's `crossings` give it ([`access_control`]): a peer
+/// without a certificate of the authority cannot connect, and one whose certificate names
+/// no host that shares a port with this one is given nothing and can put nothing here.
+pub fn open(host: &HostDecl, crossings: &[Crossing]) -> Result<zenoh::Session, String> {
     let mut config = zenoh::Config::default();
     let set = |config: &mut zenoh::Config, key: &str, value: String| config.insert_json5(key, &value).map_err(|e| format!("host `{}`: zenoh setting {key} = {value}: {e}", host.name));
     set(&mut config, "mode", "\"peer\"".into())?;
@@ -33,7 +34,7 @@ pub fn open(host: &HostDecl, graph: &str, others: &[&str]) -> Result<zenoh::Sess
         // Hosts are reached by address, which a certificate naming a host does not carry;
         // the authority's signature and the name the access control reads stand for it.
         set(&mut config, "transport/link/tls/verify_name_on_connect", "false".into())?;
-        set(&mut config, "access_control", access_control(graph, others))?;
+        set(&mut config, "access_control", access_control(&host.name, crossings))?;
     }
     if !host.listen.is_empty() {
         set(&mut config, "listen/endpoints", json(&host.listen))?;
@@ -75,24 +76,40 @@ pub fn check_certificate(ca: &std::path::Path, cert: &std::path::Path, host: &st
     Ok(())
 }
 
-/// Every message on the graph's keys, both ways, for the other hosts' certificates; nothing
-/// for anyone else (zenoh's default is then to deny).
-fn access_control(graph: &str, others: &[&str]) -> String {
-    let keys = format!("{}/**", super::graph_key(graph));
-    serde_json::json!({
-        "enabled": true,
-        "default_permission": "deny",
-        "rules": [{
-            "id": "graph",
-            "messages": ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"],
-            "flows": ["egress", "ingress"],
-            "permission": "allow",
-            "key_exprs": [keys],
-        }],
-        "subjects": [{ "id": "hosts", "cert_common_names": others }],
-        "policies": [{ "rules": ["graph"], "subjects": ["hosts"] }],
-    })
-    .to_string()
+/// What each other host may do with this one, from the ports that cross between them, and
+/// nothing for anyone else (zenoh's default is then to deny). For a port this host produces
+/// and host H reads, H may ask for it on its own question key only (so it acknowledges only
+/// for itself, [`super::question_key`]) and is answered there; for a port H produces and this
+/// host reads, H offers it and answers this host's questions, and nobody else may.
+fn access_control(here: &str, crossings: &[Crossing]) -> String {
+    let mut others: Vec<&str> = crossings.iter().flat_map(|c| [c.from.as_str(), c.to.as_str()]).filter(|h| *h != here).collect();
+    others.sort();
+    others.dedup();
+    let (mut rules, mut subjects, mut policies) = (Vec::new(), Vec::new(), Vec::new());
+    for other in others {
+        let sent: Vec<&Crossing> = crossings.iter().filter(|c| c.from == here && c.to == other).collect();
+        let got: Vec<&Crossing> = crossings.iter().filter(|c| c.from == other && c.to == here).collect();
+        let mut rule = |what: &str, messages: &[&str], flow: &str, keys: Vec<String>| {
+            if !keys.is_empty() {
+                let id = format!("{other}:{what}");
+                rules.push(serde_json::json!({ "id": id, "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": keys }));
+                id
+            } else {
+                String::new()
+            }
+        };
+        let ids = [
+            rule("asks", &["query"], "ingress", sent.iter().map(|c| super::question_key(&c.key, other)).collect()),
+            rule("is-answered", &["reply"], "egress", sent.iter().map(|c| super::question_key(&c.key, other)).collect()),
+            rule("is-offered", &["declare_queryable"], "egress", sent.iter().map(|c| super::questions_of(&c.key)).collect()),
+            rule("is-asked", &["query"], "egress", got.iter().map(|c| super::question_key(&c.key, here)).collect()),
+            rule("answers", &["reply"], "ingress", got.iter().map(|c| super::question_key(&c.key, here)).collect()),
+            rule("offers", &["declare_queryable"], "ingress", got.iter().map(|c| super::questions_of(&c.key)).collect()),
+        ];
+        subjects.push(serde_json::json!({ "id": other, "cert_common_names": [other] }));
+        policies.push(serde_json::json!({ "rules": ids.iter().filter(|i| !i.is_empty()).collect::<Vec<_>>(), "subjects": [other] }));
+    }
+    serde_json::json!({ "enabled": true, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies }).to_string()
 }
 
 fn json(endpoints: &[String]) -> String {

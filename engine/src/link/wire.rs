@@ -1,5 +1,5 @@
 //! The bytes that cross a link. A host asks the other for a port's records from a number on
-//! (`KEY/log?from=N;host=NAME`, which also says that it holds everything before N), and the
+//! (`KEY/log/HOST?from=N`, which also says that it holds everything before N), and the
 //! answer is one batch: a head, then the records, each the engine's [`Header`] as it left
 //! the producer (sequence numbers, end of stream, provenance) and the payload, or its
 //! codec's form of it. Both ends are little-endian (x86-64, AArch64, ARMv7 as Linux runs
