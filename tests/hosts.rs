@@ -620,8 +620,8 @@ fn over_tls_a_host_gets_only_its_ports_and_acknowledges_only_for_itself() {
 }
 
 /// `posewatch check` refuses a host's TLS that could not work, saying what to do: a
-/// certificate that names another host or comes from another authority, a file that is
-/// not PEM, a tcp/ endpoint beside TLS, and a tls/ endpoint without the files.
+/// certificate that names another host or comes from another authority, a key that is not
+/// the certificate's (or not a key), one of X.509 version 1, a file that is not PEM, a tcp/ endpoint beside TLS, and a tls/ endpoint without the files.
 #[test]
 fn check_refuses_tls_that_could_not_work_and_says_what_to_do() {
     let tmp = tempfile::tempdir().unwrap();
@@ -632,6 +632,8 @@ fn check_refuses_tls_that_could_not_work_and_says_what_to_do() {
     certificate(pki, "ca", "ground", "ground");
     certificate(pki, "other-ca", "stray", "post");
     std::fs::write(pki.join("notes.txt"), "not a certificate\n").unwrap();
+    // Signed without the recipe's extensions: openssl then makes an X.509 version 1 one.
+    openssl(pki, &["x509", "-req", "-in", "post.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-out", "old.pem", "-days", "2"]);
     let shipped = std::fs::read_to_string(repo("configs/demo-two-hosts.toml")).unwrap();
     let check = |post: &str, ground: &str| {
         let text = shipped.replace("[hosts.post]\nlisten = [\"tcp/127.0.0.1:7447\"]", &format!("[hosts.post]\n{post}")).replace("[hosts.ground]\nconnect = [\"tcp/127.0.0.1:7447\"]", &format!("[hosts.ground]\n{ground}"));
@@ -651,6 +653,9 @@ fn check_refuses_tls_that_could_not_work_and_says_what_to_do() {
         (format!("listen = [\"tls/127.0.0.1:7447\"]\n{}", tls("ground")), "the certificate names `ground`, but it is host `post`'s: make it with the common name post"),
         (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"stray.pem\", key = \"stray.key\" }}"), "stray.pem: issued by CN=other-ca, not by the authority CN=ca"),
         (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"notes.txt\", key = \"post.key\" }}"), "notes.txt: not a PEM file"),
+        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"post.pem\", key = \"ground.key\" }}"), "ground.key: not the key of the certificate"),
+        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"post.pem\", key = \"post.pem\" }}"), "post.pem: not a PEM private key"),
+        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"old.pem\", key = \"post.key\" }}"), "old.pem: an X.509 V1 certificate, which TLS refuses"),
         (format!("listen = [\"tcp/127.0.0.1:7447\"]\n{}", tls("post")), "endpoint `tcp/127.0.0.1:7447` is not TLS, but the host has `tls`: write it tls/ADDRESS"),
         ("listen = [\"tls/127.0.0.1:7447\"]".to_string(), "endpoint `tls/127.0.0.1:7447` is TLS: give the host its files, tls = { ca = \"ca.pem\", cert = \"post.pem\", key = \"post.key\" }"),
     ] {

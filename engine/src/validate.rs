@@ -25,7 +25,7 @@
 
 use std::borrow::Cow;
 use std::collections::HashSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use toml::de::{DeTable, DeValue};
 use toml::Spanned;
@@ -176,7 +176,7 @@ impl<'a> Checker<'a> {
             }
             let Some(table) = self.table(value, &format!("host `{}`", name.get_ref())) else { continue };
             let mut host = HostDecl::new(name.get_ref());
-            let mut tls_at = name.span().start;
+            let (mut tls_at, mut tls_given) = (name.span().start, false);
             for (k, v) in table {
                 let what = format!("hosts.{}.{}", host.name, k.get_ref());
                 match k.get_ref().as_ref() {
@@ -193,13 +193,16 @@ impl<'a> Checker<'a> {
                         }
                     }
                     "tls" => {
-                        tls_at = k.span().start;
+                        (tls_at, tls_given) = (k.span().start, true);
                         host.tls = self.tls(v, &what, &host.name);
                     }
                     other => self.err(k.span().start, format!("unknown key `{other}` in [hosts.{}]: expected listen, connect, log_records, rt_priority or tls", host.name)),
                 }
             }
-            self.check_protocols(&host, tls_at);
+            // A `tls` that was given but refused has said why; its endpoints are not blamed too.
+            if host.tls.is_some() || !tls_given {
+                self.check_protocols(&host, tls_at);
+            }
             out.push(host);
         }
         if out.is_empty() {
@@ -227,7 +230,7 @@ impl<'a> Checker<'a> {
             let path = self.base_dir.join(&file);
             match std::fs::read(&path) {
                 Ok(bytes) if bytes.starts_with(b"-----BEGIN ") => {
-                    files[slot] = Some(path);
+                    files[slot] = Some((path, bytes));
                     faults -= 1;
                 }
                 Ok(_) => self.err(v.span().start, format!("{what}.{}: {}: not a PEM file (it does not start with -----BEGIN)", k.get_ref(), path.display())),
@@ -235,13 +238,18 @@ impl<'a> Checker<'a> {
             }
         }
         match files {
-            [Some(ca), Some(cert), Some(key)] => match crate::link::session::check_certificate(&ca, &cert, host) {
-                Ok(()) => Some(TlsFiles { ca, cert, key }),
-                Err(e) => {
-                    self.err(value.span().start, format!("{what}: {e}"));
-                    None
+            [Some(ca), Some(cert), Some(key)] => {
+                fn pem(f: &(PathBuf, Vec<u8>)) -> crate::link::session::Pem<'_> {
+                    crate::link::session::Pem { path: &f.0, bytes: &f.1 }
                 }
-            },
+                match crate::link::session::check_certificate(pem(&ca), pem(&cert), pem(&key), host) {
+                    Ok(()) => Some(TlsFiles { ca: ca.0, cert: cert.0, key: key.0 }),
+                    Err(e) => {
+                        self.err(value.span().start, format!("{what}: {e}"));
+                        None
+                    }
+                }
+            }
             _ if faults == 0 => {
                 self.err(value.span().start, format!("{what}: ca, cert and key are each needed: {expected}"));
                 None
