@@ -302,38 +302,48 @@ fn an_interrupted_recording_keeps_every_packet_it_had() {
 /// several threads.
 const FAKETIME: &str = "/usr/lib/x86_64-linux-gnu/faketime/libfaketimeMT.so.1";
 
+/// The environment that has a program (and its children) see a wall clock that libfaketime
+/// steps back 10 s `after_s` seconds after each started, the monotonic clock untouched, as
+/// NTP leaves it. The step is checked to be real under it first, with a probe.
+fn stepped_clock(after_s: u32) -> (Vec<(&'static str, String)>, u32) {
+    assert!(std::path::Path::new(FAKETIME).is_file(), "{FAKETIME} is missing: tools/setup installs faketime");
+    let env = vec![("LD_PRELOAD", FAKETIME.to_string()), ("FAKETIME", "-10".into()), ("FAKETIME_START_AFTER_SECONDS", after_s.to_string()), ("FAKETIME_DONT_FAKE_MONOTONIC", "1".into())];
+    let probe = format!("import time\nt0 = time.monotonic(); a = time.time()\nwhile time.monotonic() - t0 < {after_s} + 0.5: b = time.time()\nprint(b - a - (time.monotonic() - t0))");
+    let probe = std::process::Command::new("python3").args(["-c", &probe]).envs(env.iter().map(|(k, v)| (k, v))).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let probe_pid = probe.id();
+    let faked = probe.wait_with_output().unwrap();
+    remove_faketime_files(probe_pid);
+    let moved: f64 = text(&faked.stdout).trim().parse().unwrap_or_else(|_| panic!("the probe: {}", text(&faked.stderr)));
+    assert!((-10.1..=-9.9).contains(&moved), "the faked clock moved {moved} s");
+    (env, probe_pid)
+}
+
+/// libfaketime leaves a shared memory segment and a semaphore in /dev/shm, named for the
+/// process that loaded it first.
+fn remove_faketime_files(pid: u32) {
+    for name in [format!("faketime_shm_{pid}"), format!("sem.faketime_sem_{pid}")] {
+        let _ = std::fs::remove_file(std::path::Path::new("/dev/shm").join(name));
+    }
+}
+
 /// A step of the system clock during a run (NTP arriving on a board computer without a
 /// real-time clock) moves no stamp and loses no packet. The run's processes, and only they,
-/// see a wall clock that libfaketime steps back 10 s two seconds after each started, in a 4 s
-/// recording of the simulated drone (the monotonic clock untouched, as NTP leaves it). The
-/// tlog's stamps must still rise tick by tick (the drone sends every 5 ms) and span the
-/// recording's 4 s. Stamped with the wall clock as read, they fell back 10 s at the step.
+/// see a wall clock stepped back 10 s two seconds after each started, in a 4 s recording of
+/// the simulated drone. The tlog's stamps must still rise tick by tick (the drone sends
+/// every 5 ms) and span the recording's 4 s. Stamped with the wall clock as read, they fell
+/// back 10 s at the step.
 #[test]
 fn a_clock_stepped_back_moves_no_stamp_and_loses_no_packet() {
-    assert!(std::path::Path::new(FAKETIME).is_file(), "{FAKETIME} is missing: tools/setup installs faketime");
     let dir = tempfile::tempdir().unwrap();
     let graph = dir.path().join("rec.toml");
     std::fs::write(&graph, "[stages.telemetry]\nkind = \"telemetry\"\nsource = \"sim\"\npacing = \"realtime\"\nduration_s = 4.0\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = { from = \"telemetry.packets\", queue = \"all\" }\n").unwrap();
-    let env = [("LD_PRELOAD", FAKETIME), ("FAKETIME", "-10"), ("FAKETIME_START_AFTER_SECONDS", "2"), ("FAKETIME_DONT_FAKE_MONOTONIC", "1")];
-    // The step is real under these settings: a program's wall clock falls back 10 s after 2 s.
-    let probe = "import time\nt0 = time.monotonic(); a = time.time()\nwhile time.monotonic() - t0 < 2.5: b = time.time()\nprint(b - a - (time.monotonic() - t0))";
-    let probe = std::process::Command::new("python3").args(["-c", probe]).envs(env).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
-    let probe_pid = probe.id();
-    let faked = probe.wait_with_output().unwrap();
-    let moved: f64 = text(&faked.stdout).trim().parse().unwrap_or_else(|_| panic!("the probe: {}", text(&faked.stderr)));
-    assert!((-10.1..=-9.9).contains(&moved), "the faked clock moved {moved} s");
+    let (env, _) = stepped_clock(2);
     let out_dir = dir.path().join("out");
-    let mut child = spawn_run_with(&graph, &out_dir, &[], &env);
+    let mut child = spawn_run_with(&graph, &out_dir, &[], &env.iter().map(|(k, v)| (*k, v.as_str())).collect::<Vec<_>>());
     let run_pid = child.id();
     let status = wait_with_deadline(&mut child, std::time::Duration::from_secs(30)).expect("the recording ends");
     let err = text(&child.wait_with_output().unwrap().stderr);
-    // libfaketime leaves a shared memory segment and a semaphore in /dev/shm, named for the
-    // process that loaded it first.
-    for pid in [probe_pid, run_pid] {
-        for name in [format!("faketime_shm_{pid}"), format!("sem.faketime_sem_{pid}")] {
-            let _ = std::fs::remove_file(std::path::Path::new("/dev/shm").join(name));
-        }
-    }
+    remove_faketime_files(run_pid);
     assert!(status.success(), "{err}");
     let decoded = dir.path().join("d.csv");
     let out = decode(&out_dir.join("telemetry.tlog"), &decoded);
@@ -347,6 +357,56 @@ fn a_clock_stepped_back_moves_no_stamp_and_loses_no_packet() {
     assert!((3.5..=4.5).contains(&span), "the stamps span {span} s of a 4 s recording");
     // 250 packets a second (200 ATTITUDE + 50 LOCAL_POSITION_NED).
     assert!(rows.len() >= 950, "{} packets in four seconds", rows.len());
+}
+
+/// The same step in the middle of the demo's 12 s flight, compared on the host's receive
+/// clock (`quad_clock = "log"`, the telemetry stamped as it arrives, the clock offset fitted
+/// from a first guess of the wall clock at the start): the comparison is the clean run's,
+/// within what two runs differ by anyway. Every packet and every drone sample reaches
+/// compare in both; each dimension's drone σ and mean deviation differ by less than four
+/// standard errors of the difference of two runs' estimates (σ/√n_eff each, n_eff the
+/// flight's effective samples). Stamped with the wall clock as read, the 7 s after the step
+/// fell 10 s back, onto camera times that were already compared.
+#[test]
+fn a_clock_stepped_back_mid_flight_changes_no_deviation() {
+    let dir = tempfile::tempdir().unwrap();
+    let fly = |name: &str, env: &[(&str, String)]| -> (serde_json::Value, serde_json::Value) {
+        let guess = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
+        let out_dir = dir.path().join(name);
+        let sets = [
+            "capture.seconds=12.0".to_string(), "telemetry.duration_s=13.0".into(), "compare.quad_clock=log".into(),
+            format!("compare.time_offset_s={guess:.3}"), "compare.time_search_s=2.0".into(), "dashboard.listen=127.0.0.1:0".into(),
+        ];
+        let args: Vec<&str> = sets.iter().flat_map(|s| ["--set", s.as_str()]).collect();
+        let mut child = spawn_run_with(&repo("configs/demo.toml"), &out_dir, &args, &env.iter().map(|(k, v)| (*k, v.as_str())).collect::<Vec<_>>());
+        let run_pid = child.id();
+        let status = wait_with_deadline(&mut child, std::time::Duration::from_secs(60)).expect("the flight ends");
+        let err = text(&child.wait_with_output().unwrap().stderr);
+        remove_faketime_files(run_pid);
+        assert!(status.success(), "{name}: {err}");
+        let read = |f: &str| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(out_dir.join(f)).unwrap()).unwrap() };
+        let run = read("run.json");
+        let counters = |stage: &str| run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == stage).unwrap()["counters"].clone();
+        (read("compare.json"), serde_json::json!({ "telemetry": counters("telemetry"), "compare": counters("compare") }))
+    };
+    let (clean, clean_counts) = fly("clean", &[]);
+    let (env, _) = stepped_clock(5);
+    let (stepped, stepped_counts) = fly("stepped", &env);
+    for (stage, counter) in [("telemetry", "packets"), ("compare", "attitudes"), ("compare", "positions")] {
+        assert_eq!(stepped_counts[stage][counter], clean_counts[stage][counter], "{stage} {counter}: clean {clean_counts}, stepped {stepped_counts}");
+    }
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    // A frame or two may be passed over by detect (its queue keeps the latest), no more.
+    assert!(f(&stepped["samples"]) >= f(&clean["samples"]) - 3.0, "{} samples, {} clean", stepped["samples"], clean["samples"]);
+    let n_eff = |r: &serde_json::Value, d: usize| f(&r["effective_samples"][d]);
+    for d in 0..6 {
+        let (a, b) = (f(&clean["drone_sigma"][d]), f(&stepped["drone_sigma"][d]));
+        let se = (a * a / (2.0 * n_eff(&clean, d)) + b * b / (2.0 * n_eff(&stepped, d))).sqrt();
+        assert!((a - b).abs() < 4.0 * se, "dimension {d}: drone σ {b} stepped against {a} clean (4 standard errors: {})", 4.0 * se);
+        let (m, n) = (f(&clean["deviation_mean"][d]), f(&stepped["deviation_mean"][d]));
+        let se = (a * a / n_eff(&clean, d) + b * b / n_eff(&stepped, d)).sqrt();
+        assert!((m - n).abs() < 4.0 * se, "dimension {d}: mean deviation {n} stepped against {m} clean (4 standard errors: {})", 4.0 * se);
+    }
 }
 
 /// The rows of one `message` of a decode CSV, in order.
