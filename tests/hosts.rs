@@ -406,11 +406,7 @@ fn a_peer_s_malformed_answers_are_counted_and_the_link_goes_on() {
     let g = tmp.path().join("reversed.toml");
     std::fs::write(&g, reversed).unwrap();
 
-    let mut config = zenoh::Config::default();
-    for (key, value) in [("mode", "\"peer\"".to_string()), ("connect/endpoints", endpoint.clone()), ("scouting/multicast/enabled", "false".into()), ("connect/exit_on_failure", "false".into()), ("connect/retry", "{ period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2 }".into())] {
-        config.insert_json5(key, &value).unwrap();
-    }
-    let stranger = zenoh::open(config).wait().unwrap();
+    let stranger = zenoh::open(peer_config(&format!("tcp/127.0.0.1:{port}"), None)).wait().unwrap();
     let queryable = stranger.declare_queryable("posewatch/demo-two-hosts/pose/poses/log/*").wait().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let answering = {
@@ -462,6 +458,27 @@ fn certificate(dir: &Path, ca: &str, name: &str, cn: &str) -> (PathBuf, PathBuf)
     (dir.join(format!("{name}.pem")), dir.join(format!("{name}.key")))
 }
 
+/// A zenoh peer of the test's own that connects to `endpoint` (retrying until it is up),
+/// with `tls` = (ca, cert, key) if given.
+fn peer_config(endpoint: &str, tls: Option<(&Path, &Path, &Path)>) -> zenoh::Config {
+    let mut config = zenoh::Config::default();
+    let mut set = |k: &str, v: String| config.insert_json5(k, &v).unwrap_or_else(|e| panic!("{k} = {v}: {e}"));
+    set("mode", "\"peer\"".into());
+    set("connect/endpoints", format!("[\"{endpoint}\"]"));
+    set("scouting/multicast/enabled", "false".into());
+    set("connect/exit_on_failure", "false".into());
+    set("connect/retry", "{ period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2 }".into());
+    if let Some((ca, cert, key)) = tls {
+        let q = |p: &Path| format!("{:?}", p.display().to_string());
+        set("transport/link/tls/root_ca_certificate", q(ca));
+        set("transport/link/tls/connect_certificate", q(cert));
+        set("transport/link/tls/connect_private_key", q(key));
+        set("transport/link/tls/enable_mtls", "true".into());
+        set("transport/link/tls/verify_name_on_connect", "false".into());
+    }
+    config
+}
+
 /// A peer that tries to pass for a host: it offers to answer for every key of the graph
 /// (forged answers), asks for them all, and acknowledges for the ground every record the post
 /// will ever send, which would have the post forget them before the ground has them. It counts the questions it was asked,
@@ -474,22 +491,7 @@ struct Stranger {
 impl Stranger {
     fn start(endpoint: &str, tls: Option<(&Path, &Path, &Path)>) -> Stranger {
         use zenoh::Wait;
-        let mut config = zenoh::Config::default();
-        let mut set = |k: &str, v: String| config.insert_json5(k, &v).unwrap_or_else(|e| panic!("{k} = {v}: {e}"));
-        set("mode", "\"peer\"".into());
-        set("connect/endpoints", format!("[\"{endpoint}\"]"));
-        set("scouting/multicast/enabled", "false".into());
-        set("connect/exit_on_failure", "false".into());
-        set("connect/retry", "{ period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2 }".into());
-        if let Some((ca, cert, key)) = tls {
-            let q = |p: &Path| format!("{:?}", p.display().to_string());
-            set("transport/link/tls/root_ca_certificate", q(ca));
-            set("transport/link/tls/connect_certificate", q(cert));
-            set("transport/link/tls/connect_private_key", q(key));
-            set("transport/link/tls/enable_mtls", "true".into());
-            set("transport/link/tls/verify_name_on_connect", "false".into());
-        }
-        let session = zenoh::open(config).wait().unwrap();
+        let session = zenoh::open(peer_config(endpoint, tls)).wait().unwrap();
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
             let stop = stop.clone();
