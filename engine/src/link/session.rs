@@ -102,7 +102,9 @@ fn check_key(cert: &[u8], cert_path: &std::path::Path, key: Pem) -> Result<(), S
 /// for itself, [`super::question_key`]) and is answered there; for a port H produces and this
 /// host reads, H offers it and answers this host's questions, and nobody else may.
 fn access_control(here: &str, crossings: &[Crossing]) -> String {
-    let mut others: Vec<&str> = crossings.iter().flat_map(|c| [c.from.as_str(), c.to.as_str()]).filter(|h| *h != here).collect();
+    // Only the hosts this one shares a port with: a crossing between two others gives neither
+    // anything here.
+    let mut others: Vec<&str> = crossings.iter().filter(|c| c.from == here || c.to == here).flat_map(|c| [c.from.as_str(), c.to.as_str()]).filter(|h| *h != here).collect();
     others.sort();
     others.dedup();
     let (mut rules, mut subjects, mut policies) = (Vec::new(), Vec::new(), Vec::new());
@@ -138,3 +140,34 @@ fn json(endpoints: &[String]) -> String {
 
 /// The answer timeout of a question: long enough for the longest hold and a slow link.
 pub const ASK_TIMEOUT: Duration = Duration::from_secs(3);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn crossing(key: &str, from: &str, to: &str) -> Crossing {
+        Crossing { key: key.into(), from: from.into(), to: to.into() }
+    }
+
+    /// Two posts each send their poses to the ground. A post's list names the ground only
+    /// (the other post shares nothing with it), and lets it ask on its own name only; the
+    /// ground's list lets each post offer and answer its own port, not the other's.
+    #[test]
+    fn each_host_may_do_what_its_crossings_give_it_and_no_more() {
+        let crossings = [crossing("posewatch/g/pose-a/poses", "post-a", "ground"), crossing("posewatch/g/pose-b/poses", "post-b", "ground")];
+        let of = |host: &str| -> serde_json::Value { serde_json::from_str(&access_control(host, &crossings)).unwrap() };
+        let rule = |acl: &serde_json::Value, id: &str| acl["rules"].as_array().unwrap().iter().find(|r| r["id"] == id).map(|r| (r["flows"][0].clone(), r["key_exprs"].clone()));
+        let a = of("post-a");
+        assert_eq!(a["default_permission"], "deny");
+        assert_eq!(a["subjects"], serde_json::json!([{ "id": "ground", "cert_common_names": ["ground"] }]));
+        assert_eq!(rule(&a, "ground:asks"), Some((serde_json::json!("ingress"), serde_json::json!(["posewatch/g/pose-a/poses/log/ground"]))));
+        assert_eq!(rule(&a, "ground:answers"), None, "the ground produces nothing post-a reads");
+        let g = of("ground");
+        assert_eq!(rule(&g, "post-a:answers"), Some((serde_json::json!("ingress"), serde_json::json!(["posewatch/g/pose-a/poses/log/ground"]))));
+        assert_eq!(rule(&g, "post-b:offers"), Some((serde_json::json!("ingress"), serde_json::json!(["posewatch/g/pose-b/poses/log/*"]))));
+        assert_eq!(rule(&g, "post-a:asks"), None, "post-a reads nothing of the ground's");
+        let policies = g["policies"].as_array().unwrap();
+        assert_eq!(policies.len(), 2);
+        assert!(policies.iter().all(|p| p["rules"].as_array().unwrap().iter().all(|r| r.as_str().unwrap().starts_with(&format!("{}:", p["subjects"][0].as_str().unwrap())))), "{policies:?}");
+    }
+}
