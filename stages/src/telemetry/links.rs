@@ -203,11 +203,13 @@ fn connect(address: &Address) -> Result<Open, String> {
         Address::Udp(at) => {
             let s = UdpSocket::bind(at).map_err(|e| format!("udp:{at}: cannot listen: {e}"))?;
             s.set_nonblocking(true).map_err(|e| format!("udp:{at}: {e}"))?;
+            room_for_bursts(&s);
             Ok(Open::Udp { socket: s, peer: None })
         }
         Address::UdpOut(to) => {
             let s = UdpSocket::bind("0.0.0.0:0").and_then(|s| s.connect(to.as_str()).map(|_| s)).map_err(|e| format!("udpout:{to}: cannot send there: {e}"))?;
             s.set_nonblocking(true).map_err(|e| format!("udpout:{to}: {e}"))?;
+            room_for_bursts(&s);
             Ok(Open::UdpOut(s))
         }
         Address::Tcp(at) => {
@@ -231,3 +233,16 @@ fn connect(address: &Address) -> Result<Open, String> {
         }
     }
 }
+
+/// What a UDP socket may hold before the stage reads it. The kernel's default (about 200
+/// kB, some 270 datagrams) is a quarter of a second of a 1 kHz router's stream: a stage held
+/// off its core that long (a busy companion computer) lost datagrams. 4 MB is asked for; the
+/// kernel gives at most `net.core.rmem_max`, which is then the bound.
+fn room_for_bursts(s: &UdpSocket) {
+    use std::os::fd::AsRawFd;
+    let bytes: libc::c_int = 4 << 20;
+    // SAFETY: setsockopt on a socket this function borrows, with a c_int the call only reads.
+    // A refusal leaves the kernel's default, which works, with less room.
+    unsafe { libc::setsockopt(s.as_raw_fd(), libc::SOL_SOCKET, libc::SO_RCVBUF, (&bytes as *const libc::c_int).cast(), std::mem::size_of::<libc::c_int>() as libc::socklen_t) };
+}
+
