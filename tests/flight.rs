@@ -458,8 +458,9 @@ fn hostile_packets_on_a_running_graph_s_udp_port_change_no_figure() {
     let dropped = format!("packets dropped by signing: {} unsigned, {} with a bad signature, {} replayed", n(&sent, "unsigned"), n(&sent, "bad_signature"), n(&sent, "replayed"));
     assert!(said.contains(&dropped), "`{dropped}` not in the summary:\n{said}");
     for file in ["compare.json", "compare.csv"] {
-        let (a, b) = (std::fs::read(dir.join("udp-clean").join(file)).unwrap(), std::fs::read(dir.join("udp-hostile").join(file)).unwrap());
-        assert!(a == b, "{file} differs between the clean and the hostile run");
+        let (a, b) = (std::fs::read_to_string(dir.join("udp-clean").join(file)).unwrap(), std::fs::read_to_string(dir.join("udp-hostile").join(file)).unwrap());
+        let first = a.lines().zip(b.lines()).enumerate().find(|(_, (x, y))| x != y);
+        assert!(a == b, "{file} differs between the clean and the hostile run ({} and {} lines), first at {first:?}", a.lines().count(), b.lines().count());
     }
     let r: Value = serde_json::from_slice(&std::fs::read(dir.join("udp-clean/compare.json")).unwrap()).unwrap();
     assert!(f(&r["samples"]) > 1000.0, "{}", r["samples"]);

@@ -406,7 +406,7 @@ impl Compare {
             return Ok(());
         }
         let every = n.div_ceil(ESTIMATE_POSES).max(1);
-        let obs: Vec<Observation> = (0..n).step_by(every).map(|i| self.observed(i)).collect();
+        let obs: Vec<Observation> = (0..n).step_by(every).map(|i| self.observed_among(i, n)).collect();
         let clock = self.s.clock();
         let t = n.checked_sub(1).map_or(0.0, |i| self.kept.as_slice()[i].obs.t_s);
         if let Some(bg) = self.background.as_mut().filter(|_| !last) {
@@ -506,8 +506,16 @@ impl Compare {
 
     /// Kept pose `i` with the motion the camera saw about it (from the poses kept so far).
     fn observed(&self, i: usize) -> Observation {
+        self.observed_among(i, self.kept.len())
+    }
+
+    /// Kept pose `i` with the motion about it from the first `n` poses only. An estimate from
+    /// the first `n` reads its last poses' motion so, and not from whichever later poses had
+    /// arrived by then: otherwise two replays of one flight gave different live estimates,
+    /// as poses or telemetry happened to come first.
+    fn observed_among(&self, i: usize, n: usize) -> Observation {
         let kept = self.kept.as_slice();
-        Observation { motion: Motion::about(i, kept.len(), |j| (kept[j].obs.t_s, kept[j].obs.camera_board)), ..kept[i].obs }
+        Observation { motion: Motion::about(i, n.min(kept.len()), |j| (kept[j].obs.t_s, kept[j].obs.camera_board)), ..kept[i].obs }
     }
 
     /// The first kept pose a viewer still shows: [`RESTAMP_S`] before the last compared.

@@ -292,7 +292,7 @@ impl Telemetry {
         out.set_origin(self.packets, monotonic_ns());
         self.packets += 1;
         if let Err(why) = self.signing.check(bytes) {
-            self.unsigned[Dropped::ALL.iter().position(|d| *d == why).unwrap_or(0)] += 1;
+            self.unsigned[why.slot()] += 1;
             return Ok(());
         }
         out.send(PACKETS, &MavPacket::new(t_log_us, bytes))?;
@@ -317,7 +317,7 @@ impl Telemetry {
         match merged {
             Ok(Some(q)) => out.send(QUAD, &q)?,
             Ok(None) => {}
-            Err(why) => self.rejected[Rejected::ALL.iter().position(|r| *r == why).unwrap_or(0)] += 1,
+            Err(why) => self.rejected[why.slot()] += 1,
         }
         Ok(())
     }

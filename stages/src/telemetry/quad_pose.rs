@@ -42,6 +42,11 @@ pub enum Rejected {
 impl Rejected {
     pub const ALL: [Rejected; 4] = [Rejected::NotFinite, Rejected::OutOfRange, Rejected::NoFix, Rejected::TimeJump];
 
+    /// Its place in [`Rejected::ALL`], where a count of it is kept.
+    pub fn slot(self) -> usize {
+        self as usize
+    }
+
     /// What it is, in a summary's words.
     pub fn words(self) -> &'static str {
         match self {
@@ -219,6 +224,17 @@ fn check(part: &PosePart) -> Result<(), Rejected> {
 
 #[cfg(test)]
 mod tests {
+    /// A kind's slot is its place in ALL, so each count sits under its own name.
+    #[test]
+    fn each_kind_counts_in_its_own_slot() {
+        for (i, r) in super::Rejected::ALL.iter().enumerate() {
+            assert_eq!(r.slot(), i, "{r:?}");
+        }
+        for (i, d) in crate::telemetry::signing::Dropped::ALL.iter().enumerate() {
+            assert_eq!(d.slot(), i, "{d:?}");
+        }
+    }
+
     use super::*;
     use mavlink::ardupilotmega::{ATTITUDE_DATA, GLOBAL_POSITION_INT_DATA, LOCAL_POSITION_NED_DATA};
 

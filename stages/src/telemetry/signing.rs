@@ -53,6 +53,11 @@ pub enum Dropped {
 impl Dropped {
     pub const ALL: [Dropped; 3] = [Dropped::Unsigned, Dropped::BadSignature, Dropped::Replayed];
 
+    /// Its place in [`Dropped::ALL`], where a count of it is kept.
+    pub fn slot(self) -> usize {
+        self as usize
+    }
+
     pub fn counter(self) -> &'static str {
         match self {
             Dropped::Unsigned => "unsigned_dropped",
