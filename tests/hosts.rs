@@ -449,6 +449,16 @@ fn authority(dir: &Path, ca: &str) {
     openssl(dir, &["req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-keyout", &format!("{ca}.key"), "-out", &format!("{ca}.pem"), "-days", "2", "-subj", &format!("/CN={ca}")]);
 }
 
+/// A folder `pki` in `dir` with these certificate authorities in it.
+fn pki(dir: &Path, authorities: &[&str]) -> PathBuf {
+    let pki = dir.join("pki");
+    std::fs::create_dir(&pki).unwrap();
+    for ca in authorities {
+        authority(&pki, ca);
+    }
+    pki
+}
+
 /// NAME.pem and NAME.key in `dir`: a certificate for common name `cn`, signed by `ca`.
 fn certificate(dir: &Path, ca: &str, name: &str, cn: &str) -> (PathBuf, PathBuf) {
     // The README's recipe, as a user follows it.
@@ -538,10 +548,7 @@ impl Stranger {
 fn over_tls_only_the_graph_s_hosts_are_heard() {
     let _one = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
-    let pki = tmp.path().join("pki");
-    std::fs::create_dir(&pki).unwrap();
-    authority(&pki, "ca");
-    authority(&pki, "other-ca");
+    let pki = pki(tmp.path(), &["ca", "other-ca"]);
     let [post, ground, mallory] = ["post", "ground", "mallory"].map(|h| certificate(&pki, "ca", h, h));
     let false_ground = certificate(&pki, "other-ca", "false-ground", "ground");
     let (ca, other_ca) = (pki.join("ca.pem"), pki.join("other-ca.pem"));
@@ -557,10 +564,7 @@ fn over_tls_only_the_graph_s_hosts_are_heard() {
     ];
     let (post, ground) = both(&g, tmp.path(), "ground", 0, |_, _| {});
     let heard: Vec<(&str, (u64, u64, usize))> = strangers.into_iter().map(|(who, s)| (who, s.end())).collect();
-    assert!(post.status.success(), "post: {}", text(&post.stderr));
-    assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
-    let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
-    let (sent, got) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
+    let (sent, got) = poses_crossed(tmp.path(), &post, &ground);
     assert!(sent["messages"].as_u64().unwrap() > 100, "{sent}");
     assert_eq!(sent["messages"], got["messages"], "post sent {sent}, ground got {got}");
     assert_eq!((got["lost"].as_u64(), got["malformed"].as_u64()), (Some(0), Some(0)), "{got}");
@@ -570,6 +574,14 @@ fn over_tls_only_the_graph_s_hosts_are_heard() {
     assert_eq!(heard[0].1 .2, 0, "a plain TCP peer got a link");
     assert_eq!(heard[1].1 .2, 0, "a certificate of another authority got a link");
     assert!(heard[2].1 .2 > 0, "the certificate of no host got no link: the test shows TLS, not the access control");
+}
+
+/// Both hosts ended well; the post's and the ground's reports of `pose.poses` crossing.
+fn poses_crossed(dir: &Path, post: &std::process::Output, ground: &std::process::Output) -> (Value, Value) {
+    assert!(post.status.success(), "post: {}", text(&post.stderr));
+    assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
+    let (post_run, ground_run) = (run_json(&dir.join("post")), run_json(&dir.join("ground")));
+    (link(&post_run, "pose.poses").clone(), link(&ground_run, "pose.poses").clone())
 }
 
 /// A host's `tls = { ca, cert, key }`.
@@ -600,9 +612,7 @@ fn tls_graph(dir: &Path, port: u16, post: &str, ground: &str) -> PathBuf {
 fn over_tls_a_host_gets_only_its_ports_and_acknowledges_only_for_itself() {
     let _one = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
-    let pki = tmp.path().join("pki");
-    std::fs::create_dir(&pki).unwrap();
-    authority(&pki, "ca");
+    let pki = pki(tmp.path(), &["ca"]);
     let ca = pki.join("ca.pem");
     let [post, ground, spare] = ["post", "ground", "spare"].map(|h| certificate(&pki, "ca", h, h));
     let port = free_port();
@@ -611,10 +621,7 @@ fn over_tls_a_host_gets_only_its_ports_and_acknowledges_only_for_itself() {
     let stranger = Stranger::start(&endpoint, Some((&ca, &spare.0, &spare.1)));
     let (post_out, ground_out) = both(&g, tmp.path(), "post", 0, |_, _| {});
     let (asked, answers, peers) = stranger.end();
-    assert!(post_out.status.success(), "post: {}", text(&post_out.stderr));
-    assert!(ground_out.status.success(), "ground: {}", text(&ground_out.stderr));
-    let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
-    let (sent, got) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
+    let (sent, got) = poses_crossed(tmp.path(), &post_out, &ground_out);
     assert!(sent["messages"].as_u64().unwrap() > 100, "{sent}");
     assert_eq!((sent["messages"].clone(), got["lost"].as_u64()), (got["messages"].clone(), Some(0)), "post sent {sent}, ground got {got}");
     assert!(peers > 0, "`spare` got no link: the test shows TLS, not the access control");
