@@ -160,7 +160,9 @@ mod tests {
         assert_eq!(a.admit(&creds("10.0.0.2:8080", "", Some(&cookie))).ok(), Some(false));
         let bearer = format!("Bearer {token}");
         assert_eq!(a.admit(&Credentials { host: Some("10.0.0.2"), query: "", cookie: None, authorization: Some(&bearer) }).ok(), Some(false));
-        let wrong = format!("token={}0", &token[..31]);
+        // The last digit changed to one it is not: a fixed `0` would be right one run in 16.
+        let last = if token.ends_with('0') { '1' } else { '0' };
+        let wrong = format!("token={}{last}", &token[..31]);
         for (q, c) in [("", None), (wrong.as_str(), None), ("", Some("posewatch_token=abc")), ("token=", None)] {
             assert_eq!(a.admit(&creds("10.0.0.2:8080", q, c)).err().map(|r| r.status), Some("401 Unauthorized"), "{q} {c:?}");
         }
