@@ -10,7 +10,8 @@ use common::*;
 fn every_parser_survives_a_fixed_seed_pass() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("fuzz.json");
-    let out = run(&["bench", "fuzz", "--execs", "1500", "--seed", "1", "--crashes", dir.path().to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    let recordings = shared_data("README.md").parent().unwrap().to_path_buf();
+    let out = run(&["bench", "fuzz", "--execs", "1500", "--seed", "1", "--data", recordings.to_str().unwrap(), "--crashes", dir.path().to_str().unwrap(), "--json", json.to_str().unwrap()]);
     assert!(out.status.success(), "{}\n{}", text(&out.stdout), text(&out.stderr));
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let targets = doc["targets"].as_array().unwrap();

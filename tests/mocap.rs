@@ -1,4 +1,4 @@
-//! Vicon Nexus ingest on a real export (`../shared/data/mocap/nexus_markers.csv`: 100 Hz, 51
+//! Vicon Nexus ingest on a real export (`mocap/nexus_markers.csv` of the shared data: 100 Hz, 51
 //! markers, 580 frames, 915 empty cells; an 8-marker rigid box `boite:*` and a person).
 
 mod common;
@@ -11,8 +11,7 @@ use common::*;
 const BOX: [&str; 8] = ["boite:gauche_ext", "boite:gauche_int", "boite:droite_int", "boite:droite_ext", "boite:avant_gauche", "boite:avant_droit", "boite:arriere_droit", "boite:arriere_gauche"];
 
 fn export() -> Nexus {
-    let beside = repo("../shared/data/mocap/nexus_markers.csv");
-    let path = if beside.is_file() { beside } else { "/work/shared/data/mocap/nexus_markers.csv".into() };
+    let path = shared_data("mocap/nexus_markers.csv");
     Nexus::parse(&path.display().to_string(), &std::fs::read_to_string(&path).unwrap()).unwrap()
 }
 

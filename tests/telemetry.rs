@@ -5,12 +5,8 @@ mod common;
 
 use common::*;
 
-const DATA: &str = "/work/shared/data/telemetry";
-
 fn data(name: &str) -> std::path::PathBuf {
-    // The shared recordings sit beside the repository (../shared/data).
-    let beside = repo("../shared/data/telemetry").join(name);
-    if beside.is_file() { beside } else { std::path::Path::new(DATA).join(name) }
+    shared_data(&format!("telemetry/{name}"))
 }
 
 fn peer(script: &str, args: &[&str]) -> Vec<u8> {

@@ -3,7 +3,7 @@
 //! it runs on the stable toolchain the build uses, on the same code, with OpenCV linked.
 //!
 //! Inputs start from seeds (the repository's own files, slices of the real recordings in
-//! `../shared/data`, small valid inputs written here) and are mutated in stacks of byte
+//! `--data`, small valid inputs written here) and are mutated in stacks of byte
 //! edits: flips, interesting values, deletions, insertions, repeats, truncations, splices,
 //! numbers as text. One input in sixteen is arbitrary bytes. An input whose outcome (which
 //! error, or success) is new joins the corpus, so mutations go deeper into the parser the
@@ -41,6 +41,10 @@ pub struct Args {
     pub max_rss_mb: u64,
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// The real recordings (`telemetry/`, `mocap/`, as in the shared data folder) whose
+    /// slices seed the log parsers; without it those start from arbitrary bytes.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
 }
 
 /// What one input did: whether something came out of it (a value, a packet, a record), and
@@ -55,7 +59,8 @@ struct Outcome {
 struct Target {
     name: &'static str,
     run: fn(&[u8]) -> Outcome,
-    seeds: fn() -> Vec<Vec<u8>>,
+    /// The first inputs, from the recordings folder if one is given.
+    seeds: fn(Option<&Path>) -> Vec<Vec<u8>>,
 }
 
 /// The largest input: parsers stream, so more bytes only make each run slower.
@@ -65,18 +70,18 @@ const MAX_CORPUS: usize = 4096;
 
 fn targets() -> Vec<Target> {
     vec![
-        Target { name: "mavlink", run: mavlink, seeds: || slices(&["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]) },
-        Target { name: "tlog", run: tlog, seeds: || slices(&["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]) },
-        Target { name: "dataflash", run: dataflash, seeds: || slices(&["telemetry/arducopter_log171.bin"]) },
+        Target { name: "mavlink", run: mavlink, seeds: |d| slices(d, &["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]) },
+        Target { name: "tlog", run: tlog, seeds: |d| slices(d, &["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]) },
+        Target { name: "dataflash", run: dataflash, seeds: |d| slices(d, &["telemetry/arducopter_log171.bin"]) },
         Target { name: "ulog", run: ulog, seeds: ulog_seeds },
-        Target { name: "nexus", run: nexus, seeds: || slices(&["mocap/nexus_markers.csv"]) },
-        Target { name: "camera", run: camera, seeds: || repo_files(&["configs/camera_640x480.yml", "configs/camera_1280x720.yml"]) },
-        Target { name: "graph", run: graph, seeds: || repo_files(&["configs/demo.toml", "configs/live.toml", "configs/hd.toml", "configs/flight-replay.toml"]) },
-        Target { name: "frame-times", run: frame_times, seeds: || vec![b"source,t_unix_s\nframe_0000.png,1700000000.000000\nframe_0001.png,1700000000.033333\nframe_0002.png,1700000000.066667\n".to_vec()] },
+        Target { name: "nexus", run: nexus, seeds: |d| slices(d, &["mocap/nexus_markers.csv"]) },
+        Target { name: "camera", run: camera, seeds: |_| repo_files(&["configs/camera_640x480.yml", "configs/camera_1280x720.yml"]) },
+        Target { name: "graph", run: graph, seeds: |_| repo_files(&["configs/demo.toml", "configs/live.toml", "configs/hd.toml", "configs/flight-replay.toml"]) },
+        Target { name: "frame-times", run: frame_times, seeds: |_| vec![b"source,t_unix_s\nframe_0000.png,1700000000.000000\nframe_0001.png,1700000000.033333\nframe_0002.png,1700000000.066667\n".to_vec()] },
         Target { name: "link-batch", run: link_batch, seeds: link_batch_seeds },
         Target { name: "link-frame", run: link_frame, seeds: link_frame_seeds },
         Target { name: "cdr", run: cdr, seeds: cdr_seeds },
-        Target { name: "http", run: http, seeds: || vec![b"GET /events?after=12&token=0123456789abcdef HTTP/1.1\r\nHost: 192.168.1.20:8080\r\nCookie: a=b; posewatch_token=0123456789abcdef\r\nLast-Event-ID: 40\r\nAuthorization: Bearer x\r\n\r\n".to_vec(), b"GET / HTTP/1.1\r\nHost: localhost\r\n\r\n".to_vec()] },
+        Target { name: "http", run: http, seeds: |_| vec![b"GET /events?after=12&token=0123456789abcdef HTTP/1.1\r\nHost: 192.168.1.20:8080\r\nCookie: a=b; posewatch_token=0123456789abcdef\r\nLast-Event-ID: 40\r\nAuthorization: Bearer x\r\n\r\n".to_vec(), b"GET / HTTP/1.1\r\nHost: localhost\r\n\r\n".to_vec()] },
     ]
 }
 
@@ -180,7 +185,7 @@ fn cdr(data: &[u8]) -> Outcome {
     outcome(posewatch_stages::ros2::read_frame(data).map(|(stamp, format, jpeg)| (stamp.ns(), format.len(), jpeg.len())))
 }
 
-fn cdr_seeds() -> Vec<Vec<u8>> {
+fn cdr_seeds(_: Option<&Path>) -> Vec<Vec<u8>> {
     let mut c = posewatch_stages::ros2::cdr::Cdr::default();
     c.i32(1_750_000_000).u32(250_000_000).string("camera").string("jpeg").bytes(&[0xff, 0xd8, 0xff, 0xd9]);
     vec![c.as_bytes().to_vec()]
@@ -191,7 +196,7 @@ fn link_batch(data: &[u8]) -> Outcome {
     outcome(posewatch_engine::link::wire::read_batch(data).map(|(_, records)| records.len()))
 }
 
-fn link_batch_seeds() -> Vec<Vec<u8>> {
+fn link_batch_seeds(_: Option<&Path>) -> Vec<Vec<u8>> {
     use posewatch_engine::link::wire::{write_batch, BatchHead};
     let header = posewatch_engine::message::Header { seq: 7, ..Default::default() };
     let payloads: [&[u8]; 3] = [b"", b"a pose's bytes", &[0u8; 300]];
@@ -210,7 +215,7 @@ fn link_frame(data: &[u8]) -> Outcome {
     outcome(decoded)
 }
 
-fn link_frame_seeds() -> Vec<Vec<u8>> {
+fn link_frame_seeds(_: Option<&Path>) -> Vec<Vec<u8>> {
     use posewatch_stages::messages::FrameMeta;
     let (w, h) = (32u32, 24u32);
     let meta = FrameMeta { tag: bytemuck::Zeroable::zeroed(), width: w, height: h, channels: 1, stride: w };
@@ -227,23 +232,15 @@ fn link_frame_seeds() -> Vec<Vec<u8>> {
 /// The repository the binary was built from: the seeds are its files.
 const REPO: &str = env!("CARGO_MANIFEST_DIR");
 
-fn shared_data() -> PathBuf {
-    let beside = Path::new(REPO).join("../shared/data");
-    if beside.is_dir() {
-        beside
-    } else {
-        PathBuf::from("/work/shared/data")
-    }
-}
-
 /// The start, a middle slice and the end of each recording: headers, steady records and
 /// whatever a cut-off log ends with.
 /// The real ULogs cut to their layouts and first samples, in half an input: their formats
 /// alone take 22–24 KB, and their parameters and info (which this parser passes over) as much.
-fn ulog_seeds() -> Vec<Vec<u8>> {
+fn ulog_seeds(data: Option<&Path>) -> Vec<Vec<u8>> {
     let mut seeds = Vec::new();
+    let Some(data) = data else { return seeds };
     for f in ["telemetry/sample_log_small.ulg", "telemetry/sample_appended_multiple.ulg"] {
-        let Ok(bytes) = std::fs::read(shared_data().join(f)) else { continue };
+        let Ok(bytes) = std::fs::read(data.join(f)) else { continue };
         let (mut seed, mut pos) = (bytes[..16.min(bytes.len())].to_vec(), 16);
         while pos + 3 <= bytes.len() && seed.len() < MAX_INPUT / 2 {
             let end = (pos + 3 + u16::from_le_bytes([bytes[pos], bytes[pos + 1]]) as usize).min(bytes.len());
@@ -257,10 +254,11 @@ fn ulog_seeds() -> Vec<Vec<u8>> {
     seeds
 }
 
-fn slices(files: &[&str]) -> Vec<Vec<u8>> {
+fn slices(data: Option<&Path>, files: &[&str]) -> Vec<Vec<u8>> {
     let mut seeds = Vec::new();
+    let Some(data) = data else { return seeds };
     for f in files {
-        let Ok(bytes) = std::fs::read(shared_data().join(f)) else { continue };
+        let Ok(bytes) = std::fs::read(data.join(f)) else { continue };
         let n = bytes.len();
         let size = MAX_INPUT.min(n) / 4;
         for start in [0, n / 2, n.saturating_sub(size)] {
@@ -366,6 +364,9 @@ pub fn main(a: Args) -> Result<(), Failure> {
         let names: Vec<&str> = all.iter().map(|t| t.name).collect();
         return Err(Failure::Input(format!("--target {}: expected one of {}", a.target.unwrap_or_default(), names.join(", "))));
     }
+    if let Some(d) = a.data.as_deref().filter(|d| !d.join("telemetry").is_dir()) {
+        return Err(Failure::Input(format!("--data {}: no telemetry/ folder in it; expected the recordings folder (telemetry/ and mocap/), as ../shared/data beside the repository", d.display())));
+    }
     std::fs::create_dir_all(&a.crashes).map_err(|e| Failure::Run(format!("{}: {e}", a.crashes.display())))?;
     let running = Arc::new(Running { started_ns: AtomicU64::new(0) });
     let current: Arc<std::sync::Mutex<(String, Vec<u8>)>> = Default::default();
@@ -393,7 +394,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
 
 fn fuzz(t: &Target, a: &Args, running: &Running, current: &std::sync::Mutex<(String, Vec<u8>)>) -> Result<TargetResult, Failure> {
     let mut rng = Rng(a.seed ^ fnv(t.name));
-    let mut corpus: Vec<Vec<u8>> = (t.seeds)();
+    let mut corpus: Vec<Vec<u8>> = (t.seeds)(a.data.as_deref());
     if corpus.is_empty() {
         corpus.push(Vec::new());
     }

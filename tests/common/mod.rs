@@ -15,6 +15,22 @@ pub fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
 }
 
+/// A file of the shared recordings (`telemetry/…`, `mocap/…`): in `POSEWATCH_SHARED_DATA`
+/// if set, else in the first `shared/data` beside the repository or beside a folder above it
+/// (a clone at `work/main` or at `work/ci/main` finds `work/shared/data`). They are not
+/// copied into the repository: their licences ask to be cited, not copied.
+pub fn shared_data(file: &str) -> PathBuf {
+    let root = match std::env::var_os("POSEWATCH_SHARED_DATA") {
+        Some(dir) => PathBuf::from(dir),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).ancestors().map(|a| a.join("shared/data")).find(|d| d.is_dir()).unwrap_or_else(|| {
+            panic!("no shared/data folder beside {} or any folder above it: set POSEWATCH_SHARED_DATA to the recordings folder (telemetry/, mocap/)", env!("CARGO_MANIFEST_DIR"))
+        }),
+    };
+    let path = root.join(file);
+    assert!(path.is_file(), "{}: not found in the shared recordings", path.display());
+    path
+}
+
 /// A graph: the synthetic source through detect and pose into record, every queue `all`.
 pub fn synthetic_graph(dir: &Path, seconds: f64, pacing: &str, restart: &str) -> PathBuf {
     let camera = repo("configs/camera_640x480.yml");

@@ -96,11 +96,15 @@ class Proxy:
 class Chromium:
     def __init__(self, width=1400, height=1050):
         self.dir = tempfile.mkdtemp(prefix="posewatch-chromium-")
+        profile, tmp = os.path.join(self.dir, "profile"), os.path.join(self.dir, "tmp")
+        os.mkdir(tmp)
+        # Chromium puts its singleton folders (org.chromium.Chromium.*) in TMPDIR and leaves
+        # them: given one inside this folder, they go when it does.
         self.proc = subprocess.Popen(
             ["chromium", "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run", "--no-default-browser-check",
-             "--remote-debugging-port=0", f"--user-data-dir={self.dir}", f"--window-size={width},{height}", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        port_file = os.path.join(self.dir, "DevToolsActivePort")
+             "--remote-debugging-port=0", f"--user-data-dir={profile}", f"--window-size={width},{height}", "about:blank"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": tmp})
+        port_file = os.path.join(profile, "DevToolsActivePort")
         deadline = time.time() + 30
         while not (os.path.exists(port_file) and open(port_file).read().count("\n") >= 1):
             if time.time() > deadline or self.proc.poll() is not None:
