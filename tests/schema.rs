@@ -1,6 +1,8 @@
 //! `posewatch schema`: the JSON Schema of graph files, judged by a peer validator (Python's
 //! `jsonschema`, Draft 2020-12) against the graphs the repository ships and against mistakes
-//! `posewatch check` refuses, so the schema and the check are seen to agree.
+//! `posewatch check` refuses, so the schema and the check are seen to agree; and the pages
+//! of docs/ made from the code (the commands' options, the kinds' parameters), which must be
+//! current, with every link between the documents leading to a file that exists.
 
 mod common;
 
@@ -34,6 +36,47 @@ fn peer(schema: &Path, files: &[&Path]) -> Vec<Vec<String>> {
 fn the_shipped_schema_is_current() {
     let shipped = std::fs::read_to_string(repo("configs/posewatch.schema.json")).unwrap();
     assert!(shipped == schema_text(), "configs/posewatch.schema.json is stale: run `posewatch schema > configs/posewatch.schema.json`");
+}
+
+/// docs/cli.md and docs/stage-kinds.md are what `posewatch docs` makes now: an option or a
+/// parameter changed without remaking them fails here.
+#[test]
+fn the_reference_pages_are_current() {
+    for (page, what) in [("docs/cli.md", "cli"), ("docs/stage-kinds.md", "kinds")] {
+        let out = run(&["docs", what]);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let shipped = std::fs::read_to_string(repo(page)).unwrap_or_default();
+        assert!(shipped == text(&out.stdout), "{page} is stale: run `posewatch docs {what} > {page}`");
+    }
+}
+
+/// ARCHITECTURE.md, the page for changing the code, names every stage kind a graph can use.
+#[test]
+fn the_architecture_names_every_stage_kind() {
+    let page = std::fs::read_to_string(repo("ARCHITECTURE.md")).unwrap();
+    let missing: Vec<&str> = posewatch_stages::registry().kinds().iter().map(|k| k.name).filter(|n| !page.contains(&format!("`{n}`"))).collect();
+    assert!(missing.is_empty(), "ARCHITECTURE.md does not name the kinds {missing:?}");
+}
+
+/// Every relative link of the README and of docs/ leads to a file of the repository.
+#[test]
+fn the_documents_links_lead_somewhere() {
+    let mut pages = vec![repo("README.md"), repo("ARCHITECTURE.md")];
+    pages.extend(std::fs::read_dir(repo("docs")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "md")));
+    let mut broken = Vec::new();
+    for page in &pages {
+        let body = std::fs::read_to_string(page).unwrap();
+        for target in body.split("](").skip(1).filter_map(|rest| rest.split(')').next()) {
+            let file = target.split('#').next().unwrap();
+            if file.is_empty() || file.contains("://") {
+                continue;
+            }
+            if !page.parent().unwrap().join(file).exists() {
+                broken.push(format!("{}: {target}", page.display()));
+            }
+        }
+    }
+    assert!(broken.is_empty(), "links to nothing: {broken:#?}");
 }
 
 /// Every parameter of every kind says what it is: the schema's description is what an

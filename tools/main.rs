@@ -10,6 +10,7 @@ mod bench_vision;
 mod calibrate;
 mod check;
 mod compare;
+mod docs;
 mod fuzz;
 mod plot;
 mod pose;
@@ -26,7 +27,7 @@ mod telemetry;
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(name = "posewatch", version, about = "Measures how well a drone knows its own pose, against a camera watching a board on it")]
@@ -41,6 +42,9 @@ enum Command {
     Check(check::Args),
     /// The JSON Schema of graph files, for editors that check TOML as it is typed.
     Schema,
+    /// The reference pages of docs/ that are made from the code.
+    #[command(subcommand)]
+    Docs(docs::Command),
     /// Run a graph: one process per stage over shared memory (or threads with --inproc).
     Run(run::Args),
     /// Calibrate a camera from chessboard views: writes an OpenCV FileStorage camera file.
@@ -90,6 +94,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Check(a) => check::main(a),
         Command::Schema => schema::main(),
+        Command::Docs(c) => docs::main(c, Cli::command()),
         Command::Run(a) => run::main(a),
         Command::Pose(a) => pose::main(a),
         Command::Calibrate(a) => calibrate::main(a),

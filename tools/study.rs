@@ -660,7 +660,7 @@ pub struct Row {
     pub ref_sigma: [f64; 6],
 }
 
-/// The error of a camera pose against its reference, in the one definition (DESIGN.md):
+/// The error of a camera pose against its reference, in the one definition (docs/method.md):
 /// t_cam − t_ref in the camera frame; the Euler angles of R_ref⁻¹·R_cam (deg).
 pub fn pose_error(cam: &Isometry3<f64>, reference: &Isometry3<f64>) -> [f64; 6] {
     let dp = cam.translation.vector - reference.translation.vector;

@@ -1,4 +1,4 @@
-//! Rotations and frames, as DESIGN.md fixes them: SI units, R = Rz(yaw)·Ry(pitch)·Rx(roll).
+//! Rotations and frames, as docs/method.md fixes them: SI units, R = Rz(yaw)·Ry(pitch)·Rx(roll).
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 

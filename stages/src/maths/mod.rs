@@ -1,4 +1,4 @@
-//! Maths every domain shares: rotations and frames as DESIGN.md fixes them, Levenberg–Marquardt,
+//! Maths every domain shares: rotations and frames as docs/method.md fixes them, Levenberg–Marquardt,
 //! resampling of poses, and a seeded random stream.
 
 pub mod geometry;

@@ -1,7 +1,7 @@
 //! The camera system's error model as `posewatch study accuracy` writes it, and the σ it
 //! gives one pose: what the `error-model` stage and `posewatch bands` both run.
 //!
-//! The error is the study's (DESIGN.md): translation t_cam − t_ref in the camera frame (m);
+//! The error is the study's (docs/method.md): translation t_cam − t_ref in the camera frame (m);
 //! rotation the Euler angles of R_ref⁻¹·R_cam, a perturbation in the board frame (deg).
 //!
 //! Each pose already knows the error its corners' pixel noise gives it: the σ of its own

@@ -485,7 +485,7 @@ impl Scene<'_> {
                 return light.black + (light.white - light.black) * t;
             }
             // Black where the square indices sum to an even number: the square diagonally
-            // outside the origin corner (-1, -1) is black, as DESIGN.md says.
+            // outside the origin corner (-1, -1) is black, as docs/method.md says.
             let even = (bx.floor() as i64 + by.floor() as i64) % 2 == 0;
             if even { light.black } else { light.white }
         } else {

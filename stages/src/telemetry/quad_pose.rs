@@ -1,5 +1,5 @@
 //! The drone's own pose estimate from the MAVLink messages that carry its parts, merged into
-//! one [`QuadPose`] stream (DESIGN.md: ATTITUDE is body FRD against NED, radians;
+//! one [`QuadPose`] stream (docs/method.md: ATTITUDE is body FRD against NED, radians;
 //! LOCAL_POSITION_NED is north-east-down from the EKF origin).
 
 use mavlink::ardupilotmega::MavMessage;

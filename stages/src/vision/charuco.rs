@@ -2,7 +2,7 @@
 //! markers, so every corner has an identity and any part of the board that shows two
 //! markers gives corners, and a pose. Dictionary DICT_4X4_50, markers 0.7 of a square.
 //!
-//! Frame: the same as a chessboard's (DESIGN.md), the lattice of inner corners row by row, x
+//! Frame: the same as a chessboard's (docs/method.md), the lattice of inner corners row by row, x
 //! along a row, z into the board, origin at the inner corner by the black top-left square of
 //! the printed board. OpenCV 4.6 numbers ChArUco corners in just that order (checked against
 //! rendered boards by the tests), so its ids are our lattice indices.

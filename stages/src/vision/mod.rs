@@ -11,7 +11,7 @@
 //! - [`detector`]: chessboard corners (OpenCV's SB or classic detector);
 //! - [`local_contrast`]: a frame stretched to its local range, for boards in the sun;
 //! - [`refine`]: their sub-pixel refinement, with each corner's σ;
-//! - [`orientation`]: puts any detector's corners in the one order DESIGN.md fixes;
+//! - [`orientation`]: puts any detector's corners in the one order docs/method.md fixes;
 //! - [`solver`]: the pose from the corners, with its covariance;
 //! - [`rolling`]: the pose of a moving board through a rolling shutter;
 //! - [`branches`]: continuity between the two planar poses over a video;

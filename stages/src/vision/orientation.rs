@@ -1,4 +1,4 @@
-//! One board orientation for every detector (DESIGN.md): origin at the inner corner whose
+//! One board orientation for every detector (docs/method.md): origin at the inner corner whose
 //! diagonally-outside square is black, x along the COLS inner corners, y along the ROWS,
 //! z = x × y into the board. A detector returns the grid in one of four orders (started from
 //! any of its four outer corners); two are mirror images, two are turned by 180°. The mirror

@@ -349,7 +349,7 @@ impl PnpSolver {
         let dof = (2 * self.image.len()).saturating_sub(free).max(1) as f64;
         // (JᵀWJ)⁻¹ with the weights' scale from the residuals: σ̂² = rᵀWr / dof.
         let cov_tr = jtj.try_inverse().ok_or("the pose is degenerate: its Jacobian has no inverse")? * (weighted_sse / dof);
-        // From (t, rvec) to the error's own terms (DESIGN.md, "Errors, bands and verdicts"):
+        // From (t, rvec) to the error's own terms (docs/method.md, "Errors, bands and verdicts"):
         // the translation in the camera frame and the Euler angles of R⁻¹·R', a perturbation
         // in the board frame. G = ∂(euler of R⁻¹·R(rvec'))/∂rvec', by central differences.
         let mut g = SMatrix::<f64, 6, 6>::identity();
