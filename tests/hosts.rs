@@ -1,7 +1,10 @@
 //! One graph over two hosts: the demo split into `post` (capture, detect, pose) and `ground`
 //! (the rest), as configs/demo-two-hosts.toml has it. Both hosts run on this machine, each
 //! its own supervisor with its own iceoryx2 prefix and root, so no shared memory can join
-//! them; zenoh over localhost TCP is their only link.
+//! them; zenoh over localhost TCP is their only link. Built only with the `zenoh` feature
+//! (the default), since a one-machine posewatch refuses a host's part.
+
+#![cfg(feature = "zenoh")]
 
 mod common;
 

@@ -146,7 +146,7 @@ pub const DEFAULT_RT_PRIORITY: i32 = 10;
 impl HostDecl {
     /// A host with the defaults: no endpoints (scouting), the default log and priority.
     pub fn new(name: &str) -> HostDecl {
-        HostDecl { name: name.to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::egress::LOG_RECORDS, rt_priority: DEFAULT_RT_PRIORITY, tls: None }
+        HostDecl { name: name.to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::LOG_RECORDS, rt_priority: DEFAULT_RT_PRIORITY, tls: None }
     }
 }
 

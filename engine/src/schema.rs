@@ -36,7 +36,7 @@ pub fn graph_schema(registry: &Registry) -> Value {
                     "properties": {
                         "listen": { "type": "array", "items": { "type": "string", "pattern": "^[a-z]+/.+$" }, "description": "endpoints to listen on, such as \"tcp/0.0.0.0:7447\"" },
                         "connect": { "type": "array", "items": { "type": "string", "pattern": "^[a-z]+/.+$" }, "description": "endpoints of other hosts to connect to, such as \"tcp/192.168.1.10:7447\"" },
-                        "log_records": { "type": "integer", "minimum": 1, "maximum": 1000000, "default": crate::link::egress::LOG_RECORDS, "description": "messages its link keeps per port for hosts that have not taken them yet; older ones are lost, and counted" },
+                        "log_records": { "type": "integer", "minimum": 1, "maximum": 1000000, "default": crate::link::LOG_RECORDS, "description": "messages its link keeps per port for hosts that have not taken them yet; older ones are lost, and counted" },
                         "rt_priority": { "type": "integer", "minimum": 0, "maximum": 99, "default": crate::graph::DEFAULT_RT_PRIORITY, "description": "the real-time priority (SCHED_FIFO) of the host's link threads and zenoh's, so that a message crosses the moment it comes whatever the stages load the cores with; 0 leaves them at normal priority. Without the right to it (CAP_SYS_NICE or RLIMIT_RTPRIO), the link says so and runs at normal priority" },
                         "tls": {
                             "type": "object",

@@ -214,7 +214,7 @@ impl<'a> Checker<'a> {
     /// `tls = { ca = "ca.pem", cert = "post.pem", key = "post.key" }`: each a PEM file that
     /// is there, relative to the graph file's folder.
     fn tls(&mut self, value: &Val, what: &str, host: &str) -> Option<TlsFiles> {
-        let expected = "expected { ca = \"ca.pem\", cert = \"HOST.pem\", key = \"HOST.key\" } (PEM files; README, \"Over several machines\", says how to make them)";
+        let expected = "expected { ca = \"ca.pem\", cert = \"HOST.pem\", key = \"HOST.key\" } (PEM files; docs/field-guide.md, \"Over several machines\", says how to make them)";
         let DeValue::Table(table) = value.get_ref() else {
             self.err(value.span().start, format!("{what} is {}: {expected}", value.get_ref().type_str()));
             return None;
@@ -239,10 +239,10 @@ impl<'a> Checker<'a> {
         }
         match files {
             [Some(ca), Some(cert), Some(key)] => {
-                fn pem(f: &(PathBuf, Vec<u8>)) -> crate::link::session::Pem<'_> {
-                    crate::link::session::Pem { path: &f.0, bytes: &f.1 }
+                fn pem(f: &(PathBuf, Vec<u8>)) -> crate::link::certificate::Pem<'_> {
+                    crate::link::certificate::Pem { path: &f.0, bytes: &f.1 }
                 }
-                match crate::link::session::check_certificate(pem(&ca), pem(&cert), pem(&key), host) {
+                match crate::link::certificate::check_certificate(pem(&ca), pem(&cert), pem(&key), host) {
                     Ok(()) => Some(TlsFiles { ca: ca.0, cert: cert.0, key: key.0 }),
                     Err(e) => {
                         self.err(value.span().start, format!("{what}: {e}"));

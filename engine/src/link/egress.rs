@@ -3,7 +3,7 @@
 //! bounded log per port, and answers the other hosts' questions from it (see [`super`]).
 //!
 //! It never holds back the producer: it takes every message at once. When a host stays
-//! away, its records wait in the log; the log keeps the newest [`LOG_RECORDS`] (or the
+//! away, its records wait in the log; the log keeps the newest [`super::LOG_RECORDS`] (or the
 //! host's `log_records`), and what
 //! falls off before every reading host has it is counted as lost.
 
@@ -15,7 +15,7 @@ use zenoh::Wait;
 
 use super::codec::Codec;
 use super::wire::{self, BatchHead};
-use super::{Lane, LinkReport, Reports};
+use super::{Lane, LinkReport, Reports, LOG_RECORDS};
 use crate::clock::monotonic_ns;
 use crate::graph::Graph;
 use crate::message::Header;
@@ -27,9 +27,6 @@ use crate::wait::{EventFd, Waiter};
 /// The longest a question is held with nothing to answer it: the asker hears at least this
 /// often that the link is up.
 pub const HOLD: Duration = Duration::from_millis(500);
-/// Records kept per port for hosts that have not asked for them yet, unless the host says
-/// otherwise (`log_records`): at 30 poses a second, over two minutes of a link being down.
-pub const LOG_RECORDS: usize = 4096;
 /// And bytes, for ports of large messages (frames).
 const LOG_BYTES: usize = 64 << 20;
 /// One answer carries at most this much; the asker asks again at once for the rest.

@@ -6,6 +6,10 @@
 //! - [`ingress`], that publishes here the ports of other hosts that this host reads, in
 //!   their place, as those stages would.
 //!
+//! These three need the `zenoh` feature (on by default). Without it posewatch runs on one
+//! machine: the plan, the wire format and the checks of a graph of several hosts are still
+//! here, but [`host::HostLink::start`] refuses to run one host's part.
+//!
 //! Each runs as a thread per [`Lane`]: messages of a fixed size (poses, bands, corners) on
 //! one, and messages that are coded for the way (frames, as JPEG) on another. Coding a VGA
 //! frame takes milliseconds, and a pose that came meanwhile would wait for it.
@@ -32,16 +36,28 @@
 //!
 //! One mechanism thus carries the live stream, the catching up after the link was down, and
 //! the acknowledgements that let the sender drop what has arrived. The sender keeps at most
-//! [`egress::LOG_RECORDS`] records a port. What falls off before a host has it is lost,
+//! [`LOG_RECORDS`] records a port. What falls off before a host has it is lost,
 //! and it is counted where it is missed: a gap in the port's numbers.
 
+pub mod certificate;
 pub mod codec;
+#[cfg(feature = "zenoh")]
 pub mod egress;
+#[cfg(feature = "zenoh")]
 pub mod host;
+#[cfg(not(feature = "zenoh"))]
+#[path = "no_host.rs"]
+pub mod host;
+#[cfg(feature = "zenoh")]
 pub mod ingress;
 pub mod plan;
+#[cfg(feature = "zenoh")]
 pub mod session;
 pub mod wire;
+
+/// Records kept per port for hosts that have not asked for them yet, unless the host says
+/// otherwise (`log_records`): at 30 poses a second, over two minutes of a link being down.
+pub const LOG_RECORDS: usize = 4096;
 
 use std::sync::{Arc, Mutex};
 
@@ -94,7 +110,7 @@ pub struct LinkReport {
     /// Out: fallen off the log before the reading hosts said they had them, which is at most
     /// a few more (those on their way then arrived).
     pub lost: u64,
-    /// Times the other side went silent for more than [`session::SILENT`], and for how long.
+    /// Times the other side went silent for more than `session::SILENT`, and for how long.
     pub outages: u32,
     pub down_s: f64,
     /// In: batches and records from the other host that could not be read (damaged, or from
