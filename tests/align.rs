@@ -40,23 +40,46 @@ fn align_reproduces_evo_ape() {
     let (reference, estimate) = write_pair(dir.path());
     for (align, max_diff) in [("se3", "0.01"), ("se3", "0.004"), ("none", "0.01")] {
         let json = dir.path().join("ape.json");
-        let out = run(&["align", "--reference", reference.to_str().unwrap(), "--estimate", estimate.to_str().unwrap(), "--align", align, "--t-max-diff", max_diff, "--json", json.to_str().unwrap()]);
+        let out = run(&[
+            "align",
+            "--reference",
+            reference.to_str().unwrap(),
+            "--estimate",
+            estimate.to_str().unwrap(),
+            "--align",
+            align,
+            "--t-max-diff",
+            max_diff,
+            "--json",
+            json.to_str().unwrap(),
+        ]);
         assert!(out.status.success(), "{}", text(&out.stderr));
         let ours: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-        let peer = std::process::Command::new("python3").arg(repo("tests/peers/evo_ape.py")).args([reference.to_str().unwrap(), estimate.to_str().unwrap(), align, max_diff]).output().unwrap();
+        let peer = std::process::Command::new("python3")
+            .arg(repo("tests/peers/evo_ape.py"))
+            .args([reference.to_str().unwrap(), estimate.to_str().unwrap(), align, max_diff])
+            .output()
+            .unwrap();
         assert!(peer.status.success(), "{}", text(&peer.stderr));
         let evo: serde_json::Value = serde_json::from_slice(&peer.stdout).unwrap();
         assert_eq!(ours["pairs"], evo["pairs"], "{align} {max_diff}");
         assert!(ours["pairs"].as_u64().unwrap() > 50);
         for k in ["rmse", "mean", "median", "std", "min", "max", "sse"] {
-            let (a, b) = (ours["ape_translation_m"][k].as_f64().unwrap(), evo["ape_translation_m"][k].as_f64().unwrap());
+            let (a, b) =
+                (ours["ape_translation_m"][k].as_f64().unwrap(), evo["ape_translation_m"][k].as_f64().unwrap());
             assert!((a - b).abs() <= 1e-9 * b.abs().max(1.0), "{align} {max_diff} {k}: ours {a}, evo {b}");
         }
         for i in 0..3 {
-            let (a, b) = (ours["alignment"]["translation_m"][i].as_f64().unwrap(), evo["alignment"]["translation_m"][i].as_f64().unwrap());
+            let (a, b) = (
+                ours["alignment"]["translation_m"][i].as_f64().unwrap(),
+                evo["alignment"]["translation_m"][i].as_f64().unwrap(),
+            );
             assert!((a - b).abs() < 1e-9, "{align}: translation {i}: {a} vs {b}");
             for j in 0..3 {
-                let (a, b) = (ours["alignment"]["rotation"][i][j].as_f64().unwrap(), evo["alignment"]["rotation"][i][j].as_f64().unwrap());
+                let (a, b) = (
+                    ours["alignment"]["rotation"][i][j].as_f64().unwrap(),
+                    evo["alignment"]["rotation"][i][j].as_f64().unwrap(),
+                );
                 assert!((a - b).abs() < 1e-9, "{align}: rotation {i}{j}: {a} vs {b}");
             }
         }
@@ -70,12 +93,28 @@ fn bad_trajectories_get_clear_errors_and_exit_2() {
     let bad = dir.path().join("bad.tum");
     std::fs::write(&bad, "1.0 0 0 0 0 0 0 1\n2.0 0 0 zero 0 0 0 1\n").unwrap();
     let json = dir.path().join("x.json");
-    let out = run(&["align", "--reference", reference.to_str().unwrap(), "--estimate", bad.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    let out = run(&[
+        "align",
+        "--reference",
+        reference.to_str().unwrap(),
+        "--estimate",
+        bad.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains(&format!("{}:2: expected 8 numbers", bad.display())), "{}", text(&out.stderr));
     let far = dir.path().join("far.tum");
     std::fs::write(&far, "5000.0 0 0 0 0 0 0 1\n5001.0 0 0 0 0 0 0 1\n5002.0 0 0 0 0 0 0 1\n").unwrap();
-    let out = run(&["align", "--reference", reference.to_str().unwrap(), "--estimate", far.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    let out = run(&[
+        "align",
+        "--reference",
+        reference.to_str().unwrap(),
+        "--estimate",
+        far.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("0 pairs of poses within 0.01 s"), "{}", text(&out.stderr));
 }

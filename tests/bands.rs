@@ -49,7 +49,8 @@ fn poses(model: &ErrorModel) -> Vec<Pose> {
             p.euler = [f(3).to_radians(), f(4).to_radians(), f(5).to_radians()];
             // A pose's own σ: 0.5–2 mm and 0.05–0.2°.
             for d in 0..6 {
-                let s = (0.5 + 1.5 * ((k * 13 + d * 7) % 11) as f64 / 10.0) * if d < 3 { 1e-3 } else { 0.1f64.to_radians() };
+                let s = (0.5 + 1.5 * ((k * 13 + d * 7) % 11) as f64 / 10.0)
+                    * if d < 3 { 1e-3 } else { 0.1f64.to_radians() };
                 p.cov[d * 7] = s * s;
             }
             p
@@ -68,7 +69,13 @@ fn the_band_is_the_models_formula_without_allocating() {
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     COUNTING.with(|c| c.set(true));
     let bands: Vec<_> = {
-        let mut out = [posewatch_stages::messages::Banded { pose: poses[0], band: [0.0; 6], sigma: [0.0; 6], in_range: 0, extrapolated: 0 }; 51];
+        let mut out = [posewatch_stages::messages::Banded {
+            pose: poses[0],
+            band: [0.0; 6],
+            sigma: [0.0; 6],
+            in_range: 0,
+            extrapolated: 0,
+        }; 51];
         for (o, p) in out.iter_mut().zip(&poses) {
             *o = bander.band(p, None);
         }
@@ -83,7 +90,14 @@ fn the_band_is_the_models_formula_without_allocating() {
         let inside = i < 50;
         // The networks at the pose, or at the box's nearest point for the pose beyond it.
         let r = &model.training_range;
-        let raw = [p.tvec[0], p.tvec[1], p.tvec[2], p.euler[0].to_degrees(), p.euler[1].to_degrees(), p.euler[2].to_degrees()];
+        let raw = [
+            p.tvec[0],
+            p.tvec[1],
+            p.tvec[2],
+            p.euler[0].to_degrees(),
+            p.euler[1].to_degrees(),
+            p.euler[2].to_degrees(),
+        ];
         let at: Vec<f64> = (0..6).map(|d| raw[d].clamp(r.min[d], r.max[d])).collect();
         let x = nalgebra::DMatrix::from_column_slice(6, 1, &at);
         let (pos, ori) = (model.position.network.predict(&x).unwrap(), model.orientation.network.predict(&x).unwrap());
@@ -104,10 +118,17 @@ fn the_band_is_the_models_formula_without_allocating() {
             };
             let want = 2.0 * sigma.hypot(calibration[k]);
             assert!(want > 0.0);
-            assert!((b.band[k] - want).abs() <= 1e-9 * want.abs().max(1e-9), "pose {i}, dimension {k}: {} against {want}", b.band[k]);
+            assert!(
+                (b.band[k] - want).abs() <= 1e-9 * want.abs().max(1e-9),
+                "pose {i}, dimension {k}: {} against {want}",
+                b.band[k]
+            );
         }
     }
-    assert!(bands[..50].iter().all(|b| (b.in_range, b.extrapolated) == (1, 0)) && (bands[50].in_range, bands[50].extrapolated) == (0, 1));
+    assert!(
+        bands[..50].iter().all(|b| (b.in_range, b.extrapolated) == (1, 0))
+            && (bands[50].in_range, bands[50].extrapolated) == (0, 1)
+    );
 }
 
 /// A model file without its range, or with a range or extrapolation that is not numbers, is
@@ -134,10 +155,20 @@ fn a_model_without_its_range_is_refused() {
 #[test]
 fn another_board_or_camera_is_refused() {
     let model = ErrorModel::load(&model_path()).unwrap();
-    let half = posewatch_stages::study::error_model::MeasuredWith { square_m: model.measured_with.square_m / 2.0, ..model.measured_with.clone() };
+    let half = posewatch_stages::study::error_model::MeasuredWith {
+        square_m: model.measured_with.square_m / 2.0,
+        ..model.measured_with.clone()
+    };
     let e = Bander::load(&model_path(), 2.0, &half, false).err().unwrap();
-    assert!(e.contains("error_model.json") && e.contains("board 4x5 of 0.1 m squares") && e.contains("--allow-other-board"), "{e}");
-    let long = posewatch_stages::study::error_model::MeasuredWith { fx: model.measured_with.fx * 1.1, fy: model.measured_with.fy * 1.1, ..model.measured_with.clone() };
+    assert!(
+        e.contains("error_model.json") && e.contains("board 4x5 of 0.1 m squares") && e.contains("--allow-other-board"),
+        "{e}"
+    );
+    let long = posewatch_stages::study::error_model::MeasuredWith {
+        fx: model.measured_with.fx * 1.1,
+        fy: model.measured_with.fy * 1.1,
+        ..model.measured_with.clone()
+    };
     let e = Bander::load(&model_path(), 2.0, &long, false).err().unwrap();
     assert!(e.contains("focal length"), "{e}");
     let allowed = Bander::load(&model_path(), 2.0, &half, true).unwrap();

@@ -112,8 +112,14 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
     // Its ring queue took the poses compare releases at once after its warm-up, and those
     // it sends again under later offsets (a `latest` queue kept about 70 % of them): all but
     // a few, if the machine let the viewer keep up.
-    let compared = report["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "compare").unwrap()["counters"]["compared"].as_u64().unwrap();
-    assert!(received as f64 >= 0.95 * compared as f64, "the dashboard received {received} of the {compared} poses compared");
+    let compared = report["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "compare").unwrap()["counters"]
+        ["compared"]
+        .as_u64()
+        .unwrap();
+    assert!(
+        received as f64 >= 0.95 * compared as f64,
+        "the dashboard received {received} of the {compared} poses compared"
+    );
     // The page holds each pose once (a pose sent again replaced its sample), in time order;
     // and at the end what it plots, the last 30 s, is compare.csv: every pose's final
     // offsets, to the digits the CSV has.
@@ -122,16 +128,24 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
     assert!(times.windows(2).all(|w| w[0] < w[1]), "the page's poses are not each once, in time order");
     let (head, rows) = csv(&out.join("compare.csv"));
     let col = |n: &str| head.iter().position(|h| h == n).unwrap();
-    let by_time: std::collections::HashMap<String, &Vec<String>> = rows.iter().map(|r| (format!("{:.6}", r[col("t_camera_s")].parse::<f64>().unwrap()), r)).collect();
+    let by_time: std::collections::HashMap<String, &Vec<String>> =
+        rows.iter().map(|r| (format!("{:.6}", r[col("t_camera_s")].parse::<f64>().unwrap()), r)).collect();
     let last = times.last().copied().unwrap();
     let mut matched = 0;
     for s in samples.iter().filter(|s| f(&s["t_camera"]) >= last - 30.0) {
         assert_eq!(s["concluded"], true, "a pose of the last 30 s on the page is not the final offsets': {s}");
-        let row = by_time.get(&format!("{:.6}", f(&s["t_camera"]))).unwrap_or_else(|| panic!("no compare.csv row at {}", s["t_camera"]));
+        let row = by_time
+            .get(&format!("{:.6}", f(&s["t_camera"])))
+            .unwrap_or_else(|| panic!("no compare.csv row at {}", s["t_camera"]));
         for (key, prefix) in [("drone", "drone"), ("camera", "camera"), ("deviation", "dev"), ("band", "band")] {
             for (d, dim) in ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"].iter().enumerate() {
                 let want: f64 = row[col(&format!("{prefix}_{dim}"))].parse().unwrap();
-                assert!((f(&s[key][d]) - want).abs() <= 1e-6, "{key}[{d}] at {}: the page {} and compare.csv {want}", s["t_camera"], s[key][d]);
+                assert!(
+                    (f(&s[key][d]) - want).abs() <= 1e-6,
+                    "{key}[{d}] at {}: the page {} and compare.csv {want}",
+                    s["t_camera"],
+                    s[key][d]
+                );
             }
         }
         matched += 1;
@@ -143,7 +157,8 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
     let shown = fin["shown"].as_array().unwrap();
     let mut checked = 0;
     for s in shown {
-        let (key, dim, value, text) = (s[0].as_str().unwrap(), s[1].as_u64(), s[2].as_str().unwrap(), s[3].as_str().unwrap());
+        let (key, dim, value, text) =
+            (s[0].as_str().unwrap(), s[1].as_u64(), s[2].as_str().unwrap(), s[3].as_str().unwrap());
         let Some(truth) = (match dim {
             Some(d) if result.get(key).is_some() => Some(&result[key][d as usize]),
             None => result.get(key),
@@ -161,7 +176,10 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
                 let digits = text.trim_end_matches(" %").split('.').nth(1).map_or(0, str::len) as i32;
                 let scale = if text.ends_with(" %") { 100.0 } else { 1.0 };
                 let read: f64 = text.trim_end_matches(" %").parse().unwrap();
-                assert!((read - scale * v).abs() <= 0.5 * 10f64.powi(-digits) + 1e-9, "{key}[{dim:?}] shows {text} for {v}");
+                assert!(
+                    (read - scale * v).abs() <= 0.5 * 10f64.powi(-digits) + 1e-9,
+                    "{key}[{dim:?}] shows {text} for {v}"
+                );
             }
         }
         checked += 1;
@@ -184,12 +202,15 @@ fn an_inproc_run_shows_its_stages_health() {
     let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let mut run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--inproc", "--set", "dashboard.listen=127.0.0.1:0"]));
+    let mut run =
+        Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--inproc", "--set", "dashboard.listen=127.0.0.1:0"]));
     let url = wait_for_file(&out.join("dashboard.url"), Duration::from_secs(60));
     let health = poll(Duration::from_secs(20), || {
         let state: Value = serde_json::from_str(&http_get(&url, "/state.json")?).ok()?;
         let rows = state["health"]["stages"].as_array()?.clone();
-        rows.iter().all(|r| r["stage"] == "compare" || r["stage"] == "dashboard" || f(&r["processed"]) > 30.0).then_some(rows)
+        rows.iter()
+            .all(|r| r["stage"] == "compare" || r["stage"] == "dashboard" || f(&r["processed"]) > 30.0)
+            .then_some(rows)
     });
     let rows = health.expect("every stage's counts on the dashboard");
     assert_eq!(rows.len(), 8);
@@ -234,20 +255,31 @@ fn strangers_get_nothing_and_slow_clients_do_not_lock_the_page_out() {
     let _run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--set", "dashboard.listen=0.0.0.0:0"]));
     let url = wait_for_file(&out.join("dashboard.url"), Duration::from_secs(60));
     use std::os::unix::fs::PermissionsExt;
-    assert_eq!(std::fs::metadata(out.join("dashboard.url")).unwrap().permissions().mode() & 0o077, 0, "dashboard.url holds the token: this user's only");
+    assert_eq!(
+        std::fs::metadata(out.join("dashboard.url")).unwrap().permissions().mode() & 0o077,
+        0,
+        "dashboard.url holds the token: this user's only"
+    );
     let (addr, token) = url.trim_start_matches("http://").split_once("/?token=").expect("a URL with a token");
     assert_eq!(token.len(), 32);
-    for path in ["/", "/index.html", "/events", "/frame.jpg", "/state.json", "/nothing", &format!("/?token={}", &token[1..])] {
+    for path in
+        ["/", "/index.html", "/events", "/frame.jpg", "/state.json", "/nothing", &format!("/?token={}", &token[1..])]
+    {
         let (status, _) = ask(addr, &format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\n\r\n"));
         assert!(status.starts_with("HTTP/1.1 401"), "{path}: {status}");
     }
-    let (status, _) = ask(addr, &format!("GET /?token={token} HTTP/1.1\r\nHost: evil.example:{}\r\n\r\n", addr.rsplit(':').next().unwrap()));
+    let (status, _) = ask(
+        addr,
+        &format!("GET /?token={token} HTTP/1.1\r\nHost: evil.example:{}\r\n\r\n", addr.rsplit(':').next().unwrap()),
+    );
     assert!(status.starts_with("HTTP/1.1 403"), "a foreign Host: {status}");
     let (status, headers) = ask(addr, &format!("GET /?token={token} HTTP/1.1\r\nHost: {addr}\r\n\r\n"));
     assert!(status.starts_with("HTTP/1.1 200"), "{status}");
     let cookie = headers.lines().find_map(|l| l.strip_prefix("Set-Cookie: ")).expect("the token kept as a cookie");
     assert!(cookie.starts_with(&format!("posewatch_token={token};")) && cookie.contains("HttpOnly"), "{cookie}");
-    let by_cookie = |path: &str| ask(addr, &format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nCookie: posewatch_token={token}\r\n\r\n")).0;
+    let by_cookie = |path: &str| {
+        ask(addr, &format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nCookie: posewatch_token={token}\r\n\r\n")).0
+    };
     assert!(by_cookie("/state.json").starts_with("HTTP/1.1 200"));
     let state: Value = serde_json::from_str(&http_get(&url, "/state.json").expect("state by bearer token")).unwrap();
     assert_eq!(state["hello"]["graph"], "out", "the run's folder by name only");
@@ -275,7 +307,11 @@ fn strangers_get_nothing_and_slow_clients_do_not_lock_the_page_out() {
             other => panic!("a stream answered {}", String::from_utf8_lossy(other)),
         }
     }
-    assert!(!streams.is_empty() && refused > 0, "{} streams and {refused} refused: the streams have a limit of their own", streams.len());
+    assert!(
+        !streams.is_empty() && refused > 0,
+        "{} streams and {refused} refused: the streams have a limit of their own",
+        streams.len()
+    );
     let (status, _) = ask(addr, &format!("GET /?token={token} HTTP/1.1\r\nHost: {addr}\r\n\r\n"));
     assert!(status.starts_with("HTTP/1.1 200"), "the page while every stream is taken: {status}");
     let loaded = opened.elapsed();

@@ -35,7 +35,31 @@ use common::*;
 fn synth(dir: &Path, trajectory: &str, look: &str, seconds: &str, seed: &str, mocap: bool) {
     let camera = repo("configs/camera_640x480.yml");
     let format = if look == "clean" { "video" } else { "mjpeg" };
-    let mut args = vec!["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", trajectory, "--look", look, "--near", "1.3", "--far", "2.3", "--seconds", seconds, "--seed", seed, "--format", format, "--out", dir.to_str().unwrap()];
+    let mut args = vec![
+        "synth",
+        "--camera",
+        camera.to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.1",
+        "--trajectory",
+        trajectory,
+        "--look",
+        look,
+        "--near",
+        "1.3",
+        "--far",
+        "2.3",
+        "--seconds",
+        seconds,
+        "--seed",
+        seed,
+        "--format",
+        format,
+        "--out",
+        dir.to_str().unwrap(),
+    ];
     if mocap {
         args.push("--mocap");
     }
@@ -48,19 +72,52 @@ fn synth(dir: &Path, trajectory: &str, look: &str, seconds: &str, seed: &str, mo
 /// and banded by its model.
 fn pair(trajectory: &str, look: &str, seed: &str, other_seed: &str) -> (PathBuf, PathBuf) {
     let root = shared_dir();
-    let (study, other) = (root.join(format!("{trajectory}-{look}-study")), root.join(format!("{trajectory}-{look}-independent")));
+    let (study, other) =
+        (root.join(format!("{trajectory}-{look}-study")), root.join(format!("{trajectory}-{look}-independent")));
     std::thread::scope(|s| {
         s.spawn(|| synth(&study, trajectory, look, "45", seed, true));
         s.spawn(|| synth(&other, trajectory, look, "20", other_seed, false));
     });
-    let out = run(&["study", "accuracy", study.join("study.toml").to_str().unwrap(), "--out", study.join("study").to_str().unwrap(), "--quiet"]);
+    let out = run(&[
+        "study",
+        "accuracy",
+        study.join("study.toml").to_str().unwrap(),
+        "--out",
+        study.join("study").to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let camera = study.join("study/camera_refined.yml");
     let poses = other.join("poses.csv");
-    let out = run(&["pose", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), other.join("video.avi").to_str().unwrap()]);
+    let out = run(&[
+        "pose",
+        "--camera",
+        camera.to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.1",
+        "--out",
+        poses.to_str().unwrap(),
+        other.join("video.avi").to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let bands = other.join("bands.csv");
-    let out = run(&["bands", "--model", study.join("study/error_model.json").to_str().unwrap(), "--poses", poses.to_str().unwrap(), "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", bands.to_str().unwrap()]);
+    let out = run(&[
+        "bands",
+        "--model",
+        study.join("study/error_model.json").to_str().unwrap(),
+        "--poses",
+        poses.to_str().unwrap(),
+        "--camera",
+        camera.to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.1",
+        "--out",
+        bands.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     (study, other)
 }
@@ -101,8 +158,14 @@ fn the_training_set_of_a_45_s_session_is_uniform() {
     let sigma_m = s["camera_sigma"]["marker_sigma_m"].as_f64().unwrap();
     assert!((sigma_m / 0.0003 - 1.0).abs() < 0.05, "marker σ {sigma_m}");
     for d in 0..6 {
-        let (with, without) = (s["camera_sigma"]["with_reference_noise"][d].as_f64().unwrap(), s["camera_sigma"]["without"][d].as_f64().unwrap());
-        assert!(without <= with && without > 0.0, "dimension {d}: {with} with the reference's noise, {without} without");
+        let (with, without) = (
+            s["camera_sigma"]["with_reference_noise"][d].as_f64().unwrap(),
+            s["camera_sigma"]["without"][d].as_f64().unwrap(),
+        );
+        assert!(
+            without <= with && without > 0.0,
+            "dimension {d}: {with} with the reference's noise, {without} without"
+        );
     }
 }
 
@@ -126,9 +189,12 @@ fn true_errors(poses: &Path, truth: &Path) -> Vec<[f64; 6]> {
     let (ph, prow) = csv(poses);
     let (th, trow) = csv(truth);
     let col = |h: &[String], n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("no column {n}"));
-    let truth: std::collections::HashMap<&str, &Vec<String>> = trow.iter().map(|r| (r[col(&th, "source")].as_str(), r)).collect();
+    let truth: std::collections::HashMap<&str, &Vec<String>> =
+        trow.iter().map(|r| (r[col(&th, "source")].as_str(), r)).collect();
     let num = |r: &[String], h: &[String], n: &str| r[col(h, n)].parse::<f64>().unwrap();
-    let rotation = |r: &[String], h: &[String]| Rotation3::new(Vector3::new(num(r, h, "rvec_x"), num(r, h, "rvec_y"), num(r, h, "rvec_z")));
+    let rotation = |r: &[String], h: &[String]| {
+        Rotation3::new(Vector3::new(num(r, h, "rvec_x"), num(r, h, "rvec_y"), num(r, h, "rvec_z")))
+    };
     prow.iter()
         .map(|p| {
             let t = truth[p[col(&ph, "source")].as_str()];
@@ -155,7 +221,10 @@ fn held(other: &Path) -> Held {
             other => panic!("a pose neither in range nor extrapolated: {other:?}"),
         };
         let mut within = [false; 6];
-        for (k, c) in ["sigma_tx_m", "sigma_ty_m", "sigma_tz_m", "sigma_roll_deg", "sigma_pitch_deg", "sigma_yaw_deg"].iter().enumerate() {
+        for (k, c) in ["sigma_tx_m", "sigma_ty_m", "sigma_tz_m", "sigma_roll_deg", "sigma_pitch_deg", "sigma_yaw_deg"]
+            .iter()
+            .enumerate()
+        {
             let s: f64 = b[col(&bh, c)].parse().unwrap();
             assert!(s > 0.0, "σ must be positive: {s}");
             within[k] = e[k].abs() <= 2.0 * s;
@@ -169,10 +238,14 @@ fn held(other: &Path) -> Held {
         }
     }
     let share = std::array::from_fn(|m| std::array::from_fn(|k| inside[m][k] as f64 / n[m].max(1) as f64));
-    let ratio = std::array::from_fn(|m| std::array::from_fn(|k| (sum_sigma[m][k] / n[m].max(1) as f64) / (sum_e2[m][k] / n[m].max(1) as f64).sqrt()));
+    let ratio = std::array::from_fn(|m| {
+        std::array::from_fn(|k| (sum_sigma[m][k] / n[m].max(1) as f64) / (sum_e2[m][k] / n[m].max(1) as f64).sqrt())
+    });
     moving.sort_by(|a, b| a.0.total_cmp(&b.0));
     let third = |k: usize| &moving[k * moving.len() / 3..(k + 1) * moving.len() / 3];
-    let thirds = std::array::from_fn(|k| std::array::from_fn(|d| third(k).iter().filter(|m| m.1[d]).count() as f64 / third(k).len().max(1) as f64));
+    let thirds = std::array::from_fn(|k| {
+        std::array::from_fn(|d| third(k).iter().filter(|m| m.1[d]).count() as f64 / third(k).len().max(1) as f64)
+    });
     let edges_px_s = [1, 2].map(|k| moving.get(k * moving.len() / 3).map_or(0.0, |m| m.0));
     Held { poses: n, share, ratio, all: prow.len(), thirds, edges_px_s }
 }
@@ -183,7 +256,9 @@ fn held(other: &Path) -> Held {
 /// then hold more than 99 %, and only the width check judges it.
 fn unseen(study: &Path) -> [bool; 6] {
     let json: Value = serde_json::from_str(&std::fs::read_to_string(study.join("study/study.json")).unwrap()).unwrap();
-    std::array::from_fn(|d| json["camera_sigma"]["without"][d].as_f64().unwrap() < json["camera_sigma"]["reference"][d].as_f64().unwrap())
+    std::array::from_fn(|d| {
+        json["camera_sigma"]["without"][d].as_f64().unwrap() < json["camera_sigma"]["reference"][d].as_f64().unwrap()
+    })
 }
 
 /// The targets for one domain's poses: 90–99 % inside ±2σ per dimension (100 % where
@@ -220,13 +295,28 @@ fn a_hand_held_session_is_trained_in_the_largest_box_that_holds_a_uniform_set() 
     let (study, _) = hand_held();
     let s = json(&study.join("study/study.json"));
     let t = &s["training_set"];
-    assert!(t["chi2_p"].as_array().unwrap().iter().all(|p| p.as_f64().unwrap() >= 0.45) && t["samples"].as_u64().unwrap() >= 100, "{t}");
+    assert!(
+        t["chi2_p"].as_array().unwrap().iter().all(|p| p.as_f64().unwrap() >= 0.45)
+            && t["samples"].as_u64().unwrap() >= 100,
+        "{t}"
+    );
     let cut = t["box"]["cut"].as_array().unwrap();
     assert!(!cut.is_empty(), "the hand-held session needed no cut: {t}");
     let (lo, hi) = (&t["box"]["min"], &t["box"]["max"]);
     let (head, rows) = csv(&study.join("study/errors.csv"));
-    let cols: Vec<usize> = ["cam_tx_m", "cam_ty_m", "cam_tz_m", "cam_roll_deg", "cam_pitch_deg", "cam_yaw_deg"].iter().map(|c| head.iter().position(|h| h == c).unwrap()).collect();
-    let outside = rows.iter().filter(|r| (0..6).any(|d| { let v: f64 = r[cols[d]].parse().unwrap(); v < lo[d].as_f64().unwrap() - 1e-6 || v > hi[d].as_f64().unwrap() + 1e-6 })).count();
+    let cols: Vec<usize> = ["cam_tx_m", "cam_ty_m", "cam_tz_m", "cam_roll_deg", "cam_pitch_deg", "cam_yaw_deg"]
+        .iter()
+        .map(|c| head.iter().position(|h| h == c).unwrap())
+        .collect();
+    let outside = rows
+        .iter()
+        .filter(|r| {
+            (0..6).any(|d| {
+                let v: f64 = r[cols[d]].parse().unwrap();
+                v < lo[d].as_f64().unwrap() - 1e-6 || v > hi[d].as_f64().unwrap() + 1e-6
+            })
+        })
+        .count();
     assert_eq!(t["box"]["poses_outside"].as_u64().unwrap() as usize, outside, "{t}");
     assert!(outside > 0 && outside < rows.len() / 2, "{outside} of {} outside the box", rows.len());
     // Every role covers most of the session's bins: the stratified blocks.
@@ -238,8 +328,19 @@ fn a_hand_held_session_is_trained_in_the_largest_box_that_holds_a_uniform_set() 
     }
     // The strict study refuses the same session, as studies did before boxes.
     let strict = study.join("strict.toml");
-    std::fs::write(&strict, std::fs::read_to_string(study.join("study.toml")).unwrap() + "\n[training]\nstrict = true\n").unwrap();
-    let out = run(&["study", "accuracy", strict.to_str().unwrap(), "--out", study.join("strict").to_str().unwrap(), "--quiet"]);
+    std::fs::write(
+        &strict,
+        std::fs::read_to_string(study.join("study.toml")).unwrap() + "\n[training]\nstrict = true\n",
+    )
+    .unwrap();
+    let out = run(&[
+        "study",
+        "accuracy",
+        strict.to_str().unwrap(),
+        "--out",
+        study.join("strict").to_str().unwrap(),
+        "--quiet",
+    ]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
     let e = text(&out.stderr);
     assert!(e.contains("no uniform training set over the session's whole range") && e.contains("strict"), "{e}");
@@ -252,7 +353,10 @@ fn a_hand_held_session_is_trained_in_the_largest_box_that_holds_a_uniform_set() 
 fn the_bands_hold_in_range_and_beyond_on_an_independent_hand_held_session() {
     let (study, other) = hand_held();
     let h = held(other);
-    eprintln!("hand-held: {} in range, {} extrapolated of {}; inside ±2σ {:?} and {:?}", h.poses[0], h.poses[1], h.all, h.share[0], h.share[1]);
+    eprintln!(
+        "hand-held: {} in range, {} extrapolated of {}; inside ±2σ {:?} and {:?}",
+        h.poses[0], h.poses[1], h.all, h.share[0], h.share[1]
+    );
     assert!(h.poses[0] + h.poses[1] >= h.all * 9 / 10, "{:?} of {} poses have a band", h.poses, h.all);
     assert!(h.poses[1] >= 30, "too few extrapolated poses to judge: {:?}", h.poses);
     let unseen = unseen(study);
@@ -276,7 +380,18 @@ fn the_field_look_study_knows_its_camera_and_its_bands_hold_at_every_speed() {
     assert!((fx - 1.0).abs() < 0.005, "fx {:.3} % off", 100.0 * (fx - 1.0));
     let poses = study.join("poses.csv");
     let camera = study.join("study/camera_refined.yml");
-    let out = run(&["pose", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), study.join("video.avi").to_str().unwrap()]);
+    let out = run(&[
+        "pose",
+        "--camera",
+        camera.to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.1",
+        "--out",
+        poses.to_str().unwrap(),
+        study.join("video.avi").to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let errors = true_errors(&poses, &study.join("truth.csv"));
     for d in 0..6 {
@@ -284,12 +399,21 @@ fn the_field_look_study_knows_its_camera_and_its_bands_hold_at_every_speed() {
         let mean = errors.iter().map(|e| e[d]).sum::<f64>() / n;
         let truth = (errors.iter().map(|e| (e[d] - mean).powi(2)).sum::<f64>() / n).sqrt();
         let said = s["camera_sigma"]["without"][d].as_f64().unwrap();
-        assert!((0.75..=1.33).contains(&(said / truth)), "dimension {d}: the study's camera σ {said} against the true {truth}");
+        assert!(
+            (0.75..=1.33).contains(&(said / truth)),
+            "dimension {d}: the study's camera σ {said} against the true {truth}"
+        );
     }
     let motion = &s["model"]["motion"];
-    assert!(motion["knee_px_s"].as_array().unwrap().iter().any(|k| k.is_f64()), "no motion factor on a field session: {motion}");
+    assert!(
+        motion["knee_px_s"].as_array().unwrap().iter().any(|k| k.is_f64()),
+        "no motion factor on a field session: {motion}"
+    );
     let h = held(other);
-    eprintln!("field: thirds split at {:?} px/s; inside ±2σ {:?}; the study's test blocks per third, pose only: {}", h.edges_px_s, h.thirds, motion["test_terciles"]["pose_only"]);
+    eprintln!(
+        "field: thirds split at {:?} px/s; inside ±2σ {:?}; the study's test blocks per third, pose only: {}",
+        h.edges_px_s, h.thirds, motion["test_terciles"]["pose_only"]
+    );
     for (k, third) in h.thirds.iter().enumerate() {
         for (d, share) in third.iter().enumerate() {
             assert!(*share >= 0.9, "third {k} of the speed, dimension {d}: {share} inside ±2σ");
@@ -307,7 +431,14 @@ fn a_lumpy_rolling_shutter_session_still_gets_a_box() {
     synth(&dir, "handheld", "field", "45", "9", true);
     let camera = std::fs::read_to_string(dir.join("camera_study.yml")).unwrap();
     std::fs::write(dir.join("camera_study.yml"), camera + "readout_ms: 25.\n").unwrap();
-    let out = run(&["study", "accuracy", dir.join("study.toml").to_str().unwrap(), "--out", dir.join("study").to_str().unwrap(), "--quiet"]);
+    let out = run(&[
+        "study",
+        "accuracy",
+        dir.join("study.toml").to_str().unwrap(),
+        "--out",
+        dir.join("study").to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let s = json(&dir.join("study/study.json"));
     let b = &s["training_set"]["box"];
@@ -319,7 +450,14 @@ fn a_lumpy_rolling_shutter_session_still_gets_a_box() {
 fn a_session_too_short_for_a_model_is_refused() {
     let dir = shared_dir().join("short");
     synth(&dir, "handheld", "clean", "1", "3", true);
-    let out = run(&["study", "accuracy", dir.join("study.toml").to_str().unwrap(), "--out", dir.join("study").to_str().unwrap(), "--quiet"]);
+    let out = run(&[
+        "study",
+        "accuracy",
+        dir.join("study.toml").to_str().unwrap(),
+        "--out",
+        dir.join("study").to_str().unwrap(),
+        "--quiet",
+    ]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
     let e = text(&out.stderr);
     assert!(e.contains("study.toml") && e.contains("too few") && e.contains("30"), "{e}");
@@ -333,7 +471,14 @@ fn a_study_through_a_camera_file_of_another_size_is_refused() {
     let dir = shared_dir().join("other-size");
     synth(&dir, "handheld", "clean", "1", "3", true);
     std::fs::copy(repo("configs/camera_1280x720.yml"), dir.join("camera_study.yml")).unwrap();
-    let out = run(&["study", "accuracy", dir.join("study.toml").to_str().unwrap(), "--out", dir.join("study").to_str().unwrap(), "--quiet"]);
+    let out = run(&[
+        "study",
+        "accuracy",
+        dir.join("study.toml").to_str().unwrap(),
+        "--out",
+        dir.join("study").to_str().unwrap(),
+        "--quiet",
+    ]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
     let e = text(&out.stderr);
     assert!(e.contains("is 640×480 pixels") && e.contains("camera_study.yml is calibrated at 1280×720"), "{e}");
@@ -359,14 +504,33 @@ fn another_board_is_refused_and_nothing_is_written() {
     let camera = study.join("study/camera_refined.yml");
     let out = other.join("other_board.csv");
     let args = |extra: &[&'static str]| {
-        let mut a = vec!["bands", "--model", model.to_str().unwrap(), "--poses", poses.to_str().unwrap(), "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.05", "--out", out.to_str().unwrap()];
+        let mut a = vec![
+            "bands",
+            "--model",
+            model.to_str().unwrap(),
+            "--poses",
+            poses.to_str().unwrap(),
+            "--camera",
+            camera.to_str().unwrap(),
+            "--board",
+            "4x5",
+            "--square",
+            "0.05",
+            "--out",
+            out.to_str().unwrap(),
+        ];
         a.extend_from_slice(extra);
         a.into_iter().map(String::from).collect::<Vec<_>>()
     };
     let refused = run(&args(&[]).iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(refused.status.code(), Some(2), "{}", text(&refused.stderr));
     let e = text(&refused.stderr);
-    assert!(e.contains("error_model.json") && e.contains("0.1 m squares, not 4x5 of 0.05 m") && e.contains("--allow-other-board"), "{e}");
+    assert!(
+        e.contains("error_model.json")
+            && e.contains("0.1 m squares, not 4x5 of 0.05 m")
+            && e.contains("--allow-other-board"),
+        "{e}"
+    );
     assert!(!out.exists() && !out.with_extension("csv.tmp").exists(), "a refused run wrote {}", out.display());
     let allowed = run(&args(&["--allow-other-board"]).iter().map(String::as_str).collect::<Vec<_>>());
     assert!(allowed.status.success(), "{}", text(&allowed.stderr));

@@ -43,7 +43,8 @@ fn demo_of(dir: &Path, restart: bool, seconds: f64) -> PathBuf {
 /// The demo of `demo_of`, with the watchdog off and more stages appended.
 fn demo_with(dir: &Path, seconds: f64, more: &str) -> PathBuf {
     let path = demo_of(dir, false, seconds);
-    let text = std::fs::read_to_string(&path).unwrap().replace("name = \"demo\"\n", "name = \"demo\"\nwatchdog_s = 0\n");
+    let text =
+        std::fs::read_to_string(&path).unwrap().replace("name = \"demo\"\n", "name = \"demo\"\nwatchdog_s = 0\n");
     std::fs::write(&path, text + more).unwrap();
     path
 }
@@ -81,7 +82,12 @@ fn run_json(out: &Path) -> serde_json::Value {
 
 /// A stage's report in run.json, by name.
 fn report<'a>(run: &'a serde_json::Value, stage: &str) -> &'a serde_json::Value {
-    run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == stage).unwrap_or_else(|| panic!("no report of {stage}: {run}"))
+    run["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["stage"] == stage)
+        .unwrap_or_else(|| panic!("no report of {stage}: {run}"))
 }
 
 /// poses.csv's rows, checked whole (every row has the header's fields), and how many frames
@@ -119,9 +125,14 @@ fn ctrl_c_at(after: Duration) {
     for stage in ["capture", "detect", "pose", "error-model", "telemetry", "compare", "record"] {
         let r = report(&run, stage);
         assert!(r.get("ended").is_none(), "{stage} did not finish by itself: {r}");
-        assert!(stdout.lines().any(|l| l.trim_start().starts_with(stage) && l.split_whitespace().nth(1).is_some_and(|n| n.parse::<u64>().is_ok())), "{stage} missing from the summary:\n{stdout}");
+        assert!(
+            stdout.lines().any(|l| l.trim_start().starts_with(stage)
+                && l.split_whitespace().nth(1).is_some_and(|n| n.parse::<u64>().is_ok())),
+            "{stage} missing from the summary:\n{stdout}"
+        );
     }
-    let compare: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("compare.json")).expect("compare.json written")).unwrap();
+    let compare: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("compare.json")).expect("compare.json written")).unwrap();
     let (_, compared) = csv(&out.join("compare.csv"));
     assert!(compared.len() > 30, "{} samples compared", compared.len());
     assert_eq!(compare["samples"].as_u64(), Some(compared.len() as u64), "compare.json against compare.csv");
@@ -130,7 +141,11 @@ fn ctrl_c_at(after: Duration) {
     let record = report(&run, "record");
     let without = record["counters"]["frames_without_pose"].as_u64().unwrap();
     assert_eq!(record["skipped"].as_u64(), Some(0));
-    assert_eq!(rows as u64 + without, report(&run, "pose")["sent"].as_u64().unwrap(), "every pose produced is in poses.csv");
+    assert_eq!(
+        rows as u64 + without,
+        report(&run, "pose")["sent"].as_u64().unwrap(),
+        "every pose produced is in poses.csv"
+    );
     assert!(stdout.contains(&format!("poses out: {rows}")), "{stdout}");
     assert!(children(pid).is_empty());
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
@@ -206,7 +221,10 @@ fn kill_and_carry_on_by(stage: &str, kill: Kill) -> (serde_json::Value, tempfile
     let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
     let stderr = text(&child.wait_with_output().unwrap().stderr);
     assert!(status.success(), "{stderr}");
-    assert!(stderr.contains(&format!("stage `{stage}` was killed by signal 9")) && stderr.contains("restart 1/3"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("stage `{stage}` was killed by signal 9")) && stderr.contains("restart 1/3"),
+        "{stderr}"
+    );
     // posewatch gives iceoryx2 its configuration, even where iceoryx2 looks for the global one.
     assert!(!stderr.contains("config"), "{stderr}");
     let run = run_json(&out);
@@ -229,7 +247,10 @@ fn kill_and_carry_on_by(stage: &str, kill: Kill) -> (serde_json::Value, tempfile
         // Its count of frames without a pose is its last life's; the first life's few are
         // the difference.
         let counted = rows as u64 + without + cost[0].as_u64().unwrap();
-        assert!(counted <= sent && counted as f64 >= 0.95 * sent as f64, "{counted} poses accounted for of pose's {sent}");
+        assert!(
+            counted <= sent && counted as f64 >= 0.95 * sent as f64,
+            "{counted} poses accounted for of pose's {sent}"
+        );
     } else {
         assert_eq!(rows as u64 + without, sent, "poses recorded and without a pose, against pose's {sent}");
     }
@@ -281,7 +302,8 @@ fn a_source_and_its_consumer_killed_together_take_each_frame_once() {
     let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let mut child = spawn_run_with(&demo(dir.path(), true), &out, &[], &[("POSEWATCH_KILL_AFTER_SEND", "capture:200,detect:200")]);
+    let mut child =
+        spawn_run_with(&demo(dir.path(), true), &out, &[], &[("POSEWATCH_KILL_AFTER_SEND", "capture:200,detect:200")]);
     let pid = child.id();
     let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends by itself");
     let stderr = text(&child.wait_with_output().unwrap().stderr);
@@ -309,7 +331,9 @@ fn a_restart_that_cannot_start_stops_the_graph_by_name() {
     let model = dir.path().join("model.json");
     std::fs::copy(repo("configs/error_model.json"), &model).unwrap();
     let graph = demo(dir.path(), true);
-    let toml = std::fs::read_to_string(&graph).unwrap().replace(&format!("{:?}", repo("configs/error_model.json")), &format!("{model:?}"));
+    let toml = std::fs::read_to_string(&graph)
+        .unwrap()
+        .replace(&format!("{:?}", repo("configs/error_model.json")), &format!("{model:?}"));
     std::fs::write(&graph, toml).unwrap();
     let out = dir.path().join("out");
     let mut child = spawn_run(&graph, &out, &[]);
@@ -321,7 +345,10 @@ fn a_restart_that_cannot_start_stops_the_graph_by_name() {
     let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the run ends");
     let stderr = text(&child.wait_with_output().unwrap().stderr);
     assert_eq!(status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("stage `error-model`, restarted, failed to start") && stderr.contains("model.json"), "{stderr}");
+    assert!(
+        stderr.contains("stage `error-model`, restarted, failed to start") && stderr.contains("model.json"),
+        "{stderr}"
+    );
     assert!(stderr.contains("restart 3/3") && stderr.contains("it was restarted 3 times already"), "{stderr}");
     let (rows, _) = poses(&out);
     assert!(rows > 30, "{rows} poses kept from before the kill");
@@ -413,7 +440,10 @@ fn the_watchdog_replaces_a_frozen_stage() {
     let output = child.wait_with_output().unwrap();
     let (stdout, stderr) = (text(&output.stdout), text(&output.stderr));
     assert!(status.success(), "{stderr}");
-    assert!(stderr.contains("stage `detect` has made no progress for 3.0 s with input waiting; the watchdog kills it"), "{stderr}");
+    assert!(
+        stderr.contains("stage `detect` has made no progress for 3.0 s with input waiting; the watchdog kills it"),
+        "{stderr}"
+    );
     assert!(stdout.contains("killed by the watchdog (no progress for 3 s): detect 1"), "{stdout}");
     assert_eq!(run_json(&out)["watchdog"][0]["stage"], "detect");
     let (rows, twice) = poses(&out);
@@ -468,7 +498,14 @@ fn a_killed_supervisor_leaves_nothing_after_the_next_run() {
     unsafe { libc::kill(pid as i32, libc::SIGKILL) };
     let _ = child.wait();
     std::thread::sleep(Duration::from_secs(3));
-    let alive: Vec<u32> = stages.iter().copied().filter(|p| std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| !s.rsplit_once(')').is_some_and(|(_, r)| r.trim_start().starts_with('Z')))).collect();
+    let alive: Vec<u32> = stages
+        .iter()
+        .copied()
+        .filter(|p| {
+            std::fs::read_to_string(format!("/proc/{p}/stat"))
+                .is_ok_and(|s| !s.rsplit_once(')').is_some_and(|(_, r)| r.trim_start().starts_with('Z')))
+        })
+        .collect();
     assert!(alive.is_empty(), "stages alive 3 s after their supervisor was killed: {alive:?}");
     assert!(!leftovers(pid).is_empty(), "a killed supervisor leaves its run's files");
     let g = synthetic_graph(dir.path(), 1.0, "fast", "never");
@@ -487,7 +524,9 @@ fn a_graph_of_23_stages_runs() {
     let dir = tempfile::tempdir().unwrap();
     let mut toml = "[graph]\nname = \"wide\"\n\n[stages.telemetry]\nkind = \"telemetry\"\nsource = \"sim\"\npacing = \"fast\"\nduration_s = 2.0\n".to_string();
     for i in 0..22 {
-        toml += &format!("\n[stages.rec{i}]\nkind = \"quad-record\"\ninputs.quad = \"telemetry.quad\"\nname = \"quad{i}\"\n");
+        toml += &format!(
+            "\n[stages.rec{i}]\nkind = \"quad-record\"\ninputs.quad = \"telemetry.quad\"\nname = \"quad{i}\"\n"
+        );
     }
     let graph = dir.path().join("wide.toml");
     std::fs::write(&graph, toml).unwrap();
@@ -501,7 +540,11 @@ fn a_graph_of_23_stages_runs() {
     let sent = report(&run_json(&out), "telemetry")["sent"].as_u64().unwrap();
     for i in 0..22 {
         let (_, rows) = csv(&out.join(format!("quad{i}.csv")));
-        assert!(rows.len() as u64 * 22 >= sent / 2, "quad{i}.csv: {} rows of {sent} messages sent to 22 recorders", rows.len());
+        assert!(
+            rows.len() as u64 * 22 >= sent / 2,
+            "quad{i}.csv: {} rows of {sent} messages sent to 22 recorders",
+            rows.len()
+        );
     }
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
@@ -518,7 +561,8 @@ fn a_killed_telemetry_source_carries_on() {
     for kill in [Kill::At7s, Kill::AfterSending(1000)] {
         let (run, dir) = kill_and_carry_on_by("telemetry", kill);
         let out = dir.path().join("out");
-        let compare: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("compare.json")).unwrap()).unwrap();
+        let compare: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("compare.json")).unwrap()).unwrap();
         let (poses, _) = poses(&out);
         let samples = compare["samples"].as_u64().unwrap();
         assert!(samples as f64 >= 0.9 * poses as f64, "{kill:?}: {samples} samples compared of {poses} poses");
@@ -555,10 +599,17 @@ fn poses_lost_on_a_keep_all_input_exit_3_and_say_where() {
     let lost = report(&run, "record")["inputs"][0]["lost"].as_u64().unwrap();
     // 7 s frozen, 2 s a pose: 3 given up, give or take the one in hand at each end.
     assert!((2..=5).contains(&lost), "{lost} poses lost\n{stdout}");
-    assert!(stderr.contains(&format!("{lost} of ")) && stderr.contains("lost on record.poses (from pose.poses)"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{lost} of ")) && stderr.contains("lost on record.poses (from pose.poses)"),
+        "{stderr}"
+    );
     let (rows, _) = poses(&out);
     let without = report(&run, "record")["counters"]["frames_without_pose"].as_u64().unwrap();
-    assert_eq!(rows as u64 + without + lost, report(&run, "pose")["sent"].as_u64().unwrap(), "every pose recorded or counted lost");
+    assert_eq!(
+        rows as u64 + without + lost,
+        report(&run, "pose")["sent"].as_u64().unwrap(),
+        "every pose recorded or counted lost"
+    );
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
@@ -587,7 +638,11 @@ fn a_frozen_latest_reader_holds_back_no_keep_all_reader() {
     // 6 s frozen with a queue of one: nearly all that pose sent meanwhile (180 at 30 frames a
     // second; fewer on a machine that renders slower).
     assert!(skipped > 30, "glance passed over {skipped} poses in 6 s frozen");
-    assert_eq!(processed + skipped, report(&run, "pose")["sent"].as_u64().unwrap(), "glance: every pose processed or passed over");
+    assert_eq!(
+        processed + skipped,
+        report(&run, "pose")["sent"].as_u64().unwrap(),
+        "glance: every pose processed or passed over"
+    );
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
@@ -612,7 +667,14 @@ fn a_run_killed_whole_at_random_keeps_whole_rows_and_no_torn_summary() {
         state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         let after = Duration::from_millis(300 + (state >> 33) % 6000);
         let out = dir.path().join(format!("out{round}"));
-        let mut child = bin().args(["run", graph.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::null()).process_group(0).spawn().expect("posewatch starts");
+        let mut child = bin()
+            .args(["run", graph.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .process_group(0)
+            .spawn()
+            .expect("posewatch starts");
         let pid = child.id();
         pids.push(pid);
         std::thread::sleep(after);
@@ -628,11 +690,17 @@ fn a_run_killed_whole_at_random_keeps_whole_rows_and_no_torn_summary() {
                 assert!(torn.split(',').count() <= fields, "round {round}: a last row longer than a row: {torn}");
             }
             for (k, l) in lines.iter().enumerate() {
-                assert_eq!(l.trim_end().split(',').count(), fields, "round {round} ({after:?}): poses.csv line {} is not a whole row: {l}", k + 1);
+                assert_eq!(
+                    l.trim_end().split(',').count(),
+                    fields,
+                    "round {round} ({after:?}): poses.csv line {} is not a whole row: {l}",
+                    k + 1
+                );
             }
         }
         if let Ok(bytes) = std::fs::read(out.join("compare.json")) {
-            let v: serde_json::Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("round {round} ({after:?}): compare.json is torn: {e}"));
+            let v: serde_json::Value = serde_json::from_slice(&bytes)
+                .unwrap_or_else(|e| panic!("round {round} ({after:?}): compare.json is torn: {e}"));
             assert!(v["samples"].is_u64(), "round {round}: {v}");
             summaries += 1;
         }

@@ -31,7 +31,25 @@ fn flight() -> &'static Path {
 
 fn synth(dir: &Path, extra: &[&str], noise_m: &str, noise_deg: &str) {
     let camera = repo("configs/camera_640x480.yml");
-    let mut args = vec!["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", "40", "--drone-noise-m", noise_m, "--drone-noise-deg", noise_deg, "--out", dir.to_str().unwrap()];
+    let mut args = vec![
+        "synth",
+        "--camera",
+        camera.to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.1",
+        "--trajectory",
+        "flight",
+        "--seconds",
+        "40",
+        "--drone-noise-m",
+        noise_m,
+        "--drone-noise-deg",
+        noise_deg,
+        "--out",
+        dir.to_str().unwrap(),
+    ];
     args.extend_from_slice(extra);
     let out = run(&args);
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -65,10 +83,24 @@ fn compare_saying(images: &[&str], telemetry: &Path, model: &Path, out: &str, mo
     args.extend_from_slice(images);
     run(&[
         &args[..],
-        &["--frame-times", dir.join("FRAMES.csv").to_str().unwrap(),
-        "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1",
-        "--board-mount", "-0.15,0.2,0.08,180,0,0", "--telemetry", telemetry.to_str().unwrap(), "--model", model.to_str().unwrap(),
-        "--out", out.to_str().unwrap()],
+        &[
+            "--frame-times",
+            dir.join("FRAMES.csv").to_str().unwrap(),
+            "--camera",
+            repo("configs/camera_640x480.yml").to_str().unwrap(),
+            "--board",
+            "4x5",
+            "--square",
+            "0.1",
+            "--board-mount",
+            "-0.15,0.2,0.08,180,0,0",
+            "--telemetry",
+            telemetry.to_str().unwrap(),
+            "--model",
+            model.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
         more,
     ]
     .concat())
@@ -103,13 +135,18 @@ fn realised_sigma(tlog: &Path) -> [f64; 6] {
         match r[col(&h, "message")].as_str() {
             "ATTITUDE" => {
                 // The attitude error as the deviation measures it: Euler angles' differences.
-                let e = UnitQuaternion::from_euler_angles(get("roll_rad"), get("pitch_rad"), get("yaw_rad")).euler_angles();
-                for (k, (got, want)) in [(e.0, "roll_deg"), (e.1, "pitch_deg"), (e.2, "yaw_deg")].into_iter().enumerate() {
+                let e =
+                    UnitQuaternion::from_euler_angles(get("roll_rad"), get("pitch_rad"), get("yaw_rad")).euler_angles();
+                for (k, (got, want)) in
+                    [(e.0, "roll_deg"), (e.1, "pitch_deg"), (e.2, "yaw_deg")].into_iter().enumerate()
+                {
                     err[3 + k].push(posewatch_stages::maths::geometry::wrap_deg(got.to_degrees() - truth_at(want)));
                 }
             }
             "LOCAL_POSITION_NED" => {
-                for (k, (got, want)) in [("x_m", "north_m"), ("y_m", "east_m"), ("z_m", "down_m")].into_iter().enumerate() {
+                for (k, (got, want)) in
+                    [("x_m", "north_m"), ("y_m", "east_m"), ("z_m", "down_m")].into_iter().enumerate()
+                {
                     err[k].push(get(got) - truth_at(want));
                 }
             }
@@ -128,7 +165,11 @@ fn check_flight_sigma(r: &Value, tlog: &Path) {
     let realised = realised_sigma(tlog);
     for d in 0..6 {
         let got = f(&r["deviation_std"][d]);
-        assert!((got / realised[d] - 1.0).abs() < 0.1, "dimension {d}: deviation σ {got} against the realised σ {}", realised[d]);
+        assert!(
+            (got / realised[d] - 1.0).abs() < 0.1,
+            "dimension {d}: deviation σ {got} against the realised σ {}",
+            realised[d]
+        );
     }
 }
 
@@ -139,7 +180,12 @@ fn check_flight(r: &Value, tlog: &Path) {
     let dist = (off(0).powi(2) + off(1).powi(2) + off(2).powi(2)).sqrt();
     assert!(dist < 0.05, "offset {} against {}: {:.1} mm", r["offset"], truth["offset"], dist * 1e3);
     for k in 3..6 {
-        assert!(posewatch_stages::maths::geometry::wrap_deg(off(k)).abs() < 1.0, "offset {} against {}", r["offset"], truth["offset"]);
+        assert!(
+            posewatch_stages::maths::geometry::wrap_deg(off(k)).abs() < 1.0,
+            "offset {} against {}",
+            r["offset"],
+            truth["offset"]
+        );
     }
     assert!((f(&r["time_offset_s"]) - 0.12).abs() < 0.05, "clock offset {}", r["time_offset_s"]);
     // The camera (σ ~1 mm, ~0.1°) is the more accurate system in every dimension.
@@ -159,13 +205,25 @@ fn the_seeds_error_levels_are_recovered() {
     let (h, rows) = common::csv(&flight().join("seed").join("compare.csv"));
     let col = |n: &str| h.iter().position(|c| c == n).unwrap();
     for yaw in [0.0, 22.5, 45.0] {
-        let dev: Vec<f64> = rows.iter().filter(|r| (r[col("camera_yaw_deg")].parse::<f64>().unwrap() - yaw).abs() < 1.0).map(|r| r[col("dev_roll_deg")].parse().unwrap()).collect();
+        let dev: Vec<f64> = rows
+            .iter()
+            .filter(|r| (r[col("camera_yaw_deg")].parse::<f64>().unwrap() - yaw).abs() < 1.0)
+            .map(|r| r[col("dev_roll_deg")].parse().unwrap())
+            .collect();
         assert!(dev.len() > 200, "yaw {yaw}: {} samples", dev.len());
         let m = dev.iter().sum::<f64>() / dev.len() as f64;
         let sd = (dev.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (dev.len() - 1) as f64).sqrt();
         assert!((sd / f(&r["deviation_std"][3]) - 1.0).abs() < 0.15, "yaw {yaw}: roll σ {sd}");
     }
-    for name in ["report.html", "report.md", "estimate_vs_camera.png", "deviation_histograms.png", "training_range.png", "drone.tum", "camera.tum"] {
+    for name in [
+        "report.html",
+        "report.md",
+        "estimate_vs_camera.png",
+        "deviation_histograms.png",
+        "training_range.png",
+        "drone.tum",
+        "camera.tum",
+    ] {
         assert!(flight().join("seed").join(name).is_file(), "no {name}");
     }
 }
@@ -185,10 +243,17 @@ fn run_on_flight(graph: &str, out: &Path) -> std::process::Output {
     let dir = flight();
     let set = |k: &str, v: String| format!("{k}={v}");
     let mut args = vec![
-        "run".to_string(), repo(graph).display().to_string(), "--out".into(), out.display().to_string(), "-q".into(),
-        "--set".into(), set("capture.source", format!("video:{}", dir.join("video.avi").display())),
-        "--set".into(), set("capture.frame_times", dir.join("FRAMES.csv").display().to_string()),
-        "--set".into(), set("telemetry.source", format!("tlog:{}", dir.join("flight.tlog").display())),
+        "run".to_string(),
+        repo(graph).display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+        "-q".into(),
+        "--set".into(),
+        set("capture.source", format!("video:{}", dir.join("video.avi").display())),
+        "--set".into(),
+        set("capture.frame_times", dir.join("FRAMES.csv").display().to_string()),
+        "--set".into(),
+        set("telemetry.source", format!("tlog:{}", dir.join("flight.tlog").display())),
     ];
     // Any free port for a graph with a dashboard: tests run side by side.
     if std::fs::read_to_string(repo(graph)).unwrap().contains("[stages.dashboard]") {
@@ -209,7 +274,8 @@ fn the_replay_graph_equals_the_offline_command() {
     assert!(r.status.success(), "{}", text(&r.stderr));
     assert!(text(&r.stdout).contains("the drone's pose error"), "{}", text(&r.stdout));
     for name in ["compare.csv", "compare.json"] {
-        let (a, b) = (std::fs::read(dir.join("offline").join(name)).unwrap(), std::fs::read(replay.join(name)).unwrap());
+        let (a, b) =
+            (std::fs::read(dir.join("offline").join(name)).unwrap(), std::fs::read(replay.join(name)).unwrap());
         assert!(a == b, "{name} differs between posewatch compare and the replay graph");
     }
 }
@@ -248,14 +314,19 @@ fn the_live_replay_finds_the_flights_answers() {
     let (head, rows) = common::csv(&out.join("compare.csv"));
     assert_eq!((lines[0]["profile"].as_str(), f(&lines[0]["messages"]) as usize), (Some("ros2"), 4 * rows.len()));
     let col = |n: &str| head.iter().position(|h| h == n).unwrap();
-    let nums = |x: &Value, key: &str| -> Vec<f64> { x[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
+    let nums =
+        |x: &Value, key: &str| -> Vec<f64> { x[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
     for (m, row) in lines[1..].chunks(4).zip(&rows) {
         let (camera, drone, dev) = (nums(&m[0], "position"), nums(&m[1], "position"), nums(&m[2], "vector"));
         for (d, axis) in ["x", "y", "z"].iter().enumerate() {
             assert!((dev[d] - (drone[d] - camera[d])).abs() < 1e-12, "{m:?}");
             for (got, name) in [(camera[d], "camera"), (drone[d], "drone"), (dev[d], "dev")] {
                 let want: f64 = row[col(&format!("{name}_{axis}_m"))].parse().unwrap();
-                assert!((got - want).abs() <= 1e-6, "{name} {axis} at {}: flight.mcap {got}, compare.csv {want}", row[col("t_camera_s")]);
+                assert!(
+                    (got - want).abs() <= 1e-6,
+                    "{name} {axis} at {}: flight.mcap {got}, compare.csv {want}",
+                    row[col("t_camera_s")]
+                );
             }
         }
         assert!(nums(&m[0], "covariance").iter().step_by(7).all(|c| *c > 0.0 && *c < 1e-2), "{:?}", m[0]["covariance"]);
@@ -279,16 +350,38 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
     let compare: Value = serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
     let dt = f(&compare["time_offset_s"]);
     // (offset, σ, provisional) of each estimate compare made.
-    let estimates: Vec<(f64, f64, bool)> = compare["estimates"].as_array().unwrap().iter().map(|e| (f(&e["time_offset_s"]), f(&e["time_offset_sigma_s"]), e["provisional"] == true)).collect();
+    let estimates: Vec<(f64, f64, bool)> = compare["estimates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (f(&e["time_offset_s"]), f(&e["time_offset_sigma_s"]), e["provisional"] == true))
+        .collect();
     assert!(estimates.iter().any(|e| !e.2), "no settled estimate in 40 s: {estimates:?}");
     let ns = |x: &Value, k: &str| x[k].as_u64().unwrap() as i64;
     let (h, rows) = common::csv(frame_times);
     let t_col = h.iter().position(|c| c == "t_unix_s").unwrap();
     let times: Vec<f64> = rows.iter().map(|r| r[t_col].parse().unwrap()).collect();
     for (k, x) in images.iter().enumerate() {
-        assert_eq!((x["topic"].as_str(), x["schema"].as_str(), x["format"].as_str(), x["frame_id"].as_str()), (Some("/posewatch/camera/image/compressed"), Some("sensor_msgs/msg/CompressedImage"), Some("jpeg"), Some("camera")), "frame {k}");
-        assert_eq!(x["image"].as_array().map(|a| (a[0].as_u64(), a[1].as_u64())), Some((Some(640), Some(480))), "frame {k}: {x}");
-        assert_eq!(x["stamp"][0].as_i64().unwrap() * 1_000_000_000 + x["stamp"][1].as_i64().unwrap(), ns(x, "log_time"), "frame {k}");
+        assert_eq!(
+            (x["topic"].as_str(), x["schema"].as_str(), x["format"].as_str(), x["frame_id"].as_str()),
+            (
+                Some("/posewatch/camera/image/compressed"),
+                Some("sensor_msgs/msg/CompressedImage"),
+                Some("jpeg"),
+                Some("camera")
+            ),
+            "frame {k}"
+        );
+        assert_eq!(
+            x["image"].as_array().map(|a| (a[0].as_u64(), a[1].as_u64())),
+            Some((Some(640), Some(480))),
+            "frame {k}: {x}"
+        );
+        assert_eq!(
+            x["stamp"][0].as_i64().unwrap() * 1_000_000_000 + x["stamp"][1].as_i64().unwrap(),
+            ns(x, "log_time"),
+            "frame {k}"
+        );
         // Stamped live with the offset of the moment, one of compare's estimates (to 1 µs,
         // as stamps near 1.75e9 s allow): a provisional one may be tenths of a second off
         // (the clock of a hover that has not turned yet, or the 8 s estimate when a loaded
@@ -296,8 +389,13 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
         // stamps them all again below.
         let offset = (ns(x, "log_time") - ns(x, "publish_time")) as f64 * 1e-9;
         let estimate = estimates.iter().find(|(o, _, _)| (o - offset).abs() < 1e-6);
-        let Some(&(_, sigma, provisional)) = estimate else { panic!("frame {k}: offset {offset} s is none of compare's estimates {estimates:?}") };
-        assert!(provisional || (offset - dt).abs() < 0.25f64.max(3.0 * sigma), "frame {k}: a settled offset {offset} s (σ {sigma} s), final {dt} s");
+        let Some(&(_, sigma, provisional)) = estimate else {
+            panic!("frame {k}: offset {offset} s is none of compare's estimates {estimates:?}")
+        };
+        assert!(
+            provisional || (offset - dt).abs() < 0.25f64.max(3.0 * sigma),
+            "frame {k}: a settled offset {offset} s (σ {sigma} s), final {dt} s"
+        );
         let t = ns(x, "publish_time") as f64 * 1e-9;
         assert!(times.iter().any(|f| (f - t).abs() < 1e-6), "frame {k}: published at {t} s, no frame's time");
         if k > 0 {
@@ -309,12 +407,17 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
     let r = run(&["report", out.to_str().unwrap(), "--mcap"]);
     assert!(r.status.success(), "{}", text(&r.stderr));
     let report = mcap_messages(&out.join("report.mcap"));
-    let again: Vec<&Value> = report[1..].iter().filter(|x| x["topic"] == "/posewatch/camera/image/compressed").collect();
+    let again: Vec<&Value> =
+        report[1..].iter().filter(|x| x["topic"] == "/posewatch/camera/image/compressed").collect();
     let (_, compared_rows) = common::csv(&out.join("compare.csv"));
     assert_eq!((again.len(), report.len() - 1 - again.len()), (images.len(), 4 * compared_rows.len()));
     assert!(compared_rows.len() >= compared.min(1000));
     for (k, (x, y)) in again.iter().zip(images).enumerate() {
-        assert_eq!((ns(x, "publish_time"), x["bytes"].as_u64()), (ns(y, "publish_time"), y["bytes"].as_u64()), "frame {k}");
+        assert_eq!(
+            (ns(x, "publish_time"), x["bytes"].as_u64()),
+            (ns(y, "publish_time"), y["bytes"].as_u64()),
+            "frame {k}"
+        );
         let want = ns(x, "publish_time") + (dt * 1e9).round() as i64;
         assert_eq!(ns(x, "log_time"), want, "frame {k}");
     }
@@ -326,11 +429,24 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
 fn frames_give_what_the_video_gives() {
     let dir = flight();
     let glob = dir.join("frames").join("*.png");
-    let (a, b) = (compare(&dir.join("flight.tlog"), &repo("configs/error_model.json"), "from_video"), compare_from(&["--frames", glob.to_str().unwrap()], &dir.join("flight.tlog"), &repo("configs/error_model.json"), "from_frames"));
+    let (a, b) = (
+        compare(&dir.join("flight.tlog"), &repo("configs/error_model.json"), "from_video"),
+        compare_from(
+            &["--frames", glob.to_str().unwrap()],
+            &dir.join("flight.tlog"),
+            &repo("configs/error_model.json"),
+            "from_frames",
+        ),
+    );
     assert!(a.status.success() && b.status.success(), "{}{}", text(&a.stderr), text(&b.stderr));
     let read = |d: &str, f: &str| std::fs::read_to_string(dir.join(d).join(f)).unwrap();
     assert_eq!(read("from_video", "compare.json"), read("from_frames", "compare.json"));
-    let rows = |d: &str| read(d, "compare.csv").lines().map(|l| l.split_once(',').map(|(_, rest)| rest.to_string()).unwrap_or_default()).collect::<Vec<_>>();
+    let rows = |d: &str| {
+        read(d, "compare.csv")
+            .lines()
+            .map(|l| l.split_once(',').map(|(_, rest)| rest.to_string()).unwrap_or_default())
+            .collect::<Vec<_>>()
+    };
     assert_eq!(rows("from_video"), rows("from_frames"));
     assert!(read("from_frames", "compare.csv").lines().nth(1).unwrap().starts_with("0000"), "rows name their PNG");
 }
@@ -367,7 +483,12 @@ fn bad_input_is_named() {
     let r = report("far");
     assert!(f(&r["extrapolated_samples"]) > 0.5 * f(&r["samples"]) && f(&r["samples"]) > 1000.0, "{r}");
     assert_eq!(r["samples_used"], "in range and extrapolated");
-    let out = compare_from(&["--video", dir.join("video.avi").to_str().unwrap(), "--in-range-only"], &dir.join("flight.tlog"), &far, "refused");
+    let out = compare_from(
+        &["--video", dir.join("video.avi").to_str().unwrap(), "--in-range-only"],
+        &dir.join("flight.tlog"),
+        &far,
+        "refused",
+    );
     assert_eq!(out.status.code(), Some(2), "expected a refusal: {}", text(&out.stderr));
     let e = text(&out.stderr);
     assert!(e.contains("training range") && e.contains("model_far.json") && e.contains("--in-range-only"), "{e}");
@@ -382,7 +503,12 @@ fn bad_input_is_named() {
 fn hostile_packets_change_no_figure_and_are_counted() {
     let dir = flight();
     let hostile = dir.join("hostile.tlog");
-    let peer = std::process::Command::new("python3").arg(repo("tests/peers/pymavlink_insert_hostile.py")).arg(dir.join("flight.tlog")).arg(&hostile).output().expect("python3 runs");
+    let peer = std::process::Command::new("python3")
+        .arg(repo("tests/peers/pymavlink_insert_hostile.py"))
+        .arg(dir.join("flight.tlog"))
+        .arg(&hostile)
+        .output()
+        .expect("python3 runs");
     assert!(peer.status.success(), "{}", text(&peer.stderr));
     let inserted: Value = serde_json::from_slice(&peer.stdout).unwrap();
     let model = repo("configs/error_model.json");
@@ -393,7 +519,10 @@ fn hostile_packets_change_no_figure_and_are_counted() {
     let out = compare_saying(&video, &hostile, &model, "hostile", &[]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     for file in ["compare.json", "compare.csv", "quad.csv"] {
-        let (a, b) = (std::fs::read(dir.join("clean-for-hostile").join(file)).unwrap(), std::fs::read(dir.join("hostile").join(file)).unwrap());
+        let (a, b) = (
+            std::fs::read(dir.join("clean-for-hostile").join(file)).unwrap(),
+            std::fs::read(dir.join("hostile").join(file)).unwrap(),
+        );
         assert!(a == b, "{file} differs between the clean and the hostile log");
     }
     let said = text(&out.stdout);
@@ -442,7 +571,9 @@ fn hostile_packets_on_a_running_graph_s_udp_port_change_no_figure() {
         assert!(sent.status.success(), "{name}: the sender failed");
         let sent: Value = serde_json::from_slice(&sent.stdout).unwrap();
         let run_json: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
-        let telemetry = run_json["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "telemetry").unwrap()["counters"].clone();
+        let telemetry = run_json["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "telemetry").unwrap()
+            ["counters"]
+            .clone();
         (sent, telemetry, text(&run_out.stdout))
     };
     let (clean_sent, clean, _) = live("udp-clean", false);
@@ -451,16 +582,36 @@ fn hostile_packets_on_a_running_graph_s_udp_port_change_no_figure() {
     assert_eq!(n(&clean, "packets"), n(&clean_sent, "vehicle"), "the clean run lost datagrams: {clean}");
     let every: u64 = sent.as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
     assert_eq!(n(&counted, "packets"), every, "the hostile run lost datagrams: sent {sent}, counted {counted}");
-    for (counter, kind) in [("unsigned_dropped", "unsigned"), ("bad_signature_dropped", "bad_signature"), ("replayed_dropped", "replayed"), ("rejected_not_finite", "not_finite"), ("rejected_time_jump", "time_jump"), ("other_vehicles", "other_vehicle")] {
+    for (counter, kind) in [
+        ("unsigned_dropped", "unsigned"),
+        ("bad_signature_dropped", "bad_signature"),
+        ("replayed_dropped", "replayed"),
+        ("rejected_not_finite", "not_finite"),
+        ("rejected_time_jump", "time_jump"),
+        ("other_vehicles", "other_vehicle"),
+    ] {
         assert!(n(&sent, kind) > 0, "the sender sent no {kind}");
         assert_eq!(n(&counted, counter), n(&sent, kind), "{counter}: {counted}");
     }
-    let dropped = format!("packets dropped by signing: {} unsigned, {} with a bad signature, {} replayed", n(&sent, "unsigned"), n(&sent, "bad_signature"), n(&sent, "replayed"));
+    let dropped = format!(
+        "packets dropped by signing: {} unsigned, {} with a bad signature, {} replayed",
+        n(&sent, "unsigned"),
+        n(&sent, "bad_signature"),
+        n(&sent, "replayed")
+    );
     assert!(said.contains(&dropped), "`{dropped}` not in the summary:\n{said}");
     for file in ["compare.json", "compare.csv"] {
-        let (a, b) = (std::fs::read_to_string(dir.join("udp-clean").join(file)).unwrap(), std::fs::read_to_string(dir.join("udp-hostile").join(file)).unwrap());
+        let (a, b) = (
+            std::fs::read_to_string(dir.join("udp-clean").join(file)).unwrap(),
+            std::fs::read_to_string(dir.join("udp-hostile").join(file)).unwrap(),
+        );
         let first = a.lines().zip(b.lines()).enumerate().find(|(_, (x, y))| x != y);
-        assert!(a == b, "{file} differs between the clean and the hostile run ({} and {} lines), first at {first:?}", a.lines().count(), b.lines().count());
+        assert!(
+            a == b,
+            "{file} differs between the clean and the hostile run ({} and {} lines), first at {first:?}",
+            a.lines().count(),
+            b.lines().count()
+        );
     }
     let r: Value = serde_json::from_slice(&std::fs::read(dir.join("udp-clean/compare.json")).unwrap()).unwrap();
     assert!(f(&r["samples"]) > 1000.0, "{}", r["samples"]);
@@ -546,14 +697,26 @@ fn each_stream_s_latency_is_recovered() {
     assert!((f(&r["position_lag_s"]) - 0.003).abs() < 0.001, "position lag {}", r["position_lag_s"]);
     for d in 0..6 {
         let inside = f(&r["inside_band_fraction"][d]);
-        assert!((0.85..=0.995).contains(&inside), "dimension {d}: {inside} inside the band (camera σ {})", r["camera_sigma"][d]);
+        assert!(
+            (0.85..=0.995).contains(&inside),
+            "dimension {d}: {inside} inside the band (camera σ {})",
+            r["camera_sigma"][d]
+        );
     }
     let dir = flight();
-    let o = compare_from(&["--video", dir.join("video.avi").to_str().unwrap(), "--clock", "shared", "--time-offset", "0.12"], &t, &repo("configs/error_model.json"), "latencies_shared");
+    let o = compare_from(
+        &["--video", dir.join("video.avi").to_str().unwrap(), "--clock", "shared", "--time-offset", "0.12"],
+        &t,
+        &repo("configs/error_model.json"),
+        "latencies_shared",
+    );
     assert!(o.status.success(), "{}", text(&o.stderr));
     let r = report("latencies_shared");
     let l = &r["stream_latency_s"];
-    assert!((f(&l["attitude"]) - 0.004).abs() < 0.001 && (f(&l["position"]) - 0.007).abs() < 0.001, "stream latencies {l}");
+    assert!(
+        (f(&l["attitude"]) - 0.004).abs() < 0.001 && (f(&l["position"]) - 0.007).abs() < 0.001,
+        "stream latencies {l}"
+    );
 }
 
 /// The verdict on a seed-like drone (150 mm per axis, 3.27° roll, 1.9° pitch, 1° yaw): its own
@@ -569,13 +732,24 @@ fn a_seed_like_drone_gets_its_sigma_with_an_interval() {
     let mut held = 0;
     for d in 0..6 {
         let (got, ci) = (f(&r["drone_sigma"][d]), [f(&r["drone_sigma_ci95"][d][0]), f(&r["drone_sigma_ci95"][d][1])]);
-        assert!((got / realised[d] - 1.0).abs() < 0.1, "dimension {d}: drone σ {got} against the realised {}", realised[d]);
+        assert!(
+            (got / realised[d] - 1.0).abs() < 0.1,
+            "dimension {d}: drone σ {got} against the realised {}",
+            realised[d]
+        );
         assert!(ci[0] < got && got < ci[1], "dimension {d}: {got} outside its own interval {ci:?}");
         held += (ci[0] <= realised[d] && realised[d] <= ci[1]) as usize;
     }
-    assert!(held >= 5, "the interval held the realised σ in {held} of 6 dimensions: {} against {realised:?}", r["drone_sigma_ci95"]);
+    assert!(
+        held >= 5,
+        "the interval held the realised σ in {held} of 6 dimensions: {} against {realised:?}",
+        r["drone_sigma_ci95"]
+    );
     assert!(r["more_accurate"].as_array().unwrap().iter().all(|m| m == "camera"), "{}", r["more_accurate"]);
-    assert_eq!(f(&r["out_of_range"]) as usize + f(&r["samples"]) as usize, std::fs::read_to_string(flight().join("seedlike_out/compare.csv")).unwrap().lines().count() - 1);
+    assert_eq!(
+        f(&r["out_of_range"]) as usize + f(&r["samples"]) as usize,
+        std::fs::read_to_string(flight().join("seedlike_out/compare.csv")).unwrap().lines().count() - 1
+    );
 }
 
 /// A perfect drone (its estimate the simulator's truth, interpolated at the camera's times):
@@ -592,16 +766,38 @@ fn a_seed_like_drone_gets_its_sigma_with_an_interval() {
 fn a_perfect_drone_lies_inside_the_band() {
     let t = tlog("perfect", "0,0,0", "0,0,0");
     let out = run(&[
-        "compare", "--video", flight().join("video.avi").to_str().unwrap(), "--frame-times", flight().join("FRAMES.csv").to_str().unwrap(),
-        "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--board-mount", "-0.15,0.2,0.08,180,0,0",
-        "--telemetry", t.to_str().unwrap(), "--model", repo("configs/error_model.json").to_str().unwrap(), "--hold", "interpolate",
-        "--out", flight().join("perfect_out").to_str().unwrap(), "-q",
+        "compare",
+        "--video",
+        flight().join("video.avi").to_str().unwrap(),
+        "--frame-times",
+        flight().join("FRAMES.csv").to_str().unwrap(),
+        "--camera",
+        repo("configs/camera_640x480.yml").to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.1",
+        "--board-mount",
+        "-0.15,0.2,0.08,180,0,0",
+        "--telemetry",
+        t.to_str().unwrap(),
+        "--model",
+        repo("configs/error_model.json").to_str().unwrap(),
+        "--hold",
+        "interpolate",
+        "--out",
+        flight().join("perfect_out").to_str().unwrap(),
+        "-q",
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let r = report("perfect_out");
     for d in 0..6 {
         let inside = f(&r["inside_band_fraction"][d]);
-        assert!((0.85..=1.0).contains(&inside), "dimension {d}: {inside} inside the band (camera σ {})", r["camera_sigma"][d]);
+        assert!(
+            (0.85..=1.0).contains(&inside),
+            "dimension {d}: {inside} inside the band (camera σ {})",
+            r["camera_sigma"][d]
+        );
         assert_ne!(r["more_accurate"][d], "camera", "dimension {d}: {}", r["drone_sigma_ci95"][d]);
     }
     let t = tlog("attitude_perfect", "0.15,0,0", "0,0,0");
@@ -609,7 +805,13 @@ fn a_perfect_drone_lies_inside_the_band() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let r = report("attitude_perfect_out");
     let verdict: Vec<&str> = r["more_accurate"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
-    assert_eq!((verdict[0], verdict[3], verdict[4]), ("camera", "drone", "drone"), "{verdict:?}: drone σ {} against the camera's {}", r["drone_sigma_ci95"], r["camera_sigma"]);
+    assert_eq!(
+        (verdict[0], verdict[3], verdict[4]),
+        ("camera", "drone", "drone"),
+        "{verdict:?}: drone σ {} against the camera's {}",
+        r["drone_sigma_ci95"],
+        r["camera_sigma"]
+    );
 }
 
 /// One clock (`--clock shared`): the time offset is held where it is given, not fitted, and
@@ -622,10 +824,30 @@ fn a_shared_clock_holds_the_offset_and_finds_the_latency() {
     let dir = flight();
     let shared = |offset: &str, out: &str| {
         let o = run(&[
-            "compare", "--video", dir.join("video.avi").to_str().unwrap(), "--frame-times", dir.join("FRAMES.csv").to_str().unwrap(),
-            "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--board-mount", "-0.15,0.2,0.08,180,0,0",
-            "--telemetry", dir.join("flight.tlog").to_str().unwrap(), "--model", repo("configs/error_model.json").to_str().unwrap(),
-            "--clock", "shared", "--time-offset", offset, "--out", dir.join(out).to_str().unwrap(), "-q",
+            "compare",
+            "--video",
+            dir.join("video.avi").to_str().unwrap(),
+            "--frame-times",
+            dir.join("FRAMES.csv").to_str().unwrap(),
+            "--camera",
+            repo("configs/camera_640x480.yml").to_str().unwrap(),
+            "--board",
+            "4x5",
+            "--square",
+            "0.1",
+            "--board-mount",
+            "-0.15,0.2,0.08,180,0,0",
+            "--telemetry",
+            dir.join("flight.tlog").to_str().unwrap(),
+            "--model",
+            repo("configs/error_model.json").to_str().unwrap(),
+            "--clock",
+            "shared",
+            "--time-offset",
+            offset,
+            "--out",
+            dir.join(out).to_str().unwrap(),
+            "-q",
         ]);
         assert!(o.status.success(), "{}", text(&o.stderr));
         report(out)
@@ -672,40 +894,72 @@ fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
     assert_eq!(summary["profile"], "ros2");
     assert_eq!(summary["messages"].as_u64(), Some(4 * rows.len() as u64));
     assert!(rows.len() >= 1195, "{} rows", rows.len());
-    let dt = f(&serde_json::from_str::<Value>(&std::fs::read_to_string(dir.join("compare.json")).unwrap()).unwrap()["time_offset_s"]);
+    let dt = f(&serde_json::from_str::<Value>(&std::fs::read_to_string(dir.join("compare.json")).unwrap()).unwrap()
+        ["time_offset_s"]);
     let dims = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"];
     let wrap = |d: f64| (d + 180.0).rem_euclid(360.0) - 180.0;
     // serde_json reads Python's shortest decimals to within an ulp, not always to the bit.
-    let same = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-15 * y.abs());
+    let same =
+        |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-15 * y.abs());
     for (k, (r, m)) in rows.iter().zip(lines[1..].chunks(4)).enumerate() {
         let ns = ((num(r, "t_camera_s") + dt) * 1e9).round() as u64;
         let topics: Vec<&str> = m.iter().map(|x| x["topic"].as_str().unwrap()).collect();
-        assert_eq!(topics, ["/posewatch/camera", "/posewatch/drone", "/posewatch/deviation/position", "/posewatch/deviation/orientation"], "row {k}");
+        assert_eq!(
+            topics,
+            [
+                "/posewatch/camera",
+                "/posewatch/drone",
+                "/posewatch/deviation/position",
+                "/posewatch/deviation/orientation"
+            ],
+            "row {k}"
+        );
         for x in m {
             assert_eq!(x["log_time"].as_u64(), Some(ns), "row {k}");
-            assert_eq!(x["stamp"][0].as_u64().unwrap() * 1_000_000_000 + x["stamp"][1].as_u64().unwrap(), ns, "row {k}");
+            assert_eq!(
+                x["stamp"][0].as_u64().unwrap() * 1_000_000_000 + x["stamp"][1].as_u64().unwrap(),
+                ns,
+                "row {k}"
+            );
             assert_eq!((x["frame_id"].as_str(), x["encoding"].as_str()), (Some("launch"), Some("ros2msg/cdr")));
         }
-        for (msg, prefix, schema) in [(&m[0], "camera", "geometry_msgs/msg/PoseWithCovarianceStamped"), (&m[1], "drone", "geometry_msgs/msg/PoseStamped")] {
+        for (msg, prefix, schema) in [
+            (&m[0], "camera", "geometry_msgs/msg/PoseWithCovarianceStamped"),
+            (&m[1], "drone", "geometry_msgs/msg/PoseStamped"),
+        ] {
             assert_eq!(msg["schema"], schema);
             let p: Vec<f64> = msg["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
             assert!(same(&p, &[0, 1, 2].map(|d| num(r, &format!("{prefix}_{}", dims[d])))), "row {k} {prefix}: {p:?}");
             let q: Vec<f64> = msg["orientation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
             let rpy = zyx_deg(&q);
             for d in 0..3 {
-                assert!(wrap(rpy[d] - num(r, &format!("{prefix}_{}", dims[3 + d]))).abs() < 1e-9, "row {k} {prefix} angle {d}: {rpy:?}");
+                assert!(
+                    wrap(rpy[d] - num(r, &format!("{prefix}_{}", dims[3 + d]))).abs() < 1e-9,
+                    "row {k} {prefix} angle {d}: {rpy:?}"
+                );
             }
         }
         let cov: Vec<f64> = m[0]["covariance"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
         for (i, c) in cov.iter().enumerate() {
             let (a, b) = (i / 6, i % 6);
             let sigma = num(r, &format!("sigma_{}", dims[a]));
-            let want = if a != b { 0.0 } else if a < 3 { sigma * sigma } else { sigma.to_radians().powi(2) };
+            let want = if a != b {
+                0.0
+            } else if a < 3 {
+                sigma * sigma
+            } else {
+                sigma.to_radians().powi(2)
+            };
             assert!(same(&[*c], &[want]), "row {k} covariance {i}: {c} vs {want}");
         }
-        let v = |x: &Value| -> Vec<f64> { x["vector"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
+        let v =
+            |x: &Value| -> Vec<f64> { x["vector"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
         assert!(same(&v(&m[2]), &[0, 1, 2].map(|d| num(r, &format!("dev_{}", dims[d])))), "row {k}: {:?}", v(&m[2]));
-        assert!(same(&v(&m[3]), &[3, 4, 5].map(|d| num(r, &format!("dev_{}", dims[d])).to_radians())), "row {k}: {:?}", v(&m[3]));
+        assert!(
+            same(&v(&m[3]), &[3, 4, 5].map(|d| num(r, &format!("dev_{}", dims[d])).to_radians())),
+            "row {k}: {:?}",
+            v(&m[3])
+        );
     }
 }
 
@@ -720,13 +974,34 @@ fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
 #[test]
 fn a_field_camera_over_a_rocking_drone_gives_the_seeds_answers() {
     let dir = shared_dir();
-    synth(&dir, &["--look", "field", "--format", "mjpeg", "--rocking-deg", "4", "--seed", "11"], "0.15,0.15,0.15", "3.27,1.9,1.0");
+    synth(
+        &dir,
+        &["--look", "field", "--format", "mjpeg", "--rocking-deg", "4", "--seed", "11"],
+        "0.15,0.15,0.15",
+        "3.27,1.9,1.0",
+    );
     let out = dir.join("out");
     let cmd = run(&[
-        "compare", "--video", dir.join("video.avi").to_str().unwrap(), "--frame-times", dir.join("FRAMES.csv").to_str().unwrap(),
-        "--camera", repo("configs/camera_640x480.yml").to_str().unwrap(), "--board", "4x5", "--square", "0.1",
-        "--board-mount", "-0.15,0.2,0.08,180,0,0", "--telemetry", dir.join("flight.tlog").to_str().unwrap(), "--model", repo("configs/error_model.json").to_str().unwrap(),
-        "--out", out.to_str().unwrap(), "-q",
+        "compare",
+        "--video",
+        dir.join("video.avi").to_str().unwrap(),
+        "--frame-times",
+        dir.join("FRAMES.csv").to_str().unwrap(),
+        "--camera",
+        repo("configs/camera_640x480.yml").to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.1",
+        "--board-mount",
+        "-0.15,0.2,0.08,180,0,0",
+        "--telemetry",
+        dir.join("flight.tlog").to_str().unwrap(),
+        "--model",
+        repo("configs/error_model.json").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
     ]);
     assert!(cmd.status.success(), "{}", text(&cmd.stderr));
     let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
@@ -734,12 +1009,26 @@ fn a_field_camera_over_a_rocking_drone_gives_the_seeds_answers() {
     let realised = realised_sigma(&dir.join("flight.tlog"));
     for d in 0..6 {
         let got = f(&r["drone_sigma"][d]);
-        assert!((got / realised[d] - 1.0).abs() < 0.1, "dimension {d}: drone σ {got} against the realised {}", realised[d]);
+        assert!(
+            (got / realised[d] - 1.0).abs() < 0.1,
+            "dimension {d}: drone σ {got} against the realised {}",
+            realised[d]
+        );
     }
     let off = |k: usize| f(&r["offset"][k]) - f(&truth["offset"][k]);
-    assert!((off(0).powi(2) + off(1).powi(2) + off(2).powi(2)).sqrt() < 0.05, "offset {} against {}", r["offset"], truth["offset"]);
+    assert!(
+        (off(0).powi(2) + off(1).powi(2) + off(2).powi(2)).sqrt() < 0.05,
+        "offset {} against {}",
+        r["offset"],
+        truth["offset"]
+    );
     for k in 3..6 {
-        assert!(posewatch_stages::maths::geometry::wrap_deg(off(k)).abs() < 1.0, "offset {} against {}", r["offset"], truth["offset"]);
+        assert!(
+            posewatch_stages::maths::geometry::wrap_deg(off(k)).abs() < 1.0,
+            "offset {} against {}",
+            r["offset"],
+            truth["offset"]
+        );
     }
     assert!((f(&r["time_offset_s"]) - 0.12).abs() < 0.05, "clock offset {}", r["time_offset_s"]);
     assert!(r["more_accurate"].as_array().unwrap().iter().all(|m| m == "camera"), "{}", r["more_accurate"]);

@@ -18,7 +18,15 @@ const POSE_COLUMNS: usize = 14; // everything in poses.csv but latency_ms
 /// Every graph the repository ships validates as it is.
 #[test]
 fn shipped_graphs_pass_check() {
-    for (graph, stages) in [("configs/demo.toml", 8), ("configs/flight-replay.toml", 8), ("configs/live.toml", 11), ("configs/live-replay.toml", 11), ("configs/hd.toml", 4), ("configs/demo-two-hosts.toml", 8), ("configs/demo-two-posts.toml", 11)] {
+    for (graph, stages) in [
+        ("configs/demo.toml", 8),
+        ("configs/flight-replay.toml", 8),
+        ("configs/live.toml", 11),
+        ("configs/live-replay.toml", 11),
+        ("configs/hd.toml", 4),
+        ("configs/demo-two-hosts.toml", 8),
+        ("configs/demo-two-posts.toml", 11),
+    ] {
         let out = run(&["check", repo(graph).to_str().unwrap()]);
         assert!(out.status.success(), "{graph}: {}", text(&out.stderr));
         assert!(text(&out.stdout).contains(&format!("ok: {stages} stages")), "{graph}: {}", text(&out.stdout));
@@ -31,24 +39,37 @@ fn shipped_graphs_pass_check() {
 fn a_viewer_is_refused_a_queue_that_could_hold_back_its_producer() {
     let dir = tempfile::tempdir().unwrap();
     let g = dir.path().join("demo.toml");
-    let graph = std::fs::read_to_string(repo("configs/demo.toml")).unwrap().replace("inputs.stats = \"compare.stats\"", "inputs.stats = { from = \"compare.stats\", queue = \"all\" }");
+    let graph = std::fs::read_to_string(repo("configs/demo.toml"))
+        .unwrap()
+        .replace("inputs.stats = \"compare.stats\"", "inputs.stats = { from = \"compare.stats\", queue = \"all\" }");
     std::fs::write(&g, &graph).unwrap();
     let out = run(&["check", g.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stdout));
     let line = graph.lines().position(|l| l.contains("queue = \"all\" }") && l.contains("compare.stats")).unwrap() + 1;
     let err = text(&out.stderr);
-    assert!(err.contains(&format!(":{line}:")) && err.contains("input `dashboard.stats` is a viewer's: its queue must be \"latest\""), "{err}");
+    assert!(
+        err.contains(&format!(":{line}:"))
+            && err.contains("input `dashboard.stats` is a viewer's: its queue must be \"latest\""),
+        "{err}"
+    );
 }
 
 #[test]
 fn check_names_file_line_and_column_and_exits_2() {
     let dir = tempfile::tempdir().unwrap();
     let g = dir.path().join("bad.toml");
-    std::fs::write(&g, "[stages.capture]\nkind = \"capture\"\nsource = \"synthetic\"\n\n[stages.detect]\nkind = \"detekt\"\n").unwrap();
+    std::fs::write(
+        &g,
+        "[stages.capture]\nkind = \"capture\"\nsource = \"synthetic\"\n\n[stages.detect]\nkind = \"detekt\"\n",
+    )
+    .unwrap();
     let out = run(&["check", g.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
     let err = text(&out.stderr);
-    assert!(err.contains(&format!("{}:6:8: unknown stage kind `detekt`: did you mean `detect`?", g.display())), "{err}");
+    assert!(
+        err.contains(&format!("{}:6:8: unknown stage kind `detekt`: did you mean `detect`?", g.display())),
+        "{err}"
+    );
     // `run` refuses the same graph before starting anything.
     let out = run(&["run", g.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
@@ -59,7 +80,13 @@ fn check_names_file_line_and_column_and_exits_2() {
     let out = run(&["check", sym.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
     let err = text(&out.stderr);
-    assert!(err.contains(&format!("{}:3:9: detect.board: board `5x5` (6 x 6 squares) is rotation-symmetric", sym.display())), "{err}");
+    assert!(
+        err.contains(&format!(
+            "{}:3:9: detect.board: board `5x5` (6 x 6 squares) is rotation-symmetric",
+            sym.display()
+        )),
+        "{err}"
+    );
     let out = run(&["check", sym.to_str().unwrap(), "--set", "detect.allow_symmetric=true"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     // A smoothing lag the smoother cannot take is refused by check, not at the run's start.
@@ -71,15 +98,26 @@ fn check_names_file_line_and_column_and_exits_2() {
     let shutter = dir.path().join("shutter.toml");
     std::fs::write(&shutter, "[stages.c]\nkind = \"capture\"\nsource = \"synthetic\"\ncamera = \"cam.yml\"\nfps = 30\nexposure_ms = 8\nreadout_ms = 40\n").unwrap();
     let err = text(&run(&["check", shutter.to_str().unwrap()]).stderr);
-    assert!(err.contains(&format!("{}:7:14: c.readout_ms: readout 40 ms: expected 0 to less than the frame period, 33.3 ms at 30 frames/s", shutter.display())), "{err}");
-    let err = text(&run(&["check", shutter.to_str().unwrap(), "--set", "c.readout_ms=20", "--set", "c.exposure_ms=-1"]).stderr);
+    assert!(
+        err.contains(&format!(
+            "{}:7:14: c.readout_ms: readout 40 ms: expected 0 to less than the frame period, 33.3 ms at 30 frames/s",
+            shutter.display()
+        )),
+        "{err}"
+    );
+    let err = text(
+        &run(&["check", shutter.to_str().unwrap(), "--set", "c.readout_ms=20", "--set", "c.exposure_ms=-1"]).stderr,
+    );
     assert!(err.contains("c.exposure_ms: exposure -1 ms: expected 0 to the frame period"), "{err}");
     // A JPEG quality outside 1–100 at its line; a preset's readout too slow for the frame
     // rate at the look's.
     let field = dir.path().join("field.toml");
     std::fs::write(&field, "[stages.c]\nkind = \"capture\"\nsource = \"synthetic\"\ncamera = \"cam.yml\"\nfps = 60\nlook = \"field\"\njpeg_quality = 101\n").unwrap();
     let err = text(&run(&["check", field.to_str().unwrap()]).stderr);
-    assert!(err.contains(&format!("{}:7:16: c.jpeg_quality: jpeg_quality 101: expected 1 to 100", field.display())), "{err}");
+    assert!(
+        err.contains(&format!("{}:7:16: c.jpeg_quality: jpeg_quality 101: expected 1 to 100", field.display())),
+        "{err}"
+    );
     let err = text(&run(&["check", field.to_str().unwrap(), "--set", "c.jpeg_quality=60"]).stderr);
     assert!(err.contains(&format!("{}:6:8: c.look: readout 25 ms: expected 0 to less than the frame period, 16.7 ms at 60 frames/s (the `field` look's; set readout_ms to override it)", field.display())), "{err}");
     let out = run(&["check", field.to_str().unwrap(), "--set", "c.jpeg_quality=60", "--set", "c.readout_ms=12"]);
@@ -138,7 +176,8 @@ fn ipc_run_is_accurate_and_inproc_gives_the_same_poses() {
     assert_eq!(strip(&ipc_rows), strip(&inproc_rows), "the same stages must give the same poses in both transports");
     let tum = std::fs::read_to_string(ipc_out.join("poses.tum")).unwrap();
     assert_eq!(tum.lines().count(), ipc_rows.len());
-    let run_json: serde_json::Value = serde_json::from_slice(&std::fs::read(ipc_out.join("run.json")).unwrap()).unwrap();
+    let run_json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ipc_out.join("run.json")).unwrap()).unwrap();
     assert_eq!(run_json["stages"][0]["counters"]["frames"], 60);
 }
 
@@ -151,17 +190,43 @@ fn a_synthetic_usb_camera_drops_and_repeats_and_no_repeat_is_posed() {
     let dir = tempfile::tempdir().unwrap();
     let g = synthetic_graph(dir.path(), 4.0, "fast", "never");
     let out_dir = dir.path().join("out");
-    let out = run(&["run", g.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--inproc", "-q", "--set", "capture.drop=0.1", "--set", "capture.repeat=0.1", "--set", "capture.frame_jitter_ms=2"]);
+    let out = run(&[
+        "run",
+        g.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--inproc",
+        "-q",
+        "--set",
+        "capture.drop=0.1",
+        "--set",
+        "capture.repeat=0.1",
+        "--set",
+        "capture.frame_jitter_ms=2",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let run_json: serde_json::Value = serde_json::from_slice(&std::fs::read(out_dir.join("run.json")).unwrap()).unwrap();
-    let counter = |stage: &str, name: &str| run_json["stages"].as_array().unwrap().iter().find(|s| s["stage"] == stage).unwrap()["counters"][name].as_u64().unwrap();
-    let (dropped, repeated, frames) = (counter("capture", "dropped"), counter("capture", "repeated"), counter("capture", "frames"));
+    let run_json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("run.json")).unwrap()).unwrap();
+    let counter = |stage: &str, name: &str| {
+        run_json["stages"].as_array().unwrap().iter().find(|s| s["stage"] == stage).unwrap()["counters"][name]
+            .as_u64()
+            .unwrap()
+    };
+    let (dropped, repeated, frames) =
+        (counter("capture", "dropped"), counter("capture", "repeated"), counter("capture", "frames"));
     assert_eq!(frames + dropped, 120);
     // ±4σ of a binomial of 120 at 0.1: 5 to 19.
-    assert!((5..=19).contains(&dropped) && (5..=19).contains(&repeated), "{dropped} dropped, {repeated} repeated of 120");
+    assert!(
+        (5..=19).contains(&dropped) && (5..=19).contains(&repeated),
+        "{dropped} dropped, {repeated} repeated of 120"
+    );
     assert_eq!(counter("pose", "repeated_frames"), repeated, "the pose stage must know every repeat, and nothing else");
     let (_, rows) = csv(&out_dir.join("poses.csv"));
-    assert!(rows.len() as u64 + repeated <= frames && rows.len() as u64 + repeated + 6 >= frames, "{} poses of {frames} frames, {repeated} of them repeats", rows.len());
+    assert!(
+        rows.len() as u64 + repeated <= frames && rows.len() as u64 + repeated + 6 >= frames,
+        "{} poses of {frames} frames, {repeated} of them repeats",
+        rows.len()
+    );
     let mut times: Vec<f64> = rows.iter().map(|r| r[2].parse().unwrap()).collect();
     times.dedup();
     assert_eq!(times.len(), rows.len(), "a stamp posed twice");
@@ -185,7 +250,8 @@ fn a_killed_stage_is_restarted_and_the_run_goes_on() {
     assert!(err.contains("stage `detect` was killed by signal 9") && err.contains("restart 1/3"), "{err}");
     let (_, rows) = csv(&out_dir.join("poses.csv"));
     assert!(rows.len() > 60, "poses before and after the restart: {}", rows.len());
-    let run_json: serde_json::Value = serde_json::from_slice(&std::fs::read(out_dir.join("run.json")).unwrap()).unwrap();
+    let run_json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("run.json")).unwrap()).unwrap();
     assert_eq!(run_json["restarts"][0]["stage"], "detect");
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
     assert!(children(pid).is_empty());
@@ -206,7 +272,10 @@ fn a_killed_stage_without_restart_stops_the_graph() {
     let status = wait_with_deadline(&mut child, Duration::from_secs(30)).expect("the graph stops");
     let err = text(&child.wait_with_output().unwrap().stderr);
     assert_eq!(status.code(), Some(1), "{err}");
-    assert!(err.contains("stage `pose` was killed by signal 9; the graph stops, since its restart policy is never"), "{err}");
+    assert!(
+        err.contains("stage `pose` was killed by signal 9; the graph stops, since its restart policy is never"),
+        "{err}"
+    );
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
@@ -220,7 +289,8 @@ fn ctrl_c_stops_every_stage_and_keeps_what_was_recorded() {
     stage_pid(pid, "capture");
     std::thread::sleep(Duration::from_millis(2000));
     unsafe { libc::kill(pid as i32, libc::SIGINT) };
-    let status = wait_with_deadline(&mut child, Duration::from_secs(15)).expect("a graceful stop within the grace period");
+    let status =
+        wait_with_deadline(&mut child, Duration::from_secs(15)).expect("a graceful stop within the grace period");
     let output = child.wait_with_output().unwrap();
     assert!(status.success(), "{}", text(&output.stderr));
     assert!(text(&output.stdout).contains("stopped"), "{}", text(&output.stdout));
@@ -248,7 +318,12 @@ fn a_second_run_into_a_flight_s_folder_is_refused_and_the_flight_kept() {
         let again = run(&args(&[]));
         let err = text(&again.stderr);
         assert_eq!(again.status.code(), Some(2), "{why}: {err}");
-        assert!(err.contains(&format!("{}: holds an earlier flight", out.display())) && err.contains(&format!("--out {}-2 is free", out.display())) && err.contains("--force"), "{why}: {err}");
+        assert!(
+            err.contains(&format!("{}: holds an earlier flight", out.display()))
+                && err.contains(&format!("--out {}-2 is free", out.display()))
+                && err.contains("--force"),
+            "{why}: {err}"
+        );
         assert_eq!(std::fs::read(out.join("poses.csv")).unwrap(), poses, "{why}: the flight was touched");
     };
     refused("after a finished run");
@@ -264,7 +339,12 @@ fn a_second_run_into_a_flight_s_folder_is_refused_and_the_flight_kept() {
 fn bench_transport_measures_both_transports() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("bench.json");
-    let child = bin().args(["bench", "transport", "--payload-bytes", "65536", "--messages", "200", "--json", json.to_str().unwrap()]).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let child = bin()
+        .args(["bench", "transport", "--payload-bytes", "65536", "--messages", "200", "--json", json.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
     let pid = child.id();
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -276,7 +356,8 @@ fn bench_transport_measures_both_transports() {
     let names: Vec<&str> = v["results"].as_array().unwrap().iter().map(|r| r["transport"].as_str().unwrap()).collect();
     assert_eq!(names, ["iceoryx2-zero-copy", "unix-socket-copy"]);
     for r in v["results"].as_array().unwrap() {
-        let (p50, p99, max) = (r["p50_us"].as_f64().unwrap(), r["p99_us"].as_f64().unwrap(), r["max_us"].as_f64().unwrap());
+        let (p50, p99, max) =
+            (r["p50_us"].as_f64().unwrap(), r["p99_us"].as_f64().unwrap(), r["max_us"].as_f64().unwrap());
         assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{r}");
     }
 }

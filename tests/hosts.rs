@@ -62,14 +62,25 @@ fn run_json(out: &Path) -> Value {
 }
 
 fn link<'a>(run: &'a Value, port: &str) -> &'a Value {
-    run["links"].as_array().unwrap().iter().find(|l| l["port"] == port).unwrap_or_else(|| panic!("no link report for {port}: {}", run["links"]))
+    run["links"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|l| l["port"] == port)
+        .unwrap_or_else(|| panic!("no link report for {port}: {}", run["links"]))
 }
 
 /// Runs both hosts, `first` started a second before the other, and waits for both. The
 /// post's clock is `post_ahead_s` ahead of the ground's: its supervisor and stages run in a
 /// time namespace of their own, whose CLOCK_MONOTONIC is moved on, as two machines' clocks
 /// differ. `mid` gets the post's and the ground's process ids 3 s after both started.
-fn both(graph: &Path, dir: &Path, first: &str, post_ahead_s: u32, mid: impl FnOnce(u32, u32)) -> (std::process::Output, std::process::Output) {
+fn both(
+    graph: &Path,
+    dir: &Path,
+    first: &str,
+    post_ahead_s: u32,
+    mid: impl FnOnce(u32, u32),
+) -> (std::process::Output, std::process::Output) {
     let start = |host: &str| {
         if host != "post" || post_ahead_s == 0 {
             return spawn_run(graph, &dir.join(host), &["--host", host]);
@@ -77,7 +88,21 @@ fn both(graph: &Path, dir: &Path, first: &str, post_ahead_s: u32, mid: impl FnOn
         // unshare execs posewatch, which then runs on the new clock, and so do its children.
         let ahead = post_ahead_s.to_string();
         std::process::Command::new("unshare")
-            .args(["--time", "--monotonic", &ahead, "--boottime", &ahead, env!("CARGO_BIN_EXE_posewatch"), "run", graph.to_str().unwrap(), "--out", dir.join(host).to_str().unwrap(), "-q", "--host", host])
+            .args([
+                "--time",
+                "--monotonic",
+                &ahead,
+                "--boottime",
+                &ahead,
+                env!("CARGO_BIN_EXE_posewatch"),
+                "run",
+                graph.to_str().unwrap(),
+                "--out",
+                dir.join(host).to_str().unwrap(),
+                "-q",
+                "--host",
+                host,
+            ])
             .stdin(std::process::Stdio::null())
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
@@ -90,11 +115,22 @@ fn both(graph: &Path, dir: &Path, first: &str, post_ahead_s: u32, mid: impl FnOn
     let mut b = start(second);
     std::thread::sleep(Duration::from_secs(3));
     let (first_pid, second_pid) = (a.id(), b.id());
-    if first == "post" { mid(first_pid, second_pid) } else { mid(second_pid, first_pid) }
+    if first == "post" {
+        mid(first_pid, second_pid)
+    } else {
+        mid(second_pid, first_pid)
+    }
     let deadline = Duration::from_secs(90);
-    assert!(wait_with_deadline(&mut a, deadline).is_some() && wait_with_deadline(&mut b, deadline).is_some(), "the hosts did not end within {deadline:?}");
+    assert!(
+        wait_with_deadline(&mut a, deadline).is_some() && wait_with_deadline(&mut b, deadline).is_some(),
+        "the hosts did not end within {deadline:?}"
+    );
     let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
-    if first == "post" { (a, b) } else { (b, a) }
+    if first == "post" {
+        (a, b)
+    } else {
+        (b, a)
+    }
 }
 
 /// How far the post's clock runs ahead of the ground's in the first test: far more than any
@@ -120,13 +156,21 @@ fn two_hosts_give_the_one_host_poses() {
     let port = free_port();
     let two = graph(tmp.path(), "configs/demo-two-hosts.toml", port, port);
     let mut threads_seen = None;
-    let (post, ground) = both(&two, tmp.path(), "ground", POST_AHEAD_S, |post, ground| threads_seen = Some((scheduling(post), scheduling(ground))));
+    let (post, ground) = both(&two, tmp.path(), "ground", POST_AHEAD_S, |post, ground| {
+        threads_seen = Some((scheduling(post), scheduling(ground)))
+    });
     assert!(post.status.success(), "post: {}", text(&post.stderr));
     assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
 
     let (reference, got) = (poses(&tmp.path().join("one/poses.csv")), poses(&tmp.path().join("ground/poses.csv")));
     let common: Vec<&String> = got.keys().filter(|k| reference.contains_key(*k)).collect();
-    assert!(common.len() as f64 >= 0.95 * reference.len() as f64, "{} frames in common of {} and {}", common.len(), reference.len(), got.len());
+    assert!(
+        common.len() as f64 >= 0.95 * reference.len() as f64,
+        "{} frames in common of {} and {}",
+        common.len(),
+        reference.len(),
+        got.len()
+    );
     for k in common {
         let (a, b) = (reference[k], got[k]);
         for d in 0..6 {
@@ -156,8 +200,10 @@ fn two_hosts_give_the_one_host_poses() {
     // starts. A pose's way across, from the producer's hop on the post to the ground, is as
     // short as on one clock: a hop time left on the post's clock would read as 1000 s, or as
     // 0, clamped to 1 µs.
-    let compared: Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ground/compare.json")).unwrap()).unwrap();
-    let one_host: Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("one/compare.json")).unwrap()).unwrap();
+    let compared: Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ground/compare.json")).unwrap()).unwrap();
+    let one_host: Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("one/compare.json")).unwrap()).unwrap();
     assert!(compared["in_range_fraction"].as_f64().unwrap() > 0.9, "{compared}");
     let (t_two, t_one) = (compared["time_offset_s"].as_f64().unwrap(), one_host["time_offset_s"].as_f64().unwrap());
     assert!((t_two - t_one).abs() < 2.0, "the camera's clock offset: {t_two} s over two hosts, {t_one} s on one");
@@ -171,14 +217,25 @@ fn two_hosts_give_the_one_host_poses() {
     // process stayed at normal priority (or idle, a viewer's). (These tests run as root, which may raise it.)
     let (post_threads, ground_threads) = threads_seen.unwrap();
     for (host, threads, own) in [("post", &post_threads, "link-egress"), ("ground", &ground_threads, "link-ingress")] {
-        let (link, rest): (Vec<&Thread>, Vec<&Thread>) = threads.iter().partition(|t| t.name.starts_with(own) || ["rx-", "tx-", "net-", "acc-", "app-"].iter().any(|z| t.name.starts_with(z)));
+        let (link, rest): (Vec<&Thread>, Vec<&Thread>) = threads.iter().partition(|t| {
+            t.name.starts_with(own) || ["rx-", "tx-", "net-", "acc-", "app-"].iter().any(|z| t.name.starts_with(z))
+        });
         // A lane each: poses and the like on one thread, frames (coded as JPEG) on another
         // (a thread's name is cut at 15 characters).
-        assert!(link.iter().any(|t| t.name == own) && link.iter().any(|t| t.name.starts_with(&format!("{own}-co"))), "{host}: {threads:?}");
+        assert!(
+            link.iter().any(|t| t.name == own) && link.iter().any(|t| t.name.starts_with(&format!("{own}-co"))),
+            "{host}: {threads:?}"
+        );
         assert!(link.iter().any(|t| t.name.starts_with("rx-")), "{host}: {threads:?}");
-        assert!(link.iter().all(|t| (t.policy, t.rt_priority) == (libc::SCHED_FIFO as u32, 10)), "{host}: the link's threads at SCHED_FIFO 10: {link:?}");
+        assert!(
+            link.iter().all(|t| (t.policy, t.rt_priority) == (libc::SCHED_FIFO as u32, 10)),
+            "{host}: the link's threads at SCHED_FIFO 10: {link:?}"
+        );
         // Normal, or idle (a viewer stage gives way), never real-time.
-        assert!(rest.iter().all(|t| [libc::SCHED_OTHER, libc::SCHED_IDLE].contains(&(t.policy as i32))), "{host}: the supervisor's others and the stages not at real-time priority: {rest:?}");
+        assert!(
+            rest.iter().all(|t| [libc::SCHED_OTHER, libc::SCHED_IDLE].contains(&(t.policy as i32))),
+            "{host}: the supervisor's others and the stages not at real-time priority: {rest:?}"
+        );
         assert!(rest.iter().any(|t| t.stage), "{host}: no stage process seen: {threads:?}");
     }
 }
@@ -197,12 +254,26 @@ struct Thread {
 fn scheduling(pid: u32) -> Vec<Thread> {
     // After the command's name, which is in parentheses: field 3 onwards; rt_priority is
     // field 40 and policy 41, and the parent's pid field 4.
-    let fields = |stat: &str| stat.rsplit_once(')').map(|(_, rest)| rest.split_whitespace().map(String::from).collect::<Vec<_>>()).unwrap_or_default();
-    let children = std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok()).filter(|p| std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| fields(&s).get(1).and_then(|f| f.parse::<u32>().ok()) == Some(pid)));
+    let fields = |stat: &str| {
+        stat.rsplit_once(')')
+            .map(|(_, rest)| rest.split_whitespace().map(String::from).collect::<Vec<_>>())
+            .unwrap_or_default()
+    };
+    let children = std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|p| {
+            std::fs::read_to_string(format!("/proc/{p}/stat"))
+                .is_ok_and(|s| fields(&s).get(1).and_then(|f| f.parse::<u32>().ok()) == Some(pid))
+        });
     let mut out = Vec::new();
     for (process, stage) in std::iter::once((pid, false)).chain(children.map(|c| (c, true))) {
         for task in std::fs::read_dir(format!("/proc/{process}/task")).into_iter().flatten().flatten() {
-            let (Ok(comm), Ok(stat)) = (std::fs::read_to_string(task.path().join("comm")), std::fs::read_to_string(task.path().join("stat"))) else { continue };
+            let (Ok(comm), Ok(stat)) =
+                (std::fs::read_to_string(task.path().join("comm")), std::fs::read_to_string(task.path().join("stat")))
+            else {
+                continue;
+            };
             let f = fields(&stat);
             let at = |n: usize| f.get(n - 3).and_then(|v| v.parse::<u32>().ok()).unwrap_or(u32::MAX);
             out.push(Thread { name: comm.trim().to_string(), stage, policy: at(41), rt_priority: at(40) });
@@ -234,7 +305,8 @@ impl Proxy {
                 }
                 let Ok(server) = TcpStream::connect(("127.0.0.1", target)) else { continue };
                 conns2.lock().unwrap().extend([client.try_clone().unwrap(), server.try_clone().unwrap()]);
-                for (mut from, mut to) in [(client.try_clone().unwrap(), server.try_clone().unwrap()), (server, client)] {
+                for (mut from, mut to) in [(client.try_clone().unwrap(), server.try_clone().unwrap()), (server, client)]
+                {
                     std::thread::spawn(move || {
                         let _ = std::io::copy(&mut from, &mut to);
                         let _ = to.shutdown(std::net::Shutdown::Both);
@@ -278,13 +350,16 @@ fn cut_run(dir: &Path, post_log: Option<usize>) -> (std::process::Output, std::p
     let proxy = Proxy::to(post_port);
     let two = graph(dir, "configs/demo-two-hosts.toml", post_port, proxy.port);
     if let Some(n) = post_log {
-        let text = std::fs::read_to_string(&two).unwrap().replace("[hosts.ground]", &format!("log_records = {n}\n\n[hosts.ground]"));
+        let text = std::fs::read_to_string(&two)
+            .unwrap()
+            .replace("[hosts.ground]", &format!("log_records = {n}\n\n[hosts.ground]"));
         std::fs::write(&two, text).unwrap();
     }
     let ground = dir.join("ground");
     let cutter = std::thread::spawn(move || {
         let start = std::time::Instant::now();
-        let up = dashboard_link(&ground, Duration::from_secs(5), |l| l["state"] == "up" && l["messages"].as_u64() > Some(0));
+        let up =
+            dashboard_link(&ground, Duration::from_secs(5), |l| l["state"] == "up" && l["messages"].as_u64() > Some(0));
         std::thread::sleep(Duration::from_secs(5).saturating_sub(start.elapsed()));
         proxy.cut();
         // The link says "down" after 1.5 s of silence; the dashboard shows it within a second.
@@ -312,7 +387,10 @@ fn a_link_cut_for_5_s_loses_nothing() {
     assert!(up.is_some() && down.is_some(), "the dashboard's link: before the cut {up:?}, during it {down:?}");
     assert!(ground.status.success(), "ground: {}", text(&ground.stderr));
     let ground_err = text(&ground.stderr);
-    assert!(ground_err.contains("is down") && ground_err.contains("is back after"), "the ground said nothing of the cut: {ground_err}");
+    assert!(
+        ground_err.contains("is down") && ground_err.contains("is back after"),
+        "the ground said nothing of the cut: {ground_err}"
+    );
     let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
     let (sent, got) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
     assert_eq!(sent["messages"], got["messages"], "post sent {sent}, ground got {got}");
@@ -320,7 +398,11 @@ fn a_link_cut_for_5_s_loses_nothing() {
     assert!(got["outages"].as_u64().unwrap() >= 1 && got["down_s"].as_f64().unwrap() > 2.0, "{got}");
     // record took every pose that crossed (it writes a row for those with a solved pose).
     let record = ground_run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "record").unwrap();
-    assert_eq!((record["processed"].as_u64(), record["lost"].as_u64()), (got["messages"].as_u64(), Some(0)), "{record}");
+    assert_eq!(
+        (record["processed"].as_u64(), record["lost"].as_u64()),
+        (got["messages"].as_u64(), Some(0)),
+        "{record}"
+    );
 }
 
 /// With a log of only 30 poses a port on the post, the same 5 s cut (about 150 poses) is
@@ -337,7 +419,10 @@ fn a_link_down_longer_than_its_log_counts_the_loss_and_exits_3() {
     assert!(post.status.success(), "post: {}", text(&post.stderr));
     assert_eq!(ground.status.code(), Some(3), "ground: {}", text(&ground.stderr));
     let err = text(&ground.stderr);
-    assert!(err.contains("messages lost on inputs that keep every one") && err.contains("record.poses (from pose.poses)"), "{err}");
+    assert!(
+        err.contains("messages lost on inputs that keep every one") && err.contains("record.poses (from pose.poses)"),
+        "{err}"
+    );
     let (post_run, ground_run) = (run_json(&tmp.path().join("post")), run_json(&tmp.path().join("ground")));
     let (sent, got) = (link(&post_run, "pose.poses"), link(&ground_run, "pose.poses"));
     let lost = got["lost"].as_u64().unwrap();
@@ -371,7 +456,10 @@ fn ctrl_c_on_both_hosts_finishes_both() {
     let (post_pid, ground_pid) = (post.id(), ground.id());
     let (mut post, mut ground) = (post, ground);
     let deadline = Duration::from_secs(30);
-    assert!(wait_with_deadline(&mut post, deadline).is_some() && wait_with_deadline(&mut ground, deadline).is_some(), "the hosts did not end within {deadline:?} of Ctrl-C");
+    assert!(
+        wait_with_deadline(&mut post, deadline).is_some() && wait_with_deadline(&mut ground, deadline).is_some(),
+        "the hosts did not end within {deadline:?} of Ctrl-C"
+    );
     let (post, ground) = (post.wait_with_output().unwrap(), ground.wait_with_output().unwrap());
     assert!(post.status.success(), "post: {:?} {}", post.status, text(&post.stderr));
     assert!(ground.status.success(), "ground: {:?} {}", ground.status, text(&ground.stderr));
@@ -379,8 +467,13 @@ fn ctrl_c_on_both_hosts_finishes_both() {
     let got = link(&ground_run, "pose.poses");
     let record = ground_run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "record").unwrap();
     assert!(got["messages"].as_u64().unwrap() > 60, "poses crossed before Ctrl-C: {got}");
-    assert_eq!((record["processed"].as_u64(), record["lost"].as_u64()), (got["messages"].as_u64(), Some(0)), "{record}");
-    let compare: Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ground/compare.json")).unwrap()).unwrap();
+    assert_eq!(
+        (record["processed"].as_u64(), record["lost"].as_u64()),
+        (got["messages"].as_u64(), Some(0)),
+        "{record}"
+    );
+    let compare: Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ground/compare.json")).unwrap()).unwrap();
     assert!(compare["samples"].as_u64().unwrap() > 0, "{compare}");
     assert!(!tmp.path().join("ground/.posewatch").exists());
     for pid in [post_pid, ground_pid] {
@@ -405,7 +498,10 @@ fn a_peer_s_malformed_answers_are_counted_and_the_link_goes_on() {
         .unwrap()
         .replace(&format!("[hosts.post]\nlisten = {endpoint}"), &format!("[hosts.post]\nconnect = {endpoint}"))
         .replace(&format!("[hosts.ground]\nconnect = {endpoint}"), &format!("[hosts.ground]\nlisten = {endpoint}"));
-    assert!(reversed.contains(&format!("[hosts.ground]\nlisten = {endpoint}")), "the hosts' sections moved: {reversed}");
+    assert!(
+        reversed.contains(&format!("[hosts.ground]\nlisten = {endpoint}")),
+        "the hosts' sections moved: {reversed}"
+    );
     let g = tmp.path().join("reversed.toml");
     std::fs::write(&g, reversed).unwrap();
 
@@ -425,7 +521,11 @@ fn a_peer_s_malformed_answers_are_counted_and_the_link_goes_on() {
         })
     };
     let mut shown = None;
-    let (post, ground) = both(&g, tmp.path(), "ground", 0, |_, _| shown = dashboard_link(&tmp.path().join("ground"), Duration::from_secs(8), |l| l["malformed"].as_u64().unwrap_or(0) > 0));
+    let (post, ground) = both(&g, tmp.path(), "ground", 0, |_, _| {
+        shown = dashboard_link(&tmp.path().join("ground"), Duration::from_secs(8), |l| {
+            l["malformed"].as_u64().unwrap_or(0) > 0
+        })
+    });
     stop.store(true, Ordering::SeqCst);
     let answered = answering.join().unwrap();
     assert!(post.status.success(), "post: {}", text(&post.stderr));
@@ -449,7 +549,26 @@ fn openssl(dir: &Path, args: &[&str]) {
 
 /// A certificate authority `ca` in `dir`: ca.pem and ca.key, made with openssl.
 fn authority(dir: &Path, ca: &str) {
-    openssl(dir, &["req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-keyout", &format!("{ca}.key"), "-out", &format!("{ca}.pem"), "-days", "2", "-subj", &format!("/CN={ca}")]);
+    openssl(
+        dir,
+        &[
+            "req",
+            "-x509",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:P-256",
+            "-nodes",
+            "-keyout",
+            &format!("{ca}.key"),
+            "-out",
+            &format!("{ca}.pem"),
+            "-days",
+            "2",
+            "-subj",
+            &format!("/CN={ca}"),
+        ],
+    );
 }
 
 /// A folder `pki` in `dir` with these certificate authorities in it.
@@ -466,8 +585,43 @@ fn pki(dir: &Path, authorities: &[&str]) -> PathBuf {
 fn certificate(dir: &Path, ca: &str, name: &str, cn: &str) -> (PathBuf, PathBuf) {
     // The README's recipe, as a user follows it.
     std::fs::write(dir.join("ext.cnf"), "basicConstraints=CA:FALSE\nextendedKeyUsage=serverAuth,clientAuth\n").unwrap();
-    openssl(dir, &["req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-keyout", &format!("{name}.key"), "-out", &format!("{name}.csr"), "-subj", &format!("/CN={cn}")]);
-    openssl(dir, &["x509", "-req", "-in", &format!("{name}.csr"), "-CA", &format!("{ca}.pem"), "-CAkey", &format!("{ca}.key"), "-CAcreateserial", "-out", &format!("{name}.pem"), "-days", "2", "-extfile", "ext.cnf"]);
+    openssl(
+        dir,
+        &[
+            "req",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:P-256",
+            "-nodes",
+            "-keyout",
+            &format!("{name}.key"),
+            "-out",
+            &format!("{name}.csr"),
+            "-subj",
+            &format!("/CN={cn}"),
+        ],
+    );
+    openssl(
+        dir,
+        &[
+            "x509",
+            "-req",
+            "-in",
+            &format!("{name}.csr"),
+            "-CA",
+            &format!("{ca}.pem"),
+            "-CAkey",
+            &format!("{ca}.key"),
+            "-CAcreateserial",
+            "-out",
+            &format!("{name}.pem"),
+            "-days",
+            "2",
+            "-extfile",
+            "ext.cnf",
+        ],
+    );
     (dir.join(format!("{name}.pem")), dir.join(format!("{name}.key")))
 }
 
@@ -511,7 +665,8 @@ impl Stranger {
             std::thread::spawn(move || {
                 // Only others' questions and answers count, not its own.
                 let remote = zenoh::sample::Locality::Remote;
-                let queryable = session.declare_queryable("posewatch/demo-two-hosts/**").allowed_origin(remote).wait().unwrap();
+                let queryable =
+                    session.declare_queryable("posewatch/demo-two-hosts/**").allowed_origin(remote).wait().unwrap();
                 let (mut asked, mut answers, mut peers) = (0, 0, 0);
                 while !stop.load(Ordering::SeqCst) {
                     peers = peers.max(session.info().peers_zid().wait().count());
@@ -520,8 +675,13 @@ impl Stranger {
                         let _ = q.reply(q.key_expr().clone(), b"forged".to_vec()).wait();
                     }
                     // Everything, and the ground's acknowledgement of records it never had.
-                    for asked in ["posewatch/demo-two-hosts/**", "posewatch/demo-two-hosts/pose/poses/log/ground?from=4000000000"] {
-                        if let Ok(replies) = session.get(asked).allowed_destination(remote).timeout(Duration::from_millis(200)).wait() {
+                    for asked in [
+                        "posewatch/demo-two-hosts/**",
+                        "posewatch/demo-two-hosts/pose/poses/log/ground?from=4000000000",
+                    ] {
+                        if let Ok(replies) =
+                            session.get(asked).allowed_destination(remote).timeout(Duration::from_millis(200)).wait()
+                        {
                             while let Ok(r) = replies.recv() {
                                 answers += r.result().is_ok() as u64;
                             }
@@ -558,11 +718,19 @@ fn over_tls_only_the_graph_s_hosts_are_heard() {
 
     let port = free_port();
     let endpoint = format!("tls/127.0.0.1:{port}");
-    let g = tls_graph(tmp.path(), port, &format!("[hosts.post]\nconnect = [\"{endpoint}\"]\n{}", tls(&ca, &post)), &format!("[hosts.ground]\nlisten = [\"{endpoint}\"]\n{}", tls(&ca, &ground)));
+    let g = tls_graph(
+        tmp.path(),
+        port,
+        &format!("[hosts.post]\nconnect = [\"{endpoint}\"]\n{}", tls(&ca, &post)),
+        &format!("[hosts.ground]\nlisten = [\"{endpoint}\"]\n{}", tls(&ca, &ground)),
+    );
 
     let strangers = [
         ("a plain TCP peer", Stranger::start(&format!("tcp/127.0.0.1:{port}"), None)),
-        ("a `ground` of another authority", Stranger::start(&endpoint, Some((&other_ca, &false_ground.0, &false_ground.1)))),
+        (
+            "a `ground` of another authority",
+            Stranger::start(&endpoint, Some((&other_ca, &false_ground.0, &false_ground.1))),
+        ),
         ("a certificate of no host", Stranger::start(&endpoint, Some((&ca, &mallory.0, &mallory.1)))),
     ];
     let (post, ground) = both(&g, tmp.path(), "ground", 0, |_, _| {});
@@ -589,7 +757,12 @@ fn poses_crossed(dir: &Path, post: &std::process::Output, ground: &std::process:
 
 /// A host's `tls = { ca, cert, key }`.
 fn tls(ca: &Path, (cert, key): &(PathBuf, PathBuf)) -> String {
-    format!("tls = {{ ca = {:?}, cert = {:?}, key = {:?} }}", ca.display().to_string(), cert.display().to_string(), key.display().to_string())
+    format!(
+        "tls = {{ ca = {:?}, cert = {:?}, key = {:?} }}",
+        ca.display().to_string(),
+        cert.display().to_string(),
+        key.display().to_string()
+    )
 }
 
 /// The demo over two hosts, its `[hosts.post]` and `[hosts.ground]` sections replaced by
@@ -597,7 +770,10 @@ fn tls(ca: &Path, (cert, key): &(PathBuf, PathBuf)) -> String {
 fn tls_graph(dir: &Path, port: u16, post: &str, ground: &str) -> PathBuf {
     let shipped = graph(dir, "configs/demo-two-hosts.toml", port, port);
     let text = std::fs::read_to_string(&shipped).unwrap();
-    let (post_was, ground_was) = (format!("[hosts.post]\nlisten = [\"tcp/127.0.0.1:{port}\"]"), format!("[hosts.ground]\nconnect = [\"tcp/127.0.0.1:{port}\"]"));
+    let (post_was, ground_was) = (
+        format!("[hosts.post]\nlisten = [\"tcp/127.0.0.1:{port}\"]"),
+        format!("[hosts.ground]\nconnect = [\"tcp/127.0.0.1:{port}\"]"),
+    );
     assert!(text.contains(&post_was) && text.contains(&ground_was), "the hosts' sections moved: {text}");
     let g = dir.join("tls.toml");
     std::fs::write(&g, text.replace(&post_was, post).replace(&ground_was, ground)).unwrap();
@@ -620,13 +796,26 @@ fn over_tls_a_host_gets_only_its_ports_and_acknowledges_only_for_itself() {
     let [post, ground, spare] = ["post", "ground", "spare"].map(|h| certificate(&pki, "ca", h, h));
     let port = free_port();
     let endpoint = format!("tls/127.0.0.1:{port}");
-    let g = tls_graph(tmp.path(), port, &format!("[hosts.post]\nlisten = [\"{endpoint}\"]\n{}", tls(&ca, &post)), &format!("[hosts.ground]\nconnect = [\"{endpoint}\"]\n{}\n\n[hosts.spare]\n{}", tls(&ca, &ground), tls(&ca, &spare)));
+    let g = tls_graph(
+        tmp.path(),
+        port,
+        &format!("[hosts.post]\nlisten = [\"{endpoint}\"]\n{}", tls(&ca, &post)),
+        &format!(
+            "[hosts.ground]\nconnect = [\"{endpoint}\"]\n{}\n\n[hosts.spare]\n{}",
+            tls(&ca, &ground),
+            tls(&ca, &spare)
+        ),
+    );
     let stranger = Stranger::start(&endpoint, Some((&ca, &spare.0, &spare.1)));
     let (post_out, ground_out) = both(&g, tmp.path(), "post", 0, |_, _| {});
     let (asked, answers, peers) = stranger.end();
     let (sent, got) = poses_crossed(tmp.path(), &post_out, &ground_out);
     assert!(sent["messages"].as_u64().unwrap() > 100, "{sent}");
-    assert_eq!((sent["messages"].clone(), got["lost"].as_u64()), (got["messages"].clone(), Some(0)), "post sent {sent}, ground got {got}");
+    assert_eq!(
+        (sent["messages"].clone(), got["lost"].as_u64()),
+        (got["messages"].clone(), Some(0)),
+        "post sent {sent}, ground got {got}"
+    );
     assert!(peers > 0, "`spare` got no link: the test shows TLS, not the access control");
     assert_eq!((asked, answers), (0, 0), "`spare` was asked {asked} questions and got {answers} answers");
 }
@@ -645,10 +834,15 @@ fn check_refuses_tls_that_could_not_work_and_says_what_to_do() {
     certificate(pki, "other-ca", "stray", "post");
     std::fs::write(pki.join("notes.txt"), "not a certificate\n").unwrap();
     // Signed without the recipe's extensions: openssl then makes an X.509 version 1 one.
-    openssl(pki, &["x509", "-req", "-in", "post.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-out", "old.pem", "-days", "2"]);
+    openssl(
+        pki,
+        &["x509", "-req", "-in", "post.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-out", "old.pem", "-days", "2"],
+    );
     let shipped = std::fs::read_to_string(repo("configs/demo-two-hosts.toml")).unwrap();
     let check = |post: &str, ground: &str| {
-        let text = shipped.replace("[hosts.post]\nlisten = [\"tcp/127.0.0.1:7447\"]", &format!("[hosts.post]\n{post}")).replace("[hosts.ground]\nconnect = [\"tcp/127.0.0.1:7447\"]", &format!("[hosts.ground]\n{ground}"));
+        let text = shipped
+            .replace("[hosts.post]\nlisten = [\"tcp/127.0.0.1:7447\"]", &format!("[hosts.post]\n{post}"))
+            .replace("[hosts.ground]\nconnect = [\"tcp/127.0.0.1:7447\"]", &format!("[hosts.ground]\n{ground}"));
         let g = pki.join("g.toml");
         std::fs::write(&g, text).unwrap();
         let out = run(&["check", g.to_str().unwrap()]);

@@ -30,12 +30,14 @@ fn code(text: &str) -> String {
 /// Every `crate::a::b` path in `code`, as (a, b).
 fn crate_paths(code: &str) -> Vec<(String, String)> {
     let ident = |s: &str| s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect::<String>();
-    code.match_indices("crate::").map(|(i, _)| {
-        let rest = &code[i + 7..];
-        let a = ident(rest);
-        let b = rest[a.len()..].strip_prefix("::").map(ident).unwrap_or_default();
-        (a, b)
-    }).collect()
+    code.match_indices("crate::")
+        .map(|(i, _)| {
+            let rest = &code[i + 7..];
+            let a = ident(rest);
+            let b = rest[a.len()..].strip_prefix("::").map(ident).unwrap_or_default();
+            (a, b)
+        })
+        .collect()
 }
 
 #[test]

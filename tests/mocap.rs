@@ -8,7 +8,16 @@ use posewatch_stages::study::mocap::{rigid_body, Nexus};
 
 use common::*;
 
-const BOX: [&str; 8] = ["boite:gauche_ext", "boite:gauche_int", "boite:droite_int", "boite:droite_ext", "boite:avant_gauche", "boite:avant_droit", "boite:arriere_droit", "boite:arriere_gauche"];
+const BOX: [&str; 8] = [
+    "boite:gauche_ext",
+    "boite:gauche_int",
+    "boite:droite_int",
+    "boite:droite_ext",
+    "boite:avant_gauche",
+    "boite:avant_droit",
+    "boite:arriere_droit",
+    "boite:arriere_gauche",
+];
 
 fn export() -> Nexus {
     let path = shared_data("mocap/nexus_markers.csv");
@@ -51,7 +60,11 @@ fn the_box_is_a_rigid_body_and_a_swapped_marker_is_caught() {
     let mut swapped = layout.clone();
     swapped.swap(0, 3);
     let bad: Vec<f64> = rigid_body(&n, &BOX, &swapped).unwrap().iter().flatten().map(|p| p.rms_m).collect();
-    let median = { let mut b = bad.clone(); b.sort_by(f64::total_cmp); b[b.len() / 2] };
+    let median = {
+        let mut b = bad.clone();
+        b.sort_by(f64::total_cmp);
+        b[b.len() / 2]
+    };
     assert!(median > 0.01, "median residual with two markers swapped: {median} m");
 }
 
@@ -61,7 +74,8 @@ fn the_box_is_a_rigid_body_and_a_swapped_marker_is_caught() {
 #[test]
 fn short_gaps_are_filled_and_long_ones_refused() {
     let mut n = export();
-    let m = (0..n.names.len()).find(|&i| n.tracks[i].iter().all(Option::is_some)).expect("a marker seen in every frame");
+    let m =
+        (0..n.names.len()).find(|&i| n.tracks[i].iter().all(Option::is_some)).expect("a marker seen in every frame");
     let original = n.tracks[m].clone();
     for f in 200..208 {
         n.tracks[m][f] = None;
@@ -78,13 +92,18 @@ fn short_gaps_are_filled_and_long_ones_refused() {
         assert!(err < 0.001, "frame {f}: filled {err} m off");
     }
     assert!(n.tracks[m][350].is_none(), "a 100-frame gap is not invented");
-    assert!(filled.refused.iter().any(|(name, start, len)| name == &n.names[m] && *start == 300 && *len == 100), "{:?}", filled.refused);
+    assert!(
+        filled.refused.iter().any(|(name, start, len)| name == &n.names[m] && *start == 300 && *len == 100),
+        "{:?}",
+        filled.refused
+    );
 }
 
 #[test]
 fn a_file_that_is_no_nexus_export_gets_a_clear_error() {
     let err = Nexus::parse("x.csv", "Frame,Sub Frame\n1,0\n").unwrap_err();
     assert!(err.contains("x.csv:1: expected `Trajectories`"), "{err}");
-    let err = Nexus::parse("y.csv", "Trajectories\n100\n,,a:b,,\nFrame,Sub Frame,X,Y,Z\n,,mm,mm,mm\n1,0,1,2,oops\n").unwrap_err();
+    let err = Nexus::parse("y.csv", "Trajectories\n100\n,,a:b,,\nFrame,Sub Frame,X,Y,Z\n,,mm,mm,mm\n1,0,1,2,oops\n")
+        .unwrap_err();
     assert!(err.contains("y.csv:6: marker a:b: expected X,Y,Z numbers"), "{err}");
 }

@@ -27,12 +27,18 @@ fn json(path: &std::path::Path) -> Value {
 fn two_posts_find_their_own_posts_and_combine() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let child = bin().args(["run", repo("configs/demo-two-posts.toml").to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let child = bin()
+        .args(["run", repo("configs/demo-two-posts.toml").to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let pid = child.id();
     let run = child.wait_with_output().unwrap();
     assert!(run.status.success(), "{}", text(&run.stderr));
     assert!(leftovers(pid).is_empty(), "{:?}", leftovers(pid));
-    let truth = [("post-a", [1.5, 0.3, -0.15], [181.0, 1.0, 22.5]), ("post-b", [1.35, 0.15, -0.15], [180.0, 0.0, 22.5])];
+    let truth =
+        [("post-a", [1.5, 0.3, -0.15], [181.0, 1.0, 22.5]), ("post-b", [1.35, 0.15, -0.15], [180.0, 0.0, 22.5])];
     let mut drone = Vec::new();
     for (post, xyz, rpy) in truth {
         let c = json(&out.join(post).join("compare.json"));
@@ -40,7 +46,8 @@ fn two_posts_find_their_own_posts_and_combine() {
         let dist = (0..3).map(|k| (f(&o[k]) - xyz[k]).powi(2)).sum::<f64>().sqrt();
         assert!(dist < 0.05, "{post}: offset {o} against {xyz:?}: {:.1} mm", dist * 1e3);
         // The same rotation as roll, pitch, yaw may read 181° as −179°.
-        let r = posewatch_stages::maths::geometry::pose([0.0; 3], rpy).inverse() * posewatch_stages::maths::geometry::pose([0.0; 3], [f(&o[3]), f(&o[4]), f(&o[5])]);
+        let r = posewatch_stages::maths::geometry::pose([0.0; 3], rpy).inverse()
+            * posewatch_stages::maths::geometry::pose([0.0; 3], [f(&o[3]), f(&o[4]), f(&o[5])]);
         assert!(r.rotation.angle().to_degrees() < 1.0, "{post}: offset {o} against {rpy:?}");
         assert!(f(&c["time_offset_s"]).abs() < 0.5, "{post}: clock offset {}", c["time_offset_s"]);
         assert!(f(&c["in_range_fraction"]) > 0.9, "{post}: {} in the error model's range", c["in_range_fraction"]);
@@ -53,13 +60,24 @@ fn two_posts_find_their_own_posts_and_combine() {
     let combined = &r["combined"];
     assert_eq!(r["posts"].as_array().unwrap().len(), 2);
     let seen_by = &combined["instants_seen_by_posts"];
-    assert!(f(&seen_by[1]) > 0.8 * f(&combined["instants"]), "instants seen by both posts: {seen_by} of {}", combined["instants"]);
+    assert!(
+        f(&seen_by[1]) > 0.8 * f(&combined["instants"]),
+        "instants seen by both posts: {seen_by} of {}",
+        combined["instants"]
+    );
     for d in 0..6 {
         let posts: Vec<f64> = drone.iter().map(|c| f(&c["drone_sigma"][d])).collect();
         let fused = f(&combined["drone_sigma"][d]);
-        assert!(posts.iter().all(|p| (p / fused - 1.0).abs() < 0.1), "dimension {d}: drone σ {posts:?} per post, {fused} combined");
+        assert!(
+            posts.iter().all(|p| (p / fused - 1.0).abs() < 0.1),
+            "dimension {d}: drone σ {posts:?} per post, {fused} combined"
+        );
         let cam = drone.iter().map(|c| f(&c["camera_sigma"][d])).fold(f64::INFINITY, f64::min);
-        assert!(f(&combined["camera_sigma"][d]) < 0.9 * cam, "dimension {d}: camera σ {} combined, the better post {cam}", combined["camera_sigma"][d]);
+        assert!(
+            f(&combined["camera_sigma"][d]) < 0.9 * cam,
+            "dimension {d}: camera σ {} combined, the better post {cam}",
+            combined["camera_sigma"][d]
+        );
     }
     for post in ["post-a", "post-b"] {
         assert!(out.join(post).join("report.html").is_file(), "{post}'s own report");

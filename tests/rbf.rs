@@ -28,11 +28,25 @@ fn samples(n: usize, seed: u64, scale: f64, shift: f64) -> (Vec<Vec<f64>>, Vec<V
         .unzip()
 }
 
-fn train(dir: &std::path::Path, inputs: &[Vec<f64>], targets: &[Vec<f64>], extra: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
+fn train(
+    dir: &std::path::Path,
+    inputs: &[Vec<f64>],
+    targets: &[Vec<f64>],
+    extra: &[&str],
+) -> (std::path::PathBuf, serde_json::Value) {
     let (x, t, model) = (dir.join("x.csv"), dir.join("t.csv"), dir.join("model.json"));
     write(&x, "x,y", inputs);
     write(&t, "a,b", targets);
-    let mut args = vec!["rbf", "train", "--inputs", x.to_str().unwrap(), "--targets", t.to_str().unwrap(), "--out", model.to_str().unwrap()];
+    let mut args = vec![
+        "rbf",
+        "train",
+        "--inputs",
+        x.to_str().unwrap(),
+        "--targets",
+        t.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+    ];
     args.extend(extra);
     let out = run(&args);
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -43,7 +57,16 @@ fn train(dir: &std::path::Path, inputs: &[Vec<f64>], targets: &[Vec<f64>], extra
 fn predict(dir: &std::path::Path, model: &std::path::Path, inputs: &[Vec<f64>]) -> Vec<Vec<f64>> {
     let (x, y) = (dir.join("px.csv"), dir.join("py.csv"));
     write(&x, "x,y", inputs);
-    let out = run(&["rbf", "predict", "--model", model.to_str().unwrap(), "--inputs", x.to_str().unwrap(), "--out", y.to_str().unwrap()]);
+    let out = run(&[
+        "rbf",
+        "predict",
+        "--model",
+        model.to_str().unwrap(),
+        "--inputs",
+        x.to_str().unwrap(),
+        "--out",
+        y.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let (header, rows) = csv(&y);
     assert_eq!(header, vec!["a", "b"]);
@@ -58,7 +81,8 @@ fn all_neurons_interpolate_and_the_error_never_grows() {
     let dir = tempfile::tempdir().unwrap();
     let (x, t) = samples(30, 1, 1.0, 0.0);
     let (model, m) = train(dir.path(), &x, &t, &["--spread", "1.0", "--max-neurons", "30"]);
-    let history: Vec<f64> = m["network"]["mse_history"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let history: Vec<f64> =
+        m["network"]["mse_history"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     assert_eq!(history.len(), 31, "0 to 30 neurons");
     assert!(history.windows(2).all(|w| w[1] <= w[0] * (1.0 + 1e-9) + 1e-15), "{history:?}");
     assert!(history[30] < 1e-12, "MSE with every sample a neuron: {}", history[30]);
@@ -94,7 +118,8 @@ fn minmax_makes_the_network_blind_to_the_inputs_units() {
     let dir = tempfile::tempdir().unwrap();
     let (x, t) = samples(100, 4, 1.0, 0.0);
     let (xs, _) = samples(100, 4, 1000.0, 50.0);
-    let (a, _) = train(&dir.path().join("."), &x, &t, &["--spread", "0.8", "--max-neurons", "20", "--normalize", "minmax"]);
+    let (a, _) =
+        train(&dir.path().join("."), &x, &t, &["--spread", "0.8", "--max-neurons", "20", "--normalize", "minmax"]);
     let a2 = dir.path().join("a.json");
     std::fs::rename(&a, &a2).unwrap();
     let (b, _) = train(dir.path(), &xs, &t, &["--spread", "0.8", "--max-neurons", "20", "--normalize", "minmax"]);
@@ -113,13 +138,43 @@ fn bad_csvs_get_clear_errors_and_exit_2() {
     std::fs::write(&x, "x,y\n1,2\n3,oops\n").unwrap();
     std::fs::write(&t, "a\n1\n2\n").unwrap();
     let model = dir.path().join("m.json");
-    let out = run(&["rbf", "train", "--inputs", x.to_str().unwrap(), "--targets", t.to_str().unwrap(), "--spread", "1", "--max-neurons", "2", "--out", model.to_str().unwrap()]);
+    let out = run(&[
+        "rbf",
+        "train",
+        "--inputs",
+        x.to_str().unwrap(),
+        "--targets",
+        t.to_str().unwrap(),
+        "--spread",
+        "1",
+        "--max-neurons",
+        "2",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains(&format!("{}:3: expected 2 numbers", x.display())), "{}", text(&out.stderr));
     std::fs::write(&x, "x,y\n1,2\n3,4\n5,6\n").unwrap();
-    let out = run(&["rbf", "train", "--inputs", x.to_str().unwrap(), "--targets", t.to_str().unwrap(), "--spread", "1", "--max-neurons", "2", "--out", model.to_str().unwrap()]);
+    let out = run(&[
+        "rbf",
+        "train",
+        "--inputs",
+        x.to_str().unwrap(),
+        "--targets",
+        t.to_str().unwrap(),
+        "--spread",
+        "1",
+        "--max-neurons",
+        "2",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("has 3 samples") && text(&out.stderr).contains("has 2"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("has 3 samples") && text(&out.stderr).contains("has 2"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 /// The same training against a line-by-line numpy transcription of newrb
@@ -132,12 +187,19 @@ fn training_matches_a_transcription_of_newrb() {
     let (_, m) = train(dir.path(), &x, &t, &["--spread", "0.9", "--max-neurons", "25"]);
     let peer = std::process::Command::new("python3")
         .arg(repo("tests/peers/newrb.py"))
-        .args([dir.path().join("x.csv").to_str().unwrap(), dir.path().join("t.csv").to_str().unwrap(), "0.9", "25", "0"])
+        .args([
+            dir.path().join("x.csv").to_str().unwrap(),
+            dir.path().join("t.csv").to_str().unwrap(),
+            "0.9",
+            "25",
+            "0",
+        ])
         .output()
         .unwrap();
     assert!(peer.status.success(), "{}", text(&peer.stderr));
     let theirs: serde_json::Value = serde_json::from_slice(&peer.stdout).unwrap();
-    let ours_h: Vec<f64> = m["network"]["mse_history"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let ours_h: Vec<f64> =
+        m["network"]["mse_history"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     let theirs_h: Vec<f64> = theirs["mse_history"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     assert_eq!(ours_h.len(), theirs_h.len());
     for (a, b) in ours_h.iter().zip(&theirs_h) {
@@ -145,7 +207,12 @@ fn training_matches_a_transcription_of_newrb() {
     }
     // Our centres are stored as points; theirs as sample indices. (To 1e-12: serde_json's
     // default parser may read the last digit of a float one unit off.)
-    let centres: Vec<Vec<f64>> = m["network"]["centres"].as_array().unwrap().iter().map(|c| c.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()).collect();
+    let centres: Vec<Vec<f64>> = m["network"]["centres"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect())
+        .collect();
     for (c, i) in centres.iter().zip(theirs["centres"].as_array().unwrap()) {
         let sample = &x[i.as_u64().unwrap() as usize];
         assert!(c.iter().zip(sample).all(|(a, b)| (a - b).abs() < 1e-12), "centre {c:?}, sample {sample:?}");

@@ -19,7 +19,12 @@ fn schema_text() -> String {
 
 /// The peer's errors for each file, in order.
 fn peer(schema: &Path, files: &[&Path]) -> Vec<Vec<String>> {
-    let out = Command::new("python3").arg(repo("tests/peers/jsonschema_check.py")).arg(schema).args(files).output().expect("python3 runs");
+    let out = Command::new("python3")
+        .arg(repo("tests/peers/jsonschema_check.py"))
+        .arg(schema)
+        .args(files)
+        .output()
+        .expect("python3 runs");
     assert!(out.status.success(), "jsonschema_check.py: {}", text(&out.stderr));
     text(&out.stdout)
         .lines()
@@ -35,7 +40,10 @@ fn peer(schema: &Path, files: &[&Path]) -> Vec<Vec<String>> {
 #[test]
 fn the_shipped_schema_is_current() {
     let shipped = std::fs::read_to_string(repo("configs/posewatch.schema.json")).unwrap();
-    assert!(shipped == schema_text(), "configs/posewatch.schema.json is stale: run `posewatch schema > configs/posewatch.schema.json`");
+    assert!(
+        shipped == schema_text(),
+        "configs/posewatch.schema.json is stale: run `posewatch schema > configs/posewatch.schema.json`"
+    );
 }
 
 /// docs/cli.md and docs/stage-kinds.md are what `posewatch docs` makes now: an option or a
@@ -54,7 +62,12 @@ fn the_reference_pages_are_current() {
 #[test]
 fn the_architecture_names_every_stage_kind() {
     let page = std::fs::read_to_string(repo("ARCHITECTURE.md")).unwrap();
-    let missing: Vec<&str> = posewatch_stages::registry().kinds().iter().map(|k| k.name).filter(|n| !page.contains(&format!("`{n}`"))).collect();
+    let missing: Vec<&str> = posewatch_stages::registry()
+        .kinds()
+        .iter()
+        .map(|k| k.name)
+        .filter(|n| !page.contains(&format!("`{n}`")))
+        .collect();
     assert!(missing.is_empty(), "ARCHITECTURE.md does not name the kinds {missing:?}");
 }
 
@@ -62,7 +75,12 @@ fn the_architecture_names_every_stage_kind() {
 #[test]
 fn the_documents_links_lead_somewhere() {
     let mut pages = vec![repo("README.md"), repo("ARCHITECTURE.md")];
-    pages.extend(std::fs::read_dir(repo("docs")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "md")));
+    pages.extend(
+        std::fs::read_dir(repo("docs"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "md")),
+    );
     let mut broken = Vec::new();
     for page in &pages {
         let body = std::fs::read_to_string(page).unwrap();
@@ -88,7 +106,11 @@ fn every_parameter_is_described() {
     assert_eq!(kinds.len(), posewatch_stages::registry().kinds().len());
     for k in kinds {
         for (name, p) in k["properties"].as_object().unwrap() {
-            assert!(p.get("description").and_then(|d| d.as_str()).is_some_and(|d| !d.is_empty()), "{}.{name} has no description", k["title"]);
+            assert!(
+                p.get("description").and_then(|d| d.as_str()).is_some_and(|d| !d.is_empty()),
+                "{}.{name} has no description",
+                k["title"]
+            );
         }
     }
 }
@@ -101,7 +123,10 @@ fn a_peer_validator_agrees_with_check() {
     let dir = tempfile::tempdir().unwrap();
     let schema = dir.path().join("schema.json");
     std::fs::write(&schema, schema_text()).unwrap();
-    let shipped: Vec<_> = ["demo", "demo-two-hosts", "demo-two-posts", "flight-replay", "live", "live-replay", "hd"].iter().map(|g| repo(&format!("configs/{g}.toml"))).collect();
+    let shipped: Vec<_> = ["demo", "demo-two-hosts", "demo-two-posts", "flight-replay", "live", "live-replay", "hd"]
+        .iter()
+        .map(|g| repo(&format!("configs/{g}.toml")))
+        .collect();
     for (g, errors) in shipped.iter().zip(peer(&schema, &shipped.iter().map(|p| p.as_path()).collect::<Vec<_>>())) {
         assert!(errors.is_empty(), "{}: {errors:?}", g.display());
     }
@@ -116,11 +141,15 @@ fn a_peer_validator_agrees_with_check() {
         ("unknown input", good.replace("inputs.frames", "inputs.images")),
         ("missing parameter", good.replace("board = \"4x5\"\n", "")),
     ];
-    let files: Vec<_> = mistakes.iter().enumerate().map(|(i, (_, g))| {
-        let f = dir.path().join(format!("g{i}.toml"));
-        std::fs::write(&f, g).unwrap();
-        f
-    }).collect();
+    let files: Vec<_> = mistakes
+        .iter()
+        .enumerate()
+        .map(|(i, (_, g))| {
+            let f = dir.path().join(format!("g{i}.toml"));
+            std::fs::write(&f, g).unwrap();
+            f
+        })
+        .collect();
     let verdicts = peer(&schema, &files.iter().map(|p| p.as_path()).collect::<Vec<_>>());
     for (((what, _), file), errors) in mistakes.iter().zip(&files).zip(verdicts) {
         let checked = run(&["check", file.to_str().unwrap()]);

@@ -21,7 +21,11 @@ fn number(row: &Value, key: &str) -> f64 {
 
 fn twins_left() -> Vec<String> {
     let tmp = std::env::temp_dir();
-    let mut v: Vec<String> = std::fs::read_dir(&tmp).unwrap().filter_map(|e| e.ok()?.file_name().into_string().ok()).filter(|n| n.starts_with("posewatch-stereo-twin-")).collect();
+    let mut v: Vec<String> = std::fs::read_dir(&tmp)
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with("posewatch-stereo-twin-"))
+        .collect();
     v.sort();
     v
 }
@@ -35,7 +39,8 @@ fn the_model_s_corners_are_the_photographs_least_spread_and_the_rest_is_the_boar
     assert!(out.status.success(), "{}{}", text(&out.stdout), text(&out.stderr));
     let doc: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = doc["stereo"].as_array().unwrap();
-    let (photo_subpix, photo_model) = (row(rows, "photographs", "subpix", "equal"), row(rows, "photographs", "model", "1/(σ²+σ̃²)"));
+    let (photo_subpix, photo_model) =
+        (row(rows, "photographs", "subpix", "equal"), row(rows, "photographs", "model", "1/(σ²+σ̃²)"));
     let (twin_subpix, twin_model) = (row(rows, "twin", "subpix", "equal"), row(rows, "twin", "model", "1/(σ²+σ̃²)"));
     for r in [photo_subpix, twin_subpix] {
         assert_eq!(r["pairs"], 13, "all 13 pairs measured: {r}");
@@ -54,13 +59,20 @@ fn the_model_s_corners_are_the_photographs_least_spread_and_the_rest_is_the_boar
     // each run). The bounds are twice that, and still a tenth of the photographs' spread.
     let (t, r) = (number(twin_model, "spread_t_mm"), number(twin_model, "spread_r_deg"));
     assert!(t < 0.15 && r < 0.025, "the twin's spread with the model: {t} mm, {r}°");
-    assert!(t < 0.6 * number(twin_subpix, "spread_t_mm"), "the twin: the model {t} mm against cornerSubPix {}", number(twin_subpix, "spread_t_mm"));
+    assert!(
+        t < 0.6 * number(twin_subpix, "spread_t_mm"),
+        "the twin: the model {t} mm against cornerSubPix {}",
+        number(twin_subpix, "spread_t_mm")
+    );
     // And the pairs' mean is the truth the twin was drawn with: 0.037 mm and 0.008° off it.
     let (bt, br) = (number(twin_model, "mean_off_truth_t_mm"), number(twin_model, "mean_off_truth_r_deg"));
     assert!(bt < 0.1 && br < 0.02, "the twin's mean T_left_right off its truth by {bt} mm, {br}°");
     // The poses' own covariances predict the twin's spread: 0.082 mm for 0.071 measured.
     let predicted = number(twin_model, "predicted_spread_t_mm");
-    assert!((0.67..1.5).contains(&(t / predicted)), "the twin's spread {t} mm against the {predicted} its poses' σ predict");
+    assert!(
+        (0.67..1.5).contains(&(t / predicted)),
+        "the twin's spread {t} mm against the {predicted} its poses' σ predict"
+    );
 
     // Each photograph's own noise is not shared by the other of its pair (the twin: 0.02);
     // on the photographs three quarters of the model's residual is (0.75): something both

@@ -25,7 +25,28 @@ fn session() -> &'static Path {
     DIR.get_or_init(|| {
         let dir = shared_dir();
         let camera = repo("configs/camera_640x480.yml");
-        let out = run(&["synth", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "study", "--near", "1.3", "--far", "2.3", "--seconds", "30", "--format", "both", "--mocap", "--out", dir.to_str().unwrap()]);
+        let out = run(&[
+            "synth",
+            "--camera",
+            camera.to_str().unwrap(),
+            "--board",
+            "4x5",
+            "--square",
+            "0.1",
+            "--trajectory",
+            "study",
+            "--near",
+            "1.3",
+            "--far",
+            "2.3",
+            "--seconds",
+            "30",
+            "--format",
+            "both",
+            "--mocap",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
         assert!(out.status.success(), "{}", text(&out.stderr));
         dir
     })
@@ -89,7 +110,10 @@ fn the_study_recovers_focal_length_time_offset_and_both_transforms() {
     }
     let dt = (f(&s["time_offset_s"]) - f(&t["time_offset_s"])).abs();
     assert!(dt < 0.001, "time offset off by {:.2} ms", dt * 1e3);
-    for (got, want) in [(&s["transforms"]["camera_markers_camera"], &t["marker_camera"]), (&s["transforms"]["board_markers_board"]["pose"], &t["marker_board"])] {
+    for (got, want) in [
+        (&s["transforms"]["camera_markers_camera"], &t["marker_camera"]),
+        (&s["transforms"]["board_markers_board"]["pose"], &t["marker_board"]),
+    ] {
         let (d, a) = pose_gap(got, want);
         assert!(d < 0.002 && a < 0.2, "{got} against {want}: {:.2} mm, {a:.3}°", d * 1e3);
     }
@@ -123,7 +147,10 @@ fn errors_are_the_cameras_errors_against_the_truth() {
     let mut want = vec!["source".to_string(), "t_video_s".into()];
     want.extend(cols("cam"));
     want.extend(cols("ref"));
-    want.extend(["err_x_m", "err_y_m", "err_z_m", "err_roll_deg", "err_pitch_deg", "err_yaw_deg", "distance_m"].map(String::from));
+    want.extend(
+        ["err_x_m", "err_y_m", "err_z_m", "err_roll_deg", "err_pitch_deg", "err_yaw_deg", "distance_m"]
+            .map(String::from),
+    );
     want.extend(cols("pose_sigma"));
     want.extend(cols("ref_sigma"));
     want.push("role".into());
@@ -133,16 +160,28 @@ fn errors_are_the_cameras_errors_against_the_truth() {
     let num = |r: &[String], i: usize| r[i].parse::<f64>().unwrap();
     let (mut true_err, mut ref_err): (Vec<[f64; 6]>, Vec<[f64; 6]>) = (Vec::new(), Vec::new());
     for r in &rows {
-        let truth = truth_rows.iter().find(|t| t[col(&thead, "source")] == r[0]).unwrap_or_else(|| panic!("frame {} not in truth.csv", r[0]));
+        let truth = truth_rows
+            .iter()
+            .find(|t| t[col(&thead, "source")] == r[0])
+            .unwrap_or_else(|| panic!("frame {} not in truth.csv", r[0]));
         let tr = |n: &str| num(truth, col(&thead, n));
         let true_t = Vector3::new(tr("tx_m"), tr("ty_m"), tr("tz_m"));
         let true_r = rot(&serde_json::json!([tr("roll_deg"), tr("pitch_deg"), tr("yaw_deg")]));
         let get = |n: &str| num(r, col(&head, n));
         let ref_t = Vector3::new(get("ref_tx_m"), get("ref_ty_m"), get("ref_tz_m"));
         let ref_r = rot(&serde_json::json!([get("ref_roll_deg"), get("ref_pitch_deg"), get("ref_yaw_deg")]));
-        assert!((ref_t - true_t).norm() < 0.001 && ref_r.angle_to(&true_r).to_degrees() < 0.15, "frame {}: reference {:.2} mm, {:.3}° from the truth", r[0], (ref_t - true_t).norm() * 1e3, ref_r.angle_to(&true_r).to_degrees());
+        assert!(
+            (ref_t - true_t).norm() < 0.001 && ref_r.angle_to(&true_r).to_degrees() < 0.15,
+            "frame {}: reference {:.2} mm, {:.3}° from the truth",
+            r[0],
+            (ref_t - true_t).norm() * 1e3,
+            ref_r.angle_to(&true_r).to_degrees()
+        );
         for (k, c) in ["tx_m", "ty_m", "tz_m"].iter().enumerate() {
-            assert!((get(&format!("cam_{c}")) - get(&format!("ref_{c}")) - get(["err_x_m", "err_y_m", "err_z_m"][k])).abs() < 1e-6);
+            assert!(
+                (get(&format!("cam_{c}")) - get(&format!("ref_{c}")) - get(["err_x_m", "err_y_m", "err_z_m"][k])).abs()
+                    < 1e-6
+            );
         }
         let cam_r = rot(&serde_json::json!([get("cam_roll_deg"), get("cam_pitch_deg"), get("cam_yaw_deg")]));
         let e = (true_r.inverse() * cam_r).euler_angles();
@@ -164,7 +203,10 @@ fn errors_are_the_cameras_errors_against_the_truth() {
         let i = col(&head, c);
         let rms = (rows.iter().map(|r| num(r, i).powi(2)).sum::<f64>() / rows.len() as f64).sqrt();
         let measured = sd(&ref_err, d);
-        assert!((rms / measured - 1.0).abs() < 0.25, "dimension {d}: the study's reference σ {rms} against {measured} measured against the truth");
+        assert!(
+            (rms / measured - 1.0).abs() < 0.25,
+            "dimension {d}: the study's reference σ {rms} against {measured} measured against the truth"
+        );
     }
     for d in 0..6 {
         let (cam, reference, got) = (sd(&true_err, d), sd(&ref_err, d), f(&s["error_std"][d]));
@@ -205,7 +247,8 @@ fn the_error_model_is_written_for_the_error_model_stage() {
         assert_eq!(s["model"]["test"][key]["coverage_2sigma"].as_array().unwrap().len(), 6, "{key}");
     }
     // Another version's file is refused by name.
-    let text = std::fs::read_to_string(out.join("error_model.json")).unwrap().replacen("\"version\": 4", "\"version\": 99", 1);
+    let text =
+        std::fs::read_to_string(out.join("error_model.json")).unwrap().replacen("\"version\": 4", "\"version\": 99", 1);
     std::fs::write(out.join("v99.json"), text).unwrap();
     let e = posewatch_stages::study::error_model::ErrorModel::load(&out.join("v99.json")).unwrap_err();
     assert!(e.contains("v99.json") && e.contains("version"), "{e}");
@@ -216,7 +259,8 @@ fn the_error_model_is_written_for_the_error_model_stage() {
 /// lands on the targets.
 #[test]
 fn tilt_sync_video_input_and_block_averages() {
-    let config = study_file("tilt", &[("frames = \"frames/*.png\"", "video = \"video.avi\"")], "[sync]\nmethod = \"tilt\"\n");
+    let config =
+        study_file("tilt", &[("frames = \"frames/*.png\"", "video = \"video.avi\"")], "[sync]\nmethod = \"tilt\"\n");
     let text = std::fs::read_to_string(&config).unwrap().replace("vicon = ", "resample = \"average\"\nvicon = ");
     std::fs::write(&config, text).unwrap();
     let (s, _) = study(&config, "tilt");
@@ -257,12 +301,25 @@ fn bad_input_is_named() {
     let e = failing(&study_file("longgap", &[("vicon = \"vicon.csv\"", "vicon = \"long_gap.csv\"")], ""));
     assert!(e.contains("long_gap.csv:3001") && e.contains("Board:B2") && e.contains("too long to fill"), "{e}");
     // Allowed to stay open, the board's other three markers carry those frames.
-    let (s, _) = study(&study_file("longgap_skip", &[("vicon = \"vicon.csv\"", "vicon = \"long_gap.csv\"")], "[mocap]\nlong_gaps = \"skip\"\n"), "longgap_skip");
+    let (s, _) = study(
+        &study_file(
+            "longgap_skip",
+            &[("vicon = \"vicon.csv\"", "vicon = \"long_gap.csv\"")],
+            "[mocap]\nlong_gaps = \"skip\"\n",
+        ),
+        "longgap_skip",
+    );
     assert_eq!(s["mocap"]["open_gaps"], 1);
     // A session that cannot give a uniform training set at the p asked for, in any box of its
     // poses: refused, the dimension named, with the sizes tried down to min_samples.
     let e = failing(&study_file("notuniform", &[], "min_p = 0.99999\n"));
-    assert!(e.contains("no uniform training set in any box") && e.contains("with 100 samples") && e.contains("cam_") && e.contains("below min_p"), "{e}");
+    assert!(
+        e.contains("no uniform training set in any box")
+            && e.contains("with 100 samples")
+            && e.contains("cam_")
+            && e.contains("below min_p"),
+        "{e}"
+    );
     // min_p must be a p-value.
     for bad in ["0", "1.5", "-0.2"] {
         let e = failing(&study_file(&format!("min_p_{bad}"), &[], &format!("min_p = {bad}\n")));
@@ -290,14 +347,32 @@ fn bad_input_is_named() {
 #[test]
 fn a_study_of_the_smoothed_track() {
     let (_, raw) = study(&study_file("raw-track", &[], ""), "raw-track");
-    let (_, smoothed) = study(&study_file("smoothed-track", &[("fps = ", "smooth_s = 0.2\nfps = ")], ""), "smoothed-track");
+    let (_, smoothed) =
+        study(&study_file("smoothed-track", &[("fps = ", "smooth_s = 0.2\nfps = ")], ""), "smoothed-track");
     let (thead, truth_rows) = csv(&session().join("truth.csv"));
     let col = |h: &[String], n: &str| h.iter().position(|c| c == n).unwrap_or_else(|| panic!("no column {n}"));
-    let truth: std::collections::HashMap<String, Vector3<f64>> = truth_rows.iter().map(|t| (t[col(&thead, "source")].clone(), Vector3::new(t[col(&thead, "tx_m")].parse().unwrap(), t[col(&thead, "ty_m")].parse().unwrap(), t[col(&thead, "tz_m")].parse().unwrap()))).collect();
+    let truth: std::collections::HashMap<String, Vector3<f64>> = truth_rows
+        .iter()
+        .map(|t| {
+            (
+                t[col(&thead, "source")].clone(),
+                Vector3::new(
+                    t[col(&thead, "tx_m")].parse().unwrap(),
+                    t[col(&thead, "ty_m")].parse().unwrap(),
+                    t[col(&thead, "tz_m")].parse().unwrap(),
+                ),
+            )
+        })
+        .collect();
     let rms = |dir: &Path| {
         let (head, rows) = csv(&dir.join("errors.csv"));
         let get = |r: &[String], n: &str| r[col(&head, n)].parse::<f64>().unwrap();
-        let sum: f64 = rows.iter().map(|r| (Vector3::new(get(r, "cam_tx_m"), get(r, "cam_ty_m"), get(r, "cam_tz_m")) - truth[&r[0]]).norm_squared()).sum();
+        let sum: f64 = rows
+            .iter()
+            .map(|r| {
+                (Vector3::new(get(r, "cam_tx_m"), get(r, "cam_ty_m"), get(r, "cam_tz_m")) - truth[&r[0]]).norm_squared()
+            })
+            .sum();
         ((sum / rows.len() as f64).sqrt(), rows.len())
     };
     let ((r, n_raw), (s, n_smoothed)) = (rms(&raw), rms(&smoothed));

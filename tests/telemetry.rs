@@ -10,7 +10,11 @@ fn data(name: &str) -> std::path::PathBuf {
 }
 
 fn peer(script: &str, args: &[&str]) -> Vec<u8> {
-    let out = std::process::Command::new("python3").arg(repo(&format!("tests/peers/{script}"))).args(args).output().expect("python3 runs");
+    let out = std::process::Command::new("python3")
+        .arg(repo(&format!("tests/peers/{script}")))
+        .args(args)
+        .output()
+        .expect("python3 runs");
     assert!(out.status.success(), "{script}: {}", text(&out.stderr));
     out.stdout
 }
@@ -63,11 +67,17 @@ fn real_pixhawk_logs_decode_as_pymavlink_reads_them() {
         std::fs::write(&theirs, peer("pymavlink_decode.py", &[log.to_str().unwrap()])).unwrap();
         let (header, a) = csv(&ours);
         let (_, b) = csv(&theirs);
-        assert_eq!(header.join(","), "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m");
+        assert_eq!(
+            header.join(","),
+            "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m"
+        );
         assert!(a.len() > 6000, "{name}: {} rows", a.len());
         assert_same_rows(&a, &b, name);
         let summary = text(&out.stdout);
-        assert!(summary.contains("ATTITUDE") && summary.contains("bad bytes") && summary.contains("CRC errors"), "{summary}");
+        assert!(
+            summary.contains("ATTITUDE") && summary.contains("bad bytes") && summary.contains("CRC errors"),
+            "{summary}"
+        );
     }
 }
 
@@ -118,7 +128,12 @@ fn input_that_is_no_log_gets_a_clear_error_and_exit_2() {
     std::fs::write(&text_file, "this is not a telemetry log\n".repeat(50)).unwrap();
     let out = decode(&text_file, &dir.path().join("o.csv"));
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains(&format!("{}: no MAVLink packet in 1400 bytes: not a telemetry log", text_file.display())), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr)
+            .contains(&format!("{}: no MAVLink packet in 1400 bytes: not a telemetry log", text_file.display())),
+        "{}",
+        text(&out.stderr)
+    );
     let missing = dir.path().join("missing.tlog");
     let out = decode(&missing, &dir.path().join("o.csv"));
     assert_eq!(out.status.code(), Some(2));
@@ -186,7 +201,8 @@ fn simulate(extra: &str, seconds: f64) -> (std::collections::HashMap<String, Vec
     assert!(out.status.success(), "{}", text(&out.stderr));
     let (header, truth) = csv(&out_dir.join("sim_truth.csv"));
     assert_eq!(header.join(","), "t_s,time_boot_ms,north_m,east_m,down_m,roll_deg,pitch_deg,yaw_deg");
-    let truth = truth.into_iter().map(|r| (r[1].clone(), r[2..].iter().map(|v| v.parse().unwrap()).collect())).collect();
+    let truth =
+        truth.into_iter().map(|r| (r[1].clone(), r[2..].iter().map(|v| v.parse().unwrap()).collect())).collect();
     (truth, csv(&out_dir.join("quad.csv")).1)
 }
 
@@ -199,9 +215,18 @@ fn the_simulated_quadcopter_carries_the_configured_error_at_pixhawk_rates() {
     let (truth, quad) = simulate("sim_bias_m = \"0.1,-0.05,0.02\"\nsim_noise_m = \"0.15,0.15,0.15\"\nsim_bias_deg = \"1,0,-2\"\nsim_noise_deg = \"3.27,1.9,2.0\"", 60.0);
     let (att, pos): (Vec<&Vec<String>>, Vec<&Vec<String>>) = quad.iter().partition(|r| r[2] == "1");
     assert_eq!((att.len(), pos.len()), (12000, 3000));
-    let check = |rows: &[&Vec<String>], cols: [usize; 3], truth_cols: [usize; 3], scale: f64, bias: [f64; 3], sigma: [f64; 3]| {
+    let check = |rows: &[&Vec<String>],
+                 cols: [usize; 3],
+                 truth_cols: [usize; 3],
+                 scale: f64,
+                 bias: [f64; 3],
+                 sigma: [f64; 3]| {
         for k in 0..3 {
-            let e: Vec<f64> = rows.iter().map(|r| r[cols[k]].parse::<f64>().unwrap() * scale - truth[&r[1]][truth_cols[k]]).map(|d| if scale != 1.0 { (d + 180.0).rem_euclid(360.0) - 180.0 } else { d }).collect();
+            let e: Vec<f64> = rows
+                .iter()
+                .map(|r| r[cols[k]].parse::<f64>().unwrap() * scale - truth[&r[1]][truth_cols[k]])
+                .map(|d| if scale != 1.0 { (d + 180.0).rem_euclid(360.0) - 180.0 } else { d })
+                .collect();
             let n = e.len() as f64;
             let mean = e.iter().sum::<f64>() / n;
             let sd = (e.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
@@ -225,7 +250,12 @@ fn the_simulated_position_lags_by_the_configured_delay() {
         let Some(past) = t.checked_sub(200).and_then(|p| truth.get(&p.to_string())) else { continue };
         for k in 0..3 {
             let got: f64 = r[6 + k].parse().unwrap();
-            assert!((got - past[k]).abs() < 1e-6, "at {t} ms axis {k}: {got} against the truth {} at {} ms", past[k], t - 200);
+            assert!(
+                (got - past[k]).abs() < 1e-6,
+                "at {t} ms axis {k}: {got} against the truth {} at {} ms",
+                past[k],
+                t - 200
+            );
         }
         checked += 1;
     }
@@ -303,13 +333,25 @@ const FAKETIME: &str = "/usr/lib/x86_64-linux-gnu/faketime/libfaketimeMT.so.1";
 /// NTP leaves it. The step is checked to be real under it first, with a probe.
 fn stepped_clock(after_s: u32) -> (Vec<(&'static str, String)>, u32) {
     assert!(std::path::Path::new(FAKETIME).is_file(), "{FAKETIME} is missing: tools/setup installs faketime");
-    let env = vec![("LD_PRELOAD", FAKETIME.to_string()), ("FAKETIME", "-10".into()), ("FAKETIME_START_AFTER_SECONDS", after_s.to_string()), ("FAKETIME_DONT_FAKE_MONOTONIC", "1".into())];
+    let env = vec![
+        ("LD_PRELOAD", FAKETIME.to_string()),
+        ("FAKETIME", "-10".into()),
+        ("FAKETIME_START_AFTER_SECONDS", after_s.to_string()),
+        ("FAKETIME_DONT_FAKE_MONOTONIC", "1".into()),
+    ];
     let probe = format!("import time\nt0 = time.monotonic(); a = time.time()\nwhile time.monotonic() - t0 < {after_s} + 0.5: b = time.time()\nprint(b - a - (time.monotonic() - t0))");
-    let probe = std::process::Command::new("python3").args(["-c", &probe]).envs(env.iter().map(|(k, v)| (k, v))).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let probe = std::process::Command::new("python3")
+        .args(["-c", &probe])
+        .envs(env.iter().map(|(k, v)| (k, v)))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
     let probe_pid = probe.id();
     let faked = probe.wait_with_output().unwrap();
     remove_faketime_files(probe_pid);
-    let moved: f64 = text(&faked.stdout).trim().parse().unwrap_or_else(|_| panic!("the probe: {}", text(&faked.stderr)));
+    let moved: f64 =
+        text(&faked.stdout).trim().parse().unwrap_or_else(|_| panic!("the probe: {}", text(&faked.stderr)));
     assert!((-10.1..=-9.9).contains(&moved), "the faked clock moved {moved} s");
     (env, probe_pid)
 }
@@ -335,7 +377,8 @@ fn a_clock_stepped_back_moves_no_stamp_and_loses_no_packet() {
     std::fs::write(&graph, "[stages.telemetry]\nkind = \"telemetry\"\nsource = \"sim\"\npacing = \"realtime\"\nduration_s = 4.0\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = { from = \"telemetry.packets\", queue = \"all\" }\n").unwrap();
     let (env, _) = stepped_clock(2);
     let out_dir = dir.path().join("out");
-    let mut child = spawn_run_with(&graph, &out_dir, &[], &env.iter().map(|(k, v)| (*k, v.as_str())).collect::<Vec<_>>());
+    let mut child =
+        spawn_run_with(&graph, &out_dir, &[], &env.iter().map(|(k, v)| (*k, v.as_str())).collect::<Vec<_>>());
     let run_pid = child.id();
     let status = wait_with_deadline(&mut child, std::time::Duration::from_secs(30)).expect("the recording ends");
     let err = text(&child.wait_with_output().unwrap().stderr);
@@ -346,7 +389,10 @@ fn a_clock_stepped_back_moves_no_stamp_and_loses_no_packet() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let (_, rows) = csv(&decoded);
     let t: Vec<f64> = rows.iter().map(|r| r[0].parse::<f64>().unwrap() / 1e6).collect();
-    let worst = t.windows(2).map(|w| w[1] - w[0]).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| (lo.min(d), hi.max(d)));
+    let worst = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| (lo.min(d), hi.max(d)));
     // Ticks are 5 ms apart; a loaded machine may hold one back for a while, never by seconds.
     assert!(worst.0 >= 0.0 && worst.1 < 0.5, "stamps stepped: the gaps run from {} to {} s", worst.0, worst.1);
     let span = t.last().unwrap() - t[0];
@@ -370,38 +416,70 @@ fn a_clock_stepped_back_mid_flight_changes_no_deviation() {
         let guess = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
         let out_dir = dir.path().join(name);
         let sets = [
-            "capture.seconds=12.0".to_string(), "telemetry.duration_s=13.0".into(), "compare.quad_clock=log".into(),
-            format!("compare.time_offset_s={guess:.3}"), "compare.time_search_s=2.0".into(), "dashboard.listen=127.0.0.1:0".into(),
+            "capture.seconds=12.0".to_string(),
+            "telemetry.duration_s=13.0".into(),
+            "compare.quad_clock=log".into(),
+            format!("compare.time_offset_s={guess:.3}"),
+            "compare.time_search_s=2.0".into(),
+            "dashboard.listen=127.0.0.1:0".into(),
         ];
         let args: Vec<&str> = sets.iter().flat_map(|s| ["--set", s.as_str()]).collect();
-        let mut child = spawn_run_with(&repo("configs/demo.toml"), &out_dir, &args, &env.iter().map(|(k, v)| (*k, v.as_str())).collect::<Vec<_>>());
+        let mut child = spawn_run_with(
+            &repo("configs/demo.toml"),
+            &out_dir,
+            &args,
+            &env.iter().map(|(k, v)| (*k, v.as_str())).collect::<Vec<_>>(),
+        );
         let run_pid = child.id();
         let status = wait_with_deadline(&mut child, std::time::Duration::from_secs(60)).expect("the flight ends");
         let err = text(&child.wait_with_output().unwrap().stderr);
         remove_faketime_files(run_pid);
         assert!(status.success(), "{name}: {err}");
-        let read = |f: &str| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(out_dir.join(f)).unwrap()).unwrap() };
+        let read = |f: &str| -> serde_json::Value {
+            serde_json::from_str(&std::fs::read_to_string(out_dir.join(f)).unwrap()).unwrap()
+        };
         let run = read("run.json");
-        let counters = |stage: &str| run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == stage).unwrap()["counters"].clone();
-        (read("compare.json"), serde_json::json!({ "telemetry": counters("telemetry"), "compare": counters("compare") }))
+        let counters = |stage: &str| {
+            run["stages"].as_array().unwrap().iter().find(|s| s["stage"] == stage).unwrap()["counters"].clone()
+        };
+        (
+            read("compare.json"),
+            serde_json::json!({ "telemetry": counters("telemetry"), "compare": counters("compare") }),
+        )
     };
     let (clean, clean_counts) = fly("clean", &[]);
     let (env, _) = stepped_clock(5);
     let (stepped, stepped_counts) = fly("stepped", &env);
     for (stage, counter) in [("telemetry", "packets"), ("compare", "attitudes"), ("compare", "positions")] {
-        assert_eq!(stepped_counts[stage][counter], clean_counts[stage][counter], "{stage} {counter}: clean {clean_counts}, stepped {stepped_counts}");
+        assert_eq!(
+            stepped_counts[stage][counter], clean_counts[stage][counter],
+            "{stage} {counter}: clean {clean_counts}, stepped {stepped_counts}"
+        );
     }
     let f = |v: &serde_json::Value| v.as_f64().unwrap();
     // A frame or two may be passed over by detect (its queue keeps the latest), no more.
-    assert!(f(&stepped["samples"]) >= f(&clean["samples"]) - 3.0, "{} samples, {} clean", stepped["samples"], clean["samples"]);
+    assert!(
+        f(&stepped["samples"]) >= f(&clean["samples"]) - 3.0,
+        "{} samples, {} clean",
+        stepped["samples"],
+        clean["samples"]
+    );
     let n_eff = |r: &serde_json::Value, d: usize| f(&r["effective_samples"][d]);
     for d in 0..6 {
         let (a, b) = (f(&clean["drone_sigma"][d]), f(&stepped["drone_sigma"][d]));
         let se = (a * a / (2.0 * n_eff(&clean, d)) + b * b / (2.0 * n_eff(&stepped, d))).sqrt();
-        assert!((a - b).abs() < 4.0 * se, "dimension {d}: drone σ {b} stepped against {a} clean (4 standard errors: {})", 4.0 * se);
+        assert!(
+            (a - b).abs() < 4.0 * se,
+            "dimension {d}: drone σ {b} stepped against {a} clean (4 standard errors: {})",
+            4.0 * se
+        );
         let (m, n) = (f(&clean["deviation_mean"][d]), f(&stepped["deviation_mean"][d]));
         let se = (a * a / n_eff(&clean, d) + b * b / n_eff(&stepped, d)).sqrt();
-        assert!((m - n).abs() < 4.0 * se, "dimension {d}: mean deviation {n} stepped against {m} clean (4 standard errors: {})", 4.0 * se);
+        assert!(
+            (m - n).abs() < 4.0 * se,
+            "dimension {d}: mean deviation {n} stepped against {m} clean (4 standard errors: {})",
+            4.0 * se
+        );
     }
 }
 
@@ -449,11 +527,16 @@ fn real_px4_ulogs_decode_as_pyulog_reads_them() {
         std::fs::write(&theirs, peer("pyulog_decode.py", &[log.to_str().unwrap()])).unwrap();
         let (_, a) = csv(&ours);
         let (_, b) = csv(&theirs);
-        for (topic, n) in [("vehicle_attitude", attitudes), ("vehicle_local_position", locals), ("vehicle_global_position", 0)] {
+        for (topic, n) in
+            [("vehicle_attitude", attitudes), ("vehicle_local_position", locals), ("vehicle_global_position", 0)]
+        {
             assert_same_ulog_rows(&a, &b, name, topic, n);
         }
         let summary = text(&out.stdout);
-        assert!(summary.contains("PX4 ULog") && summary.contains(" 0 bad bytes, 0 bad samples, 0 bytes cut off"), "{name}: {summary}");
+        assert!(
+            summary.contains("PX4 ULog") && summary.contains(" 0 bad bytes, 0 bad samples, 0 bytes cut off"),
+            "{name}: {summary}"
+        );
     }
 }
 
@@ -506,7 +589,11 @@ fn px4_attitude_quaternion_and_local_position_decode_and_merge() {
     for (k, r) in att.iter().enumerate() {
         let k = k as f64;
         let yaw = -3.0 + 0.06 * k;
-        let want = [0.05 * (0.1 * k).sin(), -0.03, (yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI];
+        let want = [
+            0.05 * (0.1 * k).sin(),
+            -0.03,
+            (yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
+        ];
         for c in 0..3 {
             let got: f64 = r[3 + c].parse().unwrap();
             let d = (got - want[c] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
@@ -515,7 +602,10 @@ fn px4_attitude_quaternion_and_local_position_decode_and_merge() {
     }
     let pos: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "2").collect();
     assert_eq!(pos.len(), 100);
-    assert_eq!(pos[99][6..9].iter().map(|v| v.parse::<f64>().unwrap() as f32).collect::<Vec<_>>(), [9.9f32, -4.95, -2.98]);
+    assert_eq!(
+        pos[99][6..9].iter().map(|v| v.parse::<f64>().unwrap() as f32).collect::<Vec<_>>(),
+        [9.9f32, -4.95, -2.98]
+    );
 }
 
 /// A ULog with GPS and no local position, written by the ULog spec with Python's struct
@@ -535,7 +625,11 @@ fn a_px4_ulog_with_only_gps_gives_positions_from_its_fixes() {
     let (_, b) = csv(&theirs);
     assert_same_ulog_rows(&a, &b, "gps.ulg", "vehicle_attitude", 200);
     assert_same_ulog_rows(&a, &b, "gps.ulg", "vehicle_global_position", 50);
-    assert!(text(&out.stdout).contains("vehicle_attitude/1"), "the second instance is listed apart: {}", text(&out.stdout));
+    assert!(
+        text(&out.stdout).contains("vehicle_attitude/1"),
+        "the second instance is listed apart: {}",
+        text(&out.stdout)
+    );
     let quad = quad_stream(dir.path(), &format!("ulog:{}", log.display()));
     let pos: Vec<&Vec<String>> = quad.iter().filter(|r| r[2] == "2").collect();
     assert_eq!((quad.iter().filter(|r| r[2] == "1").count(), pos.len()), (200, 50));
@@ -544,5 +638,8 @@ fn a_px4_ulog_with_only_gps_gives_positions_from_its_fixes() {
     // The last fix, the writer's k = 196: 196e-6 degrees north (21.7942 m on a 6371 km
     // sphere), 392e-6 degrees west (29.5052 m at 47.397742 degrees), 19.6 m up.
     let ned: Vec<f64> = pos[49][6..9].iter().map(|v| v.parse().unwrap()).collect();
-    assert!((ned[0] - 21.7942).abs() < 1e-3 && (ned[1] + 29.5052).abs() < 1e-3 && (ned[2] + 19.6).abs() < 1e-4, "{ned:?}");
+    assert!(
+        (ned[0] - 21.7942).abs() < 1e-3 && (ned[1] + 29.5052).abs() < 1e-3 && (ned[2] + 19.6).abs() < 1e-4,
+        "{ned:?}"
+    );
 }

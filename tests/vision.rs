@@ -66,7 +66,12 @@ fn every_detector_gives_the_one_board_orientation_at_every_turn() {
 fn covariance_is_consistent_by_nees() {
     let camera = camera();
     let board = Board::parse("4x5", 0.05, false).unwrap();
-    let settings = Settings { near_m: 1.0, far_m: 2.5, max_tilt_deg: 45.0, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, 200.0 / 30.0) };
+    let settings = Settings {
+        near_m: 1.0,
+        far_m: 2.5,
+        max_tilt_deg: 45.0,
+        ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, 200.0 / 30.0)
+    };
     let mut seq = settings.build().unwrap();
     let mut img = frame(&camera);
     let mut finder = CornerFinder::new(board, Detector::Sb, SUBPIX_HALF_MAX).unwrap();
@@ -82,7 +87,8 @@ fn covariance_is_consistent_by_nees() {
         let Ok(p) = solver.solve(&finder.points(), finder.ids(), finder.sigma(), shot.t_s) else { continue };
         // The error in the study's terms: the rotation error is R_true⁻¹·R_est, a perturbation
         // in the board frame, as nalgebra's own Euler angles (not posewatch's) read it.
-        let (er, ep, ey) = nalgebra::Rotation3::from_matrix_unchecked(r.transpose() * matrix_from_rvec(p.rvec)).euler_angles();
+        let (er, ep, ey) =
+            nalgebra::Rotation3::from_matrix_unchecked(r.transpose() * matrix_from_rvec(p.rvec)).euler_angles();
         let e = Vector6::new(p.tvec[0] - t.x, p.tvec[1] - t.y, p.tvec[2] - t.z, er, ep, ey);
         let c = Matrix6::from_row_slice(&p.cov);
         nees.push((e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)]);
@@ -97,7 +103,8 @@ fn covariance_is_consistent_by_nees() {
 
 /// Rotation errors (degrees) of poses.csv against truth.csv, frame by frame.
 fn rotation_errors(poses: &std::path::Path, truth: &std::path::Path) -> Vec<f64> {
-    let truth: std::collections::HashMap<String, Vec<String>> = csv(truth).1.into_iter().map(|r| (r[0].clone(), r)).collect();
+    let truth: std::collections::HashMap<String, Vec<String>> =
+        csv(truth).1.into_iter().map(|r| (r[0].clone(), r)).collect();
     csv(poses)
         .1
         .iter()
@@ -125,8 +132,27 @@ fn continuity_halves_planar_flips_in_a_video() {
     let cam = repo("configs/camera_640x480.yml");
     let seq = dir.path().join("seq");
     let out = run(&[
-        "synth", "--camera", cam.to_str().unwrap(), "--trajectory", "hover", "--near", "3.7", "--noise", "12", "--lighting", "low-contrast",
-        "--seconds", "20", "--fps", "15", "--seed", "5", "--format", "both", "--out", seq.to_str().unwrap(),
+        "synth",
+        "--camera",
+        cam.to_str().unwrap(),
+        "--trajectory",
+        "hover",
+        "--near",
+        "3.7",
+        "--noise",
+        "12",
+        "--lighting",
+        "low-contrast",
+        "--seconds",
+        "20",
+        "--fps",
+        "15",
+        "--seed",
+        "5",
+        "--format",
+        "both",
+        "--out",
+        seq.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let truth = seq.join("truth.csv");
@@ -160,8 +186,27 @@ fn synth_writes_frames_and_truth_that_pose_recovers() {
     let cam = repo("configs/camera_640x480.yml");
     let seq = dir.path().join("seq");
     let out = run(&[
-        "synth", "--camera", cam.to_str().unwrap(), "--trajectory", "random", "--near", "1", "--far", "2", "--absent", "0.2", "--occlusion", "0.3",
-        "--seconds", "4", "--fps", "15", "--format", "both", "--out", seq.to_str().unwrap(),
+        "synth",
+        "--camera",
+        cam.to_str().unwrap(),
+        "--trajectory",
+        "random",
+        "--near",
+        "1",
+        "--far",
+        "2",
+        "--absent",
+        "0.2",
+        "--occlusion",
+        "0.3",
+        "--seconds",
+        "4",
+        "--fps",
+        "15",
+        "--format",
+        "both",
+        "--out",
+        seq.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let (header, truth) = csv(&seq.join("truth.csv"));
@@ -175,18 +220,34 @@ fn synth_writes_frames_and_truth_that_pose_recovers() {
     assert_eq!(tum.lines().count(), 60 - absent.len());
 
     // The video holds the same pixels as the PNG frames (FFV1 is lossless).
-    let mut video = opencv::videoio::VideoCapture::from_file(seq.join("video.avi").to_str().unwrap(), opencv::videoio::CAP_ANY).unwrap();
+    let mut video =
+        opencv::videoio::VideoCapture::from_file(seq.join("video.avi").to_str().unwrap(), opencv::videoio::CAP_ANY)
+            .unwrap();
     let mut from_video = Mat::default();
     for i in [0, 17] {
         video.set(opencv::videoio::CAP_PROP_POS_FRAMES, i as f64).unwrap();
         assert!(video.read(&mut from_video).unwrap());
-        let png = opencv::imgcodecs::imread(seq.join(format!("frames/{i:06}.png")).to_str().unwrap(), opencv::imgcodecs::IMREAD_COLOR).unwrap();
+        let png = opencv::imgcodecs::imread(
+            seq.join(format!("frames/{i:06}.png")).to_str().unwrap(),
+            opencv::imgcodecs::IMREAD_COLOR,
+        )
+        .unwrap();
         assert_eq!(from_video.data_bytes().unwrap(), png.data_bytes().unwrap(), "frame {i}");
     }
 
     let poses = dir.path().join("poses.csv");
     let frames: Vec<String> = (0..60).map(|i| seq.join(format!("frames/{i:06}.png")).display().to_string()).collect();
-    let mut args = vec!["pose", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.05", "--out", poses.to_str().unwrap()];
+    let mut args = vec![
+        "pose",
+        "--camera",
+        cam.to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.05",
+        "--out",
+        poses.to_str().unwrap(),
+    ];
     args.extend(frames.iter().map(String::as_str));
     assert!(run(&args).status.success());
     let (_, rows) = csv(&poses);
@@ -196,7 +257,9 @@ fn synth_writes_frames_and_truth_that_pose_recovers() {
     for row in &rows {
         let t = truth_of[row[1].as_str()];
         assert_eq!(t[12], "1", "{}: a pose where there is no board", row[1]);
-        let v = |r: &[String], i: usize| Vector3::new(r[i].parse().unwrap(), r[i + 1].parse().unwrap(), r[i + 2].parse::<f64>().unwrap());
+        let v = |r: &[String], i: usize| {
+            Vector3::new(r[i].parse().unwrap(), r[i + 1].parse().unwrap(), r[i + 2].parse::<f64>().unwrap())
+        };
         let t_err = (v(row, 3) - v(t, 3)).norm();
         let r_err = angle_between(&matrix_from_rvec(v(row, 6).into()), &matrix_from_rvec(v(t, 6).into())).to_degrees();
         assert!(t_err < 0.02 && r_err < 2.0, "{}: off by {t_err:.3} m and {r_err:.2}°", row[1]);
@@ -218,8 +281,29 @@ fn a_field_camera_streams_mjpeg_that_pose_recovers() {
     let synth = |format: &str| {
         let out = dir.path().join(format);
         let r = run(&[
-            "synth", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "handheld", "--near", "1.3", "--far", "2.3",
-            "--seconds", "3", "--seed", "3", "--look", "field", "--format", format, "--out", out.to_str().unwrap(),
+            "synth",
+            "--camera",
+            cam.to_str().unwrap(),
+            "--board",
+            "4x5",
+            "--square",
+            "0.1",
+            "--trajectory",
+            "handheld",
+            "--near",
+            "1.3",
+            "--far",
+            "2.3",
+            "--seconds",
+            "3",
+            "--seed",
+            "3",
+            "--look",
+            "field",
+            "--format",
+            format,
+            "--out",
+            out.to_str().unwrap(),
         ]);
         assert!(r.status.success(), "{}", text(&r.stderr));
         out
@@ -228,13 +312,28 @@ fn a_field_camera_streams_mjpeg_that_pose_recovers() {
     let truth_text = std::fs::read_to_string(mjpeg.join("truth.csv")).unwrap();
     let (_, truth) = csv(&mjpeg.join("truth.csv"));
     assert_eq!(truth.len(), 90);
-    let mut video = opencv::videoio::VideoCapture::from_file(mjpeg.join("video.avi").to_str().unwrap(), opencv::videoio::CAP_FFMPEG).unwrap();
+    let mut video = opencv::videoio::VideoCapture::from_file(
+        mjpeg.join("video.avi").to_str().unwrap(),
+        opencv::videoio::CAP_FFMPEG,
+    )
+    .unwrap();
     let (mut from_video, mut grey) = (Mat::default(), Mat::default());
     for i in 0..90 {
         assert!(video.read(&mut from_video).unwrap(), "frame {i} missing from the video");
         opencv::imgproc::cvt_color(&from_video, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
-        let file = opencv::imgcodecs::imread(jpeg.join(format!("frames/{i:06}.jpg")).to_str().unwrap(), opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
-        let apart = grey.data_bytes().unwrap().iter().zip(file.data_bytes().unwrap()).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+        let file = opencv::imgcodecs::imread(
+            jpeg.join(format!("frames/{i:06}.jpg")).to_str().unwrap(),
+            opencv::imgcodecs::IMREAD_GRAYSCALE,
+        )
+        .unwrap();
+        let apart = grey
+            .data_bytes()
+            .unwrap()
+            .iter()
+            .zip(file.data_bytes().unwrap())
+            .map(|(a, b)| a.abs_diff(*b))
+            .max()
+            .unwrap();
         assert!(apart <= 1, "frame {i}: the video is {apart} grey levels from the camera's JPEG");
     }
     // The truth names frames by index in a video and by file otherwise; the poses are the same.
@@ -247,15 +346,33 @@ fn a_field_camera_streams_mjpeg_that_pose_recovers() {
     // (translation error m, rotation error °, angular rate °/s) of every pose through `camera`.
     let errors = |camera: &std::path::Path, name: &str| {
         let poses = dir.path().join(name);
-        let r = run(&["pose", "--camera", camera.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), mjpeg.join("video.avi").to_str().unwrap()]);
+        let r = run(&[
+            "pose",
+            "--camera",
+            camera.to_str().unwrap(),
+            "--board",
+            "4x5",
+            "--square",
+            "0.1",
+            "--out",
+            poses.to_str().unwrap(),
+            mjpeg.join("video.avi").to_str().unwrap(),
+        ]);
         assert!(r.status.success(), "{}", text(&r.stderr));
         let (_, rows) = csv(&poses);
-        assert!(rows.len() * 100 >= whole * 99, "{name}: {} poses for {whole} frames with the whole board in view", rows.len());
-        let v = |r: &[String], i: usize| Vector3::new(r[i].parse().unwrap(), r[i + 1].parse().unwrap(), r[i + 2].parse::<f64>().unwrap());
+        assert!(
+            rows.len() * 100 >= whole * 99,
+            "{name}: {} poses for {whole} frames with the whole board in view",
+            rows.len()
+        );
+        let v = |r: &[String], i: usize| {
+            Vector3::new(r[i].parse().unwrap(), r[i + 1].parse().unwrap(), r[i + 2].parse::<f64>().unwrap())
+        };
         rows.iter()
             .map(|row| {
                 let t = truth_of[row[1].as_str()];
-                let r_err = angle_between(&matrix_from_rvec(v(row, 6).into()), &matrix_from_rvec(v(t, 6).into())).to_degrees();
+                let r_err =
+                    angle_between(&matrix_from_rvec(v(row, 6).into()), &matrix_from_rvec(v(t, 6).into())).to_degrees();
                 ((v(row, 3) - v(t, 3)).norm(), r_err, v(t, 16).norm())
             })
             .collect::<Vec<(f64, f64, f64)>>()
@@ -278,10 +395,16 @@ fn a_field_camera_streams_mjpeg_that_pose_recovers() {
     std::fs::write(&rolling_cam, std::fs::read_to_string(&cam).unwrap() + "readout_ms: 25.\n").unwrap();
     let rolling = errors(&rolling_cam, "rolling.csv");
     for (what, k) in [("translation", 0), ("rotation", 1)] {
-        let pick = |e: &[(f64, f64, f64)], fast: bool| median(e.iter().filter(|x| !fast || x.2 >= 45.0).map(|x| [x.0, x.1][k]).collect());
+        let pick = |e: &[(f64, f64, f64)], fast: bool| {
+            median(e.iter().filter(|x| !fast || x.2 >= 45.0).map(|x| [x.0, x.1][k]).collect())
+        };
         for fast in [false, true] {
             let (g, r) = (pick(&global, fast), pick(&rolling, fast));
-            assert!(g >= 3.0 * r, "{what}{}: median {g:.5} with a global-shutter solve, {r:.5} with the rolling one", if fast { " at 45 °/s and more" } else { "" });
+            assert!(
+                g >= 3.0 * r,
+                "{what}{}: median {g:.5} with a global-shutter solve, {r:.5} with the rolling one",
+                if fast { " at 45 °/s and more" } else { "" }
+            );
         }
     }
 }
@@ -298,8 +421,33 @@ fn synth_delivers_frames_as_a_usb_camera_does() {
     let cam = repo("configs/camera_640x480.yml");
     let out = dir.path().join("usb");
     let r = run(&[
-        "synth", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", "8", "--format", "video", "--drop", "0.1",
-        "--repeat", "0.1", "--frame-jitter-ms", "3", "--camera-lag", "0.05", "--t0-unix", "1000", "--supersample", "1", "--out", out.to_str().unwrap(),
+        "synth",
+        "--camera",
+        cam.to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.1",
+        "--trajectory",
+        "flight",
+        "--seconds",
+        "8",
+        "--format",
+        "video",
+        "--drop",
+        "0.1",
+        "--repeat",
+        "0.1",
+        "--frame-jitter-ms",
+        "3",
+        "--camera-lag",
+        "0.05",
+        "--t0-unix",
+        "1000",
+        "--supersample",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
     ]);
     assert!(r.status.success(), "{}", text(&r.stderr));
     let (_, truth) = csv(&out.join("truth.csv"));
@@ -308,7 +456,9 @@ fn synth_delivers_frames_as_a_usb_camera_does() {
     let slots = 240.0;
     let dropped = slots - truth.len() as f64;
     assert!((dropped / slots - 0.1).abs() < 4.0 * (0.09f64 / slots).sqrt(), "{dropped} of 240 dropped");
-    let mut video = opencv::videoio::VideoCapture::from_file(out.join("video.avi").to_str().unwrap(), opencv::videoio::CAP_ANY).unwrap();
+    let mut video =
+        opencv::videoio::VideoCapture::from_file(out.join("video.avi").to_str().unwrap(), opencv::videoio::CAP_ANY)
+            .unwrap();
     let (mut frame, mut before) = (Mat::default(), Mat::default());
     let mut repeats = 0;
     for (k, (t, s)) in truth.iter().zip(&stamps).enumerate() {
@@ -319,12 +469,20 @@ fn synth_delivers_frames_as_a_usb_camera_does() {
         let repeat = k > 0 && t[2] == truth[k - 1][2];
         if repeat {
             repeats += 1;
-            assert_eq!(frame.data_bytes().unwrap(), before.data_bytes().unwrap(), "row {k}: a repeat that is not the frame before");
+            assert_eq!(
+                frame.data_bytes().unwrap(),
+                before.data_bytes().unwrap(),
+                "row {k}: a repeat that is not the frame before"
+            );
             assert!(late >= 1.0 / 30.0 - 1e-6, "row {k}: a repeat stamped {:.1} ms after its instant", late * 1e3);
         } else {
             assert!((-1e-6..0.015).contains(&late), "row {k}: stamped {:.2} ms after its instant (σ 3 ms)", late * 1e3);
             if k > 0 {
-                assert_ne!(frame.data_bytes().unwrap(), before.data_bytes().unwrap(), "row {k}: a new instant with the old image");
+                assert_ne!(
+                    frame.data_bytes().unwrap(),
+                    before.data_bytes().unwrap(),
+                    "row {k}: a new instant with the old image"
+                );
             }
         }
         frame.copy_to(&mut before).unwrap();
@@ -333,7 +491,18 @@ fn synth_delivers_frames_as_a_usb_camera_does() {
     // The pose stage knows a repeat by its corners and gives it no pose: a stale pose under a
     // later stamp is worse than none. Every new frame with the whole board keeps its pose.
     let poses = dir.path().join("poses.csv");
-    let r = run(&["pose", "--camera", cam.to_str().unwrap(), "--board", "4x5", "--square", "0.1", "--out", poses.to_str().unwrap(), out.join("video.avi").to_str().unwrap()]);
+    let r = run(&[
+        "pose",
+        "--camera",
+        cam.to_str().unwrap(),
+        "--board",
+        "4x5",
+        "--square",
+        "0.1",
+        "--out",
+        poses.to_str().unwrap(),
+        out.join("video.avi").to_str().unwrap(),
+    ]);
     assert!(r.status.success(), "{}", text(&r.stderr));
     let (_, rows) = csv(&poses);
     let posed: std::collections::HashSet<&str> = rows.iter().map(|r| r[1].as_str()).collect();
@@ -359,12 +528,27 @@ fn synth_refuses_bad_input_with_exit_2() {
         (vec!["--camera", partial.to_str().unwrap()], format!("{}: missing field `image_height`", partial.display())),
         (vec!["--camera", cam.to_str().unwrap(), "--board", "5x5"], "rotation-symmetric".into()),
         (vec!["--camera", cam.to_str().unwrap(), "--board", "4by5"], "expected COLSxROWS".into()),
-        (vec!["--camera", cam.to_str().unwrap(), "--absent", "1.5"], "absent 1.5: expected a share of frames from 0 to 1".into()),
-        (vec!["--camera", cam.to_str().unwrap(), "--jpeg-quality", "101"], "--jpeg-quality: jpeg_quality 101: expected 1 to 100".into()),
+        (
+            vec!["--camera", cam.to_str().unwrap(), "--absent", "1.5"],
+            "absent 1.5: expected a share of frames from 0 to 1".into(),
+        ),
+        (
+            vec!["--camera", cam.to_str().unwrap(), "--jpeg-quality", "101"],
+            "--jpeg-quality: jpeg_quality 101: expected 1 to 100".into(),
+        ),
         (vec!["--camera", cam.to_str().unwrap(), "--format", "mjpeg"], "--format mjpeg: needs a --jpeg-quality".into()),
-        (vec!["--camera", cam.to_str().unwrap(), "--look", "field", "--fps", "60"], "readout 25 ms: expected 0 to less than the frame period, 16.7 ms at 60 frames/s".into()),
-        (vec!["--camera", cam.to_str().unwrap(), "--drop", "0.7"], "--drop: drop 0.7: expected a share of frames from 0 to less than 0.5".into()),
-        (vec!["--camera", cam.to_str().unwrap(), "--vibration-deg", "9"], "vibration 9°: expected an RMS of 0 to 5 degrees".into()),
+        (
+            vec!["--camera", cam.to_str().unwrap(), "--look", "field", "--fps", "60"],
+            "readout 25 ms: expected 0 to less than the frame period, 16.7 ms at 60 frames/s".into(),
+        ),
+        (
+            vec!["--camera", cam.to_str().unwrap(), "--drop", "0.7"],
+            "--drop: drop 0.7: expected a share of frames from 0 to less than 0.5".into(),
+        ),
+        (
+            vec!["--camera", cam.to_str().unwrap(), "--vibration-deg", "9"],
+            "vibration 9°: expected an RMS of 0 to 5 degrees".into(),
+        ),
     ];
     for (extra, expected) in cases {
         let mut args = vec!["synth", "--seconds", "0.1", "--out", out_dir.to_str().unwrap()];
@@ -386,10 +570,13 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
     let settings = Settings { absent: 0.0, ..Settings::new(camera.clone(), board, Trajectory::Hover, 30.0, 1.0) };
     let mut seq = settings.build().unwrap();
     let mut img = frame(&camera);
-    let search = posewatch_stages::vision::detector::Search { track: true, follow: true, classic_first: true, budget_ms: 0.001 };
+    let search =
+        posewatch_stages::vision::detector::Search { track: true, follow: true, classic_first: true, budget_ms: 0.001 };
     let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, search).unwrap();
     for index in 0..20 {
-        seq.renderer.render(&seq.script.shot(index), Some(&seq.script), index, 2, img.data_bytes_mut().unwrap()).unwrap();
+        seq.renderer
+            .render(&seq.script.shot(index), Some(&seq.script), index, 2, img.data_bytes_mut().unwrap())
+            .unwrap();
         assert_eq!(finder.find(&img).unwrap(), Ok(()), "frame {index}");
     }
     let t = finder.tally();
@@ -408,13 +595,30 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
 
 /// Lattice points (i0..i0+4, 0..5) of a 4x5 board of 50 mm squares at pose (r, t), projected
 /// by OpenCV's projectPoints: the truth by another road than the renderer's.
-fn lattice_4x5(camera: &Camera, r: &nalgebra::Matrix3<f64>, t: &Vector3<f64>, i0: i32) -> opencv::core::Vector<opencv::core::Point2f> {
+fn lattice_4x5(
+    camera: &Camera,
+    r: &nalgebra::Matrix3<f64>,
+    t: &Vector3<f64>,
+    i0: i32,
+) -> opencv::core::Vector<opencv::core::Point2f> {
     use opencv::core::{Point2f, Point3f, Vector};
-    let object: Vector<Point3f> = (0..5).flat_map(|j| (0..4).map(move |i| Point3f::new(((i + i0) as f64 * 0.05) as f32, (j as f64 * 0.05) as f32, 0.0))).collect();
+    let object: Vector<Point3f> = (0..5)
+        .flat_map(|j| (0..4).map(move |i| Point3f::new(((i + i0) as f64 * 0.05) as f32, (j as f64 * 0.05) as f32, 0.0)))
+        .collect();
     let mut image = Vector::<Point2f>::new();
     let rv = posewatch_stages::maths::geometry::rvec_from_matrix(r);
     let (rvec, tvec) = (Mat::from_slice(&rv).unwrap(), Mat::from_slice(t.as_slice()).unwrap());
-    opencv::calib3d::project_points(&object, &rvec, &tvec, &camera.matrix(), &camera.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0).unwrap();
+    opencv::calib3d::project_points(
+        &object,
+        &rvec,
+        &tvec,
+        &camera.matrix(),
+        &camera.dist_mat(),
+        &mut image,
+        &mut opencv::core::no_array(),
+        0.0,
+    )
+    .unwrap();
     image
 }
 
@@ -435,12 +639,18 @@ fn a_grid_one_column_off_is_refused() {
         let mut img = frame(&camera);
         let r = matrix_from_euler([0.1, -0.15, 0.2]);
         let t = Vector3::new(0.0, 0.0, 1.0) - r * Vector3::from(board.centre());
-        renderer.render(&Shot { t_s: 0.0, pose: Some((r, t)), occluder: None }, None, 0, 1, img.data_bytes_mut().unwrap()).unwrap();
+        renderer
+            .render(&Shot { t_s: 0.0, pose: Some((r, t)), occluder: None }, None, 0, 1, img.data_bytes_mut().unwrap())
+            .unwrap();
         let mut grey = Mat::default();
         opencv::imgproc::cvt_color(&img, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).unwrap();
         let grid = |i0: i32| lattice_4x5(&camera, &r, &t, i0);
         let mut truth = grid(0);
-        assert_eq!(posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey), Ok(()), "{lighting}");
+        assert_eq!(
+            posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey),
+            Ok(()),
+            "{lighting}"
+        );
         for i0 in [1, -1] {
             let mut off = grid(i0);
             let err = posewatch_stages::vision::orientation::canonicalise(&mut off, &board, &grey).unwrap_err();
@@ -463,14 +673,27 @@ fn following_refuses_a_lattice_one_square_off() {
     let r = matrix_from_euler([0.15, -0.1, 0.3]);
     let t0 = Vector3::new(0.0, 0.0, 1.2) - r * Vector3::from(board.centre());
     for (di, dj) in [(1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (-1.0, 0.0)] {
-        let search = posewatch_stages::vision::detector::Search { track: true, follow: true, classic_first: true, budget_ms: 0.0 };
+        let search = posewatch_stages::vision::detector::Search {
+            track: true,
+            follow: true,
+            classic_first: true,
+            budget_ms: 0.0,
+        };
         let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, search).unwrap();
         let mut img = frame(&camera);
         let mut grey = Mat::default();
         let jumped = t0 + r * Vector3::new(0.05 * di, 0.05 * dj, 0.0);
         // Following needs the board's velocity, so two frames: the third frame is followed.
         for (k, t) in [t0, t0, t0, jumped].iter().enumerate() {
-            renderer.render(&Shot { t_s: k as f64 / 30.0, pose: Some((r, *t)), occluder: None }, None, k as u64, 1, img.data_bytes_mut().unwrap()).unwrap();
+            renderer
+                .render(
+                    &Shot { t_s: k as f64 / 30.0, pose: Some((r, *t)), occluder: None },
+                    None,
+                    k as u64,
+                    1,
+                    img.data_bytes_mut().unwrap(),
+                )
+                .unwrap();
             assert_eq!(finder.find(&img).unwrap(), Ok(()), "jump ({di}, {dj}), frame {k}");
         }
         let tally = finder.tally();
@@ -502,20 +725,54 @@ fn a_charuco_board_gives_poses_where_part_of_it_is_hidden() {
     for board in ["4x5", "charuco:4x5"] {
         let seq = dir.path().join(board.replace(':', "_"));
         let out = run(&[
-            "synth", "--camera", cam.to_str().unwrap(), "--board", board, "--square", "0.05", "--trajectory", "random", "--near", "0.6", "--far", "1.2",
-            "--max-tilt", "40", "--occlusion", "1", "--seconds", "4", "--fps", "15", "--out", seq.to_str().unwrap(),
+            "synth",
+            "--camera",
+            cam.to_str().unwrap(),
+            "--board",
+            board,
+            "--square",
+            "0.05",
+            "--trajectory",
+            "random",
+            "--near",
+            "0.6",
+            "--far",
+            "1.2",
+            "--max-tilt",
+            "40",
+            "--occlusion",
+            "1",
+            "--seconds",
+            "4",
+            "--fps",
+            "15",
+            "--out",
+            seq.to_str().unwrap(),
         ]);
         assert!(out.status.success(), "{}", text(&out.stderr));
         let poses = seq.join("poses.csv");
-        let frames: Vec<String> = (0..60).map(|i| seq.join(format!("frames/{i:06}.png")).display().to_string()).collect();
-        let mut args = vec!["pose", "--camera", cam.to_str().unwrap(), "--board", board, "--square", "0.05", "--out", poses.to_str().unwrap()];
+        let frames: Vec<String> =
+            (0..60).map(|i| seq.join(format!("frames/{i:06}.png")).display().to_string()).collect();
+        let mut args = vec![
+            "pose",
+            "--camera",
+            cam.to_str().unwrap(),
+            "--board",
+            board,
+            "--square",
+            "0.05",
+            "--out",
+            poses.to_str().unwrap(),
+        ];
         args.extend(frames.iter().map(String::as_str));
         let out = run(&args);
         // Without a single pose, `pose` says so and exits 2 (the usual cause is a wrong size).
-        let none = out.status.code() == Some(2) && text(&out.stderr).contains("no 4x5 board found in any of the 60 frames");
+        let none =
+            out.status.code() == Some(2) && text(&out.stderr).contains("no 4x5 board found in any of the 60 frames");
         assert!(out.status.success() || none, "{}", text(&out.stderr));
         let (_, truth) = csv(&seq.join("truth.csv"));
-        let truth_of: std::collections::HashMap<&str, &Vec<String>> = truth.iter().map(|r| (r[1].as_str(), r)).collect();
+        let truth_of: std::collections::HashMap<&str, &Vec<String>> =
+            truth.iter().map(|r| (r[1].as_str(), r)).collect();
         let (_, rows) = csv(&poses);
         for row in &rows {
             let t = truth_of[row[1].as_str()];
@@ -526,9 +783,16 @@ fn a_charuco_board_gives_poses_where_part_of_it_is_hidden() {
             let (er, ep, ey) = nalgebra::Rotation3::from_matrix_unchecked(rv(t).transpose() * rv(row)).euler_angles();
             let rot_err = [er, ep, ey].map(f64::to_degrees);
             for (k, col) in [3, 4, 5, 9, 10, 11].into_iter().enumerate() {
-                let (est, tru, sigma): (f64, f64, f64) = (row[col].parse().unwrap(), t[col].parse().unwrap(), row[15 + k].parse().unwrap());
+                let (est, tru, sigma): (f64, f64, f64) =
+                    (row[col].parse().unwrap(), t[col].parse().unwrap(), row[15 + k].parse().unwrap());
                 let (err, floor) = if k < 3 { (est - tru, 0.001) } else { (rot_err[k - 3], 0.2) };
-                assert!(err.abs() <= 4.0 * sigma + floor, "{board} {}: {} off by {err:.4} with σ {sigma:.4} ({} corners)", row[1], ["tx", "ty", "tz", "roll", "pitch", "yaw"][k], row[13]);
+                assert!(
+                    err.abs() <= 4.0 * sigma + floor,
+                    "{board} {}: {} off by {err:.4} with σ {sigma:.4} ({} corners)",
+                    row[1],
+                    ["tx", "ty", "tz", "roll", "pitch", "yaw"][k],
+                    row[13]
+                );
             }
             if board == "4x5" {
                 assert_eq!(t[13], "20", "{}: a chessboard pose with only {} corners in view", row[1], t[13]);

@@ -38,7 +38,11 @@ pub fn main(a: Args) -> Result<(), Failure> {
     }
     let r: Vec<_> = pairs.iter().map(|&(i, _)| reference.p[i]).collect();
     let e: Vec<_> = pairs.iter().map(|&(_, j)| estimate.p[j]).collect();
-    let (rot, t, scale) = if a.align == "se3" { umeyama(&e, &r, false) } else { (nalgebra::Matrix3::identity(), nalgebra::Vector3::zeros(), 1.0) };
+    let (rot, t, scale) = if a.align == "se3" {
+        umeyama(&e, &r, false)
+    } else {
+        (nalgebra::Matrix3::identity(), nalgebra::Vector3::zeros(), 1.0)
+    };
     let errors: Vec<f64> = r.iter().zip(&e).map(|(r, e)| (r - (scale * rot * e + t)).norm()).collect();
     let s = stats(&errors);
     let doc = json!({
@@ -46,7 +50,15 @@ pub fn main(a: Args) -> Result<(), Failure> {
         "ape_translation_m": {"rmse": s.rmse, "mean": s.mean, "median": s.median, "std": s.std, "min": s.min, "max": s.max, "sse": s.sse},
         "alignment": {"method": a.align, "rotation": [rot.row(0).iter().collect::<Vec<_>>(), rot.row(1).iter().collect::<Vec<_>>(), rot.row(2).iter().collect::<Vec<_>>()], "translation_m": [t.x, t.y, t.z], "scale": scale},
     });
-    std::fs::write(&a.json, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", a.json.display())))?;
-    println!("{} pairs: APE translation RMSE {:.4} m, mean {:.4} m, max {:.4} m → {}", pairs.len(), s.rmse, s.mean, s.max, a.json.display());
+    std::fs::write(&a.json, serde_json::to_string_pretty(&doc).unwrap_or_default())
+        .map_err(|e| Failure::Run(format!("{}: {e}", a.json.display())))?;
+    println!(
+        "{} pairs: APE translation RMSE {:.4} m, mean {:.4} m, max {:.4} m → {}",
+        pairs.len(),
+        s.rmse,
+        s.mean,
+        s.max,
+        a.json.display()
+    );
     Ok(())
 }

@@ -11,8 +11,8 @@ use posewatch_stages::study::error_model::{inputs, Bander, Domain};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 
-use crate::Failure;
 use crate::pose::BoardArgs;
+use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -35,15 +35,36 @@ pub struct Args {
 }
 
 pub const HEADER: &str = "frame,source,sigma_tx_m,sigma_ty_m,sigma_tz_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,in_range,extrapolated,speed_px_s";
-const NEEDED: [&str; 15] = ["frame", "source", "tx_m", "ty_m", "tz_m", "rvec_x", "rvec_y", "rvec_z", "roll_deg", "pitch_deg", "yaw_deg", "sigma_tx_m", "sigma_ty_m", "sigma_tz_m", "sigma_roll_deg"];
+const NEEDED: [&str; 15] = [
+    "frame",
+    "source",
+    "tx_m",
+    "ty_m",
+    "tz_m",
+    "rvec_x",
+    "rvec_y",
+    "rvec_z",
+    "roll_deg",
+    "pitch_deg",
+    "yaw_deg",
+    "sigma_tx_m",
+    "sigma_ty_m",
+    "sigma_tz_m",
+    "sigma_roll_deg",
+];
 
 /// The poses of a poses.csv, each with its row's frame and source.
 fn read_poses(path: &std::path::Path) -> Result<Vec<(String, String, Pose)>, String> {
     let name = path.display();
     let text = std::fs::read_to_string(path).map_err(|e| format!("{name}: {e}"))?;
     let mut lines = text.lines();
-    let head: Vec<&str> = lines.next().ok_or_else(|| format!("{name}: empty, expected poses.csv's header"))?.split(',').collect();
-    let col = |c: &str| head.iter().position(|h| *h == c).ok_or_else(|| format!("{name}:1: no column `{c}` (expected poses.csv as `posewatch pose` writes it)"));
+    let head: Vec<&str> =
+        lines.next().ok_or_else(|| format!("{name}: empty, expected poses.csv's header"))?.split(',').collect();
+    let col = |c: &str| {
+        head.iter()
+            .position(|h| *h == c)
+            .ok_or_else(|| format!("{name}:1: no column `{c}` (expected poses.csv as `posewatch pose` writes it)"))
+    };
     for c in NEEDED.iter().chain(&["sigma_pitch_deg", "sigma_yaw_deg"]) {
         col(c)?;
     }
@@ -52,7 +73,9 @@ fn read_poses(path: &std::path::Path) -> Result<Vec<(String, String, Pose)>, Str
         let cells: Vec<&str> = line.split(',').collect();
         let num = |c: &str| -> Result<f64, String> {
             let k = col(c)?;
-            cells.get(k).and_then(|v| v.trim().parse().ok()).filter(|v: &f64| v.is_finite()).ok_or_else(|| format!("{name}:{}: column `{c}`: expected a number, found `{}`", i + 2, cells.get(k).unwrap_or(&"")))
+            cells.get(k).and_then(|v| v.trim().parse().ok()).filter(|v: &f64| v.is_finite()).ok_or_else(|| {
+                format!("{name}:{}: column `{c}`: expected a number, found `{}`", i + 2, cells.get(k).unwrap_or(&""))
+            })
         };
         // The capture time gives the board's speed; a poses.csv without it gives none.
         let t_s = if col("t_capture_s").is_ok() { num("t_capture_s")? } else { f64::NAN };
@@ -61,7 +84,14 @@ fn read_poses(path: &std::path::Path) -> Result<Vec<(String, String, Pose)>, Str
         p.tvec = [num("tx_m")?, num("ty_m")?, num("tz_m")?];
         p.rvec = [num("rvec_x")?, num("rvec_y")?, num("rvec_z")?];
         p.euler = [num("roll_deg")?.to_radians(), num("pitch_deg")?.to_radians(), num("yaw_deg")?.to_radians()];
-        let sigma = [num("sigma_tx_m")?, num("sigma_ty_m")?, num("sigma_tz_m")?, num("sigma_roll_deg")?.to_radians(), num("sigma_pitch_deg")?.to_radians(), num("sigma_yaw_deg")?.to_radians()];
+        let sigma = [
+            num("sigma_tx_m")?,
+            num("sigma_ty_m")?,
+            num("sigma_tz_m")?,
+            num("sigma_roll_deg")?.to_radians(),
+            num("sigma_pitch_deg")?.to_radians(),
+            num("sigma_yaw_deg")?.to_radians(),
+        ];
         for (k, s) in sigma.iter().enumerate() {
             p.cov[k * 7] = s * s;
         }
@@ -71,11 +101,21 @@ fn read_poses(path: &std::path::Path) -> Result<Vec<(String, String, Pose)>, Str
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    let board = Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
+    let board =
+        Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
-    let bander = Bander::load(&a.model, 2.0, &posewatch_stages::study::error_model::MeasuredWith::of(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
+    let bander = Bander::load(
+        &a.model,
+        2.0,
+        &posewatch_stages::study::error_model::MeasuredWith::of(&board, &camera),
+        a.allow_other_board,
+    )
+    .map_err(Failure::Input)?;
     if let Some(d) = &bander.other_board {
-        eprintln!("posewatch bands: warning: {} was measured with {d}; used anyway (--allow-other-board)", a.model.display());
+        eprintln!(
+            "posewatch bands: warning: {} was measured with {d}; used anyway (--allow-other-board)",
+            a.model.display()
+        );
     }
     let poses = read_poses(&a.poses).map_err(Failure::Input)?;
     // Written whole to a temporary file, then renamed: a failure leaves no half a bands.csv.
@@ -91,7 +131,11 @@ pub fn main(a: Args) -> Result<(), Failure> {
             let in_range = domain == Domain::InRange;
             outside += !in_range as usize;
             let speed = speed.map_or(String::new(), |v| format!("{v:.1}"));
-            writeln!(w, "{frame},{source},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{},{},{speed}", s[0], s[1], s[2], s[3], s[4], s[5], in_range as u8, !in_range as u8)?;
+            writeln!(
+                w,
+                "{frame},{source},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{},{},{speed}",
+                s[0], s[1], s[2], s[3], s[4], s[5], in_range as u8, !in_range as u8
+            )?;
         }
         w.flush()?;
         drop(w);
@@ -103,6 +147,10 @@ pub fn main(a: Args) -> Result<(), Failure> {
         let _ = std::fs::remove_file(&tmp);
         Failure::Run(format!("{}: {e}", a.out.display()))
     })?;
-    eprintln!("posewatch bands: {} poses, {outside} outside the training range (their bands extrapolated) → {}", poses.len(), a.out.display());
+    eprintln!(
+        "posewatch bands: {} poses, {outside} outside the training range (their bands extrapolated) → {}",
+        poses.len(),
+        a.out.display()
+    );
     Ok(())
 }

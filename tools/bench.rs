@@ -52,8 +52,8 @@ pub struct ErrorModelArgs {
 /// The band of `poses` poses spread over the model's training range, timed; beside it, the
 /// same networks through `Network::predict` (a matrix per call), in the same run.
 fn bench_error_model(a: &ErrorModelArgs) -> Result<(), Failure> {
-    use posewatch_stages::study::error_model::{Bander, ErrorModel};
     use posewatch_stages::messages::{Pose, SourceTag};
+    use posewatch_stages::study::error_model::{Bander, ErrorModel};
     let model = ErrorModel::load(&a.model).map_err(Failure::Input)?;
     let bander = Bander::load(&a.model, 2.0, &model.measured_with, false).map_err(Failure::Input)?;
     let r = &model.training_range;
@@ -81,8 +81,20 @@ fn bench_error_model(a: &ErrorModelArgs) -> Result<(), Failure> {
     let n = (poses.len() / 10).max(1);
     let started = std::time::Instant::now();
     for p in &poses[..n] {
-        let x = nalgebra::DMatrix::from_column_slice(6, 1, &[p.tvec[0], p.tvec[1], p.tvec[2], p.euler[0].to_degrees(), p.euler[1].to_degrees(), p.euler[2].to_degrees()]);
-        sum += model.position.network.predict(&x).map_err(Failure::Run)?[(0, 0)] + model.orientation.network.predict(&x).map_err(Failure::Run)?[(0, 0)];
+        let x = nalgebra::DMatrix::from_column_slice(
+            6,
+            1,
+            &[
+                p.tvec[0],
+                p.tvec[1],
+                p.tvec[2],
+                p.euler[0].to_degrees(),
+                p.euler[1].to_degrees(),
+                p.euler[2].to_degrees(),
+            ],
+        );
+        sum += model.position.network.predict(&x).map_err(Failure::Run)?[(0, 0)]
+            + model.orientation.network.predict(&x).map_err(Failure::Run)?[(0, 0)];
     }
     let general_ns = started.elapsed().as_nanos() as f64 / n as f64;
     println!("error-model band: {:.2} µs per pose ({} poses); Network::predict of both networks: {:.2} µs per pose ({n} poses); ratio {:.1}× (checksum {sum:.3})", stage_ns / 1e3, poses.len(), general_ns / 1e3, general_ns / stage_ns);
@@ -143,19 +155,41 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
         "results": [result("iceoryx2-zero-copy", &zero_copy), result("unix-socket-copy", &copy)],
     });
     println!("payload {} bytes, {} messages", args.payload_bytes, args.messages);
-    println!("  iceoryx2 zero copy + event: p50 {:8.1} µs  p99 {:8.1} µs  max {:8.1} µs", zero_copy.p50_us, zero_copy.p99_us, zero_copy.max_us);
-    println!("  unix socket copy:           p50 {:8.1} µs  p99 {:8.1} µs  max {:8.1} µs", copy.p50_us, copy.p99_us, copy.max_us);
+    println!(
+        "  iceoryx2 zero copy + event: p50 {:8.1} µs  p99 {:8.1} µs  max {:8.1} µs",
+        zero_copy.p50_us, zero_copy.p99_us, zero_copy.max_us
+    );
+    println!(
+        "  unix socket copy:           p50 {:8.1} µs  p99 {:8.1} µs  max {:8.1} µs",
+        copy.p50_us, copy.p99_us, copy.max_us
+    );
     println!("  median ratio (socket / zero copy): {:.1}x", copy.p50_us / zero_copy.p50_us);
     if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_vec_pretty(&json).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
+        std::fs::write(path, serde_json::to_vec_pretty(&json).unwrap_or_default())
+            .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
     }
     Ok(())
 }
 
-fn spawn_peer(transport: &str, args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> Result<std::process::Child, String> {
+fn spawn_peer(
+    transport: &str,
+    args: &TransportArgs,
+    prefix: &str,
+    socket: &std::path::Path,
+) -> Result<std::process::Child, String> {
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     Proc::new(exe)
-        .args(["bench-peer", "--transport", transport, "--payload-bytes", &args.payload_bytes.to_string(), "--messages", &args.messages.to_string(), "--prefix", prefix])
+        .args([
+            "bench-peer",
+            "--transport",
+            transport,
+            "--payload-bytes",
+            &args.payload_bytes.to_string(),
+            "--messages",
+            &args.messages.to_string(),
+            "--prefix",
+            prefix,
+        ])
         .arg("--socket")
         .arg(socket)
         .stdout(Stdio::piped())
@@ -182,7 +216,9 @@ impl Bench {
         Ok(Bench { node: ipc::node(&config, name).map_err(|e| e.0)? })
     }
 
-    fn channel(&self) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], u64>, String> {
+    fn channel(
+        &self,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], u64>, String> {
         self.node
             .service_builder(&ServiceName::new("bench/frames").map_err(|e| format!("{e:?}"))?)
             .publish_subscribe::<[u8]>()
@@ -208,7 +244,8 @@ impl Bench {
 fn iceoryx_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> Result<Quantiles, String> {
     let b = Bench::new(prefix, "bench-sender")?;
     let channel = b.channel()?;
-    let publisher = channel.publisher_builder().initial_max_slice_len(args.payload_bytes).create().map_err(|e| format!("{e:?}"))?;
+    let publisher =
+        channel.publisher_builder().initial_max_slice_len(args.payload_bytes).create().map_err(|e| format!("{e:?}"))?;
     let bell = b.event("bench/bell")?.notifier_builder().create().map_err(|e| format!("{e:?}"))?;
     let ack = b.event("bench/ack")?.listener_builder().create().map_err(|e| format!("{e:?}"))?;
     let child = spawn_peer("iceoryx2", args, prefix, socket)?;

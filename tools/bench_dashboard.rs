@@ -41,7 +41,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let _ = std::fs::remove_dir_all(&dir);
     let doc = result?;
     if let Some(p) = &a.json {
-        std::fs::write(p, serde_json::to_vec_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", p.display())))?;
+        std::fs::write(p, serde_json::to_vec_pretty(&doc).unwrap_or_default())
+            .map_err(|e| Failure::Run(format!("{}: {e}", p.display())))?;
     }
     Ok(())
 }
@@ -69,11 +70,18 @@ fn measure(a: &Args, dir: &Path) -> Result<Value, Failure> {
 /// The graph without its dashboard stage, in `dir` (its files are given as absolute `--set`s).
 fn without_dashboard(graph: &Path, dir: &Path) -> Result<PathBuf, Failure> {
     let text = std::fs::read_to_string(graph).map_err(|e| Failure::Input(format!("{}: {e}", graph.display())))?;
-    let mut table: toml::Table = toml::from_str(&text).map_err(|e| Failure::Input(format!("{}: {e}", graph.display())))?;
-    let stages = table.get_mut("stages").and_then(|s| s.as_table_mut()).ok_or_else(|| Failure::Input(format!("{}: no [stages]", graph.display())))?;
-    stages.remove("dashboard").ok_or_else(|| Failure::Input(format!("{}: no dashboard stage to go without", graph.display())))?;
+    let mut table: toml::Table =
+        toml::from_str(&text).map_err(|e| Failure::Input(format!("{}: {e}", graph.display())))?;
+    let stages = table
+        .get_mut("stages")
+        .and_then(|s| s.as_table_mut())
+        .ok_or_else(|| Failure::Input(format!("{}: no [stages]", graph.display())))?;
+    stages
+        .remove("dashboard")
+        .ok_or_else(|| Failure::Input(format!("{}: no dashboard stage to go without", graph.display())))?;
     let path = dir.join("without-dashboard.toml");
-    std::fs::write(&path, toml::to_string(&table).map_err(|e| Failure::Run(e.to_string()))?).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
+    std::fs::write(&path, toml::to_string(&table).map_err(|e| Failure::Run(e.to_string()))?)
+        .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
     Ok(path)
 }
 
@@ -90,7 +98,11 @@ fn replay(a: &Args, graph: &Path, sets: &[String], out: &Path, with: bool) -> Re
     let client = if with { Some(read_stream(&out.join("dashboard.url"))?) } else { None };
     let done = child.wait_with_output().map_err(|e| Failure::Run(e.to_string()))?;
     if !done.status.success() {
-        return Err(Failure::Run(format!("the replay failed ({}): {}", done.status, String::from_utf8_lossy(&done.stderr).trim())));
+        return Err(Failure::Run(format!(
+            "the replay failed ({}): {}",
+            done.status,
+            String::from_utf8_lossy(&done.stderr).trim()
+        )));
     }
     Ok(client)
 }
@@ -109,7 +121,9 @@ fn read_stream(url_file: &Path) -> Result<Client, Failure> {
     let url = loop {
         match std::fs::read_to_string(url_file) {
             Ok(s) if s.ends_with('\n') => break s.trim().to_string(),
-            _ if start.elapsed() > Duration::from_secs(60) => return Err(Failure::Run(format!("{} did not appear", url_file.display()))),
+            _ if start.elapsed() > Duration::from_secs(60) => {
+                return Err(Failure::Run(format!("{} did not appear", url_file.display())))
+            }
             _ => std::thread::sleep(Duration::from_millis(20)),
         }
     };
@@ -129,7 +143,9 @@ fn read_stream(url_file: &Path) -> Result<Client, Failure> {
             let now = posewatch_stages::dashboard::server::now_ms();
             let v: Value = serde_json::from_str(data).unwrap_or_default();
             match event.as_str() {
-                "samples" => client.delays_ms.extend(v["samples"].as_array().into_iter().flatten().map(|s| now - s["made_ms"].as_f64().unwrap_or(now))),
+                "samples" => client.delays_ms.extend(
+                    v["samples"].as_array().into_iter().flatten().map(|s| now - s["made_ms"].as_f64().unwrap_or(now)),
+                ),
                 "frame" => {
                     client.frame_bytes += fetch(&host, "/frame.jpg").map_err(fail)?;
                     client.frames += 1;
@@ -158,15 +174,40 @@ fn quantile(v: &[f64], q: f64) -> f64 {
 }
 
 fn summarise(a: &Args, runs: &[(bool, Value, Option<Client>)]) -> Value {
-    let stage_p99 = |run: &Value, name: &str| run["stages"].as_array().and_then(|s| s.iter().find(|s| s["stage"] == name)).and_then(|s| s["process"]["p99_us"].as_f64()).map(|us| us / 1e3);
-    let names: Vec<String> = runs.iter().find(|r| !r.0).and_then(|r| r.1["stages"].as_array()).map(|s| s.iter().filter_map(|s| s["stage"].as_str().map(String::from)).collect()).unwrap_or_default();
+    let stage_p99 = |run: &Value, name: &str| {
+        run["stages"]
+            .as_array()
+            .and_then(|s| s.iter().find(|s| s["stage"] == name))
+            .and_then(|s| s["process"]["p99_us"].as_f64())
+            .map(|us| us / 1e3)
+    };
+    let names: Vec<String> = runs
+        .iter()
+        .find(|r| !r.0)
+        .and_then(|r| r.1["stages"].as_array())
+        .map(|s| s.iter().filter_map(|s| s["stage"].as_str().map(String::from)).collect())
+        .unwrap_or_default();
     // The median over the rounds of each kind.
-    let med = |with: bool, f: &dyn Fn(&Value) -> Option<f64>| quantile(&runs.iter().filter(|r| r.0 == with).filter_map(|r| f(&r.1)).collect::<Vec<_>>(), 0.5);
-    println!("bench dashboard: {} on {} core(s), {:.0} s of flight at {} fps, {} rounds of each, alternating{}", a.graph.display(), a.replay.cores, a.replay.seconds, a.replay.fps, a.rounds, a.set.iter().map(|s| format!(" --set {s}")).collect::<String>());
+    let med = |with: bool, f: &dyn Fn(&Value) -> Option<f64>| {
+        quantile(&runs.iter().filter(|r| r.0 == with).filter_map(|r| f(&r.1)).collect::<Vec<_>>(), 0.5)
+    };
+    println!(
+        "bench dashboard: {} on {} core(s), {:.0} s of flight at {} fps, {} rounds of each, alternating{}",
+        a.graph.display(),
+        a.replay.cores,
+        a.replay.seconds,
+        a.replay.fps,
+        a.rounds,
+        a.set.iter().map(|s| format!(" --set {s}")).collect::<String>()
+    );
     // Each round's figure too: how far apart two runs of the same graph are says what a
     // difference between the medians is worth.
-    let rounds = |with: bool, n: &str| -> Vec<f64> { runs.iter().filter(|r| r.0 == with).filter_map(|r| stage_p99(&r.1, n)).collect() };
-    let spread = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max) - v.iter().copied().fold(f64::INFINITY, f64::min);
+    let rounds = |with: bool, n: &str| -> Vec<f64> {
+        runs.iter().filter(|r| r.0 == with).filter_map(|r| stage_p99(&r.1, n)).collect()
+    };
+    let spread = |v: &[f64]| {
+        v.iter().copied().fold(f64::NEG_INFINITY, f64::max) - v.iter().copied().fold(f64::INFINITY, f64::min)
+    };
     println!("  p99 time per message, ms (median of the rounds; in brackets, the rounds' spread: max − min)");
     println!("  {:<12} {:>17} {:>17} {:>9}", "stage", "without", "with", "added");
     let mut stages = Vec::new();
@@ -178,7 +219,13 @@ fn summarise(a: &Args, runs: &[(bool, Value, Option<Client>)]) -> Value {
         println!("  {n:<12} {wo:>8.3} [{swo:>6.3}] {w:>8.3} [{sw:>6.3}] {:>+9.3}", w - wo);
         stages.push(json!({ "stage": n, "without_ms": wo, "with_ms": w, "without_rounds_ms": rounds(false, n), "with_rounds_ms": rounds(true, n) }));
     }
-    let settled = |r: &Value| r["stages"].as_array().and_then(|s| s.iter().find(|s| s["stage"] == "compare")).and_then(|c| c["settled"]["end_to_end"]["p99_us"].as_f64()).map(|us| us / 1e3);
+    let settled = |r: &Value| {
+        r["stages"]
+            .as_array()
+            .and_then(|s| s.iter().find(|s| s["stage"] == "compare"))
+            .and_then(|c| c["settled"]["end_to_end"]["p99_us"].as_f64())
+            .map(|us| us / 1e3)
+    };
     let (e_wo, e_w) = (med(false, &settled), med(true, &settled));
     let share = med(true, &|r| {
         let wall = r["wall_s"].as_f64()?;

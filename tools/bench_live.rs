@@ -67,7 +67,10 @@ pub struct Args {
 
 pub fn main(a: Args) -> Result<(), Failure> {
     a.replay.check()?;
-    let dir = a.keep.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("posewatch-bench-live-{}", std::process::id())));
+    let dir = a
+        .keep
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("posewatch-bench-live-{}", std::process::id())));
     std::fs::create_dir_all(&dir).map_err(|e| Failure::Run(format!("{}: {e}", dir.display())))?;
     let result = measure(&a, &dir);
     if a.keep.is_none() {
@@ -75,7 +78,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
     }
     let doc = result?;
     if let Some(path) = &a.json {
-        std::fs::write(path, serde_json::to_vec_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
+        std::fs::write(path, serde_json::to_vec_pretty(&doc).unwrap_or_default())
+            .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
     }
     Ok(())
 }
@@ -95,7 +99,9 @@ fn measure(a: &Args, dir: &Path) -> Result<serde_json::Value, Failure> {
     eprintln!("bench live: the same graph idle for {:.0} s", a.idle_s);
     let idle = idle_share(a, dir, &flight)?;
     print(a, &replay, idle);
-    Ok(serde_json::json!({ "graph": a.graph, "set": a.set, "hd": a.hd, "cores": a.replay.cores, "fps": a.replay.fps, "seconds": a.replay.seconds, "replay": replay, "idle_cpu_share": idle }))
+    Ok(
+        serde_json::json!({ "graph": a.graph, "set": a.set, "hd": a.hd, "cores": a.replay.cores, "fps": a.replay.fps, "seconds": a.replay.seconds, "replay": replay, "idle_cpu_share": idle }),
+    )
 }
 
 /// A flight generated into `flight` (a video with FRAMES.csv, and a tlog), at 640×480 or
@@ -104,7 +110,28 @@ pub(crate) fn generate_flight(flight: &Path, seconds: f64, fps: f64, hd: bool) -
     eprintln!("bench: generating {seconds:.0} s of flight at {fps} fps in {}", flight.display());
     let s = |v: f64| v.to_string();
     let camera = if hd { "configs/camera_1280x720.yml" } else { "configs/camera_640x480.yml" };
-    posewatch(&["synth", "--camera", camera, "--board", "4x5", "--square", "0.1", "--trajectory", "flight", "--seconds", &s(seconds), "--fps", &s(fps), "--format", "video", "--out"], &[flight], None)?;
+    posewatch(
+        &[
+            "synth",
+            "--camera",
+            camera,
+            "--board",
+            "4x5",
+            "--square",
+            "0.1",
+            "--trajectory",
+            "flight",
+            "--seconds",
+            &s(seconds),
+            "--fps",
+            &s(fps),
+            "--format",
+            "video",
+            "--out",
+        ],
+        &[flight],
+        None,
+    )?;
     Ok(vec![
         format!("capture.source=video:{}", flight.join("video.avi").display()),
         format!("capture.frame_times={}", flight.join("FRAMES.csv").display()),
@@ -115,12 +142,20 @@ pub(crate) fn generate_flight(flight: &Path, seconds: f64, fps: f64, hd: bool) -
 /// The live graph's camera and error model, as absolute `--set`s: the HD ones, or (for a
 /// graph read from another folder than its own) the 640×480 ones it names.
 pub(crate) fn file_sets(hd: bool) -> Result<Vec<String>, Failure> {
-    let abs = |p: &str| std::fs::canonicalize(p).map(|p| p.display().to_string()).map_err(|e| Failure::Input(format!("{p}: {e} (run the bench from the repository's root)")));
+    let abs = |p: &str| {
+        std::fs::canonicalize(p)
+            .map(|p| p.display().to_string())
+            .map_err(|e| Failure::Input(format!("{p}: {e} (run the bench from the repository's root)")))
+    };
     let (camera, model) = match hd {
         true => (abs("configs/camera_1280x720.yml")?, abs("configs/error_model_1280x720.json")?),
         false => (abs("configs/camera_640x480.yml")?, abs("configs/error_model.json")?),
     };
-    Ok(vec![format!("pose.camera={camera}"), format!("error-model.camera={camera}"), format!("error-model.model={model}")])
+    Ok(vec![
+        format!("pose.camera={camera}"),
+        format!("error-model.camera={camera}"),
+        format!("error-model.model={model}"),
+    ])
 }
 
 /// Runs `posewatch ARGS PATHS`, pinned to `cores` if given, and waits for it.
@@ -132,7 +167,12 @@ pub(crate) fn posewatch(args: &[&str], paths: &[&Path], cores: Option<usize>) ->
     }
     let done = cmd.output().map_err(|e| Failure::Run(format!("posewatch {}: {e}", args[0])))?;
     if !done.status.success() {
-        return Err(Failure::Run(format!("posewatch {} failed ({}): {}", args[0], done.status, String::from_utf8_lossy(&done.stderr).trim())));
+        return Err(Failure::Run(format!(
+            "posewatch {} failed ({}): {}",
+            args[0],
+            done.status,
+            String::from_utf8_lossy(&done.stderr).trim()
+        )));
     }
     Ok(())
 }
@@ -173,12 +213,25 @@ pub(crate) fn read_json(path: &Path) -> Result<serde_json::Value, Failure> {
 /// The figures of a replay, from its run.json.
 fn replay_figures(run: &serde_json::Value) -> Result<serde_json::Value, Failure> {
     let stages = run["stages"].as_array().ok_or_else(|| Failure::Run("run.json has no stages".into()))?;
-    let stage = |name: &str| stages.iter().find(|s| s["stage"] == name).ok_or_else(|| Failure::Run(format!("run.json has no stage `{name}`")));
+    let stage = |name: &str| {
+        stages
+            .iter()
+            .find(|s| s["stage"] == name)
+            .ok_or_else(|| Failure::Run(format!("run.json has no stage `{name}`")))
+    };
     let (capture, detect, compare) = (stage("capture")?, stage("detect")?, stage("compare")?);
     let frames = capture["processed"].as_u64().unwrap_or(0);
     let e2e = &compare["end_to_end"];
     let wall_s = run["wall_s"].as_f64().unwrap_or(0.0);
-    let cpu: serde_json::Map<String, serde_json::Value> = stages.iter().map(|s| (s["stage"].as_str().unwrap_or("?").to_string(), serde_json::json!(s["cpu_s"].as_f64().unwrap_or(0.0) / wall_s.max(1e-9)))).collect();
+    let cpu: serde_json::Map<String, serde_json::Value> = stages
+        .iter()
+        .map(|s| {
+            (
+                s["stage"].as_str().unwrap_or("?").to_string(),
+                serde_json::json!(s["cpu_s"].as_f64().unwrap_or(0.0) / wall_s.max(1e-9)),
+            )
+        })
+        .collect();
     Ok(serde_json::json!({
         "wall_s": wall_s,
         "frames": frames,
@@ -211,10 +264,18 @@ fn idle_share(a: &Args, dir: &Path, flight: &Path) -> Result<f64, Failure> {
     let still = dir.join("idle-frame");
     std::fs::create_dir_all(&still).map_err(|e| Failure::Run(format!("{}: {e}", still.display())))?;
     first_frame_png(&flight.join("video.avi"), &still.join("000000.png"))?;
-    let port = std::net::UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).map_err(|e| Failure::Run(format!("no free UDP port: {e}")))?.port();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map_err(|e| Failure::Run(format!("no free UDP port: {e}")))?
+        .port();
     let graph = a.graph.to_string_lossy().to_string();
     let out = dir.join("idle");
-    let mut sets = vec![format!("capture.source=images:{}/*.png", still.display()), "capture.fps=0.001".to_string(), "capture.frame_times=".to_string(), format!("telemetry.source=udp:127.0.0.1:{port}")];
+    let mut sets = vec![
+        format!("capture.source=images:{}/*.png", still.display()),
+        "capture.fps=0.001".to_string(),
+        "capture.frame_times=".to_string(),
+        format!("telemetry.source=udp:127.0.0.1:{port}"),
+    ];
     if a.hd {
         sets.extend(file_sets(true)?);
     }
@@ -249,7 +310,9 @@ fn idle_share(a: &Args, dir: &Path, flight: &Path) -> Result<f64, Failure> {
 
 fn first_frame_png(video: &Path, png: &Path) -> Result<(), Failure> {
     use opencv::prelude::*;
-    let mut cap = opencv::videoio::VideoCapture::from_file(&video.to_string_lossy().to_string(), opencv::videoio::CAP_ANY).map_err(|e| Failure::Run(e.message))?;
+    let mut cap =
+        opencv::videoio::VideoCapture::from_file(&video.to_string_lossy().to_string(), opencv::videoio::CAP_ANY)
+            .map_err(|e| Failure::Run(e.message))?;
     let mut frame = opencv::core::Mat::default();
     if !cap.read(&mut frame).map_err(|e| Failure::Run(e.message))? {
         return Err(Failure::Run(format!("{}: no frame", video.display())));
@@ -275,7 +338,12 @@ fn children(pid: u32) -> Vec<u32> {
 /// User and system time of a process, every thread, in clock ticks (0 if it is gone).
 fn cpu_ticks(pid: u32) -> u64 {
     // After the command name: state, ppid, ... utime is the 12th field, stime the 13th.
-    stat_fields(pid).map(|f| f.get(11).and_then(|u| u.parse::<u64>().ok()).unwrap_or(0) + f.get(12).and_then(|s| s.parse::<u64>().ok()).unwrap_or(0)).unwrap_or(0)
+    stat_fields(pid)
+        .map(|f| {
+            f.get(11).and_then(|u| u.parse::<u64>().ok()).unwrap_or(0)
+                + f.get(12).and_then(|s| s.parse::<u64>().ok()).unwrap_or(0)
+        })
+        .unwrap_or(0)
 }
 
 /// /proc/PID/stat after the command name (which is in parentheses and may hold spaces).
@@ -287,12 +355,33 @@ fn stat_fields(pid: u32) -> Option<Vec<String>> {
 fn print(a: &Args, r: &serde_json::Value, idle: f64) {
     let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
     let n = |k: &str| r[k].as_u64().unwrap_or(0);
-    println!("bench live: {} on {} core(s), {:.0} s of {} flight at {} fps ({:.1} s wall){}", a.graph.display(), a.replay.cores, a.replay.seconds, if a.hd { "1280×720" } else { "640×480" }, a.replay.fps, f("wall_s"), a.set.iter().map(|s| format!(" --set {s}")).collect::<String>());
-    println!("  capture → compare: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, over the {} frames done", f("p50_ms"), f("p99_ms"), f("max_ms"), n("done_at_compare"));
-    println!("  first comparison {:.1} s after the first pose reached compare (provisional until settle_s)", f("first_comparison_s"));
+    println!(
+        "bench live: {} on {} core(s), {:.0} s of {} flight at {} fps ({:.1} s wall){}",
+        a.graph.display(),
+        a.replay.cores,
+        a.replay.seconds,
+        if a.hd { "1280×720" } else { "640×480" },
+        a.replay.fps,
+        f("wall_s"),
+        a.set.iter().map(|s| format!(" --set {s}")).collect::<String>()
+    );
+    println!(
+        "  capture → compare: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, over the {} frames done",
+        f("p50_ms"),
+        f("p99_ms"),
+        f("max_ms"),
+        n("done_at_compare")
+    );
+    println!(
+        "  first comparison {:.1} s after the first pose reached compare (provisional until settle_s)",
+        f("first_comparison_s")
+    );
     println!("  after compare's warm-up ({:.1} s in): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms, {:.1} % within a frame period, over {} frames", f("settled_after_s"), f("settled_p50_ms"), f("settled_p99_ms"), f("settled_max_ms"), 100.0 * f("settled_within_period_share"), n("settled_frames"));
     println!("  frames: {} captured, {} skipped by detect (queue latest), {} without a board found; {:.1} % done within a frame period ({:.1} ms)", n("frames"), n("skipped_by_detect"), n("board_not_found"), 100.0 * f("within_period_share"), f("period_ms"));
-    let shares: Vec<String> = r["cpu_share"].as_object().map(|m| m.iter().map(|(k, v)| format!("{k} {:.1} %", 100.0 * v.as_f64().unwrap_or(0.0))).collect()).unwrap_or_default();
+    let shares: Vec<String> = r["cpu_share"]
+        .as_object()
+        .map(|m| m.iter().map(|(k, v)| format!("{k} {:.1} %", 100.0 * v.as_f64().unwrap_or(0.0))).collect())
+        .unwrap_or_default();
     println!("  cpu (share of a core, start-up included): {}", shares.join(", "));
     println!("  idle graph: {:.2} % of a core (supervisor and every stage)", 100.0 * idle);
 }

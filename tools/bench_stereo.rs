@@ -49,7 +49,10 @@ const TWIN_PEER: &str = "tests/peers/opencv_stereo_twin.py";
 /// the corners and the calibration add, and nothing the cameras or the board did.
 pub fn section(dir: &Path) -> Result<Vec<serde_json::Value>, Failure> {
     let mut rows = table(dir, "photographs", None)?;
-    let twin = tempfile::Builder::new().prefix("posewatch-stereo-twin-").tempdir().map_err(|e| Failure::Run(format!("a folder for the stereo twin: {e}")))?;
+    let twin = tempfile::Builder::new()
+        .prefix("posewatch-stereo-twin-")
+        .tempdir()
+        .map_err(|e| Failure::Run(format!("a folder for the stereo twin: {e}")))?;
     render_twin(dir, twin.path())?;
     println!("Their twin ({TWIN_PEER}: the same lenses and board poses, one rigid T_left_right, a flat print, JPEG quality 50):");
     println!();
@@ -65,9 +68,17 @@ fn render_twin(photos: &Path, out: &Path) -> Result<(), Failure> {
         .arg(out)
         .args(["--supersample", "3"])
         .output()
-        .map_err(|e| Failure::Run(format!("python3 {TWIN_PEER}: {e} (tools/setup installs python3 and OpenCV's Python module)")))?;
+        .map_err(|e| {
+            Failure::Run(format!("python3 {TWIN_PEER}: {e} (tools/setup installs python3 and OpenCV's Python module)"))
+        })?;
     if !run.status.success() {
-        return Err(Failure::Run(format!("python3 {TWIN_PEER} {} {}: {}{}", photos.display(), out.display(), String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr))));
+        return Err(Failure::Run(format!(
+            "python3 {TWIN_PEER} {} {}: {}{}",
+            photos.display(),
+            out.display(),
+            String::from_utf8_lossy(&run.stdout),
+            String::from_utf8_lossy(&run.stderr)
+        )));
     }
     Ok(())
 }
@@ -93,7 +104,11 @@ fn twin_truth(path: &Path) -> Result<(Matrix3<f64>, Vector3<f64>), String> {
 
 /// One table of `bench vision --only stereo`. With `truth` (the twin's), each row also says
 /// how far the pairs' mean lies from it: their bias, beside their spread.
-fn table(dir: &Path, source: &str, truth: Option<(Matrix3<f64>, Vector3<f64>)>) -> Result<Vec<serde_json::Value>, Failure> {
+fn table(
+    dir: &Path,
+    source: &str,
+    truth: Option<(Matrix3<f64>, Vector3<f64>)>,
+) -> Result<Vec<serde_json::Value>, Failure> {
     // The board is rotation-symmetric (10 × 7 squares): both photographs of a pair see it
     // the same way up, and the orientation rule turns both alike.
     let board = Board::parse(BOARD, SQUARE_M, true).map_err(Failure::Input)?;
@@ -136,15 +151,26 @@ fn table(dir: &Path, source: &str, truth: Option<(Matrix3<f64>, Vector3<f64>)>) 
 
 /// The NN of every leftNN.jpg that has a rightNN.jpg beside it, in order.
 fn pair_names(dir: &Path) -> Result<Vec<String>, Failure> {
-    let listing = std::fs::read_dir(dir).map_err(|e| Failure::Input(format!("{}: {e} (the stereo photographs come with Debian's opencv-doc)", dir.display())))?;
+    let listing = std::fs::read_dir(dir).map_err(|e| {
+        Failure::Input(format!("{}: {e} (the stereo photographs come with Debian's opencv-doc)", dir.display()))
+    })?;
     let mut names: Vec<String> = listing
         .filter_map(|e| e.ok()?.file_name().into_string().ok())
-        .filter_map(|f| f.strip_prefix("left")?.strip_suffix(".jpg").filter(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit())).map(String::from))
+        .filter_map(|f| {
+            f.strip_prefix("left")?
+                .strip_suffix(".jpg")
+                .filter(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+                .map(String::from)
+        })
         .filter(|n| dir.join(format!("right{n}.jpg")).is_file())
         .collect();
     names.sort();
     if names.len() < 3 {
-        return Err(Failure::Input(format!("{}: {} leftNN.jpg / rightNN.jpg pairs: expected at least 3", dir.display(), names.len())));
+        return Err(Failure::Input(format!(
+            "{}: {} leftNN.jpg / rightNN.jpg pairs: expected at least 3",
+            dir.display(),
+            names.len()
+        )));
     }
     Ok(names)
 }
@@ -154,15 +180,25 @@ fn find_pairs(dir: &Path, names: &[String], board: Board, refiner: Refiner) -> R
     let mut finder = CornerFinder::new(board, Detector::Sb, SUBPIX_HALF_MAX)?.refining(refiner);
     let mut find = |path: PathBuf| -> Result<Option<(View, Vec<f32>)>, String> {
         let image = read_image(&path, true)?;
-        Ok(finder.find(&image)?.ok().map(|()| (View { corners: finder.points(), ids: finder.ids().to_vec() }, finder.sigma().to_vec())))
+        Ok(finder
+            .find(&image)?
+            .ok()
+            .map(|()| (View { corners: finder.points(), ids: finder.ids().to_vec() }, finder.sigma().to_vec())))
     };
     let mut pairs = Vec::new();
     for n in names {
-        if let (Some(left), Some(mut right)) = (find(dir.join(format!("left{n}.jpg")))?, find(dir.join(format!("right{n}.jpg")))?) {
+        if let (Some(left), Some(mut right)) =
+            (find(dir.join(format!("left{n}.jpg")))?, find(dir.join(format!("right{n}.jpg")))?)
+        {
             // The board is symmetric, so each photograph's lattice may start at either end;
             // the two cameras look the same way, so the same corner is first in both when
             // the grid runs the same way across both images.
-            let run = |v: &View| [v.corners[v.corners.len() - 1][0] - v.corners[0][0], v.corners[v.corners.len() - 1][1] - v.corners[0][1]];
+            let run = |v: &View| {
+                [
+                    v.corners[v.corners.len() - 1][0] - v.corners[0][0],
+                    v.corners[v.corners.len() - 1][1] - v.corners[0][1],
+                ]
+            };
             let (a, b) = (run(&left.0), run(&right.0));
             if a[0] * b[0] + a[1] * b[1] < 0.0 {
                 right.0.corners.reverse();
@@ -218,27 +254,59 @@ fn measure(pairs: &[Pair], board: Board, weighted: bool, lens: Lens) -> Result<M
     let (w, h) = (640, 480);
     let flags = Flags { lens, ..Flags::default() };
     let cameras = |skip: Option<usize>| -> Result<(Calibration, Calibration), String> {
-        let views = |side: fn(&Pair) -> &(View, Vec<f32>)| pairs.iter().enumerate().filter(|(i, _)| Some(*i) != skip).map(|(_, p)| side(p).0.clone()).collect::<Vec<View>>();
-        Ok((calibrate(&views(|p| &p.left), &board, w, h, flags)?, calibrate(&views(|p| &p.right), &board, w, h, flags)?))
+        let views = |side: fn(&Pair) -> &(View, Vec<f32>)| {
+            pairs
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| Some(*i) != skip)
+                .map(|(_, p)| side(p).0.clone())
+                .collect::<Vec<View>>()
+        };
+        Ok((
+            calibrate(&views(|p| &p.left), &board, w, h, flags)?,
+            calibrate(&views(|p| &p.right), &board, w, h, flags)?,
+        ))
     };
     let (left, right) = cameras(None)?;
     let all = pairs.iter().map(|p| transform(&left, &right, p, board, weighted)).collect::<Result<Vec<_>, _>>()?;
-    let held_out = (0..pairs.len()).map(|i| cameras(Some(i)).and_then(|(l, r)| transform(&l, &r, &pairs[i], board, weighted))).collect::<Result<Vec<_>, _>>()?;
-    Ok(Measured { pairs: pairs.len(), rms_px: (left.rms_px, right.rms_px), all: spread(&all)?, held_out: spread(&held_out)? })
+    let held_out = (0..pairs.len())
+        .map(|i| cameras(Some(i)).and_then(|(l, r)| transform(&l, &r, &pairs[i], board, weighted)))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Measured {
+        pairs: pairs.len(),
+        rms_px: (left.rms_px, right.rms_px),
+        all: spread(&all)?,
+        held_out: spread(&held_out)?,
+    })
 }
 
 /// One pair's T_left_right = T_left_board · T_right_board⁻¹, from its two board poses.
-fn transform(left: &Calibration, right: &Calibration, p: &Pair, board: Board, weighted: bool) -> Result<Transform, String> {
+fn transform(
+    left: &Calibration,
+    right: &Calibration,
+    p: &Pair,
+    board: Board,
+    weighted: bool,
+) -> Result<Transform, String> {
     let options = SolverOptions::new("ippe-lm");
     let sigma = |s: &[f32]| if weighted { s.to_vec() } else { Vec::new() };
-    let l = PnpSolver::new(&left.camera, &board, &options)?.solve(&p.left.0.corners, &p.left.0.ids, &sigma(&p.left.1), 0.0).map_err(|e| format!("left{}.jpg: {e}", p.name))?;
-    let r = PnpSolver::new(&right.camera, &board, &options)?.solve(&p.right.0.corners, &p.right.0.ids, &sigma(&p.right.1), 0.0).map_err(|e| format!("right{}.jpg: {e}", p.name))?;
+    let l = PnpSolver::new(&left.camera, &board, &options)?
+        .solve(&p.left.0.corners, &p.left.0.ids, &sigma(&p.left.1), 0.0)
+        .map_err(|e| format!("left{}.jpg: {e}", p.name))?;
+    let r = PnpSolver::new(&right.camera, &board, &options)?
+        .solve(&p.right.0.corners, &p.right.0.ids, &sigma(&p.right.1), 0.0)
+        .map_err(|e| format!("right{}.jpg: {e}", p.name))?;
     let (rl, tl) = (matrix_from_rvec(l.rvec), Vector3::from(l.tvec));
     let (rr, tr) = (matrix_from_rvec(r.rvec), Vector3::from(r.tvec));
     let rot = rl * rr.transpose();
     let residuals_l = residuals(&left.camera, board, &p.left.0, &rl, &tl);
     let residuals_r = residuals(&right.camera, board, &p.right.0, &rr, &tr);
-    Ok(Transform { rotation: rot, translation: tl - rot * tr, predicted_var: predicted(&l.cov, &r.cov, &rl, &rr, &tr), shared: shared(&residuals_l, &residuals_r) })
+    Ok(Transform {
+        rotation: rot,
+        translation: tl - rot * tr,
+        predicted_var: predicted(&l.cov, &r.cov, &rl, &rr, &tr),
+        shared: shared(&residuals_l, &residuals_r),
+    })
 }
 
 /// Each corner's reprojection residual (observed − projected, px) under the view's pose.
@@ -268,7 +336,13 @@ fn shared(left: &[[f64; 2]], right: &[[f64; 2]]) -> f64 {
 /// the board frame (`Solved::cov`). With R = R_l·R_rᵀ and t = t_l − R·t_r, the left pose's
 /// error moves t by δt_l + R_l·[R_rᵀt_r]×·φ_l and turns R on the right by R_r·φ_l; the right
 /// pose's moves t by −R·δt_r − R_l·[R_rᵀt_r]×·φ_r and turns R by −R_r·φ_r.
-fn predicted(cov_l: &[f64; 36], cov_r: &[f64; 36], rl: &Matrix3<f64>, rr: &Matrix3<f64>, tr: &Vector3<f64>) -> (f64, f64) {
+fn predicted(
+    cov_l: &[f64; 36],
+    cov_r: &[f64; 36],
+    rl: &Matrix3<f64>,
+    rr: &Matrix3<f64>,
+    tr: &Vector3<f64>,
+) -> (f64, f64) {
     let lever = (rr.transpose() * tr).cross_matrix();
     let rot = rl * rr.transpose();
     // Rows: t (3), then the rotation (3); columns: δt, φ of one pose.

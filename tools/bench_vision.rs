@@ -85,9 +85,18 @@ fn stream_videos(a: &Args) -> Result<Vec<Video>, Failure> {
     let mut out = Vec::new();
     for path in [&a.camera, &a.hd_camera] {
         let camera = Camera::load(path).map_err(Failure::Input)?;
-        for (trajectory, name) in [(Trajectory::Hover, "hover"), (Trajectory::Handheld, "hand-held"), (Trajectory::Flight, "flight (the demo's)")] {
+        for (trajectory, name) in [
+            (Trajectory::Hover, "hover"),
+            (Trajectory::Handheld, "hand-held"),
+            (Trajectory::Flight, "flight (the demo's)"),
+        ] {
             let look = Look { noise: 2.0, seed: 11, ..Look::default() };
-            let settings = Settings { near_m: 1.0, far_m: 2.5, look, ..Settings::new(camera.clone(), board, trajectory, 30.0, a.frames as f64 / 30.0) };
+            let settings = Settings {
+                near_m: 1.0,
+                far_m: 2.5,
+                look,
+                ..Settings::new(camera.clone(), board, trajectory, 30.0, a.frames as f64 / 30.0)
+            };
             out.push(Video { name: format!("{name} {}x{}", camera.width, camera.height), settings });
         }
     }
@@ -112,7 +121,15 @@ const BANDS: &[Band] = &[
     Band { name: "4 m", near: 3.8, far: 4.2, lighting: "even", noise: 2.0, blur: 0.0, max_tilt: 50.0 },
     // The target: the seed's board under a drone, facing the camera within 25°, in
     // noisy, low-contrast, slightly soft frames at 1.5–3.2 m: where planar poses are ambiguous.
-    Band { name: "1.5–3.2 m noisy low-contrast facing", near: 1.5, far: 3.2, lighting: "low-contrast", noise: 5.0, blur: 0.7, max_tilt: 25.0 },
+    Band {
+        name: "1.5–3.2 m noisy low-contrast facing",
+        near: 1.5,
+        far: 3.2,
+        lighting: "low-contrast",
+        noise: 5.0,
+        blur: 0.7,
+        max_tilt: 25.0,
+    },
 ];
 
 pub fn main(a: Args) -> Result<(), Failure> {
@@ -145,7 +162,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
         doc["field"] = field_section(&a, &camera)?.into();
     }
     if let Some(path) = &a.json {
-        std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
+        std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap_or_default())
+            .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
     }
     Ok(())
 }
@@ -153,8 +171,22 @@ pub fn main(a: Args) -> Result<(), Failure> {
 /// The settings of band `b`: random independent views, 3×3 supersampled.
 fn band_settings(a: &Args, camera: &Camera, board: Board, b: usize) -> Settings {
     let band = &BANDS[b];
-    let look = Look { background: "smooth".into(), lighting: band.lighting.into(), blur_px: band.blur, noise: band.noise, seed: 100 + b as u64, ..Look::default() };
-    Settings { near_m: band.near, far_m: band.far, max_tilt_deg: band.max_tilt, supersample: 3, look, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.frames as f64 / 30.0) }
+    let look = Look {
+        background: "smooth".into(),
+        lighting: band.lighting.into(),
+        blur_px: band.blur,
+        noise: band.noise,
+        seed: 100 + b as u64,
+        ..Look::default()
+    };
+    Settings {
+        near_m: band.near,
+        far_m: band.far,
+        max_tilt_deg: band.max_tilt,
+        supersample: 3,
+        look,
+        ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.frames as f64 / 30.0)
+    }
 }
 
 fn accuracy_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_json::Value>, Failure> {
@@ -166,7 +198,16 @@ fn accuracy_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde
         for row in accuracy(&settings, a.frames).map_err(Failure::Run)? {
             println!(
                 "| {} | {} | {} | {} | {} | {:.1} % | {:.1} | {:.1} | {:.2} | {:.2} |",
-                band.name, band.max_tilt, row.detector, row.solver, row.visible, 100.0 * row.posed as f64 / row.visible.max(1) as f64, row.t_mm.0, row.t_mm.1, row.r_deg.0, row.r_deg.1
+                band.name,
+                band.max_tilt,
+                row.detector,
+                row.solver,
+                row.visible,
+                100.0 * row.posed as f64 / row.visible.max(1) as f64,
+                row.t_mm.0,
+                row.t_mm.1,
+                row.r_deg.0,
+                row.r_deg.1
             );
             rows.push(json!({"band": band.name, "near_m": band.near, "far_m": band.far, "lighting": band.lighting, "noise": band.noise, "blur_px": band.blur, "max_tilt_deg": band.max_tilt,
                 "detector": row.detector, "solver": row.solver, "visible": row.visible, "posed": row.posed,
@@ -185,7 +226,20 @@ fn refine_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_j
         for row in refinements(&band_settings(a, camera, board, b), a.frames).map_err(Failure::Run)? {
             let (mut c, mut t, mut r) = (row.corner_px, row.t_mm, row.r_deg);
             let (cm, tm, rm) = (median_p95(&mut c), median_p95(&mut t), median_p95(&mut r));
-            println!("| {} | {} | {} | {} / {} | {:.3} | {:.3} | {:.2} | {:.2} | {:.3} | {:.3} |", band.name, row.refiner, row.weights, t.len(), row.visible, cm.0, cm.1, tm.0, tm.1, rm.0, rm.1);
+            println!(
+                "| {} | {} | {} | {} / {} | {:.3} | {:.3} | {:.2} | {:.2} | {:.3} | {:.3} |",
+                band.name,
+                row.refiner,
+                row.weights,
+                t.len(),
+                row.visible,
+                cm.0,
+                cm.1,
+                tm.0,
+                tm.1,
+                rm.0,
+                rm.1
+            );
             rows.push(json!({"band": band.name, "refine": row.refiner, "weights": row.weights, "visible": row.visible, "posed": t.len(),
                 "corner_median_px": cm.0, "corner_p95_px": cm.1, "t_median_mm": tm.0, "t_p95_mm": tm.1, "r_median_deg": rm.0, "r_p95_deg": rm.1}));
         }
@@ -208,11 +262,31 @@ struct RefineRow {
 /// fits once with their corner weights and once without, to show what the weights add.
 /// A frame counts for every refinement only if every one found the board in it.
 fn refinements(settings: &Settings, frames: u64) -> Result<Vec<RefineRow>, String> {
-    const WAYS: [(Refiner, bool); 5] = [(Refiner::Subpix, false), (Refiner::Symmetry, false), (Refiner::Symmetry, true), (Refiner::Model, false), (Refiner::Model, true)];
+    const WAYS: [(Refiner, bool); 5] = [
+        (Refiner::Subpix, false),
+        (Refiner::Symmetry, false),
+        (Refiner::Symmetry, true),
+        (Refiner::Model, false),
+        (Refiner::Model, true),
+    ];
     let (camera, board) = (&settings.camera, &settings.board);
-    let mut finders: Vec<_> = WAYS.iter().map(|(r, _)| CornerFinder::new(*board, Detector::Sb, SUBPIX_HALF_MAX).map(|f| f.refining(*r))).collect::<Result<_, _>>()?;
-    let mut solvers: Vec<_> = WAYS.iter().map(|_| PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))).collect::<Result<_, _>>()?;
-    let mut rows: Vec<RefineRow> = WAYS.iter().map(|(r, w)| RefineRow { refiner: r.name(), weights: if *w { "1/(σ²+σ̃²)" } else { "equal" }, visible: 0, corner_px: Vec::new(), t_mm: Vec::new(), r_deg: Vec::new() }).collect();
+    let mut finders: Vec<_> = WAYS
+        .iter()
+        .map(|(r, _)| CornerFinder::new(*board, Detector::Sb, SUBPIX_HALF_MAX).map(|f| f.refining(*r)))
+        .collect::<Result<_, _>>()?;
+    let mut solvers: Vec<_> =
+        WAYS.iter().map(|_| PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))).collect::<Result<_, _>>()?;
+    let mut rows: Vec<RefineRow> = WAYS
+        .iter()
+        .map(|(r, w)| RefineRow {
+            refiner: r.name(),
+            weights: if *w { "1/(σ²+σ̃²)" } else { "equal" },
+            visible: 0,
+            corner_px: Vec::new(),
+            t_mm: Vec::new(),
+            r_deg: Vec::new(),
+        })
+        .collect();
     let centre = Vector3::from(board.centre());
     whole_board_views(settings, frames, |frame, shot, r_true, t_true| {
         rows.iter_mut().for_each(|r| r.visible += 1);
@@ -244,10 +318,15 @@ fn refinements(settings: &Settings, frames: u64) -> Result<Vec<RefineRow>, Strin
 
 /// Renders every frame of the sequence that has the whole board in view, and hands it to
 /// `each` with its shot and its true pose (R, t of T_camera_board).
-fn whole_board_views(settings: &Settings, frames: u64, mut each: impl FnMut(&Mat, &Shot, &nalgebra::Matrix3<f64>, &Vector3<f64>) -> Result<(), String>) -> Result<(), String> {
+fn whole_board_views(
+    settings: &Settings,
+    frames: u64,
+    mut each: impl FnMut(&Mat, &Shot, &nalgebra::Matrix3<f64>, &Vector3<f64>) -> Result<(), String>,
+) -> Result<(), String> {
     let mut seq = settings.build()?;
     let (camera, board) = (&settings.camera, &settings.board);
-    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
+    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into())
+        .map_err(|e| e.message)?;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     for index in 0..frames {
         let shot = seq.script.shot(index);
@@ -255,7 +334,13 @@ fn whole_board_views(settings: &Settings, frames: u64, mut each: impl FnMut(&Mat
         if visibility(camera, board, &shot)?.corners_visible < board.corners() {
             continue;
         }
-        seq.renderer.render(&shot, Some(&seq.script), index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+        seq.renderer.render(
+            &shot,
+            Some(&seq.script),
+            index,
+            threads,
+            frame.data_bytes_mut().map_err(|e| e.message)?,
+        )?;
         each(&frame, &shot, &r_true, &t_true)?;
     }
     Ok(())
@@ -267,11 +352,20 @@ fn empty_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_js
     println!("|---|---|---:|---:|---:|---:|");
     for background in ["grass", "clutter"] {
         let look = Look { background: background.into(), seed: 7, ..Look::default() };
-        let settings = Settings { absent: 1.0, look, ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.empty_frames as f64 / 30.0) };
+        let settings = Settings {
+            absent: 1.0,
+            look,
+            ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.empty_frames as f64 / 30.0)
+        };
         for (detector, times) in empty_frames(&settings, a.empty_frames).map_err(Failure::Run)? {
             let total: f64 = times.iter().sum();
             let max = times.iter().cloned().fold(0.0, f64::max);
-            println!("| {background} | {detector} | {} | {total:.2} | {:.1} | {:.1} |", times.len(), 1e3 * total / times.len().max(1) as f64, 1e3 * max);
+            println!(
+                "| {background} | {detector} | {} | {total:.2} | {:.1} | {:.1} |",
+                times.len(),
+                1e3 * total / times.len().max(1) as f64,
+                1e3 * max
+            );
             rows.push(json!({"background": background, "detector": detector, "frames": times.len(), "total_s": total, "max_ms": 1e3 * max}));
         }
     }
@@ -281,11 +375,20 @@ fn empty_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_js
 
 fn partial_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Failure> {
     let mut rows = Vec::new();
-    println!("| partly hidden views, 0.6–1.2 m | frames | with a pose | t median mm | t p95 mm | r median ° | r p95 ° |");
+    println!(
+        "| partly hidden views, 0.6–1.2 m | frames | with a pose | t median mm | t p95 mm | r median ° | r p95 ° |"
+    );
     println!("|---|---:|---:|---:|---:|---:|---:|");
     for name in ["4x5", "charuco:4x5"] {
         let b = Board::parse(name, a.square, false).map_err(Failure::Input)?;
-        let settings = Settings { near_m: 0.6, far_m: 1.2, max_tilt_deg: 40.0, occlusion: 1.0, supersample: 3, ..Settings::new(camera.clone(), b, Trajectory::Random, 30.0, a.frames as f64 / 30.0) };
+        let settings = Settings {
+            near_m: 0.6,
+            far_m: 1.2,
+            max_tilt_deg: 40.0,
+            occlusion: 1.0,
+            supersample: 3,
+            ..Settings::new(camera.clone(), b, Trajectory::Random, 30.0, a.frames as f64 / 30.0)
+        };
         let (n, mut t, mut r) = partial(&settings, a.frames).map_err(Failure::Run)?;
         let (tm, rm) = (median_p95(&mut t), median_p95(&mut r));
         println!("| {name} | {n} | {} | {:.1} | {:.1} | {:.2} | {:.2} |", t.len(), tm.0, tm.1, rm.0, rm.1);
@@ -332,13 +435,18 @@ struct Row {
 
 fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
     let (camera, board) = (&settings.camera, &settings.board);
-    let mut finders: Vec<_> = DETECTORS.iter().map(|d| Detector::parse(d).and_then(|det| CornerFinder::new(*board, det, SUBPIX_HALF_MAX))).collect::<Result<_, _>>()?;
-    let mut solvers: Vec<_> = SOLVERS.iter().map(|s| PnpSolver::new(camera, board, &SolverOptions::new(s))).collect::<Result<_, _>>()?;
+    let mut finders: Vec<_> = DETECTORS
+        .iter()
+        .map(|d| Detector::parse(d).and_then(|det| CornerFinder::new(*board, det, SUBPIX_HALF_MAX)))
+        .collect::<Result<_, _>>()?;
+    let mut solvers: Vec<_> =
+        SOLVERS.iter().map(|s| PnpSolver::new(camera, board, &SolverOptions::new(s))).collect::<Result<_, _>>()?;
     let mut errors = vec![vec![(Vec::new(), Vec::new()); SOLVERS.len()]; DETECTORS.len()];
     let mut visible = 0;
     // OpenCV's defaults, as its tutorials use them: classic detector, cornerSubPix 11×11,
     // ITERATIVE, no orientation rule and no fit gate.
-    let mut default_solver = PnpSolver::new(camera, board, &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new("iterative") })?;
+    let mut default_solver =
+        PnpSolver::new(camera, board, &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new("iterative") })?;
     let mut default_errors = (Vec::new(), Vec::new());
     let mut grey = Mat::default();
     let centre = Vector3::from(board.centre());
@@ -376,7 +484,14 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
         }
     }
     let (t, r) = &mut default_errors;
-    rows.push(Row { detector: "OpenCV defaults", solver: "iterative", visible, posed: t.len(), t_mm: median_p95(t), r_deg: median_p95(r) });
+    rows.push(Row {
+        detector: "OpenCV defaults",
+        solver: "iterative",
+        visible,
+        posed: t.len(),
+        t_mm: median_p95(t),
+        r_deg: median_p95(r),
+    });
     Ok(rows)
 }
 
@@ -414,12 +529,26 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
     println!("| camera | pipeline | whole board in view | with a pose | with a pose, smear ≤ {SMEAR_PX} px | t median mm | t p95 mm | r median ° | t median mm ≥ 45 °/s | mean ms | p99 ms |");
     println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for (name, preset, tweaks, lighting, rolling) in field_cameras() {
-        let look = Look { seed: 5, lighting: lighting.into(), ..Look::tuned(preset, &tweaks).map_err(|(_, e)| Failure::Input(e))? };
-        let settings = Settings { near_m: 1.3, far_m: 2.3, look, supersample: 3, ..Settings::new(camera.clone(), board, Trajectory::Handheld, 30.0, a.frames as f64 / 30.0) };
-        let solve_camera = Camera { readout_ms: if rolling { settings.look.readout_ms } else { 0.0 }, ..camera.clone() };
-        let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, DEFAULT_SEARCH).map_err(Failure::Run)?;
+        let look = Look {
+            seed: 5,
+            lighting: lighting.into(),
+            ..Look::tuned(preset, &tweaks).map_err(|(_, e)| Failure::Input(e))?
+        };
+        let settings = Settings {
+            near_m: 1.3,
+            far_m: 2.3,
+            look,
+            supersample: 3,
+            ..Settings::new(camera.clone(), board, Trajectory::Handheld, 30.0, a.frames as f64 / 30.0)
+        };
+        let solve_camera =
+            Camera { readout_ms: if rolling { settings.look.readout_ms } else { 0.0 }, ..camera.clone() };
+        let mut finder =
+            CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, DEFAULT_SEARCH).map_err(Failure::Run)?;
         let mut solver = PnpSolver::new(&solve_camera, &board, &SolverOptions::new("ippe-lm")).map_err(Failure::Run)?;
-        let mut default_solver = PnpSolver::new(camera, &board, &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new("iterative") }).map_err(Failure::Run)?;
+        let mut default_solver =
+            PnpSolver::new(camera, &board, &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new("iterative") })
+                .map_err(Failure::Run)?;
         let script = settings.script();
         let centre = Vector3::from(board.centre());
         let (mut ours, mut theirs, mut times, mut visible) = (Vec::new(), Vec::new(), Vec::new(), 0);
@@ -428,11 +557,16 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
         let exposure_s = settings.look.exposure_ms / 1e3;
         let mut grey = Mat::default();
         // (translation mm, rotation °, rate °/s) of a pose against the truth.
-        let error = |rvec: [f64; 3], tvec: [f64; 3], shot: &Shot, r_true: &nalgebra::Matrix3<f64>, t_true: &Vector3<f64>| {
-            let r = matrix_from_rvec(rvec);
-            let rate = script.velocity_at(shot.t_s).map_or(0.0, |(w, _)| w.norm().to_degrees());
-            (1e3 * (r * centre + Vector3::from(tvec) - (r_true * centre + t_true)).norm(), angle_between(&r, r_true).to_degrees(), rate)
-        };
+        let error =
+            |rvec: [f64; 3], tvec: [f64; 3], shot: &Shot, r_true: &nalgebra::Matrix3<f64>, t_true: &Vector3<f64>| {
+                let r = matrix_from_rvec(rvec);
+                let rate = script.velocity_at(shot.t_s).map_or(0.0, |(w, _)| w.norm().to_degrees());
+                (
+                    1e3 * (r * centre + Vector3::from(tvec) - (r_true * centre + t_true)).norm(),
+                    angle_between(&r, r_true).to_degrees(),
+                    rate,
+                )
+            };
         whole_board_views(&settings, a.frames, |frame, shot, r_true, t_true| {
             visible += 1;
             let started = Instant::now();
@@ -459,15 +593,22 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
         .map_err(Failure::Run)?;
         times.sort_by(f64::total_cmp);
         for (pipeline, e) in [("posewatch", &ours), ("OpenCV defaults", &theirs)] {
-            let pick = |k: usize, fast: bool| e.iter().filter(|x| !fast || x.2 >= 45.0).map(|x| [x.0, x.1][k]).collect::<Vec<f64>>();
-            let (t, r, t_fast) = (median_p95(&mut pick(0, false)), median_p95(&mut pick(1, false)), median_p95(&mut pick(0, true)));
+            let pick = |k: usize, fast: bool| {
+                e.iter().filter(|x| !fast || x.2 >= 45.0).map(|x| [x.0, x.1][k]).collect::<Vec<f64>>()
+            };
+            let (t, r, t_fast) =
+                (median_p95(&mut pick(0, false)), median_p95(&mut pick(1, false)), median_p95(&mut pick(0, true)));
             let timing = if pipeline == "posewatch" && !times.is_empty() {
                 let mean = 1e3 * times.iter().sum::<f64>() / times.len() as f64;
                 (format!("{mean:.2}"), format!("{:.2}", 1e3 * times[(times.len() - 1) * 99 / 100]))
             } else {
                 ("".into(), "".into())
             };
-            let sharp_share = if pipeline == "posewatch" { format!("{:.1} % of {sharp}", 100.0 * sharp_posed as f64 / sharp.max(1) as f64) } else { String::new() };
+            let sharp_share = if pipeline == "posewatch" {
+                format!("{:.1} % of {sharp}", 100.0 * sharp_posed as f64 / sharp.max(1) as f64)
+            } else {
+                String::new()
+            };
             println!("| {name} | {pipeline} | {visible} | {:.1} % | {sharp_share} | {:.2} | {:.2} | {:.3} | {:.2} | {} | {} |", 100.0 * e.len() as f64 / visible.max(1) as f64, t.0, t.1, r.0, t_fast.0, timing.0, timing.1);
             rows.push(json!({"camera": name, "pipeline": pipeline, "visible": visible, "posed": e.len(), "sharp": sharp, "sharp_posed": sharp_posed, "t_median_mm": t.0, "t_p95_mm": t.1, "r_median_deg": r.0, "t_median_fast_mm": t_fast.0}));
         }
@@ -481,8 +622,16 @@ const SMEAR_PX: f64 = 3.0;
 
 /// How far the board's outer corners move in the image over an exposure of `exposure_s`
 /// around `t_s`, pixels (the largest of the four), from the script's own motion.
-fn smear_px(camera: &Camera, board: &Board, script: &posewatch_stages::synthetic::trajectory::Script, t_s: f64, exposure_s: f64) -> f64 {
-    let (Some(a), Some(b)) = (script.pose_at(t_s - exposure_s / 2.0), script.pose_at(t_s + exposure_s / 2.0)) else { return 0.0 };
+fn smear_px(
+    camera: &Camera,
+    board: &Board,
+    script: &posewatch_stages::synthetic::trajectory::Script,
+    t_s: f64,
+    exposure_s: f64,
+) -> f64 {
+    let (Some(a), Some(b)) = (script.pose_at(t_s - exposure_s / 2.0), script.pose_at(t_s + exposure_s / 2.0)) else {
+        return 0.0;
+    };
     let (w, h) = (board.cols as f64 * board.square_m, board.rows as f64 * board.square_m);
     [[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]]
         .iter()
@@ -501,11 +650,20 @@ fn opencv_defaults(frame: &Mat, board: &Board, grey: &mut Mat) -> Result<Option<
     opencv::imgproc::cvt_color(frame, grey, opencv::imgproc::COLOR_BGR2GRAY, 0).map_err(|e| e.message)?;
     let mut corners = Vector::<Point2f>::new();
     let flags = opencv::calib3d::CALIB_CB_ADAPTIVE_THRESH | opencv::calib3d::CALIB_CB_NORMALIZE_IMAGE;
-    if !opencv::calib3d::find_chessboard_corners(&*grey, Size::new(board.cols as i32, board.rows as i32), &mut corners, flags).map_err(|e| e.message)? {
+    if !opencv::calib3d::find_chessboard_corners(
+        &*grey,
+        Size::new(board.cols as i32, board.rows as i32),
+        &mut corners,
+        flags,
+    )
+    .map_err(|e| e.message)?
+    {
         return Ok(None);
     }
-    let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 0.001).map_err(|e| e.message)?;
-    opencv::imgproc::corner_sub_pix(&*grey, &mut corners, Size::new(11, 11), Size::new(-1, -1), criteria).map_err(|e| e.message)?;
+    let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 0.001)
+        .map_err(|e| e.message)?;
+    opencv::imgproc::corner_sub_pix(&*grey, &mut corners, Size::new(11, 11), Size::new(-1, -1), criteria)
+        .map_err(|e| e.message)?;
     Ok(Some(corners.iter().map(|p| [p.x, p.y]).collect()))
 }
 
@@ -516,7 +674,8 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
     let (camera, board) = (&settings.camera, &settings.board);
     let mut finder = CornerFinder::new(*board, Detector::Sb, SUBPIX_HALF_MAX)?;
     let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
-    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
+    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into())
+        .map_err(|e| e.message)?;
     let centre = Vector3::from(board.centre());
     let (mut n, mut t_err, mut r_err) = (0, Vec::new(), Vec::new());
     for index in 0..frames {
@@ -541,7 +700,11 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
 fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64>)>, String> {
     let images = render_all(settings, frames)?;
     let mut out = Vec::new();
-    for (name, detector, search) in [("sb", Detector::Sb, Search::default()), ("classic", Detector::Classic, Search::default()), ("sb, tracking, 25 ms budget", Detector::Sb, DEFAULT_SEARCH)] {
+    for (name, detector, search) in [
+        ("sb", Detector::Sb, Search::default()),
+        ("classic", Detector::Classic, Search::default()),
+        ("sb, tracking, 25 ms budget", Detector::Sb, DEFAULT_SEARCH),
+    ] {
         let mut finder = CornerFinder::with_search(settings.board, detector, SUBPIX_HALF_MAX, search)?;
         let times = images
             .iter()
@@ -563,9 +726,17 @@ fn render_all(settings: &Settings, frames: u64) -> Result<Vec<(Mat, Shot)>, Stri
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     (0..frames)
         .map(|index| {
-            let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| e.message)?;
+            let mut frame =
+                Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into())
+                    .map_err(|e| e.message)?;
             let shot = seq.script.shot(index);
-            seq.renderer.render(&shot, Some(&seq.script), index, threads, frame.data_bytes_mut().map_err(|e| e.message)?)?;
+            seq.renderer.render(
+                &shot,
+                Some(&seq.script),
+                index,
+                threads,
+                frame.data_bytes_mut().map_err(|e| e.message)?,
+            )?;
             Ok((frame, shot))
         })
         .collect()
@@ -583,8 +754,16 @@ const DEFAULT_SEARCH: Search = Search { track: true, follow: true, classic_first
 /// default search is timed with each refinement, so the difference is what a fit costs.
 const STREAM_SEARCHES: &[(&str, Search, Refiner)] = &[
     ("sb, whole frame", Search { track: false, follow: false, classic_first: false, budget_ms: 0.0 }, Refiner::DEFAULT),
-    ("window: sb", Search { track: true, follow: false, classic_first: false, budget_ms: STREAM_BUDGET_MS }, Refiner::DEFAULT),
-    ("window: classic, then sb", Search { track: true, follow: false, classic_first: true, budget_ms: STREAM_BUDGET_MS }, Refiner::DEFAULT),
+    (
+        "window: sb",
+        Search { track: true, follow: false, classic_first: false, budget_ms: STREAM_BUDGET_MS },
+        Refiner::DEFAULT,
+    ),
+    (
+        "window: classic, then sb",
+        Search { track: true, follow: false, classic_first: true, budget_ms: STREAM_BUDGET_MS },
+        Refiner::DEFAULT,
+    ),
     ("default search, refine subpix", DEFAULT_SEARCH, Refiner::Subpix),
     ("default search, refine symmetry", DEFAULT_SEARCH, Refiner::Symmetry),
     ("follow, then window: classic, then sb; refine model (default)", DEFAULT_SEARCH, Refiner::Model),
@@ -611,7 +790,14 @@ fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
     for &(name, search, refiner) in STREAM_SEARCHES {
         let mut finder = CornerFinder::with_search(*board, Detector::Sb, SUBPIX_HALF_MAX, search)?.refining(refiner);
         let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
-        let mut row = StreamRow { search: name, times: Vec::with_capacity(images.len()), found: 0, tally: Tally::default(), t_mm: Vec::new(), r_deg: Vec::new() };
+        let mut row = StreamRow {
+            search: name,
+            times: Vec::with_capacity(images.len()),
+            found: 0,
+            tally: Tally::default(),
+            t_mm: Vec::new(),
+            r_deg: Vec::new(),
+        };
         for (img, shot) in &images {
             let t = Instant::now();
             let hit = finder.find(img)?.is_ok();
@@ -638,9 +824,23 @@ fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
 /// section's look (noise σ 2) and in the noisy band's (σ 5, low contrast, blur 0.7 px).
 fn smooth_videos(a: &Args, camera: &Camera, board: Board) -> Vec<Video> {
     let mut out = Vec::new();
-    for (trajectory, near, name) in [(Trajectory::Hover, 1.95, "hover 2.0–2.5 m"), (Trajectory::Handheld, 1.9, "hand-held 2.0–2.6 m")] {
-        for (look, how) in [(Look { noise: 2.0, seed: 21, ..Look::default() }, "σ 2"), (Look { noise: 5.0, blur_px: 0.7, lighting: "low-contrast".into(), seed: 22, ..Look::default() }, "noisy low-contrast")] {
-            let settings = Settings { near_m: near, far_m: near + 1.0, look, supersample: 3, ..Settings::new(camera.clone(), board, trajectory, 30.0, a.frames as f64 / 30.0) };
+    for (trajectory, near, name) in
+        [(Trajectory::Hover, 1.95, "hover 2.0–2.5 m"), (Trajectory::Handheld, 1.9, "hand-held 2.0–2.6 m")]
+    {
+        for (look, how) in [
+            (Look { noise: 2.0, seed: 21, ..Look::default() }, "σ 2"),
+            (
+                Look { noise: 5.0, blur_px: 0.7, lighting: "low-contrast".into(), seed: 22, ..Look::default() },
+                "noisy low-contrast",
+            ),
+        ] {
+            let settings = Settings {
+                near_m: near,
+                far_m: near + 1.0,
+                look,
+                supersample: 3,
+                ..Settings::new(camera.clone(), board, trajectory, 30.0, a.frames as f64 / 30.0)
+            };
             out.push(Video { name: format!("{name}, {how}"), settings });
         }
     }
@@ -656,7 +856,17 @@ fn smooth_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_j
             let (mut t, mut r) = (row.t_mm, row.r_deg);
             let (tm, rm) = (median_p95(&mut t), median_p95(&mut r));
             let nees = row.nees.iter().sum::<f64>() / row.nees.len().max(1) as f64;
-            println!("| {} | {} | {:.3} | {} | {:.2} | {:.2} | {:.3} | {:.3} | {nees:.2} |", video.name, row.track, row.lag_s, t.len(), tm.0, tm.1, rm.0, rm.1);
+            println!(
+                "| {} | {} | {:.3} | {} | {:.2} | {:.2} | {:.3} | {:.3} | {nees:.2} |",
+                video.name,
+                row.track,
+                row.lag_s,
+                t.len(),
+                tm.0,
+                tm.1,
+                rm.0,
+                rm.1
+            );
             rows.push(json!({"video": video.name, "track": row.track, "lag_s": row.lag_s, "poses": t.len(), "t_median_mm": tm.0, "t_p95_mm": tm.1, "r_median_deg": rm.0, "r_p95_deg": rm.1, "nees_mean": nees}));
         }
     }
@@ -683,19 +893,25 @@ fn smoothing(settings: &Settings, frames: u64) -> Result<Vec<SmoothRow>, String>
     let (camera, board) = (&settings.camera, &settings.board);
     let centre = Vector3::from(board.centre());
     let mut finder = CornerFinder::with_search(*board, Detector::Sb, SUBPIX_HALF_MAX, DEFAULT_SEARCH)?;
-    let mut solver = PnpSolver::new(camera, board, &SolverOptions { continuity_s: 1.0, ..SolverOptions::new("ippe-lm") })?;
-    let mut smoothers: Vec<Smoother<usize>> = LAGS.iter().map(|l| Smoother::new(*l, Motion::default(), 30.0)).collect::<Result<_, _>>()?;
-    let mut rows: Vec<SmoothRow> = std::iter::once("raw".to_string()).chain(LAGS.iter().map(|l| format!("smoothed, {l} s"))).map(|track| SmoothRow { track, lag_s: 0.0, t_mm: Vec::new(), r_deg: Vec::new(), nees: Vec::new() }).collect();
-    let score = |row: &mut SmoothRow, k: usize, r: &nalgebra::Matrix3<f64>, t: &Vector3<f64>, cov: &nalgebra::Matrix6<f64>| {
-        let Some((r_true, t_true)) = images[k].1.pose else { return };
-        row.t_mm.push(1e3 * (r * centre + t - (r_true * centre + t_true)).norm());
-        row.r_deg.push(angle_between(r, &r_true).to_degrees());
-        let rot = nalgebra::Rotation3::from_matrix_unchecked(r_true.transpose() * r).scaled_axis();
-        let e = nalgebra::Vector6::new(t.x - t_true.x, t.y - t_true.y, t.z - t_true.z, rot.x, rot.y, rot.z);
-        if let Some(inv) = cov.try_inverse() {
-            row.nees.push((e.transpose() * inv * e)[(0, 0)]);
-        }
-    };
+    let mut solver =
+        PnpSolver::new(camera, board, &SolverOptions { continuity_s: 1.0, ..SolverOptions::new("ippe-lm") })?;
+    let mut smoothers: Vec<Smoother<usize>> =
+        LAGS.iter().map(|l| Smoother::new(*l, Motion::default(), 30.0)).collect::<Result<_, _>>()?;
+    let mut rows: Vec<SmoothRow> = std::iter::once("raw".to_string())
+        .chain(LAGS.iter().map(|l| format!("smoothed, {l} s")))
+        .map(|track| SmoothRow { track, lag_s: 0.0, t_mm: Vec::new(), r_deg: Vec::new(), nees: Vec::new() })
+        .collect();
+    let score =
+        |row: &mut SmoothRow, k: usize, r: &nalgebra::Matrix3<f64>, t: &Vector3<f64>, cov: &nalgebra::Matrix6<f64>| {
+            let Some((r_true, t_true)) = images[k].1.pose else { return };
+            row.t_mm.push(1e3 * (r * centre + t - (r_true * centre + t_true)).norm());
+            row.r_deg.push(angle_between(r, &r_true).to_degrees());
+            let rot = nalgebra::Rotation3::from_matrix_unchecked(r_true.transpose() * r).scaled_axis();
+            let e = nalgebra::Vector6::new(t.x - t_true.x, t.y - t_true.y, t.z - t_true.z, rot.x, rot.y, rot.z);
+            if let Some(inv) = cov.try_inverse() {
+                row.nees.push((e.transpose() * inv * e)[(0, 0)]);
+            }
+        };
     for (k, (img, shot)) in images.iter().enumerate() {
         if finder.find(img)?.is_err() {
             continue;

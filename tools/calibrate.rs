@@ -57,22 +57,30 @@ struct View {
 
 pub fn main(a: Args) -> Result<(), Failure> {
     let board = Board::parse(&a.board.board, a.board.square, a.board.allow_symmetric).map_err(Failure::Input)?;
-    let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX).map_err(Failure::Input)?.refining(Refiner::parse(&a.refine).map_err(Failure::Input)?);
+    let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX)
+        .map_err(Failure::Input)?
+        .refining(Refiner::parse(&a.refine).map_err(Failure::Input)?);
     let mut views = Vec::new();
     let mut rejected: Vec<(String, String)> = Vec::new();
     let mut size: Option<(u32, u32)> = None;
     // The image size is the first view with a board's: a stray picture does not set it.
     let mut take = |name: String, image: &Mat, rejected: &mut Vec<(String, String)>| -> Result<(), Failure> {
         match finder.find(image).map_err(Failure::Run)? {
-            Err(Miss::NotFound | Miss::OverBudget) => rejected.push((name, format!("no {}x{} board found", board.cols, board.rows))),
+            Err(Miss::NotFound | Miss::OverBudget) => {
+                rejected.push((name, format!("no {}x{} board found", board.cols, board.rows)))
+            }
             Err(Miss::Unoriented(why)) => rejected.push((name, why)),
             Ok(()) => {
                 let here = (image.cols() as u32, image.rows() as u32);
                 match size {
-                    Some(s) if s != here => rejected.push((name, format!("is {}x{} where the first view is {}x{}", here.0, here.1, s.0, s.1))),
+                    Some(s) if s != here => rejected
+                        .push((name, format!("is {}x{} where the first view is {}x{}", here.0, here.1, s.0, s.1))),
                     _ => {
                         size = Some(here);
-                        views.push(View { name, seen: calibration::View { corners: finder.points(), ids: finder.ids().to_vec() } });
+                        views.push(View {
+                            name,
+                            seen: calibration::View { corners: finder.points(), ids: finder.ids().to_vec() },
+                        });
                     }
                 }
             }
@@ -86,15 +94,25 @@ pub fn main(a: Args) -> Result<(), Failure> {
             let name = path.display().to_string();
             match opencv::imgcodecs::imread(&name, opencv::imgcodecs::IMREAD_COLOR) {
                 Ok(m) if !m.empty() => take(name, &m, &mut rejected)?,
-                _ => rejected.push((name, if path.is_file() { "cannot be read as an image".into() } else { "no such file".into() })),
+                _ => rejected.push((
+                    name,
+                    if path.is_file() { "cannot be read as an image".into() } else { "no such file".into() },
+                )),
             }
         }
     }
     let (width, height) = size.unwrap_or((0, 0));
-    let flags = Flags { fix_aspect_ratio: a.fix_aspect_ratio, zero_tangent_dist: a.zero_tangent_dist, lens: Lens::parse(&a.lens).map_err(Failure::Input)? };
-    let run = |views: &[View]| calibrate(&views.iter().map(|v| v.seen.clone()).collect::<Vec<_>>(), &board, width, height, flags);
+    let flags = Flags {
+        fix_aspect_ratio: a.fix_aspect_ratio,
+        zero_tangent_dist: a.zero_tangent_dist,
+        lens: Lens::parse(&a.lens).map_err(Failure::Input)?,
+    };
+    let run = |views: &[View]| {
+        calibrate(&views.iter().map(|v| v.seen.clone()).collect::<Vec<_>>(), &board, width, height, flags)
+    };
     let first = run(&views).map_err(|e| Failure::Input(with_rejections(&e, &rejected)))?;
-    let (views, mut result) = drop_outliers(views, first, a.outlier_factor, &mut rejected, &run).map_err(Failure::Input)?;
+    let (views, mut result) =
+        drop_outliers(views, first, a.outlier_factor, &mut rejected, &run).map_err(Failure::Input)?;
     let seen: Vec<calibration::View> = views.iter().map(|v| v.seen.clone()).collect();
     result.held_out_px = calibration::held_out_px(&seen, &board, width, height, flags).map_err(Failure::Run)?;
     let names: Vec<String> = views.iter().map(|v| v.name.clone()).collect();
@@ -115,7 +133,8 @@ fn drop_outliers(
     sorted.sort_by(f64::total_cmp);
     let median = sorted[sorted.len() / 2];
     let limit = (factor * median).max(1.0);
-    let (keep, out): (Vec<(View, f64)>, Vec<(View, f64)>) = views.into_iter().zip(first.per_view_px.iter().copied()).partition(|(_, e)| *e <= limit);
+    let (keep, out): (Vec<(View, f64)>, Vec<(View, f64)>) =
+        views.into_iter().zip(first.per_view_px.iter().copied()).partition(|(_, e)| *e <= limit);
     if out.is_empty() {
         return Ok((keep.into_iter().map(|(v, _)| v).collect(), first));
     }
@@ -127,9 +146,14 @@ fn drop_outliers(
     Ok((keep, result))
 }
 
-fn read_video(path: &Path, every: u64, take: &mut dyn FnMut(String, &Mat) -> Result<(), Failure>) -> Result<(), Failure> {
+fn read_video(
+    path: &Path,
+    every: u64,
+    take: &mut dyn FnMut(String, &Mat) -> Result<(), Failure>,
+) -> Result<(), Failure> {
     let name = path.display();
-    let mut cap = VideoCapture::from_file(&name.to_string(), videoio::CAP_ANY).map_err(|e| Failure::Input(format!("{name}: {}", e.message)))?;
+    let mut cap = VideoCapture::from_file(&name.to_string(), videoio::CAP_ANY)
+        .map_err(|e| Failure::Input(format!("{name}: {}", e.message)))?;
     if !cap.is_opened().unwrap_or(false) {
         return Err(Failure::Input(format!("{name}: OpenCV cannot open it as a video")));
     }
@@ -186,7 +210,10 @@ fn report(c: &Calibration, used: usize, rejected: &[(String, String)], out: &Pat
             calibration::MIN_HELD_OUT_VIEWS
         ),
     }
-    println!("  fx {:.2} ± {:.2}  fy {:.2} ± {:.2}  cx {:.2} ± {:.2}  cy {:.2} ± {:.2} (px)", cam.fx, s[0], cam.fy, s[1], cam.cx, s[2], cam.cy, s[3]);
+    println!(
+        "  fx {:.2} ± {:.2}  fy {:.2} ± {:.2}  cx {:.2} ± {:.2}  cy {:.2} ± {:.2} (px)",
+        cam.fx, s[0], cam.fy, s[1], cam.cx, s[2], cam.cy, s[3]
+    );
     println!("  distortion {:?}", cam.dist.iter().map(|d| format!("{d:.5}")).collect::<Vec<_>>());
     for (name, why) in rejected {
         println!("  rejected {name}: {why}");

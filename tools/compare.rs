@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use posewatch_engine::graph::Override;
 use posewatch_stages::flight::comparison::Hold;
 
-use crate::Failure;
 use crate::pose::BoardArgs;
 use crate::run::{absolute, run_inline, toml_str};
+use crate::Failure;
 
 /// The replay graph, as the repository ships it.
 pub const REPLAY_GRAPH: &str = include_str!("../configs/flight-replay.toml");
@@ -68,7 +68,11 @@ pub struct Args {
 }
 
 fn exists(p: &Path, what: &str) -> Result<(), Failure> {
-    if p.is_file() { Ok(()) } else { Err(Failure::Input(format!("{}: no such file ({what})", p.display()))) }
+    if p.is_file() {
+        Ok(())
+    } else {
+        Err(Failure::Input(format!("{}: no such file ({what})", p.display())))
+    }
 }
 
 /// The log's pose messages, counted: a log with none is refused before anything runs.
@@ -116,18 +120,28 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
     exists(&a.frame_times, "--frame-times")?;
     exists(&a.camera, "--camera")?;
     exists(&a.telemetry, "--telemetry")?;
-    posewatch_stages::flight::frames::parse_pose(&a.board_mount).map_err(|e| Failure::Input(format!("--board-mount {e}")))?;
+    posewatch_stages::flight::frames::parse_pose(&a.board_mount)
+        .map_err(|e| Failure::Input(format!("--board-mount {e}")))?;
     Hold::parse(&a.hold).map_err(Failure::Input)?;
     // The model is read here for a clear error naming it (another version, not a model,
     // another board or camera).
-    let board = posewatch_stages::vision::board::Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
+    let board = posewatch_stages::vision::board::Board::parse(&a.board.board, a.board.square, true)
+        .map_err(|e| Failure::Input(format!("--board: {e}")))?;
     let camera = posewatch_stages::vision::camera::Camera::load(&a.camera).map_err(Failure::Input)?;
-    let bander = posewatch_stages::study::error_model::Bander::load(&a.model, 2.0, &posewatch_stages::study::error_model::MeasuredWith::of(&board, &camera), a.allow_other_board).map_err(Failure::Input)?;
+    let bander = posewatch_stages::study::error_model::Bander::load(
+        &a.model,
+        2.0,
+        &posewatch_stages::study::error_model::MeasuredWith::of(&board, &camera),
+        a.allow_other_board,
+    )
+    .map_err(Failure::Input)?;
     if let Some(d) = &bander.other_board {
         eprintln!("posewatch compare: warning: {} was measured with {d}; used anyway (--allow-other-board), and the report says so", a.model.display());
     }
     let telemetry = check_telemetry(&a.telemetry)?;
-    let set = |stage: &str, param: &str, value: String| Override::parse(&format!("{stage}.{param}={value}")).map_err(Failure::Input);
+    let set = |stage: &str, param: &str, value: String| {
+        Override::parse(&format!("{stage}.{param}={value}")).map_err(Failure::Input)
+    };
     let s = |v: &str| toml_str(v);
     let list = vec![
         set("capture", "source", s(&source))?,
@@ -157,7 +171,11 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let (overrides, other) = overrides(&a)?;
     std::fs::create_dir_all(&a.out).map_err(|e| Failure::Run(format!("{}: cannot create: {e}", a.out.display())))?;
     let run = run_inline("configs/flight-replay.toml", REPLAY_GRAPH, &overrides, a.out.clone(), a.quiet)?;
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.out.join("compare.json")).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("compare.json").display())))?).map_err(|e| Failure::Run(e.to_string()))?;
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(a.out.join("compare.json"))
+            .map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("compare.json").display())))?,
+    )
+    .map_err(|e| Failure::Run(e.to_string()))?;
     // Every pose has a band, in range or extrapolated; with --in-range-only only the first count.
     let in_range = json["in_range_fraction"].as_f64().unwrap_or(0.0);
     if a.in_range_only && in_range < a.min_in_range {
@@ -170,7 +188,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
     }
     // What the model was applied to, for the report: a model of another board says so there.
     let note = serde_json::json!({ "model": absolute(&a.model), "other_board": other });
-    std::fs::write(a.out.join("model.json"), serde_json::to_string_pretty(&note).expect("JSON")).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("model.json").display())))?;
+    std::fs::write(a.out.join("model.json"), serde_json::to_string_pretty(&note).expect("JSON"))
+        .map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("model.json").display())))?;
     crate::report::write(&a.out, false).map_err(Failure::Run)?;
     if !a.quiet {
         for text in run.reports.iter().filter_map(|r| r.summary.as_deref()) {

@@ -36,8 +36,10 @@ fn cli_page(cli: clap::Command) -> String {
 
 /// A section per command that does something, subcommands after their parent.
 fn command_sections(command: &clap::Command, parent: &str, page: &mut String) {
-    let path = if parent.is_empty() { command.get_name().to_string() } else { format!("{parent} {}", command.get_name()) };
-    let leaves: Vec<&clap::Command> = command.get_subcommands().filter(|c| !c.is_hide_set() && c.get_name() != "help").collect();
+    let path =
+        if parent.is_empty() { command.get_name().to_string() } else { format!("{parent} {}", command.get_name()) };
+    let leaves: Vec<&clap::Command> =
+        command.get_subcommands().filter(|c| !c.is_hide_set() && c.get_name() != "help").collect();
     if leaves.is_empty() || !parent.is_empty() {
         let help = command.clone().render_long_help().to_string();
         page.push_str(&format!("\n## `{path}`\n\n```text\n{}\n```\n", help.trim_end()));
@@ -50,7 +52,11 @@ fn command_sections(command: &clap::Command, parent: &str, page: &mut String) {
 fn kinds_page() -> String {
     let registry = posewatch_stages::registry();
     let schema = posewatch_engine::schema::graph_schema(&registry);
-    let kinds = schema.pointer("/properties/stages/additionalProperties/oneOf").and_then(Value::as_array).cloned().unwrap_or_default();
+    let kinds = schema
+        .pointer("/properties/stages/additionalProperties/oneOf")
+        .and_then(Value::as_array)
+        .cloned()
+        .unwrap_or_default();
     let mut page = format!("{MADE_BY} kinds > docs/stage-kinds.md`; edit the kinds' parameter structs in stages/src/kinds/, not this page. -->\n\n# Stage kinds\n\nEvery kind a graph file may name, its ports and its parameters, as `posewatch check` reads them. How a graph file is written: [graphs.md](graphs.md). Besides its own, every stage takes `restart` (`never` or `on-failure`), `max_restarts` and, in a graph of several hosts, `host`.\n");
     for kind in registry.kinds() {
         page.push_str(&format!("\n## `{}`\n\n{}.\n", kind.name, kind.doc));
@@ -58,7 +64,17 @@ fn kinds_page() -> String {
             if ports.is_empty() {
                 return String::new();
             }
-            let list: Vec<String> = ports.iter().map(|p| format!("`{}` ({}{})", p.name, p.msg.name, if p.viewer { ", a viewer's: never holds its producer back" } else { "" })).collect();
+            let list: Vec<String> = ports
+                .iter()
+                .map(|p| {
+                    format!(
+                        "`{}` ({}{})",
+                        p.name,
+                        p.msg.name,
+                        if p.viewer { ", a viewer's: never holds its producer back" } else { "" }
+                    )
+                })
+                .collect();
             format!("\n{title}: {}.\n", list.join(", "))
         };
         page.push_str(&ports("Inputs", kind.inputs));
@@ -72,7 +88,8 @@ fn kinds_page() -> String {
 /// The kind's own parameters (not the engine's keys every stage has), in the schema's order.
 fn parameter_table(kind: &Value) -> String {
     const ENGINE_KEYS: [&str; 5] = ["kind", "inputs", "restart", "host", "max_restarts"];
-    let required: Vec<&str> = kind["required"].as_array().map(|r| r.iter().filter_map(Value::as_str).collect()).unwrap_or_default();
+    let required: Vec<&str> =
+        kind["required"].as_array().map(|r| r.iter().filter_map(Value::as_str).collect()).unwrap_or_default();
     let Some(properties) = kind["properties"].as_object() else { return String::new() };
     let rows: Vec<String> = properties
         .iter()
@@ -95,7 +112,11 @@ fn parameter_table(kind: &Value) -> String {
 /// A parameter's type in a few words: its choices, or its JSON type (a path, a list of …).
 fn type_of(p: &Value) -> String {
     if let Some(choices) = p["enum"].as_array() {
-        return choices.iter().map(|c| format!("`{}`", c.as_str().map_or(c.to_string(), str::to_string))).collect::<Vec<_>>().join(" \\| ");
+        return choices
+            .iter()
+            .map(|c| format!("`{}`", c.as_str().map_or(c.to_string(), str::to_string)))
+            .collect::<Vec<_>>()
+            .join(" \\| ");
     }
     if let Some(any) = p["anyOf"].as_array().or(p["oneOf"].as_array()) {
         let kinds: Vec<String> = any.iter().filter(|a| a["type"] != "null").map(type_of).collect();

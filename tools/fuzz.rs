@@ -11,8 +11,8 @@
 
 use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::Failure;
@@ -70,18 +70,48 @@ const MAX_CORPUS: usize = 4096;
 
 fn targets() -> Vec<Target> {
     vec![
-        Target { name: "mavlink", run: mavlink, seeds: |d| slices(d, &["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]) },
-        Target { name: "tlog", run: tlog, seeds: |d| slices(d, &["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]) },
+        Target {
+            name: "mavlink",
+            run: mavlink,
+            seeds: |d| slices(d, &["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]),
+        },
+        Target {
+            name: "tlog",
+            run: tlog,
+            seeds: |d| slices(d, &["telemetry/ardusub_small.tlog", "telemetry/ardusub_corrupt_2023-04-18.tlog"]),
+        },
         Target { name: "dataflash", run: dataflash, seeds: |d| slices(d, &["telemetry/arducopter_log171.bin"]) },
         Target { name: "ulog", run: ulog, seeds: ulog_seeds },
         Target { name: "nexus", run: nexus, seeds: |d| slices(d, &["mocap/nexus_markers.csv"]) },
-        Target { name: "camera", run: camera, seeds: |_| repo_files(&["configs/camera_640x480.yml", "configs/camera_1280x720.yml"]) },
-        Target { name: "graph", run: graph, seeds: |_| repo_files(&["configs/demo.toml", "configs/live.toml", "configs/hd.toml", "configs/flight-replay.toml"]) },
-        Target { name: "frame-times", run: frame_times, seeds: |_| vec![b"source,t_unix_s\nframe_0000.png,1700000000.000000\nframe_0001.png,1700000000.033333\nframe_0002.png,1700000000.066667\n".to_vec()] },
+        Target {
+            name: "camera",
+            run: camera,
+            seeds: |_| repo_files(&["configs/camera_640x480.yml", "configs/camera_1280x720.yml"]),
+        },
+        Target {
+            name: "graph",
+            run: graph,
+            seeds: |_| {
+                repo_files(&["configs/demo.toml", "configs/live.toml", "configs/hd.toml", "configs/flight-replay.toml"])
+            },
+        },
+        Target {
+            name: "frame-times",
+            run: frame_times,
+            seeds: |_| {
+                vec![b"source,t_unix_s\nframe_0000.png,1700000000.000000\nframe_0001.png,1700000000.033333\nframe_0002.png,1700000000.066667\n".to_vec()]
+            },
+        },
         Target { name: "link-batch", run: link_batch, seeds: link_batch_seeds },
         Target { name: "link-frame", run: link_frame, seeds: link_frame_seeds },
         Target { name: "cdr", run: cdr, seeds: cdr_seeds },
-        Target { name: "http", run: http, seeds: |_| vec![b"GET /events?after=12&token=0123456789abcdef HTTP/1.1\r\nHost: 192.168.1.20:8080\r\nCookie: a=b; posewatch_token=0123456789abcdef\r\nLast-Event-ID: 40\r\nAuthorization: Bearer x\r\n\r\n".to_vec(), b"GET / HTTP/1.1\r\nHost: localhost\r\n\r\n".to_vec()] },
+        Target {
+            name: "http",
+            run: http,
+            seeds: |_| {
+                vec![b"GET /events?after=12&token=0123456789abcdef HTTP/1.1\r\nHost: 192.168.1.20:8080\r\nCookie: a=b; posewatch_token=0123456789abcdef\r\nLast-Event-ID: 40\r\nAuthorization: Bearer x\r\n\r\n".to_vec(), b"GET / HTTP/1.1\r\nHost: localhost\r\n\r\n".to_vec()]
+            },
+        },
     ]
 }
 
@@ -150,7 +180,10 @@ fn ulog(data: &[u8]) -> Outcome {
 }
 
 fn nexus(data: &[u8]) -> Outcome {
-    outcome(posewatch_stages::study::mocap::Nexus::parse("fuzz.csv", &String::from_utf8_lossy(data)).map(|mut n| n.fill_gaps(10)))
+    outcome(
+        posewatch_stages::study::mocap::Nexus::parse("fuzz.csv", &String::from_utf8_lossy(data))
+            .map(|mut n| n.fill_gaps(10)),
+    )
 }
 
 fn camera(data: &[u8]) -> Outcome {
@@ -159,7 +192,8 @@ fn camera(data: &[u8]) -> Outcome {
 
 fn graph(data: &[u8]) -> Outcome {
     let registry = posewatch_stages::registry();
-    let r = posewatch_engine::validate::validate(Path::new("fuzz.toml"), &String::from_utf8_lossy(data), &registry, &[]);
+    let r =
+        posewatch_engine::validate::validate(Path::new("fuzz.toml"), &String::from_utf8_lossy(data), &registry, &[]);
     outcome(r.map_err(|d| d.first().map(|d| d.message.clone()).unwrap_or_default()))
 }
 
@@ -174,7 +208,12 @@ fn http(data: &[u8]) -> Outcome {
     let access = Access::with_token("0123456789abcdef", &[]);
     outcome(posewatch_stages::dashboard::server::parse_head(data).and_then(|r| {
         let r = r.ok_or("not whole")?;
-        let c = Credentials { host: r.host.as_deref(), query: &r.query, cookie: r.cookie.as_deref(), authorization: r.authorization.as_deref() };
+        let c = Credentials {
+            host: r.host.as_deref(),
+            query: &r.query,
+            cookie: r.cookie.as_deref(),
+            authorization: r.authorization.as_deref(),
+        };
         access.admit(&c).map_err(|refusal| refusal.message)
     }))
 }
@@ -182,7 +221,9 @@ fn http(data: &[u8]) -> Outcome {
 /// A frame of an MCAP file, as `posewatch report` reads frames.mcap back (a file a user
 /// hands it: its CDR is outside input).
 fn cdr(data: &[u8]) -> Outcome {
-    outcome(posewatch_stages::ros2::read_frame(data).map(|(stamp, format, jpeg)| (stamp.ns(), format.len(), jpeg.len())))
+    outcome(
+        posewatch_stages::ros2::read_frame(data).map(|(stamp, format, jpeg)| (stamp.ns(), format.len(), jpeg.len())),
+    )
 }
 
 fn cdr_seeds(_: Option<&Path>) -> Vec<Vec<u8>> {
@@ -201,7 +242,11 @@ fn link_batch_seeds(_: Option<&Path>) -> Vec<Vec<u8>> {
     let header = posewatch_engine::message::Header { seq: 7, ..Default::default() };
     let payloads: [&[u8]; 3] = [b"", b"a pose's bytes", &[0u8; 300]];
     let mut out = Vec::new();
-    write_batch(&mut out, BatchHead { run: 1, sent_ns: 2, held_ns: 3, oldest: 1, next: 4 }, payloads.iter().enumerate().map(|(k, p)| (k as u64 + 1, &header, 5, *p)));
+    write_batch(
+        &mut out,
+        BatchHead { run: 1, sent_ns: 2, held_ns: 3, oldest: 1, next: 4 },
+        payloads.iter().enumerate().map(|(k, p)| (k as u64 + 1, &header, 5, *p)),
+    );
     vec![out]
 }
 
@@ -291,8 +336,24 @@ impl Rng {
 
 /// Bytes that mean something to one of the formats: MAVLink and DataFlash start bytes,
 /// separators of CSV, YAML and TOML, and the edges of integers.
-const INTERESTING: &[u8] = &[0, 0xff, 0x7f, 0x80, 0xfd, 0xfe, 0xa3, 0x95, 0x80, b'\n', b',', b'"', b'[', b']', b'=', b':', b'{', b'-', b'.', b'%'];
-const NUMBERS: &[&str] = &["0", "-1", "4294967296", "18446744073709551616", "1e308", "-1e308", "nan", "inf", "1024", "99999999", "0.0", "-0"];
+const INTERESTING: &[u8] = &[
+    0, 0xff, 0x7f, 0x80, 0xfd, 0xfe, 0xa3, 0x95, 0x80, b'\n', b',', b'"', b'[', b']', b'=', b':', b'{', b'-', b'.',
+    b'%',
+];
+const NUMBERS: &[&str] = &[
+    "0",
+    "-1",
+    "4294967296",
+    "18446744073709551616",
+    "1e308",
+    "-1e308",
+    "nan",
+    "inf",
+    "1024",
+    "99999999",
+    "0.0",
+    "-0",
+];
 
 fn mutate(rng: &mut Rng, input: &mut Vec<u8>, corpus: &[Vec<u8>]) {
     for _ in 0..1 + rng.below(6) {
@@ -362,7 +423,11 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let chosen: Vec<&Target> = all.iter().filter(|t| a.target.as_deref().is_none_or(|n| n == t.name)).collect();
     if chosen.is_empty() {
         let names: Vec<&str> = all.iter().map(|t| t.name).collect();
-        return Err(Failure::Input(format!("--target {}: expected one of {}", a.target.unwrap_or_default(), names.join(", "))));
+        return Err(Failure::Input(format!(
+            "--target {}: expected one of {}",
+            a.target.unwrap_or_default(),
+            names.join(", ")
+        )));
     }
     if let Some(d) = a.data.as_deref().filter(|d| !d.join("telemetry").is_dir()) {
         return Err(Failure::Input(format!("--data {}: no telemetry/ folder in it; expected the recordings folder (telemetry/ and mocap/), as ../shared/data beside the repository", d.display())));
@@ -384,7 +449,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
     println!("peak resident memory: {rss} MB (limit {} MB)", a.max_rss_mb);
     if let Some(path) = &a.json {
         let json = serde_json::json!({"seed": a.seed, "peak_rss_mb": rss, "targets": results});
-        std::fs::write(path, serde_json::to_vec_pretty(&json).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
+        std::fs::write(path, serde_json::to_vec_pretty(&json).unwrap_or_default())
+            .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
     }
     if rss > a.max_rss_mb {
         return Err(Failure::Run(format!("peak resident memory {rss} MB is over the limit of {} MB", a.max_rss_mb)));
@@ -392,7 +458,12 @@ pub fn main(a: Args) -> Result<(), Failure> {
     Ok(())
 }
 
-fn fuzz(t: &Target, a: &Args, running: &Running, current: &std::sync::Mutex<(String, Vec<u8>)>) -> Result<TargetResult, Failure> {
+fn fuzz(
+    t: &Target,
+    a: &Args,
+    running: &Running,
+    current: &std::sync::Mutex<(String, Vec<u8>)>,
+) -> Result<TargetResult, Failure> {
     let mut rng = Rng(a.seed ^ fnv(t.name));
     let mut corpus: Vec<Vec<u8>> = (t.seeds)(a.data.as_deref());
     if corpus.is_empty() {
@@ -435,7 +506,12 @@ fn fuzz(t: &Target, a: &Args, running: &Running, current: &std::sync::Mutex<(Str
             Err(_) => {
                 let path = a.crashes.join(format!("fuzz-crash-{}-seed{}-{execs}.bin", t.name, a.seed));
                 let _ = std::fs::write(&path, &input);
-                return Err(Failure::Run(format!("target {}: input {execs} (seed {}) panicked; it is in {}", t.name, a.seed, path.display())));
+                return Err(Failure::Run(format!(
+                    "target {}: input {execs} (seed {}) panicked; it is in {}",
+                    t.name,
+                    a.seed,
+                    path.display()
+                )));
             }
         };
         if outcome.parsed {
@@ -453,12 +529,26 @@ fn fuzz(t: &Target, a: &Args, running: &Running, current: &std::sync::Mutex<(Str
         }
     }
     let seconds = started.elapsed().as_secs_f64();
-    Ok(TargetResult { target: t.name.to_string(), execs, seconds, execs_per_s: execs as f64 / seconds.max(1e-9), parsed, refused, corpus: corpus.len(), slowest_ms: slowest })
+    Ok(TargetResult {
+        target: t.name.to_string(),
+        execs,
+        seconds,
+        execs_per_s: execs as f64 / seconds.max(1e-9),
+        parsed,
+        refused,
+        corpus: corpus.len(),
+        slowest_ms: slowest,
+    })
 }
 
 /// A thread that ends the process if one input runs past the timeout, leaving the input in
 /// a file: a hang cannot be caught, only noticed.
-fn watch_for_hangs(running: Arc<Running>, current: Arc<std::sync::Mutex<(String, Vec<u8>)>>, timeout: Duration, dir: PathBuf) {
+fn watch_for_hangs(
+    running: Arc<Running>,
+    current: Arc<std::sync::Mutex<(String, Vec<u8>)>>,
+    timeout: Duration,
+    dir: PathBuf,
+) {
     std::thread::spawn(move || loop {
         std::thread::sleep(Duration::from_millis(100));
         let started = running.started_ns.load(Ordering::Acquire);
@@ -479,7 +569,12 @@ fn fnv(s: &str) -> u64 {
 /// The process's peak resident set (VmHWM), MB.
 fn peak_rss_mb() -> u64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status.lines().find_map(|l| l.strip_prefix("VmHWM:")).and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok()).unwrap_or(0) / 1024
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok())
+        .unwrap_or(0)
+        / 1024
 }
 
 #[cfg(test)]

@@ -30,7 +30,11 @@ use std::process::ExitCode;
 use clap::{CommandFactory, Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "posewatch", version, about = "Measures how well a drone knows its own pose, against a camera watching a board on it")]
+#[command(
+    name = "posewatch",
+    version,
+    about = "Measures how well a drone knows its own pose, against a camera watching a board on it"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

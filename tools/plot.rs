@@ -46,12 +46,19 @@ fn ticks(lo: f64, hi: f64) -> Vec<f64> {
 fn label(v: f64) -> String {
     let s = format!("{v:.4}");
     let s = s.trim_end_matches('0').trim_end_matches('.');
-    if s == "-0" { "0".into() } else { s.to_string() }
+    if s == "-0" {
+        "0".into()
+    } else {
+        s.to_string()
+    }
 }
 
 /// The range of some values, widened by 5 % each side (and made non-empty).
 pub fn range(values: impl IntoIterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.into_iter().filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = values
+        .into_iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
@@ -61,12 +68,21 @@ pub fn range(values: impl IntoIterator<Item = f64>) -> (f64, f64) {
 
 impl Figure {
     pub fn new(rows: i32, cols: i32, panel_w: i32, panel_h: i32) -> Result<Figure, String> {
-        let image = Mat::new_rows_cols_with_default(rows * panel_h, cols * panel_w, CV_8UC3, Scalar::all(255.0)).map_err(|e| e.message)?;
+        let image = Mat::new_rows_cols_with_default(rows * panel_h, cols * panel_w, CV_8UC3, Scalar::all(255.0))
+            .map_err(|e| e.message)?;
         Ok(Figure { image, panel: (panel_w, panel_h) })
     }
 
     /// The panel at (row, col), its frame, ticks and labels drawn.
-    pub fn panel(&mut self, row: i32, col: i32, title: &str, xlabel: &str, x: (f64, f64), y: (f64, f64)) -> Result<Panel<'_>, String> {
+    pub fn panel(
+        &mut self,
+        row: i32,
+        col: i32,
+        title: &str,
+        xlabel: &str,
+        x: (f64, f64),
+        y: (f64, f64),
+    ) -> Result<Panel<'_>, String> {
         let (w, h) = self.panel;
         let area = Rect::new(col * w + 62, row * h + 28, w - 80, h - 68);
         let mut p = Panel { image: &mut self.image, area, x, y };
@@ -88,7 +104,10 @@ impl Panel<'_> {
         let fx = (x - self.x.0) / (self.x.1 - self.x.0);
         let fy = (y - self.y.0) / (self.y.1 - self.y.0);
         let clamp = |v: f64| v.clamp(-1e4, 1e4) as i32;
-        Point::new(self.area.x + clamp(fx * self.area.width as f64), self.area.y + self.area.height - clamp(fy * self.area.height as f64))
+        Point::new(
+            self.area.x + clamp(fx * self.area.width as f64),
+            self.area.y + self.area.height - clamp(fy * self.area.height as f64),
+        )
     }
 
     fn text(&mut self, s: &str, at: Point, scale: f64) -> opencv::Result<()> {
@@ -156,7 +175,8 @@ impl Panel<'_> {
         for (i, (name, c)) in entries.iter().enumerate() {
             let y = self.area.y + 14 + 14 * i as i32;
             let x = self.area.x + 8;
-            imgproc::line(self.image, Point::new(x, y - 4), Point::new(x + 16, y - 4), colour(*c), 2, LINE_AA, 0).map_err(|e| e.message)?;
+            imgproc::line(self.image, Point::new(x, y - 4), Point::new(x + 16, y - 4), colour(*c), 2, LINE_AA, 0)
+                .map_err(|e| e.message)?;
             self.text(name, Point::new(x + 22, y), 0.35).map_err(|e| e.message)?;
         }
         Ok(())
@@ -170,7 +190,14 @@ impl Panel<'_> {
 }
 
 /// A histogram with the normal of the same mean and σ over it, scaled to the counts.
-pub fn histogram_with_normal(fig: &mut Figure, row: i32, col: i32, title: &str, unit: &str, values: &[f64]) -> Result<(), String> {
+pub fn histogram_with_normal(
+    fig: &mut Figure,
+    row: i32,
+    col: i32,
+    title: &str,
+    unit: &str,
+    values: &[f64],
+) -> Result<(), String> {
     let n = values.len() as f64;
     let mean = values.iter().sum::<f64>() / n.max(1.0);
     let std = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
@@ -186,7 +213,8 @@ pub fn histogram_with_normal(fig: &mut Figure, row: i32, col: i32, title: &str, 
     let mut p = fig.panel(row, col, title, unit, (lo, hi), (0.0, top))?;
     p.bars(&edges, &counts, (158, 202, 225))?;
     let xs: Vec<f64> = (0..=200).map(|k| lo + (hi - lo) * k as f64 / 200.0).collect();
-    let ys: Vec<f64> = xs.iter().map(|x| n * width * posewatch_stages::study::stats::normal_pdf(*x, mean, std.max(1e-12))).collect();
+    let ys: Vec<f64> =
+        xs.iter().map(|x| n * width * posewatch_stages::study::stats::normal_pdf(*x, mean, std.max(1e-12))).collect();
     p.line(&xs, &ys, RED)?;
     p.note(&format!("mean {} sd {}", label(mean), label(std)))
 }

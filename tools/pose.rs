@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use posewatch_stages::vision::refine::{Refiner, REFINERS};
 use posewatch_stages::vision::{DETECTORS, SOLVERS};
 
-use crate::Failure;
 use crate::run::{absolute, run_inline, toml_str, total};
+use crate::Failure;
 
 /// The chessboard, as every command that looks for one takes it.
 #[derive(clap::Args)]
@@ -76,7 +76,12 @@ pub fn main(args: Args) -> Result<(), Failure> {
         format!("images:{}", patterns.join("\n"))
     };
     let stem = args.out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "poses".into());
-    let out_dir = args.out.parent().filter(|p| !p.as_os_str().is_empty()).map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
+    let out_dir = args
+        .out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("."));
     let text = format!(
         r#"[graph]
 name = "pose"

@@ -66,22 +66,36 @@ fn train_main(a: TrainArgs) -> Result<(), Failure> {
     let (inputs, p) = read_csv(&a.inputs)?;
     let (targets, t) = read_csv(&a.targets)?;
     if p.ncols() != t.ncols() {
-        return Err(Failure::Input(format!("{} has {} samples and {} has {}: expected one target row per input row", a.inputs.display(), p.ncols(), a.targets.display(), t.ncols())));
+        return Err(Failure::Input(format!(
+            "{} has {} samples and {} has {}: expected one target row per input row",
+            a.inputs.display(),
+            p.ncols(),
+            a.targets.display(),
+            t.ncols()
+        )));
     }
-    let settings = Settings { goal: a.goal, spread: a.spread, max_neurons: a.max_neurons, minmax: a.normalize == "minmax" };
+    let settings =
+        Settings { goal: a.goal, spread: a.spread, max_neurons: a.max_neurons, minmax: a.normalize == "minmax" };
     let network = train(&p, &t, settings).map_err(Failure::Input)?;
     let mse = network.mse_history.last().copied().unwrap_or(f64::NAN);
     println!("{} neurons, training MSE {mse:.6e} → {}", network.centres.len(), a.out.display());
     let model = Model { inputs, targets, network };
-    std::fs::write(&a.out, serde_json::to_string_pretty(&model).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", a.out.display())))
+    std::fs::write(&a.out, serde_json::to_string_pretty(&model).unwrap_or_default())
+        .map_err(|e| Failure::Run(format!("{}: {e}", a.out.display())))
 }
 
 fn predict_main(a: PredictArgs) -> Result<(), Failure> {
     let text = std::fs::read_to_string(&a.model).map_err(|e| Failure::Input(format!("{}: {e}", a.model.display())))?;
-    let model: Model = serde_json::from_str(&text).map_err(|e| Failure::Input(format!("{}: not a posewatch RBF model: {e}", a.model.display())))?;
+    let model: Model = serde_json::from_str(&text)
+        .map_err(|e| Failure::Input(format!("{}: not a posewatch RBF model: {e}", a.model.display())))?;
     let (names, x) = read_csv(&a.inputs)?;
     if names != model.inputs {
-        return Err(Failure::Input(format!("{}: columns {} where the model was trained on {}", a.inputs.display(), names.join(","), model.inputs.join(","))));
+        return Err(Failure::Input(format!(
+            "{}: columns {} where the model was trained on {}",
+            a.inputs.display(),
+            names.join(","),
+            model.inputs.join(",")
+        )));
     }
     let y = model.network.predict(&x).map_err(Failure::Input)?;
     let mut out = model.targets.join(",");
@@ -98,10 +112,17 @@ fn read_csv(path: &Path) -> Result<(Vec<String>, DMatrix<f64>), Failure> {
     let name = path.display();
     let text = std::fs::read_to_string(path).map_err(|e| Failure::Input(format!("{name}: {e}")))?;
     let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-    let header: Vec<String> = lines.next().ok_or_else(|| Failure::Input(format!("{name}: empty (expected a header row, then one sample per row)")))?.split(',').map(|s| s.trim().to_string()).collect();
+    let header: Vec<String> = lines
+        .next()
+        .ok_or_else(|| Failure::Input(format!("{name}: empty (expected a header row, then one sample per row)")))?
+        .split(',')
+        .map(|s| s.trim().to_string())
+        .collect();
     let mut values = Vec::new();
     for (k, line) in lines.enumerate() {
-        let row: Vec<f64> = line.split(',').map(|v| v.trim().parse()).collect::<Result<_, _>>().map_err(|_| Failure::Input(format!("{name}:{}: expected {} numbers, found `{line}`", k + 2, header.len())))?;
+        let row: Vec<f64> = line.split(',').map(|v| v.trim().parse()).collect::<Result<_, _>>().map_err(|_| {
+            Failure::Input(format!("{name}:{}: expected {} numbers, found `{line}`", k + 2, header.len()))
+        })?;
         if row.len() != header.len() {
             return Err(Failure::Input(format!("{name}:{}: {} values for {} columns", k + 2, row.len(), header.len())));
         }

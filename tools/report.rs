@@ -11,8 +11,8 @@ use std::path::Path;
 use nalgebra::UnitQuaternion;
 use serde_json::{json, Value};
 
-use crate::Failure;
 use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
+use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -38,25 +38,44 @@ impl Table {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| format!("{name}: {e}"))?;
         let mut lines = text.lines();
-        let head: Vec<String> = lines.next().ok_or_else(|| format!("{name}: empty, expected a header row"))?.split(',').map(String::from).collect();
+        let head: Vec<String> = lines
+            .next()
+            .ok_or_else(|| format!("{name}: empty, expected a header row"))?
+            .split(',')
+            .map(String::from)
+            .collect();
         let rows = lines.filter(|l| !l.is_empty()).map(|l| l.split(',').map(String::from).collect()).collect();
         Ok(Table { head, rows, name })
     }
 
     /// The six columns `PREFIX_x_m` … `PREFIX_yaw_deg`, a row each.
     pub(crate) fn sixes(&self, prefix: &str) -> Result<Vec<[f64; 6]>, String> {
-        let cols: Vec<Vec<f64>> = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"].iter().map(|c| self.column(&format!("{prefix}_{c}"))).collect::<Result<_, _>>()?;
+        let cols: Vec<Vec<f64>> = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"]
+            .iter()
+            .map(|c| self.column(&format!("{prefix}_{c}")))
+            .collect::<Result<_, _>>()?;
         Ok((0..self.rows.len()).map(|i| std::array::from_fn(|d| cols[d][i])).collect())
     }
 
     pub(crate) fn column(&self, c: &str) -> Result<Vec<f64>, String> {
         let i = self.head.iter().position(|h| h == c).ok_or_else(|| format!("{}:1: no column `{c}`", self.name))?;
-        self.rows.iter().enumerate().map(|(k, r)| r.get(i).and_then(|v| v.parse().ok()).ok_or_else(|| format!("{}:{}: column `{c}` is not a number", self.name, k + 2))).collect()
+        self.rows
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                r.get(i)
+                    .and_then(|v| v.parse().ok())
+                    .ok_or_else(|| format!("{}:{}: column `{c}` is not a number", self.name, k + 2))
+            })
+            .collect()
     }
 }
 
 pub(crate) fn six(v: &Value, key: &str) -> Result<[f64; 6], String> {
-    let a = v[key].as_array().filter(|a| a.len() == 6).ok_or_else(|| format!("compare.json: `{key}` is not six numbers"))?;
+    let a = v[key]
+        .as_array()
+        .filter(|a| a.len() == 6)
+        .ok_or_else(|| format!("compare.json: `{key}` is not six numbers"))?;
     let out: Vec<f64> = a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect();
     Ok([out[0], out[1], out[2], out[3], out[4], out[5]])
 }
@@ -79,12 +98,32 @@ pub(crate) fn compare_json(dir: &Path) -> Result<Value, String> {
 /// The report from `dir`'s comparison; with `mcap`, report.mcap too, written last.
 pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     let summary = compare_json(dir)?;
-    let (mean, std, inside, cam, drone) = (six(&summary, "deviation_mean")?, six(&summary, "deviation_std")?, six(&summary, "inside_band_fraction")?, six(&summary, "camera_sigma")?, six(&summary, "drone_sigma")?);
+    let (mean, std, inside, cam, drone) = (
+        six(&summary, "deviation_mean")?,
+        six(&summary, "deviation_std")?,
+        six(&summary, "inside_band_fraction")?,
+        six(&summary, "camera_sigma")?,
+        six(&summary, "drone_sigma")?,
+    );
     let drone_sigma = drone;
-    let ci = summary["drone_sigma_ci95"].as_array().filter(|a| a.len() == 6).ok_or("compare.json: `drone_sigma_ci95` is not six intervals")?.clone();
-    let more: Vec<String> = summary["more_accurate"].as_array().filter(|a| a.len() == 6).ok_or("compare.json: `more_accurate` is not six verdicts")?.iter().map(|v| v.as_str().unwrap_or("undecided").to_string()).collect();
+    let ci = summary["drone_sigma_ci95"]
+        .as_array()
+        .filter(|a| a.len() == 6)
+        .ok_or("compare.json: `drone_sigma_ci95` is not six intervals")?
+        .clone();
+    let more: Vec<String> = summary["more_accurate"]
+        .as_array()
+        .filter(|a| a.len() == 6)
+        .ok_or("compare.json: `more_accurate` is not six verdicts")?
+        .iter()
+        .map(|v| v.as_str().unwrap_or("undecided").to_string())
+        .collect();
     // Written by `posewatch compare`: whether the model was measured with another board.
-    let other_board = std::fs::read_to_string(dir.join("model.json")).ok().and_then(|t| serde_json::from_str::<Value>(&t).ok()).map(|v| v["other_board"].clone()).unwrap_or(Value::Null);
+    let other_board = std::fs::read_to_string(dir.join("model.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .map(|v| v["other_board"].clone())
+        .unwrap_or(Value::Null);
     let report = json!({
         "deviation_mean": mean, "deviation_std": std,
         "offset": summary["offset"], "time_offset_s": summary["time_offset_s"], "time_offset_sigma_s": summary["time_offset_sigma_s"],
@@ -98,14 +137,18 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
         "other_board": other_board,
         "units": UNITS,
     });
-    std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report).expect("JSON")).map_err(|e| format!("{}: {e}", dir.join("report.json").display()))?;
+    std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report).expect("JSON"))
+        .map_err(|e| format!("{}: {e}", dir.join("report.json").display()))?;
 
     let table = Table::read(&dir.join("compare.csv"))?;
     let t = table.column("t_camera_s")?;
-    let (drone, camera, dev, band) = (table.sixes("drone")?, table.sixes("camera")?, table.sixes("dev")?, table.sixes("band")?);
+    let (drone, camera, dev, band) =
+        (table.sixes("drone")?, table.sixes("camera")?, table.sixes("dev")?, table.sixes("band")?);
     let dt = summary["time_offset_s"].as_f64().unwrap_or(0.0);
     let t_drone: Vec<f64> = t.iter().map(|t| t + dt).collect();
-    tum(&dir.join("drone.tum"), &t_drone, &drone).and_then(|_| tum(&dir.join("camera.tum"), &t_drone, &camera)).map_err(|e| format!("{}: {e}", dir.display()))?;
+    tum(&dir.join("drone.tum"), &t_drone, &drone)
+        .and_then(|_| tum(&dir.join("camera.tum"), &t_drone, &camera))
+        .map_err(|e| format!("{}: {e}", dir.display()))?;
 
     // Figures 5.3–5.8: the drone's estimate against the camera's pose and its band.
     let t0 = t.first().copied().unwrap_or(0.0);
@@ -115,7 +158,14 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
         let (c, e): (Vec<f64>, Vec<f64>) = camera.iter().zip(&drone).map(|(c, e)| (c[d], e[d])).unzip();
         let lo: Vec<f64> = camera.iter().zip(&band).map(|(c, b)| c[d] - b[d]).collect();
         let hi: Vec<f64> = camera.iter().zip(&band).map(|(c, b)| c[d] + b[d]).collect();
-        let mut p = fig.panel(d as i32, 0, &format!("{} ({})", DIMS[d], UNITS[d]), "flight time (s)", range(tr.iter().copied()), range(e.iter().chain(&c).copied()))?;
+        let mut p = fig.panel(
+            d as i32,
+            0,
+            &format!("{} ({})", DIMS[d], UNITS[d]),
+            "flight time (s)",
+            range(tr.iter().copied()),
+            range(e.iter().chain(&c).copied()),
+        )?;
         p.line(&tr, &e, ORANGE)?;
         p.line(&tr, &lo, GREY)?;
         p.line(&tr, &hi, GREY)?;
@@ -127,7 +177,14 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     let mut fig = Figure::new(2, 3, 420, 300)?;
     for d in 0..6 {
         let v: Vec<f64> = dev.iter().map(|x| x[d]).collect();
-        histogram_with_normal(&mut fig, (d / 3) as i32, (d % 3) as i32, &format!("{} deviation ({})", DIMS[d], UNITS[d]), UNITS[d], &v)?;
+        histogram_with_normal(
+            &mut fig,
+            (d / 3) as i32,
+            (d % 3) as i32,
+            &format!("{} deviation ({})", DIMS[d], UNITS[d]),
+            UNITS[d],
+            &v,
+        )?;
     }
     fig.save(&dir.join("deviation_histograms.png"))?;
     // Figure 5.2: the camera's poses, inside the model's training range or not.
@@ -137,8 +194,17 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     let mut fig = Figure::new(1, 2, 480, 420)?;
     for (c, (a, b)) in [(0usize, 1usize), (3, 4)].into_iter().enumerate() {
         let (xs, ys): (Vec<f64>, Vec<f64>) = camera.iter().map(|p| (p[a], p[b])).unzip();
-        let mut p = fig.panel(0, c as i32, &format!("camera-derived {} against {}", DIMS[b], DIMS[a]), &format!("{} ({})", DIMS[a], UNITS[a]), range(xs.iter().copied()), range(ys.iter().copied()))?;
-        let split = |want: bool| -> (Vec<f64>, Vec<f64>) { xs.iter().zip(&ys).zip(&in_range).filter(|(_, r)| (**r > 0.5) == want).map(|((x, y), _)| (*x, *y)).unzip() };
+        let mut p = fig.panel(
+            0,
+            c as i32,
+            &format!("camera-derived {} against {}", DIMS[b], DIMS[a]),
+            &format!("{} ({})", DIMS[a], UNITS[a]),
+            range(xs.iter().copied()),
+            range(ys.iter().copied()),
+        )?;
+        let split = |want: bool| -> (Vec<f64>, Vec<f64>) {
+            xs.iter().zip(&ys).zip(&in_range).filter(|(_, r)| (**r > 0.5) == want).map(|((x, y), _)| (*x, *y)).unzip()
+        };
         let (ix, iy) = split(true);
         let (ox, oy) = split(false);
         p.points(&ix, &iy, BLUE)?;
@@ -175,14 +241,33 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     md += "\n\n| dimension | deviation σ | deviation mean | drone σ | drone σ, 95 % interval | camera σ | inside band | more accurate |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n";
     for d in 0..6 {
         let lo_hi = |i: usize| ci[d][i].as_f64().unwrap_or(f64::NAN);
-        md += &format!("| {} ({}) | {:.4} | {:+.4} | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.0} % | {} |\n", DIMS[d], UNITS[d], std[d], mean[d], drone_sigma[d], lo_hi(0), lo_hi(1), cam[d], 100.0 * inside[d], more[d]);
+        md += &format!(
+            "| {} ({}) | {:.4} | {:+.4} | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.0} % | {} |\n",
+            DIMS[d],
+            UNITS[d],
+            std[d],
+            mean[d],
+            drone_sigma[d],
+            lo_hi(0),
+            lo_hi(1),
+            cam[d],
+            100.0 * inside[d],
+            more[d]
+        );
     }
     md += "\nThe deviation is the drone's estimate minus the camera-derived body pose, in the launch frame; it holds both systems' errors. The drone's σ is √(deviation σ² − camera σ²), its interval allowing for the autocorrelation of the drone's error; a verdict needs the interval clear of the camera's σ.\n\n![estimate against camera](estimate_vs_camera.png)\n\n![deviation histograms](deviation_histograms.png)\n\n![training range](training_range.png)\n";
     std::fs::write(dir.join("report.md"), &md).map_err(|e| format!("{}: {e}", dir.join("report.md").display()))?;
     let html = markdown_to_html(&md);
     std::fs::write(dir.join("report.html"), html).map_err(|e| format!("{}: {e}", dir.join("report.html").display()))?;
     if mcap {
-        write_mcap(&dir.join("report.mcap"), &table, &t_drone, dt, [&in_range, &extrapolated], [&drone, &camera, &dev, &band])?;
+        write_mcap(
+            &dir.join("report.mcap"),
+            &table,
+            &t_drone,
+            dt,
+            [&in_range, &extrapolated],
+            [&drone, &camera, &dev, &band],
+        )?;
     }
     Ok(())
 }
@@ -226,14 +311,35 @@ pub(crate) fn markdown_to_html(md: &str) -> String {
 /// Then the frames an `mcap-frames` stage recorded in the run (every other .mcap file in
 /// `dir` with [`posewatch_stages::ros2::IMAGE`]), stamped again at their camera time plus the
 /// final offset `dt`.
-fn write_mcap(path: &Path, table: &Table, t_drone: &[f64], dt: f64, [in_range, extrapolated]: [&[f64]; 2], poses: [&[[f64; 6]]; 4]) -> Result<(), String> {
+fn write_mcap(
+    path: &Path,
+    table: &Table,
+    t_drone: &[f64],
+    dt: f64,
+    [in_range, extrapolated]: [&[f64]; 2],
+    poses: [&[[f64; 6]]; 4],
+) -> Result<(), String> {
     use posewatch_stages::messages::DeviationSample;
     use posewatch_stages::ros2::{record_deviation, Recording};
     let [drone, camera, dev, band] = poses;
-    let sigma = table.sixes("sigma").map_err(|e| format!("{e} (a compare.csv from before report --mcap: run the comparison again)"))?;
+    let sigma = table
+        .sixes("sigma")
+        .map_err(|e| format!("{e} (a compare.csv from before report --mcap: run the comparison again)"))?;
     let mut rec = Recording::create(path)?;
     for k in 0..t_drone.len() {
-        let sample = DeviationSample { t_drone_s: t_drone[k], t_camera_s: t_drone[k] - dt, drone: drone[k], camera: camera[k], deviation: dev[k], sigma: sigma[k], band: band[k], in_range: (in_range[k] > 0.5) as u32, extrapolated: (extrapolated[k] > 0.5) as u32, revision: 0, concluded: 1 };
+        let sample = DeviationSample {
+            t_drone_s: t_drone[k],
+            t_camera_s: t_drone[k] - dt,
+            drone: drone[k],
+            camera: camera[k],
+            deviation: dev[k],
+            sigma: sigma[k],
+            band: band[k],
+            in_range: (in_range[k] > 0.5) as u32,
+            extrapolated: (extrapolated[k] > 0.5) as u32,
+            revision: 0,
+            concluded: 1,
+        };
         record_deviation(&mut rec, &sample)?;
     }
     for file in frame_recordings(path)? {
@@ -255,7 +361,11 @@ fn frame_recordings(report: &Path) -> Result<Vec<std::path::PathBuf>, String> {
 }
 
 /// Every frame of `file` into `rec`, at its camera time (its publish time) plus `dt`.
-fn copy_frames(file: &Path, dt: f64, rec: &mut posewatch_stages::ros2::Recording<std::io::BufWriter<std::fs::File>>) -> Result<(), String> {
+fn copy_frames(
+    file: &Path,
+    dt: f64,
+    rec: &mut posewatch_stages::ros2::Recording<std::io::BufWriter<std::fs::File>>,
+) -> Result<(), String> {
     use posewatch_stages::ros2::{read_frame, record_frame, IMAGE};
     let bytes = std::fs::read(file).map_err(|e| format!("{}: {e}", file.display()))?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| format!("{}: not an MCAP file: {e}", file.display()))?;
@@ -264,11 +374,18 @@ fn copy_frames(file: &Path, dt: f64, rec: &mut posewatch_stages::ros2::Recording
         if message.channel.topic != IMAGE {
             continue;
         }
-        let (_, format, data) = read_frame(&message.data).map_err(|e| format!("{}: message {}: {e}", file.display(), message.sequence))?;
+        let (_, format, data) =
+            read_frame(&message.data).map_err(|e| format!("{}: message {}: {e}", file.display(), message.sequence))?;
         if format != "jpeg" {
-            return Err(format!("{}: message {}: a frame in {format}, where posewatch writes jpeg", file.display(), message.sequence));
+            return Err(format!(
+                "{}: message {}: a frame in {format}, where posewatch writes jpeg",
+                file.display(),
+                message.sequence
+            ));
         }
-        let t_drone = message.publish_time.checked_add_signed((dt * 1e9).round() as i64).ok_or_else(|| format!("{}: message {}: its time plus the offset {dt} s is out of range", file.display(), message.sequence))?;
+        let t_drone = message.publish_time.checked_add_signed((dt * 1e9).round() as i64).ok_or_else(|| {
+            format!("{}: message {}: its time plus the offset {dt} s is out of range", file.display(), message.sequence)
+        })?;
         record_frame(rec, t_drone, message.publish_time, data)?;
     }
     Ok(())

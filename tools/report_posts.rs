@@ -14,7 +14,13 @@ use crate::report::{compare_json, six, Table, DIMS, UNITS};
 
 /// The folders of DIR that hold a comparison, by name.
 pub fn posts_in(dir: &Path) -> Vec<PathBuf> {
-    let mut posts: Vec<PathBuf> = std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| e.path()).filter(|p| p.join("compare.json").is_file()).collect();
+    let mut posts: Vec<PathBuf> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.join("compare.json").is_file())
+        .collect();
     posts.sort();
     posts
 }
@@ -23,13 +29,22 @@ pub fn posts_in(dir: &Path) -> Vec<PathBuf> {
 /// unless it was told `in_range_only`) on the drone's clock, and its band's half-width in σ.
 fn samples(post: &Path) -> Result<(Value, Vec<PostSample>, f64), String> {
     let summary = compare_json(post)?;
-    let dt = summary["time_offset_s"].as_f64().ok_or_else(|| format!("{}: `time_offset_s` is not a number", post.join("compare.json").display()))?;
+    let dt = summary["time_offset_s"]
+        .as_f64()
+        .ok_or_else(|| format!("{}: `time_offset_s` is not a number", post.join("compare.json").display()))?;
     let table = Table::read(&post.join("compare.csv"))?;
     let (t, in_range) = (table.column("t_camera_s")?, table.column("in_range")?);
-    let extrapolated = if summary["in_range_only"].as_bool() == Some(true) { vec![0.0; t.len()] } else { table.column("extrapolated").unwrap_or_else(|_| vec![0.0; t.len()]) };
+    let extrapolated = if summary["in_range_only"].as_bool() == Some(true) {
+        vec![0.0; t.len()]
+    } else {
+        table.column("extrapolated").unwrap_or_else(|_| vec![0.0; t.len()])
+    };
     let (dev, sigma, band) = (table.sixes("dev")?, table.sixes("sigma")?, table.sixes("band")?);
     let k = band.iter().zip(&sigma).find(|(_, s)| s[0] > 0.0).map_or(2.0, |(b, s)| b[0] / s[0]);
-    let s = (0..t.len()).filter(|&i| in_range[i] > 0.5 || extrapolated[i] > 0.5).map(|i| PostSample { t_drone_s: t[i] + dt, deviation: dev[i], sigma: sigma[i] }).collect();
+    let s = (0..t.len())
+        .filter(|&i| in_range[i] > 0.5 || extrapolated[i] > 0.5)
+        .map(|i| PostSample { t_drone_s: t[i] + dt, deviation: dev[i], sigma: sigma[i] })
+        .collect();
     Ok((summary, s, k))
 }
 
@@ -37,8 +52,11 @@ fn samples(post: &Path) -> Result<(Value, Vec<PostSample>, f64), String> {
 fn spread(fused: &[Fused], k: f64) -> ([f64; 6], [f64; 6], [f64; 6]) {
     let n = fused.len().max(1) as f64;
     let mean: [f64; 6] = std::array::from_fn(|d| fused.iter().map(|f| f.deviation[d]).sum::<f64>() / n);
-    let std = std::array::from_fn(|d| (fused.iter().map(|f| (f.deviation[d] - mean[d]).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt());
-    let inside = std::array::from_fn(|d| fused.iter().filter(|f| f.deviation[d].abs() <= k * f.sigma[d]).count() as f64 / n);
+    let std = std::array::from_fn(|d| {
+        (fused.iter().map(|f| (f.deviation[d] - mean[d]).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt()
+    });
+    let inside =
+        std::array::from_fn(|d| fused.iter().filter(|f| f.deviation[d].abs() <= k * f.sigma[d]).count() as f64 / n);
     (mean, std, inside)
 }
 
@@ -76,7 +94,8 @@ pub fn write(dir: &Path, posts: &[PathBuf], mcap: bool) -> Result<(), String> {
         "units": UNITS,
     });
     let path = dir.join("report.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&report).expect("JSON")).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::write(&path, serde_json::to_string_pretty(&report).expect("JSON"))
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     let md = markdown(&per_post, &fused, &seen_by, &v, &inside)?;
     let path = dir.join("report.md");
     std::fs::write(&path, &md).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -84,7 +103,13 @@ pub fn write(dir: &Path, posts: &[PathBuf], mcap: bool) -> Result<(), String> {
     std::fs::write(&path, crate::report::markdown_to_html(&md)).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn markdown(per_post: &[(String, Value)], fused: &[Fused], seen_by: &[usize], v: &Verdict, inside: &[f64; 6]) -> Result<String, String> {
+fn markdown(
+    per_post: &[(String, Value)],
+    fused: &[Fused],
+    seen_by: &[usize],
+    v: &Verdict,
+    inside: &[f64; 6],
+) -> Result<String, String> {
     let mut md = String::from("# Flight report: several camera posts\n\n");
     md += &format!(
         "{} camera posts watched the drone: {}. Each post's own report is in its folder. Combined, {} instants were seen, {} by every post. At each, the posts' camera-derived poses are weighed by the inverse of their band's variance, per dimension, so that the drone is measured against one camera better than either; an instant one post saw alone keeps that post's sample.\n\n",
@@ -99,9 +124,29 @@ fn markdown(per_post: &[(String, Value)], fused: &[Fused], seen_by: &[usize], v:
             let (drone, cam) = (six(s, "drone_sigma")?, six(s, "camera_sigma")?);
             let ci = &s["drone_sigma_ci95"][d];
             let inside = six(s, "inside_band_fraction")?;
-            md += &format!("| {} ({}) | {name} | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.0} % | {} |\n", DIMS[d], UNITS[d], drone[d], ci[0].as_f64().unwrap_or(f64::NAN), ci[1].as_f64().unwrap_or(f64::NAN), cam[d], 100.0 * inside[d], s["more_accurate"][d].as_str().unwrap_or("undecided"));
+            md += &format!(
+                "| {} ({}) | {name} | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.0} % | {} |\n",
+                DIMS[d],
+                UNITS[d],
+                drone[d],
+                ci[0].as_f64().unwrap_or(f64::NAN),
+                ci[1].as_f64().unwrap_or(f64::NAN),
+                cam[d],
+                100.0 * inside[d],
+                s["more_accurate"][d].as_str().unwrap_or("undecided")
+            );
         }
-        md += &format!("| {} ({}) | combined | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.0} % | {} |\n", DIMS[d], UNITS[d], v.drone_sigma[d], v.drone_sigma_ci95[d][0], v.drone_sigma_ci95[d][1], v.camera_sigma[d], 100.0 * inside[d], v.more_accurate[d]);
+        md += &format!(
+            "| {} ({}) | combined | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.0} % | {} |\n",
+            DIMS[d],
+            UNITS[d],
+            v.drone_sigma[d],
+            v.drone_sigma_ci95[d][0],
+            v.drone_sigma_ci95[d][1],
+            v.camera_sigma[d],
+            100.0 * inside[d],
+            v.more_accurate[d]
+        );
     }
     md += "\nThe camera σ of the combined rows is the RMS of the fused σ: where the posts' σ are alike it is about 1/√2 of either. Each instant counts once, so the interval is not narrowed by seeing the drone's error twice.\n";
     Ok(md)

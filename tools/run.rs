@@ -8,8 +8,8 @@ use posewatch_engine::inproc::run_threads;
 use posewatch_engine::status::StageStatus;
 use posewatch_engine::supervisor::{run_processes, stage_process, RunOptions, RunSummary, StageArgs};
 
-use crate::Failure;
 use crate::check::load;
+use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -63,14 +63,21 @@ pub fn main(args: Args) -> Result<(), Failure> {
     if !args.force {
         refuse_an_earlier_flight(&args.out)?;
     }
-    std::fs::create_dir_all(&args.out).map_err(|e| Failure::Run(format!("{}: cannot create output folder: {e}", args.out.display())))?;
-    let opts = RunOptions { out_dir: args.out.clone(), overrides: args.set.clone(), grace: Duration::from_secs_f64(args.grace.max(0.0)) };
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| Failure::Run(format!("{}: cannot create output folder: {e}", args.out.display())))?;
+    let opts = RunOptions {
+        out_dir: args.out.clone(),
+        overrides: args.set.clone(),
+        grace: Duration::from_secs_f64(args.grace.max(0.0)),
+    };
     let inproc = args.inproc || graph.transport == Transport::Inproc;
     if inproc && graph.part_of.is_some() {
         return Err(Failure::Input(format!("{}: a graph of several hosts runs as processes, whose links to the other hosts the supervisor keeps; leave out --inproc and transport = \"inproc\"", args.graph.display())));
     }
     let mut progress = progress_lines(&graph, args.quiet);
-    let summary = if inproc { run_threads(&graph, &opts, &mut progress) } else { run_processes(&graph, &opts, &mut progress) }.map_err(Failure::Run)?;
+    let summary =
+        if inproc { run_threads(&graph, &opts, &mut progress) } else { run_processes(&graph, &opts, &mut progress) }
+            .map_err(Failure::Run)?;
     print_summary(&graph, &summary, inproc);
     write_run_json(&args.out, &graph, &summary, inproc).map_err(Failure::Run)?;
     if let Some(f) = summary.failure {
@@ -78,15 +85,21 @@ pub fn main(args: Args) -> Result<(), Failure> {
     }
     match losses(&graph, &summary) {
         lost if lost.is_empty() => Ok(()),
-        lost => Err(Failure::DataLost(format!("messages lost on inputs that keep every one (queue \"all\"): {}", lost.join("; ")))),
+        lost => Err(Failure::DataLost(format!(
+            "messages lost on inputs that keep every one (queue \"all\"): {}",
+            lost.join("; ")
+        ))),
     }
 }
 
 /// A run into a folder that holds a flight would truncate its files: a flight that ended
 /// (its run.json) or one cut off (a power cut leaves the stages' scratch folder).
 fn refuse_an_earlier_flight(out: &Path) -> Result<(), Failure> {
-    let marks = [("run.json", "a finished run's run.json"), (posewatch_engine::spec::SCRATCH, "what a run cut off left")];
-    let Some((_, what)) = marks.iter().find(|(name, _)| std::fs::symlink_metadata(out.join(name)).is_ok()) else { return Ok(()) };
+    let marks =
+        [("run.json", "a finished run's run.json"), (posewatch_engine::spec::SCRATCH, "what a run cut off left")];
+    let Some((_, what)) = marks.iter().find(|(name, _)| std::fs::symlink_metadata(out.join(name)).is_ok()) else {
+        return Ok(());
+    };
     let free = next_free(out);
     Err(Failure::Input(format!(
         "{}: holds an earlier flight ({what}), whose files this run would overwrite; give another folder (--out {} is free), or --force to overwrite it",
@@ -98,16 +111,28 @@ fn refuse_an_earlier_flight(out: &Path) -> Result<(), Failure> {
 /// `out-2`, `out-3`, ...: the first that does not exist yet.
 fn next_free(out: &Path) -> PathBuf {
     let stem = out.as_os_str().to_string_lossy().trim_end_matches('/').to_string();
-    (2..).map(|n| PathBuf::from(format!("{stem}-{n}"))).find(|p| std::fs::symlink_metadata(p).is_err()).expect("some number is free")
+    (2..)
+        .map(|n| PathBuf::from(format!("{stem}-{n}")))
+        .find(|p| std::fs::symlink_metadata(p).is_err())
+        .expect("some number is free")
 }
 
 /// The part of a graph of several hosts that `host` runs; a graph of one host as it is.
 fn host_part(graph: Graph, host: Option<&str>) -> Result<Graph, Failure> {
     let names = || graph.hosts.iter().map(|h| h.name.as_str()).collect::<Vec<_>>().join(", ");
     match host {
-        Some(h) if graph.has_hosts() => graph.part(h).map_err(|e| Failure::Input(format!("{}: {}", graph.file.display(), e.message))),
-        Some(h) => Err(Failure::Input(format!("{}: --host {h}, but the graph declares no [hosts.NAME]: it runs on one machine, without --host", graph.file.display()))),
-        None if graph.has_hosts() => Err(Failure::Input(format!("{}: the graph spans hosts {}: run each machine's part with --host NAME", graph.file.display(), names()))),
+        Some(h) if graph.has_hosts() => {
+            graph.part(h).map_err(|e| Failure::Input(format!("{}: {}", graph.file.display(), e.message)))
+        }
+        Some(h) => Err(Failure::Input(format!(
+            "{}: --host {h}, but the graph declares no [hosts.NAME]: it runs on one machine, without --host",
+            graph.file.display()
+        ))),
+        None if graph.has_hosts() => Err(Failure::Input(format!(
+            "{}: the graph spans hosts {}: run each machine's part with --host NAME",
+            graph.file.display(),
+            names()
+        ))),
         None => Ok(graph),
     }
 }
@@ -119,7 +144,12 @@ fn losses(graph: &Graph, summary: &RunSummary) -> Vec<String> {
     for (decl, report) in graph.stages.iter().zip(&summary.reports) {
         for (input, counts) in decl.inputs.iter().zip(&report.inputs) {
             if counts.lost > 0 {
-                found.push(format!("{} of {} lost on {}", counts.lost, counts.lost + counts.processed, input_label(graph, decl, input)));
+                found.push(format!(
+                    "{} of {} lost on {}",
+                    counts.lost,
+                    counts.lost + counts.processed,
+                    input_label(graph, decl, input)
+                ));
             }
         }
     }
@@ -127,9 +157,16 @@ fn losses(graph: &Graph, summary: &RunSummary) -> Vec<String> {
 }
 
 /// `compare.bands (from error-model.bands)`.
-fn input_label(graph: &Graph, decl: &posewatch_engine::graph::StageDecl, input: &posewatch_engine::graph::Input) -> String {
+fn input_label(
+    graph: &Graph,
+    decl: &posewatch_engine::graph::StageDecl,
+    input: &posewatch_engine::graph::Input,
+) -> String {
     let from = &graph.stages[input.from_stage];
-    format!("{}.{} (from {}.{})", decl.name, decl.kind.inputs[input.port].name, from.name, from.kind.outputs[input.from_port].name)
+    format!(
+        "{}.{} (from {}.{})",
+        decl.name, decl.kind.inputs[input.port].name, from.name, from.kind.outputs[input.from_port].name
+    )
 }
 
 /// The progress of a running graph, a line each time the supervisor reports: how many
@@ -138,7 +175,8 @@ pub fn progress_lines(graph: &Graph, quiet: bool) -> impl FnMut(f64, &[StageStat
     let names: Vec<String> = graph.stages.iter().map(|s| s.name.clone()).collect();
     move |t: f64, status: &[StageStatus]| {
         if !quiet {
-            let parts: Vec<String> = status.iter().map(|s| format!("{} {}", names[s.stage as usize], s.processed)).collect();
+            let parts: Vec<String> =
+                status.iter().map(|s| format!("{} {}", names[s.stage as usize], s.processed)).collect();
             eprintln!("[{t:6.1} s] {}", parts.join(" · "));
         }
     }
@@ -146,7 +184,13 @@ pub fn progress_lines(graph: &Graph, quiet: bool) -> impl FnMut(f64, &[StageStat
 
 /// Runs a graph a one-shot command wrote in memory (`name` stands for its file in messages),
 /// in process, through the same stages and validation as a graph file.
-pub fn run_inline(name: &str, text: &str, overrides: &[posewatch_engine::graph::Override], out_dir: PathBuf, quiet: bool) -> Result<RunSummary, Failure> {
+pub fn run_inline(
+    name: &str,
+    text: &str,
+    overrides: &[posewatch_engine::graph::Override],
+    out_dir: PathBuf,
+    quiet: bool,
+) -> Result<RunSummary, Failure> {
     let graph = posewatch_engine::validate::validate(Path::new(name), text, &posewatch_stages::registry(), overrides)
         .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
     let opts = RunOptions { out_dir, overrides: Vec::new(), grace: Duration::from_secs(5) };
@@ -174,14 +218,25 @@ pub fn toml_str(s: &str) -> String {
 
 pub fn stage_main(args: StageCmd) -> Result<(), Failure> {
     let graph = host_part(load(&args.graph, &args.set)?, args.host.as_deref())?;
-    let sa = StageArgs { graph: args.graph, stage: args.stage, prefix: args.prefix, state_dir: args.state, out_dir: args.out, overrides: args.set, attempt: args.attempt, host: args.host };
+    let sa = StageArgs {
+        graph: args.graph,
+        stage: args.stage,
+        prefix: args.prefix,
+        state_dir: args.state,
+        out_dir: args.out,
+        overrides: args.set,
+        attempt: args.attempt,
+        host: args.host,
+    };
     stage_process(&graph, &sa).map_err(Failure::Run)
 }
 
 /// A counter summed over the stages of one kind (reports are matched by name: a stage that
 /// left none counts nothing).
 fn counter(summary: &RunSummary, stage_kind: &str, graph: &Graph, name: &str) -> u64 {
-    let of_kind = |r: &&posewatch_engine::status::StageReport| graph.stages.iter().any(|s| s.name == r.stage && s.kind.name == stage_kind);
+    let of_kind = |r: &&posewatch_engine::status::StageReport| {
+        graph.stages.iter().any(|s| s.name == r.stage && s.kind.name == stage_kind)
+    };
     summary.reports.iter().filter(of_kind).map(|r| r.counters.get(name).copied().unwrap_or(0)).sum()
 }
 
@@ -192,10 +247,20 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
         Some(h) => format!("{how}, host {} of {}", graph.hosts[h].name, graph.hosts.len()),
         None => how,
     };
-    let end = if summary.failure.is_some() { "stopped by a failure" } else if summary.interrupted { "stopped" } else { "finished" };
+    let end = if summary.failure.is_some() {
+        "stopped by a failure"
+    } else if summary.interrupted {
+        "stopped"
+    } else {
+        "finished"
+    };
     println!("posewatch: `{}` {end} in {:.1} s ({how})", graph.name, summary.wall_s);
     let runs_kind = |kind: &str| (0..graph.stages.len()).any(|k| graph.runs(k) && graph.stages[k].kind.name == kind);
-    let counts: Vec<String> = [("capture", "frames", "frames in"), ("record", "rows", "poses out")].iter().filter(|(kind, _, _)| runs_kind(kind)).map(|(kind, n, label)| format!("{label}: {}", counter(summary, kind, graph, n))).collect();
+    let counts: Vec<String> = [("capture", "frames", "frames in"), ("record", "rows", "poses out")]
+        .iter()
+        .filter(|(kind, _, _)| runs_kind(kind))
+        .map(|(kind, n, label)| format!("{label}: {}", counter(summary, kind, graph, n)))
+        .collect();
     if !counts.is_empty() {
         println!("  {}", counts.join("   "));
     }
@@ -206,30 +271,75 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
     for (name, n) in &summary.watchdog {
         println!("  killed by the watchdog (no progress for {} s): {name} {n}", graph.watchdog_s);
     }
-    println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7}", "stage", "in", "skipped", "lost", "process p50/p99 ms", "transport p50/p99 ms", "cpu %");
+    println!(
+        "  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7}",
+        "stage", "in", "skipped", "lost", "process p50/p99 ms", "transport p50/p99 ms", "cpu %"
+    );
     for r in summary.reports.iter().enumerate().filter(|(k, _)| graph.runs(*k)).map(|(_, r)| r) {
         let ms = |q: &posewatch_engine::latency::Quantiles| format!("{:.2} / {:.2}", q.p50_us / 1e3, q.p99_us / 1e3);
         let transport = if r.transport.count > 0 { ms(&r.transport) } else { "-".into() };
         match &r.ended {
             Some(how) => println!("  {:<12} {how}", r.stage),
-            None => println!("  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7.1}", r.stage, r.processed, r.skipped, r.lost, ms(&r.process), transport, 100.0 * r.cpu_s / summary.wall_s.max(1e-9)),
+            None => println!(
+                "  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7.1}",
+                r.stage,
+                r.processed,
+                r.skipped,
+                r.lost,
+                ms(&r.process),
+                transport,
+                100.0 * r.cpu_s / summary.wall_s.max(1e-9)
+            ),
         }
     }
     for l in &summary.links {
-        let (arrow, lat) = if l.direction == "in" { ("from", format!(", producer → here p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", l.latency_p50_ms, l.latency_p99_ms, l.latency_max_ms)) } else { ("to", String::new()) };
-        let malformed = if l.malformed > 0 { format!(", {} malformed and skipped", l.malformed) } else { String::new() };
-        println!("  link: {} {arrow} host {}: {}, {} messages, {} kB, {} lost, {} outage(s) ({:.1} s down){malformed}{lat}", l.port, l.hosts.join(", "), l.state, l.messages, l.bytes / 1000, l.lost, l.outages, l.down_s);
+        let (arrow, lat) = if l.direction == "in" {
+            (
+                "from",
+                format!(
+                    ", producer → here p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                    l.latency_p50_ms, l.latency_p99_ms, l.latency_max_ms
+                ),
+            )
+        } else {
+            ("to", String::new())
+        };
+        let malformed =
+            if l.malformed > 0 { format!(", {} malformed and skipped", l.malformed) } else { String::new() };
+        println!(
+            "  link: {} {arrow} host {}: {}, {} messages, {} kB, {} lost, {} outage(s) ({:.1} s down){malformed}{lat}",
+            l.port,
+            l.hosts.join(", "),
+            l.state,
+            l.messages,
+            l.bytes / 1000,
+            l.lost,
+            l.outages,
+            l.down_s
+        );
     }
     for (k, r) in summary.reports.iter().enumerate().filter(|(k, _)| graph.runs(*k) && graph_end(graph, *k)) {
         // Reports are one per stage, in the graph's order.
         let Some(q) = r.end_to_end else { continue };
         let source = path_source(graph, k);
-        println!("  end to end ({} → {}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", graph.stages[source].name, r.stage, q.p50_us / 1e3, q.p99_us / 1e3, q.max_us / 1e3);
+        println!(
+            "  end to end ({} → {}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+            graph.stages[source].name,
+            r.stage,
+            q.p50_us / 1e3,
+            q.p99_us / 1e3,
+            q.max_us / 1e3
+        );
         // Over every frame the source sent, if it ran here: one skipped, lost or never
         // finished counts too.
         if r.period_ms > 0.0 && graph.runs(source) {
             let frames = summary.reports[source].processed;
-            println!("    {:.1} % of {frames} frames done within a frame period ({:.1} ms); {} done at all", 100.0 * r.within_period as f64 / frames.max(1) as f64, r.period_ms, q.count);
+            println!(
+                "    {:.1} % of {frames} frames done within a frame period ({:.1} ms); {} done at all",
+                100.0 * r.within_period as f64 / frames.max(1) as f64,
+                r.period_ms,
+                q.count
+            );
         }
         if let Some(w) = &r.settled {
             let q = &w.end_to_end;
@@ -244,7 +354,8 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
 /// A stage none of whose outputs another stage takes: where a path through the graph ends.
 /// A viewer (every input a viewer's, the dashboard) watches the paths and ends none.
 fn graph_end(graph: &Graph, stage: usize) -> bool {
-    let viewer = graph.stages[stage].kind.inputs.iter().all(|p| p.viewer) && !graph.stages[stage].kind.inputs.is_empty();
+    let viewer =
+        graph.stages[stage].kind.inputs.iter().all(|p| p.viewer) && !graph.stages[stage].kind.inputs.is_empty();
     !viewer && !graph.stages.iter().any(|s| s.inputs.iter().any(|i| i.from_stage == stage))
 }
 
@@ -270,5 +381,6 @@ fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool)
         "links": summary.links,
     });
     let path = out.join("run.json");
-    posewatch_engine::durable::write(&path, &serde_json::to_vec_pretty(&json).unwrap_or_default()).map_err(|e| format!("{}: {e}", path.display()))
+    posewatch_engine::durable::write(&path, &serde_json::to_vec_pretty(&json).unwrap_or_default())
+        .map_err(|e| format!("{}: {e}", path.display()))
 }

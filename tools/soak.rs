@@ -10,8 +10,8 @@ use std::time::Duration;
 use posewatch_engine::status::StageStatus;
 use posewatch_engine::supervisor::{run_processes, RunOptions};
 
-use crate::Failure;
 use crate::check::load;
+use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -64,7 +64,11 @@ pub fn main(a: Args) -> Result<(), Failure> {
         for s in status {
             let k = s.stage as usize;
             let (Some(name), Some(prev)) = (names.get(k), before.get(k)) else { continue };
-            let ((rss_mb, anon_mb), fds) = pids.iter().find(|(_, n)| n == name).map(|(pid, _)| (rss_mb(*pid), fds(*pid))).unwrap_or(((0.0, 0.0), 0));
+            let ((rss_mb, anon_mb), fds) = pids
+                .iter()
+                .find(|(_, n)| n == name)
+                .map(|(pid, _)| (rss_mb(*pid), fds(*pid)))
+                .unwrap_or(((0.0, 0.0), 0));
             let per = |ns: u64, n: u64| if n > 0 { ns as f64 / n as f64 / 1e6 } else { 0.0 };
             let dn = s.processed.saturating_sub(prev.processed);
             let de = s.end_to_end_count.saturating_sub(prev.end_to_end_count);
@@ -77,7 +81,10 @@ pub fn main(a: Args) -> Result<(), Failure> {
                 process_ms: per(s.process_ns.saturating_sub(prev.process_ns), dn),
                 end_to_end_ms: (de > 0).then(|| per(s.end_to_end_ns.saturating_sub(prev.end_to_end_ns), de)),
             };
-            eprintln!("[{:5.1} min] {:<12} rss {:7.1} MB (anon {:6.1})  fds {:3}  {:8} in  {:7.3} ms/msg", sample.t_min, name, sample.rss_mb, sample.anon_mb, sample.fds, sample.processed, sample.process_ms);
+            eprintln!(
+                "[{:5.1} min] {:<12} rss {:7.1} MB (anon {:6.1})  fds {:3}  {:8} in  {:7.3} ms/msg",
+                sample.t_min, name, sample.rss_mb, sample.anon_mb, sample.fds, sample.processed, sample.process_ms
+            );
             samples[k].push(sample);
             before[k] = *s;
         }
@@ -87,16 +94,28 @@ pub fn main(a: Args) -> Result<(), Failure> {
     if let Some(f) = &summary.failure {
         return Err(Failure::Run(f.clone()));
     }
-    println!("soak: `{}` for {:.1} min, sampled every {:.0} s; slopes per hour from the second sample on", graph.name, summary.wall_s / 60.0, a.every_s);
-    println!("  {:<12} {:>10} {:>14} {:>14} {:>8} {:>10} {:>16} {:>18}", "stage", "rss MB", "rss MB/h", "anon MB/h", "fds", "fds/h", "ms/msg (last)", "ms/msg per h");
+    println!(
+        "soak: `{}` for {:.1} min, sampled every {:.0} s; slopes per hour from the second sample on",
+        graph.name,
+        summary.wall_s / 60.0,
+        a.every_s
+    );
+    println!(
+        "  {:<12} {:>10} {:>14} {:>14} {:>8} {:>10} {:>16} {:>18}",
+        "stage", "rss MB", "rss MB/h", "anon MB/h", "fds", "fds/h", "ms/msg (last)", "ms/msg per h"
+    );
     let mut json = Vec::new();
     for (name, s) in names.iter().zip(&samples) {
         // The first minute holds start-up: caches filling, the first search of the board.
         let steady: &[Sample] = if s.len() > 2 { &s[1..] } else { s };
         let slope_h = |f: &dyn Fn(&Sample) -> f64| slope(steady.iter().map(|x| (x.t_min / 60.0, f(x))));
-        let (rss, anon, fd, ms) = (slope_h(&|x| x.rss_mb), slope_h(&|x| x.anon_mb), slope_h(&|x| x.fds as f64), slope_h(&|x| x.process_ms));
+        let (rss, anon, fd, ms) =
+            (slope_h(&|x| x.rss_mb), slope_h(&|x| x.anon_mb), slope_h(&|x| x.fds as f64), slope_h(&|x| x.process_ms));
         let last = s.last().cloned().unwrap_or_default();
-        println!("  {:<12} {:>10.1} {:>+14.2} {:>+14.2} {:>8} {:>+10.2} {:>16.3} {:>+18.4}", name, last.rss_mb, rss, anon, last.fds, fd, last.process_ms, ms);
+        println!(
+            "  {:<12} {:>10.1} {:>+14.2} {:>+14.2} {:>8} {:>+10.2} {:>16.3} {:>+18.4}",
+            name, last.rss_mb, rss, anon, last.fds, fd, last.process_ms, ms
+        );
         json.push(serde_json::json!({"stage": name, "rss_mb_per_h": rss, "anon_mb_per_h": anon, "fds_per_h": fd, "process_ms_per_h": ms, "samples": s}));
     }
     if let Some(path) = &a.json {
@@ -107,7 +126,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
 }
 
 fn write(path: &Path, doc: &serde_json::Value) -> Result<(), Failure> {
-    std::fs::write(path, serde_json::to_vec_pretty(doc).unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))
+    std::fs::write(path, serde_json::to_vec_pretty(doc).unwrap_or_default())
+        .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))
 }
 
 /// Least-squares slope of y over x; 0 with fewer than two points.
@@ -153,7 +173,14 @@ fn stage_pids() -> Vec<(u32, String)> {
 /// The process's resident memory and its anonymous part, MB.
 fn rss_mb(pid: u32) -> (f64, f64) {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    let field = |name: &str| status.lines().find_map(|l| l.strip_prefix(name)).and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok()).unwrap_or(0.0) / 1024.0;
+    let field = |name: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok())
+            .unwrap_or(0.0)
+            / 1024.0
+    };
     (field("VmRSS:"), field("RssAnon:"))
 }
 

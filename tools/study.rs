@@ -14,8 +14,8 @@ use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 use posewatch_stages::maths::geometry::{euler_from_matrix, six};
 use posewatch_stages::maths::resample::Regular;
-use posewatch_stages::study::mocap::{rigid_body, Nexus};
 use posewatch_stages::study::error_model::MeasuredWith;
+use posewatch_stages::study::mocap::{rigid_body, Nexus};
 use posewatch_stages::study::model::{self, Fitted, NetworkSize, Sample};
 use posewatch_stages::study::motion;
 use posewatch_stages::study::reference::{body_noise, marker_sigma, reference_cov};
@@ -233,17 +233,26 @@ impl Study {
             (m, _) => return bad(format!("sync.method = \"{m}\": expected \"auto\", \"tilt\" or \"fixed\"")),
         }
         if !["validation", "seed", "given"].contains(&config.networks.preset.as_str()) {
-            return bad(format!("networks.preset = \"{}\": expected \"validation\", \"seed\" or \"given\"", config.networks.preset));
+            return bad(format!(
+                "networks.preset = \"{}\": expected \"validation\", \"seed\" or \"given\"",
+                config.networks.preset
+            ));
         }
         let t = &config.training;
         if !(t.min_p > 0.0 && t.min_p < 1.0) {
-            return bad(format!("training.min_p = {}: expected a χ² p-value between 0 and 1 (the seed's 0.45)", t.min_p));
+            return bad(format!(
+                "training.min_p = {}: expected a χ² p-value between 0 and 1 (the seed's 0.45)",
+                t.min_p
+            ));
         }
         if t.bins < 2 || t.min_samples < 2 * t.bins || t.samples < t.min_samples {
             return bad(format!("training: samples = {}, min_samples = {}, bins = {}: expected bins ≥ 2, min_samples ≥ 2 × bins and samples ≥ min_samples", t.samples, t.min_samples, t.bins));
         }
         if !(config.training.block_s.is_finite() && config.training.block_s > 0.0) {
-            return bad(format!("training.block_s = {}: expected a positive number of seconds", config.training.block_s));
+            return bad(format!(
+                "training.block_s = {}: expected a positive number of seconds",
+                config.training.block_s
+            ));
         }
         let b = &config.board;
         let size = format!("{}{}x{}", if b.charuco { "charuco:" } else { "" }, b.cols, b.rows);
@@ -303,14 +312,22 @@ fn read_mocap(study: &Study) -> Result<Mocap, String> {
     let (cam_names, cam_layout) = layout(&study.config.markers.camera);
     for n in board_names.iter().chain(&cam_names) {
         if nexus.marker(n).is_none() {
-            return Err(format!("{name}:3: no marker `{n}` (named in {}); the export has {}", study.name, nexus.names.join(", ")));
+            return Err(format!(
+                "{name}:3: no marker `{n}` (named in {}); the export has {}",
+                study.name,
+                nexus.names.join(", ")
+            ));
         }
     }
     let max_gap = (study.config.mocap.max_gap_s * nexus.rate_hz).round() as usize;
     let filled = nexus.fill_gaps(max_gap);
     let frames = nexus.frames();
     let used: Vec<&str> = board_names.iter().chain(&cam_names).copied().collect();
-    let inner: Vec<&(String, usize, usize)> = filled.refused.iter().filter(|(m, start, len)| used.contains(&m.as_str()) && *start > 0 && start + len < frames).collect();
+    let inner: Vec<&(String, usize, usize)> = filled
+        .refused
+        .iter()
+        .filter(|(m, start, len)| used.contains(&m.as_str()) && *start > 0 && start + len < frames)
+        .collect();
     if study.config.mocap.long_gaps == "error" {
         if let Some((m, start, len)) = inner.first() {
             return Err(format!(
@@ -328,7 +345,8 @@ fn read_mocap(study: &Study) -> Result<Mocap, String> {
         poses: poses.iter().map(|p| p.filter(|p| p.rms_m <= max_rms).map(|p| iso(&p.r, &p.t))).collect(),
     };
     // The camera is still: its markers' mean positions, one fit.
-    let tracks: Vec<&[Option<Vector3<f64>>]> = cam_names.iter().map(|n| nexus.marker(n).expect("checked above")).collect();
+    let tracks: Vec<&[Option<Vector3<f64>>]> =
+        cam_names.iter().map(|n| nexus.marker(n).expect("checked above")).collect();
     let mut means = Vec::new();
     for (n, t) in cam_names.iter().zip(&tracks) {
         let seen: Vec<Vector3<f64>> = t.iter().flatten().copied().collect();
@@ -337,14 +355,31 @@ fn read_mocap(study: &Study) -> Result<Mocap, String> {
         }
         means.push(seen.iter().sum::<Vector3<f64>>() / seen.len() as f64);
     }
-    let marker_sigma_m = marker_sigma(poses.iter().flatten().filter(|p| p.rms_m <= max_rms).map(|p| (p.rms_m, p.markers))).ok_or_else(|| format!("{name}: no frame shows three markers of the board"))?;
-    let board_noise = body_noise(&board_layout, marker_sigma_m).ok_or_else(|| format!("{}: [markers.board] lie on a line: their rotation is not determined", study.name))?;
-    let camera_motion_m = tracks.iter().zip(&means).flat_map(|(t, m)| t.iter().flatten().map(move |p| (p - m).norm())).fold(0.0, f64::max);
+    let marker_sigma_m =
+        marker_sigma(poses.iter().flatten().filter(|p| p.rms_m <= max_rms).map(|p| (p.rms_m, p.markers)))
+            .ok_or_else(|| format!("{name}: no frame shows three markers of the board"))?;
+    let board_noise = body_noise(&board_layout, marker_sigma_m)
+        .ok_or_else(|| format!("{}: [markers.board] lie on a line: their rotation is not determined", study.name))?;
+    let camera_motion_m = tracks
+        .iter()
+        .zip(&means)
+        .flat_map(|(t, m)| t.iter().flatten().map(move |p| (p - m).norm()))
+        .fold(0.0, f64::max);
     if camera_motion_m > study.config.mocap.max_camera_motion_m {
         return Err(format!("{name}: a camera marker moves {:.1} mm from its mean position: the camera must stay still during a study (mocap.max_camera_motion_m = {} m)", camera_motion_m * 1e3, study.config.mocap.max_camera_motion_m));
     }
     let (r, t, _) = posewatch_stages::study::align::umeyama(&cam_layout, &means, false);
-    Ok(Mocap { board, world_camera_markers: iso(&r, &t), samples: frames, filled: filled.samples, open_gaps: inner.len(), bad_fits, camera_motion_m, marker_sigma_m, board_noise })
+    Ok(Mocap {
+        board,
+        world_camera_markers: iso(&r, &t),
+        samples: frames,
+        filled: filled.samples,
+        open_gaps: inner.len(),
+        bad_fits,
+        camera_motion_m,
+        marker_sigma_m,
+        board_noise,
+    })
 }
 
 pub fn iso(r: &nalgebra::Matrix3<f64>, t: &Vector3<f64>) -> Isometry3<f64> {
@@ -405,7 +440,10 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
     let source = match (&study.config.frames, &study.config.video) {
         (Some(glob), _) => {
             let pattern = study.path(glob).display().to_string();
-            Source::Files(posewatch_stages::vision::frame_files::images(&pattern).map_err(|e| format!("{}: frames = \"{glob}\": {e}", study.name))?)
+            Source::Files(
+                posewatch_stages::vision::frame_files::images(&pattern)
+                    .map_err(|e| format!("{}: frames = \"{glob}\": {e}", study.name))?,
+            )
         }
         (_, Some(video)) => Source::Video(study.path(video)),
         _ => unreachable!("checked by Study::load"),
@@ -464,7 +502,11 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
     seen.sort_by_key(|s| s.index);
     let total = seen.len();
     if let Some(rows) = times.as_ref().filter(|r| r.len() != total) {
-        return Err(format!("{}: {} rows for {total} frames: expected one row per frame", study.config.frame_times.as_deref().unwrap_or_default(), rows.len()));
+        return Err(format!(
+            "{}: {} rows for {total} frames: expected one row per frame",
+            study.config.frame_times.as_deref().unwrap_or_default(),
+            rows.len()
+        ));
     }
     let from = match (&times, study.config.video.is_some() && seen.iter().all(|s| s.stamp.is_some())) {
         (Some(_), _) => TIMES_FROM[0],
@@ -482,11 +524,21 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
     for s in &seen {
         let t = time(s);
         if t <= last {
-            return Err(format!("{}: frame {} has a timestamp ({t} s) not after the one before; give the frames' times as frame_times", study.config.video.as_deref().unwrap_or_default(), s.index));
+            return Err(format!(
+                "{}: frame {} has a timestamp ({t} s) not after the one before; give the frames' times as frame_times",
+                study.config.video.as_deref().unwrap_or_default(),
+                s.index
+            ));
         }
         last = t;
         if let Some((corners, ids, sigma)) = &s.corners {
-            found.push(Detection { source: s.name.clone(), t_s: t - t0, corners: corners.clone(), ids: ids.clone(), sigma: sigma.clone() });
+            found.push(Detection {
+                source: s.name.clone(),
+                t_s: t - t0,
+                corners: corners.clone(),
+                ids: ids.clone(),
+                sigma: sigma.clone(),
+            });
         }
     }
     Ok((found, total, from))
@@ -523,7 +575,8 @@ impl Source {
             }
             Source::Video(path) => {
                 let name = path.display().to_string();
-                let mut cap = VideoCapture::from_file(&name, videoio::CAP_ANY).map_err(|e| format!("{name}: {}", e.message))?;
+                let mut cap =
+                    VideoCapture::from_file(&name, videoio::CAP_ANY).map_err(|e| format!("{name}: {}", e.message))?;
                 if !cap.is_opened().unwrap_or(false) {
                     let _ = tx.send(Err(format!("{name}: OpenCV cannot open it as a video")));
                     return Ok(());
@@ -534,7 +587,10 @@ impl Source {
                         break;
                     }
                     // The container's own time of this frame (ms); not every backend has one.
-                    let stamp = cap.get(videoio::CAP_PROP_POS_MSEC).ok().filter(|ms| ms.is_finite() && (*ms > 0.0 || index == 0));
+                    let stamp = cap
+                        .get(videoio::CAP_PROP_POS_MSEC)
+                        .ok()
+                        .filter(|ms| ms.is_finite() && (*ms > 0.0 || index == 0));
                     chunk.push(Work { index, name: index.to_string(), image: Ok(frame), stamp });
                     if !send(&mut chunk, false) {
                         return Ok(());
@@ -565,7 +621,11 @@ fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<
     const CONTINUITY_S: f64 = 1.0;
     const LEAD_IN: f64 = 5.0;
     on_every_core(found.len(), |start, end| {
-        let mut solver = PnpSolver::new(camera, board, &SolverOptions { continuity_s: CONTINUITY_S, ..SolverOptions::new("ippe-lm") })?;
+        let mut solver = PnpSolver::new(
+            camera,
+            board,
+            &SolverOptions { continuity_s: CONTINUITY_S, ..SolverOptions::new("ippe-lm") },
+        )?;
         let from = found.get(start).map_or(0.0, |d| d.t_s - LEAD_IN * CONTINUITY_S);
         let lead = found[..start].iter().rposition(|d| d.t_s < from).map_or(0, |k| k + 1);
         let mut out = Vec::with_capacity(end - start);
@@ -583,14 +643,22 @@ fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<
 /// by LM from its pose through the first (`first`), on every core. The refinement moves
 /// the camera by a fraction of a pixel, so each pose stays on the branch the first solve's
 /// continuity chose, and no IPPE or second candidate is needed.
-fn refine_all(camera: &Camera, board: &Board, found: &[Detection], first: &[Option<Solved>]) -> Result<Vec<Option<Solved>>, String> {
+fn refine_all(
+    camera: &Camera,
+    board: &Board,
+    found: &[Detection],
+    first: &[Option<Solved>],
+) -> Result<Vec<Option<Solved>>, String> {
     on_every_core(found.len(), |start, end| {
         let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
         Ok((start..end)
             .map(|k| {
                 let p = first[k]?.pose;
                 let (r, t) = (p.rotation.scaled_axis(), p.translation.vector);
-                solver.refine(&found[k].corners, &found[k].ids, &found[k].sigma, [r.x, r.y, r.z], [t.x, t.y, t.z]).ok().map(solved)
+                solver
+                    .refine(&found[k].corners, &found[k].ids, &found[k].sigma, [r.x, r.y, r.z], [t.x, t.y, t.z])
+                    .ok()
+                    .map(solved)
             })
             .collect())
     })
@@ -610,7 +678,12 @@ impl Solved {
 
 /// The poses smoothed at `lag_s` as the pose stage's `smooth_s` smooths a video, each with
 /// its smoothed covariance; frames without a pose stay without one.
-fn smooth_all(found: &[Detection], poses: &[Option<Solved>], lag_s: f64, fps: f64) -> Result<Vec<Option<Solved>>, String> {
+fn smooth_all(
+    found: &[Detection],
+    poses: &[Option<Solved>],
+    lag_s: f64,
+    fps: f64,
+) -> Result<Vec<Option<Solved>>, String> {
     use posewatch_stages::vision::smoother::{Motion, Smoother};
     let mut smoother = Smoother::new(lag_s, Motion::default(), fps).map_err(|e| format!("smooth_s: {e}"))?;
     let mut out = poses.to_vec();
@@ -621,7 +694,13 @@ fn smooth_all(found: &[Detection], poses: &[Option<Solved>], lag_s: f64, fps: f6
     };
     for (k, p) in poses.iter().enumerate() {
         let Some(p) = p else { continue };
-        smoother.push(k, found[k].t_s, p.pose.rotation.to_rotation_matrix().into_inner(), p.pose.translation.vector, &p.cov)?;
+        smoother.push(
+            k,
+            found[k].t_s,
+            p.pose.rotation.to_rotation_matrix().into_inner(),
+            p.pose.translation.vector,
+            &p.cov,
+        )?;
         take(&mut smoother);
     }
     smoother.flush();
@@ -630,13 +709,20 @@ fn smooth_all(found: &[Detection], poses: &[Option<Solved>], lag_s: f64, fps: f6
 }
 
 /// `work(start, end)` over `n` items in one run per core, the runs' results in order.
-fn on_every_core<T: Send>(n: usize, work: impl Fn(usize, usize) -> Result<Vec<T>, String> + Sync) -> Result<Vec<T>, String> {
+fn on_every_core<T: Send>(
+    n: usize,
+    work: impl Fn(usize, usize) -> Result<Vec<T>, String> + Sync,
+) -> Result<Vec<T>, String> {
     let cores = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 8);
     let run = n.div_ceil(cores).max(1);
     let parts = std::thread::scope(|scope| {
         let work = &work;
-        let handles: Vec<_> = (0..n).step_by(run).map(|start| scope.spawn(move || work(start, (start + run).min(n)))).collect();
-        handles.into_iter().map(|h| h.join().map_err(|_| "a pose solver panicked".to_string())?).collect::<Result<Vec<_>, String>>()
+        let handles: Vec<_> =
+            (0..n).step_by(run).map(|start| scope.spawn(move || work(start, (start + run).min(n)))).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().map_err(|_| "a pose solver panicked".to_string())?)
+            .collect::<Result<Vec<_>, String>>()
     })?;
     Ok(parts.into_iter().flatten().collect())
 }
@@ -676,7 +762,16 @@ fn error_rows(found: &[Detection], cam: &[Option<Solved>], reference: Reference)
         .zip(cam)
         .filter_map(|(d, c)| {
             let (c, (r, ref_sigma)) = ((*c)?, reference(d.t_s)?);
-            Some(Row { source: d.source.clone(), t_s: d.t_s, cam: six(&c.pose), reference: six(&r), err: pose_error(&c.pose, &r), distance_m: c.pose.translation.vector.norm(), pose_sigma: c.sigma, ref_sigma })
+            Some(Row {
+                source: d.source.clone(),
+                t_s: d.t_s,
+                cam: six(&c.pose),
+                reference: six(&r),
+                err: pose_error(&c.pose, &r),
+                distance_m: c.pose.translation.vector.norm(),
+                pose_sigma: c.sigma,
+                ref_sigma,
+            })
         })
         .collect()
 }
@@ -741,13 +836,22 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     let progress = Progress { quiet, started: Instant::now() };
     let study = Study::load(config).map_err(Failure::Input)?;
     let mocap = read_mocap(&study).map_err(Failure::Input)?;
-    progress.step(&format!("motion capture: {} samples, {} filled, {} gaps left open, {} fits over {} mm, camera still within {:.2} mm", mocap.samples, mocap.filled, mocap.open_gaps, mocap.bad_fits, study.config.mocap.max_marker_rms_m * 1e3, mocap.camera_motion_m * 1e3));
+    progress.step(&format!(
+        "motion capture: {} samples, {} filled, {} gaps left open, {} fits over {} mm, camera still within {:.2} mm",
+        mocap.samples,
+        mocap.filled,
+        mocap.open_gaps,
+        mocap.bad_fits,
+        study.config.mocap.max_marker_rms_m * 1e3,
+        mocap.camera_motion_m * 1e3
+    ));
     let (found, frames_total, times_from) = detect_all(&study, &progress).map_err(Failure::Input)?;
     progress.step(&format!("corners: board in {} of {frames_total} frames (times from {times_from})", found.len()));
     let initial_solved = solve_all(&study.camera, &study.board, &found).map_err(Failure::Run)?;
     let initial_poses = poses_only(&initial_solved);
     progress.step(&format!("poses: {} of {} frames solved", initial_poses.iter().flatten().count(), found.len()));
-    let cam_rotations: Vec<sync::Rotation> = found.iter().zip(&initial_poses).filter_map(|(d, p)| p.map(|p| (d.t_s, p.rotation))).collect();
+    let cam_rotations: Vec<sync::Rotation> =
+        found.iter().zip(&initial_poses).filter_map(|(d, p)| p.map(|p| (d.t_s, p.rotation))).collect();
     let frame_s = 1.0 / study.config.fps;
     let video_s = frames_total as f64 * frame_s;
     let mocap_s = mocap.samples as f64 * mocap.board.dt;
@@ -755,32 +859,69 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     let sync_method = s.method.clone();
     let sync = match s.method.as_str() {
         "tilt" => sync::by_tilt(&cam_rotations, &mocap.board, s.tilt_threshold_deg),
-        "fixed" => Ok(sync::Sync { offset_s: s.offset_s.expect("checked by Study::load"), score: f64::NAN, samples: 0 }),
+        "fixed" => {
+            Ok(sync::Sync { offset_s: s.offset_s.expect("checked by Study::load"), score: f64::NAN, samples: 0 })
+        }
         _ => {
             let range = s.range_s.map_or((-video_s / 2.0, mocap_s - video_s / 2.0), |r| (r[0], r[1]));
             sync::by_correlation(&cam_rotations, frame_s, &mocap.board, range)
         }
     }
     .map_err(|e| Failure::Input(format!("{}: synchronisation ({}): {e}", study.name, s.method)))?;
-    progress.step(&format!("sync ({}): first frame at motion-capture time {:.4} s (score {:.3})", s.method, sync.offset_s, sync.score));
+    progress.step(&format!(
+        "sync ({}): first frame at motion-capture time {:.4} s (score {:.3})",
+        s.method, sync.offset_s, sync.score
+    ));
 
     // The two offsets in closed form, from every frame with both poses.
-    let (a, b): (Vec<Isometry3<f64>>, Vec<Isometry3<f64>>) = found.iter().zip(&initial_poses).filter_map(|(d, p)| Some((mocap.board.at(d.t_s + sync.offset_s)?, (*p)?))).unzip();
-    let (marker_board, world_camera) = handeye::solve(&a, &b).map_err(|e| Failure::Input(format!("{}: {e}", study.name)))?;
+    let (a, b): (Vec<Isometry3<f64>>, Vec<Isometry3<f64>>) = found
+        .iter()
+        .zip(&initial_poses)
+        .filter_map(|(d, p)| Some((mocap.board.at(d.t_s + sync.offset_s)?, (*p)?)))
+        .unzip();
+    let (marker_board, world_camera) =
+        handeye::solve(&a, &b).map_err(|e| Failure::Input(format!("{}: {e}", study.name)))?;
     let c = &study.camera;
-    let initial = Estimate { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, world_camera, marker_board, offset_s: sync.offset_s };
+    let initial =
+        Estimate { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, world_camera, marker_board, offset_s: sync.offset_s };
     progress.step(&format!("AX = ZB: {} frame pairs", a.len()));
 
-    let frames: Vec<Frame> = found.iter().map(|d| Frame { t_s: d.t_s, image: d.corners.iter().map(|p| [p[0] as f64, p[1] as f64]).collect(), object: d.ids.iter().map(|&i| Vector3::from(study.board.object_point(i as usize))).collect() }).collect();
-    let refined = refine::refine(c, &frames, &mocap.board, &initial, refine::Options { principal_point: study.config.refine.principal_point, max_iterations: study.config.refine.max_iterations, block_s: study.config.training.block_s, ..Default::default() }).map_err(|e| Failure::Input(format!("{}: refinement: {e}", study.name)))?;
+    let frames: Vec<Frame> = found
+        .iter()
+        .map(|d| Frame {
+            t_s: d.t_s,
+            image: d.corners.iter().map(|p| [p[0] as f64, p[1] as f64]).collect(),
+            object: d.ids.iter().map(|&i| Vector3::from(study.board.object_point(i as usize))).collect(),
+        })
+        .collect();
+    let refined = refine::refine(
+        c,
+        &frames,
+        &mocap.board,
+        &initial,
+        refine::Options {
+            principal_point: study.config.refine.principal_point,
+            max_iterations: study.config.refine.max_iterations,
+            block_s: study.config.training.block_s,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| Failure::Input(format!("{}: refinement: {e}", study.name)))?;
     let e = refined.estimate.clone();
-    progress.step(&format!("refined ({} evaluations): fx {:.2} fy {:.2} px, offset {:.4} s, reprojection {:.2} → {:.3} px", refined.evaluations, e.fx, e.fy, e.offset_s, refined.rms_before_px, refined.rms_after_px));
+    progress.step(&format!(
+        "refined ({} evaluations): fx {:.2} fy {:.2} px, offset {:.4} s, reprojection {:.2} → {:.3} px",
+        refined.evaluations, e.fx, e.fy, e.offset_s, refined.rms_before_px, refined.rms_after_px
+    ));
 
     let refined_camera = e.camera(c);
     let average = study.config.resample == "average";
     // The reference T_camera_board of a frame: motion capture through both offsets.
     let reference = |est: &Estimate, t: f64| -> Option<Isometry3<f64>> {
-        let at = if average { mocap.board.window_mean(t + est.offset_s, frame_s)? } else { mocap.board.at(t + est.offset_s)? };
+        let at = if average {
+            mocap.board.window_mean(t + est.offset_s, frame_s)?
+        } else {
+            mocap.board.at(t + est.offset_s)?
+        };
         Some(est.world_camera.inverse() * at * est.marker_board)
     };
     // ... and the σ of its noise: the marker fits' (averaged by the resampling) and what the
@@ -791,7 +932,13 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
         let x = (t + est.offset_s - mocap.board.t0) / mocap.board.dt;
         let f = x - x.floor();
         let factor = if average { (mocap.board.dt / frame_s).min(1.0) } else { (1.0 - f).powi(2) + f * f };
-        let cov = reference_cov(&est.world_camera, &mocap.board.at(t + est.offset_s)?, &est.marker_board, &mocap.board_noise, factor);
+        let cov = reference_cov(
+            &est.world_camera,
+            &mocap.board.at(t + est.offset_s)?,
+            &est.marker_board,
+            &mocap.board_noise,
+            factor,
+        );
         let h = frame_s / 2.0;
         let speed = match (reference(est, t - h), reference(est, t + h)) {
             (Some(a), Some(b)) => pose_error(&b, &a).map(|v| v / (2.0 * h)),
@@ -805,30 +952,83 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
     };
     let before = error_rows(&found, &initial_solved, &|t| reference(&initial, t).map(|r| (r, [0.0; 6])));
     let poses = refine_all(&refined_camera, &study.board, &found, &initial_solved).map_err(Failure::Run)?;
-    let poses = if study.config.smooth_s > 0.0 { smooth_all(&found, &poses, study.config.smooth_s, study.config.fps).map_err(Failure::Input)? } else { poses };
+    let poses = if study.config.smooth_s > 0.0 {
+        smooth_all(&found, &poses, study.config.smooth_s, study.config.fps).map_err(Failure::Input)?
+    } else {
+        poses
+    };
     let rows = error_rows(&found, &poses, &|t| with_noise(&e, t));
     if rows.len() < 20 {
-        return Err(Failure::Input(format!("{}: only {} frames have both a camera pose and a reference: too few for a study", study.name, rows.len())));
+        return Err(Failure::Input(format!(
+            "{}: only {} frames have both a camera pose and a reference: too few for a study",
+            study.name,
+            rows.len()
+        )));
     }
     let summary = summarise(&rows.iter().map(|r| r.err).collect::<Vec<_>>());
     let (rms_before, rms_after) = (rms_error(&before), rms_error(&rows));
-    progress.step(&format!("errors over {} frames: RMS {:.2} mm / {:.3}° (before refinement {:.2} mm / {:.3}°)", rows.len(), rms_after.0 * 1e3, rms_after.1, rms_before.0 * 1e3, rms_before.1));
+    progress.step(&format!(
+        "errors over {} frames: RMS {:.2} mm / {:.3}° (before refinement {:.2} mm / {:.3}°)",
+        rows.len(),
+        rms_after.0 * 1e3,
+        rms_after.1,
+        rms_before.0 * 1e3,
+        rms_before.1
+    ));
 
     // σ of the error, and of the camera alone: the reference's noise variance taken out.
     let ms = |f: &dyn Fn(&Row) -> f64| rows.iter().map(f).sum::<f64>() / rows.len() as f64;
     let error_sigma = summary.std;
     let reference_sigma: [f64; 6] = std::array::from_fn(|d| ms(&|r| r.ref_sigma[d].powi(2)).sqrt());
-    let camera_sigma: [f64; 6] = std::array::from_fn(|d| (error_sigma[d].powi(2) - reference_sigma[d].powi(2)).max(0.0).sqrt());
-    progress.step(&format!("reference noise: markers σ {:.3} mm; σ of the reference {} (m, deg)", mocap.marker_sigma_m * 1e3, fmt6(&reference_sigma)));
+    let camera_sigma: [f64; 6] =
+        std::array::from_fn(|d| (error_sigma[d].powi(2) - reference_sigma[d].powi(2)).max(0.0).sqrt());
+    progress.step(&format!(
+        "reference noise: markers σ {:.3} mm; σ of the reference {} (m, deg)",
+        mocap.marker_sigma_m * 1e3,
+        fmt6(&reference_sigma)
+    ));
 
     let speeds = motion::speeds(&MeasuredWith::of(&study.board, &refined_camera), rows.iter().map(|r| (r.t_s, r.cam)));
-    let samples: Vec<Sample> = rows.iter().zip(speeds).map(|(r, speed_px_s)| Sample { t_s: r.t_s, x: r.cam, err: r.err, pose_sigma: r.pose_sigma, ref_sigma: r.ref_sigma, speed_px_s }).collect();
-    let fitted = model::fit(&samples, &model_settings(&study)).map_err(|e| Failure::Input(format!("{}: error model: {e}", study.name)))?;
+    let samples: Vec<Sample> = rows
+        .iter()
+        .zip(speeds)
+        .map(|(r, speed_px_s)| Sample {
+            t_s: r.t_s,
+            x: r.cam,
+            err: r.err,
+            pose_sigma: r.pose_sigma,
+            ref_sigma: r.ref_sigma,
+            speed_px_s,
+        })
+        .collect();
+    let fitted = model::fit(&samples, &model_settings(&study))
+        .map_err(|e| Failure::Input(format!("{}: error model: {e}", study.name)))?;
     for line in crate::study_output::model_lines(&fitted) {
         progress.step(&line);
     }
     let marker_camera = mocap.world_camera_markers.inverse() * e.world_camera;
-    Ok(Outcome { seconds: progress.started.elapsed().as_secs_f64(), study, mocap, frames_total, found, sync_method, sync, initial, refined, refined_camera, marker_camera, rows, rms_before, rms_after, summary, times_from, error_sigma, camera_sigma, reference_sigma, fitted })
+    Ok(Outcome {
+        seconds: progress.started.elapsed().as_secs_f64(),
+        study,
+        mocap,
+        frames_total,
+        found,
+        sync_method,
+        sync,
+        initial,
+        refined,
+        refined_camera,
+        marker_camera,
+        rows,
+        rms_before,
+        rms_after,
+        summary,
+        times_from,
+        error_sigma,
+        camera_sigma,
+        reference_sigma,
+        fitted,
+    })
 }
 
 fn fmt6(v: &[f64; 6]) -> String {
@@ -840,7 +1040,15 @@ pub fn main(c: Command) -> Result<(), Failure> {
     let outcome = run(&config, quiet)?;
     crate::study_output::write(&outcome, &out).map_err(Failure::Run)?;
     if !quiet {
-        eprintln!("study: {} frames used, fx {:.2} fy {:.2} px, offset {:.4} s, in {:.1} s → {}", outcome.rows.len(), outcome.refined.estimate.fx, outcome.refined.estimate.fy, outcome.refined.estimate.offset_s, outcome.seconds, out.display());
+        eprintln!(
+            "study: {} frames used, fx {:.2} fy {:.2} px, offset {:.4} s, in {:.1} s → {}",
+            outcome.rows.len(),
+            outcome.refined.estimate.fx,
+            outcome.refined.estimate.fy,
+            outcome.refined.estimate.offset_s,
+            outcome.seconds,
+            out.display()
+        );
     }
     Ok(())
 }

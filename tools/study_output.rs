@@ -21,7 +21,11 @@ const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
 /// NaN and infinities are not JSON: null.
 fn num(v: f64) -> Value {
-    if v.is_finite() { json!(v) } else { Value::Null }
+    if v.is_finite() {
+        json!(v)
+    } else {
+        Value::Null
+    }
 }
 
 /// A pose as `{"xyz_m": [..], "rpy_deg": [..]}`, as study.json and the synthetic answers hold it.
@@ -128,7 +132,21 @@ pub fn model_lines(f: &Fitted) -> Vec<String> {
     if d.cuts.is_empty() {
         lines.push(format!("error model: trained over the session's whole range ({} poses)", d.poses));
     } else {
-        let cut = d.cuts.iter().map(|c| format!("{} to {:.3}…{:.3} (of {:.3}…{:.3})", error_model::INPUTS[c.dim], c.kept.0, c.kept.1, c.session.0, c.session.1)).collect::<Vec<_>>().join(", ");
+        let cut = d
+            .cuts
+            .iter()
+            .map(|c| {
+                format!(
+                    "{} to {:.3}…{:.3} (of {:.3}…{:.3})",
+                    error_model::INPUTS[c.dim],
+                    c.kept.0,
+                    c.kept.1,
+                    c.session.0,
+                    c.session.1
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
         lines.push(format!("error model: no uniform training set spans the session; trained in the largest box that holds one: {cut}; {} of the session's {} poses are outside it, their bands extrapolated", d.outside, d.poses));
     }
     let r = &f.roles;
@@ -224,12 +242,31 @@ pub fn study_json(o: &Outcome) -> Value {
 
 fn errors_csv(o: &Outcome, path: &Path) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let cols = |p: &str| ["tx_m", "ty_m", "tz_m", "roll_deg", "pitch_deg", "yaw_deg"].map(|c| format!("{p}_{c}")).join(",");
-    writeln!(w, "source,t_video_s,{},{},err_x_m,err_y_m,err_z_m,err_roll_deg,err_pitch_deg,err_yaw_deg,distance_m,{},{},role", cols("cam"), cols("ref"), cols("pose_sigma"), cols("ref_sigma"))?;
+    let cols =
+        |p: &str| ["tx_m", "ty_m", "tz_m", "roll_deg", "pitch_deg", "yaw_deg"].map(|c| format!("{p}_{c}")).join(",");
+    writeln!(
+        w,
+        "source,t_video_s,{},{},err_x_m,err_y_m,err_z_m,err_roll_deg,err_pitch_deg,err_yaw_deg,distance_m,{},{},role",
+        cols("cam"),
+        cols("ref"),
+        cols("pose_sigma"),
+        cols("ref_sigma")
+    )?;
     for (r, role) in o.rows.iter().zip(&o.fitted.roles.of_sample) {
         let f = |v: &[f64; 6]| v.iter().map(|x| format!("{x:.7}")).collect::<Vec<_>>().join(",");
         let role = role.name();
-        writeln!(w, "{},{:.6},{},{},{},{:.5},{},{},{role}", r.source, r.t_s, f(&r.cam), f(&r.reference), f(&r.err), r.distance_m, f(&r.pose_sigma), f(&r.ref_sigma))?;
+        writeln!(
+            w,
+            "{},{:.6},{},{},{},{:.5},{},{},{role}",
+            r.source,
+            r.t_s,
+            f(&r.cam),
+            f(&r.reference),
+            f(&r.err),
+            r.distance_m,
+            f(&r.pose_sigma),
+            f(&r.ref_sigma)
+        )?;
     }
     w.flush()
 }
@@ -244,21 +281,40 @@ fn error_model(o: &Outcome) -> ErrorModel {
         measured_with: posewatch_stages::study::error_model::MeasuredWith::of(&o.study.board, &o.refined_camera),
         training_range: f.range.clone(),
         extrapolation: f.extrapolation.clone(),
-        position: Model { outputs: outputs(["ln_ratio_x", "ln_ratio_y", "ln_ratio_z"]), network: f.position.network.clone() },
-        orientation: Model { outputs: outputs(["ln_ratio_roll", "ln_ratio_pitch", "ln_ratio_yaw"]), network: f.orientation.network.clone() },
+        position: Model {
+            outputs: outputs(["ln_ratio_x", "ln_ratio_y", "ln_ratio_z"]),
+            network: f.position.network.clone(),
+        },
+        orientation: Model {
+            outputs: outputs(["ln_ratio_roll", "ln_ratio_pitch", "ln_ratio_yaw"]),
+            network: f.orientation.network.clone(),
+        },
         scale: f.scale,
-        intrinsics_sigma: IntrinsicsSigma { fx_px: o.refined.sigma.fx, fy_px: o.refined.sigma.fy, cx_px: o.refined.sigma.cx, cy_px: o.refined.sigma.cy },
+        intrinsics_sigma: IntrinsicsSigma {
+            fx_px: o.refined.sigma.fx,
+            fy_px: o.refined.sigma.fy,
+            cx_px: o.refined.sigma.cx,
+            cy_px: o.refined.sigma.cy,
+        },
         motion: f.motion,
     }
 }
 
 /// Position errors in mm, angles in degrees, for the plots.
 fn shown(d: usize, v: f64) -> f64 {
-    if d < 3 { v * 1e3 } else { v }
+    if d < 3 {
+        v * 1e3
+    } else {
+        v
+    }
 }
 
 fn unit(d: usize) -> &'static str {
-    if d < 3 { "mm" } else { "deg" }
+    if d < 3 {
+        "mm"
+    } else {
+        "deg"
+    }
 }
 
 fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
@@ -267,7 +323,14 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     let mut fig = Figure::new(2, 3, 420, 300)?;
     for d in 0..6 {
         let v: Vec<f64> = rows.iter().map(|r| shown(d, r.err[d])).collect();
-        histogram_with_normal(&mut fig, (d / 3) as i32, (d % 3) as i32, &format!("{} error ({})", DIMS[d], unit(d)), unit(d), &v)?;
+        histogram_with_normal(
+            &mut fig,
+            (d / 3) as i32,
+            (d % 3) as i32,
+            &format!("{} error ({})", DIMS[d], unit(d)),
+            unit(d),
+            &v,
+        )?;
     }
     fig.save(&dir.join("histograms.png"))?;
     // Reference against camera over time.
@@ -276,7 +339,14 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     for d in 0..6 {
         let (cam, reference): (Vec<f64>, Vec<f64>) = rows.iter().map(|r| (r.cam[d], r.reference[d])).unzip();
         let label = format!("{} ({})", DIMS[d], if d < 3 { "m" } else { "deg" });
-        let mut p = fig.panel(d as i32, 0, &label, "video time (s)", range(t.iter().copied()), range(cam.iter().chain(&reference).copied()))?;
+        let mut p = fig.panel(
+            d as i32,
+            0,
+            &label,
+            "video time (s)",
+            range(t.iter().copied()),
+            range(cam.iter().chain(&reference).copied()),
+        )?;
         p.line(&t, &reference, GREY)?;
         p.line(&t, &cam, BLUE)?;
         p.legend(&[("motion capture", GREY), ("camera", BLUE)])?;
@@ -287,7 +357,14 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     let dist: Vec<f64> = rows.iter().map(|r| r.distance_m).collect();
     for d in 0..6 {
         let v: Vec<f64> = rows.iter().map(|r| shown(d, r.err[d])).collect();
-        let mut p = fig.panel((d / 3) as i32, (d % 3) as i32, &format!("{} error ({}) against distance", DIMS[d], unit(d)), "distance (m)", range(dist.iter().copied()), range(v.iter().copied()))?;
+        let mut p = fig.panel(
+            (d / 3) as i32,
+            (d % 3) as i32,
+            &format!("{} error ({}) against distance", DIMS[d], unit(d)),
+            "distance (m)",
+            range(dist.iter().copied()),
+            range(v.iter().copied()),
+        )?;
         p.points(&dist, &v, BLUE)?;
     }
     fig.save(&dir.join("error_vs_distance.png"))?;
@@ -296,7 +373,14 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
         let v: Vec<f64> = rows.iter().map(|r| shown(d, r.err[d])).collect();
         for x in 0..6 {
             let xs: Vec<f64> = rows.iter().map(|r| r.cam[x]).collect();
-            let mut p = fig.panel(d as i32, x as i32, &format!("{} err ({})", DIMS[d], unit(d)), &format!("camera {} ({})", DIMS[x], if x < 3 { "m" } else { "deg" }), range(xs.iter().copied()), range(v.iter().copied()))?;
+            let mut p = fig.panel(
+                d as i32,
+                x as i32,
+                &format!("{} err ({})", DIMS[d], unit(d)),
+                &format!("camera {} ({})", DIMS[x], if x < 3 { "m" } else { "deg" }),
+                range(xs.iter().copied()),
+                range(v.iter().copied()),
+            )?;
             p.points(&xs, &v, BLUE)?;
         }
     }
@@ -305,13 +389,26 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     // the ±2 lines; and the share inside ±kσ against the normal's, k from 0 to 3.
     let f = &o.fitted;
     let model = error_model(o);
-    let z: Vec<[f64; 6]> = f.test_used.iter().zip(&f.test_sigma).map(|(&i, s)| std::array::from_fn(|d| rows[i].err[d] / (s[d].powi(2) + rows[i].ref_sigma[d].powi(2)).sqrt())).collect();
+    let z: Vec<[f64; 6]> = f
+        .test_used
+        .iter()
+        .zip(&f.test_sigma)
+        .map(|(&i, s)| std::array::from_fn(|d| rows[i].err[d] / (s[d].powi(2) + rows[i].ref_sigma[d].powi(2)).sqrt()))
+        .collect();
     let mut fig = Figure::new(2, 3, 420, 300)?;
     let ks: Vec<f64> = (0..=30).map(|k| k as f64 / 10.0).collect();
     let normal: Vec<f64> = ks.iter().map(|k| 1.0 - 2.0 * posewatch_stages::study::stats::normal_sf(*k)).collect();
     for d in 0..6 {
-        let share: Vec<f64> = ks.iter().map(|k| z.iter().filter(|v| v[d].abs() <= *k).count() as f64 / z.len().max(1) as f64).collect();
-        let mut p = fig.panel((d / 3) as i32, (d % 3) as i32, &format!("{}: share within ±kσ (test blocks)", DIMS[d]), "k", (0.0, 3.0), (0.0, 1.0))?;
+        let share: Vec<f64> =
+            ks.iter().map(|k| z.iter().filter(|v| v[d].abs() <= *k).count() as f64 / z.len().max(1) as f64).collect();
+        let mut p = fig.panel(
+            (d / 3) as i32,
+            (d % 3) as i32,
+            &format!("{}: share within ±kσ (test blocks)", DIMS[d]),
+            "k",
+            (0.0, 3.0),
+            (0.0, 1.0),
+        )?;
         p.line(&ks, &normal, GREY)?;
         p.line(&ks, &share, BLUE)?;
         p.legend(&[("normal", GREY), ("model", BLUE)])?;
@@ -320,10 +417,20 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     // Figure 4.3: training and validation inputs, normalised to the training range.
     let norm = |i: usize, d: usize| {
         let (lo, hi) = (model.training_range.min[d], model.training_range.max[d]);
-        if hi > lo { 2.0 * (rows[i].cam[d] - lo) / (hi - lo) - 1.0 } else { 0.0 }
+        if hi > lo {
+            2.0 * (rows[i].cam[d] - lo) / (hi - lo) - 1.0
+        } else {
+            0.0
+        }
     };
     let mut fig = Figure::new(1, 2, 480, 440)?;
-    for (c, (a, b, title)) in [(0usize, 2usize, "position inputs: x against z (normalised)"), (3, 4, "orientation inputs: roll against pitch (normalised)")].into_iter().enumerate() {
+    for (c, (a, b, title)) in [
+        (0usize, 2usize, "position inputs: x against z (normalised)"),
+        (3, 4, "orientation inputs: roll against pitch (normalised)"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
         let mut p = fig.panel(0, c as i32, title, &format!("{} (normalised)", DIMS[a]), (-1.3, 1.3), (-1.3, 1.3))?;
         for (set, colour) in [(&f.validation_used, ORANGE), (&f.domain.selection.train, BLUE)] {
             let (xs, ys): (Vec<f64>, Vec<f64>) = set.iter().map(|&i| (norm(i, a), norm(i, b))).unzip();
@@ -337,7 +444,14 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
     for (c, (t, name)) in [(&f.position, "position"), (&f.orientation, "orientation")].into_iter().enumerate() {
         let ys: Vec<f64> = t.sweep.iter().map(|s| s.3).collect();
         let xs: Vec<f64> = t.sweep.iter().map(|s| s.1 as f64).collect();
-        let mut p = fig.panel(0, c as i32, &format!("{name} network: validation MSE by neurons, per spread"), "neurons", range(xs.iter().copied()), range(ys.iter().copied()))?;
+        let mut p = fig.panel(
+            0,
+            c as i32,
+            &format!("{name} network: validation MSE by neurons, per spread"),
+            "neurons",
+            range(xs.iter().copied()),
+            range(ys.iter().copied()),
+        )?;
         let spreads: Vec<f64> = t.sweep.iter().map(|s| s.0).fold(Vec::new(), |mut v, s| {
             if !v.contains(&s) {
                 v.push(s);
@@ -345,7 +459,8 @@ fn plots(o: &Outcome, dir: &Path) -> Result<(), String> {
             v
         });
         for (k, spread) in spreads.iter().enumerate() {
-            let (x, y): (Vec<f64>, Vec<f64>) = t.sweep.iter().filter(|s| s.0 == *spread).map(|s| (s.1 as f64, s.3)).unzip();
+            let (x, y): (Vec<f64>, Vec<f64>) =
+                t.sweep.iter().filter(|s| s.0 == *spread).map(|s| (s.1 as f64, s.3)).unzip();
             let colour = [BLUE, ORANGE, RED, GREY][k % 4];
             p.line(&x, &y, colour)?;
             p.points(&x, &y, colour)?;

@@ -12,8 +12,8 @@ use std::time::Instant;
 use opencv::core::{Mat, Vector, CV_8UC3};
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
-use posewatch_stages::synthetic::quad_sim::Hover;
 use posewatch_stages::synthetic::avi::MjpegAvi;
+use posewatch_stages::synthetic::quad_sim::Hover;
 use posewatch_stages::synthetic::render::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Trajectory, TRAJECTORIES};
@@ -22,8 +22,8 @@ use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::pose_files::{write_pose_columns, write_tum_line, POSE_COLUMNS};
 
-use crate::Failure;
 use crate::run::toml_str;
+use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -182,7 +182,8 @@ pub struct Args {
     pub out: PathBuf,
 }
 
-pub const TRUTH_EXTRA: &str = "board_present,corners_visible,occluded,distance_m,omega_x_dps,omega_y_dps,omega_z_dps,v_x_mps,v_y_mps,v_z_mps";
+pub const TRUTH_EXTRA: &str =
+    "board_present,corners_visible,occluded,distance_m,omega_x_dps,omega_y_dps,omega_z_dps,v_x_mps,v_y_mps,v_z_mps";
 
 pub fn main(a: Args) -> Result<(), Failure> {
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
@@ -212,18 +213,26 @@ pub fn main(a: Args) -> Result<(), Failure> {
         "jpeg" => Some("jpg"),
         _ => None,
     };
-    std::fs::create_dir_all(if files.is_some() { &frames_dir } else { &a.out }).map_err(|e| Failure::Input(format!("{}: cannot create: {e}", a.out.display())))?;
+    std::fs::create_dir_all(if files.is_some() { &frames_dir } else { &a.out })
+        .map_err(|e| Failure::Input(format!("{}: cannot create: {e}", a.out.display())))?;
     let mut video = match a.format.as_str() {
         "video" | "both" => Some(Video::Raw(open_video(&a.out.join("video.avi"), &camera, a.fps)?)),
-        "mjpeg" => Some(Video::Mjpeg(MjpegAvi::create(&a.out.join("video.avi"), camera.width, camera.height, a.fps).map_err(Failure::Run)?)),
+        "mjpeg" => Some(Video::Mjpeg(
+            MjpegAvi::create(&a.out.join("video.avi"), camera.width, camera.height, a.fps).map_err(Failure::Run)?,
+        )),
         _ => None,
     };
-    let create = |name: &str| File::create(a.out.join(name)).map(BufWriter::new).map_err(|e| Failure::Run(format!("{}: {e}", a.out.join(name).display())));
+    let create = |name: &str| {
+        File::create(a.out.join(name))
+            .map(BufWriter::new)
+            .map_err(|e| Failure::Run(format!("{}: {e}", a.out.join(name).display())))
+    };
     let (mut csv, mut tum) = (create("truth.csv")?, create("truth.tum")?);
     let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
     writeln!(csv, "{POSE_COLUMNS},{TRUTH_EXTRA}").map_err(io)?;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into()).map_err(|e| Failure::Run(e.message))?;
+    let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into())
+        .map_err(|e| Failure::Run(e.message))?;
     // The renderer draws in grey (its three channels are equal), so a PNG or a video frame
     // keeps one: a third of the disk, and of the decoding, for the same pixels.
     let mut grey = Mat::default();
@@ -244,7 +253,15 @@ pub fn main(a: Args) -> Result<(), Failure> {
             Fate::Deliver => {
                 shot = seq.script.shot(slot);
                 if render {
-                    seq.renderer.render(&shot, Some(&seq.script), slot, threads, frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?).map_err(Failure::Run)?;
+                    seq.renderer
+                        .render(
+                            &shot,
+                            Some(&seq.script),
+                            slot,
+                            threads,
+                            frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?,
+                        )
+                        .map_err(Failure::Run)?;
                 }
             }
         }
@@ -253,7 +270,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
         stamps.push((name.clone(), slot as f64 / settings.fps + usb.lateness_s(slot)));
         let repeat = fate == Fate::Repeat;
         if files == Some("png") || matches!(video, Some(Video::Raw(_))) {
-            opencv::imgproc::cvt_color(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0).map_err(|e| Failure::Run(e.message))?;
+            opencv::imgproc::cvt_color(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)
+                .map_err(|e| Failure::Run(e.message))?;
         }
         let path = frames_dir.join(&name);
         match files {
@@ -262,7 +280,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
                     return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
                 }
             }
-            Some(_) => std::fs::write(&path, seq.renderer.jpeg().unwrap_or_default()).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?,
+            Some(_) => std::fs::write(&path, seq.renderer.jpeg().unwrap_or_default())
+                .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?,
             None => {}
         }
         match video.as_mut() {
@@ -278,7 +297,16 @@ pub fn main(a: Args) -> Result<(), Failure> {
                 write_pose_columns(&mut csv, index, &source, shot.t_s, &tvec, &rvec).map_err(io)?;
                 write!(csv, ",1,{},{},{:.6}", vis.corners_visible, vis.occluded as u8, vis.distance_m).map_err(io)?;
                 match seq.script.velocity_at(shot.t_s) {
-                    Some((w, v)) => writeln!(csv, ",{:.4},{:.4},{:.4},{:.6},{:.6},{:.6}", w.x.to_degrees(), w.y.to_degrees(), w.z.to_degrees(), v.x, v.y, v.z),
+                    Some((w, v)) => writeln!(
+                        csv,
+                        ",{:.4},{:.4},{:.4},{:.6},{:.6},{:.6}",
+                        w.x.to_degrees(),
+                        w.y.to_degrees(),
+                        w.z.to_degrees(),
+                        v.x,
+                        v.y,
+                        v.z
+                    ),
                     None => writeln!(csv, ",,,,,,"),
                 }
                 .map_err(io)?;
@@ -290,7 +318,12 @@ pub fn main(a: Args) -> Result<(), Failure> {
             None => writeln!(csv, "{index},{source},{:.6},,,,,,,,,,0,0,0,,,,,,,", shot.t_s).map_err(io)?,
         }
         if last_report.elapsed().as_secs_f64() > 1.0 {
-            eprint!("\rsynth: frame {}/{} ({:.0} frames/s)", slot + 1, seq.frames, (slot + 1) as f64 / started.elapsed().as_secs_f64());
+            eprint!(
+                "\rsynth: frame {}/{} ({:.0} frames/s)",
+                slot + 1,
+                seq.frames,
+                (slot + 1) as f64 / started.elapsed().as_secs_f64()
+            );
             last_report = Instant::now();
         }
     }
@@ -306,14 +339,24 @@ pub fn main(a: Args) -> Result<(), Failure> {
     if settings.trajectory == Trajectory::Flight {
         write_flight(&a, &settings, &stamps)?;
     }
-    eprintln!("\rsynth: {} frames of {} ({} slots) in {:.1} s → {}", stamps.len(), board, seq.frames, started.elapsed().as_secs_f64(), a.out.display());
+    eprintln!(
+        "\rsynth: {} frames of {} ({} slots) in {:.1} s → {}",
+        stamps.len(),
+        board,
+        seq.frames,
+        started.elapsed().as_secs_f64(),
+        a.out.display()
+    );
     Ok(())
 }
 
 /// The camera's true frame rate in host time: the nominal one, off by its clock's drift.
 fn camera_rate(a: &Args) -> Result<f64, Failure> {
     if !(a.clock_drift_ppm.is_finite() && a.clock_drift_ppm.abs() <= 10_000.0) {
-        return Err(Failure::Input(format!("--clock-drift-ppm {}: expected −10000 to 10000 parts per million", a.clock_drift_ppm)));
+        return Err(Failure::Input(format!(
+            "--clock-drift-ppm {}: expected −10000 to 10000 parts per million",
+            a.clock_drift_ppm
+        )));
     }
     Ok(a.fps * (1.0 + a.clock_drift_ppm * 1e-6))
 }
@@ -330,9 +373,13 @@ fn look(a: &Args) -> Result<Look, Failure> {
         defocus_px: a.defocus,
         jpeg_quality: a.jpeg_quality,
     };
-    let look = Look::tuned(&a.look, &tweaks).map_err(|(name, e)| Failure::Input(format!("--{}: {e}", name.replace('_', "-"))))?;
+    let look = Look::tuned(&a.look, &tweaks)
+        .map_err(|(name, e)| Failure::Input(format!("--{}: {e}", name.replace('_', "-"))))?;
     if (a.format == "jpeg" || a.format == "mjpeg") && look.jpeg_quality == 0 {
-        return Err(Failure::Input(format!("--format {}: needs a --jpeg-quality (1 to 100), or --look field", a.format)));
+        return Err(Failure::Input(format!(
+            "--format {}: needs a --jpeg-quality (1 to 100), or --look field",
+            a.format
+        )));
     }
     Ok(Look { background: a.background.clone(), lighting: a.lighting.clone(), seed: a.seed, ..look })
 }
@@ -341,11 +388,17 @@ fn look(a: &Args) -> Result<Look, Failure> {
 /// `stamps`: each delivered frame's source and its host stamp, seconds from the first slot.
 fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Result<(), Failure> {
     use posewatch_stages::flight::frames::format_pose;
-    use posewatch_stages::synthetic::scene::Scene;
     use posewatch_stages::maths::geometry::six;
     use posewatch_stages::synthetic::quad_sim::{ErrorModel, QuadSim};
-    let triple = |s: &str, what: &str| posewatch_stages::synthetic::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")));
-    for (name, v) in [("--drone-wander-s", a.drone_wander_s), ("--attitude-delay", a.attitude_delay), ("--position-delay", a.position_delay)] {
+    use posewatch_stages::synthetic::scene::Scene;
+    let triple = |s: &str, what: &str| {
+        posewatch_stages::synthetic::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")))
+    };
+    for (name, v) in [
+        ("--drone-wander-s", a.drone_wander_s),
+        ("--attitude-delay", a.attitude_delay),
+        ("--position-delay", a.position_delay),
+    ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(Failure::Input(format!("{name} {v}: expected zero or more seconds")));
         }
@@ -375,12 +428,25 @@ fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Resu
         let t = sim.step(&mut bytes);
         let stamp = ((a.t0_unix + t) * 1e6).round() as u64;
         let mut rest = &bytes[..];
-        while let posewatch_stages::telemetry::framing::Scan::Packet(p) = posewatch_stages::telemetry::framing::scan(rest) {
-            posewatch_stages::telemetry::tlog::write_record(&mut tlog, stamp, &rest[..p.len]).map_err(io("flight.tlog"))?;
+        while let posewatch_stages::telemetry::framing::Scan::Packet(p) =
+            posewatch_stages::telemetry::framing::scan(rest)
+        {
+            posewatch_stages::telemetry::tlog::write_record(&mut tlog, stamp, &rest[..p.len])
+                .map_err(io("flight.tlog"))?;
             rest = &rest[p.len..];
         }
         let (ned, rpy) = sim.truth(t);
-        writeln!(truth_csv, "{t:.4},{},{},{},{},{},{}", ned[0], ned[1], ned[2], rpy[0].to_degrees(), rpy[1].to_degrees(), rpy[2].to_degrees()).map_err(io("flight_truth.csv"))?;
+        writeln!(
+            truth_csv,
+            "{t:.4},{},{},{},{},{},{}",
+            ned[0],
+            ned[1],
+            ned[2],
+            rpy[0].to_degrees(),
+            rpy[1].to_degrees(),
+            rpy[2].to_degrees()
+        )
+        .map_err(io("flight_truth.csv"))?;
     }
     tlog.flush().and_then(|_| truth_csv.flush()).map_err(io("flight.tlog"))?;
     let mut times = BufWriter::new(File::create(path("FRAMES.csv")).map_err(io("FRAMES.csv"))?);
@@ -402,20 +468,37 @@ fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Resu
 }
 
 /// The motion capture of the session and everything an accuracy study of it needs.
-fn write_study_session(a: &Args, settings: &Settings, script: &posewatch_stages::synthetic::trajectory::Script) -> Result<(), Failure> {
+fn write_study_session(
+    a: &Args,
+    settings: &Settings,
+    script: &posewatch_stages::synthetic::trajectory::Script,
+) -> Result<(), Failure> {
     use posewatch_stages::synthetic::mocap::{record, Placement, Settings as Mocap};
     let placement = Placement::standard(&settings.board);
-    let mocap = Mocap { rate_hz: a.mocap_rate, lead_s: a.mocap_lead, marker_noise_m: a.marker_noise, short_gaps: a.mocap_gaps, long_gap: a.mocap_long_gap, seed: a.seed, ..Mocap::default() };
+    let mocap = Mocap {
+        rate_hz: a.mocap_rate,
+        lead_s: a.mocap_lead,
+        marker_noise_m: a.marker_noise,
+        short_gaps: a.mocap_gaps,
+        long_gap: a.mocap_long_gap,
+        seed: a.seed,
+        ..Mocap::default()
+    };
     let nexus = record(script, settings.seconds, &placement, &mocap).map_err(Failure::Input)?;
     let path = |n: &str| a.out.join(n);
-    let io = |n: &str| { let p = path(n); move |e: std::io::Error| Failure::Run(format!("{}: {e}", p.display())) };
+    let io = |n: &str| {
+        let p = path(n);
+        move |e: std::io::Error| Failure::Run(format!("{}: {e}", p.display()))
+    };
     let mut w = BufWriter::new(File::create(path("vicon.csv")).map_err(io("vicon.csv"))?);
     nexus.write(&mut w).and_then(|_| w.flush()).map_err(io("vicon.csv"))?;
     let c = &settings.camera;
     let wrong = Camera { fx: c.fx * (1.0 + a.focal_error), fy: c.fy * (1.0 + a.focal_error), ..c.clone() };
     wrong.save(&path("camera_study.yml")).map_err(Failure::Run)?;
     let b = &settings.board;
-    let layout = |m: &[(String, nalgebra::Vector3<f64>)]| m.iter().map(|(n, p)| format!("{} = [{}, {}, {}]\n", toml_str(n), p.x, p.y, p.z)).collect::<String>();
+    let layout = |m: &[(String, nalgebra::Vector3<f64>)]| {
+        m.iter().map(|(n, p)| format!("{} = [{}, {}, {}]\n", toml_str(n), p.x, p.y, p.z)).collect::<String>()
+    };
     let images = match a.format.as_str() {
         "video" | "mjpeg" => "video = \"video.avi\"".to_string(),
         "jpeg" => "frames = \"frames/*.jpg\"".to_string(),
@@ -435,7 +518,8 @@ fn write_study_session(a: &Args, settings: &Settings, script: &posewatch_stages:
         "world_camera": pose(&placement.world_camera),
         "marker_noise_m": a.marker_noise, "short_gaps": a.mocap_gaps, "long_gap": a.mocap_long_gap,
     });
-    std::fs::write(path("mocap_truth.json"), serde_json::to_string_pretty(&truth).expect("json")).map_err(io("mocap_truth.json"))
+    std::fs::write(path("mocap_truth.json"), serde_json::to_string_pretty(&truth).expect("json"))
+        .map_err(io("mocap_truth.json"))
 }
 
 /// A frame's source name in the truth and FRAMES.csv: its file, or its index in the video.
@@ -465,5 +549,8 @@ fn open_video(path: &Path, camera: &Camera, fps: f64) -> Result<VideoWriter, Fai
             return Ok(w);
         }
     }
-    Err(Failure::Run(format!("{}: this OpenCV cannot write a raw grey AVI (it needs its FFmpeg backend)", path.display())))
+    Err(Failure::Run(format!(
+        "{}: this OpenCV cannot write a raw grey AVI (it needs its FFmpeg backend)",
+        path.display()
+    )))
 }

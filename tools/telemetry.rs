@@ -6,8 +6,8 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use mavlink::Message;
 use mavlink::ardupilotmega::MavMessage;
+use mavlink::Message;
 use posewatch_stages::telemetry::tlog;
 
 use crate::Failure;
@@ -28,7 +28,8 @@ pub struct DecodeArgs {
     pub out: PathBuf,
 }
 
-pub const DECODE_HEADER: &str = "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m";
+pub const DECODE_HEADER: &str =
+    "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m";
 
 pub fn main(cmd: Command) -> Result<(), Failure> {
     let a = match cmd {
@@ -68,7 +69,10 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
     csv.flush().map_err(io)?;
     let packets: u64 = counts.values().sum();
     if packets == 0 {
-        return Err(Failure::Input(format!("{name}: no MAVLink packet in {} bytes: not a telemetry log (.tlog)", data.len())));
+        return Err(Failure::Input(format!(
+            "{name}: no MAVLink packet in {} bytes: not a telemetry log (.tlog)",
+            data.len()
+        )));
     }
     println!("{name}: {packets} packets, {} bad bytes, {} CRC errors, {} bytes cut off at the end, {undecodable} undecodable", damage.bad_bytes, damage.crc_errors, damage.truncated_bytes);
     for (message, n) in &counts {
@@ -94,7 +98,11 @@ fn decode_dataflash(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
         }
         let num = |c: &str| r.get(c).map(|v| v.to_string()).unwrap_or_default();
         let rad = |c: &str| r.get(c).map(|v| v.to_radians().to_string()).unwrap_or_default();
-        let boot_ms = r.get("TimeMS").or_else(|| r.get("TimeUS").map(|us| (us / 1000.0).floor())).map(|v| (v as u64).to_string()).unwrap_or_default();
+        let boot_ms = r
+            .get("TimeMS")
+            .or_else(|| r.get("TimeUS").map(|us| (us / 1000.0).floor()))
+            .map(|v| (v as u64).to_string())
+            .unwrap_or_default();
         let (att, pos) = (matches!(name, "ATT" | "AHR2"), matches!(name, "AHR2" | "POS" | "GPS"));
         let att = if att { format!("{},{},{}", rad("Roll"), rad("Pitch"), rad("Yaw")) } else { ",,".into() };
         let pos = if pos { format!("{},{},{}", num("Lat"), num("Lng"), num("Alt")) } else { ",,".into() };
@@ -133,7 +141,9 @@ fn decode_ulog(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
         let (att, pos, fix) = match part {
             PosePart::Attitude(r) => (format!("{},{},{}", r[0], r[1], r[2]), ",,".into(), ",,".into()),
             // Written as the f32 they are (the log's type), so that they read back exactly.
-            PosePart::Local(n) => (",,".into(), format!("{},{},{}", n[0] as f32, n[1] as f32, n[2] as f32), ",,".into()),
+            PosePart::Local(n) => {
+                (",,".into(), format!("{},{},{}", n[0] as f32, n[1] as f32, n[2] as f32), ",,".into())
+            }
             PosePart::Fix(f) => (",,".into(), ",,".into(), format!("{},{},{}", f[0], f[1], f[2] as f32)),
         };
         if let Err(e) = writeln!(csv, "{t},{},{},{att},{pos},{fix}", s.topic.name, t / 1000) {
@@ -163,16 +173,32 @@ fn decode_ulog(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
 /// The CSV row of a pose message; other messages write nothing.
 fn row(w: &mut impl Write, t_us: u64, msg: &MavMessage) -> std::io::Result<()> {
     match msg {
-        MavMessage::ATTITUDE(m) => writeln!(w, "{t_us},ATTITUDE,{},{},{},{},,,,,,", m.time_boot_ms, m.roll, m.pitch, m.yaw),
+        MavMessage::ATTITUDE(m) => {
+            writeln!(w, "{t_us},ATTITUDE,{},{},{},{},,,,,,", m.time_boot_ms, m.roll, m.pitch, m.yaw)
+        }
         MavMessage::ATTITUDE_QUATERNION(m) => {
             // PX4 sends its attitude so: roll, pitch and yaw as the pose stream takes them.
-            let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(m.q1 as f64, m.q2 as f64, m.q3 as f64, m.q4 as f64));
+            let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                m.q1 as f64,
+                m.q2 as f64,
+                m.q3 as f64,
+                m.q4 as f64,
+            ));
             let r = posewatch_stages::maths::geometry::euler_from_matrix(q.to_rotation_matrix().matrix());
             writeln!(w, "{t_us},ATTITUDE_QUATERNION,{},{},{},{},,,,,,", m.time_boot_ms, r[0], r[1], r[2])
         }
-        MavMessage::LOCAL_POSITION_NED(m) => writeln!(w, "{t_us},LOCAL_POSITION_NED,{},,,,{},{},{},,,", m.time_boot_ms, m.x, m.y, m.z),
+        MavMessage::LOCAL_POSITION_NED(m) => {
+            writeln!(w, "{t_us},LOCAL_POSITION_NED,{},,,,{},{},{},,,", m.time_boot_ms, m.x, m.y, m.z)
+        }
         MavMessage::GLOBAL_POSITION_INT(m) => {
-            writeln!(w, "{t_us},GLOBAL_POSITION_INT,{},,,,,,,{},{},{}", m.time_boot_ms, m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3)
+            writeln!(
+                w,
+                "{t_us},GLOBAL_POSITION_INT,{},,,,,,,{},{},{}",
+                m.time_boot_ms,
+                m.lat as f64 * 1e-7,
+                m.lon as f64 * 1e-7,
+                m.alt as f64 * 1e-3
+            )
         }
         _ => Ok(()),
     }
@@ -205,7 +231,8 @@ pub struct RecordArgs {
 /// code a graph runs.
 pub fn record(a: RecordArgs) -> Result<(), Failure> {
     let stem = a.out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "telemetry".into());
-    let out_dir = a.out.parent().filter(|p| !p.as_os_str().is_empty()).map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
+    let out_dir =
+        a.out.parent().filter(|p| !p.as_os_str().is_empty()).map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
     if a.out.extension().is_none_or(|e| e != "tlog") {
         return Err(Failure::Input(format!("{}: expected a .tlog file name", a.out.display())));
     }
@@ -221,7 +248,14 @@ pub fn record(a: RecordArgs) -> Result<(), Failure> {
     );
     let summary = crate::run::run_inline("posewatch-telemetry-record", &text, &[], out_dir, true)?;
     let get = |name: &str| crate::run::total(&summary, name);
-    println!("{}: {} packets recorded ({} bad bytes, {} CRC errors, {} reopenings of the link)", a.out.display(), get("records"), get("bad_bytes"), get("crc_errors"), get("reopened"));
+    println!(
+        "{}: {} packets recorded ({} bad bytes, {} CRC errors, {} reopenings of the link)",
+        a.out.display(),
+        get("records"),
+        get("bad_bytes"),
+        get("crc_errors"),
+        get("reopened")
+    );
     if a.signing != "off" {
         let dropped = posewatch_stages::telemetry::signing::Dropped::ALL.map(|d| get(d.counter()));
         println!("  signing {}: dropped {}", a.signing, posewatch_stages::telemetry::signing::Dropped::tally(dropped));

@@ -25,10 +25,7 @@ fn read(clock: libc::clockid_t) -> u64 {
 
 /// Wall-clock time as Unix seconds, read now: for a file's date, not for stamping data.
 pub fn unix_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
 
 /// The environment variable through which a run's supervisor gives its stage processes the
@@ -41,7 +38,8 @@ pub fn wall_anchor_ns() -> i128 {
     static ANCHOR: std::sync::OnceLock<i128> = std::sync::OnceLock::new();
     *ANCHOR.get_or_init(|| {
         std::env::var(WALL_ANCHOR_ENV).ok().and_then(|v| v.parse().ok()).unwrap_or_else(|| {
-            let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i128);
+            let wall =
+                std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i128);
             wall - monotonic_ns() as i128
         })
     })

@@ -146,7 +146,14 @@ pub const DEFAULT_RT_PRIORITY: i32 = 10;
 impl HostDecl {
     /// A host with the defaults: no endpoints (scouting), the default log and priority.
     pub fn new(name: &str) -> HostDecl {
-        HostDecl { name: name.to_string(), listen: Vec::new(), connect: Vec::new(), log_records: crate::link::LOG_RECORDS, rt_priority: DEFAULT_RT_PRIORITY, tls: None }
+        HostDecl {
+            name: name.to_string(),
+            listen: Vec::new(),
+            connect: Vec::new(),
+            log_records: crate::link::LOG_RECORDS,
+            rt_priority: DEFAULT_RT_PRIORITY,
+            tls: None,
+        }
     }
 }
 
@@ -184,7 +191,12 @@ impl Override {
 impl Graph {
     pub fn load(path: &Path, registry: &Registry, overrides: &[Override]) -> Result<Graph, Vec<Diagnostic>> {
         let text = std::fs::read_to_string(path).map_err(|e| {
-            vec![Diagnostic { file: path.display().to_string(), line: 1, col: 1, message: format!("cannot read graph file: {e}") }]
+            vec![Diagnostic {
+                file: path.display().to_string(),
+                line: 1,
+                col: 1,
+                message: format!("cannot read graph file: {e}"),
+            }]
         })?;
         crate::validate::validate(path, &text, registry, overrides)
     }
@@ -242,7 +254,12 @@ impl Graph {
 
     /// The hosts other than its own with a stage reading output `port` of `stage`, each once.
     pub fn reading_hosts(&self, stage: usize, port: usize) -> Vec<String> {
-        let mut hosts: Vec<usize> = self.readers(stage, port).iter().map(|c| self.stages[c.stage].host).filter(|h| *h != self.stages[stage].host).collect();
+        let mut hosts: Vec<usize> = self
+            .readers(stage, port)
+            .iter()
+            .map(|c| self.stages[c.stage].host)
+            .filter(|h| *h != self.stages[stage].host)
+            .collect();
         hosts.sort();
         hosts.dedup();
         hosts.into_iter().map(|h| self.hosts[h].name.clone()).collect()

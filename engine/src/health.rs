@@ -136,10 +136,16 @@ impl HealthFeed {
     pub fn reader(&self, who: &str) -> Result<HealthReader, String> {
         let n = self.names.len();
         let from = match &self.source {
-            Source::Ipc { prefix, root } => From::Ipc(crate::transport::ipc::HealthView::open(prefix, root, who, n).map_err(|e| e.0)?),
+            Source::Ipc { prefix, root } => {
+                From::Ipc(crate::transport::ipc::HealthView::open(prefix, root, who, n).map_err(|e| e.0)?)
+            }
             Source::Threads(t) => From::Threads(t.clone()),
         };
-        Ok(HealthReader { latest: (0..n as u32).map(StageHealth::starting).collect(), links: vec![bytemuck::Zeroable::zeroed(); MAX_LINKS], from })
+        Ok(HealthReader {
+            latest: (0..n as u32).map(StageHealth::starting).collect(),
+            links: vec![bytemuck::Zeroable::zeroed(); MAX_LINKS],
+            from,
+        })
     }
 }
 

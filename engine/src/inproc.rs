@@ -57,16 +57,27 @@ fn run_stages(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<Ru
     let mut imps = Vec::with_capacity(n);
     let (health, table) = crate::health::HealthFeed::threads(graph.stage_names());
     for decl in &graph.stages {
-        let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &opts.out_dir, attempt: 0, resume: 0, health: &health })
-            .map_err(|e| format!("stage `{}`: {e}", decl.name))?;
+        let imp = (decl.kind.build)(&BuildContext {
+            stage: &decl.name,
+            params: &decl.params,
+            out_dir: &opts.out_dir,
+            attempt: 0,
+            resume: 0,
+            health: &health,
+        })
+        .map_err(|e| format!("stage `{}`: {e}", decl.name))?;
         imps.push(imp);
     }
-    let bells: Vec<chan::Bell> = (0..n).map(|_| crate::wait::EventFd::new().map(std::sync::Arc::new)).collect::<Result<_, _>>().map_err(|e| e.0)?;
+    let bells: Vec<chan::Bell> = (0..n)
+        .map(|_| crate::wait::EventFd::new().map(std::sync::Arc::new))
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.0)?;
     // One queue per consumer input; its receiving end goes to the consumer, a clone of both
     // ends to the producer.
     // Each thread makes its ports from these: the transport's enums hold iceoryx2's ports
     // too, which are not `Send`.
-    let mut inputs: Vec<Vec<Option<(chan::In, crate::graph::Queue)>>> = graph.stages.iter().map(|s| (0..s.inputs.len()).map(|_| None).collect()).collect();
+    let mut inputs: Vec<Vec<Option<(chan::In, crate::graph::Queue)>>> =
+        graph.stages.iter().map(|s| (0..s.inputs.len()).map(|_| None).collect()).collect();
     let mut outputs: Vec<Vec<chan::Out>> = Vec::with_capacity(n);
     for (s, decl) in graph.stages.iter().enumerate() {
         let mut ports = Vec::new();
@@ -102,7 +113,8 @@ fn run_stages(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<Ru
                 let outs = outs.into_iter().map(|o| OutPort::new(OutLink::Inproc(o))).collect();
                 // Threads are never restarted: a failed one ends its streams.
                 let ports = Ports::new(ins, outs, Bell::Inproc(bell), true);
-                let result = runner::run(s as u32, &name, imp, ports, &mut host).map_err(|e| format!("stage `{name}`: {e}"));
+                let result =
+                    runner::run(s as u32, &name, imp, ports, &mut host).map_err(|e| format!("stage `{name}`: {e}"));
                 match &result {
                     Ok(_) => std::mem::forget(failed),
                     Err(e) => {
@@ -133,14 +145,27 @@ fn run_stages(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<Ru
     }
     let failure = first_failure.lock().ok().and_then(|f| f.clone()).or(failure);
     let interrupted = failure.is_none() && crate::signals::stop_requested();
-    Ok(RunSummary { reports, restarts: Vec::new(), watchdog: Vec::new(), interrupted, failure, wall_s: started.elapsed().as_secs_f64(), links: Vec::new() })
+    Ok(RunSummary {
+        reports,
+        restarts: Vec::new(),
+        watchdog: Vec::new(),
+        interrupted,
+        failure,
+        wall_s: started.elapsed().as_secs_f64(),
+        links: Vec::new(),
+    })
 }
 
 /// Shows progress once a second until every stage thread has ended, and keeps the run's
 /// health (threads are never restarted: a stage's health is its latest status). Each thread
 /// holds a sender of `status` until it ends (or unwinds), so the channel's disconnection is
 /// the end: the wait has the next progress line as its only deadline.
-fn watch(status: &Receiver<StageStatus>, health: &std::sync::Mutex<Vec<crate::health::StageHealth>>, started: Instant, progress: Progress) {
+fn watch(
+    status: &Receiver<StageStatus>,
+    health: &std::sync::Mutex<Vec<crate::health::StageHealth>>,
+    started: Instant,
+    progress: Progress,
+) {
     let n = health.lock().map_or(0, |h| h.len());
     let mut latest: Vec<StageStatus> = (0..n).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
     let mut next = Instant::now() + Duration::from_secs(1);

@@ -23,7 +23,17 @@ impl Journal {
     /// Opens `path`: afresh on a first start, carried on (after its whole records) on a restart.
     pub fn open(path: &Path, restart: bool) -> Result<Journal, String> {
         let fail = |e: std::io::Error| format!("{}: {e}", path.display());
-        let earlier = if restart { std::fs::read(path).or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(Vec::new()) } else { Err(fail(e)) })? } else { Vec::new() };
+        let earlier = if restart {
+            std::fs::read(path).or_else(|e| {
+                if e.kind() == std::io::ErrorKind::NotFound {
+                    Ok(Vec::new())
+                } else {
+                    Err(fail(e))
+                }
+            })?
+        } else {
+            Vec::new()
+        };
         let whole = whole(&earlier);
         let file = std::fs::OpenOptions::new().create(true).write(true).truncate(!restart).open(path).map_err(fail)?;
         file.set_len(whole as u64).map_err(fail)?;

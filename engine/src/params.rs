@@ -98,9 +98,18 @@ impl fmt::Display for ParamFault {
 /// with Rust's type names in the words of a TOML file.
 fn plain(message: &str) -> String {
     let first = message.lines().next().unwrap_or(message).trim();
-    [("f64", "a number"), ("f32", "a number"), ("i64", "an integer"), ("i32", "an integer"), ("u64", "a whole number, 0 or more"), ("u32", "a whole number, 0 or more"), ("usize", "a whole number, 0 or more"), ("a boolean", "true or false")]
-        .iter()
-        .fold(first.to_string(), |m, (rust, words)| m.replace(&format!("expected {rust}"), &format!("expected {words}")))
+    [
+        ("f64", "a number"),
+        ("f32", "a number"),
+        ("i64", "an integer"),
+        ("i32", "an integer"),
+        ("u64", "a whole number, 0 or more"),
+        ("u32", "a whole number, 0 or more"),
+        ("usize", "a whole number, 0 or more"),
+        ("a boolean", "true or false"),
+    ]
+    .iter()
+    .fold(first.to_string(), |m, (rust, words)| m.replace(&format!("expected {rust}"), &format!("expected {words}")))
 }
 
 /// A file the graph names. Written relative to the graph file's folder, it reaches the stage
@@ -214,7 +223,11 @@ pub fn path_params(schema: &serde_json::Value) -> Vec<String> {
                         return true;
                     }
                 }
-                ["anyOf", "oneOf", "allOf"].iter().filter_map(|k| m.get(*k)?.as_array()).flatten().any(|s| is_path(s, root))
+                ["anyOf", "oneOf", "allOf"]
+                    .iter()
+                    .filter_map(|k| m.get(*k)?.as_array())
+                    .flatten()
+                    .any(|s| is_path(s, root))
             }
             _ => false,
         }

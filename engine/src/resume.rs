@@ -38,12 +38,22 @@ impl Progress {
         use std::os::fd::AsRawFd;
         let len = (FIRST_OUTPUT + outputs + CELLS_PER_INPUT * inputs) * 8;
         let err = |e: std::io::Error| format!("{}: {e}", path.display());
-        let file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(err)?;
+        let file =
+            std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(err)?;
         if file.metadata().map_err(err)?.len() < len as u64 {
             file.set_len(len as u64).map_err(err)?;
         }
         // SAFETY: a shared mapping of `len` bytes of a file we hold open, at least that long; checked below.
-        let map = unsafe { libc::mmap(std::ptr::null_mut(), len, libc::PROT_READ | libc::PROT_WRITE, libc::MAP_SHARED, file.as_raw_fd(), 0) };
+        let map = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                len,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
         if map == libc::MAP_FAILED {
             return Err(format!("{}: cannot map: {}", path.display(), std::io::Error::last_os_error()));
         }

@@ -103,10 +103,16 @@ struct Counters {
 impl Counters {
     fn new(stage: u32, ports: &mut Ports) -> Self {
         let ledgers = match ports.earlier() {
-            Some(p) => ports.inputs.iter().enumerate().map(|(i, (_, q))| Ledger::after_restart(q.policy, p.seen(i), p.seen_origin(i))).collect(),
+            Some(p) => ports
+                .inputs
+                .iter()
+                .enumerate()
+                .map(|(i, (_, q))| Ledger::after_restart(q.policy, p.seen(i), p.seen_origin(i)))
+                .collect(),
             None => ports.inputs.iter().map(|(_, q)| Ledger::new(q.policy)).collect(),
         };
-        let sent: Vec<u64> = ports.earlier().map(|p| (0..ports.outputs.len()).map(|k| p.port_sent(k)).collect()).unwrap_or_default();
+        let sent: Vec<u64> =
+            ports.earlier().map(|p| (0..ports.outputs.len()).map(|k| p.port_sent(k)).collect()).unwrap_or_default();
         let mut status = StageStatus { stage, attempt: ports.attempt, ..Default::default() };
         for (k, (out, n)) in ports.outputs.iter_mut().zip(sent).enumerate() {
             out.carry_on_from(n);
@@ -165,7 +171,8 @@ impl Counters {
         // not with every status `settle` sends.
         if now - self.p99_at_ns >= STATUS_PERIOD_NS {
             self.p99_at_ns = now;
-            (self.status.process_p99_ns, self.status.end_to_end_p99_ns) = (self.process.quantile_ns(0.99), self.end_to_end.latency.quantile_ns(0.99));
+            (self.status.process_p99_ns, self.status.end_to_end_p99_ns) =
+                (self.process.quantile_ns(0.99), self.end_to_end.latency.quantile_ns(0.99));
         }
         self.last_status_ns = now;
         self.sent_processed = self.status.processed;
@@ -187,7 +194,8 @@ impl Counters {
 
     fn report(&mut self, name: &str, host: &mut dyn Host) -> StageReport {
         self.status.finished = 1;
-        (self.status.process_p99_ns, self.status.end_to_end_p99_ns) = (self.process.quantile_ns(0.99), self.end_to_end.latency.quantile_ns(0.99));
+        (self.status.process_p99_ns, self.status.end_to_end_p99_ns) =
+            (self.process.quantile_ns(0.99), self.end_to_end.latency.quantile_ns(0.99));
         self.publish(host);
         StageReport {
             stage: name.to_string(),
@@ -202,7 +210,11 @@ impl Counters {
             end_to_end: Some(self.end_to_end.latency.quantiles()).filter(|q| q.count > 0),
             within_period: self.end_to_end.within_period,
             period_ms: self.end_to_end.period_ns as f64 / 1e6,
-            settled: self.end_to_end.settled.as_ref().map(|s| crate::status::SettledReport { after_s: s.since_ns.saturating_sub(self.started_ns) as f64 * 1e-9, end_to_end: s.latency.quantiles(), within_period: s.within_period }),
+            settled: self.end_to_end.settled.as_ref().map(|s| crate::status::SettledReport {
+                after_s: s.since_ns.saturating_sub(self.started_ns) as f64 * 1e-9,
+                end_to_end: s.latency.quantiles(),
+                within_period: s.within_period,
+            }),
             cpu_s: host.cpu_ns() as f64 * 1e-9,
             counters: Default::default(),
             summary: None,
@@ -211,7 +223,13 @@ impl Counters {
     }
 }
 
-pub fn run(stage: u32, name: &str, imp: StageImpl, mut ports: Ports, host: &mut dyn Host) -> Result<StageReport, StageError> {
+pub fn run(
+    stage: u32,
+    name: &str,
+    imp: StageImpl,
+    mut ports: Ports,
+    host: &mut dyn Host,
+) -> Result<StageReport, StageError> {
     let mut counters = Counters::new(stage, &mut ports);
     let kill_after = kill_after_send(name, ports.attempt);
     let (own, summary) = match imp {
@@ -251,7 +269,11 @@ pub const KILL_AFTER_SEND: &str = "POSEWATCH_KILL_AFTER_SEND";
 #[cfg(feature = "test-hooks")]
 fn kill_after_send(name: &str, attempt: u32) -> Option<u64> {
     let value = std::env::var(KILL_AFTER_SEND).ok().filter(|_| attempt == 0)?;
-    value.split(',').filter_map(|one| one.split_once(':')).find(|(stage, _)| *stage == name).and_then(|(_, seq)| seq.parse().ok())
+    value
+        .split(',')
+        .filter_map(|one| one.split_once(':'))
+        .find(|(stage, _)| *stage == name)
+        .and_then(|(_, seq)| seq.parse().ok())
 }
 
 #[cfg(not(feature = "test-hooks"))]
@@ -259,7 +281,13 @@ fn kill_after_send(_name: &str, _attempt: u32) -> Option<u64> {
     None
 }
 
-fn run_source(source: &mut dyn Source, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host, kill_after: Option<u64>) -> Result<(), StageError> {
+fn run_source(
+    source: &mut dyn Source,
+    ports: &mut Ports,
+    c: &mut Counters,
+    host: &mut dyn Host,
+    kill_after: Option<u64>,
+) -> Result<(), StageError> {
     let waiter = Waiter::new()?;
     waiter.watch_stop()?;
     // After a restart, the frames or records between the last one sent and the first one
@@ -313,7 +341,13 @@ fn store_sent(progress: &crate::resume::Progress, outputs: &[OutPort]) {
     }
 }
 
-fn run_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters, host: &mut dyn Host, kill_after: Option<u64>) -> Result<(), StageError> {
+fn run_worker(
+    worker: &mut dyn Worker,
+    ports: &mut Ports,
+    c: &mut Counters,
+    host: &mut dyn Host,
+    kill_after: Option<u64>,
+) -> Result<(), StageError> {
     if let Some(journal) = ports.journal.as_mut() {
         let earlier = journal.take_earlier();
         for (port, payload) in crate::journal::records(&earlier) {

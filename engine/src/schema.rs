@@ -94,8 +94,12 @@ fn stage_schema(kind: &KindSpec, defs: &mut Map<String, Value>) -> Value {
 fn input_schema(port: &crate::spec::PortSpec) -> Value {
     let message = port.msg.name;
     let queue = match port.viewer {
-        true => json!({ "enum": ["latest", "ring"], "default": "latest", "description": "a viewer's input, which never holds back its producer: latest: only the newest; ring: the newest `depth`, each in turn, the oldest dropped when full" }),
-        false => json!({ "enum": ["all", "latest", "ring"], "default": "all", "description": "all: every message, the producer waits when the queue is full; latest: only the newest; ring: the newest `depth`, each in turn, the oldest dropped when full" }),
+        true => {
+            json!({ "enum": ["latest", "ring"], "default": "latest", "description": "a viewer's input, which never holds back its producer: latest: only the newest; ring: the newest `depth`, each in turn, the oldest dropped when full" })
+        }
+        false => {
+            json!({ "enum": ["all", "latest", "ring"], "default": "all", "description": "all: every message, the producer waits when the queue is full; latest: only the newest; ring: the newest `depth`, each in turn, the oldest dropped when full" })
+        }
     };
     let from = json!({ "type": "string", "pattern": "^[A-Za-z0-9_-]+\\.[A-Za-z0-9_-]+$", "description": format!("stage.port sending {message} messages") });
     json!({

@@ -65,7 +65,12 @@ pub struct MsgType {
 
 impl MsgType {
     pub const fn of<M: Message>() -> MsgType {
-        MsgType { name: M::NAME, fixed_size: if M::VARIABLE { None } else { Some(std::mem::size_of::<M>()) }, codec: M::link_codec, id: std::any::TypeId::of::<M> }
+        MsgType {
+            name: M::NAME,
+            fixed_size: if M::VARIABLE { None } else { Some(std::mem::size_of::<M>()) },
+            codec: M::link_codec,
+            id: std::any::TypeId::of::<M>,
+        }
     }
 }
 
@@ -204,11 +209,16 @@ impl BuildContext<'_> {
     /// or record (what a crash cut off mid-row), then appended to. A sink flushes whole
     /// rows, so what is on disk is always whole rows but for that one; and the file is synced
     /// to the disk every second ([`crate::durable`]), so a power cut loses at most that.
-    pub fn open_output(&self, file_name: &str, layout: Layout) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), String> {
+    pub fn open_output(
+        &self,
+        file_name: &str,
+        layout: Layout,
+    ) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), String> {
         use std::io::Write;
         let path = self.out_dir.join(file_name);
         let folder = path.parent().unwrap_or(self.out_dir);
-        std::fs::create_dir_all(folder).map_err(|e| format!("{}: cannot create output folder: {e}", folder.display()))?;
+        std::fs::create_dir_all(folder)
+            .map_err(|e| format!("{}: cannot create output folder: {e}", folder.display()))?;
         let fail = |e: std::io::Error| format!("{}: {e}", path.display());
         // Only a regular file is read back or cut: a device (a pipe, /dev/null) is written as is.
         let existing = std::fs::metadata(&path).ok();
@@ -217,7 +227,12 @@ impl BuildContext<'_> {
             Some(m) if self.attempt > 0 && m.is_file() => layout.whole(&std::fs::read(&path).map_err(fail)?),
             _ => 0,
         };
-        let file = std::fs::OpenOptions::new().create(true).write(true).truncate(regular && whole == 0).open(&path).map_err(fail)?;
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .truncate(regular && whole == 0)
+            .open(&path)
+            .map_err(fail)?;
         if regular {
             crate::durable::keep_synced(&file).map_err(fail)?;
         }
@@ -267,7 +282,15 @@ pub struct KindSpec {
 
 impl KindSpec {
     pub fn of<K: StageKind>() -> KindSpec {
-        KindSpec { name: K::NAME, doc: K::DOC, inputs: K::INPUTS, outputs: K::OUTPUTS, schema: schema_of::<K>, check: check_of::<K>, build: build_of::<K> }
+        KindSpec {
+            name: K::NAME,
+            doc: K::DOC,
+            inputs: K::INPUTS,
+            outputs: K::OUTPUTS,
+            schema: schema_of::<K>,
+            check: check_of::<K>,
+            build: build_of::<K>,
+        }
     }
 
     pub fn input(&self, name: &str) -> Option<(usize, &PortSpec)> {
@@ -277,7 +300,6 @@ impl KindSpec {
     pub fn output(&self, name: &str) -> Option<(usize, &PortSpec)> {
         self.outputs.iter().enumerate().find(|(_, p)| p.name == name)
     }
-
 }
 
 fn schema_of<K: StageKind>() -> serde_json::Value {
@@ -289,7 +311,8 @@ fn schema_of<K: StageKind>() -> serde_json::Value {
 
 fn check_of<K: StageKind>(params: &Params) -> Result<(), Vec<ParamFault>> {
     let decoded = params.decode_all::<K::Params>()?;
-    K::check(&decoded).map_err(|(param, message)| vec![ParamFault { param: param.to_string(), fault: Fault::Check, message }])
+    K::check(&decoded)
+        .map_err(|(param, message)| vec![ParamFault { param: param.to_string(), fault: Fault::Check, message }])
 }
 
 fn build_of<K: StageKind>(ctx: &BuildContext) -> Result<StageImpl, String> {

@@ -168,7 +168,15 @@ pub struct Outputs<'a> {
 
 impl<'a> Outputs<'a> {
     pub(crate) fn new(ports: &'a mut [OutPort], stage: u32, origin: Header, t_in_ns: u64) -> Self {
-        Outputs { ports, header: origin, stage, t_in_ns, sent: 0, port_sent: [0; crate::status::STATUS_PORTS], end_to_end: None }
+        Outputs {
+            ports,
+            header: origin,
+            stage,
+            t_in_ns,
+            sent: 0,
+            port_sent: [0; crate::status::STATUS_PORTS],
+            end_to_end: None,
+        }
     }
 
     /// A worker's outputs, which count when each frame is done.
@@ -198,7 +206,16 @@ impl<'a> Outputs<'a> {
         let out = self.ports.get_mut(port).ok_or_else(|| StageError(format!("no output port {port}")))?;
         let raw = out.loan(len)?;
         let counted = &mut self.port_sent[port.min(crate::status::STATUS_PORTS - 1)];
-        Ok(Loan { raw, header, port: out, stage: self.stage, t_in_ns, sent: &mut self.sent, port_sent: counted, end_to_end: self.end_to_end.as_deref_mut() })
+        Ok(Loan {
+            raw,
+            header,
+            port: out,
+            stage: self.stage,
+            t_in_ns,
+            sent: &mut self.sent,
+            port_sent: counted,
+            end_to_end: self.end_to_end.as_deref_mut(),
+        })
     }
 
     /// Sends a fixed-size message (a small copy into the loaned memory; never a frame).

@@ -100,7 +100,17 @@ struct Running {
 impl Running {
     fn new(child: Child, waiter: &Waiter) -> Result<Running, String> {
         let pidfd = watch_child(&child, waiter)?;
-        Ok(Running { child, pidfd: Some(pidfd), restarts: 0, finished: false, ended: None, progress: (0, None), watchdog: 0, cost: Vec::new(), starting: None })
+        Ok(Running {
+            child,
+            pidfd: Some(pidfd),
+            restarts: 0,
+            finished: false,
+            ended: None,
+            progress: (0, None),
+            watchdog: 0,
+            cost: Vec::new(),
+            starting: None,
+        })
     }
 
     /// Why a restarted life will not start, once that is known: it wrote something other
@@ -110,7 +120,9 @@ impl Running {
         let why = match ready.try_recv() {
             Ok(Some(line)) if line == READY => None,
             Err(std::sync::mpsc::TryRecvError::Empty) if since.elapsed() < READY_TIMEOUT => return None,
-            Err(std::sync::mpsc::TryRecvError::Empty) => Some(format!("did not open its ports within {READY_TIMEOUT:?}")),
+            Err(std::sync::mpsc::TryRecvError::Empty) => {
+                Some(format!("did not open its ports within {READY_TIMEOUT:?}"))
+            }
             _ => Some("failed to start".to_string()),
         };
         self.starting = None;
@@ -151,7 +163,9 @@ const LOOK_PERIOD: Duration = Duration::from_millis(250);
 
 /// The stages here that read an output of `stage`.
 fn consumers_of(graph: &Graph, stage: usize) -> Vec<usize> {
-    (0..graph.stages.len()).filter(|&c| graph.stages[c].here && graph.stages[c].inputs.iter().any(|i| i.from_stage == stage)).collect()
+    (0..graph.stages.len())
+        .filter(|&c| graph.stages[c].here && graph.stages[c].inputs.iter().any(|i| i.from_stage == stage))
+        .collect()
 }
 
 /// The watchdog: a worker with a message waiting on an input (its producer has sent past
@@ -170,7 +184,11 @@ fn hung(graph: &Graph, i: usize, r: &mut Running, latest: &[StageStatus]) -> boo
         r.progress = (processed, None);
         return false;
     }
-    let inputs: Vec<(usize, usize, usize)> = decl.inputs.iter().map(|x| (x.from_stage, x.from_port, graph.stages[x.from_stage].kind.outputs.len())).collect();
+    let inputs: Vec<(usize, usize, usize)> = decl
+        .inputs
+        .iter()
+        .map(|x| (x.from_stage, x.from_port, graph.stages[x.from_stage].kind.outputs.len()))
+        .collect();
     if !input_waiting(&inputs, &latest[i], latest) {
         r.progress.1 = None;
         return false;
@@ -205,7 +223,13 @@ pub fn run_processes(graph: &Graph, opts: &RunOptions, progress: Progress) -> Re
     result
 }
 
-fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, progress: Progress) -> Result<RunSummary, String> {
+fn supervise(
+    graph: &Graph,
+    opts: &RunOptions,
+    prefix: &str,
+    state_dir: &Path,
+    progress: Progress,
+) -> Result<RunSummary, String> {
     let started = Instant::now();
     let config = ipc::config(prefix, &iceoryx_root(state_dir)).map_err(|e| e.0)?;
     let node = ipc::node(&config, "supervisor").map_err(|e| e.0)?;
@@ -213,7 +237,12 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     let status_sub = status.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
     let gone = ipc::GoneBoard::create(&node, graph.stages.len()).map_err(|e| e.0)?;
     let health = ipc::HealthBoard::create(&node, graph.stages.len()).map_err(|e| e.0)?;
-    let bells: Vec<ipc::Ringer> = graph.stages.iter().map(|s| ipc::Ringer::open(&node, &bell_name(&s.name))).collect::<Result<_, _>>().map_err(|e| e.0)?;
+    let bells: Vec<ipc::Ringer> = graph
+        .stages
+        .iter()
+        .map(|s| ipc::Ringer::open(&node, &bell_name(&s.name)))
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.0)?;
     // Tells the consumers of a stage gone for good, who may never see its end of stream.
     let say_gone = |i: usize| {
         gone.set_gone(i);
@@ -234,7 +263,8 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         host: graph.part_of.map(|h| graph.hosts[h].name.clone()),
     };
     let mut running: Vec<Option<Running>> = (0..graph.stages.len()).map(|_| None).collect();
-    let mut latest: Vec<StageStatus> = (0..graph.stages.len()).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
+    let mut latest: Vec<StageStatus> =
+        (0..graph.stages.len()).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
     // The host's link first: its egress is a consumer that producers here wait for.
     let mut link = crate::link::host::HostLink::start(graph, &config, opts.grace)?;
     let mut order = graph.topological_order();
@@ -258,7 +288,10 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         }
     }
     // The stages of other hosts whose ports the link publishes here: gone when it is done.
-    let stand_ins: Vec<usize> = graph.part_of.map(|h| crate::link::plan::ingress(graph, h).iter().map(|w| w.stage).collect()).unwrap_or_default();
+    let stand_ins: Vec<usize> = graph
+        .part_of
+        .map(|h| crate::link::plan::ingress(graph, h).iter().map(|w| w.stage).collect())
+        .unwrap_or_default();
     let mut stand_ins_gone = false;
     let mut interrupted = false;
     let mut stop_deadline: Option<Instant> = None;
@@ -312,7 +345,10 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             }
             if stop_deadline.is_none() && hung(graph, i, r, &latest) {
                 r.watchdog += 1;
-                eprintln!("posewatch: stage `{}` has made no progress for {:.1} s with input waiting; the watchdog kills it", graph.stages[i].name, graph.watchdog_s);
+                eprintln!(
+                    "posewatch: stage `{}` has made no progress for {:.1} s with input waiting; the watchdog kills it",
+                    graph.stages[i].name, graph.watchdog_s
+                );
                 // SAFETY: kill() on a child we spawned and have not reaped; SIGKILL ends a stopped one too.
                 unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGKILL) };
                 r.progress.1 = None;
@@ -330,11 +366,16 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             if stop_deadline.is_none() && policy.mode == RestartMode::OnFailure && r.restarts < policy.max_restarts {
                 r.restarts += 1;
                 r.cost.push(0);
-                eprintln!("posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}", r.restarts, policy.max_restarts);
+                eprintln!(
+                    "posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}",
+                    r.restarts, policy.max_restarts
+                );
                 // Not waited for until it is ready, as at the start: a restarted producer
                 // waits for its consumers, and one of them may have died with it, for this
                 // loop to restart.
-                match spawn_stage(&args(name, r.restarts)).and_then(|(child, ready)| watch_child(&child, &waiter).map(|fd| (child, ready, fd))) {
+                match spawn_stage(&args(name, r.restarts))
+                    .and_then(|(child, ready)| watch_child(&child, &waiter).map(|fd| (child, ready, fd)))
+                {
                     Ok((child, ready, pidfd)) => {
                         r.child = child;
                         r.pidfd = Some(pidfd);
@@ -346,7 +387,11 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
                     Err(e) => failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}")),
                 }
             } else if stop_deadline.is_none() {
-                let why = if policy.mode == RestartMode::Never { "its restart policy is never".to_string() } else { format!("it was restarted {} times already", r.restarts) };
+                let why = if policy.mode == RestartMode::Never {
+                    "its restart policy is never".to_string()
+                } else {
+                    format!("it was restarted {} times already", r.restarts)
+                };
                 failure = Some(format!("stage `{name}` {how}; the graph stops, since {why}"));
             }
             // Gone for good: its consumers finish on what they have (a stage killed outright
@@ -376,7 +421,14 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
     // The last statuses, sent as the stages finished.
     take_statuses(&status_sub, &mut latest, &mut running);
     health.write(&health_of(&latest, &running));
-    let restarts = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.restarts > 0).map(|r| Restarts { stage: s.name.clone(), cost: r.cost.clone() })).collect();
+    let restarts = graph
+        .stages
+        .iter()
+        .zip(&running)
+        .filter_map(|(s, r)| {
+            r.as_ref().filter(|r| r.restarts > 0).map(|r| Restarts { stage: s.name.clone(), cost: r.cost.clone() })
+        })
+        .collect();
     let reports = graph
         .stages
         .iter()
@@ -384,7 +436,11 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
         .enumerate()
         .map(|(i, (s, r))| {
             if !graph.runs(i) {
-                return StageReport { stage: s.name.clone(), ended: Some(format!("on host {}", graph.hosts[s.host].name)), ..Default::default() };
+                return StageReport {
+                    stage: s.name.clone(),
+                    ended: Some(format!("on host {}", graph.hosts[s.host].name)),
+                    ..Default::default()
+                };
             }
             StageReport::read(&report_path(state_dir, &s.name)).unwrap_or_else(|e| {
                 let how = r.as_ref().and_then(|r| r.ended.clone()).unwrap_or_else(|| format!("left no report ({e})"));
@@ -392,7 +448,12 @@ fn supervise(graph: &Graph, opts: &RunOptions, prefix: &str, state_dir: &Path, p
             })
         })
         .collect();
-    let watchdog = graph.stages.iter().zip(&running).filter_map(|(s, r)| r.as_ref().filter(|r| r.watchdog > 0).map(|r| (s.name.clone(), r.watchdog))).collect();
+    let watchdog = graph
+        .stages
+        .iter()
+        .zip(&running)
+        .filter_map(|(s, r)| r.as_ref().filter(|r| r.watchdog > 0).map(|r| (s.name.clone(), r.watchdog)))
+        .collect();
     let (links, link_failure) = link.map(|l| l.end()).unwrap_or_default();
     let failure = failure.or(link_failure);
     Ok(RunSummary { reports, restarts, watchdog, interrupted, failure, wall_s: started.elapsed().as_secs_f64(), links })
@@ -409,7 +470,13 @@ fn health_of(latest: &[StageStatus], running: &[Option<Running>]) -> Vec<crate::
         .zip(running)
         .map(|(s, r)| {
             let state = match r {
-                Some(r) if r.finished => if r.ended.is_some() { ENDED } else { FINISHED },
+                Some(r) if r.finished => {
+                    if r.ended.is_some() {
+                        ENDED
+                    } else {
+                        FINISHED
+                    }
+                }
                 Some(_) => RUNNING,
                 None => ENDED,
             };
@@ -420,7 +487,11 @@ fn health_of(latest: &[StageStatus], running: &[Option<Running>]) -> Vec<crate::
 }
 
 /// Every status waiting: the latest of each stage kept, and each restart's cost noted.
-fn take_statuses(sub: &iceoryx2::port::subscriber::Subscriber<crate::transport::ipc::Svc, StageStatus, ()>, latest: &mut [StageStatus], running: &mut [Option<Running>]) {
+fn take_statuses(
+    sub: &iceoryx2::port::subscriber::Subscriber<crate::transport::ipc::Svc, StageStatus, ()>,
+    latest: &mut [StageStatus],
+    running: &mut [Option<Running>],
+) {
     while let Ok(Some(sample)) = sub.receive() {
         let s = *sample.payload();
         if let Some(slot) = latest.get_mut(s.stage as usize) {
@@ -494,7 +565,12 @@ fn spawn_stage(args: &StageArgs) -> Result<(Child, Ready), String> {
     // Every life of every stage stamps on the supervisor's one anchor (see clock::wall_us).
     cmd.env(crate::clock::WALL_ANCHOR_ENV, crate::clock::wall_anchor_ns().to_string());
     cmd.arg("--graph").arg(&args.graph).arg("--prefix").arg(&args.prefix);
-    cmd.arg("--state").arg(&args.state_dir).arg("--out").arg(&args.out_dir).arg("--attempt").arg(args.attempt.to_string());
+    cmd.arg("--state")
+        .arg(&args.state_dir)
+        .arg("--out")
+        .arg(&args.out_dir)
+        .arg("--attempt")
+        .arg(args.attempt.to_string());
     for o in &args.overrides {
         cmd.arg("--set").arg(o);
     }
@@ -551,24 +627,34 @@ fn report_path(state_dir: &Path, stage: &str) -> PathBuf {
     state_dir.join(format!("{stage}.report.json"))
 }
 
-fn status_channel(node: &iceoryx2::node::Node<crate::transport::ipc::Svc>, stages: usize) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<crate::transport::ipc::Svc, StageStatus, ()>, StageError> {
-    node.service_builder(&iceoryx2::prelude::ServiceName::new(STATUS_SERVICE).map_err(|e| StageError(format!("{e:?}")))?)
-        .publish_subscribe::<StageStatus>()
-        .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(4 * stages.max(1))
-        .max_publishers(3 * stages.max(1) + 1)
-        .max_subscribers(2)
-        // iceoryx2's default of 20 would refuse a graph of 20 stages.
-        .max_nodes(3 * stages.max(1) + 2)
-        .open_or_create()
-        .map_err(|e| StageError(format!("cannot open status channel: {e:?}")))
+fn status_channel(
+    node: &iceoryx2::node::Node<crate::transport::ipc::Svc>,
+    stages: usize,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<crate::transport::ipc::Svc, StageStatus, ()>,
+    StageError,
+> {
+    node.service_builder(
+        &iceoryx2::prelude::ServiceName::new(STATUS_SERVICE).map_err(|e| StageError(format!("{e:?}")))?,
+    )
+    .publish_subscribe::<StageStatus>()
+    .enable_safe_overflow(true)
+    .subscriber_max_buffer_size(4 * stages.max(1))
+    .max_publishers(3 * stages.max(1) + 1)
+    .max_subscribers(2)
+    // iceoryx2's default of 20 would refuse a graph of 20 stages.
+    .max_nodes(3 * stages.max(1) + 2)
+    .open_or_create()
+    .map_err(|e| StageError(format!("cannot open status channel: {e:?}")))
 }
 
 /// The body of `posewatch stage NAME ...`: one stage in this process, wired by iceoryx2.
 pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     crate::signals::install();
     crate::durable::set_interval(graph.sync_s);
-    let index = graph.stage_index(&args.stage).ok_or_else(|| format!("no stage `{}` in {}", args.stage, graph.file.display()))?;
+    let index = graph
+        .stage_index(&args.stage)
+        .ok_or_else(|| format!("no stage `{}` in {}", args.stage, graph.file.display()))?;
     let decl = &graph.stages[index];
     let config = ipc::config(&args.prefix, &iceoryx_root(&args.state_dir)).map_err(|e| e.0)?;
     let node = ipc::node(&config, &args.stage).map_err(|e| e.0)?;
@@ -577,17 +663,34 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
     let mut inputs = Vec::new();
     for (k, input) in decl.inputs.iter().enumerate() {
         let (spec, reader) = input_spec(graph, index, k);
-        inputs.push((InPort::new(InLink::Ipc(ipc::In::open(&node, &spec, reader, input.queue.depth).map_err(fail)?)), input.queue));
+        inputs.push((
+            InPort::new(InLink::Ipc(ipc::In::open(&node, &spec, reader, input.queue.depth).map_err(fail)?)),
+            input.queue,
+        ));
     }
     let bell = Bell::Ipc(ipc::Bell::open(&node, &bell_name(&decl.name)).map_err(fail)?);
-    let progress = crate::resume::Progress::open(&args.state_dir.join(format!("{}.progress", decl.name)), decl.kind.outputs.len(), decl.inputs.len())?;
+    let progress = crate::resume::Progress::open(
+        &args.state_dir.join(format!("{}.progress", decl.name)),
+        decl.kind.outputs.len(),
+        decl.inputs.len(),
+    )?;
     let resume = if args.attempt > 0 && decl.inputs.is_empty() { progress.next_seq() } else { 0 };
     let health = crate::health::HealthFeed::ipc(graph.stage_names(), &args.prefix, iceoryx_root(&args.state_dir));
-    let imp = (decl.kind.build)(&BuildContext { stage: &decl.name, params: &decl.params, out_dir: &args.out_dir, attempt: args.attempt, resume, health: &health }).map_err(|e| format!("stage `{}`: {e}", args.stage))?;
+    let imp = (decl.kind.build)(&BuildContext {
+        stage: &decl.name,
+        params: &decl.params,
+        out_dir: &args.out_dir,
+        attempt: args.attempt,
+        resume,
+        health: &health,
+    })
+    .map_err(|e| format!("stage `{}`: {e}", args.stage))?;
     let mut outputs = Vec::new();
     for (p, port) in decl.kind.outputs.iter().enumerate() {
         let capacity = port.msg.fixed_size.unwrap_or_else(|| capacity_of(&imp, p));
-        outputs.push(OutPort::new(OutLink::Ipc(ipc::Out::open(&node, &channel_specs(graph, index, p), capacity).map_err(fail)?)));
+        outputs.push(OutPort::new(OutLink::Ipc(
+            ipc::Out::open(&node, &channel_specs(graph, index, p), capacity).map_err(fail)?,
+        )));
     }
     let status = status_channel(&node, graph.stages.len()).map_err(fail)?;
     let publisher = status.publisher_builder().create().map_err(|e| format!("status publisher: {e:?}"))?;
@@ -637,7 +740,8 @@ pub fn channel_specs(graph: &Graph, stage: usize, port: usize) -> Vec<ChannelSpe
     policies
         .into_iter()
         .map(|policy| {
-            let readers: Vec<(usize, String)> = readers(&consumers, policy).map(|c| (c.queue.depth, bell_name(&graph.stages[c.stage].name))).collect();
+            let readers: Vec<(usize, String)> =
+                readers(&consumers, policy).map(|c| (c.queue.depth, bell_name(&graph.stages[c.stage].name))).collect();
             let service = if mixed { format!("{base}/{}", policy.name()) } else { base.clone() };
             ChannelSpec::new(service, policy, &readers)
         })
@@ -649,7 +753,8 @@ pub fn channel_specs(graph: &Graph, stage: usize, port: usize) -> Vec<ChannelSpe
 pub(crate) fn input_spec(graph: &Graph, stage: usize, input: usize) -> (ChannelSpec, usize) {
     let decl = &graph.stages[stage].inputs[input];
     let specs = channel_specs(graph, decl.from_stage, decl.from_port);
-    let spec = specs.into_iter().find(|s| s.policy == decl.queue.policy).expect("every consumer's policy has its channel");
+    let spec =
+        specs.into_iter().find(|s| s.policy == decl.queue.policy).expect("every consumer's policy has its channel");
     let reader = readers(&graph.consumers(decl.from_stage, decl.from_port), decl.queue.policy)
         .position(|c| c.stage == stage && c.port == decl.port)
         .expect("an input is among its producer's consumers");
@@ -690,7 +795,10 @@ const STATE_PREFIX: &str = "posewatch-";
 /// is refused.
 pub fn make_state_dir(prefix: &str) -> Result<PathBuf, String> {
     let dir = state_dir_of(prefix);
-    std::fs::DirBuilder::new().mode(0o700).create(&dir).map_err(|e| format!("cannot create the run's state folder {}: {e}", dir.display()))?;
+    std::fs::DirBuilder::new()
+        .mode(0o700)
+        .create(&dir)
+        .map_err(|e| format!("cannot create the run's state folder {}: {e}", dir.display()))?;
     Ok(dir)
 }
 
@@ -712,13 +820,24 @@ fn state_base() -> PathBuf {
 
 /// The names in one folder (empty if it cannot be read).
 fn names(dir: &Path) -> Vec<(String, PathBuf)> {
-    std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| (e.file_name().to_string_lossy().to_string(), e.path())).collect()
+    std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| (e.file_name().to_string_lossy().to_string(), e.path()))
+        .collect()
 }
 
 /// Shared memory files whose name starts with `prefix`, and the run's state folder.
 pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
-    let mut found: Vec<PathBuf> = names(Path::new(SHM)).into_iter().filter(|(n, _)| n.starts_with(prefix)).map(|(_, p)| p).collect();
-    found.extend(names(&state_base()).into_iter().filter(|(n, _)| n.strip_prefix(STATE_PREFIX).is_some_and(|r| r.starts_with(prefix))).map(|(_, p)| p));
+    let mut found: Vec<PathBuf> =
+        names(Path::new(SHM)).into_iter().filter(|(n, _)| n.starts_with(prefix)).map(|(_, p)| p).collect();
+    found.extend(
+        names(&state_base())
+            .into_iter()
+            .filter(|(n, _)| n.strip_prefix(STATE_PREFIX).is_some_and(|r| r.starts_with(prefix)))
+            .map(|(_, p)| p),
+    );
     found
 }
 
@@ -747,7 +866,8 @@ fn sweep_stale_runs() {
     }
     for (prefix, pid) in prefixes {
         // SAFETY: kill with signal 0 only checks whether the process exists.
-        let alive = unsafe { libc::kill(pid, 0) } == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH);
+        let alive =
+            unsafe { libc::kill(pid, 0) } == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH);
         if !alive {
             sweep_prefix(&prefix);
         }

@@ -31,7 +31,9 @@ use toml::de::{DeTable, DeValue};
 use toml::Spanned;
 
 use crate::diag::{did_you_mean, Diagnostic, SourceMap};
-use crate::graph::{Graph, HostDecl, Input, TlsFiles, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, Transport};
+use crate::graph::{
+    Graph, HostDecl, Input, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, TlsFiles, Transport,
+};
 use crate::message::MAX_HOPS;
 use crate::params::{path_params, Fault, ParamFault, Params};
 use crate::spec::{KindSpec, Registry};
@@ -68,7 +70,12 @@ struct RawInput {
     link_hz: Option<f64>,
 }
 
-pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Override]) -> Result<Graph, Vec<Diagnostic>> {
+pub fn validate(
+    path: &Path,
+    text: &str,
+    registry: &Registry,
+    overrides: &[Override],
+) -> Result<Graph, Vec<Diagnostic>> {
     let file = path.display().to_string();
     let base_dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let mut c = Checker { map: SourceMap::new(&file, text), base_dir, errors: Vec::new() };
@@ -93,10 +100,21 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
     }
     match (c.errors.is_empty(), stages) {
         (true, Some(stages)) => {
-            let graph = Graph { file: path.to_path_buf(), name, transport, watchdog_s, sync_s, stages, hosts, part_of: None };
+            let graph =
+                Graph { file: path.to_path_buf(), name, transport, watchdog_s, sync_s, stages, hosts, part_of: None };
             // Each host's part must be one that can run: what crosses a host's edge, can.
-            let faults: Vec<Diagnostic> = graph.hosts.iter().filter(|_| graph.hosts.len() > 1).filter_map(|h| graph.part(&h.name).err()).map(|e| c.map.at(blamed_at(&raw, e.blame), e.message)).collect();
-            if faults.is_empty() { Ok(graph) } else { Err(faults) }
+            let faults: Vec<Diagnostic> = graph
+                .hosts
+                .iter()
+                .filter(|_| graph.hosts.len() > 1)
+                .filter_map(|h| graph.part(&h.name).err())
+                .map(|e| c.map.at(blamed_at(&raw, e.blame), e.message))
+                .collect();
+            if faults.is_empty() {
+                Ok(graph)
+            } else {
+                Err(faults)
+            }
         }
         _ => Err(c.errors),
     }
@@ -106,7 +124,9 @@ pub fn validate(path: &Path, text: &str, registry: &Registry, overrides: &[Overr
 fn blamed_at(raw: &[RawStage], blame: Option<crate::link::plan::Blame>) -> usize {
     use crate::link::plan::Blame;
     match blame {
-        Some(Blame::Input { stage, port }) => raw.get(stage).and_then(|s| s.inputs.iter().find(|i| i.port == port)).map_or(0, |i| i.from.span().start),
+        Some(Blame::Input { stage, port }) => {
+            raw.get(stage).and_then(|s| s.inputs.iter().find(|i| i.port == port)).map_or(0, |i| i.from.span().start)
+        }
         Some(Blame::Stage(stage)) => raw.get(stage).map_or(0, |s| s.name.span().start),
         None => 0,
     }
@@ -128,8 +148,15 @@ impl<'a> Checker<'a> {
                 "graph" => {}
                 "stages" | "hosts" => continue,
                 other => {
-                    let hint = did_you_mean(other, ["graph", "stages", "hosts"]).map(|s| format!("; did you mean `{s}`?")).unwrap_or_default();
-                    self.err(key.span().start, format!("unknown top-level key `{other}`: expected [graph], [stages.NAME] or [hosts.NAME]{hint}"));
+                    let hint = did_you_mean(other, ["graph", "stages", "hosts"])
+                        .map(|s| format!("; did you mean `{s}`?"))
+                        .unwrap_or_default();
+                    self.err(
+                        key.span().start,
+                        format!(
+                            "unknown top-level key `{other}`: expected [graph], [stages.NAME] or [hosts.NAME]{hint}"
+                        ),
+                    );
                     continue;
                 }
             }
@@ -171,7 +198,10 @@ impl<'a> Checker<'a> {
         let mut out = Vec::new();
         for (name, value) in hosts {
             if !valid_stage_name(name.get_ref()) {
-                self.err(name.span().start, format!("host name `{}`: use letters, digits, `-` and `_` only", name.get_ref()));
+                self.err(
+                    name.span().start,
+                    format!("host name `{}`: use letters, digits, `-` and `_` only", name.get_ref()),
+                );
                 continue;
             }
             let Some(table) = self.table(value, &format!("host `{}`", name.get_ref())) else { continue };
@@ -233,7 +263,14 @@ impl<'a> Checker<'a> {
                     files[slot] = Some((path, bytes));
                     faults -= 1;
                 }
-                Ok(_) => self.err(v.span().start, format!("{what}.{}: {}: not a PEM file (it does not start with -----BEGIN)", k.get_ref(), path.display())),
+                Ok(_) => self.err(
+                    v.span().start,
+                    format!(
+                        "{what}.{}: {}: not a PEM file (it does not start with -----BEGIN)",
+                        k.get_ref(),
+                        path.display()
+                    ),
+                ),
                 Err(e) => self.err(v.span().start, format!("{what}.{}: {}: {e}", k.get_ref(), path.display())),
             }
         }
@@ -273,7 +310,13 @@ impl<'a> Checker<'a> {
     /// A list of zenoh endpoints, each `PROTOCOL/ADDRESS` (`tcp/192.168.1.10:7447`).
     fn endpoints(&mut self, value: &Val, what: &str) -> Vec<String> {
         let DeValue::Array(items) = value.get_ref() else {
-            self.err(value.span().start, format!("{what} is {}: expected a list of endpoints such as [\"tcp/0.0.0.0:7447\"]", value.get_ref().type_str()));
+            self.err(
+                value.span().start,
+                format!(
+                    "{what} is {}: expected a list of endpoints such as [\"tcp/0.0.0.0:7447\"]",
+                    value.get_ref().type_str()
+                ),
+            );
             return Vec::new();
         };
         let mut out = Vec::new();
@@ -287,7 +330,14 @@ impl<'a> Checker<'a> {
         out
     }
 
-    fn stages<'i>(&mut self, root: &DeTable<'i>, values: &toml::Table, registry: &Registry, overrides: &[Override], hosts: &[HostDecl]) -> Vec<RawStage<'i>> {
+    fn stages<'i>(
+        &mut self,
+        root: &DeTable<'i>,
+        values: &toml::Table,
+        registry: &Registry,
+        overrides: &[Override],
+        hosts: &[HostDecl],
+    ) -> Vec<RawStage<'i>> {
         let Some((_, stages)) = root.iter().find(|(k, _)| k.get_ref() == "stages") else {
             self.err(0, "the graph has no stages: expected at least one [stages.NAME] table");
             return Vec::new();
@@ -296,17 +346,26 @@ impl<'a> Checker<'a> {
         for o in overrides {
             if !stages.iter().any(|(k, _)| k.get_ref() == o.stage.as_str()) {
                 let names: Vec<&str> = stages.iter().map(|(k, _)| k.get_ref().as_ref()).collect();
-                self.errors.push(override_diag(o, format!("no stage named `{}` (stages: {})", o.stage, names.join(", "))));
+                self.errors
+                    .push(override_diag(o, format!("no stage named `{}` (stages: {})", o.stage, names.join(", "))));
             }
         }
         let mut out = Vec::new();
         for (name, value) in stages {
             if !valid_stage_name(name.get_ref()) {
-                self.err(name.span().start, format!("stage name `{}`: use letters, digits, `-` and `_` only", name.get_ref()));
+                self.err(
+                    name.span().start,
+                    format!("stage name `{}`: use letters, digits, `-` and `_` only", name.get_ref()),
+                );
                 continue;
             }
             let Some(table) = self.table(value, &format!("stage `{}`", name.get_ref())) else { continue };
-            let given = values.get("stages").and_then(|s| s.get(name.get_ref().as_ref())).and_then(|s| s.as_table()).cloned().unwrap_or_default();
+            let given = values
+                .get("stages")
+                .and_then(|s| s.get(name.get_ref().as_ref()))
+                .and_then(|s| s.as_table())
+                .cloned()
+                .unwrap_or_default();
             if let Some(stage) = self.stage(name, table, given, registry, overrides, hosts) {
                 out.push(stage);
             }
@@ -314,16 +373,37 @@ impl<'a> Checker<'a> {
         out
     }
 
-    fn stage<'i>(&mut self, name: &Key<'i>, table: &DeTable<'i>, given: toml::Table, registry: &Registry, overrides: &[Override], hosts: &[HostDecl]) -> Option<RawStage<'i>> {
+    fn stage<'i>(
+        &mut self,
+        name: &Key<'i>,
+        table: &DeTable<'i>,
+        given: toml::Table,
+        registry: &Registry,
+        overrides: &[Override],
+        hosts: &[HostDecl],
+    ) -> Option<RawStage<'i>> {
         let stage = name.get_ref().as_ref();
         let Some((_, kind_value)) = table.iter().find(|(k, _)| k.get_ref() == "kind") else {
-            self.err(name.span().start, format!("stage `{stage}` has no `kind`: expected one of {}", registry.names().collect::<Vec<_>>().join(", ")));
+            self.err(
+                name.span().start,
+                format!(
+                    "stage `{stage}` has no `kind`: expected one of {}",
+                    registry.names().collect::<Vec<_>>().join(", ")
+                ),
+            );
             return None;
         };
         let kind_name = self.string(kind_value, &format!("{stage}.kind"))?;
         let Some(kind) = registry.get(&kind_name).copied() else {
-            let hint = did_you_mean(&kind_name, registry.names()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
-            self.err(kind_value.span().start, format!("unknown stage kind `{kind_name}`: {hint}known kinds are {}", registry.names().collect::<Vec<_>>().join(", ")));
+            let hint =
+                did_you_mean(&kind_name, registry.names()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
+            self.err(
+                kind_value.span().start,
+                format!(
+                    "unknown stage kind `{kind_name}`: {hint}known kinds are {}",
+                    registry.names().collect::<Vec<_>>().join(", ")
+                ),
+            );
             return None;
         };
         let mut inputs = Vec::new();
@@ -337,8 +417,14 @@ impl<'a> Checker<'a> {
                         Some(i) => host = i,
                         None => {
                             let names: Vec<&str> = hosts.iter().map(|x| x.name.as_str()).collect();
-                            let hint = did_you_mean(&h, names.iter().copied()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
-                            let declared = if hosts.iter().all(|x| x.name == crate::graph::LOCAL_HOST) { "the graph declares no [hosts.NAME]".to_string() } else { format!("hosts are {}", names.join(", ")) };
+                            let hint = did_you_mean(&h, names.iter().copied())
+                                .map(|s| format!("did you mean `{s}`? "))
+                                .unwrap_or_default();
+                            let declared = if hosts.iter().all(|x| x.name == crate::graph::LOCAL_HOST) {
+                                "the graph declares no [hosts.NAME]".to_string()
+                            } else {
+                                format!("hosts are {}", names.join(", "))
+                            };
                             self.err(value.span().start, format!("{stage}.host is `{h}`: {hint}{declared}"));
                         }
                     },
@@ -348,11 +434,19 @@ impl<'a> Checker<'a> {
                 "restart" => match self.string(value, &format!("{stage}.restart")).as_deref() {
                     Some("never") => restart.mode = RestartMode::Never,
                     Some("on-failure") => restart.mode = RestartMode::OnFailure,
-                    Some(other) => self.err(value.span().start, format!("{stage}.restart is `{other}`: expected \"never\" or \"on-failure\"")),
+                    Some(other) => self.err(
+                        value.span().start,
+                        format!("{stage}.restart is `{other}`: expected \"never\" or \"on-failure\""),
+                    ),
                     None => {}
                 },
                 "max_restarts" => {
-                    if let Some(n) = self.whole(value, &format!("{stage}.max_restarts"), 0..=u32::MAX as u64, &format!("a whole number from 0 to {}", u32::MAX)) {
+                    if let Some(n) = self.whole(
+                        value,
+                        &format!("{stage}.max_restarts"),
+                        0..=u32::MAX as u64,
+                        &format!("a whole number from 0 to {}", u32::MAX),
+                    ) {
                         restart.max_restarts = n as u32;
                     }
                 }
@@ -366,7 +460,14 @@ impl<'a> Checker<'a> {
     /// The stage's parameters: its table less the engine's keys, paths resolved against the
     /// graph's folder, `--set` applied; then decoded into the kind's struct and put through
     /// its check, each fault reported where it was written.
-    fn params(&mut self, name: &Key, table: &DeTable, kind: &KindSpec, mut given: toml::Table, overrides: &[Override]) -> Params {
+    fn params(
+        &mut self,
+        name: &Key,
+        table: &DeTable,
+        kind: &KindSpec,
+        mut given: toml::Table,
+        overrides: &[Override],
+    ) -> Params {
         let stage = name.get_ref().as_ref();
         given.retain(|k, _| !ENGINE_KEYS.contains(&k));
         let schema = (kind.schema)();
@@ -399,7 +500,13 @@ impl<'a> Checker<'a> {
                 Some(o) => self.errors.push(override_diag(o, why)),
                 None => {
                     let written = table.iter().find(|(k, _)| k.get_ref() == fault.param.as_str());
-                    let at = written.map_or(name.span().start, |(k, v)| if fault.fault == Fault::Unknown { k.span().start } else { v.span().start });
+                    let at = written.map_or(name.span().start, |(k, v)| {
+                        if fault.fault == Fault::Unknown {
+                            k.span().start
+                        } else {
+                            v.span().start
+                        }
+                    });
                     self.err(at, why);
                 }
             }
@@ -412,13 +519,30 @@ impl<'a> Checker<'a> {
     fn explain(&self, stage: &str, kind: &KindSpec, schema: &serde_json::Value, fault: &ParamFault) -> String {
         let props = schema.get("properties").and_then(|p| p.as_object());
         let names: Vec<&str> = props.map(|p| p.keys().map(|k| k.as_str()).collect()).unwrap_or_default();
-        let doc = |param: &str| props.and_then(|p| p.get(param)?.get("description")?.as_str()).map(|d| format!(" ({d})")).unwrap_or_default();
+        let doc = |param: &str| {
+            props
+                .and_then(|p| p.get(param)?.get("description")?.as_str())
+                .map(|d| format!(" ({d})"))
+                .unwrap_or_default()
+        };
         match fault.fault {
             Fault::Unknown => {
-                let hint = did_you_mean(&fault.param, names.iter().copied().chain(ENGINE_KEYS.iter().copied())).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
-                format!("unknown parameter `{}` for stage `{stage}` (kind {}): {hint}its parameters are {}", fault.param, kind.name, names.join(", "))
+                let hint = did_you_mean(&fault.param, names.iter().copied().chain(ENGINE_KEYS.iter().copied()))
+                    .map(|s| format!("did you mean `{s}`? "))
+                    .unwrap_or_default();
+                format!(
+                    "unknown parameter `{}` for stage `{stage}` (kind {}): {hint}its parameters are {}",
+                    fault.param,
+                    kind.name,
+                    names.join(", ")
+                )
             }
-            Fault::Missing => format!("stage `{stage}` (kind {}) is missing parameter `{}`{}", kind.name, fault.param, doc(&fault.param)),
+            Fault::Missing => format!(
+                "stage `{stage}` (kind {}) is missing parameter `{}`{}",
+                kind.name,
+                fault.param,
+                doc(&fault.param)
+            ),
             Fault::Invalid => format!("{stage}.{}: {}{}", fault.param, fault.message, doc(&fault.param)),
             Fault::Check => format!("{stage}.{}: {}", fault.param, fault.message),
         }
@@ -431,8 +555,15 @@ impl<'a> Checker<'a> {
             let pname = key.get_ref().as_ref();
             let Some((port, spec)) = kind.input(pname) else {
                 let known: Vec<&str> = kind.inputs.iter().map(|p| p.name).collect();
-                let what = if known.is_empty() { "it is a source and has no inputs".to_string() } else { format!("its inputs are {}", known.join(", ")) };
-                self.err(key.span().start, format!("stage `{stage}` (kind {}) has no input `{pname}`: {what}", kind.name));
+                let what = if known.is_empty() {
+                    "it is a source and has no inputs".to_string()
+                } else {
+                    format!("its inputs are {}", known.join(", "))
+                };
+                self.err(
+                    key.span().start,
+                    format!("stage `{stage}` (kind {}) has no input `{pname}`: {what}", kind.name),
+                );
                 continue;
             };
             let policy = if spec.viewer { QueuePolicy::Latest } else { QueuePolicy::All };
@@ -474,7 +605,13 @@ impl<'a> Checker<'a> {
                     }
                 }
                 other => {
-                    self.err(v.span().start, format!("input `{stage}.{pname}` is {}: expected \"stage.port\" or a table with `from`", other.type_str()));
+                    self.err(
+                        v.span().start,
+                        format!(
+                            "input `{stage}.{pname}` is {}: expected \"stage.port\" or a table with `from`",
+                            other.type_str()
+                        ),
+                    );
                     continue;
                 }
             };
@@ -500,30 +637,54 @@ impl<'a> Checker<'a> {
                     continue;
                 };
                 let Some(src) = names.iter().position(|n| *n == from_stage) else {
-                    let hint = did_you_mean(from_stage, names.iter().copied()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
-                    self.err(at, format!("input `{text}`: no stage named `{from_stage}`; {hint}stages are {}", names.join(", ")));
+                    let hint = did_you_mean(from_stage, names.iter().copied())
+                        .map(|s| format!("did you mean `{s}`? "))
+                        .unwrap_or_default();
+                    self.err(
+                        at,
+                        format!("input `{text}`: no stage named `{from_stage}`; {hint}stages are {}", names.join(", ")),
+                    );
                     continue;
                 };
                 let src_kind = &raw[src].kind;
                 let Some((port_idx, out_port)) = src_kind.output(from_port) else {
                     let known: Vec<&str> = src_kind.outputs.iter().map(|p| p.name).collect();
-                    let what = if known.is_empty() { "it has no outputs".to_string() } else { format!("its outputs are {}", known.join(", ")) };
-                    self.err(at, format!("input `{text}`: stage `{from_stage}` (kind {}) has no output `{from_port}`; {what}", src_kind.name));
+                    let what = if known.is_empty() {
+                        "it has no outputs".to_string()
+                    } else {
+                        format!("its outputs are {}", known.join(", "))
+                    };
+                    self.err(
+                        at,
+                        format!(
+                            "input `{text}`: stage `{from_stage}` (kind {}) has no output `{from_port}`; {what}",
+                            src_kind.name
+                        ),
+                    );
                     continue;
                 };
                 let in_port = &s.kind.inputs[inp.port];
                 if out_port.msg != in_port.msg {
-                    self.err(at, format!(
-                        "input `{stage}.{}` takes {} messages, but `{text}` sends {}",
-                        in_port.name, in_port.msg.name, out_port.msg.name
-                    ));
+                    self.err(
+                        at,
+                        format!(
+                            "input `{stage}.{}` takes {} messages, but `{text}` sends {}",
+                            in_port.name, in_port.msg.name, out_port.msg.name
+                        ),
+                    );
                     continue;
                 }
                 if !seen.insert(inp.port) {
                     self.err(at, format!("input `{stage}.{}` is connected twice", in_port.name));
                     continue;
                 }
-                inputs.push(Input { port: inp.port, from_stage: src, from_port: port_idx, queue: inp.queue, link_hz: inp.link_hz });
+                inputs.push(Input {
+                    port: inp.port,
+                    from_stage: src,
+                    from_port: port_idx,
+                    queue: inp.queue,
+                    link_hz: inp.link_hz,
+                });
             }
             for (i, p) in s.kind.inputs.iter().enumerate() {
                 if !s.inputs.iter().any(|inp| inp.port == i) {
@@ -531,7 +692,15 @@ impl<'a> Checker<'a> {
                 }
             }
             inputs.sort_by_key(|i| i.port);
-            stages.push(StageDecl { name: stage.to_string(), kind: s.kind, params: s.params.clone(), inputs, restart: s.restart, host: s.host, here: true });
+            stages.push(StageDecl {
+                name: stage.to_string(),
+                kind: s.kind,
+                params: s.params.clone(),
+                inputs,
+                restart: s.restart,
+                host: s.host,
+                here: true,
+            });
         }
         self.errors.is_empty().then_some(stages)
     }
@@ -540,8 +709,17 @@ impl<'a> Checker<'a> {
     fn check_cycles(&mut self, raw: &[RawStage], stages: &[StageDecl]) -> bool {
         // Depth-first search; a back edge closes a cycle, reported at the input that closes it.
         #[derive(Clone, Copy, PartialEq)]
-        enum Mark { New, Open, Done }
-        fn visit(i: usize, stages: &[StageDecl], marks: &mut [Mark], path: &mut Vec<usize>) -> Option<(usize, usize, Vec<usize>)> {
+        enum Mark {
+            New,
+            Open,
+            Done,
+        }
+        fn visit(
+            i: usize,
+            stages: &[StageDecl],
+            marks: &mut [Mark],
+            path: &mut Vec<usize>,
+        ) -> Option<(usize, usize, Vec<usize>)> {
             marks[i] = Mark::Open;
             path.push(i);
             for (k, inp) in stages[i].inputs.iter().enumerate() {
@@ -599,11 +777,18 @@ impl<'a> Checker<'a> {
             best
         }
         let mut memo = vec![None; stages.len()];
-        let Some(deepest) = (0..stages.len()).map(|i| chain(i, stages, &mut memo)).max_by_key(|c| c.len()) else { return };
+        let Some(deepest) = (0..stages.len()).map(|i| chain(i, stages, &mut memo)).max_by_key(|c| c.len()) else {
+            return;
+        };
         // Every stage on the chain but the last sends the message on, adding its hop.
         if deepest.len() - 1 > MAX_HOPS {
             let (last, before) = (deepest[deepest.len() - 1], deepest[deepest.len() - 2]);
-            let at = stages[last].inputs.iter().find(|inp| inp.from_stage == before).and_then(|inp| raw[last].inputs.iter().find(|r| r.port == inp.port)).map_or(0, |r| r.from.span().start);
+            let at = stages[last]
+                .inputs
+                .iter()
+                .find(|inp| inp.from_stage == before)
+                .and_then(|inp| raw[last].inputs.iter().find(|r| r.port == inp.port))
+                .map_or(0, |r| r.from.span().start);
             let names: Vec<&str> = deepest.iter().map(|&s| stages[s].name.as_str()).collect();
             self.err(at, format!("the graph is {} stages deep ({}): a message carries the times of at most {MAX_HOPS} stages, so latency past them would go uncounted; split the graph or shorten the path", deepest.len(), names.join(" → ")));
         }
@@ -717,7 +902,11 @@ mod tests {
         const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A, viewer: false }];
         type Params = SrcParams;
         fn check(p: &SrcParams) -> Result<(), (&'static str, String)> {
-            if p.rate > 0.0 { Ok(()) } else { Err(("rate", "expected a positive rate".into())) }
+            if p.rate > 0.0 {
+                Ok(())
+            } else {
+                Err(("rate", "expected a positive rate".into()))
+            }
         }
         fn build(_: &BuildContext, _: SrcParams) -> Result<StageImpl, String> {
             Err("not built in these tests".into())
@@ -800,7 +989,13 @@ mod tests {
     }
 
     fn registry() -> Registry {
-        Registry::new(vec![KindSpec::of::<Src>(), KindSpec::of::<Relay>(), KindSpec::of::<TakesB>(), KindSpec::of::<SrcV>(), KindSpec::of::<TakesV>()])
+        Registry::new(vec![
+            KindSpec::of::<Src>(),
+            KindSpec::of::<Relay>(),
+            KindSpec::of::<TakesB>(),
+            KindSpec::of::<SrcV>(),
+            KindSpec::of::<TakesV>(),
+        ])
     }
 
     const HOSTS: &str = "[hosts.a]\nlisten = [\"tcp/127.0.0.1:7447\"]\n[hosts.b]\nconnect = [\"tcp/127.0.0.1:7447\"]\n";
@@ -812,18 +1007,30 @@ mod tests {
     #[test]
     fn a_graph_over_hosts_parts_into_what_each_runs() {
         let g = check(&format!("{HOSTS}[stages.s]\nkind = \"src\"\npath = \"in.bin\"\nhost = \"a\"\n[stages.r]\nkind = \"relay\"\ninputs.in = \"s.out\"\nhost = \"b\"\n[stages.t]\nkind = \"relay\"\ninputs.in = \"s.out\"\n")).unwrap();
-        assert_eq!(g.hosts.iter().map(|h| (h.name.as_str(), h.listen.len(), h.connect.len(), h.rt_priority)).collect::<Vec<_>>(), [("a", 1, 0, 10), ("b", 0, 1, 10)]);
+        assert_eq!(
+            g.hosts
+                .iter()
+                .map(|h| (h.name.as_str(), h.listen.len(), h.connect.len(), h.rt_priority))
+                .collect::<Vec<_>>(),
+            [("a", 1, 0, 10), ("b", 0, 1, 10)]
+        );
         assert_eq!(g.stages.iter().map(|s| s.host).collect::<Vec<_>>(), [0, 1, 0]);
         assert_eq!(g.reading_hosts(0, 0), ["b"]);
         let a = g.part("a").unwrap();
         let link = a.link_index().expect("a sends s.out");
         assert_eq!(a.stages.len(), 4);
         assert_eq!((0..4).filter(|&k| a.runs(k)).map(|k| a.stages[k].name.as_str()).collect::<Vec<_>>(), ["s", "t"]);
-        assert_eq!(a.stages[link].inputs.iter().map(|i| (i.from_stage, i.queue.policy)).collect::<Vec<_>>(), [(0, QueuePolicy::All)]);
+        assert_eq!(
+            a.stages[link].inputs.iter().map(|i| (i.from_stage, i.queue.policy)).collect::<Vec<_>>(),
+            [(0, QueuePolicy::All)]
+        );
         assert_eq!(a.consumers(0, 0).iter().map(|c| c.stage).collect::<Vec<_>>(), [2, link]);
         assert!(crate::link::plan::ingress(&a, 0).is_empty());
         let b = g.part("b").unwrap();
-        assert_eq!((0..b.stages.len()).filter(|&k| b.runs(k)).map(|k| b.stages[k].name.as_str()).collect::<Vec<_>>(), ["r"]);
+        assert_eq!(
+            (0..b.stages.len()).filter(|&k| b.runs(k)).map(|k| b.stages[k].name.as_str()).collect::<Vec<_>>(),
+            ["r"]
+        );
         assert_eq!(b.consumers(0, 0).iter().map(|c| c.stage).collect::<Vec<_>>(), [1]);
         assert_eq!(crate::link::plan::ingress(&b, 1), [crate::link::plan::Ingress { stage: 0, port: 0 }]);
         assert!(g.part("c").err().expect("no host c").message.contains("no host `c`: hosts are a, b"));
@@ -835,7 +1042,12 @@ mod tests {
     #[test]
     fn what_crosses_hosts_is_checked() {
         let e = error("[hosts.a]\nrt_priority = 100\n[stages.s]\nkind = \"src\"\npath = \"x\"\n");
-        assert!(e.starts_with("2:15: hosts.a.rt_priority: expected a real-time priority from 1 to 99, or 0 for normal priority"), "{e}");
+        assert!(
+            e.starts_with(
+                "2:15: hosts.a.rt_priority: expected a real-time priority from 1 to 99, or 0 for normal priority"
+            ),
+            "{e}"
+        );
         let g = check("[hosts.a]\nrt_priority = 0\n[stages.s]\nkind = \"src\"\npath = \"x\"\n").unwrap();
         assert_eq!(g.hosts[0].rt_priority, 0);
         let e = error(&format!("{HOSTS}[stages.s]\nkind = \"src\"\npath = \"x\"\nhost = \"bb\"\n"));
@@ -844,10 +1056,16 @@ mod tests {
         assert!(e.contains("`7447` is not an endpoint: expected PROTOCOL/ADDRESS"), "{e}");
         let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\nhost = \"a\"\n");
         assert!(e.contains("s.host is `a`: the graph declares no [hosts.NAME]"), "{e}");
-        let frames = format!("{HOSTS}[stages.v]\nkind = \"src_v\"\n[stages.w]\nkind = \"takes_v\"\nhost = \"b\"\ninputs.in = ");
+        let frames =
+            format!("{HOSTS}[stages.v]\nkind = \"src_v\"\n[stages.w]\nkind = \"takes_v\"\nhost = \"b\"\ninputs.in = ");
         // At the input, line 10, where the `from` is.
         let e = error(&format!("{frames}\"v.out\"\n"));
-        assert!(e.starts_with("10:13: ") && e.contains("input `w.in` reads `v.out` from another host: v messages cross hosts only when asked") && e.contains("add link_hz = 2"), "{e}");
+        assert!(
+            e.starts_with("10:13: ")
+                && e.contains("input `w.in` reads `v.out` from another host: v messages cross hosts only when asked")
+                && e.contains("add link_hz = 2"),
+            "{e}"
+        );
         let g = check(&format!("{frames}{{ from = \"v.out\", link_hz = 2.0 }}\n")).unwrap();
         let a = g.part("a").unwrap();
         assert_eq!(a.stages[a.link_index().unwrap()].inputs[0].link_hz, Some(2.0));
@@ -870,7 +1088,8 @@ mod tests {
         format!("{}:{}: {}", e.line, e.col, e.message)
     }
 
-    const GOOD: &str = "[stages.s]\nkind = \"src\"\npath = \"in.bin\"\n\n[stages.r]\nkind = \"relay\"\ninputs.in = \"s.out\"\n";
+    const GOOD: &str =
+        "[stages.s]\nkind = \"src\"\npath = \"in.bin\"\n\n[stages.r]\nkind = \"relay\"\ninputs.in = \"s.out\"\n";
 
     #[test]
     fn a_good_graph_resolves_inputs_defaults_and_paths() {
@@ -913,7 +1132,10 @@ mod tests {
         let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\nrat = 3.0\n");
         assert!(e.starts_with("4:1: unknown parameter `rat`") && e.contains("did you mean `rate`"), "{e}");
         let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\nrate = \"fast\"\n");
-        assert!(e.starts_with("4:8: s.rate: invalid type: string \"fast\", expected a number (frames a second)"), "{e}");
+        assert!(
+            e.starts_with("4:8: s.rate: invalid type: string \"fast\", expected a number (frames a second)"),
+            "{e}"
+        );
     }
 
     /// serde stops at the first fault; check reports every one, each where it is written,
@@ -948,7 +1170,11 @@ mod tests {
     fn a_kinds_own_check_points_at_the_value() {
         let bad = GOOD.replace("path = \"in.bin\"", "path = \"in.bin\"\nrate = -1.0");
         assert!(error(&bad).starts_with("4:8: s.rate: expected a positive rate"), "{}", error(&bad));
-        let Err(by_override) = validate(Path::new("dir/graph.toml"), GOOD, &registry(), &[Override::parse("s.rate=0.0").unwrap()]) else { panic!("rate 0 passed") };
+        let Err(by_override) =
+            validate(Path::new("dir/graph.toml"), GOOD, &registry(), &[Override::parse("s.rate=0.0").unwrap()])
+        else {
+            panic!("rate 0 passed")
+        };
         assert!(by_override[0].to_string().contains("s.rate: expected a positive rate"), "{}", by_override[0]);
     }
 
@@ -960,13 +1186,17 @@ mod tests {
         assert!(error(&bad_port).contains("has no output `frames`; its outputs are out"), "{}", error(&bad_port));
         // A misnamed input is two mistakes: the name, and the real input left unconnected.
         let errors = check(&GOOD.replace("inputs.in", "inputs.frames")).err().unwrap();
-        assert_eq!(errors[0].to_string(), "dir/g.toml:7:8: stage `r` (kind relay) has no input `frames`: its inputs are in");
+        assert_eq!(
+            errors[0].to_string(),
+            "dir/g.toml:7:8: stage `r` (kind relay) has no input `frames`: its inputs are in"
+        );
         assert!(errors[1].message.contains("input `in` (a messages) connected to nothing"));
     }
 
     #[test]
     fn message_types_must_agree() {
-        let e = error("[stages.s]\nkind = \"src\"\npath = \"x\"\n[stages.b]\nkind = \"takes_b\"\ninputs.in = \"s.out\"\n");
+        let e =
+            error("[stages.s]\nkind = \"src\"\npath = \"x\"\n[stages.b]\nkind = \"takes_b\"\ninputs.in = \"s.out\"\n");
         assert!(e.starts_with("6:13: input `b.in` takes b messages, but `s.out` sends a"), "{e}");
     }
 
@@ -1010,7 +1240,11 @@ mod tests {
         // The source and MAX_HOPS - 1 relays send; the last relay's messages carry MAX_HOPS + 1.
         assert!(check(&chain(MAX_HOPS)).is_ok(), "{:?}", check(&chain(MAX_HOPS)).err());
         let e = error(&chain(MAX_HOPS + 1));
-        assert!(e.contains(&format!("the graph is {} stages deep (s → r0", MAX_HOPS + 2)) && e.contains(&format!("at most {MAX_HOPS} stages")), "{e}");
+        assert!(
+            e.contains(&format!("the graph is {} stages deep (s → r0", MAX_HOPS + 2))
+                && e.contains(&format!("at most {MAX_HOPS} stages")),
+            "{e}"
+        );
         assert!(e.starts_with(&format!("{}:", 3 * (MAX_HOPS + 1) + 3)), "reported at the last relay's input: {e}");
     }
 
@@ -1029,7 +1263,13 @@ mod tests {
         let g = validate(Path::new("g.toml"), GOOD, &registry(), &[set("s.rate=12.5")]).unwrap();
         assert_eq!(src(&g).rate, 12.5);
         let errors = validate(Path::new("g.toml"), GOOD, &registry(), &[set("s.rte=1")]).err().unwrap();
-        assert!(errors[0].to_string().starts_with("--set s.rte:1:1: unknown parameter `rte` for stage `s` (kind src): did you mean `rate`?"), "{}", errors[0]);
+        assert!(
+            errors[0]
+                .to_string()
+                .starts_with("--set s.rte:1:1: unknown parameter `rte` for stage `s` (kind src): did you mean `rate`?"),
+            "{}",
+            errors[0]
+        );
         let errors = validate(Path::new("g.toml"), GOOD, &registry(), &[set("x.rate=1")]).err().unwrap();
         assert!(errors[0].message.contains("no stage named `x`"));
     }

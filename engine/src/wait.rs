@@ -128,7 +128,10 @@ impl Waiter {
     fn arm(&self, until_ns: Option<u64>) -> Result<(), StageError> {
         let at = match until_ns {
             // Zero would disarm it: a deadline already due is 1 ns after boot, long past.
-            Some(t) => libc::timespec { tv_sec: (t.max(1) / 1_000_000_000) as libc::time_t, tv_nsec: (t.max(1) % 1_000_000_000) as libc::c_long },
+            Some(t) => libc::timespec {
+                tv_sec: (t.max(1) / 1_000_000_000) as libc::time_t,
+                tv_nsec: (t.max(1) % 1_000_000_000) as libc::c_long,
+            },
             None => libc::timespec { tv_sec: 0, tv_nsec: 0 },
         };
         let spec = libc::itimerspec { it_interval: libc::timespec { tv_sec: 0, tv_nsec: 0 }, it_value: at };
@@ -136,7 +139,16 @@ impl Waiter {
         // clock (libfaketime, which tests step it with) wraps timerfd_settime and moves even
         // a monotonic deadline by its offset, where a real step of the clock moves none.
         // SAFETY: timerfd_settime reads the spec we own.
-        if unsafe { libc::syscall(libc::SYS_timerfd_settime, self.timer.as_raw_fd(), libc::TFD_TIMER_ABSTIME, &spec as *const libc::itimerspec, std::ptr::null_mut::<libc::itimerspec>()) } != 0 {
+        if unsafe {
+            libc::syscall(
+                libc::SYS_timerfd_settime,
+                self.timer.as_raw_fd(),
+                libc::TFD_TIMER_ABSTIME,
+                &spec as *const libc::itimerspec,
+                std::ptr::null_mut::<libc::itimerspec>(),
+            )
+        } != 0
+        {
             return Err(os_error("timerfd_settime"));
         }
         Ok(())

@@ -9,7 +9,6 @@ use posewatch_engine::spec::Message;
 pub const MAX_CORNERS: usize = 400;
 const NAME_BYTES: usize = 56;
 
-
 /// Which frame a message is about: its index, its time in the source, and its name.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
@@ -96,7 +95,16 @@ pub struct Corners {
 
 impl Corners {
     pub fn empty(tag: SourceTag) -> Self {
-        Corners { tag, found: 0, count: 0, image_width: 0, image_height: 0, points: [[0.0; 2]; MAX_CORNERS], sigma_px: [0.0; MAX_CORNERS], ids: [0; MAX_CORNERS] }
+        Corners {
+            tag,
+            found: 0,
+            count: 0,
+            image_width: 0,
+            image_height: 0,
+            points: [[0.0; 2]; MAX_CORNERS],
+            sigma_px: [0.0; MAX_CORNERS],
+            ids: [0; MAX_CORNERS],
+        }
     }
 
     pub fn sigma_px(&self) -> &[f32] {
@@ -132,7 +140,16 @@ pub struct Pose {
 
 impl Pose {
     pub fn not_found(tag: SourceTag) -> Self {
-        Pose { tag, found: 0, n_corners: 0, tvec: [0.0; 3], rvec: [0.0; 3], euler: [0.0; 3], reproj_rms_px: 0.0, cov: [0.0; 36] }
+        Pose {
+            tag,
+            found: 0,
+            n_corners: 0,
+            tvec: [0.0; 3],
+            rvec: [0.0; 3],
+            euler: [0.0; 3],
+            reproj_rms_px: 0.0,
+            cov: [0.0; 36],
+        }
     }
 
     /// Standard deviations of the pose's error, m and rad (see `cov`).
@@ -154,7 +171,12 @@ pub struct MavPacket {
 
 impl MavPacket {
     pub fn new(t_log_us: u64, packet: &[u8]) -> Self {
-        let mut p = MavPacket { t_log_us, len: packet.len().min(mavlink::MAX_FRAME_SIZE) as u32, _pad: 0, bytes: [0; mavlink::MAX_FRAME_SIZE] };
+        let mut p = MavPacket {
+            t_log_us,
+            len: packet.len().min(mavlink::MAX_FRAME_SIZE) as u32,
+            _pad: 0,
+            bytes: [0; mavlink::MAX_FRAME_SIZE],
+        };
         p.bytes[..p.len as usize].copy_from_slice(&packet[..p.len as usize]);
         p
     }
@@ -192,7 +214,6 @@ pub struct QuadPose {
     pub position_from_gps: u32,
     pub _pad: u32,
 }
-
 
 /// A camera pose with the error model's band: the expected error size per dimension (x, y,
 /// z in m in the camera frame; roll, pitch, yaw in deg of T_camera_board), as half-widths.

@@ -119,7 +119,14 @@ pub fn leftovers(pid: u32) -> Vec<PathBuf> {
 /// As [`leftovers`], of any prefix (the transport benchmark's is `pwbench{pid}_`).
 pub fn leftovers_of(prefix: &str) -> Vec<PathBuf> {
     let prefix = prefix.to_string();
-    let entries = |dir: &Path| std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| (e.file_name().to_string_lossy().to_string(), e.path())).collect::<Vec<_>>();
+    let entries = |dir: &Path| {
+        std::fs::read_dir(dir)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| (e.file_name().to_string_lossy().to_string(), e.path()))
+            .collect::<Vec<_>>()
+    };
     let mut found = Vec::new();
     for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
         found.extend(entries(Path::new(dir)).into_iter().filter(|(n, _)| n.starts_with(&prefix)).map(|(_, p)| p));
@@ -129,8 +136,13 @@ pub fn leftovers_of(prefix: &str) -> Vec<PathBuf> {
             found.push(node);
         }
     }
-    let state = std::env::var_os("XDG_RUNTIME_DIR").map(PathBuf::from).filter(|d| d.is_dir()).unwrap_or_else(std::env::temp_dir);
-    found.extend(entries(&state).into_iter().filter(|(n, _)| n.starts_with(&format!("posewatch-{prefix}"))).map(|(_, p)| p));
+    let state = std::env::var_os("XDG_RUNTIME_DIR")
+        .map(PathBuf::from)
+        .filter(|d| d.is_dir())
+        .unwrap_or_else(std::env::temp_dir);
+    found.extend(
+        entries(&state).into_iter().filter(|(n, _)| n.starts_with(&format!("posewatch-{prefix}"))).map(|(_, p)| p),
+    );
     found
 }
 
@@ -204,7 +216,11 @@ pub fn http_get(url: &str, path: &str) -> Option<String> {
     use std::io::{Read, Write};
     // The URL a run writes to dashboard.url: `http://HOST:PORT/`, with `?token=…` where the
     // dashboard needs one (it goes as a bearer token).
-    let (address, token) = url.trim().trim_start_matches("http://").split_once("/?token=").map_or((url.trim().trim_start_matches("http://"), None), |(a, t)| (a, Some(t)));
+    let (address, token) = url
+        .trim()
+        .trim_start_matches("http://")
+        .split_once("/?token=")
+        .map_or((url.trim().trim_start_matches("http://"), None), |(a, t)| (a, Some(t)));
     let host = address.trim_end_matches('/');
     let mut s = std::net::TcpStream::connect(host).ok()?;
     s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;

@@ -101,7 +101,14 @@ impl Egress {
     /// Opens the link's inputs (the part's `link` stage) on `lane` and a zenoh queryable per
     /// port. Before any stage starts: the producers wait for every consumer, this one
     /// included. `None` if no port is on the lane.
-    pub fn open(part: &Graph, lane: Lane, session: &zenoh::Session, config: &iceoryx2::config::Config, reports: &Reports, run: u64) -> Result<Option<Egress>, String> {
+    pub fn open(
+        part: &Graph,
+        lane: Lane,
+        session: &zenoh::Session,
+        config: &iceoryx2::config::Config,
+        reports: &Reports,
+        run: u64,
+    ) -> Result<Option<Egress>, String> {
         let Some(link) = part.link_index() else { return Ok(None) };
         let decl = &part.stages[link];
         let on_lane = |input: &crate::graph::Input| Lane::of(part, input.from_stage, input.from_port) == lane;
@@ -135,7 +142,9 @@ impl Egress {
             let report = push_report(reports, &name, "out", hosts.clone());
             ports.push(Port {
                 name,
-                input: InPort::new(InLink::Ipc(ipc::In::open(&node, &spec, reader, input.queue.depth).map_err(|e| e.0)?)),
+                input: InPort::new(InLink::Ipc(
+                    ipc::In::open(&node, &spec, reader, input.queue.depth).map_err(|e| e.0)?,
+                )),
                 policy: input.queue.policy,
                 hosts: hosts.into_iter().map(|h| (h, 1)).collect(),
                 log: VecDeque::new(),
@@ -159,7 +168,17 @@ impl Egress {
         let waiter = Waiter::new().map_err(|e| e.0)?;
         waiter.watch(bell.fd()).map_err(|e| e.0)?;
         waiter.watch(rung.fd()).map_err(|e| e.0)?;
-        Ok(Some(Egress { ports, bell, waiter, questions, rung, run, reports: reports.clone(), batch: Vec::new(), _node: node }))
+        Ok(Some(Egress {
+            ports,
+            bell,
+            waiter,
+            questions,
+            rung,
+            run,
+            reports: reports.clone(),
+            batch: Vec::new(),
+            _node: node,
+        }))
     }
 
     /// Until every port has ended and every reading host has taken it all, or [`LINGER`]
@@ -187,8 +206,21 @@ impl Egress {
                 }
                 let linger = if crate::signals::stop_requested() { grace.min(LINGER) } else { LINGER };
                 if since.elapsed() > linger || crate::signals::stop_now() {
-                    let left: Vec<String> = self.ports.iter().flat_map(|p| p.hosts.iter().filter(|(_, w)| *w < p.next).map(move |(h, w)| format!("`{}` to host {h}: {} records", p.name, p.next - w))).collect();
-                    eprintln!("posewatch: link: the run ended {:.0} s ago and these were never taken: {}", since.elapsed().as_secs_f64(), left.join(", "));
+                    let left: Vec<String> = self
+                        .ports
+                        .iter()
+                        .flat_map(|p| {
+                            p.hosts
+                                .iter()
+                                .filter(|(_, w)| *w < p.next)
+                                .map(move |(h, w)| format!("`{}` to host {h}: {} records", p.name, p.next - w))
+                        })
+                        .collect();
+                    eprintln!(
+                        "posewatch: link: the run ended {:.0} s ago and these were never taken: {}",
+                        since.elapsed().as_secs_f64(),
+                        left.join(", ")
+                    );
                     break;
                 }
             }
@@ -254,13 +286,23 @@ impl Egress {
                 held.push(asked);
                 continue;
             }
-            let head = BatchHead { run: self.run, sent_ns: monotonic_ns(), held_ns: asked.since.elapsed().as_nanos() as u64, oldest: p.log.front().map_or(p.next, |r| r.rec), next: p.next };
+            let head = BatchHead {
+                run: self.run,
+                sent_ns: monotonic_ns(),
+                held_ns: asked.since.elapsed().as_nanos() as u64,
+                oldest: p.log.front().map_or(p.next, |r| r.rec),
+                next: p.next,
+            };
             let mut size = 0;
             let records = p.log.iter().filter(|r| r.rec >= asked.from).take_while(|r| {
                 size += r.data.len() + 256;
                 size <= BATCH_BYTES || size == r.data.len() + 256
             });
-            wire::write_batch(&mut self.batch, head, records.map(|r| (r.rec, &r.header, r.taken_ns, r.data.as_slice())));
+            wire::write_batch(
+                &mut self.batch,
+                head,
+                records.map(|r| (r.rec, &r.header, r.taken_ns, r.data.as_slice())),
+            );
             // A reply that cannot go (the asker gone) is the asker's to ask again.
             // Express: not held back for batching with other messages.
             let _ = asked.query.reply(asked.query.key_expr().clone(), self.batch.as_slice()).express(true).wait();
@@ -275,7 +317,13 @@ impl Egress {
             r.messages = p.messages;
             r.bytes = p.bytes;
             r.lost = p.dropped;
-            r.state = if p.ended && p.hosts.iter().all(|(_, w)| *w >= p.next) { "ended" } else if p.hosts.iter().any(|(_, w)| *w > 1) { "up" } else { "waiting" };
+            r.state = if p.ended && p.hosts.iter().all(|(_, w)| *w >= p.next) {
+                "ended"
+            } else if p.hosts.iter().any(|(_, w)| *w > 1) {
+                "up"
+            } else {
+                "waiting"
+            };
         }
     }
 }

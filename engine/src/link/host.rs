@@ -44,16 +44,36 @@ impl HostLink {
         for lane in Lane::ALL {
             let (part, session, config, reports) = (part.clone(), session.clone(), config.clone(), reports.clone());
             // iceoryx2's ports stay on the thread that made them: it opens them, says so, runs.
-            egress.extend(spawn_opened(&lane.thread("egress"), rt_priority, move || Egress::open(&part, lane, &session, &config, &reports, run), move |e| e.run(grace))?);
+            egress.extend(spawn_opened(
+                &lane.thread("egress"),
+                rt_priority,
+                move || Egress::open(&part, lane, &session, &config, &reports, run),
+                move |e| e.run(grace),
+            )?);
         }
-        Ok(Some(HostLink { session, config: config.clone(), reports, stop, egress, ingress: Vec::new(), failure: None, rt_priority }))
+        Ok(Some(HostLink {
+            session,
+            config: config.clone(),
+            reports,
+            stop,
+            egress,
+            ingress: Vec::new(),
+            failure: None,
+            rt_priority,
+        }))
     }
 
     /// The ingress, once every stage of this host is up: its ports' consumers are there.
     pub fn start_ingress(&mut self, part: &Graph) -> Result<(), String> {
         for lane in Lane::ALL {
-            let (part, session, config, reports, stop) = (part.clone(), self.session.clone(), self.config.clone(), self.reports.clone(), self.stop.clone());
-            self.ingress.extend(spawn_opened(&lane.thread("ingress"), self.rt_priority, move || Ingress::open(&part, lane, &session, &config, &reports, stop), |i| i.run())?);
+            let (part, session, config, reports, stop) =
+                (part.clone(), self.session.clone(), self.config.clone(), self.reports.clone(), self.stop.clone());
+            self.ingress.extend(spawn_opened(
+                &lane.thread("ingress"),
+                self.rt_priority,
+                move || Ingress::open(&part, lane, &session, &config, &reports, stop),
+                |i| i.run(),
+            )?);
         }
         Ok(())
     }
@@ -95,7 +115,10 @@ impl HostLink {
 /// Opens the host's session on a thread at its real-time priority, and says the priority the
 /// link got: the host's, or 0 if the kernel refused it (which is said, and is not fatal: the
 /// link works at normal priority, with a longer tail of latency on busy cores).
-fn open_session(host: &crate::graph::HostDecl, crossings: Vec<super::plan::Crossing>) -> Result<(zenoh::Session, i32), String> {
+fn open_session(
+    host: &crate::graph::HostDecl,
+    crossings: Vec<super::plan::Crossing>,
+) -> Result<(zenoh::Session, i32), String> {
     let (host, level) = (host.clone(), host.rt_priority);
     let opening = std::thread::Builder::new()
         .name("link-session".into())
@@ -105,7 +128,8 @@ fn open_session(host: &crate::graph::HostDecl, crossings: Vec<super::plan::Cross
             Ok::<_, String>((session, raised))
         })
         .map_err(|e| format!("cannot start the host link's thread link-session: {e}"))?;
-    let (session, raised) = opening.join().map_err(|_| "the host link's thread link-session panicked".to_string())??;
+    let (session, raised) =
+        opening.join().map_err(|_| "the host link's thread link-session panicked".to_string())??;
     match raised {
         Ok(()) => Ok((session, level)),
         Err(e) => {
@@ -118,7 +142,12 @@ fn open_session(host: &crate::graph::HostDecl, crossings: Vec<super::plan::Cross
 /// Runs `open` on a thread of its own at real-time priority `rt_priority` (0: normal) and, if
 /// it opened something, `run` on it after; returns once it has opened (or failed to). `None`
 /// inside: nothing to run.
-fn spawn_opened<T: 'static>(name: &str, rt_priority: i32, open: impl FnOnce() -> Result<Option<T>, String> + Send + 'static, run: impl FnOnce(T) -> Result<(), String> + Send + 'static) -> Result<Option<JoinHandle<Result<(), String>>>, String> {
+fn spawn_opened<T: 'static>(
+    name: &str,
+    rt_priority: i32,
+    open: impl FnOnce() -> Result<Option<T>, String> + Send + 'static,
+    run: impl FnOnce(T) -> Result<(), String> + Send + 'static,
+) -> Result<Option<JoinHandle<Result<(), String>>>, String> {
     let (tx, rx) = std::sync::mpsc::channel();
     let handle = std::thread::Builder::new()
         .name(name.to_string())

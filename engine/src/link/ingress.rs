@@ -31,8 +31,16 @@ const RETRY: Duration = Duration::from_millis(200);
 
 enum Event {
     /// The answer's bytes as zenoh holds them: shared, not copied on the way here.
-    Answer { port: usize, bytes: zenoh::bytes::ZBytes, asked_ns: u64, got_ns: u64 },
-    Done { port: usize, answers: u32 },
+    Answer {
+        port: usize,
+        bytes: zenoh::bytes::ZBytes,
+        asked_ns: u64,
+        got_ns: u64,
+    },
+    Done {
+        port: usize,
+        answers: u32,
+    },
 }
 
 /// Sends [`Event::Done`] when zenoh drops the question's callback: every answer has come.
@@ -126,9 +134,17 @@ pub struct Ingress {
 impl Ingress {
     /// The ports on `lane`, after every stage of this host is up: the ports it publishes
     /// have their consumers. `None` if no port is on the lane.
-    pub fn open(part: &Graph, lane: Lane, session: &zenoh::Session, config: &iceoryx2::config::Config, reports: &Reports, stop: Arc<AtomicBool>) -> Result<Option<Ingress>, String> {
+    pub fn open(
+        part: &Graph,
+        lane: Lane,
+        session: &zenoh::Session,
+        config: &iceoryx2::config::Config,
+        reports: &Reports,
+        stop: Arc<AtomicBool>,
+    ) -> Result<Option<Ingress>, String> {
         let here = part.part_of.ok_or("a link runs in a host's part of a graph")?;
-        let wanted: Vec<Wanted> = super::plan::ingress(part, here).into_iter().filter(|w| Lane::of(part, w.stage, w.port) == lane).collect();
+        let wanted: Vec<Wanted> =
+            super::plan::ingress(part, here).into_iter().filter(|w| Lane::of(part, w.stage, w.port) == lane).collect();
         if wanted.is_empty() {
             return Ok(None);
         }
@@ -173,7 +189,17 @@ impl Ingress {
             ports.push(port);
         }
         let host = part.hosts[here].name.clone();
-        Ok(Some(Ingress { ports, session: session.clone(), host, tx, events, stop, reports: reports.clone(), clock: ClockOffset::default(), node }))
+        Ok(Some(Ingress {
+            ports,
+            session: session.clone(),
+            host,
+            tx,
+            events,
+            stop,
+            reports: reports.clone(),
+            clock: ClockOffset::default(),
+            node,
+        }))
     }
 
     /// Until every port has ended: by its producer's end of stream, or by a stop request here.
@@ -182,7 +208,10 @@ impl Ingress {
     pub fn run(mut self) -> Result<(), String> {
         let ran = self.run_ports();
         if let Err(e) = &ran {
-            eprintln!("posewatch: {e}; the link's lane from host(s) {} stops here", self.ports.iter().map(|p| p.from.as_str()).collect::<Vec<_>>().join(", "));
+            eprintln!(
+                "posewatch: {e}; the link's lane from host(s) {} stops here",
+                self.ports.iter().map(|p| p.from.as_str()).collect::<Vec<_>>().join(", ")
+            );
             let mut reports = self.reports.lock().unwrap_or_else(|p| p.into_inner());
             for p in self.ports.iter().filter(|p| !p.ended) {
                 reports[p.report].state = "down";
@@ -200,13 +229,18 @@ impl Ingress {
                 break;
             }
             for k in 0..self.ports.len() {
-                if !self.ports[k].asking && !self.ports[k].ended && self.ports[k].ask_after.is_none_or(|t| Instant::now() >= t) {
+                if !self.ports[k].asking
+                    && !self.ports[k].ended
+                    && self.ports[k].ask_after.is_none_or(|t| Instant::now() >= t)
+                {
                     self.ask(k)?;
                 }
             }
             match self.events.recv_timeout(Duration::from_millis(100)) {
                 // Read in place when it came in one piece (poses do); joined when fragmented.
-                Ok(Event::Answer { port, bytes, asked_ns, got_ns }) => self.answered(port, &bytes.to_bytes(), asked_ns, got_ns)?,
+                Ok(Event::Answer { port, bytes, asked_ns, got_ns }) => {
+                    self.answered(port, &bytes.to_bytes(), asked_ns, got_ns)?
+                }
                 Ok(Event::Done { port, answers }) => {
                     let p = &mut self.ports[port];
                     p.asking = false;
@@ -250,7 +284,12 @@ impl Ingress {
             .callback(move |reply| {
                 done.answers.fetch_add(1, Ordering::Relaxed);
                 if let Ok(sample) = reply.result() {
-                    let _ = tx.send(Event::Answer { port: k, bytes: sample.payload().clone(), asked_ns, got_ns: monotonic_ns() });
+                    let _ = tx.send(Event::Answer {
+                        port: k,
+                        bytes: sample.payload().clone(),
+                        asked_ns,
+                        got_ns: monotonic_ns(),
+                    });
                 }
             })
             .wait()
@@ -272,7 +311,10 @@ impl Ingress {
         p.heard = Some(Instant::now());
         if p.run != head.run {
             if p.run != 0 {
-                eprintln!("posewatch: link: host {} started its run again; `{}` carries on from its first record", p.from, p.name);
+                eprintln!(
+                    "posewatch: link: host {} started its run again; `{}` carries on from its first record",
+                    p.from, p.name
+                );
                 p.next = head.oldest;
             }
             p.run = head.run;
@@ -294,7 +336,10 @@ impl Ingress {
     fn malformed(&mut self, k: usize, e: &str) {
         let p = &mut self.ports[k];
         if p.malformed == 0 {
-            eprintln!("posewatch: link: `{}` from host {}: {e}; skipped, and any more like it counted as malformed", p.name, p.from);
+            eprintln!(
+                "posewatch: link: `{}` from host {}: {e}; skipped, and any more like it counted as malformed",
+                p.name, p.from
+            );
         }
         p.malformed += 1;
     }
@@ -320,13 +365,20 @@ impl Ingress {
             (None, None) => r.data.len(),
         };
         if p.fixed.is_some() && r.data.len() != len {
-            return Err(Fault::Peer(format!("a record of {} bytes where its message type has {len}: another version of posewatch on host {}?", r.data.len(), p.from)));
+            return Err(Fault::Peer(format!(
+                "a record of {} bytes where its message type has {len}: another version of posewatch on host {}?",
+                r.data.len(),
+                p.from
+            )));
         }
         if p.out.is_none() {
             p.open(node, len).map_err(Fault::Here)?;
         }
         if len > p.capacity {
-            return Err(Fault::Peer(format!("a message of {len} bytes after one of {}: the other host's frames changed size", p.capacity)));
+            return Err(Fault::Peer(format!(
+                "a message of {len} bytes after one of {}: the other host's frames changed size",
+                p.capacity
+            )));
         }
         let out = p.out.as_mut().expect("opened");
         let mut loan = out.loan(len).map_err(|e| Fault::Here(e.0))?;
@@ -368,7 +420,12 @@ impl Ingress {
                 (false, Some(since)) => {
                     p.down_s += since.elapsed().as_secs_f64();
                     p.down_since = None;
-                    eprintln!("posewatch: link: `{}` from host {} is back after {:.1} s", p.name, p.from, since.elapsed().as_secs_f64());
+                    eprintln!(
+                        "posewatch: link: `{}` from host {} is back after {:.1} s",
+                        p.name,
+                        p.from,
+                        since.elapsed().as_secs_f64()
+                    );
                 }
                 _ => {}
             }
@@ -385,7 +442,15 @@ impl Ingress {
             r.outages = p.outages;
             r.malformed = p.malformed;
             r.down_s = p.down_s + p.down_since.map_or(0.0, |t| t.elapsed().as_secs_f64());
-            r.state = if p.ended { "ended" } else if p.heard.is_none() { "waiting" } else if p.down_since.is_some() { "down" } else { "up" };
+            r.state = if p.ended {
+                "ended"
+            } else if p.heard.is_none() {
+                "waiting"
+            } else if p.down_since.is_some() {
+                "down"
+            } else {
+                "up"
+            };
             if !p.latency.is_empty() {
                 r.latency_p50_ms = p.latency.value_at_quantile(0.5) as f64 * 1e-6;
                 r.latency_p99_ms = p.latency.value_at_quantile(0.99) as f64 * 1e-6;
@@ -397,7 +462,8 @@ impl Ingress {
 
 impl Port {
     fn open(&mut self, node: &iceoryx2::node::Node<ipc::Svc>, capacity: usize) -> Result<(), String> {
-        self.out = Some(ipc::Out::open(node, &self.specs, capacity).map_err(|e| format!("link: `{}`: {}", self.name, e.0))?);
+        self.out =
+            Some(ipc::Out::open(node, &self.specs, capacity).map_err(|e| format!("link: `{}`: {}", self.name, e.0))?);
         self.capacity = capacity;
         Ok(())
     }

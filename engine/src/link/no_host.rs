@@ -11,7 +11,11 @@ use crate::graph::Graph;
 pub enum HostLink {}
 
 impl HostLink {
-    pub fn start(part: &Graph, _config: &iceoryx2::config::Config, _grace: Duration) -> Result<Option<HostLink>, String> {
+    pub fn start(
+        part: &Graph,
+        _config: &iceoryx2::config::Config,
+        _grace: Duration,
+    ) -> Result<Option<HostLink>, String> {
         let (Some(here), Some(_)) = (part.part_of, part.link_index()) else { return Ok(None) };
         Err(format!(
             "host `{}`: this posewatch was built without the `zenoh` feature (--no-default-features), so it cannot link to the graph's other hosts; build it with the default features to run a graph over several machines",

@@ -54,7 +54,10 @@ impl PartError {
 
 pub fn part(graph: &Graph, host: &str) -> Result<Graph, PartError> {
     let names: Vec<&str> = graph.hosts.iter().map(|h| h.name.as_str()).collect();
-    let here = names.iter().position(|n| *n == host).ok_or_else(|| PartError::new(format!("no host `{host}`: hosts are {}", names.join(", ")), None))?;
+    let here = names
+        .iter()
+        .position(|n| *n == host)
+        .ok_or_else(|| PartError::new(format!("no host `{host}`: hosts are {}", names.join(", ")), None))?;
     if let Some(link) = graph.stages.iter().position(|s| s.name == LINK_KIND).filter(|_| graph.has_hosts()) {
         return Err(PartError::new(format!("a stage named `{LINK_KIND}`: in a graph of several hosts that name is the host's link; rename the stage"), Some(Blame::Stage(link))));
     }
@@ -62,12 +65,19 @@ pub fn part(graph: &Graph, host: &str) -> Result<Graph, PartError> {
     let mut ports = Vec::new();
     for (i, s) in graph.stages.iter().enumerate().filter(|(_, s)| s.host == here) {
         for (p, spec) in s.kind.outputs.iter().enumerate() {
-            let remote: Vec<Consumer> = graph.readers(i, p).into_iter().filter(|c| graph.stages[c.stage].host != here).collect();
+            let remote: Vec<Consumer> =
+                graph.readers(i, p).into_iter().filter(|c| graph.stages[c.stage].host != here).collect();
             if remote.is_empty() {
                 continue;
             }
             let link_hz = crossing_rate(graph, i, p, spec, &remote)?;
-            egress.push(Input { port: ports.len(), from_stage: i, from_port: p, queue: egress_queue(&remote), link_hz });
+            egress.push(Input {
+                port: ports.len(),
+                from_stage: i,
+                from_port: p,
+                queue: egress_queue(&remote),
+                link_hz,
+            });
             ports.push(PortSpec { name: leak(format!("{}.{}", s.name, spec.name)), msg: spec.msg, viewer: false });
         }
     }
@@ -121,7 +131,11 @@ pub fn crossings(graph: &Graph) -> Vec<Crossing> {
     for (i, s) in graph.stages.iter().enumerate().filter(|(_, s)| s.kind.name != LINK_KIND) {
         for (p, spec) in s.kind.outputs.iter().enumerate() {
             for to in graph.reading_hosts(i, p) {
-                out.push(Crossing { key: super::key(&graph.name, &s.name, spec.name), from: graph.hosts[s.host].name.clone(), to });
+                out.push(Crossing {
+                    key: super::key(&graph.name, &s.name, spec.name),
+                    from: graph.hosts[s.host].name.clone(),
+                    to,
+                });
             }
         }
     }
@@ -131,7 +145,10 @@ pub fn crossings(graph: &Graph) -> Vec<Crossing> {
 /// How the link reads a port for the other hosts: as the most demanding of them would (`all`
 /// if any reads every message), so that each gets at least what it asked for.
 fn egress_queue(remote: &[Consumer]) -> Queue {
-    let policy = [QueuePolicy::All, QueuePolicy::Ring, QueuePolicy::Latest].into_iter().find(|p| remote.iter().any(|c| c.queue.policy == *p)).unwrap_or(QueuePolicy::Latest);
+    let policy = [QueuePolicy::All, QueuePolicy::Ring, QueuePolicy::Latest]
+        .into_iter()
+        .find(|p| remote.iter().any(|c| c.queue.policy == *p))
+        .unwrap_or(QueuePolicy::Latest);
     let depth = match policy {
         QueuePolicy::All => LINK_DEPTH,
         _ => remote.iter().map(|c| c.queue.depth).max().unwrap_or(1),
@@ -142,13 +159,28 @@ fn egress_queue(remote: &[Consumer]) -> Queue {
 /// The rate a port crosses at: unbounded for fixed-size messages (poses, bands, statistics)
 /// unless a consumer bounds it; a variable-size one (frames) only when every consumer elsewhere
 /// asks for it with `link_hz`, and only if its message type knows how to travel compressed.
-fn crossing_rate(graph: &Graph, stage: usize, port: usize, spec: &PortSpec, remote: &[Consumer]) -> Result<Option<f64>, PartError> {
-    let rates: Vec<Option<f64>> = remote.iter().map(|c| graph.stages[c.stage].inputs.iter().find(|i| i.port == c.port).and_then(|i| i.link_hz)).collect();
+fn crossing_rate(
+    graph: &Graph,
+    stage: usize,
+    port: usize,
+    spec: &PortSpec,
+    remote: &[Consumer],
+) -> Result<Option<f64>, PartError> {
+    let rates: Vec<Option<f64>> = remote
+        .iter()
+        .map(|c| graph.stages[c.stage].inputs.iter().find(|i| i.port == c.port).and_then(|i| i.link_hz))
+        .collect();
     let from = format!("{}.{}", graph.stages[stage].name, graph.stages[stage].kind.outputs[port].name);
     if spec.msg.fixed_size.is_none() {
         let blame = |c: &Consumer| Some(Blame::Input { stage: c.stage, port: c.port });
         if (spec.msg.codec)().is_none() {
-            return Err(PartError::new(format!("`{from}` ({} messages) is read on another host, but {} messages cannot cross hosts", spec.msg.name, spec.msg.name), blame(&remote[0])));
+            return Err(PartError::new(
+                format!(
+                    "`{from}` ({} messages) is read on another host, but {} messages cannot cross hosts",
+                    spec.msg.name, spec.msg.name
+                ),
+                blame(&remote[0]),
+            ));
         }
         if let Some(c) = remote.iter().zip(&rates).find(|(_, r)| r.is_none()).map(|(c, _)| c) {
             let consumer = &graph.stages[c.stage];

@@ -23,11 +23,21 @@ pub const SILENT: Duration = Duration::from_millis(1500);
 /// no host that shares a port with this one is given nothing and can put nothing here.
 pub fn open(host: &HostDecl, crossings: &[Crossing]) -> Result<zenoh::Session, String> {
     let mut config = zenoh::Config::default();
-    let set = |config: &mut zenoh::Config, key: &str, value: String| config.insert_json5(key, &value).map_err(|e| format!("host `{}`: zenoh setting {key} = {value}: {e}", host.name));
+    let set = |config: &mut zenoh::Config, key: &str, value: String| {
+        config
+            .insert_json5(key, &value)
+            .map_err(|e| format!("host `{}`: zenoh setting {key} = {value}: {e}", host.name))
+    };
     set(&mut config, "mode", "\"peer\"".into())?;
     if let Some(tls) = &host.tls {
         let path = |p: &std::path::Path| serde_json::to_string(&p.display().to_string()).expect("a string");
-        for (key, file) in [("root_ca_certificate", &tls.ca), ("listen_certificate", &tls.cert), ("listen_private_key", &tls.key), ("connect_certificate", &tls.cert), ("connect_private_key", &tls.key)] {
+        for (key, file) in [
+            ("root_ca_certificate", &tls.ca),
+            ("listen_certificate", &tls.cert),
+            ("listen_private_key", &tls.key),
+            ("connect_certificate", &tls.cert),
+            ("connect_private_key", &tls.key),
+        ] {
             set(&mut config, &format!("transport/link/tls/{key}"), path(file))?;
         }
         set(&mut config, "transport/link/tls/enable_mtls", "true".into())?;
@@ -51,8 +61,17 @@ pub fn open(host: &HostDecl, crossings: &[Crossing]) -> Result<zenoh::Session, S
     // A peer's connecting goes on in the background, never waiting at start-up for the other
     // host, and starts again when a link drops; a second apart at most.
     set(&mut config, "connect/exit_on_failure", "false".into())?;
-    set(&mut config, "connect/retry", "{ period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2 }".into())?;
-    zenoh::open(config).wait().map_err(|e| format!("host `{}`: cannot open its zenoh session (listen {:?}, connect {:?}): {e}", host.name, host.listen, host.connect))
+    set(
+        &mut config,
+        "connect/retry",
+        "{ period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2 }".into(),
+    )?;
+    zenoh::open(config).wait().map_err(|e| {
+        format!(
+            "host `{}`: cannot open its zenoh session (listen {:?}, connect {:?}): {e}",
+            host.name, host.listen, host.connect
+        )
+    })
 }
 
 /// What each other host may do with this one, from the ports that cross between them, and
@@ -63,7 +82,12 @@ pub fn open(host: &HostDecl, crossings: &[Crossing]) -> Result<zenoh::Session, S
 fn access_control(here: &str, crossings: &[Crossing]) -> String {
     // Only the hosts this one shares a port with: a crossing between two others gives neither
     // anything here.
-    let mut others: Vec<&str> = crossings.iter().filter(|c| c.from == here || c.to == here).flat_map(|c| [c.from.as_str(), c.to.as_str()]).filter(|h| *h != here).collect();
+    let mut others: Vec<&str> = crossings
+        .iter()
+        .filter(|c| c.from == here || c.to == here)
+        .flat_map(|c| [c.from.as_str(), c.to.as_str()])
+        .filter(|h| *h != here)
+        .collect();
     others.sort();
     others.dedup();
     let (mut rules, mut subjects, mut policies) = (Vec::new(), Vec::new(), Vec::new());
@@ -81,11 +105,26 @@ fn access_control(here: &str, crossings: &[Crossing]) -> String {
         };
         let ids = [
             rule("asks", &["query"], "ingress", sent.iter().map(|c| super::question_key(&c.key, other)).collect()),
-            rule("is-answered", &["reply"], "egress", sent.iter().map(|c| super::question_key(&c.key, other)).collect()),
-            rule("is-offered", &["declare_queryable"], "egress", sent.iter().map(|c| super::questions_of(&c.key)).collect()),
+            rule(
+                "is-answered",
+                &["reply"],
+                "egress",
+                sent.iter().map(|c| super::question_key(&c.key, other)).collect(),
+            ),
+            rule(
+                "is-offered",
+                &["declare_queryable"],
+                "egress",
+                sent.iter().map(|c| super::questions_of(&c.key)).collect(),
+            ),
             rule("is-asked", &["query"], "egress", got.iter().map(|c| super::question_key(&c.key, here)).collect()),
             rule("answers", &["reply"], "ingress", got.iter().map(|c| super::question_key(&c.key, here)).collect()),
-            rule("offers", &["declare_queryable"], "ingress", got.iter().map(|c| super::questions_of(&c.key)).collect()),
+            rule(
+                "offers",
+                &["declare_queryable"],
+                "ingress",
+                got.iter().map(|c| super::questions_of(&c.key)).collect(),
+            ),
         ];
         subjects.push(serde_json::json!({ "id": other, "cert_common_names": [other] }));
         policies.push(serde_json::json!({ "rules": ids.iter().filter(|i| !i.is_empty()).collect::<Vec<_>>(), "subjects": [other] }));
@@ -113,20 +152,46 @@ mod tests {
     /// ground's list lets each post offer and answer its own port, not the other's.
     #[test]
     fn each_host_may_do_what_its_crossings_give_it_and_no_more() {
-        let crossings = [crossing("posewatch/g/pose-a/poses", "post-a", "ground"), crossing("posewatch/g/pose-b/poses", "post-b", "ground")];
+        let crossings = [
+            crossing("posewatch/g/pose-a/poses", "post-a", "ground"),
+            crossing("posewatch/g/pose-b/poses", "post-b", "ground"),
+        ];
         let of = |host: &str| -> serde_json::Value { serde_json::from_str(&access_control(host, &crossings)).unwrap() };
-        let rule = |acl: &serde_json::Value, id: &str| acl["rules"].as_array().unwrap().iter().find(|r| r["id"] == id).map(|r| (r["flows"][0].clone(), r["key_exprs"].clone()));
+        let rule = |acl: &serde_json::Value, id: &str| {
+            acl["rules"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|r| r["id"] == id)
+                .map(|r| (r["flows"][0].clone(), r["key_exprs"].clone()))
+        };
         let a = of("post-a");
         assert_eq!(a["default_permission"], "deny");
         assert_eq!(a["subjects"], serde_json::json!([{ "id": "ground", "cert_common_names": ["ground"] }]));
-        assert_eq!(rule(&a, "ground:asks"), Some((serde_json::json!("ingress"), serde_json::json!(["posewatch/g/pose-a/poses/log/ground"]))));
+        assert_eq!(
+            rule(&a, "ground:asks"),
+            Some((serde_json::json!("ingress"), serde_json::json!(["posewatch/g/pose-a/poses/log/ground"])))
+        );
         assert_eq!(rule(&a, "ground:answers"), None, "the ground produces nothing post-a reads");
         let g = of("ground");
-        assert_eq!(rule(&g, "post-a:answers"), Some((serde_json::json!("ingress"), serde_json::json!(["posewatch/g/pose-a/poses/log/ground"]))));
-        assert_eq!(rule(&g, "post-b:offers"), Some((serde_json::json!("ingress"), serde_json::json!(["posewatch/g/pose-b/poses/log/*"]))));
+        assert_eq!(
+            rule(&g, "post-a:answers"),
+            Some((serde_json::json!("ingress"), serde_json::json!(["posewatch/g/pose-a/poses/log/ground"])))
+        );
+        assert_eq!(
+            rule(&g, "post-b:offers"),
+            Some((serde_json::json!("ingress"), serde_json::json!(["posewatch/g/pose-b/poses/log/*"])))
+        );
         assert_eq!(rule(&g, "post-a:asks"), None, "post-a reads nothing of the ground's");
         let policies = g["policies"].as_array().unwrap();
         assert_eq!(policies.len(), 2);
-        assert!(policies.iter().all(|p| p["rules"].as_array().unwrap().iter().all(|r| r.as_str().unwrap().starts_with(&format!("{}:", p["subjects"][0].as_str().unwrap())))), "{policies:?}");
+        assert!(
+            policies.iter().all(|p| p["rules"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|r| r.as_str().unwrap().starts_with(&format!("{}:", p["subjects"][0].as_str().unwrap())))),
+            "{policies:?}"
+        );
     }
 }

@@ -39,7 +39,11 @@ pub struct Record<'a> {
 }
 
 /// Writes a batch into `out` (reused): the head, then `records`.
-pub fn write_batch<'a>(out: &mut Vec<u8>, head: BatchHead, records: impl Iterator<Item = (u64, &'a Header, u64, &'a [u8])>) {
+pub fn write_batch<'a>(
+    out: &mut Vec<u8>,
+    head: BatchHead,
+    records: impl Iterator<Item = (u64, &'a Header, u64, &'a [u8])>,
+) {
     out.clear();
     out.extend_from_slice(&MAGIC.to_le_bytes());
     out.extend_from_slice(&0u32.to_le_bytes());
@@ -66,22 +70,31 @@ pub fn read_batch(bytes: &[u8]) -> Result<(BatchHead, Vec<Record<'_>>), String> 
     let u32_at = |at: usize| u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes"));
     let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes"));
     if u32_at(0) != MAGIC {
-        return Err(format!("a link batch starting {:02x?}: not posewatch's link format PWL1 (another version on the other host?)", &bytes[..4]));
+        return Err(format!(
+            "a link batch starting {:02x?}: not posewatch's link format PWL1 (another version on the other host?)",
+            &bytes[..4]
+        ));
     }
     let count = u32_at(4) as usize;
-    let head = BatchHead { run: u64_at(8), sent_ns: u64_at(16), held_ns: u64_at(24), oldest: u64_at(32), next: u64_at(40) };
+    let head =
+        BatchHead { run: u64_at(8), sent_ns: u64_at(16), held_ns: u64_at(24), oldest: u64_at(32), next: u64_at(40) };
     let mut records = Vec::with_capacity(count.min(4096));
     let mut at = HEAD;
     for k in 0..count {
         if bytes.len() < at + RECORD_HEAD {
-            return Err(format!("link batch: record {k} of {count} at byte {at} is cut short ({} bytes in all)", bytes.len()));
+            return Err(format!(
+                "link batch: record {k} of {count} at byte {at} is cut short ({} bytes in all)",
+                bytes.len()
+            ));
         }
         let rec = u64_at(at);
         let len = u64_at(at + 8) as usize;
         let taken_ns = u64_at(at + 16);
         let header: Header = bytemuck::pod_read_unaligned(&bytes[at + 24..at + RECORD_HEAD]);
         let start = at + RECORD_HEAD;
-        let end = start.checked_add(len).filter(|&e| e <= bytes.len()).ok_or_else(|| format!("link batch: record {k} at byte {at} says {len} bytes follow, but {} do", bytes.len() - start))?;
+        let end = start.checked_add(len).filter(|&e| e <= bytes.len()).ok_or_else(|| {
+            format!("link batch: record {k} at byte {at} says {len} bytes follow, but {} do", bytes.len() - start)
+        })?;
         records.push(Record { rec, header, taken_ns, data: &bytes[start..end] });
         at = end;
     }

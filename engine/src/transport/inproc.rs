@@ -17,8 +17,8 @@ use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use crate::graph::QueuePolicy;
 use crate::message::Header;
 use crate::stage::StageError;
-use crate::wait::EventFd;
 use crate::transport::ipc::BACKPRESSURE_DEADLINE;
+use crate::wait::EventFd;
 
 struct Slot {
     // u64 words, so that every payload is 8-byte aligned like an iceoryx2 one.
@@ -132,7 +132,9 @@ impl Out {
         // Enough buffers for every queue to be full, each consumer to hold one, and one loan.
         let slots: usize = links.iter().map(|l| l.tx.capacity().unwrap_or(1) + 2).sum::<usize>() + 2;
         let words = capacity.div_ceil(8).max(1);
-        let pool = (0..slots).map(|_| Arc::new(Slot { words: UnsafeCell::new(vec![0u64; words].into_boxed_slice()) })).collect();
+        let pool = (0..slots)
+            .map(|_| Arc::new(Slot { words: UnsafeCell::new(vec![0u64; words].into_boxed_slice()) }))
+            .collect();
         Out { pool, capacity, links, freed: Arc::new(Freed::new()) }
     }
 
@@ -146,7 +148,10 @@ impl Out {
 
     pub fn loan(&mut self, len: usize) -> Result<Loan, StageError> {
         if len > self.capacity {
-            return Err(StageError(format!("cannot loan {len} bytes: this port was opened for at most {}", self.capacity)));
+            return Err(StageError(format!(
+                "cannot loan {len} bytes: this port was opened for at most {}",
+                self.capacity
+            )));
         }
         let deadline = Instant::now() + BACKPRESSURE_DEADLINE;
         loop {
@@ -170,7 +175,10 @@ impl Out {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 self.freed.done();
-                return Err(StageError(format!("no free buffer for {:?}: consumers hold every one", BACKPRESSURE_DEADLINE)));
+                return Err(StageError(format!(
+                    "no free buffer for {:?}: consumers hold every one",
+                    BACKPRESSURE_DEADLINE
+                )));
             }
             std::thread::park_timeout(left);
             self.freed.done();
@@ -179,7 +187,8 @@ impl Out {
 
     pub fn send(&mut self, loan: Loan, header: Header) -> Result<(), StageError> {
         for link in &self.links {
-            let msg = Msg { header, slot: ManuallyDrop::new(loan.slot.clone()), len: loan.len, freed: self.freed.clone() };
+            let msg =
+                Msg { header, slot: ManuallyDrop::new(loan.slot.clone()), len: loan.len, freed: self.freed.clone() };
             match link.policy {
                 QueuePolicy::Latest | QueuePolicy::Ring => {
                     if let Err(TrySendError::Full(msg)) = link.tx.try_send(msg) {
@@ -316,7 +325,10 @@ mod tests {
         let (slept, blocked) = (voluntary_switches() - before, t0.elapsed());
         let held = dropper.join().unwrap();
         assert!(blocked >= Duration::from_millis(250), "a buffer was loaned after {blocked:?}, before one was dropped");
-        assert!(blocked < BACKPRESSURE_DEADLINE, "the loan waited out its deadline ({blocked:?}): the drop did not wake it");
+        assert!(
+            blocked < BACKPRESSURE_DEADLINE,
+            "the loan waited out its deadline ({blocked:?}): the drop did not wake it"
+        );
         assert!(slept < 20, "the waiting loan went to sleep {slept} times in {blocked:?}: it polls");
         // The buffer it got is the one dropped, not one still held or queued.
         assert!(held.iter().all(|m| !Arc::ptr_eq(&m.slot, &loan.slot)));

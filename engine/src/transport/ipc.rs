@@ -56,7 +56,8 @@ pub fn config(prefix: &str, root: &std::path::Path) -> Result<Config, StageError
 /// that: a file. A second call in the same process keeps the first (one run per process).
 fn install_global(config: &Config, root: &std::path::Path) -> Result<(), StageError> {
     let file = root.with_extension("toml");
-    let text = toml::to_string(config).map_err(|e| StageError(format!("cannot write the iceoryx2 configuration: {e}")))?;
+    let text =
+        toml::to_string(config).map_err(|e| StageError(format!("cannot write the iceoryx2 configuration: {e}")))?;
     std::fs::write(&file, text).map_err(|e| StageError(format!("{}: {e}", file.display())))?;
     let path = iceoryx2::prelude::FilePath::new(file.to_string_lossy().as_bytes())
         .map_err(|e| StageError(format!("iceoryx2 config path `{}`: {e:?}", file.display())))?;
@@ -112,7 +113,10 @@ fn service_name(name: &str) -> Result<ServiceName, StageError> {
     ServiceName::new(name).map_err(|e| StageError(format!("service name `{name}`: {e:?}")))
 }
 
-fn open_channel(node: &Node<Svc>, spec: &ChannelSpec) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], Header>, StageError> {
+fn open_channel(
+    node: &Node<Svc>,
+    spec: &ChannelSpec,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], Header>, StageError> {
     node.service_builder(&service_name(&spec.service)?)
         .publish_subscribe::<[u8]>()
         .user_header::<Header>()
@@ -308,7 +312,11 @@ impl Channel {
             .initial_max_slice_len(capacity.max(1))
             .allocation_strategy(AllocationStrategy::Static)
             .max_loaned_samples(2)
-            .backpressure_strategy(if spec.overwrite { BackpressureStrategy::DiscardData } else { BackpressureStrategy::RetryUntilDelivered })
+            .backpressure_strategy(if spec.overwrite {
+                BackpressureStrategy::DiscardData
+            } else {
+                BackpressureStrategy::RetryUntilDelivered
+            })
             .set_backpressure_handler(move |info: &BackpressureInfo| {
                 let left = BACKPRESSURE_DEADLINE.saturating_sub(info.elapsed_time);
                 if left.is_zero() {
@@ -352,7 +360,11 @@ impl Channel {
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Err(StageError(format!("`{}`: {} of its {consumers} consumers answered its hello within {CONNECT_DEADLINE:?}", self.service, self.taken.heard_from())));
+                return Err(StageError(format!(
+                    "`{}`: {} of its {consumers} consumers answered its hello within {CONNECT_DEADLINE:?}",
+                    self.service,
+                    self.taken.heard_from()
+                )));
             }
             self.taken.wait(left);
         }
@@ -422,7 +434,10 @@ impl In {
 
     pub fn recv(&mut self) -> Result<Option<Msg>, StageError> {
         loop {
-            let msg = self.subscriber.receive().map_err(|e| StageError(format!("cannot receive on `{}`: {e:?}", self.service)))?;
+            let msg = self
+                .subscriber
+                .receive()
+                .map_err(|e| StageError(format!("cannot receive on `{}`: {e:?}", self.service)))?;
             match msg {
                 Some(m) if m.user_header().kind == KIND_HELLO => {
                     let _ = self.taken.notify_with_custom_event_id(self.heard);
@@ -463,7 +478,10 @@ impl Bell {
 
     /// Takes every waiting ring, so that the descriptor is quiet until the next one.
     pub fn drain(&self) -> Result<(), StageError> {
-        self.listener.try_wait(|_| {}).map(|_| ()).map_err(|e| StageError(format!("reading the doorbell failed: {e:?}")))
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|e| StageError(format!("reading the doorbell failed: {e:?}")))
     }
 }
 
@@ -474,7 +492,10 @@ pub struct Ringer {
 
 impl Ringer {
     pub fn open(node: &Node<Svc>, name: &str) -> Result<Ringer, StageError> {
-        let notifier = open_doorbell(node, name)?.notifier_builder().create().map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
+        let notifier = open_doorbell(node, name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
         Ok(Ringer { notifier })
     }
 
@@ -502,7 +523,9 @@ impl GoneBoard {
     /// The board of a run of `stages` stages, all running: made by the supervisor before
     /// any stage starts.
     pub fn create(node: &Node<Svc>, stages: usize) -> Result<GoneBoard, StageError> {
-        let mut builder = node.service_builder(&service_name(GONE_SERVICE)?).blackboard_creator::<u32>()
+        let mut builder = node
+            .service_builder(&service_name(GONE_SERVICE)?)
+            .blackboard_creator::<u32>()
             // Every stage reads it, and a restarted one while its dead one is being cleaned up.
             .max_readers(3 * stages + 1)
             .max_nodes(3 * stages + 2);
@@ -510,8 +533,13 @@ impl GoneBoard {
             builder = builder.add::<u8>(k, 0);
         }
         let service = builder.create().map_err(|e| StageError(format!("cannot create `{GONE_SERVICE}`: {e:?}")))?;
-        let writer = service.writer_builder().create().map_err(|e| StageError(format!("cannot write `{GONE_SERVICE}`: {e:?}")))?;
-        let entries = (0..stages as u32).map(|k| writer.entry::<u8>(&k).map_err(|e| StageError(format!("`{GONE_SERVICE}` entry {k}: {e:?}")))).collect::<Result<_, _>>()?;
+        let writer = service
+            .writer_builder()
+            .create()
+            .map_err(|e| StageError(format!("cannot write `{GONE_SERVICE}`: {e:?}")))?;
+        let entries = (0..stages as u32)
+            .map(|k| writer.entry::<u8>(&k).map_err(|e| StageError(format!("`{GONE_SERVICE}` entry {k}: {e:?}"))))
+            .collect::<Result<_, _>>()?;
         Ok(GoneBoard { _service: service, _writer: writer, entries })
     }
 
@@ -533,9 +561,21 @@ pub struct GoneView {
 impl GoneView {
     /// `producers`: the producing stage of each input, in input order.
     pub fn open(node: &Node<Svc>, producers: &[usize]) -> Result<GoneView, StageError> {
-        let service = node.service_builder(&service_name(GONE_SERVICE)?).blackboard_opener::<u32>().open().map_err(|e| StageError(format!("cannot open `{GONE_SERVICE}`: {e:?}")))?;
-        let reader = service.reader_builder().create().map_err(|e| StageError(format!("cannot read `{GONE_SERVICE}`: {e:?}")))?;
-        let entries = producers.iter().map(|&k| reader.entry::<u8>(&(k as u32)).map_err(|e| StageError(format!("`{GONE_SERVICE}` entry {k}: {e:?}")))).collect::<Result<_, _>>()?;
+        let service = node
+            .service_builder(&service_name(GONE_SERVICE)?)
+            .blackboard_opener::<u32>()
+            .open()
+            .map_err(|e| StageError(format!("cannot open `{GONE_SERVICE}`: {e:?}")))?;
+        let reader = service
+            .reader_builder()
+            .create()
+            .map_err(|e| StageError(format!("cannot read `{GONE_SERVICE}`: {e:?}")))?;
+        let entries = producers
+            .iter()
+            .map(|&k| {
+                reader.entry::<u8>(&(k as u32)).map_err(|e| StageError(format!("`{GONE_SERVICE}` entry {k}: {e:?}")))
+            })
+            .collect::<Result<_, _>>()?;
         Ok(GoneView { _service: service, _reader: reader, entries })
     }
 
@@ -561,7 +601,11 @@ const LINK_KEY: u32 = 1 << 20;
 impl HealthBoard {
     /// Made by the supervisor before any stage starts, each entry its stage's index.
     pub fn create(node: &Node<Svc>, stages: usize) -> Result<HealthBoard, StageError> {
-        let mut builder = node.service_builder(&service_name(HEALTH_SERVICE)?).blackboard_creator::<u32>().max_readers(2 * stages + 1).max_nodes(3 * stages + 2);
+        let mut builder = node
+            .service_builder(&service_name(HEALTH_SERVICE)?)
+            .blackboard_creator::<u32>()
+            .max_readers(2 * stages + 1)
+            .max_nodes(3 * stages + 2);
         for k in 0..stages as u32 {
             builder = builder.add::<crate::health::StageHealth>(k, crate::health::StageHealth::starting(k));
         }
@@ -569,10 +613,17 @@ impl HealthBoard {
             builder = builder.add::<crate::health::LinkHealth>(LINK_KEY + k, bytemuck::Zeroable::zeroed());
         }
         let service = builder.create().map_err(|e| StageError(format!("cannot create `{HEALTH_SERVICE}`: {e:?}")))?;
-        let writer = service.writer_builder().create().map_err(|e| StageError(format!("cannot write `{HEALTH_SERVICE}`: {e:?}")))?;
+        let writer = service
+            .writer_builder()
+            .create()
+            .map_err(|e| StageError(format!("cannot write `{HEALTH_SERVICE}`: {e:?}")))?;
         let fail = |k: u32, e: &dyn std::fmt::Debug| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
-        let entries = (0..stages as u32).map(|k| writer.entry::<crate::health::StageHealth>(&k).map_err(|e| fail(k, &e))).collect::<Result<_, _>>()?;
-        let links = (LINK_KEY..LINK_KEY + crate::health::MAX_LINKS as u32).map(|k| writer.entry::<crate::health::LinkHealth>(&k).map_err(|e| fail(k, &e))).collect::<Result<_, _>>()?;
+        let entries = (0..stages as u32)
+            .map(|k| writer.entry::<crate::health::StageHealth>(&k).map_err(|e| fail(k, &e)))
+            .collect::<Result<_, _>>()?;
+        let links = (LINK_KEY..LINK_KEY + crate::health::MAX_LINKS as u32)
+            .map(|k| writer.entry::<crate::health::LinkHealth>(&k).map_err(|e| fail(k, &e)))
+            .collect::<Result<_, _>>()?;
         Ok(HealthBoard { _service: service, _writer: writer, entries, links })
     }
 
@@ -601,13 +652,29 @@ pub struct HealthView {
 
 impl HealthView {
     /// A node of its own, so that the view can live in any thread of a stage process.
-    pub fn open(prefix: &str, root: &std::path::Path, node_name: &str, stages: usize) -> Result<HealthView, StageError> {
+    pub fn open(
+        prefix: &str,
+        root: &std::path::Path,
+        node_name: &str,
+        stages: usize,
+    ) -> Result<HealthView, StageError> {
         let node = self::node(&config(prefix, root)?, node_name)?;
-        let service = node.service_builder(&service_name(HEALTH_SERVICE)?).blackboard_opener::<u32>().open().map_err(|e| StageError(format!("cannot open `{HEALTH_SERVICE}`: {e:?}")))?;
-        let reader = service.reader_builder().create().map_err(|e| StageError(format!("cannot read `{HEALTH_SERVICE}`: {e:?}")))?;
+        let service = node
+            .service_builder(&service_name(HEALTH_SERVICE)?)
+            .blackboard_opener::<u32>()
+            .open()
+            .map_err(|e| StageError(format!("cannot open `{HEALTH_SERVICE}`: {e:?}")))?;
+        let reader = service
+            .reader_builder()
+            .create()
+            .map_err(|e| StageError(format!("cannot read `{HEALTH_SERVICE}`: {e:?}")))?;
         let fail = |k: u32, e: &dyn std::fmt::Debug| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
-        let entries = (0..stages as u32).map(|k| reader.entry::<crate::health::StageHealth>(&k).map_err(|e| fail(k, &e))).collect::<Result<_, _>>()?;
-        let links = (LINK_KEY..LINK_KEY + crate::health::MAX_LINKS as u32).map(|k| reader.entry::<crate::health::LinkHealth>(&k).map_err(|e| fail(k, &e))).collect::<Result<_, _>>()?;
+        let entries = (0..stages as u32)
+            .map(|k| reader.entry::<crate::health::StageHealth>(&k).map_err(|e| fail(k, &e)))
+            .collect::<Result<_, _>>()?;
+        let links = (LINK_KEY..LINK_KEY + crate::health::MAX_LINKS as u32)
+            .map(|k| reader.entry::<crate::health::LinkHealth>(&k).map_err(|e| fail(k, &e)))
+            .collect::<Result<_, _>>()?;
         Ok(HealthView { _node: node, _service: service, _reader: reader, entries, links })
     }
 
@@ -667,7 +734,15 @@ pub(crate) mod tests {
     /// of the plain flavour stay on the thread that made them): it answers the producer's
     /// hello `answer_after` its doorbell rings, then takes one message for each `()` the test
     /// sends it and hands back the message's first byte. The channel closing ends the thread.
-    fn consumer(config: Config, spec: ChannelSpec, depth: usize, answer_after: Duration, take: std::sync::mpsc::Receiver<()>, got: std::sync::mpsc::Sender<u8>, ready: std::sync::mpsc::Sender<()>) {
+    fn consumer(
+        config: Config,
+        spec: ChannelSpec,
+        depth: usize,
+        answer_after: Duration,
+        take: std::sync::mpsc::Receiver<()>,
+        got: std::sync::mpsc::Sender<u8>,
+        ready: std::sync::mpsc::Sender<()>,
+    ) {
         let node = node(&config, "consumer").unwrap();
         let mut input = In::open(&node, &spec, 0, depth).unwrap();
         let bell = Bell::open(&node, &bell_name("c")).unwrap();
@@ -721,7 +796,9 @@ pub(crate) mod tests {
             let (ready_tx, ready_rx) = std::sync::mpsc::channel();
             let consumer = {
                 let config = config.clone();
-                std::thread::spawn(move || consumer(config, Pair::spec(depth), depth, answer_after, take_rx, got_tx, ready_tx))
+                std::thread::spawn(move || {
+                    consumer(config, Pair::spec(depth), depth, answer_after, take_rx, got_tx, ready_tx)
+                })
             };
             ready_rx.recv().unwrap();
             Pair { node: node(&config, "producer").unwrap(), prefix, take_tx, got_rx, ready_rx, consumer }
@@ -759,8 +836,14 @@ pub(crate) mod tests {
         send_byte(&mut out, depth as u8);
         let (slept, blocked) = (voluntary_switches() - before, t0.elapsed());
         taker.join().unwrap();
-        assert!(blocked >= Duration::from_millis(250), "the send into a full queue returned after {blocked:?}, before any message was taken");
-        assert!(blocked < BACKPRESSURE_DEADLINE, "the send waited out its deadline ({blocked:?}): the consumer's take did not wake it");
+        assert!(
+            blocked >= Duration::from_millis(250),
+            "the send into a full queue returned after {blocked:?}, before any message was taken"
+        );
+        assert!(
+            blocked < BACKPRESSURE_DEADLINE,
+            "the send waited out its deadline ({blocked:?}): the consumer's take did not wake it"
+        );
         assert!(slept < 20, "the blocked send went to sleep {slept} times in {blocked:?}: it polls");
         for _ in 0..depth {
             take_tx.send(()).unwrap();
@@ -781,7 +864,8 @@ pub(crate) mod tests {
     #[test]
     fn a_fast_producer_loses_nothing_to_a_consumer_made_before_it() {
         let depth = 2;
-        let Pair { prefix, node, take_tx, got_rx, consumer, ready_rx: _ready } = Pair::start("pwhello", depth, Duration::from_millis(200));
+        let Pair { prefix, node, take_tx, got_rx, consumer, ready_rx: _ready } =
+            Pair::start("pwhello", depth, Duration::from_millis(200));
         // Ten takes, queued up before the producer exists: the consumer takes as fast as it can.
         for _ in 0..10 {
             take_tx.send(()).unwrap();
@@ -799,4 +883,3 @@ pub(crate) mod tests {
         assert!(crate::supervisor::leftovers(&prefix).is_empty());
     }
 }
-

@@ -65,13 +65,17 @@ impl Access {
 
     /// Whether the token came in the query (the browser should then keep it as a cookie).
     pub fn admit(&self, c: &Credentials) -> Result<bool, Refusal> {
-        let host = c.host.ok_or_else(|| Refusal { status: "400 Bad Request", message: "no Host header: HTTP/1.1 needs one".into() })?;
+        let host = c.host.ok_or_else(|| Refusal {
+            status: "400 Bad Request",
+            message: "no Host header: HTTP/1.1 needs one".into(),
+        })?;
         if !self.host_allowed(host) {
             return Err(Refusal { status: "403 Forbidden", message: format!("Host `{host}` is not this dashboard's name: open it by this machine's IP address, or add the name to the dashboard's `hosts`") });
         }
         let Some(token) = self.token.as_deref() else { return Ok(false) };
         let from_query = c.query.split('&').find_map(|kv| kv.strip_prefix("token="));
-        let from_cookie = c.cookie.and_then(|v| v.split(';').find_map(|kv| kv.trim().strip_prefix(COOKIE)?.strip_prefix('=')));
+        let from_cookie =
+            c.cookie.and_then(|v| v.split(';').find_map(|kv| kv.trim().strip_prefix(COOKIE)?.strip_prefix('=')));
         let from_header = c.authorization.and_then(|v| v.trim().strip_prefix("Bearer ")).map(str::trim);
         if from_query.is_some_and(|t| same(t, token)) {
             return Ok(true);
@@ -84,13 +88,17 @@ impl Access {
 
     /// The header that makes a browser keep the token for the page's other requests.
     pub fn cookie_header(&self) -> String {
-        self.token.as_deref().map_or(String::new(), |t| format!("Set-Cookie: {COOKIE}={t}; Path=/; HttpOnly; SameSite=Strict\r\n"))
+        self.token
+            .as_deref()
+            .map_or(String::new(), |t| format!("Set-Cookie: {COOKIE}={t}; Path=/; HttpOnly; SameSite=Strict\r\n"))
     }
 
     fn host_allowed(&self, host: &str) -> bool {
         let name = strip_port(host);
         let bare = name.trim_start_matches('[').trim_end_matches(']');
-        bare.parse::<IpAddr>().is_ok() || bare.eq_ignore_ascii_case("localhost") || self.hosts.iter().any(|h| h.eq_ignore_ascii_case(bare))
+        bare.parse::<IpAddr>().is_ok()
+            || bare.eq_ignore_ascii_case("localhost")
+            || self.hosts.iter().any(|h| h.eq_ignore_ascii_case(bare))
     }
 }
 
@@ -125,7 +133,9 @@ fn read_token(path: &Path) -> Result<String, String> {
 fn make_token() -> Result<String, String> {
     use std::io::Read;
     let mut bytes = [0u8; 16];
-    std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut bytes)).map_err(|e| format!("cannot make the dashboard's token from /dev/urandom: {e}; give one in token_file"))?;
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut bytes))
+        .map_err(|e| format!("cannot make the dashboard's token from /dev/urandom: {e}; give one in token_file"))?;
     Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
@@ -140,13 +150,24 @@ mod tests {
     #[test]
     fn hosts_are_addresses_localhost_or_names_given() {
         let a = Access::new("127.0.0.1:8080".parse().unwrap(), None, &["Field-Laptop.local".into()]).unwrap();
-        for ok in ["127.0.0.1:8080", "192.168.1.20:8080", "[::1]:8080", "[fe80::1]", "localhost:8080", "LOCALHOST", "field-laptop.local:8080"] {
+        for ok in [
+            "127.0.0.1:8080",
+            "192.168.1.20:8080",
+            "[::1]:8080",
+            "[fe80::1]",
+            "localhost:8080",
+            "LOCALHOST",
+            "field-laptop.local:8080",
+        ] {
             assert!(a.admit(&creds(ok, "", None)).is_ok(), "{ok}");
         }
         for bad in ["evil.example:8080", "127.0.0.1.evil.example", "localhost.evil:8080", "field-laptop.local.evil"] {
             assert_eq!(a.admit(&creds(bad, "", None)).err().map(|r| r.status), Some("403 Forbidden"), "{bad}");
         }
-        assert_eq!(a.admit(&Credentials { host: None, query: "", cookie: None, authorization: None }).err().map(|r| r.status), Some("400 Bad Request"));
+        assert_eq!(
+            a.admit(&Credentials { host: None, query: "", cookie: None, authorization: None }).err().map(|r| r.status),
+            Some("400 Bad Request")
+        );
     }
 
     #[test]
@@ -159,12 +180,20 @@ mod tests {
         assert_eq!(a.admit(&creds("10.0.0.2:8080", &query, None)).ok(), Some(true));
         assert_eq!(a.admit(&creds("10.0.0.2:8080", "", Some(&cookie))).ok(), Some(false));
         let bearer = format!("Bearer {token}");
-        assert_eq!(a.admit(&Credentials { host: Some("10.0.0.2"), query: "", cookie: None, authorization: Some(&bearer) }).ok(), Some(false));
+        assert_eq!(
+            a.admit(&Credentials { host: Some("10.0.0.2"), query: "", cookie: None, authorization: Some(&bearer) })
+                .ok(),
+            Some(false)
+        );
         // The last digit changed to one it is not: a fixed `0` would be right one run in 16.
         let last = if token.ends_with('0') { '1' } else { '0' };
         let wrong = format!("token={}{last}", &token[..31]);
         for (q, c) in [("", None), (wrong.as_str(), None), ("", Some("posewatch_token=abc")), ("token=", None)] {
-            assert_eq!(a.admit(&creds("10.0.0.2:8080", q, c)).err().map(|r| r.status), Some("401 Unauthorized"), "{q} {c:?}");
+            assert_eq!(
+                a.admit(&creds("10.0.0.2:8080", q, c)).err().map(|r| r.status),
+                Some("401 Unauthorized"),
+                "{q} {c:?}"
+            );
         }
         let other = Access::new("0.0.0.0:8080".parse().unwrap(), None, &[]).unwrap();
         assert_ne!(other.token(), a.token(), "each run makes its own");

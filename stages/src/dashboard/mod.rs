@@ -83,7 +83,13 @@ pub struct Seen {
 
 impl State {
     pub fn seen(&self) -> Seen {
-        Seen { sample: self.received, stats: self.stats_version, health: self.health_version, preview: self.preview.version, ended: self.ended }
+        Seen {
+            sample: self.received,
+            stats: self.stats_version,
+            health: self.health_version,
+            preview: self.preview.version,
+            ended: self.ended,
+        }
     }
 }
 
@@ -138,7 +144,8 @@ impl Board {
     /// Waits until the state differs from `seen`, or `timeout` passes; the state either way.
     pub fn wait_past(&self, seen: Seen, timeout: Duration) -> MutexGuard<'_, State> {
         let guard = self.lock();
-        let (guard, _) = self.changed.wait_timeout_while(guard, timeout, |s| s.seen() == seen).unwrap_or_else(|e| e.into_inner());
+        let (guard, _) =
+            self.changed.wait_timeout_while(guard, timeout, |s| s.seen() == seen).unwrap_or_else(|e| e.into_inner());
         guard
     }
 }

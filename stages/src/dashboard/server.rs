@@ -65,15 +65,31 @@ struct Shared {
 impl Server {
     /// Listens on `listen` (`HOST:PORT`; port 0 takes a free one) and serves `board` to whom
     /// `access` admits.
-    pub fn start(listen: &str, access: Access, board: Arc<Board>, feed: HealthFeed, graph: String) -> Result<Server, String> {
+    pub fn start(
+        listen: &str,
+        access: Access,
+        board: Arc<Board>,
+        feed: HealthFeed,
+        graph: String,
+    ) -> Result<Server, String> {
         let listener = TcpListener::bind(listen).map_err(|e| format!("listen = \"{listen}\": cannot listen there: {e} (another run's dashboard? give another port, or port 0 for any free one)"))?;
         listener.set_nonblocking(true).map_err(|e| format!("listen = \"{listen}\": {e}"))?;
         let addr = listener.local_addr().map_err(|e| format!("listen = \"{listen}\": {e}"))?;
         let stop = Arc::new(AtomicBool::new(false));
         let clients = Arc::new(AtomicUsize::new(0));
-        let shared = Arc::new(Shared { board, names: feed.names.clone(), graph, access, clients: clients.clone(), streams: AtomicUsize::new(0) });
+        let shared = Arc::new(Shared {
+            board,
+            names: feed.names.clone(),
+            graph,
+            access,
+            clients: clients.clone(),
+            streams: AtomicUsize::new(0),
+        });
         let flag = stop.clone();
-        let accept = std::thread::Builder::new().name("dashboard".into()).spawn(move || accept_loop(listener, shared, feed, flag)).map_err(|e| format!("cannot start the dashboard's thread: {e}"))?;
+        let accept = std::thread::Builder::new()
+            .name("dashboard".into())
+            .spawn(move || accept_loop(listener, shared, feed, flag))
+            .map_err(|e| format!("cannot start the dashboard's thread: {e}"))?;
         Ok(Server { addr, stop, clients, accept: Some(accept) })
     }
 
@@ -210,9 +226,22 @@ pub fn parse_head(bytes: &[u8]) -> Result<Option<Request>, String> {
             }
             let target = req.path.unwrap_or("/");
             let (path, query) = target.split_once('?').unwrap_or((target, ""));
-            let header = |name: &str| req.headers.iter().find(|h| h.name.eq_ignore_ascii_case(name)).and_then(|h| std::str::from_utf8(h.value).ok()).map(|v| v.trim().to_string());
+            let header = |name: &str| {
+                req.headers
+                    .iter()
+                    .find(|h| h.name.eq_ignore_ascii_case(name))
+                    .and_then(|h| std::str::from_utf8(h.value).ok())
+                    .map(|v| v.trim().to_string())
+            };
             let last_event_id = header("last-event-id").and_then(|v| v.parse().ok());
-            Ok(Some(Request { path: path.to_string(), query: query.to_string(), last_event_id, host: header("host"), cookie: header("cookie"), authorization: header("authorization") }))
+            Ok(Some(Request {
+                path: path.to_string(),
+                query: query.to_string(),
+                last_event_id,
+                host: header("host"),
+                cookie: header("cookie"),
+                authorization: header("authorization"),
+            }))
         }
         Ok(httparse::Status::Partial) => Ok(None),
         Err(e) => Err(format!("not an HTTP request: {e}")),
@@ -229,7 +258,12 @@ fn serve(mut stream: TcpStream, shared: &Shared) {
             return;
         }
     };
-    let credentials = Credentials { host: req.host.as_deref(), query: &req.query, cookie: req.cookie.as_deref(), authorization: req.authorization.as_deref() };
+    let credentials = Credentials {
+        host: req.host.as_deref(),
+        query: &req.query,
+        cookie: req.cookie.as_deref(),
+        authorization: req.authorization.as_deref(),
+    };
     let token_in_query = match shared.access.admit(&credentials) {
         Ok(q) => q,
         Err(r) => {
@@ -245,7 +279,12 @@ fn serve(mut stream: TcpStream, shared: &Shared) {
         "/events" => {
             if shared.streams.fetch_add(1, Ordering::SeqCst) >= MAX_STREAMS {
                 shared.streams.fetch_sub(1, Ordering::SeqCst);
-                let _ = reply(&stream, "503 Service Unavailable", "text/plain", format!("{MAX_STREAMS} live streams are open on this dashboard already\n").as_bytes());
+                let _ = reply(
+                    &stream,
+                    "503 Service Unavailable",
+                    "text/plain",
+                    format!("{MAX_STREAMS} live streams are open on this dashboard already\n").as_bytes(),
+                );
                 return;
             }
             let streamed = stream_events(&mut stream, shared, after(&req));
@@ -263,7 +302,9 @@ fn serve(mut stream: TcpStream, shared: &Shared) {
 
 /// The last id a returning browser had: its header, else `?after=ID`.
 fn after(req: &Request) -> u64 {
-    req.last_event_id.or_else(|| req.query.split('&').find_map(|kv| kv.strip_prefix("after=")).and_then(|v| v.parse().ok())).unwrap_or(0)
+    req.last_event_id
+        .or_else(|| req.query.split('&').find_map(|kv| kv.strip_prefix("after=")).and_then(|v| v.parse().ok()))
+        .unwrap_or(0)
 }
 
 fn reply(stream: &TcpStream, status: &str, kind: &str, body: &[u8]) -> std::io::Result<()> {
@@ -303,7 +344,8 @@ fn stream_events(stream: &mut TcpStream, shared: &Shared, after: u64) -> std::io
             if let Some(last) = fresh.last() {
                 seen.sample = last.id;
             }
-            let stats = (seen.stats != s.stats_version).then(|| s.stats.map(|(st, made)| events::stats(&st, made))).flatten();
+            let stats =
+                (seen.stats != s.stats_version).then(|| s.stats.map(|(st, made)| events::stats(&st, made))).flatten();
             let health = (seen.health != s.health_version).then(|| events::health(&shared.names, &s.health, &s.links));
             let frame = (seen.preview != s.preview.version).then(|| events::frame(&s.preview));
             (seen.stats, seen.health, seen.preview) = (s.stats_version, s.health_version, s.preview.version);
@@ -348,7 +390,9 @@ fn jpeg(board: &Board) -> Option<Vec<u8>> {
         }
         (p.version, p.width, p.height, p.channels, p.pixels.clone())
     };
-    let bytes = encode_jpeg(w, h, channels, &pixels).map_err(|e| eprintln!("dashboard: cannot make the preview's JPEG: {e}")).ok()?;
+    let bytes = encode_jpeg(w, h, channels, &pixels)
+        .map_err(|e| eprintln!("dashboard: cannot make the preview's JPEG: {e}"))
+        .ok()?;
     let mut s = board.lock();
     if s.preview.version == version {
         s.preview.jpeg = bytes.clone();

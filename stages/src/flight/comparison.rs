@@ -239,7 +239,10 @@ impl<T: Sample> Series<T> {
 impl QuadTrack {
     /// The track kept in files in `dir` (see [`Series::in_files`]).
     pub fn in_files(dir: &Path, carry_on: bool) -> Result<Self, String> {
-        Ok(QuadTrack { attitude: Series::in_files(dir, "attitude", carry_on)?, position: Series::in_files(dir, "position", carry_on)? })
+        Ok(QuadTrack {
+            attitude: Series::in_files(dir, "attitude", carry_on)?,
+            position: Series::in_files(dir, "position", carry_on)?,
+        })
     }
 
     /// Adds an attitude (roll, pitch, yaw in rad) at `t`; out-of-order samples are dropped.
@@ -310,7 +313,12 @@ pub fn with_motion(obs: &mut [Observation]) {
 impl Observation {
     /// A pose whose motion is not known (yet): still.
     pub fn still(t_s: f64, camera_board: Isometry3<f64>, cov: Matrix6<f64>) -> Observation {
-        Observation { t_s, camera_board, cov, motion: Motion { before: camera_board, after: camera_board, t_before: t_s, t_after: t_s } }
+        Observation {
+            t_s,
+            camera_board,
+            cov,
+            motion: Motion { before: camera_board, after: camera_board, t_before: t_s, t_after: t_s },
+        }
     }
 }
 
@@ -382,7 +390,12 @@ impl Motion {
     /// frame (rad/s), the rotation on the right as the fit's residuals turn it.
     pub fn board_rates(&self) -> Option<(Vector3<f64>, Vector3<f64>)> {
         let span = self.t_after - self.t_before;
-        (span > 0.0).then(|| ((self.after.translation.vector - self.before.translation.vector) / span, (self.before.rotation.inverse() * self.after.rotation).scaled_axis() / span))
+        (span > 0.0).then(|| {
+            (
+                (self.after.translation.vector - self.before.translation.vector) / span,
+                (self.before.rotation.inverse() * self.after.rotation).scaled_axis() / span,
+            )
+        })
     }
 }
 
@@ -394,7 +407,13 @@ pub fn error_cov(sigma: &[f64; 6], pose_cov: &[f64; 36]) -> Matrix6<f64> {
     let s: [f64; 6] = std::array::from_fn(|k| if k < 3 { sigma[k] } else { sigma[k].to_radians() });
     Matrix6::from_fn(|a, b| {
         let (va, vb) = (c[(a, a)], c[(b, b)]);
-        let corr = if a == b { 1.0 } else if va > 0.0 && vb > 0.0 { (c[(a, b)] / (va * vb).sqrt()).clamp(-1.0, 1.0) } else { 0.0 };
+        let corr = if a == b {
+            1.0
+        } else if va > 0.0 && vb > 0.0 {
+            (c[(a, b)] / (va * vb).sqrt()).clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
         s[a] * s[b] * corr
     })
 }
@@ -425,7 +444,12 @@ fn euler_jacobian(rpy: [f64; 3]) -> Matrix3<f64> {
 /// the camera's error (translation in the camera frame; rotation on the right, in the board
 /// frame), to first order: the board's rotation error moves the body's origin through the
 /// mount's lever arm, and turns the body by the mount's rotation of it.
-pub fn propagate(cov: &Matrix6<f64>, camera_board: &Isometry3<f64>, launch_camera: &Isometry3<f64>, mount: &Isometry3<f64>) -> Matrix6<f64> {
+pub fn propagate(
+    cov: &Matrix6<f64>,
+    camera_board: &Isometry3<f64>,
+    launch_camera: &Isometry3<f64>,
+    mount: &Isometry3<f64>,
+) -> Matrix6<f64> {
     let r_lc = launch_camera.rotation.to_rotation_matrix().into_inner();
     let r_cb = camera_board.rotation.to_rotation_matrix().into_inner();
     let r_m = mount.rotation.to_rotation_matrix().into_inner();
@@ -446,16 +470,33 @@ pub fn propagate(cov: &Matrix6<f64>, camera_board: &Isometry3<f64>, launch_camer
 /// T_launch_camera moves the camera-derived pose ([`sensitivity`]), and reading the drone's
 /// samples at the camera's time misses what it did between them ([`association`]). A
 /// perfect drone deviates by all three.
-pub fn deviation(o: &Observation, k: f64, offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<Deviation> {
+pub fn deviation(
+    o: &Observation,
+    k: f64,
+    offset: &Offset,
+    quad: &QuadTrack,
+    mount: &Isometry3<f64>,
+    hold: Hold,
+) -> Option<Deviation> {
     let (d, c) = poses_at(o, offset, quad, mount, hold)?;
     let deviation = difference(&d, &c);
     let (rate, curve) = o.motion.rates(&o.camera_board, o.t_s, &offset.launch_camera, mount);
     let s = sensitivity(o, offset, mount, &rate);
     let a = association(o, offset, quad, hold, &rate, &curve);
-    let cov = propagate(&o.cov, &o.camera_board, &offset.launch_camera, mount) + s * offset.cov * s.transpose() + Matrix6::from_diagonal(&a.into());
-    let sigma: [f64; 6] = std::array::from_fn(|i| cov[(i, i)].max(0.0).sqrt() * if i < 3 { 1.0 } else { 1f64.to_degrees() });
+    let cov = propagate(&o.cov, &o.camera_board, &offset.launch_camera, mount)
+        + s * offset.cov * s.transpose()
+        + Matrix6::from_diagonal(&a.into());
+    let sigma: [f64; 6] =
+        std::array::from_fn(|i| cov[(i, i)].max(0.0).sqrt() * if i < 3 { 1.0 } else { 1f64.to_degrees() });
     let band = sigma.map(|s| s * k);
-    Some(Deviation { drone: d, camera: c, deviation, band, sigma, inside: std::array::from_fn(|i| deviation[i].abs() <= band[i]) })
+    Some(Deviation {
+        drone: d,
+        camera: c,
+        deviation,
+        band,
+        sigma,
+        inside: std::array::from_fn(|i| deviation[i].abs() <= band[i]),
+    })
 }
 
 /// The times the drone's attitude and position are read at for a camera time `t`.
@@ -465,7 +506,13 @@ fn stream_times(t: f64, offset: &Offset) -> (f64, f64) {
 }
 
 /// The drone's estimate and the camera-derived body pose of one sample, as six numbers each.
-fn poses_at(o: &Observation, offset: &Offset, quad: &QuadTrack, mount: &Isometry3<f64>, hold: Hold) -> Option<([f64; 6], [f64; 6])> {
+fn poses_at(
+    o: &Observation,
+    offset: &Offset,
+    quad: &QuadTrack,
+    mount: &Isometry3<f64>,
+    hold: Hold,
+) -> Option<([f64; 6], [f64; 6])> {
     let (ta, tp) = stream_times(o.t_s, offset);
     let drone = quad.at_streams(ta, tp, hold)?;
     Some((six(&drone), six(&(offset.launch_camera * o.camera_board * mount.inverse()))))
@@ -489,7 +536,14 @@ pub const RATE_SPAN_S: f64 = 0.1;
 /// rate times it ([`crate::flight::offsets::stamp_jitter_s`]).
 /// It is a size, not a random error: as a variance it is what the verdict must take out of
 /// the deviation's, beside the camera's.
-fn association(o: &Observation, offset: &Offset, quad: &QuadTrack, hold: Hold, rate: &[f64; 6], curve: &[f64; 6]) -> [f64; 6] {
+fn association(
+    o: &Observation,
+    offset: &Offset,
+    quad: &QuadTrack,
+    hold: Hold,
+    rate: &[f64; 6],
+    curve: &[f64; 6],
+) -> [f64; 6] {
     let (ta, tp) = stream_times(o.t_s, offset);
     let (Some(att), Some(pos)) = (quad.attitude.around(ta), quad.position.around(tp)) else { return [0.0; 6] };
     std::array::from_fn(|i| {
@@ -632,7 +686,10 @@ mod tests {
             let mut draws = Vec::with_capacity(n);
             for _ in 0..n {
                 let z = l * nalgebra::Vector6::from_fn(|_, _| rng.normal());
-                let perturbed = Isometry3::from_parts(Translation3::from(camera_board.translation.vector + Vector3::new(z[0], z[1], z[2])), camera_board.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(z[3], z[4], z[5])));
+                let perturbed = Isometry3::from_parts(
+                    Translation3::from(camera_board.translation.vector + Vector3::new(z[0], z[1], z[2])),
+                    camera_board.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(z[3], z[4], z[5])),
+                );
                 let body = launch_camera * perturbed * mount.inverse();
                 let (r, p, y) = body.rotation.euler_angles();
                 let w = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
@@ -641,7 +698,11 @@ mod tests {
             }
             for a in 0..6 {
                 let var = draws.iter().map(|d| d[a] * d[a]).sum::<f64>() / n as f64;
-                assert!((var / want[(a, a)] - 1.0).abs() < 0.05, "yaw {yaw}: dimension {a}: Monte Carlo {var:.4e}, propagated {:.4e}", want[(a, a)]);
+                assert!(
+                    (var / want[(a, a)] - 1.0).abs() < 0.05,
+                    "yaw {yaw}: dimension {a}: Monte Carlo {var:.4e}, propagated {:.4e}",
+                    want[(a, a)]
+                );
             }
         }
     }
@@ -681,6 +742,10 @@ mod tests {
             assert!((yaw - (10.0 * t + 0.5 * sign)).abs() < 1e-6, "at {t}: yaw {yaw}");
         }
         let mid = q.at(1.01, Hold::Linear).unwrap();
-        assert!((mid.translation.x - 1.01).abs() < 1e-9, "the line averages the two errors away: {}", mid.translation.x);
+        assert!(
+            (mid.translation.x - 1.01).abs() < 1e-9,
+            "the line averages the two errors away: {}",
+            mid.translation.x
+        );
     }
 }

@@ -11,7 +11,11 @@ use crate::maths::geometry::{pose, six};
 
 /// Parses `X,Y,Z,ROLL,PITCH,YAW` (m, deg): the `--board-mount` form.
 pub fn parse_pose(s: &str) -> Result<Isometry3<f64>, String> {
-    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("`{s}`: expected X,Y,Z,ROLL,PITCH,YAW in metres and degrees"))?;
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("`{s}`: expected X,Y,Z,ROLL,PITCH,YAW in metres and degrees"))?;
     if v.len() != 6 || v.iter().any(|x| !x.is_finite()) {
         return Err(format!("`{s}`: expected six numbers X,Y,Z,ROLL,PITCH,YAW in metres and degrees"));
     }
@@ -24,7 +28,10 @@ pub fn format_pose(p: &Isometry3<f64>) -> String {
 
 /// The drone's pose from MAVLink's NED position (m) and roll, pitch, yaw (rad).
 pub fn body_pose(ned: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::from(Vector3::from(ned)), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]))
+    Isometry3::from_parts(
+        Translation3::from(Vector3::from(ned)),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
 }
 
 #[cfg(test)]

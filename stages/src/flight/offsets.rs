@@ -59,7 +59,11 @@ impl ClockEvidence {
             return None;
         }
         let others: Vec<String> = self.competing_s.iter().flatten().map(|t| format!("{t:+.3} s")).collect();
-        let competing = if others.is_empty() { String::new() } else { format!("; other offsets fit nearly as well: {}", others.join(", ")) };
+        let competing = if others.is_empty() {
+            String::new()
+        } else {
+            format!("; other offsets fit nearly as well: {}", others.join(", "))
+        };
         Some(format!(
             "the flight's motion does not pin the clock down (σ {:.0} ms{competing}): the drone's own error outweighs what its motion shows over the offsets tried. Stamp both on one clock (--clock shared), or begin the flight with a short sharp manoeuvre the camera sees (a tilt of 20° and back, as the seed's)",
             1e3 * self.sigma_s()
@@ -155,7 +159,14 @@ pub(crate) const STEP: [f64; 8] = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-4, 1e-
 
 /// The scaled disagreement of one observation under T_launch_camera `lc`, attitude read at
 /// its time + `dt`, position `lag` later; None without telemetry there.
-fn disagreement(o: &Observation, quad: &QuadTrack, mount: &Isometry3<f64>, lc: &Isometry3<f64>, dt: f64, lag: f64) -> Option<[f64; 6]> {
+fn disagreement(
+    o: &Observation,
+    quad: &QuadTrack,
+    mount: &Isometry3<f64>,
+    lc: &Isometry3<f64>,
+    dt: f64,
+    lag: f64,
+) -> Option<[f64; 6]> {
     let t = o.t_s + dt;
     let lb = quad.at_streams(t, t + lag, Hold::Linear)?;
     let cam = lc * o.camera_board;
@@ -168,7 +179,11 @@ fn disagreement(o: &Observation, quad: &QuadTrack, mount: &Isometry3<f64>, lc: &
 /// The displacement: rotation vector (turned on the right), translation, clock offset, lag.
 impl Problem for Fit<'_> {
     fn steps(&self) -> &[f64] {
-        if self.hold_clock { &STEP[..6] } else { &STEP }
+        if self.hold_clock {
+            &STEP[..6]
+        } else {
+            &STEP
+        }
     }
 
     /// Six residuals per observation (zeros for one without telemetry at its time: the set
@@ -190,12 +205,17 @@ impl Problem for Fit<'_> {
 /// mean of T_launch_body·mount·T_camera_board⁻¹ over the pairs, the translation the mean that
 /// rotation leaves. None if no observation has telemetry at its time.
 pub fn closed_form(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, dt: f64) -> Option<Isometry3<f64>> {
-    let cands: Vec<(Isometry3<f64>, &Observation)> = obs.iter().filter_map(|o| Some((quad.at(o.t_s + dt, Hold::Linear)? * mount, o))).collect();
+    let cands: Vec<(Isometry3<f64>, &Observation)> =
+        obs.iter().filter_map(|o| Some((quad.at(o.t_s + dt, Hold::Linear)? * mount, o))).collect();
     if cands.is_empty() {
         return None;
     }
-    let q = quaternion_mean(&cands.iter().map(|(lb, o)| lb.rotation * o.camera_board.rotation.inverse()).collect::<Vec<_>>())?;
-    let t = cands.iter().map(|(lb, o)| lb.translation.vector - q * o.camera_board.translation.vector).sum::<Vector3<f64>>() / cands.len() as f64;
+    let q = quaternion_mean(
+        &cands.iter().map(|(lb, o)| lb.rotation * o.camera_board.rotation.inverse()).collect::<Vec<_>>(),
+    )?;
+    let t =
+        cands.iter().map(|(lb, o)| lb.translation.vector - q * o.camera_board.translation.vector).sum::<Vector3<f64>>()
+            / cands.len() as f64;
     Some(Isometry3::from_parts(Translation3::from(t), q))
 }
 
@@ -205,12 +225,14 @@ pub fn closed_form(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>
 fn profile(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, grid: &[f64]) -> Vec<[f64; 6]> {
     grid.iter()
         .map(|&dt| match closed_form(obs, quad, mount, dt) {
-            Some(lc) => obs.iter().filter_map(|o| disagreement(o, quad, mount, &lc, dt, 0.0)).fold([0.0; 6], |mut c, r| {
-                for k in 0..6 {
-                    c[k] += r[k] * r[k];
-                }
-                c
-            }),
+            Some(lc) => {
+                obs.iter().filter_map(|o| disagreement(o, quad, mount, &lc, dt, 0.0)).fold([0.0; 6], |mut c, r| {
+                    for k in 0..6 {
+                        c[k] += r[k] * r[k];
+                    }
+                    c
+                })
+            }
             None => [f64::INFINITY; 6],
         })
         .collect()
@@ -219,7 +241,9 @@ fn profile(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, grid: 
 /// The indices of the local minima of `cost`, lowest first.
 fn minima(cost: &[f64]) -> Vec<usize> {
     let n = cost.len();
-    let mut m: Vec<usize> = (0..n).filter(|&k| cost[k].is_finite() && (k == 0 || cost[k] <= cost[k - 1]) && (k + 1 == n || cost[k] < cost[k + 1])).collect();
+    let mut m: Vec<usize> = (0..n)
+        .filter(|&k| cost[k].is_finite() && (k == 0 || cost[k] <= cost[k - 1]) && (k + 1 == n || cost[k] < cost[k + 1]))
+        .collect();
     m.sort_by(|&a, &b| cost[a].total_cmp(&cost[b]));
     m
 }
@@ -240,18 +264,26 @@ pub fn stamp_jitter_s(obs: &[Observation]) -> f64 {
         return 0.0;
     }
     let period = median(gaps.clone());
-    let spread: Vec<f64> = gaps.iter().filter(|d| (**d - period).abs() < 0.5 * period).map(|d| (d - period).abs()).collect();
+    let spread: Vec<f64> =
+        gaps.iter().filter(|d| (**d - period).abs() < 0.5 * period).map(|d| (d - period).abs()).collect();
     1.4826 * median(spread) / std::f64::consts::SQRT_2
 }
 
 pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, clock: Clock) -> Result<Offset, String> {
     if obs.len() < 10 {
-        return Err(format!("{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)", obs.len()));
+        return Err(format!(
+            "{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)",
+            obs.len()
+        ));
     }
-    let none = || "no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?".to_string();
+    let none = || {
+        "no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?"
+            .to_string()
+    };
     let (fit, d, profiled) = match clock {
         Clock::Held(dt) => {
-            let used: Vec<Observation> = obs.iter().filter(|o| quad.at(o.t_s + dt, Hold::Linear).is_some()).copied().collect();
+            let used: Vec<Observation> =
+                obs.iter().filter(|o| quad.at(o.t_s + dt, Hold::Linear).is_some()).copied().collect();
             let base = (used.len() >= 10).then(|| closed_form(&used, quad, mount, dt)).flatten().ok_or_else(none)?;
             let fit = Fit { obs: used, quad, mount, base, base_dt: dt, hold_clock: true, residual_sigma: 1.0 };
             let (d, _, _) = minimize(&fit, 100)?;
@@ -264,19 +296,21 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, c
     let mut r = Vec::new();
     fit.residuals(&d, &mut r);
     let mut cov = fit_covariance(&fit, &j, &r);
-    let clock = profiled.map(|(grid, cost)| read_profile(&fit, &d, &j, &r, &grid, &cost)).map(|(profile_sigma_s, competing_s, range_s)| {
-        let e = ClockEvidence { local_sigma_s: cov[(6, 6)].max(0.0).sqrt(), profile_sigma_s, competing_s, range_s };
-        // The band carries the wider σ: the clock's row and column scaled to it.
-        let k = if e.local_sigma_s > 0.0 { e.sigma_s() / e.local_sigma_s } else { 1.0 };
-        for j in 0..8 {
-            cov[(6, j)] *= k;
-            cov[(j, 6)] *= k;
-        }
-        if e.local_sigma_s == 0.0 {
-            cov[(6, 6)] = e.sigma_s().powi(2);
-        }
-        e
-    });
+    let clock = profiled.map(|(grid, cost)| read_profile(&fit, &d, &j, &r, &grid, &cost)).map(
+        |(profile_sigma_s, competing_s, range_s)| {
+            let e = ClockEvidence { local_sigma_s: cov[(6, 6)].max(0.0).sqrt(), profile_sigma_s, competing_s, range_s };
+            // The band carries the wider σ: the clock's row and column scaled to it.
+            let k = if e.local_sigma_s > 0.0 { e.sigma_s() / e.local_sigma_s } else { 1.0 };
+            for j in 0..8 {
+                cov[(6, j)] *= k;
+                cov[(j, 6)] *= k;
+            }
+            if e.local_sigma_s == 0.0 {
+                cov[(6, 6)] = e.sigma_s().powi(2);
+            }
+            e
+        },
+    );
     let (mut se_m, mut se_r, mut n) = (0.0, 0.0, 0usize);
     for o in obs {
         if let Some(r) = disagreement(o, quad, mount, &launch_camera, time_offset_s, position_lag_s) {
@@ -286,18 +320,36 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, c
         }
     }
     let n_f = n.max(1) as f64;
-    Ok(Offset { launch_camera, time_offset_s, position_lag_s, rms_m: (se_m / n_f).sqrt(), rms_deg: (se_r / n_f).sqrt().to_degrees(), pairs: n, cov, clock, stamp_jitter_s: stamp_jitter_s(obs) })
+    Ok(Offset {
+        launch_camera,
+        time_offset_s,
+        position_lag_s,
+        rms_m: (se_m / n_f).sqrt(),
+        rms_deg: (se_r / n_f).sqrt().to_degrees(),
+        pairs: n,
+        cov,
+        clock,
+        stamp_jitter_s: stamp_jitter_s(obs),
+    })
 }
 
 /// The clock's profile over lo..hi and its lowest minima refined: the winning fit and
 /// displacement, and the profile (its grid and costs).
 #[allow(clippy::type_complexity)]
-fn fit_clock<'a>(obs: &[Observation], quad: &'a QuadTrack, mount: &'a Isometry3<f64>, lo: f64, hi: f64, step: f64) -> Option<(Fit<'a>, Vec<f64>, Option<(Vec<f64>, Vec<[f64; 6]>)>)> {
+fn fit_clock<'a>(
+    obs: &[Observation],
+    quad: &'a QuadTrack,
+    mount: &'a Isometry3<f64>,
+    lo: f64,
+    hi: f64,
+    step: f64,
+) -> Option<(Fit<'a>, Vec<f64>, Option<(Vec<f64>, Vec<[f64; 6]>)>)> {
     let steps = ((hi - lo) / step.max(1e-4)).round().max(0.0) as usize;
     let grid: Vec<f64> = (0..=steps).map(|k| lo + (hi - lo) * k as f64 / steps.max(1) as f64).collect();
     // The pairs with telemetry across the whole range, so that every offset is judged on
     // the same ones.
-    let covered = |o: &Observation| quad.at(o.t_s + lo, Hold::Linear).is_some() && quad.at(o.t_s + hi, Hold::Linear).is_some();
+    let covered =
+        |o: &Observation| quad.at(o.t_s + lo, Hold::Linear).is_some() && quad.at(o.t_s + hi, Hold::Linear).is_some();
     let mut used: Vec<Observation> = obs.iter().filter(|o| covered(o)).copied().collect();
     if used.len() < 10 {
         // A log shorter than the range: the pairs at the range's middle.
@@ -333,13 +385,23 @@ fn fit_clock<'a>(obs: &[Observation], quad: &'a QuadTrack, mount: &'a Isometry3<
 /// deviance D; exp(−D/2) over the grid is the offset's likelihood, whose spread is its σ.
 /// Minima other than the winner's, more than 2σ from it and within [`COMPETING_DEVIANCE`],
 /// are competing offsets.
-fn read_profile(fit: &Fit, d: &[f64], j: &DMatrix<f64>, r: &[f64], grid: &[f64], per_dimension: &[[f64; 6]]) -> (f64, [Option<f64>; 3], (f64, f64)) {
+fn read_profile(
+    fit: &Fit,
+    d: &[f64],
+    j: &DMatrix<f64>,
+    r: &[f64],
+    grid: &[f64],
+    per_dimension: &[[f64; 6]],
+) -> (f64, [Option<f64>; 3], (f64, f64)) {
     let n = fit.obs.len();
-    let variance: [f64; 6] = std::array::from_fn(|k| ((0..n).map(|i| r[6 * i + k].powi(2)).sum::<f64>() / n.max(1) as f64).max(1e-300));
-    let score: Vec<f64> = (0..n).map(|i| (0..6).map(|k| j[(6 * i + k, 6)] * r[6 * i + k] / variance[k]).sum()).collect();
+    let variance: [f64; 6] =
+        std::array::from_fn(|k| ((0..n).map(|i| r[6 * i + k].powi(2)).sum::<f64>() / n.max(1) as f64).max(1e-300));
+    let score: Vec<f64> =
+        (0..n).map(|i| (0..6).map(|k| j[(6 * i + k, 6)] * r[6 * i + k] / variance[k]).sum()).collect();
     let worth = 1.0 + 2.0 * positive_autocorrelations(&score).sum::<f64>();
     let lowest: [f64; 6] = std::array::from_fn(|k| per_dimension.iter().map(|c| c[k]).fold(f64::INFINITY, f64::min));
-    let deviance: Vec<f64> = per_dimension.iter().map(|c| (0..6).map(|k| (c[k] - lowest[k]) / variance[k]).sum::<f64>() / worth).collect();
+    let deviance: Vec<f64> =
+        per_dimension.iter().map(|c| (0..6).map(|k| (c[k] - lowest[k]) / variance[k]).sum::<f64>() / worth).collect();
     let floor = deviance.iter().copied().fold(f64::INFINITY, f64::min);
     let deviance: Vec<f64> = deviance.iter().map(|v| v - floor).collect();
     let (_, dt, _) = fit.current(d);
@@ -349,13 +411,22 @@ fn read_profile(fit: &Fit, d: &[f64], j: &DMatrix<f64>, r: &[f64], grid: &[f64],
     // spread the grid can see (the local σ then speaks), where one about the fit's offset
     // would be the distance to the nearest grid point.
     let mean = grid.iter().zip(&w).map(|(g, w)| w * g).sum::<f64>() / total;
-    let spread = if total > 0.0 { (grid.iter().zip(&w).map(|(g, w)| w * (g - mean).powi(2)).sum::<f64>() / total).sqrt() } else { f64::INFINITY };
+    let spread = if total > 0.0 {
+        (grid.iter().zip(&w).map(|(g, w)| w * (g - mean).powi(2)).sum::<f64>() / total).sqrt()
+    } else {
+        f64::INFINITY
+    };
     // The winner's basin: the minimum nearest its offset.
     let mins = minima(&deviance);
     let home = mins.iter().copied().min_by(|&a, &b| (grid[a] - dt).abs().total_cmp(&(grid[b] - dt).abs()));
     // Wiggles of the profile within the winner's own spread are not other offsets.
     let apart = |k: usize| (grid[k] - dt).abs() > 2.0 * spread;
-    let mut competing: Vec<f64> = mins.iter().copied().filter(|&k| Some(k) != home && apart(k) && deviance[k] < COMPETING_DEVIANCE && !same_basin(&deviance, k, home)).map(|k| grid[k]).collect();
+    let mut competing: Vec<f64> = mins
+        .iter()
+        .copied()
+        .filter(|&k| Some(k) != home && apart(k) && deviance[k] < COMPETING_DEVIANCE && !same_basin(&deviance, k, home))
+        .map(|k| grid[k])
+        .collect();
     competing.sort_by(|a, b| (a - dt).abs().total_cmp(&(b - dt).abs()));
     let mut named = [None; 3];
     for (slot, t) in named.iter_mut().zip(competing) {
@@ -484,7 +555,11 @@ mod tests {
             .map(|i| {
                 let t_cam = i as f64 / 30.0 + 1.0;
                 let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t_cam + lag);
-                Observation::still(t_cam, launch_camera.inverse() * body_pose(ned, rpy) * mount, Matrix6::from_diagonal_element(1e-8))
+                Observation::still(
+                    t_cam,
+                    launch_camera.inverse() * body_pose(ned, rpy) * mount,
+                    Matrix6::from_diagonal_element(1e-8),
+                )
             })
             .collect();
         let mut obs = obs;
@@ -549,29 +624,45 @@ mod tests {
                     .map(|i| {
                         let t_cam = i as f64 / 30.0 + 1.0;
                         let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t_cam + lag);
-                        let n: [f64; 6] = std::array::from_fn(|k| rng.normal() * if k < 3 { 0.002 } else { 0.1f64.to_radians() });
+                        let n: [f64; 6] =
+                            std::array::from_fn(|k| rng.normal() * if k < 3 { 0.002 } else { 0.1f64.to_radians() });
                         let exact = launch_camera.inverse() * body_pose(ned, rpy) * mount;
-                        let seen = Isometry3::from_parts(Translation3::from(exact.translation.vector + Vector3::new(n[0], n[1], n[2])), exact.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])));
+                        let seen = Isometry3::from_parts(
+                            Translation3::from(exact.translation.vector + Vector3::new(n[0], n[1], n[2])),
+                            exact.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])),
+                        );
                         Observation::still(t_cam, seen, Matrix6::from_diagonal_element(1e-6))
                     })
                     .collect();
                 let mut obs = obs;
                 with_motion(&mut obs);
-                let o = estimate(&obs, &quad, &mount, Clock::Fit { lo: lag - 0.1, hi: lag + 0.1, step: PROFILE_STEP_S }).unwrap();
+                let o =
+                    estimate(&obs, &quad, &mount, Clock::Fit { lo: lag - 0.1, hi: lag + 0.1, step: PROFILE_STEP_S })
+                        .unwrap();
                 // The error in the fit's own coordinates: the rotation on the right, the translation, the clock.
                 let turn = (launch_camera.rotation.inverse() * o.launch_camera.rotation).scaled_axis();
                 let move_ = o.launch_camera.translation.vector - launch_camera.translation.vector;
-                let e = nalgebra::SVector::<f64, 7>::from([turn.x, turn.y, turn.z, move_.x, move_.y, move_.z, o.time_offset_s - lag]);
+                let e = nalgebra::SVector::<f64, 7>::from([
+                    turn.x,
+                    turn.y,
+                    turn.z,
+                    move_.x,
+                    move_.y,
+                    move_.z,
+                    o.time_offset_s - lag,
+                ]);
                 for k in 0..7 {
                     err2[k] += e[k] * e[k];
                     var[k] += o.cov[(k, k)];
                 }
             }
             let ratio: [f64; 7] = std::array::from_fn(|k| (err2[k] / var[k]).sqrt());
-            assert!(ratio.iter().all(|r| (1.0 / within..within).contains(r)), "{case}: RMS error over RMS σ per unknown {ratio:.2?}");
+            assert!(
+                ratio.iter().all(|r| (1.0 / within..within).contains(r)),
+                "{case}: RMS error over RMS σ per unknown {ratio:.2?}"
+            );
         }
     }
-
 
     /// A flight of the swaying drone of [`crate::synthetic::quad_sim::truth`], its attitude
     /// stamped 4 ms and its position 7 ms after the instant they describe, seen by a camera
@@ -603,16 +694,41 @@ mod tests {
             .map(|i| {
                 let t = i as f64 / 30.0 + 1.0;
                 let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t);
-                let body = Isometry3::from_parts(Translation3::from(Vector3::from(ned)), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]));
+                let body = Isometry3::from_parts(
+                    Translation3::from(Vector3::from(ned)),
+                    UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+                );
                 let exact = launch_camera.inverse() * body * mount;
-                let n: [f64; 6] = std::array::from_fn(|k| rng.normal() * if k < 3 { 2e-4 } else { 0.05f64.to_radians() });
-                let seen = Isometry3::from_parts(Translation3::from(exact.translation.vector + Vector3::new(n[0], n[1], n[2])), exact.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])));
-                Observation::still(t, seen, Matrix6::from_fn(|r, c| if r == c { if r < 3 { 4e-8 } else { 0.05f64.to_radians().powi(2) } } else { 0.0 }))
+                let n: [f64; 6] =
+                    std::array::from_fn(|k| rng.normal() * if k < 3 { 2e-4 } else { 0.05f64.to_radians() });
+                let seen = Isometry3::from_parts(
+                    Translation3::from(exact.translation.vector + Vector3::new(n[0], n[1], n[2])),
+                    exact.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])),
+                );
+                Observation::still(
+                    t,
+                    seen,
+                    Matrix6::from_fn(|r, c| {
+                        if r == c {
+                            if r < 3 {
+                                4e-8
+                            } else {
+                                0.05f64.to_radians().powi(2)
+                            }
+                        } else {
+                            0.0
+                        }
+                    }),
+                )
             })
             .collect();
         let mut obs = obs;
         with_motion(&mut obs);
-        (estimate(&obs, &quad, &mount, Clock::Fit { lo: -0.5, hi: 0.5, step: PROFILE_STEP_S }).unwrap(), att_delay, pos_delay - att_delay)
+        (
+            estimate(&obs, &quad, &mount, Clock::Fit { lo: -0.5, hi: 0.5, step: PROFILE_STEP_S }).unwrap(),
+            att_delay,
+            pos_delay - att_delay,
+        )
     }
 
     /// The clock targets over ten seeds of each drone: the truth within ±2σ of the
@@ -629,12 +745,23 @@ mod tests {
                 within += (err.abs() <= 2.0 * sigma) as usize;
                 if !seed_like {
                     assert!(err.abs() < 0.005, "exact drone, seed {seed}: the offset is {err:+.4} s off");
-                    assert!((o.position_lag_s - lag).abs() < 0.001, "exact drone, seed {seed}: the position's lag {:.4} s, not {lag}", o.position_lag_s);
+                    assert!(
+                        (o.position_lag_s - lag).abs() < 0.001,
+                        "exact drone, seed {seed}: the position's lag {:.4} s, not {lag}",
+                        o.position_lag_s
+                    );
                 } else {
-                    assert!(sigma > 0.005, "seed-like drone, seed {seed}: σ {sigma:.4} s claims more than its hover shows");
+                    assert!(
+                        sigma > 0.005,
+                        "seed-like drone, seed {seed}: σ {sigma:.4} s claims more than its hover shows"
+                    );
                 }
             }
-            assert!(within >= 9, "{} drone: the truth within ±2σ in {within} of 10", if seed_like { "seed-like" } else { "exact" });
+            assert!(
+                within >= 9,
+                "{} drone: the truth within ±2σ in {within} of 10",
+                if seed_like { "seed-like" } else { "exact" }
+            );
         }
     }
 
@@ -643,11 +770,17 @@ mod tests {
     /// within 10 % over 1,200 frames, whatever frames are missing.
     #[test]
     fn the_stamps_jitter_is_read_from_the_poses_times() {
-        let at = |t_s: f64| Observation { t_s, camera_board: Isometry3::identity(), cov: nalgebra::Matrix6::identity(), motion: bytemuck::Zeroable::zeroed() };
+        let at = |t_s: f64| Observation {
+            t_s,
+            camera_board: Isometry3::identity(),
+            cov: nalgebra::Matrix6::identity(),
+            motion: bytemuck::Zeroable::zeroed(),
+        };
         let exact: Vec<Observation> = (0..1200).map(|k| at(k as f64 / 30.0)).collect();
         assert!(stamp_jitter_s(&exact) < 1e-9);
         let mut rng = crate::maths::rng::Rng::new(9, 0);
-        let late: Vec<Observation> = (0..1200).filter(|k| k % 17 != 5).map(|k| at(k as f64 / 30.0 + 0.003 * rng.normal().abs())).collect();
+        let late: Vec<Observation> =
+            (0..1200).filter(|k| k % 17 != 5).map(|k| at(k as f64 / 30.0 + 0.003 * rng.normal().abs())).collect();
         let want = 0.003 * (1.0 - 2.0 / std::f64::consts::PI).sqrt();
         let got = stamp_jitter_s(&late);
         assert!((got / want - 1.0).abs() < 0.1, "jitter {:.3} ms, want {:.3}", got * 1e3, want * 1e3);

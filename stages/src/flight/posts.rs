@@ -32,14 +32,18 @@ pub struct Fused {
 /// different posts less than half the shortest frame period apart are one instant.
 pub fn fuse(posts: &[Vec<PostSample>]) -> Vec<Fused> {
     let within = 0.5 * posts.iter().filter_map(|p| median_spacing(p)).fold(f64::INFINITY, f64::min);
-    let mut all: Vec<(usize, &PostSample)> = posts.iter().enumerate().flat_map(|(k, p)| p.iter().map(move |s| (k, s))).collect();
+    let mut all: Vec<(usize, &PostSample)> =
+        posts.iter().enumerate().flat_map(|(k, p)| p.iter().map(move |s| (k, s))).collect();
     all.sort_by(|a, b| a.1.t_drone_s.total_cmp(&b.1.t_drone_s));
     let mut out = Vec::with_capacity(all.len());
     let mut i = 0;
     while i < all.len() {
         let mut group = vec![all[i]];
         let mut j = i + 1;
-        while j < all.len() && all[j].1.t_drone_s - all[i].1.t_drone_s < within && !group.iter().any(|g| g.0 == all[j].0) {
+        while j < all.len()
+            && all[j].1.t_drone_s - all[i].1.t_drone_s < within
+            && !group.iter().any(|g| g.0 == all[j].0)
+        {
             group.push(all[j]);
             j += 1;
         }
@@ -51,7 +55,12 @@ pub fn fuse(posts: &[Vec<PostSample>]) -> Vec<Fused> {
 
 /// The inverse-variance weighing of one instant's samples, dimension by dimension.
 fn weigh(group: &[(usize, &PostSample)]) -> Fused {
-    let mut f = Fused { t_drone_s: group.iter().map(|g| g.1.t_drone_s).sum::<f64>() / group.len() as f64, deviation: [0.0; 6], sigma: [0.0; 6], posts: group.len() };
+    let mut f = Fused {
+        t_drone_s: group.iter().map(|g| g.1.t_drone_s).sum::<f64>() / group.len() as f64,
+        deviation: [0.0; 6],
+        sigma: [0.0; 6],
+        posts: group.len(),
+    };
     for d in 0..6 {
         // A σ of zero (a degenerate band) would take all the weight; 1e-12 keeps it finite.
         let w: Vec<f64> = group.iter().map(|g| 1.0 / g.1.sigma[d].max(1e-12).powi(2)).collect();
@@ -88,9 +97,17 @@ mod tests {
         for k in 0..3000 {
             let t = k as f64 / 30.0;
             let drone: [f64; 6] = std::array::from_fn(|_| 0.15 * rng.normal());
-            a.push(PostSample { t_drone_s: t, deviation: std::array::from_fn(|d| drone[d] - 0.02 * rng.normal()), sigma: [0.02; 6] });
+            a.push(PostSample {
+                t_drone_s: t,
+                deviation: std::array::from_fn(|d| drone[d] - 0.02 * rng.normal()),
+                sigma: [0.02; 6],
+            });
             if k % 10 != 0 {
-                b.push(PostSample { t_drone_s: t + 0.003, deviation: std::array::from_fn(|d| drone[d] - 0.04 * rng.normal()), sigma: [0.04; 6] });
+                b.push(PostSample {
+                    t_drone_s: t + 0.003,
+                    deviation: std::array::from_fn(|d| drone[d] - 0.04 * rng.normal()),
+                    sigma: [0.04; 6],
+                });
             }
         }
         let fused = fuse(&[a, b]);
@@ -111,7 +128,9 @@ mod tests {
     /// One post alone is itself, sample for sample.
     #[test]
     fn one_post_is_itself() {
-        let a: Vec<PostSample> = (0..50).map(|k| PostSample { t_drone_s: k as f64 * 0.1, deviation: [k as f64; 6], sigma: [0.5; 6] }).collect();
+        let a: Vec<PostSample> = (0..50)
+            .map(|k| PostSample { t_drone_s: k as f64 * 0.1, deviation: [k as f64; 6], sigma: [0.5; 6] })
+            .collect();
         let fused = fuse(std::slice::from_ref(&a));
         assert_eq!(fused.len(), 50);
         assert!(fused.iter().zip(&a).all(|(f, s)| f.deviation == s.deviation && f.sigma == s.sigma && f.posts == 1));

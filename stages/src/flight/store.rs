@@ -42,7 +42,16 @@ unsafe impl Sync for Mapping {}
 impl Mapping {
     fn new(file: &File, bytes: usize) -> std::io::Result<Mapping> {
         // SAFETY: a fresh shared mapping of a file this process holds open for writing.
-        let ptr = unsafe { libc::mmap(std::ptr::null_mut(), bytes, libc::PROT_READ | libc::PROT_WRITE, libc::MAP_SHARED, file.as_raw_fd(), 0) };
+        let ptr = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                bytes,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
         if ptr == libc::MAP_FAILED {
             return Err(std::io::Error::last_os_error());
         }
@@ -60,7 +69,12 @@ impl Drop for Mapping {
 enum Back<T> {
     Heap(Vec<T>),
     /// The store's own file: appended to.
-    File { file: File, path: PathBuf, map: Arc<Mapping>, room: usize },
+    File {
+        file: File,
+        path: PathBuf,
+        map: Arc<Mapping>,
+        room: usize,
+    },
     /// A snapshot of a file store: read only, its count fixed when it was taken.
     View(Arc<Mapping>),
 }
@@ -97,11 +111,25 @@ impl<T: Pod> Store<T> {
     /// an earlier life wrote there; otherwise the file starts empty.
     pub fn in_file(path: &Path, carry_on: bool) -> Result<Self, String> {
         let fail = |what: &str, e: std::io::Error| format!("{}: {what}: {e}", path.display());
-        let file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(|e| fail("cannot open", e))?;
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(|e| fail("cannot open", e))?;
         let size = file.metadata().map_err(|e| fail("cannot read its size", e))?.len() as usize;
         let mut head = [0u8; COUNT_AT + 8];
-        let kept = carry_on && size >= HEAD && std::os::unix::fs::FileExt::read_exact_at(&file, &mut head, 0).is_ok() && head[..8] == MAGIC && u64::from_ne_bytes(head[8..16].try_into().unwrap()) == Self::size() as u64;
-        let len = if kept { (u64::from_ne_bytes(head[COUNT_AT..].try_into().unwrap()) as usize).min((size - HEAD) / Self::size()) } else { 0 };
+        let kept = carry_on
+            && size >= HEAD
+            && std::os::unix::fs::FileExt::read_exact_at(&file, &mut head, 0).is_ok()
+            && head[..8] == MAGIC
+            && u64::from_ne_bytes(head[8..16].try_into().unwrap()) == Self::size() as u64;
+        let len = if kept {
+            (u64::from_ne_bytes(head[COUNT_AT..].try_into().unwrap()) as usize).min((size - HEAD) / Self::size())
+        } else {
+            0
+        };
         if !kept {
             file.set_len(0).map_err(|e| fail("cannot empty it", e))?;
         }
@@ -152,7 +180,8 @@ impl<T: Pod> Store<T> {
             Back::View(_) => return Err("a snapshot of a store is read only".into()),
             Back::File { file, path, map, room } => {
                 if self.len == *room {
-                    let grown = Self::reserve(file, *room * 2).map_err(|e| format!("{}: cannot make room for {} records: {e}", path.display(), *room * 2))?;
+                    let grown = Self::reserve(file, *room * 2)
+                        .map_err(|e| format!("{}: cannot make room for {} records: {e}", path.display(), *room * 2))?;
                     *map = Arc::new(grown);
                     *room *= 2;
                 }
@@ -291,7 +320,11 @@ mod tests {
             .output()
             .unwrap();
         let text = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success() && text.contains("refused:") && text.contains("cannot make room"), "{text}{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success() && text.contains("refused:") && text.contains("cannot make room"),
+            "{text}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
 
     #[test]
@@ -307,7 +340,10 @@ mod tests {
             let mut r = std::mem::zeroed::<libc::rlimit>();
             libc::getrlimit(libc::RLIMIT_FSIZE, &mut r);
             libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
-            assert_eq!(libc::setrlimit(libc::RLIMIT_FSIZE, &libc::rlimit { rlim_cur: 20 << 20, rlim_max: r.rlim_max }), 0);
+            assert_eq!(
+                libc::setrlimit(libc::RLIMIT_FSIZE, &libc::rlimit { rlim_cur: 20 << 20, rlim_max: r.rlim_max }),
+                0
+            );
         }
         let e = (0..FIRST_ROOM + 1).find_map(|_| s.push([7; 4096]).err()).expect("the second room is past the limit");
         assert!(e.contains(&path.display().to_string()), "{e}");

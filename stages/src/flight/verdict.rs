@@ -81,7 +81,13 @@ pub fn judge(v: &mut Verdict, d: usize, s2: f64, c2: f64, n_eff: f64) {
 
 impl Verdict {
     pub fn undecided() -> Verdict {
-        Verdict { drone_sigma: [0.0; 6], drone_sigma_ci95: [[0.0; 2]; 6], camera_sigma: [0.0; 6], effective_samples: [0.0; 6], more_accurate: ["undecided"; 6] }
+        Verdict {
+            drone_sigma: [0.0; 6],
+            drone_sigma_ci95: [[0.0; 2]; 6],
+            camera_sigma: [0.0; 6],
+            effective_samples: [0.0; 6],
+            more_accurate: ["undecided"; 6],
+        }
     }
 
     /// The verdict while a flight goes on, from the running statistics and the share of
@@ -144,7 +150,10 @@ mod tests {
             held += (v.drone_sigma_ci95[0][0] <= sd && sd <= v.drone_sigma_ci95[0][1]) as usize;
         }
         let mean_neff = n_effs.iter().sum::<f64>() / n_effs.len() as f64;
-        assert!((mean_neff / (2000.0 / (1.0 + 2.0 * rho * rho / (1.0 - rho * rho))) - 1.0).abs() < 0.35, "mean n_eff {mean_neff}");
+        assert!(
+            (mean_neff / (2000.0 / (1.0 + 2.0 * rho * rho / (1.0 - rho * rho))) - 1.0).abs() < 0.35,
+            "mean n_eff {mean_neff}"
+        );
         let share = held as f64 / trials as f64;
         assert!((0.90..=0.99).contains(&share), "the interval held the true σ in {share} of the trials");
     }
@@ -160,10 +169,12 @@ mod tests {
         let (rho, sd): (f64, f64) = (0.95, 0.2);
         let flight = |rng: &mut Rng, n: usize| -> Vec<[f64; 6]> {
             let mut x = sd * rng.normal();
-            (0..n).map(|_| {
-                x = rho * x + sd * (1.0 - rho * rho).sqrt() * rng.normal();
-                [x + 0.05 * rng.normal(); 6]
-            }).collect()
+            (0..n)
+                .map(|_| {
+                    x = rho * x + sd * (1.0 - rho * rho).sqrt() * rng.normal();
+                    [x + 0.05 * rng.normal(); 6]
+                })
+                .collect()
         };
         let live_of = |dev: &[[f64; 6]], recent: usize| {
             let n = dev.len();
@@ -177,13 +188,18 @@ mod tests {
         let short = flight(&mut rng, 1500);
         let (live, fin) = (live_of(&short, 2000), verdict(&short, &vec![[0.05; 6]; short.len()]));
         for k in 0..2 {
-            assert!((live.drone_sigma_ci95[0][k] - fin.drone_sigma_ci95[0][k]).abs() < 1e-9, "{live:?} against {fin:?}");
+            assert!(
+                (live.drone_sigma_ci95[0][k] - fin.drone_sigma_ci95[0][k]).abs() < 1e-9,
+                "{live:?} against {fin:?}"
+            );
         }
         assert_eq!(live.more_accurate, fin.more_accurate);
-        let held = (0..200).filter(|_| {
-            let v = live_of(&flight(&mut rng, 6000), 2000);
-            v.drone_sigma_ci95[0][0] <= sd && sd <= v.drone_sigma_ci95[0][1]
-        }).count();
+        let held = (0..200)
+            .filter(|_| {
+                let v = live_of(&flight(&mut rng, 6000), 2000);
+                v.drone_sigma_ci95[0][0] <= sd && sd <= v.drone_sigma_ci95[0][1]
+            })
+            .count();
         assert!((180..=198).contains(&held), "the live interval held the true σ in {held} of 200 flights");
     }
 
@@ -192,10 +208,12 @@ mod tests {
     #[test]
     fn the_verdict_follows_the_intervals() {
         let mut rng = Rng::new(9, 0);
-        let dev: Vec<[f64; 6]> = (0..1000).map(|_| {
-            let cam = 0.1 * rng.normal();
-            [1.0 * rng.normal() + cam, 0.01 * rng.normal() + cam, 0.1 * rng.normal() + cam, cam, cam, cam]
-        }).collect();
+        let dev: Vec<[f64; 6]> = (0..1000)
+            .map(|_| {
+                let cam = 0.1 * rng.normal();
+                [1.0 * rng.normal() + cam, 0.01 * rng.normal() + cam, 0.1 * rng.normal() + cam, cam, cam, cam]
+            })
+            .collect();
         let v = verdict(&dev[..], &vec![[0.1; 6]; 1000]);
         assert_eq!(v.more_accurate[0], "camera");
         assert_eq!(v.more_accurate[1], "drone");

@@ -144,7 +144,12 @@ impl CaptureParams {
             jpeg_quality: self.jpeg_quality,
         };
         let look = Look::tuned(self.look.as_str(), &tweaks)?;
-        Ok(Look { background: self.background.as_str().into(), lighting: self.lighting.as_str().into(), seed: self.seed, ..look })
+        Ok(Look {
+            background: self.background.as_str().into(),
+            lighting: self.lighting.as_str().into(),
+            seed: self.seed,
+            ..look
+        })
     }
 }
 
@@ -211,7 +216,11 @@ impl StageKind for Capture {
                 check_shutter(look.exposure_ms, look.readout_ms, p.fps).map_err(|(name, e)| {
                     // A preset's shutter that does not fit this frame rate is the look's fault.
                     let set = if name == "exposure_ms" { p.exposure_ms.is_some() } else { p.readout_ms.is_some() };
-                    if set { (name, e) } else { ("look", format!("{e} (the `{}` look's; set {name} to override it)", p.look.as_str())) }
+                    if set {
+                        (name, e)
+                    } else {
+                        ("look", format!("{e} (the `{}` look's; set {name} to override it)", p.look.as_str()))
+                    }
                 })?;
                 crate::synthetic::sensor::check(&look)?;
                 p.delivery().check()?;
@@ -269,7 +278,8 @@ impl Capture {
                 if !std::path::Path::new(path).is_file() {
                     return Err(format!("{path}: video file not found"));
                 }
-                let cap = VideoCapture::from_file(path, videoio::CAP_ANY).map_err(|e| format!("{path}: {}", e.message))?;
+                let cap =
+                    VideoCapture::from_file(path, videoio::CAP_ANY).map_err(|e| format!("{path}: {}", e.message))?;
                 if !cap.is_opened().unwrap_or(false) {
                     return Err(format!("{path}: OpenCV cannot open it as a video"));
                 }
@@ -281,7 +291,8 @@ impl Capture {
                 (Feed::Video { cap, live: false }, w, h)
             }
             ("camera", index) => {
-                let i: i32 = index.parse().map_err(|_| format!("camera:{index}: expected a device index such as camera:0"))?;
+                let i: i32 =
+                    index.parse().map_err(|_| format!("camera:{index}: expected a device index such as camera:0"))?;
                 let cap = VideoCapture::new(i, videoio::CAP_V4L2).map_err(|e| format!("camera {i}: {}", e.message))?;
                 if !cap.is_opened().unwrap_or(false) {
                     return Err(format!("camera {i} (/dev/video{i}): cannot be opened through V4L2"));
@@ -311,7 +322,21 @@ impl Capture {
         }
         let delivery = if matches!(feed, Feed::Synthetic(_)) { p.delivery() } else { Delivery::perfect() };
         delivery.check().map_err(|(_, e)| e)?;
-        Ok(Capture { feed, times, realtime: p.pacing == "realtime" && !live, fps, width, height, next: first, first, t0_ns: None, skipped: 0, delivery, dropped: 0, repeated: 0 })
+        Ok(Capture {
+            feed,
+            times,
+            realtime: p.pacing == "realtime" && !live,
+            fps,
+            width,
+            height,
+            next: first,
+            first,
+            t0_ns: None,
+            skipped: 0,
+            delivery,
+            dropped: 0,
+            repeated: 0,
+        })
     }
 
     /// The frame's time from `frame_times`, if given: its row by index, checked by name for
@@ -319,10 +344,20 @@ impl Capture {
     fn retime(&self, tag: SourceTag) -> Result<SourceTag, StageError> {
         let Some((times, path)) = &self.times else { return Ok(tag) };
         let Some((src, t)) = times.get(tag.index as usize) else {
-            return Err(StageError(format!("{}: {} rows, but the source has more frames", path.display(), times.len())));
+            return Err(StageError(format!(
+                "{}: {} rows, but the source has more frames",
+                path.display(),
+                times.len()
+            )));
         };
         if matches!(self.feed, Feed::Images { .. }) && src != tag.name() {
-            return Err(StageError(format!("{}:{}: source `{src}`, but frame {} is `{}`", path.display(), tag.index + 2, tag.index, tag.name())));
+            return Err(StageError(format!(
+                "{}:{}: source `{src}`, but frame {} is `{}`",
+                path.display(),
+                tag.index + 2,
+                tag.index,
+                tag.name()
+            )));
         }
         Ok(SourceTag::new(tag.index, *t, tag.name()))
     }
@@ -369,7 +404,8 @@ impl Source for Capture {
 
     fn poll(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
         let fps = self.fps;
-        let t0 = *self.t0_ns.get_or_insert_with(|| monotonic_ns().saturating_sub((self.next as f64 * 1e9 / fps) as u64));
+        let t0 =
+            *self.t0_ns.get_or_insert_with(|| monotonic_ns().saturating_sub((self.next as f64 * 1e9 / fps) as u64));
         if self.realtime {
             let due = t0 + (self.next as f64 * 1e9 / self.fps) as u64;
             if monotonic_ns() < due {
@@ -408,7 +444,14 @@ impl Source for Capture {
                         pixels.copy_from_slice(m.data_bytes().map_err(|e| StageError(e.message))?);
                     }
                     Ok(m) => {
-                        eprintln!("capture: skipping {}: {}x{} where the first image is {}x{}", path.display(), m.cols(), m.rows(), self.width, self.height);
+                        eprintln!(
+                            "capture: skipping {}: {}x{} where the first image is {}x{}",
+                            path.display(),
+                            m.cols(),
+                            m.rows(),
+                            self.width,
+                            self.height
+                        );
                         self.skipped += 1;
                         self.next += 1;
                         return Ok(Poll::Ready);
@@ -424,18 +467,34 @@ impl Source for Capture {
             }
             Feed::Video { cap, live } => {
                 // A Mat header over the loaned memory: the decoder writes the frame straight into it.
-                let mut mat = unsafe { Mat::new_rows_cols_with_data_unsafe_def(self.height as i32, self.width as i32, CV_8UC3, pixels.as_mut_ptr().cast()) }.map_err(|e| StageError(e.message))?;
+                let mut mat = unsafe {
+                    Mat::new_rows_cols_with_data_unsafe_def(
+                        self.height as i32,
+                        self.width as i32,
+                        CV_8UC3,
+                        pixels.as_mut_ptr().cast(),
+                    )
+                }
+                .map_err(|e| StageError(e.message))?;
                 let ptr = pixels.as_ptr();
                 if !cap.read(&mut mat).map_err(|e| StageError(e.message))? {
                     return Ok(Poll::Ended);
                 }
                 if mat.data() != ptr {
-                    return Err(StageError(format!("frame {index}: the video changed size to {}x{}", mat.cols(), mat.rows())));
+                    return Err(StageError(format!(
+                        "frame {index}: the video changed size to {}x{}",
+                        mat.cols(),
+                        mat.rows()
+                    )));
                 }
                 // A live camera's frames carry the host's wall clock, as the run anchored it
                 // (which also stamps live telemetry): the comparison then needs only a small
                 // clock offset, and a step of the system clock moves neither.
-                let t = if *live { posewatch_engine::clock::wall_us() as f64 / 1e6 } else { cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(t_s * 1e3) / 1e3 };
+                let t = if *live {
+                    posewatch_engine::clock::wall_us() as f64 / 1e6
+                } else {
+                    cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(t_s * 1e3) / 1e3
+                };
                 SourceTag::numbered(index, t)
             }
         };
@@ -455,7 +514,13 @@ impl Source for Capture {
     }
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("frames", self.next - self.first - self.skipped - self.dropped), ("skipped", self.skipped), ("dropped", self.dropped), ("repeated", self.repeated), ("resumed_at", self.first)]
+        vec![
+            ("frames", self.next - self.first - self.skipped - self.dropped),
+            ("skipped", self.skipped),
+            ("dropped", self.dropped),
+            ("repeated", self.repeated),
+            ("resumed_at", self.first),
+        ]
     }
 }
 

@@ -45,8 +45,8 @@ use serde_json::json;
 use bytemuck::{Pod, Zeroable};
 
 use crate::flight::comparison::{deviation, error_cov, Deviation, Hold, Motion, Observation, QuadTrack, Running};
-use crate::flight::offsets::{estimate, Clock, Offset};
 use crate::flight::frames::{format_pose, parse_pose};
+use crate::flight::offsets::{estimate, Clock, Offset};
 use crate::flight::store::Store;
 use crate::flight::verdict::{effective_samples, Verdict};
 use crate::maths::geometry::six;
@@ -231,7 +231,10 @@ const RESTAMP_BATCH: usize = 30;
 /// again: a millisecond of the clock, a millimetre or a hundredth of a degree of the camera.
 fn moved(a: &Offset, b: &Offset) -> bool {
     let d = a.launch_camera.inverse() * b.launch_camera;
-    (a.time_offset_s - b.time_offset_s).abs() > 1e-3 || (a.position_lag_s - b.position_lag_s).abs() > 1e-3 || d.translation.vector.norm() > 1e-3 || d.rotation.angle() > 0.01f64.to_radians()
+    (a.time_offset_s - b.time_offset_s).abs() > 1e-3
+        || (a.position_lag_s - b.position_lag_s).abs() > 1e-3
+        || d.translation.vector.norm() > 1e-3
+        || d.rotation.angle() > 0.01f64.to_radians()
 }
 
 /// Seconds of the drone's track kept resident after an estimate: what the poses waiting
@@ -274,7 +277,11 @@ impl Settings {
     /// How far past a camera time an estimate reads the drone's track: to the far end of
     /// the clock offsets it tries.
     fn reach_s(&self) -> f64 {
-        if self.shared_clock { self.guess_s } else { self.guess_s + self.search_s }
+        if self.shared_clock {
+            self.guess_s
+        } else {
+            self.guess_s + self.search_s
+        }
     }
 }
 
@@ -327,7 +334,8 @@ pub const CSV_HEADER: &str = "source,t_camera_s,in_range,drone_x_m,drone_y_m,dro
 
 impl StageKind for Compare {
     const NAME: &'static str = "compare";
-    const DOC: &'static str = "the drone's pose estimate against the camera's: offsets, deviations, bands, running statistics";
+    const DOC: &'static str =
+        "the drone's pose estimate against the camera's: offsets, deviations, bands, running statistics";
     const INPUTS: &'static [PortSpec] = &[BANDS.spec(), QUAD.spec()];
     const OUTPUTS: &'static [PortSpec] = &[STATS.spec(), DEVIATIONS.spec()];
     type Params = CompareParams;
@@ -335,7 +343,10 @@ impl StageKind for Compare {
     fn check(p: &CompareParams) -> Result<(), (&'static str, String)> {
         let inside = std::path::Path::new(&p.name).components().all(|c| matches!(c, std::path::Component::Normal(_)));
         if !inside || p.name.is_empty() {
-            return Err(("name", format!("`{}`: expected a name, or a path inside the --out folder (no `..`, not absolute)", p.name)));
+            return Err((
+                "name",
+                format!("`{}`: expected a name, or a path inside the --out folder (no `..`, not absolute)", p.name),
+            ));
         }
         parse_pose(&p.board_mount).map(|_| ()).map_err(|e| ("board_mount", e))
     }
@@ -355,7 +366,8 @@ impl StageKind for Compare {
             in_range_only: p.in_range_only,
         };
         let stem = &p.name;
-        let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
+        let (csv, csv_path) = ctx
+            .open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
         let json_path = csv_path.with_extension("json");
         let background = if p.reestimate_in == "background" { Some(Background::start()?) } else { None };
         let flight_dir = ctx.scratch_dir()?;
@@ -365,7 +377,31 @@ impl StageKind for Compare {
         let quad = QuadTrack::in_files(&flight_dir, carry_on)?;
         let kept = Store::in_file(&flight_dir.join("poses"), carry_on)?;
         let next = kept.len();
-        Ok(StageImpl::Worker(Box::new(Compare { s, quad, kept, carried_on: next as u64, next, waiting: VecDeque::with_capacity(30 * 60), background, offset: None, estimated_at: f64::NEG_INFINITY, due_from: next, estimates: Vec::new(), first_pose_ns: None, first_compared_ns: None, restamp: (0, 0), running: Running::default(), recent: VecDeque::with_capacity(RECENT), share: [1.0; 6], share_n: 0, verdict: None, csv, csv_path, json_path, rows: 0 })))
+        Ok(StageImpl::Worker(Box::new(Compare {
+            s,
+            quad,
+            kept,
+            carried_on: next as u64,
+            next,
+            waiting: VecDeque::with_capacity(30 * 60),
+            background,
+            offset: None,
+            estimated_at: f64::NEG_INFINITY,
+            due_from: next,
+            estimates: Vec::new(),
+            first_pose_ns: None,
+            first_compared_ns: None,
+            restamp: (0, 0),
+            running: Running::default(),
+            recent: VecDeque::with_capacity(RECENT),
+            share: [1.0; 6],
+            share_n: 0,
+            verdict: None,
+            csv,
+            csv_path,
+            json_path,
+            rows: 0,
+        })))
     }
 }
 
@@ -427,7 +463,11 @@ impl Compare {
         let Some(first) = self.kept.as_slice().first().map(|k| k.obs.t_s) else { return Ok(()) };
         while self.due_from < self.kept.len() {
             let t = self.kept.as_slice()[self.due_from].obs.t_s;
-            let due = if self.offset.is_none() { t - first >= self.s.warmup_s } else { t - self.estimated_at >= self.s.reestimate_s };
+            let due = if self.offset.is_none() {
+                t - first >= self.s.warmup_s
+            } else {
+                t - self.estimated_at >= self.s.reestimate_s
+            };
             if due {
                 if !self.covered(t + self.s.reach_s()) {
                     return Ok(());
@@ -515,7 +555,10 @@ impl Compare {
     /// as poses or telemetry happened to come first.
     fn observed_among(&self, i: usize, n: usize) -> Observation {
         let kept = self.kept.as_slice();
-        Observation { motion: Motion::about(i, n.min(kept.len()), |j| (kept[j].obs.t_s, kept[j].obs.camera_board)), ..kept[i].obs }
+        Observation {
+            motion: Motion::about(i, n.min(kept.len()), |j| (kept[j].obs.t_s, kept[j].obs.camera_board)),
+            ..kept[i].obs
+        }
     }
 
     /// The first kept pose a viewer still shows: [`RESTAMP_S`] before the last compared.
@@ -670,9 +713,15 @@ impl Compare {
         // the camera is that stream's latency.
         let latency = if self.s.shared_clock {
             let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
-            let obs: Vec<Observation> = (0..self.kept.len()).step_by(every).filter(|&i| self.s.counts(&self.kept.as_slice()[i])).map(|i| self.observed(i)).collect();
+            let obs: Vec<Observation> = (0..self.kept.len())
+                .step_by(every)
+                .filter(|&i| self.s.counts(&self.kept.as_slice()[i]))
+                .map(|i| self.observed(i))
+                .collect();
             let s = Settings { shared_clock: false, ..self.s.clone() };
-            estimate(&obs, &self.quad, &self.s.mount, s.clock()).ok().map(|f| (f.time_offset_s - self.s.guess_s, f.time_offset_s + f.position_lag_s - self.s.guess_s))
+            estimate(&obs, &self.quad, &self.s.mount, s.clock())
+                .ok()
+                .map(|f| (f.time_offset_s - self.s.guess_s, f.time_offset_s + f.position_lag_s - self.s.guess_s))
         } else {
             None
         };
@@ -711,14 +760,22 @@ impl Compare {
             "units": ["m", "m", "m", "deg", "deg", "deg"],
         });
         // Whole or not at all: a power cut as it is written leaves the last finish's file.
-        posewatch_engine::durable::write(&self.json_path, serde_json::to_string_pretty(&summary).expect("JSON of numbers").as_bytes()).map_err(|e| fail(&self.json_path, e))
+        posewatch_engine::durable::write(
+            &self.json_path,
+            serde_json::to_string_pretty(&summary).expect("JSON of numbers").as_bytes(),
+        )
+        .map_err(|e| fail(&self.json_path, e))
     }
 }
 
 /// The drone's pose error per dimension, as the run ends.
 pub fn summary_table(r: &Running, o: &Offset, v: &Verdict, in_range_only: bool) -> String {
     let (mean, std, cam, inside) = (r.mean, r.std(), r.camera_sigma(), r.inside_fraction());
-    let which = if in_range_only { "in the error model's range" } else { "in the error model's range or with its extrapolated band" };
+    let which = if in_range_only {
+        "in the error model's range"
+    } else {
+        "in the error model's range or with its extrapolated band"
+    };
     let mut t = format!("compare: the drone's pose error over {} samples {which} (its estimate minus the camera's, launch frame; clock offset {:+.3} s, σ {:.1} ms)\n", r.n, o.time_offset_s, 1e3 * o.time_offset_sigma_s());
     if let Some(advice) = o.clock.and_then(|c| c.advice()) {
         t += &format!("  warning: {advice}\n");
@@ -726,7 +783,17 @@ pub fn summary_table(r: &Running, o: &Offset, v: &Verdict, in_range_only: bool) 
     t += "  dimension    mean   deviation σ  drone σ [95 % interval]   camera σ  inside band  more accurate\n";
     for (k, name) in ["x (m)", "y (m)", "z (m)", "roll (°)", "pitch (°)", "yaw (°)"].iter().enumerate() {
         let ci = v.drone_sigma_ci95[k];
-        t += &format!("  {name:<9} {:>+8.3} {:>9.3} {:>9.3} [{:.3}, {:.3}] {:>10.4} {:>10.0} %   {}\n", mean[k], std[k], v.drone_sigma[k], ci[0], ci[1], cam[k], 100.0 * inside[k], v.more_accurate[k]);
+        t += &format!(
+            "  {name:<9} {:>+8.3} {:>9.3} {:>9.3} [{:.3}, {:.3}] {:>10.4} {:>10.0} %   {}\n",
+            mean[k],
+            std[k],
+            v.drone_sigma[k],
+            ci[0],
+            ci[1],
+            cam[k],
+            100.0 * inside[k],
+            v.more_accurate[k]
+        );
     }
     t
 }
@@ -741,7 +808,13 @@ impl Compare {
                 let p = &b.pose;
                 let camera_board = Isometry3::new(p.tvec.into(), p.rvec.into());
                 let k = if b.sigma[0] > 0.0 { b.band[0] / b.sigma[0] } else { 2.0 };
-                let kept = Kept { tag: p.tag, obs: Observation::still(p.tag.t_s, camera_board, error_cov(&b.sigma, &p.cov)), k, in_range: (b.in_range != 0) as u32, extrapolated: (b.extrapolated != 0) as u32 };
+                let kept = Kept {
+                    tag: p.tag,
+                    obs: Observation::still(p.tag.t_s, camera_board, error_cov(&b.sigma, &p.cov)),
+                    k,
+                    in_range: (b.in_range != 0) as u32,
+                    extrapolated: (b.extrapolated != 0) as u32,
+                };
                 self.kept.push(kept).map_err(StageError)?;
             }
         }
@@ -788,6 +861,14 @@ impl Worker for Compare {
             (Some(p), Some(c)) => c.saturating_sub(p) / 1_000_000,
             _ => 0,
         };
-        vec![("compared", self.rows), ("poses", self.kept.len() as u64), ("carried_on", self.carried_on), ("attitudes", self.quad.attitude.len() as u64), ("positions", self.quad.position.len() as u64), ("first_comparison_ms", first), ("estimates", self.estimates.len() as u64)]
+        vec![
+            ("compared", self.rows),
+            ("poses", self.kept.len() as u64),
+            ("carried_on", self.carried_on),
+            ("attitudes", self.quad.attitude.len() as u64),
+            ("positions", self.quad.position.len() as u64),
+            ("first_comparison_ms", first),
+            ("estimates", self.estimates.len() as u64),
+        ]
     }
 }

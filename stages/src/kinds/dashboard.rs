@@ -67,13 +67,20 @@ pub struct Dashboard {
 impl StageKind for Dashboard {
     const NAME: &'static str = "dashboard";
     const DOC: &'static str = "the run live in a browser: poses and bands, statistics, stages' health, the latest frame (served by the graph on `listen`)";
-    const INPUTS: &'static [PortSpec] = &[DEVIATIONS.viewer_spec(), STATS.viewer_spec(), FRAMES.viewer_spec(), CORNERS.viewer_spec()];
+    const INPUTS: &'static [PortSpec] =
+        &[DEVIATIONS.viewer_spec(), STATS.viewer_spec(), FRAMES.viewer_spec(), CORNERS.viewer_spec()];
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = DashboardParams;
 
     fn check(p: &DashboardParams) -> Result<(), (&'static str, String)> {
-        p.listen.parse::<SocketAddr>().map_err(|e| ("listen", format!("`{}`: {e}; expected IP:PORT, such as 127.0.0.1:8080", p.listen)))?;
-        if let Some(bad) = p.hosts.iter().find(|h| h.is_empty() || !h.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'.')) {
+        p.listen
+            .parse::<SocketAddr>()
+            .map_err(|e| ("listen", format!("`{}`: {e}; expected IP:PORT, such as 127.0.0.1:8080", p.listen)))?;
+        if let Some(bad) = p
+            .hosts
+            .iter()
+            .find(|h| h.is_empty() || !h.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'.'))
+        {
             return Err(("hosts", format!("`{bad}`: expected a host name of letters, digits, `-` and `.` (such as field-laptop.local), without a port")));
         }
         if !(p.preview_hz.is_finite() && (0.0..=30.0).contains(&p.preview_hz)) {
@@ -95,13 +102,28 @@ impl StageKind for Dashboard {
         let run = ctx.out_dir.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
         let server = Server::start(&p.listen, access, board.clone(), ctx.health.clone(), run)?;
         let addr = server.addr();
-        let url = if addr.ip().is_unspecified() { format!("http://127.0.0.1:{}/{token}", addr.port()) } else { format!("http://{addr}/{token}") };
-        let everywhere = if addr.ip().is_unspecified() { format!(" (and port {} of this machine's other addresses, with the same ?token=)", addr.port()) } else { String::new() };
+        let url = if addr.ip().is_unspecified() {
+            format!("http://127.0.0.1:{}/{token}", addr.port())
+        } else {
+            format!("http://{addr}/{token}")
+        };
+        let everywhere = if addr.ip().is_unspecified() {
+            format!(" (and port {} of this machine's other addresses, with the same ?token=)", addr.port())
+        } else {
+            String::new()
+        };
         eprintln!("dashboard: open {url}{everywhere} in a browser");
         write_private(&ctx.out_dir.join("dashboard.url"), &format!("{url}\n"))?;
         let wall_minus_mono_ms = posewatch_engine::clock::wall_anchor_ns() as f64 / 1e6;
         let preview = Previewer::new(p.preview_hz, p.preview_width);
-        Ok(StageImpl::Worker(Box::new(Dashboard { board, server, preview, wall_minus_mono_ms, samples: 0, gave_way: Default::default() })))
+        Ok(StageImpl::Worker(Box::new(Dashboard {
+            board,
+            server,
+            preview,
+            wall_minus_mono_ms,
+            samples: 0,
+            gave_way: Default::default(),
+        })))
     }
 }
 
@@ -165,17 +187,38 @@ impl Previewer {
             self.show(tag, None, board);
         }
         if pixels.len() < meta.pixel_bytes() || !(meta.channels == 1 || meta.channels == 3) || meta.width == 0 {
-            return Err(format!("frame {}: {} bytes of pixels for {}x{}x{}", meta.tag.index, pixels.len(), meta.width, meta.height, meta.channels).into());
+            return Err(format!(
+                "frame {}: {} bytes of pixels for {}x{}x{}",
+                meta.tag.index,
+                pixels.len(),
+                meta.width,
+                meta.height,
+                meta.channels
+            )
+            .into());
         }
         self.next_ns = now + self.every_ns;
         let typ = if meta.channels == 3 { CV_8UC3 } else { CV_8UC1 };
         // SAFETY: a read-only Mat header over the received bytes, which outlive it; resize
         // only reads it.
-        let image = unsafe { Mat::new_rows_cols_with_data_unsafe(meta.height as i32, meta.width as i32, typ, pixels.as_ptr() as *mut _, meta.stride as usize) }.map_err(|e| StageError(e.message))?;
+        let image = unsafe {
+            Mat::new_rows_cols_with_data_unsafe(
+                meta.height as i32,
+                meta.width as i32,
+                typ,
+                pixels.as_ptr() as *mut _,
+                meta.stride as usize,
+            )
+        }
+        .map_err(|e| StageError(e.message))?;
         let scale = (self.width as f32 / meta.width as f32).min(1.0);
-        let size = Size::new(((meta.width as f32 * scale).round() as i32).max(1), ((meta.height as f32 * scale).round() as i32).max(1));
+        let size = Size::new(
+            ((meta.width as f32 * scale).round() as i32).max(1),
+            ((meta.height as f32 * scale).round() as i32).max(1),
+        );
         // Into the same Mat every time: OpenCV reallocates only if the size changes.
-        opencv::imgproc::resize(&image, &mut self.small, size, 0.0, 0.0, opencv::imgproc::INTER_AREA).map_err(|e| StageError(e.message))?;
+        opencv::imgproc::resize(&image, &mut self.small, size, 0.0, 0.0, opencv::imgproc::INTER_AREA)
+            .map_err(|e| StageError(e.message))?;
         self.pending = Some((meta.tag, scale));
         Ok(())
     }
@@ -197,7 +240,8 @@ impl Previewer {
         let p = &mut s.preview;
         p.pixels.clear();
         p.pixels.extend_from_slice(bytes);
-        (p.width, p.height, p.channels) = (self.small.cols() as u32, self.small.rows() as u32, self.small.channels() as u32);
+        (p.width, p.height, p.channels) =
+            (self.small.cols() as u32, self.small.rows() as u32, self.small.channels() as u32);
         (p.index, p.t_s) = (tag.index, tag.t_s);
         p.corners.clear();
         p.corners.reserve(MAX_CORNERS);
@@ -218,6 +262,11 @@ fn write_private(path: &std::path::Path, text: &str) -> Result<(), String> {
     use std::io::Write;
     use std::os::unix::fs::OpenOptionsExt;
     let _ = std::fs::remove_file(path);
-    let mut f = std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     f.write_all(text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
 }

@@ -75,13 +75,22 @@ impl StageKind for Detect {
 
     fn build(_: &BuildContext, p: DetectParams) -> Result<StageImpl, String> {
         let board = Board::parse(&p.board, 1.0, p.allow_symmetric)?;
-        let half = i32::try_from(p.subpix_window).ok().filter(|h| (1..=30).contains(h)).ok_or("subpix_window: expected 1 to 30 pixels")?;
+        let half = i32::try_from(p.subpix_window)
+            .ok()
+            .filter(|h| (1..=30).contains(h))
+            .ok_or("subpix_window: expected 1 to 30 pixels")?;
         let detector = Detector::parse(p.detector.as_str())?;
         if !(p.budget_ms.is_finite() && p.budget_ms >= 0.0) {
             return Err(format!("budget_ms {}: expected zero or more milliseconds", p.budget_ms));
         }
         let search = Search { track: p.track, follow: p.track, classic_first: p.track, budget_ms: p.budget_ms };
-        Ok(StageImpl::Worker(Box::new(Detect { finder: CornerFinder::with_search(board, detector, half, search)?.refining(Refiner::parse(p.refine.as_str())?), found: 0, missed: 0, unoriented: 0 })))
+        Ok(StageImpl::Worker(Box::new(Detect {
+            finder: CornerFinder::with_search(board, detector, half, search)?
+                .refining(Refiner::parse(p.refine.as_str())?),
+            found: 0,
+            missed: 0,
+            unoriented: 0,
+        })))
     }
 }
 
@@ -89,27 +98,44 @@ impl Worker for Detect {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
         let (meta, pixels) = input.read_prefix(FRAMES)?;
         if pixels.len() < meta.pixel_bytes() || !(meta.channels == 1 || meta.channels == 3) {
-            return Err(format!("frame {}: {} bytes of pixels for {}x{}x{}", meta.tag.index, pixels.len(), meta.width, meta.height, meta.channels).into());
+            return Err(format!(
+                "frame {}: {} bytes of pixels for {}x{}x{}",
+                meta.tag.index,
+                pixels.len(),
+                meta.width,
+                meta.height,
+                meta.channels
+            )
+            .into());
         }
         let typ = if meta.channels == 3 { CV_8UC3 } else { CV_8UC1 };
         // SAFETY: a read-only Mat header over the received bytes, which outlive it; OpenCV
         // only reads from `image` (findChessboardCorners and cvtColor take it as input).
-        let image = unsafe { Mat::new_rows_cols_with_data_unsafe(meta.height as i32, meta.width as i32, typ, pixels.as_ptr() as *mut _, meta.stride as usize) }.map_err(|e| StageError(e.message))?;
+        let image = unsafe {
+            Mat::new_rows_cols_with_data_unsafe(
+                meta.height as i32,
+                meta.width as i32,
+                typ,
+                pixels.as_ptr() as *mut _,
+                meta.stride as usize,
+            )
+        }
+        .map_err(|e| StageError(e.message))?;
         let mut corners = Corners { image_width: meta.width, image_height: meta.height, ..Corners::empty(meta.tag) };
         match self.finder.find(&image)? {
             Ok(()) => {
-            for (slot, p) in corners.points.iter_mut().zip(self.finder.corners().iter()) {
-                *slot = [p.x, p.y];
-            }
-            for (slot, id) in corners.ids.iter_mut().zip(self.finder.ids()) {
-                *slot = *id;
-            }
-            for (slot, s) in corners.sigma_px.iter_mut().zip(self.finder.sigma()) {
-                *slot = *s;
-            }
-            corners.count = self.finder.corners().len() as u32;
-            corners.found = 1;
-            self.found += 1;
+                for (slot, p) in corners.points.iter_mut().zip(self.finder.corners().iter()) {
+                    *slot = [p.x, p.y];
+                }
+                for (slot, id) in corners.ids.iter_mut().zip(self.finder.ids()) {
+                    *slot = *id;
+                }
+                for (slot, s) in corners.sigma_px.iter_mut().zip(self.finder.sigma()) {
+                    *slot = *s;
+                }
+                corners.count = self.finder.corners().len() as u32;
+                corners.found = 1;
+                self.found += 1;
             }
             Err(Miss::NotFound | Miss::OverBudget) => self.missed += 1,
             Err(Miss::Unoriented(_)) => self.unoriented += 1,
@@ -119,6 +145,14 @@ impl Worker for Detect {
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
         let t = self.finder.tally();
-        vec![("found", self.found), ("missed", self.missed), ("unoriented", self.unoriented), ("followed", t.followed), ("tracked", t.tracked), ("searched", t.searched), ("over_budget", t.over_budget)]
+        vec![
+            ("found", self.found),
+            ("missed", self.missed),
+            ("unoriented", self.unoriented),
+            ("followed", t.followed),
+            ("tracked", t.tracked),
+            ("searched", t.searched),
+            ("over_budget", t.over_budget),
+        ]
     }
 }

@@ -60,7 +60,8 @@ pub struct ErrorModelStage {
 
 impl StageKind for ErrorModelStage {
     const NAME: &'static str = "error-model";
-    const DOC: &'static str = "each camera pose with σ of its error and its band (x, y, z in m; roll, pitch, yaw in deg)";
+    const DOC: &'static str =
+        "each camera pose with σ of its error and its band (x, y, z in m; roll, pitch, yaw in deg)";
     const INPUTS: &'static [PortSpec] = &[POSES.spec()];
     const OUTPUTS: &'static [PortSpec] = &[BANDS.spec()];
     type Params = ErrorModelParams;
@@ -68,11 +69,18 @@ impl StageKind for ErrorModelStage {
     fn build(_: &BuildContext, p: ErrorModelParams) -> Result<StageImpl, String> {
         let board = Board::parse(&p.board, p.square, true)?;
         let camera = Camera::load(p.camera.as_path())?;
-        let bander = Bander::load(p.model.as_path(), p.band_sigma, &MeasuredWith::of(&board, &camera), p.allow_other_board)?;
+        let bander =
+            Bander::load(p.model.as_path(), p.band_sigma, &MeasuredWith::of(&board, &camera), p.allow_other_board)?;
         if let Some(d) = &bander.other_board {
             eprintln!("error-model: warning: the model was measured with {d}; allowed by allow_other_board");
         }
-        Ok(StageImpl::Worker(Box::new(ErrorModelStage { track: bander.track(), bander, drop_outside: p.outside == "drop", outside: 0, banded: 0 })))
+        Ok(StageImpl::Worker(Box::new(ErrorModelStage {
+            track: bander.track(),
+            bander,
+            drop_outside: p.outside == "drop",
+            outside: 0,
+            banded: 0,
+        })))
     }
 }
 
@@ -80,7 +88,8 @@ impl Worker for ErrorModelStage {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
         let pose = input.read(POSES)?;
         if pose.found == 0 {
-            return out.send(BANDS, &Banded { pose: *pose, band: [0.0; 6], sigma: [0.0; 6], in_range: 0, extrapolated: 0 });
+            return out
+                .send(BANDS, &Banded { pose: *pose, band: [0.0; 6], sigma: [0.0; 6], in_range: 0, extrapolated: 0 });
         }
         let speed = self.track.next(pose.tag.t_s, &inputs(pose));
         let banded = self.bander.band(pose, speed);

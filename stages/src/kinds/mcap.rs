@@ -45,7 +45,8 @@ pub struct McapRecord {
 
 impl StageKind for McapRecord {
     const NAME: &'static str = "mcap";
-    const DOC: &'static str = "every compared pose to NAME.mcap (ROS 2 messages, for Foxglove and ros2 bag) in the run's output folder";
+    const DOC: &'static str =
+        "every compared pose to NAME.mcap (ROS 2 messages, for Foxglove and ros2 bag) in the run's output folder";
     const INPUTS: &'static [PortSpec] = &[DEVIATIONS.spec()];
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = McapParams;
@@ -53,7 +54,12 @@ impl StageKind for McapRecord {
     fn build(ctx: &BuildContext, p: McapParams) -> Result<StageImpl, String> {
         // Nothing of an earlier life is kept: the journal gives it all back.
         let (file, path) = ctx.open_output(&format!("{}.mcap", p.name), Layout::Records(|_| 0))?;
-        Ok(StageImpl::Worker(Box::new(McapRecord { recording: Some(Recording::new(file, &path)?), concluded: None, path, samples: 0 })))
+        Ok(StageImpl::Worker(Box::new(McapRecord {
+            recording: Some(Recording::new(file, &path)?),
+            concluded: None,
+            path,
+            samples: 0,
+        })))
     }
 }
 
@@ -98,7 +104,8 @@ impl Worker for McapRecord {
         }
         if let Some(r) = self.concluded.take() {
             r.finish().map_err(StageError)?;
-            posewatch_engine::durable::rename(&self.concluded_path(), &self.path).map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
+            posewatch_engine::durable::rename(&self.concluded_path(), &self.path)
+                .map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
         }
         Ok(())
     }

@@ -78,7 +78,11 @@ impl StageKind for McapFrames {
     }
 
     fn build(ctx: &BuildContext, p: McapFramesParams) -> Result<StageImpl, String> {
-        let name = if ctx.attempt == 0 { format!("{}.mcap", p.name) } else { format!("{}-restart{}.mcap", p.name, ctx.attempt) };
+        let name = if ctx.attempt == 0 {
+            format!("{}.mcap", p.name)
+        } else {
+            format!("{}-restart{}.mcap", p.name, ctx.attempt)
+        };
         std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: {e}", ctx.out_dir.display()))?;
         let recording = Recording::create(&ctx.out_dir.join(name))?;
         Ok(StageImpl::Worker(Box::new(McapFrames {
@@ -104,7 +108,16 @@ impl McapFrames {
             return Ok(());
         }
         self.last_t = Some(t);
-        crate::vision::jpeg::encode(meta.width, meta.height, meta.channels, meta.stride, pixels, self.quality, &mut self.jpeg).map_err(StageError)?;
+        crate::vision::jpeg::encode(
+            meta.width,
+            meta.height,
+            meta.channels,
+            meta.stride,
+            pixels,
+            self.quality,
+            &mut self.jpeg,
+        )
+        .map_err(StageError)?;
         match self.offset_s {
             Some(offset) => self.write(t, offset, None),
             None if self.waiting.len() < MAX_WAITING => {
@@ -165,6 +178,8 @@ impl Worker for McapFrames {
     }
 
     fn summary(&self) -> Option<String> {
-        (self.unstamped > 0).then(|| format!("{} frames taken were not recorded: no compared pose gave their clock offset", self.unstamped))
+        (self.unstamped > 0).then(|| {
+            format!("{} frames taken were not recorded: no compared pose gave their clock offset", self.unstamped)
+        })
     }
 }

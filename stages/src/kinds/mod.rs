@@ -22,9 +22,9 @@ pub mod record;
 pub mod telemetry;
 pub mod tlog;
 
-use posewatch_engine::Registry;
 use posewatch_engine::params::Choices;
 use posewatch_engine::spec::KindSpec;
+use posewatch_engine::Registry;
 
 use crate::vision::board::Board;
 
@@ -49,7 +49,13 @@ pub fn registry() -> Registry {
 /// The check of a kind that takes a board: it must parse, so `posewatch check` refuses a
 /// symmetric one; the fault is the square's if the square is what is wrong.
 fn check_board(board: &str, square: f64, allow_symmetric: bool) -> Result<(), (&'static str, String)> {
-    Board::parse(board, square, allow_symmetric).map(|_| ()).map_err(|e| if e.starts_with("square") { ("square", e) } else { ("board", e) })
+    Board::parse(board, square, allow_symmetric).map(|_| ()).map_err(|e| {
+        if e.starts_with("square") {
+            ("square", e)
+        } else {
+            ("board", e)
+        }
+    })
 }
 
 /// How a recorded source (a video, image files, a tlog) is paced: at its own rate, or as fast

@@ -95,10 +95,25 @@ impl StageKind for PoseStage {
     fn build(_: &BuildContext, p: PoseParams) -> Result<StageImpl, String> {
         let camera = Camera::load(p.camera.as_path())?;
         let board = Board::parse(&p.board, p.square, p.allow_symmetric)?;
-        let options = SolverOptions { solver: p.solver.as_str().into(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
-        let smoother = if p.smooth_s == 0.0 { None } else { Some(Smoother::new(p.smooth_s, Motion::default(), SMOOTH_FPS).map_err(|e| format!("smooth_s: {e}"))?) };
+        let options =
+            SolverOptions { solver: p.solver.as_str().into(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
+        let smoother = if p.smooth_s == 0.0 {
+            None
+        } else {
+            Some(Smoother::new(p.smooth_s, Motion::default(), SMOOTH_FPS).map_err(|e| format!("smooth_s: {e}"))?)
+        };
         let (camera_file, camera_size) = (p.camera.as_path().display().to_string(), (camera.width, camera.height));
-        Ok(StageImpl::Worker(Box::new(PoseStage { solver: PnpSolver::new(&camera, &board, &options)?, smoother, failed: 0, by_continuity: 0, last: Box::new([[0.0; 2]; MAX_CORNERS]), last_count: 0, repeated: 0, camera_file, camera_size })))
+        Ok(StageImpl::Worker(Box::new(PoseStage {
+            solver: PnpSolver::new(&camera, &board, &options)?,
+            smoother,
+            failed: 0,
+            by_continuity: 0,
+            last: Box::new([[0.0; 2]; MAX_CORNERS]),
+            last_count: 0,
+            repeated: 0,
+            camera_file,
+            camera_size,
+        })))
     }
 }
 
@@ -127,7 +142,16 @@ impl Worker for PoseStage {
             match self.solver.solve(corners.points(), corners.ids(), corners.sigma_px(), corners.tag.t_s) {
                 Ok(s) => {
                     self.by_continuity += s.by_continuity as u64;
-                    pose = Pose { tag: corners.tag, found: 1, n_corners: corners.count, tvec: s.tvec, rvec: s.rvec, euler: s.euler, reproj_rms_px: s.reproj_rms_px, cov: s.cov };
+                    pose = Pose {
+                        tag: corners.tag,
+                        found: 1,
+                        n_corners: corners.count,
+                        tvec: s.tvec,
+                        rvec: s.rvec,
+                        euler: s.euler,
+                        reproj_rms_px: s.reproj_rms_px,
+                        cov: s.cov,
+                    };
                 }
                 // A degenerate view is a frame without a pose, not a reason to stop the stage.
                 Err(_) => self.failed += 1,
@@ -135,7 +159,13 @@ impl Worker for PoseStage {
         }
         out.send(POSES, &pose)?;
         if let (Some(smoother), 1) = (self.smoother.as_mut(), pose.found) {
-            smoother.push((out.origin(), pose), pose.tag.t_s, matrix_from_rvec(pose.rvec), pose.tvec.into(), &pose.cov)?;
+            smoother.push(
+                (out.origin(), pose),
+                pose.tag.t_s,
+                matrix_from_rvec(pose.rvec),
+                pose.tvec.into(),
+                &pose.cov,
+            )?;
             send_smoothed(smoother, out)?;
         }
         Ok(())
@@ -151,7 +181,13 @@ impl Worker for PoseStage {
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
         let (refused, restarts) = self.smoother.as_ref().map_or((0, 0), |s| s.counts());
-        vec![("solve_failed", self.failed), ("chosen_by_continuity", self.by_continuity), ("repeated_frames", self.repeated), ("smoothing_refused", refused), ("smoothing_restarts", restarts)]
+        vec![
+            ("solve_failed", self.failed),
+            ("chosen_by_continuity", self.by_continuity),
+            ("repeated_frames", self.repeated),
+            ("smoothing_refused", refused),
+            ("smoothing_restarts", restarts),
+        ]
     }
 }
 
@@ -159,7 +195,11 @@ impl PoseStage {
     /// Whether `points` are the last frame's corners again; keeps them for the next frame.
     fn repeats(&mut self, points: &[[f32; 2]]) -> bool {
         let last = &self.last[..self.last_count];
-        let same = last.len() == points.len() && last.iter().zip(points).all(|(a, b)| (a[0] - b[0]).abs() <= REPEAT_PX && (a[1] - b[1]).abs() <= REPEAT_PX);
+        let same = last.len() == points.len()
+            && last
+                .iter()
+                .zip(points)
+                .all(|(a, b)| (a[0] - b[0]).abs() <= REPEAT_PX && (a[1] - b[1]).abs() <= REPEAT_PX);
         self.last[..points.len()].copy_from_slice(points);
         self.last_count = points.len();
         same
@@ -170,7 +210,13 @@ impl PoseStage {
 fn send_smoothed(smoother: &mut Smoother<(Origin, Pose)>, out: &mut Outputs) -> Result<(), StageError> {
     while let Some(s) = smoother.pop() {
         let (origin, raw) = s.tag;
-        let pose = Pose { tvec: s.translation.into(), rvec: rvec_from_matrix(&s.rotation), euler: euler_from_matrix(&s.rotation), cov: s.cov_rows(), ..raw };
+        let pose = Pose {
+            tvec: s.translation.into(),
+            rvec: rvec_from_matrix(&s.rotation),
+            euler: euler_from_matrix(&s.rotation),
+            cov: s.cov_rows(),
+            ..raw
+        };
         out.send_from(&origin, SMOOTHED, &pose)?;
     }
     Ok(())

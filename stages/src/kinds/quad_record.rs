@@ -29,7 +29,6 @@ pub struct QuadRecordParams {
     pub name: String,
 }
 
-
 pub struct QuadRecord {
     csv: BufWriter<File>,
     tum: BufWriter<File>,
@@ -46,8 +45,12 @@ impl StageKind for QuadRecord {
 
     fn build(ctx: &BuildContext, p: QuadRecordParams) -> Result<StageImpl, String> {
         let stem = &p.name;
-        let (csv, path) = ctx.open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(QUAD_CSV_HEADER) })?;
-        let (tum, _) = ctx.open_output(&format!("{stem}.tum"), posewatch_engine::spec::Layout::Lines { header: None })?;
+        let (csv, path) = ctx.open_output(
+            &format!("{stem}.csv"),
+            posewatch_engine::spec::Layout::Lines { header: Some(QUAD_CSV_HEADER) },
+        )?;
+        let (tum, _) =
+            ctx.open_output(&format!("{stem}.tum"), posewatch_engine::spec::Layout::Lines { header: None })?;
         Ok(StageImpl::Worker(Box::new(QuadRecord { csv, tum, path, rows: 0 })))
     }
 }
@@ -59,14 +62,38 @@ impl Worker for QuadRecord {
         writeln!(
             self.csv,
             "{},{},{},{},{},{},{},{},{},{},{},{}",
-            q.t_log_us, q.time_boot_ms, q.fresh, q.rpy[0], q.rpy[1], q.rpy[2], q.ned[0], q.ned[1], q.ned[2], q.attitude_age_ms, q.position_age_ms, q.position_from_gps
+            q.t_log_us,
+            q.time_boot_ms,
+            q.fresh,
+            q.rpy[0],
+            q.rpy[1],
+            q.rpy[2],
+            q.ned[0],
+            q.ned[1],
+            q.ned[2],
+            q.attitude_age_ms,
+            q.position_age_ms,
+            q.position_from_gps
         )
         .and_then(|_| self.csv.flush())
         .map_err(fail)?;
         // A TUM line needs both parts; the vehicle's clock is its time axis.
         if q.fresh & (FRESH_ATTITUDE | FRESH_POSITION) != 0 && q.attitude_age_ms >= 0.0 && q.position_age_ms >= 0.0 {
             let r = UnitQuaternion::from_euler_angles(q.rpy[0], q.rpy[1], q.rpy[2]);
-            writeln!(self.tum, "{:.3} {} {} {} {} {} {} {}", q.time_boot_ms as f64 / 1e3, q.ned[0], q.ned[1], q.ned[2], r.i, r.j, r.k, r.w).and_then(|_| self.tum.flush()).map_err(fail)?;
+            writeln!(
+                self.tum,
+                "{:.3} {} {} {} {} {} {} {}",
+                q.time_boot_ms as f64 / 1e3,
+                q.ned[0],
+                q.ned[1],
+                q.ned[2],
+                r.i,
+                r.j,
+                r.k,
+                r.w
+            )
+            .and_then(|_| self.tum.flush())
+            .map_err(fail)?;
         }
         self.rows += 1;
         Ok(())

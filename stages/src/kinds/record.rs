@@ -28,7 +28,6 @@ pub struct RecordParams {
     pub name: String,
 }
 
-
 pub struct Record {
     csv: BufWriter<File>,
     tum: BufWriter<File>,
@@ -47,7 +46,8 @@ impl StageKind for Record {
 
     fn build(ctx: &BuildContext, p: RecordParams) -> Result<StageImpl, String> {
         let stem = &p.name;
-        let (csv, csv_path) = ctx.open_output(&format!("{stem}.csv"), Layout::Lines { header: Some(POSES_CSV_HEADER) })?;
+        let (csv, csv_path) =
+            ctx.open_output(&format!("{stem}.csv"), Layout::Lines { header: Some(POSES_CSV_HEADER) })?;
         let (tum, tum_path) = ctx.open_output(&format!("{stem}.tum"), Layout::Lines { header: None })?;
         Ok(StageImpl::Worker(Box::new(Record { csv, tum, csv_path, tum_path, rows: 0, without_pose: 0 })))
     }
@@ -70,11 +70,22 @@ impl Worker for Record {
             .and_then(|_| write!(self.csv, ",{:.4},{},{:.3}", p.reproj_rms_px, p.n_corners, latency_ms))
             .and_then(|_| {
                 let s = p.sigma();
-                writeln!(self.csv, ",{:.6},{:.6},{:.6},{:.4},{:.4},{:.4}", s[0], s[1], s[2], s[3].to_degrees(), s[4].to_degrees(), s[5].to_degrees())
+                writeln!(
+                    self.csv,
+                    ",{:.6},{:.6},{:.6},{:.4},{:.4},{:.4}",
+                    s[0],
+                    s[1],
+                    s[2],
+                    s[3].to_degrees(),
+                    s[4].to_degrees(),
+                    s[5].to_degrees()
+                )
             })
             .and_then(|_| self.csv.flush())
             .map_err(|e| failed(&self.csv_path, e))?;
-        write_tum_line(&mut self.tum, p.tag.t_s, &p.tvec, &p.rvec).and_then(|_| self.tum.flush()).map_err(|e| failed(&self.tum_path, e))?;
+        write_tum_line(&mut self.tum, p.tag.t_s, &p.tvec, &p.rvec)
+            .and_then(|_| self.tum.flush())
+            .map_err(|e| failed(&self.tum_path, e))?;
         self.rows += 1;
         Ok(())
     }

@@ -21,10 +21,10 @@ use serde_inline_default::serde_inline_default;
 
 use crate::messages::{MavPacket, QuadPose};
 use crate::synthetic::quad_sim::{ErrorModel, Hover, QuadSim};
+use crate::telemetry::beacon::Beacon;
 use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::telemetry::links::{Address, Link, Wake};
 use crate::telemetry::quad_pose::{Merger, PosePart, Rejected};
-use crate::telemetry::beacon::Beacon;
 use crate::telemetry::signing::{read_key, Dropped, Policy, Signing};
 use crate::telemetry::vehicle::VehicleFilter;
 
@@ -113,13 +113,27 @@ enum Feed {
     /// `truth_until`: the time of the last truth row on disk, from an earlier life (one
     /// killed after a tick's row and before it stored the tick's first packet as sent
     /// resumes into that tick, which has its row already).
-    Sim { sim: QuadSim, bytes: Vec<u8>, start: usize, t_s: f64, started: Option<u64>, truth: BufWriter<File>, truth_path: PathBuf, truth_until: f64 },
+    Sim {
+        sim: QuadSim,
+        bytes: Vec<u8>,
+        start: usize,
+        t_s: f64,
+        started: Option<u64>,
+        truth: BufWriter<File>,
+        truth_path: PathBuf,
+        truth_until: f64,
+    },
 }
 
 /// The sim's error model from the stage's parameters, or the parameter at fault.
 fn sim_error(p: &TelemetryParams) -> Result<ErrorModel, (&'static str, String)> {
     let triple = |name: &'static str, text: &str| crate::synthetic::quad_sim::parse_triple(text).map_err(|e| (name, e));
-    for (name, v) in [("sim_drift", p.sim_drift), ("sim_delay_s", p.sim_delay_s), ("sim_attitude_delay_s", p.sim_attitude_delay_s), ("sim_wander_s", p.sim_wander_s)] {
+    for (name, v) in [
+        ("sim_drift", p.sim_drift),
+        ("sim_delay_s", p.sim_delay_s),
+        ("sim_attitude_delay_s", p.sim_attitude_delay_s),
+        ("sim_wander_s", p.sim_wander_s),
+    ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err((name, format!("{v}: expected zero or more")));
         }
@@ -169,7 +183,13 @@ impl StageKind for Telemetry {
         let s = p.source.as_str();
         let policy = Policy::parse(&p.signing).map_err(|e| ("signing", e))?;
         if policy != Policy::Off && p.signing_key.is_none() {
-            return Err(("signing_key", format!("none given, with signing = \"{}\": give the file holding the vehicle's key (64 hex digits)", p.signing)));
+            return Err((
+                "signing_key",
+                format!(
+                    "none given, with signing = \"{}\": give the file holding the vehicle's key (64 hex digits)",
+                    p.signing
+                ),
+            ));
         }
         if p.request_streams && !p.heartbeat {
             return Err(("request_streams", "true with heartbeat = false: a vehicle answers stream requests only from a ground station it hears; turn heartbeat on".into()));
@@ -181,7 +201,11 @@ impl StageKind for Telemetry {
             Hover { rocking_deg: p.sim_rocking_deg }.check().map_err(|e| ("sim_rocking_deg", e))?;
             return sim_error(p).map(|_| ());
         }
-        if ["tlog:", "bin:", "ulog:"].iter().any(|p| s.starts_with(p)) { Ok(()) } else { Address::parse(s).map(|_| ()).map_err(|e| ("source", e)) }
+        if ["tlog:", "bin:", "ulog:"].iter().any(|p| s.starts_with(p)) {
+            Ok(())
+        } else {
+            Address::parse(s).map(|_| ()).map_err(|e| ("source", e))
+        }
     }
 
     fn build(ctx: &BuildContext, p: TelemetryParams) -> Result<StageImpl, String> {
@@ -192,9 +216,21 @@ impl StageKind for Telemetry {
         let realtime = p.pacing == "realtime";
         let mut t = if p.source == "sim" {
             let error = sim_error(&p).map_err(|(name, e)| format!("{name}: {e}"))?;
-            let (truth, truth_path) = ctx.open_output("sim_truth.csv", posewatch_engine::spec::Layout::Lines { header: Some(SIM_TRUTH_HEADER) })?;
+            let (truth, truth_path) = ctx.open_output(
+                "sim_truth.csv",
+                posewatch_engine::spec::Layout::Lines { header: Some(SIM_TRUTH_HEADER) },
+            )?;
             let truth_until = if ctx.attempt > 0 { last_truth_time(&truth_path)? } else { f64::NEG_INFINITY };
-            let feed = Feed::Sim { sim: QuadSim::new(error, Hover { rocking_deg: p.sim_rocking_deg }), bytes: Vec::with_capacity(512), start: 0, t_s: 0.0, started: None, truth, truth_path, truth_until };
+            let feed = Feed::Sim {
+                sim: QuadSim::new(error, Hover { rocking_deg: p.sim_rocking_deg }),
+                bytes: Vec::with_capacity(512),
+                start: 0,
+                t_s: 0.0,
+                started: None,
+                truth,
+                truth_path,
+                truth_until,
+            };
             Telemetry::with_feed(feed, realtime, Damage::default())
         } else {
             Telemetry::new(&p.source, realtime)?
@@ -234,7 +270,11 @@ impl Telemetry {
             _ => None,
         };
         if let Some(parts) = onboard {
-            return Ok(Telemetry::with_feed(Feed::Onboard { parts, next: 0, started: None }, realtime, Damage::default()));
+            return Ok(Telemetry::with_feed(
+                Feed::Onboard { parts, next: 0, started: None },
+                realtime,
+                Damage::default(),
+            ));
         }
         let (feed, damage) = match source.strip_prefix("tlog:") {
             Some(path) => {
@@ -246,11 +286,24 @@ impl Telemetry {
                     records.push((t, offset - header, p.len));
                 });
                 if records.is_empty() {
-                    return Err(format!("{path}: no MAVLink packet in {} bytes: not a telemetry log (.tlog)", data.len()));
+                    return Err(format!(
+                        "{path}: no MAVLink packet in {} bytes: not a telemetry log (.tlog)",
+                        data.len()
+                    ));
                 }
                 (Feed::Replay { data, records, next: 0, started: None }, damage)
             }
-            None => (Feed::Live { link: Link::open(Address::parse(source)?)?, buf: vec![0; 1 << 16], start: 0, end: 0, beacon: None, said: Vec::with_capacity(128) }, Damage::default()),
+            None => (
+                Feed::Live {
+                    link: Link::open(Address::parse(source)?)?,
+                    buf: vec![0; 1 << 16],
+                    start: 0,
+                    end: 0,
+                    beacon: None,
+                    said: Vec::with_capacity(128),
+                },
+                Damage::default(),
+            ),
         };
         Ok(Telemetry::with_feed(feed, realtime, damage))
     }
@@ -285,7 +338,20 @@ impl Telemetry {
 
     /// A stage on `feed` that has sent nothing yet; `damage` is what reading a log found.
     fn with_feed(feed: Feed, realtime: bool, damage: Damage) -> Telemetry {
-        Telemetry { feed, realtime, merger: Merger::default(), vehicle: VehicleFilter::default(), signing: Signing::off(), unsigned: [0; Dropped::ALL.len()], rejected: [0; Rejected::ALL.len()], damage, packets: 0, undecodable: 0, end_ns: None, sim_end_s: None }
+        Telemetry {
+            feed,
+            realtime,
+            merger: Merger::default(),
+            vehicle: VehicleFilter::default(),
+            signing: Signing::off(),
+            unsigned: [0; Dropped::ALL.len()],
+            rejected: [0; Rejected::ALL.len()],
+            damage,
+            packets: 0,
+            undecodable: 0,
+            end_ns: None,
+            sim_end_s: None,
+        }
     }
 
     fn send(&mut self, out: &mut Outputs, t_log_us: u64, bytes: &[u8]) -> Result<(), StageError> {
@@ -381,12 +447,25 @@ impl Source for Telemetry {
                     if *t_s - *truth_until > 1e-6 {
                         let (ned, rpy) = sim.truth(*t_s);
                         let d = rpy.map(f64::to_degrees);
-                        writeln!(truth, "{:.6},{},{},{},{},{},{},{}", t_s, (*t_s * 1e3).round() as u32, ned[0], ned[1], ned[2], d[0], d[1], d[2])
-                            .and_then(|_| truth.flush())
-                            .map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
+                        writeln!(
+                            truth,
+                            "{:.6},{},{},{},{},{},{},{}",
+                            t_s,
+                            (*t_s * 1e3).round() as u32,
+                            ned[0],
+                            ned[1],
+                            ned[2],
+                            d[0],
+                            d[1],
+                            d[2]
+                        )
+                        .and_then(|_| truth.flush())
+                        .map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
                     }
                 }
-                let Scan::Packet(p) = scan(&bytes[*start..]) else { return Err(StageError("the simulator wrote a packet that does not frame".into())) };
+                let Scan::Packet(p) = scan(&bytes[*start..]) else {
+                    return Err(StageError("the simulator wrote a packet that does not frame".into()));
+                };
                 let len = p.len;
                 let mut packet = [0u8; mavlink::MAX_FRAME_SIZE];
                 packet[..len].copy_from_slice(&bytes[*start..*start + len]);
@@ -427,12 +506,17 @@ impl Source for Telemetry {
                         let n = link.read(&mut buf[*end..]);
                         if n == 0 {
                             // Woken for the next HEARTBEAT too, if it comes before anything else.
-                            let said_next = beacon.as_ref().map(|b| monotonic_ns() + b.next_due().saturating_duration_since(std::time::Instant::now()).as_nanos() as u64);
+                            let said_next = beacon.as_ref().map(|b| {
+                                monotonic_ns()
+                                    + b.next_due().saturating_duration_since(std::time::Instant::now()).as_nanos()
+                                        as u64
+                            });
                             let until_ns = [self.end_ns, said_next].into_iter().flatten().min();
                             return Ok(match link.wake() {
                                 Wake::Readable(fd) => Poll::WaitReadable { fd, until_ns },
                                 Wake::At(t) => {
-                                    let t = monotonic_ns() + t.saturating_duration_since(std::time::Instant::now()).as_nanos() as u64;
+                                    let t = monotonic_ns()
+                                        + t.saturating_duration_since(std::time::Instant::now()).as_nanos() as u64;
                                     Poll::WaitUntil(until_ns.map_or(t, |e| e.min(t)))
                                 }
                             });
@@ -466,7 +550,12 @@ impl Source for Telemetry {
     /// What was left out of the drone's pose, if anything: other vehicles' messages and
     /// values no vehicle can have.
     fn summary(&self) -> Option<String> {
-        let mut parts: Vec<String> = Rejected::ALL.iter().zip(self.rejected).filter(|(_, n)| *n > 0).map(|(r, n)| format!("{n} {}", r.words())).collect();
+        let mut parts: Vec<String> = Rejected::ALL
+            .iter()
+            .zip(self.rejected)
+            .filter(|(_, n)| *n > 0)
+            .map(|(r, n)| format!("{n} {}", r.words()))
+            .collect();
         if self.vehicle.left_out() > 0 {
             let (s, c) = self.vehicle.chosen().unwrap_or_default();
             parts.push(format!("{} from vehicles other than system {s}, component {c}", self.vehicle.left_out()));

@@ -26,7 +26,6 @@ pub struct TlogRecordParams {
     pub name: String,
 }
 
-
 pub struct TlogRecord {
     file: BufWriter<File>,
     path: PathBuf,
@@ -41,7 +40,10 @@ impl StageKind for TlogRecord {
     type Params = TlogRecordParams;
 
     fn build(ctx: &BuildContext, p: TlogRecordParams) -> Result<StageImpl, String> {
-        let (file, path) = ctx.open_output(&format!("{}.tlog", p.name), posewatch_engine::spec::Layout::Records(crate::telemetry::tlog::whole_records))?;
+        let (file, path) = ctx.open_output(
+            &format!("{}.tlog", p.name),
+            posewatch_engine::spec::Layout::Records(crate::telemetry::tlog::whole_records),
+        )?;
         Ok(StageImpl::Worker(Box::new(TlogRecord { file, path, records: 0 })))
     }
 }

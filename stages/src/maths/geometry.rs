@@ -41,7 +41,11 @@ pub fn rvec_from_matrix(r: &Matrix3<f64>) -> [f64; 3] {
 /// An angle wrapped to (-180°, 180°], in degrees.
 pub fn wrap_deg(a: f64) -> f64 {
     let w = (a + 180.0).rem_euclid(360.0) - 180.0;
-    if w == -180.0 { 180.0 } else { w }
+    if w == -180.0 {
+        180.0
+    } else {
+        w
+    }
 }
 
 /// The angle (rad) of the rotation between two rotation matrices.

@@ -140,13 +140,22 @@ mod tests {
     #[test]
     fn a_regular_track_interpolates_within_and_never_across_holes() {
         let axis = nalgebra::Unit::new_normalize(Vector3::new(0.3, -0.2, 1.0));
-        let pose = |t: f64| Isometry3::from_parts(Translation3::new(t, 2.0 * t, -t), UnitQuaternion::from_axis_angle(&axis, 0.8 * t));
-        let mut track = Regular { t0: 1.0, dt: 0.01, poses: (0..100).map(|k| Some(pose(1.0 + k as f64 * 0.01))).collect() };
+        let pose = |t: f64| {
+            Isometry3::from_parts(Translation3::new(t, 2.0 * t, -t), UnitQuaternion::from_axis_angle(&axis, 0.8 * t))
+        };
+        let mut track =
+            Regular { t0: 1.0, dt: 0.01, poses: (0..100).map(|k| Some(pose(1.0 + k as f64 * 0.01))).collect() };
         let t = 1.234567;
         let p = track.at(t).unwrap();
-        assert!((p.translation.vector - pose(t).translation.vector).norm() < 1e-12 && p.rotation.angle_to(&pose(t).rotation) < 1e-12);
+        assert!(
+            (p.translation.vector - pose(t).translation.vector).norm() < 1e-12
+                && p.rotation.angle_to(&pose(t).rotation) < 1e-12
+        );
         let m = track.window_mean(1.5, 0.1).unwrap();
-        assert!((m.translation.vector - pose(1.5).translation.vector).norm() < 1e-12 && m.rotation.angle_to(&pose(1.5).rotation) < 1e-6);
+        assert!(
+            (m.translation.vector - pose(1.5).translation.vector).norm() < 1e-12
+                && m.rotation.angle_to(&pose(1.5).rotation) < 1e-6
+        );
         assert!(track.at(0.99).is_none() && track.at(2.0).is_none());
         track.poses[50] = None;
         assert!(track.at(1.495).is_none() && track.at(1.505).is_none() && track.at(1.515).is_some());

@@ -6,7 +6,9 @@ pub struct Rng(u64);
 
 impl Rng {
     pub fn new(seed: u64, index: u64) -> Rng {
-        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ 0x5DEE_CE66_D1CE_4E5B)
+        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03)
+            ^ 0x5DEE_CE66_D1CE_4E5B)
     }
 
     pub fn next_u64(&mut self) -> u64 {

@@ -90,7 +90,10 @@ impl<'a> Reader<'a> {
 
     fn take(&mut self, align: usize, n: usize) -> Result<&'a [u8], String> {
         let start = HEADER.len() + (self.at - HEADER.len()).div_ceil(align) * align;
-        let end = start.checked_add(n).filter(|&e| e <= self.buf.len()).ok_or_else(|| format!("CDR: {n} bytes wanted at byte {start} of {}", self.buf.len()))?;
+        let end = start
+            .checked_add(n)
+            .filter(|&e| e <= self.buf.len())
+            .ok_or_else(|| format!("CDR: {n} bytes wanted at byte {start} of {}", self.buf.len()))?;
         self.at = end;
         Ok(&self.buf[start..end])
     }
@@ -130,13 +133,17 @@ mod tests {
         c.i32(-7).u32(9).string("camera").string("jpeg").bytes(&[1, 2, 3]);
         let mut r = Reader::new(c.as_bytes()).unwrap();
         assert_eq!((r.i32().unwrap(), r.u32().unwrap()), (-7, 9));
-        assert_eq!((r.string().unwrap(), r.string().unwrap(), r.bytes().unwrap()), ("camera", "jpeg", &[1u8, 2, 3][..]));
+        assert_eq!(
+            (r.string().unwrap(), r.string().unwrap(), r.bytes().unwrap()),
+            ("camera", "jpeg", &[1u8, 2, 3][..])
+        );
         for cut in 0..c.as_bytes().len() {
             let mut r = match Reader::new(&c.as_bytes()[..cut]) {
                 Ok(r) => r,
                 Err(_) => continue,
             };
-            let whole = r.i32().and_then(|_| r.u32()).and_then(|_| r.string()).and_then(|_| r.string()).and_then(|_| r.bytes());
+            let whole =
+                r.i32().and_then(|_| r.u32()).and_then(|_| r.string()).and_then(|_| r.string()).and_then(|_| r.bytes());
             assert!(whole.is_err(), "cut at {cut}");
         }
     }

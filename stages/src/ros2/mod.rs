@@ -61,7 +61,8 @@ const TIME: &str = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
 const POSE: &str = "MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n";
 const POINT: &str = "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n";
 const QUATERNION: &str = "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
-const POSE_WITH_COVARIANCE: &str = "MSG: geometry_msgs/PoseWithCovariance\ngeometry_msgs/Pose pose\nfloat64[36] covariance\n";
+const POSE_WITH_COVARIANCE: &str =
+    "MSG: geometry_msgs/PoseWithCovariance\ngeometry_msgs/Pose pose\nfloat64[36] covariance\n";
 const VECTOR3: &str = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n";
 
 /// A definition followed by those of the types it uses, as `ros2 bag record` writes them.
@@ -81,16 +82,29 @@ impl Message<'_> {
 
     fn schema(&self) -> String {
         match self {
-            Message::Pose { .. } => definition("std_msgs/Header header\ngeometry_msgs/Pose pose\n", &[HEADER, TIME, POSE, POINT, QUATERNION]),
-            Message::PoseWithCovariance { .. } => definition("std_msgs/Header header\ngeometry_msgs/PoseWithCovariance pose\n", &[HEADER, TIME, POSE_WITH_COVARIANCE, POSE, POINT, QUATERNION]),
-            Message::Vector3 { .. } => definition("std_msgs/Header header\ngeometry_msgs/Vector3 vector\n", &[HEADER, TIME, VECTOR3]),
-            Message::CompressedImage { .. } => definition("std_msgs/Header header\nstring format\nuint8[] data\n", &[HEADER, TIME]),
+            Message::Pose { .. } => definition(
+                "std_msgs/Header header\ngeometry_msgs/Pose pose\n",
+                &[HEADER, TIME, POSE, POINT, QUATERNION],
+            ),
+            Message::PoseWithCovariance { .. } => definition(
+                "std_msgs/Header header\ngeometry_msgs/PoseWithCovariance pose\n",
+                &[HEADER, TIME, POSE_WITH_COVARIANCE, POSE, POINT, QUATERNION],
+            ),
+            Message::Vector3 { .. } => {
+                definition("std_msgs/Header header\ngeometry_msgs/Vector3 vector\n", &[HEADER, TIME, VECTOR3])
+            }
+            Message::CompressedImage { .. } => {
+                definition("std_msgs/Header header\nstring format\nuint8[] data\n", &[HEADER, TIME])
+            }
         }
     }
 
     pub fn stamp(&self) -> Stamp {
         match self {
-            Message::Pose { stamp, .. } | Message::PoseWithCovariance { stamp, .. } | Message::Vector3 { stamp, .. } | Message::CompressedImage { stamp, .. } => *stamp,
+            Message::Pose { stamp, .. }
+            | Message::PoseWithCovariance { stamp, .. }
+            | Message::Vector3 { stamp, .. }
+            | Message::CompressedImage { stamp, .. } => *stamp,
         }
     }
 
@@ -162,7 +176,8 @@ impl<W: Write + Seek> Recording<W> {
         let channel = match self.channels.get(topic) {
             Some(&c) => c,
             None => {
-                let schema = self.writer.add_schema(msg.type_name(), "ros2msg", msg.schema().as_bytes()).map_err(fail)?;
+                let schema =
+                    self.writer.add_schema(msg.type_name(), "ros2msg", msg.schema().as_bytes()).map_err(fail)?;
                 let c = self.writer.add_channel(schema, topic, "cdr", &BTreeMap::new()).map_err(fail)?;
                 self.channels.insert(topic.to_string(), c);
                 c
@@ -172,8 +187,15 @@ impl<W: Write + Seek> Recording<W> {
         msg.encode(&mut self.cdr);
         self.sequence += 1;
         let t = msg.stamp().ns();
-        let header = mcap::records::MessageHeader { channel_id: channel, sequence: self.sequence, log_time: t, publish_time: publish_ns };
-        self.writer.write_to_known_channel(&header, self.cdr.as_bytes()).map_err(|e| format!("{}: topic {topic}: {e}", self.name.display()))
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time: t,
+            publish_time: publish_ns,
+        };
+        self.writer
+            .write_to_known_channel(&header, self.cdr.as_bytes())
+            .map_err(|e| format!("{}: topic {topic}: {e}", self.name.display()))
     }
 
     /// Writes the summary and index; until then the file is not a complete MCAP.
@@ -215,16 +237,27 @@ pub fn record_deviation<W: Write + Seek>(rec: &mut Recording<W>, s: &DeviationSa
         covariance[d * 7] = sigma * sigma;
     }
     let dev = &s.deviation;
-    rec.write(CAMERA, &Message::PoseWithCovariance { stamp, frame_id, pose: ros_pose(&s.camera), covariance: &covariance })?;
+    rec.write(
+        CAMERA,
+        &Message::PoseWithCovariance { stamp, frame_id, pose: ros_pose(&s.camera), covariance: &covariance },
+    )?;
     rec.write(DRONE, &Message::Pose { stamp, frame_id, pose: ros_pose(&s.drone) })?;
     rec.write(DEVIATION_POSITION, &Message::Vector3 { stamp, frame_id, vector: [dev[0], dev[1], dev[2]] })?;
-    rec.write(DEVIATION_ORIENTATION, &Message::Vector3 { stamp, frame_id, vector: [dev[3].to_radians(), dev[4].to_radians(), dev[5].to_radians()] })
+    rec.write(
+        DEVIATION_ORIENTATION,
+        &Message::Vector3 { stamp, frame_id, vector: [dev[3].to_radians(), dev[4].to_radians(), dev[5].to_radians()] },
+    )
 }
 
 /// Writes one frame, a JPEG, logged at `t_drone_ns` on [`IMAGE`] and published at its
 /// camera time `t_camera_ns`. Nanoseconds as integers: times near 1.75e9 s (a camera's Unix
 /// time) are 256 ns apart as f64 nanoseconds, and the report must stamp a frame again exactly.
-pub fn record_frame<W: Write + Seek>(rec: &mut Recording<W>, t_drone_ns: u64, t_camera_ns: u64, jpeg: &[u8]) -> Result<(), String> {
+pub fn record_frame<W: Write + Seek>(
+    rec: &mut Recording<W>,
+    t_drone_ns: u64,
+    t_camera_ns: u64,
+    jpeg: &[u8],
+) -> Result<(), String> {
     let stamp = Stamp { sec: (t_drone_ns / 1_000_000_000) as i32, nanosec: (t_drone_ns % 1_000_000_000) as u32 };
     let msg = Message::CompressedImage { stamp, frame_id: "camera", format: "jpeg", data: jpeg };
     rec.write_published(IMAGE, &msg, t_camera_ns)

@@ -21,7 +21,10 @@ pub fn read_tum(name: &str, text: &str) -> Result<Trajectory, String> {
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let v: Vec<f64> = line.split_whitespace().map(str::parse).collect::<Result<_, _>>().map_err(|_| format!("{name}:{}: expected 8 numbers `t tx ty tz qx qy qz qw`, found `{line}`", k + 1))?;
+        let v: Vec<f64> =
+            line.split_whitespace().map(str::parse).collect::<Result<_, _>>().map_err(|_| {
+                format!("{name}:{}: expected 8 numbers `t tx ty tz qx qy qz qw`, found `{line}`", k + 1)
+            })?;
         if v.len() != 8 {
             return Err(format!("{name}:{}: expected 8 numbers `t tx ty tz qx qy qz qw`, found {}", k + 1, v.len()));
         }

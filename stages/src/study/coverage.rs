@@ -13,7 +13,8 @@ pub const TWO_SIGMA_SHARE: f64 = 0.954_499_736_103_642;
 /// what its own pixel noise gives). Exact: sample i is covered once c ≥ c_i =
 /// √(max(0, e_i²/4 − r_i²)) / s_i, so c is the quantile of the c_i.
 pub fn calibrate_scale(e: &[f64], s: &[f64], r: &[f64], floor: &[f64]) -> f64 {
-    let mut need: Vec<f64> = e.iter().zip(s).zip(r).map(|((e, s), r)| (e * e / 4.0 - r * r).max(0.0).sqrt() / s).collect();
+    let mut need: Vec<f64> =
+        e.iter().zip(s).zip(r).map(|((e, s), r)| (e * e / 4.0 - r * r).max(0.0).sqrt() / s).collect();
     let mut lowest: Vec<f64> = floor.iter().zip(s).map(|(f, s)| f / s).collect();
     if need.is_empty() {
         return 1.0;
@@ -81,7 +82,8 @@ mod tests {
         }
         let c = calibrate_scale(&e, &s, &r, &vec![0.0; e.len()]);
         assert!((c / 2.0 - 1.0).abs() < 0.05, "scale {c}");
-        let inside = e.iter().zip(&s).zip(&r).filter(|((e, s), r)| e.abs() <= 2.0 * ((c * *s).powi(2) + *r * *r).sqrt()).count();
+        let inside =
+            e.iter().zip(&s).zip(&r).filter(|((e, s), r)| e.abs() <= 2.0 * ((c * *s).powi(2) + *r * *r).sqrt()).count();
         assert!((inside as f64 / e.len() as f64 - TWO_SIGMA_SHARE).abs() < 1e-3);
         // A floor above what the errors need wins: the camera is never sharper than its pixels.
         let floored = calibrate_scale(&e, &s, &r, &vec![5.0; e.len()]);

@@ -52,7 +52,13 @@ impl Range {
             .map(|d| {
                 let past = (self.min[d] - x[d]).max(x[d] - self.max[d]).max(0.0);
                 let width = self.max[d] - self.min[d];
-                if past == 0.0 { 0.0 } else if width > 0.0 { past / width } else { f64::INFINITY }
+                if past == 0.0 {
+                    0.0
+                } else if width > 0.0 {
+                    past / width
+                } else {
+                    f64::INFINITY
+                }
             })
             .fold(0.0, f64::max)
     }
@@ -98,7 +104,13 @@ const MOST_CUT: f64 = 0.45;
 const ROUNDS: usize = 12;
 
 /// The pool's samples inside `range`, their poses, and the selection of `n` among them.
-fn try_box(x: &[[f64; 6]], pool: &[usize], range: &Range, n: usize, s: &Training) -> Result<(Selection, Vec<usize>), String> {
+fn try_box(
+    x: &[[f64; 6]],
+    pool: &[usize],
+    range: &Range,
+    n: usize,
+    s: &Training,
+) -> Result<(Selection, Vec<usize>), String> {
     let inside: Vec<usize> = pool.iter().copied().filter(|&i| range.contains(&x[i])).collect();
     let poses: Vec<[f64; 6]> = inside.iter().map(|&i| x[i]).collect();
     let sel = selection::select(&poses, range.bounds(), n, s.bins, s.seed)?;
@@ -118,7 +130,12 @@ fn sizes(s: &Training) -> Vec<usize> {
 /// The largest training set `pool` (indices into `x`, the session's poses) gives uniformly in
 /// `range`, if one of at least `min_samples` reaches `min_p`: the selection (indices into `x`)
 /// and what each size tried gave; else the last selection tried.
-fn largest_set(x: &[[f64; 6]], pool: &[usize], range: &Range, s: &Training) -> Result<(Selection, Vec<(usize, f64)>), (Option<Selection>, String)> {
+fn largest_set(
+    x: &[[f64; 6]],
+    pool: &[usize],
+    range: &Range,
+    s: &Training,
+) -> Result<(Selection, Vec<(usize, f64)>), (Option<Selection>, String)> {
     let mut tried = Vec::new();
     let mut last = None;
     for n in sizes(s) {
@@ -152,7 +169,11 @@ fn stretch(v: &[f64], (lo, hi): (f64, f64), bins: usize, least: usize) -> Option
             let w = (b - a) / bins as f64;
             let full = (0..bins).all(|k| {
                 let (lo, hi) = (a + w * k as f64, if k + 1 == bins { b } else { a + w * (k + 1) as f64 });
-                let c = if k + 1 == bins { count(lo, hi) } else { count(lo, hi) - usize::from(v.binary_search_by(|x| x.total_cmp(&hi)).is_ok()) };
+                let c = if k + 1 == bins {
+                    count(lo, hi)
+                } else {
+                    count(lo, hi) - usize::from(v.binary_search_by(|x| x.total_cmp(&hi)).is_ok())
+                };
                 c >= least
             });
             if full {
@@ -166,7 +187,14 @@ fn stretch(v: &[f64], (lo, hi): (f64, f64), bins: usize, least: usize) -> Option
 /// The largest box whose every dimension's bins each hold at least `least` of the pool's
 /// poses inside it: each dimension cut in turn, from dimension `first` on, to its widest such
 /// stretch, until none moves. None if a dimension has no such stretch left.
-fn marginal_box(x: &[[f64; 6]], pool: &[usize], start: &Range, bins: usize, least: usize, first: usize) -> Option<Range> {
+fn marginal_box(
+    x: &[[f64; 6]],
+    pool: &[usize],
+    start: &Range,
+    bins: usize,
+    least: usize,
+    first: usize,
+) -> Option<Range> {
     let mut range = start.clone();
     for _ in 0..20 {
         let before = range.clone();
@@ -185,7 +213,8 @@ fn marginal_box(x: &[[f64; 6]], pool: &[usize], start: &Range, bins: usize, leas
 
 /// Whether a uniform set of `min_samples` can be drawn in `range`.
 fn feasible(x: &[[f64; 6]], pool: &[usize], range: &Range, s: &Training) -> bool {
-    try_box(x, pool, range, s.min_samples, s).is_ok_and(|(sel, _)| sel.train.len() >= s.min_samples && sel.worst().1 >= s.min_p)
+    try_box(x, pool, range, s.min_samples, s)
+        .is_ok_and(|(sel, _)| sel.train.len() >= s.min_samples && sel.worst().1 >= s.min_p)
 }
 
 /// Halvings of the way back towards the session's end that [`regrown`] tries at each end.
@@ -206,7 +235,11 @@ fn regrown(x: &[[f64; 6]], pool: &[usize], mut range: Range, session: &Range, s:
                 let mut r = range.clone();
                 // The whole way back first, then halves.
                 let mid = if i == 0 { far } else { (kept + far) / 2.0 };
-                if high { r.max[d] = mid } else { r.min[d] = mid }
+                if high {
+                    r.max[d] = mid
+                } else {
+                    r.min[d] = mid
+                }
                 if feasible(x, pool, &r, s) {
                     (range, kept) = (r, mid);
                 } else {
@@ -246,7 +279,9 @@ pub fn uniform_domain(x: &[[f64; 6]], pool: &[usize], s: &Training) -> Result<Do
     let mut sel = match largest_set(x, pool, &session, s) {
         Ok((selection, tried)) => return Ok(done(session.clone(), selection, tried, 0)),
         Err((None, e)) => return Err(e),
-        Err((Some(last), _)) if s.strict => return Err(refusal(&last, " over the session's whole range (training.strict = true)")),
+        Err((Some(last), _)) if s.strict => {
+            return Err(refusal(&last, " over the session's whole range (training.strict = true)"))
+        }
         Err((Some(last), _)) => last,
     };
     // The box: each bin must offer a uniform set of `min_samples` at least its share; more,
@@ -257,7 +292,8 @@ pub fn uniform_domain(x: &[[f64; 6]], pool: &[usize], s: &Training) -> Result<Do
         // too lumpy for any stretch (measured: a rolling-shutter session's x, after the other
         // five were cut). Each order is tried; of the boxes where a uniform set can be drawn,
         // the one that keeps most of the session.
-        let boxes: Vec<Range> = (0..6).filter_map(|first| marginal_box(x, pool, &session, s.bins, least, first)).collect();
+        let boxes: Vec<Range> =
+            (0..6).filter_map(|first| marginal_box(x, pool, &session, s.bins, least, first)).collect();
         if boxes.is_empty() {
             break;
         }
@@ -281,7 +317,16 @@ mod tests {
     use crate::maths::rng::Rng;
 
     fn training() -> Training {
-        Training { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0, strict: false, motion: true }
+        Training {
+            samples: 300,
+            min_samples: 100,
+            bins: 10,
+            min_p: 0.45,
+            seed: 1,
+            block_s: 2.0,
+            strict: false,
+            motion: true,
+        }
     }
 
     /// Poses uniform over a box, but for what each case changes in dimension 0.

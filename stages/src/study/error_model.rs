@@ -62,20 +62,43 @@ pub struct MeasuredWith {
 impl MeasuredWith {
     /// The board and camera of a pipeline, as an error model records its own.
     pub fn of(board: &Board, camera: &Camera) -> MeasuredWith {
-        MeasuredWith { board_cols: board.cols, board_rows: board.rows, square_m: board.square_m, image_width: camera.width, image_height: camera.height, fx: camera.fx, fy: camera.fy }
+        MeasuredWith {
+            board_cols: board.cols,
+            board_rows: board.rows,
+            square_m: board.square_m,
+            image_width: camera.width,
+            image_height: camera.height,
+            fx: camera.fx,
+            fy: camera.fy,
+        }
     }
 
     /// None if `other` is what the model was measured with; otherwise what differs.
     pub fn differs(&self, other: &MeasuredWith) -> Option<String> {
         let mut d = Vec::new();
-        if (self.board_cols, self.board_rows) != (other.board_cols, other.board_rows) || (self.square_m - other.square_m).abs() > 1e-6 * self.square_m {
-            d.push(format!("board {}x{} of {} m squares, not {}x{} of {} m", self.board_cols, self.board_rows, self.square_m, other.board_cols, other.board_rows, other.square_m));
+        if (self.board_cols, self.board_rows) != (other.board_cols, other.board_rows)
+            || (self.square_m - other.square_m).abs() > 1e-6 * self.square_m
+        {
+            d.push(format!(
+                "board {}x{} of {} m squares, not {}x{} of {} m",
+                self.board_cols, self.board_rows, self.square_m, other.board_cols, other.board_rows, other.square_m
+            ));
         }
         if (self.image_width, self.image_height) != (other.image_width, other.image_height) {
-            d.push(format!("images {}×{}, not {}×{}", self.image_width, self.image_height, other.image_width, other.image_height));
+            d.push(format!(
+                "images {}×{}, not {}×{}",
+                self.image_width, self.image_height, other.image_width, other.image_height
+            ));
         }
         if (other.fx / self.fx - 1.0).abs() > FOCAL_TOLERANCE || (other.fy / self.fy - 1.0).abs() > FOCAL_TOLERANCE {
-            d.push(format!("focal length {:.1}/{:.1} px, not {:.1}/{:.1} (more than {:.0} % apart)", self.fx, self.fy, other.fx, other.fy, FOCAL_TOLERANCE * 100.0));
+            d.push(format!(
+                "focal length {:.1}/{:.1} px, not {:.1}/{:.1} (more than {:.0} % apart)",
+                self.fx,
+                self.fy,
+                other.fx,
+                other.fy,
+                FOCAL_TOLERANCE * 100.0
+            ));
         }
         (!d.is_empty()).then(|| d.join("; "))
     }
@@ -126,7 +149,8 @@ impl IntrinsicsSigma {
         let (ax, ay) = (self.cx_px / fx, self.cy_px / fy);
         let r = nalgebra::Rotation3::new(nalgebra::Vector3::from(pose.rvec));
         // The rays' turn, in the camera frame: about y for cx, about x for cy; into the board's.
-        let turn: [f64; 3] = std::array::from_fn(|i| ((r[(0, i)] * ay).powi(2) + (r[(1, i)] * ax).powi(2)).sqrt().to_degrees());
+        let turn: [f64; 3] =
+            std::array::from_fn(|i| ((r[(0, i)] * ay).powi(2) + (r[(1, i)] * ax).powi(2)).sqrt().to_degrees());
         [z * ax, z * ay, z * (self.fx_px / fx).max(self.fy_px / fy), turn[0], turn[1], turn[2]]
     }
 
@@ -143,21 +167,30 @@ impl ErrorModel {
     pub fn load(path: &Path) -> Result<ErrorModel, String> {
         let name = path.display();
         let text = std::fs::read_to_string(path).map_err(|e| format!("{name}: {e}"))?;
-        let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{name}:{}:{}: not JSON: {e}", e.line(), e.column()))?;
-        let (format, version) = (value.get("format").and_then(|v| v.as_str()), value.get("version").and_then(|v| v.as_u64()));
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| format!("{name}:{}:{}: not JSON: {e}", e.line(), e.column()))?;
+        let (format, version) =
+            (value.get("format").and_then(|v| v.as_str()), value.get("version").and_then(|v| v.as_u64()));
         if format != Some(FORMAT) {
-            return Err(format!("{name}: format {format:?}: expected \"{FORMAT}\" (a model from `posewatch study accuracy`)"));
+            return Err(format!(
+                "{name}: format {format:?}: expected \"{FORMAT}\" (a model from `posewatch study accuracy`)"
+            ));
         }
         if !version.is_some_and(|v| (OLDEST_VERSION as u64..=VERSION as u64).contains(&v)) {
             return Err(format!("{name}: model version {version:?}: this posewatch reads versions {OLDEST_VERSION} to {VERSION}; train it again with this version's `posewatch study accuracy`"));
         }
-        let model: ErrorModel = serde_json::from_value(value).map_err(|e| format!("{name}: {e}: expected what `posewatch study accuracy` writes (format {FORMAT} version {VERSION})"))?;
+        let model: ErrorModel = serde_json::from_value(value).map_err(|e| {
+            format!("{name}: {e}: expected what `posewatch study accuracy` writes (format {FORMAT} version {VERSION})")
+        })?;
         if model.scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(format!("{name}: scale {:?}: expected six positive numbers", model.scale));
         }
         let r = &model.training_range;
         if (0..6).any(|d| !(r.min[d].is_finite() && r.max[d].is_finite() && r.min[d] <= r.max[d])) {
-            return Err(format!("{name}: training_range {:?} to {:?}: expected six finite ranges, each min ≤ max", r.min, r.max));
+            return Err(format!(
+                "{name}: training_range {:?} to {:?}: expected six finite ranges, each min ≤ max",
+                r.min, r.max
+            ));
         }
         model.extrapolation.check().map_err(|e| format!("{name}: {e}"))?;
         model.intrinsics_sigma.check().map_err(|e| format!("{name}: {e}"))?;
@@ -183,8 +216,15 @@ pub struct Compiled {
 
 impl Compiled {
     pub fn new(n: &Network) -> Result<Compiled, String> {
-        if n.bias.len() != 3 || n.centres.iter().any(|c| c.len() != 6) || n.weights.iter().any(|w| w.len() != n.centres.len()) {
-            return Err(format!("a network of {} outputs and {}-dimensional centres: expected 3 outputs over the 6 pose inputs", n.bias.len(), n.centres.first().map_or(0, Vec::len)));
+        if n.bias.len() != 3
+            || n.centres.iter().any(|c| c.len() != 6)
+            || n.weights.iter().any(|w| w.len() != n.centres.len())
+        {
+            return Err(format!(
+                "a network of {} outputs and {}-dimensional centres: expected 3 outputs over the 6 pose inputs",
+                n.bias.len(),
+                n.centres.first().map_or(0, Vec::len)
+            ));
         }
         Ok(Compiled {
             centres: n.centres.iter().flatten().copied().collect(),
@@ -202,7 +242,11 @@ impl Compiled {
         let map = |m: &Option<crate::study::rbf::MinMax>, r: usize, v: f64, forward: bool| match m {
             Some(m) if m.max[r] > m.min[r] => {
                 let span = m.max[r] - m.min[r];
-                if forward { 2.0 * (v - m.min[r]) / span - 1.0 } else { (v + 1.0) * span / 2.0 + m.min[r] }
+                if forward {
+                    2.0 * (v - m.min[r]) / span - 1.0
+                } else {
+                    (v + 1.0) * span / 2.0 + m.min[r]
+                }
             }
             _ => v,
         };
@@ -222,7 +266,14 @@ impl Compiled {
 
 /// The network inputs of a pose: x, y, z (m) and roll, pitch, yaw (deg) of T_camera_board.
 pub fn inputs(pose: &Pose) -> [f64; 6] {
-    [pose.tvec[0], pose.tvec[1], pose.tvec[2], pose.euler[0].to_degrees(), pose.euler[1].to_degrees(), pose.euler[2].to_degrees()]
+    [
+        pose.tvec[0],
+        pose.tvec[1],
+        pose.tvec[2],
+        pose.euler[0].to_degrees(),
+        pose.euler[1].to_degrees(),
+        pose.euler[2].to_degrees(),
+    ]
 }
 
 /// A pose's own σ in the model's units (m, deg) from its covariance (row-major, m and rad):
@@ -231,7 +282,11 @@ pub fn inputs(pose: &Pose) -> [f64; 6] {
 pub fn pose_sigma(cov: &[f64; 36]) -> [f64; 6] {
     std::array::from_fn(|k| {
         let s = cov[k * 7].max(0.0).sqrt();
-        if k < 3 { s.max(1e-7) } else { s.to_degrees().max(1e-5) }
+        if k < 3 {
+            s.max(1e-7)
+        } else {
+            s.to_degrees().max(1e-5)
+        }
     })
 }
 
@@ -329,6 +384,12 @@ impl Bander {
     pub fn band(&self, pose: &Pose, speed: Option<f64>) -> Banded {
         let (sigma, domain) = self.sigma(pose, speed);
         let in_range = domain == Domain::InRange;
-        Banded { pose: *pose, band: sigma.map(|s| s * self.band_sigma), sigma, in_range: in_range as u32, extrapolated: !in_range as u32 }
+        Banded {
+            pose: *pose,
+            band: sigma.map(|s| s * self.band_sigma),
+            sigma,
+            in_range: in_range as u32,
+            extrapolated: !in_range as u32,
+        }
     }
 }

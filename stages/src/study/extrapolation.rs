@@ -66,7 +66,10 @@ impl Extrapolation {
     pub fn check(&self) -> Result<(), String> {
         let good = |v: &[f64; 6], floor: f64| v.iter().all(|x| x.is_finite() && *x >= floor);
         if !good(&self.ratio, f64::MIN_POSITIVE) || !good(&self.inflation, 0.0) {
-            return Err(format!("extrapolation: ratio {:?} and inflation {:?}: expected six positive and six non-negative numbers", self.ratio, self.inflation));
+            return Err(format!(
+                "extrapolation: ratio {:?} and inflation {:?}: expected six positive and six non-negative numbers",
+                self.ratio, self.inflation
+            ));
         }
         Ok(())
     }
@@ -125,12 +128,18 @@ pub fn choose(ratio: [f64; 6], validation: &[Outside], test: &[Outside]) -> (Ext
         (a, _) => usize::from(!a),
     };
     let method = [Method::Ratio, Method::Inflated][k];
-    let chosen = Extrapolation { judged: Some(Held { samples: test.len(), coverage: judged[k].coverage }), ..rule(method) };
+    let chosen =
+        Extrapolation { judged: Some(Held { samples: test.len(), coverage: judged[k].coverage }), ..rule(method) };
     (chosen, Some(judged))
 }
 
 /// How far outside `range` each of `rows` is, with the σ of the model at the nearest point.
-pub fn outside<'a>(samples: &'a [Sample], rows: &[usize], range: &Range, in_box: impl Fn(&Sample, &[f64; 6]) -> Result<[f64; 6], String>) -> Result<Vec<Outside<'a>>, String> {
+pub fn outside<'a>(
+    samples: &'a [Sample],
+    rows: &[usize],
+    range: &Range,
+    in_box: impl Fn(&Sample, &[f64; 6]) -> Result<[f64; 6], String>,
+) -> Result<Vec<Outside<'a>>, String> {
     rows.iter()
         .map(|&i| {
             let s = &samples[i];
@@ -157,7 +166,14 @@ mod tests {
             let sigma = 1.0 + 3.0 * u;
             let mut x = [0.5; 6];
             x[0] = 1.0 + u;
-            samples.push(Sample { t_s: 0.0, x, err: std::array::from_fn(|_| sigma * rng.normal()), pose_sigma: [1.0; 6], ref_sigma: [0.0; 6], speed_px_s: None });
+            samples.push(Sample {
+                t_s: 0.0,
+                x,
+                err: std::array::from_fn(|_| sigma * rng.normal()),
+                pose_sigma: [1.0; 6],
+                ref_sigma: [0.0; 6],
+                speed_px_s: None,
+            });
         }
         let range = Range { min: [0.0; 6], max: [1.0; 6] };
         let rows: Vec<usize> = (0..samples.len()).collect();

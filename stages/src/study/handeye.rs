@@ -19,7 +19,11 @@ fn nearest_rotation(m: &Matrix3<f64>) -> Matrix3<f64> {
 /// X and Z from pairs (Aᵢ, Bᵢ); at least three pairs with rotations about different axes.
 pub fn solve(a: &[Isometry3<f64>], b: &[Isometry3<f64>]) -> Result<(Isometry3<f64>, Isometry3<f64>), String> {
     if a.len() != b.len() || a.len() < 3 {
-        return Err(format!("{} and {} poses: AX = ZB needs the same number on both sides, at least 3", a.len(), b.len()));
+        return Err(format!(
+            "{} and {} poses: AX = ZB needs the same number on both sides, at least 3",
+            a.len(),
+            b.len()
+        ));
     }
     // vec(R_A·R_X) = (I ⊗ R_A)·vec(R_X) and vec(R_Z·R_B) = (R_Bᵀ ⊗ I)·vec(R_Z): each pair
     // gives nine rows of M·[vec R_X; vec R_Z] = 0, so the solution is the null vector of MᵀM.
@@ -51,7 +55,9 @@ pub fn solve(a: &[Isometry3<f64>], b: &[Isometry3<f64>]) -> Result<(Isometry3<f6
     // The null vector has an arbitrary scale and sign: a rotation has determinant +1.
     let scale = rx.determinant().signum() * rx.determinant().abs().cbrt();
     if scale == 0.0 || !scale.is_finite() {
-        return Err("the rotations of A and B are degenerate: the board must turn about at least two different axes".into());
+        return Err(
+            "the rotations of A and B are degenerate: the board must turn about at least two different axes".into()
+        );
     }
     rx /= scale;
     rz /= scale;
@@ -67,8 +73,16 @@ pub fn solve(a: &[Isometry3<f64>], b: &[Isometry3<f64>]) -> Result<(Isometry3<f6
         ata += m.transpose() * m;
         atb += m.transpose() * rhs;
     }
-    let t = ata.cholesky().ok_or("the translations of AX = ZB are degenerate: the board must turn about at least two different axes")?.solve(&atb);
-    let iso = |r: Matrix3<f64>, t: Vector3<f64>| Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)));
+    let t = ata
+        .cholesky()
+        .ok_or("the translations of AX = ZB are degenerate: the board must turn about at least two different axes")?
+        .solve(&atb);
+    let iso = |r: Matrix3<f64>, t: Vector3<f64>| {
+        Isometry3::from_parts(
+            Translation3::from(t),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
+        )
+    };
     Ok((iso(rx, t.fixed_rows::<3>(0).into_owned()), iso(rz, t.fixed_rows::<3>(3).into_owned())))
 }
 
@@ -83,19 +97,32 @@ mod tests {
         let x = Isometry3::new(Vector3::new(0.01, -0.02, 0.005), Vector3::new(0.02, -0.03, 0.05));
         let z = Isometry3::new(Vector3::new(0.5, -2.0, 1.0), Vector3::new(-1.4, 0.1, 0.2));
         let mut rng = crate::maths::rng::Rng::new(3, 0);
-        for (noise_m, noise_rad, tol_m, tol_rad) in [(0.0, 0.0, 1e-9, 1e-9), (5e-4, 0.05f64.to_radians(), 2e-3, 0.1f64.to_radians())] {
+        for (noise_m, noise_rad, tol_m, tol_rad) in
+            [(0.0, 0.0, 1e-9, 1e-9), (5e-4, 0.05f64.to_radians(), 2e-3, 0.1f64.to_radians())]
+        {
             let (mut a, mut b) = (Vec::new(), Vec::new());
             for _ in 0..200 {
-                let bi = Isometry3::new(Vector3::new(0.3 * rng.signed(), 0.2 * rng.signed(), 1.5 + 0.4 * rng.signed()), Vector3::new(0.5 * rng.signed(), 0.5 * rng.signed(), 0.8 * rng.signed()));
+                let bi = Isometry3::new(
+                    Vector3::new(0.3 * rng.signed(), 0.2 * rng.signed(), 1.5 + 0.4 * rng.signed()),
+                    Vector3::new(0.5 * rng.signed(), 0.5 * rng.signed(), 0.8 * rng.signed()),
+                );
                 let ai = z * bi * x.inverse();
-                let noise = Isometry3::new(Vector3::new(rng.normal(), rng.normal(), rng.normal()) * noise_m, Vector3::new(rng.normal(), rng.normal(), rng.normal()) * noise_rad);
+                let noise = Isometry3::new(
+                    Vector3::new(rng.normal(), rng.normal(), rng.normal()) * noise_m,
+                    Vector3::new(rng.normal(), rng.normal(), rng.normal()) * noise_rad,
+                );
                 a.push(ai);
                 b.push(bi * noise);
             }
             let (xs, zs) = solve(&a, &b).unwrap();
             for (got, want) in [(xs, x), (zs, z)] {
                 let d = got.inverse() * want;
-                assert!(d.translation.vector.norm() < tol_m && d.rotation.angle() < tol_rad, "off by {} m, {} rad", d.translation.vector.norm(), d.rotation.angle());
+                assert!(
+                    d.translation.vector.norm() < tol_m && d.rotation.angle() < tol_rad,
+                    "off by {} m, {} rad",
+                    d.translation.vector.norm(),
+                    d.rotation.angle()
+                );
             }
         }
     }

@@ -34,12 +34,19 @@ impl Nexus {
         if cells(0).first().map(|s| s.trim()) != Some("Trajectories") {
             return Err(format!("{name}:1: expected `Trajectories`, the first line of a Nexus trajectory export"));
         }
-        let rate_hz: f64 = cells(1).first().and_then(|s| s.trim().parse().ok()).filter(|r: &f64| *r > 0.0).ok_or_else(|| format!("{name}:2: expected the capture rate in Hz"))?;
+        let rate_hz: f64 = cells(1)
+            .first()
+            .and_then(|s| s.trim().parse().ok())
+            .filter(|r: &f64| *r > 0.0)
+            .ok_or_else(|| format!("{name}:2: expected the capture rate in Hz"))?;
         if cells(3).iter().take(2).map(|c| c.trim()).collect::<Vec<_>>() != ["Frame", "Sub Frame"] {
-            return Err(format!("{name}:4: expected `Frame,Sub Frame,X,Y,Z,…`, the axis row of a Nexus trajectory export"));
+            return Err(format!(
+                "{name}:4: expected `Frame,Sub Frame,X,Y,Z,…`, the axis row of a Nexus trajectory export"
+            ));
         }
         let header = cells(2);
-        let names: Vec<String> = header.iter().skip(2).step_by(3).map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
+        let names: Vec<String> =
+            header.iter().skip(2).step_by(3).map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
         if names.is_empty() {
             return Err(format!("{name}:3: expected marker names `Subject:Marker`, one per X,Y,Z triple"));
         }
@@ -62,7 +69,9 @@ impl Nexus {
                     track.push(None);
                     continue;
                 }
-                let v: Vec<f64> = xyz.iter().map(|v| v.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("{name}:{}: marker {}: expected X,Y,Z numbers, found `{}`", k + 1, names[m], xyz.join(",")))?;
+                let v: Vec<f64> = xyz.iter().map(|v| v.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| {
+                    format!("{name}:{}: marker {}: expected X,Y,Z numbers, found `{}`", k + 1, names[m], xyz.join(","))
+                })?;
                 track.push(Some(Vector3::new(v[0], v[1], v[2]) * scale));
             }
         }
@@ -142,13 +151,21 @@ pub struct BodyPose {
 /// The pose of the body whose markers `names` sit at `layout` (body frame, m), in every frame
 /// where at least three of them are seen.
 pub fn rigid_body(nexus: &Nexus, names: &[&str], layout: &[Vector3<f64>]) -> Result<Vec<Option<BodyPose>>, String> {
-    let tracks: Vec<&[Option<Vector3<f64>>]> = names.iter().map(|n| nexus.marker(n).ok_or_else(|| format!("no marker `{n}` in the export"))).collect::<Result<_, _>>()?;
+    let tracks: Vec<&[Option<Vector3<f64>>]> = names
+        .iter()
+        .map(|n| nexus.marker(n).ok_or_else(|| format!("no marker `{n}` in the export")))
+        .collect::<Result<_, _>>()?;
     if layout.len() != names.len() || names.len() < 3 {
-        return Err(format!("{} markers with {} layout positions: expected the same number, at least 3", names.len(), layout.len()));
+        return Err(format!(
+            "{} markers with {} layout positions: expected the same number, at least 3",
+            names.len(),
+            layout.len()
+        ));
     }
     Ok((0..nexus.frames())
         .map(|f| {
-            let (body, seen): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = tracks.iter().zip(layout).filter_map(|(t, l)| t[f].map(|p| (*l, p))).unzip();
+            let (body, seen): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) =
+                tracks.iter().zip(layout).filter_map(|(t, l)| t[f].map(|p| (*l, p))).unzip();
             if seen.len() < 3 {
                 return None;
             }

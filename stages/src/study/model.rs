@@ -21,14 +21,14 @@
 
 use nalgebra::DMatrix;
 
-use crate::study::error_model::sigma_of;
-use crate::study::rbf::{self, Network};
 use super::coverage::{calibrate_scale, Judged};
 use super::domain::{uniform_domain, Domain};
 use super::extrapolation::{self, Extrapolation};
 use super::motion::Motion;
-use super::stats::quantile_of_sorted;
 use super::roles::{self, Role, Roles};
+use super::stats::quantile_of_sorted;
+use crate::study::error_model::sigma_of;
+use crate::study::rbf::{self, Network};
 
 /// One frame of the study: the camera's pose (the networks' inputs), its error against the
 /// reference, the pose's own σ and the reference's σ, each x, y, z (m), roll, pitch, yaw (deg).
@@ -51,7 +51,8 @@ pub struct NetworkSize {
 }
 
 /// The seed's sizes (§4.3): position 0.8 / 85, orientation 0.9 / 60.
-pub const SEED_SIZES: [NetworkSize; 2] = [NetworkSize { spread: 0.8, neurons: 85 }, NetworkSize { spread: 0.9, neurons: 60 }];
+pub const SEED_SIZES: [NetworkSize; 2] =
+    [NetworkSize { spread: 0.8, neurons: 85 }, NetworkSize { spread: 0.9, neurons: 60 }];
 
 /// The training set and the split, as a study file's `[training]` table gives them.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]
@@ -78,7 +79,16 @@ pub struct Training {
 
 impl Default for Training {
     fn default() -> Self {
-        Training { samples: 300, min_samples: 100, bins: 10, min_p: 0.45, seed: 1, block_s: 2.0, strict: false, motion: true }
+        Training {
+            samples: 300,
+            min_samples: 100,
+            bins: 10,
+            min_p: 0.45,
+            seed: 1,
+            block_s: 2.0,
+            strict: false,
+            motion: true,
+        }
     }
 }
 
@@ -165,12 +175,20 @@ fn matrix(samples: &[Sample], rows: &[usize], f: impl Fn(&Sample) -> Vec<f64>) -
     m
 }
 
-fn train_one(samples: &[Sample], train: &[usize], validation: &[usize], dims: std::ops::Range<usize>, size: Option<NetworkSize>, s: &Settings) -> Result<Trained, String> {
+fn train_one(
+    samples: &[Sample],
+    train: &[usize],
+    validation: &[usize],
+    dims: std::ops::Range<usize>,
+    size: Option<NetworkSize>,
+    s: &Settings,
+) -> Result<Trained, String> {
     let x = matrix(samples, train, |r| r.x.to_vec());
     let vx = matrix(samples, validation, |r| r.x.to_vec());
     let y = matrix(samples, train, |r| dims.clone().map(|d| target(r, d)).collect());
     let vy = matrix(samples, validation, |r| dims.clone().map(|d| target(r, d)).collect());
-    let settings = |spread: f64, neurons: usize| rbf::Settings { goal: s.goal, spread, max_neurons: neurons, minmax: true };
+    let settings =
+        |spread: f64, neurons: usize| rbf::Settings { goal: s.goal, spread, max_neurons: neurons, minmax: true };
     let most = s.sweep_neurons.iter().copied().max().unwrap_or(0).min(train.len());
     let mut sweep = Vec::new();
     for &spread in &s.sweep_spreads {
@@ -181,13 +199,27 @@ fn train_one(samples: &[Sample], train: &[usize], validation: &[usize], dims: st
             sweep.push((spread, n, net.mse_history[k], val[k]));
         }
     }
-    let size = size.or_else(|| simplest_within_noise(&sweep, validation.len()).map(|b| NetworkSize { spread: b.0, neurons: b.1 })).ok_or("an empty sweep: training.sweep_spreads and sweep_neurons need one value each at least")?;
+    let size = size
+        .or_else(|| simplest_within_noise(&sweep, validation.len()).map(|b| NetworkSize { spread: b.0, neurons: b.1 }))
+        .ok_or("an empty sweep: training.sweep_spreads and sweep_neurons need one value each at least")?;
     let (network, val) = rbf::train_validated(&x, &y, settings(size.spread, size.neurons), Some((&vx, &vy)))?;
     // The seed's normalised MSE: the targets mapped to [−1, 1] by the training set's range.
-    let span = network.target_map.as_ref().map_or(2.0, |m| (0..m.min.len()).map(|r| (m.max[r] - m.min[r]).max(1e-12)).sum::<f64>() / m.min.len() as f64);
+    let span = network
+        .target_map
+        .as_ref()
+        .map_or(2.0, |m| (0..m.min.len()).map(|r| (m.max[r] - m.min[r]).max(1e-12)).sum::<f64>() / m.min.len() as f64);
     let normalise = |mse: f64| mse * (2.0 / span).powi(2);
-    let (train_mse, validation_mse) = (*network.mse_history.last().expect("the zero-neuron MSE"), *val.last().expect("validation history"));
-    Ok(Trained { train_mse, validation_mse, train_mse_normalised: normalise(train_mse), validation_mse_normalised: normalise(validation_mse), network, size, sweep })
+    let (train_mse, validation_mse) =
+        (*network.mse_history.last().expect("the zero-neuron MSE"), *val.last().expect("validation history"));
+    Ok(Trained {
+        train_mse,
+        validation_mse,
+        train_mse_normalised: normalise(train_mse),
+        validation_mse_normalised: normalise(validation_mse),
+        network,
+        size,
+        sweep,
+    })
 }
 
 /// The simplest network the validation blocks cannot tell from the best: the fewest neurons
@@ -209,7 +241,12 @@ fn log_ratio(position: &Network, orientation: &Network, x: &[f64; 6]) -> Result<
 
 /// Each sample's σ by three methods before scaling: the model's shape σ_pose·exp(f), the
 /// pose's own σ, and 1 (a constant).
-fn shapes(samples: &[Sample], rows: &[usize], position: &Network, orientation: &Network) -> Result<[Vec<[f64; 6]>; 3], String> {
+fn shapes(
+    samples: &[Sample],
+    rows: &[usize],
+    position: &Network,
+    orientation: &Network,
+) -> Result<[Vec<[f64; 6]>; 3], String> {
     let mut model = Vec::with_capacity(rows.len());
     for &i in rows {
         model.push(sigma_of(&[1.0; 6], &samples[i].pose_sigma, &log_ratio(position, orientation, &samples[i].x)?));
@@ -256,7 +293,13 @@ fn terciles(samples: &[Sample], fitted: &Fitted, pose_only: Option<&Fitted>) -> 
     let third = |v: f64| usize::from(v >= edges_px_s[0]) + usize::from(v >= edges_px_s[1]);
     let judge = |f: &Fitted| -> [Judged; 3] {
         std::array::from_fn(|k| {
-            let (rows, sigma): (Vec<Sample>, Vec<[f64; 6]>) = f.test_used.iter().zip(&f.test_sigma).filter(|(&i, _)| third(speed(i)) == k).map(|(&i, s)| (samples[i], *s)).unzip();
+            let (rows, sigma): (Vec<Sample>, Vec<[f64; 6]>) = f
+                .test_used
+                .iter()
+                .zip(&f.test_sigma)
+                .filter(|(&i, _)| third(speed(i)) == k)
+                .map(|(&i, s)| (samples[i], *s))
+                .unzip();
             Judged::of(&rows, &sigma)
         })
     };
@@ -265,13 +308,16 @@ fn terciles(samples: &[Sample], fitted: &Fitted, pose_only: Option<&Fitted>) -> 
 
 fn fit_with(samples: &[Sample], s: &Settings, roles: Roles, motion: Motion) -> Result<Fitted, String> {
     // Every later step works on each pose's σ widened for its motion, as the stage does.
-    let widened: Vec<Sample> = samples.iter().map(|x| Sample { pose_sigma: motion.widen(&x.pose_sigma, x.speed_px_s), ..*x }).collect();
+    let widened: Vec<Sample> =
+        samples.iter().map(|x| Sample { pose_sigma: motion.widen(&x.pose_sigma, x.speed_px_s), ..*x }).collect();
     let samples = &widened[..];
     let poses: Vec<[f64; 6]> = samples.iter().map(|r| r.x).collect();
-    let (train_pool, validation_all, test_all) = (roles.samples(Role::Train), roles.samples(Role::Validation), roles.samples(Role::Test));
+    let (train_pool, validation_all, test_all) =
+        (roles.samples(Role::Train), roles.samples(Role::Validation), roles.samples(Role::Test));
     let domain = uniform_domain(&poses, &train_pool, &s.training)?;
     let range = domain.range.clone();
-    let (validation, validation_outside): (Vec<usize>, Vec<usize>) = validation_all.iter().partition(|&&i| range.contains(&samples[i].x));
+    let (validation, validation_outside): (Vec<usize>, Vec<usize>) =
+        validation_all.iter().partition(|&&i| range.contains(&samples[i].x));
     let (test, test_outside): (Vec<usize>, Vec<usize>) = test_all.iter().partition(|&&i| range.contains(&samples[i].x));
     if validation.len() < 30 || test.len() < 30 {
         return Err(format!(
@@ -293,9 +339,16 @@ fn fit_with(samples: &[Sample], s: &Settings, roles: Roles, motion: Motion) -> R
     let test_shapes = shapes(samples, &test, &position.network, &orientation.network)?;
     // The model and the constant are scaled on the validation blocks; the pose's own
     // covariance is taken as it is.
-    let scale_of = [scales(samples, &validation, &val_shapes[0]), [1.0; 6], scales(samples, &validation, &val_shapes[2])];
-    let scaled = |shape: &[[f64; 6]], m: usize| -> Vec<[f64; 6]> { shape.iter().map(|v| std::array::from_fn(|d| v[d] * scale_of[m][d])).collect() };
-    let judge = |rows: &[usize], shape: &[Vec<[f64; 6]>; 3]| -> [Judged; 3] { std::array::from_fn(|m| Judged::of(&rows.iter().map(|&i| samples[i]).collect::<Vec<_>>(), &scaled(&shape[m], m))) };
+    let scale_of =
+        [scales(samples, &validation, &val_shapes[0]), [1.0; 6], scales(samples, &validation, &val_shapes[2])];
+    let scaled = |shape: &[[f64; 6]], m: usize| -> Vec<[f64; 6]> {
+        shape.iter().map(|v| std::array::from_fn(|d| v[d] * scale_of[m][d])).collect()
+    };
+    let judge = |rows: &[usize], shape: &[Vec<[f64; 6]>; 3]| -> [Judged; 3] {
+        std::array::from_fn(|m| {
+            Judged::of(&rows.iter().map(|&i| samples[i]).collect::<Vec<_>>(), &scaled(&shape[m], m))
+        })
+    };
     let scale = scale_of[0];
     // The rule beyond the box: the largest ratio the model gives over the session's poses in
     // it, and the model's σ at the box's nearest point for the held-out poses outside.
@@ -306,7 +359,9 @@ fn fit_with(samples: &[Sample], s: &Settings, roles: Roles, motion: Motion) -> R
             ratio[d] = ratio[d].max(scale[d] * f[d].exp());
         }
     }
-    let in_box = |s: &Sample, nearest: &[f64; 6]| log_ratio(&position.network, &orientation.network, nearest).map(|f| sigma_of(&scale, &s.pose_sigma, &f));
+    let in_box = |s: &Sample, nearest: &[f64; 6]| {
+        log_ratio(&position.network, &orientation.network, nearest).map(|f| sigma_of(&scale, &s.pose_sigma, &f))
+    };
     let held_validation = extrapolation::outside(samples, &validation_outside, &range, in_box)?;
     let held_test = extrapolation::outside(samples, &test_outside, &range, in_box)?;
     let (extrapolation, outside_judged) = extrapolation::choose(ratio, &held_validation, &held_test);

@@ -42,7 +42,8 @@ pub struct Track {
 impl Track {
     pub fn new(m: &MeasuredWith) -> Track {
         let (w, h) = (m.board_cols as f64 * m.square_m, m.board_rows as f64 * m.square_m);
-        let corners = [Point3::new(0.0, 0.0, 0.0), Point3::new(w, 0.0, 0.0), Point3::new(0.0, h, 0.0), Point3::new(w, h, 0.0)];
+        let corners =
+            [Point3::new(0.0, 0.0, 0.0), Point3::new(w, 0.0, 0.0), Point3::new(0.0, h, 0.0), Point3::new(w, h, 0.0)];
         Track { corners, fx: m.fx, fy: m.fy, last: None }
     }
 
@@ -51,7 +52,9 @@ impl Track {
     pub fn next(&mut self, t_s: f64, x: &[f64; 6]) -> Option<f64> {
         let now = self.image(x);
         let speed = match self.last {
-            Some((t0, before)) if t_s > t0 && t_s - t0 <= MAX_GAP_S => Some(now.iter().zip(&before).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f64>() / 4.0 / (t_s - t0)),
+            Some((t0, before)) if t_s > t0 && t_s - t0 <= MAX_GAP_S => Some(
+                now.iter().zip(&before).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f64>() / 4.0 / (t_s - t0),
+            ),
             _ => None,
         };
         self.last = Some((t_s, now));
@@ -107,7 +110,8 @@ impl Motion {
     }
 
     pub fn check(&self) -> Result<(), String> {
-        let bad = self.knee_px_s.iter().flatten().any(|k| !(k.is_finite() && *k > 0.0)) || !(self.unknown_px_s.is_finite() && self.unknown_px_s >= 0.0);
+        let bad = self.knee_px_s.iter().flatten().any(|k| !(k.is_finite() && *k > 0.0))
+            || !(self.unknown_px_s.is_finite() && self.unknown_px_s >= 0.0);
         if bad {
             return Err(format!("motion: knee_px_s {:?} and unknown_px_s {}: expected positive speeds (or null) and a speed of 0 or more", self.knee_px_s, self.unknown_px_s));
         }
@@ -134,14 +138,19 @@ impl Motion {
     /// error model on the field look"), whose four or five blocks rarely show one. Rows without
     /// a speed take no part.
     pub fn fit(self, samples: &[Sample], train: &[usize]) -> Motion {
-        let train: Vec<(Sample, f64)> = train.iter().filter_map(|&i| samples[i].speed_px_s.map(|v| (samples[i], v))).collect();
+        let train: Vec<(Sample, f64)> =
+            train.iter().filter_map(|&i| samples[i].speed_px_s.map(|v| (samples[i], v))).collect();
         if train.len() < 30 {
             return self;
         }
         let knees = (0..=48).map(|k| 10f64.powf(1.0 + 4.0 * k as f64 / 48.0));
         let knee_px_s = std::array::from_fn(|d| {
             let none = nll(&train, d, None);
-            let (best, at_best) = knees.clone().map(|k| (k, nll(&train, d, Some(k)))).min_by(|a, b| a.1.total_cmp(&b.1)).expect("a grid of knees");
+            let (best, at_best) = knees
+                .clone()
+                .map(|k| (k, nll(&train, d, Some(k))))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("a grid of knees");
             // `nll` is twice the negative log-likelihood: its drop is the ratio statistic.
             (none - at_best > CHI2_1_95).then_some(best)
         });
@@ -162,7 +171,9 @@ fn widening(v: f64, knee: Option<f64>) -> f64 {
 /// reference's noise.
 fn nll(rows: &[(Sample, f64)], d: usize, knee: Option<f64>) -> f64 {
     let base: Vec<f64> = rows.iter().map(|(s, v)| s.pose_sigma[d] * widening(*v, knee)).collect();
-    let c0 = (rows.iter().zip(&base).map(|((s, _), b)| (s.err[d] / b).powi(2)).sum::<f64>() / rows.len() as f64).sqrt().max(1e-9);
+    let c0 = (rows.iter().zip(&base).map(|((s, _), b)| (s.err[d] / b).powi(2)).sum::<f64>() / rows.len() as f64)
+        .sqrt()
+        .max(1e-9);
     (0..=40)
         .map(|j| c0 * 10f64.powf(-1.0 + j as f64 / 20.0))
         .map(|c| {
@@ -183,7 +194,15 @@ mod tests {
     use crate::maths::rng::Rng;
 
     fn measured() -> MeasuredWith {
-        MeasuredWith { board_cols: 4, board_rows: 5, square_m: 0.1, image_width: 640, image_height: 480, fx: 600.0, fy: 600.0 }
+        MeasuredWith {
+            board_cols: 4,
+            board_rows: 5,
+            square_m: 0.1,
+            image_width: 640,
+            image_height: 480,
+            fx: 600.0,
+            fy: 600.0,
+        }
     }
 
     /// A board 2 m away, face on, sliding sideways at 0.5 m/s: every corner moves
@@ -218,7 +237,14 @@ mod tests {
                 let v = 1000.0 * rng.uniform();
                 let grow = (1.0 + (v / 300.0f64).powi(2)).sqrt();
                 let err = std::array::from_fn(|d| if d == 0 { grow } else { 1.0 } * 0.002 * rng.normal());
-                Sample { t_s: i as f64, x: [0.0; 6], err, pose_sigma: [0.001; 6], ref_sigma: [0.0; 6], speed_px_s: Some(v) }
+                Sample {
+                    t_s: i as f64,
+                    x: [0.0; 6],
+                    err,
+                    pose_sigma: [0.001; 6],
+                    ref_sigma: [0.0; 6],
+                    speed_px_s: Some(v),
+                }
             })
             .collect();
         let rows: Vec<usize> = (0..samples.len()).collect();

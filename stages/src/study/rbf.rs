@@ -28,14 +28,22 @@ impl MinMax {
     pub fn apply(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
         DMatrix::from_fn(m.nrows(), m.ncols(), |r, c| {
             let span = self.max[r] - self.min[r];
-            if span > 0.0 { 2.0 * (m[(r, c)] - self.min[r]) / span - 1.0 } else { m[(r, c)] }
+            if span > 0.0 {
+                2.0 * (m[(r, c)] - self.min[r]) / span - 1.0
+            } else {
+                m[(r, c)]
+            }
         })
     }
 
     pub fn reverse(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
         DMatrix::from_fn(m.nrows(), m.ncols(), |r, c| {
             let span = self.max[r] - self.min[r];
-            if span > 0.0 { (m[(r, c)] + 1.0) * span / 2.0 + self.min[r] } else { m[(r, c)] }
+            if span > 0.0 {
+                (m[(r, c)] + 1.0) * span / 2.0 + self.min[r]
+            } else {
+                m[(r, c)]
+            }
         })
     }
 }
@@ -92,7 +100,12 @@ struct OutputLayer {
 impl OutputLayer {
     /// The bias alone, for targets `d` (samples × outputs): the fit is their mean.
     fn new(d: &DMatrix<f64>) -> OutputLayer {
-        let mut layer = OutputLayer { basis: Vec::new(), r: Vec::new(), coef: Vec::new(), fitted: DMatrix::zeros(d.nrows(), d.ncols()) };
+        let mut layer = OutputLayer {
+            basis: Vec::new(),
+            r: Vec::new(),
+            coef: Vec::new(),
+            fitted: DMatrix::zeros(d.nrows(), d.ncols()),
+        };
         layer.add(DVector::from_element(d.nrows(), 1.0), d);
         layer
     }
@@ -128,7 +141,8 @@ impl OutputLayer {
     /// (weights: outputs × neurons, bias: outputs), by back substitution through R.
     fn weights(&self) -> (DMatrix<f64>, DVector<f64>) {
         let outputs = self.fitted.ncols();
-        let independent: Vec<(usize, &Vec<f64>)> = self.r.iter().enumerate().filter_map(|(c, r)| r.as_ref().map(|r| (c, r))).collect();
+        let independent: Vec<(usize, &Vec<f64>)> =
+            self.r.iter().enumerate().filter_map(|(c, r)| r.as_ref().map(|r| (c, r))).collect();
         let mut beta = DMatrix::<f64>::zeros(outputs, self.r.len());
         for o in 0..outputs {
             for j in (0..independent.len()).rev() {
@@ -155,10 +169,18 @@ pub fn train(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings) -> Result<Network,
 
 /// [`train`], scoring the network on a validation set (inputs, targets) after each neuron:
 /// the validation MSE after 0, 1, 2, … neurons, so one training sweeps every neuron count.
-pub fn train_validated(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings, validation: Option<(&DMatrix<f64>, &DMatrix<f64>)>) -> Result<(Network, Vec<f64>), String> {
+pub fn train_validated(
+    p: &DMatrix<f64>,
+    t: &DMatrix<f64>,
+    s: Settings,
+    validation: Option<(&DMatrix<f64>, &DMatrix<f64>)>,
+) -> Result<(Network, Vec<f64>), String> {
     let q = p.ncols();
     if q == 0 || t.ncols() != q {
-        return Err(format!("{q} input samples and {} target samples: expected the same number, at least 1", t.ncols()));
+        return Err(format!(
+            "{q} input samples and {} target samples: expected the same number, at least 1",
+            t.ncols()
+        ));
     }
     if !(s.spread.is_finite() && s.spread > 0.0) {
         return Err(format!("spread {}: expected a positive number", s.spread));
@@ -170,13 +192,21 @@ pub fn train_validated(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings, validati
     let unmap = |y: DMatrix<f64>| target_map.as_ref().map_or_else(|| y.clone(), |m| m.reverse(&y));
 
     let d = tn.transpose(); // samples × outputs
-    // Zero neurons: the output is the targets' mean (the bias column alone).
+                            // Zero neurons: the output is the targets' mean (the bias column alone).
     let mut output = OutputLayer::new(&d);
     let fitted = |output: &OutputLayer| unmap(output.fitted.transpose());
     let mut history = vec![mse(t, &fitted(&output))];
     if let Some((vp, vt)) = validation {
         if vp.nrows() != p.nrows() || vt.nrows() != t.nrows() || vp.ncols() != vt.ncols() {
-            return Err(format!("validation set of {}×{} inputs and {}×{} targets for a network of {} inputs and {} outputs", vp.nrows(), vp.ncols(), vt.nrows(), vt.ncols(), p.nrows(), t.nrows()));
+            return Err(format!(
+                "validation set of {}×{} inputs and {}×{} targets for a network of {} inputs and {} outputs",
+                vp.nrows(),
+                vp.ncols(),
+                vt.nrows(),
+                vt.ncols(),
+                p.nrows(),
+                t.nrows()
+            ));
         }
     }
     // The validation inputs, and each chosen neuron's activation over them (one row each).
@@ -185,7 +215,9 @@ pub fn train_validated(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings, validati
     let score = |output: &OutputLayer, act: &[DVector<f64>]| {
         validation.as_ref().map(|(_, vt)| {
             let (w2, b2) = output.weights();
-            let y = DMatrix::from_fn(w2.nrows(), vt.ncols(), |o, j| b2[o] + act.iter().enumerate().map(|(k, a)| w2[(o, k)] * a[j]).sum::<f64>());
+            let y = DMatrix::from_fn(w2.nrows(), vt.ncols(), |o, j| {
+                b2[o] + act.iter().enumerate().map(|(k, a)| w2[(o, k)] * a[j]).sum::<f64>()
+            });
             mse(vt, &unmap(y))
         })
     };
@@ -215,7 +247,11 @@ pub fn train_validated(p: &DMatrix<f64>, t: &DMatrix<f64>, s: Settings, validati
             let score: f64 = (0..d.ncols())
                 .map(|o| {
                     let e = col.dot(&d.column(o)).powi(2) / (dd[o] * pp);
-                    if e.is_finite() { e * e } else { 0.0 }
+                    if e.is_finite() {
+                        e * e
+                    } else {
+                        0.0
+                    }
                 })
                 .sum();
             if score > best.1 {

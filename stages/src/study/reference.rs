@@ -37,7 +37,8 @@ pub fn body_noise(layout: &[Vector3<f64>], sigma: f64) -> Option<BodyNoise> {
         return None;
     }
     let centroid = layout.iter().sum::<Vector3<f64>>() / n as f64;
-    let a: Matrix3<f64> = layout.iter().map(|l| l - centroid).map(|q| Matrix3::identity() * q.norm_squared() - q * q.transpose()).sum();
+    let a: Matrix3<f64> =
+        layout.iter().map(|l| l - centroid).map(|q| Matrix3::identity() * q.norm_squared() - q * q.transpose()).sum();
     Some(BodyNoise { centroid, var_centroid: sigma * sigma / n as f64, cov_rotation: a.try_inverse()? * sigma * sigma })
 }
 
@@ -46,7 +47,13 @@ pub fn body_noise(layout: &[Vector3<f64>], sigma: f64) -> Option<BodyNoise> {
 /// terms: translation in the camera frame, then the board-frame rotation. `factor` scales the
 /// marker variance (interpolating between two samples at fraction f averages their noise:
 /// (1 − f)² + f²).
-pub fn reference_cov(world_camera: &Isometry3<f64>, world_markers: &Isometry3<f64>, markers_board: &Isometry3<f64>, noise: &BodyNoise, factor: f64) -> Matrix6<f64> {
+pub fn reference_cov(
+    world_camera: &Isometry3<f64>,
+    world_markers: &Isometry3<f64>,
+    markers_board: &Isometry3<f64>,
+    noise: &BodyNoise,
+    factor: f64,
+) -> Matrix6<f64> {
     let rw = world_camera.rotation.to_rotation_matrix().into_inner();
     let rm = world_markers.rotation.to_rotation_matrix().into_inner();
     let rb = markers_board.rotation.to_rotation_matrix().into_inner();
@@ -65,9 +72,9 @@ pub fn reference_cov(world_camera: &Isometry3<f64>, world_markers: &Isometry3<f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::study::align::umeyama;
     use crate::maths::geometry::pose;
     use crate::maths::rng::Rng;
+    use crate::study::align::umeyama;
 
     /// Monte Carlo by another road: noisy markers, each set fitted by Umeyama, the reference
     /// pose composed with nalgebra and its error read by nalgebra's Euler angles. The
@@ -75,7 +82,12 @@ mod tests {
     /// draws: a variance is known to ±4.5 % at 2σ), and the pooled marker σ is recovered.
     #[test]
     fn propagated_reference_noise_matches_monte_carlo() {
-        let layout = [Vector3::new(-0.1, -0.12, 0.01), Vector3::new(0.15, -0.1, 0.012), Vector3::new(0.12, 0.14, 0.0), Vector3::new(-0.09, 0.1, 0.02)];
+        let layout = [
+            Vector3::new(-0.1, -0.12, 0.01),
+            Vector3::new(0.15, -0.1, 0.012),
+            Vector3::new(0.12, 0.14, 0.0),
+            Vector3::new(-0.09, 0.1, 0.02),
+        ];
         let sigma = 0.0005;
         let world_camera = pose([0.2, -0.1, 1.0], [100.0, 5.0, -20.0]);
         let world_markers = pose([0.4, 1.5, 1.2], [10.0, -30.0, 60.0]);
@@ -84,7 +96,11 @@ mod tests {
         let mut rng = Rng::new(11, 0);
         let (mut errs, mut fits) = (Vec::new(), Vec::new());
         for _ in 0..4000 {
-            let seen: Vec<Vector3<f64>> = layout.iter().map(|l| world_markers * nalgebra::Point3::from(*l)).map(|p| p.coords + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma).collect();
+            let seen: Vec<Vector3<f64>> = layout
+                .iter()
+                .map(|l| world_markers * nalgebra::Point3::from(*l))
+                .map(|p| p.coords + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma)
+                .collect();
             let (r, t, _) = umeyama(&layout, &seen, false);
             let sse: f64 = layout.iter().zip(&seen).map(|(l, s)| (r * l + t - s).norm_squared()).sum();
             fits.push(((sse / 4.0).sqrt(), 4));
@@ -98,7 +114,11 @@ mod tests {
         let cov = reference_cov(&world_camera, &world_markers, &markers_board, &noise, 1.0);
         for d in 0..6 {
             let var = errs.iter().map(|e| e[d] * e[d]).sum::<f64>() / errs.len() as f64;
-            assert!((var / cov[(d, d)] - 1.0).abs() < 0.08, "dimension {d}: Monte Carlo {var:.3e}, propagated {:.3e}", cov[(d, d)]);
+            assert!(
+                (var / cov[(d, d)] - 1.0).abs() < 0.08,
+                "dimension {d}: Monte Carlo {var:.3e}, propagated {:.3e}",
+                cov[(d, d)]
+            );
         }
         let got = marker_sigma(fits).unwrap();
         assert!((got / sigma - 1.0).abs() < 0.03, "marker σ {got}");

@@ -53,7 +53,10 @@ impl Estimate {
     fn moved(&self, d: &[f64; P]) -> Estimate {
         let turn = |iso: &Isometry3<f64>, w: usize, t: usize| {
             let r = iso.rotation * UnitQuaternion::from_scaled_axis(Vector3::new(d[w], d[w + 1], d[w + 2]));
-            Isometry3::from_parts(Translation3::from(iso.translation.vector + Vector3::new(d[t], d[t + 1], d[t + 2])), r)
+            Isometry3::from_parts(
+                Translation3::from(iso.translation.vector + Vector3::new(d[t], d[t + 1], d[t + 2])),
+                r,
+            )
         };
         Estimate {
             fx: self.fx + d[0],
@@ -72,7 +75,8 @@ impl Estimate {
 const P: usize = 17;
 /// Central-difference steps, one per parameter, each far below its expected uncertainty and
 /// far above rounding: 1e-3 px, 1e-6 rad, 1e-6 m, 1e-5 s.
-const STEP: [f64; P] = [1e-3, 1e-3, 1e-3, 1e-3, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-5];
+const STEP: [f64; P] =
+    [1e-3, 1e-3, 1e-3, 1e-3, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-5];
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
@@ -166,7 +170,8 @@ impl Problem<'_> {
     /// Levenberg–Marquardt from `start`. Returns the estimate, the Jacobian at it (in its
     /// own tangent space, for the covariance), its cost and the evaluations used.
     fn solve(&self, start: &Estimate, max_iterations: usize) -> Result<(Estimate, DMatrix<f64>, f64, usize), String> {
-        let (d, _, evaluations) = minimize(&self.displaced(start), max_iterations).map_err(|e| format!("the refinement failed: {e}"))?;
+        let (d, _, evaluations) =
+            minimize(&self.displaced(start), max_iterations).map_err(|e| format!("the refinement failed: {e}"))?;
         let e = start.moved(&self.full(&d));
         let mut r = Vec::new();
         let cost = self.cost(&e, &mut r);
@@ -197,11 +202,21 @@ fn rms(cost: f64, rows: usize) -> f64 {
 
 /// Refines `start` on `frames`; frames without motion capture at their (initially offset)
 /// time are left out.
-pub fn refine(camera: &Camera, frames: &[Frame], mocap: &Regular, start: &Estimate, options: Options) -> Result<Refined, String> {
+pub fn refine(
+    camera: &Camera,
+    frames: &[Frame],
+    mocap: &Regular,
+    start: &Estimate,
+    options: Options,
+) -> Result<Refined, String> {
     camera.projectable()?;
-    let usable: Vec<&Frame> = frames.iter().filter(|f| start.camera_board(mocap, f.t_s).is_some() && !f.image.is_empty()).collect();
+    let usable: Vec<&Frame> =
+        frames.iter().filter(|f| start.camera_board(mocap, f.t_s).is_some() && !f.image.is_empty()).collect();
     if usable.len() < 10 {
-        return Err(format!("{} frames have both corners and motion capture at the synchronised time: too few to refine (need 10)", usable.len()));
+        return Err(format!(
+            "{} frames have both corners and motion capture at the synchronised time: too few to refine (need 10)",
+            usable.len()
+        ));
     }
     let mut free: Vec<usize> = (0..P).collect();
     if !options.principal_point {
@@ -232,7 +247,8 @@ pub fn refine(camera: &Camera, frames: &[Frame], mocap: &Regular, start: &Estima
     sorted.sort_by(f64::total_cmp);
     let limit = (options.outlier_factor * sorted[sorted.len() / 2]).max(0.5);
     let before = problem.frames.len();
-    let keep: Vec<&Frame> = problem.frames.iter().zip(&per_frame).filter(|(_, r)| **r <= limit).map(|(f, _)| *f).collect();
+    let keep: Vec<&Frame> =
+        problem.frames.iter().zip(&per_frame).filter(|(_, r)| **r <= limit).map(|(f, _)| *f).collect();
     if keep.len() < before && keep.len() >= 10 {
         problem.frames = keep;
         let again = problem.solve(&e, options.max_iterations)?;
@@ -240,7 +256,8 @@ pub fn refine(camera: &Camera, frames: &[Frame], mocap: &Regular, start: &Estima
     }
     let rows = j.nrows();
     problem.residuals(&e, &mut scratch);
-    let cov = covariance(&j, &scratch, &problem.frames, options.block_s).ok_or("the refinement is degenerate (its normal matrix is singular): the board must move and turn more")?;
+    let cov = covariance(&j, &scratch, &problem.frames, options.block_s)
+        .ok_or("the refinement is degenerate (its normal matrix is singular): the board must move and turn more")?;
     let mut sd = [0.0; P];
     for (c, &p) in problem.free.iter().enumerate() {
         sd[p] = cov[(c, c)].max(0.0).sqrt();
@@ -279,7 +296,8 @@ fn covariance(j: &DMatrix<f64>, r: &[f64], frames: &[&Frame], block_s: f64) -> O
     let a_inv = (j.transpose() * j).try_inverse()?;
     let p = j.ncols();
     let t0 = frames.first().map_or(0.0, |f| f.t_s);
-    let (mut b, mut g, mut blocks, mut row, mut current) = (DMatrix::<f64>::zeros(p, p), nalgebra::DVector::<f64>::zeros(p), 0usize, 0usize, None);
+    let (mut b, mut g, mut blocks, mut row, mut current) =
+        (DMatrix::<f64>::zeros(p, p), nalgebra::DVector::<f64>::zeros(p), 0usize, 0usize, None);
     for f in frames {
         let block = ((f.t_s - t0) / block_s.max(1e-9)).floor() as i64;
         if current.is_some_and(|c| c != block) {
@@ -314,7 +332,16 @@ mod tests {
     /// study), and its σ are consistent with the actual errors (within 5σ).
     #[test]
     fn recovers_intrinsics_offsets_and_time() {
-        let file = Camera { width: 640, height: 480, fx: 600.0, fy: 600.0, cx: 320.0, cy: 240.0, dist: vec![-0.1, 0.05, 0.0, 0.0, 0.0], readout_ms: 0.0 };
+        let file = Camera {
+            width: 640,
+            height: 480,
+            fx: 600.0,
+            fy: 600.0,
+            cx: 320.0,
+            cy: 240.0,
+            dist: vec![-0.1, 0.05, 0.0, 0.0, 0.0],
+            readout_ms: 0.0,
+        };
         let truth = Estimate {
             fx: 612.0,
             fy: 611.0,
@@ -324,30 +351,74 @@ mod tests {
             marker_board: Isometry3::new(Vector3::new(0.004, -0.003, 0.01), Vector3::new(0.01, -0.02, 0.015)),
             offset_s: 0.8,
         };
-        let board: Vec<Vector3<f64>> = (0..20).map(|k| Vector3::new(0.1 * (k % 4) as f64, 0.1 * (k / 4) as f64, 0.0)).collect();
+        let board: Vec<Vector3<f64>> =
+            (0..20).map(|k| Vector3::new(0.1 * (k % 4) as f64, 0.1 * (k / 4) as f64, 0.0)).collect();
         // Motion in the camera frame, then the markers' world pose that produces it.
-        let cam_board = |t: f64| Isometry3::new(Vector3::new(-0.15 + 0.2 * (0.7 * t).sin(), -0.2 + 0.15 * (0.9 * t).sin(), 1.4 + 0.4 * (0.3 * t).sin()), Vector3::new(0.4 * (1.1 * t).sin(), 0.4 * (0.8 * t + 1.0).sin(), 0.5 * (0.5 * t).sin()));
-        let mocap = Regular { t0: 0.0, dt: 1.0 / 300.0, poses: (0..300 * 25).map(|k| Some(truth.world_camera * cam_board(k as f64 / 300.0 - truth.offset_s) * truth.marker_board.inverse())).collect() };
+        let cam_board = |t: f64| {
+            Isometry3::new(
+                Vector3::new(-0.15 + 0.2 * (0.7 * t).sin(), -0.2 + 0.15 * (0.9 * t).sin(), 1.4 + 0.4 * (0.3 * t).sin()),
+                Vector3::new(0.4 * (1.1 * t).sin(), 0.4 * (0.8 * t + 1.0).sin(), 0.5 * (0.5 * t).sin()),
+            )
+        };
+        let mocap = Regular {
+            t0: 0.0,
+            dt: 1.0 / 300.0,
+            poses: (0..300 * 25)
+                .map(|k| {
+                    Some(
+                        truth.world_camera
+                            * cam_board(k as f64 / 300.0 - truth.offset_s)
+                            * truth.marker_board.inverse(),
+                    )
+                })
+                .collect(),
+        };
         let true_cam = truth.camera(&file);
         let mut rng = crate::maths::rng::Rng::new(9, 0);
         let frames: Vec<Frame> = (0..600)
             .map(|i| {
                 let t = i as f64 / 30.0;
-                let image = board.iter().map(|p| true_cam.project(&(cam_board(t) * nalgebra::Point3::from(*p)).coords).unwrap()).map(|q| [q[0] + 0.2 * rng.normal(), q[1] + 0.2 * rng.normal()]).collect();
+                let image = board
+                    .iter()
+                    .map(|p| true_cam.project(&(cam_board(t) * nalgebra::Point3::from(*p)).coords).unwrap())
+                    .map(|q| [q[0] + 0.2 * rng.normal(), q[1] + 0.2 * rng.normal()])
+                    .collect();
                 Frame { t_s: t, image, object: board.clone() }
             })
             .collect();
         let nudge = Isometry3::new(Vector3::new(0.005, 0.0, -0.003), Vector3::new(0.0, 1f64.to_radians(), 0.0));
-        let start = Estimate { fx: file.fx, fy: file.fy, world_camera: truth.world_camera * nudge, marker_board: truth.marker_board * nudge.inverse(), offset_s: truth.offset_s + 0.02, ..truth.clone() };
+        let start = Estimate {
+            fx: file.fx,
+            fy: file.fy,
+            world_camera: truth.world_camera * nudge,
+            marker_board: truth.marker_board * nudge.inverse(),
+            offset_s: truth.offset_s + 0.02,
+            ..truth.clone()
+        };
         let r = refine(&file, &frames, &mocap, &start, Options::default()).unwrap();
         let e = &r.estimate;
-        assert!((e.fx / truth.fx - 1.0).abs() < 1e-3 && (e.fy / truth.fy - 1.0).abs() < 1e-3, "fx {} fy {}", e.fx, e.fy);
+        assert!(
+            (e.fx / truth.fx - 1.0).abs() < 1e-3 && (e.fy / truth.fy - 1.0).abs() < 1e-3,
+            "fx {} fy {}",
+            e.fx,
+            e.fy
+        );
         assert!((e.offset_s - truth.offset_s).abs() < 1e-3, "offset {}", e.offset_s);
         for (got, want) in [(e.world_camera, truth.world_camera), (e.marker_board, truth.marker_board)] {
             let d = got.inverse() * want;
-            assert!(d.translation.vector.norm() < 5e-4 && d.rotation.angle().to_degrees() < 0.05, "{} m {}°", d.translation.vector.norm(), d.rotation.angle().to_degrees());
+            assert!(
+                d.translation.vector.norm() < 5e-4 && d.rotation.angle().to_degrees() < 0.05,
+                "{} m {}°",
+                d.translation.vector.norm(),
+                d.rotation.angle().to_degrees()
+            );
         }
-        assert!((e.fx - truth.fx).abs() < 5.0 * r.sigma.fx && (e.offset_s - truth.offset_s).abs() < 5.0 * r.sigma.offset_s, "σ fx {} σ t {}", r.sigma.fx, r.sigma.offset_s);
+        assert!(
+            (e.fx - truth.fx).abs() < 5.0 * r.sigma.fx && (e.offset_s - truth.offset_s).abs() < 5.0 * r.sigma.offset_s,
+            "σ fx {} σ t {}",
+            r.sigma.fx,
+            r.sigma.offset_s
+        );
         // 0.2 px per axis is 0.28 px per corner.
         assert!(r.rms_after_px < 0.3 && r.rms_before_px > 2.0, "rms {} → {}", r.rms_before_px, r.rms_after_px);
     }

@@ -70,7 +70,11 @@ pub struct Coverage {
 
 /// The bin of `v` among `bins` equal bins over lo..hi.
 fn bin_of(v: f64, lo: f64, hi: f64, bins: usize) -> usize {
-    if hi > lo { (((v - lo) / (hi - lo) * bins as f64).floor().max(0.0) as usize).min(bins - 1) } else { 0 }
+    if hi > lo {
+        (((v - lo) / (hi - lo) * bins as f64).floor().max(0.0) as usize).min(bins - 1)
+    } else {
+        0
+    }
 }
 
 /// Deals blocks of `block_s` seconds of the samples (times `t`, poses `x`) out to the three
@@ -112,11 +116,19 @@ pub fn assign(t: &[f64], x: &[[f64; 6]], block_s: f64, bins: usize) -> Roles {
     let mut blocks = [0usize; 3];
     let mut role_of_block = vec![Role::Train; ids.len()];
     for (dealt, &b) in order.iter().enumerate() {
-        let lacks = |r: usize| (0..cells).filter(|&c| holds[b][c] > 0 && have[r][c] == 0).map(|c| 1.0 / sharing[c] as f64).sum::<f64>();
+        let lacks = |r: usize| {
+            (0..cells).filter(|&c| holds[b][c] > 0 && have[r][c] == 0).map(|c| 1.0 / sharing[c] as f64).sum::<f64>()
+        };
         let behind = |r: usize| SHARES[r] * (dealt + 1) as f64 - blocks[r] as f64;
-        let best = (0..3).max_by(|&a, &c| (lacks(a), behind(a)).partial_cmp(&(lacks(c), behind(c))).expect("finite")).expect("three roles");
+        let best = (0..3)
+            .max_by(|&a, &c| (lacks(a), behind(a)).partial_cmp(&(lacks(c), behind(c))).expect("finite"))
+            .expect("three roles");
         // A role far past its share takes no more: the shares matter as much as the bins.
-        let r = if behind(best) < -1.0 { (0..3).max_by(|&a, &c| behind(a).total_cmp(&behind(c))).expect("three roles") } else { best };
+        let r = if behind(best) < -1.0 {
+            (0..3).max_by(|&a, &c| behind(a).total_cmp(&behind(c))).expect("three roles")
+        } else {
+            best
+        };
         role_of_block[b] = ROLES[r];
         blocks[r] += 1;
         for c in 0..cells {
@@ -136,7 +148,8 @@ pub fn assign(t: &[f64], x: &[[f64; 6]], block_s: f64, bins: usize) -> Roles {
             v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)))
         })
     });
-    let reached = ROLES.map(|role| std::array::from_fn(|d| (0..bins).filter(|&k| have[role.index()][d * bins + k] > 0).count()));
+    let reached =
+        ROLES.map(|role| std::array::from_fn(|d| (0..bins).filter(|&k| have[role.index()][d * bins + k] > 0).count()));
     Roles { of_sample, blocks, coverage: Coverage { bins, occupied, range, reached } }
 }
 
@@ -158,15 +171,30 @@ mod tests {
             .map(|&t| {
                 let block = (t / 2.0).floor() as usize;
                 let phase = (t / 4.0).fract();
-                let yaw = if [2, 7, 12].contains(&block) { -30.0 * (std::f64::consts::PI * (t / 2.0).fract()).sin() } else { 30.0 * phase };
-                [0.1 * (t / 3.0).sin(), 0.1 * (t / 5.0).cos(), 1.5 + 0.2 * (t / 7.0).sin(), 10.0 * (t / 2.5).sin(), 10.0 * (t / 3.5).cos(), yaw]
+                let yaw = if [2, 7, 12].contains(&block) {
+                    -30.0 * (std::f64::consts::PI * (t / 2.0).fract()).sin()
+                } else {
+                    30.0 * phase
+                };
+                [
+                    0.1 * (t / 3.0).sin(),
+                    0.1 * (t / 5.0).cos(),
+                    1.5 + 0.2 * (t / 7.0).sin(),
+                    10.0 * (t / 2.5).sin(),
+                    10.0 * (t / 3.5).cos(),
+                    yaw,
+                ]
             })
             .collect();
         let roles = assign(&t, &x, 2.0, 10);
         for d in 0..6 {
             for r in 0..3 {
                 let missing = roles.coverage.occupied[d] - roles.coverage.reached[r][d];
-                assert!(missing <= 1, "dimension {d}: role {r} misses {missing} of {} occupied bins", roles.coverage.occupied[d]);
+                assert!(
+                    missing <= 1,
+                    "dimension {d}: role {r} misses {missing} of {} occupied bins",
+                    roles.coverage.occupied[d]
+                );
             }
         }
         // The low yaw (below −15°) is in every role.
@@ -175,7 +203,11 @@ mod tests {
         }
         let total = roles.blocks.iter().sum::<usize>() as f64;
         for (r, share) in SHARES.iter().enumerate() {
-            assert!((roles.blocks[r] as f64 / total - share).abs() < 0.07, "role {r}: {} of {total} blocks", roles.blocks[r]);
+            assert!(
+                (roles.blocks[r] as f64 / total - share).abs() < 0.07,
+                "role {r}: {} of {total} blocks",
+                roles.blocks[r]
+            );
         }
     }
 }

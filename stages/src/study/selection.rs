@@ -7,8 +7,8 @@
 //! swaps keep any exchange that evens them further. Dimensions whose data cannot fill
 //! every bin (a board never seen at some distance) end with a low p, which is reported.
 
-use crate::maths::rng::Rng;
 use super::stats::uniformity_p;
+use crate::maths::rng::Rng;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Selection {
@@ -31,7 +31,11 @@ impl Selection {
         let w = (hi - lo) / self.bins as f64;
         let (b, c) = self.counts[d].iter().enumerate().min_by_key(|(_, c)| **c).map(|(b, c)| (b, *c)).unwrap_or((0, 0));
         let expected = self.train.len() as f64 / self.bins as f64;
-        format!("its bin {:.3} to {:.3} holds {c} samples where a uniform set has {expected:.0}", lo + w * b as f64, lo + w * (b + 1) as f64)
+        format!(
+            "its bin {:.3} to {:.3} holds {c} samples where a uniform set has {expected:.0}",
+            lo + w * b as f64,
+            lo + w * (b + 1) as f64
+        )
     }
 
     /// The least uniform dimension and its p.
@@ -52,7 +56,11 @@ fn bin_table<const N: usize>(x: &[[f64; N]], bins: usize, within: Bounds<N>) -> 
             (0..N).all(|d| (min[d]..=max[d]).contains(&r[d])).then(|| {
                 std::array::from_fn(|d| {
                     let (lo, hi) = (min[d], max[d]);
-                    if hi > lo { (((r[d] - lo) / (hi - lo) * bins as f64).floor() as usize).min(bins - 1) } else { 0 }
+                    if hi > lo {
+                        (((r[d] - lo) / (hi - lo) * bins as f64).floor() as usize).min(bins - 1)
+                    } else {
+                        0
+                    }
                 })
             })
         })
@@ -92,7 +100,13 @@ impl<const N: usize> Counts<N> {
 
 /// Up to `most_train` samples from those of `x` inside the box `within`, as uniform over
 /// `bins` equal bins of every dimension of the box as they can be.
-pub fn select<const N: usize>(x: &[[f64; N]], within: Bounds<N>, most_train: usize, bins: usize, seed: u64) -> Result<Selection, String> {
+pub fn select<const N: usize>(
+    x: &[[f64; N]],
+    within: Bounds<N>,
+    most_train: usize,
+    bins: usize,
+    seed: u64,
+) -> Result<Selection, String> {
     if bins < 2 {
         return Err(format!("{bins} bins: the χ² check needs at least 2"));
     }
@@ -101,7 +115,11 @@ pub fn select<const N: usize>(x: &[[f64; N]], within: Bounds<N>, most_train: usi
     let eligible: Vec<usize> = (0..x.len()).filter(|&i| table[i].is_some()).collect();
     let train_n = most_train.min(eligible.len());
     if train_n < 2 * bins {
-        return Err(format!("{} of {} samples inside the range: too few for a training set of two per bin in {bins} bins", eligible.len(), x.len()));
+        return Err(format!(
+            "{} of {} samples inside the range: too few for a training set of two per bin in {bins} bins",
+            eligible.len(),
+            x.len()
+        ));
     }
     let table: Vec<[usize; N]> = table.iter().map(|t| t.unwrap_or([0; N])).collect();
     let e = train_n as f64 / bins as f64;
@@ -114,7 +132,12 @@ pub fn select<const N: usize>(x: &[[f64; N]], within: Bounds<N>, most_train: usi
     let mut chosen = vec![false; x.len()];
     let mut train = Vec::with_capacity(train_n);
     while train.len() < train_n {
-        let best = order.iter().copied().filter(|&i| !chosen[i]).min_by(|&a, &b| counts.change(&table[a], 1).total_cmp(&counts.change(&table[b], 1))).expect("enough samples, checked above");
+        let best = order
+            .iter()
+            .copied()
+            .filter(|&i| !chosen[i])
+            .min_by(|&a, &b| counts.change(&table[a], 1).total_cmp(&counts.change(&table[b], 1)))
+            .expect("enough samples, checked above");
         chosen[best] = true;
         train.push(best);
         counts.apply(&table[best], 1);
@@ -129,7 +152,12 @@ pub fn select<const N: usize>(x: &[[f64; N]], within: Bounds<N>, most_train: usi
             let removal = counts.change(&table[out], -1);
             let mut after = counts.clone();
             after.apply(&table[out], -1);
-            let best = order.iter().copied().filter(|&u| !chosen[u]).map(|u| (u, removal + after.change(&table[u], 1))).min_by(|a, b| a.1.total_cmp(&b.1));
+            let best = order
+                .iter()
+                .copied()
+                .filter(|&u| !chosen[u])
+                .map(|u| (u, removal + after.change(&table[u], 1)))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
             if let Some((into, _)) = best.filter(|b| b.1 < -1e-12) {
                 after.apply(&table[into], 1);
                 counts = after;

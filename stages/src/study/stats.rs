@@ -99,7 +99,9 @@ mod tests {
     /// χ²₉(16.919) = 0.05, χ²₁(3.841) = 0.05, χ²₃₀(50.892) = 0.01, to 1e-4.
     #[test]
     fn chi_square_tail_matches_tables() {
-        for (x, k, p) in [(5.991, 2.0, 0.05), (8.343, 9.0, 0.5), (16.919, 9.0, 0.05), (3.841, 1.0, 0.05), (50.892, 30.0, 0.01)] {
+        for (x, k, p) in
+            [(5.991, 2.0, 0.05), (8.343, 9.0, 0.5), (16.919, 9.0, 0.05), (3.841, 1.0, 0.05), (50.892, 30.0, 0.01)]
+        {
             assert!((chi2_sf(x, k) - p).abs() < 1e-4, "χ²_{k}({x}) = {} against {p}", chi2_sf(x, k));
         }
     }
@@ -112,7 +114,9 @@ mod tests {
         let normal: Vec<[f64; 2]> = (0..2000).map(|_| [1.0 + 2.0 * rng.normal(), rng.uniform()]).collect();
         let s = summarise(&normal);
         assert!(s.normality_p[0] > 0.05 && s.normality_p[1] < 1e-6, "{:?}", s.normality_p);
-        assert!((s.mean[0] - 1.0).abs() < 4.0 * 2.0 / 2000f64.sqrt() && (s.std[0] - 2.0).abs() < 4.0 * 2.0 / 4000f64.sqrt());
+        assert!(
+            (s.mean[0] - 1.0).abs() < 4.0 * 2.0 / 2000f64.sqrt() && (s.std[0] - 2.0).abs() < 4.0 * 2.0 / 4000f64.sqrt()
+        );
         assert!((s.covariance[1][1] - 1.0 / 12.0).abs() < 0.01);
     }
 }

@@ -32,7 +32,10 @@ pub struct Sync {
 
 /// Consecutive camera frames (at most 1.5 frame periods apart) and the angle between them.
 fn steps(cam: &[Rotation], frame_s: f64) -> Vec<(f64, f64, f64)> {
-    cam.windows(2).filter(|w| w[1].0 - w[0].0 < 1.5 * frame_s).map(|w| (w[0].0, w[1].0, w[0].1.angle_to(&w[1].1))).collect()
+    cam.windows(2)
+        .filter(|w| w[1].0 - w[0].0 < 1.5 * frame_s)
+        .map(|w| (w[0].0, w[1].0, w[0].1.angle_to(&w[1].1)))
+        .collect()
 }
 
 /// Pearson correlation of pairs (x, y); None if fewer than `min_pairs` (at least 3).
@@ -54,7 +57,9 @@ fn pearson(pairs: impl Iterator<Item = (f64, f64)>, min_pairs: usize) -> Option<
 /// Correlation of the camera's step angles with motion capture's over the same intervals
 /// shifted by `offset`, motion capture interpolated exactly.
 fn correlation(steps: &[(f64, f64, f64)], mocap: &Regular, offset: f64, min_pairs: usize) -> Option<(f64, usize)> {
-    let pairs = steps.iter().filter_map(|&(a, b, x)| Some((x, mocap.at(a + offset)?.rotation.angle_to(&mocap.at(b + offset)?.rotation))));
+    let pairs = steps
+        .iter()
+        .filter_map(|&(a, b, x)| Some((x, mocap.at(a + offset)?.rotation.angle_to(&mocap.at(b + offset)?.rotation))));
     pearson(pairs, min_pairs)
 }
 
@@ -118,18 +123,30 @@ pub fn by_correlation(cam: &[Rotation], frame_s: f64, mocap: &Regular, range: (f
     let min_pairs = steps.len() / 2;
     let score = |o: f64| correlation(&steps, mocap, o, min_pairs).map_or(f64::NEG_INFINITY, |c| c.0);
     let turned = Turned::of(mocap);
-    let rough = |o: f64| pearson(steps.iter().filter_map(|&(a, b, x)| Some((x, turned.between(a + o, b + o)?))), min_pairs).map_or(f64::NEG_INFINITY, |c| c.0);
+    let rough = |o: f64| {
+        pearson(steps.iter().filter_map(|&(a, b, x)| Some((x, turned.between(a + o, b + o)?))), min_pairs)
+            .map_or(f64::NEG_INFINITY, |c| c.0)
+    };
     let scan = |lo: f64, hi: f64, step: f64, score: &dyn Fn(f64) -> f64| {
         let n = ((hi - lo) / step).ceil().max(0.0) as usize;
-        (0..=n).map(|k| lo + k as f64 * step).map(|o| (o, score(o))).max_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((lo, f64::NEG_INFINITY))
+        (0..=n)
+            .map(|k| lo + k as f64 * step)
+            .map(|o| (o, score(o)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((lo, f64::NEG_INFINITY))
     };
     let coarse = (frame_s / 2.0).max(mocap.dt);
     let (best, s) = scan(range.0, range.1, coarse, &rough);
     if !s.is_finite() {
-        return Err(format!("no offset from {:.2} s to {:.2} s overlaps half of the video with motion capture", range.0, range.1));
+        return Err(format!(
+            "no offset from {:.2} s to {:.2} s overlaps half of the video with motion capture",
+            range.0, range.1
+        ));
     }
     let (best, _) = scan(best - 2.0 * coarse, best + 2.0 * coarse, mocap.dt, &score);
-    let offset = best + mocap.dt * parabola_vertex(&(-4..=4).map(|k| score(best + k as f64 * mocap.dt)).collect::<Vec<_>>()).unwrap_or(0.0);
+    let offset = best
+        + mocap.dt
+            * parabola_vertex(&(-4..=4).map(|k| score(best + k as f64 * mocap.dt)).collect::<Vec<_>>()).unwrap_or(0.0);
     let (score, samples) = correlation(&steps, mocap, offset, min_pairs).unwrap_or((f64::NAN, 0));
     Ok(Sync { offset_s: offset, score, samples })
 }
@@ -143,8 +160,13 @@ fn parabola_vertex(y: &[f64]) -> Option<f64> {
     let h = (y.len() / 2) as f64;
     // Normal equations of y = a + b·x + c·x² on symmetric x: b and c decouple from a's odd part.
     let xs: Vec<f64> = (0..y.len()).map(|k| k as f64 - h).collect();
-    let (s0, s2, s4) = (y.len() as f64, xs.iter().map(|x| x * x).sum::<f64>(), xs.iter().map(|x| x.powi(4)).sum::<f64>());
-    let (sy, sxy, sx2y) = (y.iter().sum::<f64>(), xs.iter().zip(y).map(|(x, v)| x * v).sum::<f64>(), xs.iter().zip(y).map(|(x, v)| x * x * v).sum::<f64>());
+    let (s0, s2, s4) =
+        (y.len() as f64, xs.iter().map(|x| x * x).sum::<f64>(), xs.iter().map(|x| x.powi(4)).sum::<f64>());
+    let (sy, sxy, sx2y) = (
+        y.iter().sum::<f64>(),
+        xs.iter().zip(y).map(|(x, v)| x * v).sum::<f64>(),
+        xs.iter().zip(y).map(|(x, v)| x * x * v).sum::<f64>(),
+    );
     let b = sxy / s2;
     let c = (s0 * sx2y - s2 * sy) / (s0 * s4 - s2 * s2);
     (c < 0.0).then(|| (-b / (2.0 * c)).clamp(-h, h))
@@ -166,7 +188,11 @@ fn first_tilt_peak(series: &[Rotation], threshold_deg: f64) -> Option<(f64, f64)
     let denom = y0 - 2.0 * y1 + y2;
     let shift = if denom < 0.0 { (0.5 * (y0 - y2) / denom).clamp(-1.0, 1.0) } else { 0.0 };
     // Samples may be unevenly spaced (a lost frame): interpolate the time on the side taken.
-    let t = if shift >= 0.0 { series[k].0 + shift * (series[k + 1].0 - series[k].0) } else { series[k].0 + shift * (series[k].0 - series[k - 1].0) };
+    let t = if shift >= 0.0 {
+        series[k].0 + shift * (series[k + 1].0 - series[k].0)
+    } else {
+        series[k].0 + shift * (series[k].0 - series[k - 1].0)
+    };
     Some((t, y1))
 }
 
@@ -174,8 +200,11 @@ fn first_tilt_peak(series: &[Rotation], threshold_deg: f64) -> Option<(f64, f64)
 /// peaks matched.
 pub fn by_tilt(cam: &[Rotation], mocap: &Regular, threshold_deg: f64) -> Result<Sync, String> {
     let (tc, peak) = first_tilt_peak(cam, threshold_deg).ok_or_else(|| format!("the camera never sees the board tilt by more than {threshold_deg}° from its first pose: no synchronisation gesture"))?;
-    let moc: Vec<Rotation> = mocap.poses.iter().enumerate().filter_map(|(k, p)| p.map(|p| (mocap.time(k), p.rotation))).collect();
-    let (tm, _) = first_tilt_peak(&moc, threshold_deg).ok_or_else(|| format!("motion capture never sees the board tilt by more than {threshold_deg}° from its first pose"))?;
+    let moc: Vec<Rotation> =
+        mocap.poses.iter().enumerate().filter_map(|(k, p)| p.map(|p| (mocap.time(k), p.rotation))).collect();
+    let (tm, _) = first_tilt_peak(&moc, threshold_deg).ok_or_else(|| {
+        format!("motion capture never sees the board tilt by more than {threshold_deg}° from its first pose")
+    })?;
     Ok(Sync { offset_s: tm - tc, score: peak, samples: cam.len() })
 }
 
@@ -195,9 +224,19 @@ mod tests {
         let rot = |t: f64| {
             let pulse = 35f64.to_radians() * (-((t - 2.0) / 0.25).powi(2)).exp();
             let wave = ((t - 3.5).clamp(0.0, 1.0) * std::f64::consts::PI / 2.0).sin().powi(2);
-            UnitQuaternion::from_euler_angles(pulse + wave * 0.4 * (1.3 * t).sin(), wave * 0.5 * (0.7 * t + 1.0).sin(), wave * 0.6 * (2.9 * t).sin())
+            UnitQuaternion::from_euler_angles(
+                pulse + wave * 0.4 * (1.3 * t).sin(),
+                wave * 0.5 * (0.7 * t + 1.0).sin(),
+                wave * 0.6 * (2.9 * t).sin(),
+            )
         };
-        let mocap = Regular { t0: 0.0, dt: 1.0 / 300.0, poses: (0..300 * 40).map(|k| Some(Isometry3::from_parts(Translation3::identity(), rot(k as f64 / 300.0 - truth)))).collect() };
+        let mocap = Regular {
+            t0: 0.0,
+            dt: 1.0 / 300.0,
+            poses: (0..300 * 40)
+                .map(|k| Some(Isometry3::from_parts(Translation3::identity(), rot(k as f64 / 300.0 - truth))))
+                .collect(),
+        };
         let a = UnitQuaternion::from_euler_angles(0.3, -1.2, 2.0);
         let b = UnitQuaternion::from_euler_angles(-0.1, 0.05, 0.2);
         let mut rng = crate::maths::rng::Rng::new(7, 0);
@@ -223,7 +262,14 @@ mod tests {
     #[test]
     fn the_summed_arc_is_the_angle_turned_and_stops_at_holes() {
         let (dt, rate) = (0.01, 0.5);
-        let mut poses: Vec<Option<Isometry3<f64>>> = (0..200).map(|k| Some(Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(0.0, 0.0, rate * k as f64 * dt)))).collect();
+        let mut poses: Vec<Option<Isometry3<f64>>> = (0..200)
+            .map(|k| {
+                Some(Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_euler_angles(0.0, 0.0, rate * k as f64 * dt),
+                ))
+            })
+            .collect();
         poses[150] = None;
         let turned = Turned::of(&Regular { t0: 1.0, dt, poses });
         for (a, b) in [(1.0, 1.5), (1.123, 1.4567), (1.0034, 1.0071)] {

@@ -78,7 +78,14 @@ impl MjpegAvi {
         debug_assert_eq!(h.len(), 224);
         let mut out = BufWriter::new(File::create(path).map_err(io)?);
         out.write_all(&h).map_err(io)?;
-        Ok(MjpegAvi { out, path: path.to_path_buf(), movi: MOVI_SIZE + 4, index: Vec::new(), largest: 0, written: h.len() as u64 })
+        Ok(MjpegAvi {
+            out,
+            path: path.to_path_buf(),
+            movi: MOVI_SIZE + 4,
+            index: Vec::new(),
+            largest: 0,
+            written: h.len() as u64,
+        })
     }
 
     /// Appends one frame, a whole JPEG file's bytes.
@@ -86,13 +93,21 @@ impl MjpegAvi {
         let pad = jpeg.len() % 2;
         let grows = 8 + jpeg.len() as u64 + pad as u64 + 16;
         if self.written + grows + 8 > MAX_BYTES {
-            return Err(format!("{}: frame {} would take the video past AVI 1.0's 1 GiB: make it shorter", self.path.display(), self.index.len()));
+            return Err(format!(
+                "{}: frame {} would take the video past AVI 1.0's 1 GiB: make it shorter",
+                self.path.display(),
+                self.index.len()
+            ));
         }
         let size = jpeg.len() as u32;
         self.index.push(((self.written - self.movi) as u32, size));
         self.largest = self.largest.max(size);
         let io = |e: std::io::Error| format!("{}: {e}", self.path.display());
-        self.out.write_all(b"00dc").and_then(|_| self.out.write_all(&size.to_le_bytes())).and_then(|_| self.out.write_all(jpeg)).map_err(io)?;
+        self.out
+            .write_all(b"00dc")
+            .and_then(|_| self.out.write_all(&size.to_le_bytes()))
+            .and_then(|_| self.out.write_all(jpeg))
+            .map_err(io)?;
         if pad == 1 {
             self.out.write_all(&[0]).map_err(io)?;
         }
@@ -104,7 +119,10 @@ impl MjpegAvi {
     pub fn finish(mut self) -> Result<(), String> {
         let io = |e: std::io::Error| format!("{}: {e}", self.path.display());
         let movi_size = (self.written - self.movi) as u32;
-        self.out.write_all(b"idx1").and_then(|_| self.out.write_all(&(16 * self.index.len() as u32).to_le_bytes())).map_err(io)?;
+        self.out
+            .write_all(b"idx1")
+            .and_then(|_| self.out.write_all(&(16 * self.index.len() as u32).to_le_bytes()))
+            .map_err(io)?;
         for &(offset, size) in &self.index {
             for v in [u32::from_le_bytes(*b"00dc"), 0x10, offset, size] {
                 self.out.write_all(&v.to_le_bytes()).map_err(io)?;
@@ -112,7 +130,14 @@ impl MjpegAvi {
         }
         let total = self.written + 8 + 16 * self.index.len() as u64;
         let frames = self.index.len() as u32;
-        for (at, v) in [(RIFF_SIZE, total as u32 - 8), (AVIH_TOTAL_FRAMES, frames), (AVIH_BUFFER, self.largest), (STRH_LENGTH, frames), (STRH_BUFFER, self.largest), (MOVI_SIZE, movi_size)] {
+        for (at, v) in [
+            (RIFF_SIZE, total as u32 - 8),
+            (AVIH_TOTAL_FRAMES, frames),
+            (AVIH_BUFFER, self.largest),
+            (STRH_LENGTH, frames),
+            (STRH_BUFFER, self.largest),
+            (MOVI_SIZE, movi_size),
+        ] {
             self.out.seek(SeekFrom::Start(at)).and_then(|_| self.out.write_all(&v.to_le_bytes())).map_err(io)?;
         }
         self.out.flush().map_err(io)
@@ -141,7 +166,13 @@ mod tests {
             let px: Vec<u8> = (0..w * h).map(|p| ((p % w) * 3 + (p / w) * f * 5) as u8).collect();
             let img = Mat::new_rows_cols_with_data(h as i32, w as i32, &px).unwrap().try_clone().unwrap();
             let mut jpeg = Vector::<u8>::new();
-            imgcodecs::imencode(".jpg", &img, &mut jpeg, &Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, 40 + 7 * f as i32])).unwrap();
+            imgcodecs::imencode(
+                ".jpg",
+                &img,
+                &mut jpeg,
+                &Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, 40 + 7 * f as i32]),
+            )
+            .unwrap();
             avi.write(jpeg.as_slice()).unwrap();
             jpegs.push(jpeg);
         }
@@ -151,7 +182,10 @@ mod tests {
         assert_eq!(cap.get(videoio::CAP_PROP_FRAME_COUNT).unwrap(), 7.0);
         assert!((cap.get(videoio::CAP_PROP_FPS).unwrap() - 30.0).abs() < 1e-6);
         let mut frame = Mat::default();
-        let decoded: Vec<Vec<u8>> = jpegs.iter().map(|j| imgcodecs::imdecode(j, imgcodecs::IMREAD_GRAYSCALE).unwrap().data_bytes().unwrap().to_vec()).collect();
+        let decoded: Vec<Vec<u8>> = jpegs
+            .iter()
+            .map(|j| imgcodecs::imdecode(j, imgcodecs::IMREAD_GRAYSCALE).unwrap().data_bytes().unwrap().to_vec())
+            .collect();
         let apart = |a: &[u8], b: &[u8]| a.iter().zip(b).map(|(x, y)| x.abs_diff(*y)).max().unwrap();
         for f in 0..jpegs.len() {
             assert!(cap.read(&mut frame).unwrap(), "frame {f} is missing");

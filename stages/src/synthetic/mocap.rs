@@ -28,7 +28,15 @@ pub struct Settings {
 
 impl Default for Settings {
     fn default() -> Self {
-        Settings { rate_hz: 300.0, lead_s: 1.2345, tail_s: 1.0, marker_noise_m: 3e-4, short_gaps: 20, long_gap: false, seed: 1 }
+        Settings {
+            rate_hz: 300.0,
+            lead_s: 1.2345,
+            tail_s: 1.0,
+            marker_noise_m: 3e-4,
+            short_gaps: 20,
+            long_gap: false,
+            seed: 1,
+        }
     }
 }
 
@@ -56,15 +64,27 @@ impl Placement {
     /// its nominal frame.
     pub fn standard(board: &Board) -> Placement {
         // Camera axes in the world: x → +x, y (image down) → −z, z (optical) → +y.
-        let look = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0)));
+        let look = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+            1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0,
+        )));
         let (s, c, r) = (board.square_m, board.cols as f64, board.rows as f64);
         let named = |v: Vec<(&str, [f64; 3])>| v.into_iter().map(|(n, p)| (n.to_string(), Vector3::from(p))).collect();
         Placement {
             world_camera: Isometry3::from_parts(Translation3::new(0.5, -2.5, 1.1), look * rpy_deg(2.0, -1.0, 0.5)),
             marker_camera: Isometry3::from_parts(Translation3::new(0.012, -0.008, 0.025), rpy_deg(1.5, -0.8, 2.0)),
             marker_board: Isometry3::from_parts(Translation3::new(0.006, -0.004, 0.009), rpy_deg(0.7, -1.2, 0.5)),
-            camera_markers: named(vec![("Camera:C1", [-0.06, -0.03, -0.02]), ("Camera:C2", [0.06, -0.03, -0.02]), ("Camera:C3", [-0.05, 0.035, -0.02]), ("Camera:C4", [0.055, 0.04, 0.01])]),
-            board_markers: named(vec![("Board:B1", [-s, -s, 0.01]), ("Board:B2", [c * s, -s, 0.01]), ("Board:B3", [c * s, r * s, 0.01]), ("Board:B4", [-s + s / 2.0, r * s, 0.01])]),
+            camera_markers: named(vec![
+                ("Camera:C1", [-0.06, -0.03, -0.02]),
+                ("Camera:C2", [0.06, -0.03, -0.02]),
+                ("Camera:C3", [-0.05, 0.035, -0.02]),
+                ("Camera:C4", [0.055, 0.04, 0.01]),
+            ]),
+            board_markers: named(vec![
+                ("Board:B1", [-s, -s, 0.01]),
+                ("Board:B2", [c * s, -s, 0.01]),
+                ("Board:B3", [c * s, r * s, 0.01]),
+                ("Board:B4", [-s + s / 2.0, r * s, 0.01]),
+            ]),
         }
     }
 }
@@ -79,13 +99,17 @@ pub fn record(script: &Script, video_s: f64, placement: &Placement, s: &Settings
     }
     let samples = ((s.lead_s + video_s + s.tail_s) * s.rate_hz).round() as usize;
     let world_cam_markers = placement.world_camera * placement.marker_camera.inverse();
-    let markers: Vec<&(String, Vector3<f64>)> = placement.board_markers.iter().chain(&placement.camera_markers).collect();
+    let markers: Vec<&(String, Vector3<f64>)> =
+        placement.board_markers.iter().chain(&placement.camera_markers).collect();
     let mut tracks = vec![Vec::with_capacity(samples); markers.len()];
     let boards = placement.board_markers.len();
     for k in 0..samples {
         let mut rng = Rng::new(s.seed ^ 0x6d6f_6361_70, k as u64);
         let (r, t) = script.pose_at(k as f64 / s.rate_hz - s.lead_s).expect("checked above");
-        let cam_board = Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)));
+        let cam_board = Isometry3::from_parts(
+            Translation3::from(t),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
+        );
         let world_board_markers = placement.world_camera * cam_board * placement.marker_board.inverse();
         for (m, (_, p)) in markers.iter().enumerate() {
             let frame = if m < boards { world_board_markers } else { world_cam_markers };

@@ -5,8 +5,8 @@
 //! LOCAL_POSITION_NED at 50 Hz, as a Pixhawk streams them. The truth is a pure function of
 //! time, so later stages can be checked against it.
 
-use mavlink::MavHeader;
 use mavlink::ardupilotmega::{MavMessage, ATTITUDE_DATA, LOCAL_POSITION_NED_DATA};
+use mavlink::MavHeader;
 
 use crate::maths::rng::Rng;
 
@@ -33,7 +33,17 @@ pub struct ErrorModel {
 impl ErrorModel {
     /// The truth exactly: no bias, drift, noise or delay.
     pub fn exact(seed: u64) -> ErrorModel {
-        ErrorModel { bias_m: [0.0; 3], bias_deg: [0.0; 3], drift_m_per_sqrt_s: 0.0, noise_m: [0.0; 3], noise_deg: [0.0; 3], wander_s: 0.0, delay_s: 0.0, attitude_delay_s: 0.0, seed }
+        ErrorModel {
+            bias_m: [0.0; 3],
+            bias_deg: [0.0; 3],
+            drift_m_per_sqrt_s: 0.0,
+            noise_m: [0.0; 3],
+            noise_deg: [0.0; 3],
+            wander_s: 0.0,
+            delay_s: 0.0,
+            attitude_delay_s: 0.0,
+            seed,
+        }
     }
 }
 
@@ -79,7 +89,12 @@ impl Hover {
         let (ned, mut rpy) = sway(t);
         if self.rocking_deg > 0.0 {
             for (angle, sines) in rpy.iter_mut().zip(&ROCKING) {
-                *angle += sines.iter().map(|&(share, hz, phase)| share * self.rocking_deg.to_radians() * (std::f64::consts::TAU * hz * t + phase).sin()).sum::<f64>();
+                *angle += sines
+                    .iter()
+                    .map(|&(share, hz, phase)| {
+                        share * self.rocking_deg.to_radians() * (std::f64::consts::TAU * hz * t + phase).sin()
+                    })
+                    .sum::<f64>();
             }
         }
         (ned, rpy)
@@ -93,7 +108,13 @@ fn sway(t: f64) -> ([f64; 3], [f64; 3]) {
     // Yaw holds 0, 22.5 and 45° for 10 s each, with 2 s turns between, and repeats.
     let phase = t.rem_euclid(36.0);
     let step = |a: f64, b: f64, from: f64| a + (b - a) * ((phase - from) / 2.0).clamp(0.0, 1.0);
-    let yaw_deg = if phase < 12.0 { step(0.0, 22.5, 10.0) } else if phase < 24.0 { step(22.5, 45.0, 22.0) } else { step(45.0, 0.0, 34.0) };
+    let yaw_deg = if phase < 12.0 {
+        step(0.0, 22.5, 10.0)
+    } else if phase < 24.0 {
+        step(22.5, 45.0, 22.0)
+    } else {
+        step(45.0, 0.0, 34.0)
+    };
     let rpy = [2.0 * s(5.0, 0.3), 2.0 * s(6.0, 1.1), yaw_deg].map(f64::to_radians);
     (ned, rpy)
 }
@@ -150,8 +171,19 @@ impl QuadSim {
         let (_, rpy) = self.hover.truth((t - self.error.attitude_delay_s).max(0.0));
         let e = self.error;
         let dt = 1.0 / ATTITUDE_HZ as f64;
-        let att: [f32; 3] = std::array::from_fn(|k| (rpy[k] + (e.bias_deg[k] + e.noise_deg[k] * self.noise(k, dt, &mut rng)).to_radians()) as f32);
-        self.send(out, MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: boot_ms, roll: att[0], pitch: att[1], yaw: att[2], ..Default::default() }));
+        let att: [f32; 3] = std::array::from_fn(|k| {
+            (rpy[k] + (e.bias_deg[k] + e.noise_deg[k] * self.noise(k, dt, &mut rng)).to_radians()) as f32
+        });
+        self.send(
+            out,
+            MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: boot_ms,
+                roll: att[0],
+                pitch: att[1],
+                yaw: att[2],
+                ..Default::default()
+            }),
+        );
         let step = (1.0 / ATTITUDE_HZ as f64).sqrt() * e.drift_m_per_sqrt_s;
         for d in &mut self.drift {
             *d += step * rng.normal();
@@ -159,8 +191,19 @@ impl QuadSim {
         if self.tick % POSITION_EVERY == 0 {
             let (ned, _) = self.hover.truth((t - e.delay_s).max(0.0));
             let dt = POSITION_EVERY as f64 / ATTITUDE_HZ as f64;
-            let p: [f32; 3] = std::array::from_fn(|k| (ned[k] + e.bias_m[k] + self.drift[k] + e.noise_m[k] * self.noise(3 + k, dt, &mut rng)) as f32);
-            self.send(out, MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: boot_ms, x: p[0], y: p[1], z: p[2], ..Default::default() }));
+            let p: [f32; 3] = std::array::from_fn(|k| {
+                (ned[k] + e.bias_m[k] + self.drift[k] + e.noise_m[k] * self.noise(3 + k, dt, &mut rng)) as f32
+            });
+            self.send(
+                out,
+                MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: boot_ms,
+                    x: p[0],
+                    y: p[1],
+                    z: p[2],
+                    ..Default::default()
+                }),
+            );
         }
         self.tick += 1;
         t
@@ -200,10 +243,18 @@ mod tests {
         };
         let (peak, rms) = rates(Hover { rocking_deg: 4.0 });
         for d in 0..2 {
-            assert!((55.0..75.0).contains(&peak[d]) && (24.0..30.0).contains(&rms[d]), "axis {d}: peak {:.1} °/s, RMS {:.1}", peak[d], rms[d]);
+            assert!(
+                (55.0..75.0).contains(&peak[d]) && (24.0..30.0).contains(&rms[d]),
+                "axis {d}: peak {:.1} °/s, RMS {:.1}",
+                peak[d],
+                rms[d]
+            );
         }
         // Yaw rocks a third as far: its excursion from the sway at most a third of 4°.
-        let yaw = (0..60_000).map(|k| k as f64 * 1e-3).map(|t| (Hover { rocking_deg: 4.0 }.truth(t).1[2] - Hover::SWAYING.truth(t).1[2]).to_degrees().abs()).fold(0.0, f64::max);
+        let yaw = (0..60_000)
+            .map(|k| k as f64 * 1e-3)
+            .map(|t| (Hover { rocking_deg: 4.0 }.truth(t).1[2] - Hover::SWAYING.truth(t).1[2]).to_degrees().abs())
+            .fold(0.0, f64::max);
         assert!((0.8..=4.0 / 3.0).contains(&yaw), "yaw rocks by {yaw:.2}°");
         // Yaw's 2 s turns of 22.5° are the sway's fastest motion (11 °/s); roll and pitch sway slowly.
         let (still, _) = rates(Hover::SWAYING);

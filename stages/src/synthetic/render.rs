@@ -69,7 +69,16 @@ impl Look {
     pub fn preset(name: &str) -> Result<Look, String> {
         match name {
             "clean" => Ok(Look::default()),
-            "field" => Ok(Look { noise: 1.5, exposure_ms: 8.0, readout_ms: 25.0, gain: 4.0, vignetting: 0.35, defocus_px: 0.8, jpeg_quality: 75, ..Look::default() }),
+            "field" => Ok(Look {
+                noise: 1.5,
+                exposure_ms: 8.0,
+                readout_ms: 25.0,
+                gain: 4.0,
+                vignetting: 0.35,
+                defocus_px: 0.8,
+                jpeg_quality: 75,
+                ..Look::default()
+            }),
             other => Err(format!("look `{other}`: expected one of {}", LOOKS.join(", "))),
         }
     }
@@ -169,7 +178,14 @@ impl Sun {
     pub fn afternoon(cols: f64, rows: f64) -> Sun {
         let (nx, ny) = (0.8f64, 0.6f64);
         let c = 0.65 * (nx * cols + ny * rows) - 0.5;
-        Sun { edge: [nx, ny, c], shade: 0.35, glare: [0.3 * cols, 0.35 * rows, 0.7], glare_peak: 140.0, sky: [(0.25, 23.0), (0.12, 7.3)], lag_s: 0.7 }
+        Sun {
+            edge: [nx, ny, c],
+            shade: 0.35,
+            glare: [0.3 * cols, 0.35 * rows, 0.7],
+            glare_peak: 140.0,
+            sky: [(0.25, 23.0), (0.12, 7.3)],
+            lag_s: 0.7,
+        }
     }
 
     /// How much brighter the picture is at `t_s` than the exposure meant: the sky's change the
@@ -204,7 +220,12 @@ impl Light {
             "low-contrast" => Light { black: 95.0, white: 160.0, gradient: 0.0, sun: None },
             "uneven" => Light { black: 25.0, white: 225.0, gradient: 0.7, sun: None },
             // Lit white at 200, not 225: a sunlit print metered for the sky leaves headroom.
-            "sun" => Light { black: 22.0, white: 200.0, gradient: 0.0, sun: Some(Sun::afternoon(board.cols as f64, board.rows as f64)) },
+            "sun" => Light {
+                black: 22.0,
+                white: 200.0,
+                gradient: 0.0,
+                sun: Some(Sun::afternoon(board.cols as f64, board.rows as f64)),
+            },
             other => return Err(format!("lighting `{other}`: expected one of {}", LIGHTINGS.join(", "))),
         })
     }
@@ -282,8 +303,15 @@ impl Renderer {
             }
         }
         let mut out = Vector::<Point2f>::new();
-        opencv::calib3d::undistort_points(&pts, &mut out, &camera.matrix(), &camera.dist_mat(), &Mat::default(), &Mat::default())
-            .map_err(|e| format!("undistortPoints: {}", e.message))?;
+        opencv::calib3d::undistort_points(
+            &pts,
+            &mut out,
+            &camera.matrix(),
+            &camera.dist_mat(),
+            &Mat::default(),
+            &Mat::default(),
+        )
+        .map_err(|e| format!("undistortPoints: {}", e.message))?;
         let rays = out.iter().map(|p| [p.x, p.y]).collect();
         let light = Light::parse(&look.lighting, &board)?;
         let background = background(&look.background, w, h, look.seed)?;
@@ -296,7 +324,16 @@ impl Renderer {
         Ok(Renderer {
             width: camera.width,
             height: camera.height,
-            optics: Optics { board, width: w, ss, rays, background, light, texture: texture(&board)?, focal_px: camera.fx.max(camera.fy) },
+            optics: Optics {
+                board,
+                width: w,
+                ss,
+                rays,
+                background,
+                light,
+                texture: texture(&board)?,
+                focal_px: camera.fx.max(camera.fy),
+            },
             sensor: Sensor::new(look, camera.width, camera.height)?,
             exposure_s: look.exposure_ms / 1e3,
             readout_s: look.readout_ms / 1e3,
@@ -322,7 +359,8 @@ impl Renderer {
         let rows = if self.readout_s > 0.0 { self.height as usize } else { 1 };
         let per_row = self.readout_s / self.height as f64;
         for r in 0..rows {
-            let centre = if rows == 1 { shot.t_s } else { shot.t_s + (r as f64 + 0.5 - self.height as f64 / 2.0) * per_row };
+            let centre =
+                if rows == 1 { shot.t_s } else { shot.t_s + (r as f64 + 0.5 - self.height as f64 / 2.0) * per_row };
             for j in 0..k {
                 let t = centre + self.exposure_s * ((j as f64 + 0.5) / k as f64 - 0.5);
                 self.instants.push(Geometry::of(motion.pose_at(t).or(shot.pose), &self.optics.board));
@@ -354,7 +392,14 @@ impl Renderer {
     /// threads: the shot, over the look's exposure and readout along `motion` (None: still, at
     /// the shot's pose). Noise is seeded by the look's seed and `index`: a frame renders the
     /// same every time.
-    pub fn render(&mut self, shot: &Shot, motion: Option<&dyn Motion>, index: u64, threads: usize, bgr: &mut [u8]) -> Result<(), String> {
+    pub fn render(
+        &mut self,
+        shot: &Shot,
+        motion: Option<&dyn Motion>,
+        index: u64,
+        threads: usize,
+        bgr: &mut [u8],
+    ) -> Result<(), String> {
         let w = self.width as usize;
         let (per_row, rows_differ) = self.plan(shot, motion);
         let grey: &mut [f32] = self.grey.data_typed_mut().map_err(|e| e.message)?;
@@ -487,7 +532,11 @@ impl Scene<'_> {
             // Black where the square indices sum to an even number: the square diagonally
             // outside the origin corner (-1, -1) is black, as docs/method.md says.
             let even = (bx.floor() as i64 + by.floor() as i64) % 2 == 0;
-            if even { light.black } else { light.white }
+            if even {
+                light.black
+            } else {
+                light.white
+            }
         } else {
             light.white
         }
@@ -540,7 +589,15 @@ fn grass(w: usize, h: usize, seed: u64) -> opencv::Result<Vec<f32>> {
         let len = 5.0 + 20.0 * rng.uniform();
         let angle = -std::f64::consts::FRAC_PI_2 + 0.3 * rng.normal();
         let end = opencv::core::Point::new((x + len * angle.cos()) as i32, (y + len * angle.sin()) as i32);
-        imgproc::line(&mut img, opencv::core::Point::new(x as i32, y as i32), end, opencv::core::Scalar::all(80.0 * rng.normal()), 1, imgproc::LINE_8, 0)?;
+        imgproc::line(
+            &mut img,
+            opencv::core::Point::new(x as i32, y as i32),
+            end,
+            opencv::core::Scalar::all(80.0 * rng.normal()),
+            1,
+            imgproc::LINE_8,
+            0,
+        )?;
     }
     Ok(img.data_typed::<f32>()?.iter().map(|v| (v + 110.0).clamp(0.0, 255.0)).collect())
 }
@@ -667,14 +724,16 @@ mod tests {
         let per_row = FX * SPEED * (0.025 / 240.0) / Z;
         let rows = rows_inside_squares();
         for u in edges_at_rest() {
-            let points: Vec<(f64, f64)> = rows.iter().map(|&r| (r as f64, edge(&grey, r, u + per_row * (r as f64 + 0.5 - 120.0)).0)).collect();
+            let points: Vec<(f64, f64)> =
+                rows.iter().map(|&r| (r as f64, edge(&grey, r, u + per_row * (r as f64 + 0.5 - 120.0)).0)).collect();
             for &(r, x) in &points {
                 let want = u + per_row * (r + 0.5 - 120.0);
                 assert!((x - want).abs() < 0.07, "edge {u:.2} px, row {r}: at {x:.3} px, want {want:.3}");
             }
             let n = points.len() as f64;
             let (mr, mx) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
-            let slope = points.iter().map(|p| (p.0 - mr) * (p.1 - mx)).sum::<f64>() / points.iter().map(|p| (p.0 - mr).powi(2)).sum::<f64>();
+            let slope = points.iter().map(|p| (p.0 - mr) * (p.1 - mx)).sum::<f64>()
+                / points.iter().map(|p| (p.0 - mr).powi(2)).sum::<f64>();
             assert!((slope / per_row - 1.0).abs() < 0.01, "edge {u:.2} px: shear {slope:.5} px/row, want {per_row:.5}");
         }
     }
@@ -690,7 +749,8 @@ mod tests {
         let rows = rows_inside_squares();
         for u in edges_at_rest() {
             // Each row's edge moved back to the middle row's instant, then averaged.
-            let at_middle = rows.iter().map(|&r| edge(&grey, r, u).0 - per_row * (r as f64 + 0.5 - 120.0)).sum::<f64>() / rows.len() as f64;
+            let at_middle = rows.iter().map(|&r| edge(&grey, r, u).0 - per_row * (r as f64 + 0.5 - 120.0)).sum::<f64>()
+                / rows.len() as f64;
             assert!((at_middle - u).abs() < 0.03, "edge at {u:.3} px at t = 0; the frame shows it at {at_middle:.3}");
         }
     }

@@ -48,7 +48,10 @@ pub fn launch_body(ned: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
         sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
         -sp,     cp * sr,                cp * cr,
     );
-    Isometry3::from_parts(Translation3::from(Vector3::from(ned)), UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)))
+    Isometry3::from_parts(
+        Translation3::from(Vector3::from(ned)),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
+    )
 }
 
 #[cfg(test)]
@@ -73,7 +76,16 @@ mod tests {
             assert!(six(&cb)[5].abs() < 25.0, "t {t}: yaw {}", six(&cb)[5]);
         }
         // The whole printed board stays in a 640×480 view (fx 554) with 10 px to spare.
-        let cam = crate::vision::camera::Camera { width: 640, height: 480, fx: 554.256, fy: 554.256, cx: 320.0, cy: 240.0, dist: vec![0.0; 5], readout_ms: 0.0 };
+        let cam = crate::vision::camera::Camera {
+            width: 640,
+            height: 480,
+            fx: 554.256,
+            fy: 554.256,
+            cx: 320.0,
+            cy: 240.0,
+            dist: vec![0.0; 5],
+            readout_ms: 0.0,
+        };
         let (s, w, h) = (board.square_m, board.cols as f64, board.rows as f64);
         let mut worst = f64::INFINITY;
         for t in (0..720).map(|k| k as f64 * 0.05) {

@@ -40,7 +40,11 @@ pub fn check(look: &Look) -> Result<(), (&'static str, String)> {
 
 /// A JPEG quality: 0 (no compression, the frame as rendered) or 1 to 100.
 pub fn check_quality(q: i64) -> Result<(), (&'static str, String)> {
-    if (0..=100).contains(&q) { Ok(()) } else { Err(("jpeg_quality", format!("jpeg_quality {q}: expected 1 to 100 (or 0: lossless)"))) }
+    if (0..=100).contains(&q) {
+        Ok(())
+    } else {
+        Err(("jpeg_quality", format!("jpeg_quality {q}: expected 1 to 100 (or 0: lossless)")))
+    }
 }
 
 pub struct Sensor {
@@ -69,7 +73,8 @@ impl Sensor {
             width: width as usize,
             blur_px: look.blur_px,
             disc: if look.defocus_px > 0.0 { Some(disc(look.defocus_px)?) } else { None },
-            vignette: (look.vignetting > 0.0).then(|| vignette(look.vignetting as f32, width as usize, height as usize)),
+            vignette: (look.vignetting > 0.0)
+                .then(|| vignette(look.vignetting as f32, width as usize, height as usize)),
             gain: look.gain as f32,
             noise: look.noise,
             seed: look.seed,
@@ -92,11 +97,28 @@ impl Sensor {
         // Defocus then blur, each from `light` into a spare and swapped back, so `light` ends
         // with the result whatever ran.
         if let Some(k) = &self.disc {
-            imgproc::filter_2d(light, &mut self.light[0], -1, k, opencv::core::Point::new(-1, -1), 0.0, opencv::core::BORDER_REFLECT).map_err(cv("defocus"))?;
+            imgproc::filter_2d(
+                light,
+                &mut self.light[0],
+                -1,
+                k,
+                opencv::core::Point::new(-1, -1),
+                0.0,
+                opencv::core::BORDER_REFLECT,
+            )
+            .map_err(cv("defocus"))?;
             std::mem::swap(light, &mut self.light[0]);
         }
         if self.blur_px > 0.0 {
-            imgproc::gaussian_blur(light, &mut self.light[1], Size::new(0, 0), self.blur_px, self.blur_px, opencv::core::BORDER_REFLECT).map_err(cv("blur"))?;
+            imgproc::gaussian_blur(
+                light,
+                &mut self.light[1],
+                Size::new(0, 0),
+                self.blur_px,
+                self.blur_px,
+                opencv::core::BORDER_REFLECT,
+            )
+            .map_err(cv("blur"))?;
             std::mem::swap(light, &mut self.light[1]);
         }
         let seed = self.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index;
@@ -115,7 +137,8 @@ impl Sensor {
         if self.jpeg_quality > 0 {
             let params = Vector::<i32>::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, self.jpeg_quality]);
             opencv::imgcodecs::imencode(".jpg", &self.levels, &mut self.jpeg, &params).map_err(cv("JPEG encoding"))?;
-            opencv::imgcodecs::imdecode_to(&self.jpeg, opencv::imgcodecs::IMREAD_GRAYSCALE, &mut self.levels).map_err(cv("JPEG decoding"))?;
+            opencv::imgcodecs::imdecode_to(&self.jpeg, opencv::imgcodecs::IMREAD_GRAYSCALE, &mut self.levels)
+                .map_err(cv("JPEG decoding"))?;
         }
         let levels: &[u8] = self.levels.data_typed().map_err(|e| e.message)?;
         debug_assert_eq!(levels.len() * 3, bgr.len(), "a frame of {} pixels a row", self.width);
@@ -209,7 +232,10 @@ mod tests {
             let (m, var) = mean_var(&v);
             let want = level as f64 * gain / ELECTRONS_PER_LEVEL as f64 + (read as f64).powi(2) + 1.0 / 12.0;
             assert!((m - level as f64).abs() < 0.05, "level {level}: mean {m:.3}");
-            assert!((var / want - 1.0).abs() < 0.04, "level {level}, gain {gain}, read {read}: variance {var:.3}, want {want:.3}");
+            assert!(
+                (var / want - 1.0).abs() < 0.04,
+                "level {level}, gain {gain}, read {read}: variance {var:.3}, want {want:.3}"
+            );
         }
     }
 
@@ -243,10 +269,15 @@ mod tests {
             let var = m2 / w - (m1 / w).powi(2);
             let area_left = |a: f64| {
                 let a = a.clamp(-radius, radius);
-                a * (radius * radius - a * a).sqrt() + radius * radius * (a / radius).asin() + std::f64::consts::PI * radius * radius / 2.0
+                a * (radius * radius - a * a).sqrt()
+                    + radius * radius * (a / radius).asin()
+                    + std::f64::consts::PI * radius * radius / 2.0
             };
             let reach = radius.ceil() as i32 + 1;
-            let want = (-reach..=reach).map(|x| (x * x) as f64 * (area_left(x as f64 + 0.5) - area_left(x as f64 - 0.5))).sum::<f64>() / (std::f64::consts::PI * radius * radius);
+            let want = (-reach..=reach)
+                .map(|x| (x * x) as f64 * (area_left(x as f64 + 0.5) - area_left(x as f64 - 0.5)))
+                .sum::<f64>()
+                / (std::f64::consts::PI * radius * radius);
             assert!((var / want - 1.0).abs() < 0.015, "radius {radius}: gradient variance {var:.4}, want {want:.4}");
         }
     }
@@ -263,10 +294,17 @@ mod tests {
             let (v, s) = expose(&Look { noise: 2.0, jpeg_quality: q, ..Look::default() }, scene);
             let jpeg = s.jpeg().expect("a JPEG");
             assert_eq!(&jpeg[..2], &[0xFF, 0xD8], "a JPEG starts with SOI");
-            let decoded = opencv::imgcodecs::imdecode(&Vector::<u8>::from_slice(jpeg), opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
+            let decoded =
+                opencv::imgcodecs::imdecode(&Vector::<u8>::from_slice(jpeg), opencv::imgcodecs::IMREAD_GRAYSCALE)
+                    .unwrap();
             assert_eq!(decoded.data_bytes().unwrap(), &v[..], "quality {q}: the frame is not its JPEG");
-            let rms = (v.iter().zip(&lossless).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
-            assert!(rms > last, "quality {q}: {rms:.2} levels from the lossless frame, no more than at a higher quality ({last:.2})");
+            let rms = (v.iter().zip(&lossless).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum::<f64>()
+                / v.len() as f64)
+                .sqrt();
+            assert!(
+                rms > last,
+                "quality {q}: {rms:.2} levels from the lossless frame, no more than at a higher quality ({last:.2})"
+            );
             last = rms;
         }
     }

@@ -93,7 +93,23 @@ impl Settings {
 
     /// The capture stage's defaults: 1 m near, 4 m far, 50° tilt, even light, σ 2 noise.
     pub fn new(camera: Camera, board: Board, trajectory: Trajectory, fps: f64, seconds: f64) -> Settings {
-        Settings { camera, board, trajectory, fps, seconds, near_m: 1.0, far_m: 4.0, max_tilt_deg: 50.0, absent: 0.0, occlusion: 0.0, supersample: 2, look: Look::default(), post: None, vibration_deg: 0.0, hover: Hover::SWAYING }
+        Settings {
+            camera,
+            board,
+            trajectory,
+            fps,
+            seconds,
+            near_m: 1.0,
+            far_m: 4.0,
+            max_tilt_deg: 50.0,
+            absent: 0.0,
+            occlusion: 0.0,
+            supersample: 2,
+            look: Look::default(),
+            post: None,
+            vibration_deg: 0.0,
+            hover: Hover::SWAYING,
+        }
     }
 }
 
@@ -103,7 +119,10 @@ impl Settings {
 pub fn check_shutter(exposure_ms: f64, readout_ms: f64, fps: f64) -> Result<(), (&'static str, String)> {
     let period_ms = 1000.0 / fps;
     if !(exposure_ms.is_finite() && (0.0..=period_ms).contains(&exposure_ms)) {
-        return Err(("exposure_ms", format!("exposure {exposure_ms} ms: expected 0 to the frame period, {period_ms:.1} ms at {fps} frames/s")));
+        return Err((
+            "exposure_ms",
+            format!("exposure {exposure_ms} ms: expected 0 to the frame period, {period_ms:.1} ms at {fps} frames/s"),
+        ));
     }
     if !(readout_ms.is_finite() && readout_ms >= 0.0 && readout_ms < period_ms) {
         return Err(("readout_ms", format!("readout {readout_ms} ms: expected 0 to less than the frame period, {period_ms:.1} ms at {fps} frames/s")));
@@ -123,7 +142,9 @@ pub struct Visibility {
 
 /// Projects the board's corners through the camera to count those that can be seen.
 pub fn visibility(camera: &Camera, board: &Board, shot: &Shot) -> Result<Visibility, String> {
-    let Some((r, t)) = shot.pose else { return Ok(Visibility { corners_visible: 0, occluded: false, distance_m: 0.0 }) };
+    let Some((r, t)) = shot.pose else {
+        return Ok(Visibility { corners_visible: 0, occluded: false, distance_m: 0.0 });
+    };
     let object: Vector<Point3f> = (0..board.corners())
         .map(|k| {
             let p = board.object_point(k);
@@ -134,8 +155,17 @@ pub fn visibility(camera: &Camera, board: &Board, shot: &Shot) -> Result<Visibil
     let rv = rvec_from_matrix(&r);
     let rvec = opencv::core::Mat::from_slice(&rv).map_err(|e| e.message)?;
     let tvec = opencv::core::Mat::from_slice(t.as_slice()).map_err(|e| e.message)?;
-    opencv::calib3d::project_points(&object, &rvec, &tvec, &camera.matrix(), &camera.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0)
-        .map_err(|e| format!("projectPoints: {}", e.message))?;
+    opencv::calib3d::project_points(
+        &object,
+        &rvec,
+        &tvec,
+        &camera.matrix(),
+        &camera.dist_mat(),
+        &mut image,
+        &mut opencv::core::no_array(),
+        0.0,
+    )
+    .map_err(|e| format!("projectPoints: {}", e.message))?;
     let (w, h) = (camera.width as f32, camera.height as f32);
     let corners_visible = (0..board.corners())
         .filter(|&k| {

@@ -180,9 +180,18 @@ impl Script {
                 let tremor = |k: f64| (std::f64::consts::TAU * 8.3 * t + k).sin();
                 let hand = Hand::of(self.seed, self.near_m, self.far_m);
                 let tau = hand.pace(t);
-                let w = |d: usize| hand.sways[d].iter().map(|c| c.amplitude * (std::f64::consts::TAU * tau / c.period_s + c.phase).sin()).sum::<f64>();
+                let w = |d: usize| {
+                    hand.sways[d]
+                        .iter()
+                        .map(|c| c.amplitude * (std::f64::consts::TAU * tau / c.period_s + c.phase).sin())
+                        .sum::<f64>()
+                };
                 (
-                    Vector3::new(w(0) + 0.002 * tremor(0.0), w(1) + 0.002 * tremor(1.3), hand.depth_m + w(2) + 0.001 * tremor(2.1)),
+                    Vector3::new(
+                        w(0) + 0.002 * tremor(0.0),
+                        w(1) + 0.002 * tremor(1.3),
+                        hand.depth_m + w(2) + 0.001 * tremor(2.1),
+                    ),
                     [w(3) + 0.3 * tremor(0.7), w(4) + 0.3 * tremor(2.9), w(5)],
                 )
             }
@@ -200,7 +209,8 @@ impl Script {
             Trajectory::Flight => {
                 let (ned, rpy) = self.hover.truth(t.max(0.0));
                 let scene = crate::synthetic::scene::Scene::standard(&self.board);
-                let scene = crate::synthetic::scene::Scene { launch_camera: self.post.unwrap_or(scene.launch_camera), ..scene };
+                let scene =
+                    crate::synthetic::scene::Scene { launch_camera: self.post.unwrap_or(scene.launch_camera), ..scene };
                 let cb = scene.camera_board(&crate::synthetic::scene::launch_body(ned, rpy));
                 let centre = cb * nalgebra::Point3::from(Vector3::from(self.board.centre()));
                 let e = crate::maths::geometry::six(&cb);
@@ -225,7 +235,11 @@ impl Script {
                 let y = wave * z * self.half_fov[1] * 0.35 * tri(4.7, 2.0);
                 (
                     Vector3::new(x + 0.001 * tremor(0.0), y + 0.001 * tremor(1.3), z),
-                    [tilt + wave * 25.0 * tri(5.3, 0.0) + 0.2 * tremor(0.7), wave * 28.0 * tri(7.1, 1.4) + 0.2 * tremor(2.9), wave * 30.0 * tri(9.7, 0.6)],
+                    [
+                        tilt + wave * 25.0 * tri(5.3, 0.0) + 0.2 * tremor(0.7),
+                        wave * 28.0 * tri(7.1, 1.4) + 0.2 * tremor(2.9),
+                        wave * 30.0 * tri(9.7, 0.6),
+                    ],
                 )
             }
         }
@@ -247,7 +261,6 @@ impl Script {
         }
     }
 }
-
 
 /// One sine of a hand's wandering: amplitude (m or deg), period (s), phase (rad).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -351,11 +364,17 @@ mod tests {
         let (rms, rate) = ((angle2 / n as f64).sqrt().to_degrees(), (rate2 / n as f64).sqrt().to_degrees());
         assert!((rms / 0.2 - 1.0).abs() < 0.05, "RMS {rms:.4}°, asked 0.2°");
         let tau = std::f64::consts::TAU;
-        assert!(rate > tau * 6.0 * 0.2 && rate < tau * 40.0 * 0.2, "rate RMS {rate:.1}°/s: not within a 6–40 Hz shake of 0.2°");
+        assert!(
+            rate > tau * 6.0 * 0.2 && rate < tau * 40.0 * 0.2,
+            "rate RMS {rate:.1}°/s: not within a 6–40 Hz shake of 0.2°"
+        );
         for i in [0, 17, 299] {
             let shot = shaking.shot(i).pose.unwrap();
             let at = shaking.pose_at(i as f64 / 30.0).unwrap();
-            assert!((shot.0 - at.0).norm() < 1e-12 && (shot.1 - at.1).norm() < 1e-12, "frame {i}'s shot is not the motion's pose");
+            assert!(
+                (shot.0 - at.0).norm() < 1e-12 && (shot.1 - at.1).norm() < 1e-12,
+                "frame {i}'s shot is not the motion's pose"
+            );
         }
     }
 }

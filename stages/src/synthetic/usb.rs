@@ -35,7 +35,10 @@ impl Delivery {
     /// Refused with the name of what is wrong and what was expected.
     pub fn check(&self) -> Result<(), (&'static str, String)> {
         if !(self.jitter_s.is_finite() && (0.0..=0.1).contains(&self.jitter_s)) {
-            return Err(("frame_jitter_ms", format!("frame jitter {} ms: expected a σ of 0 to 100 ms", self.jitter_s * 1e3)));
+            return Err((
+                "frame_jitter_ms",
+                format!("frame jitter {} ms: expected a σ of 0 to 100 ms", self.jitter_s * 1e3),
+            ));
         }
         for (name, v) in [("drop", self.drop), ("repeat", self.repeat)] {
             if !(v.is_finite() && (0.0..0.5).contains(&v)) {
@@ -100,7 +103,12 @@ mod tests {
         for k in 1..n {
             if fates[k as usize] == Fate::Repeat {
                 let j = d.last_delivered(k);
-                assert!(j < k && fates[j as usize] == Fate::Deliver && (j + 1..k).all(|i| fates[i as usize] != Fate::Deliver), "slot {k} shows {j}");
+                assert!(
+                    j < k
+                        && fates[j as usize] == Fate::Deliver
+                        && (j + 1..k).all(|i| fates[i as usize] != Fate::Deliver),
+                    "slot {k} shows {j}"
+                );
             }
         }
         assert!(Delivery::perfect().check().is_ok() && (1..100).all(|k| Delivery::perfect().fate(k) == Fate::Deliver));

@@ -11,7 +11,10 @@
 
 use std::time::{Duration, Instant};
 
-use mavlink::ardupilotmega::{MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType, COMMAND_LONG_DATA, HEARTBEAT_DATA, REQUEST_DATA_STREAM_DATA};
+use mavlink::ardupilotmega::{
+    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType, COMMAND_LONG_DATA, HEARTBEAT_DATA,
+    REQUEST_DATA_STREAM_DATA,
+};
 use mavlink::MavHeader;
 
 /// posewatch's ids on a link: 255 is the ground station's system by custom, and 190 the
@@ -46,14 +49,26 @@ pub struct Beacon {
 impl Beacon {
     pub fn new(request_hz: Option<u16>) -> Beacon {
         let now = Instant::now();
-        Beacon { request_hz, next_heartbeat: now, next_request: now, vehicle: None, served: false, sequence: 0, heartbeats: 0, requests: 0 }
+        Beacon {
+            request_hz,
+            next_heartbeat: now,
+            next_request: now,
+            vehicle: None,
+            served: false,
+            sequence: 0,
+            heartbeats: 0,
+            requests: 0,
+        }
     }
 
     /// Takes note of a message heard on the link: a vehicle's HEARTBEAT (not another ground
     /// station's), or its pose.
     pub fn heard(&mut self, sysid: u8, compid: u8, msg: &MavMessage, carries_pose: bool) {
         if let MavMessage::HEARTBEAT(h) = msg {
-            if h.mavtype != MavType::MAV_TYPE_GCS && h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID && self.vehicle.is_none() {
+            if h.mavtype != MavType::MAV_TYPE_GCS
+                && h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID
+                && self.vehicle.is_none()
+            {
                 self.vehicle = Some((sysid, compid));
             }
         }
@@ -62,7 +77,11 @@ impl Beacon {
 
     /// When the next packet is due.
     pub fn next_due(&self) -> Instant {
-        if self.wants_streams() { self.next_heartbeat.min(self.next_request) } else { self.next_heartbeat }
+        if self.wants_streams() {
+            self.next_heartbeat.min(self.next_request)
+        } else {
+            self.next_heartbeat
+        }
     }
 
     /// The packets due at `now`, appended to `out` (cleared first); empty if none.
@@ -70,19 +89,42 @@ impl Beacon {
         out.clear();
         if now >= self.next_heartbeat {
             self.next_heartbeat = now + HEARTBEAT_EVERY;
-            let beat = HEARTBEAT_DATA { custom_mode: 0, mavtype: MavType::MAV_TYPE_GCS, autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID, base_mode: MavModeFlag::empty(), system_status: MavState::MAV_STATE_ACTIVE, mavlink_version: 3 };
+            let beat = HEARTBEAT_DATA {
+                custom_mode: 0,
+                mavtype: MavType::MAV_TYPE_GCS,
+                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                base_mode: MavModeFlag::empty(),
+                system_status: MavState::MAV_STATE_ACTIVE,
+                mavlink_version: 3,
+            };
             self.write(out, MavMessage::HEARTBEAT(beat));
             self.heartbeats += 1;
         }
-        if let (true, Some((system, component)), Some(hz)) = (self.wants_streams() && now >= self.next_request, self.vehicle, self.request_hz) {
+        if let (true, Some((system, component)), Some(hz)) =
+            (self.wants_streams() && now >= self.next_request, self.vehicle, self.request_hz)
+        {
             self.next_request = now + REQUEST_EVERY;
             for stream in POSE_STREAMS {
-                let request = REQUEST_DATA_STREAM_DATA { req_message_rate: hz, target_system: system, target_component: component, req_stream_id: stream, start_stop: 1 };
+                let request = REQUEST_DATA_STREAM_DATA {
+                    req_message_rate: hz,
+                    target_system: system,
+                    target_component: component,
+                    req_stream_id: stream,
+                    start_stop: 1,
+                };
                 self.write(out, MavMessage::REQUEST_DATA_STREAM(request));
             }
             for id in POSE_MESSAGES {
                 let interval_us = 1e6 / hz as f32;
-                let command = COMMAND_LONG_DATA { target_system: system, target_component: component, command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, confirmation: 0, param1: id as f32, param2: interval_us, ..Default::default() };
+                let command = COMMAND_LONG_DATA {
+                    target_system: system,
+                    target_component: component,
+                    command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    confirmation: 0,
+                    param1: id as f32,
+                    param2: interval_us,
+                    ..Default::default()
+                };
                 self.write(out, MavMessage::COMMAND_LONG(command));
             }
             self.requests += 1;

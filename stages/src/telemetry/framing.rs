@@ -68,7 +68,9 @@ pub fn scan(buf: &[u8]) -> Scan<'_> {
     }
     let crc = u16::from_le_bytes([buf[header + len], buf[header + len + 1]]);
     let extra = MavMessage::extra_crc(msgid);
-    if mavlink::calculate_crc(&buf[1..header + len], extra) != crc || MavMessage::default_message_from_id(msgid).is_none() {
+    if mavlink::calculate_crc(&buf[1..header + len], extra) != crc
+        || MavMessage::default_message_from_id(msgid).is_none()
+    {
         return Scan::BadCrc;
     }
     Scan::Packet(Packet { version, msgid, sysid, compid, payload: &buf[header..header + len], len: total })
@@ -124,7 +126,8 @@ pub fn packets(buf: &[u8], mut each: impl FnMut(usize, &Packet)) -> Damage {
 
 /// The offset of the first valid packet at or after `from`.
 pub fn next_packet(buf: &[u8], from: usize) -> Option<usize> {
-    (from..buf.len()).find(|&q| (buf[q] == MAV_STX || buf[q] == MAV_STX_V2) && matches!(scan(&buf[q..]), Scan::Packet(_)))
+    (from..buf.len())
+        .find(|&q| (buf[q] == MAV_STX || buf[q] == MAV_STX_V2) && matches!(scan(&buf[q..]), Scan::Packet(_)))
 }
 
 #[cfg(test)]
@@ -135,7 +138,15 @@ mod tests {
     use mavlink::MavHeader;
 
     fn packet(version: MavlinkVersion, seq: u8, t: u32) -> Vec<u8> {
-        let msg = MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: t, roll: t as f32 * 1e-3, pitch: -0.5, yaw: 1.25, rollspeed: 0.0, pitchspeed: 0.0, yawspeed: 0.0 });
+        let msg = MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: t,
+            roll: t as f32 * 1e-3,
+            pitch: -0.5,
+            yaw: 1.25,
+            rollspeed: 0.0,
+            pitchspeed: 0.0,
+            yawspeed: 0.0,
+        });
         let header = MavHeader { system_id: 1, component_id: 1, sequence: seq };
         let mut out = Vec::new();
         match version {

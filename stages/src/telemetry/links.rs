@@ -13,12 +13,19 @@ use std::time::{Duration, Instant};
 enum Open {
     Serial(serialport::TTYPort),
     /// Listening; the last peer heard is where a GCS's own messages go back to.
-    Udp { socket: UdpSocket, peer: Option<SocketAddr> },
+    Udp {
+        socket: UdpSocket,
+        peer: Option<SocketAddr>,
+    },
     /// Sending to one address (and taking what comes back from it).
     UdpOut(UdpSocket),
     Tcp(TcpStream),
     /// Listening for the vehicle (or a router) to connect; one connection at a time.
-    TcpIn { listener: TcpListener, conn: Option<TcpStream>, had: bool },
+    TcpIn {
+        listener: TcpListener,
+        conn: Option<TcpStream>,
+        had: bool,
+    },
 }
 
 /// Where a link goes, in pymavlink's and MAVProxy's spellings: `serial:PATH:BAUD`,
@@ -46,7 +53,9 @@ impl Address {
         };
         match kind {
             "serial" => {
-                let (path, baud) = rest.rsplit_once(':').ok_or_else(|| format!("link `{s}`: expected serial:PATH:BAUD, such as serial:/dev/ttyACM0:115200"))?;
+                let (path, baud) = rest.rsplit_once(':').ok_or_else(|| {
+                    format!("link `{s}`: expected serial:PATH:BAUD, such as serial:/dev/ttyACM0:115200")
+                })?;
                 let baud = baud.parse().map_err(|_| format!("link `{s}`: baud rate `{baud}` is not a number"))?;
                 Ok(Address::Serial { path: path.into(), baud })
             }
@@ -131,14 +140,23 @@ impl Link {
                 Ok(0) => Err(ErrorKind::UnexpectedEof.into()),
                 r => r,
             },
-            Some(Open::TcpIn { listener, conn, had }) => return read_accepted(listener, conn, had, buf, &mut self.reopened),
+            Some(Open::TcpIn { listener, conn, had }) => {
+                return read_accepted(listener, conn, had, buf, &mut self.reopened)
+            }
             None => Ok(0),
         };
         match result {
             Ok(n) => n,
             // A UDP socket sent to a port nobody listens on gets the ICMP back as an error on
             // its next call: the vehicle is not there yet, not a broken link.
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted | ErrorKind::ConnectionRefused) => 0,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted | ErrorKind::ConnectionRefused
+                ) =>
+            {
+                0
+            }
             Err(_) => {
                 // Gone: try again after the backoff.
                 self.open = None;
@@ -164,7 +182,13 @@ impl Link {
 
 /// A listening TCP link: takes a waiting connection, then reads from it; a closed one is
 /// dropped and the next connection taken (each after the first counted as a reopening).
-fn read_accepted(listener: &TcpListener, conn: &mut Option<TcpStream>, had: &mut bool, buf: &mut [u8], reopened: &mut u64) -> usize {
+fn read_accepted(
+    listener: &TcpListener,
+    conn: &mut Option<TcpStream>,
+    had: &mut bool,
+    buf: &mut [u8],
+    reopened: &mut u64,
+) -> usize {
     if conn.is_none() {
         match listener.accept() {
             Ok((c, _)) if c.set_nonblocking(true).is_ok() => {
@@ -197,7 +221,10 @@ fn connect(address: &Address) -> Result<Open, String> {
                 return Err(format!("serial port {path}: no such device"));
             }
             // No timeout: the stage reads only when its waiter has seen bytes waiting.
-            let port = serialport::new(path, *baud).timeout(Duration::ZERO).open_native().map_err(|e| format!("serial port {path}: {e}"))?;
+            let port = serialport::new(path, *baud)
+                .timeout(Duration::ZERO)
+                .open_native()
+                .map_err(|e| format!("serial port {path}: {e}"))?;
             Ok(Open::Serial(port))
         }
         Address::Udp(at) => {
@@ -207,13 +234,16 @@ fn connect(address: &Address) -> Result<Open, String> {
             Ok(Open::Udp { socket: s, peer: None })
         }
         Address::UdpOut(to) => {
-            let s = UdpSocket::bind("0.0.0.0:0").and_then(|s| s.connect(to.as_str()).map(|_| s)).map_err(|e| format!("udpout:{to}: cannot send there: {e}"))?;
+            let s = UdpSocket::bind("0.0.0.0:0")
+                .and_then(|s| s.connect(to.as_str()).map(|_| s))
+                .map_err(|e| format!("udpout:{to}: cannot send there: {e}"))?;
             s.set_nonblocking(true).map_err(|e| format!("udpout:{to}: {e}"))?;
             room_for_bursts(&s);
             Ok(Open::UdpOut(s))
         }
         Address::Tcp(at) => {
-            let addrs: Vec<SocketAddr> = at.to_socket_addrs().map_err(|e| format!("tcp:{at}: cannot resolve: {e}"))?.collect();
+            let addrs: Vec<SocketAddr> =
+                at.to_socket_addrs().map_err(|e| format!("tcp:{at}: cannot resolve: {e}"))?.collect();
             let mut last = None;
             for a in &addrs {
                 match TcpStream::connect_timeout(a, CONNECT_TIMEOUT) {
@@ -243,6 +273,13 @@ fn room_for_bursts(s: &UdpSocket) {
     let bytes: libc::c_int = 4 << 20;
     // SAFETY: setsockopt on a socket this function borrows, with a c_int the call only reads.
     // A refusal leaves the kernel's default, which works, with less room.
-    unsafe { libc::setsockopt(s.as_raw_fd(), libc::SOL_SOCKET, libc::SO_RCVBUF, (&bytes as *const libc::c_int).cast(), std::mem::size_of::<libc::c_int>() as libc::socklen_t) };
+    unsafe {
+        libc::setsockopt(
+            s.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&bytes as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
 }
-

@@ -94,23 +94,40 @@ pub struct Merger {
 impl Merger {
     /// Whether `msg` is one of the messages that carry a part of the pose.
     pub fn carries_pose(msg: &MavMessage) -> bool {
-        matches!(msg, MavMessage::ATTITUDE(_) | MavMessage::ATTITUDE_QUATERNION(_) | MavMessage::LOCAL_POSITION_NED(_) | MavMessage::GLOBAL_POSITION_INT(_))
+        matches!(
+            msg,
+            MavMessage::ATTITUDE(_)
+                | MavMessage::ATTITUDE_QUATERNION(_)
+                | MavMessage::LOCAL_POSITION_NED(_)
+                | MavMessage::GLOBAL_POSITION_INT(_)
+        )
     }
 
     /// The sample a message makes, if it carries a pose part; a part whose values cannot be
     /// true is left out and says why.
     pub fn update(&mut self, t_log_us: u64, msg: &MavMessage) -> Result<Option<QuadPose>, Rejected> {
         let (t, part) = match msg {
-            MavMessage::ATTITUDE(m) => (m.time_boot_ms, PosePart::Attitude([m.roll as f64, m.pitch as f64, m.yaw as f64])),
+            MavMessage::ATTITUDE(m) => {
+                (m.time_boot_ms, PosePart::Attitude([m.roll as f64, m.pitch as f64, m.yaw as f64]))
+            }
             MavMessage::ATTITUDE_QUATERNION(m) => {
                 let q = Quaternion::new(m.q1 as f64, m.q2 as f64, m.q3 as f64, m.q4 as f64);
                 if !((q.norm() - 1.0).abs() <= MAX_QUATERNION_NORM_ERROR) {
                     return Err(Rejected::NotFinite);
                 }
-                (m.time_boot_ms, PosePart::Attitude(euler_from_matrix(UnitQuaternion::from_quaternion(q).to_rotation_matrix().matrix())))
+                (
+                    m.time_boot_ms,
+                    PosePart::Attitude(euler_from_matrix(
+                        UnitQuaternion::from_quaternion(q).to_rotation_matrix().matrix(),
+                    )),
+                )
             }
-            MavMessage::LOCAL_POSITION_NED(m) => (m.time_boot_ms, PosePart::Local([m.x as f64, m.y as f64, m.z as f64])),
-            MavMessage::GLOBAL_POSITION_INT(m) => (m.time_boot_ms, PosePart::Fix([m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3])),
+            MavMessage::LOCAL_POSITION_NED(m) => {
+                (m.time_boot_ms, PosePart::Local([m.x as f64, m.y as f64, m.z as f64]))
+            }
+            MavMessage::GLOBAL_POSITION_INT(m) => {
+                (m.time_boot_ms, PosePart::Fix([m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3]))
+            }
             _ => return Ok(None),
         };
         self.take(t_log_us, t, part)
@@ -149,7 +166,8 @@ impl Merger {
             }
             _ => {
                 self.jumped_to = None;
-                self.last_t = Some(self.last_t.map_or(t, |last| if (t.wrapping_sub(last) as i32) > 0 { t } else { last }));
+                self.last_t =
+                    Some(self.last_t.map_or(t, |last| if (t.wrapping_sub(last) as i32) > 0 { t } else { last }));
                 Ok(())
             }
         }
@@ -175,7 +193,8 @@ impl Merger {
         }
         let here = [lat_deg.to_radians(), lon_deg.to_radians(), alt_m];
         let o = *self.origin.get_or_insert(here);
-        let ned = [(here[0] - o[0]) * EARTH_RADIUS_M, (here[1] - o[1]) * EARTH_RADIUS_M * o[0].cos(), -(here[2] - o[2])];
+        let ned =
+            [(here[0] - o[0]) * EARTH_RADIUS_M, (here[1] - o[1]) * EARTH_RADIUS_M * o[0].cos(), -(here[2] - o[2])];
         self.position = Some((t, ned));
         Some(self.sample(t_log_us, t, FRESH_POSITION))
     }
@@ -219,7 +238,11 @@ fn check(part: &PosePart) -> Result<(), Rejected> {
             lat.abs() <= 90.0 && lon.abs() <= 180.0 && (-1_000.0..=50_000.0).contains(alt)
         }
     };
-    if fine { Ok(()) } else { Err(Rejected::OutOfRange) }
+    if fine {
+        Ok(())
+    } else {
+        Err(Rejected::OutOfRange)
+    }
 }
 
 #[cfg(test)]
@@ -241,18 +264,42 @@ mod tests {
     #[test]
     fn parts_merge_with_their_ages_and_gps_becomes_local_ned() {
         let mut m = Merger::default();
-        let att = MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: 1000, roll: 0.1, pitch: -0.2, yaw: 1.5, ..Default::default() });
+        let att = MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: 1000,
+            roll: 0.1,
+            pitch: -0.2,
+            yaw: 1.5,
+            ..Default::default()
+        });
         let s = m.update(1, &att).unwrap().unwrap();
         assert_eq!((s.fresh, s.attitude_age_ms, s.position_age_ms), (FRESH_ATTITUDE, 0.0, -1.0));
         // 1e-5° of latitude north is 1.112 m; of longitude at 60° N, half that east.
-        let fix = |t, lat: i32, lon: i32, alt| MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { time_boot_ms: t, lat, lon, alt, ..Default::default() });
+        let fix = |t, lat: i32, lon: i32, alt| {
+            MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                time_boot_ms: t,
+                lat,
+                lon,
+                alt,
+                ..Default::default()
+            })
+        };
         m.update(2, &fix(1100, 600_000_000, 100_000_000, 50_000)).unwrap();
         let s = m.update(3, &fix(1200, 600_000_100, 100_000_100, 49_000)).unwrap().unwrap();
         assert_eq!((s.fresh, s.attitude_age_ms, s.position_from_gps), (FRESH_POSITION, 200.0, 1));
-        assert!((s.ned[0] - 1.11195).abs() < 1e-4 && (s.ned[1] - 0.55597).abs() < 1e-4 && (s.ned[2] - 1.0).abs() < 1e-9, "{:?}", s.ned);
+        assert!(
+            (s.ned[0] - 1.11195).abs() < 1e-4 && (s.ned[1] - 0.55597).abs() < 1e-4 && (s.ned[2] - 1.0).abs() < 1e-9,
+            "{:?}",
+            s.ned
+        );
         assert!((s.rpy[2] - 1.5).abs() < 1e-7);
         // Once the EKF's local position arrives, it is the position.
-        let local = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: 1300, x: 3.0, y: 4.0, z: -2.0, ..Default::default() });
+        let local = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 1300,
+            x: 3.0,
+            y: 4.0,
+            z: -2.0,
+            ..Default::default()
+        });
         let s = m.update(4, &local).unwrap().unwrap();
         assert_eq!((s.ned, s.position_from_gps), ([3.0, 4.0, -2.0], 0));
         assert_eq!(m.update(5, &fix(1400, 600_001_000, 100_000_000, 40_000)), Ok(None));
@@ -263,7 +310,14 @@ mod tests {
         use mavlink::ardupilotmega::ATTITUDE_QUATERNION_DATA;
         let (roll, pitch, yaw) = (0.3f64, -0.2f64, 2.5f64);
         let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
-        let msg = MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA { time_boot_ms: 10, q1: q.w as f32, q2: q.i as f32, q3: q.j as f32, q4: q.k as f32, ..Default::default() });
+        let msg = MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+            time_boot_ms: 10,
+            q1: q.w as f32,
+            q2: q.i as f32,
+            q3: q.j as f32,
+            q4: q.k as f32,
+            ..Default::default()
+        });
         let s = Merger::default().update(1, &msg).unwrap().unwrap();
         for (got, want) in s.rpy.iter().zip([roll, pitch, yaw]) {
             assert!((got - want).abs() < 1e-6, "{:?}", s.rpy);
@@ -277,16 +331,28 @@ mod tests {
     fn impossible_values_are_refused_by_kind() {
         use mavlink::ardupilotmega::ATTITUDE_QUATERNION_DATA;
         let mut m = Merger::default();
-        let att = |t, roll: f32, pitch: f32| MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: t, roll, pitch, yaw: 0.5, ..Default::default() });
+        let att = |t, roll: f32, pitch: f32| {
+            MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: t, roll, pitch, yaw: 0.5, ..Default::default() })
+        };
         let good = m.update(1, &att(1000, 0.1, 0.2)).unwrap().unwrap();
         assert_eq!(m.update(2, &att(1010, f32::NAN, 0.2)), Err(Rejected::NotFinite));
         assert_eq!(m.update(2, &att(1010, 0.1, f32::INFINITY)), Err(Rejected::NotFinite));
-        let zeros = MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA { time_boot_ms: 1020, ..Default::default() });
+        let zeros =
+            MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA { time_boot_ms: 1020, ..Default::default() });
         assert_eq!(m.update(3, &zeros), Err(Rejected::NotFinite));
         assert_eq!(m.update(4, &att(1030, 0.1, 7.0)), Err(Rejected::OutOfRange));
-        let local = |x| MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: 1040, x, ..Default::default() });
+        let local =
+            |x| MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: 1040, x, ..Default::default() });
         assert_eq!(m.update(5, &local(1.0e6)), Err(Rejected::OutOfRange));
-        let fix = |lat, lon| MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { time_boot_ms: 1050, lat, lon, alt: 10_000, ..Default::default() });
+        let fix = |lat, lon| {
+            MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                time_boot_ms: 1050,
+                lat,
+                lon,
+                alt: 10_000,
+                ..Default::default()
+            })
+        };
         assert_eq!(m.update(6, &fix(0, 0)), Err(Rejected::NoFix));
         assert_eq!(m.update(7, &fix(910_000_000, 0)), Err(Rejected::OutOfRange));
         let next = m.update(8, &att(1060, 0.1, 0.2)).unwrap().unwrap();
@@ -305,7 +371,11 @@ mod tests {
         }
         assert_eq!(m.update(0, &att(4_000_000_000)), Err(Rejected::TimeJump));
         assert_eq!(m.update(0, &att(5_060)).unwrap().unwrap().time_boot_ms, 5_060);
-        assert_eq!(m.update(0, &att(5_080 + 10_001)), Err(Rejected::TimeJump), "a dropout over 10 s waits for a second message");
+        assert_eq!(
+            m.update(0, &att(5_080 + 10_001)),
+            Err(Rejected::TimeJump),
+            "a dropout over 10 s waits for a second message"
+        );
         assert!(m.update(0, &att(5_080 + 10_021)).is_ok());
         // A reboot: the clock starts again near 0.
         assert_eq!(m.update(0, &att(30)), Err(Rejected::TimeJump));

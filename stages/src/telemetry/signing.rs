@@ -104,7 +104,9 @@ impl Signing {
         if self.policy == Policy::Off {
             return Ok(());
         }
-        let signed = bytes.first() == Some(&V2_START) && bytes.get(2).is_some_and(|f| f & SIGNED != 0) && bytes.len() >= V2_HEADER + 2 + SIGNATURE;
+        let signed = bytes.first() == Some(&V2_START)
+            && bytes.get(2).is_some_and(|f| f & SIGNED != 0)
+            && bytes.len() >= V2_HEADER + 2 + SIGNATURE;
         if !signed {
             return if self.policy == Policy::Required { Err(Dropped::Unsigned) } else { Ok(()) };
         }
@@ -138,7 +140,11 @@ pub fn read_key(path: &Path) -> Result<[u8; 32], String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{what}: {e}; {how}"))?;
     let hex = text.trim();
     if hex.len() != 64 || !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
-        return Err(format!("{what}: holds {} characters{}; expected 64 hex digits: {how}", hex.chars().count(), if hex.bytes().all(|b| b.is_ascii_hexdigit()) { "" } else { " that are not all hex digits" }));
+        return Err(format!(
+            "{what}: holds {} characters{}; expected 64 hex digits: {how}",
+            hex.chars().count(),
+            if hex.bytes().all(|b| b.is_ascii_hexdigit()) { "" } else { " that are not all hex digits" }
+        ));
     }
     let mut key = [0u8; 32];
     for (k, byte) in key.iter_mut().enumerate() {

@@ -36,7 +36,10 @@ pub fn read(data: &[u8], mut each: impl FnMut(u64, &Packet)) -> Damage {
             None => {
                 // The rest holds no packet: garbage, then perhaps a last record cut off.
                 let rest = &data[pos..];
-                let cut = (0..rest.len()).find(|&i| (rest[i] == mavlink::MAV_STX || rest[i] == mavlink::MAV_STX_V2) && scan(&rest[i..]) == Scan::Incomplete);
+                let cut = (0..rest.len()).find(|&i| {
+                    (rest[i] == mavlink::MAV_STX || rest[i] == mavlink::MAV_STX_V2)
+                        && scan(&rest[i..]) == Scan::Incomplete
+                });
                 let start = cut.map_or(rest.len(), |i| i.saturating_sub(8));
                 damage.bad_bytes += start as u64;
                 damage.crc_errors += crc_failures(&rest[..start]);

@@ -179,7 +179,15 @@ fn parse_definition(text: &str) -> Option<(String, Definition)> {
 
 /// Flattens `name`'s definition onto `out` from byte `offset`; returns the offset after it.
 /// None if a type is undefined or the nesting loops.
-fn flatten(defs: &HashMap<String, Definition>, name: &str, prefix: &str, mut offset: usize, depth: usize, visits: &mut usize, out: &mut Vec<Field>) -> Option<usize> {
+fn flatten(
+    defs: &HashMap<String, Definition>,
+    name: &str,
+    prefix: &str,
+    mut offset: usize,
+    depth: usize,
+    visits: &mut usize,
+    out: &mut Vec<Field>,
+) -> Option<usize> {
     if depth > 16 {
         return None;
     }
@@ -189,7 +197,11 @@ fn flatten(defs: &HashMap<String, Definition>, name: &str, prefix: &str, mut off
         if offset + *len > MAX_LAYOUT {
             return None;
         }
-        let names: Vec<String> = if *len == 0 { vec![format!("{prefix}{field}")] } else { (0..*len).map(|i| format!("{prefix}{field}[{i}]")).collect() };
+        let names: Vec<String> = if *len == 0 {
+            vec![format!("{prefix}{field}")]
+        } else {
+            (0..*len).map(|i| format!("{prefix}{field}[{i}]")).collect()
+        };
         for n in names {
             // Types of no fields take no bytes, so the layout's size cannot bound them: an
             // array of 1000 of a type holding 1000 of another, 16 deep, would be walked for
@@ -228,7 +240,10 @@ fn topic(defs: &HashMap<String, Definition>, name: &str) -> Option<Topic> {
 /// is not a ULog at all; damage after the header is counted and skipped.
 pub fn read(data: &[u8], mut each: impl FnMut(&Sample)) -> Result<Damage, String> {
     if data.len() < HEADER_LEN || !looks_like(data) {
-        return Err(format!("byte 0: expected the ULog magic `ULog` 01 12 35 and a 16-byte header, found {} bytes that do not start so", data.len().min(HEADER_LEN)));
+        return Err(format!(
+            "byte 0: expected the ULog magic `ULog` 01 12 35 and a 16-byte header, found {} bytes that do not start so",
+            data.len().min(HEADER_LEN)
+        ));
     }
     let mut defs: HashMap<String, Definition> = HashMap::new();
     let mut subscriptions: HashMap<u16, (Topic, u8)> = HashMap::new();
@@ -266,7 +281,10 @@ pub fn read(data: &[u8], mut each: impl FnMut(&Sample)) -> Result<Damage, String
             b'B' if body.len() >= 40 => {
                 // incompat_flags[0] bit 0: data appended at up to three offsets.
                 if body[8] & 1 != 0 {
-                    appended = (0..3).map(|k| u64::from_le_bytes(body[16 + 8 * k..24 + 8 * k].try_into().unwrap()) as usize).filter(|&o| o != 0).collect();
+                    appended = (0..3)
+                        .map(|k| u64::from_le_bytes(body[16 + 8 * k..24 + 8 * k].try_into().unwrap()) as usize)
+                        .filter(|&o| o != 0)
+                        .collect();
                 }
             }
             b'F' => {
@@ -285,7 +303,9 @@ pub fn read(data: &[u8], mut each: impl FnMut(&Sample)) -> Result<Damage, String
             b'D' if body.len() >= 2 => {
                 let id = u16::from_le_bytes([body[0], body[1]]);
                 match subscriptions.get(&id) {
-                    Some((topic, multi_id)) if (topic.min_len..=topic.max_len).contains(&(body.len() - 2)) => each(&Sample { topic, multi_id: *multi_id, payload: &body[2..] }),
+                    Some((topic, multi_id)) if (topic.min_len..=topic.max_len).contains(&(body.len() - 2)) => {
+                        each(&Sample { topic, multi_id: *multi_id, payload: &body[2..] })
+                    }
                     _ => damage.bad_samples += 1,
                 }
             }
@@ -397,9 +417,33 @@ mod tests {
         let mut got = Vec::new();
         let damage = read(&log, |s| {
             let names: Vec<&str> = s.topic.fields.iter().map(|f| f.name.as_str()).collect();
-            assert_eq!(names, ["timestamp", "p[0].a", "p[0].b", "p[0]._padding0[0]", "p[0]._padding0[1]", "p[0]._padding0[2]", "p[1].a", "p[1].b", "p[1]._padding0[0]", "p[1]._padding0[1]", "p[1]._padding0[2]", "k[0]", "k[1]"]);
+            assert_eq!(
+                names,
+                [
+                    "timestamp",
+                    "p[0].a",
+                    "p[0].b",
+                    "p[0]._padding0[0]",
+                    "p[0]._padding0[1]",
+                    "p[0]._padding0[2]",
+                    "p[1].a",
+                    "p[1].b",
+                    "p[1]._padding0[0]",
+                    "p[1]._padding0[1]",
+                    "p[1]._padding0[2]",
+                    "k[0]",
+                    "k[1]"
+                ]
+            );
             assert_eq!((s.topic.min_len, s.topic.max_len), (28, 32));
-            got.push((s.timestamp_us(), s.get("p[0].a"), s.get("p[1].b"), s.get("p[1].a"), s.get("k[0]"), s.get("k[1]")));
+            got.push((
+                s.timestamp_us(),
+                s.get("p[0].a"),
+                s.get("p[1].b"),
+                s.get("p[1].a"),
+                s.get("k[0]"),
+                s.get("k[1]"),
+            ));
         })
         .unwrap();
         assert_eq!(got, vec![(1234, Some(1.5), Some(200.0), Some(-2.25), Some(-3.0), Some(4.0))]);

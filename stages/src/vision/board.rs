@@ -27,7 +27,11 @@ impl Board {
     /// `allow_symmetric` lets a rotation-symmetric board through (OpenCV's common 9x6 one)
     /// for users who accept that its pose may turn by 180° from one view to the next.
     pub fn parse(size: &str, square_m: f64, allow_symmetric: bool) -> Result<Board, String> {
-        let bad = || format!("board `{size}`: expected COLSxROWS inner corners, such as 4x5 (or charuco:4x6 for a ChArUco board)");
+        let bad = || {
+            format!(
+                "board `{size}`: expected COLSxROWS inner corners, such as 4x5 (or charuco:4x6 for a ChArUco board)"
+            )
+        };
         let (charuco, dims) = match size.strip_prefix("charuco:") {
             Some(rest) => (true, rest),
             None => (false, size),
@@ -36,7 +40,10 @@ impl Board {
         let cols: u32 = c.trim().parse().map_err(|_| bad())?;
         let rows: u32 = r.trim().parse().map_err(|_| bad())?;
         if cols < 2 || rows < 2 || (cols * rows) as usize > crate::messages::MAX_CORNERS {
-            return Err(format!("board `{size}`: needs at least 2x2 and at most {} inner corners", crate::messages::MAX_CORNERS));
+            return Err(format!(
+                "board `{size}`: needs at least 2x2 and at most {} inner corners",
+                crate::messages::MAX_CORNERS
+            ));
         }
         if !(square_m.is_finite() && square_m > 0.0) {
             return Err(format!("square size {square_m}: expected a positive length in metres"));
@@ -45,7 +52,12 @@ impl Board {
         // odd, the board looks the same turned by 180°, and its origin cannot be told apart.
         let board = Board { cols, rows, square_m, charuco };
         if charuco && ((cols + 1) * (rows + 1)).div_ceil(2) > crate::vision::charuco::MARKERS {
-            return Err(format!("board `{size}`: a ChArUco board of {} x {} squares needs more than the dictionary's {} markers", cols + 1, rows + 1, crate::vision::charuco::MARKERS));
+            return Err(format!(
+                "board `{size}`: a ChArUco board of {} x {} squares needs more than the dictionary's {} markers",
+                cols + 1,
+                rows + 1,
+                crate::vision::charuco::MARKERS
+            ));
         }
         // A ChArUco board's markers tell its orientation, whatever its shape.
         if !allow_symmetric && !charuco && board.symmetric() {

@@ -93,14 +93,18 @@ pub struct View {
 /// Calibrates from the corners of each view.
 pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: Flags) -> Result<Calibration, String> {
     if views.len() < 3 {
-        return Err(format!("{} views with a board: calibration needs at least 3, and 10 or more spread over the image give a good one", views.len()));
+        return Err(format!(
+            "{} views with a board: calibration needs at least 3, and 10 or more spread over the image give a good one",
+            views.len()
+        ));
     }
     let point = |k: u16| {
         let p = board.object_point(k as usize);
         Point3f::new(p[0] as f32, p[1] as f32, 0.0)
     };
     let objects: Vector<Vector<Point3f>> = views.iter().map(|v| v.ids.iter().map(|k| point(*k)).collect()).collect();
-    let images: Vector<Vector<Point2f>> = views.iter().map(|v| v.corners.iter().map(|c| Point2f::new(c[0], c[1])).collect()).collect();
+    let images: Vector<Vector<Point2f>> =
+        views.iter().map(|v| v.corners.iter().map(|c| Point2f::new(c[0], c[1])).collect()).collect();
     let cv = |e: opencv::Error| format!("calibrateCamera: {}", e.message);
     // With CALIB_FIX_ASPECT_RATIO OpenCV keeps the ratio of the matrix it is given: 1.
     let mut k = Mat::eye(3, 3, CV_64F).and_then(|m| m.to_mat()).map_err(cv)?;
@@ -115,7 +119,9 @@ pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: 
         f |= calib3d::CALIB_ZERO_TANGENT_DIST;
     }
     // calibrateCamera's own default criteria, so that its result is OpenCV's result.
-    let criteria = TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 30, f64::EPSILON).map_err(cv)?;
+    let criteria =
+        TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 30, f64::EPSILON)
+            .map_err(cv)?;
     let rms = calib3d::calibrate_camera_extended(
         &objects,
         &images,
@@ -163,7 +169,13 @@ pub const MIN_HELD_OUT_VIEWS: usize = 4;
 /// blocks, in their order, since neighbouring frames of a video are nearly the same view.
 /// A lens model with more coefficients than the views pin down fits them well and predicts
 /// these badly. None with fewer than [`MIN_HELD_OUT_VIEWS`].
-pub fn held_out_px(views: &[View], board: &Board, width: u32, height: u32, flags: Flags) -> Result<Option<f64>, String> {
+pub fn held_out_px(
+    views: &[View],
+    board: &Board,
+    width: u32,
+    height: u32,
+    flags: Flags,
+) -> Result<Option<f64>, String> {
     let (n, folds) = (views.len(), HELD_OUT_FOLDS.min(views.len()));
     if n < MIN_HELD_OUT_VIEWS {
         return Ok(None);
@@ -173,7 +185,8 @@ pub fn held_out_px(views: &[View], board: &Board, width: u32, height: u32, flags
     let (mut sse, mut corners) = (0.0, 0usize);
     for f in 0..folds {
         let held = f * n / folds..(f + 1) * n / folds;
-        let fitted: Vec<View> = views.iter().enumerate().filter(|(i, _)| !held.contains(i)).map(|(_, v)| v.clone()).collect();
+        let fitted: Vec<View> =
+            views.iter().enumerate().filter(|(i, _)| !held.contains(i)).map(|(_, v)| v.clone()).collect();
         let lens = calibrate(&fitted, board, width, height, flags)?;
         let mut solver = PnpSolver::new(&lens.camera, board, &options)?;
         for v in &views[held] {
@@ -190,16 +203,29 @@ impl Calibration {
     pub fn save(&self, path: &Path, view_names: &[String]) -> Result<(), String> {
         let name = path.display();
         let err = |e: opencv::Error| format!("{name}: cannot write camera file: {}", e.message);
-        let mut fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
+        let mut fs =
+            FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
         self.camera.write(&mut fs).map_err(err)?;
         fs.write_f64("avg_reprojection_error", self.rms_px).map_err(err)?;
         if let Some(held) = self.held_out_px {
             fs.write_comment(&format!("the RMS reprojection error on views the lens was not fitted to ({HELD_OUT_FOLDS} blocks of views held out in turn)"), false).map_err(err)?;
             fs.write_f64("held_out_reprojection_error", held).map_err(err)?;
         }
-        fs.write_mat("per_view_reprojection_errors", &Mat::from_slice(&self.per_view_px).and_then(|m| m.t()?.to_mat()).map_err(err)?).map_err(err)?;
-        fs.write_comment("standard deviations of fx, fy, cx, cy and the distortion coefficients, in their order", false).map_err(err)?;
-        fs.write_mat("intrinsics_std", &Mat::from_slice(&self.intrinsics_std).and_then(|m| m.t()?.to_mat()).map_err(err)?).map_err(err)?;
+        fs.write_mat(
+            "per_view_reprojection_errors",
+            &Mat::from_slice(&self.per_view_px).and_then(|m| m.t()?.to_mat()).map_err(err)?,
+        )
+        .map_err(err)?;
+        fs.write_comment(
+            "standard deviations of fx, fy, cx, cy and the distortion coefficients, in their order",
+            false,
+        )
+        .map_err(err)?;
+        fs.write_mat(
+            "intrinsics_std",
+            &Mat::from_slice(&self.intrinsics_std).and_then(|m| m.t()?.to_mat()).map_err(err)?,
+        )
+        .map_err(err)?;
         fs.write_i32("views", view_names.len() as i32).map_err(err)?;
         let names: Vector<String> = view_names.iter().map(String::as_str).collect();
         fs.write_str_vec("view_names", &names).map_err(err)?;

@@ -39,15 +39,21 @@ impl Camera {
         let doc = crate::vision::opencv_yaml::parse(name, text)?;
         let mat = |key: &str| -> Result<(usize, usize, &[f64], usize), String> {
             match doc.get(key) {
-                None => Err(format!("{name}: missing field `{key}` (expected an OpenCV matrix, as cv2.FileStorage writes it)")),
+                None => Err(format!(
+                    "{name}: missing field `{key}` (expected an OpenCV matrix, as cv2.FileStorage writes it)"
+                )),
                 Some((Value::Matrix { rows, cols, data }, line)) => Ok((*rows, *cols, data, *line)),
-                Some((_, line)) => Err(format!("{name}:{line}: field `{key}` is not a matrix (expected rows, cols and data)")),
+                Some((_, line)) => {
+                    Err(format!("{name}:{line}: field `{key}` is not a matrix (expected rows, cols and data)"))
+                }
             }
         };
         let int = |key: &str| -> Result<u32, String> {
             match doc.get(key) {
                 None => Err(format!("{name}: missing field `{key}` (expected the image size in pixels)")),
-                Some((Value::Scalar(v), line)) => v.parse::<u32>().ok().filter(|v| *v > 0).ok_or_else(|| format!("{name}:{line}: field `{key}` is `{v}`: expected a positive number of pixels")),
+                Some((Value::Scalar(v), line)) => v.parse::<u32>().ok().filter(|v| *v > 0).ok_or_else(|| {
+                    format!("{name}:{line}: field `{key}` is `{v}`: expected a positive number of pixels")
+                }),
                 Some((_, line)) => Err(format!("{name}:{line}: field `{key}` is not a number")),
             }
         };
@@ -57,7 +63,9 @@ impl Camera {
         }
         let (rows, cols, dist, line) = mat("distortion_coefficients")?;
         if ![4, 5, 8, 12, 14].contains(&dist.len()) || rows != 1 && cols != 1 {
-            return Err(format!("{name}:{line}: distortion_coefficients is {rows}x{cols}: expected 1xN or Nx1 with N 4, 5, 8, 12 or 14"));
+            return Err(format!(
+                "{name}:{line}: distortion_coefficients is {rows}x{cols}: expected 1xN or Nx1 with N 4, 5, 8, 12 or 14"
+            ));
         }
         let readout_ms = match doc.get("readout_ms") {
             None => 0.0,
@@ -68,7 +76,16 @@ impl Camera {
                 .ok_or_else(|| format!("{name}:{line}: field `readout_ms` is `{v}`: expected a rolling shutter's readout of 0 to 1000 milliseconds"))?,
             Some((_, line)) => return Err(format!("{name}:{line}: field `readout_ms` is not a number")),
         };
-        let camera = Camera { width: int("image_width")?, height: int("image_height")?, fx: k[0], fy: k[4], cx: k[2], cy: k[5], dist: dist.to_vec(), readout_ms };
+        let camera = Camera {
+            width: int("image_width")?,
+            height: int("image_height")?,
+            fx: k[0],
+            fy: k[4],
+            cx: k[2],
+            cy: k[5],
+            dist: dist.to_vec(),
+            readout_ms,
+        };
         if !(camera.fx > 0.0 && camera.fy > 0.0) || !k.iter().chain(dist).all(|v| v.is_finite()) {
             return Err(format!("{name}: camera_matrix has focal lengths {} and {}: expected positive pixels, and finite numbers throughout", camera.fx, camera.fy));
         }
@@ -78,7 +95,8 @@ impl Camera {
     pub fn save(&self, path: &Path) -> Result<(), String> {
         let name = path.display();
         let err = |e: opencv::Error| format!("{name}: cannot write camera file: {}", e.message);
-        let mut fs = FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
+        let mut fs =
+            FileStorage::new(path.to_string_lossy().as_ref(), opencv::core::FileStorage_WRITE, "").map_err(err)?;
         self.write(&mut fs).map_err(err)?;
         fs.release().map_err(err)
     }
@@ -123,7 +141,8 @@ impl Camera {
 
     /// K as a 3×3 CV_64F matrix.
     pub fn matrix(&self) -> Mat {
-        Mat::from_slice_2d(&[[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]]).expect("3x3 from constants")
+        Mat::from_slice_2d(&[[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+            .expect("3x3 from constants")
     }
 
     /// The distortion coefficients as a 1×N CV_64F matrix.
@@ -141,13 +160,36 @@ mod tests {
     /// and 12 distortion coefficients, to 1e-9 px (double precision on both sides).
     #[test]
     fn projection_matches_opencv() {
-        for dist in [vec![-0.3, 0.12, 0.001, -0.002, -0.02], vec![-0.3, 0.12, 0.001, -0.002, -0.02, 0.05, -0.01, 0.002], vec![-0.3, 0.12, 0.001, -0.002, -0.02, 0.05, -0.01, 0.002, 0.001, -0.0005, 0.0007, 0.0002]] {
-            let c = Camera { width: 640, height: 480, fx: 610.0, fy: 605.0, cx: 321.0, cy: 239.0, dist, readout_ms: 0.0 };
-            let pts: Vec<nalgebra::Vector3<f64>> = (0..50).map(|k| nalgebra::Vector3::new(0.03 * (k as f64 - 25.0), 0.02 * ((k * 7 % 50) as f64 - 25.0), 1.0 + 0.05 * k as f64)).collect();
+        for dist in [
+            vec![-0.3, 0.12, 0.001, -0.002, -0.02],
+            vec![-0.3, 0.12, 0.001, -0.002, -0.02, 0.05, -0.01, 0.002],
+            vec![-0.3, 0.12, 0.001, -0.002, -0.02, 0.05, -0.01, 0.002, 0.001, -0.0005, 0.0007, 0.0002],
+        ] {
+            let c =
+                Camera { width: 640, height: 480, fx: 610.0, fy: 605.0, cx: 321.0, cy: 239.0, dist, readout_ms: 0.0 };
+            let pts: Vec<nalgebra::Vector3<f64>> = (0..50)
+                .map(|k| {
+                    nalgebra::Vector3::new(
+                        0.03 * (k as f64 - 25.0),
+                        0.02 * ((k * 7 % 50) as f64 - 25.0),
+                        1.0 + 0.05 * k as f64,
+                    )
+                })
+                .collect();
             let object: Vector<Point3d> = pts.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
             let mut image = Vector::<Point2d>::new();
             let zero = Mat::from_slice(&[0.0f64; 3]).unwrap();
-            opencv::calib3d::project_points(&object, &zero, &zero, &c.matrix(), &c.dist_mat(), &mut image, &mut opencv::core::no_array(), 0.0).unwrap();
+            opencv::calib3d::project_points(
+                &object,
+                &zero,
+                &zero,
+                &c.matrix(),
+                &c.dist_mat(),
+                &mut image,
+                &mut opencv::core::no_array(),
+                0.0,
+            )
+            .unwrap();
             for (p, q) in pts.iter().zip(image.iter()) {
                 let u = c.project(p).unwrap();
                 assert!((u[0] - q.x).abs() < 1e-9 && (u[1] - q.y).abs() < 1e-9, "{u:?} against OpenCV's {q:?}");
@@ -169,6 +211,9 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
         assert_eq!(back.unwrap(), c);
         let err = Camera::parse("c.yml", &format!("{base}readout_ms: -3\n")).unwrap_err();
-        assert_eq!(err, "c.yml:15: field `readout_ms` is `-3`: expected a rolling shutter's readout of 0 to 1000 milliseconds");
+        assert_eq!(
+            err,
+            "c.yml:15: field `readout_ms` is `-3`: expected a rolling shutter's readout of 0 to 1000 milliseconds"
+        );
     }
 }

@@ -38,7 +38,9 @@ impl Charuco {
     pub fn new(board: &Board) -> Result<Charuco, String> {
         let dictionary = aruco::get_predefined_dictionary(PREDEFINED_DICTIONARY_NAME::DICT_4X4_50).map_err(cv)?;
         let sq = board.square_m as f32;
-        let cb = CharucoBoard::create(board.cols as i32 + 1, board.rows as i32 + 1, sq, MARKER_FRACTION * sq, &dictionary).map_err(cv)?;
+        let cb =
+            CharucoBoard::create(board.cols as i32 + 1, board.rows as i32 + 1, sq, MARKER_FRACTION * sq, &dictionary)
+                .map_err(cv)?;
         let mut params = DetectorParameters::create().map_err(cv)?;
         // Sub-pixel marker corners make the interpolated chessboard corners better.
         params.set_corner_refinement_method(aruco::CORNER_REFINE_SUBPIX);
@@ -69,7 +71,15 @@ impl Charuco {
     pub fn find(&mut self, gray: &Mat) -> Result<usize, String> {
         self.corners.clear();
         self.ids.clear();
-        aruco::detect_markers(gray, &self.dictionary, &mut self.marker_corners, &mut self.marker_ids, &self.params, &mut self.rejected).map_err(cv)?;
+        aruco::detect_markers(
+            gray,
+            &self.dictionary,
+            &mut self.marker_corners,
+            &mut self.marker_ids,
+            &self.params,
+            &mut self.rejected,
+        )
+        .map_err(cv)?;
         if self.marker_ids.is_empty() {
             return Ok(0);
         }

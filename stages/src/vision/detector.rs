@@ -22,13 +22,13 @@ use opencv::core::{Mat, Point2f, Rect, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use crate::vision::board::Board;
-use crate::vision::charuco::Charuco;
 use super::cv;
 use super::local_contrast::LocalContrast;
 use super::orientation::canonicalise;
 use super::refine::{refine, Refiner};
 use super::solver::MIN_CORNERS;
+use crate::vision::board::Board;
+use crate::vision::charuco::Charuco;
 
 pub const DETECTORS: &[&str] = &["sb", "classic"];
 
@@ -159,7 +159,25 @@ impl CornerFinder {
         let charuco = if board.charuco { Some(Charuco::new(&board)?) } else { None };
         let n = board.corners();
         let history = [Vector::with_capacity(n), Vector::with_capacity(n)];
-        let core = Core { board, detector, subpix_half, refiner: Refiner::DEFAULT, sigma: Vec::with_capacity(n), search, corners: Vector::with_capacity(n), ids: Vec::with_capacity(n), charuco, last: None, last_square_px: 0.0, small: Mat::default(), contrast: LocalContrast::new()?, credit_ms, tally: Tally::default(), history, predicted: Vector::with_capacity(n) };
+        let core = Core {
+            board,
+            detector,
+            subpix_half,
+            refiner: Refiner::DEFAULT,
+            sigma: Vec::with_capacity(n),
+            search,
+            corners: Vector::with_capacity(n),
+            ids: Vec::with_capacity(n),
+            charuco,
+            last: None,
+            last_square_px: 0.0,
+            small: Mat::default(),
+            contrast: LocalContrast::new()?,
+            credit_ms,
+            tally: Tally::default(),
+            history,
+            predicted: Vector::with_capacity(n),
+        };
         Ok(CornerFinder { gray: Mat::default(), core })
     }
 
@@ -347,7 +365,11 @@ impl Core {
                 // The classic detector first: on a window the board fills it costs 2-6 ms where
                 // SB costs 35-60 ms (BENCHMARKS.md), and its corners, once refined, are the
                 // same. It is weaker on small, noisy, low-contrast boards, so SB follows.
-                let order: &[Detector] = if self.search.classic_first && self.detector != Detector::Classic { &[Detector::Classic, self.detector] } else { &[self.detector] };
+                let order: &[Detector] = if self.search.classic_first && self.detector != Detector::Classic {
+                    &[Detector::Classic, self.detector]
+                } else {
+                    &[self.detector]
+                };
                 for &detector in order {
                     if self.detect_in(detector, gray, roi, shrink)? {
                         self.tally.tracked += 1;
@@ -394,7 +416,6 @@ impl Core {
         Ok(true)
     }
 
-
     /// The pixel box around the corners, with a square's margin for the outer squares.
     fn bounding_box(&self) -> Rect {
         let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
@@ -426,7 +447,12 @@ impl Core {
 }
 
 /// A ChArUco board's corners, as many as its markers reveal, with their lattice indices.
-fn find_charuco(charuco: &mut Charuco, gray: &Mat, corners: &mut Vector<Point2f>, ids: &mut Vec<u16>) -> Result<Result<(), Miss>, String> {
+fn find_charuco(
+    charuco: &mut Charuco,
+    gray: &Mat,
+    corners: &mut Vector<Point2f>,
+    ids: &mut Vec<u16>,
+) -> Result<Result<(), Miss>, String> {
     corners.clear();
     let n = charuco.find(gray)?;
     if n < MIN_CORNERS {
@@ -439,11 +465,19 @@ fn find_charuco(charuco: &mut Charuco, gray: &Mat, corners: &mut Vector<Point2f>
     Ok(Ok(()))
 }
 
-fn run_detector(detector: Detector, board: &Board, image: &impl opencv::core::ToInputArray, contrast: &mut LocalContrast, corners: &mut Vector<Point2f>) -> Result<bool, String> {
+fn run_detector(
+    detector: Detector,
+    board: &Board,
+    image: &impl opencv::core::ToInputArray,
+    contrast: &mut LocalContrast,
+    corners: &mut Vector<Point2f>,
+) -> Result<bool, String> {
     let size = Size::new(board.cols as i32, board.rows as i32);
     match detector {
         Detector::Sb => {
-            if calib3d::find_chessboard_corners_sb(image, size, corners, calib3d::CALIB_CB_NORMALIZE_IMAGE).map_err(cv)? {
+            if calib3d::find_chessboard_corners_sb(image, size, corners, calib3d::CALIB_CB_NORMALIZE_IMAGE)
+                .map_err(cv)?
+            {
                 return Ok(true);
             }
             // Outdoors the equalisation is what loses the board: a glare equalised over the

@@ -22,11 +22,19 @@ pub fn parse_frame_times(name: &str, text: &str) -> Result<Vec<(String, f64)>, S
     let mut rows: Vec<(String, f64)> = Vec::new();
     for (i, l) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let (src, t) = l.rsplit_once(',').ok_or_else(|| format!("{name}:{}: expected `source,t_unix_s`", i + 2))?;
-        let t: f64 = t.trim().parse().ok().filter(|t: &f64| t.is_finite()).ok_or_else(|| format!("{name}:{}: `{}` is not a time in seconds", i + 2, t.trim()))?;
+        let t: f64 = t
+            .trim()
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite())
+            .ok_or_else(|| format!("{name}:{}: `{}` is not a time in seconds", i + 2, t.trim()))?;
         // A frame stamped before the one before it is a broken clock or a file out of order:
         // neither gives times to compare by.
         if let Some((_, last)) = rows.last().filter(|(_, last)| t <= *last) {
-            return Err(format!("{name}:{}: time {t} s is not after the row before it ({last} s): frame times must increase", i + 2));
+            return Err(format!(
+                "{name}:{}: time {t} s is not after the row before it ({last} s): frame times must increase",
+                i + 2
+            ));
         }
         rows.push((src.trim().to_string(), t));
     }
@@ -38,7 +46,11 @@ pub fn parse_frame_times(name: &str, text: &str) -> Result<Vec<(String, f64)>, S
 pub fn images(patterns: &str) -> Result<Vec<PathBuf>, String> {
     let mut paths = Vec::new();
     for pattern in patterns.lines().filter(|l| !l.trim().is_empty()) {
-        let mut found: Vec<PathBuf> = glob::glob(pattern).map_err(|e| format!("images:{pattern}: bad pattern: {e}"))?.filter_map(Result::ok).filter(|p| p.is_file()).collect();
+        let mut found: Vec<PathBuf> = glob::glob(pattern)
+            .map_err(|e| format!("images:{pattern}: bad pattern: {e}"))?
+            .filter_map(Result::ok)
+            .filter(|p| p.is_file())
+            .collect();
         found.sort();
         paths.extend(found);
     }
@@ -52,7 +64,8 @@ pub fn images(patterns: &str) -> Result<Vec<PathBuf>, String> {
 /// An image file, as grey (for a reader that only detects: no colour conversion after) or BGR.
 pub fn read_image(path: &std::path::Path, grey: bool) -> Result<Mat, String> {
     let flag = if grey { opencv::imgcodecs::IMREAD_GRAYSCALE } else { opencv::imgcodecs::IMREAD_COLOR };
-    let m = opencv::imgcodecs::imread(path.to_string_lossy().as_ref(), flag).map_err(|e| format!("{}: {}", path.display(), e.message))?;
+    let m = opencv::imgcodecs::imread(path.to_string_lossy().as_ref(), flag)
+        .map_err(|e| format!("{}: {}", path.display(), e.message))?;
     if m.empty() {
         return Err(format!("{}: not an image OpenCV can read", path.display()));
     }

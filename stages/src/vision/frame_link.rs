@@ -31,8 +31,16 @@ const MAX_SIDE: u32 = 8192;
 /// size, grey or BGR, its rows packed. Anything else is refused by what it says, never a
 /// panic on a length that does not fit.
 fn checked(meta: FrameMeta) -> Result<FrameMeta, String> {
-    if meta.width == 0 || meta.height == 0 || meta.width > MAX_SIDE || meta.height > MAX_SIDE || !matches!(meta.channels, 1 | 3) {
-        return Err(format!("a frame's header says {}×{}×{}: expected 1 to {MAX_SIDE} pixels a side and 1 or 3 channels", meta.width, meta.height, meta.channels));
+    if meta.width == 0
+        || meta.height == 0
+        || meta.width > MAX_SIDE
+        || meta.height > MAX_SIDE
+        || !matches!(meta.channels, 1 | 3)
+    {
+        return Err(format!(
+            "a frame's header says {}×{}×{}: expected 1 to {MAX_SIDE} pixels a side and 1 or 3 channels",
+            meta.width, meta.height, meta.channels
+        ));
     }
     if meta.stride != meta.width * meta.channels {
         return Err(format!("a frame's header says rows of {} bytes for {}×{} pixels: a frame across a link has its rows packed ({} bytes)", meta.stride, meta.width, meta.channels, meta.width * meta.channels));
@@ -47,7 +55,8 @@ fn jpeg_size(bytes: &[u8]) -> Option<(u32, u32)> {
     }
     let mut at = 2;
     loop {
-        let (marker, len) = (*bytes.get(at + 1)?, u16::from_be_bytes([*bytes.get(at + 2)?, *bytes.get(at + 3)?]) as usize);
+        let (marker, len) =
+            (*bytes.get(at + 1)?, u16::from_be_bytes([*bytes.get(at + 2)?, *bytes.get(at + 3)?]) as usize);
         if *bytes.get(at)? != 0xFF || len < 2 {
             return None;
         }
@@ -70,7 +79,15 @@ impl JpegFrames {
     /// Appends the wire form of a frame message to `out`.
     pub fn to_wire(&mut self, payload: &[u8], out: &mut Vec<u8>) -> Result<(), String> {
         let (meta, pixels) = meta_of(payload)?;
-        crate::vision::jpeg::encode(meta.width, meta.height, meta.channels, meta.stride, pixels, QUALITY, &mut self.jpeg)?;
+        crate::vision::jpeg::encode(
+            meta.width,
+            meta.height,
+            meta.channels,
+            meta.stride,
+            pixels,
+            QUALITY,
+            &mut self.jpeg,
+        )?;
         out.extend_from_slice(bytemuck::bytes_of(&packed(&meta)));
         out.extend_from_slice(self.jpeg.as_slice());
         Ok(())
@@ -89,16 +106,30 @@ impl JpegFrames {
         // and imdecode would make room for them first.
         match jpeg_size(jpeg) {
             Some(size) if size == (meta.width, meta.height) => {}
-            Some((w, h)) => return Err(format!("a frame's JPEG is {w}×{h}, where its header says {}×{}", meta.width, meta.height)),
+            Some((w, h)) => {
+                return Err(format!("a frame's JPEG is {w}×{h}, where its header says {}×{}", meta.width, meta.height))
+            }
             None => return Err("a frame's JPEG has no frame header (SOF) where one belongs".into()),
         }
-        let flags = if meta.channels == 1 { opencv::imgcodecs::IMREAD_GRAYSCALE } else { opencv::imgcodecs::IMREAD_COLOR };
+        let flags =
+            if meta.channels == 1 { opencv::imgcodecs::IMREAD_GRAYSCALE } else { opencv::imgcodecs::IMREAD_COLOR };
         // A header over the received bytes, not a copy of them.
         let bytes = Mat::from_slice(jpeg).map_err(|e| e.message)?;
-        opencv::imgcodecs::imdecode_to(&bytes, flags, &mut self.decoded).map_err(|e| format!("a frame's JPEG: {}", e.message))?;
+        opencv::imgcodecs::imdecode_to(&bytes, flags, &mut self.decoded)
+            .map_err(|e| format!("a frame's JPEG: {}", e.message))?;
         let size = self.decoded.size().map_err(|e| e.message)?;
-        if (size.width as u32, size.height as u32, self.decoded.channels() as u32) != (meta.width, meta.height, meta.channels) {
-            return Err(format!("a frame's JPEG decodes to {}×{}×{}, where its header says {}×{}×{}", size.width, size.height, self.decoded.channels(), meta.width, meta.height, meta.channels));
+        if (size.width as u32, size.height as u32, self.decoded.channels() as u32)
+            != (meta.width, meta.height, meta.channels)
+        {
+            return Err(format!(
+                "a frame's JPEG decodes to {}×{}×{}, where its header says {}×{}×{}",
+                size.width,
+                size.height,
+                self.decoded.channels(),
+                meta.width,
+                meta.height,
+                meta.channels
+            ));
         }
         let n = std::mem::size_of::<FrameMeta>();
         if payload.len() != meta.message_bytes() {
@@ -133,7 +164,9 @@ mod tests {
         codec.from_wire(&wire, &mut back).unwrap();
         assert_eq!(back.len(), std::mem::size_of::<FrameMeta>() + 64 * 48);
         let n = std::mem::size_of::<FrameMeta>();
-        for (field, value, says) in [("stride", 80u32, "packed"), ("width", 100_000, "pixels a side"), ("channels", 5, "1 or 3 channels")] {
+        for (field, value, says) in
+            [("stride", 80u32, "packed"), ("width", 100_000, "pixels a side"), ("channels", 5, "1 or 3 channels")]
+        {
             let mut meta: FrameMeta = bytemuck::pod_read_unaligned(&wire[..n]);
             match field {
                 "stride" => meta.stride = value,

@@ -33,7 +33,13 @@ impl LocalContrast {
     pub fn new() -> Result<Self, String> {
         let size = Size::new(WINDOW_PX, WINDOW_PX);
         let kernel = imgproc::get_structuring_element(imgproc::MORPH_RECT, size, Point::new(-1, -1)).map_err(cv)?;
-        Ok(LocalContrast { kernel, low: Mat::default(), high: Mat::default(), scratch: Mat::default(), out: Mat::default() })
+        Ok(LocalContrast {
+            kernel,
+            low: Mat::default(),
+            high: Mat::default(),
+            scratch: Mat::default(),
+            out: Mat::default(),
+        })
     }
 
     /// `grey` (8-bit, one channel) stretched to its local range; the result lives until the

@@ -13,7 +13,11 @@ use std::collections::BTreeMap;
 #[derive(Debug, Clone, PartialEq)]
 pub enum Value {
     Scalar(String),
-    Matrix { rows: usize, cols: usize, data: Vec<f64> },
+    Matrix {
+        rows: usize,
+        cols: usize,
+        data: Vec<f64>,
+    },
     /// A block posewatch does not read (a nested mapping under a key of another tool's).
     Other,
 }
@@ -27,7 +31,12 @@ const MAX_ELEMENTS: usize = 100_000;
 
 pub fn parse(name: &str, text: &str) -> Result<Doc, String> {
     let mut doc = Doc::new();
-    let lines: Vec<(usize, &str)> = text.lines().enumerate().map(|(i, l)| (i + 1, strip_comment(l))).filter(|(_, l)| !l.trim().is_empty()).collect();
+    let lines: Vec<(usize, &str)> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, strip_comment(l)))
+        .filter(|(_, l)| !l.trim().is_empty())
+        .collect();
     let mut i = 0;
     while i < lines.len() {
         let (n, line) = lines[i];
@@ -91,11 +100,22 @@ fn matrix(name: &str, block: &[(usize, &str)], tagged: bool) -> Result<Option<Va
     let (Some(rows), Some(cols), Some(data)) = (fields.get("rows"), fields.get("cols"), fields.get("data")) else {
         return Ok(None);
     };
-    let count = |(n, v): &(usize, String), what: &str| v.parse::<usize>().map_err(|_| format!("{name}:{n}: {what} `{v}` is not a whole number"));
+    let count = |(n, v): &(usize, String), what: &str| {
+        v.parse::<usize>().map_err(|_| format!("{name}:{n}: {what} `{v}` is not a whole number"))
+    };
     let (r, c) = (count(rows, "rows")?, count(cols, "cols")?);
     let (n, text) = data;
-    let inner = text.trim().strip_prefix('[').and_then(|t| t.trim_end().strip_suffix(']')).ok_or_else(|| format!("{name}:{n}: data: expected `[ numbers, ... ]`"))?;
-    let values: Vec<f64> = inner.split(',').map(str::trim).filter(|v| !v.is_empty()).map(|v| number(v).ok_or_else(|| format!("{name}:{n}: data: `{v}` is not a number"))).collect::<Result<_, _>>()?;
+    let inner = text
+        .trim()
+        .strip_prefix('[')
+        .and_then(|t| t.trim_end().strip_suffix(']'))
+        .ok_or_else(|| format!("{name}:{n}: data: expected `[ numbers, ... ]`"))?;
+    let values: Vec<f64> = inner
+        .split(',')
+        .map(str::trim)
+        .filter(|v| !v.is_empty())
+        .map(|v| number(v).ok_or_else(|| format!("{name}:{n}: data: `{v}` is not a number")))
+        .collect::<Result<_, _>>()?;
     if r.checked_mul(c).is_none_or(|rc| rc != values.len() || rc > MAX_ELEMENTS) {
         return Err(format!("{name}:{n}: a {r}x{c} matrix with {} values", values.len()));
     }
@@ -172,7 +192,10 @@ mod tests {
     #[test]
     fn names_the_line_it_cannot_read() {
         let bad = "%YAML:1.0\n   dt: d\n ncv-matrix\n   ";
-        assert_eq!(parse("h.yml", bad).unwrap_err(), "h.yml:2: an indented line where a top-level `key: value` was expected");
+        assert_eq!(
+            parse("h.yml", bad).unwrap_err(),
+            "h.yml:2: an indented line where a top-level `key: value` was expected"
+        );
         let unclosed = "m: !!opencv-matrix\n   rows: 1\n   cols: 2\n   data: [ 1., 2.\n";
         assert_eq!(parse("u.yml", unclosed).unwrap_err(), "u.yml:4: `data: [` is not closed by a `]`");
         let short = "m: !!opencv-matrix\n   rows: 2\n   cols: 2\n   data: [ 1., 2. ]\n";

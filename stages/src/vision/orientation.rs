@@ -56,8 +56,20 @@ pub fn canonicalise(corners: &mut Vector<Point2f>, board: &Board, grey: &Mat) ->
         let (ci, cj) = (i.clamp(0, cols as i32 - 1), j.clamp(0, rows as i32 - 1));
         let p = at(ci as usize, cj as usize, corners);
         let zero = Point2f::new(0.0, 0.0);
-        let step_i = if i < 0 { p - at(1, cj as usize, corners) } else if i >= cols as i32 { p - at(cols - 2, cj as usize, corners) } else { zero };
-        let step_j = if j < 0 { p - at(ci as usize, 1, corners) } else if j >= rows as i32 { p - at(ci as usize, rows - 2, corners) } else { zero };
+        let step_i = if i < 0 {
+            p - at(1, cj as usize, corners)
+        } else if i >= cols as i32 {
+            p - at(cols - 2, cj as usize, corners)
+        } else {
+            zero
+        };
+        let step_j = if j < 0 {
+            p - at(ci as usize, 1, corners)
+        } else if j >= rows as i32 {
+            p - at(ci as usize, rows - 2, corners)
+        } else {
+            zero
+        };
         p + (step_i + step_j) * RING_STEP
     };
     // Each square is judged against the squares beside it, not against one threshold for the
@@ -82,14 +94,21 @@ pub fn canonicalise(corners: &mut Vector<Point2f>, board: &Board, grey: &Mat) ->
         let (sum, n) = beside.iter().flatten().fold((0.0, 0), |(s, n), g| (s + g, n + 1));
         if n > 0 {
             let lift = v - sum / n as f32;
-            if (i + j) % 2 == 0 { (lift_even, n_even) = (lift_even + lift, n_even + 1) } else { (lift_odd, n_odd) = (lift_odd + lift, n_odd + 1) }
+            if (i + j) % 2 == 0 {
+                (lift_even, n_even) = (lift_even + lift, n_even + 1)
+            } else {
+                (lift_odd, n_odd) = (lift_odd + lift, n_odd + 1)
+            }
         }
     }
     // On an evenly lit board each square stands out from its neighbours by the whole
     // black-white step, so half the difference of the two mean lifts is that step.
     let contrast = (lift_odd / n_odd.max(1) as f32 - lift_even / n_even.max(1) as f32) / 2.0;
     if contrast.abs() < MIN_CONTRAST {
-        return Err(format!("the board's squares differ by {:.1} grey levels: too little to tell its orientation", contrast.abs()));
+        return Err(format!(
+            "the board's squares differ by {:.1} grey levels: too little to tell its orientation",
+            contrast.abs()
+        ));
     }
     let dark_is_even = contrast > 0.0;
     // Every two squares that share an edge must step from dark to light the way the board
@@ -117,7 +136,10 @@ pub fn canonicalise(corners: &mut Vector<Point2f>, board: &Board, grey: &Mat) ->
         }
         squares += 1;
         let beside = [(i.wrapping_sub(1), j), (i + 1, j), (i, j.wrapping_sub(1)), (i, j + 1)];
-        let (bad, all) = beside.iter().filter_map(|&b| step((i, j), b)).fold((0, 0), |(bad, all), s| (bad + (s < least) as u32, all + 1));
+        let (bad, all) = beside
+            .iter()
+            .filter_map(|&b| step((i, j), b))
+            .fold((0, 0), |(bad, all), s| (bad + (s < least) as u32, all + 1));
         if 2 * bad > all {
             wrong += 1;
         }

@@ -87,8 +87,17 @@ const REFUSED_SIGMA_RATIO: f32 = 2.5;
 /// Refines `corners` in `gray` (8-bit, one channel): a whole chessboard in lattice order,
 /// `cols` corners a row. `half` is cornerSubPix's half-window, `square_px` the smallest
 /// square. Each corner's standard deviation, pixels, goes to `sigma` (0: not known).
-pub fn refine(refiner: Refiner, gray: &Mat, corners: &mut Vector<Point2f>, cols: usize, square_px: f32, half: i32, sigma: &mut Vec<f32>) -> Result<(), String> {
-    let criteria = TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 0.001).map_err(cv)?;
+pub fn refine(
+    refiner: Refiner,
+    gray: &Mat,
+    corners: &mut Vector<Point2f>,
+    cols: usize,
+    square_px: f32,
+    half: i32,
+    sigma: &mut Vec<f32>,
+) -> Result<(), String> {
+    let criteria =
+        TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 0.001).map_err(cv)?;
     imgproc::corner_sub_pix(gray, corners, Size::new(half, half), Size::new(-1, -1), criteria).map_err(cv)?;
     sigma.clear();
     sigma.resize(corners.len(), 0.0);
@@ -125,7 +134,8 @@ pub fn refine(refiner: Refiner, gray: &Mat, corners: &mut Vector<Point2f>, cols:
 
 /// The median of the known σs (finite and positive), or None if none is known.
 pub fn median_sigma(sigma: &[f32]) -> Option<f32> {
-    let mut known: heapless::Vec<f32, { crate::messages::MAX_CORNERS }> = sigma.iter().copied().filter(|s| s.is_finite() && *s > 0.0).collect();
+    let mut known: heapless::Vec<f32, { crate::messages::MAX_CORNERS }> =
+        sigma.iter().copied().filter(|s| s.is_finite() && *s > 0.0).collect();
     known.sort_unstable_by(f32::total_cmp);
     known.get(known.len() / 2).copied()
 }
@@ -141,7 +151,12 @@ struct Grey<'a> {
 impl<'a> Grey<'a> {
     fn of(m: &'a Mat) -> Result<Grey<'a>, String> {
         if m.typ() != CV_8UC1 || m.rows() < 2 || m.cols() < 2 {
-            return Err(format!("corner refinement: expected an 8-bit grey image, got type {} of {}x{}", m.typ(), m.cols(), m.rows()));
+            return Err(format!(
+                "corner refinement: expected an 8-bit grey image, got type {} of {}x{}",
+                m.typ(),
+                m.cols(),
+                m.rows()
+            ));
         }
         let (w, h, stride) = (m.cols() as usize, m.rows() as usize, m.step1(0).map_err(cv)?);
         // SAFETY: an 8-bit Mat of h rows holds (h - 1) strides and one row of w bytes from
@@ -228,7 +243,11 @@ fn corner_sigma(inverse: Matrix2<f64>, sse: f64, n: usize, params: usize) -> Opt
 }
 
 /// The directions of the lattice's row and column at corner `k`, from its neighbours.
-fn lattice_directions(corners: &Vector<Point2f>, cols: usize, k: usize) -> Result<(Vector2<f64>, Vector2<f64>), String> {
+fn lattice_directions(
+    corners: &Vector<Point2f>,
+    cols: usize,
+    k: usize,
+) -> Result<(Vector2<f64>, Vector2<f64>), String> {
     let n = corners.len();
     let at = |i: usize| corners.get(i).map(|p| Vector2::new(p.x as f64, p.y as f64)).map_err(cv);
     let (i, j) = (k % cols, k / cols);
@@ -296,7 +315,13 @@ fn model_pass(p: &Params, disc: &Disc, h: &mut SMatrix<f64, 7, 7>, g: &mut Param
 
 /// Levenberg–Marquardt of the corner model over the pixels of a disc around `start`, with
 /// the edges starting along the lattice directions `u` and `v`.
-fn model(image: &Grey, start: Vector2<f64>, reach: f64, u: Vector2<f64>, v: Vector2<f64>) -> Option<(Vector2<f64>, f64)> {
+fn model(
+    image: &Grey,
+    start: Vector2<f64>,
+    reach: f64,
+    u: Vector2<f64>,
+    v: Vector2<f64>,
+) -> Option<(Vector2<f64>, f64)> {
     if u.norm() == 0.0 || v.norm() == 0.0 {
         return None;
     }
@@ -365,8 +390,14 @@ fn model(image: &Grey, start: Vector2<f64>, reach: f64, u: Vector2<f64>, v: Vect
     }
     let c = Vector2::new(p[0], p[1]);
     // A line's direction is defined modulo π.
-    let turn = |a: f64, b: f64| ((a - b + std::f64::consts::FRAC_PI_2).rem_euclid(std::f64::consts::PI) - std::f64::consts::FRAC_PI_2).abs();
-    if (c - start).norm() > 0.5 * reach || p[6] >= reach || turn(p[2], th1) > MAX_TURN_RAD || turn(p[3], th2) > MAX_TURN_RAD {
+    let turn = |a: f64, b: f64| {
+        ((a - b + std::f64::consts::FRAC_PI_2).rem_euclid(std::f64::consts::PI) - std::f64::consts::FRAC_PI_2).abs()
+    };
+    if (c - start).norm() > 0.5 * reach
+        || p[6] >= reach
+        || turn(p[2], th1) > MAX_TURN_RAD
+        || turn(p[3], th2) > MAX_TURN_RAD
+    {
         return None;
     }
     let inverse = h.try_inverse()?;
@@ -389,7 +420,15 @@ mod tests {
     /// A chessboard drawn by hand, not by the renderer: the image of lattice point (i, j) is
     /// o + i·e₁ + j·e₂ exactly (an affine view), each pixel the mean of 8×8 samples of the
     /// checker pattern, so the true corners are known in closed form.
-    fn affine_board(o: [f64; 2], e1: [f64; 2], e2: [f64; 2], cols: usize, rows: usize, noise: f64, seed: u64) -> (Mat, Vec<[f64; 2]>) {
+    fn affine_board(
+        o: [f64; 2],
+        e1: [f64; 2],
+        e2: [f64; 2],
+        cols: usize,
+        rows: usize,
+        noise: f64,
+        seed: u64,
+    ) -> (Mat, Vec<[f64; 2]>) {
         let (w, h) = (200, 160);
         let det = e1[0] * e2[1] - e1[1] * e2[0];
         let mut img = Mat::new_rows_cols_with_default(h, w, CV_8UC1, 0.into()).unwrap();
@@ -403,7 +442,10 @@ mod tests {
                 let mut sum = 0.0;
                 for sy in 0..8 {
                     for sx in 0..8 {
-                        let (px, py) = (x as f64 - 0.5 + (sx as f64 + 0.5) / 8.0 - o[0], y as f64 - 0.5 + (sy as f64 + 0.5) / 8.0 - o[1]);
+                        let (px, py) = (
+                            x as f64 - 0.5 + (sx as f64 + 0.5) / 8.0 - o[0],
+                            y as f64 - 0.5 + (sy as f64 + 0.5) / 8.0 - o[1],
+                        );
                         // Lattice coordinates of the sample, with (0, 0) the first inner corner.
                         let i = (px * e2[1] - py * e2[0]) / det;
                         let j = (py * e1[0] - px * e1[1]) / det;
@@ -417,19 +459,30 @@ mod tests {
                 *img.at_2d_mut::<u8>(y, x).unwrap() = (sum / 64.0 + noise * g).round().clamp(0.0, 255.0) as u8;
             }
         }
-        let truth = (0..rows).flat_map(|j| (0..cols).map(move |i| [o[0] + i as f64 * e1[0] + j as f64 * e2[0], o[1] + i as f64 * e1[1] + j as f64 * e2[1]])).collect();
+        let truth = (0..rows)
+            .flat_map(|j| {
+                (0..cols).map(move |i| {
+                    [o[0] + i as f64 * e1[0] + j as f64 * e2[0], o[1] + i as f64 * e1[1] + j as f64 * e2[1]]
+                })
+            })
+            .collect();
         (img, truth)
     }
 
     /// Mean corner error, px, of a refinement started 0.4 px off every true corner.
     fn mean_error(refiner: Refiner, img: &Mat, truth: &[[f64; 2]], cols: usize, square: f32) -> (f64, Vec<f32>) {
-        let mut corners: Vector<Point2f> = truth.iter().enumerate().map(|(k, t)| {
-            let a = k as f64 * 2.4;
-            Point2f::new((t[0] + 0.4 * a.cos()) as f32, (t[1] + 0.4 * a.sin()) as f32)
-        }).collect();
+        let mut corners: Vector<Point2f> = truth
+            .iter()
+            .enumerate()
+            .map(|(k, t)| {
+                let a = k as f64 * 2.4;
+                Point2f::new((t[0] + 0.4 * a.cos()) as f32, (t[1] + 0.4 * a.sin()) as f32)
+            })
+            .collect();
         let mut sigma = Vec::new();
         refine(refiner, img, &mut corners, cols, square, (0.4 * square).round() as i32, &mut sigma).unwrap();
-        let e = corners.iter().zip(truth).map(|(p, t)| (p.x as f64 - t[0]).hypot(p.y as f64 - t[1])).sum::<f64>() / truth.len() as f64;
+        let e = corners.iter().zip(truth).map(|(p, t)| (p.x as f64 - t[0]).hypot(p.y as f64 - t[1])).sum::<f64>()
+            / truth.len() as f64;
         (e, sigma)
     }
 
@@ -464,14 +517,20 @@ mod tests {
             n += 1.0;
         }
         let [subpix, symmetry, model] = sum.map(|s| s / n);
-        assert!(model < subpix && symmetry < subpix * 1.1, "mean errors: subpix {subpix:.3}, symmetry {symmetry:.3}, model {model:.3} px");
+        assert!(
+            model < subpix && symmetry < subpix * 1.1,
+            "mean errors: subpix {subpix:.3}, symmetry {symmetry:.3}, model {model:.3} px"
+        );
         // The model's σ is that of each coordinate; the mean distance of a 2-D Gaussian of
         // that σ is σ·√(π/2). Within a factor 1.5 either way: 160 corners, and the board has no
         // blur, where the model's tanh edge is only an approximation. (Measured: 0.032 px
         // against 0.033 predicted.) The symmetry fit's σ is 2–3× too small, because its
         // Jacobian is made of noisy gradients: it serves only as a relative weight.
         let predicted = sigmas[2] / n * (std::f64::consts::PI / 2.0).sqrt();
-        assert!(model < 1.5 * predicted && model > predicted / 1.5, "model: mean error {model:.3} px, σ predicts {predicted:.3}");
+        assert!(
+            model < 1.5 * predicted && model > predicted / 1.5,
+            "model: mean error {model:.3} px, σ predicts {predicted:.3}"
+        );
         assert!(sigmas[1] > 0.0, "the symmetry fit gives every corner a σ");
     }
 }

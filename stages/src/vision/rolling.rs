@@ -71,7 +71,13 @@ impl RollingShutter {
     /// a track), from a global-shutter pose (`rvec`, `tvec`, T_camera_board, overwritten) and
     /// the corners (board point, pixel, weight). Returns the residuals' sum of squares,
     /// unweighted and weighted, px².
-    pub fn solve(&mut self, corners: impl Iterator<Item = ([f64; 3], [f64; 2], f64)>, t_s: Option<f64>, rvec: &mut [f64; 3], tvec: &mut [f64; 3]) -> (f64, f64) {
+    pub fn solve(
+        &mut self,
+        corners: impl Iterator<Item = ([f64; 3], [f64; 2], f64)>,
+        t_s: Option<f64>,
+        rvec: &mut [f64; 3],
+        tvec: &mut [f64; 3],
+    ) -> (f64, f64) {
         self.object.clear();
         self.image.clear();
         self.weights.clear();
@@ -103,7 +109,9 @@ impl RollingShutter {
     /// within [`TRACK_GAP_S`] of each other and of this frame, else none.
     fn prior_at(&self, t_s: Option<f64>) -> (Params, [f64; 2]) {
         let mut mean = Params::zeros();
-        let (Some(now), [Some((t1, r1, p1)), Some((t2, r2, p2))]) = (t_s, &self.track) else { return (mean, FREE_SIGMA) };
+        let (Some(now), [Some((t1, r1, p1)), Some((t2, r2, p2))]) = (t_s, &self.track) else {
+            return (mean, FREE_SIGMA);
+        };
         let dt = t2 - t1;
         if !(dt > 0.0 && dt <= TRACK_GAP_S && now > *t2 && now - t2 <= TRACK_GAP_S) {
             return (mean, FREE_SIGMA);
@@ -235,7 +243,16 @@ mod tests {
     use super::*;
 
     fn camera(readout_ms: f64) -> Camera {
-        Camera { width: 640, height: 480, fx: 554.3, fy: 554.3, cx: 320.0, cy: 240.0, dist: vec![-0.08, 0.03, 0.0, 0.0, 0.0], readout_ms }
+        Camera {
+            width: 640,
+            height: 480,
+            fx: 554.3,
+            fy: 554.3,
+            cx: 320.0,
+            cy: 240.0,
+            dist: vec![-0.08, 0.03, 0.0, 0.0, 0.0],
+            readout_ms,
+        }
     }
 
     /// A 4×5 board of 0.1 m squares at 1 m, tilted, turning at 62 °/s about its corner and
@@ -249,7 +266,14 @@ mod tests {
         (r0, t0, omega, v, board)
     }
 
-    fn observe(c: &Camera, r0: &Matrix3<f64>, t0: &Vector3<f64>, omega: &Vector3<f64>, v: &Vector3<f64>, x: &[f64; 3]) -> [f64; 2] {
+    fn observe(
+        c: &Camera,
+        r0: &Matrix3<f64>,
+        t0: &Vector3<f64>,
+        omega: &Vector3<f64>,
+        v: &Vector3<f64>,
+        x: &[f64; 3],
+    ) -> [f64; 2] {
         let per_row = c.readout_ms / 1e3 / c.height as f64;
         let mut y = c.cy;
         let mut q = [0.0; 2];
@@ -276,7 +300,8 @@ mod tests {
         let shear = shear.fold(0.0, f64::max);
         let mut rvec = rvec_from_matrix(&(Rotation3::new(Vector3::new(0.01, -0.015, 0.005)).into_inner() * r0));
         let mut tvec = [t0.x + 0.01, t0.y - 0.008, t0.z + 0.015];
-        let (sse, _) = rs.solve(board.iter().zip(&seen).map(|(x, q)| (*x, *q, 1.0)), in_track.then_some(t), &mut rvec, &mut tvec);
+        let (sse, _) =
+            rs.solve(board.iter().zip(&seen).map(|(x, q)| (*x, *q, 1.0)), in_track.then_some(t), &mut rvec, &mut tvec);
         let angle = (matrix_from_rvec(rvec).transpose() * r0).trace();
         let angle = ((angle - 1.0) / 2.0).clamp(-1.0, 1.0).acos();
         ((Vector3::from(tvec) - t0).norm(), angle, sse, shear)
@@ -297,13 +322,27 @@ mod tests {
         for k in 0..12 {
             let (dt, angle, sse, _) = solve_at(&mut rs, k as f64 / 30.0, true);
             if k >= 6 {
-                assert!(dt < 15e-6 && angle < 50e-6, "frame {k} in a track: off by {:.2} µm and {:.2} µrad", dt * 1e6, angle * 1e6);
+                assert!(
+                    dt < 15e-6 && angle < 50e-6,
+                    "frame {k} in a track: off by {:.2} µm and {:.2} µrad",
+                    dt * 1e6,
+                    angle * 1e6
+                );
             }
             if k == 11 {
-                assert!(sse < 1e-10 && dt < 1e-6 && angle < 2e-6, "frame {k}: off by {:.2} µm and {:.2} µrad, residuals {sse:.1e} px²", dt * 1e6, angle * 1e6);
+                assert!(
+                    sse < 1e-10 && dt < 1e-6 && angle < 2e-6,
+                    "frame {k}: off by {:.2} µm and {:.2} µrad, residuals {sse:.1e} px²",
+                    dt * 1e6,
+                    angle * 1e6
+                );
                 let (_, _, omega, v, _) = scene();
                 let got = rs.velocity;
-                assert!((Vector3::new(got[0], got[1], got[2]) - omega).norm() < 1e-3 && (Vector3::new(got[3], got[4], got[5]) - v).norm() < 1e-3, "velocity {got:?}");
+                assert!(
+                    (Vector3::new(got[0], got[1], got[2]) - omega).norm() < 1e-3
+                        && (Vector3::new(got[3], got[4], got[5]) - v).norm() < 1e-3,
+                    "velocity {got:?}"
+                );
             }
         }
     }

@@ -84,7 +84,12 @@ struct State {
 impl State {
     /// This state moved by an error-state step: [δp, δθ, δv, δω].
     fn plus(&self, d: &V12) -> State {
-        State { p: self.p + d.fixed_rows::<3>(0), r: self.r * exp(&d.fixed_rows::<3>(3).into_owned()), v: self.v + d.fixed_rows::<3>(6), w: self.w + d.fixed_rows::<3>(9) }
+        State {
+            p: self.p + d.fixed_rows::<3>(0),
+            r: self.r * exp(&d.fixed_rows::<3>(3).into_owned()),
+            v: self.v + d.fixed_rows::<3>(6),
+            w: self.w + d.fixed_rows::<3>(9),
+        }
     }
 
     /// The error-state step from `other` to this.
@@ -130,7 +135,14 @@ impl<T: Copy> Smoother<T> {
             return Err("smoothing: the motion's accelerations must be positive".into());
         }
         let frames = (lag_s * fps.clamp(1.0, 1000.0)).ceil() as usize + 2;
-        Ok(Smoother { lag_s, motion, window: VecDeque::with_capacity(frames), ready: VecDeque::with_capacity(frames), refused: 0, restarts: 0 })
+        Ok(Smoother {
+            lag_s,
+            motion,
+            window: VecDeque::with_capacity(frames),
+            ready: VecDeque::with_capacity(frames),
+            refused: 0,
+            restarts: 0,
+        })
     }
 
     /// Measurements refused as impossible under the motion model, and tracks restarted.
@@ -140,7 +152,14 @@ impl<T: Copy> Smoother<T> {
 
     /// Takes one frame's pose: T_camera_board, and its covariance (t then r) row-major, as a
     /// pose message and `Solved` carry it.
-    pub fn push(&mut self, tag: T, t_s: f64, rotation: Matrix3<f64>, translation: Vector3<f64>, cov_rows: &[f64; 36]) -> Result<(), String> {
+    pub fn push(
+        &mut self,
+        tag: T,
+        t_s: f64,
+        rotation: Matrix3<f64>,
+        translation: Vector3<f64>,
+        cov_rows: &[f64; 36],
+    ) -> Result<(), String> {
         let cov = &M6::from_row_slice(cov_rows);
         if !(t_s.is_finite() && cov.iter().all(|c| c.is_finite())) {
             return Err(format!("smoothing: a pose at {t_s} s with a covariance that is not finite"));
@@ -152,7 +171,10 @@ impl<T: Copy> Smoother<T> {
         };
         let dt = t_s - last.t_s;
         if dt <= 0.0 {
-            return Err(format!("smoothing: a pose at {t_s} s after one at {} s; poses must come in time order", last.t_s));
+            return Err(format!(
+                "smoothing: a pose at {t_s} s after one at {} s; poses must come in time order",
+                last.t_s
+            ));
         }
         if dt > MAX_GAP_S {
             self.flush();
@@ -182,11 +204,22 @@ impl<T: Copy> Smoother<T> {
             (predicted, p_predicted, false)
         };
         let pf = last.p_filtered;
-        let gain = pf * f.transpose() * p_predicted.try_inverse().ok_or("smoothing: the predicted covariance has no inverse")?;
+        let gain = pf
+            * f.transpose()
+            * p_predicted.try_inverse().ok_or("smoothing: the predicted covariance has no inverse")?;
         if let Some(back) = self.window.back_mut() {
             back.gain = gain;
         }
-        self.window.push_back(Entry { tag, t_s, measured: used, filtered, p_filtered, predicted, p_predicted, gain: M12::zeros() });
+        self.window.push_back(Entry {
+            tag,
+            t_s,
+            measured: used,
+            filtered,
+            p_filtered,
+            predicted,
+            p_predicted,
+            gain: M12::zeros(),
+        });
         self.release(t_s - self.lag_s);
         Ok(())
     }
@@ -205,7 +238,16 @@ impl<T: Copy> Smoother<T> {
         // Nothing is known of the velocities yet: 1 m/s and 1 rad/s, one σ.
         let mut p = M12::identity();
         p.fixed_view_mut::<6, 6>(0, 0).copy_from(cov);
-        self.window.push_back(Entry { tag, t_s, measured: true, filtered: measured, p_filtered: p, predicted: measured, p_predicted: p, gain: M12::zeros() });
+        self.window.push_back(Entry {
+            tag,
+            t_s,
+            measured: true,
+            filtered: measured,
+            p_filtered: p,
+            predicted: measured,
+            p_predicted: p,
+            gain: M12::zeros(),
+        });
     }
 
     /// The constant-velocity prediction over `dt`, with its transition and process noise.
@@ -253,7 +295,14 @@ impl<T: Copy> Smoother<T> {
             }
             if k < count {
                 let e = &self.window[k];
-                out.push_back(TrackPose { tag: e.tag, t_s: e.t_s, rotation: x.r, translation: x.p, cov: p.fixed_view::<6, 6>(0, 0).into_owned(), measured: e.measured });
+                out.push_back(TrackPose {
+                    tag: e.tag,
+                    t_s: e.t_s,
+                    rotation: x.r,
+                    translation: x.p,
+                    cov: p.fixed_view::<6, 6>(0, 0).into_owned(),
+                    measured: e.measured,
+                });
             }
         }
         // They were pushed newest first.
@@ -349,16 +398,26 @@ mod tests {
             let (s, n) = v.fold((0.0, 0.0), |(s, n), x| (s + x * x, n + 1.0));
             (s / n).sqrt()
         };
-        let (raw_t, raw_r) = (rms(&mut raw.iter().map(|e| e.fixed_rows::<3>(0).norm())), rms(&mut raw.iter().map(|e| e.fixed_rows::<3>(3).norm())));
-        let (sm_t, sm_r) = (rms(&mut smoothed.iter().map(|(e, _)| e.fixed_rows::<3>(0).norm())), rms(&mut smoothed.iter().map(|(e, _)| e.fixed_rows::<3>(3).norm())));
+        let (raw_t, raw_r) = (
+            rms(&mut raw.iter().map(|e| e.fixed_rows::<3>(0).norm())),
+            rms(&mut raw.iter().map(|e| e.fixed_rows::<3>(3).norm())),
+        );
+        let (sm_t, sm_r) = (
+            rms(&mut smoothed.iter().map(|(e, _)| e.fixed_rows::<3>(0).norm())),
+            rms(&mut smoothed.iter().map(|(e, _)| e.fixed_rows::<3>(3).norm())),
+        );
         // Six frames after and the track before, under the default motion (a drone's
         // accelerations, far above this board's): the smoothed error must be well under the
         // raw one (measured: 0.68× and 0.64×).
-        assert!(sm_t < 0.8 * raw_t && sm_r < 0.8 * raw_r, "raw {raw_t:.5} m {raw_r:.5} rad, smoothed {sm_t:.5} m {sm_r:.5} rad");
+        assert!(
+            sm_t < 0.8 * raw_t && sm_r < 0.8 * raw_r,
+            "raw {raw_t:.5} m {raw_r:.5} rad, smoothed {sm_t:.5} m {sm_r:.5} rad"
+        );
         // NEES: eᵀ·P⁻¹·e averages 6 if the covariance is right. Neighbouring frames' errors
         // are correlated, so 1800 frames are worth far fewer samples: 6 ± 25 %.
         eprintln!("raw {raw_t:.5} m {raw_r:.5} rad, smoothed {sm_t:.5} m {sm_r:.5} rad");
-        let nees = smoothed.iter().map(|(e, p)| (e.transpose() * p.try_inverse().unwrap() * e)[(0, 0)]).sum::<f64>() / smoothed.len() as f64;
+        let nees = smoothed.iter().map(|(e, p)| (e.transpose() * p.try_inverse().unwrap() * e)[(0, 0)]).sum::<f64>()
+            / smoothed.len() as f64;
         assert!((4.5..7.5).contains(&nees), "mean NEES {nees:.2}, expected 6");
         assert!(worst_lag <= 0.2 + 1e-5, "lag {worst_lag:.3} s");
     }
@@ -385,6 +444,9 @@ mod tests {
         assert_eq!(out.len(), 31);
         let fifteen = out.iter().find(|o| o.tag == 15).unwrap();
         let (rt, _) = truth(0.5);
-        assert!(!fifteen.measured && log(&(rt.transpose() * fifteen.rotation)).norm() < 0.01, "the refused frame is the track's own pose");
+        assert!(
+            !fifteen.measured && log(&(rt.transpose() * fifteen.rotation)).norm() < 0.01,
+            "the refused frame is the track's own pose"
+        );
     }
 }

@@ -12,18 +12,17 @@ use opencv::calib3d;
 use opencv::core::{Mat, Point2f, Point3f, TermCriteria, Vector, CV_64F};
 use opencv::prelude::*;
 
+use super::branches::Branches;
+use super::cv;
+use super::rolling::RollingShutter;
 use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
-use super::branches::Branches;
-use super::rolling::RollingShutter;
-use super::cv;
 
 pub const SOLVERS: &[&str] = &["ippe-lm", "iterative", "ippe", "sqpnp"];
 
 /// Fewest corners for a pose: 4 fix it, 6 leave 6 degrees of freedom to estimate its noise.
 pub const MIN_CORNERS: usize = 6;
-
 
 /// A solved pose: T_camera_board.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,7 +140,17 @@ impl PnpSolver {
         let by_continuity = match self.method {
             Method::IppeLm => self.ippe_lm(t_s)?,
             Method::Plain(flags) => {
-                let ok = calib3d::solve_pnp(&self.object, &self.image, &self.k, &self.dist, &mut self.rvec, &mut self.tvec, false, flags).map_err(cv)?;
+                let ok = calib3d::solve_pnp(
+                    &self.object,
+                    &self.image,
+                    &self.k,
+                    &self.dist,
+                    &mut self.rvec,
+                    &mut self.tvec,
+                    false,
+                    flags,
+                )
+                .map_err(cv)?;
                 if !ok {
                     return Err("solvePnP found no pose".into());
                 }
@@ -156,15 +165,26 @@ impl PnpSolver {
     /// Takes one frame's corners, their board points and their weights.
     fn take(&mut self, corners: &[[f32; 2]], ids: &[u16], sigma: &[f32]) -> Result<(), String> {
         if corners.len() != ids.len() || corners.len() < MIN_CORNERS {
-            return Err(format!("{} corners with {} ids: a pose needs at least {MIN_CORNERS}, each with its id", corners.len(), ids.len()));
+            return Err(format!(
+                "{} corners with {} ids: a pose needs at least {MIN_CORNERS}, each with its id",
+                corners.len(),
+                ids.len()
+            ));
         }
         if !sigma.is_empty() && sigma.len() != corners.len() {
-            return Err(format!("{} corners with {} σs: expected one σ per corner, or none", corners.len(), sigma.len()));
+            return Err(format!(
+                "{} corners with {} σs: expected one σ per corner, or none",
+                corners.len(),
+                sigma.len()
+            ));
         }
         self.image.clear();
         self.object.clear();
         for (c, id) in corners.iter().zip(ids) {
-            let p = self.board_points.get(*id as usize).ok_or_else(|| format!("corner id {id} is not on a board of {} corners", self.board_points.len()))?;
+            let p = self
+                .board_points
+                .get(*id as usize)
+                .ok_or_else(|| format!("corner id {id} is not on a board of {} corners", self.board_points.len()))?;
             self.object.push(*p);
             self.image.push(Point2f::new(c[0], c[1]));
         }
@@ -180,7 +200,10 @@ impl PnpSolver {
         let (sse, cov) = self.covariance(rvec, residuals)?;
         let rms = (sse / self.image.len() as f64).sqrt();
         if rms > self.max_rms_px {
-            return Err(format!("reprojection RMS {rms:.2} px is above {} px: the corners do not fit the board", self.max_rms_px));
+            return Err(format!(
+                "reprojection RMS {rms:.2} px is above {} px: the corners do not fit the board",
+                self.max_rms_px
+            ));
         }
         Ok(Solved { rvec, tvec, euler: euler_from_matrix(&r), reproj_rms_px: rms, cov, by_continuity })
     }
@@ -188,13 +211,29 @@ impl PnpSolver {
     /// The pose of corners near a known one (`rvec`, `tvec`, T_camera_board): Levenberg–
     /// Marquardt from it alone, with no search and no choice between planar poses, as when
     /// the same detections are solved again through a slightly different camera.
-    pub fn refine(&mut self, corners: &[[f32; 2]], ids: &[u16], sigma: &[f32], rvec: [f64; 3], tvec: [f64; 3]) -> Result<Solved, String> {
+    pub fn refine(
+        &mut self,
+        corners: &[[f32; 2]],
+        ids: &[u16],
+        sigma: &[f32],
+        rvec: [f64; 3],
+        tvec: [f64; 3],
+    ) -> Result<Solved, String> {
         self.take(corners, ids, sigma)?;
         for k in 0..3 {
             *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? = rvec[k];
             *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? = tvec[k];
         }
-        calib3d::solve_pnp_refine_lm(&self.object, &self.image, &self.k, &self.dist, &mut self.rvec, &mut self.tvec, lm_criteria()?).map_err(cv)?;
+        calib3d::solve_pnp_refine_lm(
+            &self.object,
+            &self.image,
+            &self.k,
+            &self.dist,
+            &mut self.rvec,
+            &mut self.tvec,
+            lm_criteria()?,
+        )
+        .map_err(cv)?;
         self.reweigh()?;
         let residuals = self.unshear(None)?;
         self.solved(false, residuals)
@@ -207,7 +246,12 @@ impl PnpSolver {
     fn unshear(&mut self, t_s: Option<f64>) -> Result<Option<(f64, f64)>, String> {
         let Some(rolling) = self.rolling.as_mut() else { return Ok(None) };
         let (mut rvec, mut tvec) = (vec3(&self.rvec)?, vec3(&self.tvec)?);
-        let corners = self.object.iter().zip(self.image.iter()).zip(&self.weights).map(|((p, q), w)| ([p.x as f64, p.y as f64, p.z as f64], [q.x as f64, q.y as f64], *w));
+        let corners = self
+            .object
+            .iter()
+            .zip(self.image.iter())
+            .zip(&self.weights)
+            .map(|((p, q), w)| ([p.x as f64, p.y as f64, p.z as f64], [q.x as f64, q.y as f64], *w));
         let sums = rolling.solve(corners, t_s, &mut rvec, &mut tvec);
         for k in 0..3 {
             *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? = rvec[k];
@@ -230,7 +274,13 @@ impl PnpSolver {
             self.weights.resize(self.image.len(), 1.0);
             return;
         };
-        self.weights.extend(sigma.iter().map(|s| if s.is_finite() && *s > 0.0 { 1.0 / ((*s as f64).powi(2) + median * median) } else { 0.5 / (median * median) }));
+        self.weights.extend(sigma.iter().map(|s| {
+            if s.is_finite() && *s > 0.0 {
+                1.0 / ((*s as f64).powi(2) + median * median)
+            } else {
+                0.5 / (median * median)
+            }
+        }));
         let mean = self.weights.iter().sum::<f64>() / self.weights.len() as f64;
         self.weights.iter_mut().for_each(|w| *w /= mean);
     }
@@ -242,7 +292,17 @@ impl PnpSolver {
             return Ok(());
         }
         for _ in 0..5 {
-            calib3d::project_points(&self.object, &self.rvec, &self.tvec, &self.k, &self.dist, &mut self.projected, &mut self.jacobian, 0.0).map_err(cv)?;
+            calib3d::project_points(
+                &self.object,
+                &self.rvec,
+                &self.tvec,
+                &self.k,
+                &self.dist,
+                &mut self.projected,
+                &mut self.jacobian,
+                0.0,
+            )
+            .map_err(cv)?;
             let (mut jtj, mut jtr) = (Matrix6::<f64>::zeros(), nalgebra::Vector6::<f64>::zeros());
             for row in 0..2 * self.image.len() {
                 let w = self.weights[row / 2];
@@ -292,12 +352,26 @@ impl PnpSolver {
         for (i, cand) in cands.iter_mut().enumerate().take(n.min(2) as usize) {
             self.rvecs.get(i).map_err(cv)?.copy_to(&mut self.rvec).map_err(cv)?;
             self.tvecs.get(i).map_err(cv)?.copy_to(&mut self.tvec).map_err(cv)?;
-            calib3d::solve_pnp_refine_lm(&self.object, &self.image, &self.k, &self.dist, &mut self.rvec, &mut self.tvec, criteria).map_err(cv)?;
+            calib3d::solve_pnp_refine_lm(
+                &self.object,
+                &self.image,
+                &self.k,
+                &self.dist,
+                &mut self.rvec,
+                &mut self.tvec,
+                criteria,
+            )
+            .map_err(cv)?;
             *cand = (vec3(&self.rvec)?, vec3(&self.tvec)?, self.sse()?);
         }
         let pick = if n >= 2 {
             let sigma2 = cands[0].2.min(cands[1].2) / (2 * self.image.len()).saturating_sub(6).max(1) as f64;
-            self.branches.choose(t_s, [matrix_from_rvec(cands[0].0), matrix_from_rvec(cands[1].0)], [cands[0].2, cands[1].2], sigma2)
+            self.branches.choose(
+                t_s,
+                [matrix_from_rvec(cands[0].0), matrix_from_rvec(cands[1].0)],
+                [cands[0].2, cands[1].2],
+                sigma2,
+            )
         } else {
             self.branches.reset();
             0
@@ -313,8 +387,23 @@ impl PnpSolver {
 
     /// Sum of squared reprojection residuals at the current (rvec, tvec), in px².
     fn sse(&mut self) -> Result<f64, String> {
-        calib3d::project_points(&self.object, &self.rvec, &self.tvec, &self.k, &self.dist, &mut self.projected, &mut opencv::core::no_array(), 0.0).map_err(cv)?;
-        Ok(self.projected.iter().zip(self.image.iter()).map(|(p, q)| ((p.x - q.x) as f64).powi(2) + ((p.y - q.y) as f64).powi(2)).sum())
+        calib3d::project_points(
+            &self.object,
+            &self.rvec,
+            &self.tvec,
+            &self.k,
+            &self.dist,
+            &mut self.projected,
+            &mut opencv::core::no_array(),
+            0.0,
+        )
+        .map_err(cv)?;
+        Ok(self
+            .projected
+            .iter()
+            .zip(self.image.iter())
+            .map(|(p, q)| ((p.x - q.x) as f64).powi(2) + ((p.y - q.y) as f64).powi(2))
+            .sum())
     }
 
     /// The residuals' (unweighted) sum of squares and the covariance of the pose's error at the current
@@ -323,7 +412,17 @@ impl PnpSolver {
     /// (the rolling shutter's) fits the corners: its Jacobian in the pose is the global
     /// one's to within the shear, a few pixels in hundreds.
     fn covariance(&mut self, rvec: [f64; 3], residuals: Option<(f64, f64)>) -> Result<(f64, [f64; 36]), String> {
-        calib3d::project_points(&self.object, &self.rvec, &self.tvec, &self.k, &self.dist, &mut self.projected, &mut self.jacobian, 0.0).map_err(cv)?;
+        calib3d::project_points(
+            &self.object,
+            &self.rvec,
+            &self.tvec,
+            &self.k,
+            &self.dist,
+            &mut self.projected,
+            &mut self.jacobian,
+            0.0,
+        )
+        .map_err(cv)?;
         let (mut jtj, mut sse, mut weighted_sse) = (Matrix6::<f64>::zeros(), 0.0, 0.0);
         for row in 0..2 * self.image.len() {
             let w = self.weights[row / 2];
@@ -348,7 +447,8 @@ impl PnpSolver {
         };
         let dof = (2 * self.image.len()).saturating_sub(free).max(1) as f64;
         // (JᵀWJ)⁻¹ with the weights' scale from the residuals: σ̂² = rᵀWr / dof.
-        let cov_tr = jtj.try_inverse().ok_or("the pose is degenerate: its Jacobian has no inverse")? * (weighted_sse / dof);
+        let cov_tr =
+            jtj.try_inverse().ok_or("the pose is degenerate: its Jacobian has no inverse")? * (weighted_sse / dof);
         // From (t, rvec) to the error's own terms (docs/method.md, "Errors, bands and verdicts"):
         // the translation in the camera frame and the Euler angles of R⁻¹·R', a perturbation
         // in the board frame. G = ∂(euler of R⁻¹·R(rvec'))/∂rvec', by central differences.
@@ -359,7 +459,10 @@ impl PnpSolver {
             let (mut plus, mut minus) = (rvec, rvec);
             plus[k] += h;
             minus[k] -= h;
-            let (ep, em) = (euler_from_matrix(&(r0t * matrix_from_rvec(plus))), euler_from_matrix(&(r0t * matrix_from_rvec(minus))));
+            let (ep, em) = (
+                euler_from_matrix(&(r0t * matrix_from_rvec(plus))),
+                euler_from_matrix(&(r0t * matrix_from_rvec(minus))),
+            );
             for a in 0..3 {
                 g[(3 + a, 3 + k)] = wrap_rad(ep[a] - em[a]) / (2.0 * h);
             }
