@@ -857,11 +857,11 @@ fn check_refuses_tls_that_could_not_work_and_says_what_to_do() {
     assert_eq!(code, Some(0), "{said}");
     for (post, want) in [
         (format!("listen = [\"tls/127.0.0.1:7447\"]\n{}", tls("ground")), "the certificate names `ground`, but it is host `post`'s: make it with the common name post"),
-        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"stray.pem\", key = \"stray.key\" }}"), "stray.pem: issued by CN=other-ca, not by the authority CN=ca"),
-        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"notes.txt\", key = \"post.key\" }}"), "notes.txt: not a PEM file"),
-        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"post.pem\", key = \"ground.key\" }}"), "ground.key: not the key of the certificate"),
-        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"post.pem\", key = \"post.pem\" }}"), "post.pem: not a PEM private key"),
-        (format!("listen = [\"tls/127.0.0.1:7447\"]\ntls = {{ ca = \"ca.pem\", cert = \"old.pem\", key = \"post.key\" }}"), "old.pem: an X.509 V1 certificate, which TLS refuses"),
+        ("listen = [\"tls/127.0.0.1:7447\"]\ntls = { ca = \"ca.pem\", cert = \"stray.pem\", key = \"stray.key\" }".to_string(), "stray.pem: issued by CN=other-ca, not by the authority CN=ca"),
+        ("listen = [\"tls/127.0.0.1:7447\"]\ntls = { ca = \"ca.pem\", cert = \"notes.txt\", key = \"post.key\" }".to_string(), "notes.txt: not a PEM file"),
+        ("listen = [\"tls/127.0.0.1:7447\"]\ntls = { ca = \"ca.pem\", cert = \"post.pem\", key = \"ground.key\" }".to_string(), "ground.key: not the key of the certificate"),
+        ("listen = [\"tls/127.0.0.1:7447\"]\ntls = { ca = \"ca.pem\", cert = \"post.pem\", key = \"post.pem\" }".to_string(), "post.pem: not a PEM private key"),
+        ("listen = [\"tls/127.0.0.1:7447\"]\ntls = { ca = \"ca.pem\", cert = \"old.pem\", key = \"post.key\" }".to_string(), "old.pem: an X.509 V1 certificate, which TLS refuses"),
         (format!("listen = [\"tcp/127.0.0.1:7447\"]\n{}", tls("post")), "endpoint `tcp/127.0.0.1:7447` is not TLS, but the host has `tls`: write it tls/ADDRESS"),
         ("listen = [\"tls/127.0.0.1:7447\"]".to_string(), "endpoint `tls/127.0.0.1:7447` is TLS: give the host its files, tls = { ca = \"ca.pem\", cert = \"post.pem\", key = \"post.key\" }"),
     ] {

@@ -311,13 +311,13 @@ fn idle_share(a: &Args, dir: &Path, flight: &Path) -> Result<f64, Failure> {
 fn first_frame_png(video: &Path, png: &Path) -> Result<(), Failure> {
     use opencv::prelude::*;
     let mut cap =
-        opencv::videoio::VideoCapture::from_file(&video.to_string_lossy().to_string(), opencv::videoio::CAP_ANY)
+        opencv::videoio::VideoCapture::from_file(video.to_string_lossy().to_string(), opencv::videoio::CAP_ANY)
             .map_err(|e| Failure::Run(e.message))?;
     let mut frame = opencv::core::Mat::default();
     if !cap.read(&mut frame).map_err(|e| Failure::Run(e.message))? {
         return Err(Failure::Run(format!("{}: no frame", video.display())));
     }
-    match opencv::imgcodecs::imwrite(&png.to_string_lossy().to_string(), &frame, &opencv::core::Vector::new()) {
+    match opencv::imgcodecs::imwrite(png.to_string_lossy().to_string(), &frame, &opencv::core::Vector::new()) {
         Ok(true) => Ok(()),
         _ => Err(Failure::Run(format!("{}: cannot write", png.display()))),
     }

@@ -309,7 +309,7 @@ fn refinements(settings: &Settings, frames: u64) -> Result<Vec<RefineRow>, Strin
             let Ok(p) = solver.solve(&corners, finder.ids(), sigma, shot.t_s) else { continue };
             let r = matrix_from_rvec(p.rvec);
             row.t_mm.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
-            row.r_deg.push(angle_between(&r, &r_true).to_degrees());
+            row.r_deg.push(angle_between(&r, r_true).to_degrees());
         }
         Ok(())
     })?;
@@ -463,7 +463,7 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
                 let r = matrix_from_rvec(p.rvec);
                 let c_est = r * centre + Vector3::from(p.tvec);
                 errors[d][s].0.push(1e3 * (c_est - (r_true * centre + t_true)).norm());
-                errors[d][s].1.push(angle_between(&r, &r_true).to_degrees());
+                errors[d][s].1.push(angle_between(&r, r_true).to_degrees());
             }
         }
         if let Some(corners) = opencv_defaults(frame, board, &mut grey)? {
@@ -471,7 +471,7 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
             if let Ok(p) = default_solver.solve(&corners, &ids, &[], shot.t_s) {
                 let r = matrix_from_rvec(p.rvec);
                 default_errors.0.push(1e3 * (r * centre + Vector3::from(p.tvec) - (r_true * centre + t_true)).norm());
-                default_errors.1.push(angle_between(&r, &r_true).to_degrees());
+                default_errors.1.push(angle_between(&r, r_true).to_degrees());
             }
         }
         Ok(())

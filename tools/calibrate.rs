@@ -152,7 +152,7 @@ fn read_video(
     take: &mut dyn FnMut(String, &Mat) -> Result<(), Failure>,
 ) -> Result<(), Failure> {
     let name = path.display();
-    let mut cap = VideoCapture::from_file(&name.to_string(), videoio::CAP_ANY)
+    let mut cap = VideoCapture::from_file(name.to_string(), videoio::CAP_ANY)
         .map_err(|e| Failure::Input(format!("{name}: {}", e.message)))?;
     if !cap.is_opened().unwrap_or(false) {
         return Err(Failure::Input(format!("{name}: OpenCV cannot open it as a video")));
@@ -161,7 +161,7 @@ fn read_video(
     let mut index = 0u64;
     let mut shown = std::time::Instant::now();
     while cap.read(&mut frame).map_err(|e| Failure::Run(format!("{name}: {}", e.message)))? {
-        if index % every.max(1) == 0 {
+        if index.is_multiple_of(every.max(1)) {
             take(format!("{name} frame {index}"), &frame)?;
         }
         if shown.elapsed().as_secs() >= 1 {

@@ -40,6 +40,8 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once per run: the size of its largest arguments costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// Validate a graph file without running it.

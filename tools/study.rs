@@ -558,7 +558,9 @@ impl Source {
         };
         let mut chunk = Vec::with_capacity(size);
         let send = |chunk: &mut Vec<Work>, last: bool| -> bool {
-            if chunk.len() < size && !(last && !chunk.is_empty()) {
+            // A full chunk goes, and the last one if it holds anything; else keep filling.
+            let goes = chunk.len() >= size || (last && !chunk.is_empty());
+            if !goes {
                 return true;
             }
             tx.send(Ok(std::mem::replace(chunk, Vec::with_capacity(size)))).is_ok()

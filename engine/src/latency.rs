@@ -8,6 +8,7 @@ pub struct Latency {
 
 /// When frames are done at a stage, from their capture: each frame counted once, and how
 /// many were done within their source's frame period (the share a live camera needs).
+#[derive(Default)]
 pub struct EndToEnd {
     pub latency: Latency,
     pub within_period: u64,
@@ -29,12 +30,6 @@ pub struct Settled {
     pub since_ns: u64,
     pub latency: Latency,
     pub within_period: u64,
-}
-
-impl Default for EndToEnd {
-    fn default() -> Self {
-        EndToEnd { latency: Latency::new(), within_period: 0, period_ns: 0, sum_ns: 0, last_seq: None, settled: None }
-    }
 }
 
 impl EndToEnd {

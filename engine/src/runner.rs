@@ -396,7 +396,6 @@ fn run_worker(
             let mut out = Outputs::new(&mut ports.outputs, c.stage, *header, t_in).timed(&mut c.end_to_end);
             worker.process(&Input { port: i, header, payload: msg.payload() }, &mut out)?;
             let (sent, port_sent) = (out.sent(), out.port_sent);
-            drop(out);
             let t_done = monotonic_ns();
             c.processed_in(t_done.saturating_sub(t_in));
             if i == 0 && ports.outputs.is_empty() {
@@ -432,7 +431,6 @@ fn run_worker(
     let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns()).timed(&mut c.end_to_end);
     worker.finish(&mut out)?;
     let (sent, port_sent) = (out.sent(), out.port_sent);
-    drop(out);
     c.status.sent += sent;
     c.count_sent(port_sent);
     if let Some(p) = &ports.progress {

@@ -335,7 +335,6 @@ mod tests {
         let mut out = Outputs::new(&mut ports, 3, later, 6_000).timed(&mut e2e);
         out.send_from(&held, NUMS, &Num(70)).unwrap();
         out.send(NUMS, &Num(80)).unwrap();
-        drop(out);
         let a = input.recv().expect("the held message");
         assert_eq!((a.header.seq, a.header.t_capture_ns), (7, 1_000));
         assert_eq!(a.header.hops()[0].t_in_ns, 2_000, "its hop starts when its input arrived");

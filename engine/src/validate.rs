@@ -412,24 +412,25 @@ impl<'a> Checker<'a> {
         for (key, value) in table {
             match key.get_ref().as_ref() {
                 "kind" => {}
-                "host" => match self.string(value, &format!("{stage}.host")) {
-                    Some(h) => match hosts.iter().position(|x| x.name == h) {
-                        Some(i) => host = i,
-                        None => {
-                            let names: Vec<&str> = hosts.iter().map(|x| x.name.as_str()).collect();
-                            let hint = did_you_mean(&h, names.iter().copied())
-                                .map(|s| format!("did you mean `{s}`? "))
-                                .unwrap_or_default();
-                            let declared = if hosts.iter().all(|x| x.name == crate::graph::LOCAL_HOST) {
-                                "the graph declares no [hosts.NAME]".to_string()
-                            } else {
-                                format!("hosts are {}", names.join(", "))
-                            };
-                            self.err(value.span().start, format!("{stage}.host is `{h}`: {hint}{declared}"));
+                "host" => {
+                    if let Some(h) = self.string(value, &format!("{stage}.host")) {
+                        match hosts.iter().position(|x| x.name == h) {
+                            Some(i) => host = i,
+                            None => {
+                                let names: Vec<&str> = hosts.iter().map(|x| x.name.as_str()).collect();
+                                let hint = did_you_mean(&h, names.iter().copied())
+                                    .map(|s| format!("did you mean `{s}`? "))
+                                    .unwrap_or_default();
+                                let declared = if hosts.iter().all(|x| x.name == crate::graph::LOCAL_HOST) {
+                                    "the graph declares no [hosts.NAME]".to_string()
+                                } else {
+                                    format!("hosts are {}", names.join(", "))
+                                };
+                                self.err(value.span().start, format!("{stage}.host is `{h}`: {hint}{declared}"));
+                            }
                         }
-                    },
-                    None => {}
-                },
+                    }
+                }
                 "inputs" => inputs = self.inputs(stage, &kind, value),
                 "restart" => match self.string(value, &format!("{stage}.restart")).as_deref() {
                     Some("never") => restart.mode = RestartMode::Never,

@@ -32,6 +32,9 @@ pub struct InPort {
     held_end: Option<Msg>,
 }
 
+// One per port, made once: its size costs nothing, and a Box would cost a pointer chase per
+// message.
+#[allow(clippy::large_enum_variant)]
 pub enum InLink {
     Ipc(ipc::In),
     Inproc(inproc::In),
@@ -43,6 +46,8 @@ pub enum Msg {
 }
 
 /// What a stage sleeps on between messages: rung by every producer after every send.
+// One per stage, made once: as for InLink.
+#[allow(clippy::large_enum_variant)]
 pub enum Bell {
     Ipc(ipc::Bell),
     Inproc(inproc::Bell),

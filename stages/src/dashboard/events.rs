@@ -88,9 +88,9 @@ pub fn frame(p: &super::Preview) -> Value {
 /// One server-sent event: its name, its id if it has one, and its data on one line.
 pub fn sse(out: &mut String, event: &str, id: Option<u64>, data: &Value) {
     use std::fmt::Write;
-    let _ = write!(out, "event: {event}\n");
+    let _ = writeln!(out, "event: {event}");
     if let Some(id) = id {
-        let _ = write!(out, "id: {id}\n");
+        let _ = writeln!(out, "id: {id}");
     }
     let _ = write!(out, "data: {data}\n\n");
 }

@@ -335,7 +335,6 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, c
 
 /// The clock's profile over lo..hi and its lowest minima refined: the winning fit and
 /// displacement, and the profile (its grid and costs).
-#[allow(clippy::type_complexity)]
 fn fit_clock<'a>(
     obs: &[Observation],
     quad: &'a QuadTrack,

@@ -174,7 +174,7 @@ impl Choices for Lightings {
 }
 
 enum Feed {
-    Synthetic(Sequence),
+    Synthetic(Box<Sequence>),
     Images { paths: Vec<PathBuf> },
     Video { cap: VideoCapture, live: bool },
 }
@@ -267,7 +267,7 @@ impl Capture {
                     look: p.look().map_err(|(_, e)| e)?,
                 };
                 let sequence = settings.build()?;
-                (Feed::Synthetic(sequence), settings.camera.width, settings.camera.height)
+                (Feed::Synthetic(Box::new(sequence)), settings.camera.width, settings.camera.height)
             }
             ("images", pattern) => {
                 let paths = images(pattern)?;

@@ -18,7 +18,7 @@ impl Default for Cdr {
 
 impl Cdr {
     fn align(&mut self, n: usize) {
-        while (self.buf.len() - HEADER.len()) % n != 0 {
+        while !(self.buf.len() - HEADER.len()).is_multiple_of(n) {
             self.buf.push(0);
         }
     }

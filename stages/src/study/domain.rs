@@ -130,6 +130,8 @@ fn sizes(s: &Training) -> Vec<usize> {
 /// The largest training set `pool` (indices into `x`, the session's poses) gives uniformly in
 /// `range`, if one of at least `min_samples` reaches `min_p`: the selection (indices into `x`)
 /// and what each size tried gave; else the last selection tried.
+// Called a few times per study: an error the size of a selection costs nothing.
+#[allow(clippy::result_large_err)]
 fn largest_set(
     x: &[[f64; 6]],
     pool: &[usize],

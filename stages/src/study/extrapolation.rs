@@ -83,8 +83,8 @@ pub struct Outside<'a> {
     pub u: f64,
 }
 
-/// The a per dimension under which `held` is most likely: each error e ~ N(0, (σ·(1 + a·u))²
-/// + σ_ref²), a ≥ 0, over a grid from 0 to 1000 per box width. Maximum likelihood rather
+/// The a per dimension under which `held` is most likely: each error
+/// e ~ N(0, (σ·(1 + a·u))² + σ_ref²), a ≥ 0, over a grid from 0 to 1000 per box width. Maximum likelihood rather
 /// than a quantile: a quantile of (needed − 1) / u is set by the one or two poses just past
 /// the box's face that the band misses, which ask for any growth at all (measured: a of
 /// 100–400 per width from 40 poses, bands 14× the errors).

@@ -104,7 +104,7 @@ pub fn record(script: &Script, video_s: f64, placement: &Placement, s: &Settings
     let mut tracks = vec![Vec::with_capacity(samples); markers.len()];
     let boards = placement.board_markers.len();
     for k in 0..samples {
-        let mut rng = Rng::new(s.seed ^ 0x6d6f_6361_70, k as u64);
+        let mut rng = Rng::new(s.seed ^ 0x6d_6f_63_61_70, k as u64);
         let (r, t) = script.pose_at(k as f64 / s.rate_hz - s.lead_s).expect("checked above");
         let cam_board = Isometry3::from_parts(
             Translation3::from(t),

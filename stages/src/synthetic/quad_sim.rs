@@ -188,7 +188,7 @@ impl QuadSim {
         for d in &mut self.drift {
             *d += step * rng.normal();
         }
-        if self.tick % POSITION_EVERY == 0 {
+        if self.tick.is_multiple_of(POSITION_EVERY) {
             let (ned, _) = self.hover.truth((t - e.delay_s).max(0.0));
             let dt = POSITION_EVERY as f64 / ATTITUDE_HZ as f64;
             let p: [f32; 3] = std::array::from_fn(|k| {

@@ -572,7 +572,7 @@ fn smooth(x: usize, y: usize) -> f32 {
 /// Lawn: noise at four scales plus thousands of thin blades, clipped hard. It is full of
 /// dark and light blobs meeting at corners, which is what makes a chessboard search slow.
 fn grass(w: usize, h: usize, seed: u64) -> opencv::Result<Vec<f32>> {
-    let mut rng = Rng::new(seed, 0x6772_6173_73);
+    let mut rng = Rng::new(seed, 0x67_72_61_73_73);
     let mut img = Mat::zeros(h as i32, w as i32, CV_32FC1)?.to_mat()?;
     for (scale, amp) in [(2usize, 60.0), (4, 50.0), (8, 40.0), (16, 30.0)] {
         let (sw, sh) = (w / scale + 2, h / scale + 2);

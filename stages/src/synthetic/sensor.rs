@@ -251,8 +251,8 @@ mod tests {
     }
 
     /// A disc of radius R spreads a vertical pixel step's gradient over the columns as its
-    /// area falls in them: column x holds (F(x + ½) − F(x − ½))/πR² of it, F(a) = a√(R² − a²)
-    /// + R²·asin(a/R) + πR²/2 the disc's area left of a. The gradient's variance against that
+    /// area falls in them: column x holds (F(x + ½) − F(x − ½))/πR² of it, with
+    /// F(a) = a√(R² − a²) + R²·asin(a/R) + πR²/2 the disc's area left of a. The gradient's variance against that
     /// sum, within 1.5 % over R = 1.5…4 (the kernel samples its rim 8×8 a pixel, 0.6 % off at
     /// most, and the levels round to integers).
     #[test]
@@ -286,7 +286,7 @@ mod tests {
     /// bytes come out with it, and lower qualities lose more.
     #[test]
     fn a_compressed_frame_is_its_jpeg_decoded() {
-        let scene = |x: usize, y: usize| if (x / 16 + y / 16) % 2 == 0 { 25.0 } else { 225.0 };
+        let scene = |x: usize, y: usize| if (x / 16 + y / 16).is_multiple_of(2) { 25.0 } else { 225.0 };
         let (lossless, s) = expose(&Look { noise: 2.0, ..Look::default() }, scene);
         assert!(s.jpeg().is_none());
         let mut last = 0.0;

@@ -137,7 +137,7 @@ pub fn calibrate(views: &[View], board: &Board, width: u32, height: u32, flags: 
         criteria,
     )
     .map_err(cv)?;
-    let at = |m: &Mat, i: i32| m.at::<f64>(i).map(|v| *v).map_err(cv);
+    let at = |m: &Mat, i: i32| m.at::<f64>(i).copied().map_err(cv);
     // OpenCV returns at least 5 coefficients, and more as the model asks.
     let n_dist = flags.lens.coefficients().min((dist.rows() * dist.cols()) as usize);
     let camera = Camera {

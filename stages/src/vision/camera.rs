@@ -86,7 +86,7 @@ impl Camera {
             dist: dist.to_vec(),
             readout_ms,
         };
-        if !(camera.fx > 0.0 && camera.fy > 0.0) || !k.iter().chain(dist).all(|v| v.is_finite()) {
+        if !(camera.fx > 0.0 && camera.fy > 0.0 && k.iter().chain(dist).all(|v| v.is_finite())) {
             return Err(format!("{name}: camera_matrix has focal lengths {} and {}: expected positive pixels, and finite numbers throughout", camera.fx, camera.fy));
         }
         Ok(camera)

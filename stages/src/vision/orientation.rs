@@ -117,7 +117,7 @@ pub fn canonicalise(corners: &mut Vector<Point2f>, board: &Board, grey: &Mat) ->
     // margin or the background beyond, whose neighbours along it do not step at all.
     let step = |a: (usize, usize), b: (usize, usize)| -> Option<f32> {
         let (va, vb) = (square(a.0, a.1)?, square(b.0, b.1)?);
-        let a_is_dark = ((a.0 + a.1) % 2 == 0) == dark_is_even;
+        let a_is_dark = (a.0 + a.1).is_multiple_of(2) == dark_is_even;
         Some(if a_is_dark { vb - va } else { va - vb })
     };
     let mut steps = heapless::Vec::<f32, { 4 * crate::messages::MAX_CORNERS + 8 }>::new();

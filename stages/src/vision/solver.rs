@@ -488,6 +488,6 @@ fn wrap_rad(a: f64) -> f64 {
 }
 
 fn vec3(m: &Mat) -> Result<[f64; 3], String> {
-    let v = |i: i32| m.at::<f64>(i).map(|x| *x).map_err(cv);
+    let v = |i: i32| m.at::<f64>(i).copied().map_err(cv);
     Ok([v(0)?, v(1)?, v(2)?])
 }
