@@ -275,11 +275,10 @@ pub fn main(a: Args) -> Result<(), Failure> {
         }
         let path = frames_dir.join(&name);
         match files {
-            Some("png")
-                if !opencv::imgcodecs::imwrite(&path, &grey, &Vector::new())
-                    .map_err(|e| Failure::Run(e.message))? =>
-            {
-                return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
+            Some("png") => {
+                if !opencv::imgcodecs::imwrite(&path, &grey, &Vector::new()).map_err(|e| Failure::Run(e.message))? {
+                    return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
+                }
             }
             Some(_) => std::fs::write(&path, seq.renderer.jpeg().unwrap_or_default())
                 .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?,

@@ -278,14 +278,14 @@ pub fn read(data: &[u8], mut each: impl FnMut(&Sample)) -> Result<Damage, String
         }
         let body = &data[pos + 3..end];
         match kind {
-            b'B' if body.len() >= 40
+            b'B' if body.len() >= 40 => {
                 // incompat_flags[0] bit 0: data appended at up to three offsets.
-                && body[8] & 1 != 0 =>
-            {
-                appended = (0..3)
-                    .map(|k| u64::from_le_bytes(body[16 + 8 * k..24 + 8 * k].try_into().unwrap()) as usize)
-                    .filter(|&o| o != 0)
-                    .collect();
+                if body[8] & 1 != 0 {
+                    appended = (0..3)
+                        .map(|k| u64::from_le_bytes(body[16 + 8 * k..24 + 8 * k].try_into().unwrap()) as usize)
+                        .filter(|&o| o != 0)
+                        .collect();
+                }
             }
             b'F' => {
                 if let Some((name, def)) = parse_definition(&String::from_utf8_lossy(body)) {
