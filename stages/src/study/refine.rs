@@ -289,35 +289,56 @@ pub fn refine(
 /// depend on the board's pose, which neighbouring frames share (a hand lingers). The usual
 /// (JᵀJ)⁻¹·σ² then claims the focal length several times better than it is (measured on
 /// hand-held sessions: 0.02 px claimed where ten sessions scattered by 0.09 px), and that
-/// error is a bias of every later session's range. So this is the sandwich A⁻¹·B·A⁻¹, A =
-/// JᵀJ, B the spread of Jᵀr summed over blocks of frames `block_s` long (as the error
-/// model's blocks), with the small-sample correction for few blocks. None if A is singular.
+/// error is a bias of every later session's range. So the blocks of frames `block_s` long
+/// (as the error model's) are the independent units, and this is their jackknife: each
+/// block left out in turn, the fit moved by one Gauss–Newton step, (A − J_gᵀJ_g)⁻¹·J_gᵀr_g,
+/// and the spread of those moves, (G − 1)/G·Σ(d − d̄)(d − d̄)ᵀ. It is the sandwich
+/// A⁻¹·B·A⁻¹ with each block's lever on the fit counted: a block that alone shows the board
+/// at some distance or tilt moves the focal length more when it is left out. Measured on
+/// ten 45 s hand-held sessions (seeds 2–4, 7–13): the focal length's error over its σ had an
+/// RMS of 1.55 with the sandwich, 1.31 with this; blocks of 4 or 8 s were no better (fewer
+/// blocks, a noisier spread). None if A is singular; the sandwich if a block cannot be left
+/// out (without it A is singular); with fewer than three blocks, the independent-residual
+/// covariance.
 fn covariance(j: &DMatrix<f64>, r: &[f64], frames: &[&Frame], block_s: f64) -> Option<DMatrix<f64>> {
-    let a_inv = (j.transpose() * j).try_inverse()?;
+    let a = j.transpose() * j;
+    let a_inv = a.clone().try_inverse()?;
     let p = j.ncols();
-    let t0 = frames.first().map_or(0.0, |f| f.t_s);
-    let (mut b, mut g, mut blocks, mut row, mut current) =
-        (DMatrix::<f64>::zeros(p, p), nalgebra::DVector::<f64>::zeros(p), 0usize, 0usize, None);
-    for f in frames {
-        let block = ((f.t_s - t0) / block_s.max(1e-9)).floor() as i64;
-        if current.is_some_and(|c| c != block) {
-            b += &g * g.transpose();
-            g.fill(0.0);
-            blocks += 1;
-        }
-        current = Some(block);
-        let n = 2 * f.image.len();
-        g += j.rows(row, n).transpose() * nalgebra::DVector::from_column_slice(&r[row..row + n]);
-        row += n;
-    }
-    b += &g * g.transpose();
-    blocks += 1;
-    if blocks < 3 {
-        // Too few blocks for their spread: the independent-residual covariance.
+    let blocks = block_rows(frames, block_s);
+    if blocks.len() < 3 {
         let dof = j.nrows().saturating_sub(p).max(1) as f64;
         return Some(a_inv * (r.iter().map(|v| v * v).sum::<f64>() / dof));
     }
-    Some(&a_inv * b * &a_inv * (blocks as f64 / (blocks - 1) as f64))
+    let g = blocks.len() as f64;
+    let (mut b, mut moves) = (DMatrix::<f64>::zeros(p, p), Vec::with_capacity(blocks.len()));
+    for rows in &blocks {
+        let jg = j.rows(rows.start, rows.len());
+        let score = jg.transpose() * nalgebra::DVector::from_column_slice(&r[rows.clone()]);
+        b += &score * score.transpose();
+        moves.push((&a - jg.transpose() * jg).try_inverse().map(|inv| inv * &score));
+    }
+    let Some(moves) = moves.into_iter().collect::<Option<Vec<_>>>() else {
+        return Some(&a_inv * b * &a_inv * (g / (g - 1.0)));
+    };
+    let mean = moves.iter().fold(nalgebra::DVector::<f64>::zeros(p), |m, d| m + d) / g;
+    let spread = moves.iter().fold(DMatrix::<f64>::zeros(p, p), |v, d| v + (d - &mean) * (d - &mean).transpose());
+    Some(spread * ((g - 1.0) / g))
+}
+
+/// The rows of `j` (two a corner, frame after frame) of each block of frames `block_s` long.
+fn block_rows(frames: &[&Frame], block_s: f64) -> Vec<std::ops::Range<usize>> {
+    let t0 = frames.first().map_or(0.0, |f| f.t_s);
+    let (mut blocks, mut row, mut current): (Vec<std::ops::Range<usize>>, usize, Option<i64>) = (Vec::new(), 0, None);
+    for f in frames {
+        let block = ((f.t_s - t0) / block_s.max(1e-9)).floor() as i64;
+        if current != Some(block) {
+            blocks.push(row..row);
+            current = Some(block);
+        }
+        row += 2 * f.image.len();
+        blocks.last_mut().expect("pushed above").end = row;
+    }
+    blocks
 }
 
 #[cfg(test)]
