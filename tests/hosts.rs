@@ -583,7 +583,7 @@ fn pki(dir: &Path, authorities: &[&str]) -> PathBuf {
 
 /// NAME.pem and NAME.key in `dir`: a certificate for common name `cn`, signed by `ca`.
 fn certificate(dir: &Path, ca: &str, name: &str, cn: &str) -> (PathBuf, PathBuf) {
-    // The README's recipe, as a user follows it.
+    // The recipe of docs/field-guide.md, as a user follows it.
     std::fs::write(dir.join("ext.cnf"), "basicConstraints=CA:FALSE\nextendedKeyUsage=serverAuth,clientAuth\n").unwrap();
     openssl(
         dir,

@@ -1,5 +1,5 @@
 //! `posewatch schema`: the JSON Schema of graph files, from every stage kind's parameter
-//! struct, for editors that check TOML as it is typed (see the README).
+//! struct, for editors that check TOML as it is typed (docs/graphs.md).
 
 use crate::Failure;
 

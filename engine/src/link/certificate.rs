@@ -24,7 +24,7 @@ pub fn check_certificate(ca: Pem, cert: Pem, key: Pem, host: &str) -> Result<(),
     let authority = ca_pem.parse_x509().map_err(|e| not_x509(ca.path, e))?;
     let c = cert_pem.parse_x509().map_err(|e| not_x509(cert.path, e))?;
     if c.version() != x509_parser::x509::X509Version::V3 {
-        return Err(format!("{}: an X.509 {} certificate, which TLS refuses: sign it with `-extfile ext.cnf` (basicConstraints=CA:FALSE, extendedKeyUsage=serverAuth,clientAuth), as README's recipe does", cert.path.display(), c.version()));
+        return Err(format!("{}: an X.509 {} certificate, which TLS refuses: sign it with `-extfile ext.cnf` (basicConstraints=CA:FALSE, extendedKeyUsage=serverAuth,clientAuth), as the recipe in docs/field-guide.md does", cert.path.display(), c.version()));
     }
     let name = c.subject().iter_common_name().next().and_then(|cn| cn.as_str().ok()).unwrap_or("");
     if name != host {
