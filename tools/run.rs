@@ -160,7 +160,7 @@ fn losses(graph: &Graph, summary: &RunSummary) -> Vec<String> {
 fn input_label(
     graph: &Graph,
     decl: &posewatch_engine::graph::StageDecl,
-    input: &posewatch_engine::graph::Input,
+    input: &posewatch_engine::graph::InputDecl,
 ) -> String {
     let from = &graph.stages[input.from_stage];
     format!(

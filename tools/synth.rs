@@ -389,7 +389,7 @@ fn look(a: &Args) -> Result<Look, Failure> {
 fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Result<(), Failure> {
     use posewatch_stages::flight::frames::format_pose;
     use posewatch_stages::maths::geometry::six;
-    use posewatch_stages::synthetic::quad_sim::{ErrorModel, QuadSim};
+    use posewatch_stages::synthetic::quad_sim::{DroneError, QuadSim};
     use posewatch_stages::synthetic::scene::Scene;
     let triple = |s: &str, what: &str| {
         posewatch_stages::synthetic::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")))
@@ -403,13 +403,13 @@ fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Resu
             return Err(Failure::Input(format!("{name} {v}: expected zero or more seconds")));
         }
     }
-    let error = ErrorModel {
+    let error = DroneError {
         noise_m: triple(&a.drone_noise_m, "--drone-noise-m")?,
         noise_deg: triple(&a.drone_noise_deg, "--drone-noise-deg")?,
         wander_s: a.drone_wander_s,
         delay_s: a.position_delay,
         attitude_delay_s: a.attitude_delay,
-        ..ErrorModel::exact(a.seed)
+        ..DroneError::exact(a.seed)
     };
     let path = |n: &str| a.out.join(n);
     let io = |n: &str| {

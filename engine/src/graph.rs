@@ -62,7 +62,7 @@ pub struct Restart {
 }
 
 #[derive(Debug, Clone)]
-pub struct Input {
+pub struct InputDecl {
     /// This stage's input port, by index into the kind's inputs.
     pub port: usize,
     pub from_stage: usize,
@@ -79,7 +79,7 @@ pub struct StageDecl {
     pub kind: KindSpec,
     pub params: Params,
     /// One per input port of the kind, in the kind's order.
-    pub inputs: Vec<Input>,
+    pub inputs: Vec<InputDecl>,
     pub restart: Restart,
     /// The host it runs on, by index into [`Graph::hosts`] (0 in a graph of one host).
     pub host: usize,

@@ -32,7 +32,7 @@ use toml::Spanned;
 
 use crate::diag::{did_you_mean, Diagnostic, SourceMap};
 use crate::graph::{
-    Graph, HostDecl, Input, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, TlsFiles, Transport,
+    Graph, HostDecl, InputDecl, Override, Queue, QueuePolicy, Restart, RestartMode, StageDecl, TlsFiles, Transport,
 };
 use crate::message::MAX_HOPS;
 use crate::params::{path_params, Fault, ParamFault, Params};
@@ -679,7 +679,7 @@ impl<'a> Checker<'a> {
                     self.err(at, format!("input `{stage}.{}` is connected twice", in_port.name));
                     continue;
                 }
-                inputs.push(Input {
+                inputs.push(InputDecl {
                     port: inp.port,
                     from_stage: src,
                     from_port: port_idx,

@@ -111,7 +111,7 @@ impl Egress {
     ) -> Result<Option<Egress>, String> {
         let Some(link) = part.link_index() else { return Ok(None) };
         let decl = &part.stages[link];
-        let on_lane = |input: &crate::graph::Input| Lane::of(part, input.from_stage, input.from_port) == lane;
+        let on_lane = |input: &crate::graph::InputDecl| Lane::of(part, input.from_stage, input.from_port) == lane;
         if !decl.inputs.iter().any(on_lane) {
             return Ok(None);
         }

@@ -11,7 +11,7 @@
 //!   the link publishes that port here, as the stage itself would;
 //! - one stage more, `link`, reads every port of this host that another host reads.
 
-use crate::graph::{Consumer, Graph, Input, Queue, QueuePolicy, Restart, RestartMode, StageDecl};
+use crate::graph::{Consumer, Graph, InputDecl, Queue, QueuePolicy, Restart, RestartMode, StageDecl};
 use crate::params::Params;
 use crate::spec::{KindSpec, PortSpec};
 
@@ -71,7 +71,7 @@ pub fn part(graph: &Graph, host: &str) -> Result<Graph, PartError> {
                 continue;
             }
             let link_hz = crossing_rate(graph, i, p, spec, &remote)?;
-            egress.push(Input {
+            egress.push(InputDecl {
                 port: ports.len(),
                 from_stage: i,
                 from_port: p,

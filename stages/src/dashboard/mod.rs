@@ -1,5 +1,5 @@
 //! The live dashboard: a web page the graph serves itself, for the person flying. The
-//! `dashboard` stage ([`crate::kinds::dashboard`]) puts what it receives on a [`Board`];
+//! `dashboard` stage ([`crate::kinds::dashboard`]) puts what it receives on a [`Blackboard`];
 //! the [`server`] reads the board from its own threads and streams it to browsers as
 //! server-sent events ([`events`]), with the page ([`PAGE`]) built into the binary.
 //!
@@ -94,18 +94,18 @@ impl State {
 }
 
 /// The state shared by the stage and the server's threads.
-pub struct Board {
+pub struct Blackboard {
     state: Mutex<State>,
     changed: Condvar,
 }
 
-impl Board {
-    pub fn new() -> Board {
+impl Blackboard {
+    pub fn new() -> Blackboard {
         let state = State { samples: VecDeque::with_capacity(HISTORY), ..Default::default() };
-        Board { state: Mutex::new(state), changed: Condvar::new() }
+        Blackboard { state: Mutex::new(state), changed: Condvar::new() }
     }
 
-    /// The state, for a change, after which [`Board::tell`] wakes the browsers' threads.
+    /// The state, for a change, after which [`Blackboard::tell`] wakes the browsers' threads.
     /// A thread that panicked holding the lock left whole values (every change is a copy),
     /// so the state is taken over rather than given up.
     pub fn lock(&self) -> MutexGuard<'_, State> {
@@ -150,8 +150,8 @@ impl Board {
     }
 }
 
-impl Default for Board {
+impl Default for Blackboard {
     fn default() -> Self {
-        Board::new()
+        Blackboard::new()
     }
 }

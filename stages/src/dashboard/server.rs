@@ -26,7 +26,7 @@ use posewatch_engine::health::HealthFeed;
 use serde_json::json;
 
 use super::access::{Access, Credentials};
-use super::{events, Board, Entry, Seen, PAGE};
+use super::{events, Blackboard, Entry, Seen, PAGE};
 
 /// Connections served at once, whatever they do; one more is closed unanswered. Each holds a
 /// thread for at most [`REQUEST_DEADLINE`] unless it is a stream.
@@ -54,7 +54,7 @@ pub struct Server {
 
 /// What every browser's thread needs.
 struct Shared {
-    board: Arc<Board>,
+    board: Arc<Blackboard>,
     names: Arc<[String]>,
     graph: String,
     access: Access,
@@ -68,7 +68,7 @@ impl Server {
     pub fn start(
         listen: &str,
         access: Access,
-        board: Arc<Board>,
+        board: Arc<Blackboard>,
         feed: HealthFeed,
         graph: String,
     ) -> Result<Server, String> {
@@ -97,7 +97,7 @@ impl Server {
         self.addr
     }
 
-    /// After [`Board::end`]: gives the browsers a moment to be told, then stops listening.
+    /// After [`Blackboard::end`]: gives the browsers a moment to be told, then stops listening.
     pub fn stop(&mut self) {
         let deadline = Instant::now() + END_GRACE;
         while self.clients.load(Ordering::SeqCst) > 0 && Instant::now() < deadline {
@@ -378,7 +378,7 @@ fn stream_events(stream: &mut TcpStream, shared: &Shared, after: u64) -> std::io
 }
 
 /// The preview as JPEG, made once per preview for every browser that asks.
-fn jpeg(board: &Board) -> Option<Vec<u8>> {
+fn jpeg(board: &Blackboard) -> Option<Vec<u8>> {
     let (version, w, h, channels, pixels) = {
         let s = board.lock();
         let p = &s.preview;

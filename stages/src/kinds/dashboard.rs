@@ -22,7 +22,7 @@ use serde_inline_default::serde_inline_default;
 
 use crate::dashboard::access::Access;
 use crate::dashboard::server::Server;
-use crate::dashboard::Board;
+use crate::dashboard::Blackboard;
 use crate::messages::{Corners, DeviationSample, DeviationStats, FrameMeta, SourceTag, MAX_CORNERS};
 
 pub const DEVIATIONS: In<DeviationSample> = In::new(0, "deviations");
@@ -53,7 +53,7 @@ pub struct DashboardParams {
 }
 
 pub struct Dashboard {
-    board: Arc<Board>,
+    board: Arc<Blackboard>,
     server: Server,
     preview: Previewer,
     /// Wall clock minus CLOCK_MONOTONIC, ms: a message's send time as a browser's clock has it.
@@ -93,7 +93,7 @@ impl StageKind for Dashboard {
     }
 
     fn build(ctx: &BuildContext, p: DashboardParams) -> Result<StageImpl, String> {
-        let board = Arc::new(Board::new());
+        let board = Arc::new(Blackboard::new());
         let listen: SocketAddr = p.listen.parse().map_err(|e| format!("listen `{}`: {e}", p.listen))?;
         let access = Access::new(listen, p.token_file.as_ref().map(|f| f.as_path()), &p.hosts)?;
         let token = access.token().map(|t| format!("?token={t}")).unwrap_or_default();
@@ -177,7 +177,7 @@ impl Previewer {
         Previewer { every_ns, next_ns: 0, width, small: Mat::default(), pending: None, made: 0 }
     }
 
-    fn frame(&mut self, meta: &FrameMeta, pixels: &[u8], board: &Board) -> Result<(), StageError> {
+    fn frame(&mut self, meta: &FrameMeta, pixels: &[u8], board: &Blackboard) -> Result<(), StageError> {
         let now = posewatch_engine::clock::monotonic_ns();
         if self.every_ns == 0 || now < self.next_ns {
             return Ok(());
@@ -223,7 +223,7 @@ impl Previewer {
         Ok(())
     }
 
-    fn corners(&mut self, c: &Corners, board: &Board) {
+    fn corners(&mut self, c: &Corners, board: &Blackboard) {
         let Some((tag, scale)) = self.pending else { return };
         if c.tag.index == tag.index {
             self.pending = None;
@@ -234,7 +234,7 @@ impl Previewer {
         }
     }
 
-    fn show(&mut self, tag: SourceTag, corners: Option<(&Corners, f32)>, board: &Board) {
+    fn show(&mut self, tag: SourceTag, corners: Option<(&Corners, f32)>, board: &Blackboard) {
         let Ok(bytes) = self.small.data_bytes() else { return };
         let mut s = board.lock();
         let p = &mut s.preview;

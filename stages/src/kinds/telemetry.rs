@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::messages::{MavPacket, QuadPose};
-use crate::synthetic::quad_sim::{ErrorModel, Hover, QuadSim};
+use crate::synthetic::quad_sim::{DroneError, Hover, QuadSim};
 use crate::telemetry::beacon::Beacon;
 use crate::telemetry::framing::{scan, Damage, Scan};
 use crate::telemetry::links::{Address, Link, Wake};
@@ -126,7 +126,7 @@ enum Feed {
 }
 
 /// The sim's error model from the stage's parameters, or the parameter at fault.
-fn sim_error(p: &TelemetryParams) -> Result<ErrorModel, (&'static str, String)> {
+fn sim_error(p: &TelemetryParams) -> Result<DroneError, (&'static str, String)> {
     let triple = |name: &'static str, text: &str| crate::synthetic::quad_sim::parse_triple(text).map_err(|e| (name, e));
     for (name, v) in [
         ("sim_drift", p.sim_drift),
@@ -138,7 +138,7 @@ fn sim_error(p: &TelemetryParams) -> Result<ErrorModel, (&'static str, String)> 
             return Err((name, format!("{v}: expected zero or more")));
         }
     }
-    Ok(ErrorModel {
+    Ok(DroneError {
         bias_m: triple("sim_bias_m", &p.sim_bias_m)?,
         noise_m: triple("sim_noise_m", &p.sim_noise_m)?,
         bias_deg: triple("sim_bias_deg", &p.sim_bias_deg)?,

@@ -10,9 +10,9 @@ use mavlink::MavHeader;
 
 use crate::maths::rng::Rng;
 
-/// The estimate's error model, per axis (north, east, down; roll, pitch, yaw).
+/// How the simulated drone's estimate errs, per axis (north, east, down; roll, pitch, yaw).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ErrorModel {
+pub struct DroneError {
     pub bias_m: [f64; 3],
     pub bias_deg: [f64; 3],
     /// Random-walk drift, m/√s: after t seconds its σ is this × √t.
@@ -30,10 +30,10 @@ pub struct ErrorModel {
     pub seed: u64,
 }
 
-impl ErrorModel {
+impl DroneError {
     /// The truth exactly: no bias, drift, noise or delay.
-    pub fn exact(seed: u64) -> ErrorModel {
-        ErrorModel {
+    pub fn exact(seed: u64) -> DroneError {
+        DroneError {
             bias_m: [0.0; 3],
             bias_deg: [0.0; 3],
             drift_m_per_sqrt_s: 0.0,
@@ -123,7 +123,7 @@ pub const ATTITUDE_HZ: u64 = 200;
 pub const POSITION_EVERY: u64 = 4;
 
 pub struct QuadSim {
-    error: ErrorModel,
+    error: DroneError,
     hover: Hover,
     /// The drift so far, and the tick it was last advanced to.
     drift: [f64; 3],
@@ -135,7 +135,7 @@ pub struct QuadSim {
 }
 
 impl QuadSim {
-    pub fn new(error: ErrorModel, hover: Hover) -> QuadSim {
+    pub fn new(error: DroneError, hover: Hover) -> QuadSim {
         QuadSim { error, hover, drift: [0.0; 3], wander: [None; 6], tick: 0, sequence: 0 }
     }
 

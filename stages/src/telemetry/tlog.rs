@@ -81,7 +81,7 @@ mod tests {
     /// carries on after the two whole ones.
     #[test]
     fn whole_records_stop_before_a_record_cut_off() {
-        let perfect = crate::synthetic::quad_sim::ErrorModel::exact(1);
+        let perfect = crate::synthetic::quad_sim::DroneError::exact(1);
         let mut sim = crate::synthetic::quad_sim::QuadSim::new(perfect, crate::synthetic::quad_sim::Hover::SWAYING);
         let mut log = Vec::new();
         let mut ends = Vec::new();
