@@ -16,11 +16,11 @@
 //!   other minima within its reach are named, and the band carries it.
 //! - **A clock held** (one host stamped both): the six pose unknowns only.
 
-use nalgebra::{DMatrix, DVector, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
 
 use crate::flight::comparison::{Hold, Observation, QuadTrack};
 use crate::flight::verdict::positive_autocorrelations;
-use crate::maths::least_squares::{jacobian, minimize, Problem};
+use crate::maths::least_squares::{block_sandwich, jacobian, minimize, Problem};
 use crate::maths::resample::quaternion_mean;
 
 /// The covariance of a flight's constant unknowns ([`Offset::cov`]): T_launch_camera's
@@ -459,19 +459,12 @@ fn fit_covariance(fit: &Fit, j: &DMatrix<f64>, r: &[f64]) -> Unknowns {
     let data = j.rows(0, 6 * n);
     let Some(a_inv) = (data.transpose() * data).try_inverse() else { return Unknowns::zeros() };
     let block = correlated_for(r, n).clamp(1, (n / MIN_BLOCKS).max(1));
-    let (mut b, mut blocks) = (DMatrix::<f64>::zeros(p, p), 0usize);
-    for first in (0..n).step_by(block) {
-        let rows = 6 * (block.min(n - first));
-        let g = data.rows(6 * first, rows).transpose() * DVector::from_column_slice(&r[6 * first..6 * first + rows]);
-        b += &g * g.transpose();
-        blocks += 1;
-    }
-    if blocks < 2 {
+    let blocks: Vec<std::ops::Range<usize>> =
+        (0..n).step_by(block).map(|first| 6 * first..6 * (first + block).min(n)).collect();
+    if blocks.len() < 2 {
         return Unknowns::zeros();
     }
-    // The usual small-sample correction of a sandwich over blocks.
-    b *= blocks as f64 / (blocks - 1) as f64;
-    let mut cov = &a_inv * b * &a_inv;
+    let mut cov = block_sandwich(data, r, &blocks, &a_inv);
     if !fit.hold_clock {
         // The lag's prior, as information added to what the data give: the data's alone can
         // exceed it where a hover cannot tell the lag, and the two together cannot.

@@ -81,3 +81,24 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Adapter<'_> {
         Some(jacobian(self.p, self.d.as_slice()))
     }
 }
+
+/// The covariance of a least-squares fit whose residuals are correlated within blocks of
+/// rows (and not across them): the sandwich A⁻¹·B·A⁻¹, with `a_inv` = (JᵀJ)⁻¹ and B the
+/// spread of J_gᵀr_g over the blocks, with the usual small-sample correction G/(G − 1).
+/// Right for any size and weighting of the residuals. At least two blocks.
+pub fn block_sandwich(
+    j: nalgebra::DMatrixView<f64>,
+    r: &[f64],
+    blocks: &[std::ops::Range<usize>],
+    a_inv: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let p = j.ncols();
+    let mut b = DMatrix::<f64>::zeros(p, p);
+    for rows in blocks {
+        let g = j.rows(rows.start, rows.len()).transpose() * DVector::from_column_slice(&r[rows.clone()]);
+        b += &g * g.transpose();
+    }
+    let g = blocks.len() as f64;
+    b *= g / (g - 1.0);
+    a_inv * b * a_inv
+}

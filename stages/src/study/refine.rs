@@ -11,7 +11,7 @@
 
 use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::maths::least_squares::{self, jacobian, minimize};
+use crate::maths::least_squares::{self, block_sandwich, jacobian, minimize};
 use crate::maths::resample::Regular;
 use crate::vision::camera::Camera;
 
@@ -310,16 +310,15 @@ fn covariance(j: &DMatrix<f64>, r: &[f64], frames: &[&Frame], block_s: f64) -> O
         return Some(a_inv * (r.iter().map(|v| v * v).sum::<f64>() / dof));
     }
     let g = blocks.len() as f64;
-    let (mut b, mut moves) = (DMatrix::<f64>::zeros(p, p), Vec::with_capacity(blocks.len()));
-    for rows in &blocks {
-        let jg = j.rows(rows.start, rows.len());
-        let score = jg.transpose() * nalgebra::DVector::from_column_slice(&r[rows.clone()]);
-        b += &score * score.transpose();
-        moves.push((&a - jg.transpose() * jg).try_inverse().map(|inv| inv * &score));
-    }
-    let Some(moves) = moves.into_iter().collect::<Option<Vec<_>>>() else {
-        return Some(&a_inv * b * &a_inv * (g / (g - 1.0)));
-    };
+    let moves: Option<Vec<_>> = blocks
+        .iter()
+        .map(|rows| {
+            let jg = j.rows(rows.start, rows.len());
+            let score = jg.transpose() * nalgebra::DVector::from_column_slice(&r[rows.clone()]);
+            (&a - jg.transpose() * jg).try_inverse().map(|inv| inv * score)
+        })
+        .collect();
+    let Some(moves) = moves else { return Some(block_sandwich(j.as_view(), r, &blocks, &a_inv)) };
     let mean = moves.iter().fold(nalgebra::DVector::<f64>::zeros(p), |m, d| m + d) / g;
     let spread = moves.iter().fold(DMatrix::<f64>::zeros(p, p), |v, d| v + (d - &mean) * (d - &mean).transpose());
     Some(spread * ((g - 1.0) / g))
