@@ -155,7 +155,7 @@ fn a_model_without_its_range_is_refused() {
 #[test]
 fn another_board_or_camera_is_refused() {
     let model = ErrorModel::load(&model_path()).unwrap();
-    let half = posewatch_stages::study::error_model::MeasuredWith {
+    let half = posewatch_stages::study::sample::MeasuredWith {
         square_m: model.measured_with.square_m / 2.0,
         ..model.measured_with.clone()
     };
@@ -164,7 +164,7 @@ fn another_board_or_camera_is_refused() {
         e.contains("error_model.json") && e.contains("board 4x5 of 0.1 m squares") && e.contains("--allow-other-board"),
         "{e}"
     );
-    let long = posewatch_stages::study::error_model::MeasuredWith {
+    let long = posewatch_stages::study::sample::MeasuredWith {
         fx: model.measured_with.fx * 1.1,
         fy: model.measured_with.fy * 1.1,
         ..model.measured_with.clone()

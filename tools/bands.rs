@@ -107,7 +107,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let bander = Bander::load(
         &a.model,
         2.0,
-        &posewatch_stages::study::error_model::MeasuredWith::of(&board, &camera),
+        &posewatch_stages::study::sample::MeasuredWith::of(&board, &camera),
         a.allow_other_board,
     )
     .map_err(Failure::Input)?;

@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
-use posewatch_stages::synthetic::render::{Look, Tweaks};
+use posewatch_stages::synthetic::look::{Look, Tweaks};
 use posewatch_stages::synthetic::sequence::{visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
 use posewatch_stages::vision::board::Board;

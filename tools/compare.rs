@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use posewatch_engine::graph::Override;
-use posewatch_stages::flight::comparison::Hold;
+use posewatch_stages::flight::track::Hold;
 
 use crate::pose::BoardArgs;
 use crate::run::{absolute, run_inline, toml_str};
@@ -131,7 +131,7 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
     let bander = posewatch_stages::study::error_model::Bander::load(
         &a.model,
         2.0,
-        &posewatch_stages::study::error_model::MeasuredWith::of(&board, &camera),
+        &posewatch_stages::study::sample::MeasuredWith::of(&board, &camera),
         a.allow_other_board,
     )
     .map_err(Failure::Input)?;

@@ -14,12 +14,12 @@ use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 use posewatch_stages::maths::geometry::{euler_from_matrix, six};
 use posewatch_stages::maths::resample::Regular;
-use posewatch_stages::study::error_model::MeasuredWith;
 use posewatch_stages::study::mocap::{rigid_body, Nexus};
-use posewatch_stages::study::model::{self, Fitted, NetworkSize, Sample};
+use posewatch_stages::study::model::{self, Fitted, NetworkSize};
 use posewatch_stages::study::motion;
 use posewatch_stages::study::reference::{body_noise, marker_sigma, reference_cov};
 use posewatch_stages::study::refine::{self, Estimate, Frame, Refined};
+use posewatch_stages::study::sample::{MeasuredWith, Sample, Training};
 use posewatch_stages::study::stats::{summarise, Summary};
 use posewatch_stages::study::{handeye, sync};
 use posewatch_stages::vision::board::Board;
@@ -74,7 +74,7 @@ pub struct Config {
     #[serde(default = "default_resample")]
     pub resample: String,
     #[serde(default)]
-    pub training: model::Training,
+    pub training: Training,
     #[serde(default)]
     pub networks: NetworksConfig,
     /// The camera's poses smoothed at this lag, seconds, before their errors are measured

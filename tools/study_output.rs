@@ -12,6 +12,7 @@ use posewatch_stages::study::error_model::{self, ErrorModel, IntrinsicsSigma, Mo
 use posewatch_stages::study::extrapolation::Method;
 use posewatch_stages::study::model::{Fitted, Trained};
 use posewatch_stages::study::roles::Role;
+use posewatch_stages::study::sample;
 use serde_json::{json, Value};
 
 use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
@@ -74,7 +75,7 @@ fn training_json(o: &Outcome) -> Value {
         "tried": d.tried.iter().map(|(n, p)| json!({ "samples": n, "lowest_p": num(*p) })).collect::<Vec<_>>(),
         "box": {
             "min": d.range.min, "max": d.range.max, "session_min": d.session.min, "session_max": d.session.max,
-            "cut": d.cuts.iter().map(|c| json!({ "dimension": error_model::INPUTS[c.dim], "session": [c.session.0, c.session.1], "kept": [c.kept.0, c.kept.1] })).collect::<Vec<_>>(),
+            "cut": d.cuts.iter().map(|c| json!({ "dimension": sample::INPUTS[c.dim], "session": [c.session.0, c.session.1], "kept": [c.kept.0, c.kept.1] })).collect::<Vec<_>>(),
             "poses_outside": d.outside, "poses": d.poses, "search_steps": d.steps,
             "note": "the training set is uniform (χ² p ≥ min_p per dimension) in this box; where none spans the session's range, the box is the largest that holds one, and poses outside it get the model's extrapolated band",
         },
@@ -138,7 +139,7 @@ pub fn model_lines(f: &Fitted) -> Vec<String> {
             .map(|c| {
                 format!(
                     "{} to {:.3}…{:.3} (of {:.3}…{:.3})",
-                    error_model::INPUTS[c.dim],
+                    sample::INPUTS[c.dim],
                     c.kept.0,
                     c.kept.1,
                     c.session.0,
@@ -277,8 +278,8 @@ fn error_model(o: &Outcome) -> ErrorModel {
     ErrorModel {
         format: error_model::FORMAT.into(),
         version: error_model::VERSION,
-        inputs: error_model::INPUTS.map(String::from),
-        measured_with: posewatch_stages::study::error_model::MeasuredWith::of(&o.study.board, &o.refined_camera),
+        inputs: sample::INPUTS.map(String::from),
+        measured_with: posewatch_stages::study::sample::MeasuredWith::of(&o.study.board, &o.refined_camera),
         training_range: f.range.clone(),
         extrapolation: f.extrapolation.clone(),
         position: Model {

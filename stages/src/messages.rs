@@ -3,7 +3,6 @@
 //! which is a [`FrameMeta`] followed by the pixels.
 
 use bytemuck::{Pod, Zeroable};
-use posewatch_engine::spec::Message;
 
 /// The largest board posewatch handles, in inner corners (a 20 × 20 board).
 pub const MAX_CORNERS: usize = 400;
@@ -284,58 +283,4 @@ pub struct DeviationSample {
     /// offsets); `concluded`: the final estimate's, sent for every pose as the run ends.
     pub revision: u32,
     pub concluded: u32,
-}
-
-// Each type's name, as graph errors and the schema say it; the Rust type is the identity.
-
-impl Message for FrameMeta {
-    const NAME: &'static str = "frame";
-    /// A frame is its FrameMeta, then its pixels.
-    const VARIABLE: bool = true;
-    /// To another host as JPEG, when a graph asks for frames to cross (`link_hz`).
-    fn link_codec() -> Option<Box<dyn posewatch_engine::link::codec::Codec>> {
-        Some(Box::<crate::vision::frame_link::JpegFrames>::default())
-    }
-}
-
-impl posewatch_engine::link::codec::Codec for crate::vision::frame_link::JpegFrames {
-    fn encode(&mut self, payload: &[u8], out: &mut Vec<u8>) -> Result<(), String> {
-        self.to_wire(payload, out)
-    }
-
-    fn decoded_len(&mut self, wire: &[u8]) -> Result<usize, String> {
-        self.wire_len(wire)
-    }
-
-    fn decode(&mut self, wire: &[u8], payload: &mut [u8]) -> Result<(), String> {
-        self.from_wire(wire, payload)
-    }
-}
-
-impl Message for Corners {
-    const NAME: &'static str = "corners";
-}
-
-impl Message for Pose {
-    const NAME: &'static str = "pose";
-}
-
-impl Message for MavPacket {
-    const NAME: &'static str = "mavlink";
-}
-
-impl Message for QuadPose {
-    const NAME: &'static str = "quad-pose";
-}
-
-impl Message for Banded {
-    const NAME: &'static str = "banded-pose";
-}
-
-impl Message for DeviationStats {
-    const NAME: &'static str = "deviation-stats";
-}
-
-impl Message for DeviationSample {
-    const NAME: &'static str = "deviation";
 }

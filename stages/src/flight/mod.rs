@@ -3,7 +3,8 @@
 //!
 //! - [`frames`]: the board mount, the drone's body pose from MAVLink, the pose text form;
 //! - [`offsets`]: the camera's pose in the launch frame and the clocks;
-//! - [`comparison`]: the drone's track, and each sample's deviation with its band;
+//! - [`track`]: the drone's samples as they arrived, read at any time, and the camera's poses;
+//! - [`comparison`]: each sample's deviation with its band;
 //! - [`posts`]: several camera posts' deviations fused instant by instant into one better camera;
 //! - [`verdict`]: the drone's own σ once the camera's share is taken out, with its interval;
 //! - [`store`]: append-only arrays in mapped files, so that a long flight is kept on disk.
@@ -13,4 +14,5 @@ pub mod frames;
 pub mod offsets;
 pub mod posts;
 pub mod store;
+pub mod track;
 pub mod verdict;

@@ -18,7 +18,7 @@
 
 use nalgebra::{DMatrix, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
 
-use crate::flight::comparison::{Hold, Observation, QuadTrack};
+use crate::flight::track::{Hold, Observation, QuadTrack};
 use crate::flight::verdict::positive_autocorrelations;
 use crate::maths::least_squares::{block_sandwich, jacobian, minimize, Problem};
 use crate::maths::resample::quaternion_mean;
@@ -478,7 +478,7 @@ fn fit_covariance(fit: &Fit, j: &DMatrix<f64>, r: &[f64]) -> Unknowns {
 
 /// ∂residuals/∂unknowns at the solution `d`, for the covariance and the profile: the six of
 /// the camera's pose numerically; the clock's and the lag's from the motion the camera saw
-/// about each pose (its board's velocity and turn, [`crate::flight::comparison::Motion`]):
+/// about each pose (its board's velocity and turn, [`crate::flight::track::Motion`]):
 /// what an error in the clock does is move the drone's pose along its true motion. The
 /// drone's own track differenced would mostly be its noise, and claim the clock known ten
 /// times better than it is.
@@ -521,8 +521,9 @@ fn correlated_for(r: &[f64], n: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::flight::comparison::{deviation, with_motion, Running};
+    use crate::flight::comparison::{deviation, Running};
     use crate::flight::frames::body_pose;
+    use crate::flight::track::with_motion;
     use crate::maths::geometry::pose;
     use nalgebra::Matrix6;
 

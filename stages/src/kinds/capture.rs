@@ -18,7 +18,7 @@ use serde_inline_default::serde_inline_default;
 
 use crate::flight::frames::parse_pose;
 use crate::messages::{FrameMeta, SourceTag};
-use crate::synthetic::render::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
+use crate::synthetic::look::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use crate::synthetic::sequence::{check_shutter, Sequence, Settings};
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use crate::synthetic::usb::{Delivery, Fate};
@@ -38,7 +38,7 @@ pub struct CaptureParams {
     pub source: String,
     /// realtime: at the source's frame rate; fast: as fast as downstream takes them
     #[serde(default)]
-    pub pacing: OneOf<super::Pacings>,
+    pub pacing: OneOf<super::params::Pacings>,
     /// CSV `source,t_unix_s`: each frame's capture time on the host clock, row by row (a recorded video's frames, for comparison with a tlog)
     #[serde(default)]
     pub frame_times: Option<FilePath>,
@@ -211,7 +211,7 @@ impl StageKind for Capture {
     fn check(p: &CaptureParams) -> Result<(), (&'static str, String)> {
         match p.source.as_str() {
             "synthetic" => {
-                super::check_board(&p.board, p.square, false)?;
+                super::params::check_board(&p.board, p.square, false)?;
                 let look = p.look()?;
                 check_shutter(look.exposure_ms, look.readout_ms, p.fps).map_err(|(name, e)| {
                     // A preset's shutter that does not fit this frame rate is the look's fault.

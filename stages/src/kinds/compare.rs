@@ -44,10 +44,11 @@ use serde_json::json;
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::flight::comparison::{deviation, error_cov, Deviation, Hold, Motion, Observation, QuadTrack, Running};
+use crate::flight::comparison::{deviation, error_cov, Deviation, Running};
 use crate::flight::frames::{format_pose, parse_pose};
 use crate::flight::offsets::{estimate, Clock, Offset};
 use crate::flight::store::Store;
+use crate::flight::track::{Hold, Motion, Observation, QuadTrack};
 use crate::flight::verdict::{effective_samples, Verdict};
 use crate::maths::geometry::six;
 use crate::messages::{Banded, DeviationSample, DeviationStats, QuadPose, SourceTag, FRESH_ATTITUDE, FRESH_POSITION};

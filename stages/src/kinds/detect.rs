@@ -70,7 +70,7 @@ impl StageKind for Detect {
 
     fn check(p: &DetectParams) -> Result<(), (&'static str, String)> {
         // The square size does not matter for finding corners.
-        super::check_board(&p.board, 1.0, p.allow_symmetric)
+        super::params::check_board(&p.board, 1.0, p.allow_symmetric)
     }
 
     fn build(_: &BuildContext, p: DetectParams) -> Result<StageImpl, String> {

@@ -12,8 +12,9 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::messages::{Banded, Pose};
-use crate::study::error_model::{inputs, Bander, MeasuredWith};
+use crate::study::error_model::{inputs, Bander};
 use crate::study::motion::Track;
+use crate::study::sample::MeasuredWith;
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 

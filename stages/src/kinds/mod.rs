@@ -7,7 +7,8 @@
 //! Sinks: [`record`] (camera poses), [`quad_record`] (the drone's poses), [`tlog`] (MAVLink),
 //! [`mcap`] (compared poses as ROS 2 messages). Viewers: [`dashboard`] (the run in a browser).
 //!
-//! A new kind is a file here and one line in [`registry`].
+//! Shared by several kinds: [`params`] (a board, pacing) and [`ports`] (the messages as the
+//! engine carries them). A new kind is a file here and one line in [`registry`].
 
 pub mod capture;
 pub mod compare;
@@ -16,17 +17,16 @@ pub mod detect;
 pub mod error_model;
 pub mod mcap;
 pub mod mcap_frames;
+pub mod params;
+pub mod ports;
 pub mod pose;
 pub mod quad_record;
 pub mod record;
 pub mod telemetry;
 pub mod tlog;
 
-use posewatch_engine::params::Choices;
 use posewatch_engine::spec::KindSpec;
 use posewatch_engine::Registry;
-
-use crate::vision::board::Board;
 
 /// Every stage kind posewatch knows, for graph validation and for building stages.
 pub fn registry() -> Registry {
@@ -44,23 +44,4 @@ pub fn registry() -> Registry {
         KindSpec::of::<mcap_frames::McapFrames>(),
         KindSpec::of::<dashboard::Dashboard>(),
     ])
-}
-
-/// The check of a kind that takes a board: it must parse, so `posewatch check` refuses a
-/// symmetric one; the fault is the square's if the square is what is wrong.
-fn check_board(board: &str, square: f64, allow_symmetric: bool) -> Result<(), (&'static str, String)> {
-    Board::parse(board, square, allow_symmetric).map(|_| ()).map_err(|e| {
-        if e.starts_with("square") {
-            ("square", e)
-        } else {
-            ("board", e)
-        }
-    })
-}
-
-/// How a recorded source (a video, image files, a tlog) is paced: at its own rate, or as fast
-/// as downstream takes it.
-pub struct Pacings;
-impl Choices for Pacings {
-    const NAMES: &'static [&'static str] = &["realtime", "fast"];
 }

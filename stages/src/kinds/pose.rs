@@ -84,7 +84,7 @@ impl StageKind for PoseStage {
     type Params = PoseParams;
 
     fn check(p: &PoseParams) -> Result<(), (&'static str, String)> {
-        super::check_board(&p.board, p.square, p.allow_symmetric)?;
+        super::params::check_board(&p.board, p.square, p.allow_symmetric)?;
         // 0 is "off"; anything else must be a lag the smoother takes, found before the run.
         if p.smooth_s != 0.0 {
             check_lag(p.smooth_s).map_err(|e| ("smooth_s", e))?;

@@ -76,7 +76,7 @@ pub struct TelemetryParams {
     pub sim_rocking_deg: f64,
     /// a tlog at its recorded pace, or as fast as downstream takes it
     #[serde(default)]
-    pub pacing: OneOf<super::Pacings>,
+    pub pacing: OneOf<super::params::Pacings>,
     /// the MAVLink system id whose pose messages are the drone's (0: the first heard sending one); others are counted and left out
     #[serde(default)]
     pub sysid: u8,

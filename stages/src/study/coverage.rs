@@ -3,7 +3,7 @@
 //! error measured against motion capture holds the reference's noise too, so each of these
 //! reads e against N(0, σ² + σ_ref²): σ is the camera's part alone.
 
-use super::model::Sample;
+use super::sample::Sample;
 
 /// The share of a normal variable within ±2σ: erf(√2).
 pub const TWO_SIGMA_SHARE: f64 = 0.954_499_736_103_642;

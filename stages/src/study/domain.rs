@@ -16,7 +16,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::model::Training;
+use super::sample::{Training, INPUTS};
 use super::selection::{self, Selection};
 
 /// A box of pose space: the lowest and highest of each dimension (x, y, z in m; roll, pitch,
@@ -273,7 +273,7 @@ pub fn uniform_domain(x: &[[f64; 6]], pool: &[usize], s: &Training) -> Result<Do
         format!(
             "no uniform training set{what}: with {} samples the χ² p of {} is {p:.3}, below min_p = {} ({}); the session lacks poses there: move the board through that range more evenly, record longer, or lower training.min_p",
             sel.train.len(),
-            crate::study::error_model::INPUTS[d],
+            INPUTS[d],
             s.min_p,
             sel.describe_bins(d)
         )

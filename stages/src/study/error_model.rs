@@ -25,18 +25,13 @@ use crate::messages::{Banded, Pose};
 use crate::study::extrapolation::Extrapolation;
 use crate::study::motion::{Motion, Track};
 use crate::study::rbf::Network;
-use crate::vision::board::Board;
-use crate::vision::camera::Camera;
+use crate::study::sample::MeasuredWith;
 
 pub const FORMAT: &str = "posewatch-error-model";
 pub const VERSION: u32 = 4;
 /// The oldest version this posewatch reads: version 3 is version 4 without `motion`, a model
 /// of the pose alone.
 pub const OLDEST_VERSION: u32 = 3;
-pub const INPUTS: [&str; 6] = ["cam_tx_m", "cam_ty_m", "cam_tz_m", "cam_roll_deg", "cam_pitch_deg", "cam_yaw_deg"];
-/// The largest relative difference in focal length between the study's camera and the one a
-/// model is applied with before the model refuses.
-pub const FOCAL_TOLERANCE: f64 = 0.05;
 
 pub use super::domain::Range;
 
@@ -44,64 +39,6 @@ pub use super::domain::Range;
 pub struct Model {
     pub outputs: [String; 3],
     pub network: Network,
-}
-
-/// What the model was measured with: a model of one board and camera says nothing of another
-/// (a board half the size at the same distance has about twice the error).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MeasuredWith {
-    pub board_cols: u32,
-    pub board_rows: u32,
-    pub square_m: f64,
-    pub image_width: u32,
-    pub image_height: u32,
-    pub fx: f64,
-    pub fy: f64,
-}
-
-impl MeasuredWith {
-    /// The board and camera of a pipeline, as an error model records its own.
-    pub fn of(board: &Board, camera: &Camera) -> MeasuredWith {
-        MeasuredWith {
-            board_cols: board.cols,
-            board_rows: board.rows,
-            square_m: board.square_m,
-            image_width: camera.width,
-            image_height: camera.height,
-            fx: camera.fx,
-            fy: camera.fy,
-        }
-    }
-
-    /// None if `other` is what the model was measured with; otherwise what differs.
-    pub fn differs(&self, other: &MeasuredWith) -> Option<String> {
-        let mut d = Vec::new();
-        if (self.board_cols, self.board_rows) != (other.board_cols, other.board_rows)
-            || (self.square_m - other.square_m).abs() > 1e-6 * self.square_m
-        {
-            d.push(format!(
-                "board {}x{} of {} m squares, not {}x{} of {} m",
-                self.board_cols, self.board_rows, self.square_m, other.board_cols, other.board_rows, other.square_m
-            ));
-        }
-        if (self.image_width, self.image_height) != (other.image_width, other.image_height) {
-            d.push(format!(
-                "images {}×{}, not {}×{}",
-                self.image_width, self.image_height, other.image_width, other.image_height
-            ));
-        }
-        if (other.fx / self.fx - 1.0).abs() > FOCAL_TOLERANCE || (other.fy / self.fy - 1.0).abs() > FOCAL_TOLERANCE {
-            d.push(format!(
-                "focal length {:.1}/{:.1} px, not {:.1}/{:.1} (more than {:.0} % apart)",
-                self.fx,
-                self.fy,
-                other.fx,
-                other.fy,
-                FOCAL_TOLERANCE * 100.0
-            ));
-        }
-        (!d.is_empty()).then(|| d.join("; "))
-    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

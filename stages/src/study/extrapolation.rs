@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::coverage::Judged;
 use super::domain::Range;
-use super::model::Sample;
+use super::sample::Sample;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -16,6 +16,7 @@ pub mod rbf;
 pub mod reference;
 pub mod refine;
 pub mod roles;
+pub mod sample;
 pub mod selection;
 pub mod stats;
 pub mod sync;

@@ -29,20 +29,7 @@ use super::roles::{self, Role, Roles};
 use super::stats::quantile_of_sorted;
 use crate::study::error_model::sigma_of;
 use crate::study::rbf::{self, Network};
-
-/// One frame of the study: the camera's pose (the networks' inputs), its error against the
-/// reference, the pose's own σ and the reference's σ, each x, y, z (m), roll, pitch, yaw (deg).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
-    pub t_s: f64,
-    pub x: [f64; 6],
-    pub err: [f64; 6],
-    pub pose_sigma: [f64; 6],
-    pub ref_sigma: [f64; 6],
-    /// The board's image speed (px/s) from the pose before ([`crate::study::motion`]); None
-    /// for the first pose after a gap.
-    pub speed_px_s: Option<f64>,
-}
+use crate::study::sample::{Sample, Training};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NetworkSize {
@@ -53,44 +40,6 @@ pub struct NetworkSize {
 /// The seed's sizes (§4.3): position 0.8 / 85, orientation 0.9 / 60.
 pub const SEED_SIZES: [NetworkSize; 2] =
     [NetworkSize { spread: 0.8, neurons: 85 }, NetworkSize { spread: 0.9, neurons: 60 }];
-
-/// The training set and the split, as a study file's `[training]` table gives them.
-#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Training {
-    /// Training samples (the seed: 300); fewer, down to `min_samples`, if a set that many
-    /// cannot be uniform.
-    pub samples: usize,
-    pub min_samples: usize,
-    /// Bins per dimension of the χ² uniformity check, and the p it must reach.
-    pub bins: usize,
-    pub min_p: f64,
-    pub seed: u64,
-    /// The frames are split into blocks of this many seconds, dealt to training, validation
-    /// and test three, one and one of five.
-    pub block_s: f64,
-    /// Refuse a session whose whole range holds no uniform set, rather than train in the
-    /// largest box that does (the seed's rule, and this study's before boxes).
-    pub strict: bool,
-    /// Widen each pose's σ with the board's image speed where the training blocks show the
-    /// error growing with it ([`crate::study::motion`]); false: a model of the pose alone.
-    pub motion: bool,
-}
-
-impl Default for Training {
-    fn default() -> Self {
-        Training {
-            samples: 300,
-            min_samples: 100,
-            bins: 10,
-            min_p: 0.45,
-            seed: 1,
-            block_s: 2.0,
-            strict: false,
-            motion: true,
-        }
-    }
-}
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {

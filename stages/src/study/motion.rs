@@ -20,8 +20,8 @@
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
-use super::error_model::MeasuredWith;
-use super::model::Sample;
+use super::sample::MeasuredWith;
+use super::sample::Sample;
 use super::stats::quantile_of_sorted;
 use crate::maths::geometry::pose;
 

@@ -3,6 +3,7 @@
 //! `posewatch synth` use it; nothing the pipeline measures with depends on it.
 //!
 //! - [`trajectory`]: what each frame shows (the board's exact pose, absences, occlusions);
+//! - [`look`]: how a picture looks apart from its geometry (background, light, lens, encoder);
 //! - [`render`]: how it looks through a camera model, lens distortion included;
 //! - [`sensor`]: what its lens, sensor and encoder make of the light (noise, defocus, JPEG);
 //! - [`sequence`]: the two together, as `capture`'s synthetic source and `posewatch synth` use them;
@@ -13,6 +14,7 @@
 //! - [`usb`]: which frames a USB camera delivers, and when the host stamps them.
 
 pub mod avi;
+pub mod look;
 pub mod mocap;
 pub mod quad_sim;
 pub mod render;

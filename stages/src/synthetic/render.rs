@@ -2,7 +2,7 @@
 //! every pixel is the average of supersampled rays, each traced back through the inverse of
 //! the distortion (OpenCV's `undistortPoints`, once, at start-up) to the board plane. The
 //! poses it renders are exact, so what the pipeline measures can be checked against them.
-//! The rest of the picture (background, lighting, occluders) is the [`Look`]; what the
+//! The rest of the picture (background, lighting, occluders) is the [`crate::synthetic::look::Look`]; what the
 //! camera's lens, sensor and encoder make of the light is [`crate::synthetic::sensor`].
 //!
 //! A camera sees a moving board over its exposure, and a rolling shutter reads its rows out one
@@ -18,6 +18,7 @@ use opencv::imgproc;
 use opencv::prelude::*;
 
 use crate::maths::rng::Rng;
+use crate::synthetic::look::{Look, BACKGROUNDS, LIGHTINGS};
 use crate::synthetic::sensor::Sensor;
 use crate::synthetic::trajectory::Shot;
 use crate::vision::board::Board;
@@ -25,119 +26,6 @@ use crate::vision::camera::Camera;
 
 /// The white border around the squares, in squares: detectors need one.
 const MARGIN_SQUARES: f64 = 0.8;
-
-pub const BACKGROUNDS: &[&str] = &["smooth", "grass", "clutter"];
-pub const LIGHTINGS: &[&str] = &["even", "dim", "low-contrast", "uneven", "sun"];
-
-/// How the picture looks, apart from the board's geometry.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Look {
-    /// `smooth` (gentle shading), `grass` (fine high-contrast texture, the classic detector's
-    /// worst case) or `clutter` (blurred boxes, like a lab or a street).
-    pub background: String,
-    /// `even`, `dim`, `low-contrast`, `uneven` (a strong brightness gradient across the view)
-    /// or `sun` (outdoors: a hard shadow edge and a glare across the board, and an auto
-    /// exposure lagging behind a sky that clouds over and clears; see [`Sun`]).
-    pub lighting: String,
-    /// σ of a Gaussian blur, pixels (0: none): defocus or motion.
-    pub blur_px: f64,
-    /// σ of additive sensor noise, grey levels.
-    pub noise: f32,
-    pub seed: u64,
-    /// How long each row integrates light, milliseconds (0: an instant).
-    pub exposure_ms: f64,
-    /// How long the rows take to be read out, first to last, milliseconds (0: a global shutter).
-    pub readout_ms: f64,
-    /// The sensor's analogue gain: how noisy its photon count is (0: no shot noise). See
-    /// [`crate::synthetic::sensor`].
-    pub gain: f64,
-    /// The lens's fall-off of light at the image's corners (0: none; 0.3: 30 % darker).
-    pub vignetting: f64,
-    /// Radius of the lens's circle of confusion, pixels (0: in focus).
-    pub defocus_px: f64,
-    /// JPEG quality of the frames as the camera sends them, 1 to 100 (0: lossless).
-    pub jpeg_quality: u8,
-}
-
-/// The looks a user picks by name (`--look`): `clean`, the lossless world of every earlier
-/// figure, and `field`, a 640×480 USB webcam on a post in daylight: 8 ms exposure, a 25 ms
-/// rolling-shutter readout, gain 4, a lens a little soft and darker at its corners, MJPEG at
-/// quality 75.
-pub const LOOKS: &[&str] = &["clean", "field"];
-
-impl Look {
-    pub fn preset(name: &str) -> Result<Look, String> {
-        match name {
-            "clean" => Ok(Look::default()),
-            "field" => Ok(Look {
-                noise: 1.5,
-                exposure_ms: 8.0,
-                readout_ms: 25.0,
-                gain: 4.0,
-                vignetting: 0.35,
-                defocus_px: 0.8,
-                jpeg_quality: 75,
-                ..Look::default()
-            }),
-            other => Err(format!("look `{other}`: expected one of {}", LOOKS.join(", "))),
-        }
-    }
-
-    /// The preset `name` with what the user set in `t` in place of its values.
-    /// Refused with the name of what is wrong (`look`, or a setting as a config names it).
-    pub fn tuned(name: &str, t: &Tweaks) -> Result<Look, (&'static str, String)> {
-        let p = Look::preset(name).map_err(|e| ("look", e))?;
-        let quality = match t.jpeg_quality {
-            Some(q) => {
-                crate::synthetic::sensor::check_quality(q)?;
-                q as u8
-            }
-            None => p.jpeg_quality,
-        };
-        Ok(Look {
-            blur_px: t.blur_px.unwrap_or(p.blur_px),
-            noise: t.noise.map_or(p.noise, |v| v as f32),
-            exposure_ms: t.exposure_ms.unwrap_or(p.exposure_ms),
-            readout_ms: t.readout_ms.unwrap_or(p.readout_ms),
-            gain: t.gain.unwrap_or(p.gain),
-            vignetting: t.vignetting.unwrap_or(p.vignetting),
-            defocus_px: t.defocus_px.unwrap_or(p.defocus_px),
-            jpeg_quality: quality,
-            ..p
-        })
-    }
-}
-
-/// What a user sets of a look's camera by hand, over its preset's values (None: the preset's).
-#[derive(Debug, Clone, Default)]
-pub struct Tweaks {
-    pub blur_px: Option<f64>,
-    pub noise: Option<f64>,
-    pub exposure_ms: Option<f64>,
-    pub readout_ms: Option<f64>,
-    pub gain: Option<f64>,
-    pub vignetting: Option<f64>,
-    pub defocus_px: Option<f64>,
-    pub jpeg_quality: Option<i64>,
-}
-
-impl Default for Look {
-    fn default() -> Self {
-        Look {
-            background: "smooth".into(),
-            lighting: "even".into(),
-            blur_px: 0.0,
-            noise: 2.0,
-            seed: 1,
-            exposure_ms: 0.0,
-            readout_ms: 0.0,
-            gain: 0.0,
-            vignetting: 0.0,
-            defocus_px: 0.0,
-            jpeg_quality: 0,
-        }
-    }
-}
 
 /// Grey levels of the board's black and white squares, and the gradient across the image.
 struct Light {

@@ -14,7 +14,7 @@ use opencv::core::{Mat, Size, Vector, CV_32FC1, CV_8UC1};
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use crate::synthetic::render::Look;
+use crate::synthetic::look::{check_quality, Look};
 
 /// Photo-electrons per grey level at a gain of 1: 255 levels hold about 6,100 electrons, a
 /// small webcam pixel's (1.4–3 µm) full well.
@@ -36,15 +36,6 @@ pub fn check(look: &Look) -> Result<(), (&'static str, String)> {
         }
     }
     check_quality(look.jpeg_quality as i64)
-}
-
-/// A JPEG quality: 0 (no compression, the frame as rendered) or 1 to 100.
-pub fn check_quality(q: i64) -> Result<(), (&'static str, String)> {
-    if (0..=100).contains(&q) {
-        Ok(())
-    } else {
-        Err(("jpeg_quality", format!("jpeg_quality {q}: expected 1 to 100 (or 0: lossless)")))
-    }
 }
 
 pub struct Sensor {

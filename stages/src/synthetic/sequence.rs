@@ -7,7 +7,8 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use opencv::core::{Point2f, Point3f, Vector};
 
 use crate::maths::geometry::rvec_from_matrix;
-use crate::synthetic::render::{Look, Renderer};
+use crate::synthetic::look::Look;
+use crate::synthetic::render::Renderer;
 use crate::synthetic::trajectory::{Script, Shot, Trajectory};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;

@@ -4,6 +4,10 @@
 
 use std::fmt;
 
+/// Markers in the ChArUco dictionary (DICT_4X4_50, [`crate::vision::charuco`]): a ChArUco
+/// board may have at most this many white squares.
+pub const MARKERS: u32 = 50;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Board {
     /// Inner corners along a row (x).
@@ -51,12 +55,12 @@ impl Board {
         // Squares are one more than inner corners on each side. With both counts even or both
         // odd, the board looks the same turned by 180°, and its origin cannot be told apart.
         let board = Board { cols, rows, square_m, charuco };
-        if charuco && ((cols + 1) * (rows + 1)).div_ceil(2) > crate::vision::charuco::MARKERS {
+        if charuco && ((cols + 1) * (rows + 1)).div_ceil(2) > MARKERS {
             return Err(format!(
                 "board `{size}`: a ChArUco board of {} x {} squares needs more than the dictionary's {} markers",
                 cols + 1,
                 rows + 1,
-                crate::vision::charuco::MARKERS
+                MARKERS
             ));
         }
         // A ChArUco board's markers tell its orientation, whatever its shape.

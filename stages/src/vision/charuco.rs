@@ -13,8 +13,6 @@ use opencv::prelude::*;
 
 use crate::vision::board::Board;
 
-/// Markers in the dictionary: the board may have at most this many white squares.
-pub const MARKERS: u32 = 50;
 const MARKER_FRACTION: f32 = 0.7;
 
 pub struct Charuco {

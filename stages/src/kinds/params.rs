@@ -1,0 +1,24 @@
+//! Parameters more than one kind takes: a board, and how a recorded source is paced.
+
+use posewatch_engine::params::Choices;
+
+use crate::vision::board::Board;
+
+/// The check of a kind that takes a board: it must parse, so `posewatch check` refuses a
+/// symmetric one; the fault is the square's if the square is what is wrong.
+pub fn check_board(board: &str, square: f64, allow_symmetric: bool) -> Result<(), (&'static str, String)> {
+    Board::parse(board, square, allow_symmetric).map(|_| ()).map_err(|e| {
+        if e.starts_with("square") {
+            ("square", e)
+        } else {
+            ("board", e)
+        }
+    })
+}
+
+/// How a recorded source (a video, image files, a tlog) is paced: at its own rate, or as fast
+/// as downstream takes it.
+pub struct Pacings;
+impl Choices for Pacings {
+    const NAMES: &'static [&'static str] = &["realtime", "fast"];
+}
