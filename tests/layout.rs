@@ -75,3 +75,177 @@ fn the_check_sees_a_reach() {
     let paths = crate_paths(&code(text));
     assert_eq!(paths, vec![("maths".into(), "rng".into()), ("flight".into(), "frames".into())]);
 }
+
+/// A crate's modules by path (`""` the root, `"a::b"`), each with its plain code and whether
+/// it is a folder's (or the crate's) root, which may name its children as `child::…`.
+type Modules = std::collections::BTreeMap<String, (String, bool)>;
+
+fn modules_in(src: &Path) -> Modules {
+    fn walk(dir: &Path, src: &Path, out: &mut Modules) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk(&path, src, out);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                let rel = path.strip_prefix(src).unwrap().with_extension("");
+                let mut parts: Vec<String> = rel.iter().map(|p| p.to_string_lossy().into_owned()).collect();
+                let root = matches!(parts.last().map(String::as_str), Some("mod" | "lib" | "main"));
+                if root {
+                    parts.pop();
+                }
+                out.insert(parts.join("::"), (code(&std::fs::read_to_string(&path).unwrap()), root));
+            }
+        }
+    }
+    let mut out = Modules::new();
+    walk(src, src, &mut out);
+    out
+}
+
+/// What module `from` uses: every `crate::`, `super::` and `self::` path (and, in a folder's
+/// root, `child::`), resolved to the longest module it names. A folder's root declaring its
+/// children (`mod x;`) and re-exporting them (`pub use x::…`) is their facade, not a use.
+fn uses(modules: &Modules, from: &str) -> std::collections::BTreeMap<String, String> {
+    let (code, root) = &modules[from];
+    let here: Vec<&str> = if from.is_empty() { vec![] } else { from.split("::").collect() };
+    let is_child = |name: &str| {
+        let mut path = here.clone();
+        path.push(name);
+        modules.contains_key(&path.join("::"))
+    };
+    let facade = |line: &str| {
+        let l = line.trim_start().trim_start_matches("pub ");
+        let first = |rest: &str| rest.split("::").next().unwrap_or("").to_string();
+        (l.starts_with("mod ") && l.ends_with(';'))
+            || l.strip_prefix("use ").is_some_and(|r| *root && is_child(&first(r)))
+    };
+    let code: String = code.lines().filter(|l| !facade(l)).collect::<Vec<_>>().join("\n");
+    let ident = |s: &str| s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect::<String>();
+    let mut found = std::collections::BTreeMap::new();
+    let bytes = code.as_bytes();
+    let mut i = 0;
+    while i < code.len() {
+        let before_ok =
+            i == 0 || !(bytes[i - 1].is_ascii_alphanumeric() || bytes[i - 1] == b'_' || bytes[i - 1] == b':');
+        let word = ident(&code[i..]);
+        if word.is_empty() || !before_ok {
+            i += code[i..].chars().next().map_or(1, char::len_utf8);
+            continue;
+        }
+        let start = i;
+        i += word.len();
+        let (mut base, child) = match word.as_str() {
+            "crate" => (vec![], false),
+            "self" => (here.clone(), false),
+            "super" => (here[..here.len().saturating_sub(1)].to_vec(), false),
+            w if *root && is_child(w) && code[i..].starts_with("::") => (here.clone(), true),
+            _ => continue,
+        };
+        if !code[i..].starts_with("::") {
+            continue;
+        }
+        let floor = base.len();
+        let mut path: Vec<String> = base.drain(..).map(String::from).collect();
+        if child {
+            path.push(word.clone());
+        }
+        while let Some(rest) = code[i..].strip_prefix("::") {
+            let seg = ident(rest);
+            if seg.is_empty() {
+                break;
+            }
+            i += 2 + seg.len();
+            if seg == "super" {
+                path.pop();
+            } else {
+                path.push(seg);
+            }
+        }
+        let target = (floor..=path.len()).rev().map(|n| path[..n].join("::")).find(|m| modules.contains_key(m));
+        if let Some(target) = target.filter(|t| t != from) {
+            found.entry(target).or_insert_with(|| code[start..i].to_string());
+        }
+    }
+    found
+}
+
+/// Every cycle among `modules`' uses, each as `a → b → … → a` with the path that makes each
+/// step; empty when every module only reaches modules that do not reach it back.
+fn cycles(modules: &Modules) -> Vec<String> {
+    let graph: std::collections::BTreeMap<&str, std::collections::BTreeMap<String, String>> =
+        modules.keys().map(|m| (m.as_str(), uses(modules, m))).collect();
+    // Depth first; a module reached again while still on the path closes a cycle.
+    fn visit<'a>(
+        m: &'a str,
+        graph: &'a std::collections::BTreeMap<&'a str, std::collections::BTreeMap<String, String>>,
+        path: &mut Vec<&'a str>,
+        done: &mut std::collections::BTreeSet<&'a str>,
+        out: &mut Vec<String>,
+    ) {
+        if done.contains(m) {
+            return;
+        }
+        if let Some(at) = path.iter().position(|p| *p == m) {
+            let mut ring: Vec<&str> = path[at..].to_vec();
+            ring.push(m);
+            let steps: Vec<String> =
+                ring.windows(2).map(|w| format!("{} → {} (`{}`)", w[0], w[1], graph[w[0]][w[1]])).collect();
+            out.push(steps.join(", "));
+            return;
+        }
+        path.push(m);
+        for next in graph[m].keys() {
+            visit(graph.get_key_value(next.as_str()).unwrap().0, graph, path, done, out);
+        }
+        path.pop();
+        done.insert(m);
+    }
+    let (mut path, mut done, mut out) = (Vec::new(), Default::default(), Vec::new());
+    for m in graph.keys() {
+        visit(m, &graph, &mut path, &mut done, &mut out);
+    }
+    out
+}
+
+/// ARCHITECTURE.md's layers hold file by file: no module of the engine, the stages or the
+/// command line reaches, by any path, a module that reaches it back.
+#[test]
+fn no_module_reaches_back_to_one_that_reaches_it() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for src in ["engine/src", "stages/src", "tools"] {
+        let modules = modules_in(&root.join(src));
+        assert!(modules.len() > 15, "only {} modules in {src}: has the layout moved?", modules.len());
+        let found = cycles(&modules);
+        assert!(found.is_empty(), "import cycles in {src}:\n{}", found.join("\n"));
+    }
+}
+
+/// The cycle check can fail: a child reaching its folder's root through `super::`, or a
+/// chain of three through `crate::`, is a cycle; a facade's `mod` and `pub use` are not.
+#[test]
+fn the_cycle_check_sees_a_cycle() {
+    let crate_of = |files: &[(&str, &str, bool)]| -> Modules {
+        files.iter().map(|(m, c, root)| (m.to_string(), (code(c), *root))).collect()
+    };
+    let facade = crate_of(&[
+        ("", "pub mod a;\npub use a::Thing;", true),
+        ("a", "pub mod b;\npub use b::Thing;\nfn f() { b::make(); }", true),
+        ("a::b", "use crate::c::X;\npub struct Thing;", false),
+        ("c", "pub struct X;", false),
+    ]);
+    assert_eq!(cycles(&facade), Vec::<String>::new());
+    let through_super = crate_of(&[
+        ("a", "pub mod b;\nfn f() { b::make(); }\npub fn helper() {}", true),
+        ("a::b", "fn g() { super::helper(); }", false),
+    ]);
+    let found = cycles(&through_super);
+    assert_eq!(found.len(), 1, "{found:?}");
+    assert!(found[0].contains("a::b → a (`super::helper`)"), "{found:?}");
+    let chain = crate_of(&[
+        ("", "", true),
+        ("x", "use crate::y::Y;", false),
+        ("y", "use crate::z::{self, Z};", false),
+        ("z", "fn h() { crate::x::f(); }", false),
+    ]);
+    assert_eq!(cycles(&chain), vec!["x → y (`crate::y::Y`), y → z (`crate::z`), z → x (`crate::x::f`)".to_string()]);
+}

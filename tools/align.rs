@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use posewatch_stages::study::align::{associate, read_tum, stats, umeyama};
 use serde_json::json;
 
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -11,8 +11,8 @@ use posewatch_stages::study::error_model::{inputs, Bander, Domain};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 
+use crate::failure::Failure;
 use crate::pose::BoardArgs;
-use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -12,11 +12,11 @@ use std::process::{Command as Proc, Stdio};
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
-use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::latency::{Latency, Quantiles};
+use posewatch_engine::observe::latency::{Latency, Quantiles};
+use posewatch_engine::os::clock::monotonic_ns;
 use posewatch_engine::transport::ipc::{self, Svc};
 
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -141,12 +141,12 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
         return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));
     }
     let prefix = format!("pwbench{}_", std::process::id());
-    posewatch_engine::supervisor::make_state_dir(&prefix).map_err(Failure::Run)?;
+    posewatch_engine::transport::state::make_state_dir(&prefix).map_err(Failure::Run)?;
     let socket = std::env::temp_dir().join(format!("posewatch-bench-{}.sock", std::process::id()));
     let zero_copy = iceoryx_side(&args, &prefix, &socket);
     let copy = socket_side(&args, &prefix, &socket);
     let _ = std::fs::remove_file(&socket);
-    posewatch_engine::supervisor::sweep_prefix(&prefix);
+    posewatch_engine::transport::state::sweep_prefix(&prefix);
     let (zero_copy, copy) = (zero_copy.map_err(Failure::Run)?, copy.map_err(Failure::Run)?);
     let result = |name: &str, q: &Quantiles| serde_json::json!({"transport": name, "p50_us": q.p50_us, "p99_us": q.p99_us, "p999_us": q.p999_us, "max_us": q.max_us});
     let json = serde_json::json!({
@@ -211,7 +211,8 @@ struct Bench {
 
 impl Bench {
     fn new(prefix: &str, name: &str) -> Result<Bench, String> {
-        let root = posewatch_engine::supervisor::iceoryx_root(&posewatch_engine::supervisor::state_dir_of(prefix));
+        let root =
+            posewatch_engine::transport::state::iceoryx_root(&posewatch_engine::transport::state::state_dir_of(prefix));
         let config = ipc::config(prefix, &root).map_err(|e| e.0)?;
         Ok(Bench { node: ipc::node(&config, name).map_err(|e| e.0)? })
     }

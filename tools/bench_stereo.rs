@@ -27,7 +27,7 @@ use posewatch_stages::vision::refine::Refiner;
 use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions};
 use serde_json::json;
 
-use crate::Failure;
+use crate::failure::Failure;
 
 /// OpenCV's sample board: 9x6 inner corners. Its squares' size is not recorded; 25 mm, as
 /// posewatch's tests assume. Every length here scales with it.

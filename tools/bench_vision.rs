@@ -20,7 +20,7 @@ use posewatch_stages::vision::refine::Refiner;
 use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions, DETECTORS, SOLVERS};
 use serde_json::json;
 
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -14,7 +14,7 @@ use posewatch_stages::vision::detector::{Detector, Miss, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::refine::{Refiner, REFINERS};
 use posewatch_stages::vision::{CornerFinder, DETECTORS};
 
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use posewatch_engine::graph::{Graph, Override};
 
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -45,7 +45,7 @@ pub fn main(args: Args) -> Result<(), Failure> {
                     .collect()
             })
             .unwrap_or_default();
-        let into: Vec<String> = posewatch_engine::link::plan::ingress(&part, part.part_of.expect("a part"))
+        let into: Vec<String> = posewatch_engine::graph::plan::ingress(&part, part.part_of.expect("a part"))
             .iter()
             .map(|w| format!("{}.{}", part.stages[w.stage].name, part.stages[w.stage].kind.outputs[w.port].name))
             .collect();

@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use posewatch_engine::graph::Override;
 use posewatch_stages::flight::track::Hold;
 
+use crate::failure::Failure;
 use crate::pose::BoardArgs;
 use crate::run::{absolute, run_inline, toml_str};
-use crate::Failure;
 
 /// The replay graph, as the repository ships it.
 pub const REPLAY_GRAPH: &str = include_str!("../configs/flight-replay.toml");
@@ -190,7 +190,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let note = serde_json::json!({ "model": absolute(&a.model), "other_board": other });
     std::fs::write(a.out.join("model.json"), serde_json::to_string_pretty(&note).expect("JSON"))
         .map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("model.json").display())))?;
-    crate::report::write(&a.out, false).map_err(Failure::Run)?;
+    crate::report::flight::write(&a.out, false).map_err(Failure::Run)?;
     if !a.quiet {
         for text in run.reports.iter().filter_map(|r| r.summary.as_deref()) {
             println!("{text}");

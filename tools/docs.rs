@@ -5,7 +5,7 @@
 
 use serde_json::Value;
 
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -51,7 +51,7 @@ fn command_sections(command: &clap::Command, parent: &str, page: &mut String) {
 
 fn kinds_page() -> String {
     let registry = posewatch_stages::registry();
-    let schema = posewatch_engine::schema::graph_schema(&registry);
+    let schema = posewatch_engine::graph::schema::graph_schema(&registry);
     let kinds = schema
         .pointer("/properties/stages/additionalProperties/oneOf")
         .and_then(Value::as_array)
@@ -60,7 +60,7 @@ fn kinds_page() -> String {
     let mut page = format!("{MADE_BY} kinds > docs/stage-kinds.md`; edit the kinds' parameter structs in stages/src/kinds/, not this page. -->\n\n# Stage kinds\n\nEvery kind a graph file may name, its ports and its parameters, as `posewatch check` reads them. How a graph file is written: [graphs.md](graphs.md). Besides its own, every stage takes `restart` (`never` or `on-failure`), `max_restarts` and, in a graph of several hosts, `host`.\n");
     for kind in registry.kinds() {
         page.push_str(&format!("\n## `{}`\n\n{}.\n", kind.name, kind.doc));
-        let ports = |title: &str, ports: &[posewatch_engine::spec::PortSpec]| {
+        let ports = |title: &str, ports: &[posewatch_engine::stage::ports::PortSpec]| {
             if ports.is_empty() {
                 return String::new();
             }

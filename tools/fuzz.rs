@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -192,8 +192,12 @@ fn camera(data: &[u8]) -> Outcome {
 
 fn graph(data: &[u8]) -> Outcome {
     let registry = posewatch_stages::registry();
-    let r =
-        posewatch_engine::validate::validate(Path::new("fuzz.toml"), &String::from_utf8_lossy(data), &registry, &[]);
+    let r = posewatch_engine::graph::validate::validate(
+        Path::new("fuzz.toml"),
+        &String::from_utf8_lossy(data),
+        &registry,
+        &[],
+    );
     outcome(r.map_err(|d| d.first().map(|d| d.message.clone()).unwrap_or_default()))
 }
 
@@ -496,7 +500,7 @@ fn fuzz(
             c.1.clone_from(&input);
         }
         let t0 = Instant::now();
-        running.started_ns.store(posewatch_engine::clock::monotonic_ns(), Ordering::Release);
+        running.started_ns.store(posewatch_engine::os::clock::monotonic_ns(), Ordering::Release);
         let result = std::panic::catch_unwind(AssertUnwindSafe(|| (t.run)(&input)));
         running.started_ns.store(0, Ordering::Release);
         slowest = slowest.max(t0.elapsed().as_secs_f64() * 1e3);
@@ -552,7 +556,9 @@ fn watch_for_hangs(
     std::thread::spawn(move || loop {
         std::thread::sleep(Duration::from_millis(100));
         let started = running.started_ns.load(Ordering::Acquire);
-        if started != 0 && posewatch_engine::clock::monotonic_ns().saturating_sub(started) > timeout.as_nanos() as u64 {
+        if started != 0
+            && posewatch_engine::os::clock::monotonic_ns().saturating_sub(started) > timeout.as_nanos() as u64
+        {
             let (name, input) = current.lock().map(|c| c.clone()).unwrap_or_default();
             let path = dir.join(format!("fuzz-hang-{name}.bin"));
             let _ = std::fs::write(&path, &input);

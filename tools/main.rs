@@ -11,23 +11,24 @@ mod calibrate;
 mod check;
 mod compare;
 mod docs;
+mod failure;
 mod fuzz;
 mod plot;
 mod pose;
 mod rbf;
 mod report;
-mod report_posts;
 mod run;
 mod schema;
 mod soak;
 mod study;
-mod study_output;
 mod synth;
 mod telemetry;
 
 use std::process::ExitCode;
 
 use clap::{CommandFactory, Parser, Subcommand};
+
+use failure::Failure;
 
 #[derive(Parser)]
 #[command(
@@ -85,14 +86,6 @@ enum Command {
     /// The receiving side of `posewatch bench transport`.
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
-}
-
-/// How a subcommand failed: bad input (exit 2), a failure while running (exit 1), or a run
-/// that went to its end but lost messages it was told to keep (exit 3).
-pub enum Failure {
-    Input(String),
-    Run(String),
-    DataLost(String),
 }
 
 fn main() -> ExitCode {

@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use posewatch_stages::vision::refine::{Refiner, REFINERS};
 use posewatch_stages::vision::{DETECTORS, SOLVERS};
 
+use crate::failure::Failure;
 use crate::run::{absolute, run_inline, toml_str, total};
-use crate::Failure;
 
 /// The chessboard, as every command that looks for one takes it.
 #[derive(clap::Args)]

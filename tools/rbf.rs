@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::DMatrix;
 use posewatch_stages::study::rbf::{train, Network, Settings};
 
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Subcommand)]
 pub enum Command {

@@ -4,12 +4,12 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use posewatch_engine::graph::{Graph, Transport};
-use posewatch_engine::inproc::run_threads;
-use posewatch_engine::status::StageStatus;
-use posewatch_engine::supervisor::{run_processes, stage_process, RunOptions, RunSummary, StageArgs};
+use posewatch_engine::observe::status::StageStatus;
+use posewatch_engine::run::inproc::run_threads;
+use posewatch_engine::run::supervisor::{run_processes, stage_process, RunOptions, RunSummary, StageArgs};
 
 use crate::check::load;
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -95,8 +95,10 @@ pub fn main(args: Args) -> Result<(), Failure> {
 /// A run into a folder that holds a flight would truncate its files: a flight that ended
 /// (its run.json) or one cut off (a power cut leaves the stages' scratch folder).
 fn refuse_an_earlier_flight(out: &Path) -> Result<(), Failure> {
-    let marks =
-        [("run.json", "a finished run's run.json"), (posewatch_engine::spec::SCRATCH, "what a run cut off left")];
+    let marks = [
+        ("run.json", "a finished run's run.json"),
+        (posewatch_engine::stage::spec::SCRATCH, "what a run cut off left"),
+    ];
     let Some((_, what)) = marks.iter().find(|(name, _)| std::fs::symlink_metadata(out.join(name)).is_ok()) else {
         return Ok(());
     };
@@ -191,8 +193,9 @@ pub fn run_inline(
     out_dir: PathBuf,
     quiet: bool,
 ) -> Result<RunSummary, Failure> {
-    let graph = posewatch_engine::validate::validate(Path::new(name), text, &posewatch_stages::registry(), overrides)
-        .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
+    let graph =
+        posewatch_engine::graph::validate::validate(Path::new(name), text, &posewatch_stages::registry(), overrides)
+            .map_err(|e| Failure::Input(e.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("\n")))?;
     let opts = RunOptions { out_dir, overrides: Vec::new(), grace: Duration::from_secs(5) };
     let summary = run_threads(&graph, &opts, &mut progress_lines(&graph, quiet)).map_err(Failure::Input)?;
     match summary.failure {
@@ -234,7 +237,7 @@ pub fn stage_main(args: StageCmd) -> Result<(), Failure> {
 /// A counter summed over the stages of one kind (reports are matched by name: a stage that
 /// left none counts nothing).
 fn counter(summary: &RunSummary, stage_kind: &str, graph: &Graph, name: &str) -> u64 {
-    let of_kind = |r: &&posewatch_engine::status::StageReport| {
+    let of_kind = |r: &&posewatch_engine::observe::status::StageReport| {
         graph.stages.iter().any(|s| s.name == r.stage && s.kind.name == stage_kind)
     };
     summary.reports.iter().filter(of_kind).map(|r| r.counters.get(name).copied().unwrap_or(0)).sum()
@@ -276,7 +279,9 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
         "stage", "in", "skipped", "lost", "process p50/p99 ms", "transport p50/p99 ms", "cpu %"
     );
     for r in summary.reports.iter().enumerate().filter(|(k, _)| graph.runs(*k)).map(|(_, r)| r) {
-        let ms = |q: &posewatch_engine::latency::Quantiles| format!("{:.2} / {:.2}", q.p50_us / 1e3, q.p99_us / 1e3);
+        let ms = |q: &posewatch_engine::observe::latency::Quantiles| {
+            format!("{:.2} / {:.2}", q.p50_us / 1e3, q.p99_us / 1e3)
+        };
         let transport = if r.transport.count > 0 { ms(&r.transport) } else { "-".into() };
         match &r.ended {
             Some(how) => println!("  {:<12} {how}", r.stage),
@@ -381,6 +386,6 @@ fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool)
         "links": summary.links,
     });
     let path = out.join("run.json");
-    posewatch_engine::durable::write(&path, &serde_json::to_vec_pretty(&json).unwrap_or_default())
+    posewatch_engine::os::durable::write(&path, &serde_json::to_vec_pretty(&json).unwrap_or_default())
         .map_err(|e| format!("{}: {e}", path.display()))
 }

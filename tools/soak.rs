@@ -7,11 +7,11 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use posewatch_engine::status::StageStatus;
-use posewatch_engine::supervisor::{run_processes, RunOptions};
+use posewatch_engine::observe::status::StageStatus;
+use posewatch_engine::run::supervisor::{run_processes, RunOptions};
 
 use crate::check::load;
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {

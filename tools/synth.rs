@@ -22,8 +22,8 @@ use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::pose_files::{write_pose_columns, write_tum_line, POSE_COLUMNS};
 
+use crate::failure::Failure;
 use crate::run::toml_str;
-use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -509,7 +509,7 @@ fn write_study_session(
         a.fps, b.cols, b.rows, b.square_m, layout(&placement.board_markers), layout(&placement.camera_markers)
     );
     std::fs::write(path("study.toml"), study).map_err(io("study.toml"))?;
-    let pose = crate::study_output::pose_json;
+    let pose = crate::study::output::pose_json;
     let truth = serde_json::json!({
         "time_offset_s": a.mocap_lead,
         "fx_px": c.fx, "fy_px": c.fy, "focal_error": a.focal_error,

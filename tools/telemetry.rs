@@ -10,7 +10,7 @@ use mavlink::ardupilotmega::MavMessage;
 use mavlink::Message;
 use posewatch_stages::telemetry::tlog;
 
-use crate::Failure;
+use crate::failure::Failure;
 
 #[derive(clap::Subcommand)]
 pub enum Command {

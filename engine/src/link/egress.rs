@@ -3,7 +3,7 @@
 //! bounded log per port, and answers the other hosts' questions from it (see [`super`]).
 //!
 //! It never holds back the producer: it takes every message at once. When a host stays
-//! away, its records wait in the log; the log keeps the newest [`super::LOG_RECORDS`] (or the
+//! away, its records wait in the log; the log keeps the newest [`crate::graph::LOG_RECORDS`] (or the
 //! host's `log_records`), and what
 //! falls off before every reading host has it is counted as lost.
 
@@ -13,16 +13,18 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, Sender};
 use zenoh::Wait;
 
-use super::codec::Codec;
 use super::wire::{self, BatchHead};
-use super::{Lane, LinkReport, Reports, LOG_RECORDS};
-use crate::clock::monotonic_ns;
+use super::{Lane, Reports};
+use crate::error::StageError;
 use crate::graph::Graph;
+use crate::graph::LOG_RECORDS;
 use crate::message::Header;
-use crate::stage::StageError;
+use crate::observe::health::LinkReport;
+use crate::os::clock::monotonic_ns;
+use crate::os::wait::{EventFd, Waiter};
+use crate::transport::codec::Codec;
 use crate::transport::ipc::{self, bell_name};
 use crate::transport::{Bell, InLink, InPort};
-use crate::wait::{EventFd, Waiter};
 
 /// The longest a question is held with nothing to answer it: the asker hears at least this
 /// often that the link is up.
@@ -58,7 +60,7 @@ struct Asked {
 struct Port {
     name: String,
     input: InPort,
-    policy: crate::graph::QueuePolicy,
+    policy: crate::transport::queue::QueuePolicy,
     /// The hosts that read it, and the first record number each still wants.
     hosts: Vec<(String, u64)>,
     log: VecDeque<Record>,
@@ -120,14 +122,14 @@ impl Egress {
         let (tx, questions): (Sender<Question>, Receiver<Question>) = crossbeam_channel::bounded(MAX_QUESTIONS);
         let mut ports = Vec::new();
         for (k, input) in decl.inputs.iter().enumerate().filter(|(_, input)| on_lane(input)) {
-            let (spec, reader) = crate::supervisor::input_spec(part, link, k);
+            let (spec, reader) = crate::graph::channels::input_spec(part, link, k);
             let producer = &part.stages[input.from_stage];
             let out = producer.kind.outputs[input.from_port];
             let name = format!("{}.{}", producer.name, out.name);
-            let key = super::key(&part.name, &producer.name, out.name);
+            let key = crate::graph::keys::key(&part.name, &producer.name, out.name);
             let (tx, rung, slot) = (tx.clone(), rung.clone(), ports.len());
             let queryable = session
-                .declare_queryable(super::questions_of(&key))
+                .declare_queryable(crate::graph::keys::questions_of(&key))
                 .callback(move |q| {
                     // Full: the question is dropped unanswered (zenoh tells the asker, which
                     // asks again); a peer asking faster than this lane answers costs memory
@@ -137,7 +139,9 @@ impl Egress {
                     }
                 })
                 .wait()
-                .map_err(|e| format!("link: cannot offer `{name}` on zenoh ({}): {e}", super::questions_of(&key)))?;
+                .map_err(|e| {
+                    format!("link: cannot offer `{name}` on zenoh ({}): {e}", crate::graph::keys::questions_of(&key))
+                })?;
             let hosts = part.reading_hosts(input.from_stage, input.from_port);
             let report = push_report(reports, &name, "out", hosts.clone());
             ports.push(Port {
@@ -204,8 +208,8 @@ impl Egress {
                 if self.ports.iter().all(|p| p.hosts.iter().all(|(_, want)| *want >= p.next)) {
                     break;
                 }
-                let linger = if crate::signals::stop_requested() { grace.min(LINGER) } else { LINGER };
-                if since.elapsed() > linger || crate::signals::stop_now() {
+                let linger = if crate::os::signals::stop_requested() { grace.min(LINGER) } else { LINGER };
+                if since.elapsed() > linger || crate::os::signals::stop_now() {
                     let left: Vec<String> = self
                         .ports
                         .iter()
@@ -266,7 +270,7 @@ impl Egress {
         let params = query.parameters();
         let from = params.get("from").and_then(|v| v.parse::<u64>().ok()).unwrap_or(1).max(1);
         let asked = query.key_expr().as_str();
-        if let Some(h) = p.hosts.iter_mut().find(|(name, _)| super::asked_by(asked, name)) {
+        if let Some(h) = p.hosts.iter_mut().find(|(name, _)| crate::graph::keys::asked_by(asked, name)) {
             h.1 = h.1.max(from);
         }
         p.forget_taken();

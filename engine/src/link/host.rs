@@ -14,8 +14,9 @@ use std::time::Duration;
 
 use super::egress::Egress;
 use super::ingress::Ingress;
-use super::{Lane, LinkReport, Reports};
+use super::{Lane, Reports};
 use crate::graph::Graph;
+use crate::observe::health::LinkReport;
 
 pub struct HostLink {
     session: zenoh::Session,
@@ -36,10 +37,10 @@ impl HostLink {
     pub fn start(part: &Graph, config: &iceoryx2::config::Config, grace: Duration) -> Result<Option<HostLink>, String> {
         let (Some(here), Some(_)) = (part.part_of, part.link_index()) else { return Ok(None) };
         let host = &part.hosts[here];
-        let (session, rt_priority) = open_session(host, super::plan::crossings(part))?;
+        let (session, rt_priority) = open_session(host, crate::graph::plan::crossings(part))?;
         let reports: Reports = Default::default();
         let stop = Arc::new(AtomicBool::new(false));
-        let run = crate::clock::monotonic_ns() ^ ((std::process::id() as u64) << 32);
+        let run = crate::os::clock::monotonic_ns() ^ ((std::process::id() as u64) << 32);
         let mut egress = Vec::new();
         for lane in Lane::ALL {
             let (part, session, config, reports) = (part.clone(), session.clone(), config.clone(), reports.clone());
@@ -117,13 +118,13 @@ impl HostLink {
 /// link works at normal priority, with a longer tail of latency on busy cores).
 fn open_session(
     host: &crate::graph::HostDecl,
-    crossings: Vec<super::plan::Crossing>,
+    crossings: Vec<crate::graph::plan::Crossing>,
 ) -> Result<(zenoh::Session, i32), String> {
     let (host, level) = (host.clone(), host.rt_priority);
     let opening = std::thread::Builder::new()
         .name("link-session".into())
         .spawn(move || {
-            let raised = if level > 0 { crate::priority::real_time(level) } else { Ok(()) };
+            let raised = if level > 0 { crate::os::priority::real_time(level) } else { Ok(()) };
             let session = super::session::open(&host, &crossings)?;
             Ok::<_, String>((session, raised))
         })
@@ -154,7 +155,7 @@ fn spawn_opened<T: 'static>(
         .spawn(move || {
             // The session's thread already had this refused or granted; granted, it is again.
             if rt_priority > 0 {
-                let _ = crate::priority::real_time(rt_priority);
+                let _ = crate::os::priority::real_time(rt_priority);
             }
             match open() {
                 Ok(Some(t)) => {

@@ -15,15 +15,15 @@ use crossbeam_channel::{Receiver, Sender};
 use zenoh::query::ConsolidationMode;
 use zenoh::Wait;
 
-use super::codec::Codec;
-use super::plan::Ingress as Wanted;
 use super::session::{ASK_TIMEOUT, SILENT};
 use super::wire::{self, Record};
 use super::{Lane, Reports};
-use crate::clock::monotonic_ns;
+use crate::graph::channels::channel_specs;
+use crate::graph::plan::Ingress as Wanted;
 use crate::graph::Graph;
 use crate::message::Header;
-use crate::supervisor::channel_specs;
+use crate::os::clock::monotonic_ns;
+use crate::transport::codec::Codec;
 use crate::transport::ipc::{self, ChannelSpec};
 
 /// After an answer with nothing in it (the other host not there yet), ask again after this.
@@ -143,8 +143,10 @@ impl Ingress {
         stop: Arc<AtomicBool>,
     ) -> Result<Option<Ingress>, String> {
         let here = part.part_of.ok_or("a link runs in a host's part of a graph")?;
-        let wanted: Vec<Wanted> =
-            super::plan::ingress(part, here).into_iter().filter(|w| Lane::of(part, w.stage, w.port) == lane).collect();
+        let wanted: Vec<Wanted> = crate::graph::plan::ingress(part, here)
+            .into_iter()
+            .filter(|w| Lane::of(part, w.stage, w.port) == lane)
+            .collect();
         if wanted.is_empty() {
             return Ok(None);
         }
@@ -158,7 +160,7 @@ impl Ingress {
             let from = part.hosts[stage.host].name.clone();
             let report = super::egress::push_report(reports, &name, "in", vec![from.clone()]);
             let mut port = Port {
-                key: super::key(&part.name, &stage.name, out.name),
+                key: crate::graph::keys::key(&part.name, &stage.name, out.name),
                 name,
                 from,
                 specs: channel_specs(part, w.stage, w.port),
@@ -271,7 +273,7 @@ impl Ingress {
 
     fn ask(&mut self, k: usize) -> Result<(), String> {
         let p = &mut self.ports[k];
-        let selector = format!("{}?from={}", super::question_key(&p.key, &self.host), p.next);
+        let selector = format!("{}?from={}", crate::graph::keys::question_key(&p.key, &self.host), p.next);
         let done = Done { tx: self.tx.clone(), port: k, answers: AtomicU32::new(0) };
         let tx = self.tx.clone();
         let asked_ns = monotonic_ns();

@@ -1,4 +1,4 @@
-//! A graph over several machines. Each host runs its part of the graph ([`plan`]). What
+//! A graph over several machines. Each host runs its part of the graph ([`crate::graph::plan`]). What
 //! crosses between hosts goes through the host's link, which the supervisor runs beside its
 //! stages:
 //! - one zenoh session per host ([`session`]);
@@ -36,11 +36,9 @@
 //!
 //! One mechanism thus carries the live stream, the catching up after the link was down, and
 //! the acknowledgements that let the sender drop what has arrived. The sender keeps at most
-//! [`LOG_RECORDS`] records a port. What falls off before a host has it is lost,
+//! [`crate::graph::LOG_RECORDS`] records a port. What falls off before a host has it is lost,
 //! and it is counted where it is missed: a gap in the port's numbers.
 
-pub mod certificate;
-pub mod codec;
 #[cfg(feature = "zenoh")]
 pub mod egress;
 #[cfg(feature = "zenoh")]
@@ -50,18 +48,14 @@ pub mod host;
 pub mod host;
 #[cfg(feature = "zenoh")]
 pub mod ingress;
-pub mod plan;
 #[cfg(feature = "zenoh")]
 pub mod session;
 pub mod wire;
 
-/// Records kept per port for hosts that have not asked for them yet, unless the host says
-/// otherwise (`log_records`): at 30 poses a second, over two minutes of a link being down.
-pub const LOG_RECORDS: usize = 4096;
-
 use std::sync::{Arc, Mutex};
 
 use crate::graph::Graph;
+use crate::observe::health::LinkReport;
 
 /// Which of a link's threads carries a port's messages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -93,66 +87,5 @@ impl Lane {
     }
 }
 
-/// What a link did on one port, for the run's summary, run.json and the dashboard.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
-pub struct LinkReport {
-    /// `stage.port`.
-    pub port: String,
-    /// "out" (this host sends it to others) or "in" (this host gets it from another).
-    pub direction: &'static str,
-    /// The other hosts: those that read it, or the one it comes from.
-    pub hosts: Vec<String>,
-    /// "waiting" (never heard from the other side), "up", "down" or "ended".
-    pub state: &'static str,
-    pub messages: u64,
-    pub bytes: u64,
-    /// Messages another host never got. In: missing between the numbers received, exactly.
-    /// Out: fallen off the log before the reading hosts said they had them, which is at most
-    /// a few more (those on their way then arrived).
-    pub lost: u64,
-    /// Times the other side went silent for more than `session::SILENT`, and for how long.
-    pub outages: u32,
-    pub down_s: f64,
-    /// In: batches and records from the other host that could not be read (damaged, or from
-    /// another version), counted and skipped; the port goes on with the next.
-    pub malformed: u64,
-    /// From the producer's send to the link's publishing it here (in), in ms.
-    pub latency_p50_ms: f64,
-    pub latency_p99_ms: f64,
-    pub latency_max_ms: f64,
-}
-
 /// The reports of a host's link, written by its threads as they go.
 pub type Reports = Arc<Mutex<Vec<LinkReport>>>;
-
-/// A key of zenoh's for a port of the graph: `posewatch/GRAPH/STAGE/PORT`. The graph's name
-/// keeps two graphs on one network apart; characters zenoh reserves become `_`.
-pub fn key(graph: &str, stage: &str, port: &str) -> String {
-    format!("{}/{}/{}", graph_key(graph), clean(stage), clean(port))
-}
-
-/// The key every port of the graph is under: `posewatch/GRAPH`.
-pub fn graph_key(graph: &str) -> String {
-    format!("posewatch/{}", clean(graph))
-}
-
-/// The key host `host` asks on for a port's records: `KEY/log/HOST`. The asker is in the key,
-/// not in the question's parameters, so that each host's access control can let another
-/// host ask, and acknowledge, only for itself.
-pub fn question_key(port_key: &str, host: &str) -> String {
-    format!("{port_key}/log/{}", clean(host))
-}
-
-/// Every host's questions for a port: what its producer's host answers on.
-pub fn questions_of(port_key: &str) -> String {
-    format!("{port_key}/log/*")
-}
-
-/// Whether a question on key `asked` comes from host `host` (see [`question_key`]).
-pub fn asked_by(asked: &str, host: &str) -> bool {
-    asked.rsplit_once('/').is_some_and(|(_, last)| last == clean(host))
-}
-
-fn clean(s: &str) -> String {
-    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' }).collect()
-}

@@ -4,8 +4,8 @@
 
 use std::time::Duration;
 
-use super::LinkReport;
 use crate::graph::Graph;
+use crate::observe::health::LinkReport;
 
 /// No link can be made, so no value of this type exists; its methods are never called.
 pub enum HostLink {}

@@ -4,8 +4,8 @@ use std::time::Duration;
 
 use zenoh::Wait;
 
+use crate::graph::plan::Crossing;
 use crate::graph::HostDecl;
-use crate::link::plan::Crossing;
 
 /// The other side is taken as down once nothing has come from it for this long: twice the
 /// longest an answer is held, and more.
@@ -77,7 +77,7 @@ pub fn open(host: &HostDecl, crossings: &[Crossing]) -> Result<zenoh::Session, S
 /// What each other host may do with this one, from the ports that cross between them, and
 /// nothing for anyone else (zenoh's default is then to deny). For a port this host produces
 /// and host H reads, H may ask for it on its own question key only (so it acknowledges only
-/// for itself, [`super::question_key`]) and is answered there; for a port H produces and this
+/// for itself, [`crate::graph::keys::question_key`]) and is answered there; for a port H produces and this
 /// host reads, H offers it and answers this host's questions, and nobody else may.
 fn access_control(here: &str, crossings: &[Crossing]) -> String {
     // Only the hosts this one shares a port with: a crossing between two others gives neither
@@ -104,26 +104,41 @@ fn access_control(here: &str, crossings: &[Crossing]) -> String {
             }
         };
         let ids = [
-            rule("asks", &["query"], "ingress", sent.iter().map(|c| super::question_key(&c.key, other)).collect()),
+            rule(
+                "asks",
+                &["query"],
+                "ingress",
+                sent.iter().map(|c| crate::graph::keys::question_key(&c.key, other)).collect(),
+            ),
             rule(
                 "is-answered",
                 &["reply"],
                 "egress",
-                sent.iter().map(|c| super::question_key(&c.key, other)).collect(),
+                sent.iter().map(|c| crate::graph::keys::question_key(&c.key, other)).collect(),
             ),
             rule(
                 "is-offered",
                 &["declare_queryable"],
                 "egress",
-                sent.iter().map(|c| super::questions_of(&c.key)).collect(),
+                sent.iter().map(|c| crate::graph::keys::questions_of(&c.key)).collect(),
             ),
-            rule("is-asked", &["query"], "egress", got.iter().map(|c| super::question_key(&c.key, here)).collect()),
-            rule("answers", &["reply"], "ingress", got.iter().map(|c| super::question_key(&c.key, here)).collect()),
+            rule(
+                "is-asked",
+                &["query"],
+                "egress",
+                got.iter().map(|c| crate::graph::keys::question_key(&c.key, here)).collect(),
+            ),
+            rule(
+                "answers",
+                &["reply"],
+                "ingress",
+                got.iter().map(|c| crate::graph::keys::question_key(&c.key, here)).collect(),
+            ),
             rule(
                 "offers",
                 &["declare_queryable"],
                 "ingress",
-                got.iter().map(|c| super::questions_of(&c.key)).collect(),
+                got.iter().map(|c| crate::graph::keys::questions_of(&c.key)).collect(),
             ),
         ];
         subjects.push(serde_json::json!({ "id": other, "cert_common_names": [other] }));

@@ -14,11 +14,11 @@ use std::time::Instant;
 
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 
-use crate::graph::QueuePolicy;
+use crate::error::StageError;
 use crate::message::Header;
-use crate::stage::StageError;
+use crate::os::wait::EventFd;
 use crate::transport::ipc::BACKPRESSURE_DEADLINE;
-use crate::wait::EventFd;
+use crate::transport::queue::QueuePolicy;
 
 struct Slot {
     // u64 words, so that every payload is 8-byte aligned like an iceoryx2 one.
@@ -261,7 +261,7 @@ mod tests {
         }
         assert!(voluntary_switches() - before < 3, "the producer slept while sending");
         let mut input = InPort::new(InLink::Inproc(In::new(rx)));
-        let mut ledger = crate::ledger::Ledger::new(QueuePolicy::Ring);
+        let mut ledger = crate::recovery::ledger::Ledger::new(QueuePolicy::Ring);
         let mut got = Vec::new();
         while let (Some(m), passed_over) = input.recv_policy(QueuePolicy::Ring).unwrap() {
             let _ = ledger.arrived(m.header(), passed_over);

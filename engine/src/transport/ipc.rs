@@ -18,9 +18,9 @@ use iceoryx2::prelude::*;
 // on every loan, send and receive (in-process runs use `transport::inproc` instead).
 pub use iceoryx2::service::ipc::Service as Svc;
 
-use crate::graph::QueuePolicy;
+use crate::error::StageError;
 use crate::message::{Header, KIND_HELLO, PAYLOAD_ALIGN};
-use crate::stage::StageError;
+use crate::transport::queue::QueuePolicy;
 
 pub type Loan = iceoryx2::sample_mut::SampleMut<Svc, [u8], Header>;
 pub type Msg = iceoryx2::sample::Sample<Svc, [u8], Header>;
@@ -71,7 +71,7 @@ pub fn node(config: &Config, name: &str) -> Result<Node<Svc>, StageError> {
     NodeBuilder::new()
         .config(config)
         .name(&node_name)
-        // posewatch handles SIGINT/SIGTERM itself (crate::signals), as a graceful stop.
+        // posewatch handles SIGINT/SIGTERM itself (crate::os::signals), as a graceful stop.
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| StageError(format!("cannot create iceoryx2 node `{name}`: {e:?}")))
@@ -109,7 +109,7 @@ impl ChannelSpec {
     }
 }
 
-fn service_name(name: &str) -> Result<ServiceName, StageError> {
+pub fn service_name(name: &str) -> Result<ServiceName, StageError> {
     ServiceName::new(name).map_err(|e| StageError(format!("service name `{name}`: {e:?}")))
 }
 
@@ -469,7 +469,7 @@ impl Bell {
         Ok(Bell { listener })
     }
 
-    /// The descriptor that is readable while a ring is waiting, for a [`crate::wait::Waiter`].
+    /// The descriptor that is readable while a ring is waiting, for a [`crate::os::wait::Waiter`].
     pub fn fd(&self) -> std::os::fd::RawFd {
         // SAFETY: the descriptor is only watched, never closed here; it lives as long as the
         // listener, which the stage holds as long as its waiter.
@@ -505,7 +505,6 @@ impl Ringer {
 }
 
 const GONE_SERVICE: &str = "posewatch/gone";
-const HEALTH_SERVICE: &str = "posewatch/health";
 
 /// Which stages are gone for good (finished, or failed with no restart to come), as the
 /// supervisor saw them end: a blackboard in shared memory, one flag per stage, that only the
@@ -585,109 +584,6 @@ impl GoneView {
     }
 }
 
-/// The run's health ([`crate::health::StageHealth`], one entry a stage), which the
-/// supervisor writes twice a second and a stage that shows it (a dashboard) reads when it
-/// likes: a blackboard, so a reader always sees the latest and nobody queues for it.
-pub struct HealthBoard {
-    _service: iceoryx2::service::port_factory::blackboard::PortFactory<Svc, u32>,
-    _writer: iceoryx2::port::writer::Writer<Svc, u32>,
-    entries: Vec<iceoryx2::port::writer::EntryHandleMut<Svc, u32, crate::health::StageHealth>>,
-    links: Vec<iceoryx2::port::writer::EntryHandleMut<Svc, u32, crate::health::LinkHealth>>,
-}
-
-/// The keys of the board's link entries follow the stages' at a distance no graph reaches.
-const LINK_KEY: u32 = 1 << 20;
-
-impl HealthBoard {
-    /// Made by the supervisor before any stage starts, each entry its stage's index.
-    pub fn create(node: &Node<Svc>, stages: usize) -> Result<HealthBoard, StageError> {
-        let mut builder = node
-            .service_builder(&service_name(HEALTH_SERVICE)?)
-            .blackboard_creator::<u32>()
-            .max_readers(2 * stages + 1)
-            .max_nodes(3 * stages + 2);
-        for k in 0..stages as u32 {
-            builder = builder.add::<crate::health::StageHealth>(k, crate::health::StageHealth::starting(k));
-        }
-        for k in 0..crate::health::MAX_LINKS as u32 {
-            builder = builder.add::<crate::health::LinkHealth>(LINK_KEY + k, bytemuck::Zeroable::zeroed());
-        }
-        let service = builder.create().map_err(|e| StageError(format!("cannot create `{HEALTH_SERVICE}`: {e:?}")))?;
-        let writer = service
-            .writer_builder()
-            .create()
-            .map_err(|e| StageError(format!("cannot write `{HEALTH_SERVICE}`: {e:?}")))?;
-        let fail = |k: u32, e: &dyn std::fmt::Debug| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
-        let entries = (0..stages as u32)
-            .map(|k| writer.entry::<crate::health::StageHealth>(&k).map_err(|e| fail(k, &e)))
-            .collect::<Result<_, _>>()?;
-        let links = (LINK_KEY..LINK_KEY + crate::health::MAX_LINKS as u32)
-            .map(|k| writer.entry::<crate::health::LinkHealth>(&k).map_err(|e| fail(k, &e)))
-            .collect::<Result<_, _>>()?;
-        Ok(HealthBoard { _service: service, _writer: writer, entries, links })
-    }
-
-    pub fn write(&self, health: &[crate::health::StageHealth]) {
-        for (e, h) in self.entries.iter().zip(health) {
-            e.update_with_copy(*h);
-        }
-    }
-
-    /// The ports of the host's link (at most [`crate::health::MAX_LINKS`] are shown).
-    pub fn write_links(&self, links: &[crate::link::LinkReport]) {
-        for (e, r) in self.links.iter().zip(links) {
-            e.update_with_copy(crate::health::LinkHealth::of(r));
-        }
-    }
-}
-
-/// A reader of the [`HealthBoard`], in the thread that made it.
-pub struct HealthView {
-    _node: Node<Svc>,
-    _service: iceoryx2::service::port_factory::blackboard::PortFactory<Svc, u32>,
-    _reader: iceoryx2::port::reader::Reader<Svc, u32>,
-    entries: Vec<iceoryx2::port::reader::EntryHandle<Svc, u32, crate::health::StageHealth>>,
-    links: Vec<iceoryx2::port::reader::EntryHandle<Svc, u32, crate::health::LinkHealth>>,
-}
-
-impl HealthView {
-    /// A node of its own, so that the view can live in any thread of a stage process.
-    pub fn open(
-        prefix: &str,
-        root: &std::path::Path,
-        node_name: &str,
-        stages: usize,
-    ) -> Result<HealthView, StageError> {
-        let node = self::node(&config(prefix, root)?, node_name)?;
-        let service = node
-            .service_builder(&service_name(HEALTH_SERVICE)?)
-            .blackboard_opener::<u32>()
-            .open()
-            .map_err(|e| StageError(format!("cannot open `{HEALTH_SERVICE}`: {e:?}")))?;
-        let reader = service
-            .reader_builder()
-            .create()
-            .map_err(|e| StageError(format!("cannot read `{HEALTH_SERVICE}`: {e:?}")))?;
-        let fail = |k: u32, e: &dyn std::fmt::Debug| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
-        let entries = (0..stages as u32)
-            .map(|k| reader.entry::<crate::health::StageHealth>(&k).map_err(|e| fail(k, &e)))
-            .collect::<Result<_, _>>()?;
-        let links = (LINK_KEY..LINK_KEY + crate::health::MAX_LINKS as u32)
-            .map(|k| reader.entry::<crate::health::LinkHealth>(&k).map_err(|e| fail(k, &e)))
-            .collect::<Result<_, _>>()?;
-        Ok(HealthView { _node: node, _service: service, _reader: reader, entries, links })
-    }
-
-    pub fn read(&self, into: &mut [crate::health::StageHealth], links: &mut [crate::health::LinkHealth]) {
-        for (h, e) in into.iter_mut().zip(&self.entries) {
-            *h = *e.get();
-        }
-        for (l, e) in links.iter_mut().zip(&self.links) {
-            *l = *e.get();
-        }
-    }
-}
-
 /// A doorbell name for a stage, and a channel name for an output port.
 pub fn bell_name(stage: &str) -> String {
     format!("posewatch/{stage}/bell")
@@ -710,8 +606,8 @@ pub(crate) mod tests {
     #[test]
     fn a_channel_accepts_one_publisher() {
         let prefix = format!("pwtest{}_", std::process::id());
-        let state = crate::supervisor::make_state_dir(&prefix).unwrap();
-        let config = config(&prefix, &crate::supervisor::iceoryx_root(&state)).unwrap();
+        let state = crate::transport::state::make_state_dir(&prefix).unwrap();
+        let config = config(&prefix, &crate::transport::state::iceoryx_root(&state)).unwrap();
         let node = node(&config, "owner").unwrap();
         let spec = ChannelSpec::new(channel_name("s", "out"), QueuePolicy::All, &[]);
         let first = Out::open(&node, std::slice::from_ref(&spec), 64);
@@ -719,8 +615,8 @@ pub(crate) mod tests {
         let second = Out::open(&node, &[spec], 64).err().expect("a second publisher is refused");
         assert!(second.0.contains("cannot create publisher on `posewatch/s/out`"), "{}", second.0);
         drop((first, node));
-        crate::supervisor::sweep_prefix(&prefix);
-        assert!(crate::supervisor::leftovers(&prefix).is_empty());
+        crate::transport::state::sweep_prefix(&prefix);
+        assert!(crate::transport::state::leftovers(&prefix).is_empty());
     }
 
     /// Times this thread went to sleep in the kernel (a poll loop sleeps once per turn).
@@ -789,8 +685,8 @@ pub(crate) mod tests {
 
         fn start(tag: &str, depth: usize, answer_after: Duration) -> Pair {
             let prefix = format!("{tag}{}_", std::process::id());
-            let state = crate::supervisor::make_state_dir(&prefix).unwrap();
-            let config = config(&prefix, &crate::supervisor::iceoryx_root(&state)).unwrap();
+            let state = crate::transport::state::make_state_dir(&prefix).unwrap();
+            let config = config(&prefix, &crate::transport::state::iceoryx_root(&state)).unwrap();
             let (take_tx, take_rx) = std::sync::mpsc::channel();
             let (got_tx, got_rx) = std::sync::mpsc::channel();
             let (ready_tx, ready_rx) = std::sync::mpsc::channel();
@@ -853,8 +749,8 @@ pub(crate) mod tests {
         drop(take_tx);
         consumer.join().unwrap();
         drop((out, node));
-        crate::supervisor::sweep_prefix(&prefix);
-        assert!(crate::supervisor::leftovers(&prefix).is_empty());
+        crate::transport::state::sweep_prefix(&prefix);
+        assert!(crate::transport::state::leftovers(&prefix).is_empty());
     }
 
     /// A producer whose consumer has not yet received from it sends ten messages into a
@@ -879,7 +775,7 @@ pub(crate) mod tests {
         drop(take_tx);
         consumer.join().unwrap();
         drop((out, node));
-        crate::supervisor::sweep_prefix(&prefix);
-        assert!(crate::supervisor::leftovers(&prefix).is_empty());
+        crate::transport::state::sweep_prefix(&prefix);
+        assert!(crate::transport::state::leftovers(&prefix).is_empty());
     }
 }

@@ -2,12 +2,15 @@
 //! the runner holds these enums, and each variant has the same four operations
 //! (loan, send, receive, wait).
 
+pub mod codec;
 pub mod inproc;
 pub mod ipc;
+pub mod queue;
+pub mod state;
 
-use crate::graph::QueuePolicy;
+use crate::error::StageError;
 use crate::message::Header;
-use crate::stage::StageError;
+use crate::transport::queue::QueuePolicy;
 
 /// An output port: its transport, and its count of messages sent (see [`Header::port_seq`]).
 pub struct OutPort {
@@ -175,7 +178,7 @@ impl Msg {
 }
 
 impl Bell {
-    /// The descriptor a [`crate::wait::Waiter`] watches: readable while a ring waits.
+    /// The descriptor a [`crate::os::wait::Waiter`] watches: readable while a ring waits.
     pub fn fd(&self) -> std::os::fd::RawFd {
         match self {
             Bell::Ipc(b) => b.fd(),

@@ -2,7 +2,7 @@
 //! compare.json where it has the same figure), so that a page, a script or a test reads them
 //! as it reads the run's output.
 
-use posewatch_engine::health::{LinkHealth, StageHealth, ENDED, FINISHED, LINK_STATES};
+use posewatch_engine::observe::health::{LinkHealth, StageHealth, ENDED, FINISHED, LINK_STATES};
 use serde_json::{json, Value};
 
 use super::Entry;

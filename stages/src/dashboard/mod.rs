@@ -14,7 +14,7 @@ use std::collections::VecDeque;
 use std::sync::{Condvar, Mutex, MutexGuard};
 use std::time::Duration;
 
-use posewatch_engine::health::{LinkHealth, StageHealth};
+use posewatch_engine::observe::health::{LinkHealth, StageHealth};
 
 use crate::messages::{DeviationSample, DeviationStats};
 

@@ -22,7 +22,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use posewatch_engine::health::HealthFeed;
+use posewatch_engine::observe::feed::HealthFeed;
 use serde_json::json;
 
 use super::access::{Access, Credentials};
@@ -124,7 +124,7 @@ impl Drop for Server {
 /// The server's threads run at idle priority: on a core the graph shares, a browser's JSON
 /// and JPEG wait for the stages, never the other way round. (The threads it starts inherit it.)
 fn accept_loop(listener: TcpListener, shared: Arc<Shared>, feed: HealthFeed, stop: Arc<AtomicBool>) {
-    if let Err(e) = posewatch_engine::priority::give_way() {
+    if let Err(e) = posewatch_engine::os::priority::give_way() {
         eprintln!("dashboard: {e}; it runs at normal priority");
     }
     let mut health = match feed.reader("dashboard-health") {
@@ -426,5 +426,5 @@ fn state_json(shared: &Shared) -> String {
 /// The wall clock, ms since the Unix epoch (what a browser's Date.now() reads), on the run's
 /// anchor like every other stamp of the run.
 pub fn now_ms() -> f64 {
-    posewatch_engine::clock::wall_us() as f64 / 1e3
+    posewatch_engine::os::clock::wall_us() as f64 / 1e3
 }

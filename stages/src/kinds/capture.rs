@@ -8,10 +8,12 @@ use std::path::PathBuf;
 use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
-use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::params::{Choices, FilePath, OneOf};
-use posewatch_engine::spec::{BuildContext, Out, PortSpec, StageKind};
-use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
+use posewatch_engine::error::StageError;
+use posewatch_engine::os::clock::monotonic_ns;
+use posewatch_engine::stage::params::{Choices, FilePath, OneOf};
+use posewatch_engine::stage::ports::{Out, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Outputs, Poll, Source, StageImpl};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -491,7 +493,7 @@ impl Source for Capture {
                 // (which also stamps live telemetry): the comparison then needs only a small
                 // clock offset, and a step of the system clock moves neither.
                 let t = if *live {
-                    posewatch_engine::clock::wall_us() as f64 / 1e6
+                    posewatch_engine::os::clock::wall_us() as f64 / 1e6
                 } else {
                     cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(t_s * 1e3) / 1e3
                 };

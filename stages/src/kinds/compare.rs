@@ -34,9 +34,11 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use nalgebra::Isometry3;
-use posewatch_engine::params::{Choices, OneOf};
-use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Origin, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::stage::params::{Choices, OneOf};
+use posewatch_engine::stage::ports::{In, Out, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Input, Origin, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -156,7 +158,7 @@ impl Background {
             .name("compare-estimate".into())
             .spawn(move || {
                 // At worst (refused) it runs at normal priority: slower frames, same answers.
-                let _ = posewatch_engine::priority::give_way();
+                let _ = posewatch_engine::os::priority::give_way();
                 for job in inbox {
                     let r = estimate(&job.obs, &job.quad, &job.mount, job.clock);
                     if outbox.send((r, job.t)).is_err() {
@@ -367,8 +369,10 @@ impl StageKind for Compare {
             in_range_only: p.in_range_only,
         };
         let stem = &p.name;
-        let (csv, csv_path) = ctx
-            .open_output(&format!("{stem}.csv"), posewatch_engine::spec::Layout::Lines { header: Some(CSV_HEADER) })?;
+        let (csv, csv_path) = ctx.open_output(
+            &format!("{stem}.csv"),
+            posewatch_engine::stage::spec::Layout::Lines { header: Some(CSV_HEADER) },
+        )?;
         let json_path = csv_path.with_extension("json");
         let background = if p.reestimate_in == "background" { Some(Background::start()?) } else { None };
         let flight_dir = ctx.scratch_dir()?;
@@ -538,7 +542,7 @@ impl Compare {
             }
             row(&mut self.csv, &k, &d).and_then(|_| self.csv.flush()).map_err(|e| fail(&self.csv_path, e))?;
             self.rows += 1;
-            self.first_compared_ns.get_or_insert_with(posewatch_engine::clock::monotonic_ns);
+            self.first_compared_ns.get_or_insert_with(posewatch_engine::os::clock::monotonic_ns);
             out.send_from(&origin, DEVIATIONS, &self.sample(&k, &d, &o, false))?;
             out.send_from(&origin, STATS, &self.stats(k.obs.t_s, &o, false))?;
         }
@@ -728,7 +732,7 @@ impl Compare {
         };
         w.flush().map_err(|e| fail(&tmp, e))?;
         drop(w);
-        posewatch_engine::durable::rename(&tmp, &self.csv_path).map_err(|e| fail(&self.csv_path, e))?;
+        posewatch_engine::os::durable::rename(&tmp, &self.csv_path).map_err(|e| fail(&self.csv_path, e))?;
         self.running = running;
         let clock = o.clock.map(|c| {
             json!({
@@ -761,7 +765,7 @@ impl Compare {
             "units": ["m", "m", "m", "deg", "deg", "deg"],
         });
         // Whole or not at all: a power cut as it is written leaves the last finish's file.
-        posewatch_engine::durable::write(
+        posewatch_engine::os::durable::write(
             &self.json_path,
             serde_json::to_string_pretty(&summary).expect("JSON of numbers").as_bytes(),
         )
@@ -836,7 +840,7 @@ impl Worker for Compare {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
         if self.take(input.port, input.payload)? {
             self.waiting.push_back(out.origin());
-            self.first_pose_ns.get_or_insert_with(posewatch_engine::clock::monotonic_ns);
+            self.first_pose_ns.get_or_insert_with(posewatch_engine::os::clock::monotonic_ns);
         }
         self.advance(out)
     }

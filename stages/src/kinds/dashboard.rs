@@ -13,9 +13,11 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 
 use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Size, CV_8UC1, CV_8UC3};
-use posewatch_engine::params::FilePath;
-use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::stage::params::FilePath;
+use posewatch_engine::stage::ports::{In, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -61,7 +63,7 @@ pub struct Dashboard {
     samples: u64,
     /// Whether this stage's thread has been put at idle priority (on its first message: the
     /// thread that builds a stage is not always the one that runs it).
-    gave_way: posewatch_engine::priority::GiveWayOnce,
+    gave_way: posewatch_engine::os::priority::GiveWayOnce,
 }
 
 impl StageKind for Dashboard {
@@ -114,7 +116,7 @@ impl StageKind for Dashboard {
         };
         eprintln!("dashboard: open {url}{everywhere} in a browser");
         write_private(&ctx.out_dir.join("dashboard.url"), &format!("{url}\n"))?;
-        let wall_minus_mono_ms = posewatch_engine::clock::wall_anchor_ns() as f64 / 1e6;
+        let wall_minus_mono_ms = posewatch_engine::os::clock::wall_anchor_ns() as f64 / 1e6;
         let preview = Previewer::new(p.preview_hz, p.preview_width);
         Ok(StageImpl::Worker(Box::new(Dashboard {
             board,
@@ -178,7 +180,7 @@ impl Previewer {
     }
 
     fn frame(&mut self, meta: &FrameMeta, pixels: &[u8], board: &Blackboard) -> Result<(), StageError> {
-        let now = posewatch_engine::clock::monotonic_ns();
+        let now = posewatch_engine::os::clock::monotonic_ns();
         if self.every_ns == 0 || now < self.next_ns {
             return Ok(());
         }

@@ -1,9 +1,11 @@
 //! `detect`: chessboard corners in each frame (OpenCV, adaptive threshold, sub-pixel).
 
 use opencv::core::{Mat, CV_8UC1, CV_8UC3};
-use posewatch_engine::params::{Choices, OneOf};
-use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::stage::params::{Choices, OneOf};
+use posewatch_engine::stage::ports::{In, Out, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;

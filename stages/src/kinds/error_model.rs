@@ -4,9 +4,11 @@
 //! marked so (`in_range = 0`, `extrapolated = 1`), or are dropped with `outside = "drop"`. A model of another board or camera is refused when the stage is built,
 //! unless `allow_other_board`. No allocation per pose.
 
-use posewatch_engine::params::{Choices, FilePath, OneOf};
-use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::stage::params::{Choices, FilePath, OneOf};
+use posewatch_engine::stage::ports::{In, Out, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;

@@ -12,8 +12,10 @@
 use std::fs::File;
 use std::io::BufWriter;
 
-use posewatch_engine::spec::{BuildContext, In, Layout, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::stage::ports::{In, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, Layout, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -104,7 +106,7 @@ impl Worker for McapRecord {
         }
         if let Some(r) = self.concluded.take() {
             r.finish().map_err(StageError)?;
-            posewatch_engine::durable::rename(&self.concluded_path(), &self.path)
+            posewatch_engine::os::durable::rename(&self.concluded_path(), &self.path)
                 .map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
         }
         Ok(())

@@ -12,8 +12,10 @@
 //! (NAME-restartN.mcap): an MCAP file is whole only once its summary is written.
 
 use opencv::core::{Vector, VectorToVec};
-use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::stage::ports::{In, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -57,7 +59,7 @@ pub struct McapFrames {
     written: u64,
     /// Frames taken but never written: more than [`MAX_WAITING`] waited, or none had an offset.
     unstamped: u64,
-    gave_way: posewatch_engine::priority::GiveWayOnce,
+    gave_way: posewatch_engine::os::priority::GiveWayOnce,
 }
 
 impl StageKind for McapFrames {

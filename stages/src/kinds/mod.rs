@@ -25,7 +25,7 @@ pub mod record;
 pub mod telemetry;
 pub mod tlog;
 
-use posewatch_engine::spec::KindSpec;
+use posewatch_engine::stage::spec::KindSpec;
 use posewatch_engine::Registry;
 
 /// Every stage kind posewatch knows, for graph validation and for building stages.

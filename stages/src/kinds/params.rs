@@ -1,6 +1,6 @@
 //! Parameters more than one kind takes: a board, and how a recorded source is paced.
 
-use posewatch_engine::params::Choices;
+use posewatch_engine::stage::params::Choices;
 
 use crate::vision::board::Board;
 

@@ -2,8 +2,8 @@
 //! errors and the schema say (the Rust type is the identity), and how a frame crosses to
 //! another host. The types themselves are plain data in [`crate::messages`].
 
-use posewatch_engine::link::codec::Codec;
-use posewatch_engine::spec::Message;
+use posewatch_engine::stage::ports::Message;
+use posewatch_engine::transport::codec::Codec;
 
 use crate::messages::{Banded, Corners, DeviationSample, DeviationStats, FrameMeta, MavPacket, Pose, QuadPose};
 use crate::vision::frame_link::JpegFrames;

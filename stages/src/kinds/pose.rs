@@ -1,8 +1,10 @@
 //! `pose`: the board's pose from its corners (OpenCV PnP), T_camera_board in metres.
 
-use posewatch_engine::params::{Choices, FilePath, OneOf};
-use posewatch_engine::spec::{BuildContext, In, Out, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Origin, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::stage::params::{Choices, FilePath, OneOf};
+use posewatch_engine::stage::ports::{In, Out, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Input, Origin, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;

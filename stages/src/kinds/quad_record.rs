@@ -7,8 +7,10 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use nalgebra::UnitQuaternion;
-use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::stage::ports::{In, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -47,10 +49,10 @@ impl StageKind for QuadRecord {
         let stem = &p.name;
         let (csv, path) = ctx.open_output(
             &format!("{stem}.csv"),
-            posewatch_engine::spec::Layout::Lines { header: Some(QUAD_CSV_HEADER) },
+            posewatch_engine::stage::spec::Layout::Lines { header: Some(QUAD_CSV_HEADER) },
         )?;
         let (tum, _) =
-            ctx.open_output(&format!("{stem}.tum"), posewatch_engine::spec::Layout::Lines { header: None })?;
+            ctx.open_output(&format!("{stem}.tum"), posewatch_engine::stage::spec::Layout::Lines { header: None })?;
         Ok(StageImpl::Worker(Box::new(QuadRecord { csv, tum, path, rows: 0 })))
     }
 }

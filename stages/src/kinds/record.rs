@@ -6,9 +6,11 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::spec::{BuildContext, In, Layout, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::os::clock::monotonic_ns;
+use posewatch_engine::stage::ports::{In, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, Layout, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;

@@ -11,10 +11,12 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use posewatch_engine::clock::monotonic_ns;
-use posewatch_engine::params::{FilePath, OneOf};
-use posewatch_engine::spec::{BuildContext, Out, PortSpec, StageKind};
-use posewatch_engine::stage::{Outputs, Poll, Source, StageError, StageImpl};
+use posewatch_engine::error::StageError;
+use posewatch_engine::os::clock::monotonic_ns;
+use posewatch_engine::stage::params::{FilePath, OneOf};
+use posewatch_engine::stage::ports::{Out, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Outputs, Poll, Source, StageImpl};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -218,7 +220,7 @@ impl StageKind for Telemetry {
             let error = sim_error(&p).map_err(|(name, e)| format!("{name}: {e}"))?;
             let (truth, truth_path) = ctx.open_output(
                 "sim_truth.csv",
-                posewatch_engine::spec::Layout::Lines { header: Some(SIM_TRUTH_HEADER) },
+                posewatch_engine::stage::spec::Layout::Lines { header: Some(SIM_TRUTH_HEADER) },
             )?;
             let truth_until = if ctx.attempt > 0 { last_truth_time(&truth_path)? } else { f64::NEG_INFINITY };
             let feed = Feed::Sim {
@@ -470,7 +472,7 @@ impl Source for Telemetry {
                 let mut packet = [0u8; mavlink::MAX_FRAME_SIZE];
                 packet[..len].copy_from_slice(&bytes[*start..*start + len]);
                 *start += len;
-                self.send(out, posewatch_engine::clock::wall_us(), &packet[..len])?;
+                self.send(out, posewatch_engine::os::clock::wall_us(), &packet[..len])?;
                 Ok(Poll::Ready)
             }
             Feed::Live { link, buf, start, end, beacon, said } => loop {
@@ -480,7 +482,7 @@ impl Source for Telemetry {
                         let mut bytes = [0u8; mavlink::MAX_FRAME_SIZE];
                         bytes[..len].copy_from_slice(&buf[*start..*start + len]);
                         *start += len;
-                        self.send(out, posewatch_engine::clock::wall_us(), &bytes[..len])?;
+                        self.send(out, posewatch_engine::os::clock::wall_us(), &bytes[..len])?;
                         return Ok(Poll::Ready);
                     }
                     Scan::Garbage => {

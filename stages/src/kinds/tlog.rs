@@ -6,8 +6,10 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use posewatch_engine::spec::{BuildContext, In, PortSpec, StageKind};
-use posewatch_engine::stage::{Input, Outputs, StageError, StageImpl, Worker};
+use posewatch_engine::error::StageError;
+use posewatch_engine::stage::ports::{In, PortSpec};
+use posewatch_engine::stage::spec::{BuildContext, StageKind};
+use posewatch_engine::stage::{Input, Outputs, StageImpl, Worker};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
@@ -42,7 +44,7 @@ impl StageKind for TlogRecord {
     fn build(ctx: &BuildContext, p: TlogRecordParams) -> Result<StageImpl, String> {
         let (file, path) = ctx.open_output(
             &format!("{}.tlog", p.name),
-            posewatch_engine::spec::Layout::Records(crate::telemetry::tlog::whole_records),
+            posewatch_engine::stage::spec::Layout::Records(crate::telemetry::tlog::whole_records),
         )?;
         Ok(StageImpl::Worker(Box::new(TlogRecord { file, path, records: 0 })))
     }

@@ -1,0 +1,9 @@
+//! How a command fails, and so which exit code it ends with.
+
+/// How a subcommand failed: bad input (exit 2), a failure while running (exit 1), or a run
+/// that went to its end but lost messages it was told to keep (exit 3).
+pub enum Failure {
+    Input(String),
+    Run(String),
+    DataLost(String),
+}
