@@ -12,6 +12,8 @@ use std::time::{Duration, Instant};
 use crate::error::StageError;
 use crate::graph::channels::{capacity_of, channel_specs, input_spec};
 use crate::graph::{Graph, RestartMode};
+use crate::link::host::HostLink;
+use crate::observe::board::HealthBoard;
 use crate::observe::status::{StageReport, StageStatus};
 use crate::os::clock::monotonic_ns;
 use crate::os::signals::{stop_now, stop_requested};
@@ -232,233 +234,376 @@ fn supervise(
     state_dir: &Path,
     progress: Progress,
 ) -> Result<RunSummary, String> {
-    let started = Instant::now();
-    let config = ipc::config(prefix, &iceoryx_root(state_dir)).map_err(|e| e.0)?;
-    let node = ipc::node(&config, "supervisor").map_err(|e| e.0)?;
-    let status = status_channel(&node, graph.stages.len()).map_err(|e| e.0)?;
-    let status_sub = status.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
-    let gone = ipc::GoneBoard::create(&node, graph.stages.len()).map_err(|e| e.0)?;
-    let health = crate::observe::board::HealthBoard::create(&node, graph.stages.len()).map_err(|e| e.0)?;
-    let bells: Vec<ipc::Ringer> = graph
-        .stages
-        .iter()
-        .map(|s| ipc::Ringer::open(&node, &bell_name(&s.name)))
-        .collect::<Result<_, _>>()
-        .map_err(|e| e.0)?;
-    // Tells the consumers of a stage gone for good, who may never see its end of stream.
-    let say_gone = |i: usize| {
-        gone.set_gone(i);
-        for c in consumers_of(graph, i) {
-            bells[c].ring();
-        }
-    };
-    let waiter = Waiter::new().map_err(|e| e.0)?;
-    waiter.watch_stop().map_err(|e| e.0)?;
-    let args = |stage: &str, attempt: u32| StageArgs {
-        graph: graph.file.clone(),
-        stage: stage.to_string(),
-        prefix: prefix.to_string(),
-        state_dir: state_dir.to_path_buf(),
-        out_dir: opts.out_dir.clone(),
-        overrides: opts.overrides.clone(),
-        attempt,
-        host: graph.part_of.map(|h| graph.hosts[h].name.clone()),
-    };
-    let mut running: Vec<Option<Running>> = (0..graph.stages.len()).map(|_| None).collect();
-    let mut latest: Vec<StageStatus> =
-        (0..graph.stages.len()).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect();
-    // The host's link first: its egress is a consumer that producers here wait for.
-    let mut link = crate::link::host::HostLink::start(graph, &config, opts.grace)?;
-    let mut order = graph.topological_order();
-    order.reverse();
-    for &i in order.iter().filter(|&&i| graph.runs(i)) {
-        match start_stage(&args(&graph.stages[i].name, 0)).and_then(|child| Running::new(child, &waiter)) {
-            Ok(r) => running[i] = Some(r),
-            Err(e) => {
-                stop_all(&mut running, opts.grace);
-                ipc::cleanup_dead_nodes(&node);
-                return Err(e);
-            }
-        }
-    }
-    // Then the ingress, which publishes the other hosts' ports to the consumers now up.
-    if let Some(l) = link.as_mut() {
-        if let Err(e) = l.start_ingress(graph) {
-            stop_all(&mut running, opts.grace);
-            ipc::cleanup_dead_nodes(&node);
-            return Err(e);
-        }
-    }
-    // The stages of other hosts whose ports the link publishes here: gone when it is done.
-    let stand_ins: Vec<usize> = graph
-        .part_of
-        .map(|h| crate::graph::plan::ingress(graph, h).iter().map(|w| w.stage).collect())
-        .unwrap_or_default();
-    let mut stand_ins_gone = false;
-    let mut interrupted = false;
-    let mut stop_deadline: Option<Instant> = None;
-    let mut killed = false;
-    let mut failure: Option<String> = None;
-    let mut last_progress = Instant::now();
-    let mut last_health = Instant::now();
+    let mut s = Supervisor::open(graph, opts, prefix, state_dir)?;
+    s.start()?;
     loop {
-        take_statuses(&status_sub, &mut latest, &mut running);
-        if last_progress.elapsed() >= Duration::from_millis(1000) {
-            last_progress = Instant::now();
-            progress(started.elapsed().as_secs_f64(), &latest);
-        }
-        if last_health.elapsed() >= HEALTH_PERIOD {
-            last_health = Instant::now();
-            health.write(&health_of(&latest, &running));
-            if let Some(l) = &link {
-                health.write_links(&l.reports());
-            }
-        }
-        if stop_requested() && stop_deadline.is_none() {
-            interrupted = true;
-            eprintln!("posewatch: stop requested; stopping stages (grace {:?})", opts.grace);
-            signal_all(&running, libc::SIGTERM);
-            if let Some(l) = &link {
-                l.stop();
-            }
-            stop_deadline = Some(Instant::now() + opts.grace);
-        }
-        if stop_now() && !killed {
-            killed = true;
-            eprintln!("posewatch: asked twice to stop; killing the stages now (what they wrote stays)");
-            signal_all(&running, libc::SIGKILL);
-        }
-        if let Some(deadline) = stop_deadline {
-            if Instant::now() > deadline && !killed {
-                killed = true;
-                eprintln!("posewatch: grace period over; killing the stages still running");
-                signal_all(&running, libc::SIGKILL);
-            }
-        }
-        for i in 0..running.len() {
-            let Some(r) = running[i].as_mut() else { continue };
-            if r.finished {
-                continue;
-            }
-            if let Some(why) = r.failed_to_start() {
-                eprintln!("posewatch: stage `{}`, restarted, {why}", graph.stages[i].name);
-                // SAFETY: kill() on a child we spawned and have not reaped; its exit is seen below.
-                unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGKILL) };
-            }
-            if stop_deadline.is_none() && hung(graph, i, r, &latest) {
-                r.watchdog += 1;
-                eprintln!(
-                    "posewatch: stage `{}` has made no progress for {:.1} s with input waiting; the watchdog kills it",
-                    graph.stages[i].name, graph.watchdog_s
-                );
-                // SAFETY: kill() on a child we spawned and have not reaped; SIGKILL ends a stopped one too.
-                unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGKILL) };
-                r.progress.1 = None;
-            }
-            let Ok(Some(status)) = r.child.try_wait() else { continue };
-            let name = &graph.stages[i].name;
-            if status.success() {
-                r.gone();
-                say_gone(i);
-                continue;
-            }
-            let cleaned = ipc::cleanup_dead_nodes(&node);
-            let how = describe_exit(status);
-            let policy = graph.stages[i].restart;
-            if stop_deadline.is_none() && policy.mode == RestartMode::OnFailure && r.restarts < policy.max_restarts {
-                r.restarts += 1;
-                r.cost.push(0);
-                eprintln!(
-                    "posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}",
-                    r.restarts, policy.max_restarts
-                );
-                // Not waited for until it is ready, as at the start: a restarted producer
-                // waits for its consumers, and one of them may have died with it, for this
-                // loop to restart.
-                match spawn_stage(&args(name, r.restarts))
-                    .and_then(|(child, ready)| watch_child(&child, &waiter).map(|fd| (child, ready, fd)))
-                {
-                    Ok((child, ready, pidfd)) => {
-                        r.child = child;
-                        r.pidfd = Some(pidfd);
-                        r.starting = Some((ready, Instant::now()));
-                        // The new life starts from its own count; its producers' from now.
-                        r.progress = (u64::MAX, None);
-                        continue;
-                    }
-                    Err(e) => failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}")),
-                }
-            } else if stop_deadline.is_none() {
-                let why = if policy.mode == RestartMode::Never {
-                    "its restart policy is never".to_string()
-                } else {
-                    format!("it was restarted {} times already", r.restarts)
-                };
-                failure = Some(format!("stage `{name}` {how}; the graph stops, since {why}"));
-            }
-            // Gone for good: its consumers finish on what they have (a stage killed outright
-            // could not say so itself), and a failure stops the rest of the graph.
-            r.gone();
-            r.ended = Some(how);
-            say_gone(i);
-            if stop_deadline.is_none() {
-                eprintln!("posewatch: {}", failure.as_deref().unwrap_or_default());
-                signal_all(&running, libc::SIGTERM);
-                stop_deadline = Some(Instant::now() + opts.grace);
-            }
-        }
-        if !stand_ins_gone && link.as_ref().is_some_and(|l| l.ingress_done()) {
-            stand_ins_gone = true;
-            stand_ins.iter().for_each(|&i| say_gone(i));
-        }
-        if running.iter().flatten().all(|r| r.finished) && link.as_ref().is_none_or(|l| l.finished() || killed) {
+        s.look(&mut *progress);
+        if s.all_done() {
             break;
         }
-        // Until a child exits, a stop is asked for, or it is time to look again.
-        let grace_left = stop_deadline.filter(|_| !killed).map(|d| d.saturating_duration_since(Instant::now()));
-        let nap = grace_left.map_or(LOOK_PERIOD, |g| g.min(LOOK_PERIOD));
-        waiter.wait(Some(monotonic_ns() + nap.as_nanos() as u64), None).map_err(|e| e.0)?;
+        s.nap()?;
     }
-    ipc::cleanup_dead_nodes(&node);
-    // The last statuses, sent as the stages finished.
-    take_statuses(&status_sub, &mut latest, &mut running);
-    health.write(&health_of(&latest, &running));
-    let restarts = graph
-        .stages
-        .iter()
-        .zip(&running)
-        .filter_map(|(s, r)| {
-            r.as_ref().filter(|r| r.restarts > 0).map(|r| Restarts { stage: s.name.clone(), cost: r.cost.clone() })
+    Ok(s.summary())
+}
+
+type StatusChannel =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<crate::transport::ipc::Svc, StageStatus, ()>;
+type StatusSubscriber = iceoryx2::port::subscriber::Subscriber<crate::transport::ipc::Svc, StageStatus, ()>;
+
+/// One run of a graph's processes, from their start to its summary: what the supervisor
+/// keeps between its looks at the stages.
+struct Supervisor<'g> {
+    graph: &'g Graph,
+    opts: &'g RunOptions,
+    prefix: &'g str,
+    state_dir: &'g Path,
+    started: Instant,
+    config: iceoryx2::config::Config,
+    node: iceoryx2::node::Node<crate::transport::ipc::Svc>,
+    _status: StatusChannel,
+    statuses: StatusSubscriber,
+    doors: Doors,
+    health: HealthBoard,
+    waiter: Waiter,
+    running: Vec<Option<Running>>,
+    /// The latest status of every stage.
+    latest: Vec<StageStatus>,
+    link: Option<HostLink>,
+    /// The stages of other hosts whose ports the link publishes here: gone when it is done.
+    stand_ins: Vec<usize>,
+    stand_ins_gone: bool,
+    stop: Stopping,
+    /// Why the graph stops early, if a stage failed for good.
+    failure: Option<String>,
+    last_progress: Instant,
+    last_health: Instant,
+}
+
+/// How far a stop has gone: asked for (by a signal, or by a stage failing for good) with the
+/// end of its grace, and whether the stages still running were then killed.
+#[derive(Default)]
+struct Stopping {
+    interrupted: bool,
+    deadline: Option<Instant>,
+    killed: bool,
+}
+
+/// Tells the consumers of a stage gone for good, who may never see its end of stream.
+struct Doors {
+    gone: ipc::GoneBoard,
+    bells: Vec<ipc::Ringer>,
+}
+
+impl Doors {
+    fn say_gone(&self, graph: &Graph, stage: usize) {
+        self.gone.set_gone(stage);
+        for c in consumers_of(graph, stage) {
+            self.bells[c].ring();
+        }
+    }
+}
+
+impl<'g> Supervisor<'g> {
+    /// The run's shared memory opened: the status channel, the boards, every stage's bell.
+    fn open(graph: &'g Graph, opts: &'g RunOptions, prefix: &'g str, state_dir: &'g Path) -> Result<Self, String> {
+        let started = Instant::now();
+        let n = graph.stages.len();
+        let config = ipc::config(prefix, &iceoryx_root(state_dir)).map_err(|e| e.0)?;
+        let node = ipc::node(&config, "supervisor").map_err(|e| e.0)?;
+        let status = status_channel(&node, n).map_err(|e| e.0)?;
+        let statuses = status.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
+        let gone = ipc::GoneBoard::create(&node, n).map_err(|e| e.0)?;
+        let health = HealthBoard::create(&node, n).map_err(|e| e.0)?;
+        let bells = graph
+            .stages
+            .iter()
+            .map(|s| ipc::Ringer::open(&node, &bell_name(&s.name)))
+            .collect::<Result<_, _>>()
+            .map_err(|e| e.0)?;
+        let waiter = Waiter::new().map_err(|e| e.0)?;
+        waiter.watch_stop().map_err(|e| e.0)?;
+        let stand_ins = graph
+            .part_of
+            .map(|h| crate::graph::plan::ingress(graph, h).iter().map(|w| w.stage).collect())
+            .unwrap_or_default();
+        Ok(Supervisor {
+            graph,
+            opts,
+            prefix,
+            state_dir,
+            started,
+            config,
+            node,
+            _status: status,
+            statuses,
+            doors: Doors { gone, bells },
+            health,
+            waiter,
+            running: (0..n).map(|_| None).collect(),
+            latest: (0..n).map(|i| StageStatus { stage: i as u32, ..Default::default() }).collect(),
+            link: None,
+            stand_ins,
+            stand_ins_gone: false,
+            stop: Stopping::default(),
+            failure: None,
+            last_progress: Instant::now(),
+            last_health: Instant::now(),
         })
-        .collect();
-    let reports = graph
-        .stages
-        .iter()
-        .zip(&running)
-        .enumerate()
-        .map(|(i, (s, r))| {
-            if !graph.runs(i) {
-                return StageReport {
-                    stage: s.name.clone(),
-                    ended: Some(format!("on host {}", graph.hosts[s.host].name)),
-                    ..Default::default()
-                };
+    }
+
+    /// What stage `stage`'s process is started with, for its `attempt`-th life.
+    fn args(&self, stage: &str, attempt: u32) -> StageArgs {
+        StageArgs {
+            graph: self.graph.file.clone(),
+            stage: stage.to_string(),
+            prefix: self.prefix.to_string(),
+            state_dir: self.state_dir.to_path_buf(),
+            out_dir: self.opts.out_dir.clone(),
+            overrides: self.opts.overrides.clone(),
+            attempt,
+            host: self.graph.part_of.map(|h| self.graph.hosts[h].name.clone()),
+        }
+    }
+
+    /// Every stage started, consumers before producers, each waited for until its ports are
+    /// open; what started is stopped again if one cannot start.
+    fn start(&mut self) -> Result<(), String> {
+        let started = self.start_in_order();
+        if started.is_err() {
+            stop_all(&mut self.running, self.opts.grace);
+            ipc::cleanup_dead_nodes(&self.node);
+        }
+        started
+    }
+
+    fn start_in_order(&mut self) -> Result<(), String> {
+        // The host's link first: its egress is a consumer that producers here wait for.
+        self.link = HostLink::start(self.graph, &self.config, self.opts.grace)?;
+        let mut order = self.graph.topological_order();
+        order.reverse();
+        for i in order.into_iter().filter(|&i| self.graph.runs(i)) {
+            let child = start_stage(&self.args(&self.graph.stages[i].name, 0))?;
+            self.running[i] = Some(Running::new(child, &self.waiter)?);
+        }
+        // Then the ingress, which publishes the other hosts' ports to the consumers now up.
+        match self.link.as_mut() {
+            Some(l) => l.start_ingress(self.graph),
+            None => Ok(()),
+        }
+    }
+
+    /// One look at the run: the statuses taken and shown, a stop heeded, every stage tended.
+    fn look(&mut self, progress: &mut dyn FnMut(f64, &[StageStatus])) {
+        take_statuses(&self.statuses, &mut self.latest, &mut self.running);
+        self.show(progress);
+        self.heed_stop();
+        for i in 0..self.running.len() {
+            self.tend(i);
+        }
+        if !self.stand_ins_gone && self.link.as_ref().is_some_and(|l| l.ingress_done()) {
+            self.stand_ins_gone = true;
+            self.stand_ins.iter().for_each(|&i| self.doors.say_gone(self.graph, i));
+        }
+    }
+
+    /// The progress line once a second, and the health board at its period.
+    fn show(&mut self, progress: &mut dyn FnMut(f64, &[StageStatus])) {
+        if self.last_progress.elapsed() >= Duration::from_millis(1000) {
+            self.last_progress = Instant::now();
+            progress(self.started.elapsed().as_secs_f64(), &self.latest);
+        }
+        if self.last_health.elapsed() >= HEALTH_PERIOD {
+            self.last_health = Instant::now();
+            self.health.write(&health_of(&self.latest, &self.running));
+            if let Some(l) = &self.link {
+                self.health.write_links(&l.reports());
             }
-            StageReport::read(&report_path(state_dir, &s.name)).unwrap_or_else(|e| {
+        }
+    }
+
+    /// The stop ladder: a first request asks every stage to finish within the grace; a
+    /// second request, or the grace running out, kills what is still running.
+    fn heed_stop(&mut self) {
+        if stop_requested() && self.stop.deadline.is_none() {
+            self.stop.interrupted = true;
+            eprintln!("posewatch: stop requested; stopping stages (grace {:?})", self.opts.grace);
+            self.ask_all_to_stop();
+            if let Some(l) = &self.link {
+                l.stop();
+            }
+        }
+        if stop_now() && !self.stop.killed {
+            self.kill_all("asked twice to stop; killing the stages now (what they wrote stays)");
+        }
+        if self.stop.deadline.is_some_and(|d| Instant::now() > d) && !self.stop.killed {
+            self.kill_all("grace period over; killing the stages still running");
+        }
+    }
+
+    fn ask_all_to_stop(&mut self) {
+        signal_all(&self.running, libc::SIGTERM);
+        self.stop.deadline = Some(Instant::now() + self.opts.grace);
+    }
+
+    fn kill_all(&mut self, why: &str) {
+        self.stop.killed = true;
+        eprintln!("posewatch: {why}");
+        signal_all(&self.running, libc::SIGKILL);
+    }
+
+    /// One stage looked after: a restarted life that will not start and a hung stage are
+    /// killed; a stage that exited is done with, or restarted by its policy.
+    fn tend(&mut self, i: usize) {
+        let graph = self.graph;
+        let Some(r) = self.running[i].as_mut().filter(|r| !r.finished) else { return };
+        if let Some(why) = r.failed_to_start() {
+            eprintln!("posewatch: stage `{}`, restarted, {why}", graph.stages[i].name);
+            // SAFETY: kill() on a child we spawned and have not reaped; its exit is seen below.
+            unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGKILL) };
+        }
+        if self.stop.deadline.is_none() && hung(graph, i, r, &self.latest) {
+            r.watchdog += 1;
+            eprintln!(
+                "posewatch: stage `{}` has made no progress for {:.1} s with input waiting; the watchdog kills it",
+                graph.stages[i].name, graph.watchdog_s
+            );
+            // SAFETY: kill() on a child we spawned and have not reaped; SIGKILL ends a stopped one too.
+            unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGKILL) };
+            r.progress.1 = None;
+        }
+        let Ok(Some(status)) = r.child.try_wait() else { return };
+        if status.success() {
+            r.gone();
+            self.doors.say_gone(graph, i);
+        } else {
+            self.failed(i, status);
+        }
+    }
+
+    /// Stage `i` exited in failure: restarted if its policy allows and no stop is under way;
+    /// otherwise gone for good, and the rest of the graph stopped.
+    fn failed(&mut self, i: usize, status: ExitStatus) {
+        let graph = self.graph;
+        let (name, policy) = (&graph.stages[i].name, graph.stages[i].restart);
+        let cleaned = ipc::cleanup_dead_nodes(&self.node);
+        let how = describe_exit(status);
+        let stopping = self.stop.deadline.is_some();
+        let restarts = self.running[i].as_ref().map_or(0, |r| r.restarts);
+        if !stopping && policy.mode == RestartMode::OnFailure && restarts < policy.max_restarts {
+            eprintln!(
+                "posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}",
+                restarts + 1,
+                policy.max_restarts
+            );
+            match self.restart(i) {
+                Ok(()) => return,
+                Err(e) => self.failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}")),
+            }
+        } else if !stopping {
+            let why = if policy.mode == RestartMode::Never {
+                "its restart policy is never".to_string()
+            } else {
+                format!("it was restarted {restarts} times already")
+            };
+            self.failure = Some(format!("stage `{name}` {how}; the graph stops, since {why}"));
+        }
+        // Gone for good: its consumers finish on what they have (a stage killed outright
+        // could not say so itself), and a failure stops the rest of the graph.
+        if let Some(r) = self.running[i].as_mut() {
+            r.gone();
+            r.ended = Some(how);
+        }
+        self.doors.say_gone(graph, i);
+        if !stopping {
+            eprintln!("posewatch: {}", self.failure.as_deref().unwrap_or_default());
+            self.ask_all_to_stop();
+        }
+    }
+
+    /// Stage `i`'s next life. Not waited for until it is ready, as at the start: a
+    /// restarted producer waits for its consumers, and one of them may have died with it,
+    /// for the next look to restart.
+    fn restart(&mut self, i: usize) -> Result<(), String> {
+        let Some(r) = self.running[i].as_mut() else { return Err("not running".to_string()) };
+        r.restarts += 1;
+        r.cost.push(0);
+        let args = self.args(&self.graph.stages[i].name, self.running[i].as_ref().map_or(0, |r| r.restarts));
+        let (child, ready) = spawn_stage(&args)?;
+        let pidfd = watch_child(&child, &self.waiter)?;
+        let Some(r) = self.running[i].as_mut() else { return Err("not running".to_string()) };
+        r.child = child;
+        r.pidfd = Some(pidfd);
+        r.starting = Some((ready, Instant::now()));
+        // The new life starts from its own count; its producers' from now.
+        r.progress = (u64::MAX, None);
+        Ok(())
+    }
+
+    /// Every stage here finished, and the link too (unless the stages had to be killed).
+    fn all_done(&self) -> bool {
+        self.running.iter().flatten().all(|r| r.finished)
+            && self.link.as_ref().is_none_or(|l| l.finished() || self.stop.killed)
+    }
+
+    /// Until a child exits, a stop is asked for, or it is time to look again.
+    fn nap(&self) -> Result<(), String> {
+        let grace_left =
+            self.stop.deadline.filter(|_| !self.stop.killed).map(|d| d.saturating_duration_since(Instant::now()));
+        let nap = grace_left.map_or(LOOK_PERIOD, |g| g.min(LOOK_PERIOD));
+        self.waiter.wait(Some(monotonic_ns() + nap.as_nanos() as u64), None).map_err(|e| e.0)?;
+        Ok(())
+    }
+
+    /// The run's summary, once every stage is done: the last statuses, as the stages sent
+    /// them when they finished, and each stage's report.
+    fn summary(mut self) -> RunSummary {
+        ipc::cleanup_dead_nodes(&self.node);
+        take_statuses(&self.statuses, &mut self.latest, &mut self.running);
+        self.health.write(&health_of(&self.latest, &self.running));
+        let (restarts, reports, watchdog) = (self.restarts(), self.reports(), self.watchdog_kills());
+        let (links, link_failure) = self.link.take().map(|l| l.end()).unwrap_or_default();
+        RunSummary {
+            reports,
+            restarts,
+            watchdog,
+            interrupted: self.stop.interrupted,
+            failure: self.failure.take().or(link_failure),
+            wall_s: self.started.elapsed().as_secs_f64(),
+            links,
+        }
+    }
+
+    fn restarts(&self) -> Vec<Restarts> {
+        let stages = self.graph.stages.iter().zip(&self.running);
+        stages
+            .filter_map(|(s, r)| {
+                r.as_ref().filter(|r| r.restarts > 0).map(|r| Restarts { stage: s.name.clone(), cost: r.cost.clone() })
+            })
+            .collect()
+    }
+
+    fn watchdog_kills(&self) -> Vec<(String, u32)> {
+        let stages = self.graph.stages.iter().zip(&self.running);
+        stages
+            .filter_map(|(s, r)| r.as_ref().filter(|r| r.watchdog > 0).map(|r| (s.name.clone(), r.watchdog)))
+            .collect()
+    }
+
+    /// One report per stage, in the graph's order; a stage that left none has one that says why.
+    fn reports(&self) -> Vec<StageReport> {
+        let graph = self.graph;
+        let report = |(i, (s, r)): (usize, (&crate::graph::StageDecl, &Option<Running>))| {
+            if !graph.runs(i) {
+                let ended = Some(format!("on host {}", graph.hosts[s.host].name));
+                return StageReport { stage: s.name.clone(), ended, ..Default::default() };
+            }
+            StageReport::read(&report_path(self.state_dir, &s.name)).unwrap_or_else(|e| {
                 let how = r.as_ref().and_then(|r| r.ended.clone()).unwrap_or_else(|| format!("left no report ({e})"));
                 StageReport { stage: s.name.clone(), ended: Some(how), ..Default::default() }
             })
-        })
-        .collect();
-    let watchdog = graph
-        .stages
-        .iter()
-        .zip(&running)
-        .filter_map(|(s, r)| r.as_ref().filter(|r| r.watchdog > 0).map(|r| (s.name.clone(), r.watchdog)))
-        .collect();
-    let (links, link_failure) = link.map(|l| l.end()).unwrap_or_default();
-    let failure = failure.or(link_failure);
-    Ok(RunSummary { reports, restarts, watchdog, interrupted, failure, wall_s: started.elapsed().as_secs_f64(), links })
+        };
+        graph.stages.iter().zip(&self.running).enumerate().map(report).collect()
+    }
 }
 
 /// How often the supervisor writes the run's health: a live view's refresh.
