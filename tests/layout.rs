@@ -12,9 +12,10 @@ fn allowed(domain: &str) -> &'static [&'static str] {
     match domain {
         "maths" => &[],
         "vision" | "telemetry" | "flight" => &["messages", "maths"],
-        // The study measures a camera and a board: it refines the camera's intrinsics, and
-        // its error model records which board and camera it was measured with.
-        "study" => &["messages", "maths", "vision::camera", "vision::board"],
+        // The study measures the camera system itself: it runs vision's detector and solver
+        // on the session's frames, refines the camera's intrinsics, and its error model
+        // records which board and camera it was measured with.
+        "study" => &["messages", "maths", "vision"],
         // The synthetic world makes vision's and the study's inputs, so it knows their types.
         "synthetic" => &["messages", "maths", "vision::board", "vision::camera", "vision::charuco", "study::mocap"],
         _ => unreachable!(),

@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+use posewatch_stages::study::pipeline::StudyError;
 use serde_json::Value;
 
 use common::*;
@@ -270,10 +271,22 @@ fn tilt_sync_video_input_and_block_averages() {
     assert!((f(&s["fx_px"]) / f(&truth()["fx_px"]) - 1.0).abs() < 0.005);
 }
 
+/// The study's refusal of `config`, from the library itself: a refusal of its input, never a
+/// failure while it ran.
 fn failing(config: &Path) -> String {
+    match posewatch_stages::study::pipeline::run(config, true) {
+        Err(StudyError::Input(m)) => m,
+        Err(e) => panic!("expected a refusal of the input, got a failure: {e}"),
+        Ok(_) => panic!("expected a refusal of {}", config.display()),
+    }
+}
+
+/// The command line's refusal of `config`: exit 2, what was wrong on stderr, nothing written.
+fn failing_cli(config: &Path) -> String {
     let out = session().join("failing");
     let r = run(&["study", "accuracy", config.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert_eq!(r.status.code(), Some(2), "expected a refusal: {}", text(&r.stderr));
+    assert!(!out.exists(), "a refused study wrote its folder");
     text(&r.stderr)
 }
 
@@ -325,7 +338,9 @@ fn bad_input_is_named() {
         let e = failing(&study_file(&format!("min_p_{bad}"), &[], &format!("min_p = {bad}\n")));
         assert!(e.contains(&format!("training.min_p = {bad}")) && e.contains("between 0 and 1"), "{e}");
     }
-    assert!(!session().join("failing").exists(), "a refused study wrote its folder");
+    // The command line says the same, with exit 2, and writes nothing.
+    let e = failing_cli(&study_file("min_p_cli", &[], "min_p = 1.5\n"));
+    assert!(e.contains("training.min_p = 1.5") && e.contains("between 0 and 1"), "{e}");
     // Frame times that go backwards, named with their line.
     let (_, rows) = common::csv(&dir.join("truth.csv"));
     let mut times = String::from("source,t_unix_s\n");

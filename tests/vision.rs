@@ -7,14 +7,14 @@ use nalgebra::{Matrix6, Vector3, Vector6};
 use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_euler, matrix_from_rvec};
-use posewatch_stages::synthetic::look::Look;
+use posewatch_stages::synthetic::look::{Lighting, Look};
 use posewatch_stages::synthetic::render::Renderer;
 use posewatch_stages::synthetic::sequence::Settings;
 use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::detector::{Detector, SUBPIX_HALF_MAX};
-use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions};
+use posewatch_stages::vision::{CornerFinder, PnpSolver, Solver, SolverOptions};
 
 use common::*;
 
@@ -46,7 +46,7 @@ fn every_detector_gives_the_one_board_orientation_at_every_turn() {
             for detector in [Detector::Sb, Detector::Classic] {
                 let mut finder = CornerFinder::new(board, detector, SUBPIX_HALF_MAX).unwrap();
                 assert_eq!(finder.find(&img).unwrap(), Ok(()), "{size} {detector:?} at {turn}°: not found");
-                let mut solver = PnpSolver::new(&camera, &board, &SolverOptions::new("ippe-lm")).unwrap();
+                let mut solver = PnpSolver::new(&camera, &board, &SolverOptions::new(Solver::IppeLm)).unwrap();
                 let p = solver.solve(&finder.points(), finder.ids(), finder.sigma(), 0.0).unwrap();
                 let err = angle_between(&matrix_from_rvec(p.rvec), &r).to_degrees();
                 assert!(err < 3.0, "{size} {detector:?} at {turn}°: rotation off by {err:.1}°");
@@ -76,7 +76,7 @@ fn covariance_is_consistent_by_nees() {
     let mut seq = settings.build().unwrap();
     let mut img = frame(&camera);
     let mut finder = CornerFinder::new(board, Detector::Sb, SUBPIX_HALF_MAX).unwrap();
-    let mut solver = PnpSolver::new(&camera, &board, &SolverOptions::new("ippe-lm")).unwrap();
+    let mut solver = PnpSolver::new(&camera, &board, &SolverOptions::new(Solver::IppeLm)).unwrap();
     let mut nees = Vec::new();
     for index in 0..seq.frames {
         let shot = seq.script.shot(index);
@@ -634,8 +634,8 @@ fn lattice_4x5(
 fn a_grid_one_column_off_is_refused() {
     let camera = camera();
     let board = Board::parse("4x5", 0.05, false).unwrap();
-    for lighting in ["even", "sun"] {
-        let look = Look { lighting: lighting.into(), ..Look::default() };
+    for lighting in [Lighting::Even, Lighting::Sun] {
+        let look = Look { lighting, ..Look::default() };
         let mut renderer = Renderer::new(&camera, board, 3, &look).unwrap();
         let mut img = frame(&camera);
         let r = matrix_from_euler([0.1, -0.15, 0.2]);
@@ -650,12 +650,12 @@ fn a_grid_one_column_off_is_refused() {
         assert_eq!(
             posewatch_stages::vision::orientation::canonicalise(&mut truth, &board, &grey),
             Ok(()),
-            "{lighting}"
+            "{lighting:?}"
         );
         for i0 in [1, -1] {
             let mut off = grid(i0);
             let err = posewatch_stages::vision::orientation::canonicalise(&mut off, &board, &grey).unwrap_err();
-            assert!(err.contains("not the board's grid"), "{lighting}, {i0}: {err}");
+            assert!(err.contains("not the board's grid"), "{lighting:?}, {i0}: {err}");
         }
     }
 }

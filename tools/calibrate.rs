@@ -14,6 +14,7 @@ use posewatch_stages::vision::detector::{Detector, Miss, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::refine::{Refiner, REFINERS};
 use posewatch_stages::vision::{CornerFinder, DETECTORS};
 
+use crate::choice;
 use crate::failure::Failure;
 
 #[derive(clap::Args)]
@@ -30,11 +31,11 @@ pub struct Args {
     /// s1–s4). A richer model fits the views better and may predict other views worse.
     #[arg(long, default_value = "standard", value_parser = clap::builder::PossibleValuesParser::new(LENSES))]
     pub lens: String,
-    #[arg(long, default_value = "sb", value_parser = clap::builder::PossibleValuesParser::new(DETECTORS))]
-    pub detector: String,
+    #[arg(long, default_value = DETECTORS[0].0, value_parser = choice::of::<Detector>())]
+    pub detector: Detector,
     /// Sub-pixel refinement after cornerSubPix: model, symmetry or subpix (cornerSubPix alone).
-    #[arg(long, default_value = Refiner::DEFAULT.name(), value_parser = clap::builder::PossibleValuesParser::new(REFINERS))]
-    pub refine: String,
+    #[arg(long, default_value = REFINERS[0].0, value_parser = choice::of::<Refiner>())]
+    pub refine: Refiner,
     /// From a video, use every Nth frame.
     #[arg(long, default_value_t = 10)]
     pub every: u64,
@@ -57,9 +58,7 @@ struct View {
 
 pub fn main(a: Args) -> Result<(), Failure> {
     let board = Board::parse(&a.board.board, a.board.square, a.board.allow_symmetric).map_err(Failure::Input)?;
-    let mut finder = CornerFinder::new(board, Detector::parse(&a.detector).map_err(Failure::Input)?, SUBPIX_HALF_MAX)
-        .map_err(Failure::Input)?
-        .refining(Refiner::parse(&a.refine).map_err(Failure::Input)?);
+    let mut finder = CornerFinder::new(board, a.detector, SUBPIX_HALF_MAX).map_err(Failure::Input)?.refining(a.refine);
     let mut views = Vec::new();
     let mut rejected: Vec<(String, String)> = Vec::new();
     let mut size: Option<(u32, u32)> = None;

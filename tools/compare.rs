@@ -6,11 +6,14 @@
 use std::path::{Path, PathBuf};
 
 use posewatch_engine::graph::Override;
-use posewatch_stages::flight::track::Hold;
+use posewatch_engine::stage::params::Choices;
+use posewatch_stages::flight::track::{Hold, HOLDS};
+use posewatch_stages::kinds::compare::OffsetClock;
 
+use crate::choice;
 use crate::failure::Failure;
 use crate::pose::BoardArgs;
-use crate::run::{absolute, run_inline, toml_str};
+use crate::run::{absolute, run_inline};
 
 /// The replay graph, as the repository ships it.
 pub const REPLAY_GRAPH: &str = include_str!("../configs/flight-replay.toml");
@@ -40,8 +43,8 @@ pub struct Args {
     pub model: PathBuf,
     /// The drone's pose at a camera time: interpolate, or zoh (the seed's zero-order hold;
     /// the band then holds what the hold misses).
-    #[arg(long, default_value = "interpolate", value_parser = ["interpolate", "zoh"])]
-    pub hold: String,
+    #[arg(long, default_value = HOLDS[0].0, value_parser = choice::of::<Hold>())]
+    pub hold: Hold,
     /// Leave the poses outside the error model's training range (whose bands are its
     /// extrapolation) out of the statistics and the verdict.
     #[arg(long)]
@@ -52,8 +55,8 @@ pub struct Args {
     /// fit: the clock offset between camera and telemetry is estimated; shared: one host
     /// clock stamped both (as in the seed), the offset is --time-offset and the drone
     /// estimator's latency is estimated instead.
-    #[arg(long, default_value = "fit", value_parser = ["fit", "shared"])]
-    pub clock: String,
+    #[arg(long, default_value = "fit", value_parser = choice::of::<OffsetClock>())]
+    pub clock: OffsetClock,
     /// Drone clock − camera clock (s): the first guess with --clock fit, the known value with --clock shared.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub time_offset: f64,
@@ -122,7 +125,6 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
     exists(&a.telemetry, "--telemetry")?;
     posewatch_stages::flight::frames::parse_pose(&a.board_mount)
         .map_err(|e| Failure::Input(format!("--board-mount {e}")))?;
-    Hold::parse(&a.hold).map_err(Failure::Input)?;
     // The model is read here for a clear error naming it (another version, not a model,
     // another board or camera).
     let board = posewatch_stages::vision::board::Board::parse(&a.board.board, a.board.square, true)
@@ -139,30 +141,32 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
         eprintln!("posewatch compare: warning: {} was measured with {d}; used anyway (--allow-other-board), and the report says so", a.model.display());
     }
     let telemetry = check_telemetry(&a.telemetry)?;
-    let set = |stage: &str, param: &str, value: String| {
-        Override::parse(&format!("{stage}.{param}={value}")).map_err(Failure::Input)
+    let set = |stage: &str, param: &str, value: toml::Value| Override {
+        stage: stage.to_string(),
+        param: param.to_string(),
+        value,
     };
-    let s = |v: &str| toml_str(v);
+    let board = || toml::Value::from(a.board.board.as_str());
     let list = vec![
-        set("capture", "source", s(&source))?,
-        set("capture", "frame_times", s(&absolute(&a.frame_times)))?,
-        set("detect", "board", s(&a.board.board))?,
-        set("pose", "board", s(&a.board.board))?,
-        set("pose", "square", format!("{:?}", a.board.square))?,
-        set("detect", "allow_symmetric", a.board.allow_symmetric.to_string())?,
-        set("pose", "allow_symmetric", a.board.allow_symmetric.to_string())?,
-        set("pose", "camera", s(&absolute(&a.camera)))?,
-        set("error-model", "model", s(&absolute(&a.model)))?,
-        set("error-model", "camera", s(&absolute(&a.camera)))?,
-        set("error-model", "board", s(&a.board.board))?,
-        set("error-model", "square", format!("{:?}", a.board.square))?,
-        set("error-model", "allow_other_board", a.allow_other_board.to_string())?,
-        set("compare", "clock", s(&a.clock))?,
-        set("compare", "time_offset_s", format!("{:?}", a.time_offset))?,
-        set("telemetry", "source", s(&telemetry))?,
-        set("compare", "board_mount", s(&a.board_mount))?,
-        set("compare", "hold", s(&a.hold))?,
-        set("compare", "in_range_only", a.in_range_only.to_string())?,
+        set("capture", "source", source.into()),
+        set("capture", "frame_times", absolute(&a.frame_times).into()),
+        set("detect", "board", board()),
+        set("pose", "board", board()),
+        set("pose", "square", a.board.square.into()),
+        set("detect", "allow_symmetric", a.board.allow_symmetric.into()),
+        set("pose", "allow_symmetric", a.board.allow_symmetric.into()),
+        set("pose", "camera", absolute(&a.camera).into()),
+        set("error-model", "model", absolute(&a.model).into()),
+        set("error-model", "camera", absolute(&a.camera).into()),
+        set("error-model", "board", board()),
+        set("error-model", "square", a.board.square.into()),
+        set("error-model", "allow_other_board", a.allow_other_board.into()),
+        set("compare", "clock", a.clock.word().into()),
+        set("compare", "time_offset_s", a.time_offset.into()),
+        set("telemetry", "source", telemetry.into()),
+        set("compare", "board_mount", a.board_mount.as_str().into()),
+        set("compare", "hold", a.hold.word().into()),
+        set("compare", "in_range_only", a.in_range_only.into()),
     ];
     Ok((list, bander.other_board))
 }

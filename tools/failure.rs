@@ -7,3 +7,13 @@ pub enum Failure {
     Run(String),
     DataLost(String),
 }
+
+impl From<posewatch_stages::study::pipeline::StudyError> for Failure {
+    fn from(e: posewatch_stages::study::pipeline::StudyError) -> Self {
+        use posewatch_stages::study::pipeline::StudyError;
+        match e {
+            StudyError::Input(m) => Failure::Input(m),
+            StudyError::Run(m) => Failure::Run(m),
+        }
+    }
+}

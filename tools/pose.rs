@@ -4,11 +4,14 @@
 
 use std::path::PathBuf;
 
+use posewatch_engine::stage::params::Choices;
+use posewatch_stages::vision::detector::Detector;
 use posewatch_stages::vision::refine::{Refiner, REFINERS};
-use posewatch_stages::vision::{DETECTORS, SOLVERS};
+use posewatch_stages::vision::{Solver, DETECTORS, SOLVERS};
 
+use crate::choice;
 use crate::failure::Failure;
-use crate::run::{absolute, run_inline, toml_str, total};
+use crate::run::{absolute, from_all, table, total, InlineGraph};
 
 /// The chessboard, as every command that looks for one takes it.
 #[derive(clap::Args)]
@@ -31,13 +34,13 @@ pub struct Args {
     pub camera: PathBuf,
     #[command(flatten)]
     pub board: BoardArgs,
-    #[arg(long, default_value = "ippe-lm", value_parser = clap::builder::PossibleValuesParser::new(SOLVERS))]
-    pub solver: String,
-    #[arg(long, default_value = "sb", value_parser = clap::builder::PossibleValuesParser::new(DETECTORS))]
-    pub detector: String,
+    #[arg(long, default_value = SOLVERS[0].0, value_parser = choice::of::<Solver>())]
+    pub solver: Solver,
+    #[arg(long, default_value = DETECTORS[0].0, value_parser = choice::of::<Detector>())]
+    pub detector: Detector,
     /// Sub-pixel refinement after cornerSubPix: model, symmetry or subpix (cornerSubPix alone).
-    #[arg(long, default_value = Refiner::DEFAULT.name(), value_parser = clap::builder::PossibleValuesParser::new(REFINERS))]
-    pub refine: String,
+    #[arg(long, default_value = REFINERS[0].0, value_parser = choice::of::<Refiner>())]
+    pub refine: Refiner,
     /// How long a pose guides the choice between the two planar poses, seconds. Default: 1 for
     /// a video, 0 for photographs (separate views say nothing about each other).
     #[arg(long)]
@@ -82,60 +85,52 @@ pub fn main(args: Args) -> Result<(), Failure> {
         .filter(|p| !p.as_os_str().is_empty())
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from("."));
-    let text = format!(
-        r#"[graph]
-name = "pose"
-transport = "inproc"
-
-[stages.capture]
-kind = "capture"
-source = {source}
-pacing = "fast"
-
-[stages.detect]
-kind = "detect"
-inputs.frames = {{ from = "capture.frames", queue = "all" }}
-board = {board}
-detector = {detector}
-refine = {refine}
-track = {is_video}
-budget_ms = 0.0
-allow_symmetric = {sym}
-
-[stages.pose]
-kind = "pose"
-inputs.corners = {{ from = "detect.corners", queue = "all" }}
-camera = {camera}
-board = {board}
-square = {square}
-solver = {solver}
-continuity_s = {continuity}
-allow_symmetric = {sym}
-smooth_s = {smooth}
-
-[stages.record]
-kind = "record"
-inputs.poses = {{ from = "pose.poses", queue = "all" }}
-name = {stem}
-{smoothed}"#,
-        source = toml_str(&source),
-        board = toml_str(&args.board.board),
-        camera = toml_str(&absolute(&args.camera)),
-        square = toml::Value::Float(args.board.square),
-        solver = toml_str(&args.solver),
-        detector = toml_str(&args.detector),
-        refine = toml_str(&args.refine),
-        is_video = is_video,
-        continuity = args.continuity.unwrap_or(if is_video { 1.0 } else { 0.0 }),
-        stem = toml_str(&stem),
-        sym = args.board.allow_symmetric,
-        smooth = toml::Value::Float(args.smooth.unwrap_or(0.0)),
-        smoothed = match args.smooth {
-            Some(_) => format!("\n[stages.record-smoothed]\nkind = \"record\"\ninputs.poses = {{ from = \"pose.smoothed\", queue = \"all\" }}\nname = {}\n", toml_str(&format!("{stem}-smoothed"))),
-            None => String::new(),
-        },
-    );
-    let summary = run_inline("posewatch-pose", &text, &[], out_dir, false)?;
+    let continuity = args.continuity.unwrap_or(if is_video { 1.0 } else { 0.0 });
+    let board = args.board.board.as_str();
+    let sym = args.board.allow_symmetric;
+    let mut graph = InlineGraph::new("posewatch-pose")
+        .stage("capture", "capture", table! { "source" => source, "pacing" => "fast" })
+        .stage(
+            "detect",
+            "detect",
+            table! {
+                "inputs" => table! { "frames" => from_all("capture.frames") },
+                "board" => board,
+                "detector" => args.detector.word(),
+                "refine" => args.refine.word(),
+                "track" => is_video,
+                "budget_ms" => 0.0,
+                "allow_symmetric" => sym,
+            },
+        )
+        .stage(
+            "pose",
+            "pose",
+            table! {
+                "inputs" => table! { "corners" => from_all("detect.corners") },
+                "camera" => absolute(&args.camera),
+                "board" => board,
+                "square" => args.board.square,
+                "solver" => args.solver.word(),
+                "continuity_s" => continuity,
+                "allow_symmetric" => sym,
+                "smooth_s" => args.smooth.unwrap_or(0.0),
+            },
+        )
+        .stage(
+            "record",
+            "record",
+            table! { "inputs" => table! { "poses" => from_all("pose.poses") }, "name" => stem.as_str() },
+        );
+    if args.smooth.is_some() {
+        let inputs = table! { "poses" => from_all("pose.smoothed") };
+        graph = graph.stage(
+            "record-smoothed",
+            "record",
+            table! { "inputs" => inputs, "name" => format!("{stem}-smoothed") },
+        );
+    }
+    let summary = graph.run(out_dir, false)?;
     let (rows, frames) = (total(&summary, "rows"), total(&summary, "frames"));
     if rows == 0 && frames > 0 {
         return Err(Failure::Input(format!("posewatch pose: no {} board found in any of the {frames} frames: is the board size right (inner corners, COLSxROWS)?", args.board.board)));

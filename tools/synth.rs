@@ -13,7 +13,7 @@ use opencv::core::{Mat, Vector, CV_8UC3};
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
 use posewatch_stages::synthetic::avi::MjpegAvi;
-use posewatch_stages::synthetic::look::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
+use posewatch_stages::synthetic::look::{Background, Lighting, Look, Preset, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use posewatch_stages::synthetic::quad_sim::Hover;
 use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Trajectory, TRAJECTORIES};
@@ -22,8 +22,8 @@ use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::pose_files::{write_pose_columns, write_tum_line, POSE_COLUMNS};
 
+use crate::choice;
 use crate::failure::Failure;
-use crate::run::toml_str;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -36,8 +36,8 @@ pub struct Args {
     /// Square size in metres.
     #[arg(long, default_value_t = 0.05)]
     pub square: f64,
-    #[arg(long, default_value = "hover", value_parser = clap::builder::PossibleValuesParser::new(TRAJECTORIES))]
-    pub trajectory: String,
+    #[arg(long, default_value = TRAJECTORIES[0].0, value_parser = choice::of::<Trajectory>())]
+    pub trajectory: Trajectory,
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
     #[arg(long, default_value_t = 30.0)]
@@ -53,8 +53,8 @@ pub struct Args {
     /// The camera's look: `clean` (lossless and still, every earlier figure) or `field` (a
     /// 640×480 USB webcam on a post: 8 ms exposure, 25 ms rolling-shutter readout, gain 4, a
     /// soft lens darker at its corners, JPEG quality 75). The options below override it.
-    #[arg(long, default_value = "clean", value_parser = clap::builder::PossibleValuesParser::new(LOOKS))]
-    pub look: String,
+    #[arg(long, default_value = LOOKS[0].0, value_parser = choice::of::<Preset>())]
+    pub look: Preset,
     /// Gaussian blur σ in pixels [clean: 0].
     #[arg(long)]
     pub blur: Option<f64>,
@@ -108,10 +108,10 @@ pub struct Args {
     /// and the frames all fly the same rocking.
     #[arg(long, default_value_t = 0.0)]
     pub rocking_deg: f64,
-    #[arg(long, default_value = "even", value_parser = clap::builder::PossibleValuesParser::new(LIGHTINGS))]
-    pub lighting: String,
-    #[arg(long, default_value = "smooth", value_parser = clap::builder::PossibleValuesParser::new(BACKGROUNDS))]
-    pub background: String,
+    #[arg(long, default_value = LIGHTINGS[0].0, value_parser = choice::of::<Lighting>())]
+    pub lighting: Lighting,
+    #[arg(long, default_value = BACKGROUNDS[0].0, value_parser = choice::of::<Background>())]
+    pub background: Background,
     /// Share of frames with part of the board hidden behind a bar (0 to 1).
     #[arg(long, default_value_t = 0.0)]
     pub occlusion: f64,
@@ -191,7 +191,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let settings = Settings {
         camera: camera.clone(),
         board,
-        trajectory: Trajectory::parse(&a.trajectory).map_err(Failure::Input)?,
+        trajectory: a.trajectory,
         fps: camera_rate(&a)?,
         seconds: a.seconds,
         near_m: a.near,
@@ -373,7 +373,7 @@ fn look(a: &Args) -> Result<Look, Failure> {
         defocus_px: a.defocus,
         jpeg_quality: a.jpeg_quality,
     };
-    let look = Look::tuned(&a.look, &tweaks)
+    let look = Look::tuned(a.look, &tweaks)
         .map_err(|(name, e)| Failure::Input(format!("--{}: {e}", name.replace('_', "-"))))?;
     if (a.format == "jpeg" || a.format == "mjpeg") && look.jpeg_quality == 0 {
         return Err(Failure::Input(format!(
@@ -381,7 +381,7 @@ fn look(a: &Args) -> Result<Look, Failure> {
             a.format
         )));
     }
-    Ok(Look { background: a.background.clone(), lighting: a.lighting.clone(), seed: a.seed, ..look })
+    Ok(Look { background: a.background, lighting: a.lighting, seed: a.seed, ..look })
 }
 
 /// The drone's side of a generated flight: its estimate as a tlog, the frames' times, the answers.
@@ -497,7 +497,9 @@ fn write_study_session(
     wrong.save(&path("camera_study.yml")).map_err(Failure::Run)?;
     let b = &settings.board;
     let layout = |m: &[(String, nalgebra::Vector3<f64>)]| {
-        m.iter().map(|(n, p)| format!("{} = [{}, {}, {}]\n", toml_str(n), p.x, p.y, p.z)).collect::<String>()
+        m.iter()
+            .map(|(n, p)| format!("{} = [{}, {}, {}]\n", toml::Value::from(n.as_str()), p.x, p.y, p.z))
+            .collect::<String>()
     };
     let images = match a.format.as_str() {
         "video" | "mjpeg" => "video = \"video.avi\"".to_string(),

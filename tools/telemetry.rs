@@ -11,6 +11,7 @@ use mavlink::Message;
 use posewatch_stages::telemetry::tlog;
 
 use crate::failure::Failure;
+use crate::run::{from_all, table, InlineGraph};
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -236,17 +237,23 @@ pub fn record(a: RecordArgs) -> Result<(), Failure> {
     if a.out.extension().is_none_or(|e| e != "tlog") {
         return Err(Failure::Input(format!("{}: expected a .tlog file name", a.out.display())));
     }
-    let s = crate::run::toml_str;
-    let text = format!(
-        "[graph]\nname = \"telemetry-record\"\ntransport = \"inproc\"\n\n[stages.telemetry]\nkind = \"telemetry\"\nsource = {}\nduration_s = {}\npacing = \"fast\"\nrequest_streams = {}\nsigning = {}\nsigning_key = {}\n\n[stages.tlog]\nkind = \"tlog\"\ninputs.packets = {{ from = \"telemetry.packets\", queue = \"all\" }}\nname = {}\n",
-        s(&a.source),
-        toml::Value::Float(a.duration),
-        a.request_streams,
-        s(&a.signing),
-        s(&a.signing_key.as_deref().map(crate::run::absolute).unwrap_or_default()),
-        s(&stem)
-    );
-    let summary = crate::run::run_inline("posewatch-telemetry-record", &text, &[], out_dir, true)?;
+    let key = a.signing_key.as_deref().map(crate::run::absolute).unwrap_or_default();
+    let telemetry = table! {
+        "source" => a.source.as_str(),
+        "duration_s" => a.duration,
+        "pacing" => "fast",
+        "request_streams" => a.request_streams,
+        "signing" => a.signing.as_str(),
+        "signing_key" => key,
+    };
+    let summary = InlineGraph::new("posewatch-telemetry-record")
+        .stage("telemetry", "telemetry", telemetry)
+        .stage(
+            "tlog",
+            "tlog",
+            table! { "inputs" => table! { "packets" => from_all("telemetry.packets") }, "name" => stem },
+        )
+        .run(out_dir, true)?;
     let get = |name: &str| crate::run::total(&summary, name);
     println!(
         "{}: {} packets recorded ({} bad bytes, {} CRC errors, {} reopenings of the link)",

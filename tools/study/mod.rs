@@ -1,10 +1,7 @@
 //! `posewatch study accuracy STUDY.toml --out DIR`: the camera system's own accuracy against
-//! motion capture ([`pipeline`]), summed up on the terminal ([`summary`]) and written out
-//! ([`output`]).
+//! motion capture (`posewatch_stages::study::pipeline`), written out by [`output`].
 
 pub mod output;
-pub mod pipeline;
-pub mod summary;
 
 use std::path::PathBuf;
 
@@ -27,7 +24,7 @@ pub enum Command {
 
 pub fn main(c: Command) -> Result<(), Failure> {
     let Command::Accuracy { config, out, quiet } = c;
-    let outcome = pipeline::run(&config, quiet)?;
+    let outcome = posewatch_stages::study::pipeline::run(&config, quiet)?;
     output::write(&outcome, &out).map_err(Failure::Run)?;
     if !quiet {
         eprintln!(

@@ -15,7 +15,7 @@ use posewatch_stages::study::sample;
 use serde_json::{json, Value};
 
 use crate::plot::{histogram_with_normal, range, Figure, BLUE, GREY, ORANGE, RED};
-use crate::study::pipeline::Outcome;
+use posewatch_stages::study::pipeline::Outcome;
 
 const DIMS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 

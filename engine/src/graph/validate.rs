@@ -34,6 +34,7 @@ use crate::graph::diag::{did_you_mean, Diagnostic, SourceMap};
 use crate::graph::{Graph, HostDecl, InputDecl, Override, Restart, RestartMode, StageDecl, TlsFiles, Transport};
 use crate::message::MAX_HOPS;
 use crate::stage::params::{path_params, Fault, ParamFault, Params};
+use crate::stage::ports::PortSpec;
 use crate::stage::spec::{KindSpec, Registry};
 use crate::transport::queue::{Queue, QueuePolicy};
 
@@ -398,54 +399,14 @@ impl<'a> Checker<'a> {
         hosts: &[HostDecl],
     ) -> Option<RawStage<'i>> {
         let stage = name.get_ref().as_ref();
-        let Some((_, kind_value)) = table.iter().find(|(k, _)| k.get_ref() == "kind") else {
-            self.err(
-                name.span().start,
-                format!(
-                    "stage `{stage}` has no `kind`: expected one of {}",
-                    registry.names().collect::<Vec<_>>().join(", ")
-                ),
-            );
-            return None;
-        };
-        let kind_name = self.string(kind_value, &format!("{stage}.kind"))?;
-        let Some(kind) = registry.get(&kind_name).copied() else {
-            let hint =
-                did_you_mean(&kind_name, registry.names()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
-            self.err(
-                kind_value.span().start,
-                format!(
-                    "unknown stage kind `{kind_name}`: {hint}known kinds are {}",
-                    registry.names().collect::<Vec<_>>().join(", ")
-                ),
-            );
-            return None;
-        };
+        let kind = self.kind_of(name, table, registry)?;
         let mut inputs = Vec::new();
         let mut restart = Restart { mode: RestartMode::Never, max_restarts: DEFAULT_MAX_RESTARTS };
         let mut host = 0;
         for (key, value) in table {
             match key.get_ref().as_ref() {
                 "kind" => {}
-                "host" => {
-                    if let Some(h) = self.string(value, &format!("{stage}.host")) {
-                        match hosts.iter().position(|x| x.name == h) {
-                            Some(i) => host = i,
-                            None => {
-                                let names: Vec<&str> = hosts.iter().map(|x| x.name.as_str()).collect();
-                                let hint = did_you_mean(&h, names.iter().copied())
-                                    .map(|s| format!("did you mean `{s}`? "))
-                                    .unwrap_or_default();
-                                let declared = if hosts.iter().all(|x| x.name == crate::graph::LOCAL_HOST) {
-                                    "the graph declares no [hosts.NAME]".to_string()
-                                } else {
-                                    format!("hosts are {}", names.join(", "))
-                                };
-                                self.err(value.span().start, format!("{stage}.host is `{h}`: {hint}{declared}"));
-                            }
-                        }
-                    }
-                }
+                "host" => host = self.host_of(stage, value, hosts).unwrap_or(host),
                 "inputs" => inputs = self.inputs(stage, &kind, value),
                 "restart" => match self.string(value, &format!("{stage}.restart")).as_deref() {
                     Some("never") => restart.mode = RestartMode::Never,
@@ -471,6 +432,53 @@ impl<'a> Checker<'a> {
         }
         let params = self.params(name, table, &kind, given, overrides);
         Some(RawStage { name: name.clone(), kind, params, inputs, restart, host })
+    }
+
+    /// The kind a stage's table names, refused where it is missing or unknown.
+    fn kind_of<'i>(&mut self, name: &Key<'i>, table: &DeTable<'i>, registry: &Registry) -> Option<KindSpec> {
+        let stage = name.get_ref().as_ref();
+        let Some((_, kind_value)) = table.iter().find(|(k, _)| k.get_ref() == "kind") else {
+            self.err(
+                name.span().start,
+                format!(
+                    "stage `{stage}` has no `kind`: expected one of {}",
+                    registry.names().collect::<Vec<_>>().join(", ")
+                ),
+            );
+            return None;
+        };
+        let kind_name = self.string(kind_value, &format!("{stage}.kind"))?;
+        let kind = registry.get(&kind_name).copied();
+        if kind.is_none() {
+            let hint =
+                did_you_mean(&kind_name, registry.names()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
+            self.err(
+                kind_value.span().start,
+                format!(
+                    "unknown stage kind `{kind_name}`: {hint}known kinds are {}",
+                    registry.names().collect::<Vec<_>>().join(", ")
+                ),
+            );
+        }
+        kind
+    }
+
+    /// The host a stage's `host` names, refused where the graph declares no such host.
+    fn host_of(&mut self, stage: &str, value: &Val, hosts: &[HostDecl]) -> Option<usize> {
+        let h = self.string(value, &format!("{stage}.host"))?;
+        let found = hosts.iter().position(|x| x.name == h);
+        if found.is_none() {
+            let names: Vec<&str> = hosts.iter().map(|x| x.name.as_str()).collect();
+            let hint =
+                did_you_mean(&h, names.iter().copied()).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
+            let declared = if hosts.iter().all(|x| x.name == crate::graph::LOCAL_HOST) {
+                "the graph declares no [hosts.NAME]".to_string()
+            } else {
+                format!("hosts are {}", names.join(", "))
+            };
+            self.err(value.span().start, format!("{stage}.host is `{h}`: {hint}{declared}"));
+        }
+        found
     }
 
     /// The stage's parameters: its table less the engine's keys, paths resolved against the
@@ -636,6 +644,49 @@ impl<'a> Checker<'a> {
         out
     }
 
+    /// The output an input names (`stage.port`): its stage, its port and the port's spec,
+    /// refused where either does not exist.
+    fn source_of<'r>(
+        &mut self,
+        raw: &'r [RawStage],
+        names: &[&str],
+        text: &str,
+        at: usize,
+    ) -> Option<(usize, usize, &'r PortSpec)> {
+        let Some((from_stage, from_port)) = text.split_once('.') else {
+            self.err(at, format!("input `{text}`: expected \"stage.port\""));
+            return None;
+        };
+        let Some(src) = names.iter().position(|n| *n == from_stage) else {
+            let hint = did_you_mean(from_stage, names.iter().copied())
+                .map(|s| format!("did you mean `{s}`? "))
+                .unwrap_or_default();
+            self.err(
+                at,
+                format!("input `{text}`: no stage named `{from_stage}`; {hint}stages are {}", names.join(", ")),
+            );
+            return None;
+        };
+        let src_kind = &raw[src].kind;
+        let Some((port_idx, out_port)) = src_kind.output(from_port) else {
+            let known: Vec<&str> = src_kind.outputs.iter().map(|p| p.name).collect();
+            let what = if known.is_empty() {
+                "it has no outputs".to_string()
+            } else {
+                format!("its outputs are {}", known.join(", "))
+            };
+            self.err(
+                at,
+                format!(
+                    "input `{text}`: stage `{from_stage}` (kind {}) has no output `{from_port}`; {what}",
+                    src_kind.name
+                ),
+            );
+            return None;
+        };
+        Some((src, port_idx, out_port))
+    }
+
     /// Resolves every `stage.port` against the stages read, checks message types, and that every
     /// input port of every kind is connected exactly once.
     fn resolve_inputs(&mut self, raw: &[RawStage]) -> Option<Vec<StageDecl>> {
@@ -648,37 +699,7 @@ impl<'a> Checker<'a> {
             for inp in &s.inputs {
                 let at = inp.from.span().start;
                 let text = inp.from.get_ref();
-                let Some((from_stage, from_port)) = text.split_once('.') else {
-                    self.err(at, format!("input `{text}`: expected \"stage.port\""));
-                    continue;
-                };
-                let Some(src) = names.iter().position(|n| *n == from_stage) else {
-                    let hint = did_you_mean(from_stage, names.iter().copied())
-                        .map(|s| format!("did you mean `{s}`? "))
-                        .unwrap_or_default();
-                    self.err(
-                        at,
-                        format!("input `{text}`: no stage named `{from_stage}`; {hint}stages are {}", names.join(", ")),
-                    );
-                    continue;
-                };
-                let src_kind = &raw[src].kind;
-                let Some((port_idx, out_port)) = src_kind.output(from_port) else {
-                    let known: Vec<&str> = src_kind.outputs.iter().map(|p| p.name).collect();
-                    let what = if known.is_empty() {
-                        "it has no outputs".to_string()
-                    } else {
-                        format!("its outputs are {}", known.join(", "))
-                    };
-                    self.err(
-                        at,
-                        format!(
-                            "input `{text}`: stage `{from_stage}` (kind {}) has no output `{from_port}`; {what}",
-                            src_kind.name
-                        ),
-                    );
-                    continue;
-                };
+                let Some((src, port_idx, out_port)) = self.source_of(raw, &names, text, at) else { continue };
                 let in_port = &s.kind.inputs[inp.port];
                 if out_port.msg != in_port.msg {
                     self.err(

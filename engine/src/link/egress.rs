@@ -99,6 +99,29 @@ pub struct Egress {
     _node: iceoryx2::node::Node<ipc::Svc>,
 }
 
+/// Port `slot`'s questions, as zenoh hears them, queued for the lane's thread and its bell
+/// rung. Full, the question is dropped unanswered (zenoh tells the asker, which asks again):
+/// a peer asking faster than this lane answers costs memory no more.
+fn offer(
+    session: &zenoh::Session,
+    key: &str,
+    name: &str,
+    tx: Sender<Question>,
+    rung: std::sync::Arc<EventFd>,
+    slot: usize,
+) -> Result<zenoh::query::Queryable<()>, String> {
+    let questions = crate::graph::keys::questions_of(key);
+    session
+        .declare_queryable(&questions)
+        .callback(move |q| {
+            if tx.try_send((slot, q)).is_ok() {
+                rung.ring();
+            }
+        })
+        .wait()
+        .map_err(|e| format!("link: cannot offer `{name}` on zenoh ({questions}): {e}"))
+}
+
 impl Egress {
     /// Opens the link's inputs (the part's `link` stage) on `lane` and a zenoh queryable per
     /// port. Before any stage starts: the producers wait for every consumer, this one
@@ -127,21 +150,7 @@ impl Egress {
             let out = producer.kind.outputs[input.from_port];
             let name = format!("{}.{}", producer.name, out.name);
             let key = crate::graph::keys::key(&part.name, &producer.name, out.name);
-            let (tx, rung, slot) = (tx.clone(), rung.clone(), ports.len());
-            let queryable = session
-                .declare_queryable(crate::graph::keys::questions_of(&key))
-                .callback(move |q| {
-                    // Full: the question is dropped unanswered (zenoh tells the asker, which
-                    // asks again); a peer asking faster than this lane answers costs memory
-                    // no more.
-                    if tx.try_send((slot, q)).is_ok() {
-                        rung.ring();
-                    }
-                })
-                .wait()
-                .map_err(|e| {
-                    format!("link: cannot offer `{name}` on zenoh ({}): {e}", crate::graph::keys::questions_of(&key))
-                })?;
+            let queryable = offer(session, &key, &name, tx.clone(), rung.clone(), ports.len())?;
             let hosts = part.reading_hosts(input.from_stage, input.from_port);
             let report = push_report(reports, &name, "out", hosts.clone());
             ports.push(Port {

@@ -11,7 +11,9 @@ use crate::observe::status::{StageReport, StageStatus};
 use crate::run::runner::{self, Host, Ports};
 use crate::run::supervisor::{Progress, RunOptions, RunSummary};
 use crate::stage::spec::BuildContext;
+use crate::stage::StageImpl;
 use crate::transport::inproc::{self as chan, Link};
+use crate::transport::queue::Queue;
 use crate::transport::{Bell, InLink, InPort, OutLink, OutPort};
 
 /// Asks the graph to stop when dropped: on a stage thread's every way out but success.
@@ -54,32 +56,76 @@ pub fn run_threads(graph: &Graph, opts: &RunOptions, progress: Progress) -> Resu
 fn run_stages(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<RunSummary, String> {
     crate::os::signals::install();
     let started = Instant::now();
-    let n = graph.stages.len();
-    let mut imps = Vec::with_capacity(n);
     let (health, table) = crate::observe::feed::HealthFeed::threads(graph.stage_names());
-    for decl in &graph.stages {
-        let imp = (decl.kind.build)(&BuildContext {
+    let imps = build_all(graph, opts, &health)?;
+    let bells: Vec<chan::Bell> = (0..graph.stages.len())
+        .map(|_| crate::os::wait::EventFd::new().map(std::sync::Arc::new))
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.0)?;
+    let (mut inputs, outputs) = wire(graph, &imps, &bells);
+    let (status_tx, status_rx) = unbounded();
+    // The first stage to fail is the run's failure; those after it are mostly its echo.
+    let first_failure = FirstFailure::default();
+    let mut handles = Vec::with_capacity(imps.len());
+    for (s, (imp, outs)) in imps.into_iter().zip(outputs).enumerate() {
+        let ins: Vec<_> = inputs[s].drain(..).map(|i| i.expect("validated graphs connect every input")).collect();
+        let ports = (ins, outs, bells[s].clone());
+        handles.push(spawn(graph, s, imp, ports, ThreadHost { status: status_tx.clone() }, first_failure.clone())?);
+    }
+    drop(status_tx);
+    watch(&status_rx, &table, started, progress);
+    let (reports, failure) = join_all(handles, graph);
+    let failure = first_failure.lock().ok().and_then(|f| f.clone()).or(failure);
+    let interrupted = failure.is_none() && crate::os::signals::stop_requested();
+    Ok(RunSummary {
+        reports,
+        restarts: Vec::new(),
+        watchdog: Vec::new(),
+        interrupted,
+        failure,
+        wall_s: started.elapsed().as_secs_f64(),
+        links: Vec::new(),
+    })
+}
+
+/// The first failure of any stage thread, shared by them all.
+type FirstFailure = std::sync::Arc<std::sync::Mutex<Option<String>>>;
+
+/// A thread's ports before it makes them: its inputs with their queues, its outputs, its bell.
+type ThreadPorts = (Vec<(chan::In, Queue)>, Vec<chan::Out>, chan::Bell);
+
+/// Every stage built from its parameters, in the graph's order.
+fn build_all(
+    graph: &Graph,
+    opts: &RunOptions,
+    health: &crate::observe::feed::HealthFeed,
+) -> Result<Vec<StageImpl>, String> {
+    let build = |decl: &crate::graph::StageDecl| {
+        (decl.kind.build)(&BuildContext {
             stage: &decl.name,
             params: &decl.params,
             out_dir: &opts.out_dir,
             attempt: 0,
             resume: 0,
-            health: &health,
+            health,
         })
-        .map_err(|e| format!("stage `{}`: {e}", decl.name))?;
-        imps.push(imp);
-    }
-    let bells: Vec<chan::Bell> = (0..n)
-        .map(|_| crate::os::wait::EventFd::new().map(std::sync::Arc::new))
-        .collect::<Result<_, _>>()
-        .map_err(|e| e.0)?;
-    // One queue per consumer input; its receiving end goes to the consumer, a clone of both
-    // ends to the producer.
-    // Each thread makes its ports from these: the transport's enums hold iceoryx2's ports
-    // too, which are not `Send`.
-    let mut inputs: Vec<Vec<Option<(chan::In, crate::transport::queue::Queue)>>> =
+        .map_err(|e| format!("stage `{}`: {e}", decl.name))
+    };
+    graph.stages.iter().map(build).collect()
+}
+
+/// One queue per consumer input; its receiving end goes to the consumer, a clone of both
+/// ends to the producer. Each thread makes its ports from these: the transport's enums hold
+/// iceoryx2's ports too, which are not `Send`.
+#[allow(clippy::type_complexity)]
+fn wire(
+    graph: &Graph,
+    imps: &[StageImpl],
+    bells: &[chan::Bell],
+) -> (Vec<Vec<Option<(chan::In, Queue)>>>, Vec<Vec<chan::Out>>) {
+    let mut inputs: Vec<Vec<Option<(chan::In, Queue)>>> =
         graph.stages.iter().map(|s| (0..s.inputs.len()).map(|_| None).collect()).collect();
-    let mut outputs: Vec<Vec<chan::Out>> = Vec::with_capacity(n);
+    let mut outputs: Vec<Vec<chan::Out>> = Vec::with_capacity(graph.stages.len());
     for (s, decl) in graph.stages.iter().enumerate() {
         let mut ports = Vec::new();
         for (p, port) in decl.kind.outputs.iter().enumerate() {
@@ -94,42 +140,48 @@ fn run_stages(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<Ru
         }
         outputs.push(ports);
     }
-    let (status_tx, status_rx) = unbounded();
-    // The first stage to fail is the run's failure; those after it are mostly its echo.
-    let first_failure = std::sync::Arc::new(std::sync::Mutex::new(None::<String>));
-    let mut handles = Vec::with_capacity(n);
-    for (s, (imp, outs)) in imps.into_iter().zip(outputs).enumerate() {
-        let name = graph.stages[s].name.clone();
-        let ins: Vec<_> = inputs[s].drain(..).map(|i| i.expect("validated graphs connect every input")).collect();
-        let bell = bells[s].clone();
-        let mut host = ThreadHost { status: status_tx.clone() };
-        let first_failure = first_failure.clone();
-        let handle = std::thread::Builder::new()
-            .name(format!("stage:{name}"))
-            .spawn(move || {
-                // A stage that fails stops the graph, as the supervisor does with processes:
-                // the sources end, and the rest drain and finish on what they have.
-                let failed = StopOnFailure;
-                let ins = ins.into_iter().map(|(i, q)| (InPort::new(InLink::Inproc(i)), q)).collect();
-                let outs = outs.into_iter().map(|o| OutPort::new(OutLink::Inproc(o))).collect();
-                // Threads are never restarted: a failed one ends its streams.
-                let ports = Ports::new(ins, outs, Bell::Inproc(bell), true);
-                let result =
-                    runner::run(s as u32, &name, imp, ports, &mut host).map_err(|e| format!("stage `{name}`: {e}"));
-                match &result {
-                    Ok(_) => std::mem::forget(failed),
-                    Err(e) => {
-                        eprintln!("posewatch: {e}");
-                        first_failure.lock().map(|mut f| f.get_or_insert_with(|| e.clone()).clone()).ok();
-                    }
+    (inputs, outputs)
+}
+
+/// Stage `s`'s thread. A stage that fails stops the graph, as the supervisor does with
+/// processes: the sources end, and the rest drain and finish on what they have.
+fn spawn(
+    graph: &Graph,
+    s: usize,
+    imp: StageImpl,
+    (ins, outs, bell): ThreadPorts,
+    mut host: ThreadHost,
+    first_failure: FirstFailure,
+) -> Result<std::thread::JoinHandle<Result<StageReport, String>>, String> {
+    let name = graph.stages[s].name.clone();
+    std::thread::Builder::new()
+        .name(format!("stage:{name}"))
+        .spawn(move || {
+            let failed = StopOnFailure;
+            let ins = ins.into_iter().map(|(i, q)| (InPort::new(InLink::Inproc(i)), q)).collect();
+            let outs = outs.into_iter().map(|o| OutPort::new(OutLink::Inproc(o))).collect();
+            // Threads are never restarted: a failed one ends its streams.
+            let ports = Ports::new(ins, outs, Bell::Inproc(bell), true);
+            let result =
+                runner::run(s as u32, &name, imp, ports, &mut host).map_err(|e| format!("stage `{name}`: {e}"));
+            match &result {
+                Ok(_) => std::mem::forget(failed),
+                Err(e) => {
+                    eprintln!("posewatch: {e}");
+                    first_failure.lock().map(|mut f| f.get_or_insert_with(|| e.clone()).clone()).ok();
                 }
-                result
-            })
-            .map_err(|e| format!("cannot start a thread: {e}"))?;
-        handles.push(handle);
-    }
-    drop(status_tx);
-    watch(&status_rx, &table, started, progress);
+            }
+            result
+        })
+        .map_err(|e| format!("cannot start a thread: {e}"))
+}
+
+/// Every thread's report, in the graph's order, and the first failure among them; a thread
+/// that failed or panicked has a report that says so.
+fn join_all(
+    handles: Vec<std::thread::JoinHandle<Result<StageReport, String>>>,
+    graph: &Graph,
+) -> (Vec<StageReport>, Option<String>) {
     let mut reports = Vec::new();
     let mut failure = None;
     for (h, decl) in handles.into_iter().zip(&graph.stages) {
@@ -144,17 +196,7 @@ fn run_stages(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<Ru
         reports.push(StageReport { stage: decl.name.clone(), ended: Some(why.clone()), ..Default::default() });
         failure = failure.or(Some(why));
     }
-    let failure = first_failure.lock().ok().and_then(|f| f.clone()).or(failure);
-    let interrupted = failure.is_none() && crate::os::signals::stop_requested();
-    Ok(RunSummary {
-        reports,
-        restarts: Vec::new(),
-        watchdog: Vec::new(),
-        interrupted,
-        failure,
-        wall_s: started.elapsed().as_secs_f64(),
-        links: Vec::new(),
-    })
+    (reports, failure)
 }
 
 /// Shows progress once a second until every stage thread has ended, and keeps the run's

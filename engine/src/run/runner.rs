@@ -140,6 +140,17 @@ impl Counters {
         }
     }
 
+    /// Input `i` took the message `header` at `t_in`: the status says so, and the hop to it
+    /// is timed.
+    fn taken(&mut self, i: usize, header: &Header, t_in: u64) {
+        if let Some(seen) = self.status.input_seen.get_mut(i) {
+            *seen = header.port_seq;
+        }
+        if let Some(prev) = header.hops().last() {
+            self.transport.record_ns(t_in.saturating_sub(prev.t_out_ns));
+        }
+    }
+
     fn processed_in(&mut self, ns: u64) {
         self.process.record_ns(ns);
         self.status.process_ns += ns;
@@ -350,13 +361,7 @@ fn run_worker(
     host: &mut dyn Host,
     kill_after: Option<u64>,
 ) -> Result<(), StageError> {
-    if let Some(journal) = ports.journal.as_mut() {
-        let earlier = journal.take_earlier();
-        for (port, payload) in crate::recovery::journal::records(&earlier) {
-            worker.restore(port, payload)?;
-            c.restored += 1;
-        }
-    }
+    restore_journal(worker, ports, c)?;
     let waiter = Waiter::new()?;
     waiter.watch(ports.bell.fd())?;
     let mut ended = vec![false; ports.inputs.len()];
@@ -389,12 +394,7 @@ fn run_worker(
                 journal.record(i, msg.payload())?;
             }
             let t_in = monotonic_ns();
-            if let Some(seen) = c.status.input_seen.get_mut(i) {
-                *seen = header.port_seq;
-            }
-            if let Some(prev) = header.hops().last() {
-                c.transport.record_ns(t_in.saturating_sub(prev.t_out_ns));
-            }
+            c.taken(i, header, t_in);
             let mut out = Outputs::new(&mut ports.outputs, c.stage, *header, t_in).timed(&mut c.end_to_end);
             worker.process(&Input { port: i, header, payload: msg.payload() }, &mut out)?;
             let (sent, port_sent) = (out.sent(), out.port_sent);
@@ -430,6 +430,23 @@ fn run_worker(
             }
         }
     }
+    finish_worker(worker, ports, c)
+}
+
+/// What a journaled worker took before it was restarted, given back to it first.
+fn restore_journal(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters) -> Result<(), StageError> {
+    if let Some(journal) = ports.journal.as_mut() {
+        let earlier = journal.take_earlier();
+        for (port, payload) in crate::recovery::journal::records(&earlier) {
+            worker.restore(port, payload)?;
+            c.restored += 1;
+        }
+    }
+    Ok(())
+}
+
+/// Every input ended: the worker's last word, and its counts.
+fn finish_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters) -> Result<(), StageError> {
     let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns()).timed(&mut c.end_to_end);
     worker.finish(&mut out)?;
     let (sent, port_sent) = (out.sent(), out.port_sent);

@@ -7,7 +7,6 @@
 //! `--set` applied and file paths resolved, and are decoded into the struct where they are used.
 
 use std::fmt;
-use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
@@ -139,64 +138,71 @@ impl schemars::JsonSchema for FilePath {
     }
 }
 
-/// The names a [`OneOf`] parameter may take; the first is its default.
-pub trait Choices: 'static {
-    const NAMES: &'static [&'static str];
+/// The words a [`OneOf`] parameter may take, each with the value it stands for; the first is
+/// the default. The domain that owns the values (its solvers, its detectors) writes this
+/// table once, and a graph file, the schema and the command line all read it.
+pub trait Choices: Copy + PartialEq + fmt::Debug + Send + Sync + 'static {
+    const CHOICES: &'static [(&'static str, Self)];
+
+    /// The value `word` stands for, or what was expected instead.
+    fn parse(word: &str) -> Result<Self, String> {
+        Self::CHOICES.iter().find(|(w, _)| *w == word).map(|(_, v)| *v).ok_or_else(|| {
+            let words: Vec<&str> = Self::CHOICES.iter().map(|(w, _)| *w).collect();
+            format!("`{word}` is not one of {}", words.join(", "))
+        })
+    }
+
+    /// The word for this value, as a graph file writes it.
+    fn word(self) -> &'static str {
+        Self::CHOICES.iter().find(|(_, v)| *v == self).map_or("?", |(w, _)| w)
+    }
+
+    /// Every word, in the table's order.
+    fn words() -> Vec<&'static str> {
+        Self::CHOICES.iter().map(|(w, _)| *w).collect()
+    }
 }
 
-/// A parameter that is one of a fixed set of words a domain owns (its solvers, its
-/// detectors): refused when it is none of them, and listed as an `enum` in the schema.
-pub struct OneOf<C: Choices>(String, PhantomData<C>);
+/// A parameter that is one of a fixed set of words, held as the value the word stands for:
+/// refused when it is none of them (with the words it may be), and listed as an `enum` in the
+/// schema. Decoded once, where the graph is read.
+#[derive(Clone, Copy, PartialEq)]
+pub struct OneOf<C: Choices>(pub C);
 
 impl<C: Choices> OneOf<C> {
-    pub fn as_str(&self) -> &str {
-        &self.0
+    pub fn get(self) -> C {
+        self.0
     }
 }
 
 impl<C: Choices> Default for OneOf<C> {
     fn default() -> Self {
-        OneOf(C::NAMES[0].to_string(), PhantomData)
-    }
-}
-
-impl<C: Choices> Clone for OneOf<C> {
-    fn clone(&self) -> Self {
-        OneOf(self.0.clone(), PhantomData)
+        OneOf(C::CHOICES[0].1)
     }
 }
 
 impl<C: Choices> fmt::Debug for OneOf<C> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{:?}", self.0)
-    }
-}
-
-impl<C: Choices> PartialEq<&str> for OneOf<C> {
-    fn eq(&self, other: &&str) -> bool {
-        self.0 == *other
+        write!(f, "{:?}", self.0.word())
     }
 }
 
 impl<'de, C: Choices> Deserialize<'de> for OneOf<C> {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let word = String::deserialize(d)?;
-        match C::NAMES.contains(&word.as_str()) {
-            true => Ok(OneOf(word, PhantomData)),
-            false => Err(serde::de::Error::custom(format!("`{word}` is not one of {}", C::NAMES.join(", ")))),
-        }
+        C::parse(&word).map(OneOf).map_err(serde::de::Error::custom)
     }
 }
 
 impl<C: Choices> Serialize for OneOf<C> {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(&self.0)
+        s.serialize_str(self.0.word())
     }
 }
 
 impl<C: Choices> schemars::JsonSchema for OneOf<C> {
     fn schema_name() -> std::borrow::Cow<'static, str> {
-        format!("OneOf_{}", C::NAMES.join("_")).into()
+        format!("OneOf_{}", C::words().join("_")).into()
     }
 
     fn inline_schema() -> bool {
@@ -204,7 +210,7 @@ impl<C: Choices> schemars::JsonSchema for OneOf<C> {
     }
 
     fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
-        schemars::json_schema!({ "type": "string", "enum": C::NAMES })
+        schemars::json_schema!({ "type": "string", "enum": C::words() })
     }
 }
 

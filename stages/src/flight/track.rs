@@ -30,16 +30,9 @@ pub enum Hold {
     Linear,
 }
 
-impl Hold {
-    /// A deviation's hold, as a graph or the command line names it.
-    pub fn parse(s: &str) -> Result<Hold, String> {
-        match s {
-            "zoh" => Ok(Hold::Zoh),
-            "interpolate" => Ok(Hold::Interpolate),
-            other => Err(format!("hold `{other}`: expected interpolate or zoh")),
-        }
-    }
-}
+/// A deviation's holds as a graph and the command line name them; the first is the default.
+/// (`Linear` is the offset fit's own, not a deviation's.)
+pub const HOLDS: &[(&str, Hold)] = &[("interpolate", Hold::Interpolate), ("zoh", Hold::Zoh)];
 
 /// What a track's sample can be read as between samples.
 pub trait Sample: Pod {

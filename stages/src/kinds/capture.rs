@@ -20,7 +20,7 @@ use serde_inline_default::serde_inline_default;
 
 use crate::flight::frames::parse_pose;
 use crate::messages::{FrameMeta, SourceTag};
-use crate::synthetic::look::{Look, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
+use crate::synthetic::look::{Background, Lighting, Look, Preset, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use crate::synthetic::sequence::{check_shutter, Sequence, Settings};
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use crate::synthetic::usb::{Delivery, Fate};
@@ -37,10 +37,10 @@ pub const FRAMES: Out<FrameMeta> = Out::new(0, "frames");
 #[serde(deny_unknown_fields)]
 pub struct CaptureParams {
     /// synthetic, images:GLOB, video:PATH or camera:INDEX
-    pub source: String,
+    pub source: FrameSource,
     /// realtime: at the source's frame rate; fast: as fast as downstream takes them
     #[serde(default)]
-    pub pacing: OneOf<super::params::Pacings>,
+    pub pacing: OneOf<super::params::Pacing>,
     /// CSV `source,t_unix_s`: each frame's capture time on the host clock, row by row (a recorded video's frames, for comparison with a tlog)
     #[serde(default)]
     pub frame_times: Option<FilePath>,
@@ -61,7 +61,7 @@ pub struct CaptureParams {
     pub square: f64,
     /// synthetic board motion
     #[serde(default)]
-    pub trajectory: OneOf<Trajectories>,
+    pub trajectory: OneOf<Trajectory>,
     /// synthetic: nearest distance, metres (the random trajectory spans near to far)
     #[serde_inline_default(1.0)]
     pub near: f64,
@@ -79,13 +79,13 @@ pub struct CaptureParams {
     pub occlusion: f64,
     /// synthetic background
     #[serde(default)]
-    pub background: OneOf<Backgrounds>,
+    pub background: OneOf<Background>,
     /// synthetic lighting
     #[serde(default)]
-    pub lighting: OneOf<Lightings>,
+    pub lighting: OneOf<Lighting>,
     /// synthetic: the camera's look, `clean` (lossless, still: every earlier figure) or `field` (a 640×480 USB webcam on a post: 8 ms exposure, 25 ms rolling-shutter readout, gain 4, a soft lens darker at its corners, JPEG quality 75); the parameters below, where set, override it
     #[serde(default)]
-    pub look: OneOf<Looks>,
+    pub look: OneOf<Preset>,
     /// synthetic: Gaussian blur, σ in pixels (clean: 0)
     pub blur: Option<f64>,
     /// synthetic: read noise, σ in grey levels (clean: 2)
@@ -145,34 +145,79 @@ impl CaptureParams {
             defocus_px: self.defocus,
             jpeg_quality: self.jpeg_quality,
         };
-        let look = Look::tuned(self.look.as_str(), &tweaks)?;
-        Ok(Look {
-            background: self.background.as_str().into(),
-            lighting: self.lighting.as_str().into(),
-            seed: self.seed,
-            ..look
-        })
+        let look = Look::tuned(self.look.get(), &tweaks)?;
+        Ok(Look { background: self.background.get(), lighting: self.lighting.get(), seed: self.seed, ..look })
     }
 }
 
-pub struct Trajectories;
-impl Choices for Trajectories {
-    const NAMES: &'static [&'static str] = TRAJECTORIES;
+impl Choices for Trajectory {
+    const CHOICES: &'static [(&'static str, Trajectory)] = TRAJECTORIES;
 }
 
-pub struct Backgrounds;
-impl Choices for Backgrounds {
-    const NAMES: &'static [&'static str] = BACKGROUNDS;
+impl Choices for Background {
+    const CHOICES: &'static [(&'static str, Background)] = BACKGROUNDS;
 }
 
-pub struct Looks;
-impl Choices for Looks {
-    const NAMES: &'static [&'static str] = LOOKS;
+impl Choices for Preset {
+    const CHOICES: &'static [(&'static str, Preset)] = LOOKS;
 }
 
-pub struct Lightings;
-impl Choices for Lightings {
-    const NAMES: &'static [&'static str] = LIGHTINGS;
+impl Choices for Lighting {
+    const CHOICES: &'static [(&'static str, Lighting)] = LIGHTINGS;
+}
+
+/// Where the frames come from, as a graph's `source` writes it: decoded once, where the graph
+/// is read, and refused there with what was expected.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum FrameSource {
+    Synthetic,
+    Images(String),
+    Video(String),
+    /// A V4L2 device's index (`/dev/videoN`).
+    Camera(i32),
+}
+
+impl TryFrom<String> for FrameSource {
+    type Error = String;
+
+    fn try_from(text: String) -> Result<FrameSource, String> {
+        match text.split_once(':').unwrap_or((&text, "")) {
+            ("synthetic", "") => Ok(FrameSource::Synthetic),
+            ("images", glob) if !glob.is_empty() => Ok(FrameSource::Images(glob.to_string())),
+            ("video", path) if !path.is_empty() => Ok(FrameSource::Video(path.to_string())),
+            ("camera", index) => index
+                .parse()
+                .map(FrameSource::Camera)
+                .map_err(|_| format!("camera:{index}: expected a device index such as camera:0")),
+            _ => Err(format!("source `{text}`: expected synthetic, images:GLOB, video:PATH or camera:INDEX")),
+        }
+    }
+}
+
+impl From<FrameSource> for String {
+    fn from(s: FrameSource) -> String {
+        match s {
+            FrameSource::Synthetic => "synthetic".to_string(),
+            FrameSource::Images(glob) => format!("images:{glob}"),
+            FrameSource::Video(path) => format!("video:{path}"),
+            FrameSource::Camera(i) => format!("camera:{i}"),
+        }
+    }
+}
+
+impl JsonSchema for FrameSource {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "FrameSource".into()
+    }
+
+    fn inline_schema() -> bool {
+        true
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({ "type": "string", "pattern": "^(synthetic|images:.+|video:.+|camera:[0-9]+)$" })
+    }
 }
 
 enum Feed {
@@ -211,8 +256,8 @@ impl StageKind for Capture {
 
     /// The synthetic source's board must be one it can render, with one orientation.
     fn check(p: &CaptureParams) -> Result<(), (&'static str, String)> {
-        match p.source.as_str() {
-            "synthetic" => {
+        match p.source {
+            FrameSource::Synthetic => {
                 super::params::check_board(&p.board, p.square, false)?;
                 let look = p.look()?;
                 check_shutter(look.exposure_ms, look.readout_ms, p.fps).map_err(|(name, e)| {
@@ -221,7 +266,7 @@ impl StageKind for Capture {
                     if set {
                         (name, e)
                     } else {
-                        ("look", format!("{e} (the `{}` look's; set {name} to override it)", p.look.as_str()))
+                        ("look", format!("{e} (the `{}` look's; set {name} to override it)", p.look.get().word()))
                     }
                 })?;
                 crate::synthetic::sensor::check(&look)?;
@@ -241,20 +286,20 @@ impl StageKind for Capture {
 impl Capture {
     /// A capture from `p`, carrying on after frame `resume` − 1 (0: from the start).
     pub fn new(p: &CaptureParams, resume: u64) -> Result<Capture, String> {
-        let source = p.source.as_str();
+        let source = String::from(p.source.clone());
         let mut fps = p.fps;
         if !(fps.is_finite() && fps > 0.0) {
             return Err(format!("fps {fps}: expected a positive frame rate"));
         }
-        let (mut feed, width, height) = match source.split_once(':').unwrap_or((source, "")) {
-            ("synthetic", _) => {
+        let (mut feed, width, height) = match &p.source {
+            FrameSource::Synthetic => {
                 let Some(cam_path) = &p.camera else {
                     return Err("the synthetic source needs `camera`, a camera file to render through".into());
                 };
                 let settings = Settings {
                     camera: Camera::load(cam_path.as_path())?,
                     board: Board::parse(&p.board, p.square, false)?,
-                    trajectory: Trajectory::parse(p.trajectory.as_str())?,
+                    trajectory: p.trajectory.get(),
                     fps,
                     seconds: p.seconds,
                     near_m: p.near,
@@ -271,12 +316,12 @@ impl Capture {
                 let sequence = settings.build()?;
                 (Feed::Synthetic(Box::new(sequence)), settings.camera.width, settings.camera.height)
             }
-            ("images", pattern) => {
+            FrameSource::Images(pattern) => {
                 let paths = images(pattern)?;
                 let first = read_image(&paths[0], false)?;
                 (Feed::Images { paths }, first.cols() as u32, first.rows() as u32)
             }
-            ("video", path) => {
+            FrameSource::Video(path) => {
                 if !std::path::Path::new(path).is_file() {
                     return Err(format!("{path}: video file not found"));
                 }
@@ -292,9 +337,7 @@ impl Capture {
                 let (w, h) = size_of(&cap);
                 (Feed::Video { cap, live: false }, w, h)
             }
-            ("camera", index) => {
-                let i: i32 =
-                    index.parse().map_err(|_| format!("camera:{index}: expected a device index such as camera:0"))?;
+            &FrameSource::Camera(i) => {
                 let cap = VideoCapture::new(i, videoio::CAP_V4L2).map_err(|e| format!("camera {i}: {}", e.message))?;
                 if !cap.is_opened().unwrap_or(false) {
                     return Err(format!("camera {i} (/dev/video{i}): cannot be opened through V4L2"));
@@ -302,7 +345,6 @@ impl Capture {
                 let (w, h) = size_of(&cap);
                 (Feed::Video { cap, live: true }, w, h)
             }
-            _ => return Err(format!("source `{source}`: expected synthetic, images:GLOB, video:PATH or camera:INDEX")),
         };
         if width == 0 || height == 0 {
             return Err(format!("source `{source}` reports a frame size of {width}x{height}"));
@@ -327,7 +369,7 @@ impl Capture {
         Ok(Capture {
             feed,
             times,
-            realtime: p.pacing == "realtime" && !live,
+            realtime: p.pacing.get() == super::params::Pacing::Realtime && !live,
             fps,
             width,
             height,

@@ -44,16 +44,17 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 use serde_json::json;
 
-use bytemuck::{Pod, Zeroable};
-
+use crate::flight::background::{Background, Job};
 use crate::flight::comparison::{deviation, error_cov, Deviation, Running};
 use crate::flight::frames::{format_pose, parse_pose};
 use crate::flight::offsets::{estimate, Clock, Offset};
+use crate::flight::rows::{row, Kept, CSV_HEADER};
 use crate::flight::store::Store;
-use crate::flight::track::{Hold, Motion, Observation, QuadTrack};
+use crate::flight::summary::summary_table;
+use crate::flight::track::{Hold, Motion, Observation, QuadTrack, HOLDS};
 use crate::flight::verdict::{effective_samples, Verdict};
 use crate::maths::geometry::six;
-use crate::messages::{Banded, DeviationSample, DeviationStats, QuadPose, SourceTag, FRESH_ATTITUDE, FRESH_POSITION};
+use crate::messages::{Banded, DeviationSample, DeviationStats, QuadPose, FRESH_ATTITUDE, FRESH_POSITION};
 
 /// The camera's poses, each with its band.
 pub const BANDS: In<Banded> = In::new(0, "bands");
@@ -74,13 +75,13 @@ pub struct CompareParams {
     pub board_mount: String,
     /// the drone's pose at a camera time: interpolation, or zero-order hold (the seed's; the band then holds what the hold misses)
     #[serde(default)]
-    pub hold: OneOf<Holds>,
+    pub hold: OneOf<Hold>,
     /// the drone's time axis: log (the host's receive time, as a tlog stamps it) or boot (the vehicle's time_boot_ms)
     #[serde(default)]
-    pub quad_clock: OneOf<QuadClocks>,
+    pub quad_clock: OneOf<QuadClock>,
     /// fit: the clock offset is estimated; shared: one clock stamped camera and telemetry, the offset is time_offset_s and the drone's latency is estimated
     #[serde(default)]
-    pub clock: OneOf<Clocks>,
+    pub clock: OneOf<OffsetClock>,
     /// drone clock − camera clock, seconds: the first guess (clock = fit) or the known value (clock = shared)
     #[serde(default)]
     pub time_offset_s: f64,
@@ -110,94 +111,43 @@ pub struct CompareParams {
     pub name: String,
 }
 
-pub struct Holds;
-impl Choices for Holds {
-    const NAMES: &'static [&'static str] = &["interpolate", "zoh"];
+impl Choices for Hold {
+    const CHOICES: &'static [(&'static str, Hold)] = HOLDS;
 }
 
-pub struct QuadClocks;
-impl Choices for QuadClocks {
-    const NAMES: &'static [&'static str] = &["log", "boot"];
+/// The drone's time axis: when its samples reached the host, or its own time since boot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum QuadClock {
+    Log,
+    Boot,
 }
 
-pub struct Clocks;
-impl Choices for Clocks {
-    const NAMES: &'static [&'static str] = &["fit", "shared"];
+impl Choices for QuadClock {
+    const CHOICES: &'static [(&'static str, QuadClock)] = &[("log", QuadClock::Log), ("boot", QuadClock::Boot)];
 }
 
-pub struct ReestimateIn;
+/// Whether the offset between the clocks is fitted, or known because one clock stamped both.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OffsetClock {
+    Fit,
+    Shared,
+}
+
+impl Choices for OffsetClock {
+    const CHOICES: &'static [(&'static str, OffsetClock)] =
+        &[("fit", OffsetClock::Fit), ("shared", OffsetClock::Shared)];
+}
+
+/// Where the re-estimates run: on the per-frame path, or on a thread of their own.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReestimateIn {
+    Inline,
+    Background,
+}
+
 impl Choices for ReestimateIn {
-    const NAMES: &'static [&'static str] = &["inline", "background"];
-}
-
-/// One re-estimate for the background thread: the poses and the track as they were.
-struct Job {
-    obs: Vec<Observation>,
-    quad: QuadTrack,
-    mount: Isometry3<f64>,
-    clock: Clock,
-    /// The camera time of its last pose, given back with its result.
-    t: f64,
-}
-
-/// Live re-estimates off the per-frame path. An estimate takes about 0.5 s here; inline, on
-/// one core, every frame behind it waited that long (p99 215-285 ms in BENCHMARKS.md, "Live
-/// on one core"). The thread runs at SCHED_IDLE, so it only takes what the frames leave.
-struct Background {
-    jobs: Option<std::sync::mpsc::Sender<Job>>,
-    results: std::sync::mpsc::Receiver<(Result<Offset, String>, f64)>,
-    busy: bool,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Background {
-    fn start() -> Result<Background, String> {
-        let (jobs, inbox) = std::sync::mpsc::channel::<Job>();
-        let (outbox, results) = std::sync::mpsc::channel();
-        let thread = std::thread::Builder::new()
-            .name("compare-estimate".into())
-            .spawn(move || {
-                // At worst (refused) it runs at normal priority: slower frames, same answers.
-                let _ = posewatch_engine::os::priority::give_way();
-                for job in inbox {
-                    let r = estimate(&job.obs, &job.quad, &job.mount, job.clock);
-                    if outbox.send((r, job.t)).is_err() {
-                        return;
-                    }
-                }
-            })
-            .map_err(|e| format!("cannot start compare's estimate thread: {e}"))?;
-        Ok(Background { jobs: Some(jobs), results, busy: false, thread: Some(thread) })
-    }
-
-    /// Whether a job may be given now: one at a time.
-    fn free(&self) -> bool {
-        !self.busy && self.jobs.is_some()
-    }
-
-    fn submit(&mut self, job: Job) {
-        if let Some(jobs) = &self.jobs {
-            self.busy = jobs.send(job).is_ok();
-        }
-    }
-
-    /// The result of the job given, once it is there.
-    fn finished(&mut self) -> Option<(Result<Offset, String>, f64)> {
-        if !self.busy {
-            return None;
-        }
-        let r = self.results.try_recv().ok()?;
-        self.busy = false;
-        Some(r)
-    }
-
-    /// Ends the thread after the estimate it is on, if any.
-    fn stop(&mut self) {
-        self.jobs = None;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
+    const CHOICES: &'static [(&'static str, ReestimateIn)] =
+        &[("inline", ReestimateIn::Inline), ("background", ReestimateIn::Background)];
 }
 
 /// The most camera poses an estimate uses (see [`Compare::estimate`]): 2000 spread over the
@@ -209,19 +159,6 @@ const ESTIMATE_POSES: usize = 2000;
 const RECENT: usize = 2000;
 /// In-range deviations between two measurements of that share (5 s at 30 poses a second).
 const SHARE_EVERY: u64 = 150;
-
-/// A camera pose kept for the final pass, with the half-width of its band in σ.
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct Kept {
-    tag: SourceTag,
-    obs: Observation,
-    k: f64,
-    /// 1: inside the error model's training range; 1 in `extrapolated`: outside, with the
-    /// model's extrapolated band (u32, not bool: any bytes are a `Kept`).
-    in_range: u32,
-    extrapolated: u32,
-}
 
 /// A new estimate sends again what a viewer shows (the dashboard plots the last 30 s, which
 /// at 30 poses a second fits its input's ring of 1024 whole, so the final offsets' poses
@@ -333,8 +270,6 @@ pub struct Compare {
     rows: u64,
 }
 
-pub const CSV_HEADER: &str = "source,t_camera_s,in_range,drone_x_m,drone_y_m,drone_z_m,drone_roll_deg,drone_pitch_deg,drone_yaw_deg,camera_x_m,camera_y_m,camera_z_m,camera_roll_deg,camera_pitch_deg,camera_yaw_deg,dev_x_m,dev_y_m,dev_z_m,dev_roll_deg,dev_pitch_deg,dev_yaw_deg,band_x_m,band_y_m,band_z_m,band_roll_deg,band_pitch_deg,band_yaw_deg,inside_x,inside_y,inside_z,inside_roll,inside_pitch,inside_yaw,sigma_x_m,sigma_y_m,sigma_z_m,sigma_roll_deg,sigma_pitch_deg,sigma_yaw_deg,extrapolated";
-
 impl StageKind for Compare {
     const NAME: &'static str = "compare";
     const DOC: &'static str =
@@ -357,9 +292,9 @@ impl StageKind for Compare {
     fn build(ctx: &BuildContext, p: CompareParams) -> Result<StageImpl, String> {
         let s = Settings {
             mount: parse_pose(&p.board_mount)?,
-            hold: Hold::parse(p.hold.as_str())?,
-            boot_clock: p.quad_clock == "boot",
-            shared_clock: p.clock == "shared",
+            hold: p.hold.get(),
+            boot_clock: p.quad_clock.get() == QuadClock::Boot,
+            shared_clock: p.clock.get() == OffsetClock::Shared,
             guess_s: p.time_offset_s,
             search_s: p.time_search_s.max(0.0),
             step_s: p.time_step_s.max(1e-4),
@@ -374,7 +309,14 @@ impl StageKind for Compare {
             posewatch_engine::stage::spec::Layout::Lines { header: Some(CSV_HEADER) },
         )?;
         let json_path = csv_path.with_extension("json");
-        let background = if p.reestimate_in == "background" { Some(Background::start()?) } else { None };
+        let background = if p.reestimate_in.get() == ReestimateIn::Background {
+            // At worst (refused) it runs at normal priority: slower frames, same answers.
+            Some(Background::start(|| {
+                let _ = posewatch_engine::os::priority::give_way();
+            })?)
+        } else {
+            None
+        };
         let flight_dir = ctx.scratch_dir()?;
         // A restart carries on the flight its earlier lives kept; the poses in it were
         // compared already (their rows are in NAME.csv), and the next estimate covers them all.
@@ -408,22 +350,6 @@ impl StageKind for Compare {
             rows: 0,
         })))
     }
-}
-
-fn row(w: &mut impl Write, k: &Kept, d: &Deviation) -> std::io::Result<()> {
-    write!(w, "{},{:.6},{}", k.tag.name(), k.obs.t_s, k.in_range)?;
-    for v in d.drone.iter().chain(&d.camera).chain(&d.deviation).chain(&d.band) {
-        write!(w, ",{v:.6}")?;
-    }
-    for i in d.inside {
-        write!(w, ",{}", i as u8)?;
-    }
-    // Last, so that readers by position of the columns before keep working; seven
-    // significant digits, since a position's σ is a fraction of a millimetre.
-    for v in &d.sigma {
-        write!(w, ",{v:.6e}")?;
-    }
-    writeln!(w, ",{}", k.extrapolated)
 }
 
 impl Compare {
@@ -771,36 +697,6 @@ impl Compare {
         )
         .map_err(|e| fail(&self.json_path, e))
     }
-}
-
-/// The drone's pose error per dimension, as the run ends.
-pub fn summary_table(r: &Running, o: &Offset, v: &Verdict, in_range_only: bool) -> String {
-    let (mean, std, cam, inside) = (r.mean, r.std(), r.camera_sigma(), r.inside_fraction());
-    let which = if in_range_only {
-        "in the error model's range"
-    } else {
-        "in the error model's range or with its extrapolated band"
-    };
-    let mut t = format!("compare: the drone's pose error over {} samples {which} (its estimate minus the camera's, launch frame; clock offset {:+.3} s, σ {:.1} ms)\n", r.n, o.time_offset_s, 1e3 * o.time_offset_sigma_s());
-    if let Some(advice) = o.clock.and_then(|c| c.advice()) {
-        t += &format!("  warning: {advice}\n");
-    }
-    t += "  dimension    mean   deviation σ  drone σ [95 % interval]   camera σ  inside band  more accurate\n";
-    for (k, name) in ["x (m)", "y (m)", "z (m)", "roll (°)", "pitch (°)", "yaw (°)"].iter().enumerate() {
-        let ci = v.drone_sigma_ci95[k];
-        t += &format!(
-            "  {name:<9} {:>+8.3} {:>9.3} {:>9.3} [{:.3}, {:.3}] {:>10.4} {:>10.0} %   {}\n",
-            mean[k],
-            std[k],
-            v.drone_sigma[k],
-            ci[0],
-            ci[1],
-            cam[k],
-            100.0 * inside[k],
-            v.more_accurate[k]
-        );
-    }
-    t
 }
 
 impl Compare {

@@ -31,7 +31,7 @@ pub struct DetectParams {
     pub allow_symmetric: bool,
     /// sb: OpenCV's findChessboardCornersSB; classic: findChessboardCorners + cornerSubPix
     #[serde(default)]
-    pub detector: OneOf<Detectors>,
+    pub detector: OneOf<Detector>,
     /// follow the last corners, then look around the last detection (classic detector first), before searching the whole frame
     #[serde_inline_default(true)]
     pub track: bool,
@@ -43,17 +43,15 @@ pub struct DetectParams {
     pub subpix_window: i64,
     /// sub-pixel refinement after cornerSubPix: model (a blurred corner fitted to the pixels), symmetry (point symmetry), subpix (cornerSubPix alone)
     #[serde(default)]
-    pub refine: OneOf<Refiners>,
+    pub refine: OneOf<Refiner>,
 }
 
-pub struct Refiners;
-impl Choices for Refiners {
-    const NAMES: &'static [&'static str] = REFINERS;
+impl Choices for Refiner {
+    const CHOICES: &'static [(&'static str, Refiner)] = REFINERS;
 }
 
-pub struct Detectors;
-impl Choices for Detectors {
-    const NAMES: &'static [&'static str] = DETECTORS;
+impl Choices for Detector {
+    const CHOICES: &'static [(&'static str, Detector)] = DETECTORS;
 }
 
 pub struct Detect {
@@ -81,14 +79,13 @@ impl StageKind for Detect {
             .ok()
             .filter(|h| (1..=30).contains(h))
             .ok_or("subpix_window: expected 1 to 30 pixels")?;
-        let detector = Detector::parse(p.detector.as_str())?;
+        let detector = p.detector.get();
         if !(p.budget_ms.is_finite() && p.budget_ms >= 0.0) {
             return Err(format!("budget_ms {}: expected zero or more milliseconds", p.budget_ms));
         }
         let search = Search { track: p.track, follow: p.track, classic_first: p.track, budget_ms: p.budget_ms };
         Ok(StageImpl::Worker(Box::new(Detect {
-            finder: CornerFinder::with_search(board, detector, half, search)?
-                .refining(Refiner::parse(p.refine.as_str())?),
+            finder: CornerFinder::with_search(board, detector, half, search)?.refining(p.refine.get()),
             found: 0,
             missed: 0,
             unoriented: 0,

@@ -47,9 +47,16 @@ pub struct ErrorModelParams {
     pub outside: OneOf<Outside>,
 }
 
-pub struct Outside;
+/// What becomes of a pose outside the model's training range: banded by extrapolation and
+/// marked, or dropped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Outside {
+    Mark,
+    Drop,
+}
+
 impl Choices for Outside {
-    const NAMES: &'static [&'static str] = &["mark", "drop"];
+    const CHOICES: &'static [(&'static str, Outside)] = &[("mark", Outside::Mark), ("drop", Outside::Drop)];
 }
 
 pub struct ErrorModelStage {
@@ -80,7 +87,7 @@ impl StageKind for ErrorModelStage {
         Ok(StageImpl::Worker(Box::new(ErrorModelStage {
             track: bander.track(),
             bander,
-            drop_outside: p.outside == "drop",
+            drop_outside: p.outside.get() == Outside::Drop,
             outside: 0,
             banded: 0,
         })))

@@ -18,7 +18,12 @@ pub fn check_board(board: &str, square: f64, allow_symmetric: bool) -> Result<()
 
 /// How a recorded source (a video, image files, a tlog) is paced: at its own rate, or as fast
 /// as downstream takes it.
-pub struct Pacings;
-impl Choices for Pacings {
-    const NAMES: &'static [&'static str] = &["realtime", "fast"];
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    Realtime,
+    Fast,
+}
+
+impl Choices for Pacing {
+    const CHOICES: &'static [(&'static str, Pacing)] = &[("realtime", Pacing::Realtime), ("fast", Pacing::Fast)];
 }

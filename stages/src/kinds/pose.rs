@@ -14,7 +14,7 @@ use crate::messages::{Corners, Pose, MAX_CORNERS};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 use crate::vision::smoother::{check_lag, Motion, Smoother};
-use crate::vision::{PnpSolver, SolverOptions, SOLVERS};
+use crate::vision::{PnpSolver, Solver, SolverOptions, SOLVERS};
 
 pub const CORNERS: In<Corners> = In::new(0, "corners");
 pub const POSES: Out<Pose> = Out::new(0, "poses");
@@ -46,15 +46,14 @@ pub struct PoseParams {
     pub max_rms_px: f64,
     /// ippe-lm: both IPPE poses refined by Levenberg–Marquardt, chosen by reprojection error and continuity; or OpenCV's iterative, ippe, sqpnp
     #[serde(default)]
-    pub solver: OneOf<Solvers>,
+    pub solver: OneOf<Solver>,
     /// a video's track smoothed at this lag, seconds, on the `smoothed` output (0: none); the raw poses stay on `poses`
     #[serde(default)]
     pub smooth_s: f64,
 }
 
-pub struct Solvers;
-impl Choices for Solvers {
-    const NAMES: &'static [&'static str] = SOLVERS;
+impl Choices for Solver {
+    const CHOICES: &'static [(&'static str, Solver)] = SOLVERS;
 }
 
 pub struct PoseStage {
@@ -97,8 +96,7 @@ impl StageKind for PoseStage {
     fn build(_: &BuildContext, p: PoseParams) -> Result<StageImpl, String> {
         let camera = Camera::load(p.camera.as_path())?;
         let board = Board::parse(&p.board, p.square, p.allow_symmetric)?;
-        let options =
-            SolverOptions { solver: p.solver.as_str().into(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
+        let options = SolverOptions { solver: p.solver.get(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
         let smoother = if p.smooth_s == 0.0 {
             None
         } else {

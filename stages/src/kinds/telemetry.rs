@@ -78,7 +78,7 @@ pub struct TelemetryParams {
     pub sim_rocking_deg: f64,
     /// a tlog at its recorded pace, or as fast as downstream takes it
     #[serde(default)]
-    pub pacing: OneOf<super::params::Pacings>,
+    pub pacing: OneOf<super::params::Pacing>,
     /// the MAVLink system id whose pose messages are the drone's (0: the first heard sending one); others are counted and left out
     #[serde(default)]
     pub sysid: u8,
@@ -215,7 +215,7 @@ impl StageKind for Telemetry {
         if !(duration_s.is_finite() && duration_s >= 0.0) {
             return Err(format!("duration_s {duration_s}: expected zero or more seconds"));
         }
-        let realtime = p.pacing == "realtime";
+        let realtime = p.pacing.get() == super::params::Pacing::Realtime;
         let mut t = if p.source == "sim" {
             let error = sim_error(&p).map_err(|(name, e)| format!("{name}: {e}"))?;
             let (truth, truth_path) = ctx.open_output(

@@ -1,7 +1,8 @@
 //! The accuracy study's numerics (the seed's Chapters 3 and 4), done as estimation rather
 //! than brute force: clocks synchronised by correlation, the two unknown marker offsets in
 //! closed form (AX = ZB), then one least-squares problem over intrinsics, offsets and time,
-//! on corners detected once. The command that drives them is `posewatch study accuracy`.
+//! on corners detected once. [`pipeline`] runs them end to end on a session, and
+//! `posewatch study accuracy` runs the pipeline and writes what it found.
 
 pub mod align;
 pub mod coverage;
@@ -12,6 +13,7 @@ pub mod handeye;
 pub mod mocap;
 pub mod model;
 pub mod motion;
+pub mod pipeline;
 pub mod rbf;
 pub mod reference;
 pub mod refine;
@@ -19,4 +21,5 @@ pub mod roles;
 pub mod sample;
 pub mod selection;
 pub mod stats;
+pub mod summary;
 pub mod sync;

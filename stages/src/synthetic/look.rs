@@ -3,19 +3,46 @@
 //! ([`crate::synthetic::render`]) draws a look; the sensor ([`crate::synthetic::sensor`])
 //! makes its noise and its JPEG.
 
-pub const BACKGROUNDS: &[&str] = &["smooth", "grass", "clutter"];
-pub const LIGHTINGS: &[&str] = &["even", "dim", "low-contrast", "uneven", "sun"];
+/// What lies behind the board: gentle shading, fine high-contrast texture (the classic
+/// detector's worst case), or blurred boxes, like a lab or a street.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Background {
+    Smooth,
+    Grass,
+    Clutter,
+}
+
+/// Each background as a graph file and the command line name it; the first is the default.
+pub const BACKGROUNDS: &[(&str, Background)] =
+    &[("smooth", Background::Smooth), ("grass", Background::Grass), ("clutter", Background::Clutter)];
+
+/// How the board is lit: evenly, dimly, with little contrast, with a strong brightness
+/// gradient across the view, or by the sun (outdoors: a hard shadow edge and a glare across
+/// the board, and an auto exposure lagging behind a sky that clouds over and clears; see
+/// [`crate::synthetic::render::Sun`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lighting {
+    Even,
+    Dim,
+    LowContrast,
+    Uneven,
+    Sun,
+}
+
+/// Each lighting as a graph file and the command line name it; the first is the default.
+pub const LIGHTINGS: &[(&str, Lighting)] = &[
+    ("even", Lighting::Even),
+    ("dim", Lighting::Dim),
+    ("low-contrast", Lighting::LowContrast),
+    ("uneven", Lighting::Uneven),
+    ("sun", Lighting::Sun),
+];
 
 /// How the picture looks, apart from the board's geometry.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Look {
-    /// `smooth` (gentle shading), `grass` (fine high-contrast texture, the classic detector's
-    /// worst case) or `clutter` (blurred boxes, like a lab or a street).
-    pub background: String,
-    /// `even`, `dim`, `low-contrast`, `uneven` (a strong brightness gradient across the view)
-    /// or `sun` (outdoors: a hard shadow edge and a glare across the board, and an auto
-    /// exposure lagging behind a sky that clouds over and clears; see [`crate::synthetic::render::Sun`]).
-    pub lighting: String,
+    pub background: Background,
+    pub lighting: Lighting,
     /// σ of a Gaussian blur, pixels (0: none): defocus or motion.
     pub blur_px: f64,
     /// σ of additive sensor noise, grey levels.
@@ -40,13 +67,20 @@ pub struct Look {
 /// figure, and `field`, a 640×480 USB webcam on a post in daylight: 8 ms exposure, a 25 ms
 /// rolling-shutter readout, gain 4, a lens a little soft and darker at its corners, MJPEG at
 /// quality 75.
-pub const LOOKS: &[&str] = &["clean", "field"];
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preset {
+    Clean,
+    Field,
+}
+
+/// Each preset as a graph file and the command line name it; the first is the default.
+pub const LOOKS: &[(&str, Preset)] = &[("clean", Preset::Clean), ("field", Preset::Field)];
 
 impl Look {
-    pub fn preset(name: &str) -> Result<Look, String> {
-        match name {
-            "clean" => Ok(Look::default()),
-            "field" => Ok(Look {
+    pub fn preset(preset: Preset) -> Look {
+        match preset {
+            Preset::Clean => Look::default(),
+            Preset::Field => Look {
                 noise: 1.5,
                 exposure_ms: 8.0,
                 readout_ms: 25.0,
@@ -55,15 +89,14 @@ impl Look {
                 defocus_px: 0.8,
                 jpeg_quality: 75,
                 ..Look::default()
-            }),
-            other => Err(format!("look `{other}`: expected one of {}", LOOKS.join(", "))),
+            },
         }
     }
 
-    /// The preset `name` with what the user set in `t` in place of its values.
-    /// Refused with the name of what is wrong (`look`, or a setting as a config names it).
-    pub fn tuned(name: &str, t: &Tweaks) -> Result<Look, (&'static str, String)> {
-        let p = Look::preset(name).map_err(|e| ("look", e))?;
+    /// The preset with what the user set in `t` in place of its values. Refused with the name
+    /// of the setting that is wrong, as a config names it.
+    pub fn tuned(preset: Preset, t: &Tweaks) -> Result<Look, (&'static str, String)> {
+        let p = Look::preset(preset);
         let quality = match t.jpeg_quality {
             Some(q) => {
                 check_quality(q)?;
@@ -101,8 +134,8 @@ pub struct Tweaks {
 impl Default for Look {
     fn default() -> Self {
         Look {
-            background: "smooth".into(),
-            lighting: "even".into(),
+            background: Background::Smooth,
+            lighting: Lighting::Even,
             blur_px: 0.0,
             noise: 2.0,
             seed: 1,

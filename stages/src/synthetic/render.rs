@@ -18,7 +18,7 @@ use opencv::imgproc;
 use opencv::prelude::*;
 
 use crate::maths::rng::Rng;
-use crate::synthetic::look::{Look, BACKGROUNDS, LIGHTINGS};
+use crate::synthetic::look::{Background, Lighting, Look};
 use crate::synthetic::sensor::Sensor;
 use crate::synthetic::trajectory::Shot;
 use crate::vision::board::Board;
@@ -101,21 +101,20 @@ impl Sun {
 }
 
 impl Light {
-    fn parse(s: &str, board: &Board) -> Result<Light, String> {
-        Ok(match s {
-            "even" => Light { black: 25.0, white: 225.0, gradient: 0.0, sun: None },
-            "dim" => Light { black: 12.0, white: 70.0, gradient: 0.0, sun: None },
-            "low-contrast" => Light { black: 95.0, white: 160.0, gradient: 0.0, sun: None },
-            "uneven" => Light { black: 25.0, white: 225.0, gradient: 0.7, sun: None },
+    fn of(lighting: Lighting, board: &Board) -> Light {
+        match lighting {
+            Lighting::Even => Light { black: 25.0, white: 225.0, gradient: 0.0, sun: None },
+            Lighting::Dim => Light { black: 12.0, white: 70.0, gradient: 0.0, sun: None },
+            Lighting::LowContrast => Light { black: 95.0, white: 160.0, gradient: 0.0, sun: None },
+            Lighting::Uneven => Light { black: 25.0, white: 225.0, gradient: 0.7, sun: None },
             // Lit white at 200, not 225: a sunlit print metered for the sky leaves headroom.
-            "sun" => Light {
+            Lighting::Sun => Light {
                 black: 22.0,
                 white: 200.0,
                 gradient: 0.0,
                 sun: Some(Sun::afternoon(board.cols as f64, board.rows as f64)),
             },
-            other => return Err(format!("lighting `{other}`: expected one of {}", LIGHTINGS.join(", "))),
-        })
+        }
     }
 }
 
@@ -201,8 +200,8 @@ impl Renderer {
         )
         .map_err(|e| format!("undistortPoints: {}", e.message))?;
         let rays = out.iter().map(|p| [p.x, p.y]).collect();
-        let light = Light::parse(&look.lighting, &board)?;
-        let background = background(&look.background, w, h, look.seed)?;
+        let light = Light::of(look.lighting, &board);
+        let background = background(look.background, w, h, look.seed)?;
         let zeros = || Mat::zeros(h as i32, w as i32, CV_32FC1).and_then(|m| m.to_mat()).map_err(|e| e.message);
         for (name, v) in [("exposure", look.exposure_ms), ("readout", look.readout_ms)] {
             if !(v.is_finite() && (0.0..=1000.0).contains(&v)) {
@@ -442,12 +441,11 @@ fn texture(board: &Board) -> Result<Option<(Vec<u8>, usize)>, String> {
 }
 
 /// The background's grey levels, row-major.
-fn background(kind: &str, w: usize, h: usize, seed: u64) -> Result<Vec<f32>, String> {
+fn background(kind: Background, w: usize, h: usize, seed: u64) -> Result<Vec<f32>, String> {
     match kind {
-        "smooth" => Ok((0..w * h).map(|p| smooth(p % w, p / w)).collect()),
-        "grass" => grass(w, h, seed).map_err(|e| format!("grass background: {}", e.message)),
-        "clutter" => clutter(w, h, seed).map_err(|e| format!("clutter background: {}", e.message)),
-        other => Err(format!("background `{other}`: expected one of {}", BACKGROUNDS.join(", "))),
+        Background::Smooth => Ok((0..w * h).map(|p| smooth(p % w, p / w)).collect()),
+        Background::Grass => grass(w, h, seed).map_err(|e| format!("grass background: {}", e.message)),
+        Background::Clutter => clutter(w, h, seed).map_err(|e| format!("clutter background: {}", e.message)),
     }
 }
 
@@ -667,7 +665,7 @@ mod tests {
     /// exposure's error at t = 0.
     #[test]
     fn the_sun_shades_and_glares_where_the_hand_says() {
-        let look = Look { noise: 0.0, lighting: "sun".into(), ..Look::default() };
+        let look = Look { noise: 0.0, lighting: Lighting::Sun, ..Look::default() };
         let (b, m) = (board(), sliding());
         let sun = Sun::afternoon(b.cols as f64, b.rows as f64);
         let mut r = Renderer::new(&camera(), b, 4, &look).unwrap();

@@ -307,6 +307,6 @@ mod tests {
         assert_eq!(check(&Look { gain: -1.0, ..Look::default() }).unwrap_err().0, "gain");
         assert_eq!(check(&Look { vignetting: 1.0, ..Look::default() }).unwrap_err().0, "vignetting");
         assert_eq!(check(&Look { defocus_px: f64::NAN, ..Look::default() }).unwrap_err().0, "defocus");
-        assert!(check(&Look::preset("field").unwrap()).is_ok());
+        assert!(check(&Look::preset(crate::synthetic::look::Preset::Field)).is_ok());
     }
 }

@@ -29,21 +29,15 @@ pub enum Trajectory {
     Flight,
 }
 
-pub const TRAJECTORIES: &[&str] = &["hover", "orbit", "handheld", "random", "study", "flight"];
-
-impl Trajectory {
-    pub fn parse(s: &str) -> Result<Trajectory, String> {
-        match s {
-            "hover" => Ok(Trajectory::Hover),
-            "orbit" => Ok(Trajectory::Orbit),
-            "handheld" => Ok(Trajectory::Handheld),
-            "random" => Ok(Trajectory::Random),
-            "study" => Ok(Trajectory::Study),
-            "flight" => Ok(Trajectory::Flight),
-            other => Err(format!("trajectory `{other}`: expected one of {}", TRAJECTORIES.join(", "))),
-        }
-    }
-}
+/// Each trajectory as a graph file and the command line name it; the first is the default.
+pub const TRAJECTORIES: &[(&str, Trajectory)] = &[
+    ("hover", Trajectory::Hover),
+    ("orbit", Trajectory::Orbit),
+    ("handheld", Trajectory::Handheld),
+    ("random", Trajectory::Random),
+    ("study", Trajectory::Study),
+    ("flight", Trajectory::Flight),
+];
 
 /// A rectangle in board coordinates (m), in front of the board: a hand, a leg, a cable.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -10,7 +10,7 @@ use opencv::prelude::*;
 
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
-use crate::vision::{PnpSolver, SolverOptions};
+use crate::vision::{PnpSolver, Solver, SolverOptions};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Flags {
@@ -181,7 +181,7 @@ pub fn held_out_px(
         return Ok(None);
     }
     // A badly predicted view is the finding, not an error.
-    let options = SolverOptions { max_rms_px: 1e6, ..SolverOptions::new("ippe-lm") };
+    let options = SolverOptions { max_rms_px: 1e6, ..SolverOptions::new(Solver::IppeLm) };
     let (mut sse, mut corners) = (0.0, 0usize);
     for f in 0..folds {
         let held = f * n / folds..(f + 1) * n / folds;

@@ -30,8 +30,6 @@ use super::solver::MIN_CORNERS;
 use crate::vision::board::Board;
 use crate::vision::charuco::Charuco;
 
-pub const DETECTORS: &[&str] = &["sb", "classic"];
-
 /// The detect stage's default for the largest cornerSubPix half-window, pixels.
 pub const SUBPIX_HALF_MAX: i32 = 6;
 
@@ -41,15 +39,8 @@ pub enum Detector {
     Classic,
 }
 
-impl Detector {
-    pub fn parse(s: &str) -> Result<Detector, String> {
-        match s {
-            "sb" => Ok(Detector::Sb),
-            "classic" => Ok(Detector::Classic),
-            other => Err(format!("detector `{other}`: expected one of {}", DETECTORS.join(", "))),
-        }
-    }
-}
+/// Each detector as a graph file and the command line name it; the first is the default.
+pub const DETECTORS: &[(&str, Detector)] = &[("sb", Detector::Sb), ("classic", Detector::Classic)];
 
 /// Why a frame gave no corners.
 #[derive(Debug, Clone, PartialEq)]

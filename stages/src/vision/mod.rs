@@ -36,7 +36,7 @@ pub mod smoother;
 pub mod solver;
 
 pub use detector::{CornerFinder, DETECTORS};
-pub use solver::{PnpSolver, Solved, SolverOptions, SOLVERS};
+pub use solver::{PnpSolver, Solved, Solver, SolverOptions, SOLVERS};
 
 pub fn cv(e: opencv::Error) -> String {
     format!("OpenCV: {}", e.message)

@@ -26,8 +26,6 @@ use opencv::prelude::*;
 
 use super::cv;
 
-pub const REFINERS: &[&str] = &["model", "symmetry", "subpix"];
-
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Refiner {
     Subpix,
@@ -40,23 +38,16 @@ impl Refiner {
     /// the most accurate on the renderer's truth (BENCHMARKS.md).
     pub const DEFAULT: Refiner = Refiner::Model;
 
-    pub fn parse(s: &str) -> Result<Refiner, String> {
-        match s {
-            "subpix" => Ok(Refiner::Subpix),
-            "symmetry" => Ok(Refiner::Symmetry),
-            "model" => Ok(Refiner::Model),
-            other => Err(format!("refinement `{other}`: expected one of {}", REFINERS.join(", "))),
-        }
-    }
-
-    pub const fn name(self) -> &'static str {
-        match self {
-            Refiner::Subpix => "subpix",
-            Refiner::Symmetry => "symmetry",
-            Refiner::Model => "model",
-        }
+    /// The refinement as [`REFINERS`] names it.
+    pub fn name(self) -> &'static str {
+        REFINERS.iter().find(|(_, r)| *r == self).map_or("?", |(w, _)| w)
     }
 }
+
+/// Each refinement as a graph file and the command line name it; the first is
+/// [`Refiner::DEFAULT`].
+pub const REFINERS: &[(&str, Refiner)] =
+    &[("model", Refiner::Model), ("symmetry", Refiner::Symmetry), ("subpix", Refiner::Subpix)];
 
 /// How far from the corner the two fits look, as a share of the smallest square: the next
 /// edges of the lattice are a square away (less under foreshortening), so half a square sees

@@ -19,7 +19,19 @@ use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 
-pub const SOLVERS: &[&str] = &["ippe-lm", "iterative", "ippe", "sqpnp"];
+/// How the pose is solved from the corners: IPPE refined by Levenberg–Marquardt (the
+/// default), or one of OpenCV's solvePnP methods as it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Solver {
+    IppeLm,
+    Iterative,
+    Ippe,
+    Sqpnp,
+}
+
+/// Each solver as a graph file and the command line name it; the first is the default.
+pub const SOLVERS: &[(&str, Solver)] =
+    &[("ippe-lm", Solver::IppeLm), ("iterative", Solver::Iterative), ("ippe", Solver::Ippe), ("sqpnp", Solver::Sqpnp)];
 
 /// Fewest corners for a pose: 4 fix it, 6 leave 6 degrees of freedom to estimate its noise.
 pub const MIN_CORNERS: usize = 6;
@@ -72,8 +84,7 @@ pub struct PnpSolver {
 /// How the solver works: its method, its memory, and the worst fit it accepts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SolverOptions {
-    /// One of [`SOLVERS`].
-    pub solver: String,
+    pub solver: Solver,
     /// How long a pose guides the choice between the two planar poses, seconds (0: never).
     pub continuity_s: f64,
     /// Poses that reproject worse than this (RMS, pixels) are refused: a grid found one row
@@ -83,8 +94,8 @@ pub struct SolverOptions {
 }
 
 impl SolverOptions {
-    pub fn new(solver: &str) -> SolverOptions {
-        SolverOptions { solver: solver.into(), continuity_s: 0.0, max_rms_px: 1.0 }
+    pub fn new(solver: Solver) -> SolverOptions {
+        SolverOptions { solver, continuity_s: 0.0, max_rms_px: 1.0 }
     }
 }
 
@@ -97,12 +108,11 @@ impl PnpSolver {
         if !(options.max_rms_px.is_finite() && options.max_rms_px > 0.0) {
             return Err(format!("max_rms_px {}: expected a positive number of pixels", options.max_rms_px));
         }
-        let method = match options.solver.as_str() {
-            "ippe-lm" => Method::IppeLm,
-            "iterative" => Method::Plain(calib3d::SOLVEPNP_ITERATIVE),
-            "ippe" => Method::Plain(calib3d::SOLVEPNP_IPPE),
-            "sqpnp" => Method::Plain(calib3d::SOLVEPNP_SQPNP),
-            other => return Err(format!("solver `{other}`: expected one of {}", SOLVERS.join(", "))),
+        let method = match options.solver {
+            Solver::IppeLm => Method::IppeLm,
+            Solver::Iterative => Method::Plain(calib3d::SOLVEPNP_ITERATIVE),
+            Solver::Ippe => Method::Plain(calib3d::SOLVEPNP_IPPE),
+            Solver::Sqpnp => Method::Plain(calib3d::SOLVEPNP_SQPNP),
         };
         let board_points = (0..board.corners())
             .map(|k| {

@@ -1,33 +1,50 @@
 //! The study's pipeline: the camera system's own accuracy against motion capture, end to end (the seed's Chapters 3 and 4). Corners are detected once; every
 //! later step works on them: synchronisation, the two marker offsets in closed form, the
 //! joint refinement of intrinsics, offsets and time, the errors, their statistics, and the
-//! RBF error model. The outputs are written by [`crate::study::output`].
+//! RBF error model. `posewatch study accuracy` runs it and writes what it found.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::maths::geometry::{euler_from_matrix, six};
+use crate::maths::resample::Regular;
+use crate::study::mocap::{rigid_body, Nexus};
+use crate::study::model::{self, Fitted, NetworkSize};
+use crate::study::motion;
+use crate::study::reference::{body_noise, marker_sigma, reference_cov};
+use crate::study::refine::{self, Estimate, Frame, Refined};
+use crate::study::sample::{MeasuredWith, Sample, Training};
+use crate::study::stats::{summarise, Summary};
+use crate::study::{handeye, sync};
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
+use crate::vision::detector::{Detector, Search, Tally, SUBPIX_HALF_MAX};
+use crate::vision::{CornerFinder, PnpSolver, Solver, SolverOptions};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
-use posewatch_stages::maths::geometry::{euler_from_matrix, six};
-use posewatch_stages::maths::resample::Regular;
-use posewatch_stages::study::mocap::{rigid_body, Nexus};
-use posewatch_stages::study::model::{self, Fitted, NetworkSize};
-use posewatch_stages::study::motion;
-use posewatch_stages::study::reference::{body_noise, marker_sigma, reference_cov};
-use posewatch_stages::study::refine::{self, Estimate, Frame, Refined};
-use posewatch_stages::study::sample::{MeasuredWith, Sample, Training};
-use posewatch_stages::study::stats::{summarise, Summary};
-use posewatch_stages::study::{handeye, sync};
-use posewatch_stages::vision::board::Board;
-use posewatch_stages::vision::camera::Camera;
-use posewatch_stages::vision::detector::{Detector, Search, Tally, SUBPIX_HALF_MAX};
-use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions};
 use serde::Deserialize;
 
-use crate::failure::Failure;
+/// How a study failed: its input will not do (a file, a setting, or a session that cannot
+/// give a model), or something failed while it ran. The command line says the first with
+/// exit 2, the second with exit 1.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StudyError {
+    Input(String),
+    Run(String),
+}
+
+impl std::fmt::Display for StudyError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StudyError::Input(m) | StudyError::Run(m) => f.write_str(m),
+        }
+    }
+}
+
+impl std::error::Error for StudyError {}
 
 // ---- The study file ----
 
@@ -280,7 +297,7 @@ pub struct Mocap {
     pub camera_motion_m: f64,
     /// σ of one marker coordinate, pooled over the board's fits, and what it gives the board's pose.
     pub marker_sigma_m: f64,
-    pub board_noise: posewatch_stages::study::reference::BodyNoise,
+    pub board_noise: crate::study::reference::BodyNoise,
 }
 
 fn layout(m: &BTreeMap<String, [f64; 3]>) -> (Vec<&str>, Vec<Vector3<f64>>) {
@@ -352,7 +369,7 @@ fn read_mocap(study: &Study) -> Result<Mocap, String> {
     if camera_motion_m > study.config.mocap.max_camera_motion_m {
         return Err(format!("{name}: a camera marker moves {:.1} mm from its mean position: the camera must stay still during a study (mocap.max_camera_motion_m = {} m)", camera_motion_m * 1e3, study.config.mocap.max_camera_motion_m));
     }
-    let (r, t, _) = posewatch_stages::study::align::umeyama(&cam_layout, &means, false);
+    let (r, t, _) = crate::study::align::umeyama(&cam_layout, &means, false);
     Ok(Mocap {
         board,
         world_camera_markers: iso(&r, &t),
@@ -418,14 +435,14 @@ struct Seen {
 /// detections in order, the frames read, and which of TIMES_FROM was used.
 fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usize, &'static str), String> {
     let times = match &study.config.frame_times {
-        Some(f) => Some(posewatch_stages::vision::frame_files::read_frame_times(&study.path(f))?),
+        Some(f) => Some(crate::vision::frame_files::read_frame_times(&study.path(f))?),
         None => None,
     };
     let source = match (&study.config.frames, &study.config.video) {
         (Some(glob), _) => {
             let pattern = study.path(glob).display().to_string();
             Source::Files(
-                posewatch_stages::vision::frame_files::images(&pattern)
+                crate::vision::frame_files::images(&pattern)
                     .map_err(|e| format!("{}: frames = \"{glob}\": {e}", study.name))?,
             )
         }
@@ -451,7 +468,7 @@ fn detect_all(study: &Study, progress: &Progress) -> Result<(Vec<Detection>, usi
                         for work in chunk {
                             let image = match work.image {
                                 Ok(m) => m,
-                                Err(path) => posewatch_stages::vision::frame_files::read_image(&path, true)?,
+                                Err(path) => crate::vision::frame_files::read_image(&path, true)?,
                             };
                             let c = &study.camera;
                             if (image.cols() as u32, image.rows() as u32) != (c.width, c.height) {
@@ -594,7 +611,7 @@ impl Source {
 pub struct Solved {
     pub pose: Isometry3<f64>,
     pub sigma: [f64; 6],
-    /// The pose's covariance, as [`posewatch_stages::vision::solver::Solved::cov`].
+    /// The pose's covariance, as [`crate::vision::solver::Solved::cov`].
     pub cov: [f64; 36],
 }
 
@@ -610,7 +627,7 @@ fn solve_all(camera: &Camera, board: &Board, found: &[Detection]) -> Result<Vec<
         let mut solver = PnpSolver::new(
             camera,
             board,
-            &SolverOptions { continuity_s: CONTINUITY_S, ..SolverOptions::new("ippe-lm") },
+            &SolverOptions { continuity_s: CONTINUITY_S, ..SolverOptions::new(Solver::IppeLm) },
         )?;
         let from = found.get(start).map_or(0.0, |d| d.t_s - LEAD_IN * CONTINUITY_S);
         let lead = found[..start].iter().rposition(|d| d.t_s < from).map_or(0, |k| k + 1);
@@ -636,7 +653,7 @@ fn refine_all(
     first: &[Option<Solved>],
 ) -> Result<Vec<Option<Solved>>, String> {
     on_every_core(found.len(), |start, end| {
-        let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
+        let mut solver = PnpSolver::new(camera, board, &SolverOptions::new(Solver::IppeLm))?;
         Ok((start..end)
             .map(|k| {
                 let p = first[k]?.pose;
@@ -652,13 +669,13 @@ fn refine_all(
 
 /// A pose as the study keeps it, with σ exactly as the error-model stage reads it from a
 /// pose's covariance.
-fn solved(s: posewatch_stages::vision::solver::Solved) -> Solved {
+fn solved(s: crate::vision::solver::Solved) -> Solved {
     Solved::of(Isometry3::new(Vector3::from(s.tvec), Vector3::from(s.rvec)), s.cov)
 }
 
 impl Solved {
     fn of(pose: Isometry3<f64>, cov: [f64; 36]) -> Solved {
-        Solved { pose, sigma: posewatch_stages::study::error_model::pose_sigma(&cov), cov }
+        Solved { pose, sigma: crate::study::error_model::pose_sigma(&cov), cov }
     }
 }
 
@@ -670,7 +687,7 @@ fn smooth_all(
     lag_s: f64,
     fps: f64,
 ) -> Result<Vec<Option<Solved>>, String> {
-    use posewatch_stages::vision::smoother::{Motion, Smoother};
+    use crate::vision::smoother::{Motion, Smoother};
     let mut smoother = Smoother::new(lag_s, Motion::default(), fps).map_err(|e| format!("smooth_s: {e}"))?;
     let mut out = poses.to_vec();
     let mut take = |smoother: &mut Smoother<usize>| {
@@ -818,10 +835,10 @@ pub struct Outcome {
     pub seconds: f64,
 }
 
-pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
+pub fn run(config: &Path, quiet: bool) -> Result<Outcome, StudyError> {
     let progress = Progress { quiet, started: Instant::now() };
-    let study = Study::load(config).map_err(Failure::Input)?;
-    let mocap = read_mocap(&study).map_err(Failure::Input)?;
+    let study = Study::load(config).map_err(StudyError::Input)?;
+    let mocap = read_mocap(&study).map_err(StudyError::Input)?;
     progress.step(&format!(
         "motion capture: {} samples, {} filled, {} gaps left open, {} fits over {} mm, camera still within {:.2} mm",
         mocap.samples,
@@ -831,9 +848,9 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
         study.config.mocap.max_marker_rms_m * 1e3,
         mocap.camera_motion_m * 1e3
     ));
-    let (found, frames_total, times_from) = detect_all(&study, &progress).map_err(Failure::Input)?;
+    let (found, frames_total, times_from) = detect_all(&study, &progress).map_err(StudyError::Input)?;
     progress.step(&format!("corners: board in {} of {frames_total} frames (times from {times_from})", found.len()));
-    let initial_solved = solve_all(&study.camera, &study.board, &found).map_err(Failure::Run)?;
+    let initial_solved = solve_all(&study.camera, &study.board, &found).map_err(StudyError::Run)?;
     let initial_poses = poses_only(&initial_solved);
     progress.step(&format!("poses: {} of {} frames solved", initial_poses.iter().flatten().count(), found.len()));
     let cam_rotations: Vec<sync::Rotation> =
@@ -853,7 +870,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
             sync::by_correlation(&cam_rotations, frame_s, &mocap.board, range)
         }
     }
-    .map_err(|e| Failure::Input(format!("{}: synchronisation ({}): {e}", study.name, s.method)))?;
+    .map_err(|e| StudyError::Input(format!("{}: synchronisation ({}): {e}", study.name, s.method)))?;
     progress.step(&format!(
         "sync ({}): first frame at motion-capture time {:.4} s (score {:.3})",
         s.method, sync.offset_s, sync.score
@@ -866,7 +883,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
         .filter_map(|(d, p)| Some((mocap.board.at(d.t_s + sync.offset_s)?, (*p)?)))
         .unzip();
     let (marker_board, world_camera) =
-        handeye::solve(&a, &b).map_err(|e| Failure::Input(format!("{}: {e}", study.name)))?;
+        handeye::solve(&a, &b).map_err(|e| StudyError::Input(format!("{}: {e}", study.name)))?;
     let c = &study.camera;
     let initial =
         Estimate { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, world_camera, marker_board, offset_s: sync.offset_s };
@@ -892,7 +909,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
             ..Default::default()
         },
     )
-    .map_err(|e| Failure::Input(format!("{}: refinement: {e}", study.name)))?;
+    .map_err(|e| StudyError::Input(format!("{}: refinement: {e}", study.name)))?;
     let e = refined.estimate.clone();
     progress.step(&format!(
         "refined ({} evaluations): fx {:.2} fy {:.2} px, offset {:.4} s, reprojection {:.2} → {:.3} px",
@@ -937,15 +954,15 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
         Some((r, sigma))
     };
     let before = error_rows(&found, &initial_solved, &|t| reference(&initial, t).map(|r| (r, [0.0; 6])));
-    let poses = refine_all(&refined_camera, &study.board, &found, &initial_solved).map_err(Failure::Run)?;
+    let poses = refine_all(&refined_camera, &study.board, &found, &initial_solved).map_err(StudyError::Run)?;
     let poses = if study.config.smooth_s > 0.0 {
-        smooth_all(&found, &poses, study.config.smooth_s, study.config.fps).map_err(Failure::Input)?
+        smooth_all(&found, &poses, study.config.smooth_s, study.config.fps).map_err(StudyError::Input)?
     } else {
         poses
     };
     let rows = error_rows(&found, &poses, &|t| with_noise(&e, t));
     if rows.len() < 20 {
-        return Err(Failure::Input(format!(
+        return Err(StudyError::Input(format!(
             "{}: only {} frames have both a camera pose and a reference: too few for a study",
             study.name,
             rows.len()
@@ -988,7 +1005,7 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, Failure> {
         })
         .collect();
     let fitted = model::fit(&samples, &model_settings(&study))
-        .map_err(|e| Failure::Input(format!("{}: error model: {e}", study.name)))?;
+        .map_err(|e| StudyError::Input(format!("{}: error model: {e}", study.name)))?;
     for line in crate::study::summary::model_lines(&fitted) {
         progress.step(&line);
     }

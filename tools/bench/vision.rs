@@ -9,15 +9,16 @@ use std::time::Instant;
 use nalgebra::Vector3;
 use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
+use posewatch_engine::stage::params::Choices;
 use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
-use posewatch_stages::synthetic::look::{Look, Tweaks};
+use posewatch_stages::synthetic::look::{Background, Lighting, Look, Preset, Tweaks};
 use posewatch_stages::synthetic::sequence::{visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::detector::{Detector, Search, Tally, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::refine::Refiner;
-use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions, DETECTORS, SOLVERS};
+use posewatch_stages::vision::{CornerFinder, PnpSolver, Solver, SolverOptions, DETECTORS, SOLVERS};
 use serde_json::json;
 
 use crate::failure::Failure;
@@ -108,24 +109,24 @@ struct Band {
     name: &'static str,
     near: f64,
     far: f64,
-    lighting: &'static str,
+    lighting: Lighting,
     noise: f32,
     blur: f64,
     max_tilt: f64,
 }
 
 const BANDS: &[Band] = &[
-    Band { name: "1 m", near: 0.8, far: 1.2, lighting: "even", noise: 2.0, blur: 0.0, max_tilt: 50.0 },
-    Band { name: "2 m", near: 1.8, far: 2.2, lighting: "even", noise: 2.0, blur: 0.0, max_tilt: 50.0 },
-    Band { name: "3 m", near: 2.8, far: 3.2, lighting: "even", noise: 2.0, blur: 0.0, max_tilt: 50.0 },
-    Band { name: "4 m", near: 3.8, far: 4.2, lighting: "even", noise: 2.0, blur: 0.0, max_tilt: 50.0 },
+    Band { name: "1 m", near: 0.8, far: 1.2, lighting: Lighting::Even, noise: 2.0, blur: 0.0, max_tilt: 50.0 },
+    Band { name: "2 m", near: 1.8, far: 2.2, lighting: Lighting::Even, noise: 2.0, blur: 0.0, max_tilt: 50.0 },
+    Band { name: "3 m", near: 2.8, far: 3.2, lighting: Lighting::Even, noise: 2.0, blur: 0.0, max_tilt: 50.0 },
+    Band { name: "4 m", near: 3.8, far: 4.2, lighting: Lighting::Even, noise: 2.0, blur: 0.0, max_tilt: 50.0 },
     // The target: the seed's board under a drone, facing the camera within 25°, in
     // noisy, low-contrast, slightly soft frames at 1.5–3.2 m: where planar poses are ambiguous.
     Band {
         name: "1.5–3.2 m noisy low-contrast facing",
         near: 1.5,
         far: 3.2,
-        lighting: "low-contrast",
+        lighting: Lighting::LowContrast,
         noise: 5.0,
         blur: 0.7,
         max_tilt: 25.0,
@@ -150,7 +151,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         doc["partial"] = partial_section(&a, &camera)?.into();
     }
     if wants(Section::Stereo) {
-        doc["stereo"] = crate::bench_stereo::section(&a.stereo_dir)?.into();
+        doc["stereo"] = crate::bench::stereo::section(&a.stereo_dir)?.into();
     }
     if wants(Section::Stream) {
         doc["stream"] = stream_section(&a)?.into();
@@ -172,8 +173,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
 fn band_settings(a: &Args, camera: &Camera, board: Board, b: usize) -> Settings {
     let band = &BANDS[b];
     let look = Look {
-        background: "smooth".into(),
-        lighting: band.lighting.into(),
+        background: Background::Smooth,
+        lighting: band.lighting,
         blur_px: band.blur,
         noise: band.noise,
         seed: 100 + b as u64,
@@ -209,7 +210,7 @@ fn accuracy_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde
                 row.r_deg.0,
                 row.r_deg.1
             );
-            rows.push(json!({"band": band.name, "near_m": band.near, "far_m": band.far, "lighting": band.lighting, "noise": band.noise, "blur_px": band.blur, "max_tilt_deg": band.max_tilt,
+            rows.push(json!({"band": band.name, "near_m": band.near, "far_m": band.far, "lighting": band.lighting.word(), "noise": band.noise, "blur_px": band.blur, "max_tilt_deg": band.max_tilt,
                 "detector": row.detector, "solver": row.solver, "visible": row.visible, "posed": row.posed,
                 "t_median_mm": row.t_mm.0, "t_p95_mm": row.t_mm.1, "r_median_deg": row.r_deg.0, "r_p95_deg": row.r_deg.1}));
         }
@@ -274,8 +275,10 @@ fn refinements(settings: &Settings, frames: u64) -> Result<Vec<RefineRow>, Strin
         .iter()
         .map(|(r, _)| CornerFinder::new(*board, Detector::Sb, SUBPIX_HALF_MAX).map(|f| f.refining(*r)))
         .collect::<Result<_, _>>()?;
-    let mut solvers: Vec<_> =
-        WAYS.iter().map(|_| PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))).collect::<Result<_, _>>()?;
+    let mut solvers: Vec<_> = WAYS
+        .iter()
+        .map(|_| PnpSolver::new(camera, board, &SolverOptions::new(Solver::IppeLm)))
+        .collect::<Result<_, _>>()?;
     let mut rows: Vec<RefineRow> = WAYS
         .iter()
         .map(|(r, w)| RefineRow {
@@ -350,8 +353,8 @@ fn empty_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_js
     let mut rows = Vec::new();
     println!("| frames without a board | detector | frames | total s | mean ms | max ms |");
     println!("|---|---|---:|---:|---:|---:|");
-    for background in ["grass", "clutter"] {
-        let look = Look { background: background.into(), seed: 7, ..Look::default() };
+    for kind in [Background::Grass, Background::Clutter] {
+        let (look, background) = (Look { background: kind, seed: 7, ..Look::default() }, kind.word());
         let settings = Settings {
             absent: 1.0,
             look,
@@ -435,18 +438,21 @@ struct Row {
 
 fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
     let (camera, board) = (&settings.camera, &settings.board);
-    let mut finders: Vec<_> = DETECTORS
+    let mut finders: Vec<_> =
+        DETECTORS.iter().map(|(_, d)| CornerFinder::new(*board, *d, SUBPIX_HALF_MAX)).collect::<Result<_, _>>()?;
+    let mut solvers: Vec<_> = SOLVERS
         .iter()
-        .map(|d| Detector::parse(d).and_then(|det| CornerFinder::new(*board, det, SUBPIX_HALF_MAX)))
+        .map(|(_, s)| PnpSolver::new(camera, board, &SolverOptions::new(*s)))
         .collect::<Result<_, _>>()?;
-    let mut solvers: Vec<_> =
-        SOLVERS.iter().map(|s| PnpSolver::new(camera, board, &SolverOptions::new(s))).collect::<Result<_, _>>()?;
     let mut errors = vec![vec![(Vec::new(), Vec::new()); SOLVERS.len()]; DETECTORS.len()];
     let mut visible = 0;
     // OpenCV's defaults, as its tutorials use them: classic detector, cornerSubPix 11×11,
     // ITERATIVE, no orientation rule and no fit gate.
-    let mut default_solver =
-        PnpSolver::new(camera, board, &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new("iterative") })?;
+    let mut default_solver = PnpSolver::new(
+        camera,
+        board,
+        &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new(Solver::Iterative) },
+    )?;
     let mut default_errors = (Vec::new(), Vec::new());
     let mut grey = Mat::default();
     let centre = Vector3::from(board.centre());
@@ -477,8 +483,8 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
         Ok(())
     })?;
     let mut rows = Vec::new();
-    for (d, detector) in DETECTORS.iter().enumerate() {
-        for (s, solver) in SOLVERS.iter().enumerate() {
+    for (d, (detector, _)) in DETECTORS.iter().enumerate() {
+        for (s, (solver, _)) in SOLVERS.iter().enumerate() {
             let (t, r) = &mut errors[d][s];
             rows.push(Row { detector, solver, visible, posed: t.len(), t_mm: median_p95(t), r_deg: median_p95(r) });
         }
@@ -499,22 +505,22 @@ fn accuracy(settings: &Settings, frames: u64) -> Result<Vec<Row>, String> {
 /// of it solved as a rolling shutter (the camera file's `readout_ms`), and all of it outdoors
 /// in the sun (a shadow edge and a glare across the board, an auto exposure lagging the sky):
 /// (name, preset, what is set over it, lighting, rolling solve).
-fn field_cameras() -> [(&'static str, &'static str, Tweaks, &'static str, bool); 13] {
+fn field_cameras() -> [(&'static str, Preset, Tweaks, Lighting, bool); 13] {
     let none = Tweaks::default;
     [
-        ("clean", "clean", none(), "even", false),
-        ("exposure 8 ms", "clean", Tweaks { exposure_ms: Some(8.0), ..none() }, "even", false),
-        ("exposure 16 ms", "clean", Tweaks { exposure_ms: Some(16.0), ..none() }, "even", false),
-        ("exposure 30 ms", "clean", Tweaks { exposure_ms: Some(30.0), ..none() }, "even", false),
-        ("readout 10 ms", "clean", Tweaks { readout_ms: Some(10.0), ..none() }, "even", false),
-        ("readout 25 ms", "clean", Tweaks { readout_ms: Some(25.0), ..none() }, "even", false),
-        ("JPEG 60", "clean", Tweaks { jpeg_quality: Some(60), ..none() }, "even", false),
-        ("JPEG 75", "clean", Tweaks { jpeg_quality: Some(75), ..none() }, "even", false),
-        ("JPEG 90", "clean", Tweaks { jpeg_quality: Some(90), ..none() }, "even", false),
-        ("field look", "field", none(), "even", false),
-        ("field look, rolling solve", "field", none(), "even", true),
-        ("field look in the sun", "field", none(), "sun", false),
-        ("field look in the sun, rolling solve", "field", none(), "sun", true),
+        ("clean", Preset::Clean, none(), Lighting::Even, false),
+        ("exposure 8 ms", Preset::Clean, Tweaks { exposure_ms: Some(8.0), ..none() }, Lighting::Even, false),
+        ("exposure 16 ms", Preset::Clean, Tweaks { exposure_ms: Some(16.0), ..none() }, Lighting::Even, false),
+        ("exposure 30 ms", Preset::Clean, Tweaks { exposure_ms: Some(30.0), ..none() }, Lighting::Even, false),
+        ("readout 10 ms", Preset::Clean, Tweaks { readout_ms: Some(10.0), ..none() }, Lighting::Even, false),
+        ("readout 25 ms", Preset::Clean, Tweaks { readout_ms: Some(25.0), ..none() }, Lighting::Even, false),
+        ("JPEG 60", Preset::Clean, Tweaks { jpeg_quality: Some(60), ..none() }, Lighting::Even, false),
+        ("JPEG 75", Preset::Clean, Tweaks { jpeg_quality: Some(75), ..none() }, Lighting::Even, false),
+        ("JPEG 90", Preset::Clean, Tweaks { jpeg_quality: Some(90), ..none() }, Lighting::Even, false),
+        ("field look", Preset::Field, none(), Lighting::Even, false),
+        ("field look, rolling solve", Preset::Field, none(), Lighting::Even, true),
+        ("field look in the sun", Preset::Field, none(), Lighting::Sun, false),
+        ("field look in the sun, rolling solve", Preset::Field, none(), Lighting::Sun, true),
     ]
 }
 
@@ -529,11 +535,7 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
     println!("| camera | pipeline | whole board in view | with a pose | with a pose, smear ≤ {SMEAR_PX} px | t median mm | t p95 mm | r median ° | t median mm ≥ 45 °/s | mean ms | p99 ms |");
     println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for (name, preset, tweaks, lighting, rolling) in field_cameras() {
-        let look = Look {
-            seed: 5,
-            lighting: lighting.into(),
-            ..Look::tuned(preset, &tweaks).map_err(|(_, e)| Failure::Input(e))?
-        };
+        let look = Look { seed: 5, lighting, ..Look::tuned(preset, &tweaks).map_err(|(_, e)| Failure::Input(e))? };
         let settings = Settings {
             near_m: 1.3,
             far_m: 2.3,
@@ -545,10 +547,14 @@ fn field_section(a: &Args, camera: &Camera) -> Result<Vec<serde_json::Value>, Fa
             Camera { readout_ms: if rolling { settings.look.readout_ms } else { 0.0 }, ..camera.clone() };
         let mut finder =
             CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, DEFAULT_SEARCH).map_err(Failure::Run)?;
-        let mut solver = PnpSolver::new(&solve_camera, &board, &SolverOptions::new("ippe-lm")).map_err(Failure::Run)?;
-        let mut default_solver =
-            PnpSolver::new(camera, &board, &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new("iterative") })
-                .map_err(Failure::Run)?;
+        let mut solver =
+            PnpSolver::new(&solve_camera, &board, &SolverOptions::new(Solver::IppeLm)).map_err(Failure::Run)?;
+        let mut default_solver = PnpSolver::new(
+            camera,
+            &board,
+            &SolverOptions { max_rms_px: f64::MAX, ..SolverOptions::new(Solver::Iterative) },
+        )
+        .map_err(Failure::Run)?;
         let script = settings.script();
         let centre = Vector3::from(board.centre());
         let (mut ours, mut theirs, mut times, mut visible) = (Vec::new(), Vec::new(), Vec::new(), 0);
@@ -673,7 +679,7 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
     let mut seq = settings.build()?;
     let (camera, board) = (&settings.camera, &settings.board);
     let mut finder = CornerFinder::new(*board, Detector::Sb, SUBPIX_HALF_MAX)?;
-    let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
+    let mut solver = PnpSolver::new(camera, board, &SolverOptions::new(Solver::IppeLm))?;
     let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into())
         .map_err(|e| e.message)?;
     let centre = Vector3::from(board.centre());
@@ -789,7 +795,7 @@ fn stream(settings: &Settings, frames: u64) -> Result<Vec<StreamRow>, String> {
     let mut out = Vec::new();
     for &(name, search, refiner) in STREAM_SEARCHES {
         let mut finder = CornerFinder::with_search(*board, Detector::Sb, SUBPIX_HALF_MAX, search)?.refining(refiner);
-        let mut solver = PnpSolver::new(camera, board, &SolverOptions::new("ippe-lm"))?;
+        let mut solver = PnpSolver::new(camera, board, &SolverOptions::new(Solver::IppeLm))?;
         let mut row = StreamRow {
             search: name,
             times: Vec::with_capacity(images.len()),
@@ -830,7 +836,7 @@ fn smooth_videos(a: &Args, camera: &Camera, board: Board) -> Vec<Video> {
         for (look, how) in [
             (Look { noise: 2.0, seed: 21, ..Look::default() }, "σ 2"),
             (
-                Look { noise: 5.0, blur_px: 0.7, lighting: "low-contrast".into(), seed: 22, ..Look::default() },
+                Look { noise: 5.0, blur_px: 0.7, lighting: Lighting::LowContrast, seed: 22, ..Look::default() },
                 "noisy low-contrast",
             ),
         ] {
@@ -894,7 +900,7 @@ fn smoothing(settings: &Settings, frames: u64) -> Result<Vec<SmoothRow>, String>
     let centre = Vector3::from(board.centre());
     let mut finder = CornerFinder::with_search(*board, Detector::Sb, SUBPIX_HALF_MAX, DEFAULT_SEARCH)?;
     let mut solver =
-        PnpSolver::new(camera, board, &SolverOptions { continuity_s: 1.0, ..SolverOptions::new("ippe-lm") })?;
+        PnpSolver::new(camera, board, &SolverOptions { continuity_s: 1.0, ..SolverOptions::new(Solver::IppeLm) })?;
     let mut smoothers: Vec<Smoother<usize>> =
         LAGS.iter().map(|l| Smoother::new(*l, Motion::default(), 30.0)).collect::<Result<_, _>>()?;
     let mut rows: Vec<SmoothRow> = std::iter::once("raw".to_string())

@@ -1,9 +1,9 @@
 //! The error model in a few lines for the terminal, as the study goes.
 
-use posewatch_stages::study::coverage::Judged;
-use posewatch_stages::study::extrapolation::Method;
-use posewatch_stages::study::model::Fitted;
-use posewatch_stages::study::sample;
+use crate::study::coverage::Judged;
+use crate::study::extrapolation::Method;
+use crate::study::model::Fitted;
+use crate::study::sample;
 
 /// The error model in a few lines for the terminal: the training set, the box and what it
 /// leaves out, the roles, the test blocks' coverage, and the rule beyond the box.
@@ -56,7 +56,7 @@ pub fn model_lines(f: &Fitted) -> Vec<String> {
             "error model: beyond the box, the `ratio` rule, not judged: {} validation and {} test poses outside the box, where each needs {}",
             f.validation_outside.len(),
             f.test_outside.len(),
-            posewatch_stages::study::extrapolation::MIN_JUDGED
+            crate::study::extrapolation::MIN_JUDGED
         ),
     });
     lines

@@ -14,13 +14,13 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use crate::bench_live::{file_sets, generate_flight, pin, read_json};
+use crate::bench::live::{file_sets, generate_flight, pin, read_json};
 use crate::failure::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
     #[command(flatten)]
-    pub replay: crate::bench_live::Replay,
+    pub replay: crate::bench::live::Replay,
     /// Runs of each, alternating.
     #[arg(long, default_value_t = 2)]
     pub rounds: usize,

@@ -1,9 +1,19 @@
-//! `posewatch bench transport`: cross-process latency of frame-sized messages, iceoryx2 zero
-//! copy with event wake-up against a Unix-domain-socket copy, measured in the same run.
+//! `posewatch bench`: the benchmarks, each in its own file ([`live`], [`vision`], [`stereo`],
+//! [`dashboard`], [`soak`], [`fuzz`]; the shell and Python scripts beside them run these over
+//! seeds), and here `bench transport`: cross-process latency of frame-sized messages,
+//! iceoryx2 zero copy with event wake-up against a Unix-domain-socket copy, measured in the
+//! same run.
 //!
 //! Both sides stamp CLOCK_MONOTONIC, which all processes share. Messages go one at a time
 //! (the receiver acknowledges each), so queueing never enters the figures: what is measured
 //! is hand-over plus wake-up.
+
+pub mod dashboard;
+pub mod fuzz;
+pub mod live;
+pub mod soak;
+pub mod stereo;
+pub mod vision;
 
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -23,22 +33,22 @@ pub enum Command {
     /// Latency of one message between two processes, zero copy against a socket copy.
     Transport(TransportArgs),
     /// Detection rate, pose accuracy and time per distance band, detector and solver.
-    Vision(crate::bench_vision::Args),
+    Vision(crate::bench::vision::Args),
     /// Time per pose of the error-model stage's band, against the general RBF prediction.
     ErrorModel(ErrorModelArgs),
     /// Every parser of outside input fed mutated and arbitrary bytes: no panic, no hang,
     /// bounded memory.
-    Fuzz(crate::fuzz::Args),
+    Fuzz(crate::bench::fuzz::Args),
     /// The live graph on a generated flight replayed at its real pace, pinned to N cores:
     /// capture → compare latency, frames done within a frame period, CPU per stage, and the
     /// graph's CPU when idle.
-    Live(crate::bench_live::Args),
+    Live(crate::bench::live::Args),
     /// What the dashboard costs the live graph: the replay without it and with it (and a
     /// client reading it), alternately, pinned to N cores.
-    Dashboard(crate::bench_dashboard::Args),
+    Dashboard(crate::bench::dashboard::Args),
     /// The demo graph for N minutes, each stage's memory, files and time per message sampled
     /// every minute, with their slopes.
-    Soak(crate::soak::Args),
+    Soak(crate::bench::soak::Args),
 }
 
 #[derive(clap::Args)]
@@ -130,12 +140,12 @@ const WAIT: Duration = Duration::from_secs(5);
 pub fn main(cmd: Command) -> Result<(), Failure> {
     let args = match cmd {
         Command::Transport(args) => args,
-        Command::Vision(args) => return crate::bench_vision::main(args),
+        Command::Vision(args) => return crate::bench::vision::main(args),
         Command::ErrorModel(args) => return bench_error_model(&args),
-        Command::Fuzz(args) => return crate::fuzz::main(args),
-        Command::Soak(args) => return crate::soak::main(args),
-        Command::Live(args) => return crate::bench_live::main(args),
-        Command::Dashboard(args) => return crate::bench_dashboard::main(args),
+        Command::Fuzz(args) => return crate::bench::fuzz::main(args),
+        Command::Soak(args) => return crate::bench::soak::main(args),
+        Command::Live(args) => return crate::bench::live::main(args),
+        Command::Dashboard(args) => return crate::bench::dashboard::main(args),
     };
     if args.payload_bytes < 8 || args.messages == 0 {
         return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));

@@ -24,7 +24,7 @@ use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::detector::{Detector, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::frame_files::read_image;
 use posewatch_stages::vision::refine::Refiner;
-use posewatch_stages::vision::{CornerFinder, PnpSolver, SolverOptions};
+use posewatch_stages::vision::{CornerFinder, PnpSolver, Solver, SolverOptions};
 use serde_json::json;
 
 use crate::failure::Failure;
@@ -288,7 +288,7 @@ fn transform(
     board: Board,
     weighted: bool,
 ) -> Result<Transform, String> {
-    let options = SolverOptions::new("ippe-lm");
+    let options = SolverOptions::new(Solver::IppeLm);
     let sigma = |s: &[f32]| if weighted { s.to_vec() } else { Vec::new() };
     let l = PnpSolver::new(&left.camera, &board, &options)?
         .solve(&p.left.0.corners, &p.left.0.ids, &sigma(&p.left.1), 0.0)
