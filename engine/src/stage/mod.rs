@@ -6,8 +6,10 @@
 //! - this module: what a stage is ([`Source`], [`Worker`]) and what it sees ([`Input`],
 //!   [`Outputs`]);
 //! - [`params`]: typed parameters, with errors at their line and column;
-//! - [`spec`]: a kind's declaration, how it is built, and the registry of kinds.
+//! - [`spec`]: a kind's declaration, how it is built, and the registry of kinds;
+//! - [`pacing`]: a recording replayed at its own pace.
 
+pub mod pacing;
 pub mod params;
 pub mod ports;
 pub mod spec;

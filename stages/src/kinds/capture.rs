@@ -10,6 +10,7 @@ use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 use posewatch_engine::error::StageError;
 use posewatch_engine::os::clock::monotonic_ns;
+use posewatch_engine::stage::pacing::Pacer;
 use posewatch_engine::stage::params::{Choices, FilePath, OneOf};
 use posewatch_engine::stage::ports::{Out, PortSpec};
 use posewatch_engine::stage::spec::{BuildContext, StageKind};
@@ -230,15 +231,14 @@ pub struct Capture {
     feed: Feed,
     /// Frame times from `frame_times`: (source, seconds), and the file for messages.
     times: Option<(Vec<(String, f64)>, PathBuf)>,
-    realtime: bool,
+    /// A recording at its frame rate (`pacing = "realtime"`), from the first frame polled.
+    pacer: Pacer,
     fps: f64,
     width: u32,
     height: u32,
     next: u64,
     /// The first frame of this life: 0, or after the last one an earlier life sent.
     first: u64,
-    /// CLOCK_MONOTONIC of frame 0 for pacing, set at the first poll (None before it).
-    t0_ns: Option<u64>,
     skipped: u64,
     /// The synthetic camera's delivery ([`Delivery::perfect`] for the other sources), and the
     /// frames it dropped and repeated.
@@ -369,13 +369,12 @@ impl Capture {
         Ok(Capture {
             feed,
             times,
-            realtime: p.pacing.get() == super::params::Pacing::Realtime && !live,
+            pacer: Pacer::new(p.pacing.get() == super::params::Pacing::Realtime && !live),
             fps,
             width,
             height,
             next: first,
             first,
-            t0_ns: None,
             skipped: 0,
             delivery,
             dropped: 0,
@@ -447,14 +446,8 @@ impl Source for Capture {
     }
 
     fn poll(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
-        let fps = self.fps;
-        let t0 =
-            *self.t0_ns.get_or_insert_with(|| monotonic_ns().saturating_sub((self.next as f64 * 1e9 / fps) as u64));
-        if self.realtime {
-            let due = t0 + (self.next as f64 * 1e9 / self.fps) as u64;
-            if monotonic_ns() < due {
-                return Ok(Poll::WaitUntil(due));
-            }
+        if let Some(due) = self.pacer.wait((self.next as f64 * 1e9 / self.fps) as u64) {
+            return Ok(Poll::WaitUntil(due));
         }
         let index = self.next;
         let fate = self.delivery.fate(index);

@@ -13,6 +13,7 @@ use std::path::PathBuf;
 
 use posewatch_engine::error::StageError;
 use posewatch_engine::os::clock::monotonic_ns;
+use posewatch_engine::stage::pacing::Pacer;
 use posewatch_engine::stage::params::{FilePath, OneOf};
 use posewatch_engine::stage::ports::{Out, PortSpec};
 use posewatch_engine::stage::spec::{BuildContext, StageKind};
@@ -104,13 +105,13 @@ pub struct TelemetryParams {
 
 enum Feed {
     /// A tlog in memory, and where each of its valid packets is: (time µs, offset, length).
-    Replay { data: Vec<u8>, records: Vec<(u64, usize, usize)>, next: usize, started: Option<(u64, u64)> },
+    Replay { data: Vec<u8>, records: Vec<(u64, usize, usize)>, next: usize },
     /// A live link, and the bytes read from it not yet framed (`buf[start..end]`).
     /// `beacon`: what the stage says on the link (its HEARTBEAT, stream requests), written
     /// through `said`.
     Live { link: Link, buf: Vec<u8>, start: usize, end: usize, beacon: Option<Beacon>, said: Vec<u8> },
     /// An onboard log's pose parts, in order: (vehicle ms, attitude or position).
-    Onboard { parts: Vec<(u32, PosePart)>, next: usize, started: Option<(u32, u64)> },
+    Onboard { parts: Vec<(u32, PosePart)>, next: usize },
     /// The simulated quadcopter: the wire bytes of its current tick not yet sent, and its truth.
     /// `truth_until`: the time of the last truth row on disk, from an earlier life (one
     /// killed after a tick's row and before it stored the tick's first packet as sent
@@ -120,7 +121,6 @@ enum Feed {
         bytes: Vec<u8>,
         start: usize,
         t_s: f64,
-        started: Option<u64>,
         truth: BufWriter<File>,
         truth_path: PathBuf,
         truth_until: f64,
@@ -157,7 +157,8 @@ pub const SIM_TRUTH_HEADER: &str = "t_s,time_boot_ms,north_m,east_m,down_m,roll_
 
 pub struct Telemetry {
     feed: Feed,
-    realtime: bool,
+    /// A recording at its own pace (`pacing = "realtime"`); the simulator's clock from 0.
+    pacer: Pacer,
     merger: Merger,
     vehicle: VehicleFilter,
     signing: Signing,
@@ -228,7 +229,6 @@ impl StageKind for Telemetry {
                 bytes: Vec::with_capacity(512),
                 start: 0,
                 t_s: 0.0,
-                started: None,
                 truth,
                 truth_path,
                 truth_until,
@@ -272,11 +272,7 @@ impl Telemetry {
             _ => None,
         };
         if let Some(parts) = onboard {
-            return Ok(Telemetry::with_feed(
-                Feed::Onboard { parts, next: 0, started: None },
-                realtime,
-                Damage::default(),
-            ));
+            return Ok(Telemetry::with_feed(Feed::Onboard { parts, next: 0 }, realtime, Damage::default()));
         }
         let (feed, damage) = match source.strip_prefix("tlog:") {
             Some(path) => {
@@ -293,7 +289,7 @@ impl Telemetry {
                         data.len()
                     ));
                 }
-                (Feed::Replay { data, records, next: 0, started: None }, damage)
+                (Feed::Replay { data, records, next: 0 }, damage)
             }
             None => (
                 Feed::Live {
@@ -321,7 +317,7 @@ impl Telemetry {
         self.packets = next;
         match &mut self.feed {
             Feed::Replay { next: n, .. } | Feed::Onboard { next: n, .. } => *n = next as usize,
-            Feed::Sim { sim, bytes, start, t_s, started, .. } => {
+            Feed::Sim { sim, bytes, start, t_s, .. } => {
                 let mut skipped = 0;
                 while skipped < next {
                     bytes.clear();
@@ -332,7 +328,7 @@ impl Telemetry {
                         skipped += 1;
                     }
                 }
-                *started = Some(monotonic_ns().saturating_sub((*t_s * 1e9) as u64));
+                self.pacer.pin((*t_s * 1e9) as u64);
             }
             Feed::Live { .. } => {}
         }
@@ -340,9 +336,13 @@ impl Telemetry {
 
     /// A stage on `feed` that has sent nothing yet; `damage` is what reading a log found.
     fn with_feed(feed: Feed, realtime: bool, damage: Damage) -> Telemetry {
+        let pacer = match feed {
+            Feed::Sim { .. } => Pacer::new(realtime).starting_at(0),
+            _ => Pacer::new(realtime),
+        };
         Telemetry {
             feed,
-            realtime,
+            pacer,
             merger: Merger::default(),
             vehicle: VehicleFilter::default(),
             signing: Signing::off(),
@@ -401,11 +401,9 @@ impl Source for Telemetry {
             return Ok(Poll::Ended);
         }
         match &mut self.feed {
-            Feed::Replay { data, records, next, started } => {
+            Feed::Replay { data, records, next } => {
                 let Some(&(t, offset, len)) = records.get(*next) else { return Ok(Poll::Ended) };
-                let (t0_log, t0_ns) = *started.get_or_insert((t, monotonic_ns()));
-                let due = t0_ns + t.saturating_sub(t0_log) * 1000;
-                if self.realtime && monotonic_ns() < due {
+                if let Some(due) = self.pacer.wait(t * 1000) {
                     return Ok(Poll::WaitUntil(due));
                 }
                 *next += 1;
@@ -416,11 +414,9 @@ impl Source for Telemetry {
                 self.send(out, t, &bytes[..n])?;
                 Ok(Poll::Ready)
             }
-            Feed::Onboard { parts, next, started } => {
+            Feed::Onboard { parts, next } => {
                 let Some(&(t, part)) = parts.get(*next) else { return Ok(Poll::Ended) };
-                let (t0, t0_ns) = *started.get_or_insert((t, monotonic_ns()));
-                let due = t0_ns + t.saturating_sub(t0) as u64 * 1_000_000;
-                if self.realtime && monotonic_ns() < due {
+                if let Some(due) = self.pacer.wait(t as u64 * 1_000_000) {
                     return Ok(Poll::WaitUntil(due));
                 }
                 out.set_origin(*next as u64, monotonic_ns());
@@ -429,7 +425,7 @@ impl Source for Telemetry {
                 self.merged(out, merged)?;
                 Ok(Poll::Ready)
             }
-            Feed::Sim { sim, bytes, start, t_s, started, truth, truth_path, truth_until } => {
+            Feed::Sim { sim, bytes, start, t_s, truth, truth_path, truth_until } => {
                 if *start >= bytes.len() {
                     // The next tick: its packets, and its truth beside them.
                     let next_t = sim.next_time();
@@ -437,9 +433,7 @@ impl Source for Telemetry {
                         truth.flush().map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
                         return Ok(Poll::Ended);
                     }
-                    let t0 = *started.get_or_insert(monotonic_ns());
-                    let due = t0 + (next_t * 1e9) as u64;
-                    if self.realtime && monotonic_ns() < due {
+                    if let Some(due) = self.pacer.wait((next_t * 1e9) as u64) {
                         return Ok(Poll::WaitUntil(due));
                     }
                     bytes.clear();
