@@ -117,7 +117,8 @@ fn every_parameter_is_described() {
 
 /// The peer accepts every shipped graph, and refuses each mistake `posewatch check` refuses
 /// that a schema can see: an unknown parameter, a wrong type, a word not among the choices,
-/// an unknown kind, an input port the kind lacks, a missing required parameter.
+/// a source of no known form, an unknown kind, an input port the kind lacks, a missing
+/// required parameter.
 #[test]
 fn a_peer_validator_agrees_with_check() {
     let dir = tempfile::tempdir().unwrap();
@@ -137,6 +138,7 @@ fn a_peer_validator_agrees_with_check() {
         ("unknown parameter", good.replace("board = ", "bord = ")),
         ("wrong type", good.replace("board = \"4x5\"", "board = \"4x5\"\nbudget_ms = \"fast\"")),
         ("unknown word", good.replace("board = \"4x5\"", "board = \"4x5\"\ndetector = \"fastest\"")),
+        ("unknown source", good.replace("source = \"synthetic\"", "source = \"vidoe:flight.avi\"")),
         ("unknown kind", good.replace("kind = \"detect\"", "kind = \"detekt\"")),
         ("unknown input", good.replace("inputs.frames", "inputs.images")),
         ("missing parameter", good.replace("board = \"4x5\"\n", "")),

@@ -190,8 +190,8 @@ impl TryFrom<String> for FrameSource {
             ("camera", index) => index
                 .parse()
                 .map(FrameSource::Camera)
-                .map_err(|_| format!("camera:{index}: expected a device index such as camera:0")),
-            _ => Err(format!("source `{text}`: expected synthetic, images:GLOB, video:PATH or camera:INDEX")),
+                .map_err(|_| format!("`camera:{index}`: expected a device index, such as camera:0")),
+            _ => Err(format!("`{text}` is not a source")),
         }
     }
 }
