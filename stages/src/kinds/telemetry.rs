@@ -391,6 +391,145 @@ impl Telemetry {
     }
 }
 
+impl Telemetry {
+    /// The next packet of a tlog in memory, at its recorded pace.
+    fn poll_replay(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
+        let Feed::Replay { data, records, next } = &mut self.feed else { unreachable!("poll_replay on another feed") };
+        let Some(&(t, offset, len)) = records.get(*next) else { return Ok(Poll::Ended) };
+        if let Some(due) = self.pacer.wait(t * 1000) {
+            return Ok(Poll::WaitUntil(due));
+        }
+        *next += 1;
+        // The packet is copied out of the file buffer so that `send` may borrow self.
+        let mut bytes = [0u8; mavlink::MAX_FRAME_SIZE];
+        let n = len.min(bytes.len());
+        bytes[..n].copy_from_slice(&data[offset..offset + n]);
+        self.send(out, t, &bytes[..n])?;
+        Ok(Poll::Ready)
+    }
+
+    /// The next pose part of an onboard log, at its recorded pace.
+    fn poll_onboard(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
+        let Feed::Onboard { parts, next } = &mut self.feed else { unreachable!("poll_onboard on another feed") };
+        let Some(&(t, part)) = parts.get(*next) else { return Ok(Poll::Ended) };
+        if let Some(due) = self.pacer.wait(t as u64 * 1_000_000) {
+            return Ok(Poll::WaitUntil(due));
+        }
+        out.set_origin(*next as u64, monotonic_ns());
+        *next += 1;
+        let merged = self.merger.part(t, part);
+        self.merged(out, merged)?;
+        Ok(Poll::Ready)
+    }
+
+    /// The simulator's next packet; at a new tick, its truth row first.
+    fn poll_sim(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
+        let Feed::Sim { sim, bytes, start, t_s, truth, truth_path, truth_until } = &mut self.feed else {
+            unreachable!("poll_sim on another feed")
+        };
+        if *start >= bytes.len() {
+            // The next tick: its packets, and its truth beside them.
+            let next_t = sim.next_time();
+            if self.sim_end_s.is_some_and(|end| next_t >= end) {
+                truth.flush().map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
+                return Ok(Poll::Ended);
+            }
+            if let Some(due) = self.pacer.wait((next_t * 1e9) as u64) {
+                return Ok(Poll::WaitUntil(due));
+            }
+            bytes.clear();
+            *start = 0;
+            *t_s = sim.step(bytes);
+            // Rows are written to the microsecond, ticks 5 ms apart.
+            if *t_s - *truth_until > 1e-6 {
+                let (ned, rpy) = sim.truth(*t_s);
+                let d = rpy.map(f64::to_degrees);
+                writeln!(
+                    truth,
+                    "{:.6},{},{},{},{},{},{},{}",
+                    t_s,
+                    (*t_s * 1e3).round() as u32,
+                    ned[0],
+                    ned[1],
+                    ned[2],
+                    d[0],
+                    d[1],
+                    d[2]
+                )
+                .and_then(|_| truth.flush())
+                .map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
+            }
+        }
+        let Scan::Packet(p) = scan(&bytes[*start..]) else {
+            return Err(StageError("the simulator wrote a packet that does not frame".into()));
+        };
+        let len = p.len;
+        let mut packet = [0u8; mavlink::MAX_FRAME_SIZE];
+        packet[..len].copy_from_slice(&bytes[*start..*start + len]);
+        *start += len;
+        self.send(out, posewatch_engine::os::clock::wall_us(), &packet[..len])?;
+        Ok(Poll::Ready)
+    }
+
+    /// The next whole packet from a live link, reading (and saying the beacon) as it needs to.
+    fn poll_live(&mut self, out: &mut Outputs) -> Result<Poll, StageError> {
+        let Feed::Live { link, buf, start, end, beacon, said } = &mut self.feed else {
+            unreachable!("poll_live on another feed")
+        };
+        loop {
+            match scan(&buf[*start..*end]) {
+                Scan::Packet(p) => {
+                    let len = p.len;
+                    let mut bytes = [0u8; mavlink::MAX_FRAME_SIZE];
+                    bytes[..len].copy_from_slice(&buf[*start..*start + len]);
+                    *start += len;
+                    self.send(out, posewatch_engine::os::clock::wall_us(), &bytes[..len])?;
+                    return Ok(Poll::Ready);
+                }
+                Scan::Garbage => {
+                    self.damage.bad_bytes += 1;
+                    *start += 1;
+                }
+                Scan::BadCrc => {
+                    self.damage.bad_bytes += 1;
+                    self.damage.crc_errors += 1;
+                    *start += 1;
+                }
+                Scan::Incomplete => {
+                    buf.copy_within(*start..*end, 0);
+                    *end -= *start;
+                    *start = 0;
+                    if let Some(b) = beacon.as_mut() {
+                        let now = std::time::Instant::now();
+                        if now >= b.next_due() {
+                            b.due(now, said);
+                            link.write(said);
+                        }
+                    }
+                    let n = link.read(&mut buf[*end..]);
+                    if n == 0 {
+                        // Woken for the next HEARTBEAT too, if it comes before anything else.
+                        let said_next = beacon.as_ref().map(|b| {
+                            monotonic_ns()
+                                + b.next_due().saturating_duration_since(std::time::Instant::now()).as_nanos() as u64
+                        });
+                        let until_ns = [self.end_ns, said_next].into_iter().flatten().min();
+                        return Ok(match link.wake() {
+                            Wake::Readable(fd) => Poll::WaitReadable { fd, until_ns },
+                            Wake::At(t) => {
+                                let t = monotonic_ns()
+                                    + t.saturating_duration_since(std::time::Instant::now()).as_nanos() as u64;
+                                Poll::WaitUntil(until_ns.map_or(t, |e| e.min(t)))
+                            }
+                        });
+                    }
+                    *end += n;
+                }
+            }
+        }
+    }
+}
+
 impl Source for Telemetry {
     fn capacity(&self, _port: usize) -> usize {
         std::mem::size_of::<MavPacket>()
@@ -400,127 +539,11 @@ impl Source for Telemetry {
         if self.end_ns.is_some_and(|end| monotonic_ns() >= end) {
             return Ok(Poll::Ended);
         }
-        match &mut self.feed {
-            Feed::Replay { data, records, next } => {
-                let Some(&(t, offset, len)) = records.get(*next) else { return Ok(Poll::Ended) };
-                if let Some(due) = self.pacer.wait(t * 1000) {
-                    return Ok(Poll::WaitUntil(due));
-                }
-                *next += 1;
-                // The packet is copied out of the file buffer so that `send` may borrow self.
-                let mut bytes = [0u8; mavlink::MAX_FRAME_SIZE];
-                let n = len.min(bytes.len());
-                bytes[..n].copy_from_slice(&data[offset..offset + n]);
-                self.send(out, t, &bytes[..n])?;
-                Ok(Poll::Ready)
-            }
-            Feed::Onboard { parts, next } => {
-                let Some(&(t, part)) = parts.get(*next) else { return Ok(Poll::Ended) };
-                if let Some(due) = self.pacer.wait(t as u64 * 1_000_000) {
-                    return Ok(Poll::WaitUntil(due));
-                }
-                out.set_origin(*next as u64, monotonic_ns());
-                *next += 1;
-                let merged = self.merger.part(t, part);
-                self.merged(out, merged)?;
-                Ok(Poll::Ready)
-            }
-            Feed::Sim { sim, bytes, start, t_s, truth, truth_path, truth_until } => {
-                if *start >= bytes.len() {
-                    // The next tick: its packets, and its truth beside them.
-                    let next_t = sim.next_time();
-                    if self.sim_end_s.is_some_and(|end| next_t >= end) {
-                        truth.flush().map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
-                        return Ok(Poll::Ended);
-                    }
-                    if let Some(due) = self.pacer.wait((next_t * 1e9) as u64) {
-                        return Ok(Poll::WaitUntil(due));
-                    }
-                    bytes.clear();
-                    *start = 0;
-                    *t_s = sim.step(bytes);
-                    // Rows are written to the microsecond, ticks 5 ms apart.
-                    if *t_s - *truth_until > 1e-6 {
-                        let (ned, rpy) = sim.truth(*t_s);
-                        let d = rpy.map(f64::to_degrees);
-                        writeln!(
-                            truth,
-                            "{:.6},{},{},{},{},{},{},{}",
-                            t_s,
-                            (*t_s * 1e3).round() as u32,
-                            ned[0],
-                            ned[1],
-                            ned[2],
-                            d[0],
-                            d[1],
-                            d[2]
-                        )
-                        .and_then(|_| truth.flush())
-                        .map_err(|e| StageError(format!("{}: {e}", truth_path.display())))?;
-                    }
-                }
-                let Scan::Packet(p) = scan(&bytes[*start..]) else {
-                    return Err(StageError("the simulator wrote a packet that does not frame".into()));
-                };
-                let len = p.len;
-                let mut packet = [0u8; mavlink::MAX_FRAME_SIZE];
-                packet[..len].copy_from_slice(&bytes[*start..*start + len]);
-                *start += len;
-                self.send(out, posewatch_engine::os::clock::wall_us(), &packet[..len])?;
-                Ok(Poll::Ready)
-            }
-            Feed::Live { link, buf, start, end, beacon, said } => loop {
-                match scan(&buf[*start..*end]) {
-                    Scan::Packet(p) => {
-                        let len = p.len;
-                        let mut bytes = [0u8; mavlink::MAX_FRAME_SIZE];
-                        bytes[..len].copy_from_slice(&buf[*start..*start + len]);
-                        *start += len;
-                        self.send(out, posewatch_engine::os::clock::wall_us(), &bytes[..len])?;
-                        return Ok(Poll::Ready);
-                    }
-                    Scan::Garbage => {
-                        self.damage.bad_bytes += 1;
-                        *start += 1;
-                    }
-                    Scan::BadCrc => {
-                        self.damage.bad_bytes += 1;
-                        self.damage.crc_errors += 1;
-                        *start += 1;
-                    }
-                    Scan::Incomplete => {
-                        buf.copy_within(*start..*end, 0);
-                        *end -= *start;
-                        *start = 0;
-                        if let Some(b) = beacon.as_mut() {
-                            let now = std::time::Instant::now();
-                            if now >= b.next_due() {
-                                b.due(now, said);
-                                link.write(said);
-                            }
-                        }
-                        let n = link.read(&mut buf[*end..]);
-                        if n == 0 {
-                            // Woken for the next HEARTBEAT too, if it comes before anything else.
-                            let said_next = beacon.as_ref().map(|b| {
-                                monotonic_ns()
-                                    + b.next_due().saturating_duration_since(std::time::Instant::now()).as_nanos()
-                                        as u64
-                            });
-                            let until_ns = [self.end_ns, said_next].into_iter().flatten().min();
-                            return Ok(match link.wake() {
-                                Wake::Readable(fd) => Poll::WaitReadable { fd, until_ns },
-                                Wake::At(t) => {
-                                    let t = monotonic_ns()
-                                        + t.saturating_duration_since(std::time::Instant::now()).as_nanos() as u64;
-                                    Poll::WaitUntil(until_ns.map_or(t, |e| e.min(t)))
-                                }
-                            });
-                        }
-                        *end += n;
-                    }
-                }
-            },
+        match self.feed {
+            Feed::Replay { .. } => self.poll_replay(out),
+            Feed::Onboard { .. } => self.poll_onboard(out),
+            Feed::Sim { .. } => self.poll_sim(out),
+            Feed::Live { .. } => self.poll_live(out),
         }
     }
 

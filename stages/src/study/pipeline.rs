@@ -853,114 +853,34 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, StudyError> {
     let initial_solved = solve_all(&study.camera, &study.board, &found).map_err(StudyError::Run)?;
     let initial_poses = poses_only(&initial_solved);
     progress.step(&format!("poses: {} of {} frames solved", initial_poses.iter().flatten().count(), found.len()));
-    let cam_rotations: Vec<sync::Rotation> =
-        found.iter().zip(&initial_poses).filter_map(|(d, p)| p.map(|p| (d.t_s, p.rotation))).collect();
-    let frame_s = 1.0 / study.config.fps;
-    let video_s = frames_total as f64 * frame_s;
-    let mocap_s = mocap.samples as f64 * mocap.board.dt;
-    let s = &study.config.sync;
-    let sync_method = s.method.clone();
-    let sync = match s.method.as_str() {
-        "tilt" => sync::by_tilt(&cam_rotations, &mocap.board, s.tilt_threshold_deg),
-        "fixed" => {
-            Ok(sync::Sync { offset_s: s.offset_s.expect("checked by Study::load"), score: f64::NAN, samples: 0 })
-        }
-        _ => {
-            let range = s.range_s.map_or((-video_s / 2.0, mocap_s - video_s / 2.0), |r| (r[0], r[1]));
-            sync::by_correlation(&cam_rotations, frame_s, &mocap.board, range)
-        }
-    }
-    .map_err(|e| StudyError::Input(format!("{}: synchronisation ({}): {e}", study.name, s.method)))?;
+    let sync = synchronise(&study, &mocap, &found, &initial_poses, frames_total)?;
     progress.step(&format!(
         "sync ({}): first frame at motion-capture time {:.4} s (score {:.3})",
-        s.method, sync.offset_s, sync.score
+        study.config.sync.method, sync.offset_s, sync.score
     ));
-
-    // The two offsets in closed form, from every frame with both poses.
-    let (a, b): (Vec<Isometry3<f64>>, Vec<Isometry3<f64>>) = found
-        .iter()
-        .zip(&initial_poses)
-        .filter_map(|(d, p)| Some((mocap.board.at(d.t_s + sync.offset_s)?, (*p)?)))
-        .unzip();
-    let (marker_board, world_camera) =
-        handeye::solve(&a, &b).map_err(|e| StudyError::Input(format!("{}: {e}", study.name)))?;
-    let c = &study.camera;
-    let initial =
-        Estimate { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, world_camera, marker_board, offset_s: sync.offset_s };
-    progress.step(&format!("AX = ZB: {} frame pairs", a.len()));
-
-    let frames: Vec<Frame> = found
-        .iter()
-        .map(|d| Frame {
-            t_s: d.t_s,
-            image: d.corners.iter().map(|p| [p[0] as f64, p[1] as f64]).collect(),
-            object: d.ids.iter().map(|&i| Vector3::from(study.board.object_point(i as usize))).collect(),
-        })
-        .collect();
-    let refined = refine::refine(
-        c,
-        &frames,
-        &mocap.board,
-        &initial,
-        refine::Options {
-            principal_point: study.config.refine.principal_point,
-            max_iterations: study.config.refine.max_iterations,
-            block_s: study.config.training.block_s,
-            ..Default::default()
-        },
-    )
-    .map_err(|e| StudyError::Input(format!("{}: refinement: {e}", study.name)))?;
+    let (initial, pairs) = hand_eye(&study, &mocap, &found, &initial_poses, &sync)?;
+    progress.step(&format!("AX = ZB: {pairs} frame pairs"));
+    let refined = refine_all_at_once(&study, &mocap, &found, &initial)?;
     let e = refined.estimate.clone();
     progress.step(&format!(
         "refined ({} evaluations): fx {:.2} fy {:.2} px, offset {:.4} s, reprojection {:.2} → {:.3} px",
         refined.evaluations, e.fx, e.fy, e.offset_s, refined.rms_before_px, refined.rms_after_px
     ));
-
-    let refined_camera = e.camera(c);
-    let average = study.config.resample == "average";
-    // The reference T_camera_board of a frame: motion capture through both offsets.
-    let reference = |est: &Estimate, t: f64| -> Option<Isometry3<f64>> {
-        let at = if average {
-            mocap.board.window_mean(t + est.offset_s, frame_s)?
-        } else {
-            mocap.board.at(t + est.offset_s)?
-        };
-        Some(est.world_camera.inverse() * at * est.marker_board)
+    let refined_camera = e.camera(&study.camera);
+    let reference = References {
+        mocap: &mocap,
+        frame_s: 1.0 / study.config.fps,
+        average: study.config.resample == "average",
+        sigma_t: refined.sigma.offset_s.max(0.0),
     };
-    // ... and the σ of its noise: the marker fits' (averaged by the resampling) and what the
-    // clock's uncertainty leaves, the reference's speed times σ of the time offset.
-    let sigma_t = refined.sigma.offset_s.max(0.0);
-    let with_noise = |est: &Estimate, t: f64| -> Option<(Isometry3<f64>, [f64; 6])> {
-        let r = reference(est, t)?;
-        let x = (t + est.offset_s - mocap.board.t0) / mocap.board.dt;
-        let f = x - x.floor();
-        let factor = if average { (mocap.board.dt / frame_s).min(1.0) } else { (1.0 - f).powi(2) + f * f };
-        let cov = reference_cov(
-            &est.world_camera,
-            &mocap.board.at(t + est.offset_s)?,
-            &est.marker_board,
-            &mocap.board_noise,
-            factor,
-        );
-        let h = frame_s / 2.0;
-        let speed = match (reference(est, t - h), reference(est, t + h)) {
-            (Some(a), Some(b)) => pose_error(&b, &a).map(|v| v / (2.0 * h)),
-            _ => [0.0; 6],
-        };
-        let sigma = std::array::from_fn(|k| {
-            let unit = if k < 3 { 1.0 } else { 1f64.to_degrees() };
-            (cov[(k, k)] * unit * unit + (speed[k] * sigma_t).powi(2)).sqrt()
-        });
-        Some((r, sigma))
-    };
-    let before = error_rows(&found, &initial_solved, &|t| reference(&initial, t).map(|r| (r, [0.0; 6])));
+    let before = error_rows(&found, &initial_solved, &|t| reference.at(&initial, t).map(|r| (r, [0.0; 6])));
     let poses = refine_all(&refined_camera, &study.board, &found, &initial_solved).map_err(StudyError::Run)?;
     let poses = if study.config.smooth_s > 0.0 {
         smooth_all(&found, &poses, study.config.smooth_s, study.config.fps).map_err(StudyError::Input)?
     } else {
         poses
     };
-    let rows = error_rows(&found, &poses, &|t| with_noise(&e, t));
+    let rows = error_rows(&found, &poses, &|t| reference.with_noise(&e, t));
     if rows.len() < 20 {
         return Err(StudyError::Input(format!(
             "{}: only {} frames have both a camera pose and a reference: too few for a study",
@@ -978,33 +898,13 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, StudyError> {
         rms_before.0 * 1e3,
         rms_before.1
     ));
-
-    // σ of the error, and of the camera alone: the reference's noise variance taken out.
-    let ms = |f: &dyn Fn(&Row) -> f64| rows.iter().map(f).sum::<f64>() / rows.len() as f64;
-    let error_sigma = summary.std;
-    let reference_sigma: [f64; 6] = std::array::from_fn(|d| ms(&|r| r.ref_sigma[d].powi(2)).sqrt());
-    let camera_sigma: [f64; 6] =
-        std::array::from_fn(|d| (error_sigma[d].powi(2) - reference_sigma[d].powi(2)).max(0.0).sqrt());
+    let (error_sigma, reference_sigma, camera_sigma) = sigmas(&rows, &summary);
     progress.step(&format!(
         "reference noise: markers σ {:.3} mm; σ of the reference {} (m, deg)",
         mocap.marker_sigma_m * 1e3,
         fmt6(&reference_sigma)
     ));
-
-    let speeds = motion::speeds(&MeasuredWith::of(&study.board, &refined_camera), rows.iter().map(|r| (r.t_s, r.cam)));
-    let samples: Vec<Sample> = rows
-        .iter()
-        .zip(speeds)
-        .map(|(r, speed_px_s)| Sample {
-            t_s: r.t_s,
-            x: r.cam,
-            err: r.err,
-            pose_sigma: r.pose_sigma,
-            ref_sigma: r.ref_sigma,
-            speed_px_s,
-        })
-        .collect();
-    let fitted = model::fit(&samples, &model_settings(&study))
+    let fitted = model::fit(&samples(&study, &refined_camera, &rows), &model_settings(&study))
         .map_err(|e| StudyError::Input(format!("{}: error model: {e}", study.name)))?;
     for line in crate::study::summary::model_lines(&fitted) {
         progress.step(&line);
@@ -1012,11 +912,11 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, StudyError> {
     let marker_camera = mocap.world_camera_markers.inverse() * e.world_camera;
     Ok(Outcome {
         seconds: progress.started.elapsed().as_secs_f64(),
+        sync_method: study.config.sync.method.clone(),
         study,
         mocap,
         frames_total,
         found,
-        sync_method,
         sync,
         initial,
         refined,
@@ -1032,6 +932,154 @@ pub fn run(config: &Path, quiet: bool) -> Result<Outcome, StudyError> {
         reference_sigma,
         fitted,
     })
+}
+
+/// The first frame's time on the motion capture's clock, by the study file's method: the
+/// correlation of the two rotation rates, a tilt both saw, or a fixed offset.
+fn synchronise(
+    study: &Study,
+    mocap: &Mocap,
+    found: &[Detection],
+    poses: &[Option<Isometry3<f64>>],
+    frames_total: usize,
+) -> Result<sync::Sync, StudyError> {
+    let cam_rotations: Vec<sync::Rotation> =
+        found.iter().zip(poses).filter_map(|(d, p)| p.map(|p| (d.t_s, p.rotation))).collect();
+    let frame_s = 1.0 / study.config.fps;
+    let video_s = frames_total as f64 * frame_s;
+    let mocap_s = mocap.samples as f64 * mocap.board.dt;
+    let s = &study.config.sync;
+    match s.method.as_str() {
+        "tilt" => sync::by_tilt(&cam_rotations, &mocap.board, s.tilt_threshold_deg),
+        "fixed" => {
+            Ok(sync::Sync { offset_s: s.offset_s.expect("checked by Study::load"), score: f64::NAN, samples: 0 })
+        }
+        _ => {
+            let range = s.range_s.map_or((-video_s / 2.0, mocap_s - video_s / 2.0), |r| (r[0], r[1]));
+            sync::by_correlation(&cam_rotations, frame_s, &mocap.board, range)
+        }
+    }
+    .map_err(|e| StudyError::Input(format!("{}: synchronisation ({}): {e}", study.name, s.method)))
+}
+
+/// The two unknown offsets in closed form (AX = ZB) from every frame with both poses, as the
+/// refinement's start: the estimate, and how many frame pairs gave it.
+fn hand_eye(
+    study: &Study,
+    mocap: &Mocap,
+    found: &[Detection],
+    poses: &[Option<Isometry3<f64>>],
+    sync: &sync::Sync,
+) -> Result<(Estimate, usize), StudyError> {
+    let (a, b): (Vec<Isometry3<f64>>, Vec<Isometry3<f64>>) =
+        found.iter().zip(poses).filter_map(|(d, p)| Some((mocap.board.at(d.t_s + sync.offset_s)?, (*p)?))).unzip();
+    let (marker_board, world_camera) =
+        handeye::solve(&a, &b).map_err(|e| StudyError::Input(format!("{}: {e}", study.name)))?;
+    let c = &study.camera;
+    let estimate =
+        Estimate { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, world_camera, marker_board, offset_s: sync.offset_s };
+    Ok((estimate, a.len()))
+}
+
+/// Intrinsics, both offsets and the clock refined together on every frame's corners.
+fn refine_all_at_once(
+    study: &Study,
+    mocap: &Mocap,
+    found: &[Detection],
+    initial: &Estimate,
+) -> Result<Refined, StudyError> {
+    let frames: Vec<Frame> = found
+        .iter()
+        .map(|d| Frame {
+            t_s: d.t_s,
+            image: d.corners.iter().map(|p| [p[0] as f64, p[1] as f64]).collect(),
+            object: d.ids.iter().map(|&i| Vector3::from(study.board.object_point(i as usize))).collect(),
+        })
+        .collect();
+    let options = refine::Options {
+        principal_point: study.config.refine.principal_point,
+        max_iterations: study.config.refine.max_iterations,
+        block_s: study.config.training.block_s,
+        ..Default::default()
+    };
+    refine::refine(&study.camera, &frames, &mocap.board, initial, options)
+        .map_err(|e| StudyError::Input(format!("{}: refinement: {e}", study.name)))
+}
+
+/// The reference T_camera_board of a frame: motion capture through both offsets, sampled at
+/// the frame's time or averaged over its period, and the σ of its noise.
+struct References<'a> {
+    mocap: &'a Mocap,
+    frame_s: f64,
+    average: bool,
+    /// σ of the clock offset (s), which the reference's speed turns into pose noise.
+    sigma_t: f64,
+}
+
+impl References<'_> {
+    fn at(&self, est: &Estimate, t: f64) -> Option<Isometry3<f64>> {
+        let board = &self.mocap.board;
+        let at = if self.average {
+            board.window_mean(t + est.offset_s, self.frame_s)?
+        } else {
+            board.at(t + est.offset_s)?
+        };
+        Some(est.world_camera.inverse() * at * est.marker_board)
+    }
+
+    /// The reference with the σ of its noise: the marker fits' (averaged by the resampling)
+    /// and what the clock's uncertainty leaves, the reference's speed times σ of the offset.
+    fn with_noise(&self, est: &Estimate, t: f64) -> Option<(Isometry3<f64>, [f64; 6])> {
+        let (board, frame_s) = (&self.mocap.board, self.frame_s);
+        let r = self.at(est, t)?;
+        let x = (t + est.offset_s - board.t0) / board.dt;
+        let f = x - x.floor();
+        let factor = if self.average { (board.dt / frame_s).min(1.0) } else { (1.0 - f).powi(2) + f * f };
+        let cov = reference_cov(
+            &est.world_camera,
+            &board.at(t + est.offset_s)?,
+            &est.marker_board,
+            &self.mocap.board_noise,
+            factor,
+        );
+        let h = frame_s / 2.0;
+        let speed = match (self.at(est, t - h), self.at(est, t + h)) {
+            (Some(a), Some(b)) => pose_error(&b, &a).map(|v| v / (2.0 * h)),
+            _ => [0.0; 6],
+        };
+        let sigma = std::array::from_fn(|k| {
+            let unit = if k < 3 { 1.0 } else { 1f64.to_degrees() };
+            (cov[(k, k)] * unit * unit + (speed[k] * self.sigma_t).powi(2)).sqrt()
+        });
+        Some((r, sigma))
+    }
+}
+
+/// σ of the error per dimension as measured, of the reference (RMS of its per-frame σ), and
+/// of the camera alone: the reference's noise variance taken out.
+fn sigmas(rows: &[Row], summary: &Summary<6>) -> ([f64; 6], [f64; 6], [f64; 6]) {
+    let ms = |f: &dyn Fn(&Row) -> f64| rows.iter().map(f).sum::<f64>() / rows.len() as f64;
+    let error_sigma = summary.std;
+    let reference_sigma: [f64; 6] = std::array::from_fn(|d| ms(&|r| r.ref_sigma[d].powi(2)).sqrt());
+    let camera_sigma: [f64; 6] =
+        std::array::from_fn(|d| (error_sigma[d].powi(2) - reference_sigma[d].powi(2)).max(0.0).sqrt());
+    (error_sigma, reference_sigma, camera_sigma)
+}
+
+/// The error model's samples: each row's pose, error and σ, with the board's image speed.
+fn samples(study: &Study, camera: &Camera, rows: &[Row]) -> Vec<Sample> {
+    let speeds = motion::speeds(&MeasuredWith::of(&study.board, camera), rows.iter().map(|r| (r.t_s, r.cam)));
+    rows.iter()
+        .zip(speeds)
+        .map(|(r, speed_px_s)| Sample {
+            t_s: r.t_s,
+            x: r.cam,
+            err: r.err,
+            pose_sigma: r.pose_sigma,
+            ref_sigma: r.ref_sigma,
+            speed_px_s,
+        })
+        .collect()
 }
 
 fn fmt6(v: &[f64; 6]) -> String {
