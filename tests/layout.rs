@@ -28,58 +28,74 @@ fn code(text: &str) -> String {
     body.lines().filter(|l| !l.trim_start().starts_with("//")).collect::<Vec<_>>().join("\n")
 }
 
-/// Every `crate::a::b` path in `code`, as (a, b).
-fn crate_paths(code: &str) -> Vec<(String, String)> {
-    let ident = |s: &str| s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect::<String>();
-    code.match_indices("crate::")
-        .map(|(i, _)| {
-            let rest = &code[i + 7..];
-            let a = ident(rest);
-            let b = rest[a.len()..].strip_prefix("::").map(ident).unwrap_or_default();
-            (a, b)
-        })
-        .collect()
+/// Where the modules of `domain` reach what they may not: each as `module: target (path)`.
+fn forbidden_reaches(modules: &Modules, domain: &str) -> Vec<String> {
+    let may = |target: &str| {
+        let top = target.split("::").next().unwrap_or("");
+        let two = target.split("::").take(2).collect::<Vec<_>>().join("::");
+        top == domain || allowed(domain).iter().any(|x| *x == top || *x == two)
+    };
+    let mut faults = Vec::new();
+    for m in modules.keys().filter(|m| m.split("::").next() == Some(domain)) {
+        for (target, path) in uses(modules, m).into_iter().filter(|(t, _)| !may(t)) {
+            faults.push(format!("{m}: reaches {target} (`{path}`)"));
+        }
+    }
+    faults
 }
 
 #[test]
 fn domains_reach_only_what_they_may() {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("stages/src");
+    let modules = modules_in(&Path::new(env!("CARGO_MANIFEST_DIR")).join("stages/src"));
     let mut faults = Vec::new();
     let mut files = 0;
     for domain in DOMAINS {
-        for entry in std::fs::read_dir(src.join(domain)).unwrap() {
-            let path = entry.unwrap().path();
-            let code = code(&std::fs::read_to_string(&path).unwrap());
+        for (m, (code, _)) in modules.iter().filter(|(m, _)| m.split("::").next() == Some(*domain)) {
             files += 1;
             for word in ["posewatch_engine", "clap::"] {
                 if code.contains(word) {
-                    faults.push(format!("{}: uses {word}", path.display()));
-                }
-            }
-            for (a, b) in crate_paths(&code) {
-                let ok = a == *domain || allowed(domain).iter().any(|x| *x == a || *x == format!("{a}::{b}"));
-                if !ok {
-                    faults.push(format!("{}: reaches crate::{a}::{b}", path.display()));
+                    faults.push(format!("{m}: uses {word}"));
                 }
             }
         }
+        faults.extend(forbidden_reaches(&modules, domain));
     }
     assert!(files > 30, "only {files} domain files found: has the layout moved?");
     assert!(faults.is_empty(), "{}", faults.join("\n"));
 }
 
 /// The check itself can fail: a reach across domains in plain code is seen, one in a test
-/// module or a comment is not.
+/// module or a comment is not, and one to a module the domain may use is allowed.
 #[test]
 fn the_check_sees_a_reach() {
     let text = "use crate::maths::rng::Rng;\nuse crate::flight::frames::body_pose;\n// crate::study::rbf\n#[cfg(test)]\nmod tests { use crate::synthetic::quad_sim; }";
-    let paths = crate_paths(&code(text));
-    assert_eq!(paths, vec![("maths".into(), "rng".into()), ("flight".into(), "frames".into())]);
+    let modules = crate_of(&[
+        ("", "", true),
+        ("vision", "pub mod camera;", true),
+        ("vision::camera", text, false),
+        ("maths", "pub mod rng;", true),
+        ("maths::rng", "", false),
+        ("flight", "pub mod frames;", true),
+        ("flight::frames", "", false),
+        ("study", "pub mod rbf;", true),
+        ("study::rbf", "", false),
+        ("synthetic", "pub mod quad_sim;", true),
+        ("synthetic::quad_sim", "", false),
+    ]);
+    assert_eq!(
+        forbidden_reaches(&modules, "vision"),
+        vec!["vision::camera: reaches flight::frames (`crate::flight::frames::body_pose`)".to_string()]
+    );
 }
 
 /// A crate's modules by path (`""` the root, `"a::b"`), each with its plain code and whether
 /// it is a folder's (or the crate's) root, which may name its children as `child::…`.
 type Modules = std::collections::BTreeMap<String, (String, bool)>;
+
+/// A crate given as (module, source, is a folder's root), for the checks' own tests.
+fn crate_of(files: &[(&str, &str, bool)]) -> Modules {
+    files.iter().map(|(m, c, root)| (m.to_string(), (code(c), *root))).collect()
+}
 
 fn modules_in(src: &Path) -> Modules {
     fn walk(dir: &Path, src: &Path, out: &mut Modules) {
@@ -225,9 +241,6 @@ fn no_module_reaches_back_to_one_that_reaches_it() {
 /// chain of three through `crate::`, is a cycle; a facade's `mod` and `pub use` are not.
 #[test]
 fn the_cycle_check_sees_a_cycle() {
-    let crate_of = |files: &[(&str, &str, bool)]| -> Modules {
-        files.iter().map(|(m, c, root)| (m.to_string(), (code(c), *root))).collect()
-    };
     let facade = crate_of(&[
         ("", "pub mod a;\npub use a::Thing;", true),
         ("a", "pub mod b;\npub use b::Thing;\nfn f() { b::make(); }", true),

@@ -217,7 +217,6 @@ pub fn absolute(p: &Path) -> String {
 /// A TOML table from `key => value` pairs, each value anything a `toml::Value` is made from.
 macro_rules! table {
     ($($key:expr => $value:expr),* $(,)?) => {{
-        #[allow(unused_mut)]
         let mut table = toml::Table::new();
         $(table.insert($key.to_string(), toml::Value::from($value));)*
         table
@@ -229,29 +228,29 @@ pub(crate) use table;
 /// so that it goes through the validator a file goes through with no text to quote.
 pub struct InlineGraph {
     name: String,
-    table: toml::Table,
+    stages: toml::Table,
 }
 
 impl InlineGraph {
     /// A graph of one process (`transport = "inproc"`), named in its errors as `name`.
     pub fn new(name: &str) -> InlineGraph {
-        let graph = table! { "name" => name, "transport" => "inproc" };
-        InlineGraph { name: name.to_string(), table: table! { "graph" => graph, "stages" => toml::Table::new() } }
+        InlineGraph { name: name.to_string(), stages: toml::Table::new() }
     }
 
     /// Stage `name` of `kind`, with `params` (its inputs among them, see [`from_all`]).
     pub fn stage(mut self, name: &str, kind: &str, params: toml::Table) -> InlineGraph {
         let mut stage = table! { "kind" => kind };
         stage.extend(params);
-        if let Some(toml::Value::Table(stages)) = self.table.get_mut("stages") {
-            stages.insert(name.to_string(), toml::Value::Table(stage));
-        }
+        self.stages.insert(name.to_string(), toml::Value::Table(stage));
         self
     }
 
     /// Validated and run in this process, into `out_dir`.
-    pub fn run(&self, out_dir: PathBuf, quiet: bool) -> Result<RunSummary, Failure> {
-        run_inline(&self.name, &toml::to_string(&self.table).expect("a table of plain values"), &[], out_dir, quiet)
+    pub fn run(self, out_dir: PathBuf, quiet: bool) -> Result<RunSummary, Failure> {
+        let graph = table! { "name" => self.name.as_str(), "transport" => "inproc" };
+        let text =
+            toml::to_string(&table! { "graph" => graph, "stages" => self.stages }).expect("a table of plain values");
+        run_inline(&self.name, &text, &[], out_dir, quiet)
     }
 }
 

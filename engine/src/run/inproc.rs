@@ -117,7 +117,6 @@ fn build_all(
 /// One queue per consumer input; its receiving end goes to the consumer, a clone of both
 /// ends to the producer. Each thread makes its ports from these: the transport's enums hold
 /// iceoryx2's ports too, which are not `Send`.
-#[allow(clippy::type_complexity)]
 fn wire(
     graph: &Graph,
     imps: &[StageImpl],

@@ -527,15 +527,17 @@ impl<'g> Supervisor<'g> {
         let Some(r) = self.running[i].as_mut() else { return Err("not running".to_string()) };
         r.restarts += 1;
         r.cost.push(0);
-        let args = self.args(&self.graph.stages[i].name, self.running[i].as_ref().map_or(0, |r| r.restarts));
+        let attempt = r.restarts;
+        let args = self.args(&self.graph.stages[i].name, attempt);
         let (child, ready) = spawn_stage(&args)?;
         let pidfd = watch_child(&child, &self.waiter)?;
-        let Some(r) = self.running[i].as_mut() else { return Err("not running".to_string()) };
-        r.child = child;
-        r.pidfd = Some(pidfd);
-        r.starting = Some((ready, Instant::now()));
-        // The new life starts from its own count; its producers' from now.
-        r.progress = (u64::MAX, None);
+        if let Some(r) = self.running[i].as_mut() {
+            r.child = child;
+            r.pidfd = Some(pidfd);
+            r.starting = Some((ready, Instant::now()));
+            // The new life starts from its own count; its producers' from now.
+            r.progress = (u64::MAX, None);
+        }
         Ok(())
     }
 
