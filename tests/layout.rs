@@ -16,8 +16,19 @@ fn allowed(domain: &str) -> &'static [&'static str] {
         // on the session's frames, refines the camera's intrinsics, and its error model
         // records which board and camera it was measured with.
         "study" => &["messages", "maths", "vision"],
-        // The synthetic world makes vision's and the study's inputs, so it knows their types.
-        "synthetic" => &["messages", "maths", "vision::board", "vision::camera", "vision::charuco", "study::mocap"],
+        // The synthetic world makes vision's, the study's and telemetry's inputs, so it knows their
+        // types: its sequence is a frame source and its drone a packet feed.
+        "synthetic" => &[
+            "messages",
+            "maths",
+            "vision::board",
+            "vision::camera",
+            "vision::charuco",
+            "vision::sources",
+            "study::mocap",
+            "telemetry::feeds",
+            "telemetry::framing",
+        ],
         _ => unreachable!(),
     }
 }

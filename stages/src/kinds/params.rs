@@ -1,7 +1,10 @@
-//! Parameters more than one kind takes: a board, and how a recorded source is paced.
+//! Parameters more than one kind takes (a board, how a recorded source is paced), and the
+//! domain's tables of choices as the parameters read them.
 
 use posewatch_engine::stage::params::Choices;
 
+use crate::synthetic::look::{Background, Lighting, Preset, BACKGROUNDS, LIGHTINGS, LOOKS};
+use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use crate::vision::board::Board;
 
 /// The check of a kind that takes a board: it must parse, so `posewatch check` refuses a
@@ -26,4 +29,20 @@ pub enum Pacing {
 
 impl Choices for Pacing {
     const CHOICES: &'static [(&'static str, Pacing)] = &[("realtime", Pacing::Realtime), ("fast", Pacing::Fast)];
+}
+
+impl Choices for Trajectory {
+    const CHOICES: &'static [(&'static str, Trajectory)] = TRAJECTORIES;
+}
+
+impl Choices for Background {
+    const CHOICES: &'static [(&'static str, Background)] = BACKGROUNDS;
+}
+
+impl Choices for Preset {
+    const CHOICES: &'static [(&'static str, Preset)] = LOOKS;
+}
+
+impl Choices for Lighting {
+    const CHOICES: &'static [(&'static str, Lighting)] = LIGHTINGS;
 }

@@ -9,6 +9,7 @@
 //! - [`sequence`]: the two together, as `capture`'s synthetic source and `posewatch synth` use them;
 //! - [`scene`]: the standard flight-test scene (camera below the drone, board under it);
 //! - [`quad_sim`]: a loitering drone and its imperfect MAVLink pose estimate;
+//! - [`sim_feed`]: the simulated drone's packets as a packet feed, with its truth beside them;
 //! - [`mocap`]: a Vicon's view of a synthetic study session;
 //! - [`avi`]: an MJPEG video of the camera's own JPEG frames;
 //! - [`usb`]: which frames a USB camera delivers, and when the host stamps them.
@@ -21,5 +22,6 @@ pub mod render;
 pub mod scene;
 pub mod sensor;
 pub mod sequence;
+pub mod sim_feed;
 pub mod trajectory;
 pub mod usb;

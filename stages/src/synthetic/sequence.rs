@@ -7,11 +7,13 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use opencv::core::{Point2f, Point3f, Vector};
 
 use crate::maths::geometry::rvec_from_matrix;
+use crate::messages::SourceTag;
 use crate::synthetic::look::Look;
 use crate::synthetic::render::Renderer;
 use crate::synthetic::trajectory::{Script, Shot, Trajectory};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
+use crate::vision::sources::{FrameFeed, Grabbed};
 
 #[derive(Debug, Clone)]
 pub struct Settings {
@@ -39,6 +41,22 @@ pub struct Sequence {
     pub script: Script,
     pub renderer: Renderer,
     pub frames: u64,
+}
+
+/// The `capture` stage's `synthetic` source: each frame rendered into the buffer given.
+impl FrameFeed for Sequence {
+    fn size(&self) -> (u32, u32) {
+        (self.renderer.width, self.renderer.height)
+    }
+
+    /// A repeat (`shown` < `index`) is the earlier frame rendered again to the same pixels.
+    fn grab(&mut self, index: u64, shown: u64, t_s: f64, pixels: &mut [u8]) -> Result<Grabbed, String> {
+        if index >= self.frames {
+            return Ok(Grabbed::Ended);
+        }
+        self.renderer.render(&self.script.shot(shown), Some(&self.script), shown, 1, pixels)?;
+        Ok(Grabbed::Frame(SourceTag::numbered(index, t_s)))
+    }
 }
 
 impl Settings {

@@ -1,6 +1,8 @@
 //! The drone's side: MAVLink bytes from links and logs, and the pose stream they carry.
 //!
 //! - [`framing`]: MAVLink v1/v2 packets out of a byte stream, damaged bytes counted and skipped;
+//! - [`feeds`]: where packets come from (a tlog, an onboard log, a live link), behind one trait;
+//! - [`intake`]: what becomes of each packet: signature, vehicle, pose, each fault counted;
 //! - [`links`]: serial, UDP and TCP links that reopen after a fault;
 //! - [`beacon`]: the HEARTBEAT and stream requests posewatch sends on a live link, as a ground station;
 //! - [`tlog`]: ground-station telemetry logs (`.tlog`);
@@ -13,7 +15,9 @@
 
 pub mod beacon;
 pub mod dataflash;
+pub mod feeds;
 pub mod framing;
+pub mod intake;
 pub mod links;
 pub mod quad_pose;
 pub mod signing;

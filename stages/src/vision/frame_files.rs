@@ -7,10 +7,41 @@ use std::path::PathBuf;
 use opencv::core::Mat;
 use opencv::prelude::*;
 
+use crate::messages::SourceTag;
+
 /// `source,t_unix_s` rows, in order.
 pub fn read_frame_times(path: &std::path::Path) -> Result<Vec<(String, f64)>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     parse_frame_times(&path.display().to_string(), &text)
+}
+
+/// A frame-times file, read: each frame's capture time by its index.
+pub struct FrameTimes {
+    rows: Vec<(String, f64)>,
+    path: PathBuf,
+}
+
+impl FrameTimes {
+    pub fn read(path: &std::path::Path) -> Result<FrameTimes, String> {
+        Ok(FrameTimes { rows: read_frame_times(path)?, path: path.to_path_buf() })
+    }
+
+    /// `tag` at the time of its row; a file's name (`by_name`, image files) must be its row's.
+    pub fn retime(&self, tag: SourceTag, by_name: bool) -> Result<SourceTag, String> {
+        let Some((src, t)) = self.rows.get(tag.index as usize) else {
+            return Err(format!("{}: {} rows, but the source has more frames", self.path.display(), self.rows.len()));
+        };
+        if by_name && src != tag.name() {
+            return Err(format!(
+                "{}:{}: source `{src}`, but frame {} is `{}`",
+                self.path.display(),
+                tag.index + 2,
+                tag.index,
+                tag.name()
+            ));
+        }
+        Ok(SourceTag::new(tag.index, *t, tag.name()))
+    }
 }
 
 /// `source,t_unix_s` rows from the text of a frame-times CSV; `name` names it in errors.

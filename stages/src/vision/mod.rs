@@ -4,6 +4,7 @@
 //!
 //! - [`board`], [`charuco`]: the boards, by inner corners and square size;
 //! - [`camera`], [`opencv_yaml`]: intrinsics, from the OpenCV YAML files users have;
+//! - [`sources`]: frames from image files, videos and V4L2 cameras, behind one trait;
 //! - [`frame_files`], [`pose_files`]: frames from image files and frame times; poses.csv and TUM;
 //! - [`jpeg`]: a frame as JPEG (the dashboard's preview, frames in MCAP); [`frame_link`]: a
 //!   frame across a link to another host, as JPEG;
@@ -34,6 +35,7 @@ pub mod refine;
 pub mod rolling;
 pub mod smoother;
 pub mod solver;
+pub mod sources;
 
 pub use detector::{CornerFinder, DETECTORS};
 pub use solver::{PnpSolver, Solved, Solver, SolverOptions, SOLVERS};
