@@ -1,13 +1,15 @@
 //! The live dashboard: a web page the graph serves itself, for the person flying. The
 //! `dashboard` stage ([`crate::kinds::dashboard`]) puts what it receives on a [`Blackboard`];
 //! the [`server`] reads the board from its own threads and streams it to browsers as
-//! server-sent events ([`events`]), with the page ([`PAGE`]) built into the binary.
+//! server-sent events ([`events`]), with the page ([`PAGE`]) built into the binary; the
+//! camera's [`preview`] is made on the stage's thread, when one is due.
 //!
 //! The stage only ever takes the board's lock to copy a message in (no allocation, no
 //! formatting, no I/O); everything a browser costs is paid on the server's threads.
 
 pub mod access;
 pub mod events;
+pub mod preview;
 pub mod server;
 
 use std::collections::VecDeque;

@@ -5,7 +5,8 @@
 //! - [`offsets`]: the camera's pose in the launch frame and the clocks; [`background`]: their
 //!   estimate on a thread of its own, for a live comparison;
 //! - [`track`]: the drone's samples as they arrived, read at any time, and the camera's poses;
-//! - [`comparison`]: each sample's deviation with its band;
+//! - [`comparison`]: each sample's deviation with its band; [`live`]: the comparison as the
+//!   `compare` stage runs it, pose by pose, and its final pass;
 //! - [`posts`]: several camera posts' deviations fused instant by instant into one better camera;
 //! - [`verdict`]: the drone's own σ once the camera's share is taken out, with its interval;
 //! - [`store`]: append-only arrays in mapped files, so that a long flight is kept on disk;
@@ -14,6 +15,7 @@
 pub mod background;
 pub mod comparison;
 pub mod frames;
+pub mod live;
 pub mod offsets;
 pub mod posts;
 pub mod rows;

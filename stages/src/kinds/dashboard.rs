@@ -12,7 +12,6 @@
 use std::net::SocketAddr;
 use std::sync::Arc;
 
-use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Size, CV_8UC1, CV_8UC3};
 use posewatch_engine::error::StageError;
 use posewatch_engine::stage::params::FilePath;
 use posewatch_engine::stage::ports::{In, PortSpec};
@@ -23,9 +22,10 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::dashboard::access::Access;
+use crate::dashboard::preview::Previewer;
 use crate::dashboard::server::Server;
 use crate::dashboard::Blackboard;
-use crate::messages::{Corners, DeviationSample, DeviationStats, FrameMeta, SourceTag, MAX_CORNERS};
+use crate::messages::{Corners, DeviationSample, DeviationStats, FrameMeta};
 
 pub const DEVIATIONS: In<DeviationSample> = In::new(0, "deviations");
 pub const STATS: In<DeviationStats> = In::new(1, "stats");
@@ -158,104 +158,6 @@ impl Worker for Dashboard {
 
     fn counters(&self) -> Vec<(&'static str, u64)> {
         vec![("samples", self.samples), ("previews", self.preview.made)]
-    }
-}
-
-/// The preview: a frame downscaled when one is due, shown once its corners arrive (or once
-/// a later frame's do: the detector skipped this one).
-struct Previewer {
-    every_ns: u64,
-    next_ns: u64,
-    width: u32,
-    small: Mat,
-    /// The frame downscaled and waiting for its corners, and its scale.
-    pending: Option<(SourceTag, f32)>,
-    made: u64,
-}
-
-impl Previewer {
-    fn new(hz: f64, width: u32) -> Previewer {
-        let every_ns = if hz > 0.0 { (1e9 / hz) as u64 } else { 0 };
-        Previewer { every_ns, next_ns: 0, width, small: Mat::default(), pending: None, made: 0 }
-    }
-
-    fn frame(&mut self, meta: &FrameMeta, pixels: &[u8], board: &Blackboard) -> Result<(), StageError> {
-        let now = posewatch_engine::os::clock::monotonic_ns();
-        if self.every_ns == 0 || now < self.next_ns {
-            return Ok(());
-        }
-        if let Some((tag, _)) = self.pending.take() {
-            // Its corners never came (the detector is behind or down): shown without.
-            self.show(tag, None, board);
-        }
-        if pixels.len() < meta.pixel_bytes() || !(meta.channels == 1 || meta.channels == 3) || meta.width == 0 {
-            return Err(format!(
-                "frame {}: {} bytes of pixels for {}x{}x{}",
-                meta.tag.index,
-                pixels.len(),
-                meta.width,
-                meta.height,
-                meta.channels
-            )
-            .into());
-        }
-        self.next_ns = now + self.every_ns;
-        let typ = if meta.channels == 3 { CV_8UC3 } else { CV_8UC1 };
-        // SAFETY: a read-only Mat header over the received bytes, which outlive it; resize
-        // only reads it.
-        let image = unsafe {
-            Mat::new_rows_cols_with_data_unsafe(
-                meta.height as i32,
-                meta.width as i32,
-                typ,
-                pixels.as_ptr() as *mut _,
-                meta.stride as usize,
-            )
-        }
-        .map_err(|e| StageError(e.message))?;
-        let scale = (self.width as f32 / meta.width as f32).min(1.0);
-        let size = Size::new(
-            ((meta.width as f32 * scale).round() as i32).max(1),
-            ((meta.height as f32 * scale).round() as i32).max(1),
-        );
-        // Into the same Mat every time: OpenCV reallocates only if the size changes.
-        opencv::imgproc::resize(&image, &mut self.small, size, 0.0, 0.0, opencv::imgproc::INTER_AREA)
-            .map_err(|e| StageError(e.message))?;
-        self.pending = Some((meta.tag, scale));
-        Ok(())
-    }
-
-    fn corners(&mut self, c: &Corners, board: &Blackboard) {
-        let Some((tag, scale)) = self.pending else { return };
-        if c.tag.index == tag.index {
-            self.pending = None;
-            self.show(tag, Some((c, scale)), board);
-        } else if c.tag.index > tag.index {
-            self.pending = None;
-            self.show(tag, None, board);
-        }
-    }
-
-    fn show(&mut self, tag: SourceTag, corners: Option<(&Corners, f32)>, board: &Blackboard) {
-        let Ok(bytes) = self.small.data_bytes() else { return };
-        let mut s = board.lock();
-        let p = &mut s.preview;
-        p.pixels.clear();
-        p.pixels.extend_from_slice(bytes);
-        (p.width, p.height, p.channels) =
-            (self.small.cols() as u32, self.small.rows() as u32, self.small.channels() as u32);
-        (p.index, p.t_s) = (tag.index, tag.t_s);
-        p.corners.clear();
-        p.corners.reserve(MAX_CORNERS);
-        p.found = false;
-        if let Some((c, scale)) = corners.filter(|(c, _)| c.found != 0) {
-            p.found = true;
-            p.corners.extend(c.points().iter().map(|q| [q[0] * scale, q[1] * scale]));
-        }
-        p.version += 1;
-        drop(s);
-        board.tell();
-        self.made += 1;
     }
 }
 

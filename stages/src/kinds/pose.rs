@@ -10,9 +10,10 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, rvec_from_matrix};
-use crate::messages::{Corners, Pose, MAX_CORNERS};
+use crate::messages::{Corners, Pose};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
+use crate::vision::repeats::Repeats;
 use crate::vision::smoother::{check_lag, Motion, Smoother};
 use crate::vision::{PnpSolver, Solver, SolverOptions, SOLVERS};
 
@@ -63,19 +64,12 @@ pub struct PoseStage {
     failed: u64,
     by_continuity: u64,
     /// The last frame's corners, to know the same frame handed over again.
-    last: Box<[[f32; 2]; MAX_CORNERS]>,
-    last_count: usize,
+    last: Repeats,
     repeated: u64,
     /// The camera file, and the image size it was calibrated at.
     camera_file: String,
     camera_size: (u32, u32),
 }
-
-/// Corners that moved no more than this (pixels) since the last frame are the last frame's:
-/// a USB camera's driver handing over its last buffer again, stamped a period later. A new
-/// frame of a still board moves its corners by their noise, 0.01–0.05 px at 2 grey levels of
-/// sensor noise; a repeat by what tracking's refinement moves a converged corner, ~1e-5 px.
-const REPEAT_PX: f32 = 1e-3;
 
 impl StageKind for PoseStage {
     const NAME: &'static str = "pose";
@@ -108,8 +102,7 @@ impl StageKind for PoseStage {
             smoother,
             failed: 0,
             by_continuity: 0,
-            last: Box::new([[0.0; 2]; MAX_CORNERS]),
-            last_count: 0,
+            last: Repeats::default(),
             repeated: 0,
             camera_file,
             camera_size,
@@ -133,7 +126,7 @@ impl Worker for PoseStage {
         let mut pose = Pose::not_found(corners.tag);
         // A repeated frame shows an instant already posed, under a later stamp: posing it
         // again would put a stale pose at the wrong time. It goes on as a frame without one.
-        if corners.found == 1 && self.repeats(corners.points()) {
+        if corners.found == 1 && self.last.again(corners.points()) {
             self.repeated += 1;
             out.send(POSES, &pose)?;
             return Ok(());
@@ -142,16 +135,7 @@ impl Worker for PoseStage {
             match self.solver.solve(corners.points(), corners.ids(), corners.sigma_px(), corners.tag.t_s) {
                 Ok(s) => {
                     self.by_continuity += s.by_continuity as u64;
-                    pose = Pose {
-                        tag: corners.tag,
-                        found: 1,
-                        n_corners: corners.count,
-                        tvec: s.tvec,
-                        rvec: s.rvec,
-                        euler: s.euler,
-                        reproj_rms_px: s.reproj_rms_px,
-                        cov: s.cov,
-                    };
+                    pose = s.pose(corners.tag, corners.count);
                 }
                 // A degenerate view is a frame without a pose, not a reason to stop the stage.
                 Err(_) => self.failed += 1,
@@ -188,21 +172,6 @@ impl Worker for PoseStage {
             ("smoothing_refused", refused),
             ("smoothing_restarts", restarts),
         ]
-    }
-}
-
-impl PoseStage {
-    /// Whether `points` are the last frame's corners again; keeps them for the next frame.
-    fn repeats(&mut self, points: &[[f32; 2]]) -> bool {
-        let last = &self.last[..self.last_count];
-        let same = last.len() == points.len()
-            && last
-                .iter()
-                .zip(points)
-                .all(|(a, b)| (a[0] - b[0]).abs() <= REPEAT_PX && (a[1] - b[1]).abs() <= REPEAT_PX);
-        self.last[..points.len()].copy_from_slice(points);
-        self.last_count = points.len();
-        same
     }
 }
 

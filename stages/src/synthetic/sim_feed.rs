@@ -72,7 +72,7 @@ impl PacketFeed for SimFeed {
     /// A tick is due at its simulated time; the packets within it at once.
     fn due_ns(&self) -> Option<u64> {
         let t = self.sim.next_time();
-        (self.at_tick_end() && !self.end_s.is_some_and(|end| t >= end)).then(|| (t * 1e9) as u64)
+        (self.at_tick_end() && !self.end_s.is_some_and(|end| t >= end)).then_some((t * 1e9) as u64)
     }
 
     fn starts_at_zero(&self) -> bool {

@@ -13,7 +13,8 @@
 //! - [`local_contrast`]: a frame stretched to its local range, for boards in the sun;
 //! - [`refine`]: their sub-pixel refinement, with each corner's σ;
 //! - [`orientation`]: puts any detector's corners in the one order docs/method.md fixes;
-//! - [`solver`]: the pose from the corners, with its covariance;
+//! - [`solver`]: the pose from the corners, with its covariance; [`repeats`]: a frame handed
+//!   over again, known by its corners;
 //! - [`rolling`]: the pose of a moving board through a rolling shutter;
 //! - [`branches`]: continuity between the two planar poses over a video;
 //! - [`smoother`]: a video's track smoothed on SE(3) at a fixed lag, with its covariance.
@@ -32,6 +33,7 @@ pub mod opencv_yaml;
 pub mod orientation;
 pub mod pose_files;
 pub mod refine;
+pub mod repeats;
 pub mod rolling;
 pub mod smoother;
 pub mod solver;

@@ -16,6 +16,7 @@ use super::branches::Branches;
 use super::cv;
 use super::rolling::RollingShutter;
 use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec};
+use crate::messages::{Pose, SourceTag};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 
@@ -50,6 +51,14 @@ pub struct Solved {
     pub cov: [f64; 36],
     /// True if continuity chose the IPPE pose with the higher reprojection error in this frame.
     pub by_continuity: bool,
+}
+
+impl Solved {
+    /// The pose message of frame `tag`, solved from `n_corners` corners.
+    pub fn pose(&self, tag: SourceTag, n_corners: u32) -> Pose {
+        let (tvec, rvec, euler, cov) = (self.tvec, self.rvec, self.euler, self.cov);
+        Pose { tag, found: 1, n_corners, tvec, rvec, euler, reproj_rms_px: self.reproj_rms_px, cov }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

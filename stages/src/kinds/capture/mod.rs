@@ -12,12 +12,8 @@ use posewatch_engine::stage::ports::{Out, PortSpec};
 use posewatch_engine::stage::spec::{BuildContext, StageKind};
 use posewatch_engine::stage::{Outputs, Poll, Source, StageImpl};
 
-use crate::flight::frames::parse_pose;
 use crate::messages::{FrameMeta, SourceTag};
-use crate::synthetic::quad_sim::Hover;
-use crate::synthetic::sequence::Settings;
 use crate::synthetic::usb::{Delivery, Fate};
-use crate::vision::board::Board;
 use crate::vision::camera::Camera;
 use crate::vision::frame_files::FrameTimes;
 use crate::vision::sources::{FrameFeed, Grabbed, ImageFiles, Video};
@@ -69,24 +65,7 @@ fn open(p: &CaptureParams) -> Result<Box<dyn FrameFeed>, String> {
             let Some(cam_path) = &p.camera else {
                 return Err("the synthetic source needs `camera`, a camera file to render through".into());
             };
-            let settings = Settings {
-                camera: Camera::load(cam_path.as_path())?,
-                board: Board::parse(&p.board, p.square, false)?,
-                trajectory: p.trajectory.get(),
-                fps: p.fps,
-                seconds: p.seconds,
-                near_m: p.near,
-                far_m: p.far,
-                max_tilt_deg: p.max_tilt,
-                absent: p.absent,
-                occlusion: p.occlusion,
-                supersample: p.supersample,
-                vibration_deg: p.vibration_deg,
-                hover: Hover { rocking_deg: p.rocking_deg },
-                post: p.post.as_deref().map(parse_pose).transpose().map_err(|e| format!("post {e}"))?,
-                look: p.look().map_err(|(_, e)| e)?,
-            };
-            Box::new(settings.build()?)
+            Box::new(p.synthetic(Camera::load(cam_path.as_path())?)?.build()?)
         }
         FrameSource::Images(pattern) => Box::new(ImageFiles::open(pattern)?),
         FrameSource::Video(path) => Box::new(Video::open_file(path)?),

@@ -10,9 +10,11 @@ use crate::flight::frames::parse_pose;
 use crate::kinds::params::{check_board, Pacing};
 use crate::synthetic::look::{Background, Lighting, Look, Preset, Tweaks};
 use crate::synthetic::quad_sim::Hover;
-use crate::synthetic::sequence::check_shutter;
+use crate::synthetic::sequence::{check_shutter, Settings};
 use crate::synthetic::trajectory::Trajectory;
 use crate::synthetic::usb::Delivery;
+use crate::vision::board::Board;
+use crate::vision::camera::Camera;
 
 /// The parameters of `capture`.
 #[serde_inline_default]
@@ -137,6 +139,27 @@ impl CaptureParams {
         self.delivery().check()?;
         Hover { rocking_deg: self.rocking_deg }.check().map_err(|e| ("rocking_deg", e))?;
         self.post.as_deref().map_or(Ok(()), |s| parse_pose(s).map(|_| ()).map_err(|e| ("post", e)))
+    }
+
+    /// The synthetic sequence these parameters describe, imaged through `camera`.
+    pub(super) fn synthetic(&self, camera: Camera) -> Result<Settings, String> {
+        Ok(Settings {
+            camera,
+            board: Board::parse(&self.board, self.square, false)?,
+            trajectory: self.trajectory.get(),
+            fps: self.fps,
+            seconds: self.seconds,
+            near_m: self.near,
+            far_m: self.far,
+            max_tilt_deg: self.max_tilt,
+            absent: self.absent,
+            occlusion: self.occlusion,
+            supersample: self.supersample,
+            vibration_deg: self.vibration_deg,
+            hover: Hover { rocking_deg: self.rocking_deg },
+            post: self.post.as_deref().map(parse_pose).transpose().map_err(|e| format!("post {e}"))?,
+            look: self.look().map_err(|(_, e)| e)?,
+        })
     }
 
     /// The synthetic camera's look: the preset, with what is set here over it.

@@ -1,0 +1,114 @@
+//! The final pass over the whole flight: every pose compared again under the final offsets,
+//! NAME.csv's rows anew, the verdict with its interval, and the summary NAME.json holds.
+
+use std::io::Write;
+use std::path::Path;
+
+use serde_json::json;
+
+use super::{LiveComparison, Settings, ESTIMATE_POSES};
+use crate::flight::comparison::{deviation, Running};
+use crate::flight::frames::format_pose;
+use crate::flight::offsets::{estimate, Offset};
+use crate::flight::rows::{row, CSV_HEADER};
+use crate::flight::track::{Hold, Observation};
+use crate::maths::geometry::six;
+use crate::messages::DeviationSample;
+
+impl LiveComparison {
+    /// The final offsets, estimated over the whole flight.
+    pub fn final_offsets(&mut self) -> Result<Offset, String> {
+        if self.quad.attitude.is_empty() || self.quad.position.is_empty() {
+            return Err(format!("no drone poses arrived on `quad` ({} attitudes, {} positions): the telemetry has no ATTITUDE with LOCAL_POSITION_NED (or GLOBAL_POSITION_INT)", self.quad.attitude.len(), self.quad.position.len()));
+        }
+        self.estimate(self.kept.len(), true)?;
+        self.offset.ok_or_else(|| "no offset could be estimated".into())
+    }
+
+    /// Every pose compared again under the final offsets `o`: its row into `w` (NAME.csv
+    /// anew; `tmp` names it in errors) and its sample, `concluded`, to `send` (or, compared
+    /// live but not now, its withdrawal), so that what viewers and recorders hold ends as
+    /// NAME.csv does. Gives the summary NAME.json holds.
+    pub fn conclude<E: From<String>>(
+        &mut self,
+        o: Offset,
+        w: &mut impl Write,
+        tmp: &Path,
+        mut send: impl FnMut(&DeviationSample) -> Result<(), E>,
+    ) -> Result<serde_json::Value, E> {
+        let fail = |p: &Path, e: std::io::Error| E::from(format!("{}: {e}", p.display()));
+        writeln!(w, "{CSV_HEADER}").map_err(|e| fail(tmp, e))?;
+        let mut running = Running::default();
+        let (mut compared, mut in_range, mut extrapolated) = (0u64, 0u64, 0u64);
+        let (mut devs, mut sigmas) = (Vec::with_capacity(self.kept.len()), Vec::with_capacity(self.kept.len()));
+        for (i, k) in self.kept.as_slice().iter().enumerate() {
+            let Some(d) = deviation(&self.observed(i), k.k, &o, &self.quad, &self.s.mount, self.s.hold) else {
+                // Compared live, but not under the final offsets (no telemetry at its time
+                // now): its live sample goes.
+                if i < self.next {
+                    send(&self.withdrawn(k, &o, true))?;
+                }
+                continue;
+            };
+            send(&self.sample(k, &d, &o, true))?;
+            compared += 1;
+            in_range += (k.in_range != 0) as u64;
+            extrapolated += (k.extrapolated != 0) as u64;
+            if self.s.counts(k) {
+                running.add(&d);
+                devs.push(d.deviation);
+                sigmas.push(d.sigma);
+            }
+            row(w, k, &d).map_err(|e| fail(tmp, e))?;
+        }
+        let verdict = crate::flight::verdict::verdict(&devs, &sigmas);
+        self.verdict = Some(verdict);
+        // With one clock, the shift that best aligns each stream of the drone's estimate with
+        // the camera is that stream's latency.
+        let latency = if self.s.shared_clock {
+            let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
+            let obs: Vec<Observation> = (0..self.kept.len())
+                .step_by(every)
+                .filter(|&i| self.s.counts(&self.kept.as_slice()[i]))
+                .map(|i| self.observed(i))
+                .collect();
+            let s = Settings { shared_clock: false, ..self.s.clone() };
+            estimate(&obs, &self.quad, &self.s.mount, s.clock())
+                .ok()
+                .map(|f| (f.time_offset_s - self.s.guess_s, f.time_offset_s + f.position_lag_s - self.s.guess_s))
+        } else {
+            None
+        };
+        self.running = running;
+        let clock = o.clock.map(|c| {
+            json!({
+                "sigma_s": c.sigma_s(), "local_sigma_s": c.local_sigma_s, "profile_sigma_s": c.profile_sigma_s,
+                "competing_offsets_s": c.competing_s.iter().flatten().collect::<Vec<_>>(), "range_s": [c.range_s.0, c.range_s.1],
+                "pinned": c.pinned(), "advice": c.advice(),
+            })
+        });
+        let samples_used = if self.s.in_range_only { "in range" } else { "in range and extrapolated" };
+        Ok(json!({
+            "deviation_mean": running.mean, "deviation_std": running.std(),
+            "offset": six(&o.launch_camera), "time_offset_s": o.time_offset_s, "time_offset_sigma_s": o.time_offset_sigma_s(),
+            "position_lag_s": o.position_lag_s, "position_lag_sigma_s": o.cov[(7, 7)].max(0.0).sqrt(),
+            "clock_evidence": clock, "stamp_jitter_s": o.stamp_jitter_s,
+            "estimates": self.estimates.iter().map(|(t, dt, sd, p)| json!({ "t_camera_s": t, "time_offset_s": dt, "time_offset_sigma_s": sd, "provisional": p })).collect::<Vec<_>>(),
+            "inside_band_fraction": running.inside_fraction(), "samples": running.n,
+            "camera_sigma": running.camera_sigma(),
+            "drone_sigma": verdict.drone_sigma, "drone_sigma_ci95": verdict.drone_sigma_ci95,
+            "effective_samples": verdict.effective_samples, "more_accurate": verdict.more_accurate,
+            "samples_used": samples_used, "in_range_only": self.s.in_range_only,
+            "in_range_samples": in_range, "extrapolated_samples": extrapolated,
+            "out_of_range": compared - in_range,
+            "in_range_fraction": in_range as f64 / compared.max(1) as f64,
+            "clock": if self.s.shared_clock { "shared" } else { "fit" },
+            "estimate_latency_s": latency.map(|l| l.0),
+            "stream_latency_s": latency.map(|(a, p)| json!({ "attitude": a, "position": p })),
+            "offset_fit": { "rms_m": o.rms_m, "rms_deg": o.rms_deg, "pairs": o.pairs },
+            "hold": if self.s.hold == Hold::Zoh { "zoh" } else { "interpolate" },
+            "board_mount": format_pose(&self.s.mount),
+            "units": ["m", "m", "m", "deg", "deg", "deg"],
+        }))
+    }
+}
