@@ -117,7 +117,7 @@ fn every_parameter_is_described() {
 
 /// The peer accepts every shipped graph, and refuses each mistake `posewatch check` refuses
 /// that a schema can see: an unknown parameter, a wrong type, a word not among the choices,
-/// a source of no known form, an unknown kind, an input port the kind lacks, a missing
+/// a source or a board of no known form, an unknown kind, an input port the kind lacks, a missing
 /// required parameter.
 #[test]
 fn a_peer_validator_agrees_with_check() {
@@ -139,6 +139,7 @@ fn a_peer_validator_agrees_with_check() {
         ("wrong type", good.replace("board = \"4x5\"", "board = \"4x5\"\nbudget_ms = \"fast\"")),
         ("unknown word", good.replace("board = \"4x5\"", "board = \"4x5\"\ndetector = \"fastest\"")),
         ("unknown source", good.replace("source = \"synthetic\"", "source = \"vidoe:flight.avi\"")),
+        ("board of no known form", good.replace("board = \"4x5\"", "board = \"4by5\"")),
         ("unknown kind", good.replace("kind = \"detect\"", "kind = \"detekt\"")),
         ("unknown input", good.replace("inputs.frames", "inputs.images")),
         ("missing parameter", good.replace("board = \"4x5\"\n", "")),

@@ -22,6 +22,29 @@ pub fn parse_pose(s: &str) -> Result<Isometry3<f64>, String> {
     Ok(pose([v[0], v[1], v[2]], [v[3], v[4], v[5]]))
 }
 
+/// A pose as a graph file writes it, `X,Y,Z,ROLL,PITCH,YAW` in metres and degrees: decoded
+/// once, where the graph is read, keeping the text it was written as.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct PoseText {
+    text: String,
+    pub pose: Isometry3<f64>,
+}
+
+impl TryFrom<String> for PoseText {
+    type Error = String;
+
+    fn try_from(text: String) -> Result<PoseText, String> {
+        Ok(PoseText { pose: parse_pose(&text)?, text })
+    }
+}
+
+impl From<PoseText> for String {
+    fn from(p: PoseText) -> String {
+        p.text
+    }
+}
+
 pub fn format_pose(p: &Isometry3<f64>) -> String {
     six(p).iter().map(|v| format!("{:.6}", v)).collect::<Vec<_>>().join(",")
 }

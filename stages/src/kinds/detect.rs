@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::messages::{Corners, FrameMeta};
-use crate::vision::board::Board;
+use crate::vision::board::{Board, BoardSize};
 use crate::vision::detector::{Detector, Miss, Search};
 use crate::vision::refine::{Refiner, REFINERS};
 use crate::vision::{CornerFinder, DETECTORS};
@@ -25,7 +25,7 @@ pub const CORNERS: Out<Corners> = Out::new(0, "corners");
 #[serde(deny_unknown_fields)]
 pub struct DetectParams {
     /// inner corners, COLSxROWS
-    pub board: String,
+    pub board: BoardSize,
     /// accept a rotation-symmetric board (its pose may turn by 180°)
     #[serde(default)]
     pub allow_symmetric: bool,
@@ -70,11 +70,11 @@ impl StageKind for Detect {
 
     fn check(p: &DetectParams) -> Result<(), (&'static str, String)> {
         // The square size does not matter for finding corners.
-        super::params::check_board(&p.board, 1.0, p.allow_symmetric)
+        super::params::check_board(p.board, 1.0, p.allow_symmetric)
     }
 
     fn build(_: &BuildContext, p: DetectParams) -> Result<StageImpl, String> {
-        let board = Board::parse(&p.board, 1.0, p.allow_symmetric)?;
+        let board = Board::new(p.board, 1.0, p.allow_symmetric)?;
         let half = i32::try_from(p.subpix_window)
             .ok()
             .filter(|h| (1..=30).contains(h))

@@ -17,7 +17,7 @@ use crate::messages::{Banded, Pose};
 use crate::study::error_model::{inputs, Bander};
 use crate::study::motion::Track;
 use crate::study::sample::MeasuredWith;
-use crate::vision::board::Board;
+use crate::vision::board::{Board, BoardSize};
 use crate::vision::camera::Camera;
 
 pub const POSES: In<Pose> = In::new(0, "poses");
@@ -33,7 +33,7 @@ pub struct ErrorModelParams {
     /// the camera file the poses were solved with (checked against the model's)
     pub camera: FilePath,
     /// the board's inner corners, COLSxROWS (checked against the model's)
-    pub board: String,
+    pub board: BoardSize,
     /// square size, metres
     pub square: f64,
     /// use a model measured with another board or camera anyway
@@ -77,7 +77,7 @@ impl StageKind for ErrorModelStage {
     type Params = ErrorModelParams;
 
     fn build(_: &BuildContext, p: ErrorModelParams) -> Result<StageImpl, String> {
-        let board = Board::parse(&p.board, p.square, true)?;
+        let board = Board::new(p.board, p.square, true)?;
         let camera = Camera::load(p.camera.as_path())?;
         let bander =
             Bander::load(p.model.as_path(), p.band_sigma, &MeasuredWith::of(&board, &camera), p.allow_other_board)?;

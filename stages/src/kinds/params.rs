@@ -5,12 +5,16 @@ use posewatch_engine::stage::params::Choices;
 
 use crate::synthetic::look::{Background, Lighting, Preset, BACKGROUNDS, LIGHTINGS, LOOKS};
 use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
-use crate::vision::board::Board;
+use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
+
+use crate::flight::frames::PoseText;
+use crate::telemetry::signing::{Policy, POLICIES};
+use crate::vision::board::{Board, BoardSize};
 
 /// The check of a kind that takes a board: it must parse, so `posewatch check` refuses a
 /// symmetric one; the fault is the square's if the square is what is wrong.
-pub fn check_board(board: &str, square: f64, allow_symmetric: bool) -> Result<(), (&'static str, String)> {
-    Board::parse(board, square, allow_symmetric).map(|_| ()).map_err(|e| {
+pub fn check_board(board: BoardSize, square: f64, allow_symmetric: bool) -> Result<(), (&'static str, String)> {
+    Board::new(board, square, allow_symmetric).map(|_| ()).map_err(|e| {
         if e.starts_with("square") {
             ("square", e)
         } else {
@@ -45,4 +49,43 @@ impl Choices for Preset {
 
 impl Choices for Lighting {
     const CHOICES: &'static [(&'static str, Lighting)] = LIGHTINGS;
+}
+
+impl Choices for Policy {
+    const CHOICES: &'static [(&'static str, Policy)] = POLICIES;
+}
+
+/// A string of the form `pattern`, as a graph file's schema says it (an editor checks it as
+/// it is typed; `posewatch check` decodes it and says what was expected).
+fn pattern(pattern: &str) -> Schema {
+    json_schema!({ "type": "string", "pattern": pattern })
+}
+
+impl JsonSchema for BoardSize {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "BoardSize".into()
+    }
+
+    fn inline_schema() -> bool {
+        true
+    }
+
+    fn json_schema(_: &mut SchemaGenerator) -> Schema {
+        pattern("^(charuco:)?[0-9]+ *[xX] *[0-9]+$")
+    }
+}
+
+impl JsonSchema for PoseText {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "PoseText".into()
+    }
+
+    fn inline_schema() -> bool {
+        true
+    }
+
+    fn json_schema(_: &mut SchemaGenerator) -> Schema {
+        let number = " *[-+]?[0-9.]+([eE][-+]?[0-9]+)? *";
+        pattern(&format!("^{number}(,{number}){{5}}$"))
+    }
 }

@@ -11,7 +11,7 @@ use serde_inline_default::serde_inline_default;
 
 use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, rvec_from_matrix};
 use crate::messages::{Corners, Pose};
-use crate::vision::board::Board;
+use crate::vision::board::{Board, BoardSize};
 use crate::vision::camera::Camera;
 use crate::vision::repeats::Repeats;
 use crate::vision::smoother::{check_lag, Motion, Smoother};
@@ -33,7 +33,7 @@ pub struct PoseParams {
     /// camera file, OpenCV FileStorage YAML
     pub camera: FilePath,
     /// inner corners, COLSxROWS
-    pub board: String,
+    pub board: BoardSize,
     /// square size, metres
     pub square: f64,
     /// accept a rotation-symmetric board (its pose may turn by 180°)
@@ -79,7 +79,7 @@ impl StageKind for PoseStage {
     type Params = PoseParams;
 
     fn check(p: &PoseParams) -> Result<(), (&'static str, String)> {
-        super::params::check_board(&p.board, p.square, p.allow_symmetric)?;
+        super::params::check_board(p.board, p.square, p.allow_symmetric)?;
         // 0 is "off"; anything else must be a lag the smoother takes, found before the run.
         if p.smooth_s != 0.0 {
             check_lag(p.smooth_s).map_err(|e| ("smooth_s", e))?;
@@ -89,7 +89,7 @@ impl StageKind for PoseStage {
 
     fn build(_: &BuildContext, p: PoseParams) -> Result<StageImpl, String> {
         let camera = Camera::load(p.camera.as_path())?;
-        let board = Board::parse(&p.board, p.square, p.allow_symmetric)?;
+        let board = Board::new(p.board, p.square, p.allow_symmetric)?;
         let options = SolverOptions { solver: p.solver.get(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
         let smoother = if p.smooth_s == 0.0 {
             None

@@ -68,6 +68,19 @@ impl Address {
     }
 }
 
+/// The address in the spelling [`Address::parse`] reads (`udpin:` as `udp:`).
+impl std::fmt::Display for Address {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Address::Serial { path, baud } => write!(f, "serial:{path}:{baud}"),
+            Address::Udp(a) => write!(f, "udp:{a}"),
+            Address::UdpOut(a) => write!(f, "udpout:{a}"),
+            Address::Tcp(a) => write!(f, "tcp:{a}"),
+            Address::TcpIn(a) => write!(f, "tcpin:{a}"),
+        }
+    }
+}
+
 pub struct Link {
     address: Address,
     open: Option<Open>,

@@ -26,18 +26,9 @@ pub enum Policy {
     Required,
 }
 
-pub const POLICIES: &[&str] = &["off", "accepted", "required"];
-
-impl Policy {
-    pub fn parse(s: &str) -> Result<Policy, String> {
-        match s {
-            "off" => Ok(Policy::Off),
-            "accepted" => Ok(Policy::Accepted),
-            "required" => Ok(Policy::Required),
-            other => Err(format!("`{other}`: expected one of {}", POLICIES.join(", "))),
-        }
-    }
-}
+/// The policies by the words a graph file and the command line name them with.
+pub const POLICIES: &[(&str, Policy)] =
+    &[("off", Policy::Off), ("accepted", Policy::Accepted), ("required", Policy::Required)];
 
 /// Why a packet was dropped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -8,6 +8,72 @@ use std::fmt;
 /// board may have at most this many white squares.
 pub const MARKERS: u32 = 50;
 
+/// A board's size as it is written: `CxR` inner corners, or `charuco:CxR`; checked to be a
+/// board there can be, whatever its squares.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct BoardSize {
+    pub cols: u32,
+    pub rows: u32,
+    pub charuco: bool,
+}
+
+impl std::str::FromStr for BoardSize {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<BoardSize, String> {
+        let bad = || {
+            format!(
+                "board `{text}`: expected COLSxROWS inner corners, such as 4x5 (or charuco:4x6 for a ChArUco board)"
+            )
+        };
+        let (charuco, dims) = match text.strip_prefix("charuco:") {
+            Some(rest) => (true, rest),
+            None => (false, text),
+        };
+        let (c, r) = dims.split_once(['x', 'X']).ok_or_else(bad)?;
+        let cols: u32 = c.trim().parse().map_err(|_| bad())?;
+        let rows: u32 = r.trim().parse().map_err(|_| bad())?;
+        if cols < 2 || rows < 2 || (cols * rows) as usize > crate::messages::MAX_CORNERS {
+            return Err(format!(
+                "board `{text}`: needs at least 2x2 and at most {} inner corners",
+                crate::messages::MAX_CORNERS
+            ));
+        }
+        // Squares are one more than inner corners on each side.
+        if charuco && ((cols + 1) * (rows + 1)).div_ceil(2) > MARKERS {
+            return Err(format!(
+                "board `{text}`: a ChArUco board of {} x {} squares needs more than the dictionary's {} markers",
+                cols + 1,
+                rows + 1,
+                MARKERS
+            ));
+        }
+        Ok(BoardSize { cols, rows, charuco })
+    }
+}
+
+impl fmt::Display for BoardSize {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let kind = if self.charuco { "charuco:" } else { "" };
+        write!(f, "{kind}{}x{}", self.cols, self.rows)
+    }
+}
+
+impl TryFrom<String> for BoardSize {
+    type Error = String;
+
+    fn try_from(text: String) -> Result<BoardSize, String> {
+        text.parse()
+    }
+}
+
+impl From<BoardSize> for String {
+    fn from(size: BoardSize) -> String {
+        size.to_string()
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Board {
     /// Inner corners along a row (x).
@@ -31,38 +97,17 @@ impl Board {
     /// `allow_symmetric` lets a rotation-symmetric board through (OpenCV's common 9x6 one)
     /// for users who accept that its pose may turn by 180° from one view to the next.
     pub fn parse(size: &str, square_m: f64, allow_symmetric: bool) -> Result<Board, String> {
-        let bad = || {
-            format!(
-                "board `{size}`: expected COLSxROWS inner corners, such as 4x5 (or charuco:4x6 for a ChArUco board)"
-            )
-        };
-        let (charuco, dims) = match size.strip_prefix("charuco:") {
-            Some(rest) => (true, rest),
-            None => (false, size),
-        };
-        let (c, r) = dims.split_once(['x', 'X']).ok_or_else(bad)?;
-        let cols: u32 = c.trim().parse().map_err(|_| bad())?;
-        let rows: u32 = r.trim().parse().map_err(|_| bad())?;
-        if cols < 2 || rows < 2 || (cols * rows) as usize > crate::messages::MAX_CORNERS {
-            return Err(format!(
-                "board `{size}`: needs at least 2x2 and at most {} inner corners",
-                crate::messages::MAX_CORNERS
-            ));
-        }
+        Board::new(size.parse()?, square_m, allow_symmetric)
+    }
+
+    /// The board of `size` with squares of `square_m`, if it has one orientation only (or
+    /// `allow_symmetric`).
+    pub fn new(size: BoardSize, square_m: f64, allow_symmetric: bool) -> Result<Board, String> {
         if !(square_m.is_finite() && square_m > 0.0) {
             return Err(format!("square size {square_m}: expected a positive length in metres"));
         }
-        // Squares are one more than inner corners on each side. With both counts even or both
-        // odd, the board looks the same turned by 180°, and its origin cannot be told apart.
+        let BoardSize { cols, rows, charuco } = size;
         let board = Board { cols, rows, square_m, charuco };
-        if charuco && ((cols + 1) * (rows + 1)).div_ceil(2) > MARKERS {
-            return Err(format!(
-                "board `{size}`: a ChArUco board of {} x {} squares needs more than the dictionary's {} markers",
-                cols + 1,
-                rows + 1,
-                MARKERS
-            ));
-        }
         // A ChArUco board's markers tell its orientation, whatever its shape.
         if !allow_symmetric && !charuco && board.symmetric() {
             return Err(format!(
@@ -72,6 +117,11 @@ impl Board {
             ));
         }
         Ok(board)
+    }
+
+    /// Its size as it is written.
+    pub fn size(&self) -> BoardSize {
+        BoardSize { cols: self.cols, rows: self.rows, charuco: self.charuco }
     }
 
     /// True if the board looks the same turned by 180°: squares on both sides both even or
@@ -112,5 +162,23 @@ mod tests {
         assert!(Board::parse("4x4", 0.025, true).is_ok());
         assert!(Board::parse("4by5", 0.05, false).is_err());
         assert!(Board::parse("4x5", -1.0, false).is_err());
+    }
+
+    /// A size reads as it is written and writes back the same; what no board can be is
+    /// refused by the text alone, whatever its squares, and a size that reads keeps its
+    /// shape in the board made of it.
+    #[test]
+    fn a_size_is_its_text_and_the_board_keeps_it() {
+        for text in ["4x5", "charuco:4x6", "9x6"] {
+            let size: BoardSize = text.parse().unwrap();
+            assert_eq!(size.to_string(), text);
+            assert_eq!(Board::new(size, 0.05, true).unwrap().size(), size);
+        }
+        assert_eq!("4X5".parse::<BoardSize>().unwrap(), BoardSize { cols: 4, rows: 5, charuco: false });
+        for bad in ["4by5", "1x5", "x5", "charuco:9x10", "30x30", ""] {
+            assert!(bad.parse::<BoardSize>().is_err(), "{bad}");
+        }
+        let err = Board::new("5x5".parse().unwrap(), 0.05, false).unwrap_err();
+        assert!(err.starts_with("board `5x5` (6 x 6 squares) is rotation-symmetric"), "{err}");
     }
 }

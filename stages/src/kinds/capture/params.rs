@@ -6,14 +6,14 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 pub use super::source::FrameSource;
-use crate::flight::frames::parse_pose;
+use crate::flight::frames::PoseText;
 use crate::kinds::params::{check_board, Pacing};
 use crate::synthetic::look::{Background, Lighting, Look, Preset, Tweaks};
 use crate::synthetic::quad_sim::Hover;
 use crate::synthetic::sequence::{check_shutter, Settings};
 use crate::synthetic::trajectory::Trajectory;
 use crate::synthetic::usb::Delivery;
-use crate::vision::board::Board;
+use crate::vision::board::{Board, BoardSize};
 use crate::vision::camera::Camera;
 
 /// The parameters of `capture`.
@@ -39,8 +39,8 @@ pub struct CaptureParams {
     #[serde(default)]
     pub camera: Option<FilePath>,
     /// synthetic board, inner corners COLSxROWS
-    #[serde_inline_default("4x5".into())]
-    pub board: String,
+    #[serde_inline_default(BoardSize { cols: 4, rows: 5, charuco: false })]
+    pub board: BoardSize,
     /// synthetic board square size, metres
     #[serde_inline_default(0.05)]
     pub square: f64,
@@ -109,7 +109,7 @@ pub struct CaptureParams {
     #[serde_inline_default(2)]
     pub supersample: usize,
     /// synthetic flight: the camera's post, its pose in the drone's launch frame (NED) as X,Y,Z,ROLL,PITCH,YAW in m and deg, the camera's axes x right, y down, z out of the lens; default the standard post under the hover point, 1.5,0.3,-0.15,181,1,22.5
-    pub post: Option<String>,
+    pub post: Option<PoseText>,
 }
 
 impl CaptureParams {
@@ -119,12 +119,12 @@ impl CaptureParams {
     }
 
     /// The synthetic source's board must be one it can render, with one orientation, and its
-    /// look, delivery and post ones it can have.
+    /// look and delivery ones it can have.
     pub(super) fn check(&self) -> Result<(), (&'static str, String)> {
         if self.source != FrameSource::Synthetic {
             return Ok(());
         }
-        check_board(&self.board, self.square, false)?;
+        check_board(self.board, self.square, false)?;
         let look = self.look()?;
         check_shutter(look.exposure_ms, look.readout_ms, self.fps).map_err(|(name, e)| {
             // A preset's shutter that does not fit this frame rate is the look's fault.
@@ -138,14 +138,14 @@ impl CaptureParams {
         crate::synthetic::sensor::check(&look)?;
         self.delivery().check()?;
         Hover { rocking_deg: self.rocking_deg }.check().map_err(|e| ("rocking_deg", e))?;
-        self.post.as_deref().map_or(Ok(()), |s| parse_pose(s).map(|_| ()).map_err(|e| ("post", e)))
+        Ok(())
     }
 
     /// The synthetic sequence these parameters describe, imaged through `camera`.
     pub(super) fn synthetic(&self, camera: Camera) -> Result<Settings, String> {
         Ok(Settings {
             camera,
-            board: Board::parse(&self.board, self.square, false)?,
+            board: Board::new(self.board, self.square, false)?,
             trajectory: self.trajectory.get(),
             fps: self.fps,
             seconds: self.seconds,
@@ -157,7 +157,7 @@ impl CaptureParams {
             supersample: self.supersample,
             vibration_deg: self.vibration_deg,
             hover: Hover { rocking_deg: self.rocking_deg },
-            post: self.post.as_deref().map(parse_pose).transpose().map_err(|e| format!("post {e}"))?,
+            post: self.post.as_ref().map(|p| p.pose),
             look: self.look().map_err(|(_, e)| e)?,
         })
     }

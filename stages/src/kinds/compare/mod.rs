@@ -83,7 +83,7 @@ impl StageKind for Compare {
     }
 
     fn build(ctx: &BuildContext, p: CompareParams) -> Result<StageImpl, String> {
-        let s = p.settings()?;
+        let s = p.settings();
         let csv = ctx.open_output(&format!("{}.csv", p.name), Layout::Lines { header: Some(CSV_HEADER) })?;
         let json_path = csv.1.with_extension("json");
         let background = if p.reestimate_in.get() == ReestimateIn::Background {

@@ -5,7 +5,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
-use crate::flight::frames::parse_pose;
+use crate::flight::frames::PoseText;
 use crate::flight::live::Settings;
 use crate::flight::track::{Hold, HOLDS};
 
@@ -15,7 +15,7 @@ use crate::flight::track::{Hold, HOLDS};
 #[serde(deny_unknown_fields)]
 pub struct CompareParams {
     /// the board's pose in the drone's body frame (FRD): X,Y,Z,ROLL,PITCH,YAW in m and deg
-    pub board_mount: String,
+    pub board_mount: PoseText,
     /// the drone's pose at a camera time: interpolation, or zero-order hold (the seed's; the band then holds what the hold misses)
     #[serde(default)]
     pub hold: OneOf<Hold>,
@@ -94,7 +94,7 @@ impl Choices for ReestimateIn {
 }
 
 impl CompareParams {
-    /// The name must stay inside the output folder, and the board's mount must parse.
+    /// The name must stay inside the output folder.
     pub(super) fn check(&self) -> Result<(), (&'static str, String)> {
         let p = self;
         let inside = std::path::Path::new(&p.name).components().all(|c| matches!(c, std::path::Component::Normal(_)));
@@ -104,14 +104,14 @@ impl CompareParams {
                 format!("`{}`: expected a name, or a path inside the --out folder (no `..`, not absolute)", p.name),
             ));
         }
-        parse_pose(&p.board_mount).map(|_| ()).map_err(|e| ("board_mount", e))
+        Ok(())
     }
 
     /// What the comparison runs with.
-    pub(super) fn settings(&self) -> Result<Settings, String> {
+    pub(super) fn settings(&self) -> Settings {
         let p = self;
-        Ok(Settings {
-            mount: parse_pose(&p.board_mount)?,
+        Settings {
+            mount: p.board_mount.pose,
             hold: p.hold.get(),
             boot_clock: p.quad_clock.get() == QuadClock::Boot,
             shared_clock: p.clock.get() == OffsetClock::Shared,
@@ -122,6 +122,6 @@ impl CompareParams {
             settle_s: p.settle_s.max(p.warmup_s),
             reestimate_s: p.reestimate_s.max(0.5),
             in_range_only: p.in_range_only,
-        })
+        }
     }
 }

@@ -8,6 +8,7 @@
 //! recording) and the drone's merged pose estimate (`quad`).
 
 mod params;
+mod source;
 
 use posewatch_engine::error::StageError;
 use posewatch_engine::os::clock::{monotonic_ns, wall_us};
@@ -23,10 +24,10 @@ use crate::synthetic::sim_feed::{last_truth_time, SimFeed, SIM_TRUTH_HEADER};
 use crate::telemetry::beacon::Beacon;
 use crate::telemetry::feeds::{Live, Next, Onboard, PacketFeed, Replay};
 use crate::telemetry::intake::Intake;
-use crate::telemetry::links::{Address, Link, Wake};
+use crate::telemetry::links::{Link, Wake};
 use crate::telemetry::signing::{read_key, Policy, Signing};
 use crate::telemetry::vehicle::VehicleFilter;
-pub use params::TelemetryParams;
+pub use params::{PacketSource, TelemetryParams};
 
 /// Every valid packet as it came, for recording.
 pub const PACKETS: Out<MavPacket> = Out::new(0, "packets");
@@ -61,8 +62,8 @@ impl StageKind for Telemetry {
             return Err(format!("duration_s {duration_s}: expected zero or more seconds"));
         }
         let end_s = (duration_s > 0.0).then_some(duration_s);
-        let feed: Box<dyn PacketFeed> = match p.source.as_str() {
-            "sim" => {
+        let feed: Box<dyn PacketFeed> = match &p.source {
+            PacketSource::Sim => {
                 let error = p.sim_error().map_err(|(name, e)| format!("{name}: {e}"))?;
                 let truth = ctx.open_output("sim_truth.csv", Layout::Lines { header: Some(SIM_TRUTH_HEADER) })?;
                 let truth_until = if ctx.attempt > 0 { last_truth_time(&truth.1)? } else { f64::NEG_INFINITY };
@@ -70,30 +71,26 @@ impl StageKind for Telemetry {
                 // A sim's duration is simulated time (it may run faster than real time).
                 Box::new(SimFeed::new(sim, truth, truth_until, end_s))
             }
-            s => open(s, p.heartbeat.then(|| Beacon::new(p.request_streams.then_some(p.stream_hz))))?,
+            PacketSource::Bin(path) => Box::new(Onboard::open(path, true)?),
+            PacketSource::Ulog(path) => Box::new(Onboard::open(path, false)?),
+            PacketSource::Tlog(path) => Box::new(Replay::open(path)?),
+            PacketSource::Link(address) => {
+                let beacon = p.heartbeat.then(|| Beacon::new(p.request_streams.then_some(p.stream_hz)));
+                Box::new(Live::new(Link::open(address.clone())?, beacon))
+            }
         };
-        let signing = match (Policy::parse(&p.signing)?, &p.signing_key) {
+        let signing = match (p.signing.get(), &p.signing_key) {
             (Policy::Off, _) | (_, None) => Signing::off(),
             (policy, Some(key)) => Signing::new(policy, read_key(key.as_path())?),
         };
         let mut t = Telemetry::on(feed, p.pacing.get() == super::params::Pacing::Realtime);
         t.intake = Intake::new(VehicleFilter::new(p.sysid, p.compid), signing);
         t.resume(ctx.resume);
-        if p.source != "sim" {
+        if p.source != PacketSource::Sim {
             t.end_ns = end_s.map(|d| monotonic_ns() + (d * 1e9) as u64);
         }
         Ok(StageImpl::Source(Box::new(t)))
     }
-}
-
-/// The log or link `source` names; a live link says `beacon` on it.
-fn open(source: &str, beacon: Option<Beacon>) -> Result<Box<dyn PacketFeed>, String> {
-    Ok(match source.split_once(':').unwrap_or((source, "")) {
-        ("bin", path) => Box::new(Onboard::open(path, true)?),
-        ("ulog", path) => Box::new(Onboard::open(path, false)?),
-        ("tlog", path) => Box::new(Replay::open(path)?),
-        _ => Box::new(Live::new(Link::open(Address::parse(source)?)?, beacon)),
-    })
 }
 
 impl Telemetry {

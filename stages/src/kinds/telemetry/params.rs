@@ -1,13 +1,13 @@
 //! The parameters of `telemetry`, and their checks.
 
-use posewatch_engine::stage::params::{FilePath, OneOf};
+use posewatch_engine::stage::params::{Choices, FilePath, OneOf};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
+pub use super::source::PacketSource;
 use crate::kinds::params::Pacing;
 use crate::synthetic::quad_sim::{DroneError, Hover};
-use crate::telemetry::links::Address;
 use crate::telemetry::signing::Policy;
 
 /// The parameters of `telemetry`.
@@ -16,7 +16,7 @@ use crate::telemetry::signing::Policy;
 #[serde(deny_unknown_fields)]
 pub struct TelemetryParams {
     /// serial:PATH:BAUD, udp:HOST:PORT (listen), tcp:HOST:PORT (connect), tlog:PATH, bin:PATH (DataFlash), ulog:PATH (PX4) or sim
-    pub source: String,
+    pub source: PacketSource,
     /// end after this many seconds (0: at the end of a tlog, or never for a live link)
     #[serde(default)]
     pub duration_s: f64,
@@ -69,8 +69,8 @@ pub struct TelemetryParams {
     #[serde_inline_default(50)]
     pub stream_hz: u16,
     /// MAVLink 2 signing: `required` takes only packets signed with signing_key (a good signature, newer than the last from its sender), `accepted` also takes unsigned ones but drops a bad signature, `off` checks nothing; what is dropped is counted by kind and reaches neither the pose nor the recording
-    #[serde_inline_default("off".into())]
-    pub signing: String,
+    #[serde(default)]
+    pub signing: OneOf<Policy>,
     /// the signing key: a file of 64 hex digits (32 bytes)
     #[serde(default)]
     pub signing_key: Option<FilePath>,
@@ -80,14 +80,12 @@ impl TelemetryParams {
     /// The source must be one there is, and signing, the beacon and the sim ones it can have.
     pub(super) fn check(&self) -> Result<(), (&'static str, String)> {
         let p = self;
-        let s = p.source.as_str();
-        let policy = Policy::parse(&p.signing).map_err(|e| ("signing", e))?;
-        if policy != Policy::Off && p.signing_key.is_none() {
+        if p.signing.get() != Policy::Off && p.signing_key.is_none() {
             return Err((
                 "signing_key",
                 format!(
                     "none given, with signing = \"{}\": give the file holding the vehicle's key (64 hex digits)",
-                    p.signing
+                    p.signing.get().word()
                 ),
             ));
         }
@@ -97,15 +95,11 @@ impl TelemetryParams {
         if !(1..=400).contains(&p.stream_hz) {
             return Err(("stream_hz", format!("{}: expected 1 to 400 Hz", p.stream_hz)));
         }
-        if s == "sim" {
+        if p.source == PacketSource::Sim {
             Hover { rocking_deg: p.sim_rocking_deg }.check().map_err(|e| ("sim_rocking_deg", e))?;
-            return p.sim_error().map(|_| ());
+            p.sim_error()?;
         }
-        if ["tlog:", "bin:", "ulog:"].iter().any(|p| s.starts_with(p)) {
-            Ok(())
-        } else {
-            Address::parse(s).map(|_| ()).map_err(|e| ("source", e))
-        }
+        Ok(())
     }
 
     /// The sim's error model from the stage's parameters, or the parameter at fault.
