@@ -279,6 +279,33 @@ fn a_killed_stage_without_restart_stops_the_graph() {
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
+/// A stage whose configuration is at fault (a camera file of another image size than the
+/// frames) is not restarted, though its policy allows it: every life would fail on its
+/// first frame. Its exit status says the kind, and the graph stops at once, saying why.
+#[test]
+fn a_stage_configured_wrong_is_not_restarted() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = synthetic_graph(dir.path(), 20.0, "realtime", "on-failure");
+    let graph = std::fs::read_to_string(&g).unwrap();
+    let (head, pose) = graph.split_once("[stages.pose]").unwrap();
+    let other = repo("configs/camera_1280x720.yml");
+    let pose =
+        pose.replacen(&repo("configs/camera_640x480.yml").display().to_string(), &other.display().to_string(), 1);
+    std::fs::write(&g, format!("{head}[stages.pose]{pose}")).unwrap();
+    let mut child = spawn_run(&g, &dir.path().join("o"), &["--grace", "2"]);
+    let pid = child.id();
+    let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the graph stops");
+    let err = text(&child.wait_with_output().unwrap().stderr);
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(err.contains("is calibrated at 1280×720"), "{err}");
+    assert!(
+        err.contains("stage `pose` exited with status 78 (its configuration is at fault); the graph stops, since a restart would fail the same way"),
+        "{err}"
+    );
+    assert!(!err.contains("restart 1/"), "{err}");
+    assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+}
+
 #[test]
 fn ctrl_c_stops_every_stage_and_keeps_what_was_recorded() {
     let dir = tempfile::tempdir().unwrap();

@@ -118,5 +118,9 @@ fn main() -> ExitCode {
             eprintln!("posewatch: {m}");
             ExitCode::from(3)
         }
+        Err(Failure::Stage(e)) => {
+            eprintln!("posewatch: {e}");
+            ExitCode::from(e.kind.exit_code())
+        }
     }
 }

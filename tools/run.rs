@@ -271,7 +271,7 @@ pub fn stage_main(args: StageCmd) -> Result<(), Failure> {
         attempt: args.attempt,
         host: args.host,
     };
-    stage_process(&graph, &sa).map_err(Failure::Run)
+    stage_process(&graph, &sa).map_err(Failure::Stage)
 }
 
 /// A counter summed over the stages of one kind (reports are matched by name: a stage that

@@ -223,8 +223,8 @@ impl Bench {
     fn new(prefix: &str, name: &str) -> Result<Bench, String> {
         let root =
             posewatch_engine::transport::state::iceoryx_root(&posewatch_engine::transport::state::state_dir_of(prefix));
-        let config = ipc::config(prefix, &root).map_err(|e| e.0)?;
-        Ok(Bench { node: ipc::node(&config, name).map_err(|e| e.0)? })
+        let config = ipc::config(prefix, &root).map_err(String::from)?;
+        Ok(Bench { node: ipc::node(&config, name).map_err(String::from)? })
     }
 
     fn channel(

@@ -140,8 +140,8 @@ impl Egress {
         if !decl.inputs.iter().any(on_lane) {
             return Ok(None);
         }
-        let node = ipc::node(config, &lane.thread("egress")).map_err(|e| e.0)?;
-        let rung = std::sync::Arc::new(EventFd::new().map_err(|e| e.0)?);
+        let node = ipc::node(config, &lane.thread("egress")).map_err(String::from)?;
+        let rung = std::sync::Arc::new(EventFd::new().map_err(String::from)?);
         let (tx, questions): (Sender<Question>, Receiver<Question>) = crossbeam_channel::bounded(MAX_QUESTIONS);
         let mut ports = Vec::new();
         for (k, input) in decl.inputs.iter().enumerate().filter(|(_, input)| on_lane(input)) {
@@ -156,7 +156,7 @@ impl Egress {
             ports.push(Port {
                 name,
                 input: InPort::new(InLink::Ipc(
-                    ipc::In::open(&node, &spec, reader, input.queue.depth).map_err(|e| e.0)?,
+                    ipc::In::open(&node, &spec, reader, input.queue.depth).map_err(String::from)?,
                 )),
                 policy: input.queue.policy,
                 hosts: hosts.into_iter().map(|h| (h, 1)).collect(),
@@ -177,10 +177,10 @@ impl Egress {
                 _queryable: queryable,
             });
         }
-        let bell = Bell::Ipc(ipc::Bell::open(&node, &bell_name(&decl.name)).map_err(|e| e.0)?);
-        let waiter = Waiter::new().map_err(|e| e.0)?;
-        waiter.watch(bell.fd()).map_err(|e| e.0)?;
-        waiter.watch(rung.fd()).map_err(|e| e.0)?;
+        let bell = Bell::Ipc(ipc::Bell::open(&node, &bell_name(&decl.name)).map_err(String::from)?);
+        let waiter = Waiter::new().map_err(String::from)?;
+        waiter.watch(bell.fd()).map_err(String::from)?;
+        waiter.watch(rung.fd()).map_err(String::from)?;
         Ok(Some(Egress {
             ports,
             bell,
@@ -200,10 +200,10 @@ impl Egress {
     pub fn run(mut self, grace: Duration) -> Result<(), String> {
         let mut all_ended_at: Option<Instant> = None;
         loop {
-            self.bell.drain().map_err(|e| e.0)?;
+            self.bell.drain().map_err(String::from)?;
             self.rung.drain();
             for k in 0..self.ports.len() {
-                self.take(k).map_err(|e| format!("link: `{}`: {}", self.ports[k].name, e.0))?;
+                self.take(k).map_err(|e| format!("link: `{}`: {}", self.ports[k].name, e.message))?;
             }
             while let Ok((k, query)) = self.questions.try_recv() {
                 self.asked(k, query);
@@ -237,7 +237,7 @@ impl Egress {
                     break;
                 }
             }
-            self.waiter.wait(Some(monotonic_ns() + 100_000_000), None).map_err(|e| e.0)?;
+            self.waiter.wait(Some(monotonic_ns() + 100_000_000), None).map_err(String::from)?;
         }
         // Questions still held are answered by dropping them: the asker hears the end.
         self.ports.iter_mut().for_each(|p| p.asked.clear());
@@ -264,7 +264,7 @@ impl Egress {
             p.last_ns = Some(header.t_capture_ns);
             let mut data = p.buffer();
             match p.codec.as_mut() {
-                Some(codec) => codec.encode(msg.payload(), &mut data).map_err(StageError)?,
+                Some(codec) => codec.encode(msg.payload(), &mut data).map_err(StageError::from)?,
                 None => data.extend_from_slice(msg.payload()),
             }
             p.messages += 1;

@@ -150,7 +150,7 @@ impl Ingress {
         if wanted.is_empty() {
             return Ok(None);
         }
-        let node = ipc::node(config, &lane.thread("ingress")).map_err(|e| e.0)?;
+        let node = ipc::node(config, &lane.thread("ingress")).map_err(String::from)?;
         let (tx, events) = crossbeam_channel::unbounded();
         let mut ports = Vec::new();
         for w in wanted {
@@ -383,13 +383,13 @@ impl Ingress {
             )));
         }
         let out = p.out.as_mut().expect("opened");
-        let mut loan = out.loan(len).map_err(|e| Fault::Here(e.0))?;
+        let mut loan = out.loan(len).map_err(|e| Fault::Here(e.message))?;
         match (p.fixed, p.codec.as_mut()) {
             // The loan goes back unsent: nothing half-decoded is published.
             (None, Some(c)) => c.decode(r.data, loan.payload_mut()).map_err(Fault::Peer)?,
             _ => loan.payload_mut().copy_from_slice(r.data),
         }
-        out.send(loan, header).map_err(|e| Fault::Here(e.0))?;
+        out.send(loan, header).map_err(|e| Fault::Here(e.message))?;
         p.last_seq = header.port_seq;
         p.messages += 1;
         p.bytes += r.data.len() as u64;
@@ -464,8 +464,9 @@ impl Ingress {
 
 impl Port {
     fn open(&mut self, node: &iceoryx2::node::Node<ipc::Svc>, capacity: usize) -> Result<(), String> {
-        self.out =
-            Some(ipc::Out::open(node, &self.specs, capacity).map_err(|e| format!("link: `{}`: {}", self.name, e.0))?);
+        self.out = Some(
+            ipc::Out::open(node, &self.specs, capacity).map_err(|e| format!("link: `{}`: {}", self.name, e.message))?,
+        );
         self.capacity = capacity;
         Ok(())
     }
@@ -475,8 +476,8 @@ impl Port {
             self.open(node, self.fixed.unwrap_or(0))?;
         }
         let out = self.out.as_mut().expect("opened");
-        let loan = out.loan(0).map_err(|e| e.0)?;
-        out.send(loan, header).map_err(|e| e.0)?;
+        let loan = out.loan(0).map_err(String::from)?;
+        out.send(loan, header).map_err(String::from)?;
         self.ended = true;
         Ok(())
     }

@@ -36,12 +36,13 @@ impl HealthBoard {
         for k in 0..MAX_LINKS as u32 {
             builder = builder.add::<LinkHealth>(LINK_KEY + k, bytemuck::Zeroable::zeroed());
         }
-        let service = builder.create().map_err(|e| StageError(format!("cannot create `{HEALTH_SERVICE}`: {e:?}")))?;
+        let service =
+            builder.create().map_err(|e| StageError::from(format!("cannot create `{HEALTH_SERVICE}`: {e:?}")))?;
         let writer = service
             .writer_builder()
             .create()
-            .map_err(|e| StageError(format!("cannot write `{HEALTH_SERVICE}`: {e:?}")))?;
-        let fail = |k: u32, e: &dyn std::fmt::Debug| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
+            .map_err(|e| StageError::from(format!("cannot write `{HEALTH_SERVICE}`: {e:?}")))?;
+        let fail = |k: u32, e: &dyn std::fmt::Debug| StageError::from(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
         let entries = (0..stages as u32)
             .map(|k| writer.entry::<StageHealth>(&k).map_err(|e| fail(k, &e)))
             .collect::<Result<_, _>>()?;
@@ -87,12 +88,12 @@ impl HealthView {
             .service_builder(&service_name(HEALTH_SERVICE)?)
             .blackboard_opener::<u32>()
             .open()
-            .map_err(|e| StageError(format!("cannot open `{HEALTH_SERVICE}`: {e:?}")))?;
+            .map_err(|e| StageError::from(format!("cannot open `{HEALTH_SERVICE}`: {e:?}")))?;
         let reader = service
             .reader_builder()
             .create()
-            .map_err(|e| StageError(format!("cannot read `{HEALTH_SERVICE}`: {e:?}")))?;
-        let fail = |k: u32, e: &dyn std::fmt::Debug| StageError(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
+            .map_err(|e| StageError::from(format!("cannot read `{HEALTH_SERVICE}`: {e:?}")))?;
+        let fail = |k: u32, e: &dyn std::fmt::Debug| StageError::from(format!("`{HEALTH_SERVICE}` entry {k}: {e:?}"));
         let entries = (0..stages as u32)
             .map(|k| reader.entry::<StageHealth>(&k).map_err(|e| fail(k, &e)))
             .collect::<Result<_, _>>()?;

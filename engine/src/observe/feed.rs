@@ -40,7 +40,7 @@ impl HealthFeed {
         let n = self.names.len();
         let from = match &self.source {
             Source::Ipc { prefix, root } => {
-                From::Ipc(crate::observe::board::HealthView::open(prefix, root, who, n).map_err(|e| e.0)?)
+                From::Ipc(crate::observe::board::HealthView::open(prefix, root, who, n).map_err(String::from)?)
             }
             Source::Threads(t) => From::Threads(t.clone()),
         };

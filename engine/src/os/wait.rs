@@ -33,7 +33,7 @@ const TIMER: u64 = u64::MAX;
 const STOP: u64 = u64::MAX - 1;
 
 fn os_error(what: &str) -> StageError {
-    StageError(format!("{what}: {}", std::io::Error::last_os_error()))
+    StageError::from(format!("{what}: {}", std::io::Error::last_os_error()))
 }
 
 impl Waiter {
@@ -74,7 +74,7 @@ impl Waiter {
         if unsafe { libc::epoll_ctl(self.epoll.as_raw_fd(), libc::EPOLL_CTL_ADD, fd, &mut ev) } != 0 {
             let e = std::io::Error::last_os_error();
             if e.raw_os_error() != Some(libc::EEXIST) {
-                return Err(StageError(format!("cannot watch descriptor {fd}: {e}")));
+                return Err(StageError::from(format!("cannot watch descriptor {fd}: {e}")));
             }
         }
         Ok(())

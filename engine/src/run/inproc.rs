@@ -61,7 +61,7 @@ fn run_stages(graph: &Graph, opts: &RunOptions, progress: Progress) -> Result<Ru
     let bells: Vec<chan::Bell> = (0..graph.stages.len())
         .map(|_| crate::os::wait::EventFd::new().map(std::sync::Arc::new))
         .collect::<Result<_, _>>()
-        .map_err(|e| e.0)?;
+        .map_err(String::from)?;
     let (mut inputs, outputs) = wire(graph, &imps, &bells);
     let (status_tx, status_rx) = unbounded();
     // The first stage to fail is the run's failure; those after it are mostly its echo.

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::error::StageError;
+use crate::error::{ErrorKind, StageError};
 use crate::graph::channels::{capacity_of, channel_specs, input_spec};
 use crate::graph::{Graph, RestartMode};
 use crate::link::host::HostLink;
@@ -157,7 +157,7 @@ fn watch_child(child: &Child, waiter: &Waiter) -> Result<std::os::fd::OwnedFd, S
     }
     // SAFETY: a new descriptor, ours alone.
     let fd = unsafe { std::os::fd::OwnedFd::from_raw_fd(fd as i32) };
-    waiter.watch(fd.as_raw_fd()).map_err(|e| e.0)?;
+    waiter.watch(fd.as_raw_fd()).map_err(String::from)?;
     Ok(fd)
 }
 
@@ -308,20 +308,20 @@ impl<'g> Supervisor<'g> {
     fn open(graph: &'g Graph, opts: &'g RunOptions, prefix: &'g str, state_dir: &'g Path) -> Result<Self, String> {
         let started = Instant::now();
         let n = graph.stages.len();
-        let config = ipc::config(prefix, &iceoryx_root(state_dir)).map_err(|e| e.0)?;
-        let node = ipc::node(&config, "supervisor").map_err(|e| e.0)?;
-        let status = status_channel(&node, n).map_err(|e| e.0)?;
+        let config = ipc::config(prefix, &iceoryx_root(state_dir)).map_err(String::from)?;
+        let node = ipc::node(&config, "supervisor").map_err(String::from)?;
+        let status = status_channel(&node, n).map_err(String::from)?;
         let statuses = status.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
-        let gone = ipc::GoneBoard::create(&node, n).map_err(|e| e.0)?;
-        let health = HealthBoard::create(&node, n).map_err(|e| e.0)?;
+        let gone = ipc::GoneBoard::create(&node, n).map_err(String::from)?;
+        let health = HealthBoard::create(&node, n).map_err(String::from)?;
         let bells = graph
             .stages
             .iter()
             .map(|s| ipc::Ringer::open(&node, &bell_name(&s.name)))
             .collect::<Result<_, _>>()
-            .map_err(|e| e.0)?;
-        let waiter = Waiter::new().map_err(|e| e.0)?;
-        waiter.watch_stop().map_err(|e| e.0)?;
+            .map_err(String::from)?;
+        let waiter = Waiter::new().map_err(String::from)?;
+        waiter.watch_stop().map_err(String::from)?;
         let stand_ins = graph
             .part_of
             .map(|h| crate::graph::plan::ingress(graph, h).iter().map(|w| w.stage).collect())
@@ -480,8 +480,9 @@ impl<'g> Supervisor<'g> {
         }
     }
 
-    /// Stage `i` exited in failure: restarted if its policy allows and no stop is under way;
-    /// otherwise gone for good, and the rest of the graph stopped.
+    /// Stage `i` exited in failure: restarted if its policy allows, no stop is under way and
+    /// its configuration is not at fault (a restart would fail the same way); otherwise
+    /// gone for good, and the rest of the graph stopped.
     fn failed(&mut self, i: usize, status: ExitStatus) {
         let graph = self.graph;
         let (name, policy) = (&graph.stages[i].name, graph.stages[i].restart);
@@ -489,7 +490,9 @@ impl<'g> Supervisor<'g> {
         let how = describe_exit(status);
         let stopping = self.stop.deadline.is_some();
         let restarts = self.running[i].as_ref().map_or(0, |r| r.restarts);
-        if !stopping && policy.mode == RestartMode::OnFailure && restarts < policy.max_restarts {
+        let configured_wrong = status.code().and_then(ErrorKind::of_exit_code) == Some(ErrorKind::Config);
+        let may_restart = policy.mode == RestartMode::OnFailure && restarts < policy.max_restarts;
+        if !stopping && may_restart && !configured_wrong {
             eprintln!(
                 "posewatch: stage `{name}` {how}; cleaned {cleaned} dead node(s); restart {}/{}",
                 restarts + 1,
@@ -500,7 +503,9 @@ impl<'g> Supervisor<'g> {
                 Err(e) => self.failure = Some(format!("stage `{name}` {how} and could not be restarted: {e}")),
             }
         } else if !stopping {
-            let why = if policy.mode == RestartMode::Never {
+            let why = if configured_wrong && may_restart {
+                "a restart would fail the same way".to_string()
+            } else if policy.mode == RestartMode::Never {
                 "its restart policy is never".to_string()
             } else {
                 format!("it was restarted {restarts} times already")
@@ -552,7 +557,7 @@ impl<'g> Supervisor<'g> {
         let grace_left =
             self.stop.deadline.filter(|_| !self.stop.killed).map(|d| d.saturating_duration_since(Instant::now()));
         let nap = grace_left.map_or(LOOK_PERIOD, |g| g.min(LOOK_PERIOD));
-        self.waiter.wait(Some(monotonic_ns() + nap.as_nanos() as u64), None).map_err(|e| e.0)?;
+        self.waiter.wait(Some(monotonic_ns() + nap.as_nanos() as u64), None).map_err(String::from)?;
         Ok(())
     }
 
@@ -655,7 +660,10 @@ fn take_statuses(
 fn describe_exit(status: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     match (status.code(), status.signal()) {
-        (Some(code), _) => format!("exited with status {code}"),
+        (Some(code), _) => match ErrorKind::of_exit_code(code).filter(|k| *k != ErrorKind::Internal) {
+            Some(kind) => format!("exited with status {code} ({})", kind.words()),
+            None => format!("exited with status {code}"),
+        },
         (None, Some(sig)) => format!("was killed by signal {sig}"),
         _ => "ended".to_string(),
     }
@@ -784,7 +792,7 @@ fn status_channel(
     StageError,
 > {
     node.service_builder(
-        &iceoryx2::prelude::ServiceName::new(STATUS_SERVICE).map_err(|e| StageError(format!("{e:?}")))?,
+        &iceoryx2::prelude::ServiceName::new(STATUS_SERVICE).map_err(|e| StageError::from(format!("{e:?}")))?,
     )
     .publish_subscribe::<StageStatus>()
     .enable_safe_overflow(true)
@@ -794,20 +802,21 @@ fn status_channel(
     // iceoryx2's default of 20 would refuse a graph of 20 stages.
     .max_nodes(3 * stages.max(1) + 2)
     .open_or_create()
-    .map_err(|e| StageError(format!("cannot open status channel: {e:?}")))
+    .map_err(|e| StageError::from(format!("cannot open status channel: {e:?}")))
 }
 
 /// The body of `posewatch stage NAME ...`: one stage in this process, wired by iceoryx2.
-pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), String> {
+/// It fails with the fault's kind, which its exit status carries to the supervisor.
+pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), StageError> {
     crate::os::signals::install();
     crate::os::durable::set_interval(graph.sync_s);
     let index = graph
         .stage_index(&args.stage)
         .ok_or_else(|| format!("no stage `{}` in {}", args.stage, graph.file.display()))?;
     let decl = &graph.stages[index];
-    let config = ipc::config(&args.prefix, &iceoryx_root(&args.state_dir)).map_err(|e| e.0)?;
-    let node = ipc::node(&config, &args.stage).map_err(|e| e.0)?;
-    let fail = |e: StageError| format!("stage `{}`: {}", args.stage, e.0);
+    let config = ipc::config(&args.prefix, &iceoryx_root(&args.state_dir)).map_err(String::from)?;
+    let node = ipc::node(&config, &args.stage).map_err(String::from)?;
+    let fail = |e: StageError| e.within(format_args!("stage `{}`", args.stage));
 
     let mut inputs = Vec::new();
     for (k, input) in decl.inputs.iter().enumerate() {

@@ -123,7 +123,7 @@ impl Input<'_> {
 
     /// A message on another input than the one the stage reads.
     fn elsewhere(&self, name: &str) -> StageError {
-        StageError(format!("a message on input {} where only `{name}` was expected", self.port))
+        StageError::input(format!("a message on input {} where only `{name}` was expected", self.port))
     }
 
     fn view<M: Message>(&self, name: &str) -> Result<&M, StageError> {
@@ -131,7 +131,7 @@ impl Input<'_> {
     }
 
     fn mismatch<M: Message>(&self, name: &str) -> StageError {
-        StageError(format!(
+        StageError::input(format!(
             "input `{name}`: payload of {} bytes is not a {} message ({} bytes): producer and consumer are different versions",
             self.payload.len(),
             M::NAME,
@@ -191,7 +191,7 @@ impl<'a> Outputs<'a> {
     }
 
     fn loan_from(&mut self, port: usize, len: usize, header: Header, t_in_ns: u64) -> Result<Loan<'_>, StageError> {
-        let out = self.ports.get_mut(port).ok_or_else(|| StageError(format!("no output port {port}")))?;
+        let out = self.ports.get_mut(port).ok_or_else(|| StageError::from(format!("no output port {port}")))?;
         let raw = out.loan(len)?;
         let counted = &mut self.port_sent[port.min(crate::observe::status::STATUS_PORTS - 1)];
         Ok(Loan {

@@ -148,7 +148,7 @@ impl Out {
 
     pub fn loan(&mut self, len: usize) -> Result<Loan, StageError> {
         if len > self.capacity {
-            return Err(StageError(format!(
+            return Err(StageError::from(format!(
                 "cannot loan {len} bytes: this port was opened for at most {}",
                 self.capacity
             )));
@@ -175,7 +175,7 @@ impl Out {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 self.freed.done();
-                return Err(StageError(format!(
+                return Err(StageError::from(format!(
                     "no free buffer for {:?}: consumers hold every one",
                     BACKPRESSURE_DEADLINE
                 )));

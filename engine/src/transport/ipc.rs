@@ -42,11 +42,11 @@ const CONNECT_DEADLINE: Duration = Duration::from_secs(10);
 pub fn config(prefix: &str, root: &std::path::Path) -> Result<Config, StageError> {
     let mut config = Config::default();
     config.global.prefix = FileName::new(prefix.as_bytes())
-        .map_err(|e| StageError(format!("iceoryx2 prefix `{prefix}` is not a valid file name: {e:?}")))?;
+        .map_err(|e| StageError::from(format!("iceoryx2 prefix `{prefix}` is not a valid file name: {e:?}")))?;
     // iceoryx2 joins names onto the root as they are, so it ends in a separator.
     let root_text = format!("{}/", root.display());
     let root_path = iceoryx2::prelude::Path::new(root_text.as_bytes())
-        .map_err(|e| StageError(format!("iceoryx2 root `{root_text}` is not a valid path: {e:?}")))?;
+        .map_err(|e| StageError::from(format!("iceoryx2 root `{root_text}` is not a valid path: {e:?}")))?;
     config.global.set_root_path(&root_path);
     install_global(&config, root)?;
     Ok(config)
@@ -56,25 +56,25 @@ pub fn config(prefix: &str, root: &std::path::Path) -> Result<Config, StageError
 /// that: a file. A second call in the same process keeps the first (one run per process).
 fn install_global(config: &Config, root: &std::path::Path) -> Result<(), StageError> {
     let file = root.with_extension("toml");
-    let text =
-        toml::to_string(config).map_err(|e| StageError(format!("cannot write the iceoryx2 configuration: {e}")))?;
-    std::fs::write(&file, text).map_err(|e| StageError(format!("{}: {e}", file.display())))?;
+    let text = toml::to_string(config)
+        .map_err(|e| StageError::from(format!("cannot write the iceoryx2 configuration: {e}")))?;
+    std::fs::write(&file, text).map_err(|e| StageError::from(format!("{}: {e}", file.display())))?;
     let path = iceoryx2::prelude::FilePath::new(file.to_string_lossy().as_bytes())
-        .map_err(|e| StageError(format!("iceoryx2 config path `{}`: {e:?}", file.display())))?;
+        .map_err(|e| StageError::from(format!("iceoryx2 config path `{}`: {e:?}", file.display())))?;
     iceoryx2::prelude::Config::setup_global_config_from_file(&path)
-        .map_err(|e| StageError(format!("iceoryx2 refused its configuration {}: {e:?}", file.display())))?;
+        .map_err(|e| StageError::from(format!("iceoryx2 refused its configuration {}: {e:?}", file.display())))?;
     Ok(())
 }
 
 pub fn node(config: &Config, name: &str) -> Result<Node<Svc>, StageError> {
-    let node_name = NodeName::new(name).map_err(|e| StageError(format!("node name `{name}`: {e:?}")))?;
+    let node_name = NodeName::new(name).map_err(|e| StageError::from(format!("node name `{name}`: {e:?}")))?;
     NodeBuilder::new()
         .config(config)
         .name(&node_name)
         // posewatch handles SIGINT/SIGTERM itself (crate::os::signals), as a graceful stop.
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|e| StageError(format!("cannot create iceoryx2 node `{name}`: {e:?}")))
+        .map_err(|e| StageError::from(format!("cannot create iceoryx2 node `{name}`: {e:?}")))
 }
 
 /// The settings of one channel: an output port and those of its consumers that share one
@@ -110,7 +110,7 @@ impl ChannelSpec {
 }
 
 pub fn service_name(name: &str) -> Result<ServiceName, StageError> {
-    ServiceName::new(name).map_err(|e| StageError(format!("service name `{name}`: {e:?}")))
+    ServiceName::new(name).map_err(|e| StageError::from(format!("service name `{name}`: {e:?}")))
 }
 
 fn open_channel(
@@ -132,7 +132,7 @@ fn open_channel(
         // Every subscriber and the publisher in a node of its own, dead ones not yet cleaned up.
         .max_nodes(spec.max_subscribers + 2)
         .open_or_create()
-        .map_err(|e| StageError(format!("cannot open channel `{}`: {e:?}", spec.service)))
+        .map_err(|e| StageError::from(format!("cannot open channel `{}`: {e:?}", spec.service)))
 }
 
 type EventService = iceoryx2::service::port_factory::event::PortFactory<Svc>;
@@ -145,7 +145,7 @@ fn open_doorbell(node: &Node<Svc>, name: &str) -> Result<EventService, StageErro
         .max_listeners(4)
         .max_nodes(64 + 4)
         .open_or_create()
-        .map_err(|e| StageError(format!("cannot open doorbell `{name}`: {e:?}")))
+        .map_err(|e| StageError::from(format!("cannot open doorbell `{name}`: {e:?}")))
 }
 
 /// A channel's return bell (see [`Taken`]), with the same room for restarts as its channel.
@@ -159,7 +159,7 @@ fn open_return_bell(node: &Node<Svc>, spec: &ChannelSpec) -> Result<EventService
         .max_listeners(2)
         .max_nodes(spec.max_subscribers + 2)
         .open_or_create()
-        .map_err(|e| StageError(format!("cannot open return bell `{name}`: {e:?}")))
+        .map_err(|e| StageError::from(format!("cannot open return bell `{name}`: {e:?}")))
 }
 
 /// What a consumer tells its producer on the channel's return bell, each its own event id.
@@ -212,7 +212,7 @@ impl Taken {
         let listener = open_return_bell(node, spec)?
             .listener_builder()
             .create()
-            .map_err(|e| StageError(format!("cannot create listener on `{}/taken`: {e:?}", spec.service)))?;
+            .map_err(|e| StageError::from(format!("cannot create listener on `{}/taken`: {e:?}", spec.service)))?;
         Ok(Taken { listener, heard: vec![Cell::new(false); spec.bells.len()], opened: Cell::new(false) })
     }
 
@@ -283,7 +283,7 @@ impl Out {
             channels.push(channel);
         }
         if channels.is_empty() {
-            return Err(StageError("an output port needs a channel, even if nobody reads it".into()));
+            return Err(StageError::from("an output port needs a channel, even if nobody reads it"));
         }
         Ok(Out { channels })
     }
@@ -330,13 +330,13 @@ impl Channel {
                 }
             })
             .create()
-            .map_err(|e| StageError(format!("cannot create publisher on `{}`: {e:?}", spec.service)))?;
+            .map_err(|e| StageError::from(format!("cannot create publisher on `{}`: {e:?}", spec.service)))?;
         let mut bells = Vec::new();
         for name in &spec.bells {
             let notifier = open_doorbell(node, name)?
                 .notifier_builder()
                 .create()
-                .map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
+                .map_err(|e| StageError::from(format!("cannot create notifier on `{name}`: {e:?}")))?;
             bells.push(notifier);
         }
         Ok(Channel { publisher, bells, taken, service: spec.service.clone() })
@@ -360,7 +360,7 @@ impl Channel {
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Err(StageError(format!(
+                return Err(StageError::from(format!(
                     "`{}`: {} of its {consumers} consumers answered its hello within {CONNECT_DEADLINE:?}",
                     self.service,
                     self.taken.heard_from()
@@ -374,7 +374,7 @@ impl Channel {
     fn say_hello(&self) -> Result<(), StageError> {
         let mut hello = self.loan(0)?;
         *hello.user_header_mut() = Header::hello();
-        hello.send().map_err(|e| StageError(format!("cannot send on `{}`: {e:?}", self.service)))?;
+        hello.send().map_err(|e| StageError::from(format!("cannot send on `{}`: {e:?}", self.service)))?;
         for bell in &self.bells {
             let _ = bell.notify();
         }
@@ -385,7 +385,7 @@ impl Channel {
         let sample = self
             .publisher
             .loan_slice_uninit(len)
-            .map_err(|e| StageError(format!("cannot loan {len} bytes on `{}`: {e:?}", self.service)))?;
+            .map_err(|e| StageError::from(format!("cannot loan {len} bytes on `{}`: {e:?}", self.service)))?;
         // SAFETY: the payload is mapped shared memory, so every byte holds some value, and u8
         // accepts any value. The stage writes what it sends; skipping iceoryx2's zero-fill is
         // what keeps a frame from being written twice.
@@ -394,7 +394,7 @@ impl Channel {
 
     fn send(&self, mut loan: Loan, header: Header) -> Result<(), StageError> {
         *loan.user_header_mut() = header;
-        loan.send().map_err(|e| StageError(format!("cannot send on `{}`: {e:?}", self.service)))?;
+        loan.send().map_err(|e| StageError::from(format!("cannot send on `{}`: {e:?}", self.service)))?;
         for bell in &self.bells {
             // A consumer that is gone (restarting) is no reason to stop the producer.
             let _ = bell.notify();
@@ -420,11 +420,11 @@ impl In {
             .subscriber_builder()
             .buffer_size(depth)
             .create()
-            .map_err(|e| StageError(format!("cannot create subscriber on `{}`: {e:?}", spec.service)))?;
+            .map_err(|e| StageError::from(format!("cannot create subscriber on `{}`: {e:?}", spec.service)))?;
         let taken = open_return_bell(node, spec)?
             .notifier_builder()
             .create()
-            .map_err(|e| StageError(format!("cannot create notifier on `{}/taken`: {e:?}", spec.service)))?;
+            .map_err(|e| StageError::from(format!("cannot create notifier on `{}/taken`: {e:?}", spec.service)))?;
         let readers = spec.bells.len();
         // Nobody listens yet at a first start; a producer saying hello now says it again.
         let _ = taken.notify_with_custom_event_id(TakenEvent::Opened(reader).id(readers));
@@ -437,7 +437,7 @@ impl In {
             let msg = self
                 .subscriber
                 .receive()
-                .map_err(|e| StageError(format!("cannot receive on `{}`: {e:?}", self.service)))?;
+                .map_err(|e| StageError::from(format!("cannot receive on `{}`: {e:?}", self.service)))?;
             match msg {
                 Some(m) if m.user_header().kind == KIND_HELLO => {
                     let _ = self.taken.notify_with_custom_event_id(self.heard);
@@ -465,7 +465,7 @@ impl Bell {
         let listener = open_doorbell(node, name)?
             .listener_builder()
             .create()
-            .map_err(|e| StageError(format!("cannot create listener on `{name}`: {e:?}")))?;
+            .map_err(|e| StageError::from(format!("cannot create listener on `{name}`: {e:?}")))?;
         Ok(Bell { listener })
     }
 
@@ -481,7 +481,7 @@ impl Bell {
         self.listener
             .try_wait(|_| {})
             .map(|_| ())
-            .map_err(|e| StageError(format!("reading the doorbell failed: {e:?}")))
+            .map_err(|e| StageError::from(format!("reading the doorbell failed: {e:?}")))
     }
 }
 
@@ -495,7 +495,7 @@ impl Ringer {
         let notifier = open_doorbell(node, name)?
             .notifier_builder()
             .create()
-            .map_err(|e| StageError(format!("cannot create notifier on `{name}`: {e:?}")))?;
+            .map_err(|e| StageError::from(format!("cannot create notifier on `{name}`: {e:?}")))?;
         Ok(Ringer { notifier })
     }
 
@@ -531,13 +531,14 @@ impl GoneBoard {
         for k in 0..stages as u32 {
             builder = builder.add::<u8>(k, 0);
         }
-        let service = builder.create().map_err(|e| StageError(format!("cannot create `{GONE_SERVICE}`: {e:?}")))?;
+        let service =
+            builder.create().map_err(|e| StageError::from(format!("cannot create `{GONE_SERVICE}`: {e:?}")))?;
         let writer = service
             .writer_builder()
             .create()
-            .map_err(|e| StageError(format!("cannot write `{GONE_SERVICE}`: {e:?}")))?;
+            .map_err(|e| StageError::from(format!("cannot write `{GONE_SERVICE}`: {e:?}")))?;
         let entries = (0..stages as u32)
-            .map(|k| writer.entry::<u8>(&k).map_err(|e| StageError(format!("`{GONE_SERVICE}` entry {k}: {e:?}"))))
+            .map(|k| writer.entry::<u8>(&k).map_err(|e| StageError::from(format!("`{GONE_SERVICE}` entry {k}: {e:?}"))))
             .collect::<Result<_, _>>()?;
         Ok(GoneBoard { _service: service, _writer: writer, entries })
     }
@@ -564,15 +565,17 @@ impl GoneView {
             .service_builder(&service_name(GONE_SERVICE)?)
             .blackboard_opener::<u32>()
             .open()
-            .map_err(|e| StageError(format!("cannot open `{GONE_SERVICE}`: {e:?}")))?;
+            .map_err(|e| StageError::from(format!("cannot open `{GONE_SERVICE}`: {e:?}")))?;
         let reader = service
             .reader_builder()
             .create()
-            .map_err(|e| StageError(format!("cannot read `{GONE_SERVICE}`: {e:?}")))?;
+            .map_err(|e| StageError::from(format!("cannot read `{GONE_SERVICE}`: {e:?}")))?;
         let entries = producers
             .iter()
             .map(|&k| {
-                reader.entry::<u8>(&(k as u32)).map_err(|e| StageError(format!("`{GONE_SERVICE}` entry {k}: {e:?}")))
+                reader
+                    .entry::<u8>(&(k as u32))
+                    .map_err(|e| StageError::from(format!("`{GONE_SERVICE}` entry {k}: {e:?}")))
             })
             .collect::<Result<_, _>>()?;
         Ok(GoneView { _service: service, _reader: reader, entries })
@@ -613,7 +616,7 @@ pub(crate) mod tests {
         let first = Out::open(&node, std::slice::from_ref(&spec), 64);
         assert!(first.is_ok());
         let second = Out::open(&node, &[spec], 64).err().expect("a second publisher is refused");
-        assert!(second.0.contains("cannot create publisher on `posewatch/s/out`"), "{}", second.0);
+        assert!(second.message.contains("cannot create publisher on `posewatch/s/out`"), "{}", second.message);
         drop((first, node));
         crate::transport::state::sweep_prefix(&prefix);
         assert!(crate::transport::state::leftovers(&prefix).is_empty());

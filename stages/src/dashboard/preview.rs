@@ -58,7 +58,7 @@ impl Previewer {
                 meta.stride as usize,
             )
         }
-        .map_err(|e| StageError(e.message))?;
+        .map_err(|e| StageError::from(e.message))?;
         let scale = (self.width as f32 / meta.width as f32).min(1.0);
         let size = Size::new(
             ((meta.width as f32 * scale).round() as i32).max(1),
@@ -66,7 +66,7 @@ impl Previewer {
         );
         // Into the same Mat every time: OpenCV reallocates only if the size changes.
         opencv::imgproc::resize(&image, &mut self.small, size, 0.0, 0.0, opencv::imgproc::INTER_AREA)
-            .map_err(|e| StageError(e.message))?;
+            .map_err(|e| StageError::from(e.message))?;
         self.pending = Some((meta.tag, scale));
         Ok(())
     }

@@ -119,7 +119,7 @@ impl Worker for Detect {
                 meta.stride as usize,
             )
         }
-        .map_err(|e| StageError(e.message))?;
+        .map_err(|e| StageError::from(e.message))?;
         let mut corners = Corners { image_width: meta.width, image_height: meta.height, ..Corners::empty(meta.tag) };
         match self.finder.find(&image)? {
             Ok(()) => {

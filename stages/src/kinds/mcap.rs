@@ -78,10 +78,10 @@ impl McapRecord {
             return Ok(());
         }
         if s.concluded != 0 && self.concluded.is_none() {
-            self.concluded = Some(Recording::create(&self.concluded_path()).map_err(StageError)?);
+            self.concluded = Some(Recording::create(&self.concluded_path()).map_err(StageError::output)?);
         }
         let rec = if s.concluded != 0 { self.concluded.as_mut() } else { self.recording.as_mut() };
-        record_deviation(rec.ok_or("the recording was already finished")?, s).map_err(StageError)?;
+        record_deviation(rec.ok_or("the recording was already finished")?, s).map_err(StageError::output)?;
         self.samples += 1;
         Ok(())
     }
@@ -102,12 +102,12 @@ impl Worker for McapRecord {
 
     fn finish(&mut self, _out: &mut Outputs) -> Result<(), StageError> {
         if let Some(r) = self.recording.take() {
-            r.finish().map_err(StageError)?;
+            r.finish().map_err(StageError::output)?;
         }
         if let Some(r) = self.concluded.take() {
-            r.finish().map_err(StageError)?;
+            r.finish().map_err(StageError::output)?;
             posewatch_engine::os::durable::rename(&self.concluded_path(), &self.path)
-                .map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
+                .map_err(|e| StageError::output(format!("{}: {e}", self.path.display())))?;
         }
         Ok(())
     }

@@ -119,7 +119,7 @@ impl McapFrames {
             self.quality,
             &mut self.jpeg,
         )
-        .map_err(StageError)?;
+        .map_err(StageError::from)?;
         match self.offset_s {
             Some(offset) => self.write(t, offset, None),
             None if self.waiting.len() < MAX_WAITING => {
@@ -138,7 +138,7 @@ impl McapFrames {
         let rec = self.recording.as_mut().ok_or("the recording was already finished")?;
         let jpeg = held.unwrap_or(self.jpeg.as_slice());
         let ns = |t: f64| Stamp::from_secs(t).ns();
-        record_frame(rec, ns(t + offset), ns(t), jpeg).map_err(StageError)?;
+        record_frame(rec, ns(t + offset), ns(t), jpeg).map_err(StageError::output)?;
         self.written += 1;
         Ok(())
     }
@@ -170,7 +170,7 @@ impl Worker for McapFrames {
         self.unstamped += self.waiting.len() as u64;
         self.waiting.clear();
         match self.recording.take() {
-            Some(r) => r.finish().map_err(StageError),
+            Some(r) => r.finish().map_err(StageError::output),
             None => Ok(()),
         }
     }

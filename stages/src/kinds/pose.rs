@@ -118,7 +118,7 @@ impl Worker for PoseStage {
         // between the two, silently: the run stops instead.
         if size != (0, 0) && size != self.camera_size {
             let (w, h) = self.camera_size;
-            return Err(StageError(format!(
+            return Err(StageError::config(format!(
                 "frame {} is {}×{} pixels, but the camera file {} is calibrated at {w}×{h}: give the camera file of this camera at this size (posewatch calibrate)",
                 corners.tag.index, size.0, size.1, self.camera_file
             )));

@@ -60,7 +60,7 @@ impl StageKind for QuadRecord {
 impl Worker for QuadRecord {
     fn process(&mut self, input: &Input, _out: &mut Outputs) -> Result<(), StageError> {
         let q = input.read(QUAD)?;
-        let fail = |e: std::io::Error| StageError(format!("{}: {e}", self.path.display()));
+        let fail = |e: std::io::Error| StageError::output(format!("{}: {e}", self.path.display()));
         writeln!(
             self.csv,
             "{},{},{},{},{},{},{},{},{},{},{},{}",

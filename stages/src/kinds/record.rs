@@ -57,7 +57,7 @@ impl StageKind for Record {
 
 /// A write that failed (a full disk), named by its file.
 fn failed(path: &std::path::Path, e: std::io::Error) -> StageError {
-    StageError(format!("{}: {e}", path.display()))
+    StageError::output(format!("{}: {e}", path.display()))
 }
 
 impl Worker for Record {

@@ -55,7 +55,7 @@ impl Worker for TlogRecord {
         let p = input.read(PACKETS)?;
         crate::telemetry::tlog::write_record(&mut self.file, p.t_log_us, p.packet())
             .and_then(|_| self.file.flush())
-            .map_err(|e| StageError(format!("{}: {e}", self.path.display())))?;
+            .map_err(|e| StageError::output(format!("{}: {e}", self.path.display())))?;
         self.records += 1;
         Ok(())
     }

@@ -145,7 +145,10 @@ impl Source for Capture {
         let (head, pixels) = loan.payload_mut().split_at_mut(std::mem::size_of::<FrameMeta>());
         // A repeat is the last frame delivered again.
         let shown = if fate == Fate::Repeat { self.delivery.last_delivered(index) } else { index };
-        let tag = match self.feed.grab(index, shown, t_s, pixels).map_err(StageError)? {
+        // A camera that fails is a device at fault; a file that does, the input.
+        let live = self.feed.live();
+        let fault = |e: String| if live { StageError::device(e) } else { StageError::input(e) };
+        let tag = match self.feed.grab(index, shown, t_s, pixels).map_err(fault)? {
             Grabbed::Frame(tag) => tag,
             Grabbed::Ended => return Ok(Poll::Ended),
             Grabbed::Skipped(why) => {
@@ -157,7 +160,7 @@ impl Source for Capture {
         };
         self.repeated += (shown != index) as u64;
         let tag = match &self.times {
-            Some(times) => times.retime(tag, self.feed.names_files()).map_err(StageError)?,
+            Some(times) => times.retime(tag, self.feed.names_files()).map_err(StageError::config)?,
             None if self.feed.live() => SourceTag::new(index, wall_us() as f64 / 1e6, tag.name()),
             None => tag,
         };

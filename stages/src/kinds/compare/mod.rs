@@ -126,10 +126,11 @@ impl Compare {
     /// The final estimate over the whole flight: NAME.csv again, whole or not at all, every
     /// pose's deviation sent again under it, and NAME.json.
     fn conclude(&mut self, out: &mut Outputs) -> Result<(), StageError> {
-        let o = self.live.final_offsets()?;
+        // No drone poses, or no offsets that fit them: the input is at fault.
+        let o = self.live.final_offsets().map_err(StageError::input)?;
         let csv_path = self.live.csv_path.clone();
         let tmp = csv_path.with_extension("csv.tmp");
-        let fail = |p: &std::path::Path, e: std::io::Error| StageError(format!("{}: {e}", p.display()));
+        let fail = |p: &std::path::Path, e: std::io::Error| StageError::output(format!("{}: {e}", p.display()));
         let mut w = BufWriter::new(File::create(&tmp).map_err(|e| fail(&tmp, e))?);
         let summary = self.live.conclude(o, &mut w, &tmp, |s: &DeviationSample| out.send(DEVIATIONS, s))?;
         w.flush().map_err(|e| fail(&tmp, e))?;
@@ -144,13 +145,13 @@ impl Compare {
 impl Worker for Compare {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
         if let Some(b) = input.on(BANDS)? {
-            if self.live.keep(b)? {
+            if self.live.keep(b).map_err(StageError::output)? {
                 self.waiting.push_back(out.origin());
                 self.first_pose_ns.get_or_insert_with(monotonic_ns);
             }
         }
         if let Some(q) = input.on(QUAD)? {
-            self.live.track(q)?;
+            self.live.track(q).map_err(StageError::output)?;
         }
         self.advance(out)
     }

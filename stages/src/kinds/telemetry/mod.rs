@@ -131,7 +131,7 @@ impl Source for Telemetry {
         if let Some(due) = self.feed.due_ns().and_then(|t| self.pacer.wait(t)) {
             return Ok(Poll::WaitUntil(due));
         }
-        let (t_us, bytes) = match self.feed.next().map_err(StageError)? {
+        let (t_us, bytes) = match self.feed.next().map_err(StageError::from)? {
             Next::Logged { t_us, bytes } => (t_us, bytes),
             Next::Arrived(bytes) => (wall_us(), bytes),
             Next::Part { index, t_ms, part } => {
