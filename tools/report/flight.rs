@@ -83,69 +83,128 @@ pub(crate) fn compare_json(dir: &Path) -> Result<Value, String> {
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
 }
 
+/// What report.md's table and report.json hold of compare.json, checked.
+struct Verdicts {
+    mean: [f64; 6],
+    std: [f64; 6],
+    inside: [f64; 6],
+    camera_sigma: [f64; 6],
+    drone_sigma: [f64; 6],
+    ci: Vec<Value>,
+    more: Vec<String>,
+    /// Written by `posewatch compare`: whether the model was measured with another board.
+    other_board: Value,
+}
+
+impl Verdicts {
+    fn read(dir: &Path, summary: &Value) -> Result<Verdicts, String> {
+        let ci = summary["drone_sigma_ci95"]
+            .as_array()
+            .filter(|a| a.len() == 6)
+            .ok_or("compare.json: `drone_sigma_ci95` is not six intervals")?
+            .clone();
+        let more: Vec<String> = summary["more_accurate"]
+            .as_array()
+            .filter(|a| a.len() == 6)
+            .ok_or("compare.json: `more_accurate` is not six verdicts")?
+            .iter()
+            .map(|v| v.as_str().unwrap_or("undecided").to_string())
+            .collect();
+        let other_board = std::fs::read_to_string(dir.join("model.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+            .map(|v| v["other_board"].clone())
+            .unwrap_or(Value::Null);
+        Ok(Verdicts {
+            mean: six(summary, "deviation_mean")?,
+            std: six(summary, "deviation_std")?,
+            inside: six(summary, "inside_band_fraction")?,
+            camera_sigma: six(summary, "camera_sigma")?,
+            drone_sigma: six(summary, "drone_sigma")?,
+            ci,
+            more,
+            other_board,
+        })
+    }
+
+    /// report.json: these, with what compare.json says of the clock and the samples.
+    fn json(&self, summary: &Value) -> Value {
+        json!({
+            "deviation_mean": self.mean, "deviation_std": self.std,
+            "offset": summary["offset"], "time_offset_s": summary["time_offset_s"], "time_offset_sigma_s": summary["time_offset_sigma_s"],
+            "inside_band_fraction": self.inside, "samples": summary["samples"],
+            "camera_sigma": self.camera_sigma, "drone_sigma": self.drone_sigma, "drone_sigma_ci95": self.ci, "effective_samples": summary["effective_samples"],
+            "more_accurate": self.more, "out_of_range": summary["out_of_range"],
+            "in_range_samples": summary["in_range_samples"], "extrapolated_samples": summary["extrapolated_samples"], "samples_used": summary["samples_used"],
+            "in_range_fraction": summary["in_range_fraction"], "hold": summary["hold"],
+            "clock": summary["clock"], "estimate_latency_s": summary["estimate_latency_s"], "stream_latency_s": summary["stream_latency_s"],
+            "position_lag_s": summary["position_lag_s"], "clock_evidence": summary["clock_evidence"],
+            "other_board": self.other_board,
+            "units": UNITS,
+        })
+    }
+}
+
+/// compare.csv's columns the report draws.
+struct Samples {
+    table: Table,
+    t: Vec<f64>,
+    drone: Vec<[f64; 6]>,
+    camera: Vec<[f64; 6]>,
+    dev: Vec<[f64; 6]>,
+    band: Vec<[f64; 6]>,
+}
+
+impl Samples {
+    fn read(dir: &Path) -> Result<Samples, String> {
+        let table = Table::read(&dir.join("compare.csv"))?;
+        let t = table.column("t_camera_s")?;
+        let (drone, camera, dev, band) =
+            (table.sixes("drone")?, table.sixes("camera")?, table.sixes("dev")?, table.sixes("band")?);
+        Ok(Samples { table, t, drone, camera, dev, band })
+    }
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), String> {
+    std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
 /// The report from `dir`'s comparison; with `mcap`, report.mcap too, written last.
 pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     let summary = compare_json(dir)?;
-    let (mean, std, inside, cam, drone) = (
-        six(&summary, "deviation_mean")?,
-        six(&summary, "deviation_std")?,
-        six(&summary, "inside_band_fraction")?,
-        six(&summary, "camera_sigma")?,
-        six(&summary, "drone_sigma")?,
-    );
-    let drone_sigma = drone;
-    let ci = summary["drone_sigma_ci95"]
-        .as_array()
-        .filter(|a| a.len() == 6)
-        .ok_or("compare.json: `drone_sigma_ci95` is not six intervals")?
-        .clone();
-    let more: Vec<String> = summary["more_accurate"]
-        .as_array()
-        .filter(|a| a.len() == 6)
-        .ok_or("compare.json: `more_accurate` is not six verdicts")?
-        .iter()
-        .map(|v| v.as_str().unwrap_or("undecided").to_string())
-        .collect();
-    // Written by `posewatch compare`: whether the model was measured with another board.
-    let other_board = std::fs::read_to_string(dir.join("model.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-        .map(|v| v["other_board"].clone())
-        .unwrap_or(Value::Null);
-    let report = json!({
-        "deviation_mean": mean, "deviation_std": std,
-        "offset": summary["offset"], "time_offset_s": summary["time_offset_s"], "time_offset_sigma_s": summary["time_offset_sigma_s"],
-        "inside_band_fraction": inside, "samples": summary["samples"],
-        "camera_sigma": cam, "drone_sigma": drone_sigma, "drone_sigma_ci95": ci, "effective_samples": summary["effective_samples"],
-        "more_accurate": more, "out_of_range": summary["out_of_range"],
-        "in_range_samples": summary["in_range_samples"], "extrapolated_samples": summary["extrapolated_samples"], "samples_used": summary["samples_used"],
-        "in_range_fraction": summary["in_range_fraction"], "hold": summary["hold"],
-        "clock": summary["clock"], "estimate_latency_s": summary["estimate_latency_s"], "stream_latency_s": summary["stream_latency_s"],
-        "position_lag_s": summary["position_lag_s"], "clock_evidence": summary["clock_evidence"],
-        "other_board": other_board,
-        "units": UNITS,
-    });
-    std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report).expect("JSON"))
-        .map_err(|e| format!("{}: {e}", dir.join("report.json").display()))?;
-
-    let table = Table::read(&dir.join("compare.csv"))?;
-    let t = table.column("t_camera_s")?;
-    let (drone, camera, dev, band) =
-        (table.sixes("drone")?, table.sixes("camera")?, table.sixes("dev")?, table.sixes("band")?);
+    let v = Verdicts::read(dir, &summary)?;
+    write_file(&dir.join("report.json"), &serde_json::to_string_pretty(&v.json(&summary)).expect("JSON"))?;
+    let s = Samples::read(dir)?;
     let dt = summary["time_offset_s"].as_f64().unwrap_or(0.0);
-    let t_drone: Vec<f64> = t.iter().map(|t| t + dt).collect();
-    tum(&dir.join("drone.tum"), &t_drone, &drone)
-        .and_then(|_| tum(&dir.join("camera.tum"), &t_drone, &camera))
+    let t_drone: Vec<f64> = s.t.iter().map(|t| t + dt).collect();
+    tum(&dir.join("drone.tum"), &t_drone, &s.drone)
+        .and_then(|_| tum(&dir.join("camera.tum"), &t_drone, &s.camera))
         .map_err(|e| format!("{}: {e}", dir.display()))?;
+    estimate_figure(dir, &s)?;
+    histograms(dir, &s)?;
+    let in_range = s.table.column("in_range")?;
+    // compare.csv from before extrapolated bands: none is.
+    let extrapolated = s.table.column("extrapolated").unwrap_or_else(|_| vec![0.0; in_range.len()]);
+    training_range_figure(dir, &s, &in_range)?;
+    let md = markdown(&summary, &v, dt);
+    write_file(&dir.join("report.md"), &md)?;
+    write_file(&dir.join("report.html"), &markdown_to_html(&md))?;
+    if mcap {
+        let sixes = [&s.drone[..], &s.camera[..], &s.dev[..], &s.band[..]];
+        write_mcap(&dir.join("report.mcap"), &s.table, &t_drone, dt, [&in_range, &extrapolated], sixes)?;
+    }
+    Ok(())
+}
 
-    // Figures 5.3–5.8: the drone's estimate against the camera's pose and its band.
-    let t0 = t.first().copied().unwrap_or(0.0);
-    let tr: Vec<f64> = t.iter().map(|v| v - t0).collect();
+/// Figures 5.3–5.8: the drone's estimate against the camera's pose and its band.
+fn estimate_figure(dir: &Path, s: &Samples) -> Result<(), String> {
+    let t0 = s.t.first().copied().unwrap_or(0.0);
+    let tr: Vec<f64> = s.t.iter().map(|v| v - t0).collect();
     let mut fig = Figure::new(6, 1, 1100, 190)?;
     for d in 0..6 {
-        let (c, e): (Vec<f64>, Vec<f64>) = camera.iter().zip(&drone).map(|(c, e)| (c[d], e[d])).unzip();
-        let lo: Vec<f64> = camera.iter().zip(&band).map(|(c, b)| c[d] - b[d]).collect();
-        let hi: Vec<f64> = camera.iter().zip(&band).map(|(c, b)| c[d] + b[d]).collect();
+        let (c, e): (Vec<f64>, Vec<f64>) = s.camera.iter().zip(&s.drone).map(|(c, e)| (c[d], e[d])).unzip();
+        let lo: Vec<f64> = s.camera.iter().zip(&s.band).map(|(c, b)| c[d] - b[d]).collect();
+        let hi: Vec<f64> = s.camera.iter().zip(&s.band).map(|(c, b)| c[d] + b[d]).collect();
         let mut p = fig.panel(
             d as i32,
             0,
@@ -160,28 +219,25 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
         p.line(&tr, &c, BLUE)?;
         p.legend(&[("drone's estimate", ORANGE), ("camera", BLUE), ("camera's error band", GREY)])?;
     }
-    fig.save(&dir.join("estimate_vs_camera.png"))?;
-    // Figure 5.9: deviation histograms with the fitted normal.
+    fig.save(&dir.join("estimate_vs_camera.png"))
+}
+
+/// Figure 5.9: deviation histograms with the fitted normal.
+fn histograms(dir: &Path, s: &Samples) -> Result<(), String> {
     let mut fig = Figure::new(2, 3, 420, 300)?;
     for d in 0..6 {
-        let v: Vec<f64> = dev.iter().map(|x| x[d]).collect();
-        histogram_with_normal(
-            &mut fig,
-            (d / 3) as i32,
-            (d % 3) as i32,
-            &format!("{} deviation ({})", DIMS[d], UNITS[d]),
-            UNITS[d],
-            &v,
-        )?;
+        let v: Vec<f64> = s.dev.iter().map(|x| x[d]).collect();
+        let title = format!("{} deviation ({})", DIMS[d], UNITS[d]);
+        histogram_with_normal(&mut fig, (d / 3) as i32, (d % 3) as i32, &title, UNITS[d], &v)?;
     }
-    fig.save(&dir.join("deviation_histograms.png"))?;
-    // Figure 5.2: the camera's poses, inside the model's training range or not.
-    let in_range = table.column("in_range")?;
-    // compare.csv from before extrapolated bands: none is.
-    let extrapolated = table.column("extrapolated").unwrap_or_else(|_| vec![0.0; in_range.len()]);
+    fig.save(&dir.join("deviation_histograms.png"))
+}
+
+/// Figure 5.2: the camera's poses, inside the model's training range or not.
+fn training_range_figure(dir: &Path, s: &Samples, in_range: &[f64]) -> Result<(), String> {
     let mut fig = Figure::new(1, 2, 480, 420)?;
     for (c, (a, b)) in [(0usize, 1usize), (3, 4)].into_iter().enumerate() {
-        let (xs, ys): (Vec<f64>, Vec<f64>) = camera.iter().map(|p| (p[a], p[b])).unzip();
+        let (xs, ys): (Vec<f64>, Vec<f64>) = s.camera.iter().map(|p| (p[a], p[b])).unzip();
         let mut p = fig.panel(
             0,
             c as i32,
@@ -191,7 +247,7 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
             range(ys.iter().copied()),
         )?;
         let split = |want: bool| -> (Vec<f64>, Vec<f64>) {
-            xs.iter().zip(&ys).zip(&in_range).filter(|(_, r)| (**r > 0.5) == want).map(|((x, y), _)| (*x, *y)).unzip()
+            xs.iter().zip(&ys).zip(in_range).filter(|(_, r)| (**r > 0.5) == want).map(|((x, y), _)| (*x, *y)).unzip()
         };
         let (ix, iy) = split(true);
         let (ox, oy) = split(false);
@@ -199,8 +255,11 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
         p.points(&ox, &oy, RED)?;
         p.legend(&[("inside the training range", BLUE), ("outside (band extrapolated)", RED)])?;
     }
-    fig.save(&dir.join("training_range.png"))?;
+    fig.save(&dir.join("training_range.png"))
+}
 
+/// report.md: what was compared and how, the table of verdicts, the figures.
+fn markdown(summary: &Value, v: &Verdicts, dt: f64) -> String {
     let mut md = String::from("# Flight report\n\n");
     md += &format!(
         "{} synchronised samples; the drone's clock is {:+.3} s (σ {:.1} ms) from the camera's; the camera sits at {} in the launch frame (x, y, z m; roll, pitch, yaw deg). {:.0} % of the camera's poses lie inside the error model's training range. The camera's error band holds what the uncertainty of these two offsets adds to the camera's own error.\n\n",
@@ -210,7 +269,7 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
         summary["offset"],
         100.0 * summary["in_range_fraction"].as_f64().unwrap_or(0.0)
     );
-    if let Some(d) = other_board.as_str() {
+    if let Some(d) = v.other_board.as_str() {
         md += &format!("**The error model was measured with another board or camera** ({d}): its bands are not calibrated for this one.\n\n");
     }
     if summary["in_range_only"].as_bool() == Some(true) {
@@ -228,36 +287,23 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     }
     md += "\n\n| dimension | deviation σ | deviation mean | drone σ | drone σ, 95 % interval | camera σ | inside band | more accurate |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n";
     for d in 0..6 {
-        let lo_hi = |i: usize| ci[d][i].as_f64().unwrap_or(f64::NAN);
+        let lo_hi = |i: usize| v.ci[d][i].as_f64().unwrap_or(f64::NAN);
         md += &format!(
             "| {} ({}) | {:.4} | {:+.4} | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.0} % | {} |\n",
             DIMS[d],
             UNITS[d],
-            std[d],
-            mean[d],
-            drone_sigma[d],
+            v.std[d],
+            v.mean[d],
+            v.drone_sigma[d],
             lo_hi(0),
             lo_hi(1),
-            cam[d],
-            100.0 * inside[d],
-            more[d]
+            v.camera_sigma[d],
+            100.0 * v.inside[d],
+            v.more[d]
         );
     }
     md += "\nThe deviation is the drone's estimate minus the camera-derived body pose, in the launch frame; it holds both systems' errors. The drone's σ is √(deviation σ² − camera σ²), its interval allowing for the autocorrelation of the drone's error; a verdict needs the interval clear of the camera's σ.\n\n![estimate against camera](estimate_vs_camera.png)\n\n![deviation histograms](deviation_histograms.png)\n\n![training range](training_range.png)\n";
-    std::fs::write(dir.join("report.md"), &md).map_err(|e| format!("{}: {e}", dir.join("report.md").display()))?;
-    let html = markdown_to_html(&md);
-    std::fs::write(dir.join("report.html"), html).map_err(|e| format!("{}: {e}", dir.join("report.html").display()))?;
-    if mcap {
-        write_mcap(
-            &dir.join("report.mcap"),
-            &table,
-            &t_drone,
-            dt,
-            [&in_range, &extrapolated],
-            [&drone, &camera, &dev, &band],
-        )?;
-    }
-    Ok(())
+    md
 }
 
 /// The report's own Markdown (a heading, paragraphs, one table, images) as HTML.

@@ -8,6 +8,7 @@ use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
 
 use crate::flight::frames::PoseText;
+use crate::synthetic::quad_sim::Triple;
 use crate::telemetry::signing::{Policy, POLICIES};
 use crate::vision::board::{Board, BoardSize};
 
@@ -85,7 +86,26 @@ impl JsonSchema for PoseText {
     }
 
     fn json_schema(_: &mut SchemaGenerator) -> Schema {
-        let number = " *[-+]?[0-9.]+([eE][-+]?[0-9]+)? *";
-        pattern(&format!("^{number}(,{number}){{5}}$"))
+        numbers(6)
     }
+}
+
+impl JsonSchema for Triple {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "Triple".into()
+    }
+
+    fn inline_schema() -> bool {
+        true
+    }
+
+    fn json_schema(_: &mut SchemaGenerator) -> Schema {
+        numbers(3)
+    }
+}
+
+/// `n` numbers separated by commas.
+fn numbers(n: usize) -> Schema {
+    let number = " *[-+]?[0-9.]+([eE][-+]?[0-9]+)? *";
+    pattern(&format!("^{number}(,{number}){{{}}}$", n - 1))
 }

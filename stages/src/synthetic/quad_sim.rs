@@ -54,6 +54,36 @@ pub fn parse_triple(s: &str) -> Result<[f64; 3], String> {
     v.try_into().map_err(|_| bad())
 }
 
+/// Three numbers `a,b,c` as a graph file writes them (the sim's biases and noises): decoded
+/// once, where the graph is read, keeping the text they were written as.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Triple {
+    text: String,
+    pub values: [f64; 3],
+}
+
+impl Triple {
+    /// A triple the code writes (a default).
+    pub fn written(text: &str) -> Triple {
+        Triple::try_from(text.to_string()).expect("a triple written in the code is three numbers")
+    }
+}
+
+impl TryFrom<String> for Triple {
+    type Error = String;
+
+    fn try_from(text: String) -> Result<Triple, String> {
+        Ok(Triple { values: parse_triple(&text)?, text })
+    }
+}
+
+impl From<Triple> for String {
+    fn from(t: Triple) -> String {
+        t.text
+    }
+}
+
 /// How the drone hovers: the seed's slow sway (always), and the rocking of its attitude loop
 /// against gusts and the propellers' unevenness (`rocking_deg`, 0 for none): per axis three
 /// sines at 1.3–6.1 Hz, where a quadcopter's attitude loop leaves its errors, with amplitudes

@@ -7,7 +7,7 @@ use serde_inline_default::serde_inline_default;
 
 pub use super::source::PacketSource;
 use crate::kinds::params::Pacing;
-use crate::synthetic::quad_sim::{DroneError, Hover};
+use crate::synthetic::quad_sim::{DroneError, Hover, Triple};
 use crate::telemetry::signing::Policy;
 
 /// The parameters of `telemetry`.
@@ -21,17 +21,17 @@ pub struct TelemetryParams {
     #[serde(default)]
     pub duration_s: f64,
     /// sim: position bias north,east,down, metres
-    #[serde_inline_default("0,0,0".into())]
-    pub sim_bias_m: String,
+    #[serde_inline_default(Triple::written("0,0,0"))]
+    pub sim_bias_m: Triple,
     /// sim: position noise σ north,east,down, metres
-    #[serde_inline_default("0.15,0.15,0.15".into())]
-    pub sim_noise_m: String,
+    #[serde_inline_default(Triple::written("0.15,0.15,0.15"))]
+    pub sim_noise_m: Triple,
     /// sim: attitude bias roll,pitch,yaw, degrees
-    #[serde_inline_default("0,0,0".into())]
-    pub sim_bias_deg: String,
+    #[serde_inline_default(Triple::written("0,0,0"))]
+    pub sim_bias_deg: Triple,
     /// sim: attitude noise σ roll,pitch,yaw, degrees (the seed's drone)
-    #[serde_inline_default("3.27,1.9,2.0".into())]
-    pub sim_noise_deg: String,
+    #[serde_inline_default(Triple::written("3.27,1.9,2.0"))]
+    pub sim_noise_deg: Triple,
     /// sim: random-walk drift of position, m/√s
     #[serde(default)]
     pub sim_drift: f64,
@@ -105,8 +105,6 @@ impl TelemetryParams {
     /// The sim's error model from the stage's parameters, or the parameter at fault.
     pub(super) fn sim_error(&self) -> Result<DroneError, (&'static str, String)> {
         let p = self;
-        let triple =
-            |name: &'static str, text: &str| crate::synthetic::quad_sim::parse_triple(text).map_err(|e| (name, e));
         for (name, v) in [
             ("sim_drift", p.sim_drift),
             ("sim_delay_s", p.sim_delay_s),
@@ -118,10 +116,10 @@ impl TelemetryParams {
             }
         }
         Ok(DroneError {
-            bias_m: triple("sim_bias_m", &p.sim_bias_m)?,
-            noise_m: triple("sim_noise_m", &p.sim_noise_m)?,
-            bias_deg: triple("sim_bias_deg", &p.sim_bias_deg)?,
-            noise_deg: triple("sim_noise_deg", &p.sim_noise_deg)?,
+            bias_m: p.sim_bias_m.values,
+            noise_m: p.sim_noise_m.values,
+            bias_deg: p.sim_bias_deg.values,
+            noise_deg: p.sim_noise_deg.values,
             drift_m_per_sqrt_s: p.sim_drift,
             wander_s: p.sim_wander_s,
             delay_s: p.sim_delay_s,
