@@ -15,8 +15,8 @@ use opencv::videoio::VideoWriter;
 use posewatch_stages::synthetic::avi::MjpegAvi;
 use posewatch_stages::synthetic::look::{Background, Lighting, Look, Preset, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use posewatch_stages::synthetic::quad_sim::Hover;
-use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings};
-use posewatch_stages::synthetic::trajectory::{Trajectory, TRAJECTORIES};
+use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings, Visibility};
+use posewatch_stages::synthetic::trajectory::{Script, Shot, Trajectory, TRAJECTORIES};
 use posewatch_stages::synthetic::usb::{Delivery, Fate};
 use posewatch_stages::vision::board::Board;
 use posewatch_stages::vision::camera::Camera;
@@ -188,54 +188,12 @@ pub const TRUTH_EXTRA: &str =
 pub fn main(a: Args) -> Result<(), Failure> {
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
     let board = Board::parse(&a.board, a.square, a.allow_symmetric).map_err(Failure::Input)?;
-    let settings = Settings {
-        camera: camera.clone(),
-        board,
-        trajectory: a.trajectory,
-        fps: camera_rate(&a)?,
-        seconds: a.seconds,
-        near_m: a.near,
-        far_m: a.far,
-        max_tilt_deg: a.max_tilt,
-        absent: a.absent,
-        occlusion: a.occlusion,
-        supersample: a.supersample,
-        look: look(&a)?,
-        vibration_deg: a.vibration_deg,
-        hover: Hover { rocking_deg: a.rocking_deg },
-        post: None,
-    };
+    let settings = settings(&a, &camera, board)?;
     let mut seq = settings.build().map_err(Failure::Input)?;
-    let frames_dir = a.out.join("frames");
-    // Frames as files (with this extension), as a video, or both.
-    let files = match a.format.as_str() {
-        "png" | "both" => Some("png"),
-        "jpeg" => Some("jpg"),
-        _ => None,
-    };
-    std::fs::create_dir_all(if files.is_some() { &frames_dir } else { &a.out })
-        .map_err(|e| Failure::Input(format!("{}: cannot create: {e}", a.out.display())))?;
-    let mut video = match a.format.as_str() {
-        "video" | "both" => Some(Video::Raw(open_video(&a.out.join("video.avi"), &camera, a.fps)?)),
-        "mjpeg" => Some(Video::Mjpeg(
-            MjpegAvi::create(&a.out.join("video.avi"), camera.width, camera.height, a.fps).map_err(Failure::Run)?,
-        )),
-        _ => None,
-    };
-    let create = |name: &str| {
-        File::create(a.out.join(name))
-            .map(BufWriter::new)
-            .map_err(|e| Failure::Run(format!("{}: {e}", a.out.join(name).display())))
-    };
-    let (mut csv, mut tum) = (create("truth.csv")?, create("truth.tum")?);
-    let io = |e: std::io::Error| Failure::Run(format!("{}: {e}", a.out.display()));
-    writeln!(csv, "{POSE_COLUMNS},{TRUTH_EXTRA}").map_err(io)?;
+    let mut w = Writers::open(&a, &camera)?;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let mut frame = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, 0.into())
         .map_err(|e| Failure::Run(e.message))?;
-    // The renderer draws in grey (its three channels are equal), so a PNG or a video frame
-    // keeps one: a third of the disk, and of the decoding, for the same pixels.
-    let mut grey = Mat::default();
     let started = Instant::now();
     let mut last_report = Instant::now();
     let render = a.format != "none";
@@ -253,86 +211,24 @@ pub fn main(a: Args) -> Result<(), Failure> {
             Fate::Deliver => {
                 shot = seq.script.shot(slot);
                 if render {
-                    seq.renderer
-                        .render(
-                            &shot,
-                            Some(&seq.script),
-                            slot,
-                            threads,
-                            frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?,
-                        )
-                        .map_err(Failure::Run)?;
+                    let pixels = frame.data_bytes_mut().map_err(|e| Failure::Run(e.message))?;
+                    seq.renderer.render(&shot, Some(&seq.script), slot, threads, pixels).map_err(Failure::Run)?;
                 }
             }
         }
         let index = stamps.len() as u64;
-        let name = frame_name(index, files);
+        let name = frame_name(index, w.files);
         stamps.push((name.clone(), slot as f64 / settings.fps + usb.lateness_s(slot)));
-        let repeat = fate == Fate::Repeat;
-        if files == Some("png") || matches!(video, Some(Video::Raw(_))) {
-            opencv::imgproc::cvt_color(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)
-                .map_err(|e| Failure::Run(e.message))?;
-        }
-        let path = frames_dir.join(&name);
-        match files {
-            Some("png") => {
-                if !opencv::imgcodecs::imwrite(&path, &grey, &Vector::new()).map_err(|e| Failure::Run(e.message))? {
-                    return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
-                }
-            }
-            Some(_) => std::fs::write(&path, seq.renderer.jpeg().unwrap_or_default())
-                .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?,
-            None => {}
-        }
-        match video.as_mut() {
-            Some(Video::Raw(v)) => v.write(&grey).map_err(|e| Failure::Run(format!("video: {}", e.message)))?,
-            Some(Video::Mjpeg(v)) => v.write(seq.renderer.jpeg().unwrap_or_default()).map_err(Failure::Run)?,
-            None => {}
-        }
+        w.frame(&name, &frame, seq.renderer.jpeg().unwrap_or_default())?;
         let vis = visibility(&camera, &board, &shot).map_err(Failure::Run)?;
-        let source = name;
-        match shot.pose {
-            Some((r, t)) => {
-                let (rvec, tvec) = rvec_tvec(&r, &t);
-                write_pose_columns(&mut csv, index, &source, shot.t_s, &tvec, &rvec).map_err(io)?;
-                write!(csv, ",1,{},{},{:.6}", vis.corners_visible, vis.occluded as u8, vis.distance_m).map_err(io)?;
-                match seq.script.velocity_at(shot.t_s) {
-                    Some((w, v)) => writeln!(
-                        csv,
-                        ",{:.4},{:.4},{:.4},{:.6},{:.6},{:.6}",
-                        w.x.to_degrees(),
-                        w.y.to_degrees(),
-                        w.z.to_degrees(),
-                        v.x,
-                        v.y,
-                        v.z
-                    ),
-                    None => writeln!(csv, ",,,,,,"),
-                }
-                .map_err(io)?;
-                // A repeat shows an instant the trajectory already has.
-                if !repeat {
-                    write_tum_line(&mut tum, shot.t_s, &tvec, &rvec).map_err(io)?;
-                }
-            }
-            None => writeln!(csv, "{index},{source},{:.6},,,,,,,,,,0,0,0,,,,,,,", shot.t_s).map_err(io)?,
-        }
+        w.truth(index, &name, &shot, &vis, &seq.script, fate == Fate::Repeat)?;
         if last_report.elapsed().as_secs_f64() > 1.0 {
-            eprint!(
-                "\rsynth: frame {}/{} ({:.0} frames/s)",
-                slot + 1,
-                seq.frames,
-                (slot + 1) as f64 / started.elapsed().as_secs_f64()
-            );
+            let rate = (slot + 1) as f64 / started.elapsed().as_secs_f64();
+            eprint!("\rsynth: frame {}/{} ({rate:.0} frames/s)", slot + 1, seq.frames);
             last_report = Instant::now();
         }
     }
-    csv.flush().and_then(|_| tum.flush()).map_err(io)?;
-    match video {
-        Some(Video::Raw(mut v)) => v.release().map_err(|e| Failure::Run(e.message))?,
-        Some(Video::Mjpeg(v)) => v.finish().map_err(Failure::Run)?,
-        None => {}
-    }
+    w.finish()?;
     if a.mocap {
         write_study_session(&a, &settings, &seq.script)?;
     }
@@ -348,6 +244,138 @@ pub fn main(a: Args) -> Result<(), Failure> {
         a.out.display()
     );
     Ok(())
+}
+
+/// The sequence the arguments describe.
+fn settings(a: &Args, camera: &Camera, board: Board) -> Result<Settings, Failure> {
+    Ok(Settings {
+        camera: camera.clone(),
+        board,
+        trajectory: a.trajectory,
+        fps: camera_rate(a)?,
+        seconds: a.seconds,
+        near_m: a.near,
+        far_m: a.far,
+        max_tilt_deg: a.max_tilt,
+        absent: a.absent,
+        occlusion: a.occlusion,
+        supersample: a.supersample,
+        look: look(a)?,
+        vibration_deg: a.vibration_deg,
+        hover: Hover { rocking_deg: a.rocking_deg },
+        post: None,
+    })
+}
+
+/// Where a synthetic sequence goes: frames as files (PNG or JPEG), a video, or both, and
+/// the truth beside them (truth.csv, a row per delivered frame; truth.tum).
+struct Writers {
+    out: PathBuf,
+    frames_dir: PathBuf,
+    /// The frame files' extension, if frames are written as files.
+    files: Option<&'static str>,
+    video: Option<Video>,
+    csv: BufWriter<File>,
+    tum: BufWriter<File>,
+    /// The renderer draws in grey (its three channels are equal), so a PNG or a video frame
+    /// keeps one: a third of the disk, and of the decoding, for the same pixels.
+    grey: Mat,
+}
+
+impl Writers {
+    fn open(a: &Args, camera: &Camera) -> Result<Writers, Failure> {
+        let frames_dir = a.out.join("frames");
+        let files = match a.format.as_str() {
+            "png" | "both" => Some("png"),
+            "jpeg" => Some("jpg"),
+            _ => None,
+        };
+        std::fs::create_dir_all(if files.is_some() { &frames_dir } else { &a.out })
+            .map_err(|e| Failure::Input(format!("{}: cannot create: {e}", a.out.display())))?;
+        let video = match a.format.as_str() {
+            "video" | "both" => Some(Video::Raw(open_video(&a.out.join("video.avi"), camera, a.fps)?)),
+            "mjpeg" => Some(Video::Mjpeg(
+                MjpegAvi::create(&a.out.join("video.avi"), camera.width, camera.height, a.fps).map_err(Failure::Run)?,
+            )),
+            _ => None,
+        };
+        let create = |name: &str| {
+            File::create(a.out.join(name))
+                .map(BufWriter::new)
+                .map_err(|e| Failure::Run(format!("{}: {e}", a.out.join(name).display())))
+        };
+        let (csv, tum) = (create("truth.csv")?, create("truth.tum")?);
+        let mut w = Writers { out: a.out.clone(), frames_dir, files, video, csv, tum, grey: Mat::default() };
+        writeln!(w.csv, "{POSE_COLUMNS},{TRUTH_EXTRA}").map_err(|e| w.io(e))?;
+        Ok(w)
+    }
+
+    fn io(&self, e: std::io::Error) -> Failure {
+        Failure::Run(format!("{}: {e}", self.out.display()))
+    }
+
+    /// The frame `name`: `frame`'s pixels, or the camera's own `jpeg` of them.
+    fn frame(&mut self, name: &str, frame: &Mat, jpeg: &[u8]) -> Result<(), Failure> {
+        if self.files == Some("png") || matches!(self.video, Some(Video::Raw(_))) {
+            opencv::imgproc::cvt_color(frame, &mut self.grey, opencv::imgproc::COLOR_BGR2GRAY, 0)
+                .map_err(|e| Failure::Run(e.message))?;
+        }
+        let path = self.frames_dir.join(name);
+        match self.files {
+            Some("png") => {
+                if !opencv::imgcodecs::imwrite(&path, &self.grey, &Vector::new())
+                    .map_err(|e| Failure::Run(e.message))?
+                {
+                    return Err(Failure::Run(format!("{}: cannot write PNG", path.display())));
+                }
+            }
+            Some(_) => std::fs::write(&path, jpeg).map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?,
+            None => {}
+        }
+        match self.video.as_mut() {
+            Some(Video::Raw(v)) => v.write(&self.grey).map_err(|e| Failure::Run(format!("video: {}", e.message))),
+            Some(Video::Mjpeg(v)) => v.write(jpeg).map_err(Failure::Run),
+            None => Ok(()),
+        }
+    }
+
+    /// Frame `index`'s truth row (its source `name`), and its TUM line unless it is a
+    /// `repeat`, which shows an instant the trajectory already has.
+    fn truth(
+        &mut self,
+        index: u64,
+        name: &str,
+        shot: &Shot,
+        vis: &Visibility,
+        script: &Script,
+        repeat: bool,
+    ) -> Result<(), Failure> {
+        let csv = &mut self.csv;
+        let Some((r, t)) = shot.pose else {
+            return writeln!(csv, "{index},{name},{:.6},,,,,,,,,,0,0,0,,,,,,,", shot.t_s).map_err(|e| self.io(e));
+        };
+        let (rvec, tvec) = rvec_tvec(&r, &t);
+        let row = write_pose_columns(csv, index, name, shot.t_s, &tvec, &rvec)
+            .and_then(|_| write!(csv, ",1,{},{},{:.6}", vis.corners_visible, vis.occluded as u8, vis.distance_m))
+            .and_then(|_| match script.velocity_at(shot.t_s) {
+                Some((w, v)) => {
+                    let d = w.map(f64::to_degrees);
+                    writeln!(csv, ",{:.4},{:.4},{:.4},{:.6},{:.6},{:.6}", d.x, d.y, d.z, v.x, v.y, v.z)
+                }
+                None => writeln!(csv, ",,,,,,"),
+            })
+            .and_then(|_| if repeat { Ok(()) } else { write_tum_line(&mut self.tum, shot.t_s, &tvec, &rvec) });
+        row.map_err(|e| self.io(e))
+    }
+
+    fn finish(mut self) -> Result<(), Failure> {
+        self.csv.flush().and_then(|_| self.tum.flush()).map_err(|e| self.io(e))?;
+        match self.video.take() {
+            Some(Video::Raw(mut v)) => v.release().map_err(|e| Failure::Run(e.message)),
+            Some(Video::Mjpeg(v)) => v.finish().map_err(Failure::Run),
+            None => Ok(()),
+        }
+    }
 }
 
 /// The camera's true frame rate in host time: the nominal one, off by its clock's drift.
