@@ -1,11 +1,12 @@
 //! The dashboard's preview of the camera: a frame downscaled when one is due (at
 //! `preview_hz`; every other frame is passed over without a look), shown with its corners.
 
-use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Size, CV_8UC1, CV_8UC3};
+use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Size};
 use posewatch_engine::error::StageError;
 
 use crate::dashboard::Blackboard;
 use crate::messages::{Corners, FrameMeta, SourceTag, MAX_CORNERS};
+use crate::vision::frame_view::with_frame;
 
 /// The preview: a frame downscaled when one is due, shown once its corners arrive (or once
 /// a later frame's do: the detector skipped this one).
@@ -34,43 +35,23 @@ impl Previewer {
             // Its corners never came (the detector is behind or down): shown without.
             self.show(tag, None, board);
         }
-        if pixels.len() < meta.pixel_bytes() || !(meta.channels == 1 || meta.channels == 3) || meta.width == 0 {
-            return Err(format!(
-                "frame {}: {} bytes of pixels for {}x{}x{}",
-                meta.tag.index,
-                pixels.len(),
-                meta.width,
-                meta.height,
-                meta.channels
-            )
-            .into());
-        }
-        self.next_ns = now + self.every_ns;
-        let typ = if meta.channels == 3 { CV_8UC3 } else { CV_8UC1 };
-        // SAFETY: a read-only Mat header over the received bytes, which outlive it; resize
-        // only reads it.
-        let image = unsafe {
-            Mat::new_rows_cols_with_data_unsafe(
-                meta.height as i32,
-                meta.width as i32,
-                typ,
-                pixels.as_ptr() as *mut _,
-                meta.stride as usize,
-            )
-        }
-        .map_err(|e| StageError::from(e.message))?;
+        // Into the same Mat every time: OpenCV reallocates only if the size changes; resize
+        // only reads the frame.
         let scale = (self.width as f32 / meta.width as f32).min(1.0);
         let size = Size::new(
             ((meta.width as f32 * scale).round() as i32).max(1),
             ((meta.height as f32 * scale).round() as i32).max(1),
         );
-        // Into the same Mat every time: OpenCV reallocates only if the size changes.
-        opencv::imgproc::resize(&image, &mut self.small, size, 0.0, 0.0, opencv::imgproc::INTER_AREA)
-            .map_err(|e| StageError::from(e.message))?;
+        let small = &mut self.small;
+        let resized = with_frame(meta, pixels, |image| {
+            opencv::imgproc::resize(image, small, size, 0.0, 0.0, opencv::imgproc::INTER_AREA)
+        })
+        .map_err(StageError::input)?;
+        self.next_ns = now + self.every_ns;
+        resized.map_err(|e| StageError::from(e.message))?;
         self.pending = Some((meta.tag, scale));
         Ok(())
     }
-
     pub fn corners(&mut self, c: &Corners, board: &Blackboard) {
         let Some((tag, scale)) = self.pending else { return };
         if c.tag.index == tag.index {

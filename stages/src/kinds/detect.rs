@@ -1,6 +1,5 @@
 //! `detect`: chessboard corners in each frame (OpenCV, adaptive threshold, sub-pixel).
 
-use opencv::core::{Mat, CV_8UC1, CV_8UC3};
 use posewatch_engine::error::StageError;
 use posewatch_engine::stage::params::{Choices, OneOf};
 use posewatch_engine::stage::ports::{In, Out, PortSpec};
@@ -13,6 +12,7 @@ use serde_inline_default::serde_inline_default;
 use crate::messages::{Corners, FrameMeta};
 use crate::vision::board::{Board, BoardSize};
 use crate::vision::detector::{Detector, Miss, Search};
+use crate::vision::frame_view::with_frame;
 use crate::vision::refine::{Refiner, REFINERS};
 use crate::vision::{CornerFinder, DETECTORS};
 
@@ -96,32 +96,10 @@ impl StageKind for Detect {
 impl Worker for Detect {
     fn process(&mut self, input: &Input, out: &mut Outputs) -> Result<(), StageError> {
         let (meta, pixels) = input.read_prefix(FRAMES)?;
-        if pixels.len() < meta.pixel_bytes() || !(meta.channels == 1 || meta.channels == 3) {
-            return Err(format!(
-                "frame {}: {} bytes of pixels for {}x{}x{}",
-                meta.tag.index,
-                pixels.len(),
-                meta.width,
-                meta.height,
-                meta.channels
-            )
-            .into());
-        }
-        let typ = if meta.channels == 3 { CV_8UC3 } else { CV_8UC1 };
-        // SAFETY: a read-only Mat header over the received bytes, which outlive it; OpenCV
-        // only reads from `image` (findChessboardCorners and cvtColor take it as input).
-        let image = unsafe {
-            Mat::new_rows_cols_with_data_unsafe(
-                meta.height as i32,
-                meta.width as i32,
-                typ,
-                pixels.as_ptr() as *mut _,
-                meta.stride as usize,
-            )
-        }
-        .map_err(|e| StageError::from(e.message))?;
         let mut corners = Corners { image_width: meta.width, image_height: meta.height, ..Corners::empty(meta.tag) };
-        match self.finder.find(&image)? {
+        // OpenCV only reads the frame (findChessboardCorners and cvtColor take it as input).
+        let found = with_frame(meta, pixels, |image| self.finder.find(image)).map_err(StageError::input)??;
+        match found {
             Ok(()) => {
                 for (slot, p) in corners.points.iter_mut().zip(self.finder.corners().iter()) {
                     *slot = [p.x, p.y];

@@ -3,12 +3,10 @@
 
 use posewatch_engine::stage::params::Choices;
 
-use crate::synthetic::look::{Background, Lighting, Preset, BACKGROUNDS, LIGHTINGS, LOOKS};
-use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
-use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
-
 use crate::flight::frames::PoseText;
+use crate::synthetic::look::{Background, Lighting, Preset, BACKGROUNDS, LIGHTINGS, LOOKS};
 use crate::synthetic::quad_sim::Triple;
+use crate::synthetic::trajectory::{Trajectory, TRAJECTORIES};
 use crate::telemetry::signing::{Policy, POLICIES};
 use crate::vision::board::{Board, BoardSize};
 
@@ -56,56 +54,34 @@ impl Choices for Policy {
     const CHOICES: &'static [(&'static str, Policy)] = POLICIES;
 }
 
-/// A string of the form `pattern`, as a graph file's schema says it (an editor checks it as
-/// it is typed; `posewatch check` decodes it and says what was expected).
-fn pattern(pattern: &str) -> Schema {
-    json_schema!({ "type": "string", "pattern": pattern })
+/// The JSON Schema of a type a graph file writes as one string of a form, `$pattern`: an
+/// editor checks it as it is typed; `posewatch check` decodes it and says what was expected.
+macro_rules! string_schema {
+    ($ty:ty, $pattern:expr) => {
+        impl schemars::JsonSchema for $ty {
+            fn schema_name() -> std::borrow::Cow<'static, str> {
+                stringify!($ty).into()
+            }
+
+            fn inline_schema() -> bool {
+                true
+            }
+
+            fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+                let pattern: String = $pattern.into();
+                schemars::json_schema!({ "type": "string", "pattern": pattern })
+            }
+        }
+    };
 }
+pub(crate) use string_schema;
 
-impl JsonSchema for BoardSize {
-    fn schema_name() -> std::borrow::Cow<'static, str> {
-        "BoardSize".into()
-    }
+string_schema!(BoardSize, "^(charuco:)?[0-9]+ *[xX] *[0-9]+$");
+string_schema!(PoseText, numbers(6));
+string_schema!(Triple, numbers(3));
 
-    fn inline_schema() -> bool {
-        true
-    }
-
-    fn json_schema(_: &mut SchemaGenerator) -> Schema {
-        pattern("^(charuco:)?[0-9]+ *[xX] *[0-9]+$")
-    }
-}
-
-impl JsonSchema for PoseText {
-    fn schema_name() -> std::borrow::Cow<'static, str> {
-        "PoseText".into()
-    }
-
-    fn inline_schema() -> bool {
-        true
-    }
-
-    fn json_schema(_: &mut SchemaGenerator) -> Schema {
-        numbers(6)
-    }
-}
-
-impl JsonSchema for Triple {
-    fn schema_name() -> std::borrow::Cow<'static, str> {
-        "Triple".into()
-    }
-
-    fn inline_schema() -> bool {
-        true
-    }
-
-    fn json_schema(_: &mut SchemaGenerator) -> Schema {
-        numbers(3)
-    }
-}
-
-/// `n` numbers separated by commas.
-fn numbers(n: usize) -> Schema {
+/// The pattern of `n` numbers separated by commas.
+fn numbers(n: usize) -> String {
     let number = " *[-+]?[0-9.]+([eE][-+]?[0-9]+)? *";
-    pattern(&format!("^{number}(,{number}){{{}}}$", n - 1))
+    format!("^{number}(,{number}){{{}}}$", n - 1)
 }

@@ -49,9 +49,7 @@ impl SimFeed {
 
     /// The next tick: its packets, and its truth row (rows to the microsecond, ticks 5 ms apart).
     fn tick(&mut self) -> std::io::Result<()> {
-        self.bytes.clear();
-        self.start = 0;
-        self.t_s = self.sim.step(&mut self.bytes);
+        self.step();
         if self.t_s - self.truth_until <= 1e-6 {
             return Ok(());
         }
@@ -61,6 +59,13 @@ impl SimFeed {
         let ms = (t * 1e3).round() as u32;
         writeln!(self.truth, "{t:.6},{ms},{},{},{},{},{},{}", ned[0], ned[1], ned[2], d[0], d[1], d[2])?;
         self.truth.flush()
+    }
+
+    /// The simulator's next tick, its packets not yet handed out.
+    fn step(&mut self) {
+        self.bytes.clear();
+        self.start = 0;
+        self.t_s = self.sim.step(&mut self.bytes);
     }
 
     fn io(&self, e: std::io::Error) -> String {
@@ -100,9 +105,7 @@ impl PacketFeed for SimFeed {
     fn resume(&mut self, next: u64) -> Option<u64> {
         let mut skipped = 0;
         while skipped < next {
-            self.bytes.clear();
-            self.start = 0;
-            self.t_s = self.sim.step(&mut self.bytes);
+            self.step();
             while let (true, Scan::Packet(p)) = (skipped < next, scan(&self.bytes[self.start..])) {
                 self.start += p.len;
                 skipped += 1;

@@ -12,7 +12,7 @@ use crate::telemetry::vehicle::VehicleFilter;
 pub struct Intake {
     merger: Merger,
     pub vehicle: VehicleFilter,
-    pub signing: Signing,
+    signing: Signing,
     /// Packets dropped by signing, by [`Dropped::ALL`]'s order.
     unsigned: [u64; Dropped::ALL.len()],
     /// Pose parts left out for values no vehicle can have, by [`Rejected::ALL`]'s order.

@@ -6,6 +6,7 @@
 //! - [`camera`], [`opencv_yaml`]: intrinsics, from the OpenCV YAML files users have;
 //! - [`sources`]: frames from image files, videos and V4L2 cameras, behind one trait;
 //! - [`frame_files`], [`pose_files`]: frames from image files and frame times; poses.csv and TUM;
+//! - [`frame_view`]: a frame message's pixels as an OpenCV image, read in place;
 //! - [`jpeg`]: a frame as JPEG (the dashboard's preview, frames in MCAP); [`frame_link`]: a
 //!   frame across a link to another host, as JPEG;
 //! - [`calibration`]: OpenCV's calibrateCamera over chessboard views, with uncertainties;
@@ -27,6 +28,7 @@ pub mod charuco;
 pub mod detector;
 pub mod frame_files;
 pub mod frame_link;
+pub mod frame_view;
 pub mod jpeg;
 pub mod local_contrast;
 pub mod opencv_yaml;

@@ -198,7 +198,7 @@ impl LiveComparison {
         self.collect()
     }
 
-    /// The latest offsets, and the final statistics once concluded.
+    /// The latest offsets (the final ones once concluded).
     pub fn offset(&self) -> Option<Offset> {
         self.offset
     }

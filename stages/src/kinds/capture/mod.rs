@@ -79,18 +79,16 @@ impl Capture {
         if !(p.fps.is_finite() && p.fps > 0.0) {
             return Err(format!("fps {}: expected a positive frame rate", p.fps));
         }
+        let source = String::from(p.source.clone());
         let mut feed = open(p)?;
         let (width, height) = feed.size();
         if width == 0 || height == 0 {
-            return Err(format!(
-                "source `{}` reports a frame size of {width}x{height}",
-                String::from(p.source.clone())
-            ));
+            return Err(format!("source `{source}` reports a frame size of {width}x{height}"));
         }
         let times = p.frame_times.as_ref().map(|t| FrameTimes::read(t.as_path())).transpose()?;
         // A restart carries on after the last frame sent: a file's next frame, a live
         // camera's next (its frames are stamped by the wall clock anyway).
-        feed.seek(resume).map_err(|e| format!("{}: {e}", String::from(p.source.clone())))?;
+        feed.seek(resume).map_err(|e| format!("{source}: {e}"))?;
         let delivery = if p.source == FrameSource::Synthetic { p.delivery() } else { Delivery::perfect() };
         delivery.check().map_err(|(_, e)| e)?;
         Ok(Capture {

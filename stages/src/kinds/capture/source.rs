@@ -1,6 +1,5 @@
 //! Where `capture`'s frames come from, as a graph's `source` writes it.
 
-use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Where the frames come from, as a graph's `source` writes it: decoded once, where the graph
@@ -43,16 +42,4 @@ impl From<FrameSource> for String {
     }
 }
 
-impl JsonSchema for FrameSource {
-    fn schema_name() -> std::borrow::Cow<'static, str> {
-        "FrameSource".into()
-    }
-
-    fn inline_schema() -> bool {
-        true
-    }
-
-    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
-        schemars::json_schema!({ "type": "string", "pattern": "^(synthetic|images:.+|video:.+|camera:[0-9]+)$" })
-    }
-}
+crate::kinds::params::string_schema!(FrameSource, "^(synthetic|images:.+|video:.+|camera:[0-9]+)$");

@@ -174,8 +174,7 @@ impl Worker for Compare {
             (Some(p), Some(c)) => c.saturating_sub(p) / 1_000_000,
             _ => 0,
         };
-        let mut counts = self.live.counts().to_vec();
-        counts.insert(5, ("first_comparison_ms", first));
-        counts
+        let [compared, poses, carried_on, attitudes, positions, estimates] = self.live.counts();
+        vec![compared, poses, carried_on, attitudes, positions, ("first_comparison_ms", first), estimates]
     }
 }

@@ -83,8 +83,8 @@ impl StageKind for Telemetry {
             (Policy::Off, _) | (_, None) => Signing::off(),
             (policy, Some(key)) => Signing::new(policy, read_key(key.as_path())?),
         };
-        let mut t = Telemetry::on(feed, p.pacing.get() == super::params::Pacing::Realtime);
-        t.intake = Intake::new(VehicleFilter::new(p.sysid, p.compid), signing);
+        let intake = Intake::new(VehicleFilter::new(p.sysid, p.compid), signing);
+        let mut t = Telemetry::on(feed, intake, p.pacing.get() == super::params::Pacing::Realtime);
         t.resume(ctx.resume);
         if p.source != PacketSource::Sim {
             t.end_ns = end_s.map(|d| monotonic_ns() + (d * 1e9) as u64);
@@ -95,9 +95,8 @@ impl StageKind for Telemetry {
 
 impl Telemetry {
     /// A stage on `feed` (without signing, every vehicle's pose taken) that has sent nothing yet.
-    pub fn on(feed: Box<dyn PacketFeed>, realtime: bool) -> Telemetry {
+    pub fn on(feed: Box<dyn PacketFeed>, intake: Intake, realtime: bool) -> Telemetry {
         let pacer = if feed.starts_at_zero() { Pacer::new(realtime).starting_at(0) } else { Pacer::new(realtime) };
-        let intake = Intake::new(VehicleFilter::default(), Signing::off());
         Telemetry { feed, pacer, intake, packets: 0, end_ns: None }
     }
 

@@ -1,6 +1,5 @@
 //! Where `telemetry`'s packets come from, as a graph's `source` writes it.
 
-use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::telemetry::links::Address;
@@ -48,22 +47,10 @@ impl From<PacketSource> for String {
     }
 }
 
-impl JsonSchema for PacketSource {
-    fn schema_name() -> std::borrow::Cow<'static, str> {
-        "PacketSource".into()
-    }
-
-    fn inline_schema() -> bool {
-        true
-    }
-
-    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
-        schemars::json_schema!({
-            "type": "string",
-            "pattern": "^(sim|tlog:.*|bin:.*|ulog:.*|serial:.+:[0-9]+|(udp|udpin|udpout|tcp|tcpin):.+:[0-9]+)$"
-        })
-    }
-}
+crate::kinds::params::string_schema!(
+    PacketSource,
+    "^(sim|tlog:.*|bin:.*|ulog:.*|serial:.+:[0-9]+|(udp|udpin|udpout|tcp|tcpin):.+:[0-9]+)$"
+);
 
 #[cfg(test)]
 mod tests {
