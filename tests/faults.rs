@@ -321,9 +321,10 @@ fn a_source_and_its_consumer_killed_together_take_each_frame_once() {
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
-/// A restart that cannot start (error-model's model file gone when it was killed) is tried
-/// again by the stage's policy, each time named with why, and then the graph stops with
-/// status 1, naming the stage; what was recorded stays, and nothing is left behind.
+/// A restart that cannot start because a file its parameters name is gone (error-model's
+/// model, removed before it was killed) is not tried again, though the policy allows three:
+/// every life would fail the same way. The graph stops with status 1, naming the stage, its
+/// exit status and why; what was recorded stays, and nothing is left behind.
 #[test]
 fn a_restart_that_cannot_start_stops_the_graph_by_name() {
     let _serial = one_at_a_time();
@@ -349,7 +350,11 @@ fn a_restart_that_cannot_start_stops_the_graph_by_name() {
         stderr.contains("stage `error-model`, restarted, failed to start") && stderr.contains("model.json"),
         "{stderr}"
     );
-    assert!(stderr.contains("restart 3/3") && stderr.contains("it was restarted 3 times already"), "{stderr}");
+    assert!(
+        stderr.contains("stage `error-model` exited with status 78 (its configuration is at fault); the graph stops, since a restart would fail the same way"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("restart 1/3") && !stderr.contains("restart 2/3"), "{stderr}");
     let (rows, _) = poses(&out);
     assert!(rows > 30, "{rows} poses kept from before the kill");
     assert!(children(pid).is_empty());

@@ -306,6 +306,39 @@ fn a_stage_configured_wrong_is_not_restarted() {
     assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
 }
 
+/// A stage that cannot be built says what kind of fault stopped it, by its exit status: a
+/// camera file that is no camera file is the configuration's (78), a camera device that is
+/// not there is the device's (69). Either way the graph does not start, and leaves nothing.
+#[test]
+fn a_stage_that_cannot_be_built_says_the_kind_of_fault() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = synthetic_graph(dir.path(), 5.0, "fast", "on-failure");
+    let graph = std::fs::read_to_string(&g).unwrap();
+    let camera = repo("configs/camera_640x480.yml").display().to_string();
+    let (head, pose) = graph.split_once("[stages.pose]").unwrap();
+    let cases = [
+        (
+            format!("{head}[stages.pose]{}", pose.replacen(&camera, &g.display().to_string(), 1)),
+            "pose",
+            78,
+            "configuration",
+        ),
+        (graph.replacen("source = \"synthetic\"", "source = \"camera:97\"", 1), "capture", 69, "device"),
+    ];
+    for (i, (toml, stage, code, kind)) in cases.into_iter().enumerate() {
+        let file = dir.path().join(format!("case{i}.toml"));
+        std::fs::write(&file, toml).unwrap();
+        let mut child = spawn_run(&file, &dir.path().join(format!("o{i}")), &[]);
+        let pid = child.id();
+        let status = wait_with_deadline(&mut child, Duration::from_secs(60)).expect("the graph stops");
+        let err = text(&child.wait_with_output().unwrap().stderr);
+        assert_eq!(status.code(), Some(1), "{err}");
+        let said = format!("stage `{stage}` failed to start (exited with status {code} (its {kind} is at fault))");
+        assert!(err.contains(&said), "expected «{said}» in: {err}");
+        assert!(leftovers(pid).is_empty(), "left behind: {:?}", leftovers(pid));
+    }
+}
+
 #[test]
 fn ctrl_c_stops_every_stage_and_keeps_what_was_recorded() {
     let dir = tempfile::tempdir().unwrap();

@@ -946,7 +946,7 @@ mod tests {
                 Err(("rate", "expected a positive rate".into()))
             }
         }
-        fn build(_: &BuildContext, _: SrcParams) -> Result<StageImpl, String> {
+        fn build(_: &BuildContext, _: SrcParams) -> Result<StageImpl, crate::error::StageError> {
             Err("not built in these tests".into())
         }
     }
@@ -958,7 +958,7 @@ mod tests {
         const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: A, viewer: false }];
         const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: A, viewer: false }];
         type Params = NoParams;
-        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
+        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, crate::error::StageError> {
             Err("not built in these tests".into())
         }
     }
@@ -970,7 +970,7 @@ mod tests {
         const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: B, viewer: false }];
         const OUTPUTS: &'static [PortSpec] = &[];
         type Params = NoParams;
-        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
+        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, crate::error::StageError> {
             Err("not built in these tests".into())
         }
     }
@@ -1009,7 +1009,7 @@ mod tests {
         const INPUTS: &'static [PortSpec] = &[];
         const OUTPUTS: &'static [PortSpec] = &[PortSpec { name: "out", msg: MsgType::of::<MsgV>(), viewer: false }];
         type Params = NoParams;
-        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
+        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, crate::error::StageError> {
             Err("not built in these tests".into())
         }
     }
@@ -1021,7 +1021,7 @@ mod tests {
         const INPUTS: &'static [PortSpec] = &[PortSpec { name: "in", msg: MsgType::of::<MsgV>(), viewer: false }];
         const OUTPUTS: &'static [PortSpec] = &[];
         type Params = NoParams;
-        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, String> {
+        fn build(_: &BuildContext, _: NoParams) -> Result<StageImpl, crate::error::StageError> {
             Err("not built in these tests".into())
         }
     }

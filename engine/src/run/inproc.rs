@@ -109,7 +109,7 @@ fn build_all(
             resume: 0,
             health,
         })
-        .map_err(|e| format!("stage `{}`: {e}", decl.name))
+        .map_err(|e| format!("stage `{}`: {}", decl.name, e.message))
     };
     graph.stages.iter().map(build).collect()
 }

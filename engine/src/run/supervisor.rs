@@ -843,7 +843,7 @@ pub fn stage_process(graph: &Graph, args: &StageArgs) -> Result<(), StageError> 
         resume,
         health: &health,
     })
-    .map_err(|e| format!("stage `{}`: {e}", args.stage))?;
+    .map_err(fail)?;
     let mut outputs = Vec::new();
     for (p, port) in decl.kind.outputs.iter().enumerate() {
         let capacity = port.msg.fixed_size.unwrap_or_else(|| capacity_of(&imp, p));

@@ -4,6 +4,7 @@
 
 use serde::de::DeserializeOwned;
 
+use crate::error::StageError;
 use crate::stage::params::{Fault, ParamFault, Params};
 use crate::stage::ports::PortSpec;
 use crate::stage::StageImpl;
@@ -31,7 +32,11 @@ pub trait StageKind: 'static {
         Ok(())
     }
 
-    fn build(ctx: &BuildContext, params: Self::Params) -> Result<StageImpl, String>;
+    /// The stage, built: its files opened, its device found. An error says its kind: a
+    /// stage whose parameters or files are at fault ([`StageError::config`]) is not
+    /// restarted, since every life would fail the same way; one whose device is missing
+    /// ([`StageError::device`]) may find it on a restart.
+    fn build(ctx: &BuildContext, params: Self::Params) -> Result<StageImpl, StageError>;
 }
 
 /// Everything a stage gets when it is built.
@@ -60,9 +65,9 @@ pub fn remove_scratch(out_dir: &std::path::Path) {
 }
 
 /// `stage`'s scratch folder in the output folder `out_dir`, made if it is not there.
-pub fn scratch_dir_of(out_dir: &std::path::Path, stage: &str) -> Result<std::path::PathBuf, String> {
+pub fn scratch_dir_of(out_dir: &std::path::Path, stage: &str) -> Result<std::path::PathBuf, StageError> {
     let dir = out_dir.join(SCRATCH).join(stage);
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+    std::fs::create_dir_all(&dir).map_err(|e| StageError::output(format!("{}: cannot create: {e}", dir.display())))?;
     Ok(dir)
 }
 
@@ -70,7 +75,7 @@ impl BuildContext<'_> {
     /// A folder of the stage's own, on the output's disk (the state folder may be tmpfs,
     /// which is memory), for files only a restart within this run needs: a restarted life
     /// finds them as the earlier one left them, and the run removes them when it ends.
-    pub fn scratch_dir(&self) -> Result<std::path::PathBuf, String> {
+    pub fn scratch_dir(&self) -> Result<std::path::PathBuf, StageError> {
         scratch_dir_of(self.out_dir, self.stage)
     }
 
@@ -84,13 +89,13 @@ impl BuildContext<'_> {
         &self,
         file_name: &str,
         layout: Layout,
-    ) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), String> {
+    ) -> Result<(std::io::BufWriter<std::fs::File>, std::path::PathBuf), StageError> {
         use std::io::Write;
         let path = self.out_dir.join(file_name);
         let folder = path.parent().unwrap_or(self.out_dir);
         std::fs::create_dir_all(folder)
-            .map_err(|e| format!("{}: cannot create output folder: {e}", folder.display()))?;
-        let fail = |e: std::io::Error| format!("{}: {e}", path.display());
+            .map_err(|e| StageError::output(format!("{}: cannot create output folder: {e}", folder.display())))?;
+        let fail = |e: std::io::Error| StageError::output(format!("{}: {e}", path.display()));
         // Only a regular file is read back or cut: a device (a pipe, /dev/null) is written as is.
         let existing = std::fs::metadata(&path).ok();
         let regular = existing.as_ref().is_none_or(|m| m.is_file());
@@ -148,7 +153,7 @@ pub struct KindSpec {
     pub schema: fn() -> serde_json::Value,
     /// Decodes a stage's parameters and runs the kind's own check: every fault found.
     pub check: fn(&Params) -> Result<(), Vec<ParamFault>>,
-    pub build: fn(&BuildContext) -> Result<StageImpl, String>,
+    pub build: fn(&BuildContext) -> Result<StageImpl, StageError>,
 }
 
 impl KindSpec {
@@ -186,8 +191,8 @@ fn check_of<K: StageKind>(params: &Params) -> Result<(), Vec<ParamFault>> {
         .map_err(|(param, message)| vec![ParamFault { param: param.to_string(), fault: Fault::Check, message }])
 }
 
-fn build_of<K: StageKind>(ctx: &BuildContext) -> Result<StageImpl, String> {
-    let params = ctx.params.decode::<K::Params>().map_err(|f| f.to_string())?;
+fn build_of<K: StageKind>(ctx: &BuildContext) -> Result<StageImpl, StageError> {
+    let params = ctx.params.decode::<K::Params>().map_err(|f| StageError::config(f.to_string()))?;
     K::build(ctx, params)
 }
 

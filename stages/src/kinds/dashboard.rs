@@ -94,15 +94,19 @@ impl StageKind for Dashboard {
         Ok(())
     }
 
-    fn build(ctx: &BuildContext, p: DashboardParams) -> Result<StageImpl, String> {
+    fn build(ctx: &BuildContext, p: DashboardParams) -> Result<StageImpl, StageError> {
         let board = Arc::new(Blackboard::new());
-        let listen: SocketAddr = p.listen.parse().map_err(|e| format!("listen `{}`: {e}", p.listen))?;
-        let access = Access::new(listen, p.token_file.as_ref().map(|f| f.as_path()), &p.hosts)?;
+        let listen: SocketAddr =
+            p.listen.parse().map_err(|e| StageError::config(format!("listen `{}`: {e}", p.listen)))?;
+        let access =
+            Access::new(listen, p.token_file.as_ref().map(|f| f.as_path()), &p.hosts).map_err(StageError::config)?;
         let token = access.token().map(|t| format!("?token={t}")).unwrap_or_default();
         // The run's name, not its path: the page is for whoever holds the token, the
         // machine's folders are not.
         let run = ctx.out_dir.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
-        let server = Server::start(&p.listen, access, board.clone(), ctx.health.clone(), run)?;
+        // A port another program holds may be free on a restart.
+        let server =
+            Server::start(&p.listen, access, board.clone(), ctx.health.clone(), run).map_err(StageError::device)?;
         let addr = server.addr();
         let url = if addr.ip().is_unspecified() {
             format!("http://127.0.0.1:{}/{token}", addr.port())
@@ -115,7 +119,7 @@ impl StageKind for Dashboard {
             String::new()
         };
         eprintln!("dashboard: open {url}{everywhere} in a browser");
-        write_private(&ctx.out_dir.join("dashboard.url"), &format!("{url}\n"))?;
+        write_private(&ctx.out_dir.join("dashboard.url"), &format!("{url}\n")).map_err(StageError::output)?;
         let wall_minus_mono_ms = posewatch_engine::os::clock::wall_anchor_ns() as f64 / 1e6;
         let preview = Previewer::new(p.preview_hz, p.preview_width);
         Ok(StageImpl::Worker(Box::new(Dashboard {

@@ -73,19 +73,21 @@ impl StageKind for Detect {
         super::params::check_board(p.board, 1.0, p.allow_symmetric)
     }
 
-    fn build(_: &BuildContext, p: DetectParams) -> Result<StageImpl, String> {
-        let board = Board::new(p.board, 1.0, p.allow_symmetric)?;
+    fn build(_: &BuildContext, p: DetectParams) -> Result<StageImpl, StageError> {
+        let board = Board::new(p.board, 1.0, p.allow_symmetric).map_err(StageError::config)?;
         let half = i32::try_from(p.subpix_window)
             .ok()
             .filter(|h| (1..=30).contains(h))
-            .ok_or("subpix_window: expected 1 to 30 pixels")?;
+            .ok_or_else(|| StageError::config("subpix_window: expected 1 to 30 pixels"))?;
         let detector = p.detector.get();
         if !(p.budget_ms.is_finite() && p.budget_ms >= 0.0) {
-            return Err(format!("budget_ms {}: expected zero or more milliseconds", p.budget_ms));
+            return Err(StageError::config(format!("budget_ms {}: expected zero or more milliseconds", p.budget_ms)));
         }
         let search = Search { track: p.track, follow: p.track, classic_first: p.track, budget_ms: p.budget_ms };
         Ok(StageImpl::Worker(Box::new(Detect {
-            finder: CornerFinder::with_search(board, detector, half, search)?.refining(p.refine.get()),
+            finder: CornerFinder::with_search(board, detector, half, search)
+                .map_err(StageError::config)?
+                .refining(p.refine.get()),
             found: 0,
             missed: 0,
             unoriented: 0,

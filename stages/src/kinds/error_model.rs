@@ -76,11 +76,12 @@ impl StageKind for ErrorModelStage {
     const OUTPUTS: &'static [PortSpec] = &[BANDS.spec()];
     type Params = ErrorModelParams;
 
-    fn build(_: &BuildContext, p: ErrorModelParams) -> Result<StageImpl, String> {
-        let board = Board::new(p.board, p.square, true)?;
-        let camera = Camera::load(p.camera.as_path())?;
-        let bander =
-            Bander::load(p.model.as_path(), p.band_sigma, &MeasuredWith::of(&board, &camera), p.allow_other_board)?;
+    fn build(_: &BuildContext, p: ErrorModelParams) -> Result<StageImpl, StageError> {
+        let board = Board::new(p.board, p.square, true).map_err(StageError::config)?;
+        let camera = Camera::load(p.camera.as_path()).map_err(StageError::config)?;
+        let measured_with = MeasuredWith::of(&board, &camera);
+        let bander = Bander::load(p.model.as_path(), p.band_sigma, &measured_with, p.allow_other_board)
+            .map_err(StageError::config)?;
         if let Some(d) = &bander.other_board {
             eprintln!("error-model: warning: the model was measured with {d}; allowed by allow_other_board");
         }

@@ -53,11 +53,11 @@ impl StageKind for McapRecord {
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = McapParams;
 
-    fn build(ctx: &BuildContext, p: McapParams) -> Result<StageImpl, String> {
+    fn build(ctx: &BuildContext, p: McapParams) -> Result<StageImpl, StageError> {
         // Nothing of an earlier life is kept: the journal gives it all back.
         let (file, path) = ctx.open_output(&format!("{}.mcap", p.name), Layout::Records(|_| 0))?;
         Ok(StageImpl::Worker(Box::new(McapRecord {
-            recording: Some(Recording::new(file, &path)?),
+            recording: Some(Recording::new(file, &path).map_err(StageError::output)?),
             concluded: None,
             path,
             samples: 0,

@@ -79,14 +79,15 @@ impl StageKind for McapFrames {
         Ok(())
     }
 
-    fn build(ctx: &BuildContext, p: McapFramesParams) -> Result<StageImpl, String> {
+    fn build(ctx: &BuildContext, p: McapFramesParams) -> Result<StageImpl, StageError> {
         let name = if ctx.attempt == 0 {
             format!("{}.mcap", p.name)
         } else {
             format!("{}-restart{}.mcap", p.name, ctx.attempt)
         };
-        std::fs::create_dir_all(ctx.out_dir).map_err(|e| format!("{}: {e}", ctx.out_dir.display()))?;
-        let recording = Recording::create(&ctx.out_dir.join(name))?;
+        std::fs::create_dir_all(ctx.out_dir)
+            .map_err(|e| StageError::output(format!("{}: {e}", ctx.out_dir.display())))?;
+        let recording = Recording::create(&ctx.out_dir.join(name)).map_err(StageError::output)?;
         Ok(StageImpl::Worker(Box::new(McapFrames {
             recording: Some(recording),
             every_s: 1.0 / p.hz,

@@ -87,18 +87,19 @@ impl StageKind for PoseStage {
         Ok(())
     }
 
-    fn build(_: &BuildContext, p: PoseParams) -> Result<StageImpl, String> {
-        let camera = Camera::load(p.camera.as_path())?;
-        let board = Board::new(p.board, p.square, p.allow_symmetric)?;
+    fn build(_: &BuildContext, p: PoseParams) -> Result<StageImpl, StageError> {
+        let camera = Camera::load(p.camera.as_path()).map_err(StageError::config)?;
+        let board = Board::new(p.board, p.square, p.allow_symmetric).map_err(StageError::config)?;
         let options = SolverOptions { solver: p.solver.get(), continuity_s: p.continuity_s, max_rms_px: p.max_rms_px };
         let smoother = if p.smooth_s == 0.0 {
             None
         } else {
-            Some(Smoother::new(p.smooth_s, Motion::default(), SMOOTH_FPS).map_err(|e| format!("smooth_s: {e}"))?)
+            let smoother = Smoother::new(p.smooth_s, Motion::default(), SMOOTH_FPS);
+            Some(smoother.map_err(|e| StageError::config(format!("smooth_s: {e}")))?)
         };
         let (camera_file, camera_size) = (p.camera.as_path().display().to_string(), (camera.width, camera.height));
         Ok(StageImpl::Worker(Box::new(PoseStage {
-            solver: PnpSolver::new(&camera, &board, &options)?,
+            solver: PnpSolver::new(&camera, &board, &options).map_err(StageError::config)?,
             smoother,
             failed: 0,
             by_continuity: 0,

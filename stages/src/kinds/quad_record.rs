@@ -45,7 +45,7 @@ impl StageKind for QuadRecord {
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = QuadRecordParams;
 
-    fn build(ctx: &BuildContext, p: QuadRecordParams) -> Result<StageImpl, String> {
+    fn build(ctx: &BuildContext, p: QuadRecordParams) -> Result<StageImpl, StageError> {
         let stem = &p.name;
         let (csv, path) = ctx.open_output(
             &format!("{stem}.csv"),

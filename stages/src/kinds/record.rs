@@ -46,7 +46,7 @@ impl StageKind for Record {
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = RecordParams;
 
-    fn build(ctx: &BuildContext, p: RecordParams) -> Result<StageImpl, String> {
+    fn build(ctx: &BuildContext, p: RecordParams) -> Result<StageImpl, StageError> {
         let stem = &p.name;
         let (csv, csv_path) =
             ctx.open_output(&format!("{stem}.csv"), Layout::Lines { header: Some(POSES_CSV_HEADER) })?;

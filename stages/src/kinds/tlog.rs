@@ -41,7 +41,7 @@ impl StageKind for TlogRecord {
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = TlogRecordParams;
 
-    fn build(ctx: &BuildContext, p: TlogRecordParams) -> Result<StageImpl, String> {
+    fn build(ctx: &BuildContext, p: TlogRecordParams) -> Result<StageImpl, StageError> {
         let (file, path) = ctx.open_output(
             &format!("{}.tlog", p.name),
             posewatch_engine::stage::spec::Layout::Records(crate::telemetry::tlog::whole_records),

@@ -53,44 +53,48 @@ impl StageKind for Capture {
         p.check()
     }
 
-    fn build(ctx: &BuildContext, p: CaptureParams) -> Result<StageImpl, String> {
+    fn build(ctx: &BuildContext, p: CaptureParams) -> Result<StageImpl, StageError> {
         Ok(StageImpl::Source(Box::new(Capture::new(&p, ctx.resume)?)))
     }
 }
 
 /// The source `p` names, opened.
-fn open(p: &CaptureParams) -> Result<Box<dyn FrameFeed>, String> {
+/// A file that will not open is the configuration's fault (a restart finds it the same);
+/// a camera that will not open may be found on a restart.
+fn open(p: &CaptureParams) -> Result<Box<dyn FrameFeed>, StageError> {
     Ok(match &p.source {
         FrameSource::Synthetic => {
             let Some(cam_path) = &p.camera else {
-                return Err("the synthetic source needs `camera`, a camera file to render through".into());
+                return Err(StageError::config("the synthetic source needs `camera`, a camera file to render through"));
             };
-            Box::new(p.synthetic(Camera::load(cam_path.as_path())?)?.build()?)
+            let camera = Camera::load(cam_path.as_path()).map_err(StageError::config)?;
+            Box::new(p.synthetic(camera).and_then(|s| s.build()).map_err(StageError::config)?)
         }
-        FrameSource::Images(pattern) => Box::new(ImageFiles::open(pattern)?),
-        FrameSource::Video(path) => Box::new(Video::open_file(path)?),
-        &FrameSource::Camera(i) => Box::new(Video::open_camera(i)?),
+        FrameSource::Images(pattern) => Box::new(ImageFiles::open(pattern).map_err(StageError::config)?),
+        FrameSource::Video(path) => Box::new(Video::open_file(path).map_err(StageError::config)?),
+        &FrameSource::Camera(i) => Box::new(Video::open_camera(i).map_err(StageError::device)?),
     })
 }
 
 impl Capture {
     /// A capture from `p`, carrying on after frame `resume` − 1 (0: from the start).
-    pub fn new(p: &CaptureParams, resume: u64) -> Result<Capture, String> {
+    pub fn new(p: &CaptureParams, resume: u64) -> Result<Capture, StageError> {
         if !(p.fps.is_finite() && p.fps > 0.0) {
-            return Err(format!("fps {}: expected a positive frame rate", p.fps));
+            return Err(StageError::config(format!("fps {}: expected a positive frame rate", p.fps)));
         }
         let source = String::from(p.source.clone());
         let mut feed = open(p)?;
         let (width, height) = feed.size();
         if width == 0 || height == 0 {
-            return Err(format!("source `{source}` reports a frame size of {width}x{height}"));
+            return Err(StageError::input(format!("source `{source}` reports a frame size of {width}x{height}")));
         }
-        let times = p.frame_times.as_ref().map(|t| FrameTimes::read(t.as_path())).transpose()?;
+        let times =
+            p.frame_times.as_ref().map(|t| FrameTimes::read(t.as_path())).transpose().map_err(StageError::config)?;
         // A restart carries on after the last frame sent: a file's next frame, a live
         // camera's next (its frames are stamped by the wall clock anyway).
-        feed.seek(resume).map_err(|e| format!("{source}: {e}"))?;
+        feed.seek(resume).map_err(|e| StageError::input(format!("{source}: {e}")))?;
         let delivery = if p.source == FrameSource::Synthetic { p.delivery() } else { Delivery::perfect() };
-        delivery.check().map_err(|(_, e)| e)?;
+        delivery.check().map_err(|(_, e)| StageError::config(e))?;
         Ok(Capture {
             pacer: Pacer::new(p.pacing.get() == super::params::Pacing::Realtime && !feed.live()),
             fps: feed.own_fps().unwrap_or(p.fps),

@@ -82,7 +82,7 @@ impl StageKind for Compare {
         p.check()
     }
 
-    fn build(ctx: &BuildContext, p: CompareParams) -> Result<StageImpl, String> {
+    fn build(ctx: &BuildContext, p: CompareParams) -> Result<StageImpl, StageError> {
         let s = p.settings();
         let csv = ctx.open_output(&format!("{}.csv", p.name), Layout::Lines { header: Some(CSV_HEADER) })?;
         let json_path = csv.1.with_extension("json");

@@ -56,32 +56,32 @@ impl StageKind for Telemetry {
         p.check()
     }
 
-    fn build(ctx: &BuildContext, p: TelemetryParams) -> Result<StageImpl, String> {
+    fn build(ctx: &BuildContext, p: TelemetryParams) -> Result<StageImpl, StageError> {
         let duration_s = p.duration_s;
         if !(duration_s.is_finite() && duration_s >= 0.0) {
-            return Err(format!("duration_s {duration_s}: expected zero or more seconds"));
+            return Err(StageError::config(format!("duration_s {duration_s}: expected zero or more seconds")));
         }
         let end_s = (duration_s > 0.0).then_some(duration_s);
         let feed: Box<dyn PacketFeed> = match &p.source {
             PacketSource::Sim => {
-                let error = p.sim_error().map_err(|(name, e)| format!("{name}: {e}"))?;
+                let error = p.sim_error().map_err(|(name, e)| StageError::config(format!("{name}: {e}")))?;
                 let truth = ctx.open_output("sim_truth.csv", Layout::Lines { header: Some(SIM_TRUTH_HEADER) })?;
                 let truth_until = if ctx.attempt > 0 { last_truth_time(&truth.1)? } else { f64::NEG_INFINITY };
                 let sim = QuadSim::new(error, Hover { rocking_deg: p.sim_rocking_deg });
                 // A sim's duration is simulated time (it may run faster than real time).
                 Box::new(SimFeed::new(sim, truth, truth_until, end_s))
             }
-            PacketSource::Bin(path) => Box::new(Onboard::open(path, true)?),
-            PacketSource::Ulog(path) => Box::new(Onboard::open(path, false)?),
-            PacketSource::Tlog(path) => Box::new(Replay::open(path)?),
+            PacketSource::Bin(path) => Box::new(Onboard::open(path, true).map_err(StageError::config)?),
+            PacketSource::Ulog(path) => Box::new(Onboard::open(path, false).map_err(StageError::config)?),
+            PacketSource::Tlog(path) => Box::new(Replay::open(path).map_err(StageError::config)?),
             PacketSource::Link(address) => {
                 let beacon = p.heartbeat.then(|| Beacon::new(p.request_streams.then_some(p.stream_hz)));
-                Box::new(Live::new(Link::open(address.clone())?, beacon))
+                Box::new(Live::new(Link::open(address.clone()).map_err(StageError::device)?, beacon))
             }
         };
         let signing = match (p.signing.get(), &p.signing_key) {
             (Policy::Off, _) | (_, None) => Signing::off(),
-            (policy, Some(key)) => Signing::new(policy, read_key(key.as_path())?),
+            (policy, Some(key)) => Signing::new(policy, read_key(key.as_path()).map_err(StageError::config)?),
         };
         let intake = Intake::new(VehicleFilter::new(p.sysid, p.compid), signing);
         let mut t = Telemetry::on(feed, intake, p.pacing.get() == super::params::Pacing::Realtime);
