@@ -101,8 +101,7 @@ fn read_poses(path: &std::path::Path) -> Result<Vec<(String, String, Pose)>, Str
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    let board =
-        Board::parse(&a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
+    let board = Board::new(a.board.board, a.board.square, true).map_err(|e| Failure::Input(format!("--board: {e}")))?;
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
     let bander = Bander::load(
         &a.model,

@@ -29,8 +29,8 @@ pub struct Args {
     pub zero_tangent_dist: bool,
     /// OpenCV's lens model: standard (k1 k2 p1 p2 k3), rational (and k4–k6) or prism (and
     /// s1–s4). A richer model fits the views better and may predict other views worse.
-    #[arg(long, default_value = "standard", value_parser = clap::builder::PossibleValuesParser::new(LENSES))]
-    pub lens: String,
+    #[arg(long, default_value = LENSES[0].0, value_parser = choice::table(LENSES))]
+    pub lens: Lens,
     #[arg(long, default_value = DETECTORS[0].0, value_parser = choice::of::<Detector>())]
     pub detector: Detector,
     /// Sub-pixel refinement after cornerSubPix: model, symmetry or subpix (cornerSubPix alone).
@@ -57,7 +57,7 @@ struct View {
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    let board = Board::parse(&a.board.board, a.board.square, a.board.allow_symmetric).map_err(Failure::Input)?;
+    let board = Board::new(a.board.board, a.board.square, a.board.allow_symmetric).map_err(Failure::Input)?;
     let mut finder = CornerFinder::new(board, a.detector, SUBPIX_HALF_MAX).map_err(Failure::Input)?.refining(a.refine);
     let mut views = Vec::new();
     let mut rejected: Vec<(String, String)> = Vec::new();
@@ -101,11 +101,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         }
     }
     let (width, height) = size.unwrap_or((0, 0));
-    let flags = Flags {
-        fix_aspect_ratio: a.fix_aspect_ratio,
-        zero_tangent_dist: a.zero_tangent_dist,
-        lens: Lens::parse(&a.lens).map_err(Failure::Input)?,
-    };
+    let flags = Flags { fix_aspect_ratio: a.fix_aspect_ratio, zero_tangent_dist: a.zero_tangent_dist, lens: a.lens };
     let run = |views: &[View]| {
         calibrate(&views.iter().map(|v| v.seen.clone()).collect::<Vec<_>>(), &board, width, height, flags)
     };

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use posewatch_engine::graph::Override;
 use posewatch_engine::stage::params::Choices;
+use posewatch_stages::flight::frames::PoseText;
 use posewatch_stages::flight::track::{Hold, HOLDS};
 use posewatch_stages::kinds::compare::OffsetClock;
 
@@ -33,8 +34,8 @@ pub struct Args {
     #[command(flatten)]
     pub board: BoardArgs,
     /// The board's pose in the drone's body frame (FRD): X,Y,Z,ROLL,PITCH,YAW in m and deg.
-    #[arg(long, allow_hyphen_values = true)]
-    pub board_mount: String,
+    #[arg(long, allow_hyphen_values = true, value_parser = choice::text::<PoseText>)]
+    pub board_mount: PoseText,
     /// The drone's log: a tlog, or an ArduPilot DataFlash .bin.
     #[arg(long)]
     pub telemetry: PathBuf,
@@ -123,11 +124,9 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
     exists(&a.frame_times, "--frame-times")?;
     exists(&a.camera, "--camera")?;
     exists(&a.telemetry, "--telemetry")?;
-    posewatch_stages::flight::frames::parse_pose(&a.board_mount)
-        .map_err(|e| Failure::Input(format!("--board-mount {e}")))?;
     // The model is read here for a clear error naming it (another version, not a model,
     // another board or camera).
-    let board = posewatch_stages::vision::board::Board::parse(&a.board.board, a.board.square, true)
+    let board = posewatch_stages::vision::board::Board::new(a.board.board, a.board.square, true)
         .map_err(|e| Failure::Input(format!("--board: {e}")))?;
     let camera = posewatch_stages::vision::camera::Camera::load(&a.camera).map_err(Failure::Input)?;
     let bander = posewatch_stages::study::error_model::Bander::load(
@@ -146,7 +145,7 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
         param: param.to_string(),
         value,
     };
-    let board = || toml::Value::from(a.board.board.as_str());
+    let board = || toml::Value::from(String::from(a.board.board));
     let list = vec![
         set("capture", "source", source.into()),
         set("capture", "frame_times", absolute(&a.frame_times).into()),
@@ -164,7 +163,7 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
         set("compare", "clock", a.clock.word().into()),
         set("compare", "time_offset_s", a.time_offset.into()),
         set("telemetry", "source", telemetry.into()),
-        set("compare", "board_mount", a.board_mount.as_str().into()),
+        set("compare", "board_mount", String::from(a.board_mount.clone()).into()),
         set("compare", "hold", a.hold.word().into()),
         set("compare", "in_range_only", a.in_range_only.into()),
     ];

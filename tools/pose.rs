@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use posewatch_engine::stage::params::Choices;
+use posewatch_stages::vision::board::BoardSize;
 use posewatch_stages::vision::detector::Detector;
 use posewatch_stages::vision::refine::{Refiner, REFINERS};
 use posewatch_stages::vision::{Solver, DETECTORS, SOLVERS};
@@ -17,8 +18,8 @@ use crate::run::{absolute, from_all, table, total, InlineGraph};
 #[derive(clap::Args)]
 pub struct BoardArgs {
     /// Board size in inner corners, COLSxROWS (such as 4x5; charuco:CxR for a ChArUco board).
-    #[arg(long)]
-    pub board: String,
+    #[arg(long, value_parser = choice::text::<BoardSize>)]
+    pub board: BoardSize,
     /// Square size in metres.
     #[arg(long)]
     pub square: f64,
@@ -86,7 +87,8 @@ pub fn main(args: Args) -> Result<(), Failure> {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from("."));
     let continuity = args.continuity.unwrap_or(if is_video { 1.0 } else { 0.0 });
-    let board = args.board.board.as_str();
+    let board = String::from(args.board.board);
+    let board = board.as_str();
     let sym = args.board.allow_symmetric;
     let mut graph = InlineGraph::new("posewatch-pose")
         .stage("capture", "capture", table! { "source" => source, "pacing" => "fast" })

@@ -6,7 +6,11 @@ use std::path::{Path, PathBuf};
 use nalgebra::DMatrix;
 use posewatch_stages::study::rbf::{train, Network, Settings};
 
+use crate::choice;
 use crate::failure::Failure;
+
+/// `--normalize`: none, or minmax (inputs and targets mapped to [−1, 1]).
+const NORMALIZE: &[(&str, bool)] = &[("none", false), ("minmax", true)];
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -31,8 +35,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0.0)]
     pub goal: f64,
     /// minmax: map inputs and targets to [−1, 1] (stored in the model).
-    #[arg(long, default_value = "none", value_parser = ["none", "minmax"])]
-    pub normalize: String,
+    #[arg(long = "normalize", default_value = "none", value_parser = choice::table(NORMALIZE), action = clap::ArgAction::Set, value_name = "NORMALIZE")]
+    pub minmax: bool,
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -74,8 +78,7 @@ fn train_main(a: TrainArgs) -> Result<(), Failure> {
             t.ncols()
         )));
     }
-    let settings =
-        Settings { goal: a.goal, spread: a.spread, max_neurons: a.max_neurons, minmax: a.normalize == "minmax" };
+    let settings = Settings { goal: a.goal, spread: a.spread, max_neurons: a.max_neurons, minmax: a.minmax };
     let network = train(&p, &t, settings).map_err(Failure::Input)?;
     let mse = network.mse_history.last().copied().unwrap_or(f64::NAN);
     println!("{} neurons, training MSE {mse:.6e} → {}", network.centres.len(), a.out.display());

@@ -15,15 +15,36 @@ use opencv::videoio::VideoWriter;
 use posewatch_stages::synthetic::avi::MjpegAvi;
 use posewatch_stages::synthetic::look::{Background, Lighting, Look, Preset, Tweaks, BACKGROUNDS, LIGHTINGS, LOOKS};
 use posewatch_stages::synthetic::quad_sim::Hover;
+use posewatch_stages::synthetic::quad_sim::Triple;
 use posewatch_stages::synthetic::sequence::{rvec_tvec, visibility, Settings, Visibility};
 use posewatch_stages::synthetic::trajectory::{Script, Shot, Trajectory, TRAJECTORIES};
 use posewatch_stages::synthetic::usb::{Delivery, Fate};
-use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::board::{Board, BoardSize};
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::pose_files::{write_pose_columns, write_tum_line, POSE_COLUMNS};
 
 use crate::choice;
 use crate::failure::Failure;
+
+/// What the frames are written as (`--format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Png,
+    Video,
+    Both,
+    Jpeg,
+    Mjpeg,
+    None,
+}
+
+const FORMATS: &[(&str, Format)] = &[
+    ("png", Format::Png),
+    ("video", Format::Video),
+    ("both", Format::Both),
+    ("jpeg", Format::Jpeg),
+    ("mjpeg", Format::Mjpeg),
+    ("none", Format::None),
+];
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -31,8 +52,8 @@ pub struct Args {
     #[arg(long)]
     pub camera: PathBuf,
     /// Board size in inner corners, COLSxROWS (such as 4x5).
-    #[arg(long, default_value = "4x5")]
-    pub board: String,
+    #[arg(long, default_value = "4x5", value_parser = choice::text::<BoardSize>)]
+    pub board: BoardSize,
     /// Square size in metres.
     #[arg(long, default_value_t = 0.05)]
     pub square: f64,
@@ -126,8 +147,8 @@ pub struct Args {
     /// `png` (lossless frames in DIR/frames), `video` (DIR/video.avi, raw grey frames), both,
     /// `jpeg` (DIR/frames/*.jpg) or `mjpeg` (DIR/video.avi of JPEG frames, as a USB camera
     /// streams them); the last two need a --jpeg-quality (the field look has one).
-    #[arg(long, default_value = "png", value_parser = ["png", "video", "both", "jpeg", "mjpeg", "none"])]
-    pub format: String,
+    #[arg(long, default_value = "png", value_parser = choice::table(FORMATS))]
+    pub format: Format,
     /// Also record the session by motion capture: DIR/vicon.csv (Nexus CSV, markers on the
     /// board and on the camera), DIR/camera_study.yml (the camera with --focal-error),
     /// DIR/study.toml (ready for `posewatch study accuracy`) and DIR/mocap_truth.json.
@@ -154,11 +175,11 @@ pub struct Args {
     /// telemetry stage's `sim`) goes to DIR/flight.tlog, the frames' capture times to
     /// DIR/FRAMES.csv, the answers to DIR/flight.json and the truth to DIR/flight_truth.csv.
     /// Position noise σ north,east,down (m).
-    #[arg(long, default_value = "0.15,0.15,0.15")]
-    pub drone_noise_m: String,
+    #[arg(long, default_value = "0.15,0.15,0.15", value_parser = choice::text::<Triple>)]
+    pub drone_noise_m: Triple,
     /// Attitude noise σ roll,pitch,yaw (deg): the seed's drone.
-    #[arg(long, default_value = "3.27,1.9,2.0")]
-    pub drone_noise_deg: String,
+    #[arg(long, default_value = "3.27,1.9,2.0", value_parser = choice::text::<Triple>)]
+    pub drone_noise_deg: Triple,
     /// How long the drone's error stays correlated (s): 0, white noise; else it wanders (a
     /// first-order Gauss–Markov error of that correlation time), as an estimator's does.
     #[arg(long, default_value_t = 0.0)]
@@ -187,7 +208,7 @@ pub const TRUTH_EXTRA: &str =
 
 pub fn main(a: Args) -> Result<(), Failure> {
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
-    let board = Board::parse(&a.board, a.square, a.allow_symmetric).map_err(Failure::Input)?;
+    let board = Board::new(a.board, a.square, a.allow_symmetric).map_err(Failure::Input)?;
     let settings = settings(&a, &camera, board)?;
     let mut seq = settings.build().map_err(Failure::Input)?;
     let mut w = Writers::open(&a, &camera)?;
@@ -196,7 +217,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         .map_err(|e| Failure::Run(e.message))?;
     let started = Instant::now();
     let mut last_report = Instant::now();
-    let render = a.format != "none";
+    let render = a.format != Format::None;
     let usb = Delivery { jitter_s: a.frame_jitter_ms / 1e3, drop: a.drop, repeat: a.repeat, seed: a.seed };
     usb.check().map_err(|(name, e)| Failure::Input(format!("--{}: {e}", name.replace('_', "-"))))?;
     // Each delivered frame's source and the host's stamp of it (seconds from the first slot).
@@ -285,16 +306,16 @@ struct Writers {
 impl Writers {
     fn open(a: &Args, camera: &Camera) -> Result<Writers, Failure> {
         let frames_dir = a.out.join("frames");
-        let files = match a.format.as_str() {
-            "png" | "both" => Some("png"),
-            "jpeg" => Some("jpg"),
+        let files = match a.format {
+            Format::Png | Format::Both => Some("png"),
+            Format::Jpeg => Some("jpg"),
             _ => None,
         };
         std::fs::create_dir_all(if files.is_some() { &frames_dir } else { &a.out })
             .map_err(|e| Failure::Input(format!("{}: cannot create: {e}", a.out.display())))?;
-        let video = match a.format.as_str() {
-            "video" | "both" => Some(Video::Raw(open_video(&a.out.join("video.avi"), camera, a.fps)?)),
-            "mjpeg" => Some(Video::Mjpeg(
+        let video = match a.format {
+            Format::Video | Format::Both => Some(Video::Raw(open_video(&a.out.join("video.avi"), camera, a.fps)?)),
+            Format::Mjpeg => Some(Video::Mjpeg(
                 MjpegAvi::create(&a.out.join("video.avi"), camera.width, camera.height, a.fps).map_err(Failure::Run)?,
             )),
             _ => None,
@@ -403,10 +424,10 @@ fn look(a: &Args) -> Result<Look, Failure> {
     };
     let look = Look::tuned(a.look, &tweaks)
         .map_err(|(name, e)| Failure::Input(format!("--{}: {e}", name.replace('_', "-"))))?;
-    if (a.format == "jpeg" || a.format == "mjpeg") && look.jpeg_quality == 0 {
+    if matches!(a.format, Format::Jpeg | Format::Mjpeg) && look.jpeg_quality == 0 {
         return Err(Failure::Input(format!(
             "--format {}: needs a --jpeg-quality (1 to 100), or --look field",
-            a.format
+            choice::word(FORMATS, a.format)
         )));
     }
     Ok(Look { background: a.background, lighting: a.lighting, seed: a.seed, ..look })
@@ -419,9 +440,6 @@ fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Resu
     use posewatch_stages::maths::geometry::six;
     use posewatch_stages::synthetic::quad_sim::{DroneError, QuadSim};
     use posewatch_stages::synthetic::scene::Scene;
-    let triple = |s: &str, what: &str| {
-        posewatch_stages::synthetic::quad_sim::parse_triple(s).map_err(|e| Failure::Input(format!("{what} {e}")))
-    };
     for (name, v) in [
         ("--drone-wander-s", a.drone_wander_s),
         ("--attitude-delay", a.attitude_delay),
@@ -432,8 +450,8 @@ fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Resu
         }
     }
     let error = DroneError {
-        noise_m: triple(&a.drone_noise_m, "--drone-noise-m")?,
-        noise_deg: triple(&a.drone_noise_deg, "--drone-noise-deg")?,
+        noise_m: a.drone_noise_m.values,
+        noise_deg: a.drone_noise_deg.values,
         wander_s: a.drone_wander_s,
         delay_s: a.position_delay,
         attitude_delay_s: a.attitude_delay,
@@ -529,9 +547,9 @@ fn write_study_session(
             .map(|(n, p)| format!("{} = [{}, {}, {}]\n", toml::Value::from(n.as_str()), p.x, p.y, p.z))
             .collect::<String>()
     };
-    let images = match a.format.as_str() {
-        "video" | "mjpeg" => "video = \"video.avi\"".to_string(),
-        "jpeg" => "frames = \"frames/*.jpg\"".to_string(),
+    let images = match a.format {
+        Format::Video | Format::Mjpeg => "video = \"video.avi\"".to_string(),
+        Format::Jpeg => "frames = \"frames/*.jpg\"".to_string(),
         _ => "frames = \"frames/*.png\"".to_string(),
     };
     let study = format!(

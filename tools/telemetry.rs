@@ -8,8 +8,12 @@ use std::path::PathBuf;
 
 use mavlink::ardupilotmega::MavMessage;
 use mavlink::Message;
+use posewatch_engine::stage::params::Choices;
+use posewatch_stages::kinds::telemetry::PacketSource;
+use posewatch_stages::telemetry::signing::Policy;
 use posewatch_stages::telemetry::tlog;
 
+use crate::choice;
 use crate::failure::Failure;
 use crate::run::{from_all, table, InlineGraph};
 
@@ -208,8 +212,8 @@ fn row(w: &mut impl Write, t_us: u64, msg: &MavMessage) -> std::io::Result<()> {
 #[derive(clap::Args)]
 pub struct RecordArgs {
     /// serial:PATH:BAUD, udp:HOST:PORT or udpin:HOST:PORT (listen), udpout:HOST:PORT (send to), tcp:HOST:PORT (connect), tcpin:HOST:PORT (listen) or tlog:PATH.
-    #[arg(long)]
-    pub source: String,
+    #[arg(long, value_parser = choice::text::<PacketSource>)]
+    pub source: PacketSource,
     /// Seconds to record (0: until the source ends or Ctrl-C).
     #[arg(long, default_value_t = 0.0)]
     pub duration: f64,
@@ -221,8 +225,8 @@ pub struct RecordArgs {
     #[arg(long)]
     pub request_streams: bool,
     /// MAVLink 2 signing: off, accepted (unsigned too) or required.
-    #[arg(long, default_value = "off")]
-    pub signing: String,
+    #[arg(long, default_value = "off", value_parser = choice::of::<Policy>())]
+    pub signing: Policy,
     /// The signing key: a file of 64 hex digits.
     #[arg(long)]
     pub signing_key: Option<PathBuf>,
@@ -239,11 +243,11 @@ pub fn record(a: RecordArgs) -> Result<(), Failure> {
     }
     let key = a.signing_key.as_deref().map(crate::run::absolute).unwrap_or_default();
     let telemetry = table! {
-        "source" => a.source.as_str(),
+        "source" => String::from(a.source.clone()),
         "duration_s" => a.duration,
         "pacing" => "fast",
         "request_streams" => a.request_streams,
-        "signing" => a.signing.as_str(),
+        "signing" => a.signing.word(),
         "signing_key" => key,
     };
     let summary = InlineGraph::new("posewatch-telemetry-record")
@@ -263,9 +267,13 @@ pub fn record(a: RecordArgs) -> Result<(), Failure> {
         get("crc_errors"),
         get("reopened")
     );
-    if a.signing != "off" {
+    if a.signing != Policy::Off {
         let dropped = posewatch_stages::telemetry::signing::Dropped::ALL.map(|d| get(d.counter()));
-        println!("  signing {}: dropped {}", a.signing, posewatch_stages::telemetry::signing::Dropped::tally(dropped));
+        println!(
+            "  signing {}: dropped {}",
+            a.signing.word(),
+            posewatch_stages::telemetry::signing::Dropped::tally(dropped)
+        );
     }
     Ok(())
 }

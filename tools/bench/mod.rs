@@ -121,10 +121,19 @@ pub struct TransportArgs {
     pub json: Option<PathBuf>,
 }
 
+/// The transports `bench transport` times, side by side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transport {
+    Iceoryx2,
+    Unix,
+}
+
+const TRANSPORTS: &[(&str, Transport)] = &[("iceoryx2", Transport::Iceoryx2), ("unix", Transport::Unix)];
+
 #[derive(clap::Args)]
 pub struct PeerArgs {
-    #[arg(long)]
-    pub transport: String,
+    #[arg(long, value_parser = crate::choice::table(TRANSPORTS))]
+    pub transport: Transport,
     #[arg(long)]
     pub payload_bytes: usize,
     #[arg(long)]
@@ -182,7 +191,7 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
 }
 
 fn spawn_peer(
-    transport: &str,
+    transport: Transport,
     args: &TransportArgs,
     prefix: &str,
     socket: &std::path::Path,
@@ -192,7 +201,7 @@ fn spawn_peer(
         .args([
             "bench-peer",
             "--transport",
-            transport,
+            crate::choice::word(TRANSPORTS, transport),
             "--payload-bytes",
             &args.payload_bytes.to_string(),
             "--messages",
@@ -259,7 +268,7 @@ fn iceoryx_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) ->
         channel.publisher_builder().initial_max_slice_len(args.payload_bytes).create().map_err(|e| format!("{e:?}"))?;
     let bell = b.event("bench/bell")?.notifier_builder().create().map_err(|e| format!("{e:?}"))?;
     let ack = b.event("bench/ack")?.listener_builder().create().map_err(|e| format!("{e:?}"))?;
-    let child = spawn_peer("iceoryx2", args, prefix, socket)?;
+    let child = spawn_peer(Transport::Iceoryx2, args, prefix, socket)?;
     // The peer says it is subscribed by a first acknowledgement.
     wait(&ack, "the bench peer did not subscribe")?;
     for i in 0..args.messages {
@@ -287,7 +296,7 @@ fn wait(listener: &iceoryx2::port::listener::Listener<Svc>, what: &str) -> Resul
 fn socket_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> Result<Quantiles, String> {
     let _ = std::fs::remove_file(socket);
     let listener = UnixListener::bind(socket).map_err(|e| format!("{}: {e}", socket.display()))?;
-    let child = spawn_peer("unix", args, prefix, socket)?;
+    let child = spawn_peer(Transport::Unix, args, prefix, socket)?;
     let (mut stream, _) = listener.accept().map_err(|e| e.to_string())?;
     stream.set_read_timeout(Some(WAIT)).map_err(|e| e.to_string())?;
     let mut frame = vec![0u8; args.payload_bytes];
@@ -302,10 +311,9 @@ fn socket_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> 
 }
 
 pub fn peer_main(args: PeerArgs) -> Result<(), Failure> {
-    let q = match args.transport.as_str() {
-        "iceoryx2" => iceoryx_peer(&args),
-        "unix" => socket_peer(&args),
-        other => Err(format!("unknown transport {other}")),
+    let q = match args.transport {
+        Transport::Iceoryx2 => iceoryx_peer(&args),
+        Transport::Unix => socket_peer(&args),
     }
     .map_err(Failure::Run)?;
     println!("{}", serde_json::to_string(&q).unwrap_or_default());

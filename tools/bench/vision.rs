@@ -14,7 +14,7 @@ use posewatch_stages::maths::geometry::{angle_between, matrix_from_rvec};
 use posewatch_stages::synthetic::look::{Background, Lighting, Look, Preset, Tweaks};
 use posewatch_stages::synthetic::sequence::{visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
-use posewatch_stages::vision::board::Board;
+use posewatch_stages::vision::board::{Board, BoardSize};
 use posewatch_stages::vision::camera::Camera;
 use posewatch_stages::vision::detector::{Detector, Search, Tally, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::refine::Refiner;
@@ -28,8 +28,8 @@ pub struct Args {
     #[arg(long, default_value = "configs/camera_640x480.yml")]
     pub camera: PathBuf,
     /// Board in inner corners (the seed's 5 × 6 squares board is 4x5).
-    #[arg(long, default_value = "4x5")]
-    pub board: String,
+    #[arg(long, default_value = "4x5", value_parser = crate::choice::text::<BoardSize>)]
+    pub board: BoardSize,
     #[arg(long, default_value_t = 0.05)]
     pub square: f64,
     /// Frames per distance band.
@@ -82,7 +82,7 @@ struct Video {
 /// tremor) and the board under the demo's simulated flight (the fastest, and it leaves the
 /// view), at VGA and at HD, noisy as a real camera.
 fn stream_videos(a: &Args) -> Result<Vec<Video>, Failure> {
-    let board = Board::parse(&a.board, a.square, false).map_err(Failure::Input)?;
+    let board = Board::new(a.board, a.square, false).map_err(Failure::Input)?;
     let mut out = Vec::new();
     for path in [&a.camera, &a.hd_camera] {
         let camera = Camera::load(path).map_err(Failure::Input)?;
@@ -135,7 +135,7 @@ const BANDS: &[Band] = &[
 
 pub fn main(a: Args) -> Result<(), Failure> {
     let camera = Camera::load(&a.camera).map_err(Failure::Input)?;
-    let board = Board::parse(&a.board, a.square, false).map_err(Failure::Input)?;
+    let board = Board::new(a.board, a.square, false).map_err(Failure::Input)?;
     let wants = |s: Section| a.only.is_empty() || a.only.contains(&s);
     let mut doc = json!({"camera": a.camera, "board": a.board, "square_m": a.square});
     if wants(Section::Accuracy) {

@@ -48,7 +48,7 @@ impl DroneError {
 }
 
 /// Three numbers `a,b,c` (an error per axis, as the sim's parameters and `synth` take them).
-pub fn parse_triple(s: &str) -> Result<[f64; 3], String> {
+fn parse_triple(s: &str) -> Result<[f64; 3], String> {
     let bad = || format!("`{s}`: expected three numbers, such as 0.1,0.1,0.2");
     let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad())?;
     v.try_into().map_err(|_| bad())

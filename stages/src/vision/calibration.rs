@@ -37,21 +37,14 @@ pub enum Lens {
     Prism,
 }
 
-/// The names `--lens` takes, in [`Lens`]'s order.
-pub const LENSES: [&str; 3] = ["standard", "rational", "prism"];
+/// Each lens model as `--lens` names it; the first is the default.
+pub const LENSES: &[(&str, Lens)] =
+    &[("standard", Lens::Standard), ("rational", Lens::Rational), ("prism", Lens::Prism)];
 
 impl Lens {
-    pub fn parse(name: &str) -> Result<Lens, String> {
-        match name {
-            "standard" => Ok(Lens::Standard),
-            "rational" => Ok(Lens::Rational),
-            "prism" => Ok(Lens::Prism),
-            _ => Err(format!("lens model `{name}`: expected one of {}", LENSES.join(", "))),
-        }
-    }
-
+    /// The model as [`LENSES`] names it.
     pub fn name(self) -> &'static str {
-        LENSES[self as usize]
+        LENSES.iter().find(|(_, l)| *l == self).map_or("?", |(w, _)| w)
     }
 
     fn flags(self) -> i32 {
