@@ -746,6 +746,16 @@ fn a_seed_like_drone_gets_its_sigma_with_an_interval() {
         r["drone_sigma_ci95"]
     );
     assert!(r["more_accurate"].as_array().unwrap().iter().all(|m| m == "camera"), "{}", r["more_accurate"]);
+    // The relative error over 1 s of a drone whose error is white: the difference of two
+    // independent errors, so by hand sqrt(2·Σσ²) in position and (small angles) in attitude,
+    // with σ the drone's own as the verdict found it (the camera's share is a few mm).
+    let sigma = |d: std::ops::Range<usize>| d.map(|k| f(&r["drone_sigma"][k]).powi(2)).sum::<f64>();
+    let rpe = &r["relative_error"]["spans"][0]["rpe"];
+    for (part, want) in [("translation_m", (2.0 * sigma(0..3)).sqrt()), ("rotation_deg", (2.0 * sigma(3..6)).sqrt())] {
+        let got = f(&rpe[part]["rmse"]);
+        assert!((got / want - 1.0).abs() < 0.15, "RPE over 1 s, {part}: {got} against {want} by hand");
+    }
+    assert!(f(&rpe["pairs"]) > 500.0, "{rpe}");
     assert_eq!(
         f(&r["out_of_range"]) as usize + f(&r["samples"]) as usize,
         std::fs::read_to_string(flight().join("seedlike_out/compare.csv")).unwrap().lines().count() - 1
@@ -799,6 +809,16 @@ fn a_perfect_drone_lies_inside_the_band() {
             r["camera_sigma"][d]
         );
         assert_ne!(r["more_accurate"][d], "camera", "dimension {d}: {}", r["drone_sigma_ci95"][d]);
+    }
+    // A perfect drone's relative error over 1 s is the camera's own: about what two
+    // independent camera errors make, sqrt(2·Σσ²) with the camera's σ (measured 1.03× in
+    // position and 1.02× in attitude). A pairing or frame fault would show the flight's
+    // motion instead, metres and tens of degrees.
+    let camera = |d: std::ops::Range<usize>| (2.0 * d.map(|k| f(&r["camera_sigma"][k]).powi(2)).sum::<f64>()).sqrt();
+    let rpe = &r["relative_error"]["spans"][0]["rpe"];
+    for (part, want) in [("translation_m", camera(0..3)), ("rotation_deg", camera(3..6))] {
+        let ratio = f(&rpe[part]["rmse"]) / want;
+        assert!((0.5..1.5).contains(&ratio), "a perfect drone's RPE over 1 s, {part}: {ratio}× the camera's {want}");
     }
     let t = tlog("attitude_perfect", "0.15,0,0", "0,0,0");
     let out = compare(&t, &repo("configs/error_model.json"), "attitude_perfect_out");

@@ -13,6 +13,7 @@ mod plot;
 mod pose;
 mod rbf;
 mod report;
+mod rpe;
 mod run;
 mod schema;
 mod study;
@@ -60,6 +61,8 @@ enum Command {
     Telemetry(telemetry::Command),
     /// Absolute trajectory error of an estimate against a reference (TUM), as evo's evo_ape computes it.
     Align(align::Args),
+    /// Relative pose error of an estimate against a reference (TUM), as evo's evo_rpe computes it.
+    Rpe(rpe::Args),
     /// RBF error models (Matlab's newrb): train and predict.
     #[command(subcommand)]
     Rbf(rbf::Command),
@@ -95,6 +98,7 @@ fn main() -> ExitCode {
         Command::Synth(a) => synth::main(a),
         Command::Telemetry(c) => telemetry::main(c),
         Command::Align(a) => align::main(a),
+        Command::Rpe(a) => rpe::main(a),
         Command::Rbf(c) => rbf::main(c),
         Command::Study(c) => study::main(c),
         Command::Bands(a) => bands::main(a),

@@ -139,7 +139,7 @@ impl Verdicts {
             "in_range_fraction": summary["in_range_fraction"], "hold": summary["hold"],
             "clock": summary["clock"], "estimate_latency_s": summary["estimate_latency_s"], "stream_latency_s": summary["stream_latency_s"],
             "position_lag_s": summary["position_lag_s"], "clock_evidence": summary["clock_evidence"],
-            "other_board": self.other_board,
+            "other_board": self.other_board, "relative_error": summary["relative_error"],
             "units": UNITS,
         })
     }
@@ -302,11 +302,34 @@ fn markdown(summary: &Value, v: &Verdicts, dt: f64) -> String {
             v.more[d]
         );
     }
-    md += "\nThe deviation is the drone's estimate minus the camera-derived body pose, in the launch frame; it holds both systems' errors. The drone's σ is √(deviation σ² − camera σ²), its interval allowing for the autocorrelation of the drone's error; a verdict needs the interval clear of the camera's σ.\n\n![estimate against camera](estimate_vs_camera.png)\n\n![deviation histograms](deviation_histograms.png)\n\n![training range](training_range.png)\n";
+    md += "\nThe deviation is the drone's estimate minus the camera-derived body pose, in the launch frame; it holds both systems' errors. The drone's σ is √(deviation σ² − camera σ²), its interval allowing for the autocorrelation of the drone's error; a verdict needs the interval clear of the camera's σ.\n\n";
+    md += &relative_table(&summary["relative_error"]);
+    md += "![estimate against camera](estimate_vs_camera.png)\n\n![deviation histograms](deviation_histograms.png)\n\n![training range](training_range.png)\n";
     md
 }
 
-/// The report's own Markdown (a heading, paragraphs, one table, images) as HTML.
+/// The drone's relative pose error against the camera, per span (compare.json's
+/// `relative_error`), as a paragraph and a table; nothing for a comparison without it.
+fn relative_table(relative: &Value) -> String {
+    let Some(spans) = relative["spans"].as_array() else { return String::new() };
+    let mut md = String::from("The relative pose error (evo_rpe's, the camera-derived pose as the reference, a pair from every pose): how far the drone's estimate of its own motion over a span is from the camera's, whatever its error before.\n\n| span | pairs | translation RMSE (m) | translation max (m) | rotation RMSE (deg) | rotation max (deg) |\n| --- | --- | --- | --- | --- | --- |\n");
+    for s in spans {
+        let r = &s["rpe"];
+        let n = |v: &Value| v.as_f64().map_or("–".to_string(), |x| format!("{x:.4}"));
+        md += &format!(
+            "| {} s | {} | {} | {} | {} | {} |\n",
+            s["span_s"],
+            r["pairs"].as_u64().unwrap_or(0),
+            n(&r["translation_m"]["rmse"]),
+            n(&r["translation_m"]["max"]),
+            n(&r["rotation_deg"]["rmse"]),
+            n(&r["rotation_deg"]["max"])
+        );
+    }
+    md + "\n"
+}
+
+/// The report's own Markdown (a heading, paragraphs, tables, images) as HTML.
 pub(crate) fn markdown_to_html(md: &str) -> String {
     let mut out = String::from("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>Flight report</title><style>body{font-family:sans-serif;max-width:1150px;margin:2em auto}table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:4px 10px;text-align:right}img{max-width:100%}</style></head><body>\n");
     let mut in_table = false;

@@ -1,15 +1,23 @@
 //! Trajectory comparison as evo does it (`evo_ape tum REF EST -a --t_max_diff S`), so that
 //! posewatch's figures and evo's agree: TUM files, evo's nearest-timestamp association, the
-//! closed-form SE(3) alignment of Umeyama (1991), and the translation error's statistics.
+//! closed-form SE(3) alignment of Umeyama (1991); the statistics are `maths::trajectory_error`'s.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-/// A TUM trajectory: times (s) and positions (m); orientations are read but APE on
-/// translation does not use them.
+/// A TUM trajectory: times (s), positions (m) and orientations (APE on translation uses
+/// only the positions; the relative pose error uses both).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Trajectory {
     pub t: Vec<f64>,
     pub p: Vec<Vector3<f64>>,
+    pub q: Vec<UnitQuaternion<f64>>,
+}
+
+impl Trajectory {
+    /// The `i`-th pose, body to world.
+    pub fn pose(&self, i: usize) -> Isometry3<f64> {
+        Isometry3::from_parts(Translation3::from(self.p[i]), self.q[i])
+    }
 }
 
 /// Reads `t tx ty tz qx qy qz qw` lines; `#` comments and blank lines are skipped. An error
@@ -28,8 +36,14 @@ pub fn read_tum(name: &str, text: &str) -> Result<Trajectory, String> {
         if v.len() != 8 {
             return Err(format!("{name}:{}: expected 8 numbers `t tx ty tz qx qy qz qw`, found {}", k + 1, v.len()));
         }
+        let q = Quaternion::new(v[7], v[4], v[5], v[6]);
+        if !(q.norm() > 1e-9) {
+            return Err(format!("{name}:{}: the quaternion qx qy qz qw is zero, expected a rotation", k + 1));
+        }
         traj.t.push(v[0]);
         traj.p.push(Vector3::new(v[1], v[2], v[3]));
+        // As evo reads it: normalised.
+        traj.q.push(UnitQuaternion::from_quaternion(q));
     }
     if traj.t.is_empty() {
         return Err(format!("{name}: no poses (expected TUM lines `t tx ty tz qx qy qz qw`)"));
@@ -89,35 +103,4 @@ pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>], with_scale: bool) -> (Mat
     let r = u * s * v_t;
     let c = if with_scale { (Matrix3::from_diagonal(&svd.singular_values) * s).trace() / sigma_x } else { 1.0 };
     (r, my - c * r * mx, c)
-}
-
-/// Statistics of the translation errors, as evo's APE reports them (std over the population).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Stats {
-    pub rmse: f64,
-    pub mean: f64,
-    pub median: f64,
-    pub std: f64,
-    pub min: f64,
-    pub max: f64,
-    pub sse: f64,
-}
-
-pub fn stats(e: &[f64]) -> Stats {
-    let n = e.len() as f64;
-    let mean = e.iter().sum::<f64>() / n;
-    let sse = e.iter().map(|x| x * x).sum::<f64>();
-    let mut sorted = e.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let m = sorted.len();
-    let median = if m % 2 == 1 { sorted[m / 2] } else { (sorted[m / 2 - 1] + sorted[m / 2]) / 2.0 };
-    Stats {
-        rmse: (sse / n).sqrt(),
-        mean,
-        median,
-        std: (e.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt(),
-        min: sorted[0],
-        max: sorted[m - 1],
-        sse,
-    }
 }

@@ -4,15 +4,18 @@
 use std::io::Write;
 use std::path::Path;
 
+use nalgebra::Isometry3;
 use serde_json::json;
 
 use super::{LiveComparison, Settings, ESTIMATE_POSES};
-use crate::flight::comparison::{deviation, Running};
+
+use crate::flight::comparison::{deviation, Deviation, Running};
 use crate::flight::frames::format_pose;
 use crate::flight::offsets::{estimate, Offset};
 use crate::flight::rows::{row, CSV_HEADER};
 use crate::flight::track::{Hold, Observation};
-use crate::maths::geometry::six;
+use crate::maths::geometry::{pose, six};
+use crate::maths::trajectory_error::{pairs, Delta, Rpe};
 use crate::messages::DeviationSample;
 
 impl LiveComparison {
@@ -41,6 +44,7 @@ impl LiveComparison {
         let mut running = Running::default();
         let (mut compared, mut in_range, mut extrapolated) = (0u64, 0u64, 0u64);
         let (mut devs, mut sigmas) = (Vec::with_capacity(self.kept.len()), Vec::with_capacity(self.kept.len()));
+        let mut relative = Relative::default();
         for (i, k) in self.kept.as_slice().iter().enumerate() {
             let Some(d) = deviation(&self.observed(i), k.k, &o, &self.quad, &self.s.mount, self.s.hold) else {
                 // Compared live, but not under the final offsets (no telemetry at its time
@@ -58,6 +62,7 @@ impl LiveComparison {
                 running.add(&d);
                 devs.push(d.deviation);
                 sigmas.push(d.sigma);
+                relative.add(k.obs.t_s, &d);
             }
             row(w, k, &d).map_err(|e| fail(tmp, e))?;
         }
@@ -109,6 +114,42 @@ impl LiveComparison {
             "hold": if self.s.hold == Hold::Zoh { "zoh" } else { "interpolate" },
             "board_mount": format_pose(&self.s.mount),
             "units": ["m", "m", "m", "deg", "deg", "deg"],
+            "relative_error": relative.summary(),
         }))
+    }
+}
+
+/// The spans the drone's relative pose error is taken over, seconds: a hovering drone
+/// travels too little for spans in metres.
+pub const RELATIVE_SPANS_S: [f64; 2] = [1.0, 10.0];
+
+/// The poses the verdict counts, camera-derived (the reference) and the drone's, for the
+/// drone's relative pose error against the camera, as evo_rpe takes it.
+#[derive(Default)]
+struct Relative {
+    t: Vec<f64>,
+    camera: Vec<Isometry3<f64>>,
+    drone: Vec<Isometry3<f64>>,
+}
+
+impl Relative {
+    fn add(&mut self, t: f64, d: &Deviation) {
+        let iso = |v: &[f64; 6]| pose([v[0], v[1], v[2]], [v[3], v[4], v[5]]);
+        self.t.push(t);
+        self.camera.push(iso(&d.camera));
+        self.drone.push(iso(&d.drone));
+    }
+
+    /// Per span, a pair from every pose (evo's --all_pairs: a flight is short, and a
+    /// consecutive span of 10 s leaves a handful): their count and the statistics of the
+    /// translation (m) and rotation (deg) errors; null for a span longer than the flight.
+    fn summary(&self) -> serde_json::Value {
+        let spans = RELATIVE_SPANS_S.map(|span| {
+            let rpe = Rpe::of(&self.camera, &self.drone, pairs(&self.drone, &self.t, Delta::Seconds(span), true));
+            let stats =
+                rpe.stats().map(|(t, r)| json!({ "pairs": rpe.pairs.len(), "translation_m": t, "rotation_deg": r }));
+            json!({ "span_s": span, "rpe": stats })
+        });
+        json!({ "reference": "camera", "pairs": "all", "spans": spans })
     }
 }
