@@ -762,6 +762,39 @@ fn a_seed_like_drone_gets_its_sigma_with_an_interval() {
     );
 }
 
+/// The drone's claimed uncertainty checked against the camera (ODOMETRY's pose covariance,
+/// sent by the simulated seed-like drone with each position): a drone that claims its σ
+/// right has 93–97 % of its deviations inside ±2σ of the claim (a Gaussian's 95.4 %, with
+/// the camera's share added) and a realised-over-claimed ratio within 10 % of 1; one that
+/// claims half its σ, a ratio within 10 % of 2 and its interval about it; one that claims
+/// nothing, nothing checked.
+#[test]
+fn the_drone_s_claimed_uncertainty_is_checked() {
+    for (claims, ratio) in [("1", 1.0), ("0.5", 2.0), ("0", f64::NAN)] {
+        let name = format!("claims{claims}");
+        let t = tlog_with(&name, "0.15,0.15,0.15", "3.27,1.9,1.0", &["--drone-claims", claims]);
+        let out = compare(&t, &repo("configs/error_model.json"), &format!("{name}_out"));
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let r = report(&format!("{name}_out"));
+        let c = &r["claimed_uncertainty"];
+        if claims == "0" {
+            assert!(c.is_null(), "a drone that claims nothing has nothing checked: {c}");
+            continue;
+        }
+        for d in 0..6 {
+            assert!(f(&c["samples"][d]) > 500.0, "dimension {d}: {c}");
+            let got = f(&c["realised_over_claimed"][d]);
+            assert!((got / ratio - 1.0).abs() < 0.1, "claims ×{claims}, dimension {d}: realised/claimed {got}");
+            let ci = [f(&c["realised_over_claimed_ci95"][d][0]), f(&c["realised_over_claimed_ci95"][d][1])];
+            assert!(ci[0] < got && got < ci[1], "dimension {d}: {got} outside {ci:?}");
+            if claims == "1" {
+                let inside = f(&c["inside_claimed_2sigma"][d]);
+                assert!((0.93..=0.97).contains(&inside), "dimension {d}: {inside} inside the claim's ±2σ");
+            }
+        }
+    }
+}
+
 /// A perfect drone (its estimate the simulator's truth, interpolated at the camera's times):
 /// what deviates is the camera's own error and what the fitted offsets' own error adds (the
 /// clock's, 0.1 ms, moves yaw by 0.002° on the 11°/s yaw ramps, as much as the camera's yaw

@@ -184,6 +184,10 @@ pub struct Args {
     /// first-order Gauss–Markov error of that correlation time), as an estimator's does.
     #[arg(long, default_value_t = 0.0)]
     pub drone_wander_s: f64,
+    /// The uncertainty the drone claims of its estimate (ODOMETRY's covariance in the tlog),
+    /// as a multiple of its noise σ: 1 claims right, 0.5 half its real σ; 0 claims none.
+    #[arg(long, default_value_t = 0.0)]
+    pub drone_claims: f64,
     /// How late the drone's attitude and position are (s): each stream reports the truth
     /// this long before its stamp (the latencies to recover).
     #[arg(long, default_value_t = 0.0)]
@@ -449,12 +453,19 @@ fn write_flight(a: &Args, settings: &Settings, stamps: &[(String, f64)]) -> Resu
             return Err(Failure::Input(format!("{name} {v}: expected zero or more seconds")));
         }
     }
+    if !(a.drone_claims.is_finite() && a.drone_claims >= 0.0) {
+        return Err(Failure::Input(format!(
+            "--drone-claims {}: expected zero or more (a multiple of the noise σ)",
+            a.drone_claims
+        )));
+    }
     let error = DroneError {
         noise_m: a.drone_noise_m.values,
         noise_deg: a.drone_noise_deg.values,
         wander_s: a.drone_wander_s,
         delay_s: a.position_delay,
         attitude_delay_s: a.attitude_delay,
+        claim_factor: a.drone_claims,
         ..DroneError::exact(a.seed)
     };
     let path = |n: &str| a.out.join(n);

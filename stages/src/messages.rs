@@ -209,6 +209,10 @@ pub struct QuadPose {
     /// Vehicle milliseconds since each part was last measured (-1: never seen yet).
     pub attitude_age_ms: f64,
     pub position_age_ms: f64,
+    /// The σ the drone claims for its own estimate, from the last ODOMETRY or
+    /// LOCAL_POSITION_NED_COV it sent: north, east, down (m), roll, pitch, yaw (rad); NaN
+    /// where it has claimed none.
+    pub claimed_sigma: [f64; 6],
     /// 1 if `ned` comes from GLOBAL_POSITION_INT (no LOCAL_POSITION_NED seen).
     pub position_from_gps: u32,
     pub _pad: u32,

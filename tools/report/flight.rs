@@ -140,6 +140,7 @@ impl Verdicts {
             "clock": summary["clock"], "estimate_latency_s": summary["estimate_latency_s"], "stream_latency_s": summary["stream_latency_s"],
             "position_lag_s": summary["position_lag_s"], "clock_evidence": summary["clock_evidence"],
             "other_board": self.other_board, "relative_error": summary["relative_error"],
+            "claimed_uncertainty": summary["claimed_uncertainty"],
             "units": UNITS,
         })
     }
@@ -304,6 +305,7 @@ fn markdown(summary: &Value, v: &Verdicts, dt: f64) -> String {
     }
     md += "\nThe deviation is the drone's estimate minus the camera-derived body pose, in the launch frame; it holds both systems' errors. The drone's σ is √(deviation σ² − camera σ²), its interval allowing for the autocorrelation of the drone's error; a verdict needs the interval clear of the camera's σ.\n\n";
     md += &relative_table(&summary["relative_error"]);
+    md += &claimed_table(&summary["claimed_uncertainty"]);
     md += "![estimate against camera](estimate_vs_camera.png)\n\n![deviation histograms](deviation_histograms.png)\n\n![training range](training_range.png)\n";
     md
 }
@@ -324,6 +326,31 @@ fn relative_table(relative: &Value) -> String {
             n(&r["translation_m"]["max"]),
             n(&r["rotation_deg"]["rmse"]),
             n(&r["rotation_deg"]["max"])
+        );
+    }
+    md + "\n"
+}
+
+/// What the drone claimed of its own uncertainty against what it was (compare.json's
+/// `claimed_uncertainty`), as a paragraph and a table; nothing where it claimed nothing.
+fn claimed_table(claimed: &Value) -> String {
+    if claimed.is_null() {
+        return String::new();
+    }
+    let mut md = String::from("The drone's own claim (the σ its ODOMETRY or LOCAL_POSITION_NED_COV reported) against what it was: a drone that claims right has 95 % of its deviations inside ±2σ of its claim (with the camera's share added), and its σ as the verdict finds it equals the claim.\n\n| dimension | samples | claimed σ | inside claimed ±2σ | realised / claimed | 95 % interval |\n| --- | --- | --- | --- | --- | --- |\n");
+    for d in 0..6 {
+        let n = |v: &Value| v.as_f64().map_or("–".to_string(), |x| format!("{x:.3}"));
+        let ci = &claimed["realised_over_claimed_ci95"][d];
+        md += &format!(
+            "| {} ({}) | {} | {} | {} | {} | [{}, {}] |\n",
+            DIMS[d],
+            UNITS[d],
+            claimed["samples"][d],
+            n(&claimed["claimed_sigma"][d]),
+            claimed["inside_claimed_2sigma"][d].as_f64().map_or("–".to_string(), |x| format!("{:.0} %", 100.0 * x)),
+            n(&claimed["realised_over_claimed"][d]),
+            n(&ci[0]),
+            n(&ci[1])
         );
     }
     md + "\n"

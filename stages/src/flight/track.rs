@@ -72,6 +72,22 @@ impl Sample for Vector3<f64> {
     }
 }
 
+/// The σ the drone claims for its own estimate: north, east, down (m), roll, pitch, yaw
+/// (rad); NaN where it claims none. A claim stands until the next.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Claim(pub [f64; 6]);
+
+impl Sample for Claim {
+    fn mix(&self, other: &Self, f: f64) -> Self {
+        Claim(std::array::from_fn(|i| self.0[i] + (other.0[i] - self.0[i]) * f))
+    }
+
+    fn advance(&self, _earlier: &Self, _later: &Self, _x: f64) -> Self {
+        *self
+    }
+}
+
 /// Samples further apart than this are a hole in the telemetry, not something to bridge.
 pub const MAX_GAP_S: f64 = 0.5;
 
@@ -80,6 +96,8 @@ pub const MAX_GAP_S: f64 = 0.5;
 pub struct QuadTrack {
     pub attitude: Series<UnitQuaternion<f64>>,
     pub position: Series<Vector3<f64>>,
+    /// What the drone claimed of its own uncertainty, a sample at each change.
+    pub claims: Series<Claim>,
 }
 
 /// A series of samples in increasing time (the drone's attitudes, or its positions), looked
@@ -196,6 +214,11 @@ impl<T: Sample> Series<T> {
     }
 
     /// The value at `t` as `hold` reads it; None outside the series or across a hole.
+    /// The last sample at or before `t`, however old.
+    pub fn standing(&self, t: f64) -> Option<T> {
+        self.count_until(t).checked_sub(1).map(|j| self.at_index(j).1)
+    }
+
     fn read(&self, t: f64, hold: Hold) -> Option<T> {
         let j = self.count_until(t);
         if j == 0 {
@@ -227,6 +250,7 @@ impl QuadTrack {
         Ok(QuadTrack {
             attitude: Series::in_files(dir, "attitude", carry_on)?,
             position: Series::in_files(dir, "position", carry_on)?,
+            claims: Series::in_files(dir, "claims", carry_on)?,
         })
     }
 
@@ -240,9 +264,23 @@ impl QuadTrack {
         self.position.push(t, Vector3::from(ned))
     }
 
+    /// Adds what the drone claims of its uncertainty at `t`, if it claims anything and the
+    /// claim is not the one standing.
+    pub fn push_claim(&mut self, t: f64, sigma: [f64; 6]) -> Result<(), String> {
+        let same = |last: &Claim| last.0.iter().zip(&sigma).all(|(a, b)| a == b || (a.is_nan() && b.is_nan()));
+        if sigma.iter().all(|s| s.is_nan()) || self.claims.last().is_some_and(|(_, c)| same(&c)) {
+            return Ok(());
+        }
+        self.claims.push(t, Claim(sigma))
+    }
+
     /// The track as it is now, for another thread.
     pub fn snapshot(&self) -> Self {
-        QuadTrack { attitude: self.attitude.snapshot(), position: self.position.snapshot() }
+        QuadTrack {
+            attitude: self.attitude.snapshot(),
+            position: self.position.snapshot(),
+            claims: self.claims.snapshot(),
+        }
     }
 
     /// Hands back the resident pages of all but the last `keep_s` seconds of the track.

@@ -5,7 +5,7 @@
 //! LOCAL_POSITION_NED at 50 Hz, as a Pixhawk streams them. The truth is a pure function of
 //! time, so later stages can be checked against it.
 
-use mavlink::ardupilotmega::{MavMessage, ATTITUDE_DATA, LOCAL_POSITION_NED_DATA};
+use mavlink::ardupilotmega::{MavFrame, MavMessage, ATTITUDE_DATA, LOCAL_POSITION_NED_DATA, ODOMETRY_DATA};
 use mavlink::MavHeader;
 
 use crate::maths::rng::Rng;
@@ -27,6 +27,10 @@ pub struct DroneError {
     pub delay_s: f64,
     /// How late the attitude is, likewise: each stream has its own latency.
     pub attitude_delay_s: f64,
+    /// What the drone claims of its own uncertainty, as a multiple of its noise σ: 1 claims
+    /// right, 0.5 claims half its real σ; 0 sends no claim. Sent as ODOMETRY's pose
+    /// covariance with each position.
+    pub claim_factor: f64,
     pub seed: u64,
 }
 
@@ -42,6 +46,7 @@ impl DroneError {
             wander_s: 0.0,
             delay_s: 0.0,
             attitude_delay_s: 0.0,
+            claim_factor: 0.0,
             seed,
         }
     }
@@ -234,9 +239,39 @@ impl QuadSim {
                     ..Default::default()
                 }),
             );
+            if e.claim_factor > 0.0 {
+                let odometry = self.odometry(t, p, att);
+                self.send(out, odometry);
+            }
         }
         self.tick += 1;
         t
+    }
+
+    /// ODOMETRY at `t` s with the pose just sent and the covariance the drone claims: its
+    /// noise σ times `claim_factor`, per axis, no cross terms.
+    fn odometry(&self, t: f64, p: [f32; 3], rpy: [f32; 3]) -> MavMessage {
+        let e = self.error;
+        let sigma: [f64; 6] = std::array::from_fn(|k| {
+            e.claim_factor * if k < 3 { e.noise_m[k] } else { e.noise_deg[k - 3].to_radians() }
+        });
+        let mut pose_covariance = [0f32; 21];
+        for (k, i) in [0, 6, 11, 15, 18, 20].into_iter().enumerate() {
+            pose_covariance[i] = (sigma[k] * sigma[k]) as f32;
+        }
+        let q = nalgebra::UnitQuaternion::from_euler_angles(rpy[0] as f64, rpy[1] as f64, rpy[2] as f64);
+        MavMessage::ODOMETRY(ODOMETRY_DATA {
+            time_usec: (t * 1e6).round() as u64,
+            x: p[0],
+            y: p[1],
+            z: p[2],
+            q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+            pose_covariance,
+            velocity_covariance: [f32::NAN; 21],
+            frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+            child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+            ..Default::default()
+        })
     }
 
     fn send(&mut self, out: &mut Vec<u8>, msg: MavMessage) {

@@ -68,6 +68,13 @@ impl Rejected {
     }
 }
 
+/// Where the variances of north, east, down, roll, pitch and yaw sit in ODOMETRY's
+/// `pose_covariance` (the upper triangle of x, y, z, roll, pitch, yaw, row by row) and in
+/// LOCAL_POSITION_NED_COV's `covariance` (x, y, z, then velocities and accelerations: no
+/// attitude).
+const ODOMETRY_VARIANCES: [Option<usize>; 6] = [Some(0), Some(6), Some(11), Some(15), Some(18), Some(20)];
+const LOCAL_COV_VARIANCES: [Option<usize>; 6] = [Some(0), Some(9), Some(17), None, None, None];
+
 /// How far a part's time may step from the last one taken, ms, before the next must confirm
 /// it: forward over a link's dropout of up to 10 s, back over parts that arrive out of order.
 const MAX_STEP_FORWARD_MS: i32 = 10_000;
@@ -83,6 +90,8 @@ pub struct Merger {
     position: Option<(u32, [f64; 3])>,
     /// Whether LOCAL_POSITION_NED has been seen: then GLOBAL_POSITION_INT is not used.
     local_seen: bool,
+    /// The σ the drone last claimed (m; rad), each dimension None until claimed.
+    claimed: [Option<f64>; 6],
     /// The first GPS fix: latitude, longitude (rad), altitude (m).
     origin: Option<[f64; 3]>,
     /// The vehicle's time of the last part taken, and a jump from it that waits for the next
@@ -127,6 +136,14 @@ impl Merger {
             }
             MavMessage::GLOBAL_POSITION_INT(m) => {
                 (m.time_boot_ms, PosePart::Fix([m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3]))
+            }
+            MavMessage::ODOMETRY(m) => {
+                self.claim(&m.pose_covariance, &ODOMETRY_VARIANCES);
+                return Ok(None);
+            }
+            MavMessage::LOCAL_POSITION_NED_COV(m) => {
+                self.claim(&m.covariance, &LOCAL_COV_VARIANCES);
+                return Ok(None);
             }
             _ => return Ok(None),
         };
@@ -199,6 +216,23 @@ impl Merger {
         Some(self.sample(t_log_us, t, FRESH_POSITION))
     }
 
+    /// A claim of the drone's own uncertainty: the variances at `at` (the index in
+    /// `covariance` of each of north, east, down, roll, pitch, yaw; None where the message
+    /// has none) become the σ claimed from now on. A covariance whose first element is NaN
+    /// is unknown (MAVLink's convention), and a variance that is negative or not finite is
+    /// no claim: each leaves the last claim standing.
+    fn claim(&mut self, covariance: &[f32], at: &[Option<usize>; 6]) {
+        if covariance.first().is_none_or(|c| c.is_nan()) {
+            return;
+        }
+        for (claimed, i) in self.claimed.iter_mut().zip(at) {
+            if let Some(v) = i.and_then(|i| covariance.get(i)).map(|&v| v as f64).filter(|v| v.is_finite() && *v >= 0.0)
+            {
+                *claimed = Some(v.sqrt());
+            }
+        }
+    }
+
     fn sample(&self, t_log_us: u64, t: u32, fresh: u32) -> QuadPose {
         let age = |part: Option<(u32, [f64; 3])>| part.map_or(-1.0, |(at, _)| t.wrapping_sub(at) as i32 as f64);
         QuadPose {
@@ -209,6 +243,7 @@ impl Merger {
             ned: self.position.map_or([0.0; 3], |p| p.1),
             attitude_age_ms: age(self.attitude),
             position_age_ms: age(self.position),
+            claimed_sigma: self.claimed.map(|c| c.unwrap_or(f64::NAN)),
             position_from_gps: (!self.local_seen && self.position.is_some()) as u32,
             _pad: 0,
         }
@@ -381,5 +416,40 @@ mod tests {
         assert_eq!(m.update(0, &att(30)), Err(Rejected::TimeJump));
         assert_eq!(m.update(0, &att(50)).unwrap().unwrap().time_boot_ms, 50);
         assert!(m.update(0, &att(70)).is_ok());
+    }
+
+    /// ODOMETRY's pose covariance and LOCAL_POSITION_NED_COV's covariance become the σ the
+    /// next samples carry, from their diagonals (by hand: variance 0.04 m² is σ 0.2 m); a
+    /// covariance marked unknown (NaN first) and a negative variance leave the last claim.
+    #[test]
+    fn claimed_covariances_ride_on_the_next_samples() {
+        use mavlink::ardupilotmega::{LOCAL_POSITION_NED_COV_DATA, ODOMETRY_DATA};
+        let mut m = Merger::default();
+        let att = |t| MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: t, ..Default::default() });
+        assert!(m.update(0, &att(10)).unwrap().unwrap().claimed_sigma.iter().all(|s| s.is_nan()));
+        let mut pose_covariance = [0f32; 21];
+        for (i, v) in [(0, 0.04), (6, 0.09), (11, 0.16), (15, 1e-4), (18, 4e-4), (20, 9e-4), (1, 7.0)] {
+            pose_covariance[i] = v;
+        }
+        let odometry = MavMessage::ODOMETRY(ODOMETRY_DATA { pose_covariance, ..Default::default() });
+        assert_eq!(m.update(0, &odometry), Ok(None));
+        let s = m.update(0, &att(20)).unwrap().unwrap().claimed_sigma;
+        for (got, want) in s.iter().zip([0.2, 0.3, 0.4, 0.01, 0.02, 0.03]) {
+            assert!((got - want).abs() < 1e-6, "{s:?}");
+        }
+        let mut covariance = [0f32; 45];
+        covariance[0] = f32::NAN;
+        let unknown =
+            MavMessage::LOCAL_POSITION_NED_COV(LOCAL_POSITION_NED_COV_DATA { covariance, ..Default::default() });
+        assert_eq!(m.update(0, &unknown), Ok(None));
+        assert_eq!(m.update(0, &att(30)).unwrap().unwrap().claimed_sigma, s);
+        let (mut covariance, x, y, z) = ([0f32; 45], 0, 9, 17);
+        (covariance[x], covariance[y], covariance[z]) = (0.25, -1.0, 1.0);
+        let local =
+            MavMessage::LOCAL_POSITION_NED_COV(LOCAL_POSITION_NED_COV_DATA { covariance, ..Default::default() });
+        assert_eq!(m.update(0, &local), Ok(None));
+        let after = m.update(0, &att(40)).unwrap().unwrap().claimed_sigma;
+        assert!((after[0] - 0.5).abs() < 1e-6 && after[1] == s[1] && (after[2] - 1.0).abs() < 1e-6, "{after:?}");
+        assert_eq!(after[3..], s[3..], "no attitude in LOCAL_POSITION_NED_COV");
     }
 }

@@ -13,7 +13,7 @@ use crate::flight::comparison::{deviation, Deviation, Running};
 use crate::flight::frames::format_pose;
 use crate::flight::offsets::{estimate, Offset};
 use crate::flight::rows::{row, CSV_HEADER};
-use crate::flight::track::{Hold, Observation};
+use crate::flight::track::{Claim, Hold, Observation};
 use crate::maths::geometry::{pose, six};
 use crate::maths::trajectory_error::{pairs, Delta, Rpe};
 use crate::messages::DeviationSample;
@@ -45,6 +45,7 @@ impl LiveComparison {
         let (mut compared, mut in_range, mut extrapolated) = (0u64, 0u64, 0u64);
         let (mut devs, mut sigmas) = (Vec::with_capacity(self.kept.len()), Vec::with_capacity(self.kept.len()));
         let mut relative = Relative::default();
+        let mut claimed = Claimed::default();
         for (i, k) in self.kept.as_slice().iter().enumerate() {
             let Some(d) = deviation(&self.observed(i), k.k, &o, &self.quad, &self.s.mount, self.s.hold) else {
                 // Compared live, but not under the final offsets (no telemetry at its time
@@ -63,6 +64,7 @@ impl LiveComparison {
                 devs.push(d.deviation);
                 sigmas.push(d.sigma);
                 relative.add(k.obs.t_s, &d);
+                claimed.add(self.quad.claims.standing(k.obs.t_s + o.time_offset_s), &d);
             }
             row(w, k, &d).map_err(|e| fail(tmp, e))?;
         }
@@ -115,7 +117,63 @@ impl LiveComparison {
             "board_mount": format_pose(&self.s.mount),
             "units": ["m", "m", "m", "deg", "deg", "deg"],
             "relative_error": relative.summary(),
+            "claimed_uncertainty": claimed.summary(&verdict),
         }))
+    }
+}
+
+/// What the drone claimed of its own uncertainty, against what it was: per dimension, at
+/// each sample the verdict counts with a claim standing, the claimed σ and whether the
+/// deviation lay inside ±2σ of the claim with the camera's share added.
+#[derive(Default)]
+struct Claimed {
+    samples: [u64; 6],
+    inside: [u64; 6],
+    sum_sq: [f64; 6],
+}
+
+impl Claimed {
+    fn add(&mut self, claim: Option<Claim>, d: &Deviation) {
+        let Some(Claim(c)) = claim else { return };
+        for i in 0..6 {
+            // Claimed in m and rad; the deviation is in m and deg.
+            let sigma = if i < 3 { c[i] } else { c[i].to_degrees() };
+            if !sigma.is_finite() {
+                continue;
+            }
+            self.samples[i] += 1;
+            self.sum_sq[i] += sigma * sigma;
+            self.inside[i] += (d.deviation[i].abs() <= 2.0 * (sigma * sigma + d.sigma[i] * d.sigma[i]).sqrt()) as u64;
+        }
+    }
+
+    /// Per dimension: the samples with a claim, the claimed σ (RMS over them), the share
+    /// inside ±2σ of the claim (a Gaussian drone that claims right has 95 %), and the drone's
+    /// σ as the verdict found it over the claimed one, with its interval; null where nothing
+    /// was claimed.
+    fn summary(&self, v: &crate::flight::verdict::Verdict) -> serde_json::Value {
+        if self.samples.iter().all(|&n| n == 0) {
+            return serde_json::Value::Null;
+        }
+        let per = |f: &dyn Fn(usize, f64) -> serde_json::Value| {
+            (0..6)
+                .map(|i| {
+                    let n = self.samples[i];
+                    if n == 0 {
+                        serde_json::Value::Null
+                    } else {
+                        f(i, (self.sum_sq[i] / n as f64).sqrt())
+                    }
+                })
+                .collect::<Vec<_>>()
+        };
+        json!({
+            "samples": self.samples,
+            "claimed_sigma": per(&|_, c| json!(c)),
+            "inside_claimed_2sigma": per(&|i, _| json!(self.inside[i] as f64 / self.samples[i] as f64)),
+            "realised_over_claimed": per(&|i, c| json!(v.drone_sigma[i] / c)),
+            "realised_over_claimed_ci95": per(&|i, c| json!([v.drone_sigma_ci95[i][0] / c, v.drone_sigma_ci95[i][1] / c])),
+        })
     }
 }
 

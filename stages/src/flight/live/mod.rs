@@ -519,6 +519,6 @@ impl LiveComparison {
         if q.fresh & FRESH_POSITION != 0 {
             self.quad.push_position(t, q.ned)?;
         }
-        Ok(())
+        self.quad.push_claim(t, q.claimed_sigma)
     }
 }

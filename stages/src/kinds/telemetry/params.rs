@@ -44,6 +44,9 @@ pub struct TelemetryParams {
     /// sim: how long the noise stays correlated, seconds (0: white; else it wanders, as an estimator's error does)
     #[serde(default)]
     pub sim_wander_s: f64,
+    /// sim: the uncertainty the drone claims (ODOMETRY's covariance), as a multiple of its noise σ (1: right; 0: it claims none)
+    #[serde(default)]
+    pub sim_claim: f64,
     /// sim: seed of the noise
     #[serde_inline_default(1)]
     pub sim_seed: u64,
@@ -110,6 +113,7 @@ impl TelemetryParams {
             ("sim_delay_s", p.sim_delay_s),
             ("sim_attitude_delay_s", p.sim_attitude_delay_s),
             ("sim_wander_s", p.sim_wander_s),
+            ("sim_claim", p.sim_claim),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err((name, format!("{v}: expected zero or more")));
@@ -124,6 +128,7 @@ impl TelemetryParams {
             wander_s: p.sim_wander_s,
             delay_s: p.sim_delay_s,
             attitude_delay_s: p.sim_attitude_delay_s,
+            claim_factor: p.sim_claim,
             seed: p.sim_seed,
         })
     }
