@@ -541,7 +541,8 @@ fn real_px4_ulogs_decode_as_pyulog_reads_them() {
 }
 
 /// A ULog feeds the pose stream as a DataFlash log does: every vehicle_attitude's angles and
-/// every vehicle_local_position's NED position, in order, each marked fresh, at its µs / 1000.
+/// every vehicle_local_position's NED position, in order, each marked fresh, at its µs / 1000;
+/// and each local position carries the uncertainty it claims.
 #[test]
 fn a_px4_ulog_feeds_the_pose_stream() {
     let dir = tempfile::tempdir().unwrap();
@@ -563,6 +564,20 @@ fn a_px4_ulog_feeds_the_pose_stream() {
             assert_eq!(q[6 + c].parse::<f64>().unwrap() as f32, p[6 + c].parse::<f32>().unwrap());
         }
         assert_eq!(q[11], "0", "a local position is not from GPS");
+    }
+    // What each local position claims, as pyulog reads eph and epv: σ north = σ east =
+    // eph/√2, σ down = epv (m), to the f32 they are logged as; no attitude claimed.
+    let claims = dir.path().join("claims.csv");
+    std::fs::write(&claims, peer("pyulog_claims.py", &[log.to_str().unwrap()])).unwrap();
+    let (_, claims) = csv(&claims);
+    assert_eq!(claims.len(), fresh_pos.len());
+    for (q, c) in fresh_pos.iter().zip(&claims) {
+        let (eph, epv) = (c[1].parse::<f64>().unwrap(), c[2].parse::<f64>().unwrap());
+        let got = |k: usize| q[12 + k].parse::<f64>().unwrap();
+        for (k, want) in [eph / std::f64::consts::SQRT_2, eph / std::f64::consts::SQRT_2, epv].into_iter().enumerate() {
+            assert!((got(k) - want).abs() <= 1e-12 * want.max(1.0), "{}: claimed {k} {} vs {want}", q[1], got(k));
+        }
+        assert!((3..6).all(|k| got(k).is_nan()), "{q:?}");
     }
 }
 

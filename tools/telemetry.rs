@@ -150,6 +150,7 @@ fn decode_ulog(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
                 (",,".into(), format!("{},{},{}", n[0] as f32, n[1] as f32, n[2] as f32), ",,".into())
             }
             PosePart::Fix(f) => (",,".into(), ",,".into(), format!("{},{},{}", f[0], f[1], f[2] as f32)),
+            PosePart::Claim(_) => return,
         };
         if let Err(e) = writeln!(csv, "{t},{},{},{att},{pos},{fix}", s.topic.name, t / 1000) {
             failed.get_or_insert(e);

@@ -19,7 +19,7 @@ use crate::messages::{QuadPose, FRESH_ATTITUDE, FRESH_POSITION};
 
 pub const QUAD: In<QuadPose> = In::new(0, "quad");
 
-pub const QUAD_CSV_HEADER: &str = "t_log_us,time_boot_ms,fresh,roll_rad,pitch_rad,yaw_rad,north_m,east_m,down_m,attitude_age_ms,position_age_ms,position_from_gps";
+pub const QUAD_CSV_HEADER: &str = "t_log_us,time_boot_ms,fresh,roll_rad,pitch_rad,yaw_rad,north_m,east_m,down_m,attitude_age_ms,position_age_ms,position_from_gps,claimed_north_m,claimed_east_m,claimed_down_m,claimed_roll_rad,claimed_pitch_rad,claimed_yaw_rad";
 
 /// The parameters of `quad-record`.
 #[serde_inline_default]
@@ -63,7 +63,7 @@ impl Worker for QuadRecord {
         let fail = |e: std::io::Error| StageError::output(format!("{}: {e}", self.path.display()));
         writeln!(
             self.csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             q.t_log_us,
             q.time_boot_ms,
             q.fresh,
@@ -75,7 +75,13 @@ impl Worker for QuadRecord {
             q.ned[2],
             q.attitude_age_ms,
             q.position_age_ms,
-            q.position_from_gps
+            q.position_from_gps,
+            q.claimed_sigma[0],
+            q.claimed_sigma[1],
+            q.claimed_sigma[2],
+            q.claimed_sigma[3],
+            q.claimed_sigma[4],
+            q.claimed_sigma[5]
         )
         .and_then(|_| self.csv.flush())
         .map_err(fail)?;

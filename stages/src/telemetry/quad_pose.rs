@@ -21,6 +21,9 @@ pub enum PosePart {
     Local([f64; 3]),
     /// Latitude, longitude (degrees), altitude (m).
     Fix([f64; 3]),
+    /// The σ the drone claims of its estimate from now on: north, east, down (m), roll,
+    /// pitch, yaw (rad); NaN where this part claims nothing.
+    Claim([f64; 6]),
 }
 
 /// Why a pose part was left out. Each is counted by the telemetry stage; none reaches compare.
@@ -138,11 +141,11 @@ impl Merger {
                 (m.time_boot_ms, PosePart::Fix([m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3]))
             }
             MavMessage::ODOMETRY(m) => {
-                self.claim(&m.pose_covariance, &ODOMETRY_VARIANCES);
+                self.claim(claimed(&m.pose_covariance, &ODOMETRY_VARIANCES));
                 return Ok(None);
             }
             MavMessage::LOCAL_POSITION_NED_COV(m) => {
-                self.claim(&m.covariance, &LOCAL_COV_VARIANCES);
+                self.claim(claimed(&m.covariance, &LOCAL_COV_VARIANCES));
                 return Ok(None);
             }
             _ => return Ok(None),
@@ -163,6 +166,10 @@ impl Merger {
             PosePart::Attitude(rpy) => Some(self.attitude(t_log_us, t, rpy)),
             PosePart::Local(ned) => Some(self.local(t_log_us, t, ned)),
             PosePart::Fix(f) => self.global(t_log_us, t, f[0], f[1], f[2]),
+            PosePart::Claim(sigma) => {
+                self.claim(sigma);
+                None
+            }
         })
     }
 
@@ -216,19 +223,12 @@ impl Merger {
         Some(self.sample(t_log_us, t, FRESH_POSITION))
     }
 
-    /// A claim of the drone's own uncertainty: the variances at `at` (the index in
-    /// `covariance` of each of north, east, down, roll, pitch, yaw; None where the message
-    /// has none) become the σ claimed from now on. A covariance whose first element is NaN
-    /// is unknown (MAVLink's convention), and a variance that is negative or not finite is
-    /// no claim: each leaves the last claim standing.
-    fn claim(&mut self, covariance: &[f32], at: &[Option<usize>; 6]) {
-        if covariance.first().is_none_or(|c| c.is_nan()) {
-            return;
-        }
-        for (claimed, i) in self.claimed.iter_mut().zip(at) {
-            if let Some(v) = i.and_then(|i| covariance.get(i)).map(|&v| v as f64).filter(|v| v.is_finite() && *v >= 0.0)
-            {
-                *claimed = Some(v.sqrt());
+    /// A claim of the drone's own uncertainty (σ, NaN where it claims nothing): each
+    /// dimension it claims stands from now on; the others keep the last claim.
+    fn claim(&mut self, sigma: [f64; 6]) {
+        for (claimed, s) in self.claimed.iter_mut().zip(sigma) {
+            if s.is_finite() && s >= 0.0 {
+                *claimed = Some(s);
             }
         }
     }
@@ -251,10 +251,31 @@ impl Merger {
 }
 
 /// Whether a part's values can be true (a little beyond each range, for rounding).
+/// The σ a MAVLink covariance claims: the square roots of the variances at `at` (the index
+/// of each of north, east, down, roll, pitch, yaw; None where the message has none). A
+/// covariance whose first element is NaN is unknown (MAVLink's convention), and a variance
+/// that is negative or not finite claims nothing.
+fn claimed(covariance: &[f32], at: &[Option<usize>; 6]) -> [f64; 6] {
+    if covariance.first().is_none_or(|c| c.is_nan()) {
+        return [f64::NAN; 6];
+    }
+    at.map(|i| {
+        let v = i.and_then(|i| covariance.get(i)).map_or(f64::NAN, |&v| v as f64);
+        if v.is_finite() && v >= 0.0 {
+            v.sqrt()
+        } else {
+            f64::NAN
+        }
+    })
+}
+
 fn check(part: &PosePart) -> Result<(), Rejected> {
     use std::f64::consts::TAU;
     let values = match part {
         PosePart::Attitude(v) | PosePart::Local(v) | PosePart::Fix(v) => v,
+        // A σ claimed is NaN (nothing claimed) or zero or more.
+        PosePart::Claim(s) if s.iter().all(|v| v.is_nan() || (v.is_finite() && *v >= 0.0)) => return Ok(()),
+        PosePart::Claim(_) => return Err(Rejected::OutOfRange),
     };
     if !values.iter().all(|v| v.is_finite()) {
         return Err(Rejected::NotFinite);
@@ -266,6 +287,7 @@ fn check(part: &PosePart) -> Result<(), Rejected> {
         // only impossible beyond a whole turn either way: garbage, not a representation.
         PosePart::Attitude(rpy) => rpy.iter().all(|a| a.abs() <= TAU + slack),
         PosePart::Local(ned) => ned.iter().all(|v| v.abs() <= MAX_LOCAL_M),
+        PosePart::Claim(_) => true,
         PosePart::Fix([lat, lon, alt]) => {
             if *lat == 0.0 && *lon == 0.0 {
                 return Err(Rejected::NoFix);

@@ -344,21 +344,36 @@ pub fn pose_part(s: &Sample) -> Option<PosePart> {
     }
 }
 
+/// What a local position's sample claims of its own uncertainty: PX4's estimator writes
+/// `eph` = √(σ_n² + σ_e²) and `epv` = σ_d (m), so north and east each claim eph/√2 (exact
+/// when the two are equal; the log keeps no split). None for any other sample.
+pub fn claim_part(s: &Sample) -> Option<PosePart> {
+    if s.multi_id != 0 || s.topic.name != LOCAL {
+        return None;
+    }
+    let (eph, epv) = (s.get("eph")?, s.get("epv")?);
+    let h = eph / std::f64::consts::SQRT_2;
+    Some(PosePart::Claim([h, h, epv, f64::NAN, f64::NAN, f64::NAN]))
+}
+
 /// The pose parts of a ULog file, by vehicle ms (its µs / 1000), in log order: attitude, and
-/// the local position if the log has one, else the global position.
+/// the local position if the log has one (each after what it claims of its uncertainty),
+/// else the global position.
 pub fn pose_parts(path: &str) -> Result<Vec<(u32, PosePart)>, String> {
     let data = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
     let mut parts = Vec::new();
     read(&data, |s| {
+        let t = (s.timestamp_us() / 1000) as u32;
+        parts.extend(claim_part(s).map(|c| (t, c)));
         if let Some(p) = pose_part(s) {
-            parts.push(((s.timestamp_us() / 1000) as u32, p));
+            parts.push((t, p));
         }
     })
     .map_err(|e| format!("{path}: {e}"))?;
     if parts.iter().any(|p| matches!(p.1, PosePart::Local(_))) {
         parts.retain(|p| !matches!(p.1, PosePart::Fix(_)));
     }
-    if parts.is_empty() {
+    if parts.iter().all(|p| matches!(p.1, PosePart::Claim(_))) {
         return Err(format!("{path}: no {ATTITUDE}, {LOCAL} or {GLOBAL} samples"));
     }
     Ok(parts)
