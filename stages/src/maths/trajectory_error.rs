@@ -91,11 +91,10 @@ fn path_lengths(poses: &[Isometry3<f64>]) -> Vec<f64> {
 fn by_span(s: &[f64], d: f64, all_pairs: bool) -> Vec<(usize, usize)> {
     if all_pairs {
         let tol = d * REL_TOL;
+        let sorted = s.windows(2).all(|w| w[1] >= w[0]);
         return (0..s.len().saturating_sub(1))
             .filter_map(|i| {
-                // The first of equally near candidates, as numpy's argmin takes.
-                let j = (i + 1..s.len())
-                    .min_by(|&a, &b| ((s[a] - s[i]) - d).abs().total_cmp(&((s[b] - s[i]) - d).abs()).then(a.cmp(&b)))?;
+                let j = if sorted { nearest_sorted(s, i, d) } else { nearest(s, i, d) }?;
                 (((s[j] - s[i]) - d).abs() <= tol).then_some((i, j))
             })
             .collect();
@@ -110,6 +109,32 @@ fn by_span(s: &[f64], d: f64, all_pairs: bool) -> Vec<(usize, usize)> {
         }
     }
     ids.windows(2).map(|w| (w[0], w[1])).collect()
+}
+
+/// The later pose whose span from pose `i` is nearest `d`, the first of equally near ones
+/// (as numpy's argmin, which evo uses, takes it): a search of every later pose.
+fn nearest(s: &[f64], i: usize, d: f64) -> Option<usize> {
+    let err = |j: usize| ((s[j] - s[i]) - d).abs();
+    (i + 1..s.len()).min_by(|&a, &b| err(a).total_cmp(&err(b)).then(a.cmp(&b)))
+}
+
+/// [`nearest`] where `s` never falls (path lengths always; times in order), by bisection:
+/// the span less `d` then only grows, so the nearest is the last below `d` or the first at
+/// or above it, each taken at the first pose of the same span. An hour's flight has 10⁵ poses;
+/// the search of every later pose was 10¹⁰ steps.
+fn nearest_sorted(s: &[f64], i: usize, d: f64) -> Option<usize> {
+    let gap = |j: usize| (s[j] - s[i]) - d;
+    let later = &s[i + 1..];
+    let first_with = |below: &dyn Fn(f64) -> bool| i + 1 + later.partition_point(|&x| below((x - s[i]) - d));
+    let hi = first_with(&|g| g < 0.0);
+    let lo = (hi > i + 1).then(|| {
+        let g = gap(hi - 1);
+        first_with(&|x| x < g)
+    });
+    match (lo, (hi < s.len()).then_some(hi)) {
+        (Some(lo), Some(hi)) => Some(if gap(lo).abs() <= gap(hi).abs() { lo } else { hi }),
+        (lo, hi) => lo.or(hi),
+    }
 }
 
 /// The relative pose errors of `estimate` against `reference` (pose k of one with pose k of
@@ -208,6 +233,26 @@ mod tests {
             let p = 1.1 * Vector3::new((-12f64 * i).to_radians().cos(), (-12f64 * i).to_radians().sin(), 0.0);
             assert!((e - (p - q).norm()).abs() < 1e-12, "pair {k}: {e} vs {}", (p - q).norm());
             assert!((r - 2.0).abs() < 1e-9, "pair {k}: {r}°");
+        }
+    }
+
+    /// The bisection finds the pose the search of every later pose finds, on measures with
+    /// flat stretches (a drone that stops; equal stamps) and spans that fall between poses
+    /// and on them.
+    #[test]
+    fn bisection_finds_what_the_full_search_finds() {
+        let mut rng = crate::maths::rng::Rng::new(5, 0);
+        for trial in 0..200 {
+            let mut s = vec![0.0];
+            for _ in 0..60 {
+                let step = if rng.uniform() < 0.3 { 0.0 } else { (10.0 * rng.uniform()).round() / 10.0 };
+                s.push(s[s.len() - 1] + step);
+            }
+            for d in [0.3, 1.0, 2.5, 7.0] {
+                for i in 0..s.len() {
+                    assert_eq!(nearest_sorted(&s, i, d), nearest(&s, i, d), "trial {trial}, d {d}, from {i}: {s:?}");
+                }
+            }
         }
     }
 
