@@ -10,6 +10,7 @@ use posewatch_engine::stage::params::Choices;
 use posewatch_stages::flight::frames::PoseText;
 use posewatch_stages::flight::track::{Hold, HOLDS};
 use posewatch_stages::kinds::compare::OffsetClock;
+use posewatch_stages::study::sample::MeasuredWith;
 
 use crate::choice;
 use crate::failure::Failure;
@@ -110,9 +111,16 @@ fn check_telemetry(path: &Path) -> Result<String, Failure> {
     Ok(format!("{kind}:{}", absolute(path)))
 }
 
-/// The replay graph's settings from the command line, checked; and what differs between the
-/// model's board and camera and these, if the user allowed a model of another.
-pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
+/// What a comparison was made with, as model.json records it: the error model, what differs
+/// between its board and camera and the flight's (if the user allowed a model of another),
+/// and the flight's board and camera, so that flights of a campaign can be checked alike.
+pub struct ModelNote {
+    pub other_board: Option<String>,
+    pub measured_with: MeasuredWith,
+}
+
+/// The replay graph's settings from the command line, checked; and what model.json says of them.
+pub fn overrides(a: &Args) -> Result<(Vec<Override>, ModelNote), Failure> {
     let source = match (&a.frames, &a.video) {
         (Some(glob), None) => format!("images:{}", absolute(Path::new(glob))),
         (None, Some(v)) => {
@@ -129,13 +137,9 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
     let board = posewatch_stages::vision::board::Board::new(a.board.board, a.board.square, true)
         .map_err(|e| Failure::Input(format!("--board: {e}")))?;
     let camera = posewatch_stages::vision::camera::Camera::load(&a.camera).map_err(Failure::Input)?;
-    let bander = posewatch_stages::study::error_model::Bander::load(
-        &a.model,
-        2.0,
-        &posewatch_stages::study::sample::MeasuredWith::of(&board, &camera),
-        a.allow_other_board,
-    )
-    .map_err(Failure::Input)?;
+    let measured_with = MeasuredWith::of(&board, &camera);
+    let bander = posewatch_stages::study::error_model::Bander::load(&a.model, 2.0, &measured_with, a.allow_other_board)
+        .map_err(Failure::Input)?;
     if let Some(d) = &bander.other_board {
         eprintln!("posewatch compare: warning: {} was measured with {d}; used anyway (--allow-other-board), and the report says so", a.model.display());
     }
@@ -167,11 +171,11 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, Option<String>), Failure> {
         set("compare", "hold", a.hold.word().into()),
         set("compare", "in_range_only", a.in_range_only.into()),
     ];
-    Ok((list, bander.other_board))
+    Ok((list, ModelNote { other_board: bander.other_board, measured_with }))
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    let (overrides, other) = overrides(&a)?;
+    let (overrides, note) = overrides(&a)?;
     std::fs::create_dir_all(&a.out).map_err(|e| Failure::Run(format!("{}: cannot create: {e}", a.out.display())))?;
     let run = run_inline("configs/flight-replay.toml", REPLAY_GRAPH, &overrides, a.out.clone(), a.quiet)?;
     let json: serde_json::Value = serde_json::from_str(
@@ -190,7 +194,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
         )));
     }
     // What the model was applied to, for the report: a model of another board says so there.
-    let note = serde_json::json!({ "model": absolute(&a.model), "other_board": other });
+    let note = serde_json::json!({ "model": absolute(&a.model), "other_board": note.other_board, "measured_with": note.measured_with });
     std::fs::write(a.out.join("model.json"), serde_json::to_string_pretty(&note).expect("JSON"))
         .map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("model.json").display())))?;
     crate::report::flight::write(&a.out, false).map_err(Failure::Run)?;

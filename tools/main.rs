@@ -4,11 +4,13 @@ mod align;
 mod bands;
 mod bench;
 mod calibrate;
+mod campaign;
 mod check;
 mod choice;
 mod compare;
 mod docs;
 mod failure;
+mod plan;
 mod plot;
 mod pose;
 mod rbf;
@@ -72,6 +74,10 @@ enum Command {
     Compare(compare::Args),
     /// The flight report (HTML, Markdown, PNG, JSON, TUM) from a comparison's folder, or combined over a folder of camera posts' folders.
     Report(report::Args),
+    /// Many flights in one answer: whether the drone's σ differs between the levels of each condition.
+    Campaign(campaign::Args),
+    /// Before a flight: the drone's σ interval it will give and whether its verdict will be decided.
+    Plan(plan::Args),
     /// Studies of the camera system itself.
     #[command(subcommand)]
     Study(study::Command),
@@ -104,6 +110,8 @@ fn main() -> ExitCode {
         Command::Bands(a) => bands::main(a),
         Command::Compare(a) => compare::main(a),
         Command::Report(a) => report::main(a),
+        Command::Campaign(a) => campaign::main(a),
+        Command::Plan(a) => plan::main(a),
         Command::Bench(c) => bench::main(c),
         Command::Stage(a) => run::stage_main(a),
         Command::BenchPeer(a) => bench::peer_main(a),

@@ -170,6 +170,26 @@ impl Panel<'_> {
         Ok(())
     }
 
+    /// A box at `x`, `half_width` either side: `q` are the whisker's ends, the quartiles and
+    /// the median as [low, first quartile, median, third quartile, high].
+    pub fn box_at(&mut self, x: f64, half_width: f64, q: [f64; 5], c: (u8, u8, u8)) -> Result<(), String> {
+        let (l, r) = (self.px(x - half_width, q[1]), self.px(x + half_width, q[3]));
+        let body = Rect::new(l.x.min(r.x), r.y.min(l.y), (r.x - l.x).abs().max(1), (l.y - r.y).abs().max(1));
+        let draw = |p: &mut Self| -> opencv::Result<()> {
+            imgproc::rectangle(p.image, body, colour(c), 2, LINE_AA, 0)?;
+            let (ml, mr) = (p.px(x - half_width, q[2]), p.px(x + half_width, q[2]));
+            imgproc::line(p.image, ml, mr, colour(c), 2, LINE_AA, 0)?;
+            for (from, to) in [(q[0], q[1]), (q[3], q[4])] {
+                let (a, b) = (p.px(x, from), p.px(x, to));
+                imgproc::line(p.image, a, b, colour(c), 1, LINE_AA, 0)?;
+                let (e1, e2) = (p.px(x - half_width / 2.0, from), p.px(x + half_width / 2.0, from));
+                imgproc::line(p.image, e1, e2, colour(c), 1, LINE_AA, 0)?;
+            }
+            Ok(())
+        };
+        draw(self).map_err(|e| e.message)
+    }
+
     /// Names and colours in the panel's top-left corner.
     pub fn legend(&mut self, entries: &[(&str, (u8, u8, u8))]) -> Result<(), String> {
         for (i, (name, c)) in entries.iter().enumerate() {

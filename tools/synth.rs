@@ -129,6 +129,14 @@ pub struct Args {
     /// and the frames all fly the same rocking.
     #[arg(long, default_value_t = 0.0)]
     pub rocking_deg: f64,
+    /// `--trajectory flight`: how high the drone hovers above the launch point, metres (the
+    /// camera stands 0.15 m high under it; the seed flew 1 and 2 m).
+    #[arg(long, default_value_t = Hover::SWAYING.height_m)]
+    pub hover_height: f64,
+    /// `--trajectory flight`: the drone's yaw held for the whole flight, degrees (the seed's
+    /// conditions were 0, 22.5 and 45°); without it the yaw holds each of those for 10 s in turn.
+    #[arg(long, allow_hyphen_values = true)]
+    pub hover_yaw: Option<f64>,
     #[arg(long, default_value = LIGHTINGS[0].0, value_parser = choice::of::<Lighting>())]
     pub lighting: Lighting,
     #[arg(long, default_value = BACKGROUNDS[0].0, value_parser = choice::of::<Background>())]
@@ -287,7 +295,7 @@ fn settings(a: &Args, camera: &Camera, board: Board) -> Result<Settings, Failure
         supersample: a.supersample,
         look: look(a)?,
         vibration_deg: a.vibration_deg,
-        hover: Hover { rocking_deg: a.rocking_deg },
+        hover: Hover { rocking_deg: a.rocking_deg, height_m: a.hover_height, yaw_deg: a.hover_yaw },
         post: None,
     })
 }

@@ -27,7 +27,7 @@ pub fn posts_in(dir: &Path) -> Vec<PathBuf> {
 
 /// One post's compare.json, the samples its statistics used (in range, and extrapolated
 /// unless it was told `in_range_only`) on the drone's clock, and its band's half-width in σ.
-fn samples(post: &Path) -> Result<(Value, Vec<PostSample>, f64), String> {
+pub(crate) fn samples(post: &Path) -> Result<(Value, Vec<PostSample>, f64), String> {
     let summary = compare_json(post)?;
     let dt = summary["time_offset_s"]
         .as_f64()

@@ -9,10 +9,12 @@
 //!   `compare` stage runs it, pose by pose, and its final pass;
 //! - [`posts`]: several camera posts' deviations fused instant by instant into one better camera;
 //! - [`verdict`]: the drone's own σ once the camera's share is taken out, with its interval;
+//! - [`campaign`]: over many flights, whether a condition changes the drone's σ;
 //! - [`store`]: append-only arrays in mapped files, so that a long flight is kept on disk;
 //! - [`rows`]: compare.csv's rows, and [`summary`]: the table the run ends with.
 
 pub mod background;
+pub mod campaign;
 pub mod comparison;
 pub mod frames;
 pub mod live;

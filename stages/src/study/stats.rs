@@ -1,7 +1,7 @@
 //! Error statistics: per-dimension mean and σ, the covariance, a normality check, and the
 //! χ² distribution the normality and uniformity checks need (from statrs).
 
-use statrs::distribution::{ChiSquared, Continuous, ContinuousCDF, Normal};
+use statrs::distribution::{Continuous, ContinuousCDF, Normal};
 
 /// What a set of N-dimensional error samples looks like.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,14 +61,7 @@ pub fn jarque_bera_p(x: &[f64]) -> f64 {
     chi2_sf(n / 6.0 * (s * s + (k - 3.0).powi(2) / 4.0), 2.0)
 }
 
-/// P(χ²_k > x).
-pub fn chi2_sf(x: f64, k: f64) -> f64 {
-    match ChiSquared::new(k) {
-        Ok(d) if x > 0.0 => d.sf(x),
-        Ok(_) => 1.0,
-        Err(_) => f64::NAN,
-    }
-}
+pub use crate::maths::probability::chi2_sf;
 
 /// χ² goodness of fit of counts against equal expected counts: the p-value, with
 /// bins − 1 degrees of freedom.

@@ -96,9 +96,21 @@ impl From<Triple> for String {
 /// roll and pitch rates peak at about 60 and 73 °/s (RMS 25 and 30 °/s), as a small quadcopter's gyros show
 /// in a breeze. The position's answer to the rocking (g·tilt/ω², about 1 mm at 2 Hz and 1°)
 /// is left out.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+///
+/// `height_m` is how high the hover point is (the seed flew at 1 and 2 m), and `yaw_deg`, when
+/// set, holds the yaw there for the whole flight (one of the seed's conditions per flight)
+/// instead of the schedule through 0, 22.5 and 45°.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hover {
     pub rocking_deg: f64,
+    pub height_m: f64,
+    pub yaw_deg: Option<f64>,
+}
+
+impl Default for Hover {
+    fn default() -> Hover {
+        Hover::SWAYING
+    }
 }
 
 /// The rocking's sines per axis (roll, pitch, yaw): (share of `rocking_deg`, Hz, phase rad).
@@ -110,18 +122,26 @@ const ROCKING: [[(f64, f64, f64); 3]; 3] = [
 
 impl Hover {
     /// The seed's hover: the slow sway alone.
-    pub const SWAYING: Hover = Hover { rocking_deg: 0.0 };
+    pub const SWAYING: Hover = Hover { rocking_deg: 0.0, height_m: 1.5, yaw_deg: None };
 
     pub fn check(&self) -> Result<(), String> {
         if !(self.rocking_deg.is_finite() && (0.0..=15.0).contains(&self.rocking_deg)) {
             return Err(format!("rocking {}°: expected 0 to 15 degrees", self.rocking_deg));
+        }
+        // The camera stands 0.15 m high under the hover point and the board hangs 8 cm under
+        // the body; past 4 m a 640×480 camera no longer finds the README's board.
+        if !(self.height_m.is_finite() && (0.6..=4.0).contains(&self.height_m)) {
+            return Err(format!("hover height {} m: expected 0.6 to 4 m", self.height_m));
+        }
+        if let Some(y) = self.yaw_deg.filter(|y| !(y.is_finite() && (-180.0..=180.0).contains(y))) {
+            return Err(format!("hover yaw {y}°: expected −180 to 180 degrees"));
         }
         Ok(())
     }
 
     /// The truth at `t` seconds after take-off: NED position (m) and roll, pitch, yaw (rad).
     pub fn truth(&self, t: f64) -> ([f64; 3], [f64; 3]) {
-        let (ned, mut rpy) = sway(t);
+        let (ned, mut rpy) = sway(t, self.height_m, self.yaw_deg);
         if self.rocking_deg > 0.0 {
             for (angle, sines) in rpy.iter_mut().zip(&ROCKING) {
                 *angle += sines
@@ -136,22 +156,27 @@ impl Hover {
     }
 }
 
-/// The seed's slow sway: NED position (m) and roll, pitch, yaw (rad) at `t`.
-fn sway(t: f64) -> ([f64; 3], [f64; 3]) {
+/// The seed's slow sway about a hover point `height` m up: NED position (m) and roll, pitch,
+/// yaw (rad) at `t`, the yaw held at `yaw_deg` or following the seed's schedule.
+fn sway(t: f64, height: f64, yaw_deg: Option<f64>) -> ([f64; 3], [f64; 3]) {
     let s = |period: f64, phase: f64| (std::f64::consts::TAU * t / period + phase).sin();
-    let ned = [1.5 + 0.10 * s(9.0, 0.0), 0.3 + 0.08 * s(7.0, 1.0), -1.5 + 0.05 * s(11.0, 0.5)];
-    // Yaw holds 0, 22.5 and 45° for 10 s each, with 2 s turns between, and repeats.
+    let ned = [1.5 + 0.10 * s(9.0, 0.0), 0.3 + 0.08 * s(7.0, 1.0), -height + 0.05 * s(11.0, 0.5)];
+    let yaw_deg = yaw_deg.unwrap_or_else(|| scheduled_yaw_deg(t));
+    let rpy = [2.0 * s(5.0, 0.3), 2.0 * s(6.0, 1.1), yaw_deg].map(f64::to_radians);
+    (ned, rpy)
+}
+
+/// The seed's yaw: holding 0, 22.5 and 45° for 10 s each, with 2 s turns between, and repeating.
+fn scheduled_yaw_deg(t: f64) -> f64 {
     let phase = t.rem_euclid(36.0);
     let step = |a: f64, b: f64, from: f64| a + (b - a) * ((phase - from) / 2.0).clamp(0.0, 1.0);
-    let yaw_deg = if phase < 12.0 {
+    if phase < 12.0 {
         step(0.0, 22.5, 10.0)
     } else if phase < 24.0 {
         step(22.5, 45.0, 22.0)
     } else {
         step(45.0, 0.0, 34.0)
-    };
-    let rpy = [2.0 * s(5.0, 0.3), 2.0 * s(6.0, 1.1), yaw_deg].map(f64::to_radians);
-    (ned, rpy)
+    }
 }
 
 pub const ATTITUDE_HZ: u64 = 200;
@@ -306,7 +331,7 @@ mod tests {
             }
             (peak, sum2.map(|s| (s / n as f64).sqrt()))
         };
-        let (peak, rms) = rates(Hover { rocking_deg: 4.0 });
+        let (peak, rms) = rates(Hover { rocking_deg: 4.0, ..Hover::SWAYING });
         for d in 0..2 {
             assert!(
                 (55.0..75.0).contains(&peak[d]) && (24.0..30.0).contains(&rms[d]),
@@ -318,13 +343,40 @@ mod tests {
         // Yaw rocks a third as far: its excursion from the sway at most a third of 4°.
         let yaw = (0..60_000)
             .map(|k| k as f64 * 1e-3)
-            .map(|t| (Hover { rocking_deg: 4.0 }.truth(t).1[2] - Hover::SWAYING.truth(t).1[2]).to_degrees().abs())
+            .map(|t| {
+                (Hover { rocking_deg: 4.0, ..Hover::SWAYING }.truth(t).1[2] - Hover::SWAYING.truth(t).1[2])
+                    .to_degrees()
+                    .abs()
+            })
             .fold(0.0, f64::max);
         assert!((0.8..=4.0 / 3.0).contains(&yaw), "yaw rocks by {yaw:.2}°");
         // Yaw's 2 s turns of 22.5° are the sway's fastest motion (11 °/s); roll and pitch sway slowly.
         let (still, _) = rates(Hover::SWAYING);
         assert!(still[0] < 3.0 && still[1] < 3.0, "{still:?}");
-        assert_eq!(Hover { rocking_deg: 4.0 }.truth(7.3).0, Hover::SWAYING.truth(7.3).0);
-        assert!(Hover { rocking_deg: -1.0 }.check().is_err() && Hover { rocking_deg: f64::NAN }.check().is_err());
+        assert_eq!(Hover { rocking_deg: 4.0, ..Hover::SWAYING }.truth(7.3).0, Hover::SWAYING.truth(7.3).0);
+        let bad = |h: Hover| h.check().is_err();
+        assert!(
+            bad(Hover { rocking_deg: -1.0, ..Hover::SWAYING })
+                && bad(Hover { rocking_deg: f64::NAN, ..Hover::SWAYING })
+        );
+        assert!(
+            bad(Hover { height_m: 0.3, ..Hover::SWAYING }) && bad(Hover { yaw_deg: Some(f64::NAN), ..Hover::SWAYING })
+        );
+    }
+
+    /// One of the seed's conditions for a whole flight: at 2 m and yaw 45° the drone stays
+    /// within the sway's 5 cm of 2 m up and its yaw is 45° throughout, while roll and pitch
+    /// sway as at the standard hover.
+    #[test]
+    fn a_held_condition_holds_for_the_whole_flight() {
+        let held = Hover { height_m: 2.0, yaw_deg: Some(45.0), ..Hover::SWAYING };
+        held.check().unwrap();
+        for k in 0..400 {
+            let t = k as f64 * 0.1;
+            let ((ned, rpy), (_, standard)) = (held.truth(t), Hover::SWAYING.truth(t));
+            assert!((ned[2] + 2.0).abs() <= 0.05 + 1e-12, "t {t}: down {}", ned[2]);
+            assert!((rpy[2].to_degrees() - 45.0).abs() < 1e-9, "t {t}: yaw {}", rpy[2].to_degrees());
+            assert_eq!(rpy[..2], standard[..2]);
+        }
     }
 }

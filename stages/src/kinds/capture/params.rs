@@ -137,7 +137,7 @@ impl CaptureParams {
         })?;
         crate::synthetic::sensor::check(&look)?;
         self.delivery().check()?;
-        Hover { rocking_deg: self.rocking_deg }.check().map_err(|e| ("rocking_deg", e))?;
+        Hover { rocking_deg: self.rocking_deg, ..Hover::SWAYING }.check().map_err(|e| ("rocking_deg", e))?;
         Ok(())
     }
 
@@ -156,7 +156,7 @@ impl CaptureParams {
             occlusion: self.occlusion,
             supersample: self.supersample,
             vibration_deg: self.vibration_deg,
-            hover: Hover { rocking_deg: self.rocking_deg },
+            hover: Hover { rocking_deg: self.rocking_deg, ..Hover::SWAYING },
             post: self.post.as_ref().map(|p| p.pose),
             look: self.look().map_err(|(_, e)| e)?,
         })

@@ -67,7 +67,7 @@ impl StageKind for Telemetry {
                 let error = p.sim_error().map_err(|(name, e)| StageError::config(format!("{name}: {e}")))?;
                 let truth = ctx.open_output("sim_truth.csv", Layout::Lines { header: Some(SIM_TRUTH_HEADER) })?;
                 let truth_until = if ctx.attempt > 0 { last_truth_time(&truth.1)? } else { f64::NEG_INFINITY };
-                let sim = QuadSim::new(error, Hover { rocking_deg: p.sim_rocking_deg });
+                let sim = QuadSim::new(error, Hover { rocking_deg: p.sim_rocking_deg, ..Hover::SWAYING });
                 // A sim's duration is simulated time (it may run faster than real time).
                 Box::new(SimFeed::new(sim, truth, truth_until, end_s))
             }

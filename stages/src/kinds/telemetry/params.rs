@@ -99,7 +99,7 @@ impl TelemetryParams {
             return Err(("stream_hz", format!("{}: expected 1 to 400 Hz", p.stream_hz)));
         }
         if p.source == PacketSource::Sim {
-            Hover { rocking_deg: p.sim_rocking_deg }.check().map_err(|e| ("sim_rocking_deg", e))?;
+            Hover { rocking_deg: p.sim_rocking_deg, ..Hover::SWAYING }.check().map_err(|e| ("sim_rocking_deg", e))?;
             p.sim_error()?;
         }
         Ok(())
