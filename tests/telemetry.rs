@@ -25,7 +25,8 @@ fn decode(log: &std::path::Path, out: &std::path::Path) -> std::process::Output 
 
 /// Rows are equal if time, message and time_boot_ms are, the f32 fields are the same f32
 /// (pymavlink widens them to doubles), and the degree and metre fields (computed in f64 from
-/// integers, the same way) agree to 1e-12.
+/// integers, the same way) agree to 1e-12, as do the claimed σ (square roots in f64 of f32
+/// variances, or of integer millimetres, both roads the same operations).
 fn assert_same_rows(ours: &[Vec<String>], theirs: &[Vec<String>], what: &str) {
     compare_rows(ours, theirs, what, 9);
 }
@@ -37,7 +38,8 @@ fn compare_rows(ours: &[Vec<String>], theirs: &[Vec<String>], what: &str, first_
     assert_eq!(ours.len(), theirs.len(), "{what}: rows");
     for (k, (a, b)) in ours.iter().zip(theirs).enumerate() {
         assert_eq!(a[..3], b[..3], "{what} row {k}");
-        for c in 3..12 {
+        assert_eq!((a.len(), b.len()), (18, 18), "{what} row {k}: columns");
+        for c in 3..18 {
             let (x, y) = (&a[c], &b[c]);
             assert_eq!(x.is_empty(), y.is_empty(), "{what} row {k} column {c}");
             if x.is_empty() {
@@ -69,7 +71,7 @@ fn real_pixhawk_logs_decode_as_pymavlink_reads_them() {
         let (_, b) = csv(&theirs);
         assert_eq!(
             header.join(","),
-            "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m"
+            "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m,claimed_n_m,claimed_e_m,claimed_d_m,claimed_roll_rad,claimed_pitch_rad,claimed_yaw_rad"
         );
         assert!(a.len() > 6000, "{name}: {} rows", a.len());
         assert_same_rows(&a, &b, name);
@@ -78,6 +80,44 @@ fn real_pixhawk_logs_decode_as_pymavlink_reads_them() {
             summary.contains("ATTITUDE") && summary.contains("bad bytes") && summary.contains("CRC errors"),
             "{summary}"
         );
+    }
+}
+
+/// A drone that claims its uncertainty (the simulated one's ODOMETRY, claiming half its noise
+/// σ): the claim rows decode as pymavlink reads them, the square roots of the covariance's
+/// diagonal, and say what was claimed (by hand: 0.5 × 0.15 m, 0.5 × 3.27°, …, f32-rounded).
+#[test]
+fn a_drone_s_claims_decode_as_pymavlink_reads_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let camera = repo("configs/camera_640x480.yml");
+    let out = run(&[
+        "synth",
+        "--camera",
+        camera.to_str().unwrap(),
+        "--trajectory",
+        "flight",
+        "--seconds",
+        "2",
+        "--drone-claims",
+        "0.5",
+        "--format",
+        "none",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let log = dir.path().join("flight.tlog");
+    let (ours, theirs) = (dir.path().join("ours.csv"), dir.path().join("theirs.csv"));
+    assert!(decode(&log, &ours).status.success());
+    std::fs::write(&theirs, peer("pymavlink_decode.py", &[log.to_str().unwrap()])).unwrap();
+    let ((_, a), (_, b)) = (csv(&ours), csv(&theirs));
+    assert_same_rows(&a, &b, "claims");
+    let claims = rows_of(&a, "ODOMETRY");
+    assert!(claims.len() >= 100, "{} claims", claims.len());
+    let want = [0.075, 0.075, 0.075, 1.635f64.to_radians(), 0.95f64.to_radians(), 1f64.to_radians()];
+    for (k, w) in want.iter().enumerate() {
+        let got: f64 = claims[0][12 + k].parse().unwrap();
+        assert!((got / w - 1.0).abs() < 1e-6, "claimed {k}: {got} against {w}");
     }
 }
 
@@ -492,13 +532,14 @@ fn rows_of<'a>(rows: &'a [Vec<String>], message: &str) -> Vec<&'a Vec<String>> {
 /// timestamps; positions and altitude the same f32, latitude and longitude the same f64 (the
 /// log's types); roll, pitch and yaw (from the quaternion, here through a rotation matrix,
 /// there by the closed-form angles) to 1e-9 rad, which two f64 roads from one f32
-/// quaternion keep well inside.
+/// quaternion keep well inside; a local position's claimed σ (eph/√2, epv) to 1e-12.
 fn assert_same_ulog_rows(a: &[Vec<String>], b: &[Vec<String>], name: &str, topic: &str, n: usize) {
     let (x, y) = (rows_of(a, topic), rows_of(b, topic));
     assert_eq!((x.len(), y.len()), (n, n), "{name} {topic}");
     for (k, (p, q)) in x.iter().zip(&y).enumerate() {
         assert_eq!(p[..3], q[..3], "{name} {topic} sample {k}");
-        for c in 3..12 {
+        assert_eq!((p.len(), q.len()), (18, 18), "{name} {topic} sample {k}: columns");
+        for c in 3..18 {
             assert_eq!(p[c].is_empty(), q[c].is_empty(), "{name} {topic} sample {k} column {c}");
             if p[c].is_empty() {
                 continue;
@@ -507,6 +548,10 @@ fn assert_same_ulog_rows(a: &[Vec<String>], b: &[Vec<String>], name: &str, topic
             match c {
                 3..=5 => assert!((u - v).abs() <= 1e-9, "{name} {topic} sample {k} column {c}: {u} vs {v}"),
                 9 | 10 => assert_eq!(u, v, "{name} {topic} sample {k} column {c}"),
+                12.. => assert!(
+                    (u - v).abs() <= 1e-12 * v.abs().max(1.0),
+                    "{name} {topic} sample {k} column {c}: {u} vs {v}"
+                ),
                 _ => assert_eq!(u as f32, v as f32, "{name} {topic} sample {k} column {c}"),
             }
         }

@@ -19,7 +19,7 @@ use crate::run::{from_all, table, InlineGraph};
 
 #[derive(clap::Subcommand)]
 pub enum Command {
-    /// One CSV row per ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED or GLOBAL_POSITION_INT of a tlog (ATT, AHR2, POS, GPS of a DataFlash log; vehicle_attitude, vehicle_local_position, vehicle_global_position of a PX4 ULog).
+    /// One CSV row per ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED or GLOBAL_POSITION_INT of a tlog (ATT, AHR2, POS, GPS of a DataFlash log; vehicle_attitude, vehicle_local_position, vehicle_global_position of a PX4 ULog), and per claim of the drone's own uncertainty (ODOMETRY, LOCAL_POSITION_NED_COV, GPS_RAW_INT; a ULog's eph and epv, vehicle_odometry).
     Decode(DecodeArgs),
     /// Record a live link (or replay a tlog) into a standard tlog.
     Record(RecordArgs),
@@ -33,8 +33,15 @@ pub struct DecodeArgs {
     pub out: PathBuf,
 }
 
-pub const DECODE_HEADER: &str =
-    "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m";
+/// The decoded CSV's columns: a pose part's, then the σ a claim of the drone's own
+/// uncertainty gives (empty where it claims nothing).
+pub const DECODE_HEADER: &str = "t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m,claimed_n_m,claimed_e_m,claimed_d_m,claimed_roll_rad,claimed_pitch_rad,claimed_yaw_rad";
+
+/// A row's claim columns: the σ, empty where nothing is claimed (and for a row that claims nothing).
+fn claims(sigma: Option<[f64; 6]>) -> String {
+    let cell = |v: f64| if v.is_finite() { v.to_string() } else { String::new() };
+    sigma.map_or_else(|| ",,,,,".into(), |s| s.map(cell).join(","))
+}
 
 pub fn main(cmd: Command) -> Result<(), Failure> {
     let a = match cmd {
@@ -111,7 +118,7 @@ fn decode_dataflash(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
         let (att, pos) = (matches!(name, "ATT" | "AHR2"), matches!(name, "AHR2" | "POS" | "GPS"));
         let att = if att { format!("{},{},{}", rad("Roll"), rad("Pitch"), rad("Yaw")) } else { ",,".into() };
         let pos = if pos { format!("{},{},{}", num("Lat"), num("Lng"), num("Alt")) } else { ",,".into() };
-        if let Err(e) = writeln!(csv, ",{name},{boot_ms},{att},,,,{pos}") {
+        if let Err(e) = writeln!(csv, ",{name},{boot_ms},{att},,,,{pos},{}", claims(None)) {
             failed.get_or_insert(e);
         }
     });
@@ -141,18 +148,22 @@ fn decode_ulog(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
     let mut failed = None;
     let damage = ulog::read(data, |s| {
         *counts.entry((s.topic.name.clone(), s.multi_id)).or_default() += 1;
-        let Some(part) = ulog::pose_part(s) else { return };
+        let claim = match ulog::claim_part(s) {
+            Some(PosePart::Claim(c)) => Some(c),
+            _ => None,
+        };
         let t = s.timestamp_us();
-        let (att, pos, fix) = match part {
-            PosePart::Attitude(r) => (format!("{},{},{}", r[0], r[1], r[2]), ",,".into(), ",,".into()),
+        let (att, pos, fix) = match ulog::pose_part(s) {
+            Some(PosePart::Attitude(r)) => (format!("{},{},{}", r[0], r[1], r[2]), ",,".into(), ",,".into()),
             // Written as the f32 they are (the log's type), so that they read back exactly.
-            PosePart::Local(n) => {
+            Some(PosePart::Local(n)) => {
                 (",,".into(), format!("{},{},{}", n[0] as f32, n[1] as f32, n[2] as f32), ",,".into())
             }
-            PosePart::Fix(f) => (",,".into(), ",,".into(), format!("{},{},{}", f[0], f[1], f[2] as f32)),
-            PosePart::Claim(_) => return,
+            Some(PosePart::Fix(f)) => (",,".into(), ",,".into(), format!("{},{},{}", f[0], f[1], f[2] as f32)),
+            _ if claim.is_some() => (",,".into(), ",,".into(), ",,".into()),
+            _ => return,
         };
-        if let Err(e) = writeln!(csv, "{t},{},{},{att},{pos},{fix}", s.topic.name, t / 1000) {
+        if let Err(e) = writeln!(csv, "{t},{},{},{att},{pos},{fix},{}", s.topic.name, t / 1000, claims(claim)) {
             failed.get_or_insert(e);
         }
     })
@@ -180,7 +191,7 @@ fn decode_ulog(a: &DecodeArgs, data: &[u8]) -> Result<(), Failure> {
 fn row(w: &mut impl Write, t_us: u64, msg: &MavMessage) -> std::io::Result<()> {
     match msg {
         MavMessage::ATTITUDE(m) => {
-            writeln!(w, "{t_us},ATTITUDE,{},{},{},{},,,,,,", m.time_boot_ms, m.roll, m.pitch, m.yaw)
+            writeln!(w, "{t_us},ATTITUDE,{},{},{},{},,,,,,,{}", m.time_boot_ms, m.roll, m.pitch, m.yaw, claims(None))
         }
         MavMessage::ATTITUDE_QUATERNION(m) => {
             // PX4 sends its attitude so: roll, pitch and yaw as the pose stream takes them.
@@ -191,22 +202,36 @@ fn row(w: &mut impl Write, t_us: u64, msg: &MavMessage) -> std::io::Result<()> {
                 m.q4 as f64,
             ));
             let r = posewatch_stages::maths::geometry::euler_from_matrix(q.to_rotation_matrix().matrix());
-            writeln!(w, "{t_us},ATTITUDE_QUATERNION,{},{},{},{},,,,,,", m.time_boot_ms, r[0], r[1], r[2])
+            writeln!(
+                w,
+                "{t_us},ATTITUDE_QUATERNION,{},{},{},{},,,,,,,{}",
+                m.time_boot_ms,
+                r[0],
+                r[1],
+                r[2],
+                claims(None)
+            )
         }
         MavMessage::LOCAL_POSITION_NED(m) => {
-            writeln!(w, "{t_us},LOCAL_POSITION_NED,{},,,,{},{},{},,,", m.time_boot_ms, m.x, m.y, m.z)
+            writeln!(w, "{t_us},LOCAL_POSITION_NED,{},,,,{},{},{},,,,{}", m.time_boot_ms, m.x, m.y, m.z, claims(None))
         }
         MavMessage::GLOBAL_POSITION_INT(m) => {
             writeln!(
                 w,
-                "{t_us},GLOBAL_POSITION_INT,{},,,,,,,{},{},{}",
+                "{t_us},GLOBAL_POSITION_INT,{},,,,,,,{},{},{},{}",
                 m.time_boot_ms,
                 m.lat as f64 * 1e-7,
                 m.lon as f64 * 1e-7,
-                m.alt as f64 * 1e-3
+                m.alt as f64 * 1e-3,
+                claims(None)
             )
         }
-        _ => Ok(()),
+        _ => match posewatch_stages::telemetry::quad_pose::claim_of(msg) {
+            Some(c) => {
+                writeln!(w, "{t_us},{},{},,,,,,,,,,{}", msg.message_name(), c.time_boot_ms, claims(Some(c.sigma)))
+            }
+            None => Ok(()),
+        },
     }
 }
 

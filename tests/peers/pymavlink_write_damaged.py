@@ -39,8 +39,8 @@ def main():
             f.write(bytes(raw[: len(raw) // 2]) if last else bytes(raw))
             if not broken and not last:
                 m = link.decode(bytearray(raw))
-                kept.append(f"{t},ATTITUDE,{m.time_boot_ms},{m.roll!r},{m.pitch!r},{m.yaw!r},,,,,,")
-    print("t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m")
+                kept.append(f"{t},ATTITUDE,{m.time_boot_ms},{m.roll!r},{m.pitch!r},{m.yaw!r},,,,,,,,,,,,")
+    print("t_log_us,message,time_boot_ms,roll_rad,pitch_rad,yaw_rad,x_m,y_m,z_m,lat_deg,lon_deg,alt_m,claimed_n_m,claimed_e_m,claimed_d_m,claimed_roll_rad,claimed_pitch_rad,claimed_yaw_rad")
     print("\n".join(kept))
 
 

@@ -95,6 +95,9 @@ pub struct Merger {
     local_seen: bool,
     /// The σ the drone last claimed (m; rad), each dimension None until claimed.
     claimed: [Option<f64>; 6],
+    /// Whether the estimator has claimed a position σ (ODOMETRY, LOCAL_POSITION_NED_COV):
+    /// then the GPS receiver's accuracy, a claim of the raw fix and not of the estimate, is not used.
+    estimator_claimed: bool,
     /// The first GPS fix: latitude, longitude (rad), altitude (m).
     origin: Option<[f64; 3]>,
     /// The vehicle's time of the last part taken, and a jump from it that waits for the next
@@ -140,15 +143,17 @@ impl Merger {
             MavMessage::GLOBAL_POSITION_INT(m) => {
                 (m.time_boot_ms, PosePart::Fix([m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3]))
             }
-            MavMessage::ODOMETRY(m) => {
-                self.claim(claimed(&m.pose_covariance, &ODOMETRY_VARIANCES));
+            _ => {
+                match claim_of(msg) {
+                    Some(Claimed { sigma, by: Claimant::Estimator, .. }) => {
+                        self.estimator_claimed |= sigma[..3].iter().any(|s| s.is_finite());
+                        self.claim(sigma);
+                    }
+                    Some(Claimed { sigma, by: Claimant::Receiver, .. }) if !self.estimator_claimed => self.claim(sigma),
+                    _ => {}
+                }
                 return Ok(None);
             }
-            MavMessage::LOCAL_POSITION_NED_COV(m) => {
-                self.claim(claimed(&m.covariance, &LOCAL_COV_VARIANCES));
-                return Ok(None);
-            }
-            _ => return Ok(None),
         };
         self.take(t_log_us, t, part)
     }
@@ -250,7 +255,38 @@ impl Merger {
     }
 }
 
-/// Whether a part's values can be true (a little beyond each range, for rounding).
+/// Who claims an uncertainty: the estimator of the pose, or the GPS receiver of its raw fix.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Claimant {
+    Estimator,
+    Receiver,
+}
+
+/// What a message claims of the drone's uncertainty: σ of north, east, down (m), roll,
+/// pitch, yaw (rad), NaN where it claims nothing; at the vehicle's ms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Claimed {
+    pub time_boot_ms: u32,
+    pub sigma: [f64; 6],
+    pub by: Claimant,
+}
+
+/// The claim of ODOMETRY, LOCAL_POSITION_NED_COV or GPS_RAW_INT, if it claims anything.
+pub fn claim_of(msg: &MavMessage) -> Option<Claimed> {
+    let ms = |us: u64| (us / 1000) as u32;
+    let (time_boot_ms, sigma, by) = match msg {
+        MavMessage::ODOMETRY(m) => {
+            (ms(m.time_usec), claimed(&m.pose_covariance, &ODOMETRY_VARIANCES), Claimant::Estimator)
+        }
+        MavMessage::LOCAL_POSITION_NED_COV(m) => {
+            (ms(m.time_usec), claimed(&m.covariance, &LOCAL_COV_VARIANCES), Claimant::Estimator)
+        }
+        MavMessage::GPS_RAW_INT(m) => (ms(m.time_usec), gps_claimed(m.h_acc, m.v_acc), Claimant::Receiver),
+        _ => return None,
+    };
+    sigma.iter().any(|s| s.is_finite()).then_some(Claimed { time_boot_ms, sigma, by })
+}
+
 /// The σ a MAVLink covariance claims: the square roots of the variances at `at` (the index
 /// of each of north, east, down, roll, pitch, yaw; None where the message has none). A
 /// covariance whose first element is NaN is unknown (MAVLink's convention), and a variance
@@ -269,6 +305,15 @@ fn claimed(covariance: &[f32], at: &[Option<usize>; 6]) -> [f64; 6] {
     })
 }
 
+/// The σ GPS_RAW_INT's accuracies claim (mm, 0 for unknown): `h_acc` is the horizontal
+/// σ as PX4's eph is, √(σ_n² + σ_e²), so north and east each claim h_acc/√2; `v_acc` is down's.
+fn gps_claimed(h_acc_mm: u32, v_acc_mm: u32) -> [f64; 6] {
+    let m = |mm: u32| if mm == 0 { f64::NAN } else { mm as f64 * 1e-3 };
+    let h = m(h_acc_mm) / std::f64::consts::SQRT_2;
+    [h, h, m(v_acc_mm), f64::NAN, f64::NAN, f64::NAN]
+}
+
+/// Whether a part's values can be true (a little beyond each range, for rounding).
 fn check(part: &PosePart) -> Result<(), Rejected> {
     use std::f64::consts::TAU;
     let values = match part {
@@ -316,7 +361,7 @@ mod tests {
     }
 
     use super::*;
-    use mavlink::ardupilotmega::{ATTITUDE_DATA, GLOBAL_POSITION_INT_DATA, LOCAL_POSITION_NED_DATA};
+    use mavlink::ardupilotmega::{ATTITUDE_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA, LOCAL_POSITION_NED_DATA};
 
     #[test]
     fn parts_merge_with_their_ages_and_gps_becomes_local_ned() {
@@ -473,5 +518,24 @@ mod tests {
         let after = m.update(0, &att(40)).unwrap().unwrap().claimed_sigma;
         assert!((after[0] - 0.5).abs() < 1e-6 && after[1] == s[1] && (after[2] - 1.0).abs() < 1e-6, "{after:?}");
         assert_eq!(after[3..], s[3..], "no attitude in LOCAL_POSITION_NED_COV");
+        // The GPS receiver's accuracy is not the estimator's: once the estimator claims, it is left.
+        let gps = MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA { h_acc: 1414, v_acc: 2000, ..Default::default() });
+        assert_eq!(m.update(0, &gps), Ok(None));
+        assert_eq!(m.update(0, &att(50)).unwrap().unwrap().claimed_sigma, after);
+    }
+
+    /// Without the estimator's covariance, GPS_RAW_INT's h_acc and v_acc (mm) claim north and
+    /// east h_acc/√2 and down v_acc (by hand: 1414 mm is 1.0 m each); 0 claims nothing.
+    #[test]
+    fn a_gps_claims_its_accuracy_when_the_estimator_does_not() {
+        let mut m = Merger::default();
+        let att = |t| MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: t, ..Default::default() });
+        let gps = |h, v| MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA { h_acc: h, v_acc: v, ..Default::default() });
+        assert_eq!(m.update(0, &gps(0, 0)), Ok(None));
+        assert!(m.update(0, &att(10)).unwrap().unwrap().claimed_sigma.iter().all(|s| s.is_nan()));
+        assert_eq!(m.update(0, &gps(1414, 2500)), Ok(None));
+        let s = m.update(0, &att(20)).unwrap().unwrap().claimed_sigma;
+        assert!((s[0] - 1.0).abs() < 1e-3 && (s[1] - 1.0).abs() < 1e-3 && (s[2] - 2.5).abs() < 1e-9, "{s:?}");
+        assert!(s[3..].iter().all(|v| v.is_nan()), "{s:?}");
     }
 }

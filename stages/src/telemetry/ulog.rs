@@ -321,6 +321,8 @@ pub fn read(data: &[u8], mut each: impl FnMut(&Sample)) -> Result<Damage, String
 pub const ATTITUDE: &str = "vehicle_attitude";
 pub const LOCAL: &str = "vehicle_local_position";
 pub const GLOBAL: &str = "vehicle_global_position";
+/// The estimator's odometry: its variances claim attitude as well as position.
+pub const ODOMETRY: &str = "vehicle_odometry";
 
 /// What a pose topic's sample says: attitude from the quaternion `q` ([w, x, y, z], body FRD
 /// to NED) as roll, pitch, yaw of R = Rz·Ry·Rx; local position `x, y, z` (NED, m); global
@@ -344,16 +346,39 @@ pub fn pose_part(s: &Sample) -> Option<PosePart> {
     }
 }
 
-/// What a local position's sample claims of its own uncertainty: PX4's estimator writes
-/// `eph` = √(σ_n² + σ_e²) and `epv` = σ_d (m), so north and east each claim eph/√2 (exact
-/// when the two are equal; the log keeps no split). None for any other sample.
+/// What a sample claims of the drone's own uncertainty (σ in m and rad, NaN where nothing is
+/// claimed): a local position's `eph` = √(σ_n² + σ_e²) and `epv` = σ_d (m), as PX4's
+/// estimator writes them, so north and east each claim eph/√2 (exact when the two are equal;
+/// the log keeps no split); an odometry's `position_variance` and `orientation_variance`
+/// (PX4 1.14 on) or the diagonal of its `pose_covariance` (before). None for any other sample.
 pub fn claim_part(s: &Sample) -> Option<PosePart> {
-    if s.multi_id != 0 || s.topic.name != LOCAL {
+    if s.multi_id != 0 {
         return None;
     }
-    let (eph, epv) = (s.get("eph")?, s.get("epv")?);
-    let h = eph / std::f64::consts::SQRT_2;
-    Some(PosePart::Claim([h, h, epv, f64::NAN, f64::NAN, f64::NAN]))
+    match s.topic.name.as_str() {
+        LOCAL => {
+            let (eph, epv) = (s.get("eph")?, s.get("epv")?);
+            let h = eph / std::f64::consts::SQRT_2;
+            Some(PosePart::Claim([h, h, epv, f64::NAN, f64::NAN, f64::NAN]))
+        }
+        ODOMETRY => {
+            let names: [String; 6] = if s.topic.field("position_variance[0]").is_some() {
+                std::array::from_fn(|k| {
+                    if k < 3 {
+                        format!("position_variance[{k}]")
+                    } else {
+                        format!("orientation_variance[{}]", k - 3)
+                    }
+                })
+            } else {
+                // The upper triangle of x, y, z, roll, pitch, yaw, row by row: the diagonal.
+                [0, 6, 11, 15, 18, 20].map(|i| format!("pose_covariance[{i}]"))
+            };
+            let sigma = names.map(|n| s.get(&n).filter(|v| v.is_finite() && *v >= 0.0).map_or(f64::NAN, f64::sqrt));
+            sigma.iter().any(|v| v.is_finite()).then_some(PosePart::Claim(sigma))
+        }
+        _ => None,
+    }
 }
 
 /// The pose parts of a ULog file, by vehicle ms (its µs / 1000), in log order: attitude, and
@@ -362,14 +387,25 @@ pub fn claim_part(s: &Sample) -> Option<PosePart> {
 pub fn pose_parts(path: &str) -> Result<Vec<(u32, PosePart)>, String> {
     let data = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
     let mut parts = Vec::new();
+    let mut odometry_claims = false;
     read(&data, |s| {
         let t = (s.timestamp_us() / 1000) as u32;
-        parts.extend(claim_part(s).map(|c| (t, c)));
+        if let Some(c) = claim_part(s) {
+            odometry_claims |= s.topic.name == ODOMETRY;
+            parts.push((t, c, s.topic.name == ODOMETRY));
+        }
         if let Some(p) = pose_part(s) {
-            parts.push((t, p));
+            parts.push((t, p, false));
         }
     })
     .map_err(|e| format!("{path}: {e}"))?;
+    // The odometry's claims, where the log has them, are the estimator's own split of what
+    // the local position's eph sums: the local position's then claim nothing.
+    let mut parts: Vec<(u32, PosePart)> = parts
+        .into_iter()
+        .filter(|(_, p, from_odometry)| !(odometry_claims && matches!(p, PosePart::Claim(_)) && !from_odometry))
+        .map(|(t, p, _)| (t, p))
+        .collect();
     if parts.iter().any(|p| matches!(p.1, PosePart::Local(_))) {
         parts.retain(|p| !matches!(p.1, PosePart::Fix(_)));
     }
@@ -493,6 +529,56 @@ mod tests {
         let mut got = Vec::new();
         read(&log, |s| got.push(s.timestamp_us())).unwrap();
         assert_eq!(got, [1_000_000]);
+    }
+
+    /// A vehicle_odometry of PX4 1.14 claims its variances' square roots, one of PX4 1.13 its
+    /// pose covariance's diagonal; a NaN variance claims nothing.
+    #[test]
+    fn an_odometry_claims_its_variances() {
+        let mut log = header();
+        log.extend(message(
+            b'F',
+            b"vehicle_odometry:uint64_t timestamp;float[3] position_variance;float[3] orientation_variance;",
+        ));
+        log.extend(message(b'F', b"old:uint64_t timestamp;float[21] pose_covariance;"));
+        log.extend(message(b'A', b"\x00\x01\x00vehicle_odometry"));
+        log.extend(message(b'A', b"\x00\x02\x00old"));
+        let mut sample = vec![1, 0];
+        sample.extend_from_slice(&5000u64.to_le_bytes());
+        for v in [0.01f32, 0.04, 0.09, 1e-4, f32::NAN, 4e-4] {
+            sample.extend_from_slice(&v.to_le_bytes());
+        }
+        log.extend(message(b'D', &sample));
+        let mut old = vec![2, 0];
+        old.extend_from_slice(&5000u64.to_le_bytes());
+        for i in 0..21 {
+            let v = match i {
+                0 => 0.25f32,
+                6 => 0.36,
+                11 => 0.49,
+                15 => 1e-6,
+                18 => 4e-6,
+                20 => 9e-6,
+                _ => 7.0,
+            };
+            old.extend_from_slice(&v.to_le_bytes());
+        }
+        log.extend(message(b'D', &old));
+        let mut claims = Vec::new();
+        read(&log, |s| {
+            // The old layout under its real name: the reader picks it by its fields.
+            let topic = Topic { name: ODOMETRY.into(), ..s.topic.clone() };
+            claims.push(claim_part(&Sample { topic: &topic, ..*s }));
+        })
+        .unwrap();
+        let close = |got: &Option<PosePart>, want: [f64; 6]| match got {
+            Some(PosePart::Claim(c)) => {
+                c.iter().zip(want).all(|(a, b)| (a.is_nan() && b.is_nan()) || (a - b).abs() < 1e-6)
+            }
+            _ => false,
+        };
+        assert!(close(&claims[0], [0.1, 0.2, 0.3, 0.01, f64::NAN, 0.02]), "{:?}", claims[0]);
+        assert!(close(&claims[1], [0.5, 0.6, 0.7, 0.001, 0.002, 0.003]), "{:?}", claims[1]);
     }
 
     #[test]
