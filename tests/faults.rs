@@ -483,7 +483,7 @@ fn a_killed_mcap_writes_its_file_anew_from_the_journal_on_disk() {
     let messages = mcap_messages(&out.join("flight.mcap"));
     let (_, rows) = csv(&out.join("compare.csv"));
     assert!(rows.len() > 100, "{} poses compared", rows.len());
-    assert_eq!(messages.len() - 1, 4 * rows.len(), "flight.mcap against compare.csv");
+    assert_eq!(messages.len() - 1, 5 * rows.len(), "flight.mcap against compare.csv");
     assert!(!out.join(".posewatch").exists(), "the run's scratch folder outlived it");
 }
 

@@ -306,18 +306,21 @@ fn the_live_replay_finds_the_flights_answers() {
     assert!(f(&compare["settled"]["end_to_end"]["count"]) > 500.0, "{}", compare["settled"]);
     assert!(f(&compare["cpu_s"]) > 0.0);
     // The mcap stage recorded every pose compare compared under the final offsets, as
-    // Foxglove's reader decodes them: four messages each, the deviations the drone's pose
-    // minus the camera's, each the row of compare.csv.
+    // Foxglove's reader decodes them: five messages each (the fifth /tf's launch → body, the
+    // drone's pose), the deviations the drone's pose minus the camera's, each the row of compare.csv.
     let lines = mcap_messages(&out.join("flight.mcap"));
     let compared = f(&compare["counters"]["compared"]);
     assert!(compared >= 1000.0, "{compared} compared");
     let (head, rows) = common::csv(&out.join("compare.csv"));
-    assert_eq!((lines[0]["profile"].as_str(), f(&lines[0]["messages"]) as usize), (Some("ros2"), 4 * rows.len()));
+    assert_eq!((lines[0]["profile"].as_str(), f(&lines[0]["messages"]) as usize), (Some("ros2"), 5 * rows.len()));
     let col = |n: &str| head.iter().position(|h| h == n).unwrap();
     let nums =
         |x: &Value, key: &str| -> Vec<f64> { x[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
-    for (m, row) in lines[1..].chunks(4).zip(&rows) {
+    for (m, row) in lines[1..].chunks(5).zip(&rows) {
         let (camera, drone, dev) = (nums(&m[0], "position"), nums(&m[1], "position"), nums(&m[2], "vector"));
+        let body = &m[4]["transforms"][0];
+        assert_eq!((body["parent"].as_str(), body["child"].as_str()), (Some("launch"), Some("body")), "{m:?}");
+        assert_eq!(nums(body, "translation"), drone, "{m:?}");
         for (d, axis) in ["x", "y", "z"].iter().enumerate() {
             assert!((dev[d] - (drone[d] - camera[d])).abs() < 1e-12, "{m:?}");
             for (got, name) in [(camera[d], "camera"), (drone[d], "drone"), (dev[d], "dev")] {
@@ -410,7 +413,7 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
     let again: Vec<&Value> =
         report[1..].iter().filter(|x| x["topic"] == "/posewatch/camera/image/compressed").collect();
     let (_, compared_rows) = common::csv(&out.join("compare.csv"));
-    assert_eq!((again.len(), report.len() - 1 - again.len()), (images.len(), 4 * compared_rows.len()));
+    assert_eq!((again.len(), report.len() - 1 - again.len()), (images.len(), 5 * compared_rows.len() + 1));
     assert!(compared_rows.len() >= compared.min(1000));
     for (k, (x, y)) in again.iter().zip(images).enumerate() {
         assert_eq!(
@@ -945,7 +948,8 @@ fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
     let num = |r: &Vec<String>, n: &str| r[col(n)].parse::<f64>().unwrap();
     let summary = &lines[0];
     assert_eq!(summary["profile"], "ros2");
-    assert_eq!(summary["messages"].as_u64(), Some(4 * rows.len() as u64));
+    // Five messages per compared pose, and /tf_static's once.
+    assert_eq!(summary["messages"].as_u64(), Some(5 * rows.len() as u64 + 1));
     assert!(rows.len() >= 1195, "{} rows", rows.len());
     let dt = f(&serde_json::from_str::<Value>(&std::fs::read_to_string(dir.join("compare.json")).unwrap()).unwrap()
         ["time_offset_s"]);
@@ -954,7 +958,18 @@ fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
     // serde_json reads Python's shortest decimals to within an ulp, not always to the bit.
     let same =
         |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-15 * y.abs());
-    for (k, (r, m)) in rows.iter().zip(lines[1..].chunks(4)).enumerate() {
+    static_frames_read_back(&dir, summary, &lines[1]);
+    // The shipped Foxglove layout names only topics a report has (the frames' when it has them).
+    let layout = std::fs::read_to_string(repo("configs/foxglove-layout.json")).unwrap();
+    serde_json::from_str::<Value>(&layout).expect("the layout is JSON");
+    let channels: Vec<&str> = summary["channels"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
+    let named: Vec<&str> =
+        layout.split('"').filter(|s| s.starts_with('/')).map(|s| s.split('.').next().unwrap()).collect();
+    assert!(named.len() >= 8, "{named:?}");
+    for topic in named {
+        assert!(channels.contains(&topic) || topic == "/posewatch/camera/image/compressed", "the layout names {topic}");
+    }
+    for (k, (r, m)) in rows.iter().zip(lines[2..].chunks(5)).enumerate() {
         let ns = ((num(r, "t_camera_s") + dt) * 1e9).round() as u64;
         let topics: Vec<&str> = m.iter().map(|x| x["topic"].as_str().unwrap()).collect();
         assert_eq!(
@@ -963,11 +978,13 @@ fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
                 "/posewatch/camera",
                 "/posewatch/drone",
                 "/posewatch/deviation/position",
-                "/posewatch/deviation/orientation"
+                "/posewatch/deviation/orientation",
+                "/tf"
             ],
             "row {k}"
         );
-        for x in m {
+        assert_eq!(m[4]["log_time"].as_u64(), Some(ns), "row {k}");
+        for x in &m[..4] {
             assert_eq!(x["log_time"].as_u64(), Some(ns), "row {k}");
             assert_eq!(
                 x["stamp"][0].as_u64().unwrap() * 1_000_000_000 + x["stamp"][1].as_u64().unwrap(),
@@ -1013,6 +1030,57 @@ fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
             "row {k}: {:?}",
             v(&m[3])
         );
+    }
+}
+
+/// report.mcap's /tf_static, as Foxglove's reader decodes it: the camera in the launch frame
+/// (compare.json's offset), the board on the body (the mount given), and REP-103's ENU and
+/// FLU frames (by hand: ENU's x, y, z are NED's y, x, −z; FLU's are FRD's x, −y, −z); and each
+/// channel's offered QoS as rosbag2 writes it, reliable, /tf_static transient-local.
+fn static_frames_read_back(dir: &Path, summary: &Value, tf_static: &Value) {
+    assert_eq!(tf_static["topic"], "/tf_static");
+    let compare: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("compare.json")).unwrap()).unwrap();
+    let nums = |x: &Value| -> Vec<f64> { x.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
+    let offset = nums(&compare["offset"]);
+    let frames: Vec<&Value> = tf_static["transforms"].as_array().unwrap().iter().collect();
+    let find = |parent: &str, child: &str| {
+        *frames
+            .iter()
+            .find(|t| t["parent"] == parent && t["child"] == child)
+            .unwrap_or_else(|| panic!("no {parent} → {child} in {tf_static}"))
+    };
+    let camera = find("launch", "camera");
+    assert!(nums(&camera["translation"]).iter().zip(&offset).all(|(a, b)| (a - b).abs() < 1e-12), "{camera}");
+    let rpy = zyx_deg(&nums(&camera["rotation"]));
+    assert!(
+        (0..3).all(|d| ((rpy[d] - offset[3 + d] + 180.0).rem_euclid(360.0) - 180.0).abs() < 1e-9),
+        "{rpy:?} against {offset:?}"
+    );
+    let board = find("body", "board");
+    assert!(nums(&board["translation"]).iter().zip([-0.15, 0.2, 0.08]).all(|(a, b)| (a - b).abs() < 1e-12), "{board}");
+    // A quaternion (x, y, z, w) turns v as q v q*: NED's north (1, 0, 0) must land on ENU's y.
+    let turn = |q: &[f64], v: [f64; 3]| {
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
+        let r = q * nalgebra::Vector3::from(v);
+        [r.x, r.y, r.z]
+    };
+    let close = |a: [f64; 3], b: [f64; 3]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12);
+    let enu = nums(&find("map", "launch")["rotation"]);
+    assert!(
+        close(turn(&enu, [1.0, 0.0, 0.0]), [0.0, 1.0, 0.0]) && close(turn(&enu, [0.0, 0.0, 1.0]), [0.0, 0.0, -1.0]),
+        "{enu:?}"
+    );
+    let flu = nums(&find("body", "base_link")["rotation"]);
+    assert!(
+        close(turn(&flu, [0.0, 1.0, 0.0]), [0.0, -1.0, 0.0]) && close(turn(&flu, [0.0, 0.0, 1.0]), [0.0, 0.0, -1.0]),
+        "{flu:?}"
+    );
+    let qos = summary["qos"].as_object().unwrap();
+    assert_eq!(qos.len(), 6, "{qos:?}");
+    for (topic, profiles) in qos {
+        let p = &profiles[0];
+        assert_eq!(p["reliability"], 1, "{topic}: {p}");
+        assert_eq!(p["durability"], if topic == "/tf_static" { 1 } else { 2 }, "{topic}: {p}");
     }
 }
 

@@ -192,7 +192,8 @@ pub fn write(dir: &Path, mcap: bool) -> Result<(), String> {
     write_file(&dir.join("report.html"), &markdown_to_html(&md))?;
     if mcap {
         let sixes = [&s.drone[..], &s.camera[..], &s.dev[..], &s.band[..]];
-        write_mcap(&dir.join("report.mcap"), &s.table, &t_drone, dt, [&in_range, &extrapolated], sixes)?;
+        let frames = static_frames(&summary)?;
+        write_mcap(&dir.join("report.mcap"), &s.table, &t_drone, dt, frames, [&in_range, &extrapolated], sixes)?;
     }
     Ok(())
 }
@@ -395,11 +396,22 @@ pub(crate) fn markdown_to_html(md: &str) -> String {
 /// Then the frames an `mcap-frames` stage recorded in the run (every other .mcap file in
 /// `dir` with [`posewatch_stages::ros2::IMAGE`]), stamped again at their camera time plus the
 /// final offset `dt`.
+/// The comparison's fixed frames: the camera in the launch frame (its fitted offset) and the
+/// board on the body (its mount), each x, y, z (m), roll, pitch, yaw (deg).
+fn static_frames(summary: &Value) -> Result<[[f64; 6]; 2], String> {
+    let offset = six(summary, "offset")?;
+    let mount = summary["board_mount"].as_str().ok_or("compare.json: `board_mount` is not a pose's text")?;
+    let mount =
+        posewatch_stages::flight::frames::parse_pose(mount).map_err(|e| format!("compare.json: `board_mount`: {e}"))?;
+    Ok([offset, posewatch_stages::maths::geometry::six(&mount)])
+}
+
 fn write_mcap(
     path: &Path,
     table: &Table,
     t_drone: &[f64],
     dt: f64,
+    [launch_camera, body_board]: [[f64; 6]; 2],
     [in_range, extrapolated]: [&[f64]; 2],
     poses: [&[[f64; 6]]; 4],
 ) -> Result<(), String> {
@@ -410,6 +422,8 @@ fn write_mcap(
         .sixes("sigma")
         .map_err(|e| format!("{e} (a compare.csv from before report --mcap: run the comparison again)"))?;
     let mut rec = Recording::create(path)?;
+    let start = posewatch_stages::ros2::Stamp::from_secs(t_drone.first().copied().unwrap_or(0.0));
+    posewatch_stages::ros2::record_static_frames(&mut rec, start, &launch_camera, &body_board)?;
     for k in 0..t_drone.len() {
         let sample = DeviationSample {
             t_drone_s: t_drone[k],

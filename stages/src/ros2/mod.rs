@@ -53,6 +53,17 @@ pub enum Message<'a> {
     Vector3 { stamp: Stamp, frame_id: &'a str, vector: [f64; 3] },
     /// `sensor_msgs/msg/CompressedImage`: `format` "jpeg" or "png", `data` the encoded image.
     CompressedImage { stamp: Stamp, frame_id: &'a str, format: &'a str, data: &'a [u8] },
+    /// `tf2_msgs/msg/TFMessage`: frames as children of others, all at one stamp.
+    Transforms { stamp: Stamp, transforms: &'a [Transform<'a>] },
+}
+
+/// One `geometry_msgs/TransformStamped`: where `child` is in `parent` (its origin and the
+/// rotation taking child vectors into the parent).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transform<'a> {
+    pub parent: &'a str,
+    pub child: &'a str,
+    pub pose: Pose,
 }
 
 const SEPARATOR: &str = "================================================================================\n";
@@ -64,6 +75,10 @@ const QUATERNION: &str = "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nf
 const POSE_WITH_COVARIANCE: &str =
     "MSG: geometry_msgs/PoseWithCovariance\ngeometry_msgs/Pose pose\nfloat64[36] covariance\n";
 const VECTOR3: &str = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n";
+const TRANSFORM_STAMPED: &str =
+    "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n";
+const TRANSFORM: &str =
+    "MSG: geometry_msgs/Transform\ngeometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n";
 
 /// A definition followed by those of the types it uses, as `ros2 bag record` writes them.
 fn definition(top: &str, uses: &[&str]) -> String {
@@ -77,6 +92,7 @@ impl Message<'_> {
             Message::PoseWithCovariance { .. } => "geometry_msgs/msg/PoseWithCovarianceStamped",
             Message::Vector3 { .. } => "geometry_msgs/msg/Vector3Stamped",
             Message::CompressedImage { .. } => "sensor_msgs/msg/CompressedImage",
+            Message::Transforms { .. } => "tf2_msgs/msg/TFMessage",
         }
     }
 
@@ -96,6 +112,10 @@ impl Message<'_> {
             Message::CompressedImage { .. } => {
                 definition("std_msgs/Header header\nstring format\nuint8[] data\n", &[HEADER, TIME])
             }
+            Message::Transforms { .. } => definition(
+                "geometry_msgs/TransformStamped[] transforms\n",
+                &[TRANSFORM_STAMPED, HEADER, TIME, TRANSFORM, VECTOR3, QUATERNION],
+            ),
         }
     }
 
@@ -104,7 +124,8 @@ impl Message<'_> {
             Message::Pose { stamp, .. }
             | Message::PoseWithCovariance { stamp, .. }
             | Message::Vector3 { stamp, .. }
-            | Message::CompressedImage { stamp, .. } => *stamp,
+            | Message::CompressedImage { stamp, .. }
+            | Message::Transforms { stamp, .. } => *stamp,
         }
     }
 
@@ -132,6 +153,14 @@ impl Message<'_> {
             Message::CompressedImage { stamp, frame_id, format, data } => {
                 header(c, stamp, frame_id);
                 c.string(format).bytes(data);
+            }
+            Message::Transforms { stamp, transforms } => {
+                c.u32(transforms.len() as u32);
+                for t in transforms.iter() {
+                    header(c, stamp, t.parent);
+                    c.string(t.child);
+                    pose(c, &t.pose);
+                }
             }
         }
     }
@@ -178,7 +207,8 @@ impl<W: Write + Seek> Recording<W> {
             None => {
                 let schema =
                     self.writer.add_schema(msg.type_name(), "ros2msg", msg.schema().as_bytes()).map_err(fail)?;
-                let c = self.writer.add_channel(schema, topic, "cdr", &BTreeMap::new()).map_err(fail)?;
+                let qos = BTreeMap::from([("offered_qos_profiles".to_string(), offered_qos(topic == TF_STATIC))]);
+                let c = self.writer.add_channel(schema, topic, "cdr", &qos).map_err(fail)?;
                 self.channels.insert(topic.to_string(), c);
                 c
             }
@@ -222,13 +252,34 @@ pub const DEVIATION_ORIENTATION: &str = "/posewatch/deviation/orientation";
 /// drone's clock like the poses; each message's publish time is the frame's camera time.
 pub const IMAGE: &str = "/posewatch/camera/image/compressed";
 
+/// The frames as transforms (`tf2_msgs/TFMessage`), as Foxglove's 3D panel and ROS tools
+/// take them: on [`TF`] with every compared pose, `launch` → `body` (the drone's estimate);
+/// on [`TF_STATIC`] once, `launch` → `camera` (the fitted offset) and `body` → `board` (the
+/// mount), with REP-103's frames beside posewatch's NED and FRD: `map` (ENU) → `launch` and
+/// `body` → `base_link` (FLU). So a display in `map` and `base_link` is ENU and FLU, one in
+/// `launch` and `body` is NED and FRD.
+pub const TF: &str = "/tf";
+pub const TF_STATIC: &str = "/tf_static";
+
+/// The QoS a channel's publisher offered, as rosbag2 records it (`offered_qos_profiles`, a
+/// YAML list): reliable, keep-last of unknown depth; volatile, or transient-local for
+/// [`TF_STATIC`] (a late subscriber still gets the static frames); no deadline, lifespan or
+/// lease (rmw's "infinite", 2⁶³ − 1 ns).
+fn offered_qos(latched: bool) -> String {
+    let infinite = "\n    sec: 9223372036\n    nsec: 854775807";
+    format!(
+        "- history: 3\n  depth: 0\n  reliability: 1\n  durability: {}\n  deadline:{infinite}\n  lifespan:{infinite}\n  liveliness: 1\n  liveliness_lease_duration:{infinite}\n  avoid_ros_namespace_conventions: false\n",
+        if latched { 1 } else { 2 }
+    )
+}
+
 /// A pose of x, y, z (m) and roll, pitch, yaw (deg; R = Rz·Ry·Rx) as ROS carries it.
 fn ros_pose(p: &[f64; 6]) -> Pose {
     let q = UnitQuaternion::from_euler_angles(p[3].to_radians(), p[4].to_radians(), p[5].to_radians());
     Pose { position: [p[0], p[1], p[2]], orientation: [q.i, q.j, q.k, q.w] }
 }
 
-/// Writes one compared pose on its four topics.
+/// Writes one compared pose on its four topics, and the drone's body frame on [`TF`].
 pub fn record_deviation<W: Write + Seek>(rec: &mut Recording<W>, s: &DeviationSample) -> Result<(), String> {
     let (stamp, frame_id) = (Stamp::from_secs(s.t_drone_s), "launch");
     let mut covariance = [0.0; 36];
@@ -246,7 +297,33 @@ pub fn record_deviation<W: Write + Seek>(rec: &mut Recording<W>, s: &DeviationSa
     rec.write(
         DEVIATION_ORIENTATION,
         &Message::Vector3 { stamp, frame_id, vector: [dev[3].to_radians(), dev[4].to_radians(), dev[5].to_radians()] },
-    )
+    )?;
+    let body = Transform { parent: "launch", child: "body", pose: ros_pose(&s.drone) };
+    rec.write(TF, &Message::Transforms { stamp, transforms: &[body] })
+}
+
+/// Writes [`TF_STATIC`]'s frames at `stamp`: the camera in the launch frame and the board on
+/// the body (x, y, z in m; roll, pitch, yaw in deg), and the ENU and FLU frames of REP-103.
+pub fn record_static_frames<W: Write + Seek>(
+    rec: &mut Recording<W>,
+    stamp: Stamp,
+    launch_camera: &[f64; 6],
+    body_board: &[f64; 6],
+) -> Result<(), String> {
+    let transforms = [
+        // ENU from NED: east, north and up are NED's y, x and −z, a half turn about (1, 1, 0)/√2.
+        Transform { parent: "map", child: "launch", pose: quaternion_pose([0.5f64.sqrt(), 0.5f64.sqrt(), 0.0, 0.0]) },
+        Transform { parent: "launch", child: "camera", pose: ros_pose(launch_camera) },
+        Transform { parent: "body", child: "board", pose: ros_pose(body_board) },
+        // FLU in FRD: a half turn about x.
+        Transform { parent: "body", child: "base_link", pose: quaternion_pose([1.0, 0.0, 0.0, 0.0]) },
+    ];
+    rec.write(TF_STATIC, &Message::Transforms { stamp, transforms: &transforms })
+}
+
+/// A rotation alone, its quaternion x, y, z, w.
+fn quaternion_pose(orientation: [f64; 4]) -> Pose {
+    Pose { position: [0.0; 3], orientation }
 }
 
 /// Writes one frame, a JPEG, logged at `t_drone_ns` on [`IMAGE`] and published at its
