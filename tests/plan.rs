@@ -51,10 +51,11 @@ fn holds(name: &str, p: &Value, agree: usize) {
 
 #[test]
 fn a_plan_predicts_the_intervals_its_flights_give() {
-    // The seed's drone, white: 1200 samples; an interval of about ±4 % of σ.
-    let white = plan("white", &["--check", "3"]);
+    // The seed's drone, white: 1200 samples; an interval of about ±4 % of σ, and a flight's
+    // width within 5 % of the prediction (BENCHMARKS.md, over ten flights), so two flights.
+    let white = plan("white", &["--check", "2"]);
     assert!(f(&white["effective_samples"][0]) > 1000.0, "{white}");
-    holds("white", &white, 18);
+    holds("white", &white, 12);
     // Its error wandering over 1 s: n_eff about n/(1 + 2a²/(1 − a²)), a = e^(−1/30), so 40 of
     // 1200; a flight's own width then varies by ±40 %, hence four flights.
     let wander = plan("wander", &["--correlation-s", "1", "--check", "4"]);
