@@ -75,7 +75,13 @@ impl Rejected {
 /// `pose_covariance` (the upper triangle of x, y, z, roll, pitch, yaw, row by row) and in
 /// LOCAL_POSITION_NED_COV's `covariance` (x, y, z, then velocities and accelerations: no
 /// attitude).
-const ODOMETRY_VARIANCES: [Option<usize>; 6] = [Some(0), Some(6), Some(11), Some(15), Some(18), Some(20)];
+const ODOMETRY_VARIANCES: [Option<usize>; 6] = {
+    let d = POSE_COVARIANCE_DIAGONAL;
+    [Some(d[0]), Some(d[1]), Some(d[2]), Some(d[3]), Some(d[4]), Some(d[5])]
+};
+/// The variances' places in a pose covariance's upper triangle (x, y, z, roll, pitch, yaw,
+/// row by row), as MAVLink's ODOMETRY and PX4's older vehicle_odometry store it.
+pub const POSE_COVARIANCE_DIAGONAL: [usize; 6] = [0, 6, 11, 15, 18, 20];
 const LOCAL_COV_VARIANCES: [Option<usize>; 6] = [Some(0), Some(9), Some(17), None, None, None];
 
 /// How far a part's time may step from the last one taken, ms, before the next must confirm
@@ -305,12 +311,18 @@ fn claimed(covariance: &[f32], at: &[Option<usize>; 6]) -> [f64; 6] {
     })
 }
 
-/// The σ GPS_RAW_INT's accuracies claim (mm, 0 for unknown): `h_acc` is the horizontal
-/// σ as PX4's eph is, √(σ_n² + σ_e²), so north and east each claim h_acc/√2; `v_acc` is down's.
+/// The claim of a horizontal σ (m) as PX4's eph and GPS_RAW_INT's h_acc give it,
+/// √(σ_n² + σ_e²), and a down σ: north and east each claim horizontal/√2 (exact when the two
+/// are equal; neither keeps the split); no attitude.
+pub fn horizontal_claim(horizontal_m: f64, down_m: f64) -> [f64; 6] {
+    let h = horizontal_m / std::f64::consts::SQRT_2;
+    [h, h, down_m, f64::NAN, f64::NAN, f64::NAN]
+}
+
+/// The σ GPS_RAW_INT's accuracies claim (mm, 0 for unknown).
 fn gps_claimed(h_acc_mm: u32, v_acc_mm: u32) -> [f64; 6] {
     let m = |mm: u32| if mm == 0 { f64::NAN } else { mm as f64 * 1e-3 };
-    let h = m(h_acc_mm) / std::f64::consts::SQRT_2;
-    [h, h, m(v_acc_mm), f64::NAN, f64::NAN, f64::NAN]
+    horizontal_claim(m(h_acc_mm), m(v_acc_mm))
 }
 
 /// Whether a part's values can be true (a little beyond each range, for rounding).

@@ -14,7 +14,7 @@ use std::collections::HashMap;
 
 use nalgebra::{Quaternion, UnitQuaternion};
 
-use super::quad_pose::PosePart;
+use super::quad_pose::{horizontal_claim, PosePart, POSE_COVARIANCE_DIAGONAL};
 use crate::maths::geometry::euler_from_matrix;
 
 const MAGIC: &[u8; 7] = b"ULog\x01\x12\x35";
@@ -348,19 +348,14 @@ pub fn pose_part(s: &Sample) -> Option<PosePart> {
 
 /// What a sample claims of the drone's own uncertainty (σ in m and rad, NaN where nothing is
 /// claimed): a local position's `eph` = √(σ_n² + σ_e²) and `epv` = σ_d (m), as PX4's
-/// estimator writes them, so north and east each claim eph/√2 (exact when the two are equal;
-/// the log keeps no split); an odometry's `position_variance` and `orientation_variance`
+/// estimator writes them ([`horizontal_claim`]); an odometry's `position_variance` and `orientation_variance`
 /// (PX4 1.14 on) or the diagonal of its `pose_covariance` (before). None for any other sample.
 pub fn claim_part(s: &Sample) -> Option<PosePart> {
     if s.multi_id != 0 {
         return None;
     }
     match s.topic.name.as_str() {
-        LOCAL => {
-            let (eph, epv) = (s.get("eph")?, s.get("epv")?);
-            let h = eph / std::f64::consts::SQRT_2;
-            Some(PosePart::Claim([h, h, epv, f64::NAN, f64::NAN, f64::NAN]))
-        }
+        LOCAL => Some(PosePart::Claim(horizontal_claim(s.get("eph")?, s.get("epv")?))),
         ODOMETRY => {
             let names: [String; 6] = if s.topic.field("position_variance[0]").is_some() {
                 std::array::from_fn(|k| {
@@ -371,8 +366,7 @@ pub fn claim_part(s: &Sample) -> Option<PosePart> {
                     }
                 })
             } else {
-                // The upper triangle of x, y, z, roll, pitch, yaw, row by row: the diagonal.
-                [0, 6, 11, 15, 18, 20].map(|i| format!("pose_covariance[{i}]"))
+                POSE_COVARIANCE_DIAGONAL.map(|i| format!("pose_covariance[{i}]"))
             };
             let sigma = names.map(|n| s.get(&n).filter(|v| v.is_finite() && *v >= 0.0).map_or(f64::NAN, f64::sqrt));
             sigma.iter().any(|v| v.is_finite()).then_some(PosePart::Claim(sigma))
