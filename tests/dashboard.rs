@@ -3,38 +3,12 @@
 
 mod common;
 
-use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
 use common::*;
-
-/// Ends the run if the test fails before it has.
-struct Kill(std::process::Child);
-
-impl Drop for Kill {
-    fn drop(&mut self) {
-        if let Ok(None) = self.0.try_wait() {
-            unsafe { libc::kill(self.0.id() as i32, libc::SIGINT) };
-            wait_with_deadline(&mut self.0, Duration::from_secs(20));
-        }
-    }
-}
-
-fn wait_for_file(path: &Path, deadline: Duration) -> String {
-    let start = Instant::now();
-    while start.elapsed() < deadline {
-        if let Ok(s) = std::fs::read_to_string(path) {
-            if s.ends_with('\n') {
-                return s.trim().to_string();
-            }
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    panic!("{} did not appear within {deadline:?}", path.display());
-}
 
 /// Each test runs the demo in real time, most of a core: one at a time.
 fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
@@ -61,7 +35,11 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     // On every address, so the page needs its token: the browser is given it once, in the URL.
-    let mut run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--set", "dashboard.listen=0.0.0.0:0"]));
+    let mut run = Kill(spawn_run(
+        &repo("configs/demo.toml"),
+        &out,
+        &["--set", "dashboard.listen=0.0.0.0:0", "--set", "foxglove.listen=127.0.0.1:0"],
+    ));
     let url = wait_for_file(&out.join("dashboard.url"), Duration::from_secs(60));
     assert!(url.contains("/?token="), "{url}");
     let browser = Command::new("python3")
@@ -202,8 +180,11 @@ fn an_inproc_run_shows_its_stages_health() {
     let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let mut run =
-        Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--inproc", "--set", "dashboard.listen=127.0.0.1:0"]));
+    let mut run = Kill(spawn_run(
+        &repo("configs/demo.toml"),
+        &out,
+        &["--inproc", "--set", "dashboard.listen=127.0.0.1:0", "--set", "foxglove.listen=127.0.0.1:0"],
+    ));
     let url = wait_for_file(&out.join("dashboard.url"), Duration::from_secs(60));
     let health = poll(Duration::from_secs(20), || {
         let state: Value = serde_json::from_str(&http_get(&url, "/state.json")?).ok()?;
@@ -213,7 +194,7 @@ fn an_inproc_run_shows_its_stages_health() {
             .then_some(rows)
     });
     let rows = health.expect("every stage's counts on the dashboard");
-    assert_eq!(rows.len(), 8);
+    assert_eq!(rows.len(), 9);
     assert!(rows.iter().all(|r| r["state"] == "running" && r["restarts"] == 0), "{rows:?}");
     assert!(f(&rows[2]["process_p99_ms"]) > 0.0, "pose's p99: {}", rows[2]);
     unsafe { libc::kill(run.0.id() as i32, libc::SIGINT) };
@@ -252,7 +233,11 @@ fn strangers_get_nothing_and_slow_clients_do_not_lock_the_page_out() {
     let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let _run = Kill(spawn_run(&repo("configs/demo.toml"), &out, &["--set", "dashboard.listen=0.0.0.0:0"]));
+    let _run = Kill(spawn_run(
+        &repo("configs/demo.toml"),
+        &out,
+        &["--set", "dashboard.listen=0.0.0.0:0", "--set", "foxglove.listen=127.0.0.1:0"],
+    ));
     let url = wait_for_file(&out.join("dashboard.url"), Duration::from_secs(60));
     use std::os::unix::fs::PermissionsExt;
     assert_eq!(

@@ -28,7 +28,8 @@ fn demo_of(dir: &Path, restart: bool, seconds: f64) -> PathBuf {
             .replace("seconds = 30.0", &format!("seconds = {seconds:.1}"))
             .replace("duration_s = 31.0", &format!("duration_s = {:.1}", seconds + 1.0))
             // Any free port: tests run side by side, and a user's own demo may hold 8080.
-            .replace("listen = \"127.0.0.1:8080\"", "listen = \"127.0.0.1:0\"");
+            .replace("listen = \"127.0.0.1:8080\"", "listen = \"127.0.0.1:0\"")
+            .replace("listen = \"127.0.0.1:8765\"", "listen = \"127.0.0.1:0\"");
         text.push_str(&line);
         text.push('\n');
         if restart && line.starts_with("kind =") {

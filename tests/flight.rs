@@ -259,6 +259,9 @@ fn run_on_flight(graph: &str, out: &Path) -> std::process::Output {
     if std::fs::read_to_string(repo(graph)).unwrap().contains("[stages.dashboard]") {
         args.extend(["--set".into(), "dashboard.listen=127.0.0.1:0".into()]);
     }
+    if std::fs::read_to_string(repo(graph)).unwrap().contains("[stages.foxglove]") {
+        args.extend(["--set".into(), "foxglove.listen=127.0.0.1:0".into()]);
+    }
     run(&args.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
@@ -347,9 +350,11 @@ fn the_live_replay_finds_the_flights_answers() {
 /// camera time plus the final offset, to the nanosecond.
 fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
     let frames = mcap_messages(&out.join("frames.mcap"));
-    let images = &frames[1..];
+    let on = |topic: &str| -> Vec<Value> { frames[1..].iter().filter(|x| x["topic"] == topic).cloned().collect() };
+    let (images, corners) = (on("/posewatch/camera/image/compressed"), on("/posewatch/camera/corners"));
     assert!((60..=81).contains(&images.len()), "{} frames in 40 s at 2 a second", images.len());
-    assert_eq!(f(&frames[0]["messages"]) as usize, images.len());
+    assert_eq!(f(&frames[0]["messages"]) as usize, images.len() + corners.len());
+    common::check_corners(&images, &corners);
     let compare: Value = serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
     let dt = f(&compare["time_offset_s"]);
     // (offset, σ, provisional) of each estimate compare made.
@@ -412,10 +417,22 @@ fn check_frames(out: &Path, frame_times: &Path, compared: usize) {
     let report = mcap_messages(&out.join("report.mcap"));
     let again: Vec<&Value> =
         report[1..].iter().filter(|x| x["topic"] == "/posewatch/camera/image/compressed").collect();
+    let corners_again: Vec<&Value> = report[1..].iter().filter(|x| x["topic"] == "/posewatch/camera/corners").collect();
     let (_, compared_rows) = common::csv(&out.join("compare.csv"));
-    assert_eq!((again.len(), report.len() - 1 - again.len()), (images.len(), 5 * compared_rows.len() + 1));
+    assert_eq!(
+        (again.len(), corners_again.len(), report.len() - 1 - again.len() - corners_again.len()),
+        (images.len(), corners.len(), 5 * compared_rows.len() + 1)
+    );
+    for (k, (x, y)) in corners_again.iter().zip(&corners).enumerate() {
+        assert_eq!(
+            (&x["annotations"][0]["points"], ns(x, "publish_time")),
+            (&y["annotations"][0]["points"], ns(y, "publish_time")),
+            "corners {k}"
+        );
+        assert_eq!(ns(x, "log_time"), ns(x, "publish_time") + (dt * 1e9).round() as i64, "corners {k}");
+    }
     assert!(compared_rows.len() >= compared.min(1000));
-    for (k, (x, y)) in again.iter().zip(images).enumerate() {
+    for (k, (x, y)) in again.iter().zip(&images).enumerate() {
         assert_eq!(
             (ns(x, "publish_time"), x["bytes"].as_u64()),
             (ns(y, "publish_time"), y["bytes"].as_u64()),
@@ -959,7 +976,8 @@ fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
     let same =
         |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-15 * y.abs());
     static_frames_read_back(&dir, summary, &lines[1]);
-    // The shipped Foxglove layout names only topics a report has (the frames' when it has them).
+    // The shipped Foxglove layout names only topics a report has (the frames' and their
+    // corners' when it has them).
     let layout = std::fs::read_to_string(repo("configs/foxglove-layout.json")).unwrap();
     serde_json::from_str::<Value>(&layout).expect("the layout is JSON");
     let channels: Vec<&str> = summary["channels"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
@@ -967,7 +985,8 @@ fn the_report_as_mcap_reads_back_in_foxglove_s_reader() {
         layout.split('"').filter(|s| s.starts_with('/')).map(|s| s.split('.').next().unwrap()).collect();
     assert!(named.len() >= 8, "{named:?}");
     for topic in named {
-        assert!(channels.contains(&topic) || topic == "/posewatch/camera/image/compressed", "the layout names {topic}");
+        let frames = ["/posewatch/camera/image/compressed", "/posewatch/camera/corners"];
+        assert!(channels.contains(&topic) || frames.contains(&topic), "the layout names {topic}");
     }
     for (k, (r, m)) in rows.iter().zip(lines[2..].chunks(5)).enumerate() {
         let ns = ((num(r, "t_camera_s") + dt) * 1e9).round() as u64;

@@ -43,6 +43,8 @@ fn every_parser_survives_a_fixed_seed_pass() {
             "link-batch",
             "link-frame",
             "cdr",
+            "cdr-corners",
+            "foxglove",
             "http"
         ]
     );

@@ -19,10 +19,10 @@ const POSE_COLUMNS: usize = 14; // everything in poses.csv but latency_ms
 #[test]
 fn shipped_graphs_pass_check() {
     for (graph, stages) in [
-        ("configs/demo.toml", 8),
+        ("configs/demo.toml", 9),
         ("configs/flight-replay.toml", 8),
-        ("configs/live.toml", 11),
-        ("configs/live-replay.toml", 11),
+        ("configs/live.toml", 12),
+        ("configs/live-replay.toml", 12),
         ("configs/hd.toml", 4),
         ("configs/demo-two-hosts.toml", 8),
         ("configs/demo-two-posts.toml", 11),

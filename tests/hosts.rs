@@ -42,6 +42,7 @@ fn graph(dir: &Path, shipped: &str, listen: u16, connect: u16) -> PathBuf {
         .replace("seconds = 30.0", &format!("seconds = {SECONDS:.1}"))
         .replace("duration_s = 31.0", &format!("duration_s = {:.1}", SECONDS + 1.0))
         .replace("listen = \"127.0.0.1:8080\"", "listen = \"127.0.0.1:0\"")
+        .replace("listen = \"127.0.0.1:8765\"", "listen = \"127.0.0.1:0\"")
         .replace("listen = [\"tcp/127.0.0.1:7447\"]", &format!("listen = [\"tcp/127.0.0.1:{listen}\"]"))
         .replace("connect = [\"tcp/127.0.0.1:7447\"]", &format!("connect = [\"tcp/127.0.0.1:{connect}\"]"));
     let path = dir.join(Path::new(shipped).file_name().unwrap());

@@ -462,6 +462,7 @@ fn a_clock_stepped_back_mid_flight_changes_no_deviation() {
             format!("compare.time_offset_s={guess:.3}"),
             "compare.time_search_s=2.0".into(),
             "dashboard.listen=127.0.0.1:0".into(),
+            "foxglove.listen=127.0.0.1:0".into(),
         ];
         let args: Vec<&str> = sets.iter().flat_map(|s| ["--set", s.as_str()]).collect();
         let mut child = spawn_run_with(

@@ -5,16 +5,18 @@
 //! - one folder per domain, plain functions over plain data that know neither the engine nor
 //!   the command line: [`vision`] (board, camera, corners, PnP), [`telemetry`] (MAVLink links
 //!   and logs), [`study`] (the accuracy study and its error model), [`flight`] (the comparison
-//!   and its verdict), [`ros2`] (ROS 2 messages in MCAP recordings) and [`synthetic`] (the
-//!   world where every answer is known);
+//!   and its verdict), [`ros2`] (ROS 2 messages, to MCAP recordings or Foxglove) and
+//!   [`synthetic`] (the world where every answer is known);
 //! - [`maths`]: what the domains share;
 //! - [`dashboard`]: the live page and its server, which shows the engine's health beside
-//!   the domains' figures (so it is the one folder that knows the engine).
+//!   the domains' figures (so it is the one folder that knows the engine), and [`foxglove`],
+//!   the live connection Foxglove makes to a running graph (its access is the dashboard's).
 //!
 //! ARCHITECTURE.md, at the top of the repository, walks through them.
 
 pub mod dashboard;
 pub mod flight;
+pub mod foxglove;
 pub mod kinds;
 pub mod maths;
 pub mod messages;

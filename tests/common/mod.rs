@@ -253,3 +253,84 @@ pub fn mcap_messages(path: &Path) -> Vec<serde_json::Value> {
     assert!(peer.status.success(), "{}", text(&peer.stderr));
     text(&peer.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
+
+/// Ends the run if the test fails before it has.
+pub struct Kill(pub std::process::Child);
+
+impl Drop for Kill {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            unsafe { libc::kill(self.0.id() as i32, libc::SIGINT) };
+            wait_with_deadline(&mut self.0, Duration::from_secs(20));
+        }
+    }
+}
+
+/// The first line of a file another process writes, once it is whole.
+pub fn wait_for_file(path: &Path, deadline: Duration) -> String {
+    let start = Instant::now();
+    while start.elapsed() < deadline {
+        if let Ok(s) = std::fs::read_to_string(path) {
+            if s.ends_with('\n') {
+                return s.trim().to_string();
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    panic!("{} did not appear within {deadline:?}", path.display());
+}
+
+/// The corners drawn over frames (an MCAP file's, or a live connection's with its receive time
+/// as both times), as Foxglove's decoder reads them: almost every frame's (a stage's corners
+/// input is a viewer's: a frame's may go by while it encodes one), each
+/// at its frame's stamps, green, all 20 of the board; and where OpenCV's own detector (the
+/// peer's, on the JPEG as decoded) puts the corners less half a pixel: Foxglove's pixel
+/// (0, 0) is the top-left pixel's corner, OpenCV's its centre. The bias over every frame is
+/// within 0.15 px of none (measured: under 0.01 px; the convention's error would be 0.5), each
+/// frame's within 1 px RMS (JPEG at quality 80 and two refinements: measured under 0.25 px).
+pub fn check_corners(images: &[serde_json::Value], corners: &[serde_json::Value]) {
+    assert!(corners.len() * 10 >= images.len() * 9, "{} frames, corners for {}", images.len(), corners.len());
+    let ns = |x: &serde_json::Value, k: &str| x[k].as_u64().unwrap();
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let (mut bias, mut n) = ([0.0; 2], 0.0);
+    for (k, c) in corners.iter().enumerate() {
+        let image = images
+            .iter()
+            .find(|i| ns(i, "log_time") == ns(c, "log_time"))
+            .unwrap_or_else(|| panic!("corners {k}: no frame at their stamp"));
+        assert_eq!(ns(image, "publish_time"), ns(c, "publish_time"), "corners {k}");
+        let a = &c["annotations"][0];
+        assert_eq!(
+            (c["circles"].as_u64(), c["texts"].as_u64(), a["type"].as_u64()),
+            (Some(0), Some(0), Some(1)),
+            "corners {k}"
+        );
+        assert_eq!(a["color"], serde_json::json!([0.1, 0.9, 0.2, 1.0]), "corners {k}: green, as a found board's");
+        let stamp = a["stamp"][0].as_u64().unwrap() * 1_000_000_000 + a["stamp"][1].as_u64().unwrap();
+        assert_eq!(stamp, ns(c, "log_time"), "corners {k}");
+        let points = a["points"].as_array().unwrap();
+        assert_eq!(points.len(), 20, "corners {k}");
+        let Some(theirs) = image["chessboard"].as_array() else { continue };
+        let mut sq = 0.0;
+        for p in points {
+            let p = [f(&p[0]) - 0.5, f(&p[1]) - 0.5];
+            let q = theirs
+                .iter()
+                .map(|q| [f(&q[0]), f(&q[1])])
+                .min_by(|a, b| (a[0] - p[0]).hypot(a[1] - p[1]).total_cmp(&(b[0] - p[0]).hypot(b[1] - p[1])))
+                .unwrap();
+            bias = [bias[0] + q[0] - p[0], bias[1] + q[1] - p[1]];
+            sq += (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+            n += 1.0;
+        }
+        assert!((sq / 20.0).sqrt() < 1.0, "corners {k}: {} px RMS from OpenCV's", (sq / 20.0).sqrt());
+    }
+    assert!(
+        n >= 20.0 * 0.8 * corners.len() as f64,
+        "OpenCV found the board in {} of {} frames",
+        n / 20.0,
+        corners.len()
+    );
+    let bias = [bias[0] / n, bias[1] / n];
+    assert!(bias[0].abs() < 0.15 && bias[1].abs() < 0.15, "corners biased by {bias:?} px from OpenCV's");
+}

@@ -105,6 +105,17 @@ fn targets() -> Vec<Target> {
         Target { name: "link-batch", run: link_batch, seeds: link_batch_seeds },
         Target { name: "link-frame", run: link_frame, seeds: link_frame_seeds },
         Target { name: "cdr", run: cdr, seeds: cdr_seeds },
+        Target { name: "cdr-corners", run: cdr_corners, seeds: cdr_corners_seeds },
+        Target {
+            name: "foxglove",
+            run: foxglove,
+            seeds: |_| {
+                vec![
+                    br#"{"op":"subscribe","subscriptions":[{"id":0,"channelId":3},{"id":1,"channelId":5}]}"#.to_vec(),
+                    br#"{"op":"unsubscribe","subscriptionIds":[1]}"#.to_vec(),
+                ]
+            },
+        },
         Target {
             name: "http",
             run: http,
@@ -234,6 +245,39 @@ fn cdr_seeds(_: Option<&Path>) -> Vec<Vec<u8>> {
     let mut c = posewatch_stages::ros2::cdr::Cdr::default();
     c.i32(1_750_000_000).u32(250_000_000).string("camera").string("jpeg").bytes(&[0xff, 0xd8, 0xff, 0xd9]);
     vec![c.as_bytes().to_vec()]
+}
+
+/// The corners of a frame in an MCAP file, as `posewatch report` reads them back.
+fn cdr_corners(data: &[u8]) -> Outcome {
+    outcome(posewatch_stages::ros2::read_corners(data).map(|(stamp, found, points)| (stamp.ns(), found, points.len())))
+}
+
+fn cdr_corners_seeds(_: Option<&Path>) -> Vec<Vec<u8>> {
+    let mut c = posewatch_stages::messages::Corners::empty(bytemuck::Zeroable::zeroed());
+    c.found = 1;
+    c.count = 3;
+    c.points[..3].copy_from_slice(&[[10.0, 20.0], [30.5, 40.25], [639.0, 479.0]]);
+    let mut rec = Captured::default();
+    posewatch_stages::ros2::record_corners(&mut rec, 1_750_000_000_250_000_000, 7, &c).expect("in memory");
+    vec![rec.0]
+}
+
+/// A message as a sink gets it, kept as its CDR.
+#[derive(Default)]
+struct Captured(Vec<u8>);
+
+impl posewatch_stages::ros2::Sink for Captured {
+    fn publish(&mut self, _: &str, msg: &posewatch_stages::ros2::Message, _: u64) -> Result<(), String> {
+        let mut c = posewatch_stages::ros2::cdr::Cdr::default();
+        msg.encode(&mut c);
+        self.0 = c.as_bytes().to_vec();
+        Ok(())
+    }
+}
+
+/// A request a Foxglove client sends (anyone who reaches the port).
+fn foxglove(data: &[u8]) -> Outcome {
+    outcome(std::str::from_utf8(data).map_err(|e| e.to_string()).and_then(posewatch_stages::foxglove::parse_request))
 }
 
 /// A batch of records as another host's link answers a question (what a peer controls).

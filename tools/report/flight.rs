@@ -423,7 +423,7 @@ fn write_mcap(
         .map_err(|e| format!("{e} (a compare.csv from before report --mcap: run the comparison again)"))?;
     let mut rec = Recording::create(path)?;
     let start = posewatch_stages::ros2::Stamp::from_secs(t_drone.first().copied().unwrap_or(0.0));
-    posewatch_stages::ros2::record_static_frames(&mut rec, start, &launch_camera, &body_board)?;
+    posewatch_stages::ros2::record_static_frames(&mut rec, start, Some((&launch_camera, &body_board)))?;
     for k in 0..t_drone.len() {
         let sample = DeviationSample {
             t_drone_s: t_drone[k],
@@ -458,32 +458,39 @@ fn frame_recordings(report: &Path) -> Result<Vec<std::path::PathBuf>, String> {
     Ok(files)
 }
 
-/// Every frame of `file` into `rec`, at its camera time (its publish time) plus `dt`.
+/// Every frame of `file` into `rec`, and the corners found in it, at its camera time (its
+/// publish time) plus `dt`.
 fn copy_frames(
     file: &Path,
     dt: f64,
     rec: &mut posewatch_stages::ros2::Recording<std::io::BufWriter<std::fs::File>>,
 ) -> Result<(), String> {
-    use posewatch_stages::ros2::{read_frame, record_frame, IMAGE};
+    use posewatch_stages::ros2::{read_corners, read_frame, record_corners, record_frame, CORNERS, IMAGE};
     let bytes = std::fs::read(file).map_err(|e| format!("{}: {e}", file.display()))?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| format!("{}: not an MCAP file: {e}", file.display()))?;
     for message in stream {
         let message = message.map_err(|e| format!("{}: {e}", file.display()))?;
-        if message.channel.topic != IMAGE {
+        let topic = message.channel.topic.as_str();
+        if topic != IMAGE && topic != CORNERS {
             continue;
         }
-        let (_, format, data) =
-            read_frame(&message.data).map_err(|e| format!("{}: message {}: {e}", file.display(), message.sequence))?;
-        if format != "jpeg" {
-            return Err(format!(
-                "{}: message {}: a frame in {format}, where posewatch writes jpeg",
-                file.display(),
-                message.sequence
-            ));
-        }
+        let at = |e: String| format!("{}: message {}: {e}", file.display(), message.sequence);
         let t_drone = message.publish_time.checked_add_signed((dt * 1e9).round() as i64).ok_or_else(|| {
             format!("{}: message {}: its time plus the offset {dt} s is out of range", file.display(), message.sequence)
         })?;
+        if topic == CORNERS {
+            let (_, found, points) = read_corners(&message.data).map_err(at)?;
+            let mut c = posewatch_stages::messages::Corners::empty(bytemuck::Zeroable::zeroed());
+            c.found = found as u32;
+            c.count = points.len() as u32;
+            c.points[..points.len()].copy_from_slice(&points);
+            record_corners(rec, t_drone, message.publish_time, &c)?;
+            continue;
+        }
+        let (_, format, data) = read_frame(&message.data).map_err(at)?;
+        if format != "jpeg" {
+            return Err(at(format!("a frame in {format}, where posewatch writes jpeg")));
+        }
         record_frame(rec, t_drone, message.publish_time, data)?;
     }
     Ok(())

@@ -17,6 +17,33 @@ const COOKIE: &str = "posewatch_token";
 /// The shortest token taken from a file: 16 characters of hex are 64 bits.
 pub const MIN_TOKEN_CHARS: usize = 16;
 
+/// The checks of a server's `listen` and `hosts` parameters, as a stage's check gives them.
+pub fn check_listen(listen: &str, hosts: &[String]) -> Result<(), (&'static str, String)> {
+    listen
+        .parse::<SocketAddr>()
+        .map_err(|e| ("listen", format!("`{listen}`: {e}; expected IP:PORT, such as 127.0.0.1:8080")))?;
+    if let Some(bad) =
+        hosts.iter().find(|h| h.is_empty() || !h.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'.'))
+    {
+        return Err(("hosts", format!("`{bad}`: expected a host name of letters, digits, `-` and `.` (such as field-laptop.local), without a port")));
+    }
+    Ok(())
+}
+
+/// Writes `text` readable by this user only: a server's URL may carry the token.
+pub fn write_private(path: &Path, text: &str) -> Result<(), String> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let _ = std::fs::remove_file(path);
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    f.write_all(text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
+}
+
 pub struct Access {
     token: Option<String>,
     /// Names besides IP addresses and `localhost` that a request's Host may give, lower case.

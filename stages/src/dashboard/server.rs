@@ -172,9 +172,10 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>, feed: HealthFeed, sto
     }
 }
 
-/// Whether the listener has a connection waiting, within `timeout`.
-fn readable(listener: &TcpListener, timeout: Duration) -> bool {
-    let mut fd = libc::pollfd { fd: listener.as_raw_fd(), events: libc::POLLIN, revents: 0 };
+/// Whether a listener has a connection waiting, or a stream bytes to read (or its end),
+/// within `timeout`.
+pub fn readable(socket: &impl AsRawFd, timeout: Duration) -> bool {
+    let mut fd = libc::pollfd { fd: socket.as_raw_fd(), events: libc::POLLIN, revents: 0 };
     // SAFETY: poll on one descriptor we own, with a valid pollfd.
     unsafe { libc::poll(&mut fd, 1, timeout.as_millis().min(i32::MAX as u128) as i32) > 0 }
 }

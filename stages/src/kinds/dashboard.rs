@@ -75,16 +75,7 @@ impl StageKind for Dashboard {
     type Params = DashboardParams;
 
     fn check(p: &DashboardParams) -> Result<(), (&'static str, String)> {
-        p.listen
-            .parse::<SocketAddr>()
-            .map_err(|e| ("listen", format!("`{}`: {e}; expected IP:PORT, such as 127.0.0.1:8080", p.listen)))?;
-        if let Some(bad) = p
-            .hosts
-            .iter()
-            .find(|h| h.is_empty() || !h.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'.'))
-        {
-            return Err(("hosts", format!("`{bad}`: expected a host name of letters, digits, `-` and `.` (such as field-laptop.local), without a port")));
-        }
+        crate::dashboard::access::check_listen(&p.listen, &p.hosts)?;
         if !(p.preview_hz.is_finite() && (0.0..=30.0).contains(&p.preview_hz)) {
             return Err(("preview_hz", format!("{}: expected 0 to 30 frames a second", p.preview_hz)));
         }
@@ -119,7 +110,8 @@ impl StageKind for Dashboard {
             String::new()
         };
         eprintln!("dashboard: open {url}{everywhere} in a browser");
-        write_private(&ctx.out_dir.join("dashboard.url"), &format!("{url}\n")).map_err(StageError::output)?;
+        crate::dashboard::access::write_private(&ctx.out_dir.join("dashboard.url"), &format!("{url}\n"))
+            .map_err(StageError::output)?;
         let wall_minus_mono_ms = posewatch_engine::os::clock::wall_anchor_ns() as f64 / 1e6;
         let preview = Previewer::new(p.preview_hz, p.preview_width);
         Ok(StageImpl::Worker(Box::new(Dashboard {
@@ -163,18 +155,4 @@ impl Worker for Dashboard {
     fn counters(&self) -> Vec<(&'static str, u64)> {
         vec![("samples", self.samples), ("previews", self.preview.made)]
     }
-}
-
-/// Writes `text` readable by this user only: the URL may carry the token.
-fn write_private(path: &std::path::Path, text: &str) -> Result<(), String> {
-    use std::io::Write;
-    use std::os::unix::fs::OpenOptionsExt;
-    let _ = std::fs::remove_file(path);
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .open(path)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    f.write_all(text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
 }

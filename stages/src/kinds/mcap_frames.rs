@@ -1,6 +1,7 @@
 //! `mcap-frames`: the camera's frames, as JPEG at a few a second, into NAME.mcap in the run's
 //! output folder, on the topic [`crate::ros2::IMAGE`] (`sensor_msgs/CompressedImage`), for
-//! Foxglove to show beside the `mcap` stage's poses. A frame is stamped on the drone's clock
+//! Foxglove to show beside the `mcap` stage's poses, and the corners found in each on
+//! [`crate::ros2::CORNERS`] (`foxglove_msgs/ImageAnnotations`, at the frame's stamp). A frame is stamped on the drone's clock
 //! as they are: its camera time plus the clock offset of the latest compared pose. Frames
 //! before compare's first estimate wait for it, a bounded few; the camera's own time is each
 //! message's publish time, from which `posewatch report --mcap` stamps them again with the
@@ -20,14 +21,22 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
-use crate::messages::{DeviationSample, FrameMeta};
-use crate::ros2::{record_frame, Recording, Stamp};
+use super::frame_rate::FrameRate;
+use crate::messages::{Corners, DeviationSample, FrameMeta};
+use crate::ros2::{record_corners, record_frame, Recording, Stamp};
 
 pub const FRAMES: In<FrameMeta> = In::new(0, "frames");
 pub const DEVIATIONS: In<DeviationSample> = In::new(1, "deviations");
+pub const CORNERS: In<Corners> = In::new(2, "corners");
 
 /// Frames held while no clock offset is known: 30 s at 2 a second, a few MB.
 const MAX_WAITING: usize = 60;
+
+struct Waiting {
+    t: f64,
+    jpeg: Vec<u8>,
+    corners: Option<Box<Corners>>,
+}
 
 /// The parameters of `mcap-frames`.
 #[serde_inline_default]
@@ -47,14 +56,15 @@ pub struct McapFramesParams {
 
 pub struct McapFrames {
     recording: Option<Recording<std::io::BufWriter<std::fs::File>>>,
-    every_s: f64,
+    rate: FrameRate,
     quality: i32,
-    /// The camera time of the last frame taken.
-    last_t: Option<f64>,
     /// The drone's clock minus the camera's, from the latest compared pose.
     offset_s: Option<f64>,
-    /// Frames taken before any offset was known: camera time and JPEG.
-    waiting: Vec<(f64, Vec<u8>)>,
+    /// Frames taken before any offset was known: camera time, JPEG, and the corners once
+    /// they come.
+    waiting: Vec<Waiting>,
+    /// The last frame taken: its index, and its stamps on both clocks once written.
+    taken: Option<(u64, Option<(u64, u64)>)>,
     jpeg: Vector<u8>,
     written: u64,
     /// Frames taken but never written: more than [`MAX_WAITING`] waited, or none had an offset.
@@ -65,7 +75,7 @@ pub struct McapFrames {
 impl StageKind for McapFrames {
     const NAME: &'static str = "mcap-frames";
     const DOC: &'static str = "the camera's frames, JPEG at `hz` a second, to NAME.mcap (sensor_msgs/CompressedImage on the drone's clock, for Foxglove beside the mcap stage's poses)";
-    const INPUTS: &'static [PortSpec] = &[FRAMES.viewer_spec(), DEVIATIONS.viewer_spec()];
+    const INPUTS: &'static [PortSpec] = &[FRAMES.viewer_spec(), DEVIATIONS.viewer_spec(), CORNERS.viewer_spec()];
     const OUTPUTS: &'static [PortSpec] = &[];
     type Params = McapFramesParams;
 
@@ -90,11 +100,11 @@ impl StageKind for McapFrames {
         let recording = Recording::create(&ctx.out_dir.join(name)).map_err(StageError::output)?;
         Ok(StageImpl::Worker(Box::new(McapFrames {
             recording: Some(recording),
-            every_s: 1.0 / p.hz,
+            rate: FrameRate::new(p.hz),
             quality: p.quality,
-            last_t: None,
             offset_s: None,
             waiting: Vec::new(),
+            taken: None,
             jpeg: Vector::new(),
             written: 0,
             unstamped: 0,
@@ -106,11 +116,9 @@ impl StageKind for McapFrames {
 impl McapFrames {
     fn frame(&mut self, meta: &FrameMeta, pixels: &[u8]) -> Result<(), StageError> {
         let t = meta.tag.t_s;
-        // Due by the camera's clock; a source that starts again (a new video) starts again here.
-        if self.last_t.is_some_and(|last| t >= last && t < last + self.every_s - 1e-6) {
+        if !self.rate.due(t) {
             return Ok(());
         }
-        self.last_t = Some(t);
         crate::vision::jpeg::encode(
             meta.width,
             meta.height,
@@ -121,10 +129,15 @@ impl McapFrames {
             &mut self.jpeg,
         )
         .map_err(StageError::from)?;
+        self.taken = Some((meta.tag.index, None));
         match self.offset_s {
-            Some(offset) => self.write(t, offset, None),
+            Some(offset) => {
+                let stamps = self.write(t, offset, None)?;
+                self.taken = Some((meta.tag.index, Some(stamps)));
+                Ok(())
+            }
             None if self.waiting.len() < MAX_WAITING => {
-                self.waiting.push((t, self.jpeg.to_vec()));
+                self.waiting.push(Waiting { t, jpeg: self.jpeg.to_vec(), corners: None });
                 Ok(())
             }
             None => {
@@ -134,14 +147,37 @@ impl McapFrames {
         }
     }
 
-    /// Writes the frame at camera time `t`: `held`, or the one just encoded.
-    fn write(&mut self, t: f64, offset: f64, held: Option<&[u8]>) -> Result<(), StageError> {
+    /// Writes the frame at camera time `t`, `held` or the one just encoded; its stamps on
+    /// the drone's clock and the camera's.
+    fn write(&mut self, t: f64, offset: f64, held: Option<&[u8]>) -> Result<(u64, u64), StageError> {
         let rec = self.recording.as_mut().ok_or("the recording was already finished")?;
         let jpeg = held.unwrap_or(self.jpeg.as_slice());
         let ns = |t: f64| Stamp::from_secs(t).ns();
-        record_frame(rec, ns(t + offset), ns(t), jpeg).map_err(StageError::output)?;
+        let stamps = (ns(t + offset), ns(t));
+        record_frame(rec, stamps.0, stamps.1, jpeg).map_err(StageError::output)?;
         self.written += 1;
-        Ok(())
+        Ok(stamps)
+    }
+
+    /// The corners of the frame last taken, at its stamps (or kept with it while it waits).
+    fn corners(&mut self, c: &Corners) -> Result<(), StageError> {
+        let Some((index, stamps)) = self.taken else { return Ok(()) };
+        if index != c.tag.index {
+            return Ok(());
+        }
+        self.taken = None;
+        match stamps {
+            Some((t_drone_ns, t_camera_ns)) => {
+                let rec = self.recording.as_mut().ok_or("the recording was already finished")?;
+                record_corners(rec, t_drone_ns, t_camera_ns, c).map_err(StageError::output)
+            }
+            None => {
+                if let Some(w) = self.waiting.last_mut() {
+                    w.corners = Some(Box::new(*c));
+                }
+                Ok(())
+            }
+        }
     }
 
     fn offset(&mut self, s: &DeviationSample) -> Result<(), StageError> {
@@ -149,8 +185,20 @@ impl McapFrames {
         let offset = s.t_drone_s - s.t_camera_s;
         self.offset_s = Some(offset);
         if first {
-            for (t, jpeg) in std::mem::take(&mut self.waiting) {
-                self.write(t, offset, Some(&jpeg))?;
+            for w in std::mem::take(&mut self.waiting) {
+                let stamps = self.write(w.t, offset, Some(&w.jpeg))?;
+                match w.corners {
+                    Some(c) => {
+                        let rec = self.recording.as_mut().ok_or("the recording was already finished")?;
+                        record_corners(rec, stamps.0, stamps.1, &c).map_err(StageError::output)?;
+                    }
+                    // The last one's corners may be still to come: they are written at its stamps.
+                    None => {
+                        if let Some((index, None)) = self.taken {
+                            self.taken = Some((index, Some(stamps)));
+                        }
+                    }
+                }
             }
         }
         Ok(())
@@ -162,6 +210,9 @@ impl Worker for McapFrames {
         self.gave_way.now("mcap-frames");
         if let Some(s) = input.on(DEVIATIONS)? {
             return self.offset(s);
+        }
+        if let Some(c) = input.on(CORNERS)? {
+            return self.corners(c);
         }
         let (meta, pixels) = input.read_prefix(FRAMES)?;
         self.frame(meta, pixels)

@@ -15,6 +15,8 @@ pub mod compare;
 pub mod dashboard;
 pub mod detect;
 pub mod error_model;
+pub mod foxglove;
+mod frame_rate;
 pub mod mcap;
 pub mod mcap_frames;
 pub mod params;
@@ -43,5 +45,6 @@ pub fn registry() -> Registry {
         KindSpec::of::<mcap::McapRecord>(),
         KindSpec::of::<mcap_frames::McapFrames>(),
         KindSpec::of::<dashboard::Dashboard>(),
+        KindSpec::of::<foxglove::Foxglove>(),
     ])
 }

@@ -23,6 +23,11 @@ impl Cdr {
         }
     }
 
+    pub fn u8(&mut self, v: u8) -> &mut Self {
+        self.buf.push(v);
+        self
+    }
+
     pub fn i32(&mut self, v: i32) -> &mut Self {
         self.align(4);
         self.buf.extend_from_slice(&v.to_le_bytes());
@@ -96,6 +101,22 @@ impl<'a> Reader<'a> {
             .ok_or_else(|| format!("CDR: {n} bytes wanted at byte {start} of {}", self.buf.len()))?;
         self.at = end;
         Ok(&self.buf[start..end])
+    }
+
+    pub fn u8(&mut self) -> Result<u8, String> {
+        Ok(self.take(1, 1)?[0])
+    }
+
+    pub fn f64(&mut self) -> Result<f64, String> {
+        Ok(f64::from_le_bytes(self.take(8, 8)?.try_into().expect("8 bytes")))
+    }
+
+    pub fn f64s<const N: usize>(&mut self) -> Result<[f64; N], String> {
+        let mut v = [0.0; N];
+        for x in &mut v {
+            *x = self.f64()?;
+        }
+        Ok(v)
     }
 
     pub fn i32(&mut self) -> Result<i32, String> {
