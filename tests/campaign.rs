@@ -198,6 +198,18 @@ fn bad_campaigns_are_named() {
     let mut entries = six_flights();
     entries[3].0 = "otherboard".into();
     refused("boards.toml", &entries, &["boards.toml:18:", "another board or camera", "board 4x5"]);
+    // A run of two posts, one with another camera: its second error-model stage's note says so.
+    let posts = flights().join("twoposts");
+    std::fs::create_dir_all(&posts).unwrap();
+    for file in ["compare.json", "compare.csv", "model.json"] {
+        std::fs::copy(flights().join("h1-yaw0/compared").join(file), posts.join(file)).unwrap();
+    }
+    let mut m: Value = serde_json::from_str(&std::fs::read_to_string(posts.join("model.json")).unwrap()).unwrap();
+    m["measured_with"]["image_width"] = 1280.into();
+    std::fs::write(posts.join("model.error-model-b.json"), m.to_string()).unwrap();
+    let mut entries = six_flights();
+    entries[5].0 = "twoposts".into();
+    refused("posts.toml", &entries, &["posts.toml:", "another board or camera", "1280"]);
 
     // One level: reported, and the other condition still tested.
     let entries: Vec<(String, String)> =

@@ -74,7 +74,10 @@ fn the_dashboard_shows_the_demo_live_and_resumes_after_a_cut() {
         assert_eq!(fin["frame"]["corners"].as_array().unwrap().len(), 20, "a 4x5 board's corners");
     }
     let stages: Vec<&str> = fin["health"].as_array().unwrap().iter().map(|r| r[0].as_str().unwrap()).collect();
-    assert_eq!(stages, ["capture", "detect", "pose", "error-model", "telemetry", "compare", "record", "dashboard"]);
+    assert_eq!(
+        stages,
+        ["capture", "detect", "pose", "error-model", "telemetry", "compare", "record", "dashboard", "foxglove"]
+    );
 
     // The cut: seen by the page, nothing through it, everything after it.
     let cut = &seen["cut"];

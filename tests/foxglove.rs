@@ -178,6 +178,17 @@ fn foxglove_sees_the_demo_live() {
     };
     common::check_corners(&as_file(&images), &as_file(&corners));
 
+    // What the error model was applied to, as the error-model stage noted it for the report
+    // and a campaign: the demo's board (4x5, 0.1 m) and camera (640×480), the model's own.
+    let note: Value = serde_json::from_str(&std::fs::read_to_string(out.join("model.json")).unwrap()).unwrap();
+    let with = &note["measured_with"];
+    assert_eq!(
+        (&with["board_cols"], &with["board_rows"], &with["square_m"], &with["image_width"], &with["image_height"]),
+        (&4.into(), &5.into(), &0.1.into(), &640.into(), &480.into()),
+        "{note}"
+    );
+    assert!(note["other_board"].is_null() && note["model"].as_str().unwrap().ends_with("error_model.json"), "{note}");
+
     let report: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     let stage = report["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "foxglove").unwrap();
     let counters = &stage["counters"];

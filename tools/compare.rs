@@ -111,16 +111,8 @@ fn check_telemetry(path: &Path) -> Result<String, Failure> {
     Ok(format!("{kind}:{}", absolute(path)))
 }
 
-/// What a comparison was made with, as model.json records it: the error model, what differs
-/// between its board and camera and the flight's (if the user allowed a model of another),
-/// and the flight's board and camera, so that flights of a campaign can be checked alike.
-pub struct ModelNote {
-    pub other_board: Option<String>,
-    pub measured_with: MeasuredWith,
-}
-
-/// The replay graph's settings from the command line, checked; and what model.json says of them.
-pub fn overrides(a: &Args) -> Result<(Vec<Override>, ModelNote), Failure> {
+/// The replay graph's settings from the command line, checked.
+pub fn overrides(a: &Args) -> Result<Vec<Override>, Failure> {
     let source = match (&a.frames, &a.video) {
         (Some(glob), None) => format!("images:{}", absolute(Path::new(glob))),
         (None, Some(v)) => {
@@ -171,11 +163,11 @@ pub fn overrides(a: &Args) -> Result<(Vec<Override>, ModelNote), Failure> {
         set("compare", "hold", a.hold.word().into()),
         set("compare", "in_range_only", a.in_range_only.into()),
     ];
-    Ok((list, ModelNote { other_board: bander.other_board, measured_with }))
+    Ok(list)
 }
 
 pub fn main(a: Args) -> Result<(), Failure> {
-    let (overrides, note) = overrides(&a)?;
+    let overrides = overrides(&a)?;
     std::fs::create_dir_all(&a.out).map_err(|e| Failure::Run(format!("{}: cannot create: {e}", a.out.display())))?;
     let run = run_inline("configs/flight-replay.toml", REPLAY_GRAPH, &overrides, a.out.clone(), a.quiet)?;
     let json: serde_json::Value = serde_json::from_str(
@@ -193,10 +185,6 @@ pub fn main(a: Args) -> Result<(), Failure> {
             100.0 * a.min_in_range
         )));
     }
-    // What the model was applied to, for the report: a model of another board says so there.
-    let note = serde_json::json!({ "model": absolute(&a.model), "other_board": note.other_board, "measured_with": note.measured_with });
-    std::fs::write(a.out.join("model.json"), serde_json::to_string_pretty(&note).expect("JSON"))
-        .map_err(|e| Failure::Run(format!("{}: {e}", a.out.join("model.json").display())))?;
     crate::report::flight::write(&a.out, false).map_err(Failure::Run)?;
     if !a.quiet {
         for text in run.reports.iter().filter_map(|r| r.summary.as_deref()) {

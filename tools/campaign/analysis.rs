@@ -5,6 +5,7 @@ use std::path::Path;
 
 use posewatch_stages::flight::campaign::{fit, Design, Fit, LogSigma, Unresolved};
 use posewatch_stages::flight::verdict::{verdict, Verdict};
+use posewatch_stages::study::error_model::ModelNote;
 use posewatch_stages::study::sample::MeasuredWith;
 use serde_json::Value;
 
@@ -18,7 +19,9 @@ pub struct Loaded {
     /// Per dimension: the deviations the verdict counted, centred, for the box plots.
     pub centred: [Vec<f64>; 6],
     pub log_sigma: [Result<LogSigma, Unresolved>; 6],
-    pub measured_with: Option<MeasuredWith>,
+    /// The board and camera of each error model the flight was compared with (none is known
+    /// of a folder from before the notes).
+    pub measured_with: Vec<MeasuredWith>,
 }
 
 /// A condition's test in one dimension, or why there is none.
@@ -40,10 +43,7 @@ pub fn load(folder: &Path) -> Result<Loaded, String> {
         x.iter().map(|v| v - m).collect()
     });
     let log_sigma = std::array::from_fn(|d| LogSigma::of(&column(&devs, d), &column(&sigmas, d)));
-    let measured_with = std::fs::read_to_string(folder.join("model.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-        .and_then(|v| serde_json::from_value(v["measured_with"].clone()).ok());
+    let measured_with = ModelNote::read_all(folder)?.into_iter().map(|n| n.measured_with).collect();
     Ok(Loaded { verdict: verdict(&devs, &sigmas), summary, centred, log_sigma, measured_with })
 }
 
@@ -51,7 +51,7 @@ pub fn load(folder: &Path) -> Result<Loaded, String> {
 /// comes from its error model, and a campaign that changes the camera compares cameras.
 pub fn alike(campaign: &Campaign, loaded: &[Loaded]) -> Result<(), String> {
     let known: Vec<(usize, &MeasuredWith)> =
-        loaded.iter().enumerate().filter_map(|(i, l)| l.measured_with.as_ref().map(|m| (i, m))).collect();
+        loaded.iter().enumerate().flat_map(|(i, l)| l.measured_with.iter().map(move |m| (i, m))).collect();
     let Some(&(first, with)) = known.first() else { return Ok(()) };
     for &(i, other) in &known[1..] {
         if let Some(d) = with.differs(other) {

@@ -110,11 +110,9 @@ impl Verdicts {
             .iter()
             .map(|v| v.as_str().unwrap_or("undecided").to_string())
             .collect();
-        let other_board = std::fs::read_to_string(dir.join("model.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-            .map(|v| v["other_board"].clone())
-            .unwrap_or(Value::Null);
+        // A model of another board or camera says so (the first such, of several posts').
+        let notes = posewatch_stages::study::error_model::ModelNote::read_all(dir)?;
+        let other_board = notes.iter().find_map(|n| n.other_board.clone()).map_or(Value::Null, Value::from);
         Ok(Verdicts {
             mean: six(summary, "deviation_mean")?,
             std: six(summary, "deviation_std")?,

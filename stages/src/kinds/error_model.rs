@@ -2,7 +2,9 @@
 //! of ±`band_sigma`·σ (seed §4, Figure 5.2); see [`crate::study::error_model`] for what σ is. Poses
 //! outside the range the model was trained on get the model's extrapolated band and are
 //! marked so (`in_range = 0`, `extrapolated = 1`), or are dropped with `outside = "drop"`. A model of another board or camera is refused when the stage is built,
-//! unless `allow_other_board`. No allocation per pose.
+//! unless `allow_other_board`. What the model was applied to is written to the run's folder as it
+//! starts ([`ModelNote`]: model.json, or model.STAGE.json for each of several). No allocation
+//! per pose.
 
 use posewatch_engine::error::StageError;
 use posewatch_engine::stage::params::{Choices, FilePath, OneOf};
@@ -14,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use crate::messages::{Banded, Pose};
-use crate::study::error_model::{inputs, Bander};
+use crate::study::error_model::{inputs, Bander, ModelNote};
 use crate::study::motion::Track;
 use crate::study::sample::MeasuredWith;
 use crate::vision::board::{Board, BoardSize};
@@ -76,7 +78,7 @@ impl StageKind for ErrorModelStage {
     const OUTPUTS: &'static [PortSpec] = &[BANDS.spec()];
     type Params = ErrorModelParams;
 
-    fn build(_: &BuildContext, p: ErrorModelParams) -> Result<StageImpl, StageError> {
+    fn build(ctx: &BuildContext, p: ErrorModelParams) -> Result<StageImpl, StageError> {
         let board = Board::new(p.board, p.square, true).map_err(StageError::config)?;
         let camera = Camera::load(p.camera.as_path()).map_err(StageError::config)?;
         let measured_with = MeasuredWith::of(&board, &camera);
@@ -85,6 +87,14 @@ impl StageKind for ErrorModelStage {
         if let Some(d) = &bander.other_board {
             eprintln!("error-model: warning: the model was measured with {d}; allowed by allow_other_board");
         }
+        let note = ModelNote {
+            model: p.model.as_path().display().to_string(),
+            other_board: bander.other_board.clone(),
+            measured_with,
+        };
+        let path = ctx.out_dir.join(ModelNote::file_name(ctx.stage));
+        std::fs::write(&path, serde_json::to_string_pretty(&note).unwrap_or_default())
+            .map_err(|e| StageError::output(format!("{}: {e}", path.display())))?;
         Ok(StageImpl::Worker(Box::new(ErrorModelStage {
             track: bander.track(),
             bander,

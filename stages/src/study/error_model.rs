@@ -241,6 +241,55 @@ pub enum Domain {
     Extrapolated,
 }
 
+/// What an error model was applied to in a run, as the run's folder records it (written by
+/// each `error-model` stage as it starts): the model, what differs between its board and
+/// camera and the run's (if the user allowed a model of another), and the run's board and
+/// camera, so that the report can say so and the flights of a campaign can be checked alike.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelNote {
+    pub model: String,
+    pub other_board: Option<String>,
+    pub measured_with: MeasuredWith,
+}
+
+impl ModelNote {
+    /// `model.json` for the stage every one-post graph names `error-model`, and
+    /// `model.STAGE.json` for each of several.
+    pub fn file_name(stage: &str) -> String {
+        if stage == "error-model" {
+            "model.json".into()
+        } else {
+            format!("model.{stage}.json")
+        }
+    }
+
+    /// Every note in the folder `dir` (none if it has none), in file-name order; a note that
+    /// cannot be read is an error naming it.
+    pub fn read_all(dir: &Path) -> Result<Vec<ModelNote>, String> {
+        let Ok(entries) = std::fs::read_dir(dir) else { return Ok(Vec::new()) };
+        let mut files: Vec<std::path::PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+                name == "model.json" || (name.starts_with("model.") && name.ends_with(".json"))
+            })
+            .collect();
+        files.sort();
+        files
+            .iter()
+            .map(|f| {
+                let text = std::fs::read_to_string(f).map_err(|e| format!("{}: {e}", f.display()))?;
+                serde_json::from_str(&text).map_err(|e| {
+                    format!(
+                        "{}: {e}; expected what an error-model stage writes (model, other_board, measured_with)",
+                        f.display()
+                    )
+                })
+            })
+            .collect()
+    }
+}
+
 /// The band of one pose: what the `error-model` stage computes, and `posewatch bands`.
 pub struct Bander {
     position: Compiled,
