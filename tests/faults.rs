@@ -500,7 +500,7 @@ fn a_killed_supervisor_leaves_nothing_after_the_next_run() {
     stage_pid(pid, "capture");
     std::thread::sleep(Duration::from_secs(3));
     let stages: Vec<u32> = children(pid).into_iter().map(|(p, _)| p).collect();
-    assert_eq!(stages.len(), 8, "{stages:?}");
+    assert_eq!(stages.len(), 9, "{stages:?}");
     unsafe { libc::kill(pid as i32, libc::SIGKILL) };
     let _ = child.wait();
     std::thread::sleep(Duration::from_secs(3));

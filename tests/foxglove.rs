@@ -50,7 +50,8 @@ fn handshake(addr: &str, host: &str, path: &str, protocol: Option<&str>) -> Stri
 /// - the poses: the camera's with its band as covariance, the drone's, the deviations, /tf,
 ///   hundreds of each, the deviation the drone's position less the camera's (to 1e-9 m),
 ///   and /tf_static's REP-103 frames, latched for a client that came after they were sent;
-/// - unsubscribing from the drone's poses stops them within half a second, the rest go on;
+/// - unsubscribing from the drone's poses stops them (within 3 s: what was queued still
+///   comes), the rest go on;
 /// - the frames, about 2 a second, JPEG that OpenCV decodes to 640×480, each with its
 ///   corners at its stamp, where OpenCV's own detector finds them less half a pixel (the
 ///   bias within 0.15 px: see tests/flight.rs's check_corners);
@@ -68,7 +69,7 @@ fn foxglove_sees_the_demo_live() {
     let (addr, token) = url.strip_prefix("ws://").unwrap().split_once("/?token=").expect("a URL with the token");
     let peer = Command::new("python3")
         .arg(repo("tests/peers/foxglove_ws_client.py"))
-        .args([&url, "50", "12"])
+        .args([&url, "50", "16"])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -153,9 +154,11 @@ fn foxglove_sees_the_demo_live() {
     for topic in ["/posewatch/deviation/orientation", "/tf"] {
         assert!(on(topic).len() >= 300, "{} on {topic}", on(topic).len());
     }
-    let gone = f(&seen["unsubscribed_at"]);
-    let drone_after = on("/posewatch/drone").iter().filter(|m| f(&m["at"]) > gone + 0.5).count();
-    let camera_after = on("/posewatch/camera").iter().filter(|m| f(&m["at"]) > gone + 0.5).count();
+    // What was queued for the client before it unsubscribed still comes: at most a queue's
+    // worth (4096 messages), a second of the peer's decoding; past the warm-up's burst.
+    let gone = f(&seen["unsubscribed_at"]) + 3.0;
+    let drone_after = on("/posewatch/drone").iter().filter(|m| f(&m["at"]) > gone).count();
+    let camera_after = on("/posewatch/camera").iter().filter(|m| f(&m["at"]) > gone).count();
     assert!(drone_after == 0 && camera_after >= 100, "after unsubscribing: {drone_after} drone, {camera_after} camera");
 
     let images: Vec<Value> = on(IMAGE).into_iter().cloned().collect();
