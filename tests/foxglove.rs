@@ -48,7 +48,7 @@ fn handshake(addr: &str, host: &str, path: &str, protocol: Option<&str>) -> Stri
 ///   schemas, CDR), and a subscription to a channel that does not exist is answered with an
 ///   error status;
 /// - the poses: the camera's with its band as covariance, the drone's, the deviations, /tf,
-///   hundreds of each, the deviation the drone's position less the camera's (to 1e-9 m),
+///   hundreds of each, each pose once (not again under a later estimate of the offsets), the deviation the drone's position less the camera's (to 1e-9 m),
 ///   and /tf_static's REP-103 frames, latched for a client that came after they were sent;
 /// - unsubscribing from the drone's poses stops them (within 3 s: what was queued still
 ///   comes), the rest go on;
@@ -151,6 +151,9 @@ fn foxglove_sees_the_demo_live() {
         last.insert(topic, m);
     }
     assert!(poses >= 150, "{poses} whole poses");
+    // Each pose once, as first compared: at most one per frame of the 30 s at 30 a second.
+    let cameras = on("/posewatch/camera").len();
+    assert!(cameras <= 905, "{cameras} camera poses: some sent twice");
     for topic in ["/posewatch/deviation/orientation", "/tf"] {
         assert!(on(topic).len() >= 300, "{} on {topic}", on(topic).len());
     }

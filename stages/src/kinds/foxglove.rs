@@ -9,9 +9,10 @@
 //!   annotations at the frame's stamp.
 //!
 //! Stamps are the drone's clock under the offsets of the moment, as compare sends them; a
-//! frame before compare's first estimate is stamped on the camera's clock. The final poses
-//! compare sends again as the run ends are for the files, not the live view: they are not
-//! sent. Every input is a viewer's and the stage runs at idle priority; a frame is encoded
+//! frame before compare's first estimate is stamped on the camera's clock. Each pose is sent
+//! once, as first compared: the poses compare sends again under a new estimate, and the
+//! final ones as the run ends, are for the dashboard and the files (Foxglove would draw a
+//! pose twice). Every input is a viewer's and the stage runs at idle priority; a frame is encoded
 //! only while a client subscribes to the frames.
 
 use std::net::SocketAddr;
@@ -66,6 +67,8 @@ pub struct Foxglove {
     quality: i32,
     /// The drone's clock minus the camera's, from the latest compared pose (0 before one).
     offset_s: f64,
+    /// The camera time of the last pose sent: each pose is sent once, as first compared.
+    last_camera_s: Option<f64>,
     /// The last frame sent: its index, and its stamps on the drone's and the camera's clock.
     sent: Option<(u64, u64, u64)>,
     jpeg: Vector<u8>,
@@ -116,6 +119,7 @@ impl StageKind for Foxglove {
             rate: FrameRate::new(p.frame_hz),
             quality: p.quality,
             offset_s: 0.0,
+            last_camera_s: None,
             sent: None,
             jpeg: Vector::new(),
             poses: 0,
@@ -131,6 +135,12 @@ impl Foxglove {
             return Ok(());
         }
         self.offset_s = s.t_drone_s - s.t_camera_s;
+        // A pose compare sends again under a new estimate of the offsets: the dashboard
+        // replaces its earlier sample, but Foxglove would draw both, a line back in time.
+        if self.last_camera_s.is_some_and(|last| s.t_camera_s <= last) {
+            return Ok(());
+        }
+        self.last_camera_s = Some(s.t_camera_s);
         record_deviation(&mut self.hub, s).map_err(StageError::output)?;
         self.poses += 1;
         Ok(())
