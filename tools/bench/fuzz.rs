@@ -257,22 +257,9 @@ fn cdr_corners_seeds(_: Option<&Path>) -> Vec<Vec<u8>> {
     c.found = 1;
     c.count = 3;
     c.points[..3].copy_from_slice(&[[10.0, 20.0], [30.5, 40.25], [639.0, 479.0]]);
-    let mut rec = Captured::default();
+    let mut rec = posewatch_stages::ros2::LastMessage::default();
     posewatch_stages::ros2::record_corners(&mut rec, 1_750_000_000_250_000_000, 7, &c).expect("in memory");
     vec![rec.0]
-}
-
-/// A message as a sink gets it, kept as its CDR.
-#[derive(Default)]
-struct Captured(Vec<u8>);
-
-impl posewatch_stages::ros2::Sink for Captured {
-    fn publish(&mut self, _: &str, msg: &posewatch_stages::ros2::Message, _: u64) -> Result<(), String> {
-        let mut c = posewatch_stages::ros2::cdr::Cdr::default();
-        msg.encode(&mut c);
-        self.0 = c.as_bytes().to_vec();
-        Ok(())
-    }
 }
 
 /// A request a Foxglove client sends (anyone who reaches the port).

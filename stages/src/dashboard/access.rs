@@ -30,6 +30,16 @@ pub fn check_listen(listen: &str, hosts: &[String]) -> Result<(), (&'static str,
     Ok(())
 }
 
+/// The URL a client on this machine opens for a server on `addr` (one on every address is
+/// reached by loopback): `scheme://IP:PORT` and `rest` (a path, the token's query).
+pub fn local_url(scheme: &str, addr: SocketAddr, rest: &str) -> String {
+    if addr.ip().is_unspecified() {
+        format!("{scheme}://127.0.0.1:{}{rest}", addr.port())
+    } else {
+        format!("{scheme}://{addr}{rest}")
+    }
+}
+
 /// Writes `text` readable by this user only: a server's URL may carry the token.
 pub fn write_private(path: &Path, text: &str) -> Result<(), String> {
     use std::io::Write;
@@ -74,6 +84,12 @@ impl Access {
             None => Some(make_token()?),
         };
         Ok(Access::of(token, hosts))
+    }
+
+    /// The access for a server on `listen` (IP:PORT, as its stage's check has it).
+    pub fn for_listen(listen: &str, token_file: Option<&Path>, hosts: &[String]) -> Result<Access, String> {
+        let addr: SocketAddr = listen.parse().map_err(|e| format!("listen `{listen}`: {e}"))?;
+        Access::new(addr, token_file, hosts)
     }
 
     /// An access with this token (a script's, or the fuzz target's).

@@ -9,7 +9,6 @@
 //! preview is downscaled here at `preview_hz` only; every other frame is passed over
 //! without a look.
 
-use std::net::SocketAddr;
 use std::sync::Arc;
 
 use posewatch_engine::error::StageError;
@@ -87,10 +86,8 @@ impl StageKind for Dashboard {
 
     fn build(ctx: &BuildContext, p: DashboardParams) -> Result<StageImpl, StageError> {
         let board = Arc::new(Blackboard::new());
-        let listen: SocketAddr =
-            p.listen.parse().map_err(|e| StageError::config(format!("listen `{}`: {e}", p.listen)))?;
-        let access =
-            Access::new(listen, p.token_file.as_ref().map(|f| f.as_path()), &p.hosts).map_err(StageError::config)?;
+        let access = Access::for_listen(&p.listen, p.token_file.as_ref().map(|f| f.as_path()), &p.hosts)
+            .map_err(StageError::config)?;
         let token = access.token().map(|t| format!("?token={t}")).unwrap_or_default();
         // The run's name, not its path: the page is for whoever holds the token, the
         // machine's folders are not.
@@ -99,11 +96,7 @@ impl StageKind for Dashboard {
         let server =
             Server::start(&p.listen, access, board.clone(), ctx.health.clone(), run).map_err(StageError::device)?;
         let addr = server.addr();
-        let url = if addr.ip().is_unspecified() {
-            format!("http://127.0.0.1:{}/{token}", addr.port())
-        } else {
-            format!("http://{addr}/{token}")
-        };
+        let url = crate::dashboard::access::local_url("http", addr, &format!("/{token}"));
         let everywhere = if addr.ip().is_unspecified() {
             format!(" (and port {} of this machine's other addresses, with the same ?token=)", addr.port())
         } else {

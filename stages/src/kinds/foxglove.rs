@@ -15,8 +15,6 @@
 //! pose twice). Every input is a viewer's and the stage runs at idle priority; a frame is encoded
 //! only while a client subscribes to the frames.
 
-use std::net::SocketAddr;
-
 use opencv::core::Vector;
 use posewatch_engine::error::StageError;
 use posewatch_engine::stage::params::FilePath;
@@ -28,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use serde_inline_default::serde_inline_default;
 
 use super::frame_rate::FrameRate;
-use crate::dashboard::access::{check_listen, write_private, Access};
+use crate::dashboard::access::{check_listen, local_url, write_private, Access};
 use crate::foxglove::server::Hub;
 use crate::messages::{Corners, DeviationSample, FrameMeta};
 use crate::ros2::{
@@ -96,18 +94,15 @@ impl StageKind for Foxglove {
     }
 
     fn build(ctx: &BuildContext, p: FoxgloveParams) -> Result<StageImpl, StageError> {
-        let listen: SocketAddr =
-            p.listen.parse().map_err(|e| StageError::config(format!("listen `{}`: {e}", p.listen)))?;
-        let access =
-            Access::new(listen, p.token_file.as_ref().map(|f| f.as_path()), &p.hosts).map_err(StageError::config)?;
+        let access = Access::for_listen(&p.listen, p.token_file.as_ref().map(|f| f.as_path()), &p.hosts)
+            .map_err(StageError::config)?;
         let token = access.token().map(|t| format!("/?token={t}")).unwrap_or_default();
         let run = ctx.out_dir.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
         // A port another program holds may be free on a restart.
         let mut hub =
             Hub::start(&p.listen, access, format!("posewatch {run}"), &every_topic()).map_err(StageError::device)?;
         let addr = hub.addr();
-        let host = if addr.ip().is_unspecified() { format!("127.0.0.1:{}", addr.port()) } else { addr.to_string() };
-        let url = format!("ws://{host}{token}");
+        let url = local_url("ws", addr, &token);
         eprintln!("foxglove: open a Foxglove WebSocket connection to {url}");
         std::fs::create_dir_all(ctx.out_dir)
             .map_err(|e| StageError::output(format!("{}: {e}", ctx.out_dir.display())))?;

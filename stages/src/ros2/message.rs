@@ -12,7 +12,10 @@ pub struct Stamp {
 
 impl Stamp {
     pub fn from_secs(t: f64) -> Stamp {
-        let ns = (t * 1e9).round().max(0.0) as u64;
+        Stamp::from_ns((t * 1e9).round().max(0.0) as u64)
+    }
+
+    pub fn from_ns(ns: u64) -> Stamp {
         Stamp { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
     }
 

@@ -26,6 +26,19 @@ pub trait Sink {
     }
 }
 
+/// A sink that keeps the last message's CDR: what a writer wrote, to read back.
+#[derive(Default)]
+pub struct LastMessage(pub Vec<u8>);
+
+impl Sink for LastMessage {
+    fn publish(&mut self, _topic: &str, msg: &Message, _publish_ns: u64) -> Result<(), String> {
+        let mut c = cdr::Cdr::default();
+        msg.encode(&mut c);
+        self.0 = c.as_bytes().to_vec();
+        Ok(())
+    }
+}
+
 /// Whether a topic's messages hold for a subscriber that comes later ("transient local" in
 /// ROS 2's terms): the static frames do, the rest are of their moment.
 pub fn latched(topic: &str) -> bool {

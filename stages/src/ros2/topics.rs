@@ -93,12 +93,9 @@ fn quaternion_pose(orientation: [f64; 4]) -> Pose {
 /// camera time `t_camera_ns`. Nanoseconds as integers: times near 1.75e9 s (a camera's Unix
 /// time) are 256 ns apart as f64 nanoseconds, and the report must stamp a frame again exactly.
 pub fn record_frame(rec: &mut impl Sink, t_drone_ns: u64, t_camera_ns: u64, jpeg: &[u8]) -> Result<(), String> {
-    let msg = Message::CompressedImage { stamp: stamp_ns(t_drone_ns), frame_id: "camera", format: "jpeg", data: jpeg };
+    let msg =
+        Message::CompressedImage { stamp: Stamp::from_ns(t_drone_ns), frame_id: "camera", format: "jpeg", data: jpeg };
     rec.publish(IMAGE, &msg, t_camera_ns)
-}
-
-fn stamp_ns(ns: u64) -> Stamp {
-    Stamp { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
 }
 
 /// A frame as [`record_frame`] wrote it: its stamp, its format and the encoded image.
@@ -115,7 +112,7 @@ pub fn record_corners(rec: &mut impl Sink, t_drone_ns: u64, t_camera_ns: u64, c:
     let points: heapless::Vec<[f64; 2], { crate::messages::MAX_CORNERS }> =
         c.points[..c.count as usize].iter().map(|p| [p[0] as f64 + 0.5, p[1] as f64 + 0.5]).collect();
     let color = if c.found != 0 { FOUND } else { PARTIAL };
-    let msg = Message::ImageAnnotations { stamp: stamp_ns(t_drone_ns), points: &points, color, size: DOT_PX };
+    let msg = Message::ImageAnnotations { stamp: Stamp::from_ns(t_drone_ns), points: &points, color, size: DOT_PX };
     rec.publish(CORNERS, &msg, t_camera_ns)
 }
 
@@ -180,21 +177,12 @@ mod tests {
     /// and back; the decoder's own layout is the peer's to check (tests/flight.rs).
     #[test]
     fn corners_read_back_as_written() {
-        struct Kept(Vec<u8>);
-        impl Sink for Kept {
-            fn publish(&mut self, _: &str, msg: &Message, _: u64) -> Result<(), String> {
-                let mut c = cdr::Cdr::default();
-                msg.encode(&mut c);
-                self.0 = c.as_bytes().to_vec();
-                Ok(())
-            }
-        }
         let mut c = Corners::empty(bytemuck::Zeroable::zeroed());
         c.count = 3;
         c.points[..3].copy_from_slice(&[[0.0, 0.0], [321.125, 17.75], [639.5, 479.9]]);
         for found in [1, 0] {
             c.found = found;
-            let mut kept = Kept(Vec::new());
+            let mut kept = super::super::LastMessage::default();
             record_corners(&mut kept, 2_500_000_001, 7, &c).unwrap();
             let (stamp, was_found, points) = read_corners(&kept.0).unwrap();
             assert_eq!(
