@@ -129,22 +129,19 @@ impl McapFrames {
             &mut self.jpeg,
         )
         .map_err(StageError::from)?;
-        self.taken = Some((meta.tag.index, None));
-        match self.offset_s {
-            Some(offset) => {
-                let stamps = self.write(t, offset, None)?;
-                self.taken = Some((meta.tag.index, Some(stamps)));
-                Ok(())
-            }
+        // Its corners, when they come, go with it: at its stamps, or kept while it waits.
+        self.taken = match self.offset_s {
+            Some(offset) => Some((meta.tag.index, Some(self.write(t, offset, None)?))),
             None if self.waiting.len() < MAX_WAITING => {
                 self.waiting.push(Waiting { t, jpeg: self.jpeg.to_vec(), corners: None });
-                Ok(())
+                Some((meta.tag.index, None))
             }
             None => {
                 self.unstamped += 1;
-                Ok(())
+                None
             }
-        }
+        };
+        Ok(())
     }
 
     /// Writes the frame at camera time `t`, `held` or the one just encoded; its stamps on
@@ -185,20 +182,18 @@ impl McapFrames {
         let offset = s.t_drone_s - s.t_camera_s;
         self.offset_s = Some(offset);
         if first {
+            let mut last = None;
             for w in std::mem::take(&mut self.waiting) {
                 let stamps = self.write(w.t, offset, Some(&w.jpeg))?;
-                match w.corners {
-                    Some(c) => {
-                        let rec = self.recording.as_mut().ok_or("the recording was already finished")?;
-                        record_corners(rec, stamps.0, stamps.1, &c).map_err(StageError::output)?;
-                    }
-                    // The last one's corners may be still to come: they are written at its stamps.
-                    None => {
-                        if let Some((index, None)) = self.taken {
-                            self.taken = Some((index, Some(stamps)));
-                        }
-                    }
+                if let Some(c) = w.corners {
+                    let rec = self.recording.as_mut().ok_or("the recording was already finished")?;
+                    record_corners(rec, stamps.0, stamps.1, &c).map_err(StageError::output)?;
                 }
+                last = Some(stamps);
+            }
+            // A frame taken whose corners are still to come waited last: they go at its stamps.
+            if let (Some((index, None)), Some(stamps)) = (self.taken, last) {
+                self.taken = Some((index, Some(stamps)));
             }
         }
         Ok(())
@@ -235,5 +230,48 @@ impl Worker for McapFrames {
         (self.unstamped > 0).then(|| {
             format!("{} frames taken were not recorded: no compared pose gave their clock offset", self.unstamped)
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::SourceTag;
+
+    fn stage(dir: &std::path::Path) -> McapFrames {
+        McapFrames {
+            recording: Some(Recording::create(&dir.join("frames.mcap")).unwrap()),
+            rate: FrameRate::new(2.0),
+            quality: 80,
+            offset_s: None,
+            waiting: Vec::new(),
+            taken: None,
+            jpeg: Vector::new(),
+            written: 0,
+            unstamped: 0,
+            gave_way: Default::default(),
+        }
+    }
+
+    fn corners_of(index: u64) -> Corners {
+        Corners { found: 1, count: 1, ..Corners::empty(SourceTag::new(index, index as f64, "")) }
+    }
+
+    /// Before any offset, a waiting frame keeps its own corners; one taken when no more may
+    /// wait is not recorded, and its corners are not put on another frame.
+    #[test]
+    fn corners_stay_with_their_frame_while_frames_wait() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = stage(dir.path());
+        let pixels = [128u8; 64];
+        for k in 0..=MAX_WAITING as u64 {
+            let meta = FrameMeta { tag: SourceTag::new(k, k as f64, ""), width: 8, height: 8, channels: 1, stride: 8 };
+            s.frame(&meta, &pixels).unwrap();
+            s.corners(&corners_of(k)).unwrap();
+        }
+        assert_eq!((s.waiting.len(), s.unstamped), (MAX_WAITING, 1));
+        assert!(s.waiting.iter().all(|w| w.corners.is_some()));
+        // The last one waiting took its own corners, not the unrecorded frame's after it.
+        assert_eq!(s.waiting.last().unwrap().corners.as_ref().unwrap().tag.index, MAX_WAITING as u64 - 1);
     }
 }
