@@ -14,13 +14,16 @@
 //!   likelihood (its rise over the residuals' variance, allowing for their correlation in
 //!   time), its spread over the whole range. The clock's σ is the larger of the two, the
 //!   other minima within its reach are named, and the band carries it.
+//! - **The track it reads.** The drone's track smoothed over a frame period
+//!   ([`QuadTrack::smoothed`]): between two noisy samples the line swings with their noise,
+//!   and the cost of an offset with it, by more than a gentle hover's motion changes it.
 //! - **A clock held** (one host stamped both): the six pose unknowns only.
 
 use nalgebra::{DMatrix, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
 
 use crate::flight::track::{Hold, Observation, QuadTrack};
 use crate::flight::verdict::positive_autocorrelations;
-use crate::maths::least_squares::{block_sandwich, jacobian, minimize, Problem};
+use crate::maths::least_squares::{block_jackknife, block_sandwich, jacobian, minimize, Problem};
 use crate::maths::resample::quaternion_mean;
 
 /// The covariance of a flight's constant unknowns ([`Offset::cov`]): T_launch_camera's
@@ -248,18 +251,23 @@ fn minima(cost: &[f64]) -> Vec<usize> {
     m
 }
 
-/// The offset that best explains the pairs (see the module).
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(0.0)
+}
+
+/// The intervals between consecutive camera poses (s).
+fn gaps(obs: &[Observation]) -> Vec<f64> {
+    obs.windows(2).map(|w| w[1].t_s - w[0].t_s).filter(|d| *d > 0.0).collect()
+}
+
 /// How much the camera poses' stamps scatter about a steady frame rate, seconds: a USB
 /// camera's frames are stamped when they arrive, late by the transfer and the scheduler, so
 /// each stamp is off the instant its frame shows by a jitter no clock offset takes out. From
 /// the intervals between consecutive poses near the median interval (a missing frame makes a
 /// double one), Δ = P + j₁ − j₀: the MAD of Δ, as a σ, over √2. 0 with fewer than 20.
 pub fn stamp_jitter_s(obs: &[Observation]) -> f64 {
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(0.0)
-    };
-    let gaps: Vec<f64> = obs.windows(2).map(|w| w[1].t_s - w[0].t_s).filter(|d| *d > 0.0).collect();
+    let gaps = gaps(obs);
     if gaps.len() < 20 {
         return 0.0;
     }
@@ -269,6 +277,7 @@ pub fn stamp_jitter_s(obs: &[Observation]) -> f64 {
     1.4826 * median(spread) / std::f64::consts::SQRT_2
 }
 
+/// The offset that best explains the pairs (see the module).
 pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, clock: Clock) -> Result<Offset, String> {
     if obs.len() < 10 {
         return Err(format!(
@@ -280,16 +289,23 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, c
         "no camera pose has telemetry at its time, at any clock offset tried: do the video and the log overlap?"
             .to_string()
     };
+    // The fit reads the drone's track smoothed over one frame period (see QuadTrack::smoothed).
+    let (lo, hi) = match clock {
+        Clock::Held(dt) => (dt, dt),
+        Clock::Fit { lo, hi, .. } => (lo, hi),
+    };
+    let (first, last) = obs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), o| (a.min(o.t_s), b.max(o.t_s)));
+    let track = quad.smoothed(median(gaps(obs)) / 2.0, first + lo, last + hi)?;
     let (fit, d, profiled) = match clock {
         Clock::Held(dt) => {
             let used: Vec<Observation> =
-                obs.iter().filter(|o| quad.at(o.t_s + dt, Hold::Linear).is_some()).copied().collect();
-            let base = (used.len() >= 10).then(|| closed_form(&used, quad, mount, dt)).flatten().ok_or_else(none)?;
-            let fit = Fit { obs: used, quad, mount, base, base_dt: dt, hold_clock: true, residual_sigma: 1.0 };
+                obs.iter().filter(|o| track.at(o.t_s + dt, Hold::Linear).is_some()).copied().collect();
+            let base = (used.len() >= 10).then(|| closed_form(&used, &track, mount, dt)).flatten().ok_or_else(none)?;
+            let fit = Fit { obs: used, quad: &track, mount, base, base_dt: dt, hold_clock: true, residual_sigma: 1.0 };
             let (d, _, _) = minimize(&fit, 100)?;
             (fit, d, None)
         }
-        Clock::Fit { lo, hi, step } => fit_clock(obs, quad, mount, lo, hi, step).ok_or_else(none)?,
+        Clock::Fit { lo, hi, step } => fit_clock(obs, &track, mount, lo, hi, step).ok_or_else(none)?,
     };
     let (launch_camera, time_offset_s, position_lag_s) = fit.current(&d);
     let j = sensitivities(&fit, &d);
@@ -446,13 +462,16 @@ fn same_basin(deviance: &[f64], k: usize, home: Option<usize>) -> bool {
 /// The covariance of the fit's unknowns at its solution `d`. What is left between the drone
 /// and the camera is mostly the drone's own error, of unknown size and far from white (an
 /// EKF's bias wanders for seconds), so the usual (JᵀJ)⁻¹·σ² would be wrong twice. This is
-/// the sandwich A⁻¹·B·A⁻¹, A = JᵀJ, with B the spread of Jᵀr summed over blocks of
-/// neighbouring samples, each block as long as the residuals stay correlated: right for
-/// any size and weighting of the residuals, and for their correlation within a block. The
-/// lag's prior adds its own term to each. Calibrated where the residuals are the camera's
-/// white noise; where the drone's error wanders for seconds, right to a factor 2 or so
-/// (`the_offsets_know_their_own_error`) — and blind to a minimum elsewhere, which the
-/// profile sees.
+/// the block jackknife ([`block_jackknife`]) over blocks of neighbouring samples, each block
+/// as long as the residuals stay correlated: right for any size and weighting of the
+/// residuals and for their correlation within a block, and with each block's lever on the
+/// fit counted (a stretch where the drone swayed hard moves the clock more when it is left
+/// out). The plain sandwich over the same blocks claimed a wandering drone's clock 1.3×
+/// better than it was (the truth within ±2σ on 33 of 40 generated hovers; with this, 37 of
+/// 40). The lag's prior is one more row of A. Where a block cannot be left out, the
+/// sandwich. Calibrated where the residuals are the camera's white noise; where the drone's
+/// error wanders for seconds, right to a factor 2 or so (`the_offsets_know_their_own_error`)
+/// — and blind to a minimum elsewhere, which the profile sees.
 /// `j` is [`sensitivities`] at the solution, `r` the residuals there.
 fn fit_covariance(fit: &Fit, j: &DMatrix<f64>, r: &[f64]) -> Unknowns {
     let (n, p) = (fit.obs.len(), j.ncols());
@@ -464,6 +483,11 @@ fn fit_covariance(fit: &Fit, j: &DMatrix<f64>, r: &[f64]) -> Unknowns {
     if blocks.len() < 2 {
         return Unknowns::zeros();
     }
+    let unknowns = |cov: DMatrix<f64>| Unknowns::from_fn(|a, c| if a < p && c < p { cov[(a, c)] } else { 0.0 });
+    // The whole JᵀJ, the lag's prior row with it: each block is left out of the data alone.
+    if let Some(cov) = block_jackknife(data, r, &blocks, &(j.transpose() * j)) {
+        return unknowns(cov);
+    }
     let mut cov = block_sandwich(data, r, &blocks, &a_inv);
     if !fit.hold_clock {
         // The lag's prior, as information added to what the data give: the data's alone can
@@ -473,7 +497,7 @@ fn fit_covariance(fit: &Fit, j: &DMatrix<f64>, r: &[f64]) -> Unknowns {
             cov = information.try_inverse().unwrap_or(cov);
         }
     }
-    Unknowns::from_fn(|a, c| if a < p && c < p { cov[(a, c)] } else { 0.0 })
+    unknowns(cov)
 }
 
 /// ∂residuals/∂unknowns at the solution `d`, for the covariance and the profile: the six of
@@ -528,8 +552,8 @@ mod tests {
     use nalgebra::Matrix6;
 
     /// A drone swaying as [`crate::synthetic::quad_sim::truth`], seen exactly by a camera whose clock runs
-    /// 0.08 s behind: from starts 0.3 s either side the estimate finds the camera to 1e-6 m
-    /// and the clock to 1e-5 s, and every deviation is zero.
+    /// 0.08 s behind: from starts 0.3 s either side the estimate finds the camera to 1e-5 m
+    /// and 1e-6 rad and the clock to 1e-5 s, and every deviation is zero.
     #[test]
     fn recovers_the_offset_of_exact_data() {
         let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
@@ -559,7 +583,9 @@ mod tests {
         with_motion(&mut obs);
         let o = estimate(&obs, &quad, &mount, Clock::Fit { lo: -0.3, hi: 0.3, step: PROFILE_STEP_S }).unwrap();
         let d = o.launch_camera.inverse() * launch_camera;
-        assert!(d.translation.vector.norm() < 1e-6 && d.rotation.angle() < 1e-6, "{d:?}");
+        // 1e-5 m: the fit reads the track smoothed (QuadTrack::smoothed), and a mean over
+        // 0.1 s of positions cuts the sway's curves by a few microns.
+        assert!(d.translation.vector.norm() < 1e-5 && d.rotation.angle() < 1e-6, "{d:?}");
         assert!((o.time_offset_s - lag).abs() < 1e-5, "{}", o.time_offset_s);
         let mut run = Running::default();
         for ob in &obs {
@@ -573,7 +599,7 @@ mod tests {
         // With the clock held at the truth, the camera's pose alone is fitted, as well.
         let held = estimate(&obs, &quad, &mount, Clock::Held(lag)).unwrap();
         assert_eq!(held.time_offset_s, lag);
-        assert!((held.launch_camera.inverse() * launch_camera).translation.vector.norm() < 1e-6);
+        assert!((held.launch_camera.inverse() * launch_camera).translation.vector.norm() < 1e-5);
     }
 
     /// The offsets' covariance against their errors over 40 flights of the swaying drone, each
@@ -660,15 +686,14 @@ mod tests {
     /// A flight of the swaying drone of [`crate::synthetic::quad_sim::truth`], its attitude
     /// stamped 4 ms and its position 7 ms after the instant they describe, seen by a camera
     /// of 0.2 mm and 0.05° white noise whose clock is the drone's; the search ±0.5 s wide.
-    /// The drone's estimate is exact, or the seed's (σ 0.15 m; 3.27°, 1.9°, 1.0°) wandering
-    /// with a 2 s correlation time. The body pose is composed here by nalgebra alone.
-    fn clock_trial(seed: u64, seed_like: bool) -> (Offset, f64, f64) {
+    /// The drone's estimate is one of [`Drone`]. The body pose is composed here by nalgebra alone.
+    fn clock_trial(seed: u64, drone: Drone) -> (Offset, f64, f64) {
         let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
         let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
         let (att_delay, pos_delay) = (0.004, 0.007);
         let mut rng = crate::maths::rng::Rng::new(31, seed);
-        let a = (-1.0f64 / (200.0 * 2.0)).exp();
-        let sigma = if seed_like { [0.15, 0.15, 0.15, 3.27, 1.9, 1.0] } else { [0.0; 6] };
+        let (sigma, wander_s) = drone.error();
+        let a = if wander_s > 0.0 { (-1.0f64 / (200.0 * wander_s)).exp() } else { 0.0 };
         let mut e = std::array::from_fn::<f64, 6, _>(|k| sigma[k] * rng.normal());
         let mut quad = QuadTrack::default();
         for k in 0..200 * 42 {
@@ -724,19 +749,45 @@ mod tests {
         )
     }
 
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    enum Drone {
+        Exact,
+        /// σ 1 mm; 0.2°, 0.2°, 0.02°, white at the telemetry's rate: as good as the camera,
+        /// and its noise from one sample to the next far above what the sway changes.
+        NearTheCamera,
+        /// The seed's σ 0.15 m; 3.27°, 1.9°, 1.0°, wandering with a 2 s correlation time.
+        SeedLike,
+    }
+
+    impl Drone {
+        /// The error's σ (m, deg) and correlation time (s; 0 white).
+        fn error(self) -> ([f64; 6], f64) {
+            match self {
+                Drone::Exact => ([0.0; 6], 0.0),
+                Drone::NearTheCamera => ([0.001, 0.001, 0.001, 0.2, 0.2, 0.02], 0.0),
+                Drone::SeedLike => ([0.15, 0.15, 0.15, 3.27, 1.9, 1.0], 2.0),
+            }
+        }
+    }
+
     /// The clock targets over ten seeds of each drone: the truth within ±2σ of the
     /// offset in at least 9 of 10; with the exact drone within 5 ms every time, and the
-    /// position's lag within 1 ms. A seed-like drone's offset is known only to tens of
-    /// milliseconds (its error wanders for seconds over a gentle hover), and the σ must say so.
+    /// position's lag within 1 ms; with a drone as good as the camera within 2.5 ms every
+    /// time (over 40 seeds: RMS 0.41 ms, the largest 1.63 ms, 37 within ±2σ; before the fit
+    /// read a smoothed track it settled 2–7 ms off on such a drone, at σ of 0.3–3.7 ms). A
+    /// seed-like drone's offset is known only to tens of milliseconds (its error wanders for
+    /// seconds over a gentle hover), and the σ must say so (over 40 seeds, 37 within ±2σ).
     #[test]
     fn the_clock_is_right_and_says_how_sure_it_is() {
-        for seed_like in [false, true] {
+        for drone in [Drone::Exact, Drone::NearTheCamera, Drone::SeedLike] {
             let mut within = 0;
             for seed in 0..10 {
-                let (o, offset, lag) = clock_trial(seed, seed_like);
+                let (o, offset, lag) = clock_trial(seed, drone);
                 let (err, sigma) = (o.time_offset_s - offset, o.time_offset_sigma_s());
                 within += (err.abs() <= 2.0 * sigma) as usize;
-                if !seed_like {
+                if drone == Drone::NearTheCamera {
+                    assert!(err.abs() < 0.0025, "drone near the camera, seed {seed}: the offset is {err:+.4} s off");
+                } else if drone == Drone::Exact {
                     assert!(err.abs() < 0.005, "exact drone, seed {seed}: the offset is {err:+.4} s off");
                     assert!(
                         (o.position_lag_s - lag).abs() < 0.001,
@@ -750,11 +801,7 @@ mod tests {
                     );
                 }
             }
-            assert!(
-                within >= 9,
-                "{} drone: the truth within ±2σ in {within} of 10",
-                if seed_like { "seed-like" } else { "exact" }
-            );
+            assert!(within >= 9, "{drone:?} drone: the truth within ±2σ in {within} of 10");
         }
     }
 

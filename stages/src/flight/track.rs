@@ -40,6 +40,8 @@ pub trait Sample: Pod {
     fn mix(&self, other: &Self, f: f64) -> Self;
     /// `self` moved by `x` times the change from `earlier` to `later`.
     fn advance(&self, earlier: &Self, later: &Self, x: f64) -> Self;
+    /// The mean of `samples`, which lie close together about `self` (one of them).
+    fn mean_about(&self, samples: &[Self]) -> Self;
 }
 
 impl Sample for UnitQuaternion<f64> {
@@ -49,6 +51,20 @@ impl Sample for UnitQuaternion<f64> {
 
     fn advance(&self, earlier: &Self, later: &Self, x: f64) -> Self {
         earlier.rotation_to(later).powf(x) * self
+    }
+
+    /// The chordal mean: the sum of the quaternions on `self`'s side, normalised (for turns
+    /// of a few degrees apart, the rotation mean to far below their spread).
+    fn mean_about(&self, samples: &[Self]) -> Self {
+        let sum = samples.iter().fold(nalgebra::Quaternion::default(), |acc, q| {
+            let q = q.into_inner();
+            if q.dot(self.as_ref()) < 0.0 {
+                acc - q
+            } else {
+                acc + q
+            }
+        });
+        UnitQuaternion::try_new(sum, 1e-12).unwrap_or(*self)
     }
 }
 
@@ -60,6 +76,10 @@ impl Sample for f64 {
     fn advance(&self, earlier: &Self, later: &Self, x: f64) -> Self {
         self + (later - earlier) * x
     }
+
+    fn mean_about(&self, samples: &[Self]) -> Self {
+        samples.iter().sum::<f64>() / samples.len().max(1) as f64
+    }
 }
 
 impl Sample for Vector3<f64> {
@@ -69,6 +89,10 @@ impl Sample for Vector3<f64> {
 
     fn advance(&self, earlier: &Self, later: &Self, x: f64) -> Self {
         self + (later - earlier) * x
+    }
+
+    fn mean_about(&self, samples: &[Self]) -> Self {
+        samples.iter().sum::<Vector3<f64>>() / samples.len().max(1) as f64
     }
 }
 
@@ -84,6 +108,11 @@ impl Sample for Claim {
     }
 
     fn advance(&self, _earlier: &Self, _later: &Self, _x: f64) -> Self {
+        *self
+    }
+
+    /// A claim stands until the next: it is not averaged.
+    fn mean_about(&self, _samples: &[Self]) -> Self {
         *self
     }
 }
@@ -205,6 +234,33 @@ impl<T: Sample> Series<T> {
         lo + s[lo..hi].partition_point(|x| *x <= t)
     }
 
+    /// The samples from `from` to `to` (s), each the mean of the samples within `half_s` of
+    /// it, in memory. See [`QuadTrack::smoothed`] for why.
+    fn smoothed(&self, half_s: f64, from: f64, to: f64) -> Result<Self, String> {
+        let (times, values) = (self.times.as_slice(), self.values.as_slice());
+        // From the sample before `from` to the one after `to`, so that reads there still see a pair.
+        let (first, last) = (self.count_until(from).saturating_sub(1), (self.count_until(to) + 1).min(times.len()));
+        let mut out = Series { times: Store::in_memory(last - first), values: Store::in_memory(last - first) };
+        if first >= last {
+            return Ok(out);
+        }
+        // At least two samples either side: with fewer, the mean still swings with the phase
+        // (a 50 Hz position's lag settled 3 ms off alone, 1 ms off with one either side).
+        let spacing = (times[last - 1] - times[first]) / (last - first).saturating_sub(1).max(1) as f64;
+        let half_s = half_s.max(2.01 * spacing);
+        let (mut lo, mut hi) = (self.count_until(times[first] - half_s).saturating_sub(1), first);
+        for k in first..last {
+            while times[lo] < times[k] - half_s {
+                lo += 1;
+            }
+            while hi < times.len() && times[hi] <= times[k] + half_s {
+                hi += 1;
+            }
+            out.push(times[k], values[k].mean_about(&values[lo..hi]))?;
+        }
+        Ok(out)
+    }
+
     /// The times of the samples a read at `t` uses: the one at or before it, and the next
     /// (the same one at the series' last sample).
     pub(crate) fn around(&self, t: f64) -> Option<(f64, f64)> {
@@ -304,6 +360,22 @@ impl QuadTrack {
         let q = self.attitude.read(t_attitude, hold)?;
         let p = self.position.read(t_position, hold)?;
         Some(Isometry3::from_parts(Translation3::from(p), q))
+    }
+
+    /// The attitude and position from `from` to `to` (s), each sample the mean of those
+    /// within `half_s` of it, and of at least two either side; no claims. For the clock's fit: a drone's estimate has noise
+    /// from sample to sample, and the line between two noisy samples swings with it, so the
+    /// cost of a clock offset rises and falls within each sample interval (the sum of the
+    /// noise read between two samples is smallest half-way) by more than a gentle hover's
+    /// motion changes it. On a swaying drone with 0.2° of white noise at 200 Hz the fit then
+    /// settled 2–7 ms off at a σ of 0.3–3.7 ms; the mean over one frame period takes that
+    /// out, and keeps what a camera at that rate can see.
+    pub fn smoothed(&self, half_s: f64, from: f64, to: f64) -> Result<QuadTrack, String> {
+        Ok(QuadTrack {
+            attitude: self.attitude.smoothed(half_s, from, to)?,
+            position: self.position.smoothed(half_s, from, to)?,
+            claims: Series::default(),
+        })
     }
 
     pub fn span(&self) -> Option<(f64, f64)> {
@@ -461,5 +533,48 @@ mod tests {
             assert_eq!(series.count_until(t), times.partition_point(|s| *s <= t), "t {t}");
         }
         assert_eq!(series.read(0.3201, Hold::Zoh), Some(0.32));
+    }
+
+    /// The smoothed track for the clock's fit: a drone moving and turning at a steady rate
+    /// is read as before (a centred mean shifts nothing in time), and white noise on it
+    /// falls by the root of the samples averaged: 7 attitudes at 200 Hz within a 30 fps frame
+    /// period, and 5 positions at 50 Hz (two either side at least).
+    #[test]
+    fn smoothing_shifts_nothing_and_averages_the_noise() {
+        let (mut steady, mut noisy) = (QuadTrack::default(), QuadTrack::default());
+        let mut rng = crate::maths::rng::Rng::new(3, 0);
+        for k in 0..2000 {
+            let t = k as f64 / 200.0;
+            let rpy = [0.1 * t, -0.05 * t, 0.3 * t];
+            steady.push_attitude(t, rpy).unwrap();
+            noisy.push_attitude(t, [0.01 * rng.normal(), 0.0, 0.0]).unwrap();
+            if k % 4 == 0 {
+                steady.push_position(t, [0.2 * t, 0.1, -0.3 * t]).unwrap();
+                noisy.push_position(t, [0.01 * rng.normal(), 0.0, 0.0]).unwrap();
+            }
+        }
+        let half = 0.5 / 30.0;
+        let smooth = steady.smoothed(half, 1.0, 9.0).unwrap();
+        for t in [1.0, 2.0123, 5.55, 8.999] {
+            let (a, b) = (steady.at(t, Hold::Linear).unwrap(), smooth.at(t, Hold::Linear).unwrap());
+            assert!((a.translation.vector - b.translation.vector).norm() < 1e-12, "t {t}");
+            // Steady Euler rates do not turn about one axis: the mean of a curved path lies
+            // inside it, by (rate·window)² terms, 2e-6 rad here.
+            assert!(a.rotation.angle_to(&b.rotation) < 1e-5, "t {t}: {}", a.rotation.angle_to(&b.rotation));
+        }
+        assert!(smooth.at(0.9, Hold::Linear).is_none() && smooth.at(9.1, Hold::Linear).is_none());
+        let smooth = noisy.smoothed(half, 1.0, 9.0).unwrap();
+        let sigma = |s: &Series<UnitQuaternion<f64>>| {
+            let v: Vec<f64> = s.values.as_slice().iter().map(|q| q.euler_angles().0).collect();
+            (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+        };
+        let ratio = sigma(&smooth.attitude) / sigma(&noisy.attitude);
+        assert!((ratio * 7f64.sqrt() - 1.0).abs() < 0.1, "attitude noise ×{ratio:.3}, not 1/√7");
+        let sigma = |s: &Series<Vector3<f64>>| {
+            let v: Vec<f64> = s.values.as_slice().iter().map(|p| p.x).collect();
+            (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+        };
+        let ratio = sigma(&smooth.position) / sigma(&noisy.position);
+        assert!((ratio * 5f64.sqrt() - 1.0).abs() < 0.15, "position noise ×{ratio:.3}, not 1/√5");
     }
 }

@@ -102,3 +102,32 @@ pub fn block_sandwich(
     b *= g / (g - 1.0);
     a_inv * b * a_inv
 }
+
+/// The block jackknife of a least-squares fit whose residuals are correlated within blocks
+/// of rows: each block left out in turn, the fit moved by one Gauss–Newton step,
+/// (A − J_gᵀJ_g)⁻¹·J_gᵀr_g, and the spread of those moves, (G − 1)/G·Σ(d − d̄)(d − d̄)ᵀ. It is
+/// [`block_sandwich`] with each block's lever on the fit counted: a block that alone shows
+/// something the others do not moves the fit more when it is left out, where the sandwich
+/// weighs it as any other. `a` is the fit's whole JᵀJ (priors' rows included); `j` and `r`
+/// hold the rows the blocks index. None if a block cannot be left out (without it A is
+/// singular).
+pub fn block_jackknife(
+    j: nalgebra::DMatrixView<f64>,
+    r: &[f64],
+    blocks: &[std::ops::Range<usize>],
+    a: &DMatrix<f64>,
+) -> Option<DMatrix<f64>> {
+    let p = j.ncols();
+    let g = blocks.len() as f64;
+    let moves = blocks
+        .iter()
+        .map(|rows| {
+            let jg = j.rows(rows.start, rows.len());
+            let score = jg.transpose() * DVector::from_column_slice(&r[rows.clone()]);
+            (a - jg.transpose() * jg).try_inverse().map(|inv| inv * score)
+        })
+        .collect::<Option<Vec<_>>>()?;
+    let mean = moves.iter().fold(DVector::<f64>::zeros(p), |m, d| m + d) / g;
+    let spread = moves.iter().fold(DMatrix::<f64>::zeros(p, p), |v, d| v + (d - &mean) * (d - &mean).transpose());
+    Some(spread * ((g - 1.0) / g))
+}

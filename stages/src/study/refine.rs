@@ -11,7 +11,7 @@
 
 use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::maths::least_squares::{self, block_sandwich, jacobian, minimize};
+use crate::maths::least_squares::{self, block_jackknife, block_sandwich, jacobian, minimize};
 use crate::maths::resample::Regular;
 use crate::vision::camera::Camera;
 
@@ -290,11 +290,9 @@ pub fn refine(
 /// (JᵀJ)⁻¹·σ² then claims the focal length several times better than it is (measured on
 /// hand-held sessions: 0.02 px claimed where ten sessions scattered by 0.09 px), and that
 /// error is a bias of every later session's range. So the blocks of frames `block_s` long
-/// (as the error model's) are the independent units, and this is their jackknife: each
-/// block left out in turn, the fit moved by one Gauss–Newton step, (A − J_gᵀJ_g)⁻¹·J_gᵀr_g,
-/// and the spread of those moves, (G − 1)/G·Σ(d − d̄)(d − d̄)ᵀ. It is the sandwich
-/// A⁻¹·B·A⁻¹ with each block's lever on the fit counted: a block that alone shows the board
-/// at some distance or tilt moves the focal length more when it is left out. Measured on
+/// (as the error model's) are the independent units, and this is their jackknife
+/// ([`block_jackknife`]): a block that alone shows the board at some distance or tilt moves
+/// the focal length more when it is left out. Measured on
 /// ten 45 s hand-held sessions (seeds 2–4, 7–13): the focal length's error over its σ had an
 /// RMS of 1.55 with the sandwich, 1.31 with this; blocks of 4 or 8 s were no better (fewer
 /// blocks, a noisier spread). None if A is singular; the sandwich if a block cannot be left
@@ -309,19 +307,7 @@ fn covariance(j: &DMatrix<f64>, r: &[f64], frames: &[&Frame], block_s: f64) -> O
         let dof = j.nrows().saturating_sub(p).max(1) as f64;
         return Some(a_inv * (r.iter().map(|v| v * v).sum::<f64>() / dof));
     }
-    let g = blocks.len() as f64;
-    let moves: Option<Vec<_>> = blocks
-        .iter()
-        .map(|rows| {
-            let jg = j.rows(rows.start, rows.len());
-            let score = jg.transpose() * nalgebra::DVector::from_column_slice(&r[rows.clone()]);
-            (&a - jg.transpose() * jg).try_inverse().map(|inv| inv * score)
-        })
-        .collect();
-    let Some(moves) = moves else { return Some(block_sandwich(j.as_view(), r, &blocks, &a_inv)) };
-    let mean = moves.iter().fold(nalgebra::DVector::<f64>::zeros(p), |m, d| m + d) / g;
-    let spread = moves.iter().fold(DMatrix::<f64>::zeros(p, p), |v, d| v + (d - &mean) * (d - &mean).transpose());
-    Some(spread * ((g - 1.0) / g))
+    block_jackknife(j.as_view(), r, &blocks, &a).or_else(|| Some(block_sandwich(j.as_view(), r, &blocks, &a_inv)))
 }
 
 /// The rows of `j` (two a corner, frame after frame) of each block of frames `block_s` long.
