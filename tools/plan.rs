@@ -15,11 +15,12 @@
 //! `--check N` flies N generated flights of the plan and sets their intervals' widths
 //! beside the prediction.
 //!
-//! Not predicted: what the fitted clock offset's own error adds. It is a constant per
-//! flight, and it moves the drone's pose by its rate as it sways, so the deviations correlate
-//! over the sway's periods; an exact drone pins the clock down and shows none of it. For a
-//! drone within a few times the camera's σ (1 mm against the camera's 0.3 mm) the intervals
-//! come out up to 1.5× wider than predicted; for the seed's drone, within a few per cent.
+//! What the fitted clock offset's own error adds is left out: a constant per flight, it
+//! moves the drone's pose by its rate as it sways and so correlates the deviations, but the
+//! clock's fit reads the drone's track smoothed over a frame period, and for a
+//! drone as good as the camera (1 mm; 0.2°, 0.2°, 0.02°, white) it is now 0.1–0.4 ms off,
+//! where it was 5–15 ms: the realised widths came out 0.95–1.03× the prediction (three
+//! flights), where they were up to 1.56×.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
