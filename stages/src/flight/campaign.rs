@@ -122,10 +122,12 @@ pub fn fit(design: &Design, flights: &[LogSigma]) -> Result<Fit, String> {
         y[i] = f.y * w;
     }
     let normal = x.transpose() * &x;
+    // Where two columns are the same, the second's pivot is the root of a rounding error,
+    // about √ε ≈ 1e-8 of the scale (or the factorisation fails): the threshold is above it.
     let cov = normal
         .clone()
         .cholesky()
-        .filter(|ch| ch.l().diagonal().iter().all(|d| *d > 1e-9 * normal.diagonal().max().sqrt()))
+        .filter(|ch| ch.l().diagonal().iter().all(|d| *d > 1e-6 * normal.diagonal().max().sqrt()))
         .ok_or("the conditions vary together across the flights, so that their effects cannot be told apart")?
         .inverse();
     let beta = &cov * x.transpose() * &y;
@@ -279,6 +281,14 @@ mod tests {
         let d = design(&[&[0, 0], &[0, 0], &[1, 1], &[1, 1]], &[2, 2]);
         let f = [ls(0.0, 0.1), ls(0.1, 0.1), ls(0.5, 0.1), ls(0.3, 0.1)];
         assert!(fit(&d, &f).unwrap_err().contains("cannot be told apart"));
+        // Whatever the flights' weights: with some, the rounding left a pivot of 1e-8 that a
+        // threshold of 1e-9 let through, and the campaign test's confounded conditions were
+        // fitted as if they could be told apart.
+        for k in 0..200 {
+            let se = |i: usize| 0.02 + 0.1 * (((k * 7 + i * 13) % 17) as f64 / 17.0);
+            let f: Vec<LogSigma> = (0..4).map(|i| ls(0.1 * i as f64, se(i))).collect();
+            assert!(fit(&d, &f).is_err_and(|e| e.contains("cannot be told apart")), "weights {k}");
+        }
         let d = design(&[&[0], &[1]], &[3]);
         assert!(fit(&d, &f[..2]).is_err());
     }
