@@ -594,6 +594,35 @@ fn tracking_keeps_the_board_and_the_budget_passes_over_frames() {
     assert_eq!(finder.tally().searched, 1);
 }
 
+/// SB's second, stretched search only where it may help: on a stream that never shows the
+/// board, on the first frame and every eighth missed in a row; once the board was found, on
+/// every missed frame for the next 30; then every eighth again.
+#[test]
+fn the_stretched_search_runs_only_where_it_may_help() {
+    let camera = camera();
+    let board = Board::parse("4x5", 0.05, false).unwrap();
+    let settings = Settings { absent: 0.0, ..Settings::new(camera.clone(), board, Trajectory::Hover, 30.0, 1.0) };
+    let mut seq = settings.build().unwrap();
+    let mut img = frame(&camera);
+    let mut finder = CornerFinder::new(board, Detector::Sb, SUBPIX_HALF_MAX).unwrap();
+    let blank = Shot { t_s: 0.0, pose: None, occluder: None };
+    let mut empty = |finder: &mut CornerFinder, img: &mut Mat, frames: u64| {
+        for index in 0..frames {
+            seq.renderer.render(&blank, None, index, 2, img.data_bytes_mut().unwrap()).unwrap();
+            assert!(finder.find(img).unwrap().is_err(), "empty frame {index}");
+        }
+    };
+    empty(&mut finder, &mut img, 20);
+    assert_eq!(finder.tally().stretched, 3, "frames 0, 8 and 16 of 20: {:?}", finder.tally());
+    let mut seq = settings.build().unwrap();
+    seq.renderer.render(&seq.script.shot(0), Some(&seq.script), 0, 2, img.data_bytes_mut().unwrap()).unwrap();
+    assert_eq!(finder.find(&img).unwrap(), Ok(()));
+    let before = finder.tally().stretched;
+    empty(&mut finder, &mut img, 46);
+    // 30 misses after the find, then misses 32 and 40 (every eighth from the 32nd).
+    assert_eq!(finder.tally().stretched - before, 32, "{:?}", finder.tally());
+}
+
 /// Lattice points (i0..i0+4, 0..5) of a 4x5 board of 50 mm squares at pose (r, t), projected
 /// by OpenCV's projectPoints: the truth by another road than the renderer's.
 fn lattice_4x5(

@@ -417,7 +417,7 @@ fn stream_section(a: &Args) -> Result<Vec<serde_json::Value>, Failure> {
                 video.name, row.search, row.times.len(), row.found, t.followed, t.tracked, t.searched, tm.0, tm.1, rm.0, rm.1
             );
             rows.push(json!({"video": video.name, "search": row.search, "frames": row.times.len(), "found": row.found,
-                "followed": t.followed, "window": t.tracked, "whole": t.searched, "over_budget": t.over_budget,
+                "followed": t.followed, "window": t.tracked, "whole": t.searched, "over_budget": t.over_budget, "stretched": t.stretched,
                 "mean_ms": mean, "p99_ms": p99, "max_ms": max, "t_median_mm": tm.0, "t_p95_mm": tm.1, "r_median_deg": rm.0, "r_p95_deg": rm.1}));
         }
     }

@@ -132,6 +132,7 @@ impl Worker for Detect {
             ("tracked", t.tracked),
             ("searched", t.searched),
             ("over_budget", t.over_budget),
+            ("stretched", t.stretched),
         ]
     }
 }

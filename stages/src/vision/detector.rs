@@ -79,6 +79,15 @@ const TRACK_SQUARE_PX: f32 = 12.0;
 /// within a tenth of a square, and never less than this (px): the corners' own noise.
 const FOLLOW_SPREAD_PX: f64 = 1.0;
 
+/// SB's second search, on the frame stretched to its local range, runs while the board was
+/// found within this many frames, and otherwise on every [`RETRY_EVERY`]th frame missed in a
+/// row (the first of them included): an empty frame costs SB two whole-frame searches where
+/// the second can only help if a board is there in glare or a hard shadow (measured: 48.7 ms
+/// for the first on an empty VGA frame, 56.1 ms for the second). A board that comes into
+/// view in the sun after a long absence is found within that many frames.
+const RECENT_FRAMES: u32 = 30;
+const RETRY_EVERY: u32 = 8;
+
 /// How many frames' worth of budget may be saved up: enough for one search after a few
 /// passed-over frames, not so much that a burst of searches holds up the stream.
 const BUDGET_FRAMES: f64 = 3.0;
@@ -91,6 +100,8 @@ pub struct Tally {
     pub tracked: u64,
     pub searched: u64,
     pub over_budget: u64,
+    /// SB's second searches, on the frame stretched to its local range.
+    pub stretched: u64,
 }
 
 impl std::ops::AddAssign for Tally {
@@ -99,6 +110,7 @@ impl std::ops::AddAssign for Tally {
         self.tracked += t.tracked;
         self.searched += t.searched;
         self.over_budget += t.over_budget;
+        self.stretched += t.stretched;
     }
 }
 
@@ -133,6 +145,10 @@ struct Core {
     contrast: LocalContrast,
     /// Milliseconds of search that may be spent now.
     credit_ms: f64,
+    /// Frames in a row in which the board was not found, and whether it ever was: when SB's
+    /// second search is worth its cost ([`RECENT_FRAMES`]).
+    misses: u32,
+    ever_found: bool,
     tally: Tally,
     /// The corners of the last two frames, if the board was found in both (oldest first),
     /// for following; and the prediction from them.
@@ -165,6 +181,8 @@ impl CornerFinder {
             small: Mat::default(),
             contrast: LocalContrast::new()?,
             credit_ms,
+            misses: 0,
+            ever_found: false,
             tally: Tally::default(),
             history,
             predicted: Vector::with_capacity(n),
@@ -230,18 +248,12 @@ impl Core {
         let located = self.locate(gray)?;
         self.last = None;
         if let Err(miss) = located {
-            self.corners.clear();
-            self.sigma.clear();
-            self.history[1].clear();
-            return Ok(Err(miss));
+            return Ok(Err(self.missed(miss)));
         }
         // Oriented before it is refined, so that each corner's σ stays with it: the colour
         // check reads square centres, which a detector's unrefined corners find as well.
         if let Err(why) = canonicalise(&mut self.corners, &self.board, gray) {
-            self.corners.clear();
-            self.sigma.clear();
-            self.history[1].clear();
-            return Ok(Err(Miss::Unoriented(why)));
+            return Ok(Err(self.missed(Miss::Unoriented(why))));
         }
         self.refine(gray)?;
         self.found()
@@ -259,8 +271,24 @@ impl Core {
         Ok(half)
     }
 
+    /// The board is not found in this frame.
+    fn missed(&mut self, miss: Miss) -> Miss {
+        self.corners.clear();
+        self.sigma.clear();
+        self.history[1].clear();
+        self.misses = self.misses.saturating_add(1);
+        miss
+    }
+
+    /// Whether SB's second, stretched search is worth its cost on this frame ([`RECENT_FRAMES`]).
+    fn stretch(&self) -> bool {
+        (self.ever_found && self.misses < RECENT_FRAMES) || self.misses.is_multiple_of(RETRY_EVERY)
+    }
+
     /// The board is found: remember where, for the next frame.
     fn found(&mut self) -> Result<Result<(), Miss>, String> {
+        self.misses = 0;
+        self.ever_found = true;
         self.last = Some(self.bounding_box());
         self.last_square_px = self.smallest_square();
         self.ids.clear();
@@ -387,12 +415,13 @@ impl Core {
     /// first if `shrink` > 1; corners in full-resolution image pixels.
     fn detect_in(&mut self, detector: Detector, gray: &Mat, roi: Rect, shrink: i32) -> Result<bool, String> {
         let view = Mat::roi(gray, roi).map_err(cv)?;
+        let contrast = self.stretch().then_some(&mut self.contrast);
         let found = if shrink > 1 {
             let size = Size::new(roi.width / shrink, roi.height / shrink);
             imgproc::resize(&view, &mut self.small, size, 0.0, 0.0, imgproc::INTER_AREA).map_err(cv)?;
-            run_detector(detector, &self.board, &self.small, &mut self.contrast, &mut self.corners)?
+            run_detector(detector, &self.board, &self.small, contrast, &mut self.corners, &mut self.tally)?
         } else {
-            run_detector(detector, &self.board, &view, &mut self.contrast, &mut self.corners)?
+            run_detector(detector, &self.board, &view, contrast, &mut self.corners, &mut self.tally)?
         };
         if !found || self.corners.len() != self.board.corners() {
             return Ok(false);
@@ -460,8 +489,9 @@ fn run_detector(
     detector: Detector,
     board: &Board,
     image: &impl opencv::core::ToInputArray,
-    contrast: &mut LocalContrast,
+    stretched: Option<&mut LocalContrast>,
     corners: &mut Vector<Point2f>,
+    tally: &mut Tally,
 ) -> Result<bool, String> {
     let size = Size::new(board.cols as i32, board.rows as i32);
     match detector {
@@ -476,9 +506,11 @@ fn run_detector(
             // black squares are darker than the shaded white ones. Stretched to its local
             // range the board is found again (BENCHMARKS.md): on field-look sessions in the
             // sun, 57 and 60 of 60 frames, where CALIB_CB_EXHAUSTIVE finds 26 and 39 at the
-            // same cost (OpenCV 4.6). Only a frame the first search missed pays for this one.
-            let stretched = contrast.apply(image)?;
-            calib3d::find_chessboard_corners_sb(stretched, size, corners, 0).map_err(cv)
+            // same cost (OpenCV 4.6). Only a frame the first search missed pays for this one,
+            // and only where it may help (`Core::stretch`).
+            let Some(contrast) = stretched else { return Ok(false) };
+            tally.stretched += 1;
+            calib3d::find_chessboard_corners_sb(contrast.apply(image)?, size, corners, 0).map_err(cv)
         }
         Detector::Classic => {
             // No CALIB_CB_FAST_CHECK: on noisy low-contrast frames at 1.5–3.2 m it rejects 94 %
