@@ -3,6 +3,8 @@
 
 mod common;
 
+use std::path::{Path, PathBuf};
+
 use common::*;
 
 fn data(name: &str) -> std::path::PathBuf {
@@ -180,15 +182,10 @@ fn input_that_is_no_log_gets_a_clear_error_and_exit_2() {
     assert!(text(&out.stderr).contains(&format!("{}: No such file", missing.display())), "{}", text(&out.stderr));
 }
 
-/// A real log replayed through a graph of processes: telemetry → tlog and → quad-record.
-/// The tlog written must read in pymavlink exactly as the original does; the merged pose
-/// stream must carry every ATTITUDE's angles and every LOCAL_POSITION_NED's position, in
-/// order, with the right part marked fresh.
-#[test]
-fn a_replayed_log_is_recorded_losslessly_and_merged_into_the_pose_stream() {
-    let dir = tempfile::tempdir().unwrap();
-    let log = data("ardusub_small.tlog");
-    let graph = dir.path().join("replay.toml");
+/// A graph file in `dir` replaying `log` flat out: telemetry → tlog and → quad-record, every
+/// message kept.
+fn replay_graph(dir: &Path, log: &Path) -> PathBuf {
+    let graph = dir.join("replay.toml");
     std::fs::write(
         &graph,
         format!(
@@ -197,6 +194,18 @@ fn a_replayed_log_is_recorded_losslessly_and_merged_into_the_pose_stream() {
         ),
     )
     .unwrap();
+    graph
+}
+
+/// A real log replayed through a graph of processes: telemetry → tlog and → quad-record.
+/// The tlog written must read in pymavlink exactly as the original does; the merged pose
+/// stream must carry every ATTITUDE's angles and every LOCAL_POSITION_NED's position, in
+/// order, with the right part marked fresh.
+#[test]
+fn a_replayed_log_is_recorded_losslessly_and_merged_into_the_pose_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = data("ardusub_small.tlog");
+    let graph = replay_graph(dir.path(), &log);
     let out_dir = dir.path().join("out");
     let out = run(&["run", graph.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "-q"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -227,6 +236,40 @@ fn a_replayed_log_is_recorded_losslessly_and_merged_into_the_pose_stream() {
         for k in 0..3 {
             assert_eq!(q[6 + k].parse::<f64>().unwrap() as f32, m[6 + k].parse::<f64>().unwrap() as f32);
         }
+    }
+}
+
+/// The same graph of processes under strace, whose stops at every system call open the
+/// races between a producer's send, its doorbell and a consumer's wait. Every message still
+/// arrives, in order, and nothing waits out a deadline: the tlog written is the one a run
+/// without strace writes, byte for byte, and so is the pose stream. Before stages drained
+/// their doorbell before sleeping on it (`ipc::Bell::drain`), 3 runs of 3 here had a consumer
+/// asleep with its input waiting until the watchdog killed it.
+#[test]
+fn a_graph_under_strace_loses_no_message_and_does_not_stall() {
+    let dir = tempfile::tempdir().unwrap();
+    let graph = replay_graph(dir.path(), &data("ardusub_small.tlog"));
+    let (plain, traced) = (dir.path().join("plain"), dir.path().join("traced"));
+    let out = run(&["run", graph.to_str().unwrap(), "--out", plain.to_str().unwrap(), "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let errors = dir.path().join("stderr.txt");
+    let mut child = std::process::Command::new("strace")
+        .args(["-f", "-qq", "-o", "/dev/null", env!("CARGO_BIN_EXE_posewatch")])
+        .args(["run", graph.to_str().unwrap(), "--out", traced.to_str().unwrap(), "-q"])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&errors).unwrap())
+        .spawn()
+        .expect("strace (tools/setup --dev installs it)");
+    // A wake-up lost on a doorbell sleeps until the watchdog kills the stage (it waits with
+    // no deadline of its own); one lost on a full queue's return bell would give the message
+    // up after 2 s, and the files would differ.
+    let status = wait_with_deadline(&mut child, std::time::Duration::from_secs(300));
+    let said = std::fs::read_to_string(&errors).unwrap_or_default();
+    assert!(status.is_some_and(|s| s.success()), "{status:?}: {said}");
+    for file in ["telemetry.tlog", "quad.csv"] {
+        let (a, b) = (std::fs::read(plain.join(file)).unwrap(), std::fs::read(traced.join(file)).unwrap());
+        assert!(a == b, "{file}: {} bytes without strace, {} with", a.len(), b.len());
     }
 }
 

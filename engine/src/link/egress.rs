@@ -237,7 +237,10 @@ impl Egress {
                     break;
                 }
             }
-            self.waiter.wait(Some(monotonic_ns() + 100_000_000), None).map_err(String::from)?;
+            // Asleep only on a quiet bell: a ring found now is for a record not yet taken.
+            if !self.bell.drain().map_err(String::from)? {
+                self.waiter.wait(Some(monotonic_ns() + 100_000_000), None).map_err(String::from)?;
+            }
         }
         // Questions still held are answered by dropping them: the asker hears the end.
         self.ports.iter_mut().for_each(|p| p.asked.clear());

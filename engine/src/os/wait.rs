@@ -177,11 +177,12 @@ impl EventFd {
         unsafe { libc::write(self.0.as_raw_fd(), (&one as *const u64).cast(), 8) };
     }
 
-    /// Makes it unreadable again, after a wake-up.
-    pub fn drain(&self) {
+    /// Makes it unreadable again, after a wake-up; whether it had been rung.
+    pub fn drain(&self) -> bool {
         let mut count = 0u64;
         // SAFETY: an 8-byte read into a u64 we own; non-blocking.
-        unsafe { libc::read(self.0.as_raw_fd(), (&mut count as *mut u64).cast(), 8) };
+        let n = unsafe { libc::read(self.0.as_raw_fd(), (&mut count as *mut u64).cast(), 8) };
+        n == 8 && count > 0
     }
 
     pub fn fd(&self) -> RawFd {

@@ -423,7 +423,8 @@ fn run_worker(
             for (i, done) in producer_done.iter_mut().enumerate() {
                 *done = !ended[i] && host.upstream_finished(i);
             }
-            if !producer_done.iter().any(|d| *d) {
+            // A ring the drain finds is for a message sent since the inputs were looked at.
+            if !producer_done.iter().any(|d| *d) && !ports.bell.drain()? {
                 c.settle(host);
                 waiter.wait(None, None)?;
                 ports.bell.drain()?;

@@ -476,11 +476,20 @@ impl Bell {
         unsafe { self.listener.file_descriptor().native_handle() }
     }
 
-    /// Takes every waiting ring, so that the descriptor is quiet until the next one.
-    pub fn drain(&self) -> Result<(), StageError> {
+    /// Takes every waiting ring, so that the descriptor is quiet until the next one, and
+    /// says whether there was one.
+    ///
+    /// A ring that this drain does not report will make the descriptor readable, but only
+    /// once the drain has run: iceoryx2 sends a notifier's datagram only when its listener's
+    /// state is idle, and marks it notified after sending. A notifier that sends between a
+    /// drain's reset of that state and its read of the socket leaves it marked notified with
+    /// the socket empty, and every later ring then sends nothing, until the next drain. So a
+    /// stage drains before it sleeps, and sleeps only if the drain found nothing (found under
+    /// strace, whose stops widen the window: tests/telemetry.rs).
+    pub fn drain(&self) -> Result<bool, StageError> {
         self.listener
             .try_wait(|_| {})
-            .map(|_| ())
+            .map(|n| n > 0)
             .map_err(|e| StageError::from(format!("reading the doorbell failed: {e:?}")))
     }
 }

@@ -186,15 +186,14 @@ impl Bell {
         }
     }
 
-    /// Takes the rings waiting, after a wake-up and before looking at the inputs: a ring
-    /// after that is for a message the stage has not seen, and wakes it again.
-    pub fn drain(&self) -> Result<(), StageError> {
+    /// Takes the rings waiting, and says whether there were any. After a wake-up and before
+    /// looking at the inputs: a ring after that is for a message the stage has not seen.
+    /// And again before sleeping on [`Bell::fd`], which only a drain that found the bell
+    /// quiet makes safe: see [`ipc::Bell::drain`].
+    pub fn drain(&self) -> Result<bool, StageError> {
         match self {
             Bell::Ipc(b) => b.drain(),
-            Bell::Inproc(b) => {
-                b.drain();
-                Ok(())
-            }
+            Bell::Inproc(b) => Ok(b.drain()),
         }
     }
 }
