@@ -421,3 +421,25 @@ fn bench_transport_measures_both_transports() {
         assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{r}");
     }
 }
+
+/// The small-payload run that stopped about one time in twenty with "the bench sender
+/// stopped sending within 5s": a wake-up that brought no event was read as the deadline
+/// (`wait` in tools/bench/mod.rs). strace stops each process at every system call, which
+/// widens the gap between an event's id and the datagram that rings for it; under strace the
+/// old reading failed all three runs of 10 000 round trips tried. Every message arrives now.
+#[test]
+fn bench_transport_keeps_waiting_through_a_wake_up_without_an_event() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let out = std::process::Command::new("strace")
+        .args(["-f", "-qq", "-o", "/dev/null", env!("CARGO_BIN_EXE_posewatch")])
+        .args(["bench", "transport", "--payload-bytes", "64", "--messages", "10000", "--json", json.to_str().unwrap()])
+        .output()
+        .expect("strace (tools/setup --dev installs it)");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(v["messages"], 10000);
+    for r in v["results"].as_array().unwrap() {
+        assert_eq!(r["count"], 10000, "every round trip timed: {r}");
+    }
+}

@@ -167,7 +167,7 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
     let _ = std::fs::remove_file(&socket);
     posewatch_engine::transport::state::sweep_prefix(&prefix);
     let (zero_copy, copy) = (zero_copy.map_err(Failure::Run)?, copy.map_err(Failure::Run)?);
-    let result = |name: &str, q: &Quantiles| serde_json::json!({"transport": name, "p50_us": q.p50_us, "p99_us": q.p99_us, "p999_us": q.p999_us, "max_us": q.max_us});
+    let result = |name: &str, q: &Quantiles| serde_json::json!({"transport": name, "count": q.count, "p50_us": q.p50_us, "p99_us": q.p99_us, "p999_us": q.p999_us, "max_us": q.max_us});
     let json = serde_json::json!({
         "payload_bytes": args.payload_bytes,
         "messages": args.messages,
@@ -286,10 +286,23 @@ fn iceoryx_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) ->
     collect(child)
 }
 
+/// Sleeps until the other side notifies, or fails after [`WAIT`]. A wake-up that brings no
+/// event is not the deadline: iceoryx2 signals an event twice, by its id and by a datagram
+/// that wakes the listener, and when a listener already awake has taken the id, the datagram
+/// that follows wakes the next wait with nothing to report. Read as "timed out", that made
+/// one small-payload run in about twenty stop at once with "stopped sending within 5s"
+/// (under strace, whose stops widen the gap, every run: tests/graph_run.rs). The engine's
+/// waits look again and keep their deadline in the same way.
 fn wait(listener: &iceoryx2::port::listener::Listener<Svc>, what: &str) -> Result<(), String> {
-    match listener.timed_wait(|_| {}, WAIT).map_err(|e| format!("{e:?}"))? {
-        0 => Err(format!("{what} within {WAIT:?}")),
-        _ => Ok(()),
+    let deadline = std::time::Instant::now() + WAIT;
+    loop {
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        if left.is_zero() {
+            return Err(format!("{what} within {WAIT:?}"));
+        }
+        if listener.timed_wait(|_| {}, left).map_err(|e| format!("{e:?}"))? > 0 {
+            return Ok(());
+        }
     }
 }
 
