@@ -133,6 +133,18 @@ impl Running {
         why
     }
 
+    /// Why a restarted life that has exited never became ready, if it did not. Its first
+    /// line may still be on its way from the reader thread when the exit is seen (a stage
+    /// that fails at once, on a loaded machine), so it is waited for, briefly: the pipe is
+    /// whole by now.
+    fn exited_before_ready(&mut self) -> Option<String> {
+        let (ready, _) = self.starting.take()?;
+        match ready.recv_timeout(Duration::from_millis(500)) {
+            Ok(Some(line)) if line == READY => None,
+            _ => Some("failed to start".to_string()),
+        }
+    }
+
     /// The stage is gone for good: its exit is no longer news.
     fn gone(&mut self) {
         self.finished = true;
@@ -472,6 +484,9 @@ impl<'g> Supervisor<'g> {
             r.progress.1 = None;
         }
         let Ok(Some(status)) = r.child.try_wait() else { return };
+        if let Some(why) = r.exited_before_ready() {
+            eprintln!("posewatch: stage `{}`, restarted, {why}", graph.stages[i].name);
+        }
         if status.success() {
             r.gone();
             self.doors.say_gone(graph, i);
