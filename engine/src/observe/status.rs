@@ -80,6 +80,10 @@ pub struct StageReport {
     /// in an in-process run. Over the run's `wall_s`, its share of a core.
     #[serde(default)]
     pub cpu_s: f64,
+    /// Seconds the stage's last word took once its inputs had ended (`Worker::finish`: a
+    /// comparison's final pass over the whole flight, a writer's closing of its files).
+    #[serde(default)]
+    pub finish_s: f64,
     /// The stage's own counts (rows written, files skipped, ...).
     pub counters: std::collections::BTreeMap<String, u64>,
     /// What the stage found, in words, for the end of the run's output.

@@ -99,6 +99,8 @@ struct Counters {
     ledgers: Vec<Ledger>,
     /// A restarted source's frames or records not sent (see `run_source`).
     source_restart_cost: u64,
+    /// How long the worker's last word took, once every input had ended (ns).
+    finish_ns: u64,
 }
 
 impl Counters {
@@ -137,6 +139,7 @@ impl Counters {
             restored: 0,
             ledgers,
             source_restart_cost: 0,
+            finish_ns: 0,
         }
     }
 
@@ -229,6 +232,7 @@ impl Counters {
                 within_period: s.within_period,
             }),
             cpu_s: host.cpu_ns() as f64 * 1e-9,
+            finish_s: self.finish_ns as f64 * 1e-9,
             counters: Default::default(),
             summary: None,
             ended: None,
@@ -448,8 +452,10 @@ fn restore_journal(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters)
 
 /// Every input ended: the worker's last word, and its counts.
 fn finish_worker(worker: &mut dyn Worker, ports: &mut Ports, c: &mut Counters) -> Result<(), StageError> {
-    let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), monotonic_ns()).timed(&mut c.end_to_end);
+    let t0 = monotonic_ns();
+    let mut out = Outputs::new(&mut ports.outputs, c.stage, Header::default(), t0).timed(&mut c.end_to_end);
     worker.finish(&mut out)?;
+    c.finish_ns = monotonic_ns().saturating_sub(t0);
     let (sent, port_sent) = (out.sent(), out.port_sent);
     c.status.sent += sent;
     c.count_sent(port_sent);
