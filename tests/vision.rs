@@ -623,6 +623,42 @@ fn the_stretched_search_runs_only_where_it_may_help() {
     assert_eq!(finder.tally().stretched - before, 32, "{:?}", finder.tally());
 }
 
+/// A still scene is not searched again and again: on a stream of empty frames of grass (new
+/// noise in each), every frame of the first 30 is searched whole; after them only every
+/// eighth, the rest passed over as unchanged, also when the exposure brightens the whole
+/// view by a quarter. A board that comes into view changes the scene and is found in the
+/// very frame it appears in.
+#[test]
+fn a_still_scene_is_searched_again_only_when_it_changes() {
+    use posewatch_stages::synthetic::look::Background;
+    use posewatch_stages::vision::detector::{Miss, Search};
+    let camera = camera();
+    let board = Board::parse("4x5", 0.05, false).unwrap();
+    let look = Look { background: Background::Grass, seed: 7, ..Look::default() };
+    let settings = Settings { absent: 0.0, look, ..Settings::new(camera.clone(), board, Trajectory::Hover, 30.0, 1.0) };
+    let mut seq = settings.build().unwrap();
+    let mut img = frame(&camera);
+    let stream = Search { track: true, follow: true, classic_first: true, budget_ms: 0.0 };
+    let mut finder = CornerFinder::with_search(board, Detector::Sb, SUBPIX_HALF_MAX, stream).unwrap();
+    let blank = Shot { t_s: 0.0, pose: None, occluder: None };
+    for index in 0..60 {
+        seq.renderer.render(&blank, None, index, 2, img.data_bytes_mut().unwrap()).unwrap();
+        assert!(finder.find(&img).unwrap().is_err(), "empty frame {index}");
+    }
+    let t = finder.tally();
+    // Misses 0–29, then 32, 40, 48 and 56.
+    assert_eq!((t.searched, t.unchanged), (34, 26), "{t:?}");
+    seq.renderer.render(&blank, None, 60, 2, img.data_bytes_mut().unwrap()).unwrap();
+    // An auto exposure's step: 20 % darker (not brighter, which would clip the brightest
+    // blades at 255 and change those cells for real, so the frame would rightly be searched).
+    let mut darker = Mat::default();
+    img.convert_to(&mut darker, -1, 0.8, 0.0).unwrap();
+    assert_eq!(finder.find(&darker).unwrap(), Err(Miss::Unchanged), "{:?}", finder.tally());
+    seq.renderer.render(&seq.script.shot(0), Some(&seq.script), 61, 2, img.data_bytes_mut().unwrap()).unwrap();
+    assert_eq!(finder.find(&img).unwrap(), Ok(()), "the board came into view: {:?}", finder.tally());
+    assert_eq!(finder.tally().searched, 35, "{:?}", finder.tally());
+}
+
 /// Lattice points (i0..i0+4, 0..5) of a 4x5 board of 50 mm squares at pose (r, t), projected
 /// by OpenCV's projectPoints: the truth by another road than the renderer's.
 fn lattice_4x5(

@@ -65,7 +65,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
     // The image size is the first view with a board's: a stray picture does not set it.
     let mut take = |name: String, image: &Mat, rejected: &mut Vec<(String, String)>| -> Result<(), Failure> {
         match finder.find(image).map_err(Failure::Run)? {
-            Err(Miss::NotFound | Miss::OverBudget) => {
+            Err(Miss::NotFound | Miss::OverBudget | Miss::Unchanged) => {
                 rejected.push((name, format!("no {}x{} board found", board.cols, board.rows)))
             }
             Err(Miss::Unoriented(why)) => rejected.push((name, why)),

@@ -16,7 +16,7 @@ use posewatch_stages::synthetic::sequence::{visibility, Settings};
 use posewatch_stages::synthetic::trajectory::{Shot, Trajectory};
 use posewatch_stages::vision::board::{Board, BoardSize};
 use posewatch_stages::vision::camera::Camera;
-use posewatch_stages::vision::detector::{Detector, Search, Tally, SUBPIX_HALF_MAX};
+use posewatch_stages::vision::detector::{Detector, Search, Tally, RECENT_FRAMES, SUBPIX_HALF_MAX};
 use posewatch_stages::vision::refine::Refiner;
 use posewatch_stages::vision::{CornerFinder, PnpSolver, Solver, SolverOptions, DETECTORS, SOLVERS};
 use serde_json::json;
@@ -35,9 +35,13 @@ pub struct Args {
     /// Frames per distance band.
     #[arg(long, default_value_t = 200)]
     pub frames: u64,
-    /// Frames without a board per background (grass, clutter).
+    /// Frames without a board per background (grass, clutter), searched as photographs.
     #[arg(long, default_value_t = 20)]
     pub empty_frames: u64,
+    /// Frames without a board per background searched as a stream (the detect stage's way):
+    /// long enough to show what a frame costs once the board has been gone for a second.
+    #[arg(long, default_value_t = 150)]
+    pub empty_stream_frames: u64,
     /// The HD camera of the stream section's HD videos.
     #[arg(long, default_value = "configs/camera_1280x720.yml")]
     pub hd_camera: PathBuf,
@@ -353,14 +357,15 @@ fn empty_section(a: &Args, camera: &Camera, board: Board) -> Result<Vec<serde_js
     let mut rows = Vec::new();
     println!("| frames without a board | detector | frames | total s | mean ms | max ms |");
     println!("|---|---|---:|---:|---:|---:|");
+    let frames = a.empty_frames.max(a.empty_stream_frames);
     for kind in [Background::Grass, Background::Clutter] {
         let (look, background) = (Look { background: kind, seed: 7, ..Look::default() }, kind.word());
         let settings = Settings {
             absent: 1.0,
             look,
-            ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, a.empty_frames as f64 / 30.0)
+            ..Settings::new(camera.clone(), board, Trajectory::Random, 30.0, frames as f64 / 30.0)
         };
-        for (detector, times) in empty_frames(&settings, a.empty_frames).map_err(Failure::Run)? {
+        for (detector, times) in empty_frames(&settings, a.empty_frames, a.empty_stream_frames).map_err(Failure::Run)? {
             let total: f64 = times.iter().sum();
             let max = times.iter().cloned().fold(0.0, f64::max);
             println!(
@@ -703,23 +708,33 @@ fn partial(settings: &Settings, frames: u64) -> Result<(usize, Vec<f64>, Vec<f64
 }
 
 /// Seconds each frame without a board costs each detector.
-fn empty_frames(settings: &Settings, frames: u64) -> Result<Vec<(&'static str, Vec<f64>)>, String> {
-    let images = render_all(settings, frames)?;
+fn empty_frames(settings: &Settings, photos: u64, stream: u64) -> Result<Vec<(String, Vec<f64>)>, String> {
+    let images = render_all(settings, photos.max(stream))?;
+    let no_budget = Search { budget_ms: 0.0, ..DEFAULT_SEARCH };
     let mut out = Vec::new();
-    for (name, detector, search) in [
-        ("sb", Detector::Sb, Search::default()),
-        ("classic", Detector::Classic, Search::default()),
-        ("sb, tracking, 25 ms budget", Detector::Sb, DEFAULT_SEARCH),
+    for (name, detector, search, n) in [
+        ("sb", Detector::Sb, Search::default(), photos),
+        ("classic", Detector::Classic, Search::default(), photos),
+        ("sb, a stream, no budget", Detector::Sb, no_budget, stream),
+        ("sb, a stream, 25 ms budget", Detector::Sb, DEFAULT_SEARCH, stream),
     ] {
         let mut finder = CornerFinder::with_search(settings.board, detector, SUBPIX_HALF_MAX, search)?;
         let times = images
             .iter()
+            .take(n as usize)
             .map(|(img, _)| {
                 let t = Instant::now();
                 finder.find(img).map(|_| t.elapsed().as_secs_f64())
             })
             .collect::<Result<Vec<_>, _>>()?;
-        out.push((name, times));
+        // A stream's first RECENT_FRAMES (a second) are searched every time; after them only
+        // a changed scene or every eighth frame is: both parts, and the whole.
+        let first = RECENT_FRAMES as usize;
+        if search.track && times.len() > first {
+            out.push((format!("{name}: its first {first} frames"), times[..first].to_vec()));
+            out.push((format!("{name}: after them"), times[first..].to_vec()));
+        }
+        out.push((name.to_string(), times));
     }
     Ok(out)
 }

@@ -116,7 +116,7 @@ impl Worker for Detect {
                 corners.found = 1;
                 self.found += 1;
             }
-            Err(Miss::NotFound | Miss::OverBudget) => self.missed += 1,
+            Err(Miss::NotFound | Miss::OverBudget | Miss::Unchanged) => self.missed += 1,
             Err(Miss::Unoriented(_)) => self.unoriented += 1,
         }
         out.send(CORNERS, &corners)
@@ -133,6 +133,7 @@ impl Worker for Detect {
             ("searched", t.searched),
             ("over_budget", t.over_budget),
             ("stretched", t.stretched),
+            ("unchanged", t.unchanged),
         ]
     }
 }

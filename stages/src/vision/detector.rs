@@ -15,6 +15,9 @@
 //! is lost, whole-frame searches are paced by a budget of milliseconds per frame, and a frame
 //! that comes when the budget is spent is passed over at once. Detection then costs at most
 //! the budget per frame on average, whatever the scene, and a single frame at most one search.
+//! Once the board has been gone for a second, a frame that shows the still scene last
+//! searched in vain is passed over too, but for every eighth ([`crate::vision::scene`]): a
+//! camera on a post then spends a fraction of a millisecond on most empty frames.
 
 use nalgebra::{Matrix3, Vector3};
 use opencv::calib3d;
@@ -26,6 +29,7 @@ use super::cv;
 use super::local_contrast::LocalContrast;
 use super::orientation::canonicalise;
 use super::refine::{refine, Refiner};
+use super::scene::SceneMemory;
 use super::solver::MIN_CORNERS;
 use crate::vision::board::Board;
 use crate::vision::charuco::Charuco;
@@ -50,6 +54,9 @@ pub enum Miss {
     Unoriented(String),
     /// Not searched: the search budget was spent on earlier frames.
     OverBudget,
+    /// Not searched: the board has been gone for a while and the frame shows the scene last
+    /// searched in vain ([`crate::vision::scene`]).
+    Unchanged,
 }
 
 /// How a stream of frames is searched. The default (no tracking, no budget) searches every
@@ -85,7 +92,10 @@ const FOLLOW_SPREAD_PX: f64 = 1.0;
 /// the second can only help if a board is there in glare or a hard shadow (measured: 48.7 ms
 /// for the first on an empty VGA frame, 56.1 ms for the second). A board that comes into
 /// view in the sun after a long absence is found within that many frames.
-const RECENT_FRAMES: u32 = 30;
+///
+/// After as many misses a stream's frame is searched whole only if its scene changed since
+/// the last search in vain ([`crate::vision::scene`]), or on every [`RETRY_EVERY`]th miss.
+pub const RECENT_FRAMES: u32 = 30;
 const RETRY_EVERY: u32 = 8;
 
 /// How many frames' worth of budget may be saved up: enough for one search after a few
@@ -102,6 +112,8 @@ pub struct Tally {
     pub over_budget: u64,
     /// SB's second searches, on the frame stretched to its local range.
     pub stretched: u64,
+    /// Frames not searched because they showed the scene last searched in vain.
+    pub unchanged: u64,
 }
 
 impl std::ops::AddAssign for Tally {
@@ -111,6 +123,7 @@ impl std::ops::AddAssign for Tally {
         self.searched += t.searched;
         self.over_budget += t.over_budget;
         self.stretched += t.stretched;
+        self.unchanged += t.unchanged;
     }
 }
 
@@ -149,6 +162,8 @@ struct Core {
     /// second search is worth its cost ([`RECENT_FRAMES`]).
     misses: u32,
     ever_found: bool,
+    /// The frame last searched whole in vain, while the board is gone.
+    scene: SceneMemory,
     tally: Tally,
     /// The corners of the last two frames, if the board was found in both (oldest first),
     /// for following; and the prediction from them.
@@ -183,6 +198,7 @@ impl CornerFinder {
             credit_ms,
             misses: 0,
             ever_found: false,
+            scene: SceneMemory::new(),
             tally: Tally::default(),
             history,
             predicted: Vector::with_capacity(n),
@@ -285,10 +301,16 @@ impl Core {
         (self.ever_found && self.misses < RECENT_FRAMES) || self.misses.is_multiple_of(RETRY_EVERY)
     }
 
+    /// Whether this frame may go unsearched if its scene is unchanged ([`RECENT_FRAMES`]).
+    fn may_pass_over(&self) -> bool {
+        self.search.track && self.misses >= RECENT_FRAMES && !self.misses.is_multiple_of(RETRY_EVERY)
+    }
+
     /// The board is found: remember where, for the next frame.
     fn found(&mut self) -> Result<Result<(), Miss>, String> {
         self.misses = 0;
         self.ever_found = true;
+        self.scene.forget();
         self.last = Some(self.bounding_box());
         self.last_square_px = self.smallest_square();
         self.ids.clear();
@@ -397,6 +419,10 @@ impl Core {
                 }
             }
         }
+        if self.may_pass_over() && self.scene.unchanged(gray)? {
+            self.tally.unchanged += 1;
+            return Ok(Err(Miss::Unchanged));
+        }
         if self.search.budget_ms > 0.0 {
             self.credit_ms = (self.credit_ms + self.search.budget_ms).min(self.search.budget_ms * BUDGET_FRAMES);
             if self.credit_ms < self.search.budget_ms {
@@ -408,7 +434,13 @@ impl Core {
         let found = self.detect_in(self.detector, gray, whole, 1)?;
         self.credit_ms -= started.elapsed().as_secs_f64() * 1e3;
         self.tally.searched += 1;
-        Ok(if found { Ok(()) } else { Err(Miss::NotFound) })
+        if found {
+            return Ok(Ok(()));
+        }
+        if self.search.track {
+            self.scene.remember(gray)?;
+        }
+        Ok(Err(Miss::NotFound))
     }
 
     /// `detector` on `roi` of the image (a view, not a copy), shrunk by an integer factor

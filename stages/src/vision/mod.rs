@@ -37,6 +37,7 @@ pub mod pose_files;
 pub mod refine;
 pub mod repeats;
 pub mod rolling;
+pub mod scene;
 pub mod smoother;
 pub mod solver;
 pub mod sources;
