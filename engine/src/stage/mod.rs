@@ -212,6 +212,15 @@ impl<'a> Outputs<'a> {
         self.send_as(header, t_in_ns, port, value)
     }
 
+    /// Sends a fixed-size message that restates an earlier result (a deviation restamped
+    /// under a new clock offset). It goes out as the input being processed's, but carries no
+    /// capture time: no frame is done by it, here or downstream, so it stays out of every
+    /// end-to-end latency (a telemetry packet's restamps counted as frames at compare).
+    pub fn send_again<M: Message>(&mut self, port: Out<M>, value: &M) -> Result<(), StageError> {
+        let header = Header { t_capture_ns: 0, ..self.header };
+        self.send_as(header, self.t_in_ns, port, value)
+    }
+
     /// Says that the stage's warm-up is over: from now on it keeps up with its input. Frames
     /// captured from now are also reported apart ([`crate::observe::status::StageReport::settled`]),
     /// so that frames held through the warm-up do not hide the steady latency (nor the
@@ -332,5 +341,26 @@ mod tests {
         // One frame each; the first within its (huge) period, the second has none.
         assert_eq!(e2e.count(), 2);
         assert_eq!(e2e.within_period, 1);
+    }
+
+    /// A result sent again (a restamp) is no frame done: not counted here, and it carries no
+    /// capture time for a stage downstream to count; a new result after it still is.
+    #[test]
+    fn a_result_sent_again_is_no_frame_done() {
+        let (tx, rx) = chan::queue(4);
+        let bell = std::sync::Arc::new(crate::os::wait::EventFd::new().unwrap());
+        let link = chan::Link { tx, rx: rx.clone(), policy: QueuePolicy::All, bell };
+        let mut ports = vec![OutPort::new(OutLink::Inproc(chan::Out::new(8, vec![link])))];
+        let mut input = chan::In::new(rx);
+        let mut e2e = EndToEnd::default();
+        let now = Header { seq: 9, t_capture_ns: 1_000, period_ns: u64::MAX / 2, ..Default::default() };
+        let mut out = Outputs::new(&mut ports, 3, now, 2_000).timed(&mut e2e);
+        out.send_again(NUMS, &Num(1)).unwrap();
+        let again = input.recv().expect("the restated result");
+        assert_eq!((again.header.seq, again.header.t_capture_ns), (9, 0));
+        assert_eq!(e2e.count(), 0, "a restatement is not the frame done");
+        let mut out = Outputs::new(&mut ports, 3, now, 2_000).timed(&mut e2e);
+        out.send(NUMS, &Num(2)).unwrap();
+        assert_eq!(e2e.count(), 1);
     }
 }

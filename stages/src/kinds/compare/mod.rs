@@ -120,7 +120,7 @@ impl Compare {
             out.send_from(&origin, DEVIATIONS, &sample)?;
             out.send_from(&origin, STATS, &stats)?;
         }
-        self.live.send_restamped(&o, |s: &DeviationSample| out.send(DEVIATIONS, s))
+        self.live.send_restamped(&o, |s: &DeviationSample| out.send_again(DEVIATIONS, s))
     }
 
     /// The final estimate over the whole flight: NAME.csv again, whole or not at all, every
