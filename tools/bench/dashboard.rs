@@ -68,7 +68,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
 }
 
 fn measure(a: &Args, dir: &Path) -> Result<Value, Failure> {
-    let mut sets = generate_flight(&dir.join("flight"), a.replay.seconds, a.replay.fps, false)?;
+    let mut sets = generate_flight(&dir.join("flight"), a.replay.seconds, a.replay.fps, false, false)?;
     sets.extend(file_sets(false)?);
     let viewer = a.viewer.stage();
     // Any free port for each viewer the graph has: the other one stays, idle.

@@ -49,6 +49,11 @@ pub struct Args {
     /// `configs/error_model_1280x720.json`) where the default is 640×480.
     #[arg(long)]
     pub hd: bool,
+    /// Replay the flight as a field camera sends it (`synth --look field --format mjpeg`:
+    /// motion blur, rolling shutter, sensor noise, MJPEG at the camera's quality) where the
+    /// default is a clean, lossless grey AVI.
+    #[arg(long)]
+    pub mjpeg: bool,
     /// Seconds the idle graph is measured for (after it has settled).
     #[arg(long, default_value_t = 10.0)]
     pub idle_s: f64,
@@ -86,7 +91,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
 
 fn measure(a: &Args, dir: &Path) -> Result<serde_json::Value, Failure> {
     let flight = dir.join("flight");
-    let mut sets = generate_flight(&flight, a.replay.seconds, a.replay.fps, a.hd)?;
+    let mut sets = generate_flight(&flight, a.replay.seconds, a.replay.fps, a.hd, a.mjpeg)?;
     if a.hd {
         sets.extend(file_sets(true)?);
     }
@@ -100,13 +105,20 @@ fn measure(a: &Args, dir: &Path) -> Result<serde_json::Value, Failure> {
     let idle = idle_share(a, dir, &flight)?;
     print(a, &replay, idle);
     Ok(
-        serde_json::json!({ "graph": a.graph, "set": a.set, "hd": a.hd, "cores": a.replay.cores, "fps": a.replay.fps, "seconds": a.replay.seconds, "replay": replay, "idle_cpu_share": idle }),
+        serde_json::json!({ "graph": a.graph, "set": a.set, "hd": a.hd, "mjpeg": a.mjpeg, "cores": a.replay.cores, "fps": a.replay.fps, "seconds": a.replay.seconds, "replay": replay, "idle_cpu_share": idle }),
     )
 }
 
 /// A flight generated into `flight` (a video with FRAMES.csv, and a tlog), at 640×480 or
-/// (`hd`) 1280×720, and the `--set`s that replay it through the live graph.
-pub(crate) fn generate_flight(flight: &Path, seconds: f64, fps: f64, hd: bool) -> Result<Vec<String>, Failure> {
+/// (`hd`) 1280×720, clean and lossless or (`mjpeg`) as a field camera sends it, and the
+/// `--set`s that replay it through the live graph.
+pub(crate) fn generate_flight(
+    flight: &Path,
+    seconds: f64,
+    fps: f64,
+    hd: bool,
+    mjpeg: bool,
+) -> Result<Vec<String>, Failure> {
     eprintln!("bench: generating {seconds:.0} s of flight at {fps} fps in {}", flight.display());
     let s = |v: f64| v.to_string();
     let camera = if hd { "configs/camera_1280x720.yml" } else { "configs/camera_640x480.yml" };
@@ -125,8 +137,10 @@ pub(crate) fn generate_flight(flight: &Path, seconds: f64, fps: f64, hd: bool) -
             &s(seconds),
             "--fps",
             &s(fps),
+            "--look",
+            if mjpeg { "field" } else { "clean" },
             "--format",
-            "video",
+            if mjpeg { "mjpeg" } else { "video" },
             "--out",
         ],
         &[flight],
@@ -245,6 +259,8 @@ fn replay_figures(run: &serde_json::Value) -> Result<serde_json::Value, Failure>
         "p99_ms": e2e["p99_us"].as_f64().unwrap_or(f64::NAN) / 1e3,
         "max_ms": e2e["max_us"].as_f64().unwrap_or(f64::NAN) / 1e3,
         "cpu_share": cpu,
+        // What capture spends on a frame (a video's decoding, mostly), ms of CPU.
+        "capture_cpu_ms_per_frame": capture["cpu_s"].as_f64().unwrap_or(f64::NAN) * 1e3 / frames.max(1) as f64,
         // How long after the first pose reached compare the first was compared (wall clock).
         "first_comparison_s": compare["counters"]["first_comparison_ms"].as_f64().unwrap_or(f64::NAN) / 1e3,
         // After compare's warm-up (its first estimate): the steady latency.
@@ -356,11 +372,12 @@ fn print(a: &Args, r: &serde_json::Value, idle: f64) {
     let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
     let n = |k: &str| r[k].as_u64().unwrap_or(0);
     println!(
-        "bench live: {} on {} core(s), {:.0} s of {} flight at {} fps ({:.1} s wall){}",
+        "bench live: {} on {} core(s), {:.0} s of {} {} flight at {} fps ({:.1} s wall){}",
         a.graph.display(),
         a.replay.cores,
         a.replay.seconds,
         if a.hd { "1280×720" } else { "640×480" },
+        if a.mjpeg { "MJPEG (field look)" } else { "raw grey" },
         a.replay.fps,
         f("wall_s"),
         a.set.iter().map(|s| format!(" --set {s}")).collect::<String>()
@@ -383,5 +400,6 @@ fn print(a: &Args, r: &serde_json::Value, idle: f64) {
         .map(|m| m.iter().map(|(k, v)| format!("{k} {:.1} %", 100.0 * v.as_f64().unwrap_or(0.0))).collect())
         .unwrap_or_default();
     println!("  cpu (share of a core, start-up included): {}", shares.join(", "));
+    println!("  capture: {:.2} ms of CPU a frame (the video's decoding, mostly)", f("capture_cpu_ms_per_frame"));
     println!("  idle graph: {:.2} % of a core (supervisor and every stage)", 100.0 * idle);
 }
