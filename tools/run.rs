@@ -412,7 +412,7 @@ fn path_source(graph: &Graph, mut stage: usize) -> usize {
     stage
 }
 
-fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool) -> Result<(), String> {
+pub(crate) fn write_run_json(out: &Path, graph: &Graph, summary: &RunSummary, inproc: bool) -> Result<(), String> {
     let json = serde_json::json!({
         "graph": graph.name,
         "transport": if inproc { "inproc" } else { "ipc" },

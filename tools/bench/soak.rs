@@ -2,7 +2,9 @@
 //! minutes without a break (the synthetic flight repeats every 36 s, the simulated drone
 //! flies as long), sampled every minute: each stage's resident memory, open files, and mean
 //! time per message over that minute; and at the end, each one's slope per hour. Flat is
-//! the goal: a slope is a leak, or a queue that grows.
+//! the goal: a slope is a leak, or a queue that grows. The run's run.json goes into `--out`
+//! as `posewatch run` writes it, with how long each stage's last word took (compare's final
+//! pass over the whole flight).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -91,6 +93,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
     };
     let opts = RunOptions { out_dir: a.out.clone(), overrides, grace: Duration::from_secs(10) };
     let summary = run_processes(&graph, &opts, &mut progress).map_err(Failure::Run)?;
+    // As `posewatch run` writes it: each stage's figures, compare's final pass (`finish_s`).
+    crate::run::write_run_json(&a.out, &graph, &summary, false).map_err(Failure::Run)?;
     if let Some(f) = &summary.failure {
         return Err(Failure::Run(f.clone()));
     }
@@ -117,6 +121,9 @@ pub fn main(a: Args) -> Result<(), Failure> {
             name, last.rss_mb, rss, anon, last.fds, fd, last.process_ms, ms
         );
         json.push(serde_json::json!({"stage": name, "rss_mb_per_h": rss, "anon_mb_per_h": anon, "fds_per_h": fd, "process_ms_per_h": ms, "samples": s}));
+    }
+    for r in summary.reports.iter().filter(|r| r.finish_s >= 0.05) {
+        println!("  {}: its last word, once its inputs had ended, took {:.2} s", r.stage, r.finish_s);
     }
     if let Some(path) = &a.json {
         let doc = serde_json::json!({"graph": graph.name, "minutes": summary.wall_s / 60.0, "every_s": a.every_s, "stages": json});
