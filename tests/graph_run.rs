@@ -420,6 +420,40 @@ fn bench_transport_measures_both_transports() {
             (r["p50_us"].as_f64().unwrap(), r["p99_us"].as_f64().unwrap(), r["max_us"].as_f64().unwrap());
         assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{r}");
     }
+    // Each message's wait returns before it is taken, so every quantile of the time to the
+    // wake-up is at most the hop's; the sender's send and the taking are parts of it too.
+    let split = &v["zero_copy_split"];
+    let hop = &v["results"][0];
+    for part in ["send", "woken", "receive"] {
+        assert_eq!(split[part]["count"], 200, "{split}");
+        assert!(split[part]["p50_us"].as_f64().unwrap() > 0.0, "{split}");
+    }
+    for q in ["p50_us", "p99_us", "max_us"] {
+        assert!(split["woken"][q].as_f64().unwrap() <= hop[q].as_f64().unwrap(), "{q}: {split} against {hop}");
+        assert!(split["receive"][q].as_f64().unwrap() <= hop[q].as_f64().unwrap(), "{q}: {split} against {hop}");
+    }
+}
+
+/// `--sweep` times every size from 64 B to 8 MiB in one run, both transports each.
+#[test]
+fn bench_transport_sweeps_the_sizes_in_one_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("sweep.json");
+    let out = bin()
+        .args(["bench", "transport", "--sweep", "--messages", "20", "--json", json.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let sizes: Vec<u64> = v["sweep"].as_array().unwrap().iter().map(|h| h["payload_bytes"].as_u64().unwrap()).collect();
+    assert_eq!(sizes, [64, 4096, 65_536, 921_600, 8 << 20]);
+    for h in v["sweep"].as_array().unwrap() {
+        for r in h["results"].as_array().unwrap() {
+            assert_eq!(r["count"], 20, "{h}");
+        }
+    }
+    let printed = text(&out.stdout);
+    assert!(printed.contains("8388608") && printed.contains("zero copy split"), "{printed}");
 }
 
 /// The small-payload run that stopped about one time in twenty with "the bench sender

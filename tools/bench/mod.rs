@@ -6,7 +6,9 @@
 //!
 //! Both sides stamp CLOCK_MONOTONIC, which all processes share. Messages go one at a time
 //! (the receiver acknowledges each), so queueing never enters the figures: what is measured
-//! is hand-over plus wake-up.
+//! is hand-over plus wake-up. The zero-copy hop is also split: the sender's loan-to-notify
+//! (send), the receiver's wait returning (woken, from the stamp), and its taking of the
+//! sample (receive).
 
 pub mod dashboard;
 pub mod fuzz;
@@ -111,10 +113,14 @@ fn bench_error_model(a: &ErrorModelArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-#[derive(clap::Args)]
+#[derive(clap::Args, Clone)]
 pub struct TransportArgs {
     #[arg(long, default_value_t = 921_600)]
     pub payload_bytes: usize,
+    /// Every size from 64 B to 8 MiB (64, 4096, 65536, 921600, 8388608) in one run, where
+    /// --payload-bytes gives one.
+    #[arg(long)]
+    pub sweep: bool,
     #[arg(long, default_value_t = 2000)]
     pub messages: usize,
     #[arg(long)]
@@ -146,6 +152,28 @@ pub struct PeerArgs {
 
 const WAIT: Duration = Duration::from_secs(5);
 
+/// The payloads of `--sweep`: a pose, a page, a small image, a VGA BGR frame, 8 MiB.
+const SWEEP: &[usize] = &[64, 4096, 65_536, 921_600, 8 << 20];
+
+/// What a bench peer measured: the hop, and for zero copy its receiving side's split.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct PeerFigures {
+    latency: Quantiles,
+    /// From the sender's stamp to the receiver's wait returning.
+    woken: Option<Quantiles>,
+    /// From the wait returning to the sample taken and read.
+    receive: Option<Quantiles>,
+}
+
+/// One payload size, both transports, side by side.
+struct Hop {
+    payload_bytes: usize,
+    zero_copy: PeerFigures,
+    /// The sender's loan, stamp, send and notify.
+    send: Quantiles,
+    copy: Quantiles,
+}
+
 pub fn main(cmd: Command) -> Result<(), Failure> {
     let args = match cmd {
         Command::Transport(args) => args,
@@ -159,35 +187,81 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
     if args.payload_bytes < 8 || args.messages == 0 {
         return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));
     }
-    let prefix = format!("pwbench{}_", std::process::id());
-    posewatch_engine::transport::state::make_state_dir(&prefix).map_err(Failure::Run)?;
-    let socket = std::env::temp_dir().join(format!("posewatch-bench-{}.sock", std::process::id()));
-    let zero_copy = iceoryx_side(&args, &prefix, &socket);
-    let copy = socket_side(&args, &prefix, &socket);
-    let _ = std::fs::remove_file(&socket);
-    posewatch_engine::transport::state::sweep_prefix(&prefix);
-    let (zero_copy, copy) = (zero_copy.map_err(Failure::Run)?, copy.map_err(Failure::Run)?);
-    let result = |name: &str, q: &Quantiles| serde_json::json!({"transport": name, "count": q.count, "p50_us": q.p50_us, "p99_us": q.p99_us, "p999_us": q.p999_us, "max_us": q.max_us});
-    let json = serde_json::json!({
-        "payload_bytes": args.payload_bytes,
-        "messages": args.messages,
-        "results": [result("iceoryx2-zero-copy", &zero_copy), result("unix-socket-copy", &copy)],
-    });
-    println!("payload {} bytes, {} messages", args.payload_bytes, args.messages);
-    println!(
-        "  iceoryx2 zero copy + event: p50 {:8.1} µs  p99 {:8.1} µs  max {:8.1} µs",
-        zero_copy.p50_us, zero_copy.p99_us, zero_copy.max_us
-    );
-    println!(
-        "  unix socket copy:           p50 {:8.1} µs  p99 {:8.1} µs  max {:8.1} µs",
-        copy.p50_us, copy.p99_us, copy.max_us
-    );
-    println!("  median ratio (socket / zero copy): {:.1}x", copy.p50_us / zero_copy.p50_us);
+    let sizes = if args.sweep { SWEEP.to_vec() } else { vec![args.payload_bytes] };
+    let mut hops = Vec::new();
+    for &payload_bytes in &sizes {
+        hops.push(measure_hop(&TransportArgs { payload_bytes, ..args.clone() })?);
+    }
+    print_hops(&hops, args.messages);
+    let json = match &hops[..] {
+        [one] => hop_json(one, args.messages),
+        _ => {
+            serde_json::json!({"messages": args.messages, "sweep": hops.iter().map(|h| hop_json(h, args.messages)).collect::<Vec<_>>()})
+        }
+    };
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_vec_pretty(&json).unwrap_or_default())
             .map_err(|e| Failure::Run(format!("{}: {e}", path.display())))?;
     }
     Ok(())
+}
+
+/// Both transports at one size, each through its own peer process.
+fn measure_hop(args: &TransportArgs) -> Result<Hop, Failure> {
+    let prefix = format!("pwbench{}_", std::process::id());
+    posewatch_engine::transport::state::make_state_dir(&prefix).map_err(Failure::Run)?;
+    let socket = std::env::temp_dir().join(format!("posewatch-bench-{}.sock", std::process::id()));
+    let zero_copy = iceoryx_side(args, &prefix, &socket);
+    let copy = socket_side(args, &prefix, &socket);
+    let _ = std::fs::remove_file(&socket);
+    posewatch_engine::transport::state::sweep_prefix(&prefix);
+    let ((zero_copy, send), copy) = (zero_copy.map_err(Failure::Run)?, copy.map_err(Failure::Run)?);
+    Ok(Hop { payload_bytes: args.payload_bytes, zero_copy, send, copy: copy.latency })
+}
+
+fn hop_json(h: &Hop, messages: usize) -> serde_json::Value {
+    let q = |q: &Quantiles| serde_json::json!({"count": q.count, "p50_us": q.p50_us, "p99_us": q.p99_us, "p999_us": q.p999_us, "max_us": q.max_us});
+    let result = |name: &str, x: &Quantiles| {
+        let mut v = q(x);
+        v["transport"] = name.into();
+        v
+    };
+    serde_json::json!({
+        "payload_bytes": h.payload_bytes,
+        "messages": messages,
+        "results": [result("iceoryx2-zero-copy", &h.zero_copy.latency), result("unix-socket-copy", &h.copy)],
+        "zero_copy_split": {
+            "send": q(&h.send),
+            "woken": h.zero_copy.woken.as_ref().map(q),
+            "receive": h.zero_copy.receive.as_ref().map(q),
+        },
+    })
+}
+
+fn print_hops(hops: &[Hop], messages: usize) {
+    println!("{messages} messages a size, one at a time; µs, p50 / p99 / max");
+    println!(
+        "  {:>9}  {:>26}  {:>26}  {:>7}  zero copy split at p50: send, woken (from the stamp), receive",
+        "payload", "iceoryx2 zero copy + event", "unix socket copy", "ratio"
+    );
+    for h in hops {
+        let (z, c) = (&h.zero_copy.latency, &h.copy);
+        let p50 = |q: &Option<Quantiles>| q.as_ref().map_or(f64::NAN, |q| q.p50_us);
+        println!(
+            "  {:>9}  {:>8.1} / {:>6.1} / {:>8.1}  {:>8.1} / {:>6.1} / {:>8.1}  {:>6.1}x  {:.1}, {:.1}, {:.1}",
+            h.payload_bytes,
+            z.p50_us,
+            z.p99_us,
+            z.max_us,
+            c.p50_us,
+            c.p99_us,
+            c.max_us,
+            c.p50_us / z.p50_us,
+            h.send.p50_us,
+            p50(&h.zero_copy.woken),
+            p50(&h.zero_copy.receive)
+        );
+    }
 }
 
 fn spawn_peer(
@@ -216,7 +290,7 @@ fn spawn_peer(
         .map_err(|e| format!("cannot start the bench peer: {e}"))
 }
 
-fn collect(child: std::process::Child) -> Result<Quantiles, String> {
+fn collect(child: std::process::Child) -> Result<PeerFigures, String> {
     let out = child.wait_with_output().map_err(|e| e.to_string())?;
     if !out.status.success() {
         return Err(format!("bench peer failed: {}", out.status));
@@ -261,7 +335,11 @@ impl Bench {
     }
 }
 
-fn iceoryx_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> Result<Quantiles, String> {
+fn iceoryx_side(
+    args: &TransportArgs,
+    prefix: &str,
+    socket: &std::path::Path,
+) -> Result<(PeerFigures, Quantiles), String> {
     let b = Bench::new(prefix, "bench-sender")?;
     let channel = b.channel()?;
     let publisher =
@@ -271,6 +349,7 @@ fn iceoryx_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) ->
     let child = spawn_peer(Transport::Iceoryx2, args, prefix, socket)?;
     // The peer says it is subscribed by a first acknowledgement.
     wait(&ack, "the bench peer did not subscribe")?;
+    let mut send = Latency::new();
     for i in 0..args.messages {
         let sample = publisher.loan_slice_uninit(args.payload_bytes).map_err(|e| format!("{e:?}"))?;
         // SAFETY: shared memory holds bytes; the receiver reads them in place.
@@ -278,12 +357,14 @@ fn iceoryx_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) ->
         // Touch the frame as a producer would at its edges; the full write is capture's work,
         // not the transport's, and the socket side is not charged for it either.
         sample.payload_mut()[0] = i as u8;
-        *sample.user_header_mut() = monotonic_ns();
+        let stamp = monotonic_ns();
+        *sample.user_header_mut() = stamp;
         sample.send().map_err(|e| format!("{e:?}"))?;
         bell.notify().map_err(|e| format!("{e:?}"))?;
+        send.record_ns(monotonic_ns().saturating_sub(stamp));
         wait(&ack, "the bench peer stopped acknowledging")?;
     }
-    collect(child)
+    Ok((collect(child)?, send.quantiles()))
 }
 
 /// Sleeps until the other side notifies, or fails after [`WAIT`]. A wake-up that brings no
@@ -306,7 +387,7 @@ fn wait(listener: &iceoryx2::port::listener::Listener<Svc>, what: &str) -> Resul
     }
 }
 
-fn socket_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> Result<Quantiles, String> {
+fn socket_side(args: &TransportArgs, prefix: &str, socket: &std::path::Path) -> Result<PeerFigures, String> {
     let _ = std::fs::remove_file(socket);
     let listener = UnixListener::bind(socket).map_err(|e| format!("{}: {e}", socket.display()))?;
     let child = spawn_peer(Transport::Unix, args, prefix, socket)?;
@@ -333,32 +414,35 @@ pub fn peer_main(args: PeerArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn iceoryx_peer(args: &PeerArgs) -> Result<Quantiles, String> {
+fn iceoryx_peer(args: &PeerArgs) -> Result<PeerFigures, String> {
     let b = Bench::new(&args.prefix, "bench-receiver")?;
     let subscriber = b.channel()?.subscriber_builder().create().map_err(|e| format!("{e:?}"))?;
     let bell = b.event("bench/bell")?.listener_builder().create().map_err(|e| format!("{e:?}"))?;
     let ack = b.event("bench/ack")?.notifier_builder().create().map_err(|e| format!("{e:?}"))?;
     ack.notify().map_err(|e| format!("{e:?}"))?;
-    let mut lat = Latency::new();
+    let (mut lat, mut woken, mut receive) = (Latency::new(), Latency::new(), Latency::new());
     let mut checksum = 0u64;
     let mut got = 0;
     while got < args.messages {
         wait(&bell, "the bench sender stopped sending")?;
+        let awake = monotonic_ns();
         while let Some(sample) = subscriber.receive().map_err(|e| format!("{e:?}"))? {
-            let t = monotonic_ns();
-            lat.record_ns(t.saturating_sub(*sample.user_header()));
             // Read in place: first and last byte, where a consumer would start and end.
             checksum += sample.payload()[0] as u64 + *sample.payload().last().unwrap_or(&0) as u64;
+            let t = monotonic_ns();
+            lat.record_ns(t.saturating_sub(*sample.user_header()));
+            woken.record_ns(awake.saturating_sub(*sample.user_header()));
+            receive.record_ns(t.saturating_sub(awake));
             got += 1;
             drop(sample);
             ack.notify().map_err(|e| format!("{e:?}"))?;
         }
     }
     std::hint::black_box(checksum);
-    Ok(lat.quantiles())
+    Ok(PeerFigures { latency: lat.quantiles(), woken: Some(woken.quantiles()), receive: Some(receive.quantiles()) })
 }
 
-fn socket_peer(args: &PeerArgs) -> Result<Quantiles, String> {
+fn socket_peer(args: &PeerArgs) -> Result<PeerFigures, String> {
     let mut stream = UnixStream::connect(&args.socket).map_err(|e| format!("{}: {e}", args.socket.display()))?;
     stream.set_read_timeout(Some(WAIT)).map_err(|e| e.to_string())?;
     let mut frame = vec![0u8; args.payload_bytes];
@@ -370,5 +454,5 @@ fn socket_peer(args: &PeerArgs) -> Result<Quantiles, String> {
         lat.record_ns(t.saturating_sub(sent));
         stream.write_all(&[1]).map_err(|e| e.to_string())?;
     }
-    Ok(lat.quantiles())
+    Ok(PeerFigures { latency: lat.quantiles(), woken: None, receive: None })
 }
