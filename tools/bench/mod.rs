@@ -429,10 +429,13 @@ fn iceoryx_peer(args: &PeerArgs) -> Result<PeerFigures, String> {
         while let Some(sample) = subscriber.receive().map_err(|e| format!("{e:?}"))? {
             // Read in place: first and last byte, where a consumer would start and end.
             checksum += sample.payload()[0] as u64 + *sample.payload().last().unwrap_or(&0) as u64;
-            let t = monotonic_ns();
-            lat.record_ns(t.saturating_sub(*sample.user_header()));
-            woken.record_ns(awake.saturating_sub(*sample.user_header()));
-            receive.record_ns(t.saturating_sub(awake));
+            let (t, stamp) = (monotonic_ns(), *sample.user_header());
+            lat.record_ns(t.saturating_sub(stamp));
+            // A sample sent while the receiver was still awake (after its ack, before it
+            // looked again) needed no wake-up: its wait ends when it was stamped.
+            let since = awake.max(stamp);
+            woken.record_ns(since - stamp);
+            receive.record_ns(t.saturating_sub(since));
             got += 1;
             drop(sample);
             ack.notify().map_err(|e| format!("{e:?}"))?;
