@@ -316,15 +316,19 @@ mod tests {
     }
     const NUMS: Out<Num> = Out::new(0, "nums");
 
+    /// One in-process output port and the input that reads it.
+    fn one_port() -> (Vec<OutPort>, chan::In) {
+        let (tx, rx) = chan::queue(4);
+        let bell = std::sync::Arc::new(crate::os::wait::EventFd::new().unwrap());
+        let link = chan::Link { tx, rx: rx.clone(), policy: QueuePolicy::All, bell };
+        (vec![OutPort::new(OutLink::Inproc(chan::Out::new(8, vec![link])))], chan::In::new(rx))
+    }
+
     /// A message held back and sent while a later input is processed carries the frame,
     /// capture time and arrival of the input it came from, and its latency is counted then.
     #[test]
     fn a_held_message_keeps_its_own_provenance() {
-        let (tx, rx) = chan::queue(4);
-        let bell = std::sync::Arc::new(crate::os::wait::EventFd::new().unwrap());
-        let link = chan::Link { tx, rx: rx.clone(), policy: QueuePolicy::All, bell };
-        let mut ports = vec![OutPort::new(OutLink::Inproc(chan::Out::new(8, vec![link])))];
-        let mut input = chan::In::new(rx);
+        let (mut ports, mut input) = one_port();
         let mut e2e = EndToEnd::default();
         let first = Header { seq: 7, t_capture_ns: 1_000, period_ns: u64::MAX / 2, ..Default::default() };
         let held = Outputs::new(&mut ports, 3, first, 2_000).origin();
@@ -347,11 +351,7 @@ mod tests {
     /// capture time for a stage downstream to count; a new result after it still is.
     #[test]
     fn a_result_sent_again_is_no_frame_done() {
-        let (tx, rx) = chan::queue(4);
-        let bell = std::sync::Arc::new(crate::os::wait::EventFd::new().unwrap());
-        let link = chan::Link { tx, rx: rx.clone(), policy: QueuePolicy::All, bell };
-        let mut ports = vec![OutPort::new(OutLink::Inproc(chan::Out::new(8, vec![link])))];
-        let mut input = chan::In::new(rx);
+        let (mut ports, mut input) = one_port();
         let mut e2e = EndToEnd::default();
         let now = Header { seq: 9, t_capture_ns: 1_000, period_ns: u64::MAX / 2, ..Default::default() };
         let mut out = Outputs::new(&mut ports, 3, now, 2_000).timed(&mut e2e);
