@@ -315,8 +315,8 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
         println!("  killed by the watchdog (no progress for {} s): {name} {n}", graph.watchdog_s);
     }
     println!(
-        "  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7}",
-        "stage", "in", "skipped", "lost", "process p50/p99 ms", "transport p50/p99 ms", "cpu %"
+        "  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7} {:>8}",
+        "stage", "in", "skipped", "lost", "process p50/p99 ms", "transport p50/p99 ms", "cpu %", "peak MB"
     );
     for r in summary.reports.iter().enumerate().filter(|(k, _)| graph.runs(*k)).map(|(_, r)| r) {
         let ms = |q: &posewatch_engine::observe::latency::Quantiles| {
@@ -326,14 +326,15 @@ fn print_summary(graph: &Graph, summary: &RunSummary, inproc: bool) {
         match &r.ended {
             Some(how) => println!("  {:<12} {how}", r.stage),
             None => println!(
-                "  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7.1}",
+                "  {:<12} {:>8} {:>8} {:>6} {:>22} {:>22} {:>7.1} {:>8}",
                 r.stage,
                 r.processed,
                 r.skipped,
                 r.lost,
                 ms(&r.process),
                 transport,
-                100.0 * r.cpu_s / summary.wall_s.max(1e-9)
+                100.0 * r.cpu_s / summary.wall_s.max(1e-9),
+                r.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}"))
             ),
         }
     }

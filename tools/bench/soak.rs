@@ -1,7 +1,8 @@
 //! `posewatch bench soak --minutes N`: the demo graph, one process per stage, run for N
 //! minutes without a break (the synthetic flight repeats every 36 s, the simulated drone
-//! flies as long), sampled every minute: each stage's resident memory, open files, and mean
-//! time per message over that minute; and at the end, each one's slope per hour. Flat is
+//! flies as long), sampled every minute: each stage's resident memory, open files, mean
+//! time per message and share of a core over that minute; and at the end, each one's slope
+//! per hour and its peak memory over its whole life. Flat is
 //! the goal: a slope is a leak, or a queue that grows. The run's run.json goes into `--out`
 //! as `posewatch run` writes it, with how long each stage's last word took (compare's final
 //! pass over the whole flight).
@@ -41,8 +42,12 @@ struct Sample {
     anon_mb: f64,
     fds: u64,
     processed: u64,
-    /// Mean time per message since the sample before (ms).
+    /// Mean time per message since the sample before (ms): wall time, so a core shared with
+    /// busier stages lengthens it.
     process_ms: f64,
+    /// The stage's process's share of a core since the sample before (%), its threads
+    /// together: what it costs, where `process_ms` is how long it waits too.
+    cpu_pct: f64,
     /// Mean capture-to-here time since the sample before (ms), for stages on a camera path.
     end_to_end_ms: Option<f64>,
 }
@@ -55,6 +60,8 @@ pub fn main(a: Args) -> Result<(), Failure> {
     let names: Vec<String> = graph.stages.iter().map(|s| s.name.clone()).collect();
     let mut samples: Vec<Vec<Sample>> = vec![Vec::new(); names.len()];
     let mut before: Vec<StageStatus> = vec![StageStatus::default(); names.len()];
+    // Per stage: its pid, CPU seconds and the run's time at the sample before.
+    let mut cpu_before: Vec<(u32, f64, f64)> = vec![(0, 0.0, 0.0); names.len()];
     let mut next_t = a.every_s;
     let every = a.every_s;
     let mut progress = |t: f64, status: &[StageStatus]| {
@@ -66,11 +73,14 @@ pub fn main(a: Args) -> Result<(), Failure> {
         for s in status {
             let k = s.stage as usize;
             let (Some(name), Some(prev)) = (names.get(k), before.get(k)) else { continue };
-            let ((rss_mb, anon_mb), fds) = pids
-                .iter()
-                .find(|(_, n)| n == name)
-                .map(|(pid, _)| (rss_mb(*pid), fds(*pid)))
-                .unwrap_or(((0.0, 0.0), 0));
+            let pid = pids.iter().find(|(_, n)| n == name).map(|(pid, _)| *pid);
+            let ((rss_mb, anon_mb), fds) = pid.map(|p| (rss_mb(p), fds(p))).unwrap_or(((0.0, 0.0), 0));
+            let cpu_s = pid.map_or(0.0, cpu_s);
+            let (was_pid, was_cpu, was_t) = cpu_before[k];
+            // A restarted stage is a new process, its CPU counted from zero.
+            let used = if pid == Some(was_pid) { cpu_s - was_cpu } else { cpu_s };
+            let cpu_pct = 100.0 * used.max(0.0) / (t - was_t).max(1e-9);
+            cpu_before[k] = (pid.unwrap_or(0), cpu_s, t);
             let per = |ns: u64, n: u64| if n > 0 { ns as f64 / n as f64 / 1e6 } else { 0.0 };
             let dn = s.processed.saturating_sub(prev.processed);
             let de = s.end_to_end_count.saturating_sub(prev.end_to_end_count);
@@ -81,11 +91,19 @@ pub fn main(a: Args) -> Result<(), Failure> {
                 fds,
                 processed: s.processed,
                 process_ms: per(s.process_ns.saturating_sub(prev.process_ns), dn),
+                cpu_pct,
                 end_to_end_ms: (de > 0).then(|| per(s.end_to_end_ns.saturating_sub(prev.end_to_end_ns), de)),
             };
             eprintln!(
-                "[{:5.1} min] {:<12} rss {:7.1} MB (anon {:6.1})  fds {:3}  {:8} in  {:7.3} ms/msg",
-                sample.t_min, name, sample.rss_mb, sample.anon_mb, sample.fds, sample.processed, sample.process_ms
+                "[{:5.1} min] {:<12} rss {:7.1} MB (anon {:6.1})  fds {:3}  {:8} in  {:7.3} ms/msg  cpu {:5.1} %",
+                sample.t_min,
+                name,
+                sample.rss_mb,
+                sample.anon_mb,
+                sample.fds,
+                sample.processed,
+                sample.process_ms,
+                sample.cpu_pct
             );
             samples[k].push(sample);
             before[k] = *s;
@@ -105,22 +123,47 @@ pub fn main(a: Args) -> Result<(), Failure> {
         a.every_s
     );
     println!(
-        "  {:<12} {:>10} {:>14} {:>14} {:>8} {:>10} {:>16} {:>18}",
-        "stage", "rss MB", "rss MB/h", "anon MB/h", "fds", "fds/h", "ms/msg (last)", "ms/msg per h"
+        "  {:<12} {:>10} {:>9} {:>14} {:>14} {:>8} {:>10} {:>16} {:>18} {:>10}",
+        "stage",
+        "rss MB",
+        "peak MB",
+        "rss MB/h",
+        "anon MB/h",
+        "fds",
+        "fds/h",
+        "ms/msg (last)",
+        "ms/msg per h",
+        "cpu %/h"
     );
     let mut json = Vec::new();
     for (name, s) in names.iter().zip(&samples) {
         // The first minute holds start-up: caches filling, the first search of the board.
         let steady: &[Sample] = if s.len() > 2 { &s[1..] } else { s };
         let slope_h = |f: &dyn Fn(&Sample) -> f64| slope(steady.iter().map(|x| (x.t_min / 60.0, f(x))));
-        let (rss, anon, fd, ms) =
-            (slope_h(&|x| x.rss_mb), slope_h(&|x| x.anon_mb), slope_h(&|x| x.fds as f64), slope_h(&|x| x.process_ms));
-        let last = s.last().cloned().unwrap_or_default();
-        println!(
-            "  {:<12} {:>10.1} {:>+14.2} {:>+14.2} {:>8} {:>+10.2} {:>16.3} {:>+18.4}",
-            name, last.rss_mb, rss, anon, last.fds, fd, last.process_ms, ms
+        let (rss, anon, fd, ms, cpu) = (
+            slope_h(&|x| x.rss_mb),
+            slope_h(&|x| x.anon_mb),
+            slope_h(&|x| x.fds as f64),
+            slope_h(&|x| x.process_ms),
+            slope_h(&|x| x.cpu_pct),
         );
-        json.push(serde_json::json!({"stage": name, "rss_mb_per_h": rss, "anon_mb_per_h": anon, "fds_per_h": fd, "process_ms_per_h": ms, "samples": s}));
+        let last = s.last().cloned().unwrap_or_default();
+        // The whole life's peak, the last word's included (the samples see only the run).
+        let peak = summary.reports.iter().find(|r| &r.stage == name).and_then(|r| r.peak_rss_mb);
+        println!(
+            "  {:<12} {:>10.1} {:>9} {:>+14.2} {:>+14.2} {:>8} {:>+10.2} {:>16.3} {:>+18.4} {:>+10.2}",
+            name,
+            last.rss_mb,
+            peak.map_or("-".into(), |m| format!("{m:.1}")),
+            rss,
+            anon,
+            last.fds,
+            fd,
+            last.process_ms,
+            ms,
+            cpu
+        );
+        json.push(serde_json::json!({"stage": name, "peak_rss_mb": peak, "rss_mb_per_h": rss, "anon_mb_per_h": anon, "fds_per_h": fd, "process_ms_per_h": ms, "cpu_pct_per_h": cpu, "samples": s}));
     }
     for r in summary.reports.iter().filter(|r| r.finish_s >= 0.05) {
         println!("  {}: its last word, once its inputs had ended, took {:.2} s", r.stage, r.finish_s);
@@ -191,13 +234,38 @@ fn rss_mb(pid: u32) -> (f64, f64) {
     (field("VmRSS:"), field("RssAnon:"))
 }
 
+/// CPU seconds the process has used, its threads together (utime + stime of /proc/PID/stat).
+fn cpu_s(pid: u32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // After the parenthesised command come state (field 3) … utime (14) and stime (15).
+    let fields: Vec<&str> = stat.rsplit_once(')').map_or(Vec::new(), |(_, r)| r.split_whitespace().collect());
+    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    // SAFETY: sysconf reads a constant of the system.
+    let per_s = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    (ticks(11) + ticks(12)) / per_s
+}
+
 fn fds(pid: u32) -> u64 {
     std::fs::read_dir(format!("/proc/{pid}/fd")).map(|d| d.count() as u64).unwrap_or(0)
 }
 
 #[cfg(test)]
 mod tests {
-    use super::slope;
+    use super::{cpu_s, slope};
+
+    /// /proc's ticks agree with the process CPU clock, read by another road, within a few
+    /// ticks (10 ms each), after a spin long enough to tell a wrong field from the right one.
+    #[test]
+    fn cpu_seconds_from_proc_agree_with_the_process_clock() {
+        let thread = posewatch_engine::os::clock::thread_cpu_ns;
+        let (from, mut x) = (thread(), 0u64);
+        while thread() - from < 300_000_000 {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+        let clock = posewatch_engine::os::clock::process_cpu_ns() as f64 * 1e-9;
+        let proc = cpu_s(std::process::id());
+        assert!(clock >= 0.3 && (proc - clock).abs() < 0.05, "/proc {proc} s, clock {clock} s");
+    }
 
     #[test]
     fn slope_of_a_line_and_of_a_flat_one() {

@@ -84,6 +84,10 @@ pub struct StageReport {
     /// comparison's final pass over the whole flight, a writer's closing of its files).
     #[serde(default)]
     pub finish_s: f64,
+    /// The most resident memory the stage's process held at once, MB, its last word
+    /// included (none in an in-process run, whose stages share one process).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_rss_mb: Option<f64>,
     /// The stage's own counts (rows written, files skipped, ...).
     pub counters: std::collections::BTreeMap<String, u64>,
     /// What the stage found, in words, for the end of the run's output.

@@ -75,6 +75,11 @@ pub trait Host {
     fn upstream_finished(&mut self, port: usize) -> bool;
     /// The CPU time this stage has used: its process's, or its thread's in an in-process run.
     fn cpu_ns(&self) -> u64;
+    /// The most memory the stage has held at once, MB, where it is its own process (a
+    /// thread shares its process's with every other stage, so has none of its own).
+    fn peak_rss_mb(&self) -> Option<f64> {
+        None
+    }
 }
 
 struct Counters {
@@ -233,6 +238,7 @@ impl Counters {
             }),
             cpu_s: host.cpu_ns() as f64 * 1e-9,
             finish_s: self.finish_ns as f64 * 1e-9,
+            peak_rss_mb: host.peak_rss_mb(),
             counters: Default::default(),
             summary: None,
             ended: None,

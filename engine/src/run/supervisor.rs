@@ -905,6 +905,11 @@ impl Host for ProcessHost {
     fn cpu_ns(&self) -> u64 {
         crate::os::clock::process_cpu_ns()
     }
+
+    // Read as the report is written, after the last word: a final pass's peak is in it.
+    fn peak_rss_mb(&self) -> Option<f64> {
+        Some(crate::os::memory::peak_rss_mb())
+    }
 }
 
 #[cfg(test)]
