@@ -3,12 +3,12 @@
 
 use nalgebra::Isometry3;
 
-use crate::flight::offsets::{estimate, Clock, Offset};
-use crate::flight::track::{Observation, QuadTrack};
+use crate::flight::offsets::{estimate, Clock, Offset, Sampled};
+use crate::flight::track::QuadTrack;
 
 /// One re-estimate for the background thread: the poses and the track as they were.
 pub struct Job {
-    pub obs: Vec<Observation>,
+    pub poses: Sampled,
     pub quad: QuadTrack,
     pub mount: Isometry3<f64>,
     pub clock: Clock,
@@ -37,7 +37,7 @@ impl Background {
             .spawn(move || {
                 first();
                 for job in inbox {
-                    let r = estimate(&job.obs, &job.quad, &job.mount, job.clock);
+                    let r = estimate(&job.poses, &job.quad, &job.mount, job.clock);
                     if outbox.send((r, job.t)).is_err() {
                         return;
                     }

@@ -256,9 +256,31 @@ fn median(mut v: Vec<f64>) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(0.0)
 }
 
-/// The intervals between consecutive camera poses (s).
-fn gaps(obs: &[Observation]) -> Vec<f64> {
-    obs.windows(2).map(|w| w[1].t_s - w[0].t_s).filter(|d| *d > 0.0).collect()
+/// The camera poses an estimate is made from, and the intervals from poses of the flight to
+/// the pose after each (s): the frame period the fit smooths the track over and the stamps'
+/// jitter come from those. An estimate reads at most a few thousand poses spread over the
+/// flight ([`crate::flight::live`]), whose own intervals are many frames long: from them, an
+/// hour's estimates smoothed the track over 1.8 s and took 5× as long as a minute's.
+pub struct Sampled {
+    pub obs: Vec<Observation>,
+    pub frame_gaps_s: Vec<f64>,
+}
+
+impl Sampled {
+    /// Every pose of a flight, in time order.
+    pub fn all(obs: Vec<Observation>) -> Sampled {
+        let frame_gaps_s = obs.windows(2).map(|w| w[1].t_s - w[0].t_s).collect();
+        Sampled { obs, frame_gaps_s }
+    }
+
+    /// The camera's frame period: the median interval (0 without one).
+    fn frame_s(&self) -> f64 {
+        median(self.gaps())
+    }
+
+    fn gaps(&self) -> Vec<f64> {
+        self.frame_gaps_s.iter().copied().filter(|d| *d > 0.0).collect()
+    }
 }
 
 /// How much the camera poses' stamps scatter about a steady frame rate, seconds: a USB
@@ -266,8 +288,8 @@ fn gaps(obs: &[Observation]) -> Vec<f64> {
 /// each stamp is off the instant its frame shows by a jitter no clock offset takes out. From
 /// the intervals between consecutive poses near the median interval (a missing frame makes a
 /// double one), Δ = P + j₁ − j₀: the MAD of Δ, as a σ, over √2. 0 with fewer than 20.
-pub fn stamp_jitter_s(obs: &[Observation]) -> f64 {
-    let gaps = gaps(obs);
+pub fn stamp_jitter_s(poses: &Sampled) -> f64 {
+    let gaps = poses.gaps();
     if gaps.len() < 20 {
         return 0.0;
     }
@@ -278,7 +300,8 @@ pub fn stamp_jitter_s(obs: &[Observation]) -> f64 {
 }
 
 /// The offset that best explains the pairs (see the module).
-pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, clock: Clock) -> Result<Offset, String> {
+pub fn estimate(poses: &Sampled, quad: &QuadTrack, mount: &Isometry3<f64>, clock: Clock) -> Result<Offset, String> {
+    let obs = &poses.obs[..];
     if obs.len() < 10 {
         return Err(format!(
             "{} camera poses: too few to estimate the camera's pose in the launch frame (need 10)",
@@ -295,7 +318,7 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, c
         Clock::Fit { lo, hi, .. } => (lo, hi),
     };
     let (first, last) = obs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), o| (a.min(o.t_s), b.max(o.t_s)));
-    let track = quad.smoothed(median(gaps(obs)) / 2.0, first + lo, last + hi)?;
+    let track = quad.smoothed(poses.frame_s() / 2.0, first + lo, last + hi)?;
     let (fit, d, profiled) = match clock {
         Clock::Held(dt) => {
             let used: Vec<Observation> =
@@ -345,7 +368,7 @@ pub fn estimate(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, c
         pairs: n,
         cov,
         clock,
-        stamp_jitter_s: stamp_jitter_s(obs),
+        stamp_jitter_s: stamp_jitter_s(poses),
     })
 }
 
@@ -581,6 +604,7 @@ mod tests {
             .collect();
         let mut obs = obs;
         with_motion(&mut obs);
+        let obs = Sampled::all(obs);
         let o = estimate(&obs, &quad, &mount, Clock::Fit { lo: -0.3, hi: 0.3, step: PROFILE_STEP_S }).unwrap();
         let d = o.launch_camera.inverse() * launch_camera;
         // 1e-5 m: the fit reads the track smoothed (QuadTrack::smoothed), and a mean over
@@ -588,7 +612,7 @@ mod tests {
         assert!(d.translation.vector.norm() < 1e-5 && d.rotation.angle() < 1e-6, "{d:?}");
         assert!((o.time_offset_s - lag).abs() < 1e-5, "{}", o.time_offset_s);
         let mut run = Running::default();
-        for ob in &obs {
+        for ob in &obs.obs {
             let dev = deviation(ob, 2.0, &o, &quad, &mount, Hold::Interpolate).unwrap();
             run.add(&dev);
         }
@@ -655,9 +679,8 @@ mod tests {
                     .collect();
                 let mut obs = obs;
                 with_motion(&mut obs);
-                let o =
-                    estimate(&obs, &quad, &mount, Clock::Fit { lo: lag - 0.1, hi: lag + 0.1, step: PROFILE_STEP_S })
-                        .unwrap();
+                let clock = Clock::Fit { lo: lag - 0.1, hi: lag + 0.1, step: PROFILE_STEP_S };
+                let o = estimate(&Sampled::all(obs), &quad, &mount, clock).unwrap();
                 // The error in the fit's own coordinates: the rotation on the right, the translation, the clock.
                 let turn = (launch_camera.rotation.inverse() * o.launch_camera.rotation).scaled_axis();
                 let move_ = o.launch_camera.translation.vector - launch_camera.translation.vector;
@@ -743,7 +766,8 @@ mod tests {
         let mut obs = obs;
         with_motion(&mut obs);
         (
-            estimate(&obs, &quad, &mount, Clock::Fit { lo: -0.5, hi: 0.5, step: PROFILE_STEP_S }).unwrap(),
+            estimate(&Sampled::all(obs), &quad, &mount, Clock::Fit { lo: -0.5, hi: 0.5, step: PROFILE_STEP_S })
+                .unwrap(),
             att_delay,
             pos_delay - att_delay,
         )
@@ -805,6 +829,44 @@ mod tests {
         }
     }
 
+    /// A long flight's estimate reads a few thousand poses spread over it, yet smooths the
+    /// track over the camera's frame period, not over their spacing: on a 30-minute flight of
+    /// the exact swaying drone, from every 27th pose, the clock comes out within 0.1 ms of
+    /// the truth. Smoothed over the poses' spacing (0.9 s) it came out 2.1 ms off (and 2.4 ms
+    /// after an hour), as the live and final estimates of any flight past 67 s did.
+    #[test]
+    fn a_long_flights_clock_is_read_at_the_frame_period() {
+        let launch_camera = pose([1.5, 0.3, -0.15], [181.0, 1.0, 22.5]);
+        let mount = pose([-0.15, 0.2, 0.08], [180.0, 0.0, 0.0]);
+        let (lag, seconds) = (0.08, 1800.0);
+        let mut quad = QuadTrack::default();
+        for k in 0..(200.0 * seconds) as usize {
+            let t = k as f64 / 200.0;
+            let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t);
+            quad.push_attitude(t, rpy).unwrap();
+            if k % 4 == 0 {
+                quad.push_position(t, ned).unwrap();
+            }
+        }
+        let frames = (30.0 * (seconds - 2.0)) as usize;
+        let mut all: Vec<Observation> = (0..frames)
+            .map(|i| {
+                let t = i as f64 / 30.0 + 1.0;
+                let (ned, rpy) = crate::synthetic::quad_sim::Hover::SWAYING.truth(t + lag);
+                let seen = launch_camera.inverse() * body_pose(ned, rpy) * mount;
+                Observation::still(t, seen, Matrix6::from_diagonal_element(1e-8))
+            })
+            .collect();
+        with_motion(&mut all);
+        let picked = (0..frames).step_by(frames.div_ceil(2000));
+        let poses = Sampled {
+            obs: picked.clone().map(|i| all[i]).collect(),
+            frame_gaps_s: picked.filter(|i| i + 1 < frames).map(|i| all[i + 1].t_s - all[i].t_s).collect(),
+        };
+        let o = estimate(&poses, &quad, &mount, Clock::Fit { lo: -0.5, hi: 0.5, step: PROFILE_STEP_S }).unwrap();
+        assert!((o.time_offset_s - lag).abs() < 1e-4, "clock {:.5} s, truth {lag} s", o.time_offset_s);
+    }
+
     /// The stamps' jitter from the poses' times: exact stamps give none; stamps late by
     /// |N(0, 3 ms)| (a half-normal: σ 3·√(1 − 2/π) = 1.81 ms about its mean) give that,
     /// within 10 % over 1,200 frames, whatever frames are missing.
@@ -817,13 +879,14 @@ mod tests {
             motion: bytemuck::Zeroable::zeroed(),
         };
         let exact: Vec<Observation> = (0..1200).map(|k| at(k as f64 / 30.0)).collect();
-        assert!(stamp_jitter_s(&exact) < 1e-9);
+        let jitter = |obs: &[Observation]| stamp_jitter_s(&Sampled::all(obs.to_vec()));
+        assert!(jitter(&exact) < 1e-9);
         let mut rng = crate::maths::rng::Rng::new(9, 0);
         let late: Vec<Observation> =
             (0..1200).filter(|k| k % 17 != 5).map(|k| at(k as f64 / 30.0 + 0.003 * rng.normal().abs())).collect();
         let want = 0.003 * (1.0 - 2.0 / std::f64::consts::PI).sqrt();
-        let got = stamp_jitter_s(&late);
+        let got = jitter(&late);
         assert!((got / want - 1.0).abs() < 0.1, "jitter {:.3} ms, want {:.3}", got * 1e3, want * 1e3);
-        assert_eq!(stamp_jitter_s(&exact[..15]), 0.0);
+        assert_eq!(jitter(&exact[..15]), 0.0);
     }
 }

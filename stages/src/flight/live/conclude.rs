@@ -7,13 +7,13 @@ use std::path::Path;
 use nalgebra::Isometry3;
 use serde_json::json;
 
-use super::{LiveComparison, Settings, ESTIMATE_POSES};
+use super::{LiveComparison, Settings};
 
 use crate::flight::comparison::{deviation, Deviation, Running};
 use crate::flight::frames::format_pose;
 use crate::flight::offsets::{estimate, Offset};
 use crate::flight::rows::{row, CSV_HEADER};
-use crate::flight::track::{Claim, Hold, Observation};
+use crate::flight::track::{Claim, Hold};
 use crate::maths::geometry::{pose, six};
 use crate::maths::trajectory_error::{pairs, Delta, Rpe};
 use crate::messages::DeviationSample;
@@ -73,14 +73,9 @@ impl LiveComparison {
         // With one clock, the shift that best aligns each stream of the drone's estimate with
         // the camera is that stream's latency.
         let latency = if self.s.shared_clock {
-            let every = self.kept.len().div_ceil(ESTIMATE_POSES).max(1);
-            let obs: Vec<Observation> = (0..self.kept.len())
-                .step_by(every)
-                .filter(|&i| self.s.counts(&self.kept.as_slice()[i]))
-                .map(|i| self.observed(i))
-                .collect();
+            let poses = self.sampled(self.kept.len(), |k| self.s.counts(k));
             let s = Settings { shared_clock: false, ..self.s.clone() };
-            estimate(&obs, &self.quad, &self.s.mount, s.clock())
+            estimate(&poses, &self.quad, &self.s.mount, s.clock())
                 .ok()
                 .map(|f| (f.time_offset_s - self.s.guess_s, f.time_offset_s + f.position_lag_s - self.s.guess_s))
         } else {

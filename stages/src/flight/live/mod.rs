@@ -20,7 +20,7 @@ use nalgebra::Isometry3;
 
 use crate::flight::background::{Background, Job};
 use crate::flight::comparison::{deviation, error_cov, Deviation, Running};
-use crate::flight::offsets::{estimate, Clock, Offset};
+use crate::flight::offsets::{estimate, Clock, Offset, Sampled};
 use crate::flight::rows::{row, Kept};
 use crate::flight::store::Store;
 use crate::flight::track::{Hold, Motion, Observation, QuadTrack};
@@ -250,15 +250,26 @@ impl LiveComparison {
         if background.is_some_and(|bg| !bg.free()) {
             return Ok(());
         }
-        let every = n.div_ceil(ESTIMATE_POSES).max(1);
-        let obs: Vec<Observation> = (0..n).step_by(every).map(|i| self.observed_among(i, n)).collect();
+        let poses = self.sampled(n, |_| true);
         let clock = self.s.clock();
         let t = n.checked_sub(1).map_or(0.0, |i| self.kept.as_slice()[i].obs.t_s);
         if let Some(bg) = self.background.as_mut().filter(|_| !last) {
-            bg.submit(Job { obs, quad: self.quad.snapshot(), mount: self.s.mount, clock, t });
+            bg.submit(Job { poses, quad: self.quad.snapshot(), mount: self.s.mount, clock, t });
             return Ok(());
         }
-        self.took(estimate(&obs, &self.quad, &self.s.mount, clock), t, last)
+        self.took(estimate(&poses, &self.quad, &self.s.mount, clock), t, last)
+    }
+
+    /// At most [`ESTIMATE_POSES`] of the first `n` kept poses, spread evenly, those of them
+    /// `keep` takes, each with the motion about it from those `n`.
+    fn sampled(&self, n: usize, keep: impl Fn(&Kept) -> bool) -> Sampled {
+        let kept = self.kept.as_slice();
+        let picked = (0..n).step_by(n.div_ceil(ESTIMATE_POSES).max(1));
+        Sampled {
+            obs: picked.clone().filter(|&i| keep(&kept[i])).map(|i| self.observed_among(i, n)).collect(),
+            // The frames' own intervals, whichever of the poses count.
+            frame_gaps_s: picked.filter(|i| i + 1 < n).map(|i| kept[i + 1].obs.t_s - kept[i].obs.t_s).collect(),
+        }
     }
 
     /// The live estimates due by now, in turn. One is due at the first pose `warmup_s` after
