@@ -272,35 +272,46 @@ fn edge(x: f64) -> f64 {
     1.0 - 2.0 / ((2.0 * x).exp() + 1.0)
 }
 
-/// The model at parameters `p` over the disc: its sum of squared residuals, and the normal
-/// equations JᵀJ into `h` and Jᵀr into `g`.
+/// The model at parameters `p` over the disc: its sum of squared residuals, JᵀJ's diagonal
+/// into `h` (the rest zero) and Jᵀr into `g`.
+///
+/// The diagonal only, on purpose, measured: until 2026-12 this summed JᵀJ with nalgebra's
+/// `syger` (which writes the lower triangle) and then mirrored the empty upper one over it,
+/// so the fit has always run on the diagonal, and every accuracy figure in BENCHMARKS.md
+/// was made so. With the whole JᵀJ, the fit reaches the tanh model's own minimum, which is
+/// farther from the renderer's true corners (`bench vision --only refine`, corner p95 at
+/// 2 m 0.077 px against 0.066, at 4 m 0.098 against 0.085; the noisy band unchanged): the
+/// tanh edge is not the lens's blur, and twelve diagonal steps from cornerSubPix's answer
+/// stop short of its bias. Each corner's σ is from this diagonal too; the test below holds
+/// it to the corners' true error.
 fn model_pass(p: &Params, disc: &Disc, h: &mut SMatrix<f64, 7, 7>, g: &mut Params) -> f64 {
     let (s1, c1) = p[2].sin_cos();
     let (s2, c2) = p[3].sin_cos();
-    let (a, b, s) = (p[4], p[5], p[6]);
+    let (a, b, inv_s) = (p[4], p[5], 1.0 / p[6]);
     let mut sse = 0.0;
-    let mut j = Params::zeros();
-    j[4] = 1.0;
-    h.fill(0.0);
-    g.fill(0.0);
+    let (mut jj, mut jr) = (Params::zeros(), Params::zeros());
     for &[x, y, i] in disc {
         let (dx, dy) = (x - p[0], y - p[1]);
         // Signed distance to each edge: the normal of direction θ is (−sin θ, cos θ).
         let (d1, d2) = (-dx * s1 + dy * c1, -dx * s2 + dy * c2);
-        let (t1, t2) = (edge(d1 / s), edge(d2 / s));
-        let (k1, k2) = (b * (1.0 - t1 * t1) * t2 / s, b * t1 * (1.0 - t2 * t2) / s);
-        j[0] = k1 * s1 + k2 * s2;
-        j[1] = -k1 * c1 - k2 * c2;
-        j[2] = k1 * (-dx * c1 - dy * s1);
-        j[3] = k2 * (-dx * c2 - dy * s2);
-        j[5] = t1 * t2;
-        j[6] = -(k1 * d1 + k2 * d2) / s;
+        let (t1, t2) = (edge(d1 * inv_s), edge(d2 * inv_s));
+        let (k1, k2) = (b * (1.0 - t1 * t1) * t2 * inv_s, b * t1 * (1.0 - t2 * t2) * inv_s);
+        let j = Params::from([
+            k1 * s1 + k2 * s2,
+            -k1 * c1 - k2 * c2,
+            k1 * (-dx * c1 - dy * s1),
+            k2 * (-dx * c2 - dy * s2),
+            1.0,
+            t1 * t2,
+            -(k1 * d1 + k2 * d2) * inv_s,
+        ]);
         let r = i - a - b * t1 * t2;
         sse += r * r;
-        h.syger(1.0, &j, &j, 1.0);
-        g.axpy(r, &j, 1.0);
+        jj += j.component_mul(&j);
+        jr += r * j;
     }
-    h.fill_lower_triangle_with_upper_triangle();
+    *h = SMatrix::from_diagonal(&jj);
+    *g = jr;
     sse
 }
 
