@@ -401,13 +401,17 @@ pub struct Detection {
 /// Where the frames' times came from, as study.json says.
 pub const TIMES_FROM: [&str; 3] = ["frame_times", "video timestamps", "index / fps"];
 
-/// Frames of a video go to the detectors in chunks of this many: each chunk starts its own
-/// tracking (one whole-frame search), so chunks are long against that, and short enough
-/// that a few in flight hold little memory (a chunk of 640×480 frames is 28 MB). A chunk of
-/// files is only their names, so files go in a few chunks per core: on 2700 frames, 8
-/// whole-frame searches instead of 90.
+/// Frames go to the detectors in chunks of at least this many: each chunk starts its own
+/// tracking (one whole-frame search, 50–70 ms at VGA), so chunks are long against that. A
+/// chunk of files is only their names, so files go in a few chunks per core: on 2700
+/// frames, 8 whole-frame searches instead of 90.
 const CHUNK: usize = 30;
 const CHUNKS_PER_CORE: usize = 4;
+/// A video's frames are decoded by the reader, so its chunks are bounded by their bytes, to
+/// hold the few in flight to a few hundred MB: each frame made grey (all the detector
+/// reads), about 170 frames at 640×480, 16 whole-frame searches in 2700 frames. Chunks of 30
+/// BGR frames made 90, a third of a study's CPU from a video.
+const VIDEO_CHUNK_BYTES: usize = 50 << 20;
 
 /// One frame to detect in: decoded already (a video, which can only be read in order) or a
 /// file for the detector's thread to decode (so that decoding, too, uses both cores).
@@ -553,12 +557,13 @@ enum Source {
 impl Source {
     /// Sends the frames in chunks (see CHUNK), in order; an error ends the stream.
     fn read(self, tx: &crossbeam_channel::Sender<Result<Vec<Work>, String>>, cores: usize) -> Result<(), String> {
-        let size = match &self {
+        // A video's chunk is sized at its first frame.
+        let mut size = match &self {
             Source::Files(files) => files.len().div_ceil(cores * CHUNKS_PER_CORE).max(CHUNK),
             Source::Video(_) => CHUNK,
         };
         let mut chunk = Vec::with_capacity(size);
-        let send = |chunk: &mut Vec<Work>, last: bool| -> bool {
+        let send = |chunk: &mut Vec<Work>, size: usize, last: bool| -> bool {
             // A full chunk goes, and the last one if it holds anything; else keep filling.
             let goes = chunk.len() >= size || (last && !chunk.is_empty());
             if !goes {
@@ -571,7 +576,7 @@ impl Source {
                 for (index, f) in files.into_iter().enumerate() {
                     let name = f.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
                     chunk.push(Work { index, name, image: Err(f), stamp: None });
-                    if !send(&mut chunk, false) {
+                    if !send(&mut chunk, size, false) {
                         return Ok(());
                     }
                 }
@@ -594,14 +599,25 @@ impl Source {
                         .get(videoio::CAP_PROP_POS_MSEC)
                         .ok()
                         .filter(|ms| ms.is_finite() && (*ms > 0.0 || index == 0));
-                    chunk.push(Work { index, name: index.to_string(), image: Ok(frame), stamp });
-                    if !send(&mut chunk, false) {
+                    let grey = if frame.channels() == 1 {
+                        frame
+                    } else {
+                        let mut grey = Mat::default();
+                        opencv::imgproc::cvt_color_def(&frame, &mut grey, opencv::imgproc::COLOR_BGR2GRAY)
+                            .map_err(|e| format!("{name}: frame {index}: {}", e.message))?;
+                        grey
+                    };
+                    if index == 0 {
+                        size = (VIDEO_CHUNK_BYTES / grey.total().max(1)).max(CHUNK);
+                    }
+                    chunk.push(Work { index, name: index.to_string(), image: Ok(grey), stamp });
+                    if !send(&mut chunk, size, false) {
                         return Ok(());
                     }
                 }
             }
         }
-        send(&mut chunk, true);
+        send(&mut chunk, size, true);
         Ok(())
     }
 }
