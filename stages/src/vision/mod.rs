@@ -34,7 +34,6 @@ pub mod local_contrast;
 pub mod opencv_yaml;
 pub mod orientation;
 pub mod pose_files;
-pub mod pose_fit;
 pub mod refine;
 pub mod repeats;
 pub mod rolling;

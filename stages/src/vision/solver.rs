@@ -3,20 +3,19 @@
 //! The default, `ippe-lm`, answers the planar ambiguity that makes OpenCV's default ITERATIVE
 //! solver flip on a small board at range: a plane seen from afar has two poses that
 //! reproject almost equally well (mirror images about the line of sight). IPPE returns both;
-//! each is refined by Levenberg–Marquardt; in a video the branch that
+//! each is refined by Levenberg–Marquardt (solvePnPRefineLM); in a video the branch that
 //! reprojects better over the last frames wins ([`super::branches`]), in a photograph the
 //! lower reprojection error.
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector2, Vector3};
+use nalgebra::{Matrix6, SMatrix};
 use opencv::calib3d;
-use opencv::core::{Mat, Point2f, Point3f, Vector, CV_64F};
+use opencv::core::{Mat, Point2f, Point3f, TermCriteria, Vector, CV_64F};
 use opencv::prelude::*;
 
 use super::branches::Branches;
 use super::cv;
-use super::pose_fit::Corners;
 use super::rolling::RollingShutter;
-use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec, rvec_from_matrix};
+use crate::maths::geometry::{euler_from_matrix, matrix_from_rvec};
 use crate::messages::{Pose, SourceTag};
 use crate::vision::board::Board;
 use crate::vision::camera::Camera;
@@ -79,10 +78,6 @@ pub struct PnpSolver {
     k: Mat,
     dist: Mat,
     image: Vector<Point2f>,
-    /// The same points and corners in f64, for the refinements.
-    object_m: Vec<Vector3<f64>>,
-    image_px: Vec<Vector2<f64>>,
-    camera: Camera,
     rvecs: Vector<Mat>,
     tvecs: Vector<Mat>,
     rvec: Mat,
@@ -114,10 +109,7 @@ impl SolverOptions {
 }
 
 impl PnpSolver {
-    /// A solver for `board` through `camera`, which posewatch's own projection must model
-    /// (no tilted sensor): the refinements use it.
     pub fn new(camera: &Camera, board: &Board, options: &SolverOptions) -> Result<PnpSolver, String> {
-        camera.projectable()?;
         let memory_s = options.continuity_s;
         if !(memory_s.is_finite() && memory_s >= 0.0) {
             return Err(format!("continuity {memory_s} s: expected zero or more seconds"));
@@ -147,9 +139,6 @@ impl PnpSolver {
             k: camera.matrix(),
             dist: camera.dist_mat(),
             image: Vector::with_capacity(board.corners()),
-            object_m: Vec::with_capacity(board.corners()),
-            image_px: Vec::with_capacity(board.corners()),
-            camera: camera.clone(),
             rvecs: Vector::new(),
             tvecs: Vector::new(),
             rvec: zeros()?,
@@ -210,8 +199,6 @@ impl PnpSolver {
         }
         self.image.clear();
         self.object.clear();
-        self.object_m.clear();
-        self.image_px.clear();
         for (c, id) in corners.iter().zip(ids) {
             let p = self
                 .board_points
@@ -219,8 +206,6 @@ impl PnpSolver {
                 .ok_or_else(|| format!("corner id {id} is not on a board of {} corners", self.board_points.len()))?;
             self.object.push(*p);
             self.image.push(Point2f::new(c[0], c[1]));
-            self.object_m.push(Vector3::new(p.x as f64, p.y as f64, p.z as f64));
-            self.image_px.push(Vector2::new(c[0] as f64, c[1] as f64));
         }
         self.weigh(sigma);
         Ok(())
@@ -254,8 +239,20 @@ impl PnpSolver {
         tvec: [f64; 3],
     ) -> Result<Solved, String> {
         self.take(corners, ids, sigma)?;
-        let fitted = self.corners(false).fit(matrix_from_rvec(rvec), Vector3::from(tvec));
-        self.set_pose(&fitted.rotation, &fitted.translation)?;
+        for k in 0..3 {
+            *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? = rvec[k];
+            *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? = tvec[k];
+        }
+        calib3d::solve_pnp_refine_lm(
+            &self.object,
+            &self.image,
+            &self.k,
+            &self.dist,
+            &mut self.rvec,
+            &mut self.tvec,
+            lm_criteria()?,
+        )
+        .map_err(cv)?;
         self.reweigh()?;
         let residuals = self.unshear(None)?;
         self.solved(false, residuals)
@@ -307,33 +304,44 @@ impl PnpSolver {
         self.weights.iter_mut().for_each(|w| *w /= mean);
     }
 
-    /// From the unweighted solution to the weighted one: OpenCV's solvers weigh every corner
-    /// alike. A few steps: the two minima are close.
+    /// Gauss–Newton from the unweighted solution to the weighted one: OpenCV's solvers
+    /// weigh every corner alike. A few steps: the two minima are close.
     fn reweigh(&mut self) -> Result<(), String> {
         if !self.weighted {
             return Ok(());
         }
-        let (r, t) = (matrix_from_rvec(vec3(&self.rvec)?), Vector3::from(vec3(&self.tvec)?));
-        let fitted = self.corners(true).fit(r, t);
-        self.set_pose(&fitted.rotation, &fitted.translation)
-    }
-
-    /// This frame's corners, for a refinement; `weighted`: with their weights.
-    fn corners(&self, weighted: bool) -> Corners<'_> {
-        Corners {
-            camera: &self.camera,
-            object: &self.object_m,
-            image: &self.image_px,
-            weights: weighted.then_some(&self.weights[..]),
-        }
-    }
-
-    /// Puts pose (r, t) into `rvec`, `tvec`.
-    fn set_pose(&mut self, r: &Matrix3<f64>, t: &Vector3<f64>) -> Result<(), String> {
-        let rv = rvec_from_matrix(r);
-        for k in 0..3 {
-            *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? = rv[k];
-            *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? = t[k];
+        for _ in 0..5 {
+            calib3d::project_points(
+                &self.object,
+                &self.rvec,
+                &self.tvec,
+                &self.k,
+                &self.dist,
+                &mut self.projected,
+                &mut self.jacobian,
+                0.0,
+            )
+            .map_err(cv)?;
+            let (mut jtj, mut jtr) = (Matrix6::<f64>::zeros(), nalgebra::Vector6::<f64>::zeros());
+            for row in 0..2 * self.image.len() {
+                let w = self.weights[row / 2];
+                let mut g = nalgebra::Vector6::<f64>::zeros();
+                for c in 0..6 {
+                    g[c] = *self.jacobian.at_2d::<f64>(row as i32, c as i32).map_err(cv)?;
+                }
+                let (p, q) = (self.projected.get(row / 2).map_err(cv)?, self.image.get(row / 2).map_err(cv)?);
+                let r = (if row % 2 == 0 { q.x - p.x } else { q.y - p.y }) as f64;
+                jtj += w * g * g.transpose();
+                jtr += w * g * r;
+            }
+            let Some(step) = jtj.cholesky().map(|c| c.solve(&jtr)) else { return Ok(()) };
+            for k in 0..3 {
+                *self.rvec.at_mut::<f64>(k as i32).map_err(cv)? += step[k];
+                *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? += step[3 + k];
+            }
+            if step.norm() < 1e-12 {
+                break;
+            }
         }
         Ok(())
     }
@@ -357,12 +365,23 @@ impl PnpSolver {
         if n < 1 {
             return Err("IPPE found no pose".into());
         }
+        let criteria = lm_criteria()?;
         // (rvec, tvec, sum of squared residuals) of each refined candidate.
         let mut cands = [([0.0; 3], [0.0; 3], f64::INFINITY); 2];
         for (i, cand) in cands.iter_mut().enumerate().take(n.min(2) as usize) {
-            let (r, t) = (vec3(&self.rvecs.get(i).map_err(cv)?)?, vec3(&self.tvecs.get(i).map_err(cv)?)?);
-            let fitted = self.corners(false).fit(matrix_from_rvec(r), Vector3::from(t));
-            *cand = (rvec_from_matrix(&fitted.rotation), fitted.translation.into(), fitted.sse);
+            self.rvecs.get(i).map_err(cv)?.copy_to(&mut self.rvec).map_err(cv)?;
+            self.tvecs.get(i).map_err(cv)?.copy_to(&mut self.tvec).map_err(cv)?;
+            calib3d::solve_pnp_refine_lm(
+                &self.object,
+                &self.image,
+                &self.k,
+                &self.dist,
+                &mut self.rvec,
+                &mut self.tvec,
+                criteria,
+            )
+            .map_err(cv)?;
+            *cand = (vec3(&self.rvec)?, vec3(&self.tvec)?, self.sse()?);
         }
         let pick = if n >= 2 {
             let sigma2 = cands[0].2.min(cands[1].2) / (2 * self.image.len()).saturating_sub(6).max(1) as f64;
@@ -383,6 +402,27 @@ impl PnpSolver {
             *self.tvec.at_mut::<f64>(k as i32).map_err(cv)? = tv[k];
         }
         Ok(by_continuity)
+    }
+
+    /// Sum of squared reprojection residuals at the current (rvec, tvec), in px².
+    fn sse(&mut self) -> Result<f64, String> {
+        calib3d::project_points(
+            &self.object,
+            &self.rvec,
+            &self.tvec,
+            &self.k,
+            &self.dist,
+            &mut self.projected,
+            &mut opencv::core::no_array(),
+            0.0,
+        )
+        .map_err(cv)?;
+        Ok(self
+            .projected
+            .iter()
+            .zip(self.image.iter())
+            .map(|(p, q)| ((p.x - q.x) as f64).powi(2) + ((p.y - q.y) as f64).powi(2))
+            .sum())
     }
 
     /// The residuals' (unweighted) sum of squares and the covariance of the pose's error at the current
@@ -455,6 +495,11 @@ impl PnpSolver {
         }
         Ok((sse, out))
     }
+}
+
+/// When OpenCV's LM refinement stops: 30 iterations, or a step of 1e-10.
+fn lm_criteria() -> Result<TermCriteria, String> {
+    TermCriteria::new(opencv::core::TermCriteria_EPS + opencv::core::TermCriteria_COUNT, 30, 1e-10).map_err(cv)
 }
 
 fn wrap_rad(a: f64) -> f64 {
