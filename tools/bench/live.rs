@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use super::procfs::{children, cpu_ticks, ticks_per_s};
 use crate::failure::Failure;
 
 /// The replay both live benches run: a generated flight, on the first N cores.
@@ -319,9 +320,7 @@ fn idle_share(a: &Args, dir: &Path, flight: &Path) -> Result<f64, Failure> {
     // SAFETY: kill() on our own child; SIGINT asks the supervisor for a graceful stop.
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
     let _ = child.wait();
-    // SAFETY: sysconf has no preconditions.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
-    Ok(after.saturating_sub(before) as f64 / hz / elapsed)
+    Ok(after.saturating_sub(before) as f64 / ticks_per_s() / elapsed)
 }
 
 fn first_frame_png(video: &Path, png: &Path) -> Result<(), Failure> {
@@ -337,35 +336,6 @@ fn first_frame_png(video: &Path, png: &Path) -> Result<(), Failure> {
         Ok(true) => Ok(()),
         _ => Err(Failure::Run(format!("{}: cannot write", png.display()))),
     }
-}
-
-/// The processes whose parent is `pid`.
-fn children(pid: u32) -> Vec<u32> {
-    let mut found = Vec::new();
-    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
-        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        if stat_fields(p).and_then(|f| f.get(1).and_then(|s| s.parse::<u32>().ok())) == Some(pid) {
-            found.push(p);
-        }
-    }
-    found
-}
-
-/// User and system time of a process, every thread, in clock ticks (0 if it is gone).
-fn cpu_ticks(pid: u32) -> u64 {
-    // After the command name: state, ppid, ... utime is the 12th field, stime the 13th.
-    stat_fields(pid)
-        .map(|f| {
-            f.get(11).and_then(|u| u.parse::<u64>().ok()).unwrap_or(0)
-                + f.get(12).and_then(|s| s.parse::<u64>().ok()).unwrap_or(0)
-        })
-        .unwrap_or(0)
-}
-
-/// /proc/PID/stat after the command name (which is in parentheses and may hold spaces).
-fn stat_fields(pid: u32) -> Option<Vec<String>> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    Some(stat.rsplit_once(')')?.1.split_whitespace().map(str::to_string).collect())
 }
 
 fn print(a: &Args, r: &serde_json::Value, idle: f64) {

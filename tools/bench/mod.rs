@@ -13,6 +13,7 @@
 pub mod dashboard;
 pub mod fuzz;
 pub mod live;
+mod procfs;
 pub mod soak;
 pub mod stereo;
 pub mod vision;

@@ -13,6 +13,7 @@ use std::time::Duration;
 use posewatch_engine::observe::status::StageStatus;
 use posewatch_engine::run::supervisor::{run_processes, RunOptions};
 
+use super::procfs::{children, cpu_ticks, ticks_per_s};
 use crate::check::load;
 use crate::failure::Failure;
 
@@ -75,7 +76,7 @@ pub fn main(a: Args) -> Result<(), Failure> {
             let (Some(name), Some(prev)) = (names.get(k), before.get(k)) else { continue };
             let pid = pids.iter().find(|(_, n)| n == name).map(|(pid, _)| *pid);
             let ((rss_mb, anon_mb), fds) = pid.map(|p| (rss_mb(p), fds(p))).unwrap_or(((0.0, 0.0), 0));
-            let cpu_s = pid.map_or(0.0, cpu_s);
+            let cpu_s = pid.map_or(0.0, |p| cpu_ticks(p) as f64 / ticks_per_s());
             let (was_pid, was_cpu, was_t) = cpu_before[k];
             // A restarted stage is a new process, its CPU counted from zero.
             let used = if pid == Some(was_pid) { cpu_s - was_cpu } else { cpu_s };
@@ -199,16 +200,8 @@ fn slope(points: impl Iterator<Item = (f64, f64)>) -> f64 {
 
 /// This process's stage processes, as (pid, stage name).
 fn stage_pids() -> Vec<(u32, String)> {
-    let me = std::process::id();
     let mut found = Vec::new();
-    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
-        // The command name is in parentheses and may hold spaces; the parent pid follows it.
-        let ppid: u32 = stat.rsplit_once(')').and_then(|(_, r)| r.split_whitespace().nth(1)?.parse().ok()).unwrap_or(0);
-        if ppid != me {
-            continue;
-        }
+    for pid in children(std::process::id()) {
         let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
         let args: Vec<String> = cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).to_string()).collect();
         if let Some(i) = args.iter().position(|a| a == "stage") {
@@ -234,38 +227,13 @@ fn rss_mb(pid: u32) -> (f64, f64) {
     (field("VmRSS:"), field("RssAnon:"))
 }
 
-/// CPU seconds the process has used, its threads together (utime + stime of /proc/PID/stat).
-fn cpu_s(pid: u32) -> f64 {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    // After the parenthesised command come state (field 3) … utime (14) and stime (15).
-    let fields: Vec<&str> = stat.rsplit_once(')').map_or(Vec::new(), |(_, r)| r.split_whitespace().collect());
-    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-    // SAFETY: sysconf reads a constant of the system.
-    let per_s = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
-    (ticks(11) + ticks(12)) / per_s
-}
-
 fn fds(pid: u32) -> u64 {
     std::fs::read_dir(format!("/proc/{pid}/fd")).map(|d| d.count() as u64).unwrap_or(0)
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{cpu_s, slope};
-
-    /// /proc's ticks agree with the process CPU clock, read by another road, within a few
-    /// ticks (10 ms each), after a spin long enough to tell a wrong field from the right one.
-    #[test]
-    fn cpu_seconds_from_proc_agree_with_the_process_clock() {
-        let thread = posewatch_engine::os::clock::thread_cpu_ns;
-        let (from, mut x) = (thread(), 0u64);
-        while thread() - from < 300_000_000 {
-            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
-        }
-        let clock = posewatch_engine::os::clock::process_cpu_ns() as f64 * 1e-9;
-        let proc = cpu_s(std::process::id());
-        assert!(clock >= 0.3 && (proc - clock).abs() < 0.05, "/proc {proc} s, clock {clock} s");
-    }
+    use super::slope;
 
     #[test]
     fn slope_of_a_line_and_of_a_flat_one() {
