@@ -228,9 +228,16 @@ impl<T: Pod> Store<T> {
     /// The records as they are now, for another thread: a copy on the heap, a view of the
     /// same pages for a file (the store goes on appending past it).
     pub fn snapshot(&self) -> Store<T> {
+        self.prefix(self.len)
+    }
+
+    /// The first `n` records (all, if fewer), as [`Store::snapshot`] gives them: for a reader
+    /// that must not see what came after them.
+    pub fn prefix(&self, n: usize) -> Store<T> {
+        let len = n.min(self.len);
         match &self.back {
-            Back::Heap(v) => Store { back: Back::Heap(v.clone()), len: self.len },
-            Back::File { map, .. } | Back::View(map) => Store { back: Back::View(map.clone()), len: self.len },
+            Back::Heap(v) => Store { back: Back::Heap(v[..len].to_vec()), len },
+            Back::File { map, .. } | Back::View(map) => Store { back: Back::View(map.clone()), len },
         }
     }
 

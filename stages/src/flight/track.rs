@@ -186,9 +186,10 @@ impl<T: Sample> Series<T> {
         self.times.is_empty()
     }
 
-    /// The samples as they are now, for another thread (see [`Store::snapshot`]).
-    pub fn snapshot(&self) -> Self {
-        Series { times: self.times.snapshot(), values: self.values.snapshot() }
+    /// The samples at or before `t`, for another thread (see [`Store::prefix`]).
+    pub fn until(&self, t: f64) -> Self {
+        let n = self.count_until(t);
+        Series { times: self.times.prefix(n), values: self.values.prefix(n) }
     }
 
     /// Hands back the resident pages of all but the last `keep` samples (see [`Store::release`]).
@@ -330,13 +331,11 @@ impl QuadTrack {
         self.claims.push(t, Claim(sigma))
     }
 
-    /// The track as it is now, for another thread.
-    pub fn snapshot(&self) -> Self {
-        QuadTrack {
-            attitude: self.attitude.snapshot(),
-            position: self.position.snapshot(),
-            claims: self.claims.snapshot(),
-        }
+    /// The track up to `t` (s), for another thread. A live estimate reads
+    /// this, cut at a time the track has passed, so that what it sees does not depend on how
+    /// much more telemetry happened to arrive before it ran.
+    pub fn until(&self, t: f64) -> Self {
+        QuadTrack { attitude: self.attitude.until(t), position: self.position.until(t), claims: self.claims.until(t) }
     }
 
     /// Hands back the resident pages of all but the last `keep_s` seconds of the track.

@@ -55,6 +55,12 @@ fn moved(a: &Offset, b: &Offset) -> bool {
         || d.rotation.angle() > 0.01f64.to_radians()
 }
 
+/// What a read of the drone's track at a time takes from the samples after it: the next
+/// sample, and the smoothed track's mean over a frame period or two samples either side
+/// (at 20 Hz telemetry and 30 fps, 0.1 s). A live estimate reads the track this far past
+/// the far end of its clock offsets and no further (see [`LiveComparison::estimate`]).
+const READ_PAST_S: f64 = 0.25;
+
 /// Seconds of the drone's track kept resident after an estimate: what the poses waiting
 /// for telemetry will read (their camera time plus the clock offset is near the track's end).
 const TRACK_RESIDENT_S: f64 = 10.0;
@@ -93,13 +99,9 @@ impl Settings {
     }
 
     /// How far past a camera time an estimate reads the drone's track: to the far end of
-    /// the clock offsets it tries.
+    /// the clock offsets it tries, and [`READ_PAST_S`] on.
     pub fn reach_s(&self) -> f64 {
-        if self.shared_clock {
-            self.guess_s
-        } else {
-            self.guess_s + self.search_s
-        }
+        READ_PAST_S + if self.shared_clock { self.guess_s } else { self.guess_s + self.search_s }
     }
 }
 
@@ -253,11 +255,19 @@ impl LiveComparison {
         let poses = self.sampled(n, |_| true);
         let clock = self.s.clock();
         let t = n.checked_sub(1).map_or(0.0, |i| self.kept.as_slice()[i].obs.t_s);
-        if let Some(bg) = self.background.as_mut().filter(|_| !last) {
-            bg.submit(Job { poses, quad: self.quad.snapshot(), mount: self.s.mount, clock, t });
+        if last {
+            return self.took(estimate(&poses, &self.quad, &self.s.mount, clock), t, last);
+        }
+        // A live estimate reads the track only as far as it is due to (the caller waited for
+        // the track to get there): what arrived past that, it would read at the end of its
+        // range (a mean over the next samples, a pair for a position's lag), and a replay's
+        // estimates would differ as telemetry happened to come before or after the poses.
+        let quad = self.quad.until(t + self.s.reach_s());
+        if let Some(bg) = self.background.as_mut() {
+            bg.submit(Job { poses, quad, mount: self.s.mount, clock, t });
             return Ok(());
         }
-        self.took(estimate(&poses, &self.quad, &self.s.mount, clock), t, last)
+        self.took(estimate(&poses, &quad, &self.s.mount, clock), t, last)
     }
 
     /// At most [`ESTIMATE_POSES`] of the first `n` kept poses, spread evenly, those of them
@@ -321,7 +331,7 @@ impl LiveComparison {
                     self.restamp = (self.restamp_from(), self.next);
                 }
                 self.offset = Some(o);
-                self.estimates.push((t, o.time_offset_s, o.time_offset_sigma_s(), self.provisional(&o) && !last));
+                self.estimates.push((t, o.time_offset_s, o.time_offset_sigma_s(), self.provisional(&o, t) && !last));
                 Ok(())
             }
             // Too early (no overlap yet): try again later.
@@ -448,11 +458,11 @@ impl LiveComparison {
         }
     }
 
-    /// Whether offsets `o` are provisional: fewer than `settle_s` of camera time behind them,
-    /// or a clock the flight does not pin down.
-    fn provisional(&self, o: &Offset) -> bool {
-        let kept = self.kept.as_slice();
-        let span = kept.last().zip(kept.first()).map_or(0.0, |(l, f)| l.obs.t_s - f.obs.t_s);
+    /// Whether offsets `o` are provisional as the flight stood at camera time `t` (an
+    /// estimate's own last pose, not whichever pose came last before it was taken): fewer
+    /// than `settle_s` of camera time behind them, or a clock the flight does not pin down.
+    fn provisional(&self, o: &Offset, t: f64) -> bool {
+        let span = self.kept.as_slice().first().map_or(0.0, |f| t - f.obs.t_s);
         span < self.s.settle_s || o.clock.is_some_and(|c| !c.pinned())
     }
 
@@ -496,7 +506,7 @@ impl LiveComparison {
             camera_sigma: v.camera_sigma,
             more_accurate: v.codes(),
             concluded: concluded as u32,
-            provisional: (!concluded && self.provisional(o)) as u32,
+            provisional: (!concluded && self.provisional(o, self.last_camera_time())) as u32,
         }
     }
 }
@@ -533,3 +543,6 @@ impl LiveComparison {
         self.quad.push_claim(t, q.claimed_sigma)
     }
 }
+
+#[cfg(test)]
+mod tests;
