@@ -23,11 +23,13 @@ for s in $seeds; do
   fi
   "$pw" pose --camera "$h/study/camera_refined.yml" --board 4x5 --square 0.1 --out "$i/poses.csv" "$i/video.avi" > /dev/null 2>&1
   "$pw" bands --model "$h/study/error_model.json" --poses "$i/poses.csv" --camera "$h/study/camera_refined.yml" --board 4x5 --square 0.1 --out "$i/bands.csv" > /dev/null 2>&1
-  python3 - "$h/study/study.json" <<'PY'
-import json, sys
+  python3 - "$h/study/study.json" "$cam" <<'PY'
+import json, re, sys
 d = json.load(open(sys.argv[1])); t = d["training_set"]; b = t["box"]
+# The renderer's focal length: the camera file's first number.
+fx = float(re.search(r"camera_matrix:.*?data:\s*\[\s*([-0-9.e+]+)", open(sys.argv[2]).read(), re.S).group(1))
 cut = ", ".join(f'{c["dimension"]} {c["kept"][0]:.3f}…{c["kept"][1]:.3f}' for c in b["cut"]) or "none"
-print(f'study: fx {d["fx_px"]:.3f} (σ {d["sigma"]["fx_px"]:.3f}) px; {t["samples"]} training samples; cut: {cut}; {b["poses_outside"]} of {b["poses"]} outside; rule {d["model"]["extrapolation"]["method"]}')
+print(f'study: fx {d["fx_px"]:.3f} (σ {d["sigma"]["fx_px"]:.3f}, off {(d["fx_px"] - fx) / d["sigma"]["fx_px"]:+.2f} σ) px; {t["samples"]} training samples; cut: {cut}; {b["poses_outside"]} of {b["poses"]} outside; rule {d["model"]["extrapolation"]["method"]}')
 PY
   printf 'seed %s: ' "$s"; python3 "$here/bands_truth.py" "$i/poses.csv" "$i/truth.csv" "$i/bands.csv"
 done

@@ -335,7 +335,7 @@ pub fn estimate(poses: &Sampled, quad: &QuadTrack, mount: &Isometry3<f64>, clock
     let mut r = Vec::new();
     fit.residuals(&d, &mut r);
     let mut cov = fit_covariance(&fit, &j, &r);
-    let clock = profiled.map(|(grid, cost)| read_profile(&fit, &d, &j, &r, &grid, &cost)).map(
+    let clock = profiled.map(|(grid, cost)| read_profile(&fit, &d, &r, &grid, &cost)).map(
         |(profile_sigma_s, competing_s, range_s)| {
             let e = ClockEvidence { local_sigma_s: cov[(6, 6)].max(0.0).sqrt(), profile_sigma_s, competing_s, range_s };
             // The band carries the wider σ: the clock's row and column scaled to it.
@@ -346,6 +346,10 @@ pub fn estimate(poses: &Sampled, quad: &QuadTrack, mount: &Isometry3<f64>, clock
             }
             if e.local_sigma_s == 0.0 {
                 cov[(6, 6)] = e.sigma_s().powi(2);
+            }
+            if fit.hold_clock {
+                // Held at the profile's minimum (see fit_clock): the lag is as unknown as its prior.
+                cov[(7, 7)] = LAG_PRIOR_S.powi(2);
             }
             e
         },
@@ -403,8 +407,20 @@ fn fit_clock<'a>(
     for k in minima(&cost).into_iter().take(REFINED_MINIMA) {
         let Some(base) = closed_form(&used, quad, mount, grid[k]) else { continue };
         let residual_sigma = (cost[k] / (6 * used.len()) as f64).sqrt().max(1e-9);
-        let fit = Fit { obs: used.clone(), quad, mount, base, base_dt: grid[k], hold_clock: false, residual_sigma };
-        let Ok((d, objective, _)) = minimize(&fit, 100) else { continue };
+        let free = Fit { obs: used.clone(), quad, mount, base, base_dt: grid[k], hold_clock: false, residual_sigma };
+        let Ok((d, objective, _)) = minimize(&free, 100) else { continue };
+        // Where the profile is flat (a few seconds of a noisy drone), the refinement can walk
+        // the clock out of the range searched: 1.6 s on a ±0.5 s search, live, on a generated
+        // seed-like hover. No profile vouches for an offset there; the minimum is held where
+        // the profile found it instead, and its σ is then the profile's.
+        let inside = (lo..=hi).contains(&free.current(&d).1);
+        let (fit, d, objective) = if inside {
+            (free, d, objective)
+        } else {
+            let held = Fit { hold_clock: true, ..free };
+            let Ok((d, objective, _)) = minimize(&held, 100) else { continue };
+            (held, d, objective)
+        };
         if best.as_ref().is_none_or(|b| objective < b.0) {
             best = Some((objective, fit, d));
         }
@@ -426,7 +442,6 @@ fn fit_clock<'a>(
 fn read_profile(
     fit: &Fit,
     d: &[f64],
-    j: &DMatrix<f64>,
     r: &[f64],
     grid: &[f64],
     per_dimension: &[[f64; 6]],
@@ -434,8 +449,13 @@ fn read_profile(
     let n = fit.obs.len();
     let variance: [f64; 6] =
         std::array::from_fn(|k| ((0..n).map(|i| r[6 * i + k].powi(2)).sum::<f64>() / n.max(1) as f64).max(1e-300));
-    let score: Vec<f64> =
-        (0..n).map(|i| (0..6).map(|k| j[(6 * i + k, 6)] * r[6 * i + k] / variance[k]).sum()).collect();
+    let (lc, _, _) = fit.current(d);
+    let score: Vec<f64> = (0..n)
+        .map(|i| {
+            let rate = clock_sensitivity(&lc, &fit.obs[i]);
+            (0..6).map(|k| rate[k] * r[6 * i + k] / variance[k]).sum()
+        })
+        .collect();
     let worth = 1.0 + 2.0 * positive_autocorrelations(&score).sum::<f64>();
     let lowest: [f64; 6] = std::array::from_fn(|k| per_dimension.iter().map(|c| c[k]).fold(f64::INFINITY, f64::min));
     let deviance: Vec<f64> =
@@ -536,17 +556,23 @@ fn sensitivities(fit: &Fit, d: &[f64]) -> DMatrix<f64> {
     }
     let (lc, _, _) = fit.current(d);
     for (i, o) in fit.obs.iter().enumerate() {
-        let (v, w) = o.motion.board_rates().unwrap_or((Vector3::zeros(), Vector3::zeros()));
-        let dp = -(lc.rotation * v) / SCALE_M;
-        let dr = -w / SCALE_RAD;
-        for k in 0..3 {
-            j[(6 * i + k, 6)] = dp[k];
-            j[(6 * i + 3 + k, 6)] = dr[k];
-            j[(6 * i + k, 7)] = dp[k];
-            j[(6 * i + 3 + k, 7)] = 0.0;
+        let rate = clock_sensitivity(&lc, o);
+        for k in 0..6 {
+            j[(6 * i + k, 6)] = rate[k];
+            // The lag moves the position alone.
+            j[(6 * i + k, 7)] = if k < 3 { rate[k] } else { 0.0 };
         }
     }
     j
+}
+
+/// How observation `o`'s six residuals move with the clock offset under T_launch_camera
+/// `lc`: against the board's rates as the camera saw them (see [`sensitivities`]).
+fn clock_sensitivity(lc: &Isometry3<f64>, o: &Observation) -> [f64; 6] {
+    let (v, w) = o.motion.board_rates().unwrap_or((Vector3::zeros(), Vector3::zeros()));
+    let dp = -(lc.rotation * v) / SCALE_M;
+    let dr = -w / SCALE_RAD;
+    [dp.x, dp.y, dp.z, dr.x, dr.y, dr.z]
 }
 
 /// At least this many blocks: B is a sum of as many outer products, and with fewer its

@@ -131,3 +131,15 @@ fn the_estimates_do_not_depend_on_which_input_came_first() {
     assert!(poses_first.len() >= 7, "{poses_first:?}");
     assert_eq!(poses_first, telemetry_first);
 }
+
+/// Where a flight does not pin its clock down, an estimate stays inside the offsets it
+/// searched (±0.5 s here) and claims a σ the size of its ignorance: the fit's refinement
+/// walked out of a flat profile to −0.513 s on this flight, and on a generated seed-like
+/// hover to 1.6 s.
+#[test]
+fn an_estimate_stays_inside_the_offsets_searched() {
+    for (t, offset, sigma, provisional) in estimates(&flight(0.0, 0.0)) {
+        assert!((-0.5..=0.5).contains(&offset), "at {t} s: offset {offset} s, outside ±0.5 s");
+        assert!(provisional && sigma > 0.05, "at {t} s: offset {offset} s claimed to σ {sigma} s");
+    }
+}
