@@ -474,6 +474,14 @@ fn read_profile(
     } else {
         f64::INFINITY
     };
+    // A winner at the grid's end says only that the offset is there or beyond, and the
+    // likelihood the grid cuts off there has no spread worth the name: as little is known as
+    // of an offset anywhere in the range. (The first estimates of generated seed-like hovers
+    // put the clock at −0.5 s of a ±0.5 s search, at σ 78 ms, 6σ from the truth.)
+    let (first, last) = (grid[0], grid[grid.len() - 1]);
+    let step = (last - first) / (grid.len() - 1).max(1) as f64;
+    let at_end = dt <= first + step || dt >= last - step;
+    let spread = if at_end { spread.max((last - first) / 12f64.sqrt()) } else { spread };
     // The winner's basin: the minimum nearest its offset.
     let mins = minima(&deviance);
     let home = mins.iter().copied().min_by(|&a, &b| (grid[a] - dt).abs().total_cmp(&(grid[b] - dt).abs()));
@@ -490,7 +498,7 @@ fn read_profile(
     for (slot, t) in named.iter_mut().zip(competing) {
         *slot = Some(t);
     }
-    (spread, named, (grid[0], grid[grid.len() - 1]))
+    (spread, named, (first, last))
 }
 
 /// Whether minimum `k` lies in the basin of minimum `home`: the deviance between them never
