@@ -311,17 +311,7 @@ impl PnpSolver {
             return Ok(());
         }
         for _ in 0..5 {
-            calib3d::project_points(
-                &self.object,
-                &self.rvec,
-                &self.tvec,
-                &self.k,
-                &self.dist,
-                &mut self.projected,
-                &mut self.jacobian,
-                0.0,
-            )
-            .map_err(cv)?;
+            self.project_with_jacobian()?;
             let (mut jtj, mut jtr) = (Matrix6::<f64>::zeros(), nalgebra::Vector6::<f64>::zeros());
             for row in 0..2 * self.image.len() {
                 let w = self.weights[row / 2];
@@ -404,6 +394,22 @@ impl PnpSolver {
         Ok(by_continuity)
     }
 
+    /// The corners projected at the current (rvec, tvec) into `projected`, and their
+    /// Jacobian (OpenCV's columns: rvec, tvec, then the intrinsics) into `jacobian`.
+    fn project_with_jacobian(&mut self) -> Result<(), String> {
+        calib3d::project_points(
+            &self.object,
+            &self.rvec,
+            &self.tvec,
+            &self.k,
+            &self.dist,
+            &mut self.projected,
+            &mut self.jacobian,
+            0.0,
+        )
+        .map_err(cv)
+    }
+
     /// Sum of squared reprojection residuals at the current (rvec, tvec), in px².
     fn sse(&mut self) -> Result<f64, String> {
         calib3d::project_points(
@@ -431,17 +437,7 @@ impl PnpSolver {
     /// (the rolling shutter's) fits the corners: its Jacobian in the pose is the global
     /// one's to within the shear, a few pixels in hundreds.
     fn covariance(&mut self, rvec: [f64; 3], residuals: Option<(f64, f64)>) -> Result<(f64, [f64; 36]), String> {
-        calib3d::project_points(
-            &self.object,
-            &self.rvec,
-            &self.tvec,
-            &self.k,
-            &self.dist,
-            &mut self.projected,
-            &mut self.jacobian,
-            0.0,
-        )
-        .map_err(cv)?;
+        self.project_with_jacobian()?;
         let (mut jtj, mut sse, mut weighted_sse) = (Matrix6::<f64>::zeros(), 0.0, 0.0);
         for row in 0..2 * self.image.len() {
             let w = self.weights[row / 2];
