@@ -225,14 +225,9 @@ impl<T: Pod> Store<T> {
         self.len == 0
     }
 
-    /// The records as they are now, for another thread: a copy on the heap, a view of the
-    /// same pages for a file (the store goes on appending past it).
-    pub fn snapshot(&self) -> Store<T> {
-        self.prefix(self.len)
-    }
-
-    /// The first `n` records (all, if fewer), as [`Store::snapshot`] gives them: for a reader
-    /// that must not see what came after them.
+    /// The first `n` records (all, if fewer), for another thread, or for a reader that must
+    /// not see what came after them: a copy on the heap, a view of the same pages for a file
+    /// (the store goes on appending past it).
     pub fn prefix(&self, n: usize) -> Store<T> {
         let len = n.min(self.len);
         match &self.back {
@@ -266,7 +261,7 @@ mod tests {
         d
     }
 
-    /// A file store holds what a heap store holds, through growth, a release and a snapshot;
+    /// A file store holds what a heap store holds, through growth, a release and a snapshot (a prefix);
     /// a restart carries on after the last whole record, and a first start empties the file.
     #[test]
     fn a_file_store_keeps_what_the_heap_keeps() {
@@ -281,11 +276,14 @@ mod tests {
                 file.release(10);
             }
         }
-        let snap = file.snapshot();
+        let snap = file.prefix(file.len());
         file.push([1.0; 3]).unwrap();
         assert_eq!(snap.len(), 10_000);
         assert_eq!(snap.as_slice(), heap.as_slice());
-        assert!(snap.snapshot().len() == 10_000 && Store::push(&mut file.snapshot(), [0.0; 3]).is_err());
+        assert!(
+            snap.prefix(snap.len()).len() == 10_000 && Store::push(&mut file.prefix(file.len()), [0.0; 3]).is_err()
+        );
+        assert_eq!(file.prefix(5).as_slice(), &heap.as_slice()[..5]);
         drop(file);
         let again = Store::<[f64; 3]>::in_file(&path, true).unwrap();
         assert_eq!(again.len(), 10_001);
