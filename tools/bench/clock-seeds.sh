@@ -21,7 +21,8 @@ for kind in exact seedlike; do
     "$pw" compare --video "$d/video.avi" --frame-times "$d/FRAMES.csv" --camera "$cfg/camera_640x480.yml" --board 4x5 --square 0.1 --board-mount "-0.15,0.2,0.08,180,0,0" --telemetry "$d/flight.tlog" --model "$cfg/error_model.json" --out "$d/cmp" -q > /dev/null 2>&1
     python3 - "$d/cmp/compare.json" "$kind$s" <<'PY'
 import json, sys
-d = json.load(open(sys.argv[1])); c = d["clock_evidence"]; e = d["time_offset_s"] - 0.004; s = d["time_offset_sigma_s"]
+truth_s = 0.004  # the attitude's stamp delay (synth --attitude-delay above)
+d = json.load(open(sys.argv[1])); c = d["clock_evidence"]; e = d["time_offset_s"] - truth_s; s = d["time_offset_sigma_s"]
 print(f'{sys.argv[2]}: offset {d["time_offset_s"]:+.4f} s, off by {1e3 * e:+.1f} ms = {e / s:+.2f} σ (σ {1e3 * s:.1f} ms: local {1e3 * c["local_sigma_s"]:.1f}, profile {1e3 * c["profile_sigma_s"]:.1f}); lag {1e3 * d["position_lag_s"]:+.1f} ms; drone σ ' + " ".join(f"{x:.3f}" for x in d["drone_sigma"]) + "; inside the band " + " ".join(f"{x:.3f}" for x in d["inside_band_fraction"]))
 # The live estimates (the last is the final pass's own): the first, at the warm-up's end,
 # and the rest, each as far from the final offset as it is, in ms and in its own σ; and
@@ -31,7 +32,7 @@ def far(xs):
     return f'{1e3 * max(off):.1f} ms, {max(o / max(x["time_offset_sigma_s"], 1e-9) for o, x in zip(off, xs)):.2f} σ'
 live = d["estimates"][:-1]
 if len(live) > 1:
-    truth = [abs(x["time_offset_s"] - 0.004) / max(x["time_offset_sigma_s"], 1e-9) for x in live]
+    truth = [abs(x["time_offset_s"] - truth_s) / max(x["time_offset_sigma_s"], 1e-9) for x in live]
     print(f'  live from the final: the first {far(live[:1])}; the {len(live) - 1} after it at most {far(live[1:])}; from the truth at most {max(truth):.2f} σ, {sum(t <= 2 for t in truth)} of {len(live)} within 2σ')
 PY
   done

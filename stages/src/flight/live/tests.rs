@@ -33,9 +33,12 @@ enum Message {
     Quad(QuadPose),
 }
 
-/// A 40 s flight: camera poses at 30 fps, exact; the drone's own estimate at 50 Hz (its
-/// position at 10 Hz) with a seed-like error, 3° and 0.15 m of white noise. Poses arrive
-/// `pose_late_s` after their frame, telemetry `quad_late_s` after its stamp.
+/// A 40 s flight: camera poses at 30 fps, exact, of a board on this mount; the drone's own
+/// estimate at 50 Hz (its position at 10 Hz) with a seed-like error, 3° and 0.15 m of white
+/// noise. Poses arrive `pose_late_s` after their frame, telemetry `quad_late_s` after its
+/// stamp. [`estimates`] tells compare the mount is the identity: the camera pose it fits
+/// cannot take the lever arm out, which leaves the clock's profile flat enough for an
+/// estimate to reach the range's end (with the true mount, none does).
 fn flight(pose_late_s: f64, quad_late_s: f64) -> Vec<(f64, Message)> {
     let mount = Isometry3::from_parts(
         Translation3::new(-0.15, 0.2, 0.08),
@@ -91,6 +94,7 @@ fn flight(pose_late_s: f64, quad_late_s: f64) -> Vec<(f64, Message)> {
 fn estimates(flight: &[(f64, Message)]) -> Vec<(f64, f64, f64, bool)> {
     let dir = tempfile::tempdir().unwrap();
     let settings = Settings {
+        // Not the flight's mount, on purpose (see `flight`).
         mount: Isometry3::identity(),
         hold: Hold::Interpolate,
         boot_clock: false,
