@@ -10,6 +10,7 @@
 //! (send), the receiver's wait returning (woken, from the stamp), and its taking of the
 //! sample (receive).
 
+pub mod clock;
 pub mod dashboard;
 pub mod fuzz;
 pub mod live;
@@ -52,6 +53,9 @@ pub enum Command {
     /// The demo graph for N minutes, each stage's memory, files and time per message sampled
     /// every minute, with their slopes.
     Soak(crate::bench::soak::Args),
+    /// One live estimate of the offsets on flights of each length: its time should not grow
+    /// with the flight.
+    Clock(crate::bench::clock::Args),
 }
 
 #[derive(clap::Args)]
@@ -184,6 +188,7 @@ pub fn main(cmd: Command) -> Result<(), Failure> {
         Command::Soak(args) => return crate::bench::soak::main(args),
         Command::Live(args) => return crate::bench::live::main(args),
         Command::Dashboard(args) => return crate::bench::dashboard::main(args),
+        Command::Clock(args) => return crate::bench::clock::main(args),
     };
     if args.payload_bytes < 8 || args.messages == 0 {
         return Err(Failure::Input("--payload-bytes must be at least 8 and --messages at least 1".into()));
