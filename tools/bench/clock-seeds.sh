@@ -1,21 +1,29 @@
 #!/bin/sh
 # The clock over seeds (issue 33): generated 40 s hovering flights, the attitude stamped 4 ms
 # and the position 7 ms after the instant they describe, on the camera's clock (so the clock
-# offset is 4 ms and the position's lag 3 ms), with an exact drone or with the seed's errors
-# (σ 0.15 m; 3.27°, 1.9°, 1.0°) wandering with a 2 s correlation time; `posewatch compare`
+# offset is 4 ms and the position's lag 3 ms), with an exact drone, with the seed's errors
+# (σ 0.15 m; 3.27°, 1.9°, 1.0°) wandering with a 2 s correlation time, with the demo's
+# drone (the seed's errors, 3.27°, 1.9°, 2.0°, white at 200 Hz: `white`), or with one near
+# the camera (1 mm; 0.2°, 0.2°, 0.02°, white: `near`, not run unless named); `posewatch compare`
 # on each, and how far its clock offset is from the truth in its own σ, and its live
 # estimates from the final one. Run from the repository's top folder:
 #   tools/bench/clock-seeds.sh [POSEWATCH] [OUT] [SEED...]   (default seeds 1 to 10)
+# KINDS="white" runs one kind alone.
 set -e
 pw=${1:-target/release/posewatch}; out=${2:-/tmp/posewatch-bench-clock}
 if [ $# -ge 2 ]; then shift 2; else shift $#; fi
 seeds=${*:-1 2 3 4 5 6 7 8 9 10}
 cfg=$(pwd)/configs
 mkdir -p "$out"
-for kind in exact seedlike; do
+for kind in ${KINDS:-exact seedlike white}; do
   for s in $seeds; do
     d="$out/$kind$s"
-    if [ $kind = exact ]; then noise="--drone-noise-m 0,0,0 --drone-noise-deg 0,0,0"; else noise="--drone-noise-m 0.15,0.15,0.15 --drone-noise-deg 3.27,1.9,1.0 --drone-wander-s 2"; fi
+    case $kind in
+      exact) noise="--drone-noise-m 0,0,0 --drone-noise-deg 0,0,0" ;;
+      seedlike) noise="--drone-noise-m 0.15,0.15,0.15 --drone-noise-deg 3.27,1.9,1.0 --drone-wander-s 2" ;;
+      white) noise="--drone-noise-m 0.15,0.15,0.15 --drone-noise-deg 3.27,1.9,2.0" ;;
+      near) noise="--drone-noise-m 0.001,0.001,0.001 --drone-noise-deg 0.2,0.2,0.02" ;;
+    esac
     # shellcheck disable=SC2086
     [ -f "$d/done" ] || "$pw" synth --camera "$cfg/camera_640x480.yml" --board 4x5 --square 0.1 --trajectory flight --seconds 40 --format video $noise --attitude-delay 0.004 --position-delay 0.007 --camera-lag 0 --seed "$s" --out "$d" > /dev/null 2>&1 && touch "$d/done"
     "$pw" compare --video "$d/video.avi" --frame-times "$d/FRAMES.csv" --camera "$cfg/camera_640x480.yml" --board 4x5 --square 0.1 --board-mount "-0.15,0.2,0.08,180,0,0" --telemetry "$d/flight.tlog" --model "$cfg/error_model.json" --out "$d/cmp" -q > /dev/null 2>&1
