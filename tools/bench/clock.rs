@@ -11,8 +11,9 @@
 use std::time::Instant;
 
 use nalgebra::Matrix6;
+use posewatch_stages::flight::camera_track::CameraTrack;
 use posewatch_stages::flight::frames::body_pose;
-use posewatch_stages::flight::offsets::{estimate, Clock, Sampled, PROFILE_STEP_S};
+use posewatch_stages::flight::offsets::{camera_window_s, estimate, Clock, Sampled, PROFILE_STEP_S};
 use posewatch_stages::flight::track::{with_motion, Observation, QuadTrack};
 use posewatch_stages::maths::geometry::pose;
 use posewatch_stages::maths::rng::Rng;
@@ -101,9 +102,11 @@ fn flight(dir: &std::path::Path, seconds: f64) -> Result<(QuadTrack, Sampled), F
         .collect();
     with_motion(&mut all);
     let picked = (0..frames).step_by(frames.div_ceil(POSES));
+    let clock = Clock::Fit { lo: -0.5, hi: 0.5, step: PROFILE_STEP_S };
     let poses = Sampled {
         obs: picked.clone().map(|i| all[i]).collect(),
-        frame_gaps_s: picked.filter(|i| i + 1 < frames).map(|i| all[i + 1].t_s - all[i].t_s).collect(),
+        frame_gaps_s: picked.clone().filter(|i| i + 1 < frames).map(|i| all[i + 1].t_s - all[i].t_s).collect(),
+        camera: CameraTrack::about(picked, frames, camera_window_s(clock), |j| (all[j].t_s, all[j].camera_board)),
     };
     Ok((quad, poses))
 }

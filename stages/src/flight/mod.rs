@@ -14,6 +14,7 @@
 //! - [`rows`]: compare.csv's rows, and [`summary`]: the table the run ends with.
 
 pub mod background;
+pub mod camera_track;
 pub mod campaign;
 pub mod comparison;
 pub mod frames;

@@ -17,10 +17,19 @@
 //! - **The track it reads.** The drone's track smoothed over a frame period
 //!   ([`QuadTrack::smoothed`]): between two noisy samples the line swings with their noise,
 //!   and the cost of an offset with it, by more than a gentle hover's motion changes it.
+//! - **Which side moves with the offset.** Where the camera is far steadier than the drone
+//!   ([`CAMERA_STEADIER_SHARE`]), the profile and the fit read the drone at fixed times and
+//!   the camera's poses ([`CameraTrack`]) at those times − the offset: read the other way,
+//!   each offset meets other noisy drone samples, the profile is as rough as their noise,
+//!   and the demo's clock came out ±30 ms off at a σ of 7 ms on 7 seeds of 10
+//!   (`tools/bench/clock_roughness.py` models it). An exact drone is read at shifted times,
+//!   as the camera's own noise would then be what moves.
+//! - **Each dimension weighed by its own noise** in the refinement, as in the profile.
 //! - **A clock held** (one host stamped both): the six pose unknowns only.
 
 use nalgebra::{DMatrix, Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
 
+use crate::flight::camera_track::CameraTrack;
 use crate::flight::track::{Hold, Observation, QuadTrack};
 use crate::flight::verdict::positive_autocorrelations;
 use crate::maths::least_squares::{block_jackknife, block_sandwich, jacobian, minimize, Problem};
@@ -131,9 +140,38 @@ pub const COMPETING_DEVIANCE: f64 = 4.0;
 /// A clock known better than this (s), with no competing minimum, is pinned down.
 pub const PINNED_SIGMA_S: f64 = 0.02;
 
+/// Which side of each pair is read at the shifted time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Shift {
+    /// The drone's track at the camera pose's time + the clock offset.
+    Drone,
+    /// The drone's track at the camera pose's time + `anchor`, the same at every offset
+    /// tried, and the camera's poses ([`CameraTrack`]) at that time − the offset: for a drone
+    /// noisier than the camera (see [`crate::flight::camera_track`]).
+    Camera { anchor: f64 },
+}
+
+/// A drone is read at fixed times, and the camera at shifted ones, when the camera's own
+/// variance is less than this share of the residuals' (the mean over the six dimensions):
+/// the camera's noise then hardly moves with the offset. A camera as noisy as the residuals
+/// (an exact drone) would make its interpolation's smoothing, stronger between frames than
+/// at them, pull the clock to half a frame.
+const CAMERA_STEADIER_SHARE: f64 = 0.25;
+
+/// How far either side of a sampled pose a fit reads the camera's poses under `clock`:
+/// half the offsets searched, and a frame or so more for the refinement (0 with a held clock).
+pub fn camera_window_s(clock: Clock) -> f64 {
+    match clock {
+        Clock::Fit { lo, hi, .. } => (hi - lo) / 2.0 + 0.1,
+        Clock::Held(_) => 0.0,
+    }
+}
+
 struct Fit<'a> {
     obs: Vec<Observation>,
     quad: &'a QuadTrack,
+    camera: &'a CameraTrack,
+    shift: Shift,
     mount: &'a Isometry3<f64>,
     base: Isometry3<f64>,
     base_dt: f64,
@@ -141,11 +179,22 @@ struct Fit<'a> {
     /// The data residuals' σ (their scaled units), so that the lag's prior weighs as one
     /// more residual of its own σ.
     residual_sigma: f64,
+    /// Each dimension's residuals times this: one over their σ at the profile's minimum, so
+    /// that the refinement weighs the dimensions as the profile does. Unweighted, the
+    /// position's residuals (the drone's 0.15 m against its 1–3°) outweighed the attitude's
+    /// 25 to 1, and the clock, which the attitude's turns pin, followed the position's
+    /// noise: 20–30 ms off at a σ of 7 ms on the demo's drone.
+    weights: [f64; 6],
 }
 
 impl Fit<'_> {
     fn current(&self, d: &[f64]) -> (Isometry3<f64>, f64, f64) {
         (displaced(&self.base, d), self.base_dt + d.get(6).copied().unwrap_or(0.0), d.get(7).copied().unwrap_or(0.0))
+    }
+
+    fn disagreement(&self, o: &Observation, lc: &Isometry3<f64>, dt: f64, lag: f64) -> Option<[f64; 6]> {
+        let (lb, cb) = pair(o, self.quad, self.camera, self.shift, dt, lag)?;
+        Some(mismatch(&lb, &cb, self.mount, lc))
     }
 }
 
@@ -171,12 +220,40 @@ fn disagreement(
     lag: f64,
 ) -> Option<[f64; 6]> {
     let t = o.t_s + dt;
-    let lb = quad.at_streams(t, t + lag, Hold::Linear)?;
-    let cam = lc * o.camera_board;
+    Some(mismatch(&quad.at_streams(t, t + lag, Hold::Linear)?, &o.camera_board, mount, lc))
+}
+
+/// The drone's T_launch_body and the camera's T_camera_board that observation `o` pairs
+/// under clock offset `dt` and lag `lag`, the shifted side read as `shift` says; None where
+/// either has no pose.
+fn pair(
+    o: &Observation,
+    quad: &QuadTrack,
+    camera: &CameraTrack,
+    shift: Shift,
+    dt: f64,
+    lag: f64,
+) -> Option<(Isometry3<f64>, Isometry3<f64>)> {
+    match shift {
+        Shift::Drone => {
+            let t = o.t_s + dt;
+            Some((quad.at_streams(t, t + lag, Hold::Linear)?, o.camera_board))
+        }
+        Shift::Camera { anchor } => {
+            let t = o.t_s + anchor;
+            Some((quad.at_streams(t, t + lag, Hold::Linear)?, camera.at(t - dt)?))
+        }
+    }
+}
+
+/// The scaled disagreement of the board as the drone (`lb`, through the mount) and as the
+/// camera (`cb`, through T_launch_camera `lc`) place it.
+fn mismatch(lb: &Isometry3<f64>, cb: &Isometry3<f64>, mount: &Isometry3<f64>, lc: &Isometry3<f64>) -> [f64; 6] {
+    let cam = lc * cb;
     let drone = lb * mount;
     let dp = (cam.translation.vector - drone.translation.vector) / SCALE_M;
     let dr = (drone.rotation.inverse() * cam.rotation).scaled_axis() / SCALE_RAD;
-    Some([dp.x, dp.y, dp.z, dr.x, dr.y, dr.z])
+    [dp.x, dp.y, dp.z, dr.x, dr.y, dr.z]
 }
 
 /// The displacement: rotation vector (turned on the right), translation, clock offset, lag.
@@ -196,7 +273,8 @@ impl Problem for Fit<'_> {
         let (lc, dt, lag) = self.current(d);
         r.clear();
         for o in &self.obs {
-            r.extend_from_slice(&disagreement(o, self.quad, self.mount, &lc, dt, lag).unwrap_or([0.0; 6]));
+            let e = self.disagreement(o, &lc, dt, lag).unwrap_or([0.0; 6]);
+            r.extend((0..6).map(|k| e[k] * self.weights[k]));
         }
         if !self.hold_clock {
             r.push(self.residual_sigma * lag / LAG_PRIOR_S);
@@ -208,37 +286,90 @@ impl Problem for Fit<'_> {
 /// mean of T_launch_body·mount·T_camera_board⁻¹ over the pairs, the translation the mean that
 /// rotation leaves. None if no observation has telemetry at its time.
 pub fn closed_form(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, dt: f64) -> Option<Isometry3<f64>> {
-    let cands: Vec<(Isometry3<f64>, &Observation)> =
-        obs.iter().filter_map(|o| Some((quad.at(o.t_s + dt, Hold::Linear)? * mount, o))).collect();
-    if cands.is_empty() {
+    closed_form_of(&pairs(obs, quad, &CameraTrack::default(), Shift::Drone, dt), mount)
+}
+
+/// Each observation's pair at clock offset `dt` (no lag), where it has one.
+fn pairs(
+    obs: &[Observation],
+    quad: &QuadTrack,
+    camera: &CameraTrack,
+    shift: Shift,
+    dt: f64,
+) -> Vec<(Isometry3<f64>, Isometry3<f64>)> {
+    obs.iter().filter_map(|o| pair(o, quad, camera, shift, dt, 0.0)).collect()
+}
+
+/// [`closed_form`] from the pairs (T_launch_body, T_camera_board).
+fn closed_form_of(pairs: &[(Isometry3<f64>, Isometry3<f64>)], mount: &Isometry3<f64>) -> Option<Isometry3<f64>> {
+    if pairs.is_empty() {
         return None;
     }
     let q = quaternion_mean(
-        &cands.iter().map(|(lb, o)| lb.rotation * o.camera_board.rotation.inverse()).collect::<Vec<_>>(),
+        &pairs.iter().map(|(lb, cb)| (lb * mount).rotation * cb.rotation.inverse()).collect::<Vec<_>>(),
     )?;
     let t =
-        cands.iter().map(|(lb, o)| lb.translation.vector - q * o.camera_board.translation.vector).sum::<Vector3<f64>>()
-            / cands.len() as f64;
+        pairs.iter().map(|(lb, cb)| (lb * mount).translation.vector - q * cb.translation.vector).sum::<Vector3<f64>>()
+            / pairs.len() as f64;
     Some(Isometry3::from_parts(Translation3::from(t), q))
 }
 
 /// The cost per dimension (sum of squared scaled disagreements) of the closed-form camera
 /// pose at each clock offset of `grid`, over `obs` (each with telemetry across the whole
 /// grid).
-fn profile(obs: &[Observation], quad: &QuadTrack, mount: &Isometry3<f64>, grid: &[f64]) -> Vec<[f64; 6]> {
+fn profile(
+    obs: &[Observation],
+    quad: &QuadTrack,
+    camera: &CameraTrack,
+    shift: Shift,
+    mount: &Isometry3<f64>,
+    grid: &[f64],
+) -> Vec<[f64; 6]> {
+    // With the camera shifted, the drone's poses are the same at every offset: read once.
+    let fixed: Option<Vec<Option<Isometry3<f64>>>> = match shift {
+        Shift::Camera { anchor } => Some(obs.iter().map(|o| quad.at(o.t_s + anchor, Hold::Linear)).collect()),
+        Shift::Drone => None,
+    };
     grid.iter()
-        .map(|&dt| match closed_form(obs, quad, mount, dt) {
-            Some(lc) => {
-                obs.iter().filter_map(|o| disagreement(o, quad, mount, &lc, dt, 0.0)).fold([0.0; 6], |mut c, r| {
+        .map(|&dt| {
+            let pairs = match (&fixed, shift) {
+                (Some(drone), Shift::Camera { anchor }) => obs
+                    .iter()
+                    .zip(drone)
+                    .filter_map(|(o, lb)| Some(((*lb)?, camera.at(o.t_s + anchor - dt)?)))
+                    .collect(),
+                _ => pairs(obs, quad, camera, shift, dt),
+            };
+            match closed_form_of(&pairs, mount) {
+                Some(lc) => pairs.iter().map(|(lb, cb)| mismatch(lb, cb, mount, &lc)).fold([0.0; 6], |mut c, r| {
                     for k in 0..6 {
                         c[k] += r[k] * r[k];
                     }
                     c
-                })
+                }),
+                None => [f64::INFINITY; 6],
             }
-            None => [f64::INFINITY; 6],
         })
         .collect()
+}
+
+/// Whether the camera is the steadier side by far ([`CAMERA_STEADIER_SHARE`]): its own
+/// variance (each pose's covariance, in the residuals' units) against the residuals' at the
+/// profile's lowest point.
+fn camera_is_steadier(obs: &[Observation], per_dimension: &[[f64; 6]]) -> bool {
+    let Some(lowest) = per_dimension.iter().min_by(|a, b| a.iter().sum::<f64>().total_cmp(&b.iter().sum::<f64>()))
+    else {
+        return false;
+    };
+    let n = obs.len().max(1) as f64;
+    let (mut position, mut attitude) = (0.0, 0.0);
+    for o in obs {
+        position += (o.cov[(0, 0)] + o.cov[(1, 1)] + o.cov[(2, 2)]) / 3.0;
+        attitude += (o.cov[(3, 3)] + o.cov[(4, 4)] + o.cov[(5, 5)]) / 3.0;
+    }
+    let own = [position / n / SCALE_M.powi(2), attitude / n / SCALE_RAD.powi(2)];
+    let share = (0..6).map(|k| own[k / 3] / (lowest[k] / n).max(1e-300)).sum::<f64>() / 6.0;
+    share < CAMERA_STEADIER_SHARE
 }
 
 /// The indices of the local minima of `cost`, lowest first.
@@ -264,13 +395,16 @@ fn median(mut v: Vec<f64>) -> f64 {
 pub struct Sampled {
     pub obs: Vec<Observation>,
     pub frame_gaps_s: Vec<f64>,
+    /// The camera's poses within [`camera_window_s`] of each of `obs`, all of them
+    /// consecutive frames.
+    pub camera: CameraTrack,
 }
 
 impl Sampled {
     /// Every pose of a flight, in time order.
     pub fn all(obs: Vec<Observation>) -> Sampled {
         let frame_gaps_s = obs.windows(2).map(|w| w[1].t_s - w[0].t_s).collect();
-        Sampled { obs, frame_gaps_s }
+        Sampled { camera: CameraTrack::all(&obs), obs, frame_gaps_s }
     }
 
     /// The camera's frame period: the median interval (0 without one).
@@ -324,11 +458,22 @@ pub fn estimate(poses: &Sampled, quad: &QuadTrack, mount: &Isometry3<f64>, clock
             let used: Vec<Observation> =
                 obs.iter().filter(|o| track.at(o.t_s + dt, Hold::Linear).is_some()).copied().collect();
             let base = (used.len() >= 10).then(|| closed_form(&used, &track, mount, dt)).flatten().ok_or_else(none)?;
-            let fit = Fit { obs: used, quad: &track, mount, base, base_dt: dt, hold_clock: true, residual_sigma: 1.0 };
+            let fit = Fit {
+                obs: used,
+                quad: &track,
+                camera: &poses.camera,
+                shift: Shift::Drone,
+                mount,
+                base,
+                base_dt: dt,
+                hold_clock: true,
+                residual_sigma: 1.0,
+                weights: [1.0; 6],
+            };
             let (d, _, _) = minimize(&fit, 100)?;
             (fit, d, None)
         }
-        Clock::Fit { lo, hi, step } => fit_clock(obs, &track, mount, lo, hi, step).ok_or_else(none)?,
+        Clock::Fit { lo, hi, step } => fit_clock(obs, &track, &poses.camera, mount, lo, hi, step).ok_or_else(none)?,
     };
     let (launch_camera, time_offset_s, position_lag_s) = fit.current(&d);
     let j = sensitivities(&fit, &d);
@@ -381,6 +526,7 @@ pub fn estimate(poses: &Sampled, quad: &QuadTrack, mount: &Isometry3<f64>, clock
 fn fit_clock<'a>(
     obs: &[Observation],
     quad: &'a QuadTrack,
+    camera: &'a CameraTrack,
     mount: &'a Isometry3<f64>,
     lo: f64,
     hi: f64,
@@ -401,31 +547,75 @@ fn fit_clock<'a>(
     if used.len() < 10 {
         return None;
     }
-    let per_dimension = profile(&used, quad, mount, &grid);
+    // The profile with the drone read at one time per pose (the range's middle) and the
+    // camera shifted, if the camera is the steadier side; else with the drone shifted.
+    let anchor = (lo + hi) / 2.0;
+    let seen: Vec<Observation> =
+        used.iter().filter(|o| camera.covers(o.t_s + anchor - hi, o.t_s + anchor - lo)).copied().collect();
+    let shifted = (seen.len() >= 10)
+        .then(|| profile(&seen, quad, camera, Shift::Camera { anchor }, mount, &grid))
+        .filter(|p| camera_is_steadier(&seen, p));
+    let camera_shifted = shifted.is_some();
+    let per_dimension = match shifted {
+        Some(p) => {
+            used = seen;
+            p
+        }
+        None => profile(&used, quad, camera, Shift::Drone, mount, &grid),
+    };
     let cost: Vec<f64> = per_dimension.iter().map(|c| c.iter().sum()).collect();
-    let mut best: Option<(f64, Fit, Vec<f64>)> = None;
-    for k in minima(&cost).into_iter().take(REFINED_MINIMA) {
-        let Some(base) = closed_form(&used, quad, mount, grid[k]) else { continue };
-        let residual_sigma = (cost[k] / (6 * used.len()) as f64).sqrt().max(1e-9);
-        let free = Fit { obs: used.clone(), quad, mount, base, base_dt: grid[k], hold_clock: false, residual_sigma };
-        let Ok((d, objective, _)) = minimize(&free, 100) else { continue };
+    let lowest = minima(&cost);
+    // One weighing for every candidate, from the lowest minimum, so that their costs compare.
+    let (at, n) = (*lowest.first()?, used.len() as f64);
+    let weights: [f64; 6] = std::array::from_fn(|j| 1.0 / (per_dimension[at][j] / n).sqrt().max(1e-9));
+    let refine = |shift: Shift, dt: f64| -> Option<(f64, Fit<'a>, Vec<f64>)> {
+        let base = closed_form_of(&pairs(&used, quad, camera, shift, dt), mount)?;
+        let free = Fit {
+            obs: used.clone(),
+            quad,
+            camera,
+            shift,
+            mount,
+            base,
+            base_dt: dt,
+            hold_clock: false,
+            residual_sigma: 1.0,
+            weights,
+        };
+        let (d, objective, _) = minimize(&free, 100).ok()?;
         // Where the profile is flat (a few seconds of a noisy drone), the refinement can walk
         // the clock out of the range searched: 1.6 s on a ±0.5 s search, live, on a generated
         // seed-like hover. No profile vouches for an offset there; the minimum is held where
         // the profile found it instead, and its σ is then the profile's.
-        let inside = (lo..=hi).contains(&free.current(&d).1);
-        let (fit, d, objective) = if inside {
-            (free, d, objective)
-        } else {
-            let held = Fit { hold_clock: true, ..free };
-            let Ok((d, objective, _)) = minimize(&held, 100) else { continue };
-            (held, d, objective)
-        };
-        if best.as_ref().is_none_or(|b| objective < b.0) {
-            best = Some((objective, fit, d));
+        if (lo..=hi).contains(&free.current(&d).1) {
+            return Some((objective, free, d));
+        }
+        let held = Fit { hold_clock: true, ..free };
+        let (d, objective, _) = minimize(&held, 100).ok()?;
+        Some((objective, held, d))
+    };
+    // The candidates are judged on the same samples: with the camera shifted, the drone read
+    // at the range's middle for all of them (drone samples read at each one's own offset
+    // would bring back the noise the camera's shift takes out, and the choice between two
+    // minima a frame apart went with it).
+    let shift = if camera_shifted { Shift::Camera { anchor } } else { Shift::Drone };
+    let mut best: Option<(f64, Fit, Vec<f64>)> = None;
+    for k in lowest.into_iter().take(REFINED_MINIMA) {
+        let Some(candidate) = refine(shift, grid[k]) else { continue };
+        if best.as_ref().is_none_or(|b| candidate.0 < b.0) {
+            best = Some(candidate);
         }
     }
-    let (_, fit, d) = best?;
+    let (_, mut fit, mut d) = best?;
+    if camera_shifted {
+        // The winner once more with the drone read at its own offset, so that the camera
+        // poses the fit ends at are their own times' (whose motion gives the clock's
+        // sensitivity), not up to half the range away.
+        let dt = fit.current(&d).1;
+        if let Some((_, again, e)) = refine(Shift::Camera { anchor: dt }, dt) {
+            (fit, d) = (again, e);
+        }
+    }
     Some((fit, d, Some((grid, per_dimension))))
 }
 
@@ -447,6 +637,8 @@ fn read_profile(
     per_dimension: &[[f64; 6]],
 ) -> (f64, [Option<f64>; 3], (f64, f64)) {
     let n = fit.obs.len();
+    // The residuals as the profile has them, unweighted.
+    let r: Vec<f64> = r[..6 * n].iter().enumerate().map(|(i, v)| v / fit.weights[i % 6]).collect();
     let variance: [f64; 6] =
         std::array::from_fn(|k| ((0..n).map(|i| r[6 * i + k].powi(2)).sum::<f64>() / n.max(1) as f64).max(1e-300));
     let (lc, _, _) = fit.current(d);
@@ -528,13 +720,20 @@ fn fit_covariance(fit: &Fit, j: &DMatrix<f64>, r: &[f64]) -> Unknowns {
     let (n, p) = (fit.obs.len(), j.ncols());
     let data = j.rows(0, 6 * n);
     let Some(a_inv) = (data.transpose() * data).try_inverse() else { return Unknowns::zeros() };
-    let block = correlated_for(r, n).clamp(1, (n / MIN_BLOCKS).max(1));
+    let needed = correlated_for(r, n);
+    let block = needed.clamp(1, (n / MIN_BLOCKS).max(1));
     let blocks: Vec<std::ops::Range<usize>> =
         (0..n).step_by(block).map(|first| 6 * first..6 * (first + block).min(n)).collect();
     if blocks.len() < 2 {
         return Unknowns::zeros();
     }
-    let unknowns = |cov: DMatrix<f64>| Unknowns::from_fn(|a, c| if a < p && c < p { cov[(a, c)] } else { 0.0 });
+    // Blocks shorter than the residuals stay correlated over (the first seconds of a flight
+    // whose drone's error wanders for seconds) leave out the covariance between them: the
+    // variance of a sum of samples correlated over ℓ grows as ℓ, and blocks of L < ℓ see
+    // about L of it. Live estimates 8–23 s into generated seed-like hovers (error wandering,
+    // τ 2 s) claimed a third of their error so (3.5σ off).
+    let short = needed.max(1) as f64 / block as f64;
+    let unknowns = |cov: DMatrix<f64>| Unknowns::from_fn(|a, c| if a < p && c < p { short * cov[(a, c)] } else { 0.0 });
     // The whole JᵀJ, the lag's prior row with it: each block is left out of the data alone.
     if let Some(cov) = block_jackknife(data, r, &blocks, &(j.transpose() * j)) {
         return unknowns(cov);
@@ -566,9 +765,9 @@ fn sensitivities(fit: &Fit, d: &[f64]) -> DMatrix<f64> {
     for (i, o) in fit.obs.iter().enumerate() {
         let rate = clock_sensitivity(&lc, o);
         for k in 0..6 {
-            j[(6 * i + k, 6)] = rate[k];
+            j[(6 * i + k, 6)] = rate[k] * fit.weights[k];
             // The lag moves the position alone.
-            j[(6 * i + k, 7)] = if k < 3 { rate[k] } else { 0.0 };
+            j[(6 * i + k, 7)] = if k < 3 { rate[k] * fit.weights[k] } else { 0.0 };
         }
     }
     j
@@ -829,12 +1028,15 @@ mod tests {
     }
 
     /// The clock targets over ten seeds of each drone: the truth within ±2σ of the
-    /// offset in at least 9 of 10; with the exact drone within 5 ms every time, and the
-    /// position's lag within 1 ms; with a drone as good as the camera within 2.5 ms every
-    /// time (over 40 seeds: RMS 0.41 ms, the largest 1.63 ms, 37 within ±2σ; before the fit
-    /// read a smoothed track it settled 2–7 ms off on such a drone, at σ of 0.3–3.7 ms). A
+    /// offset in at least 9 of 10; with the exact drone within 5 ms every time (over 40
+    /// seeds: RMS 0.13 ms, 40 within ±2σ), and the position's lag within 1 ms; with a drone
+    /// as good as the camera within 2.5 ms every time (over 40 seeds: RMS 0.18 ms, the
+    /// largest 0.62 ms, 39 within ±2σ; 0.41 ms, 1.63 ms and 37 before the refinement weighed
+    /// each dimension by its noise and read the camera at shifted times; before the fit read
+    /// a smoothed track it settled 2–7 ms off on such a drone, at σ of 0.3–3.7 ms). A
     /// seed-like drone's offset is known only to tens of milliseconds (its error wanders for
-    /// seconds over a gentle hover), and the σ must say so (over 40 seeds, 37 within ±2σ).
+    /// seconds over a gentle hover), and the σ must say so (over 40 seeds: RMS 25 ms, 40
+    /// within ±2σ; 37 before).
     #[test]
     fn the_clock_is_right_and_says_how_sure_it_is() {
         for drone in [Drone::Exact, Drone::NearTheCamera, Drone::SeedLike] {
@@ -895,7 +1097,8 @@ mod tests {
         let picked = (0..frames).step_by(frames.div_ceil(2000));
         let poses = Sampled {
             obs: picked.clone().map(|i| all[i]).collect(),
-            frame_gaps_s: picked.filter(|i| i + 1 < frames).map(|i| all[i + 1].t_s - all[i].t_s).collect(),
+            frame_gaps_s: picked.clone().filter(|i| i + 1 < frames).map(|i| all[i + 1].t_s - all[i].t_s).collect(),
+            camera: CameraTrack::about(picked, frames, 0.6, |j| (all[j].t_s, all[j].camera_board)),
         };
         let o = estimate(&poses, &quad, &mount, Clock::Fit { lo: -0.5, hi: 0.5, step: PROFILE_STEP_S }).unwrap();
         assert!((o.time_offset_s - lag).abs() < 1e-4, "clock {:.5} s, truth {lag} s", o.time_offset_s);

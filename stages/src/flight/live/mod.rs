@@ -19,8 +19,9 @@ use std::path::{Path, PathBuf};
 use nalgebra::Isometry3;
 
 use crate::flight::background::{Background, Job};
+use crate::flight::camera_track::CameraTrack;
 use crate::flight::comparison::{deviation, error_cov, Deviation, Running};
-use crate::flight::offsets::{estimate, Clock, Offset, Sampled};
+use crate::flight::offsets::{camera_window_s, estimate, Clock, Offset, Sampled};
 use crate::flight::rows::{row, Kept};
 use crate::flight::store::Store;
 use crate::flight::track::{Hold, Motion, Observation, QuadTrack};
@@ -275,10 +276,12 @@ impl LiveComparison {
     fn sampled(&self, n: usize, keep: impl Fn(&Kept) -> bool) -> Sampled {
         let kept = self.kept.as_slice();
         let picked = (0..n).step_by(n.div_ceil(ESTIMATE_POSES).max(1));
+        let pose = |j: usize| (kept[j].obs.t_s, kept[j].obs.camera_board);
         Sampled {
             obs: picked.clone().filter(|&i| keep(&kept[i])).map(|i| self.observed_among(i, n)).collect(),
             // The frames' own intervals, whichever of the poses count.
-            frame_gaps_s: picked.filter(|i| i + 1 < n).map(|i| kept[i + 1].obs.t_s - kept[i].obs.t_s).collect(),
+            frame_gaps_s: picked.clone().filter(|i| i + 1 < n).map(|i| kept[i + 1].obs.t_s - kept[i].obs.t_s).collect(),
+            camera: CameraTrack::about(picked, n, camera_window_s(self.s.clock()), pose),
         }
     }
 

@@ -139,14 +139,23 @@ fn the_estimates_do_not_depend_on_which_input_came_first() {
 /// Where a flight does not pin its clock down, an estimate stays inside the offsets it
 /// searched (±0.5 s here) and claims a σ the size of its ignorance: the fit's refinement
 /// walked out of a flat profile to −0.513 s on this flight, and on a generated seed-like
-/// hover to 1.6 s; held at the range's end, it claimed 78 ms there.
+/// hover to 1.6 s; held at the range's end, it claimed 78 ms there. The flight's mount is
+/// not the one compare is told (see [`flight`]), so no estimate is pinned down, and none
+/// may be confidently wrong: the truth within 3σ of each (at most 2.7σ, the last).
 #[test]
 fn an_estimate_stays_inside_the_offsets_searched() {
     let all = estimates(&flight(0.0, 0.0));
     assert!(all.iter().any(|e| e.1.abs() > 0.495), "no estimate at the range's end to judge: {all:?}");
     for (t, offset, sigma, provisional) in all {
         assert!((-0.5..=0.5).contains(&offset), "at {t} s: offset {offset} s, outside ±0.5 s");
-        assert!(provisional && sigma > 0.05, "at {t} s: offset {offset} s claimed to σ {sigma} s");
+        assert!(
+            provisional && sigma > crate::flight::offsets::PINNED_SIGMA_S,
+            "at {t} s: offset {offset} s claimed to σ {sigma} s"
+        );
+        assert!(
+            (offset - CLOCK_S).abs() < 3.0 * sigma,
+            "at {t} s: offset {offset} s claimed to σ {sigma} s, truth {CLOCK_S} s"
+        );
         // At the range's end: the σ of an offset anywhere in it, 1 s/√12.
         if offset.abs() > 0.495 {
             assert!(sigma >= 0.288, "at {t} s: offset {offset} s, at the range's end, claimed to σ {sigma} s");
