@@ -137,10 +137,21 @@ fn the_campaign_finds_the_differences_it_was_given_and_no_others() {
                     assert!(p < 0.01, "{name:?}: a difference of ×{ratio} given, p {p}");
                     assert_eq!(d["finding"], "differs");
                     assert_eq!(d["largest_over_smallest_levels"][0], levels[0], "{d}");
-                    // Each level's σ comes from three flights of 600 samples, so its log has a
-                    // standard error of about 1/√3600 and the ratio's about 2.4 %: 10 % is four of them.
+                    // The given level's σ over the geometric mean of the others': the largest
+                    // over the smallest picks the lower of two equal levels (yaw 0 and 22.5°),
+                    // and so runs about one level's standard error high (×2.20 found for ×2 on
+                    // one seed, where against both levels it was ×2.12). Each level's σ comes
+                    // from two or three flights of some 450 poses; each flight's moves by a few
+                    // per cent with which drone samples its clock offset pairs with the frames,
+                    // so a level's log σ has a standard error near 2.5 % and the contrast's
+                    // near 3 %: 10 % is over three of them.
+                    let sigma = |k: usize| f(&d["drone_sigma"][k]);
+                    let at = d["levels"].as_array().unwrap().iter().position(|l| *l == levels[0]).unwrap();
+                    let others: Vec<usize> = (0..d["levels"].as_array().unwrap().len()).filter(|k| *k != at).collect();
+                    let mean_log = others.iter().map(|k| sigma(*k).ln()).sum::<f64>() / others.len() as f64;
+                    let contrast = sigma(at) / mean_log.exp();
+                    assert!((contrast / ratio - 1.0).abs() < 0.1, "{name:?}: ×{ratio} given, ×{contrast} found");
                     let found = f(&d["largest_over_smallest"]);
-                    assert!((found / ratio - 1.0).abs() < 0.1, "{name:?}: ×{ratio} given, ×{found} found");
                     let ci = [f(&d["largest_over_smallest_ci95"][0]), f(&d["largest_over_smallest_ci95"][1])];
                     assert!(ci[0] < found && found < ci[1] && ci[0] > 1.0, "{name:?}: ×{found} in {ci:?}");
                 }

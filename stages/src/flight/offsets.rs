@@ -176,11 +176,9 @@ struct Fit<'a> {
     base: Isometry3<f64>,
     base_dt: f64,
     hold_clock: bool,
-    /// The data residuals' σ (their scaled units), so that the lag's prior weighs as one
-    /// more residual of its own σ.
-    residual_sigma: f64,
     /// Each dimension's residuals times this: one over their σ at the profile's minimum, so
-    /// that the refinement weighs the dimensions as the profile does. Unweighted, the
+    /// that the refinement weighs the dimensions as the profile does (and the lag's prior
+    /// weighs as one more residual of unit σ). Unweighted, the
     /// position's residuals (the drone's 0.15 m against its 1–3°) outweighed the attitude's
     /// 25 to 1, and the clock, which the attitude's turns pin, followed the position's
     /// noise: 20–30 ms off at a σ of 7 ms on the demo's drone.
@@ -277,7 +275,7 @@ impl Problem for Fit<'_> {
             r.extend((0..6).map(|k| e[k] * self.weights[k]));
         }
         if !self.hold_clock {
-            r.push(self.residual_sigma * lag / LAG_PRIOR_S);
+            r.push(lag / LAG_PRIOR_S);
         }
     }
 }
@@ -467,7 +465,6 @@ pub fn estimate(poses: &Sampled, quad: &QuadTrack, mount: &Isometry3<f64>, clock
                 base,
                 base_dt: dt,
                 hold_clock: true,
-                residual_sigma: 1.0,
                 weights: [1.0; 6],
             };
             let (d, _, _) = minimize(&fit, 100)?;
@@ -579,7 +576,6 @@ fn fit_clock<'a>(
             base,
             base_dt: dt,
             hold_clock: false,
-            residual_sigma: 1.0,
             weights,
         };
         let (d, objective, _) = minimize(&free, 100).ok()?;
