@@ -567,17 +567,7 @@ fn fit_clock<'a>(
     let weights: [f64; 6] = std::array::from_fn(|j| 1.0 / (per_dimension[at][j] / n).sqrt().max(1e-9));
     let refine = |shift: Shift, dt: f64| -> Option<(f64, Fit<'a>, Vec<f64>)> {
         let base = closed_form_of(&pairs(&used, quad, camera, shift, dt), mount)?;
-        let free = Fit {
-            obs: used.clone(),
-            quad,
-            camera,
-            shift,
-            mount,
-            base,
-            base_dt: dt,
-            hold_clock: false,
-            weights,
-        };
+        let free = Fit { obs: used.clone(), quad, camera, shift, mount, base, base_dt: dt, hold_clock: false, weights };
         let (d, objective, _) = minimize(&free, 100).ok()?;
         // Where the profile is flat (a few seconds of a noisy drone), the refinement can walk
         // the clock out of the range searched: 1.6 s on a ±0.5 s search, live, on a generated
