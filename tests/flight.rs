@@ -784,10 +784,12 @@ fn a_seed_like_drone_gets_its_sigma_with_an_interval() {
 
 /// The drone's claimed uncertainty checked against the camera (ODOMETRY's pose covariance,
 /// sent by the simulated seed-like drone with each position): a drone that claims its σ
-/// right has 93–97 % of its deviations inside ±2σ of the claim (a Gaussian's 95.4 %, with
-/// the camera's share added) and a realised-over-claimed ratio within 10 % of 1; one that
-/// claims half its σ, a ratio within 10 % of 2 and its interval about it; one that claims
-/// nothing, nothing checked.
+/// right has a Gaussian's 95.45 % of its deviations inside ±2σ of the claim (with the
+/// camera's share added), to 3 standard errors of a share over the verdict's effective
+/// samples (the drone's error wanders, so a 40 s flight holds a few hundred independent
+/// ones, not its 1200 and more; measured 92.7–97.7 % over seeds), and a realised-over-claimed
+/// ratio within 10 % of 1; one that claims half its σ, a ratio within 10 % of 2 and its
+/// interval about it, and a share far below; one that claims nothing, nothing checked.
 #[test]
 fn the_drone_s_claimed_uncertainty_is_checked() {
     for (claims, ratio) in [("1", 1.0), ("0.5", 2.0), ("0", f64::NAN)] {
@@ -807,9 +809,16 @@ fn the_drone_s_claimed_uncertainty_is_checked() {
             assert!((got / ratio - 1.0).abs() < 0.1, "claims ×{claims}, dimension {d}: realised/claimed {got}");
             let ci = [f(&c["realised_over_claimed_ci95"][d][0]), f(&c["realised_over_claimed_ci95"][d][1])];
             assert!(ci[0] < got && got < ci[1], "dimension {d}: {got} outside {ci:?}");
+            let (inside, n) = (f(&c["inside_claimed_2sigma"][d]), f(&r["effective_samples"][d]));
+            let gaussian = 0.9545;
             if claims == "1" {
-                let inside = f(&c["inside_claimed_2sigma"][d]);
-                assert!((0.93..=0.97).contains(&inside), "dimension {d}: {inside} inside the claim's ±2σ");
+                let se = (gaussian * (1.0 - gaussian) / n).sqrt();
+                assert!(
+                    (inside - gaussian).abs() < 3.0 * se,
+                    "dimension {d}: {inside} inside the claim's ±2σ, over {n} effective samples (±{se})"
+                );
+            } else {
+                assert!(inside < 0.8, "claims half, dimension {d}: {inside} inside the claim's ±2σ");
             }
         }
     }

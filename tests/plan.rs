@@ -1,7 +1,8 @@
 //! `posewatch plan` against the flights it plans: the predicted width of each dimension's
 //! 95 % interval for the drone's σ within 25 % of the mean width over generated flights of
-//! the same plan (`--check`), for a drone whose error is white and for one whose error
-//! wanders over a second; and the verdicts it predicts are the ones those flights give.
+//! the same plan (`--check`), or within 3 standard errors of that mean where it is less
+//! sure, for a drone whose error is white and for one whose error wanders over a second;
+//! and the verdicts it predicts are the ones those flights give.
 
 mod common;
 
@@ -33,12 +34,24 @@ fn f(v: &Value) -> f64 {
 }
 
 /// The predicted widths against the checked flights' mean, and the verdicts: at least
-/// `agree` of the flights' 6 × N verdicts as predicted.
+/// `agree` of the flights' 6 × N verdicts as predicted. The mean must lie within 25 % of
+/// the prediction, or within 3 of its own standard errors (the flights' spread over √N)
+/// where that is wider: a wandering drone's flight of 40 effective samples has a width that
+/// varies by about 35 % from flight to flight, so the mean of four is known to about 19 %.
+/// A prediction that forgot the wander (n 1200, not 40) would be 5× too narrow.
 fn holds(name: &str, p: &Value, agree: usize) {
     let check = &p["check"];
+    let widths = check["ci95_width"].as_array().unwrap();
+    let n = widths.len() as f64;
     for d in 0..6 {
         let ratio = f(&check["mean_width_over_predicted"][d]);
-        assert!((ratio - 1.0).abs() < 0.25, "{name}, dimension {d}: the flights' width is {ratio}× the predicted: {p}");
+        let each: Vec<f64> = widths.iter().map(|w| f(&w[d]) / f(&p["ci95_width"][d])).collect();
+        let sd = (each.iter().map(|r| (r - ratio).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        let tolerance = (3.0 * sd / n.sqrt()).max(0.25);
+        assert!(
+            (ratio - 1.0).abs() < tolerance,
+            "{name}, dimension {d}: the flights' width is {ratio}× the predicted (within {tolerance}): {p}"
+        );
     }
     let same: usize = check["more_accurate"]
         .as_array()

@@ -39,11 +39,12 @@ pub(crate) fn samples(post: &Path) -> Result<(Value, Vec<PostSample>, f64), Stri
     } else {
         table.column("extrapolated").unwrap_or_else(|_| vec![0.0; t.len()])
     };
-    let (dev, sigma, band) = (table.sixes("dev")?, table.sixes("sigma")?, table.sixes("band")?);
+    let (camera, dev) = (table.sixes("camera")?, table.sixes("dev")?);
+    let (sigma, band) = (table.sixes("sigma")?, table.sixes("band")?);
     let k = band.iter().zip(&sigma).find(|(_, s)| s[0] > 0.0).map_or(2.0, |(b, s)| b[0] / s[0]);
     let s = (0..t.len())
         .filter(|&i| in_range[i] > 0.5 || extrapolated[i] > 0.5)
-        .map(|i| PostSample { t_drone_s: t[i] + dt, deviation: dev[i], sigma: sigma[i] })
+        .map(|i| PostSample { t_drone_s: t[i] + dt, camera: camera[i], deviation: dev[i], sigma: sigma[i] })
         .collect();
     Ok((summary, s, k))
 }
@@ -112,7 +113,7 @@ fn markdown(
 ) -> Result<String, String> {
     let mut md = String::from("# Flight report: several camera posts\n\n");
     md += &format!(
-        "{} camera posts watched the drone: {}. Each post's own report is in its folder. Combined, {} instants were seen, {} by every post. At each, the posts' camera-derived poses are weighed by the inverse of their band's variance, per dimension, so that the drone is measured against one camera better than either; an instant one post saw alone keeps that post's sample.\n\n",
+        "{} camera posts watched the drone: {}. Each post's own report is in its folder. Combined, {} instants were seen, {} by every post. At each, the posts' camera-derived poses are weighed by the inverse of their band's variance, per dimension, so that the drone, read once per instant, is measured against one camera better than either; an instant one post saw alone keeps that post's sample.\n\n",
         per_post.len(),
         per_post.iter().map(|(n, s)| format!("{n} ({} samples, clock offset {:+.3} s)", s["samples"], s["time_offset_s"].as_f64().unwrap_or(f64::NAN))).collect::<Vec<_>>().join(", "),
         fused.len(),
