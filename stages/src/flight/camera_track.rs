@@ -10,9 +10,11 @@
 //! stay the same at every offset, and what moves is the camera's pose, which a camera far
 //! steadier than the drone gives nearly without noise.
 
+use std::sync::OnceLock;
+
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::flight::track::Observation;
+use crate::flight::track::{count_until, Observation};
 
 /// Two frames further apart than this are a hole: no pose is made up across it.
 pub const CAMERA_GAP_S: f64 = 0.1;
@@ -25,6 +27,10 @@ pub struct CameraTrack {
     /// From each pose to the next: the rotation vector (on the right) and the translation.
     /// Reads take every tangent from these, one logarithm a frame, not five a read.
     steps: Vec<Tangent>,
+    /// Each interval's slopes at its two frames, in its first frame's tangent space, made at
+    /// the first read: a clock's profile reads each interval at a dozen offsets or more, and
+    /// making the slopes at every read was a fifth of a live estimate.
+    slopes: OnceLock<Vec<(Tangent, Tangent)>>,
 }
 
 /// A pose relative to another: rotation vector (turned on the right), translation.
@@ -76,6 +82,7 @@ impl CameraTrack {
             return;
         };
         if t > *last_t {
+            self.slopes = OnceLock::new();
             self.steps.push((
                 (last.rotation.inverse() * pose.rotation).scaled_axis(),
                 pose.translation.vector - last.translation.vector,
@@ -113,7 +120,7 @@ impl CameraTrack {
     /// refinement stuck there, half a frame off). None outside the track or across a hole.
     pub fn at(&self, t: f64) -> Option<Isometry3<f64>> {
         let times = &self.times;
-        let j = times.partition_point(|x| *x <= t);
+        let j = count_until(times, t);
         if j == 0 {
             return None;
         }
@@ -125,23 +132,30 @@ impl CameraTrack {
         if h > CAMERA_GAP_S {
             return None;
         }
-        let near = |x: usize, y: usize| times[y] - times[x] <= CAMERA_GAP_S;
-        let before = (a > 0 && near(a - 1, a)).then(|| a - 1);
-        let after = (b + 1 < times.len() && near(b, b + 1)).then_some(b + 1);
-        // Each frame's slope from three frames about it (one-sided at an end or a hole).
-        let slope_at = |at: usize| {
-            let left = before.map(|p| [p, a, b]);
-            let right = after.map(|n| [a, b, n]);
-            let nodes = if at == a { left.or(right) } else { right.or(left) };
-            self.slope(a, nodes.unwrap_or([a, b, b]), at)
-        };
-        let (ma, mb) = (slope_at(a), slope_at(b));
+        let slopes = self.slopes.get_or_init(|| (0..self.steps.len()).map(|a| self.slopes_of(a)).collect());
+        let (ma, mb) = slopes[a];
         let xb = self.steps[a];
         let s = (t - times[a]) / h;
         let (h10, h01, h11) = (s * (1.0 - s) * (1.0 - s), s * s * (3.0 - 2.0 * s), s * s * (s - 1.0));
         let r = h10 * h * ma.0 + h01 * xb.0 + h11 * h * mb.0;
         let v = h10 * h * ma.1 + h01 * xb.1 + h11 * h * mb.1;
         Some(self.moved(a, r, v))
+    }
+
+    /// The slopes of the interval from frame `a` to the next at its two frames, each from
+    /// three frames about it (one-sided at an end or a hole), in frame `a`'s tangent space.
+    fn slopes_of(&self, a: usize) -> (Tangent, Tangent) {
+        let (times, b) = (&self.times, a + 1);
+        let near = |x: usize, y: usize| times[y] - times[x] <= CAMERA_GAP_S;
+        let before = (a > 0 && near(a - 1, a)).then(|| a - 1);
+        let after = (b + 1 < times.len() && near(b, b + 1)).then_some(b + 1);
+        let slope_at = |at: usize| {
+            let left = before.map(|p| [p, a, b]);
+            let right = after.map(|n| [a, b, n]);
+            let nodes = if at == a { left.or(right) } else { right.or(left) };
+            self.slope(a, nodes.unwrap_or([a, b, b]), at)
+        };
+        (slope_at(a), slope_at(b))
     }
 
     /// The slope at frame `at` of the parabola through frames `nodes` (the line through two
@@ -221,6 +235,35 @@ mod tests {
         assert!(track.at(1.0).is_none() && track.at(1.2).is_none(), "a pose across the hole");
         assert!(track.at(-0.01).is_none() && track.at(1.97).is_none(), "a pose beyond the ends");
         assert!(track.covers(0.1, 0.9) && !track.covers(0.5, 1.5) && !track.covers(1.4, 2.0));
+    }
+
+    /// A track read, then added to, reads as one built whole: the slopes made at the first
+    /// read are made again, so the interval before the old end gets the slope its new
+    /// neighbour gives it.
+    #[test]
+    fn a_track_added_to_after_a_read_reads_as_one_built_whole() {
+        let at = |k: usize| {
+            let t = k as f64 / 30.0;
+            (t, pose([0.3 * t * t, 0.1 * t, 1.5], [180.0 + 20.0 * t * t, 5.0 * t, 0.0]))
+        };
+        let (mut grown, mut whole) = (CameraTrack::default(), CameraTrack::default());
+        for k in 0..30 {
+            let (t, p) = at(k);
+            whole.push(t, p);
+            if k < 20 {
+                grown.push(t, p);
+            }
+        }
+        let t = at(18).0 + 0.01;
+        let before = grown.at(t).unwrap();
+        for k in 20..30 {
+            let (t, p) = at(k);
+            grown.push(t, p);
+        }
+        for t in [t, at(19).0 + 0.01, at(25).0 + 0.02] {
+            assert_eq!(grown.at(t), whole.at(t), "at {t} s");
+        }
+        assert_ne!(before, grown.at(at(18).0 + 0.01).unwrap(), "frame 20 changes the slope at frame 19");
     }
 
     /// Windows about every 10th of 100 poses, 0.05 s each way at 30 fps: each pose of a

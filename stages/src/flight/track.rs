@@ -198,41 +198,10 @@ impl<T: Sample> Series<T> {
         self.values.release(keep);
     }
 
-    /// How many samples are at or before `t` (`partition_point` of the whole series).
-    ///
-    /// Telemetry comes at a steady rate, so the sample at `t` is near `t`'s share of the
-    /// series' span: the search starts there and gallops out to the pair around `t`. A binary
-    /// search of an hour's track (tens of MB) misses the cache at nearly every step, and a
-    /// re-estimate's lookups jump across the whole flight, so its time grew with the flight;
-    /// this touches a few cache lines whatever the length, and holes cost log(hole) steps.
+    /// How many samples are at or before `t` (`partition_point` of the whole series; see
+    /// [`count_until`]).
     fn count_until(&self, t: f64) -> usize {
-        let s = self.times.as_slice();
-        let n = s.len();
-        match (s.first(), s.last()) {
-            (Some(a), _) if t < *a => return 0,
-            (_, Some(b)) if t >= *b => return n,
-            (None, _) | (_, None) => return 0,
-            _ => {}
-        }
-        // Here s[0] <= t < s[n - 1]; find lo < hi with s[lo] <= t < s[hi].
-        let share = (t - s[0]) / (s[n - 1] - s[0]);
-        let guess = ((share * (n - 1) as f64) as usize).min(n - 2);
-        let (mut lo, mut hi, mut step) = (guess, guess + 1, 1);
-        if s[lo] > t {
-            hi = lo;
-            while s[lo] > t {
-                hi = lo;
-                lo = lo.saturating_sub(step);
-                step *= 2;
-            }
-        } else {
-            while hi < n && s[hi] <= t {
-                lo = hi;
-                hi = (hi + step).min(n);
-                step *= 2;
-            }
-        }
-        lo + s[lo..hi].partition_point(|x| *x <= t)
+        count_until(self.times.as_slice(), t)
     }
 
     /// The samples from `from` to `to` (s), each the mean of the samples within `half_s` of
@@ -497,6 +466,43 @@ impl Motion {
             )
         })
     }
+}
+
+/// How many of the times `s` (in order) are at or before `t`: `s.partition_point(|x| *x <= t)`.
+///
+/// Telemetry comes at a steady rate, and a clock fit's camera windows are spread evenly, so
+/// the sample at `t` is near `t`'s share of the span: the search starts there and gallops
+/// out to the pair around `t`. A binary search of an hour's track (tens of MB) misses the
+/// cache at nearly every step, and a re-estimate's lookups jump across the whole flight, so
+/// its time grew with the flight; this touches a few cache lines whatever the length, and
+/// holes cost log(hole) steps.
+pub(crate) fn count_until(s: &[f64], t: f64) -> usize {
+    let n = s.len();
+    match (s.first(), s.last()) {
+        (Some(a), _) if t < *a => return 0,
+        (_, Some(b)) if t >= *b => return n,
+        (None, _) | (_, None) => return 0,
+        _ => {}
+    }
+    // Here s[0] <= t < s[n - 1]; find lo < hi with s[lo] <= t < s[hi].
+    let share = (t - s[0]) / (s[n - 1] - s[0]);
+    let guess = ((share * (n - 1) as f64) as usize).min(n - 2);
+    let (mut lo, mut hi, mut step) = (guess, guess + 1, 1);
+    if s[lo] > t {
+        hi = lo;
+        while s[lo] > t {
+            hi = lo;
+            lo = lo.saturating_sub(step);
+            step *= 2;
+        }
+    } else {
+        while hi < n && s[hi] <= t {
+            lo = hi;
+            hi = (hi + step).min(n);
+            step *= 2;
+        }
+    }
+    lo + s[lo..hi].partition_point(|x| *x <= t)
 }
 
 /// One pose minus another as six numbers (m, deg), angles wrapped to ±180°: the drone's minus
