@@ -49,11 +49,15 @@ struct Seen<'a> {
 /// The posts' samples (each post's in time order), fused instant by instant: samples of
 /// different posts less than half the shortest frame period apart are one instant.
 pub fn fuse(posts: &[Vec<PostSample>]) -> Vec<Fused> {
-    let within = 0.5 * posts.iter().filter_map(|p| median_spacing(p)).fold(f64::INFINITY, f64::min);
+    let spacings: Vec<Option<f64>> = posts.iter().map(|p| median_spacing(p)).collect();
+    let within = 0.5 * spacings.iter().flatten().fold(f64::INFINITY, |a, b| a.min(*b));
     let mut all: Vec<Seen> = posts
         .iter()
+        .zip(&spacings)
         .enumerate()
-        .flat_map(|(post, p)| rates(p).into_iter().zip(p).map(move |(rate, sample)| Seen { post, sample, rate }))
+        .flat_map(|(post, (p, spacing))| {
+            rates(p, spacing.unwrap_or(0.0)).into_iter().zip(p).map(move |(rate, sample)| Seen { post, sample, rate })
+        })
         .collect();
     all.sort_by(|a, b| a.sample.t_drone_s.total_cmp(&b.sample.t_drone_s));
     let mut out = Vec::with_capacity(all.len());
@@ -95,10 +99,11 @@ fn weigh(group: &[Seen]) -> Fused {
     f
 }
 
-/// Each sample's camera rate, from its neighbours in the post: the central difference where
-/// both are less than two frame periods away, one side where only one is, none alone.
-fn rates(p: &[PostSample]) -> Vec<[f64; 6]> {
-    let near = 2.0 * median_spacing(p).unwrap_or(0.0);
+/// Each sample's camera rate, from its neighbours in the post (whose frames are `spacing`
+/// apart): the central difference where both are less than two frame periods away, one side
+/// where only one is, none alone.
+fn rates(p: &[PostSample], spacing: f64) -> Vec<[f64; 6]> {
+    let near = 2.0 * spacing;
     let close =
         |a: &PostSample, b: &PostSample| (b.t_drone_s - a.t_drone_s) > 0.0 && (b.t_drone_s - a.t_drone_s) < near;
     (0..p.len())
